@@ -1,0 +1,300 @@
+//! The robot description (`assets/robot.toml`): what the file holds and how it is checked.
+//!
+//! Parsing is serde; validation names the offending field with its TOML path, so that an
+//! engineer editing the file sees `cylinders.boom.stroke_m: …` rather than a NaN three layers
+//! down. Geometric checks that need the derived models (linkage closure, stroke ranges against
+//! joint limits) live in [`crate::Robot::from_description`] and use the same error type.
+
+use serde::{Deserialize, Serialize};
+
+/// A description that cannot be used, and why.
+#[derive(Debug, thiserror::Error)]
+pub enum DescriptionError {
+    #[error("robot description is not valid TOML for this schema: {0}")]
+    Parse(#[from] toml::de::Error),
+    #[error("robot description field `{field}`: {reason}")]
+    Invalid { field: String, reason: String },
+}
+
+impl DescriptionError {
+    pub(crate) fn invalid(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self::Invalid {
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+}
+
+/// The whole robot description. Units are SI and radians throughout.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotDescription {
+    pub name: String,
+    pub chain: ChainDescription,
+    pub joints: JointsDescription,
+    pub gripper: GripperDescription,
+    pub linkage: WristLinkageDescription,
+    pub cylinders: CylindersDescription,
+    #[serde(default)]
+    pub ik: IkDescription,
+}
+
+/// The joint-point offsets (X_i, Y_i, Z_i) of A1..A5, each in the previous frame.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChainDescription {
+    pub a1_m: [f64; 3],
+    pub a2_m: [f64; 3],
+    pub a3_m: [f64; 3],
+    pub a4_m: [f64; 3],
+    pub a5_m: [f64; 3],
+    /// θ5, the fingertip frame's attitude; it has no actuator, so it is a constant of the tool.
+    #[serde(default)]
+    pub tip_attitude_rad: f64,
+}
+
+/// A joint's working range and speed.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointRange {
+    pub lower_rad: f64,
+    pub upper_rad: f64,
+    /// Only the swing drive states one; the cylinder joints' speeds follow from the cylinders.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_speed_rad_s: Option<f64>,
+}
+
+/// The machine's configured working ranges. Ranges of cylinder-driven joints must lie inside
+/// what the cylinder strokes allow.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointsDescription {
+    pub swing: JointRange,
+    pub boom: JointRange,
+    pub arm: JointRange,
+    pub wrist: JointRange,
+    pub opening: JointRange,
+}
+
+/// The geared gripper: the lower finger turns `gear_ratio` times the upper one, the other way.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct GripperDescription {
+    pub gear_ratio: f64,
+    /// Distance between the two finger hinges (the gears' centre distance), on the fixed plate.
+    pub gear_center_distance_m: f64,
+    /// Opening used where a caller gives none (FK from five chain angles, IK without opening).
+    pub default_opening_rad: f64,
+}
+
+/// The wrist's closed loop: arm — knighthead — gripper rods — fixed plate, driven at the knuckle.
+/// Points are (x, y) in the plane of motion: `arm_` points in the arm frame (frame 3), `plate_`
+/// points in the fixed-plate frame (origin at the wrist pin).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct WristLinkageDescription {
+    pub knighthead_pivot_arm_m: [f64; 2],
+    pub knighthead_length_m: f64,
+    pub rod_length_m: f64,
+    pub rod_pin_plate_m: [f64; 2],
+    /// Assembly mode: +1 when the knuckle lies left of the line from the knighthead pivot to the
+    /// plate pin (counter-clockwise in the arm frame's x–y plane), −1 when right.
+    pub knuckle_side: i8,
+}
+
+/// One servo hydraulic cylinder.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CylinderDescription {
+    /// Barrel (cap-end) pin in the parent link's frame, (x, y) in the plane of motion.
+    pub barrel_pin_m: [f64; 2],
+    /// Rod-end pin in the child link's frame; absent for the wrist cylinder, whose rod end is
+    /// the linkage's knuckle.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rod_pin_m: Option<[f64; 2]>,
+    /// Pin-to-pin length fully retracted.
+    pub retracted_length_m: f64,
+    pub stroke_m: f64,
+    pub max_speed_m_s: f64,
+    pub bore_m: f64,
+    pub rod_diameter_m: f64,
+}
+
+/// The four cylinders: boom (swing → boom), arm (boom → arm), wrist (arm → knuckle), gripper
+/// (fixed plate → upper finger).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CylindersDescription {
+    pub boom: CylinderDescription,
+    pub arm: CylinderDescription,
+    pub wrist: CylinderDescription,
+    pub gripper: CylinderDescription,
+}
+
+/// Choices the inverse kinematics makes when the caller leaves them open.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct IkDescription {
+    /// Gripper pitch (approach angle above horizontal) tried first when none is given.
+    pub preferred_pitch_rad: f64,
+}
+
+impl Default for IkDescription {
+    fn default() -> Self {
+        Self {
+            preferred_pitch_rad: -core::f64::consts::FRAC_PI_2,
+        }
+    }
+}
+
+impl RobotDescription {
+    /// Parses and checks a description; geometric checks follow in `Robot::from_description`.
+    pub fn from_toml_str(text: &str) -> Result<Self, DescriptionError> {
+        let description: Self = toml::from_str(text)?;
+        description.validate()?;
+        Ok(description)
+    }
+
+    /// Field-level checks: every number finite, lengths positive, ranges ordered.
+    pub fn validate(&self) -> Result<(), DescriptionError> {
+        let c = &self.chain;
+        for (name, v) in [
+            ("a1_m", c.a1_m),
+            ("a2_m", c.a2_m),
+            ("a3_m", c.a3_m),
+            ("a4_m", c.a4_m),
+            ("a5_m", c.a5_m),
+        ] {
+            finite_all(&format!("chain.{name}"), &v)?;
+        }
+        finite("chain.tip_attitude_rad", c.tip_attitude_rad)?;
+
+        let j = &self.joints;
+        for (name, r) in [
+            ("swing", &j.swing),
+            ("boom", &j.boom),
+            ("arm", &j.arm),
+            ("wrist", &j.wrist),
+            ("opening", &j.opening),
+        ] {
+            let f = format!("joints.{name}");
+            finite(&format!("{f}.lower_rad"), r.lower_rad)?;
+            finite(&format!("{f}.upper_rad"), r.upper_rad)?;
+            if r.lower_rad >= r.upper_rad {
+                return Err(DescriptionError::invalid(
+                    format!("{f}.upper_rad"),
+                    format!("must exceed lower_rad ({})", r.lower_rad),
+                ));
+            }
+            if let Some(speed) = r.max_speed_rad_s {
+                positive(&format!("{f}.max_speed_rad_s"), speed)?;
+            }
+        }
+        if j.swing.max_speed_rad_s.is_none() {
+            return Err(DescriptionError::invalid(
+                "joints.swing.max_speed_rad_s",
+                "the swing drive needs a maximum speed",
+            ));
+        }
+        if j.swing.upper_rad - j.swing.lower_rad > 2.0 * core::f64::consts::PI {
+            return Err(DescriptionError::invalid(
+                "joints.swing.upper_rad",
+                "swing range wider than one turn",
+            ));
+        }
+
+        let g = &self.gripper;
+        positive("gripper.gear_ratio", g.gear_ratio)?;
+        positive("gripper.gear_center_distance_m", g.gear_center_distance_m)?;
+        finite("gripper.default_opening_rad", g.default_opening_rad)?;
+        let o = &j.opening;
+        if !(o.lower_rad..=o.upper_rad).contains(&g.default_opening_rad) {
+            return Err(DescriptionError::invalid(
+                "gripper.default_opening_rad",
+                format!("outside joints.opening [{}, {}]", o.lower_rad, o.upper_rad),
+            ));
+        }
+
+        let l = &self.linkage;
+        finite_all("linkage.knighthead_pivot_arm_m", &l.knighthead_pivot_arm_m)?;
+        finite_all("linkage.rod_pin_plate_m", &l.rod_pin_plate_m)?;
+        positive("linkage.knighthead_length_m", l.knighthead_length_m)?;
+        positive("linkage.rod_length_m", l.rod_length_m)?;
+        if l.knuckle_side != 1 && l.knuckle_side != -1 {
+            return Err(DescriptionError::invalid(
+                "linkage.knuckle_side",
+                "must be +1 or -1",
+            ));
+        }
+
+        let cy = &self.cylinders;
+        for (name, cyl, has_rod_pin) in [
+            ("boom", &cy.boom, true),
+            ("arm", &cy.arm, true),
+            ("wrist", &cy.wrist, false),
+            ("gripper", &cy.gripper, true),
+        ] {
+            let f = format!("cylinders.{name}");
+            finite_all(&format!("{f}.barrel_pin_m"), &cyl.barrel_pin_m)?;
+            match (cyl.rod_pin_m, has_rod_pin) {
+                (Some(p), true) => finite_all(&format!("{f}.rod_pin_m"), &p)?,
+                (None, true) => {
+                    return Err(DescriptionError::invalid(
+                        format!("{f}.rod_pin_m"),
+                        "missing: the rod-end pin in the child link's frame",
+                    ));
+                }
+                (Some(_), false) => {
+                    return Err(DescriptionError::invalid(
+                        format!("{f}.rod_pin_m"),
+                        "must be absent: the wrist cylinder's rod end is the linkage knuckle",
+                    ));
+                }
+                (None, false) => {}
+            }
+            positive(&format!("{f}.retracted_length_m"), cyl.retracted_length_m)?;
+            positive(&format!("{f}.stroke_m"), cyl.stroke_m)?;
+            positive(&format!("{f}.max_speed_m_s"), cyl.max_speed_m_s)?;
+            positive(&format!("{f}.bore_m"), cyl.bore_m)?;
+            positive(&format!("{f}.rod_diameter_m"), cyl.rod_diameter_m)?;
+            if cyl.stroke_m >= cyl.retracted_length_m {
+                return Err(DescriptionError::invalid(
+                    format!("{f}.stroke_m"),
+                    format!(
+                        "a stroke of {} m does not fit in a barrel {} m long pin to pin",
+                        cyl.stroke_m, cyl.retracted_length_m
+                    ),
+                ));
+            }
+            if cyl.rod_diameter_m >= cyl.bore_m {
+                return Err(DescriptionError::invalid(
+                    format!("{f}.rod_diameter_m"),
+                    "must be smaller than the bore",
+                ));
+            }
+        }
+        finite("ik.preferred_pitch_rad", self.ik.preferred_pitch_rad)?;
+        Ok(())
+    }
+}
+
+fn finite(field: &str, v: f64) -> Result<(), DescriptionError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(DescriptionError::invalid(field, format!("must be a finite number, got {v}")))
+    }
+}
+
+fn finite_all(field: &str, v: &[f64]) -> Result<(), DescriptionError> {
+    v.iter().try_for_each(|x| finite(field, *x))
+}
+
+fn positive(field: &str, v: f64) -> Result<(), DescriptionError> {
+    finite(field, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(DescriptionError::invalid(field, format!("must be positive, got {v}")))
+    }
+}

@@ -1,0 +1,376 @@
+//! The robot as URDF, built from the same description as the kinematics.
+//!
+//! The tree follows the paper's chain: `swing_joint`..`upper_tip_joint` reproduce A1..A5
+//! (origin = the fixed part of A_i, axis = its rotation axis; A2 = T(p2)·Ry(π)·Rz(−θ2),
+//! A3 = T(p3)·Rz(−π/2)·Rz(−θ3), A4, A5 = T(p)·Rz(−θ)). Because θ4 already holds the wrist
+//! pitch plus the upper finger's share of the opening, the fixed plate hangs from the upper
+//! gripper through `gripper_joint` (α = ω/(1+g), the upper finger's angle from the plate, about
+//! +z), and the lower gripper is a `<mimic>` of `gripper_joint` with multiplier g; `lower_tip`
+//! mimics `upper_tip_joint`.
+//!
+//! Cylinders are the way URDF users model hydraulics: URDF is a tree and cannot close a loop,
+//! so each cylinder is a barrel link on a revolute joint at its cap-end pin (about the plane's
+//! normal) and a rod link on a prismatic joint along the barrel (x), 0 at full retraction. The
+//! loop is cut at the rod-end pin; [`passive_joint_positions`] gives the values that close it,
+//! to be published with the chain joints (as `sensor_msgs/JointState`). The knighthead and the
+//! gripper rods are revolute links of the same kind.
+
+use nalgebra::{Point3, Vector2};
+use urdf_rs::{Axis, Joint, JointLimit, JointType, Link, LinkName, Mimic, Pose as UrdfPose, Vec3};
+
+use crate::robot::{CYLINDER_NAMES, MachineJoints, Robot, RobotFrames};
+
+/// Working pressure for the nominal effort limits.
+const SUPPLY_PRESSURE_PA: f64 = 10.0e6;
+
+fn link(name: &str) -> Link {
+    // Inertial data is left at zero: vcr's model is kinematic and hydraulic, not rigid-body.
+    Link {
+        name: name.to_owned(),
+        inertial: urdf_rs::Inertial::default(),
+        visual: Vec::new(),
+        collision: Vec::new(),
+    }
+}
+
+struct JointSpec<'a> {
+    name: &'a str,
+    kind: JointType,
+    parent: &'a str,
+    child: &'a str,
+    xyz: [f64; 3],
+    rpy: [f64; 3],
+    axis: [f64; 3],
+    limit: (f64, f64),
+    effort: f64,
+    velocity: f64,
+    mimic: Option<(&'a str, f64)>,
+}
+
+fn joint(s: JointSpec<'_>) -> Joint {
+    Joint {
+        name: s.name.to_owned(),
+        joint_type: s.kind,
+        origin: UrdfPose {
+            xyz: Vec3(s.xyz),
+            rpy: Vec3(s.rpy),
+        },
+        parent: LinkName {
+            link: s.parent.to_owned(),
+        },
+        child: LinkName {
+            link: s.child.to_owned(),
+        },
+        axis: Axis { xyz: Vec3(s.axis) },
+        limit: JointLimit {
+            lower: s.limit.0,
+            upper: s.limit.1,
+            effort: s.effort,
+            velocity: s.velocity,
+            ..JointLimit::default()
+        },
+        calibration: None,
+        dynamics: None,
+        mimic: s.mimic.map(|(j, m)| Mimic {
+            joint: j.to_owned(),
+            multiplier: Some(m),
+            offset: None,
+        }),
+        safety_controller: None,
+    }
+}
+
+/// (parent link, child-side link) of each cylinder, in [`CYLINDER_NAMES`] order.
+const CYLINDER_PARENTS: [&str; 4] = ["swing", "boom", "arm", "fixed_plate"];
+
+/// The URDF model of the robot.
+pub fn robot_urdf(robot: &Robot) -> urdf_rs::Robot {
+    use core::f64::consts::PI;
+    let o = robot.offsets_m();
+    let xyz = |k: usize| [o[k].x, o[k].y, o[k].z];
+    let lim = robot.limits();
+    let g = robot.gear_ratio();
+    let bodies = robot.cylinder_bodies();
+    let swing_speed = robot
+        .description()
+        .joints
+        .swing
+        .max_speed_rad_s
+        .unwrap_or(1.0);
+    let force = |k: usize| SUPPLY_PRESSURE_PA * PI * 0.25 * bodies[k].bore_m.powi(2);
+    // Nominal joint effort and speed at mid-range, from the cylinder's lever arm there.
+    let mid = MachineJoints::from_array(core::array::from_fn(|k| {
+        0.5 * (lim[k].lower + lim[k].upper)
+    }));
+    let arms = robot.cylinder_lever_arms(&mid).unwrap_or([1.0; 4]);
+    let effort = |k: usize| force(k) * arms[k].abs();
+    let speed = |k: usize| bodies[k].max_speed_m_s / arms[k].abs();
+    let alpha = |v: f64| v / (1.0 + g);
+    let z_neg = [0.0, 0.0, -1.0];
+
+    let mut links: Vec<Link> = [
+        "base_link",
+        "swing",
+        "boom",
+        "arm",
+        "upper_gripper",
+        "upper_tip",
+        "fixed_plate",
+        "lower_gripper",
+        "lower_tip",
+        "knighthead",
+        "gripper_rods",
+    ]
+    .iter()
+    .map(|n| link(n))
+    .collect();
+
+    let mut joints = vec![
+        joint(JointSpec {
+            name: "swing_joint",
+            kind: JointType::Revolute,
+            parent: "base_link",
+            child: "swing",
+            xyz: xyz(0),
+            rpy: [0.0; 3],
+            axis: [0.0, 1.0, 0.0],
+            limit: (lim[0].lower, lim[0].upper),
+            effort: 5_000.0,
+            velocity: swing_speed,
+            mimic: None,
+        }),
+        joint(JointSpec {
+            name: "boom_joint",
+            kind: JointType::Revolute,
+            parent: "swing",
+            child: "boom",
+            xyz: xyz(1),
+            rpy: [0.0, PI, 0.0],
+            axis: z_neg,
+            limit: (lim[1].lower, lim[1].upper),
+            effort: effort(0),
+            velocity: speed(0),
+            mimic: None,
+        }),
+        joint(JointSpec {
+            name: "arm_joint",
+            kind: JointType::Revolute,
+            parent: "boom",
+            child: "arm",
+            xyz: xyz(2),
+            rpy: [0.0, 0.0, -0.5 * PI],
+            axis: z_neg,
+            limit: (lim[2].lower, lim[2].upper),
+            effort: effort(1),
+            velocity: speed(1),
+            mimic: None,
+        }),
+        joint(JointSpec {
+            name: "upper_gripper_joint",
+            kind: JointType::Revolute,
+            parent: "arm",
+            child: "upper_gripper",
+            xyz: xyz(3),
+            rpy: [0.0; 3],
+            axis: z_neg,
+            limit: (
+                lim[3].lower + alpha(lim[4].lower),
+                lim[3].upper + alpha(lim[4].upper),
+            ),
+            effort: effort(2),
+            velocity: speed(2),
+            mimic: None,
+        }),
+        joint(JointSpec {
+            name: "upper_tip_joint",
+            kind: JointType::Revolute,
+            parent: "upper_gripper",
+            child: "upper_tip",
+            xyz: xyz(4),
+            rpy: [0.0; 3],
+            axis: z_neg,
+            limit: (-PI, PI),
+            effort: 0.0,
+            velocity: 0.0,
+            mimic: None,
+        }),
+        joint(JointSpec {
+            name: "gripper_joint",
+            kind: JointType::Revolute,
+            parent: "upper_gripper",
+            child: "fixed_plate",
+            xyz: [0.0; 3],
+            rpy: [0.0; 3],
+            axis: [0.0, 0.0, 1.0],
+            limit: (alpha(lim[4].lower), alpha(lim[4].upper)),
+            effort: effort(3),
+            velocity: speed(3),
+            mimic: None,
+        }),
+        joint(JointSpec {
+            name: "lower_gripper_joint",
+            kind: JointType::Revolute,
+            parent: "fixed_plate",
+            child: "lower_gripper",
+            xyz: [robot.description().gripper.gear_center_distance_m, 0.0, 0.0],
+            rpy: [0.0, PI, 0.0],
+            axis: z_neg,
+            limit: (g * alpha(lim[4].lower), g * alpha(lim[4].upper)),
+            effort: effort(3),
+            velocity: g * speed(3),
+            mimic: Some(("gripper_joint", g)),
+        }),
+        joint(JointSpec {
+            name: "lower_tip_joint",
+            kind: JointType::Revolute,
+            parent: "lower_gripper",
+            child: "lower_tip",
+            xyz: xyz(4),
+            rpy: [0.0; 3],
+            axis: z_neg,
+            limit: (-PI, PI),
+            effort: 0.0,
+            velocity: 0.0,
+            mimic: Some(("upper_tip_joint", 1.0)),
+        }),
+    ];
+
+    let l = &robot.description().linkage;
+    let k = l.knighthead_pivot_arm_m;
+    joints.push(joint(JointSpec {
+        name: "knighthead_joint",
+        kind: JointType::Revolute,
+        parent: "arm",
+        child: "knighthead",
+        xyz: [k[0], k[1], 0.0],
+        rpy: [0.0; 3],
+        axis: [0.0, 0.0, 1.0],
+        limit: (-PI, PI),
+        effort: 0.0,
+        velocity: 0.0,
+        mimic: None,
+    }));
+    joints.push(joint(JointSpec {
+        name: "gripper_rods_joint",
+        kind: JointType::Revolute,
+        parent: "knighthead",
+        child: "gripper_rods",
+        xyz: [l.knighthead_length_m, 0.0, 0.0],
+        rpy: [0.0; 3],
+        axis: [0.0, 0.0, 1.0],
+        limit: (-PI, PI),
+        effort: 0.0,
+        velocity: 0.0,
+        mimic: None,
+    }));
+
+    let c = &robot.description().cylinders;
+    let barrels = [
+        c.boom.barrel_pin_m,
+        c.arm.barrel_pin_m,
+        c.wrist.barrel_pin_m,
+        c.gripper.barrel_pin_m,
+    ];
+    for (k, name) in CYLINDER_NAMES.iter().enumerate() {
+        let barrel = format!("{name}_cylinder_barrel");
+        let rod = format!("{name}_cylinder_rod");
+        links.push(link(&barrel));
+        links.push(link(&rod));
+        joints.push(joint(JointSpec {
+            name: &format!("{barrel}_joint"),
+            kind: JointType::Revolute,
+            parent: CYLINDER_PARENTS[k],
+            child: &barrel,
+            xyz: [barrels[k][0], barrels[k][1], 0.0],
+            rpy: [0.0; 3],
+            axis: [0.0, 0.0, 1.0],
+            limit: (-PI, PI),
+            effort: 0.0,
+            velocity: 0.0,
+            mimic: None,
+        }));
+        joints.push(joint(JointSpec {
+            name: &format!("{rod}_joint"),
+            kind: JointType::Prismatic,
+            parent: &barrel,
+            child: &rod,
+            xyz: [bodies[k].retracted_length_m, 0.0, 0.0],
+            rpy: [0.0; 3],
+            axis: [1.0, 0.0, 0.0],
+            limit: (0.0, bodies[k].stroke_m),
+            effort: force(k),
+            velocity: bodies[k].max_speed_m_s,
+            mimic: None,
+        }));
+    }
+
+    urdf_rs::Robot {
+        name: robot.name().to_owned(),
+        version: None,
+        links,
+        joints,
+        materials: Vec::new(),
+    }
+}
+
+/// The URDF as XML text.
+pub fn robot_urdf_string(robot: &Robot) -> Result<String, urdf_rs::UrdfError> {
+    urdf_rs::write_to_string(&robot_urdf(robot))
+}
+
+/// Positions of every non-mimic URDF joint at a pose: the five chain joints, `gripper_joint`,
+/// and the passive joints that close the cylinder and wrist loops. Passive joints whose loop
+/// cannot close at this pose are left out.
+pub fn passive_joint_positions(
+    robot: &Robot,
+    chain: &crate::JointAngles,
+    opening_rad: f64,
+    frames: &RobotFrames,
+) -> Vec<(String, f64)> {
+    let mut out: Vec<(String, f64)> = crate::CHAIN_JOINT_NAMES
+        .iter()
+        .zip(chain)
+        .map(|(n, v)| ((*n).to_owned(), *v))
+        .collect();
+    out.push(("gripper_joint".into(), opening_rad / (1.0 + robot.gear_ratio())));
+
+    let m = robot.machine_joints(chain, opening_rad);
+    let cylinders = robot.cylinders(frames, &m);
+    let parents = [
+        frames.chain[0],
+        frames.chain[1],
+        frames.chain[2],
+        frames.base_from_fixed_plate,
+    ];
+    for (k, cyl) in cylinders.iter().enumerate() {
+        let (Some(rod), Some(stroke)) = (cyl.rod_pin_base_m, cyl.stroke_m) else {
+            continue;
+        };
+        let inv = parents[k].inverse();
+        let a: Point3<f64> = inv * cyl.barrel_pin_base_m;
+        let b: Point3<f64> = inv * rod;
+        let d = b - a;
+        out.push((
+            format!("{}_cylinder_barrel_joint", CYLINDER_NAMES[k]),
+            d.y.atan2(d.x),
+        ));
+        out.push((format!("{}_cylinder_rod_joint", CYLINDER_NAMES[k]), stroke));
+    }
+    if let (Some(kh), Some(rods)) = (frames.base_from_knighthead, frames.base_from_gripper_rods) {
+        let to_arm = frames.chain[2].inverse();
+        let kh_arm = to_arm * kh;
+        let rods_arm = to_arm * rods;
+        let angle = |p: &crate::Pose| {
+            let x = p.rotation.matrix().column(0);
+            Vector2::new(x[0], x[1])
+        };
+        let (a_kh, a_rods) = (angle(&kh_arm), angle(&rods_arm));
+        let kh_angle = a_kh.y.atan2(a_kh.x);
+        out.push(("knighthead_joint".into(), kh_angle));
+        out.push((
+            "gripper_rods_joint".into(),
+            crate::cylinder::wrap_pi(a_rods.y.atan2(a_rods.x) - kh_angle),
+        ));
+    }
+    out
+}

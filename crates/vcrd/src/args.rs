@@ -1,0 +1,108 @@
+//! Command-line arguments of every subcommand, and the parsers that reject bad numbers early.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(name = "vcrd", version, about = "vcr: the virtual construction robot")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Forward kinematics: every frame, the fingertips and the cylinders for five chain angles.
+    Fk(FkArgs),
+    /// Inverse kinematics: joint angles and cylinder strokes for an upper-fingertip target.
+    Ik(IkArgs),
+    /// Print the robot's URDF.
+    Urdf(RobotArg),
+}
+
+#[derive(Debug, Args)]
+pub struct RobotArg {
+    /// Robot description (TOML); default: the built-in lab machine.
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct FkArgs {
+    /// θ1..θ5, comma-separated (radians unless --deg).
+    #[arg(long, value_name = "T1,T2,T3,T4,T5", value_parser = parse_joints, allow_hyphen_values = true)]
+    pub joints: [f64; 5],
+    /// Angle between the fingers (default: the description's default opening).
+    #[arg(long, value_parser = parse_finite, allow_hyphen_values = true)]
+    pub opening: Option<f64>,
+    /// Angles on the command line are in degrees.
+    #[arg(long)]
+    pub deg: bool,
+    #[command(flatten)]
+    pub robot: RobotArg,
+}
+
+#[derive(Debug, Args)]
+pub struct IkArgs {
+    /// Upper fingertip position x,y,z in metres, base frame (Y up).
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_target, allow_hyphen_values = true)]
+    pub target: [f64; 3],
+    /// Gripper pitch above horizontal (default: the solver picks, see the kinematics docs).
+    #[arg(long, value_parser = parse_finite, allow_hyphen_values = true)]
+    pub pitch: Option<f64>,
+    /// Angle between the fingers (default: the description's default opening).
+    #[arg(long, value_parser = parse_finite, allow_hyphen_values = true)]
+    pub opening: Option<f64>,
+    /// Angles on the command line are in degrees.
+    #[arg(long)]
+    pub deg: bool,
+    #[command(flatten)]
+    pub robot: RobotArg,
+}
+
+fn parse_finite(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number"))?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(format!("`{s}` is not a finite number"))
+    }
+}
+
+fn parse_list<const N: usize>(s: &str) -> Result<[f64; N], String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    if parts.len() != N {
+        return Err(format!("expected {N} comma-separated numbers, got {}", parts.len()));
+    }
+    let mut out = [0.0; N];
+    for (dst, part) in out.iter_mut().zip(parts) {
+        *dst = parse_finite(part)?;
+    }
+    Ok(out)
+}
+
+fn parse_joints(s: &str) -> Result<[f64; 5], String> {
+    parse_list::<5>(s)
+}
+
+fn parse_target(s: &str) -> Result<[f64; 3], String> {
+    parse_list::<3>(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lists_reject_wrong_counts_and_non_finite_numbers() {
+        assert_eq!(parse_joints("0,1,2,3,-4"), Ok([0.0, 1.0, 2.0, 3.0, -4.0]));
+        assert!(parse_joints("0,1,2,3").is_err());
+        assert!(parse_joints("0,1,2,3,x").is_err());
+        assert!(parse_joints("0,1,2,3,NaN").is_err());
+        assert!(parse_target("0,inf,0").is_err());
+    }
+}

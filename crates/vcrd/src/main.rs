@@ -1,0 +1,50 @@
+//! `vcrd`: the vcr daemon and its tool subcommands.
+//!
+//! Errors are reported once, here, as one line on stderr: exit status 2 for usage errors
+//! (clap's convention), 1 for everything else.
+
+mod args;
+mod tools;
+
+use std::io::Write as _;
+use std::process::ExitCode;
+
+use clap::Parser as _;
+
+use args::{Cli, Command};
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            // Help and version go to stdout with status 0; usage errors are one line with 2.
+            if !e.use_stderr() {
+                let _ = e.print();
+                return ExitCode::SUCCESS;
+            }
+            let rendered = e.render().to_string();
+            let line = rendered.lines().next().unwrap_or("invalid arguments");
+            let _ = writeln!(std::io::stderr().lock(), "{line}");
+            return ExitCode::from(2);
+        }
+    };
+    let result = match cli.command {
+        Command::Fk(a) => tools::fk::run(&a),
+        Command::Ik(a) => tools::ik::run(&a),
+        Command::Urdf(a) => tools::urdf::run(&a),
+    };
+    match result {
+        Ok(text) => match writeln!(std::io::stdout().lock(), "{text}") {
+            Ok(()) => ExitCode::SUCCESS,
+            // A closed pipe (`vcrd fk … | head`) is not worth a panic or a message.
+            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => ExitCode::SUCCESS,
+            Err(e) => report(&anyhow::Error::from(e).context("writing to stdout")),
+        },
+        Err(e) => report(&e),
+    }
+}
+
+fn report(e: &anyhow::Error) -> ExitCode {
+    let _ = writeln!(std::io::stderr().lock(), "error: {e:#}");
+    ExitCode::from(1)
+}

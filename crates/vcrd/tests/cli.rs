@@ -1,0 +1,104 @@
+//! The tool subcommands as a user runs them: JSON out, one-line errors, documented exit codes.
+
+use std::process::{Command, Output};
+
+fn vcrd(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(args)
+        .output()
+        .expect("vcrd runs")
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("stdout is JSON")
+}
+
+fn one_line_error(out: &Output, code: i32) -> String {
+    assert_eq!(out.status.code(), Some(code), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.starts_with("error"), "{err}");
+    err
+}
+
+#[test]
+fn fk_prints_the_documented_fields() {
+    let v = json(&vcrd(&["fk", "--joints", "0,20,-90,-10,0", "--deg"]));
+    assert_eq!(v["joint_names"].as_array().unwrap().len(), 5);
+    assert_eq!(v["joint_names"][0], "swing_joint");
+    assert_eq!(v["joints_rad"].as_array().unwrap().len(), 5);
+    assert!((v["joints_rad"][1].as_f64().unwrap() - 20f64.to_radians()).abs() < 1e-12);
+    assert_eq!(v["offsets_m"].as_array().unwrap().len(), 5);
+    for key in ["T05", "lower_tip"] {
+        let m = v[key].as_array().unwrap();
+        assert_eq!(m.len(), 4);
+        assert_eq!(m[3], serde_json::json!([0.0, 0.0, 0.0, 1.0]));
+    }
+    for frame in ["base_link", "swing", "boom", "arm", "upper_gripper", "upper_tip", "fixed_plate", "lower_gripper", "lower_tip"] {
+        assert!(v["frames"][frame].is_array(), "frame {frame}");
+    }
+    assert_eq!(v["frames"]["upper_tip"], v["T05"]);
+    let cylinders = v["cylinders"].as_array().unwrap();
+    assert_eq!(cylinders.len(), 4);
+    for c in cylinders {
+        assert!(c["length_m"].is_f64() && c["stroke_m"].is_f64() && c["within_limits"].is_boolean());
+    }
+    assert_eq!(v["within_limits"], true);
+}
+
+#[test]
+fn fk_reports_limits_without_enforcing_them() {
+    let v = json(&vcrd(&["fk", "--joints", "0,3,3,3,3"]));
+    assert_eq!(v["within_limits"], false);
+    assert!(v["T05"][0][3].is_f64());
+}
+
+#[test]
+fn ik_round_trips_through_fk() {
+    let v = json(&vcrd(&["ik", "--target", "1.2,0.3,0.4", "--pitch", "-80", "--deg"]));
+    assert_eq!(v["reachable"], true);
+    let joints: Vec<String> = v["joints_rad"].as_array().unwrap().iter().map(|j| j.to_string()).collect();
+    let opening = v["machine"]["opening_rad"].to_string();
+    let fk = json(&vcrd(&["fk", "--joints", &joints.join(","), "--opening", &opening]));
+    for (row, want) in [0.0_f64, 0.0, 0.0].iter().enumerate().map(|(r, _)| (r, [1.2, 0.3, 0.4][r])) {
+        assert!((fk["T05"][row][3].as_f64().unwrap() - want).abs() < 1e-9);
+    }
+    assert_eq!(v["strokes_m"].as_array().unwrap().len(), 4);
+}
+
+#[test]
+fn ik_unreachable_is_an_answer_with_a_reason() {
+    let v = json(&vcrd(&["ik", "--target", "9,0,0"]));
+    assert_eq!(v["reachable"], false);
+    assert!(v["reason"].as_str().unwrap().contains("out of reach"));
+    assert!(v["joints_rad"].is_null());
+}
+
+#[test]
+fn bad_input_is_one_line_and_the_right_status() {
+    one_line_error(&vcrd(&["fk", "--joints", "0,1,2,3"]), 2);
+    one_line_error(&vcrd(&["fk", "--joints", "0,1,2,3,x"]), 2);
+    one_line_error(&vcrd(&["fk", "--joints", "0,1,NaN,3,4"]), 2);
+    one_line_error(&vcrd(&["ik", "--target", "1,2"]), 2);
+    one_line_error(&vcrd(&["fk"]), 2);
+    let missing = one_line_error(&vcrd(&["fk", "--joints", "0,0,0,0,0", "--robot", "/no/such.toml"]), 1);
+    assert!(missing.contains("/no/such.toml"), "{missing}");
+    let dir = std::env::temp_dir().join(format!("vcrd-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, kinematics::robot::BUILTIN_DESCRIPTION.replace("stroke_m = 0.330", "stroke_m = nan")).unwrap();
+    let err = one_line_error(&vcrd(&["urdf", "--robot", bad.to_str().unwrap()]), 1);
+    assert!(err.contains("cylinders.boom.stroke_m"), "{err}");
+}
+
+#[test]
+fn urdf_is_xml_with_the_chain_joints() {
+    let out = vcrd(&["urdf"]);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.starts_with("<robot"));
+    for j in kinematics::CHAIN_JOINT_NAMES {
+        assert!(text.contains(&format!("name=\"{j}\"")), "{j}");
+    }
+}
