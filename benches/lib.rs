@@ -1,1 +1,1 @@
-//! Benchmarks live in `benches/`.
+//! The workspace's criterion benchmarks live in `benches/benches/`; this crate only hosts them.

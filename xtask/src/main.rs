@@ -1,1 +1,123 @@
-fn main(){}
+//! `cargo xtask`: project automation in plain Rust.
+//!
+//! - `urdf`: regenerate `assets/robot.urdf` from `assets/robot.toml`.
+//! - `tidy`: check the layering (which crates may depend on what) and that every source file
+//!   says what it is for.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context as _, bail};
+
+fn main() -> anyhow::Result<()> {
+    let task = std::env::args().nth(1).unwrap_or_default();
+    let root = project_root();
+    match task.as_str() {
+        "urdf" => urdf(&root),
+        "tidy" => tidy(&root),
+        _ => bail!("usage: cargo xtask <urdf|tidy>"),
+    }
+}
+
+fn project_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
+}
+
+fn urdf(root: &Path) -> anyhow::Result<()> {
+    let robot = kinematics::Robot::builtin()?;
+    let text = kinematics::urdf::robot_urdf_string(&robot)?;
+    let path = root.join("assets/robot.urdf");
+    std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
+
+/// Crates that must stay free of IO-, GPU- and device-facing dependencies, even transitively.
+const PURE_CRATES: &[&str] = &["kinematics", "collision"];
+const DEVICE_CRATES: &[&str] = &[
+    "wgpu",
+    "tokio",
+    "serialport",
+    "socketcan",
+    "gilrs",
+    "mcap",
+    "foxglove",
+    "mio",
+];
+
+fn tidy(root: &Path) -> anyhow::Result<()> {
+    let mut problems = Vec::new();
+    layering(root, &mut problems)?;
+    module_docs(&root.join("crates"), &mut problems)?;
+    if problems.is_empty() {
+        eprintln!("tidy: ok");
+        Ok(())
+    } else {
+        for p in &problems {
+            eprintln!("tidy: {p}");
+        }
+        bail!("{} tidy problem(s)", problems.len())
+    }
+}
+
+fn layering(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
+    for krate in PURE_CRATES {
+        let out = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+            .args([
+                "tree",
+                "-p",
+                krate,
+                "--edges",
+                "normal,build",
+                "--prefix",
+                "none",
+                "--format",
+                "{p}",
+            ])
+            .current_dir(root)
+            .output()
+            .context("running cargo tree")?;
+        if !out.status.success() {
+            // The crate does not exist (yet): nothing to check.
+            continue;
+        }
+        let text = String::from_utf8_lossy(&out.stdout);
+        for line in text.lines() {
+            let name = line.split_whitespace().next().unwrap_or_default();
+            if DEVICE_CRATES.contains(&name) {
+                problems.push(format!(
+                    "{krate} depends on {name}: it must do no IO (ARCHITECTURE.md)"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+fn module_docs(dir: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
+    for entry in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
+        let path = entry?.path();
+        if path.is_dir() {
+            if path.file_name().is_some_and(|n| n == "target") {
+                continue;
+            }
+            module_docs(&path, problems)?;
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            let text = std::fs::read_to_string(&path)?;
+            let first = text
+                .lines()
+                .find(|l| !l.trim().is_empty())
+                .unwrap_or_default();
+            if !first.starts_with("//!") {
+                problems.push(format!(
+                    "{} does not start with a `//!` line",
+                    path.display()
+                ));
+            }
+        }
+    }
+    Ok(())
+}

@@ -16,9 +16,9 @@
 
 use nalgebra::{Matrix3, Rotation3, Translation3, Vector3};
 
+use crate::Pose;
 use crate::chain::{JOINT_COUNT, JointAngles, Offsets};
 use crate::trig::sin_cos;
-use crate::Pose;
 
 /// sin/cos of θ1 and of the four partial sums θ2.., the only trigonometry the chain needs.
 #[derive(Clone, Copy, Debug)]
@@ -115,14 +115,26 @@ pub fn all_frames(joints_rad: &JointAngles, offsets_m: &Offsets) -> [Pose; JOINT
     let [o2, o3, o4, o5] = swing_plane_origins(&tr, offsets_m);
     let p1 = &offsets_m[0];
     [
-        pose([c1, 0.0, s1, 0.0, 1.0, 0.0, -s1, 0.0, c1], [p1.x, p1.y, p1.z]),
+        pose(
+            [c1, 0.0, s1, 0.0, 1.0, 0.0, -s1, 0.0, c1],
+            [p1.x, p1.y, p1.z],
+        ),
         pose(
             [-c1 * c2, -c1 * s2, -s1, -s2, c2, 0.0, s1 * c2, s1 * s2, -c1],
             swing_to_base(&tr, p1, o2),
         ),
-        pose(distal_rotation(&tr, tr.partial[1]), swing_to_base(&tr, p1, o3)),
-        pose(distal_rotation(&tr, tr.partial[2]), swing_to_base(&tr, p1, o4)),
-        pose(distal_rotation(&tr, tr.partial[3]), swing_to_base(&tr, p1, o5)),
+        pose(
+            distal_rotation(&tr, tr.partial[1]),
+            swing_to_base(&tr, p1, o3),
+        ),
+        pose(
+            distal_rotation(&tr, tr.partial[2]),
+            swing_to_base(&tr, p1, o4),
+        ),
+        pose(
+            distal_rotation(&tr, tr.partial[3]),
+            swing_to_base(&tr, p1, o5),
+        ),
     ]
 }
 
@@ -173,7 +185,11 @@ impl PoseBatch {
     }
 
     fn resize(&mut self, len: usize) {
-        for column in self.rotation.iter_mut().chain(self.translation_m.iter_mut()) {
+        for column in self
+            .rotation
+            .iter_mut()
+            .chain(self.translation_m.iter_mut())
+        {
             column.resize(len, 0.0);
         }
     }

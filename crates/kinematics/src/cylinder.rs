@@ -201,6 +201,17 @@ pub struct WristLinkagePose {
     pub plate_pin_m: Vector2<f64>,
 }
 
+/// −1, 0 or +1; exact zero marks a dead point.
+fn sign(v: f64) -> i8 {
+    if v > 0.0 {
+        1
+    } else if v < 0.0 {
+        -1
+    } else {
+        0
+    }
+}
+
 fn cross(a: Vector2<f64>, b: Vector2<f64>) -> f64 {
     a.x * b.y - a.y * b.x
 }
@@ -271,14 +282,14 @@ impl WristFourBar {
         })
     }
 
-    fn sides(&self, pose: &WristLinkagePose) -> (f64, f64) {
+    fn sides(&self, pose: &WristLinkagePose) -> (i8, i8) {
         let c = self.barrel_pin_m;
         let k = self.knighthead_pivot_m;
         let n = pose.knuckle_m;
         let w = self.wrist_pin_m;
         (
-            cross(k - c, n - c).signum(),
-            cross(w - n, pose.plate_pin_m - n).signum(),
+            sign(cross(k - c, n - c)),
+            sign(cross(w - n, pose.plate_pin_m - n)),
         )
     }
 
@@ -288,18 +299,20 @@ impl WristFourBar {
         const SAMPLES: usize = 256;
         let mut sides = None;
         let mut previous_length: Option<f64> = None;
-        let mut direction = 0.0;
+        let mut direction = 0_i8;
         for i in 0..=SAMPLES {
             let psi = lower_rad + (upper_rad - lower_rad) * (i as f64) / (SAMPLES as f64);
-            let pose = self.pose(psi).ok_or("cannot close within the wrist range")?;
+            let pose = self
+                .pose(psi)
+                .ok_or("cannot close within the wrist range")?;
             let s = self.sides(&pose);
-            if s.0 == 0.0 || s.1 == 0.0 || sides.is_some_and(|prev| prev != s) {
+            if s.0 == 0 || s.1 == 0 || sides.is_some_and(|prev| prev != s) {
                 return Err("passes a dead point within the wrist range");
             }
             sides = Some(s);
             if let Some(prev) = previous_length {
-                let step = (pose.length_m - prev).signum();
-                if step == 0.0 || (direction != 0.0 && step != direction) {
+                let step = sign(pose.length_m - prev);
+                if step == 0 || (direction != 0 && step != direction) {
                     return Err("cylinder length is not monotonic over the wrist range");
                 }
                 direction = step;
@@ -307,8 +320,8 @@ impl WristFourBar {
             previous_length = Some(pose.length_m);
         }
         let (cylinder_side, plate_side) = sides.ok_or("empty wrist range")?;
-        self.cylinder_side = cylinder_side;
-        self.plate_side = plate_side;
+        self.cylinder_side = f64::from(cylinder_side);
+        self.plate_side = f64::from(plate_side);
         Ok(self)
     }
 
@@ -360,5 +373,9 @@ impl WristFourBar {
 pub fn wrap_pi(a: f64) -> f64 {
     let tau = core::f64::consts::TAU;
     let w = a - tau * (a / tau).round();
-    if w <= -core::f64::consts::PI { w + tau } else { w }
+    if w <= -core::f64::consts::PI {
+        w + tau
+    } else {
+        w
+    }
 }

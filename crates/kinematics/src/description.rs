@@ -282,7 +282,10 @@ fn finite(field: &str, v: f64) -> Result<(), DescriptionError> {
     if v.is_finite() {
         Ok(())
     } else {
-        Err(DescriptionError::invalid(field, format!("must be a finite number, got {v}")))
+        Err(DescriptionError::invalid(
+            field,
+            format!("must be a finite number, got {v}"),
+        ))
     }
 }
 
@@ -295,6 +298,9 @@ fn positive(field: &str, v: f64) -> Result<(), DescriptionError> {
     if v > 0.0 {
         Ok(())
     } else {
-        Err(DescriptionError::invalid(field, format!("must be positive, got {v}")))
+        Err(DescriptionError::invalid(
+            field,
+            format!("must be positive, got {v}"),
+        ))
     }
 }

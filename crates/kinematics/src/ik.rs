@@ -16,9 +16,9 @@
 use nalgebra::{Rotation2, Vector2, Vector3};
 use serde::Serialize;
 
+use crate::JointAngles;
 use crate::cylinder::wrap_pi;
 use crate::robot::{ActuatorPositions, MachineJoints, Range, Robot};
-use crate::JointAngles;
 
 /// What the operator or a planner asks for.
 #[derive(Clone, Copy, Debug)]
@@ -48,7 +48,9 @@ pub enum IkError {
     NotFinite { what: &'static str },
     #[error("target is out of reach: {why}")]
     OutOfReach { why: String },
-    #[error("target needs {joint} = {value_rad:.4} rad, outside its range [{lower_rad:.4}, {upper_rad:.4}] rad")]
+    #[error(
+        "target needs {joint} = {value_rad:.4} rad, outside its range [{lower_rad:.4}, {upper_rad:.4}] rad"
+    )]
     JointLimit {
         joint: &'static str,
         value_rad: f64,

@@ -7,11 +7,11 @@
 use nalgebra::{Matrix4, Point3, Rotation3, Translation3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::Pose;
 use crate::chain::{self, JointAngles, Offsets};
 use crate::closed_form;
 use crate::cylinder::{CylinderBody, CylinderError, PinTriangle, WristFourBar};
 use crate::description::{DescriptionError, JointRange, RobotDescription};
-use crate::Pose;
 
 /// The built-in description: the lab-scale machine of `assets/robot.toml`.
 pub const BUILTIN_DESCRIPTION: &str = include_str!("../../../assets/robot.toml");
@@ -387,7 +387,8 @@ impl Robot {
                 Rotation3::from_axis_angle(&Vector3::y_axis(), core::f64::consts::PI),
             )
             * rot_z_neg(self.gear_ratio() * alpha);
-        let base_from_lower_tip = base_from_lower_gripper * upper_tip_local(chain[4], &self.offsets_m[4]);
+        let base_from_lower_tip =
+            base_from_lower_gripper * upper_tip_local(chain[4], &self.offsets_m[4]);
         let linkage = self.wrist.pose(m.wrist_pitch_rad);
         RobotFrames {
             chain: frames,
@@ -405,7 +406,8 @@ impl Robot {
     pub fn cylinders(&self, frames: &RobotFrames, m: &MachineJoints) -> [CylinderState; 4] {
         let c = &self.description.cylinders;
         let pin = |frame: &Pose, p: [f64; 2]| frame * Point3::new(p[0], p[1], 0.0);
-        let rod_pin = |cyl: &crate::description::CylinderDescription| cyl.rod_pin_m.unwrap_or_default();
+        let rod_pin =
+            |cyl: &crate::description::CylinderDescription| cyl.rod_pin_m.unwrap_or_default();
         let alpha = m.opening_rad / (1.0 + self.gear_ratio());
         let linkage = self.wrist.pose(m.wrist_pitch_rad);
         let lengths = [
@@ -474,7 +476,10 @@ impl Robot {
     }
 
     /// Swing and strokes → machine joints, exactly (the inverse of [`Self::actuators`]).
-    pub fn joints_from_actuators(&self, a: &ActuatorPositions) -> Result<MachineJoints, CylinderError> {
+    pub fn joints_from_actuators(
+        &self,
+        a: &ActuatorPositions,
+    ) -> Result<MachineJoints, CylinderError> {
         if !a.swing_rad.is_finite() {
             return Err(CylinderError::NotFinite {
                 cylinder: "swing",
@@ -485,8 +490,14 @@ impl Robot {
         let cannot = |cylinder, what| CylinderError::CannotClose { cylinder, what };
         let boom_rad = self.boom.angle_rad(l(0)?).ok_or(cannot("boom", "stroke"))?;
         let arm_rad = self.arm.angle_rad(l(1)?).ok_or(cannot("arm", "stroke"))?;
-        let wrist_pitch_rad = self.wrist.angle_rad(l(2)?).ok_or(cannot("wrist", "stroke"))?;
-        let alpha = self.gripper.angle_rad(l(3)?).ok_or(cannot("gripper", "stroke"))?;
+        let wrist_pitch_rad = self
+            .wrist
+            .angle_rad(l(2)?)
+            .ok_or(cannot("wrist", "stroke"))?;
+        let alpha = self
+            .gripper
+            .angle_rad(l(3)?)
+            .ok_or(cannot("gripper", "stroke"))?;
         Ok(MachineJoints {
             swing_rad: a.swing_rad,
             boom_rad,
@@ -499,13 +510,13 @@ impl Robot {
     /// dL/dq for each cylinder at a pose (m/rad; the gripper's per radian of opening).
     pub fn cylinder_lever_arms(&self, m: &MachineJoints) -> Result<[f64; 4], CylinderError> {
         let g1 = 1.0 + self.gear_ratio();
-        let wrist = self
-            .wrist
-            .dlength_dangle(m.wrist_pitch_rad)
-            .ok_or(CylinderError::CannotClose {
-                cylinder: "wrist",
-                what: "wrist pitch",
-            })?;
+        let wrist =
+            self.wrist
+                .dlength_dangle(m.wrist_pitch_rad)
+                .ok_or(CylinderError::CannotClose {
+                    cylinder: "wrist",
+                    what: "wrist pitch",
+                })?;
         Ok([
             self.boom.dlength_dangle(m.boom_rad),
             self.arm.dlength_dangle(m.arm_rad),
@@ -522,7 +533,10 @@ impl Robot {
     ) -> Result<(f64, [f64; 4]), CylinderError> {
         let arms = self.cylinder_lever_arms(m)?;
         let r = rates_rad_s.to_array();
-        Ok((rates_rad_s.swing_rad, core::array::from_fn(|k| arms[k] * r[k + 1])))
+        Ok((
+            rates_rad_s.swing_rad,
+            core::array::from_fn(|k| arms[k] * r[k + 1]),
+        ))
     }
 
     /// Swing rate and cylinder speeds → joint rates at a pose.
@@ -556,7 +570,8 @@ fn triangle(
     body: &CylinderBody,
 ) -> Result<(PinTriangle, Range), DescriptionError> {
     let field = format!("cylinders.{name}");
-    let rod = rod.ok_or_else(|| DescriptionError::invalid(format!("{field}.rod_pin_m"), "missing"))?;
+    let rod =
+        rod.ok_or_else(|| DescriptionError::invalid(format!("{field}.rod_pin_m"), "missing"))?;
     let tri = PinTriangle::new(parent_from_child, *barrel, rod)
         .with_range(range.lower, range.upper)
         .ok_or_else(|| {

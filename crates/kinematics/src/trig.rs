@@ -8,6 +8,9 @@
 //!
 //! Accuracy: within 2 ulp of `f64::sin_cos` for |x| ≤ 1e5 rad (tested), far beyond any joint range.
 
+// The constants are quoted digit for digit as published; the compiler rounds them to f64.
+#![allow(clippy::excessive_precision)]
+
 // π/2 split so that `k * PIO2_HI` is exact for |k| < 2^20 (fdlibm's pio2_1, pio2_2, pio2_2t).
 const PIO2_HI: f64 = 1.570_796_326_734_125_614_17;
 const PIO2_MID: f64 = 6.077_100_506_303_965_976_6e-11;
@@ -78,7 +81,10 @@ mod tests {
             let x = f64::from(k) * core::f64::consts::FRAC_PI_2;
             let (s, c) = sin_cos(x);
             let (es, ec) = x.sin_cos();
-            assert!((s - es).abs() < 1e-15 && (c - ec).abs() < 1e-15, "k={k}: {s} {c}");
+            assert!(
+                (s - es).abs() < 1e-15 && (c - ec).abs() < 1e-15,
+                "k={k}: {s} {c}"
+            );
         }
     }
 

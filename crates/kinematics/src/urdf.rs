@@ -332,7 +332,10 @@ pub fn passive_joint_positions(
         .zip(chain)
         .map(|(n, v)| ((*n).to_owned(), *v))
         .collect();
-    out.push(("gripper_joint".into(), opening_rad / (1.0 + robot.gear_ratio())));
+    out.push((
+        "gripper_joint".into(),
+        opening_rad / (1.0 + robot.gear_ratio()),
+    ));
 
     let m = robot.machine_joints(chain, opening_rad);
     let cylinders = robot.cylinders(frames, &m);

@@ -1,5 +1,8 @@
 //! The analytic Jacobian against finite differences of the closed form.
 
+// Helpers outside #[test] functions: a failed setup should fail the test loudly.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use kinematics::closed_form::all_frames;
 use kinematics::jacobian;
 use nalgebra::{Vector3, Vector6};

@@ -1,5 +1,8 @@
 //! The robot model: description checks, cylinders both ways, speed maps, the geared gripper.
 
+// Helpers outside #[test] functions: a failed setup should fail the test loudly.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 mod common;
 
 use common::{arb_machine, robot};
@@ -13,7 +16,10 @@ use proptest::prelude::*;
 fn builtin_stroke_limits_contain_the_working_ranges() {
     let r = robot();
     for (k, (stated, allowed)) in r.limits().iter().zip(r.stroke_limits()).enumerate() {
-        assert!(allowed.lower <= stated.lower && stated.upper <= allowed.upper, "joint {k}");
+        assert!(
+            allowed.lower <= stated.lower && stated.upper <= allowed.upper,
+            "joint {k}"
+        );
     }
 }
 
@@ -29,12 +35,19 @@ fn stroke_ends_map_to_the_stroke_limits() {
             }
             strokes[k] = stroke;
             let m = r
-                .joints_from_actuators(&ActuatorPositions { swing_rad: 0.0, strokes_m: strokes })
+                .joints_from_actuators(&ActuatorPositions {
+                    swing_rad: 0.0,
+                    strokes_m: strokes,
+                })
                 .unwrap();
             let v = m.to_array()[k + 1];
             let range = lim[k + 1];
             let at_end = (v - range.lower).abs() < 1e-9 || (v - range.upper).abs() < 1e-9;
-            assert!(at_end, "{} stroke {stroke}: {v} not an end of {range:?}", body.name);
+            assert!(
+                at_end,
+                "{} stroke {stroke}: {v} not an end of {range:?}",
+                body.name
+            );
         }
     }
 }
@@ -64,18 +77,58 @@ fn field_of(e: DescriptionError) -> String {
 #[test]
 fn bad_descriptions_name_the_field() {
     let cases: Vec<(&[&str], toml::Value, &str)> = vec![
-        (&["cylinders", "boom", "stroke_m"], f64::NAN.into(), "cylinders.boom.stroke_m"),
-        (&["chain", "a3_m"], vec![f64::INFINITY, 0.0, 0.0].into(), "chain.a3_m"),
-        (&["cylinders", "arm", "stroke_m"], 0.5.into(), "cylinders.arm.stroke_m"),
-        (&["joints", "boom", "upper_rad"], 1.4.into(), "joints.boom.upper_rad"),
-        (&["joints", "wrist", "lower_rad"], (-1.6).into(), "joints.wrist.lower_rad"),
+        (
+            &["cylinders", "boom", "stroke_m"],
+            f64::NAN.into(),
+            "cylinders.boom.stroke_m",
+        ),
+        (
+            &["chain", "a3_m"],
+            vec![f64::INFINITY, 0.0, 0.0].into(),
+            "chain.a3_m",
+        ),
+        (
+            &["cylinders", "arm", "stroke_m"],
+            0.5.into(),
+            "cylinders.arm.stroke_m",
+        ),
+        (
+            &["joints", "boom", "upper_rad"],
+            1.4.into(),
+            "joints.boom.upper_rad",
+        ),
+        (
+            &["joints", "wrist", "lower_rad"],
+            (-1.6).into(),
+            "joints.wrist.lower_rad",
+        ),
         (&["joints", "wrist", "lower_rad"], (-1.8).into(), "linkage"),
         (&["linkage", "knighthead_length_m"], 0.01.into(), "linkage"),
-        (&["linkage", "knuckle_side"], 0.into(), "linkage.knuckle_side"),
-        (&["gripper", "gear_ratio"], (-1.0).into(), "gripper.gear_ratio"),
-        (&["joints", "arm", "lower_rad"], (-0.5).into(), "joints.arm.upper_rad"),
-        (&["cylinders", "gripper", "retracted_length_m"], 0.2.into(), "cylinders.gripper.stroke_m"),
-        (&["cylinders", "boom", "stroke_m"], 0.25.into(), "joints.boom.upper_rad"),
+        (
+            &["linkage", "knuckle_side"],
+            0.into(),
+            "linkage.knuckle_side",
+        ),
+        (
+            &["gripper", "gear_ratio"],
+            (-1.0).into(),
+            "gripper.gear_ratio",
+        ),
+        (
+            &["joints", "arm", "lower_rad"],
+            (-0.5).into(),
+            "joints.arm.upper_rad",
+        ),
+        (
+            &["cylinders", "gripper", "retracted_length_m"],
+            0.2.into(),
+            "cylinders.gripper.stroke_m",
+        ),
+        (
+            &["cylinders", "boom", "stroke_m"],
+            0.25.into(),
+            "joints.boom.upper_rad",
+        ),
     ];
     for (path, value, expected) in cases {
         let err = with(|t| set(t, path, value.clone())).expect_err(expected);
@@ -86,11 +139,18 @@ fn bad_descriptions_name_the_field() {
 
 #[test]
 fn malformed_toml_and_unknown_fields_are_parse_errors() {
-    assert!(matches!(Robot::from_toml_str("name = "), Err(DescriptionError::Parse(_))));
+    assert!(matches!(
+        Robot::from_toml_str("name = "),
+        Err(DescriptionError::Parse(_))
+    ));
     let err = with(|t| set(t, &["chain", "a6_m"], vec![0.0, 0.0, 0.0].into())).unwrap_err();
     assert!(err.to_string().contains("a6_m"), "{err}");
     let err = with(|t| {
-        t.get_mut("cylinders").unwrap().as_table_mut().unwrap().remove("wrist");
+        t.get_mut("cylinders")
+            .unwrap()
+            .as_table_mut()
+            .unwrap()
+            .remove("wrist");
     })
     .unwrap_err();
     assert!(err.to_string().contains("wrist"), "{err}");
@@ -178,7 +238,10 @@ fn gripper_can_clamp_a_standard_brick_both_ways() {
     // the opening range, with room to open past its 240 mm length.
     let r = robot();
     let gap = |opening: f64| {
-        let m = MachineJoints { opening_rad: opening, ..MachineJoints::default() };
+        let m = MachineJoints {
+            opening_rad: opening,
+            ..MachineJoints::default()
+        };
         let f = r.frames(&r.chain_angles(&m), opening);
         (f.chain[4].translation.vector - f.base_from_lower_tip.translation.vector).norm()
     };

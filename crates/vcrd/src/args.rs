@@ -76,7 +76,10 @@ fn parse_finite(s: &str) -> Result<f64, String> {
 fn parse_list<const N: usize>(s: &str) -> Result<[f64; N], String> {
     let parts: Vec<&str> = s.split(',').collect();
     if parts.len() != N {
-        return Err(format!("expected {N} comma-separated numbers, got {}", parts.len()));
+        return Err(format!(
+            "expected {N} comma-separated numbers, got {}",
+            parts.len()
+        ));
     }
     let mut out = [0.0; N];
     for (dst, part) in out.iter_mut().zip(parts) {

@@ -1,5 +1,8 @@
 //! The tool subcommands as a user runs them: JSON out, one-line errors, documented exit codes.
 
+// Helpers outside #[test] functions: a failed setup should fail the test loudly.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::process::{Command, Output};
 
 fn vcrd(args: &[&str]) -> Output {
@@ -10,7 +13,11 @@ fn vcrd(args: &[&str]) -> Output {
 }
 
 fn json(out: &Output) -> serde_json::Value {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).expect("stdout is JSON")
 }
 
@@ -35,14 +42,26 @@ fn fk_prints_the_documented_fields() {
         assert_eq!(m.len(), 4);
         assert_eq!(m[3], serde_json::json!([0.0, 0.0, 0.0, 1.0]));
     }
-    for frame in ["base_link", "swing", "boom", "arm", "upper_gripper", "upper_tip", "fixed_plate", "lower_gripper", "lower_tip"] {
+    for frame in [
+        "base_link",
+        "swing",
+        "boom",
+        "arm",
+        "upper_gripper",
+        "upper_tip",
+        "fixed_plate",
+        "lower_gripper",
+        "lower_tip",
+    ] {
         assert!(v["frames"][frame].is_array(), "frame {frame}");
     }
     assert_eq!(v["frames"]["upper_tip"], v["T05"]);
     let cylinders = v["cylinders"].as_array().unwrap();
     assert_eq!(cylinders.len(), 4);
     for c in cylinders {
-        assert!(c["length_m"].is_f64() && c["stroke_m"].is_f64() && c["within_limits"].is_boolean());
+        assert!(
+            c["length_m"].is_f64() && c["stroke_m"].is_f64() && c["within_limits"].is_boolean()
+        );
     }
     assert_eq!(v["within_limits"], true);
 }
@@ -56,12 +75,34 @@ fn fk_reports_limits_without_enforcing_them() {
 
 #[test]
 fn ik_round_trips_through_fk() {
-    let v = json(&vcrd(&["ik", "--target", "1.2,0.3,0.4", "--pitch", "-80", "--deg"]));
+    let v = json(&vcrd(&[
+        "ik",
+        "--target",
+        "1.2,0.3,0.4",
+        "--pitch",
+        "-80",
+        "--deg",
+    ]));
     assert_eq!(v["reachable"], true);
-    let joints: Vec<String> = v["joints_rad"].as_array().unwrap().iter().map(|j| j.to_string()).collect();
+    let joints: Vec<String> = v["joints_rad"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j.to_string())
+        .collect();
     let opening = v["machine"]["opening_rad"].to_string();
-    let fk = json(&vcrd(&["fk", "--joints", &joints.join(","), "--opening", &opening]));
-    for (row, want) in [0.0_f64, 0.0, 0.0].iter().enumerate().map(|(r, _)| (r, [1.2, 0.3, 0.4][r])) {
+    let fk = json(&vcrd(&[
+        "fk",
+        "--joints",
+        &joints.join(","),
+        "--opening",
+        &opening,
+    ]));
+    for (row, want) in [0.0_f64, 0.0, 0.0]
+        .iter()
+        .enumerate()
+        .map(|(r, _)| (r, [1.2, 0.3, 0.4][r]))
+    {
         assert!((fk["T05"][row][3].as_f64().unwrap() - want).abs() < 1e-9);
     }
     assert_eq!(v["strokes_m"].as_array().unwrap().len(), 4);
@@ -82,12 +123,19 @@ fn bad_input_is_one_line_and_the_right_status() {
     one_line_error(&vcrd(&["fk", "--joints", "0,1,NaN,3,4"]), 2);
     one_line_error(&vcrd(&["ik", "--target", "1,2"]), 2);
     one_line_error(&vcrd(&["fk"]), 2);
-    let missing = one_line_error(&vcrd(&["fk", "--joints", "0,0,0,0,0", "--robot", "/no/such.toml"]), 1);
+    let missing = one_line_error(
+        &vcrd(&["fk", "--joints", "0,0,0,0,0", "--robot", "/no/such.toml"]),
+        1,
+    );
     assert!(missing.contains("/no/such.toml"), "{missing}");
     let dir = std::env::temp_dir().join(format!("vcrd-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let bad = dir.join("bad.toml");
-    std::fs::write(&bad, kinematics::robot::BUILTIN_DESCRIPTION.replace("stroke_m = 0.330", "stroke_m = nan")).unwrap();
+    std::fs::write(
+        &bad,
+        kinematics::robot::BUILTIN_DESCRIPTION.replace("stroke_m = 0.330", "stroke_m = nan"),
+    )
+    .unwrap();
     let err = one_line_error(&vcrd(&["urdf", "--robot", bad.to_str().unwrap()]), 1);
     assert!(err.contains("cylinders.boom.stroke_m"), "{err}");
 }

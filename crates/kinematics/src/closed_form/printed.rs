@@ -44,7 +44,8 @@ fn printed(j: &JointAngles, o: &Offsets, corrected: bool) -> Printed {
         + py_tail;
     // Printed: "−Y5[S1C2(…) − S1S2(…)]"; the product gives "+ S1S2(…)" inside the bracket.
     let pz_sign = if corrected { 1.0 } else { -1.0 };
-    let pz = -x5 * (s1 * c2 * a + s1 * s2 * b) - y5 * (s1 * c2 * c + pz_sign * s1 * s2 * d)
+    let pz = -x5 * (s1 * c2 * a + s1 * s2 * b)
+        - y5 * (s1 * c2 * c + pz_sign * s1 * s2 * d)
         - c1 * z5
         - s1 * c2 * (s3 * x4 - c3 * y4 - x3)
         - s1 * s2 * (c3 * x4 + s3 * y4 - y3)

@@ -1,4 +1,7 @@
 //! Shared strategies for the kinematics tests.
+
+// Helpers outside #[test] functions: a failed setup should fail the test loudly.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 #![allow(dead_code)]
 
 use kinematics::{MachineJoints, Robot};

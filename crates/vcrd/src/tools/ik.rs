@@ -1,8 +1,8 @@
 //! `vcrd ik`: inverse kinematics as one JSON object; an unreachable target is an answer
 //! (`"reachable": false` with the reason), not an error.
 
-use kinematics::ik::{IkTarget, solve};
 use kinematics::MachineJoints;
+use kinematics::ik::{IkTarget, solve};
 use nalgebra::Vector3;
 use serde::Serialize;
 
