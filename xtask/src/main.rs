@@ -1,6 +1,7 @@
 //! `cargo xtask`: project automation in plain Rust.
 //!
 //! - `urdf`: regenerate `assets/robot.urdf` from `assets/robot.toml`.
+//! - `meshes`: regenerate the part meshes `assets/meshes/*.stl` from `assets/robot.toml`.
 //! - `tidy`: check the layering (which crates may depend on what) and that every source file
 //!   says what it is for.
 
@@ -14,8 +15,9 @@ fn main() -> anyhow::Result<()> {
     let root = project_root();
     match task.as_str() {
         "urdf" => urdf(&root),
+        "meshes" => meshes(&root),
         "tidy" => tidy(&root),
-        _ => bail!("usage: cargo xtask <urdf|tidy>"),
+        _ => bail!("usage: cargo xtask <urdf|meshes|tidy>"),
     }
 }
 
@@ -32,6 +34,24 @@ fn urdf(root: &Path) -> anyhow::Result<()> {
     let path = root.join("assets/robot.urdf");
     std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
     eprintln!("wrote {}", path.display());
+    Ok(())
+}
+
+fn meshes(root: &Path) -> anyhow::Result<()> {
+    let robot = kinematics::Robot::builtin()?;
+    let dir = root.join("assets/meshes");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    for part in collision::parts::generate(robot.description()) {
+        part.mesh.check_closed(part.name)?;
+        let path = dir.join(format!("{}.stl", part.name));
+        std::fs::write(&path, part.mesh.to_stl())
+            .with_context(|| format!("writing {}", path.display()))?;
+        eprintln!(
+            "wrote {} ({} triangles)",
+            path.display(),
+            part.mesh.triangles.len()
+        );
+    }
     Ok(())
 }
 

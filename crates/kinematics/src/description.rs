@@ -37,6 +37,37 @@ pub struct RobotDescription {
     pub cylinders: CylindersDescription,
     #[serde(default)]
     pub ik: IkDescription,
+    pub parts: PartsDescription,
+}
+
+/// Sizes of the solids the part meshes are built from (the chain and pins fix the rest).
+/// `_section_m` pairs are (height in the plane of motion, width across it).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PartsDescription {
+    /// Base box (x, y, z); the slewing ring rises from its top to the swing bearing.
+    pub base_size_m: [f64; 3],
+    pub slew_ring_radius_m: f64,
+    /// Turntable plate (x, y, z) on top of the slewing ring.
+    pub turntable_size_m: [f64; 3],
+    /// Counterweight and cab block behind the swing axis (x, y, z).
+    pub cab_size_m: [f64; 3],
+    pub boom_section_m: [f64; 2],
+    pub arm_section_m: [f64; 2],
+    /// Radius of the boss around every pin.
+    pub boss_radius_m: f64,
+    /// Thickness of lugs, cheek plates, knighthead and gripper-rod plates.
+    pub plate_thickness_m: f64,
+    pub finger_section_m: [f64; 2],
+    /// Fingertip pad: length along the finger and how far it stands out towards the other one.
+    pub pad_length_m: f64,
+    pub pad_height_m: f64,
+    pub gear_teeth: u32,
+    /// The standard brick (length, height, width).
+    pub brick_size_m: [f64; 3],
+    /// Work surface extents (x, z) and thickness; its top is the floor, y = 0.
+    pub surface_size_m: [f64; 2],
+    pub surface_thickness_m: f64,
 }
 
 /// The joint-point offsets (X_i, Y_i, Z_i) of A1..A5, each in the previous frame.
@@ -274,6 +305,38 @@ impl RobotDescription {
             }
         }
         finite("ik.preferred_pitch_rad", self.ik.preferred_pitch_rad)?;
+
+        let p = &self.parts;
+        for (name, v) in [
+            ("base_size_m", &p.base_size_m[..]),
+            ("turntable_size_m", &p.turntable_size_m[..]),
+            ("cab_size_m", &p.cab_size_m[..]),
+            ("boom_section_m", &p.boom_section_m[..]),
+            ("arm_section_m", &p.arm_section_m[..]),
+            ("finger_section_m", &p.finger_section_m[..]),
+            ("brick_size_m", &p.brick_size_m[..]),
+            ("surface_size_m", &p.surface_size_m[..]),
+        ] {
+            for x in v {
+                positive(&format!("parts.{name}"), *x)?;
+            }
+        }
+        for (name, v) in [
+            ("slew_ring_radius_m", p.slew_ring_radius_m),
+            ("boss_radius_m", p.boss_radius_m),
+            ("plate_thickness_m", p.plate_thickness_m),
+            ("pad_length_m", p.pad_length_m),
+            ("pad_height_m", p.pad_height_m),
+            ("surface_thickness_m", p.surface_thickness_m),
+        ] {
+            positive(&format!("parts.{name}"), v)?;
+        }
+        if p.gear_teeth < 6 {
+            return Err(DescriptionError::invalid(
+                "parts.gear_teeth",
+                "at least 6 teeth",
+            ));
+        }
         Ok(())
     }
 }

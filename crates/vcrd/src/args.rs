@@ -19,6 +19,8 @@ pub enum Command {
     Ik(IkArgs),
     /// Print the robot's URDF.
     Urdf(RobotArg),
+    /// Gripper–brick contacts, clearances and grasp state at one pose.
+    Contacts(ContactsArgs),
 }
 
 #[derive(Debug, Args)]
@@ -61,6 +63,28 @@ pub struct IkArgs {
     pub robot: RobotArg,
 }
 
+#[derive(Debug, Args)]
+pub struct ContactsArgs {
+    /// θ1..θ5, comma-separated (radians unless --deg).
+    #[arg(long, value_name = "T1,T2,T3,T4,T5", value_parser = parse_joints, allow_hyphen_values = true)]
+    pub joints: [f64; 5],
+    /// Angle between the fingers (default: the description's default opening).
+    #[arg(long, value_parser = parse_finite, allow_hyphen_values = true)]
+    pub opening: Option<f64>,
+    /// A brick: x,y,z of the centre of its bottom face (m, base frame) and yaw about +y; repeat
+    /// for more bricks.
+    #[arg(long = "brick", value_name = "X,Y,Z,YAW", value_parser = parse_brick, allow_hyphen_values = true)]
+    pub bricks: Vec<[f64; 4]>,
+    /// Angles on the command line are in degrees.
+    #[arg(long)]
+    pub deg: bool,
+    /// Directory of part meshes (`NAME.stl`); default: the built-in meshes.
+    #[arg(long, value_name = "DIR")]
+    pub meshes: Option<PathBuf>,
+    #[command(flatten)]
+    pub robot: RobotArg,
+}
+
 fn parse_finite(s: &str) -> Result<f64, String> {
     let v: f64 = s
         .trim()
@@ -94,6 +118,10 @@ fn parse_joints(s: &str) -> Result<[f64; 5], String> {
 
 fn parse_target(s: &str) -> Result<[f64; 3], String> {
     parse_list::<3>(s)
+}
+
+fn parse_brick(s: &str) -> Result<[f64; 4], String> {
+    parse_list::<4>(s)
 }
 
 #[cfg(test)]

@@ -4,6 +4,7 @@
 //! (clap's convention), 1 for everything else.
 
 mod args;
+mod assets;
 mod tools;
 
 use std::io::Write as _;
@@ -32,6 +33,7 @@ fn main() -> ExitCode {
         Command::Fk(a) => tools::fk::run(&a),
         Command::Ik(a) => tools::ik::run(&a),
         Command::Urdf(a) => tools::urdf::run(&a),
+        Command::Contacts(a) => tools::contacts::run(&a),
     };
     match result {
         Ok(text) => match writeln!(std::io::stdout().lock(), "{text}") {

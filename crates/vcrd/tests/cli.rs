@@ -150,3 +150,105 @@ fn urdf_is_xml_with_the_chain_joints() {
         assert!(text.contains(&format!("name=\"{j}\"")), "{j}");
     }
 }
+
+#[test]
+fn contacts_reports_a_grasp_of_a_brick_between_the_fingers() {
+    // Gripper pointing down over a brick turned across the closing direction.
+    let ik = json(&vcrd(&[
+        "ik",
+        "--target",
+        "1.2,0.05,0",
+        "--pitch",
+        "-90",
+        "--opening",
+        "20",
+        "--deg",
+    ]));
+    let joints: Vec<String> = ik["joints_rad"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j.to_string())
+        .collect();
+    let joints = joints.join(",");
+    let free = json(&vcrd(&[
+        "contacts",
+        &format!("--joints={joints}"),
+        "--opening",
+        "0.35",
+        "--brick",
+        "3,0,0,0",
+    ]));
+    assert_eq!(free["grasp_state"], "free");
+    assert!(free["contacts"].as_array().unwrap().is_empty());
+    assert!(free["min_clearance_m"].as_f64().unwrap() > 0.0);
+    // The brick midway between the fingertips.
+    let fk = json(&vcrd(&[
+        "fk",
+        &format!("--joints={joints}"),
+        "--opening",
+        "0.35",
+    ]));
+    let mid: Vec<f64> = (0..3)
+        .map(|r| {
+            0.5 * (fk["T05"][r][3].as_f64().unwrap() + fk["lower_tip"][r][3].as_f64().unwrap())
+        })
+        .collect();
+    let brick = format!("{},0,{},1.5708", mid[0], mid[2]);
+    // Close with the fixed plate held still: θ4 = ψ + ω/2 changes with the opening ω.
+    let theta: Vec<f64> = ik["joints_rad"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j.as_f64().unwrap())
+        .collect();
+    let psi = ik["machine"]["wrist_pitch_rad"].as_f64().unwrap();
+    let mut grasped = None;
+    for k in 0..60 {
+        let opening = 0.6 - 0.01 * f64::from(k);
+        let mut t = theta.clone();
+        t[3] = psi + 0.5 * opening;
+        let t: Vec<String> = t.iter().map(f64::to_string).collect();
+        let v = json(&vcrd(&[
+            "contacts",
+            &format!("--joints={}", t.join(",")),
+            "--opening",
+            &opening.to_string(),
+            "--brick",
+            &brick,
+        ]));
+        if v["grasp_state"] == "grasped" {
+            let bodies: Vec<&str> = v["contacts"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|c| c["bodies"][0].as_str().unwrap())
+                .collect();
+            assert!(
+                bodies.contains(&"upper_gripper") && bodies.contains(&"lower_gripper"),
+                "{bodies:?}"
+            );
+            grasped = Some(opening);
+            break;
+        }
+    }
+    assert!(grasped.is_some(), "no opening grasped the brick");
+    one_line_error(
+        &vcrd(&[
+            "contacts",
+            &format!("--joints={joints}"),
+            "--brick",
+            "1,0,0",
+        ]),
+        2,
+    );
+    one_line_error(
+        &vcrd(&[
+            "contacts",
+            &format!("--joints={joints}"),
+            "--meshes",
+            "/no/dir",
+        ]),
+        1,
+    );
+}

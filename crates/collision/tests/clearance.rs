@@ -1,0 +1,141 @@
+//! Ground and self clearances for the guard, and the per-tick update allocating nothing.
+
+// Helpers outside #[test] functions: a failed setup should fail the test loudly.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use collision::Scene;
+use kinematics::ik::{IkTarget, solve};
+use kinematics::{MachineJoints, Robot};
+use nalgebra::Vector3;
+
+/// Counts allocations made by the current thread (tests run in parallel threads).
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
+
+// SAFETY: forwards to the system allocator unchanged; only counts calls. A counting
+// allocator is the one way to prove the tick allocates nothing.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn down_at(r: &Robot, x: f64, y: f64) -> MachineJoints {
+    solve(
+        r,
+        &IkTarget {
+            position_m: Vector3::new(x, y, 0.0),
+            pitch_rad: Some(-core::f64::consts::FRAC_PI_2),
+            opening_rad: Some(0.3),
+        },
+    )
+    .unwrap()
+    .machine
+}
+
+fn clearances(scene: &mut Scene, r: &Robot, m: &MachineJoints) -> collision::Clearances {
+    scene
+        .update(&r.frames(&r.chain_angles(m), m.opening_rad), m.opening_rad)
+        .clearances
+}
+
+#[test]
+fn ground_clearance_shrinks_to_zero_as_the_gripper_goes_down() {
+    let r = Robot::builtin().unwrap();
+    let mut scene = Scene::generated(&r).unwrap();
+    let mut last = f64::INFINITY;
+    for k in 0..30 {
+        let y = 0.25 - 0.01 * f64::from(k);
+        let c = clearances(&mut scene, &r, &down_at(&r, 1.2, y));
+        assert!(
+            c.gripper_surface_m <= last + 1e-12,
+            "not shrinking at y = {y}"
+        );
+        last = c.gripper_surface_m;
+        if y < -0.001 {
+            assert!(
+                c.gripper_surface_m < 1e-9,
+                "fingertip below the floor at y = {y}: {c:?}"
+            );
+        } else {
+            // The fingertip frame is on the blade's axis at its end: the end face is there.
+            assert!(
+                (c.gripper_surface_m - y).abs() < 0.003,
+                "y = {y}: {}",
+                c.gripper_surface_m
+            );
+        }
+    }
+}
+
+#[test]
+fn curling_the_gripper_towards_the_arm_closes_the_self_clearance() {
+    let r = Robot::builtin().unwrap();
+    let mut scene = Scene::generated(&r).unwrap();
+    let mut m = down_at(&r, 1.2, 0.3);
+    let lim = r.limits()[3];
+    m.wrist_pitch_rad = lim.upper;
+    let open = clearances(&mut scene, &r, &m).gripper_arm_m;
+    m.wrist_pitch_rad = lim.lower;
+    let curled = clearances(&mut scene, &r, &m).gripper_arm_m;
+    assert!(curled < open, "{curled} vs {open}");
+    // Swinging the gripper into the boom: boom steep, arm folded fully.
+    let mut folded = m;
+    folded.boom_rad = r.limits()[1].upper;
+    folded.arm_rad = r.limits()[2].lower;
+    let c = clearances(&mut scene, &r, &folded);
+    assert!(c.gripper_boom_m < clearances(&mut scene, &r, &m).gripper_boom_m);
+    assert!(c.min_m() <= c.gripper_boom_m);
+}
+
+#[test]
+fn a_tick_allocates_nothing_once_warm() {
+    let r = Robot::builtin().unwrap();
+    let mut scene = Scene::generated(&r).unwrap();
+    for k in 0..10 {
+        scene.add_brick(
+            [1.0 + 0.05 * f64::from(k), 0.0, 0.0],
+            core::f64::consts::FRAC_PI_2,
+        );
+    }
+    let m = down_at(&r, 1.2, 0.05);
+    let run = |scene: &mut Scene| {
+        let mut touched = 0;
+        for k in 0..200 {
+            let opening = 0.6 - 0.002 * f64::from(k);
+            let f = r.frames(&r.chain_angles(&m), opening);
+            touched += scene.update(&f, opening).contacts.len();
+        }
+        touched
+    };
+    // The first pass sizes the buffers (contact list, EPA's polytope); the second must reuse them.
+    run(&mut scene);
+    let before = allocations();
+    let touched = run(&mut scene);
+    let during = allocations() - before;
+    assert!(
+        touched > 0,
+        "the ticks must have found contacts to mean anything"
+    );
+    assert_eq!(during, 0, "allocations during 200 warm ticks");
+}

@@ -1,0 +1,73 @@
+//! The built-in part meshes, embedded so that `vcrd` runs from anywhere, and loading them from
+//! a directory instead (`--meshes DIR`) with errors that name the file.
+
+use std::path::Path;
+
+use anyhow::Context as _;
+use collision::TriMesh;
+use collision::parts::PART_NAMES;
+
+const EMBEDDED: [(&str, &[u8]); 11] = [
+    ("base", include_bytes!("../../../assets/meshes/base.stl")),
+    ("swing", include_bytes!("../../../assets/meshes/swing.stl")),
+    ("boom", include_bytes!("../../../assets/meshes/boom.stl")),
+    ("arm", include_bytes!("../../../assets/meshes/arm.stl")),
+    (
+        "fixed_plate",
+        include_bytes!("../../../assets/meshes/fixed_plate.stl"),
+    ),
+    (
+        "upper_gripper",
+        include_bytes!("../../../assets/meshes/upper_gripper.stl"),
+    ),
+    (
+        "lower_gripper",
+        include_bytes!("../../../assets/meshes/lower_gripper.stl"),
+    ),
+    (
+        "gripper_rods",
+        include_bytes!("../../../assets/meshes/gripper_rods.stl"),
+    ),
+    (
+        "knighthead",
+        include_bytes!("../../../assets/meshes/knighthead.stl"),
+    ),
+    ("brick", include_bytes!("../../../assets/meshes/brick.stl")),
+    (
+        "work_surface",
+        include_bytes!("../../../assets/meshes/work_surface.stl"),
+    ),
+];
+
+/// Every part mesh, by name, checked closed.
+#[derive(Debug)]
+pub struct Meshes(Vec<(&'static str, TriMesh)>);
+
+impl Meshes {
+    pub fn load(dir: Option<&Path>) -> anyhow::Result<Self> {
+        let mut out = Vec::with_capacity(PART_NAMES.len());
+        for (name, embedded) in EMBEDDED {
+            let (label, mesh) = match dir {
+                Some(dir) => {
+                    let path = dir.join(format!("{name}.stl"));
+                    let bytes = std::fs::read(&path)
+                        .with_context(|| format!("reading mesh {}", path.display()))?;
+                    let label = path.display().to_string();
+                    let mesh = TriMesh::from_stl(&label, &bytes)?;
+                    (label, mesh)
+                }
+                None => (
+                    format!("built-in {name}.stl"),
+                    TriMesh::from_stl(name, embedded)?,
+                ),
+            };
+            mesh.check_closed(&label)?;
+            out.push((name, mesh));
+        }
+        Ok(Self(out))
+    }
+
+    pub fn get(&self, name: &str) -> Option<&TriMesh> {
+        self.0.iter().find(|(n, _)| *n == name).map(|(_, m)| m)
+    }
+}
