@@ -2,6 +2,7 @@
 //! contact, grasp and release, ground and self collision (parry). No IO: meshes come in as
 //! bytes or are generated, results go out as values.
 
+pub mod cylinders;
 pub mod mesh;
 pub mod parts;
 pub mod scene;
