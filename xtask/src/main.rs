@@ -2,6 +2,7 @@
 //!
 //! - `urdf`: regenerate `assets/robot.urdf` from `assets/robot.toml`.
 //! - `meshes`: regenerate the part meshes `assets/meshes/*.stl` from `assets/robot.toml`.
+//! - `bless`: regenerate the renderer's golden images `tests/golden/*.png`.
 //! - `tidy`: check the layering (which crates may depend on what) and that every source file
 //!   says what it is for.
 
@@ -16,8 +17,9 @@ fn main() -> anyhow::Result<()> {
     match task.as_str() {
         "urdf" => urdf(&root),
         "meshes" => meshes(&root),
+        "bless" => bless(&root),
         "tidy" => tidy(&root),
-        _ => bail!("usage: cargo xtask <urdf|meshes|tidy>"),
+        _ => bail!("usage: cargo xtask <urdf|meshes|bless|tidy>"),
     }
 }
 
@@ -52,6 +54,20 @@ fn meshes(root: &Path) -> anyhow::Result<()> {
             part.mesh.triangles.len()
         );
     }
+    Ok(())
+}
+
+fn bless(root: &Path) -> anyhow::Result<()> {
+    let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+        .args(["test", "-p", "vcr-tests", "--test", "golden"])
+        .env("VCR_BLESS", "1")
+        .current_dir(root)
+        .status()
+        .context("running the golden-image tests")?;
+    if !status.success() {
+        bail!("blessing the golden images failed");
+    }
+    eprintln!("golden images regenerated in tests/golden/: review them before committing");
     Ok(())
 }
 

@@ -21,6 +21,8 @@ pub enum Command {
     Urdf(RobotArg),
     /// Gripper–brick contacts, clearances and grasp state at one pose.
     Contacts(ContactsArgs),
+    /// Render the robot (and optionally its delayed ghost) to a PNG, headless.
+    Render(RenderArgs),
 }
 
 #[derive(Debug, Args)]
@@ -83,6 +85,58 @@ pub struct ContactsArgs {
     pub meshes: Option<PathBuf>,
     #[command(flatten)]
     pub robot: RobotArg,
+}
+
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// θ1..θ5 of the robot drawn solid (radians unless --deg).
+    #[arg(long, value_name = "T1,T2,T3,T4,T5", value_parser = parse_joints, allow_hyphen_values = true)]
+    pub joints: [f64; 5],
+    /// Angle between the fingers (default: the description's default opening).
+    #[arg(long, value_parser = parse_finite, allow_hyphen_values = true)]
+    pub opening: Option<f64>,
+    /// θ1..θ5 of a second robot drawn as a translucent ghost (the delayed real machine).
+    #[arg(long, value_name = "T1,T2,T3,T4,T5", value_parser = parse_joints, allow_hyphen_values = true)]
+    pub ghost_joints: Option<[f64; 5]>,
+    /// The ghost's opening (default: the same as --opening).
+    #[arg(long, value_parser = parse_finite, allow_hyphen_values = true)]
+    pub ghost_opening: Option<f64>,
+    /// A brick: x,y,z of the centre of its bottom face and yaw about +y; repeat for more.
+    #[arg(long = "brick", value_name = "X,Y,Z,YAW", value_parser = parse_brick, allow_hyphen_values = true)]
+    pub bricks: Vec<[f64; 4]>,
+    /// Output PNG.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 1280, value_parser = clap::value_parser!(u32).range(1..=8192))]
+    pub width: u32,
+    #[arg(long, default_value_t = 720, value_parser = clap::value_parser!(u32).range(1..=8192))]
+    pub height: u32,
+    /// operator, side, top, gripper or orbit:YAW,PITCH[,DISTANCE] (degrees, metres).
+    #[arg(long, default_value = "operator", value_parser = parse_camera)]
+    pub camera: render::CameraName,
+    /// MSAA samples: 4 (anti-aliased) or 1.
+    #[arg(long, default_value_t = 4, value_parser = parse_msaa)]
+    pub msaa: u32,
+    /// Angles on the command line are in degrees.
+    #[arg(long)]
+    pub deg: bool,
+    /// Directory of part meshes (`NAME.stl`); default: the built-in meshes.
+    #[arg(long, value_name = "DIR")]
+    pub meshes: Option<PathBuf>,
+    #[command(flatten)]
+    pub robot: RobotArg,
+}
+
+fn parse_msaa(s: &str) -> Result<u32, String> {
+    match s {
+        "1" => Ok(1),
+        "4" => Ok(4),
+        _ => Err(format!("`{s}`: MSAA takes 1 or 4 samples")),
+    }
+}
+
+fn parse_camera(s: &str) -> Result<render::CameraName, String> {
+    s.parse()
 }
 
 fn parse_finite(s: &str) -> Result<f64, String> {

@@ -34,6 +34,7 @@ fn main() -> ExitCode {
         Command::Ik(a) => tools::ik::run(&a),
         Command::Urdf(a) => tools::urdf::run(&a),
         Command::Contacts(a) => tools::contacts::run(&a),
+        Command::Render(a) => tools::render::run(&a),
     };
     match result {
         Ok(text) => match writeln!(std::io::stdout().lock(), "{text}") {

@@ -252,3 +252,69 @@ fn contacts_reports_a_grasp_of_a_brick_between_the_fingers() {
         1,
     );
 }
+
+#[test]
+fn render_writes_a_png_of_the_requested_size() {
+    let dir = std::env::temp_dir().join(format!("vcrd-render-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("frame.png");
+    let run = vcrd(&[
+        "render",
+        "--joints",
+        "0,25,-100,-5,0",
+        "--deg",
+        "--ghost-joints",
+        "-20,20,-100,-5,0",
+        "--brick",
+        "1.1,0,0.3,30",
+        "--camera",
+        "orbit:30,25",
+        "--width",
+        "320",
+        "--height",
+        "200",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let png = std::fs::read(&out).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    // IHDR: width and height, big-endian, at bytes 16..24.
+    assert_eq!(u32::from_be_bytes(png[16..20].try_into().unwrap()), 320);
+    assert_eq!(u32::from_be_bytes(png[20..24].try_into().unwrap()), 200);
+    let last_line = |o: &Output| {
+        String::from_utf8_lossy(&o.stderr)
+            .lines()
+            .last()
+            .unwrap_or_default()
+            .to_owned()
+    };
+    let bad = vcrd(&[
+        "render",
+        "--joints",
+        "0,0,0,0,0",
+        "--out",
+        "/tmp/x.png",
+        "--camera",
+        "fish",
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(last_line(&bad).contains("unknown camera"));
+    let unwritable = vcrd(&[
+        "render",
+        "--joints",
+        "0,0,0,0,0",
+        "--width",
+        "64",
+        "--height",
+        "64",
+        "--out",
+        "/no/such/dir/f.png",
+    ]);
+    assert_eq!(unwritable.status.code(), Some(1));
+    assert!(last_line(&unwritable).contains("/no/such/dir/f.png"));
+}

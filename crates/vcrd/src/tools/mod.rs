@@ -3,6 +3,7 @@
 pub mod contacts;
 pub mod fk;
 pub mod ik;
+pub mod render;
 pub mod urdf;
 
 use anyhow::Context as _;

@@ -1,0 +1,169 @@
+//! What is drawn: the robot's parts at their link frames, the cylinders built from their pins,
+//! bricks and work surface, each with its material; the ghost robot in one translucent colour.
+
+use collision::cylinders;
+use kinematics::{MachineJoints, Robot, RobotFrames};
+use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, Unit, Vector3};
+
+/// The meshes the renderer uploads, by index.
+pub const MESH_NAMES: [&str; 12] = [
+    "base",
+    "swing",
+    "boom",
+    "arm",
+    "fixed_plate",
+    "upper_gripper",
+    "lower_gripper",
+    "gripper_rods",
+    "knighthead",
+    "brick",
+    "work_surface",
+    // A unit cylinder (radius 1, from z = 0 to z = 1), scaled per cylinder barrel and rod.
+    "unit_cylinder",
+];
+
+pub const UNIT_CYLINDER: usize = 11;
+
+/// Surface appearance.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Material {
+    pub color: [f32; 4],
+    pub specular: f32,
+    pub shininess: f32,
+    pub grid: bool,
+}
+
+const PAINT: Material = Material {
+    color: [0.93, 0.64, 0.08, 1.0],
+    specular: 0.25,
+    shininess: 24.0,
+    grid: false,
+};
+const DARK: Material = Material {
+    color: [0.20, 0.21, 0.23, 1.0],
+    specular: 0.15,
+    shininess: 16.0,
+    grid: false,
+};
+const STEEL: Material = Material {
+    color: [0.42, 0.43, 0.46, 1.0],
+    specular: 0.45,
+    shininess: 48.0,
+    grid: false,
+};
+const CHROME: Material = Material {
+    color: [0.80, 0.82, 0.85, 1.0],
+    specular: 0.9,
+    shininess: 96.0,
+    grid: false,
+};
+const BRICK: Material = Material {
+    color: [0.66, 0.27, 0.17, 1.0],
+    specular: 0.05,
+    shininess: 8.0,
+    grid: false,
+};
+const SURFACE: Material = Material {
+    color: [0.60, 0.60, 0.58, 1.0],
+    specular: 0.02,
+    shininess: 4.0,
+    grid: true,
+};
+/// The delayed real machine in the predictive display.
+pub const GHOST: Material = Material {
+    color: [0.30, 0.62, 1.0, 0.38],
+    specular: 0.3,
+    shininess: 32.0,
+    grid: false,
+};
+
+/// One mesh instance.
+#[derive(Clone, Copy, Debug)]
+pub struct Item {
+    pub mesh: usize,
+    pub model: Matrix4<f32>,
+    pub normal: Matrix3<f32>,
+    pub material: Material,
+}
+
+fn rigid(mesh: usize, pose: &kinematics::Pose, material: Material) -> Item {
+    Item {
+        mesh,
+        model: nalgebra::convert(pose.to_homogeneous()),
+        normal: nalgebra::convert(*pose.rotation.matrix()),
+        material,
+    }
+}
+
+fn segment(seg: &cylinders::Segment, material: Material) -> Option<Item> {
+    let axis = seg.to_m - seg.from_m;
+    let len = axis.norm();
+    if len <= 0.0 {
+        return None;
+    }
+    let rot = Rotation3::rotation_between(&Vector3::z(), &axis).unwrap_or_else(|| {
+        Rotation3::from_axis_angle(&Unit::new_normalize(Vector3::x()), core::f64::consts::PI)
+    });
+    let iso = Isometry3::from_parts(Translation3::from(seg.from_m.coords), rot.into());
+    let scale = Vector3::new(seg.radius_m, seg.radius_m, len);
+    let model = iso.to_homogeneous() * Matrix4::new_nonuniform_scaling(&scale);
+    // Normals go through the inverse transpose: R · S⁻¹.
+    let normal = rot.matrix() * Matrix3::from_diagonal(&scale.map(|s| 1.0 / s));
+    Some(Item {
+        mesh: UNIT_CYLINDER,
+        model: nalgebra::convert(model),
+        normal: nalgebra::convert(normal),
+        material,
+    })
+}
+
+/// The robot at chain angles θ1..θ5 and an opening: nine parts and four cylinders. `ghost`
+/// draws it all in the ghost colour.
+pub fn robot_items(
+    robot: &Robot,
+    chain: &kinematics::JointAngles,
+    opening_rad: f64,
+    ghost: bool,
+    out: &mut Vec<Item>,
+) {
+    let frames: RobotFrames = robot.frames(chain, opening_rad);
+    let pick = |m: Material| if ghost { GHOST } else { m };
+    let parts = [
+        (0, kinematics::Pose::identity(), DARK),
+        (1, frames.chain[0], PAINT),
+        (2, frames.chain[1], PAINT),
+        (3, frames.chain[2], PAINT),
+        (4, frames.base_from_fixed_plate, PAINT),
+        (5, frames.chain[3], STEEL),
+        (6, frames.base_from_lower_gripper, STEEL),
+    ];
+    for (mesh, pose, material) in parts {
+        out.push(rigid(mesh, &pose, pick(material)));
+    }
+    if let Some(p) = frames.base_from_gripper_rods {
+        out.push(rigid(7, &p, pick(DARK)));
+    }
+    if let Some(p) = frames.base_from_knighthead {
+        out.push(rigid(8, &p, pick(DARK)));
+    }
+    let m: MachineJoints = robot.machine_joints(chain, opening_rad);
+    for (state, body) in robot
+        .cylinders(&frames, &m)
+        .iter()
+        .zip(robot.cylinder_bodies())
+    {
+        if let Some(solid) = cylinders::solid(state, body) {
+            out.extend(segment(&solid.barrel, pick(PAINT)));
+            out.extend(segment(&solid.rod, pick(CHROME)));
+        }
+    }
+}
+
+/// Bricks and the work surface.
+pub fn world_items(bricks: &[Isometry3<f64>], out: &mut Vec<Item>) {
+    out.push(rigid(10, &kinematics::Pose::identity(), SURFACE));
+    for b in bricks {
+        let pose = kinematics::Pose::from_parts(b.translation, b.rotation.to_rotation_matrix());
+        out.push(rigid(9, &pose, BRICK));
+    }
+}

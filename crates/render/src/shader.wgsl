@@ -1,0 +1,108 @@
+// vcr renderer: Blinn-Phong with one directional light, a PCF shadow map, ambient sky light,
+// and a procedural grid on the work surface.
+
+struct Globals {
+    view_proj: mat4x4<f32>,
+    light_view_proj: mat4x4<f32>,
+    // xyz: unit vector towards the light; w: shadow map texel size.
+    light_dir: vec4<f32>,
+    camera_pos: vec4<f32>,
+    sky: vec4<f32>,
+};
+
+@group(0) @binding(0) var<uniform> g: Globals;
+@group(0) @binding(1) var shadow_map: texture_depth_2d;
+@group(0) @binding(2) var shadow_sampler: sampler_comparison;
+
+struct VertexIn {
+    @location(0) position: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) m0: vec4<f32>,
+    @location(3) m1: vec4<f32>,
+    @location(4) m2: vec4<f32>,
+    @location(5) m3: vec4<f32>,
+    @location(6) n0: vec3<f32>,
+    @location(7) n1: vec3<f32>,
+    @location(8) n2: vec3<f32>,
+    @location(9) color: vec4<f32>,
+    // x: specular strength, y: shininess, z: grid (1 = draw), w: unused
+    @location(10) material: vec4<f32>,
+};
+
+struct VertexOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) world: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) color: vec4<f32>,
+    @location(3) material: vec4<f32>,
+    @location(4) light_clip: vec4<f32>,
+};
+
+@vertex
+fn vs_main(v: VertexIn) -> VertexOut {
+    let model = mat4x4<f32>(v.m0, v.m1, v.m2, v.m3);
+    let normal_matrix = mat3x3<f32>(v.n0, v.n1, v.n2);
+    let world = model * vec4<f32>(v.position, 1.0);
+    var out: VertexOut;
+    out.clip = g.view_proj * world;
+    out.world = world.xyz;
+    out.normal = normalize(normal_matrix * v.normal);
+    out.color = v.color;
+    out.material = v.material;
+    out.light_clip = g.light_view_proj * world;
+    return out;
+}
+
+@vertex
+fn vs_shadow(v: VertexIn) -> @builtin(position) vec4<f32> {
+    let model = mat4x4<f32>(v.m0, v.m1, v.m2, v.m3);
+    return g.light_view_proj * model * vec4<f32>(v.position, 1.0);
+}
+
+fn shadow_factor(light_clip: vec4<f32>, n_dot_l: f32) -> f32 {
+    let ndc = light_clip.xyz / light_clip.w;
+    let uv = vec2<f32>(ndc.x * 0.5 + 0.5, 0.5 - ndc.y * 0.5);
+    // Slope-scaled bias against acne on surfaces turned away from the light.
+    let bias = 0.0015 + 0.004 * (1.0 - n_dot_l);
+    let depth = ndc.z - bias;
+    // Four taps of the linearly filtered comparison (each itself 2×2 PCF) half a texel apart.
+    let t = 0.5 * g.light_dir.w;
+    var lit = textureSampleCompareLevel(shadow_map, shadow_sampler, uv + vec2<f32>(-t, -t), depth);
+    lit = lit + textureSampleCompareLevel(shadow_map, shadow_sampler, uv + vec2<f32>(t, -t), depth);
+    lit = lit + textureSampleCompareLevel(shadow_map, shadow_sampler, uv + vec2<f32>(-t, t), depth);
+    lit = lit + textureSampleCompareLevel(shadow_map, shadow_sampler, uv + vec2<f32>(t, t), depth);
+    let inside = all(uv >= vec2<f32>(0.0)) && all(uv <= vec2<f32>(1.0)) && ndc.z <= 1.0;
+    return select(1.0, lit / 4.0, inside);
+}
+
+fn grid(world: vec3<f32>) -> f32 {
+    // Lines every 0.5 m, a heavier one every 2.5 m, anti-aliased with screen-space derivatives.
+    let p = world.xz;
+    let fine = abs(fract(p / 0.5 - 0.5) - 0.5) / fwidth(p / 0.5);
+    let coarse = abs(fract(p / 2.5 - 0.5) - 0.5) / fwidth(p / 2.5);
+    let fine_line = 1.0 - min(min(fine.x, fine.y), 1.0);
+    let coarse_line = 1.0 - min(min(coarse.x, coarse.y), 1.0);
+    return max(0.35 * fine_line, 0.7 * coarse_line);
+}
+
+@fragment
+fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
+    var n = normalize(in.normal);
+    if (!front) {
+        n = -n;
+    }
+    let l = normalize(g.light_dir.xyz);
+    let v = normalize(g.camera_pos.xyz - in.world);
+    let n_dot_l = max(dot(n, l), 0.0);
+    let shadow = shadow_factor(in.light_clip, n_dot_l);
+    var base = in.color.rgb;
+    let grid_amount = grid(in.world) * in.material.z;
+    base = mix(base, vec3<f32>(0.25, 0.27, 0.30), grid_amount);
+    // Hemisphere ambient: sky above, ground bounce below.
+    let hemi = 0.5 + 0.5 * n.y;
+    let ambient = mix(vec3<f32>(0.20, 0.19, 0.17), g.sky.rgb * 0.55, hemi);
+    let h = normalize(l + v);
+    let spec = in.material.x * pow(max(dot(n, h), 0.0), in.material.y) * n_dot_l;
+    let color = base * (ambient + vec3<f32>(1.0, 0.97, 0.92) * n_dot_l * shadow) + spec * shadow;
+    return vec4<f32>(color, in.color.a);
+}

@@ -1,0 +1,277 @@
+//! Golden-image tests of the renderer, compared with NVIDIA FLIP (as wgpu's own tests are).
+//!
+//! References live in `tests/golden/`; `cargo xtask bless` regenerates them (it runs this test
+//! with `VCR_BLESS=1`). On a mismatch the actual frame and a FLIP difference image are written
+//! beside the reference as `NAME.actual.png` and `NAME.diff.png` (git-ignored).
+//!
+//! The frames are rendered on Mesa's lavapipe, the software Vulkan driver CI installs; the test
+//! checks that this is the adapter in use (set `VCR_RENDER_ANY_ADAPTER=1` to compare on a GPU).
+
+// Helpers outside #[test] functions: a failed setup should fail the test loudly.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::PathBuf;
+use std::sync::{Mutex, OnceLock};
+
+use kinematics::ik::{IkTarget, solve};
+use kinematics::{JointAngles, Robot};
+use nalgebra::{Isometry3, Vector3};
+use render::{FrameSpec, Image, Renderer};
+
+/// Mean FLIP error above which a frame counts as changed. Set by measurement: lavapipe renders
+/// these scenes byte-identically run to run (mean 0.0), while the smallest real changes the
+/// harness must catch — one joint moved by one degree, MSAA switched off — measured 0.0049 and
+/// 0.0043 mean FLIP (`harness_catches_small_real_changes` prints them). 0.001 sits well between.
+const MEAN_FLIP_THRESHOLD: f32 = 0.001;
+
+const WIDTH: u32 = 480;
+const HEIGHT: u32 = 270;
+
+fn renderer() -> &'static Mutex<(Robot, Renderer)> {
+    static R: OnceLock<Mutex<(Robot, Renderer)>> = OnceLock::new();
+    R.get_or_init(|| {
+        let robot = Robot::builtin().unwrap();
+        let parts = collision::parts::generate(robot.description());
+        let renderer =
+            Renderer::new(|n| parts.iter().find(|p| p.name == n).map(|p| p.mesh.clone()))
+                .unwrap_or_else(|e| panic!("{e}"));
+        let info = renderer.adapter_info();
+        if std::env::var_os("VCR_RENDER_ANY_ADAPTER").is_none() {
+            assert_eq!(
+                info.device_type,
+                wgpu_device_type_cpu(),
+                "expected lavapipe, got {info:?}"
+            );
+            assert!(
+                info.name.contains("llvmpipe"),
+                "expected lavapipe, got {}",
+                info.name
+            );
+        }
+        Mutex::new((robot, renderer))
+    })
+}
+
+fn wgpu_device_type_cpu() -> render::DeviceType {
+    render::DeviceType::Cpu
+}
+
+fn golden_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("golden")
+}
+
+fn render(spec: &FrameSpec) -> Image {
+    let mut guard = renderer().lock().unwrap_or_else(|p| p.into_inner());
+    let (robot, renderer) = &mut *guard;
+    render::render_frame(renderer, robot, spec).unwrap()
+}
+
+/// Mean FLIP error between two frames, and the error image.
+fn flip(reference: &Image, test: &Image) -> (f32, nv_flip::FlipImageRgb8) {
+    assert_eq!(
+        (reference.width, reference.height),
+        (test.width, test.height),
+        "frame size changed"
+    );
+    let a = nv_flip::FlipImageRgb8::with_data(reference.width, reference.height, &reference.rgb());
+    let b = nv_flip::FlipImageRgb8::with_data(test.width, test.height, &test.rgb());
+    let err = nv_flip::flip(a, b, nv_flip::DEFAULT_PIXELS_PER_DEGREE);
+    let mean = nv_flip::FlipPool::from_image(&err).mean();
+    (mean, err.apply_color_lut(&nv_flip::magma_lut()))
+}
+
+fn check(name: &str, spec: &FrameSpec) {
+    let actual = render(spec);
+    let path = golden_dir().join(format!("{name}.png"));
+    if std::env::var_os("VCR_BLESS").is_some() {
+        std::fs::write(&path, actual.to_png().unwrap()).unwrap();
+        eprintln!("blessed {}", path.display());
+        return;
+    }
+    if let Err(e) = compare(name, &actual) {
+        panic!("{e}");
+    }
+}
+
+/// Compares a frame with the reference `name`; on a mismatch writes the actual frame and the
+/// FLIP difference beside it and says where.
+fn compare(name: &str, actual: &Image) -> Result<f32, String> {
+    let path = golden_dir().join(format!("{name}.png"));
+    let bytes = std::fs::read(&path).map_err(|e| {
+        format!(
+            "{}: {e} (run `cargo xtask bless` to create it)",
+            path.display()
+        )
+    })?;
+    let reference = Image::from_png(&bytes).map_err(|e| e.to_string())?;
+    let (mean, diff) = flip(&reference, actual);
+    if mean <= MEAN_FLIP_THRESHOLD {
+        return Ok(mean);
+    }
+    let actual_path = golden_dir().join(format!("{name}.actual.png"));
+    let diff_path = golden_dir().join(format!("{name}.diff.png"));
+    std::fs::write(&actual_path, actual.to_png().unwrap()).unwrap();
+    let diff_image = Image {
+        width: diff.width(),
+        height: diff.height(),
+        rgba: diff
+            .to_vec()
+            .chunks_exact(3)
+            .flat_map(|p| [p[0], p[1], p[2], 255])
+            .collect(),
+    };
+    std::fs::write(&diff_path, diff_image.to_png().unwrap()).unwrap();
+    Err(format!(
+        "{name}: mean FLIP {mean:.5} > {MEAN_FLIP_THRESHOLD}; wrote {} and {}",
+        actual_path.display(),
+        diff_path.display()
+    ))
+}
+
+fn home() -> JointAngles {
+    let robot = Robot::builtin().unwrap();
+    let m = kinematics::MachineJoints {
+        swing_rad: 0.0,
+        boom_rad: 25f64.to_radians(),
+        arm_rad: -100f64.to_radians(),
+        wrist_pitch_rad: -20f64.to_radians(),
+        opening_rad: 0.35,
+    };
+    robot.chain_angles(&m)
+}
+
+fn spec(camera: &str, joints: JointAngles, opening: f64) -> FrameSpec {
+    FrameSpec {
+        width: WIDTH,
+        height: HEIGHT,
+        msaa_samples: 4,
+        camera: camera.parse().unwrap(),
+        joints_rad: joints,
+        opening_rad: opening,
+        ghost: None,
+        bricks: Vec::new(),
+    }
+}
+
+/// The gripper pointing down, closed on a brick (the grasp opening found by closing).
+fn grasp_scene() -> FrameSpec {
+    let robot = Robot::builtin().unwrap();
+    let mut scene = collision::Scene::generated(&robot).unwrap();
+    let target = Vector3::new(1.2, 0.035, 0.0);
+    let open = 0.7;
+    let probe = solve(
+        &robot,
+        &IkTarget {
+            position_m: target,
+            pitch_rad: Some(-core::f64::consts::FRAC_PI_2),
+            opening_rad: Some(open),
+        },
+    )
+    .unwrap();
+    let f = robot.frames(&probe.chain_rad, open);
+    let mid = 0.5 * (f.chain[4].translation.vector + f.base_from_lower_tip.translation.vector);
+    let brick = Vector3::new(mid.x, 0.0, mid.z);
+    scene.add_brick([brick.x, 0.0, brick.z], core::f64::consts::FRAC_PI_2);
+    let mut m = probe.machine;
+    while m.opening_rad > 0.0 {
+        let fr = robot.frames(&robot.chain_angles(&m), m.opening_rad);
+        if scene.update(&fr, m.opening_rad).grasped.is_some() {
+            break;
+        }
+        m.opening_rad -= 0.2f64.to_radians();
+    }
+    let mut s = spec("orbit:35,20,2.2", robot.chain_angles(&m), m.opening_rad);
+    s.bricks = vec![Isometry3::new(
+        brick,
+        Vector3::y() * core::f64::consts::FRAC_PI_2,
+    )];
+    s
+}
+
+#[test]
+fn golden_home() {
+    check("home", &spec("operator", home(), 0.35));
+}
+
+#[test]
+fn golden_reach() {
+    let robot = Robot::builtin().unwrap();
+    let m = kinematics::MachineJoints {
+        swing_rad: 0.0,
+        boom_rad: 8f64.to_radians(),
+        arm_rad: -52f64.to_radians(),
+        wrist_pitch_rad: 10f64.to_radians(),
+        opening_rad: 0.8,
+    };
+    check("reach", &spec("side", robot.chain_angles(&m), 0.8));
+}
+
+#[test]
+fn golden_grasp() {
+    check("grasp", &grasp_scene());
+}
+
+#[test]
+fn golden_ghost() {
+    let mut s = spec("operator", home(), 0.35);
+    let mut ghost = home();
+    ghost[0] -= 0.35;
+    ghost[1] -= 0.1;
+    s.ghost = Some((ghost, 0.5));
+    check("ghost", &s);
+}
+
+#[test]
+fn golden_gripper_closeup() {
+    check("gripper_closeup", &spec("gripper", home(), 0.6));
+}
+
+#[test]
+fn harness_catches_small_real_changes() {
+    let base = spec("operator", home(), 0.35);
+    let reference = render(&base);
+    // Run to run, the software renderer is exact.
+    let (same, _) = flip(&reference, &render(&base));
+    assert!(
+        same <= MEAN_FLIP_THRESHOLD / 10.0,
+        "run-to-run noise {same}"
+    );
+    let mut moved = base.clone();
+    moved.joints_rad[1] += 1f64.to_radians();
+    let (m, _) = flip(&reference, &render(&moved));
+    let mut aliased = base.clone();
+    aliased.msaa_samples = 1;
+    let (a, _) = flip(&reference, &render(&aliased));
+    eprintln!("mean FLIP: noise {same}, boom +1° {m}, MSAA off {a}");
+    assert!(
+        m > MEAN_FLIP_THRESHOLD,
+        "a 1° boom change went unnoticed: {m}"
+    );
+    assert!(
+        a > MEAN_FLIP_THRESHOLD,
+        "MSAA switched off went unnoticed: {a}"
+    );
+}
+
+#[test]
+fn a_changed_picture_fails_against_its_reference_and_leaves_the_evidence() {
+    if std::env::var_os("VCR_BLESS").is_some() {
+        return;
+    }
+    // Against a scratch copy of the `home` reference, so a parallel run of golden_home is not
+    // disturbed by the files this writes.
+    let scratch = "home_harness_check";
+    let scratch_png = golden_dir().join(format!("{scratch}.png"));
+    std::fs::copy(golden_dir().join("home.png"), &scratch_png).unwrap();
+    let mut moved = spec("operator", home(), 0.35);
+    moved.joints_rad[2] += 1f64.to_radians();
+    let result = compare(scratch, &render(&moved));
+    let written = ["actual", "diff"].map(|k| golden_dir().join(format!("{scratch}.{k}.png")));
+    let all_written = written.iter().all(|p| p.exists());
+    for p in written.iter().chain([&scratch_png]) {
+        let _ = std::fs::remove_file(p);
+    }
+    let err = result.expect_err("an arm moved by 1° must not match the reference");
+    assert!(err.contains("mean FLIP"), "{err}");
+    assert!(all_written, "actual and diff images were not written");
+}
