@@ -1,0 +1,352 @@
+//! The link conditioner: a slow link in each direction — one-way delay, jitter, loss,
+//! duplication and reordering, seeded — for the simulator, the demo and the tests (the
+//! kernel's netem is not available everywhere, and is not deterministic).
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use rand::rngs::StdRng;
+use rand::{Rng as _, SeedableRng as _};
+use serde::{Deserialize, Serialize};
+
+use crate::clock::Clock;
+use crate::protocol::Message;
+use crate::transport::{LinkError, LinkStats, Transport};
+
+/// Impairments of one direction.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Impairment {
+    pub delay_ms: f64,
+    /// Uniform jitter ±`jitter_ms` around the delay.
+    pub jitter_ms: f64,
+    /// Probability that a message is lost.
+    pub loss: f64,
+    /// Probability that a message is delivered twice.
+    pub duplicate: f64,
+    /// Probability that a message may overtake earlier ones (otherwise jitter keeps order).
+    pub reorder: f64,
+}
+
+impl Impairment {
+    pub fn delay(delay_ms: f64) -> Self {
+        Self {
+            delay_ms,
+            ..Self::default()
+        }
+    }
+
+    /// Checks the numbers; names the bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v, hi) in [
+            ("delay_ms", self.delay_ms, 60_000.0),
+            ("jitter_ms", self.jitter_ms, 60_000.0),
+            ("loss", self.loss, 1.0),
+            ("duplicate", self.duplicate, 1.0),
+            ("reorder", self.reorder, 1.0),
+        ] {
+            if !(v.is_finite() && (0.0..=hi).contains(&v)) {
+                return Err(format!("{name} = {v} is outside [0, {hi}]"));
+            }
+        }
+        if self.jitter_ms > self.delay_ms {
+            return Err(format!(
+                "jitter_ms {} exceeds delay_ms {}",
+                self.jitter_ms, self.delay_ms
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What the conditioner did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct ConditionerStats {
+    pub delivered: u64,
+    pub lost: u64,
+    pub duplicated: u64,
+    /// Dropped because the delay line was full.
+    pub overflowed: u64,
+}
+
+/// Messages in flight in one direction, released at their due time.
+#[derive(Debug)]
+pub struct DelayLine {
+    impairment: Impairment,
+    rng: StdRng,
+    queue: VecDeque<(u64, Message)>,
+    capacity: usize,
+    last_release_us: u64,
+    stats: ConditionerStats,
+}
+
+impl DelayLine {
+    pub fn new(impairment: Impairment, seed: u64, capacity: usize) -> Self {
+        Self {
+            impairment,
+            rng: StdRng::seed_from_u64(seed),
+            queue: VecDeque::with_capacity(capacity),
+            capacity,
+            last_release_us: 0,
+            stats: ConditionerStats::default(),
+        }
+    }
+
+    pub fn stats(&self) -> ConditionerStats {
+        self.stats
+    }
+
+    fn release_time(&mut self, now_us: u64) -> u64 {
+        let i = &self.impairment;
+        let jitter = if i.jitter_ms > 0.0 {
+            self.rng.random_range(-i.jitter_ms..=i.jitter_ms)
+        } else {
+            0.0
+        };
+        let t = now_us + ((i.delay_ms + jitter).max(0.0) * 1000.0) as u64;
+        let may_overtake = i.reorder > 0.0 && self.rng.random_bool(i.reorder);
+        if may_overtake {
+            t
+        } else {
+            t.max(self.last_release_us)
+        }
+    }
+
+    fn insert(&mut self, at_us: u64, msg: Message) {
+        if self.queue.len() >= self.capacity {
+            self.stats.overflowed += 1;
+            return;
+        }
+        self.last_release_us = self.last_release_us.max(at_us);
+        // Keep the queue sorted by release time; equal times keep their order.
+        let pos = self.queue.partition_point(|(t, _)| *t <= at_us);
+        self.queue.insert(pos, (at_us, msg));
+    }
+
+    /// Takes a message in at `now_us`.
+    pub fn push(&mut self, now_us: u64, msg: Message) {
+        let i = self.impairment;
+        if i.loss > 0.0 && self.rng.random_bool(i.loss) {
+            self.stats.lost += 1;
+            return;
+        }
+        let t = self.release_time(now_us);
+        self.insert(t, msg);
+        if i.duplicate > 0.0 && self.rng.random_bool(i.duplicate) {
+            self.stats.duplicated += 1;
+            let t2 = self.release_time(now_us);
+            self.insert(t2, msg);
+        }
+    }
+
+    /// The next message due at or before `now_us`.
+    pub fn pop_due(&mut self, now_us: u64) -> Option<Message> {
+        if self.queue.front().is_some_and(|(t, _)| *t <= now_us) {
+            self.stats.delivered += 1;
+            return self.queue.pop_front().map(|(_, m)| m);
+        }
+        None
+    }
+
+    pub fn next_due_us(&self) -> Option<u64> {
+        self.queue.front().map(|(t, _)| *t)
+    }
+
+    pub fn in_flight(&self) -> usize {
+        self.queue.len()
+    }
+}
+
+/// A transport seen through a conditioned link: what is sent waits in the uplink delay line,
+/// what arrives waits in the downlink one. It must be polled (`recv`) to move messages.
+#[derive(Debug)]
+pub struct Conditioned<T, C> {
+    inner: T,
+    clock: C,
+    outbound: DelayLine,
+    inbound: DelayLine,
+}
+
+impl<T: Transport, C: Clock> Conditioned<T, C> {
+    pub fn new(inner: T, clock: C, outbound: Impairment, inbound: Impairment, seed: u64) -> Self {
+        Self {
+            inner,
+            clock,
+            outbound: DelayLine::new(outbound, seed, 4096),
+            inbound: DelayLine::new(inbound, seed ^ 0x9e37_79b9_7f4a_7c15, 4096),
+        }
+    }
+
+    pub fn inner(&self) -> &T {
+        &self.inner
+    }
+
+    fn flush_outbound(&mut self, now: u64) -> Result<(), LinkError> {
+        while let Some(m) = self.outbound.pop_due(now) {
+            self.inner.send(&m)?;
+        }
+        Ok(())
+    }
+}
+
+impl<T: Transport, C: Clock> Transport for Conditioned<T, C> {
+    fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
+        let now = self.clock.now_us();
+        self.outbound.push(now, *msg);
+        self.flush_outbound(now)
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
+        let start = self.clock.now_us();
+        let deadline = start + timeout.as_micros() as u64;
+        loop {
+            let now = self.clock.now_us();
+            self.flush_outbound(now)?;
+            if let Some(m) = self.inbound.pop_due(now) {
+                return Ok(Some(m));
+            }
+            if now >= deadline {
+                return Ok(None);
+            }
+            // Wait on the wire until the next thing is due on either side, or the deadline.
+            let next = [
+                self.inbound.next_due_us(),
+                self.outbound.next_due_us(),
+                Some(deadline),
+            ]
+            .into_iter()
+            .flatten()
+            .min()
+            .unwrap_or(deadline);
+            let wait = Duration::from_micros(next.saturating_sub(now).max(1).min(deadline - now));
+            if let Some(m) = self.inner.recv(wait)? {
+                let at = self.clock.now_us();
+                self.inbound.push(at, m);
+            }
+        }
+    }
+
+    fn stats(&self) -> LinkStats {
+        let mut s = self.inner.stats();
+        s.uplink = Some(self.outbound.stats());
+        s.downlink = Some(self.inbound.stats());
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::protocol::Heartbeat;
+
+    fn hb(seq: u32) -> Message {
+        Message::Heartbeat(Heartbeat { seq, time_us: 0 })
+    }
+
+    fn seq(m: Message) -> u32 {
+        match m {
+            Message::Heartbeat(h) => h.seq,
+            _ => u32::MAX,
+        }
+    }
+
+    #[test]
+    fn fixed_delay_releases_exactly_on_time_and_in_order() {
+        let mut d = DelayLine::new(Impairment::delay(250.0), 1, 64);
+        for k in 0..10 {
+            d.push(k * 10_000, hb(k as u32));
+        }
+        assert!(d.pop_due(249_999).is_none());
+        assert_eq!(d.pop_due(250_000).map(seq), Some(0));
+        assert!(d.pop_due(259_999).is_none());
+        let rest: Vec<u32> = (0..20)
+            .filter_map(|k| d.pop_due(260_000 + k * 10_000))
+            .map(seq)
+            .collect();
+        assert_eq!(rest, (1..10).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn loss_duplication_and_reordering_follow_their_rates_and_the_seed() {
+        let imp = Impairment {
+            delay_ms: 100.0,
+            jitter_ms: 40.0,
+            loss: 0.05,
+            duplicate: 0.02,
+            reorder: 0.5,
+        };
+        let run = |seed| {
+            let mut d = DelayLine::new(imp, seed, 100_000);
+            for k in 0..20_000u64 {
+                d.push(k * 1000, hb(k as u32));
+            }
+            let out: Vec<u32> = (0..40_000u64)
+                .flat_map(|t| {
+                    let mut v = Vec::new();
+                    while let Some(m) = d.pop_due(t * 1000) {
+                        v.push(seq(m));
+                    }
+                    v
+                })
+                .collect();
+            (d.stats(), out)
+        };
+        let (s, out) = run(7);
+        assert_eq!(run(7).1, out, "same seed, same run");
+        let lost = s.lost as f64 / 20_000.0;
+        let dup = s.duplicated as f64 / 20_000.0;
+        assert!((lost - 0.05).abs() < 0.01, "{lost}");
+        assert!((dup - 0.02).abs() < 0.006, "{dup}");
+        let inversions = out.windows(2).filter(|w| w[1] < w[0]).count();
+        assert!(inversions > 100, "reordering happened: {inversions}");
+    }
+
+    #[test]
+    fn without_reorder_jitter_keeps_order() {
+        let imp = Impairment {
+            delay_ms: 100.0,
+            jitter_ms: 40.0,
+            ..Impairment::default()
+        };
+        let mut d = DelayLine::new(imp, 3, 100_000);
+        for k in 0..5000u64 {
+            d.push(k * 1000, hb(k as u32));
+        }
+        let out: Vec<u32> = (0..10_000u64)
+            .filter_map(|t| d.pop_due(t * 1000))
+            .map(seq)
+            .collect();
+        assert!(out.windows(2).all(|w| w[0] < w[1]));
+    }
+
+    #[test]
+    fn bad_impairments_are_refused_with_the_field() {
+        assert!(
+            Impairment {
+                loss: 1.5,
+                ..Impairment::default()
+            }
+            .validate()
+            .unwrap_err()
+            .contains("loss")
+        );
+        assert!(
+            Impairment {
+                delay_ms: f64::NAN,
+                ..Impairment::default()
+            }
+            .validate()
+            .unwrap_err()
+            .contains("delay_ms")
+        );
+        assert!(
+            Impairment {
+                delay_ms: 10.0,
+                jitter_ms: 20.0,
+                ..Impairment::default()
+            }
+            .validate()
+            .is_err()
+        );
+    }
+}

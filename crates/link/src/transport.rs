@@ -1,0 +1,550 @@
+//! Transports behind one trait: serial (COBS frames), slcan over serial, SocketCAN, and UDP
+//! (the serial frames, one per datagram). Bounded buffers throughout; a missing or unplugged
+//! device is an error that names it.
+
+use std::collections::VecDeque;
+use std::io::Write as _;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+use crate::can::{self, AssemblerStats, CanFrame};
+use crate::clock::Clock;
+use crate::conditioner::ConditionerStats;
+use crate::framing::{self, Decoder, DecoderStats, MAX_ENCODED};
+use crate::protocol::Message;
+use crate::slcan::{self, SlcanStats};
+
+/// How many decoded messages may wait to be taken before the oldest are dropped.
+const PENDING_CAPACITY: usize = 64;
+
+/// A link that failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    #[error("{device}: {source}")]
+    Io {
+        device: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{device}: cannot open: {why}")]
+    Open { device: String, why: String },
+}
+
+/// Counters of a link, for the status line and the recording.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct LinkStats {
+    pub sent: u64,
+    pub received: u64,
+    /// Decoded but dropped because nobody took them in time.
+    pub pending_dropped: u64,
+    pub framing: Option<DecoderStats>,
+    pub slcan: Option<SlcanStats>,
+    pub can: Option<AssemblerStats>,
+    pub uplink: Option<ConditionerStats>,
+    pub downlink: Option<ConditionerStats>,
+}
+
+/// One end of the link to the robot (or, in the simulator, to the daemon).
+pub trait Transport: Send {
+    fn send(&mut self, msg: &Message) -> Result<(), LinkError>;
+    /// Waits up to `timeout` for the next message.
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError>;
+    fn stats(&self) -> LinkStats;
+}
+
+impl<T: Transport + ?Sized> Transport for Box<T> {
+    fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
+        (**self).send(msg)
+    }
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
+        (**self).recv(timeout)
+    }
+    fn stats(&self) -> LinkStats {
+        (**self).stats()
+    }
+}
+
+fn push_bounded(pending: &mut VecDeque<Message>, stats: &mut LinkStats, m: Message) {
+    if pending.len() >= PENDING_CAPACITY {
+        pending.pop_front();
+        stats.pending_dropped += 1;
+    }
+    pending.push_back(m);
+}
+
+/// Opens a serial port by path (a USB-serial adapter, a radio modem, a pseudo-terminal).
+pub fn open_serial(path: &str, baud: u32) -> Result<Box<dyn serialport::SerialPort>, LinkError> {
+    serialport::new(path, baud)
+        .timeout(Duration::from_millis(10))
+        .open()
+        .map_err(|e| LinkError::Open {
+            device: path.to_owned(),
+            why: e.to_string(),
+        })
+}
+
+/// Reads what is there within `timeout` into `buf`; `Ok(0)` on timeout.
+fn read_some(
+    port: &mut dyn serialport::SerialPort,
+    device: &str,
+    buf: &mut [u8],
+    timeout: Duration,
+) -> Result<usize, LinkError> {
+    let io = |source| LinkError::Io {
+        device: device.to_owned(),
+        source,
+    };
+    port.set_timeout(timeout.max(Duration::from_micros(100)))
+        .map_err(|e| io(std::io::Error::other(e.to_string())))?;
+    match port.read(buf) {
+        Ok(0) => Err(io(std::io::Error::new(
+            std::io::ErrorKind::UnexpectedEof,
+            "device closed (unplugged?)",
+        ))),
+        Ok(n) => Ok(n),
+        Err(e)
+            if e.kind() == std::io::ErrorKind::TimedOut
+                || e.kind() == std::io::ErrorKind::WouldBlock =>
+        {
+            Ok(0)
+        }
+        Err(e) => Err(io(e)),
+    }
+}
+
+/// COBS frames over a serial line.
+pub struct SerialTransport {
+    device: String,
+    port: Box<dyn serialport::SerialPort>,
+    decoder: Decoder,
+    pending: VecDeque<Message>,
+    stats: LinkStats,
+    buf: [u8; 1024],
+}
+
+impl std::fmt::Debug for SerialTransport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SerialTransport")
+            .field("device", &self.device)
+            .finish()
+    }
+}
+
+impl SerialTransport {
+    pub fn open(path: &str, baud: u32) -> Result<Self, LinkError> {
+        Ok(Self::from_port(path, open_serial(path, baud)?))
+    }
+
+    pub fn from_port(device: &str, port: Box<dyn serialport::SerialPort>) -> Self {
+        Self {
+            device: device.to_owned(),
+            port,
+            decoder: Decoder::default(),
+            pending: VecDeque::with_capacity(PENDING_CAPACITY),
+            stats: LinkStats::default(),
+            buf: [0; 1024],
+        }
+    }
+
+    /// Writes raw bytes (tests put garbage on the line with it).
+    pub fn write_raw(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+        self.port.write_all(bytes).map_err(|source| LinkError::Io {
+            device: self.device.clone(),
+            source,
+        })
+    }
+}
+
+impl Transport for SerialTransport {
+    fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
+        let mut out = [0u8; MAX_ENCODED];
+        let n = framing::encode(msg, &mut out);
+        self.write_raw(&out[..n])?;
+        self.stats.sent += 1;
+        Ok(())
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(m) = self.pending.pop_front() {
+                self.stats.received += 1;
+                return Ok(Some(m));
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            let n = read_some(self.port.as_mut(), &self.device, &mut self.buf, left)?;
+            let Self {
+                decoder,
+                pending,
+                stats,
+                buf,
+                ..
+            } = self;
+            decoder.feed(&buf[..n], |m| push_bounded(pending, stats, m));
+            if n == 0 && Instant::now() >= deadline && self.pending.is_empty() {
+                return Ok(None);
+            }
+        }
+    }
+
+    fn stats(&self) -> LinkStats {
+        LinkStats {
+            framing: Some(self.decoder.stats()),
+            ..self.stats
+        }
+    }
+}
+
+/// Which end of an slcan line this is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SlcanRole {
+    /// The computer driving a USB–CAN adapter: configures and opens it.
+    Host { bitrate_code: u8 },
+    /// The adapter (with the robot behind it, in the simulator): acknowledges commands.
+    Adapter,
+}
+
+/// CAN frames over an slcan serial line.
+pub struct SlcanTransport<C> {
+    device: String,
+    port: Box<dyn serialport::SerialPort>,
+    role: SlcanRole,
+    decoder: slcan::Decoder,
+    assembler: can::Assembler,
+    node: u8,
+    clock: C,
+    pending: VecDeque<Message>,
+    stats: LinkStats,
+    buf: [u8; 1024],
+}
+
+impl<C> std::fmt::Debug for SlcanTransport<C> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SlcanTransport")
+            .field("device", &self.device)
+            .finish()
+    }
+}
+
+impl<C: Clock> SlcanTransport<C> {
+    pub fn new(
+        device: &str,
+        port: Box<dyn serialport::SerialPort>,
+        role: SlcanRole,
+        node: u8,
+        clock: C,
+    ) -> Result<Self, LinkError> {
+        let mut t = Self {
+            device: device.to_owned(),
+            port,
+            role,
+            decoder: slcan::Decoder::default(),
+            assembler: can::Assembler::new(node),
+            node,
+            clock,
+            pending: VecDeque::with_capacity(PENDING_CAPACITY),
+            stats: LinkStats::default(),
+            buf: [0; 1024],
+        };
+        if let SlcanRole::Host { bitrate_code } = role {
+            let setup = [
+                b'C',
+                b'\r',
+                b'S',
+                b'0' + bitrate_code.min(8),
+                b'\r',
+                b'O',
+                b'\r',
+            ];
+            t.write(&setup)?;
+        }
+        Ok(t)
+    }
+
+    fn write(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+        self.port.write_all(bytes).map_err(|source| LinkError::Io {
+            device: self.device.clone(),
+            source,
+        })
+    }
+
+    fn send_frame(&mut self, f: &CanFrame) -> Result<(), LinkError> {
+        let mut line = [0u8; 27];
+        let n = slcan::encode_frame(f, &mut line);
+        self.write(&line[..n])
+    }
+}
+
+impl<C: Clock> Transport for SlcanTransport<C> {
+    fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
+        let frames = can::encode(msg, self.node);
+        for f in frames.as_slice() {
+            self.send_frame(f)?;
+        }
+        self.stats.sent += 1;
+        Ok(())
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(m) = self.pending.pop_front() {
+                self.stats.received += 1;
+                return Ok(Some(m));
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            let n = read_some(self.port.as_mut(), &self.device, &mut self.buf, left)?;
+            let mut acks = 0;
+            for k in 0..n {
+                match self.decoder.push(self.buf[k]) {
+                    Some(slcan::Event::Frame(f)) => {
+                        let now = self.clock.now_us();
+                        if let Some(m) = self.assembler.push(&f, now) {
+                            push_bounded(&mut self.pending, &mut self.stats, m);
+                        }
+                    }
+                    Some(
+                        slcan::Event::SetBitrate(_) | slcan::Event::Open | slcan::Event::Close,
+                    ) => {
+                        acks += 1;
+                    }
+                    _ => {}
+                }
+            }
+            if self.role == SlcanRole::Adapter {
+                for _ in 0..acks {
+                    self.write(b"\r")?;
+                }
+            }
+            if n == 0 && Instant::now() >= deadline && self.pending.is_empty() {
+                return Ok(None);
+            }
+        }
+    }
+
+    fn stats(&self) -> LinkStats {
+        LinkStats {
+            slcan: Some(self.decoder.stats()),
+            can: Some(self.assembler.stats()),
+            ..self.stats
+        }
+    }
+}
+
+/// The serial frames over UDP, one per datagram. The side that binds without a peer answers
+/// whoever sent to it last.
+#[derive(Debug)]
+pub struct UdpTransport {
+    socket: UdpSocket,
+    peer: Option<SocketAddr>,
+    stats: LinkStats,
+    decoder_stats: DecoderStats,
+}
+
+impl UdpTransport {
+    /// Binds `local`; sends to `peer` if given, else to the last sender.
+    pub fn bind(local: &str, peer: Option<SocketAddr>) -> Result<Self, LinkError> {
+        let socket = UdpSocket::bind(local).map_err(|e| LinkError::Open {
+            device: local.to_owned(),
+            why: e.to_string(),
+        })?;
+        Ok(Self {
+            socket,
+            peer,
+            stats: LinkStats::default(),
+            decoder_stats: DecoderStats::default(),
+        })
+    }
+
+    pub fn local_addr(&self) -> Option<SocketAddr> {
+        self.socket.local_addr().ok()
+    }
+
+    fn io(&self, source: std::io::Error) -> LinkError {
+        LinkError::Io {
+            device: self
+                .socket
+                .local_addr()
+                .map(|a| a.to_string())
+                .unwrap_or_else(|_| "udp".into()),
+            source,
+        }
+    }
+}
+
+impl Transport for UdpTransport {
+    fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
+        let Some(peer) = self.peer else {
+            // Nobody has spoken to us yet: nothing to answer.
+            return Ok(());
+        };
+        let mut out = [0u8; MAX_ENCODED];
+        let n = framing::encode(msg, &mut out);
+        self.socket
+            .send_to(&out[..n], peer)
+            .map_err(|e| self.io(e))?;
+        self.stats.sent += 1;
+        Ok(())
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
+        let deadline = Instant::now() + timeout;
+        let mut buf = [0u8; MAX_ENCODED + 16];
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            self.socket
+                .set_read_timeout(Some(left))
+                .map_err(|e| self.io(e))?;
+            match self.socket.recv_from(&mut buf) {
+                Ok((n, from)) => {
+                    if self.peer.is_none() {
+                        self.peer = Some(from);
+                    }
+                    let mut decoder = Decoder::default();
+                    let mut got = None;
+                    decoder.feed(&buf[..n], |m| got = Some(m));
+                    let s = decoder.stats();
+                    self.decoder_stats.frames += s.frames;
+                    self.decoder_stats.bytes += s.bytes;
+                    self.decoder_stats.crc_errors += s.crc_errors;
+                    self.decoder_stats.cobs_errors += s.cobs_errors;
+                    self.decoder_stats.short_frames += s.short_frames;
+                    self.decoder_stats.version_errors += s.version_errors;
+                    self.decoder_stats.kind_errors += s.kind_errors;
+                    self.decoder_stats.length_errors += s.length_errors;
+                    self.decoder_stats.value_errors += s.value_errors;
+                    if let Some(m) = got {
+                        self.stats.received += 1;
+                        return Ok(Some(m));
+                    }
+                }
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    return Ok(None);
+                }
+                Err(e) => return Err(self.io(e)),
+            }
+        }
+    }
+
+    fn stats(&self) -> LinkStats {
+        LinkStats {
+            framing: Some(self.decoder_stats),
+            ..self.stats
+        }
+    }
+}
+
+/// CAN frames over a SocketCAN interface (Linux).
+#[cfg(target_os = "linux")]
+pub struct SocketCanTransport<C> {
+    iface: String,
+    socket: socketcan::CanSocket,
+    assembler: can::Assembler,
+    node: u8,
+    clock: C,
+    stats: LinkStats,
+}
+
+#[cfg(target_os = "linux")]
+impl<C> std::fmt::Debug for SocketCanTransport<C> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SocketCanTransport")
+            .field("iface", &self.iface)
+            .finish()
+    }
+}
+
+#[cfg(target_os = "linux")]
+impl<C: Clock> SocketCanTransport<C> {
+    pub fn open(iface: &str, node: u8, clock: C) -> Result<Self, LinkError> {
+        use socketcan::Socket as _;
+        let socket = socketcan::CanSocket::open(iface).map_err(|e| LinkError::Open {
+            device: iface.to_owned(),
+            why: format!(
+                "{e} (is the interface up? `ip link set {iface} up type can bitrate 500000`)"
+            ),
+        })?;
+        Ok(Self {
+            iface: iface.to_owned(),
+            socket,
+            assembler: can::Assembler::new(node),
+            node,
+            clock,
+            stats: LinkStats::default(),
+        })
+    }
+}
+
+#[cfg(target_os = "linux")]
+impl<C: Clock> Transport for SocketCanTransport<C> {
+    fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
+        use socketcan::{EmbeddedFrame as _, Socket as _, StandardId};
+        for f in can::encode(msg, self.node).as_slice() {
+            let frame = StandardId::new(f.id)
+                .and_then(|id| socketcan::CanFrame::new(id, f.payload()))
+                .ok_or_else(|| LinkError::Open {
+                    device: self.iface.clone(),
+                    why: format!("cannot build frame {:#x}", f.id),
+                })?;
+            self.socket
+                .write_frame(&frame)
+                .map_err(|source| LinkError::Io {
+                    device: self.iface.clone(),
+                    source,
+                })?;
+        }
+        self.stats.sent += 1;
+        Ok(())
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
+        use socketcan::{EmbeddedFrame as _, Frame as _, Socket as _};
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            match self.socket.read_frame_timeout(left) {
+                Ok(frame) => {
+                    let f = CanFrame::new(frame.raw_id() as u16, frame.data());
+                    if let Some(m) = self.assembler.push(&f, self.clock.now_us()) {
+                        self.stats.received += 1;
+                        return Ok(Some(m));
+                    }
+                }
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    return Ok(None);
+                }
+                Err(source) => {
+                    return Err(LinkError::Io {
+                        device: self.iface.clone(),
+                        source,
+                    });
+                }
+            }
+        }
+    }
+
+    fn stats(&self) -> LinkStats {
+        LinkStats {
+            can: Some(self.assembler.stats()),
+            ..self.stats
+        }
+    }
+}
