@@ -390,16 +390,12 @@ impl Transport for UdpTransport {
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
+        // Non-blocking reads with short sleeps: a socket's receive timeout is rounded up to
+        // the kernel tick (4–10 ms), far too coarse for the delay emulation.
+        self.socket.set_nonblocking(true).map_err(|e| self.io(e))?;
         let deadline = Instant::now() + timeout;
         let mut buf = [0u8; MAX_ENCODED + 16];
         loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                return Ok(None);
-            }
-            self.socket
-                .set_read_timeout(Some(left))
-                .map_err(|e| self.io(e))?;
             match self.socket.recv_from(&mut buf) {
                 Ok((n, from)) => {
                     if self.peer.is_none() {
@@ -429,7 +425,11 @@ impl Transport for UdpTransport {
                         std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
                     ) =>
                 {
-                    return Ok(None);
+                    let left = deadline.saturating_duration_since(Instant::now());
+                    if left.is_zero() {
+                        return Ok(None);
+                    }
+                    std::thread::sleep(left.min(Duration::from_micros(200)));
                 }
                 Err(e) => return Err(self.io(e)),
             }

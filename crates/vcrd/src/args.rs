@@ -23,6 +23,8 @@ pub enum Command {
     Contacts(ContactsArgs),
     /// Render the robot (and optionally its delayed ghost) to a PNG, headless.
     Render(RenderArgs),
+    /// The simulated robot: the far end of the link, as a separate process.
+    RobotSim(crate::robot_sim::RobotSimArgs),
 }
 
 #[derive(Debug, Args)]

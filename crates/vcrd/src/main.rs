@@ -5,6 +5,8 @@
 
 mod args;
 mod assets;
+mod hydraulics;
+mod robot_sim;
 mod tools;
 
 use std::io::Write as _;
@@ -35,6 +37,7 @@ fn main() -> ExitCode {
         Command::Urdf(a) => tools::urdf::run(&a),
         Command::Contacts(a) => tools::contacts::run(&a),
         Command::Render(a) => tools::render::run(&a),
+        Command::RobotSim(a) => robot_sim::run(&a),
     };
     match result {
         Ok(text) => match writeln!(std::io::stdout().lock(), "{text}") {

@@ -1,0 +1,256 @@
+//! The simulated robot as a separate process over a real pseudo-terminal pair, for serial and
+//! for slcan: commands in, telemetry out, the watchdog stopping the machine when commands stop,
+//! garbage on the line counted and survived, and the delay emulation measured.
+
+// Helpers outside #[test] functions: a failed setup should fail the test loudly.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::process::{Child, Command as Process, Stdio};
+
+use serialport::SerialPort as _;
+use std::time::{Duration, Instant};
+
+use link::protocol::{Command, CylinderTarget, Message, Telemetry, command_flags, status_flags};
+use link::transport::{SerialTransport, SlcanRole, SlcanTransport};
+use link::{Clock, MonotonicClock, Transport};
+
+const DELAY_MS: f64 = 40.0;
+
+struct Sim {
+    child: Child,
+    transport: Box<dyn Transport>,
+    clock: MonotonicClock,
+    _slave: serialport::TTYPort,
+}
+
+fn spawn(kind: &str, extra: &[&str]) -> Sim {
+    let (master, slave) = serialport::TTYPort::pair().expect("a pseudo-terminal pair");
+    let path = slave.name().expect("the slave's path");
+    let mut args = vec!["robot-sim".to_owned(), format!("--{kind}"), path.clone()];
+    args.extend([
+        "--delay-ms".into(),
+        DELAY_MS.to_string(),
+        "--duration".into(),
+        "4".into(),
+    ]);
+    args.extend(extra.iter().map(|s| (*s).to_owned()));
+    let child = Process::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(&args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let clock = MonotonicClock::new();
+    let port: Box<dyn serialport::SerialPort> = Box::new(master);
+    let transport: Box<dyn Transport> = match kind {
+        "serial" => Box::new(SerialTransport::from_port("pty master", port)),
+        _ => Box::new(
+            SlcanTransport::new(
+                "pty master",
+                port,
+                SlcanRole::Host { bitrate_code: 6 },
+                1,
+                clock,
+            )
+            .unwrap(),
+        ),
+    };
+    Sim {
+        child,
+        transport,
+        clock,
+        _slave: slave,
+    }
+}
+
+fn command(seq: u32, now_us: u64, strokes: [f32; 4], swing: f32) -> Message {
+    Message::Command(Command {
+        seq,
+        send_time_us: now_us,
+        flags: command_flags::ENABLE,
+        swing_target_rad: swing,
+        swing_rate_rad_s: 0.0,
+        cylinders: strokes.map(|s| CylinderTarget {
+            stroke_m: s,
+            speed_m_s: 0.0,
+        }),
+    })
+}
+
+/// Runs for `seconds`, sending commands at 100 Hz while `commanding(t)`, and returns every
+/// telemetry with its local receive time.
+fn exchange(
+    sim: &mut Sim,
+    seconds: f64,
+    commanding: impl Fn(f64) -> bool,
+    strokes: [f32; 4],
+) -> Vec<(u64, Telemetry)> {
+    let start = Instant::now();
+    let mut next_cmd = Instant::now();
+    let mut seq = 0;
+    let mut out = Vec::new();
+    while start.elapsed().as_secs_f64() < seconds {
+        let t = start.elapsed().as_secs_f64();
+        if Instant::now() >= next_cmd {
+            next_cmd += Duration::from_millis(10);
+            if commanding(t) {
+                seq += 1;
+                sim.transport
+                    .send(&command(seq, sim.clock.now_us(), strokes, 0.2))
+                    .unwrap();
+            }
+        }
+        let wait = next_cmd.saturating_duration_since(Instant::now());
+        if let Some(Message::Telemetry(tel)) = sim.transport.recv(wait).unwrap() {
+            out.push((sim.clock.now_us(), tel));
+        }
+    }
+    out
+}
+
+fn finish(sim: Sim) -> serde_json::Value {
+    let out = sim.child.wait_with_output().unwrap();
+    drop(sim.transport);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn check_link(kind: &str) {
+    let mut sim = spawn(kind, &["--noise", "0"]);
+    let targets = [0.25, 0.10, 0.12, 0.02];
+    // 2 s of commands, then silence: the watchdog must stop the machine.
+    let telemetry = exchange(&mut sim, 3.2, |t| t < 2.0, targets);
+    // Telemetry streams at 100 Hz throughout, commands or not.
+    assert!(
+        telemetry.len() > 280,
+        "{kind}: only {} telemetry messages",
+        telemetry.len()
+    );
+
+    // Commands in: the strokes moved to the targets while commanded.
+    let at = |t_s: f64| {
+        let t0 = telemetry[0].0;
+        telemetry
+            .iter()
+            .find(|(t, _)| (*t - t0) as f64 * 1e-6 >= t_s)
+            .map(|(_, m)| *m)
+            .unwrap()
+    };
+    let commanded = at(1.9);
+    for (c, target) in commanded.cylinders.iter().zip(targets) {
+        assert!(
+            (c.stroke_m - target).abs() < 0.01,
+            "{kind}: stroke {} vs {target}",
+            c.stroke_m
+        );
+    }
+    assert!(commanded.status & status_flags::ENABLED != 0);
+
+    // The delay emulation: round-trip link delay from the echoed command times.
+    let rtts: Vec<f64> = telemetry
+        .iter()
+        .filter(|(_, m)| m.last_command_seq > 0 && m.status & status_flags::WATCHDOG_TRIPPED == 0)
+        .map(|(rx, m)| {
+            let hold = m
+                .robot_time_us
+                .saturating_sub(m.last_command_receive_time_us) as f64;
+            (rx.saturating_sub(m.last_command_send_time_us) as f64 - hold) * 1e-3
+        })
+        .collect();
+    let mean = rtts.iter().sum::<f64>() / rtts.len() as f64;
+    eprintln!(
+        "{kind}: mean round trip {mean:.3} ms over {} samples (set {} ms each way)",
+        rtts.len(),
+        DELAY_MS
+    );
+    // Within a millisecond of the setting in each direction.
+    assert!(
+        (0.5 * mean - DELAY_MS).abs() < 1.0,
+        "{kind}: round trip {mean} ms"
+    );
+
+    // The watchdog: no command since t = 2 s; by 2 s + watchdog + delay it has tripped and
+    // the machine holds still.
+    let stopped = at(2.6);
+    let later = at(3.0);
+    assert!(
+        stopped.status & status_flags::WATCHDOG_TRIPPED != 0,
+        "{kind}: watchdog not tripped"
+    );
+    assert!(stopped.status & status_flags::ENABLED == 0);
+    for (a, b) in stopped.cylinders.iter().zip(&later.cylinders) {
+        assert!(
+            (a.stroke_m - b.stroke_m).abs() < 1e-4,
+            "{kind}: still moving after the watchdog"
+        );
+    }
+    let summary = finish(sim);
+    assert_eq!(summary["watchdog_trips"], 1, "{summary}");
+    assert!(summary["commands"].as_u64().unwrap() > 150, "{summary}");
+}
+
+#[test]
+fn serial_commands_telemetry_watchdog_and_delay() {
+    check_link("serial");
+}
+
+#[test]
+fn slcan_commands_telemetry_watchdog_and_delay() {
+    check_link("slcan");
+}
+
+#[test]
+fn garbage_on_the_line_is_counted_and_survived() {
+    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    let path = slave.name().unwrap();
+    let child = Process::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(["robot-sim", "--serial", &path, "--duration", "2"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let clock = MonotonicClock::new();
+    let mut t = SerialTransport::from_port("pty master", Box::new(master));
+    let start = Instant::now();
+    let mut seq = 0;
+    let mut telemetry = 0;
+    while start.elapsed() < Duration::from_millis(1500) {
+        seq += 1;
+        t.send(&command(seq, clock.now_us(), [0.2, 0.1, 0.1, 0.02], 0.0))
+            .unwrap();
+        if seq % 10 == 0 {
+            // Noise, an unterminated run, and a corrupted frame between good ones.
+            t.write_raw(&[0x13, 0x37, 0x00, 0xff, 0xfe, 0x00]).unwrap();
+            t.write_raw(&[0x42; 300]).unwrap();
+            t.write_raw(&[0x00]).unwrap();
+        }
+        if let Some(Message::Telemetry(_)) = t.recv(Duration::from_millis(10)).unwrap() {
+            telemetry += 1;
+        }
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let framing = &summary["link"]["framing"];
+    let errors: u64 = ["cobs_errors", "short_frames", "crc_errors", "overflows"]
+        .iter()
+        .map(|k| framing[k].as_u64().unwrap())
+        .sum();
+    assert!(
+        errors >= 2 * (seq as u64 / 10) - 2,
+        "garbage counted: {framing}"
+    );
+    assert!(
+        summary["commands"].as_u64().unwrap() + 5 >= seq as u64,
+        "good frames survived: {summary}"
+    );
+    assert!(telemetry > 100, "telemetry kept coming: {telemetry}");
+}
