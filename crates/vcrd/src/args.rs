@@ -25,6 +25,8 @@ pub enum Command {
     Render(RenderArgs),
     /// The simulated robot: the far end of the link, as a separate process.
     RobotSim(crate::robot_sim::RobotSimArgs),
+    /// Evaluate the delay-compensating predictor against the simulated robot.
+    EvalPredictor(crate::eval::EvalArgs),
 }
 
 #[derive(Debug, Args)]

@@ -5,8 +5,11 @@
 
 mod args;
 mod assets;
+mod eval;
 mod hydraulics;
+mod predictor;
 mod robot_sim;
+mod sim;
 mod tools;
 
 use std::io::Write as _;
@@ -38,6 +41,7 @@ fn main() -> ExitCode {
         Command::Contacts(a) => tools::contacts::run(&a),
         Command::Render(a) => tools::render::run(&a),
         Command::RobotSim(a) => robot_sim::run(&a),
+        Command::EvalPredictor(a) => eval::run(&a),
     };
     match result {
         Ok(text) => match writeln!(std::io::stdout().lock(), "{text}") {

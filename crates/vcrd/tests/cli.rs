@@ -318,3 +318,32 @@ fn render_writes_a_png_of_the_requested_size() {
     assert_eq!(unwritable.status.code(), Some(1));
     assert!(last_line(&unwritable).contains("/no/such/dir/f.png"));
 }
+
+#[test]
+fn eval_predictor_beats_the_delayed_view_by_ten_at_250_ms() {
+    let out = vcrd(&[
+        "eval-predictor",
+        "--json",
+        "--duration",
+        "8",
+        "--delays-ms",
+        "0,250",
+    ]);
+    let v = json(&out);
+    let rows = v.as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    let at = &rows[1];
+    assert_eq!(at["one_way_delay_ms"], 250.0);
+    for key in [
+        "predicted_rms_mm",
+        "predicted_p99_mm",
+        "predicted_max_mm",
+        "delayed_rms_mm",
+    ] {
+        assert!(at[key].is_f64(), "{key}");
+    }
+    let predicted = at["predicted_rms_mm"].as_f64().unwrap();
+    let delayed = at["delayed_rms_mm"].as_f64().unwrap();
+    assert!(predicted < 10.0, "predicted RMS {predicted} mm");
+    assert!(delayed > 10.0 * predicted, "{delayed} vs {predicted}");
+}
