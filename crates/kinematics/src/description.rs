@@ -105,6 +105,8 @@ pub struct JointsDescription {
     pub arm: JointRange,
     pub wrist: JointRange,
     pub opening: JointRange,
+    /// The parked pose (swing, boom, arm, wrist, opening): where the simulated machine starts.
+    pub home_rad: [f64; 5],
 }
 
 /// The geared gripper: the lower finger turns `gear_ratio` times the upper one, the other way.
@@ -219,6 +221,18 @@ impl RobotDescription {
             }
             if let Some(speed) = r.max_speed_rad_s {
                 positive(&format!("{f}.max_speed_rad_s"), speed)?;
+            }
+        }
+        let ranges = [&j.swing, &j.boom, &j.arm, &j.wrist, &j.opening];
+        for (k, (v, r)) in j.home_rad.iter().zip(ranges).enumerate() {
+            if !(r.lower_rad..=r.upper_rad).contains(v) {
+                return Err(DescriptionError::invalid(
+                    "joints.home_rad",
+                    format!(
+                        "entry {k} = {v} is outside its joint range [{}, {}]",
+                        r.lower_rad, r.upper_rad
+                    ),
+                ));
             }
         }
         if j.swing.max_speed_rad_s.is_none() {

@@ -340,6 +340,11 @@ impl Robot {
         &self.stroke_limits
     }
 
+    /// The parked pose from the description.
+    pub fn home(&self) -> MachineJoints {
+        MachineJoints::from_array(self.description.joints.home_rad)
+    }
+
     /// Machine joints → chain angles θ1..θ5.
     pub fn chain_angles(&self, m: &MachineJoints) -> JointAngles {
         [

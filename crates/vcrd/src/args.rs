@@ -27,6 +27,8 @@ pub enum Command {
     RobotSim(crate::robot_sim::RobotSimArgs),
     /// Evaluate the delay-compensating predictor against the simulated robot.
     EvalPredictor(crate::eval::EvalArgs),
+    /// Run the daemon: control loop, predictor, safety, operator input and the link.
+    Run(crate::daemon::RunArgs),
 }
 
 #[derive(Debug, Args)]

@@ -3,21 +3,13 @@
 //! Errors are reported once, here, as one line on stderr: exit status 2 for usage errors
 //! (clap's convention), 1 for everything else.
 
-mod args;
-mod assets;
-mod eval;
-mod hydraulics;
-mod predictor;
-mod robot_sim;
-mod sim;
-mod tools;
-
 use std::io::Write as _;
 use std::process::ExitCode;
 
 use clap::Parser as _;
 
-use args::{Cli, Command};
+use vcrd::args::{Cli, Command};
+use vcrd::{daemon, eval, robot_sim, tools};
 
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
@@ -42,6 +34,7 @@ fn main() -> ExitCode {
         Command::Render(a) => tools::render::run(&a),
         Command::RobotSim(a) => robot_sim::run(&a),
         Command::EvalPredictor(a) => eval::run(&a),
+        Command::Run(a) => daemon::run(&a),
     };
     match result {
         Ok(text) => match writeln!(std::io::stdout().lock(), "{text}") {

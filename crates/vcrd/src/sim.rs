@@ -44,13 +44,9 @@ pub struct SimRobot {
 }
 
 impl SimRobot {
-    /// A machine at the middle of every working range, valves closed.
+    /// A machine at its home pose, valves closed.
     pub fn new(robot: Robot, params: Params, watchdog_us: u64) -> Self {
-        let lim = robot.limits();
-        let home = MachineJoints::from_array(core::array::from_fn(|k| {
-            0.5 * (lim[k].lower + lim[k].upper)
-        }));
-        let start = robot.actuators(&home).unwrap_or_default();
+        let start = robot.actuators(&robot.home()).unwrap_or_default();
         let mut state = State {
             swing_rad: start.swing_rad,
             ..State::default()

@@ -347,3 +347,80 @@ fn eval_predictor_beats_the_delayed_view_by_ten_at_250_ms() {
     assert!(predicted < 10.0, "predicted RMS {predicted} mm");
     assert!(delayed > 10.0 * predicted, "{delayed} vs {predicted}");
 }
+
+#[test]
+fn run_sim_drives_the_simulated_robot_and_reports() {
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(["run", "--sim", "--duration", "4"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let lines: Vec<&str> = stderr.lines().filter(|l| l.starts_with("t ")).collect();
+    assert!(lines.len() >= 3, "status lines: {stderr}");
+    let last = lines.last().unwrap();
+    for part in [
+        "loop",
+        "delay up",
+        "prediction error",
+        "telemetry",
+        "grasp",
+        "safety",
+    ] {
+        assert!(last.contains(part), "{part} missing from: {last}");
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["ticks"].as_u64().unwrap() > 1500, "{v}");
+    assert!(v["telemetry_received"].as_u64().unwrap() > 250, "{v}");
+    assert!(v["commands_sent"].as_u64().unwrap() > 1000, "{v}");
+    let err = v["prediction_error_mm"][0].as_f64().unwrap();
+    assert!(err < 30.0, "prediction error {err} mm");
+}
+
+#[test]
+fn run_stops_cleanly_on_sigint() {
+    let child = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(["run", "--sim"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["ticks"].as_u64().unwrap() > 500);
+}
+
+#[test]
+fn run_config_defaults_print_and_bad_configs_fail_clearly() {
+    let out = vcrd(&["run", "--print-default-config"]);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("[safety]") && text.contains("stale_input_ms"));
+    let dir = std::env::temp_dir().join(format!("vcrd-run-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[control]\nrate_hz = 0.0\n").unwrap();
+    let err = one_line_error(
+        &vcrd(&["run", "--config", bad.to_str().unwrap(), "--duration", "1"]),
+        1,
+    );
+    assert!(err.contains("rate_hz"), "{err}");
+    std::fs::write(&bad, "[input]\nkind = \"gamepad\"\n").unwrap();
+    let err = one_line_error(
+        &vcrd(&["run", "--config", bad.to_str().unwrap(), "--duration", "1"]),
+        1,
+    );
+    assert!(err.contains("gamepad"), "{err}");
+    one_line_error(&vcrd(&["run", "--config", "/no/such.toml"]), 1);
+}

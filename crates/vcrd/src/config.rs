@@ -1,0 +1,283 @@
+//! The daemon's configuration (TOML). Every key is optional; `vcrd run --print-default-config`
+//! prints the defaults with a comment on each key, and a test keeps that text and these types
+//! in step.
+
+use serde::{Deserialize, Serialize};
+
+use crate::operator::Mode;
+use crate::safety::SafetyConfig;
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Robot description file; empty for the built-in machine.
+    pub robot: String,
+    pub control: ControlConfig,
+    pub link: LinkConfig,
+    pub sim: SimConfig,
+    pub input: InputConfig,
+    pub predictor: PredictorConfig,
+    pub safety: SafetyConfig,
+    pub status: StatusConfig,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlConfig {
+    pub rate_hz: f64,
+    pub mode: Mode,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TransportKind {
+    Sim,
+    Serial,
+    Slcan,
+    Can,
+    Udp,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkConfig {
+    pub transport: TransportKind,
+    pub device: String,
+    pub baud: u32,
+    pub node: u8,
+    pub local_udp: String,
+    pub slcan_bitrate_code: u8,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    pub delay_ms: f64,
+    pub jitter_ms: f64,
+    pub loss: f64,
+    pub mismatch: f64,
+    pub seed: u64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputKind {
+    Demo,
+    Script,
+    Gamepad,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InputConfig {
+    pub kind: InputKind,
+    pub script: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PredictorConfig {
+    pub nominal_one_way_delay_ms: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StatusConfig {
+    pub interval_s: f64,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 500.0,
+            mode: Mode::Joint,
+        }
+    }
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self {
+            transport: TransportKind::Sim,
+            device: String::new(),
+            baud: 921_600,
+            node: 1,
+            local_udp: "0.0.0.0:0".into(),
+            slcan_bitrate_code: 6,
+        }
+    }
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            delay_ms: 250.0,
+            jitter_ms: 20.0,
+            loss: 0.02,
+            mismatch: 0.1,
+            seed: 1,
+        }
+    }
+}
+
+impl Default for InputConfig {
+    fn default() -> Self {
+        Self {
+            kind: InputKind::Demo,
+            script: String::new(),
+        }
+    }
+}
+
+impl Default for PredictorConfig {
+    fn default() -> Self {
+        Self {
+            nominal_one_way_delay_ms: 250.0,
+        }
+    }
+}
+
+impl Default for StatusConfig {
+    fn default() -> Self {
+        Self { interval_s: 1.0 }
+    }
+}
+
+/// The defaults, documented key by key.
+pub const DEFAULT_CONFIG: &str = r#"# vcr daemon configuration. Every key is optional; these are the defaults.
+
+# Robot description (TOML, see assets/robot.toml); empty: the built-in lab machine.
+robot = ""
+
+[control]
+rate_hz = 500.0          # fixed control rate, Hz (1 to 1000)
+mode = "joint"           # operator sticks at start: "joint" (rates of each joint) or "cartesian"
+
+[link]
+transport = "sim"        # "sim" (the built-in simulated robot), "serial", "slcan", "can" or "udp"
+device = ""              # serial or slcan port path, CAN interface, or the robot's UDP address
+baud = 921600            # serial and slcan line speed
+node = 1                 # the robot's CAN node id
+local_udp = "0.0.0.0:0"  # local UDP address to bind
+slcan_bitrate_code = 6   # slcan S-code: 6 = 500 kbit/s, 8 = 1 Mbit/s
+
+[sim]                    # the simulated robot started with transport = "sim" (or --sim)
+delay_ms = 250.0         # one-way delay, each direction
+jitter_ms = 20.0         # ± jitter around it
+loss = 0.02              # probability a message is lost, each direction
+mismatch = 0.1           # how far the machine's parameters stray from the model (fraction)
+seed = 1                 # seeds the link emulation and the mismatch
+
+[input]
+kind = "demo"            # "demo" (built-in scripted operator) or "script" (a timed command file)
+script = ""              # the timed command file, for kind = "script"
+
+[predictor]
+nominal_one_way_delay_ms = 250.0  # assumed until the link delay has been measured
+
+[safety]
+stale_input_ms = 100.0   # operator input older than this stops motion
+link_timeout_ms = 300.0  # no telemetry for this long: stop commanding, alarm
+soft_zone_rad = 0.1      # slow-down zone inside every joint limit
+max_rate_rad_s = [0.5, 0.25, 0.35, 0.6, 1.0]     # swing, boom, arm, wrist, opening
+max_accel_rad_s2 = [1.5, 1.0, 1.2, 2.5, 5.0]
+surface_slow_m = 0.06    # collision guard, work surface: slow below, stop at
+surface_stop_m = 0.005
+machine_slow_m = 0.15    # collision guard, the machine itself
+machine_stop_m = 0.03
+
+[status]
+interval_s = 1.0         # status line period
+"#;
+
+impl Config {
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let c: Config = toml::from_str(text).map_err(|e| e.to_string())?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.control.rate_hz.is_finite() && (1.0..=1000.0).contains(&self.control.rate_hz)) {
+            return Err(format!(
+                "control.rate_hz = {} is outside [1, 1000]",
+                self.control.rate_hz
+            ));
+        }
+        link::Impairment {
+            delay_ms: self.sim.delay_ms,
+            jitter_ms: self.sim.jitter_ms,
+            loss: self.sim.loss,
+            duplicate: 0.0,
+            reorder: 0.0,
+        }
+        .validate()
+        .map_err(|e| format!("sim: {e}"))?;
+        if !(0.0..=0.9).contains(&self.sim.mismatch) {
+            return Err(format!(
+                "sim.mismatch = {} is outside [0, 0.9]",
+                self.sim.mismatch
+            ));
+        }
+        if self.link.transport != TransportKind::Sim && self.link.device.is_empty() {
+            return Err(format!(
+                "link.device is needed for transport {:?}",
+                self.link.transport
+            ));
+        }
+        if self.input.kind == InputKind::Script && self.input.script.is_empty() {
+            return Err("input.script is needed for kind = \"script\"".into());
+        }
+        if !(self.status.interval_s.is_finite() && self.status.interval_s > 0.0) {
+            return Err("status.interval_s must be positive".into());
+        }
+        let d = self.predictor.nominal_one_way_delay_ms;
+        if !(d.is_finite() && (0.0..=10_000.0).contains(&d)) {
+            return Err("predictor.nominal_one_way_delay_ms is outside [0, 10000]".into());
+        }
+        self.safety.validate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_printed_defaults_are_the_defaults() {
+        assert_eq!(
+            Config::from_toml(DEFAULT_CONFIG).unwrap(),
+            Config::default()
+        );
+        assert_eq!(Config::from_toml("").unwrap(), Config::default());
+    }
+
+    #[test]
+    fn bad_configs_say_what_is_wrong() {
+        assert!(
+            Config::from_toml("[control]\nrate_hz = 5000.0\n")
+                .unwrap_err()
+                .contains("rate_hz")
+        );
+        assert!(
+            Config::from_toml("[link]\ntransport = \"serial\"\n")
+                .unwrap_err()
+                .contains("device")
+        );
+        assert!(
+            Config::from_toml("[sim]\nloss = 2.0\n")
+                .unwrap_err()
+                .contains("loss")
+        );
+        assert!(
+            Config::from_toml("[safety]\nsurface_stop_m = 0.5\n")
+                .unwrap_err()
+                .contains("stop")
+        );
+        assert!(
+            Config::from_toml("[contol]\n")
+                .unwrap_err()
+                .contains("contol")
+        );
+    }
+}

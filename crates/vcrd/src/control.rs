@@ -1,0 +1,374 @@
+//! One control tick, with no IO: telemetry and operator input in, the predictor and safety
+//! run, the collision guard checks the predicted state, and the command for the robot comes
+//! out. The daemon's control thread calls it at a fixed rate; benchmarks and tests call it
+//! directly with an injected time.
+
+use collision::Scene;
+use kinematics::{MachineJoints, Robot};
+use link::protocol::{Command, Telemetry, command_flags};
+use nalgebra::{Matrix5, Vector5};
+
+use crate::eval::{command_for, setpoint_for};
+use crate::hydraulics::{Params, Setpoint, State};
+use crate::operator::{Mode, OperatorInput};
+use crate::predictor::{Predictor, telemetry_joints};
+use crate::safety::{Clearance, Decision, Safety, SafetyConfig};
+
+/// Look-ahead of the collision guard along the requested motion.
+const GUARD_LOOKAHEAD_S: f64 = 0.25;
+
+/// What a tick produced.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TickOutput {
+    pub command: Option<Command>,
+    pub decision: Decision,
+    pub clearance_m: f64,
+    pub grasped: bool,
+}
+
+/// The control loop's state.
+#[derive(Debug)]
+pub struct ControlCore {
+    robot: Robot,
+    pub predictor: Predictor,
+    pub safety: Safety,
+    scene: Scene,
+    /// The virtual robot: the commanded joints, answering the operator at once.
+    pub virtual_q: Option<MachineJoints>,
+    pub latest_telemetry: Option<Telemetry>,
+    pub mode: Mode,
+    seq: u32,
+    last_tick_us: Option<u64>,
+    pending_input: Option<OperatorInput>,
+}
+
+/// Joint rates for a Cartesian request: fingertip velocity (3), pitch rate, opening rate.
+fn cartesian_rates(robot: &Robot, q: &MachineJoints, v: &[f64; 5]) -> Option<[f64; 5]> {
+    let frames = robot.frames(&robot.chain_angles(q), q.opening_rad);
+    let j = kinematics::jacobian::upper_tip_machine(&frames.chain, robot.gear_ratio());
+    let mut a = Matrix5::zeros();
+    for c in 0..5 {
+        for r in 0..3 {
+            a[(r, c)] = j[(r, c)];
+        }
+    }
+    // Pitch = boom + arm + wrist; opening is its own joint.
+    a[(3, 1)] = 1.0;
+    a[(3, 2)] = 1.0;
+    a[(3, 3)] = 1.0;
+    a[(4, 4)] = 1.0;
+    // Damped least squares: well-behaved near singular poses.
+    let lambda2 = 1e-4;
+    let at = a.transpose();
+    let x = (at * a + Matrix5::identity() * lambda2)
+        .lu()
+        .solve(&(at * Vector5::from(*v)))?;
+    Some([x[0], x[1], x[2], x[3], x[4]])
+}
+
+impl ControlCore {
+    pub fn new(
+        robot: Robot,
+        scene: Scene,
+        safety: SafetyConfig,
+        nominal_uplink_us: u64,
+        start: State,
+    ) -> Self {
+        let params = Params::nominal(&robot);
+        Self {
+            predictor: Predictor::new(robot.clone(), params, start, nominal_uplink_us),
+            robot,
+            safety: Safety::new(safety),
+            scene,
+            virtual_q: None,
+            latest_telemetry: None,
+            mode: Mode::Joint,
+            seq: 0,
+            last_tick_us: None,
+            pending_input: None,
+        }
+    }
+
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+
+    pub fn scene_mut(&mut self) -> &mut Scene {
+        &mut self.scene
+    }
+
+    pub fn on_telemetry(&mut self, now: u64, t: &Telemetry) {
+        self.predictor.on_telemetry(now, t);
+        self.safety.on_telemetry(now);
+        self.latest_telemetry = Some(*t);
+    }
+
+    pub fn on_input(&mut self, now: u64, i: OperatorInput) {
+        if self.safety.on_input(now, i) {
+            self.mode = i.mode;
+            self.pending_input = Some(i);
+        }
+    }
+
+    /// The delayed real robot, as its latest telemetry shows it.
+    pub fn delayed_q(&self) -> Option<MachineJoints> {
+        self.latest_telemetry
+            .and_then(|t| telemetry_joints(&self.robot, &t))
+    }
+
+    fn clearance_at(&mut self, q: &MachineJoints) -> (f64, f64, bool) {
+        let f = self
+            .robot
+            .frames(&self.robot.chain_angles(q), q.opening_rad);
+        let r = self.scene.update(&f, q.opening_rad);
+        let c = r.clearances;
+        let surface = c.gripper_surface_m.min(c.arm_surface_m);
+        let machine = c
+            .gripper_boom_m
+            .min(c.gripper_arm_m)
+            .min(c.gripper_base_m)
+            .min(c.arm_base_m);
+        (surface, machine, r.grasped.is_some())
+    }
+
+    /// One tick at daemon time `now`.
+    pub fn tick(&mut self, now: u64) -> TickOutput {
+        let dt = self
+            .last_tick_us
+            .map_or(0.002, |t| (now.saturating_sub(t)) as f64 * 1e-6)
+            .clamp(1e-4, 0.05);
+        self.last_tick_us = Some(now);
+        self.predictor.advance(now);
+        let (_, recovered) = self.safety.link_ok(now);
+        let predicted = self.predictor.predicted_joints();
+        // Start from, and after a link outage return to, where the machine is predicted to be.
+        if (self.virtual_q.is_none() || recovered) && self.predictor.is_anchored() {
+            self.virtual_q = predicted;
+        }
+        let anchored = self.virtual_q.is_some();
+        let q = self.virtual_q.unwrap_or_default();
+        let input = self.pending_input.unwrap_or_default();
+        let requested = match input.mode {
+            Mode::Joint => input.rates,
+            Mode::Cartesian => cartesian_rates(&self.robot, &q, &input.rates).unwrap_or([0.0; 5]),
+        };
+        // The collision guard looks at the predicted machine and where the request takes it.
+        let base = predicted.unwrap_or(q);
+        let ahead = MachineJoints::from_array(core::array::from_fn(|k| {
+            base.to_array()[k] + requested[k] * GUARD_LOOKAHEAD_S
+        }));
+        let (surface_ahead_m, machine_ahead_m, _) = self.clearance_at(&ahead);
+        let (surface_now_m, machine_now_m, grasped) = self.clearance_at(&base);
+        let clearance = Clearance {
+            surface_now_m,
+            surface_ahead_m,
+            machine_now_m,
+            machine_ahead_m,
+        };
+        let limits = *self.robot.limits();
+        let decision = self.safety.filter(
+            now,
+            dt,
+            &q.to_array(),
+            requested,
+            &limits,
+            &clearance,
+            anchored,
+        );
+        let mut out = TickOutput {
+            decision,
+            clearance_m: surface_now_m.min(machine_now_m),
+            grasped,
+            ..TickOutput::default()
+        };
+        if !anchored {
+            return out;
+        }
+        let mut next = q.to_array();
+        for k in 0..5 {
+            next[k] = (next[k] + decision.rates[k] * dt).clamp(limits[k].lower, limits[k].upper);
+        }
+        let nq = MachineJoints::from_array(next);
+        let rates = MachineJoints::from_array(decision.rates);
+        // A setpoint outside the strokes is never sent: hold the last good one instead.
+        let sp = match setpoint_for(&self.robot, &nq, &rates) {
+            Some(sp) => {
+                self.virtual_q = Some(nq);
+                sp
+            }
+            None => match setpoint_for(&self.robot, &q, &MachineJoints::default()) {
+                Some(sp) => sp,
+                None => return out,
+            },
+        };
+        let sp = Setpoint {
+            enabled: decision.enable,
+            ..sp
+        };
+        self.seq = self.seq.wrapping_add(1);
+        let mut c = command_for(self.seq, now, &sp);
+        if decision.estop {
+            c.flags = command_flags::ESTOP;
+        } else if decision.reset {
+            c.flags = command_flags::ESTOP_RESET;
+        }
+        self.predictor.on_command_sent(self.seq, now, sp);
+        out.command = Some(c);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::SimRobot;
+    use link::protocol::status_flags;
+    use rand::SeedableRng as _;
+
+    /// A control core against an in-process simulated robot with no delay.
+    fn rig() -> (ControlCore, SimRobot) {
+        let robot = Robot::builtin().unwrap();
+        let sim = SimRobot::new(robot.clone(), Params::nominal(&robot), 200_000);
+        let scene = Scene::generated(&robot).unwrap();
+        let core = ControlCore::new(robot, scene, SafetyConfig::default(), 0, sim.state);
+        (core, sim)
+    }
+
+    fn run(
+        core: &mut ControlCore,
+        sim: &mut SimRobot,
+        from_us: u64,
+        to_us: u64,
+        input: impl Fn(u64) -> Option<OperatorInput>,
+    ) {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let mut t = from_us;
+        while t < to_us {
+            t += 1000;
+            sim.step(t);
+            if t.is_multiple_of(10_000) {
+                let tel = sim.telemetry(t, &mut rng);
+                core.on_telemetry(t, &tel);
+            }
+            if t.is_multiple_of(2000) {
+                if let Some(i) = input(t) {
+                    core.on_input(t, i);
+                }
+                if let Some(c) = core.tick(t).command {
+                    sim.on_message(link::Message::Command(c), t);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn operator_motion_reaches_the_machine_and_a_deadman_release_stops_it() {
+        let (mut core, mut sim) = rig();
+        let swing0 = sim.state.swing_rad;
+        let go = |_| {
+            Some(OperatorInput {
+                rates: [0.2, 0.0, 0.0, 0.0, 0.0],
+                deadman: true,
+                ..OperatorInput::default()
+            })
+        };
+        run(&mut core, &mut sim, 0, 2_000_000, go);
+        assert!(
+            sim.state.swing_rad - swing0 > 0.2,
+            "swung: {}",
+            sim.state.swing_rad - swing0
+        );
+        assert!(sim.status() & status_flags::ENABLED != 0);
+        let stop = |_| {
+            Some(OperatorInput {
+                rates: [0.2, 0.0, 0.0, 0.0, 0.0],
+                deadman: false,
+                ..OperatorInput::default()
+            })
+        };
+        run(&mut core, &mut sim, 2_000_000, 2_004_000, stop);
+        // The command stops at once; the machine settles onto it under its own servo.
+        let held = core.virtual_q.unwrap().swing_rad;
+        run(&mut core, &mut sim, 2_004_000, 3_500_000, stop);
+        assert!(
+            (core.virtual_q.unwrap().swing_rad - held).abs() < 1e-12,
+            "command kept moving"
+        );
+        assert!(
+            sim.state.swing_rate_rad_s.abs() < 0.01,
+            "still swinging: {}",
+            sim.state.swing_rate_rad_s
+        );
+        assert!((sim.state.swing_rad - held).abs() < 0.01);
+    }
+
+    #[test]
+    fn cartesian_mode_moves_the_fingertip_in_a_straight_line() {
+        let (mut core, mut sim) = rig();
+        let warm = |_| {
+            Some(OperatorInput {
+                deadman: true,
+                ..OperatorInput::default()
+            })
+        };
+        run(&mut core, &mut sim, 0, 500_000, warm);
+        let tip = |core: &ControlCore| {
+            let q = core.virtual_q.unwrap();
+            kinematics::closed_form::base_from_upper_tip(
+                &core.robot().chain_angles(&q),
+                core.robot().offsets_m(),
+            )
+            .translation
+            .vector
+        };
+        let start = tip(&core);
+        let line = |_| {
+            Some(OperatorInput {
+                mode: Mode::Cartesian,
+                rates: [0.05, 0.0, 0.0, 0.0, 0.0],
+                deadman: true,
+                ..OperatorInput::default()
+            })
+        };
+        run(&mut core, &mut sim, 500_000, 2_500_000, line);
+        let end = tip(&core);
+        let d = end - start;
+        assert!(d.x > 0.05, "moved out: {d}");
+        assert!(
+            d.y.abs() < 0.003 && d.z.abs() < 0.003,
+            "straight along x: {d}"
+        );
+    }
+
+    #[test]
+    fn an_estop_latches_the_robot_and_only_a_reset_clears_it() {
+        let (mut core, mut sim) = rig();
+        let go = |_| {
+            Some(OperatorInput {
+                rates: [0.1, 0.0, 0.0, 0.0, 0.0],
+                deadman: true,
+                ..OperatorInput::default()
+            })
+        };
+        run(&mut core, &mut sim, 0, 500_000, go);
+        let press = |_| {
+            Some(OperatorInput {
+                estop: true,
+                deadman: true,
+                ..OperatorInput::default()
+            })
+        };
+        run(&mut core, &mut sim, 500_000, 600_000, press);
+        run(&mut core, &mut sim, 600_000, 800_000, go);
+        assert!(sim.status() & status_flags::ESTOP_LATCHED != 0);
+        let reset = |_| {
+            Some(OperatorInput {
+                reset: true,
+                deadman: false,
+                ..OperatorInput::default()
+            })
+        };
+        run(&mut core, &mut sim, 800_000, 900_000, reset);
+        assert!(sim.status() & status_flags::ESTOP_LATCHED == 0);
+    }
+}

@@ -1,0 +1,664 @@
+//! `vcrd run`: the daemon. Named threads behind bounded queues — `vcr-control` (fixed rate,
+//! never blocks, never allocates, never waits on IO), `vcr-link` (the transport), `vcr-input`
+//! (operator input) — while the main thread prints a status line every second and handles
+//! SIGINT/SIGTERM: the machine is brought to a stop, then everything is flushed and closed.
+//! With `--sim` the daemon starts the simulated robot itself over a conditioned link.
+
+use std::collections::VecDeque;
+use std::io::{BufRead as _, Write as _};
+use std::path::PathBuf;
+use std::process::{Child, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::time::Duration;
+
+use anyhow::Context as _;
+use clap::Args;
+use collision::Scene;
+use kinematics::Robot;
+use link::protocol::{EStop, Message, Telemetry};
+use link::transport::{SerialTransport, SlcanRole, SlcanTransport, UdpTransport};
+use link::{Clock as _, MonotonicClock, Transport};
+use serde::Serialize;
+
+use crate::config::{Config, DEFAULT_CONFIG, InputKind, TransportKind};
+use crate::control::ControlCore;
+use crate::hydraulics::State;
+use crate::operator::{OperatorInput, Script, demo};
+
+/// Set by SIGINT or SIGTERM.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Daemon configuration (TOML); default: the built-in defaults.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Run against the built-in simulated robot over a conditioned link (the default link).
+    #[arg(long)]
+    pub sim: bool,
+    /// Stop by itself after this many seconds, as on SIGINT.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Control rate, overriding the config (Hz).
+    #[arg(long)]
+    pub rate_hz: Option<f64>,
+    /// Print the default configuration, every key documented, and exit.
+    #[arg(long)]
+    pub print_default_config: bool,
+}
+
+/// A snapshot the control thread hands to the main thread once per status interval.
+#[derive(Clone, Copy, Debug, Default)]
+struct Status {
+    t_us: u64,
+    ticks: u64,
+    late_p99_us: f64,
+    late_max_us: f64,
+    uplink_ms: Option<f64>,
+    downlink_ms: Option<f64>,
+    offset_us: Option<f64>,
+    predicted_tip: Option<[f64; 3]>,
+    link_alarm: bool,
+    estop: bool,
+    reasons: u32,
+    grasped: bool,
+    clearance_m: f64,
+    telemetry: u64,
+    commands_dropped: u64,
+}
+
+/// Fixed-capacity sample store: pushes never allocate; the oldest are overwritten.
+#[derive(Debug)]
+struct Samples {
+    values: Vec<f64>,
+    next: usize,
+    full: bool,
+}
+
+impl Samples {
+    fn new(capacity: usize) -> Self {
+        Self {
+            values: vec![0.0; capacity.max(1)],
+            next: 0,
+            full: false,
+        }
+    }
+
+    fn push(&mut self, v: f64) {
+        self.values[self.next] = v;
+        self.next = (self.next + 1) % self.values.len();
+        self.full |= self.next == 0;
+    }
+
+    fn sorted(&self) -> Vec<f64> {
+        let n = if self.full {
+            self.values.len()
+        } else {
+            self.next
+        };
+        let mut v = self.values[..n].to_vec();
+        v.sort_by(f64::total_cmp);
+        v
+    }
+}
+
+/// p50, p99, max of a sorted slice.
+fn percentiles(v: &[f64]) -> (f64, f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN, f64::NAN);
+    }
+    let at = |q: f64| v[((v.len() as f64 * q) as usize).min(v.len() - 1)];
+    (at(0.5), at(0.99), v[v.len() - 1])
+}
+
+/// What the run did, printed as JSON when it ends.
+#[derive(Debug, Serialize)]
+pub struct RunSummary {
+    pub duration_s: f64,
+    pub rate_hz: f64,
+    pub ticks: u64,
+    pub tick_lateness_us: [f64; 3],
+    pub input_to_wire_us: [f64; 3],
+    pub commands_sent: u64,
+    pub commands_dropped: u64,
+    pub telemetry_received: u64,
+    pub prediction_error_mm: Option<[f64; 3]>,
+    pub link: link::LinkStats,
+}
+
+fn spawn_sim(c: &Config, port: u16) -> anyhow::Result<(Child, PathBuf)> {
+    let exe = std::env::current_exe().context("finding the vcrd executable")?;
+    let truth = std::env::temp_dir().join(format!("vcr-sim-truth-{}.jsonl", std::process::id()));
+    let child = std::process::Command::new(exe)
+        .args(["robot-sim", "--udp", &format!("127.0.0.1:{port}")])
+        .args([
+            "--delay-ms",
+            &c.sim.delay_ms.to_string(),
+            "--jitter-ms",
+            &c.sim.jitter_ms.to_string(),
+        ])
+        .args([
+            "--loss",
+            &c.sim.loss.to_string(),
+            "--mismatch",
+            &c.sim.mismatch.to_string(),
+        ])
+        .args(["--seed", &c.sim.seed.to_string()])
+        .arg("--truth")
+        .arg(&truth)
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("starting the simulated robot")?;
+    Ok((child, truth))
+}
+
+fn open_link(
+    c: &Config,
+    clock: MonotonicClock,
+    sim_port: Option<u16>,
+) -> anyhow::Result<Box<dyn Transport>> {
+    let l = &c.link;
+    Ok(match (l.transport, sim_port) {
+        (TransportKind::Sim, Some(port)) => Box::new(UdpTransport::bind(
+            "127.0.0.1:0",
+            Some(std::net::SocketAddr::from(([127, 0, 0, 1], port))),
+        )?),
+        (TransportKind::Sim, None) => anyhow::bail!("the simulated robot did not start"),
+        (TransportKind::Serial, _) => Box::new(SerialTransport::open(&l.device, l.baud)?),
+        (TransportKind::Slcan, _) => {
+            let port = link::transport::open_serial(&l.device, l.baud)?;
+            Box::new(SlcanTransport::new(
+                &l.device,
+                port,
+                SlcanRole::Host {
+                    bitrate_code: l.slcan_bitrate_code,
+                },
+                l.node,
+                clock,
+            )?)
+        }
+        (TransportKind::Udp, _) => {
+            let peer = l
+                .device
+                .parse()
+                .with_context(|| format!("link.device `{}` is not an address", l.device))?;
+            Box::new(UdpTransport::bind(&l.local_udp, Some(peer))?)
+        }
+        #[cfg(target_os = "linux")]
+        (TransportKind::Can, _) => Box::new(link::transport::SocketCanTransport::open(
+            &l.device, l.node, clock,
+        )?),
+        #[cfg(not(target_os = "linux"))]
+        (TransportKind::Can, _) => anyhow::bail!("SocketCAN is only available on Linux"),
+    })
+}
+
+fn free_udp_port() -> anyhow::Result<u16> {
+    let s = std::net::UdpSocket::bind("127.0.0.1:0").context("finding a free UDP port")?;
+    Ok(s.local_addr()?.port())
+}
+
+struct Queued {
+    message: Message,
+    /// When the operator input this command carries was made (for input-to-wire latency).
+    input_us: Option<u64>,
+}
+
+pub fn run(a: &RunArgs) -> anyhow::Result<String> {
+    if a.print_default_config {
+        return Ok(DEFAULT_CONFIG.trim_end().to_owned());
+    }
+    let mut config = match &a.config {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            Config::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+        }
+        None => Config::default(),
+    };
+    if a.sim {
+        config.link.transport = TransportKind::Sim;
+    }
+    if let Some(r) = a.rate_hz {
+        config.control.rate_hz = r;
+    }
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
+    if let Some(d) = a.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        anyhow::bail!("--duration {d} must be a positive number of seconds");
+    }
+    let robot = if config.robot.is_empty() {
+        Robot::builtin()?
+    } else {
+        let text = std::fs::read_to_string(&config.robot)
+            .with_context(|| format!("reading {}", config.robot))?;
+        Robot::from_toml_str(&text)?
+    };
+    let script = match config.input.kind {
+        InputKind::Script => {
+            let text = std::fs::read_to_string(&config.input.script)
+                .with_context(|| format!("reading {}", config.input.script))?;
+            Some(
+                Script::from_toml(&text)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", config.input.script))?,
+            )
+        }
+        InputKind::Demo => None,
+        InputKind::Gamepad => anyhow::bail!(
+            "input.kind = \"gamepad\" is not available in this build: use \"demo\" or \"script\""
+        ),
+    };
+    let meshes = crate::assets::Meshes::load(None)?;
+    let scene = Scene::new(&robot, |n| meshes.get(n).cloned())?;
+
+    let clock = MonotonicClock::new();
+    let (mut child, truth_path, sim_port) = if config.link.transport == TransportKind::Sim {
+        let port = free_udp_port()?;
+        let (child, truth) = spawn_sim(&config, port)?;
+        (Some(child), Some(truth), Some(port))
+    } else {
+        (None, None, None)
+    };
+    let transport = match open_link(&config, clock, sim_port) {
+        Ok(t) => t,
+        Err(e) => {
+            if let Some(c) = child.as_mut() {
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+            return Err(e);
+        }
+    };
+    STOP.store(false, Ordering::SeqCst);
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, &STOP).context("installing the signal handlers")?;
+    }
+
+    let (cmd_tx, cmd_rx) = sync_channel::<Queued>(64);
+    let (tel_tx, tel_rx) = sync_channel::<(u64, Telemetry)>(256);
+    let (input_tx, input_rx) = sync_channel::<(u64, OperatorInput)>(64);
+    let (status_tx, status_rx) = sync_channel::<Status>(8);
+    let quit = std::sync::Arc::new(AtomicBool::new(false));
+    let wire_latency = std::sync::Arc::new(std::sync::Mutex::new(Samples::new(1 << 17)));
+    let telemetry_count = std::sync::Arc::new(AtomicU64::new(0));
+
+    let link_thread = {
+        let wire = wire_latency.clone();
+        let count = telemetry_count.clone();
+        std::thread::Builder::new()
+            .name("vcr-link".into())
+            .spawn(move || link_loop(transport, clock, cmd_rx, tel_tx, wire, count))?
+    };
+    let input_thread = {
+        let quit = quit.clone();
+        std::thread::Builder::new()
+            .name("vcr-input".into())
+            .spawn(move || input_loop(script, clock, input_tx, quit))?
+    };
+    let start = State::default();
+    let nominal_up = (config.predictor.nominal_one_way_delay_ms * 1000.0) as u64;
+    let core = ControlCore::new(robot.clone(), scene, config.safety, nominal_up, start);
+    let control_thread = {
+        let quit = quit.clone();
+        let rate = config.control.rate_hz;
+        let interval = config.status.interval_s;
+        std::thread::Builder::new()
+            .name("vcr-control".into())
+            .spawn(move || {
+                control_loop(
+                    core, clock, rate, interval, tel_rx, input_rx, cmd_tx, status_tx, quit,
+                )
+            })?
+    };
+
+    // Main thread: status lines, the prediction error against the simulator's truth, stop.
+    let mut truth = truth_path.as_ref().map(|p| TruthTail::new(p.clone()));
+    let mut errors = Vec::new();
+    let end_us = a.duration.map(|d| (d * 1e6) as u64);
+    loop {
+        if STOP.load(Ordering::SeqCst) || end_us.is_some_and(|e| clock.now_us() >= e) {
+            break;
+        }
+        if let Ok(s) = status_rx.recv_timeout(Duration::from_millis(50)) {
+            let err = truth.as_mut().and_then(|t| t.error_mm(&s));
+            if let Some(e) = err {
+                errors.push(e);
+            }
+            let _ = writeln!(std::io::stderr().lock(), "{}", status_line(&s, err));
+        }
+    }
+    // Bring the machine to a stop, then close everything.
+    quit.store(true, Ordering::SeqCst);
+    let (ticks, late, dropped) = control_thread.join().unwrap_or((0, [f64::NAN; 3], 0));
+    let _ = input_thread.join();
+    let (sent, link_stats) = link_thread
+        .join()
+        .unwrap_or((0, link::LinkStats::default()));
+    if let Some(c) = child.as_mut() {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+    if let Some(p) = &truth_path {
+        let _ = std::fs::remove_file(p);
+    }
+    let wire = wire_latency.lock().map(|s| s.sorted()).unwrap_or_default();
+    let (w50, w99, wmax) = percentiles(&wire);
+    errors.sort_by(f64::total_cmp);
+    let prediction_error_mm = (!errors.is_empty()).then(|| {
+        let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+        let (_, p99, max) = percentiles(&errors);
+        [rms, p99, max]
+    });
+    let summary = RunSummary {
+        duration_s: clock.now_us() as f64 * 1e-6,
+        rate_hz: config.control.rate_hz,
+        ticks,
+        tick_lateness_us: late,
+        input_to_wire_us: [w50, w99, wmax],
+        commands_sent: sent,
+        commands_dropped: dropped,
+        telemetry_received: telemetry_count.load(Ordering::Relaxed),
+        prediction_error_mm,
+        link: link_stats,
+    };
+    Ok(serde_json::to_string_pretty(&summary)?)
+}
+
+fn status_line(s: &Status, err_mm: Option<f64>) -> String {
+    let ms = |v: Option<f64>| v.map_or("  ?".to_owned(), |v| format!("{v:3.0}"));
+    let safety = if s.estop {
+        "E-STOP".to_owned()
+    } else if s.link_alarm {
+        "LINK ALARM".to_owned()
+    } else if s.reasons == 0 {
+        "ok".to_owned()
+    } else {
+        format!("limited {:#x}", s.reasons)
+    };
+    format!(
+        "t {:6.1} s | loop {} ticks, late p99 {:.0} µs max {:.0} µs | delay up {} ms down {} ms | prediction error {} | telemetry {}, dropped commands {} | grasp {} | clearance {:.3} m | safety {}",
+        s.t_us as f64 * 1e-6,
+        s.ticks,
+        s.late_p99_us,
+        s.late_max_us,
+        ms(s.uplink_ms),
+        ms(s.downlink_ms),
+        err_mm.map_or("n/a".into(), |e| format!("{e:.1} mm")),
+        s.telemetry,
+        s.commands_dropped,
+        if s.grasped { "holding" } else { "none" },
+        s.clearance_m,
+        safety,
+    )
+}
+
+fn link_loop(
+    mut transport: Box<dyn Transport>,
+    clock: MonotonicClock,
+    commands: Receiver<Queued>,
+    telemetry: SyncSender<(u64, Telemetry)>,
+    wire: std::sync::Arc<std::sync::Mutex<Samples>>,
+    count: std::sync::Arc<AtomicU64>,
+) -> (u64, link::LinkStats) {
+    let mut sent = 0;
+    let mut reported = false;
+    let mut last_send_us: Option<u64> = None;
+    let mut heartbeat_seq = 0u32;
+    loop {
+        // Runs until the control thread has finished (its hold commands included) and hung up.
+        let mut quitting = false;
+        // A heartbeat when nothing else went out for 100 ms (the protocol's rule): it also tells
+        // a UDP robot where to send its telemetry.
+        let now = clock.now_us();
+        if last_send_us.is_none_or(|t| now.saturating_sub(t) >= 100_000) {
+            heartbeat_seq = heartbeat_seq.wrapping_add(1);
+            let hb = Message::Heartbeat(link::protocol::Heartbeat {
+                seq: heartbeat_seq,
+                time_us: now,
+            });
+            if transport.send(&hb).is_ok() {
+                last_send_us = Some(now);
+            }
+        }
+        loop {
+            let q = match commands.try_recv() {
+                Ok(q) => q,
+                Err(std::sync::mpsc::TryRecvError::Empty) => break,
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                    quitting = true;
+                    break;
+                }
+            };
+            match transport.send(&q.message) {
+                Ok(()) => {
+                    sent += 1;
+                    last_send_us = Some(clock.now_us());
+                    if let (Some(t), Ok(mut w)) = (q.input_us, wire.try_lock()) {
+                        w.push((clock.now_us().saturating_sub(t)) as f64);
+                    }
+                }
+                Err(e) if !reported => {
+                    // Reported once; the control loop's link watchdog stops the machine.
+                    let _ = writeln!(std::io::stderr().lock(), "error: link: {e}");
+                    reported = true;
+                }
+                Err(_) => {}
+            }
+        }
+        if quitting {
+            return (sent, transport.stats());
+        }
+        match transport.recv(Duration::from_millis(1)) {
+            Ok(Some(Message::Telemetry(t))) => {
+                count.fetch_add(1, Ordering::Relaxed);
+                let _ = telemetry.try_send((clock.now_us(), t));
+            }
+            Ok(_) => {}
+            Err(e) => {
+                if !reported {
+                    let _ = writeln!(std::io::stderr().lock(), "error: link: {e}");
+                    reported = true;
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+    }
+}
+
+fn input_loop(
+    script: Option<Script>,
+    clock: MonotonicClock,
+    inputs: SyncSender<(u64, OperatorInput)>,
+    quit: std::sync::Arc<AtomicBool>,
+) {
+    let start = clock.now_us();
+    while !quit.load(Ordering::SeqCst) {
+        let now = clock.now_us();
+        let t_s = (now - start) as f64 * 1e-6;
+        let input = match &script {
+            Some(s) => s.at(t_s),
+            None => Some(demo(t_s)),
+        };
+        if let Some(i) = input {
+            let _ = inputs.try_send((now, i));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn control_loop(
+    mut core: ControlCore,
+    clock: MonotonicClock,
+    rate_hz: f64,
+    status_interval_s: f64,
+    telemetry: Receiver<(u64, Telemetry)>,
+    inputs: Receiver<(u64, OperatorInput)>,
+    commands: SyncSender<Queued>,
+    status: SyncSender<Status>,
+    quit: std::sync::Arc<AtomicBool>,
+) -> (u64, [f64; 3], u64) {
+    let period_us = (1.0e6 / rate_hz) as u64;
+    let mut lateness = Samples::new(1 << 18);
+    let mut window = Samples::new((rate_hz * status_interval_s) as usize + 1);
+    let mut next = clock.now_us() + period_us;
+    let mut next_status = clock.now_us() + (status_interval_s * 1e6) as u64;
+    let (mut ticks, mut dropped, mut telemetry_count) = (0u64, 0u64, 0u64);
+    let mut newest_input: Option<u64> = None;
+    let mut estop_sent = false;
+    let mut stopping_ticks = 0;
+    loop {
+        // Sleep most of the way, then yield until the deadline: never block on anything else.
+        let now = clock.now_us();
+        if next > now + 300 {
+            std::thread::sleep(Duration::from_micros(next - now - 300));
+        }
+        while clock.now_us() < next {
+            std::thread::yield_now();
+        }
+        let now = clock.now_us();
+        let late = now.saturating_sub(next) as f64;
+        lateness.push(late);
+        window.push(late);
+        next += period_us;
+        if next <= now {
+            next = now + period_us;
+        }
+        ticks += 1;
+        while let Ok((t, tel)) = telemetry.try_recv() {
+            core.on_telemetry(t, &tel);
+            telemetry_count += 1;
+        }
+        let quitting = quit.load(Ordering::SeqCst);
+        while let Ok((t, i)) = inputs.try_recv() {
+            if !quitting {
+                core.on_input(t, i);
+                newest_input = Some(t);
+            }
+        }
+        if quitting {
+            // Stop: the deadman is released, so the next ticks command a hold.
+            core.on_input(now, OperatorInput::default());
+            stopping_ticks += 1;
+        }
+        let out = core.tick(now);
+        if out.decision.estop && !estop_sent {
+            estop_sent = true;
+            let _ = commands.try_send(Queued {
+                message: Message::EStop(EStop {
+                    seq: 1,
+                    time_us: now,
+                    source: 1,
+                }),
+                input_us: None,
+            });
+        }
+        if !out.decision.estop {
+            estop_sent = false;
+        }
+        if let Some(c) = out.command {
+            let q = Queued {
+                message: Message::Command(c),
+                input_us: newest_input.take(),
+            };
+            if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = commands.try_send(q)
+            {
+                dropped += 1;
+            }
+        }
+        if now >= next_status {
+            next_status += (status_interval_s * 1e6) as u64;
+            let w = window.sorted();
+            let (_, p99, max) = percentiles(&w);
+            window = Samples::new(w.len().max(1));
+            let tip = core.predictor.predicted_joints().map(|m| {
+                let r = core.robot();
+                let t = kinematics::closed_form::base_from_upper_tip(
+                    &r.chain_angles(&m),
+                    r.offsets_m(),
+                )
+                .translation
+                .vector;
+                [t.x, t.y, t.z]
+            });
+            let d = &core.predictor.delays;
+            let _ = status.try_send(Status {
+                t_us: now,
+                ticks,
+                late_p99_us: p99,
+                late_max_us: max,
+                uplink_ms: d.uplink_us.map(|u| u * 1e-3),
+                downlink_ms: d.downlink_us.map(|u| u * 1e-3),
+                offset_us: d.offset_us,
+                predicted_tip: tip,
+                link_alarm: core.safety.link_alarm(),
+                estop: core.safety.estop_latched(),
+                reasons: out.decision.reasons,
+                grasped: out.grasped,
+                clearance_m: out.clearance_m,
+                telemetry: telemetry_count,
+                commands_dropped: dropped,
+            });
+        }
+        // A quarter second of hold commands, so the machine is stopped when the link closes.
+        if quitting && stopping_ticks > (rate_hz * 0.25) as u64 {
+            let (p50, p99, max) = percentiles(&lateness.sorted());
+            return (ticks, [p50, p99, max], dropped);
+        }
+    }
+}
+
+/// Follows the simulator's ground-truth file and scores the prediction against it.
+struct TruthTail {
+    path: PathBuf,
+    reader: Option<std::io::BufReader<std::fs::File>>,
+    recent: VecDeque<(u64, [f64; 3])>,
+}
+
+impl TruthTail {
+    fn new(path: PathBuf) -> Self {
+        Self {
+            path,
+            reader: None,
+            recent: VecDeque::with_capacity(512),
+        }
+    }
+
+    /// Fingertip error (mm) of a status snapshot's prediction against the truth at the same
+    /// instant (robot time = daemon time + clock offset).
+    fn error_mm(&mut self, s: &Status) -> Option<f64> {
+        if self.reader.is_none() {
+            self.reader = std::fs::File::open(&self.path)
+                .ok()
+                .map(std::io::BufReader::new);
+        }
+        let reader = self.reader.as_mut()?;
+        let mut line = String::new();
+        while reader.read_line(&mut line).ok()? > 0 {
+            if let Ok(v) = serde_json::from_str::<serde_json::Value>(&line)
+                && let (Some(t), Some(tip)) = (v["t_us"].as_u64(), v["tip_m"].as_array())
+                && tip.len() == 3
+            {
+                if self.recent.len() == self.recent.capacity() {
+                    self.recent.pop_front();
+                }
+                let p = [0, 1, 2].map(|k| tip[k].as_f64().unwrap_or(f64::NAN));
+                self.recent.push_back((t, p));
+            }
+            line.clear();
+        }
+        let at = (s.t_us as f64 + s.offset_us?) as u64;
+        let tip = s.predicted_tip?;
+        let (_, truth) = self.recent.iter().min_by_key(|(t, _)| t.abs_diff(at))?;
+        let d: f64 = (0..3)
+            .map(|k| (tip[k] - truth[k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        d.is_finite().then_some(d * 1e3)
+    }
+}

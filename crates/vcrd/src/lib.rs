@@ -1,0 +1,16 @@
+//! The vcr daemon's library: control loop, predictor, safety, operator input, the simulated
+//! robot, and the tool subcommands. `main.rs` only parses arguments and reports errors.
+
+pub mod args;
+pub mod assets;
+pub mod config;
+pub mod control;
+pub mod daemon;
+pub mod eval;
+pub mod hydraulics;
+pub mod operator;
+pub mod predictor;
+pub mod robot_sim;
+pub mod safety;
+pub mod sim;
+pub mod tools;

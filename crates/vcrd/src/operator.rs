@@ -1,0 +1,135 @@
+//! Operator input: what the sticks and buttons ask for, from a scripted (timed) command file
+//! or the built-in demo operator. Every input is checked before it reaches the control loop.
+
+use serde::{Deserialize, Serialize};
+
+/// How the sticks are read.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Rates of swing, boom, arm, wrist pitch and opening (rad/s), as in the paper.
+    #[default]
+    Joint,
+    /// Fingertip velocity (x, y, z in m/s), pitch rate and opening rate (rad/s): straight lines.
+    Cartesian,
+}
+
+/// One sample of the operator's controls.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorInput {
+    #[serde(default)]
+    pub mode: Mode,
+    pub rates: [f64; 5],
+    /// Held to allow motion.
+    pub deadman: bool,
+    #[serde(default)]
+    pub estop: bool,
+    /// Clears a latched e-stop (only with the deadman released).
+    #[serde(default)]
+    pub reset: bool,
+}
+
+/// Largest rate an input may ask for (rad/s or m/s); beyond is refused as corrupt.
+pub const MAX_INPUT_RATE: f64 = 5.0;
+
+impl OperatorInput {
+    /// Refuses NaN, infinite and out-of-range rates.
+    pub fn validate(&self) -> Result<(), String> {
+        for (k, r) in self.rates.iter().enumerate() {
+            if !r.is_finite() || r.abs() > MAX_INPUT_RATE {
+                return Err(format!(
+                    "rate {k} = {r} is not a finite number within ±{MAX_INPUT_RATE}"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A timed command file: inputs held from each step's time until the next.
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Script {
+    #[serde(rename = "step")]
+    pub steps: Vec<ScriptStep>,
+}
+
+#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScriptStep {
+    pub at_s: f64,
+    #[serde(flatten)]
+    pub input: OperatorInput,
+}
+
+impl Script {
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let s: Script = toml::from_str(text).map_err(|e| e.to_string())?;
+        let mut last = f64::NEG_INFINITY;
+        for (k, step) in s.steps.iter().enumerate() {
+            if !step.at_s.is_finite() || step.at_s < last {
+                return Err(format!(
+                    "step {k}: at_s {} must be finite and not decrease",
+                    step.at_s
+                ));
+            }
+            last = step.at_s;
+            step.input
+                .validate()
+                .map_err(|e| format!("step {k}: {e}"))?;
+        }
+        Ok(s)
+    }
+
+    /// The input in force at `t_s` (none before the first step).
+    pub fn at(&self, t_s: f64) -> Option<OperatorInput> {
+        self.steps
+            .iter()
+            .take_while(|s| s.at_s <= t_s)
+            .last()
+            .map(|s| s.input)
+    }
+
+    pub fn duration_s(&self) -> f64 {
+        self.steps.last().map_or(0.0, |s| s.at_s)
+    }
+}
+
+/// The demo operator used when no joystick is present: smooth motions of every joint with
+/// the deadman held.
+pub fn demo(t_s: f64) -> OperatorInput {
+    OperatorInput {
+        mode: Mode::Joint,
+        rates: crate::eval::scripted_rates(t_s),
+        deadman: true,
+        estop: false,
+        reset: false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scripts_parse_hold_and_refuse_bad_steps() {
+        let s = Script::from_toml(
+            "[[step]]\nat_s = 0.0\nrates = [0.1, 0, 0, 0, 0]\ndeadman = true\n\
+             [[step]]\nat_s = 2.0\nrates = [0, 0, 0, 0, 0]\ndeadman = false\n",
+        )
+        .unwrap();
+        assert_eq!(s.at(-1.0), None);
+        assert!((s.at(1.0).unwrap().rates[0] - 0.1).abs() < 1e-12);
+        assert!(!s.at(5.0).unwrap().deadman);
+        assert!(
+            Script::from_toml("[[step]]\nat_s = 0.0\nrates = [nan, 0, 0, 0, 0]\ndeadman = true\n")
+                .is_err()
+        );
+        assert!(Script::from_toml("[[step]]\nat_s = 1.0\nrates = [0, 0, 0, 0, 0]\ndeadman = true\n[[step]]\nat_s = 0.5\nrates = [0, 0, 0, 0, 0]\ndeadman = true\n").is_err());
+        assert!(
+            Script::from_toml("[[step]]\nat_s = 0.0\nrates = [9, 0, 0, 0, 0]\ndeadman = true\n")
+                .is_err()
+        );
+    }
+}

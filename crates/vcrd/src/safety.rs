@@ -1,0 +1,573 @@
+//! Safety: what may move, how fast, and when nothing may. Pure logic on an injected clock, so
+//! each rule has a deterministic test that fails without it.
+//!
+//! In order: a latched e-stop (cleared only by an explicit reset with the deadman released),
+//! the link watchdog (no telemetry: stop commanding, alarm, recover when it returns), stale
+//! operator input, the deadman, soft joint limits with slow-down zones, speed and acceleration
+//! limits, and the collision guard on the predicted state.
+
+use serde::{Deserialize, Serialize};
+
+use kinematics::robot::Range;
+
+use crate::operator::OperatorInput;
+
+/// Safety settings (the `[safety]` table of the daemon's config).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyConfig {
+    /// Input older than this stops motion.
+    pub stale_input_ms: f64,
+    /// No telemetry for this long: stop commanding and raise the link alarm.
+    pub link_timeout_ms: f64,
+    /// Width of the slow-down zone inside each joint limit.
+    pub soft_zone_rad: f64,
+    /// Joint rate limits: swing, boom, arm, wrist, opening.
+    pub max_rate_rad_s: [f64; 5],
+    pub max_accel_rad_s2: [f64; 5],
+    /// Collision guard: motion that brings the gripper or arm closer to the work surface slows
+    /// below `surface_slow_m` and stops at `surface_stop_m`; likewise for the machine itself.
+    pub surface_slow_m: f64,
+    pub surface_stop_m: f64,
+    pub machine_slow_m: f64,
+    pub machine_stop_m: f64,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            stale_input_ms: 100.0,
+            link_timeout_ms: 300.0,
+            soft_zone_rad: 0.1,
+            max_rate_rad_s: [0.5, 0.25, 0.35, 0.6, 1.0],
+            max_accel_rad_s2: [1.5, 1.0, 1.2, 2.5, 5.0],
+            surface_slow_m: 0.06,
+            surface_stop_m: 0.005,
+            machine_slow_m: 0.15,
+            machine_stop_m: 0.03,
+        }
+    }
+}
+
+impl SafetyConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("safety.{name} = {v} must be a positive number"))
+            }
+        };
+        positive("stale_input_ms", self.stale_input_ms)?;
+        positive("link_timeout_ms", self.link_timeout_ms)?;
+        positive("soft_zone_rad", self.soft_zone_rad)?;
+        for v in self.max_rate_rad_s {
+            positive("max_rate_rad_s", v)?;
+        }
+        for v in self.max_accel_rad_s2 {
+            positive("max_accel_rad_s2", v)?;
+        }
+        positive("surface_slow_m", self.surface_slow_m)?;
+        positive("surface_stop_m", self.surface_stop_m)?;
+        positive("machine_slow_m", self.machine_slow_m)?;
+        positive("machine_stop_m", self.machine_stop_m)?;
+        if self.surface_stop_m >= self.surface_slow_m || self.machine_stop_m >= self.machine_slow_m
+        {
+            return Err("safety: each stop distance must be below its slow-down distance".into());
+        }
+        Ok(())
+    }
+}
+
+/// Why motion was limited this tick (bit flags, for status and recording).
+pub mod reason {
+    pub const ESTOP: u32 = 1 << 0;
+    pub const LINK: u32 = 1 << 1;
+    pub const STALE_INPUT: u32 = 1 << 2;
+    pub const DEADMAN: u32 = 1 << 3;
+    pub const SOFT_LIMIT: u32 = 1 << 4;
+    pub const SPEED: u32 = 1 << 5;
+    pub const ACCEL: u32 = 1 << 6;
+    pub const COLLISION: u32 = 1 << 7;
+    pub const BAD_INPUT: u32 = 1 << 8;
+    pub const NOT_ANCHORED: u32 = 1 << 9;
+}
+
+/// Clearances now and a short look-ahead along the requested motion.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Clearance {
+    pub surface_now_m: f64,
+    pub surface_ahead_m: f64,
+    pub machine_now_m: f64,
+    pub machine_ahead_m: f64,
+}
+
+/// The outcome of one tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Decision {
+    pub rates: [f64; 5],
+    /// Valves may move at all.
+    pub enable: bool,
+    pub estop: bool,
+    /// An e-stop reset is to be sent.
+    pub reset: bool,
+    pub reasons: u32,
+}
+
+/// Safety state between ticks.
+#[derive(Clone, Debug, Default)]
+pub struct Safety {
+    pub config: SafetyConfig,
+    estop_latched: bool,
+    last_input: Option<(u64, OperatorInput)>,
+    last_telemetry_us: Option<u64>,
+    link_alarm: bool,
+    last_rates: [f64; 5],
+    bad_inputs: u64,
+}
+
+fn guard(now: f64, ahead: f64, slow: f64, stop: f64) -> f64 {
+    if ahead >= now || now >= slow {
+        return 1.0;
+    }
+    ((now - stop) / (slow - stop)).clamp(0.0, 1.0)
+}
+
+impl Safety {
+    pub fn new(config: SafetyConfig) -> Self {
+        Self {
+            config,
+            ..Self::default()
+        }
+    }
+
+    pub fn estop_latched(&self) -> bool {
+        self.estop_latched
+    }
+
+    pub fn link_alarm(&self) -> bool {
+        self.link_alarm
+    }
+
+    pub fn bad_inputs(&self) -> u64 {
+        self.bad_inputs
+    }
+
+    pub fn on_telemetry(&mut self, now_us: u64) {
+        self.last_telemetry_us = Some(now_us);
+    }
+
+    /// Takes an operator input; invalid ones are counted and refused.
+    pub fn on_input(&mut self, now_us: u64, input: OperatorInput) -> bool {
+        if input.validate().is_err() {
+            self.bad_inputs += 1;
+            return false;
+        }
+        if input.estop {
+            self.estop_latched = true;
+        }
+        self.last_input = Some((now_us, input));
+        true
+    }
+
+    /// Whether the link just recovered from an alarm (the caller re-synchronises its setpoint).
+    pub fn link_ok(&mut self, now_us: u64) -> (bool, bool) {
+        let timeout = (self.config.link_timeout_ms * 1000.0) as u64;
+        let ok = self
+            .last_telemetry_us
+            .is_some_and(|t| now_us.saturating_sub(t) <= timeout);
+        let recovered = ok && self.link_alarm;
+        self.link_alarm = !ok;
+        (ok, recovered)
+    }
+
+    // The inputs are distinct quantities of one decision; a struct for them would only rename.
+    #[allow(clippy::too_many_arguments)]
+    /// Filters the operator's requested joint rates at joint position `q` (rad) for a tick of
+    /// `dt_s`, given the joint `limits` and the clearances.
+    pub fn filter(
+        &mut self,
+        now_us: u64,
+        dt_s: f64,
+        q: &[f64; 5],
+        requested: [f64; 5],
+        limits: &[Range; 5],
+        clearance: &Clearance,
+        anchored: bool,
+    ) -> Decision {
+        let mut d = Decision::default();
+        let input = self.last_input.map(|(_, i)| i);
+        // A reset clears the latch only with the deadman released.
+        let mut reset = false;
+        if let Some(i) = input
+            && i.reset
+            && !i.deadman
+            && !i.estop
+            && self.estop_latched
+        {
+            self.estop_latched = false;
+            reset = true;
+        }
+        d.reset = reset;
+        let stop = |d: &mut Decision, why: u32| {
+            d.rates = [0.0; 5];
+            d.reasons |= why;
+        };
+        if self.estop_latched {
+            d.estop = true;
+            stop(&mut d, reason::ESTOP);
+            self.last_rates = d.rates;
+            return d;
+        }
+        if self.link_alarm {
+            stop(&mut d, reason::LINK);
+            self.last_rates = d.rates;
+            return d;
+        }
+        if !anchored {
+            stop(&mut d, reason::NOT_ANCHORED);
+            self.last_rates = d.rates;
+            return d;
+        }
+        d.enable = true;
+        let stale = (self.config.stale_input_ms * 1000.0) as u64;
+        let Some((t_in, i)) = self.last_input else {
+            stop(&mut d, reason::STALE_INPUT);
+            self.last_rates = d.rates;
+            return d;
+        };
+        if now_us.saturating_sub(t_in) > stale {
+            stop(&mut d, reason::STALE_INPUT);
+            self.last_rates = d.rates;
+            return d;
+        }
+        if !i.deadman {
+            stop(&mut d, reason::DEADMAN);
+            self.last_rates = d.rates;
+            return d;
+        }
+        let mut rates = requested;
+        if rates.iter().any(|r| !r.is_finite()) {
+            stop(&mut d, reason::BAD_INPUT);
+            self.last_rates = d.rates;
+            return d;
+        }
+        let c = &self.config;
+        for k in 0..5 {
+            // Soft limits: slow inside the zone, nothing past the limit, towards it.
+            let (lo, hi) = (limits[k].lower, limits[k].upper);
+            let room = if rates[k] > 0.0 { hi - q[k] } else { q[k] - lo };
+            if rates[k] != 0.0 && room < c.soft_zone_rad {
+                rates[k] *= (room / c.soft_zone_rad).clamp(0.0, 1.0);
+                d.reasons |= reason::SOFT_LIMIT;
+            }
+            if rates[k].abs() > c.max_rate_rad_s[k] {
+                rates[k] = rates[k].signum() * c.max_rate_rad_s[k];
+                d.reasons |= reason::SPEED;
+            }
+        }
+        // Collision guard on the predicted state, for motion that closes a clearance.
+        let factor = guard(
+            clearance.surface_now_m,
+            clearance.surface_ahead_m,
+            c.surface_slow_m,
+            c.surface_stop_m,
+        )
+        .min(guard(
+            clearance.machine_now_m,
+            clearance.machine_ahead_m,
+            c.machine_slow_m,
+            c.machine_stop_m,
+        ));
+        if factor < 1.0 {
+            for r in &mut rates {
+                *r *= factor;
+            }
+            d.reasons |= reason::COLLISION;
+        }
+        // Acceleration limits last, so every change of rate is bounded (stops above are not).
+        for ((r, last), accel) in rates
+            .iter_mut()
+            .zip(self.last_rates)
+            .zip(c.max_accel_rad_s2)
+        {
+            let step = accel * dt_s;
+            let delta = *r - last;
+            if delta.abs() > step {
+                *r = last + delta.signum() * step;
+                d.reasons |= reason::ACCEL;
+            }
+        }
+        d.rates = rates;
+        self.last_rates = rates;
+        d
+    }
+}
+
+#[cfg(test)]
+// Exact zeros and exact limits are what these tests check.
+#[allow(clippy::float_cmp)]
+mod tests {
+    use super::*;
+
+    const DT: f64 = 0.002;
+
+    fn limits() -> [Range; 5] {
+        [Range {
+            lower: -1.0,
+            upper: 1.0,
+        }; 5]
+    }
+
+    fn clear() -> Clearance {
+        Clearance {
+            surface_now_m: 1.0,
+            surface_ahead_m: 1.0,
+            machine_now_m: 1.0,
+            machine_ahead_m: 1.0,
+        }
+    }
+
+    fn moving() -> OperatorInput {
+        OperatorInput {
+            rates: [0.2; 5],
+            deadman: true,
+            ..OperatorInput::default()
+        }
+    }
+
+    /// A safety with a live link and an input at t = 0, then `ticks` ticks to ramp up.
+    fn running() -> Safety {
+        let mut s = Safety::new(SafetyConfig::default());
+        s.on_telemetry(0);
+        s.link_ok(0);
+        s.on_input(0, moving());
+        s
+    }
+
+    fn tick(s: &mut Safety, t: u64, q: [f64; 5], c: &Clearance) -> Decision {
+        s.filter(t, DT, &q, moving().rates, &limits(), c, true)
+    }
+
+    #[test]
+    fn motion_passes_when_all_is_well() {
+        let mut s = running();
+        let mut d = Decision::default();
+        for k in 0..100 {
+            d = tick(&mut s, k * 500, [0.0; 5], &clear());
+            s.on_input(k * 500, moving());
+            s.on_telemetry(k * 500);
+        }
+        assert_eq!(d.rates, [0.2; 5]);
+        assert!(d.enable && !d.estop);
+    }
+
+    #[test]
+    fn deadman_released_stops_at_once() {
+        let mut s = running();
+        s.on_input(
+            0,
+            OperatorInput {
+                deadman: false,
+                ..moving()
+            },
+        );
+        let d = tick(&mut s, 1000, [0.0; 5], &clear());
+        assert_eq!(d.rates, [0.0; 5]);
+        assert!(d.reasons & reason::DEADMAN != 0);
+    }
+
+    #[test]
+    fn stale_input_stops_within_100_ms() {
+        let mut s = running();
+        assert!(
+            tick(&mut s, 99_000, [0.0; 5], &clear())
+                .rates
+                .iter()
+                .any(|r| *r != 0.0)
+        );
+        let d = tick(&mut s, 100_001, [0.0; 5], &clear());
+        assert_eq!(d.rates, [0.0; 5]);
+        assert!(d.reasons & reason::STALE_INPUT != 0);
+    }
+
+    #[test]
+    fn link_watchdog_stops_commanding_and_recovers() {
+        let mut s = running();
+        assert_eq!(s.link_ok(300_000), (true, false));
+        assert_eq!(s.link_ok(300_001), (false, false));
+        s.on_input(300_001, moving());
+        let d = tick(&mut s, 300_001, [0.0; 5], &clear());
+        assert!(!d.enable && d.rates == [0.0; 5] && d.reasons & reason::LINK != 0);
+        assert!(s.link_alarm());
+        s.on_telemetry(400_000);
+        assert_eq!(
+            s.link_ok(400_000),
+            (true, true),
+            "recovery is reported once"
+        );
+        assert_eq!(s.link_ok(400_100), (true, false));
+        assert!(tick(&mut s, 400_100, [0.0; 5], &clear()).enable);
+    }
+
+    #[test]
+    fn estop_latches_until_an_explicit_reset_with_the_deadman_released() {
+        let mut s = running();
+        s.on_input(
+            1000,
+            OperatorInput {
+                estop: true,
+                ..moving()
+            },
+        );
+        // Releasing the button does not clear it.
+        s.on_input(2000, moving());
+        let d = tick(&mut s, 2000, [0.0; 5], &clear());
+        assert!(d.estop && d.rates == [0.0; 5]);
+        // A reset while holding the deadman is refused.
+        s.on_input(
+            3000,
+            OperatorInput {
+                reset: true,
+                ..moving()
+            },
+        );
+        assert!(tick(&mut s, 3000, [0.0; 5], &clear()).estop);
+        s.on_input(
+            4000,
+            OperatorInput {
+                reset: true,
+                deadman: false,
+                ..moving()
+            },
+        );
+        let d = tick(&mut s, 4000, [0.0; 5], &clear());
+        assert!(d.reset && !d.estop);
+    }
+
+    #[test]
+    fn soft_limits_slow_then_stop_motion_towards_the_limit() {
+        let mut s = running();
+        for k in 0..200 {
+            s.on_input(k * 500, moving());
+            s.on_telemetry(k * 500);
+            tick(&mut s, k * 500, [0.0; 5], &clear());
+        }
+        let near = tick(&mut s, 100_000, [0.95; 5], &clear());
+        assert!(
+            near.rates.iter().all(|r| *r > 0.0 && *r < 0.2)
+                && near.reasons & reason::SOFT_LIMIT != 0
+        );
+        let at = tick(&mut s, 100_500, [1.0; 5], &clear());
+        assert!(at.rates.iter().all(|r| *r <= near.rates[0]));
+        // Away from the limit is free (after the acceleration limit has turned the rate round).
+        let mut away = at;
+        for k in 0..200 {
+            let t = 101_000 + k * 500;
+            s.on_input(
+                t,
+                OperatorInput {
+                    rates: [-0.2; 5],
+                    ..moving()
+                },
+            );
+            s.on_telemetry(t);
+            away = s.filter(t, DT, &[1.0; 5], [-0.2; 5], &limits(), &clear(), true);
+        }
+        assert!(away.rates.iter().all(|r| *r < 0.0));
+    }
+
+    #[test]
+    fn speed_and_acceleration_are_limited() {
+        let mut s = running();
+        let fast = s.filter(500, DT, &[0.0; 5], [4.0; 5], &limits(), &clear(), true);
+        // One tick from rest: bounded by the acceleration.
+        for (r, a) in fast
+            .rates
+            .iter()
+            .zip(SafetyConfig::default().max_accel_rad_s2)
+        {
+            assert!((*r - a * DT).abs() < 1e-12);
+        }
+        let mut last = fast;
+        for k in 0..2000 {
+            last = s.filter(
+                1000 + k * 10,
+                DT,
+                &[0.0; 5],
+                [4.0; 5],
+                &limits(),
+                &clear(),
+                true,
+            );
+        }
+        assert_eq!(last.rates, SafetyConfig::default().max_rate_rad_s);
+    }
+
+    #[test]
+    fn collision_guard_slows_and_stops_motion_that_closes_a_clearance() {
+        let mut s = running();
+        for k in 0..200 {
+            s.on_input(k * 500, moving());
+            s.on_telemetry(k * 500);
+            tick(&mut s, k * 500, [0.0; 5], &clear());
+        }
+        let closing = Clearance {
+            surface_now_m: 0.03,
+            surface_ahead_m: 0.02,
+            ..clear()
+        };
+        let slowed = tick(&mut s, 100_000, [0.0; 5], &closing);
+        assert!(slowed.reasons & reason::COLLISION != 0 && slowed.rates[0] < 0.2);
+        let touching = Clearance {
+            surface_now_m: 0.004,
+            surface_ahead_m: 0.0,
+            ..clear()
+        };
+        let mut d = slowed;
+        for k in 0..100 {
+            let t = 100_500 + k * 500;
+            s.on_input(t, moving());
+            s.on_telemetry(t);
+            d = tick(&mut s, t, [0.0; 5], &touching);
+        }
+        assert_eq!(d.rates, [0.0; 5]);
+        // Moving away from the surface is allowed.
+        let opening = Clearance {
+            surface_now_m: 0.004,
+            surface_ahead_m: 0.01,
+            ..clear()
+        };
+        let mut d = slowed;
+        for k in 0..100 {
+            let t = 200_000 + k * 500;
+            s.on_input(t, moving());
+            s.on_telemetry(t);
+            d = tick(&mut s, t, [0.0; 5], &opening);
+        }
+        assert!(d.rates[0] > 0.0);
+    }
+
+    #[test]
+    fn nan_and_out_of_range_inputs_are_refused() {
+        let mut s = running();
+        assert!(!s.on_input(
+            1000,
+            OperatorInput {
+                rates: [f64::NAN, 0.0, 0.0, 0.0, 0.0],
+                ..moving()
+            }
+        ));
+        assert!(!s.on_input(
+            1000,
+            OperatorInput {
+                rates: [100.0, 0.0, 0.0, 0.0, 0.0],
+                ..moving()
+            }
+        ));
+        assert_eq!(s.bad_inputs(), 2);
+        // The refused inputs did not refresh the input: it goes stale.
+        let d = tick(&mut s, 150_000, [0.0; 5], &clear());
+        assert!(d.reasons & reason::STALE_INPUT != 0);
+    }
+}
