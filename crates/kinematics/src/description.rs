@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, thiserror::Error)]
 pub enum DescriptionError {
     #[error("robot description is not valid TOML for this schema: {0}")]
-    Parse(#[from] toml::de::Error),
+    Parse(String),
     #[error("robot description field `{field}`: {reason}")]
     Invalid { field: String, reason: String },
 }
@@ -183,7 +183,8 @@ impl Default for IkDescription {
 impl RobotDescription {
     /// Parses and checks a description; geometric checks follow in `Robot::from_description`.
     pub fn from_toml_str(text: &str) -> Result<Self, DescriptionError> {
-        let description: Self = toml::from_str(text)?;
+        let description: Self =
+            toml::from_str(text).map_err(|e| DescriptionError::Parse(toml_error_line(text, &e)))?;
         description.validate()?;
         Ok(description)
     }
@@ -352,6 +353,20 @@ impl RobotDescription {
             ));
         }
         Ok(())
+    }
+}
+
+/// A TOML error as one line: `line L, column C: message`.
+pub fn toml_error_line(text: &str, e: &toml::de::Error) -> String {
+    let message = e.message().trim().replace('\n', " ");
+    match e.span() {
+        Some(span) => {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+            format!("line {line}, column {column}: {message}")
+        }
+        None => message,
     }
 }
 

@@ -72,6 +72,7 @@ pub enum InputKind {
 pub struct InputConfig {
     pub kind: InputKind,
     pub script: String,
+    pub gamepad: crate::gamepad::GamepadMapping,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -125,6 +126,7 @@ impl Default for InputConfig {
         Self {
             kind: InputKind::Demo,
             script: String::new(),
+            gamepad: crate::gamepad::GamepadMapping::default(),
         }
     }
 }
@@ -169,8 +171,20 @@ mismatch = 0.1           # how far the machine's parameters stray from the model
 seed = 1                 # seeds the link emulation and the mismatch
 
 [input]
-kind = "demo"            # "demo" (built-in scripted operator) or "script" (a timed command file)
+kind = "demo"            # "demo" (built-in scripted operator), "script" (a timed command file) or "gamepad"
 script = ""              # the timed command file, for kind = "script"
+
+[input.gamepad]          # gilrs names of the controls, for kind = "gamepad"
+axes = ["LeftStickX", "LeftStickY", "RightStickY", "RightStickX"]  # swing, boom, arm, wrist
+signs = [-1.0, 1.0, 1.0, 1.0]   # -1 inverts an axis
+open = "RightTrigger2"   # analog: opens the gripper
+close = "LeftTrigger2"   # analog: closes it
+deadman = "LeftTrigger"  # hold to allow motion
+estop = "East"           # latches the e-stop
+reset = "Select"         # clears it, with the deadman released
+mode_toggle = "North"    # switches joint / Cartesian mode
+dead_zone = 0.1          # stick travel ignored around the centre
+full_scale = [0.4, 0.2, 0.3, 0.5, 0.8]  # rate at full deflection (rad/s; m/s in Cartesian mode)
 
 [predictor]
 nominal_one_way_delay_ms = 250.0  # assumed until the link delay has been measured
@@ -192,7 +206,8 @@ interval_s = 1.0         # status line period
 
 impl Config {
     pub fn from_toml(text: &str) -> Result<Self, String> {
-        let c: Config = toml::from_str(text).map_err(|e| e.to_string())?;
+        let c: Config =
+            toml::from_str(text).map_err(|e| kinematics::description::toml_error_line(text, &e))?;
         c.validate()?;
         Ok(c)
     }

@@ -248,10 +248,15 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
                     .map_err(|e| anyhow::anyhow!("{}: {e}", config.input.script))?,
             )
         }
-        InputKind::Demo => None,
-        InputKind::Gamepad => anyhow::bail!(
-            "input.kind = \"gamepad\" is not available in this build: use \"demo\" or \"script\""
-        ),
+        InputKind::Demo | InputKind::Gamepad => None,
+    };
+    let gamepad = match config.input.kind {
+        InputKind::Gamepad => Some((
+            gilrs::Gilrs::new()
+                .map_err(|e| anyhow::anyhow!("opening the gamepad subsystem: {e}"))?,
+            config.input.gamepad.clone(),
+        )),
+        _ => None,
     };
     let meshes = crate::assets::Meshes::load(None)?;
     let scene = Scene::new(&robot, |n| meshes.get(n).cloned())?;
@@ -298,7 +303,10 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
         let quit = quit.clone();
         std::thread::Builder::new()
             .name("vcr-input".into())
-            .spawn(move || input_loop(script, clock, input_tx, quit))?
+            .spawn(move || match gamepad {
+                Some((gilrs, mapping)) => gamepad_loop(gilrs, mapping, clock, input_tx, quit),
+                None => input_loop(script, clock, input_tx, quit),
+            })?
     };
     let start = State::default();
     let nominal_up = (config.predictor.nominal_one_way_delay_ms * 1000.0) as u64;
@@ -486,6 +494,58 @@ fn input_loop(
         };
         if let Some(i) = input {
             let _ = inputs.try_send((now, i));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Reads the first connected gamepad at 100 Hz. When it is lost nothing more is sent: the
+/// input goes stale and the control loop stops the machine.
+fn gamepad_loop(
+    mut gilrs: gilrs::Gilrs,
+    mapping: crate::gamepad::GamepadMapping,
+    clock: MonotonicClock,
+    inputs: SyncSender<(u64, OperatorInput)>,
+    quit: std::sync::Arc<AtomicBool>,
+) {
+    let mut active: Option<gilrs::GamepadId> = gilrs.gamepads().next().map(|(id, _)| id);
+    let say = |m: String| {
+        let _ = writeln!(std::io::stderr().lock(), "{m}");
+    };
+    match active {
+        Some(id) => say(format!("gamepad: using {}", gilrs.gamepad(id).name())),
+        None => say("gamepad: none connected; the machine holds until one is".into()),
+    }
+    let mut mode = crate::operator::Mode::Joint;
+    while !quit.load(Ordering::SeqCst) {
+        while let Some(ev) = gilrs.next_event() {
+            match ev.event {
+                gilrs::EventType::Connected if active.is_none() => {
+                    active = Some(ev.id);
+                    say(format!(
+                        "gamepad: connected {}",
+                        gilrs.gamepad(ev.id).name()
+                    ));
+                }
+                gilrs::EventType::Disconnected if active == Some(ev.id) => {
+                    active = None;
+                    say("gamepad: lost; stopping the machine".into());
+                }
+                gilrs::EventType::ButtonPressed(b, _)
+                    if b == mapping.mode_toggle && active == Some(ev.id) =>
+                {
+                    mode = match mode {
+                        crate::operator::Mode::Joint => crate::operator::Mode::Cartesian,
+                        crate::operator::Mode::Cartesian => crate::operator::Mode::Joint,
+                    };
+                    say(format!("gamepad: {mode:?} mode"));
+                }
+                _ => {}
+            }
+        }
+        if let Some(id) = active {
+            let input = crate::gamepad::read(&gilrs.gamepad(id), &mapping, mode);
+            let _ = inputs.try_send((clock.now_us(), input));
         }
         std::thread::sleep(Duration::from_millis(10));
     }

@@ -48,6 +48,9 @@ fn main() -> ExitCode {
 }
 
 fn report(e: &anyhow::Error) -> ExitCode {
-    let _ = writeln!(std::io::stderr().lock(), "error: {e:#}");
+    // One line, whatever the error's own formatting.
+    let text = format!("{e:#}");
+    let line = text.split_whitespace().collect::<Vec<_>>().join(" ");
+    let _ = writeln!(std::io::stderr().lock(), "error: {line}");
     ExitCode::from(1)
 }

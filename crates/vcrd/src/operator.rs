@@ -65,7 +65,8 @@ pub struct ScriptStep {
 
 impl Script {
     pub fn from_toml(text: &str) -> Result<Self, String> {
-        let s: Script = toml::from_str(text).map_err(|e| e.to_string())?;
+        let s: Script =
+            toml::from_str(text).map_err(|e| kinematics::description::toml_error_line(text, &e))?;
         let mut last = f64::NEG_INFINITY;
         for (k, step) in s.steps.iter().enumerate() {
             if !step.at_s.is_finite() || step.at_s < last {

@@ -416,11 +416,11 @@ fn run_config_defaults_print_and_bad_configs_fail_clearly() {
         1,
     );
     assert!(err.contains("rate_hz"), "{err}");
-    std::fs::write(&bad, "[input]\nkind = \"gamepad\"\n").unwrap();
+    std::fs::write(&bad, "[input.gamepad]\ndeadman = \"Elbow\"\n").unwrap();
     let err = one_line_error(
         &vcrd(&["run", "--config", bad.to_str().unwrap(), "--duration", "1"]),
         1,
     );
-    assert!(err.contains("gamepad"), "{err}");
+    assert!(err.contains("Elbow"), "{err}");
     one_line_error(&vcrd(&["run", "--config", "/no/such.toml"]), 1);
 }
