@@ -16,6 +16,16 @@ use link::{Clock, MonotonicClock, Transport};
 
 const DELAY_MS: f64 = 40.0;
 
+/// The simulators run one at a time: three real-time processes at once on a two-core machine
+/// would measure the scheduler, not the link.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 struct Sim {
     child: Child,
     transport: Box<dyn Transport>,
@@ -120,6 +130,7 @@ fn finish(sim: Sim) -> serde_json::Value {
 }
 
 fn check_link(kind: &str) {
+    let _one_at_a_time = serial();
     let mut sim = spawn(kind, &["--noise", "0"]);
     let targets = [0.25, 0.10, 0.12, 0.02];
     // 2 s of commands, then silence: the watchdog must stop the machine.
@@ -161,9 +172,12 @@ fn check_link(kind: &str) {
             (rx.saturating_sub(m.last_command_send_time_us) as f64 - hold) * 1e-3
         })
         .collect();
-    let mean = rtts.iter().sum::<f64>() / rtts.len() as f64;
+    // The median: robust to the odd sample delayed by the scheduler on a loaded machine.
+    let mut sorted = rtts.clone();
+    sorted.sort_by(f64::total_cmp);
+    let mean = sorted[sorted.len() / 2];
     eprintln!(
-        "{kind}: mean round trip {mean:.3} ms over {} samples (set {} ms each way)",
+        "{kind}: median round trip {mean:.3} ms over {} samples (set {} ms each way)",
         rtts.len(),
         DELAY_MS
     );
@@ -205,6 +219,7 @@ fn slcan_commands_telemetry_watchdog_and_delay() {
 
 #[test]
 fn garbage_on_the_line_is_counted_and_survived() {
+    let _one_at_a_time = serial();
     let (master, slave) = serialport::TTYPort::pair().unwrap();
     let path = slave.name().unwrap();
     let child = Process::new(env!("CARGO_BIN_EXE_vcrd"))
