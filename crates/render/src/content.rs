@@ -5,24 +5,11 @@ use collision::cylinders;
 use kinematics::{MachineJoints, Robot, RobotFrames};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, Unit, Vector3};
 
-/// The meshes the renderer uploads, by index.
-pub const MESH_NAMES: [&str; 12] = [
-    "base",
-    "swing",
-    "boom",
-    "arm",
-    "fixed_plate",
-    "upper_gripper",
-    "lower_gripper",
-    "gripper_rods",
-    "knighthead",
-    "brick",
-    "work_surface",
-    // A unit cylinder (radius 1, from z = 0 to z = 1), scaled per cylinder barrel and rod.
-    "unit_cylinder",
-];
+/// The meshes the renderer uploads, by index: the generated parts in their order, then a
+/// unit cylinder (radius 1, from z = 0 to z = 1) scaled per cylinder barrel and rod.
+pub const MESH_NAMES: &[&str] = &collision::parts::PART_NAMES;
 
-pub const UNIT_CYLINDER: usize = 11;
+pub const UNIT_CYLINDER: usize = MESH_NAMES.len();
 
 /// Surface appearance.
 #[derive(Clone, Copy, Debug, PartialEq)]

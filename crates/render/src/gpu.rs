@@ -191,8 +191,12 @@ impl Renderer {
                 ..Default::default()
             }))?;
 
-        let mut meshes = Vec::with_capacity(MESH_NAMES.len());
-        for (k, name) in MESH_NAMES.iter().enumerate() {
+        let mut meshes = Vec::with_capacity(MESH_NAMES.len() + 1);
+        for (k, name) in MESH_NAMES
+            .iter()
+            .chain(["unit_cylinder"].iter())
+            .enumerate()
+        {
             let m = if k == UNIT_CYLINDER {
                 unit_cylinder()
             } else {

@@ -38,8 +38,9 @@ pub struct RobotArg {
     pub robot: Option<PathBuf>,
 }
 
+/// A pose on the command line: the five chain angles and the opening.
 #[derive(Debug, Args)]
-pub struct FkArgs {
+pub struct PoseArgs {
     /// θ1..θ5, comma-separated (radians unless --deg).
     #[arg(long, value_name = "T1,T2,T3,T4,T5", value_parser = parse_joints, allow_hyphen_values = true)]
     pub joints: [f64; 5],
@@ -49,6 +50,30 @@ pub struct FkArgs {
     /// Angles on the command line are in degrees.
     #[arg(long)]
     pub deg: bool,
+}
+
+impl PoseArgs {
+    /// An angle from the command line in radians.
+    pub fn rad(&self, v: f64) -> f64 {
+        if self.deg { v.to_radians() } else { v }
+    }
+
+    pub fn joints_rad(&self) -> [f64; 5] {
+        self.joints.map(|v| self.rad(v))
+    }
+
+    /// The opening, or the description's default.
+    pub fn opening_rad(&self, robot: &kinematics::Robot) -> f64 {
+        self.opening
+            .map(|v| self.rad(v))
+            .unwrap_or(robot.description().gripper.default_opening_rad)
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct FkArgs {
+    #[command(flatten)]
+    pub pose: PoseArgs,
     #[command(flatten)]
     pub robot: RobotArg,
 }
@@ -73,19 +98,12 @@ pub struct IkArgs {
 
 #[derive(Debug, Args)]
 pub struct ContactsArgs {
-    /// θ1..θ5, comma-separated (radians unless --deg).
-    #[arg(long, value_name = "T1,T2,T3,T4,T5", value_parser = parse_joints, allow_hyphen_values = true)]
-    pub joints: [f64; 5],
-    /// Angle between the fingers (default: the description's default opening).
-    #[arg(long, value_parser = parse_finite, allow_hyphen_values = true)]
-    pub opening: Option<f64>,
+    #[command(flatten)]
+    pub pose: PoseArgs,
     /// A brick: x,y,z of the centre of its bottom face (m, base frame) and yaw about +y; repeat
     /// for more bricks.
     #[arg(long = "brick", value_name = "X,Y,Z,YAW", value_parser = parse_brick, allow_hyphen_values = true)]
     pub bricks: Vec<[f64; 4]>,
-    /// Angles on the command line are in degrees.
-    #[arg(long)]
-    pub deg: bool,
     /// Directory of part meshes (`NAME.stl`); default: the built-in meshes.
     #[arg(long, value_name = "DIR")]
     pub meshes: Option<PathBuf>,
@@ -95,12 +113,9 @@ pub struct ContactsArgs {
 
 #[derive(Debug, Args)]
 pub struct RenderArgs {
-    /// θ1..θ5 of the robot drawn solid (radians unless --deg).
-    #[arg(long, value_name = "T1,T2,T3,T4,T5", value_parser = parse_joints, allow_hyphen_values = true)]
-    pub joints: [f64; 5],
-    /// Angle between the fingers (default: the description's default opening).
-    #[arg(long, value_parser = parse_finite, allow_hyphen_values = true)]
-    pub opening: Option<f64>,
+    /// The robot drawn solid.
+    #[command(flatten)]
+    pub pose: PoseArgs,
     /// θ1..θ5 of a second robot drawn as a translucent ghost (the delayed real machine).
     #[arg(long, value_name = "T1,T2,T3,T4,T5", value_parser = parse_joints, allow_hyphen_values = true)]
     pub ghost_joints: Option<[f64; 5]>,
@@ -123,9 +138,6 @@ pub struct RenderArgs {
     /// MSAA samples: 4 (anti-aliased) or 1.
     #[arg(long, default_value_t = 4, value_parser = parse_msaa)]
     pub msaa: u32,
-    /// Angles on the command line are in degrees.
-    #[arg(long)]
-    pub deg: bool,
     /// Directory of part meshes (`NAME.stl`); default: the built-in meshes.
     #[arg(long, value_name = "DIR")]
     pub meshes: Option<PathBuf>,

@@ -46,6 +46,12 @@ pub struct RunArgs {
     /// Print the default configuration, every key documented, and exit.
     #[arg(long)]
     pub print_default_config: bool,
+    /// Run the control thread under SCHED_FIFO at this priority (1–99), where permitted.
+    #[arg(long, value_name = "PRIORITY")]
+    pub rt_priority: Option<i32>,
+    /// Lock the daemon's memory into RAM (mlockall), where permitted.
+    #[arg(long)]
+    pub lock_memory: bool,
 }
 
 /// A snapshot the control thread hands to the main thread once per status interval.
@@ -284,6 +290,19 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
         signal_hook::flag::register(sig, &STOP).context("installing the signal handlers")?;
     }
 
+    let warn = |what: &str, why: String| {
+        let _ = writeln!(
+            std::io::stderr().lock(),
+            "warning: {what}: {why}; continuing without it"
+        );
+    };
+    if a.lock_memory
+        && let Err(why) = crate::rt::lock_memory()
+    {
+        warn("--lock-memory", why);
+    }
+    let rt_priority = a.rt_priority;
+
     let (cmd_tx, cmd_rx) = sync_channel::<Queued>(64);
     let (tel_tx, tel_rx) = sync_channel::<(u64, Telemetry)>(256);
     let (input_tx, input_rx) = sync_channel::<(u64, OperatorInput)>(64);
@@ -318,6 +337,14 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
         std::thread::Builder::new()
             .name("vcr-control".into())
             .spawn(move || {
+                if let Some(p) = rt_priority
+                    && let Err(why) = crate::rt::set_fifo_priority(p)
+                {
+                    let _ = writeln!(
+                        std::io::stderr().lock(),
+                        "warning: --rt-priority {p}: {why}; continuing at normal priority"
+                    );
+                }
                 control_loop(
                     core, clock, rate, interval, tel_rx, input_rx, cmd_tx, status_tx, quit,
                 )
@@ -565,7 +592,10 @@ fn control_loop(
 ) -> (u64, [f64; 3], u64) {
     let period_us = (1.0e6 / rate_hz) as u64;
     let mut lateness = Samples::new(1 << 18);
-    let mut window = Samples::new((rate_hz * status_interval_s) as usize + 1);
+    // Lateness of the current status interval, and scratch space to rank it: both sized once.
+    let window_len = (rate_hz * status_interval_s) as usize + 16;
+    let mut window: Vec<f64> = Vec::with_capacity(window_len);
+    let mut scratch: Vec<f64> = Vec::with_capacity(window_len);
     let mut next = clock.now_us() + period_us;
     let mut next_status = clock.now_us() + (status_interval_s * 1e6) as u64;
     let (mut ticks, mut dropped, mut telemetry_count) = (0u64, 0u64, 0u64);
@@ -584,7 +614,9 @@ fn control_loop(
         let now = clock.now_us();
         let late = now.saturating_sub(next) as f64;
         lateness.push(late);
-        window.push(late);
+        if window.len() < window.capacity() {
+            window.push(late);
+        }
         next += period_us;
         if next <= now {
             next = now + period_us;
@@ -633,9 +665,16 @@ fn control_loop(
         }
         if now >= next_status {
             next_status += (status_interval_s * 1e6) as u64;
-            let w = window.sorted();
-            let (_, p99, max) = percentiles(&w);
-            window = Samples::new(w.len().max(1));
+            scratch.clear();
+            scratch.extend_from_slice(&window);
+            window.clear();
+            let max = scratch.iter().copied().fold(0.0, f64::max);
+            let p99 = if scratch.is_empty() {
+                f64::NAN
+            } else {
+                let k = ((scratch.len() as f64 * 0.99) as usize).min(scratch.len() - 1);
+                *scratch.select_nth_unstable_by(k, f64::total_cmp).1
+            };
             let tip = core.predictor.predicted_joints().map(|m| {
                 let r = core.robot();
                 let t = kinematics::closed_form::base_from_upper_tip(

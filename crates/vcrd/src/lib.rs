@@ -12,6 +12,7 @@ pub mod hydraulics;
 pub mod operator;
 pub mod predictor;
 pub mod robot_sim;
+pub mod rt;
 pub mod safety;
 pub mod sim;
 pub mod tools;

@@ -44,15 +44,11 @@ pub fn run(args: &ContactsArgs) -> anyhow::Result<String> {
     let robot = load_robot(&args.robot)?;
     let meshes = Meshes::load(args.meshes.as_deref())?;
     let mut scene = Scene::new(&robot, |n| meshes.get(n).cloned())?;
-    let to_rad = |v: f64| if args.deg { v.to_radians() } else { v };
     for [x, y, z, yaw] in &args.bricks {
-        scene.add_brick([*x, *y, *z], to_rad(*yaw));
+        scene.add_brick([*x, *y, *z], args.pose.rad(*yaw));
     }
-    let joints = args.joints.map(to_rad);
-    let opening = args
-        .opening
-        .map(to_rad)
-        .unwrap_or(robot.description().gripper.default_opening_rad);
+    let joints = args.pose.joints_rad();
+    let opening = args.pose.opening_rad(&robot);
     let before = opening + 1f64.to_radians();
     scene.update(&robot.frames(&joints, before), before);
     let report = scene.update(&robot.frames(&joints, opening), opening);

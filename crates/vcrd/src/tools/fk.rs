@@ -35,12 +35,8 @@ struct FkOut<'a> {
 
 pub fn run(args: &FkArgs) -> anyhow::Result<String> {
     let robot = load_robot(&args.robot)?;
-    let to_rad = |v: f64| if args.deg { v.to_radians() } else { v };
-    let joints_rad = args.joints.map(to_rad);
-    let opening_rad = args
-        .opening
-        .map(to_rad)
-        .unwrap_or(robot.description().gripper.default_opening_rad);
+    let joints_rad = args.pose.joints_rad();
+    let opening_rad = args.pose.opening_rad(&robot);
     let frames = robot.frames(&joints_rad, opening_rad);
     let machine = robot.machine_joints(&joints_rad, opening_rad);
     let cylinders: Vec<CylinderOut> = robot

@@ -11,17 +11,14 @@ use crate::assets::Meshes;
 pub fn run(args: &RenderArgs) -> anyhow::Result<String> {
     let robot = load_robot(&args.robot)?;
     let meshes = Meshes::load(args.meshes.as_deref())?;
-    let to_rad = |v: f64| if args.deg { v.to_radians() } else { v };
-    let opening = args
-        .opening
-        .map(to_rad)
-        .unwrap_or(robot.description().gripper.default_opening_rad);
+    let to_rad = |v: f64| args.pose.rad(v);
+    let opening = args.pose.opening_rad(&robot);
     let spec = FrameSpec {
         width: args.width,
         height: args.height,
         msaa_samples: args.msaa,
         camera: args.camera,
-        joints_rad: args.joints.map(to_rad),
+        joints_rad: args.pose.joints_rad(),
         opening_rad: opening,
         ghost: args.ghost_joints.map(|g| {
             (
