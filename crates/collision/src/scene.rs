@@ -115,6 +115,19 @@ pub struct Clearances {
 }
 
 impl Clearances {
+    /// The nearest approach to the work surface, by gripper or arm.
+    pub fn surface_m(&self) -> f64 {
+        self.gripper_surface_m.min(self.arm_surface_m)
+    }
+
+    /// The nearest approach of the machine to itself.
+    pub fn machine_m(&self) -> f64 {
+        self.gripper_boom_m
+            .min(self.gripper_arm_m)
+            .min(self.gripper_base_m)
+            .min(self.arm_base_m)
+    }
+
     pub fn min_m(&self) -> f64 {
         [
             self.gripper_surface_m,
@@ -322,11 +335,22 @@ impl Scene {
         parry_iso(&(b * Translation3::new(0.0, self.brick_half_m.y, 0.0)))
     }
 
-    /// One tick: pose, contacts, grasp and release, clearances.
-    pub fn update(&mut self, frames: &RobotFrames, opening_rad: f64) -> &Report {
+    fn pose_links(&mut self, frames: &RobotFrames) {
         for (k, link) in Link::ALL.iter().enumerate() {
             self.poses[k] = to_parry(&link.pose(frames));
         }
+    }
+
+    /// Clearances of the robot at a pose, leaving contacts, grasps and bricks as they are: for
+    /// looking ahead along a motion without acting it out.
+    pub fn clearances_at(&mut self, frames: &RobotFrames) -> Clearances {
+        self.pose_links(frames);
+        self.clearances(frames)
+    }
+
+    /// One tick: pose, contacts, grasp and release, clearances.
+    pub fn update(&mut self, frames: &RobotFrames, opening_rad: f64) -> &Report {
+        self.pose_links(frames);
         let closing = self
             .last_opening_rad
             .is_some_and(|last| opening_rad < last - 1e-9);

@@ -78,6 +78,15 @@ fn closing_on_a_brick_grasps_it_and_it_moves_with_the_gripper() {
     assert!(scene.bricks()[b].is_grasped());
     assert!(scene.opposing_grip(b));
 
+    // Looking ahead at another pose neither moves the grasped brick nor releases it.
+    let held = scene.bricks()[b].base_from_brick;
+    let mut elsewhere = m;
+    elsewhere.boom_rad += 0.3;
+    elsewhere.opening_rad += 0.5;
+    scene.clearances_at(&r.frames(&r.chain_angles(&elsewhere), elsewhere.opening_rad));
+    assert!(scene.bricks()[b].is_grasped());
+    assert_eq!(scene.bricks()[b].base_from_brick, held);
+
     // Lift and swing: the brick keeps its pose relative to the fixed plate.
     let plate = |m: &MachineJoints| {
         r.frames(&r.chain_angles(m), m.opening_rad)

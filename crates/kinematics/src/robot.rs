@@ -269,7 +269,7 @@ impl Robot {
         let wrist = four_bar
             .with_range(limits[3].lower, limits[3].upper)
             .map_err(|why| DescriptionError::invalid("linkage", why))?;
-        let wrist_range = wrist_stroke_range(&wrist, &bodies[2], limits[3])?;
+        let wrist_range = wrist_stroke_range(&wrist, &bodies[2])?;
 
         let stroke_limits = [
             limits[0],
@@ -608,7 +608,6 @@ fn triangle(
 fn wrist_stroke_range(
     wrist: &WristFourBar,
     body: &CylinderBody,
-    stated: Range,
 ) -> Result<Range, DescriptionError> {
     let ends = [body.retracted_length_m, body.extended_length_m()];
     let [a, b] = ends.map(|l| wrist.angle_rad(l));
@@ -619,20 +618,10 @@ fn wrist_stroke_range(
         ));
     };
     let range = Range::from_pair(a, b);
-    // Re-derive on the stroke range: it must close, stay on the same branch and be monotonic.
-    let check = wrist
+    // The stroke range must close, keep one assembly branch and be monotonic throughout. It
+    // contains the working range (checked by the caller), so that branch is the working one.
+    wrist
         .with_range(range.lower, range.upper)
         .map_err(|why| DescriptionError::invalid("cylinders.wrist.stroke_m", why))?;
-    let mid = 0.5 * (stated.lower + stated.upper);
-    let same_branch = match (wrist.pose(mid), check.pose(mid)) {
-        (Some(p), Some(q)) => wrist.angle_rad(p.length_m) == check.angle_rad(q.length_m),
-        _ => false,
-    };
-    if !same_branch {
-        return Err(DescriptionError::invalid(
-            "cylinders.wrist.stroke_m",
-            "the stroke range changes the linkage's assembly branch",
-        ));
-    }
     Ok(range)
 }

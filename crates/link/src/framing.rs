@@ -44,6 +44,20 @@ pub struct DecoderStats {
 }
 
 impl DecoderStats {
+    /// Adds another decoder's counts to these.
+    pub fn add(&mut self, o: &DecoderStats) {
+        self.frames += o.frames;
+        self.bytes += o.bytes;
+        self.cobs_errors += o.cobs_errors;
+        self.short_frames += o.short_frames;
+        self.crc_errors += o.crc_errors;
+        self.version_errors += o.version_errors;
+        self.kind_errors += o.kind_errors;
+        self.length_errors += o.length_errors;
+        self.value_errors += o.value_errors;
+        self.overflows += o.overflows;
+    }
+
     pub fn errors(&self) -> u64 {
         self.cobs_errors
             + self.short_frames

@@ -114,20 +114,86 @@ fn read_some(
     }
 }
 
-/// COBS frames over a serial line.
-pub struct SerialTransport {
+/// Decoded messages waiting to be taken, bounded.
+struct Inbox<'a> {
+    pending: &'a mut VecDeque<Message>,
+    stats: &'a mut LinkStats,
+}
+
+impl Inbox<'_> {
+    fn push(&mut self, m: Message) {
+        push_bounded(self.pending, self.stats, m);
+    }
+}
+
+/// A serial port with its read buffer and the queue of what was decoded from it: what the
+/// COBS and the slcan transports share.
+struct SerialLine {
     device: String,
     port: Box<dyn serialport::SerialPort>,
-    decoder: Decoder,
+    buf: [u8; 1024],
     pending: VecDeque<Message>,
     stats: LinkStats,
-    buf: [u8; 1024],
+}
+
+impl SerialLine {
+    fn new(device: &str, port: Box<dyn serialport::SerialPort>) -> Self {
+        Self {
+            device: device.to_owned(),
+            port,
+            buf: [0; 1024],
+            pending: VecDeque::with_capacity(PENDING_CAPACITY),
+            stats: LinkStats::default(),
+        }
+    }
+
+    fn write(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+        self.port.write_all(bytes).map_err(|source| LinkError::Io {
+            device: self.device.clone(),
+            source,
+        })
+    }
+
+    /// The next decoded message within `timeout`. `decode` turns the bytes read into messages
+    /// and may answer on the line (the slcan adapter's acknowledgements).
+    fn recv(
+        &mut self,
+        timeout: Duration,
+        mut decode: impl FnMut(&[u8], &mut Inbox<'_>, &mut dyn std::io::Write) -> std::io::Result<()>,
+    ) -> Result<Option<Message>, LinkError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(m) = self.pending.pop_front() {
+                self.stats.received += 1;
+                return Ok(Some(m));
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            let n = read_some(self.port.as_mut(), &self.device, &mut self.buf, left)?;
+            let mut inbox = Inbox {
+                pending: &mut self.pending,
+                stats: &mut self.stats,
+            };
+            decode(&self.buf[..n], &mut inbox, &mut self.port).map_err(|source| LinkError::Io {
+                device: self.device.clone(),
+                source,
+            })?;
+            if n == 0 && Instant::now() >= deadline && self.pending.is_empty() {
+                return Ok(None);
+            }
+        }
+    }
+}
+
+/// COBS frames over a serial line.
+pub struct SerialTransport {
+    line: SerialLine,
+    decoder: Decoder,
 }
 
 impl std::fmt::Debug for SerialTransport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SerialTransport")
-            .field("device", &self.device)
+            .field("device", &self.line.device)
             .finish()
     }
 }
@@ -139,21 +205,14 @@ impl SerialTransport {
 
     pub fn from_port(device: &str, port: Box<dyn serialport::SerialPort>) -> Self {
         Self {
-            device: device.to_owned(),
-            port,
+            line: SerialLine::new(device, port),
             decoder: Decoder::default(),
-            pending: VecDeque::with_capacity(PENDING_CAPACITY),
-            stats: LinkStats::default(),
-            buf: [0; 1024],
         }
     }
 
     /// Writes raw bytes (tests put garbage on the line with it).
     pub fn write_raw(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
-        self.port.write_all(bytes).map_err(|source| LinkError::Io {
-            device: self.device.clone(),
-            source,
-        })
+        self.line.write(bytes)
     }
 }
 
@@ -161,38 +220,23 @@ impl Transport for SerialTransport {
     fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
         let mut out = [0u8; MAX_ENCODED];
         let n = framing::encode(msg, &mut out);
-        self.write_raw(&out[..n])?;
-        self.stats.sent += 1;
+        self.line.write(&out[..n])?;
+        self.line.stats.sent += 1;
         Ok(())
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
-        let deadline = Instant::now() + timeout;
-        loop {
-            if let Some(m) = self.pending.pop_front() {
-                self.stats.received += 1;
-                return Ok(Some(m));
-            }
-            let left = deadline.saturating_duration_since(Instant::now());
-            let n = read_some(self.port.as_mut(), &self.device, &mut self.buf, left)?;
-            let Self {
-                decoder,
-                pending,
-                stats,
-                buf,
-                ..
-            } = self;
-            decoder.feed(&buf[..n], |m| push_bounded(pending, stats, m));
-            if n == 0 && Instant::now() >= deadline && self.pending.is_empty() {
-                return Ok(None);
-            }
-        }
+        let decoder = &mut self.decoder;
+        self.line.recv(timeout, |bytes, inbox, _| {
+            decoder.feed(bytes, |m| inbox.push(m));
+            Ok(())
+        })
     }
 
     fn stats(&self) -> LinkStats {
         LinkStats {
             framing: Some(self.decoder.stats()),
-            ..self.stats
+            ..self.line.stats
         }
     }
 }
@@ -208,22 +252,18 @@ pub enum SlcanRole {
 
 /// CAN frames over an slcan serial line.
 pub struct SlcanTransport<C> {
-    device: String,
-    port: Box<dyn serialport::SerialPort>,
+    line: SerialLine,
     role: SlcanRole,
     decoder: slcan::Decoder,
     assembler: can::Assembler,
     node: u8,
     clock: C,
-    pending: VecDeque<Message>,
-    stats: LinkStats,
-    buf: [u8; 1024],
 }
 
 impl<C> std::fmt::Debug for SlcanTransport<C> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SlcanTransport")
-            .field("device", &self.device)
+            .field("device", &self.line.device)
             .finish()
     }
 }
@@ -237,16 +277,12 @@ impl<C: Clock> SlcanTransport<C> {
         clock: C,
     ) -> Result<Self, LinkError> {
         let mut t = Self {
-            device: device.to_owned(),
-            port,
+            line: SerialLine::new(device, port),
             role,
             decoder: slcan::Decoder::default(),
             assembler: can::Assembler::new(node),
             node,
             clock,
-            pending: VecDeque::with_capacity(PENDING_CAPACITY),
-            stats: LinkStats::default(),
-            buf: [0; 1024],
         };
         if let SlcanRole::Host { bitrate_code } = role {
             let setup = [
@@ -258,22 +294,15 @@ impl<C: Clock> SlcanTransport<C> {
                 b'O',
                 b'\r',
             ];
-            t.write(&setup)?;
+            t.line.write(&setup)?;
         }
         Ok(t)
-    }
-
-    fn write(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
-        self.port.write_all(bytes).map_err(|source| LinkError::Io {
-            device: self.device.clone(),
-            source,
-        })
     }
 
     fn send_frame(&mut self, f: &CanFrame) -> Result<(), LinkError> {
         let mut line = [0u8; 27];
         let n = slcan::encode_frame(f, &mut line);
-        self.write(&line[..n])
+        self.line.write(&line[..n])
     }
 }
 
@@ -283,52 +312,44 @@ impl<C: Clock> Transport for SlcanTransport<C> {
         for f in frames.as_slice() {
             self.send_frame(f)?;
         }
-        self.stats.sent += 1;
+        self.line.stats.sent += 1;
         Ok(())
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
-        let deadline = Instant::now() + timeout;
-        loop {
-            if let Some(m) = self.pending.pop_front() {
-                self.stats.received += 1;
-                return Ok(Some(m));
-            }
-            let left = deadline.saturating_duration_since(Instant::now());
-            let n = read_some(self.port.as_mut(), &self.device, &mut self.buf, left)?;
-            let mut acks = 0;
-            for k in 0..n {
-                match self.decoder.push(self.buf[k]) {
+        let Self {
+            line,
+            role,
+            decoder,
+            assembler,
+            clock,
+            ..
+        } = self;
+        line.recv(timeout, |bytes, inbox, port| {
+            for &b in bytes {
+                match decoder.push(b) {
                     Some(slcan::Event::Frame(f)) => {
-                        let now = self.clock.now_us();
-                        if let Some(m) = self.assembler.push(&f, now) {
-                            push_bounded(&mut self.pending, &mut self.stats, m);
+                        if let Some(m) = assembler.push(&f, clock.now_us()) {
+                            inbox.push(m);
                         }
                     }
                     Some(
                         slcan::Event::SetBitrate(_) | slcan::Event::Open | slcan::Event::Close,
-                    ) => {
-                        acks += 1;
+                    ) if *role == SlcanRole::Adapter => {
+                        port.write_all(b"\r")?;
                     }
                     _ => {}
                 }
             }
-            if self.role == SlcanRole::Adapter {
-                for _ in 0..acks {
-                    self.write(b"\r")?;
-                }
-            }
-            if n == 0 && Instant::now() >= deadline && self.pending.is_empty() {
-                return Ok(None);
-            }
-        }
+            Ok(())
+        })
     }
 
     fn stats(&self) -> LinkStats {
         LinkStats {
             slcan: Some(self.decoder.stats()),
             can: Some(self.assembler.stats()),
-            ..self.stats
+            ..self.line.stats
         }
     }
 }
@@ -404,16 +425,7 @@ impl Transport for UdpTransport {
                     let mut decoder = Decoder::default();
                     let mut got = None;
                     decoder.feed(&buf[..n], |m| got = Some(m));
-                    let s = decoder.stats();
-                    self.decoder_stats.frames += s.frames;
-                    self.decoder_stats.bytes += s.bytes;
-                    self.decoder_stats.crc_errors += s.crc_errors;
-                    self.decoder_stats.cobs_errors += s.cobs_errors;
-                    self.decoder_stats.short_frames += s.short_frames;
-                    self.decoder_stats.version_errors += s.version_errors;
-                    self.decoder_stats.kind_errors += s.kind_errors;
-                    self.decoder_stats.length_errors += s.length_errors;
-                    self.decoder_stats.value_errors += s.value_errors;
+                    self.decoder_stats.add(&decoder.stats());
                     if let Some(m) = got {
                         self.stats.received += 1;
                         return Ok(Some(m));

@@ -5,10 +5,9 @@
 
 use collision::Scene;
 use kinematics::{MachineJoints, Robot};
-use link::protocol::{Command, Telemetry, command_flags};
+use link::protocol::{Command, CylinderTarget, Telemetry, command_flags};
 use nalgebra::{Matrix5, Vector5};
 
-use crate::eval::{command_for, setpoint_for};
 use crate::hydraulics::{Params, Setpoint, State};
 use crate::operator::{Mode, OperatorInput};
 use crate::predictor::{Predictor, telemetry_joints};
@@ -40,6 +39,33 @@ pub struct ControlCore {
     seq: u32,
     last_tick_us: Option<u64>,
     pending_input: Option<OperatorInput>,
+}
+
+/// Valve setpoint for machine joints and their rates (strokes and speed feed-forward).
+pub fn setpoint_for(robot: &Robot, q: &MachineJoints, rates: &MachineJoints) -> Option<Setpoint> {
+    let a = robot.actuators(q).ok()?;
+    let (swing_rate, speeds) = robot.cylinder_speeds(q, rates).ok()?;
+    Some(Setpoint {
+        strokes_m: a.strokes_m,
+        speeds_m_s: speeds,
+        swing_rad: a.swing_rad,
+        swing_rate_rad_s: swing_rate,
+        enabled: true,
+    })
+}
+
+pub fn command_for(seq: u32, now_us: u64, sp: &Setpoint) -> Command {
+    Command {
+        seq,
+        send_time_us: now_us,
+        flags: if sp.enabled { command_flags::ENABLE } else { 0 },
+        swing_target_rad: sp.swing_rad as f32,
+        swing_rate_rad_s: sp.swing_rate_rad_s as f32,
+        cylinders: core::array::from_fn(|k| CylinderTarget {
+            stroke_m: sp.strokes_m[k] as f32,
+            speed_m_s: sp.speeds_m_s[k] as f32,
+        }),
+    }
 }
 
 /// Joint rates for a Cartesian request: fingertip velocity (3), pitch rate, opening rate.
@@ -116,19 +142,9 @@ impl ControlCore {
             .and_then(|t| telemetry_joints(&self.robot, &t))
     }
 
-    fn clearance_at(&mut self, q: &MachineJoints) -> (f64, f64, bool) {
-        let f = self
-            .robot
-            .frames(&self.robot.chain_angles(q), q.opening_rad);
-        let r = self.scene.update(&f, q.opening_rad);
-        let c = r.clearances;
-        let surface = c.gripper_surface_m.min(c.arm_surface_m);
-        let machine = c
-            .gripper_boom_m
-            .min(c.gripper_arm_m)
-            .min(c.gripper_base_m)
-            .min(c.arm_base_m);
-        (surface, machine, r.grasped.is_some())
+    fn frames_at(&self, q: &MachineJoints) -> kinematics::RobotFrames {
+        self.robot
+            .frames(&self.robot.chain_angles(q), q.opening_rad)
     }
 
     /// One tick at daemon time `now`.
@@ -152,18 +168,26 @@ impl ControlCore {
             Mode::Joint => input.rates,
             Mode::Cartesian => cartesian_rates(&self.robot, &q, &input.rates).unwrap_or([0.0; 5]),
         };
-        // The collision guard looks at the predicted machine and where the request takes it.
-        let base = predicted.unwrap_or(q);
-        let ahead = MachineJoints::from_array(core::array::from_fn(|k| {
-            base.to_array()[k] + requested[k] * GUARD_LOOKAHEAD_S
-        }));
-        let (surface_ahead_m, machine_ahead_m, _) = self.clearance_at(&ahead);
-        let (surface_now_m, machine_now_m, grasped) = self.clearance_at(&base);
-        let clearance = Clearance {
-            surface_now_m,
-            surface_ahead_m,
-            machine_now_m,
-            machine_ahead_m,
+        // The collision guard looks at the predicted machine (the scene's one real update this
+        // tick: contacts and grasps) and where the request would take it (clearances only).
+        // Before the first telemetry there is no pose to look at; safety holds anyway.
+        let (clearance, grasped) = if anchored {
+            let base = predicted.unwrap_or(q);
+            let ahead = MachineJoints::from_array(core::array::from_fn(|k| {
+                base.to_array()[k] + requested[k] * GUARD_LOOKAHEAD_S
+            }));
+            let ahead_c = self.scene.clearances_at(&self.frames_at(&ahead));
+            let report = self.scene.update(&self.frames_at(&base), base.opening_rad);
+            let now_c = report.clearances;
+            let clearance = Clearance {
+                surface_now_m: now_c.surface_m(),
+                surface_ahead_m: ahead_c.surface_m(),
+                machine_now_m: now_c.machine_m(),
+                machine_ahead_m: ahead_c.machine_m(),
+            };
+            (clearance, report.grasped.is_some())
+        } else {
+            (Clearance::default(), false)
         };
         let limits = *self.robot.limits();
         let decision = self.safety.filter(
@@ -177,7 +201,7 @@ impl ControlCore {
         );
         let mut out = TickOutput {
             decision,
-            clearance_m: surface_now_m.min(machine_now_m),
+            clearance_m: clearance.surface_now_m.min(clearance.machine_now_m),
             grasped,
             ..TickOutput::default()
         };

@@ -25,6 +25,7 @@ use crate::config::{Config, DEFAULT_CONFIG, InputKind, TransportKind};
 use crate::control::ControlCore;
 use crate::hydraulics::State;
 use crate::operator::{OperatorInput, Script, demo};
+use crate::stats::{Samples, percentiles, rms};
 
 /// Set by SIGINT or SIGTERM.
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -72,50 +73,6 @@ struct Status {
     clearance_m: f64,
     telemetry: u64,
     commands_dropped: u64,
-}
-
-/// Fixed-capacity sample store: pushes never allocate; the oldest are overwritten.
-#[derive(Debug)]
-struct Samples {
-    values: Vec<f64>,
-    next: usize,
-    full: bool,
-}
-
-impl Samples {
-    fn new(capacity: usize) -> Self {
-        Self {
-            values: vec![0.0; capacity.max(1)],
-            next: 0,
-            full: false,
-        }
-    }
-
-    fn push(&mut self, v: f64) {
-        self.values[self.next] = v;
-        self.next = (self.next + 1) % self.values.len();
-        self.full |= self.next == 0;
-    }
-
-    fn sorted(&self) -> Vec<f64> {
-        let n = if self.full {
-            self.values.len()
-        } else {
-            self.next
-        };
-        let mut v = self.values[..n].to_vec();
-        v.sort_by(f64::total_cmp);
-        v
-    }
-}
-
-/// p50, p99, max of a sorted slice.
-fn percentiles(v: &[f64]) -> (f64, f64, f64) {
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN, f64::NAN);
-    }
-    let at = |q: f64| v[((v.len() as f64 * q) as usize).min(v.len() - 1)];
-    (at(0.5), at(0.99), v[v.len() - 1])
 }
 
 /// What the run did, printed as JSON when it ends.
@@ -385,9 +342,8 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
     let (w50, w99, wmax) = percentiles(&wire);
     errors.sort_by(f64::total_cmp);
     let prediction_error_mm = (!errors.is_empty()).then(|| {
-        let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
         let (_, p99, max) = percentiles(&errors);
-        [rms, p99, max]
+        [rms(&errors), p99, max]
     });
     let summary = RunSummary {
         duration_s: clock.now_us() as f64 * 1e-6,

@@ -6,14 +6,17 @@
 use clap::Args;
 use kinematics::{MachineJoints, Robot};
 use link::conditioner::{DelayLine, Impairment};
-use link::protocol::{Command, CylinderTarget, Message, command_flags};
+use link::protocol::Message;
 use nalgebra::Vector3;
 use rand::{Rng as _, SeedableRng as _};
 use serde::Serialize;
 
-use crate::hydraulics::{Params, Setpoint};
+use crate::control::{command_for, setpoint_for};
+use crate::hydraulics::Params;
+use crate::operator::scripted_rates;
 use crate::predictor::{Predictor, telemetry_joints};
 use crate::sim::{STEP_US, SimRobot};
+use crate::stats::{percentiles, rms};
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
@@ -52,45 +55,6 @@ pub struct Condition {
     pub samples: usize,
 }
 
-/// The scripted operator: smooth, overlapping motions of every joint (rad/s).
-pub fn scripted_rates(t: f64) -> [f64; 5] {
-    let w = |period: f64, phase: f64| (core::f64::consts::TAU * t / period + phase).sin();
-    [
-        0.35 * w(9.0, 0.0),
-        0.12 * w(7.0, 1.0),
-        0.18 * w(5.5, 2.0),
-        0.25 * w(4.0, 0.5),
-        0.4 * w(3.0, 0.0),
-    ]
-}
-
-/// Valve setpoint for machine joints and their rates (strokes and speed feed-forward).
-pub fn setpoint_for(robot: &Robot, q: &MachineJoints, rates: &MachineJoints) -> Option<Setpoint> {
-    let a = robot.actuators(q).ok()?;
-    let (swing_rate, speeds) = robot.cylinder_speeds(q, rates).ok()?;
-    Some(Setpoint {
-        strokes_m: a.strokes_m,
-        speeds_m_s: speeds,
-        swing_rad: a.swing_rad,
-        swing_rate_rad_s: swing_rate,
-        enabled: true,
-    })
-}
-
-pub fn command_for(seq: u32, now_us: u64, sp: &Setpoint) -> Command {
-    Command {
-        seq,
-        send_time_us: now_us,
-        flags: if sp.enabled { command_flags::ENABLE } else { 0 },
-        swing_target_rad: sp.swing_rad as f32,
-        swing_rate_rad_s: sp.swing_rate_rad_s as f32,
-        cylinders: core::array::from_fn(|k| CylinderTarget {
-            stroke_m: sp.strokes_m[k] as f32,
-            speed_m_s: sp.speeds_m_s[k] as f32,
-        }),
-    }
-}
-
 fn tip(robot: &Robot, m: &MachineJoints) -> Vector3<f64> {
     kinematics::closed_form::base_from_upper_tip(&robot.chain_angles(m), robot.offsets_m())
         .translation
@@ -98,13 +62,9 @@ fn tip(robot: &Robot, m: &MachineJoints) -> Vector3<f64> {
 }
 
 fn stats(mut v: Vec<f64>) -> (f64, f64, f64) {
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN, f64::NAN);
-    }
-    let rms = (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt();
     v.sort_by(f64::total_cmp);
-    let p99 = v[((v.len() as f64 * 0.99) as usize).min(v.len() - 1)];
-    (rms, p99, v[v.len() - 1])
+    let (_, p99, max) = percentiles(&v);
+    (rms(&v), p99, max)
 }
 
 /// Runs one condition.

@@ -15,4 +15,5 @@ pub mod robot_sim;
 pub mod rt;
 pub mod safety;
 pub mod sim;
+pub mod stats;
 pub mod tools;

@@ -97,12 +97,24 @@ impl Script {
     }
 }
 
+/// The scripted operator: smooth, overlapping motions of every joint (rad/s).
+pub fn scripted_rates(t: f64) -> [f64; 5] {
+    let w = |period: f64, phase: f64| (core::f64::consts::TAU * t / period + phase).sin();
+    [
+        0.35 * w(9.0, 0.0),
+        0.12 * w(7.0, 1.0),
+        0.18 * w(5.5, 2.0),
+        0.25 * w(4.0, 0.5),
+        0.4 * w(3.0, 0.0),
+    ]
+}
+
 /// The demo operator used when no joystick is present: smooth motions of every joint with
 /// the deadman held.
 pub fn demo(t_s: f64) -> OperatorInput {
     OperatorInput {
         mode: Mode::Joint,
-        rates: crate::eval::scripted_rates(t_s),
+        rates: scripted_rates(t_s),
         deadman: true,
         estop: false,
         reset: false,

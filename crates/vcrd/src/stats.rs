@@ -1,0 +1,76 @@
+//! Sample statistics for the figures the daemon and the evaluation report.
+
+/// Fixed-capacity sample store: pushes never allocate; the oldest are overwritten.
+#[derive(Debug)]
+pub struct Samples {
+    values: Vec<f64>,
+    next: usize,
+    full: bool,
+}
+
+impl Samples {
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            values: vec![0.0; capacity.max(1)],
+            next: 0,
+            full: false,
+        }
+    }
+
+    pub fn push(&mut self, v: f64) {
+        self.values[self.next] = v;
+        self.next = (self.next + 1) % self.values.len();
+        self.full |= self.next == 0;
+    }
+
+    pub fn sorted(&self) -> Vec<f64> {
+        let n = if self.full {
+            self.values.len()
+        } else {
+            self.next
+        };
+        let mut v = self.values[..n].to_vec();
+        v.sort_by(f64::total_cmp);
+        v
+    }
+}
+
+/// p50, p99, max of a sorted slice.
+pub fn percentiles(v: &[f64]) -> (f64, f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN, f64::NAN);
+    }
+    let at = |q: f64| v[((v.len() as f64 * q) as usize).min(v.len() - 1)];
+    (at(0.5), at(0.99), v[v.len() - 1])
+}
+
+/// Root mean square (NaN when empty).
+pub fn rms(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ring_keeps_the_latest_and_percentiles_rank_them() {
+        let mut s = Samples::new(4);
+        for v in [9.0, 1.0, 2.0, 3.0, 4.0] {
+            s.push(v);
+        }
+        let sorted = s.sorted();
+        assert_eq!(sorted.len(), 4);
+        assert!(
+            sorted.iter().all(|v| *v < 9.0),
+            "the oldest was overwritten"
+        );
+        let (p50, _, max) = percentiles(&sorted);
+        assert!((p50 - 3.0).abs() < 1e-12 && (max - 4.0).abs() < 1e-12);
+        assert!((rms(&[3.0, 4.0]) - 12.5f64.sqrt()).abs() < 1e-12);
+        assert!(rms(&[]).is_nan());
+    }
+}
