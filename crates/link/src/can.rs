@@ -192,7 +192,7 @@ pub fn encode(msg: &Message, node: u8) -> Frames {
 }
 
 /// Counts of the assembler.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, schemars::JsonSchema)]
 pub struct AssemblerStats {
     pub frames: u64,
     pub messages: u64,

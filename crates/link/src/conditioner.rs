@@ -60,7 +60,7 @@ impl Impairment {
 }
 
 /// What the conditioner did.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 pub struct ConditionerStats {
     pub delivered: u64,
     pub lost: u64,

@@ -28,7 +28,7 @@ pub fn encode(msg: &Message, out: &mut [u8; MAX_ENCODED]) -> usize {
 }
 
 /// Counts of everything the decoder saw.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, schemars::JsonSchema)]
 pub struct DecoderStats {
     pub frames: u64,
     pub bytes: u64,

@@ -22,7 +22,7 @@ pub enum Event {
 }
 
 /// Counts of the decoder.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, schemars::JsonSchema)]
 pub struct SlcanStats {
     pub lines: u64,
     pub frames: u64,

@@ -33,7 +33,7 @@ pub enum LinkError {
 }
 
 /// Counters of a link, for the status line and the recording.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 pub struct LinkStats {
     pub sent: u64,
     pub received: u64,

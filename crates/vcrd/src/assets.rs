@@ -71,3 +71,8 @@ impl Meshes {
         self.0.iter().find(|(n, _)| *n == name).map(|(_, m)| m)
     }
 }
+
+/// A built-in part's STL file, as embedded (what the recording's scene carries).
+pub fn stl_bytes(name: &str) -> Option<&'static [u8]> {
+    EMBEDDED.iter().find(|(n, _)| *n == name).map(|(_, b)| *b)
+}

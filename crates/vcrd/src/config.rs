@@ -19,6 +19,40 @@ pub struct Config {
     pub predictor: PredictorConfig,
     pub safety: SafetyConfig,
     pub status: StatusConfig,
+    pub record: RecordConfig,
+    pub live: crate::live::LiveConfig,
+    pub scene: SceneConfig,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordConfig {
+    pub enabled: bool,
+    pub dir: String,
+    pub path: String,
+    pub state_hz: f64,
+    pub queue_len: usize,
+    pub flush_interval_s: f64,
+}
+
+impl Default for RecordConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            dir: "recordings".into(),
+            path: String::new(),
+            state_hz: 50.0,
+            queue_len: 8192,
+            flush_interval_s: 1.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SceneConfig {
+    /// Bricks on the work surface: x, y, z (m, base frame, y up) and yaw (rad).
+    pub bricks: Vec<[f64; 4]>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -65,6 +99,8 @@ pub enum InputKind {
     Demo,
     Script,
     Gamepad,
+    /// The Foxglove app's Joystick or Teleop panel, through the live server.
+    Foxglove,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -171,7 +207,8 @@ mismatch = 0.1           # how far the machine's parameters stray from the model
 seed = 1                 # seeds the link emulation and the mismatch
 
 [input]
-kind = "demo"            # "demo" (built-in scripted operator), "script" (a timed command file) or "gamepad"
+kind = "demo"            # "demo" (built-in scripted operator), "script" (a timed command file), "gamepad",
+                         # or "foxglove" (the app's Joystick or Teleop panel, through the live server)
 script = ""              # the timed command file, for kind = "script"
 
 [input.gamepad]          # gilrs names of the controls, for kind = "gamepad"
@@ -202,6 +239,33 @@ machine_stop_m = 0.03
 
 [status]
 interval_s = 1.0         # status line period
+
+[record]                 # every session is recorded to MCAP (Foxglove schemas)
+enabled = true
+dir = "recordings"       # where recordings go, named vcr-YYYYMMDD-HHMMSS.mcap (UTC)
+path = ""                # a file to record to instead (never overwritten)
+state_hz = 50.0          # rate of the recorded robot states (commands and telemetry: every one)
+queue_len = 8192         # records waiting for the disk; beyond, they are dropped and counted
+flush_interval_s = 1.0   # the file is readable up to this long before a crash
+
+[live]                   # Foxglove WebSocket server: the same channels, live
+enabled = true
+host = "127.0.0.1"       # beyond loopback needs tls_cert, tls_key and token
+port = 8765
+tls_cert = ""            # PEM certificate chain
+tls_key = ""             # PEM private key
+token = ""               # clients add ?token=... to the URL (at least 16 characters)
+image_hz = 0.0           # rendered predictive display on /predictive_display/compressed (0: off)
+
+[live.joy]               # sensor_msgs/Joy from the Joystick panel, for input kind = "foxglove"
+axes = [0, 1, 4, 3, 2]   # axis index for swing, boom, arm, wrist, opening
+scale = [0.3, 0.2, 0.2, 0.4, 0.5]  # rate at full deflection (rad/s)
+deadman_button = 4
+estop_button = 1
+reset_button = 7
+
+[scene]
+bricks = []              # bricks on the work surface: [x_m, y_m, z_m, yaw_rad] each (base frame, y up)
 "#;
 
 impl Config {
@@ -250,6 +314,23 @@ impl Config {
         if !(d.is_finite() && (0.0..=10_000.0).contains(&d)) {
             return Err("predictor.nominal_one_way_delay_ms is outside [0, 10000]".into());
         }
+        let r = &self.record;
+        if !(r.state_hz.is_finite() && (1.0..=1000.0).contains(&r.state_hz)) {
+            return Err("record.state_hz is outside [1, 1000]".into());
+        }
+        if !(r.flush_interval_s.is_finite() && (0.05..=60.0).contains(&r.flush_interval_s)) {
+            return Err("record.flush_interval_s is outside [0.05, 60]".into());
+        }
+        if r.queue_len == 0 {
+            return Err("record.queue_len must be positive".into());
+        }
+        if self.input.kind == InputKind::Foxglove && !self.live.enabled {
+            return Err("input.kind = \"foxglove\" needs live.enabled = true".into());
+        }
+        if self.scene.bricks.iter().flatten().any(|v| !v.is_finite()) {
+            return Err("scene.bricks holds a number that is not finite".into());
+        }
+        self.live.validate()?;
         self.safety.validate()
     }
 }

@@ -23,6 +23,11 @@ pub struct TickOutput {
     pub decision: Decision,
     pub clearance_m: f64,
     pub grasped: bool,
+    /// Finger–brick contacts this tick, and the first grasp or release it brought.
+    pub contacts: u32,
+    pub grasp_event: Option<collision::GraspEvent>,
+    /// What the operator asked for (joint rates), before safety.
+    pub requested: [f64; 5],
 }
 
 /// The control loop's state.
@@ -119,6 +124,10 @@ impl ControlCore {
         &self.robot
     }
 
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
     pub fn scene_mut(&mut self) -> &mut Scene {
         &mut self.scene
     }
@@ -171,7 +180,7 @@ impl ControlCore {
         // The collision guard looks at the predicted machine (the scene's one real update this
         // tick: contacts and grasps) and where the request would take it (clearances only).
         // Before the first telemetry there is no pose to look at; safety holds anyway.
-        let (clearance, grasped) = if anchored {
+        let (clearance, grasped, contacts, grasp_event) = if anchored {
             let base = predicted.unwrap_or(q);
             let ahead = MachineJoints::from_array(core::array::from_fn(|k| {
                 base.to_array()[k] + requested[k] * GUARD_LOOKAHEAD_S
@@ -185,9 +194,14 @@ impl ControlCore {
                 machine_now_m: now_c.machine_m(),
                 machine_ahead_m: ahead_c.machine_m(),
             };
-            (clearance, report.grasped.is_some())
+            (
+                clearance,
+                report.grasped.is_some(),
+                report.contacts.len() as u32,
+                report.events.first().copied(),
+            )
         } else {
-            (Clearance::default(), false)
+            (Clearance::default(), false, 0, None)
         };
         let limits = *self.robot.limits();
         let decision = self.safety.filter(
@@ -203,6 +217,9 @@ impl ControlCore {
             decision,
             clearance_m: clearance.surface_now_m.min(clearance.machine_now_m),
             grasped,
+            contacts,
+            grasp_event,
+            requested,
             ..TickOutput::default()
         };
         if !anchored {

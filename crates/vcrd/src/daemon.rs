@@ -25,6 +25,7 @@ use crate::config::{Config, DEFAULT_CONFIG, InputKind, TransportKind};
 use crate::control::ControlCore;
 use crate::hydraulics::State;
 use crate::operator::{OperatorInput, Script, demo};
+use crate::record::{Level, RawFrame, Record, RecordSender, TickRecord};
 use crate::stats::{Samples, percentiles, rms};
 
 /// Set by SIGINT or SIGTERM.
@@ -53,6 +54,18 @@ pub struct RunArgs {
     /// Lock the daemon's memory into RAM (mlockall), where permitted.
     #[arg(long)]
     pub lock_memory: bool,
+    /// Record to this MCAP file (default: a new file in the config's record.dir).
+    #[arg(long, value_name = "FILE", conflicts_with = "no_record")]
+    pub record: Option<PathBuf>,
+    /// Record nothing.
+    #[arg(long)]
+    pub no_record: bool,
+    /// Serve no live view.
+    #[arg(long)]
+    pub no_live: bool,
+    /// Live view port, overriding the config (0: any free port, printed at start).
+    #[arg(long, value_name = "PORT")]
+    pub live_port: Option<u16>,
 }
 
 /// A snapshot the control thread hands to the main thread once per status interval.
@@ -88,6 +101,8 @@ pub struct RunSummary {
     pub telemetry_received: u64,
     pub prediction_error_mm: Option<[f64; 3]>,
     pub link: link::LinkStats,
+    pub recording: Option<crate::record::RecorderSummary>,
+    pub live_port: Option<u16>,
 }
 
 fn spawn_sim(c: &Config, port: u16) -> anyhow::Result<(Child, PathBuf)> {
@@ -110,6 +125,9 @@ fn spawn_sim(c: &Config, port: u16) -> anyhow::Result<(Child, PathBuf)> {
         .args(["--seed", &c.sim.seed.to_string()])
         .arg("--truth")
         .arg(&truth)
+        // It stops when this process ends, however it ends: its stdin closes.
+        .arg("--exit-on-stdin-close")
+        .stdin(Stdio::piped())
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
         .spawn()
@@ -187,6 +205,19 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
     if let Some(r) = a.rate_hz {
         config.control.rate_hz = r;
     }
+    if let Some(p) = &a.record {
+        config.record.enabled = true;
+        config.record.path = p.display().to_string();
+    }
+    if a.no_record {
+        config.record.enabled = false;
+    }
+    if a.no_live {
+        config.live.enabled = false;
+    }
+    if let Some(p) = a.live_port {
+        config.live.port = p;
+    }
     config
         .validate()
         .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
@@ -211,7 +242,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
                     .map_err(|e| anyhow::anyhow!("{}: {e}", config.input.script))?,
             )
         }
-        InputKind::Demo | InputKind::Gamepad => None,
+        InputKind::Demo | InputKind::Gamepad | InputKind::Foxglove => None,
     };
     let gamepad = match config.input.kind {
         InputKind::Gamepad => Some((
@@ -222,9 +253,62 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
         _ => None,
     };
     let meshes = crate::assets::Meshes::load(None)?;
-    let scene = Scene::new(&robot, |n| meshes.get(n).cloned())?;
+    let mut scene = Scene::new(&robot, |n| meshes.get(n).cloned())?;
+    for [x, y, z, yaw] in &config.scene.bricks {
+        scene.add_brick([*x, *y, *z], *yaw);
+    }
 
     let clock = MonotonicClock::new();
+    let epoch_ns = crate::record::unix_now_ns();
+    let (input_tx, input_rx) = sync_channel::<(u64, OperatorInput)>(64);
+    let live = if config.live.enabled {
+        let teleop = (config.input.kind == InputKind::Foxglove).then(|| (input_tx.clone(), clock));
+        let l = crate::live::LiveServer::start(&config.live, teleop)?;
+        let scheme = if config.live.tls_cert.is_empty() {
+            "ws"
+        } else {
+            "wss"
+        };
+        let _ = writeln!(
+            std::io::stderr().lock(),
+            "live view: {scheme}://{}:{} (Foxglove: Open connection, Foxglove WebSocket)",
+            config.live.host,
+            l.port()
+        );
+        Some(l)
+    } else {
+        None
+    };
+    let recorder = if config.record.enabled || live.is_some() {
+        let path = config.record.enabled.then(|| {
+            if config.record.path.is_empty() {
+                crate::record::default_path(std::path::Path::new(&config.record.dir), epoch_ns)
+            } else {
+                PathBuf::from(&config.record.path)
+            }
+        });
+        let options = crate::record::RecorderOptions {
+            path: path.clone(),
+            queue_len: config.record.queue_len,
+            flush_interval_s: config.record.flush_interval_s,
+            urdf: kinematics::urdf::robot_urdf_string(&robot)
+                .map_err(|e| anyhow::anyhow!("writing the URDF: {e}"))?,
+            config_toml: toml::to_string(&config).unwrap_or_default(),
+            live: live.as_ref().map(|l| l.context().clone()),
+            epoch_ns,
+        };
+        let r = crate::record::Recorder::start(robot.clone(), options)?;
+        if let Some(p) = &path {
+            let _ = writeln!(std::io::stderr().lock(), "recording to {}", p.display());
+        }
+        Some(r)
+    } else {
+        None
+    };
+    let record = recorder
+        .as_ref()
+        .map_or_else(RecordSender::disabled, |r| r.sender.clone());
+    let record_every = ((config.control.rate_hz / config.record.state_hz).round() as u64).max(1);
     let (mut child, truth_path, sim_port) = if config.link.transport == TransportKind::Sim {
         let port = free_udp_port()?;
         let (child, truth) = spawn_sim(&config, port)?;
@@ -262,7 +346,6 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
 
     let (cmd_tx, cmd_rx) = sync_channel::<Queued>(64);
     let (tel_tx, tel_rx) = sync_channel::<(u64, Telemetry)>(256);
-    let (input_tx, input_rx) = sync_channel::<(u64, OperatorInput)>(64);
     let (status_tx, status_rx) = sync_channel::<Status>(8);
     let quit = std::sync::Arc::new(AtomicBool::new(false));
     let wire_latency = std::sync::Arc::new(std::sync::Mutex::new(Samples::new(1 << 17)));
@@ -271,17 +354,21 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
     let link_thread = {
         let wire = wire_latency.clone();
         let count = telemetry_count.clone();
+        let record = record.clone();
         std::thread::Builder::new()
             .name("vcr-link".into())
-            .spawn(move || link_loop(transport, clock, cmd_rx, tel_tx, wire, count))?
+            .spawn(move || link_loop(transport, clock, cmd_rx, tel_tx, wire, count, &record))?
     };
     let input_thread = {
         let quit = quit.clone();
+        let kind = config.input.kind;
         std::thread::Builder::new()
             .name("vcr-input".into())
-            .spawn(move || match gamepad {
-                Some((gilrs, mapping)) => gamepad_loop(gilrs, mapping, clock, input_tx, quit),
-                None => input_loop(script, clock, input_tx, quit),
+            .spawn(move || match (gamepad, kind) {
+                (Some((gilrs, mapping)), _) => gamepad_loop(gilrs, mapping, clock, input_tx, quit),
+                // The live server's panels send the input; this thread has nothing to read.
+                (None, InputKind::Foxglove) => drop(input_tx),
+                (None, _) => input_loop(script, clock, input_tx, quit),
             })?
     };
     let start = State::default();
@@ -291,6 +378,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
         let quit = quit.clone();
         let rate = config.control.rate_hz;
         let interval = config.status.interval_s;
+        let record = record.clone();
         std::thread::Builder::new()
             .name("vcr-control".into())
             .spawn(move || {
@@ -303,7 +391,19 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
                     );
                 }
                 control_loop(
-                    core, clock, rate, interval, tel_rx, input_rx, cmd_tx, status_tx, quit,
+                    core,
+                    clock,
+                    Rates {
+                        rate_hz: rate,
+                        status_interval_s: interval,
+                        record_every,
+                    },
+                    tel_rx,
+                    input_rx,
+                    cmd_tx,
+                    status_tx,
+                    quit,
+                    &record,
                 )
             })?
     };
@@ -312,16 +412,33 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
     let mut truth = truth_path.as_ref().map(|p| TruthTail::new(p.clone()));
     let mut errors = Vec::new();
     let end_us = a.duration.map(|d| (d * 1e6) as u64);
+    let mut offset_us: Option<f64> = None;
     loop {
         if STOP.load(Ordering::SeqCst) || end_us.is_some_and(|e| clock.now_us() >= e) {
             break;
         }
+        if let Some(t) = truth.as_mut() {
+            t.read_new(|t_robot_us, joints| {
+                // On the daemon's clock: robot time = daemon time + offset.
+                if let (Some(off), Some(joints)) = (offset_us, joints) {
+                    let t_us = (t_robot_us as f64 - off).max(0.0) as u64;
+                    record.send(Record::Truth { t_us, joints });
+                }
+            });
+        }
         if let Ok(s) = status_rx.recv_timeout(Duration::from_millis(50)) {
+            offset_us = s.offset_us.or(offset_us);
             let err = truth.as_mut().and_then(|t| t.error_mm(&s));
             if let Some(e) = err {
                 errors.push(e);
             }
-            let _ = writeln!(std::io::stderr().lock(), "{}", status_line(&s, err));
+            let line = status_line(&s, err);
+            let _ = writeln!(std::io::stderr().lock(), "{line}");
+            record.send(Record::Log {
+                t_us: s.t_us,
+                level: Level::Info,
+                text: line,
+            });
         }
     }
     // Bring the machine to a stop, then close everything.
@@ -338,6 +455,13 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
     if let Some(p) = &truth_path {
         let _ = std::fs::remove_file(p);
     }
+    drop(record);
+    let recording = recorder.map(crate::record::Recorder::finish);
+    let live_port = live.map(|l| {
+        let p = l.port();
+        l.stop();
+        p
+    });
     let wire = wire_latency.lock().map(|s| s.sorted()).unwrap_or_default();
     let (w50, w99, wmax) = percentiles(&wire);
     errors.sort_by(f64::total_cmp);
@@ -356,6 +480,8 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
         telemetry_received: telemetry_count.load(Ordering::Relaxed),
         prediction_error_mm,
         link: link_stats,
+        recording,
+        live_port,
     };
     Ok(serde_json::to_string_pretty(&summary)?)
 }
@@ -395,8 +521,10 @@ fn link_loop(
     telemetry: SyncSender<(u64, Telemetry)>,
     wire: std::sync::Arc<std::sync::Mutex<Samples>>,
     count: std::sync::Arc<AtomicU64>,
+    record: &RecordSender,
 ) -> (u64, link::LinkStats) {
     let mut sent = 0;
+    let mut next_stats_us = clock.now_us() + 1_000_000;
     let mut reported = false;
     let mut last_send_us: Option<u64> = None;
     let mut heartbeat_seq = 0u32;
@@ -429,6 +557,15 @@ fn link_loop(
                 Ok(()) => {
                     sent += 1;
                     last_send_us = Some(clock.now_us());
+                    if let Message::Command(command) = q.message
+                        && record.is_enabled()
+                    {
+                        record.send(Record::Command {
+                            t_us: clock.now_us(),
+                            command,
+                            frame: RawFrame::of(&q.message),
+                        });
+                    }
                     if let (Some(t), Ok(mut w)) = (q.input_us, wire.try_lock()) {
                         w.push((clock.now_us().saturating_sub(t)) as f64);
                     }
@@ -442,12 +579,32 @@ fn link_loop(
             }
         }
         if quitting {
-            return (sent, transport.stats());
+            let stats = transport.stats();
+            record.send(Record::Link {
+                t_us: clock.now_us(),
+                stats,
+            });
+            return (sent, stats);
+        }
+        if clock.now_us() >= next_stats_us {
+            next_stats_us += 1_000_000;
+            record.send(Record::Link {
+                t_us: clock.now_us(),
+                stats: transport.stats(),
+            });
         }
         match transport.recv(Duration::from_millis(1)) {
-            Ok(Some(Message::Telemetry(t))) => {
+            Ok(Some(m @ Message::Telemetry(t))) => {
                 count.fetch_add(1, Ordering::Relaxed);
-                let _ = telemetry.try_send((clock.now_us(), t));
+                let now = clock.now_us();
+                let _ = telemetry.try_send((now, t));
+                if record.is_enabled() {
+                    record.send(Record::Telemetry {
+                        t_us: now,
+                        telemetry: t,
+                        frame: RawFrame::of(&m),
+                    });
+                }
             }
             Ok(_) => {}
             Err(e) => {
@@ -534,18 +691,71 @@ fn gamepad_loop(
     }
 }
 
+/// The control loop's rates.
+#[derive(Clone, Copy, Debug)]
+struct Rates {
+    rate_hz: f64,
+    status_interval_s: f64,
+    /// A state record every this many ticks.
+    record_every: u64,
+}
+
+/// The safety state the recording marks changes of.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct SafetyState {
+    reasons: u32,
+    estop_latched: bool,
+    link_alarm: bool,
+}
+
+/// Reason-only changes are recorded at most this often (a limit can flicker every tick).
+const SAFETY_EVENT_MIN_US: u64 = 50_000;
+
+fn tick_record(core: &ControlCore, now: u64, out: &crate::control::TickOutput) -> TickRecord {
+    let d = &core.predictor.delays;
+    let bricks = core.scene().bricks();
+    let mut r = TickRecord {
+        t_us: now,
+        virtual_q: core.virtual_q,
+        predicted_q: core.predictor.predicted_joints(),
+        real_q: core.delayed_q(),
+        requested_rates: out.requested,
+        decision: out.decision,
+        link_alarm: core.safety.link_alarm(),
+        estop_latched: core.safety.estop_latched(),
+        clearance_m: out.clearance_m,
+        grasped: out.grasped,
+        contacts: out.contacts,
+        uplink_ms: d.uplink_us.map(|u| u * 1e-3),
+        downlink_ms: d.downlink_us.map(|u| u * 1e-3),
+        brick_count: bricks.len().min(crate::record::MAX_RECORDED_BRICKS) as u8,
+        ..TickRecord::default()
+    };
+    for (slot, b) in r.bricks.iter_mut().zip(bricks) {
+        *slot = b.base_from_brick;
+    }
+    r
+}
+
 #[allow(clippy::too_many_arguments)]
 fn control_loop(
     mut core: ControlCore,
     clock: MonotonicClock,
-    rate_hz: f64,
-    status_interval_s: f64,
+    rates: Rates,
     telemetry: Receiver<(u64, Telemetry)>,
     inputs: Receiver<(u64, OperatorInput)>,
     commands: SyncSender<Queued>,
     status: SyncSender<Status>,
     quit: std::sync::Arc<AtomicBool>,
+    record: &RecordSender,
 ) -> (u64, [f64; 3], u64) {
+    let Rates {
+        rate_hz,
+        status_interval_s,
+        record_every,
+    } = rates;
+    let mut safety_state = SafetyState::default();
+    let mut safety_event_us = 0u64;
     let period_us = (1.0e6 / rate_hz) as u64;
     let mut lateness = Samples::new(1 << 18);
     // Lateness of the current status interval, and scratch space to rank it: both sized once.
@@ -587,6 +797,7 @@ fn control_loop(
             if !quitting {
                 core.on_input(t, i);
                 newest_input = Some(t);
+                record.send(Record::Input { t_us: t, input: i });
             }
         }
         if quitting {
@@ -595,6 +806,33 @@ fn control_loop(
             stopping_ticks += 1;
         }
         let out = core.tick(now);
+        if record.is_enabled() {
+            if ticks.is_multiple_of(record_every) {
+                record.send(Record::Tick(tick_record(&core, now, &out)));
+            }
+            if let Some(event) = out.grasp_event {
+                record.send(Record::Grasp { t_us: now, event });
+            }
+            let s = SafetyState {
+                reasons: out.decision.reasons,
+                estop_latched: core.safety.estop_latched(),
+                link_alarm: core.safety.link_alarm(),
+            };
+            let major = s.estop_latched != safety_state.estop_latched
+                || s.link_alarm != safety_state.link_alarm;
+            if s != safety_state
+                && (major || now.saturating_sub(safety_event_us) >= SAFETY_EVENT_MIN_US)
+            {
+                safety_state = s;
+                safety_event_us = now;
+                record.send(Record::Safety {
+                    t_us: now,
+                    reasons: s.reasons,
+                    estop_latched: s.estop_latched,
+                    link_alarm: s.link_alarm,
+                });
+            }
+        }
         if out.decision.estop && !estop_sent {
             estop_sent = true;
             let _ = commands.try_send(Queued {
@@ -642,6 +880,14 @@ fn control_loop(
                 [t.x, t.y, t.z]
             });
             let d = &core.predictor.delays;
+            record.send(Record::Loop {
+                t_us: now,
+                ticks,
+                late_p99_us: p99,
+                late_max_us: max,
+                commands_dropped: dropped,
+                telemetry: telemetry_count,
+            });
             let _ = status.try_send(Status {
                 t_us: now,
                 ticks,
@@ -684,17 +930,25 @@ impl TruthTail {
         }
     }
 
-    /// Fingertip error (mm) of a status snapshot's prediction against the truth at the same
-    /// instant (robot time = daemon time + clock offset).
-    fn error_mm(&mut self, s: &Status) -> Option<f64> {
+    /// Reads the lines written since the last call, handing each sample's robot time and
+    /// joints to `on_sample`.
+    fn read_new(&mut self, mut on_sample: impl FnMut(u64, Option<kinematics::MachineJoints>)) {
         if self.reader.is_none() {
             self.reader = std::fs::File::open(&self.path)
                 .ok()
                 .map(std::io::BufReader::new);
         }
-        let reader = self.reader.as_mut()?;
+        let Some(reader) = self.reader.as_mut() else {
+            return;
+        };
         let mut line = String::new();
-        while reader.read_line(&mut line).ok()? > 0 {
+        while reader.read_line(&mut line).is_ok_and(|n| n > 0) {
+            if !line.ends_with('\n') {
+                // Half a line: the simulator is still writing it. Read it again next time.
+                let back = -(line.len() as i64);
+                let _ = std::io::Seek::seek_relative(reader, back);
+                break;
+            }
             if let Ok(v) = serde_json::from_str::<serde_json::Value>(&line)
                 && let (Some(t), Some(tip)) = (v["t_us"].as_u64(), v["tip_m"].as_array())
                 && tip.len() == 3
@@ -704,9 +958,16 @@ impl TruthTail {
                 }
                 let p = [0, 1, 2].map(|k| tip[k].as_f64().unwrap_or(f64::NAN));
                 self.recent.push_back((t, p));
+                on_sample(t, serde_json::from_value(v["joints"].clone()).ok());
             }
             line.clear();
         }
+    }
+
+    /// Fingertip error (mm) of a status snapshot's prediction against the truth at the same
+    /// instant (robot time = daemon time + clock offset).
+    fn error_mm(&mut self, s: &Status) -> Option<f64> {
+        self.read_new(|_, _| {});
         let at = (s.t_us as f64 + s.offset_us?) as u64;
         let tip = s.predicted_tip?;
         let (_, truth) = self.recent.iter().min_by_key(|(t, _)| t.abs_diff(at))?;

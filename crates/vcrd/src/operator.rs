@@ -4,7 +4,9 @@
 use serde::{Deserialize, Serialize};
 
 /// How the sticks are read.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
     /// Rates of swing, boom, arm, wrist pitch and opening (rad/s), as in the paper.
@@ -15,7 +17,7 @@ pub enum Mode {
 }
 
 /// One sample of the operator's controls.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct OperatorInput {
     #[serde(default)]

@@ -74,6 +74,10 @@ pub struct RobotSimArgs {
     /// Stop after this many seconds and print a summary (default: run until killed).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Stop when standard input closes (so that it ends with the process that started it,
+    /// however that ends).
+    #[arg(long)]
+    pub exit_on_stdin_close: bool,
     #[command(flatten)]
     pub robot: RobotArg,
 }
@@ -155,13 +159,25 @@ pub fn run(a: &RobotSimArgs) -> anyhow::Result<String> {
     ctl.payload_kg = a.payload_kg;
     ctl.noise = a.noise;
 
+    let stdin_closed = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    if a.exit_on_stdin_close {
+        let closed = stdin_closed.clone();
+        std::thread::Builder::new()
+            .name("sim-stdin".into())
+            .spawn(move || {
+                let _ = std::io::copy(&mut std::io::stdin().lock(), &mut std::io::sink());
+                closed.store(true, std::sync::atomic::Ordering::SeqCst);
+            })?;
+    }
     let period_us = (1.0e6 / a.telemetry_hz) as u64;
     let end_us = a.duration.map(|d| (d.max(0.0) * 1.0e6) as u64);
     let mut next_step = clock.now_us();
     let mut next_telemetry = next_step;
     loop {
         let now = clock.now_us();
-        if end_us.is_some_and(|e| now >= e) {
+        if end_us.is_some_and(|e| now >= e)
+            || stdin_closed.load(std::sync::atomic::Ordering::SeqCst)
+        {
             break;
         }
         let wake = next_step.min(next_telemetry);

@@ -1,0 +1,341 @@
+//! The live view: a Foxglove WebSocket server publishing the recorder's channels as they are
+//! written, and, only when the configuration makes Foxglove the operator input, turning the
+//! app's Joystick (`sensor_msgs/Joy`) and Teleop (`geometry_msgs/Twist`) panels into operator
+//! input for the same safety path as a gamepad.
+
+use std::net::IpAddr;
+use std::sync::Arc;
+use std::sync::mpsc::SyncSender;
+
+use anyhow::Context as _;
+use foxglove::websocket::{Capability, Client, ClientChannel, ServerListener};
+use foxglove::{Context, WebSocketServerHandle};
+use link::{Clock as _, MonotonicClock};
+use serde::{Deserialize, Serialize};
+
+use crate::operator::{Mode, OperatorInput};
+
+/// `[live]` in the daemon's configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LiveConfig {
+    pub enabled: bool,
+    pub host: String,
+    pub port: u16,
+    /// TLS certificate and key (PEM) and the access token: all three are required to listen
+    /// beyond loopback.
+    pub tls_cert: String,
+    pub tls_key: String,
+    pub token: String,
+    /// Rendered predictive display frames per second on `/predictive_display/compressed`
+    /// (0: off).
+    pub image_hz: f64,
+    pub joy: JoyMapping,
+}
+
+/// How a `sensor_msgs/Joy` message maps to operator input.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct JoyMapping {
+    /// Axis index for swing, boom, arm, wrist pitch and opening.
+    pub axes: [usize; 5],
+    /// Rate at full deflection (rad/s).
+    pub scale: [f64; 5],
+    pub deadman_button: usize,
+    pub estop_button: usize,
+    pub reset_button: usize,
+}
+
+impl Default for JoyMapping {
+    fn default() -> Self {
+        Self {
+            axes: [0, 1, 4, 3, 2],
+            scale: [0.3, 0.2, 0.2, 0.4, 0.5],
+            deadman_button: 4,
+            estop_button: 1,
+            reset_button: 7,
+        }
+    }
+}
+
+impl Default for LiveConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            host: "127.0.0.1".into(),
+            port: 8765,
+            tls_cert: String::new(),
+            tls_key: String::new(),
+            token: String::new(),
+            image_hz: 0.0,
+            joy: JoyMapping::default(),
+        }
+    }
+}
+
+fn is_loopback(host: &str) -> bool {
+    host == "localhost" || host.parse::<IpAddr>().is_ok_and(|a| a.is_loopback())
+}
+
+impl LiveConfig {
+    /// Refuses, before anything starts, a server that would expose the machine unprotected.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.image_hz.is_finite() && (0.0..=30.0).contains(&self.image_hz)) {
+            return Err(format!(
+                "live.image_hz {} must be within [0, 30]",
+                self.image_hz
+            ));
+        }
+        if !self.enabled || is_loopback(&self.host) {
+            return Ok(());
+        }
+        let missing: Vec<&str> = [
+            ("live.tls_cert", &self.tls_cert),
+            ("live.tls_key", &self.tls_key),
+            ("live.token", &self.token),
+        ]
+        .into_iter()
+        .filter(|(_, v)| v.is_empty())
+        .map(|(k, _)| k)
+        .collect();
+        if !missing.is_empty() {
+            return Err(format!(
+                "live.host `{}` is beyond loopback, which needs TLS and a token: set {}",
+                self.host,
+                missing.join(", ")
+            ));
+        }
+        if self.token.len() < 16 {
+            return Err("live.token must be at least 16 characters".into());
+        }
+        Ok(())
+    }
+}
+
+/// A running live server and the context its channels live in.
+pub struct LiveServer {
+    ctx: Arc<Context>,
+    handle: Option<WebSocketServerHandle>,
+    gate: Option<crate::gate::Gate>,
+    port: u16,
+}
+
+impl std::fmt::Debug for LiveServer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LiveServer")
+            .field("port", &self.port)
+            .finish_non_exhaustive()
+    }
+}
+
+impl LiveServer {
+    /// Starts serving. `teleop` is where operator input from the app goes; without it client
+    /// publishing is not offered and anything published is ignored.
+    pub fn start(
+        config: &LiveConfig,
+        teleop: Option<(SyncSender<(u64, OperatorInput)>, MonotonicClock)>,
+    ) -> anyhow::Result<Self> {
+        config.validate().map_err(|e| anyhow::anyhow!(e))?;
+        let ctx = Context::new();
+        let behind_gate = !is_loopback(&config.host);
+        let mut server = ctx
+            .websocket_server()
+            .name(format!("vcrd {}", env!("CARGO_PKG_VERSION")))
+            // Beyond loopback, clients reach the server only through the TLS and token gate.
+            .bind(
+                if behind_gate {
+                    "127.0.0.1"
+                } else {
+                    &config.host
+                },
+                if behind_gate { 0 } else { config.port },
+            );
+        if let Some((tx, clock)) = teleop {
+            server = server
+                .capabilities([Capability::ClientPublish])
+                .supported_encodings(["json"])
+                .listener(Arc::new(Teleop {
+                    tx,
+                    clock,
+                    joy: config.joy.clone(),
+                }));
+        }
+        let handle = server.start_blocking().map_err(|e| {
+            anyhow::anyhow!(
+                "live view: cannot listen on {}:{}: {e} (set live.port, or live.enabled = false)",
+                config.host,
+                config.port
+            )
+        })?;
+        let (gate, port) = if behind_gate {
+            let g = crate::gate::Gate::start(config, handle.port())
+                .context("live view: starting the TLS gate")?;
+            let p = g.port();
+            (Some(g), p)
+        } else {
+            let p = handle.port();
+            (None, p)
+        };
+        Ok(Self {
+            ctx,
+            handle: Some(handle),
+            gate,
+            port,
+        })
+    }
+
+    pub fn context(&self) -> &Arc<Context> {
+        &self.ctx
+    }
+
+    /// The port clients connect to.
+    pub fn port(&self) -> u16 {
+        self.port
+    }
+
+    pub fn client_count(&self) -> usize {
+        self.handle
+            .as_ref()
+            .map_or(0, WebSocketServerHandle::client_count)
+    }
+
+    pub fn stop(mut self) {
+        if let Some(g) = self.gate.take() {
+            g.stop();
+        }
+        if let Some(h) = self.handle.take() {
+            h.stop().wait_blocking();
+        }
+    }
+}
+
+/// Operator input from the app's panels.
+struct Teleop {
+    tx: SyncSender<(u64, OperatorInput)>,
+    clock: MonotonicClock,
+    joy: JoyMapping,
+}
+
+#[derive(Deserialize)]
+struct Joy {
+    #[serde(default)]
+    axes: Vec<f64>,
+    #[serde(default)]
+    buttons: Vec<i64>,
+}
+
+#[derive(Deserialize, Default)]
+struct Vector {
+    #[serde(default)]
+    x: f64,
+    #[serde(default)]
+    y: f64,
+    #[serde(default)]
+    z: f64,
+}
+
+#[derive(Deserialize)]
+struct Twist {
+    #[serde(default)]
+    linear: Vector,
+    #[serde(default)]
+    angular: Vector,
+}
+
+/// Operator input from one message of an app panel; `None` when it is not one we read.
+pub fn input_from_panel(
+    schema_name: &str,
+    payload: &[u8],
+    joy: &JoyMapping,
+) -> Option<OperatorInput> {
+    match schema_name.rsplit('/').next()? {
+        "Joy" => {
+            let m: Joy = serde_json::from_slice(payload).ok()?;
+            let axis = |k: usize| m.axes.get(k).copied().unwrap_or(0.0);
+            let button = |k: usize| m.buttons.get(k).is_some_and(|b| *b != 0);
+            Some(OperatorInput {
+                mode: Mode::Joint,
+                rates: core::array::from_fn(|k| axis(joy.axes[k]) * joy.scale[k]),
+                deadman: button(joy.deadman_button),
+                estop: button(joy.estop_button),
+                reset: button(joy.reset_button),
+            })
+        }
+        // The Teleop panel publishes only while a key is held: its stream is the deadman (the
+        // stale-input rule stops the machine when it ends).
+        "Twist" => {
+            let m: Twist = serde_json::from_slice(payload).ok()?;
+            Some(OperatorInput {
+                mode: Mode::Cartesian,
+                rates: [m.linear.x, m.linear.y, m.linear.z, m.angular.y, m.angular.x],
+                deadman: true,
+                estop: false,
+                reset: false,
+            })
+        }
+        _ => None,
+    }
+}
+
+impl ServerListener for Teleop {
+    fn on_message_data(&self, _client: Client, channel: &ClientChannel, payload: &[u8]) {
+        if channel.encoding != "json" {
+            return;
+        }
+        if let Some(input) = input_from_panel(&channel.schema_name, payload, &self.joy) {
+            // The control loop validates it like any other input (NaN or out of range stops).
+            let _ = self.tx.try_send((self.clock.now_us(), input));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn beyond_loopback_needs_tls_and_a_token() {
+        let mut c = LiveConfig {
+            host: "0.0.0.0".into(),
+            ..LiveConfig::default()
+        };
+        let e = c.validate().unwrap_err();
+        assert!(e.contains("live.tls_cert, live.tls_key, live.token"), "{e}");
+        c.tls_cert = "c.pem".into();
+        c.tls_key = "k.pem".into();
+        c.token = "short".into();
+        assert!(c.validate().unwrap_err().contains("16"));
+        c.token = "0123456789abcdef".into();
+        assert!(c.validate().is_ok());
+        for host in ["127.0.0.1", "localhost", "::1"] {
+            let c = LiveConfig {
+                host: host.into(),
+                ..LiveConfig::default()
+            };
+            assert!(c.validate().is_ok(), "{host}");
+        }
+    }
+
+    #[test]
+    fn panels_map_to_operator_input() {
+        let joy = JoyMapping::default();
+        let i = input_from_panel(
+            "sensor_msgs/Joy",
+            br#"{"axes":[0.5,0,0,0,0],"buttons":[0,0,0,0,1]}"#,
+            &joy,
+        )
+        .unwrap();
+        assert!(i.deadman && !i.estop);
+        assert!((i.rates[0] - 0.15).abs() < 1e-12);
+        let i = input_from_panel(
+            "geometry_msgs/msg/Twist",
+            br#"{"linear":{"x":0.05},"angular":{}}"#,
+            &joy,
+        )
+        .unwrap();
+        assert_eq!(i.mode, Mode::Cartesian);
+        assert!((i.rates[0] - 0.05).abs() < 1e-12 && i.deadman);
+        assert!(input_from_panel("std_msgs/String", b"{}", &joy).is_none());
+        assert!(input_from_panel("sensor_msgs/Joy", b"not json", &joy).is_none());
+    }
+}

@@ -1,0 +1,835 @@
+//! Records to messages: Foxglove's well-known protobuf schemas where one fits (frames, joint
+//! states, scenes, logs, images) and JSON with a JSON Schema for the daemon's own data, so
+//! that the Foxglove app shows everything with no setup.
+
+use std::sync::Arc;
+
+use foxglove::messages::{
+    Color, CompressedImage, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms,
+    JointState, JointStates, Log, ModelPrimitive, Pose as FgPose, Quaternion, SceneEntity,
+    SceneUpdate, Timestamp, Vector3 as FgVector3,
+};
+use foxglove::{Channel, Context};
+use kinematics::{MachineJoints, Pose, Robot};
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use super::{Level, Record, TickRecord};
+use crate::operator::OperatorInput;
+
+/// Joint names in the joint-state messages: the machine joints the operator drives.
+pub const JOINT_NAMES: [&str; 5] = MachineJoints::NAMES;
+
+/// Every topic the daemon writes.
+pub mod topics {
+    pub const TF: &str = "/tf";
+    pub const SCENE_ROBOT: &str = "/scene/robot";
+    pub const SCENE_WORLD: &str = "/scene/world";
+    pub const LOG: &str = "/log";
+    pub const OPERATOR: &str = "/operator";
+    pub const COMMAND: &str = "/link/command";
+    pub const TELEMETRY: &str = "/link/telemetry";
+    pub const LINK_STATS: &str = "/link/stats";
+    pub const LOOP: &str = "/loop";
+    pub const SAFETY: &str = "/safety";
+    pub const CONTACTS: &str = "/contacts";
+    pub const GRASP: &str = "/grasp";
+    pub const RECORDER: &str = "/recorder";
+    pub const ROBOT_DESCRIPTION: &str = "/robot_description";
+    pub const IMAGE: &str = "/predictive_display/compressed";
+}
+
+/// The four robots whose joints are recorded, each under its own topic and frame prefix.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JointStatesTopic {
+    Virtual,
+    Predicted,
+    Real,
+    Truth,
+}
+
+impl JointStatesTopic {
+    pub const ALL: [Self; 4] = [Self::Virtual, Self::Predicted, Self::Real, Self::Truth];
+
+    pub fn topic(self) -> &'static str {
+        match self {
+            Self::Virtual => "/joint_states/virtual",
+            Self::Predicted => "/joint_states/predicted",
+            Self::Real => "/joint_states/real",
+            Self::Truth => "/joint_states/truth",
+        }
+    }
+
+    /// The frame prefix of this robot's links in `/tf`.
+    pub fn prefix(self) -> &'static str {
+        match self {
+            Self::Virtual => "virtual",
+            Self::Predicted => "predicted",
+            Self::Real => "real",
+            Self::Truth => "truth",
+        }
+    }
+}
+
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct CommandMsg {
+    pub seq: u32,
+    pub send_time_us: u64,
+    pub enable: bool,
+    pub estop: bool,
+    pub estop_reset: bool,
+    pub swing_target_rad: f32,
+    pub swing_rate_rad_s: f32,
+    pub stroke_m: [f32; 4],
+    pub speed_m_s: [f32; 4],
+    /// The encoded frame (COBS, CRC-32) as it goes out on serial and UDP.
+    pub frame_hex: String,
+}
+
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct TelemetryMsg {
+    pub seq: u32,
+    pub robot_time_us: u64,
+    pub last_command_seq: u32,
+    pub last_command_send_time_us: u64,
+    pub last_command_receive_time_us: u64,
+    pub status: u16,
+    pub faults: u16,
+    pub swing_rad: f32,
+    pub swing_rate_rad_s: f32,
+    pub stroke_m: [f32; 4],
+    pub speed_m_s: [f32; 4],
+    pub pressure_a_pa: [f32; 4],
+    pub pressure_b_pa: [f32; 4],
+    pub frame_hex: String,
+}
+
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct SafetyMsg {
+    pub reasons: u32,
+    pub reason_names: Vec<String>,
+    pub enable: bool,
+    pub estop_latched: bool,
+    pub link_alarm: bool,
+    /// Present on ticks; absent on the change events.
+    pub requested_rates: Option<[f64; 5]>,
+    pub allowed_rates: Option<[f64; 5]>,
+}
+
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct ContactsMsg {
+    pub clearance_m: f64,
+    pub grasped: bool,
+    pub contacts: u32,
+    /// Brick positions in the base frame (centre of the bottom face).
+    pub bricks_m: Vec<[f64; 3]>,
+}
+
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct GraspMsg {
+    pub event: String,
+    pub brick: usize,
+    pub tipped: bool,
+}
+
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct LoopMsg {
+    pub ticks: u64,
+    pub late_p99_us: f64,
+    pub late_max_us: f64,
+    pub commands_dropped: u64,
+    pub telemetry: u64,
+}
+
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct RecorderMsg {
+    /// Records the full queue refused so far (the control loop never waits for the disk).
+    pub dropped: u64,
+}
+
+/// The URDF, as ROS's `std_msgs/String` carries `robot_description`.
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct RobotDescriptionMsg {
+    pub data: String,
+}
+
+pub fn frame_hex(bytes: &[u8]) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::with_capacity(2 * bytes.len());
+    for b in bytes {
+        let _ = write!(s, "{b:02x}");
+    }
+    s
+}
+
+pub fn parse_hex(s: &str) -> Option<Vec<u8>> {
+    if !s.len().is_multiple_of(2) {
+        return None;
+    }
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(s.get(i..i + 2)?, 16).ok())
+        .collect()
+}
+
+/// Machine joints back from a joint-state message written here.
+pub fn joints_from_states(m: &JointStates) -> Option<MachineJoints> {
+    let mut a = [f64::NAN; 5];
+    for j in &m.joints {
+        let k = JOINT_NAMES.iter().position(|n| *n == j.name)?;
+        a[k] = j.position?;
+    }
+    a.iter()
+        .all(|v| v.is_finite())
+        .then(|| MachineJoints::from_array(a))
+}
+
+fn timestamp(ns: u64) -> Timestamp {
+    Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+}
+
+fn vector(v: &Vector3<f64>) -> FgVector3 {
+    FgVector3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
+}
+
+fn quaternion(q: &UnitQuaternion<f64>) -> Quaternion {
+    Quaternion {
+        x: q.i,
+        y: q.j,
+        z: q.k,
+        w: q.w,
+    }
+}
+
+fn fg_pose(p: &Isometry3<f64>) -> FgPose {
+    FgPose {
+        position: Some(vector(&p.translation.vector)),
+        orientation: Some(quaternion(&p.rotation)),
+    }
+}
+
+fn isometry(p: &Pose) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        p.translation,
+        UnitQuaternion::from_rotation_matrix(&p.rotation),
+    )
+}
+
+/// The robot's base frame has y up; Foxglove's world, as ROS's, has z up.
+fn world_from_base() -> Isometry3<f64> {
+    Isometry3::from_parts(
+        nalgebra::Translation3::identity(),
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
+    )
+}
+
+const PAINT: Color = Color {
+    r: 0.93,
+    g: 0.62,
+    b: 0.12,
+    a: 1.0,
+};
+const GHOST: Color = Color {
+    r: 0.45,
+    g: 0.7,
+    b: 1.0,
+    a: 0.35,
+};
+const BRICK: Color = Color {
+    r: 0.7,
+    g: 0.27,
+    b: 0.18,
+    a: 1.0,
+};
+const SURFACE: Color = Color {
+    r: 0.55,
+    g: 0.55,
+    b: 0.52,
+    a: 1.0,
+};
+
+/// The robot parts drawn from meshes, and the link frame each is fixed in.
+const MODEL_LINKS: [(&str, &str); 9] = [
+    ("base", "base_link"),
+    ("swing", "swing"),
+    ("boom", "boom"),
+    ("arm", "arm"),
+    ("fixed_plate", "fixed_plate"),
+    ("upper_gripper", "upper_gripper"),
+    ("lower_gripper", "lower_gripper"),
+    ("gripper_rods", "gripper_rods"),
+    ("knighthead", "knighthead"),
+];
+
+/// Scene updates go out at most this often (the robot's meshes far less: they do not change).
+const WORLD_PERIOD_NS: u64 = 100_000_000;
+const ROBOT_PERIOD_NS: u64 = 5_000_000_000;
+
+/// Every channel, in one Foxglove context.
+pub struct Writer {
+    robot: Robot,
+    epoch_ns: u64,
+    tf: Channel<FrameTransforms>,
+    joints: [Channel<JointStates>; 4],
+    scene_robot: Channel<SceneUpdate>,
+    scene_world: Channel<SceneUpdate>,
+    log: Channel<Log>,
+    operator: Channel<OperatorInput>,
+    command: Channel<CommandMsg>,
+    telemetry: Channel<TelemetryMsg>,
+    link_stats: Channel<link::LinkStats>,
+    loop_stats: Channel<LoopMsg>,
+    safety: Channel<SafetyMsg>,
+    contacts: Channel<ContactsMsg>,
+    grasp: Channel<GraspMsg>,
+    recorder: Channel<RecorderMsg>,
+    robot_description: Channel<RobotDescriptionMsg>,
+    image: Channel<CompressedImage>,
+    urdf: String,
+    next_world_ns: u64,
+    next_robot_ns: u64,
+}
+
+impl std::fmt::Debug for Writer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Writer").finish_non_exhaustive()
+    }
+}
+
+impl Writer {
+    pub fn new(ctx: &Arc<Context>, robot: Robot, epoch_ns: u64, urdf: &str) -> Self {
+        let joints = JointStatesTopic::ALL.map(|t| ctx.channel_builder(t.topic()).build());
+        let w = Self {
+            robot,
+            epoch_ns,
+            tf: ctx.channel_builder(topics::TF).build(),
+            joints,
+            scene_robot: ctx.channel_builder(topics::SCENE_ROBOT).build(),
+            scene_world: ctx.channel_builder(topics::SCENE_WORLD).build(),
+            log: ctx.channel_builder(topics::LOG).build(),
+            operator: ctx.channel_builder(topics::OPERATOR).build(),
+            command: ctx.channel_builder(topics::COMMAND).build(),
+            telemetry: ctx.channel_builder(topics::TELEMETRY).build(),
+            link_stats: ctx.channel_builder(topics::LINK_STATS).build(),
+            loop_stats: ctx.channel_builder(topics::LOOP).build(),
+            safety: ctx.channel_builder(topics::SAFETY).build(),
+            contacts: ctx.channel_builder(topics::CONTACTS).build(),
+            grasp: ctx.channel_builder(topics::GRASP).build(),
+            recorder: ctx.channel_builder(topics::RECORDER).build(),
+            robot_description: ctx.channel_builder(topics::ROBOT_DESCRIPTION).build(),
+            image: ctx.channel_builder(topics::IMAGE).build(),
+            urdf: urdf.to_owned(),
+            next_world_ns: 0,
+            next_robot_ns: 0,
+        };
+        w.robot_description.log_with_time(
+            &RobotDescriptionMsg {
+                data: w.urdf.clone(),
+            },
+            epoch_ns,
+        );
+        w
+    }
+
+    fn ns(&self, t_us: u64) -> u64 {
+        self.epoch_ns + t_us * 1000
+    }
+
+    pub fn log(&self, level: Level, text: &str) {
+        let ns = unix_now_or(self.epoch_ns);
+        self.log_at(ns, level, text);
+    }
+
+    fn log_at(&self, ns: u64, level: Level, text: &str) {
+        use foxglove::messages::log::Level as L;
+        let level = match level {
+            Level::Info => L::Info,
+            Level::Warning => L::Warning,
+            Level::Error => L::Error,
+        };
+        self.log.log_with_time(
+            &Log {
+                timestamp: Some(timestamp(ns)),
+                level: level as i32,
+                message: text.to_owned(),
+                name: "vcrd".into(),
+                file: String::new(),
+                line: 0,
+            },
+            ns,
+        );
+    }
+
+    pub fn recorder_dropped(&self, dropped: u64) {
+        self.recorder
+            .log_with_time(&RecorderMsg { dropped }, unix_now_or(self.epoch_ns));
+    }
+
+    pub fn write(&mut self, r: &Record) {
+        match r {
+            Record::Tick(t) => self.tick(t),
+            Record::Input { t_us, input } => self.operator.log_with_time(input, self.ns(*t_us)),
+            Record::Command {
+                t_us,
+                command: c,
+                frame,
+            } => {
+                use link::protocol::command_flags as f;
+                let msg = CommandMsg {
+                    seq: c.seq,
+                    send_time_us: c.send_time_us,
+                    enable: c.flags & f::ENABLE != 0,
+                    estop: c.flags & f::ESTOP != 0,
+                    estop_reset: c.flags & f::ESTOP_RESET != 0,
+                    swing_target_rad: c.swing_target_rad,
+                    swing_rate_rad_s: c.swing_rate_rad_s,
+                    stroke_m: c.cylinders.map(|k| k.stroke_m),
+                    speed_m_s: c.cylinders.map(|k| k.speed_m_s),
+                    frame_hex: frame_hex(frame.as_slice()),
+                };
+                self.command.log_with_time(&msg, self.ns(*t_us));
+            }
+            Record::Telemetry {
+                t_us,
+                telemetry: t,
+                frame,
+            } => {
+                let msg = TelemetryMsg {
+                    seq: t.seq,
+                    robot_time_us: t.robot_time_us,
+                    last_command_seq: t.last_command_seq,
+                    last_command_send_time_us: t.last_command_send_time_us,
+                    last_command_receive_time_us: t.last_command_receive_time_us,
+                    status: t.status,
+                    faults: t.faults,
+                    swing_rad: t.swing_rad,
+                    swing_rate_rad_s: t.swing_rate_rad_s,
+                    stroke_m: t.cylinders.map(|k| k.stroke_m),
+                    speed_m_s: t.cylinders.map(|k| k.speed_m_s),
+                    pressure_a_pa: t.cylinders.map(|k| k.pressure_a_pa),
+                    pressure_b_pa: t.cylinders.map(|k| k.pressure_b_pa),
+                    frame_hex: frame_hex(frame.as_slice()),
+                };
+                self.telemetry.log_with_time(&msg, self.ns(*t_us));
+            }
+            Record::Safety {
+                t_us,
+                reasons,
+                estop_latched,
+                link_alarm,
+            } => {
+                let names = reason_names(*reasons);
+                let ns = self.ns(*t_us);
+                let text = if *estop_latched {
+                    "safety: E-STOP latched".to_owned()
+                } else if *link_alarm {
+                    "safety: link alarm, machine held".to_owned()
+                } else if names.is_empty() {
+                    "safety: clear".to_owned()
+                } else {
+                    format!("safety: limited by {}", names.join(", "))
+                };
+                let level = if *estop_latched || *link_alarm {
+                    Level::Error
+                } else if names.is_empty() {
+                    Level::Info
+                } else {
+                    Level::Warning
+                };
+                self.log_at(ns, level, &text);
+                self.safety.log_with_time(
+                    &SafetyMsg {
+                        reasons: *reasons,
+                        reason_names: names,
+                        enable: false,
+                        estop_latched: *estop_latched,
+                        link_alarm: *link_alarm,
+                        requested_rates: None,
+                        allowed_rates: None,
+                    },
+                    ns,
+                );
+            }
+            Record::Grasp { t_us, event } => {
+                let (name, brick, tipped) = match event {
+                    collision::GraspEvent::Grasped { brick } => ("grasped", *brick, false),
+                    collision::GraspEvent::Released { brick, tipped } => {
+                        ("released", *brick, *tipped)
+                    }
+                };
+                let ns = self.ns(*t_us);
+                self.log_at(ns, Level::Info, &format!("brick {brick} {name}"));
+                self.grasp.log_with_time(
+                    &GraspMsg {
+                        event: name.into(),
+                        brick,
+                        tipped,
+                    },
+                    ns,
+                );
+            }
+            Record::Loop {
+                t_us,
+                ticks,
+                late_p99_us,
+                late_max_us,
+                commands_dropped,
+                telemetry,
+            } => self.loop_stats.log_with_time(
+                &LoopMsg {
+                    ticks: *ticks,
+                    late_p99_us: *late_p99_us,
+                    late_max_us: *late_max_us,
+                    commands_dropped: *commands_dropped,
+                    telemetry: *telemetry,
+                },
+                self.ns(*t_us),
+            ),
+            Record::Link { t_us, stats } => self.link_stats.log_with_time(stats, self.ns(*t_us)),
+            Record::Truth { t_us, joints } => {
+                let ns = self.ns(*t_us);
+                self.joint_states(JointStatesTopic::Truth, joints, ns);
+                let mut tf = Vec::with_capacity(12);
+                self.robot_transforms(JointStatesTopic::Truth.prefix(), joints, ns, &mut tf);
+                self.tf
+                    .log_with_time(&FrameTransforms { transforms: tf }, ns);
+            }
+            Record::Log { t_us, level, text } => self.log_at(self.ns(*t_us), *level, text),
+            Record::Image { t_us, png } => {
+                let ns = self.ns(*t_us);
+                self.image.log_with_time(
+                    &CompressedImage {
+                        timestamp: Some(timestamp(ns)),
+                        frame_id: "predictive_display".into(),
+                        data: png.clone().into(),
+                        format: "png".into(),
+                    },
+                    ns,
+                );
+            }
+        }
+    }
+
+    fn joint_states(&self, which: JointStatesTopic, q: &MachineJoints, ns: u64) {
+        let joints = JOINT_NAMES
+            .iter()
+            .zip(q.to_array())
+            .map(|(name, position)| JointState {
+                name: (*name).to_owned(),
+                position: Some(position),
+                ..JointState::default()
+            })
+            .collect();
+        self.joints[which as usize].log_with_time(
+            &JointStates {
+                timestamp: Some(timestamp(ns)),
+                joints,
+            },
+            ns,
+        );
+    }
+
+    /// `world → prefix/base_link`, then every link from the base (each link's pose in the
+    /// base frame, so one message fixes the whole robot).
+    fn robot_transforms(
+        &self,
+        prefix: &str,
+        q: &MachineJoints,
+        ns: u64,
+        out: &mut Vec<FrameTransform>,
+    ) {
+        let frames = self
+            .robot
+            .frames(&self.robot.chain_angles(q), q.opening_rad);
+        let base = format!("{prefix}/base_link");
+        let stamp = Some(timestamp(ns));
+        let transform = |parent: &str, child: String, p: &Isometry3<f64>| FrameTransform {
+            timestamp: stamp,
+            parent_frame_id: parent.to_owned(),
+            child_frame_id: child,
+            translation: Some(vector(&p.translation.vector)),
+            rotation: Some(quaternion(&p.rotation)),
+        };
+        out.push(transform("world", base.clone(), &world_from_base()));
+        for (name, pose) in frames.named().into_iter().skip(1) {
+            out.push(transform(
+                &base,
+                format!("{prefix}/{name}"),
+                &isometry(&pose),
+            ));
+        }
+    }
+
+    fn tick(&mut self, t: &TickRecord) {
+        let ns = self.ns(t.t_us);
+        for (which, q) in [
+            (JointStatesTopic::Virtual, t.virtual_q),
+            (JointStatesTopic::Predicted, t.predicted_q),
+            (JointStatesTopic::Real, t.real_q),
+        ] {
+            if let Some(q) = q {
+                self.joint_states(which, &q, ns);
+            }
+        }
+        let mut tf = Vec::with_capacity(24);
+        for (which, q) in [
+            (JointStatesTopic::Predicted, t.predicted_q),
+            (JointStatesTopic::Real, t.real_q),
+        ] {
+            if let Some(q) = q {
+                self.robot_transforms(which.prefix(), &q, ns, &mut tf);
+            }
+        }
+        if !tf.is_empty() {
+            self.tf
+                .log_with_time(&FrameTransforms { transforms: tf }, ns);
+        }
+        self.safety.log_with_time(
+            &SafetyMsg {
+                reasons: t.decision.reasons,
+                reason_names: reason_names(t.decision.reasons),
+                enable: t.decision.enable,
+                estop_latched: t.estop_latched,
+                link_alarm: t.link_alarm,
+                requested_rates: Some(t.requested_rates),
+                allowed_rates: Some(t.decision.rates),
+            },
+            ns,
+        );
+        let bricks = &t.bricks[..usize::from(t.brick_count).min(t.bricks.len())];
+        self.contacts.log_with_time(
+            &ContactsMsg {
+                clearance_m: t.clearance_m,
+                grasped: t.grasped,
+                contacts: t.contacts,
+                bricks_m: bricks.iter().map(|b| b.translation.vector.into()).collect(),
+            },
+            ns,
+        );
+        if ns >= self.next_robot_ns {
+            self.next_robot_ns = ns + ROBOT_PERIOD_NS;
+            self.scene_robot.log_with_time(&self.robot_scene(ns), ns);
+        }
+        if ns >= self.next_world_ns {
+            self.next_world_ns = ns + WORLD_PERIOD_NS;
+            let mut entities = vec![self.world_entity(ns, bricks)];
+            for (which, q) in [
+                (JointStatesTopic::Predicted, t.predicted_q),
+                (JointStatesTopic::Real, t.real_q),
+            ] {
+                if let Some(q) = q {
+                    entities.push(self.cylinder_entity(which, &q, ns));
+                }
+            }
+            self.scene_world.log_with_time(
+                &SceneUpdate {
+                    deletions: Vec::new(),
+                    entities,
+                },
+                ns,
+            );
+        }
+    }
+
+    /// The robot's meshes, fixed in their link frames: the predicted robot solid, the real
+    /// robot a translucent ghost (as on the renderer's predictive display).
+    fn robot_scene(&self, ns: u64) -> SceneUpdate {
+        let entities = [
+            (JointStatesTopic::Predicted, PAINT),
+            (JointStatesTopic::Real, GHOST),
+        ]
+        .into_iter()
+        .flat_map(|(which, color)| {
+            MODEL_LINKS.iter().filter_map(move |(mesh, link)| {
+                let data = crate::assets::stl_bytes(mesh)?;
+                Some(SceneEntity {
+                    timestamp: Some(timestamp(ns)),
+                    frame_id: format!("{}/{link}", which.prefix()),
+                    id: format!("{}/{mesh}", which.prefix()),
+                    frame_locked: true,
+                    models: vec![ModelPrimitive {
+                        pose: Some(fg_pose(&Isometry3::identity())),
+                        scale: Some(FgVector3 {
+                            x: 1.0,
+                            y: 1.0,
+                            z: 1.0,
+                        }),
+                        color: Some(color),
+                        override_color: true,
+                        url: String::new(),
+                        media_type: "model/stl".into(),
+                        data: data.to_vec().into(),
+                    }],
+                    ..SceneEntity::default()
+                })
+            })
+        })
+        .collect();
+        SceneUpdate {
+            deletions: Vec::new(),
+            entities,
+        }
+    }
+
+    fn world_entity(&self, ns: u64, bricks: &[Isometry3<f64>]) -> SceneEntity {
+        let parts = &self.robot.description().parts;
+        let [bl, bh, bw] = parts.brick_size_m;
+        let mut cubes: Vec<CubePrimitive> = bricks
+            .iter()
+            .map(|b| CubePrimitive {
+                pose: Some(fg_pose(&(b * Isometry3::translation(0.0, 0.5 * bh, 0.0)))),
+                size: Some(FgVector3 {
+                    x: bl,
+                    y: bh,
+                    z: bw,
+                }),
+                color: Some(BRICK),
+            })
+            .collect();
+        let [sx, sz] = parts.surface_size_m;
+        let th = parts.surface_thickness_m;
+        cubes.push(CubePrimitive {
+            pose: Some(fg_pose(&Isometry3::translation(0.0, -0.5 * th, 0.0))),
+            size: Some(FgVector3 {
+                x: sx,
+                y: th,
+                z: sz,
+            }),
+            color: Some(SURFACE),
+        });
+        SceneEntity {
+            timestamp: Some(timestamp(ns)),
+            frame_id: "predicted/base_link".into(),
+            id: "world".into(),
+            cubes,
+            ..SceneEntity::default()
+        }
+    }
+
+    /// The cylinders, barrel and rod, rebuilt from their pins at this pose.
+    fn cylinder_entity(&self, which: JointStatesTopic, q: &MachineJoints, ns: u64) -> SceneEntity {
+        let frames = self
+            .robot
+            .frames(&self.robot.chain_angles(q), q.opening_rad);
+        let color = match which {
+            JointStatesTopic::Real => GHOST,
+            _ => Color {
+                r: 0.75,
+                g: 0.75,
+                b: 0.78,
+                a: 1.0,
+            },
+        };
+        let mut cylinders = Vec::with_capacity(8);
+        for (state, body) in self
+            .robot
+            .cylinders(&frames, q)
+            .iter()
+            .zip(self.robot.cylinder_bodies())
+        {
+            if let Some(solid) = collision::cylinders::solid(state, body) {
+                for s in [solid.barrel, solid.rod] {
+                    cylinders.push(segment_cylinder(s.from_m, s.to_m, s.radius_m, color));
+                }
+            }
+        }
+        SceneEntity {
+            timestamp: Some(timestamp(ns)),
+            frame_id: format!("{}/base_link", which.prefix()),
+            id: format!("{}/cylinders", which.prefix()),
+            cylinders,
+            ..SceneEntity::default()
+        }
+    }
+}
+
+/// A Foxglove cylinder (axis along its z) from one point to another.
+fn segment_cylinder(
+    from: Point3<f64>,
+    to: Point3<f64>,
+    radius_m: f64,
+    color: Color,
+) -> CylinderPrimitive {
+    let axis = to - from;
+    let rotation = UnitQuaternion::rotation_between(&Vector3::z(), &axis).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    });
+    let centre = nalgebra::center(&from, &to);
+    CylinderPrimitive {
+        pose: Some(fg_pose(&Isometry3::from_parts(
+            centre.coords.into(),
+            rotation,
+        ))),
+        size: Some(FgVector3 {
+            x: 2.0 * radius_m,
+            y: 2.0 * radius_m,
+            z: axis.norm(),
+        }),
+        bottom_scale: 1.0,
+        top_scale: 1.0,
+        color: Some(color),
+    }
+}
+
+fn unix_now_or(fallback: u64) -> u64 {
+    match super::unix_now_ns() {
+        0 => fallback,
+        t => t,
+    }
+}
+
+/// The names of the safety reasons set in `bits`.
+pub fn reason_names(bits: u32) -> Vec<String> {
+    use crate::safety::reason as r;
+    [
+        (r::ESTOP, "estop"),
+        (r::LINK, "link"),
+        (r::STALE_INPUT, "stale_input"),
+        (r::DEADMAN, "deadman"),
+        (r::SOFT_LIMIT, "soft_limit"),
+        (r::SPEED, "speed"),
+        (r::ACCEL, "accel"),
+        (r::COLLISION, "collision"),
+        (r::BAD_INPUT, "bad_input"),
+        (r::NOT_ANCHORED, "not_anchored"),
+    ]
+    .into_iter()
+    .filter(|(b, _)| bits & b != 0)
+    .map(|(_, n)| n.to_owned())
+    .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hex_round_trips() {
+        let b = [0u8, 1, 0xab, 0xff];
+        assert_eq!(parse_hex(&frame_hex(&b)).unwrap(), b);
+        assert!(parse_hex("abc").is_none());
+        assert!(parse_hex("zz").is_none());
+    }
+
+    #[test]
+    fn segments_become_cylinders_along_them() {
+        let c = segment_cylinder(
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(0.0, 2.0, 0.0),
+            0.1,
+            PAINT,
+        );
+        let p = c.pose.unwrap();
+        let q = p.orientation.unwrap();
+        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z));
+        let z = q * Vector3::z();
+        assert!((z - Vector3::y()).norm() < 1e-12);
+        assert!((p.position.unwrap().y - 1.0).abs() < 1e-12);
+        assert!((c.size.unwrap().z - 2.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,421 @@
+//! Recording and live view. The control, link and main threads hand fixed-size [`Record`]s to
+//! one `vcr-record` thread through a bounded queue (never blocking, counting what it had to
+//! drop); that thread turns them into Foxglove's well-known schemas and logs them to one
+//! Foxglove context, whose sinks are the MCAP file and, when enabled, the WebSocket server.
+//! The file is flushed every second (a finished chunk each time), so a killed daemon leaves
+//! a file readable up to the last second before it.
+
+mod messages;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::time::Duration;
+
+use anyhow::Context as _;
+use collision::GraspEvent;
+use foxglove::{McapCompression, McapWriteOptions};
+use kinematics::{MachineJoints, Robot};
+use link::framing::MAX_ENCODED;
+use link::protocol::{Command, Message, Telemetry};
+use nalgebra::Isometry3;
+
+use crate::operator::OperatorInput;
+use crate::safety::Decision;
+
+pub use messages::{
+    JOINT_NAMES, JointStatesTopic, frame_hex, joints_from_states, parse_hex, topics,
+};
+
+/// Bricks recorded per tick (the scene may hold more; the rest are left out of the record).
+pub const MAX_RECORDED_BRICKS: usize = 8;
+
+/// One encoded link frame, as the serial and UDP transports put it on the wire.
+#[derive(Clone, Copy)]
+pub struct RawFrame {
+    len: u16,
+    bytes: [u8; MAX_ENCODED],
+}
+
+impl std::fmt::Debug for RawFrame {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "RawFrame({})", frame_hex(self.as_slice()))
+    }
+}
+
+impl RawFrame {
+    pub fn of(msg: &Message) -> Self {
+        let mut bytes = [0; MAX_ENCODED];
+        let len = link::framing::encode(msg, &mut bytes) as u16;
+        Self { len, bytes }
+    }
+
+    pub fn as_slice(&self) -> &[u8] {
+        &self.bytes[..usize::from(self.len)]
+    }
+}
+
+/// The control loop's state at one instant.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TickRecord {
+    pub t_us: u64,
+    /// The virtual robot (what the operator commands), the predicted real machine now, and
+    /// the real machine as its latest (delayed) telemetry shows it.
+    pub virtual_q: Option<MachineJoints>,
+    pub predicted_q: Option<MachineJoints>,
+    pub real_q: Option<MachineJoints>,
+    pub requested_rates: [f64; 5],
+    pub decision: Decision,
+    pub link_alarm: bool,
+    pub estop_latched: bool,
+    pub clearance_m: f64,
+    pub grasped: bool,
+    pub contacts: u32,
+    pub uplink_ms: Option<f64>,
+    pub downlink_ms: Option<f64>,
+    pub brick_count: u8,
+    pub bricks: [Isometry3<f64>; MAX_RECORDED_BRICKS],
+}
+
+/// Severity of a log record (the foxglove.Log levels).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Level {
+    Info,
+    Warning,
+    Error,
+}
+
+/// Everything the daemon records. Fixed-size apart from text and images, which only the
+/// main and view threads make: the control and link threads never allocate to record.
+// Boxing the large variants would allocate on the control thread for every tick.
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone, Debug)]
+pub enum Record {
+    Tick(TickRecord),
+    Input {
+        t_us: u64,
+        input: OperatorInput,
+    },
+    Command {
+        t_us: u64,
+        command: Command,
+        frame: RawFrame,
+    },
+    Telemetry {
+        t_us: u64,
+        telemetry: Telemetry,
+        frame: RawFrame,
+    },
+    /// The safety state changed (a rule started or stopped limiting, e-stop, link alarm).
+    Safety {
+        t_us: u64,
+        reasons: u32,
+        estop_latched: bool,
+        link_alarm: bool,
+    },
+    Grasp {
+        t_us: u64,
+        event: GraspEvent,
+    },
+    Loop {
+        t_us: u64,
+        ticks: u64,
+        late_p99_us: f64,
+        late_max_us: f64,
+        commands_dropped: u64,
+        telemetry: u64,
+    },
+    Link {
+        t_us: u64,
+        stats: link::LinkStats,
+    },
+    /// The simulated machine's ground truth, on the daemon's clock.
+    Truth {
+        t_us: u64,
+        joints: MachineJoints,
+    },
+    Log {
+        t_us: u64,
+        level: Level,
+        text: String,
+    },
+    /// A rendered predictive display (PNG).
+    Image {
+        t_us: u64,
+        png: Vec<u8>,
+    },
+}
+
+/// The producers' end: never blocks, counts what the full queue refused.
+#[derive(Clone, Debug)]
+pub struct RecordSender {
+    tx: Option<SyncSender<Record>>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl RecordSender {
+    /// A sender that records nothing (recording off).
+    pub fn disabled() -> Self {
+        Self {
+            tx: None,
+            dropped: Arc::new(AtomicU64::new(0)),
+        }
+    }
+
+    pub fn is_enabled(&self) -> bool {
+        self.tx.is_some()
+    }
+
+    pub fn send(&self, r: Record) {
+        if let Some(tx) = &self.tx
+            && let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = tx.try_send(r)
+        {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+}
+
+/// Where a recording goes and what else is served.
+#[derive(Clone, Debug)]
+pub struct RecorderOptions {
+    /// The MCAP file; `None` records nothing to disk (live view only).
+    pub path: Option<PathBuf>,
+    pub queue_len: usize,
+    pub flush_interval_s: f64,
+    /// The robot's URDF, stored in the file (attachment and `/robot_description`).
+    pub urdf: String,
+    /// The configuration the session ran with (TOML), stored as metadata.
+    pub config_toml: String,
+    /// The live server's context, when it runs: its clients see every channel.
+    pub live: Option<Arc<foxglove::Context>>,
+    /// Unix time of daemon time zero, ns.
+    pub epoch_ns: u64,
+}
+
+/// What the recorder did, for the run summary.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct RecorderSummary {
+    pub path: Option<PathBuf>,
+    pub messages: u64,
+    pub dropped: u64,
+    /// The first write error, after which the file was closed (control carried on).
+    pub error: Option<String>,
+}
+
+/// The running recorder thread.
+#[derive(Debug)]
+pub struct Recorder {
+    pub sender: RecordSender,
+    thread: std::thread::JoinHandle<RecorderSummary>,
+}
+
+type FileSink = foxglove::McapWriterHandle<std::io::BufWriter<std::fs::File>>;
+
+/// MCAP options: zstd chunks; the flush every second ends a chunk anyway.
+fn write_options() -> McapWriteOptions {
+    McapWriteOptions::new()
+        .compression(Some(McapCompression::Zstd))
+        .chunk_size(Some(4 << 20))
+        .profile("")
+}
+
+/// Creates the file, or says clearly why it cannot (before anything moves).
+fn create_file(ctx: &Arc<foxglove::Context>, path: &Path) -> anyhow::Result<FileSink> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating the recording folder {}", dir.display()))?;
+    }
+    ctx.mcap_writer_with_options(write_options())
+        .create_new_buffered_file(path)
+        .map_err(|e| anyhow::anyhow!("cannot record to {}: {e}", path.display()))
+}
+
+impl Recorder {
+    /// Opens the file (errors here stop the daemon before the machine moves) and starts the
+    /// `vcr-record` thread.
+    pub fn start(robot: Robot, options: RecorderOptions) -> anyhow::Result<Self> {
+        let ctx = match &options.live {
+            Some(ctx) => ctx.clone(),
+            None => foxglove::Context::new(),
+        };
+        let file = match &options.path {
+            Some(p) => Some(create_file(&ctx, p)?),
+            None => None,
+        };
+        if let Some(f) = &file {
+            write_header(f, &options).context("writing the recording's header")?;
+        }
+        let (tx, rx) = sync_channel(options.queue_len.max(1));
+        let sender = RecordSender {
+            tx: Some(tx),
+            dropped: Arc::new(AtomicU64::new(0)),
+        };
+        let dropped = sender.dropped.clone();
+        let thread = std::thread::Builder::new()
+            .name("vcr-record".into())
+            .spawn(move || record_loop(&robot, &ctx, file, &options, &rx, &dropped))
+            .context("starting the recorder thread")?;
+        Ok(Self { sender, thread })
+    }
+
+    /// Closes the queue, writes what is left and the file's summary.
+    pub fn finish(self) -> RecorderSummary {
+        let Self { sender, thread } = self;
+        drop(sender);
+        thread.join().unwrap_or_else(|_| RecorderSummary {
+            error: Some("the recorder thread panicked".into()),
+            ..RecorderSummary::default()
+        })
+    }
+}
+
+fn write_header(f: &FileSink, o: &RecorderOptions) -> Result<(), foxglove::FoxgloveError> {
+    f.attach(&foxglove::McapAttachment {
+        log_time: o.epoch_ns,
+        create_time: o.epoch_ns,
+        name: "robot.urdf".into(),
+        media_type: "application/xml".into(),
+        data: std::borrow::Cow::Borrowed(o.urdf.as_bytes()),
+    })?;
+    let meta = [
+        ("vcrd_version", env!("CARGO_PKG_VERSION").to_owned()),
+        ("config", o.config_toml.clone()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_owned(), v))
+    .collect();
+    f.write_metadata("vcr", meta)
+}
+
+fn record_loop(
+    robot: &Robot,
+    ctx: &Arc<foxglove::Context>,
+    mut file: Option<FileSink>,
+    options: &RecorderOptions,
+    rx: &Receiver<Record>,
+    dropped: &AtomicU64,
+) -> RecorderSummary {
+    let mut summary = RecorderSummary {
+        path: options.path.clone(),
+        ..RecorderSummary::default()
+    };
+    let mut out = messages::Writer::new(ctx, robot.clone(), options.epoch_ns, &options.urdf);
+    let flush_every = Duration::from_secs_f64(options.flush_interval_s.clamp(0.05, 60.0));
+    let mut last_flush = std::time::Instant::now();
+    let mut last_dropped = 0;
+    loop {
+        match rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(r) => {
+                out.write(&r);
+                summary.messages += 1;
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break,
+        }
+        if last_flush.elapsed() >= flush_every {
+            last_flush = std::time::Instant::now();
+            let d = dropped.load(Ordering::Relaxed);
+            if d != last_dropped {
+                out.recorder_dropped(d);
+                last_dropped = d;
+            }
+            if let Some(f) = &file
+                && let Err(e) = f.flush()
+            {
+                // Reported once; the file is closed and control carries on.
+                let text = format!("recording stopped: writing {}: {e}", path_text(options));
+                report(&text);
+                out.log(Level::Error, &text);
+                summary.error = Some(text);
+                file = None;
+            }
+        }
+    }
+    summary.dropped = dropped.load(Ordering::Relaxed);
+    out.recorder_dropped(summary.dropped);
+    if let Some(f) = file
+        && let Err(e) = f.close()
+    {
+        let text = format!("closing {}: {e}", path_text(options));
+        report(&text);
+        summary.error.get_or_insert(text);
+    }
+    summary
+}
+
+fn path_text(o: &RecorderOptions) -> String {
+    o.path
+        .as_ref()
+        .map_or_else(String::new, |p| p.display().to_string())
+}
+
+fn report(text: &str) {
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr().lock(), "error: {text}");
+}
+
+/// The default recording path: `recordings/vcr-YYYYMMDD-HHMMSS.mcap` (UTC).
+pub fn default_path(dir: &Path, epoch_ns: u64) -> PathBuf {
+    let secs = (epoch_ns / 1_000_000_000) as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    let (y, m, d) = civil_from_days(days);
+    dir.join(format!(
+        "vcr-{y:04}{m:02}{d:02}-{:02}{:02}{:02}.mcap",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    ))
+}
+
+/// Days since 1970-01-01 to a Gregorian date (Howard Hinnant's algorithm).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (yoe + era * 400 + i64::from(m <= 2), m, d)
+}
+
+/// Unix time now, ns.
+pub fn unix_now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_names_carry_the_utc_date_and_time() {
+        // 2026-12-13 22:14:46 UTC
+        let p = default_path(Path::new("r"), 1_797_200_086 * 1_000_000_000);
+        assert_eq!(p, Path::new("r/vcr-20261213-221446.mcap"));
+    }
+
+    #[test]
+    fn a_full_queue_counts_drops_and_never_blocks() {
+        let (tx, _rx) = sync_channel(2);
+        let s = RecordSender {
+            tx: Some(tx),
+            dropped: Arc::new(AtomicU64::new(0)),
+        };
+        for t_us in 0..10 {
+            s.send(Record::Tick(TickRecord {
+                t_us,
+                ..TickRecord::default()
+            }));
+        }
+        assert_eq!(s.dropped(), 8);
+    }
+}
