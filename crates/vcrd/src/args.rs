@@ -29,6 +29,8 @@ pub enum Command {
     EvalPredictor(crate::eval::EvalArgs),
     /// Run the daemon: control loop, predictor, safety, operator input and the link.
     Run(crate::daemon::RunArgs),
+    /// Summarise a recording, render it to PNG frames, or serve it to the Foxglove app.
+    Replay(crate::replay::ReplayArgs),
 }
 
 #[derive(Debug, Args)]

@@ -294,6 +294,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
             urdf: kinematics::urdf::robot_urdf_string(&robot)
                 .map_err(|e| anyhow::anyhow!("writing the URDF: {e}"))?,
             config_toml: toml::to_string(&config).unwrap_or_default(),
+            robot_toml: toml::to_string(robot.description()).unwrap_or_default(),
             live: live.as_ref().map(|l| l.context().clone()),
             epoch_ns,
         };

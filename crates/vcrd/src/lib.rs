@@ -14,6 +14,7 @@ pub mod live;
 pub mod operator;
 pub mod predictor;
 pub mod record;
+pub mod replay;
 pub mod robot_sim;
 pub mod rt;
 pub mod safety;

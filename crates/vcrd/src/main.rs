@@ -9,7 +9,7 @@ use std::process::ExitCode;
 use clap::Parser as _;
 
 use vcrd::args::{Cli, Command};
-use vcrd::{daemon, eval, robot_sim, tools};
+use vcrd::{daemon, eval, replay, robot_sim, tools};
 
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
@@ -35,6 +35,7 @@ fn main() -> ExitCode {
         Command::RobotSim(a) => robot_sim::run(&a),
         Command::EvalPredictor(a) => eval::run(&a),
         Command::Run(a) => daemon::run(&a),
+        Command::Replay(a) => replay::run(&a),
     };
     match result {
         Ok(text) => match writeln!(std::io::stdout().lock(), "{text}") {

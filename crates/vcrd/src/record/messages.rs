@@ -270,8 +270,48 @@ const MODEL_LINKS: [(&str, &str); 9] = [
 const WORLD_PERIOD_NS: u64 = 100_000_000;
 const ROBOT_PERIOD_NS: u64 = 5_000_000_000;
 
+/// A JSON channel with a JSON Schema under a short name (`vcr.Safety`, not the Rust path).
+pub struct JsonChannel<T> {
+    raw: Arc<foxglove::RawChannel>,
+    _message: std::marker::PhantomData<fn(&T)>,
+}
+
+impl<T: Serialize + JsonSchema> JsonChannel<T> {
+    fn new(
+        ctx: &Arc<Context>,
+        topic: &str,
+        schema_name: &str,
+    ) -> Result<Self, foxglove::FoxgloveError> {
+        let settings = schemars::generate::SchemaSettings::draft07().with(|o| {
+            // Foxglove resolves no external references.
+            o.inline_subschemas = true;
+        });
+        let schema = settings.into_generator().into_root_schema_for::<T>();
+        let data = serde_json::to_vec(&schema).unwrap_or_default();
+        let raw = ctx
+            .channel_builder(topic)
+            .message_encoding("json")
+            .schema(foxglove::Schema::new(schema_name, "jsonschema", data))
+            .build_raw()?;
+        Ok(Self {
+            raw,
+            _message: std::marker::PhantomData,
+        })
+    }
+
+    pub fn log_with_time(&self, msg: &T, ns: u64) {
+        if let Ok(bytes) = serde_json::to_vec(msg) {
+            self.raw
+                .log_with_meta(&bytes, foxglove::PartialMetadata { log_time: Some(ns) });
+        }
+    }
+}
+
 /// Every channel, in one Foxglove context.
 pub struct Writer {
+    /// Channels hold their context weakly: without this, a recording with no live server
+    /// would log into a context that no longer exists.
+    _ctx: Arc<Context>,
     robot: Robot,
     epoch_ns: u64,
     tf: Channel<FrameTransforms>,
@@ -279,16 +319,16 @@ pub struct Writer {
     scene_robot: Channel<SceneUpdate>,
     scene_world: Channel<SceneUpdate>,
     log: Channel<Log>,
-    operator: Channel<OperatorInput>,
-    command: Channel<CommandMsg>,
-    telemetry: Channel<TelemetryMsg>,
-    link_stats: Channel<link::LinkStats>,
-    loop_stats: Channel<LoopMsg>,
-    safety: Channel<SafetyMsg>,
-    contacts: Channel<ContactsMsg>,
-    grasp: Channel<GraspMsg>,
-    recorder: Channel<RecorderMsg>,
-    robot_description: Channel<RobotDescriptionMsg>,
+    operator: JsonChannel<OperatorInput>,
+    command: JsonChannel<CommandMsg>,
+    telemetry: JsonChannel<TelemetryMsg>,
+    link_stats: JsonChannel<link::LinkStats>,
+    loop_stats: JsonChannel<LoopMsg>,
+    safety: JsonChannel<SafetyMsg>,
+    contacts: JsonChannel<ContactsMsg>,
+    grasp: JsonChannel<GraspMsg>,
+    recorder: JsonChannel<RecorderMsg>,
+    robot_description: JsonChannel<RobotDescriptionMsg>,
     image: Channel<CompressedImage>,
     urdf: String,
     next_world_ns: u64,
@@ -302,9 +342,15 @@ impl std::fmt::Debug for Writer {
 }
 
 impl Writer {
-    pub fn new(ctx: &Arc<Context>, robot: Robot, epoch_ns: u64, urdf: &str) -> Self {
+    pub fn new(
+        ctx: &Arc<Context>,
+        robot: Robot,
+        epoch_ns: u64,
+        urdf: &str,
+    ) -> Result<Self, foxglove::FoxgloveError> {
         let joints = JointStatesTopic::ALL.map(|t| ctx.channel_builder(t.topic()).build());
         let w = Self {
+            _ctx: ctx.clone(),
             robot,
             epoch_ns,
             tf: ctx.channel_builder(topics::TF).build(),
@@ -312,16 +358,16 @@ impl Writer {
             scene_robot: ctx.channel_builder(topics::SCENE_ROBOT).build(),
             scene_world: ctx.channel_builder(topics::SCENE_WORLD).build(),
             log: ctx.channel_builder(topics::LOG).build(),
-            operator: ctx.channel_builder(topics::OPERATOR).build(),
-            command: ctx.channel_builder(topics::COMMAND).build(),
-            telemetry: ctx.channel_builder(topics::TELEMETRY).build(),
-            link_stats: ctx.channel_builder(topics::LINK_STATS).build(),
-            loop_stats: ctx.channel_builder(topics::LOOP).build(),
-            safety: ctx.channel_builder(topics::SAFETY).build(),
-            contacts: ctx.channel_builder(topics::CONTACTS).build(),
-            grasp: ctx.channel_builder(topics::GRASP).build(),
-            recorder: ctx.channel_builder(topics::RECORDER).build(),
-            robot_description: ctx.channel_builder(topics::ROBOT_DESCRIPTION).build(),
+            operator: JsonChannel::new(ctx, topics::OPERATOR, "vcr.OperatorInput")?,
+            command: JsonChannel::new(ctx, topics::COMMAND, "vcr.Command")?,
+            telemetry: JsonChannel::new(ctx, topics::TELEMETRY, "vcr.Telemetry")?,
+            link_stats: JsonChannel::new(ctx, topics::LINK_STATS, "vcr.LinkStats")?,
+            loop_stats: JsonChannel::new(ctx, topics::LOOP, "vcr.Loop")?,
+            safety: JsonChannel::new(ctx, topics::SAFETY, "vcr.Safety")?,
+            contacts: JsonChannel::new(ctx, topics::CONTACTS, "vcr.Contacts")?,
+            grasp: JsonChannel::new(ctx, topics::GRASP, "vcr.Grasp")?,
+            recorder: JsonChannel::new(ctx, topics::RECORDER, "vcr.Recorder")?,
+            robot_description: JsonChannel::new(ctx, topics::ROBOT_DESCRIPTION, "std_msgs/String")?,
             image: ctx.channel_builder(topics::IMAGE).build(),
             urdf: urdf.to_owned(),
             next_world_ns: 0,
@@ -333,7 +379,7 @@ impl Writer {
             },
             epoch_ns,
         );
-        w
+        Ok(w)
     }
 
     fn ns(&self, t_us: u64) -> u64 {

@@ -25,7 +25,9 @@ use crate::operator::OperatorInput;
 use crate::safety::Decision;
 
 pub use messages::{
-    JOINT_NAMES, JointStatesTopic, frame_hex, joints_from_states, parse_hex, topics,
+    CommandMsg, ContactsMsg, GraspMsg, JOINT_NAMES, JointStatesTopic, LoopMsg, RecorderMsg,
+    RobotDescriptionMsg, SafetyMsg, TelemetryMsg, frame_hex, joints_from_states, parse_hex,
+    reason_names, topics,
 };
 
 /// Bricks recorded per tick (the scene may hold more; the rest are left out of the record).
@@ -189,8 +191,10 @@ pub struct RecorderOptions {
     pub flush_interval_s: f64,
     /// The robot's URDF, stored in the file (attachment and `/robot_description`).
     pub urdf: String,
-    /// The configuration the session ran with (TOML), stored as metadata.
+    /// The configuration the session ran with and the robot description (TOML), stored as
+    /// metadata.
     pub config_toml: String,
+    pub robot_toml: String,
     /// The live server's context, when it runs: its clients see every channel.
     pub live: Option<Arc<foxglove::Context>>,
     /// Unix time of daemon time zero, ns.
@@ -214,7 +218,11 @@ pub struct Recorder {
     thread: std::thread::JoinHandle<RecorderSummary>,
 }
 
-type FileSink = foxglove::McapWriterHandle<std::io::BufWriter<std::fs::File>>;
+/// Where the MCAP bytes go: a file, or in tests a writer that fails on cue.
+pub trait RecordTarget: std::io::Write + std::io::Seek + Send {}
+impl<T: std::io::Write + std::io::Seek + Send> RecordTarget for T {}
+
+type FileSink = foxglove::McapWriterHandle<Box<dyn RecordTarget>>;
 
 /// MCAP options: zstd chunks; the flush every second ends a chunk anyway.
 fn write_options() -> McapWriteOptions {
@@ -224,27 +232,44 @@ fn write_options() -> McapWriteOptions {
         .profile("")
 }
 
-/// Creates the file, or says clearly why it cannot (before anything moves).
-fn create_file(ctx: &Arc<foxglove::Context>, path: &Path) -> anyhow::Result<FileSink> {
+/// Creates the file (never over an existing one), or says clearly why it cannot.
+fn create_file(path: &Path) -> anyhow::Result<Box<dyn RecordTarget>> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating the recording folder {}", dir.display()))?;
     }
-    ctx.mcap_writer_with_options(write_options())
-        .create_new_buffered_file(path)
-        .map_err(|e| anyhow::anyhow!("cannot record to {}: {e}", path.display()))
+    let f = std::fs::File::create_new(path)
+        .with_context(|| format!("cannot record to {}", path.display()))?;
+    Ok(Box::new(std::io::BufWriter::new(f)))
 }
 
 impl Recorder {
     /// Opens the file (errors here stop the daemon before the machine moves) and starts the
     /// `vcr-record` thread.
     pub fn start(robot: Robot, options: RecorderOptions) -> anyhow::Result<Self> {
+        let target = match &options.path {
+            Some(p) => Some(create_file(p)?),
+            None => None,
+        };
+        Self::start_with(robot, options, target)
+    }
+
+    /// As [`Recorder::start`], writing to `target` instead of the options' path.
+    pub fn start_with(
+        robot: Robot,
+        options: RecorderOptions,
+        target: Option<Box<dyn RecordTarget>>,
+    ) -> anyhow::Result<Self> {
         let ctx = match &options.live {
             Some(ctx) => ctx.clone(),
             None => foxglove::Context::new(),
         };
-        let file = match &options.path {
-            Some(p) => Some(create_file(&ctx, p)?),
+        let file = match target {
+            Some(t) => Some(
+                ctx.mcap_writer_with_options(write_options())
+                    .create(t)
+                    .map_err(|e| anyhow::anyhow!("starting the recording: {e}"))?,
+            ),
             None => None,
         };
         if let Some(f) = &file {
@@ -256,9 +281,11 @@ impl Recorder {
             dropped: Arc::new(AtomicU64::new(0)),
         };
         let dropped = sender.dropped.clone();
+        let writer = messages::Writer::new(&ctx, robot, options.epoch_ns, &options.urdf)
+            .map_err(|e| anyhow::anyhow!("setting up the recorded channels: {e}"))?;
         let thread = std::thread::Builder::new()
             .name("vcr-record".into())
-            .spawn(move || record_loop(&robot, &ctx, file, &options, &rx, &dropped))
+            .spawn(move || record_loop(writer, file, &options, &rx, &dropped))
             .context("starting the recorder thread")?;
         Ok(Self { sender, thread })
     }
@@ -285,6 +312,7 @@ fn write_header(f: &FileSink, o: &RecorderOptions) -> Result<(), foxglove::Foxgl
     let meta = [
         ("vcrd_version", env!("CARGO_PKG_VERSION").to_owned()),
         ("config", o.config_toml.clone()),
+        ("robot_toml", o.robot_toml.clone()),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_owned(), v))
@@ -293,8 +321,7 @@ fn write_header(f: &FileSink, o: &RecorderOptions) -> Result<(), foxglove::Foxgl
 }
 
 fn record_loop(
-    robot: &Robot,
-    ctx: &Arc<foxglove::Context>,
+    mut out: messages::Writer,
     mut file: Option<FileSink>,
     options: &RecorderOptions,
     rx: &Receiver<Record>,
@@ -304,7 +331,6 @@ fn record_loop(
         path: options.path.clone(),
         ..RecorderSummary::default()
     };
-    let mut out = messages::Writer::new(ctx, robot.clone(), options.epoch_ns, &options.urdf);
     let flush_every = Duration::from_secs_f64(options.flush_interval_s.clamp(0.05, 60.0));
     let mut last_flush = std::time::Instant::now();
     let mut last_dropped = 0;
@@ -328,7 +354,11 @@ fn record_loop(
                 && let Err(e) = f.flush()
             {
                 // Reported once; the file is closed and control carries on.
-                let text = format!("recording stopped: writing {}: {e}", path_text(options));
+                let text = format!(
+                    "recording stopped: writing {}: {}",
+                    path_text(options),
+                    with_causes(&e)
+                );
                 report(&text);
                 out.log(Level::Error, &text);
                 summary.error = Some(text);
@@ -341,7 +371,7 @@ fn record_loop(
     if let Some(f) = file
         && let Err(e) = f.close()
     {
-        let text = format!("closing {}: {e}", path_text(options));
+        let text = format!("closing {}: {}", path_text(options), with_causes(&e));
         report(&text);
         summary.error.get_or_insert(text);
     }
@@ -351,7 +381,19 @@ fn record_loop(
 fn path_text(o: &RecorderOptions) -> String {
     o.path
         .as_ref()
-        .map_or_else(String::new, |p| p.display().to_string())
+        .map_or_else(|| "the recording".into(), |p| p.display().to_string())
+}
+
+/// An error with its causes, so that "no space left on device" is not lost.
+fn with_causes(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        cause = c.source();
+    }
+    s
 }
 
 fn report(text: &str) {
@@ -401,6 +443,69 @@ mod tests {
         // 2026-12-13 22:14:46 UTC
         let p = default_path(Path::new("r"), 1_797_200_086 * 1_000_000_000);
         assert_eq!(p, Path::new("r/vcr-20261213-221446.mcap"));
+    }
+
+    /// Takes `room` bytes, then fails as a full disk does.
+    struct FillingDisk {
+        room: usize,
+        file: std::io::Cursor<Vec<u8>>,
+    }
+
+    impl std::io::Write for FillingDisk {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            if self.file.get_ref().len() + b.len() > self.room {
+                return Err(std::io::Error::from_raw_os_error(28)); // ENOSPC
+            }
+            self.file.write(b)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl std::io::Seek for FillingDisk {
+        fn seek(&mut self, p: std::io::SeekFrom) -> std::io::Result<u64> {
+            self.file.seek(p)
+        }
+    }
+
+    #[test]
+    fn a_full_disk_is_reported_and_the_queue_keeps_draining() {
+        let robot = Robot::builtin().unwrap();
+        let options = RecorderOptions {
+            path: None,
+            queue_len: 64,
+            flush_interval_s: 0.05,
+            urdf: "<robot name=\"x\"/>".into(),
+            config_toml: String::new(),
+            robot_toml: String::new(),
+            live: None,
+            epoch_ns: 1,
+        };
+        let disk = FillingDisk {
+            room: 8 * 1024,
+            file: std::io::Cursor::new(Vec::new()),
+        };
+        let r = Recorder::start_with(robot.clone(), options, Some(Box::new(disk))).unwrap();
+        let q = robot.home();
+        // Two seconds of ticks at 500 Hz, sent as the control loop sends them.
+        for k in 0..1000u64 {
+            r.sender.send(Record::Tick(TickRecord {
+                t_us: k * 2000,
+                virtual_q: Some(q),
+                predicted_q: Some(q),
+                real_q: Some(q),
+                ..TickRecord::default()
+            }));
+            std::thread::sleep(Duration::from_micros(2000));
+        }
+        let s = r.finish();
+        let e = s.error.expect("the full disk was reported");
+        assert!(e.contains("recording stopped"), "{e}");
+        assert!(e.contains("No space left on device"), "{e}");
+        // After the failure the records were still taken off the queue, not left to block it.
+        assert!(s.dropped < 50, "dropped {}", s.dropped);
+        assert_eq!(s.messages + s.dropped, 1000);
     }
 
     #[test]
