@@ -351,7 +351,15 @@ fn eval_predictor_beats_the_delayed_view_by_ten_at_250_ms() {
 #[test]
 fn run_sim_drives_the_simulated_robot_and_reports() {
     let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args(["run", "--sim", "--duration", "4"])
+        .args([
+            "run",
+            "--sim",
+            "--duration",
+            "4",
+            "--no-record",
+            "--live-port",
+            "0",
+        ])
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -379,8 +387,17 @@ fn run_sim_drives_the_simulated_robot_and_reports() {
 
 #[test]
 fn run_stops_cleanly_on_sigint() {
+    let dir = std::env::temp_dir().join(format!("vcrd-sigint-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let file = dir.join("run.mcap");
     let child = Command::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args(["run", "--sim"])
+        .args([
+            "run",
+            "--sim",
+            "--no-live",
+            "--record",
+            file.to_str().unwrap(),
+        ])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -399,6 +416,10 @@ fn run_stops_cleanly_on_sigint() {
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["ticks"].as_u64().unwrap() > 500);
+    // The recording was closed properly: its summary and footer are there.
+    let rec = vcrd::replay::Recording::read(&file).unwrap();
+    assert!(rec.complete && rec.truncated.is_none());
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -1,0 +1,327 @@
+//! Recordings read back with the mcap crate, channel by channel; a killed daemon's file; paths
+//! that cannot be recorded to; `vcrd replay`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use foxglove::messages::{FrameTransforms, JointStates, Log, SceneUpdate};
+use vcrd::record::{CommandMsg, ContactsMsg, JointStatesTopic, TelemetryMsg, parse_hex, topics};
+use vcrd::replay::Recording;
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("vcrd-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn vcrd(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// A four-second simulated session with one brick, recorded to `file`.
+fn record_session(dir: &Path, file: &Path) {
+    let config = dir.join("vcrd.toml");
+    std::fs::write(&config, "[scene]\nbricks = [[0.9, 0.0, 0.3, 0.2]]\n").unwrap();
+    let out = vcrd(&[
+        "run",
+        "--sim",
+        "--duration",
+        "4",
+        "--no-live",
+        "--config",
+        config.to_str().unwrap(),
+        "--record",
+        file.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
+    let dir = scratch("record");
+    let file = dir.join("session.mcap");
+    record_session(&dir, &file);
+    let bytes = std::fs::read(&file).unwrap();
+
+    // The mcap crate's own reader: a summary with chunk indexes, zstd chunks, every message.
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("a summary section");
+    assert!(!summary.chunk_indexes.is_empty());
+    assert!(
+        summary
+            .chunk_indexes
+            .iter()
+            .all(|c| c.compression == "zstd")
+    );
+    let stats = summary.stats.as_ref().expect("statistics");
+    let streamed = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .count();
+    assert_eq!(streamed as u64, stats.message_count);
+
+    let rec = Recording::from_bytes(&bytes).unwrap();
+    assert!(rec.complete && rec.truncated.is_none());
+    // Every channel has its schema: protobuf ones a descriptor set, JSON ones a JSON Schema.
+    for c in rec.channels.values() {
+        assert!(!c.schema.is_empty(), "{} has no schema", c.topic);
+        match c.message_encoding.as_str() {
+            "protobuf" => assert_eq!(c.schema_encoding, "protobuf", "{}", c.topic),
+            "json" => {
+                assert_eq!(c.schema_encoding, "jsonschema", "{}", c.topic);
+                let s: serde_json::Value = serde_json::from_slice(&c.schema).unwrap();
+                assert!(s["properties"].is_object(), "{}: {s}", c.topic);
+            }
+            other => panic!("{}: encoding {other}", c.topic),
+        }
+    }
+    let schema_of = |topic: &str| {
+        rec.channels
+            .values()
+            .find(|c| c.topic == topic)
+            .map(|c| c.schema_name.clone())
+            .unwrap_or_else(|| panic!("no channel {topic}"))
+    };
+    assert_eq!(schema_of(topics::TF), "foxglove.FrameTransforms");
+    assert_eq!(schema_of(topics::SCENE_ROBOT), "foxglove.SceneUpdate");
+    assert_eq!(schema_of(topics::LOG), "foxglove.Log");
+    for j in JointStatesTopic::ALL {
+        assert_eq!(schema_of(j.topic()), "foxglove.JointStates");
+    }
+
+    // Frames: both robots under their prefixes, every link, unit quaternions.
+    let tf = rec.protobuf::<FrameTransforms>(topics::TF);
+    assert!(tf.len() > 150, "{} transforms messages", tf.len());
+    let children: std::collections::BTreeSet<String> = tf
+        .iter()
+        .flat_map(|(_, m)| m.transforms.iter().map(|t| t.child_frame_id.clone()))
+        .collect();
+    for prefix in ["predicted", "real", "truth"] {
+        for link in [
+            "base_link",
+            "swing",
+            "boom",
+            "arm",
+            "upper_tip",
+            "lower_tip",
+        ] {
+            assert!(
+                children.contains(&format!("{prefix}/{link}")),
+                "{prefix}/{link}"
+            );
+        }
+    }
+    for (_, m) in &tf {
+        for t in &m.transforms {
+            let q = t.rotation.unwrap();
+            let n = (q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w).sqrt();
+            assert!((n - 1.0).abs() < 1e-9);
+        }
+    }
+
+    // Joint states of all four robots, at the state rate (50 Hz) or the telemetry rate.
+    for j in JointStatesTopic::ALL {
+        let s = rec.joints(j);
+        assert!(s.len() > 120, "{:?}: {}", j, s.len());
+    }
+    let raw = rec.protobuf::<JointStates>(JointStatesTopic::Predicted.topic());
+    let names: Vec<&str> = raw[0].1.joints.iter().map(|j| j.name.as_str()).collect();
+    assert_eq!(names, kinematics::MachineJoints::NAMES);
+
+    // Every command sent, raw and decoded, and they agree.
+    let commands = rec.json::<CommandMsg>(topics::COMMAND);
+    assert!(commands.len() > 1500, "{} commands", commands.len());
+    for (_, c) in commands.iter().step_by(97) {
+        let frame = parse_hex(&c.frame_hex).unwrap();
+        let body = &frame[..frame.len() - 1]; // without the 0x00 delimiter
+        match link::framing::decode_frame(body).unwrap() {
+            link::Message::Command(d) => {
+                assert_eq!(d.seq, c.seq);
+                assert_eq!(d.cylinders[0].stroke_m, c.stroke_m[0]);
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+    let telemetry = rec.json::<TelemetryMsg>(topics::TELEMETRY);
+    assert!(telemetry.len() > 250, "{} telemetry", telemetry.len());
+    for (_, t) in telemetry.iter().step_by(31) {
+        let frame = parse_hex(&t.frame_hex).unwrap();
+        match link::framing::decode_frame(&frame[..frame.len() - 1]).unwrap() {
+            link::Message::Telemetry(d) => assert_eq!(d.seq, t.seq),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    // The scene: the robot's meshes (STL that reads back), the brick and the work surface.
+    let robot_scene = rec.protobuf::<SceneUpdate>(topics::SCENE_ROBOT);
+    let models: Vec<_> = robot_scene[0]
+        .1
+        .entities
+        .iter()
+        .flat_map(|e| e.models.iter())
+        .collect();
+    assert_eq!(models.len(), 18, "nine parts, twice");
+    for m in &models {
+        assert_eq!(m.media_type, "model/stl");
+        collision::TriMesh::from_stl("recorded", &m.data).unwrap();
+    }
+    let world = rec.protobuf::<SceneUpdate>(topics::SCENE_WORLD);
+    let last = &world.last().unwrap().1;
+    let w = last.entities.iter().find(|e| e.id == "world").unwrap();
+    assert_eq!(w.cubes.len(), 2, "one brick and the surface");
+    assert!(
+        last.entities
+            .iter()
+            .any(|e| e.id == "predicted/cylinders" && e.cylinders.len() == 8)
+    );
+    let contacts = rec.json::<ContactsMsg>(topics::CONTACTS);
+    assert_eq!(contacts.last().unwrap().1.bricks_m.len(), 1);
+
+    // Logs (the status lines), operator input, safety, loop and link statistics.
+    let logs = rec.protobuf::<Log>(topics::LOG);
+    assert!(
+        logs.iter()
+            .any(|(_, l)| l.message.contains("prediction error"))
+    );
+    for topic in [
+        topics::OPERATOR,
+        topics::SAFETY,
+        topics::LOOP,
+        topics::LINK_STATS,
+        topics::RECORDER,
+    ] {
+        assert!(rec.on_topic(topic).count() >= 1, "{topic}");
+    }
+    let link_stats = rec.json::<serde_json::Value>(topics::LINK_STATS);
+    assert!(link_stats.last().unwrap().1["received"].as_u64().unwrap() > 250);
+
+    // The URDF, as an attachment and on /robot_description; the config and robot as metadata.
+    let (_, urdf) = rec
+        .attachments
+        .iter()
+        .find(|(n, _)| n == "robot.urdf")
+        .unwrap();
+    urdf_rs::read_from_string(std::str::from_utf8(urdf).unwrap()).unwrap();
+    assert_eq!(rec.on_topic(topics::ROBOT_DESCRIPTION).count(), 1);
+    let meta = &rec.metadata["vcr"];
+    assert!(meta["config"].contains("[safety]"));
+    rec.robot().unwrap();
+
+    // The replay summary agrees, and scores the prediction against the truth.
+    let out = vcrd(&["replay", file.to_str().unwrap(), "--json"]);
+    assert!(out.status.success());
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(s["complete"], true);
+    assert!((s["duration_s"].as_f64().unwrap() - 4.0).abs() < 1.0, "{s}");
+    assert_eq!(s["recorder_dropped"], 0);
+    let predicted = s["prediction_error"]["rms_mm"].as_f64().unwrap();
+    let delayed = s["delayed_error"]["rms_mm"].as_f64().unwrap();
+    assert!(predicted < 20.0 && delayed > 2.0 * predicted, "{s}");
+    let text = vcrd(&["replay", file.to_str().unwrap()]);
+    let text = String::from_utf8(text.stdout).unwrap();
+    assert!(text.contains("/link/command") && text.contains("prediction error"));
+
+    // And it renders the predictive display from it.
+    let frames = dir.join("frames");
+    let out = vcrd(&[
+        "replay",
+        file.to_str().unwrap(),
+        "--render",
+        frames.to_str().unwrap(),
+        "--fps",
+        "1",
+        "--width",
+        "160",
+        "--height",
+        "90",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let pngs = std::fs::read_dir(&frames).unwrap().count();
+    assert!((3..=5).contains(&pngs), "{pngs} frames");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_killed_daemon_leaves_a_file_readable_to_the_last_second() {
+    let dir = scratch("kill9");
+    let file = dir.join("killed.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(["run", "--sim", "--no-live", "--record"])
+        .arg(&file)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(4500));
+    child.kill().unwrap(); // SIGKILL: no chance to close the file
+    child.wait().unwrap();
+    let rec = Recording::read(&file).unwrap();
+    assert!(
+        !rec.complete,
+        "a killed daemon cannot have written the footer"
+    );
+    let (t0, t1) = rec.time_range_ns().unwrap();
+    let span_s = (t1 - t0) as f64 * 1e-9;
+    // Started within about a second; flushed every second: at least 2 s of the 4.5 s remain.
+    assert!(span_s > 2.0, "only {span_s:.2} s readable");
+    assert!(rec.on_topic(topics::COMMAND).count() > 800);
+    let out = vcrd(&["replay", file.to_str().unwrap(), "--json"]);
+    assert!(out.status.success());
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(s["complete"], false);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn paths_that_cannot_be_recorded_to_are_refused_before_anything_moves() {
+    let dir = scratch("badpath");
+    let existing = dir.join("taken.mcap");
+    std::fs::write(&existing, b"someone's data").unwrap();
+    let blocked = dir.join("a-file");
+    std::fs::write(&blocked, b"").unwrap();
+    for (path, why) in [
+        (existing.clone(), "cannot record to"),
+        (blocked.join("x.mcap"), "recording folder"),
+    ] {
+        let out = vcrd(&[
+            "run",
+            "--sim",
+            "--duration",
+            "1",
+            "--no-live",
+            "--record",
+            path.to_str().unwrap(),
+        ]);
+        assert_eq!(out.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(why), "{err}");
+        assert!(out.stdout.is_empty());
+    }
+    // Nothing was overwritten.
+    assert_eq!(std::fs::read(&existing).unwrap(), b"someone's data");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_file_that_is_not_mcap_is_refused_clearly() {
+    let dir = scratch("notmcap");
+    let f = dir.join("x.mcap");
+    std::fs::write(&f, b"hello").unwrap();
+    let out = vcrd(&["replay", f.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not an MCAP file"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
