@@ -279,6 +279,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
     } else {
         None
     };
+    let latest: crate::view::Latest = std::sync::Arc::new(std::sync::Mutex::new(None));
     let recorder = if config.record.enabled || live.is_some() {
         let path = config.record.enabled.then(|| {
             if config.record.path.is_empty() {
@@ -297,6 +298,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
             robot_toml: toml::to_string(robot.description()).unwrap_or_default(),
             live: live.as_ref().map(|l| l.context().clone()),
             epoch_ns,
+            latest: (config.live.image_hz > 0.0).then(|| latest.clone()),
         };
         let r = crate::record::Recorder::start(robot.clone(), options)?;
         if let Some(p) = &path {
@@ -309,6 +311,16 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
     let record = recorder
         .as_ref()
         .map_or_else(RecordSender::disabled, |r| r.sender.clone());
+    let view = if config.live.image_hz > 0.0 && recorder.is_some() {
+        Some(crate::view::View::start(
+            robot.clone(),
+            config.live.image_hz,
+            latest,
+            record.clone(),
+        )?)
+    } else {
+        None
+    };
     let record_every = ((config.control.rate_hz / config.record.state_hz).round() as u64).max(1);
     let (mut child, truth_path, sim_port) = if config.link.transport == TransportKind::Sim {
         let port = free_udp_port()?;
@@ -455,6 +467,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
     }
     if let Some(p) = &truth_path {
         let _ = std::fs::remove_file(p);
+    }
+    if let Some(v) = view {
+        v.stop();
     }
     drop(record);
     let recording = recorder.map(crate::record::Recorder::finish);

@@ -21,3 +21,4 @@ pub mod safety;
 pub mod sim;
 pub mod stats;
 pub mod tools;
+pub mod view;

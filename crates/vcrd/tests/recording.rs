@@ -1,6 +1,9 @@
 //! Recordings read back with the mcap crate, channel by channel; a killed daemon's file; paths
 //! that cannot be recorded to; `vcrd replay`.
 
+// Helpers outside #[test] functions: a failed setup should fail the test loudly.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -63,11 +66,12 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
             .all(|c| c.compression == "zstd")
     );
     let stats = summary.stats.as_ref().expect("statistics");
-    let streamed = mcap::MessageStream::new(&bytes)
-        .unwrap()
-        .map(|m| m.unwrap())
-        .count();
-    assert_eq!(streamed as u64, stats.message_count);
+    let mut streamed = 0u64;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        m.unwrap();
+        streamed += 1;
+    }
+    assert_eq!(streamed, stats.message_count);
 
     let rec = Recording::from_bytes(&bytes).unwrap();
     assert!(rec.complete && rec.truncated.is_none());
@@ -146,7 +150,7 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
         match link::framing::decode_frame(body).unwrap() {
             link::Message::Command(d) => {
                 assert_eq!(d.seq, c.seq);
-                assert_eq!(d.cylinders[0].stroke_m, c.stroke_m[0]);
+                assert_eq!(d.cylinders[0].stroke_m.to_bits(), c.stroke_m[0].to_bits());
             }
             other => panic!("{other:?}"),
         }
@@ -323,5 +327,34 @@ fn a_file_that_is_not_mcap_is_refused_clearly() {
     let out = vcrd(&["replay", f.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not an MCAP file"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_rendered_predictive_display_is_recorded_as_compressed_images() {
+    let dir = scratch("image");
+    let file = dir.join("image.mcap");
+    let config = dir.join("vcrd.toml");
+    std::fs::write(&config, "[live]\nimage_hz = 4.0\n").unwrap();
+    let out = vcrd(&[
+        "run",
+        "--sim",
+        "--duration",
+        "4",
+        "--no-live",
+        "--config",
+        config.to_str().unwrap(),
+        "--record",
+        file.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let rec = Recording::read(&file).unwrap();
+    let images = rec.protobuf::<foxglove::messages::CompressedImage>(topics::IMAGE);
+    // Four a second once the robot is anchored, fewer where the software renderer is slow.
+    assert!(images.len() >= 3, "{} images", images.len());
+    for (_, i) in &images {
+        assert_eq!(i.format, "png");
+        assert!(i.data.starts_with(b"\x89PNG\r\n\x1a\n"));
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

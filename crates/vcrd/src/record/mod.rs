@@ -199,6 +199,8 @@ pub struct RecorderOptions {
     pub live: Option<Arc<foxglove::Context>>,
     /// Unix time of daemon time zero, ns.
     pub epoch_ns: u64,
+    /// Where the newest state goes for the rendered display, when it runs.
+    pub latest: Option<crate::view::Latest>,
 }
 
 /// What the recorder did, for the run summary.
@@ -337,6 +339,11 @@ fn record_loop(
     loop {
         match rx.recv_timeout(Duration::from_millis(50)) {
             Ok(r) => {
+                if let (Record::Tick(t), Some(latest)) = (&r, &options.latest)
+                    && let Ok(mut slot) = latest.try_lock()
+                {
+                    *slot = Some(*t);
+                }
                 out.write(&r);
                 summary.messages += 1;
             }
@@ -481,6 +488,7 @@ mod tests {
             robot_toml: String::new(),
             live: None,
             epoch_ns: 1,
+            latest: None,
         };
         let disk = FillingDisk {
             room: 8 * 1024,

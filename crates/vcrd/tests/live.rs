@@ -1,0 +1,400 @@
+//! The live server, exercised by a real WebSocket client speaking Foxglove's protocol: the
+//! subprotocol handshake, channel advertisements, subscribing and receiving messages; and
+//! operator input from the app's Joystick panel, accepted only when the config says so.
+
+// Helpers outside #[test] functions: a failed setup should fail the test loudly.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::io::{BufRead as _, BufReader};
+use std::net::TcpStream;
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::Receiver;
+use std::time::{Duration, Instant};
+
+use foxglove::Decode as _;
+use foxglove::messages::JointStates;
+use serde_json::{Value, json};
+use tungstenite::client::IntoClientRequest as _;
+use tungstenite::stream::MaybeTlsStream;
+use tungstenite::{Message, WebSocket};
+
+type Ws = WebSocket<MaybeTlsStream<TcpStream>>;
+
+/// A daemon (or replay) with its stderr lines, killed when dropped.
+struct Daemon {
+    child: Child,
+    lines: Receiver<String>,
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn start(args: &[&str]) -> Daemon {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, lines) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    Daemon { child, lines }
+}
+
+/// The port from the "live view: ws://127.0.0.1:PORT" line.
+fn live_port(d: &Daemon) -> u16 {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < deadline {
+        if let Ok(line) = d.lines.recv_timeout(Duration::from_millis(100))
+            && let Some(rest) = line.strip_prefix("live view: ws://127.0.0.1:")
+        {
+            return rest
+                .split(|c: char| !c.is_ascii_digit())
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap();
+        }
+    }
+    panic!("no live view line");
+}
+
+fn connect(port: u16) -> Ws {
+    let mut req = format!("ws://127.0.0.1:{port}/")
+        .into_client_request()
+        .unwrap();
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+    let (ws, resp) = tungstenite::connect(req).unwrap();
+    assert_eq!(
+        resp.headers()["sec-websocket-protocol"].to_str().unwrap(),
+        "foxglove.sdk.v1"
+    );
+    if let MaybeTlsStream::Plain(s) = ws.get_ref() {
+        s.set_read_timeout(Some(Duration::from_millis(200)))
+            .unwrap();
+    }
+    ws
+}
+
+/// Reads until the server has said hello and advertised `wanted`: (serverInfo, topic → id).
+fn handshake(ws: &mut Ws, wanted: &[&str]) -> (Value, std::collections::BTreeMap<String, u64>) {
+    let mut info = Value::Null;
+    let mut channels = std::collections::BTreeMap::new();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while Instant::now() < deadline
+        && (info.is_null() || wanted.iter().any(|t| !channels.contains_key(*t)))
+    {
+        if let Ok(Message::Text(t)) = ws.read() {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            match v["op"].as_str() {
+                Some("serverInfo") => info = v,
+                Some("advertise") => {
+                    for c in v["channels"].as_array().unwrap() {
+                        // Every advertised channel carries its schema.
+                        assert!(!c["schemaName"].as_str().unwrap().is_empty());
+                        assert!(!c["schema"].as_str().unwrap().is_empty());
+                        channels.insert(
+                            c["topic"].as_str().unwrap().to_owned(),
+                            c["id"].as_u64().unwrap(),
+                        );
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    assert!(!info.is_null(), "no serverInfo");
+    for t in wanted {
+        assert!(
+            channels.contains_key(*t),
+            "{t} not advertised: {channels:?}"
+        );
+    }
+    (info, channels)
+}
+
+fn subscribe(ws: &mut Ws, subscription: u32, channel: u64) {
+    let m =
+        json!({"op": "subscribe", "subscriptions": [{"id": subscription, "channelId": channel}]});
+    ws.send(Message::Text(m.to_string().into())).unwrap();
+}
+
+/// The next message on `subscription`, decoded (opcode 1, subscription id, log time, payload).
+fn next_message<T: foxglove::Decode>(ws: &mut Ws, subscription: u32) -> Option<(u64, T)> {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < deadline {
+        if let Ok(Message::Binary(b)) = ws.read()
+            && b.len() > 13
+            && b[0] == 1
+            && u32::from_le_bytes(b[1..5].try_into().unwrap()) == subscription
+        {
+            let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+            return Some((t, T::decode(&b[13..]).ok()?));
+        }
+    }
+    None
+}
+
+fn swing(m: &JointStates) -> f64 {
+    m.joints
+        .iter()
+        .find(|j| j.name == "swing")
+        .and_then(|j| j.position)
+        .unwrap()
+}
+
+#[test]
+fn a_websocket_client_gets_the_advertised_channels_and_their_messages() {
+    let d = start(&[
+        "run",
+        "--sim",
+        "--duration",
+        "20",
+        "--no-record",
+        "--live-port",
+        "0",
+    ]);
+    let port = live_port(&d);
+    let mut ws = connect(port);
+    let (info, channels) = handshake(
+        &mut ws,
+        &[
+            "/tf",
+            "/joint_states/predicted",
+            "/scene/robot",
+            "/link/command",
+        ],
+    );
+    // Teleop is off unless the config makes Foxglove the operator input.
+    let caps = info["capabilities"].as_array().unwrap();
+    assert!(!caps.iter().any(|c| c == "clientPublish"), "{info}");
+    subscribe(&mut ws, 7, channels["/joint_states/predicted"]);
+    let mut times = Vec::new();
+    for _ in 0..10 {
+        let (t, m) = next_message::<JointStates>(&mut ws, 7).expect("joint states");
+        assert_eq!(m.joints.len(), 5);
+        times.push(t);
+    }
+    assert!(times.windows(2).all(|w| w[0] <= w[1]), "{times:?}");
+    // About the recorded state rate (50 Hz): ten messages well within a second.
+    let span_ms = (times[9] - times[0]) as f64 * 1e-6;
+    assert!(span_ms < 1000.0, "{span_ms} ms");
+}
+
+/// Publishes Joystick-panel messages (swing stick full over, deadman held) for `for_s`,
+/// returning how far the virtual robot swung meanwhile.
+fn swing_under_joystick(config: &str, expect_publish: bool) -> f64 {
+    let dir =
+        std::env::temp_dir().join(format!("vcrd-live-{}-{expect_publish}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("hold.toml"),
+        "[[step]]\nat_s = 0.0\nrates = [0.0, 0.0, 0.0, 0.0, 0.0]\ndeadman = false\n",
+    )
+    .unwrap();
+    let path = dir.join("vcrd.toml");
+    std::fs::write(&path, config.replace("DIR", dir.to_str().unwrap())).unwrap();
+    let d = start(&[
+        "run",
+        "--sim",
+        "--duration",
+        "30",
+        "--no-record",
+        "--live-port",
+        "0",
+        "--config",
+        path.to_str().unwrap(),
+    ]);
+    let mut ws = connect(live_port(&d));
+    let (info, channels) = handshake(&mut ws, &["/joint_states/virtual"]);
+    let caps = info["capabilities"].as_array().unwrap();
+    assert_eq!(
+        caps.iter().any(|c| c == "clientPublish"),
+        expect_publish,
+        "{info}"
+    );
+    subscribe(&mut ws, 3, channels["/joint_states/virtual"]);
+    // The virtual robot exists once the first telemetry has come back over the slow link.
+    let (_, first) = next_message::<JointStates>(&mut ws, 3).expect("a virtual robot");
+    let start_swing = swing(&first);
+    let advertise = json!({"op": "advertise", "channels": [{
+        "id": 1, "topic": "/joy", "encoding": "json", "schemaName": "sensor_msgs/Joy"}]});
+    ws.send(Message::Text(advertise.to_string().into()))
+        .unwrap();
+    let joy = json!({"axes": [1.0, 0.0, 0.0, 0.0, 0.0], "buttons": [0, 0, 0, 0, 1]});
+    let mut frame = vec![1u8];
+    frame.extend_from_slice(&1u32.to_le_bytes());
+    frame.extend_from_slice(joy.to_string().as_bytes());
+    let mut moved: f64 = 0.0;
+    let until = Instant::now() + Duration::from_millis(2000);
+    let mut next_publish = Instant::now();
+    while Instant::now() < until {
+        if Instant::now() >= next_publish {
+            next_publish += Duration::from_millis(20);
+            let _ = ws.send(Message::Binary(frame.clone().into()));
+        }
+        if let Ok(Message::Binary(b)) = ws.read()
+            && b.len() > 13
+            && b[0] == 1
+            && let Ok(m) = JointStates::decode(&b[13..])
+        {
+            moved = moved.max((swing(&m) - start_swing).abs());
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    moved
+}
+
+#[test]
+fn the_joystick_panel_drives_the_machine_only_when_the_config_allows_it() {
+    let allowed = swing_under_joystick("[input]\nkind = \"foxglove\"\n", true);
+    // 0.3 rad/s at full deflection, ramped by the acceleration limit: well over 0.2 rad in 2 s.
+    assert!(allowed > 0.2, "swung {allowed} rad");
+    // A script that holds still: whatever the client publishes is ignored.
+    let refused = swing_under_joystick(
+        "[input]\nkind = \"script\"\nscript = \"DIR/hold.toml\"\n",
+        false,
+    );
+    assert!(refused < 1e-6, "swung {refused} rad without permission");
+}
+
+#[test]
+fn a_recording_is_served_live_by_replay() {
+    let dir = std::env::temp_dir().join(format!("vcrd-replay-live-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("r.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(["run", "--sim", "--duration", "3", "--no-live", "--record"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let d = start(&[
+        "replay",
+        file.to_str().unwrap(),
+        "--live",
+        "--live-port",
+        "0",
+        "--speed",
+        "2",
+    ]);
+    let mut ws = connect(live_port(&d));
+    let (_, channels) = handshake(&mut ws, &["/tf", "/joint_states/truth", "/link/telemetry"]);
+    subscribe(&mut ws, 1, channels["/joint_states/truth"]);
+    let (_, m) = next_message::<JointStates>(&mut ws, 1).expect("replayed truth");
+    assert_eq!(m.joints.len(), 5);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A TLS client that trusts the test certificate (a self-signed one for localhost).
+fn tls_client(port: u16) -> rustls::StreamOwned<rustls::ClientConnection, TcpStream> {
+    use rustls::pki_types::pem::PemObject as _;
+    let cert = rustls::pki_types::CertificateDer::from_pem_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/test-cert.pem"
+    ))
+    .unwrap();
+    let mut roots = rustls::RootCertStore::empty();
+    roots.add(cert).unwrap();
+    #[allow(deprecated)]
+    let provider = std::sync::Arc::new(rustls::crypto::ring::default_provider());
+    let config = rustls::ClientConfig::builder_with_provider(provider)
+        .with_safe_default_protocol_versions()
+        .unwrap()
+        .with_root_certificates(roots)
+        .with_no_client_auth();
+    let name = "localhost".try_into().unwrap();
+    let conn = rustls::ClientConnection::new(std::sync::Arc::new(config), name).unwrap();
+    let tcp = TcpStream::connect(("127.0.0.1", port)).unwrap();
+    tcp.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    rustls::StreamOwned::new(conn, tcp)
+}
+
+#[test]
+fn beyond_loopback_clients_need_tls_and_the_token() {
+    let fixtures = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
+    let dir = std::env::temp_dir().join(format!("vcrd-gate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("vcrd.toml");
+    // Without TLS and a token, listening on every interface is refused at start.
+    std::fs::write(&config, "[live]\nhost = \"0.0.0.0\"\nport = 0\n").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(["run", "--sim", "--duration", "1", "--no-record", "--config"])
+        .arg(&config)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("beyond loopback") && err.contains("live.token"),
+        "{err}"
+    );
+
+    std::fs::write(
+        &config,
+        format!(
+            "[live]\nhost = \"0.0.0.0\"\nport = 0\ntls_cert = \"{fixtures}/test-cert.pem\"\n\
+             tls_key = \"{fixtures}/test-key.pem\"\ntoken = \"correct-horse-battery\"\n"
+        ),
+    )
+    .unwrap();
+    let d = start(&[
+        "run",
+        "--sim",
+        "--duration",
+        "30",
+        "--no-record",
+        "--config",
+        config.to_str().unwrap(),
+    ]);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let port: u16 = loop {
+        assert!(Instant::now() < deadline, "no live view line");
+        if let Ok(line) = d.lines.recv_timeout(Duration::from_millis(100))
+            && let Some(rest) = line.strip_prefix("live view: wss://0.0.0.0:")
+        {
+            break rest.split(' ').next().unwrap().parse().unwrap();
+        }
+    };
+    let request = |token: &str| {
+        let mut req = format!("wss://localhost:{port}/?token={token}")
+            .into_client_request()
+            .unwrap();
+        req.headers_mut()
+            .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+        req
+    };
+    // The wrong token: 401, no WebSocket.
+    match tungstenite::client(request("wrong-horse-battery"), tls_client(port)) {
+        Err(tungstenite::HandshakeError::Failure(tungstenite::Error::Http(r))) => {
+            assert_eq!(r.status(), 401);
+        }
+        other => panic!("expected a 401, got {:?}", other.map(|_| ())),
+    }
+    // The right one: the Foxglove server behind the gate answers.
+    let (mut ws, _) = tungstenite::client(request("correct-horse-battery"), tls_client(port))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut hello = None;
+    while hello.is_none() && Instant::now() < deadline {
+        if let Ok(Message::Text(t)) = ws.read() {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "serverInfo" {
+                hello = Some(v);
+            }
+        }
+    }
+    assert!(hello.is_some(), "no serverInfo through the gate");
+    let _ = std::fs::remove_dir_all(&dir);
+}
