@@ -6,7 +6,7 @@
 
 use collision::Scene;
 use collision::scene::{GraspEvent, TOUCH_TOLERANCE_M};
-use kinematics::ik::{IkTarget, solve};
+use kinematics::ik::solve_grip_midpoint;
 use kinematics::{MachineJoints, Robot};
 use nalgebra::{Point3, Vector3};
 use parry3d_f64::math::Vector;
@@ -19,29 +19,9 @@ fn robot() -> Robot {
 /// Machine joints that put the midpoint between the fingertips at `mid` with the gripper
 /// pointing down at the given opening.
 fn gripper_at(r: &Robot, mid: Vector3<f64>, opening: f64) -> MachineJoints {
-    let probe = solve(
-        r,
-        &IkTarget {
-            position_m: mid,
-            pitch_rad: Some(-core::f64::consts::FRAC_PI_2),
-            opening_rad: Some(opening),
-        },
-    )
-    .unwrap();
-    let f = r.frames(&probe.chain_rad, opening);
-    let up = f.chain[4].translation.vector;
-    let low = f.base_from_lower_tip.translation.vector;
-    let offset = up - 0.5 * (up + low);
-    solve(
-        r,
-        &IkTarget {
-            position_m: mid + offset,
-            pitch_rad: Some(-core::f64::consts::FRAC_PI_2),
-            opening_rad: Some(opening),
-        },
-    )
-    .unwrap()
-    .machine
+    solve_grip_midpoint(r, mid, -core::f64::consts::FRAC_PI_2, opening)
+        .unwrap()
+        .machine
 }
 
 fn tick(scene: &mut Scene, r: &Robot, m: &MachineJoints) -> Vec<GraspEvent> {

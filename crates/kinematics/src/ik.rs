@@ -237,3 +237,24 @@ fn admissible(robot: &Robot, m: &MachineJoints) -> Result<ActuatorPositions, IkE
         .actuators(m)
         .map_err(|e| IkError::Stroke(e.to_string()))
 }
+
+/// Machine joints that put the midpoint between the two fingertips (where a grasped brick's
+/// centre sits) at `mid_m`, at the given pitch and opening: the fingertip target is shifted by
+/// the upper tip's offset from that midpoint, which depends on the pitch and opening only.
+pub fn solve_grip_midpoint(
+    robot: &Robot,
+    mid_m: Vector3<f64>,
+    pitch_rad: f64,
+    opening_rad: f64,
+) -> Result<IkSolution, IkError> {
+    let target = |position_m| IkTarget {
+        position_m,
+        pitch_rad: Some(pitch_rad),
+        opening_rad: Some(opening_rad),
+    };
+    let probe = solve(robot, &target(mid_m))?;
+    let f = robot.frames(&probe.chain_rad, opening_rad);
+    let up = f.chain[4].translation.vector;
+    let low = f.base_from_lower_tip.translation.vector;
+    solve(robot, &target(mid_m + (up - 0.5 * (up + low))))
+}

@@ -194,7 +194,7 @@ fn parse_target(s: &str) -> Result<[f64; 3], String> {
     parse_list::<3>(s)
 }
 
-fn parse_brick(s: &str) -> Result<[f64; 4], String> {
+pub(crate) fn parse_brick(s: &str) -> Result<[f64; 4], String> {
     parse_list::<4>(s)
 }
 

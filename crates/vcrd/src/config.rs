@@ -101,6 +101,8 @@ pub enum InputKind {
     Gamepad,
     /// The Foxglove app's Joystick or Teleop panel, through the live server.
     Foxglove,
+    /// A scenario's scripted operator, watching the display (`input.scenario`).
+    Scenario,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -108,6 +110,7 @@ pub enum InputKind {
 pub struct InputConfig {
     pub kind: InputKind,
     pub script: String,
+    pub scenario: String,
     pub gamepad: crate::gamepad::GamepadMapping,
 }
 
@@ -115,6 +118,8 @@ pub struct InputConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct PredictorConfig {
     pub nominal_one_way_delay_ms: f64,
+    /// Off: the operator's display shows the delayed telemetry, as without vcr.
+    pub enabled: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -162,6 +167,7 @@ impl Default for InputConfig {
         Self {
             kind: InputKind::Demo,
             script: String::new(),
+            scenario: String::new(),
             gamepad: crate::gamepad::GamepadMapping::default(),
         }
     }
@@ -171,6 +177,7 @@ impl Default for PredictorConfig {
     fn default() -> Self {
         Self {
             nominal_one_way_delay_ms: 250.0,
+            enabled: true,
         }
     }
 }
@@ -208,8 +215,10 @@ seed = 1                 # seeds the link emulation and the mismatch
 
 [input]
 kind = "demo"            # "demo" (built-in scripted operator), "script" (a timed command file), "gamepad",
-                         # or "foxglove" (the app's Joystick or Teleop panel, through the live server)
+                         # "foxglove" (the app's Joystick or Teleop panel, through the live server),
+                         # or "scenario" (a scenario's scripted operator, e.g. assets/scenarios/paper_iv.toml)
 script = ""              # the timed command file, for kind = "script"
+scenario = ""            # the scenario file, for kind = "scenario"
 
 [input.gamepad]          # gilrs names of the controls, for kind = "gamepad"
 axes = ["LeftStickX", "LeftStickY", "RightStickY", "RightStickX"]  # swing, boom, arm, wrist
@@ -225,6 +234,7 @@ full_scale = [0.4, 0.2, 0.3, 0.5, 0.8]  # rate at full deflection (rad/s; m/s in
 
 [predictor]
 nominal_one_way_delay_ms = 250.0  # assumed until the link delay has been measured
+enabled = true           # false: the operator's display shows the delayed telemetry instead
 
 [safety]
 stale_input_ms = 100.0   # operator input older than this stops motion
@@ -303,6 +313,9 @@ impl Config {
                 "link.device is needed for transport {:?}",
                 self.link.transport
             ));
+        }
+        if self.input.kind == InputKind::Scenario && self.input.scenario.is_empty() {
+            return Err("input.scenario is needed for kind = \"scenario\"".into());
         }
         if self.input.kind == InputKind::Script && self.input.script.is_empty() {
             return Err("input.script is needed for kind = \"script\"".into());

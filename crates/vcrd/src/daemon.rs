@@ -123,6 +123,12 @@ fn spawn_sim(c: &Config, port: u16) -> anyhow::Result<(Child, PathBuf)> {
             &c.sim.mismatch.to_string(),
         ])
         .args(["--seed", &c.sim.seed.to_string()])
+        .args(
+            c.scene
+                .bricks
+                .iter()
+                .flat_map(|[x, y, z, yaw]| ["--brick".to_owned(), format!("{x},{y},{z},{yaw}")]),
+        )
         .arg("--truth")
         .arg(&truth)
         // It stops when this process ends, however it ends: its stdin closes.
@@ -242,7 +248,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
                     .map_err(|e| anyhow::anyhow!("{}: {e}", config.input.script))?,
             )
         }
-        InputKind::Demo | InputKind::Gamepad | InputKind::Foxglove => None,
+        InputKind::Demo | InputKind::Gamepad | InputKind::Foxglove | InputKind::Scenario => None,
     };
     let gamepad = match config.input.kind {
         InputKind::Gamepad => Some((
@@ -250,6 +256,13 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
                 .map_err(|e| anyhow::anyhow!("opening the gamepad subsystem: {e}"))?,
             config.input.gamepad.clone(),
         )),
+        _ => None,
+    };
+    let scenario = match config.input.kind {
+        InputKind::Scenario => {
+            let s = crate::scenario::Scenario::load(std::path::Path::new(&config.input.scenario))?;
+            Some(crate::scenario::ScenarioOperator::new(&s, &robot)?)
+        }
         _ => None,
     };
     let meshes = crate::assets::Meshes::load(None)?;
@@ -372,13 +385,25 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
             .name("vcr-link".into())
             .spawn(move || link_loop(transport, clock, cmd_rx, tel_tx, wire, count, &record))?
     };
+    // What the operator's display shows, for the scripted operator that watches it.
+    let display: Display = std::sync::Arc::new(std::sync::Mutex::new(None));
+    let scenario_done = std::sync::Arc::new(AtomicBool::new(false));
     let input_thread = {
         let quit = quit.clone();
         let kind = config.input.kind;
+        let display = display.clone();
+        let done = scenario_done.clone();
+        let record = record.clone();
         std::thread::Builder::new()
             .name("vcr-input".into())
             .spawn(move || match (gamepad, kind) {
                 (Some((gilrs, mapping)), _) => gamepad_loop(gilrs, mapping, clock, input_tx, quit),
+                (None, InputKind::Scenario) => {
+                    if let Some(op) = scenario {
+                        scenario_loop(op, clock, &input_tx, &quit, &display, &record);
+                    }
+                    done.store(true, Ordering::SeqCst);
+                }
                 // The live server's panels send the input; this thread has nothing to read.
                 (None, InputKind::Foxglove) => drop(input_tx),
                 (None, _) => input_loop(script, clock, input_tx, quit),
@@ -392,6 +417,8 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
         let rate = config.control.rate_hz;
         let interval = config.status.interval_s;
         let record = record.clone();
+        let display = display.clone();
+        let show_predicted = config.predictor.enabled;
         std::thread::Builder::new()
             .name("vcr-control".into())
             .spawn(move || {
@@ -410,6 +437,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
                         rate_hz: rate,
                         status_interval_s: interval,
                         record_every,
+                        show_predicted,
                     },
                     tel_rx,
                     input_rx,
@@ -417,6 +445,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
                     status_tx,
                     quit,
                     &record,
+                    &display,
                 )
             })?
     };
@@ -427,15 +456,26 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
     let end_us = a.duration.map(|d| (d * 1e6) as u64);
     let mut offset_us: Option<f64> = None;
     loop {
-        if STOP.load(Ordering::SeqCst) || end_us.is_some_and(|e| clock.now_us() >= e) {
+        if STOP.load(Ordering::SeqCst)
+            || end_us.is_some_and(|e| clock.now_us() >= e)
+            || scenario_done.load(Ordering::SeqCst)
+        {
             break;
         }
         if let Some(t) = truth.as_mut() {
-            t.read_new(|t_robot_us, joints| {
+            t.read_new(|t_robot_us, line| {
                 // On the daemon's clock: robot time = daemon time + offset.
+                let joints = serde_json::from_value(line["joints"].clone()).ok();
                 if let (Some(off), Some(joints)) = (offset_us, joints) {
                     let t_us = (t_robot_us as f64 - off).max(0.0) as u64;
-                    record.send(Record::Truth { t_us, joints });
+                    let brick = serde_json::from_value(line["bricks"][0].clone()).ok();
+                    let grasped = line["grasped"].as_bool().unwrap_or(false);
+                    record.send(Record::Truth {
+                        t_us,
+                        joints,
+                        brick,
+                        grasped,
+                    });
                 }
             });
         }
@@ -714,6 +754,75 @@ struct Rates {
     status_interval_s: f64,
     /// A state record every this many ticks.
     record_every: u64,
+    /// The display shows the virtual robot (predictor on) or the delayed telemetry.
+    show_predicted: bool,
+}
+
+/// The robot the operator's display shows, written by the control thread each tick.
+type Display = std::sync::Arc<std::sync::Mutex<Option<kinematics::MachineJoints>>>;
+
+/// The scenario's operator at 100 Hz, watching the display; marks its progress in the
+/// recording and returns when the task is done (or abandoned, or the daemon stops).
+fn scenario_loop(
+    mut op: crate::scenario::ScenarioOperator,
+    clock: MonotonicClock,
+    inputs: &SyncSender<(u64, OperatorInput)>,
+    quit: &AtomicBool,
+    display: &Display,
+    record: &RecordSender,
+) {
+    use crate::scenario::Act;
+    let start = clock.now_us();
+    let mut step = None;
+    while !quit.load(Ordering::SeqCst) {
+        let now = clock.now_us();
+        let shown = display.lock().ok().and_then(|d| *d);
+        let act = op.act((now - start) as f64 * 1e-6, shown.as_ref());
+        if op.step_name() != step {
+            step = op.step_name();
+            if let Some(name) = step {
+                record.send(Record::Marker {
+                    t_us: now,
+                    event: "step",
+                    name,
+                });
+            }
+        }
+        match act {
+            Act::Input(i) => {
+                let _ = inputs.try_send((now, i));
+            }
+            Act::Instant(name, i) => {
+                record.send(Record::Marker {
+                    t_us: now,
+                    event: "instant",
+                    name,
+                });
+                let _ = inputs.try_send((now, i));
+            }
+            Act::Abandoned(name) => {
+                let _ = writeln!(
+                    std::io::stderr().lock(),
+                    "scenario: step {name} timed out; abandoning the task"
+                );
+                record.send(Record::Marker {
+                    t_us: now,
+                    event: "abandoned",
+                    name,
+                });
+                return;
+            }
+            Act::Done => {
+                record.send(Record::Marker {
+                    t_us: now,
+                    event: "done",
+                    name: "",
+                });
+                return;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
 }
 
 /// The safety state the recording marks changes of.
@@ -764,11 +873,13 @@ fn control_loop(
     status: SyncSender<Status>,
     quit: std::sync::Arc<AtomicBool>,
     record: &RecordSender,
+    display: &Display,
 ) -> (u64, [f64; 3], u64) {
     let Rates {
         rate_hz,
         status_interval_s,
         record_every,
+        show_predicted,
     } = rates;
     let mut safety_state = SafetyState::default();
     let mut safety_event_us = 0u64;
@@ -822,6 +933,13 @@ fn control_loop(
             stopping_ticks += 1;
         }
         let out = core.tick(now);
+        if let Ok(mut d) = display.try_lock() {
+            *d = if show_predicted {
+                core.virtual_q
+            } else {
+                core.delayed_q()
+            };
+        }
         if record.is_enabled() {
             if ticks.is_multiple_of(record_every) {
                 record.send(Record::Tick(tick_record(&core, now, &out)));
@@ -947,8 +1065,8 @@ impl TruthTail {
     }
 
     /// Reads the lines written since the last call, handing each sample's robot time and
-    /// joints to `on_sample`.
-    fn read_new(&mut self, mut on_sample: impl FnMut(u64, Option<kinematics::MachineJoints>)) {
+    /// the whole line to `on_sample`.
+    fn read_new(&mut self, mut on_sample: impl FnMut(u64, &serde_json::Value)) {
         if self.reader.is_none() {
             self.reader = std::fs::File::open(&self.path)
                 .ok()
@@ -974,7 +1092,7 @@ impl TruthTail {
                 }
                 let p = [0, 1, 2].map(|k| tip[k].as_f64().unwrap_or(f64::NAN));
                 self.recent.push_back((t, p));
-                on_sample(t, serde_json::from_value(v["joints"].clone()).ok());
+                on_sample(t, &v);
             }
             line.clear();
         }

@@ -18,6 +18,7 @@ pub mod replay;
 pub mod robot_sim;
 pub mod rt;
 pub mod safety;
+pub mod scenario;
 pub mod sim;
 pub mod stats;
 pub mod tools;

@@ -49,6 +49,9 @@ pub struct ReplayArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Print a JSON topic's messages instead, one per line with its time (s from the start).
+    #[arg(long, value_name = "TOPIC")]
+    pub topic: Option<String>,
 }
 
 /// A channel of the recording.
@@ -509,6 +512,18 @@ pub fn serve_live(rec: &Recording, port: u16, speed: f64) -> anyhow::Result<usiz
 
 pub fn run(a: &ReplayArgs) -> anyhow::Result<String> {
     let rec = Recording::read(&a.file)?;
+    if let Some(topic) = &a.topic {
+        let t0 = rec.time_range_ns().map_or(0, |(t, _)| t);
+        let lines: Vec<String> = rec
+            .json::<serde_json::Value>(topic)
+            .into_iter()
+            .map(|(t, v)| format!("{:.3} {v}", (t - t0) as f64 * 1e-9))
+            .collect();
+        if lines.is_empty() {
+            anyhow::bail!("no JSON messages on {topic}");
+        }
+        return Ok(lines.join("\n"));
+    }
     let summary = summarize(&a.file, &rec)?;
     let mut out = if a.json {
         serde_json::to_string_pretty(&summary)?

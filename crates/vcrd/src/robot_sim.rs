@@ -65,9 +65,17 @@ pub struct RobotSimArgs {
     /// Scale of the sensor noise (1 = nominal: 0.05 mm strokes, 0.1 mrad swing, 0.05 bar).
     #[arg(long, default_value_t = 1.0)]
     pub noise: f64,
-    /// Mass held in the gripper (a brick weighs 2.9 kg).
+    /// Mass held in the gripper beyond any brick it grasps.
     #[arg(long, default_value_t = 0.0)]
     pub payload_kg: f64,
+    /// A brick on the work surface: x,y,z of its bottom face's centre (m, base frame) and yaw
+    /// (rad); repeat for more. The simulated machine grasps it for real: its weight loads the
+    /// cylinders while it is held, and where it ends up is in the ground truth.
+    #[arg(long = "brick", value_name = "X,Y,Z,YAW", value_parser = crate::args::parse_brick, allow_hyphen_values = true)]
+    pub bricks: Vec<[f64; 4]>,
+    /// Mass of each brick.
+    #[arg(long, default_value_t = 2.9)]
+    pub brick_mass_kg: f64,
     /// Ground truth (not sent over the link), one JSON object per telemetry tick.
     #[arg(long, value_name = "FILE")]
     pub truth: Option<PathBuf>,
@@ -90,6 +98,9 @@ struct Truth {
     joints: Option<MachineJoints>,
     tip_m: Option<[f64; 3]>,
     enabled: bool,
+    /// Each brick's x, y, z (bottom face centre) and yaw, and whether one is held.
+    bricks: Vec<[f64; 4]>,
+    grasped: bool,
 }
 
 fn open_transport(a: &RobotSimArgs, clock: MonotonicClock) -> anyhow::Result<Box<dyn Transport>> {
@@ -138,6 +149,7 @@ pub fn run(a: &RobotSimArgs) -> anyhow::Result<String> {
         ("--mismatch", a.mismatch, 0.0, 0.9),
         ("--noise", a.noise, 0.0, 100.0),
         ("--payload-kg", a.payload_kg, 0.0, 100.0),
+        ("--brick-mass-kg", a.brick_mass_kg, 0.0, 100.0),
     ] {
         if !(v.is_finite() && (lo..=hi).contains(&v)) {
             anyhow::bail!("{name} {v} is outside [{lo}, {hi}]");
@@ -155,7 +167,14 @@ pub fn run(a: &RobotSimArgs) -> anyhow::Result<String> {
         )),
         None => None,
     };
-    let mut ctl = SimRobot::new(robot, params, (a.watchdog_ms * 1000.0) as u64);
+    let mut scene = collision::Scene::generated(&robot)?;
+    for b in &a.bricks {
+        if b.iter().any(|v| !v.is_finite()) {
+            anyhow::bail!("--brick {b:?} holds a number that is not finite");
+        }
+        scene.add_brick([b[0], b[1], b[2]], b[3]);
+    }
+    let mut ctl = SimRobot::new(robot.clone(), params, (a.watchdog_ms * 1000.0) as u64);
     ctl.payload_kg = a.payload_kg;
     ctl.noise = a.noise;
 
@@ -202,10 +221,17 @@ pub fn run(a: &RobotSimArgs) -> anyhow::Result<String> {
             if next_telemetry <= now {
                 next_telemetry = now + period_us;
             }
+            // The machine's own contact with the bricks, at its true pose.
+            let joints = ctl.joints();
+            let mut grasped = false;
+            if let Some(q) = joints {
+                let frames = robot.frames(&robot.chain_angles(&q), q.opening_rad);
+                grasped = scene.update(&frames, q.opening_rad).grasped.is_some();
+            }
+            ctl.payload_kg = a.payload_kg + if grasped { a.brick_mass_kg } else { 0.0 };
             let tel = ctl.telemetry(now, &mut rng);
             transport.send(&Message::Telemetry(tel))?;
             if let Some(w) = truth.as_mut() {
-                let joints = ctl.joints();
                 let line = Truth {
                     t_us: now,
                     swing_rad: ctl.state.swing_rad,
@@ -213,6 +239,18 @@ pub fn run(a: &RobotSimArgs) -> anyhow::Result<String> {
                     joints,
                     tip_m: ctl.tip_m().map(|t| [t.x, t.y, t.z]),
                     enabled: tel.status & status_flags::ENABLED != 0,
+                    bricks: scene
+                        .bricks()
+                        .iter()
+                        .map(|b| {
+                            let p = b.base_from_brick;
+                            let t = p.translation.vector;
+                            // Yaw about +y, from where the brick's x axis points.
+                            let x = p.rotation * nalgebra::Vector3::x();
+                            [t.x, t.y, t.z, (-x.z).atan2(x.x)]
+                        })
+                        .collect(),
+                    grasped,
                 };
                 serde_json::to_writer(&mut *w, &line)?;
                 w.write_all(b"\n")?;

@@ -38,6 +38,8 @@ pub mod topics {
     pub const RECORDER: &str = "/recorder";
     pub const ROBOT_DESCRIPTION: &str = "/robot_description";
     pub const IMAGE: &str = "/predictive_display/compressed";
+    pub const SCENARIO: &str = "/scenario";
+    pub const TRUTH_BRICK: &str = "/truth/brick";
 }
 
 /// The four robots whose joints are recorded, each under its own topic and frame prefix.
@@ -146,6 +148,21 @@ pub struct LoopMsg {
 pub struct RecorderMsg {
     /// Records the full queue refused so far (the control loop never waits for the disk).
     pub dropped: u64,
+}
+
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct MarkerMsg {
+    /// `step` (begun), `instant` (its hold ended: compare now), `done` or `abandoned`.
+    pub event: String,
+    pub name: String,
+}
+
+/// The simulated machine's first brick, as the machine itself moved it.
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct TruthBrickMsg {
+    /// x, y, z of the bottom face's centre (m, base frame) and yaw (rad).
+    pub brick: [f64; 4],
+    pub grasped: bool,
 }
 
 /// The URDF, as ROS's `std_msgs/String` carries `robot_description`.
@@ -329,6 +346,8 @@ pub struct Writer {
     grasp: JsonChannel<GraspMsg>,
     recorder: JsonChannel<RecorderMsg>,
     robot_description: JsonChannel<RobotDescriptionMsg>,
+    scenario: JsonChannel<MarkerMsg>,
+    truth_brick: JsonChannel<TruthBrickMsg>,
     image: Channel<CompressedImage>,
     urdf: String,
     next_world_ns: u64,
@@ -369,6 +388,8 @@ impl Writer {
             recorder: JsonChannel::new(ctx, topics::RECORDER, "vcr.Recorder")?,
             robot_description: JsonChannel::new(ctx, topics::ROBOT_DESCRIPTION, "std_msgs/String")?,
             image: ctx.channel_builder(topics::IMAGE).build(),
+            scenario: JsonChannel::new(ctx, topics::SCENARIO, "vcr.Marker")?,
+            truth_brick: JsonChannel::new(ctx, topics::TRUTH_BRICK, "vcr.TruthBrick")?,
             urdf: urdf.to_owned(),
             next_world_ns: 0,
             next_robot_ns: 0,
@@ -537,8 +558,33 @@ impl Writer {
                 self.ns(*t_us),
             ),
             Record::Link { t_us, stats } => self.link_stats.log_with_time(stats, self.ns(*t_us)),
-            Record::Truth { t_us, joints } => {
+            Record::Marker { t_us, event, name } => {
                 let ns = self.ns(*t_us);
+                self.log_at(ns, Level::Info, &format!("scenario: {event} {name}"));
+                self.scenario.log_with_time(
+                    &MarkerMsg {
+                        event: (*event).into(),
+                        name: (*name).into(),
+                    },
+                    ns,
+                );
+            }
+            Record::Truth {
+                t_us,
+                joints,
+                brick,
+                grasped,
+            } => {
+                let ns = self.ns(*t_us);
+                if let Some(brick) = brick {
+                    self.truth_brick.log_with_time(
+                        &TruthBrickMsg {
+                            brick: *brick,
+                            grasped: *grasped,
+                        },
+                        ns,
+                    );
+                }
                 self.joint_states(JointStatesTopic::Truth, joints, ns);
                 let mut tf = Vec::with_capacity(12);
                 self.robot_transforms(JointStatesTopic::Truth.prefix(), joints, ns, &mut tf);

@@ -25,9 +25,9 @@ use crate::operator::OperatorInput;
 use crate::safety::Decision;
 
 pub use messages::{
-    CommandMsg, ContactsMsg, GraspMsg, JOINT_NAMES, JointStatesTopic, LoopMsg, RecorderMsg,
-    RobotDescriptionMsg, SafetyMsg, TelemetryMsg, frame_hex, joints_from_states, parse_hex,
-    reason_names, topics,
+    CommandMsg, ContactsMsg, GraspMsg, JOINT_NAMES, JointStatesTopic, LoopMsg, MarkerMsg,
+    RecorderMsg, RobotDescriptionMsg, SafetyMsg, TelemetryMsg, TruthBrickMsg, frame_hex,
+    joints_from_states, parse_hex, reason_names, topics,
 };
 
 /// Bricks recorded per tick (the scene may hold more; the rest are left out of the record).
@@ -132,10 +132,19 @@ pub enum Record {
         t_us: u64,
         stats: link::LinkStats,
     },
-    /// The simulated machine's ground truth, on the daemon's clock.
+    /// The simulated machine's ground truth, on the daemon's clock: its joints, its first
+    /// brick (x, y, z, yaw) and whether it holds one.
     Truth {
         t_us: u64,
         joints: MachineJoints,
+        brick: Option<[f64; 4]>,
+        grasped: bool,
+    },
+    /// A scenario's progress: a step begun, an instant reached, the task done or abandoned.
+    Marker {
+        t_us: u64,
+        event: &'static str,
+        name: &'static str,
     },
     Log {
         t_us: u64,

@@ -1,0 +1,366 @@
+//! Scenarios: a task for the scripted operator, as in the paper's section IV — pick up a
+//! brick, swing to a scheduled location, put it down. The operator is modelled as a person
+//! at the control PC: it looks at the display (the virtual robot, or with the predictor off
+//! the delayed real one) and moves each stick in proportion to what is left to go, step by
+//! step, holding still at the task's instants so that they can be compared once settled.
+
+use std::path::Path;
+
+use anyhow::Context as _;
+use collision::{GraspEvent, Scene};
+use kinematics::ik::solve_grip_midpoint;
+use kinematics::{MachineJoints, Robot};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::operator::{Mode, OperatorInput};
+
+/// A scenario file (`assets/scenarios/*.toml`).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    /// Where the brick lies, and the scheduled location to put it (centre of the bottom face
+    /// on the work surface, base frame, m). Each lies across the swing plane through it, the
+    /// way the gripper closes on it.
+    pub brick_m: [f64; 3],
+    pub place_m: [f64; 3],
+    /// Height of the fingertips' midpoint above the surface when gripping.
+    pub grip_height_m: f64,
+    /// Height above the grip point for approach, lift and swing.
+    pub clearance_m: f64,
+    /// Opening on approach; closing goes this far past first contact (a firm grip).
+    pub open_rad: f64,
+    pub squeeze_rad: f64,
+    /// How long the operator holds still at each instant (grasp, swing, release).
+    pub settle_s: f64,
+    pub operator: OperatorModel,
+    pub link: ScenarioLink,
+    /// Pass marks for the acceptance test.
+    pub tolerances: Tolerances,
+}
+
+/// The operator's hand: stick rate in proportion to the error, up to a limit.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorModel {
+    pub gain_per_s: f64,
+    pub max_rate_rad_s: [f64; 5],
+    /// A step is done when every joint is this close.
+    pub tolerance_rad: f64,
+    /// A step that takes longer is abandoned (and the run reported as not completed).
+    pub step_timeout_s: f64,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioLink {
+    pub delay_ms: f64,
+    pub jitter_ms: f64,
+    pub loss: f64,
+    pub mismatch: f64,
+    pub seed: u64,
+}
+
+#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tolerances {
+    pub brick_error_m: f64,
+    pub tip_disagreement_m: f64,
+}
+
+/// The three instants of the paper's Fig. 5.
+pub const INSTANTS: [&str; 3] = ["grasp", "swing", "release"];
+
+/// One step of the task: joint targets, and the instant it ends on, if any.
+#[derive(Clone, Debug, Serialize)]
+pub struct Step {
+    pub name: &'static str,
+    pub target: MachineJoints,
+    pub instant: Option<&'static str>,
+}
+
+/// The brick's yaw lying across the swing plane through it.
+pub fn across_swing_plane(p: &[f64; 3]) -> f64 {
+    core::f64::consts::FRAC_PI_2 + (-p[2]).atan2(p[0])
+}
+
+impl Scenario {
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let s: Self = toml::from_str(&text)
+            .map_err(|e| kinematics::description::toml_error_line(&text, &e))
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        s.validate()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        Ok(s)
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        let finite = self
+            .brick_m
+            .iter()
+            .chain(&self.place_m)
+            .chain(&self.operator.max_rate_rad_s)
+            .chain(&[
+                self.grip_height_m,
+                self.clearance_m,
+                self.open_rad,
+                self.squeeze_rad,
+                self.settle_s,
+                self.operator.gain_per_s,
+                self.operator.tolerance_rad,
+                self.operator.step_timeout_s,
+            ])
+            .all(|v| v.is_finite());
+        if !finite {
+            return Err("every number must be finite".into());
+        }
+        if self.operator.gain_per_s <= 0.0 || self.operator.tolerance_rad <= 0.0 {
+            return Err("operator.gain_per_s and operator.tolerance_rad must be positive".into());
+        }
+        if self.settle_s < 0.0 || self.operator.step_timeout_s <= 0.0 {
+            return Err("settle_s must not be negative, step_timeout_s must be positive".into());
+        }
+        Ok(())
+    }
+
+    /// The brick as the daemon's scene and the simulator take it: x, y, z, yaw.
+    pub fn brick(&self) -> [f64; 4] {
+        let [x, y, z] = self.brick_m;
+        [x, y, z, across_swing_plane(&self.brick_m)]
+    }
+
+    /// The task's steps in joint space, by inverse kinematics; closing stops `squeeze_rad`
+    /// past the opening at which the fingers first hold the brick.
+    pub fn steps(&self, robot: &Robot) -> anyhow::Result<Vec<Step>> {
+        let down = -core::f64::consts::FRAC_PI_2;
+        let at = |p: &[f64; 3], above: f64, opening: f64, what: &str| {
+            let mid = Vector3::new(p[0], p[1] + self.grip_height_m + above, p[2]);
+            solve_grip_midpoint(robot, mid, down, opening)
+                .map(|s| s.machine)
+                .map_err(|e| anyhow::anyhow!("the {what} pose is out of reach: {e}"))
+        };
+        let (b, p, open, up) = (
+            &self.brick_m,
+            &self.place_m,
+            self.open_rad,
+            self.clearance_m,
+        );
+        let grip = at(b, 0.0, open, "grip")?;
+        let closed = self.closing_opening(robot, |o| at(b, 0.0, o, "grip"))? - self.squeeze_rad;
+        let step = |name, target, instant| Step {
+            name,
+            target,
+            instant,
+        };
+        Ok(vec![
+            step("approach", at(b, up, open, "approach")?, None),
+            step("descend", grip, None),
+            step("close", at(b, 0.0, closed, "grip")?, Some("grasp")),
+            step("lift", at(b, up, closed, "lift")?, None),
+            step("swing", at(p, up, closed, "swing")?, Some("swing")),
+            step("lower", at(p, 0.0, closed, "place")?, None),
+            step("open", at(p, 0.0, open, "place")?, Some("release")),
+            step("retreat", at(p, up, open, "retreat")?, None),
+        ])
+    }
+
+    /// The opening at which closing at the grip point (the fingertips' midpoint held still,
+    /// as the operator closes) first grasps the brick.
+    fn closing_opening(
+        &self,
+        robot: &Robot,
+        grip_at: impl Fn(f64) -> anyhow::Result<MachineJoints>,
+    ) -> anyhow::Result<f64> {
+        let mut scene = Scene::generated(robot)?;
+        let [x, y, z, yaw] = self.brick();
+        scene.add_brick([x, y, z], yaw);
+        let lower = robot.limits()[4].lower;
+        let mut opening = self.open_rad;
+        while opening > lower {
+            let q = grip_at(opening)?;
+            let f = robot.frames(&robot.chain_angles(&q), q.opening_rad);
+            if scene
+                .update(&f, q.opening_rad)
+                .events
+                .iter()
+                .any(|e| matches!(e, GraspEvent::Grasped { .. }))
+            {
+                return Ok(q.opening_rad);
+            }
+            opening -= 0.1f64.to_radians();
+        }
+        anyhow::bail!("closing at the grip pose never grasps the brick")
+    }
+}
+
+/// What the scripted operator does next.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Act {
+    Input(OperatorInput),
+    /// An instant's hold has ended: the moment to compare the robots.
+    Instant(&'static str, OperatorInput),
+    /// A step timed out: the task cannot be completed.
+    Abandoned(&'static str),
+    Done,
+}
+
+/// The scripted operator working through the steps.
+#[derive(Debug)]
+pub struct ScenarioOperator {
+    steps: Vec<Step>,
+    model: OperatorModel,
+    settle_s: f64,
+    current: usize,
+    step_started_s: Option<f64>,
+    reached_s: Option<f64>,
+}
+
+impl ScenarioOperator {
+    pub fn new(scenario: &Scenario, robot: &Robot) -> anyhow::Result<Self> {
+        Ok(Self {
+            steps: scenario.steps(robot)?,
+            model: scenario.operator.clone(),
+            settle_s: scenario.settle_s,
+            current: 0,
+            step_started_s: None,
+            reached_s: None,
+        })
+    }
+
+    pub fn step_name(&self) -> Option<&'static str> {
+        self.steps.get(self.current).map(|s| s.name)
+    }
+
+    /// The operator at `t_s`, looking at the displayed robot `shown` (none yet: hold still).
+    pub fn act(&mut self, t_s: f64, shown: Option<&MachineJoints>) -> Act {
+        let hold = OperatorInput {
+            mode: Mode::Joint,
+            deadman: true,
+            ..OperatorInput::default()
+        };
+        let Some(step) = self.steps.get(self.current) else {
+            return Act::Done;
+        };
+        let Some(q) = shown else {
+            return Act::Input(hold);
+        };
+        let started = *self.step_started_s.get_or_insert(t_s);
+        let err: [f64; 5] = core::array::from_fn(|k| step.target.to_array()[k] - q.to_array()[k]);
+        let close = err.iter().all(|e| e.abs() < self.model.tolerance_rad);
+        if close && self.reached_s.is_none() {
+            self.reached_s = Some(t_s);
+        }
+        if let Some(r) = self.reached_s {
+            let wait = if step.instant.is_some() {
+                self.settle_s
+            } else {
+                0.0
+            };
+            if t_s - r >= wait {
+                let instant = step.instant;
+                self.current += 1;
+                self.step_started_s = None;
+                self.reached_s = None;
+                return match instant {
+                    Some(name) => Act::Instant(name, hold),
+                    None => Act::Input(hold),
+                };
+            }
+            // Holding still: the sticks at rest, the deadman held.
+            return Act::Input(hold);
+        }
+        if t_s - started > self.model.step_timeout_s {
+            self.current = self.steps.len();
+            return Act::Abandoned(step.name);
+        }
+        let rates = core::array::from_fn(|k| {
+            let m = self.model.max_rate_rad_s[k];
+            (self.model.gain_per_s * err[k]).clamp(-m, m)
+        });
+        Act::Input(OperatorInput { rates, ..hold })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario() -> Scenario {
+        Scenario::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/scenarios/paper_iv.toml"),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_paper_scenario_has_reachable_steps_that_grasp() {
+        let r = Robot::builtin().unwrap();
+        let s = scenario();
+        let steps = s.steps(&r).unwrap();
+        assert_eq!(steps.len(), 8);
+        let instants: Vec<_> = steps.iter().filter_map(|s| s.instant).collect();
+        assert_eq!(instants, INSTANTS);
+        // Closing stops past first contact, and short of the fingers' limit.
+        let close = &steps[2].target;
+        assert!(close.opening_rad < s.open_rad && close.opening_rad > r.limits()[4].lower);
+    }
+
+    #[test]
+    fn the_operator_follows_the_display_and_marks_each_instant() {
+        let r = Robot::builtin().unwrap();
+        let s = scenario();
+        let mut op = ScenarioOperator::new(&s, &r).unwrap();
+        // A display that does exactly what the sticks say (no delay, no lag).
+        let mut q = r.home();
+        let mut instants = Vec::new();
+        let dt = 0.01;
+        // On a perfect machine the task grasps the brick and puts it on the scheduled spot.
+        let mut scene = Scene::generated(&r).unwrap();
+        let [x, y, z, yaw] = s.brick();
+        scene.add_brick([x, y, z], yaw);
+        let mut events = Vec::new();
+        for k in 0..20_000 {
+            let input = match op.act(k as f64 * dt, Some(&q)) {
+                Act::Input(i) => i,
+                Act::Instant(name, i) => {
+                    instants.push(name);
+                    i
+                }
+                Act::Done => break,
+                Act::Abandoned(step) => panic!("abandoned {step}"),
+            };
+            assert!(input.deadman);
+            let mut a = q.to_array();
+            for (j, v) in a.iter_mut().enumerate() {
+                *v += input.rates[j] * dt;
+            }
+            q = MachineJoints::from_array(a);
+            let f = r.frames(&r.chain_angles(&q), q.opening_rad);
+            events.extend(scene.update(&f, q.opening_rad).events.iter().copied());
+        }
+        assert_eq!(
+            events,
+            [
+                GraspEvent::Grasped { brick: 0 },
+                GraspEvent::Released {
+                    brick: 0,
+                    tipped: false
+                }
+            ]
+        );
+        let placed = scene.bricks()[0].base_from_brick.translation.vector;
+        let e = (placed - Vector3::from(s.place_m)).norm();
+        assert!(e < 0.01, "placed {e} m from the scheduled spot: {placed}");
+        assert_eq!(op.step_name(), None, "finished");
+        assert_eq!(instants, INSTANTS);
+        // It ended where the last step asked.
+        let last = s.steps(&r).unwrap().last().unwrap().target;
+        for (a, b) in q.to_array().iter().zip(last.to_array()) {
+            assert!((a - b).abs() < s.operator.tolerance_rad);
+        }
+    }
+}
