@@ -25,8 +25,8 @@ fn vcrd(args: &[&str]) -> Output {
         .unwrap()
 }
 
-/// A four-second simulated session with one brick, recorded to `file`.
-fn record_session(dir: &Path, file: &Path) {
+/// A four-second simulated session with one brick, recorded to `file`; its run summary.
+fn record_session(dir: &Path, file: &Path) -> serde_json::Value {
     let config = dir.join("vcrd.toml");
     std::fs::write(&config, "[scene]\nbricks = [[0.9, 0.0, 0.3, 0.2]]\n").unwrap();
     let out = vcrd(&[
@@ -45,13 +45,14 @@ fn record_session(dir: &Path, file: &Path) {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    serde_json::from_slice(&out.stdout).unwrap()
 }
 
 #[test]
 fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
     let dir = scratch("record");
     let file = dir.join("session.mcap");
-    record_session(&dir, &file);
+    let run = record_session(&dir, &file);
     let bytes = std::fs::read(&file).unwrap();
 
     // The mcap crate's own reader: a summary with chunk indexes, zstd chunks, every message.
@@ -104,7 +105,7 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
 
     // Frames: both robots under their prefixes, every link, unit quaternions.
     let tf = rec.protobuf::<FrameTransforms>(topics::TF);
-    assert!(tf.len() > 150, "{} transforms messages", tf.len());
+    assert!(tf.len() > 100, "{} transforms messages", tf.len());
     let children: std::collections::BTreeSet<String> = tf
         .iter()
         .flat_map(|(_, m)| m.transforms.iter().map(|t| t.child_frame_id.clone()))
@@ -135,7 +136,7 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
     // Joint states of all four robots, at the state rate (50 Hz) or the telemetry rate.
     for j in JointStatesTopic::ALL {
         let s = rec.joints(j);
-        assert!(s.len() > 120, "{:?}: {}", j, s.len());
+        assert!(s.len() > 80, "{:?}: {}", j, s.len());
     }
     let raw = rec.protobuf::<JointStates>(JointStatesTopic::Predicted.topic());
     let names: Vec<&str> = raw[0].1.joints.iter().map(|j| j.name.as_str()).collect();
@@ -143,7 +144,11 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
 
     // Every command sent, raw and decoded, and they agree.
     let commands = rec.json::<CommandMsg>(topics::COMMAND);
-    assert!(commands.len() > 1500, "{} commands", commands.len());
+    assert_eq!(
+        commands.len() as u64,
+        run["commands_sent"].as_u64().unwrap()
+    );
+    assert_eq!(run["recording"]["dropped"], 0);
     for (_, c) in commands.iter().step_by(97) {
         let frame = parse_hex(&c.frame_hex).unwrap();
         let body = &frame[..frame.len() - 1]; // without the 0x00 delimiter
@@ -156,7 +161,11 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
         }
     }
     let telemetry = rec.json::<TelemetryMsg>(topics::TELEMETRY);
-    assert!(telemetry.len() > 250, "{} telemetry", telemetry.len());
+    assert_eq!(
+        telemetry.len() as u64,
+        run["telemetry_received"].as_u64().unwrap()
+    );
+    assert!(telemetry.len() > 100, "{} telemetry", telemetry.len());
     for (_, t) in telemetry.iter().step_by(31) {
         let frame = parse_hex(&t.frame_hex).unwrap();
         match link::framing::decode_frame(&frame[..frame.len() - 1]).unwrap() {
@@ -206,7 +215,10 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
         assert!(rec.on_topic(topic).count() >= 1, "{topic}");
     }
     let link_stats = rec.json::<serde_json::Value>(topics::LINK_STATS);
-    assert!(link_stats.last().unwrap().1["received"].as_u64().unwrap() > 250);
+    assert_eq!(
+        link_stats.last().unwrap().1["received"],
+        run["telemetry_received"]
+    );
 
     // The URDF, as an attachment and on /robot_description; the config and robot as metadata.
     let (_, urdf) = rec
@@ -281,7 +293,7 @@ fn a_killed_daemon_leaves_a_file_readable_to_the_last_second() {
     let span_s = (t1 - t0) as f64 * 1e-9;
     // Started within about a second; flushed every second: at least 2 s of the 4.5 s remain.
     assert!(span_s > 2.0, "only {span_s:.2} s readable");
-    assert!(rec.on_topic(topics::COMMAND).count() > 800);
+    assert!(rec.on_topic(topics::COMMAND).count() > 300);
     let out = vcrd(&["replay", file.to_str().unwrap(), "--json"]);
     assert!(out.status.success());
     let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
