@@ -3,6 +3,9 @@
 //! - `urdf`: regenerate `assets/robot.urdf` from `assets/robot.toml`.
 //! - `meshes`: regenerate the part meshes `assets/meshes/*.stl` from `assets/robot.toml`.
 //! - `bless`: regenerate the renderer's golden images `tests/golden/*.png`.
+//! - `experiment`: run the paper's section IV end to end (`assets/scenarios/paper_iv.toml`,
+//!   predictor on and off) and write `target/experiment/report.md`, its figures and
+//!   `summary.json`; `--docs` also copies the figures to `docs/experiment/` for the README.
 //! - `tidy`: check the layering (which crates may depend on what) and that every source file
 //!   says what it is for.
 
@@ -19,7 +22,8 @@ fn main() -> anyhow::Result<()> {
         "meshes" => meshes(&root),
         "bless" => bless(&root),
         "tidy" => tidy(&root),
-        _ => bail!("usage: cargo xtask <urdf|meshes|bless|tidy>"),
+        "experiment" => experiment(&root, std::env::args().skip(2).any(|a| a == "--docs")),
+        _ => bail!("usage: cargo xtask <urdf|meshes|bless|experiment [--docs]|tidy>"),
     }
 }
 
@@ -68,6 +72,47 @@ fn bless(root: &Path) -> anyhow::Result<()> {
         bail!("blessing the golden images failed");
     }
     eprintln!("golden images regenerated in tests/golden/: review them before committing");
+    Ok(())
+}
+
+fn experiment(root: &Path, docs: bool) -> anyhow::Result<()> {
+    let out = root.join("target/experiment");
+    let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+        .args([
+            "run",
+            "--release",
+            "-p",
+            "vcrd",
+            "--",
+            "experiment",
+            "--scenario",
+        ])
+        .arg(root.join("assets/scenarios/paper_iv.toml"))
+        .arg("--out")
+        .arg(&out)
+        .current_dir(root)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .context("running the experiment")?;
+    if !status.success() {
+        bail!("the experiment did not run");
+    }
+    if docs {
+        let dir = root.join("docs/experiment");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        for entry in std::fs::read_dir(&out)? {
+            let path = entry?.path();
+            let keep = path
+                .extension()
+                .is_some_and(|e| e == "png" || e == "md" || e == "json");
+            if let (true, Some(name)) = (keep, path.file_name()) {
+                std::fs::copy(&path, dir.join(name))
+                    .with_context(|| format!("copying {}", path.display()))?;
+            }
+        }
+        eprintln!("copied the report and its figures to {}", dir.display());
+    }
+    eprintln!("report: {}", out.join("report.md").display());
     Ok(())
 }
 

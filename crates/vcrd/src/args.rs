@@ -31,6 +31,8 @@ pub enum Command {
     Run(crate::daemon::RunArgs),
     /// Summarise a recording, render it to PNG frames, or serve it to the Foxglove app.
     Replay(crate::replay::ReplayArgs),
+    /// Run a scenario end to end (predictor on and off) and write its report.
+    Experiment(crate::experiment::ExperimentArgs),
 }
 
 #[derive(Debug, Args)]

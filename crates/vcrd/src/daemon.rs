@@ -232,6 +232,18 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
     {
         anyhow::bail!("--duration {d} must be a positive number of seconds");
     }
+    let summary = run_config(config, a.duration, a.rt_priority, a.lock_memory)?;
+    Ok(serde_json::to_string_pretty(&summary)?)
+}
+
+/// Runs the daemon with a checked configuration until SIGINT, `duration_s`, or the end of a
+/// scenario.
+pub fn run_config(
+    config: Config,
+    duration_s: Option<f64>,
+    rt_priority: Option<i32>,
+    lock_memory: bool,
+) -> anyhow::Result<RunSummary> {
     let robot = if config.robot.is_empty() {
         Robot::builtin()?
     } else {
@@ -363,12 +375,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
             "warning: {what}: {why}; continuing without it"
         );
     };
-    if a.lock_memory
-        && let Err(why) = crate::rt::lock_memory()
-    {
+    if lock_memory && let Err(why) = crate::rt::lock_memory() {
         warn("--lock-memory", why);
     }
-    let rt_priority = a.rt_priority;
 
     let (cmd_tx, cmd_rx) = sync_channel::<Queued>(64);
     let (tel_tx, tel_rx) = sync_channel::<(u64, Telemetry)>(256);
@@ -453,7 +462,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
     // Main thread: status lines, the prediction error against the simulator's truth, stop.
     let mut truth = truth_path.as_ref().map(|p| TruthTail::new(p.clone()));
     let mut errors = Vec::new();
-    let end_us = a.duration.map(|d| (d * 1e6) as u64);
+    let end_us = duration_s.map(|d| (d * 1e6) as u64);
     let mut offset_us: Option<f64> = None;
     loop {
         if STOP.load(Ordering::SeqCst)
@@ -539,7 +548,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
         recording,
         live_port,
     };
-    Ok(serde_json::to_string_pretty(&summary)?)
+    Ok(summary)
 }
 
 fn status_line(s: &Status, err_mm: Option<f64>) -> String {

@@ -7,6 +7,7 @@ pub mod config;
 pub mod control;
 pub mod daemon;
 pub mod eval;
+pub mod experiment;
 pub mod gamepad;
 pub mod gate;
 pub mod hydraulics;

@@ -9,7 +9,7 @@ use std::process::ExitCode;
 use clap::Parser as _;
 
 use vcrd::args::{Cli, Command};
-use vcrd::{daemon, eval, replay, robot_sim, tools};
+use vcrd::{daemon, eval, experiment, replay, robot_sim, tools};
 
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
@@ -36,6 +36,7 @@ fn main() -> ExitCode {
         Command::EvalPredictor(a) => eval::run(&a),
         Command::Run(a) => daemon::run(&a),
         Command::Replay(a) => replay::run(&a),
+        Command::Experiment(a) => experiment::run(&a),
     };
     match result {
         Ok(text) => match writeln!(std::io::stdout().lock(), "{text}") {
