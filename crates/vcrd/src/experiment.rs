@@ -397,37 +397,30 @@ fn plot_trajectories(series: &Series, title: &str) -> anyhow::Result<Vec<u8>> {
             }
             let line =
                 |s: &[(f64, [f64; 3])]| s.iter().map(|(t, p)| (*t, p[k])).collect::<Vec<_>>();
-            chart
-                .draw_series(LineSeries::new(line(&series.dh_tip), BLACK.stroke_width(4)))
-                .map_err(plot_error)?
-                .label("theoretical D-H model (eqs. 1-5)")
-                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(4)));
-            chart
-                .draw_series(LineSeries::new(
-                    line(&series.virtual_tip),
-                    RGBColor(30, 110, 220).stroke_width(2),
-                ))
-                .map_err(plot_error)?
-                .label("virtual robot")
-                .legend(|(x, y)| {
-                    PathElement::new(
-                        [(x, y), (x + 20, y)],
-                        RGBColor(30, 110, 220).stroke_width(2),
-                    )
-                });
-            chart
-                .draw_series(LineSeries::new(
-                    line(&series.real_tip),
-                    RGBColor(230, 120, 20).stroke_width(2),
-                ))
-                .map_err(plot_error)?
-                .label("real (simulated) robot")
-                .legend(|(x, y)| {
-                    PathElement::new(
-                        [(x, y), (x + 20, y)],
-                        RGBColor(230, 120, 20).stroke_width(2),
-                    )
-                });
+            let tracks = [
+                (&series.dh_tip, "theoretical D-H model (eqs. 1-5)", BLACK, 4),
+                (
+                    &series.virtual_tip,
+                    "virtual robot",
+                    RGBColor(30, 110, 220),
+                    2,
+                ),
+                (
+                    &series.real_tip,
+                    "real (simulated) robot",
+                    RGBColor(230, 120, 20),
+                    2,
+                ),
+            ];
+            for (track, name, colour, width) in tracks {
+                chart
+                    .draw_series(LineSeries::new(line(track), colour.stroke_width(width)))
+                    .map_err(plot_error)?
+                    .label(name)
+                    .legend(move |(x, y)| {
+                        PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(width))
+                    });
+            }
             if k == 0 {
                 chart
                     .configure_series_labels()

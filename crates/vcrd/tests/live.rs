@@ -50,6 +50,21 @@ fn start(args: &[&str]) -> Daemon {
     Daemon { child, lines }
 }
 
+/// A 30-second simulated session with this configuration, recording nothing.
+fn start_with_config(config: &std::path::Path, extra: &[&str]) -> Daemon {
+    let mut args = vec![
+        "run",
+        "--sim",
+        "--duration",
+        "30",
+        "--no-record",
+        "--config",
+    ];
+    args.push(config.to_str().unwrap());
+    args.extend_from_slice(extra);
+    start(&args)
+}
+
 /// The port from the "live view: ws://127.0.0.1:PORT" line.
 fn live_port(d: &Daemon) -> u16 {
     let deadline = Instant::now() + Duration::from_secs(30);
@@ -204,17 +219,7 @@ fn swing_under_joystick(config: &str, expect_publish: bool) -> f64 {
     .unwrap();
     let path = dir.join("vcrd.toml");
     std::fs::write(&path, config.replace("DIR", dir.to_str().unwrap())).unwrap();
-    let d = start(&[
-        "run",
-        "--sim",
-        "--duration",
-        "30",
-        "--no-record",
-        "--live-port",
-        "0",
-        "--config",
-        path.to_str().unwrap(),
-    ]);
+    let d = start_with_config(&path, &["--live-port", "0"]);
     let mut ws = connect(live_port(&d));
     let (info, channels) = handshake(&mut ws, &["/joint_states/virtual"]);
     let caps = info["capabilities"].as_array().unwrap();
@@ -349,15 +354,7 @@ fn beyond_loopback_clients_need_tls_and_the_token() {
         ),
     )
     .unwrap();
-    let d = start(&[
-        "run",
-        "--sim",
-        "--duration",
-        "30",
-        "--no-record",
-        "--config",
-        config.to_str().unwrap(),
-    ]);
+    let d = start_with_config(&config, &[]);
     let deadline = Instant::now() + Duration::from_secs(30);
     let port: u16 = loop {
         assert!(Instant::now() < deadline, "no live view line");

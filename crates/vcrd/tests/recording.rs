@@ -25,10 +25,11 @@ fn vcrd(args: &[&str]) -> Output {
         .unwrap()
 }
 
-/// A four-second simulated session with one brick, recorded to `file`; its run summary.
-fn record_session(dir: &Path, file: &Path) -> serde_json::Value {
+/// A four-second simulated session with this configuration, recorded to `file`; its run
+/// summary.
+fn record_session(dir: &Path, file: &Path, config_text: &str) -> serde_json::Value {
     let config = dir.join("vcrd.toml");
-    std::fs::write(&config, "[scene]\nbricks = [[0.9, 0.0, 0.3, 0.2]]\n").unwrap();
+    std::fs::write(&config, config_text).unwrap();
     let out = vcrd(&[
         "run",
         "--sim",
@@ -52,7 +53,7 @@ fn record_session(dir: &Path, file: &Path) -> serde_json::Value {
 fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
     let dir = scratch("record");
     let file = dir.join("session.mcap");
-    let run = record_session(&dir, &file);
+    let run = record_session(&dir, &file, "[scene]\nbricks = [[0.9, 0.0, 0.3, 0.2]]\n");
     let bytes = std::fs::read(&file).unwrap();
 
     // The mcap crate's own reader: a summary with chunk indexes, zstd chunks, every message.
@@ -346,20 +347,7 @@ fn a_file_that_is_not_mcap_is_refused_clearly() {
 fn the_rendered_predictive_display_is_recorded_as_compressed_images() {
     let dir = scratch("image");
     let file = dir.join("image.mcap");
-    let config = dir.join("vcrd.toml");
-    std::fs::write(&config, "[live]\nimage_hz = 4.0\n").unwrap();
-    let out = vcrd(&[
-        "run",
-        "--sim",
-        "--duration",
-        "4",
-        "--no-live",
-        "--config",
-        config.to_str().unwrap(),
-        "--record",
-        file.to_str().unwrap(),
-    ]);
-    assert!(out.status.success());
+    record_session(&dir, &file, "[live]\nimage_hz = 4.0\n");
     let rec = Recording::read(&file).unwrap();
     let images = rec.protobuf::<foxglove::messages::CompressedImage>(topics::IMAGE);
     // Four a second once the robot is anchored, fewer where the software renderer is slow.
