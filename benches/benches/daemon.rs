@@ -1,5 +1,8 @@
 //! Daemon benchmarks: group `daemon` with `tick` — one control tick with predictor, safety and
-//! collision guard and no IO, on a core fed by an in-process simulated robot.
+//! collision guard and no IO, on a core fed by an in-process simulated robot; `record_send` —
+//! what recording costs the control thread per tick (one state record into the queue); and
+//! `record_second` — the recorder thread's work for one second of a 500 Hz session (500
+//! commands, 100 telemetry frames, 100 inputs, 50 states) into a zstd MCAP in memory.
 
 use std::hint::black_box;
 
@@ -44,7 +47,96 @@ fn daemon(c: &mut Criterion) {
             black_box(core.tick(t))
         })
     });
+    let q = robot_home();
+    let tick = vcrd::record::Record::Tick(vcrd::record::TickRecord {
+        t_us: 1,
+        virtual_q: Some(q),
+        predicted_q: Some(q),
+        real_q: Some(q),
+        brick_count: 1,
+        ..vcrd::record::TickRecord::default()
+    });
+    if let Ok(recorder) = recorder(1 << 16) {
+        g.bench_function("record_send", |b| {
+            b.iter(|| recorder.sender.send(black_box(tick.clone())))
+        });
+        recorder.finish();
+    }
+    g.bench_function("record_second", |b| {
+        b.iter_custom(|seconds| {
+            let per_second = 750;
+            let Ok(recorder) = recorder(seconds as usize * per_second + 16) else {
+                return std::time::Duration::ZERO;
+            };
+            let start = std::time::Instant::now();
+            for s in 0..seconds {
+                for k in 0..500u64 {
+                    let t_us = s * 1_000_000 + k * 2000;
+                    let command = link::protocol::Command {
+                        seq: k as u32,
+                        send_time_us: t_us,
+                        ..link::protocol::Command::default()
+                    };
+                    let m = link::Message::Command(command);
+                    recorder.sender.send(vcrd::record::Record::Command {
+                        t_us,
+                        command,
+                        frame: vcrd::record::RawFrame::of(&m),
+                    });
+                    if k % 5 == 0 {
+                        let telemetry = link::protocol::Telemetry {
+                            seq: k as u32,
+                            ..link::protocol::Telemetry::default()
+                        };
+                        let m = link::Message::Telemetry(telemetry);
+                        recorder.sender.send(vcrd::record::Record::Telemetry {
+                            t_us,
+                            telemetry,
+                            frame: vcrd::record::RawFrame::of(&m),
+                        });
+                        recorder.sender.send(vcrd::record::Record::Input {
+                            t_us,
+                            input: demo(t_us as f64 * 1e-6),
+                        });
+                    }
+                    if k % 10 == 0 {
+                        let mut t = tick.clone();
+                        if let vcrd::record::Record::Tick(r) = &mut t {
+                            r.t_us = t_us;
+                        }
+                        recorder.sender.send(t);
+                    }
+                }
+            }
+            let summary = recorder.finish();
+            black_box(summary.messages);
+            start.elapsed()
+        })
+    });
     g.finish();
+}
+
+fn robot_home() -> kinematics::MachineJoints {
+    Robot::builtin().map(|r| r.home()).unwrap_or_default()
+}
+
+/// A recorder writing zstd MCAP into memory, no live server.
+fn recorder(queue_len: usize) -> anyhow::Result<vcrd::record::Recorder> {
+    let robot = Robot::builtin()?;
+    let options = vcrd::record::RecorderOptions {
+        path: None,
+        queue_len,
+        flush_interval_s: 1.0,
+        urdf: kinematics::urdf::robot_urdf_string(&robot)?,
+        config_toml: String::new(),
+        robot_toml: String::new(),
+        live: None,
+        epoch_ns: 1,
+        latest: None,
+    };
+    let target: Box<dyn vcrd::record::RecordTarget> =
+        Box::new(std::io::Cursor::new(Vec::<u8>::new()));
+    vcrd::record::Recorder::start_with(robot, options, Some(target))
 }
 
 criterion_group!(benches, daemon);
