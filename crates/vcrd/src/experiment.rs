@@ -649,8 +649,8 @@ fn report(s: &Scenario, scenario_path: &Path, summary: &Summary, figures: bool) 
     let _ = writeln!(
         o,
         "Scheduled location: {:.4}, {:.4}, {:.4} m. Reproduce with `cargo xtask experiment` \
-         (scenario `{}`); the recordings beside this report open in Foxglove and \
-         `vcrd replay`.",
+         (scenario `{}`); it also leaves both runs' recordings, `predictor_on.mcap` and \
+         `predictor_off.mcap`, in `target/experiment/`, for Foxglove and `vcrd replay`.",
         s.place_m[0],
         s.place_m[1],
         s.place_m[2],
