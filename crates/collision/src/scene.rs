@@ -475,7 +475,10 @@ impl Scene {
 
     /// Lets a released brick come to rest; returns whether it tipped off a supporting brick.
     fn settle(&mut self, bi: usize) -> bool {
-        let snapped = self.snap_upright(&self.bricks[bi].base_from_brick);
+        let mut snapped = self.snap_upright(&self.bricks[bi].base_from_brick);
+        // Pressed into the work surface while held (nothing stops a finger in this model): it
+        // comes to rest on the surface, not in it.
+        snapped.translation.vector.y = snapped.translation.vector.y.max(0.0);
         let (rest, support) = self.drop(bi, &snapped);
         self.bricks[bi].base_from_brick = rest;
         let Some(under) = support else {

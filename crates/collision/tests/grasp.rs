@@ -109,6 +109,27 @@ fn closing_on_a_brick_grasps_it_and_it_moves_with_the_gripper() {
 }
 
 #[test]
+fn a_brick_pressed_into_the_surface_is_released_onto_it() {
+    let r = robot();
+    let mut scene = Scene::generated(&r).unwrap();
+    let b = scene.add_brick([1.2, 0.0, 0.0], core::f64::consts::FRAC_PI_2);
+    let mut m = gripper_at(&r, Vector3::new(1.2, 0.035, 0.0), 0.7);
+    tick(&mut scene, &r, &m);
+    assert_eq!(close(&mut scene, &r, &mut m), Some(b));
+    // Pushed 4 mm down into the surface while held, then let go.
+    let f = r.frames(&r.chain_angles(&m), m.opening_rad);
+    let mid = 0.5 * (f.chain[4].translation.vector + f.base_from_lower_tip.translation.vector);
+    let mut pressed = gripper_at(&r, mid - Vector3::new(0.0, 0.004, 0.0), m.opening_rad);
+    tick(&mut scene, &r, &pressed);
+    assert!(scene.bricks()[b].base_from_brick.translation.vector.y < -0.003);
+    pressed.opening_rad += 2f64.to_radians();
+    tick(&mut scene, &r, &pressed);
+    let rest = scene.bricks()[b].base_from_brick.translation.vector;
+    assert!(!scene.bricks()[b].is_grasped());
+    assert!(rest.y.abs() < 1e-9, "on the surface, not in it: {rest}");
+}
+
+#[test]
 fn released_over_another_brick_it_stacks_or_tips_off_the_edge() {
     let r = robot();
     let h = brick_height(&r);
