@@ -86,10 +86,10 @@ fn experiment(root: &Path, docs: bool) -> anyhow::Result<()> {
             "--",
             "experiment",
             "--scenario",
+            "assets/scenarios/paper_iv.toml",
+            "--out",
+            "target/experiment",
         ])
-        .arg(root.join("assets/scenarios/paper_iv.toml"))
-        .arg("--out")
-        .arg(&out)
         .current_dir(root)
         .stdout(std::process::Stdio::null())
         .status()
