@@ -329,6 +329,26 @@ fn register_font() {
     let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
 }
 
+/// Writes a caption at the top of each half of a side-by-side picture; returns the PNG.
+fn label_halves(image: &render::Image, left: &str, right: &str) -> anyhow::Result<Vec<u8>> {
+    use plotters::prelude::*;
+    let (w, h) = (image.width, image.height);
+    let mut rgb: Vec<u8> = image
+        .rgba
+        .chunks_exact(4)
+        .flat_map(|p| [p[0], p[1], p[2]])
+        .collect();
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        let style = ("sans-serif", 18).into_font().color(&BLACK);
+        root.draw_text(left, &style, (12, 10)).map_err(plot_error)?;
+        root.draw_text(right, &style, (w as i32 / 2 + 12, 10))
+            .map_err(plot_error)?;
+        root.present().map_err(plot_error)?;
+    }
+    encode_rgb(w, h, &rgb)
+}
+
 fn encode_rgb(width: u32, height: u32, rgb: &[u8]) -> anyhow::Result<Vec<u8>> {
     let rgba: Vec<u8> = rgb
         .chunks_exact(3)
@@ -700,7 +720,12 @@ pub fn run(a: &ExperimentArgs) -> anyhow::Result<String> {
         let mut renderer = render::Renderer::new(|n| meshes.get(n).cloned())?;
         for i in &on.instants {
             let image = render_instant(&mut renderer, &robot, &on_series, i.t_s)?;
-            std::fs::write(a.out.join(format!("fig5_{}.png", i.name)), image.to_png()?)?;
+            let png = label_halves(
+                &image,
+                &format!("virtual robot: {} (t = {:.1} s)", i.name, i.t_s),
+                "real (simulated) robot",
+            )?;
+            std::fs::write(a.out.join(format!("fig5_{}.png", i.name)), png)?;
         }
         std::fs::write(
             a.out.join("tip_trajectory.png"),
