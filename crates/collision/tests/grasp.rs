@@ -42,6 +42,17 @@ fn close(scene: &mut Scene, r: &Robot, m: &mut MachineJoints) -> Option<usize> {
     None
 }
 
+/// A brick 1.2 m straight ahead, closed on from 40° open until it is grasped.
+fn grasp_straight_ahead(r: &Robot) -> (Scene, usize, MachineJoints) {
+    let mut scene = Scene::generated(r).unwrap();
+    // Width across the closing direction (the swing plane's x): yaw 90°.
+    let b = scene.add_brick([1.2, 0.0, 0.0], core::f64::consts::FRAC_PI_2);
+    let mut m = gripper_at(r, Vector3::new(1.2, 0.035, 0.0), 0.7);
+    tick(&mut scene, r, &m);
+    assert_eq!(close(&mut scene, r, &mut m), Some(b));
+    (scene, b, m)
+}
+
 fn brick_height(r: &Robot) -> f64 {
     r.description().parts.brick_size_m[1]
 }
@@ -49,12 +60,7 @@ fn brick_height(r: &Robot) -> f64 {
 #[test]
 fn closing_on_a_brick_grasps_it_and_it_moves_with_the_gripper() {
     let r = robot();
-    let mut scene = Scene::generated(&r).unwrap();
-    // Width across the closing direction (the swing plane's x): yaw 90°.
-    let b = scene.add_brick([1.2, 0.0, 0.0], core::f64::consts::FRAC_PI_2);
-    let mut m = gripper_at(&r, Vector3::new(1.2, 0.035, 0.0), 0.7);
-    tick(&mut scene, &r, &m);
-    assert_eq!(close(&mut scene, &r, &mut m), Some(b));
+    let (mut scene, b, mut m) = grasp_straight_ahead(&r);
     assert!(scene.bricks()[b].is_grasped());
     assert!(scene.opposing_grip(b));
 
@@ -111,11 +117,7 @@ fn closing_on_a_brick_grasps_it_and_it_moves_with_the_gripper() {
 #[test]
 fn a_brick_pressed_into_the_surface_is_released_onto_it() {
     let r = robot();
-    let mut scene = Scene::generated(&r).unwrap();
-    let b = scene.add_brick([1.2, 0.0, 0.0], core::f64::consts::FRAC_PI_2);
-    let mut m = gripper_at(&r, Vector3::new(1.2, 0.035, 0.0), 0.7);
-    tick(&mut scene, &r, &m);
-    assert_eq!(close(&mut scene, &r, &mut m), Some(b));
+    let (mut scene, b, m) = grasp_straight_ahead(&r);
     // Pushed 4 mm down into the surface while held, then let go.
     let f = r.frames(&r.chain_angles(&m), m.opening_rad);
     let mid = 0.5 * (f.chain[4].translation.vector + f.base_from_lower_tip.translation.vector);
