@@ -32,6 +32,14 @@ pub enum LinkError {
     Open { device: String, why: String },
 }
 
+/// A read that found nothing before its timeout (not a failure).
+fn nothing_yet(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+    )
+}
+
 /// Counters of a link, for the status line and the recording.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 pub struct LinkStats {
@@ -431,12 +439,7 @@ impl Transport for UdpTransport {
                         return Ok(Some(m));
                     }
                 }
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                    ) =>
-                {
+                Err(e) if nothing_yet(&e) => {
                     let left = deadline.saturating_duration_since(Instant::now());
                     if left.is_zero() {
                         return Ok(None);
@@ -535,12 +538,7 @@ impl<C: Clock> Transport for SocketCanTransport<C> {
                         return Ok(Some(m));
                     }
                 }
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                    ) =>
-                {
+                Err(e) if nothing_yet(&e) => {
                     return Ok(None);
                 }
                 Err(source) => {
