@@ -1,44 +1,12 @@
-//! Ground and self clearances for the guard, and the per-tick update allocating nothing.
+//! Ground and self clearances for the guard.
 
 // Helpers outside #[test] functions: a failed setup should fail the test loudly.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 
 use collision::Scene;
 use kinematics::ik::{IkTarget, solve};
 use kinematics::{MachineJoints, Robot};
 use nalgebra::Vector3;
-
-/// Counts allocations made by the current thread (tests run in parallel threads).
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(Cell::get)
-}
-
-// SAFETY: forwards to the system allocator unchanged; only counts calls. A counting
-// allocator is the one way to prove the tick allocates nothing.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 fn down_at(r: &Robot, x: f64, y: f64) -> MachineJoints {
     solve(
@@ -106,36 +74,4 @@ fn curling_the_gripper_towards_the_arm_closes_the_self_clearance() {
     let c = clearances(&mut scene, &r, &folded);
     assert!(c.gripper_boom_m < clearances(&mut scene, &r, &m).gripper_boom_m);
     assert!(c.min_m() <= c.gripper_boom_m);
-}
-
-#[test]
-fn a_tick_allocates_nothing_once_warm() {
-    let r = Robot::builtin().unwrap();
-    let mut scene = Scene::generated(&r).unwrap();
-    for k in 0..10 {
-        scene.add_brick(
-            [1.0 + 0.05 * f64::from(k), 0.0, 0.0],
-            core::f64::consts::FRAC_PI_2,
-        );
-    }
-    let m = down_at(&r, 1.2, 0.05);
-    let run = |scene: &mut Scene| {
-        let mut touched = 0;
-        for k in 0..200 {
-            let opening = 0.6 - 0.002 * f64::from(k);
-            let f = r.frames(&r.chain_angles(&m), opening);
-            touched += scene.update(&f, opening).contacts.len();
-        }
-        touched
-    };
-    // The first pass sizes the buffers (contact list, EPA's polytope); the second must reuse them.
-    run(&mut scene);
-    let before = allocations();
-    let touched = run(&mut scene);
-    let during = allocations() - before;
-    assert!(
-        touched > 0,
-        "the ticks must have found contacts to mean anything"
-    );
-    assert_eq!(during, 0, "allocations during 200 warm ticks");
 }

@@ -345,6 +345,12 @@ impl Robot {
         MachineJoints::from_array(self.description.joints.home_rad)
     }
 
+    /// The upper fingertip (frame 5) in the base frame at these machine joints, by the closed
+    /// form.
+    pub fn base_from_upper_tip(&self, m: &MachineJoints) -> Pose {
+        closed_form::base_from_upper_tip(&self.chain_angles(m), self.offsets_m())
+    }
+
     /// Machine joints → chain angles θ1..θ5.
     pub fn chain_angles(&self, m: &MachineJoints) -> JointAngles {
         [

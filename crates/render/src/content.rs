@@ -20,37 +20,37 @@ pub struct Material {
     pub grid: bool,
 }
 
-const PAINT: Material = Material {
+pub const PAINT: Material = Material {
     color: [0.93, 0.64, 0.08, 1.0],
     specular: 0.25,
     shininess: 24.0,
     grid: false,
 };
-const DARK: Material = Material {
+pub const DARK: Material = Material {
     color: [0.20, 0.21, 0.23, 1.0],
     specular: 0.15,
     shininess: 16.0,
     grid: false,
 };
-const STEEL: Material = Material {
+pub const STEEL: Material = Material {
     color: [0.42, 0.43, 0.46, 1.0],
     specular: 0.45,
     shininess: 48.0,
     grid: false,
 };
-const CHROME: Material = Material {
+pub const CHROME: Material = Material {
     color: [0.80, 0.82, 0.85, 1.0],
     specular: 0.9,
     shininess: 96.0,
     grid: false,
 };
-const BRICK: Material = Material {
+pub const BRICK: Material = Material {
     color: [0.66, 0.27, 0.17, 1.0],
     specular: 0.05,
     shininess: 8.0,
     grid: false,
 };
-const SURFACE: Material = Material {
+pub const SURFACE: Material = Material {
     color: [0.60, 0.60, 0.58, 1.0],
     specular: 0.02,
     shininess: 4.0,

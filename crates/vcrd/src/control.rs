@@ -39,7 +39,8 @@ pub struct ControlCore {
     scene: Scene,
     /// The virtual robot: the commanded joints, answering the operator at once.
     pub virtual_q: Option<MachineJoints>,
-    pub latest_telemetry: Option<Telemetry>,
+    /// The machine as its latest telemetry shows it, solved once when it arrives.
+    delayed_q: Option<MachineJoints>,
     pub mode: Mode,
     seq: u32,
     last_tick_us: Option<u64>,
@@ -112,7 +113,7 @@ impl ControlCore {
             safety: Safety::new(safety),
             scene,
             virtual_q: None,
-            latest_telemetry: None,
+            delayed_q: None,
             mode: Mode::Joint,
             seq: 0,
             last_tick_us: None,
@@ -135,7 +136,7 @@ impl ControlCore {
     pub fn on_telemetry(&mut self, now: u64, t: &Telemetry) {
         self.predictor.on_telemetry(now, t);
         self.safety.on_telemetry(now);
-        self.latest_telemetry = Some(*t);
+        self.delayed_q = telemetry_joints(&self.robot, t);
     }
 
     pub fn on_input(&mut self, now: u64, i: OperatorInput) {
@@ -147,8 +148,7 @@ impl ControlCore {
 
     /// The delayed real robot, as its latest telemetry shows it.
     pub fn delayed_q(&self) -> Option<MachineJoints> {
-        self.latest_telemetry
-            .and_then(|t| telemetry_joints(&self.robot, &t))
+        self.delayed_q
     }
 
     fn frames_at(&self, q: &MachineJoints) -> kinematics::RobotFrames {
@@ -354,13 +354,10 @@ mod tests {
         };
         run(&mut core, &mut sim, 0, 500_000, warm);
         let tip = |core: &ControlCore| {
-            let q = core.virtual_q.unwrap();
-            kinematics::closed_form::base_from_upper_tip(
-                &core.robot().chain_angles(&q),
-                core.robot().offsets_m(),
-            )
-            .translation
-            .vector
+            core.robot()
+                .base_from_upper_tip(&core.virtual_q.unwrap())
+                .translation
+                .vector
         };
         let start = tip(&core);
         let line = |_| {

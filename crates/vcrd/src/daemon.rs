@@ -1013,14 +1013,11 @@ fn control_loop(
                 *scratch.select_nth_unstable_by(k, f64::total_cmp).1
             };
             let tip = core.predictor.predicted_joints().map(|m| {
-                let r = core.robot();
-                let t = kinematics::closed_form::base_from_upper_tip(
-                    &r.chain_angles(&m),
-                    r.offsets_m(),
-                )
-                .translation
-                .vector;
-                [t.x, t.y, t.z]
+                core.robot()
+                    .base_from_upper_tip(&m)
+                    .translation
+                    .vector
+                    .into()
             });
             let d = &core.predictor.delays;
             record.send(Record::Loop {

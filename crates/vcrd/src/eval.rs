@@ -56,9 +56,7 @@ pub struct Condition {
 }
 
 fn tip(robot: &Robot, m: &MachineJoints) -> Vector3<f64> {
-    kinematics::closed_form::base_from_upper_tip(&robot.chain_angles(m), robot.offsets_m())
-        .translation
-        .vector
+    robot.base_from_upper_tip(m).translation.vector
 }
 
 fn stats(mut v: Vec<f64>) -> (f64, f64, f64) {

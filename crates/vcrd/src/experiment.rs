@@ -15,7 +15,7 @@ use serde::Serialize;
 
 use crate::config::{Config, InputKind, TransportKind};
 use crate::record::{JointStatesTopic, MarkerMsg, TruthBrickMsg, topics};
-use crate::replay::{Recording, at};
+use crate::replay::{Recording, at, nearest, tip_error};
 use crate::scenario::{INSTANTS, Scenario};
 
 #[derive(Debug, Args)]
@@ -101,20 +101,12 @@ fn config_for(s: &Scenario, scenario_path: &Path, recording: &Path, predictor: b
     c
 }
 
-fn tip(robot: &Robot, q: &MachineJoints) -> kinematics::Pose {
-    kinematics::closed_form::base_from_upper_tip(&robot.chain_angles(q), robot.offsets_m())
-}
-
 fn dh_tip(robot: &Robot, q: &MachineJoints) -> Matrix4<f64> {
     kinematics::chain::base_from_upper_tip_product(&robot.chain_angles(q), robot.offsets_m())
 }
 
-fn nearest<T: Copy>(series: &[(u64, T)], t: u64) -> Option<T> {
-    series
-        .iter()
-        .min_by_key(|(s, _)| s.abs_diff(t))
-        .map(|(_, v)| *v)
-}
+/// Samples further than this from an instant are not that instant's.
+const INSTANT_TOLERANCE_NS: u64 = 50_000_000;
 
 /// Reads a run's recording back and scores it.
 pub fn analyse(
@@ -131,10 +123,13 @@ pub fn analyse(
     let completed = markers.iter().any(|(_, m)| m.event == "done");
     let mut instants = Vec::new();
     for (t, m) in markers.iter().filter(|(_, m)| m.event == "instant") {
-        let (Some(v), Some(r)) = (nearest(&virt, *t), nearest(&truth, *t)) else {
+        let (Some(v), Some(r)) = (
+            nearest(&virt, *t, INSTANT_TOLERANCE_NS),
+            nearest(&truth, *t, INSTANT_TOLERANCE_NS),
+        ) else {
             continue;
         };
-        let (pv, pr) = (tip(&robot, &v), tip(&robot, &r));
+        let (pv, pr) = (robot.base_from_upper_tip(v), robot.base_from_upper_tip(r));
         let d = pv.translation.vector - pr.translation.vector;
         let relative: Rotation3<f64> = pv.rotation.inverse() * pr.rotation;
         instants.push(InstantResult {
@@ -158,20 +153,13 @@ pub fn analyse(
     let dh_vs_virtual_max_m = virt
         .iter()
         .map(|(_, q)| {
-            let a = tip(&robot, q).translation.vector;
+            let a = robot.base_from_upper_tip(q).translation.vector;
             let m = dh_tip(&robot, q);
             (a - Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)])).norm()
         })
         .fold(0.0, f64::max);
-    let mut gaps = Vec::new();
-    for (t, q) in &truth {
-        if let Some(v) = nearest(&virt, *t) {
-            gaps.push(
-                (tip(&robot, &v).translation.vector - tip(&robot, q).translation.vector).norm(),
-            );
-        }
-    }
-    let tip_disagreement_rms_m = crate::stats::rms(&gaps);
+    let tip_disagreement_rms_m =
+        tip_error(&robot, &virt, &truth).map_or(f64::NAN, |e| e.rms_mm * 1e-3);
     let summary = crate::replay::summarize(recording, &rec)?;
     let series = Series::from(&robot, &rec, t0, predictor);
     Ok((
@@ -226,20 +214,20 @@ impl Series {
             t0_ns: t0,
             virtual_tip: virtual_q
                 .iter()
-                .map(|(t, q)| (s(*t), xyz(&tip(robot, q))))
+                .map(|(t, q)| (s(*t), xyz(&robot.base_from_upper_tip(q))))
                 .collect(),
             real_tip: real_q
                 .iter()
-                .map(|(t, q)| (s(*t), xyz(&tip(robot, q))))
+                .map(|(t, q)| (s(*t), xyz(&robot.base_from_upper_tip(q))))
                 .collect(),
             display_tip: shown
                 .iter()
-                .map(|(t, q)| (s(*t), xyz(&tip(robot, q))))
+                .map(|(t, q)| (s(*t), xyz(&robot.base_from_upper_tip(q))))
                 .collect(),
             predicted_tip: rec
                 .joints(JointStatesTopic::Predicted)
                 .iter()
-                .map(|(t, q)| (s(*t), xyz(&tip(robot, q))))
+                .map(|(t, q)| (s(*t), xyz(&robot.base_from_upper_tip(q))))
                 .collect(),
             dh_tip: virtual_q
                 .iter()

@@ -208,7 +208,7 @@ pub fn at<T>(series: &[(u64, T)], t: u64) -> Option<&T> {
 }
 
 /// The sample nearest `t`, within `tolerance_ns`.
-fn nearest<T>(series: &[(u64, T)], t: u64, tolerance_ns: u64) -> Option<&T> {
+pub fn nearest<T>(series: &[(u64, T)], t: u64, tolerance_ns: u64) -> Option<&T> {
     let i = series.partition_point(|(s, _)| *s < t);
     [i.checked_sub(1), Some(i)]
         .into_iter()
@@ -233,11 +233,7 @@ pub fn tip_error(
     estimate: &[(u64, MachineJoints)],
     truth: &[(u64, MachineJoints)],
 ) -> Option<ErrorStats> {
-    let tip = |q: &MachineJoints| {
-        kinematics::closed_form::base_from_upper_tip(&robot.chain_angles(q), robot.offsets_m())
-            .translation
-            .vector
-    };
+    let tip = |q: &MachineJoints| robot.base_from_upper_tip(q).translation.vector;
     let mut e: Vec<f64> = truth
         .iter()
         .filter_map(|(t, q)| {

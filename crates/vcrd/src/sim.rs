@@ -229,14 +229,8 @@ impl SimRobot {
 
     /// The true upper fingertip position, when the strokes map to a pose.
     pub fn tip_m(&self) -> Option<nalgebra::Vector3<f64>> {
-        self.joints().map(|m| {
-            kinematics::closed_form::base_from_upper_tip(
-                &self.robot.chain_angles(&m),
-                self.robot.offsets_m(),
-            )
-            .translation
-            .vector
-        })
+        self.joints()
+            .map(|m| self.robot.base_from_upper_tip(&m).translation.vector)
     }
 }
 

@@ -245,30 +245,11 @@ fn world_from_base() -> Isometry3<f64> {
     )
 }
 
-const PAINT: Color = Color {
-    r: 0.93,
-    g: 0.62,
-    b: 0.12,
-    a: 1.0,
-};
-const GHOST: Color = Color {
-    r: 0.45,
-    g: 0.7,
-    b: 1.0,
-    a: 0.35,
-};
-const BRICK: Color = Color {
-    r: 0.7,
-    g: 0.27,
-    b: 0.18,
-    a: 1.0,
-};
-const SURFACE: Color = Color {
-    r: 0.55,
-    g: 0.55,
-    b: 0.52,
-    a: 1.0,
-};
+/// The renderer's colours, so that the app's 3D panel looks like the predictive display.
+fn colour(m: &render::content::Material) -> Color {
+    let [r, g, b, a] = m.color.map(f64::from);
+    Color { r, g, b, a }
+}
 
 /// The robot parts drawn from meshes, and the link frame each is fixed in.
 const MODEL_LINKS: [(&str, &str); 9] = [
@@ -732,8 +713,8 @@ impl Writer {
     /// robot a translucent ghost (as on the renderer's predictive display).
     fn robot_scene(&self, ns: u64) -> SceneUpdate {
         let entities = [
-            (JointStatesTopic::Predicted, PAINT),
-            (JointStatesTopic::Real, GHOST),
+            (JointStatesTopic::Predicted, colour(&render::content::PAINT)),
+            (JointStatesTopic::Real, colour(&render::content::GHOST)),
         ]
         .into_iter()
         .flat_map(|(which, color)| {
@@ -780,7 +761,7 @@ impl Writer {
                     y: bh,
                     z: bw,
                 }),
-                color: Some(BRICK),
+                color: Some(colour(&render::content::BRICK)),
             })
             .collect();
         let [sx, sz] = parts.surface_size_m;
@@ -792,7 +773,7 @@ impl Writer {
                 y: th,
                 z: sz,
             }),
-            color: Some(SURFACE),
+            color: Some(colour(&render::content::SURFACE)),
         });
         SceneEntity {
             timestamp: Some(timestamp(ns)),
@@ -808,15 +789,10 @@ impl Writer {
         let frames = self
             .robot
             .frames(&self.robot.chain_angles(q), q.opening_rad);
-        let color = match which {
-            JointStatesTopic::Real => GHOST,
-            _ => Color {
-                r: 0.75,
-                g: 0.75,
-                b: 0.78,
-                a: 1.0,
-            },
-        };
+        let color = colour(match which {
+            JointStatesTopic::Real => &render::content::GHOST,
+            _ => &render::content::CHROME,
+        });
         let mut cylinders = Vec::with_capacity(8);
         for (state, body) in self
             .robot
@@ -914,7 +890,7 @@ mod tests {
             Point3::new(0.0, 0.0, 0.0),
             Point3::new(0.0, 2.0, 0.0),
             0.1,
-            PAINT,
+            colour(&render::content::PAINT),
         );
         let p = c.pose.unwrap();
         let q = p.orientation.unwrap();

@@ -1,4 +1,5 @@
-//! The control tick allocates nothing once warm: telemetry in, input in, tick, command out.
+//! What runs on the control thread every tick allocates nothing once warm: the collision
+//! scene's update, and the whole control tick around it. One counting allocator serves both.
 
 // Helpers outside #[test] functions: a failed setup should fail the test loudly.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -8,6 +9,8 @@ use std::cell::Cell;
 
 use collision::Scene;
 use kinematics::Robot;
+use kinematics::ik::{IkTarget, solve};
+use nalgebra::Vector3;
 use rand::SeedableRng as _;
 use vcrd::control::ControlCore;
 use vcrd::hydraulics::Params;
@@ -15,7 +18,7 @@ use vcrd::operator::demo;
 use vcrd::safety::SafetyConfig;
 use vcrd::sim::SimRobot;
 
-/// Counts allocations made by the current thread.
+/// Counts allocations made by the current thread (tests run in parallel threads).
 struct Counting;
 
 thread_local! {
@@ -39,6 +42,51 @@ unsafe impl GlobalAlloc for Counting {
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
+
+#[test]
+fn a_scene_update_allocates_nothing_once_warm() {
+    let r = Robot::builtin().unwrap();
+    let mut scene = Scene::generated(&r).unwrap();
+    for k in 0..10 {
+        scene.add_brick(
+            [1.0 + 0.05 * f64::from(k), 0.0, 0.0],
+            core::f64::consts::FRAC_PI_2,
+        );
+    }
+    let m = solve(
+        &r,
+        &IkTarget {
+            position_m: Vector3::new(1.2, 0.05, 0.0),
+            pitch_rad: Some(-core::f64::consts::FRAC_PI_2),
+            opening_rad: Some(0.3),
+        },
+    )
+    .unwrap()
+    .machine;
+    let run = |scene: &mut Scene| {
+        let mut touched = 0;
+        for k in 0..200 {
+            let opening = 0.6 - 0.002 * f64::from(k);
+            let f = r.frames(&r.chain_angles(&m), opening);
+            touched += scene.update(&f, opening).contacts.len();
+        }
+        touched
+    };
+    // The first pass sizes the buffers (contact list, EPA's polytope); the second must reuse them.
+    run(&mut scene);
+    let before = allocations();
+    let touched = run(&mut scene);
+    let during = allocations() - before;
+    assert!(
+        touched > 0,
+        "the ticks must have found contacts to mean anything"
+    );
+    assert_eq!(during, 0, "allocations during 200 warm ticks");
+}
 
 #[test]
 fn a_control_tick_allocates_nothing_once_warm() {
@@ -68,9 +116,9 @@ fn a_control_tick_allocates_nothing_once_warm() {
     };
     // Warm: anchored, moving, every buffer at its working size.
     let t = run(&mut core, &mut sim, 0, 5000);
-    let before = ALLOCATIONS.with(Cell::get);
+    let before = allocations();
     run(&mut core, &mut sim, t, 2000);
-    let during = ALLOCATIONS.with(Cell::get) - before;
+    let during = allocations() - before;
     assert!(
         commands > 6000,
         "the ticks must have commanded the robot: {commands}"
