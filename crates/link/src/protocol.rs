@@ -40,7 +40,16 @@ pub mod fault_flags {
 }
 
 /// Targets for one servo cylinder.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
 pub struct CylinderTarget {
     pub stroke_m: f32,
     /// Speed feed-forward.
@@ -48,7 +57,16 @@ pub struct CylinderTarget {
 }
 
 /// Daemon → robot, at the control rate.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
 pub struct Command {
     pub seq: u32,
     /// The daemon's clock when it sent this, µs.
@@ -60,7 +78,16 @@ pub struct Command {
 }
 
 /// One cylinder's measured state.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
 pub struct CylinderState {
     pub stroke_m: f32,
     pub speed_m_s: f32,
@@ -70,7 +97,16 @@ pub struct CylinderState {
 }
 
 /// Robot → daemon, at a fixed rate whether or not commands arrive.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
 pub struct Telemetry {
     pub seq: u32,
     /// The robot's clock when it sampled this, µs.

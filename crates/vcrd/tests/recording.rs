@@ -155,8 +155,8 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
         let body = &frame[..frame.len() - 1]; // without the 0x00 delimiter
         match link::framing::decode_frame(body).unwrap() {
             link::Message::Command(d) => {
-                assert_eq!(d.seq, c.seq);
-                assert_eq!(d.cylinders[0].stroke_m.to_bits(), c.stroke_m[0].to_bits());
+                assert_eq!(d.seq, c.command.seq);
+                assert_eq!(d, c.command);
             }
             other => panic!("{other:?}"),
         }
@@ -170,7 +170,7 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
     for (_, t) in telemetry.iter().step_by(31) {
         let frame = parse_hex(&t.frame_hex).unwrap();
         match link::framing::decode_frame(&frame[..frame.len() - 1]).unwrap() {
-            link::Message::Telemetry(d) => assert_eq!(d.seq, t.seq),
+            link::Message::Telemetry(d) => assert_eq!(d, t.telemetry),
             other => panic!("{other:?}"),
         }
     }

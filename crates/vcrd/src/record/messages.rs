@@ -11,6 +11,7 @@ use foxglove::messages::{
 };
 use foxglove::{Channel, Context};
 use kinematics::{MachineJoints, Pose, Robot};
+use link::protocol::{Command, Telemetry};
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -74,36 +75,23 @@ impl JointStatesTopic {
     }
 }
 
+/// A command as sent: the wire message's fields, its flags spelled out, and the frame.
 #[derive(Debug, Serialize, Deserialize, JsonSchema)]
 pub struct CommandMsg {
-    pub seq: u32,
-    pub send_time_us: u64,
+    #[serde(flatten)]
+    pub command: Command,
     pub enable: bool,
     pub estop: bool,
     pub estop_reset: bool,
-    pub swing_target_rad: f32,
-    pub swing_rate_rad_s: f32,
-    pub stroke_m: [f32; 4],
-    pub speed_m_s: [f32; 4],
     /// The encoded frame (COBS, CRC-32) as it goes out on serial and UDP.
     pub frame_hex: String,
 }
 
+/// Telemetry as received: the wire message's fields and the frame.
 #[derive(Debug, Serialize, Deserialize, JsonSchema)]
 pub struct TelemetryMsg {
-    pub seq: u32,
-    pub robot_time_us: u64,
-    pub last_command_seq: u32,
-    pub last_command_send_time_us: u64,
-    pub last_command_receive_time_us: u64,
-    pub status: u16,
-    pub faults: u16,
-    pub swing_rad: f32,
-    pub swing_rate_rad_s: f32,
-    pub stroke_m: [f32; 4],
-    pub speed_m_s: [f32; 4],
-    pub pressure_a_pa: [f32; 4],
-    pub pressure_b_pa: [f32; 4],
+    #[serde(flatten)]
+    pub telemetry: Telemetry,
     pub frame_hex: String,
 }
 
@@ -429,15 +417,10 @@ impl Writer {
             } => {
                 use link::protocol::command_flags as f;
                 let msg = CommandMsg {
-                    seq: c.seq,
-                    send_time_us: c.send_time_us,
+                    command: *c,
                     enable: c.flags & f::ENABLE != 0,
                     estop: c.flags & f::ESTOP != 0,
                     estop_reset: c.flags & f::ESTOP_RESET != 0,
-                    swing_target_rad: c.swing_target_rad,
-                    swing_rate_rad_s: c.swing_rate_rad_s,
-                    stroke_m: c.cylinders.map(|k| k.stroke_m),
-                    speed_m_s: c.cylinders.map(|k| k.speed_m_s),
                     frame_hex: frame_hex(frame.as_slice()),
                 };
                 self.command.log_with_time(&msg, self.ns(*t_us));
@@ -448,19 +431,7 @@ impl Writer {
                 frame,
             } => {
                 let msg = TelemetryMsg {
-                    seq: t.seq,
-                    robot_time_us: t.robot_time_us,
-                    last_command_seq: t.last_command_seq,
-                    last_command_send_time_us: t.last_command_send_time_us,
-                    last_command_receive_time_us: t.last_command_receive_time_us,
-                    status: t.status,
-                    faults: t.faults,
-                    swing_rad: t.swing_rad,
-                    swing_rate_rad_s: t.swing_rate_rad_s,
-                    stroke_m: t.cylinders.map(|k| k.stroke_m),
-                    speed_m_s: t.cylinders.map(|k| k.speed_m_s),
-                    pressure_a_pa: t.cylinders.map(|k| k.pressure_a_pa),
-                    pressure_b_pa: t.cylinders.map(|k| k.pressure_b_pa),
+                    telemetry: *t,
                     frame_hex: frame_hex(frame.as_slice()),
                 };
                 self.telemetry.log_with_time(&msg, self.ns(*t_us));
