@@ -105,11 +105,14 @@ pub struct RunSummary {
     pub live_port: Option<u16>,
 }
 
-fn spawn_sim(c: &Config, port: u16) -> anyhow::Result<(Child, PathBuf)> {
+/// Starts the simulated robot, sending to the daemon's own UDP port. It binds a port of its
+/// own choosing: nothing is picked and released here for another process to take first.
+fn spawn_sim(c: &Config, daemon_port: u16) -> anyhow::Result<(Child, PathBuf)> {
     let exe = std::env::current_exe().context("finding the vcrd executable")?;
     let truth = std::env::temp_dir().join(format!("vcr-sim-truth-{}.jsonl", std::process::id()));
     let child = std::process::Command::new(exe)
-        .args(["robot-sim", "--udp", &format!("127.0.0.1:{port}")])
+        .args(["robot-sim", "--udp", "127.0.0.1:0", "--udp-peer"])
+        .arg(format!("127.0.0.1:{daemon_port}"))
         .args([
             "--delay-ms",
             &c.sim.delay_ms.to_string(),
@@ -141,20 +144,14 @@ fn spawn_sim(c: &Config, port: u16) -> anyhow::Result<(Child, PathBuf)> {
     Ok((child, truth))
 }
 
-fn open_link(
-    c: &Config,
-    clock: MonotonicClock,
-    sim_port: Option<u16>,
-) -> anyhow::Result<Box<dyn Transport>> {
+fn open_link(c: &Config, clock: MonotonicClock) -> anyhow::Result<Box<dyn Transport>> {
     let l = &c.link;
-    Ok(match (l.transport, sim_port) {
-        (TransportKind::Sim, Some(port)) => Box::new(UdpTransport::bind(
-            "127.0.0.1:0",
-            Some(std::net::SocketAddr::from(([127, 0, 0, 1], port))),
-        )?),
-        (TransportKind::Sim, None) => anyhow::bail!("the simulated robot did not start"),
-        (TransportKind::Serial, _) => Box::new(SerialTransport::open(&l.device, l.baud)?),
-        (TransportKind::Slcan, _) => {
+    Ok(match l.transport {
+        TransportKind::Sim => {
+            anyhow::bail!("the simulated robot's link is opened as the simulator starts")
+        }
+        TransportKind::Serial => Box::new(SerialTransport::open(&l.device, l.baud)?),
+        TransportKind::Slcan => {
             let port = link::transport::open_serial(&l.device, l.baud)?;
             Box::new(SlcanTransport::new(
                 &l.device,
@@ -166,7 +163,7 @@ fn open_link(
                 clock,
             )?)
         }
-        (TransportKind::Udp, _) => {
+        TransportKind::Udp => {
             let peer = l
                 .device
                 .parse()
@@ -174,17 +171,23 @@ fn open_link(
             Box::new(UdpTransport::bind(&l.local_udp, Some(peer))?)
         }
         #[cfg(target_os = "linux")]
-        (TransportKind::Can, _) => Box::new(link::transport::SocketCanTransport::open(
+        TransportKind::Can => Box::new(link::transport::SocketCanTransport::open(
             &l.device, l.node, clock,
         )?),
         #[cfg(not(target_os = "linux"))]
-        (TransportKind::Can, _) => anyhow::bail!("SocketCAN is only available on Linux"),
+        TransportKind::Can => anyhow::bail!("SocketCAN is only available on Linux"),
     })
 }
 
-fn free_udp_port() -> anyhow::Result<u16> {
-    let s = std::net::UdpSocket::bind("127.0.0.1:0").context("finding a free UDP port")?;
-    Ok(s.local_addr()?.port())
+/// The daemon's end of the link to the simulated robot, and its port; it answers whoever
+/// speaks first, which on loopback is the simulator started for it.
+fn sim_link() -> anyhow::Result<(Box<dyn Transport>, u16)> {
+    let t = UdpTransport::bind("127.0.0.1:0", None)?;
+    let port = t
+        .local_addr()
+        .context("reading the simulator link's port")?
+        .port();
+    Ok((Box::new(t), port))
 }
 
 struct Queued {
@@ -347,22 +350,12 @@ pub fn run_config(
         None
     };
     let record_every = ((config.control.rate_hz / config.record.state_hz).round() as u64).max(1);
-    let (mut child, truth_path, sim_port) = if config.link.transport == TransportKind::Sim {
-        let port = free_udp_port()?;
+    let (mut child, truth_path, transport) = if config.link.transport == TransportKind::Sim {
+        let (transport, port) = sim_link()?;
         let (child, truth) = spawn_sim(&config, port)?;
-        (Some(child), Some(truth), Some(port))
+        (Some(child), Some(truth), transport)
     } else {
-        (None, None, None)
-    };
-    let transport = match open_link(&config, clock, sim_port) {
-        Ok(t) => t,
-        Err(e) => {
-            if let Some(c) = child.as_mut() {
-                let _ = c.kill();
-                let _ = c.wait();
-            }
-            return Err(e);
-        }
+        (None, None, open_link(&config, clock)?)
     };
     STOP.store(false, Ordering::SeqCst);
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {

@@ -31,9 +31,12 @@ pub struct RobotSimArgs {
     /// SocketCAN interface.
     #[arg(long, group = "transport", value_name = "IFACE")]
     pub can: Option<String>,
-    /// UDP address to bind (answers whoever sends to it).
+    /// UDP address to bind (answers whoever sends to it, unless --udp-peer is given).
     #[arg(long, group = "transport", value_name = "ADDR")]
     pub udp: Option<String>,
+    /// With --udp: the daemon's address, sent to from the start.
+    #[arg(long, requires = "udp", value_name = "ADDR")]
+    pub udp_peer: Option<std::net::SocketAddr>,
     #[arg(long, default_value_t = 921_600)]
     pub baud: u32,
     /// CANopen-style node id of the robot.
@@ -118,7 +121,7 @@ fn open_transport(a: &RobotSimArgs, clock: MonotonicClock) -> anyhow::Result<Box
         )?));
     }
     if let Some(addr) = &a.udp {
-        return Ok(Box::new(UdpTransport::bind(addr, None)?));
+        return Ok(Box::new(UdpTransport::bind(addr, a.udp_peer)?));
     }
     if let Some(iface) = &a.can {
         #[cfg(target_os = "linux")]
