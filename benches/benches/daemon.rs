@@ -7,14 +7,14 @@
 use std::hint::black_box;
 
 use collision::Scene;
+use control::operator::demo;
+use control::safety::SafetyConfig;
+use control::tick::ControlCore;
 use criterion::{Criterion, criterion_group, criterion_main};
 use kinematics::Robot;
+use plant::Params;
 use rand::SeedableRng as _;
-use vcrd::control::ControlCore;
-use vcrd::hydraulics::Params;
-use vcrd::operator::demo;
-use vcrd::safety::SafetyConfig;
-use vcrd::sim::SimRobot;
+use robot_sim::SimRobot;
 
 fn daemon(c: &mut Criterion) {
     let Ok(robot) = Robot::builtin() else { return };
@@ -36,7 +36,7 @@ fn daemon(c: &mut Criterion) {
         }
         core.on_input(t, demo(t as f64 * 1e-6));
         if let Some(cmd) = core.tick(t).command {
-            sim.on_message(link::Message::Command(cmd), t);
+            sim.on_message(wire::Message::Command(cmd), t);
         }
     }
     let mut g = c.benchmark_group("daemon");
@@ -48,13 +48,13 @@ fn daemon(c: &mut Criterion) {
         })
     });
     let q = robot_home();
-    let tick = vcrd::record::Record::Tick(vcrd::record::TickRecord {
+    let tick = control::records::Record::Tick(control::records::TickRecord {
         t_us: 1,
         virtual_q: Some(q),
         predicted_q: Some(q),
         real_q: Some(q),
         brick_count: 1,
-        ..vcrd::record::TickRecord::default()
+        ..control::records::TickRecord::default()
     });
     if let Ok(recorder) = recorder(1 << 16) {
         g.bench_function("record_send", |b| {
@@ -72,36 +72,36 @@ fn daemon(c: &mut Criterion) {
             for s in 0..seconds {
                 for k in 0..500u64 {
                     let t_us = s * 1_000_000 + k * 2000;
-                    let command = link::protocol::Command {
+                    let command = wire::protocol::Command {
                         seq: k as u32,
                         send_time_us: t_us,
-                        ..link::protocol::Command::default()
+                        ..wire::protocol::Command::default()
                     };
-                    let m = link::Message::Command(command);
-                    recorder.sender.send(vcrd::record::Record::Command {
+                    let m = wire::Message::Command(command);
+                    recorder.sender.send(control::records::Record::Command {
                         t_us,
                         command,
-                        frame: vcrd::record::RawFrame::of(&m),
+                        frame: control::records::RawFrame::of(&m),
                     });
                     if k % 5 == 0 {
-                        let telemetry = link::protocol::Telemetry {
+                        let telemetry = wire::protocol::Telemetry {
                             seq: k as u32,
-                            ..link::protocol::Telemetry::default()
+                            ..wire::protocol::Telemetry::default()
                         };
-                        let m = link::Message::Telemetry(telemetry);
-                        recorder.sender.send(vcrd::record::Record::Telemetry {
+                        let m = wire::Message::Telemetry(telemetry);
+                        recorder.sender.send(control::records::Record::Telemetry {
                             t_us,
                             telemetry,
-                            frame: vcrd::record::RawFrame::of(&m),
+                            frame: control::records::RawFrame::of(&m),
                         });
-                        recorder.sender.send(vcrd::record::Record::Input {
+                        recorder.sender.send(control::records::Record::Input {
                             t_us,
                             input: demo(t_us as f64 * 1e-6),
                         });
                     }
                     if k % 10 == 0 {
                         let mut t = tick.clone();
-                        if let vcrd::record::Record::Tick(r) = &mut t {
+                        if let control::records::Record::Tick(r) = &mut t {
                             r.t_us = t_us;
                         }
                         recorder.sender.send(t);
@@ -121,9 +121,9 @@ fn robot_home() -> kinematics::MachineJoints {
 }
 
 /// A recorder writing zstd MCAP into memory, no live server.
-fn recorder(queue_len: usize) -> anyhow::Result<vcrd::record::Recorder> {
+fn recorder(queue_len: usize) -> anyhow::Result<record::Recorder> {
     let robot = Robot::builtin()?;
-    let options = vcrd::record::RecorderOptions {
+    let options = record::RecorderOptions {
         path: None,
         queue_len,
         flush_interval_s: 1.0,
@@ -134,9 +134,8 @@ fn recorder(queue_len: usize) -> anyhow::Result<vcrd::record::Recorder> {
         epoch_ns: 1,
         latest: None,
     };
-    let target: Box<dyn vcrd::record::RecordTarget> =
-        Box::new(std::io::Cursor::new(Vec::<u8>::new()));
-    vcrd::record::Recorder::start_with(robot, options, Some(target))
+    let target: Box<dyn record::RecordTarget> = Box::new(std::io::Cursor::new(Vec::<u8>::new()));
+    record::Recorder::start_with(robot, options, Some(target))
 }
 
 criterion_group!(benches, daemon);

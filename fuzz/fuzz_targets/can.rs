@@ -2,7 +2,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use link::can::{Assembler, CanFrame};
+use wire::can::{Assembler, CanFrame};
 
 fuzz_target!(|data: &[u8]| {
     let mut a = Assembler::new(1);

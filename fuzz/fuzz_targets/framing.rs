@@ -3,7 +3,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use link::framing::{Decoder, MAX_ENCODED, decode_frame, encode};
+use wire::framing::{Decoder, MAX_ENCODED, decode_frame, encode};
 
 fuzz_target!(|data: &[u8]| {
     let mut decoder = Decoder::default();

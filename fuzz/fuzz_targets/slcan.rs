@@ -2,7 +2,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use link::slcan::{Decoder, Event, encode_frame};
+use wire::slcan::{Decoder, Event, encode_frame};
 
 fuzz_target!(|data: &[u8]| {
     let mut d = Decoder::default();

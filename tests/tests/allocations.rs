@@ -8,15 +8,15 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use collision::Scene;
+use control::operator::demo;
+use control::safety::SafetyConfig;
+use control::tick::ControlCore;
 use kinematics::Robot;
 use kinematics::ik::{IkTarget, solve};
 use nalgebra::Vector3;
+use plant::Params;
 use rand::SeedableRng as _;
-use vcrd::control::ControlCore;
-use vcrd::hydraulics::Params;
-use vcrd::operator::demo;
-use vcrd::safety::SafetyConfig;
-use vcrd::sim::SimRobot;
+use robot_sim::SimRobot;
 
 /// Counts allocations made by the current thread (tests run in parallel threads).
 struct Counting;
@@ -108,7 +108,7 @@ fn a_control_tick_allocates_nothing_once_warm() {
             }
             core.on_input(t, demo(t as f64 * 1e-6));
             if let Some(c) = core.tick(t).command {
-                sim.on_message(link::Message::Command(c), t);
+                sim.on_message(wire::Message::Command(c), t);
                 commands += 1;
             }
         }

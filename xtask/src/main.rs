@@ -9,6 +9,8 @@
 //! - `tidy`: check the layering (which crates may depend on what) and that every source file
 //!   says what it is for.
 
+mod layering;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -116,22 +118,11 @@ fn experiment(root: &Path, docs: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Crates that must stay free of IO-, GPU- and device-facing dependencies, even transitively.
-const PURE_CRATES: &[&str] = &["kinematics", "collision"];
-const DEVICE_CRATES: &[&str] = &[
-    "wgpu",
-    "tokio",
-    "serialport",
-    "socketcan",
-    "gilrs",
-    "mcap",
-    "foxglove",
-    "mio",
-];
-
 fn tidy(root: &Path) -> anyhow::Result<()> {
     let mut problems = Vec::new();
-    layering(root, &mut problems)?;
+    layering::graph(root, &mut problems)?;
+    layering::purity(root, &mut problems)?;
+    layering::sizes(root, &mut problems)?;
     module_docs(&root.join("crates"), &mut problems)?;
     if problems.is_empty() {
         eprintln!("tidy: ok");
@@ -142,40 +133,6 @@ fn tidy(root: &Path) -> anyhow::Result<()> {
         }
         bail!("{} tidy problem(s)", problems.len())
     }
-}
-
-fn layering(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
-    for krate in PURE_CRATES {
-        let out = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
-            .args([
-                "tree",
-                "-p",
-                krate,
-                "--edges",
-                "normal,build",
-                "--prefix",
-                "none",
-                "--format",
-                "{p}",
-            ])
-            .current_dir(root)
-            .output()
-            .context("running cargo tree")?;
-        if !out.status.success() {
-            // The crate does not exist (yet): nothing to check.
-            continue;
-        }
-        let text = String::from_utf8_lossy(&out.stdout);
-        for line in text.lines() {
-            let name = line.split_whitespace().next().unwrap_or_default();
-            if DEVICE_CRATES.contains(&name) {
-                problems.push(format!(
-                    "{krate} depends on {name}: it must do no IO (ARCHITECTURE.md)"
-                ));
-            }
-        }
-    }
-    Ok(())
 }
 
 fn module_docs(dir: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {

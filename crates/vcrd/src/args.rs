@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context as _;
 use clap::{Args, Parser, Subcommand};
 
 #[derive(Debug, Parser)]
@@ -24,15 +25,15 @@ pub enum Command {
     /// Render the robot (and optionally its delayed ghost) to a PNG, headless.
     Render(RenderArgs),
     /// The simulated robot: the far end of the link, as a separate process.
-    RobotSim(crate::robot_sim::RobotSimArgs),
+    RobotSim(RobotSimArgs),
     /// Evaluate the delay-compensating predictor against the simulated robot.
-    EvalPredictor(crate::eval::EvalArgs),
+    EvalPredictor(EvalArgs),
     /// Run the daemon: control loop, predictor, safety, operator input and the link.
-    Run(crate::daemon::RunArgs),
+    Run(RunArgs),
     /// Summarise a recording, render it to PNG frames, or serve it to the Foxglove app.
-    Replay(crate::replay::ReplayArgs),
+    Replay(ReplayArgs),
     /// Run a scenario end to end (predictor on and off) and write its report.
-    Experiment(crate::experiment::ExperimentArgs),
+    Experiment(ExperimentArgs),
 }
 
 #[derive(Debug, Args)]
@@ -196,8 +197,240 @@ fn parse_target(s: &str) -> Result<[f64; 3], String> {
     parse_list::<3>(s)
 }
 
-pub(crate) fn parse_brick(s: &str) -> Result<[f64; 4], String> {
+fn parse_brick(s: &str) -> Result<[f64; 4], String> {
     parse_list::<4>(s)
+}
+
+#[derive(Debug, Args)]
+#[command(group = clap::ArgGroup::new("transport").required(true))]
+pub struct RobotSimArgs {
+    /// Serial port (COBS frames).
+    #[arg(long, group = "transport", value_name = "PATH")]
+    pub serial: Option<String>,
+    /// Serial port speaking slcan, as a USB–CAN adapter with the robot behind it.
+    #[arg(long, group = "transport", value_name = "PATH")]
+    pub slcan: Option<String>,
+    /// SocketCAN interface.
+    #[arg(long, group = "transport", value_name = "IFACE")]
+    pub can: Option<String>,
+    /// UDP address to bind (answers whoever sends to it, unless --udp-peer is given).
+    #[arg(long, group = "transport", value_name = "ADDR")]
+    pub udp: Option<String>,
+    /// With --udp: the daemon's address, sent to from the start.
+    #[arg(long, requires = "udp", value_name = "ADDR")]
+    pub udp_peer: Option<std::net::SocketAddr>,
+    #[arg(long, default_value_t = 921_600)]
+    pub baud: u32,
+    /// CANopen-style node id of the robot.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=127))]
+    pub node: u8,
+    /// One-way delay added in each direction.
+    #[arg(long, default_value_t = 0.0)]
+    pub delay_ms: f64,
+    #[arg(long, default_value_t = 0.0)]
+    pub jitter_ms: f64,
+    /// Loss probability in each direction.
+    #[arg(long, default_value_t = 0.0)]
+    pub loss: f64,
+    #[arg(long, default_value_t = 0.0)]
+    pub duplicate: f64,
+    #[arg(long, default_value_t = 0.0)]
+    pub reorder: f64,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Telemetry rate, sent whether or not commands arrive.
+    #[arg(long, default_value_t = 100.0)]
+    pub telemetry_hz: f64,
+    /// No valid command for this long: valves close, the machine holds.
+    #[arg(long, default_value_t = 200.0)]
+    pub watchdog_ms: f64,
+    /// How far the simulated machine's parameters stray from the nominal model (fraction).
+    #[arg(long, default_value_t = 0.0)]
+    pub mismatch: f64,
+    /// Scale of the sensor noise (1 = nominal: 0.05 mm strokes, 0.1 mrad swing, 0.05 bar).
+    #[arg(long, default_value_t = 1.0)]
+    pub noise: f64,
+    /// Mass held in the gripper beyond any brick it grasps.
+    #[arg(long, default_value_t = 0.0)]
+    pub payload_kg: f64,
+    /// A brick on the work surface: x,y,z of its bottom face's centre (m, base frame) and yaw
+    /// (rad); repeat for more. The simulated machine grasps it for real: its weight loads the
+    /// cylinders while it is held, and where it ends up is in the ground truth.
+    #[arg(long = "brick", value_name = "X,Y,Z,YAW", value_parser = parse_brick, allow_hyphen_values = true)]
+    pub bricks: Vec<[f64; 4]>,
+    /// Mass of each brick.
+    #[arg(long, default_value_t = 2.9)]
+    pub brick_mass_kg: f64,
+    /// Ground truth (not sent over the link), one JSON object per telemetry tick.
+    #[arg(long, value_name = "FILE")]
+    pub truth: Option<PathBuf>,
+    /// Stop after this many seconds and print a summary (default: run until killed).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Stop when standard input closes (so that it ends with the process that started it,
+    /// however that ends).
+    #[arg(long)]
+    pub exit_on_stdin_close: bool,
+    #[command(flatten)]
+    pub robot: RobotArg,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Print a JSON array instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Seconds of scripted motion per condition.
+    #[arg(long, default_value_t = 30.0)]
+    pub duration: f64,
+    /// One-way delays to evaluate, ms.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 100.0, 250.0, 500.0, 1000.0])]
+    pub delays_ms: Vec<f64>,
+    #[arg(long, default_value_t = 0.05)]
+    pub loss: f64,
+    #[arg(long, default_value_t = 0.15)]
+    pub mismatch: f64,
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    #[command(flatten)]
+    pub robot: RobotArg,
+}
+
+#[derive(Debug, Args)]
+pub struct ExperimentArgs {
+    /// The scenario.
+    #[arg(long, default_value = "assets/scenarios/paper_iv.toml")]
+    pub scenario: PathBuf,
+    /// Where the report, figures, recordings and summary go.
+    #[arg(long, default_value = "target/experiment")]
+    pub out: PathBuf,
+    /// Skip the run with the predictor off.
+    #[arg(long)]
+    pub no_baseline: bool,
+    /// Skip the figures (renders and plots): numbers only.
+    #[arg(long)]
+    pub no_figures: bool,
+    /// Re-make the report from the recordings already in the output folder, without running.
+    #[arg(long)]
+    pub reuse: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Daemon configuration (TOML); default: the built-in defaults.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Run against the built-in simulated robot over a conditioned link (the default link).
+    #[arg(long)]
+    pub sim: bool,
+    /// Stop by itself after this many seconds, as on SIGINT.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Control rate, overriding the config (Hz).
+    #[arg(long)]
+    pub rate_hz: Option<f64>,
+    /// Print the default configuration, every key documented, and exit.
+    #[arg(long)]
+    pub print_default_config: bool,
+    /// Run the control thread under SCHED_FIFO at this priority (1–99), where permitted.
+    #[arg(long, value_name = "PRIORITY")]
+    pub rt_priority: Option<i32>,
+    /// Lock the daemon's memory into RAM (mlockall), where permitted.
+    #[arg(long)]
+    pub lock_memory: bool,
+    /// Record to this MCAP file (default: a new file in the config's record.dir).
+    #[arg(long, value_name = "FILE", conflicts_with = "no_record")]
+    pub record: Option<PathBuf>,
+    /// Record nothing.
+    #[arg(long)]
+    pub no_record: bool,
+    /// Serve no live view.
+    #[arg(long)]
+    pub no_live: bool,
+    /// Live view port, overriding the config (0: any free port, printed at start).
+    #[arg(long, value_name = "PORT")]
+    pub live_port: Option<u16>,
+}
+
+impl RobotSimArgs {
+    /// The transport these arguments name (clap makes exactly one of them present).
+    fn link(&self) -> Option<transport::LinkAddress> {
+        use transport::{LinkAddress, SlcanRole};
+        if let Some(path) = &self.serial {
+            return Some(LinkAddress::Serial {
+                path: path.clone(),
+                baud: self.baud,
+            });
+        }
+        if let Some(path) = &self.slcan {
+            return Some(LinkAddress::Slcan {
+                path: path.clone(),
+                baud: self.baud,
+                role: SlcanRole::Adapter,
+                node: self.node,
+            });
+        }
+        if let Some(bind) = &self.udp {
+            return Some(LinkAddress::Udp {
+                bind: bind.clone(),
+                peer: self.udp_peer,
+            });
+        }
+        self.can.as_ref().map(|iface| LinkAddress::Can {
+            iface: iface.clone(),
+            node: self.node,
+        })
+    }
+
+    pub fn options(&self) -> anyhow::Result<robot_sim::process::Options> {
+        let link = self.link().context("no transport given")?;
+        Ok(robot_sim::process::Options {
+            link,
+            impairment: wire::Impairment {
+                delay_ms: self.delay_ms,
+                jitter_ms: self.jitter_ms,
+                loss: self.loss,
+                duplicate: self.duplicate,
+                reorder: self.reorder,
+            },
+            seed: self.seed,
+            telemetry_hz: self.telemetry_hz,
+            watchdog_ms: self.watchdog_ms,
+            mismatch: self.mismatch,
+            noise: self.noise,
+            payload_kg: self.payload_kg,
+            bricks: self.bricks.clone(),
+            brick_mass_kg: self.brick_mass_kg,
+            truth: self.truth.clone(),
+            duration_s: self.duration,
+            exit_on_stdin_close: self.exit_on_stdin_close,
+        })
+    }
+}
+
+impl EvalArgs {
+    pub fn options(&self) -> experiment::eval::EvalOptions {
+        experiment::eval::EvalOptions {
+            json: self.json,
+            duration_s: self.duration,
+            delays_ms: self.delays_ms.clone(),
+            loss: self.loss,
+            mismatch: self.mismatch,
+            seed: self.seed,
+        }
+    }
+}
+
+impl ExperimentArgs {
+    pub fn options(&self) -> experiment::Options {
+        experiment::Options {
+            scenario: self.scenario.clone(),
+            out: self.out.clone(),
+            baseline: !self.no_baseline,
+            figures: !self.no_figures,
+            reuse: self.reuse,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -212,4 +445,39 @@ mod tests {
         assert!(parse_joints("0,1,2,3,NaN").is_err());
         assert!(parse_target("0,inf,0").is_err());
     }
+}
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The MCAP recording.
+    pub file: PathBuf,
+    /// Render the predictive display (predicted robot solid, real robot ghost) to PNG frames
+    /// in this folder.
+    #[arg(long, value_name = "DIR")]
+    pub render: Option<PathBuf>,
+    /// Frames per second of recording time, with --render.
+    #[arg(long, default_value_t = 5.0)]
+    pub fps: f64,
+    #[arg(long, default_value_t = 640)]
+    pub width: u32,
+    #[arg(long, default_value_t = 360)]
+    pub height: u32,
+    /// Camera, with --render: operator, side, top, gripper or orbit:YAW,PITCH[,DIST].
+    #[arg(long, default_value = "operator")]
+    pub camera: render::CameraName,
+    /// Serve the recording to the Foxglove app, paced as recorded, once a client connects.
+    #[arg(long)]
+    pub live: bool,
+    /// Live view port (0: any free port).
+    #[arg(long, default_value_t = 8765)]
+    pub live_port: u16,
+    /// Playback speed, with --live.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Print a JSON topic's messages instead, one per line with its time (s from the start).
+    #[arg(long, value_name = "TOPIC")]
+    pub topic: Option<String>,
 }

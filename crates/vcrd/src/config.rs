@@ -4,8 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::operator::Mode;
-use crate::safety::SafetyConfig;
+use control::operator::Mode;
+use control::safety::SafetyConfig;
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -20,7 +20,7 @@ pub struct Config {
     pub safety: SafetyConfig,
     pub status: StatusConfig,
     pub record: RecordConfig,
-    pub live: crate::live::LiveConfig,
+    pub live: live::LiveConfig,
     pub scene: SceneConfig,
 }
 
@@ -293,7 +293,7 @@ impl Config {
                 self.control.rate_hz
             ));
         }
-        link::Impairment {
+        wire::Impairment {
             delay_ms: self.sim.delay_ms,
             jitter_ms: self.sim.jitter_ms,
             loss: self.sim.loss,

@@ -13,60 +13,23 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::time::Duration;
 
 use anyhow::Context as _;
-use clap::Args;
 use collision::Scene;
 use kinematics::Robot;
-use link::protocol::{EStop, Message, Telemetry};
-use link::transport::{SerialTransport, SlcanRole, SlcanTransport, UdpTransport};
-use link::{Clock as _, MonotonicClock, Transport};
 use serde::Serialize;
+use transport::{LinkAddress, SlcanRole, UdpTransport};
+use wire::protocol::{EStop, Message, Telemetry};
+use wire::{Clock as _, MonotonicClock, Transport};
 
 use crate::config::{Config, DEFAULT_CONFIG, InputKind, TransportKind};
-use crate::control::ControlCore;
-use crate::hydraulics::State;
-use crate::operator::{OperatorInput, Script, demo};
-use crate::record::{Level, RawFrame, Record, RecordSender, TickRecord};
-use crate::stats::{Samples, percentiles, rms};
+use control::operator::{OperatorInput, Script, demo};
+use control::records::{Level, RawFrame, Record, RecordSender, TickRecord};
+use control::stats::{Samples, percentiles, rms};
+use control::tick::ControlCore;
+use plant::State;
+use robot_sim::process::Truth;
 
 /// Set by SIGINT or SIGTERM.
 static STOP: AtomicBool = AtomicBool::new(false);
-
-#[derive(Debug, Args)]
-pub struct RunArgs {
-    /// Daemon configuration (TOML); default: the built-in defaults.
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// Run against the built-in simulated robot over a conditioned link (the default link).
-    #[arg(long)]
-    pub sim: bool,
-    /// Stop by itself after this many seconds, as on SIGINT.
-    #[arg(long)]
-    pub duration: Option<f64>,
-    /// Control rate, overriding the config (Hz).
-    #[arg(long)]
-    pub rate_hz: Option<f64>,
-    /// Print the default configuration, every key documented, and exit.
-    #[arg(long)]
-    pub print_default_config: bool,
-    /// Run the control thread under SCHED_FIFO at this priority (1–99), where permitted.
-    #[arg(long, value_name = "PRIORITY")]
-    pub rt_priority: Option<i32>,
-    /// Lock the daemon's memory into RAM (mlockall), where permitted.
-    #[arg(long)]
-    pub lock_memory: bool,
-    /// Record to this MCAP file (default: a new file in the config's record.dir).
-    #[arg(long, value_name = "FILE", conflicts_with = "no_record")]
-    pub record: Option<PathBuf>,
-    /// Record nothing.
-    #[arg(long)]
-    pub no_record: bool,
-    /// Serve no live view.
-    #[arg(long)]
-    pub no_live: bool,
-    /// Live view port, overriding the config (0: any free port, printed at start).
-    #[arg(long, value_name = "PORT")]
-    pub live_port: Option<u16>,
-}
 
 /// A snapshot the control thread hands to the main thread once per status interval.
 #[derive(Clone, Copy, Debug, Default)]
@@ -100,8 +63,8 @@ pub struct RunSummary {
     pub commands_dropped: u64,
     pub telemetry_received: u64,
     pub prediction_error_mm: Option<[f64; 3]>,
-    pub link: link::LinkStats,
-    pub recording: Option<crate::record::RecorderSummary>,
+    pub link: wire::LinkStats,
+    pub recording: Option<record::RecorderSummary>,
     pub live_port: Option<u16>,
 }
 
@@ -146,37 +109,36 @@ fn spawn_sim(c: &Config, daemon_port: u16) -> anyhow::Result<(Child, PathBuf)> {
 
 fn open_link(c: &Config, clock: MonotonicClock) -> anyhow::Result<Box<dyn Transport>> {
     let l = &c.link;
-    Ok(match l.transport {
+    let address = match l.transport {
         TransportKind::Sim => {
             anyhow::bail!("the simulated robot's link is opened as the simulator starts")
         }
-        TransportKind::Serial => Box::new(SerialTransport::open(&l.device, l.baud)?),
-        TransportKind::Slcan => {
-            let port = link::transport::open_serial(&l.device, l.baud)?;
-            Box::new(SlcanTransport::new(
-                &l.device,
-                port,
-                SlcanRole::Host {
-                    bitrate_code: l.slcan_bitrate_code,
-                },
-                l.node,
-                clock,
-            )?)
-        }
-        TransportKind::Udp => {
-            let peer = l
-                .device
-                .parse()
-                .with_context(|| format!("link.device `{}` is not an address", l.device))?;
-            Box::new(UdpTransport::bind(&l.local_udp, Some(peer))?)
-        }
-        #[cfg(target_os = "linux")]
-        TransportKind::Can => Box::new(link::transport::SocketCanTransport::open(
-            &l.device, l.node, clock,
-        )?),
-        #[cfg(not(target_os = "linux"))]
-        TransportKind::Can => anyhow::bail!("SocketCAN is only available on Linux"),
-    })
+        TransportKind::Serial => LinkAddress::Serial {
+            path: l.device.clone(),
+            baud: l.baud,
+        },
+        TransportKind::Slcan => LinkAddress::Slcan {
+            path: l.device.clone(),
+            baud: l.baud,
+            role: SlcanRole::Host {
+                bitrate_code: l.slcan_bitrate_code,
+            },
+            node: l.node,
+        },
+        TransportKind::Udp => LinkAddress::Udp {
+            bind: l.local_udp.clone(),
+            peer: Some(
+                l.device
+                    .parse()
+                    .with_context(|| format!("link.device `{}` is not an address", l.device))?,
+            ),
+        },
+        TransportKind::Can => LinkAddress::Can {
+            iface: l.device.clone(),
+            node: l.node,
+        },
+    };
+    Ok(transport::open(&address, clock)?)
 }
 
 /// The daemon's end of the link to the simulated robot, and its port; it answers whoever
@@ -196,7 +158,7 @@ struct Queued {
     input_us: Option<u64>,
 }
 
-pub fn run(a: &RunArgs) -> anyhow::Result<String> {
+pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
     if a.print_default_config {
         return Ok(DEFAULT_CONFIG.trim_end().to_owned());
     }
@@ -275,23 +237,24 @@ pub fn run_config(
     };
     let scenario = match config.input.kind {
         InputKind::Scenario => {
-            let s = crate::scenario::Scenario::load(std::path::Path::new(&config.input.scenario))?;
-            Some(crate::scenario::ScenarioOperator::new(&s, &robot)?)
+            let s =
+                control::scenario::Scenario::load(std::path::Path::new(&config.input.scenario))?;
+            Some(control::scenario::ScenarioOperator::new(&s, &robot)?)
         }
         _ => None,
     };
-    let meshes = crate::assets::Meshes::load(None)?;
+    let meshes = assets::Meshes::load(None)?;
     let mut scene = Scene::new(&robot, |n| meshes.get(n).cloned())?;
     for [x, y, z, yaw] in &config.scene.bricks {
         scene.add_brick([*x, *y, *z], *yaw);
     }
 
     let clock = MonotonicClock::new();
-    let epoch_ns = crate::record::unix_now_ns();
+    let epoch_ns = record::unix_now_ns();
     let (input_tx, input_rx) = sync_channel::<(u64, OperatorInput)>(64);
     let live = if config.live.enabled {
         let teleop = (config.input.kind == InputKind::Foxglove).then(|| (input_tx.clone(), clock));
-        let l = crate::live::LiveServer::start(&config.live, teleop)?;
+        let l = live::LiveServer::start(&config.live, teleop)?;
         let scheme = if config.live.tls_cert.is_empty() {
             "ws"
         } else {
@@ -307,16 +270,16 @@ pub fn run_config(
     } else {
         None
     };
-    let latest: crate::view::Latest = std::sync::Arc::new(std::sync::Mutex::new(None));
+    let latest: control::records::Latest = std::sync::Arc::new(std::sync::Mutex::new(None));
     let recorder = if config.record.enabled || live.is_some() {
         let path = config.record.enabled.then(|| {
             if config.record.path.is_empty() {
-                crate::record::default_path(std::path::Path::new(&config.record.dir), epoch_ns)
+                record::default_path(std::path::Path::new(&config.record.dir), epoch_ns)
             } else {
                 PathBuf::from(&config.record.path)
             }
         });
-        let options = crate::record::RecorderOptions {
+        let options = record::RecorderOptions {
             path: path.clone(),
             queue_len: config.record.queue_len,
             flush_interval_s: config.record.flush_interval_s,
@@ -328,7 +291,7 @@ pub fn run_config(
             epoch_ns,
             latest: (config.live.image_hz > 0.0).then(|| latest.clone()),
         };
-        let r = crate::record::Recorder::start(robot.clone(), options)?;
+        let r = record::Recorder::start(robot.clone(), options)?;
         if let Some(p) = &path {
             let _ = writeln!(std::io::stderr().lock(), "recording to {}", p.display());
         }
@@ -340,7 +303,7 @@ pub fn run_config(
         .as_ref()
         .map_or_else(RecordSender::disabled, |r| r.sender.clone());
     let view = if config.live.image_hz > 0.0 && recorder.is_some() {
-        Some(crate::view::View::start(
+        Some(live::view::View::start(
             robot.clone(),
             config.live.image_hz,
             latest,
@@ -465,18 +428,15 @@ pub fn run_config(
             break;
         }
         if let Some(t) = truth.as_mut() {
-            t.read_new(|t_robot_us, line| {
+            t.read_new(|sample| {
                 // On the daemon's clock: robot time = daemon time + offset.
-                let joints = serde_json::from_value(line["joints"].clone()).ok();
-                if let (Some(off), Some(joints)) = (offset_us, joints) {
-                    let t_us = (t_robot_us as f64 - off).max(0.0) as u64;
-                    let brick = serde_json::from_value(line["bricks"][0].clone()).ok();
-                    let grasped = line["grasped"].as_bool().unwrap_or(false);
+                if let (Some(off), Some(joints)) = (offset_us, sample.joints) {
+                    let t_us = (sample.t_us as f64 - off).max(0.0) as u64;
                     record.send(Record::Truth {
                         t_us,
                         joints,
-                        brick,
-                        grasped,
+                        brick: sample.bricks.first().copied(),
+                        grasped: sample.grasped,
                     });
                 }
             });
@@ -502,7 +462,7 @@ pub fn run_config(
     let _ = input_thread.join();
     let (sent, link_stats) = link_thread
         .join()
-        .unwrap_or((0, link::LinkStats::default()));
+        .unwrap_or((0, wire::LinkStats::default()));
     if let Some(c) = child.as_mut() {
         let _ = c.kill();
         let _ = c.wait();
@@ -514,7 +474,7 @@ pub fn run_config(
         v.stop();
     }
     drop(record);
-    let recording = recorder.map(crate::record::Recorder::finish);
+    let recording = recorder.map(record::Recorder::finish);
     let live_port = live.map(|l| {
         let p = l.port();
         l.stop();
@@ -580,7 +540,7 @@ fn link_loop(
     wire: std::sync::Arc<std::sync::Mutex<Samples>>,
     count: std::sync::Arc<AtomicU64>,
     record: &RecordSender,
-) -> (u64, link::LinkStats) {
+) -> (u64, wire::LinkStats) {
     let mut sent = 0;
     let mut next_stats_us = clock.now_us() + 1_000_000;
     let mut reported = false;
@@ -594,7 +554,7 @@ fn link_loop(
         let now = clock.now_us();
         if last_send_us.is_none_or(|t| now.saturating_sub(t) >= 100_000) {
             heartbeat_seq = heartbeat_seq.wrapping_add(1);
-            let hb = Message::Heartbeat(link::protocol::Heartbeat {
+            let hb = Message::Heartbeat(wire::protocol::Heartbeat {
                 seq: heartbeat_seq,
                 time_us: now,
             });
@@ -714,7 +674,7 @@ fn gamepad_loop(
         Some(id) => say(format!("gamepad: using {}", gilrs.gamepad(id).name())),
         None => say("gamepad: none connected; the machine holds until one is".into()),
     }
-    let mut mode = crate::operator::Mode::Joint;
+    let mut mode = control::operator::Mode::Joint;
     while !quit.load(Ordering::SeqCst) {
         while let Some(ev) = gilrs.next_event() {
             match ev.event {
@@ -733,8 +693,8 @@ fn gamepad_loop(
                     if b == mapping.mode_toggle && active == Some(ev.id) =>
                 {
                     mode = match mode {
-                        crate::operator::Mode::Joint => crate::operator::Mode::Cartesian,
-                        crate::operator::Mode::Cartesian => crate::operator::Mode::Joint,
+                        control::operator::Mode::Joint => control::operator::Mode::Cartesian,
+                        control::operator::Mode::Cartesian => control::operator::Mode::Joint,
                     };
                     say(format!("gamepad: {mode:?} mode"));
                 }
@@ -766,14 +726,14 @@ type Display = std::sync::Arc<std::sync::Mutex<Option<kinematics::MachineJoints>
 /// The scenario's operator at 100 Hz, watching the display; marks its progress in the
 /// recording and returns when the task is done (or abandoned, or the daemon stops).
 fn scenario_loop(
-    mut op: crate::scenario::ScenarioOperator,
+    mut op: control::scenario::ScenarioOperator,
     clock: MonotonicClock,
     inputs: &SyncSender<(u64, OperatorInput)>,
     quit: &AtomicBool,
     display: &Display,
     record: &RecordSender,
 ) {
-    use crate::scenario::Act;
+    use control::scenario::Act;
     let start = clock.now_us();
     let mut step = None;
     while !quit.load(Ordering::SeqCst) {
@@ -838,7 +798,7 @@ struct SafetyState {
 /// Reason-only changes are recorded at most this often (a limit can flicker every tick).
 const SAFETY_EVENT_MIN_US: u64 = 50_000;
 
-fn tick_record(core: &ControlCore, now: u64, out: &crate::control::TickOutput) -> TickRecord {
+fn tick_record(core: &ControlCore, now: u64, out: &control::tick::TickOutput) -> TickRecord {
     let d = &core.predictor.delays;
     let bricks = core.scene().bricks();
     let mut r = TickRecord {
@@ -855,7 +815,7 @@ fn tick_record(core: &ControlCore, now: u64, out: &crate::control::TickOutput) -
         contacts: out.contacts,
         uplink_ms: d.uplink_us.map(|u| u * 1e-3),
         downlink_ms: d.downlink_us.map(|u| u * 1e-3),
-        brick_count: bricks.len().min(crate::record::MAX_RECORDED_BRICKS) as u8,
+        brick_count: bricks.len().min(control::records::MAX_RECORDED_BRICKS) as u8,
         ..TickRecord::default()
     };
     for (slot, b) in r.bricks.iter_mut().zip(bricks) {
@@ -1063,9 +1023,8 @@ impl TruthTail {
         }
     }
 
-    /// Reads the lines written since the last call, handing each sample's robot time and
-    /// the whole line to `on_sample`.
-    fn read_new(&mut self, mut on_sample: impl FnMut(u64, &serde_json::Value)) {
+    /// Reads the lines written since the last call, handing each sample to `on_sample`.
+    fn read_new(&mut self, mut on_sample: impl FnMut(&Truth)) {
         if self.reader.is_none() {
             self.reader = std::fs::File::open(&self.path)
                 .ok()
@@ -1082,16 +1041,14 @@ impl TruthTail {
                 let _ = std::io::Seek::seek_relative(reader, back);
                 break;
             }
-            if let Ok(v) = serde_json::from_str::<serde_json::Value>(&line)
-                && let (Some(t), Some(tip)) = (v["t_us"].as_u64(), v["tip_m"].as_array())
-                && tip.len() == 3
-            {
-                if self.recent.len() == self.recent.capacity() {
-                    self.recent.pop_front();
+            if let Ok(sample) = serde_json::from_str::<Truth>(&line) {
+                if let Some(tip) = sample.tip_m {
+                    if self.recent.len() == self.recent.capacity() {
+                        self.recent.pop_front();
+                    }
+                    self.recent.push_back((sample.t_us, tip));
                 }
-                let p = [0, 1, 2].map(|k| tip[k].as_f64().unwrap_or(f64::NAN));
-                self.recent.push_back((t, p));
-                on_sample(t, &v);
+                on_sample(&sample);
             }
             line.clear();
         }
@@ -1100,7 +1057,7 @@ impl TruthTail {
     /// Fingertip error (mm) of a status snapshot's prediction against the truth at the same
     /// instant (robot time = daemon time + clock offset).
     fn error_mm(&mut self, s: &Status) -> Option<f64> {
-        self.read_new(|_, _| {});
+        self.read_new(|_| {});
         let at = (s.t_us as f64 + s.offset_us?) as u64;
         let tip = s.predicted_tip?;
         let (_, truth) = self.recent.iter().min_by_key(|(t, _)| t.abs_diff(at))?;

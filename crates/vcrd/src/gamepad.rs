@@ -6,7 +6,7 @@
 use gilrs::{Axis, Button};
 use serde::{Deserialize, Serialize};
 
-use crate::operator::{Mode, OperatorInput};
+use control::operator::{Mode, OperatorInput};
 
 /// Which control does what (the `[input.gamepad]` table). Names are gilrs's (`LeftStickX`,
 /// `RightTrigger2`, `South`, …).

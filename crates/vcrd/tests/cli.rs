@@ -417,7 +417,7 @@ fn run_stops_cleanly_on_sigint() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["ticks"].as_u64().unwrap() > 500);
     // The recording was closed properly: its summary and footer are there.
-    let rec = vcrd::replay::Recording::read(&file).unwrap();
+    let rec = record::replay::Recording::read(&file).unwrap();
     assert!(rec.complete && rec.truncated.is_none());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -48,7 +48,7 @@ fn the_brick_is_picked_swung_and_placed_through_the_delayed_link() {
     }
     assert_eq!(s["passed"], true);
     // The recording it was judged from is there and complete.
-    let rec = vcrd::replay::Recording::read(&out_dir.join("predictor_on.mcap")).unwrap();
+    let rec = record::replay::Recording::read(&out_dir.join("predictor_on.mcap")).unwrap();
     assert!(rec.complete);
     assert!(out_dir.join("report.md").exists());
     let _ = std::fs::remove_dir_all(&out_dir);

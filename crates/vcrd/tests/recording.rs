@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use foxglove::messages::{FrameTransforms, JointStates, Log, SceneUpdate};
-use vcrd::record::{CommandMsg, ContactsMsg, JointStatesTopic, TelemetryMsg, parse_hex, topics};
-use vcrd::replay::Recording;
+use record::replay::Recording;
+use record::{CommandMsg, ContactsMsg, JointStatesTopic, TelemetryMsg, parse_hex, topics};
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("vcrd-{name}-{}", std::process::id()));
@@ -153,8 +153,8 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
     for (_, c) in commands.iter().step_by(97) {
         let frame = parse_hex(&c.frame_hex).unwrap();
         let body = &frame[..frame.len() - 1]; // without the 0x00 delimiter
-        match link::framing::decode_frame(body).unwrap() {
-            link::Message::Command(d) => {
+        match wire::framing::decode_frame(body).unwrap() {
+            wire::Message::Command(d) => {
                 assert_eq!(d.seq, c.command.seq);
                 assert_eq!(d, c.command);
             }
@@ -169,8 +169,8 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
     assert!(telemetry.len() > 100, "{} telemetry", telemetry.len());
     for (_, t) in telemetry.iter().step_by(31) {
         let frame = parse_hex(&t.frame_hex).unwrap();
-        match link::framing::decode_frame(&frame[..frame.len() - 1]).unwrap() {
-            link::Message::Telemetry(d) => assert_eq!(d, t.telemetry),
+        match wire::framing::decode_frame(&frame[..frame.len() - 1]).unwrap() {
+            wire::Message::Telemetry(d) => assert_eq!(d, t.telemetry),
             other => panic!("{other:?}"),
         }
     }

@@ -10,9 +10,9 @@ use std::process::{Child, Command as Process, Stdio};
 use serialport::SerialPort as _;
 use std::time::{Duration, Instant};
 
-use link::protocol::{Command, CylinderTarget, Message, Telemetry, command_flags, status_flags};
-use link::transport::{SerialTransport, SlcanRole, SlcanTransport};
-use link::{Clock, MonotonicClock, Transport};
+use transport::{SerialTransport, SlcanRole, SlcanTransport};
+use wire::protocol::{Command, CylinderTarget, Message, Telemetry, command_flags, status_flags};
+use wire::{Clock, MonotonicClock, Transport};
 
 const DELAY_MS: f64 = 40.0;
 

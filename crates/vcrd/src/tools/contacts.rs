@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use super::load_robot;
 use crate::args::ContactsArgs;
-use crate::assets::Meshes;
+use assets::Meshes;
 
 #[derive(Serialize)]
 struct ContactOut {

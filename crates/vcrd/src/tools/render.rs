@@ -6,7 +6,7 @@ use render::{FrameSpec, Renderer};
 
 use super::load_robot;
 use crate::args::RenderArgs;
-use crate::assets::Meshes;
+use assets::Meshes;
 
 pub fn run(args: &RenderArgs) -> anyhow::Result<String> {
     let robot = load_robot(&args.robot)?;

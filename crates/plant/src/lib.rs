@@ -8,6 +8,8 @@
 //! retract side faster by the area ratio; end-stop cushions slow the last millimetres. The
 //! chamber pressures follow from the load the piston holds (gravity, payload).
 
+pub mod convert;
+
 use kinematics::{MachineJoints, Robot};
 use serde::{Deserialize, Serialize};
 

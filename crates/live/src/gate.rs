@@ -11,7 +11,7 @@ use rustls::pki_types::{CertificateDer, PrivateKeyDer};
 use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
 use tokio::net::{TcpListener, TcpStream};
 
-use crate::live::LiveConfig;
+use crate::LiveConfig;
 
 /// Longest request head accepted before the upgrade.
 const MAX_HEAD: usize = 16 * 1024;

@@ -6,7 +6,6 @@
 
 use std::path::Path;
 
-use anyhow::Context as _;
 use collision::{GraspEvent, Scene};
 use kinematics::ik::solve_grip_midpoint;
 use kinematics::{MachineJoints, Robot};
@@ -86,15 +85,41 @@ pub fn across_swing_plane(p: &[f64; 3]) -> f64 {
     core::f64::consts::FRAC_PI_2 + (-p[2]).atan2(p[0])
 }
 
+/// Why a scenario could not be loaded or planned.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("reading {path}: {source}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A TOML or validation error, as one line naming the field.
+    #[error("{path}: {why}")]
+    Invalid { path: String, why: String },
+    #[error("the {what} pose is out of reach: {why}")]
+    Unreachable { what: String, why: String },
+    #[error("closing at the grip pose never grasps the brick")]
+    NeverGrasps,
+    #[error("the collision scene: {0}")]
+    Scene(#[from] collision::MeshError),
+}
+
 impl Scenario {
-    pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            path: shown.clone(),
+            source,
+        })?;
+        let invalid = |why: String| ScenarioError::Invalid {
+            path: shown.clone(),
+            why,
+        };
         let s: Self = toml::from_str(&text)
             .map_err(|e| kinematics::description::toml_error_line(&text, &e))
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        s.validate()
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            .map_err(invalid)?;
+        s.validate().map_err(invalid)?;
         Ok(s)
     }
 
@@ -135,13 +160,16 @@ impl Scenario {
 
     /// The task's steps in joint space, by inverse kinematics; closing stops `squeeze_rad`
     /// past the opening at which the fingers first hold the brick.
-    pub fn steps(&self, robot: &Robot) -> anyhow::Result<Vec<Step>> {
+    pub fn steps(&self, robot: &Robot) -> Result<Vec<Step>, ScenarioError> {
         let down = -core::f64::consts::FRAC_PI_2;
         let at = |p: &[f64; 3], above: f64, opening: f64, what: &str| {
             let mid = Vector3::new(p[0], p[1] + self.grip_height_m + above, p[2]);
             solve_grip_midpoint(robot, mid, down, opening)
                 .map(|s| s.machine)
-                .map_err(|e| anyhow::anyhow!("the {what} pose is out of reach: {e}"))
+                .map_err(|e| ScenarioError::Unreachable {
+                    what: what.to_owned(),
+                    why: e.to_string(),
+                })
         };
         let (b, p, open, up) = (
             &self.brick_m,
@@ -173,8 +201,8 @@ impl Scenario {
     fn closing_opening(
         &self,
         robot: &Robot,
-        grip_at: impl Fn(f64) -> anyhow::Result<MachineJoints>,
-    ) -> anyhow::Result<f64> {
+        grip_at: impl Fn(f64) -> Result<MachineJoints, ScenarioError>,
+    ) -> Result<f64, ScenarioError> {
         let mut scene = Scene::generated(robot)?;
         let [x, y, z, yaw] = self.brick();
         scene.add_brick([x, y, z], yaw);
@@ -193,7 +221,7 @@ impl Scenario {
             }
             opening -= 0.1f64.to_radians();
         }
-        anyhow::bail!("closing at the grip pose never grasps the brick")
+        Err(ScenarioError::NeverGrasps)
     }
 }
 
@@ -220,7 +248,7 @@ pub struct ScenarioOperator {
 }
 
 impl ScenarioOperator {
-    pub fn new(scenario: &Scenario, robot: &Robot) -> anyhow::Result<Self> {
+    pub fn new(scenario: &Scenario, robot: &Robot) -> Result<Self, ScenarioError> {
         Ok(Self {
             steps: scenario.steps(robot)?,
             model: scenario.operator.clone(),

@@ -1,5 +1,6 @@
-//! The link between daemon and robot: the wire protocol (`docs/protocol.md`), its serial,
-//! slcan, SocketCAN and UDP transports, and a link conditioner that emulates a slow link.
+//! The wire between daemon and robot, without IO: the protocol's messages
+//! (`docs/protocol.md`), COBS + CRC framing, the CAN and slcan codecs, the link impairment
+//! model, injectable clocks, and the `Transport` trait every link implements.
 
 pub mod can;
 pub mod clock;

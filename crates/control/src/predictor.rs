@@ -18,10 +18,10 @@
 use std::collections::VecDeque;
 
 use kinematics::{ActuatorPositions, MachineJoints, Robot};
-use link::protocol::Telemetry;
 use serde::Serialize;
+use wire::protocol::Telemetry;
 
-use crate::hydraulics::{self, AxisState, Params, Setpoint, State};
+use plant::{Params, Setpoint, State};
 
 /// Model step for the forward runs.
 const MODEL_STEP_US: u64 = 2000;
@@ -106,26 +106,6 @@ pub struct Predictor {
     anchored: bool,
 }
 
-fn state_from(t: &Telemetry, params: &Params) -> State {
-    let mut s = State {
-        swing_rad: f64::from(t.swing_rad),
-        swing_rate_rad_s: f64::from(t.swing_rate_rad_s),
-        ..State::default()
-    };
-    for (k, (axis, c)) in s.axes.iter_mut().zip(&t.cylinders).enumerate() {
-        let p = &params.axes[k];
-        *axis = AxisState {
-            stroke_m: f64::from(c.stroke_m),
-            speed_m_s: f64::from(c.speed_m_s),
-            // The spool is not measured: the speed it must have to move so fast.
-            spool: (f64::from(c.speed_m_s) / p.max_speed_m_s).clamp(-1.0, 1.0),
-            pressure_a_pa: f64::from(c.pressure_a_pa),
-            pressure_b_pa: f64::from(c.pressure_b_pa),
-        };
-    }
-    s
-}
-
 impl Predictor {
     pub fn new(robot: Robot, params: Params, start: State, nominal_uplink_us: u64) -> Self {
         Self {
@@ -176,7 +156,7 @@ impl Predictor {
         let mut t = from_us;
         let loads = self
             .joints_of(state)
-            .map(|m| hydraulics::gravity_loads_n(&self.robot, &self.params, &m, self.payload_kg))
+            .map(|m| plant::gravity_loads_n(&self.robot, &self.params, &m, self.payload_kg))
             .unwrap_or([0.0; 4]);
         while t < to_us {
             let dt_us = MODEL_STEP_US.min(to_us - t);
@@ -185,7 +165,7 @@ impl Predictor {
                 enabled: false,
                 ..Setpoint::default()
             });
-            hydraulics::step(&self.params, state, &sp, &loads, dt_us as f64 * 1e-6);
+            plant::step(&self.params, state, &sp, &loads, dt_us as f64 * 1e-6);
         }
     }
 
@@ -215,7 +195,7 @@ impl Predictor {
             None => now.saturating_sub(self.nominal_uplink_us),
         }
         .min(now);
-        let mut anchored = state_from(t, &self.params);
+        let mut anchored = plant::convert::state_from_telemetry(t, &self.params);
         self.run_model(&mut anchored, sample_us, now);
         // Bring the old prediction to now as well, and keep the difference as the offset.
         self.advance(now);
@@ -265,16 +245,6 @@ impl Predictor {
     pub fn is_anchored(&self) -> bool {
         self.anchored
     }
-}
-
-/// Machine joints of a telemetry message's strokes (the delayed real robot).
-pub fn telemetry_joints(robot: &Robot, t: &Telemetry) -> Option<MachineJoints> {
-    robot
-        .joints_from_actuators(&ActuatorPositions {
-            swing_rad: f64::from(t.swing_rad),
-            strokes_m: t.cylinders.map(|c| f64::from(c.stroke_m)),
-        })
-        .ok()
 }
 
 #[cfg(test)]

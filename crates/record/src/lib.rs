@@ -1,4 +1,4 @@
-//! Recording and live view. The control, link and main threads hand fixed-size [`Record`]s to
+//! Recording to MCAP, and reading recordings back (`replay`). The control, link and main threads hand fixed-size [`Record`]s to
 //! one `vcr-record` thread through a bounded queue (never blocking, counting what it had to
 //! drop); that thread turns them into Foxglove's well-known schemas and logs them to one
 //! Foxglove context, whose sinks are the MCAP file and, when enabled, the WebSocket server.
@@ -6,190 +6,24 @@
 //! a file readable up to the last second before it.
 
 mod messages;
+pub mod replay;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::Duration;
 
 use anyhow::Context as _;
-use collision::GraspEvent;
+use control::records::{Level, Record, RecordSender};
 use foxglove::{McapCompression, McapWriteOptions};
-use kinematics::{MachineJoints, Robot};
-use link::framing::MAX_ENCODED;
-use link::protocol::{Command, Message, Telemetry};
-use nalgebra::Isometry3;
-
-use crate::operator::OperatorInput;
-use crate::safety::Decision;
+use kinematics::Robot;
 
 pub use messages::{
     CommandMsg, ContactsMsg, GraspMsg, JOINT_NAMES, JointStatesTopic, LoopMsg, MarkerMsg,
-    RecorderMsg, RobotDescriptionMsg, SafetyMsg, TelemetryMsg, TruthBrickMsg, frame_hex,
-    joints_from_states, parse_hex, reason_names, topics,
+    RecorderMsg, RobotDescriptionMsg, SafetyMsg, TelemetryMsg, TruthBrickMsg, joints_from_states,
+    parse_hex, reason_names, topics,
 };
-
-/// Bricks recorded per tick (the scene may hold more; the rest are left out of the record).
-pub const MAX_RECORDED_BRICKS: usize = 8;
-
-/// One encoded link frame, as the serial and UDP transports put it on the wire.
-#[derive(Clone, Copy)]
-pub struct RawFrame {
-    len: u16,
-    bytes: [u8; MAX_ENCODED],
-}
-
-impl std::fmt::Debug for RawFrame {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "RawFrame({})", frame_hex(self.as_slice()))
-    }
-}
-
-impl RawFrame {
-    pub fn of(msg: &Message) -> Self {
-        let mut bytes = [0; MAX_ENCODED];
-        let len = link::framing::encode(msg, &mut bytes) as u16;
-        Self { len, bytes }
-    }
-
-    pub fn as_slice(&self) -> &[u8] {
-        &self.bytes[..usize::from(self.len)]
-    }
-}
-
-/// The control loop's state at one instant.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct TickRecord {
-    pub t_us: u64,
-    /// The virtual robot (what the operator commands), the predicted real machine now, and
-    /// the real machine as its latest (delayed) telemetry shows it.
-    pub virtual_q: Option<MachineJoints>,
-    pub predicted_q: Option<MachineJoints>,
-    pub real_q: Option<MachineJoints>,
-    pub requested_rates: [f64; 5],
-    pub decision: Decision,
-    pub link_alarm: bool,
-    pub estop_latched: bool,
-    pub clearance_m: f64,
-    pub grasped: bool,
-    pub contacts: u32,
-    pub uplink_ms: Option<f64>,
-    pub downlink_ms: Option<f64>,
-    pub brick_count: u8,
-    pub bricks: [Isometry3<f64>; MAX_RECORDED_BRICKS],
-}
-
-/// Severity of a log record (the foxglove.Log levels).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Level {
-    Info,
-    Warning,
-    Error,
-}
-
-/// Everything the daemon records. Fixed-size apart from text and images, which only the
-/// main and view threads make: the control and link threads never allocate to record.
-// Boxing the large variants would allocate on the control thread for every tick.
-#[allow(clippy::large_enum_variant)]
-#[derive(Clone, Debug)]
-pub enum Record {
-    Tick(TickRecord),
-    Input {
-        t_us: u64,
-        input: OperatorInput,
-    },
-    Command {
-        t_us: u64,
-        command: Command,
-        frame: RawFrame,
-    },
-    Telemetry {
-        t_us: u64,
-        telemetry: Telemetry,
-        frame: RawFrame,
-    },
-    /// The safety state changed (a rule started or stopped limiting, e-stop, link alarm).
-    Safety {
-        t_us: u64,
-        reasons: u32,
-        estop_latched: bool,
-        link_alarm: bool,
-    },
-    Grasp {
-        t_us: u64,
-        event: GraspEvent,
-    },
-    Loop {
-        t_us: u64,
-        ticks: u64,
-        late_p99_us: f64,
-        late_max_us: f64,
-        commands_dropped: u64,
-        telemetry: u64,
-    },
-    Link {
-        t_us: u64,
-        stats: link::LinkStats,
-    },
-    /// The simulated machine's ground truth, on the daemon's clock: its joints, its first
-    /// brick (x, y, z, yaw) and whether it holds one.
-    Truth {
-        t_us: u64,
-        joints: MachineJoints,
-        brick: Option<[f64; 4]>,
-        grasped: bool,
-    },
-    /// A scenario's progress: a step begun, an instant reached, the task done or abandoned.
-    Marker {
-        t_us: u64,
-        event: &'static str,
-        name: &'static str,
-    },
-    Log {
-        t_us: u64,
-        level: Level,
-        text: String,
-    },
-    /// A rendered predictive display (PNG).
-    Image {
-        t_us: u64,
-        png: Vec<u8>,
-    },
-}
-
-/// The producers' end: never blocks, counts what the full queue refused.
-#[derive(Clone, Debug)]
-pub struct RecordSender {
-    tx: Option<SyncSender<Record>>,
-    dropped: Arc<AtomicU64>,
-}
-
-impl RecordSender {
-    /// A sender that records nothing (recording off).
-    pub fn disabled() -> Self {
-        Self {
-            tx: None,
-            dropped: Arc::new(AtomicU64::new(0)),
-        }
-    }
-
-    pub fn is_enabled(&self) -> bool {
-        self.tx.is_some()
-    }
-
-    pub fn send(&self, r: Record) {
-        if let Some(tx) = &self.tx
-            && let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = tx.try_send(r)
-        {
-            self.dropped.fetch_add(1, Ordering::Relaxed);
-        }
-    }
-
-    pub fn dropped(&self) -> u64 {
-        self.dropped.load(Ordering::Relaxed)
-    }
-}
 
 /// Where a recording goes and what else is served.
 #[derive(Clone, Debug)]
@@ -209,7 +43,7 @@ pub struct RecorderOptions {
     /// Unix time of daemon time zero, ns.
     pub epoch_ns: u64,
     /// Where the newest state goes for the rendered display, when it runs.
-    pub latest: Option<crate::view::Latest>,
+    pub latest: Option<control::records::Latest>,
 }
 
 /// What the recorder did, for the run summary.
@@ -286,12 +120,8 @@ impl Recorder {
         if let Some(f) = &file {
             write_header(f, &options).context("writing the recording's header")?;
         }
-        let (tx, rx) = sync_channel(options.queue_len.max(1));
-        let sender = RecordSender {
-            tx: Some(tx),
-            dropped: Arc::new(AtomicU64::new(0)),
-        };
-        let dropped = sender.dropped.clone();
+        let (sender, rx) = RecordSender::channel(options.queue_len.max(1));
+        let dropped = sender.drop_counter();
         let writer = messages::Writer::new(&ctx, robot, options.epoch_ns, &options.urdf)
             .map_err(|e| anyhow::anyhow!("setting up the recorded channels: {e}"))?;
         let thread = std::thread::Builder::new()
@@ -453,6 +283,7 @@ pub fn unix_now_ns() -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use control::records::TickRecord;
 
     #[test]
     fn default_names_carry_the_utc_date_and_time() {
@@ -523,21 +354,5 @@ mod tests {
         // After the failure the records were still taken off the queue, not left to block it.
         assert!(s.dropped < 50, "dropped {}", s.dropped);
         assert_eq!(s.messages + s.dropped, 1000);
-    }
-
-    #[test]
-    fn a_full_queue_counts_drops_and_never_blocks() {
-        let (tx, _rx) = sync_channel(2);
-        let s = RecordSender {
-            tx: Some(tx),
-            dropped: Arc::new(AtomicU64::new(0)),
-        };
-        for t_us in 0..10 {
-            s.send(Record::Tick(TickRecord {
-                t_us,
-                ..TickRecord::default()
-            }));
-        }
-        assert_eq!(s.dropped(), 8);
     }
 }

@@ -11,13 +11,13 @@ use foxglove::messages::{
 };
 use foxglove::{Channel, Context};
 use kinematics::{MachineJoints, Pose, Robot};
-use link::protocol::{Command, Telemetry};
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
+use wire::protocol::{Command, Telemetry};
 
-use super::{Level, Record, TickRecord};
-use crate::operator::OperatorInput;
+use control::operator::OperatorInput;
+use control::records::{Level, Record, TickRecord, frame_hex};
 
 /// Joint names in the joint-state messages: the machine joints the operator drives.
 pub const JOINT_NAMES: [&str; 5] = MachineJoints::NAMES;
@@ -159,15 +159,7 @@ pub struct RobotDescriptionMsg {
     pub data: String,
 }
 
-pub fn frame_hex(bytes: &[u8]) -> String {
-    use std::fmt::Write as _;
-    let mut s = String::with_capacity(2 * bytes.len());
-    for b in bytes {
-        let _ = write!(s, "{b:02x}");
-    }
-    s
-}
-
+/// The bytes of a `frame_hex` string.
 pub fn parse_hex(s: &str) -> Option<Vec<u8>> {
     if !s.len().is_multiple_of(2) {
         return None;
@@ -308,7 +300,7 @@ pub struct Writer {
     operator: JsonChannel<OperatorInput>,
     command: JsonChannel<CommandMsg>,
     telemetry: JsonChannel<TelemetryMsg>,
-    link_stats: JsonChannel<link::LinkStats>,
+    link_stats: JsonChannel<wire::LinkStats>,
     loop_stats: JsonChannel<LoopMsg>,
     safety: JsonChannel<SafetyMsg>,
     contacts: JsonChannel<ContactsMsg>,
@@ -415,7 +407,7 @@ impl Writer {
                 command: c,
                 frame,
             } => {
-                use link::protocol::command_flags as f;
+                use wire::protocol::command_flags as f;
                 let msg = CommandMsg {
                     command: *c,
                     enable: c.flags & f::ENABLE != 0,
@@ -690,7 +682,7 @@ impl Writer {
         .into_iter()
         .flat_map(|(which, color)| {
             MODEL_LINKS.iter().filter_map(move |(mesh, link)| {
-                let data = crate::assets::stl_bytes(mesh)?;
+                let data = assets::stl_bytes(mesh)?;
                 Some(SceneEntity {
                     timestamp: Some(timestamp(ns)),
                     frame_id: format!("{}/{link}", which.prefix()),
@@ -824,7 +816,7 @@ fn unix_now_or(fallback: u64) -> u64 {
 
 /// The names of the safety reasons set in `bits`.
 pub fn reason_names(bits: u32) -> Vec<String> {
-    use crate::safety::reason as r;
+    use control::safety::reason as r;
     [
         (r::ESTOP, "estop"),
         (r::LINK, "link"),

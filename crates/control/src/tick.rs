@@ -5,13 +5,14 @@
 
 use collision::Scene;
 use kinematics::{MachineJoints, Robot};
-use link::protocol::{Command, CylinderTarget, Telemetry, command_flags};
 use nalgebra::{Matrix5, Vector5};
+use wire::protocol::{Command, Telemetry, command_flags};
 
-use crate::hydraulics::{Params, Setpoint, State};
 use crate::operator::{Mode, OperatorInput};
-use crate::predictor::{Predictor, telemetry_joints};
+use crate::predictor::Predictor;
 use crate::safety::{Clearance, Decision, Safety, SafetyConfig};
+use plant::convert::{command_for, setpoint_for, telemetry_joints};
+use plant::{Params, Setpoint, State};
 
 /// Look-ahead of the collision guard along the requested motion.
 const GUARD_LOOKAHEAD_S: f64 = 0.25;
@@ -45,33 +46,6 @@ pub struct ControlCore {
     seq: u32,
     last_tick_us: Option<u64>,
     pending_input: Option<OperatorInput>,
-}
-
-/// Valve setpoint for machine joints and their rates (strokes and speed feed-forward).
-pub fn setpoint_for(robot: &Robot, q: &MachineJoints, rates: &MachineJoints) -> Option<Setpoint> {
-    let a = robot.actuators(q).ok()?;
-    let (swing_rate, speeds) = robot.cylinder_speeds(q, rates).ok()?;
-    Some(Setpoint {
-        strokes_m: a.strokes_m,
-        speeds_m_s: speeds,
-        swing_rad: a.swing_rad,
-        swing_rate_rad_s: swing_rate,
-        enabled: true,
-    })
-}
-
-pub fn command_for(seq: u32, now_us: u64, sp: &Setpoint) -> Command {
-    Command {
-        seq,
-        send_time_us: now_us,
-        flags: if sp.enabled { command_flags::ENABLE } else { 0 },
-        swing_target_rad: sp.swing_rad as f32,
-        swing_rate_rad_s: sp.swing_rate_rad_s as f32,
-        cylinders: core::array::from_fn(|k| CylinderTarget {
-            stroke_m: sp.strokes_m[k] as f32,
-            speed_m_s: sp.speeds_m_s[k] as f32,
-        }),
-    }
 }
 
 /// Joint rates for a Cartesian request: fingertip velocity (3), pitch rate, opening rate.
@@ -262,9 +236,9 @@ impl ControlCore {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::SimRobot;
-    use link::protocol::status_flags;
     use rand::SeedableRng as _;
+    use robot_sim::SimRobot;
+    use wire::protocol::status_flags;
 
     /// A control core against an in-process simulated robot with no delay.
     fn rig() -> (ControlCore, SimRobot) {
@@ -296,7 +270,7 @@ mod tests {
                     core.on_input(t, i);
                 }
                 if let Some(c) = core.tick(t).command {
-                    sim.on_message(link::Message::Command(c), t);
+                    sim.on_message(wire::Message::Command(c), t);
                 }
             }
         }

@@ -3,15 +3,12 @@
 //! ghost, bricks) a few times a second and hands the PNG to the recorder. It only ever reads
 //! the newest state, so a slow renderer costs frames, never the control loop anything.
 
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use kinematics::Robot;
 
-use crate::record::{Record, RecordSender, TickRecord};
-
-/// The newest state, written by the recorder thread, taken by the view thread.
-pub type Latest = Arc<Mutex<Option<TickRecord>>>;
+use control::records::{Latest, Record, RecordSender};
 
 /// A running view thread.
 #[derive(Debug)]
@@ -55,7 +52,7 @@ fn view_loop(
     record: &RecordSender,
     stop: &std::sync::atomic::AtomicBool,
 ) {
-    let meshes = match crate::assets::Meshes::load(None) {
+    let meshes = match assets::Meshes::load(None) {
         Ok(m) => m,
         Err(e) => return warn(&format!("predictive display image: {e:#}; no images")),
     };

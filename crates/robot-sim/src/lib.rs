@@ -2,13 +2,15 @@
 //! validation, a watchdog, a latched e-stop — producing noisy, quantised telemetry. The
 //! `robot-sim` process runs it behind a real transport; `eval-predictor` runs it in-process.
 
+pub mod process;
+
 use kinematics::{ActuatorPositions, MachineJoints, Robot};
-use link::protocol::{
+use serde::Serialize;
+use wire::protocol::{
     self, Command, CylinderState, Message, Telemetry, command_flags, status_flags,
 };
-use serde::Serialize;
 
-use crate::hydraulics::{self, Params, Setpoint, State};
+use plant::{Params, Setpoint, State};
 
 /// Physics step.
 pub const STEP_US: u64 = 1000;
@@ -21,7 +23,7 @@ pub struct Summary {
     pub telemetry: u64,
     pub watchdog_trips: u64,
     pub estops: u64,
-    pub link: link::LinkStats,
+    pub link: wire::LinkStats,
 }
 
 /// The machine and its controller.
@@ -122,13 +124,7 @@ impl SimRobot {
                 self.last_command = Some((c, now));
                 self.last_valid_us = Some(now);
                 self.watchdog_tripped = false;
-                self.setpoint = Setpoint {
-                    strokes_m: c.cylinders.map(|t| f64::from(t.stroke_m)),
-                    speeds_m_s: c.cylinders.map(|t| f64::from(t.speed_m_s)),
-                    swing_rad: f64::from(c.swing_target_rad),
-                    swing_rate_rad_s: f64::from(c.swing_rate_rad_s),
-                    enabled: c.flags & command_flags::ENABLE != 0,
-                };
+                self.setpoint = plant::convert::setpoint_from_command(&c);
             }
             Message::EStop(_) => {
                 if !self.estop_latched {
@@ -156,9 +152,9 @@ impl SimRobot {
         sp.enabled = sp.enabled && !self.estop_latched && !self.watchdog_tripped;
         let loads = self
             .joints()
-            .map(|m| hydraulics::gravity_loads_n(&self.robot, &self.params, &m, self.payload_kg))
+            .map(|m| plant::gravity_loads_n(&self.robot, &self.params, &m, self.payload_kg))
             .unwrap_or([0.0; 4]);
-        hydraulics::step(
+        plant::step(
             &self.params,
             &mut self.state,
             &sp,

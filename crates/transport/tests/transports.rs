@@ -5,9 +5,9 @@
 
 use std::time::{Duration, Instant};
 
-use link::protocol::{Heartbeat, Message};
-use link::transport::UdpTransport;
-use link::{Clock, Conditioned, Impairment, MonotonicClock, Transport};
+use transport::UdpTransport;
+use wire::protocol::{Heartbeat, Message};
+use wire::{Clock, Conditioned, Impairment, MonotonicClock, Transport};
 
 #[test]
 fn udp_through_a_conditioned_link_arrives_late_by_the_delay() {
@@ -68,7 +68,7 @@ fn udp_through_a_conditioned_link_arrives_late_by_the_delay() {
 #[cfg(target_os = "linux")]
 #[test]
 fn socketcan_round_trip_where_a_vcan_interface_exists() {
-    use link::transport::SocketCanTransport;
+    use transport::SocketCanTransport;
     let iface = std::env::var("VCR_TEST_CAN").unwrap_or_else(|_| "vcan0".into());
     let clock = MonotonicClock::new();
     let (mut a, mut b) = match (
@@ -83,7 +83,7 @@ fn socketcan_round_trip_where_a_vcan_interface_exists() {
             return;
         }
     };
-    let cmd = Message::Command(link::protocol::Command {
+    let cmd = Message::Command(wire::protocol::Command {
         seq: 5,
         send_time_us: clock.now_us(),
         ..Default::default()

@@ -3,7 +3,6 @@
 
 use std::path::Path;
 
-use anyhow::Context as _;
 use collision::TriMesh;
 use collision::parts::PART_NAMES;
 
@@ -39,19 +38,34 @@ const EMBEDDED: [(&str, &[u8]); 11] = [
     ),
 ];
 
+/// Why the meshes could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum AssetError {
+    #[error("reading mesh {path}: {source}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Mesh(#[from] collision::MeshError),
+}
+
 /// Every part mesh, by name, checked closed.
 #[derive(Debug)]
 pub struct Meshes(Vec<(&'static str, TriMesh)>);
 
 impl Meshes {
-    pub fn load(dir: Option<&Path>) -> anyhow::Result<Self> {
+    pub fn load(dir: Option<&Path>) -> Result<Self, AssetError> {
         let mut out = Vec::with_capacity(PART_NAMES.len());
         for (name, embedded) in EMBEDDED {
             let (label, mesh) = match dir {
                 Some(dir) => {
                     let path = dir.join(format!("{name}.stl"));
-                    let bytes = std::fs::read(&path)
-                        .with_context(|| format!("reading mesh {}", path.display()))?;
+                    let bytes = std::fs::read(&path).map_err(|source| AssetError::Read {
+                        path: path.display().to_string(),
+                        source,
+                    })?;
                     let label = path.display().to_string();
                     let mesh = TriMesh::from_stl(&label, &bytes)?;
                     (label, mesh)

@@ -7,30 +7,15 @@ use std::io::Write as _;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
-use serde::Serialize;
-
-use crate::can::{self, AssemblerStats, CanFrame};
-use crate::clock::Clock;
-use crate::conditioner::ConditionerStats;
-use crate::framing::{self, Decoder, DecoderStats, MAX_ENCODED};
-use crate::protocol::Message;
-use crate::slcan::{self, SlcanStats};
+use wire::can::{self, CanFrame};
+use wire::clock::Clock;
+use wire::framing::{self, Decoder, DecoderStats, MAX_ENCODED};
+use wire::protocol::Message;
+use wire::slcan;
+pub use wire::{LinkError, LinkStats, Transport};
 
 /// How many decoded messages may wait to be taken before the oldest are dropped.
 const PENDING_CAPACITY: usize = 64;
-
-/// A link that failed.
-#[derive(Debug, thiserror::Error)]
-pub enum LinkError {
-    #[error("{device}: {source}")]
-    Io {
-        device: String,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("{device}: cannot open: {why}")]
-    Open { device: String, why: String },
-}
 
 /// A read that found nothing before its timeout (not a failure).
 fn nothing_yet(e: &std::io::Error) -> bool {
@@ -38,40 +23,6 @@ fn nothing_yet(e: &std::io::Error) -> bool {
         e.kind(),
         std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
     )
-}
-
-/// Counters of a link, for the status line and the recording.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, schemars::JsonSchema)]
-pub struct LinkStats {
-    pub sent: u64,
-    pub received: u64,
-    /// Decoded but dropped because nobody took them in time.
-    pub pending_dropped: u64,
-    pub framing: Option<DecoderStats>,
-    pub slcan: Option<SlcanStats>,
-    pub can: Option<AssemblerStats>,
-    pub uplink: Option<ConditionerStats>,
-    pub downlink: Option<ConditionerStats>,
-}
-
-/// One end of the link to the robot (or, in the simulator, to the daemon).
-pub trait Transport: Send {
-    fn send(&mut self, msg: &Message) -> Result<(), LinkError>;
-    /// Waits up to `timeout` for the next message.
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError>;
-    fn stats(&self) -> LinkStats;
-}
-
-impl<T: Transport + ?Sized> Transport for Box<T> {
-    fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
-        (**self).send(msg)
-    }
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
-        (**self).recv(timeout)
-    }
-    fn stats(&self) -> LinkStats {
-        (**self).stats()
-    }
 }
 
 fn push_bounded(pending: &mut VecDeque<Message>, stats: &mut LinkStats, m: Message) {
@@ -557,4 +508,57 @@ impl<C: Clock> Transport for SocketCanTransport<C> {
             ..self.stats
         }
     }
+}
+
+/// Where a link goes: the transport and its device or address.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum LinkAddress {
+    /// COBS frames on a serial port (a USB-serial adapter, a radio modem, a pseudo-terminal).
+    Serial { path: String, baud: u32 },
+    /// slcan over a serial port: a USB–CAN adapter (`Host`) or the robot behind one (`Adapter`).
+    Slcan {
+        path: String,
+        baud: u32,
+        role: SlcanRole,
+        node: u8,
+    },
+    /// A SocketCAN interface (Linux only).
+    Can { iface: String, node: u8 },
+    /// UDP from a local address; with `peer`, sends there from the start, otherwise answers
+    /// whoever sends first.
+    Udp {
+        bind: String,
+        peer: Option<SocketAddr>,
+    },
+}
+
+/// Opens the transport an address names: the one factory both ends of the link use.
+pub fn open<C: Clock + 'static>(
+    address: &LinkAddress,
+    clock: C,
+) -> Result<Box<dyn Transport>, LinkError> {
+    Ok(match address {
+        LinkAddress::Serial { path, baud } => Box::new(SerialTransport::open(path, *baud)?),
+        LinkAddress::Slcan {
+            path,
+            baud,
+            role,
+            node,
+        } => {
+            let port = open_serial(path, *baud)?;
+            Box::new(SlcanTransport::new(path, port, *role, *node, clock)?)
+        }
+        LinkAddress::Udp { bind, peer } => Box::new(UdpTransport::bind(bind, *peer)?),
+        #[cfg(target_os = "linux")]
+        LinkAddress::Can { iface, node } => {
+            Box::new(SocketCanTransport::open(iface, *node, clock)?)
+        }
+        #[cfg(not(target_os = "linux"))]
+        LinkAddress::Can { iface, .. } => {
+            return Err(LinkError::Open {
+                device: iface.clone(),
+                why: "SocketCAN is only available on Linux".into(),
+            });
+        }
+    })
 }

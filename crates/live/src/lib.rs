@@ -3,6 +3,10 @@
 //! app's Joystick (`sensor_msgs/Joy`) and Teleop (`geometry_msgs/Twist`) panels into operator
 //! input for the same safety path as a gamepad.
 
+pub mod gate;
+pub mod replay;
+pub mod view;
+
 use std::net::IpAddr;
 use std::sync::Arc;
 use std::sync::mpsc::SyncSender;
@@ -10,10 +14,10 @@ use std::sync::mpsc::SyncSender;
 use anyhow::Context as _;
 use foxglove::websocket::{Capability, Client, ClientChannel, ServerListener};
 use foxglove::{Context, WebSocketServerHandle};
-use link::{Clock as _, MonotonicClock};
 use serde::{Deserialize, Serialize};
+use wire::{Clock as _, MonotonicClock};
 
-use crate::operator::{Mode, OperatorInput};
+use control::operator::{Mode, OperatorInput};
 
 /// `[live]` in the daemon's configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -116,7 +120,7 @@ impl LiveConfig {
 pub struct LiveServer {
     ctx: Arc<Context>,
     handle: Option<WebSocketServerHandle>,
-    gate: Option<crate::gate::Gate>,
+    gate: Option<gate::Gate>,
     port: u16,
 }
 
@@ -168,7 +172,7 @@ impl LiveServer {
             )
         })?;
         let (gate, port) = if behind_gate {
-            let g = crate::gate::Gate::start(config, handle.port())
+            let g = gate::Gate::start(config, handle.port())
                 .context("live view: starting the TLS gate")?;
             let p = g.port();
             (Some(g), p)

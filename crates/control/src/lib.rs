@@ -1,0 +1,13 @@
+//! The operator side's deciding code, without IO: one control tick, the delay-compensating
+//! predictor, safety, operator input and its scripted sources, and the records the control
+//! and link threads hand to the recorder. Time is always an argument.
+
+pub mod operator;
+pub mod predictor;
+pub mod records;
+pub mod safety;
+pub mod scenario;
+pub mod stats;
+pub mod tick;
+
+pub use tick::{ControlCore, TickOutput};

@@ -1,0 +1,223 @@
+//! What the control, link and main threads record: fixed-size [`Record`]s handed to the
+//! recorder through a bounded queue by a [`RecordSender`] that never blocks and counts what the
+//! full queue refused. The recorder itself (MCAP, Foxglove) lives in the `record` crate.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::sync::{Arc, Mutex};
+
+use collision::GraspEvent;
+use kinematics::MachineJoints;
+use nalgebra::Isometry3;
+use wire::framing::MAX_ENCODED;
+use wire::protocol::{Command, Message, Telemetry};
+
+use crate::operator::OperatorInput;
+use crate::safety::Decision;
+
+/// Bricks recorded per tick (the scene may hold more; the rest are left out of the record).
+pub const MAX_RECORDED_BRICKS: usize = 8;
+
+/// One encoded link frame, as the serial and UDP transports put it on the wire.
+#[derive(Clone, Copy)]
+pub struct RawFrame {
+    len: u16,
+    bytes: [u8; MAX_ENCODED],
+}
+
+impl std::fmt::Debug for RawFrame {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "RawFrame({})", frame_hex(self.as_slice()))
+    }
+}
+
+impl RawFrame {
+    pub fn of(msg: &Message) -> Self {
+        let mut bytes = [0; MAX_ENCODED];
+        let len = wire::framing::encode(msg, &mut bytes) as u16;
+        Self { len, bytes }
+    }
+
+    pub fn as_slice(&self) -> &[u8] {
+        &self.bytes[..usize::from(self.len)]
+    }
+}
+
+/// The control loop's state at one instant.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TickRecord {
+    pub t_us: u64,
+    /// The virtual robot (what the operator commands), the predicted real machine now, and
+    /// the real machine as its latest (delayed) telemetry shows it.
+    pub virtual_q: Option<MachineJoints>,
+    pub predicted_q: Option<MachineJoints>,
+    pub real_q: Option<MachineJoints>,
+    pub requested_rates: [f64; 5],
+    pub decision: Decision,
+    pub link_alarm: bool,
+    pub estop_latched: bool,
+    pub clearance_m: f64,
+    pub grasped: bool,
+    pub contacts: u32,
+    pub uplink_ms: Option<f64>,
+    pub downlink_ms: Option<f64>,
+    pub brick_count: u8,
+    pub bricks: [Isometry3<f64>; MAX_RECORDED_BRICKS],
+}
+
+/// Severity of a log record (the foxglove.Log levels).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Level {
+    Info,
+    Warning,
+    Error,
+}
+
+/// Everything the daemon records. Fixed-size apart from text and images, which only the
+/// main and view threads make: the control and link threads never allocate to record.
+// Boxing the large variants would allocate on the control thread for every tick.
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone, Debug)]
+pub enum Record {
+    Tick(TickRecord),
+    Input {
+        t_us: u64,
+        input: OperatorInput,
+    },
+    Command {
+        t_us: u64,
+        command: Command,
+        frame: RawFrame,
+    },
+    Telemetry {
+        t_us: u64,
+        telemetry: Telemetry,
+        frame: RawFrame,
+    },
+    /// The safety state changed (a rule started or stopped limiting, e-stop, link alarm).
+    Safety {
+        t_us: u64,
+        reasons: u32,
+        estop_latched: bool,
+        link_alarm: bool,
+    },
+    Grasp {
+        t_us: u64,
+        event: GraspEvent,
+    },
+    Loop {
+        t_us: u64,
+        ticks: u64,
+        late_p99_us: f64,
+        late_max_us: f64,
+        commands_dropped: u64,
+        telemetry: u64,
+    },
+    Link {
+        t_us: u64,
+        stats: wire::LinkStats,
+    },
+    /// The simulated machine's ground truth, on the daemon's clock: its joints, its first
+    /// brick (x, y, z, yaw) and whether it holds one.
+    Truth {
+        t_us: u64,
+        joints: MachineJoints,
+        brick: Option<[f64; 4]>,
+        grasped: bool,
+    },
+    /// A scenario's progress: a step begun, an instant reached, the task done or abandoned.
+    Marker {
+        t_us: u64,
+        event: &'static str,
+        name: &'static str,
+    },
+    Log {
+        t_us: u64,
+        level: Level,
+        text: String,
+    },
+    /// A rendered predictive display (PNG).
+    Image {
+        t_us: u64,
+        png: Vec<u8>,
+    },
+}
+
+/// The producers' end: never blocks, counts what the full queue refused.
+#[derive(Clone, Debug)]
+pub struct RecordSender {
+    tx: Option<SyncSender<Record>>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl RecordSender {
+    /// A bounded queue of `capacity` records: the producers' end and the recorder's.
+    pub fn channel(capacity: usize) -> (Self, Receiver<Record>) {
+        let (tx, rx) = sync_channel(capacity);
+        let sender = Self {
+            tx: Some(tx),
+            dropped: Arc::new(AtomicU64::new(0)),
+        };
+        (sender, rx)
+    }
+
+    /// A sender that records nothing (recording off).
+    pub fn disabled() -> Self {
+        Self {
+            tx: None,
+            dropped: Arc::new(AtomicU64::new(0)),
+        }
+    }
+
+    pub fn is_enabled(&self) -> bool {
+        self.tx.is_some()
+    }
+
+    pub fn send(&self, r: Record) {
+        if let Some(tx) = &self.tx
+            && let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = tx.try_send(r)
+        {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// The count of refused records, shared with every clone of this sender.
+    pub fn drop_counter(&self) -> Arc<AtomicU64> {
+        self.dropped.clone()
+    }
+
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+}
+
+/// Bytes as lower-case hex, as frames are shown in the recording.
+pub fn frame_hex(bytes: &[u8]) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::with_capacity(2 * bytes.len());
+    for b in bytes {
+        let _ = write!(s, "{b:02x}");
+    }
+    s
+}
+
+/// The newest tick, written by the recorder thread, taken by whoever draws it (the image
+/// channel): a latest-value handoff, so a slow reader costs frames, never the producer.
+pub type Latest = Arc<Mutex<Option<TickRecord>>>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_full_queue_counts_drops_and_never_blocks() {
+        let (s, _rx) = RecordSender::channel(2);
+        for t_us in 0..10 {
+            s.send(Record::Tick(TickRecord {
+                t_us,
+                ..TickRecord::default()
+            }));
+        }
+        assert_eq!(s.dropped(), 8);
+    }
+}

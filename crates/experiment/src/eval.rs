@@ -1,0 +1,215 @@
+//! `vcrd eval-predictor`: scripted motions against the simulated robot through a slow, lossy,
+//! jittery link and a machine 15 % off its model, at several one-way delays; the fingertip
+//! error of the prediction against the simulator's ground truth at the same instant, beside
+//! the error of showing the latest telemetry. Runs in-process on simulated time: deterministic.
+
+use kinematics::{MachineJoints, Robot};
+use nalgebra::Vector3;
+use rand::{Rng as _, SeedableRng as _};
+use serde::Serialize;
+use wire::conditioner::{DelayLine, Impairment};
+use wire::protocol::Message;
+
+use control::operator::scripted_rates;
+use control::predictor::Predictor;
+use control::stats::{percentiles, rms};
+use plant::Params;
+use plant::convert::{command_for, setpoint_for, telemetry_joints};
+use robot_sim::{STEP_US, SimRobot};
+
+/// What `run` evaluates: each one-way delay for `duration_s` of scripted motion.
+#[derive(Clone, Debug)]
+pub struct EvalOptions {
+    /// A JSON array instead of a table.
+    pub json: bool,
+    pub duration_s: f64,
+    pub delays_ms: Vec<f64>,
+    pub loss: f64,
+    pub mismatch: f64,
+    pub seed: u64,
+}
+
+/// One condition's result.
+#[derive(Debug, Serialize)]
+pub struct Condition {
+    pub one_way_delay_ms: f64,
+    pub jitter_ms: f64,
+    pub loss: f64,
+    pub mismatch: f64,
+    pub predicted_rms_mm: f64,
+    pub predicted_p99_mm: f64,
+    pub predicted_max_mm: f64,
+    pub delayed_rms_mm: f64,
+    pub delayed_p99_mm: f64,
+    pub delayed_max_mm: f64,
+    pub samples: usize,
+}
+
+fn tip(robot: &Robot, m: &MachineJoints) -> Vector3<f64> {
+    robot.base_from_upper_tip(m).translation.vector
+}
+
+fn stats(mut v: Vec<f64>) -> (f64, f64, f64) {
+    v.sort_by(f64::total_cmp);
+    let (_, p99, max) = percentiles(&v);
+    (rms(&v), p99, max)
+}
+
+/// Runs one condition.
+pub fn evaluate(
+    robot: &Robot,
+    one_way_ms: f64,
+    loss: f64,
+    mismatch: f64,
+    duration_s: f64,
+    seed: u64,
+) -> Condition {
+    let jitter_ms = (0.1 * one_way_ms).min(25.0);
+    let imp = Impairment {
+        delay_ms: one_way_ms,
+        jitter_ms,
+        loss,
+        duplicate: 0.0,
+        reorder: 0.0,
+    };
+    let mut uplink = DelayLine::new(imp, seed, 1 << 16);
+    let mut downlink = DelayLine::new(imp, seed ^ 0xabcdef, 1 << 16);
+    let nominal = Params::nominal(robot);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let real = nominal.perturbed(mismatch, || rng.random::<f64>());
+    let mut sim = SimRobot::new(robot.clone(), real, 200_000);
+    let mut predictor = Predictor::new(
+        robot.clone(),
+        nominal,
+        sim.state,
+        (one_way_ms * 1000.0) as u64,
+    );
+    // The robot's clock runs from another origin than the daemon's.
+    let robot_clock_offset_us: u64 = 3_217_000;
+
+    let lim = *robot.limits();
+    let mut q = sim.joints().unwrap_or_default();
+    let mut latest: Option<MachineJoints> = None;
+    let (mut predicted_err, mut delayed_err) = (Vec::new(), Vec::new());
+    let warmup_us = 3_000_000 + (4.0 * one_way_ms * 1000.0) as u64;
+    let end_us = (duration_s * 1.0e6) as u64 + warmup_us;
+    let mut seq = 0u32;
+    let mut t = 0u64;
+    let mut next_telemetry = 0u64;
+    while t < end_us {
+        t += STEP_US;
+        // Daemon: 500 Hz control.
+        if t.is_multiple_of(2000) {
+            let r = scripted_rates(t as f64 * 1e-6);
+            let mut next = q.to_array();
+            for k in 0..5 {
+                let v = next[k] + r[k] * 0.002;
+                // Reflect off the working range, keeping well inside it.
+                let (lo, hi) = (lim[k].lower + 0.05, lim[k].upper - 0.05);
+                next[k] = v.clamp(lo, hi);
+            }
+            let nq = MachineJoints::from_array(next);
+            let rates = MachineJoints::from_array(core::array::from_fn(|k| {
+                (next[k] - q.to_array()[k]) / 0.002
+            }));
+            if let Some(sp) = setpoint_for(robot, &nq, &rates) {
+                q = nq;
+                seq += 1;
+                let c = command_for(seq, t, &sp);
+                uplink.push(t, Message::Command(c));
+                predictor.on_command_sent(seq, t, sp);
+            }
+            predictor.advance(t);
+            if t > warmup_us
+                && predictor.is_anchored()
+                && let (Some(truth), Some(pred)) = (sim.tip_m(), predictor.predicted_joints())
+            {
+                predicted_err.push((tip(robot, &pred) - truth).norm() * 1e3);
+                if let Some(m) = latest {
+                    delayed_err.push((tip(robot, &m) - truth).norm() * 1e3);
+                }
+            }
+        }
+        // Robot: commands in, physics, telemetry out at 100 Hz.
+        while let Some(m) = uplink.pop_due(t) {
+            sim.on_message(m, t + robot_clock_offset_us);
+        }
+        sim.step(t + robot_clock_offset_us);
+        if t >= next_telemetry {
+            next_telemetry += 10_000;
+            let tel = sim.telemetry(t + robot_clock_offset_us, &mut rng);
+            downlink.push(t, Message::Telemetry(tel));
+        }
+        // Daemon: telemetry in.
+        while let Some(m) = downlink.pop_due(t) {
+            if let Message::Telemetry(tel) = m {
+                predictor.on_telemetry(t, &tel);
+                latest = telemetry_joints(robot, &tel).or(latest);
+            }
+        }
+    }
+    let samples = predicted_err.len();
+    let (prms, pp99, pmax) = stats(predicted_err);
+    let (drms, dp99, dmax) = stats(delayed_err);
+    Condition {
+        one_way_delay_ms: one_way_ms,
+        jitter_ms,
+        loss,
+        mismatch,
+        predicted_rms_mm: prms,
+        predicted_p99_mm: pp99,
+        predicted_max_mm: pmax,
+        delayed_rms_mm: drms,
+        delayed_p99_mm: dp99,
+        delayed_max_mm: dmax,
+        samples,
+    }
+}
+
+/// Evaluates every condition and prints the table (or JSON).
+pub fn run(robot: &Robot, a: &EvalOptions) -> anyhow::Result<String> {
+    if !(a.duration_s.is_finite() && a.duration_s > 0.0 && a.duration_s <= 3600.0) {
+        anyhow::bail!("--duration {} is outside (0, 3600] s", a.duration_s);
+    }
+    for d in &a.delays_ms {
+        if !(d.is_finite() && (0.0..=10_000.0).contains(d)) {
+            anyhow::bail!("delay {d} ms is outside [0, 10000]");
+        }
+    }
+    if !(0.0..=0.9).contains(&a.loss) || !(0.0..=0.9).contains(&a.mismatch) {
+        anyhow::bail!("--loss and --mismatch must be within [0, 0.9]");
+    }
+    let results: Vec<Condition> = a
+        .delays_ms
+        .iter()
+        .map(|&d| evaluate(robot, d, a.loss, a.mismatch, a.duration_s, a.seed))
+        .collect();
+    if a.json {
+        return Ok(serde_json::to_string_pretty(&results)?);
+    }
+    let mut out = String::from(
+        "one-way  jitter   predicted rms / p99 / max (mm)   latest telemetry rms / p99 / max (mm)   ratio\n",
+    );
+    for c in &results {
+        out.push_str(&format!(
+            "{:6.0} ms {:4.0} ms   {:7.2} {:7.2} {:7.2}             {:7.2} {:7.2} {:7.2}              {:5.1}×\n",
+            c.one_way_delay_ms,
+            c.jitter_ms,
+            c.predicted_rms_mm,
+            c.predicted_p99_mm,
+            c.predicted_max_mm,
+            c.delayed_rms_mm,
+            c.delayed_p99_mm,
+            c.delayed_max_mm,
+            c.delayed_rms_mm / c.predicted_rms_mm
+        ));
+    }
+    out.push_str(&format!(
+        "{} s of scripted motion per condition, {:.0} % loss each way, machine parameters {:.0} % off the model, seed {}\n",
+        a.duration_s,
+        a.loss * 100.0,
+        a.mismatch * 100.0,
+        a.seed
+    ));
+    Ok(out)
+}

@@ -1,0 +1,363 @@
+//! `vcrd replay FILE`: what a recording holds (duration, channels, counts, link statistics,
+//! the prediction error against the simulator's ground truth), its predictive display rendered
+//! to PNG frames (`--render DIR`), or the recording served to the Foxglove app as if the
+//! machine were running (`--live`). A recording cut short by a crash is read up to where it
+//! ends, and said to be so.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use foxglove::messages::JointStates;
+use kinematics::{MachineJoints, Robot};
+use mcap::records::Record as McapRecord;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::{JointStatesTopic, joints_from_states, topics};
+use control::stats::{percentiles, rms};
+
+/// A channel of the recording.
+#[derive(Clone, Debug)]
+pub struct ChannelInfo {
+    pub topic: String,
+    pub schema_name: String,
+    pub schema_encoding: String,
+    pub schema: Vec<u8>,
+    pub message_encoding: String,
+    pub messages: u64,
+}
+
+/// One recorded message.
+#[derive(Clone, Debug)]
+pub struct RecordedMessage {
+    pub channel: u16,
+    pub log_time_ns: u64,
+    pub data: Vec<u8>,
+}
+
+/// A whole recording in memory.
+#[derive(Debug, Default)]
+pub struct Recording {
+    pub channels: BTreeMap<u16, ChannelInfo>,
+    pub messages: Vec<RecordedMessage>,
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    pub attachments: Vec<(String, Vec<u8>)>,
+    /// The file was closed properly (its summary and footer are there).
+    pub complete: bool,
+    /// Why reading stopped early, when it did.
+    pub truncated: Option<String>,
+}
+
+impl Recording {
+    pub fn read(path: &Path) -> anyhow::Result<Self> {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        Self::from_bytes(&bytes).with_context(|| format!("reading {}", path.display()))
+    }
+
+    pub fn from_bytes(bytes: &[u8]) -> anyhow::Result<Self> {
+        if !bytes.starts_with(mcap::MAGIC) {
+            anyhow::bail!("not an MCAP file (no MCAP magic at the start)");
+        }
+        let mut out = Self::default();
+        let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
+        let records = mcap::read::ChunkFlattener::new(bytes)
+            .map_err(|e| anyhow::anyhow!("not an MCAP file: {e}"))?;
+        for r in records {
+            let r = match r {
+                Ok(r) => r,
+                Err(e) => {
+                    out.truncated = Some(e.to_string());
+                    break;
+                }
+            };
+            match r {
+                McapRecord::Schema { header, data } => {
+                    schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
+                }
+                McapRecord::Channel(c) => {
+                    let (name, enc, data) = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                    out.channels.entry(c.id).or_insert(ChannelInfo {
+                        topic: c.topic,
+                        schema_name: name,
+                        schema_encoding: enc,
+                        schema: data,
+                        message_encoding: c.message_encoding,
+                        messages: 0,
+                    });
+                }
+                McapRecord::Message { header, data } => {
+                    if let Some(c) = out.channels.get_mut(&header.channel_id) {
+                        c.messages += 1;
+                    }
+                    out.messages.push(RecordedMessage {
+                        channel: header.channel_id,
+                        log_time_ns: header.log_time,
+                        data: data.into_owned(),
+                    });
+                }
+                McapRecord::Metadata(m) => {
+                    out.metadata.insert(m.name, m.metadata);
+                }
+                McapRecord::Attachment { header, data, .. } => {
+                    out.attachments.push((header.name, data.into_owned()));
+                }
+                McapRecord::DataEnd(_) | McapRecord::Footer(_) => out.complete = true,
+                _ => {}
+            }
+        }
+        // Chunks are written in time order, but sort anyway: readers may rely on it.
+        out.messages.sort_by_key(|m| m.log_time_ns);
+        Ok(out)
+    }
+
+    fn channel_ids(&self, topic: &str) -> Vec<u16> {
+        self.channels
+            .iter()
+            .filter(|(_, c)| c.topic == topic)
+            .map(|(id, _)| *id)
+            .collect()
+    }
+
+    pub fn on_topic<'a>(&'a self, topic: &str) -> impl Iterator<Item = &'a RecordedMessage> {
+        let ids = self.channel_ids(topic);
+        self.messages
+            .iter()
+            .filter(move |m| ids.contains(&m.channel))
+    }
+
+    /// A JSON topic's messages, decoded (those that do not decode are skipped).
+    pub fn json<T: DeserializeOwned>(&self, topic: &str) -> Vec<(u64, T)> {
+        self.on_topic(topic)
+            .filter_map(|m| Some((m.log_time_ns, serde_json::from_slice(&m.data).ok()?)))
+            .collect()
+    }
+
+    /// A protobuf topic's messages, decoded.
+    pub fn protobuf<T: foxglove::Decode>(&self, topic: &str) -> Vec<(u64, T)> {
+        self.on_topic(topic)
+            .filter_map(|m| Some((m.log_time_ns, T::decode(&m.data[..]).ok()?)))
+            .collect()
+    }
+
+    /// One robot's joints over time.
+    pub fn joints(&self, which: JointStatesTopic) -> Vec<(u64, MachineJoints)> {
+        self.protobuf::<JointStates>(which.topic())
+            .into_iter()
+            .filter_map(|(t, m)| Some((t, joints_from_states(&m)?)))
+            .collect()
+    }
+
+    /// The robot the recording was made with (its description is stored in the metadata).
+    pub fn robot(&self) -> anyhow::Result<Robot> {
+        match self.metadata.get("vcr").and_then(|m| m.get("robot_toml")) {
+            Some(text) => Robot::from_toml_str(text).context("the recording's robot description"),
+            None => Robot::builtin().context("loading the built-in robot"),
+        }
+    }
+
+    pub fn time_range_ns(&self) -> Option<(u64, u64)> {
+        Some((
+            self.messages.first()?.log_time_ns,
+            self.messages.last()?.log_time_ns,
+        ))
+    }
+}
+
+/// The value of a time series at `t` (the latest sample at or before it).
+pub fn at<T>(series: &[(u64, T)], t: u64) -> Option<&T> {
+    let i = series.partition_point(|(s, _)| *s <= t);
+    series.get(i.checked_sub(1)?).map(|(_, v)| v)
+}
+
+/// The sample nearest `t`, within `tolerance_ns`.
+pub fn nearest<T>(series: &[(u64, T)], t: u64, tolerance_ns: u64) -> Option<&T> {
+    let i = series.partition_point(|(s, _)| *s < t);
+    [i.checked_sub(1), Some(i)]
+        .into_iter()
+        .flatten()
+        .filter_map(|k| series.get(k))
+        .filter(|(s, _)| s.abs_diff(t) <= tolerance_ns)
+        .min_by_key(|(s, _)| s.abs_diff(t))
+        .map(|(_, v)| v)
+}
+
+#[derive(Debug, Serialize)]
+pub struct ErrorStats {
+    pub samples: usize,
+    pub rms_mm: f64,
+    pub p99_mm: f64,
+    pub max_mm: f64,
+}
+
+/// Fingertip distance (mm) of one robot against the ground truth, sample by sample.
+pub fn tip_error(
+    robot: &Robot,
+    estimate: &[(u64, MachineJoints)],
+    truth: &[(u64, MachineJoints)],
+) -> Option<ErrorStats> {
+    let tip = |q: &MachineJoints| robot.base_from_upper_tip(q).translation.vector;
+    let mut e: Vec<f64> = truth
+        .iter()
+        .filter_map(|(t, q)| {
+            let est = nearest(estimate, *t, 20_000_000)?;
+            Some((tip(est) - tip(q)).norm() * 1e3)
+        })
+        .filter(|e| e.is_finite())
+        .collect();
+    if e.is_empty() {
+        return None;
+    }
+    e.sort_by(f64::total_cmp);
+    let (_, p99, max) = percentiles(&e);
+    Some(ErrorStats {
+        samples: e.len(),
+        rms_mm: rms(&e),
+        p99_mm: p99,
+        max_mm: max,
+    })
+}
+
+#[derive(Debug, Serialize)]
+pub struct ChannelSummary {
+    pub topic: String,
+    pub schema: String,
+    pub encoding: String,
+    pub messages: u64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    pub file: PathBuf,
+    pub complete: bool,
+    pub truncated: Option<String>,
+    pub duration_s: f64,
+    pub messages: usize,
+    pub channels: Vec<ChannelSummary>,
+    pub link: Option<serde_json::Value>,
+    pub recorder_dropped: Option<u64>,
+    pub grasp_events: usize,
+    pub safety_events: usize,
+    /// The predicted machine against the simulator's truth (present when simulated).
+    pub prediction_error: Option<ErrorStats>,
+    /// The delayed telemetry against the same truth, for comparison.
+    pub delayed_error: Option<ErrorStats>,
+}
+
+pub fn summarize(path: &Path, rec: &Recording) -> anyhow::Result<Summary> {
+    let robot = rec.robot()?;
+    let truth = rec.joints(JointStatesTopic::Truth);
+    let (t0, t1) = rec.time_range_ns().unwrap_or((0, 0));
+    let dropped: Vec<(u64, crate::RecorderMsg)> = rec.json(topics::RECORDER);
+    Ok(Summary {
+        file: path.to_owned(),
+        complete: rec.complete,
+        truncated: rec.truncated.clone(),
+        duration_s: (t1 - t0) as f64 * 1e-9,
+        messages: rec.messages.len(),
+        channels: rec
+            .channels
+            .values()
+            .map(|c| ChannelSummary {
+                topic: c.topic.clone(),
+                schema: c.schema_name.clone(),
+                encoding: c.message_encoding.clone(),
+                messages: c.messages,
+            })
+            .collect(),
+        link: rec
+            .json::<serde_json::Value>(topics::LINK_STATS)
+            .pop()
+            .map(|(_, v)| v),
+        recorder_dropped: dropped.last().map(|(_, m)| m.dropped),
+        grasp_events: rec.on_topic(topics::GRASP).count(),
+        safety_events: rec
+            .json::<crate::SafetyMsg>(topics::SAFETY)
+            .iter()
+            .filter(|(_, m)| m.requested_rates.is_none())
+            .count(),
+        prediction_error: tip_error(&robot, &rec.joints(JointStatesTopic::Predicted), &truth),
+        delayed_error: tip_error(&robot, &rec.joints(JointStatesTopic::Real), &truth),
+    })
+}
+
+/// The summary as the text `vcrd replay` prints.
+pub fn text(s: &Summary) -> String {
+    use std::fmt::Write as _;
+    let mut o = String::new();
+    let _ = writeln!(o, "{}", s.file.display());
+    let state = match (&s.truncated, s.complete) {
+        (Some(why), _) => format!("cut short ({why}); read up to there"),
+        (None, true) => "complete".into(),
+        (None, false) => "not closed; read to its end".into(),
+    };
+    let _ = writeln!(
+        o,
+        "  {state}, {:.1} s, {} messages",
+        s.duration_s, s.messages
+    );
+    let _ = writeln!(o, "  channels:");
+    for c in &s.channels {
+        let _ = writeln!(
+            o,
+            "    {:<34} {:>8}  {} ({})",
+            c.topic, c.messages, c.schema, c.encoding
+        );
+    }
+    let _ = writeln!(
+        o,
+        "  grasp events {}, safety changes {}, records dropped {}",
+        s.grasp_events,
+        s.safety_events,
+        s.recorder_dropped.map_or("?".into(), |d| d.to_string())
+    );
+    if let Some(l) = &s.link {
+        let _ = writeln!(
+            o,
+            "  link: sent {}, received {}, pending dropped {}",
+            l["sent"], l["received"], l["pending_dropped"]
+        );
+        if let Some(f) = l.get("framing").filter(|f| !f.is_null()) {
+            let _ = writeln!(o, "  framing: {f}");
+        }
+    }
+    for (name, e) in [
+        ("prediction error", &s.prediction_error),
+        ("delayed telemetry error", &s.delayed_error),
+    ] {
+        match e {
+            Some(e) => {
+                let _ = writeln!(
+                    o,
+                    "  {name} (fingertip vs ground truth): RMS {:.1} mm, p99 {:.1} mm, max {:.1} mm over {} samples",
+                    e.rms_mm, e.p99_mm, e.max_mm, e.samples
+                );
+            }
+            None => {
+                let _ = writeln!(o, "  {name}: no ground truth in this recording");
+            }
+        }
+    }
+    o.trim_end().to_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn series_lookups() {
+        let s = [(10u64, 'a'), (20, 'b'), (30, 'c')];
+        assert_eq!(at(&s, 5), None);
+        assert_eq!(at(&s, 10), Some(&'a'));
+        assert_eq!(at(&s, 29), Some(&'b'));
+        assert_eq!(nearest(&s, 26, 5), Some(&'c'));
+        assert_eq!(nearest(&s, 24, 5), Some(&'b'));
+        assert_eq!(nearest(&s, 45, 5), None);
+    }
+
+    #[test]
+    fn garbage_is_not_a_recording() {
+        assert!(Recording::from_bytes(b"definitely not mcap").is_err());
+    }
+}

@@ -1,0 +1,59 @@
+//! One end of a link behind one trait, its error and its counters: what every transport, real
+//! or simulated, and the link conditioner implement.
+
+use std::time::Duration;
+
+use serde::Serialize;
+
+use crate::can::AssemblerStats;
+use crate::conditioner::ConditionerStats;
+use crate::framing::DecoderStats;
+use crate::protocol::Message;
+use crate::slcan::SlcanStats;
+
+/// A link that failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    #[error("{device}: {source}")]
+    Io {
+        device: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{device}: cannot open: {why}")]
+    Open { device: String, why: String },
+}
+
+/// Counters of a link, for the status line and the recording.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, schemars::JsonSchema)]
+pub struct LinkStats {
+    pub sent: u64,
+    pub received: u64,
+    /// Decoded but dropped because nobody took them in time.
+    pub pending_dropped: u64,
+    pub framing: Option<DecoderStats>,
+    pub slcan: Option<SlcanStats>,
+    pub can: Option<AssemblerStats>,
+    pub uplink: Option<ConditionerStats>,
+    pub downlink: Option<ConditionerStats>,
+}
+
+/// One end of the link to the robot (or, in the simulator, to the daemon).
+pub trait Transport: Send {
+    fn send(&mut self, msg: &Message) -> Result<(), LinkError>;
+    /// Waits up to `timeout` for the next message.
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError>;
+    fn stats(&self) -> LinkStats;
+}
+
+impl<T: Transport + ?Sized> Transport for Box<T> {
+    fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
+        (**self).send(msg)
+    }
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
+        (**self).recv(timeout)
+    }
+    fn stats(&self) -> LinkStats {
+        (**self).stats()
+    }
+}
