@@ -128,7 +128,7 @@ pub enum Record {
     /// A scenario's progress: a step begun, an instant reached, the task done or abandoned.
     Marker {
         t_us: u64,
-        event: &'static str,
+        marker: Marker,
         name: &'static str,
     },
     Log {
@@ -141,6 +141,33 @@ pub enum Record {
         t_us: u64,
         png: Vec<u8>,
     },
+}
+
+/// A scenario's progress, as the recording marks it.
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Marker {
+    /// A step begun.
+    Step,
+    /// An instant's hold ended: compare the robots now.
+    Instant,
+    /// The task is done.
+    Done,
+    /// A step timed out and the task was given up.
+    Abandoned,
+}
+
+impl Marker {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Step => "step",
+            Self::Instant => "instant",
+            Self::Done => "done",
+            Self::Abandoned => "abandoned",
+        }
+    }
 }
 
 /// The producers' end: never blocks, counts what the full queue refused.

@@ -91,6 +91,42 @@ pub mod reason {
     pub const COLLISION: u32 = 1 << 7;
     pub const BAD_INPUT: u32 = 1 << 8;
     pub const NOT_ANCHORED: u32 = 1 << 9;
+
+    /// Every reason with its name, in the order they are reported.
+    pub const NAMES: [(u32, &str); 10] = [
+        (ESTOP, "estop"),
+        (LINK, "link"),
+        (STALE_INPUT, "stale_input"),
+        (DEADMAN, "deadman"),
+        (SOFT_LIMIT, "soft_limit"),
+        (SPEED, "speed"),
+        (ACCEL, "accel"),
+        (COLLISION, "collision"),
+        (BAD_INPUT, "bad_input"),
+        (NOT_ANCHORED, "not_anchored"),
+    ];
+
+    /// The names of the reasons set in `bits`.
+    pub fn names(bits: u32) -> impl Iterator<Item = &'static str> {
+        NAMES
+            .into_iter()
+            .filter(move |(b, _)| bits & b != 0)
+            .map(|(_, n)| n)
+    }
+}
+
+/// The safety state in words, as the status line, the log and the operator's display say it.
+pub fn status_text(reasons: u32, estop_latched: bool, link_alarm: bool) -> String {
+    if estop_latched {
+        "E-STOP latched".to_owned()
+    } else if link_alarm {
+        "link alarm, machine held".to_owned()
+    } else if reasons == 0 {
+        "clear".to_owned()
+    } else {
+        let names: Vec<&str> = reason::names(reasons).collect();
+        format!("limited by {}", names.join(", "))
+    }
 }
 
 /// Clearances now and a short look-ahead along the requested motion.

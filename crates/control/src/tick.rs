@@ -42,7 +42,6 @@ pub struct ControlCore {
     pub virtual_q: Option<MachineJoints>,
     /// The machine as its latest telemetry shows it, solved once when it arrives.
     delayed_q: Option<MachineJoints>,
-    pub mode: Mode,
     seq: u32,
     last_tick_us: Option<u64>,
     pending_input: Option<OperatorInput>,
@@ -88,7 +87,6 @@ impl ControlCore {
             scene,
             virtual_q: None,
             delayed_q: None,
-            mode: Mode::Joint,
             seq: 0,
             last_tick_us: None,
             pending_input: None,
@@ -103,10 +101,6 @@ impl ControlCore {
         &self.scene
     }
 
-    pub fn scene_mut(&mut self) -> &mut Scene {
-        &mut self.scene
-    }
-
     pub fn on_telemetry(&mut self, now: u64, t: &Telemetry) {
         self.predictor.on_telemetry(now, t);
         self.safety.on_telemetry(now);
@@ -115,7 +109,6 @@ impl ControlCore {
 
     pub fn on_input(&mut self, now: u64, i: OperatorInput) {
         if self.safety.on_input(now, i) {
-            self.mode = i.mode;
             self.pending_input = Some(i);
         }
     }

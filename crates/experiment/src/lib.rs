@@ -14,6 +14,7 @@ use kinematics::{MachineJoints, Robot};
 use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
+use control::records::Marker;
 use control::scenario::{INSTANTS, Scenario};
 use record::replay::{Recording, at, nearest, tip_error};
 use record::{JointStatesTopic, MarkerMsg, TruthBrickMsg, topics};
@@ -106,9 +107,9 @@ pub fn analyse(
     let truth = rec.joints(JointStatesTopic::Truth);
     let (t0, t1) = rec.time_range_ns().context("the recording is empty")?;
     let markers = rec.json::<MarkerMsg>(topics::SCENARIO);
-    let completed = markers.iter().any(|(_, m)| m.event == "done");
+    let completed = markers.iter().any(|(_, m)| m.event == Marker::Done);
     let mut instants = Vec::new();
-    for (t, m) in markers.iter().filter(|(_, m)| m.event == "instant") {
+    for (t, m) in markers.iter().filter(|(_, m)| m.event == Marker::Instant) {
         let (Some(v), Some(r)) = (
             nearest(&virt, *t, INSTANT_TOLERANCE_NS),
             nearest(&truth, *t, INSTANT_TOLERANCE_NS),
@@ -235,7 +236,7 @@ impl Series {
             instants: rec
                 .json::<MarkerMsg>(topics::SCENARIO)
                 .into_iter()
-                .filter(|(_, m)| m.event == "instant")
+                .filter(|(_, m)| m.event == Marker::Instant)
                 .map(|(t, m)| (s(t), m.name))
                 .collect(),
             virtual_q,

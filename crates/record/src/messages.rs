@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use wire::protocol::{Command, Telemetry};
 
 use control::operator::OperatorInput;
-use control::records::{Level, Record, TickRecord, frame_hex};
+use control::records::{Level, Marker, Record, TickRecord, frame_hex};
 
 /// Joint names in the joint-state messages: the machine joints the operator drives.
 pub const JOINT_NAMES: [&str; 5] = MachineJoints::NAMES;
@@ -140,8 +140,7 @@ pub struct RecorderMsg {
 
 #[derive(Debug, Serialize, Deserialize, JsonSchema)]
 pub struct MarkerMsg {
-    /// `step` (begun), `instant` (its hold ended: compare now), `done` or `abandoned`.
-    pub event: String,
+    pub event: Marker,
     pub name: String,
 }
 
@@ -436,15 +435,10 @@ impl Writer {
             } => {
                 let names = reason_names(*reasons);
                 let ns = self.ns(*t_us);
-                let text = if *estop_latched {
-                    "safety: E-STOP latched".to_owned()
-                } else if *link_alarm {
-                    "safety: link alarm, machine held".to_owned()
-                } else if names.is_empty() {
-                    "safety: clear".to_owned()
-                } else {
-                    format!("safety: limited by {}", names.join(", "))
-                };
+                let text = format!(
+                    "safety: {}",
+                    control::safety::status_text(*reasons, *estop_latched, *link_alarm)
+                );
                 let level = if *estop_latched || *link_alarm {
                     Level::Error
                 } else if names.is_empty() {
@@ -502,12 +496,16 @@ impl Writer {
                 self.ns(*t_us),
             ),
             Record::Link { t_us, stats } => self.link_stats.log_with_time(stats, self.ns(*t_us)),
-            Record::Marker { t_us, event, name } => {
+            Record::Marker { t_us, marker, name } => {
                 let ns = self.ns(*t_us);
-                self.log_at(ns, Level::Info, &format!("scenario: {event} {name}"));
+                self.log_at(
+                    ns,
+                    Level::Info,
+                    &format!("scenario: {} {name}", marker.as_str()),
+                );
                 self.scenario.log_with_time(
                     &MarkerMsg {
-                        event: (*event).into(),
+                        event: *marker,
                         name: (*name).into(),
                     },
                     ns,
@@ -816,23 +814,9 @@ fn unix_now_or(fallback: u64) -> u64 {
 
 /// The names of the safety reasons set in `bits`.
 pub fn reason_names(bits: u32) -> Vec<String> {
-    use control::safety::reason as r;
-    [
-        (r::ESTOP, "estop"),
-        (r::LINK, "link"),
-        (r::STALE_INPUT, "stale_input"),
-        (r::DEADMAN, "deadman"),
-        (r::SOFT_LIMIT, "soft_limit"),
-        (r::SPEED, "speed"),
-        (r::ACCEL, "accel"),
-        (r::COLLISION, "collision"),
-        (r::BAD_INPUT, "bad_input"),
-        (r::NOT_ANCHORED, "not_anchored"),
-    ]
-    .into_iter()
-    .filter(|(b, _)| bits & b != 0)
-    .map(|(_, n)| n.to_owned())
-    .collect()
+    control::safety::reason::names(bits)
+        .map(str::to_owned)
+        .collect()
 }
 
 #[cfg(test)]

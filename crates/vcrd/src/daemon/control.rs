@@ -1,0 +1,252 @@
+//! The `vcr-control` thread: a fixed-rate loop around `ControlCore::tick` that never blocks
+//! and never allocates once started. It drains telemetry and input, ticks, queues the
+//! command, shows the display, records state and safety changes, and reports its timing.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use control::ControlCore;
+use control::operator::OperatorInput;
+use control::records::{Record, RecordSender, TickRecord};
+use control::stats::{Samples, percentiles};
+use wire::protocol::{EStop, Message, Telemetry};
+use wire::{Clock as _, MonotonicClock};
+
+use super::link::Queued;
+use super::status::Status;
+
+/// The control loop's rates.
+#[derive(Clone, Copy, Debug)]
+pub struct Rates {
+    pub rate_hz: f64,
+    pub status_interval_s: f64,
+    /// A state record every this many ticks.
+    pub record_every: u64,
+    /// The display shows the virtual robot (predictor on) or the delayed telemetry.
+    pub show_predicted: bool,
+}
+
+/// The robot the operator's display shows, written by the control thread each tick.
+pub type Display = Arc<Mutex<Option<kinematics::MachineJoints>>>;
+
+/// The safety state the recording marks changes of.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct SafetyState {
+    reasons: u32,
+    estop_latched: bool,
+    link_alarm: bool,
+}
+
+/// Reason-only changes are recorded at most this often (a limit can flicker every tick).
+const SAFETY_EVENT_MIN_US: u64 = 50_000;
+
+fn tick_record(core: &ControlCore, now: u64, out: &control::tick::TickOutput) -> TickRecord {
+    let d = &core.predictor.delays;
+    let bricks = core.scene().bricks();
+    let mut r = TickRecord {
+        t_us: now,
+        virtual_q: core.virtual_q,
+        predicted_q: core.predictor.predicted_joints(),
+        real_q: core.delayed_q(),
+        requested_rates: out.requested,
+        decision: out.decision,
+        link_alarm: core.safety.link_alarm(),
+        estop_latched: core.safety.estop_latched(),
+        clearance_m: out.clearance_m,
+        grasped: out.grasped,
+        contacts: out.contacts,
+        uplink_ms: d.uplink_us.map(|u| u * 1e-3),
+        downlink_ms: d.downlink_us.map(|u| u * 1e-3),
+        brick_count: bricks.len().min(control::records::MAX_RECORDED_BRICKS) as u8,
+        ..TickRecord::default()
+    };
+    for (slot, b) in r.bricks.iter_mut().zip(bricks) {
+        *slot = b.base_from_brick;
+    }
+    r
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn control_loop(
+    mut core: ControlCore,
+    clock: MonotonicClock,
+    rates: Rates,
+    telemetry: Receiver<(u64, Telemetry)>,
+    inputs: Receiver<(u64, OperatorInput)>,
+    commands: SyncSender<Queued>,
+    status: SyncSender<Status>,
+    quit: Arc<AtomicBool>,
+    record: &RecordSender,
+    display: &Display,
+) -> (u64, [f64; 3], u64) {
+    let Rates {
+        rate_hz,
+        status_interval_s,
+        record_every,
+        show_predicted,
+    } = rates;
+    let mut safety_state = SafetyState::default();
+    let mut safety_event_us = 0u64;
+    let period_us = (1.0e6 / rate_hz) as u64;
+    let mut lateness = Samples::new(1 << 18);
+    // Lateness of the current status interval, and scratch space to rank it: both sized once.
+    let window_len = (rate_hz * status_interval_s) as usize + 16;
+    let mut window: Vec<f64> = Vec::with_capacity(window_len);
+    let mut scratch: Vec<f64> = Vec::with_capacity(window_len);
+    let mut next = clock.now_us() + period_us;
+    let mut next_status = clock.now_us() + (status_interval_s * 1e6) as u64;
+    let (mut ticks, mut dropped, mut telemetry_count) = (0u64, 0u64, 0u64);
+    let mut newest_input: Option<u64> = None;
+    let mut estop_sent = false;
+    let mut stopping_ticks = 0;
+    loop {
+        // Sleep most of the way, then yield until the deadline: never block on anything else.
+        let now = clock.now_us();
+        if next > now + 300 {
+            std::thread::sleep(Duration::from_micros(next - now - 300));
+        }
+        while clock.now_us() < next {
+            std::thread::yield_now();
+        }
+        let now = clock.now_us();
+        let late = now.saturating_sub(next) as f64;
+        lateness.push(late);
+        if window.len() < window.capacity() {
+            window.push(late);
+        }
+        next += period_us;
+        if next <= now {
+            next = now + period_us;
+        }
+        ticks += 1;
+        while let Ok((t, tel)) = telemetry.try_recv() {
+            core.on_telemetry(t, &tel);
+            telemetry_count += 1;
+        }
+        let quitting = quit.load(Ordering::SeqCst);
+        while let Ok((t, i)) = inputs.try_recv() {
+            if !quitting {
+                core.on_input(t, i);
+                newest_input = Some(t);
+                record.send(Record::Input { t_us: t, input: i });
+            }
+        }
+        if quitting {
+            // Stop: the deadman is released, so the next ticks command a hold.
+            core.on_input(now, OperatorInput::default());
+            stopping_ticks += 1;
+        }
+        let out = core.tick(now);
+        if let Ok(mut d) = display.try_lock() {
+            *d = if show_predicted {
+                core.virtual_q
+            } else {
+                core.delayed_q()
+            };
+        }
+        if record.is_enabled() {
+            if ticks.is_multiple_of(record_every) {
+                record.send(Record::Tick(tick_record(&core, now, &out)));
+            }
+            if let Some(event) = out.grasp_event {
+                record.send(Record::Grasp { t_us: now, event });
+            }
+            let s = SafetyState {
+                reasons: out.decision.reasons,
+                estop_latched: core.safety.estop_latched(),
+                link_alarm: core.safety.link_alarm(),
+            };
+            let major = s.estop_latched != safety_state.estop_latched
+                || s.link_alarm != safety_state.link_alarm;
+            if s != safety_state
+                && (major || now.saturating_sub(safety_event_us) >= SAFETY_EVENT_MIN_US)
+            {
+                safety_state = s;
+                safety_event_us = now;
+                record.send(Record::Safety {
+                    t_us: now,
+                    reasons: s.reasons,
+                    estop_latched: s.estop_latched,
+                    link_alarm: s.link_alarm,
+                });
+            }
+        }
+        if out.decision.estop && !estop_sent {
+            estop_sent = true;
+            let _ = commands.try_send(Queued {
+                message: Message::EStop(EStop {
+                    seq: 1,
+                    time_us: now,
+                    source: 1,
+                }),
+                input_us: None,
+            });
+        }
+        if !out.decision.estop {
+            estop_sent = false;
+        }
+        if let Some(c) = out.command {
+            let q = Queued {
+                message: Message::Command(c),
+                input_us: newest_input.take(),
+            };
+            if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = commands.try_send(q)
+            {
+                dropped += 1;
+            }
+        }
+        if now >= next_status {
+            next_status += (status_interval_s * 1e6) as u64;
+            scratch.clear();
+            scratch.extend_from_slice(&window);
+            window.clear();
+            let max = scratch.iter().copied().fold(0.0, f64::max);
+            let p99 = if scratch.is_empty() {
+                f64::NAN
+            } else {
+                let k = ((scratch.len() as f64 * 0.99) as usize).min(scratch.len() - 1);
+                *scratch.select_nth_unstable_by(k, f64::total_cmp).1
+            };
+            let tip = core.predictor.predicted_joints().map(|m| {
+                core.robot()
+                    .base_from_upper_tip(&m)
+                    .translation
+                    .vector
+                    .into()
+            });
+            let d = &core.predictor.delays;
+            record.send(Record::Loop {
+                t_us: now,
+                ticks,
+                late_p99_us: p99,
+                late_max_us: max,
+                commands_dropped: dropped,
+                telemetry: telemetry_count,
+            });
+            let _ = status.try_send(Status {
+                t_us: now,
+                ticks,
+                late_p99_us: p99,
+                late_max_us: max,
+                uplink_ms: d.uplink_us.map(|u| u * 1e-3),
+                downlink_ms: d.downlink_us.map(|u| u * 1e-3),
+                offset_us: d.offset_us,
+                predicted_tip: tip,
+                link_alarm: core.safety.link_alarm(),
+                estop: core.safety.estop_latched(),
+                reasons: out.decision.reasons,
+                grasped: out.grasped,
+                clearance_m: out.clearance_m,
+                telemetry: telemetry_count,
+                commands_dropped: dropped,
+            });
+        }
+        // A quarter second of hold commands, so the machine is stopped when the link closes.
+        if quitting && stopping_ticks > (rate_hz * 0.25) as u64 {
+            let (p50, p99, max) = percentiles(&lateness.sorted());
+            return (ticks, [p50, p99, max], dropped);
+        }
+    }
+}

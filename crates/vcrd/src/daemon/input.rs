@@ -1,0 +1,222 @@
+//! Operator input on the `vcr-input` thread: every source — the demo, a timed script, a
+//! gamepad, a scenario's scripted operator — behind one trait, polled at 100 Hz by one loop
+//! that hands what it reads to the control thread through a bounded queue.
+
+use std::io::Write as _;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::SyncSender;
+use std::time::Duration;
+
+use control::operator::{Mode, OperatorInput, Script, demo};
+use control::records::{Marker, Record, RecordSender};
+use control::scenario::{Act, ScenarioOperator};
+use wire::{Clock as _, MonotonicClock};
+
+use super::control::Display;
+
+/// How often the input thread polls its source.
+const POLL_PERIOD: Duration = Duration::from_millis(10);
+
+/// What a source has this time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Poll {
+    Input(OperatorInput),
+    /// Nothing now (no gamepad, a script not started): the input goes stale if it lasts.
+    Nothing,
+    /// The source is done for good (a scenario's task ended): the daemon stops.
+    Finished,
+}
+
+/// A source of operator input, polled on the input thread.
+pub trait InputSource: Send {
+    /// The input at `now_us` on the daemon's clock, `t_s` seconds after the source started.
+    fn poll(&mut self, now_us: u64, t_s: f64) -> Poll;
+
+    /// Where the source may record what it does (a scenario's markers); most record nothing.
+    fn attach_recorder(&mut self, _record: RecordSender) {}
+}
+
+/// The built-in demo motion.
+#[derive(Debug)]
+pub struct DemoSource;
+
+impl InputSource for DemoSource {
+    fn poll(&mut self, _now_us: u64, t_s: f64) -> Poll {
+        Poll::Input(demo(t_s))
+    }
+}
+
+/// A timed script (`[input] kind = "script"`).
+#[derive(Debug)]
+pub struct ScriptSource(pub Script);
+
+impl InputSource for ScriptSource {
+    fn poll(&mut self, _now_us: u64, t_s: f64) -> Poll {
+        self.0.at(t_s).map_or(Poll::Nothing, Poll::Input)
+    }
+}
+
+fn say(m: &str) {
+    let _ = writeln!(std::io::stderr().lock(), "{m}");
+}
+
+/// The first connected gamepad. When it is lost nothing more is read: the input goes stale
+/// and the control loop stops the machine.
+pub struct GamepadSource {
+    gilrs: gilrs::Gilrs,
+    mapping: crate::gamepad::GamepadMapping,
+    active: Option<gilrs::GamepadId>,
+    mode: Mode,
+}
+
+impl std::fmt::Debug for GamepadSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GamepadSource")
+            .field("active", &self.active)
+            .field("mode", &self.mode)
+            .finish()
+    }
+}
+
+impl GamepadSource {
+    pub fn new(gilrs: gilrs::Gilrs, mapping: crate::gamepad::GamepadMapping, mode: Mode) -> Self {
+        let active = gilrs.gamepads().next().map(|(id, _)| id);
+        match active {
+            Some(id) => say(&format!("gamepad: using {}", gilrs.gamepad(id).name())),
+            None => say("gamepad: none connected; the machine holds until one is"),
+        }
+        Self {
+            gilrs,
+            mapping,
+            active,
+            mode,
+        }
+    }
+
+    fn handle(&mut self, ev: gilrs::Event) {
+        match ev.event {
+            gilrs::EventType::Connected if self.active.is_none() => {
+                self.active = Some(ev.id);
+                say(&format!(
+                    "gamepad: connected {}",
+                    self.gilrs.gamepad(ev.id).name()
+                ));
+            }
+            gilrs::EventType::Disconnected if self.active == Some(ev.id) => {
+                self.active = None;
+                say("gamepad: lost; stopping the machine");
+            }
+            gilrs::EventType::ButtonPressed(b, _)
+                if b == self.mapping.mode_toggle && self.active == Some(ev.id) =>
+            {
+                self.mode = match self.mode {
+                    Mode::Joint => Mode::Cartesian,
+                    Mode::Cartesian => Mode::Joint,
+                };
+                say(&format!("gamepad: {:?} mode", self.mode));
+            }
+            _ => {}
+        }
+    }
+}
+
+impl InputSource for GamepadSource {
+    fn poll(&mut self, _now_us: u64, _t_s: f64) -> Poll {
+        while let Some(ev) = self.gilrs.next_event() {
+            self.handle(ev);
+        }
+        match self.active {
+            Some(id) => Poll::Input(crate::gamepad::read(
+                &self.gilrs.gamepad(id),
+                &self.mapping,
+                self.mode,
+            )),
+            None => Poll::Nothing,
+        }
+    }
+}
+
+/// A scenario's scripted operator, watching what the display shows; marks its progress in
+/// the recording and finishes when the task is done or abandoned.
+#[derive(Debug)]
+pub struct ScenarioSource {
+    pub operator: ScenarioOperator,
+    pub display: Display,
+    pub record: RecordSender,
+    step: Option<&'static str>,
+}
+
+impl ScenarioSource {
+    pub fn new(operator: ScenarioOperator, display: Display, record: RecordSender) -> Self {
+        Self {
+            operator,
+            display,
+            record,
+            step: None,
+        }
+    }
+
+    fn mark(&self, t_us: u64, marker: Marker, name: &'static str) {
+        self.record.send(Record::Marker { t_us, marker, name });
+    }
+}
+
+impl InputSource for ScenarioSource {
+    fn attach_recorder(&mut self, record: RecordSender) {
+        self.record = record;
+    }
+
+    fn poll(&mut self, now_us: u64, t_s: f64) -> Poll {
+        let shown = self.display.lock().ok().and_then(|d| *d);
+        let act = self.operator.act(t_s, shown.as_ref());
+        if self.operator.step_name() != self.step {
+            self.step = self.operator.step_name();
+            if let Some(name) = self.step {
+                self.mark(now_us, Marker::Step, name);
+            }
+        }
+        match act {
+            Act::Input(i) => Poll::Input(i),
+            Act::Instant(name, i) => {
+                self.mark(now_us, Marker::Instant, name);
+                Poll::Input(i)
+            }
+            Act::Abandoned(name) => {
+                say(&format!(
+                    "scenario: step {name} timed out; abandoning the task"
+                ));
+                self.mark(now_us, Marker::Abandoned, name);
+                Poll::Finished
+            }
+            Act::Done => {
+                self.mark(now_us, Marker::Done, "");
+                Poll::Finished
+            }
+        }
+    }
+}
+
+/// Polls `source` until the daemon quits or the source finishes; sets `finished` then.
+pub fn input_loop(
+    mut source: Box<dyn InputSource>,
+    clock: MonotonicClock,
+    inputs: &SyncSender<(u64, OperatorInput)>,
+    quit: &AtomicBool,
+    finished: &AtomicBool,
+) {
+    let start = clock.now_us();
+    while !quit.load(Ordering::SeqCst) {
+        let now = clock.now_us();
+        match source.poll(now, (now - start) as f64 * 1e-6) {
+            Poll::Input(i) => {
+                let _ = inputs.try_send((now, i));
+            }
+            Poll::Nothing => {}
+            Poll::Finished => {
+                finished.store(true, Ordering::SeqCst);
+                return;
+            }
+        }
+        std::thread::sleep(POLL_PERIOD);
+    }
+}

@@ -1,0 +1,359 @@
+//! `vcrd run`: the daemon. Named threads behind bounded queues — `vcr-control` (fixed rate,
+//! never blocks, never allocates, never waits on IO), `vcr-link` (the transport), `vcr-input`
+//! (operator input) — while the main thread prints a status line every second and handles
+//! SIGINT/SIGTERM: the machine is brought to a stop, then everything is flushed and closed.
+//! With `--sim` the daemon starts the simulated robot itself over a conditioned link.
+
+mod control;
+mod input;
+mod link;
+mod outputs;
+mod sim;
+mod status;
+
+use std::io::Write as _;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use ::control::ControlCore;
+use ::control::operator::{OperatorInput, Script};
+use ::control::records::{Level, Record, RecordSender};
+use ::control::scenario::{Scenario, ScenarioOperator};
+use ::control::stats::{Samples, percentiles, rms};
+use anyhow::Context as _;
+use collision::Scene;
+use kinematics::Robot;
+use plant::State;
+use serde::Serialize;
+use wire::protocol::Telemetry;
+use wire::{Clock as _, MonotonicClock};
+
+use self::control::{Display, Rates};
+use self::input::InputSource;
+use self::link::Queued;
+use self::outputs::Outputs;
+use self::sim::TruthTail;
+use self::status::{Status, status_line};
+use crate::config::{Config, DEFAULT_CONFIG, InputKind, TransportKind};
+
+/// Set by SIGINT or SIGTERM.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// What the run did, printed as JSON when it ends.
+#[derive(Debug, Serialize)]
+pub struct RunSummary {
+    pub duration_s: f64,
+    pub rate_hz: f64,
+    pub ticks: u64,
+    pub tick_lateness_us: [f64; 3],
+    pub input_to_wire_us: [f64; 3],
+    pub commands_sent: u64,
+    pub commands_dropped: u64,
+    pub telemetry_received: u64,
+    pub prediction_error_mm: Option<[f64; 3]>,
+    pub link: wire::LinkStats,
+    pub recording: Option<record::RecorderSummary>,
+    pub live_port: Option<u16>,
+}
+
+pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
+    if a.print_default_config {
+        return Ok(DEFAULT_CONFIG.trim_end().to_owned());
+    }
+    let mut config = match &a.config {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            Config::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+        }
+        None => Config::default(),
+    };
+    if a.sim {
+        config.link.transport = TransportKind::Sim;
+    }
+    if let Some(r) = a.rate_hz {
+        config.control.rate_hz = r;
+    }
+    if let Some(p) = &a.record {
+        config.record.enabled = true;
+        config.record.path = p.display().to_string();
+    }
+    if a.no_record {
+        config.record.enabled = false;
+    }
+    if a.no_live {
+        config.live.enabled = false;
+    }
+    if let Some(p) = a.live_port {
+        config.live.port = p;
+    }
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
+    if let Some(d) = a.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        anyhow::bail!("--duration {d} must be a positive number of seconds");
+    }
+    let summary = run_config(config, a.duration, a.rt_priority, a.lock_memory)?;
+    Ok(serde_json::to_string_pretty(&summary)?)
+}
+
+/// Runs the daemon with a checked configuration until SIGINT, `duration_s`, or the end of a
+/// scenario.
+pub fn run_config(
+    config: Config,
+    duration_s: Option<f64>,
+    rt_priority: Option<i32>,
+    lock_memory: bool,
+) -> anyhow::Result<RunSummary> {
+    let robot = load_robot(&config)?;
+    // What the operator's display shows, for the scripted operator that watches it.
+    let display: Display = Arc::new(Mutex::new(None));
+    let mut source = input_source(&config, &robot, &display)?;
+    let scene = load_scene(&config, &robot)?;
+    let clock = MonotonicClock::new();
+    let (input_tx, input_rx) = sync_channel::<(u64, OperatorInput)>(64);
+    let outputs = Outputs::start(&config, &robot, &input_tx, clock)?;
+    let record = outputs.sender();
+    if let Some(s) = source.as_mut() {
+        s.attach_recorder(record.clone());
+    }
+    let (mut sim, transport) = if config.link.transport == TransportKind::Sim {
+        let (transport, port) = sim::sim_link()?;
+        let (child, truth) = sim::spawn_sim(&config, port)?;
+        (Some((child, truth)), transport)
+    } else {
+        (None, link::open_link(&config, clock)?)
+    };
+    STOP.store(false, Ordering::SeqCst);
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, &STOP).context("installing the signal handlers")?;
+    }
+    if lock_memory && let Err(why) = crate::rt::lock_memory() {
+        warn(&format!(
+            "warning: --lock-memory: {why}; continuing without it"
+        ));
+    }
+
+    let (cmd_tx, cmd_rx) = sync_channel::<Queued>(64);
+    let (tel_tx, tel_rx) = sync_channel::<(u64, Telemetry)>(256);
+    let (status_tx, status_rx) = sync_channel::<Status>(8);
+    let quit = Arc::new(AtomicBool::new(false));
+    let wire_latency = Arc::new(Mutex::new(Samples::new(1 << 17)));
+    let telemetry_count = Arc::new(AtomicU64::new(0));
+
+    let link_thread = {
+        let wire = wire_latency.clone();
+        let count = telemetry_count.clone();
+        let record = record.clone();
+        std::thread::Builder::new()
+            .name("vcr-link".into())
+            .spawn(move || {
+                link::link_loop(transport, clock, cmd_rx, tel_tx, wire, count, &record)
+            })?
+    };
+    let input_done = Arc::new(AtomicBool::new(false));
+    let input_thread = {
+        let quit = quit.clone();
+        let done = input_done.clone();
+        std::thread::Builder::new()
+            .name("vcr-input".into())
+            .spawn(move || match source {
+                Some(source) => input::input_loop(source, clock, &input_tx, &quit, &done),
+                // The live server's panels send the input; this thread has nothing to read.
+                None => drop(input_tx),
+            })?
+    };
+    let nominal_up = (config.predictor.nominal_one_way_delay_ms * 1000.0) as u64;
+    let core = ControlCore::new(
+        robot.clone(),
+        scene,
+        config.safety,
+        nominal_up,
+        State::default(),
+    );
+    let control_thread = {
+        let quit = quit.clone();
+        let rates = Rates {
+            rate_hz: config.control.rate_hz,
+            status_interval_s: config.status.interval_s,
+            record_every: ((config.control.rate_hz / config.record.state_hz).round() as u64).max(1),
+            show_predicted: config.predictor.enabled,
+        };
+        let record = record.clone();
+        let display = display.clone();
+        std::thread::Builder::new()
+            .name("vcr-control".into())
+            .spawn(move || {
+                if let Some(p) = rt_priority
+                    && let Err(why) = crate::rt::set_fifo_priority(p)
+                {
+                    warn(&format!(
+                        "warning: --rt-priority {p}: {why}; continuing at normal priority"
+                    ));
+                }
+                control::control_loop(
+                    core, clock, rates, tel_rx, input_rx, cmd_tx, status_tx, quit, &record,
+                    &display,
+                )
+            })?
+    };
+
+    let mut truth = sim.as_ref().map(|(_, p)| TruthTail::new(p.clone()));
+    let stop_when = |done: &AtomicBool| {
+        STOP.load(Ordering::SeqCst)
+            || duration_s.is_some_and(|d| clock.now_us() as f64 >= d * 1e6)
+            || done.load(Ordering::SeqCst)
+    };
+    let errors = watch(&status_rx, truth.as_mut(), &record, || {
+        stop_when(&input_done)
+    });
+
+    // Bring the machine to a stop, then close everything.
+    quit.store(true, Ordering::SeqCst);
+    let (ticks, late, dropped) = control_thread.join().unwrap_or((0, [f64::NAN; 3], 0));
+    let _ = input_thread.join();
+    let (sent, link_stats) = link_thread
+        .join()
+        .unwrap_or((0, wire::LinkStats::default()));
+    if let Some((child, truth_path)) = sim.as_mut() {
+        let _ = child.kill();
+        let _ = child.wait();
+        let _ = std::fs::remove_file(truth_path);
+    }
+    drop(record);
+    let (recording, live_port) = outputs.finish();
+    let wire = wire_latency.lock().map(|s| s.sorted()).unwrap_or_default();
+    let (w50, w99, wmax) = percentiles(&wire);
+    Ok(RunSummary {
+        duration_s: clock.now_us() as f64 * 1e-6,
+        rate_hz: config.control.rate_hz,
+        ticks,
+        tick_lateness_us: late,
+        input_to_wire_us: [w50, w99, wmax],
+        commands_sent: sent,
+        commands_dropped: dropped,
+        telemetry_received: telemetry_count.load(Ordering::Relaxed),
+        prediction_error_mm: error_stats(errors),
+        link: link_stats,
+        recording,
+        live_port,
+    })
+}
+
+fn warn(line: &str) {
+    let _ = writeln!(std::io::stderr().lock(), "{line}");
+}
+
+fn load_robot(config: &Config) -> anyhow::Result<Robot> {
+    Ok(if config.robot.is_empty() {
+        Robot::builtin()?
+    } else {
+        let text = std::fs::read_to_string(&config.robot)
+            .with_context(|| format!("reading {}", config.robot))?;
+        Robot::from_toml_str(&text)?
+    })
+}
+
+/// The collision scene with the configured bricks.
+fn load_scene(config: &Config, robot: &Robot) -> anyhow::Result<Scene> {
+    let meshes = assets::Meshes::load(None)?;
+    let mut scene = Scene::new(robot, |n| meshes.get(n).cloned())?;
+    for [x, y, z, yaw] in &config.scene.bricks {
+        scene.add_brick([*x, *y, *z], *yaw);
+    }
+    Ok(scene)
+}
+
+/// The configured operator input, read on the input thread; `None` where the live server's
+/// panels deliver it instead. Loaded before anything starts, so that a bad file costs no
+/// recording; the recorder is attached once it runs.
+fn input_source(
+    config: &Config,
+    robot: &Robot,
+    display: &Display,
+) -> anyhow::Result<Option<Box<dyn InputSource>>> {
+    Ok(match config.input.kind {
+        InputKind::Demo => Some(Box::new(input::DemoSource)),
+        InputKind::Script => {
+            let path = &config.input.script;
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {path}"))?;
+            let script = Script::from_toml(&text).map_err(|e| anyhow::anyhow!("{path}: {e}"))?;
+            Some(Box::new(input::ScriptSource(script)))
+        }
+        InputKind::Gamepad => {
+            let gilrs = gilrs::Gilrs::new()
+                .map_err(|e| anyhow::anyhow!("opening the gamepad subsystem: {e}"))?;
+            Some(Box::new(input::GamepadSource::new(
+                gilrs,
+                config.input.gamepad.clone(),
+                config.control.mode,
+            )))
+        }
+        InputKind::Scenario => {
+            let s = Scenario::load(std::path::Path::new(&config.input.scenario))?;
+            let operator = ScenarioOperator::new(&s, robot)?;
+            Some(Box::new(input::ScenarioSource::new(
+                operator,
+                display.clone(),
+                RecordSender::disabled(),
+            )))
+        }
+        InputKind::Foxglove => None,
+    })
+}
+
+/// The main thread while the daemon runs: prints and records each status line, scores the
+/// prediction against the simulator's truth, and returns those errors (mm) once `stop` says.
+fn watch(
+    status_rx: &Receiver<Status>,
+    mut truth: Option<&mut TruthTail>,
+    record: &RecordSender,
+    stop: impl Fn() -> bool,
+) -> Vec<f64> {
+    let mut errors = Vec::new();
+    let mut offset_us: Option<f64> = None;
+    while !stop() {
+        if let Some(t) = truth.as_deref_mut() {
+            t.read_new(|sample| {
+                // On the daemon's clock: robot time = daemon time + offset.
+                if let (Some(off), Some(joints)) = (offset_us, sample.joints) {
+                    let t_us = (sample.t_us as f64 - off).max(0.0) as u64;
+                    record.send(Record::Truth {
+                        t_us,
+                        joints,
+                        brick: sample.bricks.first().copied(),
+                        grasped: sample.grasped,
+                    });
+                }
+            });
+        }
+        if let Ok(s) = status_rx.recv_timeout(Duration::from_millis(50)) {
+            offset_us = s.offset_us.or(offset_us);
+            let err = truth.as_deref_mut().and_then(|t| t.error_mm(&s));
+            if let Some(e) = err {
+                errors.push(e);
+            }
+            let line = status_line(&s, err);
+            warn(&line);
+            record.send(Record::Log {
+                t_us: s.t_us,
+                level: Level::Info,
+                text: line,
+            });
+        }
+    }
+    errors
+}
+
+/// RMS, p99 and max of the prediction errors, when there are any.
+fn error_stats(mut errors: Vec<f64>) -> Option<[f64; 3]> {
+    errors.sort_by(f64::total_cmp);
+    (!errors.is_empty()).then(|| {
+        let (_, p99, max) = percentiles(&errors);
+        [rms(&errors), p99, max]
+    })
+}
