@@ -1,37 +1,37 @@
 <robot name="vcr-lab-1">
   <link name="base_link">
     <inertial>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0"/>
-      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
+      <origin xyz="0 0.175 0" rpy="0 0 0"/>
+      <mass value="120"/>
+      <inertia ixx="4.825" ixy="0" ixz="0" iyy="7.199999999999999" iyz="0" izz="4.825"/>
     </inertial>
   </link>
   <link name="swing">
     <inertial>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0"/>
-      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
+      <origin xyz="0.06 0.09 0" rpy="0 0 0"/>
+      <mass value="80"/>
+      <inertia ixx="2.2385641025641028" ixy="0.569846153846154" ixz="0" iyy="2.7134358974358976" iyz="0" izz="1.8586666666666667"/>
     </inertial>
   </link>
   <link name="boom">
     <inertial>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0"/>
-      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
+      <origin xyz="-0.55 0 0" rpy="0 0 0"/>
+      <mass value="40"/>
+      <inertia ixx="0.048333333333332895" ixy="0" ixz="0" iyy="4.057500000000001" iyz="0" izz="4.057500000000001"/>
     </inertial>
   </link>
   <link name="arm">
     <inertial>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0"/>
-      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
+      <origin xyz="0 -0.425 0" rpy="0 0 0"/>
+      <mass value="25"/>
+      <inertia ixx="1.5154166666666666" ixy="0" ixz="0" iyy="0.02041666666666675" iyz="0" izz="1.5154166666666666"/>
     </inertial>
   </link>
   <link name="upper_gripper">
     <inertial>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0"/>
-      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
+      <origin xyz="0 -0.14 0" rpy="0 0 0"/>
+      <mass value="2.4000000000000004"/>
+      <inertia ixx="0.016218400000000004" ixy="0" ixz="0" iyy="0.001076800000000001" iyz="0" izz="0.016218400000000004"/>
     </inertial>
   </link>
   <link name="upper_tip">
@@ -43,16 +43,16 @@
   </link>
   <link name="fixed_plate">
     <inertial>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0"/>
-      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
+      <origin xyz="0.03 0 0" rpy="0 0 0"/>
+      <mass value="4.800000000000001"/>
+      <inertia ixx="0.0021536000000000007" ixy="0" ixz="0" iyy="0.002516800000000001" iyz="0" izz="0.002516800000000001"/>
     </inertial>
   </link>
   <link name="lower_gripper">
     <inertial>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0"/>
-      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
+      <origin xyz="0 -0.14 0" rpy="0 0 0"/>
+      <mass value="2.4000000000000004"/>
+      <inertia ixx="0.016218400000000004" ixy="0" ixz="0" iyy="0.001076800000000001" iyz="0" izz="0.016218400000000004"/>
     </inertial>
   </link>
   <link name="lower_tip">
@@ -64,16 +64,16 @@
   </link>
   <link name="knighthead">
     <inertial>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0"/>
-      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
+      <origin xyz="0.06835 0 0" rpy="0 0 0"/>
+      <mass value="1.2000000000000002"/>
+      <inertia ixx="0.0003872000000000001" ixy="0" ixz="0" iyy="0.002062289" iyz="0" izz="0.002062289"/>
     </inertial>
   </link>
   <link name="gripper_rods">
     <inertial>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0"/>
-      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
+      <origin xyz="0.0584 0 0" rpy="0 0 0"/>
+      <mass value="1.2000000000000002"/>
+      <inertia ixx="0.0003872000000000001" ixy="0" ixz="0" iyy="0.0015578240000000004" iyz="0" izz="0.0015578240000000004"/>
     </inertial>
   </link>
   <link name="boom_cylinder_barrel">

@@ -33,7 +33,7 @@ fn collision(c: &mut Criterion) {
     let Ok(finger) = PartShape::from_mesh("upper_gripper", &upper.mesh) else {
         return;
     };
-    let frames = robot.frames(&robot.chain_angles(&m), m.opening_rad);
+    let frames = robot.frames_at(&m);
     let finger_pose = to_parry(&frames.chain[3]);
     let tip = frames.chain[4].translation.vector;
     let h = Vector3::from(robot.description().parts.brick_size_m) * 0.5;

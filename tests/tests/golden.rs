@@ -174,7 +174,7 @@ fn grasp_scene() -> FrameSpec {
     scene.add_brick([brick.x, 0.0, brick.z], core::f64::consts::FRAC_PI_2);
     let mut m = probe.machine;
     while m.opening_rad > 0.0 {
-        let fr = robot.frames(&robot.chain_angles(&m), m.opening_rad);
+        let fr = robot.frames_at(&m);
         if scene.update(&fr, m.opening_rad).grasped.is_some() {
             break;
         }

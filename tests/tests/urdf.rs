@@ -134,3 +134,49 @@ fn committed_urdf_is_up_to_date() {
         "assets/robot.urdf is stale: run `cargo xtask urdf`"
     );
 }
+
+#[test]
+fn urdf_links_carry_the_descriptions_masses_with_physical_inertias() {
+    let robot = Robot::builtin().unwrap();
+    let model = urdf_rs::read_from_string(&robot_urdf_string(&robot).unwrap()).unwrap();
+    let m = &robot.description().masses;
+    let mass = |name: &str| {
+        model
+            .links
+            .iter()
+            .find(|l| l.name == name)
+            .map(|l| l.inertial.mass.value)
+            .unwrap()
+    };
+    assert_eq!(mass("base_link"), m.base_kg);
+    assert_eq!(mass("boom"), m.boom_kg);
+    assert_eq!(mass("arm"), m.arm_kg);
+    let gripper: f64 = [
+        "fixed_plate",
+        "upper_gripper",
+        "lower_gripper",
+        "knighthead",
+        "gripper_rods",
+    ]
+    .iter()
+    .map(|n| mass(n))
+    .sum();
+    assert!((gripper - m.gripper_kg).abs() < 1e-9, "{gripper}");
+    for l in model.links.iter().filter(|l| l.inertial.mass.value > 0.0) {
+        let i = &l.inertial.inertia;
+        let t = nalgebra::Matrix3::new(
+            i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
+        );
+        // A rigid body's inertia is positive definite and its principal moments satisfy the
+        // triangle inequality: what a dynamics library checks before it accepts a link.
+        let e = t.symmetric_eigenvalues();
+        assert!(e.iter().all(|v| *v > 0.0), "{}: {e:?}", l.name);
+        for k in 0..3 {
+            assert!(
+                e[k] <= e[(k + 1) % 3] + e[(k + 2) % 3] + 1e-12,
+                "{}: {e:?}",
+                l.name
+            );
+        }
+    }
+}

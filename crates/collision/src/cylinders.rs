@@ -86,7 +86,7 @@ mod tests {
             let m = MachineJoints::from_array(core::array::from_fn(|k| {
                 l[k].lower + u * (l[k].upper - l[k].lower)
             }));
-            let frames = r.frames(&r.chain_angles(&m), m.opening_rad);
+            let frames = r.frames_at(&m);
             for (state, body) in r.cylinders(&frames, &m).iter().zip(r.cylinder_bodies()) {
                 let s = solid(state, body).unwrap();
                 let stroke = state.stroke_m.unwrap();

@@ -22,9 +22,7 @@ fn down_at(r: &Robot, x: f64, y: f64) -> MachineJoints {
 }
 
 fn clearances(scene: &mut Scene, r: &Robot, m: &MachineJoints) -> collision::Clearances {
-    scene
-        .update(&r.frames(&r.chain_angles(m), m.opening_rad), m.opening_rad)
-        .clearances
+    scene.update(&r.frames_at(m), m.opening_rad).clearances
 }
 
 #[test]

@@ -25,7 +25,7 @@ fn gripper_at(r: &Robot, mid: Vector3<f64>, opening: f64) -> MachineJoints {
 }
 
 fn tick(scene: &mut Scene, r: &Robot, m: &MachineJoints) -> Vec<GraspEvent> {
-    let f = r.frames(&r.chain_angles(m), m.opening_rad);
+    let f = r.frames_at(m);
     scene.update(&f, m.opening_rad).events.clone()
 }
 
@@ -69,15 +69,12 @@ fn closing_on_a_brick_grasps_it_and_it_moves_with_the_gripper() {
     let mut elsewhere = m;
     elsewhere.boom_rad += 0.3;
     elsewhere.opening_rad += 0.5;
-    scene.clearances_at(&r.frames(&r.chain_angles(&elsewhere), elsewhere.opening_rad));
+    scene.clearances_at(&r.frames_at(&elsewhere));
     assert!(scene.bricks()[b].is_grasped());
     assert_eq!(scene.bricks()[b].base_from_brick, held);
 
     // Lift and swing: the brick keeps its pose relative to the fixed plate.
-    let plate = |m: &MachineJoints| {
-        r.frames(&r.chain_angles(m), m.opening_rad)
-            .base_from_fixed_plate
-    };
+    let plate = |m: &MachineJoints| r.frames_at(m).base_from_fixed_plate;
     let rel0 =
         plate(&m).inverse() * Point3::from(scene.bricks()[b].base_from_brick.translation.vector);
     for _ in 0..100 {
@@ -119,7 +116,7 @@ fn a_brick_pressed_into_the_surface_is_released_onto_it() {
     let r = robot();
     let (mut scene, b, m) = grasp_straight_ahead(&r);
     // Pushed 4 mm down into the surface while held, then let go.
-    let f = r.frames(&r.chain_angles(&m), m.opening_rad);
+    let f = r.frames_at(&m);
     let mid = 0.5 * (f.chain[4].translation.vector + f.base_from_lower_tip.translation.vector);
     let mut pressed = gripper_at(&r, mid - Vector3::new(0.0, 0.004, 0.0), m.opening_rad);
     tick(&mut scene, &r, &pressed);
@@ -176,7 +173,7 @@ fn one_finger_touch_and_passing_through_do_not_grasp() {
     // Only the upper finger can reach: the brick stands beyond it, away from the lower one.
     let mut scene = Scene::generated(&r).unwrap();
     let m0 = gripper_at(&r, Vector3::new(1.2, 0.035, 0.0), 0.7);
-    let f = r.frames(&r.chain_angles(&m0), m0.opening_rad);
+    let f = r.frames_at(&m0);
     let up = f.chain[4].translation.vector;
     let low = f.base_from_lower_tip.translation.vector;
     let away = (up - low).normalize();
@@ -201,7 +198,7 @@ fn one_finger_touch_and_passing_through_do_not_grasp() {
 /// Independent of the scene's own contact list: both fingers' meshes within touching distance
 /// of the brick, on opposite sides of its centre along one brick axis.
 fn two_opposing_contacts(r: &Robot, scene: &Scene, brick: usize, m: &MachineJoints) -> bool {
-    let f = r.frames(&r.chain_angles(m), m.opening_rad);
+    let f = r.frames_at(m);
     let parts = collision::parts::generate(r.description());
     let half = Vector3::from(r.description().parts.brick_size_m) * 0.5;
     let b = scene.bricks()[brick].base_from_brick;

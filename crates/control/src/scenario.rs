@@ -210,7 +210,7 @@ impl Scenario {
         let mut opening = self.open_rad;
         while opening > lower {
             let q = grip_at(opening)?;
-            let f = robot.frames(&robot.chain_angles(&q), q.opening_rad);
+            let f = robot.frames_at(&q);
             if scene
                 .update(&f, q.opening_rad)
                 .events
@@ -367,7 +367,7 @@ mod tests {
                 *v += input.rates[j] * dt;
             }
             q = MachineJoints::from_array(a);
-            let f = r.frames(&r.chain_angles(&q), q.opening_rad);
+            let f = r.frames_at(&q);
             events.extend(scene.update(&f, q.opening_rad).events.iter().copied());
         }
         assert_eq!(

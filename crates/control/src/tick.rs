@@ -49,7 +49,7 @@ pub struct ControlCore {
 
 /// Joint rates for a Cartesian request: fingertip velocity (3), pitch rate, opening rate.
 fn cartesian_rates(robot: &Robot, q: &MachineJoints, v: &[f64; 5]) -> Option<[f64; 5]> {
-    let frames = robot.frames(&robot.chain_angles(q), q.opening_rad);
+    let frames = robot.frames_at(q);
     let j = kinematics::jacobian::upper_tip_machine(&frames.chain, robot.gear_ratio());
     let mut a = Matrix5::zeros();
     for c in 0..5 {
@@ -119,8 +119,7 @@ impl ControlCore {
     }
 
     fn frames_at(&self, q: &MachineJoints) -> kinematics::RobotFrames {
-        self.robot
-            .frames(&self.robot.chain_angles(q), q.opening_rad)
+        self.robot.frames_at(q)
     }
 
     /// One tick at daemon time `now`.

@@ -38,6 +38,54 @@ pub struct RobotDescription {
     #[serde(default)]
     pub ik: IkDescription,
     pub parts: PartsDescription,
+    pub hydraulics: HydraulicsDescription,
+    pub masses: MassesDescription,
+    pub controller: ControllerDescription,
+}
+
+/// The power unit and the swing drive's servo (the cylinders' valves are with each cylinder).
+#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct HydraulicsDescription {
+    pub supply_pa: f64,
+    pub return_pa: f64,
+    /// The swing motor's valve time constant.
+    pub swing_lag_s: f64,
+    /// The swing servo's gain: valve fraction per radian of swing error.
+    pub swing_servo_gain_per_rad: f64,
+}
+
+/// Lumped masses at the links' centres: the gravity loads the cylinders carry, and the URDF's
+/// `<inertial>` (each link a solid of its part's size).
+#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct MassesDescription {
+    pub base_kg: f64,
+    pub swing_kg: f64,
+    pub boom_kg: f64,
+    pub arm_kg: f64,
+    /// Fixed plate, fingers and wrist linkage together.
+    pub gripper_kg: f64,
+    pub brick_kg: f64,
+}
+
+/// The machine's own controller: its command watchdog and its sensors.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerDescription {
+    /// No valid command for this long: the valves close and the machine holds.
+    pub watchdog_s: f64,
+    /// Sensor noise (standard deviation) and resolution of each measured quantity.
+    pub stroke_noise_m: f64,
+    pub stroke_resolution_m: f64,
+    pub speed_noise_m_s: f64,
+    pub speed_resolution_m_s: f64,
+    pub pressure_noise_pa: f64,
+    pub pressure_resolution_pa: f64,
+    pub swing_noise_rad: f64,
+    pub swing_resolution_rad: f64,
+    pub swing_rate_noise_rad_s: f64,
+    pub swing_rate_resolution_rad_s: f64,
 }
 
 /// Sizes of the solids the part meshes are built from (the chain and pins fix the rest).
@@ -151,6 +199,12 @@ pub struct CylinderDescription {
     pub max_speed_m_s: f64,
     pub bore_m: f64,
     pub rod_diameter_m: f64,
+    /// The servo valve: spool time constant, dead band (fraction of full travel), the local
+    /// servo gain (spool fraction per metre of stroke error) and the length of each end cushion.
+    pub valve_lag_s: f64,
+    pub dead_band: f64,
+    pub servo_gain_per_m: f64,
+    pub cushion_m: f64,
 }
 
 /// The four cylinders: boom (swing → boom), arm (boom → arm), wrist (arm → knuckle), gripper
@@ -303,6 +357,15 @@ impl RobotDescription {
             positive(&format!("{f}.max_speed_m_s"), cyl.max_speed_m_s)?;
             positive(&format!("{f}.bore_m"), cyl.bore_m)?;
             positive(&format!("{f}.rod_diameter_m"), cyl.rod_diameter_m)?;
+            positive(&format!("{f}.valve_lag_s"), cyl.valve_lag_s)?;
+            positive(&format!("{f}.servo_gain_per_m"), cyl.servo_gain_per_m)?;
+            positive(&format!("{f}.cushion_m"), cyl.cushion_m)?;
+            if !(0.0..0.5).contains(&cyl.dead_band) {
+                return Err(DescriptionError::invalid(
+                    format!("{f}.dead_band"),
+                    "must be within [0, 0.5)",
+                ));
+            }
             if cyl.stroke_m >= cyl.retracted_length_m {
                 return Err(DescriptionError::invalid(
                     format!("{f}.stroke_m"),
@@ -320,6 +383,7 @@ impl RobotDescription {
             }
         }
         finite("ik.preferred_pitch_rad", self.ik.preferred_pitch_rad)?;
+        self.validate_machine()?;
 
         let p = &self.parts;
         for (name, v) in [
@@ -353,6 +417,78 @@ impl RobotDescription {
             ));
         }
         Ok(())
+    }
+}
+
+impl RobotDescription {
+    /// The power unit, masses and controller: every number positive, return below supply, and
+    /// the swing drive's speed stated.
+    fn validate_machine(&self) -> Result<(), DescriptionError> {
+        let h = &self.hydraulics;
+        let m = &self.masses;
+        let c = &self.controller;
+        for (name, v) in [
+            ("hydraulics.supply_pa", h.supply_pa),
+            ("hydraulics.return_pa", h.return_pa),
+            ("hydraulics.swing_lag_s", h.swing_lag_s),
+            (
+                "hydraulics.swing_servo_gain_per_rad",
+                h.swing_servo_gain_per_rad,
+            ),
+            ("masses.base_kg", m.base_kg),
+            ("masses.swing_kg", m.swing_kg),
+            ("masses.boom_kg", m.boom_kg),
+            ("masses.arm_kg", m.arm_kg),
+            ("masses.gripper_kg", m.gripper_kg),
+            ("masses.brick_kg", m.brick_kg),
+            ("controller.watchdog_s", c.watchdog_s),
+            ("controller.stroke_resolution_m", c.stroke_resolution_m),
+            ("controller.speed_resolution_m_s", c.speed_resolution_m_s),
+            (
+                "controller.pressure_resolution_pa",
+                c.pressure_resolution_pa,
+            ),
+            ("controller.swing_resolution_rad", c.swing_resolution_rad),
+            (
+                "controller.swing_rate_resolution_rad_s",
+                c.swing_rate_resolution_rad_s,
+            ),
+        ] {
+            positive(name, v)?;
+        }
+        for (name, v) in [
+            ("controller.stroke_noise_m", c.stroke_noise_m),
+            ("controller.speed_noise_m_s", c.speed_noise_m_s),
+            ("controller.pressure_noise_pa", c.pressure_noise_pa),
+            ("controller.swing_noise_rad", c.swing_noise_rad),
+            (
+                "controller.swing_rate_noise_rad_s",
+                c.swing_rate_noise_rad_s,
+            ),
+        ] {
+            finite(name, v)?;
+            if v < 0.0 {
+                return Err(DescriptionError::invalid(name, "must not be negative"));
+            }
+        }
+        if h.return_pa >= h.supply_pa {
+            return Err(DescriptionError::invalid(
+                "hydraulics.return_pa",
+                format!("must be below the supply pressure ({} Pa)", h.supply_pa),
+            ));
+        }
+        if self.joints.swing.max_speed_rad_s.is_none() {
+            return Err(DescriptionError::invalid(
+                "joints.swing.max_speed_rad_s",
+                "missing: the swing drive's top speed",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The swing drive's top speed (validated present).
+    pub fn swing_max_speed_rad_s(&self) -> f64 {
+        self.joints.swing.max_speed_rad_s.unwrap_or(f64::NAN)
     }
 }
 

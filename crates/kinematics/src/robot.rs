@@ -381,6 +381,11 @@ impl Robot {
             .all(|(r, v)| r.contains(v))
     }
 
+    /// Every frame at machine joints: the chain angles they map to, and their opening.
+    pub fn frames_at(&self, m: &MachineJoints) -> RobotFrames {
+        self.frames(&self.chain_angles(m), m.opening_rad)
+    }
+
     /// Every link frame for chain angles θ1..θ5 and an opening.
     pub fn frames(&self, chain: &JointAngles, opening_rad: f64) -> RobotFrames {
         let frames = closed_form::all_frames(chain, &self.offsets_m);

@@ -20,11 +20,7 @@ use urdf_rs::{Axis, Joint, JointLimit, JointType, Link, LinkName, Mimic, Pose as
 
 use crate::robot::{CYLINDER_NAMES, MachineJoints, Robot, RobotFrames};
 
-/// Working pressure for the nominal effort limits.
-const SUPPLY_PRESSURE_PA: f64 = 10.0e6;
-
 fn link(name: &str) -> Link {
-    // Inertial data is left at zero: vcr's model is kinematic and hydraulic, not rigid-body.
     Link {
         name: name.to_owned(),
         inertial: urdf_rs::Inertial::default(),
@@ -91,13 +87,9 @@ pub fn robot_urdf(robot: &Robot) -> urdf_rs::Robot {
     let lim = robot.limits();
     let g = robot.gear_ratio();
     let bodies = robot.cylinder_bodies();
-    let swing_speed = robot
-        .description()
-        .joints
-        .swing
-        .max_speed_rad_s
-        .unwrap_or(1.0);
-    let force = |k: usize| SUPPLY_PRESSURE_PA * PI * 0.25 * bodies[k].bore_m.powi(2);
+    let swing_speed = robot.description().swing_max_speed_rad_s();
+    let force =
+        |k: usize| robot.description().hydraulics.supply_pa * PI * 0.25 * bodies[k].bore_m.powi(2);
     // Nominal joint effort and speed at mid-range, from the cylinder's lever arm there.
     let mid = MachineJoints::from_array(core::array::from_fn(|k| {
         0.5 * (lim[k].lower + lim[k].upper)
@@ -304,6 +296,12 @@ pub fn robot_urdf(robot: &Robot) -> urdf_rs::Robot {
         }));
     }
 
+    for link in &mut links {
+        if let Some(i) = link_inertial(robot, &link.name) {
+            link.inertial = i;
+        }
+    }
+
     urdf_rs::Robot {
         name: robot.name().to_owned(),
         version: None,
@@ -311,6 +309,71 @@ pub fn robot_urdf(robot: &Robot) -> urdf_rs::Robot {
         joints,
         materials: Vec::new(),
     }
+}
+
+/// Each massive link: its share of the description's masses, the point in its frame it
+/// reaches to (its centre of mass is half way) and its cross-section.
+fn mass_layout(robot: &Robot, name: &str) -> Option<(f64, [f64; 3], [f64; 2])> {
+    let d = robot.description();
+    let (m, p) = (&d.masses, &d.parts);
+    let o = robot.offsets_m();
+    let xyz = |k: usize| [o[k].x, o[k].y, o[k].z];
+    let finger = p.finger_section_m;
+    let pin = [2.0 * p.boss_radius_m; 2];
+    let l = &d.linkage;
+    // The gripper's mass: the fixed plate carries most, the fingers and the linkage the rest.
+    Some(match name {
+        "base_link" => (m.base_kg, xyz(0), [p.base_size_m[0], p.base_size_m[2]]),
+        "swing" => (
+            m.swing_kg,
+            xyz(1),
+            [p.turntable_size_m[0], p.turntable_size_m[2]],
+        ),
+        "boom" => (m.boom_kg, xyz(2), p.boom_section_m),
+        "arm" => (m.arm_kg, xyz(3), p.arm_section_m),
+        "fixed_plate" => (
+            0.4 * m.gripper_kg,
+            [d.gripper.gear_center_distance_m, 0.0, 0.0],
+            finger,
+        ),
+        "upper_gripper" | "lower_gripper" => (0.2 * m.gripper_kg, xyz(4), finger),
+        "knighthead" => (0.1 * m.gripper_kg, [l.knighthead_length_m, 0.0, 0.0], pin),
+        "gripper_rods" => (0.1 * m.gripper_kg, [l.rod_length_m, 0.0, 0.0], pin),
+        _ => return None,
+    })
+}
+
+/// A link's `<inertial>`: a solid bar from its origin to the point it reaches, of its
+/// cross-section, with its mass; centre of mass half way, inertia about it.
+fn link_inertial(robot: &Robot, name: &str) -> Option<urdf_rs::Inertial> {
+    let (mass, reach, [h, w]) = mass_layout(robot, name)?;
+    let r = nalgebra::Vector3::from(reach);
+    let length = r.norm();
+    let u = if length > 1e-9 {
+        r / length
+    } else {
+        nalgebra::Vector3::y()
+    };
+    // Principal moments of a box: about the bar's axis, and across it.
+    let axial = mass / 12.0 * (h * h + w * w);
+    let across = mass / 12.0 * (length * length + 0.5 * (h * h + w * w));
+    let i = nalgebra::Matrix3::identity() * across + u * u.transpose() * (axial - across);
+    let c = 0.5 * r;
+    Some(urdf_rs::Inertial {
+        origin: UrdfPose {
+            xyz: Vec3([c.x, c.y, c.z]),
+            rpy: Vec3([0.0; 3]),
+        },
+        mass: urdf_rs::Mass { value: mass },
+        inertia: urdf_rs::Inertia {
+            ixx: i[(0, 0)],
+            ixy: i[(0, 1)],
+            ixz: i[(0, 2)],
+            iyy: i[(1, 1)],
+            iyz: i[(1, 2)],
+            izz: i[(2, 2)],
+        },
+    })
 }
 
 /// The URDF as XML text.

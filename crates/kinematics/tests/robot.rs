@@ -249,3 +249,43 @@ fn gripper_can_clamp_a_standard_brick_both_ways() {
     assert!(gap(lim.lower) < 0.053, "closed gap {}", gap(lim.lower));
     assert!(gap(lim.upper) > 0.240 + 0.05, "open gap {}", gap(lim.upper));
 }
+
+#[test]
+fn machine_parameters_are_checked_and_named() {
+    let bad =
+        |path: &[&str], v: toml::Value| field_of(with(|t| set(t, path, v.clone())).unwrap_err());
+    assert_eq!(
+        bad(&["hydraulics", "return_pa"], toml::Value::Float(20.0e6)),
+        "hydraulics.return_pa"
+    );
+    assert_eq!(
+        bad(&["masses", "boom_kg"], toml::Value::Float(-1.0)),
+        "masses.boom_kg"
+    );
+    assert_eq!(
+        bad(&["controller", "watchdog_s"], toml::Value::Float(0.0)),
+        "controller.watchdog_s"
+    );
+    assert_eq!(
+        bad(&["cylinders", "arm", "dead_band"], toml::Value::Float(0.7)),
+        "cylinders.arm.dead_band"
+    );
+    let no_swing_speed = with(|t| {
+        t["joints"]["swing"]
+            .as_table_mut()
+            .unwrap()
+            .remove("max_speed_rad_s");
+    });
+    assert_eq!(
+        field_of(no_swing_speed.unwrap_err()),
+        "joints.swing.max_speed_rad_s"
+    );
+    // A section left out is a parse error naming it, not a silent default.
+    let missing = with(|t| {
+        t.remove("controller");
+    });
+    assert!(
+        field_of(missing.unwrap_err()).contains("controller"),
+        "the error names the missing section"
+    );
+}

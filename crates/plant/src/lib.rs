@@ -13,9 +13,6 @@ pub mod convert;
 use kinematics::{MachineJoints, Robot};
 use serde::{Deserialize, Serialize};
 
-/// Supply and return pressures of the power unit.
-pub const SUPPLY_PA: f64 = 10.0e6;
-pub const RETURN_PA: f64 = 0.3e6;
 const GRAVITY_M_S2: f64 = 9.81;
 
 /// Parameters of one servo cylinder axis.
@@ -34,6 +31,9 @@ pub struct AxisParams {
     pub servo_gain_per_m: f64,
     /// Length of each end cushion.
     pub cushion_m: f64,
+    /// Supply and return pressures of the power unit.
+    pub supply_pa: f64,
+    pub return_pa: f64,
 }
 
 /// Parameters of the swing drive (hydraulic motor with its own servo).
@@ -59,30 +59,35 @@ impl Params {
     /// The nominal machine from the robot description.
     pub fn nominal(robot: &Robot) -> Self {
         let area = |d: f64| core::f64::consts::PI * 0.25 * d * d;
+        let d = robot.description();
+        let c = &d.cylinders;
+        let cylinders = [&c.boom, &c.arm, &c.wrist, &c.gripper];
         let axes = core::array::from_fn(|k| {
-            let b = &robot.cylinder_bodies()[k];
+            let b = cylinders[k];
             AxisParams {
                 max_speed_m_s: b.max_speed_m_s,
                 area_a_m2: area(b.bore_m),
                 area_b_m2: area(b.bore_m) - area(b.rod_diameter_m),
                 stroke_m: b.stroke_m,
-                valve_lag_s: 0.03,
-                dead_band: 0.03,
-                servo_gain_per_m: 60.0,
-                cushion_m: 0.008,
+                valve_lag_s: b.valve_lag_s,
+                dead_band: b.dead_band,
+                servo_gain_per_m: b.servo_gain_per_m,
+                cushion_m: b.cushion_m,
+                supply_pa: d.hydraulics.supply_pa,
+                return_pa: d.hydraulics.return_pa,
             }
         });
-        let swing = robot.description().joints.swing;
+        let swing = d.joints.swing;
         Self {
             axes,
             swing: SwingParams {
-                max_speed_rad_s: swing.max_speed_rad_s.unwrap_or(0.6),
-                lag_s: 0.12,
-                servo_gain_per_rad: 4.0,
+                max_speed_rad_s: d.swing_max_speed_rad_s(),
+                lag_s: d.hydraulics.swing_lag_s,
+                servo_gain_per_rad: d.hydraulics.swing_servo_gain_per_rad,
                 lower_rad: swing.lower_rad,
                 upper_rad: swing.upper_rad,
             },
-            masses_kg: [40.0, 25.0, 12.0],
+            masses_kg: [d.masses.boom_kg, d.masses.arm_kg, d.masses.gripper_kg],
         }
     }
 
@@ -160,27 +165,27 @@ fn step_axis(
         (s.spool - p.dead_band * s.spool.signum()) / (1.0 - p.dead_band)
     };
     let (p_a, p_b, speed) = if effective > 0.0 {
-        let p_a = (load_n + RETURN_PA * p.area_b_m2) / p.area_a_m2;
-        let dp = (SUPPLY_PA - p_a).max(0.0);
+        let p_a = (load_n + p.return_pa * p.area_b_m2) / p.area_a_m2;
+        let dp = (p.supply_pa - p_a).max(0.0);
         (
-            p_a.min(SUPPLY_PA),
-            RETURN_PA,
-            effective * p.max_speed_m_s * (dp / SUPPLY_PA).sqrt(),
+            p_a.min(p.supply_pa),
+            p.return_pa,
+            effective * p.max_speed_m_s * (dp / p.supply_pa).sqrt(),
         )
     } else if effective < 0.0 {
-        let p_b = (-load_n + RETURN_PA * p.area_a_m2) / p.area_b_m2;
-        let dp = (SUPPLY_PA - p_b).max(0.0);
+        let p_b = (-load_n + p.return_pa * p.area_a_m2) / p.area_b_m2;
+        let dp = (p.supply_pa - p_b).max(0.0);
         let v_max = p.max_speed_m_s * p.area_a_m2 / p.area_b_m2;
         (
-            RETURN_PA,
-            p_b.min(SUPPLY_PA),
-            effective * v_max * (dp / SUPPLY_PA).sqrt(),
+            p.return_pa,
+            p_b.min(p.supply_pa),
+            effective * v_max * (dp / p.supply_pa).sqrt(),
         )
     } else {
         // Holding: the trapped oil carries the load on one side.
-        let p_a = (load_n.max(0.0) + RETURN_PA * p.area_b_m2) / p.area_a_m2;
-        let p_b = ((-load_n).max(0.0) + RETURN_PA * p.area_a_m2) / p.area_b_m2;
-        (p_a.min(SUPPLY_PA), p_b.min(SUPPLY_PA), 0.0)
+        let p_a = (load_n.max(0.0) + p.return_pa * p.area_b_m2) / p.area_a_m2;
+        let p_b = ((-load_n).max(0.0) + p.return_pa * p.area_a_m2) / p.area_b_m2;
+        (p_a.min(p.supply_pa), p_b.min(p.supply_pa), 0.0)
     };
     // End cushions: speed into an end falls with the distance left.
     let room = if speed > 0.0 {
@@ -208,7 +213,7 @@ pub fn gravity_loads_n(
     m: &MachineJoints,
     payload_kg: f64,
 ) -> [f64; 4] {
-    let frames = robot.frames(&robot.chain_angles(m), m.opening_rad);
+    let frames = robot.frames_at(m);
     let Ok(levers) = robot.cylinder_lever_arms(m) else {
         return [0.0; 4];
     };
@@ -341,7 +346,8 @@ mod tests {
         for _ in 0..500 {
             step(&params, &mut state, &hold, &[5000.0, 0.0, 0.0, 0.0], 0.001);
         }
-        let expected = (5000.0 + RETURN_PA * params.axes[0].area_b_m2) / params.axes[0].area_a_m2;
+        let expected = (5000.0 + params.axes[0].return_pa * params.axes[0].area_b_m2)
+            / params.axes[0].area_a_m2;
         assert!((state.axes[0].pressure_a_pa - expected).abs() < 1.0);
     }
 

@@ -577,9 +577,7 @@ impl Writer {
         ns: u64,
         out: &mut Vec<FrameTransform>,
     ) {
-        let frames = self
-            .robot
-            .frames(&self.robot.chain_angles(q), q.opening_rad);
+        let frames = self.robot.frames_at(q);
         let base = format!("{prefix}/base_link");
         let stamp = Some(timestamp(ns));
         let transform = |parent: &str, child: String, p: &Isometry3<f64>| FrameTransform {
@@ -747,9 +745,7 @@ impl Writer {
 
     /// The cylinders, barrel and rod, rebuilt from their pins at this pose.
     fn cylinder_entity(&self, which: JointStatesTopic, q: &MachineJoints, ns: u64) -> SceneEntity {
-        let frames = self
-            .robot
-            .frames(&self.robot.chain_angles(q), q.opening_rad);
+        let frames = self.robot.frames_at(q);
         let color = colour(match which {
             JointStatesTopic::Real => &render::content::GHOST,
             _ => &render::content::CHROME,

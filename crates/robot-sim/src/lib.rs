@@ -189,17 +189,19 @@ impl SimRobot {
     /// A telemetry sample at `now`, with sensor noise and quantisation.
     pub fn telemetry(&mut self, now: u64, rng: &mut impl rand::Rng) -> Telemetry {
         let noise = self.noise;
+        let c = self.robot.description().controller;
         let mut sample = |sigma: f64, quantum: f64, v: f64| {
             let n = sigma * noise * (2.0 * rng.random::<f64>() - 1.0) * 3f64.sqrt();
             (((v + n) / quantum).round() * quantum) as f32
         };
         let cylinders: [CylinderState; 4] = core::array::from_fn(|k| {
             let s = self.state.axes[k];
+            let (pn, pr) = (c.pressure_noise_pa, c.pressure_resolution_pa);
             CylinderState {
-                stroke_m: sample(5.0e-5, 1.0e-5, s.stroke_m),
-                speed_m_s: sample(1.0e-4, 1.0e-4, s.speed_m_s),
-                pressure_a_pa: sample(5.0e3, 1.0e3, s.pressure_a_pa),
-                pressure_b_pa: sample(5.0e3, 1.0e3, s.pressure_b_pa),
+                stroke_m: sample(c.stroke_noise_m, c.stroke_resolution_m, s.stroke_m),
+                speed_m_s: sample(c.speed_noise_m_s, c.speed_resolution_m_s, s.speed_m_s),
+                pressure_a_pa: sample(pn, pr, s.pressure_a_pa),
+                pressure_b_pa: sample(pn, pr, s.pressure_b_pa),
             }
         });
         let (last_seq, last_send, last_recv) = self
@@ -214,8 +216,16 @@ impl SimRobot {
             last_command_receive_time_us: last_recv,
             status: self.status(),
             faults: self.faults,
-            swing_rad: sample(1.0e-4, 1.0e-5, self.state.swing_rad),
-            swing_rate_rad_s: sample(1.0e-3, 1.0e-3, self.state.swing_rate_rad_s),
+            swing_rad: sample(
+                c.swing_noise_rad,
+                c.swing_resolution_rad,
+                self.state.swing_rad,
+            ),
+            swing_rate_rad_s: sample(
+                c.swing_rate_noise_rad_s,
+                c.swing_rate_resolution_rad_s,
+                self.state.swing_rate_rad_s,
+            ),
             cylinders,
         };
         self.seq = self.seq.wrapping_add(1);

@@ -53,8 +53,9 @@ pub struct Options {
     pub seed: u64,
     /// Telemetry rate, sent whether or not commands arrive.
     pub telemetry_hz: f64,
-    /// No valid command for this long: valves close, the machine holds.
-    pub watchdog_ms: f64,
+    /// No valid command for this long: valves close, the machine holds (default: the robot
+    /// description's controller watchdog).
+    pub watchdog_ms: Option<f64>,
     /// How far the machine's parameters stray from the nominal model (fraction).
     pub mismatch: f64,
     /// Scale of the sensor noise (1 = nominal).
@@ -63,7 +64,8 @@ pub struct Options {
     pub payload_kg: f64,
     /// Bricks on the work surface: x, y, z of the bottom face's centre and yaw.
     pub bricks: Vec<[f64; 4]>,
-    pub brick_mass_kg: f64,
+    /// Each brick's mass (default: the robot description's).
+    pub brick_mass_kg: Option<f64>,
     /// Ground truth (not sent over the link), one JSON [`Truth`] per telemetry tick.
     pub truth: Option<PathBuf>,
     /// Stop after this many seconds (default: run until stopped).
@@ -87,14 +89,14 @@ pub struct Truth {
     pub grasped: bool,
 }
 
-fn check_ranges(a: &Options) -> Result<(), SimError> {
+fn check_ranges(a: &Options, watchdog_ms: f64, brick_mass_kg: f64) -> Result<(), SimError> {
     for (name, value, lo, hi) in [
         ("--telemetry-hz", a.telemetry_hz, 1.0, 1000.0),
-        ("--watchdog-ms", a.watchdog_ms, 1.0, 60_000.0),
+        ("--watchdog-ms", watchdog_ms, 1.0, 60_000.0),
         ("--mismatch", a.mismatch, 0.0, 0.9),
         ("--noise", a.noise, 0.0, 100.0),
         ("--payload-kg", a.payload_kg, 0.0, 100.0),
-        ("--brick-mass-kg", a.brick_mass_kg, 0.0, 100.0),
+        ("--brick-mass-kg", brick_mass_kg, 0.0, 100.0),
     ] {
         if !(value.is_finite() && (lo..=hi).contains(&value)) {
             return Err(SimError::OutOfRange {
@@ -113,7 +115,10 @@ fn check_ranges(a: &Options) -> Result<(), SimError> {
 pub fn run(robot: Robot, a: &Options) -> Result<String, SimError> {
     let impairment = a.impairment;
     impairment.validate().map_err(SimError::Impairment)?;
-    check_ranges(a)?;
+    let d = robot.description();
+    let watchdog_ms = a.watchdog_ms.unwrap_or(d.controller.watchdog_s * 1e3);
+    let brick_mass_kg = a.brick_mass_kg.unwrap_or(d.masses.brick_kg);
+    check_ranges(a, watchdog_ms, brick_mass_kg)?;
     let clock = MonotonicClock::new();
     let inner = transport::open(&a.link, clock)?;
     let mut transport = Conditioned::new(inner, clock, impairment, impairment, a.seed);
@@ -136,7 +141,7 @@ pub fn run(robot: Robot, a: &Options) -> Result<String, SimError> {
         }
         scene.add_brick([b[0], b[1], b[2]], b[3]);
     }
-    let mut ctl = SimRobot::new(robot.clone(), params, (a.watchdog_ms * 1000.0) as u64);
+    let mut ctl = SimRobot::new(robot.clone(), params, (watchdog_ms * 1000.0) as u64);
     ctl.payload_kg = a.payload_kg;
     ctl.noise = a.noise;
 
@@ -191,10 +196,10 @@ pub fn run(robot: Robot, a: &Options) -> Result<String, SimError> {
             let joints = ctl.joints();
             let mut grasped = false;
             if let Some(q) = joints {
-                let frames = robot.frames(&robot.chain_angles(&q), q.opening_rad);
+                let frames = robot.frames_at(&q);
                 grasped = scene.update(&frames, q.opening_rad).grasped.is_some();
             }
-            ctl.payload_kg = a.payload_kg + if grasped { a.brick_mass_kg } else { 0.0 };
+            ctl.payload_kg = a.payload_kg + if grasped { brick_mass_kg } else { 0.0 };
             let tel = ctl.telemetry(now, &mut rng);
             transport.send(&Message::Telemetry(tel))?;
             if let Some(w) = truth.as_mut() {

@@ -241,13 +241,14 @@ pub struct RobotSimArgs {
     /// Telemetry rate, sent whether or not commands arrive.
     #[arg(long, default_value_t = 100.0)]
     pub telemetry_hz: f64,
-    /// No valid command for this long: valves close, the machine holds.
-    #[arg(long, default_value_t = 200.0)]
-    pub watchdog_ms: f64,
+    /// No valid command for this long: valves close, the machine holds (default: the robot
+    /// description's `controller.watchdog_s`).
+    #[arg(long)]
+    pub watchdog_ms: Option<f64>,
     /// How far the simulated machine's parameters stray from the nominal model (fraction).
     #[arg(long, default_value_t = 0.0)]
     pub mismatch: f64,
-    /// Scale of the sensor noise (1 = nominal: 0.05 mm strokes, 0.1 mrad swing, 0.05 bar).
+    /// Scale of the sensor noise (1 = the robot description's `[controller]` noise).
     #[arg(long, default_value_t = 1.0)]
     pub noise: f64,
     /// Mass held in the gripper beyond any brick it grasps.
@@ -258,9 +259,9 @@ pub struct RobotSimArgs {
     /// cylinders while it is held, and where it ends up is in the ground truth.
     #[arg(long = "brick", value_name = "X,Y,Z,YAW", value_parser = parse_brick, allow_hyphen_values = true)]
     pub bricks: Vec<[f64; 4]>,
-    /// Mass of each brick.
-    #[arg(long, default_value_t = 2.9)]
-    pub brick_mass_kg: f64,
+    /// Mass of each brick (default: the robot description's `masses.brick_kg`).
+    #[arg(long)]
+    pub brick_mass_kg: Option<f64>,
     /// Ground truth (not sent over the link), one JSON object per telemetry tick.
     #[arg(long, value_name = "FILE")]
     pub truth: Option<PathBuf>,
