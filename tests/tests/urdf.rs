@@ -148,9 +148,13 @@ fn urdf_links_carry_the_descriptions_masses_with_physical_inertias() {
             .map(|l| l.inertial.mass.value)
             .unwrap()
     };
-    assert_eq!(mass("base_link"), m.base_kg);
-    assert_eq!(mass("boom"), m.boom_kg);
-    assert_eq!(mass("arm"), m.arm_kg);
+    for (link, kg) in [
+        ("base_link", m.base_kg),
+        ("boom", m.boom_kg),
+        ("arm", m.arm_kg),
+    ] {
+        assert!((mass(link) - kg).abs() < 1e-9, "{link}: {}", mass(link));
+    }
     let gripper: f64 = [
         "fixed_plate",
         "upper_gripper",
