@@ -35,7 +35,7 @@ pub struct Scenario {
     /// How long the operator holds still at each instant (grasp, swing, release).
     pub settle_s: f64,
     pub operator: OperatorModel,
-    pub link: ScenarioLink,
+    pub link: plant::SimulatedMachine,
     /// Pass marks for the acceptance test.
     pub tolerances: Tolerances,
 }
@@ -50,16 +50,6 @@ pub struct OperatorModel {
     pub tolerance_rad: f64,
     /// A step that takes longer is abandoned (and the run reported as not completed).
     pub step_timeout_s: f64,
-}
-
-#[derive(Clone, Debug, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct ScenarioLink {
-    pub delay_ms: f64,
-    pub jitter_ms: f64,
-    pub loss: f64,
-    pub mismatch: f64,
-    pub seed: u64,
 }
 
 #[derive(Clone, Copy, Debug, Deserialize, Serialize)]

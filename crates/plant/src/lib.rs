@@ -9,6 +9,9 @@
 //! chamber pressures follow from the load the piston holds (gravity, payload).
 
 pub mod convert;
+pub mod simulated;
+
+pub use simulated::SimulatedMachine;
 
 use kinematics::{MachineJoints, Robot};
 use serde::{Deserialize, Serialize};

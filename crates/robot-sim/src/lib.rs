@@ -23,6 +23,12 @@ pub struct Summary {
     pub telemetry: u64,
     pub watchdog_trips: u64,
     pub estops: u64,
+    /// Telemetry frames the link refused (a stalled device, a vanished peer): dropped.
+    pub send_errors: u64,
+    /// Reads that failed (an unplugged device): retried.
+    pub receive_errors: u64,
+    /// Ground-truth samples that could not be written or queued.
+    pub truth_write_errors: u64,
     pub link: wire::LinkStats,
 }
 

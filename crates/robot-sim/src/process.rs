@@ -1,22 +1,28 @@
-//! The simulated robot as a process (`vcrd robot-sim`): the far end of the link — a simulated machine controller behind a real
-//! serial, slcan, CAN or UDP transport, with its own watchdog and latched e-stop, emulating a
-//! slow link in both directions, and writing its ground truth to a file.
+//! The simulated robot running (`vcrd robot-sim`, or a thread of `vcrd run --sim`): the far
+//! end of the link — the machine controller behind a real serial, slcan, CAN or UDP
+//! transport, with its own watchdog and latched e-stop, emulating a slow link in both
+//! directions, and handing its ground truth to a file or a channel. A peer that misbehaves, a
+//! stalled device or a failed send never ends it: errors are counted and it goes on.
 
 use std::io::Write as _;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::SyncSender;
 use std::time::Duration;
 
+use collision::Scene;
 use kinematics::{MachineJoints, Robot};
-use plant::Params;
+use plant::{Params, SimulatedMachine};
+use rand::rngs::StdRng;
 use rand::{Rng as _, SeedableRng as _};
 use serde::{Deserialize, Serialize};
 use transport::LinkAddress;
 use wire::protocol::{Message, status_flags};
-use wire::{Clock as _, Conditioned, Impairment, MonotonicClock, Transport};
+use wire::{Clock as _, Conditioned, MonotonicClock, Transport};
 
 use crate::{STEP_US, SimRobot};
 
-/// Why the simulated robot could not start or go on.
+/// Why the simulated robot could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     #[error("{name} {value} is outside [{lo}, {hi}]")]
@@ -27,7 +33,7 @@ pub enum SimError {
         hi: f64,
     },
     #[error("link emulation: {0}")]
-    Impairment(String),
+    Machine(String),
     #[error("--brick {0:?} holds a number that is not finite")]
     Brick([f64; 4]),
     #[error(transparent)]
@@ -40,25 +46,33 @@ pub enum SimError {
     },
     #[error("the collision scene: {0}")]
     Scene(#[from] collision::MeshError),
-    #[error("writing the ground truth: {0}")]
-    Truth(#[from] serde_json::Error),
+    #[error("the summary: {0}")]
+    Json(#[from] serde_json::Error),
 }
 
-/// Everything the simulated robot process needs besides its robot description.
+/// Where the ground truth goes, one [`Truth`] per telemetry tick.
+#[derive(Clone, Debug, Default)]
+pub enum TruthSink {
+    #[default]
+    None,
+    /// One JSON object a line.
+    File(PathBuf),
+    /// A bounded queue; a full queue drops the sample.
+    Channel(SyncSender<Truth>),
+}
+
+/// Everything the simulated robot needs besides its robot description.
 #[derive(Clone, Debug)]
 pub struct Options {
     pub link: LinkAddress,
-    /// The emulated link, the same in each direction.
-    pub impairment: Impairment,
-    pub seed: u64,
+    /// The machine's mismatch and its link's impairment (the same in each direction).
+    pub machine: SimulatedMachine,
     /// Telemetry rate, sent whether or not commands arrive.
     pub telemetry_hz: f64,
     /// No valid command for this long: valves close, the machine holds (default: the robot
     /// description's controller watchdog).
     pub watchdog_ms: Option<f64>,
-    /// How far the machine's parameters stray from the nominal model (fraction).
-    pub mismatch: f64,
-    /// Scale of the sensor noise (1 = nominal).
+    /// Scale of the sensor noise (1 = the description's).
     pub noise: f64,
     /// Mass held in the gripper beyond any brick it grasps.
     pub payload_kg: f64,
@@ -66,16 +80,13 @@ pub struct Options {
     pub bricks: Vec<[f64; 4]>,
     /// Each brick's mass (default: the robot description's).
     pub brick_mass_kg: Option<f64>,
-    /// Ground truth (not sent over the link), one JSON [`Truth`] per telemetry tick.
-    pub truth: Option<PathBuf>,
+    pub truth: TruthSink,
     /// Stop after this many seconds (default: run until stopped).
     pub duration_s: Option<f64>,
-    /// Stop when standard input closes.
-    pub exit_on_stdin_close: bool,
 }
 
 /// The simulated machine's ground truth at one telemetry tick, on its own clock: what the
-/// `--truth` file holds, one JSON object a line, and what the daemon reads back.
+/// truth file holds, one JSON object a line, and what `vcrd run --sim` scores against.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Truth {
     pub t_us: u64,
@@ -93,7 +104,6 @@ fn check_ranges(a: &Options, watchdog_ms: f64, brick_mass_kg: f64) -> Result<(),
     for (name, value, lo, hi) in [
         ("--telemetry-hz", a.telemetry_hz, 1.0, 1000.0),
         ("--watchdog-ms", watchdog_ms, 1.0, 60_000.0),
-        ("--mismatch", a.mismatch, 0.0, 0.9),
         ("--noise", a.noise, 0.0, 100.0),
         ("--payload-kg", a.payload_kg, 0.0, 100.0),
         ("--brick-mass-kg", brick_mass_kg, 0.0, 100.0),
@@ -110,77 +120,168 @@ fn check_ranges(a: &Options, watchdog_ms: f64, brick_mass_kg: f64) -> Result<(),
     Ok(())
 }
 
-/// Runs the simulated robot until its duration ends or standard input closes (when asked);
-/// returns its summary as JSON.
-pub fn run(robot: Robot, a: &Options) -> Result<String, SimError> {
-    let impairment = a.impairment;
-    impairment.validate().map_err(SimError::Impairment)?;
-    let d = robot.description();
-    let watchdog_ms = a.watchdog_ms.unwrap_or(d.controller.watchdog_s * 1e3);
-    let brick_mass_kg = a.brick_mass_kg.unwrap_or(d.masses.brick_kg);
-    check_ranges(a, watchdog_ms, brick_mass_kg)?;
-    let clock = MonotonicClock::new();
-    let inner = transport::open(&a.link, clock)?;
-    let mut transport = Conditioned::new(inner, clock, impairment, impairment, a.seed);
-    let mut rng = rand::rngs::StdRng::seed_from_u64(a.seed.wrapping_mul(0x2545_f491_4f6c_dd1d));
-    let nominal = Params::nominal(&robot);
-    let params = nominal.perturbed(a.mismatch, || rng.random::<f64>());
-    let mut truth = match &a.truth {
-        Some(p) => Some(std::io::LineWriter::new(std::fs::File::create(p).map_err(
-            |source| SimError::Io {
-                what: format!("creating {}", p.display()),
-                source,
-            },
-        )?)),
-        None => None,
-    };
-    let mut scene = collision::Scene::generated(&robot)?;
-    for b in &a.bricks {
-        if b.iter().any(|v| !v.is_finite()) {
-            return Err(SimError::Brick(*b));
-        }
-        scene.add_brick([b[0], b[1], b[2]], b[3]);
-    }
-    let mut ctl = SimRobot::new(robot.clone(), params, (watchdog_ms * 1000.0) as u64);
-    ctl.payload_kg = a.payload_kg;
-    ctl.noise = a.noise;
+/// Where the ground truth is written, opened.
+enum TruthOut {
+    None,
+    File(std::io::LineWriter<std::fs::File>),
+    Channel(SyncSender<Truth>),
+}
 
-    let stdin_closed = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    if a.exit_on_stdin_close {
-        let closed = stdin_closed.clone();
-        std::thread::Builder::new()
-            .name("sim-stdin".into())
-            .spawn(move || {
-                let _ = std::io::copy(&mut std::io::stdin().lock(), &mut std::io::sink());
-                closed.store(true, std::sync::atomic::Ordering::SeqCst);
-            })
-            .map_err(|source| SimError::Io {
-                what: "starting the stdin watcher".into(),
-                source,
-            })?;
+impl TruthOut {
+    fn open(sink: &TruthSink) -> Result<Self, SimError> {
+        Ok(match sink {
+            TruthSink::None => Self::None,
+            TruthSink::File(p) => Self::File(std::io::LineWriter::new(
+                std::fs::File::create(p).map_err(|source| SimError::Io {
+                    what: format!("creating {}", p.display()),
+                    source,
+                })?,
+            )),
+            TruthSink::Channel(tx) => Self::Channel(tx.clone()),
+        })
     }
+
+    fn is_some(&self) -> bool {
+        !matches!(self, Self::None)
+    }
+
+    /// Writes a sample; a failed write is counted, never fatal.
+    fn write(&mut self, t: Truth, failures: &mut u64) {
+        let ok = match self {
+            Self::None => true,
+            Self::File(w) => {
+                serde_json::to_writer(&mut *w, &t).is_ok() && w.write_all(b"\n").is_ok()
+            }
+            Self::Channel(tx) => tx.try_send(t).is_ok(),
+        };
+        if !ok {
+            *failures += 1;
+        }
+    }
+}
+
+/// The running machine: its controller, its own collision scene, its link and its truth.
+struct Machine {
+    robot: Robot,
+    ctl: SimRobot,
+    scene: Scene,
+    link: Box<dyn Transport>,
+    rng: StdRng,
+    truth: TruthOut,
+    payload_kg: f64,
+    brick_mass_kg: f64,
+}
+
+impl Machine {
+    fn start(robot: Robot, a: &Options) -> Result<Self, SimError> {
+        a.machine.validate().map_err(SimError::Machine)?;
+        let d = robot.description();
+        let watchdog_ms = a.watchdog_ms.unwrap_or(d.controller.watchdog_s * 1e3);
+        let brick_mass_kg = a.brick_mass_kg.unwrap_or(d.masses.brick_kg);
+        check_ranges(a, watchdog_ms, brick_mass_kg)?;
+        let mut scene = Scene::generated(&robot)?;
+        for b in &a.bricks {
+            if b.iter().any(|v| !v.is_finite()) {
+                return Err(SimError::Brick(*b));
+            }
+            scene.add_brick([b[0], b[1], b[2]], b[3]);
+        }
+        let truth = TruthOut::open(&a.truth)?;
+        let clock = MonotonicClock::new();
+        let impairment = a.machine.impairment();
+        let seed = a.machine.seed;
+        let inner = transport::open(&a.link, clock)?;
+        let link = Box::new(Conditioned::new(inner, clock, impairment, impairment, seed));
+        let mut rng = StdRng::seed_from_u64(seed.wrapping_mul(0x2545_f491_4f6c_dd1d));
+        let params = Params::nominal(&robot).perturbed(a.machine.mismatch, || rng.random::<f64>());
+        let mut ctl = SimRobot::new(robot.clone(), params, (watchdog_ms * 1000.0) as u64);
+        ctl.payload_kg = a.payload_kg;
+        ctl.noise = a.noise;
+        Ok(Self {
+            robot,
+            ctl,
+            scene,
+            link,
+            rng,
+            truth,
+            payload_kg: a.payload_kg,
+            brick_mass_kg,
+        })
+    }
+
+    /// Sends one telemetry sample at `now` (after checking the grasp at the true pose) and
+    /// writes its ground truth.
+    fn telemetry(&mut self, now: u64) {
+        let joints = self.ctl.joints();
+        let grasped = joints.is_some_and(|q| {
+            let frames = self.robot.frames_at(&q);
+            self.scene.update(&frames, q.opening_rad).grasped.is_some()
+        });
+        self.ctl.payload_kg = self.payload_kg + if grasped { self.brick_mass_kg } else { 0.0 };
+        let tel = self.ctl.telemetry(now, &mut self.rng);
+        if self.link.send(&Message::Telemetry(tel)).is_err() {
+            // A stalled device or a vanished peer: the frame is dropped and counted.
+            self.ctl.summary.send_errors += 1;
+        }
+        if self.truth.is_some() {
+            let sample = Truth {
+                t_us: now,
+                swing_rad: self.ctl.state.swing_rad,
+                strokes_m: core::array::from_fn(|k| self.ctl.state.axes[k].stroke_m),
+                joints,
+                tip_m: self.ctl.tip_m().map(|t| [t.x, t.y, t.z]),
+                enabled: tel.status & status_flags::ENABLED != 0,
+                bricks: self.scene.bricks().iter().map(brick_pose).collect(),
+                grasped,
+            };
+            self.truth
+                .write(sample, &mut self.ctl.summary.truth_write_errors);
+        }
+    }
+}
+
+/// A brick's bottom-face centre and its yaw about +y, from where its x axis points.
+fn brick_pose(b: &collision::scene::Brick) -> [f64; 4] {
+    let p = b.base_from_brick;
+    let t = p.translation.vector;
+    let x = p.rotation * nalgebra::Vector3::x();
+    [t.x, t.y, t.z, (-x.z).atan2(x.x)]
+}
+
+/// Runs the simulated robot until its duration ends or `stop` is set; returns its summary as
+/// JSON. Only a bad start is an error: once running, nothing a peer does ends it.
+pub fn run(robot: Robot, a: &Options, stop: &AtomicBool) -> Result<String, SimError> {
+    let mut m = Machine::start(robot, a)?;
+    let clock = MonotonicClock::new();
     let period_us = (1.0e6 / a.telemetry_hz) as u64;
     let end_us = a.duration_s.map(|d| (d.max(0.0) * 1.0e6) as u64);
     let mut next_step = clock.now_us();
     let mut next_telemetry = next_step;
     loop {
         let now = clock.now_us();
-        if end_us.is_some_and(|e| now >= e)
-            || stdin_closed.load(std::sync::atomic::Ordering::SeqCst)
-        {
+        if end_us.is_some_and(|e| now >= e) || stop.load(Ordering::SeqCst) {
             break;
         }
         let wake = next_step.min(next_telemetry);
         let wait = Duration::from_micros(wake.saturating_sub(now));
-        if let Some(m) = transport.recv(wait)? {
-            ctl.on_message(m, clock.now_us());
-            continue;
+        match m.link.recv(wait) {
+            Ok(Some(msg)) => {
+                m.ctl.on_message(msg, clock.now_us());
+                continue;
+            }
+            Ok(None) => {}
+            Err(_) => {
+                // An unplugged adapter or a broken line: counted; the watchdog holds the
+                // machine meanwhile, and a device that comes back is read again.
+                m.ctl.summary.receive_errors += 1;
+                std::thread::sleep(wait.min(Duration::from_millis(10)));
+            }
         }
         let now = clock.now_us();
         // Catch up on physics in fixed steps (bounded, so a stall does not spin forever).
         let mut steps = 0;
         while next_step <= now && steps < 100 {
-            ctl.step(next_step);
+            m.ctl.step(next_step);
             next_step += STEP_US;
             steps += 1;
         }
@@ -192,45 +293,9 @@ pub fn run(robot: Robot, a: &Options) -> Result<String, SimError> {
             if next_telemetry <= now {
                 next_telemetry = now + period_us;
             }
-            // The machine's own contact with the bricks, at its true pose.
-            let joints = ctl.joints();
-            let mut grasped = false;
-            if let Some(q) = joints {
-                let frames = robot.frames_at(&q);
-                grasped = scene.update(&frames, q.opening_rad).grasped.is_some();
-            }
-            ctl.payload_kg = a.payload_kg + if grasped { brick_mass_kg } else { 0.0 };
-            let tel = ctl.telemetry(now, &mut rng);
-            transport.send(&Message::Telemetry(tel))?;
-            if let Some(w) = truth.as_mut() {
-                let line = Truth {
-                    t_us: now,
-                    swing_rad: ctl.state.swing_rad,
-                    strokes_m: core::array::from_fn(|k| ctl.state.axes[k].stroke_m),
-                    joints,
-                    tip_m: ctl.tip_m().map(|t| [t.x, t.y, t.z]),
-                    enabled: tel.status & status_flags::ENABLED != 0,
-                    bricks: scene
-                        .bricks()
-                        .iter()
-                        .map(|b| {
-                            let p = b.base_from_brick;
-                            let t = p.translation.vector;
-                            // Yaw about +y, from where the brick's x axis points.
-                            let x = p.rotation * nalgebra::Vector3::x();
-                            [t.x, t.y, t.z, (-x.z).atan2(x.x)]
-                        })
-                        .collect(),
-                    grasped,
-                };
-                serde_json::to_writer(&mut *w, &line)?;
-                w.write_all(b"\n").map_err(|source| SimError::Io {
-                    what: "writing the ground truth".into(),
-                    source,
-                })?;
-            }
+            m.telemetry(now);
         }
     }
-    ctl.summary.link = transport.stats();
-    Ok(serde_json::to_string(&ctl.summary)?)
+    m.ctl.summary.link = m.link.stats();
+    Ok(serde_json::to_string(&m.ctl.summary)?)
 }

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use clap::{Args, Parser, Subcommand};
+use robot_sim::process::TruthSink;
 
 #[derive(Debug, Parser)]
 #[command(name = "vcrd", version, about = "vcr: the virtual construction robot")]
@@ -387,24 +388,23 @@ impl RobotSimArgs {
         let link = self.link().context("no transport given")?;
         Ok(robot_sim::process::Options {
             link,
-            impairment: wire::Impairment {
+            machine: plant::SimulatedMachine {
                 delay_ms: self.delay_ms,
                 jitter_ms: self.jitter_ms,
                 loss: self.loss,
                 duplicate: self.duplicate,
                 reorder: self.reorder,
+                mismatch: self.mismatch,
+                seed: self.seed,
             },
-            seed: self.seed,
             telemetry_hz: self.telemetry_hz,
             watchdog_ms: self.watchdog_ms,
-            mismatch: self.mismatch,
             noise: self.noise,
             payload_kg: self.payload_kg,
             bricks: self.bricks.clone(),
             brick_mass_kg: self.brick_mass_kg,
-            truth: self.truth.clone(),
+            truth: self.truth.clone().map_or(TruthSink::None, TruthSink::File),
             duration_s: self.duration,
-            exit_on_stdin_close: self.exit_on_stdin_close,
         })
     }
 }

@@ -14,7 +14,7 @@ pub struct Config {
     pub robot: String,
     pub control: ControlConfig,
     pub link: LinkConfig,
-    pub sim: SimConfig,
+    pub sim: plant::SimulatedMachine,
     pub input: InputConfig,
     pub predictor: PredictorConfig,
     pub safety: SafetyConfig,
@@ -83,16 +83,6 @@ pub struct LinkConfig {
     pub slcan_bitrate_code: u8,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SimConfig {
-    pub delay_ms: f64,
-    pub jitter_ms: f64,
-    pub loss: f64,
-    pub mismatch: f64,
-    pub seed: u64,
-}
-
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InputKind {
@@ -150,18 +140,6 @@ impl Default for LinkConfig {
     }
 }
 
-impl Default for SimConfig {
-    fn default() -> Self {
-        Self {
-            delay_ms: 250.0,
-            jitter_ms: 20.0,
-            loss: 0.02,
-            mismatch: 0.1,
-            seed: 1,
-        }
-    }
-}
-
 impl Default for InputConfig {
     fn default() -> Self {
         Self {
@@ -210,6 +188,8 @@ slcan_bitrate_code = 6   # slcan S-code: 6 = 500 kbit/s, 8 = 1 Mbit/s
 delay_ms = 250.0         # one-way delay, each direction
 jitter_ms = 20.0         # ± jitter around it
 loss = 0.02              # probability a message is lost, each direction
+duplicate = 0.0          # probability a message is delivered twice
+reorder = 0.0            # probability a message may overtake earlier ones
 mismatch = 0.1           # how far the machine's parameters stray from the model (fraction)
 seed = 1                 # seeds the link emulation and the mismatch
 
@@ -293,21 +273,7 @@ impl Config {
                 self.control.rate_hz
             ));
         }
-        wire::Impairment {
-            delay_ms: self.sim.delay_ms,
-            jitter_ms: self.sim.jitter_ms,
-            loss: self.sim.loss,
-            duplicate: 0.0,
-            reorder: 0.0,
-        }
-        .validate()
-        .map_err(|e| format!("sim: {e}"))?;
-        if !(0.0..=0.9).contains(&self.sim.mismatch) {
-            return Err(format!(
-                "sim.mismatch = {} is outside [0, 0.9]",
-                self.sim.mismatch
-            ));
-        }
+        self.sim.validate().map_err(|e| format!("sim.{e}"))?;
         if self.link.transport != TransportKind::Sim && self.link.device.is_empty() {
             return Err(format!(
                 "link.device is needed for transport {:?}",

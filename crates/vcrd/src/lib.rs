@@ -3,12 +3,9 @@
 //! decide. `main.rs` only parses arguments and reports errors.
 
 pub mod args;
+pub mod commands;
 pub mod config;
 pub mod daemon;
-pub mod eval;
-pub mod experiment;
 pub mod gamepad;
-pub mod replay;
-pub mod robot_sim;
 pub mod rt;
 pub mod tools;

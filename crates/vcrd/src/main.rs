@@ -9,7 +9,8 @@ use std::process::ExitCode;
 use clap::Parser as _;
 
 use vcrd::args::{Cli, Command};
-use vcrd::{daemon, eval, experiment, replay, robot_sim, tools};
+use vcrd::commands::{eval, experiment, replay, robot_sim};
+use vcrd::{daemon, tools};
 
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {

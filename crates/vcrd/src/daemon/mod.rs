@@ -34,7 +34,7 @@ use self::control::{Display, Rates};
 use self::input::InputSource;
 use self::link::Queued;
 use self::outputs::Outputs;
-use self::sim::TruthTail;
+use self::sim::{SimThread, TruthTail};
 use self::status::{Status, status_line};
 use crate::config::{Config, DEFAULT_CONFIG, InputKind, TransportKind};
 
@@ -123,8 +123,8 @@ pub fn run_config(
     }
     let (mut sim, transport) = if config.link.transport == TransportKind::Sim {
         let (transport, port) = sim::sim_link()?;
-        let (child, truth) = sim::spawn_sim(&config, port)?;
-        (Some((child, truth)), transport)
+        let (thread, truth) = SimThread::start(&config, robot.clone(), port)?;
+        (Some((thread, TruthTail::new(truth))), transport)
     } else {
         (None, link::open_link(&config, clock)?)
     };
@@ -202,13 +202,12 @@ pub fn run_config(
             })?
     };
 
-    let mut truth = sim.as_ref().map(|(_, p)| TruthTail::new(p.clone()));
     let stop_when = |done: &AtomicBool| {
         STOP.load(Ordering::SeqCst)
             || duration_s.is_some_and(|d| clock.now_us() as f64 >= d * 1e6)
             || done.load(Ordering::SeqCst)
     };
-    let errors = watch(&status_rx, truth.as_mut(), &record, || {
+    let errors = watch(&status_rx, sim.as_mut(), &record, clock, || {
         stop_when(&input_done)
     });
 
@@ -219,10 +218,8 @@ pub fn run_config(
     let (sent, link_stats) = link_thread
         .join()
         .unwrap_or((0, wire::LinkStats::default()));
-    if let Some((child, truth_path)) = sim.as_mut() {
-        let _ = child.kill();
-        let _ = child.wait();
-        let _ = std::fs::remove_file(truth_path);
+    if let Some((thread, _)) = sim {
+        thread.stop();
     }
     drop(record);
     let (recording, live_port) = outputs.finish();
@@ -310,14 +307,27 @@ fn input_source(
 /// prediction against the simulator's truth, and returns those errors (mm) once `stop` says.
 fn watch(
     status_rx: &Receiver<Status>,
-    mut truth: Option<&mut TruthTail>,
+    mut sim: Option<&mut (SimThread, TruthTail)>,
     record: &RecordSender,
+    clock: MonotonicClock,
     stop: impl Fn() -> bool,
 ) -> Vec<f64> {
     let mut errors = Vec::new();
     let mut offset_us: Option<f64> = None;
     while !stop() {
-        if let Some(t) = truth.as_deref_mut() {
+        if let Some((thread, _)) = sim.as_deref_mut()
+            && let Some(why) = thread.take_exit()
+        {
+            // The machine is lost: the link watchdog stops commanding and alarms.
+            let line = format!("error: the simulated robot stopped: {why}; the machine is lost");
+            warn(&line);
+            record.send(Record::Log {
+                t_us: clock.now_us(),
+                level: Level::Error,
+                text: line,
+            });
+        }
+        if let Some((_, t)) = sim.as_deref_mut() {
             t.read_new(|sample| {
                 // On the daemon's clock: robot time = daemon time + offset.
                 if let (Some(off), Some(joints)) = (offset_us, sample.joints) {
@@ -333,7 +343,7 @@ fn watch(
         }
         if let Ok(s) = status_rx.recv_timeout(Duration::from_millis(50)) {
             offset_us = s.offset_us.or(offset_us);
-            let err = truth.as_deref_mut().and_then(|t| t.error_mm(&s));
+            let err = sim.as_deref_mut().and_then(|(_, t)| t.error_mm(&s));
             if let Some(e) = err {
                 errors.push(e);
             }

@@ -1,56 +1,92 @@
-//! The built-in simulated robot for `--sim`: started as its own process over UDP on
-//! loopback, and its ground-truth file followed to score the prediction.
+//! The built-in simulated robot for `--sim`: the robot-sim crate's machine on its own thread,
+//! over UDP on loopback through its emulated slow link, with its ground truth handed back
+//! through a bounded queue to score the prediction.
 
 use std::collections::VecDeque;
-use std::io::BufRead as _;
-use std::path::PathBuf;
-use std::process::{Child, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, TryRecvError, sync_channel};
+use std::thread::JoinHandle;
 
 use anyhow::Context as _;
-use robot_sim::process::Truth;
-use transport::UdpTransport;
+use kinematics::Robot;
+use robot_sim::process::{Options, SimError, Truth, TruthSink};
+use transport::{LinkAddress, UdpTransport};
 use wire::Transport;
 
 use super::status::Status;
 use crate::config::Config;
 
-/// Starts the simulated robot, sending to the daemon's own UDP port. It binds a port of its
-/// own choosing: nothing is picked and released here for another process to take first.
-pub fn spawn_sim(c: &Config, daemon_port: u16) -> anyhow::Result<(Child, PathBuf)> {
-    let exe = std::env::current_exe().context("finding the vcrd executable")?;
-    let truth = std::env::temp_dir().join(format!("vcr-sim-truth-{}.jsonl", std::process::id()));
-    let child = std::process::Command::new(exe)
-        .args(["robot-sim", "--udp", "127.0.0.1:0", "--udp-peer"])
-        .arg(format!("127.0.0.1:{daemon_port}"))
-        .args([
-            "--delay-ms",
-            &c.sim.delay_ms.to_string(),
-            "--jitter-ms",
-            &c.sim.jitter_ms.to_string(),
-        ])
-        .args([
-            "--loss",
-            &c.sim.loss.to_string(),
-            "--mismatch",
-            &c.sim.mismatch.to_string(),
-        ])
-        .args(["--seed", &c.sim.seed.to_string()])
-        .args(
-            c.scene
-                .bricks
-                .iter()
-                .flat_map(|[x, y, z, yaw]| ["--brick".to_owned(), format!("{x},{y},{z},{yaw}")]),
-        )
-        .arg("--truth")
-        .arg(&truth)
-        // It stops when this process ends, however it ends: its stdin closes.
-        .arg("--exit-on-stdin-close")
-        .stdin(Stdio::piped())
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .context("starting the simulated robot")?;
-    Ok((child, truth))
+/// How many ground-truth samples may wait for the main thread (a few seconds' worth).
+const TRUTH_QUEUE: usize = 1024;
+
+/// The simulated robot running on its thread.
+#[derive(Debug)]
+pub struct SimThread {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<Result<String, SimError>>>,
+}
+
+impl SimThread {
+    /// Starts the machine the configuration describes, sending to the daemon's UDP port.
+    pub fn start(
+        config: &Config,
+        robot: Robot,
+        daemon_port: u16,
+    ) -> anyhow::Result<(Self, Receiver<Truth>)> {
+        let (truth_tx, truth_rx) = sync_channel(TRUTH_QUEUE);
+        let options = Options {
+            link: LinkAddress::Udp {
+                bind: "127.0.0.1:0".into(),
+                peer: Some(std::net::SocketAddr::from(([127, 0, 0, 1], daemon_port))),
+            },
+            machine: config.sim,
+            telemetry_hz: 100.0,
+            watchdog_ms: None,
+            noise: 1.0,
+            payload_kg: 0.0,
+            bricks: config.scene.bricks.clone(),
+            brick_mass_kg: None,
+            truth: TruthSink::Channel(truth_tx),
+            duration_s: None,
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = {
+            let stop = stop.clone();
+            std::thread::Builder::new()
+                .name("vcr-sim".into())
+                .spawn(move || robot_sim::process::run(robot, &options, &stop))
+                .context("starting the simulated robot")?
+        };
+        Ok((
+            Self {
+                stop,
+                thread: Some(thread),
+            },
+            truth_rx,
+        ))
+    }
+
+    /// Why the simulated robot stopped, once, if it stopped by itself.
+    pub fn take_exit(&mut self) -> Option<String> {
+        if !self.thread.as_ref().is_some_and(JoinHandle::is_finished) {
+            return None;
+        }
+        let why = match self.thread.take()?.join() {
+            Ok(Ok(_)) => "it stopped".to_owned(),
+            Ok(Err(e)) => e.to_string(),
+            Err(_) => "it panicked".to_owned(),
+        };
+        Some(why)
+    }
+
+    /// Stops it and waits for it.
+    pub fn stop(mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }
 
 /// The daemon's end of the link to the simulated robot, and its port; it answers whoever
@@ -64,53 +100,38 @@ pub fn sim_link() -> anyhow::Result<(Box<dyn Transport>, u16)> {
     Ok((Box::new(t), port))
 }
 
-/// Follows the simulator's ground-truth file and scores the prediction against it.
+/// The simulator's ground truth as it arrives, and the prediction scored against it.
+#[derive(Debug)]
 pub struct TruthTail {
-    path: PathBuf,
-    reader: Option<std::io::BufReader<std::fs::File>>,
+    samples: Receiver<Truth>,
     recent: VecDeque<(u64, [f64; 3])>,
 }
 
 impl TruthTail {
-    pub fn new(path: PathBuf) -> Self {
+    pub fn new(samples: Receiver<Truth>) -> Self {
         Self {
-            path,
-            reader: None,
+            samples,
             recent: VecDeque::with_capacity(512),
         }
     }
 
-    /// Reads the lines written since the last call, handing each sample to `on_sample`.
+    /// Takes the samples that arrived since the last call, handing each to `on_sample`.
     pub fn read_new(&mut self, mut on_sample: impl FnMut(&Truth)) {
-        if self.reader.is_none() {
-            self.reader = std::fs::File::open(&self.path)
-                .ok()
-                .map(std::io::BufReader::new);
-        }
-        let Some(reader) = self.reader.as_mut() else {
-            return;
-        };
-        let mut line = String::new();
-        while reader.read_line(&mut line).is_ok_and(|n| n > 0) {
-            if !line.ends_with('\n') {
-                // Half a line: the simulator is still writing it. Read it again next time.
-                let back = -(line.len() as i64);
-                let _ = std::io::Seek::seek_relative(reader, back);
-                break;
-            }
-            if let Ok(sample) = serde_json::from_str::<Truth>(&line) {
-                if let Some(tip) = sample.tip_m {
-                    if self.recent.len() == self.recent.capacity() {
-                        self.recent.pop_front();
+        loop {
+            match self.samples.try_recv() {
+                Ok(sample) => {
+                    if let Some(tip) = sample.tip_m {
+                        if self.recent.len() == self.recent.capacity() {
+                            self.recent.pop_front();
+                        }
+                        self.recent.push_back((sample.t_us, tip));
                     }
-                    self.recent.push_back((sample.t_us, tip));
+                    on_sample(&sample);
                 }
-                on_sample(&sample);
+                Err(TryRecvError::Empty | TryRecvError::Disconnected) => return,
             }
-            line.clear();
         }
     }
-
     /// Fingertip error (mm) of a status snapshot's prediction against the truth at the same
     /// instant (robot time = daemon time + clock offset).
     pub fn error_mm(&mut self, s: &Status) -> Option<f64> {

@@ -11,11 +11,7 @@ use crate::config::{Config, InputKind, TransportKind};
 fn config_for(s: &Scenario, scenario_path: &Path, recording: &Path, predictor: bool) -> Config {
     let mut c = Config::default();
     c.link.transport = TransportKind::Sim;
-    c.sim.delay_ms = s.link.delay_ms;
-    c.sim.jitter_ms = s.link.jitter_ms;
-    c.sim.loss = s.link.loss;
-    c.sim.mismatch = s.link.mismatch;
-    c.sim.seed = s.link.seed;
+    c.sim = s.link;
     c.predictor.nominal_one_way_delay_ms = s.link.delay_ms;
     c.predictor.enabled = predictor;
     c.input.kind = InputKind::Scenario;

@@ -1,0 +1,63 @@
+//! The simulated machine as a configuration, a scenario and the `robot-sim` command line all
+//! state it: how its parameters stray from the nominal model, the link impairments it sees in
+//! each direction, and the seed of both. One type for all three.
+
+use serde::{Deserialize, Serialize};
+use wire::Impairment;
+
+/// A simulated machine behind an emulated link.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimulatedMachine {
+    /// One-way delay, each direction.
+    pub delay_ms: f64,
+    /// ± jitter around the delay.
+    pub jitter_ms: f64,
+    /// Probability that a message is lost, each direction.
+    pub loss: f64,
+    /// Probability that a message is delivered twice.
+    pub duplicate: f64,
+    /// Probability that a message may overtake earlier ones.
+    pub reorder: f64,
+    /// How far the machine's parameters stray from the model (fraction).
+    pub mismatch: f64,
+    /// Seeds the link emulation and the mismatch.
+    pub seed: u64,
+}
+
+/// The built-in simulated robot of `vcrd run --sim`: a slow radio link of 250 ms each way.
+impl Default for SimulatedMachine {
+    fn default() -> Self {
+        Self {
+            delay_ms: 250.0,
+            jitter_ms: 20.0,
+            loss: 0.02,
+            duplicate: 0.0,
+            reorder: 0.0,
+            mismatch: 0.1,
+            seed: 1,
+        }
+    }
+}
+
+impl SimulatedMachine {
+    /// The link's impairment, the same each way.
+    pub fn impairment(&self) -> Impairment {
+        Impairment {
+            delay_ms: self.delay_ms,
+            jitter_ms: self.jitter_ms,
+            loss: self.loss,
+            duplicate: self.duplicate,
+            reorder: self.reorder,
+        }
+    }
+
+    /// Checks the numbers; names the bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        self.impairment().validate()?;
+        if !(self.mismatch.is_finite() && (0.0..=0.9).contains(&self.mismatch)) {
+            return Err(format!("mismatch = {} is outside [0, 0.9]", self.mismatch));
+        }
+        Ok(())
+    }
+}
