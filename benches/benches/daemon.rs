@@ -135,7 +135,7 @@ fn recorder(queue_len: usize) -> anyhow::Result<record::Recorder> {
         latest: None,
     };
     let target: Box<dyn record::RecordTarget> = Box::new(std::io::Cursor::new(Vec::<u8>::new()));
-    record::Recorder::start_with(robot, options, Some(target))
+    Ok(record::Recorder::start_with(robot, options, Some(target))?)
 }
 
 criterion_group!(benches, daemon);

@@ -116,7 +116,7 @@ pub const CONFINED: &[(&str, &[&str])] = &[
     ("tokio", &["live"]),
     ("rustls", &["live"]),
     ("plotters", &["experiment"]),
-    ("anyhow", &["vcrd", "record", "live", "experiment"]),
+    ("anyhow", &["vcrd"]),
 ];
 
 /// No crate under `crates/` may hold more than this share of its lines of Rust.

@@ -167,17 +167,21 @@ pub fn evaluate(
 }
 
 /// Evaluates every condition and prints the table (or JSON).
-pub fn run(robot: &Robot, a: &EvalOptions) -> anyhow::Result<String> {
+pub fn run(robot: &Robot, a: &EvalOptions) -> Result<String, crate::ExperimentError> {
+    let invalid = |m: String| Err(crate::ExperimentError::Invalid(m));
     if !(a.duration_s.is_finite() && a.duration_s > 0.0 && a.duration_s <= 3600.0) {
-        anyhow::bail!("--duration {} is outside (0, 3600] s", a.duration_s);
+        return invalid(format!(
+            "--duration {} is outside (0, 3600] s",
+            a.duration_s
+        ));
     }
     for d in &a.delays_ms {
         if !(d.is_finite() && (0.0..=10_000.0).contains(d)) {
-            anyhow::bail!("delay {d} ms is outside [0, 10000]");
+            return invalid(format!("delay {d} ms is outside [0, 10000]"));
         }
     }
     if !(0.0..=0.9).contains(&a.loss) || !(0.0..=0.9).contains(&a.mismatch) {
-        anyhow::bail!("--loss and --mismatch must be within [0, 0.9]");
+        return invalid("--loss and --mismatch must be within [0, 0.9]".into());
     }
     let results: Vec<Condition> = a
         .delays_ms

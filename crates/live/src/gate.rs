@@ -5,13 +5,13 @@
 
 use std::sync::Arc;
 
-use anyhow::Context as _;
 use rustls::pki_types::pem::PemObject as _;
 use rustls::pki_types::{CertificateDer, PrivateKeyDer};
 use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
 use tokio::net::{TcpListener, TcpStream};
 
 use crate::LiveConfig;
+use crate::LiveError;
 
 /// Longest request head accepted before the upgrade.
 const MAX_HEAD: usize = 16 * 1024;
@@ -28,38 +28,53 @@ impl std::fmt::Debug for Gate {
     }
 }
 
-fn tls_config(config: &LiveConfig) -> anyhow::Result<rustls::ServerConfig> {
+fn tls_config(config: &LiveConfig) -> Result<rustls::ServerConfig, LiveError> {
     let certs = CertificateDer::pem_file_iter(&config.tls_cert)
         .and_then(|i| i.collect::<Result<Vec<_>, _>>())
-        .map_err(|e| anyhow::anyhow!("live.tls_cert {}: {e}", config.tls_cert))?;
+        .map_err(|e| LiveError::Tls(format!("live.tls_cert {}: {e}", config.tls_cert)))?;
     if certs.is_empty() {
-        anyhow::bail!("live.tls_cert {}: no certificate in it", config.tls_cert);
+        return Err(LiveError::Tls(format!(
+            "live.tls_cert {}: no certificate in it",
+            config.tls_cert
+        )));
     }
     let key = PrivateKeyDer::from_pem_file(&config.tls_key)
-        .map_err(|e| anyhow::anyhow!("live.tls_key {}: {e}", config.tls_key))?;
+        .map_err(|e| LiveError::Tls(format!("live.tls_key {}: {e}", config.tls_key)))?;
     // ring rather than aws-lc-rs (no post-quantum key exchange, hence the deprecation): it
     // needs no C toolchain beyond cc, and the loopback default does not use TLS at all.
     #[allow(deprecated)]
     let provider = rustls::crypto::ring::default_provider();
     rustls::ServerConfig::builder_with_provider(Arc::new(provider))
-        .with_safe_default_protocol_versions()?
+        .with_safe_default_protocol_versions()
+        .map_err(|e| LiveError::Tls(e.to_string()))?
         .with_no_client_auth()
         .with_single_cert(certs, key)
-        .context("live.tls_cert and live.tls_key do not make a usable identity")
+        .map_err(|e| {
+            LiveError::Tls(format!(
+                "live.tls_cert and live.tls_key do not make a usable identity: {e}"
+            ))
+        })
 }
 
 impl Gate {
-    pub fn start(config: &LiveConfig, inner_port: u16) -> anyhow::Result<Self> {
+    pub fn start(config: &LiveConfig, inner_port: u16) -> Result<Self, LiveError> {
         let acceptor = tokio_rustls::TlsAcceptor::from(Arc::new(tls_config(config)?));
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .thread_name("vcr-gate")
             .enable_io()
-            .build()?;
+            .build()
+            .map_err(LiveError::io("starting the gate's runtime"))?;
         let listener = runtime
             .block_on(TcpListener::bind((config.host.as_str(), config.port)))
-            .with_context(|| format!("listening on {}:{}", config.host, config.port))?;
-        let port = listener.local_addr()?.port();
+            .map_err(LiveError::io(format!(
+                "listening on {}:{}",
+                config.host, config.port
+            )))?;
+        let port = listener
+            .local_addr()
+            .map_err(LiveError::io("reading the gate's port"))?
+            .port();
         let token: Arc<str> = config.token.as_str().into();
         runtime.spawn(async move {
             while let Ok((stream, _)) = listener.accept().await {

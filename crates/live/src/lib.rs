@@ -3,15 +3,17 @@
 //! app's Joystick (`sensor_msgs/Joy`) and Teleop (`geometry_msgs/Twist`) panels into operator
 //! input for the same safety path as a gamepad.
 
+mod error;
 pub mod gate;
 pub mod replay;
 pub mod view;
+
+pub use error::LiveError;
 
 use std::net::IpAddr;
 use std::sync::Arc;
 use std::sync::mpsc::SyncSender;
 
-use anyhow::Context as _;
 use foxglove::websocket::{Capability, Client, ClientChannel, ServerListener};
 use foxglove::{Context, WebSocketServerHandle};
 use serde::{Deserialize, Serialize};
@@ -138,8 +140,8 @@ impl LiveServer {
     pub fn start(
         config: &LiveConfig,
         teleop: Option<(SyncSender<(u64, OperatorInput)>, MonotonicClock)>,
-    ) -> anyhow::Result<Self> {
-        config.validate().map_err(|e| anyhow::anyhow!(e))?;
+    ) -> Result<Self, LiveError> {
+        config.validate().map_err(LiveError::Invalid)?;
         let ctx = Context::new();
         let behind_gate = !is_loopback(&config.host);
         let mut server = ctx
@@ -164,16 +166,13 @@ impl LiveServer {
                     joy: config.joy.clone(),
                 }));
         }
-        let handle = server.start_blocking().map_err(|e| {
-            anyhow::anyhow!(
-                "live view: cannot listen on {}:{}: {e} (set live.port, or live.enabled = false)",
-                config.host,
-                config.port
-            )
+        let handle = server.start_blocking().map_err(|e| LiveError::Listen {
+            host: config.host.clone(),
+            port: config.port,
+            why: e.to_string(),
         })?;
         let (gate, port) = if behind_gate {
-            let g = gate::Gate::start(config, handle.port())
-                .context("live view: starting the TLS gate")?;
+            let g = gate::Gate::start(config, handle.port())?;
             let p = g.port();
             (Some(g), p)
         } else {

@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::Context as _;
+use crate::LiveError;
 use foxglove::messages::SceneUpdate;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use record::replay::{Recording, at};
@@ -45,9 +45,12 @@ fn bricks_at(scenes: &[(u64, SceneUpdate)], t: u64, brick_height_m: f64) -> Vec<
 }
 
 /// Renders the predictive display every `1 / fps` s of the recording; returns the frame count.
-pub fn render_frames(rec: &Recording, o: &FrameOptions, dir: &Path) -> anyhow::Result<usize> {
+pub fn render_frames(rec: &Recording, o: &FrameOptions, dir: &Path) -> Result<usize, LiveError> {
     if !(o.fps.is_finite() && o.fps > 0.0 && o.fps <= 120.0) {
-        anyhow::bail!("--fps {} must be within (0, 120]", o.fps);
+        return Err(LiveError::Invalid(format!(
+            "--fps {} must be within (0, 120]",
+            o.fps
+        )));
     }
     let robot = rec.robot()?;
     let predicted = rec.joints(JointStatesTopic::Predicted);
@@ -55,9 +58,11 @@ pub fn render_frames(rec: &Recording, o: &FrameOptions, dir: &Path) -> anyhow::R
     let scenes = rec.protobuf::<SceneUpdate>(topics::SCENE_WORLD);
     let brick_h = robot.description().parts.brick_size_m[1];
     let (Some((t0, _)), Some((t1, _))) = (predicted.first(), predicted.last()) else {
-        anyhow::bail!("the recording holds no predicted robot state to render");
+        return Err(LiveError::Invalid(
+            "the recording holds no predicted robot state to render".into(),
+        ));
     };
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    std::fs::create_dir_all(dir).map_err(LiveError::io(format!("creating {}", dir.display())))?;
     let meshes = assets::Meshes::load(None)?;
     let mut renderer = render::Renderer::new(|n| meshes.get(n).cloned())?;
     let step_ns = (1e9 / o.fps) as u64;
@@ -78,7 +83,7 @@ pub fn render_frames(rec: &Recording, o: &FrameOptions, dir: &Path) -> anyhow::R
             let image = render::render_frame(&mut renderer, &robot, &spec)?;
             let path = dir.join(format!("frame_{frames:05}.png"));
             std::fs::write(&path, image.to_png()?)
-                .with_context(|| format!("writing {}", path.display()))?;
+                .map_err(LiveError::io(format!("writing {}", path.display())))?;
             frames += 1;
         }
         t += step_ns;
@@ -87,9 +92,11 @@ pub fn render_frames(rec: &Recording, o: &FrameOptions, dir: &Path) -> anyhow::R
 }
 
 /// Serves the recording on the live server, paced as recorded, once a client has connected.
-pub fn serve_live(rec: &Recording, port: u16, speed: f64) -> anyhow::Result<usize> {
+pub fn serve_live(rec: &Recording, port: u16, speed: f64) -> Result<usize, LiveError> {
     if !(speed.is_finite() && speed > 0.0 && speed <= 100.0) {
-        anyhow::bail!("--speed {speed} must be within (0, 100]");
+        return Err(LiveError::Invalid(format!(
+            "--speed {speed} must be within (0, 100]"
+        )));
     }
     let config = crate::LiveConfig {
         port,
@@ -111,7 +118,10 @@ pub fn serve_live(rec: &Recording, port: u16, speed: f64) -> anyhow::Result<usiz
             .message_encoding(c.message_encoding.clone())
             .schema(schema)
             .build_raw()
-            .map_err(|e| anyhow::anyhow!("channel {}: {e}", c.topic))?;
+            .map_err(|e| LiveError::Channel {
+                topic: c.topic.clone(),
+                why: e.to_string(),
+            })?;
         channels.insert(*id, raw);
     }
     {

@@ -23,13 +23,14 @@ impl View {
         rate_hz: f64,
         latest: Latest,
         record: RecordSender,
-    ) -> anyhow::Result<Self> {
+    ) -> Result<Self, crate::LiveError> {
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let thread = {
             let stop = stop.clone();
             std::thread::Builder::new()
                 .name("vcr-view".into())
-                .spawn(move || view_loop(&robot, rate_hz, &latest, &record, &stop))?
+                .spawn(move || view_loop(&robot, rate_hz, &latest, &record, &stop))
+                .map_err(crate::LiveError::io("starting the view thread"))?
         };
         Ok(Self { stop, thread })
     }

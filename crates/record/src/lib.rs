@@ -14,7 +14,6 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::Duration;
 
-use anyhow::Context as _;
 use control::records::{Level, Record, RecordSender};
 use foxglove::{McapCompression, McapWriteOptions};
 use kinematics::Robot;
@@ -24,6 +23,26 @@ pub use messages::{
     RecorderMsg, RobotDescriptionMsg, SafetyMsg, TelemetryMsg, TruthBrickMsg, joints_from_states,
     parse_hex, reason_names, topics,
 };
+
+/// Why a recording could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("{what} {path}: {source}")]
+    Io {
+        what: &'static str,
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{what}: {source}")]
+    Foxglove {
+        what: &'static str,
+        #[source]
+        source: foxglove::FoxgloveError,
+    },
+    #[error("starting the recorder thread: {0}")]
+    Thread(#[source] std::io::Error),
+}
 
 /// Where a recording goes and what else is served.
 #[derive(Clone, Debug)]
@@ -78,20 +97,26 @@ fn write_options() -> McapWriteOptions {
 }
 
 /// Creates the file (never over an existing one), or says clearly why it cannot.
-fn create_file(path: &Path) -> anyhow::Result<Box<dyn RecordTarget>> {
+fn create_file(path: &Path) -> Result<Box<dyn RecordTarget>, RecordError> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating the recording folder {}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|source| RecordError::Io {
+            what: "creating the recording folder",
+            path: dir.display().to_string(),
+            source,
+        })?;
     }
-    let f = std::fs::File::create_new(path)
-        .with_context(|| format!("cannot record to {}", path.display()))?;
+    let f = std::fs::File::create_new(path).map_err(|source| RecordError::Io {
+        what: "cannot record to",
+        path: path.display().to_string(),
+        source,
+    })?;
     Ok(Box::new(std::io::BufWriter::new(f)))
 }
 
 impl Recorder {
     /// Opens the file (errors here stop the daemon before the machine moves) and starts the
     /// `vcr-record` thread.
-    pub fn start(robot: Robot, options: RecorderOptions) -> anyhow::Result<Self> {
+    pub fn start(robot: Robot, options: RecorderOptions) -> Result<Self, RecordError> {
         let target = match &options.path {
             Some(p) => Some(create_file(p)?),
             None => None,
@@ -104,7 +129,7 @@ impl Recorder {
         robot: Robot,
         options: RecorderOptions,
         target: Option<Box<dyn RecordTarget>>,
-    ) -> anyhow::Result<Self> {
+    ) -> Result<Self, RecordError> {
         let ctx = match &options.live {
             Some(ctx) => ctx.clone(),
             None => foxglove::Context::new(),
@@ -113,21 +138,31 @@ impl Recorder {
             Some(t) => Some(
                 ctx.mcap_writer_with_options(write_options())
                     .create(t)
-                    .map_err(|e| anyhow::anyhow!("starting the recording: {e}"))?,
+                    .map_err(|source| RecordError::Foxglove {
+                        what: "starting the recording",
+                        source,
+                    })?,
             ),
             None => None,
         };
         if let Some(f) = &file {
-            write_header(f, &options).context("writing the recording's header")?;
+            write_header(f, &options).map_err(|source| RecordError::Foxglove {
+                what: "writing the recording's header",
+                source,
+            })?;
         }
         let (sender, rx) = RecordSender::channel(options.queue_len.max(1));
         let dropped = sender.drop_counter();
-        let writer = messages::Writer::new(&ctx, robot, options.epoch_ns, &options.urdf)
-            .map_err(|e| anyhow::anyhow!("setting up the recorded channels: {e}"))?;
+        let writer = messages::Writer::new(&ctx, robot, options.epoch_ns, &options.urdf).map_err(
+            |source| RecordError::Foxglove {
+                what: "setting up the recorded channels",
+                source,
+            },
+        )?;
         let thread = std::thread::Builder::new()
             .name("vcr-record".into())
             .spawn(move || record_loop(writer, file, &options, &rx, &dropped))
-            .context("starting the recorder thread")?;
+            .map_err(RecordError::Thread)?;
         Ok(Self { sender, thread })
     }
 

@@ -7,7 +7,6 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context as _;
 use foxglove::messages::JointStates;
 use kinematics::{MachineJoints, Robot};
 use mcap::records::Record as McapRecord;
@@ -16,6 +15,21 @@ use serde::de::DeserializeOwned;
 
 use crate::{JointStatesTopic, joints_from_states, topics};
 use control::stats::{percentiles, rms};
+
+/// Why a recording could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error("reading {path}: {source}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("reading {path}: not an MCAP file ({why})")]
+    NotMcap { path: String, why: String },
+    #[error("the recording's robot description: {0}")]
+    Robot(#[source] kinematics::DescriptionError),
+}
 
 /// A channel of the recording.
 #[derive(Clone, Debug)]
@@ -50,19 +64,30 @@ pub struct Recording {
 }
 
 impl Recording {
-    pub fn read(path: &Path) -> anyhow::Result<Self> {
-        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-        Self::from_bytes(&bytes).with_context(|| format!("reading {}", path.display()))
+    pub fn read(path: &Path) -> Result<Self, ReplayError> {
+        let shown = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|source| ReplayError::Read {
+            path: shown.clone(),
+            source,
+        })?;
+        Self::from_bytes(&bytes).map_err(|e| match e {
+            ReplayError::NotMcap { why, .. } => ReplayError::NotMcap { path: shown, why },
+            other => other,
+        })
     }
 
-    pub fn from_bytes(bytes: &[u8]) -> anyhow::Result<Self> {
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, ReplayError> {
+        let not_mcap = |why: String| ReplayError::NotMcap {
+            path: "the recording".into(),
+            why,
+        };
         if !bytes.starts_with(mcap::MAGIC) {
-            anyhow::bail!("not an MCAP file (no MCAP magic at the start)");
+            return Err(not_mcap("no MCAP magic at the start".into()));
         }
         let mut out = Self::default();
         let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
-        let records = mcap::read::ChunkFlattener::new(bytes)
-            .map_err(|e| anyhow::anyhow!("not an MCAP file: {e}"))?;
+        let records =
+            mcap::read::ChunkFlattener::new(bytes).map_err(|e| not_mcap(e.to_string()))?;
         for r in records {
             let r = match r {
                 Ok(r) => r,
@@ -149,10 +174,10 @@ impl Recording {
     }
 
     /// The robot the recording was made with (its description is stored in the metadata).
-    pub fn robot(&self) -> anyhow::Result<Robot> {
+    pub fn robot(&self) -> Result<Robot, ReplayError> {
         match self.metadata.get("vcr").and_then(|m| m.get("robot_toml")) {
-            Some(text) => Robot::from_toml_str(text).context("the recording's robot description"),
-            None => Robot::builtin().context("loading the built-in robot"),
+            Some(text) => Robot::from_toml_str(text).map_err(ReplayError::Robot),
+            None => Robot::builtin().map_err(ReplayError::Robot),
         }
     }
 
@@ -244,7 +269,7 @@ pub struct Summary {
     pub delayed_error: Option<ErrorStats>,
 }
 
-pub fn summarize(path: &Path, rec: &Recording) -> anyhow::Result<Summary> {
+pub fn summarize(path: &Path, rec: &Recording) -> Result<Summary, ReplayError> {
     let robot = rec.robot()?;
     let truth = rec.joints(JointStatesTopic::Truth);
     let (t0, t1) = rec.time_range_ns().unwrap_or((0, 0));

@@ -9,7 +9,7 @@ pub mod image;
 
 pub use camera::CameraName;
 pub use gpu::{RenderError, Renderer};
-pub use image::Image;
+pub use image::{Image, PngError};
 pub use wgpu::DeviceType;
 
 use kinematics::{JointAngles, Robot};

@@ -4,5 +4,5 @@ use crate::args::EvalArgs;
 
 pub fn run(a: &EvalArgs) -> anyhow::Result<String> {
     let robot = crate::tools::load_robot(&a.robot)?;
-    experiment::eval::run(&robot, &a.options())
+    Ok(experiment::eval::run(&robot, &a.options())?)
 }

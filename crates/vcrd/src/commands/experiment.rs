@@ -24,7 +24,7 @@ fn config_for(s: &Scenario, scenario_path: &Path, recording: &Path, predictor: b
 }
 
 pub fn run(a: &ExperimentArgs) -> anyhow::Result<String> {
-    experiment::run(&a.options(), &mut |r| {
+    let run_one = |r: &experiment::RunRequest<'_>| -> anyhow::Result<()> {
         let config = config_for(r.scenario, r.scenario_path, r.recording, r.predictor);
         config
             .validate()
@@ -32,5 +32,8 @@ pub fn run(a: &ExperimentArgs) -> anyhow::Result<String> {
         // Ends when the scripted operator is done; the limit only stops a stuck run.
         crate::daemon::run_config(config, Some(300.0), None, false)?;
         Ok(())
-    })
+    };
+    Ok(experiment::run(&a.options(), &mut |r| {
+        run_one(r).map_err(|e| format!("{e:#}"))
+    })?)
 }
