@@ -1,6 +1,6 @@
 //! The paper's section IV end to end (`vcrd experiment`). Runs a scenario through the whole
 //! system — the scripted operator, the daemon with its predictor and safety, the conditioned
-//! link, the simulated machine as its own process, collision and grasp — once with the
+//! link, the simulated machine behind it, collision and grasp — once with the
 //! predictor and once without, then reads both recordings back and writes `report.md`, its
 //! figures and `summary.json`.
 

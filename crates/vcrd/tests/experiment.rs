@@ -1,5 +1,5 @@
 //! The acceptance test of the whole product: the paper's section IV through the delayed link
-//! (scripted operator, daemon, simulated machine in its own process, collision and grasp).
+//! (scripted operator, daemon, simulated machine behind the link, collision and grasp).
 //! It fails when the brick is not placed within the scenario's tolerance, or when the virtual
 //! and real fingertips disagree beyond its bound once settled.
 
