@@ -262,13 +262,24 @@ pub fn run(robot: Robot, a: &Options, stop: &AtomicBool) -> Result<String, SimEr
         if end_us.is_some_and(|e| now >= e) || stop.load(Ordering::SeqCst) {
             break;
         }
-        let wake = next_step.min(next_telemetry);
-        let wait = Duration::from_micros(wake.saturating_sub(now));
-        match m.link.recv(wait) {
-            Ok(Some(msg)) => {
-                m.ctl.on_message(msg, clock.now_us());
-                continue;
-            }
+        // Sleep until a message arrives or the next telemetry is due; the physics catches up
+        // in fixed steps on waking, so the machine moves exactly as if stepped every
+        // millisecond without waking every millisecond.
+        let wait = Duration::from_micros(next_telemetry.saturating_sub(now));
+        let received = m.link.recv(wait);
+        let now = clock.now_us();
+        // Catch up on physics (bounded, so a stall does not spin forever).
+        let mut steps = 0;
+        while next_step <= now && steps < 1000 {
+            m.ctl.step(next_step);
+            next_step += STEP_US;
+            steps += 1;
+        }
+        if next_step <= now {
+            next_step = now + STEP_US;
+        }
+        match received {
+            Ok(Some(msg)) => m.ctl.on_message(msg, now),
             Ok(None) => {}
             Err(_) => {
                 // An unplugged adapter or a broken line: counted; the watchdog holds the
@@ -276,17 +287,6 @@ pub fn run(robot: Robot, a: &Options, stop: &AtomicBool) -> Result<String, SimEr
                 m.ctl.summary.receive_errors += 1;
                 std::thread::sleep(wait.min(Duration::from_millis(10)));
             }
-        }
-        let now = clock.now_us();
-        // Catch up on physics in fixed steps (bounded, so a stall does not spin forever).
-        let mut steps = 0;
-        while next_step <= now && steps < 100 {
-            m.ctl.step(next_step);
-            next_step += STEP_US;
-            steps += 1;
-        }
-        if next_step <= now {
-            next_step = now + STEP_US;
         }
         if now >= next_telemetry {
             next_telemetry += period_us;

@@ -326,10 +326,13 @@ pub struct UdpTransport {
 impl UdpTransport {
     /// Binds `local`; sends to `peer` if given, else to the last sender.
     pub fn bind(local: &str, peer: Option<SocketAddr>) -> Result<Self, LinkError> {
-        let socket = UdpSocket::bind(local).map_err(|e| LinkError::Open {
+        let open = |e: std::io::Error| LinkError::Open {
             device: local.to_owned(),
             why: e.to_string(),
-        })?;
+        };
+        let socket = UdpSocket::bind(local).map_err(open)?;
+        // Reads never block: `recv` waits for readiness itself, to the microsecond.
+        socket.set_nonblocking(true).map_err(open)?;
         Ok(Self {
             socket,
             peer,
@@ -370,9 +373,9 @@ impl Transport for UdpTransport {
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
-        // Non-blocking reads with short sleeps: a socket's receive timeout is rounded up to
-        // the kernel tick (4–10 ms), far too coarse for the delay emulation.
-        self.socket.set_nonblocking(true).map_err(|e| self.io(e))?;
+        // Non-blocking reads, waiting for readiness in between with a microsecond timeout: a
+        // socket's receive timeout is rounded up to the kernel tick (4–10 ms), far too coarse
+        // for the delay emulation, and sleeping in short steps burns CPU.
         let deadline = Instant::now() + timeout;
         let mut buf = [0u8; MAX_ENCODED + 16];
         loop {
@@ -395,11 +398,17 @@ impl Transport for UdpTransport {
                     if left.is_zero() {
                         return Ok(None);
                     }
-                    std::thread::sleep(left.min(Duration::from_micros(200)));
+                    wait_readable(&self.socket, left).map_err(|e| self.io(e))?;
                 }
                 Err(e) => return Err(self.io(e)),
             }
         }
+    }
+
+    #[cfg(unix)]
+    fn readiness_fd(&self) -> Option<std::os::fd::BorrowedFd<'_>> {
+        use std::os::fd::AsFd as _;
+        Some(self.socket.as_fd())
     }
 
     fn stats(&self) -> LinkStats {
@@ -508,6 +517,25 @@ impl<C: Clock> Transport for SocketCanTransport<C> {
             ..self.stats
         }
     }
+}
+
+/// Waits until `socket` has a datagram or `timeout` passes (whichever first).
+#[cfg(target_os = "linux")]
+fn wait_readable(socket: &UdpSocket, timeout: Duration) -> std::io::Result<()> {
+    use nix::poll::{PollFd, PollFlags, ppoll};
+    use std::os::fd::AsFd as _;
+    let mut fds = [PollFd::new(socket.as_fd(), PollFlags::POLLIN)];
+    let t = nix::sys::time::TimeSpec::from_duration(timeout);
+    match ppoll(&mut fds, Some(t), None) {
+        Ok(_) | Err(nix::errno::Errno::EINTR) => Ok(()),
+        Err(e) => Err(std::io::Error::from(e)),
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn wait_readable(_socket: &UdpSocket, timeout: Duration) -> std::io::Result<()> {
+    std::thread::sleep(timeout.min(Duration::from_micros(200)));
+    Ok(())
 }
 
 /// Where a link goes: the transport and its device or address.

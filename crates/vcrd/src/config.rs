@@ -60,6 +60,8 @@ pub struct SceneConfig {
 pub struct ControlConfig {
     pub rate_hz: f64,
     pub mode: Mode,
+    pub wait: crate::rt::WaitMode,
+    pub spin_margin_us: u64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -123,6 +125,8 @@ impl Default for ControlConfig {
         Self {
             rate_hz: 500.0,
             mode: Mode::Joint,
+            wait: crate::rt::WaitMode::Sleep,
+            spin_margin_us: 50,
         }
     }
 }
@@ -175,6 +179,10 @@ robot = ""
 [control]
 rate_hz = 500.0          # fixed control rate, Hz (1 to 1000)
 mode = "joint"           # operator sticks at start: "joint" (rates of each joint) or "cartesian"
+wait = "sleep"           # "sleep": an absolute-deadline sleep to each tick (clock_nanosleep);
+                         # "spin": sleep to 300 µs before it, then yield until it (more CPU)
+spin_margin_us = 50      # with wait = "sleep": wake this early and spin the rest (the wake-up's own
+                         # latency, about 50 µs on a busy machine; less under SCHED_FIFO)
 
 [link]
 transport = "sim"        # "sim" (the built-in simulated robot), "serial", "slcan", "can" or "udp"

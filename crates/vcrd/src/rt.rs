@@ -45,9 +45,202 @@ pub fn lock_memory() -> Result<(), String> {
     Err("memory locking is only available on Linux".into())
 }
 
+/// Sets the calling thread's timer slack to the minimum, so that its timed waits (a tick's
+/// sleep, a transport's readiness wait until the link emulation's next release) end when
+/// asked instead of up to 50 µs later. Best effort.
+pub fn precise_timers() {
+    #[cfg(target_os = "linux")]
+    let _ = nix::sys::prctl::set_timerslack(1);
+}
+
+/// How the control thread waits for its next tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WaitMode {
+    /// An absolute-deadline sleep (`clock_nanosleep` with `TIMER_ABSTIME`), then spin for the
+    /// configured margin: the CPU is idle between ticks.
+    #[default]
+    Sleep,
+    /// Sleep to 300 µs before the deadline, then yield until it: the old loop, kept for
+    /// comparison and for machines whose timer wake-ups are late.
+    Spin,
+}
+
+/// Waits for tick deadlines on the daemon's clock.
+#[derive(Debug)]
+pub struct Pacer {
+    mode: WaitMode,
+    spin_margin_us: u64,
+    /// CLOCK_MONOTONIC at the daemon clock's zero, so its deadlines can be slept to directly.
+    #[cfg(target_os = "linux")]
+    zero: nix::sys::time::TimeSpec,
+}
+
+impl Pacer {
+    /// A pacer for the calling thread; with `Sleep`, the thread's timer slack is set to the
+    /// minimum, so that the kernel does not defer its wake-ups by the default 50 µs.
+    pub fn new(mode: WaitMode, spin_margin_us: u64, clock: &impl wire::Clock) -> Self {
+        if mode == WaitMode::Sleep {
+            precise_timers();
+        }
+        #[cfg(target_os = "linux")]
+        let zero = {
+            use nix::sys::time::TimeValLike as _;
+            let now = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC)
+                .unwrap_or_else(|_| nix::sys::time::TimeSpec::new(0, 0));
+            now - nix::sys::time::TimeSpec::microseconds(clock.now_us() as i64)
+        };
+        Self {
+            mode,
+            spin_margin_us,
+            #[cfg(target_os = "linux")]
+            zero,
+        }
+    }
+
+    /// Returns at `deadline_us` on `clock` or just after; never before.
+    pub fn wait_until(&self, clock: &impl wire::Clock, deadline_us: u64) {
+        match self.mode {
+            WaitMode::Spin => {
+                let now = clock.now_us();
+                if deadline_us > now + 300 {
+                    std::thread::sleep(std::time::Duration::from_micros(deadline_us - now - 300));
+                }
+            }
+            WaitMode::Sleep => {
+                self.sleep_until(clock, deadline_us.saturating_sub(self.spin_margin_us))
+            }
+        }
+        while clock.now_us() < deadline_us {
+            std::thread::yield_now();
+        }
+    }
+
+    #[cfg(target_os = "linux")]
+    fn sleep_until(&self, _clock: &impl wire::Clock, t_us: u64) {
+        use nix::sys::time::TimeValLike as _;
+        let at = self.zero + nix::sys::time::TimeSpec::microseconds(t_us as i64);
+        // EINTR (a signal) only ends the sleep early; the caller's spin covers the rest.
+        let _ = nix::time::clock_nanosleep(
+            nix::time::ClockId::CLOCK_MONOTONIC,
+            nix::time::ClockNanosleepFlags::TIMER_ABSTIME,
+            &at,
+        );
+    }
+
+    #[cfg(not(target_os = "linux"))]
+    fn sleep_until(&self, clock: &impl wire::Clock, t_us: u64) {
+        let now = clock.now_us();
+        if t_us > now {
+            std::thread::sleep(std::time::Duration::from_micros(t_us - now));
+        }
+    }
+}
+
+/// CPU time (user + system, seconds) each of this process's threads has used, by thread
+/// name; threads of one name are summed. Empty where `/proc` is not available.
+pub fn thread_cpu_s() -> std::collections::BTreeMap<String, f64> {
+    let mut out = std::collections::BTreeMap::new();
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return out;
+    };
+    let ticks_per_s = clock_ticks_per_s();
+    for task in tasks.flatten() {
+        let dir = task.path();
+        let (Ok(name), Ok(stat)) = (
+            std::fs::read_to_string(dir.join("comm")),
+            std::fs::read_to_string(dir.join("stat")),
+        ) else {
+            continue;
+        };
+        // Fields after the parenthesised name: state is the 3rd field, utime the 14th and
+        // stime the 15th (proc(5)); the name itself may hold spaces.
+        let Some(rest) = stat.rsplit_once(')').map(|(_, r)| r) else {
+            continue;
+        };
+        let fields: Vec<&str> = rest.split_whitespace().collect();
+        let tick = |k: usize| fields.get(k).and_then(|v| v.parse::<f64>().ok());
+        if let (Some(u), Some(s)) = (tick(11), tick(12)) {
+            *out.entry(name.trim().to_owned()).or_insert(0.0) += (u + s) / ticks_per_s;
+        }
+    }
+    out
+}
+
+#[cfg(target_os = "linux")]
+fn clock_ticks_per_s() -> f64 {
+    nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK)
+        .ok()
+        .flatten()
+        .map_or(100.0, |t| t as f64)
+}
+
+#[cfg(not(target_os = "linux"))]
+fn clock_ticks_per_s() -> f64 {
+    100.0
+}
+
+/// Each thread's share of one core (percent) between two [`thread_cpu_s`] readings taken
+/// `elapsed_s` apart.
+pub fn cpu_percent(
+    before: &std::collections::BTreeMap<String, f64>,
+    after: &std::collections::BTreeMap<String, f64>,
+    elapsed_s: f64,
+) -> std::collections::BTreeMap<String, f64> {
+    after
+        .iter()
+        .map(|(name, t)| {
+            let used = t - before.get(name).copied().unwrap_or(0.0);
+            (name.clone(), 100.0 * used / elapsed_s.max(1e-9))
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_pacer_never_returns_before_the_deadline() {
+        use wire::Clock as _;
+        let clock = wire::MonotonicClock::new();
+        for mode in [WaitMode::Sleep, WaitMode::Spin] {
+            let pacer = Pacer::new(mode, 0, &clock);
+            for k in 1..=20u64 {
+                let deadline = clock.now_us() + 500 * k;
+                pacer.wait_until(&clock, deadline);
+                assert!(clock.now_us() >= deadline, "{mode:?} woke early");
+            }
+        }
+    }
+
+    #[test]
+    fn a_busy_thread_shows_in_its_cpu_share() {
+        let before = thread_cpu_s();
+        let start = std::time::Instant::now();
+        let busy = std::thread::Builder::new()
+            .name("vcr-test-busy".into())
+            .spawn(|| {
+                let t = std::time::Instant::now();
+                let mut x = 0u64;
+                while t.elapsed() < std::time::Duration::from_millis(300) {
+                    x = x.wrapping_add(1);
+                }
+                // Still alive when the second reading is taken.
+                std::thread::sleep(std::time::Duration::from_millis(200));
+                x
+            })
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(400));
+        let after = thread_cpu_s();
+        let _ = busy.join();
+        let share = cpu_percent(&before, &after, start.elapsed().as_secs_f64());
+        // 300 ms of spinning in about 400 ms: well above zero however loaded the machine is.
+        assert!(
+            share.get("vcr-test-busy").copied().unwrap_or(0.0) > 5.0,
+            "{share:?}"
+        );
+    }
 
     #[test]
     fn out_of_range_priorities_are_refused_before_the_system_is_asked() {

@@ -44,6 +44,12 @@ pub trait Transport: Send {
     /// Waits up to `timeout` for the next message.
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError>;
     fn stats(&self) -> LinkStats;
+    /// A file descriptor that becomes readable when `recv` has something, for waiting on the
+    /// link together with other events; `None` where there is none to offer.
+    #[cfg(unix)]
+    fn readiness_fd(&self) -> Option<std::os::fd::BorrowedFd<'_>> {
+        None
+    }
 }
 
 impl<T: Transport + ?Sized> Transport for Box<T> {
@@ -55,5 +61,9 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
     }
     fn stats(&self) -> LinkStats {
         (**self).stats()
+    }
+    #[cfg(unix)]
+    fn readiness_fd(&self) -> Option<std::os::fd::BorrowedFd<'_>> {
+        (**self).readiness_fd()
     }
 }

@@ -25,5 +25,6 @@ pub fn run(a: &RobotSimArgs) -> anyhow::Result<String> {
             })
             .context("starting the stdin watcher")?;
     }
+    crate::rt::precise_timers();
     Ok(robot_sim::process::run(robot, &options, &stop)?)
 }

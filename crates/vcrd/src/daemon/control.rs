@@ -3,9 +3,8 @@
 //! command, shows the display, records state and safety changes, and reports its timing.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::sync::mpsc::{Receiver, SyncSender};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
 
 use control::ControlCore;
 use control::operator::OperatorInput;
@@ -14,7 +13,7 @@ use control::stats::{Samples, percentiles};
 use wire::protocol::{EStop, Message, Telemetry};
 use wire::{Clock as _, MonotonicClock};
 
-use super::link::Queued;
+use super::link::{CommandQueue, Queued};
 use super::status::Status;
 
 /// The control loop's rates.
@@ -26,6 +25,8 @@ pub struct Rates {
     pub record_every: u64,
     /// The display shows the virtual robot (predictor on) or the delayed telemetry.
     pub show_predicted: bool,
+    pub wait: crate::rt::WaitMode,
+    pub spin_margin_us: u64,
 }
 
 /// The robot the operator's display shows, written by the control thread each tick.
@@ -75,7 +76,7 @@ pub fn control_loop(
     rates: Rates,
     telemetry: Receiver<(u64, Telemetry)>,
     inputs: Receiver<(u64, OperatorInput)>,
-    commands: SyncSender<Queued>,
+    commands: CommandQueue,
     status: SyncSender<Status>,
     quit: Arc<AtomicBool>,
     record: &RecordSender,
@@ -86,7 +87,10 @@ pub fn control_loop(
         status_interval_s,
         record_every,
         show_predicted,
+        wait,
+        spin_margin_us,
     } = rates;
+    let pacer = crate::rt::Pacer::new(wait, spin_margin_us, &clock);
     let mut safety_state = SafetyState::default();
     let mut safety_event_us = 0u64;
     let period_us = (1.0e6 / rate_hz) as u64;
@@ -102,14 +106,8 @@ pub fn control_loop(
     let mut estop_sent = false;
     let mut stopping_ticks = 0;
     loop {
-        // Sleep most of the way, then yield until the deadline: never block on anything else.
-        let now = clock.now_us();
-        if next > now + 300 {
-            std::thread::sleep(Duration::from_micros(next - now - 300));
-        }
-        while clock.now_us() < next {
-            std::thread::yield_now();
-        }
+        // Wait for the deadline only: never block on anything else.
+        pacer.wait_until(&clock, next);
         let now = clock.now_us();
         let late = now.saturating_sub(next) as f64;
         lateness.push(late);
@@ -192,8 +190,7 @@ pub fn control_loop(
                 message: Message::Command(c),
                 input_us: newest_input.take(),
             };
-            if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = commands.try_send(q)
-            {
+            if !commands.try_send(q) {
                 dropped += 1;
             }
         }

@@ -4,7 +4,7 @@
 
 use std::io::Write as _;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -59,106 +59,260 @@ pub fn open_link(c: &Config, clock: MonotonicClock) -> anyhow::Result<Box<dyn Tr
     Ok(transport::open(&address, clock)?)
 }
 
+/// Rung by the control thread after it queues a command, so that the link thread sleeps on
+/// the socket and the queue together instead of polling the queue. Ringing is one
+/// non-blocking write: it never blocks the control thread.
+#[derive(Debug)]
+pub struct Doorbell {
+    #[cfg(target_os = "linux")]
+    fd: Option<nix::sys::eventfd::EventFd>,
+}
+
+impl Doorbell {
+    pub fn new() -> Self {
+        Self {
+            #[cfg(target_os = "linux")]
+            fd: nix::sys::eventfd::EventFd::from_value_and_flags(
+                0,
+                nix::sys::eventfd::EfdFlags::EFD_NONBLOCK
+                    | nix::sys::eventfd::EfdFlags::EFD_CLOEXEC,
+            )
+            .ok(),
+        }
+    }
+
+    pub fn ring(&self) {
+        #[cfg(target_os = "linux")]
+        if let Some(fd) = &self.fd {
+            let _ = fd.write(1);
+        }
+    }
+
+    /// Waits until the doorbell rings, `transport` has something to read, or `timeout`
+    /// passes; `false` where the transport offers nothing to wait on (the caller then waits
+    /// in its `recv`).
+    #[cfg(target_os = "linux")]
+    fn wait(&self, transport: &dyn Transport, timeout: Duration) -> bool {
+        use nix::poll::{PollFd, PollFlags, ppoll};
+        use std::os::fd::AsFd as _;
+        let (Some(bell), Some(link)) = (&self.fd, transport.readiness_fd()) else {
+            return false;
+        };
+        let mut fds = [
+            PollFd::new(bell.as_fd(), PollFlags::POLLIN),
+            PollFd::new(link, PollFlags::POLLIN),
+        ];
+        let _ = ppoll(
+            &mut fds,
+            Some(nix::sys::time::TimeSpec::from_duration(timeout)),
+            None,
+        );
+        // Reset the count; a ring during the drain below wakes the next wait at once.
+        let _ = bell.read();
+        true
+    }
+
+    #[cfg(not(target_os = "linux"))]
+    fn wait(&self, _transport: &dyn Transport, _timeout: Duration) -> bool {
+        false
+    }
+}
+
+/// The control thread's end of the command queue: a bounded queue whose every accepted
+/// command rings the link thread's doorbell, as does hanging up.
+#[derive(Debug)]
+pub struct CommandQueue {
+    tx: SyncSender<Queued>,
+    doorbell: Arc<Doorbell>,
+}
+
+impl CommandQueue {
+    /// The queue of `capacity` commands and the link thread's end.
+    pub fn new(capacity: usize, doorbell: Arc<Doorbell>) -> (Self, Receiver<Queued>) {
+        let (tx, rx) = std::sync::mpsc::sync_channel(capacity);
+        (Self { tx, doorbell }, rx)
+    }
+
+    /// Queues a command without waiting; `false` when the queue is full or the link thread
+    /// has gone (the command is dropped, and the caller counts it).
+    pub fn try_send(&self, q: Queued) -> bool {
+        let queued = self.tx.try_send(q).is_ok();
+        if queued {
+            self.doorbell.ring();
+        }
+        queued
+    }
+}
+
+impl Drop for CommandQueue {
+    fn drop(&mut self) {
+        // Wakes the link thread to see the hang-up now rather than at the next heartbeat.
+        self.doorbell.ring();
+    }
+}
+
+impl Default for Doorbell {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The link thread's state between wake-ups.
+struct Link<'a> {
+    transport: Box<dyn Transport>,
+    clock: MonotonicClock,
+    telemetry: SyncSender<(u64, Telemetry)>,
+    wire: Arc<Mutex<Samples>>,
+    count: Arc<AtomicU64>,
+    record: &'a RecordSender,
+    sent: u64,
+    reported: bool,
+    last_send_us: Option<u64>,
+    heartbeat_seq: u32,
+}
+
+/// The protocol's heartbeat interval: something goes out at least this often.
+const HEARTBEAT_US: u64 = 100_000;
+
+impl Link<'_> {
+    fn report(&mut self, e: &wire::LinkError) {
+        // Reported once; the control loop's link watchdog stops the machine.
+        if !self.reported {
+            let _ = writeln!(std::io::stderr().lock(), "error: link: {e}");
+            self.reported = true;
+        }
+    }
+
+    /// A heartbeat when nothing else went out for 100 ms (the protocol's rule): it also tells
+    /// a UDP robot where to send its telemetry.
+    fn heartbeat(&mut self) {
+        let now = self.clock.now_us();
+        if self
+            .last_send_us
+            .is_none_or(|t| now.saturating_sub(t) >= HEARTBEAT_US)
+        {
+            self.heartbeat_seq = self.heartbeat_seq.wrapping_add(1);
+            let hb = Message::Heartbeat(wire::protocol::Heartbeat {
+                seq: self.heartbeat_seq,
+                time_us: now,
+            });
+            if self.transport.send(&hb).is_ok() {
+                self.last_send_us = Some(now);
+            }
+        }
+    }
+
+    fn send(&mut self, q: &Queued) {
+        match self.transport.send(&q.message) {
+            Ok(()) => {
+                self.sent += 1;
+                let now = self.clock.now_us();
+                self.last_send_us = Some(now);
+                if let Message::Command(command) = q.message
+                    && self.record.is_enabled()
+                {
+                    self.record.send(Record::Command {
+                        t_us: now,
+                        command,
+                        frame: RawFrame::of(&q.message),
+                    });
+                }
+                if let (Some(t), Ok(mut w)) = (q.input_us, self.wire.try_lock()) {
+                    w.push((now.saturating_sub(t)) as f64);
+                }
+            }
+            Err(e) => self.report(&e),
+        }
+    }
+
+    /// Takes one message off the link within `timeout`; whether one came.
+    fn receive(&mut self, timeout: Duration) -> bool {
+        match self.transport.recv(timeout) {
+            Ok(Some(m)) => {
+                if let Message::Telemetry(t) = m {
+                    self.count.fetch_add(1, Ordering::Relaxed);
+                    let now = self.clock.now_us();
+                    let _ = self.telemetry.try_send((now, t));
+                    if self.record.is_enabled() {
+                        self.record.send(Record::Telemetry {
+                            t_us: now,
+                            telemetry: t,
+                            frame: RawFrame::of(&m),
+                        });
+                    }
+                }
+                true
+            }
+            Ok(None) => false,
+            Err(e) => {
+                self.report(&e);
+                std::thread::sleep(Duration::from_millis(10));
+                false
+            }
+        }
+    }
+
+    fn record_stats(&self) -> wire::LinkStats {
+        let stats = self.transport.stats();
+        self.record.send(Record::Link {
+            t_us: self.clock.now_us(),
+            stats,
+        });
+        stats
+    }
+}
+
+/// Runs until the control thread has finished (its hold commands included) and hung up;
+/// returns the commands sent and the link's counters.
+#[allow(clippy::too_many_arguments)]
 pub fn link_loop(
-    mut transport: Box<dyn Transport>,
+    transport: Box<dyn Transport>,
     clock: MonotonicClock,
     commands: Receiver<Queued>,
+    doorbell: &Doorbell,
     telemetry: SyncSender<(u64, Telemetry)>,
     wire: Arc<Mutex<Samples>>,
     count: Arc<AtomicU64>,
     record: &RecordSender,
 ) -> (u64, wire::LinkStats) {
-    let mut sent = 0;
+    let mut link = Link {
+        transport,
+        clock,
+        telemetry,
+        wire,
+        count,
+        record,
+        sent: 0,
+        reported: false,
+        last_send_us: None,
+        heartbeat_seq: 0,
+    };
     let mut next_stats_us = clock.now_us() + 1_000_000;
-    let mut reported = false;
-    let mut last_send_us: Option<u64> = None;
-    let mut heartbeat_seq = 0u32;
     loop {
-        // Runs until the control thread has finished (its hold commands included) and hung up.
-        let mut quitting = false;
-        // A heartbeat when nothing else went out for 100 ms (the protocol's rule): it also tells
-        // a UDP robot where to send its telemetry.
-        let now = clock.now_us();
-        if last_send_us.is_none_or(|t| now.saturating_sub(t) >= 100_000) {
-            heartbeat_seq = heartbeat_seq.wrapping_add(1);
-            let hb = Message::Heartbeat(wire::protocol::Heartbeat {
-                seq: heartbeat_seq,
-                time_us: now,
-            });
-            if transport.send(&hb).is_ok() {
-                last_send_us = Some(now);
-            }
-        }
+        link.heartbeat();
         loop {
-            let q = match commands.try_recv() {
-                Ok(q) => q,
-                Err(std::sync::mpsc::TryRecvError::Empty) => break,
-                Err(std::sync::mpsc::TryRecvError::Disconnected) => {
-                    quitting = true;
-                    break;
-                }
-            };
-            match transport.send(&q.message) {
-                Ok(()) => {
-                    sent += 1;
-                    last_send_us = Some(clock.now_us());
-                    if let Message::Command(command) = q.message
-                        && record.is_enabled()
-                    {
-                        record.send(Record::Command {
-                            t_us: clock.now_us(),
-                            command,
-                            frame: RawFrame::of(&q.message),
-                        });
-                    }
-                    if let (Some(t), Ok(mut w)) = (q.input_us, wire.try_lock()) {
-                        w.push((clock.now_us().saturating_sub(t)) as f64);
-                    }
-                }
-                Err(e) if !reported => {
-                    // Reported once; the control loop's link watchdog stops the machine.
-                    let _ = writeln!(std::io::stderr().lock(), "error: link: {e}");
-                    reported = true;
-                }
-                Err(_) => {}
+            match commands.try_recv() {
+                Ok(q) => link.send(&q),
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => return (link.sent, link.record_stats()),
             }
-        }
-        if quitting {
-            let stats = transport.stats();
-            record.send(Record::Link {
-                t_us: clock.now_us(),
-                stats,
-            });
-            return (sent, stats);
         }
         if clock.now_us() >= next_stats_us {
             next_stats_us += 1_000_000;
-            record.send(Record::Link {
-                t_us: clock.now_us(),
-                stats: transport.stats(),
-            });
+            link.record_stats();
         }
-        match transport.recv(Duration::from_millis(1)) {
-            Ok(Some(m @ Message::Telemetry(t))) => {
-                count.fetch_add(1, Ordering::Relaxed);
-                let now = clock.now_us();
-                let _ = telemetry.try_send((now, t));
-                if record.is_enabled() {
-                    record.send(Record::Telemetry {
-                        t_us: now,
-                        telemetry: t,
-                        frame: RawFrame::of(&m),
-                    });
-                }
-            }
-            Ok(_) => {}
-            Err(e) => {
-                if !reported {
-                    let _ = writeln!(std::io::stderr().lock(), "error: link: {e}");
-                    reported = true;
-                }
-                std::thread::sleep(Duration::from_millis(10));
-            }
+        // Sleep until a command is queued, something arrives, or the next heartbeat is due;
+        // then take everything that arrived.
+        let until_heartbeat = link
+            .last_send_us
+            .map_or(0, |t| (t + HEARTBEAT_US).saturating_sub(clock.now_us()));
+        let timeout = Duration::from_micros(until_heartbeat.clamp(100, HEARTBEAT_US));
+        if doorbell.wait(&*link.transport, timeout) {
+            while link.receive(Duration::ZERO) {}
+        } else {
+            // Nothing to wait on together: the transport waits, and the queue is looked at
+            // every millisecond.
+            link.receive(Duration::from_millis(1));
         }
     }
 }

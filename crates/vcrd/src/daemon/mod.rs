@@ -32,7 +32,7 @@ use wire::{Clock as _, MonotonicClock};
 
 use self::control::{Display, Rates};
 use self::input::InputSource;
-use self::link::Queued;
+use self::link::{CommandQueue, Doorbell};
 use self::outputs::Outputs;
 use self::sim::{SimThread, TruthTail};
 use self::status::{Status, status_line};
@@ -56,6 +56,9 @@ pub struct RunSummary {
     pub link: wire::LinkStats,
     pub recording: Option<record::RecorderSummary>,
     pub live_port: Option<u16>,
+    /// Each thread's share of one core while the daemon ran (`vcr-control`, `vcr-link`,
+    /// `vcr-sim`, …; the main thread is `vcrd`).
+    pub cpu_percent: std::collections::BTreeMap<String, f64>,
 }
 
 pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
@@ -138,7 +141,8 @@ pub fn run_config(
         ));
     }
 
-    let (cmd_tx, cmd_rx) = sync_channel::<Queued>(64);
+    let doorbell = Arc::new(Doorbell::new());
+    let (cmd_tx, cmd_rx) = CommandQueue::new(64, doorbell.clone());
     let (tel_tx, tel_rx) = sync_channel::<(u64, Telemetry)>(256);
     let (status_tx, status_rx) = sync_channel::<Status>(8);
     let quit = Arc::new(AtomicBool::new(false));
@@ -152,7 +156,10 @@ pub fn run_config(
         std::thread::Builder::new()
             .name("vcr-link".into())
             .spawn(move || {
-                link::link_loop(transport, clock, cmd_rx, tel_tx, wire, count, &record)
+                crate::rt::precise_timers();
+                link::link_loop(
+                    transport, clock, cmd_rx, &doorbell, tel_tx, wire, count, &record,
+                )
             })?
     };
     let input_done = Arc::new(AtomicBool::new(false));
@@ -182,6 +189,8 @@ pub fn run_config(
             status_interval_s: config.status.interval_s,
             record_every: ((config.control.rate_hz / config.record.state_hz).round() as u64).max(1),
             show_predicted: config.predictor.enabled,
+            wait: config.control.wait,
+            spin_margin_us: config.control.spin_margin_us,
         };
         let record = record.clone();
         let display = display.clone();
@@ -202,6 +211,7 @@ pub fn run_config(
             })?
     };
 
+    let cpu_start = (clock.now_us(), crate::rt::thread_cpu_s());
     let stop_when = |done: &AtomicBool| {
         STOP.load(Ordering::SeqCst)
             || duration_s.is_some_and(|d| clock.now_us() as f64 >= d * 1e6)
@@ -211,6 +221,11 @@ pub fn run_config(
         stop_when(&input_done)
     });
 
+    let cpu_percent = crate::rt::cpu_percent(
+        &cpu_start.1,
+        &crate::rt::thread_cpu_s(),
+        (clock.now_us() - cpu_start.0) as f64 * 1e-6,
+    );
     // Bring the machine to a stop, then close everything.
     quit.store(true, Ordering::SeqCst);
     let (ticks, late, dropped) = control_thread.join().unwrap_or((0, [f64::NAN; 3], 0));
@@ -238,6 +253,7 @@ pub fn run_config(
         link: link_stats,
         recording,
         live_port,
+        cpu_percent,
     })
 }
 

@@ -55,7 +55,10 @@ impl SimThread {
             let stop = stop.clone();
             std::thread::Builder::new()
                 .name("vcr-sim".into())
-                .spawn(move || robot_sim::process::run(robot, &options, &stop))
+                .spawn(move || {
+                    crate::rt::precise_timers();
+                    robot_sim::process::run(robot, &options, &stop)
+                })
                 .context("starting the simulated robot")?
         };
         Ok((
