@@ -6,10 +6,13 @@
 //! - `experiment`: run the paper's section IV end to end (`assets/scenarios/paper_iv.toml`,
 //!   predictor on and off) and write `target/experiment/report.md`, its figures and
 //!   `summary.json`; `--docs` also copies the figures to `docs/experiment/` for the README.
+//! - `stress [--runs N] [TEST_BINARY...]`: run the process-spawning test binaries N times
+//!   with every core kept busy, and report the failures of each test.
 //! - `tidy`: check the layering (which crates may depend on what) and that every source file
 //!   says what it is for.
 
 mod layering;
+mod stress;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -25,7 +28,10 @@ fn main() -> anyhow::Result<()> {
         "bless" => bless(&root),
         "tidy" => tidy(&root),
         "experiment" => experiment(&root, std::env::args().skip(2).any(|a| a == "--docs")),
-        _ => bail!("usage: cargo xtask <urdf|meshes|bless|experiment [--docs]|tidy>"),
+        "stress" => stress::stress(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
+        _ => bail!(
+            "usage: cargo xtask <urdf|meshes|bless|experiment [--docs]|tidy|stress [--runs N] [TEST_BINARY...]>"
+        ),
     }
 }
 

@@ -3,9 +3,14 @@
 // Helpers outside #[test] functions: a failed setup should fail the test loudly.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod support;
+
 use std::process::{Command, Output};
 
+/// Runs `vcrd` to the end, one process at a time: a software render beside a 500 Hz daemon
+/// would starve it.
 fn vcrd(args: &[&str]) -> Output {
+    let _one = support::one_at_a_time();
     Command::new(env!("CARGO_BIN_EXE_vcrd"))
         .args(args)
         .output()
@@ -350,6 +355,7 @@ fn eval_predictor_beats_the_delayed_view_by_ten_at_250_ms() {
 
 #[test]
 fn run_sim_drives_the_simulated_robot_and_reports() {
+    let _one = support::one_at_a_time();
     let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
         .args([
             "run",
@@ -390,30 +396,30 @@ fn run_stops_cleanly_on_sigint() {
     let dir = std::env::temp_dir().join(format!("vcrd-sigint-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let file = dir.join("run.mcap");
-    let child = Command::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args([
-            "run",
-            "--sim",
-            "--no-live",
-            "--record",
-            file.to_str().unwrap(),
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(2500));
+    let _one = support::one_at_a_time();
+    let mut d = support::Daemon::start(&[
+        "run",
+        "--sim",
+        "--no-live",
+        "--record",
+        file.to_str().unwrap(),
+    ]);
+    // Two seconds of the daemon's own clock with the link up, however slowly they pass here.
+    d.wait_running(2.0);
     let kill = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
+        .args(["-INT", &d.child.id().to_string()])
         .status()
         .unwrap();
     assert!(kill.success());
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let status = d.child.wait().unwrap();
+    let mut stdout = Vec::new();
+    std::io::Read::read_to_end(&mut d.child.stdout.take().unwrap(), &mut stdout).unwrap();
+    assert!(status.success(), "the daemon failed after SIGINT");
+    let out = Output {
+        status,
+        stdout,
+        stderr: Vec::new(),
+    };
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["ticks"].as_u64().unwrap() > 500);
     // The recording was closed properly: its summary and footer are there.

@@ -5,11 +5,13 @@
 // Helpers outside #[test] functions: a failed setup should fail the test loudly.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::io::{BufRead as _, BufReader};
+mod support;
+
 use std::net::TcpStream;
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::Receiver;
+use std::process::Command;
 use std::time::{Duration, Instant};
+
+use support::{Daemon, HANG_GUARD, one_at_a_time};
 
 use foxglove::Decode as _;
 use foxglove::messages::JointStates;
@@ -20,34 +22,8 @@ use tungstenite::{Message, WebSocket};
 
 type Ws = WebSocket<MaybeTlsStream<TcpStream>>;
 
-/// A daemon (or replay) with its stderr lines, killed when dropped.
-struct Daemon {
-    child: Child,
-    lines: Receiver<String>,
-}
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
 fn start(args: &[&str]) -> Daemon {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args(args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let (tx, lines) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
-    Daemon { child, lines }
+    Daemon::start(args)
 }
 
 /// A 30-second simulated session with this configuration, recording nothing.
@@ -56,7 +32,7 @@ fn start_with_config(config: &std::path::Path, extra: &[&str]) -> Daemon {
         "run",
         "--sim",
         "--duration",
-        "30",
+        "600",
         "--no-record",
         "--config",
     ];
@@ -67,20 +43,13 @@ fn start_with_config(config: &std::path::Path, extra: &[&str]) -> Daemon {
 
 /// The port from the "live view: ws://127.0.0.1:PORT" line.
 fn live_port(d: &Daemon) -> u16 {
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while Instant::now() < deadline {
-        if let Ok(line) = d.lines.recv_timeout(Duration::from_millis(100))
-            && let Some(rest) = line.strip_prefix("live view: ws://127.0.0.1:")
-        {
-            return rest
-                .split(|c: char| !c.is_ascii_digit())
-                .next()
-                .unwrap()
-                .parse()
-                .unwrap();
-        }
-    }
-    panic!("no live view line");
+    d.wait_for("live view line", |line| {
+        line.strip_prefix("live view: ws://127.0.0.1:")?
+            .split(|c: char| !c.is_ascii_digit())
+            .next()?
+            .parse()
+            .ok()
+    })
 }
 
 fn connect(port: u16) -> Ws {
@@ -105,7 +74,7 @@ fn connect(port: u16) -> Ws {
 fn handshake(ws: &mut Ws, wanted: &[&str]) -> (Value, std::collections::BTreeMap<String, u64>) {
     let mut info = Value::Null;
     let mut channels = std::collections::BTreeMap::new();
-    let deadline = Instant::now() + Duration::from_secs(20);
+    let deadline = Instant::now() + HANG_GUARD;
     while Instant::now() < deadline
         && (info.is_null() || wanted.iter().any(|t| !channels.contains_key(*t)))
     {
@@ -146,7 +115,7 @@ fn subscribe(ws: &mut Ws, subscription: u32, channel: u64) {
 
 /// The next message on `subscription`, decoded (opcode 1, subscription id, log time, payload).
 fn next_message<T: foxglove::Decode>(ws: &mut Ws, subscription: u32) -> Option<(u64, T)> {
-    let deadline = Instant::now() + Duration::from_secs(10);
+    let deadline = Instant::now() + HANG_GUARD;
     while Instant::now() < deadline {
         if let Ok(Message::Binary(b)) = ws.read()
             && b.len() > 13
@@ -170,11 +139,12 @@ fn swing(m: &JointStates) -> f64 {
 
 #[test]
 fn a_websocket_client_gets_the_advertised_channels_and_their_messages() {
+    let _one = one_at_a_time();
     let d = start(&[
         "run",
         "--sim",
         "--duration",
-        "20",
+        "600",
         "--no-record",
         "--live-port",
         "0",
@@ -206,9 +176,9 @@ fn a_websocket_client_gets_the_advertised_channels_and_their_messages() {
     assert!(span_ms < 1000.0, "{span_ms} ms");
 }
 
-/// Publishes Joystick-panel messages (swing stick full over, deadman held) for `for_s`,
-/// returning how far the virtual robot swung meanwhile.
-fn swing_under_joystick(config: &str, expect_publish: bool) -> f64 {
+/// Publishes Joystick-panel messages (swing stick full over, deadman held), returning how far
+/// the virtual robot swung meanwhile.
+fn swing_under_joystick(config: &str, expect_publish: bool, enough: f64) -> f64 {
     let dir =
         std::env::temp_dir().join(format!("vcrd-live-{}-{expect_publish}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -240,10 +210,13 @@ fn swing_under_joystick(config: &str, expect_publish: bool) -> f64 {
     let mut frame = vec![1u8];
     frame.extend_from_slice(&1u32.to_le_bytes());
     frame.extend_from_slice(joy.to_string().as_bytes());
+    // Publish at 50 Hz until the virtual robot has swung `enough`, or, when publishing is
+    // refused, for 100 of its state messages (two seconds of the daemon's own clock).
     let mut moved: f64 = 0.0;
-    let until = Instant::now() + Duration::from_millis(2000);
+    let mut states = 0;
+    let deadline = Instant::now() + HANG_GUARD;
     let mut next_publish = Instant::now();
-    while Instant::now() < until {
+    while Instant::now() < deadline && moved < enough && states < 100 {
         if Instant::now() >= next_publish {
             next_publish += Duration::from_millis(20);
             let _ = ws.send(Message::Binary(frame.clone().into()));
@@ -254,6 +227,9 @@ fn swing_under_joystick(config: &str, expect_publish: bool) -> f64 {
             && let Ok(m) = JointStates::decode(&b[13..])
         {
             moved = moved.max((swing(&m) - start_swing).abs());
+            if !expect_publish {
+                states += 1;
+            }
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -262,19 +238,22 @@ fn swing_under_joystick(config: &str, expect_publish: bool) -> f64 {
 
 #[test]
 fn the_joystick_panel_drives_the_machine_only_when_the_config_allows_it() {
-    let allowed = swing_under_joystick("[input]\nkind = \"foxglove\"\n", true);
-    // 0.3 rad/s at full deflection, ramped by the acceleration limit: well over 0.2 rad in 2 s.
+    let _one = one_at_a_time();
+    let allowed = swing_under_joystick("[input]\nkind = \"foxglove\"\n", true, 0.25);
+    // 0.3 rad/s at full deflection, ramped by the acceleration limit.
     assert!(allowed > 0.2, "swung {allowed} rad");
     // A script that holds still: whatever the client publishes is ignored.
     let refused = swing_under_joystick(
         "[input]\nkind = \"script\"\nscript = \"DIR/hold.toml\"\n",
         false,
+        0.25,
     );
     assert!(refused < 1e-6, "swung {refused} rad without permission");
 }
 
 #[test]
 fn a_recording_is_served_live_by_replay() {
+    let _one = one_at_a_time();
     let dir = std::env::temp_dir().join(format!("vcrd-replay-live-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -328,6 +307,7 @@ fn tls_client(port: u16) -> rustls::StreamOwned<rustls::ClientConnection, TcpStr
 
 #[test]
 fn beyond_loopback_clients_need_tls_and_the_token() {
+    let _one = one_at_a_time();
     let fixtures = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
     let dir = std::env::temp_dir().join(format!("vcrd-gate-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -355,15 +335,13 @@ fn beyond_loopback_clients_need_tls_and_the_token() {
     )
     .unwrap();
     let d = start_with_config(&config, &[]);
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let port: u16 = loop {
-        assert!(Instant::now() < deadline, "no live view line");
-        if let Ok(line) = d.lines.recv_timeout(Duration::from_millis(100))
-            && let Some(rest) = line.strip_prefix("live view: wss://0.0.0.0:")
-        {
-            break rest.split(' ').next().unwrap().parse().unwrap();
-        }
-    };
+    let port: u16 = d.wait_for("live view line", |line| {
+        line.strip_prefix("live view: wss://0.0.0.0:")?
+            .split(' ')
+            .next()?
+            .parse()
+            .ok()
+    });
     let request = |token: &str| {
         let mut req = format!("wss://localhost:{port}/?token={token}")
             .into_client_request()
@@ -382,7 +360,7 @@ fn beyond_loopback_clients_need_tls_and_the_token() {
     // The right one: the Foxglove server behind the gate answers.
     let (mut ws, _) = tungstenite::client(request("correct-horse-battery"), tls_client(port))
         .unwrap_or_else(|e| panic!("{e}"));
-    let deadline = Instant::now() + Duration::from_secs(10);
+    let deadline = Instant::now() + HANG_GUARD;
     let mut hello = None;
     while hello.is_none() && Instant::now() < deadline {
         if let Ok(Message::Text(t)) = ws.read() {

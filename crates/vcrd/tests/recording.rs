@@ -4,6 +4,8 @@
 // Helpers outside #[test] functions: a failed setup should fail the test loudly.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -28,6 +30,7 @@ fn vcrd(args: &[&str]) -> Output {
 /// A four-second simulated session with this configuration, recorded to `file`; its run
 /// summary.
 fn record_session(dir: &Path, file: &Path, config_text: &str) -> serde_json::Value {
+    let _one = support::one_at_a_time();
     let config = dir.join("vcrd.toml");
     std::fs::write(&config, config_text).unwrap();
     let out = vcrd(&[
@@ -275,16 +278,34 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
 fn a_killed_daemon_leaves_a_file_readable_to_the_last_second() {
     let dir = scratch("kill9");
     let file = dir.join("killed.mcap");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args(["run", "--sim", "--no-live", "--record"])
-        .arg(&file)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(4500));
-    child.kill().unwrap(); // SIGKILL: no chance to close the file
-    child.wait().unwrap();
+    let _one = support::one_at_a_time();
+    let mut d = support::Daemon::start(&[
+        "run",
+        "--sim",
+        "--no-live",
+        "--record",
+        file.to_str().unwrap(),
+    ]);
+    // Kill it once more than two seconds of the session are on disk, read back by the reader
+    // as it is: the event the test is about, however slowly this machine runs.
+    let deadline = std::time::Instant::now() + support::HANG_GUARD;
+    loop {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the recording never reached 2 s on disk"
+        );
+        let on_disk = std::fs::read(&file)
+            .ok()
+            .and_then(|b| Recording::from_bytes(&b).ok())
+            .and_then(|r| r.time_range_ns())
+            .map_or(0.0, |(t0, t1)| (t1 - t0) as f64 * 1e-9);
+        if on_disk > 2.5 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    d.child.kill().unwrap(); // SIGKILL: no chance to close the file
+    d.child.wait().unwrap();
     let rec = Recording::read(&file).unwrap();
     assert!(
         !rec.complete,

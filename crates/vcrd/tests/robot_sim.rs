@@ -5,6 +5,8 @@
 // Helpers outside #[test] functions: a failed setup should fail the test loudly.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod support;
+
 use std::process::{Child, Command as Process, Stdio};
 
 use serialport::SerialPort as _;
@@ -18,12 +20,8 @@ const DELAY_MS: f64 = 40.0;
 
 /// The simulators run one at a time: three real-time processes at once on a two-core machine
 /// would measure the scheduler, not the link.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner)
+    support::one_at_a_time()
 }
 
 struct Sim {

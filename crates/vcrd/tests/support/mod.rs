@@ -1,0 +1,92 @@
+//! Shared by the tests that start daemons and simulated robots: they run one at a time (two
+//! debug-built 500 Hz daemons on two cores would test the scheduler, not vcr), they read the
+//! daemon's stderr as it comes, and they wait for events — a line, a message, a motion — with
+//! a hang guard only, never for a guessed time.
+
+#![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
+
+use std::io::{BufRead as _, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::Receiver;
+use std::time::{Duration, Instant};
+
+/// How long a wait for an event may last before the test fails as hung. Events come within
+/// a second or two on an idle machine; this only bounds a broken run.
+pub const HANG_GUARD: Duration = Duration::from_secs(120);
+
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Held for the whole of a test that starts a daemon or a simulated robot.
+pub fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// A `vcrd` process with its stderr lines, killed when dropped.
+pub struct Daemon {
+    pub child: Child,
+    pub lines: Receiver<String>,
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Daemon {
+    pub fn start(args: &[&str]) -> Self {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stderr = child.stderr.take().unwrap();
+        let (tx, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                let _ = tx.send(line);
+            }
+        });
+        Self { child, lines }
+    }
+
+    /// The first line (from now on) for which `f` gives something.
+    pub fn wait_for<T>(&self, what: &str, mut f: impl FnMut(&str) -> Option<T>) -> T {
+        let deadline = Instant::now() + HANG_GUARD;
+        while Instant::now() < deadline {
+            if let Ok(line) = self.lines.recv_timeout(Duration::from_millis(100))
+                && let Some(v) = f(&line)
+            {
+                return v;
+            }
+        }
+        panic!("no {what} within {HANG_GUARD:?}");
+    }
+
+    /// Waits until the daemon's status lines show `n` seconds of its own clock with telemetry
+    /// flowing: the link is up and the control loop has run that long.
+    pub fn wait_running(&self, n: f64) {
+        self.wait_for("status line with telemetry", |line| {
+            let t: f64 = line
+                .strip_prefix("t ")?
+                .split(" s |")
+                .next()?
+                .trim()
+                .parse()
+                .ok()?;
+            let telemetry: u64 = line
+                .split("telemetry ")
+                .nth(1)?
+                .split(',')
+                .next()?
+                .trim()
+                .parse()
+                .ok()?;
+            (t >= n && telemetry > 0).then_some(())
+        });
+    }
+}
