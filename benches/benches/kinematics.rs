@@ -1,15 +1,18 @@
-//! Kinematics benchmarks: groups `fk`, `cylinder` and `ik`.
+//! Kinematics benchmarks: groups `fk`, `cylinder`, `ik` and `jacobian`.
 //!
 //! `fk/matrix_product` (the plain product of eqs. 1–5 with the standard `sin_cos`) is the
 //! baseline the others are quoted against. Inputs cycle through 1024 pseudo-random poses inside
-//! the working ranges so that nothing is constant-folded.
+//! the working ranges so that nothing is constant-folded. `fk/batch_1024` runs the SIMD path
+//! picked at run time and names it (`fk/batch_1024/avx512`); `fk/batch_1024_on/*` runs every
+//! path this CPU has, one beside the other.
 
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use kinematics::chain::base_from_upper_tip_product;
 use kinematics::closed_form::{
-    JointBatch, PoseBatch, all_frames, base_from_upper_tip, base_from_upper_tip_batch,
+    JointBatch, PoseBatch, SimdPath, all_frames, base_from_upper_tip, base_from_upper_tip_batch,
+    base_from_upper_tip_batch_on,
 };
 use kinematics::ik::{IkTarget, solve};
 use kinematics::{MachineJoints, Robot};
@@ -69,9 +72,16 @@ fn fk(c: &mut Criterion) {
     }
     let mut out = PoseBatch::default();
     g.throughput(Throughput::Elements(POSES as u64));
-    g.bench_function("batch_1024", |b| {
+    g.bench_function(format!("batch_1024/{}", SimdPath::detected().name()), |b| {
         b.iter(|| base_from_upper_tip_batch(black_box(&batch), black_box(&off), &mut out))
     });
+    for path in SimdPath::available() {
+        g.bench_function(format!("batch_1024_on/{}", path.name()), |b| {
+            b.iter(|| {
+                base_from_upper_tip_batch_on(path, black_box(&batch), black_box(&off), &mut out)
+            })
+        });
+    }
     g.finish();
 }
 
@@ -123,5 +133,22 @@ fn ik(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, fk, cylinder, ik);
+fn jacobian(c: &mut Criterion) {
+    let Ok(robot) = Robot::builtin() else { return };
+    let frames: Vec<_> = poses(&robot)
+        .iter()
+        .map(|m| robot.frames_at(m).chain)
+        .collect();
+    let mut g = c.benchmark_group("jacobian");
+    let mut i = 0;
+    g.bench_function("upper_tip_machine", |b| {
+        b.iter(|| {
+            i = (i + 1) % POSES;
+            kinematics::jacobian::upper_tip_machine(black_box(&frames[i]), robot.gear_ratio())
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, fk, cylinder, ik, jacobian);
 criterion_main!(benches);

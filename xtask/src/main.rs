@@ -8,9 +8,12 @@
 //!   `summary.json`; `--docs` also copies the figures to `docs/experiment/` for the README.
 //! - `stress [--runs N] [TEST_BINARY...]`: run the process-spawning test binaries N times
 //!   with every core kept busy, and report the failures of each test.
+//! - `bench-report`: run every criterion group briefly and the daemon's CPU measurement, and
+//!   write `docs/benchmarks.md`.
 //! - `tidy`: check the layering (which crates may depend on what) and that every source file
 //!   says what it is for.
 
+mod bench_report;
 mod layering;
 mod stress;
 
@@ -28,9 +31,10 @@ fn main() -> anyhow::Result<()> {
         "bless" => bless(&root),
         "tidy" => tidy(&root),
         "experiment" => experiment(&root, std::env::args().skip(2).any(|a| a == "--docs")),
+        "bench-report" => bench_report::bench_report(&root),
         "stress" => stress::stress(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         _ => bail!(
-            "usage: cargo xtask <urdf|meshes|bless|experiment [--docs]|tidy|stress [--runs N] [TEST_BINARY...]>"
+            "usage: cargo xtask <urdf|meshes|bless|experiment [--docs]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report>"
         ),
     }
 }

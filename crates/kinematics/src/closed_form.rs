@@ -18,7 +18,7 @@ use nalgebra::{Matrix3, Rotation3, Translation3, Vector3};
 
 use crate::Pose;
 use crate::chain::{JOINT_COUNT, JointAngles, Offsets};
-use crate::trig::sin_cos;
+use crate::trig::sin_cos_bounded;
 
 /// sin/cos of θ1 and of the four partial sums θ2.., the only trigonometry the chain needs.
 #[derive(Clone, Copy, Debug)]
@@ -32,14 +32,17 @@ struct ChainTrig {
 impl ChainTrig {
     #[inline(always)]
     fn new(t: &JointAngles) -> Self {
-        let (s1, c1) = sin_cos(t[0]);
         let t23 = t[1] + t[2];
         let t234 = t23 + t[3];
         let t2345 = t234 + t[4];
+        // Five independent evaluations side by side, so the compiler can run them in SIMD
+        // lanes even for a single pose.
+        let angles = [t[0], t[1], t23, t234, t2345];
+        let sc = angles.map(sin_cos_bounded);
         Self {
-            s1,
-            c1,
-            partial: [sin_cos(t[1]), sin_cos(t23), sin_cos(t234), sin_cos(t2345)],
+            s1: sc[0].0,
+            c1: sc[0].1,
+            partial: [sc[1], sc[2], sc[3], sc[4]],
         }
     }
 }
@@ -195,10 +198,107 @@ impl PoseBatch {
     }
 }
 
-/// 0T5 for every pose of the batch. Reuses `out`'s buffers: no allocation once they are sized.
-///
-/// The loop body is branch-free and fully inlined so that the compiler vectorises it.
+/// The instruction sets the batch kernel is compiled for, chosen at run time from what the
+/// CPU has: the binary stays portable (baseline x86-64) and still uses AVX2 or AVX-512 where
+/// they are.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SimdPath {
+    /// The build's baseline (SSE2 on x86-64; whatever the target has elsewhere).
+    Portable,
+    /// AVX2 and FMA: four poses a step.
+    Avx2,
+    /// AVX-512 (F, DQ, VL): eight poses a step.
+    Avx512,
+}
+
+impl SimdPath {
+    /// The widest path this CPU runs.
+    pub fn detected() -> Self {
+        Self::available()
+            .into_iter()
+            .last()
+            .unwrap_or(Self::Portable)
+    }
+
+    /// Every path this CPU runs, narrowest first.
+    pub fn available() -> Vec<Self> {
+        let mut out = vec![Self::Portable];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                out.push(Self::Avx2);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx512dq")
+                && std::arch::is_x86_feature_detected!("avx512vl")
+            {
+                out.push(Self::Avx512);
+            }
+        }
+        out
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Portable => "portable",
+            Self::Avx2 => "avx2",
+            Self::Avx512 => "avx512",
+        }
+    }
+}
+
+/// 0T5 for every pose of the batch, on the widest SIMD path the CPU has. Reuses `out`'s
+/// buffers: no allocation once they are sized.
 pub fn base_from_upper_tip_batch(joints: &JointBatch, offsets_m: &Offsets, out: &mut PoseBatch) {
+    base_from_upper_tip_batch_on(SimdPath::detected(), joints, offsets_m, out);
+}
+
+/// As [`base_from_upper_tip_batch`] on a chosen path; a path this CPU lacks runs the portable
+/// one instead. Returns the path that ran.
+#[allow(unsafe_code)]
+pub fn base_from_upper_tip_batch_on(
+    path: SimdPath,
+    joints: &JointBatch,
+    offsets_m: &Offsets,
+    out: &mut PoseBatch,
+) -> SimdPath {
+    let path = if SimdPath::available().contains(&path) {
+        path
+    } else {
+        SimdPath::Portable
+    };
+    match path {
+        SimdPath::Portable => batch_kernel(joints, offsets_m, out),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `available` has just confirmed that this CPU has AVX2 and FMA.
+        SimdPath::Avx2 => unsafe { batch_avx2(joints, offsets_m, out) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `available` has just confirmed that this CPU has AVX-512 F, DQ and VL.
+        SimdPath::Avx512 => unsafe { batch_avx512(joints, offsets_m, out) },
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => batch_kernel(joints, offsets_m, out),
+    }
+    path
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn batch_avx2(joints: &JointBatch, offsets_m: &Offsets, out: &mut PoseBatch) {
+    batch_kernel(joints, offsets_m, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
+fn batch_avx512(joints: &JointBatch, offsets_m: &Offsets, out: &mut PoseBatch) {
+    batch_kernel(joints, offsets_m, out);
+}
+
+/// The batch loop, compiled once per path: branch-free and fully inlined so that the
+/// compiler vectorises it for whatever features the caller enables.
+#[inline(always)]
+fn batch_kernel(joints: &JointBatch, offsets_m: &Offsets, out: &mut PoseBatch) {
     let n = joints.theta_rad.iter().map(Vec::len).min().unwrap_or(0);
     out.resize(n);
     let [t1, t2, t3, t4, t5] = &joints.theta_rad;
@@ -279,18 +379,24 @@ mod tests {
         }
 
         #[test]
-        fn batch_matches_single(poses in proptest::collection::vec(arb_joints(), 0..40), off in arb_offsets()) {
+        fn every_simd_path_matches_the_matrix_product(poses in proptest::collection::vec(arb_joints(), 0..40), off in arb_offsets()) {
             let mut batch = JointBatch::default();
             for p in &poses {
                 batch.push(p);
             }
-            let mut out = PoseBatch::default();
-            base_from_upper_tip_batch(&batch, &off, &mut out);
-            prop_assert_eq!(out.translation_m[0].len(), poses.len());
-            for (i, p) in poses.iter().enumerate() {
-                let single = base_from_upper_tip_product(p, &off);
-                let got = out.get(i).map(|pose| pose.to_homogeneous());
-                prop_assert!(got.is_some_and(|g| max_abs_diff(&g, &single) < 1e-12));
+            // Every path this machine runs, each against the reference.
+            for path in SimdPath::available() {
+                let mut out = PoseBatch::default();
+                prop_assert_eq!(base_from_upper_tip_batch_on(path, &batch, &off, &mut out), path);
+                prop_assert_eq!(out.translation_m[0].len(), poses.len());
+                for (i, p) in poses.iter().enumerate() {
+                    let single = base_from_upper_tip_product(p, &off);
+                    let got = out.get(i).map(|pose| pose.to_homogeneous());
+                    prop_assert!(
+                        got.is_some_and(|g| max_abs_diff(&g, &single) < 1e-12),
+                        "{} path, pose {i}", path.name()
+                    );
+                }
             }
         }
     }

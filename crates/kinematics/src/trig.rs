@@ -40,10 +40,33 @@ const SIGN_BIT: u64 = 1 << 63;
 pub fn sin_cos(x: f64) -> (f64, f64) {
     // No `mul_add`: without an FMA target feature it is a libm call and blocks vectorisation.
     let shifted = x * core::f64::consts::FRAC_2_PI + ROUND_MAGIC;
-    let quadrant_bits = shifted.to_bits();
     let k = shifted - ROUND_MAGIC;
     let r = ((x - k * PIO2_HI) - k * PIO2_MID) - k * PIO2_LO;
+    reduced(shifted.to_bits(), r)
+}
 
+/// `(sin x, cos x)` for |x| ≤ [`BOUNDED_MAX_RAD`], as joint angles and their partial sums are:
+/// the reduction by π/2 takes two parts instead of three (the last two constants folded into
+/// one, whose product with k is no longer exact but errs by under 1e-24 rad at this range).
+/// Beyond it the result degrades gracefully; it never fails.
+#[inline(always)]
+pub fn sin_cos_bounded(x: f64) -> (f64, f64) {
+    let shifted = x * core::f64::consts::FRAC_2_PI + ROUND_MAGIC;
+    let k = shifted - ROUND_MAGIC;
+    let r = (x - k * PIO2_HI) - k * PIO2_MID_LO;
+    reduced(shifted.to_bits(), r)
+}
+
+/// Where [`sin_cos_bounded`] holds its accuracy: eight turns, beyond any sum of joint limits.
+pub const BOUNDED_MAX_RAD: f64 = 16.0 * core::f64::consts::PI;
+
+/// `PIO2_MID + PIO2_LO`, rounded once.
+const PIO2_MID_LO: f64 = 6.077_100_506_506_192_601_475e-11;
+
+/// The polynomials and the quadrant selection, for `r` = x − k·π/2 and `quadrant_bits` the
+/// bits of k + 1.5·2^52.
+#[inline(always)]
+fn reduced(quadrant_bits: u64, r: f64) -> (f64, f64) {
     let z = r * r;
     let sin_r = r + r * z * (S1 + z * (S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)))));
     let hz = 0.5 * z;
@@ -73,6 +96,15 @@ mod tests {
     fn ulps(a: f64, b: f64) -> f64 {
         let scale = a.abs().max(b.abs()).max(f64::MIN_POSITIVE);
         (a - b).abs() / (scale * f64::EPSILON)
+    }
+
+    proptest! {
+        #[test]
+        fn bounded_agrees_with_the_general_one(x in -BOUNDED_MAX_RAD..BOUNDED_MAX_RAD) {
+            let (s, c) = sin_cos(x);
+            let (sb, cb) = sin_cos_bounded(x);
+            prop_assert!((s - sb).abs() < 1e-15 && (c - cb).abs() < 1e-15, "{x}: {s} {sb} {c} {cb}");
+        }
     }
 
     #[test]

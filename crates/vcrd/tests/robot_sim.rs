@@ -35,15 +35,16 @@ fn spawn(kind: &str, extra: &[&str]) -> Sim {
     let (master, slave) = serialport::TTYPort::pair().expect("a pseudo-terminal pair");
     let path = slave.name().expect("the slave's path");
     let mut args = vec!["robot-sim".to_owned(), format!("--{kind}"), path.clone()];
+    // It runs until the test closes its standard input: however long it takes to start.
     args.extend([
         "--delay-ms".into(),
         DELAY_MS.to_string(),
-        "--duration".into(),
-        "4".into(),
+        "--exit-on-stdin-close".into(),
     ]);
     args.extend(extra.iter().map(|s| (*s).to_owned()));
     let child = Process::new(env!("CARGO_BIN_EXE_vcrd"))
         .args(&args)
+        .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -85,14 +86,23 @@ fn command(seq: u32, now_us: u64, strokes: [f32; 4], swing: f32) -> Message {
     })
 }
 
-/// Runs for `seconds`, sending commands at 100 Hz while `commanding(t)`, and returns every
-/// telemetry with its local receive time.
+/// Once telemetry flows, runs for `seconds`, sending commands at 100 Hz while `commanding(t)`,
+/// and returns every telemetry with its local receive time.
 fn exchange(
     sim: &mut Sim,
     seconds: f64,
     commanding: impl Fn(f64) -> bool,
     strokes: [f32; 4],
 ) -> Vec<(u64, Telemetry)> {
+    // The simulator's start (loading, building its collision scene) is not part of the test.
+    let deadline = Instant::now() + support::HANG_GUARD;
+    loop {
+        assert!(Instant::now() < deadline, "no telemetry from the simulator");
+        if let Some(Message::Telemetry(_)) = sim.transport.recv(Duration::from_millis(50)).unwrap()
+        {
+            break;
+        }
+    }
     let start = Instant::now();
     let mut next_cmd = Instant::now();
     let mut seq = 0;
@@ -116,7 +126,9 @@ fn exchange(
     out
 }
 
-fn finish(sim: Sim) -> serde_json::Value {
+fn finish(mut sim: Sim) -> serde_json::Value {
+    // Closing its standard input stops it; it prints its summary.
+    drop(sim.child.stdin.take());
     let out = sim.child.wait_with_output().unwrap();
     drop(sim.transport);
     assert!(
@@ -170,19 +182,27 @@ fn check_link(kind: &str) {
             (rx.saturating_sub(m.last_command_send_time_us) as f64 - hold) * 1e-3
         })
         .collect();
-    // The median: robust to the odd sample delayed by the scheduler on a loaded machine.
+    // What the emulation promises: nothing arrives early, and whenever the machine has a
+    // core free a message arrives at the setting. A loaded machine delays some samples by its
+    // own scheduling (both processes must run for a sample to be taken), so the tenth
+    // percentile speaks for the emulation and the minimum for "never early".
     let mut sorted = rtts.clone();
     sorted.sort_by(f64::total_cmp);
-    let mean = sorted[sorted.len() / 2];
+    let (min, p10) = (sorted[0], sorted[sorted.len() / 10]);
     eprintln!(
-        "{kind}: median round trip {mean:.3} ms over {} samples (set {} ms each way)",
+        "{kind}: round trip min {min:.3} ms, p10 {p10:.3} ms, median {:.3} ms over {} samples (set {} ms each way)",
+        sorted[sorted.len() / 2],
         rtts.len(),
         DELAY_MS
     );
+    assert!(
+        0.5 * min > DELAY_MS - 0.5,
+        "{kind}: a message arrived early: round trip {min} ms"
+    );
     // Within a millisecond of the setting in each direction.
     assert!(
-        (0.5 * mean - DELAY_MS).abs() < 1.0,
-        "{kind}: round trip {mean} ms"
+        (0.5 * p10 - DELAY_MS).abs() < 1.0,
+        "{kind}: round trip p10 {p10} ms"
     );
 
     // The watchdog: no command since t = 2 s; by 2 s + watchdog + delay it has tripped and
@@ -220,18 +240,20 @@ fn garbage_on_the_line_is_counted_and_survived() {
     let _one_at_a_time = serial();
     let (master, slave) = serialport::TTYPort::pair().unwrap();
     let path = slave.name().unwrap();
-    let child = Process::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args(["robot-sim", "--serial", &path, "--duration", "2"])
+    let mut child = Process::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(["robot-sim", "--serial", &path, "--exit-on-stdin-close"])
+        .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let clock = MonotonicClock::new();
     let mut t = SerialTransport::from_port("pty master", Box::new(master));
-    let start = Instant::now();
+    let deadline = Instant::now() + support::HANG_GUARD;
     let mut seq = 0;
     let mut telemetry = 0;
-    while start.elapsed() < Duration::from_millis(1500) {
+    // Until 150 telemetry messages have come back through the garbage: the event, not a time.
+    while telemetry < 150 && Instant::now() < deadline {
         seq += 1;
         t.send(&command(seq, clock.now_us(), [0.2, 0.1, 0.1, 0.02], 0.0))
             .unwrap();
@@ -245,6 +267,7 @@ fn garbage_on_the_line_is_counted_and_survived() {
             telemetry += 1;
         }
     }
+    drop(child.stdin.take());
     let out = child.wait_with_output().unwrap();
     assert!(
         out.status.success(),

@@ -1,0 +1,242 @@
+//! `cargo xtask bench-report`: every criterion group run briefly in one go, and the daemon's
+//! CPU cost measured with both wait modes side by side, written to `docs/benchmarks.md` as one
+//! table per part with the machine it ran on, so that a user can compare theirs.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+use std::process::Command;
+
+use anyhow::{Context as _, bail};
+
+/// Each benchmark's reference: ratios are quoted against it, from the same run.
+const REFERENCES: &[(&str, &str)] = &[
+    ("fk/", "fk/matrix_product"),
+    ("cylinder/", "fk/matrix_product"),
+    ("ik/", "fk/matrix_product"),
+    ("jacobian/", "fk/matrix_product"),
+    ("collision/", "collision/gripper_brick"),
+    ("render/", "render/frame_1280x720_msaa4"),
+    ("daemon/", "daemon/tick"),
+];
+
+struct Measured {
+    /// Mean time per iteration, ns.
+    ns: f64,
+    /// Elements per iteration (a batch), when the bench says.
+    elements: Option<f64>,
+}
+
+fn cargo() -> String {
+    std::env::var("CARGO").unwrap_or_else(|_| "cargo".into())
+}
+
+fn run_benches(root: &Path) -> anyhow::Result<()> {
+    let status = Command::new(cargo())
+        .args([
+            "bench",
+            "-p",
+            "vcr-benches",
+            "--",
+            "--warm-up-time",
+            "1",
+            "--measurement-time",
+            "3",
+            "--noplot",
+        ])
+        .current_dir(root)
+        .status()
+        .context("running the benchmarks")?;
+    if !status.success() {
+        bail!("the benchmarks failed");
+    }
+    Ok(())
+}
+
+/// Every benchmark criterion wrote since `since`, by its full id.
+fn collect(dir: &Path, since: std::time::SystemTime) -> anyhow::Result<BTreeMap<String, Measured>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&d) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+                continue;
+            }
+            if !(p.ends_with("new/benchmark.json")) {
+                continue;
+            }
+            let fresh = std::fs::metadata(&p)
+                .and_then(|m| m.modified())
+                .is_ok_and(|t| t >= since);
+            if !fresh {
+                continue;
+            }
+            let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p)?)?;
+            let estimates: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(
+                p.with_file_name("estimates.json"),
+            )?)?;
+            let Some(id) = meta["full_id"].as_str() else {
+                continue;
+            };
+            let ns = estimates["mean"]["point_estimate"]
+                .as_f64()
+                .unwrap_or(f64::NAN);
+            let elements = meta["throughput"]["Elements"].as_f64();
+            out.insert(id.to_owned(), Measured { ns, elements });
+        }
+    }
+    Ok(out)
+}
+
+fn time(ns: f64) -> String {
+    if ns >= 1e6 {
+        format!("{:.2} ms", ns * 1e-6)
+    } else if ns >= 1e3 {
+        format!("{:.2} µs", ns * 1e-3)
+    } else {
+        format!("{ns:.1} ns")
+    }
+}
+
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let model = cpu
+        .lines()
+        .find_map(|l| l.strip_prefix("model name"))
+        .map(|l| l.trim_start_matches([' ', '\t', ':']).to_owned())
+        .unwrap_or_else(|| "unknown".into());
+    let flags = cpu
+        .lines()
+        .find(|l| l.starts_with("flags"))
+        .unwrap_or_default();
+    let simd: Vec<&str> = ["sse2", "avx2", "fma", "avx512f"]
+        .into_iter()
+        .filter(|f| flags.split_whitespace().any(|x| x == *f))
+        .collect();
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let rustc = Command::new("rustc")
+        .arg("--version")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+        .unwrap_or_default();
+    format!(
+        "- CPU: {model}, {cores} cores available; SIMD: {}\n- batch FK path picked at run time: `{}`\n- {rustc}, release profile, no `-C target-cpu`\n",
+        simd.join(", "),
+        kinematics::closed_form::SimdPath::detected().name()
+    )
+}
+
+fn bench_table(m: &BTreeMap<String, Measured>) -> String {
+    let mut o = String::from(
+        "| benchmark | time | per element | ratio to reference | reference |\n| --- | --- | --- | --- | --- |\n",
+    );
+    for (id, v) in m {
+        let per = v.elements.map(|n| v.ns / n);
+        let reference = REFERENCES
+            .iter()
+            .find(|(prefix, _)| id.starts_with(prefix))
+            .map(|(_, r)| *r);
+        let ratio = reference
+            .and_then(|r| m.get(r))
+            .map(|r| per.unwrap_or(v.ns) / r.ns);
+        let _ = writeln!(
+            o,
+            "| `{id}` | {} | {} | {} | {} |",
+            time(v.ns),
+            per.map_or("—".into(), time),
+            ratio.map_or("—".into(), |r| format!("{r:.2}×")),
+            reference.map_or("—".into(), |r| format!("`{r}`")),
+        );
+    }
+    o
+}
+
+/// One `vcrd run --sim` with this control-wait setting: its summary.
+fn daemon_run(root: &Path, wait: &str, seconds: u32) -> anyhow::Result<serde_json::Value> {
+    let config = std::env::temp_dir().join(format!("vcr-bench-{wait}.toml"));
+    std::fs::write(&config, format!("[control]\nwait = \"{wait}\"\n"))?;
+    let out = Command::new(root.join("target/release/vcrd"))
+        .args(["run", "--sim", "--no-live", "--no-record", "--duration"])
+        .arg(seconds.to_string())
+        .arg("--config")
+        .arg(&config)
+        .output()
+        .context("running the daemon")?;
+    if !out.status.success() {
+        bail!("vcrd run failed: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    Ok(serde_json::from_slice(&out.stdout)?)
+}
+
+fn cpu_table(root: &Path, seconds: u32, rounds: usize) -> anyhow::Result<String> {
+    let status = Command::new(cargo())
+        .args(["build", "--release", "-p", "vcrd"])
+        .current_dir(root)
+        .status()?;
+    if !status.success() {
+        bail!("building vcrd failed");
+    }
+    let mut o = String::from(
+        "| run | control.wait | tick lateness p50 / p99 / max (µs) | vcr-control | vcr-link | vcr-input | main | daemon total | vcr-sim (the simulated robot) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+    );
+    // Alternating, so that a change in the machine's load shows in both.
+    for round in 1..=rounds {
+        for wait in ["spin", "sleep"] {
+            let v = daemon_run(root, wait, seconds)?;
+            let cpu = |t: &str| v["cpu_percent"][t].as_f64().unwrap_or(0.0);
+            let late = |k: usize| v["tick_lateness_us"][k].as_f64().unwrap_or(f64::NAN);
+            let total = cpu("vcr-control") + cpu("vcr-link") + cpu("vcr-input") + cpu("vcrd");
+            let _ = writeln!(
+                o,
+                "| {round} | `{wait}` | {:.0} / {:.0} / {:.0} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | **{total:.1} %** | {:.1} % |",
+                late(0),
+                late(1),
+                late(2),
+                cpu("vcr-control"),
+                cpu("vcr-link"),
+                cpu("vcr-input"),
+                cpu("vcrd"),
+                cpu("vcr-sim"),
+            );
+        }
+    }
+    Ok(o)
+}
+
+pub fn bench_report(root: &Path) -> anyhow::Result<()> {
+    let since = std::time::SystemTime::now();
+    run_benches(root)?;
+    let measured = collect(&root.join("target/criterion"), since)?;
+    if measured.is_empty() {
+        bail!("no benchmark results under target/criterion");
+    }
+    let cpu = cpu_table(root, 20, 2)?;
+    let mut doc = String::from(
+        "# Benchmarks\n\nOne run of `cargo xtask bench-report` on the machine below: every criterion group \
+         (`cargo bench -p vcr-benches`, 1 s warm-up and 3 s measurement each), then the daemon's CPU \
+         cost. Ratios are against the reference named in the same row, from the same run; compare \
+         ratios, not times, between machines.\n\n## Machine\n\n",
+    );
+    doc.push_str(&machine());
+    doc.push_str("\n## Criterion benchmarks\n\n");
+    doc.push_str(&bench_table(&measured));
+    doc.push_str(
+        "\n`fk/batch_1024/*` runs the path the CPU supports best; `fk/batch_1024_on/*` runs each path \
+         this CPU has, so their ratios show what runtime dispatch buys. Per-element times divide a \
+         batch by its 1024 poses.\n\n## The daemon's CPU at 500 Hz\n\n\
+         `vcrd run --sim --no-live --no-record --duration 20` (release), UDP link, no window, with \
+         `[control] wait` set each way in turn; CPU is each thread's share of one core from \
+         `/proc/self/task` (the run summary's `cpu_percent`). `vcr-sim` is the built-in simulated \
+         robot, which runs beside the daemon on its own thread.\n\n",
+    );
+    doc.push_str(&cpu);
+    let path = root.join("docs/benchmarks.md");
+    std::fs::write(&path, doc).with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
