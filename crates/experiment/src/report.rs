@@ -19,7 +19,7 @@ pub fn report(s: &Scenario, scenario_path: &Path, summary: &Summary, figures: bo
         o,
         "The paper's section IV through the whole system: a scripted operator watching the \
          display, the daemon with its predictor and safety at 500 Hz, a link of {:.0} ms each \
-         way (±{:.0} ms jitter, {:.0} % loss), and the simulated machine as its own process \
+         way (±{:.0} ms jitter, {:.0} % loss), and the simulated machine behind it \
          with {:.0} % parameter mismatch against the model. The machine grasps the brick for \
          real in its own collision scene: its weight loads the cylinders while it is held.\n",
         s.link.delay_ms,
