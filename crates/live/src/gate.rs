@@ -10,8 +10,8 @@ use rustls::pki_types::{CertificateDer, PrivateKeyDer};
 use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
 use tokio::net::{TcpListener, TcpStream};
 
-use crate::LiveConfig;
 use crate::LiveError;
+use crate::config::LiveConfig;
 
 /// Longest request head accepted before the upgrade.
 const MAX_HEAD: usize = 16 * 1024;

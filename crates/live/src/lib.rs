@@ -3,120 +3,24 @@
 //! app's Joystick (`sensor_msgs/Joy`) and Teleop (`geometry_msgs/Twist`) panels into operator
 //! input for the same safety path as a gamepad.
 
+mod config;
 mod error;
 pub mod gate;
 pub mod replay;
 pub mod view;
 
+pub use config::{JoyMapping, LiveConfig};
 pub use error::LiveError;
 
-use std::net::IpAddr;
 use std::sync::Arc;
 use std::sync::mpsc::SyncSender;
 
 use foxglove::websocket::{Capability, Client, ClientChannel, ServerListener};
 use foxglove::{Context, WebSocketServerHandle};
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 use wire::{Clock as _, MonotonicClock};
 
 use control::operator::{Mode, OperatorInput};
-
-/// `[live]` in the daemon's configuration.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct LiveConfig {
-    pub enabled: bool,
-    pub host: String,
-    pub port: u16,
-    /// TLS certificate and key (PEM) and the access token: all three are required to listen
-    /// beyond loopback.
-    pub tls_cert: String,
-    pub tls_key: String,
-    pub token: String,
-    /// Rendered predictive display frames per second on `/predictive_display/compressed`
-    /// (0: off).
-    pub image_hz: f64,
-    pub joy: JoyMapping,
-}
-
-/// How a `sensor_msgs/Joy` message maps to operator input.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct JoyMapping {
-    /// Axis index for swing, boom, arm, wrist pitch and opening.
-    pub axes: [usize; 5],
-    /// Rate at full deflection (rad/s).
-    pub scale: [f64; 5],
-    pub deadman_button: usize,
-    pub estop_button: usize,
-    pub reset_button: usize,
-}
-
-impl Default for JoyMapping {
-    fn default() -> Self {
-        Self {
-            axes: [0, 1, 4, 3, 2],
-            scale: [0.3, 0.2, 0.2, 0.4, 0.5],
-            deadman_button: 4,
-            estop_button: 1,
-            reset_button: 7,
-        }
-    }
-}
-
-impl Default for LiveConfig {
-    fn default() -> Self {
-        Self {
-            enabled: true,
-            host: "127.0.0.1".into(),
-            port: 8765,
-            tls_cert: String::new(),
-            tls_key: String::new(),
-            token: String::new(),
-            image_hz: 0.0,
-            joy: JoyMapping::default(),
-        }
-    }
-}
-
-fn is_loopback(host: &str) -> bool {
-    host == "localhost" || host.parse::<IpAddr>().is_ok_and(|a| a.is_loopback())
-}
-
-impl LiveConfig {
-    /// Refuses, before anything starts, a server that would expose the machine unprotected.
-    pub fn validate(&self) -> Result<(), String> {
-        if !(self.image_hz.is_finite() && (0.0..=30.0).contains(&self.image_hz)) {
-            return Err(format!(
-                "live.image_hz {} must be within [0, 30]",
-                self.image_hz
-            ));
-        }
-        if !self.enabled || is_loopback(&self.host) {
-            return Ok(());
-        }
-        let missing: Vec<&str> = [
-            ("live.tls_cert", &self.tls_cert),
-            ("live.tls_key", &self.tls_key),
-            ("live.token", &self.token),
-        ]
-        .into_iter()
-        .filter(|(_, v)| v.is_empty())
-        .map(|(k, _)| k)
-        .collect();
-        if !missing.is_empty() {
-            return Err(format!(
-                "live.host `{}` is beyond loopback, which needs TLS and a token: set {}",
-                self.host,
-                missing.join(", ")
-            ));
-        }
-        if self.token.len() < 16 {
-            return Err("live.token must be at least 16 characters".into());
-        }
-        Ok(())
-    }
-}
 
 /// A running live server and the context its channels live in.
 pub struct LiveServer {
@@ -141,9 +45,19 @@ impl LiveServer {
         config: &LiveConfig,
         teleop: Option<(SyncSender<(u64, OperatorInput)>, MonotonicClock)>,
     ) -> Result<Self, LiveError> {
+        Self::start_on(config, teleop, Context::new())
+    }
+
+    /// As [`LiveServer::start`], serving the channels of `ctx`. Create every channel first:
+    /// a client that connects while channels are still being added can be advertised one it
+    /// then cannot subscribe to.
+    pub fn start_on(
+        config: &LiveConfig,
+        teleop: Option<(SyncSender<(u64, OperatorInput)>, MonotonicClock)>,
+        ctx: Arc<Context>,
+    ) -> Result<Self, LiveError> {
         config.validate().map_err(LiveError::Invalid)?;
-        let ctx = Context::new();
-        let behind_gate = !is_loopback(&config.host);
+        let behind_gate = !config::is_loopback(&config.host);
         let mut server = ctx
             .websocket_server()
             .name(format!("vcrd {}", env!("CARGO_PKG_VERSION")))

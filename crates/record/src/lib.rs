@@ -57,8 +57,6 @@ pub struct RecorderOptions {
     /// metadata.
     pub config_toml: String,
     pub robot_toml: String,
-    /// The live server's context, when it runs: its clients see every channel.
-    pub live: Option<Arc<foxglove::Context>>,
     /// Unix time of daemon time zero, ns.
     pub epoch_ns: u64,
     /// Where the newest state goes for the rendered display, when it runs.
@@ -80,6 +78,7 @@ pub struct RecorderSummary {
 pub struct Recorder {
     pub sender: RecordSender,
     thread: std::thread::JoinHandle<RecorderSummary>,
+    ctx: Arc<foxglove::Context>,
 }
 
 /// Where the MCAP bytes go: a file, or in tests a writer that fails on cue.
@@ -130,10 +129,7 @@ impl Recorder {
         options: RecorderOptions,
         target: Option<Box<dyn RecordTarget>>,
     ) -> Result<Self, RecordError> {
-        let ctx = match &options.live {
-            Some(ctx) => ctx.clone(),
-            None => foxglove::Context::new(),
-        };
+        let ctx = foxglove::Context::new();
         let file = match target {
             Some(t) => Some(
                 ctx.mcap_writer_with_options(write_options())
@@ -163,12 +159,21 @@ impl Recorder {
             .name("vcr-record".into())
             .spawn(move || record_loop(writer, file, &options, &rx, &dropped))
             .map_err(RecordError::Thread)?;
-        Ok(Self { sender, thread })
+        Ok(Self {
+            sender,
+            thread,
+            ctx,
+        })
+    }
+
+    /// The context the recorded channels live in (the live server serves it).
+    pub fn context(&self) -> &Arc<foxglove::Context> {
+        &self.ctx
     }
 
     /// Closes the queue, writes what is left and the file's summary.
     pub fn finish(self) -> RecorderSummary {
-        let Self { sender, thread } = self;
+        let Self { sender, thread, .. } = self;
         drop(sender);
         thread.join().unwrap_or_else(|_| RecorderSummary {
             error: Some("the recorder thread panicked".into()),
@@ -361,7 +366,6 @@ mod tests {
             urdf: "<robot name=\"x\"/>".into(),
             config_toml: String::new(),
             robot_toml: String::new(),
-            live: None,
             epoch_ns: 1,
             latest: None,
         };

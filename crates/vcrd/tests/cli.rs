@@ -384,9 +384,13 @@ fn run_sim_drives_the_simulated_robot_and_reports() {
         assert!(last.contains(part), "{part} missing from: {last}");
     }
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert!(v["ticks"].as_u64().unwrap() > 1500, "{v}");
-    assert!(v["telemetry_received"].as_u64().unwrap() > 250, "{v}");
-    assert!(v["commands_sent"].as_u64().unwrap() > 1000, "{v}");
+    // What a run does, not how fast this machine let it: 4 s at 500 Hz is 2000 ticks and
+    // 400 telemetry messages on an idle machine; a debug build on two busy cores gets a third
+    // of that. The loop ran, commanded the machine on most ticks, and heard back from it.
+    let ticks = v["ticks"].as_u64().unwrap();
+    assert!(ticks > 500, "{v}");
+    assert!(v["telemetry_received"].as_u64().unwrap() > 100, "{v}");
+    assert!(v["commands_sent"].as_u64().unwrap() > ticks / 2, "{v}");
     let err = v["prediction_error_mm"][0].as_f64().unwrap();
     assert!(err < 30.0, "prediction error {err} mm");
 }
@@ -397,13 +401,7 @@ fn run_stops_cleanly_on_sigint() {
     let _ = std::fs::remove_dir_all(&dir);
     let file = dir.join("run.mcap");
     let _one = support::one_at_a_time();
-    let mut d = support::Daemon::start(&[
-        "run",
-        "--sim",
-        "--no-live",
-        "--record",
-        file.to_str().unwrap(),
-    ]);
+    let mut d = support::Daemon::recording(&file);
     // Two seconds of the daemon's own clock with the link up, however slowly they pass here.
     d.wait_running(2.0);
     let kill = Command::new("kill")

@@ -279,13 +279,7 @@ fn a_killed_daemon_leaves_a_file_readable_to_the_last_second() {
     let dir = scratch("kill9");
     let file = dir.join("killed.mcap");
     let _one = support::one_at_a_time();
-    let mut d = support::Daemon::start(&[
-        "run",
-        "--sim",
-        "--no-live",
-        "--record",
-        file.to_str().unwrap(),
-    ]);
+    let mut d = support::Daemon::recording(&file);
     // Kill it once more than two seconds of the session are on disk, read back by the reader
     // as it is: the event the test is about, however slowly this machine runs.
     let deadline = std::time::Instant::now() + support::HANG_GUARD;

@@ -30,10 +30,21 @@ impl Outputs {
         inputs: &SyncSender<(u64, OperatorInput)>,
         clock: MonotonicClock,
     ) -> anyhow::Result<Self> {
-        let live = if config.live.enabled {
+        // The recorder first, so that the live server starts once every channel exists (a
+        // client connecting while channels are still being added can be advertised one it
+        // cannot subscribe to). A live configuration that cannot work is refused before any
+        // file is made.
+        config.live.validate().map_err(|e| anyhow::anyhow!(e))?;
+        let latest: Latest = Arc::new(Mutex::new(None));
+        let recorder = if config.record.enabled || config.live.enabled {
+            Some(start_recorder(config, robot, &latest)?)
+        } else {
+            None
+        };
+        let live = if let (true, Some(r)) = (config.live.enabled, &recorder) {
             let teleop =
                 (config.input.kind == InputKind::Foxglove).then(|| (inputs.clone(), clock));
-            let l = live::LiveServer::start(&config.live, teleop)?;
+            let l = live::LiveServer::start_on(&config.live, teleop, r.context().clone())?;
             let scheme = if config.live.tls_cert.is_empty() {
                 "ws"
             } else {
@@ -46,12 +57,6 @@ impl Outputs {
                 l.port()
             );
             Some(l)
-        } else {
-            None
-        };
-        let latest: Latest = Arc::new(Mutex::new(None));
-        let recorder = if config.record.enabled || live.is_some() {
-            Some(start_recorder(config, robot, live.as_ref(), &latest)?)
         } else {
             None
         };
@@ -97,7 +102,6 @@ impl Outputs {
 fn start_recorder(
     config: &Config,
     robot: &Robot,
-    live: Option<&live::LiveServer>,
     latest: &Latest,
 ) -> anyhow::Result<record::Recorder> {
     let epoch_ns = record::unix_now_ns();
@@ -116,7 +120,6 @@ fn start_recorder(
             .map_err(|e| anyhow::anyhow!("writing the URDF: {e}"))?,
         config_toml: toml::to_string(config).unwrap_or_default(),
         robot_toml: toml::to_string(robot.description()).unwrap_or_default(),
-        live: live.map(|l| l.context().clone()),
         epoch_ns,
         latest: (config.live.image_hz > 0.0).then(|| latest.clone()),
     };

@@ -54,6 +54,17 @@ impl Daemon {
         Self { child, lines }
     }
 
+    /// A simulated session recorded to `file`, with no live view, until killed.
+    pub fn recording(file: &std::path::Path) -> Self {
+        Self::start(&[
+            "run",
+            "--sim",
+            "--no-live",
+            "--record",
+            file.to_str().unwrap(),
+        ])
+    }
+
     /// The first line (from now on) for which `f` gives something.
     pub fn wait_for<T>(&self, what: &str, mut f: impl FnMut(&str) -> Option<T>) -> T {
         let deadline = Instant::now() + HANG_GUARD;
