@@ -37,6 +37,7 @@ fn run_benches(root: &Path) -> anyhow::Result<()> {
             "bench",
             "-p",
             "vcr-benches",
+            "--benches",
             "--",
             "--warm-up-time",
             "1",

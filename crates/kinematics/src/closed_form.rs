@@ -30,19 +30,24 @@ struct ChainTrig {
 }
 
 impl ChainTrig {
+    /// One evaluation after the other: in a batch the compiler vectorises across poses (lanes
+    /// hold the same angle of neighbouring poses). Putting a single pose's five evaluations
+    /// side by side instead was measured slower, and broke the batch's vectorisation.
     #[inline(always)]
     fn new(t: &JointAngles) -> Self {
+        let (s1, c1) = sin_cos_bounded(t[0]);
         let t23 = t[1] + t[2];
         let t234 = t23 + t[3];
         let t2345 = t234 + t[4];
-        // Five independent evaluations side by side, so the compiler can run them in SIMD
-        // lanes even for a single pose.
-        let angles = [t[0], t[1], t23, t234, t2345];
-        let sc = angles.map(sin_cos_bounded);
         Self {
-            s1: sc[0].0,
-            c1: sc[0].1,
-            partial: [sc[1], sc[2], sc[3], sc[4]],
+            s1,
+            c1,
+            partial: [
+                sin_cos_bounded(t[1]),
+                sin_cos_bounded(t23),
+                sin_cos_bounded(t234),
+                sin_cos_bounded(t2345),
+            ],
         }
     }
 }
