@@ -131,13 +131,7 @@ struct Package {
 /// The workspace crates under `crates/` with their normal and build dependencies.
 fn packages(root: &Path) -> anyhow::Result<BTreeMap<String, Package>> {
     let out = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
-        .args([
-            "metadata",
-            "--format-version",
-            "1",
-            "--no-deps",
-            "--offline",
-        ])
+        .args(["metadata", "--format-version", "1", "--no-deps"])
         .current_dir(root)
         .output()
         .context("running cargo metadata")?;
