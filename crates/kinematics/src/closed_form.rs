@@ -30,6 +30,20 @@ struct ChainTrig {
 }
 
 impl ChainTrig {
+    /// The five evaluations side by side, for a target with lanes enough to hold them.
+    #[inline(always)]
+    fn in_lanes(t: &JointAngles) -> Self {
+        let t23 = t[1] + t[2];
+        let t234 = t23 + t[3];
+        let angles = [t[0], t[1], t23, t234, t234 + t[4], 0.0, 0.0, 0.0];
+        let sc = angles.map(sin_cos_bounded);
+        Self {
+            s1: sc[0].0,
+            c1: sc[0].1,
+            partial: [sc[1], sc[2], sc[3], sc[4]],
+        }
+    }
+
     /// One evaluation after the other: in a batch the compiler vectorises across poses (lanes
     /// hold the same angle of neighbouring poses). Putting a single pose's five evaluations
     /// side by side instead was measured slower, and broke the batch's vectorisation.
@@ -105,9 +119,26 @@ fn swing_plane_origins(tr: &ChainTrig, off: &Offsets) -> [[f64; 3]; 4] {
     [o2, o3, o4, o5]
 }
 
-/// 0T5, the upper fingertip frame, in closed form.
+/// 0T5, the upper fingertip frame, in closed form: on AVX-512 the five `sin_cos` of one pose
+/// run in the lanes of one vector.
+#[allow(unsafe_code)]
 pub fn base_from_upper_tip(joints_rad: &JointAngles, offsets_m: &Offsets) -> Pose {
-    let tr = ChainTrig::new(joints_rad);
+    #[cfg(target_arch = "x86_64")]
+    if SimdPath::detected() == SimdPath::Avx512 {
+        // SAFETY: `detected` has just confirmed that this CPU has AVX-512 F, DQ and VL.
+        return unsafe { upper_tip_avx512(joints_rad, offsets_m) };
+    }
+    upper_tip(ChainTrig::new(joints_rad), offsets_m)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
+fn upper_tip_avx512(joints_rad: &JointAngles, offsets_m: &Offsets) -> Pose {
+    upper_tip(ChainTrig::in_lanes(joints_rad), offsets_m)
+}
+
+#[inline(always)]
+fn upper_tip(tr: ChainTrig, offsets_m: &Offsets) -> Pose {
     let [.., o5] = swing_plane_origins(&tr, offsets_m);
     pose(
         distal_rotation(&tr, tr.partial[3]),
@@ -217,32 +248,45 @@ pub enum SimdPath {
 }
 
 impl SimdPath {
-    /// The widest path this CPU runs.
+    /// The widest path this CPU runs (the detection is cached by the standard library: a
+    /// load and a test, no allocation, fit for the control loop).
     pub fn detected() -> Self {
-        Self::available()
-            .into_iter()
-            .last()
-            .unwrap_or(Self::Portable)
+        if Self::Avx512.is_available() {
+            Self::Avx512
+        } else if Self::Avx2.is_available() {
+            Self::Avx2
+        } else {
+            Self::Portable
+        }
+    }
+
+    /// Whether this CPU runs the path.
+    pub fn is_available(self) -> bool {
+        match self {
+            Self::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx2 => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx512 => {
+                Self::Avx2.is_available()
+                    && std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512dq")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
     }
 
     /// Every path this CPU runs, narrowest first.
     pub fn available() -> Vec<Self> {
-        let mut out = vec![Self::Portable];
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                out.push(Self::Avx2);
-            }
-            if std::arch::is_x86_feature_detected!("avx512f")
-                && std::arch::is_x86_feature_detected!("avx512dq")
-                && std::arch::is_x86_feature_detected!("avx512vl")
-            {
-                out.push(Self::Avx512);
-            }
-        }
-        out
+        [Self::Portable, Self::Avx2, Self::Avx512]
+            .into_iter()
+            .filter(|p| p.is_available())
+            .collect()
     }
 
     pub fn name(self) -> &'static str {
@@ -269,7 +313,7 @@ pub fn base_from_upper_tip_batch_on(
     offsets_m: &Offsets,
     out: &mut PoseBatch,
 ) -> SimdPath {
-    let path = if SimdPath::available().contains(&path) {
+    let path = if path.is_available() {
         path
     } else {
         SimdPath::Portable
