@@ -30,20 +30,6 @@ struct ChainTrig {
 }
 
 impl ChainTrig {
-    /// The five evaluations side by side, for a target with lanes enough to hold them.
-    #[inline(always)]
-    fn in_lanes(t: &JointAngles) -> Self {
-        let t23 = t[1] + t[2];
-        let t234 = t23 + t[3];
-        let angles = [t[0], t[1], t23, t234, t234 + t[4], 0.0, 0.0, 0.0];
-        let sc = angles.map(sin_cos_bounded);
-        Self {
-            s1: sc[0].0,
-            c1: sc[0].1,
-            partial: [sc[1], sc[2], sc[3], sc[4]],
-        }
-    }
-
     /// One evaluation after the other: in a batch the compiler vectorises across poses (lanes
     /// hold the same angle of neighbouring poses). Putting a single pose's five evaluations
     /// side by side instead was measured slower, and broke the batch's vectorisation.
@@ -119,22 +105,10 @@ fn swing_plane_origins(tr: &ChainTrig, off: &Offsets) -> [[f64; 3]; 4] {
     [o2, o3, o4, o5]
 }
 
-/// 0T5, the upper fingertip frame, in closed form: on AVX-512 the five `sin_cos` of one pose
-/// run in the lanes of one vector.
-#[allow(unsafe_code)]
+/// 0T5, the upper fingertip frame, in closed form. (Running one pose's five `sin_cos` in
+/// AVX-512 lanes was measured: 0.76× the matrix product against 0.44× for this scalar form.)
 pub fn base_from_upper_tip(joints_rad: &JointAngles, offsets_m: &Offsets) -> Pose {
-    #[cfg(target_arch = "x86_64")]
-    if SimdPath::detected() == SimdPath::Avx512 {
-        // SAFETY: `detected` has just confirmed that this CPU has AVX-512 F, DQ and VL.
-        return unsafe { upper_tip_avx512(joints_rad, offsets_m) };
-    }
     upper_tip(ChainTrig::new(joints_rad), offsets_m)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
-fn upper_tip_avx512(joints_rad: &JointAngles, offsets_m: &Offsets) -> Pose {
-    upper_tip(ChainTrig::in_lanes(joints_rad), offsets_m)
 }
 
 #[inline(always)]
