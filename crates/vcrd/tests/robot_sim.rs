@@ -290,3 +290,39 @@ fn garbage_on_the_line_is_counted_and_survived() {
     );
     assert!(telemetry > 100, "telemetry kept coming: {telemetry}");
 }
+
+#[test]
+fn a_reader_that_stalls_for_seconds_does_not_end_the_simulator() {
+    let _one_at_a_time = serial();
+    let mut sim = spawn("slcan", &[]);
+    let first = |sim: &mut Sim| {
+        let deadline = Instant::now() + support::HANG_GUARD;
+        loop {
+            assert!(Instant::now() < deadline, "no telemetry from the simulator");
+            if let Some(Message::Telemetry(t)) =
+                sim.transport.recv(Duration::from_millis(50)).unwrap()
+            {
+                return t;
+            }
+        }
+    };
+    let before = first(&mut sim);
+    // The stimulus, not a wait: nobody reads the line for three seconds, as a stalled USB–CAN
+    // adapter would. The pseudo-terminal's buffer fills within a second and every write the
+    // simulator then makes times out.
+    std::thread::sleep(Duration::from_secs(3));
+    assert!(
+        sim.child.try_wait().unwrap().is_none(),
+        "the simulator exited while its reader stalled"
+    );
+    // Reading again: telemetry flows, newer than what came before the stall.
+    let mut after = first(&mut sim);
+    while after.seq <= before.seq + 100 {
+        after = first(&mut sim);
+    }
+    let summary = finish(sim);
+    assert!(
+        summary["send_errors"].as_u64().unwrap() > 0,
+        "the stalled writes were counted: {summary}"
+    );
+}
