@@ -22,10 +22,6 @@ use tungstenite::{Message, WebSocket};
 
 type Ws = WebSocket<MaybeTlsStream<TcpStream>>;
 
-fn start(args: &[&str]) -> Daemon {
-    Daemon::start(args)
-}
-
 /// A 30-second simulated session with this configuration, recording nothing.
 fn start_with_config(config: &std::path::Path, extra: &[&str]) -> Daemon {
     let mut args = vec![
@@ -38,7 +34,7 @@ fn start_with_config(config: &std::path::Path, extra: &[&str]) -> Daemon {
     ];
     args.push(config.to_str().unwrap());
     args.extend_from_slice(extra);
-    start(&args)
+    Daemon::start(&args)
 }
 
 /// The port from the "live view: ws://127.0.0.1:PORT" line.
@@ -140,7 +136,7 @@ fn swing(m: &JointStates) -> f64 {
 #[test]
 fn a_websocket_client_gets_the_advertised_channels_and_their_messages() {
     let _one = one_at_a_time();
-    let d = start(&[
+    let d = Daemon::start(&[
         "run",
         "--sim",
         "--duration",
@@ -264,7 +260,7 @@ fn a_recording_is_served_live_by_replay() {
         .output()
         .unwrap();
     assert!(out.status.success());
-    let d = start(&[
+    let d = Daemon::start(&[
         "replay",
         file.to_str().unwrap(),
         "--live",

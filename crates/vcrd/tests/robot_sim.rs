@@ -86,6 +86,18 @@ fn command(seq: u32, now_us: u64, strokes: [f32; 4], swing: f32) -> Message {
     })
 }
 
+/// The next telemetry message, however long the simulator takes to send it.
+fn next_telemetry(sim: &mut Sim) -> Telemetry {
+    let deadline = Instant::now() + support::HANG_GUARD;
+    loop {
+        assert!(Instant::now() < deadline, "no telemetry from the simulator");
+        if let Some(Message::Telemetry(t)) = sim.transport.recv(Duration::from_millis(50)).unwrap()
+        {
+            return t;
+        }
+    }
+}
+
 /// Once telemetry flows, runs for `seconds`, sending commands at 100 Hz while `commanding(t)`,
 /// and returns every telemetry with its local receive time.
 fn exchange(
@@ -95,14 +107,7 @@ fn exchange(
     strokes: [f32; 4],
 ) -> Vec<(u64, Telemetry)> {
     // The simulator's start (loading, building its collision scene) is not part of the test.
-    let deadline = Instant::now() + support::HANG_GUARD;
-    loop {
-        assert!(Instant::now() < deadline, "no telemetry from the simulator");
-        if let Some(Message::Telemetry(_)) = sim.transport.recv(Duration::from_millis(50)).unwrap()
-        {
-            break;
-        }
-    }
+    next_telemetry(sim);
     let start = Instant::now();
     let mut next_cmd = Instant::now();
     let mut seq = 0;
@@ -295,18 +300,7 @@ fn garbage_on_the_line_is_counted_and_survived() {
 fn a_reader_that_stalls_for_seconds_does_not_end_the_simulator() {
     let _one_at_a_time = serial();
     let mut sim = spawn("slcan", &[]);
-    let first = |sim: &mut Sim| {
-        let deadline = Instant::now() + support::HANG_GUARD;
-        loop {
-            assert!(Instant::now() < deadline, "no telemetry from the simulator");
-            if let Some(Message::Telemetry(t)) =
-                sim.transport.recv(Duration::from_millis(50)).unwrap()
-            {
-                return t;
-            }
-        }
-    };
-    let before = first(&mut sim);
+    let before = next_telemetry(&mut sim);
     // The stimulus, not a wait: nobody reads the line for three seconds, as a stalled USB–CAN
     // adapter would. The pseudo-terminal's buffer fills within a second and every write the
     // simulator then makes times out.
@@ -316,9 +310,9 @@ fn a_reader_that_stalls_for_seconds_does_not_end_the_simulator() {
         "the simulator exited while its reader stalled"
     );
     // Reading again: telemetry flows, newer than what came before the stall.
-    let mut after = first(&mut sim);
+    let mut after = next_telemetry(&mut sim);
     while after.seq <= before.seq + 100 {
-        after = first(&mut sim);
+        after = next_telemetry(&mut sim);
     }
     let summary = finish(sim);
     assert!(

@@ -2,7 +2,6 @@
 //! gamepad, a scenario's scripted operator — behind one trait, polled at 100 Hz by one loop
 //! that hands what it reads to the control thread through a bounded queue.
 
-use std::io::Write as _;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::SyncSender;
 use std::time::Duration;
@@ -13,6 +12,7 @@ use control::scenario::{Act, ScenarioOperator};
 use wire::{Clock as _, MonotonicClock};
 
 use super::control::Display;
+use super::warn as say_line;
 
 /// How often the input thread polls its source.
 const POLL_PERIOD: Duration = Duration::from_millis(10);
@@ -56,10 +56,6 @@ impl InputSource for ScriptSource {
     }
 }
 
-fn say(m: &str) {
-    let _ = writeln!(std::io::stderr().lock(), "{m}");
-}
-
 /// The first connected gamepad. When it is lost nothing more is read: the input goes stale
 /// and the control loop stops the machine.
 pub struct GamepadSource {
@@ -82,8 +78,8 @@ impl GamepadSource {
     pub fn new(gilrs: gilrs::Gilrs, mapping: crate::gamepad::GamepadMapping, mode: Mode) -> Self {
         let active = gilrs.gamepads().next().map(|(id, _)| id);
         match active {
-            Some(id) => say(&format!("gamepad: using {}", gilrs.gamepad(id).name())),
-            None => say("gamepad: none connected; the machine holds until one is"),
+            Some(id) => say_line(&format!("gamepad: using {}", gilrs.gamepad(id).name())),
+            None => say_line("gamepad: none connected; the machine holds until one is"),
         }
         Self {
             gilrs,
@@ -97,14 +93,14 @@ impl GamepadSource {
         match ev.event {
             gilrs::EventType::Connected if self.active.is_none() => {
                 self.active = Some(ev.id);
-                say(&format!(
+                say_line(&format!(
                     "gamepad: connected {}",
                     self.gilrs.gamepad(ev.id).name()
                 ));
             }
             gilrs::EventType::Disconnected if self.active == Some(ev.id) => {
                 self.active = None;
-                say("gamepad: lost; stopping the machine");
+                say_line("gamepad: lost; stopping the machine");
             }
             gilrs::EventType::ButtonPressed(b, _)
                 if b == self.mapping.mode_toggle && self.active == Some(ev.id) =>
@@ -113,7 +109,7 @@ impl GamepadSource {
                     Mode::Joint => Mode::Cartesian,
                     Mode::Cartesian => Mode::Joint,
                 };
-                say(&format!("gamepad: {:?} mode", self.mode));
+                say_line(&format!("gamepad: {:?} mode", self.mode));
             }
             _ => {}
         }
@@ -182,7 +178,7 @@ impl InputSource for ScenarioSource {
                 Poll::Input(i)
             }
             Act::Abandoned(name) => {
-                say(&format!(
+                say_line(&format!(
                     "scenario: step {name} timed out; abandoning the task"
                 ));
                 self.mark(now_us, Marker::Abandoned, name);

@@ -257,6 +257,7 @@ pub fn run_config(
     })
 }
 
+/// One line on stderr, for the operator at the console.
 fn warn(line: &str) {
     let _ = writeln!(std::io::stderr().lock(), "{line}");
 }

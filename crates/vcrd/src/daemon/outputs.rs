@@ -32,9 +32,8 @@ impl Outputs {
     ) -> anyhow::Result<Self> {
         // The recorder first, so that the live server starts once every channel exists (a
         // client connecting while channels are still being added can be advertised one it
-        // cannot subscribe to). A live configuration that cannot work is refused before any
-        // file is made.
-        config.live.validate().map_err(|e| anyhow::anyhow!(e))?;
+        // cannot subscribe to). A live configuration that cannot work was refused before
+        // this, by `Config::validate`.
         let latest: Latest = Arc::new(Mutex::new(None));
         let recorder = if config.record.enabled || config.live.enabled {
             Some(start_recorder(config, robot, &latest)?)
