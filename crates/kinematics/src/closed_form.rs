@@ -18,7 +18,7 @@ use nalgebra::{Matrix3, Rotation3, Translation3, Vector3};
 
 use crate::Pose;
 use crate::chain::{JOINT_COUNT, JointAngles, Offsets};
-use crate::trig::sin_cos_bounded;
+use crate::trig::sin_cos_bounded_with;
 
 /// sin/cos of θ1 and of the four partial sums θ2.., the only trigonometry the chain needs.
 #[derive(Clone, Copy, Debug)]
@@ -33,21 +33,18 @@ impl ChainTrig {
     /// One evaluation after the other: in a batch the compiler vectorises across poses (lanes
     /// hold the same angle of neighbouring poses). Putting a single pose's five evaluations
     /// side by side instead was measured slower, and broke the batch's vectorisation.
+    /// `FMA` fuses the polynomials' multiply-adds (only where the `fma` feature is enabled).
     #[inline(always)]
-    fn new(t: &JointAngles) -> Self {
-        let (s1, c1) = sin_cos_bounded(t[0]);
+    fn new<const FMA: bool>(t: &JointAngles) -> Self {
+        let sin_cos = sin_cos_bounded_with::<FMA>;
+        let (s1, c1) = sin_cos(t[0]);
         let t23 = t[1] + t[2];
         let t234 = t23 + t[3];
         let t2345 = t234 + t[4];
         Self {
             s1,
             c1,
-            partial: [
-                sin_cos_bounded(t[1]),
-                sin_cos_bounded(t23),
-                sin_cos_bounded(t234),
-                sin_cos_bounded(t2345),
-            ],
+            partial: [sin_cos(t[1]), sin_cos(t23), sin_cos(t234), sin_cos(t2345)],
         }
     }
 }
@@ -105,10 +102,23 @@ fn swing_plane_origins(tr: &ChainTrig, off: &Offsets) -> [[f64; 3]; 4] {
     [o2, o3, o4, o5]
 }
 
-/// 0T5, the upper fingertip frame, in closed form. (Running one pose's five `sin_cos` in
-/// AVX-512 lanes was measured: 0.76× the matrix product against 0.44× for this scalar form.)
+/// 0T5, the upper fingertip frame, in closed form: scalar, with fused multiply-adds where the
+/// CPU has FMA (picked at run time). (Running one pose's five `sin_cos` in AVX-512 lanes was
+/// measured: 0.76× the matrix product against 0.44× for the scalar form without FMA.)
+#[allow(unsafe_code)]
 pub fn base_from_upper_tip(joints_rad: &JointAngles, offsets_m: &Offsets) -> Pose {
-    upper_tip(ChainTrig::new(joints_rad), offsets_m)
+    #[cfg(target_arch = "x86_64")]
+    if SimdPath::Avx2.is_available() {
+        // SAFETY: `is_available` has just confirmed that this CPU has AVX2 and FMA.
+        return unsafe { upper_tip_fma(joints_rad, offsets_m) };
+    }
+    upper_tip(ChainTrig::new::<false>(joints_rad), offsets_m)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn upper_tip_fma(joints_rad: &JointAngles, offsets_m: &Offsets) -> Pose {
+    upper_tip(ChainTrig::new::<true>(joints_rad), offsets_m)
 }
 
 #[inline(always)]
@@ -122,7 +132,7 @@ fn upper_tip(tr: ChainTrig, offsets_m: &Offsets) -> Pose {
 
 /// 0T1..0T5 in closed form (index i holds 0T(i+1)).
 pub fn all_frames(joints_rad: &JointAngles, offsets_m: &Offsets) -> [Pose; JOINT_COUNT] {
-    let tr = ChainTrig::new(joints_rad);
+    let tr = ChainTrig::new::<false>(joints_rad);
     let (s1, c1) = (tr.s1, tr.c1);
     let (s2, c2) = tr.partial[0];
     let [o2, o3, o4, o5] = swing_plane_origins(&tr, offsets_m);
@@ -293,7 +303,7 @@ pub fn base_from_upper_tip_batch_on(
         SimdPath::Portable
     };
     match path {
-        SimdPath::Portable => batch_kernel(joints, offsets_m, out),
+        SimdPath::Portable => batch_kernel::<false>(joints, offsets_m, out),
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `available` has just confirmed that this CPU has AVX2 and FMA.
         SimdPath::Avx2 => unsafe { batch_avx2(joints, offsets_m, out) },
@@ -301,7 +311,7 @@ pub fn base_from_upper_tip_batch_on(
         // SAFETY: `available` has just confirmed that this CPU has AVX-512 F, DQ and VL.
         SimdPath::Avx512 => unsafe { batch_avx512(joints, offsets_m, out) },
         #[cfg(not(target_arch = "x86_64"))]
-        _ => batch_kernel(joints, offsets_m, out),
+        _ => batch_kernel::<false>(joints, offsets_m, out),
     }
     path
 }
@@ -309,19 +319,19 @@ pub fn base_from_upper_tip_batch_on(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn batch_avx2(joints: &JointBatch, offsets_m: &Offsets, out: &mut PoseBatch) {
-    batch_kernel(joints, offsets_m, out);
+    batch_kernel::<true>(joints, offsets_m, out);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
 fn batch_avx512(joints: &JointBatch, offsets_m: &Offsets, out: &mut PoseBatch) {
-    batch_kernel(joints, offsets_m, out);
+    batch_kernel::<true>(joints, offsets_m, out);
 }
 
 /// The batch loop, compiled once per path: branch-free and fully inlined so that the
 /// compiler vectorises it for whatever features the caller enables.
 #[inline(always)]
-fn batch_kernel(joints: &JointBatch, offsets_m: &Offsets, out: &mut PoseBatch) {
+fn batch_kernel<const FMA: bool>(joints: &JointBatch, offsets_m: &Offsets, out: &mut PoseBatch) {
     let n = joints.theta_rad.iter().map(Vec::len).min().unwrap_or(0);
     out.resize(n);
     let [t1, t2, t3, t4, t5] = &joints.theta_rad;
@@ -341,7 +351,7 @@ fn batch_kernel(joints: &JointBatch, offsets_m: &Offsets, out: &mut PoseBatch) {
     let [x, y, z] = &mut out.translation_m;
     let (x, y, z) = (&mut x[..n], &mut y[..n], &mut z[..n]);
     for i in 0..n {
-        let tr = ChainTrig::new(&[t1[i], t2[i], t3[i], t4[i], t5[i]]);
+        let tr = ChainTrig::new::<FMA>(&[t1[i], t2[i], t3[i], t4[i], t5[i]]);
         let [.., o5] = swing_plane_origins(&tr, offsets_m);
         let p = swing_to_base(&tr, &offsets_m[0], o5);
         let r = distal_rotation(&tr, tr.partial[3]);
@@ -387,6 +397,14 @@ mod tests {
         #[test]
         fn upper_tip_matches_matrix_product(j in arb_joints(), off in arb_offsets()) {
             let fast = base_from_upper_tip(&j, &off).to_homogeneous();
+            let reference = base_from_upper_tip_product(&j, &off);
+            prop_assert!(max_abs_diff(&fast, &reference) < 1e-12, "{fast} vs {reference}");
+        }
+
+        #[test]
+        fn the_single_pose_without_fma_matches_too(j in arb_joints(), off in arb_offsets()) {
+            // The path a CPU without FMA takes, which `base_from_upper_tip` skips on this one.
+            let fast = upper_tip(ChainTrig::new::<false>(&j), &off).to_homogeneous();
             let reference = base_from_upper_tip_product(&j, &off);
             prop_assert!(max_abs_diff(&fast, &reference) < 1e-12, "{fast} vs {reference}");
         }

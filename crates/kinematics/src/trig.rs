@@ -42,7 +42,7 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     let shifted = x * core::f64::consts::FRAC_2_PI + ROUND_MAGIC;
     let k = shifted - ROUND_MAGIC;
     let r = ((x - k * PIO2_HI) - k * PIO2_MID) - k * PIO2_LO;
-    reduced(shifted.to_bits(), r)
+    reduced::<false>(shifted.to_bits(), r)
 }
 
 /// `(sin x, cos x)` for |x| ≤ [`BOUNDED_MAX_RAD`], as joint angles and their partial sums are:
@@ -51,10 +51,24 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
 /// Beyond it the result degrades gracefully; it never fails.
 #[inline(always)]
 pub fn sin_cos_bounded(x: f64) -> (f64, f64) {
-    let shifted = x * core::f64::consts::FRAC_2_PI + ROUND_MAGIC;
+    sin_cos_bounded_with::<false>(x)
+}
+
+/// [`sin_cos_bounded`] with every multiply-add fused when `FMA` is set: only for code compiled
+/// with the `fma` target feature (elsewhere `mul_add` is a library call). The fused form halves
+/// the latency of the polynomials' dependency chains, which is what bounds a single pose.
+#[inline(always)]
+pub fn sin_cos_bounded_with<const FMA: bool>(x: f64) -> (f64, f64) {
+    let shifted = mad::<FMA>(x, core::f64::consts::FRAC_2_PI, ROUND_MAGIC);
     let k = shifted - ROUND_MAGIC;
-    let r = (x - k * PIO2_HI) - k * PIO2_MID_LO;
-    reduced(shifted.to_bits(), r)
+    let r = mad::<FMA>(-k, PIO2_MID_LO, mad::<FMA>(-k, PIO2_HI, x));
+    reduced::<FMA>(shifted.to_bits(), r)
+}
+
+/// `a·b + c`, fused or not.
+#[inline(always)]
+fn mad<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FMA { a.mul_add(b, c) } else { a * b + c }
 }
 
 /// Where [`sin_cos_bounded`] holds its accuracy: eight turns, beyond any sum of joint limits.
@@ -66,13 +80,15 @@ const PIO2_MID_LO: f64 = 6.077_100_506_506_192_601_475e-11;
 /// The polynomials and the quadrant selection, for `r` = x − k·π/2 and `quadrant_bits` the
 /// bits of k + 1.5·2^52.
 #[inline(always)]
-fn reduced(quadrant_bits: u64, r: f64) -> (f64, f64) {
+fn reduced<const FMA: bool>(quadrant_bits: u64, r: f64) -> (f64, f64) {
     let z = r * r;
-    let sin_r = r + r * z * (S1 + z * (S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)))));
+    let m = mad::<FMA>;
+    let sin_poly = m(z, m(z, m(z, m(z, m(z, S6, S5), S4), S3), S2), S1);
+    let sin_r = m(r * z, sin_poly, r);
     let hz = 0.5 * z;
     let w = 1.0 - hz;
-    let cos_tail = z * z * (C1 + z * (C2 + z * (C3 + z * (C4 + z * (C5 + z * C6)))));
-    let cos_r = w + (((1.0 - w) - hz) + cos_tail);
+    let cos_poly = m(z, m(z, m(z, m(z, m(z, C6, C5), C4), C3), C2), C1);
+    let cos_r = w + m(z * z, cos_poly, (1.0 - w) - hz);
 
     // Quadrant q = k mod 4: sin = [s, c, -s, -c][q], cos = [c, -s, -c, s][q].
     let swap = (quadrant_bits & 1).wrapping_neg();
@@ -104,6 +120,27 @@ mod tests {
             let (s, c) = sin_cos(x);
             let (sb, cb) = sin_cos_bounded(x);
             prop_assert!((s - sb).abs() < 1e-15 && (c - cb).abs() < 1e-15, "{x}: {s} {sb} {c} {cb}");
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "fma")]
+    fn fused(x: f64) -> (f64, f64) {
+        sin_cos_bounded_with::<true>(x)
+    }
+
+    proptest! {
+        #[test]
+        #[allow(unsafe_code)]
+        fn the_fused_form_matches_libm_over_joint_range(x in -BOUNDED_MAX_RAD..BOUNDED_MAX_RAD) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("fma") {
+                // SAFETY: the CPU has just been found to have FMA.
+                let (s, c) = unsafe { fused(x) };
+                let (es, ec) = x.sin_cos();
+                prop_assert!((s - es).abs() <= 2.0 * f64::EPSILON, "sin({x}) {s} vs {es}");
+                prop_assert!((c - ec).abs() <= 2.0 * f64::EPSILON, "cos({x}) {c} vs {ec}");
+            }
         }
     }
 
