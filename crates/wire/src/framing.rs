@@ -1,28 +1,55 @@
 //! Serial and UDP framing: `version, type, payload, CRC-32` COBS-encoded and ended by a zero
-//! byte. The stream decoder resynchronises at every zero byte, so garbage on the line costs at
-//! most the frame it hit; every kind of error is counted.
+//! byte, or with a key (version 2, [`crate::auth`]) `version, type, counter, ciphertext, tag,
+//! CRC-32`. The stream decoder resynchronises at every zero byte, so garbage on the line costs
+//! at most the frame it hit; every kind of error is counted. The CRC stays in version 2 so
+//! that noise on a line is told apart from a forged frame.
 
+use crate::auth::{AUTH_VERSION, AuthError, COUNTER_LEN, LinkAuth, Opener, Sealer, TAG_LEN};
 use crate::protocol::{DecodeError, MAX_PAYLOAD, Message, VERSION};
 
-/// CRC-32/ISO-HDLC (the Ethernet, zlib and PNG CRC), over version, type and payload.
+/// CRC-32/ISO-HDLC (the Ethernet, zlib and PNG CRC), over everything before it.
 const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
-/// Longest unencoded frame.
-pub const MAX_RAW: usize = 2 + MAX_PAYLOAD + 4;
+/// Longest unencoded frame (an authenticated one).
+pub const MAX_RAW: usize = 2 + COUNTER_LEN + MAX_PAYLOAD + TAG_LEN + 4;
 /// Longest encoded frame including the delimiter.
 pub const MAX_ENCODED: usize = MAX_RAW + MAX_RAW / 254 + 2;
 
-/// Encodes a message into `out`; returns the encoded length (delimiter included).
+/// Encodes a message into `out` as a plain (version 1) frame; returns the encoded length
+/// (delimiter included).
 pub fn encode(msg: &Message, out: &mut [u8; MAX_ENCODED]) -> usize {
+    encode_with(msg, None, out)
+}
+
+/// Encodes a message, sealed (version 2) when given a sealer.
+pub fn encode_with(
+    msg: &Message,
+    sealer: Option<&mut Sealer>,
+    out: &mut [u8; MAX_ENCODED],
+) -> usize {
     let mut raw = [0u8; MAX_RAW];
-    raw[0] = VERSION;
-    raw[1] = msg.kind();
     let mut payload = [0u8; MAX_PAYLOAD];
     let n = msg.encode_payload(&mut payload);
-    raw[2..2 + n].copy_from_slice(&payload[..n]);
-    let crc = CRC.checksum(&raw[..2 + n]);
-    raw[2 + n..6 + n].copy_from_slice(&crc.to_le_bytes());
-    let len = cobs::encode(&raw[..6 + n], &mut out[..MAX_ENCODED - 1]);
+    raw[1] = msg.kind();
+    let body = match sealer {
+        None => {
+            raw[0] = VERSION;
+            raw[2..2 + n].copy_from_slice(&payload[..n]);
+            2 + n
+        }
+        Some(sealer) => {
+            raw[0] = AUTH_VERSION;
+            let (counter, tag) = sealer.seal(msg.kind(), &mut payload[..n]);
+            let c = 2 + COUNTER_LEN;
+            raw[2..c].copy_from_slice(&counter);
+            raw[c..c + n].copy_from_slice(&payload[..n]);
+            raw[c + n..c + n + TAG_LEN].copy_from_slice(&tag);
+            c + n + TAG_LEN
+        }
+    };
+    let crc = CRC.checksum(&raw[..body]);
+    raw[body..body + 4].copy_from_slice(&crc.to_le_bytes());
+    let len = cobs::encode(&raw[..body + 4], &mut out[..MAX_ENCODED - 1]);
     out[len] = 0;
     len + 1
 }
@@ -41,6 +68,12 @@ pub struct DecoderStats {
     pub value_errors: u64,
     /// Frames longer than any valid one (noise without a delimiter): dropped to the next zero.
     pub overflows: u64,
+    /// Authenticated frames whose tag failed: forged, or sealed with another key.
+    pub auth_failures: u64,
+    /// Authenticated frames already taken, or older than the replay window.
+    pub replays: u64,
+    /// Plain frames refused because this end requires a key.
+    pub unauthenticated: u64,
 }
 
 impl DecoderStats {
@@ -56,6 +89,9 @@ impl DecoderStats {
         self.length_errors += o.length_errors;
         self.value_errors += o.value_errors;
         self.overflows += o.overflows;
+        self.auth_failures += o.auth_failures;
+        self.replays += o.replays;
+        self.unauthenticated += o.unauthenticated;
     }
 
     pub fn errors(&self) -> u64 {
@@ -67,6 +103,30 @@ impl DecoderStats {
             + self.length_errors
             + self.value_errors
             + self.overflows
+            + self.rejected()
+    }
+
+    /// Frames refused by authentication: forged, replayed or unauthenticated.
+    pub fn rejected(&self) -> u64 {
+        self.auth_failures + self.replays + self.unauthenticated
+    }
+
+    /// Counts one outcome.
+    fn count(&mut self, result: &Result<Message, FrameError>) {
+        match result {
+            Ok(_) => self.frames += 1,
+            Err(FrameError::Cobs) => self.cobs_errors += 1,
+            Err(FrameError::Short) => self.short_frames += 1,
+            Err(FrameError::Crc) => self.crc_errors += 1,
+            Err(FrameError::Overflow) => {}
+            Err(FrameError::Message(DecodeError::Version(_))) => self.version_errors += 1,
+            Err(FrameError::Message(DecodeError::Kind(_))) => self.kind_errors += 1,
+            Err(FrameError::Message(DecodeError::Length { .. })) => self.length_errors += 1,
+            Err(FrameError::Message(DecodeError::NotFinite)) => self.value_errors += 1,
+            Err(FrameError::Auth(AuthError::Tag)) => self.auth_failures += 1,
+            Err(FrameError::Auth(AuthError::Replay { .. })) => self.replays += 1,
+            Err(FrameError::Auth(AuthError::Unauthenticated)) => self.unauthenticated += 1,
+        }
     }
 }
 
@@ -83,27 +143,51 @@ pub enum FrameError {
     Overflow,
     #[error(transparent)]
     Message(#[from] DecodeError),
+    #[error(transparent)]
+    Auth(#[from] AuthError),
 }
 
-/// Decodes one encoded frame (without its delimiter).
+/// Decodes one plain encoded frame (without its delimiter).
 pub fn decode_frame(encoded: &[u8]) -> Result<Message, FrameError> {
+    decode_frame_with(encoded, None)
+}
+
+/// Decodes one encoded frame (without its delimiter); with an opener, only authenticated
+/// frames it verifies are taken. Without one, an authenticated frame is a version error.
+pub fn decode_frame_with(
+    encoded: &[u8],
+    opener: Option<&mut Opener>,
+) -> Result<Message, FrameError> {
     let mut raw = [0u8; MAX_ENCODED];
     let n = cobs::decode(encoded, &mut raw)
         .map_err(|_| FrameError::Cobs)?
         .frame_size();
-    let raw = &raw[..n];
+    let raw = &mut raw[..n];
     if raw.len() < 6 {
         return Err(FrameError::Short);
     }
-    let (body, crc) = raw.split_at(raw.len() - 4);
+    let (body, crc) = raw.split_at_mut(n - 4);
     let expected = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
     if CRC.checksum(body) != expected {
         return Err(FrameError::Crc);
     }
-    if body[0] != VERSION {
-        return Err(DecodeError::Version(body[0]).into());
+    match (body[0], opener) {
+        (VERSION, None) => Ok(Message::decode_payload(body[1], &body[2..])?),
+        (VERSION, Some(_)) => Err(AuthError::Unauthenticated.into()),
+        (AUTH_VERSION, Some(opener)) => {
+            let c = 2 + COUNTER_LEN;
+            if body.len() < c + TAG_LEN {
+                return Err(FrameError::Short);
+            }
+            let kind = body[1];
+            let mut counter = [0u8; COUNTER_LEN];
+            counter.copy_from_slice(&body[2..c]);
+            let sealed = &mut body[c..];
+            let len = opener.open(kind, u64::from_le_bytes(counter), sealed)?;
+            Ok(Message::decode_payload(kind, &sealed[..len])?)
+        }
+        (v, _) => Err(DecodeError::Version(v).into()),
     }
-    Ok(Message::decode_payload(body[1], &body[2..])?)
 }
 
 /// Streaming decoder with a fixed buffer: feed it bytes, take messages out.
@@ -113,6 +197,7 @@ pub struct Decoder {
     len: usize,
     overflowed: bool,
     stats: DecoderStats,
+    opener: Option<Opener>,
 }
 
 impl Default for Decoder {
@@ -122,13 +207,29 @@ impl Default for Decoder {
             len: 0,
             overflowed: false,
             stats: DecoderStats::default(),
+            opener: None,
         }
     }
 }
 
 impl Decoder {
+    /// A decoder that takes only the frames this opener verifies.
+    pub fn authenticated(opener: Opener) -> Self {
+        Self {
+            opener: Some(opener),
+            ..Self::default()
+        }
+    }
+
     pub fn stats(&self) -> DecoderStats {
         self.stats
+    }
+
+    /// Decodes one whole frame (a datagram, without its delimiter), counted as if fed.
+    pub fn decode(&mut self, encoded: &[u8]) -> Result<Message, FrameError> {
+        let result = decode_frame_with(encoded, self.opener.as_mut());
+        self.stats.count(&result);
+        result
     }
 
     /// Feeds one byte; returns a frame's outcome when the byte ends one.
@@ -152,18 +253,8 @@ impl Decoder {
             // Back-to-back delimiters are idle fill, not frames.
             return None;
         }
-        let result = decode_frame(&self.buf[..len]);
-        match &result {
-            Ok(_) => self.stats.frames += 1,
-            Err(FrameError::Cobs) => self.stats.cobs_errors += 1,
-            Err(FrameError::Short) => self.stats.short_frames += 1,
-            Err(FrameError::Crc) => self.stats.crc_errors += 1,
-            Err(FrameError::Overflow) => {}
-            Err(FrameError::Message(DecodeError::Version(_))) => self.stats.version_errors += 1,
-            Err(FrameError::Message(DecodeError::Kind(_))) => self.stats.kind_errors += 1,
-            Err(FrameError::Message(DecodeError::Length { .. })) => self.stats.length_errors += 1,
-            Err(FrameError::Message(DecodeError::NotFinite)) => self.stats.value_errors += 1,
-        }
+        let result = decode_frame_with(&self.buf[..len], self.opener.as_mut());
+        self.stats.count(&result);
         Some(result)
     }
 
@@ -174,6 +265,37 @@ impl Decoder {
                 on_message(m);
             }
         }
+    }
+}
+
+/// One end's framing: the encoder's sealer (if keyed) and the stream decoder.
+#[derive(Debug, Default)]
+pub struct Framing {
+    sealer: Option<Sealer>,
+    pub decoder: Decoder,
+}
+
+impl Framing {
+    /// Plain frames both ways (version 1).
+    pub fn plain() -> Self {
+        Self::default()
+    }
+
+    /// Authenticated frames both ways (version 2); plain ones are refused.
+    pub fn authenticated(auth: LinkAuth) -> Self {
+        Self {
+            sealer: Some(auth.sealer),
+            decoder: Decoder::authenticated(auth.opener),
+        }
+    }
+
+    pub fn is_authenticated(&self) -> bool {
+        self.sealer.is_some()
+    }
+
+    /// Encodes one message for this end.
+    pub fn encode(&mut self, msg: &Message, out: &mut [u8; MAX_ENCODED]) -> usize {
+        encode_with(msg, self.sealer.as_mut(), out)
     }
 }
 
@@ -330,5 +452,117 @@ mod tests {
             decode_frame(&bytes[..bytes.len() - 1]),
             Err(FrameError::Message(DecodeError::NotFinite))
         );
+    }
+
+    mod authenticated {
+        use super::super::*;
+        use super::{arb_message, encoded};
+        use crate::auth::{Direction, Key, LinkAuth, Opener, Sealer};
+        use crate::protocol::Heartbeat;
+        use proptest::prelude::*;
+
+        fn pair(key: &Key) -> (Framing, Framing) {
+            (
+                Framing::authenticated(LinkAuth::new(key, Direction::Uplink, 1_000)),
+                Framing::authenticated(LinkAuth::new(key, Direction::Downlink, 5_000)),
+            )
+        }
+
+        fn frame(f: &mut Framing, m: &Message) -> Vec<u8> {
+            let mut out = [0u8; MAX_ENCODED];
+            let n = f.encode(m, &mut out);
+            out[..n].to_vec()
+        }
+
+        fn take(f: &mut Framing, bytes: &[u8]) -> Vec<Message> {
+            let mut got = Vec::new();
+            f.decoder.feed(bytes, |m| got.push(m));
+            got
+        }
+
+        proptest! {
+            #[test]
+            fn both_directions_round_trip(up in arb_message(), down in arb_message()) {
+                let key = Key::generate().unwrap();
+                let (mut daemon, mut robot) = pair(&key);
+                let f = frame(&mut daemon, &up);
+                prop_assert_eq!(take(&mut robot, &f), vec![up]);
+                let f = frame(&mut robot, &down);
+                prop_assert_eq!(take(&mut daemon, &f), vec![down]);
+                prop_assert_eq!(robot.decoder.stats().errors(), 0);
+            }
+        }
+
+        #[test]
+        fn forged_replayed_reflected_plain_and_wrong_key_frames_are_refused_and_counted() {
+            let key = Key::generate().unwrap();
+            let (mut daemon, mut robot) = pair(&key);
+            let hb = Message::Heartbeat(Heartbeat { seq: 7, time_us: 9 });
+            let good = frame(&mut daemon, &hb);
+            assert_eq!(take(&mut robot, &good), vec![hb]);
+            // The same frame again.
+            assert!(take(&mut robot, &good).is_empty());
+            // A plain frame with a valid CRC.
+            assert!(take(&mut robot, &encoded(&hb)).is_empty());
+            // Sealed with another key (its counter ahead, so that the tag is what refuses it).
+            let mut stranger = Framing::authenticated(LinkAuth::new(
+                &Key::generate().unwrap(),
+                Direction::Uplink,
+                1 << 40,
+            ));
+            assert!(take(&mut robot, &frame(&mut stranger, &hb)).is_empty());
+            // The daemon's own frame sent back to it.
+            let fresh = frame(&mut daemon, &hb);
+            assert!(take(&mut daemon, &fresh).is_empty());
+            let s = robot.decoder.stats();
+            assert_eq!(
+                (s.replays, s.unauthenticated, s.auth_failures),
+                (1, 1, 1),
+                "{s:?}"
+            );
+            assert_eq!(daemon.decoder.stats().auth_failures, 1);
+            // A keyed frame at a plain end is a version error, not a message.
+            let mut plain = Decoder::default();
+            assert_eq!(
+                plain.decode(&fresh[..fresh.len() - 1]),
+                Err(FrameError::Message(DecodeError::Version(2)))
+            );
+            // And the robot still takes what the daemon sends next.
+            assert_eq!(take(&mut robot, &fresh), vec![hb]);
+        }
+
+        /// The vector in docs/protocol.md ("Authenticated frames"), checked here and against an
+        /// independent ChaCha20-Poly1305 in the robot-sim tests.
+        pub(crate) const VECTOR_KEY_HEX: &str =
+            "000102030405060708090a0b0c0d0e0f101112131415161718191a1b1c1d1e1f";
+        pub(crate) const VECTOR_COUNTER: u64 = 0x0102_0304_0506_0708;
+
+        fn hex(b: &[u8]) -> String {
+            b.iter().map(|x| format!("{x:02x}")).collect()
+        }
+
+        #[test]
+        fn the_documented_test_vector_holds() {
+            let key = Key::parse(VECTOR_KEY_HEX.as_bytes()).unwrap();
+            let mut sealer = Sealer::new(&key, Direction::Uplink, VECTOR_COUNTER);
+            let hb = Message::Heartbeat(Heartbeat {
+                seq: 1,
+                time_us: 1_000_000,
+            });
+            let mut out = [0u8; MAX_ENCODED];
+            let n = encode_with(&hb, Some(&mut sealer), &mut out);
+            let encoded = hex(&out[..n]);
+            let mut raw = [0u8; MAX_ENCODED];
+            let r = cobs::decode(&out[..n - 1], &mut raw).unwrap().frame_size();
+            let raw = hex(&raw[..r]);
+            let doc = include_str!("../../../docs/protocol.md");
+            assert!(doc.contains(&raw), "docs/protocol.md lacks the frame {raw}");
+            assert!(
+                doc.contains(&encoded),
+                "docs/protocol.md lacks the encoding {encoded}"
+            );
+            let mut rx = Decoder::authenticated(Opener::new(&key, Direction::Uplink));
+            assert_eq!(rx.decode(&out[..n - 1]), Ok(hb));
+        }
     }
 }

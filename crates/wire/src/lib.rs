@@ -1,7 +1,8 @@
 //! The wire between daemon and robot, without IO: the protocol's messages
-//! (`docs/protocol.md`), COBS + CRC framing, the CAN and slcan codecs, the link impairment
+//! (`docs/protocol.md`), COBS + CRC framing with optional authentication, the CAN and slcan codecs, the link impairment
 //! model, injectable clocks, and the `Transport` trait every link implements.
 
+pub mod auth;
 pub mod can;
 pub mod clock;
 pub mod conditioner;
