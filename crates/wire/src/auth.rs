@@ -48,6 +48,8 @@ pub enum KeyError {
     NotHex,
     #[error("the system's random number generator failed")]
     Random,
+    #[error("the cryptography library refused the key")]
+    Refused,
 }
 
 /// The pre-shared link key. Its bytes are never printed (`Debug` shows only that it is one).
@@ -102,9 +104,10 @@ impl Key {
         s
     }
 
-    fn aead(&self) -> LessSafeKey {
-        // Cannot fail: the length is the algorithm's.
-        LessSafeKey::new(UnboundKey::new(&CHACHA20_POLY1305, &self.0).expect("32-byte key"))
+    fn aead(&self) -> Result<LessSafeKey, KeyError> {
+        UnboundKey::new(&CHACHA20_POLY1305, &self.0)
+            .map(LessSafeKey::new)
+            .map_err(|_| KeyError::Refused)
     }
 }
 
@@ -136,12 +139,12 @@ impl Sealer {
     /// `first_counter` must never have been used with this key in this direction: a sender
     /// starts it from a clock that does not go back (the transports use UNIX time in µs, so a
     /// restarted sender continues above where it stopped).
-    pub fn new(key: &Key, direction: Direction, first_counter: u64) -> Self {
-        Self {
-            key: key.aead(),
+    pub fn new(key: &Key, direction: Direction, first_counter: u64) -> Result<Self, KeyError> {
+        Ok(Self {
+            key: key.aead()?,
             direction,
             next: first_counter,
-        }
+        })
     }
 
     /// Encrypts `payload` in place with `header` (version, type, counter) as associated data;
@@ -151,13 +154,15 @@ impl Sealer {
         self.next = self.next.wrapping_add(1);
         let header = header(kind, counter);
         let nonce = Nonce::assume_unique_for_key(nonce_bytes(self.direction, counter));
-        // Cannot fail: payloads are far below the algorithm's length limit.
-        let tag = self
+        let mut t = [0u8; TAG_LEN];
+        // ring refuses only inputs beyond 256 GiB; were it to refuse, the frame would go out
+        // with a zero tag, which every receiver drops.
+        if let Ok(tag) = self
             .key
             .seal_in_place_separate_tag(nonce, Aad::from(&header), payload)
-            .expect("payload within ChaCha20-Poly1305's limit");
-        let mut t = [0u8; TAG_LEN];
-        t.copy_from_slice(tag.as_ref());
+        {
+            t.copy_from_slice(tag.as_ref());
+        }
         (counter.to_le_bytes(), t)
     }
 }
@@ -249,12 +254,12 @@ impl core::fmt::Debug for Opener {
 
 impl Opener {
     /// Opens frames that travel in `direction` (the one the peer seals with).
-    pub fn new(key: &Key, direction: Direction) -> Self {
-        Self {
-            key: key.aead(),
+    pub fn new(key: &Key, direction: Direction) -> Result<Self, KeyError> {
+        Ok(Self {
+            key: key.aead()?,
             direction,
             window: ReplayWindow::default(),
-        }
+        })
     }
 
     /// Checks the counter and the tag of `ciphertext_and_tag` and decrypts it in place;
@@ -291,11 +296,11 @@ pub struct LinkAuth {
 impl LinkAuth {
     /// One end that sends in `sends` and receives the other way, its counter starting at
     /// `first_counter`.
-    pub fn new(key: &Key, sends: Direction, first_counter: u64) -> Self {
-        Self {
-            sealer: Sealer::new(key, sends, first_counter),
-            opener: Opener::new(key, sends.reverse()),
-        }
+    pub fn new(key: &Key, sends: Direction, first_counter: u64) -> Result<Self, KeyError> {
+        Ok(Self {
+            sealer: Sealer::new(key, sends, first_counter)?,
+            opener: Opener::new(key, sends.reverse())?,
+        })
     }
 }
 
@@ -344,8 +349,8 @@ mod tests {
             flip in any::<(usize, u8)>(),
         ) {
             let key = Key::generate().unwrap();
-            let mut tx = Sealer::new(&key, Direction::Uplink, start);
-            let mut rx = Opener::new(&key, Direction::Uplink);
+            let mut tx = Sealer::new(&key, Direction::Uplink, start).unwrap();
+            let mut rx = Opener::new(&key, Direction::Uplink).unwrap();
             let mut buf = payload.clone();
             let (counter, tag) = tx.seal(1, &mut buf);
             let counter = u64::from_le_bytes(counter);
@@ -359,7 +364,7 @@ mod tests {
             prop_assert_eq!(rx.open(2, counter, &mut buf.clone()), Err(AuthError::Tag));
             prop_assert_eq!(rx.open(1, counter.wrapping_add(1), &mut buf.clone()), Err(AuthError::Tag));
             // The other direction's opener fails it (a reflected frame).
-            let mut back = Opener::new(&key, Direction::Downlink);
+            let mut back = Opener::new(&key, Direction::Downlink).unwrap();
             prop_assert_eq!(back.open(1, counter, &mut buf.clone()), Err(AuthError::Tag));
             let mut good = buf.clone();
             let n = rx.open(1, counter, &mut good).unwrap();

@@ -463,8 +463,8 @@ mod tests {
 
         fn pair(key: &Key) -> (Framing, Framing) {
             (
-                Framing::authenticated(LinkAuth::new(key, Direction::Uplink, 1_000)),
-                Framing::authenticated(LinkAuth::new(key, Direction::Downlink, 5_000)),
+                Framing::authenticated(LinkAuth::new(key, Direction::Uplink, 1_000).unwrap()),
+                Framing::authenticated(LinkAuth::new(key, Direction::Downlink, 5_000).unwrap()),
             )
         }
 
@@ -505,11 +505,9 @@ mod tests {
             // A plain frame with a valid CRC.
             assert!(take(&mut robot, &encoded(&hb)).is_empty());
             // Sealed with another key (its counter ahead, so that the tag is what refuses it).
-            let mut stranger = Framing::authenticated(LinkAuth::new(
-                &Key::generate().unwrap(),
-                Direction::Uplink,
-                1 << 40,
-            ));
+            let mut stranger = Framing::authenticated(
+                LinkAuth::new(&Key::generate().unwrap(), Direction::Uplink, 1 << 40).unwrap(),
+            );
             assert!(take(&mut robot, &frame(&mut stranger, &hb)).is_empty());
             // The daemon's own frame sent back to it.
             let fresh = frame(&mut daemon, &hb);
@@ -544,7 +542,7 @@ mod tests {
         #[test]
         fn the_documented_test_vector_holds() {
             let key = Key::parse(VECTOR_KEY_HEX.as_bytes()).unwrap();
-            let mut sealer = Sealer::new(&key, Direction::Uplink, VECTOR_COUNTER);
+            let mut sealer = Sealer::new(&key, Direction::Uplink, VECTOR_COUNTER).unwrap();
             let hb = Message::Heartbeat(Heartbeat {
                 seq: 1,
                 time_us: 1_000_000,
@@ -561,7 +559,7 @@ mod tests {
                 doc.contains(&encoded),
                 "docs/protocol.md lacks the encoding {encoded}"
             );
-            let mut rx = Decoder::authenticated(Opener::new(&key, Direction::Uplink));
+            let mut rx = Decoder::authenticated(Opener::new(&key, Direction::Uplink).unwrap());
             assert_eq!(rx.decode(&out[..n - 1]), Ok(hb));
         }
     }
