@@ -65,6 +65,8 @@ pub enum TruthSink {
 #[derive(Clone, Debug)]
 pub struct Options {
     pub link: LinkAddress,
+    /// The link key: with one, only authenticated frames are taken (protocol version 2).
+    pub key: Option<wire::auth::Key>,
     /// The machine's mismatch and its link's impairment (the same in each direction).
     pub machine: SimulatedMachine,
     /// Telemetry rate, sent whether or not commands arrive.
@@ -190,7 +192,8 @@ impl Machine {
         let clock = MonotonicClock::new();
         let impairment = a.machine.impairment();
         let seed = a.machine.seed;
-        let inner = transport::open(&a.link, clock)?;
+        let key = a.key.as_ref().map(|k| (k, wire::auth::Direction::Downlink));
+        let inner = transport::open(&a.link, clock, key)?;
         let link = Box::new(Conditioned::new(inner, clock, impairment, impairment, seed));
         let mut rng = StdRng::seed_from_u64(seed.wrapping_mul(0x2545_f491_4f6c_dd1d));
         let params = Params::nominal(&robot).perturbed(a.machine.mismatch, || rng.random::<f64>());

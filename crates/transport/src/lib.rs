@@ -7,9 +7,10 @@ use std::io::Write as _;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
+use wire::auth::{Direction, Key, KeyError, LinkAuth};
 use wire::can::{self, CanFrame};
 use wire::clock::Clock;
-use wire::framing::{self, Decoder, DecoderStats, MAX_ENCODED};
+use wire::framing::{Framing, MAX_ENCODED};
 use wire::protocol::Message;
 use wire::slcan;
 pub use wire::{LinkError, LinkStats, Transport};
@@ -146,7 +147,7 @@ impl SerialLine {
 /// COBS frames over a serial line.
 pub struct SerialTransport {
     line: SerialLine,
-    decoder: Decoder,
+    framing: Framing,
 }
 
 impl std::fmt::Debug for SerialTransport {
@@ -158,14 +159,19 @@ impl std::fmt::Debug for SerialTransport {
 }
 
 impl SerialTransport {
-    pub fn open(path: &str, baud: u32) -> Result<Self, LinkError> {
-        Ok(Self::from_port(path, open_serial(path, baud)?))
+    /// Opens the port; with `auth`, frames are authenticated both ways (protocol version 2).
+    pub fn open(path: &str, baud: u32, auth: Option<LinkAuth>) -> Result<Self, LinkError> {
+        Ok(Self::from_port(path, open_serial(path, baud)?, auth))
     }
 
-    pub fn from_port(device: &str, port: Box<dyn serialport::SerialPort>) -> Self {
+    pub fn from_port(
+        device: &str,
+        port: Box<dyn serialport::SerialPort>,
+        auth: Option<LinkAuth>,
+    ) -> Self {
         Self {
             line: SerialLine::new(device, port),
-            decoder: Decoder::default(),
+            framing: auth.map_or_else(Framing::plain, Framing::authenticated),
         }
     }
 
@@ -178,14 +184,14 @@ impl SerialTransport {
 impl Transport for SerialTransport {
     fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
         let mut out = [0u8; MAX_ENCODED];
-        let n = framing::encode(msg, &mut out);
+        let n = self.framing.encode(msg, &mut out);
         self.line.write(&out[..n])?;
         self.line.stats.sent += 1;
         Ok(())
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
-        let decoder = &mut self.decoder;
+        let decoder = &mut self.framing.decoder;
         self.line.recv(timeout, |bytes, inbox, _| {
             decoder.feed(bytes, |m| inbox.push(m));
             Ok(())
@@ -194,7 +200,7 @@ impl Transport for SerialTransport {
 
     fn stats(&self) -> LinkStats {
         LinkStats {
-            framing: Some(self.decoder.stats()),
+            framing: Some(self.framing.decoder.stats()),
             ..self.line.stats
         }
     }
@@ -313,19 +319,34 @@ impl<C: Clock> Transport for SlcanTransport<C> {
     }
 }
 
-/// The serial frames over UDP, one per datagram. The side that binds without a peer answers
-/// whoever sent to it last.
+/// How long an unkeyed UDP end keeps its peer after the peer fell silent, before it answers
+/// a new one (a restarted peer on another port).
+pub const UDP_PEER_SILENCE: Duration = Duration::from_secs(1);
+
+/// The serial frames over UDP, one per datagram. A side bound with a peer talks to that peer
+/// only. A side bound without one answers, with a key, the last address whose frame it
+/// authenticated; without a key, the first that spoke, until it has been silent for
+/// [`UDP_PEER_SILENCE`]. Frames from any other address are dropped and counted as `foreign`.
 #[derive(Debug)]
 pub struct UdpTransport {
     socket: UdpSocket,
     peer: Option<SocketAddr>,
+    peer_fixed: bool,
+    /// When the peer's last valid frame arrived.
+    peer_heard: Option<Instant>,
+    framing: Framing,
+    pending: VecDeque<Message>,
     stats: LinkStats,
-    decoder_stats: DecoderStats,
 }
 
 impl UdpTransport {
-    /// Binds `local`; sends to `peer` if given, else to the last sender.
-    pub fn bind(local: &str, peer: Option<SocketAddr>) -> Result<Self, LinkError> {
+    /// Binds `local`; sends to `peer` if given, else to the last sender (see the type's docs).
+    /// With `auth`, frames are authenticated both ways (protocol version 2).
+    pub fn bind(
+        local: &str,
+        peer: Option<SocketAddr>,
+        auth: Option<LinkAuth>,
+    ) -> Result<Self, LinkError> {
         let open = |e: std::io::Error| LinkError::Open {
             device: local.to_owned(),
             why: e.to_string(),
@@ -336,8 +357,11 @@ impl UdpTransport {
         Ok(Self {
             socket,
             peer,
+            peer_fixed: peer.is_some(),
+            peer_heard: None,
+            framing: auth.map_or_else(Framing::plain, Framing::authenticated),
+            pending: VecDeque::with_capacity(PENDING_CAPACITY),
             stats: LinkStats::default(),
-            decoder_stats: DecoderStats::default(),
         })
     }
 
@@ -355,6 +379,45 @@ impl UdpTransport {
             source,
         }
     }
+
+    /// Whether a datagram from `from` may be decoded at all: from the peer, or from anyone
+    /// while this end may still take a new peer.
+    fn admits(&self, from: SocketAddr) -> bool {
+        match self.peer {
+            None => true,
+            Some(p) if p == from => true,
+            Some(_) if self.peer_fixed => false,
+            // A keyed end lets the tag decide; an unkeyed one moves only after silence.
+            Some(_) => {
+                self.framing.is_authenticated()
+                    || self
+                        .peer_heard
+                        .is_none_or(|t| t.elapsed() >= UDP_PEER_SILENCE)
+            }
+        }
+    }
+
+    /// Decodes one datagram (normally one frame) into the pending queue; a valid frame makes
+    /// its sender the peer where this end may move.
+    fn take_datagram(&mut self, bytes: &[u8], from: SocketAddr) {
+        if !self.admits(from) {
+            self.stats.foreign += 1;
+            return;
+        }
+        let mut valid = false;
+        for frame in bytes.split(|&b| b == 0).filter(|f| !f.is_empty()) {
+            if let Ok(m) = self.framing.decoder.decode(frame) {
+                valid = true;
+                push_bounded(&mut self.pending, &mut self.stats, m);
+            }
+        }
+        if valid {
+            if !self.peer_fixed {
+                self.peer = Some(from);
+            }
+            self.peer_heard = Some(Instant::now());
+        }
+    }
 }
 
 impl Transport for UdpTransport {
@@ -364,7 +427,7 @@ impl Transport for UdpTransport {
             return Ok(());
         };
         let mut out = [0u8; MAX_ENCODED];
-        let n = framing::encode(msg, &mut out);
+        let n = self.framing.encode(msg, &mut out);
         self.socket
             .send_to(&out[..n], peer)
             .map_err(|e| self.io(e))?;
@@ -379,20 +442,12 @@ impl Transport for UdpTransport {
         let deadline = Instant::now() + timeout;
         let mut buf = [0u8; MAX_ENCODED + 16];
         loop {
+            if let Some(m) = self.pending.pop_front() {
+                self.stats.received += 1;
+                return Ok(Some(m));
+            }
             match self.socket.recv_from(&mut buf) {
-                Ok((n, from)) => {
-                    if self.peer.is_none() {
-                        self.peer = Some(from);
-                    }
-                    let mut decoder = Decoder::default();
-                    let mut got = None;
-                    decoder.feed(&buf[..n], |m| got = Some(m));
-                    self.decoder_stats.add(&decoder.stats());
-                    if let Some(m) = got {
-                        self.stats.received += 1;
-                        return Ok(Some(m));
-                    }
-                }
+                Ok((n, from)) => self.take_datagram(&buf[..n], from),
                 Err(e) if nothing_yet(&e) => {
                     let left = deadline.saturating_duration_since(Instant::now());
                     if left.is_zero() {
@@ -413,7 +468,7 @@ impl Transport for UdpTransport {
 
     fn stats(&self) -> LinkStats {
         LinkStats {
-            framing: Some(self.decoder_stats),
+            framing: Some(self.framing.decoder.stats()),
             ..self.stats
         }
     }
@@ -560,13 +615,64 @@ pub enum LinkAddress {
     },
 }
 
-/// Opens the transport an address names: the one factory both ends of the link use.
+/// The authentication of one end of a link: a key, and which way this end sends. Its counter
+/// starts at the UNIX time in µs, so that a restarted end continues above every counter it
+/// used before under the same key (`docs/protocol.md`).
+pub fn link_auth(key: &Key, sends: Direction) -> Result<LinkAuth, KeyError> {
+    let now_us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64);
+    LinkAuth::new(key, sends, now_us)
+}
+
+/// Whether a UDP link leaves the host: its peer, or without one the address it listens on,
+/// is not a loopback address.
+fn udp_beyond_loopback(bind: &str, peer: Option<SocketAddr>) -> bool {
+    match peer {
+        Some(p) => !p.ip().is_loopback(),
+        None => bind
+            .parse::<SocketAddr>()
+            .map_or(true, |a| !a.ip().is_loopback()),
+    }
+}
+
+/// Opens the transport an address names: the one factory both ends of the link use. With a
+/// key, serial and UDP frames are authenticated; a key for a CAN link, or UDP beyond loopback
+/// without one, is refused.
 pub fn open<C: Clock + 'static>(
     address: &LinkAddress,
     clock: C,
+    key: Option<(&Key, Direction)>,
 ) -> Result<Box<dyn Transport>, LinkError> {
+    let device = || match address {
+        LinkAddress::Serial { path, .. } | LinkAddress::Slcan { path, .. } => path.clone(),
+        LinkAddress::Can { iface, .. } => iface.clone(),
+        LinkAddress::Udp { bind, .. } => bind.clone(),
+    };
+    let refuse = |why: &str| LinkError::Open {
+        device: device(),
+        why: why.to_owned(),
+    };
+    let auth = key
+        .map(|(k, sends)| link_auth(k, sends))
+        .transpose()
+        .map_err(|e| refuse(&e.to_string()))?;
     Ok(match address {
-        LinkAddress::Serial { path, baud } => Box::new(SerialTransport::open(path, *baud)?),
+        LinkAddress::Serial { path, baud } => Box::new(SerialTransport::open(path, *baud, auth)?),
+        LinkAddress::Udp { bind, peer } => {
+            if auth.is_none() && udp_beyond_loopback(bind, *peer) {
+                return Err(refuse(
+                    "UDP beyond loopback needs a link key (`[link] key_file` in the daemon, \
+                     `--key-file` in robot-sim): anyone on the network could drive the machine",
+                ));
+            }
+            Box::new(UdpTransport::bind(bind, *peer, auth)?)
+        }
+        LinkAddress::Slcan { .. } | LinkAddress::Can { .. } if auth.is_some() => {
+            return Err(refuse(
+                "CAN links carry no authentication: give a key only for serial or UDP links",
+            ));
+        }
         LinkAddress::Slcan {
             path,
             baud,
@@ -576,7 +682,6 @@ pub fn open<C: Clock + 'static>(
             let port = open_serial(path, *baud)?;
             Box::new(SlcanTransport::new(path, port, *role, *node, clock)?)
         }
-        LinkAddress::Udp { bind, peer } => Box::new(UdpTransport::bind(bind, *peer)?),
         #[cfg(target_os = "linux")]
         LinkAddress::Can { iface, node } => {
             Box::new(SocketCanTransport::open(iface, *node, clock)?)

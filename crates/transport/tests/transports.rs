@@ -5,16 +5,20 @@
 
 use std::time::{Duration, Instant};
 
-use transport::UdpTransport;
+use std::net::UdpSocket;
+
+use transport::{LinkAddress, UdpTransport, link_auth};
+use wire::auth::{Direction, Key};
+use wire::framing::{MAX_ENCODED, encode};
 use wire::protocol::{Heartbeat, Message};
 use wire::{Clock, Conditioned, Impairment, MonotonicClock, Transport};
 
 #[test]
 fn udp_through_a_conditioned_link_arrives_late_by_the_delay() {
     let clock = MonotonicClock::new();
-    let robot = UdpTransport::bind("127.0.0.1:0", None).unwrap();
+    let robot = UdpTransport::bind("127.0.0.1:0", None, None).unwrap();
     let robot_addr = robot.local_addr().unwrap();
-    let daemon = UdpTransport::bind("127.0.0.1:0", Some(robot_addr)).unwrap();
+    let daemon = UdpTransport::bind("127.0.0.1:0", Some(robot_addr), None).unwrap();
     let mut daemon = Conditioned::new(
         daemon,
         clock,
@@ -63,6 +67,148 @@ fn udp_through_a_conditioned_link_arrives_late_by_the_delay() {
             time_us: 0
         }))
     );
+}
+
+fn heartbeat(seq: u32) -> Message {
+    Message::Heartbeat(Heartbeat { seq, time_us: 0 })
+}
+
+/// Receives until `want` arrives (the event), or fails after a generous guard.
+fn wait_for(t: &mut UdpTransport, want: &Message) {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < deadline {
+        if t.recv(Duration::from_millis(20)).unwrap().as_ref() == Some(want) {
+            return;
+        }
+    }
+    panic!("{want:?} never arrived");
+}
+
+/// Whatever arrives within `within` (for checking that nothing does).
+fn drain(t: &mut UdpTransport, within: Duration) -> Vec<Message> {
+    let deadline = Instant::now() + within;
+    let mut got = Vec::new();
+    while Instant::now() < deadline {
+        got.extend(t.recv(Duration::from_millis(10)).unwrap());
+    }
+    got
+}
+
+#[test]
+fn a_keyed_udp_end_takes_only_frames_sealed_with_its_key_and_answers_only_their_sender() {
+    let key = Key::generate().unwrap();
+    let robot_auth = link_auth(&key, Direction::Downlink).unwrap();
+    let mut robot = UdpTransport::bind("127.0.0.1:0", None, Some(robot_auth)).unwrap();
+    let robot_addr = robot.local_addr().unwrap();
+    // The daemon reaches the robot through a relay that keeps a copy of what passes.
+    let relay = UdpSocket::bind("127.0.0.1:0").unwrap();
+    relay
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let daemon_auth = link_auth(&key, Direction::Uplink).unwrap();
+    let mut daemon = UdpTransport::bind(
+        "127.0.0.1:0",
+        Some(relay.local_addr().unwrap()),
+        Some(daemon_auth),
+    )
+    .unwrap();
+    let mut buf = [0u8; MAX_ENCODED];
+    let mut relay_one = |daemon: &mut UdpTransport, m: &Message| {
+        daemon.send(m).unwrap();
+        let (n, _) = relay.recv_from(&mut buf).unwrap();
+        relay.send_to(&buf[..n], robot_addr).unwrap();
+        buf[..n].to_vec()
+    };
+    let captured = relay_one(&mut daemon, &heartbeat(1));
+    wait_for(&mut robot, &heartbeat(1));
+
+    // A third program: the captured frame again, a plain frame with a valid CRC, and a frame
+    // sealed with another key.
+    let intruder = UdpSocket::bind("127.0.0.1:0").unwrap();
+    intruder.send_to(&captured, robot_addr).unwrap();
+    let mut plain = [0u8; MAX_ENCODED];
+    let n = encode(&heartbeat(66), &mut plain);
+    intruder.send_to(&plain[..n], robot_addr).unwrap();
+    let mut stranger = UdpTransport::bind(
+        "127.0.0.1:0",
+        Some(robot_addr),
+        Some(link_auth(&Key::generate().unwrap(), Direction::Uplink).unwrap()),
+    )
+    .unwrap();
+    stranger.send(&heartbeat(77)).unwrap();
+    // A marker from the daemon: once it is in, everything sent before it has been judged.
+    relay_one(&mut daemon, &heartbeat(3));
+    let got = drain(&mut robot, Duration::from_millis(300));
+    assert_eq!(got, vec![heartbeat(3)], "only the daemon's frame is taken");
+    let f = robot.stats().framing.unwrap();
+    assert_eq!(
+        (f.unauthenticated, f.replays, f.auth_failures),
+        (1, 1, 1),
+        "{f:?}"
+    );
+    // The robot answers where the daemon's authenticated frames came from, not the intruders.
+    robot.send(&heartbeat(4)).unwrap();
+    let (_, to) = relay.recv_from(&mut buf).unwrap();
+    assert_eq!(to, robot_addr);
+    intruder.set_nonblocking(true).unwrap();
+    assert!(
+        intruder.recv_from(&mut buf).is_err(),
+        "the intruder got an answer"
+    );
+}
+
+#[test]
+fn an_unkeyed_udp_end_keeps_its_peer_until_the_peer_falls_silent() {
+    let mut robot = UdpTransport::bind("127.0.0.1:0", None, None).unwrap();
+    let robot_addr = robot.local_addr().unwrap();
+    let mut first = UdpTransport::bind("127.0.0.1:0", Some(robot_addr), None).unwrap();
+    let mut second = UdpTransport::bind("127.0.0.1:0", Some(robot_addr), None).unwrap();
+    first.send(&heartbeat(1)).unwrap();
+    wait_for(&mut robot, &heartbeat(1));
+    second.send(&heartbeat(2)).unwrap();
+    first.send(&heartbeat(3)).unwrap();
+    wait_for(&mut robot, &heartbeat(3));
+    assert_eq!(
+        robot.stats().foreign,
+        1,
+        "the second sender is counted, not heard"
+    );
+    robot.send(&heartbeat(4)).unwrap();
+    wait_for(&mut first, &heartbeat(4));
+    // The first falls silent (a daemon that exited); after the silence the second is taken.
+    std::thread::sleep(transport::UDP_PEER_SILENCE + Duration::from_millis(100));
+    second.send(&heartbeat(5)).unwrap();
+    wait_for(&mut robot, &heartbeat(5));
+    robot.send(&heartbeat(6)).unwrap();
+    wait_for(&mut second, &heartbeat(6));
+}
+
+#[test]
+fn udp_beyond_loopback_without_a_key_and_a_key_on_can_are_refused() {
+    let clock = MonotonicClock::new();
+    let open = |a: &LinkAddress, key: Option<(&Key, Direction)>| {
+        transport::open(a, clock, key)
+            .map(|_| ())
+            .unwrap_err()
+            .to_string()
+    };
+    let wide = LinkAddress::Udp {
+        bind: "0.0.0.0:0".into(),
+        peer: None,
+    };
+    assert!(open(&wide, None).contains("needs a link key"));
+    let to_lan = LinkAddress::Udp {
+        bind: "127.0.0.1:0".into(),
+        peer: Some("192.0.2.7:47000".parse().unwrap()),
+    };
+    assert!(open(&to_lan, None).contains("needs a link key"));
+    let key = Key::generate().unwrap();
+    assert!(transport::open(&wide, clock, Some((&key, Direction::Downlink))).is_ok());
+    let can = LinkAddress::Can {
+        iface: "vcan0".into(),
+        node: 1,
+    };
+    assert!(open(&can, Some((&key, Direction::Uplink))).contains("no authentication"));
 }
 
 #[cfg(target_os = "linux")]

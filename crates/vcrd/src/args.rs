@@ -220,6 +220,10 @@ pub struct RobotSimArgs {
     /// With --udp: the daemon's address, sent to from the start.
     #[arg(long, requires = "udp", value_name = "ADDR")]
     pub udp_peer: Option<std::net::SocketAddr>,
+    /// The link key (32 raw bytes or 64 hex digits): accept only frames authenticated with
+    /// it, and seal every frame sent (serial and UDP; required for UDP beyond loopback).
+    #[arg(long, value_name = "FILE")]
+    pub key_file: Option<PathBuf>,
     #[arg(long, default_value_t = 921_600)]
     pub baud: u32,
     /// CANopen-style node id of the robot.
@@ -386,8 +390,14 @@ impl RobotSimArgs {
 
     pub fn options(&self) -> anyhow::Result<robot_sim::process::Options> {
         let link = self.link().context("no transport given")?;
+        let key = self
+            .key_file
+            .as_deref()
+            .map(crate::config::read_key_file)
+            .transpose()?;
         Ok(robot_sim::process::Options {
             link,
+            key,
             machine: plant::SimulatedMachine {
                 delay_ms: self.delay_ms,
                 jitter_ms: self.jitter_ms,

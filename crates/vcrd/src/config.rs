@@ -83,6 +83,9 @@ pub struct LinkConfig {
     pub node: u8,
     pub local_udp: String,
     pub slcan_bitrate_code: u8,
+    /// The link key's file (32 raw bytes or 64 hex digits); empty: no authentication, which
+    /// only a loopback UDP link or a wired serial or CAN link allows.
+    pub key_file: String,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -140,6 +143,7 @@ impl Default for LinkConfig {
             node: 1,
             local_udp: "0.0.0.0:0".into(),
             slcan_bitrate_code: 6,
+            key_file: String::new(),
         }
     }
 }
@@ -191,6 +195,10 @@ baud = 921600            # serial and slcan line speed
 node = 1                 # the robot's CAN node id
 local_udp = "0.0.0.0:0"  # local UDP address to bind
 slcan_bitrate_code = 6   # slcan S-code: 6 = 500 kbit/s, 8 = 1 Mbit/s
+key_file = ""            # the link key (32 raw bytes or 64 hex digits: `openssl rand -hex 32`),
+                         # the same file as the robot's; frames are then authenticated both
+                         # ways (docs/protocol.md, version 2). Required for UDP beyond loopback;
+                         # with transport = "sim" a fresh key is made for the pair at each start
 
 [sim]                    # the simulated robot started with transport = "sim" (or --sim)
 delay_ms = 250.0         # one-way delay, each direction
@@ -265,6 +273,15 @@ reset_button = 7
 [scene]
 bricks = []              # bricks on the work surface: [x_m, y_m, z_m, yaw_rad] each (base frame, y up)
 "#;
+
+/// Reads a link key file: 32 raw bytes or 64 hex digits. The error names the file and never
+/// shows its contents.
+pub fn read_key_file(path: &std::path::Path) -> anyhow::Result<wire::auth::Key> {
+    use anyhow::Context as _;
+    let bytes =
+        std::fs::read(path).with_context(|| format!("reading the key file {}", path.display()))?;
+    wire::auth::Key::parse(&bytes).with_context(|| format!("the key file {}", path.display()))
+}
 
 impl Config {
     pub fn from_toml(text: &str) -> Result<Self, String> {

@@ -52,7 +52,7 @@ fn spawn(kind: &str, extra: &[&str]) -> Sim {
     let clock = MonotonicClock::new();
     let port: Box<dyn serialport::SerialPort> = Box::new(master);
     let transport: Box<dyn Transport> = match kind {
-        "serial" => Box::new(SerialTransport::from_port("pty master", port)),
+        "serial" => Box::new(SerialTransport::from_port("pty master", port, None)),
         _ => Box::new(
             SlcanTransport::new(
                 "pty master",
@@ -253,7 +253,7 @@ fn garbage_on_the_line_is_counted_and_survived() {
         .spawn()
         .unwrap();
     let clock = MonotonicClock::new();
-    let mut t = SerialTransport::from_port("pty master", Box::new(master));
+    let mut t = SerialTransport::from_port("pty master", Box::new(master), None);
     let deadline = Instant::now() + support::HANG_GUARD;
     let mut seq = 0;
     let mut telemetry = 0;
@@ -319,4 +319,173 @@ fn a_reader_that_stalls_for_seconds_does_not_end_the_simulator() {
         summary["send_errors"].as_u64().unwrap() > 0,
         "the stalled writes were counted: {summary}"
     );
+}
+
+/// A Python with the `cryptography` package for the independent clients, or `None` (with a
+/// note) where there is none; `VCR_REQUIRE_CLIENTS=1` (set by CI) makes its absence a failure.
+fn python_client() -> Option<String> {
+    let python = std::env::var("VCR_TEST_PYTHON").unwrap_or_else(|_| "python3".into());
+    let ok = Process::new(&python)
+        .args(["-c", "import cryptography.hazmat.primitives.ciphers.aead"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if ok {
+        return Some(python);
+    }
+    assert!(
+        std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
+        "{python} with the `cryptography` package is required (VCR_REQUIRE_CLIENTS is set)"
+    );
+    eprintln!("skipped: no {python} with the `cryptography` package (pip install cryptography)");
+    None
+}
+
+/// What one run of the Python client against the simulated robot showed.
+struct Drive {
+    /// The client's own result line.
+    client: serde_json::Value,
+    /// The simulator's summary.
+    summary: serde_json::Value,
+    /// The farthest the machine's swing got from where it started, from its ground truth.
+    swing_travel_rad: f64,
+}
+
+/// Runs the Python UDP client against `vcrd robot-sim --udp` (with `robot_key` as its key
+/// file, if any).
+fn python_drives(python: &str, robot_key: Option<&std::path::Path>, client: &[&str]) -> Drive {
+    use std::io::BufRead as _;
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/clients/udp_driver.py");
+    let mut py = Process::new(python)
+        .arg(script)
+        .args(client)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = std::io::BufReader::new(py.stdout.take().unwrap());
+    let mut port = String::new();
+    out.read_line(&mut port).unwrap();
+    let peer = format!("127.0.0.1:{}", port.trim());
+    let truth =
+        std::env::temp_dir().join(format!("vcrd-truth-{}-{}", std::process::id(), port.trim()));
+    let truth_arg = truth.display().to_string();
+    let mut args = vec![
+        "robot-sim",
+        "--truth",
+        &truth_arg,
+        "--udp",
+        "127.0.0.1:0",
+        "--udp-peer",
+        &peer,
+        "--delay-ms",
+        "0",
+        "--jitter-ms",
+        "0",
+        "--loss",
+        "0",
+        "--noise",
+        "0",
+        "--exit-on-stdin-close",
+    ];
+    let key_arg;
+    if let Some(k) = robot_key {
+        key_arg = k.display().to_string();
+        args.extend(["--key-file", &key_arg]);
+    }
+    let sim = Process::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(&args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut result = String::new();
+    out.read_line(&mut result).unwrap();
+    assert!(py.wait().unwrap().success(), "the Python client failed");
+    let mut sim = sim;
+    drop(sim.stdin.take());
+    let done = sim.wait_with_output().unwrap();
+    assert!(
+        done.status.success(),
+        "{}",
+        String::from_utf8_lossy(&done.stderr)
+    );
+    let swings: Vec<f64> = std::fs::read_to_string(&truth)
+        .unwrap()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()?["swing_rad"].as_f64())
+        .collect();
+    let _ = std::fs::remove_file(&truth);
+    let start = swings.first().copied().unwrap_or(0.0);
+    Drive {
+        client: serde_json::from_str(&result).unwrap_or_else(|e| panic!("{e}: {result:?}")),
+        summary: serde_json::from_slice(&done.stdout).unwrap(),
+        swing_travel_rad: swings.iter().map(|s| (s - start).abs()).fold(0.0, f64::max),
+    }
+}
+
+fn moved(r: &serde_json::Value, key: &str) -> f64 {
+    (r[key].as_f64().unwrap() - r["start_swing_rad"].as_f64().unwrap()).abs()
+}
+
+#[test]
+fn only_frames_sealed_with_the_key_drive_the_robot_over_udp() {
+    let _one_at_a_time = serial();
+    let Some(python) = python_client() else {
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!("vcrd-key-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let key = wire::auth::Key::generate().unwrap();
+    let key_file = dir.join("link.key");
+    std::fs::write(&key_file, key.to_hex_file()).unwrap();
+    let hex = key.to_hex_file();
+    let hex = hex.trim();
+
+    // Without a key, a program on the host swings the machine (the attack this prevents) ...
+    let d = python_drives(&python, None, &["--mode", "plain"]);
+    assert!(
+        d.swing_travel_rad > 0.4,
+        "the plain client did not drive it: {}",
+        d.client
+    );
+    // ... and with one it moves nothing, and every frame is counted as unauthenticated.
+    let d = python_drives(
+        &python,
+        Some(&key_file),
+        &["--mode", "plain", "--seconds", "2"],
+    );
+    assert!(d.swing_travel_rad < 0.01, "{}", d.swing_travel_rad);
+    let f = &d.summary["link"]["framing"];
+    assert!(f["unauthenticated"].as_u64().unwrap() > 50, "{}", d.summary);
+    assert_eq!(d.summary["commands"], 0, "{}", d.summary);
+    // The wrong key: nothing moves, every frame fails its tag, no telemetry decrypts.
+    let wrong = "11".repeat(32);
+    let d = python_drives(
+        &python,
+        Some(&key_file),
+        &["--mode", "sealed", "--key", &wrong, "--seconds", "2"],
+    );
+    assert!(d.swing_travel_rad < 0.01, "{}", d.swing_travel_rad);
+    assert_eq!(
+        d.client["telemetry"], 0,
+        "the wrong key decrypted telemetry: {}",
+        d.client
+    );
+    let f = &d.summary["link"]["framing"];
+    assert!(f["auth_failures"].as_u64().unwrap() > 50, "{}", d.summary);
+    assert_eq!(d.summary["commands"], 0, "{}", d.summary);
+    // The right key, sealed by an independent implementation: it drives the machine, and
+    // the robot's sealed telemetry decrypts there. Then its recorded frames, replayed from
+    // another socket once the machine is back at zero, move nothing and are counted.
+    let d = python_drives(
+        &python,
+        Some(&key_file),
+        &["--mode", "replay", "--key", hex],
+    );
+    let r = &d.client;
+    assert!(moved(r, "driven_swing_rad") > 0.4, "{r}");
+    assert!(moved(r, "returned_swing_rad") < 0.05, "{r}");
+    assert!(moved(r, "swing_rad") < 0.05, "the replay moved it: {r}");
+    let f = &d.summary["link"]["framing"];
+    assert!(f["replays"].as_u64().unwrap() > 50, "{}", d.summary);
 }

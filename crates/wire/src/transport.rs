@@ -31,6 +31,8 @@ pub struct LinkStats {
     pub received: u64,
     /// Decoded but dropped because nobody took them in time.
     pub pending_dropped: u64,
+    /// UDP datagrams from an address other than the peer's, dropped unread.
+    pub foreign: u64,
     pub framing: Option<DecoderStats>,
     pub slcan: Option<SlcanStats>,
     pub can: Option<AssemblerStats>,

@@ -56,7 +56,11 @@ pub fn open_link(c: &Config, clock: MonotonicClock) -> anyhow::Result<Box<dyn Tr
             node: l.node,
         },
     };
-    Ok(transport::open(&address, clock)?)
+    let key = (!l.key_file.is_empty())
+        .then(|| crate::config::read_key_file(std::path::Path::new(&l.key_file)))
+        .transpose()?;
+    let auth = key.as_ref().map(|k| (k, wire::auth::Direction::Uplink));
+    Ok(transport::open(&address, clock, auth)?)
 }
 
 /// Rung by the control thread after it queues a command, so that the link thread sleeps on

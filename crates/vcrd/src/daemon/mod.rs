@@ -125,8 +125,8 @@ pub fn run_config(
         s.attach_recorder(record.clone());
     }
     let (mut sim, transport) = if config.link.transport == TransportKind::Sim {
-        let (transport, port) = sim::sim_link()?;
-        let (thread, truth) = SimThread::start(&config, robot.clone(), port)?;
+        let (transport, port, key) = sim::sim_link()?;
+        let (thread, truth) = SimThread::start(&config, robot.clone(), port, key)?;
         (Some((thread, TruthTail::new(truth))), transport)
     } else {
         (None, link::open_link(&config, clock)?)

@@ -1,5 +1,5 @@
 //! The built-in simulated robot for `--sim`: the robot-sim crate's machine on its own thread,
-//! over UDP on loopback through its emulated slow link, with its ground truth handed back
+//! over authenticated UDP on loopback (a fresh key each start) through its emulated slow link, with its ground truth handed back
 //! through a bounded queue to score the prediction.
 
 use std::collections::VecDeque;
@@ -13,6 +13,7 @@ use kinematics::Robot;
 use robot_sim::process::{Options, SimError, Truth, TruthSink};
 use transport::{LinkAddress, UdpTransport};
 use wire::Transport;
+use wire::auth::{Direction, Key};
 
 use super::status::Status;
 use crate::config::Config;
@@ -33,6 +34,7 @@ impl SimThread {
         config: &Config,
         robot: Robot,
         daemon_port: u16,
+        key: Key,
     ) -> anyhow::Result<(Self, Receiver<Truth>)> {
         let (truth_tx, truth_rx) = sync_channel(TRUTH_QUEUE);
         let options = Options {
@@ -40,6 +42,7 @@ impl SimThread {
                 bind: "127.0.0.1:0".into(),
                 peer: Some(std::net::SocketAddr::from(([127, 0, 0, 1], daemon_port))),
             },
+            key: Some(key),
             machine: config.sim,
             telemetry_hz: 100.0,
             watchdog_ms: None,
@@ -92,15 +95,18 @@ impl SimThread {
     }
 }
 
-/// The daemon's end of the link to the simulated robot, and its port; it answers whoever
-/// speaks first, which on loopback is the simulator started for it.
-pub fn sim_link() -> anyhow::Result<(Box<dyn Transport>, u16)> {
-    let t = UdpTransport::bind("127.0.0.1:0", None)?;
+/// The daemon's end of the link to the simulated robot, its port, and the fresh key the pair
+/// shares: it answers only frames sealed with that key, so no other program on the host can
+/// drive the simulated machine.
+pub fn sim_link() -> anyhow::Result<(Box<dyn Transport>, u16, Key)> {
+    let key = Key::generate().context("making the simulated robot's link key")?;
+    let auth = transport::link_auth(&key, Direction::Uplink)?;
+    let t = UdpTransport::bind("127.0.0.1:0", None, Some(auth))?;
     let port = t
         .local_addr()
         .context("reading the simulator link's port")?
         .port();
-    Ok((Box::new(t), port))
+    Ok((Box::new(t), port, key))
 }
 
 /// The simulator's ground truth as it arrives, and the prediction scored against it.
