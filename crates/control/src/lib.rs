@@ -1,5 +1,5 @@
 //! The operator side's deciding code, without IO: one control tick, the delay-compensating
-//! predictor, safety, operator input and its scripted sources, and the records the control
+//! predictor, the telemetry plausibility check, safety, operator input and its scripted sources, and the records the control
 //! and link threads hand to the recorder. Time is always an argument.
 
 pub mod operator;
@@ -8,6 +8,7 @@ pub mod records;
 pub mod safety;
 pub mod scenario;
 pub mod stats;
+pub mod telemetry_check;
 pub mod tick;
 
 pub use tick::{ControlCore, TickOutput};

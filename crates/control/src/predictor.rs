@@ -178,6 +178,13 @@ impl Predictor {
             .ok()
     }
 
+    /// Forgets the link delay and clock offset measured so far (the robot restarted or its
+    /// clock stepped: samples from before say nothing about after).
+    pub fn restart_delays(&mut self) {
+        self.delays = DelayEstimator::default();
+        self.applied_seq = None;
+    }
+
     /// Re-anchors the model on a telemetry message that arrived at daemon time `now`.
     pub fn on_telemetry(&mut self, now: u64, t: &Telemetry) {
         self.delays.update(

@@ -31,6 +31,10 @@ pub struct SafetyConfig {
     pub surface_stop_m: f64,
     pub machine_slow_m: f64,
     pub machine_stop_m: f64,
+    /// Telemetry whose values repeat bit for bit this long under an advancing sequence is
+    /// frozen (a hung sensor task): rejected, the machine held. 0 turns the check off (for a
+    /// simulated robot without sensor noise).
+    pub telemetry_freeze_s: f64,
 }
 
 impl Default for SafetyConfig {
@@ -45,6 +49,7 @@ impl Default for SafetyConfig {
             surface_stop_m: 0.005,
             machine_slow_m: 0.15,
             machine_stop_m: 0.03,
+            telemetry_freeze_s: 1.0,
         }
     }
 }
@@ -71,6 +76,12 @@ impl SafetyConfig {
         positive("surface_stop_m", self.surface_stop_m)?;
         positive("machine_slow_m", self.machine_slow_m)?;
         positive("machine_stop_m", self.machine_stop_m)?;
+        if !(self.telemetry_freeze_s.is_finite() && self.telemetry_freeze_s >= 0.0) {
+            return Err(format!(
+                "safety.telemetry_freeze_s = {} must be 0 (off) or a positive number",
+                self.telemetry_freeze_s
+            ));
+        }
         if self.surface_stop_m >= self.surface_slow_m || self.machine_stop_m >= self.machine_slow_m
         {
             return Err("safety: each stop distance must be below its slow-down distance".into());
@@ -91,9 +102,18 @@ pub mod reason {
     pub const COLLISION: u32 = 1 << 7;
     pub const BAD_INPUT: u32 = 1 << 8;
     pub const NOT_ANCHORED: u32 = 1 << 9;
+    /// The deadman was held through a stop (a link outage, stale input, an e-stop, a
+    /// telemetry fault, the start): motion resumes only after it is released and pressed
+    /// again, so that a gap never ends in a surge of motion.
+    pub const REARM: u32 = 1 << 10;
+    /// The telemetry froze, ran backwards or jumped: not taken as the machine's state.
+    pub const TELEMETRY: u32 = 1 << 11;
+
+    /// Stops after which the deadman must be released before motion resumes.
+    pub const NEEDS_REARM: u32 = ESTOP | LINK | STALE_INPUT | NOT_ANCHORED | TELEMETRY;
 
     /// Every reason with its name, in the order they are reported.
-    pub const NAMES: [(u32, &str); 10] = [
+    pub const NAMES: [(u32, &str); 12] = [
         (ESTOP, "estop"),
         (LINK, "link"),
         (STALE_INPUT, "stale_input"),
@@ -104,6 +124,8 @@ pub mod reason {
         (COLLISION, "collision"),
         (BAD_INPUT, "bad_input"),
         (NOT_ANCHORED, "not_anchored"),
+        (REARM, "rearm"),
+        (TELEMETRY, "telemetry"),
     ];
 
     /// The names of the reasons set in `bits`.
@@ -123,6 +145,10 @@ pub fn status_text(reasons: u32, estop_latched: bool, link_alarm: bool) -> Strin
         "link alarm, machine held".to_owned()
     } else if reasons == 0 {
         "clear".to_owned()
+    } else if reasons & reason::REARM != 0 {
+        "held: release the deadman and press it again to move".to_owned()
+    } else if reasons & reason::TELEMETRY != 0 {
+        "telemetry fault (frozen, backwards or jumping), machine held".to_owned()
     } else {
         let names: Vec<&str> = reason::names(reasons).collect();
         format!("limited by {}", names.join(", "))
@@ -160,6 +186,10 @@ pub struct Safety {
     link_alarm: bool,
     last_rates: [f64; 5],
     bad_inputs: u64,
+    /// Set by every stop in [`reason::NEEDS_REARM`] (and at the start), cleared by a tick
+    /// that sees the deadman released.
+    armed: bool,
+    telemetry_fault: bool,
 }
 
 fn guard(now: f64, ahead: f64, slow: f64, stop: f64) -> f64 {
@@ -193,6 +223,17 @@ impl Safety {
         self.last_telemetry_us = Some(now_us);
     }
 
+    /// Whether the telemetry stream is at fault now (the caller's checks decide); motion
+    /// stops while it is, and needs a fresh deadman press after.
+    pub fn set_telemetry_fault(&mut self, fault: bool) {
+        self.telemetry_fault = fault;
+    }
+
+    /// Whether the deadman must be released and pressed again before motion resumes.
+    pub fn needs_rearm(&self) -> bool {
+        !self.armed
+    }
+
     /// Takes an operator input; invalid ones are counted and refused.
     pub fn on_input(&mut self, now_us: u64, input: OperatorInput) -> bool {
         if input.validate().is_err() {
@@ -215,6 +256,36 @@ impl Safety {
         let recovered = ok && self.link_alarm;
         self.link_alarm = !ok;
         (ok, recovered)
+    }
+
+    /// The one reason motion stops altogether this tick, in order of precedence, if any.
+    fn stop_reason(&self, now_us: u64, anchored: bool) -> Option<u32> {
+        if self.estop_latched {
+            return Some(reason::ESTOP);
+        }
+        if self.link_alarm {
+            return Some(reason::LINK);
+        }
+        if !anchored {
+            return Some(reason::NOT_ANCHORED);
+        }
+        if self.telemetry_fault {
+            return Some(reason::TELEMETRY);
+        }
+        let stale = (self.config.stale_input_ms * 1000.0) as u64;
+        let Some((t_in, i)) = self.last_input else {
+            return Some(reason::STALE_INPUT);
+        };
+        if now_us.saturating_sub(t_in) > stale {
+            return Some(reason::STALE_INPUT);
+        }
+        if !i.deadman {
+            return Some(reason::DEADMAN);
+        }
+        if !self.armed {
+            return Some(reason::REARM);
+        }
+        None
     }
 
     // The inputs are distinct quantities of one decision; a struct for them would only rename.
@@ -249,38 +320,25 @@ impl Safety {
             d.rates = [0.0; 5];
             d.reasons |= why;
         };
-        if self.estop_latched {
-            d.estop = true;
-            stop(&mut d, reason::ESTOP);
-            self.last_rates = d.rates;
-            return d;
-        }
-        if self.link_alarm {
-            stop(&mut d, reason::LINK);
-            self.last_rates = d.rates;
-            return d;
-        }
-        if !anchored {
-            stop(&mut d, reason::NOT_ANCHORED);
-            self.last_rates = d.rates;
-            return d;
-        }
-        d.enable = true;
-        let stale = (self.config.stale_input_ms * 1000.0) as u64;
-        let Some((t_in, i)) = self.last_input else {
-            stop(&mut d, reason::STALE_INPUT);
-            self.last_rates = d.rates;
-            return d;
-        };
-        if now_us.saturating_sub(t_in) > stale {
-            stop(&mut d, reason::STALE_INPUT);
-            self.last_rates = d.rates;
-            return d;
-        }
-        if !i.deadman {
-            stop(&mut d, reason::DEADMAN);
-            self.last_rates = d.rates;
-            return d;
+        match self.stop_reason(now_us, anchored) {
+            Some(why) => {
+                d.estop = why == reason::ESTOP;
+                // Where the machine's state is unknown or an e-stop holds, nothing is enabled
+                // (the valves close); the others command zero rates with the machine enabled.
+                let valves_closed =
+                    reason::ESTOP | reason::LINK | reason::NOT_ANCHORED | reason::TELEMETRY;
+                d.enable = why & valves_closed == 0;
+                if why & reason::NEEDS_REARM != 0 {
+                    self.armed = false;
+                }
+                if why == reason::DEADMAN {
+                    self.armed = true;
+                }
+                stop(&mut d, why);
+                self.last_rates = d.rates;
+                return d;
+            }
+            None => d.enable = true,
         }
         let mut rates = requested;
         if rates.iter().any(|r| !r.is_finite()) {
@@ -372,12 +430,26 @@ mod tests {
         }
     }
 
-    /// A safety with a live link and an input at t = 0, then `ticks` ticks to ramp up.
+    fn released() -> OperatorInput {
+        OperatorInput {
+            deadman: false,
+            ..moving()
+        }
+    }
+
+    /// Releases and presses the deadman at `t`, as the operator does to re-arm.
+    fn rearm(s: &mut Safety, t: u64) {
+        s.on_input(t, released());
+        tick(s, t, [0.0; 5], &clear());
+        s.on_input(t, moving());
+    }
+
+    /// A safety with a live link, armed (the deadman pressed after a release) at t = 0.
     fn running() -> Safety {
         let mut s = Safety::new(SafetyConfig::default());
         s.on_telemetry(0);
         s.link_ok(0);
-        s.on_input(0, moving());
+        rearm(&mut s, 0);
         s
     }
 
@@ -443,7 +515,46 @@ mod tests {
             "recovery is reported once"
         );
         assert_eq!(s.link_ok(400_100), (true, false));
-        assert!(tick(&mut s, 400_100, [0.0; 5], &clear()).enable);
+        // The deadman held through the outage: enabled, but still, until it is re-pressed.
+        s.on_input(400_100, moving());
+        let d = tick(&mut s, 400_100, [0.0; 5], &clear());
+        assert!(d.enable && d.rates == [0.0; 5] && d.reasons & reason::REARM != 0);
+        assert!(s.needs_rearm());
+        rearm(&mut s, 400_200);
+        let d = tick(&mut s, 400_300, [0.0; 5], &clear());
+        assert!(d.rates[0] > 0.0, "{d:?}");
+    }
+
+    #[test]
+    fn a_held_deadman_never_starts_motion_at_start_or_after_stale_input_or_a_telemetry_fault() {
+        let mut s = Safety::new(SafetyConfig::default());
+        s.on_telemetry(0);
+        s.link_ok(0);
+        s.on_input(0, moving());
+        let d = tick(&mut s, 0, [0.0; 5], &clear());
+        assert_eq!(d.reasons, reason::REARM, "held from the start");
+        rearm(&mut s, 1_000);
+        assert!(tick(&mut s, 2_000, [0.0; 5], &clear()).rates[0] > 0.0);
+        // Input goes stale (a gamepad thread stalls) and comes back held.
+        let d = tick(&mut s, 200_000, [0.0; 5], &clear());
+        assert!(d.reasons & reason::STALE_INPUT != 0);
+        s.on_input(200_100, moving());
+        assert_eq!(
+            tick(&mut s, 200_100, [0.0; 5], &clear()).reasons,
+            reason::REARM
+        );
+        rearm(&mut s, 200_200);
+        assert!(tick(&mut s, 200_300, [0.0; 5], &clear()).rates[0] > 0.0);
+        // A telemetry fault: valves closed while it lasts, a re-press after.
+        s.set_telemetry_fault(true);
+        s.on_input(200_400, moving());
+        let d = tick(&mut s, 200_400, [0.0; 5], &clear());
+        assert!(!d.enable && d.reasons & reason::TELEMETRY != 0);
+        s.set_telemetry_fault(false);
+        assert_eq!(
+            tick(&mut s, 200_500, [0.0; 5], &clear()).reasons,
+            reason::REARM
+        );
     }
 
     #[test]

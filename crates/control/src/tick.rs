@@ -11,6 +11,7 @@ use wire::protocol::{Command, Telemetry, command_flags};
 use crate::operator::{Mode, OperatorInput};
 use crate::predictor::Predictor;
 use crate::safety::{Clearance, Decision, Safety, SafetyConfig};
+use crate::telemetry_check::{TelemetryCheck, TelemetryFault, Verdict};
 use plant::convert::{command_for, setpoint_for, telemetry_joints};
 use plant::{Params, Setpoint, State};
 
@@ -37,6 +38,8 @@ pub struct ControlCore {
     robot: Robot,
     pub predictor: Predictor,
     pub safety: Safety,
+    /// Judges each telemetry sample before it is taken as the machine's state.
+    pub telemetry_check: TelemetryCheck,
     scene: Scene,
     /// The virtual robot: the commanded joints, answering the operator at once.
     pub virtual_q: Option<MachineJoints>,
@@ -83,6 +86,7 @@ impl ControlCore {
         Self {
             predictor: Predictor::new(robot.clone(), params, start, nominal_uplink_us),
             robot,
+            telemetry_check: TelemetryCheck::new(safety.telemetry_freeze_s, safety.max_rate_rad_s),
             safety: Safety::new(safety),
             scene,
             virtual_q: None,
@@ -101,10 +105,32 @@ impl ControlCore {
         &self.scene
     }
 
-    pub fn on_telemetry(&mut self, now: u64, t: &Telemetry) {
-        self.predictor.on_telemetry(now, t);
-        self.safety.on_telemetry(now);
-        self.delayed_q = telemetry_joints(&self.robot, t);
+    /// Takes a telemetry sample that arrived at `now`, if it passes the plausibility check;
+    /// returns the fault it showed, if any (a rejected sample feeds neither the predictor nor
+    /// the link watchdog).
+    pub fn on_telemetry(&mut self, now: u64, t: &Telemetry) -> Option<TelemetryFault> {
+        let joints = telemetry_joints(&self.robot, t);
+        let verdict = self.telemetry_check.judge(now, t, joints);
+        let take = match verdict {
+            Verdict::Stale => return None,
+            Verdict::Restarted | Verdict::Fault(TelemetryFault::ClockStep) => {
+                self.predictor.restart_delays();
+                verdict == Verdict::Restarted
+            }
+            Verdict::Take => true,
+            Verdict::Fault(_) => false,
+        };
+        self.safety
+            .set_telemetry_fault(self.telemetry_check.fault().is_some());
+        if take {
+            self.predictor.on_telemetry(now, t);
+            self.safety.on_telemetry(now);
+            self.delayed_q = joints;
+        }
+        match verdict {
+            Verdict::Fault(f) => Some(f),
+            _ => None,
+        }
     }
 
     pub fn on_input(&mut self, now: u64, i: OperatorInput) {
@@ -268,17 +294,49 @@ mod tests {
         }
     }
 
+    /// `input`, but with the deadman released for the first 100 ms: a held deadman moves
+    /// nothing until it has been pressed after a release.
+    fn armed(input: OperatorInput) -> impl Fn(u64) -> Option<OperatorInput> {
+        move |t| {
+            Some(OperatorInput {
+                deadman: input.deadman && t >= 100_000,
+                ..input
+            })
+        }
+    }
+
     #[test]
-    fn operator_motion_reaches_the_machine_and_a_deadman_release_stops_it() {
+    fn a_deadman_held_from_the_start_moves_nothing() {
         let (mut core, mut sim) = rig();
         let swing0 = sim.state.swing_rad;
-        let go = |_| {
+        let held = |_| {
             Some(OperatorInput {
                 rates: [0.2, 0.0, 0.0, 0.0, 0.0],
                 deadman: true,
                 ..OperatorInput::default()
             })
         };
+        run(&mut core, &mut sim, 0, 1_000_000, held);
+        assert!((sim.state.swing_rad - swing0).abs() < 1e-3);
+        let repressed = |t| {
+            held(t).map(|i| OperatorInput {
+                deadman: t >= 1_100_000,
+                ..i
+            })
+        };
+        run(&mut core, &mut sim, 1_000_000, 3_000_000, repressed);
+        assert!(sim.state.swing_rad - swing0 > 0.2);
+    }
+
+    #[test]
+    fn operator_motion_reaches_the_machine_and_a_deadman_release_stops_it() {
+        let (mut core, mut sim) = rig();
+        let swing0 = sim.state.swing_rad;
+        let go = armed(OperatorInput {
+            rates: [0.2, 0.0, 0.0, 0.0, 0.0],
+            deadman: true,
+            ..OperatorInput::default()
+        });
         run(&mut core, &mut sim, 0, 2_000_000, go);
         assert!(
             sim.state.swing_rad - swing0 > 0.2,
@@ -312,12 +370,10 @@ mod tests {
     #[test]
     fn cartesian_mode_moves_the_fingertip_in_a_straight_line() {
         let (mut core, mut sim) = rig();
-        let warm = |_| {
-            Some(OperatorInput {
-                deadman: true,
-                ..OperatorInput::default()
-            })
-        };
+        let warm = armed(OperatorInput {
+            deadman: true,
+            ..OperatorInput::default()
+        });
         run(&mut core, &mut sim, 0, 500_000, warm);
         let tip = |core: &ControlCore| {
             core.robot()
@@ -347,14 +403,12 @@ mod tests {
     #[test]
     fn an_estop_latches_the_robot_and_only_a_reset_clears_it() {
         let (mut core, mut sim) = rig();
-        let go = |_| {
-            Some(OperatorInput {
-                rates: [0.1, 0.0, 0.0, 0.0, 0.0],
-                deadman: true,
-                ..OperatorInput::default()
-            })
-        };
-        run(&mut core, &mut sim, 0, 500_000, go);
+        let go = armed(OperatorInput {
+            rates: [0.1, 0.0, 0.0, 0.0, 0.0],
+            deadman: true,
+            ..OperatorInput::default()
+        });
+        run(&mut core, &mut sim, 0, 500_000, &go);
         let press = |_| {
             Some(OperatorInput {
                 estop: true,
@@ -363,7 +417,7 @@ mod tests {
             })
         };
         run(&mut core, &mut sim, 500_000, 600_000, press);
-        run(&mut core, &mut sim, 600_000, 800_000, go);
+        run(&mut core, &mut sim, 600_000, 800_000, &go);
         assert!(sim.status() & status_flags::ESTOP_LATCHED != 0);
         let reset = |_| {
             Some(OperatorInput {
@@ -374,5 +428,54 @@ mod tests {
         };
         run(&mut core, &mut sim, 800_000, 900_000, reset);
         assert!(sim.status() & status_flags::ESTOP_LATCHED == 0);
+    }
+
+    #[test]
+    fn the_clock_offset_recovers_within_seconds_of_a_step_of_the_robots_clock() {
+        let (mut core, mut sim) = rig();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        // The robot's clock runs 100 s ahead of ours, then steps back to 40 s ahead at 3 s.
+        let robot_ahead_us = |t: u64| {
+            if t < 3_000_000 {
+                100_000_000
+            } else {
+                40_000_000
+            }
+        };
+        let mut offset_at = Vec::new();
+        let mut t = 0;
+        while t < 6_000_000 {
+            t += 1000;
+            sim.step(t);
+            if t.is_multiple_of(10_000) {
+                let mut tel = sim.telemetry(t, &mut rng);
+                tel.robot_time_us += robot_ahead_us(t);
+                if tel.last_command_receive_time_us > 0 {
+                    tel.last_command_receive_time_us += robot_ahead_us(t);
+                }
+                core.on_telemetry(t, &tel);
+                offset_at.push((t, core.predictor.delays.offset_us));
+            }
+            if t.is_multiple_of(2000)
+                && let Some(c) = core.tick(t).command
+            {
+                sim.on_message(wire::Message::Command(c), t);
+            }
+        }
+        let near = |o: Option<f64>, want: u64| o.is_some_and(|o| (o - want as f64).abs() < 5_000.0);
+        assert!(
+            offset_at
+                .iter()
+                .any(|(t, o)| *t < 3_000_000 && near(*o, 100_000_000))
+        );
+        // Within 0.2 s of the step (a filter that averaged across it would hold the old offset
+        // for its whole window), and from then on, the new offset.
+        let after: Vec<_> = offset_at.iter().filter(|(t, _)| *t >= 3_200_000).collect();
+        assert!(
+            after.iter().all(|(_, o)| near(*o, 40_000_000)),
+            "{:?}",
+            after.first()
+        );
+        assert_eq!(core.telemetry_check.stats.clock_steps, 1);
     }
 }

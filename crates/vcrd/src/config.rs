@@ -242,6 +242,8 @@ surface_slow_m = 0.06    # collision guard, work surface: slow below, stop at
 surface_stop_m = 0.005
 machine_slow_m = 0.15    # collision guard, the machine itself
 machine_stop_m = 0.03
+telemetry_freeze_s = 1.0 # telemetry repeating bit for bit this long is frozen: rejected, machine
+                         # held (0: off, for a simulated robot without sensor noise)
 
 [status]
 interval_s = 1.0         # status line period

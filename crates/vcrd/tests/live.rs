@@ -202,10 +202,17 @@ fn swing_under_joystick(config: &str, expect_publish: bool, enough: f64) -> f64 
         "id": 1, "topic": "/joy", "encoding": "json", "schemaName": "sensor_msgs/Joy"}]});
     ws.send(Message::Text(advertise.to_string().into()))
         .unwrap();
-    let joy = json!({"axes": [1.0, 0.0, 0.0, 0.0, 0.0], "buttons": [0, 0, 0, 0, 1]});
-    let mut frame = vec![1u8];
-    frame.extend_from_slice(&1u32.to_le_bytes());
-    frame.extend_from_slice(joy.to_string().as_bytes());
+    let joy_frame = |deadman: u8| {
+        let joy = json!({"axes": [1.0, 0.0, 0.0, 0.0, 0.0], "buttons": [0, 0, 0, 0, deadman]});
+        let mut frame = vec![1u8];
+        frame.extend_from_slice(&1u32.to_le_bytes());
+        frame.extend_from_slice(joy.to_string().as_bytes());
+        frame
+    };
+    // As an operator does: the deadman pressed after the panel is live, not held from the
+    // start (a deadman held through the start moves nothing).
+    let (released, pressed) = (joy_frame(0), joy_frame(1));
+    let press_at = Instant::now() + Duration::from_millis(300);
     // Publish at 50 Hz until the virtual robot has swung `enough`, or, when publishing is
     // refused, for 100 of its state messages (two seconds of the daemon's own clock).
     let mut moved: f64 = 0.0;
@@ -215,6 +222,11 @@ fn swing_under_joystick(config: &str, expect_publish: bool, enough: f64) -> f64 
     while Instant::now() < deadline && moved < enough && states < 100 {
         if Instant::now() >= next_publish {
             next_publish += Duration::from_millis(20);
+            let frame = if Instant::now() < press_at {
+                &released
+            } else {
+                &pressed
+            };
             let _ = ws.send(Message::Binary(frame.clone().into()));
         }
         if let Ok(Message::Binary(b)) = ws.read()

@@ -29,8 +29,39 @@ pub struct Rates {
     pub spin_margin_us: u64,
 }
 
-/// The robot the operator's display shows, written by the control thread each tick.
-pub type Display = Arc<Mutex<Option<kinematics::MachineJoints>>>;
+/// What the operator's display shows, written by the control thread each tick.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Shown {
+    /// The robot drawn solid (none before the first telemetry).
+    pub robot: Option<kinematics::MachineJoints>,
+    /// The safety reasons of the last tick (`control::safety::reason`).
+    pub safety_reasons: u32,
+}
+
+/// The handoff of what the display shows: the control thread only ever `try_lock`s it.
+pub type Display = Arc<Mutex<Shown>>;
+
+/// What the control loop reports when it ends.
+#[derive(Clone, Copy, Debug)]
+pub struct LoopSummary {
+    pub ticks: u64,
+    /// Tick lateness p50, p99 and max.
+    pub lateness_us: [f64; 3],
+    pub commands_dropped: u64,
+    /// What the telemetry plausibility check rejected or dropped.
+    pub telemetry_check: control::telemetry_check::TelemetryCheckStats,
+}
+
+impl Default for LoopSummary {
+    fn default() -> Self {
+        Self {
+            ticks: 0,
+            lateness_us: [f64::NAN; 3],
+            commands_dropped: 0,
+            telemetry_check: Default::default(),
+        }
+    }
+}
 
 /// The safety state the recording marks changes of.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -81,7 +112,7 @@ pub fn control_loop(
     quit: Arc<AtomicBool>,
     record: &RecordSender,
     display: &Display,
-) -> (u64, [f64; 3], u64) {
+) -> LoopSummary {
     let Rates {
         rate_hz,
         status_interval_s,
@@ -138,10 +169,13 @@ pub fn control_loop(
         }
         let out = core.tick(now);
         if let Ok(mut d) = display.try_lock() {
-            *d = if show_predicted {
-                core.virtual_q
-            } else {
-                core.delayed_q()
+            *d = Shown {
+                robot: if show_predicted {
+                    core.virtual_q
+                } else {
+                    core.delayed_q()
+                },
+                safety_reasons: out.decision.reasons,
             };
         }
         if record.is_enabled() {
@@ -243,7 +277,12 @@ pub fn control_loop(
         // A quarter second of hold commands, so the machine is stopped when the link closes.
         if quitting && stopping_ticks > (rate_hz * 0.25) as u64 {
             let (p50, p99, max) = percentiles(&lateness.sorted());
-            return (ticks, [p50, p99, max], dropped);
+            return LoopSummary {
+                ticks,
+                lateness_us: [p50, p99, max],
+                commands_dropped: dropped,
+                telemetry_check: core.telemetry_check.stats,
+            };
         }
     }
 }

@@ -163,7 +163,7 @@ impl InputSource for ScenarioSource {
     }
 
     fn poll(&mut self, now_us: u64, t_s: f64) -> Poll {
-        let shown = self.display.lock().ok().and_then(|d| *d);
+        let shown = self.display.lock().ok().and_then(|d| d.robot);
         let act = self.operator.act(t_s, shown.as_ref());
         if self.operator.step_name() != self.step {
             self.step = self.operator.step_name();
@@ -188,6 +188,59 @@ impl InputSource for ScenarioSource {
                 self.mark(now_us, Marker::Done, "");
                 Poll::Finished
             }
+        }
+    }
+}
+
+/// How long a scripted operator lets go of the deadman when the display asks for a re-press.
+pub const REARM_RELEASE_US: u64 = 150_000;
+
+/// A scripted operator (demo, script, scenario) that does what a person does when the display
+/// says "release the deadman and press it again": lets go of it for a moment. Human inputs
+/// (a gamepad, the Foxglove panels) are never wrapped: their operator re-presses.
+#[derive(Debug)]
+pub struct Rearming<S> {
+    inner: S,
+    display: Display,
+    releasing_until_us: Option<u64>,
+}
+
+impl<S: InputSource> Rearming<S> {
+    pub fn new(inner: S, display: Display) -> Self {
+        Self {
+            inner,
+            display,
+            releasing_until_us: None,
+        }
+    }
+}
+
+impl<S: InputSource> InputSource for Rearming<S> {
+    fn attach_recorder(&mut self, record: RecordSender) {
+        self.inner.attach_recorder(record);
+    }
+
+    fn poll(&mut self, now_us: u64, t_s: f64) -> Poll {
+        let asked = self
+            .display
+            .lock()
+            .is_ok_and(|d| d.safety_reasons & control::safety::reason::REARM != 0);
+        if asked
+            && self
+                .releasing_until_us
+                .is_none_or(|u| now_us >= u + REARM_RELEASE_US)
+        {
+            self.releasing_until_us = Some(now_us + REARM_RELEASE_US);
+        }
+        match self.inner.poll(now_us, t_s) {
+            Poll::Input(i) if self.releasing_until_us.is_some_and(|u| now_us < u) => {
+                Poll::Input(OperatorInput {
+                    deadman: false,
+                    rates: [0.0; 5],
+                    ..i
+                })
+            }
+            other => other,
         }
     }
 }

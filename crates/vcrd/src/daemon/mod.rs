@@ -30,7 +30,7 @@ use serde::Serialize;
 use wire::protocol::Telemetry;
 use wire::{Clock as _, MonotonicClock};
 
-use self::control::{Display, Rates};
+use self::control::{Display, Rates, Shown};
 use self::input::InputSource;
 use self::link::{CommandQueue, Doorbell};
 use self::outputs::Outputs;
@@ -52,6 +52,9 @@ pub struct RunSummary {
     pub commands_sent: u64,
     pub commands_dropped: u64,
     pub telemetry_received: u64,
+    /// Telemetry the plausibility check dropped (duplicates, reordered) or rejected (frozen,
+    /// backwards, jumping), and the robot restarts and clock steps it saw.
+    pub telemetry_check: ::control::telemetry_check::TelemetryCheckStats,
     pub prediction_error_mm: Option<[f64; 3]>,
     pub link: wire::LinkStats,
     pub recording: Option<record::RecorderSummary>,
@@ -114,7 +117,7 @@ pub fn run_config(
 ) -> anyhow::Result<RunSummary> {
     let robot = load_robot(&config)?;
     // What the operator's display shows, for the scripted operator that watches it.
-    let display: Display = Arc::new(Mutex::new(None));
+    let display: Display = Arc::new(Mutex::new(Shown::default()));
     let mut source = input_source(&config, &robot, &display)?;
     let scene = load_scene(&config, &robot)?;
     let clock = MonotonicClock::new();
@@ -228,7 +231,7 @@ pub fn run_config(
     );
     // Bring the machine to a stop, then close everything.
     quit.store(true, Ordering::SeqCst);
-    let (ticks, late, dropped) = control_thread.join().unwrap_or((0, [f64::NAN; 3], 0));
+    let looped = control_thread.join().unwrap_or_default();
     let _ = input_thread.join();
     let (sent, link_stats) = link_thread
         .join()
@@ -243,11 +246,12 @@ pub fn run_config(
     Ok(RunSummary {
         duration_s: clock.now_us() as f64 * 1e-6,
         rate_hz: config.control.rate_hz,
-        ticks,
-        tick_lateness_us: late,
+        ticks: looped.ticks,
+        tick_lateness_us: looped.lateness_us,
         input_to_wire_us: [w50, w99, wmax],
         commands_sent: sent,
-        commands_dropped: dropped,
+        commands_dropped: looped.commands_dropped,
+        telemetry_check: looped.telemetry_check,
         telemetry_received: telemetry_count.load(Ordering::Relaxed),
         prediction_error_mm: error_stats(errors),
         link: link_stats,
@@ -291,12 +295,18 @@ fn input_source(
     display: &Display,
 ) -> anyhow::Result<Option<Box<dyn InputSource>>> {
     Ok(match config.input.kind {
-        InputKind::Demo => Some(Box::new(input::DemoSource)),
+        InputKind::Demo => Some(Box::new(input::Rearming::new(
+            input::DemoSource,
+            display.clone(),
+        ))),
         InputKind::Script => {
             let path = &config.input.script;
             let text = std::fs::read_to_string(path).with_context(|| format!("reading {path}"))?;
             let script = Script::from_toml(&text).map_err(|e| anyhow::anyhow!("{path}: {e}"))?;
-            Some(Box::new(input::ScriptSource(script)))
+            Some(Box::new(input::Rearming::new(
+                input::ScriptSource(script),
+                display.clone(),
+            )))
         }
         InputKind::Gamepad => {
             let gilrs = gilrs::Gilrs::new()
@@ -310,10 +320,9 @@ fn input_source(
         InputKind::Scenario => {
             let s = Scenario::load(std::path::Path::new(&config.input.scenario))?;
             let operator = ScenarioOperator::new(&s, robot)?;
-            Some(Box::new(input::ScenarioSource::new(
-                operator,
+            Some(Box::new(input::Rearming::new(
+                input::ScenarioSource::new(operator, display.clone(), RecordSender::disabled()),
                 display.clone(),
-                RecordSender::disabled(),
             )))
         }
         InputKind::Foxglove => None,
