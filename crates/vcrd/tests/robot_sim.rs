@@ -489,3 +489,89 @@ fn only_frames_sealed_with_the_key_drive_the_robot_over_udp() {
     let f = &d.summary["link"]["framing"];
     assert!(f["replays"].as_u64().unwrap() > 50, "{}", d.summary);
 }
+
+/// The robot end of a serial line on a pty master: answers with telemetry every 10 ms from a
+/// simulated machine, until `stop`; returns when the line is closed.
+fn robot_on(
+    master: serialport::TTYPort,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<()> {
+    use rand::SeedableRng as _;
+    std::thread::spawn(move || {
+        let robot = kinematics::Robot::builtin().unwrap();
+        let mut sim =
+            robot_sim::SimRobot::new(robot.clone(), plant::Params::nominal(&robot), 200_000);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+        let mut t = SerialTransport::from_port("pty master", Box::new(master), None);
+        let clock = MonotonicClock::new();
+        while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+            let now = clock.now_us();
+            sim.step(now);
+            if let Ok(Some(m)) = t.recv(Duration::from_millis(10)) {
+                sim.on_message(m, clock.now_us());
+            }
+            let _ = t.send(&Message::Telemetry(sim.telemetry(clock.now_us(), &mut rng)));
+        }
+    })
+}
+
+#[test]
+fn an_unplugged_serial_device_that_comes_back_is_opened_again() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let _one_at_a_time = serial();
+    let dir = std::env::temp_dir().join(format!("vcrd-replug-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // The device path the daemon is configured with, as udev's by-id links are.
+    let device = dir.join("robot-link");
+    let plug = |slave: &serialport::TTYPort| {
+        let _ = std::fs::remove_file(&device);
+        std::os::unix::fs::symlink(slave.name().unwrap(), &device).unwrap();
+    };
+    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    plug(&slave);
+    let config = dir.join("vcrd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[link]\ntransport = \"serial\"\ndevice = \"{}\"\n[safety]\ntelemetry_freeze_s = 0.0\n",
+            device.display()
+        ),
+    )
+    .unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let robot = robot_on(master, stop.clone());
+    let mut d = support::Daemon::start(&[
+        "run",
+        "--config",
+        config.to_str().unwrap(),
+        "--no-record",
+        "--no-live",
+    ]);
+    d.wait_running(1.0);
+    // Unplugged: the line closes under the daemon.
+    stop.store(true, Ordering::SeqCst);
+    robot.join().unwrap();
+    drop(slave);
+    d.wait_for("the link error", |l| {
+        l.contains("error: link:").then_some(())
+    });
+    d.wait_for("the link alarm", |l| l.contains("link alarm").then_some(()));
+    // Plugged in again: a new line behind the same path.
+    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    plug(&slave);
+    let stop = Arc::new(AtomicBool::new(false));
+    let robot = robot_on(master, stop.clone());
+    d.wait_for("the device back", |l| {
+        l.contains("device open again").then_some(())
+    });
+    d.wait_for("telemetry without the alarm", |l| {
+        (l.starts_with("t ") && !l.contains("link alarm")).then_some(())
+    });
+    assert!(d.child.try_wait().unwrap().is_none(), "the daemon exited");
+    stop.store(true, Ordering::SeqCst);
+    drop(d);
+    robot.join().unwrap();
+    drop(slave);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -33,6 +33,8 @@ pub struct LinkStats {
     pub pending_dropped: u64,
     /// UDP datagrams from an address other than the peer's, dropped unread.
     pub foreign: u64,
+    /// Times the device was opened again after it failed (an unplugged adapter back).
+    pub reopens: u64,
     pub framing: Option<DecoderStats>,
     pub slcan: Option<SlcanStats>,
     pub can: Option<AssemblerStats>,

@@ -161,9 +161,21 @@ impl Default for Doorbell {
     }
 }
 
+/// Opens the link's device again after it failed (`None` for links that cannot fail so,
+/// such as the built-in simulator's loopback socket).
+pub type Reopen = Box<dyn FnMut() -> anyhow::Result<Box<dyn Transport>> + Send>;
+
+/// How often a failed device is tried again.
+const REOPEN_EVERY_US: u64 = 1_000_000;
+
 /// The link thread's state between wake-ups.
 struct Link<'a> {
     transport: Box<dyn Transport>,
+    reopen: Option<Reopen>,
+    /// Since when the device has been failing, and when to try it again.
+    broken: Option<u64>,
+    next_reopen_us: u64,
+    reopens: u64,
     clock: MonotonicClock,
     telemetry: SyncSender<(u64, Telemetry)>,
     wire: Arc<Mutex<Samples>>,
@@ -182,8 +194,41 @@ impl Link<'_> {
     fn report(&mut self, e: &wire::LinkError) {
         // Reported once; the control loop's link watchdog stops the machine.
         if !self.reported {
-            let _ = writeln!(std::io::stderr().lock(), "error: link: {e}");
+            let again = if self.reopen.is_some() {
+                "; opening it again every second"
+            } else {
+                ""
+            };
+            let _ = writeln!(std::io::stderr().lock(), "error: link: {e}{again}");
             self.reported = true;
+        }
+        let now = self.clock.now_us();
+        if self.reopen.is_some() && self.broken.is_none() {
+            self.broken = Some(now);
+            self.next_reopen_us = now + REOPEN_EVERY_US;
+        }
+    }
+
+    /// Opens a failed device again when it is time to try; reports once it is back.
+    fn try_reopen(&mut self) {
+        let now = self.clock.now_us();
+        let (Some(since), Some(reopen)) = (self.broken, self.reopen.as_mut()) else {
+            return;
+        };
+        if now < self.next_reopen_us {
+            return;
+        }
+        self.next_reopen_us = now + REOPEN_EVERY_US;
+        if let Ok(t) = reopen() {
+            self.transport = t;
+            self.broken = None;
+            self.reported = false;
+            self.reopens += 1;
+            let _ = writeln!(
+                std::io::stderr().lock(),
+                "link: device open again after {:.1} s; motion resumes after the deadman is pressed again",
+                (now - since) as f64 * 1e-6
+            );
         }
     }
 
@@ -257,7 +302,10 @@ impl Link<'_> {
     }
 
     fn record_stats(&self) -> wire::LinkStats {
-        let stats = self.transport.stats();
+        let stats = wire::LinkStats {
+            reopens: self.reopens,
+            ..self.transport.stats()
+        };
         self.record.send(Record::Link {
             t_us: self.clock.now_us(),
             stats,
@@ -271,6 +319,7 @@ impl Link<'_> {
 #[allow(clippy::too_many_arguments)]
 pub fn link_loop(
     transport: Box<dyn Transport>,
+    reopen: Option<Reopen>,
     clock: MonotonicClock,
     commands: Receiver<Queued>,
     doorbell: &Doorbell,
@@ -281,6 +330,10 @@ pub fn link_loop(
 ) -> (u64, wire::LinkStats) {
     let mut link = Link {
         transport,
+        reopen,
+        broken: None,
+        next_reopen_us: 0,
+        reopens: 0,
         clock,
         telemetry,
         wire,
@@ -293,6 +346,7 @@ pub fn link_loop(
     };
     let mut next_stats_us = clock.now_us() + 1_000_000;
     loop {
+        link.try_reopen();
         link.heartbeat();
         loop {
             match commands.try_recv() {

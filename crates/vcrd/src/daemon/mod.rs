@@ -127,12 +127,16 @@ pub fn run_config(
     if let Some(s) = source.as_mut() {
         s.attach_recorder(record.clone());
     }
-    let (mut sim, transport) = if config.link.transport == TransportKind::Sim {
+    let (mut sim, transport, reopen) = if config.link.transport == TransportKind::Sim {
         let (transport, port, key) = sim::sim_link()?;
         let (thread, truth) = SimThread::start(&config, robot.clone(), port, key)?;
-        (Some((thread, TruthTail::new(truth))), transport)
+        (Some((thread, TruthTail::new(truth))), transport, None)
     } else {
-        (None, link::open_link(&config, clock)?)
+        let reopen: link::Reopen = {
+            let config = config.clone();
+            Box::new(move || link::open_link(&config, clock))
+        };
+        (None, link::open_link(&config, clock)?, Some(reopen))
     };
     STOP.store(false, Ordering::SeqCst);
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -161,7 +165,7 @@ pub fn run_config(
             .spawn(move || {
                 crate::rt::precise_timers();
                 link::link_loop(
-                    transport, clock, cmd_rx, &doorbell, tel_tx, wire, count, &record,
+                    transport, reopen, clock, cmd_rx, &doorbell, tel_tx, wire, count, &record,
                 )
             })?
     };
