@@ -23,6 +23,9 @@ pub struct SimulatedMachine {
     pub mismatch: f64,
     /// Seeds the link emulation and the mismatch.
     pub seed: u64,
+    /// The simulated controller powers off after this long (0: never): to rehearse losing
+    /// the machine.
+    pub power_off_after_s: f64,
 }
 
 /// The built-in simulated robot of `vcrd run --sim`: a slow radio link of 250 ms each way.
@@ -36,6 +39,7 @@ impl Default for SimulatedMachine {
             reorder: 0.0,
             mismatch: 0.1,
             seed: 1,
+            power_off_after_s: 0.0,
         }
     }
 }
@@ -57,6 +61,12 @@ impl SimulatedMachine {
         self.impairment().validate()?;
         if !(self.mismatch.is_finite() && (0.0..=0.9).contains(&self.mismatch)) {
             return Err(format!("mismatch = {} is outside [0, 0.9]", self.mismatch));
+        }
+        if !(self.power_off_after_s.is_finite() && self.power_off_after_s >= 0.0) {
+            return Err(format!(
+                "power_off_after_s = {} must be 0 (never) or positive",
+                self.power_off_after_s
+            ));
         }
         Ok(())
     }

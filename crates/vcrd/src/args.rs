@@ -406,6 +406,8 @@ impl RobotSimArgs {
                 reorder: self.reorder,
                 mismatch: self.mismatch,
                 seed: self.seed,
+                // --duration ends this process instead.
+                power_off_after_s: 0.0,
             },
             telemetry_hz: self.telemetry_hz,
             watchdog_ms: self.watchdog_ms,

@@ -208,6 +208,8 @@ duplicate = 0.0          # probability a message is delivered twice
 reorder = 0.0            # probability a message may overtake earlier ones
 mismatch = 0.1           # how far the machine's parameters stray from the model (fraction)
 seed = 1                 # seeds the link emulation and the mismatch
+power_off_after_s = 0.0  # the simulated controller powers off after this long (0: never), to
+                         # rehearse losing the machine
 
 [input]
 kind = "demo"            # "demo" (built-in scripted operator), "script" (a timed command file), "gamepad",

@@ -56,6 +56,8 @@ pub struct RunSummary {
     /// backwards, jumping), and the robot restarts and clock steps it saw.
     pub telemetry_check: ::control::telemetry_check::TelemetryCheckStats,
     pub prediction_error_mm: Option<[f64; 3]>,
+    /// Why the machine was lost during the run (the simulated robot stopped), if it was.
+    pub robot_lost: Option<String>,
     pub link: wire::LinkStats,
     pub recording: Option<record::RecorderSummary>,
     pub live_port: Option<u16>,
@@ -224,7 +226,7 @@ pub fn run_config(
             || duration_s.is_some_and(|d| clock.now_us() as f64 >= d * 1e6)
             || done.load(Ordering::SeqCst)
     };
-    let errors = watch(&status_rx, sim.as_mut(), &record, clock, || {
+    let watched = watch(&status_rx, sim.as_mut(), &record, clock, || {
         stop_when(&input_done)
     });
 
@@ -257,7 +259,8 @@ pub fn run_config(
         commands_dropped: looped.commands_dropped,
         telemetry_check: looped.telemetry_check,
         telemetry_received: telemetry_count.load(Ordering::Relaxed),
-        prediction_error_mm: error_stats(errors),
+        prediction_error_mm: error_stats(watched.errors),
+        robot_lost: watched.robot_lost,
         link: link_stats,
         recording,
         live_port,
@@ -341,9 +344,10 @@ fn watch(
     record: &RecordSender,
     clock: MonotonicClock,
     stop: impl Fn() -> bool,
-) -> Vec<f64> {
+) -> Watched {
     let mut errors = Vec::new();
     let mut offset_us: Option<f64> = None;
+    let mut robot_lost = None;
     while !stop() {
         if let Some((thread, _)) = sim.as_deref_mut()
             && let Some(why) = thread.take_exit()
@@ -356,6 +360,7 @@ fn watch(
                 level: Level::Error,
                 text: line,
             });
+            robot_lost = Some(format!("the simulated robot stopped: {why}"));
         }
         if let Some((_, t)) = sim.as_deref_mut() {
             t.read_new(|sample| {
@@ -377,7 +382,10 @@ fn watch(
             if let Some(e) = err {
                 errors.push(e);
             }
-            let line = status_line(&s, err);
+            let mut line = status_line(&s, err);
+            if let Some(why) = &robot_lost {
+                line.push_str(&format!(" | machine lost: {why}"));
+            }
             warn(&line);
             record.send(Record::Log {
                 t_us: s.t_us,
@@ -386,7 +394,15 @@ fn watch(
             });
         }
     }
-    errors
+    Watched { errors, robot_lost }
+}
+
+/// What the main thread saw while the daemon ran.
+struct Watched {
+    /// Prediction errors against the simulator's truth, mm.
+    errors: Vec<f64>,
+    /// Why the machine was lost, if it was.
+    robot_lost: Option<String>,
 }
 
 /// RMS, p99 and max of the prediction errors, when there are any.

@@ -51,7 +51,8 @@ impl SimThread {
             bricks: config.scene.bricks.clone(),
             brick_mass_kg: None,
             truth: TruthSink::Channel(truth_tx),
-            duration_s: None,
+            duration_s: (config.sim.power_off_after_s > 0.0)
+                .then_some(config.sim.power_off_after_s),
         };
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
@@ -79,7 +80,7 @@ impl SimThread {
             return None;
         }
         let why = match self.thread.take()?.join() {
-            Ok(Ok(_)) => "it stopped".to_owned(),
+            Ok(Ok(_)) => "it powered off".to_owned(),
             Ok(Err(e)) => e.to_string(),
             Err(_) => "it panicked".to_owned(),
         };
