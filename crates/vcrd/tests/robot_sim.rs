@@ -298,8 +298,14 @@ fn garbage_on_the_line_is_counted_and_survived() {
 
 #[test]
 fn a_reader_that_stalls_for_seconds_does_not_end_the_simulator() {
+    for kind in ["slcan", "serial"] {
+        stalled_reader(kind);
+    }
+}
+
+fn stalled_reader(kind: &str) {
     let _one_at_a_time = serial();
-    let mut sim = spawn("slcan", &[]);
+    let mut sim = spawn(kind, &[]);
     let before = next_telemetry(&mut sim);
     // The stimulus, not a wait: nobody reads the line for three seconds, as a stalled USB–CAN
     // adapter would. The pseudo-terminal's buffer fills within a second and every write the
@@ -317,7 +323,7 @@ fn a_reader_that_stalls_for_seconds_does_not_end_the_simulator() {
     let summary = finish(sim);
     assert!(
         summary["send_errors"].as_u64().unwrap() > 0,
-        "the stalled writes were counted: {summary}"
+        "{kind}: the stalled writes were counted: {summary}"
     );
 }
 
@@ -490,13 +496,39 @@ fn only_frames_sealed_with_the_key_drive_the_robot_over_udp() {
     assert!(f["replays"].as_u64().unwrap() > 50, "{}", d.summary);
 }
 
-/// The robot end of a serial line on a pty master: answers with telemetry every 10 ms from a
-/// simulated machine, until `stop`; returns when the line is closed.
+/// A pty pair whose ends a spawned daemon does not inherit: a master left open in the daemon
+/// would keep the line up after the test closes its end.
+#[allow(unsafe_code)]
+fn pty_pair() -> (serialport::TTYPort, serialport::TTYPort) {
+    use nix::fcntl::{FcntlArg, FdFlag, fcntl};
+    use std::os::fd::{AsRawFd as _, BorrowedFd};
+    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    for fd in [master.as_raw_fd(), slave.as_raw_fd()] {
+        // SAFETY: the descriptors belong to the ports just opened, which outlive this call.
+        let fd = unsafe { BorrowedFd::borrow_raw(fd) };
+        fcntl(fd, FcntlArg::F_SETFD(FdFlag::FD_CLOEXEC)).unwrap();
+    }
+    (master, slave)
+}
+
+/// The robot end of a serial line on a pty master, as the test controls it.
+#[derive(Default)]
+struct RobotEnd {
+    stop: std::sync::atomic::AtomicBool,
+    /// While set, the robot reads nothing (a stalled reader) but still sends telemetry.
+    deaf: std::sync::atomic::AtomicBool,
+    /// Messages it has read.
+    heard: std::sync::atomic::AtomicU64,
+}
+
+/// Runs the robot end on `master`: telemetry every 10 ms from a simulated machine, commands
+/// read unless deaf, until stopped.
 fn robot_on(
     master: serialport::TTYPort,
-    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    end: std::sync::Arc<RobotEnd>,
 ) -> std::thread::JoinHandle<()> {
     use rand::SeedableRng as _;
+    use std::sync::atomic::Ordering::SeqCst;
     std::thread::spawn(move || {
         let robot = kinematics::Robot::builtin().unwrap();
         let mut sim =
@@ -504,10 +536,13 @@ fn robot_on(
         let mut rng = rand::rngs::StdRng::seed_from_u64(1);
         let mut t = SerialTransport::from_port("pty master", Box::new(master), None);
         let clock = MonotonicClock::new();
-        while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+        while !end.stop.load(SeqCst) {
             let now = clock.now_us();
             sim.step(now);
-            if let Ok(Some(m)) = t.recv(Duration::from_millis(10)) {
+            if end.deaf.load(SeqCst) {
+                std::thread::sleep(Duration::from_millis(10));
+            } else if let Ok(Some(m)) = t.recv(Duration::from_millis(10)) {
+                end.heard.fetch_add(1, SeqCst);
                 sim.on_message(m, clock.now_us());
             }
             let _ = t.send(&Message::Telemetry(sim.telemetry(clock.now_us(), &mut rng)));
@@ -518,7 +553,7 @@ fn robot_on(
 #[test]
 fn an_unplugged_serial_device_that_comes_back_is_opened_again() {
     use std::sync::Arc;
-    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::atomic::Ordering;
     let _one_at_a_time = serial();
     let dir = std::env::temp_dir().join(format!("vcrd-replug-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -528,7 +563,7 @@ fn an_unplugged_serial_device_that_comes_back_is_opened_again() {
         let _ = std::fs::remove_file(&device);
         std::os::unix::fs::symlink(slave.name().unwrap(), &device).unwrap();
     };
-    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    let (master, slave) = pty_pair();
     plug(&slave);
     let config = dir.join("vcrd.toml");
     std::fs::write(
@@ -539,8 +574,8 @@ fn an_unplugged_serial_device_that_comes_back_is_opened_again() {
         ),
     )
     .unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let robot = robot_on(master, stop.clone());
+    let end = Arc::new(RobotEnd::default());
+    let robot = robot_on(master, end.clone());
     let mut d = support::Daemon::start(&[
         "run",
         "--config",
@@ -550,7 +585,7 @@ fn an_unplugged_serial_device_that_comes_back_is_opened_again() {
     ]);
     d.wait_running(1.0);
     // Unplugged: the line closes under the daemon.
-    stop.store(true, Ordering::SeqCst);
+    end.stop.store(true, Ordering::SeqCst);
     robot.join().unwrap();
     drop(slave);
     d.wait_for("the link error", |l| {
@@ -558,10 +593,10 @@ fn an_unplugged_serial_device_that_comes_back_is_opened_again() {
     });
     d.wait_for("the link alarm", |l| l.contains("link alarm").then_some(()));
     // Plugged in again: a new line behind the same path.
-    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    let (master, slave) = pty_pair();
     plug(&slave);
-    let stop = Arc::new(AtomicBool::new(false));
-    let robot = robot_on(master, stop.clone());
+    let end = Arc::new(RobotEnd::default());
+    let robot = robot_on(master, end.clone());
     d.wait_for("the device back", |l| {
         l.contains("device open again").then_some(())
     });
@@ -569,8 +604,73 @@ fn an_unplugged_serial_device_that_comes_back_is_opened_again() {
         (l.starts_with("t ") && !l.contains("link alarm")).then_some(())
     });
     assert!(d.child.try_wait().unwrap().is_none(), "the daemon exited");
-    stop.store(true, Ordering::SeqCst);
+    end.stop.store(true, Ordering::SeqCst);
     drop(d);
+    robot.join().unwrap();
+    drop(slave);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_robot_that_stops_reading_for_seconds_does_not_stall_or_end_the_daemon() {
+    use std::sync::Arc;
+    use std::sync::atomic::Ordering::SeqCst;
+    let _one_at_a_time = serial();
+    let dir = std::env::temp_dir().join(format!("vcrd-deaf-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (master, slave) = pty_pair();
+    let config = dir.join("vcrd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[link]\ntransport = \"serial\"\ndevice = \"{}\"\n[safety]\ntelemetry_freeze_s = 0.0\n",
+            slave.name().unwrap()
+        ),
+    )
+    .unwrap();
+    let end = Arc::new(RobotEnd::default());
+    let robot = robot_on(master, end.clone());
+    let mut d = support::Daemon::start(&[
+        "run",
+        "--config",
+        config.to_str().unwrap(),
+        "--no-record",
+        "--no-live",
+    ]);
+    d.wait_running(1.0);
+    // The robot stops reading: the line's buffer fills and the daemon's writes time out.
+    end.deaf.store(true, SeqCst);
+    d.wait_for("the stalled-reader warning", |l| {
+        l.contains("the robot is not reading").then_some(())
+    });
+    // The daemon's loop keeps running through the stall: two more status lines.
+    for _ in 0..2 {
+        d.wait_for("a status line", |l| l.starts_with("t ").then_some(()));
+    }
+    // Reading again: commands arrive again.
+    let before = end.heard.load(SeqCst);
+    end.deaf.store(false, SeqCst);
+    let deadline = Instant::now() + support::HANG_GUARD;
+    while end.heard.load(SeqCst) < before + 100 {
+        assert!(Instant::now() < deadline, "no commands after the stall");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(d.child.try_wait().unwrap().is_none(), "the daemon exited");
+    let kill = Process::new("kill")
+        .args(["-INT", &d.child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    assert!(d.child.wait().unwrap().success());
+    let mut stdout = Vec::new();
+    std::io::Read::read_to_end(&mut d.child.stdout.take().unwrap(), &mut stdout).unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&stdout).unwrap();
+    assert!(v["link"]["write_errors"].as_u64().unwrap() > 0, "{v}");
+    assert_eq!(
+        v["link"]["reopens"], 0,
+        "a stall is not a failed device: {v}"
+    );
+    end.stop.store(true, SeqCst);
     robot.join().unwrap();
     drop(slave);
     let _ = std::fs::remove_dir_all(&dir);

@@ -11,6 +11,15 @@ use crate::framing::DecoderStats;
 use crate::protocol::Message;
 use crate::slcan::SlcanStats;
 
+impl LinkError {
+    /// Whether this is a write or read that merely ran out of time (a slow or stalled peer),
+    /// rather than a device that failed.
+    pub fn is_timeout(&self) -> bool {
+        matches!(self, Self::Io { source, .. }
+            if matches!(source.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock))
+    }
+}
+
 /// A link that failed.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
@@ -35,6 +44,8 @@ pub struct LinkStats {
     pub foreign: u64,
     /// Times the device was opened again after it failed (an unplugged adapter back).
     pub reopens: u64,
+    /// Frames that could not be written in time (a peer that does not read): dropped.
+    pub write_errors: u64,
     pub framing: Option<DecoderStats>,
     pub slcan: Option<SlcanStats>,
     pub can: Option<AssemblerStats>,

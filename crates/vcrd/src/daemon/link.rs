@@ -176,6 +176,8 @@ struct Link<'a> {
     broken: Option<u64>,
     next_reopen_us: u64,
     reopens: u64,
+    write_errors: u64,
+    reported_timeout: bool,
     clock: MonotonicClock,
     telemetry: SyncSender<(u64, Telemetry)>,
     wire: Arc<Mutex<Samples>>,
@@ -192,6 +194,18 @@ const HEARTBEAT_US: u64 = 100_000;
 
 impl Link<'_> {
     fn report(&mut self, e: &wire::LinkError) {
+        if e.is_timeout() {
+            // A peer that does not read: the frame is dropped and counted, the device is fine.
+            self.write_errors += 1;
+            if !self.reported_timeout {
+                let _ = writeln!(
+                    std::io::stderr().lock(),
+                    "warning: link: {e}: the robot is not reading; frames are dropped and counted"
+                );
+                self.reported_timeout = true;
+            }
+            return;
+        }
         // Reported once; the control loop's link watchdog stops the machine.
         if !self.reported {
             let again = if self.reopen.is_some() {
@@ -304,6 +318,7 @@ impl Link<'_> {
     fn record_stats(&self) -> wire::LinkStats {
         let stats = wire::LinkStats {
             reopens: self.reopens,
+            write_errors: self.write_errors,
             ..self.transport.stats()
         };
         self.record.send(Record::Link {
@@ -334,6 +349,8 @@ pub fn link_loop(
         broken: None,
         next_reopen_us: 0,
         reopens: 0,
+        write_errors: 0,
+        reported_timeout: false,
         clock,
         telemetry,
         wire,
