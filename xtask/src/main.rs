@@ -15,6 +15,7 @@
 
 mod bench_report;
 mod layering;
+mod soak;
 mod stress;
 
 use std::path::{Path, PathBuf};
@@ -33,8 +34,9 @@ fn main() -> anyhow::Result<()> {
         "experiment" => experiment(&root, std::env::args().skip(2).any(|a| a == "--docs")),
         "bench-report" => bench_report::bench_report(&root),
         "stress" => stress::stress(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
+        "soak" => soak::soak(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         _ => bail!(
-            "usage: cargo xtask <urdf|meshes|bless|experiment [--docs]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report>"
+            "usage: cargo xtask <urdf|meshes|bless|experiment [--docs]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|soak [--minutes N]>"
         ),
     }
 }

@@ -9,9 +9,12 @@ pub struct Samples {
 }
 
 impl Samples {
+    /// Filled rather than zeroed, so that every page is resident from the start: a zeroed
+    /// buffer's pages would be faulted in one by one as the run goes on, on the control thread
+    /// and as apparent memory growth.
     pub fn new(capacity: usize) -> Self {
         Self {
-            values: vec![0.0; capacity.max(1)],
+            values: vec![f64::NAN; capacity.max(1)],
             next: 0,
             full: false,
         }

@@ -69,8 +69,7 @@ pub fn evaluate(
         delay_ms: one_way_ms,
         jitter_ms,
         loss,
-        duplicate: 0.0,
-        reorder: 0.0,
+        ..Impairment::default()
     };
     let mut uplink = DelayLine::new(imp, seed, 1 << 16);
     let mut downlink = DelayLine::new(imp, seed ^ 0xabcdef, 1 << 16);

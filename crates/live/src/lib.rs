@@ -22,6 +22,10 @@ use wire::{Clock as _, MonotonicClock};
 
 use control::operator::{Mode, OperatorInput};
 
+
+/// Messages queued for one client at most (the rest are dropped, oldest first).
+pub const CLIENT_BACKLOG: usize = 256;
+
 /// A running live server and the context its channels live in.
 pub struct LiveServer {
     ctx: Arc<Context>,
@@ -61,6 +65,9 @@ impl LiveServer {
         let mut server = ctx
             .websocket_server()
             .name(format!("vcrd {}", env!("CARGO_PKG_VERSION")))
+            // A client that reads slowly (or not at all) holds at most this many messages; the
+            // oldest go first. A quarter of the SDK's default: bounded memory per client.
+            .message_backlog_size(CLIENT_BACKLOG)
             // Beyond loopback, clients reach the server only through the TLS and token gate.
             .bind(
                 if behind_gate {

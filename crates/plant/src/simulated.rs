@@ -19,6 +19,9 @@ pub struct SimulatedMachine {
     pub duplicate: f64,
     /// Probability that a message may overtake earlier ones.
     pub reorder: f64,
+    /// Probability per message that a delay burst (a radio fade) of `burst_ms` starts.
+    pub burst_probability: f64,
+    pub burst_ms: f64,
     /// How far the machine's parameters stray from the model (fraction).
     pub mismatch: f64,
     /// Seeds the link emulation and the mismatch.
@@ -37,6 +40,8 @@ impl Default for SimulatedMachine {
             loss: 0.02,
             duplicate: 0.0,
             reorder: 0.0,
+            burst_probability: 0.0,
+            burst_ms: 0.0,
             mismatch: 0.1,
             seed: 1,
             power_off_after_s: 0.0,
@@ -53,6 +58,8 @@ impl SimulatedMachine {
             loss: self.loss,
             duplicate: self.duplicate,
             reorder: self.reorder,
+            burst_probability: self.burst_probability,
+            burst_ms: self.burst_ms,
         }
     }
 

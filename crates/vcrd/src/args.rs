@@ -404,6 +404,8 @@ impl RobotSimArgs {
                 loss: self.loss,
                 duplicate: self.duplicate,
                 reorder: self.reorder,
+                burst_probability: 0.0,
+                burst_ms: 0.0,
                 mismatch: self.mismatch,
                 seed: self.seed,
                 // --duration ends this process instead.

@@ -26,6 +26,10 @@ pub struct Impairment {
     pub duplicate: f64,
     /// Probability that a message may overtake earlier ones (otherwise jitter keeps order).
     pub reorder: f64,
+    /// Probability, per message, that a delay burst starts (a radio fade): for `burst_ms`
+    /// nothing gets through, then everything held comes at once.
+    pub burst_probability: f64,
+    pub burst_ms: f64,
 }
 
 impl Impairment {
@@ -44,6 +48,8 @@ impl Impairment {
             ("loss", self.loss, 1.0),
             ("duplicate", self.duplicate, 1.0),
             ("reorder", self.reorder, 1.0),
+            ("burst_probability", self.burst_probability, 1.0),
+            ("burst_ms", self.burst_ms, 60_000.0),
         ] {
             if !(v.is_finite() && (0.0..=hi).contains(&v)) {
                 return Err(format!("{name} = {v} is outside [0, {hi}]"));
@@ -67,6 +73,8 @@ pub struct ConditionerStats {
     pub duplicated: u64,
     /// Dropped because the delay line was full.
     pub overflowed: u64,
+    /// Delay bursts begun.
+    pub bursts: u64,
 }
 
 /// Messages in flight in one direction, released at their due time.
@@ -77,6 +85,8 @@ pub struct DelayLine {
     queue: VecDeque<(u64, Message)>,
     capacity: usize,
     last_release_us: u64,
+    /// The end of the delay burst in progress, if one is.
+    burst_until_us: u64,
     stats: ConditionerStats,
 }
 
@@ -88,6 +98,7 @@ impl DelayLine {
             queue: VecDeque::with_capacity(capacity),
             capacity,
             last_release_us: 0,
+            burst_until_us: 0,
             stats: ConditionerStats::default(),
         }
     }
@@ -103,7 +114,11 @@ impl DelayLine {
         } else {
             0.0
         };
-        let t = now_us + ((i.delay_ms + jitter).max(0.0) * 1000.0) as u64;
+        let mut t = now_us + ((i.delay_ms + jitter).max(0.0) * 1000.0) as u64;
+        if now_us < self.burst_until_us {
+            // Held through the fade, then released with the rest.
+            t = t.max(self.burst_until_us + (i.delay_ms * 1000.0) as u64);
+        }
         let may_overtake = i.reorder > 0.0 && self.rng.random_bool(i.reorder);
         if may_overtake {
             t
@@ -129,6 +144,13 @@ impl DelayLine {
         if i.loss > 0.0 && self.rng.random_bool(i.loss) {
             self.stats.lost += 1;
             return;
+        }
+        if i.burst_probability > 0.0
+            && now_us >= self.burst_until_us
+            && self.rng.random_bool(i.burst_probability)
+        {
+            self.burst_until_us = now_us + (i.burst_ms * 1000.0) as u64;
+            self.stats.bursts += 1;
         }
         let t = self.release_time(now_us);
         self.insert(t, msg);
@@ -274,6 +296,7 @@ mod tests {
             loss: 0.05,
             duplicate: 0.02,
             reorder: 0.5,
+            ..Impairment::default()
         };
         let run = |seed| {
             let mut d = DelayLine::new(imp, seed, 100_000);
@@ -348,5 +371,30 @@ mod tests {
             .validate()
             .is_err()
         );
+    }
+
+    #[test]
+    fn a_delay_burst_holds_everything_then_releases_it_at_once() {
+        let imp = Impairment {
+            delay_ms: 10.0,
+            burst_probability: 1.0,
+            burst_ms: 500.0,
+            ..Impairment::default()
+        };
+        let mut d = DelayLine::new(imp, 1, 1000);
+        // One message a millisecond for 100 ms, all inside the burst the first one began.
+        for k in 0..100u64 {
+            d.push(k * 1000, hb(k as u32));
+        }
+        assert!(
+            d.pop_due(509_000).is_none(),
+            "nothing gets through the fade"
+        );
+        let mut out = Vec::new();
+        while let Some(m) = d.pop_due(510_000) {
+            out.push(m);
+        }
+        assert_eq!(out.len(), 100, "everything held comes at once, in order");
+        assert_eq!(d.stats().bursts, 1);
     }
 }
