@@ -14,6 +14,7 @@
 //!   says what it is for.
 
 mod bench_report;
+mod fuzz;
 mod layering;
 mod soak;
 mod stress;
@@ -35,8 +36,9 @@ fn main() -> anyhow::Result<()> {
         "bench-report" => bench_report::bench_report(&root),
         "stress" => stress::stress(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "soak" => soak::soak(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
+        "fuzz" => fuzz::fuzz(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         _ => bail!(
-            "usage: cargo xtask <urdf|meshes|bless|experiment [--docs]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|soak [--minutes N]>"
+            "usage: cargo xtask <urdf|meshes|bless|experiment [--docs]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|soak [--minutes N]|fuzz [--secs N] [TARGET...]>"
         ),
     }
 }

@@ -90,3 +90,37 @@ impl Meshes {
 pub fn stl_bytes(name: &str) -> Option<&'static [u8]> {
     EMBEDDED.iter().find(|(n, _)| *n == name).map(|(_, b)| *b)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_mesh_directory_with_a_missing_truncated_or_open_mesh_names_the_file() {
+        let dir = std::env::temp_dir().join(format!("vcr-meshes-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (name, bytes) in EMBEDDED {
+            std::fs::write(dir.join(format!("{name}.stl")), bytes).unwrap();
+        }
+        assert!(Meshes::load(Some(&dir)).is_ok());
+        let boom = dir.join("boom.stl");
+        // Truncated mid-triangle.
+        std::fs::write(&boom, &stl_bytes("boom").unwrap()[..500]).unwrap();
+        let e = Meshes::load(Some(&dir)).unwrap_err().to_string();
+        assert!(e.contains("boom.stl"), "{e}");
+        // A valid STL of an open surface (one triangle): refused as not closed.
+        let mut m = TriMesh {
+            positions: vec![Default::default(); 3],
+            triangles: vec![[0, 1, 2]],
+        };
+        m.positions[1].x = 1.0;
+        m.positions[2].y = 1.0;
+        std::fs::write(&boom, m.to_stl()).unwrap();
+        let e = Meshes::load(Some(&dir)).unwrap_err().to_string();
+        assert!(e.contains("boom.stl"), "{e}");
+        std::fs::remove_file(&boom).unwrap();
+        let e = Meshes::load(Some(&dir)).unwrap_err().to_string();
+        assert!(e.contains("boom.stl"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

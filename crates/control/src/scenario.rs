@@ -102,14 +102,14 @@ impl Scenario {
             path: shown.clone(),
             source,
         })?;
-        let invalid = |why: String| ScenarioError::Invalid {
-            path: shown.clone(),
-            why,
-        };
-        let s: Self = toml::from_str(&text)
-            .map_err(|e| kinematics::description::toml_error_line(&text, &e))
-            .map_err(invalid)?;
-        s.validate().map_err(invalid)?;
+        Self::from_toml_str(&text).map_err(|why| ScenarioError::Invalid { path: shown, why })
+    }
+
+    /// A scenario from its TOML text, checked; the error names the line or the field.
+    pub fn from_toml_str(text: &str) -> Result<Self, String> {
+        let s: Self =
+            toml::from_str(text).map_err(|e| kinematics::description::toml_error_line(text, &e))?;
+        s.validate()?;
         Ok(s)
     }
 
@@ -312,6 +312,22 @@ mod tests {
             &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/scenarios/paper_iv.toml"),
         )
         .unwrap()
+    }
+
+    #[test]
+    fn malformed_scenarios_name_the_line_or_the_field() {
+        let e = Scenario::from_toml_str("settle_s = [").unwrap_err();
+        assert!(e.contains("line 1"), "{e}");
+        let e = Scenario::from_toml_str("no_such_key = 1\n").unwrap_err();
+        assert!(e.contains("no_such_key"), "{e}");
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../assets/scenarios/paper_iv.toml"
+        ))
+        .unwrap();
+        assert!(Scenario::from_toml_str(&text).is_ok());
+        let e = Scenario::load(Path::new("/no/such/scenario.toml")).unwrap_err();
+        assert!(e.to_string().contains("/no/such/scenario.toml"), "{e}");
     }
 
     #[test]

@@ -20,6 +20,8 @@ pub struct LiveConfig {
     /// Rendered predictive display frames per second on `/predictive_display/compressed`
     /// (0: off).
     pub image_hz: f64,
+    /// Clients connected at once at most; more are refused (HTTP 503).
+    pub max_clients: usize,
     pub joy: JoyMapping,
 }
 
@@ -58,6 +60,7 @@ impl Default for LiveConfig {
             tls_key: String::new(),
             token: String::new(),
             image_hz: 0.0,
+            max_clients: 8,
             joy: JoyMapping::default(),
         }
     }
@@ -75,6 +78,12 @@ impl LiveConfig {
             return Err(format!(
                 "live.image_hz {} must be within [0, 30]",
                 self.image_hz
+            ));
+        }
+        if !(1..=256).contains(&self.max_clients) {
+            return Err(format!(
+                "live.max_clients {} must be within [1, 256]",
+                self.max_clients
             ));
         }
         if !self.enabled || is_loopback(&self.host) {

@@ -22,7 +22,6 @@ use wire::{Clock as _, MonotonicClock};
 
 use control::operator::{Mode, OperatorInput};
 
-
 /// Messages queued for one client at most (the rest are dropped, oldest first).
 pub const CLIENT_BACKLOG: usize = 256;
 
@@ -61,22 +60,15 @@ impl LiveServer {
         ctx: Arc<Context>,
     ) -> Result<Self, LiveError> {
         config.validate().map_err(LiveError::Invalid)?;
-        let behind_gate = !config::is_loopback(&config.host);
         let mut server = ctx
             .websocket_server()
             .name(format!("vcrd {}", env!("CARGO_PKG_VERSION")))
             // A client that reads slowly (or not at all) holds at most this many messages; the
             // oldest go first. A quarter of the SDK's default: bounded memory per client.
             .message_backlog_size(CLIENT_BACKLOG)
-            // Beyond loopback, clients reach the server only through the TLS and token gate.
-            .bind(
-                if behind_gate {
-                    "127.0.0.1"
-                } else {
-                    &config.host
-                },
-                if behind_gate { 0 } else { config.port },
-            );
+            // Clients reach the server only through the gate (client cap, frame limits, and
+            // beyond loopback TLS and the token), on the configured address.
+            .bind("127.0.0.1", 0);
         if let Some((tx, clock)) = teleop {
             server = server
                 .capabilities([Capability::ClientPublish])
@@ -92,18 +84,12 @@ impl LiveServer {
             port: config.port,
             why: e.to_string(),
         })?;
-        let (gate, port) = if behind_gate {
-            let g = gate::Gate::start(config, handle.port())?;
-            let p = g.port();
-            (Some(g), p)
-        } else {
-            let p = handle.port();
-            (None, p)
-        };
+        let gate = gate::Gate::start(config, handle.port())?;
+        let port = gate.port();
         Ok(Self {
             ctx,
             handle: Some(handle),
-            gate,
+            gate: Some(gate),
             port,
         })
     }
@@ -115,6 +101,14 @@ impl LiveServer {
     /// The port clients connect to.
     pub fn port(&self) -> u16 {
         self.port
+    }
+
+    /// What the gate refused or slowed so far.
+    pub fn stats(&self) -> gate::LiveStats {
+        self.gate
+            .as_ref()
+            .map(gate::Gate::stats)
+            .unwrap_or_default()
     }
 
     pub fn client_count(&self) -> usize {

@@ -268,6 +268,8 @@ tls_cert = ""            # PEM certificate chain
 tls_key = ""             # PEM private key
 token = ""               # clients add ?token=... to the URL (at least 16 characters)
 image_hz = 0.0           # rendered predictive display on /predictive_display/compressed (0: off)
+max_clients = 8          # clients at once; more are refused (each client's frames are also bounded:
+                         # 64 KiB at most, 200 a second; repeated bad tokens are answered ever later)
 
 [live.joy]               # sensor_msgs/Joy from the Joystick panel, for input kind = "foxglove"
 axes = [0, 1, 4, 3, 2]   # axis index for swing, boom, arm, wrist, opening

@@ -314,6 +314,74 @@ fn tls_client(port: u16) -> rustls::StreamOwned<rustls::ClientConnection, TcpStr
 }
 
 #[test]
+fn clients_beyond_the_cap_and_oversized_or_flooding_frames_are_refused_and_counted() {
+    let _one = one_at_a_time();
+    let dir = std::env::temp_dir().join(format!("vcrd-caps-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("vcrd.toml");
+    std::fs::write(&config, "[live]\nport = 0\nmax_clients = 2\n").unwrap();
+    let mut d = start_with_config(&config, &[]);
+    let port = live_port(&d);
+    let mut first = connect(port);
+    let mut second = connect(port);
+    handshake(&mut first, &[]);
+    let (_, channels) = handshake(&mut second, &["/joint_states/virtual"]);
+    // A third while two are connected: refused before any WebSocket.
+    let mut req = format!("ws://127.0.0.1:{port}/")
+        .into_client_request()
+        .unwrap();
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+    match tungstenite::connect(req) {
+        Err(tungstenite::Error::Http(r)) => assert_eq!(r.status(), 503),
+        other => panic!("expected a 503, got {:?}", other.map(|_| ())),
+    }
+    // A frame of 100 KiB: the connection is closed.
+    let _ = first.send(Message::Binary(vec![0u8; 100 * 1024].into()));
+    let deadline = Instant::now() + HANG_GUARD;
+    loop {
+        match first.read() {
+            Err(tungstenite::Error::Io(e))
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(_) | Ok(Message::Close(_)) => break,
+            Ok(_) => {}
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the oversized sender stayed connected"
+        );
+    }
+    // A flood of small frames: slowed to the rate, not dropped, the connection kept.
+    let flood = json!({"op": "unsubscribe", "subscriptionIds": []}).to_string();
+    for _ in 0..400 {
+        second.send(Message::Text(flood.clone().into())).unwrap();
+    }
+    // Then a subscription: its first message means the gate has passed everything before it.
+    subscribe(&mut second, 9, channels["/joint_states/virtual"]);
+    assert!(
+        next_message::<JointStates>(&mut second, 9).is_some(),
+        "the flooder was cut off"
+    );
+    let kill = Command::new("kill")
+        .args(["-INT", &d.child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    assert!(d.child.wait().unwrap().success());
+    let mut stdout = Vec::new();
+    std::io::Read::read_to_end(&mut d.child.stdout.take().unwrap(), &mut stdout).unwrap();
+    let v: Value = serde_json::from_slice(&stdout).unwrap();
+    let live = &v["live"];
+    assert!(live["clients_refused"].as_u64().unwrap() >= 1, "{live}");
+    assert_eq!(live["frames_too_large"], 1, "{live}");
+    assert!(live["frames_throttled"].as_u64().unwrap() > 0, "{live}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn beyond_loopback_clients_need_tls_and_the_token() {
     let _one = one_at_a_time();
     let fixtures = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
@@ -358,13 +426,28 @@ fn beyond_loopback_clients_need_tls_and_the_token() {
             .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
         req
     };
-    // The wrong token: 401, no WebSocket.
-    match tungstenite::client(request("wrong-horse-battery"), tls_client(port)) {
-        Err(tungstenite::HandshakeError::Failure(tungstenite::Error::Http(r))) => {
-            assert_eq!(r.status(), 401);
+    // The wrong token: 401, no WebSocket; and each further try from here is answered later
+    // (the first at once, then after 0.25 s, 0.5 s, ...).
+    let mut answered_after = Vec::new();
+    for _ in 0..3 {
+        let asked = Instant::now();
+        match tungstenite::client(request("wrong-horse-battery"), tls_client(port)) {
+            Err(tungstenite::HandshakeError::Failure(tungstenite::Error::Http(r))) => {
+                assert_eq!(r.status(), 401);
+            }
+            other => panic!("expected a 401, got {:?}", other.map(|_| ())),
         }
-        other => panic!("expected a 401, got {:?}", other.map(|_| ())),
+        answered_after.push(asked.elapsed());
     }
+    // Lower bounds only: the gate waits at least this long, however fast the machine.
+    assert!(
+        answered_after[1] >= Duration::from_millis(250),
+        "{answered_after:?}"
+    );
+    assert!(
+        answered_after[2] >= Duration::from_millis(500),
+        "{answered_after:?}"
+    );
     // The right one: the Foxglove server behind the gate answers.
     let (mut ws, _) = tungstenite::client(request("correct-horse-battery"), tls_client(port))
         .unwrap_or_else(|e| panic!("{e}"));

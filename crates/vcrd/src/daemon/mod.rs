@@ -61,6 +61,9 @@ pub struct RunSummary {
     pub link: wire::LinkStats,
     pub recording: Option<record::RecorderSummary>,
     pub live_port: Option<u16>,
+    /// What the live server's gate refused or slowed: clients beyond the cap, bad tokens,
+    /// oversized frames, frames over the rate.
+    pub live: Option<live::gate::LiveStats>,
     /// Each thread's share of one core while the daemon ran (`vcr-control`, `vcr-link`,
     /// `vcr-sim`, …; the main thread is `vcrd`).
     pub cpu_percent: std::collections::BTreeMap<String, f64>,
@@ -246,7 +249,7 @@ pub fn run_config(
         thread.stop();
     }
     drop(record);
-    let (recording, live_port) = outputs.finish();
+    let (recording, live) = outputs.finish();
     let wire = wire_latency.lock().map(|s| s.sorted()).unwrap_or_default();
     let (w50, w99, wmax) = percentiles(&wire);
     Ok(RunSummary {
@@ -263,7 +266,8 @@ pub fn run_config(
         robot_lost: watched.robot_lost,
         link: link_stats,
         recording,
-        live_port,
+        live_port: live.map(|(p, _)| p),
+        live: live.map(|(_, s)| s),
         cpu_percent,
     })
 }

@@ -83,18 +83,23 @@ impl Outputs {
     }
 
     /// Stops the view, finishes the recording and stops the live server: the recording's
-    /// summary and the live port.
-    pub fn finish(self) -> (Option<record::RecorderSummary>, Option<u16>) {
+    /// summary, and the live port with what its gate refused or slowed.
+    pub fn finish(
+        self,
+    ) -> (
+        Option<record::RecorderSummary>,
+        Option<(u16, live::gate::LiveStats)>,
+    ) {
         if let Some(v) = self.view {
             v.stop();
         }
         let recording = self.recorder.map(record::Recorder::finish);
-        let live_port = self.live.map(|l| {
-            let p = l.port();
+        let live = self.live.map(|l| {
+            let (p, s) = (l.port(), l.stats());
             l.stop();
-            p
+            (p, s)
         });
-        (recording, live_port)
+        (recording, live)
     }
 }
 
