@@ -184,6 +184,37 @@ fn an_unkeyed_udp_end_keeps_its_peer_until_the_peer_falls_silent() {
 }
 
 #[test]
+fn a_udp_reader_that_pauses_for_seconds_costs_only_the_datagrams_it_missed() {
+    let mut robot = UdpTransport::bind("127.0.0.1:0", None, None).unwrap();
+    let robot_addr = robot.local_addr().unwrap();
+    let mut daemon = UdpTransport::bind("127.0.0.1:0", Some(robot_addr), None).unwrap();
+    daemon.send(&heartbeat(0)).unwrap();
+    wait_for(&mut robot, &heartbeat(0));
+    // The daemon stops reading while the robot sends telemetry-sized traffic for two seconds
+    // at 1 kHz, far more than the socket buffer holds: no send blocks or fails.
+    let started = Instant::now();
+    let mut seq = 1;
+    while started.elapsed() < Duration::from_secs(2) {
+        robot.send(&heartbeat(seq)).unwrap();
+        seq += 1;
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    // Reading again (the robot still sending): what was sent after the pause arrives.
+    let resumed = seq;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        robot.send(&heartbeat(seq)).unwrap();
+        seq += 1;
+        if let Some(Message::Heartbeat(h)) = daemon.recv(Duration::from_millis(5)).unwrap()
+            && h.seq >= resumed
+        {
+            break;
+        }
+        assert!(Instant::now() < deadline, "nothing new after the pause");
+    }
+}
+
+#[test]
 fn udp_beyond_loopback_without_a_key_and_a_key_on_can_are_refused() {
     let clock = MonotonicClock::new();
     let open = |a: &LinkAddress, key: Option<(&Key, Direction)>| {
