@@ -177,9 +177,12 @@ impl ControlCore {
             let ahead = MachineJoints::from_array(core::array::from_fn(|k| {
                 base.to_array()[k] + requested[k] * GUARD_LOOKAHEAD_S
             }));
-            let ahead_c = self.scene.clearances_at(&self.frames_at(&ahead));
+            // Standing still, ahead is here: half the tick's collision work saved.
+            let moving = requested.iter().any(|r| *r != 0.0);
+            let ahead_c = moving.then(|| self.scene.clearances_at(&self.frames_at(&ahead)));
             let report = self.scene.update(&self.frames_at(&base), base.opening_rad);
             let now_c = report.clearances;
+            let ahead_c = ahead_c.unwrap_or(now_c);
             let clearance = Clearance {
                 surface_now_m: now_c.surface_m(),
                 surface_ahead_m: ahead_c.surface_m(),
