@@ -610,6 +610,16 @@ impl Scene {
 
     fn clearances(&self, frames: &RobotFrames) -> Clearances {
         let to_surface = |k: usize| {
+            // The box's lowest corner bounds the hull's height above the surface from below.
+            let low = self.links[k]
+                .hull
+                .local_aabb
+                .transform_by(&self.poses[k])
+                .mins
+                .y;
+            if low > EXACT_CLEARANCE_M {
+                return low;
+            }
             query::distance(
                 &self.poses[k],
                 &self.links[k].hull.shape,
