@@ -157,21 +157,30 @@ fn bench_table(m: &BTreeMap<String, Measured>) -> String {
     o
 }
 
-/// One `vcrd run --sim` with this control-wait setting: its summary.
-fn daemon_run(root: &Path, wait: &str, seconds: u32) -> anyhow::Result<serde_json::Value> {
+/// One `vcrd run --sim` with this control-wait setting (and SCHED_FIFO at priority 50 with
+/// `fifo`, where permitted): its summary, and whether FIFO was refused.
+fn daemon_run(
+    root: &Path,
+    wait: &str,
+    fifo: bool,
+    seconds: u32,
+) -> anyhow::Result<(serde_json::Value, bool)> {
     let config = std::env::temp_dir().join(format!("vcr-bench-{wait}.toml"));
     std::fs::write(&config, format!("[control]\nwait = \"{wait}\"\n"))?;
-    let out = Command::new(root.join("target/release/vcrd"))
-        .args(["run", "--sim", "--no-live", "--no-record", "--duration"])
+    let mut cmd = Command::new(root.join("target/release/vcrd"));
+    cmd.args(["run", "--sim", "--no-live", "--no-record", "--duration"])
         .arg(seconds.to_string())
         .arg("--config")
-        .arg(&config)
-        .output()
-        .context("running the daemon")?;
+        .arg(&config);
+    if fifo {
+        cmd.args(["--rt-priority", "50"]);
+    }
+    let out = cmd.output().context("running the daemon")?;
     if !out.status.success() {
         bail!("vcrd run failed: {}", String::from_utf8_lossy(&out.stderr));
     }
-    Ok(serde_json::from_slice(&out.stdout)?)
+    let refused = String::from_utf8_lossy(&out.stderr).contains("--rt-priority");
+    Ok((serde_json::from_slice(&out.stdout)?, refused))
 }
 
 fn cpu_table(root: &Path, seconds: u32, rounds: usize) -> anyhow::Result<String> {
@@ -187,14 +196,19 @@ fn cpu_table(root: &Path, seconds: u32, rounds: usize) -> anyhow::Result<String>
     );
     // Alternating, so that a change in the machine's load shows in both.
     for round in 1..=rounds {
-        for wait in ["spin", "sleep"] {
-            let v = daemon_run(root, wait, seconds)?;
+        for (wait, fifo) in [("spin", false), ("sleep", false), ("sleep", true)] {
+            let (v, refused) = daemon_run(root, wait, fifo, seconds)?;
+            let label = match (fifo, refused) {
+                (false, _) => format!("`{wait}`"),
+                (true, false) => format!("`{wait}`, SCHED_FIFO 50"),
+                (true, true) => format!("`{wait}` (SCHED_FIFO refused)"),
+            };
             let cpu = |t: &str| v["cpu_percent"][t].as_f64().unwrap_or(0.0);
             let late = |k: usize| v["tick_lateness_us"][k].as_f64().unwrap_or(f64::NAN);
             let total = cpu("vcr-control") + cpu("vcr-link") + cpu("vcr-input") + cpu("vcrd");
             let _ = writeln!(
                 o,
-                "| {round} | `{wait}` | {:.0} / {:.0} / {:.0} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | **{total:.1} %** | {:.1} % |",
+                "| {round} | {label} | {:.0} / {:.0} / {:.0} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | **{total:.1} %** | {:.1} % |",
                 late(0),
                 late(1),
                 late(2),
@@ -231,7 +245,8 @@ pub fn bench_report(root: &Path) -> anyhow::Result<()> {
          this CPU has, so their ratios show what runtime dispatch buys. Per-element times divide a \
          batch by its 1024 poses.\n\n## The daemon's CPU at 500 Hz\n\n\
          `vcrd run --sim --no-live --no-record --duration 20` (release), UDP link, no window, with \
-         `[control] wait` set each way in turn; CPU is each thread's share of one core from \
+         `[control] wait` set each way in turn, and the sleeping loop once more under SCHED_FIFO
+         (`--rt-priority 50`); CPU is each thread's share of one core from \
          `/proc/self/task` (the run summary's `cpu_percent`). `vcr-sim` is the built-in simulated \
          robot, which runs beside the daemon on its own thread.\n\n",
     );
