@@ -245,7 +245,7 @@ pub fn bench_report(root: &Path) -> anyhow::Result<()> {
          this CPU has, so their ratios show what runtime dispatch buys. Per-element times divide a \
          batch by its 1024 poses.\n\n## The daemon's CPU at 500 Hz\n\n\
          `vcrd run --sim --no-live --no-record --duration 20` (release), UDP link, no window, with \
-         `[control] wait` set each way in turn, and the sleeping loop once more under SCHED_FIFO
+         `[control] wait` set each way in turn, and the sleeping loop once more under SCHED_FIFO \
          (`--rt-priority 50`); CPU is each thread's share of one core from \
          `/proc/self/task` (the run summary's `cpu_percent`). `vcr-sim` is the built-in simulated \
          robot, which runs beside the daemon on its own thread.\n\n",

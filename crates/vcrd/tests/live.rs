@@ -320,7 +320,7 @@ fn clients_beyond_the_cap_and_oversized_or_flooding_frames_are_refused_and_count
     std::fs::create_dir_all(&dir).unwrap();
     let config = dir.join("vcrd.toml");
     std::fs::write(&config, "[live]\nport = 0\nmax_clients = 2\n").unwrap();
-    let mut d = start_with_config(&config, &[]);
+    let d = start_with_config(&config, &[]);
     let port = live_port(&d);
     let mut first = connect(port);
     let mut second = connect(port);
@@ -365,15 +365,7 @@ fn clients_beyond_the_cap_and_oversized_or_flooding_frames_are_refused_and_count
         next_message::<JointStates>(&mut second, 9).is_some(),
         "the flooder was cut off"
     );
-    let kill = Command::new("kill")
-        .args(["-INT", &d.child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
-    assert!(d.child.wait().unwrap().success());
-    let mut stdout = Vec::new();
-    std::io::Read::read_to_end(&mut d.child.stdout.take().unwrap(), &mut stdout).unwrap();
-    let v: Value = serde_json::from_slice(&stdout).unwrap();
+    let v = d.interrupt();
     let live = &v["live"];
     assert!(live["clients_refused"].as_u64().unwrap() >= 1, "{live}");
     assert_eq!(live["frames_too_large"], 1, "{live}");

@@ -496,6 +496,20 @@ fn only_frames_sealed_with_the_key_drive_the_robot_over_udp() {
     assert!(f["replays"].as_u64().unwrap() > 50, "{}", d.summary);
 }
 
+/// A daemon configuration for a serial link on `device`, in `dir`. The robot end here has no
+/// sensor noise, so the frozen-telemetry check is off.
+fn serial_config(dir: &std::path::Path, device: &str) -> std::path::PathBuf {
+    let config = dir.join("vcrd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[link]\ntransport = \"serial\"\ndevice = \"{device}\"\n[safety]\ntelemetry_freeze_s = 0.0\n"
+        ),
+    )
+    .unwrap();
+    config
+}
+
 /// A pty pair whose ends a spawned daemon does not inherit: a master left open in the daemon
 /// would keep the line up after the test closes its end.
 #[allow(unsafe_code)]
@@ -565,24 +579,10 @@ fn an_unplugged_serial_device_that_comes_back_is_opened_again() {
     };
     let (master, slave) = pty_pair();
     plug(&slave);
-    let config = dir.join("vcrd.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "[link]\ntransport = \"serial\"\ndevice = \"{}\"\n[safety]\ntelemetry_freeze_s = 0.0\n",
-            device.display()
-        ),
-    )
-    .unwrap();
+    let config = serial_config(&dir, &device.display().to_string());
     let end = Arc::new(RobotEnd::default());
     let robot = robot_on(master, end.clone());
-    let mut d = support::Daemon::start(&[
-        "run",
-        "--config",
-        config.to_str().unwrap(),
-        "--no-record",
-        "--no-live",
-    ]);
+    let mut d = support::Daemon::with_config(&config);
     d.wait_running(1.0);
     // Unplugged: the line closes under the daemon.
     end.stop.store(true, Ordering::SeqCst);
@@ -619,24 +619,10 @@ fn a_robot_that_stops_reading_for_seconds_does_not_stall_or_end_the_daemon() {
     let dir = std::env::temp_dir().join(format!("vcrd-deaf-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (master, slave) = pty_pair();
-    let config = dir.join("vcrd.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "[link]\ntransport = \"serial\"\ndevice = \"{}\"\n[safety]\ntelemetry_freeze_s = 0.0\n",
-            slave.name().unwrap()
-        ),
-    )
-    .unwrap();
+    let config = serial_config(&dir, &slave.name().unwrap());
     let end = Arc::new(RobotEnd::default());
     let robot = robot_on(master, end.clone());
-    let mut d = support::Daemon::start(&[
-        "run",
-        "--config",
-        config.to_str().unwrap(),
-        "--no-record",
-        "--no-live",
-    ]);
+    let d = support::Daemon::with_config(&config);
     d.wait_running(1.0);
     // The robot stops reading: the line's buffer fills and the daemon's writes time out.
     end.deaf.store(true, SeqCst);
@@ -655,16 +641,7 @@ fn a_robot_that_stops_reading_for_seconds_does_not_stall_or_end_the_daemon() {
         assert!(Instant::now() < deadline, "no commands after the stall");
         std::thread::sleep(Duration::from_millis(20));
     }
-    assert!(d.child.try_wait().unwrap().is_none(), "the daemon exited");
-    let kill = Process::new("kill")
-        .args(["-INT", &d.child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
-    assert!(d.child.wait().unwrap().success());
-    let mut stdout = Vec::new();
-    std::io::Read::read_to_end(&mut d.child.stdout.take().unwrap(), &mut stdout).unwrap();
-    let v: serde_json::Value = serde_json::from_slice(&stdout).unwrap();
+    let v = d.interrupt();
     assert!(v["link"]["write_errors"].as_u64().unwrap() > 0, "{v}");
     assert_eq!(
         v["link"]["reopens"], 0,

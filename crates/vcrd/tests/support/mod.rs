@@ -100,4 +100,29 @@ impl Daemon {
             (t >= n && telemetry > 0).then_some(())
         });
     }
+
+    /// `vcrd run` with this configuration file, recording nothing and serving no live view.
+    pub fn with_config(config: &std::path::Path) -> Self {
+        Self::start(&[
+            "run",
+            "--config",
+            config.to_str().unwrap(),
+            "--no-record",
+            "--no-live",
+        ])
+    }
+
+    /// Stops the daemon as Ctrl-C does and returns its JSON summary; fails the test if it
+    /// does not stop cleanly.
+    pub fn interrupt(mut self) -> serde_json::Value {
+        let kill = Command::new("kill")
+            .args(["-INT", &self.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+        assert!(self.child.wait().unwrap().success(), "the daemon failed");
+        let mut stdout = Vec::new();
+        std::io::Read::read_to_end(&mut self.child.stdout.take().unwrap(), &mut stdout).unwrap();
+        serde_json::from_slice(&stdout).unwrap()
+    }
 }
