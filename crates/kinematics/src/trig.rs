@@ -83,11 +83,30 @@ const PIO2_MID_LO: f64 = 6.077_100_506_506_192_601_475e-11;
 fn reduced<const FMA: bool>(quadrant_bits: u64, r: f64) -> (f64, f64) {
     let z = r * r;
     let m = mad::<FMA>;
-    let sin_poly = m(z, m(z, m(z, m(z, m(z, S6, S5), S4), S3), S2), S1);
+    let (sin_poly, cos_poly) = if FMA {
+        // Estrin's scheme: three fused steps deep instead of Horner's five, which is what
+        // bounds one pose's latency (its five evaluations overlap; each chain does not).
+        let (z2, z4) = (z * z, (z * z) * (z * z));
+        let estrin = |c: [f64; 6]| {
+            m(
+                z4,
+                m(z, c[5], c[4]),
+                m(z2, m(z, c[3], c[2]), m(z, c[1], c[0])),
+            )
+        };
+        (
+            estrin([S1, S2, S3, S4, S5, S6]),
+            estrin([C1, C2, C3, C4, C5, C6]),
+        )
+    } else {
+        (
+            m(z, m(z, m(z, m(z, m(z, S6, S5), S4), S3), S2), S1),
+            m(z, m(z, m(z, m(z, m(z, C6, C5), C4), C3), C2), C1),
+        )
+    };
     let sin_r = m(r * z, sin_poly, r);
     let hz = 0.5 * z;
     let w = 1.0 - hz;
-    let cos_poly = m(z, m(z, m(z, m(z, m(z, C6, C5), C4), C3), C2), C1);
     let cos_r = w + m(z * z, cos_poly, (1.0 - w) - hz);
 
     // Quadrant q = k mod 4: sin = [s, c, -s, -c][q], cos = [c, -s, -c, s][q].
