@@ -63,6 +63,52 @@ pub struct Recording {
     pub truncated: Option<String>,
 }
 
+/// No record or chunk of a recording is longer than this, compressed or not: a length field
+/// beyond it is a corrupt file, read up to there (found by fuzzing: the MCAP crate's chunk
+/// flattener trusted a chunk's stated size and tried to allocate 7 EB).
+const MAX_RECORD_BYTES: usize = 256 << 20;
+
+/// Every record of an MCAP file with its chunks unpacked, as `mcap::read::ChunkFlattener`
+/// reads them, but with [`MAX_RECORD_BYTES`] as the limit on every length.
+struct Records<'a> {
+    buf: &'a [u8],
+    reader: mcap::sans_io::LinearReader,
+}
+
+impl<'a> Records<'a> {
+    fn new(buf: &'a [u8]) -> Self {
+        Self {
+            buf,
+            reader: mcap::sans_io::LinearReader::new_with_options(
+                mcap::sans_io::LinearReaderOptions::default()
+                    .with_record_length_limit(MAX_RECORD_BYTES),
+            ),
+        }
+    }
+}
+
+impl Iterator for Records<'_> {
+    type Item = mcap::McapResult<McapRecord<'static>>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        while let Some(event) = self.reader.next_event() {
+            match event {
+                Ok(mcap::sans_io::LinearReadEvent::ReadRequest(need)) => {
+                    let n = need.min(self.buf.len());
+                    self.reader.insert(n).copy_from_slice(&self.buf[..n]);
+                    self.reader.notify_read(n);
+                    self.buf = &self.buf[n..];
+                }
+                Ok(mcap::sans_io::LinearReadEvent::Record { data, opcode }) => {
+                    return Some(mcap::parse_record(opcode, data).map(McapRecord::into_owned));
+                }
+                Err(e) => return Some(Err(e)),
+            }
+        }
+        None
+    }
+}
+
 impl Recording {
     pub fn read(path: &Path) -> Result<Self, ReplayError> {
         let shown = path.display().to_string();
@@ -86,9 +132,7 @@ impl Recording {
         }
         let mut out = Self::default();
         let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
-        let records =
-            mcap::read::ChunkFlattener::new(bytes).map_err(|e| not_mcap(e.to_string()))?;
-        for r in records {
+        for r in Records::new(bytes) {
             let r = match r {
                 Ok(r) => r,
                 Err(e) => {
@@ -384,5 +428,15 @@ mod tests {
     #[test]
     fn garbage_is_not_a_recording() {
         assert!(Recording::from_bytes(b"definitely not mcap").is_err());
+    }
+
+    /// Found by `cargo xtask fuzz` (target `replay`): a record whose length field claims 7 EB
+    /// made the reader abort on the allocation. It is read up to there instead.
+    #[test]
+    fn a_record_whose_length_lies_is_where_reading_stops() {
+        let bytes = include_bytes!("../tests/fixtures/chunk_size_lies.mcap");
+        let r = Recording::from_bytes(bytes).unwrap();
+        let why = r.truncated.unwrap();
+        assert!(why.contains("exceeds limit"), "{why}");
     }
 }
