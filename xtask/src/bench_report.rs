@@ -54,6 +54,42 @@ fn run_benches(root: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `fk/closed_form` against `fk/matrix_product`, measured `rounds` times one after the other:
+/// on a shared machine the two can land in different moments of the host's load, so one pair
+/// gives one ratio among many. Returns each round's ratio.
+fn closed_form_ratios(root: &Path, rounds: usize) -> anyhow::Result<Vec<f64>> {
+    let mut ratios = Vec::new();
+    for _ in 0..rounds {
+        let since = std::time::SystemTime::now();
+        let status = Command::new(cargo())
+            .args([
+                "bench",
+                "-p",
+                "vcr-benches",
+                "--bench",
+                "kinematics",
+                "--",
+                "^fk/(matrix_product|closed_form)$",
+                "--warm-up-time",
+                "1",
+                "--measurement-time",
+                "2",
+                "--noplot",
+            ])
+            .current_dir(root)
+            .stdout(std::process::Stdio::null())
+            .status()?;
+        if !status.success() {
+            bail!("the fk benchmarks failed");
+        }
+        let m = collect(&root.join("target/criterion"), since)?;
+        if let (Some(c), Some(p)) = (m.get("fk/closed_form"), m.get("fk/matrix_product")) {
+            ratios.push(c.ns / p.ns);
+        }
+    }
+    Ok(ratios)
+}
+
 /// Every benchmark criterion wrote since `since`, by its full id.
 fn collect(dir: &Path, since: std::time::SystemTime) -> anyhow::Result<BTreeMap<String, Measured>> {
     let mut out = BTreeMap::new();
@@ -230,6 +266,8 @@ pub fn bench_report(root: &Path) -> anyhow::Result<()> {
     if measured.is_empty() {
         bail!("no benchmark results under target/criterion");
     }
+    let mut ratios = closed_form_ratios(root, 7)?;
+    ratios.sort_by(f64::total_cmp);
     let cpu = cpu_table(root, 20, 2)?;
     let mut doc = String::from(
         "# Benchmarks\n\nOne run of `cargo xtask bench-report` on the machine below: every criterion group \
@@ -243,7 +281,20 @@ pub fn bench_report(root: &Path) -> anyhow::Result<()> {
     doc.push_str(
         "\n`fk/batch_1024/*` runs the path the CPU supports best; `fk/batch_1024_on/*` runs each path \
          this CPU has, so their ratios show what runtime dispatch buys. Per-element times divide a \
-         batch by its 1024 poses.\n\n## The daemon's CPU at 500 Hz\n\n\
+         batch by its 1024 poses.\n\n",
+    );
+    if let (Some(lo), Some(hi)) = (ratios.first(), ratios.last()) {
+        let _ = write!(
+            doc,
+            "`fk/closed_form` against `fk/matrix_product` once more, in {} rounds of the pair one \
+             after the other (the host's load moves between two benchmarks of one run): median \
+             **{:.2}×**, from {lo:.2}× to {hi:.2}×.\n\n",
+            ratios.len(),
+            ratios[ratios.len() / 2],
+        );
+    }
+    doc.push_str(
+        "## The daemon's CPU at 500 Hz\n\n\
          `vcrd run --sim --no-live --no-record --duration 20` (release), UDP link, no window, with \
          `[control] wait` set each way in turn, and the sleeping loop once more under SCHED_FIFO \
          (`--rt-priority 50`); CPU is each thread's share of one core from \
