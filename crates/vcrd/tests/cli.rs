@@ -431,21 +431,9 @@ fn a_simulated_robot_that_powers_off_is_reported_in_words_and_the_machine_held()
     let dir = std::env::temp_dir().join(format!("vcrd-poweroff-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let config = dir.join("vcrd.toml");
-    std::fs::write(
-        &config,
-        "[sim]
-power_off_after_s = 2.0
-",
-    )
-    .unwrap();
+    std::fs::write(&config, "[sim]\npower_off_after_s = 2.0\n").unwrap();
     let _one = support::one_at_a_time();
-    let mut d = support::Daemon::start(&[
-        "run",
-        "--config",
-        config.to_str().unwrap(),
-        "--no-record",
-        "--no-live",
-    ]);
+    let d = support::Daemon::with_config(&config);
     d.wait_running(1.0);
     d.wait_for("the loss in words", |l| {
         l.contains("error: the simulated robot stopped: it powered off; the machine is lost")
@@ -455,15 +443,7 @@ power_off_after_s = 2.0
         (l.starts_with("t ") && l.contains("link alarm") && l.contains("machine lost: "))
             .then_some(())
     });
-    let kill = Command::new("kill")
-        .args(["-INT", &d.child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
-    assert!(d.child.wait().unwrap().success(), "the daemon failed");
-    let mut stdout = Vec::new();
-    std::io::Read::read_to_end(&mut d.child.stdout.take().unwrap(), &mut stdout).unwrap();
-    let v: serde_json::Value = serde_json::from_slice(&stdout).unwrap();
+    let v = d.interrupt();
     assert_eq!(
         v["robot_lost"],
         "the simulated robot stopped: it powered off"
