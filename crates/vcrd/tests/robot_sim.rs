@@ -31,6 +31,18 @@ struct Sim {
     _slave: serialport::TTYPort,
 }
 
+/// `vcrd` with these arguments and its standard streams piped: it runs until its standard
+/// input closes (`--exit-on-stdin-close`) and prints its summary on stdout.
+fn vcrd_piped<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Child {
+    Process::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
 fn spawn(kind: &str, extra: &[&str]) -> Sim {
     let (master, slave) = serialport::TTYPort::pair().expect("a pseudo-terminal pair");
     let path = slave.name().expect("the slave's path");
@@ -42,13 +54,7 @@ fn spawn(kind: &str, extra: &[&str]) -> Sim {
         "--exit-on-stdin-close".into(),
     ]);
     args.extend(extra.iter().map(|s| (*s).to_owned()));
-    let child = Process::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args(&args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = vcrd_piped(&args);
     let clock = MonotonicClock::new();
     let port: Box<dyn serialport::SerialPort> = Box::new(master);
     let transport: Box<dyn Transport> = match kind {
@@ -245,13 +251,7 @@ fn garbage_on_the_line_is_counted_and_survived() {
     let _one_at_a_time = serial();
     let (master, slave) = serialport::TTYPort::pair().unwrap();
     let path = slave.name().unwrap();
-    let mut child = Process::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args(["robot-sim", "--serial", &path, "--exit-on-stdin-close"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = vcrd_piped(&["robot-sim", "--serial", &path, "--exit-on-stdin-close"]);
     let clock = MonotonicClock::new();
     let mut t = SerialTransport::from_port("pty master", Box::new(master), None);
     let deadline = Instant::now() + support::HANG_GUARD;
@@ -397,13 +397,7 @@ fn python_drives(python: &str, robot_key: Option<&std::path::Path>, client: &[&s
         key_arg = k.display().to_string();
         args.extend(["--key-file", &key_arg]);
     }
-    let sim = Process::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args(&args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let sim = vcrd_piped(&args);
     let mut result = String::new();
     out.read_line(&mut result).unwrap();
     assert!(py.wait().unwrap().success(), "the Python client failed");
