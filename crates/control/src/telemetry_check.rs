@@ -181,11 +181,11 @@ impl TelemetryCheck {
             self.changed_us = now_us;
         }
         self.last = Some(sample);
-        if verdict == Verdict::Take && self.fault.is_some() {
+        match (verdict, self.fault) {
             // Good, but the stream has not yet shown itself steady again.
-            return Verdict::Fault(self.fault.unwrap_or(TelemetryFault::Jump));
+            (Verdict::Take, Some(f)) => Verdict::Fault(f),
+            _ => verdict,
         }
-        verdict
     }
 
     fn classify(&self, s: &Sample) -> Verdict {
