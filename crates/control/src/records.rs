@@ -175,6 +175,56 @@ impl Marker {
 pub struct RecordSender {
     tx: Option<SyncSender<Record>>,
     dropped: Arc<AtomicU64>,
+    tap: Option<Tap>,
+}
+
+/// A second consumer of the state records (ticks, safety, link and loop; no text or images),
+/// with its own bounded queue and drop count, taking ticks at most at its own rate: the ROS
+/// publisher. Like the recorder's queue, it never blocks the producer.
+#[derive(Clone, Debug)]
+pub struct Tap {
+    tx: SyncSender<Record>,
+    dropped: Arc<AtomicU64>,
+    tick_period_us: u64,
+    next_tick_us: Arc<AtomicU64>,
+}
+
+impl Tap {
+    /// A tap taking ticks at most `ticks_hz` a second through a queue of `capacity`.
+    pub fn channel(capacity: usize, ticks_hz: f64) -> (Self, Receiver<Record>) {
+        let (tx, rx) = sync_channel(capacity);
+        let tap = Self {
+            tx,
+            dropped: Arc::new(AtomicU64::new(0)),
+            tick_period_us: (1e6 / ticks_hz.max(1e-3)) as u64,
+            next_tick_us: Arc::new(AtomicU64::new(0)),
+        };
+        (tap, rx)
+    }
+
+    /// The count of records the full queue refused.
+    pub fn drop_counter(&self) -> Arc<AtomicU64> {
+        self.dropped.clone()
+    }
+
+    fn offer(&self, r: &Record) {
+        let wanted = match r {
+            Record::Tick(t) => {
+                // Only the control thread sends ticks, so a plain load and store suffice.
+                let due = t.t_us >= self.next_tick_us.load(Ordering::Relaxed);
+                if due {
+                    self.next_tick_us
+                        .store(t.t_us + self.tick_period_us, Ordering::Relaxed);
+                }
+                due
+            }
+            Record::Safety { .. } | Record::Link { .. } | Record::Loop { .. } => true,
+            _ => false,
+        };
+        if wanted && self.tx.try_send(r.clone()).is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
 }
 
 impl RecordSender {
@@ -184,6 +234,7 @@ impl RecordSender {
         let sender = Self {
             tx: Some(tx),
             dropped: Arc::new(AtomicU64::new(0)),
+            tap: None,
         };
         (sender, rx)
     }
@@ -193,14 +244,26 @@ impl RecordSender {
         Self {
             tx: None,
             dropped: Arc::new(AtomicU64::new(0)),
+            tap: None,
+        }
+    }
+
+    /// This sender, also offering its state records to `tap`.
+    pub fn with_tap(self, tap: Tap) -> Self {
+        Self {
+            tap: Some(tap),
+            ..self
         }
     }
 
     pub fn is_enabled(&self) -> bool {
-        self.tx.is_some()
+        self.tx.is_some() || self.tap.is_some()
     }
 
     pub fn send(&self, r: Record) {
+        if let Some(tap) = &self.tap {
+            tap.offer(&r);
+        }
         if let Some(tx) = &self.tx
             && let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = tx.try_send(r)
         {
@@ -246,5 +309,35 @@ mod tests {
             }));
         }
         assert_eq!(s.dropped(), 8);
+    }
+
+    #[test]
+    fn a_tap_takes_ticks_at_its_rate_and_its_own_drops_are_its_own() {
+        let (tap, rx) = Tap::channel(4, 50.0);
+        let drops = tap.drop_counter();
+        let s = RecordSender::disabled().with_tap(tap);
+        assert!(s.is_enabled());
+        // 500 Hz ticks for 0.1 s: the tap takes one in ten.
+        for k in 0..50 {
+            s.send(Record::Tick(TickRecord {
+                t_us: k * 2000,
+                ..TickRecord::default()
+            }));
+        }
+        s.send(Record::Log {
+            t_us: 0,
+            level: Level::Info,
+            text: "not for the tap".into(),
+        });
+        let got: Vec<u64> = rx
+            .try_iter()
+            .map(|r| match r {
+                Record::Tick(t) => t.t_us,
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        assert_eq!(got, [0, 20_000, 40_000, 60_000]);
+        assert_eq!(drops.load(Ordering::Relaxed), 1, "the fifth tick found the queue full");
+        assert_eq!(s.dropped(), 0, "the recorder's count is apart");
     }
 }

@@ -440,3 +440,49 @@ pub fn passive_joint_positions(
     }
     out
 }
+
+/// The URDF's joint state at a machine pose: every non-mimic joint's name and position, as
+/// `sensor_msgs/JointState` carries it, so that `robot_state_publisher` with this URDF draws
+/// the machine from joint states alone.
+pub fn joint_positions(robot: &Robot, m: &MachineJoints) -> Vec<(String, f64)> {
+    passive_joint_positions(
+        robot,
+        &robot.chain_angles(m),
+        m.opening_rad,
+        &robot.frames_at(m),
+    )
+}
+
+/// The machine's joints from a URDF joint state (the inverse of [`joint_positions`]); `None`
+/// when a chain joint or `gripper_joint` is missing.
+pub fn machine_from_positions(
+    robot: &Robot,
+    position: impl Fn(&str) -> Option<f64>,
+) -> Option<MachineJoints> {
+    let mut chain = [0.0; 5];
+    for (k, name) in crate::CHAIN_JOINT_NAMES.iter().enumerate() {
+        chain[k] = position(name)?;
+    }
+    let opening = position("gripper_joint")? * (1.0 + robot.gear_ratio());
+    Some(robot.machine_joints(&chain, opening))
+}
+
+/// The parent of each link in the URDF tree, by name.
+pub fn link_parents(robot: &Robot) -> Vec<(String, String)> {
+    robot_urdf(robot)
+        .joints
+        .into_iter()
+        .map(|j| (j.child.link, j.parent.link))
+        .collect()
+}
+
+/// ROS's `world` frame (z up, REP 103) from the robot's base frame (y up, the paper's).
+pub fn world_from_base() -> nalgebra::Isometry3<f64> {
+    nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::identity(),
+        nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Vector3::x_axis(),
+            core::f64::consts::FRAC_PI_2,
+        ),
+    )
+}

@@ -1,0 +1,147 @@
+//! Operator input from ROS, as the other inputs give it: a `geometry_msgs/Twist` is a
+//! Cartesian request (a zero twist releases the deadman, as teleop nodes send when their
+//! enable button is let go), a `sensor_msgs/Joy` maps axes to joint rates with a held deadman
+//! button, and `std_msgs/Bool` true on the e-stop topic latches the e-stop. Nothing from ROS
+//! ever resets an e-stop: that stays a local operator action.
+
+use control::operator::{MAX_INPUT_RATE, Mode, OperatorInput};
+use nalgebra::Vector3;
+
+use crate::JoyMapping;
+use crate::msg::{Joy, Twist};
+
+/// A Twist in ROS's `world` frame (z up): `linear` is the fingertip's velocity (m/s),
+/// `angular.y` the pitch rate (rad/s). Refused when a value is not finite or beyond
+/// [`MAX_INPUT_RATE`].
+pub fn from_twist(t: &Twist) -> Result<OperatorInput, String> {
+    let values = [
+        t.linear.x,
+        t.linear.y,
+        t.linear.z,
+        t.angular.x,
+        t.angular.y,
+        t.angular.z,
+    ];
+    if let Some(v) = values
+        .iter()
+        .find(|v| !v.is_finite() || v.abs() > MAX_INPUT_RATE)
+    {
+        return Err(format!(
+            "twist value {v} is not a finite number within ±{MAX_INPUT_RATE}"
+        ));
+    }
+    let base_from_world = kinematics::urdf::world_from_base().inverse();
+    let v = base_from_world * Vector3::new(t.linear.x, t.linear.y, t.linear.z);
+    let rates = [v.x, v.y, v.z, t.angular.y, 0.0];
+    Ok(OperatorInput {
+        mode: Mode::Cartesian,
+        rates,
+        deadman: rates.iter().any(|r| *r != 0.0),
+        estop: false,
+        reset: false,
+    })
+}
+
+/// A Joy message through the mapping: joint rates, the deadman button, the e-stop button.
+pub fn from_joy(j: &Joy, map: &JoyMapping) -> Result<OperatorInput, String> {
+    if let Some(a) = j.axes.iter().find(|a| !a.is_finite() || a.abs() > 1.0) {
+        return Err(format!("joy axis value {a} is not within ±1"));
+    }
+    let axis = |k: i32| {
+        usize::try_from(k)
+            .ok()
+            .and_then(|k| j.axes.get(k))
+            .map_or(0.0, |a| f64::from(*a))
+    };
+    let button = |k: i32| {
+        usize::try_from(k)
+            .ok()
+            .and_then(|k| j.buttons.get(k))
+            .is_some_and(|b| *b != 0)
+    };
+    let rates = core::array::from_fn(|k| {
+        let a = axis(map.axes[k]);
+        if a.abs() <= map.dead_zone {
+            0.0
+        } else {
+            (a * map.full_scale[k]).clamp(-MAX_INPUT_RATE, MAX_INPUT_RATE)
+        }
+    });
+    Ok(OperatorInput {
+        mode: Mode::Joint,
+        rates,
+        deadman: button(map.deadman_button),
+        estop: button(map.estop_button),
+        reset: false,
+    })
+}
+
+/// The sample an e-stop message gives, if any: only `true` acts.
+pub fn from_estop(data: bool) -> Option<OperatorInput> {
+    data.then_some(OperatorInput {
+        estop: true,
+        ..OperatorInput::default()
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msg::Vector3 as V3;
+
+    #[test]
+    fn a_twist_up_in_the_world_is_up_in_the_base_and_zero_releases_the_deadman() {
+        let up = Twist {
+            linear: V3 {
+                x: 0.0,
+                y: 0.0,
+                z: 0.1,
+            },
+            ..Twist::default()
+        };
+        let i = from_twist(&up).unwrap();
+        assert_eq!(i.mode, Mode::Cartesian);
+        assert!(i.deadman);
+        // The base frame's y is up.
+        assert!((i.rates[1] - 0.1).abs() < 1e-12 && i.rates[0].abs() < 1e-12);
+        assert!(!from_twist(&Twist::default()).unwrap().deadman);
+        let bad = Twist {
+            angular: V3 {
+                x: f64::NAN,
+                ..V3::default()
+            },
+            ..Twist::default()
+        };
+        assert!(from_twist(&bad).is_err());
+    }
+
+    #[test]
+    fn joy_maps_axes_and_buttons_and_never_resets() {
+        let map = JoyMapping::default();
+        let mut j = Joy {
+            axes: vec![1.0, 0.02, 0.0, 0.0, -0.5, 0.0, 0.0, 0.0],
+            buttons: vec![0; 11],
+            ..Joy::default()
+        };
+        let i = from_joy(&j, &map).unwrap();
+        assert!(!i.deadman && !i.estop && !i.reset);
+        assert!((i.rates[0] - 0.5).abs() < 1e-12);
+        assert!(i.rates[1] == 0.0, "inside the dead zone");
+        assert!((i.rates[2] + 0.2).abs() < 1e-7);
+        j.buttons[4] = 1;
+        j.buttons[1] = 1;
+        let i = from_joy(&j, &map).unwrap();
+        assert!(i.deadman && i.estop);
+        j.axes[0] = f32::INFINITY;
+        assert!(from_joy(&j, &map).is_err());
+        // A short message is read as released controls, not refused.
+        let short = Joy::default();
+        assert!(!from_joy(&short, &map).unwrap().deadman);
+    }
+
+    #[test]
+    fn only_true_latches() {
+        assert!(from_estop(true).unwrap().estop);
+        assert!(from_estop(false).is_none());
+    }
+}
