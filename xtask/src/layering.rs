@@ -61,9 +61,11 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "assets",
         ],
     ),
+    ("ros2", &["kinematics", "wire", "control"]),
     (
         "vcrd",
         &[
+            "ros2",
             "kinematics",
             "collision",
             "wire",
@@ -102,6 +104,7 @@ pub const DEVICE_CRATES: &[&str] = &[
     "foxglove",
     "mio",
     "plotters",
+    "rustdds",
 ];
 
 /// Heavy external crates and the only workspace crates that may name them directly (normal
@@ -116,6 +119,7 @@ pub const CONFINED: &[(&str, &[&str])] = &[
     ("tokio", &["live"]),
     ("rustls", &["live"]),
     ("plotters", &["experiment"]),
+    ("ros2-client", &["ros2"]),
     ("anyhow", &["vcrd"]),
 ];
 

@@ -210,11 +210,21 @@ impl Tap {
     fn offer(&self, r: &Record) {
         let wanted = match r {
             Record::Tick(t) => {
-                // Only the control thread sends ticks, so a plain load and store suffice.
-                let due = t.t_us >= self.next_tick_us.load(Ordering::Relaxed);
+                // Only the control thread sends ticks, so a plain load and store suffice. A
+                // quarter period of slack keeps to the rate when ticks come on a grid of it,
+                // late by a little (strictly, every other one would be skipped).
+                let (period, next) = (
+                    self.tick_period_us,
+                    self.next_tick_us.load(Ordering::Relaxed),
+                );
+                let due = t.t_us + period / 4 >= next;
                 if due {
-                    self.next_tick_us
-                        .store(t.t_us + self.tick_period_us, Ordering::Relaxed);
+                    let after = if t.t_us >= next + period {
+                        t.t_us
+                    } else {
+                        next
+                    };
+                    self.next_tick_us.store(after + period, Ordering::Relaxed);
                 }
                 due
             }
@@ -336,8 +346,23 @@ mod tests {
                 other => panic!("{other:?}"),
             })
             .collect();
-        assert_eq!(got, [0, 20_000, 40_000, 60_000]);
-        assert_eq!(drops.load(Ordering::Relaxed), 1, "the fifth tick found the queue full");
+        // One tick each 20 ms (taken up to 5 ms early), until the queue is full.
+        assert_eq!(got, [0, 16_000, 36_000, 56_000]);
+        assert_eq!(
+            drops.load(Ordering::Relaxed),
+            2,
+            "the fifth and sixth found the queue full"
+        );
+        // Ticks on the tap's own grid, each a little late, are all taken.
+        let (tap, rx) = Tap::channel(16, 50.0);
+        let s = RecordSender::disabled().with_tap(tap);
+        for k in 0..10 {
+            s.send(Record::Tick(TickRecord {
+                t_us: k * 20_000 + [0, 150, 30][k as usize % 3],
+                ..TickRecord::default()
+            }));
+        }
+        assert_eq!(rx.try_iter().count(), 10);
         assert_eq!(s.dropped(), 0, "the recorder's count is apart");
     }
 }

@@ -328,7 +328,11 @@ impl Safety {
                 let valves_closed =
                     reason::ESTOP | reason::LINK | reason::NOT_ANCHORED | reason::TELEMETRY;
                 d.enable = why & valves_closed == 0;
-                if why & reason::NEEDS_REARM != 0 {
+                // Input that fell silent after a release held nothing through the stop: the
+                // next press is a press (a teleop stream stops after its zero twist).
+                let released_then_silent = why == reason::STALE_INPUT
+                    && self.last_input.is_some_and(|(_, i)| !i.deadman);
+                if why & reason::NEEDS_REARM != 0 && !released_then_silent {
                     self.armed = false;
                 }
                 if why == reason::DEADMAN {
@@ -523,6 +527,18 @@ mod tests {
         rearm(&mut s, 400_200);
         let d = tick(&mut s, 400_300, [0.0; 5], &clear());
         assert!(d.rates[0] > 0.0, "{d:?}");
+    }
+
+    #[test]
+    fn input_silent_after_a_release_needs_only_a_press() {
+        let mut s = running();
+        s.on_input(10_000, released());
+        assert!(tick(&mut s, 10_000, [0.0; 5], &clear()).reasons & reason::DEADMAN != 0);
+        let d = tick(&mut s, 500_000, [0.0; 5], &clear());
+        assert!(d.reasons & reason::STALE_INPUT != 0);
+        // Pressed again after the silence: the release came before it, so it moves.
+        s.on_input(500_100, moving());
+        assert!(tick(&mut s, 500_100, [0.0; 5], &clear()).rates[0] > 0.0);
     }
 
     #[test]

@@ -87,9 +87,12 @@ struct Subscriptions {
     estop: Subscription<BoolMsg>,
 }
 
-fn name(ns: &str, base: &str) -> Result<Name, Ros2Error> {
-    Name::new(ns, base).map_err(|e| Ros2Error::Name {
-        name: format!("{ns}/{base}"),
+/// A topic name under a namespace; `topic` may hold slashes (`virtual/joint_states`).
+fn name(ns: &str, topic: &str) -> Result<Name, Ros2Error> {
+    let full = format!("{}/{topic}", ns.trim_end_matches('/'));
+    let (ns, base) = full.rsplit_once('/').unwrap_or(("/", &full));
+    Name::new(if ns.is_empty() { "/" } else { ns }, base).map_err(|e| Ros2Error::Name {
+        name: full.clone(),
         why: format!("{e:?}"),
     })
 }

@@ -353,6 +353,9 @@ pub struct RunArgs {
     /// Serve no live view.
     #[arg(long)]
     pub no_live: bool,
+    /// Join the ROS 2 graph (the config's `[ros2]`: namespace, domain).
+    #[arg(long)]
+    pub ros2: bool,
     /// Live view port, overriding the config (0: any free port, printed at start).
     #[arg(long, value_name = "PORT")]
     pub live_port: Option<u16>,

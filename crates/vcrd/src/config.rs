@@ -21,6 +21,7 @@ pub struct Config {
     pub status: StatusConfig,
     pub record: RecordConfig,
     pub live: live::LiveConfig,
+    pub ros2: ros2::Ros2Config,
     pub scene: SceneConfig,
 }
 
@@ -98,6 +99,8 @@ pub enum InputKind {
     Foxglove,
     /// A scenario's scripted operator, watching the display (`input.scenario`).
     Scenario,
+    /// `geometry_msgs/Twist` and `sensor_msgs/Joy` from the ROS graph (`[ros2]`).
+    Ros2,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -278,6 +281,20 @@ deadman_button = 4
 estop_button = 1
 reset_button = 7
 
+[ros2]                   # the machine in the ROS 2 graph, over DDS (no ROS installation needed)
+enabled = false          # or `vcrd run --ros2`
+namespace = ""           # topics under /<namespace>; empty: from the robot's name (vcr-lab-1 -> vcr_lab_1)
+domain_id = 0            # ROS_DOMAIN_ID
+rate_hz = 50.0           # joint states and /tf per second (diagnostics: once a second)
+queue_len = 256          # state records waiting for the ROS thread; beyond, dropped and counted
+
+[ros2.joy]               # sensor_msgs/Joy on /<namespace>/joy, for input kind = "ros2"
+axes = [0, 1, 4, 3, 7]   # axis index for swing, boom, arm, wrist, opening (-1: none)
+full_scale = [0.5, 0.3, 0.4, 0.6, 0.8]  # rate at full deflection (rad/s; negative inverts)
+deadman_button = 4       # held for motion
+estop_button = 1         # latches the e-stop (-1: none); reset stays a local action
+dead_zone = 0.05
+
 [scene]
 bricks = []              # bricks on the work surface: [x_m, y_m, z_m, yaw_rad] each (base frame, y up)
 "#;
@@ -316,6 +333,7 @@ impl Config {
         if self.input.kind == InputKind::Scenario && self.input.scenario.is_empty() {
             return Err("input.scenario is needed for kind = \"scenario\"".into());
         }
+        self.ros2.validate()?;
         if self.input.kind == InputKind::Script && self.input.script.is_empty() {
             return Err("input.script is needed for kind = \"script\"".into());
         }

@@ -327,25 +327,6 @@ fn stalled_reader(kind: &str) {
     );
 }
 
-/// A Python with the `cryptography` package for the independent clients, or `None` (with a
-/// note) where there is none; `VCR_REQUIRE_CLIENTS=1` (set by CI) makes its absence a failure.
-fn python_client() -> Option<String> {
-    let python = std::env::var("VCR_TEST_PYTHON").unwrap_or_else(|_| "python3".into());
-    let ok = Process::new(&python)
-        .args(["-c", "import cryptography.hazmat.primitives.ciphers.aead"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if ok {
-        return Some(python);
-    }
-    assert!(
-        std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
-        "{python} with the `cryptography` package is required (VCR_REQUIRE_CLIENTS is set)"
-    );
-    eprintln!("skipped: no {python} with the `cryptography` package (pip install cryptography)");
-    None
-}
-
 /// What one run of the Python client against the simulated robot showed.
 struct Drive {
     /// The client's own result line.
@@ -430,7 +411,10 @@ fn moved(r: &serde_json::Value, key: &str) -> f64 {
 #[test]
 fn only_frames_sealed_with_the_key_drive_the_robot_over_udp() {
     let _one_at_a_time = serial();
-    let Some(python) = python_client() else {
+    let Some(python) = support::python_with(
+        "cryptography.hazmat.primitives.ciphers.aead",
+        "cryptography",
+    ) else {
         return;
     };
     let dir = std::env::temp_dir().join(format!("vcrd-key-{}", std::process::id()));

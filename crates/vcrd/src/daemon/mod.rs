@@ -64,6 +64,8 @@ pub struct RunSummary {
     /// What the live server's gate refused or slowed: clients beyond the cap, bad tokens,
     /// oversized frames, frames over the rate.
     pub live: Option<live::gate::LiveStats>,
+    /// What the ROS 2 node published and took, where it ran.
+    pub ros2: Option<ros2::Ros2Stats>,
     /// Each thread's share of one core while the daemon ran (`vcr-control`, `vcr-link`,
     /// `vcr-sim`, …; the main thread is `vcrd`).
     pub cpu_percent: std::collections::BTreeMap<String, f64>,
@@ -96,6 +98,15 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
     }
     if a.no_live {
         config.live.enabled = false;
+    }
+    if a.ros2 {
+        config.ros2.enabled = true;
+    }
+    // Checked once the flags are in: `--ros2` may be what enables it.
+    if config.input.kind == InputKind::Ros2 && !config.ros2.enabled {
+        anyhow::bail!(
+            "configuration: input.kind = \"ros2\" needs [ros2] enabled = true (or --ros2)"
+        );
     }
     if let Some(p) = a.live_port {
         config.live.port = p;
@@ -249,7 +260,11 @@ pub fn run_config(
         thread.stop();
     }
     drop(record);
-    let (recording, live) = outputs.finish();
+    let outputs::Finished {
+        recording,
+        live,
+        ros2,
+    } = outputs.finish();
     let wire = wire_latency.lock().map(|s| s.sorted()).unwrap_or_default();
     let (w50, w99, wmax) = percentiles(&wire);
     Ok(RunSummary {
@@ -268,6 +283,7 @@ pub fn run_config(
         recording,
         live_port: live.map(|(p, _)| p),
         live: live.map(|(_, s)| s),
+        ros2,
         cpu_percent,
     })
 }
@@ -336,7 +352,7 @@ fn input_source(
                 display.clone(),
             )))
         }
-        InputKind::Foxglove => None,
+        InputKind::Foxglove | InputKind::Ros2 => None,
     })
 }
 

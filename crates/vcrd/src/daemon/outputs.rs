@@ -1,5 +1,6 @@
 //! Where the daemon's state goes besides the machine: the Foxglove live server, the recorder
-//! (MCAP) and the rendered display channel, started together and finished together.
+//! (MCAP), the rendered display channel and the ROS 2 node, started together and finished
+//! together.
 
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -19,6 +20,16 @@ pub struct Outputs {
     live: Option<live::LiveServer>,
     recorder: Option<record::Recorder>,
     view: Option<live::view::View>,
+    ros2: Option<ros2::Ros2Node>,
+}
+
+/// What each output reports when it is finished.
+#[derive(Debug, Default)]
+pub struct Finished {
+    pub recording: Option<record::RecorderSummary>,
+    /// The live port, with what its gate refused or slowed.
+    pub live: Option<(u16, live::gate::LiveStats)>,
+    pub ros2: Option<ros2::Ros2Stats>,
 }
 
 impl Outputs {
@@ -68,39 +79,85 @@ impl Outputs {
             )?),
             _ => None,
         };
+        let ros2 = if config.ros2.enabled {
+            Some(start_ros2(config, robot, inputs, clock, recorder.as_ref())?)
+        } else {
+            None
+        };
         Ok(Self {
             live,
             recorder,
             view,
+            ros2,
         })
     }
 
     /// The producers' end of the recorder's queue (a disabled one when nothing records).
     pub fn sender(&self) -> RecordSender {
-        self.recorder
+        let s = self
+            .recorder
             .as_ref()
-            .map_or_else(RecordSender::disabled, |r| r.sender.clone())
+            .map_or_else(RecordSender::disabled, |r| r.sender.clone());
+        match &self.ros2 {
+            Some(node) => s.with_tap(node.tap()),
+            None => s,
+        }
     }
 
-    /// Stops the view, finishes the recording and stops the live server: the recording's
-    /// summary, and the live port with what its gate refused or slowed.
-    pub fn finish(
-        self,
-    ) -> (
-        Option<record::RecorderSummary>,
-        Option<(u16, live::gate::LiveStats)>,
-    ) {
+    /// Stops the view and the ROS node, finishes the recording and stops the live server.
+    pub fn finish(self) -> Finished {
         if let Some(v) = self.view {
             v.stop();
         }
+        let ros2 = self.ros2.map(ros2::Ros2Node::stop);
         let recording = self.recorder.map(record::Recorder::finish);
         let live = self.live.map(|l| {
             let (p, s) = (l.port(), l.stats());
             l.stop();
             (p, s)
         });
-        (recording, live)
+        Finished {
+            recording,
+            live,
+            ros2,
+        }
     }
+}
+
+fn start_ros2(
+    config: &Config,
+    robot: &Robot,
+    inputs: &SyncSender<(u64, OperatorInput)>,
+    clock: MonotonicClock,
+    recorder: Option<&record::Recorder>,
+) -> anyhow::Result<ros2::Ros2Node> {
+    use wire::Clock as _;
+    // The e-stop topic is read whatever the input; Twist and Joy drive only as the input.
+    let sink = ros2::node::InputSink {
+        tx: inputs.clone(),
+        clock,
+        drive: config.input.kind == InputKind::Ros2,
+    };
+    let epoch_ns = record::unix_now_ns().saturating_sub(clock.now_us() * 1000);
+    let urdf = kinematics::urdf::robot_urdf_string(robot)
+        .map_err(|e| anyhow::anyhow!("writing the URDF: {e}"))?;
+    let node = ros2::Ros2Node::start(
+        &config.ros2,
+        robot,
+        urdf,
+        epoch_ns,
+        Some(sink),
+        recorder
+            .filter(|_| config.record.enabled)
+            .map(|r| r.sender.drop_counter()),
+    )?;
+    let ns = config.ros2.namespace_for(&robot.description().name);
+    let _ = writeln!(
+        std::io::stderr().lock(),
+        "ros2: /{ns} on domain {} (joint_states, /tf, robot_description, /diagnostics)",
+        config.ros2.domain_id
+    );
+    Ok(node)
 }
 
 fn start_recorder(
