@@ -330,8 +330,8 @@ impl Safety {
                 d.enable = why & valves_closed == 0;
                 // Input that fell silent after a release held nothing through the stop: the
                 // next press is a press (a teleop stream stops after its zero twist).
-                let released_then_silent = why == reason::STALE_INPUT
-                    && self.last_input.is_some_and(|(_, i)| !i.deadman);
+                let released_then_silent =
+                    why == reason::STALE_INPUT && self.last_input.is_some_and(|(_, i)| !i.deadman);
                 if why & reason::NEEDS_REARM != 0 && !released_then_silent {
                     self.armed = false;
                 }

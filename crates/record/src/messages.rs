@@ -170,15 +170,20 @@ pub fn parse_hex(s: &str) -> Option<Vec<u8>> {
 }
 
 /// Machine joints back from a joint-state message written here.
-pub fn joints_from_states(m: &JointStates) -> Option<MachineJoints> {
-    let mut a = [f64::NAN; 5];
-    for j in &m.joints {
-        let k = JOINT_NAMES.iter().position(|n| *n == j.name)?;
-        a[k] = j.position?;
+pub fn joints_from_states(robot: Option<&Robot>, m: &JointStates) -> Option<MachineJoints> {
+    let position = |name: &str| m.joints.iter().find(|j| j.name == name)?.position;
+    // The URDF's joints (as ROS carries them), or the machine's own five in recordings made
+    // before they were.
+    if let Some(robot) = robot
+        && position("gripper_joint").is_some()
+    {
+        return kinematics::urdf::machine_from_positions(robot, position)
+            .filter(|q| q.to_array().iter().all(|v| v.is_finite()));
     }
+    let a = JOINT_NAMES.map(position);
     a.iter()
-        .all(|v| v.is_finite())
-        .then(|| MachineJoints::from_array(a))
+        .all(|v| v.is_some_and(f64::is_finite))
+        .then(|| MachineJoints::from_array(a.map(|v| v.unwrap_or(f64::NAN))))
 }
 
 fn timestamp(ns: u64) -> Timestamp {
@@ -191,6 +196,12 @@ fn vector(v: &Vector3<f64>) -> FgVector3 {
         y: v.y,
         z: v.z,
     }
+}
+
+/// The renderer's colours, so that the app's 3D panel looks like the predictive display.
+fn colour(m: &render::content::Material) -> Color {
+    let [r, g, b, a] = m.color.map(f64::from);
+    Color { r, g, b, a }
 }
 
 fn quaternion(q: &UnitQuaternion<f64>) -> Quaternion {
@@ -217,18 +228,6 @@ fn isometry(p: &Pose) -> Isometry3<f64> {
 }
 
 /// The robot's base frame has y up; Foxglove's world, as ROS's, has z up.
-fn world_from_base() -> Isometry3<f64> {
-    Isometry3::from_parts(
-        nalgebra::Translation3::identity(),
-        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
-    )
-}
-
-/// The renderer's colours, so that the app's 3D panel looks like the predictive display.
-fn colour(m: &render::content::Material) -> Color {
-    let [r, g, b, a] = m.color.map(f64::from);
-    Color { r, g, b, a }
-}
 
 /// The robot parts drawn from meshes, and the link frame each is fixed in.
 const MODEL_LINKS: [(&str, &str); 9] = [
@@ -549,12 +548,13 @@ impl Writer {
         }
     }
 
+    /// The URDF's joint names and values, as the ROS topics carry them, so that a URDF layer
+    /// animates the model from these alone.
     fn joint_states(&self, which: JointStatesTopic, q: &MachineJoints, ns: u64) {
-        let joints = JOINT_NAMES
-            .iter()
-            .zip(q.to_array())
+        let joints = kinematics::urdf::joint_positions(&self.robot, q)
+            .into_iter()
             .map(|(name, position)| JointState {
-                name: (*name).to_owned(),
+                name,
                 position: Some(position),
                 ..JointState::default()
             })
@@ -587,7 +587,11 @@ impl Writer {
             translation: Some(vector(&p.translation.vector)),
             rotation: Some(quaternion(&p.rotation)),
         };
-        out.push(transform("world", base.clone(), &world_from_base()));
+        out.push(transform(
+            "world",
+            base.clone(),
+            &kinematics::urdf::world_from_base(),
+        ));
         for (name, pose) in frames.named().into_iter().skip(1) {
             out.push(transform(
                 &base,

@@ -211,9 +211,10 @@ impl Recording {
 
     /// One robot's joints over time.
     pub fn joints(&self, which: JointStatesTopic) -> Vec<(u64, MachineJoints)> {
+        let robot = self.robot().ok();
         self.protobuf::<JointStates>(which.topic())
             .into_iter()
-            .filter_map(|(t, m)| Some((t, joints_from_states(&m)?)))
+            .filter_map(|(t, m)| Some((t, joints_from_states(robot.as_ref(), &m)?)))
             .collect()
     }
 

@@ -128,7 +128,7 @@ fn next_message<T: foxglove::Decode>(ws: &mut Ws, subscription: u32) -> Option<(
 fn swing(m: &JointStates) -> f64 {
     m.joints
         .iter()
-        .find(|j| j.name == "swing")
+        .find(|j| j.name == "swing_joint")
         .and_then(|j| j.position)
         .unwrap()
 }
@@ -163,7 +163,8 @@ fn a_websocket_client_gets_the_advertised_channels_and_their_messages() {
     let mut times = Vec::new();
     for _ in 0..10 {
         let (t, m) = next_message::<JointStates>(&mut ws, 7).expect("joint states");
-        assert_eq!(m.joints.len(), 5);
+        // The URDF's joints, as ROS carries them.
+        assert!(m.joints.iter().any(|j| j.name == "gripper_joint"), "{m:?}");
         times.push(t);
     }
     assert!(times.windows(2).all(|w| w[0] <= w[1]), "{times:?}");
@@ -285,7 +286,7 @@ fn a_recording_is_served_live_by_replay() {
     let (_, channels) = handshake(&mut ws, &["/tf", "/joint_states/truth", "/link/telemetry"]);
     subscribe(&mut ws, 1, channels["/joint_states/truth"]);
     let (_, m) = next_message::<JointStates>(&mut ws, 1).expect("replayed truth");
-    assert_eq!(m.joints.len(), 5);
+    assert!(m.joints.iter().any(|j| j.name == "swing_joint"), "{m:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -143,8 +143,19 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
         assert!(s.len() > 80, "{:?}: {}", j, s.len());
     }
     let raw = rec.protobuf::<JointStates>(JointStatesTopic::Predicted.topic());
-    let names: Vec<&str> = raw[0].1.joints.iter().map(|j| j.name.as_str()).collect();
-    assert_eq!(names, kinematics::MachineJoints::NAMES);
+    // They carry the URDF's joints (the recording's own robot_description, read by urdf-rs):
+    // every joint but the mimic ones, so a URDF layer animates the model from them alone.
+    let names: std::collections::BTreeSet<&str> =
+        raw[0].1.joints.iter().map(|j| j.name.as_str()).collect();
+    let description = rec.json::<record::RobotDescriptionMsg>(topics::ROBOT_DESCRIPTION);
+    let urdf = urdf_rs::read_from_string(&description[0].1.data).unwrap();
+    let driven: std::collections::BTreeSet<&str> = urdf
+        .joints
+        .iter()
+        .filter(|j| j.mimic.is_none() && j.joint_type != urdf_rs::JointType::Fixed)
+        .map(|j| j.name.as_str())
+        .collect();
+    assert_eq!(names, driven);
 
     // Every command sent, raw and decoded, and they agree.
     let commands = rec.json::<CommandMsg>(topics::COMMAND);
