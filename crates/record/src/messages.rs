@@ -227,8 +227,6 @@ fn isometry(p: &Pose) -> Isometry3<f64> {
     )
 }
 
-/// The robot's base frame has y up; Foxglove's world, as ROS's, has z up.
-
 /// The robot parts drawn from meshes, and the link frame each is fixed in.
 const MODEL_LINKS: [(&str, &str); 9] = [
     ("base", "base_link"),
