@@ -36,6 +36,33 @@ pub struct OperatorInput {
 pub const MAX_INPUT_RATE: f64 = 5.0;
 
 impl OperatorInput {
+    /// A Cartesian request from a `geometry_msgs/Twist`, as ROS and the Foxglove Teleop panel
+    /// send it, in ROS's `world` frame (z up, REP 103): `linear` is the fingertip velocity
+    /// (m/s), `angular.y` the pitch rate and `angular.x` the opening rate (rad/s). A zero twist
+    /// is a released deadman, as teleop nodes send when their enable button is let go; any
+    /// motion holds it. Refuses values that are not finite or beyond [`MAX_INPUT_RATE`].
+    pub fn from_twist(linear: [f64; 3], angular: [f64; 3]) -> Result<Self, String> {
+        if let Some(v) = linear
+            .iter()
+            .chain(&angular)
+            .find(|v| !v.is_finite() || v.abs() > MAX_INPUT_RATE)
+        {
+            return Err(format!(
+                "twist value {v} is not a finite number within ±{MAX_INPUT_RATE}"
+            ));
+        }
+        let base_from_world = kinematics::urdf::world_from_base().inverse();
+        let v = base_from_world * nalgebra::Vector3::from(linear);
+        let rates = [v.x, v.y, v.z, angular[1], angular[0]];
+        Ok(Self {
+            mode: Mode::Cartesian,
+            rates,
+            deadman: rates.iter().any(|r| *r != 0.0),
+            estop: false,
+            reset: false,
+        })
+    }
+
     /// Refuses NaN, infinite and out-of-range rates.
     pub fn validate(&self) -> Result<(), String> {
         for (k, r) in self.rates.iter().enumerate() {

@@ -179,17 +179,15 @@ pub fn input_from_panel(
                 reset: button(joy.reset_button),
             })
         }
-        // The Teleop panel publishes only while a key is held: its stream is the deadman (the
-        // stale-input rule stops the machine when it ends).
+        // Read as ROS's cmd_vel is: world frame, a zero twist releases the deadman, and when
+        // the panel stops publishing the stale-input rule stops the machine.
         "Twist" => {
             let m: Twist = serde_json::from_slice(payload).ok()?;
-            Some(OperatorInput {
-                mode: Mode::Cartesian,
-                rates: [m.linear.x, m.linear.y, m.linear.z, m.angular.y, m.angular.x],
-                deadman: true,
-                estop: false,
-                reset: false,
-            })
+            OperatorInput::from_twist(
+                [m.linear.x, m.linear.y, m.linear.z],
+                [m.angular.x, m.angular.y, m.angular.z],
+            )
+            .ok()
         }
         _ => None,
     }

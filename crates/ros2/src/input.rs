@@ -1,45 +1,20 @@
 //! Operator input from ROS, as the other inputs give it: a `geometry_msgs/Twist` is a
 //! Cartesian request (a zero twist releases the deadman, as teleop nodes send when their
-//! enable button is let go), a `sensor_msgs/Joy` maps axes to joint rates with a held deadman
+//! enable button is let go; the same reading as the Foxglove Teleop panel's), a `sensor_msgs/Joy` maps axes to joint rates with a held deadman
 //! button, and `std_msgs/Bool` true on the e-stop topic latches the e-stop. Nothing from ROS
 //! ever resets an e-stop: that stays a local operator action.
 
 use control::operator::{MAX_INPUT_RATE, Mode, OperatorInput};
-use nalgebra::Vector3;
 
 use crate::JoyMapping;
 use crate::msg::{Joy, Twist};
 
-/// A Twist in ROS's `world` frame (z up): `linear` is the fingertip's velocity (m/s),
-/// `angular.y` the pitch rate (rad/s). Refused when a value is not finite or beyond
-/// [`MAX_INPUT_RATE`].
+/// A Twist, as [`OperatorInput::from_twist`] reads it (world frame, a zero twist releases).
 pub fn from_twist(t: &Twist) -> Result<OperatorInput, String> {
-    let values = [
-        t.linear.x,
-        t.linear.y,
-        t.linear.z,
-        t.angular.x,
-        t.angular.y,
-        t.angular.z,
-    ];
-    if let Some(v) = values
-        .iter()
-        .find(|v| !v.is_finite() || v.abs() > MAX_INPUT_RATE)
-    {
-        return Err(format!(
-            "twist value {v} is not a finite number within ±{MAX_INPUT_RATE}"
-        ));
-    }
-    let base_from_world = kinematics::urdf::world_from_base().inverse();
-    let v = base_from_world * Vector3::new(t.linear.x, t.linear.y, t.linear.z);
-    let rates = [v.x, v.y, v.z, t.angular.y, 0.0];
-    Ok(OperatorInput {
-        mode: Mode::Cartesian,
-        rates,
-        deadman: rates.iter().any(|r| *r != 0.0),
-        estop: false,
-        reset: false,
-    })
+    OperatorInput::from_twist(
+        [t.linear.x, t.linear.y, t.linear.z],
+        [t.angular.x, t.angular.y, t.angular.z],
+    )
 }
 
 /// A Joy message through the mapping: joint rates, the deadman button, the e-stop button.
