@@ -595,17 +595,45 @@ impl Scene {
         )
     }
 
-    fn min_distance(&self, a: usize, b: usize) -> f64 {
+    /// The box gap between two links' hulls: a lower bound of their distance, and the value
+    /// reported beyond [`EXACT_CLEARANCE_M`].
+    fn hull_gap(&self, a: usize, b: usize) -> f64 {
         let (ha, hb) = (&self.links[a].hull, &self.links[b].hull);
-        let (ba, bb) = (
-            ha.local_aabb.transform_by(&self.poses[a]),
-            hb.local_aabb.transform_by(&self.poses[b]),
-        );
-        let gap = aabb_gap(&ba, &bb);
-        if gap > EXACT_CLEARANCE_M {
-            return gap;
+        aabb_gap(
+            &ha.local_aabb.transform_by(&self.poses[a]),
+            &hb.local_aabb.transform_by(&self.poses[b]),
+        )
+    }
+
+    /// The least hull distance over link pairs: each pair's exact distance (or its box gap
+    /// beyond [`EXACT_CLEARANCE_M`]), the same as taking every pair, but a pair whose box gap
+    /// is already no less than the least found is never queried exactly.
+    fn min_distance(&self, pairs: &[(usize, usize)]) -> f64 {
+        let mut gaps = [(0.0, 0, 0); 8];
+        let n = pairs.len().min(gaps.len());
+        for (g, &(a, b)) in gaps.iter_mut().zip(pairs) {
+            *g = (self.hull_gap(a, b), a, b);
         }
-        hull_distance(&self.poses[a], ha, &self.poses[b], hb)
+        let gaps = &mut gaps[..n];
+        gaps.sort_unstable_by(|x, y| x.0.total_cmp(&y.0));
+        let mut best = f64::INFINITY;
+        for &(gap, a, b) in gaps.iter() {
+            if gap >= best {
+                break;
+            }
+            let d = if gap > EXACT_CLEARANCE_M {
+                gap
+            } else {
+                hull_distance(
+                    &self.poses[a],
+                    &self.links[a].hull,
+                    &self.poses[b],
+                    &self.links[b].hull,
+                )
+            };
+            best = best.min(d);
+        }
+        best
     }
 
     fn clearances(&self, frames: &RobotFrames) -> Clearances {
@@ -633,26 +661,38 @@ impl Scene {
         let min_over =
             |f: &dyn Fn(usize) -> f64| gripper.iter().map(|&k| f(k)).fold(f64::INFINITY, f64::min);
         let tips = [frames.chain[4], frames.base_from_lower_tip].map(|p| to_parry(&p));
-        let tip_to_arm = tips
-            .iter()
-            .map(|t| {
-                query::distance(
-                    t,
-                    &self.fingertip,
-                    &self.poses[3],
-                    &self.links[3].hull.shape,
-                )
-                .map(|d| d.distance)
-                .unwrap_or(f64::INFINITY)
-            })
-            .fold(f64::INFINITY, f64::min);
+        let arm_box = self.links[3].hull.local_aabb.transform_by(&self.poses[3]);
+        // Nearer tip first: the other is queried only if its box bound could be less.
+        let mut bounds = tips.map(|t| {
+            let c = t.translation;
+            let outside = (arm_box.mins - c).max(c - arm_box.maxs).max(Vector::ZERO);
+            (outside.length() - self.fingertip.radius, t)
+        });
+        if bounds[1].0 < bounds[0].0 {
+            bounds.swap(0, 1);
+        }
+        let mut tip_to_arm = f64::INFINITY;
+        for (bound, t) in bounds {
+            if bound >= tip_to_arm {
+                break;
+            }
+            let d = query::distance(
+                &t,
+                &self.fingertip,
+                &self.poses[3],
+                &self.links[3].hull.shape,
+            )
+            .map(|d| d.distance)
+            .unwrap_or(f64::INFINITY);
+            tip_to_arm = tip_to_arm.min(d);
+        }
         Clearances {
             gripper_surface_m: min_over(&to_surface),
             arm_surface_m: to_surface(3),
-            gripper_boom_m: min_over(&|k| self.min_distance(k, 2)),
+            gripper_boom_m: self.min_distance(&[(4, 2), (5, 2), (6, 2)]),
             gripper_arm_m: tip_to_arm,
-            gripper_base_m: min_over(&|k| self.min_distance(k, 0).min(self.min_distance(k, 1))),
-            arm_base_m: self.min_distance(3, 0).min(self.min_distance(3, 1)),
+            gripper_base_m: self.min_distance(&[(4, 0), (5, 0), (6, 0), (4, 1), (5, 1), (6, 1)]),
+            arm_base_m: self.min_distance(&[(3, 0), (3, 1)]),
         }
     }
 }
@@ -667,4 +707,62 @@ fn hull_distance(pa: &Pose, a: &Piece, pb: &Pose, b: &Piece) -> f64 {
     query::distance(pa, &a.shape, pb, &b.shape)
         .map(|d| d.distance)
         .unwrap_or(f64::INFINITY)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Every pair queried, as the bounded minimum must reproduce.
+    fn every_pair(s: &Scene, frames: &RobotFrames) -> [f64; 4] {
+        let value = |a: usize, b: usize| {
+            let gap = s.hull_gap(a, b);
+            if gap > EXACT_CLEARANCE_M {
+                gap
+            } else {
+                hull_distance(&s.poses[a], &s.links[a].hull, &s.poses[b], &s.links[b].hull)
+            }
+        };
+        let min = |pairs: &[(usize, usize)]| {
+            pairs
+                .iter()
+                .map(|&(a, b)| value(a, b))
+                .fold(f64::INFINITY, f64::min)
+        };
+        let tips = [frames.chain[4], frames.base_from_lower_tip].map(|p| to_parry(&p));
+        let tip = tips
+            .iter()
+            .map(|t| {
+                query::distance(t, &s.fingertip, &s.poses[3], &s.links[3].hull.shape)
+                    .map_or(f64::INFINITY, |d| d.distance)
+            })
+            .fold(f64::INFINITY, f64::min);
+        [
+            min(&[(4, 2), (5, 2), (6, 2)]),
+            tip,
+            min(&[(4, 0), (5, 0), (6, 0), (4, 1), (5, 1), (6, 1)]),
+            min(&[(3, 0), (3, 1)]),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+        #[test]
+        fn the_bounded_minimum_is_the_minimum_over_every_pair(
+            u in proptest::array::uniform5(0.0..1.0f64)
+        ) {
+            let robot = Robot::builtin().unwrap();
+            let mut scene = Scene::generated(&robot).unwrap();
+            let lim = robot.limits();
+            let m = kinematics::MachineJoints::from_array(core::array::from_fn(|k| {
+                lim[k].lower + u[k] * (lim[k].upper - lim[k].lower)
+            }));
+            let frames = robot.frames_at(&m);
+            let c = scene.clearances_at(&frames);
+            let want = every_pair(&scene, &frames);
+            let got = [c.gripper_boom_m, c.gripper_arm_m, c.gripper_base_m, c.arm_base_m];
+            prop_assert_eq!(got, want);
+        }
+    }
 }

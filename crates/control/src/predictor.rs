@@ -141,18 +141,17 @@ impl Predictor {
         });
     }
 
-    /// The setpoint the robot acts on at daemon time `t`.
-    fn active_setpoint(&self, t: u64) -> Option<Setpoint> {
-        let up = self.uplink_us();
-        let applied = self.applied_seq;
-        self.history
-            .iter()
-            .rev()
-            .find(|s| s.send_us + up <= t || applied.is_some_and(|a| s.seq == a))
-            .map(|s| s.setpoint)
-    }
-
+    /// Steps the model from `from_us` to `to_us` under the setpoints the robot acts on then:
+    /// at each step, the newest command that has reached it, or the one it reported applying
+    /// if that is newer. Commands are kept in the order they were sent, so one forward pass
+    /// finds them all.
     fn run_model(&self, state: &mut State, from_us: u64, to_us: u64) {
+        let up = self.uplink_us();
+        let applied = self
+            .applied_seq
+            .and_then(|a| self.history.iter().rposition(|s| s.seq == a));
+        // One past the newest command that has reached the robot by `t`.
+        let mut arrived = self.history.partition_point(|s| s.send_us + up <= from_us);
         let mut t = from_us;
         let loads = self
             .joints_of(state)
@@ -161,10 +160,24 @@ impl Predictor {
         while t < to_us {
             let dt_us = MODEL_STEP_US.min(to_us - t);
             t += dt_us;
-            let sp = self.active_setpoint(t).unwrap_or(Setpoint {
-                enabled: false,
-                ..Setpoint::default()
-            });
+            while self
+                .history
+                .get(arrived)
+                .is_some_and(|s| s.send_us + up <= t)
+            {
+                arrived += 1;
+            }
+            let active = match (arrived.checked_sub(1), applied) {
+                (Some(a), Some(b)) => Some(a.max(b)),
+                (a, b) => a.or(b),
+            };
+            let sp = active.map_or(
+                Setpoint {
+                    enabled: false,
+                    ..Setpoint::default()
+                },
+                |k| self.history[k].setpoint,
+            );
             plant::step(&self.params, state, &sp, &loads, dt_us as f64 * 1e-6);
         }
     }
