@@ -762,7 +762,8 @@ mod tests {
             let c = scene.clearances_at(&frames);
             let want = every_pair(&scene, &frames);
             let got = [c.gripper_boom_m, c.gripper_arm_m, c.gripper_base_m, c.arm_base_m];
-            prop_assert_eq!(got, want);
+            // Bit for bit: the same queries on the same poses.
+            prop_assert!(got.iter().zip(&want).all(|(g, w)| g.to_bits() == w.to_bits()), "{got:?} != {want:?}");
         }
     }
 }
