@@ -289,8 +289,9 @@ pub struct EvalArgs {
     /// Seconds of scripted motion per condition.
     #[arg(long, default_value_t = 30.0)]
     pub duration: f64,
-    /// One-way delays to evaluate, ms.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 100.0, 250.0, 500.0, 1000.0])]
+    /// One-way delays to evaluate, ms: commas or spaces between them (`0,250,1000` or
+    /// `0 250 1000`).
+    #[arg(long, value_delimiter = ',', num_args = 1.., default_value = "0,100,250,500,1000")]
     pub delays_ms: Vec<f64>,
     #[arg(long, default_value_t = 0.05)]
     pub loss: f64,
@@ -462,6 +463,32 @@ mod tests {
         assert!(parse_joints("0,1,2,3,x").is_err());
         assert!(parse_joints("0,1,2,3,NaN").is_err());
         assert!(parse_target("0,inf,0").is_err());
+    }
+
+    #[test]
+    fn delays_take_commas_or_spaces_and_the_help_shows_a_form_that_parses() {
+        use clap::{CommandFactory as _, Parser as _};
+        let delays = |args: &[&str]| match Cli::try_parse_from(args).map(|c| c.command) {
+            Ok(Command::EvalPredictor(e)) => e.delays_ms,
+            other => panic!("{other:?}"),
+        };
+        let want = [0.0, 250.0, 1000.0];
+        assert_eq!(delays(&["vcrd", "eval-predictor", "--delays-ms", "0,250,1000"]), want);
+        assert_eq!(delays(&["vcrd", "eval-predictor", "--delays-ms", "0", "250", "1000"]), want);
+        let help = Cli::command()
+            .find_subcommand_mut("eval-predictor")
+            .unwrap()
+            .render_long_help()
+            .to_string();
+        let shown = help
+            .split("[default: ")
+            .find(|s| s.starts_with('0'))
+            .and_then(|s| s.split(']').next())
+            .unwrap();
+        assert_eq!(
+            delays(&["vcrd", "eval-predictor", "--delays-ms", shown]),
+            [0.0, 100.0, 250.0, 500.0, 1000.0]
+        );
     }
 }
 
