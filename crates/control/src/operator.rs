@@ -32,6 +32,104 @@ pub struct OperatorInput {
     pub reset: bool,
 }
 
+/// How a `sensor_msgs/Joy` message (from ROS or the Foxglove Joystick panel) maps to joint
+/// rates and buttons. Indices count from 0; −1 is none.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct JoyMapping {
+    /// Axis index for swing, boom, arm, wrist pitch and opening.
+    pub axes: [i32; 5],
+    /// Rate at full deflection (rad/s; negative inverts).
+    pub scale: [f64; 5],
+    /// Held for motion.
+    pub deadman_button: i32,
+    pub estop_button: i32,
+    /// Clears a latched e-stop (with the deadman released).
+    pub reset_button: i32,
+    /// Axis travel ignored around the centre.
+    pub dead_zone: f64,
+}
+
+impl Default for JoyMapping {
+    fn default() -> Self {
+        Self {
+            axes: [0, 1, 4, 3, 2],
+            scale: [0.3, 0.2, 0.2, 0.4, 0.5],
+            deadman_button: 4,
+            estop_button: 1,
+            reset_button: 7,
+            dead_zone: 0.0,
+        }
+    }
+}
+
+impl JoyMapping {
+    /// Refuses indices below −1 (or a missing deadman), a dead zone outside [0, 1) and
+    /// non-finite scales, naming the table (`key`).
+    pub fn validate(&self, key: &str) -> Result<(), String> {
+        if self.axes.iter().any(|a| *a < -1)
+            || self.deadman_button < 0
+            || self.estop_button < -1
+            || self.reset_button < -1
+        {
+            return Err(format!(
+                "{key}: axes and buttons are indices from 0 (-1: none; the deadman must be a button)"
+            ));
+        }
+        if !(self.dead_zone.is_finite() && (0.0..1.0).contains(&self.dead_zone)) {
+            return Err(format!(
+                "{key}.dead_zone {} must be within [0, 1)",
+                self.dead_zone
+            ));
+        }
+        if self
+            .scale
+            .iter()
+            .any(|s| !s.is_finite() || s.abs() > MAX_INPUT_RATE)
+        {
+            return Err(format!(
+                "{key}.scale must hold finite rates within ±{MAX_INPUT_RATE}"
+            ));
+        }
+        Ok(())
+    }
+
+    /// One Joy message as operator input (joint mode). Axes beyond ±1 or not finite are
+    /// refused; axes and buttons the message lacks read as centred and released.
+    pub fn input(&self, axes: &[f64], buttons: &[i64]) -> Result<OperatorInput, String> {
+        if let Some(a) = axes.iter().find(|a| !a.is_finite() || a.abs() > 1.0) {
+            return Err(format!("joy axis value {a} is not within ±1"));
+        }
+        let axis = |k: i32| {
+            usize::try_from(k)
+                .ok()
+                .and_then(|k| axes.get(k))
+                .copied()
+                .unwrap_or(0.0)
+        };
+        let button = |k: i32| {
+            usize::try_from(k)
+                .ok()
+                .and_then(|k| buttons.get(k))
+                .is_some_and(|b| *b != 0)
+        };
+        Ok(OperatorInput {
+            mode: Mode::Joint,
+            rates: core::array::from_fn(|k| {
+                let a = axis(self.axes[k]);
+                if a.abs() <= self.dead_zone {
+                    0.0
+                } else {
+                    a * self.scale[k]
+                }
+            }),
+            deadman: button(self.deadman_button),
+            estop: button(self.estop_button),
+            reset: button(self.reset_button),
+        })
+    }
+}
+
 /// Largest rate an input may ask for (rad/s or m/s); beyond is refused as corrupt.
 pub const MAX_INPUT_RATE: f64 = 5.0;
 

@@ -22,32 +22,7 @@ pub struct LiveConfig {
     pub image_hz: f64,
     /// Clients connected at once at most; more are refused (HTTP 503).
     pub max_clients: usize,
-    pub joy: JoyMapping,
-}
-
-/// How a `sensor_msgs/Joy` message maps to operator input.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct JoyMapping {
-    /// Axis index for swing, boom, arm, wrist pitch and opening.
-    pub axes: [usize; 5],
-    /// Rate at full deflection (rad/s).
-    pub scale: [f64; 5],
-    pub deadman_button: usize,
-    pub estop_button: usize,
-    pub reset_button: usize,
-}
-
-impl Default for JoyMapping {
-    fn default() -> Self {
-        Self {
-            axes: [0, 1, 4, 3, 2],
-            scale: [0.3, 0.2, 0.2, 0.4, 0.5],
-            deadman_button: 4,
-            estop_button: 1,
-            reset_button: 7,
-        }
-    }
+    pub joy: control::operator::JoyMapping,
 }
 
 impl Default for LiveConfig {
@@ -61,7 +36,7 @@ impl Default for LiveConfig {
             token: String::new(),
             image_hz: 0.0,
             max_clients: 8,
-            joy: JoyMapping::default(),
+            joy: control::operator::JoyMapping::default(),
         }
     }
 }
@@ -74,6 +49,7 @@ pub(crate) fn is_loopback(host: &str) -> bool {
 impl LiveConfig {
     /// Refuses, before anything starts, a server that would expose the machine unprotected.
     pub fn validate(&self) -> Result<(), String> {
+        self.joy.validate("live.joy")?;
         if !(self.image_hz.is_finite() && (0.0..=30.0).contains(&self.image_hz)) {
             return Err(format!(
                 "live.image_hz {} must be within [0, 30]",

@@ -9,7 +9,8 @@ pub mod gate;
 pub mod replay;
 pub mod view;
 
-pub use config::{JoyMapping, LiveConfig};
+pub use config::LiveConfig;
+pub use control::operator::JoyMapping;
 pub use error::LiveError;
 
 use std::sync::Arc;
@@ -20,7 +21,7 @@ use foxglove::{Context, WebSocketServerHandle};
 use serde::Deserialize;
 use wire::{Clock as _, MonotonicClock};
 
-use control::operator::{Mode, OperatorInput};
+use control::operator::OperatorInput;
 
 /// Messages queued for one client at most (the rest are dropped, oldest first).
 pub const CLIENT_BACKLOG: usize = 256;
@@ -169,15 +170,7 @@ pub fn input_from_panel(
     match schema_name.rsplit('/').next()? {
         "Joy" => {
             let m: Joy = serde_json::from_slice(payload).ok()?;
-            let axis = |k: usize| m.axes.get(k).copied().unwrap_or(0.0);
-            let button = |k: usize| m.buttons.get(k).is_some_and(|b| *b != 0);
-            Some(OperatorInput {
-                mode: Mode::Joint,
-                rates: core::array::from_fn(|k| axis(joy.axes[k]) * joy.scale[k]),
-                deadman: button(joy.deadman_button),
-                estop: button(joy.estop_button),
-                reset: button(joy.reset_button),
-            })
+            joy.input(&m.axes, &m.buttons).ok()
         }
         // Read as ROS's cmd_vel is: world frame, a zero twist releases the deadman, and when
         // the panel stops publishing the stale-input rule stops the machine.
@@ -208,6 +201,7 @@ impl ServerListener for Teleop {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use control::operator::Mode;
 
     #[test]
     fn beyond_loopback_needs_tls_and_a_token() {

@@ -4,9 +4,8 @@
 //! button, and `std_msgs/Bool` true on the e-stop topic latches the e-stop. Nothing from ROS
 //! ever resets an e-stop: that stays a local operator action.
 
-use control::operator::{MAX_INPUT_RATE, Mode, OperatorInput};
+use control::operator::{JoyMapping, OperatorInput};
 
-use crate::JoyMapping;
 use crate::msg::{Joy, Twist};
 
 /// A Twist, as [`OperatorInput::from_twist`] reads it (world frame, a zero twist releases).
@@ -19,36 +18,9 @@ pub fn from_twist(t: &Twist) -> Result<OperatorInput, String> {
 
 /// A Joy message through the mapping: joint rates, the deadman button, the e-stop button.
 pub fn from_joy(j: &Joy, map: &JoyMapping) -> Result<OperatorInput, String> {
-    if let Some(a) = j.axes.iter().find(|a| !a.is_finite() || a.abs() > 1.0) {
-        return Err(format!("joy axis value {a} is not within ±1"));
-    }
-    let axis = |k: i32| {
-        usize::try_from(k)
-            .ok()
-            .and_then(|k| j.axes.get(k))
-            .map_or(0.0, |a| f64::from(*a))
-    };
-    let button = |k: i32| {
-        usize::try_from(k)
-            .ok()
-            .and_then(|k| j.buttons.get(k))
-            .is_some_and(|b| *b != 0)
-    };
-    let rates = core::array::from_fn(|k| {
-        let a = axis(map.axes[k]);
-        if a.abs() <= map.dead_zone {
-            0.0
-        } else {
-            (a * map.full_scale[k]).clamp(-MAX_INPUT_RATE, MAX_INPUT_RATE)
-        }
-    });
-    Ok(OperatorInput {
-        mode: Mode::Joint,
-        rates,
-        deadman: button(map.deadman_button),
-        estop: button(map.estop_button),
-        reset: false,
-    })
+    let axes: Vec<f64> = j.axes.iter().map(|a| f64::from(*a)).collect();
+    let buttons: Vec<i64> = j.buttons.iter().map(|b| i64::from(*b)).collect();
+    map.input(&axes, &buttons)
 }
 
 /// The sample an e-stop message gives, if any: only `true` acts.
@@ -63,6 +35,7 @@ pub fn from_estop(data: bool) -> Option<OperatorInput> {
 mod tests {
     use super::*;
     use crate::msg::Vector3 as V3;
+    use control::operator::Mode;
 
     #[test]
     fn a_twist_up_in_the_world_is_up_in_the_base_and_zero_releases_the_deadman() {
@@ -92,7 +65,7 @@ mod tests {
 
     #[test]
     fn joy_maps_axes_and_buttons_and_never_resets() {
-        let map = JoyMapping::default();
+        let map = crate::Ros2Config::default().joy;
         let mut j = Joy {
             axes: vec![1.0, 0.02, 0.0, 0.0, -0.5, 0.0, 0.0, 0.0],
             buttons: vec![0; 11],

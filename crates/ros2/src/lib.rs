@@ -9,6 +9,7 @@ pub mod msg;
 pub mod node;
 pub mod state;
 
+use control::operator::JoyMapping;
 use serde::{Deserialize, Serialize};
 
 pub use node::{Ros2Node, Ros2Stats};
@@ -26,7 +27,8 @@ pub struct Ros2Config {
     pub rate_hz: f64,
     /// Records queued for the publishing thread; beyond, they are dropped and counted.
     pub queue_len: usize,
-    /// `sensor_msgs/Joy` mapping (with `input.kind = "ros2"`).
+    /// `sensor_msgs/Joy` mapping (with `input.kind = "ros2"`); its reset button must be
+    /// none: a reset stays a local operator action.
     pub joy: JoyMapping,
 }
 
@@ -38,37 +40,17 @@ impl Default for Ros2Config {
             domain_id: 0,
             rate_hz: 50.0,
             queue_len: 256,
-            joy: JoyMapping::default(),
-        }
-    }
-}
-
-/// Which `sensor_msgs/Joy` axes and buttons do what, as indices into its arrays.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct JoyMapping {
-    /// Axes for swing, boom, arm, wrist and opening (joint mode); −1: none.
-    pub axes: [i32; 5],
-    /// Rate at full deflection of each axis (rad/s; negative inverts).
-    pub full_scale: [f64; 5],
-    /// The button that must be held for motion (the deadman).
-    pub deadman_button: i32,
-    /// A button that latches the e-stop; −1: none.
-    pub estop_button: i32,
-    /// Axis travel ignored around the centre.
-    pub dead_zone: f64,
-}
-
-impl Default for JoyMapping {
-    fn default() -> Self {
-        // The common layout of joy_node with an Xbox-style pad: left stick x/y, right stick
-        // y/x, the d-pad's vertical axis for the gripper; LB is the deadman, B the e-stop.
-        Self {
-            axes: [0, 1, 4, 3, 7],
-            full_scale: [0.5, 0.3, 0.4, 0.6, 0.8],
-            deadman_button: 4,
-            estop_button: 1,
-            dead_zone: 0.05,
+            // The common layout of joy_node with an Xbox-style pad: left stick x/y, right
+            // stick y/x, the d-pad's vertical axis for the gripper; LB is the deadman, B the
+            // e-stop.
+            joy: JoyMapping {
+                axes: [0, 1, 4, 3, 7],
+                scale: [0.5, 0.3, 0.4, 0.6, 0.8],
+                deadman_button: 4,
+                estop_button: 1,
+                reset_button: -1,
+                dead_zone: 0.05,
+            },
         }
     }
 }
@@ -98,18 +80,12 @@ impl Ros2Config {
         if self.queue_len == 0 {
             return Err("ros2.queue_len must be at least 1".into());
         }
-        let j = &self.joy;
-        if j.axes.iter().any(|a| *a < -1) || j.deadman_button < 0 || j.estop_button < -1 {
-            return Err("ros2.joy: axes and buttons are indices from 0 (−1: none)".into());
-        }
-        if !(j.dead_zone.is_finite() && (0.0..1.0).contains(&j.dead_zone)) {
-            return Err(format!(
-                "ros2.joy.dead_zone {} must be within [0, 1)",
-                j.dead_zone
-            ));
-        }
-        if j.full_scale.iter().any(|s| !s.is_finite()) {
-            return Err("ros2.joy.full_scale must hold finite numbers".into());
+        self.joy.validate("ros2.joy")?;
+        if self.joy.reset_button != -1 {
+            return Err(
+                "ros2.joy.reset_button must be -1: an e-stop reset stays a local operator action"
+                    .into(),
+            );
         }
         Ok(())
     }

@@ -353,7 +353,7 @@ const ESTOP: Token = Token(2);
 fn input_loop(
     mut subs: Subscriptions,
     sink: &InputSink,
-    joy: &crate::JoyMapping,
+    joy: &control::operator::JoyMapping,
     quit: &AtomicBool,
     stats: &Mutex<Ros2Stats>,
 ) {

@@ -280,6 +280,7 @@ scale = [0.3, 0.2, 0.2, 0.4, 0.5]  # rate at full deflection (rad/s)
 deadman_button = 4
 estop_button = 1
 reset_button = 7
+dead_zone = 0.0          # axis travel ignored around the centre
 
 [ros2]                   # the machine in the ROS 2 graph, over DDS (no ROS installation needed)
 enabled = false          # or `vcrd run --ros2`
@@ -290,10 +291,11 @@ queue_len = 256          # state records waiting for the ROS thread; beyond, dro
 
 [ros2.joy]               # sensor_msgs/Joy on /<namespace>/joy, for input kind = "ros2"
 axes = [0, 1, 4, 3, 7]   # axis index for swing, boom, arm, wrist, opening (-1: none)
-full_scale = [0.5, 0.3, 0.4, 0.6, 0.8]  # rate at full deflection (rad/s; negative inverts)
+scale = [0.5, 0.3, 0.4, 0.6, 0.8]  # rate at full deflection (rad/s; negative inverts)
 deadman_button = 4       # held for motion
-estop_button = 1         # latches the e-stop (-1: none); reset stays a local action
-dead_zone = 0.05
+estop_button = 1         # latches the e-stop (-1: none)
+reset_button = -1        # must stay -1: an e-stop reset is a local operator action
+dead_zone = 0.05         # axis travel ignored around the centre
 
 [scene]
 bricks = []              # bricks on the work surface: [x_m, y_m, z_m, yaw_rad] each (base frame, y up)
