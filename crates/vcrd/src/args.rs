@@ -473,8 +473,14 @@ mod tests {
             other => panic!("{other:?}"),
         };
         let want = [0.0, 250.0, 1000.0];
-        assert_eq!(delays(&["vcrd", "eval-predictor", "--delays-ms", "0,250,1000"]), want);
-        assert_eq!(delays(&["vcrd", "eval-predictor", "--delays-ms", "0", "250", "1000"]), want);
+        assert_eq!(
+            delays(&["vcrd", "eval-predictor", "--delays-ms", "0,250,1000"]),
+            want
+        );
+        assert_eq!(
+            delays(&["vcrd", "eval-predictor", "--delays-ms", "0", "250", "1000"]),
+            want
+        );
         let help = Cli::command()
             .find_subcommand_mut("eval-predictor")
             .unwrap()
