@@ -70,7 +70,7 @@ impl Counters {
 
 /// A running gate.
 pub struct Gate {
-    runtime: tokio::runtime::Runtime,
+    accept: tokio::task::JoinHandle<()>,
     port: u16,
     counters: Arc<Counters>,
 }
@@ -130,8 +130,13 @@ impl Drop for Slot<'_> {
 }
 
 impl Gate {
-    /// Listens on the configured address for the Foxglove server on `inner_port`.
-    pub fn start(config: &LiveConfig, inner_port: u16) -> Result<Self, LiveError> {
+    /// Listens on the configured address for the Foxglove server on `inner_port`, on
+    /// `runtime` (the server's own).
+    pub fn start(
+        config: &LiveConfig,
+        inner_port: u16,
+        runtime: &tokio::runtime::Handle,
+    ) -> Result<Self, LiveError> {
         let beyond = !is_loopback(&config.host);
         let tls = if beyond {
             Some(tokio_rustls::TlsAcceptor::from(Arc::new(tls_config(
@@ -140,13 +145,6 @@ impl Gate {
         } else {
             None
         };
-        let runtime = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .thread_name("vcr-gate")
-            .enable_io()
-            .enable_time()
-            .build()
-            .map_err(LiveError::io("starting the gate's runtime"))?;
         let listener = runtime
             .block_on(TcpListener::bind((config.host.as_str(), config.port)))
             .map_err(|e| LiveError::Listen {
@@ -168,7 +166,7 @@ impl Gate {
             counters: counters.clone(),
             bad_tokens: Mutex::new(BadTokens::default()),
         });
-        runtime.spawn(async move {
+        let accept = runtime.spawn(async move {
             while let Ok((stream, from)) = listener.accept().await {
                 let shared = shared.clone();
                 tokio::spawn(async move {
@@ -178,7 +176,7 @@ impl Gate {
             }
         });
         Ok(Self {
-            runtime,
+            accept,
             port,
             counters,
         })
@@ -192,8 +190,9 @@ impl Gate {
         self.counters.snapshot()
     }
 
+    /// Stops accepting; the connections end with the runtime.
     pub fn stop(self) {
-        self.runtime.shutdown_background();
+        self.accept.abort();
     }
 }
 

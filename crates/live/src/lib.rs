@@ -31,6 +31,7 @@ pub struct LiveServer {
     ctx: Arc<Context>,
     handle: Option<WebSocketServerHandle>,
     gate: Option<gate::Gate>,
+    runtime: Option<tokio::runtime::Runtime>,
     port: u16,
 }
 
@@ -80,17 +81,31 @@ impl LiveServer {
                     joy: config.joy.clone(),
                 }));
         }
-        let handle = server.start_blocking().map_err(|e| LiveError::Listen {
-            host: config.host.clone(),
-            port: config.port,
-            why: e.to_string(),
-        })?;
-        let gate = gate::Gate::start(config, handle.port())?;
+        // One runtime on one worker thread for the server and its gate: every client's
+        // allocations come from one thread, so a flood of clients grows one allocator arena,
+        // not one per worker (docs/soak.md measured the difference).
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .thread_name("vcr-live")
+            .enable_io()
+            .enable_time()
+            .build()
+            .map_err(LiveError::io("starting the live server's runtime"))?;
+        let handle = server
+            .tokio_runtime(runtime.handle())
+            .start_blocking()
+            .map_err(|e| LiveError::Listen {
+                host: config.host.clone(),
+                port: config.port,
+                why: e.to_string(),
+            })?;
+        let gate = gate::Gate::start(config, handle.port(), runtime.handle())?;
         let port = gate.port();
         Ok(Self {
             ctx,
             handle: Some(handle),
             gate: Some(gate),
+            runtime: Some(runtime),
             port,
         })
     }
@@ -124,6 +139,9 @@ impl LiveServer {
         }
         if let Some(h) = self.handle.take() {
             h.stop().wait_blocking();
+        }
+        if let Some(r) = self.runtime.take() {
+            r.shutdown_background();
         }
     }
 }
