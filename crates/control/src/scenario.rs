@@ -40,7 +40,8 @@ pub struct Scenario {
     pub tolerances: Tolerances,
 }
 
-/// The operator's hand: stick rate in proportion to the error, up to a limit.
+/// The operator's hand: stick rate in proportion to the error, up to a limit; as `kind`
+/// says, at once (`proportional`) or as a person moves it (`human`).
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct OperatorModel {
@@ -50,6 +51,86 @@ pub struct OperatorModel {
     pub tolerance_rad: f64,
     /// A step that takes longer is abandoned (and the run reported as not completed).
     pub step_timeout_s: f64,
+    #[serde(default)]
+    pub kind: OperatorKind,
+    #[serde(default)]
+    pub human: HumanModel,
+}
+
+/// Which operator works the sticks.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OperatorKind {
+    /// The stick follows the error at once, every instant: a controller, not a person.
+    #[default]
+    Proportional,
+    /// Reaction time, a threshold below which nothing is corrected, a stick that cannot jump,
+    /// and move-and-wait: move a while, let go, wait until the picture settles, then correct.
+    Human,
+}
+
+/// A person at the sticks, as studies of delayed teleoperation describe them.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HumanModel {
+    /// What the operator acts on is what the display showed this long ago (s).
+    pub reaction_s: f64,
+    /// Each step's reaction time varies by up to this much either way (s).
+    pub reaction_spread_s: f64,
+    /// An error below this is not seen, so not corrected (rad, each joint).
+    pub threshold_rad: f64,
+    /// The stick travels at most this many full deflections a second.
+    pub stick_speed_per_s: f64,
+    /// How long one move lasts before the operator lets go to look (s, ±20 % per move).
+    pub move_s: f64,
+    /// The picture has settled when every shown joint moves slower than this (rad/s)...
+    pub still_rad_s: f64,
+    /// ...for this long (s).
+    pub settled_s: f64,
+    /// Seed of the variability, so that a run can be repeated.
+    pub seed: u64,
+}
+
+impl Default for HumanModel {
+    fn default() -> Self {
+        Self {
+            reaction_s: 0.25,
+            reaction_spread_s: 0.05,
+            threshold_rad: 0.004,
+            stick_speed_per_s: 4.0,
+            move_s: 0.8,
+            still_rad_s: 0.01,
+            settled_s: 0.3,
+            seed: 1,
+        }
+    }
+}
+
+impl HumanModel {
+    fn validate(&self) -> Result<(), String> {
+        let v = [
+            self.reaction_s,
+            self.reaction_spread_s,
+            self.threshold_rad,
+            self.stick_speed_per_s,
+            self.move_s,
+            self.still_rad_s,
+            self.settled_s,
+        ];
+        if v.iter().any(|x| !x.is_finite() || *x < 0.0) {
+            return Err("operator.human: every number must be finite and not negative".into());
+        }
+        if self.reaction_spread_s > self.reaction_s
+            || self.stick_speed_per_s <= 0.0
+            || self.move_s <= 0.0
+        {
+            return Err(
+                "operator.human: reaction_spread_s must not exceed reaction_s; stick_speed_per_s and move_s must be positive"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
 }
 
 #[derive(Clone, Copy, Debug, Deserialize, Serialize)]
@@ -139,7 +220,7 @@ impl Scenario {
         if self.settle_s < 0.0 || self.operator.step_timeout_s <= 0.0 {
             return Err("settle_s must not be negative, step_timeout_s must be positive".into());
         }
-        Ok(())
+        self.operator.human.validate()
     }
 
     /// The brick as the daemon's scene and the simulator take it: x, y, z, yaw.
@@ -235,6 +316,144 @@ pub struct ScenarioOperator {
     current: usize,
     step_started_s: Option<f64>,
     reached_s: Option<f64>,
+    human: Option<Human>,
+}
+
+/// A person's state between samples: what they have seen, what they are doing, where the
+/// stick is.
+#[derive(Debug)]
+struct Human {
+    model: HumanModel,
+    rng: rand::rngs::StdRng,
+    /// What the display showed, oldest first: (time, joints).
+    seen: std::collections::VecDeque<(f64, MachineJoints)>,
+    phase: Phase,
+    /// This step's reaction time.
+    reaction_s: f64,
+    stick: [f64; 5],
+    last_t_s: Option<f64>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Phase {
+    /// Sticks let go, watching; the picture has been still since then, if at all.
+    Looking { still_since_s: Option<f64> },
+    /// Moving until then.
+    Moving { until_s: f64 },
+}
+
+impl Human {
+    fn new(model: HumanModel) -> Self {
+        use rand::SeedableRng as _;
+        Self {
+            rng: rand::rngs::StdRng::seed_from_u64(model.seed),
+            reaction_s: model.reaction_s,
+            model,
+            seen: std::collections::VecDeque::new(),
+            phase: Phase::Looking {
+                still_since_s: None,
+            },
+            stick: [0.0; 5],
+            last_t_s: None,
+        }
+    }
+
+    /// A new step: look first, with this step's own reaction time.
+    fn begin_step(&mut self) {
+        use rand::Rng as _;
+        let spread = self.model.reaction_spread_s;
+        self.reaction_s = self.model.reaction_s + self.rng.random_range(-spread..=spread);
+        self.phase = Phase::Looking {
+            still_since_s: None,
+        };
+    }
+
+    /// What the display showed `ago` seconds before `t_s`: the newest sample no later.
+    fn shown_at(&self, t_s: f64) -> Option<&MachineJoints> {
+        self.seen
+            .iter()
+            .rev()
+            .find(|(t, _)| *t <= t_s)
+            .map(|(_, q)| q)
+    }
+
+    /// The perceived pose and whether the perceived picture is still.
+    fn perceive(&mut self, t_s: f64, shown: &MachineJoints) -> Option<(MachineJoints, bool)> {
+        self.seen.push_back((t_s, *shown));
+        // Keep a little more than the reaction time and the speed window.
+        let keep = self.model.reaction_s + self.model.reaction_spread_s + 0.5;
+        while self.seen.front().is_some_and(|(t, _)| *t < t_s - keep) {
+            self.seen.pop_front();
+        }
+        let now = *self.shown_at(t_s - self.reaction_s)?;
+        let before = *self.shown_at(t_s - self.reaction_s - 0.1)?;
+        let still = now
+            .to_array()
+            .iter()
+            .zip(before.to_array())
+            .all(|(a, b)| (a - b).abs() / 0.1 < self.model.still_rad_s);
+        Some((now, still))
+    }
+
+    /// The stick this sample: towards `want`, no faster than a hand moves it.
+    fn move_stick(&mut self, t_s: f64, want: [f64; 5], full: &[f64; 5]) -> [f64; 5] {
+        let dt = self.last_t_s.map_or(0.0, |l| (t_s - l).max(0.0));
+        self.last_t_s = Some(t_s);
+        for k in 0..5 {
+            let step = self.model.stick_speed_per_s * full[k] * dt;
+            self.stick[k] += (want[k] - self.stick[k]).clamp(-step, step);
+        }
+        self.stick
+    }
+
+    /// One sample: the stick rates, or `None` once the perceived error is below the
+    /// threshold with the picture settled (the step is reached, as far as the eye can tell).
+    fn act(
+        &mut self,
+        t_s: f64,
+        shown: &MachineJoints,
+        target: &MachineJoints,
+        gain: f64,
+        full: &[f64; 5],
+    ) -> Option<[f64; 5]> {
+        use rand::Rng as _;
+        let Some((seen, still)) = self.perceive(t_s, shown) else {
+            return Some(self.move_stick(t_s, [0.0; 5], full));
+        };
+        let err: [f64; 5] = core::array::from_fn(|k| target.to_array()[k] - seen.to_array()[k]);
+        let visible = err.iter().any(|e| e.abs() >= self.model.threshold_rad);
+        let want = match self.phase {
+            Phase::Moving { until_s } if t_s < until_s && visible => {
+                core::array::from_fn(|k| (gain * err[k]).clamp(-full[k], full[k]))
+            }
+            Phase::Moving { .. } => {
+                self.phase = Phase::Looking {
+                    still_since_s: None,
+                };
+                [0.0; 5]
+            }
+            Phase::Looking { still_since_s } => {
+                let since = if still {
+                    still_since_s.or(Some(t_s))
+                } else {
+                    None
+                };
+                self.phase = Phase::Looking {
+                    still_since_s: since,
+                };
+                let settled = since.is_some_and(|s| t_s - s >= self.model.settled_s);
+                if settled && !visible && self.stick.iter().all(|s| *s == 0.0) {
+                    return None;
+                }
+                if settled && visible {
+                    let m = self.model.move_s * self.rng.random_range(0.8..=1.2);
+                    self.phase = Phase::Moving { until_s: t_s + m };
+                }
+                [0.0; 5]
+            }
+        };
+        Some(self.move_stick(t_s, want, full))
+    }
 }
 
 impl ScenarioOperator {
@@ -246,6 +465,8 @@ impl ScenarioOperator {
             current: 0,
             step_started_s: None,
             reached_s: None,
+            human: (scenario.operator.kind == OperatorKind::Human)
+                .then(|| Human::new(scenario.operator.human.clone())),
         })
     }
 
@@ -266,9 +487,28 @@ impl ScenarioOperator {
         let Some(q) = shown else {
             return Act::Input(hold);
         };
+        if self.step_started_s.is_none()
+            && let Some(h) = &mut self.human
+        {
+            h.begin_step();
+        }
         let started = *self.step_started_s.get_or_insert(t_s);
         let err: [f64; 5] = core::array::from_fn(|k| step.target.to_array()[k] - q.to_array()[k]);
-        let close = err.iter().all(|e| e.abs() < self.model.tolerance_rad);
+        let human_rates = match &mut self.human {
+            Some(h) if self.reached_s.is_none() => h.act(
+                t_s,
+                q,
+                &step.target,
+                self.model.gain_per_s,
+                &self.model.max_rate_rad_s,
+            ),
+            _ => None,
+        };
+        let close = match &self.human {
+            // As far as the eye can tell: the human says when.
+            Some(_) => human_rates.is_none(),
+            None => err.iter().all(|e| e.abs() < self.model.tolerance_rad),
+        };
         if close && self.reached_s.is_none() {
             self.reached_s = Some(t_s);
         }
@@ -295,9 +535,11 @@ impl ScenarioOperator {
             self.current = self.steps.len();
             return Act::Abandoned(step.name);
         }
-        let rates = core::array::from_fn(|k| {
-            let m = self.model.max_rate_rad_s[k];
-            (self.model.gain_per_s * err[k]).clamp(-m, m)
+        let rates = human_rates.unwrap_or_else(|| {
+            core::array::from_fn(|k| {
+                let m = self.model.max_rate_rad_s[k];
+                (self.model.gain_per_s * err[k]).clamp(-m, m)
+            })
         });
         Act::Input(OperatorInput { rates, ..hold })
     }
@@ -312,6 +554,104 @@ mod tests {
             &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/scenarios/paper_iv.toml"),
         )
         .unwrap()
+    }
+
+    fn human(seed: u64) -> (ScenarioOperator, Vec<Step>) {
+        let mut s = scenario();
+        s.operator.kind = OperatorKind::Human;
+        s.operator.human.seed = seed;
+        let robot = Robot::builtin().unwrap();
+        let op = ScenarioOperator::new(&s, &robot).unwrap();
+        let steps = s.steps(&robot).unwrap();
+        (op, steps)
+    }
+
+    fn rates(a: Act) -> [f64; 5] {
+        match a {
+            Act::Input(i) | Act::Instant(_, i) => i.rates,
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// The first step's target, off by `by` on every joint.
+    fn off(steps: &[Step], by: f64) -> MachineJoints {
+        MachineJoints::from_array(steps[0].target.to_array().map(|v| v - by))
+    }
+
+    #[test]
+    fn a_human_reacts_late_moves_a_while_then_lets_go_to_look() {
+        let (mut op, steps) = human(1);
+        // A picture that never changes: as if the machine answered nothing (a long delay).
+        let shown = off(&steps, 0.2);
+        let mut first_move = None;
+        let mut let_go = None;
+        for k in 0..400 {
+            let t = f64::from(k) * 0.01;
+            let moving = rates(op.act(t, Some(&shown))).iter().any(|r| *r != 0.0);
+            match (moving, first_move, let_go) {
+                (true, None, _) => first_move = Some(t),
+                (false, Some(_), None) => let_go = Some(t),
+                _ => {}
+            }
+        }
+        let (first, go) = (first_move.unwrap(), let_go.unwrap());
+        // Reaction (0.2–0.3 s) and a settled picture (0.3 s) before the first move...
+        assert!(first >= 0.5, "moved at {first} s");
+        // ...then a move of 0.8 s ± 20 % (and the stick's way back), then hands off though
+        // the error is still there.
+        assert!((0.6..1.3).contains(&(go - first)), "moved {first}..{go} s");
+    }
+
+    #[test]
+    fn a_human_waits_while_the_picture_still_moves() {
+        let (mut op, steps) = human(2);
+        let mut q = off(&steps, 0.2);
+        let mut moved_while_it_moved = 0;
+        for k in 0..300 {
+            let t = f64::from(k) * 0.01;
+            // After 1 s the shown robot drifts on its own (a lagging picture catching up).
+            if t > 1.0 {
+                q = MachineJoints::from_array(q.to_array().map(|v| v + 0.001));
+            }
+            let r = rates(op.act(t, Some(&q)));
+            if t > 2.0 && r.iter().any(|r| *r != 0.0) {
+                moved_while_it_moved += 1;
+            }
+        }
+        assert_eq!(
+            moved_while_it_moved, 0,
+            "corrected while the picture was moving"
+        );
+    }
+
+    #[test]
+    fn a_human_does_not_correct_what_they_cannot_see() {
+        let (mut op, steps) = human(3);
+        let threshold = HumanModel::default().threshold_rad;
+        let shown = off(&steps, 0.5 * threshold);
+        assert_eq!(op.step_name(), Some("approach"));
+        for k in 0..100 {
+            let r = rates(op.act(f64::from(k) * 0.01, Some(&shown)));
+            assert!(r.iter().all(|r| *r == 0.0), "{r:?}");
+            if op.step_name() != Some("approach") {
+                break;
+            }
+        }
+        // Reached as far as the eye can tell, without a correction.
+        assert_eq!(op.step_name(), Some("descend"));
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_operator_and_another_seed_another() {
+        let run = |seed| {
+            let (mut op, steps) = human(seed);
+            let shown = off(&steps, 0.2);
+            (0..300)
+                .map(|k| rates(op.act(f64::from(k) * 0.01, Some(&shown))))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(run(5), run(5));
+        assert_ne!(run(5), run(6));
     }
 
     #[test]
