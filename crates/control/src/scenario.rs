@@ -83,9 +83,10 @@ pub struct HumanModel {
     pub stick_speed_per_s: f64,
     /// How long one move lasts before the operator lets go to look (s, ±20 % per move).
     pub move_s: f64,
-    /// The picture has settled when every shown joint moves slower than this (rad/s)...
-    pub still_rad_s: f64,
-    /// ...for this long (s).
+    /// The picture is still when no shown joint moved by the threshold within this window
+    /// (s): motion below it is not seen, as sensor noise is not...
+    pub glance_s: f64,
+    /// ...and it has settled when it has been still this long (s).
     pub settled_s: f64,
     /// Seed of the variability, so that a run can be repeated.
     pub seed: u64,
@@ -99,7 +100,7 @@ impl Default for HumanModel {
             threshold_rad: 0.004,
             stick_speed_per_s: 4.0,
             move_s: 0.8,
-            still_rad_s: 0.01,
+            glance_s: 0.2,
             settled_s: 0.3,
             seed: 1,
         }
@@ -114,7 +115,7 @@ impl HumanModel {
             self.threshold_rad,
             self.stick_speed_per_s,
             self.move_s,
-            self.still_rad_s,
+            self.glance_s,
             self.settled_s,
         ];
         if v.iter().any(|x| !x.is_finite() || *x < 0.0) {
@@ -123,9 +124,10 @@ impl HumanModel {
         if self.reaction_spread_s > self.reaction_s
             || self.stick_speed_per_s <= 0.0
             || self.move_s <= 0.0
+            || self.glance_s <= 0.0
         {
             return Err(
-                "operator.human: reaction_spread_s must not exceed reaction_s; stick_speed_per_s and move_s must be positive"
+                "operator.human: reaction_spread_s must not exceed reaction_s; stick_speed_per_s, move_s and glance_s must be positive"
                     .into(),
             );
         }
@@ -381,17 +383,17 @@ impl Human {
     fn perceive(&mut self, t_s: f64, shown: &MachineJoints) -> Option<(MachineJoints, bool)> {
         self.seen.push_back((t_s, *shown));
         // Keep a little more than the reaction time and the speed window.
-        let keep = self.model.reaction_s + self.model.reaction_spread_s + 0.5;
+        let keep = self.model.reaction_s + self.model.reaction_spread_s + self.model.glance_s + 0.1;
         while self.seen.front().is_some_and(|(t, _)| *t < t_s - keep) {
             self.seen.pop_front();
         }
         let now = *self.shown_at(t_s - self.reaction_s)?;
-        let before = *self.shown_at(t_s - self.reaction_s - 0.1)?;
+        let before = *self.shown_at(t_s - self.reaction_s - self.model.glance_s)?;
         let still = now
             .to_array()
             .iter()
             .zip(before.to_array())
-            .all(|(a, b)| (a - b).abs() / 0.1 < self.model.still_rad_s);
+            .all(|(a, b)| (a - b).abs() < self.model.threshold_rad);
         Some((now, still))
     }
 
@@ -600,6 +602,24 @@ mod tests {
         // ...then a move of 0.8 s ± 20 % (and the stick's way back), then hands off though
         // the error is still there.
         assert!((0.6..1.3).contains(&(go - first)), "moved {first}..{go} s");
+    }
+
+    #[test]
+    fn sensor_noise_below_the_threshold_is_a_still_picture() {
+        let (mut op, steps) = human(4);
+        let threshold = HumanModel::default().threshold_rad;
+        let base = off(&steps, 0.2);
+        let moved = (0..200).any(|k| {
+            let jitter = if k % 2 == 0 { 0.3 } else { -0.3 } * threshold;
+            let shown = MachineJoints::from_array(base.to_array().map(|v| v + jitter));
+            rates(op.act(f64::from(k) * 0.01, Some(&shown)))
+                .iter()
+                .any(|r| *r != 0.0)
+        });
+        assert!(
+            moved,
+            "a jittering picture was never still enough to act on"
+        );
     }
 
     #[test]
