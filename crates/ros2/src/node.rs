@@ -122,8 +122,8 @@ fn subscription<M: RosType + 'static>(
     name: &Name,
     domain: u16,
 ) -> Result<Subscription<M>, Ros2Error> {
-    // Reliable keep-last-10 subscribers match both reliable and best-effort... no: a reliable
-    // reader refuses best-effort writers, so take input best-effort, which matches both.
+    // Best effort: a reliable reader refuses best-effort writers (joy_node's default), while
+    // a best-effort reader matches writers of both kinds.
     let q = QosProfile::subscription_default().history(History::KeepLast { depth: 10 });
     let topic = node
         .create_topic(name, M::type_name(), &q)
