@@ -122,7 +122,7 @@ fn subscription<M: RosType + 'static>(
     name: &Name,
     domain: u16,
 ) -> Result<Subscription<M>, Ros2Error> {
-    // Best effort: a reliable reader refuses best-effort writers (joy_node's default), while
+    // Best effort: a reliable reader refuses best-effort writers, while
     // a best-effort reader matches writers of both kinds.
     let q = QosProfile::subscription_default().history(History::KeepLast { depth: 10 });
     let topic = node
