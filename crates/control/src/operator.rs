@@ -94,12 +94,10 @@ impl JoyMapping {
         Ok(())
     }
 
-    /// One Joy message as operator input (joint mode). Axes beyond ±1 or not finite are
-    /// refused; axes and buttons the message lacks read as centred and released.
-    pub fn input(&self, axes: &[f64], buttons: &[i64]) -> Result<OperatorInput, String> {
-        if let Some(a) = axes.iter().find(|a| !a.is_finite() || a.abs() > 1.0) {
-            return Err(format!("joy axis value {a} is not within ±1"));
-        }
+    /// One Joy message as operator input (joint mode); axes and buttons the message lacks
+    /// read as centred and released. A corrupt axis (NaN, far beyond ±1) gives a rate that
+    /// [`OperatorInput::validate`] refuses and counts, as for every input.
+    pub fn input(&self, axes: &[f64], buttons: &[i64]) -> OperatorInput {
         let axis = |k: i32| {
             usize::try_from(k)
                 .ok()
@@ -113,7 +111,7 @@ impl JoyMapping {
                 .and_then(|k| buttons.get(k))
                 .is_some_and(|b| *b != 0)
         };
-        Ok(OperatorInput {
+        OperatorInput {
             mode: Mode::Joint,
             rates: core::array::from_fn(|k| {
                 let a = axis(self.axes[k]);
@@ -126,7 +124,7 @@ impl JoyMapping {
             deadman: button(self.deadman_button),
             estop: button(self.estop_button),
             reset: button(self.reset_button),
-        })
+        }
     }
 }
 
@@ -138,27 +136,19 @@ impl OperatorInput {
     /// send it, in ROS's `world` frame (z up, REP 103): `linear` is the fingertip velocity
     /// (m/s), `angular.y` the pitch rate and `angular.x` the opening rate (rad/s). A zero twist
     /// is a released deadman, as teleop nodes send when their enable button is let go; any
-    /// motion holds it. Refuses values that are not finite or beyond [`MAX_INPUT_RATE`].
-    pub fn from_twist(linear: [f64; 3], angular: [f64; 3]) -> Result<Self, String> {
-        if let Some(v) = linear
-            .iter()
-            .chain(&angular)
-            .find(|v| !v.is_finite() || v.abs() > MAX_INPUT_RATE)
-        {
-            return Err(format!(
-                "twist value {v} is not a finite number within ±{MAX_INPUT_RATE}"
-            ));
-        }
+    /// motion holds it. Values are taken as they come: a corrupt one (NaN, out of range) is
+    /// refused and counted where every input is, by [`OperatorInput::validate`] in safety.
+    pub fn from_twist(linear: [f64; 3], angular: [f64; 3]) -> Self {
         let base_from_world = kinematics::urdf::world_from_base().inverse();
         let v = base_from_world * nalgebra::Vector3::from(linear);
         let rates = [v.x, v.y, v.z, angular[1], angular[0]];
-        Ok(Self {
+        Self {
             mode: Mode::Cartesian,
             rates,
             deadman: rates.iter().any(|r| *r != 0.0),
             estop: false,
             reset: false,
-        })
+        }
     }
 
     /// Refuses NaN, infinite and out-of-range rates.

@@ -178,7 +178,7 @@ pub struct RecordSender {
     tap: Option<Tap>,
 }
 
-/// A second consumer of the state records (ticks, safety, link and loop; no text or images),
+/// A second consumer of the state records (ticks, link and loop; no text or images),
 /// with its own bounded queue and drop count, taking ticks at most at its own rate: the ROS
 /// publisher. Like the recorder's queue, it never blocks the producer.
 #[derive(Clone, Debug)]
@@ -228,7 +228,7 @@ impl Tap {
                 }
                 due
             }
-            Record::Safety { .. } | Record::Link { .. } | Record::Loop { .. } => true,
+            Record::Link { .. } | Record::Loop { .. } => true,
             _ => false,
         };
         if wanted && self.tx.try_send(r.clone()).is_err() {

@@ -188,17 +188,16 @@ pub fn input_from_panel(
     match schema_name.rsplit('/').next()? {
         "Joy" => {
             let m: Joy = serde_json::from_slice(payload).ok()?;
-            joy.input(&m.axes, &m.buttons).ok()
+            Some(joy.input(&m.axes, &m.buttons))
         }
         // Read as ROS's cmd_vel is: world frame, a zero twist releases the deadman, and when
         // the panel stops publishing the stale-input rule stops the machine.
         "Twist" => {
             let m: Twist = serde_json::from_slice(payload).ok()?;
-            OperatorInput::from_twist(
+            Some(OperatorInput::from_twist(
                 [m.linear.x, m.linear.y, m.linear.z],
                 [m.angular.x, m.angular.y, m.angular.z],
-            )
-            .ok()
+            ))
         }
         _ => None,
     }

@@ -9,7 +9,7 @@ use control::operator::{JoyMapping, OperatorInput};
 use crate::msg::{Joy, Twist};
 
 /// A Twist, as [`OperatorInput::from_twist`] reads it (world frame, a zero twist releases).
-pub fn from_twist(t: &Twist) -> Result<OperatorInput, String> {
+pub fn from_twist(t: &Twist) -> OperatorInput {
     OperatorInput::from_twist(
         [t.linear.x, t.linear.y, t.linear.z],
         [t.angular.x, t.angular.y, t.angular.z],
@@ -17,7 +17,7 @@ pub fn from_twist(t: &Twist) -> Result<OperatorInput, String> {
 }
 
 /// A Joy message through the mapping: joint rates, the deadman button, the e-stop button.
-pub fn from_joy(j: &Joy, map: &JoyMapping) -> Result<OperatorInput, String> {
+pub fn from_joy(j: &Joy, map: &JoyMapping) -> OperatorInput {
     let axes: Vec<f64> = j.axes.iter().map(|a| f64::from(*a)).collect();
     let buttons: Vec<i64> = j.buttons.iter().map(|b| i64::from(*b)).collect();
     map.input(&axes, &buttons)
@@ -47,12 +47,12 @@ mod tests {
             },
             ..Twist::default()
         };
-        let i = from_twist(&up).unwrap();
+        let i = from_twist(&up);
         assert_eq!(i.mode, Mode::Cartesian);
         assert!(i.deadman);
         // The base frame's y is up.
         assert!((i.rates[1] - 0.1).abs() < 1e-12 && i.rates[0].abs() < 1e-12);
-        assert!(!from_twist(&Twist::default()).unwrap().deadman);
+        assert!(!from_twist(&Twist::default()).deadman);
         let bad = Twist {
             angular: V3 {
                 x: f64::NAN,
@@ -60,7 +60,8 @@ mod tests {
             },
             ..Twist::default()
         };
-        assert!(from_twist(&bad).is_err());
+        // Refused where every input is: by safety's check.
+        assert!(from_twist(&bad).validate().is_err());
     }
 
     #[test]
@@ -71,20 +72,20 @@ mod tests {
             buttons: vec![0; 11],
             ..Joy::default()
         };
-        let i = from_joy(&j, &map).unwrap();
+        let i = from_joy(&j, &map);
         assert!(!i.deadman && !i.estop && !i.reset);
         assert!((i.rates[0] - 0.5).abs() < 1e-12);
         assert!(i.rates[1] == 0.0, "inside the dead zone");
         assert!((i.rates[2] + 0.2).abs() < 1e-7);
         j.buttons[4] = 1;
         j.buttons[1] = 1;
-        let i = from_joy(&j, &map).unwrap();
+        let i = from_joy(&j, &map);
         assert!(i.deadman && i.estop);
         j.axes[0] = f32::INFINITY;
-        assert!(from_joy(&j, &map).is_err());
+        assert!(from_joy(&j, &map).validate().is_err());
         // A short message is read as released controls, not refused.
         let short = Joy::default();
-        assert!(!from_joy(&short, &map).unwrap().deadman);
+        assert!(!from_joy(&short, &map).deadman);
     }
 
     #[test]

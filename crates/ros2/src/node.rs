@@ -34,9 +34,9 @@ pub struct Ros2Stats {
     pub publish_failures: u64,
     /// Records the publishing thread's queue refused.
     pub dropped: u64,
-    /// Operator input messages taken, refused as invalid, and refused by a full input queue.
+    /// Operator input messages taken, and those a full input queue refused (invalid values
+    /// are refused and counted by safety, as for every input: `bad_inputs` in the summary).
     pub inputs: u64,
-    pub inputs_refused: u64,
     pub inputs_dropped: u64,
 }
 
@@ -46,7 +46,7 @@ pub struct InputSink {
     pub tx: SyncSender<(u64, OperatorInput)>,
     pub clock: wire::MonotonicClock,
     /// Twist and Joy drive the machine (`input.kind = "ros2"`); otherwise only the e-stop
-    /// topic is read.
+    /// topic is subscribed to.
     pub drive: bool,
 }
 
@@ -78,13 +78,14 @@ struct Publishers {
     joint_states: Vec<(Machine, Publisher<JointState>)>,
     tf: Publisher<TfMessage>,
     diagnostics: Publisher<DiagnosticArray>,
-    _description: Publisher<StringMsg>,
+    /// Kept for the latched sample: late subscribers get it from this writer.
+    description: Publisher<StringMsg>,
 }
 
+/// The e-stop topic, always; Twist and Joy only where they drive the machine.
 struct Subscriptions {
-    twist: Subscription<Twist>,
-    joy: Subscription<Joy>,
     estop: Subscription<BoolMsg>,
+    drive: Option<(Subscription<Twist>, Subscription<Joy>)>,
 }
 
 /// A topic name under a namespace; `topic` may hold slashes (`virtual/joint_states`).
@@ -134,13 +135,13 @@ fn subscription<M: RosType + 'static>(
 
 impl Ros2Node {
     /// Joins the domain as `/<namespace>/vcrd`, publishes the robot description and starts the
-    /// publishing thread (and the input thread where `input` is given).
+    /// publishing thread and the input thread.
     pub fn start(
         config: &Ros2Config,
         robot: &Robot,
         urdf: String,
         epoch_ns: u64,
-        input: Option<InputSink>,
+        input: InputSink,
         recorder: Option<Arc<AtomicU64>>,
     ) -> Result<Self, Ros2Error> {
         let ns_name = config.namespace_for(&robot.description().name);
@@ -184,25 +185,28 @@ impl Ros2Node {
             joint_states,
             tf: publisher(&mut node, &name("/", "tf")?, TF_QOS, domain)?,
             diagnostics: publisher(&mut node, &name("/", "diagnostics")?, STATE_QOS, domain)?,
-            _description: description,
+            description,
         };
         let stats = Arc::new(Mutex::new(Ros2Stats {
             namespace: ns_name.clone(),
             domain_id: domain,
             ..Ros2Stats::default()
         }));
-        if pubs._description.publish(StringMsg { data: urdf }).is_err() {
+        if pubs.description.publish(StringMsg { data: urdf }).is_err() {
             bump(&stats, |s| s.publish_failures += 1);
         } else {
             bump(&stats, |s| s.published += 1);
         }
-        let subs = match &input {
-            Some(_) => Some(Subscriptions {
-                twist: subscription(&mut node, &name(&ns, "cmd_vel")?, domain)?,
-                joy: subscription(&mut node, &name(&ns, "joy")?, domain)?,
-                estop: subscription(&mut node, &name(&ns, "estop")?, domain)?,
-            }),
-            None => None,
+        let subs = Subscriptions {
+            estop: subscription(&mut node, &name(&ns, "estop")?, domain)?,
+            drive: if input.drive {
+                Some((
+                    subscription(&mut node, &name(&ns, "cmd_vel")?, domain)?,
+                    subscription(&mut node, &name(&ns, "joy")?, domain)?,
+                ))
+            } else {
+                None
+            },
         };
 
         let (tap, records) = Tap::channel(config.queue_len, config.rate_hz);
@@ -227,22 +231,17 @@ impl Ros2Node {
                     );
                 })?
         };
-        let input = match (input, subs) {
-            (Some(sink), Some(subs)) => {
-                let (quit, stats, joy) = (quit.clone(), stats.clone(), config.joy.clone());
-                Some(
-                    std::thread::Builder::new()
-                        .name("vcr-ros2-input".into())
-                        .spawn(move || input_loop(subs, &sink, &joy, &quit, &stats))?,
-                )
-            }
-            _ => None,
+        let input = {
+            let (quit, stats, joy) = (quit.clone(), stats.clone(), config.joy.clone());
+            std::thread::Builder::new()
+                .name("vcr-ros2-input".into())
+                .spawn(move || input_loop(subs, &input, &joy, &quit, &stats))?
         };
         Ok(Self {
             tap,
             quit,
             publisher: Some(publisher),
-            input,
+            input: Some(input),
             stats,
         })
     }
@@ -299,9 +298,6 @@ fn publish_loop(
         match records.recv_timeout(Duration::from_millis(250)) {
             Ok(Record::Tick(t)) => {
                 health.tick = Some(t);
-                health.estop_latched = t.estop_latched;
-                health.link_alarm = t.link_alarm;
-                health.reasons = t.decision.reasons;
                 let mut tf = Vec::with_capacity(40);
                 for (which, p) in &pubs.joint_states {
                     if let Some(q) = which.of(&t) {
@@ -312,16 +308,6 @@ fn publish_loop(
                 if !tf.is_empty() {
                     count(stats, pubs.tf.publish(TfMessage { transforms: tf }));
                 }
-            }
-            Ok(Record::Safety {
-                reasons,
-                estop_latched,
-                link_alarm,
-                ..
-            }) => {
-                health.reasons = reasons;
-                health.estop_latched = estop_latched;
-                health.link_alarm = link_alarm;
             }
             Ok(Record::Link { stats: l, .. }) => health.link = Some(l),
             Ok(Record::Loop {
@@ -361,24 +347,24 @@ fn input_loop(
         return;
     };
     let registry = poll.registry();
-    let registered = registry
-        .register(&mut subs.twist, TWIST, Interest::READABLE)
-        .and_then(|()| registry.register(&mut subs.joy, JOY, Interest::READABLE))
-        .and_then(|()| registry.register(&mut subs.estop, ESTOP, Interest::READABLE));
+    let mut registered = registry.register(&mut subs.estop, ESTOP, Interest::READABLE);
+    if let Some((twist, joy_sub)) = &mut subs.drive {
+        registered = registered
+            .and_then(|()| registry.register(twist, TWIST, Interest::READABLE))
+            .and_then(|()| registry.register(joy_sub, JOY, Interest::READABLE));
+    }
     if registered.is_err() {
         return;
     }
     let mut events = Events::with_capacity(8);
-    let give = |i: Result<Option<OperatorInput>, String>| {
-        bump(stats, |s| match i {
-            Ok(Some(i)) => {
-                s.inputs += 1;
-                if sink.tx.try_send((sink.clock.now_us(), i)).is_err() {
-                    s.inputs_dropped += 1;
-                }
+    let give = |i: Option<OperatorInput>| {
+        bump(stats, |s| {
+            s.inputs += 1;
+            if let Some(i) = i
+                && sink.tx.try_send((sink.clock.now_us(), i)).is_err()
+            {
+                s.inputs_dropped += 1;
             }
-            Ok(None) => s.inputs += 1,
-            Err(_) => s.inputs_refused += 1,
         });
     };
     while !quit.load(Ordering::Relaxed) {
@@ -390,21 +376,15 @@ fn input_loop(
         }
         // Registrations are edge-triggered: take everything each time, whatever woke us.
         while let Ok(Some((e, _))) = subs.estop.take() {
-            give(Ok(crate::input::from_estop(e.data)));
+            give(crate::input::from_estop(e.data));
         }
-        while let Ok(Some((t, _))) = subs.twist.take() {
-            give(if sink.drive {
-                crate::input::from_twist(&t).map(Some)
-            } else {
-                Ok(None)
-            });
-        }
-        while let Ok(Some((j, _))) = subs.joy.take() {
-            give(if sink.drive {
-                crate::input::from_joy(&j, joy).map(Some)
-            } else {
-                Ok(None)
-            });
+        if let Some((twist, joy_sub)) = &subs.drive {
+            while let Ok(Some((t, _))) = twist.take() {
+                give(Some(crate::input::from_twist(&t)));
+            }
+            while let Ok(Some((j, _))) = joy_sub.take() {
+                give(Some(crate::input::from_joy(&j, joy)));
+            }
         }
     }
 }

@@ -183,10 +183,8 @@ fn transform(p: &Isometry3<f64>) -> Transform {
 /// The latest link, safety, loop and recorder state, as the records report it.
 #[derive(Clone, Debug, Default)]
 pub struct Health {
+    /// The newest tick: the machines, the delays and the safety state.
     pub tick: Option<TickRecord>,
-    pub reasons: u32,
-    pub estop_latched: bool,
-    pub link_alarm: bool,
     pub link: Option<wire::LinkStats>,
     pub late_p99_us: f64,
     pub commands_dropped: u64,
@@ -219,8 +217,11 @@ impl Health {
                 hardware_id: namespace.to_owned(),
                 values,
             };
-        let up = self.tick.and_then(|t| t.uplink_ms);
-        let down = self.tick.and_then(|t| t.downlink_ms);
+        let t = self.tick.unwrap_or_default();
+        let (reasons, estop_latched, link_alarm) =
+            (t.decision.reasons, t.estop_latched, t.link_alarm);
+        let up = t.uplink_ms;
+        let down = t.downlink_ms;
         let mut link_values = vec![kv("uplink_ms", ms(up)), kv("downlink_ms", ms(down))];
         if let Some(l) = &self.link {
             link_values.extend([
@@ -245,7 +246,7 @@ impl Health {
                 "no state yet".into(),
                 link_values,
             )
-        } else if self.link_alarm {
+        } else if link_alarm {
             status(
                 DiagnosticStatus::ERROR,
                 "link",
@@ -260,9 +261,9 @@ impl Health {
                 link_values,
             )
         };
-        let safety_level = if self.estop_latched || self.link_alarm {
+        let safety_level = if estop_latched || link_alarm {
             DiagnosticStatus::ERROR
-        } else if self.reasons != 0 {
+        } else if reasons != 0 {
             DiagnosticStatus::WARN
         } else {
             DiagnosticStatus::OK
@@ -270,15 +271,15 @@ impl Health {
         let safety = status(
             safety_level,
             "safety",
-            control::safety::status_text(self.reasons, self.estop_latched, self.link_alarm),
+            control::safety::status_text(reasons, estop_latched, link_alarm),
             vec![
                 kv(
                     "reasons",
-                    control::safety::reason::names(self.reasons)
+                    control::safety::reason::names(reasons)
                         .collect::<Vec<_>>()
                         .join(", "),
                 ),
-                kv("estop_latched", self.estop_latched),
+                kv("estop_latched", estop_latched),
             ],
         );
         let control_loop = status(
@@ -392,10 +393,13 @@ mod tests {
 
     #[test]
     fn diagnostics_say_the_safety_state_in_words() {
-        let h = Health {
-            tick: Some(TickRecord::default()),
+        let mut tick = TickRecord {
             estop_latched: true,
-            reasons: control::safety::reason::ESTOP,
+            ..TickRecord::default()
+        };
+        tick.decision.reasons = control::safety::reason::ESTOP;
+        let h = Health {
+            tick: Some(tick),
             ..Health::default()
         };
         let d = h.diagnostics("m1", Time::default());

@@ -130,7 +130,7 @@ fn the_machine_is_in_the_ros_graph_and_a_twist_from_it_drives_the_machine() {
     let summary = d.interrupt();
     let ros = &summary["ros2"];
     assert!(ros["inputs"].as_u64().unwrap() > 50, "{ros}");
-    assert_eq!(ros["inputs_refused"], 0);
+    assert_eq!(summary["bad_inputs"], 0, "every ROS input was a valid one");
     assert!(ros["published"].as_u64().unwrap() > 100, "{ros}");
 }
 

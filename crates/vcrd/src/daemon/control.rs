@@ -48,6 +48,8 @@ pub struct LoopSummary {
     /// Tick lateness p50, p99 and max.
     pub lateness_us: [f64; 3],
     pub commands_dropped: u64,
+    /// Operator inputs safety refused as corrupt (NaN, out of range), from any source.
+    pub bad_inputs: u64,
     /// What the telemetry plausibility check rejected or dropped.
     pub telemetry_check: control::telemetry_check::TelemetryCheckStats,
 }
@@ -58,6 +60,7 @@ impl Default for LoopSummary {
             ticks: 0,
             lateness_us: [f64::NAN; 3],
             commands_dropped: 0,
+            bad_inputs: 0,
             telemetry_check: Default::default(),
         }
     }
@@ -281,6 +284,7 @@ pub fn control_loop(
                 ticks,
                 lateness_us: [p50, p99, max],
                 commands_dropped: dropped,
+                bad_inputs: core.safety.bad_inputs(),
                 telemetry_check: core.telemetry_check.stats,
             };
         }

@@ -51,6 +51,8 @@ pub struct RunSummary {
     pub input_to_wire_us: [f64; 3],
     pub commands_sent: u64,
     pub commands_dropped: u64,
+    /// Operator inputs refused as corrupt (NaN, out of range), whatever their source.
+    pub bad_inputs: u64,
     pub telemetry_received: u64,
     /// Telemetry the plausibility check dropped (duplicates, reordered) or rejected (frozen,
     /// backwards, jumping), and the robot restarts and clock steps it saw.
@@ -275,6 +277,7 @@ pub fn run_config(
         input_to_wire_us: [w50, w99, wmax],
         commands_sent: sent,
         commands_dropped: looped.commands_dropped,
+        bad_inputs: looped.bad_inputs,
         telemetry_check: looped.telemetry_check,
         telemetry_received: telemetry_count.load(Ordering::Relaxed),
         prediction_error_mm: error_stats(watched.errors),

@@ -146,7 +146,7 @@ fn start_ros2(
         robot,
         urdf,
         epoch_ns,
-        Some(sink),
+        sink,
         recorder
             .filter(|_| config.record.enabled)
             .map(|r| r.sender.drop_counter()),
