@@ -608,13 +608,8 @@ impl Scene {
     /// The least hull distance over link pairs: each pair's exact distance (or its box gap
     /// beyond [`EXACT_CLEARANCE_M`]), the same as taking every pair, but a pair whose box gap
     /// is already no less than the least found is never queried exactly.
-    fn min_distance(&self, pairs: &[(usize, usize)]) -> f64 {
-        let mut gaps = [(0.0, 0, 0); 8];
-        let n = pairs.len().min(gaps.len());
-        for (g, &(a, b)) in gaps.iter_mut().zip(pairs) {
-            *g = (self.hull_gap(a, b), a, b);
-        }
-        let gaps = &mut gaps[..n];
+    fn min_distance<const N: usize>(&self, pairs: [(usize, usize); N]) -> f64 {
+        let mut gaps = pairs.map(|(a, b)| (self.hull_gap(a, b), a, b));
         gaps.sort_unstable_by(|x, y| x.0.total_cmp(&y.0));
         let mut best = f64::INFINITY;
         for &(gap, a, b) in gaps.iter() {
@@ -689,10 +684,10 @@ impl Scene {
         Clearances {
             gripper_surface_m: min_over(&to_surface),
             arm_surface_m: to_surface(3),
-            gripper_boom_m: self.min_distance(&[(4, 2), (5, 2), (6, 2)]),
+            gripper_boom_m: self.min_distance([(4, 2), (5, 2), (6, 2)]),
             gripper_arm_m: tip_to_arm,
-            gripper_base_m: self.min_distance(&[(4, 0), (5, 0), (6, 0), (4, 1), (5, 1), (6, 1)]),
-            arm_base_m: self.min_distance(&[(3, 0), (3, 1)]),
+            gripper_base_m: self.min_distance([(4, 0), (5, 0), (6, 0), (4, 1), (5, 1), (6, 1)]),
+            arm_base_m: self.min_distance([(3, 0), (3, 1)]),
         }
     }
 }

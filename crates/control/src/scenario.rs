@@ -370,7 +370,7 @@ impl Human {
         };
     }
 
-    /// What the display showed `ago` seconds before `t_s`: the newest sample no later.
+    /// What the display showed at `t_s`: the newest sample no later.
     fn shown_at(&self, t_s: f64) -> Option<&MachineJoints> {
         self.seen
             .iter()
