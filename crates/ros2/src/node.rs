@@ -82,10 +82,53 @@ struct Publishers {
     description: Publisher<StringMsg>,
 }
 
+impl Publishers {
+    /// The writers under namespace `ns`, and `/tf` and `/diagnostics` at the root.
+    fn create(node: &mut Node, ns: &str, domain: u16) -> Result<Self, Ros2Error> {
+        let joint_states = Machine::ALL
+            .into_iter()
+            .map(|m| {
+                Ok((
+                    m,
+                    publisher(node, &name(ns, m.joint_states_topic())?, STATE_QOS, domain)?,
+                ))
+            })
+            .collect::<Result<Vec<_>, Ros2Error>>()?;
+        let description: Publisher<StringMsg> = publisher(
+            node,
+            &name(ns, "robot_description")?,
+            DESCRIPTION_QOS,
+            domain,
+        )?;
+        Ok(Self {
+            joint_states,
+            tf: publisher(node, &name("/", "tf")?, TF_QOS, domain)?,
+            diagnostics: publisher(node, &name("/", "diagnostics")?, STATE_QOS, domain)?,
+            description,
+        })
+    }
+}
+
 /// The e-stop topic, always; Twist and Joy only where they drive the machine.
 struct Subscriptions {
     estop: Subscription<BoolMsg>,
     drive: Option<(Subscription<Twist>, Subscription<Joy>)>,
+}
+
+impl Subscriptions {
+    fn create(node: &mut Node, ns: &str, domain: u16, drive: bool) -> Result<Self, Ros2Error> {
+        Ok(Self {
+            estop: subscription(node, &name(ns, "estop")?, domain)?,
+            drive: if drive {
+                Some((
+                    subscription(node, &name(ns, "cmd_vel")?, domain)?,
+                    subscription(node, &name(ns, "joy")?, domain)?,
+                ))
+            } else {
+                None
+            },
+        })
+    }
 }
 
 /// A topic name under a namespace; `topic` may hold slashes (`virtual/joint_states`).
@@ -161,32 +204,7 @@ impl Ros2Node {
                 domain,
                 why: format!("{e:?}"),
             })?;
-        let joint_states = Machine::ALL
-            .into_iter()
-            .map(|m| {
-                Ok((
-                    m,
-                    publisher(
-                        &mut node,
-                        &name(&ns, m.joint_states_topic())?,
-                        STATE_QOS,
-                        domain,
-                    )?,
-                ))
-            })
-            .collect::<Result<Vec<_>, Ros2Error>>()?;
-        let description: Publisher<StringMsg> = publisher(
-            &mut node,
-            &name(&ns, "robot_description")?,
-            DESCRIPTION_QOS,
-            domain,
-        )?;
-        let pubs = Publishers {
-            joint_states,
-            tf: publisher(&mut node, &name("/", "tf")?, TF_QOS, domain)?,
-            diagnostics: publisher(&mut node, &name("/", "diagnostics")?, STATE_QOS, domain)?,
-            description,
-        };
+        let pubs = Publishers::create(&mut node, &ns, domain)?;
         let stats = Arc::new(Mutex::new(Ros2Stats {
             namespace: ns_name.clone(),
             domain_id: domain,
@@ -197,17 +215,7 @@ impl Ros2Node {
         } else {
             bump(&stats, |s| s.published += 1);
         }
-        let subs = Subscriptions {
-            estop: subscription(&mut node, &name(&ns, "estop")?, domain)?,
-            drive: if input.drive {
-                Some((
-                    subscription(&mut node, &name(&ns, "cmd_vel")?, domain)?,
-                    subscription(&mut node, &name(&ns, "joy")?, domain)?,
-                ))
-            } else {
-                None
-            },
-        };
+        let subs = Subscriptions::create(&mut node, &ns, domain, input.drive)?;
 
         let (tap, records) = Tap::channel(config.queue_len, config.rate_hz);
         let quit = Arc::new(AtomicBool::new(false));
