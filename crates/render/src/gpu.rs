@@ -1,5 +1,6 @@
-//! The headless wgpu renderer: one device for every frame, meshes uploaded once, a shadow pass
-//! and a 4× MSAA main pass into an offscreen target, read back to an [`Image`].
+//! The wgpu renderer: one device for every frame, meshes uploaded once, a shadow pass and a 4×
+//! MSAA main pass, resolved into any colour target — an offscreen texture read back to an
+//! [`Image`], or a window's surface texture (the same pipelines, built per target format).
 
 use std::num::NonZeroU64;
 
@@ -12,6 +13,7 @@ use crate::camera::{View, orthographic};
 use crate::content::{Item, MESH_NAMES, UNIT_CYLINDER};
 use crate::image::Image;
 
+/// The offscreen frame's format (a window's surface brings its own).
 const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 const SHADOW_SIZE: u32 = 1024;
@@ -72,16 +74,29 @@ struct GpuMesh {
     count: u32,
 }
 
-struct Targets {
+/// The MSAA colour and depth attachments for one target size, format and sample count.
+struct Attachments {
+    key: (wgpu::TextureFormat, u32, u32, u32),
+    color_msaa: Option<wgpu::TextureView>,
+    depth: wgpu::TextureView,
+}
+
+/// The offscreen frame and the buffer it is read back through.
+struct Offscreen {
     width: u32,
     height: u32,
-    samples: u32,
-    color_msaa: Option<wgpu::TextureView>,
     resolve: wgpu::Texture,
     resolve_view: wgpu::TextureView,
-    depth: wgpu::TextureView,
-    readback: wgpu::Buffer,
-    padded_row: u32,
+}
+
+/// Where the main pass resolves to: a view of a `width`×`height` texture of `format` (an
+/// offscreen frame or a window's surface texture).
+#[derive(Clone, Copy, Debug)]
+pub struct ColorTarget<'a> {
+    pub view: &'a wgpu::TextureView,
+    pub format: wgpu::TextureFormat,
+    pub width: u32,
+    pub height: u32,
 }
 
 /// What the adapter is, for logs and for tests that expect a particular one.
@@ -101,9 +116,12 @@ pub struct Renderer {
     pipeline_layout: wgpu::PipelineLayout,
     shader: wgpu::ShaderModule,
     shadow_pipeline: wgpu::RenderPipeline,
-    /// (samples, opaque, translucent) pipelines, built on first use per sample count.
-    main_pipelines: Vec<(u32, wgpu::RenderPipeline, wgpu::RenderPipeline)>,
-    targets: Option<Targets>,
+    /// (format, samples, opaque, translucent) pipelines, built on first use per target.
+    main_pipelines: Vec<(wgpu::TextureFormat, u32, wgpu::RenderPipeline, wgpu::RenderPipeline)>,
+    attachments: Option<Attachments>,
+    offscreen: Option<Offscreen>,
+    /// Reused while frames keep their size.
+    readback: Option<wgpu::Buffer>,
     staging: Vec<Instance>,
 }
 
@@ -143,6 +161,28 @@ fn unit_cylinder() -> TriMesh {
     m
 }
 
+/// The instance's settings for `backends`, without a display (a window adds its own).
+pub fn instance_descriptor(backends: wgpu::Backends) -> wgpu::InstanceDescriptor {
+    wgpu::InstanceDescriptor {
+        backends,
+        // No validation layers by default, even in debug builds: they need a display server
+        // here and report its absence as errors; WGPU_VALIDATION=1 turns them on.
+        flags: wgpu::InstanceFlags::empty().with_env(),
+        ..wgpu::InstanceDescriptor::new_without_display_handle()
+    }
+}
+
+fn adapter_options<'a, 'b>(
+    surface: Option<&'a wgpu::Surface<'b>>,
+) -> wgpu::RequestAdapterOptions<'a, 'b> {
+    wgpu::RequestAdapterOptions {
+        power_preference: wgpu::PowerPreference::HighPerformance,
+        force_fallback_adapter: false,
+        compatible_surface: surface,
+        apply_limit_buckets: false,
+    }
+}
+
 fn matrix(m: &Matrix4<f64>) -> [[f32; 4]; 4] {
     // Column-major, as WGSL's mat4x4 expects.
     core::array::from_fn(|c| core::array::from_fn(|r| m[(r, c)] as f32))
@@ -158,29 +198,32 @@ impl Renderer {
             None => vec![wgpu::Backends::VULKAN, wgpu::Backends::GL],
         };
         let mut last_error = String::from("no backend tried");
-        let mut found = None;
         for backends in backends {
-            let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
-                backends,
-                // No validation layers by default, even in debug builds: they need a display
-                // server here and report its absence as errors; WGPU_VALIDATION=1 turns them on.
-                flags: wgpu::InstanceFlags::empty().with_env(),
-                ..wgpu::InstanceDescriptor::new_without_display_handle()
-            });
-            match pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-                power_preference: wgpu::PowerPreference::HighPerformance,
-                force_fallback_adapter: false,
-                compatible_surface: None,
-                apply_limit_buckets: false,
-            })) {
-                Ok(adapter) => {
-                    found = Some(adapter);
-                    break;
-                }
+            let instance = wgpu::Instance::new(instance_descriptor(backends));
+            match pollster::block_on(instance.request_adapter(&adapter_options(None))) {
+                Ok(adapter) => return Self::open(&adapter, mesh),
                 Err(e) => last_error = e.to_string(),
             }
         }
-        let adapter = found.ok_or(RenderError::NoAdapter(last_error))?;
+        Err(RenderError::NoAdapter(last_error))
+    }
+
+    /// Opens a device that can present to `surface` (made from `instance`, which a window
+    /// creates with its display), for drawing into the surface's textures with [`Self::encode`].
+    pub fn for_surface(
+        mesh: impl Fn(&str) -> Option<TriMesh>,
+        instance: &wgpu::Instance,
+        surface: &wgpu::Surface<'_>,
+    ) -> Result<Self, RenderError> {
+        let adapter = pollster::block_on(instance.request_adapter(&adapter_options(Some(surface))))
+            .map_err(|e| RenderError::NoAdapter(e.to_string()))?;
+        Self::open(&adapter, mesh)
+    }
+
+    fn open(
+        adapter: &wgpu::Adapter,
+        mesh: impl Fn(&str) -> Option<TriMesh>,
+    ) -> Result<Self, RenderError> {
         let info = adapter.get_info();
         let (device, queue) =
             pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
@@ -368,7 +411,9 @@ impl Renderer {
             shader,
             shadow_pipeline,
             main_pipelines: Vec::new(),
-            targets: None,
+            attachments: None,
+            offscreen: None,
+            readback: None,
             staging: Vec::with_capacity(MAX_ITEMS),
         })
     }
@@ -377,8 +422,21 @@ impl Renderer {
         &self.info
     }
 
-    fn main_pipeline(&mut self, samples: u32) -> usize {
-        if let Some(k) = self.main_pipelines.iter().position(|(s, ..)| *s == samples) {
+    /// The device, for a window's own drawing (its HUD) on the same queue.
+    pub fn device(&self) -> &wgpu::Device {
+        &self.device
+    }
+
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.queue
+    }
+
+    fn main_pipeline(&mut self, format: wgpu::TextureFormat, samples: u32) -> usize {
+        if let Some(k) = self
+            .main_pipelines
+            .iter()
+            .position(|(f, s, ..)| *f == format && *s == samples)
+        {
             return k;
         }
         let make = |translucent: bool| {
@@ -416,7 +474,7 @@ impl Renderer {
                         entry_point: Some("fs_main"),
                         compilation_options: Default::default(),
                         targets: &[Some(wgpu::ColorTargetState {
-                            format: COLOR_FORMAT,
+                            format,
                             blend: translucent.then_some(wgpu::BlendState::ALPHA_BLENDING),
                             write_mask: wgpu::ColorWrites::ALL,
                         })],
@@ -426,81 +484,88 @@ impl Renderer {
                 })
         };
         let (opaque, ghost) = (make(false), make(true));
-        self.main_pipelines.push((samples, opaque, ghost));
+        self.main_pipelines.push((format, samples, opaque, ghost));
         self.main_pipelines.len() - 1
     }
 
-    fn targets(&mut self, width: u32, height: u32, samples: u32) -> &Targets {
-        let fits = self
-            .targets
-            .as_ref()
-            .is_some_and(|t| t.width == width && t.height == height && t.samples == samples);
-        if !fits {
-            let size = wgpu::Extent3d {
+    fn texture(
+        &self,
+        label: &str,
+        (width, height): (u32, u32),
+        format: wgpu::TextureFormat,
+        samples: u32,
+        usage: wgpu::TextureUsages,
+    ) -> wgpu::Texture {
+        self.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some(label),
+            size: wgpu::Extent3d {
                 width,
                 height,
                 depth_or_array_layers: 1,
-            };
-            let texture = |label, format, samples, usage| {
-                self.device.create_texture(&wgpu::TextureDescriptor {
-                    label: Some(label),
-                    size,
-                    mip_level_count: 1,
-                    sample_count: samples,
-                    dimension: wgpu::TextureDimension::D2,
-                    format,
-                    usage,
-                    view_formats: &[],
-                })
-            };
-            let resolve = texture(
-                "frame",
-                COLOR_FORMAT,
-                1,
-                wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
-            );
-            let color_msaa = (samples > 1).then(|| {
-                texture(
-                    "frame msaa",
-                    COLOR_FORMAT,
-                    samples,
-                    wgpu::TextureUsages::RENDER_ATTACHMENT,
-                )
-                .create_view(&Default::default())
-            });
-            let depth = texture(
+            },
+            mip_level_count: 1,
+            sample_count: samples,
+            dimension: wgpu::TextureDimension::D2,
+            format,
+            usage,
+            view_formats: &[],
+        })
+    }
+
+    /// Makes the attachments for a target unless the ones made last fit it.
+    fn ensure_attachments(&mut self, format: wgpu::TextureFormat, w: u32, h: u32, samples: u32) {
+        let key = (format, w, h, samples);
+        if self.attachments.as_ref().is_some_and(|a| a.key == key) {
+            return;
+        }
+        let color_msaa = (samples > 1).then(|| {
+            self.texture(
+                "frame msaa",
+                (w, h),
+                format,
+                samples,
+                wgpu::TextureUsages::RENDER_ATTACHMENT,
+            )
+            .create_view(&Default::default())
+        });
+        let depth = self
+            .texture(
                 "depth",
+                (w, h),
                 DEPTH_FORMAT,
                 samples,
                 wgpu::TextureUsages::RENDER_ATTACHMENT,
             )
             .create_view(&Default::default());
-            let padded_row = (width * 4).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
-                * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
-            let readback = self.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("readback"),
-                size: u64::from(padded_row) * u64::from(height),
-                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
-                mapped_at_creation: false,
-            });
-            let resolve_view = resolve.create_view(&Default::default());
-            self.targets = Some(Targets {
-                width,
-                height,
-                samples,
-                color_msaa,
-                resolve,
-                resolve_view,
-                depth,
-                readback,
-                padded_row,
-            });
+        self.attachments = Some(Attachments {
+            key,
+            color_msaa,
+            depth,
+        });
+    }
+
+    fn ensure_offscreen(&mut self, width: u32, height: u32) {
+        if self
+            .offscreen
+            .as_ref()
+            .is_some_and(|o| o.width == width && o.height == height)
+        {
+            return;
         }
-        // Just set above when it did not fit.
-        match &self.targets {
-            Some(t) => t,
-            None => unreachable!("targets are created above"),
-        }
+        let resolve = self.texture(
+            "frame",
+            (width, height),
+            COLOR_FORMAT,
+            1,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        );
+        let resolve_view = resolve.create_view(&Default::default());
+        self.offscreen = Some(Offscreen {
+            width,
+            height,
+            resolve,
+            resolve_view,
+        });
     }
 
     /// Renders the items from a view into a `width`×`height` image with `samples` MSAA.
@@ -512,69 +577,64 @@ impl Renderer {
         height: u32,
         samples: u32,
     ) -> Result<Image, RenderError> {
-        if !(1..=8192).contains(&width) || !(1..=8192).contains(&height) {
-            return Err(RenderError::Size(width, height));
-        }
+        check_size(width, height)?;
+        self.ensure_offscreen(width, height);
+        let Some(off) = self.offscreen.take() else {
+            return Err(RenderError::Readback("no render target".into()));
+        };
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("frame"),
+            });
+        let target = ColorTarget {
+            view: &off.resolve_view,
+            format: COLOR_FORMAT,
+            width,
+            height,
+        };
+        let encoded = self.encode(&mut encoder, items, view, target, samples);
+        let image = encoded.and_then(|()| {
+            self.queue.submit([encoder.finish()]);
+            self.read_back(&off.resolve)
+        });
+        self.offscreen = Some(off);
+        image
+    }
+
+    /// Records the shadow and main passes drawing the items from a view into `target`, for
+    /// the caller to submit (a window adds its HUD to the same encoder first).
+    pub fn encode(
+        &mut self,
+        encoder: &mut wgpu::CommandEncoder,
+        items: &[Item],
+        view: &View,
+        target: ColorTarget<'_>,
+        samples: u32,
+    ) -> Result<(), RenderError> {
+        let ColorTarget {
+            view: color,
+            format,
+            width,
+            height,
+        } = target;
+        check_size(width, height)?;
         if samples != 1 && samples != 4 {
             return Err(RenderError::Samples(samples));
         }
         if items.len() > MAX_ITEMS {
             return Err(RenderError::TooManyItems(items.len()));
         }
-        // Opaque first, then translucent (the ghost) over them without writing depth.
-        self.staging.clear();
-        let (opaque, translucent): (Vec<&Item>, Vec<&Item>) =
-            items.iter().partition(|i| i.material.color[3] >= 1.0);
-        for item in opaque.iter().chain(&translucent) {
-            let n = item.normal;
-            self.staging.push(Instance {
-                model: core::array::from_fn(|c| core::array::from_fn(|r| item.model[(r, c)])),
-                normal: core::array::from_fn(|c| core::array::from_fn(|r| n[(r, c)])),
-                color: item.material.color,
-                material: [
-                    item.material.specular,
-                    item.material.shininess,
-                    if item.material.grid { 1.0 } else { 0.0 },
-                    0.0,
-                ],
-            });
-        }
-        let meshes: Vec<usize> = opaque.iter().chain(&translucent).map(|i| i.mesh).collect();
-        let n_opaque = opaque.len();
-        self.queue
-            .write_buffer(&self.instances, 0, bytemuck::cast_slice(&self.staging));
+        let meshes = self.stage(items);
+        let n_opaque = items.iter().filter(|i| i.material.color[3] >= 1.0).count();
+        self.write_globals(view, f64::from(width) / f64::from(height));
 
-        let aspect = f64::from(width) / f64::from(height);
-        let light_dir = Vector3::new(0.45, 1.0, 0.35).normalize();
-        let center = Point3::new(0.7, 0.3, 0.0);
-        let light_view = Matrix4::look_at_rh(&(center + light_dir * 6.0), &center, &Vector3::y());
-        let light_view_proj = orthographic(2.6, 2.6, 0.5, 12.0) * light_view;
-        let globals = Globals {
-            view_proj: matrix(&view.view_proj(aspect)),
-            light_view_proj: matrix(&light_view_proj),
-            light_dir: [
-                light_dir.x as f32,
-                light_dir.y as f32,
-                light_dir.z as f32,
-                1.0 / SHADOW_SIZE as f32,
-            ],
-            camera_pos: [view.eye.x as f32, view.eye.y as f32, view.eye.z as f32, 1.0],
-            sky: [SKY[0] as f32, SKY[1] as f32, SKY[2] as f32, 1.0],
-        };
-        self.queue
-            .write_buffer(&self.globals, 0, bytemuck::bytes_of(&globals));
-
-        let pipeline = self.main_pipeline(samples);
-        self.targets(width, height, samples);
-        let Some(targets) = self.targets.as_ref() else {
+        let pipeline = self.main_pipeline(format, samples);
+        self.ensure_attachments(format, width, height, samples);
+        let Some(attachments) = self.attachments.as_ref() else {
             return Err(RenderError::Readback("no render target".into()));
         };
-        let (_, opaque_pipeline, ghost_pipeline) = &self.main_pipelines[pipeline];
-        let mut encoder = self
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("frame"),
-            });
+        let (_, _, opaque_pipeline, ghost_pipeline) = &self.main_pipelines[pipeline];
         let stride = size_of::<Instance>() as u64;
         let draw = |pass: &mut wgpu::RenderPass<'_>, range: std::ops::Range<usize>| {
             for k in range {
@@ -609,9 +669,9 @@ impl Renderer {
             draw(&mut pass, 0..n_opaque);
         }
         {
-            let (view_target, resolve_target) = match &targets.color_msaa {
-                Some(msaa) => (msaa, Some(&targets.resolve_view)),
-                None => (&targets.resolve_view, None),
+            let (view_target, resolve_target) = match &attachments.color_msaa {
+                Some(msaa) => (msaa, Some(color)),
+                None => (color, None),
             };
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("main"),
@@ -630,7 +690,7 @@ impl Renderer {
                     },
                 })],
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &targets.depth,
+                    view: &attachments.depth,
                     depth_ops: Some(wgpu::Operations {
                         load: wgpu::LoadOp::Clear(1.0),
                         store: wgpu::StoreOp::Discard,
@@ -647,18 +707,97 @@ impl Renderer {
             pass.set_pipeline(ghost_pipeline);
             draw(&mut pass, n_opaque..meshes.len());
         }
+        Ok(())
+    }
+
+    /// Uploads the items' instances, opaque first and then translucent (the ghost, drawn over
+    /// them without writing depth); returns each one's mesh in that order.
+    fn stage(&mut self, items: &[Item]) -> Vec<usize> {
+        self.staging.clear();
+        let (opaque, translucent): (Vec<&Item>, Vec<&Item>) =
+            items.iter().partition(|i| i.material.color[3] >= 1.0);
+        for item in opaque.iter().chain(&translucent) {
+            let n = item.normal;
+            self.staging.push(Instance {
+                model: core::array::from_fn(|c| core::array::from_fn(|r| item.model[(r, c)])),
+                normal: core::array::from_fn(|c| core::array::from_fn(|r| n[(r, c)])),
+                color: item.material.color,
+                material: [
+                    item.material.specular,
+                    item.material.shininess,
+                    if item.material.grid { 1.0 } else { 0.0 },
+                    0.0,
+                ],
+            });
+        }
+        self.queue
+            .write_buffer(&self.instances, 0, bytemuck::cast_slice(&self.staging));
+        opaque.iter().chain(&translucent).map(|i| i.mesh).collect()
+    }
+
+    fn write_globals(&self, view: &View, aspect: f64) {
+        let light_dir = Vector3::new(0.45, 1.0, 0.35).normalize();
+        let center = Point3::new(0.7, 0.3, 0.0);
+        let light_view = Matrix4::look_at_rh(&(center + light_dir * 6.0), &center, &Vector3::y());
+        let light_view_proj = orthographic(2.6, 2.6, 0.5, 12.0) * light_view;
+        let globals = Globals {
+            view_proj: matrix(&view.view_proj(aspect)),
+            light_view_proj: matrix(&light_view_proj),
+            light_dir: [
+                light_dir.x as f32,
+                light_dir.y as f32,
+                light_dir.z as f32,
+                1.0 / SHADOW_SIZE as f32,
+            ],
+            camera_pos: [view.eye.x as f32, view.eye.y as f32, view.eye.z as f32, 1.0],
+            sky: [SKY[0] as f32, SKY[1] as f32, SKY[2] as f32, 1.0],
+        };
+        self.queue
+            .write_buffer(&self.globals, 0, bytemuck::bytes_of(&globals));
+    }
+
+    /// Reads an 8-bit RGBA or BGRA texture made with `COPY_SRC` (an offscreen frame, or a
+    /// window's surface texture before it is presented) back as an RGBA [`Image`].
+    pub fn read_back(&mut self, texture: &wgpu::Texture) -> Result<Image, RenderError> {
+        let (width, height) = (texture.width(), texture.height());
+        let bgra = match texture.format() {
+            wgpu::TextureFormat::Rgba8Unorm | wgpu::TextureFormat::Rgba8UnormSrgb => false,
+            wgpu::TextureFormat::Bgra8Unorm | wgpu::TextureFormat::Bgra8UnormSrgb => true,
+            other => {
+                return Err(RenderError::Readback(format!(
+                    "cannot read a {other:?} texture back"
+                )));
+            }
+        };
+        let padded_row = (width * 4).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
+            * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let size = u64::from(padded_row) * u64::from(height);
+        let readback = match self.readback.take() {
+            Some(b) if b.size() == size => b,
+            _ => self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("readback"),
+                size,
+                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+                mapped_at_creation: false,
+            }),
+        };
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("readback"),
+            });
         encoder.copy_texture_to_buffer(
             wgpu::TexelCopyTextureInfo {
-                texture: &targets.resolve,
+                texture,
                 mip_level: 0,
                 origin: wgpu::Origin3d::ZERO,
                 aspect: wgpu::TextureAspect::All,
             },
             wgpu::TexelCopyBufferInfo {
-                buffer: &targets.readback,
+                buffer: &readback,
                 layout: wgpu::TexelCopyBufferLayout {
                     offset: 0,
-                    bytes_per_row: Some(targets.padded_row),
+                    bytes_per_row: Some(padded_row),
                     rows_per_image: Some(height),
                 },
             },
@@ -669,8 +808,7 @@ impl Renderer {
             },
         );
         self.queue.submit([encoder.finish()]);
-
-        let slice = targets.readback.slice(..);
+        let slice = readback.slice(..);
         let (tx, rx) = std::sync::mpsc::sync_channel(1);
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
@@ -686,16 +824,30 @@ impl Renderer {
             let data = slice
                 .get_mapped_range()
                 .map_err(|e| RenderError::Readback(e.to_string()))?;
-            for row in data.chunks_exact(targets.padded_row as usize) {
+            for row in data.chunks_exact(padded_row as usize) {
                 rgba.extend_from_slice(&row[..(width * 4) as usize]);
             }
         }
-        targets.readback.unmap();
+        readback.unmap();
+        self.readback = Some(readback);
+        if bgra {
+            for px in rgba.chunks_exact_mut(4) {
+                px.swap(0, 2);
+            }
+        }
         Ok(Image {
             width,
             height,
             rgba,
         })
+    }
+}
+
+fn check_size(width: u32, height: u32) -> Result<(), RenderError> {
+    if (1..=8192).contains(&width) && (1..=8192).contains(&height) {
+        Ok(())
+    } else {
+        Err(RenderError::Size(width, height))
     }
 }
 

@@ -8,7 +8,8 @@ pub mod gpu;
 pub mod image;
 
 pub use camera::CameraName;
-pub use gpu::{RenderError, Renderer};
+pub use gpu::{ColorTarget, RenderError, Renderer, instance_descriptor};
+pub use wgpu;
 pub use image::{Image, PngError};
 pub use wgpu::DeviceType;
 
