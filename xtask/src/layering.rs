@@ -63,9 +63,14 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
     ),
     ("ros2", &["kinematics", "wire", "control"]),
     (
+        "window",
+        &["kinematics", "collision", "wire", "control", "render", "assets"],
+    ),
+    (
         "vcrd",
         &[
             "ros2",
+            "window",
             "kinematics",
             "collision",
             "wire",
@@ -105,6 +110,7 @@ pub const DEVICE_CRATES: &[&str] = &[
     "mio",
     "plotters",
     "rustdds",
+    "winit",
 ];
 
 /// Heavy external crates and the only workspace crates that may name them directly (normal
@@ -120,6 +126,10 @@ pub const CONFINED: &[(&str, &[&str])] = &[
     ("rustls", &["live"]),
     ("plotters", &["experiment"]),
     ("ros2-client", &["ros2"]),
+    ("winit", &["window"]),
+    ("egui", &["window"]),
+    ("egui-wgpu", &["window"]),
+    ("egui-winit", &["window"]),
     ("anyhow", &["vcrd"]),
 ];
 

@@ -115,6 +115,17 @@ pub struct Clearances {
 }
 
 impl Clearances {
+    /// Nothing near: where no pose is known (before the first telemetry, or a replay that did
+    /// not record them).
+    pub const FAR: Self = Self {
+        gripper_surface_m: f64::INFINITY,
+        arm_surface_m: f64::INFINITY,
+        gripper_boom_m: f64::INFINITY,
+        gripper_arm_m: f64::INFINITY,
+        gripper_base_m: f64::INFINITY,
+        arm_base_m: f64::INFINITY,
+    };
+
     /// The nearest approach to the work surface, by gripper or arm.
     pub fn surface_m(&self) -> f64 {
         self.gripper_surface_m.min(self.arm_surface_m)

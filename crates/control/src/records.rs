@@ -63,6 +63,9 @@ pub struct TickRecord {
     pub downlink_ms: Option<f64>,
     pub brick_count: u8,
     pub bricks: [Isometry3<f64>; MAX_RECORDED_BRICKS],
+    /// The operator input's mode, and each part's clearance (the display's cues).
+    pub mode: crate::operator::Mode,
+    pub clearances: collision::Clearances,
 }
 
 /// Severity of a log record (the foxglove.Log levels).
@@ -304,6 +307,55 @@ pub fn frame_hex(bytes: &[u8]) -> String {
 /// The newest tick, written by the recorder thread, taken by whoever draws it (the image
 /// channel): a latest-value handoff, so a slow reader costs frames, never the producer.
 pub type Latest = Arc<Mutex<Option<TickRecord>>>;
+
+/// The control thread's handoff to a display: the newest tick, and the oldest operator input
+/// sample that no frame has shown yet (for input-to-photon). The control thread only ever
+/// tries the lock, so a display holding it costs a tick nothing but one skipped update.
+#[derive(Clone, Debug, Default)]
+pub struct DisplayHandoff(Arc<Mutex<HandoffSlot>>);
+
+#[derive(Clone, Copy, Debug, Default)]
+struct HandoffSlot {
+    tick: Option<TickRecord>,
+    unshown_input_us: Option<u64>,
+}
+
+/// What a display takes: the newest tick and, if an input came since the last take, the time
+/// of the oldest such input sample.
+#[derive(Clone, Copy, Debug)]
+pub struct Handed {
+    pub tick: TickRecord,
+    pub oldest_new_input_us: Option<u64>,
+}
+
+impl DisplayHandoff {
+    /// Offers a tick that reflects the input sampled at `input_us`, if one came this tick.
+    /// Never blocks: when the display holds the lock, the input's time waits in `missed` (the
+    /// caller's) for the next offer.
+    pub fn offer(&self, tick: &TickRecord, input_us: Option<u64>, missed: &mut Option<u64>) {
+        let input_us = missed.or(input_us);
+        match self.0.try_lock() {
+            Ok(mut slot) => {
+                slot.tick = Some(*tick);
+                if slot.unshown_input_us.is_none() {
+                    slot.unshown_input_us = input_us;
+                }
+                *missed = None;
+            }
+            Err(_) => *missed = input_us,
+        }
+    }
+
+    /// Takes the newest tick (it stays for the next take) and the oldest input not yet taken.
+    pub fn take(&self) -> Option<Handed> {
+        let mut slot = self.0.lock().ok()?;
+        let tick = slot.tick?;
+        Some(Handed {
+            tick,
+            oldest_new_input_us: slot.unshown_input_us.take(),
+        })
+    }
+}
 
 #[cfg(test)]
 mod tests {

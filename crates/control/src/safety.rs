@@ -135,6 +135,30 @@ pub mod reason {
             .filter(move |(b, _)| bits & b != 0)
             .map(|(_, n)| n)
     }
+
+    /// Each reason as the operator's display says it, in the order of [`NAMES`].
+    pub const WORDS: [(u32, &str); 12] = [
+        (ESTOP, "e-stop latched"),
+        (LINK, "link to the machine lost"),
+        (STALE_INPUT, "operator input silent"),
+        (DEADMAN, "deadman released"),
+        (SOFT_LIMIT, "slowing at a joint limit"),
+        (SPEED, "speed limited"),
+        (ACCEL, "acceleration limited"),
+        (COLLISION, "collision guard slowing or stopping"),
+        (BAD_INPUT, "corrupt input refused"),
+        (NOT_ANCHORED, "no telemetry yet: machine pose unknown"),
+        (REARM, "release the deadman and press it again"),
+        (TELEMETRY, "telemetry fault (frozen, backwards or jumping)"),
+    ];
+
+    /// The reasons set in `bits`, in words.
+    pub fn words(bits: u32) -> impl Iterator<Item = &'static str> {
+        WORDS
+            .into_iter()
+            .filter(move |(b, _)| bits & b != 0)
+            .map(|(_, w)| w)
+    }
 }
 
 /// The safety state in words, as the status line, the log and the operator's display say it.

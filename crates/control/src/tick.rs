@@ -30,6 +30,10 @@ pub struct TickOutput {
     pub grasp_event: Option<collision::GraspEvent>,
     /// What the operator asked for (joint rates), before safety.
     pub requested: [f64; 5],
+    /// Each part's clearance at the predicted machine, for the display's cues.
+    pub clearances: collision::Clearances,
+    /// The mode of the operator input this tick acted on.
+    pub mode: Mode,
 }
 
 /// The control loop's state.
@@ -172,7 +176,7 @@ impl ControlCore {
         // The collision guard looks at the predicted machine (the scene's one real update this
         // tick: contacts and grasps) and where the request would take it (clearances only).
         // Before the first telemetry there is no pose to look at; safety holds anyway.
-        let (clearance, grasped, contacts, grasp_event) = if anchored {
+        let (clearance, clearances, grasped, contacts, grasp_event) = if anchored {
             let base = predicted.unwrap_or(q);
             let ahead = MachineJoints::from_array(core::array::from_fn(|k| {
                 base.to_array()[k] + requested[k] * GUARD_LOOKAHEAD_S
@@ -191,12 +195,19 @@ impl ControlCore {
             };
             (
                 clearance,
+                now_c,
                 report.grasped.is_some(),
                 report.contacts.len() as u32,
                 report.events.first().copied(),
             )
         } else {
-            (Clearance::default(), false, 0, None)
+            (
+                Clearance::default(),
+                collision::Clearances::FAR,
+                false,
+                0,
+                None,
+            )
         };
         let limits = *self.robot.limits();
         let decision = self.safety.filter(
@@ -215,6 +226,8 @@ impl ControlCore {
             contacts,
             grasp_event,
             requested,
+            clearances,
+            mode: input.mode,
             ..TickOutput::default()
         };
         if !anchored {

@@ -64,6 +64,32 @@ pub const GHOST: Material = Material {
     grid: false,
 };
 
+/// The predicted machine in the operator's window, beside the delayed one.
+pub const PREDICTED: Material = Material {
+    color: [0.36, 0.86, 0.46, 0.34],
+    specular: 0.3,
+    shininess: 32.0,
+    grid: false,
+};
+/// The fingertip's path over the in-flight horizon, and over the next second.
+pub const TRAIL_IN_FLIGHT: Material = Material {
+    color: [0.10, 0.85, 0.95, 1.0],
+    specular: 0.2,
+    shininess: 16.0,
+    grid: false,
+};
+pub const TRAIL_AHEAD: Material = Material {
+    color: [0.95, 0.25, 0.85, 1.0],
+    specular: 0.2,
+    shininess: 16.0,
+    grid: false,
+};
+
+/// Mesh indices of the gripper's parts (plate, fingers, rods, knighthead) and of the arm.
+pub const GRIPPER_MESHES: [usize; 5] = [4, 5, 6, 7, 8];
+pub const FINGER_MESHES: [usize; 2] = [5, 6];
+pub const ARM_MESH: usize = 3;
+
 /// One mesh instance.
 #[derive(Clone, Copy, Debug)]
 pub struct Item {
@@ -143,6 +169,23 @@ pub fn robot_items(
             out.extend(segment(&solid.barrel, pick(PAINT)));
             out.extend(segment(&solid.rod, pick(CHROME)));
         }
+    }
+}
+
+/// A polyline as a chain of rods of `radius_m` (a path drawn in the scene).
+pub fn polyline_items(
+    points: &[nalgebra::Point3<f64>],
+    radius_m: f64,
+    material: Material,
+    out: &mut Vec<Item>,
+) {
+    for w in points.windows(2) {
+        let seg = cylinders::Segment {
+            from_m: w[0],
+            to_m: w[1],
+            radius_m,
+        };
+        out.extend(segment(&seg, material));
     }
 }
 

@@ -104,6 +104,7 @@ pub use wgpu::AdapterInfo;
 
 /// The renderer: device, pipelines and meshes, reused for every frame.
 pub struct Renderer {
+    adapter: wgpu::Adapter,
     device: wgpu::Device,
     queue: wgpu::Queue,
     info: AdapterInfo,
@@ -117,8 +118,14 @@ pub struct Renderer {
     shader: wgpu::ShaderModule,
     shadow_pipeline: wgpu::RenderPipeline,
     /// (format, samples, opaque, translucent) pipelines, built on first use per target.
-    main_pipelines: Vec<(wgpu::TextureFormat, u32, wgpu::RenderPipeline, wgpu::RenderPipeline)>,
-    attachments: Option<Attachments>,
+    main_pipelines: Vec<(
+        wgpu::TextureFormat,
+        u32,
+        wgpu::RenderPipeline,
+        wgpu::RenderPipeline,
+    )>,
+    /// The few targets in use (a window and its close-up), newest last.
+    attachments: Vec<Attachments>,
     offscreen: Option<Offscreen>,
     /// Reused while frames keep their size.
     readback: Option<wgpu::Buffer>,
@@ -398,6 +405,7 @@ impl Renderer {
             cache: None,
         });
         Ok(Self {
+            adapter: adapter.clone(),
             device,
             queue,
             info,
@@ -411,7 +419,7 @@ impl Renderer {
             shader,
             shadow_pipeline,
             main_pipelines: Vec::new(),
-            attachments: None,
+            attachments: Vec::new(),
             offscreen: None,
             readback: None,
             staging: Vec::with_capacity(MAX_ITEMS),
@@ -425,6 +433,11 @@ impl Renderer {
     /// The device, for a window's own drawing (its HUD) on the same queue.
     pub fn device(&self) -> &wgpu::Device {
         &self.device
+    }
+
+    /// The adapter, for what a surface on it supports.
+    pub fn adapter(&self) -> &wgpu::Adapter {
+        &self.adapter
     }
 
     pub fn queue(&self) -> &wgpu::Queue {
@@ -512,11 +525,20 @@ impl Renderer {
         })
     }
 
-    /// Makes the attachments for a target unless the ones made last fit it.
-    fn ensure_attachments(&mut self, format: wgpu::TextureFormat, w: u32, h: u32, samples: u32) {
+    /// The attachments for a target, made unless they exist; at most four are kept.
+    fn ensure_attachments(
+        &mut self,
+        format: wgpu::TextureFormat,
+        w: u32,
+        h: u32,
+        samples: u32,
+    ) -> usize {
         let key = (format, w, h, samples);
-        if self.attachments.as_ref().is_some_and(|a| a.key == key) {
-            return;
+        if let Some(k) = self.attachments.iter().position(|a| a.key == key) {
+            return k;
+        }
+        if self.attachments.len() == 4 {
+            self.attachments.remove(0);
         }
         let color_msaa = (samples > 1).then(|| {
             self.texture(
@@ -537,11 +559,12 @@ impl Renderer {
                 wgpu::TextureUsages::RENDER_ATTACHMENT,
             )
             .create_view(&Default::default());
-        self.attachments = Some(Attachments {
+        self.attachments.push(Attachments {
             key,
             color_msaa,
             depth,
         });
+        self.attachments.len() - 1
     }
 
     fn ensure_offscreen(&mut self, width: u32, height: u32) {
@@ -630,10 +653,8 @@ impl Renderer {
         self.write_globals(view, f64::from(width) / f64::from(height));
 
         let pipeline = self.main_pipeline(format, samples);
-        self.ensure_attachments(format, width, height, samples);
-        let Some(attachments) = self.attachments.as_ref() else {
-            return Err(RenderError::Readback("no render target".into()));
-        };
+        let attachments = self.ensure_attachments(format, width, height, samples);
+        let attachments = &self.attachments[attachments];
         let (_, _, opaque_pipeline, ghost_pipeline) = &self.main_pipelines[pipeline];
         let stride = size_of::<Instance>() as u64;
         let draw = |pass: &mut wgpu::RenderPass<'_>, range: std::ops::Range<usize>| {

@@ -9,8 +9,8 @@ pub mod image;
 
 pub use camera::CameraName;
 pub use gpu::{ColorTarget, RenderError, Renderer, instance_descriptor};
-pub use wgpu;
 pub use image::{Image, PngError};
+pub use wgpu;
 pub use wgpu::DeviceType;
 
 use kinematics::{JointAngles, Robot};

@@ -360,6 +360,12 @@ pub struct RunArgs {
     /// Live view port, overriding the config (0: any free port, printed at start).
     #[arg(long, value_name = "PORT")]
     pub live_port: Option<u16>,
+    /// Run without the operator's window, even where a display is available.
+    #[arg(long)]
+    pub no_window: bool,
+    /// Write the window's last presented frame to this PNG file when the run ends.
+    #[arg(long, value_name = "FILE", conflicts_with = "no_window")]
+    pub screenshot: Option<PathBuf>,
 }
 
 impl RobotSimArgs {
@@ -531,4 +537,13 @@ pub struct ReplayArgs {
     /// Print a JSON topic's messages instead, one per line with its time (s from the start).
     #[arg(long, value_name = "TOPIC")]
     pub topic: Option<String>,
+    /// Play the recording in the operator's window, with a timeline, until it is closed.
+    #[arg(long)]
+    pub window: bool,
+    /// With --window: close it by itself after this many seconds.
+    #[arg(long, requires = "window")]
+    pub duration: Option<f64>,
+    /// With --window: write its last presented frame to this PNG file when it closes.
+    #[arg(long, value_name = "FILE", requires = "window")]
+    pub screenshot: Option<PathBuf>,
 }

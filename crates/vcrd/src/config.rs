@@ -22,6 +22,7 @@ pub struct Config {
     pub record: RecordConfig,
     pub live: live::LiveConfig,
     pub ros2: ros2::Ros2Config,
+    pub window: window::WindowConfig,
     pub scene: SceneConfig,
 }
 
@@ -101,6 +102,8 @@ pub enum InputKind {
     Scenario,
     /// `geometry_msgs/Twist` and `sensor_msgs/Joy` from the ROS graph (`[ros2]`).
     Ros2,
+    /// Held keys in the operator's window (`[input.keyboard]`).
+    Keyboard,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -110,6 +113,7 @@ pub struct InputConfig {
     pub script: String,
     pub scenario: String,
     pub gamepad: crate::gamepad::GamepadMapping,
+    pub keyboard: window::KeyboardMapping,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -158,6 +162,7 @@ impl Default for InputConfig {
             script: String::new(),
             scenario: String::new(),
             gamepad: crate::gamepad::GamepadMapping::default(),
+            keyboard: window::KeyboardMapping::default(),
         }
     }
 }
@@ -219,7 +224,8 @@ power_off_after_s = 0.0  # the simulated controller powers off after this long (
 [input]
 kind = "demo"            # "demo" (built-in scripted operator), "script" (a timed command file), "gamepad",
                          # "foxglove" (the app's Joystick or Teleop panel, through the live server),
-                         # or "scenario" (a scenario's scripted operator, e.g. assets/scenarios/paper_iv.toml)
+                         # "scenario" (a scenario's scripted operator, e.g. assets/scenarios/paper_iv.toml),
+                         # "ros2" (Twist and Joy from the ROS graph) or "keyboard" (keys held in the window)
 script = ""              # the timed command file, for kind = "script"
 scenario = ""            # the scenario file, for kind = "scenario"
 
@@ -234,6 +240,14 @@ reset = "Select"         # clears it, with the deadman released
 mode_toggle = "North"    # switches joint / Cartesian mode
 dead_zone = 0.1          # stick travel ignored around the centre
 full_scale = [0.4, 0.2, 0.3, 0.5, 0.8]  # rate at full deflection (rad/s; m/s in Cartesian mode)
+
+[input.keyboard]         # for kind = "keyboard": winit's physical key names, held in the window
+deadman = "Space"        # hold to allow motion
+estop = "Escape"         # latches the e-stop (the window's E-STOP key, whatever the input kind)
+reset = "Enter"          # clears it, with the deadman released
+axes = [["KeyQ", "KeyA"], ["KeyW", "KeyS"], ["KeyE", "KeyD"], ["KeyR", "KeyF"], ["KeyT", "KeyG"]]
+                         # swing, boom, arm, wrist, opening: the key for + and the key for -
+rate_rad_s = [0.25, 0.15, 0.2, 0.3, 0.4]  # the rate a held key asks for
 
 [predictor]
 nominal_one_way_delay_ms = 250.0  # assumed until the link delay has been measured
@@ -296,6 +310,14 @@ deadman_button = 4       # held for motion
 estop_button = 1         # latches the e-stop (-1: none)
 reset_button = -1        # must stay -1: an e-stop reset is a local operator action
 dead_zone = 0.05         # axis travel ignored around the centre
+
+[window]                 # the operator's window: the predictive display, HUD, E-STOP
+enabled = true           # opened when a display is available (or --no-window)
+width = 1280
+height = 720
+msaa_samples = 4         # 4: anti-aliased; 1: none (cheaper in software rendering)
+camera = "operator"      # operator, side, top, gripper or orbit:YAW,PITCH[,DIST] (keys 1-4 switch)
+max_fps = 60.0           # frames a second at most
 
 [scene]
 bricks = []              # bricks on the work surface: [x_m, y_m, z_m, yaw_rad] each (base frame, y up)
@@ -363,6 +385,8 @@ impl Config {
             return Err("scene.bricks holds a number that is not finite".into());
         }
         self.live.validate()?;
+        self.window.validate()?;
+        self.input.keyboard.validate()?;
         self.safety.validate()
     }
 }

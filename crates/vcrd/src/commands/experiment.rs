@@ -20,6 +20,8 @@ fn config_for(s: &Scenario, scenario_path: &Path, recording: &Path, predictor: b
     c.record.enabled = true;
     c.record.path = recording.display().to_string();
     c.live.enabled = false;
+    // The experiment's runs are headless, whatever the display.
+    c.window.enabled = false;
     c
 }
 
@@ -30,7 +32,13 @@ pub fn run(a: &ExperimentArgs) -> anyhow::Result<String> {
             .validate()
             .map_err(|e| anyhow::anyhow!("the scenario's configuration: {e}"))?;
         // Ends when the scripted operator is done; the limit only stops a stuck run.
-        crate::daemon::run_config(config, Some(300.0), None, false)?;
+        crate::daemon::run_config(
+            config,
+            crate::daemon::RunOptions {
+                duration_s: Some(300.0),
+                ..Default::default()
+            },
+        )?;
         Ok(())
     };
     Ok(experiment::run(&a.options(), &mut |r| {

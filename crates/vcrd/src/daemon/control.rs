@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex};
 
 use control::ControlCore;
 use control::operator::OperatorInput;
-use control::records::{Record, RecordSender, TickRecord};
+use control::records::{DisplayHandoff, Record, RecordSender, TickRecord};
 use control::stats::{Samples, percentiles};
 use wire::protocol::{EStop, Message, Telemetry};
 use wire::{Clock as _, MonotonicClock};
@@ -95,6 +95,8 @@ fn tick_record(core: &ControlCore, now: u64, out: &control::tick::TickOutput) ->
         uplink_ms: d.uplink_us.map(|u| u * 1e-3),
         downlink_ms: d.downlink_us.map(|u| u * 1e-3),
         brick_count: bricks.len().min(control::records::MAX_RECORDED_BRICKS) as u8,
+        mode: out.mode,
+        clearances: out.clearances,
         ..TickRecord::default()
     };
     for (slot, b) in r.bricks.iter_mut().zip(bricks) {
@@ -115,6 +117,7 @@ pub fn control_loop(
     quit: Arc<AtomicBool>,
     record: &RecordSender,
     display: &Display,
+    handoff: Option<&DisplayHandoff>,
 ) -> LoopSummary {
     let Rates {
         rate_hz,
@@ -137,6 +140,8 @@ pub fn control_loop(
     let mut next_status = clock.now_us() + (status_interval_s * 1e6) as u64;
     let (mut ticks, mut dropped, mut telemetry_count) = (0u64, 0u64, 0u64);
     let mut newest_input: Option<u64> = None;
+    // The window's input-to-photon: the oldest input it has not been handed yet.
+    let mut window_missed: Option<u64> = None;
     let mut estop_sent = false;
     let mut stopping_ticks = 0;
     loop {
@@ -158,10 +163,12 @@ pub fn control_loop(
             telemetry_count += 1;
         }
         let quitting = quit.load(Ordering::SeqCst);
+        let mut oldest_input: Option<u64> = None;
         while let Ok((t, i)) = inputs.try_recv() {
             if !quitting {
                 core.on_input(t, i);
                 newest_input = Some(t);
+                oldest_input = oldest_input.or(Some(t));
                 record.send(Record::Input { t_us: t, input: i });
             }
         }
@@ -180,6 +187,13 @@ pub fn control_loop(
                 },
                 safety_reasons: out.decision.reasons,
             };
+        }
+        if let Some(h) = handoff {
+            h.offer(
+                &tick_record(&core, now, &out),
+                oldest_input,
+                &mut window_missed,
+            );
         }
         if record.is_enabled() {
             if ticks.is_multiple_of(record_every) {

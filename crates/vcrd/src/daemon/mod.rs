@@ -71,6 +71,19 @@ pub struct RunSummary {
     /// Each thread's share of one core while the daemon ran (`vcr-control`, `vcr-link`,
     /// `vcr-sim`, …; the main thread is `vcrd`).
     pub cpu_percent: std::collections::BTreeMap<String, f64>,
+    /// What the operator's window presented and how fast, where it was open.
+    pub display: Option<window::DisplaySummary>,
+}
+
+/// What a run takes besides its configuration.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Stop by itself after this long.
+    pub duration_s: Option<f64>,
+    pub rt_priority: Option<i32>,
+    pub lock_memory: bool,
+    /// Write the window's last presented frame here at the end.
+    pub screenshot: Option<std::path::PathBuf>,
 }
 
 pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
@@ -113,6 +126,17 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
     if let Some(p) = a.live_port {
         config.live.port = p;
     }
+    if a.no_window {
+        config.window.enabled = false;
+    }
+    if config.input.kind == InputKind::Keyboard && !config.window.enabled {
+        anyhow::bail!(
+            "configuration: input.kind = \"keyboard\" needs the window ([window] enabled = true, no --no-window)"
+        );
+    }
+    if a.screenshot.is_some() && !config.window.enabled {
+        anyhow::bail!("--screenshot needs the window ([window] enabled = true)");
+    }
     config
         .validate()
         .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
@@ -121,18 +145,25 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
     {
         anyhow::bail!("--duration {d} must be a positive number of seconds");
     }
-    let summary = run_config(config, a.duration, a.rt_priority, a.lock_memory)?;
+    let options = RunOptions {
+        duration_s: a.duration,
+        rt_priority: a.rt_priority,
+        lock_memory: a.lock_memory,
+        screenshot: a.screenshot.clone(),
+    };
+    let summary = run_config(config, options)?;
     Ok(serde_json::to_string_pretty(&summary)?)
 }
 
 /// Runs the daemon with a checked configuration until SIGINT, `duration_s`, or the end of a
 /// scenario.
-pub fn run_config(
-    config: Config,
-    duration_s: Option<f64>,
-    rt_priority: Option<i32>,
-    lock_memory: bool,
-) -> anyhow::Result<RunSummary> {
+pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSummary> {
+    let RunOptions {
+        duration_s,
+        rt_priority,
+        lock_memory,
+        screenshot,
+    } = options;
     let robot = load_robot(&config)?;
     // What the operator's display shows, for the scripted operator that watches it.
     let display: Display = Arc::new(Mutex::new(Shown::default()));
@@ -141,6 +172,23 @@ pub fn run_config(
     let clock = MonotonicClock::new();
     let (input_tx, input_rx) = sync_channel::<(u64, OperatorInput)>(64);
     let outputs = Outputs::start(&config, &robot, &input_tx, clock)?;
+    let handoff = ::control::records::DisplayHandoff::default();
+    let hud_status = window::hud::StatusSlot::default();
+    let window = open_window(
+        &config,
+        &robot,
+        window::Source::Live {
+            handoff: handoff.clone(),
+            status: hud_status.clone(),
+        },
+        window::InputSink {
+            tx: input_tx.clone(),
+            clock,
+            keyboard: (config.input.kind == InputKind::Keyboard)
+                .then(|| config.input.keyboard.clone()),
+        },
+        screenshot,
+    )?;
     let record = outputs.sender();
     if let Some(s) = source.as_mut() {
         s.attach_recorder(record.clone());
@@ -219,6 +267,7 @@ pub fn run_config(
         };
         let record = record.clone();
         let display = display.clone();
+        let handoff = window.is_some().then(|| handoff.clone());
         std::thread::Builder::new()
             .name("vcr-control".into())
             .spawn(move || {
@@ -230,8 +279,17 @@ pub fn run_config(
                     ));
                 }
                 control::control_loop(
-                    core, clock, rates, tel_rx, input_rx, cmd_tx, status_tx, quit, &record,
+                    core,
+                    clock,
+                    rates,
+                    tel_rx,
+                    input_rx,
+                    cmd_tx,
+                    status_tx,
+                    quit,
+                    &record,
                     &display,
+                    handoff.as_ref(),
                 )
             })?
     };
@@ -242,8 +300,12 @@ pub fn run_config(
             || duration_s.is_some_and(|d| clock.now_us() as f64 >= d * 1e6)
             || done.load(Ordering::SeqCst)
     };
-    let watched = watch(&status_rx, sim.as_mut(), &record, clock, || {
-        stop_when(&input_done)
+    let hud = window.is_some().then(|| HudFeed {
+        slot: &hud_status,
+        recording: outputs.recording_path(),
+    });
+    let watched = watch(&status_rx, sim.as_mut(), &record, clock, hud, || {
+        stop_when(&input_done) || window.as_ref().is_some_and(window::Window::closed)
     });
 
     let cpu_percent = crate::rt::cpu_percent(
@@ -251,7 +313,9 @@ pub fn run_config(
         &crate::rt::thread_cpu_s(),
         (clock.now_us() - cpu_start.0) as f64 * 1e-6,
     );
-    // Bring the machine to a stop, then close everything.
+    // Bring the machine to a stop, then close everything: the window first, so that its
+    // last frame shows the run as it ended.
+    let display = window.map(window::Window::stop).transpose();
     quit.store(true, Ordering::SeqCst);
     let looped = control_thread.join().unwrap_or_default();
     let _ = input_thread.join();
@@ -267,6 +331,8 @@ pub fn run_config(
         live,
         ros2,
     } = outputs.finish();
+    // The recording is finished before a failed screenshot is reported.
+    let display = display.map_err(|e| anyhow::anyhow!("the window: {e}"))?;
     let wire = wire_latency.lock().map(|s| s.sorted()).unwrap_or_default();
     let (w50, w99, wmax) = percentiles(&wire);
     Ok(RunSummary {
@@ -288,7 +354,44 @@ pub fn run_config(
         live: live.map(|(_, s)| s),
         ros2,
         cpu_percent,
+        display,
     })
+}
+
+/// Opens the operator's window where the configuration asks and a display exists. Without a
+/// display it says so in one line and the run goes on headless, unless the run needs the
+/// window (keyboard input, a screenshot).
+fn open_window(
+    config: &Config,
+    robot: &Robot,
+    source: window::Source,
+    input: window::InputSink,
+    screenshot: Option<std::path::PathBuf>,
+) -> anyhow::Result<Option<window::Window>> {
+    if !config.window.enabled {
+        return Ok(None);
+    }
+    let needed = screenshot.is_some() || input.keyboard.is_some();
+    let title = format!("vcr — {}", robot.description().name);
+    let options = config
+        .window
+        .options(title, config.safety, screenshot);
+    match window::start(robot.clone(), options, source, Some(input)) {
+        Ok(w) => Ok(Some(w)),
+        Err(e) if needed => Err(anyhow::anyhow!("the window: {e}")),
+        Err(e) => {
+            warn(&format!(
+                "window: {e}; running without it (--no-window to say so)"
+            ));
+            Ok(None)
+        }
+    }
+}
+
+/// What the window's HUD hears from the main thread.
+struct HudFeed<'a> {
+    slot: &'a window::hud::StatusSlot,
+    recording: Option<String>,
 }
 
 /// One line on stderr, for the operator at the console.
@@ -355,7 +458,8 @@ fn input_source(
                 display.clone(),
             )))
         }
-        InputKind::Foxglove | InputKind::Ros2 => None,
+        // The live server's panels, the ROS node or the window deliver it.
+        InputKind::Foxglove | InputKind::Ros2 | InputKind::Keyboard => None,
     })
 }
 
@@ -366,6 +470,7 @@ fn watch(
     mut sim: Option<&mut (SimThread, TruthTail)>,
     record: &RecordSender,
     clock: MonotonicClock,
+    hud: Option<HudFeed<'_>>,
     stop: impl Fn() -> bool,
 ) -> Watched {
     let mut errors = Vec::new();
@@ -415,6 +520,20 @@ fn watch(
                 level: Level::Info,
                 text: line,
             });
+            if let Some(h) = &hud
+                && let Ok(mut slot) = h.slot.lock()
+            {
+                *slot = window::hud::Status {
+                    late_p99_us: s.late_p99_us,
+                    late_max_us: s.late_max_us,
+                    telemetry: s.telemetry,
+                    commands_dropped: s.commands_dropped,
+                    recording: h.recording.clone(),
+                    recorder_dropped: record.dropped(),
+                    prediction_error_mm: err,
+                    robot_lost: robot_lost.clone(),
+                };
+            }
         }
     }
     Watched { errors, robot_lost }

@@ -21,6 +21,8 @@ pub struct Outputs {
     recorder: Option<record::Recorder>,
     view: Option<live::view::View>,
     ros2: Option<ros2::Ros2Node>,
+    /// Where the run records, if it does.
+    recording_path: Option<PathBuf>,
 }
 
 /// What each output reports when it is finished.
@@ -46,10 +48,11 @@ impl Outputs {
         // cannot subscribe to). A live configuration that cannot work was refused before
         // this, by `Config::validate`.
         let latest: Latest = Arc::new(Mutex::new(None));
-        let recorder = if config.record.enabled || config.live.enabled {
-            Some(start_recorder(config, robot, &latest)?)
+        let (recorder, recording_path) = if config.record.enabled || config.live.enabled {
+            let (r, path) = start_recorder(config, robot, &latest)?;
+            (Some(r), path)
         } else {
-            None
+            (None, None)
         };
         let live = if let (true, Some(r)) = (config.live.enabled, &recorder) {
             let teleop =
@@ -89,7 +92,15 @@ impl Outputs {
             recorder,
             view,
             ros2,
+            recording_path,
         })
+    }
+
+    /// The file the run records to, if it does.
+    pub fn recording_path(&self) -> Option<String> {
+        self.recording_path
+            .as_ref()
+            .map(|p| p.display().to_string())
     }
 
     /// The producers' end of the recorder's queue (a disabled one when nothing records).
@@ -164,7 +175,7 @@ fn start_recorder(
     config: &Config,
     robot: &Robot,
     latest: &Latest,
-) -> anyhow::Result<record::Recorder> {
+) -> anyhow::Result<(record::Recorder, Option<PathBuf>)> {
     let epoch_ns = record::unix_now_ns();
     let path = config.record.enabled.then(|| {
         if config.record.path.is_empty() {
@@ -188,5 +199,5 @@ fn start_recorder(
     if let Some(p) = &path {
         let _ = writeln!(std::io::stderr().lock(), "recording to {}", p.display());
     }
-    Ok(r)
+    Ok((r, path))
 }

@@ -1,0 +1,784 @@
+//! The window's event loop and its frame: winit events, egui's panels, the scene drawn by the
+//! renderer into the surface, present, and the screenshot of the last presented frame.
+
+use std::collections::BTreeSet;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::SyncSender;
+use std::time::{Duration, Instant};
+
+use control::operator::OperatorInput;
+use control::records::TickRecord;
+use kinematics::Robot;
+use nalgebra::{Point3, Vector3};
+use render::content::Item;
+use render::wgpu;
+use render::{CameraName, ColorTarget};
+use winit::application::ApplicationHandler;
+use winit::event::{ElementState, MouseButton, MouseScrollDelta, WindowEvent};
+use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop, EventLoopProxy};
+use winit::keyboard::PhysicalKey;
+use wire::{Clock as _, MonotonicClock};
+
+use crate::hud::{self, Status};
+use crate::panels::{self, Panels};
+use crate::path::PathTracker;
+use crate::scene::{self, Toggles};
+use crate::stats::{DisplaySummary, FrameStats};
+use crate::{InputSink, Shared, Source, WindowError, WindowOptions};
+
+/// Wakes the event loop (the daemon asks it to close).
+#[derive(Debug)]
+pub struct Wake;
+
+type Ready = SyncSender<Result<EventLoopProxy<Wake>, WindowError>>;
+
+/// The gripper close-up's size in the panel.
+const CLOSE_UP: [u32; 2] = [320, 240];
+
+struct CloseUp {
+    view: wgpu::TextureView,
+    id: egui::TextureId,
+}
+
+struct Gpu {
+    window: Arc<winit::window::Window>,
+    surface: wgpu::Surface<'static>,
+    config: wgpu::SurfaceConfiguration,
+    renderer: render::Renderer,
+    egui_ctx: egui::Context,
+    egui_state: egui_winit::State,
+    egui_renderer: egui_wgpu::Renderer,
+    close_up: CloseUp,
+    /// A copy of the last presented frame, kept only for `--screenshot`.
+    last_frame: Option<wgpu::Texture>,
+}
+
+/// The camera with the operator's orbit and pan.
+#[derive(Clone, Copy, Debug)]
+struct CameraControl {
+    name: CameraName,
+    pan: Vector3<f64>,
+    dragging: Option<MouseButton>,
+    cursor: Option<(f64, f64)>,
+}
+
+struct App {
+    robot: Robot,
+    options: WindowOptions,
+    source: Source,
+    input: Option<InputSink>,
+    clock: MonotonicClock,
+    shared: Arc<Shared>,
+    ready: Option<Ready>,
+    proxy: EventLoopProxy<Wake>,
+    gpu: Option<Gpu>,
+    error: Option<WindowError>,
+    stats: FrameStats,
+    held: BTreeSet<String>,
+    toggles: Toggles,
+    camera: CameraControl,
+    path: PathTracker,
+    items: Vec<Item>,
+    pending_estop: bool,
+    pending_reset: bool,
+    next_frame: Instant,
+    last_frame_at: Option<Instant>,
+    fps: f64,
+    last_tick: Option<TickRecord>,
+    refresh_hz: Option<f64>,
+}
+
+fn event_loop() -> Result<EventLoop<Wake>, WindowError> {
+    use winit::platform::wayland::EventLoopBuilderExtWayland;
+    use winit::platform::x11::EventLoopBuilderExtX11;
+    let mut b = EventLoop::<Wake>::with_user_event();
+    // The window has its own thread; the main thread belongs to the daemon.
+    EventLoopBuilderExtX11::with_any_thread(&mut b, true);
+    EventLoopBuilderExtWayland::with_any_thread(&mut b, true);
+    // Without a Wayland compositor, go straight to X11 (trying Wayland first prints errors).
+    if std::env::var_os("WAYLAND_DISPLAY").is_none() && std::env::var_os("DISPLAY").is_some() {
+        b.with_x11();
+    }
+    b.build().map_err(|e| WindowError::NoDisplay(e.to_string()))
+}
+
+/// The window thread: runs the event loop until the daemon or the operator closes it.
+pub fn run(
+    robot: Robot,
+    options: WindowOptions,
+    source: Source,
+    input: Option<InputSink>,
+    shared: &Arc<Shared>,
+    ready: Ready,
+) -> Result<DisplaySummary, WindowError> {
+    let event_loop = match event_loop() {
+        Ok(l) => l,
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return Ok(DisplaySummary::default());
+        }
+    };
+    let clock = input.as_ref().map_or_else(MonotonicClock::new, |i| i.clock);
+    let mut app = App {
+        camera: CameraControl {
+            name: options.camera,
+            pan: Vector3::zeros(),
+            dragging: None,
+            cursor: None,
+        },
+        robot,
+        options,
+        source,
+        input,
+        clock,
+        shared: shared.clone(),
+        ready: Some(ready),
+        proxy: event_loop.create_proxy(),
+        gpu: None,
+        error: None,
+        stats: FrameStats::default(),
+        held: BTreeSet::new(),
+        toggles: Toggles::default(),
+        path: PathTracker::default(),
+        items: Vec::with_capacity(256),
+        pending_estop: false,
+        pending_reset: false,
+        next_frame: Instant::now(),
+        last_frame_at: None,
+        fps: 0.0,
+        last_tick: None,
+        refresh_hz: None,
+    };
+    let run = event_loop.run_app(&mut app);
+    if let Some(ready) = app.ready.take() {
+        // The loop ended before the window opened.
+        let why = app.error.take().unwrap_or_else(|| {
+            WindowError::Open(
+                run.err()
+                    .map_or("the event loop ended".into(), |e| e.to_string()),
+            )
+        });
+        let _ = ready.send(Err(why));
+        return Ok(DisplaySummary::default());
+    }
+    if let Some(e) = app.error.take() {
+        return Err(e);
+    }
+    app.finish()
+}
+
+fn open_gpu(event_loop: &ActiveEventLoop, options: &WindowOptions) -> Result<Gpu, WindowError> {
+    let attributes = winit::window::Window::default_attributes()
+        .with_title(options.title.clone())
+        .with_inner_size(winit::dpi::PhysicalSize::new(options.width, options.height));
+    let window = Arc::new(
+        event_loop
+            .create_window(attributes)
+            .map_err(|e| WindowError::Open(e.to_string()))?,
+    );
+    let backends =
+        wgpu::Backends::from_env().unwrap_or(wgpu::Backends::VULKAN | wgpu::Backends::GL);
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+        display: Some(Box::new(event_loop.owned_display_handle())),
+        ..render::instance_descriptor(backends)
+    });
+    let surface = instance
+        .create_surface(window.clone())
+        .map_err(|e| WindowError::Open(e.to_string()))?;
+    let meshes = assets::Meshes::load(None).map_err(|e| WindowError::Meshes(e.to_string()))?;
+    let renderer = render::Renderer::for_surface(|n| meshes.get(n).cloned(), &instance, &surface)?;
+    let size = window.inner_size();
+    let config = surface_config(&surface, &renderer, size, options.screenshot.is_some())?;
+    surface.configure(renderer.device(), &config);
+
+    let egui_ctx = egui::Context::default();
+    egui_ctx.set_fonts(fonts());
+    egui_ctx.set_visuals(egui::Visuals::dark());
+    let egui_state = egui_winit::State::new(
+        egui_ctx.clone(),
+        egui::ViewportId::ROOT,
+        &window,
+        Some(window.scale_factor() as f32),
+        None,
+        Some(renderer.device().limits().max_texture_dimension_2d as usize),
+    );
+    let mut egui_renderer = egui_wgpu::Renderer::new(
+        renderer.device(),
+        config.format,
+        egui_wgpu::RendererOptions {
+            msaa_samples: 1,
+            ..egui_wgpu::RendererOptions::default()
+        },
+    );
+    let close_up = {
+        let texture = renderer.device().create_texture(&wgpu::TextureDescriptor {
+            label: Some("gripper close-up"),
+            size: wgpu::Extent3d {
+                width: CLOSE_UP[0],
+                height: CLOSE_UP[1],
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: config.format,
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+            view_formats: &[],
+        });
+        let view = texture.create_view(&Default::default());
+        let id = egui_renderer.register_native_texture(
+            renderer.device(),
+            &view,
+            wgpu::FilterMode::Linear,
+        );
+        CloseUp { view, id }
+    };
+    Ok(Gpu {
+        window,
+        surface,
+        config,
+        renderer,
+        egui_ctx,
+        egui_state,
+        egui_renderer,
+        close_up,
+        last_frame: None,
+    })
+}
+
+/// The font the plots use too (egui's own are not bundled).
+static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
+
+fn fonts() -> egui::FontDefinitions {
+    let mut fonts = egui::FontDefinitions::empty();
+    fonts.font_data.insert(
+        "DejaVuSans".into(),
+        Arc::new(egui::FontData::from_static(FONT)),
+    );
+    for family in [egui::FontFamily::Proportional, egui::FontFamily::Monospace] {
+        fonts.families.insert(family, vec!["DejaVuSans".into()]);
+    }
+    fonts
+}
+
+/// An sRGB format the surface offers, vsync, and copyable where a screenshot is wanted.
+fn surface_config(
+    surface: &wgpu::Surface<'_>,
+    renderer: &render::Renderer,
+    size: winit::dpi::PhysicalSize<u32>,
+    screenshot: bool,
+) -> Result<wgpu::SurfaceConfiguration, WindowError> {
+    let caps = surface.get_capabilities(renderer.adapter());
+    let mut config = surface
+        .get_default_config(renderer.adapter(), size.width.max(1), size.height.max(1))
+        .ok_or_else(|| WindowError::Open("the adapter cannot present to this window".into()))?;
+    if let Some(f) = caps.formats.iter().find(|f| f.is_srgb()) {
+        config.format = *f;
+    }
+    config.present_mode = wgpu::PresentMode::AutoVsync;
+    if screenshot {
+        if !caps.usages.contains(wgpu::TextureUsages::COPY_SRC) {
+            return Err(WindowError::Open(
+                "this display's window surface cannot be copied, so --screenshot cannot work here"
+                    .into(),
+            ));
+        }
+        config.usage |= wgpu::TextureUsages::COPY_SRC;
+    }
+    Ok(config)
+}
+
+impl App {
+    fn keyboard(&self) -> Option<&crate::KeyboardMapping> {
+        self.input.as_ref().and_then(|i| i.keyboard.as_ref())
+    }
+
+    fn key_is(&self, name: &str, what: impl Fn(&crate::KeyboardMapping) -> &String) -> bool {
+        let default = crate::KeyboardMapping::default();
+        what(self.keyboard().unwrap_or(&default)) == name
+    }
+
+    fn on_key(&mut self, name: String, pressed: bool) {
+        if !pressed {
+            self.held.remove(&name);
+            return;
+        }
+        if self.key_is(&name, |m| &m.estop) {
+            self.pending_estop = true;
+        } else if self.key_is(&name, |m| &m.reset) {
+            self.pending_reset = true;
+        }
+        let camera = match name.as_str() {
+            "Digit1" => Some(CameraName::Operator),
+            "Digit2" => Some(CameraName::Side),
+            "Digit3" => Some(CameraName::Top),
+            "Digit4" => Some(CameraName::Gripper),
+            _ => None,
+        };
+        if let Some(c) = camera {
+            self.camera.name = c;
+            self.camera.pan = Vector3::zeros();
+        }
+        self.held.insert(name);
+    }
+
+    /// E-STOP and reset go into the daemon's input queue like every other input, and so
+    /// through safety; a full queue keeps them for the next frame. Keyboard driving sends
+    /// the held keys every frame.
+    fn send_input(&mut self) {
+        let Some(sink) = &self.input else {
+            self.pending_estop = false;
+            self.pending_reset = false;
+            return;
+        };
+        let send = |i: OperatorInput| sink.tx.try_send((sink.clock.now_us(), i)).is_ok();
+        if self.pending_estop {
+            self.pending_estop = !send(OperatorInput {
+                estop: true,
+                ..OperatorInput::default()
+            });
+        }
+        if self.pending_reset && !self.pending_estop {
+            self.pending_reset = !send(OperatorInput {
+                reset: true,
+                ..OperatorInput::default()
+            });
+        }
+        if let Some(m) = &sink.keyboard {
+            let _ = send(m.input(&self.held));
+        }
+    }
+
+    /// The tick to draw and the oldest input it is the first frame to show.
+    fn state(&mut self, dt_s: f64) -> (Option<TickRecord>, Option<u64>, Status) {
+        match &mut self.source {
+            Source::Live { handoff, status } => {
+                let status = status.lock().map(|s| s.clone()).unwrap_or_default();
+                match handoff.take() {
+                    Some(h) => {
+                        self.last_tick = Some(h.tick);
+                        (Some(h.tick), h.oldest_new_input_us, status)
+                    }
+                    None => (self.last_tick, None, status),
+                }
+            }
+            Source::Replay(t) => {
+                t.advance(dt_s);
+                (Some(*t.current()), None, Status::default())
+            }
+        }
+    }
+
+    fn view(&self, name: CameraName, tick: Option<&TickRecord>) -> render::camera::View {
+        let q = tick.and_then(|t| t.virtual_q.or(t.predicted_q).or(t.real_q));
+        let gripper: Point3<f64> = q.map_or(Point3::new(0.9, 0.3, 0.0), |q| {
+            self.robot
+                .frames_at(&q)
+                .base_from_fixed_plate
+                .translation
+                .vector
+                .into()
+        });
+        let mut v = name.view(gripper);
+        v.eye += self.camera.pan;
+        v.target += self.camera.pan;
+        v
+    }
+
+    fn frame(&mut self) -> Result<(), WindowError> {
+        let started = Instant::now();
+        let start_us = self.clock.now_us();
+        let dt_s = self
+            .last_frame_at
+            .map_or(0.0, |t| started.duration_since(t).as_secs_f64());
+        self.last_frame_at = Some(started);
+        if dt_s > 0.0 {
+            self.fps = if self.fps == 0.0 {
+                1.0 / dt_s
+            } else {
+                0.9 * self.fps + 0.1 / dt_s
+            };
+        }
+        self.send_input();
+        let (tick, input_us, status) = self.state(dt_s);
+        let lines = hud::lines(tick.as_ref(), &status);
+        self.build_scene(tick.as_ref());
+        let main_view = self.view(self.camera.name, tick.as_ref());
+        let close_view = self.view(CameraName::Gripper, tick.as_ref());
+        let live = matches!(self.source, Source::Live { .. });
+        let Some(gpu) = self.gpu.as_mut() else {
+            return Ok(());
+        };
+        let raw = gpu.egui_state.take_egui_input(&gpu.window);
+        let mut camera = self.camera.name;
+        let mut timeline = match &mut self.source {
+            Source::Replay(t) => Some(t),
+            Source::Live { .. } => None,
+        };
+        let mut actions = panels::Actions::default();
+        let mut out = gpu.egui_ctx.run_pass(raw, |ctx| {
+            actions = panels::draw(
+                ctx,
+                Panels {
+                    lines: &lines,
+                    estop_latched: tick.is_some_and(|t| t.estop_latched),
+                    fps: self.fps,
+                    toggles: &mut self.toggles,
+                    camera: &mut camera,
+                    close_up: Some((
+                        gpu.close_up.id,
+                        egui::Vec2::new(CLOSE_UP[0] as f32, CLOSE_UP[1] as f32),
+                    )),
+                    timeline: timeline.as_deref_mut(),
+                    live,
+                },
+            );
+        });
+        if camera != self.camera.name {
+            self.camera.name = camera;
+            self.camera.pan = Vector3::zeros();
+        }
+        self.pending_estop |= actions.estop;
+        self.pending_reset |= actions.reset;
+        gpu.egui_state
+            .handle_platform_output(&gpu.window, out.platform_output);
+        let jobs = gpu
+            .egui_ctx
+            .tessellate(std::mem::take(&mut out.shapes), out.pixels_per_point);
+        // egui's texture changes are applied whether or not this frame is drawn.
+        let device = gpu.renderer.device().clone();
+        let queue = gpu.renderer.queue().clone();
+        let mut textures = std::mem::take(&mut out.textures_delta);
+        for (id, deltas) in &textures.set {
+            for delta in deltas {
+                gpu.egui_renderer
+                    .update_texture(&device, &queue, *id, delta);
+            }
+        }
+        for id in &textures.free {
+            gpu.egui_renderer.free_texture(id);
+        }
+        textures.clear();
+        let screen = egui_wgpu::ScreenDescriptor {
+            size_in_pixels: [gpu.config.width, gpu.config.height],
+            pixels_per_point: out.pixels_per_point,
+        };
+
+        let surface_texture = match gpu.surface.get_current_texture() {
+            wgpu::CurrentSurfaceTexture::Success(t)
+            | wgpu::CurrentSurfaceTexture::Suboptimal(t) => t,
+            wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
+                gpu.surface.configure(gpu.renderer.device(), &gpu.config);
+                return Ok(());
+            }
+            _ => return Ok(()),
+        };
+        let samples = self.options.msaa_samples;
+        if self.toggles.close_up {
+            // Its own submission: the renderer's uniforms are written per frame drawn.
+            let mut encoder = gpu
+                .renderer
+                .device()
+                .create_command_encoder(&Default::default());
+            let target = ColorTarget {
+                view: &gpu.close_up.view,
+                format: gpu.config.format,
+                width: CLOSE_UP[0],
+                height: CLOSE_UP[1],
+            };
+            gpu.renderer
+                .encode(&mut encoder, &self.items, &close_view, target, samples)?;
+            gpu.renderer.queue().submit([encoder.finish()]);
+        }
+        let view = surface_texture
+            .texture
+            .create_view(&wgpu::TextureViewDescriptor::default());
+        let mut encoder = gpu
+            .renderer
+            .device()
+            .create_command_encoder(&Default::default());
+        let target = ColorTarget {
+            view: &view,
+            format: gpu.config.format,
+            width: gpu.config.width,
+            height: gpu.config.height,
+        };
+        gpu.renderer
+            .encode(&mut encoder, &self.items, &main_view, target, samples)?;
+        let extra = gpu
+            .egui_renderer
+            .update_buffers(&device, &queue, &mut encoder, &jobs, &screen);
+        {
+            let pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("hud"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Load,
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: None,
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            gpu.egui_renderer
+                .render(&mut pass.forget_lifetime(), &jobs, &screen);
+        }
+        if self.options.screenshot.is_some() {
+            copy_last_frame(gpu, &mut encoder, &surface_texture.texture);
+        }
+        queue.submit(extra.into_iter().chain([encoder.finish()]));
+        gpu.window.pre_present_notify();
+        queue.present(surface_texture);
+        self.stats
+            .presented(start_us, self.clock.now_us(), input_us);
+        Ok(())
+    }
+
+    fn build_scene(&mut self, tick: Option<&TickRecord>) {
+        let Some(t) = tick else {
+            self.items.clear();
+            return;
+        };
+        let path = t.virtual_q.map(|v| {
+            self.path.observe(&self.robot, t.t_us, &v);
+            let uplink_us = (t.uplink_ms.unwrap_or(0.0) * 1e3) as u64;
+            self.path.path(
+                &self.robot,
+                t.t_us,
+                uplink_us,
+                t.predicted_q.as_ref(),
+                &v,
+                &t.decision.rates,
+            )
+        });
+        scene::items(
+            &self.robot,
+            t,
+            path.as_ref(),
+            self.toggles,
+            &self.options.safety,
+            &mut self.items,
+        );
+    }
+
+    fn on_mouse(&mut self, event: &WindowEvent) {
+        match event {
+            WindowEvent::MouseInput { state, button, .. } => {
+                self.camera.dragging = (*state == ElementState::Pressed).then_some(*button);
+            }
+            WindowEvent::CursorMoved { position, .. } => {
+                let now = (position.x, position.y);
+                if let (Some(button), Some(last)) = (self.camera.dragging, self.camera.cursor) {
+                    self.drag(button, now.0 - last.0, now.1 - last.1);
+                }
+                self.camera.cursor = Some(now);
+            }
+            WindowEvent::MouseWheel { delta, .. } => {
+                let lines = match delta {
+                    MouseScrollDelta::LineDelta(_, y) => f64::from(*y),
+                    MouseScrollDelta::PixelDelta(p) => p.y / 40.0,
+                };
+                let (yaw, pitch, distance) = self.orbit();
+                self.camera.name = CameraName::Orbit {
+                    yaw_deg: yaw,
+                    pitch_deg: pitch,
+                    distance_m: (distance * 0.9f64.powf(lines)).clamp(0.5, 20.0),
+                };
+            }
+            _ => {}
+        }
+    }
+
+    /// The orbit the camera is on, or the default one when it is on a fixed camera.
+    fn orbit(&self) -> (f64, f64, f64) {
+        match self.camera.name {
+            CameraName::Orbit {
+                yaw_deg,
+                pitch_deg,
+                distance_m,
+            } => (yaw_deg, pitch_deg, distance_m),
+            _ => (35.0, 25.0, 3.6),
+        }
+    }
+
+    /// Left drag orbits, right or middle drag pans.
+    fn drag(&mut self, button: MouseButton, dx: f64, dy: f64) {
+        let (yaw, pitch, distance) = self.orbit();
+        if button == MouseButton::Left {
+            self.camera.name = CameraName::Orbit {
+                yaw_deg: yaw - dx * 0.3,
+                pitch_deg: (pitch + dy * 0.3).clamp(-89.0, 89.0),
+                distance_m: distance,
+            };
+            return;
+        }
+        let v = self.view(self.camera.name, self.last_tick.as_ref());
+        let forward = (v.target - v.eye).normalize();
+        let right = forward.cross(&v.up).normalize();
+        let up = right.cross(&forward);
+        let scale = (v.target - v.eye).norm() * 0.0015;
+        self.camera.pan += (-right * dx + up * dy) * scale;
+    }
+
+    fn finish(self) -> Result<DisplaySummary, WindowError> {
+        let mut summary = self.stats.summary();
+        summary.refresh_hz = self.refresh_hz;
+        if let Some(gpu) = &self.gpu {
+            summary.adapter = gpu.renderer.adapter_info().name.clone();
+            summary.present_mode = format!("{:?}", gpu.config.present_mode);
+            summary.size = [gpu.config.width, gpu.config.height];
+        }
+        if let (Some(path), Some(mut gpu)) = (&self.options.screenshot, self.gpu) {
+            let failed = |why: String| WindowError::Screenshot {
+                path: path.display().to_string(),
+                why,
+            };
+            let texture = gpu
+                .last_frame
+                .take()
+                .ok_or_else(|| failed("no frame was presented".into()))?;
+            let png = gpu
+                .renderer
+                .read_back(&texture)
+                .map_err(|e| failed(e.to_string()))?
+                .to_png()
+                .map_err(|e| failed(e.to_string()))?;
+            std::fs::write(path, png).map_err(|e| failed(e.to_string()))?;
+            summary.screenshot = Some(path.display().to_string());
+        }
+        Ok(summary)
+    }
+}
+
+fn copy_last_frame(gpu: &mut Gpu, encoder: &mut wgpu::CommandEncoder, frame: &wgpu::Texture) {
+    let fits = gpu
+        .last_frame
+        .as_ref()
+        .is_some_and(|t| t.size() == frame.size() && t.format() == frame.format());
+    if !fits {
+        gpu.last_frame = Some(
+            gpu.renderer
+                .device()
+                .create_texture(&wgpu::TextureDescriptor {
+                    label: Some("last frame"),
+                    size: frame.size(),
+                    mip_level_count: 1,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format: frame.format(),
+                    usage: wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC,
+                    view_formats: &[],
+                }),
+        );
+    }
+    if let Some(last) = &gpu.last_frame {
+        encoder.copy_texture_to_texture(frame.as_image_copy(), last.as_image_copy(), frame.size());
+    }
+}
+
+impl ApplicationHandler<Wake> for App {
+    fn resumed(&mut self, event_loop: &ActiveEventLoop) {
+        if self.gpu.is_some() {
+            return;
+        }
+        match open_gpu(event_loop, &self.options) {
+            Ok(gpu) => {
+                self.refresh_hz = gpu
+                    .window
+                    .current_monitor()
+                    .and_then(|m| m.refresh_rate_millihertz())
+                    .map(|mhz| f64::from(mhz) / 1000.0);
+                self.gpu = Some(gpu);
+                if let Err(e) = self.frame() {
+                    self.error = Some(e);
+                    event_loop.exit();
+                    return;
+                }
+                if let Some(ready) = self.ready.take() {
+                    let _ = ready.send(Ok(self.proxy.clone()));
+                }
+            }
+            Err(e) => {
+                self.error = Some(e);
+                event_loop.exit();
+            }
+        }
+    }
+
+    fn user_event(&mut self, event_loop: &ActiveEventLoop, _: Wake) {
+        if self.shared.stop.load(Ordering::SeqCst) {
+            event_loop.exit();
+        }
+    }
+
+    fn window_event(
+        &mut self,
+        event_loop: &ActiveEventLoop,
+        _: winit::window::WindowId,
+        event: WindowEvent,
+    ) {
+        let Some(gpu) = self.gpu.as_mut() else {
+            return;
+        };
+        let response = gpu.egui_state.on_window_event(&gpu.window, &event);
+        match &event {
+            WindowEvent::CloseRequested => {
+                self.shared.closed.store(true, Ordering::SeqCst);
+                event_loop.exit();
+            }
+            WindowEvent::Resized(size) if size.width > 0 && size.height > 0 => {
+                gpu.config.width = size.width;
+                gpu.config.height = size.height;
+                gpu.surface.configure(gpu.renderer.device(), &gpu.config);
+            }
+            WindowEvent::RedrawRequested => {
+                if let Err(e) = self.frame() {
+                    self.error = Some(e);
+                    event_loop.exit();
+                }
+            }
+            WindowEvent::KeyboardInput { event: key, .. } if !response.consumed => {
+                if let PhysicalKey::Code(code) = key.physical_key
+                    && !key.repeat
+                {
+                    self.on_key(format!("{code:?}"), key.state == ElementState::Pressed);
+                }
+            }
+            WindowEvent::Focused(false) => {
+                // Keys released while the window had no focus never arrive: let go of all.
+                self.held.clear();
+            }
+            WindowEvent::MouseInput { .. }
+            | WindowEvent::CursorMoved { .. }
+            | WindowEvent::MouseWheel { .. } => {
+                let over_panel = gpu.egui_ctx.egui_wants_pointer_input();
+                if !over_panel || matches!(event, WindowEvent::CursorMoved { .. }) {
+                    self.on_mouse(&event);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn about_to_wait(&mut self, event_loop: &ActiveEventLoop) {
+        if self.shared.stop.load(Ordering::SeqCst) {
+            event_loop.exit();
+            return;
+        }
+        let now = Instant::now();
+        if now >= self.next_frame {
+            let period = Duration::from_secs_f64(1.0 / self.options.max_fps.max(1.0));
+            self.next_frame = (self.next_frame + period).max(now);
+            if let Some(gpu) = &self.gpu {
+                gpu.window.request_redraw();
+            }
+        }
+        event_loop.set_control_flow(ControlFlow::WaitUntil(self.next_frame));
+    }
+}

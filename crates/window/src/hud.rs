@@ -1,0 +1,206 @@
+//! The HUD's content, without drawing it: delays and link state, safety with its reasons in
+//! words, deadman, e-stop, mode, recording, loop timing and prediction error, each line with
+//! a level that picks its colour.
+
+use std::sync::{Arc, Mutex};
+
+use control::operator::Mode;
+use control::records::TickRecord;
+use control::safety::reason;
+
+/// What the daemon's main thread knows once a second, for the HUD.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Status {
+    pub late_p99_us: f64,
+    pub late_max_us: f64,
+    pub telemetry: u64,
+    pub commands_dropped: u64,
+    /// Where the run records, if it does, and what the recorder's full queue refused.
+    pub recording: Option<String>,
+    pub recorder_dropped: u64,
+    /// The predicted fingertip against the simulated machine's truth (mm), where it exists.
+    pub prediction_error_mm: Option<f64>,
+    /// Why the machine was lost, if it was.
+    pub robot_lost: Option<String>,
+}
+
+/// The main thread writes it, the window reads it.
+pub type StatusSlot = Arc<Mutex<Status>>;
+
+/// How a line is shown.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Level {
+    Ok,
+    Notice,
+    Alarm,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Line {
+    pub label: &'static str,
+    pub value: String,
+    pub level: Level,
+}
+
+fn line(label: &'static str, value: impl Into<String>, level: Level) -> Line {
+    Line {
+        label,
+        value: value.into(),
+        level,
+    }
+}
+
+fn ms(v: Option<f64>) -> String {
+    v.map_or_else(|| "measuring".to_owned(), |v| format!("{v:.0} ms"))
+}
+
+/// The safety state in words: every reason that holds, never a bit mask.
+pub fn safety_words(tick: &TickRecord) -> (String, Level) {
+    let reasons = tick.decision.reasons;
+    if tick.estop_latched {
+        return (
+            "E-STOP latched: reset with the deadman released".into(),
+            Level::Alarm,
+        );
+    }
+    if reasons == 0 {
+        return ("clear".into(), Level::Ok);
+    }
+    let words: Vec<&str> = reason::words(reasons).collect();
+    let stopping = reasons & (reason::NEEDS_REARM | reason::REARM | reason::COLLISION) != 0;
+    let level = if tick.link_alarm || stopping {
+        Level::Alarm
+    } else {
+        Level::Notice
+    };
+    (words.join("; "), level)
+}
+
+/// The HUD's lines for the newest tick (none before the first) and the latest status.
+pub fn lines(tick: Option<&TickRecord>, status: &Status) -> Vec<Line> {
+    let mut out = Vec::with_capacity(10);
+    if let Some(why) = &status.robot_lost {
+        out.push(line("machine", format!("LOST: {why}"), Level::Alarm));
+    }
+    let Some(t) = tick else {
+        out.push(line("state", "waiting for the control loop", Level::Notice));
+        return out;
+    };
+    out.push(line(
+        "delay",
+        format!("up {} · down {}", ms(t.uplink_ms), ms(t.downlink_ms)),
+        Level::Ok,
+    ));
+    out.push(if t.link_alarm {
+        line("link", "LOST: machine held", Level::Alarm)
+    } else if t.real_q.is_none() {
+        line("link", "no telemetry yet", Level::Notice)
+    } else {
+        line("link", "ok", Level::Ok)
+    });
+    let (words, level) = safety_words(t);
+    out.push(line("safety", words, level));
+    let released = t.decision.reasons & reason::DEADMAN != 0;
+    out.push(if released {
+        line("deadman", "released", Level::Notice)
+    } else {
+        line("deadman", "held", Level::Ok)
+    });
+    out.push(line(
+        "mode",
+        match t.mode {
+            Mode::Joint => "joint",
+            Mode::Cartesian => "Cartesian",
+        },
+        Level::Ok,
+    ));
+    out.push(line(
+        "grasp",
+        if t.grasped {
+            "holding a brick".to_owned()
+        } else {
+            format!("open · {} contacts", t.contacts)
+        },
+        Level::Ok,
+    ));
+    out.push(match &status.recording {
+        Some(path) if status.recorder_dropped > 0 => line(
+            "recording",
+            format!("{path} ({} records dropped)", status.recorder_dropped),
+            Level::Alarm,
+        ),
+        Some(path) => line("recording", path.clone(), Level::Ok),
+        None => line("recording", "off", Level::Notice),
+    });
+    out.push(line(
+        "loop",
+        format!(
+            "late p99 {:.0} µs · max {:.0} µs",
+            status.late_p99_us, status.late_max_us
+        ),
+        Level::Ok,
+    ));
+    if let Some(e) = status.prediction_error_mm {
+        out.push(line(
+            "prediction",
+            format!("{e:.1} mm from truth"),
+            Level::Ok,
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn safety_is_said_in_words_with_every_reason_and_never_as_a_mask() {
+        let mut t = TickRecord::default();
+        t.decision.reasons = reason::DEADMAN | reason::SOFT_LIMIT;
+        let (words, level) = safety_words(&t);
+        assert_eq!(words, "deadman released; slowing at a joint limit");
+        assert_eq!(level, Level::Notice);
+        t.decision.reasons = reason::LINK | reason::REARM;
+        t.link_alarm = true;
+        let (words, level) = safety_words(&t);
+        assert!(words.contains("link to the machine lost") && words.contains("press it again"));
+        assert_eq!(level, Level::Alarm);
+        t.estop_latched = true;
+        assert!(safety_words(&t).0.starts_with("E-STOP latched"));
+        // Every reason has words, none of them hex or a bare number.
+        for (bit, name) in reason::NAMES {
+            t.estop_latched = false;
+            t.decision.reasons = bit;
+            let (w, _) = safety_words(&t);
+            assert!(
+                !w.is_empty() && !w.contains("0x") && w != name,
+                "{name}: {w}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_lines_name_the_link_recording_and_loss() {
+        let t = TickRecord {
+            uplink_ms: Some(251.4),
+            ..TickRecord::default()
+        };
+        let status = Status {
+            recording: Some("runs/a.mcap".into()),
+            recorder_dropped: 3,
+            robot_lost: Some("the simulated robot stopped".into()),
+            ..Status::default()
+        };
+        let l = lines(Some(&t), &status);
+        let get = |label| l.iter().find(|x| x.label == label).cloned();
+        assert_eq!(
+            get("delay").map(|x| x.value),
+            Some("up 251 ms · down measuring".into())
+        );
+        assert_eq!(get("link").map(|x| x.level), Some(Level::Notice));
+        assert_eq!(get("recording").map(|x| x.level), Some(Level::Alarm));
+        assert_eq!(get("machine").map(|x| x.level), Some(Level::Alarm));
+        assert_eq!(lines(None, &Status::default()).len(), 1);
+    }
+}

@@ -1,0 +1,224 @@
+//! The operator station: the predictive display in a native window on its own thread
+//! (`vcr-window`). The scene comes from the `render` crate's renderer drawing into the window's
+//! surface; egui draws the HUD and panels over it. It reads the control loop's newest tick
+//! through a latest-value handoff, so it never blocks or slows the control thread, and sends
+//! E-STOP and keyboard input into the same queue, and so the same safety path, as every other
+//! input. A recording plays in the same window with a timeline.
+
+mod app;
+pub mod hud;
+pub mod keyboard;
+mod panels;
+pub mod path;
+pub mod scene;
+pub mod stats;
+pub mod timeline;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::SyncSender;
+
+use control::operator::OperatorInput;
+use control::records::DisplayHandoff;
+use control::safety::SafetyConfig;
+use kinematics::Robot;
+use render::CameraName;
+use wire::MonotonicClock;
+
+pub use keyboard::KeyboardMapping;
+pub use stats::DisplaySummary;
+
+/// Why the window cannot run.
+#[derive(Debug, thiserror::Error)]
+pub enum WindowError {
+    /// No display server to open a window on (neither `WAYLAND_DISPLAY` nor `DISPLAY` works).
+    #[error("no display: {0}")]
+    NoDisplay(String),
+    #[error("the window could not be opened: {0}")]
+    Open(String),
+    #[error("the window's graphics: {0}")]
+    Render(#[from] render::RenderError),
+    #[error("the window's meshes: {0}")]
+    Meshes(String),
+    #[error("starting the window thread: {0}")]
+    Thread(#[from] std::io::Error),
+    #[error("writing the screenshot {path}: {why}")]
+    Screenshot { path: String, why: String },
+    #[error("the window thread stopped unexpectedly")]
+    Panicked,
+}
+
+/// The `[window]` configuration.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WindowConfig {
+    /// Open the window when a display is available.
+    pub enabled: bool,
+    pub width: u32,
+    pub height: u32,
+    pub msaa_samples: u32,
+    /// operator, side, top, gripper or orbit:YAW,PITCH[,DIST].
+    pub camera: String,
+    pub max_fps: f64,
+}
+
+impl Default for WindowConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            width: 1280,
+            height: 720,
+            msaa_samples: 4,
+            camera: "operator".into(),
+            max_fps: 60.0,
+        }
+    }
+}
+
+impl WindowConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(64..=8192).contains(&self.width) || !(64..=8192).contains(&self.height) {
+            return Err(format!(
+                "window: {}×{} is outside 64..=8192",
+                self.width, self.height
+            ));
+        }
+        if self.msaa_samples != 1 && self.msaa_samples != 4 {
+            return Err("window.msaa_samples must be 1 or 4".into());
+        }
+        if !(self.max_fps.is_finite() && (1.0..=1000.0).contains(&self.max_fps)) {
+            return Err("window.max_fps is outside [1, 1000]".into());
+        }
+        self.camera
+            .parse::<CameraName>()
+            .map(|_| ())
+            .map_err(|e| format!("window.camera: {e}"))
+    }
+
+    /// The options for a window with this configuration.
+    pub fn options(
+        &self,
+        title: String,
+        safety: SafetyConfig,
+        screenshot: Option<PathBuf>,
+    ) -> WindowOptions {
+        WindowOptions {
+            title,
+            width: self.width,
+            height: self.height,
+            msaa_samples: self.msaa_samples,
+            camera: self.camera.parse().unwrap_or(CameraName::Operator),
+            max_fps: self.max_fps,
+            screenshot,
+            safety,
+        }
+    }
+}
+
+/// How the window looks.
+#[derive(Clone, Debug)]
+pub struct WindowOptions {
+    pub title: String,
+    pub width: u32,
+    pub height: u32,
+    /// 4 for an anti-aliased scene, 1 for none (cheaper in software).
+    pub msaa_samples: u32,
+    pub camera: CameraName,
+    /// Frames a second at most (a GPU's vsync may hold it lower).
+    pub max_fps: f64,
+    /// Where to write the last presented frame as PNG when the window closes.
+    pub screenshot: Option<PathBuf>,
+    /// The guard's distances, for the clearance cues.
+    pub safety: SafetyConfig,
+}
+
+/// What the window shows.
+#[derive(Debug)]
+pub enum Source {
+    /// The running daemon: its newest tick, and its status once a second.
+    Live {
+        handoff: DisplayHandoff,
+        status: hud::StatusSlot,
+    },
+    /// A recording, with a timeline.
+    Replay(timeline::Timeline),
+}
+
+/// Where the window's E-STOP and keyboard input go: the daemon's input queue, timestamped on
+/// its clock.
+#[derive(Clone, Debug)]
+pub struct InputSink {
+    pub tx: SyncSender<(u64, OperatorInput)>,
+    pub clock: MonotonicClock,
+    /// Drive the machine from the keyboard (`input.kind = "keyboard"`).
+    pub keyboard: Option<KeyboardMapping>,
+}
+
+#[derive(Debug, Default)]
+struct Shared {
+    /// The daemon asks the window to close.
+    stop: AtomicBool,
+    /// The operator closed the window.
+    closed: AtomicBool,
+}
+
+/// The running window.
+#[derive(Debug)]
+pub struct Window {
+    shared: Arc<Shared>,
+    proxy: winit::event_loop::EventLoopProxy<app::Wake>,
+    thread: std::thread::JoinHandle<Result<DisplaySummary, WindowError>>,
+}
+
+/// Opens the window on its own thread; returns once it shows its first frame, or why it
+/// cannot (no display, no graphics adapter).
+pub fn start(
+    robot: Robot,
+    options: WindowOptions,
+    source: Source,
+    input: Option<InputSink>,
+) -> Result<Window, WindowError> {
+    let shared = Arc::new(Shared::default());
+    let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
+    let thread = {
+        let shared = shared.clone();
+        std::thread::Builder::new()
+            .name("vcr-window".into())
+            .spawn(move || app::run(robot, options, source, input, &shared, ready_tx))?
+    };
+    match ready_rx.recv() {
+        Ok(Ok(proxy)) => Ok(Window {
+            shared,
+            proxy,
+            thread,
+        }),
+        Ok(Err(e)) => {
+            let _ = thread.join();
+            Err(e)
+        }
+        Err(_) => Err(match thread.join() {
+            Ok(Err(e)) => e,
+            _ => WindowError::Panicked,
+        }),
+    }
+}
+
+impl Window {
+    /// Whether the operator closed the window (the daemon then stops, as on SIGINT).
+    pub fn closed(&self) -> bool {
+        self.shared.closed.load(Ordering::SeqCst)
+    }
+
+    /// Waits for the window to be closed by the operator (a replay).
+    pub fn wait(self) -> Result<DisplaySummary, WindowError> {
+        self.thread.join().map_err(|_| WindowError::Panicked)?
+    }
+
+    /// Closes the window, writes the screenshot if one was asked for, and says what it measured.
+    pub fn stop(self) -> Result<DisplaySummary, WindowError> {
+        self.shared.stop.store(true, Ordering::SeqCst);
+        let _ = self.proxy.send_event(app::Wake);
+        self.wait()
+    }
+}

@@ -1,0 +1,187 @@
+//! The HUD and panels drawn with egui over the scene: the status lines, the e-stop banner,
+//! the E-STOP and reset buttons, cameras and what is shown, the gripper close-up, and for a
+//! recording the timeline.
+
+use egui::{Align2, Color32, RichText, Vec2};
+use render::CameraName;
+
+use crate::hud::{Level, Line};
+use crate::scene::Toggles;
+use crate::timeline::{SPEEDS, Timeline};
+
+/// What the operator did in the panels this frame.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Actions {
+    pub estop: bool,
+    pub reset: bool,
+}
+
+/// What the panels show and change.
+pub struct Panels<'a> {
+    pub lines: &'a [Line],
+    pub estop_latched: bool,
+    pub fps: f64,
+    pub toggles: &'a mut Toggles,
+    pub camera: &'a mut CameraName,
+    pub close_up: Option<(egui::TextureId, Vec2)>,
+    pub timeline: Option<&'a mut Timeline>,
+    /// E-STOP and reset act on a live machine only.
+    pub live: bool,
+}
+
+fn colour(level: Level) -> Color32 {
+    match level {
+        Level::Ok => Color32::from_rgb(225, 235, 240),
+        Level::Notice => Color32::from_rgb(255, 205, 90),
+        Level::Alarm => Color32::from_rgb(255, 95, 80),
+    }
+}
+
+fn hud(ctx: &egui::Context, lines: &[Line], fps: f64) {
+    egui::Area::new(egui::Id::unique("hud"))
+        .anchor(Align2::LEFT_TOP, [10.0, 10.0])
+        .show(ctx, |ui| {
+            egui::Frame::NONE
+                .fill(Color32::from_black_alpha(215))
+                .inner_margin(8.0)
+                .corner_radius(4.0)
+                .show(ui, |ui| {
+                    egui::Grid::new("hud lines").num_columns(2).show(ui, |ui| {
+                        for l in lines {
+                            ui.label(
+                                RichText::new(l.label)
+                                    .color(Color32::from_gray(170))
+                                    .monospace(),
+                            );
+                            ui.label(RichText::new(&l.value).color(colour(l.level)).monospace());
+                            ui.end_row();
+                        }
+                        ui.label(
+                            RichText::new("display")
+                                .color(Color32::from_gray(170))
+                                .monospace(),
+                        );
+                        ui.label(
+                            RichText::new(format!("{fps:.0} fps"))
+                                .color(colour(Level::Ok))
+                                .monospace(),
+                        );
+                        ui.end_row();
+                    });
+                });
+        });
+}
+
+fn banner(ctx: &egui::Context) {
+    egui::Area::new(egui::Id::unique("estop banner"))
+        .anchor(Align2::CENTER_TOP, [0.0, 10.0])
+        .show(ctx, |ui| {
+            egui::Frame::NONE
+                .fill(Color32::from_rgb(200, 20, 20))
+                .inner_margin(12.0)
+                .corner_radius(6.0)
+                .show(ui, |ui| {
+                    ui.label(
+                        RichText::new("E-STOP LATCHED — release the deadman, then reset")
+                            .size(22.0)
+                            .strong()
+                            .color(Color32::WHITE),
+                    );
+                });
+        });
+}
+
+fn controls(ctx: &egui::Context, p: &mut Panels<'_>, actions: &mut Actions) {
+    egui::Area::new(egui::Id::unique("controls"))
+        .anchor(Align2::RIGHT_TOP, [-10.0, 10.0])
+        .show(ctx, |ui| {
+            egui::Frame::NONE
+                .fill(Color32::from_black_alpha(215))
+                .inner_margin(8.0)
+                .corner_radius(4.0)
+                .show(ui, |ui| {
+                    ui.set_max_width(p.close_up.map_or(200.0, |(_, s)| s.x));
+                    if p.live {
+                        let estop = egui::Button::new(
+                            RichText::new("E-STOP")
+                                .size(30.0)
+                                .strong()
+                                .color(Color32::WHITE),
+                        )
+                        .fill(Color32::from_rgb(210, 25, 25))
+                        .min_size(Vec2::new(180.0, 70.0));
+                        actions.estop |= ui.add(estop).clicked();
+                        actions.reset |= ui.button("Reset e-stop").clicked();
+                        ui.separator();
+                    }
+                    ui.horizontal_wrapped(|ui| {
+                        for (name, cam) in [
+                            ("operator", CameraName::Operator),
+                            ("side", CameraName::Side),
+                            ("top", CameraName::Top),
+                            ("gripper", CameraName::Gripper),
+                        ] {
+                            if ui.selectable_label(*p.camera == cam, name).clicked() {
+                                *p.camera = cam;
+                            }
+                        }
+                    });
+                    ui.checkbox(&mut p.toggles.predicted, "predicted machine");
+                    ui.checkbox(&mut p.toggles.real, "delayed real machine");
+                    ui.checkbox(&mut p.toggles.path, "predicted path");
+                    ui.checkbox(&mut p.toggles.close_up, "gripper close-up");
+                    if let (true, Some((id, size))) = (p.toggles.close_up, p.close_up) {
+                        ui.image(egui::load::SizedTexture::new(id, size));
+                    }
+                });
+        });
+}
+
+fn timeline(ctx: &egui::Context, t: &mut Timeline) {
+    egui::Area::new(egui::Id::unique("timeline"))
+        .anchor(Align2::CENTER_BOTTOM, [0.0, -10.0])
+        .show(ctx, |ui| {
+            egui::Frame::NONE
+                .fill(Color32::from_black_alpha(215))
+                .inner_margin(8.0)
+                .corner_radius(4.0)
+                .show(ui, |ui| {
+                    ui.horizontal(|ui| {
+                        if ui
+                            .button(if t.playing { "pause" } else { "play" })
+                            .clicked()
+                        {
+                            t.toggle();
+                        }
+                        let mut s = t.position_s();
+                        let slider = egui::Slider::new(&mut s, 0.0..=t.duration_s())
+                            .suffix(" s")
+                            .fixed_decimals(1);
+                        if ui.add_sized([420.0, 20.0], slider).changed() {
+                            t.seek(s);
+                        }
+                        egui::ComboBox::from_id_salt("speed")
+                            .selected_text(format!("{}×", t.speed))
+                            .show_ui(ui, |ui| {
+                                for v in SPEEDS {
+                                    ui.selectable_value(&mut t.speed, v, format!("{v}×"));
+                                }
+                            });
+                    });
+                });
+        });
+}
+
+/// Draws every panel; returns what the operator pressed.
+pub fn draw(ctx: &egui::Context, mut p: Panels<'_>) -> Actions {
+    let mut actions = Actions::default();
+    hud(ctx, p.lines, p.fps);
+    if p.estop_latched {
+        banner(ctx);
+    }
+    controls(ctx, &mut p, &mut actions);
+    if let Some(t) = p.timeline.as_deref_mut() {
+        timeline(ctx, t);
+    }
+    actions
+}

@@ -1,0 +1,237 @@
+//! What the window draws, from one tick: the virtual robot solid with its clearance and grasp
+//! cues, the predicted and the delayed real machine as ghosts (each can be hidden), the bricks,
+//! the work surface and the predicted path.
+
+use control::records::TickRecord;
+use control::safety::SafetyConfig;
+use kinematics::{MachineJoints, Robot};
+use render::content::{self, Item, Material};
+
+use crate::path::PredictedPath;
+
+/// What the operator chose to see.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Toggles {
+    pub predicted: bool,
+    pub real: bool,
+    pub path: bool,
+    /// The picture-in-picture gripper close-up.
+    pub close_up: bool,
+}
+
+impl Default for Toggles {
+    fn default() -> Self {
+        Self {
+            predicted: true,
+            real: true,
+            path: true,
+            close_up: true,
+        }
+    }
+}
+
+/// Amber where a part enters a slow-down zone, red where the guard stops it.
+const AMBER: [f32; 3] = [1.0, 0.55, 0.0];
+const RED: [f32; 3] = [0.92, 0.08, 0.05];
+/// The fingers while they hold a brick.
+const HOLDING: [f32; 3] = [0.15, 0.75, 0.25];
+const TRAIL_RADIUS_M: f64 = 0.006;
+
+/// How close a clearance is to the guard's stop: 0 at or beyond the slow-down distance, 1 at
+/// or inside the stop distance, linear between.
+pub fn closeness(clearance_m: f64, slow_m: f64, stop_m: f64) -> f64 {
+    if clearance_m.is_nan() {
+        return 0.0;
+    }
+    ((slow_m - clearance_m) / (slow_m - stop_m)).clamp(0.0, 1.0)
+}
+
+/// The gripper's and the arm's closeness to a stop, from each of their clearances.
+pub fn part_closeness(tick: &TickRecord, safety: &SafetyConfig) -> (f64, f64) {
+    let c = &tick.clearances;
+    let surface = |m| closeness(m, safety.surface_slow_m, safety.surface_stop_m);
+    let machine = |m| closeness(m, safety.machine_slow_m, safety.machine_stop_m);
+    let gripper = surface(c.gripper_surface_m)
+        .max(machine(c.gripper_boom_m))
+        .max(machine(c.gripper_arm_m))
+        .max(machine(c.gripper_base_m));
+    let arm = surface(c.arm_surface_m).max(machine(c.arm_base_m));
+    (gripper, arm)
+}
+
+/// A part's colour at a closeness: its own when clear, amber from the slow-down zone on,
+/// red at the stop.
+pub fn cue_color(own: [f32; 4], closeness: f64) -> [f32; 4] {
+    if closeness <= 0.0 {
+        return own;
+    }
+    if closeness >= 1.0 {
+        return [RED[0], RED[1], RED[2], own[3]];
+    }
+    let k = closeness as f32;
+    let hue: [f32; 3] = core::array::from_fn(|i| AMBER[i] + (RED[i] - AMBER[i]) * k);
+    [hue[0], hue[1], hue[2], own[3]]
+}
+
+fn paint(items: &mut [Item], meshes: &[usize], f: impl Fn(Material) -> Material) {
+    for item in items.iter_mut().filter(|i| meshes.contains(&i.mesh)) {
+        item.material = f(item.material);
+    }
+}
+
+fn robot(robot: &Robot, q: &MachineJoints, ghost: Option<Material>, out: &mut Vec<Item>) {
+    let start = out.len();
+    content::robot_items(
+        robot,
+        &robot.chain_angles(q),
+        q.opening_rad,
+        ghost.is_some(),
+        out,
+    );
+    if let Some(m) = ghost {
+        for item in &mut out[start..] {
+            item.material = m;
+        }
+    }
+}
+
+/// The items of one frame.
+pub fn items(
+    robot_model: &Robot,
+    tick: &TickRecord,
+    path: Option<&PredictedPath>,
+    toggles: Toggles,
+    safety: &SafetyConfig,
+    out: &mut Vec<Item>,
+) {
+    out.clear();
+    content::world_items(&tick.bricks[..usize::from(tick.brick_count)], out);
+    if let Some(q) = tick.virtual_q.or(tick.predicted_q).or(tick.real_q) {
+        let start = out.len();
+        robot(robot_model, &q, None, out);
+        // Clearances exist only where the machine's pose is known.
+        let (gripper, arm) = if tick.predicted_q.is_some() {
+            part_closeness(tick, safety)
+        } else {
+            (0.0, 0.0)
+        };
+        let solid = &mut out[start..];
+        paint(solid, &content::GRIPPER_MESHES, |m| Material {
+            color: cue_color(m.color, gripper),
+            ..m
+        });
+        paint(solid, &[content::ARM_MESH], |m| Material {
+            color: cue_color(m.color, arm),
+            ..m
+        });
+        if tick.grasped {
+            paint(solid, &content::FINGER_MESHES, |m| Material {
+                color: [HOLDING[0], HOLDING[1], HOLDING[2], m.color[3]],
+                ..m
+            });
+        }
+    }
+    if toggles.predicted
+        && let Some(q) = tick.predicted_q
+    {
+        robot(robot_model, &q, Some(content::PREDICTED), out);
+    }
+    if toggles.real
+        && let Some(q) = tick.real_q
+    {
+        robot(robot_model, &q, Some(content::GHOST), out);
+    }
+    if toggles.path
+        && let Some(p) = path
+    {
+        content::polyline_items(&p.in_flight, TRAIL_RADIUS_M, content::TRAIL_IN_FLIGHT, out);
+        content::polyline_items(&p.ahead, TRAIL_RADIUS_M, content::TRAIL_AHEAD, out);
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::float_cmp)] // colours are copied, not computed, where compared exactly
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_part_turns_amber_in_the_slow_zone_and_red_at_the_stop() {
+        let own = content::PAINT.color;
+        assert_eq!(cue_color(own, closeness(0.10, 0.06, 0.005)), own);
+        let amber = cue_color(own, closeness(0.059, 0.06, 0.005));
+        assert!(amber[0] > 0.99 && (amber[1] - 0.55).abs() < 0.02);
+        assert_eq!(cue_color(own, closeness(0.001, 0.06, 0.005))[..3], RED);
+        assert_eq!(closeness(f64::NAN, 0.06, 0.005), 0.0);
+    }
+
+    #[test]
+    fn the_gripper_near_the_surface_is_cued_and_the_arm_is_not() {
+        let safety = SafetyConfig::default();
+        let mut tick = TickRecord::default();
+        tick.clearances.gripper_surface_m = 0.004;
+        tick.clearances.arm_surface_m = 1.0;
+        tick.clearances.arm_base_m = 1.0;
+        for c in [
+            &mut tick.clearances.gripper_boom_m,
+            &mut tick.clearances.gripper_arm_m,
+            &mut tick.clearances.gripper_base_m,
+        ] {
+            *c = 1.0;
+        }
+        assert_eq!(part_closeness(&tick, &safety), (1.0, 0.0));
+
+        let r = Robot::builtin().expect("the built-in robot loads");
+        tick.virtual_q = Some(MachineJoints::default());
+        tick.predicted_q = tick.virtual_q;
+        let mut out = Vec::new();
+        items(&r, &tick, None, Toggles::default(), &safety, &mut out);
+        // The solid robot comes before the ghosts.
+        let colour = |mesh| {
+            out.iter()
+                .find(|i| i.mesh == mesh)
+                .map(|i| i.material.color)
+        };
+        assert_eq!(colour(5).map(|c| [c[0], c[1], c[2]]), Some(RED));
+        assert_eq!(colour(content::ARM_MESH), Some(content::PAINT.color));
+    }
+
+    #[test]
+    fn ghosts_and_the_path_follow_the_toggles() {
+        let r = Robot::builtin().expect("the built-in robot loads");
+        let q = MachineJoints::default();
+        let tick = TickRecord {
+            virtual_q: Some(q),
+            predicted_q: Some(q),
+            real_q: Some(q),
+            ..TickRecord::default()
+        };
+        let path = PredictedPath {
+            in_flight: vec![
+                nalgebra::Point3::origin(),
+                nalgebra::Point3::new(0.1, 0.0, 0.0),
+            ],
+            ahead: vec![],
+        };
+        let safety = SafetyConfig::default();
+        let count = |t: Toggles| {
+            let mut out = Vec::new();
+            items(&r, &tick, Some(&path), t, &safety, &mut out);
+            out
+        };
+        let all = count(Toggles::default());
+        let none = count(Toggles {
+            predicted: false,
+            real: false,
+            path: false,
+            close_up: false,
+        });
+        let ghosts = |v: &[Item], m: Material| v.iter().filter(|i| i.material == m).count();
+        assert!(ghosts(&all, content::PREDICTED) > 0 && ghosts(&all, content::GHOST) > 0);
+        assert_eq!(
+            ghosts(&none, content::PREDICTED) + ghosts(&none, content::GHOST),
+            0
+        );
+        assert_eq!(ghosts(&all, content::TRAIL_IN_FLIGHT), 1);
+        assert_eq!(ghosts(&none, content::TRAIL_IN_FLIGHT), 0);
+    }
+}
