@@ -27,6 +27,23 @@ pub fn set_fifo_priority(_priority: i32) -> Result<(), String> {
     Err("SCHED_FIFO is only available on Linux".into())
 }
 
+/// Puts the calling thread under SCHED_IDLE, which the threads it starts inherit: the
+/// window's thread, so that software rendering (lavapipe's worker threads, which would take
+/// every core) gives way at once to the control, link and simulator threads whenever they
+/// wake. A lower nice value is not enough: a waking thread then waits for the next scheduler
+/// tick (4 ms here), measured as the control loop's lateness p99.
+#[cfg(target_os = "linux")]
+#[allow(unsafe_code)]
+pub fn display_priority() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: `pthread_self` is always valid for the calling thread and `param` outlives the
+    // call; the function only reads it.
+    let _ = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_IDLE, &param) };
+}
+
+#[cfg(not(target_os = "linux"))]
+pub fn display_priority() {}
+
 /// Locks the process's current and future memory into RAM.
 #[cfg(target_os = "linux")]
 #[allow(unsafe_code)]
@@ -108,7 +125,13 @@ impl Pacer {
                 }
             }
             WaitMode::Sleep => {
-                self.sleep_until(clock, deadline_us.saturating_sub(self.spin_margin_us))
+                self.sleep_until(clock, deadline_us.saturating_sub(self.spin_margin_us));
+                // A busy spin, never a yield: a yield hands the core to whatever else is
+                // runnable (the window's software rendering) for up to a scheduler tick.
+                while clock.now_us() < deadline_us {
+                    std::hint::spin_loop();
+                }
+                return;
             }
         }
         while clock.now_us() < deadline_us {

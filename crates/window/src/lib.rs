@@ -112,6 +112,7 @@ impl WindowConfig {
             max_fps: self.max_fps,
             screenshot,
             safety,
+            thread_setup: None,
         }
     }
 }
@@ -131,6 +132,9 @@ pub struct WindowOptions {
     pub screenshot: Option<PathBuf>,
     /// The guard's distances, for the clearance cues.
     pub safety: SafetyConfig,
+    /// Run first on the window's thread, before any graphics thread is started from it (the
+    /// daemon lowers its priority there).
+    pub thread_setup: Option<fn()>,
 }
 
 /// What the window shows.
@@ -185,7 +189,12 @@ pub fn start(
         let shared = shared.clone();
         std::thread::Builder::new()
             .name("vcr-window".into())
-            .spawn(move || app::run(robot, options, source, input, &shared, ready_tx))?
+            .spawn(move || {
+                if let Some(setup) = options.thread_setup {
+                    setup();
+                }
+                app::run(robot, options, source, input, &shared, ready_tx)
+            })?
     };
     match ready_rx.recv() {
         Ok(Ok(proxy)) => Ok(Window {

@@ -373,9 +373,10 @@ fn open_window(
     }
     let needed = screenshot.is_some() || input.keyboard.is_some();
     let title = format!("vcr — {}", robot.description().name);
-    let options = config
-        .window
-        .options(title, config.safety, screenshot);
+    let options = window::WindowOptions {
+        thread_setup: Some(crate::rt::display_priority),
+        ..config.window.options(title, config.safety, screenshot)
+    };
     match window::start(robot.clone(), options, source, Some(input)) {
         Ok(w) => Ok(Some(w)),
         Err(e) if needed => Err(anyhow::anyhow!("the window: {e}")),
