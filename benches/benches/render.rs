@@ -1,5 +1,7 @@
 //! Renderer benchmarks: group `render` with `frame_1280x720_msaa4` and `frame_640x360` (4×
-//! MSAA), each a whole frame: upload of the poses, shadow and main passes, readback.
+//! MSAA), each a whole headless frame: upload of the poses, shadow and main passes, readback;
+//! and the window's scene as it draws it — into a BGRA sRGB texture like a surface's, waited
+//! for but not read back — with and without MSAA and shadows, and its gripper close-up.
 //! Runs on whatever adapter wgpu finds (lavapipe in CI; a GPU where there is one).
 
 use std::hint::black_box;
@@ -62,7 +64,85 @@ fn render(c: &mut Criterion) {
             })
         });
     }
+    window_scene(&mut g, &mut renderer, &robot, &spec_for_window(&robot, &m));
     g.finish();
+}
+
+fn spec_for_window(robot: &Robot, m: &MachineJoints) -> Vec<render::content::Item> {
+    let mut items = Vec::new();
+    render::content::world_items(
+        &[Isometry3::new(
+            Vector3::new(1.1, 0.0, 0.2),
+            Vector3::y() * 0.4,
+        )],
+        &mut items,
+    );
+    let q = robot.chain_angles(m);
+    render::content::robot_items(robot, &q, m.opening_rad, false, &mut items);
+    render::content::robot_items(robot, &q, m.opening_rad, true, &mut items);
+    render::content::robot_items(robot, &q, m.opening_rad, true, &mut items);
+    items
+}
+
+/// The window's scene: what each of its costs is, on this adapter.
+fn window_scene(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    renderer: &mut Renderer,
+    robot: &Robot,
+    items: &[render::content::Item],
+) {
+    use render::wgpu;
+    let view = render::CameraName::Operator.view(nalgebra::Point3::new(0.9, 0.3, 0.0));
+    let close = render::CameraName::Gripper.view(nalgebra::Point3::new(0.9, 0.3, 0.0));
+    let _ = robot;
+    for (name, (w, h), samples, shadows, camera) in [
+        ("window_scene_1280x720_msaa4", (1280, 720), 4, true, view),
+        ("window_scene_1280x720_msaa1", (1280, 720), 1, true, view),
+        (
+            "window_scene_1280x720_msaa1_no_shadows",
+            (1280, 720),
+            1,
+            false,
+            view,
+        ),
+        ("window_close_up_320x240_msaa4", (320, 240), 4, true, close),
+    ] {
+        let format = wgpu::TextureFormat::Bgra8UnormSrgb;
+        let texture = renderer.device().create_texture(&wgpu::TextureDescriptor {
+            label: Some("bench target"),
+            size: wgpu::Extent3d {
+                width: w,
+                height: h,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format,
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+            view_formats: &[],
+        });
+        let target_view = texture.create_view(&Default::default());
+        renderer.set_shadows(shadows);
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let mut encoder = renderer
+                    .device()
+                    .create_command_encoder(&Default::default());
+                let target = render::ColorTarget {
+                    view: &target_view,
+                    format,
+                    width: w,
+                    height: h,
+                };
+                let r = renderer.encode(&mut encoder, black_box(items), &camera, target, samples);
+                renderer.queue().submit([encoder.finish()]);
+                let _ = renderer.device().poll(wgpu::PollType::wait_indefinitely());
+                r
+            })
+        });
+    }
+    renderer.set_shadows(true);
 }
 
 criterion_group!(benches, render);

@@ -64,7 +64,14 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
     ("ros2", &["kinematics", "wire", "control"]),
     (
         "window",
-        &["kinematics", "collision", "wire", "control", "render", "assets"],
+        &[
+            "kinematics",
+            "collision",
+            "wire",
+            "control",
+            "render",
+            "assets",
+        ],
     ),
     (
         "vcrd",

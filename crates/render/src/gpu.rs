@@ -129,6 +129,8 @@ pub struct Renderer {
     offscreen: Option<Offscreen>,
     /// Reused while frames keep their size.
     readback: Option<wgpu::Buffer>,
+    /// Whether the shadow pass draws (off: the shadow map stays clear, everything is lit).
+    shadows: bool,
     staging: Vec<Instance>,
 }
 
@@ -422,6 +424,7 @@ impl Renderer {
             attachments: Vec::new(),
             offscreen: None,
             readback: None,
+            shadows: true,
             staging: Vec::with_capacity(MAX_ITEMS),
         })
     }
@@ -433,6 +436,12 @@ impl Renderer {
     /// The device, for a window's own drawing (its HUD) on the same queue.
     pub fn device(&self) -> &wgpu::Device {
         &self.device
+    }
+
+    /// Turns the shadow pass on or off (off saves a depth pass of every opaque part, which
+    /// software rendering feels).
+    pub fn set_shadows(&mut self, on: bool) {
+        self.shadows = on;
     }
 
     /// The adapter, for what a surface on it supports.
@@ -687,7 +696,9 @@ impl Renderer {
             });
             pass.set_pipeline(&self.shadow_pipeline);
             pass.set_bind_group(0, &self.shadow_bind_group, &[]);
-            draw(&mut pass, 0..n_opaque);
+            if self.shadows {
+                draw(&mut pass, 0..n_opaque);
+            }
         }
         {
             let (view_target, resolve_target) = match &attachments.color_msaa {

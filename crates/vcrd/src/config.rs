@@ -315,7 +315,7 @@ dead_zone = 0.05         # axis travel ignored around the centre
 enabled = true           # opened when a display is available (or --no-window)
 width = 1280
 height = 720
-msaa_samples = 4         # 4: anti-aliased; 1: none (cheaper in software rendering)
+msaa_samples = 0         # 4: anti-aliased; 1: none; 0: 4 on a GPU, 1 in software rendering
 camera = "operator"      # operator, side, top, gripper or orbit:YAW,PITCH[,DIST] (keys 1-4 switch)
 max_fps = 60.0           # frames a second at most
 

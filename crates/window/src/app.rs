@@ -35,6 +35,9 @@ type Ready = SyncSender<Result<EventLoopProxy<Wake>, WindowError>>;
 
 /// The gripper close-up's size in the panel.
 const CLOSE_UP: [u32; 2] = [320, 240];
+/// In software rendering the close-up is drawn every this many frames (it costs a shadow and
+/// a main pass of its own).
+const SOFTWARE_CLOSE_UP_EVERY: u64 = 3;
 
 struct CloseUp {
     view: wgpu::TextureView,
@@ -50,6 +53,9 @@ struct Gpu {
     egui_state: egui_winit::State,
     egui_renderer: egui_wgpu::Renderer,
     close_up: CloseUp,
+    /// The scene's MSAA and how often the close-up is drawn, for this adapter.
+    samples: u32,
+    close_up_every: u64,
     /// A copy of the last presented frame, kept only for `--screenshot`.
     last_frame: Option<wgpu::Texture>,
 }
@@ -234,6 +240,12 @@ fn open_gpu(event_loop: &ActiveEventLoop, options: &WindowOptions) -> Result<Gpu
         );
         CloseUp { view, id }
     };
+    let software = renderer.adapter_info().device_type == wgpu::DeviceType::Cpu;
+    let samples = match (options.msaa_samples, software) {
+        (0, true) => 1,
+        (0, false) => 4,
+        (n, _) => n,
+    };
     Ok(Gpu {
         window,
         surface,
@@ -243,6 +255,8 @@ fn open_gpu(event_loop: &ActiveEventLoop, options: &WindowOptions) -> Result<Gpu
         egui_state,
         egui_renderer,
         close_up,
+        samples,
+        close_up_every: if software { SOFTWARE_CLOSE_UP_EVERY } else { 1 },
         last_frame: None,
     })
 }
@@ -474,8 +488,8 @@ impl App {
             }
             _ => return Ok(()),
         };
-        let samples = self.options.msaa_samples;
-        if self.toggles.close_up {
+        let samples = gpu.samples;
+        if self.toggles.close_up && self.stats.frames().is_multiple_of(gpu.close_up_every) {
             // Its own submission: the renderer's uniforms are written per frame drawn.
             let mut encoder = gpu
                 .renderer
@@ -633,6 +647,7 @@ impl App {
             summary.adapter = gpu.renderer.adapter_info().name.clone();
             summary.present_mode = format!("{:?}", gpu.config.present_mode);
             summary.size = [gpu.config.width, gpu.config.height];
+            summary.msaa_samples = gpu.samples;
         }
         if let (Some(path), Some(mut gpu)) = (&self.options.screenshot, self.gpu) {
             let failed = |why: String| WindowError::Screenshot {

@@ -69,7 +69,7 @@ impl Default for WindowConfig {
             enabled: true,
             width: 1280,
             height: 720,
-            msaa_samples: 4,
+            msaa_samples: 0,
             camera: "operator".into(),
             max_fps: 60.0,
         }
@@ -84,8 +84,8 @@ impl WindowConfig {
                 self.width, self.height
             ));
         }
-        if self.msaa_samples != 1 && self.msaa_samples != 4 {
-            return Err("window.msaa_samples must be 1 or 4".into());
+        if ![0, 1, 4].contains(&self.msaa_samples) {
+            return Err("window.msaa_samples must be 0 (by the adapter), 1 or 4".into());
         }
         if !(self.max_fps.is_finite() && (1.0..=1000.0).contains(&self.max_fps)) {
             return Err("window.max_fps is outside [1, 1000]".into());
@@ -123,7 +123,8 @@ pub struct WindowOptions {
     pub title: String,
     pub width: u32,
     pub height: u32,
-    /// 4 for an anti-aliased scene, 1 for none (cheaper in software).
+    /// 4 for an anti-aliased scene, 1 for none, 0 to choose by the adapter: 4 on a GPU, 1 in
+    /// software, where 4× MSAA more than doubles the scene's cost (the `render` benches).
     pub msaa_samples: u32,
     pub camera: CameraName,
     /// Frames a second at most (a GPU's vsync may hold it lower).

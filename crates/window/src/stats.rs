@@ -19,6 +19,7 @@ pub struct DisplaySummary {
     pub adapter: String,
     pub present_mode: String,
     pub size: [u32; 2],
+    pub msaa_samples: u32,
     /// The monitor's refresh rate, where the display says it.
     pub refresh_hz: Option<f64>,
     pub screenshot: Option<String>,
