@@ -1,1 +1,72 @@
-//! Integration tests live in `tests/tests/`.
+//! Integration tests live in `tests/tests/`; this library holds what they and the daemon's
+//! tests share: comparing a frame with its reference image by NVIDIA FLIP.
+
+pub mod golden {
+    //! Golden images: a frame against its reference PNG by mean FLIP error. On a mismatch the
+    //! actual frame and a FLIP difference image are written beside the reference as
+    //! `NAME.actual.png` and `NAME.diff.png` (git-ignored); `VCR_BLESS=1` writes the frame as
+    //! the new reference instead.
+
+    use std::path::Path;
+
+    use render::Image;
+
+    /// Mean FLIP error between two frames of one size, and the error image (RGBA).
+    pub fn flip(reference: &Image, test: &Image) -> Result<(f32, Image), String> {
+        if (reference.width, reference.height) != (test.width, test.height) {
+            return Err(format!(
+                "frame size changed: {}×{} against {}×{}",
+                test.width, test.height, reference.width, reference.height
+            ));
+        }
+        let a =
+            nv_flip::FlipImageRgb8::with_data(reference.width, reference.height, &reference.rgb());
+        let b = nv_flip::FlipImageRgb8::with_data(test.width, test.height, &test.rgb());
+        let err = nv_flip::flip(a, b, nv_flip::DEFAULT_PIXELS_PER_DEGREE);
+        let mean = nv_flip::FlipPool::from_image(&err).mean();
+        let diff = err.apply_color_lut(&nv_flip::magma_lut());
+        let image = Image {
+            width: diff.width(),
+            height: diff.height(),
+            rgba: diff
+                .to_vec()
+                .chunks_exact(3)
+                .flat_map(|p| [p[0], p[1], p[2], 255])
+                .collect(),
+        };
+        Ok((mean, image))
+    }
+
+    /// Compares `actual` with `dir/NAME.png` within `threshold` mean FLIP; returns the error.
+    pub fn compare(dir: &Path, name: &str, actual: &Image, threshold: f32) -> Result<f32, String> {
+        let path = dir.join(format!("{name}.png"));
+        let png = |i: &Image| i.to_png().map_err(|e| e.to_string());
+        let write = |p: &Path, bytes: Vec<u8>| {
+            std::fs::write(p, bytes).map_err(|e| format!("{}: {e}", p.display()))
+        };
+        if std::env::var_os("VCR_BLESS").is_some() {
+            write(&path, png(actual)?)?;
+            return Ok(0.0);
+        }
+        let bytes = std::fs::read(&path).map_err(|e| {
+            format!(
+                "{}: {e} (run `cargo xtask bless` to create it)",
+                path.display()
+            )
+        })?;
+        let reference = Image::from_png(&bytes).map_err(|e| e.to_string())?;
+        let (mean, diff) = flip(&reference, actual)?;
+        if mean <= threshold {
+            return Ok(mean);
+        }
+        let actual_path = dir.join(format!("{name}.actual.png"));
+        let diff_path = dir.join(format!("{name}.diff.png"));
+        write(&actual_path, png(actual)?)?;
+        write(&diff_path, png(&diff)?)?;
+        Err(format!(
+            "{name}: mean FLIP {mean:.5} > {threshold}; wrote {} and {}",
+            actual_path.display(),
+            diff_path.display()
+        ))
+    }
+}

@@ -66,66 +66,17 @@ fn render(spec: &FrameSpec) -> Image {
     render::render_frame(renderer, robot, spec).unwrap()
 }
 
-/// Mean FLIP error between two frames, and the error image.
-fn flip(reference: &Image, test: &Image) -> (f32, nv_flip::FlipImageRgb8) {
-    assert_eq!(
-        (reference.width, reference.height),
-        (test.width, test.height),
-        "frame size changed"
-    );
-    let a = nv_flip::FlipImageRgb8::with_data(reference.width, reference.height, &reference.rgb());
-    let b = nv_flip::FlipImageRgb8::with_data(test.width, test.height, &test.rgb());
-    let err = nv_flip::flip(a, b, nv_flip::DEFAULT_PIXELS_PER_DEGREE);
-    let mean = nv_flip::FlipPool::from_image(&err).mean();
-    (mean, err.apply_color_lut(&nv_flip::magma_lut()))
+/// Compares a frame with the reference `name`; on a mismatch writes the actual frame and the
+/// FLIP difference beside it and says where.
+fn compare(name: &str, actual: &Image) -> Result<f32, String> {
+    vcr_tests::golden::compare(&golden_dir(), name, actual, MEAN_FLIP_THRESHOLD)
 }
 
 fn check(name: &str, spec: &FrameSpec) {
     let actual = render(spec);
-    let path = golden_dir().join(format!("{name}.png"));
-    if std::env::var_os("VCR_BLESS").is_some() {
-        std::fs::write(&path, actual.to_png().unwrap()).unwrap();
-        eprintln!("blessed {}", path.display());
-        return;
-    }
     if let Err(e) = compare(name, &actual) {
         panic!("{e}");
     }
-}
-
-/// Compares a frame with the reference `name`; on a mismatch writes the actual frame and the
-/// FLIP difference beside it and says where.
-fn compare(name: &str, actual: &Image) -> Result<f32, String> {
-    let path = golden_dir().join(format!("{name}.png"));
-    let bytes = std::fs::read(&path).map_err(|e| {
-        format!(
-            "{}: {e} (run `cargo xtask bless` to create it)",
-            path.display()
-        )
-    })?;
-    let reference = Image::from_png(&bytes).map_err(|e| e.to_string())?;
-    let (mean, diff) = flip(&reference, actual);
-    if mean <= MEAN_FLIP_THRESHOLD {
-        return Ok(mean);
-    }
-    let actual_path = golden_dir().join(format!("{name}.actual.png"));
-    let diff_path = golden_dir().join(format!("{name}.diff.png"));
-    std::fs::write(&actual_path, actual.to_png().unwrap()).unwrap();
-    let diff_image = Image {
-        width: diff.width(),
-        height: diff.height(),
-        rgba: diff
-            .to_vec()
-            .chunks_exact(3)
-            .flat_map(|p| [p[0], p[1], p[2], 255])
-            .collect(),
-    };
-    std::fs::write(&diff_path, diff_image.to_png().unwrap()).unwrap();
-    Err(format!(
-        "{name}: mean FLIP {mean:.5} > {MEAN_FLIP_THRESHOLD}; wrote {} and {}",
-        actual_path.display(),
-        diff_path.display()
-    ))
 }
 
 fn home() -> JointAngles {
@@ -231,17 +182,17 @@ fn harness_catches_small_real_changes() {
     let base = spec("operator", home(), 0.35);
     let reference = render(&base);
     // Run to run, the software renderer is exact.
-    let (same, _) = flip(&reference, &render(&base));
+    let (same, _) = vcr_tests::golden::flip(&reference, &render(&base)).unwrap();
     assert!(
         same <= MEAN_FLIP_THRESHOLD / 10.0,
         "run-to-run noise {same}"
     );
     let mut moved = base.clone();
     moved.joints_rad[1] += 1f64.to_radians();
-    let (m, _) = flip(&reference, &render(&moved));
+    let (m, _) = vcr_tests::golden::flip(&reference, &render(&moved)).unwrap();
     let mut aliased = base.clone();
     aliased.msaa_samples = 1;
-    let (a, _) = flip(&reference, &render(&aliased));
+    let (a, _) = vcr_tests::golden::flip(&reference, &render(&aliased)).unwrap();
     eprintln!("mean FLIP: noise {same}, boom +1° {m}, MSAA off {a}");
     assert!(
         m > MEAN_FLIP_THRESHOLD,

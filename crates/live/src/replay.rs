@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::LiveError;
+use control::records::{MAX_RECORDED_BRICKS, TickRecord};
 use foxglove::messages::SceneUpdate;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use record::replay::{Recording, at};
@@ -89,6 +90,45 @@ pub fn render_frames(rec: &Recording, o: &FrameOptions, dir: &Path) -> Result<us
         t += step_ns;
     }
     Ok(frames)
+}
+
+/// The recording as the control loop's ticks, for the operator's window to play: the virtual,
+/// predicted and real machines and the bricks at each recorded predicted state, on the
+/// recording's clock (µs from its start). What the recording does not hold (clearances, the
+/// safety state of each tick) is left clear.
+pub fn ticks(rec: &Recording) -> Result<(kinematics::Robot, Vec<TickRecord>), LiveError> {
+    let robot = rec.robot()?;
+    let virtual_q = rec.joints(JointStatesTopic::Virtual);
+    let predicted = rec.joints(JointStatesTopic::Predicted);
+    let real = rec.joints(JointStatesTopic::Real);
+    let scenes = rec.protobuf::<SceneUpdate>(topics::SCENE_WORLD);
+    let brick_h = robot.description().parts.brick_size_m[1];
+    let t0 = predicted.first().map_or(0, |(t, _)| *t);
+    let ticks = predicted
+        .iter()
+        .map(|(t, q)| {
+            let bricks = bricks_at(&scenes, *t, brick_h);
+            let mut tick = TickRecord {
+                t_us: (t - t0) / 1000,
+                virtual_q: at(&virtual_q, *t).copied().or(Some(*q)),
+                predicted_q: Some(*q),
+                real_q: at(&real, *t).copied(),
+                clearances: collision::Clearances::FAR,
+                brick_count: bricks.len().min(MAX_RECORDED_BRICKS) as u8,
+                ..TickRecord::default()
+            };
+            for (slot, b) in tick.bricks.iter_mut().zip(&bricks) {
+                *slot = *b;
+            }
+            tick
+        })
+        .collect::<Vec<_>>();
+    if ticks.is_empty() {
+        return Err(LiveError::Invalid(
+            "the recording holds no predicted robot state to play".into(),
+        ));
+    }
+    Ok((robot, ticks))
 }
 
 /// Serves the recording on the live server, paced as recorded, once a client has connected.

@@ -416,7 +416,19 @@ impl App {
         }
         self.send_input();
         let (tick, input_us, status) = self.state(dt_s);
-        let lines = hud::lines(tick.as_ref(), &status);
+        let mut lines = hud::lines(tick.as_ref(), &status);
+        if let Source::Replay(t) = &self.source {
+            // A recording holds poses, not the live loop's state: say only what it shows.
+            lines.retain(|l| matches!(l.label, "link" | "grasp"));
+            lines.insert(
+                0,
+                hud::Line {
+                    label: "replay",
+                    value: format!("{:.1} s of {:.1} s", t.position_s(), t.duration_s()),
+                    level: hud::Level::Ok,
+                },
+            );
+        }
         self.build_scene(tick.as_ref());
         let main_view = self.view(self.camera.name, tick.as_ref());
         let close_view = self.view(CameraName::Gripper, tick.as_ref());

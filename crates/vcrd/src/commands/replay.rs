@@ -15,6 +15,9 @@ pub fn run(a: &crate::args::ReplayArgs) -> anyhow::Result<String> {
         }
         return Ok(lines.join("\n"));
     }
+    if a.window {
+        return play_in_window(a, &rec);
+    }
     let summary = record::replay::summarize(&a.file, &rec)?;
     let mut out = if a.json {
         serde_json::to_string_pretty(&summary)?
@@ -36,4 +39,46 @@ pub fn run(a: &crate::args::ReplayArgs) -> anyhow::Result<String> {
         out.push_str(&format!("\nserved {n} messages"));
     }
     Ok(out)
+}
+
+/// `vcrd replay FILE --window`: the recording in the operator's window with a timeline, until
+/// it is closed (or `--duration` has passed); prints what the window presented.
+fn play_in_window(
+    a: &crate::args::ReplayArgs,
+    rec: &record::replay::Recording,
+) -> anyhow::Result<String> {
+    if let Some(d) = a.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        anyhow::bail!("--duration {d} must be a positive number of seconds");
+    }
+    let (robot, ticks) = live::replay::ticks(rec)?;
+    let timeline = window::timeline::Timeline::new(ticks)
+        .ok_or_else(|| anyhow::anyhow!("the recording holds no robot state to play"))?;
+    let config = window::WindowConfig::default();
+    let options = window::WindowOptions {
+        camera: a.camera,
+        thread_setup: Some(crate::rt::display_priority),
+        ..config.options(
+            format!("vcr replay — {}", a.file.display()),
+            control::safety::SafetyConfig::default(),
+            a.screenshot.clone(),
+        )
+    };
+    let w = window::start(robot, options, window::Source::Replay(timeline), None)
+        .map_err(|e| anyhow::anyhow!("the window: {e}"))?;
+    let summary = match a.duration {
+        Some(d) => {
+            let end = std::time::Instant::now() + std::time::Duration::from_secs_f64(d);
+            while std::time::Instant::now() < end && !w.closed() {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            w.stop()
+        }
+        None => w.wait(),
+    }
+    .map_err(|e| anyhow::anyhow!("the window: {e}"))?;
+    Ok(serde_json::to_string_pretty(
+        &serde_json::json!({ "display": summary }),
+    )?)
 }

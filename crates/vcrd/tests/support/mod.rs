@@ -37,8 +37,19 @@ impl Drop for Daemon {
 }
 
 impl Daemon {
+    /// `vcrd` with these arguments, without a display (no window opens).
     pub fn start(args: &[&str]) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        Self::start_on(args, None)
+    }
+
+    /// `vcrd` with these arguments, on the X display `display` where one is given.
+    pub fn start_on(args: &[&str], display: Option<&str>) -> Self {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_vcrd"));
+        command.env_remove("DISPLAY").env_remove("WAYLAND_DISPLAY");
+        if let Some(d) = display {
+            command.env("DISPLAY", d);
+        }
+        let mut child = command
             .args(args)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -112,6 +123,19 @@ impl Daemon {
         ])
     }
 
+    /// Waits for the daemon to end by itself and returns its JSON summary.
+    pub fn finished(mut self) -> serde_json::Value {
+        let status = self.child.wait().unwrap();
+        let mut stdout = Vec::new();
+        std::io::Read::read_to_end(&mut self.child.stdout.take().unwrap(), &mut stdout).unwrap();
+        assert!(
+            status.success(),
+            "vcrd failed: {}",
+            String::from_utf8_lossy(&stdout)
+        );
+        serde_json::from_slice(&stdout).unwrap()
+    }
+
     /// Stops the daemon as Ctrl-C does and returns its JSON summary; fails the test if it
     /// does not stop cleanly.
     pub fn interrupt(mut self) -> serde_json::Value {
@@ -145,4 +169,70 @@ pub fn python_with(module: &str, package: &str) -> Option<String> {
     );
     eprintln!("skipped: no {python} with the `{package}` package (pip install {package})");
     None
+}
+
+/// A virtual X screen (Xvfb) for the window tests, stopped when dropped; `None` (with a note)
+/// where Xvfb is not installed, a failure where `VCR_REQUIRE_CLIENTS=1` (set by CI).
+pub struct Xvfb {
+    child: Child,
+    pub display: String,
+}
+
+impl Drop for Xvfb {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Xvfb {
+    /// A `width`×`height` 24-bit screen on the first free display from :64.
+    pub fn start(width: u32, height: u32) -> Option<Self> {
+        for n in 64..128 {
+            let socket = std::path::PathBuf::from(format!("/tmp/.X11-unix/X{n}"));
+            if socket.exists() || std::path::Path::new(&format!("/tmp/.X{n}-lock")).exists() {
+                continue;
+            }
+            let spawned = Command::new("Xvfb")
+                .args([
+                    &format!(":{n}"),
+                    "-screen",
+                    "0",
+                    &format!("{width}x{height}x24"),
+                    "-nolisten",
+                    "tcp",
+                ])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn();
+            let mut child = match spawned {
+                Ok(c) => c,
+                Err(e) => {
+                    assert!(
+                        std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
+                        "Xvfb is required (VCR_REQUIRE_CLIENTS is set): {e}"
+                    );
+                    eprintln!("skipped: no Xvfb ({e}; apt-get install xvfb)");
+                    return None;
+                }
+            };
+            // Up once its socket exists; taken by another server if it exits first.
+            let deadline = Instant::now() + HANG_GUARD;
+            while Instant::now() < deadline {
+                if socket.exists() {
+                    return Some(Self {
+                        child,
+                        display: format!(":{n}"),
+                    });
+                }
+                if child.try_wait().unwrap().is_some() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+        panic!("no free X display in :64..:128");
+    }
 }

@@ -1,0 +1,167 @@
+//! The operator's window, end to end under Xvfb with lavapipe: a run driven by a script whose
+//! last presented frame matches the golden image and what an independent X client grabs from
+//! the screen; the E-STOP key, pressed through XTEST, latching the e-stop against the
+//! simulated robot; and a recording played in the window.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod support;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use support::{Daemon, Xvfb, one_at_a_time, python_with};
+
+/// Mean FLIP between the run's last frame and its reference. Set by measurement: runs of this
+/// scripted motion differ only in the HUD's live numbers (delays, loop timing, frame rate)
+/// and by a fraction of a degree in where the motion stopped, which measured below 0.01; a
+/// missing ghost or robot, a wrong camera or a blank frame measure above 0.05.
+const RUN_FLIP: f32 = 0.02;
+
+fn client() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/clients/x_client.py")
+}
+
+fn golden_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden")
+}
+
+fn x_client(python: &str, display: &str, args: &[&str]) {
+    let ok = Command::new(python)
+        .arg(client())
+        .args(args)
+        .env("DISPLAY", display)
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "x_client.py {args:?} failed");
+}
+
+fn png(path: &Path) -> render::Image {
+    render::Image::from_png(&std::fs::read(path).unwrap()).unwrap()
+}
+
+fn setup() -> Option<(Xvfb, String)> {
+    let python = python_with("Xlib", "python-xlib")?;
+    Some((Xvfb::start(1280, 720)?, python))
+}
+
+#[test]
+fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_the_same() {
+    let _one = one_at_a_time();
+    let Some((x, python)) = setup() else { return };
+    let dir = tempfile_dir("window_run");
+    let config = dir.join("run.toml");
+    let script =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/window_script.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[input]\nkind = \"script\"\nscript = {script:?}\n[sim]\njitter_ms = 0.0\nloss = 0.0\n[window]\ncamera = \"side\"\n"
+        ),
+    )
+    .unwrap();
+    let shot = dir.join("last.png");
+    let daemon = Daemon::start_on(
+        &[
+            "run",
+            "--sim",
+            "--no-live",
+            "--no-record",
+            "--config",
+            config.to_str().unwrap(),
+            "--duration",
+            "6",
+            "--screenshot",
+            shot.to_str().unwrap(),
+        ],
+        Some(&x.display),
+    );
+    // The script has moved and let go by 2.5 s; the machine has followed by 4.5 s.
+    daemon.wait_running(4.5);
+    let grab = dir.join("grab.png");
+    x_client(&python, &x.display, &["grab", grab.to_str().unwrap()]);
+    let summary = daemon.finished();
+    let display = &summary["display"];
+    assert!(
+        display["frames_presented"].as_u64().unwrap() > 10,
+        "{display}"
+    );
+    assert!(
+        display["adapter"].as_str().unwrap().contains("llvmpipe"),
+        "{display}"
+    );
+    for key in ["frame_time_ms", "input_to_photon_ms"] {
+        let v = display[key].as_array().unwrap();
+        assert!(
+            v.len() == 3 && v.iter().all(|x| x.as_f64().is_some_and(|x| x > 0.0)),
+            "{key}: {display}"
+        );
+    }
+    let last = png(&shot);
+    let mean = vcr_tests::golden::compare(&golden_dir(), "window_run", &last, RUN_FLIP)
+        .unwrap_or_else(|e| panic!("{e}"));
+    let (seen, _) = vcr_tests::golden::flip(&last, &png(&grab)).unwrap();
+    eprintln!("mean FLIP: golden {mean}, X screen {seen}");
+    assert!(
+        seen <= RUN_FLIP,
+        "the X screen shows something else: mean FLIP {seen}"
+    );
+}
+
+#[test]
+fn the_estop_key_in_the_window_latches_the_estop_end_to_end() {
+    let _one = one_at_a_time();
+    let Some((x, python)) = setup() else { return };
+    let daemon = Daemon::start_on(
+        &["run", "--sim", "--no-live", "--no-record"],
+        Some(&x.display),
+    );
+    daemon.wait_running(2.0);
+    x_client(&python, &x.display, &["key", "Escape"]);
+    daemon.wait_for("the e-stop latched", |l| {
+        l.contains("E-STOP latched").then_some(())
+    });
+    let summary = daemon.interrupt();
+    assert!(summary["display"]["frames_presented"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn a_recording_plays_in_the_window() {
+    let _one = one_at_a_time();
+    let Some((x, _python)) = setup() else { return };
+    let dir = tempfile_dir("window_replay");
+    let file = dir.join("run.mcap");
+    let recording = Daemon::recording(&file);
+    recording.wait_running(3.0);
+    recording.interrupt();
+    let shot = dir.join("replay.png");
+    let replay = Daemon::start_on(
+        &[
+            "replay",
+            file.to_str().unwrap(),
+            "--window",
+            "--duration",
+            "3",
+            "--screenshot",
+            shot.to_str().unwrap(),
+        ],
+        Some(&x.display),
+    );
+    let summary = replay.finished();
+    assert!(
+        summary["display"]["frames_presented"].as_u64().unwrap() > 5,
+        "{summary}"
+    );
+    let image = png(&shot);
+    assert_eq!((image.width, image.height), (1280, 720));
+    // Not a blank frame: the robot and the HUD are drawn over the sky and the floor.
+    let distinct: std::collections::BTreeSet<&[u8]> = image.rgba.chunks_exact(4).collect();
+    assert!(distinct.len() > 500, "{} colours", distinct.len());
+}
+
+fn tempfile_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("vcr-test-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
