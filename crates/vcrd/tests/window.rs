@@ -12,11 +12,12 @@ use std::process::Command;
 
 use support::{Daemon, Xvfb, one_at_a_time, python_with};
 
-/// Mean FLIP between the run's last frame and its reference. Set by measurement: runs of this
-/// scripted motion differ only in the HUD's live numbers (delays, loop timing, frame rate)
-/// and by a fraction of a degree in where the motion stopped, which measured below 0.01; a
-/// missing ghost or robot, a wrong camera or a blank frame measure above 0.05.
-const RUN_FLIP: f32 = 0.02;
+/// Mean FLIP between the run's last frame and its reference, and between it and the X screen.
+/// Set by measurement: runs of this scripted motion differ in the HUD's live numbers (delays,
+/// loop timing, frame rate) and by a little in where the motion stopped, measured at 0.012 to
+/// 0.014 against the reference; 0.03 leaves room for that, while a frame of another camera, a
+/// blank window or a scene without its robot differs in most of its pixels.
+const RUN_FLIP: f32 = 0.03;
 
 fn client() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/clients/x_client.py")
