@@ -37,38 +37,42 @@ fn colour(level: Level) -> Color32 {
     }
 }
 
+/// The dark, rounded backing of every panel, readable over sky and floor alike.
+fn backing() -> egui::Frame {
+    egui::Frame::NONE
+        .fill(Color32::from_black_alpha(215))
+        .inner_margin(8.0)
+        .corner_radius(4.0)
+}
+
 fn hud(ctx: &egui::Context, lines: &[Line], fps: f64) {
     egui::Area::new(egui::Id::unique("hud"))
         .anchor(Align2::LEFT_TOP, [10.0, 10.0])
         .show(ctx, |ui| {
-            egui::Frame::NONE
-                .fill(Color32::from_black_alpha(215))
-                .inner_margin(8.0)
-                .corner_radius(4.0)
-                .show(ui, |ui| {
-                    egui::Grid::new("hud lines").num_columns(2).show(ui, |ui| {
-                        for l in lines {
-                            ui.label(
-                                RichText::new(l.label)
-                                    .color(Color32::from_gray(170))
-                                    .monospace(),
-                            );
-                            ui.label(RichText::new(&l.value).color(colour(l.level)).monospace());
-                            ui.end_row();
-                        }
+            backing().show(ui, |ui| {
+                egui::Grid::new("hud lines").num_columns(2).show(ui, |ui| {
+                    for l in lines {
                         ui.label(
-                            RichText::new("display")
+                            RichText::new(l.label)
                                 .color(Color32::from_gray(170))
                                 .monospace(),
                         );
-                        ui.label(
-                            RichText::new(format!("{fps:.0} fps"))
-                                .color(colour(Level::Ok))
-                                .monospace(),
-                        );
+                        ui.label(RichText::new(&l.value).color(colour(l.level)).monospace());
                         ui.end_row();
-                    });
+                    }
+                    ui.label(
+                        RichText::new("display")
+                            .color(Color32::from_gray(170))
+                            .monospace(),
+                    );
+                    ui.label(
+                        RichText::new(format!("{fps:.0} fps"))
+                            .color(colour(Level::Ok))
+                            .monospace(),
+                    );
+                    ui.end_row();
                 });
+            });
         });
 }
 
@@ -95,45 +99,41 @@ fn controls(ctx: &egui::Context, p: &mut Panels<'_>, actions: &mut Actions) {
     egui::Area::new(egui::Id::unique("controls"))
         .anchor(Align2::RIGHT_TOP, [-10.0, 10.0])
         .show(ctx, |ui| {
-            egui::Frame::NONE
-                .fill(Color32::from_black_alpha(215))
-                .inner_margin(8.0)
-                .corner_radius(4.0)
-                .show(ui, |ui| {
-                    ui.set_max_width(p.close_up.map_or(200.0, |(_, s)| s.x));
-                    if p.live {
-                        let estop = egui::Button::new(
-                            RichText::new("E-STOP")
-                                .size(30.0)
-                                .strong()
-                                .color(Color32::WHITE),
-                        )
-                        .fill(Color32::from_rgb(210, 25, 25))
-                        .min_size(Vec2::new(180.0, 70.0));
-                        actions.estop |= ui.add(estop).clicked();
-                        actions.reset |= ui.button("Reset e-stop").clicked();
-                        ui.separator();
-                    }
-                    ui.horizontal_wrapped(|ui| {
-                        for (name, cam) in [
-                            ("operator", CameraName::Operator),
-                            ("side", CameraName::Side),
-                            ("top", CameraName::Top),
-                            ("gripper", CameraName::Gripper),
-                        ] {
-                            if ui.selectable_label(*p.camera == cam, name).clicked() {
-                                *p.camera = cam;
-                            }
+            backing().show(ui, |ui| {
+                ui.set_max_width(p.close_up.map_or(200.0, |(_, s)| s.x));
+                if p.live {
+                    let estop = egui::Button::new(
+                        RichText::new("E-STOP")
+                            .size(30.0)
+                            .strong()
+                            .color(Color32::WHITE),
+                    )
+                    .fill(Color32::from_rgb(210, 25, 25))
+                    .min_size(Vec2::new(180.0, 70.0));
+                    actions.estop |= ui.add(estop).clicked();
+                    actions.reset |= ui.button("Reset e-stop").clicked();
+                    ui.separator();
+                }
+                ui.horizontal_wrapped(|ui| {
+                    for (name, cam) in [
+                        ("operator", CameraName::Operator),
+                        ("side", CameraName::Side),
+                        ("top", CameraName::Top),
+                        ("gripper", CameraName::Gripper),
+                    ] {
+                        if ui.selectable_label(*p.camera == cam, name).clicked() {
+                            *p.camera = cam;
                         }
-                    });
-                    ui.checkbox(&mut p.toggles.predicted, "predicted machine");
-                    ui.checkbox(&mut p.toggles.real, "delayed real machine");
-                    ui.checkbox(&mut p.toggles.path, "predicted path");
-                    ui.checkbox(&mut p.toggles.close_up, "gripper close-up");
-                    if let (true, Some((id, size))) = (p.toggles.close_up, p.close_up) {
-                        ui.image(egui::load::SizedTexture::new(id, size));
                     }
                 });
+                ui.checkbox(&mut p.toggles.predicted, "predicted machine");
+                ui.checkbox(&mut p.toggles.real, "delayed real machine");
+                ui.checkbox(&mut p.toggles.path, "predicted path");
+                ui.checkbox(&mut p.toggles.close_up, "gripper close-up");
+                if let (true, Some((id, size))) = (p.toggles.close_up, p.close_up) {
+                    ui.image(egui::load::SizedTexture::new(id, size));
+                }
+            });
         });
 }
 
@@ -141,34 +141,30 @@ fn timeline(ctx: &egui::Context, t: &mut Timeline) {
     egui::Area::new(egui::Id::unique("timeline"))
         .anchor(Align2::CENTER_BOTTOM, [0.0, -10.0])
         .show(ctx, |ui| {
-            egui::Frame::NONE
-                .fill(Color32::from_black_alpha(215))
-                .inner_margin(8.0)
-                .corner_radius(4.0)
-                .show(ui, |ui| {
-                    ui.horizontal(|ui| {
-                        if ui
-                            .button(if t.playing { "pause" } else { "play" })
-                            .clicked()
-                        {
-                            t.toggle();
-                        }
-                        let mut s = t.position_s();
-                        let slider = egui::Slider::new(&mut s, 0.0..=t.duration_s())
-                            .suffix(" s")
-                            .fixed_decimals(1);
-                        if ui.add_sized([420.0, 20.0], slider).changed() {
-                            t.seek(s);
-                        }
-                        egui::ComboBox::from_id_salt("speed")
-                            .selected_text(format!("{}×", t.speed))
-                            .show_ui(ui, |ui| {
-                                for v in SPEEDS {
-                                    ui.selectable_value(&mut t.speed, v, format!("{v}×"));
-                                }
-                            });
-                    });
+            backing().show(ui, |ui| {
+                ui.horizontal(|ui| {
+                    if ui
+                        .button(if t.playing { "pause" } else { "play" })
+                        .clicked()
+                    {
+                        t.toggle();
+                    }
+                    let mut s = t.position_s();
+                    let slider = egui::Slider::new(&mut s, 0.0..=t.duration_s())
+                        .suffix(" s")
+                        .fixed_decimals(1);
+                    if ui.add_sized([420.0, 20.0], slider).changed() {
+                        t.seek(s);
+                    }
+                    egui::ComboBox::from_id_salt("speed")
+                        .selected_text(format!("{}×", t.speed))
+                        .show_ui(ui, |ui| {
+                            for v in SPEEDS {
+                                ui.selectable_value(&mut t.speed, v, format!("{v}×"));
+                            }
+                        });
                 });
+            });
         });
 }
 
