@@ -130,10 +130,18 @@ pub mod reason {
 
     /// The names of the reasons set in `bits`.
     pub fn names(bits: u32) -> impl Iterator<Item = &'static str> {
-        NAMES
-            .into_iter()
+        set_in(&NAMES, bits)
+    }
+
+    /// The entries of `table` whose bit is set in `bits`, in the table's order.
+    fn set_in(
+        table: &'static [(u32, &'static str)],
+        bits: u32,
+    ) -> impl Iterator<Item = &'static str> {
+        table
+            .iter()
             .filter(move |(b, _)| bits & b != 0)
-            .map(|(_, n)| n)
+            .map(|(_, n)| *n)
     }
 
     /// Each reason as the operator's display says it, in the order of [`NAMES`].
@@ -154,10 +162,7 @@ pub mod reason {
 
     /// The reasons set in `bits`, in words.
     pub fn words(bits: u32) -> impl Iterator<Item = &'static str> {
-        WORDS
-            .into_iter()
-            .filter(move |(b, _)| bits & b != 0)
-            .map(|(_, w)| w)
+        set_in(&WORDS, bits)
     }
 }
 
