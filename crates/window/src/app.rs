@@ -561,8 +561,14 @@ impl App {
         queue.submit(extra.into_iter().chain([encoder.finish()]));
         gpu.window.pre_present_notify();
         queue.present(surface_texture);
-        self.stats
-            .presented(start_us, self.clock.now_us(), input_us);
+        let present_us = self.clock.now_us();
+        self.stats.presented(start_us, present_us, input_us);
+        if let Ok(mut r) = self.shared.recent.lock() {
+            r.fps = self.fps;
+            if let Some(i) = input_us {
+                r.input_to_photon_ms = Some(present_us.saturating_sub(i) as f64 * 1e-3);
+            }
+        }
         Ok(())
     }
 

@@ -166,6 +166,16 @@ struct Shared {
     stop: AtomicBool,
     /// The operator closed the window.
     closed: AtomicBool,
+    /// The last second's figures, for the daemon's status line.
+    recent: std::sync::Mutex<Recent>,
+}
+
+/// The window's recent frame rate and input-to-photon latency, for the status line.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Recent {
+    pub fps: f64,
+    /// The newest input-to-photon sample.
+    pub input_to_photon_ms: Option<f64>,
 }
 
 /// The running window.
@@ -218,6 +228,11 @@ impl Window {
     /// Whether the operator closed the window (the daemon then stops, as on SIGINT).
     pub fn closed(&self) -> bool {
         self.shared.closed.load(Ordering::SeqCst)
+    }
+
+    /// Its frame rate and latest input-to-photon latency.
+    pub fn recent(&self) -> Recent {
+        self.shared.recent.lock().map(|r| *r).unwrap_or_default()
     }
 
     /// Waits for the window to be closed by the operator (a replay).

@@ -300,9 +300,10 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
             || duration_s.is_some_and(|d| clock.now_us() as f64 >= d * 1e6)
             || done.load(Ordering::SeqCst)
     };
-    let hud = window.is_some().then(|| HudFeed {
+    let hud = window.as_ref().map(|w| HudFeed {
         slot: &hud_status,
         recording: outputs.recording_path(),
+        window: w,
     });
     let watched = watch(&status_rx, sim.as_mut(), &record, clock, hud, || {
         stop_when(&input_done) || window.as_ref().is_some_and(window::Window::closed)
@@ -393,6 +394,7 @@ fn open_window(
 struct HudFeed<'a> {
     slot: &'a window::hud::StatusSlot,
     recording: Option<String>,
+    window: &'a window::Window,
 }
 
 /// One line on stderr, for the operator at the console.
@@ -512,6 +514,15 @@ fn watch(
                 errors.push(e);
             }
             let mut line = status_line(&s, err);
+            if let Some(r) = hud.as_ref().map(|h| h.window.recent()) {
+                let photon = r
+                    .input_to_photon_ms
+                    .map_or_else(|| "?".to_owned(), |ms| format!("{ms:.0} ms"));
+                line.push_str(&format!(
+                    " | display {:.0} fps, input-to-photon {photon}",
+                    r.fps
+                ));
+            }
             if let Some(why) = &robot_lost {
                 line.push_str(&format!(" | machine lost: {why}"));
             }
