@@ -1,7 +1,9 @@
 //! Renderer benchmarks: group `render` with `frame_1280x720_msaa4` and `frame_640x360` (4×
 //! MSAA), each a whole headless frame: upload of the poses, shadow and main passes, readback;
 //! and the window's scene as it draws it — into a BGRA sRGB texture like a surface's, waited
-//! for but not read back — with and without MSAA and shadows, and its gripper close-up.
+//! for but not read back — with and without MSAA and shadows, and its gripper close-up; and
+//! `window_frame_1280x720`, the window's whole frame offscreen (scene, close-up, HUD) as the
+//! window draws it, with the MSAA it picks for the adapter.
 //! Runs on whatever adapter wgpu finds (lavapipe in CI; a GPU where there is one).
 
 use std::hint::black_box;
@@ -65,7 +67,46 @@ fn render(c: &mut Criterion) {
         });
     }
     window_scene(&mut g, &mut renderer, &robot, &spec_for_window(&robot, &m));
+    window_frame(&mut g, &robot, &m);
     g.finish();
+}
+
+/// The window's whole frame, offscreen.
+fn window_frame(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    robot: &Robot,
+    m: &MachineJoints,
+) {
+    let options = window::WindowConfig::default().options(
+        "bench".into(),
+        control::safety::SafetyConfig::default(),
+        None,
+    );
+    let mut display = match window::Offscreen::new(robot.clone(), options) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("window frame benchmark skipped: {e}");
+            return;
+        }
+    };
+    let mut tick = control::records::TickRecord {
+        virtual_q: Some(*m),
+        predicted_q: Some(*m),
+        real_q: Some(*m),
+        uplink_ms: Some(250.0),
+        downlink_ms: Some(250.0),
+        clearances: collision::Clearances::FAR,
+        ..Default::default()
+    };
+    let status = window::hud::Status::default();
+    let mut k = 0u64;
+    g.bench_function("window_frame_1280x720", |b| {
+        b.iter(|| {
+            k += 1;
+            tick.t_us = k * 16_667;
+            display.draw(black_box(&tick), &status)
+        })
+    });
 }
 
 fn spec_for_window(robot: &Robot, m: &MachineJoints) -> Vec<render::content::Item> {

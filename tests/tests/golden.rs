@@ -226,3 +226,55 @@ fn a_changed_picture_fails_against_its_reference_and_leaves_the_evidence() {
     assert!(err.contains("mean FLIP"), "{err}");
     assert!(all_written, "actual and diff images were not written");
 }
+
+/// The operator's window frame drawn offscreen exactly as the window draws it (scene, close-up,
+/// HUD, panels), for a fixed tick: the gripper in the guard's slow-down zone above the surface
+/// (amber), a ghost of the delayed machine swung away, the e-stop latched (the banner), and
+/// the safety reasons in words. Drawn with the MSAA the window picks on lavapipe (none).
+#[test]
+fn golden_window_frame() {
+    let robot = Robot::builtin().unwrap();
+    let m = kinematics::MachineJoints {
+        swing_rad: 0.0,
+        boom_rad: 25f64.to_radians(),
+        arm_rad: -100f64.to_radians(),
+        wrist_pitch_rad: -20f64.to_radians(),
+        opening_rad: 0.35,
+    };
+    let mut real = m;
+    real.swing_rad -= 0.25;
+    let mut tick = control::records::TickRecord {
+        t_us: 1_000_000,
+        virtual_q: Some(m),
+        predicted_q: Some(m),
+        real_q: Some(real),
+        uplink_ms: Some(250.0),
+        downlink_ms: Some(262.0),
+        estop_latched: true,
+        clearances: collision::Clearances::FAR,
+        ..Default::default()
+    };
+    tick.clearances.gripper_surface_m = 0.03;
+    tick.decision.reasons = control::safety::reason::ESTOP | control::safety::reason::DEADMAN;
+    let status = window::hud::Status {
+        late_p99_us: 140.0,
+        late_max_us: 900.0,
+        recording: Some("recordings/vcr-20261215-080000.mcap".into()),
+        prediction_error_mm: Some(3.2),
+        ..Default::default()
+    };
+    let options = window::WindowConfig::default().options(
+        "golden".into(),
+        control::safety::SafetyConfig::default(),
+        None,
+    );
+    let mut display = window::Offscreen::new(robot, options).unwrap();
+    // egui lays its panels out in the first frame and draws them from the second, as in the
+    // window.
+    display.draw(&tick, &status).unwrap();
+    display.draw(&tick, &status).unwrap();
+    let actual = display.image().unwrap();
+    if let Err(e) = compare("window_frame", &actual) {
+        panic!("{e}");
+    }
+}

@@ -10,10 +10,10 @@ use std::time::{Duration, Instant};
 use control::operator::OperatorInput;
 use control::records::TickRecord;
 use kinematics::Robot;
-use nalgebra::{Point3, Vector3};
+use nalgebra::Vector3;
+use render::CameraName;
 use render::content::Item;
 use render::wgpu;
-use render::{CameraName, ColorTarget};
 use winit::application::ApplicationHandler;
 use winit::event::{ElementState, MouseButton, MouseScrollDelta, WindowEvent};
 use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop, EventLoopProxy};
@@ -23,7 +23,8 @@ use wire::{Clock as _, MonotonicClock};
 use crate::hud::{self, Status};
 use crate::panels::{self, Panels};
 use crate::path::PathTracker;
-use crate::scene::{self, Toggles};
+use crate::scene::Toggles;
+use crate::station::{self, Frame, Station};
 use crate::stats::{DisplaySummary, FrameStats};
 use crate::{InputSink, Shared, Source, WindowError, WindowOptions};
 
@@ -33,29 +34,12 @@ pub struct Wake;
 
 type Ready = SyncSender<Result<EventLoopProxy<Wake>, WindowError>>;
 
-/// The gripper close-up's size in the panel.
-const CLOSE_UP: [u32; 2] = [320, 240];
-/// In software rendering the close-up is drawn every this many frames (it costs a shadow and
-/// a main pass of its own).
-const SOFTWARE_CLOSE_UP_EVERY: u64 = 3;
-
-struct CloseUp {
-    view: wgpu::TextureView,
-    id: egui::TextureId,
-}
-
 struct Gpu {
     window: Arc<winit::window::Window>,
     surface: wgpu::Surface<'static>,
     config: wgpu::SurfaceConfiguration,
-    renderer: render::Renderer,
-    egui_ctx: egui::Context,
+    station: Station,
     egui_state: egui_winit::State,
-    egui_renderer: egui_wgpu::Renderer,
-    close_up: CloseUp,
-    /// The scene's MSAA and how often the close-up is drawn, for this adapter.
-    samples: u32,
-    close_up_every: u64,
     /// A copy of the last presented frame, kept only for `--screenshot`.
     last_frame: Option<wgpu::Texture>,
 }
@@ -198,82 +182,24 @@ fn open_gpu(event_loop: &ActiveEventLoop, options: &WindowOptions) -> Result<Gpu
     let config = surface_config(&surface, &renderer, size, options.screenshot.is_some())?;
     surface.configure(renderer.device(), &config);
 
-    let egui_ctx = egui::Context::default();
-    egui_ctx.set_fonts(fonts());
-    egui_ctx.set_visuals(egui::Visuals::dark());
+    let max_texture = renderer.device().limits().max_texture_dimension_2d as usize;
+    let station = Station::new(renderer, config.format, options.msaa_samples);
     let egui_state = egui_winit::State::new(
-        egui_ctx.clone(),
+        station.egui_ctx.clone(),
         egui::ViewportId::ROOT,
         &window,
         Some(window.scale_factor() as f32),
         None,
-        Some(renderer.device().limits().max_texture_dimension_2d as usize),
+        Some(max_texture),
     );
-    let mut egui_renderer = egui_wgpu::Renderer::new(
-        renderer.device(),
-        config.format,
-        egui_wgpu::RendererOptions {
-            msaa_samples: 1,
-            ..egui_wgpu::RendererOptions::default()
-        },
-    );
-    let close_up = {
-        let texture = renderer.device().create_texture(&wgpu::TextureDescriptor {
-            label: Some("gripper close-up"),
-            size: wgpu::Extent3d {
-                width: CLOSE_UP[0],
-                height: CLOSE_UP[1],
-                depth_or_array_layers: 1,
-            },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: config.format,
-            usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
-            view_formats: &[],
-        });
-        let view = texture.create_view(&Default::default());
-        let id = egui_renderer.register_native_texture(
-            renderer.device(),
-            &view,
-            wgpu::FilterMode::Linear,
-        );
-        CloseUp { view, id }
-    };
-    let software = renderer.adapter_info().device_type == wgpu::DeviceType::Cpu;
-    let samples = match (options.msaa_samples, software) {
-        (0, true) => 1,
-        (0, false) => 4,
-        (n, _) => n,
-    };
     Ok(Gpu {
         window,
         surface,
         config,
-        renderer,
-        egui_ctx,
+        station,
         egui_state,
-        egui_renderer,
-        close_up,
-        samples,
-        close_up_every: if software { SOFTWARE_CLOSE_UP_EVERY } else { 1 },
         last_frame: None,
     })
-}
-
-/// The font the plots use too (egui's own are not bundled).
-static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
-
-fn fonts() -> egui::FontDefinitions {
-    let mut fonts = egui::FontDefinitions::empty();
-    fonts.font_data.insert(
-        "DejaVuSans".into(),
-        Arc::new(egui::FontData::from_static(FONT)),
-    );
-    for family in [egui::FontFamily::Proportional, egui::FontFamily::Monospace] {
-        fonts.families.insert(family, vec!["DejaVuSans".into()]);
-    }
-    fonts
 }
 
 /// An sRGB format the surface offers, vsync, and copyable where a screenshot is wanted.
@@ -385,19 +311,7 @@ impl App {
     }
 
     fn view(&self, name: CameraName, tick: Option<&TickRecord>) -> render::camera::View {
-        let q = tick.and_then(|t| t.virtual_q.or(t.predicted_q).or(t.real_q));
-        let gripper: Point3<f64> = q.map_or(Point3::new(0.9, 0.3, 0.0), |q| {
-            self.robot
-                .frames_at(&q)
-                .base_from_fixed_plate
-                .translation
-                .vector
-                .into()
-        });
-        let mut v = name.view(gripper);
-        v.eye += self.camera.pan;
-        v.target += self.camera.pan;
-        v
+        station::camera_view(&self.robot, name, self.camera.pan, tick)
     }
 
     fn frame(&mut self) -> Result<(), WindowError> {
@@ -416,25 +330,34 @@ impl App {
         }
         self.send_input();
         let (tick, input_us, status) = self.state(dt_s);
-        let mut lines = hud::lines(tick.as_ref(), &status);
-        if let Source::Replay(t) = &self.source {
-            // A recording holds poses, not the live loop's state: say only what it shows.
-            lines.retain(|l| matches!(l.label, "link" | "grasp"));
-            lines.insert(
-                0,
-                hud::Line {
-                    label: "replay",
-                    value: format!("{:.1} s of {:.1} s", t.position_s(), t.duration_s()),
-                    level: hud::Level::Ok,
-                },
-            );
-        }
-        self.build_scene(tick.as_ref());
-        let main_view = self.view(self.camera.name, tick.as_ref());
-        let close_view = self.view(CameraName::Gripper, tick.as_ref());
+        let lines = self.hud_lines(tick.as_ref(), &status);
+        station::frame_items(
+            &self.robot,
+            tick.as_ref(),
+            &mut self.path,
+            self.toggles,
+            &self.options.safety,
+            &mut self.items,
+        );
+        let frame = Frame {
+            items: &self.items,
+            main_view: self.view(self.camera.name, tick.as_ref()),
+            close_view: self.view(CameraName::Gripper, tick.as_ref()),
+            draw_close_up: self.toggles.close_up,
+        };
         let live = matches!(self.source, Source::Live { .. });
         let Some(gpu) = self.gpu.as_mut() else {
             return Ok(());
+        };
+        let surface_texture = match gpu.surface.get_current_texture() {
+            wgpu::CurrentSurfaceTexture::Success(t)
+            | wgpu::CurrentSurfaceTexture::Suboptimal(t) => t,
+            wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
+                gpu.surface
+                    .configure(gpu.station.renderer.device(), &gpu.config);
+                return Ok(());
+            }
+            _ => return Ok(()),
         };
         let raw = gpu.egui_state.take_egui_input(&gpu.window);
         let mut camera = self.camera.name;
@@ -443,121 +366,42 @@ impl App {
             Source::Live { .. } => None,
         };
         let mut actions = panels::Actions::default();
-        let mut out = gpu.egui_ctx.run_pass(raw, |ctx| {
-            actions = panels::draw(
-                ctx,
-                Panels {
-                    lines: &lines,
-                    estop_latched: tick.is_some_and(|t| t.estop_latched),
-                    fps: self.fps,
-                    toggles: &mut self.toggles,
-                    camera: &mut camera,
-                    close_up: Some((
-                        gpu.close_up.id,
-                        egui::Vec2::new(CLOSE_UP[0] as f32, CLOSE_UP[1] as f32),
-                    )),
-                    timeline: timeline.as_deref_mut(),
-                    live,
-                },
-            );
-        });
+        let view = surface_texture
+            .texture
+            .create_view(&wgpu::TextureViewDescriptor::default());
+        let device = gpu.station.renderer.device().clone();
+        let mut encoder = device.create_command_encoder(&Default::default());
+        let size = [gpu.config.width, gpu.config.height];
+        let toggles = &mut self.toggles;
+        let fps = self.fps;
+        let (extra, platform) =
+            gpu.station
+                .draw(&mut encoder, &view, size, raw, &frame, |ctx, close_up| {
+                    actions = panels::draw(
+                        ctx,
+                        Panels {
+                            lines: &lines,
+                            estop_latched: tick.is_some_and(|t| t.estop_latched),
+                            fps,
+                            toggles,
+                            camera: &mut camera,
+                            close_up: Some(close_up),
+                            timeline: timeline.as_deref_mut(),
+                            live,
+                        },
+                    );
+                })?;
+        gpu.egui_state.handle_platform_output(&gpu.window, platform);
         if camera != self.camera.name {
             self.camera.name = camera;
             self.camera.pan = Vector3::zeros();
         }
         self.pending_estop |= actions.estop;
         self.pending_reset |= actions.reset;
-        gpu.egui_state
-            .handle_platform_output(&gpu.window, out.platform_output);
-        let jobs = gpu
-            .egui_ctx
-            .tessellate(std::mem::take(&mut out.shapes), out.pixels_per_point);
-        // egui's texture changes are applied whether or not this frame is drawn.
-        let device = gpu.renderer.device().clone();
-        let queue = gpu.renderer.queue().clone();
-        let mut textures = std::mem::take(&mut out.textures_delta);
-        for (id, deltas) in &textures.set {
-            for delta in deltas {
-                gpu.egui_renderer
-                    .update_texture(&device, &queue, *id, delta);
-            }
-        }
-        for id in &textures.free {
-            gpu.egui_renderer.free_texture(id);
-        }
-        textures.clear();
-        let screen = egui_wgpu::ScreenDescriptor {
-            size_in_pixels: [gpu.config.width, gpu.config.height],
-            pixels_per_point: out.pixels_per_point,
-        };
-
-        let surface_texture = match gpu.surface.get_current_texture() {
-            wgpu::CurrentSurfaceTexture::Success(t)
-            | wgpu::CurrentSurfaceTexture::Suboptimal(t) => t,
-            wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
-                gpu.surface.configure(gpu.renderer.device(), &gpu.config);
-                return Ok(());
-            }
-            _ => return Ok(()),
-        };
-        let samples = gpu.samples;
-        if self.toggles.close_up && self.stats.frames().is_multiple_of(gpu.close_up_every) {
-            // Its own submission: the renderer's uniforms are written per frame drawn.
-            let mut encoder = gpu
-                .renderer
-                .device()
-                .create_command_encoder(&Default::default());
-            let target = ColorTarget {
-                view: &gpu.close_up.view,
-                format: gpu.config.format,
-                width: CLOSE_UP[0],
-                height: CLOSE_UP[1],
-            };
-            gpu.renderer
-                .encode(&mut encoder, &self.items, &close_view, target, samples)?;
-            gpu.renderer.queue().submit([encoder.finish()]);
-        }
-        let view = surface_texture
-            .texture
-            .create_view(&wgpu::TextureViewDescriptor::default());
-        let mut encoder = gpu
-            .renderer
-            .device()
-            .create_command_encoder(&Default::default());
-        let target = ColorTarget {
-            view: &view,
-            format: gpu.config.format,
-            width: gpu.config.width,
-            height: gpu.config.height,
-        };
-        gpu.renderer
-            .encode(&mut encoder, &self.items, &main_view, target, samples)?;
-        let extra = gpu
-            .egui_renderer
-            .update_buffers(&device, &queue, &mut encoder, &jobs, &screen);
-        {
-            let pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("hud"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Load,
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: None,
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            gpu.egui_renderer
-                .render(&mut pass.forget_lifetime(), &jobs, &screen);
-        }
         if self.options.screenshot.is_some() {
             copy_last_frame(gpu, &mut encoder, &surface_texture.texture);
         }
+        let queue = gpu.station.renderer.queue().clone();
         queue.submit(extra.into_iter().chain([encoder.finish()]));
         gpu.window.pre_present_notify();
         queue.present(surface_texture);
@@ -572,31 +416,21 @@ impl App {
         Ok(())
     }
 
-    fn build_scene(&mut self, tick: Option<&TickRecord>) {
-        let Some(t) = tick else {
-            self.items.clear();
-            return;
-        };
-        let path = t.virtual_q.map(|v| {
-            self.path.observe(&self.robot, t.t_us, &v);
-            let uplink_us = (t.uplink_ms.unwrap_or(0.0) * 1e3) as u64;
-            self.path.path(
-                &self.robot,
-                t.t_us,
-                uplink_us,
-                t.predicted_q.as_ref(),
-                &v,
-                &t.decision.rates,
-            )
-        });
-        scene::items(
-            &self.robot,
-            t,
-            path.as_ref(),
-            self.toggles,
-            &self.options.safety,
-            &mut self.items,
-        );
+    /// The HUD's lines; a replay says only what a recording shows.
+    fn hud_lines(&self, tick: Option<&TickRecord>, status: &Status) -> Vec<hud::Line> {
+        let mut lines = hud::lines(tick, status);
+        if let Source::Replay(t) = &self.source {
+            lines.retain(|l| matches!(l.label, "link" | "grasp"));
+            lines.insert(
+                0,
+                hud::Line {
+                    label: "replay",
+                    value: format!("{:.1} s of {:.1} s", t.position_s(), t.duration_s()),
+                    level: hud::Level::Ok,
+                },
+            );
+        }
+        lines
     }
 
     fn on_mouse(&mut self, event: &WindowEvent) {
@@ -662,10 +496,10 @@ impl App {
         let mut summary = self.stats.summary();
         summary.refresh_hz = self.refresh_hz;
         if let Some(gpu) = &self.gpu {
-            summary.adapter = gpu.renderer.adapter_info().name.clone();
+            summary.adapter = gpu.station.renderer.adapter_info().name.clone();
             summary.present_mode = format!("{:?}", gpu.config.present_mode);
             summary.size = [gpu.config.width, gpu.config.height];
-            summary.msaa_samples = gpu.samples;
+            summary.msaa_samples = gpu.station.samples;
         }
         if let (Some(path), Some(mut gpu)) = (&self.options.screenshot, self.gpu) {
             let failed = |why: String| WindowError::Screenshot {
@@ -677,6 +511,7 @@ impl App {
                 .take()
                 .ok_or_else(|| failed("no frame was presented".into()))?;
             let png = gpu
+                .station
                 .renderer
                 .read_back(&texture)
                 .map_err(|e| failed(e.to_string()))?
@@ -695,20 +530,18 @@ fn copy_last_frame(gpu: &mut Gpu, encoder: &mut wgpu::CommandEncoder, frame: &wg
         .as_ref()
         .is_some_and(|t| t.size() == frame.size() && t.format() == frame.format());
     if !fits {
-        gpu.last_frame = Some(
-            gpu.renderer
-                .device()
-                .create_texture(&wgpu::TextureDescriptor {
-                    label: Some("last frame"),
-                    size: frame.size(),
-                    mip_level_count: 1,
-                    sample_count: 1,
-                    dimension: wgpu::TextureDimension::D2,
-                    format: frame.format(),
-                    usage: wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC,
-                    view_formats: &[],
-                }),
-        );
+        gpu.last_frame = Some(gpu.station.renderer.device().create_texture(
+            &wgpu::TextureDescriptor {
+                label: Some("last frame"),
+                size: frame.size(),
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: frame.format(),
+                usage: wgpu::TextureUsages::COPY_DST | wgpu::TextureUsages::COPY_SRC,
+                view_formats: &[],
+            },
+        ));
     }
     if let Some(last) = &gpu.last_frame {
         encoder.copy_texture_to_texture(frame.as_image_copy(), last.as_image_copy(), frame.size());
@@ -768,7 +601,8 @@ impl ApplicationHandler<Wake> for App {
             WindowEvent::Resized(size) if size.width > 0 && size.height > 0 => {
                 gpu.config.width = size.width;
                 gpu.config.height = size.height;
-                gpu.surface.configure(gpu.renderer.device(), &gpu.config);
+                gpu.surface
+                    .configure(gpu.station.renderer.device(), &gpu.config);
             }
             WindowEvent::RedrawRequested => {
                 if let Err(e) = self.frame() {
@@ -790,7 +624,7 @@ impl ApplicationHandler<Wake> for App {
             WindowEvent::MouseInput { .. }
             | WindowEvent::CursorMoved { .. }
             | WindowEvent::MouseWheel { .. } => {
-                let over_panel = gpu.egui_ctx.egui_wants_pointer_input();
+                let over_panel = gpu.station.egui_ctx.egui_wants_pointer_input();
                 if !over_panel || matches!(event, WindowEvent::CursorMoved { .. }) {
                     self.on_mouse(&event);
                 }

@@ -11,6 +11,7 @@ pub mod keyboard;
 mod panels;
 pub mod path;
 pub mod scene;
+pub mod station;
 pub mod stats;
 pub mod timeline;
 
@@ -27,6 +28,7 @@ use render::CameraName;
 use wire::MonotonicClock;
 
 pub use keyboard::KeyboardMapping;
+pub use station::Offscreen;
 pub use stats::DisplaySummary;
 
 /// Why the window cannot run.

@@ -47,6 +47,7 @@ fn backing() -> egui::Frame {
 
 fn hud(ctx: &egui::Context, lines: &[Line], fps: f64) {
     egui::Area::new(egui::Id::unique("hud"))
+        .fade_in(false)
         .anchor(Align2::LEFT_TOP, [10.0, 10.0])
         .show(ctx, |ui| {
             backing().show(ui, |ui| {
@@ -78,18 +79,22 @@ fn hud(ctx: &egui::Context, lines: &[Line], fps: f64) {
 
 fn banner(ctx: &egui::Context) {
     egui::Area::new(egui::Id::unique("estop banner"))
-        .anchor(Align2::CENTER_TOP, [0.0, 10.0])
+        .fade_in(false)
+        .anchor(Align2::CENTER_BOTTOM, [0.0, -70.0])
         .show(ctx, |ui| {
             egui::Frame::NONE
                 .fill(Color32::from_rgb(200, 20, 20))
                 .inner_margin(12.0)
                 .corner_radius(6.0)
                 .show(ui, |ui| {
-                    ui.label(
-                        RichText::new("E-STOP LATCHED — release the deadman, then reset")
-                            .size(22.0)
-                            .strong()
-                            .color(Color32::WHITE),
+                    ui.add(
+                        egui::Label::new(
+                            RichText::new("E-STOP LATCHED — release the deadman, then reset")
+                                .size(22.0)
+                                .strong()
+                                .color(Color32::WHITE),
+                        )
+                        .extend(),
                     );
                 });
         });
@@ -97,6 +102,7 @@ fn banner(ctx: &egui::Context) {
 
 fn controls(ctx: &egui::Context, p: &mut Panels<'_>, actions: &mut Actions) {
     egui::Area::new(egui::Id::unique("controls"))
+        .fade_in(false)
         .anchor(Align2::RIGHT_TOP, [-10.0, 10.0])
         .show(ctx, |ui| {
             backing().show(ui, |ui| {
@@ -139,6 +145,7 @@ fn controls(ctx: &egui::Context, p: &mut Panels<'_>, actions: &mut Actions) {
 
 fn timeline(ctx: &egui::Context, t: &mut Timeline) {
     egui::Area::new(egui::Id::unique("timeline"))
+        .fade_in(false)
         .anchor(Align2::CENTER_BOTTOM, [0.0, -10.0])
         .show(ctx, |ui| {
             backing().show(ui, |ui| {
