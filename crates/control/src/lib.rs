@@ -2,6 +2,7 @@
 //! predictor, the telemetry plausibility check, safety, operator input and its scripted sources, and the records the control
 //! and link threads hand to the recorder. Time is always an argument.
 
+pub mod feedback;
 pub mod operator;
 pub mod predictor;
 pub mod records;

@@ -184,6 +184,28 @@ pub fn status_text(reasons: u32, estop_latched: bool, link_alarm: bool) -> Strin
     }
 }
 
+/// How close a clearance is to the guard's stop: 0 at or beyond the slow-down distance, 1 at
+/// or inside the stop distance, linear between (0 where it is unknown).
+pub fn closeness(clearance_m: f64, slow_m: f64, stop_m: f64) -> f64 {
+    if clearance_m.is_nan() {
+        return 0.0;
+    }
+    ((slow_m - clearance_m) / (slow_m - stop_m)).clamp(0.0, 1.0)
+}
+
+/// The gripper's and the arm's closeness to a guard stop, from each of their clearances: what
+/// the display's cues and the joystick's feedback show before the guard stops a part.
+pub fn guard_closeness(c: &collision::Clearances, config: &SafetyConfig) -> (f64, f64) {
+    let surface = |m| closeness(m, config.surface_slow_m, config.surface_stop_m);
+    let machine = |m| closeness(m, config.machine_slow_m, config.machine_stop_m);
+    let gripper = surface(c.gripper_surface_m)
+        .max(machine(c.gripper_boom_m))
+        .max(machine(c.gripper_arm_m))
+        .max(machine(c.gripper_base_m));
+    let arm = surface(c.arm_surface_m).max(machine(c.arm_base_m));
+    (gripper, arm)
+}
+
 /// Clearances now and a short look-ahead along the requested motion.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Clearance {

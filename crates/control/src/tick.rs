@@ -15,6 +15,9 @@ use crate::telemetry_check::{TelemetryCheck, TelemetryFault, Verdict};
 use plant::convert::{command_for, setpoint_for, telemetry_joints};
 use plant::{Params, Setpoint, State};
 
+/// The gripper's cylinder in the telemetry (boom, arm, wrist, gripper).
+const GRIPPER_CYLINDER: usize = 3;
+
 /// Look-ahead of the collision guard along the requested motion.
 const GUARD_LOOKAHEAD_S: f64 = 0.25;
 
@@ -49,6 +52,8 @@ pub struct ControlCore {
     pub virtual_q: Option<MachineJoints>,
     /// The machine as its latest telemetry shows it, solved once when it arrives.
     delayed_q: Option<MachineJoints>,
+    /// The gripper cylinder's force in the latest telemetry (N), for the joystick's feedback.
+    pub grip_force_n: Option<f64>,
     seq: u32,
     last_tick_us: Option<u64>,
     pending_input: Option<OperatorInput>,
@@ -95,6 +100,7 @@ impl ControlCore {
             scene,
             virtual_q: None,
             delayed_q: None,
+            grip_force_n: None,
             seq: 0,
             last_tick_us: None,
             pending_input: None,
@@ -130,6 +136,12 @@ impl ControlCore {
             self.predictor.on_telemetry(now, t);
             self.safety.on_telemetry(now);
             self.delayed_q = joints;
+            let g = &self.robot.description().cylinders.gripper;
+            self.grip_force_n = Some(crate::feedback::cylinder_force_n(
+                &t.cylinders[GRIPPER_CYLINDER],
+                g.bore_m,
+                g.rod_diameter_m,
+            ));
         }
         match verdict {
             Verdict::Fault(f) => Some(f),

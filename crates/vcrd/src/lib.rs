@@ -6,6 +6,7 @@ pub mod args;
 pub mod commands;
 pub mod config;
 pub mod daemon;
+pub mod feedback;
 pub mod gamepad;
 pub mod rt;
 pub mod tools;

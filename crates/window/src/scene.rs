@@ -37,28 +37,6 @@ const RED: [f32; 3] = [0.92, 0.08, 0.05];
 const HOLDING: [f32; 3] = [0.15, 0.75, 0.25];
 const TRAIL_RADIUS_M: f64 = 0.006;
 
-/// How close a clearance is to the guard's stop: 0 at or beyond the slow-down distance, 1 at
-/// or inside the stop distance, linear between.
-pub fn closeness(clearance_m: f64, slow_m: f64, stop_m: f64) -> f64 {
-    if clearance_m.is_nan() {
-        return 0.0;
-    }
-    ((slow_m - clearance_m) / (slow_m - stop_m)).clamp(0.0, 1.0)
-}
-
-/// The gripper's and the arm's closeness to a stop, from each of their clearances.
-pub fn part_closeness(tick: &TickRecord, safety: &SafetyConfig) -> (f64, f64) {
-    let c = &tick.clearances;
-    let surface = |m| closeness(m, safety.surface_slow_m, safety.surface_stop_m);
-    let machine = |m| closeness(m, safety.machine_slow_m, safety.machine_stop_m);
-    let gripper = surface(c.gripper_surface_m)
-        .max(machine(c.gripper_boom_m))
-        .max(machine(c.gripper_arm_m))
-        .max(machine(c.gripper_base_m));
-    let arm = surface(c.arm_surface_m).max(machine(c.arm_base_m));
-    (gripper, arm)
-}
-
 /// A part's colour at a closeness: its own when clear, amber from the slow-down zone on,
 /// red at the stop.
 pub fn cue_color(own: [f32; 4], closeness: f64) -> [f32; 4] {
@@ -111,7 +89,7 @@ pub fn items(
         robot(robot_model, &q, None, out);
         // Clearances exist only where the machine's pose is known.
         let (gripper, arm) = if tick.predicted_q.is_some() {
-            part_closeness(tick, safety)
+            control::safety::guard_closeness(&tick.clearances, safety)
         } else {
             (0.0, 0.0)
         };
@@ -153,6 +131,7 @@ pub fn items(
 #[allow(clippy::float_cmp)] // colours are copied, not computed, where compared exactly
 mod tests {
     use super::*;
+    use control::safety::closeness;
 
     #[test]
     fn a_part_turns_amber_in_the_slow_zone_and_red_at_the_stop() {
@@ -178,7 +157,10 @@ mod tests {
         ] {
             *c = 1.0;
         }
-        assert_eq!(part_closeness(&tick, &safety), (1.0, 0.0));
+        assert_eq!(
+            control::safety::guard_closeness(&tick.clearances, &safety),
+            (1.0, 0.0)
+        );
 
         let r = Robot::builtin().expect("the built-in robot loads");
         tick.virtual_q = Some(MachineJoints::default());

@@ -36,6 +36,8 @@ pub struct Shown {
     pub robot: Option<kinematics::MachineJoints>,
     /// The safety reasons of the last tick (`control::safety::reason`).
     pub safety_reasons: u32,
+    /// What the operator's joystick should make felt.
+    pub feedback: control::feedback::Feedback,
 }
 
 /// The handoff of what the display shows: the control thread only ever `try_lock`s it.
@@ -72,6 +74,21 @@ struct SafetyState {
     reasons: u32,
     estop_latched: bool,
     link_alarm: bool,
+}
+
+/// The joystick's feedback for a tick: the grip force from the latest telemetry, and the
+/// nearer of the gripper's and the arm's approach to a guard stop.
+fn feel(
+    core: &ControlCore,
+    out: &control::tick::TickOutput,
+    full_grip_n: f64,
+) -> control::feedback::Feedback {
+    let (gripper, arm) = control::safety::guard_closeness(&out.clearances, &core.safety.config);
+    control::feedback::feedback(
+        core.grip_force_n.unwrap_or(0.0),
+        full_grip_n,
+        gripper.max(arm),
+    )
 }
 
 /// Reason-only changes are recorded at most this often (a limit can flicker every tick).
@@ -142,6 +159,7 @@ pub fn control_loop(
     let mut newest_input: Option<u64> = None;
     // The window's input-to-photon: the oldest input it has not been handed yet.
     let mut window_missed: Option<u64> = None;
+    let full_grip_n = control::feedback::full_grip_force_n(core.robot());
     let mut estop_sent = false;
     let mut stopping_ticks = 0;
     loop {
@@ -186,6 +204,7 @@ pub fn control_loop(
                     core.delayed_q()
                 },
                 safety_reasons: out.decision.reasons,
+                feedback: feel(&core, &out, full_grip_n),
             };
         }
         if let Some(h) = handoff {

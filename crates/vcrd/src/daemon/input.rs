@@ -63,6 +63,9 @@ pub struct GamepadSource {
     mapping: crate::gamepad::GamepadMapping,
     active: Option<gilrs::GamepadId>,
     mode: Mode,
+    /// Where the control thread says what the joystick should make felt.
+    display: Display,
+    feedback: Option<crate::feedback::FeedbackDriver>,
 }
 
 impl std::fmt::Debug for GamepadSource {
@@ -75,18 +78,43 @@ impl std::fmt::Debug for GamepadSource {
 }
 
 impl GamepadSource {
-    pub fn new(gilrs: gilrs::Gilrs, mapping: crate::gamepad::GamepadMapping, mode: Mode) -> Self {
+    pub fn new(
+        gilrs: gilrs::Gilrs,
+        mapping: crate::gamepad::GamepadMapping,
+        mode: Mode,
+        display: Display,
+    ) -> Self {
         let active = gilrs.gamepads().next().map(|(id, _)| id);
         match active {
             Some(id) => say_line(&format!("gamepad: using {}", gilrs.gamepad(id).name())),
             None => say_line("gamepad: none connected; the machine holds until one is"),
         }
-        Self {
+        let mut source = Self {
             gilrs,
             mapping,
             active,
             mode,
-        }
+            display,
+            feedback: None,
+        };
+        source.attach_feedback();
+        source
+    }
+
+    /// Force feedback on the active gamepad, where it has any.
+    fn attach_feedback(&mut self) {
+        self.feedback = self.active.and_then(|id| {
+            match crate::feedback::GilrsRumble::new(&mut self.gilrs, id) {
+                Ok(r) => {
+                    say_line("gamepad: force feedback for the grip and the collision guard");
+                    Some(crate::feedback::FeedbackDriver::new(Box::new(r)))
+                }
+                Err(why) => {
+                    say_line(&format!("gamepad: no force feedback ({why})"));
+                    None
+                }
+            }
+        });
     }
 
     fn handle(&mut self, ev: gilrs::Event) {
@@ -97,9 +125,11 @@ impl GamepadSource {
                     "gamepad: connected {}",
                     self.gilrs.gamepad(ev.id).name()
                 ));
+                self.attach_feedback();
             }
             gilrs::EventType::Disconnected if self.active == Some(ev.id) => {
                 self.active = None;
+                self.feedback = None;
                 say_line("gamepad: lost; stopping the machine");
             }
             gilrs::EventType::ButtonPressed(b, _)
@@ -120,6 +150,12 @@ impl InputSource for GamepadSource {
     fn poll(&mut self, _now_us: u64, _t_s: f64) -> Poll {
         while let Some(ev) = self.gilrs.next_event() {
             self.handle(ev);
+        }
+        if let Some(driver) = self.feedback.as_mut()
+            && let Ok(shown) = self.display.try_lock()
+            && let Some(why) = driver.update(shown.feedback)
+        {
+            say_line(&format!("gamepad: force feedback stopped ({why})"));
         }
         match self.active {
             Some(id) => Poll::Input(crate::gamepad::read(

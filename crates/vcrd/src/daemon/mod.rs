@@ -451,6 +451,7 @@ fn input_source(
                 gilrs,
                 config.input.gamepad.clone(),
                 config.control.mode,
+                display.clone(),
             )))
         }
         InputKind::Scenario => {
