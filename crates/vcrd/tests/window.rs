@@ -128,6 +128,49 @@ fn the_estop_key_in_the_window_latches_the_estop_end_to_end() {
 }
 
 #[test]
+fn keys_held_in_the_window_drive_the_machine_only_while_the_deadman_key_is_held() {
+    let _one = one_at_a_time();
+    let Some((x, python)) = setup() else { return };
+    let dir = tempfile_dir("window_keys");
+    let config = dir.join("keys.toml");
+    std::fs::write(&config, "[input]\nkind = \"keyboard\"\n").unwrap();
+    let daemon = Daemon::start_on(
+        &[
+            "run",
+            "--sim",
+            "--no-live",
+            "--no-record",
+            "--config",
+            config.to_str().unwrap(),
+        ],
+        Some(&x.display),
+    );
+    // No key held: the deadman is released and safety says so.
+    daemon.wait_for("the deadman released", |l| {
+        (l.starts_with("t ") && l.contains("telemetry") && l.contains("deadman")).then_some(())
+    });
+    let mut held = Command::new(&python)
+        .arg(client())
+        .args(["hold", "space", "q"])
+        .env("DISPLAY", &x.display)
+        .stdin(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Space (the deadman) and Q (swing +) held: motion is allowed, the rearm is done by the
+    // first press after the start, and safety clears.
+    daemon.wait_for("safety clear with the keys held", |l| {
+        (l.starts_with("t ") && l.contains("| safety clear")).then_some(())
+    });
+    drop(held.stdin.take());
+    assert!(held.wait().unwrap().success());
+    daemon.wait_for("the deadman released again", |l| {
+        (l.starts_with("t ") && l.contains("deadman")).then_some(())
+    });
+    let summary = daemon.interrupt();
+    assert_eq!(summary["bad_inputs"], 0);
+}
+
+#[test]
 fn a_recording_plays_in_the_window() {
     let _one = one_at_a_time();
     let Some((x, _python)) = setup() else { return };

@@ -2,6 +2,7 @@
 would see it, and presses keys through the XTEST extension as a keyboard would.
 
   x_client.py grab OUT.png      the root window's pixels, as PNG
+  x_client.py hold NAME...      as `key`, but holds the keys down until stdin closes
   x_client.py key NAME          gives the vcr window the focus (there is no window manager),
                                 and presses and releases the key with that keysym name
                                 (e.g. Escape) as a keyboard would
@@ -51,6 +52,27 @@ def vcr_window(d):
     sys.exit("no vcr window on the screen")
 
 
+def keycode(d, name):
+    code = d.keysym_to_keycode(XK.string_to_keysym(name))
+    if code == 0:
+        sys.exit("no keycode for " + name)
+    return code
+
+
+def hold(names):
+    d = display.Display()
+    vcr_window(d).set_input_focus(X.RevertToParent, X.CurrentTime)
+    codes = [keycode(d, n) for n in names]
+    for c in codes:
+        xtest.fake_input(d, X.KeyPress, c)
+    d.sync()
+    print("held", flush=True)
+    sys.stdin.read()
+    for c in codes:
+        xtest.fake_input(d, X.KeyRelease, c)
+    d.sync()
+
+
 def key(name):
     d = display.Display()
     screen = d.screen()
@@ -73,5 +95,7 @@ if __name__ == "__main__":
         grab(sys.argv[2])
     elif sys.argv[1] == "key":
         key(sys.argv[2])
+    elif sys.argv[1] == "hold":
+        hold(sys.argv[2:])
     else:
         sys.exit("usage: x_client.py grab OUT.png | key NAME")
