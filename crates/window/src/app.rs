@@ -202,7 +202,9 @@ fn open_gpu(event_loop: &ActiveEventLoop, options: &WindowOptions) -> Result<Gpu
     })
 }
 
-/// An sRGB format the surface offers, vsync, and copyable where a screenshot is wanted.
+/// A plain 8-bit format with an sRGB view where the surface offers both (the scene draws
+/// through the sRGB view, egui through the plain one), else an sRGB one; vsync; copyable where
+/// a screenshot is wanted.
 fn surface_config(
     surface: &wgpu::Surface<'_>,
     renderer: &render::Renderer,
@@ -213,7 +215,13 @@ fn surface_config(
     let mut config = surface
         .get_default_config(renderer.adapter(), size.width.max(1), size.height.max(1))
         .ok_or_else(|| WindowError::Open("the adapter cannot present to this window".into()))?;
-    if let Some(f) = caps.formats.iter().find(|f| f.is_srgb()) {
+    let plain_with_srgb = caps.formats.iter().find(|f| {
+        !f.is_srgb() && f.add_srgb_suffix() != **f && caps.formats.contains(&f.add_srgb_suffix())
+    });
+    if let Some(f) = plain_with_srgb {
+        config.format = *f;
+        config.view_formats = vec![f.add_srgb_suffix()];
+    } else if let Some(f) = caps.formats.iter().find(|f| f.is_srgb()) {
         config.format = *f;
     }
     config.present_mode = wgpu::PresentMode::AutoVsync;
@@ -366,31 +374,31 @@ impl App {
             Source::Live { .. } => None,
         };
         let mut actions = panels::Actions::default();
-        let view = surface_texture
-            .texture
-            .create_view(&wgpu::TextureViewDescriptor::default());
         let device = gpu.station.renderer.device().clone();
         let mut encoder = device.create_command_encoder(&Default::default());
-        let size = [gpu.config.width, gpu.config.height];
         let toggles = &mut self.toggles;
         let fps = self.fps;
-        let (extra, platform) =
-            gpu.station
-                .draw(&mut encoder, &view, size, raw, &frame, |ctx, close_up| {
-                    actions = panels::draw(
-                        ctx,
-                        Panels {
-                            lines: &lines,
-                            estop_latched: tick.is_some_and(|t| t.estop_latched),
-                            fps,
-                            toggles,
-                            camera: &mut camera,
-                            close_up: Some(close_up),
-                            timeline: timeline.as_deref_mut(),
-                            live,
-                        },
-                    );
-                })?;
+        let (extra, platform) = gpu.station.draw(
+            &mut encoder,
+            &surface_texture.texture,
+            raw,
+            &frame,
+            |ctx, close_up| {
+                actions = panels::draw(
+                    ctx,
+                    Panels {
+                        lines: &lines,
+                        estop_latched: tick.is_some_and(|t| t.estop_latched),
+                        fps,
+                        toggles,
+                        camera: &mut camera,
+                        close_up: Some(close_up),
+                        timeline: timeline.as_deref_mut(),
+                        live,
+                    },
+                );
+            },
+        )?;
         gpu.egui_state.handle_platform_output(&gpu.window, platform);
         if camera != self.camera.name {
             self.camera.name = camera;

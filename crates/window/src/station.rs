@@ -44,12 +44,17 @@ struct CloseUp {
     id: egui::TextureId,
 }
 
-/// The renderer, egui and the close-up's target, for one output format.
+/// The renderer, egui and the close-up's target, for one output format. The scene is drawn
+/// through an sRGB view of the target (its shader writes linear colour) and egui through the
+/// plain one where the target allows both: egui then skips a linear-to-sRGB conversion per
+/// pixel, which software rendering feels.
 pub struct Station {
     pub renderer: render::Renderer,
     pub egui_ctx: egui::Context,
     egui_renderer: egui_wgpu::Renderer,
+    /// egui's view of the target, and the scene's (its sRGB form).
     format: wgpu::TextureFormat,
+    scene_format: wgpu::TextureFormat,
     close_up: CloseUp,
     /// The scene's MSAA and how often the close-up is drawn, for this adapter.
     pub samples: u32,
@@ -77,8 +82,10 @@ impl std::fmt::Debug for Station {
 }
 
 impl Station {
-    /// A station drawing into targets of `format`; `msaa_samples` 0 picks by the adapter.
+    /// A station drawing into targets of `format` (which must allow a view in its sRGB form);
+    /// `msaa_samples` 0 picks by the adapter.
     pub fn new(renderer: render::Renderer, format: wgpu::TextureFormat, msaa_samples: u32) -> Self {
+        let scene_format = format.add_srgb_suffix();
         let egui_ctx = egui::Context::default();
         egui_ctx.set_fonts(fonts());
         egui_ctx.set_visuals(egui::Visuals::dark());
@@ -90,6 +97,9 @@ impl Station {
             format,
             egui_wgpu::RendererOptions {
                 msaa_samples: 1,
+                // The panels are flat colours: dithering their gradients buys nothing and
+                // costs a noise function per pixel in software rendering.
+                dithering: false,
                 ..egui_wgpu::RendererOptions::default()
             },
         );
@@ -103,7 +113,7 @@ impl Station {
             mip_level_count: 1,
             sample_count: 1,
             dimension: wgpu::TextureDimension::D2,
-            format,
+            format: scene_format,
             usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
             view_formats: &[],
         });
@@ -124,6 +134,7 @@ impl Station {
             egui_ctx,
             egui_renderer,
             format,
+            scene_format,
             close_up: CloseUp { view, id },
             samples,
             close_up_every: if software { SOFTWARE_CLOSE_UP_EVERY } else { 1 },
@@ -131,18 +142,25 @@ impl Station {
         }
     }
 
-    /// Draws a frame into `target` (`size` pixels): the close-up in its own submission, then
-    /// the scene and the panels recorded into `encoder` for the caller to submit with the
-    /// returned buffers. `ui` draws the panels, given the close-up's texture.
+    /// Draws a frame into `texture`: the close-up in its own submission, then the scene and
+    /// the panels recorded into `encoder` for the caller to submit with the returned buffers.
+    /// `ui` draws the panels, given the close-up's texture.
     pub fn draw(
         &mut self,
         encoder: &mut wgpu::CommandEncoder,
-        target: &wgpu::TextureView,
-        size: [u32; 2],
+        texture: &wgpu::Texture,
         raw: egui::RawInput,
         frame: &Frame<'_>,
         mut ui: impl FnMut(&egui::Context, (egui::TextureId, egui::Vec2)),
     ) -> Result<(Vec<wgpu::CommandBuffer>, egui::PlatformOutput), WindowError> {
+        let size = [texture.width(), texture.height()];
+        let view = |format| {
+            texture.create_view(&wgpu::TextureViewDescriptor {
+                format: Some(format),
+                ..Default::default()
+            })
+        };
+        let (target, scene_view) = (view(self.format), view(self.scene_format));
         let close_up = (
             self.close_up.id,
             egui::Vec2::new(CLOSE_UP[0] as f32, CLOSE_UP[1] as f32),
@@ -171,7 +189,7 @@ impl Station {
             let mut close = device.create_command_encoder(&Default::default());
             let close_target = ColorTarget {
                 view: &self.close_up.view,
-                format: self.format,
+                format: self.scene_format,
                 width: CLOSE_UP[0],
                 height: CLOSE_UP[1],
             };
@@ -186,8 +204,8 @@ impl Station {
         }
         self.frames += 1;
         let scene_target = ColorTarget {
-            view: target,
-            format: self.format,
+            view: &scene_view,
+            format: self.scene_format,
             width: size[0],
             height: size[1],
         };
@@ -208,7 +226,7 @@ impl Station {
         let pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
             label: Some("hud"),
             color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                view: target,
+                view: &target,
                 depth_slice: None,
                 resolve_target: None,
                 ops: wgpu::Operations {
@@ -282,7 +300,6 @@ pub fn frame_items(
 pub struct Offscreen {
     station: Station,
     texture: wgpu::Texture,
-    view: wgpu::TextureView,
     robot: Robot,
     options: crate::WindowOptions,
     toggles: Toggles,
@@ -299,11 +316,11 @@ impl std::fmt::Debug for Offscreen {
 }
 
 impl Offscreen {
-    /// An offscreen display of the options' size, in the BGRA sRGB format windows present.
+    /// An offscreen display of the options' size, in the BGRA format windows present.
     pub fn new(robot: Robot, options: crate::WindowOptions) -> Result<Self, WindowError> {
         let meshes = assets::Meshes::load(None).map_err(|e| WindowError::Meshes(e.to_string()))?;
         let renderer = render::Renderer::new(|n| meshes.get(n).cloned())?;
-        let format = wgpu::TextureFormat::Bgra8UnormSrgb;
+        let format = wgpu::TextureFormat::Bgra8Unorm;
         let texture = renderer.device().create_texture(&wgpu::TextureDescriptor {
             label: Some("offscreen display"),
             size: wgpu::Extent3d {
@@ -316,13 +333,11 @@ impl Offscreen {
             dimension: wgpu::TextureDimension::D2,
             format,
             usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
-            view_formats: &[],
+            view_formats: &[format.add_srgb_suffix()],
         });
-        let view = texture.create_view(&Default::default());
         Ok(Self {
             station: Station::new(renderer, format, options.msaa_samples),
             texture,
-            view,
             robot,
             options,
             toggles: Toggles::default(),
@@ -333,7 +348,6 @@ impl Offscreen {
 
     /// Draws one frame of `tick` with `status` in the HUD, and waits for it to finish.
     pub fn draw(&mut self, tick: &TickRecord, status: &hud::Status) -> Result<(), WindowError> {
-        let size = [self.options.width, self.options.height];
         frame_items(
             &self.robot,
             Some(tick),
@@ -361,7 +375,7 @@ impl Offscreen {
         let raw = egui::RawInput {
             screen_rect: Some(egui::Rect::from_min_size(
                 egui::Pos2::ZERO,
-                egui::Vec2::new(size[0] as f32, size[1] as f32),
+                egui::Vec2::new(self.options.width as f32, self.options.height as f32),
             )),
             ..Default::default()
         };
@@ -370,28 +384,23 @@ impl Offscreen {
         let mut toggles = self.toggles;
         let device = self.station.renderer.device().clone();
         let mut encoder = device.create_command_encoder(&Default::default());
-        let (extra, _) = self.station.draw(
-            &mut encoder,
-            &self.view,
-            size,
-            raw,
-            &frame,
-            |ctx, close_up| {
-                let _: Actions = panels::draw(
-                    ctx,
-                    Panels {
-                        lines: &lines,
-                        estop_latched: tick.estop_latched,
-                        fps: 0.0,
-                        toggles: &mut toggles,
-                        camera: &mut camera,
-                        close_up: Some(close_up),
-                        timeline: None,
-                        live: true,
-                    },
-                );
-            },
-        )?;
+        let (extra, _) =
+            self.station
+                .draw(&mut encoder, &self.texture, raw, &frame, |ctx, close_up| {
+                    let _: Actions = panels::draw(
+                        ctx,
+                        Panels {
+                            lines: &lines,
+                            estop_latched: tick.estop_latched,
+                            fps: 0.0,
+                            toggles: &mut toggles,
+                            camera: &mut camera,
+                            close_up: Some(close_up),
+                            timeline: None,
+                            live: true,
+                        },
+                    );
+                })?;
         self.station
             .renderer
             .queue()
