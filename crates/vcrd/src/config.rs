@@ -431,5 +431,22 @@ mod tests {
                 .unwrap_err()
                 .contains("contol")
         );
+        for (text, key) in [
+            ("[window]\nmsaa_samples = 3\n", "window.msaa_samples"),
+            ("[window]\nwidth = 10\n", "window"),
+            ("[window]\ncamera = \"fisheye\"\n", "window.camera"),
+            ("[window]\nmax_fps = nan\n", "window.max_fps"),
+            (
+                "[input.keyboard]\ndeadman = \"KeyQ\"\n",
+                "`KeyQ` is used twice",
+            ),
+            (
+                "[input.keyboard]\nrate_rad_s = [0.1, 0.1, -1.0, 0.1, 0.1]\n",
+                "rate_rad_s",
+            ),
+        ] {
+            let e = Config::from_toml(text).unwrap_err();
+            assert!(e.contains(key), "{text}: {e}");
+        }
     }
 }

@@ -204,6 +204,51 @@ fn a_recording_plays_in_the_window() {
     assert!(distinct.len() > 500, "{} colours", distinct.len());
 }
 
+#[test]
+fn without_a_display_the_run_says_so_once_and_goes_on_headless_unless_it_needs_the_window() {
+    let _one = one_at_a_time();
+    let daemon = Daemon::start(&[
+        "run",
+        "--sim",
+        "--no-live",
+        "--no-record",
+        "--duration",
+        "2",
+    ]);
+    let mut said = 0;
+    let summary = {
+        // Every line until the run ends by itself.
+        while let Ok(line) = daemon.lines.recv_timeout(support::HANG_GUARD) {
+            said += usize::from(line.starts_with("window: no display"));
+        }
+        daemon.finished()
+    };
+    assert_eq!(said, 1, "the missing display is said once");
+    assert!(summary["display"].is_null());
+    assert!(summary["ticks"].as_u64().unwrap() > 0, "it ran headless");
+    // A run that needs the window fails clearly instead, and writes nothing.
+    let dir = tempfile_dir("window_none");
+    let shot = dir.join("never.png");
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .args([
+            "run",
+            "--sim",
+            "--no-live",
+            "--no-record",
+            "--duration",
+            "1",
+        ])
+        .args(["--screenshot", shot.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("the window: no display"), "{err}");
+    assert!(!shot.exists());
+}
+
 fn tempfile_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("vcr-test-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
