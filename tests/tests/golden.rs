@@ -79,16 +79,20 @@ fn check(name: &str, spec: &FrameSpec) {
     }
 }
 
-fn home() -> JointAngles {
-    let robot = Robot::builtin().unwrap();
-    let m = kinematics::MachineJoints {
+/// The home pose the references are drawn at.
+fn home_machine() -> kinematics::MachineJoints {
+    kinematics::MachineJoints {
         swing_rad: 0.0,
         boom_rad: 25f64.to_radians(),
         arm_rad: -100f64.to_radians(),
         wrist_pitch_rad: -20f64.to_radians(),
         opening_rad: 0.35,
-    };
-    robot.chain_angles(&m)
+    }
+}
+
+fn home() -> JointAngles {
+    let robot = Robot::builtin().unwrap();
+    robot.chain_angles(&home_machine())
 }
 
 fn spec(camera: &str, joints: JointAngles, opening: f64) -> FrameSpec {
@@ -234,13 +238,7 @@ fn a_changed_picture_fails_against_its_reference_and_leaves_the_evidence() {
 #[test]
 fn golden_window_frame() {
     let robot = Robot::builtin().unwrap();
-    let m = kinematics::MachineJoints {
-        swing_rad: 0.0,
-        boom_rad: 25f64.to_radians(),
-        arm_rad: -100f64.to_radians(),
-        wrist_pitch_rad: -20f64.to_radians(),
-        opening_rad: 0.35,
-    };
+    let m = home_machine();
     let mut real = m;
     real.swing_rad -= 0.25;
     let mut tick = control::records::TickRecord {

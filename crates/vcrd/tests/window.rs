@@ -42,6 +42,13 @@ fn png(path: &Path) -> render::Image {
     render::Image::from_png(&std::fs::read(path).unwrap()).unwrap()
 }
 
+/// `vcrd run --sim` with no live view and no recording, and `extra` arguments, on `display`.
+fn sim_run(extra: &[&str], display: Option<&str>) -> Daemon {
+    let mut args = vec!["run", "--sim", "--no-live", "--no-record"];
+    args.extend_from_slice(extra);
+    Daemon::start_on(&args, display)
+}
+
 fn setup() -> Option<(Xvfb, String)> {
     let python = python_with("Xlib", "python-xlib")?;
     Some((Xvfb::start(1280, 720)?, python))
@@ -63,12 +70,8 @@ fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_th
     )
     .unwrap();
     let shot = dir.join("last.png");
-    let daemon = Daemon::start_on(
+    let daemon = sim_run(
         &[
-            "run",
-            "--sim",
-            "--no-live",
-            "--no-record",
             "--config",
             config.to_str().unwrap(),
             "--duration",
@@ -114,10 +117,7 @@ fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_th
 fn the_estop_key_in_the_window_latches_the_estop_end_to_end() {
     let _one = one_at_a_time();
     let Some((x, python)) = setup() else { return };
-    let daemon = Daemon::start_on(
-        &["run", "--sim", "--no-live", "--no-record"],
-        Some(&x.display),
-    );
+    let daemon = sim_run(&[], Some(&x.display));
     daemon.wait_running(2.0);
     x_client(&python, &x.display, &["key", "Escape"]);
     daemon.wait_for("the e-stop latched", |l| {
@@ -134,17 +134,7 @@ fn keys_held_in_the_window_drive_the_machine_only_while_the_deadman_key_is_held(
     let dir = tempfile_dir("window_keys");
     let config = dir.join("keys.toml");
     std::fs::write(&config, "[input]\nkind = \"keyboard\"\n").unwrap();
-    let daemon = Daemon::start_on(
-        &[
-            "run",
-            "--sim",
-            "--no-live",
-            "--no-record",
-            "--config",
-            config.to_str().unwrap(),
-        ],
-        Some(&x.display),
-    );
+    let daemon = sim_run(&["--config", config.to_str().unwrap()], Some(&x.display));
     // No key held: the deadman is released and safety says so.
     daemon.wait_for("the deadman released", |l| {
         (l.starts_with("t ") && l.contains("telemetry") && l.contains("deadman")).then_some(())
@@ -207,14 +197,7 @@ fn a_recording_plays_in_the_window() {
 #[test]
 fn without_a_display_the_run_says_so_once_and_goes_on_headless_unless_it_needs_the_window() {
     let _one = one_at_a_time();
-    let daemon = Daemon::start(&[
-        "run",
-        "--sim",
-        "--no-live",
-        "--no-record",
-        "--duration",
-        "2",
-    ]);
+    let daemon = sim_run(&["--duration", "2"], None);
     let mut said = 0;
     let summary = {
         // Every line until the run ends by itself.

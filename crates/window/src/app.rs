@@ -24,7 +24,7 @@ use crate::hud::{self, Status};
 use crate::panels::{self, Panels};
 use crate::path::PathTracker;
 use crate::scene::Toggles;
-use crate::station::{self, Frame, Station};
+use crate::station::{self, Station};
 use crate::stats::{DisplaySummary, FrameStats};
 use crate::{InputSink, Shared, Source, WindowError, WindowOptions};
 
@@ -339,20 +339,17 @@ impl App {
         self.send_input();
         let (tick, input_us, status) = self.state(dt_s);
         let lines = self.hud_lines(tick.as_ref(), &status);
-        station::frame_items(
+        let pan = self.camera.pan;
+        let frame = station::build_frame(
             &self.robot,
             tick.as_ref(),
             &mut self.path,
             self.toggles,
             &self.options.safety,
+            self.camera.name,
+            pan,
             &mut self.items,
         );
-        let frame = Frame {
-            items: &self.items,
-            main_view: self.view(self.camera.name, tick.as_ref()),
-            close_view: self.view(CameraName::Gripper, tick.as_ref()),
-            draw_close_up: self.toggles.close_up,
-        };
         let live = matches!(self.source, Source::Live { .. });
         let Some(gpu) = self.gpu.as_mut() else {
             return Ok(());

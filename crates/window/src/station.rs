@@ -267,32 +267,41 @@ pub fn camera_view(
     v
 }
 
-/// The items of a tick's frame, its predicted path taken into `path` first.
-pub fn frame_items(
+/// A tick's frame: its items (its predicted path taken into `path` first) and the views of
+/// `camera` (shifted by `pan`) and of the close-up.
+#[allow(clippy::too_many_arguments)] // each is one of the frame's inputs
+pub fn build_frame<'a>(
     robot: &Robot,
     tick: Option<&TickRecord>,
     path: &mut PathTracker,
     toggles: Toggles,
     safety: &control::safety::SafetyConfig,
-    items: &mut Vec<Item>,
-) {
-    let Some(t) = tick else {
-        items.clear();
-        return;
-    };
-    let predicted_path = t.virtual_q.map(|v| {
-        path.observe(robot, t.t_us, &v);
-        let uplink_us = (t.uplink_ms.unwrap_or(0.0) * 1e3) as u64;
-        path.path(
-            robot,
-            t.t_us,
-            uplink_us,
-            t.predicted_q.as_ref(),
-            &v,
-            &t.decision.rates,
-        )
-    });
-    scene::items(robot, t, predicted_path.as_ref(), toggles, safety, items);
+    camera: CameraName,
+    pan: Vector3<f64>,
+    items: &'a mut Vec<Item>,
+) -> Frame<'a> {
+    items.clear();
+    if let Some(t) = tick {
+        let predicted_path = t.virtual_q.map(|v| {
+            path.observe(robot, t.t_us, &v);
+            let uplink_us = (t.uplink_ms.unwrap_or(0.0) * 1e3) as u64;
+            path.path(
+                robot,
+                t.t_us,
+                uplink_us,
+                t.predicted_q.as_ref(),
+                &v,
+                &t.decision.rates,
+            )
+        });
+        scene::items(robot, t, predicted_path.as_ref(), toggles, safety, items);
+    }
+    Frame {
+        items,
+        main_view: camera_view(robot, camera, pan, tick),
+        close_view: camera_view(robot, CameraName::Gripper, pan, tick),
+        draw_close_up: toggles.close_up,
+    }
 }
 
 /// The operator's display drawn offscreen, HUD and all, exactly as the window draws it: for
@@ -348,30 +357,16 @@ impl Offscreen {
 
     /// Draws one frame of `tick` with `status` in the HUD, and waits for it to finish.
     pub fn draw(&mut self, tick: &TickRecord, status: &hud::Status) -> Result<(), WindowError> {
-        frame_items(
+        let frame = build_frame(
             &self.robot,
             Some(tick),
             &mut self.path,
             self.toggles,
             &self.options.safety,
+            self.options.camera,
+            Vector3::zeros(),
             &mut self.items,
         );
-        let frame = Frame {
-            items: &self.items,
-            main_view: camera_view(
-                &self.robot,
-                self.options.camera,
-                Vector3::zeros(),
-                Some(tick),
-            ),
-            close_view: camera_view(
-                &self.robot,
-                CameraName::Gripper,
-                Vector3::zeros(),
-                Some(tick),
-            ),
-            draw_close_up: self.toggles.close_up,
-        };
         let raw = egui::RawInput {
             screen_rect: Some(egui::Rect::from_min_size(
                 egui::Pos2::ZERO,
