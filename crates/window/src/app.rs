@@ -66,6 +66,8 @@ struct App {
     error: Option<WindowError>,
     stats: FrameStats,
     held: BTreeSet<String>,
+    /// Sends the keyboard's input at a steady rate, whatever the frame rate.
+    keys: Option<KeySampler>,
     toggles: Toggles,
     camera: CameraControl,
     path: PathTracker,
@@ -129,6 +131,7 @@ pub fn run(
         error: None,
         stats: FrameStats::default(),
         held: BTreeSet::new(),
+        keys: None,
         toggles: Toggles::default(),
         path: PathTracker::default(),
         items: Vec::with_capacity(256),
@@ -140,7 +143,14 @@ pub fn run(
         last_tick: None,
         refresh_hz: None,
     };
+    app.keys = match app.input.as_ref().filter(|i| i.keyboard.is_some()) {
+        Some(sink) => Some(KeySampler::start(sink.clone())?),
+        None => None,
+    };
     let run = event_loop.run_app(&mut app);
+    if let Some(k) = app.keys.take() {
+        k.stop();
+    }
     if let Some(ready) = app.ready.take() {
         // The loop ended before the window opened.
         let why = app.error.take().unwrap_or_else(|| {
@@ -156,6 +166,50 @@ pub fn run(
         return Err(e);
     }
     app.finish()
+}
+
+/// How often the keyboard's input is sent: well inside the safety's stale-input limit, which a
+/// slow frame (software rendering) would otherwise break.
+const KEY_PERIOD: Duration = Duration::from_millis(20);
+
+/// The `vcr-keys` thread: sends the keyboard's current input every [`KEY_PERIOD`].
+struct KeySampler {
+    current: Arc<std::sync::Mutex<OperatorInput>>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+impl KeySampler {
+    fn start(sink: InputSink) -> Result<Self, WindowError> {
+        let current = Arc::new(std::sync::Mutex::new(OperatorInput::default()));
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let thread = {
+            let (current, stop) = (current.clone(), stop.clone());
+            std::thread::Builder::new()
+                .name("vcr-keys".into())
+                .spawn(move || {
+                    while !stop.load(Ordering::SeqCst) {
+                        let input = current.lock().map(|c| *c).unwrap_or_default();
+                        if let Err(std::sync::mpsc::TrySendError::Disconnected(_)) =
+                            sink.tx.try_send((sink.clock.now_us(), input))
+                        {
+                            return;
+                        }
+                        std::thread::sleep(KEY_PERIOD);
+                    }
+                })?
+        };
+        Ok(Self {
+            current,
+            stop,
+            thread,
+        })
+    }
+
+    fn stop(self) {
+        self.stop.store(true, Ordering::SeqCst);
+        let _ = self.thread.join();
+    }
 }
 
 fn open_gpu(event_loop: &ActiveEventLoop, options: &WindowOptions) -> Result<Gpu, WindowError> {
@@ -247,9 +301,15 @@ impl App {
         what(self.keyboard().unwrap_or(&default)) == name
     }
 
-    fn on_key(&mut self, name: String, pressed: bool) {
+    /// A key went down or up; `repeat` is the keyboard's autorepeat of a key held down, which
+    /// keeps it held (after a focus change let go of every key) but acts on no edge.
+    fn on_key(&mut self, name: String, pressed: bool, repeat: bool) {
         if !pressed {
             self.held.remove(&name);
+            return;
+        }
+        if repeat {
+            self.held.insert(name);
             return;
         }
         if self.key_is(&name, |m| &m.estop) {
@@ -272,8 +332,8 @@ impl App {
     }
 
     /// E-STOP and reset go into the daemon's input queue like every other input, and so
-    /// through safety; a full queue keeps them for the next frame. Keyboard driving sends
-    /// the held keys every frame.
+    /// through safety, as soon as the key or button is seen; a full queue keeps them for the
+    /// next try. The held keys go to the keyboard sampler, which sends them at its own rate.
     fn send_input(&mut self) {
         let Some(sink) = &self.input else {
             self.pending_estop = false;
@@ -293,8 +353,10 @@ impl App {
                 ..OperatorInput::default()
             });
         }
-        if let Some(m) = &sink.keyboard {
-            let _ = send(m.input(&self.held));
+        if let (Some(m), Some(k)) = (&sink.keyboard, &self.keys)
+            && let Ok(mut current) = k.current.lock()
+        {
+            *current = m.input(&self.held);
         }
     }
 
@@ -616,15 +678,16 @@ impl ApplicationHandler<Wake> for App {
                 }
             }
             WindowEvent::KeyboardInput { event: key, .. } if !response.consumed => {
-                if let PhysicalKey::Code(code) = key.physical_key
-                    && !key.repeat
-                {
-                    self.on_key(format!("{code:?}"), key.state == ElementState::Pressed);
+                if let PhysicalKey::Code(code) = key.physical_key {
+                    let pressed = key.state == ElementState::Pressed;
+                    self.on_key(format!("{code:?}"), pressed, key.repeat);
+                    self.send_input();
                 }
             }
             WindowEvent::Focused(false) => {
                 // Keys released while the window had no focus never arrive: let go of all.
                 self.held.clear();
+                self.send_input();
             }
             WindowEvent::MouseInput { .. }
             | WindowEvent::CursorMoved { .. }

@@ -2,12 +2,14 @@
 would see it, and presses keys through the XTEST extension as a keyboard would.
 
   x_client.py grab OUT.png      the root window's pixels, as PNG
-  x_client.py hold NAME...      as `key`, but holds the keys down until stdin closes
+  x_client.py hold NAME...      as `key`, but holds the keys down (repeating, as a keyboard
+                                does) until stdin closes
   x_client.py key NAME          gives the vcr window the focus (there is no window manager),
                                 and presses and releases the key with that keysym name
                                 (e.g. Escape) as a keyboard would
 """
 
+import select
 import sys
 import zlib
 import struct
@@ -67,6 +69,11 @@ def hold(names):
         xtest.fake_input(d, X.KeyPress, c)
     d.sync()
     print("held", flush=True)
+    # Until stdin closes, press the keys again every 0.2 s, as a keyboard's autorepeat does.
+    while not select.select([sys.stdin], [], [], 0.2)[0]:
+        for c in codes:
+            xtest.fake_input(d, X.KeyPress, c)
+        d.sync()
     sys.stdin.read()
     for c in codes:
         xtest.fake_input(d, X.KeyRelease, c)
