@@ -180,19 +180,35 @@ pub struct Xvfb {
 
 impl Drop for Xvfb {
     fn drop(&mut self) {
-        let _ = self.child.kill();
+        // SIGTERM, so that it removes its lock file and socket (SIGKILL leaves them behind,
+        // and after enough runs no display looks free).
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status();
         let _ = self.child.wait();
     }
+}
+
+/// Whether display `n` is held by a running server: its lock file names a live process.
+fn display_in_use(n: u32) -> bool {
+    let Ok(text) = std::fs::read_to_string(format!("/tmp/.X{n}-lock")) else {
+        return false;
+    };
+    text.trim()
+        .parse::<u32>()
+        .is_ok_and(|pid| std::path::Path::new(&format!("/proc/{pid}")).exists())
 }
 
 impl Xvfb {
     /// A `width`×`height` 24-bit screen on the first free display from :64.
     pub fn start(width: u32, height: u32) -> Option<Self> {
         for n in 64..128 {
-            let socket = std::path::PathBuf::from(format!("/tmp/.X11-unix/X{n}"));
-            if socket.exists() || std::path::Path::new(&format!("/tmp/.X{n}-lock")).exists() {
+            // A stale lock (its server gone) is no obstacle: Xvfb replaces it. Its stale socket
+            // goes first, so that only the new server's socket can say it is up.
+            if display_in_use(n) {
                 continue;
             }
+            let _ = std::fs::remove_file(format!("/tmp/.X11-unix/X{n}"));
             let spawned = Command::new("Xvfb")
                 .args([
                     &format!(":{n}"),
@@ -216,10 +232,16 @@ impl Xvfb {
                     return None;
                 }
             };
-            // Up once its socket exists; taken by another server if it exits first.
+            // Up once its lock names it and its socket exists; taken by another server if it
+            // exits first.
+            let socket = std::path::PathBuf::from(format!("/tmp/.X11-unix/X{n}"));
+            let ours = |c: &Child| {
+                std::fs::read_to_string(format!("/tmp/.X{n}-lock"))
+                    .is_ok_and(|t| t.trim() == c.id().to_string())
+            };
             let deadline = Instant::now() + HANG_GUARD;
             while Instant::now() < deadline {
-                if socket.exists() {
+                if ours(&child) && socket.exists() {
                     return Some(Self {
                         child,
                         display: format!(":{n}"),
