@@ -207,17 +207,18 @@ pub fn control_loop(
                 feedback: feel(&core, &out, full_grip_n),
             };
         }
-        if let Some(h) = handoff {
-            h.offer(
-                &tick_record(&core, now, &out),
-                oldest_input,
-                &mut window_missed,
-            );
+        // One state record a tick at most, for the window and the recorder alike.
+        let recording_tick = record.is_enabled() && ticks.is_multiple_of(record_every);
+        if handoff.is_some() || recording_tick {
+            let state = tick_record(&core, now, &out);
+            if let Some(h) = handoff {
+                h.offer(&state, oldest_input, &mut window_missed);
+            }
+            if recording_tick {
+                record.send(Record::Tick(state));
+            }
         }
         if record.is_enabled() {
-            if ticks.is_multiple_of(record_every) {
-                record.send(Record::Tick(tick_record(&core, now, &out)));
-            }
             if let Some(event) = out.grasp_event {
                 record.send(Record::Grasp { t_us: now, event });
             }
