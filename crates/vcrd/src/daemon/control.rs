@@ -25,6 +25,8 @@ pub struct Rates {
     pub record_every: u64,
     /// The display shows the virtual robot (predictor on) or the delayed telemetry.
     pub show_predicted: bool,
+    /// A gamepad reads the force feedback: worked out each tick only then.
+    pub feedback: bool,
     pub wait: crate::rt::WaitMode,
     pub spin_margin_us: u64,
 }
@@ -141,6 +143,7 @@ pub fn control_loop(
         status_interval_s,
         record_every,
         show_predicted,
+        feedback,
         wait,
         spin_margin_us,
     } = rates;
@@ -204,7 +207,11 @@ pub fn control_loop(
                     core.delayed_q()
                 },
                 safety_reasons: out.decision.reasons,
-                feedback: feel(&core, &out, full_grip_n),
+                feedback: if feedback {
+                    feel(&core, &out, full_grip_n)
+                } else {
+                    control::feedback::Feedback::default()
+                },
             };
         }
         // One state record a tick at most, for the window and the recorder alike.

@@ -262,6 +262,7 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
             status_interval_s: config.status.interval_s,
             record_every: ((config.control.rate_hz / config.record.state_hz).round() as u64).max(1),
             show_predicted: config.predictor.enabled,
+            feedback: config.input.kind == InputKind::Gamepad,
             wait: config.control.wait,
             spin_margin_us: config.control.spin_margin_us,
         };
