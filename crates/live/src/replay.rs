@@ -53,24 +53,19 @@ pub fn render_frames(rec: &Recording, o: &FrameOptions, dir: &Path) -> Result<us
             o.fps
         )));
     }
-    let robot = rec.robot()?;
-    let predicted = rec.joints(JointStatesTopic::Predicted);
-    let real = rec.joints(JointStatesTopic::Real);
-    let scenes = rec.protobuf::<SceneUpdate>(topics::SCENE_WORLD);
-    let brick_h = robot.description().parts.brick_size_m[1];
-    let (Some((t0, _)), Some((t1, _))) = (predicted.first(), predicted.last()) else {
-        return Err(LiveError::Invalid(
-            "the recording holds no predicted robot state to render".into(),
-        ));
-    };
+    // The same states the window plays: the predicted machine solid, the real one a ghost.
+    let (robot, ticks) = ticks(rec)?;
     std::fs::create_dir_all(dir).map_err(LiveError::io(format!("creating {}", dir.display())))?;
     let meshes = assets::Meshes::load(None)?;
     let mut renderer = render::Renderer::new(|n| meshes.get(n).cloned())?;
-    let step_ns = (1e9 / o.fps) as u64;
+    let step_us = (1e6 / o.fps) as u64;
+    let end_us = ticks.last().map_or(0, |t| t.t_us);
     let mut frames = 0;
-    let mut t = *t0;
-    while t <= *t1 {
-        if let Some(q) = at(&predicted, t) {
+    let mut t_us = 0;
+    while t_us <= end_us {
+        let k = ticks.partition_point(|t| t.t_us <= t_us);
+        let tick = &ticks[k.saturating_sub(1)];
+        if let Some(q) = &tick.predicted_q {
             let spec = render::FrameSpec {
                 width: o.width,
                 height: o.height,
@@ -78,8 +73,8 @@ pub fn render_frames(rec: &Recording, o: &FrameOptions, dir: &Path) -> Result<us
                 camera: o.camera,
                 joints_rad: robot.chain_angles(q),
                 opening_rad: q.opening_rad,
-                ghost: at(&real, t).map(|g| (robot.chain_angles(g), g.opening_rad)),
-                bricks: bricks_at(&scenes, t, brick_h),
+                ghost: tick.real_q.map(|g| (robot.chain_angles(&g), g.opening_rad)),
+                bricks: tick.bricks[..usize::from(tick.brick_count)].to_vec(),
             };
             let image = render::render_frame(&mut renderer, &robot, &spec)?;
             let path = dir.join(format!("frame_{frames:05}.png"));
@@ -87,12 +82,13 @@ pub fn render_frames(rec: &Recording, o: &FrameOptions, dir: &Path) -> Result<us
                 .map_err(LiveError::io(format!("writing {}", path.display())))?;
             frames += 1;
         }
-        t += step_ns;
+        t_us += step_us;
     }
     Ok(frames)
 }
 
-/// The recording as the control loop's ticks, for the operator's window to play: the virtual,
+/// The recording as the control loop's ticks, for the operator's window to play and for
+/// `render_frames`: the virtual,
 /// predicted and real machines and the bricks at each recorded predicted state, on the
 /// recording's clock (µs from its start). What the recording does not hold (clearances, the
 /// safety state of each tick) is left clear.
@@ -125,7 +121,7 @@ pub fn ticks(rec: &Recording) -> Result<(kinematics::Robot, Vec<TickRecord>), Li
         .collect::<Vec<_>>();
     if ticks.is_empty() {
         return Err(LiveError::Invalid(
-            "the recording holds no predicted robot state to play".into(),
+            "the recording holds no predicted robot state to show".into(),
         ));
     }
     Ok((robot, ticks))
