@@ -13,7 +13,14 @@
 //! reported applying, then each later command from the moment it reaches the robot (send time
 //! plus the uplink delay). Between telemetry the model keeps running with the commands as they
 //! are sent. When a telemetry re-anchors the model, the jump between the old and the new
-//! prediction is kept as an offset that decays with `SMOOTHING_S`, so the display never jumps.
+//! prediction is kept as an offset that decays, so the display never jumps. It decays over
+//! at most `SMOOTHING_S`, and faster the fresher the telemetry: with no delay the telemetry
+//! itself is near the truth, and an old prediction's error must not linger over it.
+//!
+//! With `adaptive` on, the model's parameters are those [`Identifier`] finds from the
+//! telemetry; off, the nominal ones. The predictor also scores itself: each telemetry sample is
+//! compared with what it had predicted for that instant, and the running RMS of that
+//! fingertip error is its uncertainty.
 
 use std::collections::VecDeque;
 
@@ -23,6 +30,8 @@ use wire::protocol::Telemetry;
 
 use plant::{Params, Setpoint, State};
 
+use crate::identify::{Estimates, Identifier};
+
 /// Model step for the forward runs.
 const MODEL_STEP_US: u64 = 2000;
 /// Time constant with which a re-anchoring's jump is blended out.
@@ -31,6 +40,14 @@ const SMOOTHING_S: f64 = 0.15;
 const HISTORY: usize = 4096;
 /// Samples the delay filter looks back over.
 const DELAY_WINDOW: usize = 64;
+/// The blend's time constant as a share of the telemetry's age when it re-anchors.
+const SMOOTHING_PER_AGE: f64 = 0.5;
+/// Predicted fingertips kept to score against telemetry (every `TRACK_EVERY_US`, 4 s).
+const TRACK: usize = 400;
+const TRACK_EVERY_US: u64 = 10_000;
+/// Weight of each new sample in the running mean square of the fingertip error (100 Hz
+/// telemetry: about half a second).
+const UNCERTAINTY_WEIGHT: f64 = 0.02;
 
 /// Online estimate of the link delays and the robot's clock offset.
 #[derive(Clone, Debug, Default, Serialize)]
@@ -104,6 +121,15 @@ pub struct Predictor {
     offset: [f64; 5],
     payload_kg: f64,
     anchored: bool,
+    /// Learn the machine's parameters from the telemetry.
+    pub adaptive: bool,
+    identifier: Identifier,
+    /// The blend's time constant now.
+    smoothing_s: f64,
+    /// Predicted fingertips (daemon time, base frame) to score the telemetry against.
+    track: VecDeque<(u64, [f64; 3])>,
+    /// Running mean square of the predicted fingertip's error, m².
+    error_ms: Option<f64>,
 }
 
 impl Predictor {
@@ -120,7 +146,36 @@ impl Predictor {
             offset: [0.0; 5],
             payload_kg: 0.0,
             anchored: false,
+            adaptive: true,
+            identifier: Identifier::new(params),
+            smoothing_s: SMOOTHING_S,
+            track: VecDeque::with_capacity(TRACK),
+            error_ms: None,
         }
+    }
+
+    /// The parameters the model runs with: identified, or nominal.
+    fn model_params(&self) -> Params {
+        if self.adaptive {
+            self.identifier.params()
+        } else {
+            self.params
+        }
+    }
+
+    /// What the identification has found (nominal factors of 1 while `adaptive` is off).
+    pub fn estimates(&self) -> Estimates {
+        if self.adaptive {
+            self.identifier.estimates()
+        } else {
+            Estimates::default()
+        }
+    }
+
+    /// The running RMS of the predicted fingertip's error against the telemetry, m: how far
+    /// the display's predicted machine has been from the real one.
+    pub fn uncertainty_m(&self) -> Option<f64> {
+        self.error_ms.map(f64::sqrt)
     }
 
     fn uplink_us(&self) -> u64 {
@@ -141,22 +196,21 @@ impl Predictor {
         });
     }
 
-    /// Steps the model from `from_us` to `to_us` under the setpoints the robot acts on then:
-    /// at each step, the newest command that has reached it, or the one it reported applying
-    /// if that is newer. Commands are kept in the order they were sent, so one forward pass
-    /// finds them all.
-    fn run_model(&self, state: &mut State, from_us: u64, to_us: u64) {
+    /// The setpoints the robot acts on from `from_us` to `to_us`, one per model step with its
+    /// length in seconds: at each step, the newest command that has reached it, or (with
+    /// `reported`) the one it reported applying if that is newer. Commands are kept in the
+    /// order they were sent, so one forward pass finds them all.
+    fn schedule(&self, from_us: u64, to_us: u64, reported: bool) -> Vec<(f64, Setpoint)> {
         let up = self.uplink_us();
-        let applied = self
-            .applied_seq
+        let applied = reported
+            .then_some(self.applied_seq)
+            .flatten()
             .and_then(|a| self.history.iter().rposition(|s| s.seq == a));
         // One past the newest command that has reached the robot by `t`.
         let mut arrived = self.history.partition_point(|s| s.send_us + up <= from_us);
         let mut t = from_us;
-        let loads = self
-            .joints_of(state)
-            .map(|m| plant::gravity_loads_n(&self.robot, &self.params, &m, self.payload_kg))
-            .unwrap_or([0.0; 4]);
+        let mut steps =
+            Vec::with_capacity(((to_us - from_us.min(to_us)) / MODEL_STEP_US + 1) as usize);
         while t < to_us {
             let dt_us = MODEL_STEP_US.min(to_us - t);
             t += dt_us;
@@ -178,7 +232,24 @@ impl Predictor {
                 },
                 |k| self.history[k].setpoint,
             );
-            plant::step(&self.params, state, &sp, &loads, dt_us as f64 * 1e-6);
+            steps.push((dt_us as f64 * 1e-6, sp));
+        }
+        steps
+    }
+
+    /// The gravity loads at a state's pose.
+    fn loads_at(&self, state: &State, params: &Params) -> [f64; 4] {
+        self.joints_of(state)
+            .map(|m| plant::gravity_loads_n(&self.robot, params, &m, self.payload_kg))
+            .unwrap_or([0.0; 4])
+    }
+
+    /// Steps the model from `from_us` to `to_us` under the setpoints the robot acts on then.
+    fn run_model(&self, state: &mut State, from_us: u64, to_us: u64) {
+        let params = self.model_params();
+        let loads = self.loads_at(state, &params);
+        for (dt, sp) in self.schedule(from_us, to_us, true) {
+            plant::step(&params, state, &sp, &loads, dt);
         }
     }
 
@@ -196,6 +267,53 @@ impl Predictor {
     pub fn restart_delays(&mut self) {
         self.delays = DelayEstimator::default();
         self.applied_seq = None;
+        self.identifier.forget_samples();
+        self.track.clear();
+    }
+
+    /// Learns from a measured state: replays the last window's commands from an earlier
+    /// measured state, and moves the factors towards what makes the replay end where the
+    /// machine did.
+    fn identify(&mut self, sample_us: u64, measured: &State) {
+        if let Some((from_us, start)) = self.identifier.due(sample_us) {
+            let steps = self.schedule(from_us, sample_us, false);
+            let loads = self.loads_at(&start, &self.params);
+            self.identifier.update(&start, &steps, measured, &loads);
+        }
+        self.identifier.remember(sample_us, *measured);
+    }
+
+    /// Scores the prediction made for `sample_us` against the fingertip measured then.
+    fn score(&mut self, sample_us: u64, measured: &State) {
+        let Some(tip) = self.tip_of(measured) else {
+            return;
+        };
+        let k = self.track.partition_point(|(t, _)| *t < sample_us);
+        let near = [k.checked_sub(1), Some(k)]
+            .into_iter()
+            .flatten()
+            .filter_map(|i| self.track.get(i))
+            .min_by_key(|(t, _)| t.abs_diff(sample_us));
+        let Some((t, predicted)) = near else {
+            return;
+        };
+        if t.abs_diff(sample_us) > TRACK_EVERY_US {
+            return;
+        }
+        let e2 = (0..3).map(|i| (tip[i] - predicted[i]).powi(2)).sum::<f64>();
+        self.error_ms = Some(
+            self.error_ms
+                .map_or(e2, |m| m + UNCERTAINTY_WEIGHT * (e2 - m)),
+        );
+    }
+
+    fn tip_of(&self, s: &State) -> Option<[f64; 3]> {
+        let v = self
+            .robot
+            .base_from_upper_tip(&self.joints_of(s)?)
+            .translation
+            .vector;
+        Some([v.x, v.y, v.z])
     }
 
     /// Re-anchors the model on a telemetry message that arrived at daemon time `now`.
@@ -215,8 +333,15 @@ impl Predictor {
             None => now.saturating_sub(self.nominal_uplink_us),
         }
         .min(now);
-        let mut anchored = plant::convert::state_from_telemetry(t, &self.params);
+        let measured = plant::convert::state_from_telemetry(t, &self.params);
+        if self.adaptive {
+            self.identify(sample_us, &measured);
+        }
+        self.score(sample_us, &measured);
+        let mut anchored = measured;
         self.run_model(&mut anchored, sample_us, now);
+        let age_s = (now - sample_us) as f64 * 1e-6;
+        self.smoothing_s = (SMOOTHING_PER_AGE * age_s).clamp(1e-3, SMOOTHING_S);
         // Bring the old prediction to now as well, and keep the difference as the offset.
         self.advance(now);
         if self.anchored {
@@ -241,9 +366,22 @@ impl Predictor {
         self.run_model(&mut m, self.model_us, now);
         self.model = m;
         self.model_us = now;
-        let decay = (-dt / SMOOTHING_S).exp();
+        let decay = (-dt / self.smoothing_s).exp();
         for o in &mut self.offset {
             *o *= decay;
+        }
+        let due = self
+            .track
+            .back()
+            .is_none_or(|(t, _)| now >= t + TRACK_EVERY_US);
+        if self.anchored
+            && due
+            && let Some(tip) = self.tip_of(&self.predicted())
+        {
+            if self.track.len() == TRACK {
+                self.track.pop_front();
+            }
+            self.track.push_back((now, tip));
         }
     }
 

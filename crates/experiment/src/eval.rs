@@ -13,9 +13,12 @@ use wire::protocol::Message;
 use control::operator::scripted_rates;
 use control::predictor::Predictor;
 use control::stats::{percentiles, rms};
-use plant::Params;
 use plant::convert::{command_for, setpoint_for, telemetry_joints};
+use plant::{Params, PlantKind};
 use robot_sim::{STEP_US, SimRobot};
+
+/// Seconds of motion before the errors count: the identification's time to converge.
+pub const CONVERGE_S: f64 = 30.0;
 
 /// What `run` evaluates: each one-way delay for `duration_s` of scripted motion.
 #[derive(Clone, Debug)]
@@ -27,11 +30,16 @@ pub struct EvalOptions {
     pub loss: f64,
     pub mismatch: f64,
     pub seed: u64,
+    /// The machine behind the link.
+    pub plant: PlantKind,
 }
 
 /// One condition's result.
 #[derive(Debug, Serialize)]
 pub struct Condition {
+    pub plant: PlantKind,
+    /// Whether the predictor identified the machine online, or kept its nominal model.
+    pub adaptive: bool,
     pub one_way_delay_ms: f64,
     pub jitter_ms: f64,
     pub loss: f64,
@@ -55,15 +63,27 @@ fn stats(mut v: Vec<f64>) -> (f64, f64, f64) {
     (rms(&v), p99, max)
 }
 
+/// What every condition of one evaluation shares.
+#[derive(Clone, Copy, Debug)]
+pub struct Setup {
+    pub plant: PlantKind,
+    pub adaptive: bool,
+    pub loss: f64,
+    pub mismatch: f64,
+    pub duration_s: f64,
+    pub seed: u64,
+}
+
 /// Runs one condition.
-pub fn evaluate(
-    robot: &Robot,
-    one_way_ms: f64,
-    loss: f64,
-    mismatch: f64,
-    duration_s: f64,
-    seed: u64,
-) -> Condition {
+pub fn evaluate(robot: &Robot, c: &Setup, one_way_ms: f64) -> Condition {
+    let Setup {
+        plant,
+        adaptive,
+        loss,
+        mismatch,
+        duration_s,
+        seed,
+    } = *c;
     let jitter_ms = (0.1 * one_way_ms).min(25.0);
     let imp = Impairment {
         delay_ms: one_way_ms,
@@ -76,13 +96,14 @@ pub fn evaluate(
     let nominal = Params::nominal(robot);
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let real = nominal.perturbed(mismatch, || rng.random::<f64>());
-    let mut sim = SimRobot::new(robot.clone(), real, 200_000);
+    let mut sim = SimRobot::with_plant(robot.clone(), real, plant, 200_000);
     let mut predictor = Predictor::new(
         robot.clone(),
         nominal,
         sim.state,
         (one_way_ms * 1000.0) as u64,
     );
+    predictor.adaptive = adaptive;
     // The robot's clock runs from another origin than the daemon's.
     let robot_clock_offset_us: u64 = 3_217_000;
 
@@ -90,7 +111,7 @@ pub fn evaluate(
     let mut q = sim.joints().unwrap_or_default();
     let mut latest: Option<MachineJoints> = None;
     let (mut predicted_err, mut delayed_err) = (Vec::new(), Vec::new());
-    let warmup_us = 3_000_000 + (4.0 * one_way_ms * 1000.0) as u64;
+    let warmup_us = (CONVERGE_S * 1e6) as u64 + (4.0 * one_way_ms * 1000.0) as u64;
     let end_us = (duration_s * 1.0e6) as u64 + warmup_us;
     let mut seq = 0u32;
     let mut t = 0u64;
@@ -151,6 +172,8 @@ pub fn evaluate(
     let (prms, pp99, pmax) = stats(predicted_err);
     let (drms, dp99, dmax) = stats(delayed_err);
     Condition {
+        plant,
+        adaptive,
         one_way_delay_ms: one_way_ms,
         jitter_ms,
         loss,
@@ -182,20 +205,30 @@ pub fn run(robot: &Robot, a: &EvalOptions) -> Result<String, crate::ExperimentEr
     if !(0.0..=0.9).contains(&a.loss) || !(0.0..=0.9).contains(&a.mismatch) {
         return invalid("--loss and --mismatch must be within [0, 0.9]".into());
     }
-    let results: Vec<Condition> = a
-        .delays_ms
-        .iter()
-        .map(|&d| evaluate(robot, d, a.loss, a.mismatch, a.duration_s, a.seed))
-        .collect();
+    let mut results = Vec::new();
+    for adaptive in [true, false] {
+        let setup = Setup {
+            plant: a.plant,
+            adaptive,
+            loss: a.loss,
+            mismatch: a.mismatch,
+            duration_s: a.duration_s,
+            seed: a.seed,
+        };
+        for &d in &a.delays_ms {
+            results.push(evaluate(robot, &setup, d));
+        }
+    }
     if a.json {
         return Ok(serde_json::to_string_pretty(&results)?);
     }
     let mut out = String::from(
-        "one-way  jitter   predicted rms / p99 / max (mm)   latest telemetry rms / p99 / max (mm)   ratio\n",
+        "adaptive  one-way  jitter   predicted rms / p99 / max (mm)   latest telemetry rms / p99 / max (mm)   ratio\n",
     );
     for c in &results {
         out.push_str(&format!(
-            "{:6.0} ms {:4.0} ms   {:7.2} {:7.2} {:7.2}             {:7.2} {:7.2} {:7.2}              {:5.1}×\n",
+            "{:>8}  {:6.0} ms {:4.0} ms   {:7.2} {:7.2} {:7.2}             {:7.2} {:7.2} {:7.2}              {:5.1}×\n",
+            if c.adaptive { "yes" } else { "no" },
             c.one_way_delay_ms,
             c.jitter_ms,
             c.predicted_rms_mm,
@@ -208,8 +241,10 @@ pub fn run(robot: &Robot, a: &EvalOptions) -> Result<String, crate::ExperimentEr
         ));
     }
     out.push_str(&format!(
-        "{} s of scripted motion per condition, {:.0} % loss each way, machine parameters {:.0} % off the model, seed {}\n",
+        "{} plant; {} s of scripted motion per condition after {} s to converge, {:.0} % loss each way, machine parameters {:.0} % off the model, seed {}\n",
+        a.plant.name(),
         a.duration_s,
+        CONVERGE_S,
         a.loss * 100.0,
         a.mismatch * 100.0,
         a.seed

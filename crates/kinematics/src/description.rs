@@ -41,6 +41,60 @@ pub struct RobotDescription {
     pub hydraulics: HydraulicsDescription,
     pub masses: MassesDescription,
     pub controller: ControllerDescription,
+    /// The detailed machine of `robot-sim --plant detailed` (never the predictor's model).
+    #[serde(default)]
+    pub detailed_plant: DetailedPlantDescription,
+}
+
+/// What the detailed simulated machine adds to the nominal model: a shared pump, second-order
+/// spools with hysteresis, oil and hose compliance, seal friction with stiction, a relief
+/// valve and a swing whose inertia grows with the payload. The predictor never reads these.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DetailedPlantDescription {
+    /// The one pump every cylinder and the swing motor draw from.
+    pub pump_flow_m3_s: f64,
+    /// Oil the swing motor takes at its full speed.
+    pub swing_flow_m3_s: f64,
+    pub spool_natural_hz: f64,
+    pub spool_damping: f64,
+    /// Width of the spool's hysteresis band, as a fraction of its travel.
+    pub spool_hysteresis: f64,
+    /// The oil column and hoses against each axis's moving mass: its resonance and damping.
+    pub hydraulic_natural_hz: f64,
+    pub hydraulic_damping: f64,
+    /// Each axis's moving mass as the cylinder feels it (boom, arm, wrist, gripper).
+    pub reflected_mass_kg: [f64; 4],
+    /// Seal friction as the pressure on the cap side that overcomes it.
+    pub coulomb_friction_pa: f64,
+    pub stiction_pa: f64,
+    pub viscous_friction_pa_s_m: f64,
+    /// Relief valve setting: no chamber rises above it.
+    pub relief_pa: f64,
+    /// Swing inertia without payload, and the most torque its motor gives.
+    pub swing_inertia_kg_m2: f64,
+    pub swing_torque_nm: f64,
+}
+
+impl Default for DetailedPlantDescription {
+    fn default() -> Self {
+        Self {
+            pump_flow_m3_s: 4.5e-4,
+            swing_flow_m3_s: 1.5e-4,
+            spool_natural_hz: 9.0,
+            spool_damping: 0.8,
+            spool_hysteresis: 0.02,
+            hydraulic_natural_hz: 15.0,
+            hydraulic_damping: 0.3,
+            reflected_mass_kg: [2000.0, 800.0, 150.0, 20.0],
+            coulomb_friction_pa: 3.0e5,
+            stiction_pa: 5.0e5,
+            viscous_friction_pa_s_m: 5.0e6,
+            relief_pa: 9.0e6,
+            swing_inertia_kg_m2: 20.0,
+            swing_torque_nm: 300.0,
+        }
+    }
 }
 
 /// The power unit and the swing drive's servo (the cylinders' valves are with each cylinder).
@@ -384,6 +438,7 @@ impl RobotDescription {
         }
         finite("ik.preferred_pitch_rad", self.ik.preferred_pitch_rad)?;
         self.validate_machine()?;
+        self.validate_detailed_plant()?;
 
         let p = &self.parts;
         for (name, v) in [
@@ -421,6 +476,53 @@ impl RobotDescription {
 }
 
 impl RobotDescription {
+    /// The detailed plant: every number positive, dampings and the hysteresis band sensible,
+    /// the relief valve above the return line.
+    fn validate_detailed_plant(&self) -> Result<(), DescriptionError> {
+        let p = &self.detailed_plant;
+        let f = |n: &str| format!("detailed_plant.{n}");
+        for (name, v) in [
+            ("pump_flow_m3_s", p.pump_flow_m3_s),
+            ("swing_flow_m3_s", p.swing_flow_m3_s),
+            ("spool_natural_hz", p.spool_natural_hz),
+            ("spool_damping", p.spool_damping),
+            ("hydraulic_natural_hz", p.hydraulic_natural_hz),
+            ("hydraulic_damping", p.hydraulic_damping),
+            ("relief_pa", p.relief_pa),
+            ("swing_inertia_kg_m2", p.swing_inertia_kg_m2),
+            ("swing_torque_nm", p.swing_torque_nm),
+        ] {
+            positive(&f(name), v)?;
+        }
+        for (k, m) in p.reflected_mass_kg.iter().enumerate() {
+            positive(&format!("{}[{k}]", f("reflected_mass_kg")), *m)?;
+        }
+        for (name, v) in [
+            ("coulomb_friction_pa", p.coulomb_friction_pa),
+            ("stiction_pa", p.stiction_pa),
+            ("viscous_friction_pa_s_m", p.viscous_friction_pa_s_m),
+            ("spool_hysteresis", p.spool_hysteresis),
+        ] {
+            finite(&f(name), v)?;
+            if v < 0.0 {
+                return Err(DescriptionError::invalid(f(name), "must not be negative"));
+            }
+        }
+        if p.spool_hysteresis >= 0.5 {
+            return Err(DescriptionError::invalid(
+                f("spool_hysteresis"),
+                "must be below 0.5 of the spool's travel",
+            ));
+        }
+        if p.relief_pa <= self.hydraulics.return_pa {
+            return Err(DescriptionError::invalid(
+                f("relief_pa"),
+                "must exceed hydraulics.return_pa",
+            ));
+        }
+        Ok(())
+    }
+
     /// The power unit, masses and controller: every number positive, return below supply, and
     /// the swing drive's speed stated.
     fn validate_machine(&self) -> Result<(), DescriptionError> {

@@ -58,5 +58,5 @@ pub mod urdf;
 pub type Pose = nalgebra::IsometryMatrix3<f64>;
 
 pub use chain::{JOINT_COUNT, JointAngles, Offsets};
-pub use description::{DescriptionError, RobotDescription};
+pub use description::{DescriptionError, DetailedPlantDescription, RobotDescription};
 pub use robot::{ActuatorPositions, CHAIN_JOINT_NAMES, MachineJoints, Robot, RobotFrames};

@@ -9,9 +9,11 @@
 //! chamber pressures follow from the load the piston holds (gravity, payload).
 
 pub mod convert;
+pub mod detailed;
 pub mod simulated;
 
-pub use simulated::SimulatedMachine;
+pub use detailed::DetailedMachine;
+pub use simulated::{PlantKind, SimulatedMachine};
 
 use kinematics::{MachineJoints, Robot};
 use serde::{Deserialize, Serialize};
@@ -28,6 +30,9 @@ pub struct AxisParams {
     pub stroke_m: f64,
     /// Spool time constant.
     pub valve_lag_s: f64,
+    /// Speed per unit of open spool, over `max_speed_m_s` (1 in the description; what the
+    /// predictor's identification finds the machine to give).
+    pub flow_gain: f64,
     /// Spool dead band as a fraction of full travel.
     pub dead_band: f64,
     /// Local servo gain: spool fraction per metre of stroke error.
@@ -44,6 +49,8 @@ pub struct AxisParams {
 pub struct SwingParams {
     pub max_speed_rad_s: f64,
     pub lag_s: f64,
+    /// Rate per unit of rate command (1 in the description; as [`AxisParams::flow_gain`]).
+    pub flow_gain: f64,
     pub servo_gain_per_rad: f64,
     pub lower_rad: f64,
     pub upper_rad: f64,
@@ -73,6 +80,7 @@ impl Params {
                 area_b_m2: area(b.bore_m) - area(b.rod_diameter_m),
                 stroke_m: b.stroke_m,
                 valve_lag_s: b.valve_lag_s,
+                flow_gain: 1.0,
                 dead_band: b.dead_band,
                 servo_gain_per_m: b.servo_gain_per_m,
                 cushion_m: b.cushion_m,
@@ -86,6 +94,7 @@ impl Params {
             swing: SwingParams {
                 max_speed_rad_s: d.swing_max_speed_rad_s(),
                 lag_s: d.hydraulics.swing_lag_s,
+                flow_gain: 1.0,
                 servo_gain_per_rad: d.hydraulics.swing_servo_gain_per_rad,
                 lower_rad: swing.lower_rad,
                 upper_rad: swing.upper_rad,
@@ -145,7 +154,7 @@ pub struct Setpoint {
 }
 
 /// Steps one axis by `dt` against a load force (N, positive resisting extension).
-fn step_axis(
+pub fn step_axis(
     p: &AxisParams,
     s: &mut AxisState,
     target_m: f64,
@@ -197,7 +206,7 @@ fn step_axis(
         s.stroke_m
     };
     let cushion = (room / p.cushion_m).clamp(0.05, 1.0);
-    let speed = speed * cushion;
+    let speed = speed * cushion * p.flow_gain;
     s.stroke_m = (s.stroke_m + speed * dt).clamp(0.0, p.stroke_m);
     s.speed_m_s = if s.stroke_m <= 0.0 || s.stroke_m >= p.stroke_m {
         0.0
@@ -267,10 +276,15 @@ pub fn step(params: &Params, state: &mut State, sp: &Setpoint, loads_n: &[f64; 4
             dt,
         );
     }
-    let s = &params.swing;
+    step_swing(&params.swing, state, sp, dt);
+}
+
+/// Steps the swing drive by `dt`: its servo's rate command through a first-order lag.
+pub fn step_swing(s: &SwingParams, state: &mut State, sp: &Setpoint, dt: f64) {
     let rate_cmd = if sp.enabled {
         (s.servo_gain_per_rad * (sp.swing_rad - state.swing_rad) + sp.swing_rate_rad_s)
             .clamp(-s.max_speed_rad_s, s.max_speed_rad_s)
+            * s.flow_gain
     } else {
         0.0
     };

@@ -5,6 +5,39 @@
 use serde::{Deserialize, Serialize};
 use wire::Impairment;
 
+/// The structure of the simulated machine.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlantKind {
+    /// The nominal model's own structure, its parameters off by `mismatch`.
+    #[default]
+    Nominal,
+    /// [`crate::DetailedMachine`]: a shared pump, second-order spools, compliance, friction,
+    /// relief valves and a payload-dependent swing, beyond the mismatch.
+    Detailed,
+}
+
+impl PlantKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Nominal => "nominal",
+            Self::Detailed => "detailed",
+        }
+    }
+}
+
+impl core::str::FromStr for PlantKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "nominal" => Ok(Self::Nominal),
+            "detailed" => Ok(Self::Detailed),
+            other => Err(format!("unknown plant `{other}`: nominal or detailed")),
+        }
+    }
+}
+
 /// A simulated machine behind an emulated link.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -24,6 +57,8 @@ pub struct SimulatedMachine {
     pub burst_ms: f64,
     /// How far the machine's parameters stray from the model (fraction).
     pub mismatch: f64,
+    /// Which machine stands behind the link: the nominal model's structure, or the detailed one.
+    pub plant: PlantKind,
     /// Seeds the link emulation and the mismatch.
     pub seed: u64,
     /// The simulated controller powers off after this long (0: never): to rehearse losing
@@ -43,6 +78,7 @@ impl Default for SimulatedMachine {
             burst_probability: 0.0,
             burst_ms: 0.0,
             mismatch: 0.1,
+            plant: PlantKind::Nominal,
             seed: 1,
             power_off_after_s: 0.0,
         }

@@ -10,7 +10,7 @@ use wire::protocol::{
     self, Command, CylinderState, Message, Telemetry, command_flags, status_flags,
 };
 
-use plant::{Params, Setpoint, State};
+use plant::{DetailedMachine, Params, PlantKind, Setpoint, State};
 
 /// Physics step.
 pub const STEP_US: u64 = 1000;
@@ -38,6 +38,8 @@ pub struct SimRobot {
     pub robot: Robot,
     pub params: Params,
     pub state: State,
+    /// The detailed machine's own state, when it is the detailed one.
+    detailed: Option<DetailedMachine>,
     setpoint: Setpoint,
     last_command: Option<(Command, u64)>,
     last_valid_us: Option<u64>,
@@ -52,7 +54,18 @@ pub struct SimRobot {
 }
 
 impl SimRobot {
-    /// A machine at its home pose, valves closed.
+    /// The machine of `kind` at its home pose, valves closed: the detailed one adds the robot
+    /// description's `[detailed_plant]` to `params`.
+    pub fn with_plant(robot: Robot, params: Params, kind: PlantKind, watchdog_us: u64) -> Self {
+        let mut sim = Self::new(robot, params, watchdog_us);
+        if kind == PlantKind::Detailed {
+            let extra = sim.robot.description().detailed_plant;
+            sim.detailed = Some(DetailedMachine::new(params, extra));
+        }
+        sim
+    }
+
+    /// A machine of the nominal model's structure at its home pose, valves closed.
     pub fn new(robot: Robot, params: Params, watchdog_us: u64) -> Self {
         let start = robot.actuators(&robot.home()).unwrap_or_default();
         let mut state = State {
@@ -71,6 +84,7 @@ impl SimRobot {
             robot,
             params,
             state,
+            detailed: None,
             last_command: None,
             last_valid_us: None,
             estop_latched: false,
@@ -156,17 +170,31 @@ impl SimRobot {
         }
         let mut sp = self.setpoint;
         sp.enabled = sp.enabled && !self.estop_latched && !self.watchdog_tripped;
-        let loads = self
-            .joints()
+        let joints = self.joints();
+        let loads = joints
             .map(|m| plant::gravity_loads_n(&self.robot, &self.params, &m, self.payload_kg))
             .unwrap_or([0.0; 4]);
-        plant::step(
-            &self.params,
-            &mut self.state,
-            &sp,
-            &loads,
-            STEP_US as f64 * 1e-6,
-        );
+        let dt = STEP_US as f64 * 1e-6;
+        match &mut self.detailed {
+            None => plant::step(&self.params, &mut self.state, &sp, &loads, dt),
+            Some(d) => {
+                // The payload's reach from the swing axis sets what it adds to the inertia.
+                let reach_m = joints.map_or(0.0, |m| {
+                    let tip = self.robot.base_from_upper_tip(&m).translation.vector;
+                    tip.x.hypot(tip.y)
+                });
+                d.step(&mut self.state, &sp, &loads, self.payload_kg, reach_m, dt);
+            }
+        }
+    }
+
+    /// Which machine this is.
+    pub fn plant(&self) -> PlantKind {
+        if self.detailed.is_some() {
+            PlantKind::Detailed
+        } else {
+            PlantKind::Nominal
+        }
     }
 
     pub fn status(&self) -> u16 {

@@ -197,7 +197,12 @@ impl Machine {
         let link = Box::new(Conditioned::new(inner, clock, impairment, impairment, seed));
         let mut rng = StdRng::seed_from_u64(seed.wrapping_mul(0x2545_f491_4f6c_dd1d));
         let params = Params::nominal(&robot).perturbed(a.machine.mismatch, || rng.random::<f64>());
-        let mut ctl = SimRobot::new(robot.clone(), params, (watchdog_ms * 1000.0) as u64);
+        let mut ctl = SimRobot::with_plant(
+            robot.clone(),
+            params,
+            a.machine.plant,
+            (watchdog_ms * 1000.0) as u64,
+        );
         ctl.payload_kg = a.payload_kg;
         ctl.noise = a.noise;
         Ok(Self {

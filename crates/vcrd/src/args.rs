@@ -253,6 +253,11 @@ pub struct RobotSimArgs {
     /// How far the simulated machine's parameters stray from the nominal model (fraction).
     #[arg(long, default_value_t = 0.0)]
     pub mismatch: f64,
+    /// The machine's structure: `nominal` (the predictor's model, its parameters off by
+    /// `--mismatch`) or `detailed` (a shared pump, second-order spools, compliance, friction,
+    /// relief valves, a payload-dependent swing: the robot description's `[detailed_plant]`).
+    #[arg(long, default_value = "nominal")]
+    pub plant: plant::PlantKind,
     /// Scale of the sensor noise (1 = the robot description's `[controller]` noise).
     #[arg(long, default_value_t = 1.0)]
     pub noise: f64,
@@ -299,6 +304,10 @@ pub struct EvalArgs {
     pub mismatch: f64,
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// The simulated machine: `nominal` (the predictor's own model, off by `--mismatch`) or
+    /// `detailed` (the robot description's `[detailed_plant]` as well).
+    #[arg(long, default_value = "nominal")]
+    pub plant: plant::PlantKind,
     #[command(flatten)]
     pub robot: RobotArg,
 }
@@ -417,6 +426,7 @@ impl RobotSimArgs {
                 burst_probability: 0.0,
                 burst_ms: 0.0,
                 mismatch: self.mismatch,
+                plant: self.plant,
                 seed: self.seed,
                 // --duration ends this process instead.
                 power_off_after_s: 0.0,
@@ -442,6 +452,7 @@ impl EvalArgs {
             loss: self.loss,
             mismatch: self.mismatch,
             seed: self.seed,
+            plant: self.plant,
         }
     }
 }

@@ -217,6 +217,8 @@ reorder = 0.0            # probability a message may overtake earlier ones
 burst_probability = 0.0  # probability per message that a delay burst (a radio fade) starts:
 burst_ms = 0.0           # for this long nothing gets through, then everything held at once
 mismatch = 0.1           # how far the machine's parameters stray from the model (fraction)
+plant = "nominal"        # "nominal" (the model's structure) or "detailed" (a shared pump, second-order
+                         # spools, compliance, friction, relief valves: the robot description's [detailed_plant])
 seed = 1                 # seeds the link emulation and the mismatch
 power_off_after_s = 0.0  # the simulated controller powers off after this long (0: never), to
                          # rehearse losing the machine

@@ -336,9 +336,12 @@ fn eval_predictor_beats_the_delayed_view_by_ten_at_250_ms() {
     ]);
     let v = json(&out);
     let rows = v.as_array().unwrap();
-    assert_eq!(rows.len(), 2);
+    // Each delay with the identification on, then off.
+    assert_eq!(rows.len(), 4);
     let at = &rows[1];
     assert_eq!(at["one_way_delay_ms"], 250.0);
+    assert_eq!(at["adaptive"], true);
+    assert_eq!(at["plant"], "nominal");
     for key in [
         "predicted_rms_mm",
         "predicted_p99_mm",
@@ -351,6 +354,44 @@ fn eval_predictor_beats_the_delayed_view_by_ten_at_250_ms() {
     let delayed = at["delayed_rms_mm"].as_f64().unwrap();
     assert!(predicted < 10.0, "predicted RMS {predicted} mm");
     assert!(delayed > 10.0 * predicted, "{delayed} vs {predicted}");
+}
+
+/// Against the detailed machine (a structure the predictor's model does not have), learning
+/// it online beats the nominal model, and with no delay the prediction is never worse than
+/// the latest telemetry, learning or not.
+#[test]
+fn eval_predictor_learns_the_detailed_machine_and_at_zero_delay_beats_the_telemetry() {
+    let out = vcrd(&[
+        "eval-predictor",
+        "--json",
+        "--plant",
+        "detailed",
+        "--duration",
+        "10",
+        "--delays-ms",
+        "0,250",
+    ]);
+    let v = json(&out);
+    let rows = v.as_array().unwrap();
+    let row = |delay: f64, adaptive: bool| {
+        rows.iter()
+            .find(|r| r["one_way_delay_ms"] == delay && r["adaptive"] == adaptive)
+            .unwrap_or_else(|| panic!("no row for {delay} ms, adaptive {adaptive}: {v}"))
+    };
+    let mm = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap();
+    assert!(rows.iter().all(|r| r["plant"] == "detailed"));
+    for adaptive in [true, false] {
+        let r = row(0.0, adaptive);
+        assert!(
+            mm(r, "predicted_rms_mm") <= mm(r, "delayed_rms_mm"),
+            "at 0 ms, adaptive {adaptive}: {r}"
+        );
+    }
+    let (learnt, nominal) = (row(250.0, true), row(250.0, false));
+    assert!(
+        mm(learnt, "predicted_rms_mm") < 0.9 * mm(nominal, "predicted_rms_mm"),
+        "{learnt} vs {nominal}"
+    );
 }
 
 #[test]
