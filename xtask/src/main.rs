@@ -6,6 +6,9 @@
 //! - `experiment`: run the paper's section IV end to end (`assets/scenarios/paper_iv.toml`,
 //!   predictor on and off) and write `target/experiment/report.md`, its figures and
 //!   `summary.json`; `--docs` also copies the figures to `docs/experiment/` for the README.
+//!   `--sweep` runs the sweep over delay instead (human-like operator, detailed plant, 0 to
+//!   2000 ms, predictor on and off, three seeds: several minutes) and writes `sweep.md`, its
+//!   plot and the `sweep` array of `summary.json`.
 //! - `stress [--runs N] [TEST_BINARY...]`: run the process-spawning test binaries N times
 //!   with every core kept busy, and report the failures of each test.
 //! - `bench-report`: run every criterion group briefly and the daemon's CPU measurement, and
@@ -32,13 +35,16 @@ fn main() -> anyhow::Result<()> {
         "meshes" => meshes(&root),
         "bless" => bless(&root),
         "tidy" => tidy(&root),
-        "experiment" => experiment(&root, std::env::args().skip(2).any(|a| a == "--docs")),
+        "experiment" => {
+            let has = |flag: &str| std::env::args().skip(2).any(|a| a == flag);
+            experiment(&root, has("--docs"), has("--sweep"))
+        }
         "bench-report" => bench_report::bench_report(&root),
         "stress" => stress::stress(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "soak" => soak::soak(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "fuzz" => fuzz::fuzz(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         _ => bail!(
-            "usage: cargo xtask <urdf|meshes|bless|experiment [--docs]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|soak [--minutes N]|fuzz [--secs N] [TARGET...]>"
+            "usage: cargo xtask <urdf|meshes|bless|experiment [--sweep] [--docs]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|soak [--minutes N]|fuzz [--secs N] [TARGET...]>"
         ),
     }
 }
@@ -91,7 +97,7 @@ fn bless(root: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn experiment(root: &Path, docs: bool) -> anyhow::Result<()> {
+fn experiment(root: &Path, docs: bool, sweep: bool) -> anyhow::Result<()> {
     let out = root.join("target/experiment");
     let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
         .args([
@@ -106,6 +112,7 @@ fn experiment(root: &Path, docs: bool) -> anyhow::Result<()> {
             "--out",
             "target/experiment",
         ])
+        .args(sweep.then_some("--sweep"))
         .current_dir(root)
         .stdout(std::process::Stdio::null())
         .status()
@@ -118,18 +125,44 @@ fn experiment(root: &Path, docs: bool) -> anyhow::Result<()> {
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
         for entry in std::fs::read_dir(&out)? {
             let path = entry?.path();
-            let keep = path
-                .extension()
-                .is_some_and(|e| e == "png" || e == "md" || e == "json");
+            // A sweep copies only its own report; its rows join the summary already there.
+            let ours = !sweep
+                || path
+                    .file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("sweep"));
+            let keep = ours
+                && path
+                    .extension()
+                    .is_some_and(|e| e == "png" || e == "md" || e == "json");
             if let (true, Some(name)) = (keep, path.file_name()) {
                 std::fs::copy(&path, dir.join(name))
                     .with_context(|| format!("copying {}", path.display()))?;
             }
         }
+        if sweep {
+            merge_sweep(&out.join("summary.json"), &dir.join("summary.json"))?;
+        }
         eprintln!("copied the report and its figures to {}", dir.display());
     }
-    eprintln!("report: {}", out.join("report.md").display());
+    let report = if sweep { "sweep.md" } else { "report.md" };
+    eprintln!("report: {}", out.join(report).display());
     Ok(())
+}
+
+/// Puts the sweep's rows from `from` into the summary at `to`, keeping the rest of it.
+fn merge_sweep(from: &Path, to: &Path) -> anyhow::Result<()> {
+    let read = |p: &Path| -> anyhow::Result<serde_json::Value> {
+        Ok(serde_json::from_str(
+            &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+        )?)
+    };
+    let new = read(from)?;
+    let mut old = read(to).unwrap_or_else(|_| serde_json::json!({}));
+    for key in ["sweep", "sweep_plant"] {
+        old[key] = new[key].clone();
+    }
+    std::fs::write(to, serde_json::to_string_pretty(&old)?)
+        .with_context(|| format!("writing {}", to.display()))
 }
 
 fn tidy(root: &Path) -> anyhow::Result<()> {

@@ -66,6 +66,8 @@ pub struct TickRecord {
     /// The operator input's mode, and each part's clearance (the display's cues).
     pub mode: crate::operator::Mode,
     pub clearances: collision::Clearances,
+    /// The predictor's running RMS fingertip error against the telemetry, mm.
+    pub uncertainty_mm: Option<f64>,
 }
 
 /// Severity of a log record (the foxglove.Log levels).
@@ -119,6 +121,13 @@ pub enum Record {
     Link {
         t_us: u64,
         stats: wire::LinkStats,
+    },
+    /// What the predictor has learnt of the machine, and how far off it has been.
+    Predictor {
+        t_us: u64,
+        adaptive: bool,
+        estimates: crate::identify::Estimates,
+        uncertainty_mm: Option<f64>,
     },
     /// The simulated machine's ground truth, on the daemon's clock: its joints, its first
     /// brick (x, y, z, yaw) and whether it holds one.
@@ -231,7 +240,7 @@ impl Tap {
                 }
                 due
             }
-            Record::Link { .. } | Record::Loop { .. } => true,
+            Record::Link { .. } | Record::Loop { .. } | Record::Predictor { .. } => true,
             _ => false,
         };
         if wanted && self.tx.try_send(r.clone()).is_err() {

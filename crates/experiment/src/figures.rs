@@ -280,3 +280,71 @@ pub fn plot_disagreement(runs: &[(&str, &Track, &Track)]) -> Result<Vec<u8>, Exp
 fn plot_error<E: std::fmt::Debug>(e: E) -> ExperimentError {
     ExperimentError::Plot(format!("{e:?}"))
 }
+
+/// Task time against one-way delay, predictor on and off: the mean with a bar of ± one
+/// standard deviation, over the completed runs.
+pub fn plot_sweep(cells: &[crate::sweep::SweepCell]) -> Result<Vec<u8>, ExperimentError> {
+    use plotters::prelude::*;
+    let (w, h) = (960u32, 480u32);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    let x_max = cells
+        .iter()
+        .map(|c| c.one_way_delay_ms)
+        .fold(100.0, f64::max);
+    let y_max = cells
+        .iter()
+        .filter_map(|c| c.task_time_s.map(|(m, sd)| m + sd))
+        .fold(10.0, f64::max);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption("Task time against delay", ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(-50.0..x_max * 1.05, 0.0..y_max * 1.1)
+            .map_err(plot_error)?;
+        chart
+            .configure_mesh()
+            .x_desc("one-way delay (ms)")
+            .y_desc("task time (s)")
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(plot_error)?;
+        for (predictor, name, colour) in [
+            (true, "predicted machine shown", RGBColor(20, 150, 60)),
+            (false, "delayed telemetry shown", RGBColor(200, 40, 40)),
+        ] {
+            let points: Vec<(f64, f64, f64)> = cells
+                .iter()
+                .filter(|c| c.predictor == predictor)
+                .filter_map(|c| c.task_time_s.map(|(m, sd)| (c.one_way_delay_ms, m, sd)))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(
+                    points.iter().map(|(x, m, _)| (*x, *m)),
+                    colour.stroke_width(2),
+                ))
+                .map_err(plot_error)?
+                .label(name)
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+            chart
+                .draw_series(points.iter().map(|(x, m, sd)| {
+                    PathElement::new([(*x, m - sd), (*x, m + sd)], colour.stroke_width(2))
+                }))
+                .map_err(plot_error)?;
+        }
+        chart
+            .configure_series_labels()
+            .label_font(("sans-serif", 13))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(plot_error)?;
+        root.present().map_err(plot_error)?;
+    }
+    encode_rgb(w, h, &buf)
+}

@@ -8,6 +8,7 @@ mod analysis;
 pub mod eval;
 mod figures;
 mod report;
+pub mod sweep;
 
 use std::path::{Path, PathBuf};
 

@@ -33,6 +33,7 @@ pub mod topics {
     pub const TELEMETRY: &str = "/link/telemetry";
     pub const LINK_STATS: &str = "/link/stats";
     pub const LOOP: &str = "/loop";
+    pub const PREDICTOR: &str = "/predictor";
     pub const SAFETY: &str = "/safety";
     pub const CONTACTS: &str = "/contacts";
     pub const GRASP: &str = "/grasp";
@@ -130,6 +131,26 @@ pub struct LoopMsg {
     pub late_max_us: f64,
     pub commands_dropped: u64,
     pub telemetry: u64,
+}
+
+/// One identified axis: factors on the nominal model's parameters.
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct IdentifiedAxisMsg {
+    pub name: String,
+    pub flow_gain: f64,
+    pub lag: f64,
+    pub servo_gain: f64,
+}
+
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct PredictorMsg {
+    /// Whether the predictor learns the machine online.
+    pub adaptive: bool,
+    /// Running RMS of the predicted fingertip's error against the telemetry.
+    pub uncertainty_mm: Option<f64>,
+    /// Updates that moved an estimate.
+    pub updates: u64,
+    pub axes: Vec<IdentifiedAxisMsg>,
 }
 
 #[derive(Debug, Serialize, Deserialize, JsonSchema)]
@@ -298,6 +319,7 @@ pub struct Writer {
     telemetry: JsonChannel<TelemetryMsg>,
     link_stats: JsonChannel<wire::LinkStats>,
     loop_stats: JsonChannel<LoopMsg>,
+    predictor: JsonChannel<PredictorMsg>,
     safety: JsonChannel<SafetyMsg>,
     contacts: JsonChannel<ContactsMsg>,
     grasp: JsonChannel<GraspMsg>,
@@ -339,6 +361,7 @@ impl Writer {
             telemetry: JsonChannel::new(ctx, topics::TELEMETRY, "vcr.Telemetry")?,
             link_stats: JsonChannel::new(ctx, topics::LINK_STATS, "vcr.LinkStats")?,
             loop_stats: JsonChannel::new(ctx, topics::LOOP, "vcr.Loop")?,
+            predictor: JsonChannel::new(ctx, topics::PREDICTOR, "vcr.Predictor")?,
             safety: JsonChannel::new(ctx, topics::SAFETY, "vcr.Safety")?,
             contacts: JsonChannel::new(ctx, topics::CONTACTS, "vcr.Contacts")?,
             grasp: JsonChannel::new(ctx, topics::GRASP, "vcr.Grasp")?,
@@ -493,6 +516,29 @@ impl Writer {
                 self.ns(*t_us),
             ),
             Record::Link { t_us, stats } => self.link_stats.log_with_time(stats, self.ns(*t_us)),
+            Record::Predictor {
+                t_us,
+                adaptive,
+                estimates,
+                uncertainty_mm,
+            } => self.predictor.log_with_time(
+                &PredictorMsg {
+                    adaptive: *adaptive,
+                    uncertainty_mm: *uncertainty_mm,
+                    updates: estimates.updates,
+                    axes: control::identify::AXIS_NAMES
+                        .iter()
+                        .zip(estimates.axes)
+                        .map(|(name, a)| IdentifiedAxisMsg {
+                            name: (*name).to_owned(),
+                            flow_gain: a.flow_gain,
+                            lag: a.lag,
+                            servo_gain: a.servo_gain,
+                        })
+                        .collect(),
+                },
+                self.ns(*t_us),
+            ),
             Record::Marker { t_us, marker, name } => {
                 let ns = self.ns(*t_us);
                 self.log_at(

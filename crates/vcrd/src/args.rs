@@ -329,6 +329,20 @@ pub struct ExperimentArgs {
     /// Re-make the report from the recordings already in the output folder, without running.
     #[arg(long)]
     pub reuse: bool,
+    /// Sweep over delay instead: the human-like operator on `--plant`, at each of
+    /// `--delays-ms`, predictor on and off, `--seeds` each (minutes: each run is real time).
+    #[arg(long)]
+    pub sweep: bool,
+    /// The sweep's one-way delays, ms.
+    #[arg(long, value_delimiter = ',', num_args = 1.., default_value = "0,250,500,1000,2000")]
+    pub delays_ms: Vec<f64>,
+    #[arg(long, default_value_t = 3)]
+    pub seeds: u32,
+    #[arg(long, default_value = "detailed")]
+    pub plant: plant::PlantKind,
+    /// Sweep runs at once (each a daemon and its simulated machine, mostly waiting).
+    #[arg(long, default_value_t = 8)]
+    pub jobs: usize,
 }
 
 #[derive(Debug, Args)]
@@ -465,6 +479,16 @@ impl ExperimentArgs {
             baseline: !self.no_baseline,
             figures: !self.no_figures,
             reuse: self.reuse,
+        }
+    }
+
+    pub fn sweep_options(&self) -> experiment::sweep::SweepOptions {
+        experiment::sweep::SweepOptions {
+            scenario: self.scenario.clone(),
+            out: self.out.clone(),
+            delays_ms: self.delays_ms.clone(),
+            seeds: self.seeds,
+            plant: self.plant,
         }
     }
 }

@@ -122,6 +122,9 @@ pub struct PredictorConfig {
     pub nominal_one_way_delay_ms: f64,
     /// Off: the operator's display shows the delayed telemetry, as without vcr.
     pub enabled: bool,
+    /// Learn the machine's flow gain, lag and servo gain per axis from the telemetry; off,
+    /// the nominal model's parameters stay.
+    pub adaptive: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -171,6 +174,7 @@ impl Default for PredictorConfig {
     fn default() -> Self {
         Self {
             nominal_one_way_delay_ms: 250.0,
+            adaptive: true,
             enabled: true,
         }
     }
@@ -254,6 +258,7 @@ rate_rad_s = [0.25, 0.15, 0.2, 0.3, 0.4]  # the rate a held key asks for
 [predictor]
 nominal_one_way_delay_ms = 250.0  # assumed until the link delay has been measured
 enabled = true           # false: the operator's display shows the delayed telemetry instead
+adaptive = true          # learn each axis's flow gain, lag and servo gain from the telemetry
 
 [safety]
 stale_input_ms = 100.0   # operator input older than this stops motion

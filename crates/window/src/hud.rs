@@ -140,12 +140,14 @@ pub fn lines(tick: Option<&TickRecord>, status: &Status) -> Vec<Line> {
         ),
         Level::Ok,
     ));
-    if let Some(e) = status.prediction_error_mm {
-        out.push(line(
-            "prediction",
-            format!("{e:.1} mm from truth"),
-            Level::Ok,
-        ));
+    // The predictor's own estimate, from telemetry (any machine), then the simulator's truth.
+    let estimate = t.uncertainty_mm.map(|u| format!("± {u:.1} mm"));
+    let truth = status
+        .prediction_error_mm
+        .map(|e| format!("{e:.1} mm from truth"));
+    let said: Vec<String> = estimate.into_iter().chain(truth).collect();
+    if !said.is_empty() {
+        out.push(line("prediction", said.join(" · "), Level::Ok));
     }
     out
 }
@@ -202,5 +204,21 @@ mod tests {
         assert_eq!(get("recording").map(|x| x.level), Some(Level::Alarm));
         assert_eq!(get("machine").map(|x| x.level), Some(Level::Alarm));
         assert_eq!(lines(None, &Status::default()).len(), 1);
+        assert!(get("prediction").is_none(), "nothing to say yet");
+    }
+
+    #[test]
+    fn the_prediction_line_gives_the_predictors_estimate_beside_the_truth() {
+        let t = TickRecord {
+            uncertainty_mm: Some(4.26),
+            ..TickRecord::default()
+        };
+        let status = Status {
+            prediction_error_mm: Some(3.9),
+            ..Status::default()
+        };
+        let l = lines(Some(&t), &status);
+        let p = l.iter().find(|x| x.label == "prediction").unwrap();
+        assert_eq!(p.value, "± 4.3 mm · 3.9 mm from truth");
     }
 }

@@ -116,6 +116,7 @@ fn tick_record(core: &ControlCore, now: u64, out: &control::tick::TickOutput) ->
         brick_count: bricks.len().min(control::records::MAX_RECORDED_BRICKS) as u8,
         mode: out.mode,
         clearances: out.clearances,
+        uncertainty_mm: core.predictor.uncertainty_m().map(|m| m * 1e3),
         ..TickRecord::default()
     };
     for (slot, b) in r.bricks.iter_mut().zip(bricks) {
@@ -300,6 +301,14 @@ pub fn control_loop(
                 commands_dropped: dropped,
                 telemetry: telemetry_count,
             });
+            let uncertainty_mm = core.predictor.uncertainty_m().map(|m| m * 1e3);
+            let estimates = core.predictor.estimates();
+            record.send(Record::Predictor {
+                t_us: now,
+                adaptive: core.predictor.adaptive,
+                estimates,
+                uncertainty_mm,
+            });
             let _ = status.try_send(Status {
                 t_us: now,
                 ticks,
@@ -316,6 +325,9 @@ pub fn control_loop(
                 clearance_m: out.clearance_m,
                 telemetry: telemetry_count,
                 commands_dropped: dropped,
+                adaptive: core.predictor.adaptive,
+                uncertainty_mm,
+                estimates,
             });
         }
         // A quarter second of hold commands, so the machine is stopped when the link closes.

@@ -38,6 +38,16 @@ use self::sim::{SimThread, TruthTail};
 use self::status::{Status, status_line};
 use crate::config::{Config, DEFAULT_CONFIG, InputKind, TransportKind};
 
+/// The predictor at the end of a run.
+#[derive(Debug, Serialize)]
+pub struct PredictorSummary {
+    pub adaptive: bool,
+    /// Running RMS of the predicted fingertip's error against the telemetry.
+    pub uncertainty_mm: Option<f64>,
+    /// Per axis (boom, arm, wrist, gripper, swing): factors on the nominal parameters.
+    pub estimates: ::control::identify::Estimates,
+}
+
 /// Set by SIGINT or SIGTERM.
 static STOP: AtomicBool = AtomicBool::new(false);
 
@@ -58,6 +68,8 @@ pub struct RunSummary {
     /// backwards, jumping), and the robot restarts and clock steps it saw.
     pub telemetry_check: ::control::telemetry_check::TelemetryCheckStats,
     pub prediction_error_mm: Option<[f64; 3]>,
+    /// What the predictor had learnt of the machine at the end, and its own error estimate.
+    pub predictor: Option<PredictorSummary>,
     /// Why the machine was lost during the run (the simulated robot stopped), if it was.
     pub robot_lost: Option<String>,
     pub link: wire::LinkStats,
@@ -248,13 +260,14 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
             })?
     };
     let nominal_up = (config.predictor.nominal_one_way_delay_ms * 1000.0) as u64;
-    let core = ControlCore::new(
+    let mut core = ControlCore::new(
         robot.clone(),
         scene,
         config.safety,
         nominal_up,
         State::default(),
     );
+    core.predictor.adaptive = config.predictor.adaptive;
     let control_thread = {
         let quit = quit.clone();
         let rates = Rates {
@@ -349,6 +362,11 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
         telemetry_check: looped.telemetry_check,
         telemetry_received: telemetry_count.load(Ordering::Relaxed),
         prediction_error_mm: error_stats(watched.errors),
+        predictor: watched.last.map(|s| PredictorSummary {
+            adaptive: s.adaptive,
+            uncertainty_mm: s.uncertainty_mm,
+            estimates: s.estimates,
+        }),
         robot_lost: watched.robot_lost,
         link: link_stats,
         recording,
@@ -479,6 +497,7 @@ fn watch(
     stop: impl Fn() -> bool,
 ) -> Watched {
     let mut errors = Vec::new();
+    let mut last = None;
     let mut offset_us: Option<f64> = None;
     let mut robot_lost = None;
     while !stop() {
@@ -510,6 +529,7 @@ fn watch(
             });
         }
         if let Ok(s) = status_rx.recv_timeout(Duration::from_millis(50)) {
+            last = Some(s);
             offset_us = s.offset_us.or(offset_us);
             let err = sim.as_deref_mut().and_then(|(_, t)| t.error_mm(&s));
             if let Some(e) = err {
@@ -550,7 +570,11 @@ fn watch(
             }
         }
     }
-    Watched { errors, robot_lost }
+    Watched {
+        errors,
+        robot_lost,
+        last,
+    }
 }
 
 /// What the main thread saw while the daemon ran.
@@ -559,6 +583,8 @@ struct Watched {
     errors: Vec<f64>,
     /// Why the machine was lost, if it was.
     robot_lost: Option<String>,
+    /// The last status the control thread sent.
+    last: Option<Status>,
 }
 
 /// RMS, p99 and max of the prediction errors, when there are any.
