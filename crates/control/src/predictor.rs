@@ -43,8 +43,8 @@ const DELAY_WINDOW: usize = 64;
 /// The blend's time constant as a share of the telemetry's age when it re-anchors.
 const SMOOTHING_PER_AGE: f64 = 0.5;
 /// Predicted fingertips kept to score against telemetry (every `TRACK_EVERY_US`, 4 s).
-const TRACK: usize = 400;
-const TRACK_EVERY_US: u64 = 10_000;
+const TRACK: usize = 2048;
+const TRACK_EVERY_US: u64 = 2_000;
 /// Weight of each new sample in the running mean square of the fingertip error (100 Hz
 /// telemetry: about half a second).
 const UNCERTAINTY_WEIGHT: f64 = 0.02;
@@ -54,11 +54,19 @@ const UNCERTAINTY_WEIGHT: f64 = 0.02;
 pub struct DelayEstimator {
     #[serde(skip)]
     window: VecDeque<(f64, f64)>,
+    /// The robot's clock minus the daemon's when both keep one time (PTP, GPS): used as is.
+    /// A symmetric exchange cannot tell the offset from a difference between the two
+    /// directions' delays (NTP's limit), so where the clocks are synchronized this is better.
+    pub known_offset_us: Option<f64>,
     /// Robot clock minus daemon clock, µs.
     pub offset_us: Option<f64>,
     pub round_trip_us: Option<f64>,
     pub uplink_us: Option<f64>,
     pub downlink_us: Option<f64>,
+    /// How old the command the robot was acting on was when it sampled (T3 − T1 on one
+    /// clock): the arrival delay plus the wait for the next arrival, which a link that keeps
+    /// order under jitter makes longer than the spacing of the commands.
+    pub active_age_us: Option<f64>,
 }
 
 impl DelayEstimator {
@@ -78,12 +86,12 @@ impl DelayEstimator {
         }
         self.window.push_back((rtt, offset));
         // Offset from the least-delayed sample (least disturbed by queueing); delay as the mean.
-        let best = self
-            .window
-            .iter()
-            .min_by(|a, b| a.0.total_cmp(&b.0))
-            .map(|s| s.1)
-            .unwrap_or(offset);
+        let best = self.known_offset_us.unwrap_or_else(|| {
+            self.window
+                .iter()
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .map_or(offset, |s| s.1)
+        });
         let mean_rtt = self.window.iter().map(|s| s.0).sum::<f64>() / self.window.len() as f64;
         self.offset_us = Some(best);
         self.round_trip_us = Some(mean_rtt);
@@ -93,6 +101,7 @@ impl DelayEstimator {
         let ewma = |old: Option<f64>, new: f64| Some(old.map_or(new, |o| o + alpha * (new - o)));
         self.uplink_us = ewma(self.uplink_us, up);
         self.downlink_us = ewma(self.downlink_us, rtt - up);
+        self.active_age_us = ewma(self.active_age_us, ((t3 - t1) - best).max(0.0));
     }
 }
 
@@ -184,6 +193,24 @@ impl Predictor {
             .map_or(self.nominal_uplink_us, |u| u as u64)
     }
 
+    /// When a command starts acting, after it is sent, in the model: the measured age of the
+    /// acting command less half the commands' spacing (the model's own mean wait between
+    /// arrivals), so that the model's commands are as old as the machine's, on average.
+    fn acting_delay_us(&self) -> u64 {
+        let Some(age) = self.delays.active_age_us else {
+            return self.uplink_us();
+        };
+        let n = self.history.len().min(16);
+        let spacing_us = match (self.history.back(), n.checked_sub(1)) {
+            (Some(last), Some(gaps)) if gaps > 0 => {
+                let first = self.history[self.history.len() - n];
+                (last.send_us - first.send_us) as f64 / gaps as f64
+            }
+            _ => 0.0,
+        };
+        (age - 0.5 * spacing_us).max(0.0) as u64
+    }
+
     /// Remembers a command as it is sent.
     pub fn on_command_sent(&mut self, seq: u32, send_us: u64, setpoint: Setpoint) {
         if self.history.len() == HISTORY {
@@ -201,7 +228,7 @@ impl Predictor {
     /// `reported`) the one it reported applying if that is newer. Commands are kept in the
     /// order they were sent, so one forward pass finds them all.
     fn schedule(&self, from_us: u64, to_us: u64, reported: bool) -> Vec<(f64, Setpoint)> {
-        let up = self.uplink_us();
+        let up = self.acting_delay_us();
         let applied = reported
             .then_some(self.applied_seq)
             .flatten()
@@ -265,7 +292,10 @@ impl Predictor {
     /// Forgets the link delay and clock offset measured so far (the robot restarted or its
     /// clock stepped: samples from before say nothing about after).
     pub fn restart_delays(&mut self) {
-        self.delays = DelayEstimator::default();
+        self.delays = DelayEstimator {
+            known_offset_us: self.delays.known_offset_us,
+            ..DelayEstimator::default()
+        };
         self.applied_seq = None;
         self.identifier.forget_samples();
         self.track.clear();
@@ -288,18 +318,22 @@ impl Predictor {
         let Some(tip) = self.tip_of(measured) else {
             return;
         };
+        // The prediction for that instant, between the two kept around it.
         let k = self.track.partition_point(|(t, _)| *t < sample_us);
-        let near = [k.checked_sub(1), Some(k)]
-            .into_iter()
-            .flatten()
-            .filter_map(|i| self.track.get(i))
-            .min_by_key(|(t, _)| t.abs_diff(sample_us));
-        let Some((t, predicted)) = near else {
+        let Some(k0) = k.checked_sub(1) else {
             return;
         };
-        if t.abs_diff(sample_us) > TRACK_EVERY_US {
+        // With no delay the sample can be newer than the newest prediction: that one, then.
+        let (t1, b) = self.track.get(k).copied().unwrap_or(self.track[k0]);
+        if sample_us.saturating_sub(t1) > TRACK_EVERY_US {
             return;
         }
+        let (t0, a) = self.track[k0];
+        if t1 - t0 > 2 * TRACK_EVERY_US {
+            return;
+        }
+        let w = (sample_us.min(t1) - t0) as f64 / (t1 - t0).max(1) as f64;
+        let predicted: [f64; 3] = core::array::from_fn(|i| a[i] + w * (b[i] - a[i]));
         let e2 = (0..3).map(|i| (tip[i] - predicted[i]).powi(2)).sum::<f64>();
         self.error_ms = Some(
             self.error_ms
@@ -425,5 +459,20 @@ mod tests {
         let offset = d.offset_us.unwrap();
         assert!((offset - (5_000_000.0 + 20_000.0)).abs() < 1.0, "{offset}");
         assert!((d.uplink_us.unwrap() + d.downlink_us.unwrap() - 200_000.0).abs() < 1.0);
+        // Told the offset (synchronized clocks), each direction comes out exactly, and the
+        // commands' age at the sample is the uplink plus the robot's hold.
+        let mut known = DelayEstimator {
+            known_offset_us: Some(5_000_000.0),
+            ..DelayEstimator::default()
+        };
+        for k in 0..50u64 {
+            let t1 = 1_000_000 + k * 10_000;
+            let t2 = t1 + 120_000 + 5_000_000;
+            let t3 = t2 + 7_000;
+            known.update(t1, t2, t3, t3 - 5_000_000 + 80_000);
+        }
+        assert!((known.uplink_us.unwrap() - 120_000.0).abs() < 1.0);
+        assert!((known.downlink_us.unwrap() - 80_000.0).abs() < 1.0);
+        assert!((known.active_age_us.unwrap() - 127_000.0).abs() < 1.0);
     }
 }

@@ -32,6 +32,8 @@ pub struct EvalOptions {
     pub seed: u64,
     /// The machine behind the link.
     pub plant: PlantKind,
+    /// The robot's clock offset is known (synchronized clocks) instead of estimated.
+    pub synchronized_clocks: bool,
 }
 
 /// One condition's result.
@@ -40,6 +42,8 @@ pub struct Condition {
     pub plant: PlantKind,
     /// Whether the predictor identified the machine online, or kept its nominal model.
     pub adaptive: bool,
+    /// `estimated` (from the exchanges, NTP-style) or `synchronized` (known).
+    pub clock: &'static str,
     pub one_way_delay_ms: f64,
     pub jitter_ms: f64,
     pub loss: f64,
@@ -47,6 +51,9 @@ pub struct Condition {
     pub predicted_rms_mm: f64,
     pub predicted_p99_mm: f64,
     pub predicted_max_mm: f64,
+    /// The predictor's own estimate of its error (RMS over the run of its running RMS
+    /// against the telemetry), to set beside `predicted_rms_mm`.
+    pub uncertainty_mm: f64,
     pub delayed_rms_mm: f64,
     pub delayed_p99_mm: f64,
     pub delayed_max_mm: f64,
@@ -68,6 +75,7 @@ fn stats(mut v: Vec<f64>) -> (f64, f64, f64) {
 pub struct Setup {
     pub plant: PlantKind,
     pub adaptive: bool,
+    pub synchronized_clocks: bool,
     pub loss: f64,
     pub mismatch: f64,
     pub duration_s: f64,
@@ -79,6 +87,7 @@ pub fn evaluate(robot: &Robot, c: &Setup, one_way_ms: f64) -> Condition {
     let Setup {
         plant,
         adaptive,
+        synchronized_clocks,
         loss,
         mismatch,
         duration_s,
@@ -103,14 +112,18 @@ pub fn evaluate(robot: &Robot, c: &Setup, one_way_ms: f64) -> Condition {
         sim.state,
         (one_way_ms * 1000.0) as u64,
     );
-    predictor.adaptive = adaptive;
     // The robot's clock runs from another origin than the daemon's.
     let robot_clock_offset_us: u64 = 3_217_000;
+    predictor.adaptive = adaptive;
+    if synchronized_clocks {
+        predictor.delays.known_offset_us = Some(robot_clock_offset_us as f64);
+    }
 
     let lim = *robot.limits();
     let mut q = sim.joints().unwrap_or_default();
     let mut latest: Option<MachineJoints> = None;
     let (mut predicted_err, mut delayed_err) = (Vec::new(), Vec::new());
+    let mut uncertainty = Vec::new();
     let warmup_us = (CONVERGE_S * 1e6) as u64 + (4.0 * one_way_ms * 1000.0) as u64;
     let end_us = (duration_s * 1.0e6) as u64 + warmup_us;
     let mut seq = 0u32;
@@ -145,6 +158,7 @@ pub fn evaluate(robot: &Robot, c: &Setup, one_way_ms: f64) -> Condition {
                 && let (Some(truth), Some(pred)) = (sim.tip_m(), predictor.predicted_joints())
             {
                 predicted_err.push((tip(robot, &pred) - truth).norm() * 1e3);
+                uncertainty.extend(predictor.uncertainty_m().map(|u| u * 1e3));
                 if let Some(m) = latest {
                     delayed_err.push((tip(robot, &m) - truth).norm() * 1e3);
                 }
@@ -174,6 +188,11 @@ pub fn evaluate(robot: &Robot, c: &Setup, one_way_ms: f64) -> Condition {
     Condition {
         plant,
         adaptive,
+        clock: if synchronized_clocks {
+            "synchronized"
+        } else {
+            "estimated"
+        },
         one_way_delay_ms: one_way_ms,
         jitter_ms,
         loss,
@@ -181,6 +200,7 @@ pub fn evaluate(robot: &Robot, c: &Setup, one_way_ms: f64) -> Condition {
         predicted_rms_mm: prms,
         predicted_p99_mm: pp99,
         predicted_max_mm: pmax,
+        uncertainty_mm: stats(uncertainty).0,
         delayed_rms_mm: drms,
         delayed_p99_mm: dp99,
         delayed_max_mm: dmax,
@@ -210,6 +230,7 @@ pub fn run(robot: &Robot, a: &EvalOptions) -> Result<String, crate::ExperimentEr
         let setup = Setup {
             plant: a.plant,
             adaptive,
+            synchronized_clocks: a.synchronized_clocks,
             loss: a.loss,
             mismatch: a.mismatch,
             duration_s: a.duration_s,
@@ -241,8 +262,13 @@ pub fn run(robot: &Robot, a: &EvalOptions) -> Result<String, crate::ExperimentEr
         ));
     }
     out.push_str(&format!(
-        "{} plant; {} s of scripted motion per condition after {} s to converge, {:.0} % loss each way, machine parameters {:.0} % off the model, seed {}\n",
+        "{} plant, {} clock offset; {} s of scripted motion per condition after {} s to converge, {:.0} % loss each way, machine parameters {:.0} % off the model, seed {}\n",
         a.plant.name(),
+        if a.synchronized_clocks {
+            "synchronized"
+        } else {
+            "estimated"
+        },
         a.duration_s,
         CONVERGE_S,
         a.loss * 100.0,

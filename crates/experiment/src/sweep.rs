@@ -14,6 +14,12 @@ use serde::Serialize;
 
 use crate::{ExperimentError, write};
 
+/// A step may take this long in the sweep: move-and-wait through two seconds of delay is
+/// slow, and a run abandoned at the scenario's own limit would hide how slow.
+pub const STEP_TIMEOUT_S: f64 = 150.0;
+/// The longest a sweep run may take (the task's steps at their limit stop it sooner).
+pub const RUN_LIMIT_S: f64 = 900.0;
+
 /// What the sweep runs.
 #[derive(Clone, Debug)]
 pub struct SweepOptions {
@@ -64,6 +70,7 @@ pub fn plan(a: &SweepOptions) -> Result<Vec<SweepRun>, ExperimentError> {
             let mut s = base.clone();
             s.operator.kind = OperatorKind::Human;
             s.operator.human.seed = seed;
+            s.operator.step_timeout_s = s.operator.step_timeout_s.max(STEP_TIMEOUT_S);
             s.link.delay_ms = delay;
             // Jitter cannot exceed the delay (a message never arrives before it is sent).
             s.link.jitter_ms = s.link.jitter_ms.min(0.1 * delay);
@@ -219,7 +226,10 @@ fn markdown(a: &SweepOptions, cells: &[SweepCell]) -> String {
          Human-like operator (reaction time, visual threshold, limited stick speed, \
          move-and-wait), {} plant, {} seeds per condition, scenario `{}`. Task time runs from \
          the operator's first input to the `done` marker; a run that abandons a step (over its \
-         time limit) has none. Corrections count each time the stick leaves rest.\n\n\
+         time limit, {STEP_TIMEOUT_S:.0} s here) has none. Corrections count each time the \
+         stick leaves rest. With the predictor on, the operator watches the virtual robot, \
+         which answers at once and which the predicted machine re-anchors; off, the delayed \
+         telemetry.\n\n\
          ![task time against delay](sweep_task_time.png)\n\n\
          | one-way delay | display | completed | task time (mean ± sd) | brick error | corrections |\n\
          | --- | --- | --- | --- | --- | --- |\n",

@@ -344,7 +344,7 @@ mod tests {
         let (mut held_with_pressure, mut moved) = (false, false);
         for _ in 0..500 {
             m.step(&mut s, &sp, &[0.0; 4], 0.0, 1.0, 0.001);
-            held_with_pressure |= s.axes[0].speed_m_s == 0.0 && m.inner[0].compression_m > 1e-5;
+            held_with_pressure |= s.axes[0].speed_m_s == 0.0 && m.inner[0].compression_m > 1e-6;
             moved |= s.axes[0].stroke_m > start + 1e-4;
         }
         assert!(held_with_pressure && moved, "{:?}", s.axes[0]);

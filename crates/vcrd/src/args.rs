@@ -308,6 +308,10 @@ pub struct EvalArgs {
     /// `detailed` (the robot description's `[detailed_plant]` as well).
     #[arg(long, default_value = "nominal")]
     pub plant: plant::PlantKind,
+    /// Give the predictor the robot's clock offset, as synchronized clocks (PTP, GPS) would,
+    /// instead of estimating it from the exchanges.
+    #[arg(long)]
+    pub synchronized_clocks: bool,
     #[command(flatten)]
     pub robot: RobotArg,
 }
@@ -341,7 +345,7 @@ pub struct ExperimentArgs {
     #[arg(long, default_value = "detailed")]
     pub plant: plant::PlantKind,
     /// Sweep runs at once (each a daemon and its simulated machine, mostly waiting).
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 10)]
     pub jobs: usize,
 }
 
@@ -467,6 +471,7 @@ impl EvalArgs {
             mismatch: self.mismatch,
             seed: self.seed,
             plant: self.plant,
+            synchronized_clocks: self.synchronized_clocks,
         }
     }
 }

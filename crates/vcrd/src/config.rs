@@ -125,6 +125,9 @@ pub struct PredictorConfig {
     /// Learn the machine's flow gain, lag and servo gain per axis from the telemetry; off,
     /// the nominal model's parameters stay.
     pub adaptive: bool,
+    /// The robot's clock minus the daemon's, µs, where both keep one time (PTP, GPS): then
+    /// it is not estimated. Absent: estimated from the exchanges.
+    pub robot_clock_offset_us: Option<f64>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -175,6 +178,7 @@ impl Default for PredictorConfig {
         Self {
             nominal_one_way_delay_ms: 250.0,
             adaptive: true,
+            robot_clock_offset_us: None,
             enabled: true,
         }
     }
@@ -259,6 +263,9 @@ rate_rad_s = [0.25, 0.15, 0.2, 0.3, 0.4]  # the rate a held key asks for
 nominal_one_way_delay_ms = 250.0  # assumed until the link delay has been measured
 enabled = true           # false: the operator's display shows the delayed telemetry instead
 adaptive = true          # learn each axis's flow gain, lag and servo gain from the telemetry
+# robot_clock_offset_us = 0.0  # the robot's clock minus this one's, where both keep one time
+                         # (PTP, GPS); absent: estimated from the exchanges, which cannot
+                         # tell the offset from a difference between the two directions' delays
 
 [safety]
 stale_input_ms = 100.0   # operator input older than this stops motion
@@ -374,6 +381,13 @@ impl Config {
         let d = self.predictor.nominal_one_way_delay_ms;
         if !(d.is_finite() && (0.0..=10_000.0).contains(&d)) {
             return Err("predictor.nominal_one_way_delay_ms is outside [0, 10000]".into());
+        }
+        if self
+            .predictor
+            .robot_clock_offset_us
+            .is_some_and(|o| !o.is_finite())
+        {
+            return Err("predictor.robot_clock_offset_us must be a finite number".into());
         }
         let r = &self.record;
         if !(r.state_hz.is_finite() && (1.0..=1000.0).contains(&r.state_hz)) {

@@ -394,6 +394,33 @@ fn eval_predictor_learns_the_detailed_machine_and_at_zero_delay_beats_the_teleme
     );
 }
 
+/// With the clocks synchronized (the offset known), the predictor's own uncertainty, scored
+/// against telemetry alone, agrees with its error against the simulator's truth.
+#[test]
+fn eval_predictor_uncertainty_agrees_with_the_error_against_truth() {
+    let out = vcrd(&[
+        "eval-predictor",
+        "--json",
+        "--plant",
+        "detailed",
+        "--synchronized-clocks",
+        "--duration",
+        "10",
+        "--delays-ms",
+        "250",
+    ]);
+    let v = json(&out);
+    for r in v.as_array().unwrap() {
+        assert_eq!(r["clock"], "synchronized");
+        let rms = r["predicted_rms_mm"].as_f64().unwrap();
+        let said = r["uncertainty_mm"].as_f64().unwrap();
+        assert!(
+            (0.6 * rms..=1.6 * rms).contains(&said),
+            "uncertainty {said} mm against an error of {rms} mm: {r}"
+        );
+    }
+}
+
 #[test]
 fn run_sim_drives_the_simulated_robot_and_reports() {
     let _one = support::one_at_a_time();

@@ -268,6 +268,7 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
         State::default(),
     );
     core.predictor.adaptive = config.predictor.adaptive;
+    core.predictor.delays.known_offset_us = config.predictor.robot_clock_offset_us;
     let control_thread = {
         let quit = quit.clone();
         let rates = Rates {
