@@ -266,6 +266,36 @@ fn rust_lines(dir: &Path) -> anyhow::Result<usize> {
     Ok(n)
 }
 
+/// Names of the detailed plant, which the predictor's crate must never use.
+const DETAILED_PLANT_NAMES: [&str; 4] = [
+    "detailed_plant",
+    "DetailedMachine",
+    "plant::detailed",
+    "DetailedPlantDescription",
+];
+
+/// Checks that `control` (the predictor) never names the detailed plant: it keeps its nominal
+/// model, and is judged against a machine it does not know.
+pub fn predictor_blind(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
+    let dir = root.join("crates/control/src");
+    for entry in std::fs::read_dir(&dir).with_context(|| format!("reading {}", dir.display()))? {
+        let path = entry?.path();
+        if path.extension().is_none_or(|e| e != "rs") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path)?;
+        for name in DETAILED_PLANT_NAMES {
+            if text.contains(name) {
+                problems.push(format!(
+                    "{} names `{name}`: the predictor must not know the detailed plant (ARCHITECTURE.md)",
+                    path.display()
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Checks that no crate holds more than [`MAX_SHARE`] of the code under `crates/`.
 pub fn sizes(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
     let mut sizes = Vec::new();

@@ -170,6 +170,7 @@ fn tidy(root: &Path) -> anyhow::Result<()> {
     layering::graph(root, &mut problems)?;
     layering::purity(root, &mut problems)?;
     layering::sizes(root, &mut problems)?;
+    layering::predictor_blind(root, &mut problems)?;
     module_docs(&root.join("crates"), &mut problems)?;
     if problems.is_empty() {
         eprintln!("tidy: ok");

@@ -1,5 +1,6 @@
 //! One control tick, with no IO: telemetry and operator input in, the predictor and safety
-//! run, the collision guard checks the predicted state, and the command for the robot comes
+//! run, the collision guard checks the predicted state and where the commands take it, and
+//! the command for the robot comes
 //! out. The daemon's control thread calls it at a fixed rate; benchmarks and tests call it
 //! directly with an injected time.
 
@@ -18,6 +19,9 @@ use plant::{Params, Setpoint, State};
 /// The gripper's cylinder in the telemetry (boom, arm, wrist, gripper).
 const GRIPPER_CYLINDER: usize = 3;
 
+/// The virtual robot this far from the predicted machine (any joint) has its own clearance
+/// check: the commands in flight will take the machine there.
+const COMMAND_APART_RAD: f64 = 1e-3;
 /// Look-ahead of the collision guard along the requested motion.
 const GUARD_LOOKAHEAD_S: f64 = 0.25;
 
@@ -186,23 +190,35 @@ impl ControlCore {
             Mode::Cartesian => cartesian_rates(&self.robot, &q, &input.rates).unwrap_or([0.0; 5]),
         };
         // The collision guard looks at the predicted machine (the scene's one real update this
-        // tick: contacts and grasps) and where the request would take it (clearances only).
+        // tick: contacts and grasps), at the virtual robot, where the commands already in
+        // flight take the machine whatever is asked now, and on from there along the request
+        // (clearances only). Looking at the predicted machine alone, the guard was blind to
+        // the last uplink delay of motion: at a second's delay the commands drove the fingers
+        // onto the surface before it saw them near it.
         // Before the first telemetry there is no pose to look at; safety holds anyway.
         let (clearance, clearances, grasped, contacts, grasp_event) = if anchored {
             let base = predicted.unwrap_or(q);
             let ahead = MachineJoints::from_array(core::array::from_fn(|k| {
-                base.to_array()[k] + requested[k] * GUARD_LOOKAHEAD_S
+                q.to_array()[k] + requested[k] * GUARD_LOOKAHEAD_S
             }));
             // Standing still, ahead is here: half the tick's collision work saved.
             let moving = requested.iter().any(|r| *r != 0.0);
             let ahead_c = moving.then(|| self.scene.clearances_at(&self.frames_at(&ahead)));
+            // Where the commands in flight take the machine, when that is not where it is.
+            let apart = q
+                .to_array()
+                .iter()
+                .zip(base.to_array())
+                .any(|(a, b)| (a - b).abs() > COMMAND_APART_RAD);
+            let command_c = (moving && apart).then(|| self.scene.clearances_at(&self.frames_at(&q)));
             let report = self.scene.update(&self.frames_at(&base), base.opening_rad);
             let now_c = report.clearances;
             let ahead_c = ahead_c.unwrap_or(now_c);
+            let commanded = command_c.unwrap_or(now_c);
             let clearance = Clearance {
-                surface_now_m: now_c.surface_m(),
+                surface_now_m: now_c.surface_m().min(commanded.surface_m()),
                 surface_ahead_m: ahead_c.surface_m(),
-                machine_now_m: now_c.machine_m(),
+                machine_now_m: now_c.machine_m().min(commanded.machine_m()),
                 machine_ahead_m: ahead_c.machine_m(),
             };
             (
@@ -331,6 +347,74 @@ mod tests {
                 ..input
             })
         }
+    }
+
+    /// Moving the fingertip straight down towards the work surface through a link of a second
+    /// each way: the guard stops the command before it reaches the surface, though the
+    /// predicted machine, a second behind it, is still far above.
+    #[test]
+    fn the_guard_stops_the_command_at_the_surface_through_a_second_of_delay() {
+        let robot = Robot::builtin().unwrap();
+        let mut sim = SimRobot::new(robot.clone(), Params::nominal(&robot), 2_000_000);
+        let scene = Scene::generated(&robot).unwrap();
+        let delay_us = 1_000_000;
+        let mut core = ControlCore::new(
+            robot.clone(),
+            scene,
+            SafetyConfig::default(),
+            delay_us,
+            sim.state,
+        );
+        let imp = wire::conditioner::Impairment {
+            delay_ms: 1000.0,
+            ..wire::conditioner::Impairment::default()
+        };
+        let mut up = wire::conditioner::DelayLine::new(imp, 1, 1 << 16);
+        let mut down = wire::conditioner::DelayLine::new(imp, 2, 1 << 16);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        // Pressed once the link is up (the first telemetry takes the round trip).
+        let descend = |t: u64| {
+            Some(OperatorInput {
+                mode: Mode::Cartesian,
+                rates: [0.0, -0.08, 0.0, 0.0, 0.0],
+                deadman: t >= 3_000_000,
+                ..OperatorInput::default()
+            })
+        };
+        // The same scene, to measure where the command is.
+        let mut probe = Scene::generated(&robot).unwrap();
+        let mut lowest_m = f64::INFINITY;
+        let mut t = 0;
+        while t < 14_000_000 {
+            t += 1000;
+            while let Some(m) = up.pop_due(t) {
+                sim.on_message(m, t);
+            }
+            sim.step(t);
+            if t.is_multiple_of(10_000) {
+                down.push(t, wire::Message::Telemetry(sim.telemetry(t, &mut rng)));
+            }
+            while let Some(wire::Message::Telemetry(tel)) = down.pop_due(t) {
+                core.on_telemetry(t, &tel);
+            }
+            if t.is_multiple_of(2000) {
+                if let Some(i) = descend(t) {
+                    core.on_input(t, i);
+                }
+                if let Some(c) = core.tick(t).command {
+                    up.push(t, wire::Message::Command(c));
+                }
+                if let Some(q) = core.virtual_q {
+                    let c = probe.clearances_at(&robot.frames_at(&q));
+                    lowest_m = lowest_m.min(c.surface_m());
+                }
+            }
+        }
+        let final_m = probe
+            .clearances_at(&robot.frames_at(&core.virtual_q.unwrap()))
+            .surface_m();
+        assert!(final_m < 0.1, "it did descend: {final_m} m above the surface");
+        assert!(lowest_m > 0.0, "the command reached the surface: {lowest_m} m");
     }
 
     #[test]
