@@ -238,8 +238,8 @@ mod tests {
     /// A machine with known factors, driven to and fro; the identifier, fed its samples,
     /// finds what it needs to replay them.
     /// Returns the boom's replay error over the last window, with what was learnt and with
-    /// the nominal model.
-    fn drive(real: &Params, id: &mut Identifier, seconds: f64) -> (f64, f64) {
+    /// `reference`.
+    fn drive(real: &Params, id: &mut Identifier, seconds: f64, reference: &Params) -> (f64, f64) {
         let mut state = State::default();
         for (a, p) in state.axes.iter_mut().zip(&real.axes) {
             a.stroke_m = 0.5 * p.stroke_m;
@@ -278,7 +278,7 @@ mod tests {
                         (replay_axis(p, 0, &start, &steps, &[0.0; 4]) - state.axes[0].stroke_m)
                             .abs()
                     };
-                    last_err = (err(&id.params()), err(&id.nominal));
+                    last_err = (err(&id.params()), err(reference));
                     id.update(&start, &steps, &state, &[0.0; 4]);
                 }
                 id.remember(t_us, state);
@@ -298,7 +298,7 @@ mod tests {
         }
         real.swing.flow_gain = 0.8;
         let mut id = Identifier::new(nominal);
-        let (learnt, nominal_err) = drive(&real, &mut id, 40.0);
+        let (learnt, nominal_err) = drive(&real, &mut id, 40.0, &nominal);
         let e = id.estimates();
         assert!(e.updates > 100, "{e:?}");
         for a in e.axes {
@@ -311,6 +311,35 @@ mod tests {
         assert!(
             learnt < 0.2 * nominal_err && nominal_err > 1e-4,
             "{learnt} vs {nominal_err}: {e:?}"
+        );
+    }
+
+    /// The machine changes under it (a payload picked up: every axis slower still): within
+    /// thirty seconds of motion the estimate has followed, from where it had converged.
+    #[test]
+    fn it_follows_a_change_of_the_machine() {
+        let robot = Robot::builtin().unwrap();
+        let nominal = Params::nominal(&robot);
+        let mut before = nominal;
+        for a in &mut before.axes {
+            a.flow_gain = 0.9;
+        }
+        let mut after = nominal;
+        for a in &mut after.axes {
+            a.flow_gain = 0.6;
+            a.valve_lag_s *= 1.3;
+        }
+        let mut id = Identifier::new(nominal);
+        drive(&before, &mut id, 30.0, &nominal);
+        let was = id.estimates().axes[0].flow_gain;
+        // What was learnt before the change, replayed against the changed machine.
+        let stale = id.params();
+        let (learnt, stale_err) = drive(&after, &mut id, 30.0, &stale);
+        let now = id.estimates().axes[0].flow_gain;
+        assert!(now < was - 0.1, "flow gain {was} → {now}");
+        assert!(
+            learnt < 0.5 * stale_err && stale_err > 1e-4,
+            "{learnt} vs {stale_err}"
         );
     }
 }

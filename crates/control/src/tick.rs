@@ -210,7 +210,8 @@ impl ControlCore {
                 .iter()
                 .zip(base.to_array())
                 .any(|(a, b)| (a - b).abs() > COMMAND_APART_RAD);
-            let command_c = (moving && apart).then(|| self.scene.clearances_at(&self.frames_at(&q)));
+            let command_c =
+                (moving && apart).then(|| self.scene.clearances_at(&self.frames_at(&q)));
             let report = self.scene.update(&self.frames_at(&base), base.opening_rad);
             let now_c = report.clearances;
             let ahead_c = ahead_c.unwrap_or(now_c);
@@ -413,8 +414,14 @@ mod tests {
         let final_m = probe
             .clearances_at(&robot.frames_at(&core.virtual_q.unwrap()))
             .surface_m();
-        assert!(final_m < 0.1, "it did descend: {final_m} m above the surface");
-        assert!(lowest_m > 0.0, "the command reached the surface: {lowest_m} m");
+        assert!(
+            final_m < 0.1,
+            "it did descend: {final_m} m above the surface"
+        );
+        assert!(
+            lowest_m > 0.0,
+            "the command reached the surface: {lowest_m} m"
+        );
     }
 
     #[test]

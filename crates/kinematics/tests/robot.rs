@@ -129,6 +129,26 @@ fn bad_descriptions_name_the_field() {
             0.25.into(),
             "joints.boom.upper_rad",
         ),
+        (
+            &["detailed_plant", "pump_flow_m3_s"],
+            0.0.into(),
+            "detailed_plant.pump_flow_m3_s",
+        ),
+        (
+            &["detailed_plant", "stiction_pa"],
+            f64::NAN.into(),
+            "detailed_plant.stiction_pa",
+        ),
+        (
+            &["detailed_plant", "spool_hysteresis"],
+            0.7.into(),
+            "detailed_plant.spool_hysteresis",
+        ),
+        (
+            &["detailed_plant", "relief_pa"],
+            1.0e5.into(),
+            "detailed_plant.relief_pa",
+        ),
     ];
     for (path, value, expected) in cases {
         let err = with(|t| set(t, path, value.clone())).expect_err(expected);

@@ -465,6 +465,11 @@ mod tests {
                 "[input.keyboard]\nrate_rad_s = [0.1, 0.1, -1.0, 0.1, 0.1]\n",
                 "rate_rad_s",
             ),
+            (
+                "[predictor]\nrobot_clock_offset_us = nan\n",
+                "predictor.robot_clock_offset_us",
+            ),
+            ("[sim]\nplant = \"hydraulic\"\n", "`hydraulic`"),
         ] {
             let e = Config::from_toml(text).unwrap_err();
             assert!(e.contains(key), "{text}: {e}");

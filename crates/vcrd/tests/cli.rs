@@ -128,6 +128,8 @@ fn bad_input_is_one_line_and_the_right_status() {
     one_line_error(&vcrd(&["fk", "--joints", "0,1,NaN,3,4"]), 2);
     one_line_error(&vcrd(&["ik", "--target", "1,2"]), 2);
     one_line_error(&vcrd(&["fk"]), 2);
+    let plant = one_line_error(&vcrd(&["eval-predictor", "--plant", "hydraulic"]), 2);
+    assert!(plant.contains("nominal or detailed"), "{plant}");
     let missing = one_line_error(
         &vcrd(&["fk", "--joints", "0,0,0,0,0", "--robot", "/no/such.toml"]),
         1,
