@@ -139,6 +139,8 @@ pub struct Predictor {
     track: VecDeque<(u64, [f64; 3])>,
     /// Running mean square of the predicted fingertip's error, m².
     error_ms: Option<f64>,
+    /// The identification's replay schedule, kept to be refilled.
+    steps: Vec<(f64, Setpoint)>,
 }
 
 impl Predictor {
@@ -160,6 +162,7 @@ impl Predictor {
             smoothing_s: SMOOTHING_S,
             track: VecDeque::with_capacity(TRACK),
             error_ms: None,
+            steps: Vec::new(),
         }
     }
 
@@ -223,11 +226,18 @@ impl Predictor {
         });
     }
 
-    /// The setpoints the robot acts on from `from_us` to `to_us`, one per model step with its
-    /// length in seconds: at each step, the newest command that has reached it, or (with
-    /// `reported`) the one it reported applying if that is newer. Commands are kept in the
-    /// order they were sent, so one forward pass finds them all.
-    fn schedule(&self, from_us: u64, to_us: u64, reported: bool) -> Vec<(f64, Setpoint)> {
+    /// Calls `step` with each setpoint the robot acts on from `from_us` to `to_us`, one per
+    /// model step with its length in seconds: at each step, the newest command that has
+    /// reached it, or (with `reported`) the one it reported applying if that is newer.
+    /// Commands are kept in the order they were sent, so one forward pass finds them all, and
+    /// nothing is allocated (this runs every control tick).
+    fn each_step(
+        &self,
+        from_us: u64,
+        to_us: u64,
+        reported: bool,
+        mut step: impl FnMut(f64, &Setpoint),
+    ) {
         let up = self.acting_delay_us();
         let applied = reported
             .then_some(self.applied_seq)
@@ -235,9 +245,11 @@ impl Predictor {
             .and_then(|a| self.history.iter().rposition(|s| s.seq == a));
         // One past the newest command that has reached the robot by `t`.
         let mut arrived = self.history.partition_point(|s| s.send_us + up <= from_us);
+        let closed = Setpoint {
+            enabled: false,
+            ..Setpoint::default()
+        };
         let mut t = from_us;
-        let mut steps =
-            Vec::with_capacity(((to_us - from_us.min(to_us)) / MODEL_STEP_US + 1) as usize);
         while t < to_us {
             let dt_us = MODEL_STEP_US.min(to_us - t);
             t += dt_us;
@@ -252,16 +264,9 @@ impl Predictor {
                 (Some(a), Some(b)) => Some(a.max(b)),
                 (a, b) => a.or(b),
             };
-            let sp = active.map_or(
-                Setpoint {
-                    enabled: false,
-                    ..Setpoint::default()
-                },
-                |k| self.history[k].setpoint,
-            );
-            steps.push((dt_us as f64 * 1e-6, sp));
+            let sp = active.map_or(&closed, |k| &self.history[k].setpoint);
+            step(dt_us as f64 * 1e-6, sp);
         }
-        steps
     }
 
     /// The gravity loads at a state's pose.
@@ -275,9 +280,9 @@ impl Predictor {
     fn run_model(&self, state: &mut State, from_us: u64, to_us: u64) {
         let params = self.model_params();
         let loads = self.loads_at(state, &params);
-        for (dt, sp) in self.schedule(from_us, to_us, true) {
-            plant::step(&params, state, &sp, &loads, dt);
-        }
+        self.each_step(from_us, to_us, true, |dt, sp| {
+            plant::step(&params, state, sp, &loads, dt);
+        });
     }
 
     fn joints_of(&self, s: &State) -> Option<MachineJoints> {
@@ -306,9 +311,12 @@ impl Predictor {
     /// machine did.
     fn identify(&mut self, sample_us: u64, measured: &State) {
         if let Some((from_us, start)) = self.identifier.due(sample_us) {
-            let steps = self.schedule(from_us, sample_us, false);
+            let mut steps = std::mem::take(&mut self.steps);
+            steps.clear();
+            self.each_step(from_us, sample_us, false, |dt, sp| steps.push((dt, *sp)));
             let loads = self.loads_at(&start, &self.params);
             self.identifier.update(&start, &steps, measured, &loads);
+            self.steps = steps;
         }
         self.identifier.remember(sample_us, *measured);
     }

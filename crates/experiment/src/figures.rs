@@ -265,16 +265,33 @@ pub fn plot_disagreement(runs: &[(&str, &Track, &Track)]) -> Result<Vec<u8>, Exp
                     PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(2))
                 });
         }
-        chart
-            .configure_series_labels()
-            .label_font(("sans-serif", 13))
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(plot_error)?;
+        draw_legend(&mut chart)?;
         root.present().map_err(plot_error)?;
     }
     encode_rgb(w, h, &buf)
+}
+
+/// The series' legend, boxed in the top-right corner, as every plot here has it.
+fn draw_legend<'a, DB, X, Y>(
+    chart: &mut plotters::chart::ChartContext<
+        'a,
+        DB,
+        plotters::coord::cartesian::Cartesian2d<X, Y>,
+    >,
+) -> Result<(), ExperimentError>
+where
+    DB: plotters::prelude::DrawingBackend + 'a,
+    X: plotters::coord::ranged1d::Ranged,
+    Y: plotters::coord::ranged1d::Ranged,
+{
+    use plotters::prelude::*;
+    chart
+        .configure_series_labels()
+        .label_font(("sans-serif", 13))
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(plot_error)
 }
 
 fn plot_error<E: std::fmt::Debug>(e: E) -> ExperimentError {
@@ -313,7 +330,11 @@ pub fn plot_sweep(cells: &[crate::sweep::SweepCell]) -> Result<Vec<u8>, Experime
             .draw()
             .map_err(plot_error)?;
         for (predictor, name, colour) in [
-            (true, "predicted machine shown", RGBColor(20, 150, 60)),
+            (
+                true,
+                "virtual robot shown (predictor on)",
+                RGBColor(20, 150, 60),
+            ),
             (false, "delayed telemetry shown", RGBColor(200, 40, 40)),
         ] {
             let points: Vec<(f64, f64, f64)> = cells
@@ -337,13 +358,7 @@ pub fn plot_sweep(cells: &[crate::sweep::SweepCell]) -> Result<Vec<u8>, Experime
                 }))
                 .map_err(plot_error)?;
         }
-        chart
-            .configure_series_labels()
-            .label_font(("sans-serif", 13))
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(plot_error)?;
+        draw_legend(&mut chart)?;
         root.present().map_err(plot_error)?;
     }
     encode_rgb(w, h, &buf)

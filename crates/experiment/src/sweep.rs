@@ -17,6 +17,12 @@ use crate::{ExperimentError, write};
 /// A step may take this long in the sweep: move-and-wait through two seconds of delay is
 /// slow, and a run abandoned at the scenario's own limit would hide how slow.
 pub const STEP_TIMEOUT_S: f64 = 150.0;
+/// How far the sweep's operator closes the gripper past first contact. The detailed
+/// machine's gripper stops short of its command by its spool's dead band and hysteresis and
+/// its seals' friction, about as far as the scenario's own squeeze: with that, one run in
+/// five of the first sweep showed the grasp on the display while the machine's fingers never
+/// closed on the brick.
+pub const SQUEEZE_RAD: f64 = 0.04;
 /// The longest a sweep run may take (the task's steps at their limit stop it sooner).
 pub const RUN_LIMIT_S: f64 = 900.0;
 
@@ -50,7 +56,10 @@ pub struct SweepRow {
     /// From the first operator input to the `done` marker; none when the task was abandoned.
     pub task_time_s: Option<f64>,
     pub brick_error_m: Option<f64>,
+    /// The operator finished every step (the `done` marker).
     pub completed: bool,
+    /// And the real brick came to rest within the scenario's tolerance of the spot.
+    pub placed: bool,
     /// Times the operator's stick left rest: each a move, the first of a step or a correction.
     pub corrections: u32,
 }
@@ -71,6 +80,7 @@ pub fn plan(a: &SweepOptions) -> Result<Vec<SweepRun>, ExperimentError> {
             s.operator.kind = OperatorKind::Human;
             s.operator.human.seed = seed;
             s.operator.step_timeout_s = s.operator.step_timeout_s.max(STEP_TIMEOUT_S);
+            s.squeeze_rad = s.squeeze_rad.max(SQUEEZE_RAD);
             s.link.delay_ms = delay;
             // Jitter cannot exceed the delay (a message never arrives before it is sent).
             s.link.jitter_ms = s.link.jitter_ms.min(0.1 * delay);
@@ -132,6 +142,8 @@ pub fn row(r: &SweepRun) -> Result<SweepRow, ExperimentError> {
         task_time_s,
         brick_error_m,
         completed: done_ns.is_some(),
+        placed: done_ns.is_some()
+            && brick_error_m.is_some_and(|e| e <= scenario.tolerances.brick_error_m),
         corrections,
     })
 }
@@ -159,6 +171,7 @@ pub struct SweepCell {
     pub predictor: bool,
     pub runs: usize,
     pub completed: usize,
+    pub placed: usize,
     pub task_time_s: Option<(f64, f64)>,
     pub brick_error_mm: Option<f64>,
     pub corrections: f64,
@@ -186,6 +199,7 @@ pub fn cells(rows: &[SweepRow]) -> Vec<SweepCell> {
                 predictor,
                 runs: of.len(),
                 completed: of.iter().filter(|r| r.completed).count(),
+                placed: of.iter().filter(|r| r.placed).count(),
                 task_time_s: mean_sd(&times),
                 brick_error_mm: mean_sd(&errors).map(|(m, _)| m * 1e3),
                 corrections: of.iter().map(|r| f64::from(r.corrections)).sum::<f64>()
@@ -231,22 +245,26 @@ fn markdown(a: &SweepOptions, cells: &[SweepCell]) -> String {
          which answers at once and which the predicted machine re-anchors; off, the delayed \
          telemetry.\n\n\
          ![task time against delay](sweep_task_time.png)\n\n\
-         | one-way delay | display | completed | task time (mean ± sd) | brick error | corrections |\n\
-         | --- | --- | --- | --- | --- | --- |\n",
+         Completed counts the runs whose operator finished every step; placed, those whose \
+         real brick also came to rest within the scenario's tolerance of the spot.\n\n\
+         | one-way delay | display | completed | placed | task time (mean ± sd) | brick error (mean) | corrections |\n\
+         | --- | --- | --- | --- | --- | --- | --- |\n",
         a.plant.name(),
         a.seeds,
         a.scenario.display()
     );
     for c in cells {
         s.push_str(&format!(
-            "| {:.0} ms | {} | {}/{} | {} | {} | {:.1} |\n",
+            "| {:.0} ms | {} | {}/{} | {}/{} | {} | {} | {:.1} |\n",
             c.one_way_delay_ms,
             if c.predictor {
-                "predicted machine"
+                "virtual robot (predictor on)"
             } else {
                 "delayed telemetry"
             },
             c.completed,
+            c.runs,
+            c.placed,
             c.runs,
             c.task_time_s
                 .map_or("—".into(), |(m, sd)| format!("{m:.1} ± {sd:.1} s")),

@@ -44,6 +44,20 @@ pub fn display_priority() {
 #[cfg(not(target_os = "linux"))]
 pub fn display_priority() {}
 
+/// Gives the memory the allocator holds free back to the system. glibc keeps freed memory
+/// in its per-thread arenas, so a burst of live clients leaves its high-water mark behind in
+/// the process's size long after the clients have gone.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+#[allow(unsafe_code)]
+pub fn release_free_memory() {
+    // SAFETY: `malloc_trim` takes a size to keep and works on the allocator's own state
+    // under its own locks; it touches no memory of ours.
+    let _ = unsafe { libc::malloc_trim(0) };
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+pub fn release_free_memory() {}
+
 /// Locks the process's current and future memory into RAM.
 #[cfg(target_os = "linux")]
 #[allow(unsafe_code)]

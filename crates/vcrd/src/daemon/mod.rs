@@ -48,6 +48,10 @@ pub struct PredictorSummary {
     pub estimates: ::control::identify::Estimates,
 }
 
+/// Status lines between handing the allocator's free memory back (ten seconds at the
+/// default interval).
+const TRIM_EVERY_STATUS: u64 = 10;
+
 /// Set by SIGINT or SIGTERM.
 static STOP: AtomicBool = AtomicBool::new(false);
 
@@ -501,6 +505,7 @@ fn watch(
     let mut last = None;
     let mut offset_us: Option<f64> = None;
     let mut robot_lost = None;
+    let mut statuses = 0u64;
     while !stop() {
         if let Some((thread, _)) = sim.as_deref_mut()
             && let Some(why) = thread.take_exit()
@@ -555,6 +560,10 @@ fn watch(
                 level: Level::Info,
                 text: line,
             });
+            statuses += 1;
+            if statuses.is_multiple_of(TRIM_EVERY_STATUS) {
+                crate::rt::release_free_memory();
+            }
             if let Some(h) = &hud
                 && let Ok(mut slot) = h.slot.lock()
             {
