@@ -295,3 +295,67 @@ fn markdown(a: &SweepOptions, cells: &[SweepCell]) -> String {
     );
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options(out: PathBuf) -> SweepOptions {
+        SweepOptions {
+            scenario: PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("../../assets/scenarios/paper_iv.toml"),
+            out,
+            delays_ms: vec![0.0, 1000.0],
+            seeds: 2,
+            plant: plant::PlantKind::Detailed,
+        }
+    }
+
+    #[test]
+    fn the_plan_writes_a_human_on_the_detailed_plant_for_each_condition() {
+        let out = std::env::temp_dir().join(format!("vcr-sweep-{}", std::process::id()));
+        let runs = plan(&options(out.clone())).unwrap();
+        assert_eq!(runs.len(), 2 * 2 * 2, "delays × seeds × predictor");
+        for r in &runs {
+            let s = Scenario::load(&r.scenario).unwrap();
+            assert_eq!(s.operator.kind, OperatorKind::Human);
+            assert_eq!(s.operator.human.seed, r.seed);
+            assert_eq!(s.link.plant, plant::PlantKind::Detailed);
+            assert!((s.link.delay_ms - r.one_way_delay_ms).abs() < 1e-9);
+            // No message arrives before it is sent, so none at no delay can jitter.
+            assert!(s.link.jitter_ms <= 0.1 * r.one_way_delay_ms + 1e-9);
+            assert!(s.squeeze_rad >= SQUEEZE_RAD && s.operator.step_timeout_s >= STEP_TIMEOUT_S);
+        }
+        std::fs::remove_dir_all(out).unwrap();
+    }
+
+    #[test]
+    fn cells_average_the_completed_runs_and_count_the_placed_ones() {
+        let row = |d: f64, p: bool, seed: u64, t: Option<f64>, placed: bool| SweepRow {
+            one_way_delay_ms: d,
+            predictor: p,
+            seed,
+            task_time_s: t,
+            brick_error_m: Some(if placed { 0.003 } else { 1.2 }),
+            completed: t.is_some(),
+            placed,
+            corrections: 10,
+        };
+        let rows = [
+            row(0.0, true, 1, Some(50.0), true),
+            row(0.0, true, 2, Some(54.0), true),
+            row(1000.0, false, 1, Some(300.0), true),
+            row(1000.0, false, 2, None, false),
+        ];
+        let c = cells(&rows);
+        assert_eq!(c.len(), 2);
+        let (mean, sd) = c[0].task_time_s.unwrap();
+        assert!((mean - 52.0).abs() < 1e-9 && (sd - 8f64.sqrt()).abs() < 1e-9);
+        assert_eq!((c[1].completed, c[1].placed, c[1].runs), (1, 1, 2));
+        let text = markdown(&options(PathBuf::new()), &c);
+        assert!(
+            text.contains("| 1000 ms | delayed telemetry | 1/2 | 1/2 | 300.0 ± 0.0 s |"),
+            "{text}"
+        );
+    }
+}
