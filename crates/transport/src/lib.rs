@@ -466,6 +466,11 @@ impl Transport for UdpTransport {
         Some(self.socket.as_fd())
     }
 
+    fn sends_without_waiting(&self) -> bool {
+        // The socket is non-blocking: a full send buffer is an error, counted, never a wait.
+        true
+    }
+
     fn stats(&self) -> LinkStats {
         LinkStats {
             framing: Some(self.framing.decoder.stats()),

@@ -65,6 +65,12 @@ pub trait Transport: Send {
     fn readiness_fd(&self) -> Option<std::os::fd::BorrowedFd<'_>> {
         None
     }
+    /// Whether `send` returns at once whatever the peer does (a non-blocking socket), so that
+    /// a thread that must never wait may call it itself; `false` where a send can wait on the
+    /// device (a serial line's write timeout).
+    fn sends_without_waiting(&self) -> bool {
+        false
+    }
 }
 
 impl<T: Transport + ?Sized> Transport for Box<T> {
@@ -80,5 +86,8 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
     #[cfg(unix)]
     fn readiness_fd(&self) -> Option<std::os::fd::BorrowedFd<'_>> {
         (**self).readiness_fd()
+    }
+    fn sends_without_waiting(&self) -> bool {
+        (**self).sends_without_waiting()
     }
 }

@@ -92,14 +92,14 @@ impl Doorbell {
         }
     }
 
-    /// Waits until the doorbell rings, `transport` has something to read, or `timeout`
-    /// passes; `false` where the transport offers nothing to wait on (the caller then waits
-    /// in its `recv`).
+    /// Waits until the doorbell rings, `link` has something to read, or `timeout` passes;
+    /// `false` where there is nothing to wait on together (the caller then waits in its
+    /// `recv`).
     #[cfg(target_os = "linux")]
-    fn wait(&self, transport: &dyn Transport, timeout: Duration) -> bool {
+    fn wait(&self, link: Option<std::os::fd::BorrowedFd<'_>>, timeout: Duration) -> bool {
         use nix::poll::{PollFd, PollFlags, ppoll};
         use std::os::fd::AsFd as _;
-        let (Some(bell), Some(link)) = (&self.fd, transport.readiness_fd()) else {
+        let (Some(bell), Some(link)) = (&self.fd, link) else {
             return false;
         };
         let mut fds = [
@@ -111,38 +111,75 @@ impl Doorbell {
             Some(nix::sys::time::TimeSpec::from_duration(timeout)),
             None,
         );
-        // Reset the count; a ring during the drain below wakes the next wait at once.
-        let _ = bell.read();
+        // Reset the count when it rang; a ring during the drain that follows wakes the next
+        // wait at once.
+        if fds[0]
+            .revents()
+            .is_some_and(|r| r.contains(PollFlags::POLLIN))
+        {
+            let _ = bell.read();
+        }
         true
     }
 
     #[cfg(not(target_os = "linux"))]
-    fn wait(&self, _transport: &dyn Transport, _timeout: Duration) -> bool {
+    fn wait<F>(&self, _link: Option<F>, _timeout: Duration) -> bool {
         false
     }
 }
 
-/// The control thread's end of the command queue: a bounded queue whose every accepted
-/// command rings the link thread's doorbell, as does hanging up.
-#[derive(Debug)]
+impl Default for Doorbell {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// What the link thread and the control thread share: the link's state behind a lock that
+/// the control thread only ever tries, and the doorbell.
+pub struct Shared {
+    link: Mutex<Link>,
+    doorbell: Doorbell,
+}
+
+impl Shared {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Link> {
+        self.link
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+}
+
+/// The control thread's end of the link. Where the transport's sends never wait (UDP) and
+/// the link thread is not busy with it, a command goes out from the control thread at once:
+/// no wake-up of the link thread per command. Otherwise it waits in a bounded queue whose
+/// every accepted command rings the link thread's doorbell, as does hanging up. Either way
+/// the commands leave in the order they were given.
 pub struct CommandQueue {
     tx: SyncSender<Queued>,
-    doorbell: Arc<Doorbell>,
+    shared: Arc<Shared>,
+}
+
+impl std::fmt::Debug for CommandQueue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CommandQueue").finish_non_exhaustive()
+    }
 }
 
 impl CommandQueue {
-    /// The queue of `capacity` commands and the link thread's end.
-    pub fn new(capacity: usize, doorbell: Arc<Doorbell>) -> (Self, Receiver<Queued>) {
-        let (tx, rx) = std::sync::mpsc::sync_channel(capacity);
-        (Self { tx, doorbell }, rx)
-    }
-
-    /// Queues a command without waiting; `false` when the queue is full or the link thread
+    /// Sends a command without waiting; `false` when the queue is full or the link thread
     /// has gone (the command is dropped, and the caller counts it).
     pub fn try_send(&self, q: Queued) -> bool {
+        if let Ok(mut link) = self.shared.link.try_lock()
+            && link.direct
+        {
+            // Whatever was queued while the link thread held the lock goes first.
+            let _ = link.send_queued();
+            link.send(&q);
+            return true;
+        }
         let queued = self.tx.try_send(q).is_ok();
         if queued {
-            self.doorbell.ring();
+            self.shared.doorbell.ring();
         }
         queued
     }
@@ -151,13 +188,7 @@ impl CommandQueue {
 impl Drop for CommandQueue {
     fn drop(&mut self) {
         // Wakes the link thread to see the hang-up now rather than at the next heartbeat.
-        self.doorbell.ring();
-    }
-}
-
-impl Default for Doorbell {
-    fn default() -> Self {
-        Self::new()
+        self.shared.doorbell.ring();
     }
 }
 
@@ -168,9 +199,22 @@ pub type Reopen = Box<dyn FnMut() -> anyhow::Result<Box<dyn Transport>> + Send>;
 /// How often a failed device is tried again.
 const REOPEN_EVERY_US: u64 = 1_000_000;
 
-/// The link thread's state between wake-ups.
-struct Link<'a> {
+/// What the link starts from, besides its transport.
+pub struct Ends {
+    pub reopen: Option<Reopen>,
+    pub clock: MonotonicClock,
+    pub telemetry: SyncSender<(u64, Telemetry)>,
+    pub wire: Arc<Mutex<Samples>>,
+    pub count: Arc<AtomicU64>,
+    pub record: RecordSender,
+}
+
+/// The link's state between wake-ups.
+struct Link {
     transport: Box<dyn Transport>,
+    /// Whether the control thread may send on `transport` itself.
+    direct: bool,
+    commands: Receiver<Queued>,
     reopen: Option<Reopen>,
     /// Since when the device has been failing, and when to try it again.
     broken: Option<u64>,
@@ -182,7 +226,7 @@ struct Link<'a> {
     telemetry: SyncSender<(u64, Telemetry)>,
     wire: Arc<Mutex<Samples>>,
     count: Arc<AtomicU64>,
-    record: &'a RecordSender,
+    record: RecordSender,
     sent: u64,
     reported: bool,
     last_send_us: Option<u64>,
@@ -192,7 +236,56 @@ struct Link<'a> {
 /// The protocol's heartbeat interval: something goes out at least this often.
 const HEARTBEAT_US: u64 = 100_000;
 
-impl Link<'_> {
+/// The link for `transport`: the control thread's end (of `capacity` queued commands) and
+/// what [`link_loop`] runs on.
+pub fn link(
+    transport: Box<dyn Transport>,
+    ends: Ends,
+    capacity: usize,
+) -> (CommandQueue, Arc<Shared>) {
+    let (tx, commands) = std::sync::mpsc::sync_channel(capacity);
+    let Ends {
+        reopen,
+        clock,
+        telemetry,
+        wire,
+        count,
+        record,
+    } = ends;
+    let link = Link {
+        direct: transport.sends_without_waiting(),
+        transport,
+        commands,
+        reopen,
+        broken: None,
+        next_reopen_us: 0,
+        reopens: 0,
+        write_errors: 0,
+        reported_timeout: false,
+        clock,
+        telemetry,
+        wire,
+        count,
+        record,
+        sent: 0,
+        reported: false,
+        last_send_us: None,
+        heartbeat_seq: 0,
+    };
+    let shared = Arc::new(Shared {
+        link: Mutex::new(link),
+        doorbell: Doorbell::new(),
+    });
+    (
+        CommandQueue {
+            tx,
+            shared: shared.clone(),
+        },
+        shared,
+    )
+}
+
+impl Link {
     fn report(&mut self, e: &wire::LinkError) {
         if e.is_timeout() {
             // A peer that does not read: the frame is dropped and counted, the device is fine.
@@ -234,6 +327,7 @@ impl Link<'_> {
         }
         self.next_reopen_us = now + REOPEN_EVERY_US;
         if let Ok(t) = reopen() {
+            self.direct = t.sends_without_waiting();
             self.transport = t;
             self.broken = None;
             self.reported = false;
@@ -327,67 +421,179 @@ impl Link<'_> {
         });
         stats
     }
+
+    /// Sends everything queued, in order; `false` once the control thread has hung up.
+    fn send_queued(&mut self) -> bool {
+        loop {
+            match self.commands.try_recv() {
+                Ok(q) => self.send(&q),
+                Err(TryRecvError::Empty) => return true,
+                Err(TryRecvError::Disconnected) => return false,
+            }
+        }
+    }
+
+    /// How long the link thread may sleep: until the next heartbeat is due.
+    fn sleep_for(&self) -> Duration {
+        let until_heartbeat = self.last_send_us.map_or(0, |t| {
+            (t + HEARTBEAT_US).saturating_sub(self.clock.now_us())
+        });
+        Duration::from_micros(until_heartbeat.clamp(100, HEARTBEAT_US))
+    }
+
+    /// A copy of the transport's readiness descriptor, to wait on without holding the lock.
+    #[cfg(unix)]
+    fn readiness(&self) -> Option<std::os::fd::OwnedFd> {
+        self.transport
+            .readiness_fd()
+            .and_then(|fd| fd.try_clone_to_owned().ok())
+    }
 }
 
 /// Runs until the control thread has finished (its hold commands included) and hung up;
-/// returns the commands sent and the link's counters.
-#[allow(clippy::too_many_arguments)]
-pub fn link_loop(
-    transport: Box<dyn Transport>,
-    reopen: Option<Reopen>,
-    clock: MonotonicClock,
-    commands: Receiver<Queued>,
-    doorbell: &Doorbell,
-    telemetry: SyncSender<(u64, Telemetry)>,
-    wire: Arc<Mutex<Samples>>,
-    count: Arc<AtomicU64>,
-    record: &RecordSender,
-) -> (u64, wire::LinkStats) {
-    let mut link = Link {
-        transport,
-        reopen,
-        broken: None,
-        next_reopen_us: 0,
-        reopens: 0,
-        write_errors: 0,
-        reported_timeout: false,
-        clock,
-        telemetry,
-        wire,
-        count,
-        record,
-        sent: 0,
-        reported: false,
-        last_send_us: None,
-        heartbeat_seq: 0,
-    };
+/// returns the commands sent and the link's counters. It holds the link's lock only while it
+/// works, never while it sleeps, so that the control thread's direct sends find it free.
+pub fn link_loop(shared: &Shared) -> (u64, wire::LinkStats) {
+    let clock = shared.lock().clock;
     let mut next_stats_us = clock.now_us() + 1_000_000;
+    let mut readiness = shared.lock().readiness();
+    let mut reopens = 0;
     loop {
-        link.try_reopen();
-        link.heartbeat();
-        loop {
-            match commands.try_recv() {
-                Ok(q) => link.send(&q),
-                Err(TryRecvError::Empty) => break,
-                Err(TryRecvError::Disconnected) => return (link.sent, link.record_stats()),
+        let timeout = {
+            let mut link = shared.lock();
+            link.try_reopen();
+            if link.reopens != reopens {
+                // A new device: wait on its descriptor from now on.
+                reopens = link.reopens;
+                readiness = link.readiness();
             }
-        }
-        if clock.now_us() >= next_stats_us {
-            next_stats_us += 1_000_000;
-            link.record_stats();
-        }
+            link.heartbeat();
+            if !link.send_queued() {
+                return (link.sent, link.record_stats());
+            }
+            if clock.now_us() >= next_stats_us {
+                next_stats_us += 1_000_000;
+                link.record_stats();
+            }
+            link.sleep_for()
+        };
         // Sleep until a command is queued, something arrives, or the next heartbeat is due;
         // then take everything that arrived.
-        let until_heartbeat = link
-            .last_send_us
-            .map_or(0, |t| (t + HEARTBEAT_US).saturating_sub(clock.now_us()));
-        let timeout = Duration::from_micros(until_heartbeat.clamp(100, HEARTBEAT_US));
-        if doorbell.wait(&*link.transport, timeout) {
+        #[cfg(unix)]
+        let ready = {
+            use std::os::fd::AsFd as _;
+            shared
+                .doorbell
+                .wait(readiness.as_ref().map(|fd| fd.as_fd()), timeout)
+        };
+        #[cfg(not(unix))]
+        let ready = shared.doorbell.wait(None, timeout);
+        let mut link = shared.lock();
+        if ready {
             while link.receive(Duration::ZERO) {}
         } else {
             // Nothing to wait on together: the transport waits, and the queue is looked at
             // every millisecond.
             link.receive(Duration::from_millis(1));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use wire::protocol::Heartbeat;
+
+    /// A transport that keeps what it was given, and says whether its sends may wait.
+    struct Kept {
+        sent: Arc<Mutex<Vec<u32>>>,
+        without_waiting: bool,
+    }
+
+    impl Transport for Kept {
+        fn send(&mut self, msg: &Message) -> Result<(), wire::LinkError> {
+            if let Message::Heartbeat(h) = msg
+                && h.time_us == 0
+            {
+                self.sent.lock().unwrap().push(h.seq);
+            }
+            Ok(())
+        }
+        fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, wire::LinkError> {
+            std::thread::sleep(timeout);
+            Ok(None)
+        }
+        fn stats(&self) -> wire::LinkStats {
+            wire::LinkStats::default()
+        }
+        fn sends_without_waiting(&self) -> bool {
+            self.without_waiting
+        }
+    }
+
+    /// A message the test can tell apart from the link's own heartbeats (which carry a time).
+    fn numbered(seq: u32) -> Queued {
+        Queued {
+            message: Message::Heartbeat(Heartbeat { seq, time_us: 0 }),
+            input_us: None,
+        }
+    }
+
+    fn link_over(without_waiting: bool) -> (CommandQueue, Arc<Shared>, Arc<Mutex<Vec<u32>>>) {
+        let sent = Arc::new(Mutex::new(Vec::new()));
+        let (telemetry, _) = std::sync::mpsc::sync_channel(1);
+        let (queue, shared) = link(
+            Box::new(Kept {
+                sent: sent.clone(),
+                without_waiting,
+            }),
+            Ends {
+                reopen: None,
+                clock: MonotonicClock::new(),
+                telemetry,
+                wire: Arc::new(Mutex::new(Samples::new(16))),
+                count: Arc::new(AtomicU64::new(0)),
+                record: RecordSender::disabled(),
+            },
+            8,
+        );
+        (queue, shared, sent)
+    }
+
+    #[test]
+    fn where_sends_never_wait_a_command_leaves_from_the_caller_at_once() {
+        // No link thread runs: only the caller can have sent it.
+        let (queue, _shared, sent) = link_over(true);
+        assert!(queue.try_send(numbered(1)));
+        assert_eq!(*sent.lock().unwrap(), [1]);
+    }
+
+    #[test]
+    fn where_a_send_may_wait_the_command_waits_for_the_link_thread() {
+        let (queue, shared, sent) = link_over(false);
+        assert!(queue.try_send(numbered(1)));
+        assert!(
+            sent.lock().unwrap().is_empty(),
+            "the control thread sent it itself"
+        );
+        let thread = std::thread::spawn(move || link_loop(&shared));
+        drop(queue);
+        let (count, _) = thread.join().unwrap();
+        assert_eq!(count, 1);
+        assert_eq!(*sent.lock().unwrap(), [1]);
+    }
+
+    #[test]
+    fn commands_queued_while_the_link_thread_is_busy_leave_before_the_next() {
+        let (queue, shared, sent) = link_over(true);
+        {
+            // The link thread at work: the caller cannot take the link and queues instead.
+            let _busy = shared.lock();
+            assert!(queue.try_send(numbered(1)));
+            assert!(queue.try_send(numbered(2)));
+        }
+        assert!(sent.lock().unwrap().is_empty());
+        assert!(queue.try_send(numbered(3)));
+        assert_eq!(*sent.lock().unwrap(), [1, 2, 3]);
     }
 }

@@ -32,7 +32,6 @@ use wire::{Clock as _, MonotonicClock};
 
 use self::control::{Display, Rates, Shown};
 use self::input::InputSource;
-use self::link::{CommandQueue, Doorbell};
 use self::outputs::Outputs;
 use self::sim::{SimThread, TruthTail};
 use self::status::{Status, status_line};
@@ -230,27 +229,30 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
         ));
     }
 
-    let doorbell = Arc::new(Doorbell::new());
-    let (cmd_tx, cmd_rx) = CommandQueue::new(64, doorbell.clone());
     let (tel_tx, tel_rx) = sync_channel::<(u64, Telemetry)>(256);
     let (status_tx, status_rx) = sync_channel::<Status>(8);
     let quit = Arc::new(AtomicBool::new(false));
     let wire_latency = Arc::new(Mutex::new(Samples::new(1 << 17)));
     let telemetry_count = Arc::new(AtomicU64::new(0));
 
-    let link_thread = {
-        let wire = wire_latency.clone();
-        let count = telemetry_count.clone();
-        let record = record.clone();
-        std::thread::Builder::new()
-            .name("vcr-link".into())
-            .spawn(move || {
-                crate::rt::precise_timers();
-                link::link_loop(
-                    transport, reopen, clock, cmd_rx, &doorbell, tel_tx, wire, count, &record,
-                )
-            })?
-    };
+    let (cmd_tx, shared_link) = link::link(
+        transport,
+        link::Ends {
+            reopen,
+            clock,
+            telemetry: tel_tx,
+            wire: wire_latency.clone(),
+            count: telemetry_count.clone(),
+            record: record.clone(),
+        },
+        64,
+    );
+    let link_thread = std::thread::Builder::new()
+        .name("vcr-link".into())
+        .spawn(move || {
+            crate::rt::precise_timers();
+            link::link_loop(&shared_link)
+        })?;
     let input_done = Arc::new(AtomicBool::new(false));
     let input_thread = {
         let quit = quit.clone();
