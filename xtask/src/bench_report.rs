@@ -193,16 +193,19 @@ fn bench_table(m: &BTreeMap<String, Measured>) -> String {
     o
 }
 
-/// One `vcrd run --sim` with this control-wait setting (and SCHED_FIFO at priority 50 with
-/// `fifo`, where permitted): its summary, and whether FIFO was refused.
+/// One `vcrd run --sim` with this control-wait setting and spin margin (and SCHED_FIFO at
+/// priority 50 with `fifo`, where permitted): its summary, and whether FIFO was refused.
 fn daemon_run(
     root: &Path,
-    wait: &str,
+    (wait, margin_us): (&str, u32),
     fifo: bool,
     seconds: u32,
 ) -> anyhow::Result<(serde_json::Value, bool)> {
-    let config = std::env::temp_dir().join(format!("vcr-bench-{wait}.toml"));
-    std::fs::write(&config, format!("[control]\nwait = \"{wait}\"\n"))?;
+    let config = std::env::temp_dir().join(format!("vcr-bench-{wait}-{margin_us}.toml"));
+    std::fs::write(
+        &config,
+        format!("[control]\nwait = \"{wait}\"\nspin_margin_us = {margin_us}\n"),
+    )?;
     let mut cmd = Command::new(root.join("target/release/vcrd"));
     cmd.args(["run", "--sim", "--no-live", "--no-record", "--duration"])
         .arg(seconds.to_string())
@@ -232,12 +235,25 @@ fn cpu_table(root: &Path, seconds: u32, rounds: usize) -> anyhow::Result<String>
     );
     // Alternating, so that a change in the machine's load shows in both.
     for round in 1..=rounds {
-        for (wait, fifo) in [("spin", false), ("sleep", false), ("sleep", true)] {
-            let (v, refused) = daemon_run(root, wait, fifo, seconds)?;
+        // The default margin (50 µs) with and without FIFO, and the margins either side of it:
+        // what spinning longer before each deadline buys and costs.
+        for (wait, margin_us, fifo) in [
+            ("spin", 50, false),
+            ("sleep", 50, false),
+            ("sleep", 50, true),
+            ("sleep", 0, false),
+            ("sleep", 100, false),
+        ] {
+            let (v, refused) = daemon_run(root, (wait, margin_us), fifo, seconds)?;
+            let wait = if wait == "sleep" {
+                format!("`sleep`, margin {margin_us} µs")
+            } else {
+                format!("`{wait}`")
+            };
             let label = match (fifo, refused) {
-                (false, _) => format!("`{wait}`"),
-                (true, false) => format!("`{wait}`, SCHED_FIFO 50"),
-                (true, true) => format!("`{wait}` (SCHED_FIFO refused)"),
+                (false, _) => wait,
+                (true, false) => format!("{wait}, SCHED_FIFO 50"),
+                (true, true) => format!("{wait} (SCHED_FIFO refused)"),
             };
             let cpu = |t: &str| v["cpu_percent"][t].as_f64().unwrap_or(0.0);
             let late = |k: usize| v["tick_lateness_us"][k].as_f64().unwrap_or(f64::NAN);
@@ -296,8 +312,9 @@ pub fn bench_report(root: &Path) -> anyhow::Result<()> {
     doc.push_str(
         "## The daemon's CPU at 500 Hz\n\n\
          `vcrd run --sim --no-live --no-record --duration 20` (release), UDP link, no window, with \
-         `[control] wait` set each way in turn, and the sleeping loop once more under SCHED_FIFO \
-         (`--rt-priority 50`); CPU is each thread's share of one core from \
+         `[control] wait` set each way in turn, the sleeping loop once more under SCHED_FIFO \
+         (`--rt-priority 50`), and then with `spin_margin_us` (how long before each deadline \
+         the sleeping loop wakes and spins) at 0 and 100 µs besides the default 50; CPU is each thread's share of one core from \
          `/proc/self/task` (the run summary's `cpu_percent`). `vcr-sim` is the built-in simulated \
          robot, which runs beside the daemon on its own thread.\n\n",
     );
