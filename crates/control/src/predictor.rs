@@ -52,8 +52,10 @@ const UNCERTAINTY_WEIGHT: f64 = 0.02;
 /// Online estimate of the link delays and the robot's clock offset.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct DelayEstimator {
+    /// The recent exchanges: round trip, and each direction's delay as the two clocks read
+    /// it (offset included).
     #[serde(skip)]
-    window: VecDeque<(f64, f64)>,
+    window: VecDeque<Exchange>,
     /// The robot's clock minus the daemon's when both keep one time (PTP, GPS): used as is.
     /// A symmetric exchange cannot tell the offset from a difference between the two
     /// directions' delays (NTP's limit), so where the clocks are synchronized this is better.
@@ -80,19 +82,23 @@ impl DelayEstimator {
         if rtt < 0.0 {
             return;
         }
-        let offset = ((t2 - t1) + (t3 - t4)) / 2.0;
         if self.window.len() == DELAY_WINDOW {
             self.window.pop_front();
         }
-        self.window.push_back((rtt, offset));
-        // Offset from the least-delayed sample (least disturbed by queueing); delay as the mean.
-        let best = self.known_offset_us.unwrap_or_else(|| {
-            self.window
-                .iter()
-                .min_by(|a, b| a.0.total_cmp(&b.0))
-                .map_or(offset, |s| s.1)
+        self.window.push_back(Exchange {
+            round_trip_us: rtt,
+            up_read_us: t2 - t1,
+            down_read_us: t4 - t3,
         });
-        let mean_rtt = self.window.iter().map(|s| s.0).sum::<f64>() / self.window.len() as f64;
+        let best = self
+            .known_offset_us
+            .unwrap_or_else(|| self.median_offset_us());
+        let mean_rtt = self
+            .window
+            .iter()
+            .map(|s| s.round_trip_us)
+            .sum::<f64>()
+            / self.window.len() as f64;
         self.offset_us = Some(best);
         self.round_trip_us = Some(mean_rtt);
         // With the offset known, each direction follows; clamp against a poor early offset.
@@ -102,6 +108,48 @@ impl DelayEstimator {
         self.uplink_us = ewma(self.uplink_us, up);
         self.downlink_us = ewma(self.downlink_us, rtt - up);
         self.active_age_us = ewma(self.active_age_us, ((t3 - t1) - best).max(0.0));
+    }
+
+    /// The offset that splits the typical exchange evenly: half the difference of each
+    /// direction's median delay as read across the two clocks. NTP takes the offset of the
+    /// least-delayed round trip instead, which is right where queueing only ever adds delay;
+    /// on a jittery link that keeps order it is not: the least round trip pairs a lucky
+    /// downlink with an uplink that order-keeping behind 500 Hz commands holds near its
+    /// worst, and that sample's offset is several times further off than the medians' (on
+    /// ±25 ms of jitter, about 9 ms against 2 ms). Medians also ignore a queueing tail.
+    fn median_offset_us(&self) -> f64 {
+        let mut up = [0.0; DELAY_WINDOW];
+        let mut down = [0.0; DELAY_WINDOW];
+        let n = self.window.len();
+        for (k, e) in self.window.iter().enumerate() {
+            up[k] = e.up_read_us;
+            down[k] = e.down_read_us;
+        }
+        (median(&mut up[..n]) - median(&mut down[..n])) / 2.0
+    }
+}
+
+/// One exchange as the delay filter keeps it.
+#[derive(Clone, Copy, Debug)]
+struct Exchange {
+    round_trip_us: f64,
+    /// T2 − T1: the uplink plus the robot's clock offset.
+    up_read_us: f64,
+    /// T4 − T3: the downlink minus the offset.
+    down_read_us: f64,
+}
+
+/// The median of a non-empty slice (the mean of the middle two for an even length),
+/// reordering it.
+fn median(v: &mut [f64]) -> f64 {
+    let (len, mid) = (v.len(), v.len() / 2);
+    let (below, m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
+    let m = *m;
+    if len % 2 == 1 {
+        m
+    } else {
+        let lower = below.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (lower + m) / 2.0
     }
 }
 
@@ -482,5 +530,28 @@ mod tests {
         assert!((known.uplink_us.unwrap() - 120_000.0).abs() < 1.0);
         assert!((known.downlink_us.unwrap() - 80_000.0).abs() < 1.0);
         assert!((known.active_age_us.unwrap() - 127_000.0).abs() < 1.0);
+    }
+
+    #[test]
+    fn one_lucky_round_trip_does_not_move_the_offset() {
+        // Robot clock 5 s ahead; uplink 120 ms, downlink 80 ms, but one telemetry frame
+        // came through in 40 ms: the least round trip, whose own offset is 20 ms further off.
+        let mut d = DelayEstimator::default();
+        for k in 0..50u64 {
+            let t1 = 1_000_000 + k * 10_000;
+            let t2 = t1 + 120_000 + 5_000_000;
+            let t3 = t2 + 7_000;
+            let down = if k == 30 { 40_000 } else { 80_000 };
+            d.update(t1, t2, t3, t3 - 5_000_000 + down);
+        }
+        let offset = d.offset_us.unwrap();
+        assert!((offset - (5_000_000.0 + 20_000.0)).abs() < 1.0, "{offset}");
+    }
+
+    #[test]
+    fn the_median_of_odd_and_even_lengths() {
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert_eq!(median(&mut [7.0]), 7.0);
     }
 }
