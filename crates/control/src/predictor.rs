@@ -93,12 +93,8 @@ impl DelayEstimator {
         let best = self
             .known_offset_us
             .unwrap_or_else(|| self.median_offset_us());
-        let mean_rtt = self
-            .window
-            .iter()
-            .map(|s| s.round_trip_us)
-            .sum::<f64>()
-            / self.window.len() as f64;
+        let mean_rtt =
+            self.window.iter().map(|s| s.round_trip_us).sum::<f64>() / self.window.len() as f64;
         self.offset_us = Some(best);
         self.round_trip_us = Some(mean_rtt);
         // With the offset known, each direction follows; clamp against a poor early offset.

@@ -358,6 +358,26 @@ fn eval_predictor_beats_the_delayed_view_by_ten_at_250_ms() {
     assert!(delayed > 10.0 * predicted, "{delayed} vs {predicted}");
 }
 
+/// The aims for the nominal machine 15 % off its model, with the robot's clock offset
+/// estimated from the exchanges (no synchronized clocks): at most 2 mm RMS at 250 ms one way
+/// and 3 mm at 1000 ms, after convergence. Simulated time, so the figures are the same on
+/// every run; the least-round-trip offset this replaced gave 4.4 and 5.1 mm.
+#[test]
+fn eval_predictor_meets_its_aims_with_the_clock_offset_estimated() {
+    let out = vcrd(&["eval-predictor", "--json", "--delays-ms", "250,1000"]);
+    let v = json(&out);
+    let rows = v.as_array().unwrap();
+    for (delay, aim) in [(250.0, 2.0), (1000.0, 3.0)] {
+        let row = rows
+            .iter()
+            .find(|r| r["one_way_delay_ms"] == delay && r["adaptive"] == true)
+            .unwrap();
+        assert_eq!(row["clock"], "estimated");
+        let rms = row["predicted_rms_mm"].as_f64().unwrap();
+        assert!(rms <= aim, "{rms} mm at {delay} ms, aim {aim} mm");
+    }
+}
+
 /// Against the detailed machine (a structure the predictor's model does not have), learning
 /// it online beats the nominal model, and with no delay the prediction is never worse than
 /// the latest telemetry, learning or not.
