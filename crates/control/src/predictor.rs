@@ -546,8 +546,13 @@ mod tests {
 
     #[test]
     fn the_median_of_odd_and_even_lengths() {
-        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
-        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
-        assert_eq!(median(&mut [7.0]), 7.0);
+        for (mut v, want) in [
+            (vec![3.0, 1.0, 2.0], 2.0),
+            (vec![4.0, 1.0, 3.0, 2.0], 2.5),
+            (vec![7.0], 7.0),
+        ] {
+            let got = median(&mut v);
+            assert!((got - want).abs() < 1e-12, "{got} != {want}");
+        }
     }
 }
