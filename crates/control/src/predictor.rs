@@ -495,17 +495,21 @@ impl Predictor {
 mod tests {
     use super::*;
 
-    #[test]
-    fn delay_estimator_recovers_asymmetric_delays_and_offset() {
-        let mut d = DelayEstimator::default();
-        // Robot clock 5 s ahead; uplink 120 ms, downlink 80 ms, robot holds 7 ms.
+    /// 50 exchanges 10 ms apart with the robot's clock 5 s ahead: uplink 120 ms, the robot
+    /// holding 7 ms, and the downlink `down_us(k)` for exchange `k`.
+    fn exchanges(d: &mut DelayEstimator, down_us: impl Fn(u64) -> u64) {
         for k in 0..50u64 {
             let t1 = 1_000_000 + k * 10_000;
             let t2 = t1 + 120_000 + 5_000_000;
             let t3 = t2 + 7_000;
-            let t4 = t3 - 5_000_000 + 80_000;
-            d.update(t1, t2, t3, t4);
+            d.update(t1, t2, t3, t3 - 5_000_000 + down_us(k));
         }
+    }
+
+    #[test]
+    fn delay_estimator_recovers_asymmetric_delays_and_offset() {
+        let mut d = DelayEstimator::default();
+        exchanges(&mut d, |_| 80_000);
         assert!((d.round_trip_us.unwrap() - 200_000.0).abs() < 1.0);
         // A symmetric-exchange offset absorbs half the asymmetry: NTP's known limit.
         let offset = d.offset_us.unwrap();
@@ -517,12 +521,7 @@ mod tests {
             known_offset_us: Some(5_000_000.0),
             ..DelayEstimator::default()
         };
-        for k in 0..50u64 {
-            let t1 = 1_000_000 + k * 10_000;
-            let t2 = t1 + 120_000 + 5_000_000;
-            let t3 = t2 + 7_000;
-            known.update(t1, t2, t3, t3 - 5_000_000 + 80_000);
-        }
+        exchanges(&mut known, |_| 80_000);
         assert!((known.uplink_us.unwrap() - 120_000.0).abs() < 1.0);
         assert!((known.downlink_us.unwrap() - 80_000.0).abs() < 1.0);
         assert!((known.active_age_us.unwrap() - 127_000.0).abs() < 1.0);
@@ -530,16 +529,10 @@ mod tests {
 
     #[test]
     fn one_lucky_round_trip_does_not_move_the_offset() {
-        // Robot clock 5 s ahead; uplink 120 ms, downlink 80 ms, but one telemetry frame
-        // came through in 40 ms: the least round trip, whose own offset is 20 ms further off.
+        // One telemetry frame came through in 40 ms instead of 80: the least round trip,
+        // whose own offset is 20 ms further off than the typical exchange's.
         let mut d = DelayEstimator::default();
-        for k in 0..50u64 {
-            let t1 = 1_000_000 + k * 10_000;
-            let t2 = t1 + 120_000 + 5_000_000;
-            let t3 = t2 + 7_000;
-            let down = if k == 30 { 40_000 } else { 80_000 };
-            d.update(t1, t2, t3, t3 - 5_000_000 + down);
-        }
+        exchanges(&mut d, |k| if k == 30 { 40_000 } else { 80_000 });
         let offset = d.offset_us.unwrap();
         assert!((offset - (5_000_000.0 + 20_000.0)).abs() < 1.0, "{offset}");
     }
