@@ -64,6 +64,7 @@ pub struct ControlConfig {
     pub mode: Mode,
     pub wait: crate::rt::WaitMode,
     pub spin_margin_us: u64,
+    pub cpu_idle: crate::rt::CpuIdle,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -143,6 +144,7 @@ impl Default for ControlConfig {
             mode: Mode::Joint,
             wait: crate::rt::WaitMode::Sleep,
             spin_margin_us: 50,
+            cpu_idle: crate::rt::CpuIdle::System,
         }
     }
 }
@@ -203,6 +205,9 @@ wait = "sleep"           # "sleep": an absolute-deadline sleep to each tick (clo
                          # "spin": sleep to 300 µs before it, then yield until it (more CPU)
 spin_margin_us = 50      # with wait = "sleep": wake this early and spin the rest (the wake-up's own
                          # latency, about 50 µs on a busy machine; less under SCHED_FIFO)
+cpu_idle = "system"      # "shallow": keep the CPUs in their shallowest idle state while running
+                         # (PM QoS, /dev/cpu_dma_latency; needs root), so the sleeping loop wakes
+                         # on time; an idle CPU then polls, yielding at once to any work
 
 [link]
 transport = "sim"        # "sim" (the built-in simulated robot), "serial", "slcan", "can" or "udp"

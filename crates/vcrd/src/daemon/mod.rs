@@ -86,6 +86,8 @@ pub struct RunSummary {
     /// Each thread's share of one core while the daemon ran (`vcr-control`, `vcr-link`,
     /// `vcr-sim`, …; the main thread is `vcrd`).
     pub cpu_percent: std::collections::BTreeMap<String, f64>,
+    /// How the CPUs were let idle: `shallow` only where the PM QoS request was granted.
+    pub cpu_idle: crate::rt::CpuIdle,
     /// What the operator's window presented and how fast, where it was open.
     pub display: Option<window::DisplaySummary>,
 }
@@ -223,6 +225,17 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, &STOP).context("installing the signal handlers")?;
     }
+    // Held to the end of the run: the kernel drops the request when it is closed.
+    let idle_limit = match config.control.cpu_idle {
+        crate::rt::CpuIdle::System => None,
+        crate::rt::CpuIdle::Shallow => crate::rt::limit_idle_exit(0)
+            .map_err(|why| {
+                warn(&format!(
+                    "warning: control.cpu_idle = \"shallow\": {why}; the CPUs idle as the system has it"
+                ));
+            })
+            .ok(),
+    };
     if lock_memory && let Err(why) = crate::rt::lock_memory() {
         warn(&format!(
             "warning: --lock-memory: {why}; continuing without it"
@@ -381,6 +394,11 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
         live: live.map(|(_, s)| s),
         ros2,
         cpu_percent,
+        cpu_idle: if idle_limit.is_some() {
+            crate::rt::CpuIdle::Shallow
+        } else {
+            crate::rt::CpuIdle::System
+        },
         display,
     })
 }
