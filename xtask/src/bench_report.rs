@@ -193,19 +193,57 @@ fn bench_table(m: &BTreeMap<String, Measured>) -> String {
     o
 }
 
-/// One `vcrd run --sim` with this control-wait setting and spin margin (and SCHED_FIFO at
-/// priority 50 with `fifo`, where permitted): its summary, and whether FIFO was refused.
-fn daemon_run(
-    root: &Path,
-    (wait, margin_us): (&str, u32),
+/// How one of the report's daemon runs waits for its ticks.
+#[derive(Clone, Copy)]
+struct Waiting {
+    wait: &'static str,
+    margin_us: u32,
+    /// SCHED_FIFO at priority 50, where permitted.
     fifo: bool,
-    seconds: u32,
-) -> anyhow::Result<(serde_json::Value, bool)> {
-    let config = std::env::temp_dir().join(format!("vcr-bench-{wait}-{margin_us}.toml"));
+    cpu_idle: &'static str,
+}
+
+impl Waiting {
+    const fn new(wait: &'static str, margin_us: u32) -> Self {
+        Self {
+            wait,
+            margin_us,
+            fifo: false,
+            cpu_idle: "system",
+        }
+    }
+
+    fn label(self, fifo_refused: bool) -> String {
+        let mut l = if self.wait == "sleep" {
+            format!("`sleep`, margin {} µs", self.margin_us)
+        } else {
+            format!("`{}`", self.wait)
+        };
+        if self.cpu_idle != "system" {
+            l.push_str(&format!(", `cpu_idle = \"{}\"`", self.cpu_idle));
+        }
+        match (self.fifo, fifo_refused) {
+            (false, _) => l,
+            (true, false) => format!("{l}, SCHED_FIFO 50"),
+            (true, true) => format!("{l} (SCHED_FIFO refused)"),
+        }
+    }
+}
+
+/// One `vcrd run --sim` waiting so: its summary, and whether FIFO was refused.
+fn daemon_run(root: &Path, w: Waiting, seconds: u32) -> anyhow::Result<(serde_json::Value, bool)> {
+    let config = std::env::temp_dir().join(format!(
+        "vcr-bench-{}-{}-{}.toml",
+        w.wait, w.margin_us, w.cpu_idle
+    ));
     std::fs::write(
         &config,
-        format!("[control]\nwait = \"{wait}\"\nspin_margin_us = {margin_us}\n"),
+        format!(
+            "[control]\nwait = \"{}\"\nspin_margin_us = {}\ncpu_idle = \"{}\"\n",
+            w.wait, w.margin_us, w.cpu_idle
+        ),
     )?;
+    let fifo = w.fifo;
     let mut cmd = Command::new(root.join("target/release/vcrd"));
     cmd.args(["run", "--sim", "--no-live", "--no-record", "--duration"])
         .arg(seconds.to_string())
@@ -231,30 +269,28 @@ fn cpu_table(root: &Path, seconds: u32, rounds: usize) -> anyhow::Result<String>
         bail!("building vcrd failed");
     }
     let mut o = String::from(
-        "| run | control.wait | tick lateness p50 / p99 / max (µs) | vcr-control | vcr-link | vcr-input | main | daemon total | vcr-sim (the simulated robot) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+        "| run | waiting | tick lateness p50 / p99 / max (µs) | vcr-control | vcr-link | vcr-input | main | daemon total | vcr-sim (the simulated robot) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
     );
     // Alternating, so that a change in the machine's load shows in both.
     for round in 1..=rounds {
         // The default margin (50 µs) with and without FIFO, and the margins either side of it:
         // what spinning longer before each deadline buys and costs.
-        for (wait, margin_us, fifo) in [
-            ("spin", 50, false),
-            ("sleep", 50, false),
-            ("sleep", 50, true),
-            ("sleep", 0, false),
-            ("sleep", 100, false),
+        for w in [
+            Waiting::new("spin", 50),
+            Waiting::new("sleep", 50),
+            Waiting {
+                fifo: true,
+                ..Waiting::new("sleep", 50)
+            },
+            Waiting::new("sleep", 0),
+            Waiting::new("sleep", 100),
+            Waiting {
+                cpu_idle: "shallow",
+                ..Waiting::new("sleep", 50)
+            },
         ] {
-            let (v, refused) = daemon_run(root, (wait, margin_us), fifo, seconds)?;
-            let wait = if wait == "sleep" {
-                format!("`sleep`, margin {margin_us} µs")
-            } else {
-                format!("`{wait}`")
-            };
-            let label = match (fifo, refused) {
-                (false, _) => wait,
-                (true, false) => format!("{wait}, SCHED_FIFO 50"),
-                (true, true) => format!("{wait} (SCHED_FIFO refused)"),
-            };
+            let (v, refused) = daemon_run(root, w, seconds)?;
+            let label = w.label(refused);
             let cpu = |t: &str| v["cpu_percent"][t].as_f64().unwrap_or(0.0);
             let late = |k: usize| v["tick_lateness_us"][k].as_f64().unwrap_or(f64::NAN);
             let total = cpu("vcr-control") + cpu("vcr-link") + cpu("vcr-input") + cpu("vcrd");
@@ -313,8 +349,10 @@ pub fn bench_report(root: &Path) -> anyhow::Result<()> {
         "## The daemon's CPU at 500 Hz\n\n\
          `vcrd run --sim --no-live --no-record --duration 20` (release), UDP link, no window, with \
          `[control] wait` set each way in turn, the sleeping loop once more under SCHED_FIFO \
-         (`--rt-priority 50`), and then with `spin_margin_us` (how long before each deadline \
-         the sleeping loop wakes and spins) at 0 and 100 µs besides the default 50; CPU is each thread's share of one core from \
+         (`--rt-priority 50`), then with `spin_margin_us` (how long before each deadline \
+         the sleeping loop wakes and spins) at 0 and 100 µs besides the default 50, and last with \
+         `cpu_idle = \"shallow\"` (a PM QoS request that keeps idle CPUs polling rather than \
+         halting, so a sleeping thread wakes on time); CPU is each thread's share of one core from \
          `/proc/self/task` (the run summary's `cpu_percent`). `vcr-sim` is the built-in simulated \
          robot, which runs beside the daemon on its own thread.\n\n",
     );

@@ -335,7 +335,11 @@ mod tests {
                 if let Some(held) = idle_exit_target_us() {
                     assert_eq!(held, 0);
                     drop(limit);
-                    assert_ne!(idle_exit_target_us(), Some(0), "the request outlived its file");
+                    assert_ne!(
+                        idle_exit_target_us(),
+                        Some(0),
+                        "the request outlived its file"
+                    );
                 }
             }
             // Without the permission (not root), the error names the device.
