@@ -87,7 +87,8 @@ pub enum CpuIdle {
     /// and held while the daemon runs), so that a sleeping control thread wakes without a
     /// deep idle state's exit latency (or, in a virtual machine, the host's wake-up of a
     /// halted vCPU). An idle CPU then polls: it gives way at once to any work, the
-    /// renderer's included, but draws more power.
+    /// renderer's included, but draws more power, and in a virtual machine a vCPU that never
+    /// halts may be preempted by its host for a whole scheduling slice (100 ms measured).
     Shallow,
 }
 
