@@ -1,7 +1,8 @@
 //! The operator's window, end to end under Xvfb with lavapipe: a run driven by a script whose
 //! last presented frame matches the golden image and what an independent X client grabs from
 //! the screen; the E-STOP key, pressed through XTEST, latching the e-stop against the
-//! simulated robot; and a recording played in the window.
+//! simulated robot; a recording played in the window; and the scripted run on a Wayland
+//! compositor (Weston, headless) matching the same reference.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -10,7 +11,7 @@ mod support;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use support::{Daemon, Xvfb, one_at_a_time, python_with};
+use support::{Daemon, Weston, Xvfb, one_at_a_time, python_with};
 
 /// Mean FLIP between the run's last frame and its reference, and between it and the X screen.
 /// Set by measurement: runs of this scripted motion differ in the HUD's live numbers (delays,
@@ -49,16 +50,9 @@ fn sim_run(extra: &[&str], display: Option<&str>) -> Daemon {
     Daemon::start_on(&args, display)
 }
 
-fn setup() -> Option<(Xvfb, String)> {
-    let python = python_with("Xlib", "python-xlib")?;
-    Some((Xvfb::start(1280, 720)?, python))
-}
-
-#[test]
-fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_the_same() {
-    let _one = one_at_a_time();
-    let Some((x, python)) = setup() else { return };
-    let dir = tempfile_dir("window_run");
+/// The scripted run's configuration, written into `dir`: the script, a link without jitter
+/// or loss, the side camera.
+fn scripted_config(dir: &Path) -> PathBuf {
     let config = dir.join("run.toml");
     let script =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/window_script.toml");
@@ -69,6 +63,20 @@ fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_th
         ),
     )
     .unwrap();
+    config
+}
+
+fn setup() -> Option<(Xvfb, String)> {
+    let python = python_with("Xlib", "python-xlib")?;
+    Some((Xvfb::start(1280, 720)?, python))
+}
+
+#[test]
+fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_the_same() {
+    let _one = one_at_a_time();
+    let Some((x, python)) = setup() else { return };
+    let dir = tempfile_dir("window_run");
+    let config = scripted_config(&dir);
     let shot = dir.join("last.png");
     let daemon = sim_run(
         &[
@@ -111,6 +119,38 @@ fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_th
         seen <= RUN_FLIP,
         "the X screen shows something else: mean FLIP {seen}"
     );
+}
+
+/// The same scripted run on a Wayland compositor (Weston, headless) instead of X: the window
+/// opens there, says so, presents, and its last frame matches the same reference.
+#[test]
+fn on_wayland_the_window_shows_the_scripted_run_as_on_x() {
+    let _one = one_at_a_time();
+    let Some(weston) = Weston::start(1280, 720) else {
+        return;
+    };
+    let dir = tempfile_dir("window_wayland");
+    let config = scripted_config(&dir);
+    let shot = dir.join("last.png");
+    let mut args = vec!["run", "--sim", "--no-live", "--no-record"];
+    args.extend_from_slice(&[
+        "--config",
+        config.to_str().unwrap(),
+        "--duration",
+        "6",
+        "--screenshot",
+        shot.to_str().unwrap(),
+    ]);
+    let summary = Daemon::start_with_env(&args, &weston.env()).finished();
+    let display = &summary["display"];
+    assert_eq!(display["backend"], "wayland", "{display}");
+    assert!(
+        display["frames_presented"].as_u64().unwrap() > 10,
+        "{display}"
+    );
+    let mean = vcr_tests::golden::compare(&golden_dir(), "window_run", &png(&shot), RUN_FLIP)
+        .unwrap_or_else(|e| panic!("{e}"));
+    eprintln!("mean FLIP against the X run's reference: {mean}");
 }
 
 #[test]

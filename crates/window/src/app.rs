@@ -79,6 +79,7 @@ struct App {
     fps: f64,
     last_tick: Option<TickRecord>,
     refresh_hz: Option<f64>,
+    backend: &'static str,
 }
 
 fn event_loop() -> Result<EventLoop<Wake>, WindowError> {
@@ -142,6 +143,7 @@ pub fn run(
         fps: 0.0,
         last_tick: None,
         refresh_hz: None,
+        backend: "",
     };
     app.keys = match app.input.as_ref().filter(|i| i.keyboard.is_some()) {
         Some(sink) => Some(KeySampler::start(sink.clone())?),
@@ -562,6 +564,7 @@ impl App {
     fn finish(self) -> Result<DisplaySummary, WindowError> {
         let mut summary = self.stats.summary();
         summary.refresh_hz = self.refresh_hz;
+        summary.backend = self.backend.to_owned();
         if let Some(gpu) = &self.gpu {
             summary.adapter = gpu.station.renderer.adapter_info().name.clone();
             summary.present_mode = format!("{:?}", gpu.config.present_mode);
@@ -622,6 +625,12 @@ impl ApplicationHandler<Wake> for App {
         }
         match open_gpu(event_loop, &self.options) {
             Ok(gpu) => {
+                use winit::platform::wayland::ActiveEventLoopExtWayland as _;
+                self.backend = if event_loop.is_wayland() {
+                    "wayland"
+                } else {
+                    "x11"
+                };
                 self.refresh_hz = gpu
                     .window
                     .current_monitor()

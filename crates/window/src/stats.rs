@@ -22,6 +22,8 @@ pub struct DisplaySummary {
     pub msaa_samples: u32,
     /// The monitor's refresh rate, where the display says it.
     pub refresh_hz: Option<f64>,
+    /// The display server the window opened on: `wayland` or `x11`.
+    pub backend: String,
     pub screenshot: Option<String>,
 }
 

@@ -44,10 +44,19 @@ impl Daemon {
 
     /// `vcrd` with these arguments, on the X display `display` where one is given.
     pub fn start_on(args: &[&str], display: Option<&str>) -> Self {
+        let env: Vec<(&str, String)> = display
+            .map(|d| ("DISPLAY", d.to_owned()))
+            .into_iter()
+            .collect();
+        Self::start_with_env(args, &env)
+    }
+
+    /// `vcrd` with these arguments and no display but what `env` sets.
+    pub fn start_with_env(args: &[&str], env: &[(&str, String)]) -> Self {
         let mut command = Command::new(env!("CARGO_BIN_EXE_vcrd"));
         command.env_remove("DISPLAY").env_remove("WAYLAND_DISPLAY");
-        if let Some(d) = display {
-            command.env("DISPLAY", d);
+        for (k, v) in env {
+            command.env(k, v);
         }
         let mut child = command
             .args(args)
@@ -256,5 +265,83 @@ impl Xvfb {
             let _ = child.wait();
         }
         panic!("no free X display in :64..:128");
+    }
+}
+
+/// A headless Wayland compositor (Weston's headless backend) with its own runtime folder, for
+/// the time it is held; `None` (with a note) where Weston is not installed, a failure where
+/// `VCR_REQUIRE_CLIENTS=1` (set by CI).
+pub struct Weston {
+    child: Child,
+    runtime_dir: std::path::PathBuf,
+}
+
+impl Drop for Weston {
+    fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_dir_all(&self.runtime_dir);
+    }
+}
+
+impl Weston {
+    const SOCKET: &'static str = "wayland-vcr-test";
+
+    pub fn start(width: u32, height: u32) -> Option<Self> {
+        use std::os::unix::fs::PermissionsExt as _;
+        let runtime_dir = std::env::temp_dir().join(format!("vcr-weston-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&runtime_dir);
+        std::fs::create_dir_all(&runtime_dir).unwrap();
+        // Wayland clients refuse a runtime folder that others may read.
+        std::fs::set_permissions(&runtime_dir, std::fs::Permissions::from_mode(0o700)).unwrap();
+        let spawned = Command::new("weston")
+            .args([
+                "--backend=headless-backend.so",
+                &format!("--socket={}", Self::SOCKET),
+                &format!("--width={width}"),
+                &format!("--height={height}"),
+                "--idle-time=0",
+            ])
+            .env("XDG_RUNTIME_DIR", &runtime_dir)
+            .env_remove("DISPLAY")
+            .env_remove("WAYLAND_DISPLAY")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn();
+        let mut child = match spawned {
+            Ok(c) => c,
+            Err(e) => {
+                let _ = std::fs::remove_dir_all(&runtime_dir);
+                assert!(
+                    std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
+                    "Weston is required (VCR_REQUIRE_CLIENTS is set): {e}"
+                );
+                eprintln!("skipped: no Weston ({e}; apt-get install weston)");
+                return None;
+            }
+        };
+        // Up once its socket exists.
+        let socket = runtime_dir.join(Self::SOCKET);
+        let deadline = Instant::now() + HANG_GUARD;
+        while Instant::now() < deadline {
+            if socket.exists() {
+                return Some(Self { child, runtime_dir });
+            }
+            if let Some(status) = child.try_wait().unwrap() {
+                panic!("weston exited before its socket appeared: {status}");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        panic!("weston's socket did not appear within {HANG_GUARD:?}");
+    }
+
+    /// What a client needs to find the compositor.
+    pub fn env(&self) -> Vec<(&'static str, String)> {
+        vec![
+            ("WAYLAND_DISPLAY", Self::SOCKET.to_owned()),
+            ("XDG_RUNTIME_DIR", self.runtime_dir.display().to_string()),
+        ]
     }
 }
