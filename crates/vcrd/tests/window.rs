@@ -50,9 +50,10 @@ fn sim_run(extra: &[&str], display: Option<&str>) -> Daemon {
     Daemon::start_on(&args, display)
 }
 
-/// The scripted run's configuration, written into `dir`: the script, a link without jitter
-/// or loss, the side camera.
-fn scripted_config(dir: &Path) -> PathBuf {
+/// The scripted run, six seconds on the display `env` names, its configuration (the script,
+/// a link without jitter or loss, the side camera) and last frame in `dir`: the daemon, and
+/// where its screenshot will be.
+fn scripted_run(dir: &Path, env: &[(&str, String)]) -> (Daemon, PathBuf) {
     let config = dir.join("run.toml");
     let script =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/window_script.toml");
@@ -63,7 +64,20 @@ fn scripted_config(dir: &Path) -> PathBuf {
         ),
     )
     .unwrap();
-    config
+    let shot = dir.join("last.png");
+    let args = [
+        "run",
+        "--sim",
+        "--no-live",
+        "--no-record",
+        "--config",
+        config.to_str().unwrap(),
+        "--duration",
+        "6",
+        "--screenshot",
+        shot.to_str().unwrap(),
+    ];
+    (Daemon::start_with_env(&args, env), shot)
 }
 
 fn setup() -> Option<(Xvfb, String)> {
@@ -76,19 +90,7 @@ fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_th
     let _one = one_at_a_time();
     let Some((x, python)) = setup() else { return };
     let dir = tempfile_dir("window_run");
-    let config = scripted_config(&dir);
-    let shot = dir.join("last.png");
-    let daemon = sim_run(
-        &[
-            "--config",
-            config.to_str().unwrap(),
-            "--duration",
-            "6",
-            "--screenshot",
-            shot.to_str().unwrap(),
-        ],
-        Some(&x.display),
-    );
+    let (daemon, shot) = scripted_run(&dir, &[("DISPLAY", x.display.clone())]);
     // The script has moved and let go by 2.5 s; the machine has followed by 4.5 s.
     daemon.wait_running(4.5);
     let grab = dir.join("grab.png");
@@ -129,19 +131,8 @@ fn on_wayland_the_window_shows_the_scripted_run_as_on_x() {
     let Some(weston) = Weston::start(1280, 720) else {
         return;
     };
-    let dir = tempfile_dir("window_wayland");
-    let config = scripted_config(&dir);
-    let shot = dir.join("last.png");
-    let mut args = vec!["run", "--sim", "--no-live", "--no-record"];
-    args.extend_from_slice(&[
-        "--config",
-        config.to_str().unwrap(),
-        "--duration",
-        "6",
-        "--screenshot",
-        shot.to_str().unwrap(),
-    ]);
-    let summary = Daemon::start_with_env(&args, &weston.env()).finished();
+    let (daemon, shot) = scripted_run(&tempfile_dir("window_wayland"), &weston.env());
+    let summary = daemon.finished();
     let display = &summary["display"];
     assert_eq!(display["backend"], "wayland", "{display}");
     assert!(

@@ -187,14 +187,18 @@ pub struct Xvfb {
     pub display: String,
 }
 
+/// Ends a display server with SIGTERM, so that it removes its lock file and socket (SIGKILL
+/// leaves them behind, and after enough runs no display looks free).
+fn terminate(child: &mut Child) {
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let _ = child.wait();
+}
+
 impl Drop for Xvfb {
     fn drop(&mut self) {
-        // SIGTERM, so that it removes its lock file and socket (SIGKILL leaves them behind,
-        // and after enough runs no display looks free).
-        let _ = Command::new("kill")
-            .args(["-TERM", &self.child.id().to_string()])
-            .status();
-        let _ = self.child.wait();
+        terminate(&mut self.child);
     }
 }
 
@@ -278,10 +282,7 @@ pub struct Weston {
 
 impl Drop for Weston {
     fn drop(&mut self) {
-        let _ = Command::new("kill")
-            .args(["-TERM", &self.child.id().to_string()])
-            .status();
-        let _ = self.child.wait();
+        terminate(&mut self.child);
         let _ = std::fs::remove_dir_all(&self.runtime_dir);
     }
 }
