@@ -187,6 +187,22 @@ pub struct Xvfb {
     pub display: String,
 }
 
+/// Starts a display server quietly; `None` (with a note) where `program` is not installed, a
+/// failure where `VCR_REQUIRE_CLIENTS=1` (set by CI).
+fn spawn_server(command: &mut Command, program: &str, package: &str) -> Option<Child> {
+    match command.stdout(Stdio::null()).stderr(Stdio::null()).spawn() {
+        Ok(c) => Some(c),
+        Err(e) => {
+            assert!(
+                std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
+                "{program} is required (VCR_REQUIRE_CLIENTS is set): {e}"
+            );
+            eprintln!("skipped: no {program} ({e}; apt-get install {package})");
+            None
+        }
+    }
+}
+
 /// Ends a display server with SIGTERM, so that it removes its lock file and socket (SIGKILL
 /// leaves them behind, and after enough runs no display looks free).
 fn terminate(child: &mut Child) {
@@ -222,29 +238,16 @@ impl Xvfb {
                 continue;
             }
             let _ = std::fs::remove_file(format!("/tmp/.X11-unix/X{n}"));
-            let spawned = Command::new("Xvfb")
-                .args([
-                    &format!(":{n}"),
-                    "-screen",
-                    "0",
-                    &format!("{width}x{height}x24"),
-                    "-nolisten",
-                    "tcp",
-                ])
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn();
-            let mut child = match spawned {
-                Ok(c) => c,
-                Err(e) => {
-                    assert!(
-                        std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
-                        "Xvfb is required (VCR_REQUIRE_CLIENTS is set): {e}"
-                    );
-                    eprintln!("skipped: no Xvfb ({e}; apt-get install xvfb)");
-                    return None;
-                }
-            };
+            let mut spawned = Command::new("Xvfb");
+            spawned.args([
+                &format!(":{n}"),
+                "-screen",
+                "0",
+                &format!("{width}x{height}x24"),
+                "-nolisten",
+                "tcp",
+            ]);
+            let mut child = spawn_server(&mut spawned, "Xvfb", "xvfb")?;
             // Up once its lock names it and its socket exists; taken by another server if it
             // exits first.
             let socket = std::path::PathBuf::from(format!("/tmp/.X11-unix/X{n}"));
@@ -297,7 +300,8 @@ impl Weston {
         std::fs::create_dir_all(&runtime_dir).unwrap();
         // Wayland clients refuse a runtime folder that others may read.
         std::fs::set_permissions(&runtime_dir, std::fs::Permissions::from_mode(0o700)).unwrap();
-        let spawned = Command::new("weston")
+        let mut spawned = Command::new("weston");
+        spawned
             .args([
                 "--backend=headless-backend.so",
                 &format!("--socket={}", Self::SOCKET),
@@ -307,21 +311,10 @@ impl Weston {
             ])
             .env("XDG_RUNTIME_DIR", &runtime_dir)
             .env_remove("DISPLAY")
-            .env_remove("WAYLAND_DISPLAY")
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn();
-        let mut child = match spawned {
-            Ok(c) => c,
-            Err(e) => {
-                let _ = std::fs::remove_dir_all(&runtime_dir);
-                assert!(
-                    std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
-                    "Weston is required (VCR_REQUIRE_CLIENTS is set): {e}"
-                );
-                eprintln!("skipped: no Weston ({e}; apt-get install weston)");
-                return None;
-            }
+            .env_remove("WAYLAND_DISPLAY");
+        let Some(mut child) = spawn_server(&mut spawned, "weston", "weston") else {
+            let _ = std::fs::remove_dir_all(&runtime_dir);
+            return None;
         };
         // Up once its socket exists.
         let socket = runtime_dir.join(Self::SOCKET);
