@@ -287,15 +287,20 @@ mod tests {
         last_err
     }
 
+    /// `p` with every cylinder axis's flow gain set to `flow_gain` and its valve lag scaled.
+    fn axes_changed(mut p: Params, flow_gain: f64, lag_factor: f64) -> Params {
+        for a in &mut p.axes {
+            a.flow_gain = flow_gain;
+            a.valve_lag_s *= lag_factor;
+        }
+        p
+    }
+
     #[test]
     fn it_learns_a_slower_machine_and_stays_within_bounds() {
         let robot = Robot::builtin().unwrap();
         let nominal = Params::nominal(&robot);
-        let mut real = nominal;
-        for a in &mut real.axes {
-            a.flow_gain = 0.75;
-            a.valve_lag_s *= 1.4;
-        }
+        let mut real = axes_changed(nominal, 0.75, 1.4);
         real.swing.flow_gain = 0.8;
         let mut id = Identifier::new(nominal);
         let (learnt, nominal_err) = drive(&real, &mut id, 40.0, &nominal);
@@ -320,15 +325,8 @@ mod tests {
     fn it_follows_a_change_of_the_machine() {
         let robot = Robot::builtin().unwrap();
         let nominal = Params::nominal(&robot);
-        let mut before = nominal;
-        for a in &mut before.axes {
-            a.flow_gain = 0.9;
-        }
-        let mut after = nominal;
-        for a in &mut after.axes {
-            a.flow_gain = 0.6;
-            a.valve_lag_s *= 1.3;
-        }
+        let before = axes_changed(nominal, 0.9, 1.0);
+        let after = axes_changed(nominal, 0.6, 1.3);
         let mut id = Identifier::new(nominal);
         drive(&before, &mut id, 30.0, &nominal);
         let was = id.estimates().axes[0].flow_gain;
