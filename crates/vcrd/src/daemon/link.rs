@@ -67,13 +67,13 @@ pub fn open_link(c: &Config, clock: MonotonicClock) -> anyhow::Result<Box<dyn Tr
 /// the socket and the queue together instead of polling the queue. Ringing is one
 /// non-blocking write: it never blocks the control thread.
 #[derive(Debug)]
-pub struct Doorbell {
+struct Doorbell {
     #[cfg(target_os = "linux")]
     fd: Option<nix::sys::eventfd::EventFd>,
 }
 
 impl Doorbell {
-    pub fn new() -> Self {
+    fn new() -> Self {
         Self {
             #[cfg(target_os = "linux")]
             fd: nix::sys::eventfd::EventFd::from_value_and_flags(
@@ -85,7 +85,7 @@ impl Doorbell {
         }
     }
 
-    pub fn ring(&self) {
+    fn ring(&self) {
         #[cfg(target_os = "linux")]
         if let Some(fd) = &self.fd {
             let _ = fd.write(1);
@@ -125,12 +125,6 @@ impl Doorbell {
     #[cfg(not(target_os = "linux"))]
     fn wait<F>(&self, _link: Option<F>, _timeout: Duration) -> bool {
         false
-    }
-}
-
-impl Default for Doorbell {
-    fn default() -> Self {
-        Self::new()
     }
 }
 
@@ -222,6 +216,9 @@ struct Link {
     reopens: u64,
     write_errors: u64,
     reported_timeout: bool,
+    /// Reports for stderr, printed by the link thread after it lets go of the link: a failed
+    /// send may happen on the control thread, which never writes to a stream.
+    notes: Vec<String>,
     clock: MonotonicClock,
     telemetry: SyncSender<(u64, Telemetry)>,
     wire: Arc<Mutex<Samples>>,
@@ -231,6 +228,15 @@ struct Link {
     reported: bool,
     last_send_us: Option<u64>,
     heartbeat_seq: u32,
+}
+
+/// What one look at the link found.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Received {
+    Message,
+    Nothing,
+    /// The device failed: the link thread waits a little before it looks again.
+    Failed,
 }
 
 /// The protocol's heartbeat interval: something goes out at least this often.
@@ -262,6 +268,7 @@ pub fn link(
         reopens: 0,
         write_errors: 0,
         reported_timeout: false,
+        notes: Vec::new(),
         clock,
         telemetry,
         wire,
@@ -286,15 +293,15 @@ pub fn link(
 }
 
 impl Link {
+    /// Counts a failure and notes its first occurrence for stderr; writes nothing itself.
     fn report(&mut self, e: &wire::LinkError) {
         if e.is_timeout() {
             // A peer that does not read: the frame is dropped and counted, the device is fine.
             self.write_errors += 1;
             if !self.reported_timeout {
-                let _ = writeln!(
-                    std::io::stderr().lock(),
+                self.notes.push(format!(
                     "warning: link: {e}: the robot is not reading; frames are dropped and counted"
-                );
+                ));
                 self.reported_timeout = true;
             }
             return;
@@ -306,7 +313,7 @@ impl Link {
             } else {
                 ""
             };
-            let _ = writeln!(std::io::stderr().lock(), "error: link: {e}{again}");
+            self.notes.push(format!("error: link: {e}{again}"));
             self.reported = true;
         }
         let now = self.clock.now_us();
@@ -382,8 +389,8 @@ impl Link {
         }
     }
 
-    /// Takes one message off the link within `timeout`; whether one came.
-    fn receive(&mut self, timeout: Duration) -> bool {
+    /// Takes one message off the link within `timeout`.
+    fn receive(&mut self, timeout: Duration) -> Received {
         match self.transport.recv(timeout) {
             Ok(Some(m)) => {
                 if let Message::Telemetry(t) = m {
@@ -398,13 +405,12 @@ impl Link {
                         });
                     }
                 }
-                true
+                Received::Message
             }
-            Ok(None) => false,
+            Ok(None) => Received::Nothing,
             Err(e) => {
                 self.report(&e);
-                std::thread::sleep(Duration::from_millis(10));
-                false
+                Received::Failed
             }
         }
     }
@@ -450,6 +456,12 @@ impl Link {
     }
 }
 
+fn print_notes(notes: Vec<String>) {
+    for note in notes {
+        let _ = writeln!(std::io::stderr().lock(), "{note}");
+    }
+}
+
 /// Runs until the control thread has finished (its hold commands included) and hung up;
 /// returns the commands sent and the link's counters. It holds the link's lock only while it
 /// works, never while it sleeps, so that the control thread's direct sends find it free.
@@ -469,6 +481,7 @@ pub fn link_loop(shared: &Shared) -> (u64, wire::LinkStats) {
             }
             link.heartbeat();
             if !link.send_queued() {
+                print_notes(std::mem::take(&mut link.notes));
                 return (link.sent, link.record_stats());
             }
             if clock.now_us() >= next_stats_us {
@@ -488,13 +501,25 @@ pub fn link_loop(shared: &Shared) -> (u64, wire::LinkStats) {
         };
         #[cfg(not(unix))]
         let ready = shared.doorbell.wait(None, timeout);
-        let mut link = shared.lock();
-        if ready {
-            while link.receive(Duration::ZERO) {}
-        } else {
-            // Nothing to wait on together: the transport waits, and the queue is looked at
-            // every millisecond.
-            link.receive(Duration::from_millis(1));
+        let (last, notes) = {
+            let mut link = shared.lock();
+            let last = if ready {
+                let mut r = Received::Message;
+                while r == Received::Message {
+                    r = link.receive(Duration::ZERO);
+                }
+                r
+            } else {
+                // Nothing to wait on together: the transport waits, and the queue is looked at
+                // every millisecond.
+                link.receive(Duration::from_millis(1))
+            };
+            (last, std::mem::take(&mut link.notes))
+        };
+        // Both without the lock, so that the control thread's sends go on meanwhile.
+        print_notes(notes);
+        if last == Received::Failed {
+            std::thread::sleep(Duration::from_millis(10));
         }
     }
 }
@@ -508,10 +533,18 @@ mod tests {
     struct Kept {
         sent: Arc<Mutex<Vec<u32>>>,
         without_waiting: bool,
+        /// Every send fails as an unplugged device's would.
+        unplugged: bool,
     }
 
     impl Transport for Kept {
         fn send(&mut self, msg: &Message) -> Result<(), wire::LinkError> {
+            if self.unplugged {
+                return Err(wire::LinkError::Io {
+                    device: "kept".into(),
+                    source: std::io::ErrorKind::BrokenPipe.into(),
+                });
+            }
             if let Message::Heartbeat(h) = msg
                 && h.time_us == 0
             {
@@ -540,13 +573,18 @@ mod tests {
     }
 
     fn link_over(without_waiting: bool) -> (CommandQueue, Arc<Shared>, Arc<Mutex<Vec<u32>>>) {
-        let sent = Arc::new(Mutex::new(Vec::new()));
+        link_to(Kept {
+            sent: Arc::new(Mutex::new(Vec::new())),
+            without_waiting,
+            unplugged: false,
+        })
+    }
+
+    fn link_to(kept: Kept) -> (CommandQueue, Arc<Shared>, Arc<Mutex<Vec<u32>>>) {
+        let sent = kept.sent.clone();
         let (telemetry, _) = std::sync::mpsc::sync_channel(1);
         let (queue, shared) = link(
-            Box::new(Kept {
-                sent: sent.clone(),
-                without_waiting,
-            }),
+            Box::new(kept),
             Ends {
                 reopen: None,
                 clock: MonotonicClock::new(),
@@ -595,5 +633,20 @@ mod tests {
         assert!(sent.lock().unwrap().is_empty());
         assert!(queue.try_send(numbered(3)));
         assert_eq!(*sent.lock().unwrap(), [1, 2, 3]);
+    }
+
+    #[test]
+    fn a_failed_send_on_the_control_thread_is_left_for_the_link_thread_to_report() {
+        let (queue, shared, _) = link_to(Kept {
+            sent: Arc::new(Mutex::new(Vec::new())),
+            without_waiting: true,
+            unplugged: true,
+        });
+        assert!(queue.try_send(numbered(1)));
+        assert!(queue.try_send(numbered(2)));
+        // Noted once, not written: the link thread prints it once it lets go of the link.
+        let notes = shared.lock().notes.clone();
+        assert_eq!(notes.len(), 1, "{notes:?}");
+        assert!(notes[0].starts_with("error: link: kept:"), "{notes:?}");
     }
 }
