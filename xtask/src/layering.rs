@@ -135,7 +135,6 @@ pub const CONFINED: &[(&str, &[&str])] = &[
     ("ros2-client", &["ros2"]),
     ("winit", &["window"]),
     ("egui", &["window"]),
-    ("egui-wgpu", &["window"]),
     ("egui-winit", &["window"]),
     ("anyhow", &["vcrd"]),
 ];

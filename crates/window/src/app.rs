@@ -439,7 +439,7 @@ impl App {
         let mut encoder = device.create_command_encoder(&Default::default());
         let toggles = &mut self.toggles;
         let fps = self.fps;
-        let (extra, platform) = gpu.station.draw(
+        let platform = gpu.station.draw(
             &mut encoder,
             &surface_texture.texture,
             raw,
@@ -471,7 +471,7 @@ impl App {
             copy_last_frame(gpu, &mut encoder, &surface_texture.texture);
         }
         let queue = gpu.station.renderer.queue().clone();
-        queue.submit(extra.into_iter().chain([encoder.finish()]));
+        queue.submit([encoder.finish()]);
         gpu.window.pre_present_notify();
         queue.present(surface_texture);
         let present_us = self.clock.now_us();

@@ -8,6 +8,7 @@
 mod app;
 pub mod hud;
 pub mod keyboard;
+mod painter;
 mod panels;
 pub mod path;
 pub mod scene;

@@ -14,6 +14,7 @@ use render::{CameraName, ColorTarget};
 
 use crate::WindowError;
 use crate::hud;
+use crate::painter::Painter;
 use crate::panels::{self, Actions, Panels};
 use crate::path::PathTracker;
 use crate::scene::{self, Toggles};
@@ -51,7 +52,7 @@ struct CloseUp {
 pub struct Station {
     pub renderer: render::Renderer,
     pub egui_ctx: egui::Context,
-    egui_renderer: egui_wgpu::Renderer,
+    painter: Painter,
     /// egui's view of the target, and the scene's (its sRGB form).
     format: wgpu::TextureFormat,
     scene_format: wgpu::TextureFormat,
@@ -92,17 +93,7 @@ impl Station {
         // A panel's first pass only measures it (nothing is drawn): let egui run the second
         // pass in the same frame, so that even the first frame shows every panel.
         egui_ctx.options_mut(|o| o.max_passes = std::num::NonZeroUsize::MIN.saturating_add(1));
-        let mut egui_renderer = egui_wgpu::Renderer::new(
-            renderer.device(),
-            format,
-            egui_wgpu::RendererOptions {
-                msaa_samples: 1,
-                // The panels are flat colours: dithering their gradients buys nothing and
-                // costs a noise function per pixel in software rendering.
-                dithering: false,
-                ..egui_wgpu::RendererOptions::default()
-            },
-        );
+        let mut painter = Painter::new(renderer.device(), format);
         let texture = renderer.device().create_texture(&wgpu::TextureDescriptor {
             label: Some("gripper close-up"),
             size: wgpu::Extent3d {
@@ -118,11 +109,8 @@ impl Station {
             view_formats: &[],
         });
         let view = texture.create_view(&Default::default());
-        let id = egui_renderer.register_native_texture(
-            renderer.device(),
-            &view,
-            wgpu::FilterMode::Linear,
-        );
+        let id =
+            painter.register_native_texture(renderer.device(), &view, egui::TextureFilter::Linear);
         let software = renderer.adapter_info().device_type == wgpu::DeviceType::Cpu;
         let samples = match (msaa_samples, software) {
             (0, true) => 1,
@@ -132,7 +120,7 @@ impl Station {
         Self {
             renderer,
             egui_ctx,
-            egui_renderer,
+            painter,
             format,
             scene_format,
             close_up: CloseUp { view, id },
@@ -143,7 +131,7 @@ impl Station {
     }
 
     /// Draws a frame into `texture`: the close-up in its own submission, then the scene and
-    /// the panels recorded into `encoder` for the caller to submit with the returned buffers.
+    /// the panels recorded into `encoder` for the caller to submit.
     /// `ui` draws the panels, given the close-up's texture.
     pub fn draw(
         &mut self,
@@ -152,7 +140,7 @@ impl Station {
         raw: egui::RawInput,
         frame: &Frame<'_>,
         mut ui: impl FnMut(&egui::Context, (egui::TextureId, egui::Vec2)),
-    ) -> Result<(Vec<wgpu::CommandBuffer>, egui::PlatformOutput), WindowError> {
+    ) -> Result<egui::PlatformOutput, WindowError> {
         let size = [texture.width(), texture.height()];
         let view = |format| {
             texture.create_view(&wgpu::TextureViewDescriptor {
@@ -172,17 +160,8 @@ impl Station {
         let device = self.renderer.device().clone();
         let queue = self.renderer.queue().clone();
         // egui's texture changes are applied whether or not the frame is shown.
-        let mut textures = std::mem::take(&mut out.textures_delta);
-        for (id, deltas) in &textures.set {
-            for delta in deltas {
-                self.egui_renderer
-                    .update_texture(&device, &queue, *id, delta);
-            }
-        }
-        for id in &textures.free {
-            self.egui_renderer.free_texture(id);
-        }
-        textures.clear();
+        self.painter
+            .update_textures(&device, &queue, std::mem::take(&mut out.textures_delta));
 
         if frame.draw_close_up && self.frames.is_multiple_of(self.close_up_every) {
             // Its own submission: the renderer's uniforms are written per view drawn.
@@ -216,14 +195,10 @@ impl Station {
             scene_target,
             self.samples,
         )?;
-        let screen = egui_wgpu::ScreenDescriptor {
-            size_in_pixels: size,
-            pixels_per_point: out.pixels_per_point,
-        };
-        let extra = self
-            .egui_renderer
-            .update_buffers(&device, &queue, encoder, &jobs, &screen);
-        let pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+        let prepared = self
+            .painter
+            .prepare(&device, &queue, &jobs, size, out.pixels_per_point);
+        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
             label: Some("hud"),
             color_attachments: &[Some(wgpu::RenderPassColorAttachment {
                 view: &target,
@@ -239,9 +214,9 @@ impl Station {
             occlusion_query_set: None,
             multiview_mask: None,
         });
-        self.egui_renderer
-            .render(&mut pass.forget_lifetime(), &jobs, &screen);
-        Ok((extra, out.platform_output))
+        self.painter.paint(&mut pass, &prepared);
+        drop(pass);
+        Ok(out.platform_output)
     }
 }
 
@@ -379,27 +354,24 @@ impl Offscreen {
         let mut toggles = self.toggles;
         let device = self.station.renderer.device().clone();
         let mut encoder = device.create_command_encoder(&Default::default());
-        let (extra, _) =
-            self.station
-                .draw(&mut encoder, &self.texture, raw, &frame, |ctx, close_up| {
-                    let _: Actions = panels::draw(
-                        ctx,
-                        Panels {
-                            lines: &lines,
-                            estop_latched: tick.estop_latched,
-                            fps: 0.0,
-                            toggles: &mut toggles,
-                            camera: &mut camera,
-                            close_up: Some(close_up),
-                            timeline: None,
-                            live: true,
-                        },
-                    );
-                })?;
-        self.station
-            .renderer
-            .queue()
-            .submit(extra.into_iter().chain([encoder.finish()]));
+        let _ = self
+            .station
+            .draw(&mut encoder, &self.texture, raw, &frame, |ctx, close_up| {
+                let _: Actions = panels::draw(
+                    ctx,
+                    Panels {
+                        lines: &lines,
+                        estop_latched: tick.estop_latched,
+                        fps: 0.0,
+                        toggles: &mut toggles,
+                        camera: &mut camera,
+                        close_up: Some(close_up),
+                        timeline: None,
+                        live: true,
+                    },
+                );
+            })?;
+        self.station.renderer.queue().submit([encoder.finish()]);
         device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| WindowError::Open(e.to_string()))?;
