@@ -65,6 +65,8 @@ pub struct ControlConfig {
     pub wait: crate::rt::WaitMode,
     pub spin_margin_us: u64,
     pub cpu_idle: crate::rt::CpuIdle,
+    /// The control thread's scheduler slice at normal priority, µs; 0: the kernel's.
+    pub slice_us: u64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -145,6 +147,7 @@ impl Default for ControlConfig {
             wait: crate::rt::WaitMode::Sleep,
             spin_margin_us: 50,
             cpu_idle: crate::rt::CpuIdle::System,
+            slice_us: 100,
         }
     }
 }
@@ -208,6 +211,9 @@ spin_margin_us = 50      # with wait = "sleep": wake this early and spin the res
 cpu_idle = "system"      # "shallow": keep the CPUs in their shallowest idle state while running
                          # (PM QoS, /dev/cpu_dma_latency; needs root), so the sleeping loop wakes
                          # on time; an idle CPU then polls, yielding at once to any work
+slice_us = 100           # at normal priority, ask the kernel (Linux 6.12+) for slices this short
+                         # for the control thread, so that it preempts the display server when
+                         # it wakes; 0: the kernel's own (100 to 100000 otherwise)
 
 [link]
 transport = "sim"        # "sim" (the built-in simulated robot), "serial", "slcan", "can" or "udp"
@@ -366,6 +372,12 @@ impl Config {
                 self.control.rate_hz
             ));
         }
+        if self.control.slice_us != 0 && !(100..=100_000).contains(&self.control.slice_us) {
+            return Err(format!(
+                "control.slice_us = {} is outside [100, 100000] (or 0, the kernel's own)",
+                self.control.slice_us
+            ));
+        }
         self.sim.validate().map_err(|e| format!("sim.{e}"))?;
         if self.link.transport != TransportKind::Sim && self.link.device.is_empty() {
             return Err(format!(
@@ -436,6 +448,11 @@ mod tests {
             Config::from_toml("[control]\nrate_hz = 5000.0\n")
                 .unwrap_err()
                 .contains("rate_hz")
+        );
+        assert!(
+            Config::from_toml("[control]\nslice_us = 50\n")
+                .unwrap_err()
+                .contains("slice_us")
         );
         assert!(
             Config::from_toml("[link]\ntransport = \"serial\"\n")

@@ -27,6 +27,41 @@ pub fn set_fifo_priority(_priority: i32) -> Result<(), String> {
     Err("SCHED_FIFO is only available on Linux".into())
 }
 
+/// Asks the scheduler for slices of `us` µs for the calling thread at normal priority
+/// (`sched_setattr` with `sched_runtime`, Linux 6.12 and later, no privilege needed). The
+/// fair scheduler gives a thread with a shorter slice an earlier deadline, so that when it
+/// wakes it preempts a normal thread that is running (the display server, a compositor)
+/// instead of waiting for that thread's slice to end; it gets no more CPU than before.
+#[cfg(target_os = "linux")]
+#[allow(unsafe_code)]
+pub fn short_slice(us: u64) -> Result<(), String> {
+    // SAFETY: getpriority only reads the calling thread's nice value.
+    let nice = unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) };
+    let attr = libc::sched_attr {
+        size: size_of::<libc::sched_attr>() as u32,
+        sched_policy: libc::SCHED_OTHER as u32,
+        sched_flags: 0,
+        sched_nice: nice,
+        sched_priority: 0,
+        sched_runtime: us * 1000,
+        sched_deadline: 0,
+        sched_period: 0,
+    };
+    // SAFETY: `attr` is a valid sched_attr whose size field says how much the kernel may
+    // read; pid 0 is the calling thread.
+    let rc = unsafe { libc::syscall(libc::SYS_sched_setattr, 0, &attr, 0) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error().to_string())
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+pub fn short_slice(_us: u64) -> Result<(), String> {
+    Err("slices are only set on Linux".into())
+}
+
 /// Puts the calling thread under SCHED_IDLE, which the threads it starts inherit: the
 /// window's thread, so that software rendering (lavapipe's worker threads, which would take
 /// every core) gives way at once to the control, link and simulator threads whenever they
@@ -274,6 +309,56 @@ pub fn cpu_percent(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The calling thread's slice as the kernel reports it, ns.
+    #[cfg(target_os = "linux")]
+    #[allow(unsafe_code)]
+    fn slice_ns() -> u64 {
+        let mut attr: libc::sched_attr = unsafe { std::mem::zeroed() };
+        // SAFETY: the kernel writes at most `size` bytes into `attr`; pid 0 is this thread.
+        let rc = unsafe {
+            libc::syscall(
+                libc::SYS_sched_getattr,
+                0,
+                &mut attr,
+                size_of::<libc::sched_attr>() as u32,
+                0,
+            )
+        };
+        assert_eq!(rc, 0, "{}", std::io::Error::last_os_error());
+        attr.sched_runtime
+    }
+
+    /// Linux 6.12 or later, which keeps a fair thread's slice.
+    fn kernel_keeps_slices() -> bool {
+        let release = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap_or_default();
+        let mut v = release
+            .trim()
+            .split(['.', '-'])
+            .map(|p| p.parse::<u32>().unwrap_or(0));
+        (v.next().unwrap_or(0), v.next().unwrap_or(0)) >= (6, 12)
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn the_control_threads_short_slice_is_the_kernels_for_that_thread_only() {
+        if !kernel_keeps_slices() {
+            eprintln!("skipped: this kernel does not keep a fair thread's slice");
+            return;
+        }
+        let default_ns = slice_ns();
+        let (asked, other) = std::thread::scope(|s| {
+            let asked = s.spawn(|| {
+                short_slice(150).unwrap();
+                slice_ns()
+            });
+            let other = s.spawn(slice_ns);
+            (asked.join().unwrap(), other.join().unwrap())
+        });
+        assert_eq!(asked, 150_000);
+        assert_eq!(other, default_ns, "another thread's slice changed");
+        assert_ne!(default_ns, 150_000);
+    }
 
     #[test]
     fn the_pacer_never_returns_before_the_deadline() {

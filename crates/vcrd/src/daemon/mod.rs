@@ -302,14 +302,27 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
         let record = record.clone();
         let display = display.clone();
         let handoff = window.is_some().then(|| handoff.clone());
+        let slice_us = config.control.slice_us;
         std::thread::Builder::new()
             .name("vcr-control".into())
             .spawn(move || {
-                if let Some(p) = rt_priority
-                    && let Err(why) = crate::rt::set_fifo_priority(p)
+                let fifo = match rt_priority.map(crate::rt::set_fifo_priority) {
+                    Some(Ok(())) => true,
+                    Some(Err(why)) => {
+                        warn(&format!(
+                            "warning: --rt-priority {}: {why}; continuing at normal priority",
+                            rt_priority.unwrap_or_default()
+                        ));
+                        false
+                    }
+                    None => false,
+                };
+                if !fifo
+                    && slice_us > 0
+                    && let Err(why) = crate::rt::short_slice(slice_us)
                 {
                     warn(&format!(
-                        "warning: --rt-priority {p}: {why}; continuing at normal priority"
+                        "warning: control.slice_us = {slice_us}: {why}; the kernel's own slices"
                     ));
                 }
                 control::control_loop(
