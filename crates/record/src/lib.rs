@@ -11,7 +11,7 @@ pub mod replay;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::sync::mpsc::{Receiver, TryRecvError};
 use std::time::Duration;
 
 use control::records::{Level, Record, RecordSender};
@@ -201,6 +201,12 @@ fn write_header(f: &FileSink, o: &RecorderOptions) -> Result<(), foxglove::Foxgl
     f.write_metadata("vcr", meta)
 }
 
+/// How long the recorder sleeps when its queue is empty. It polls rather than waiting in
+/// `recv`, so that no sender ever has to wake it: woken by each send, the recorder preempted
+/// the control thread that had just sent, when the window's rendering kept both cores busy
+/// (`docs/window.md`). A queue of `queue_len` records covers many polls.
+const IDLE_POLL: Duration = Duration::from_millis(5);
+
 fn record_loop(
     mut out: messages::Writer,
     mut file: Option<FileSink>,
@@ -216,7 +222,7 @@ fn record_loop(
     let mut last_flush = std::time::Instant::now();
     let mut last_dropped = 0;
     loop {
-        match rx.recv_timeout(Duration::from_millis(50)) {
+        match rx.try_recv() {
             Ok(r) => {
                 if let (Record::Tick(t), Some(latest)) = (&r, &options.latest)
                     && let Ok(mut slot) = latest.try_lock()
@@ -226,8 +232,8 @@ fn record_loop(
                 out.write(&r);
                 summary.messages += 1;
             }
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => break,
+            Err(TryRecvError::Empty) => std::thread::sleep(IDLE_POLL),
+            Err(TryRecvError::Disconnected) => break,
         }
         if last_flush.elapsed() >= flush_every {
             last_flush = std::time::Instant::now();
