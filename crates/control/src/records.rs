@@ -249,6 +249,35 @@ impl Tap {
     }
 }
 
+/// What a consumer's queue gave it: see [`next_record`].
+#[derive(Debug)]
+pub enum Next {
+    Record(Box<Record>),
+    /// Nothing was waiting; the consumer slept for its poll period.
+    Empty,
+    /// Every sender is gone and the queue is drained.
+    Closed,
+}
+
+/// How long a consumer sleeps when its queue is empty.
+pub const CONSUMER_POLL: std::time::Duration = std::time::Duration::from_millis(5);
+
+/// The next record of a consumer's queue (the recorder's, the ROS publisher's), sleeping
+/// [`CONSUMER_POLL`] when there is none. Consumers poll rather than wait in `recv`, so that
+/// the control thread's sends never have to wake them: woken by each send, a consumer
+/// preempted the control thread that had just sent whenever both cores were busy (the
+/// window's software rendering; `docs/window.md`).
+pub fn next_record(rx: &Receiver<Record>) -> Next {
+    match rx.try_recv() {
+        Ok(r) => Next::Record(Box::new(r)),
+        Err(std::sync::mpsc::TryRecvError::Empty) => {
+            std::thread::sleep(CONSUMER_POLL);
+            Next::Empty
+        }
+        Err(std::sync::mpsc::TryRecvError::Disconnected) => Next::Closed,
+    }
+}
+
 impl RecordSender {
     /// A bounded queue of `capacity` records: the producers' end and the recorder's.
     pub fn channel(capacity: usize) -> (Self, Receiver<Record>) {

@@ -11,10 +11,10 @@ pub mod replay;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, TryRecvError};
+use std::sync::mpsc::Receiver;
 use std::time::Duration;
 
-use control::records::{Level, Record, RecordSender};
+use control::records::{Level, Next, Record, RecordSender};
 use foxglove::{McapCompression, McapWriteOptions};
 use kinematics::Robot;
 
@@ -201,12 +201,6 @@ fn write_header(f: &FileSink, o: &RecorderOptions) -> Result<(), foxglove::Foxgl
     f.write_metadata("vcr", meta)
 }
 
-/// How long the recorder sleeps when its queue is empty. It polls rather than waiting in
-/// `recv`, so that no sender ever has to wake it: woken by each send, the recorder preempted
-/// the control thread that had just sent, when the window's rendering kept both cores busy
-/// (`docs/window.md`). A queue of `queue_len` records covers many polls.
-const IDLE_POLL: Duration = Duration::from_millis(5);
-
 fn record_loop(
     mut out: messages::Writer,
     mut file: Option<FileSink>,
@@ -222,8 +216,9 @@ fn record_loop(
     let mut last_flush = std::time::Instant::now();
     let mut last_dropped = 0;
     loop {
-        match rx.try_recv() {
-            Ok(r) => {
+        match control::records::next_record(rx) {
+            Next::Record(r) => {
+                let r = *r;
                 if let (Record::Tick(t), Some(latest)) = (&r, &options.latest)
                     && let Ok(mut slot) = latest.try_lock()
                 {
@@ -232,8 +227,8 @@ fn record_loop(
                 out.write(&r);
                 summary.messages += 1;
             }
-            Err(TryRecvError::Empty) => std::thread::sleep(IDLE_POLL),
-            Err(TryRecvError::Disconnected) => break,
+            Next::Empty => {}
+            Next::Closed => break,
         }
         if last_flush.elapsed() >= flush_every {
             last_flush = std::time::Instant::now();

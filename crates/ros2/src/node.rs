@@ -4,13 +4,13 @@
 //! thread the way every other input does.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender};
+use std::sync::mpsc::{Receiver, SyncSender};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
 use control::operator::OperatorInput;
-use control::records::{Record, Tap};
+use control::records::{Next, Record, Tap, next_record};
 use kinematics::Robot;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::qos::{Durability, History, WhenFull};
@@ -303,8 +303,13 @@ fn publish_loop(
     let clock = std::time::Instant::now();
     let mut next_diagnostics = Duration::ZERO;
     while !quit.load(Ordering::Relaxed) {
-        match records.recv_timeout(Duration::from_millis(250)) {
-            Ok(Record::Tick(t)) => {
+        let record = match next_record(records) {
+            Next::Record(r) => Some(*r),
+            Next::Empty => None,
+            Next::Closed => break,
+        };
+        match record {
+            Some(Record::Tick(t)) => {
                 health.tick = Some(t);
                 let mut tf = Vec::with_capacity(40);
                 for (which, p) in &pubs.joint_states {
@@ -317,8 +322,8 @@ fn publish_loop(
                     count(stats, pubs.tf.publish(TfMessage { transforms: tf }));
                 }
             }
-            Ok(Record::Link { stats: l, .. }) => health.link = Some(l),
-            Ok(Record::Loop {
+            Some(Record::Link { stats: l, .. }) => health.link = Some(l),
+            Some(Record::Loop {
                 late_p99_us,
                 commands_dropped,
                 ..
@@ -326,8 +331,7 @@ fn publish_loop(
                 health.late_p99_us = late_p99_us;
                 health.commands_dropped = commands_dropped;
             }
-            Ok(_) | Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => break,
+            Some(_) | None => {}
         }
         if clock.elapsed() >= next_diagnostics {
             next_diagnostics = clock.elapsed() + Duration::from_secs(1);
