@@ -249,15 +249,9 @@ impl Tap {
     }
 }
 
-/// What a consumer's queue gave it: see [`next_record`].
-#[derive(Debug)]
-pub enum Next {
-    Record(Box<Record>),
-    /// Nothing was waiting; the consumer slept for its poll period.
-    Empty,
-    /// Every sender is gone and the queue is drained.
-    Closed,
-}
+/// Every sender of a consumer's queue is gone and the queue is drained.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Closed;
 
 /// How long a consumer sleeps when its queue is empty.
 pub const CONSUMER_POLL: std::time::Duration = std::time::Duration::from_millis(5);
@@ -267,14 +261,15 @@ pub const CONSUMER_POLL: std::time::Duration = std::time::Duration::from_millis(
 /// the control thread's sends never have to wake them: woken by each send, a consumer
 /// preempted the control thread that had just sent whenever both cores were busy (the
 /// window's software rendering; `docs/window.md`).
-pub fn next_record(rx: &Receiver<Record>) -> Next {
+/// `Ok(None)`: nothing was waiting, and the consumer slept.
+pub fn next_record(rx: &Receiver<Record>) -> Result<Option<Record>, Closed> {
     match rx.try_recv() {
-        Ok(r) => Next::Record(Box::new(r)),
+        Ok(r) => Ok(Some(r)),
         Err(std::sync::mpsc::TryRecvError::Empty) => {
             std::thread::sleep(CONSUMER_POLL);
-            Next::Empty
+            Ok(None)
         }
-        Err(std::sync::mpsc::TryRecvError::Disconnected) => Next::Closed,
+        Err(std::sync::mpsc::TryRecvError::Disconnected) => Err(Closed),
     }
 }
 

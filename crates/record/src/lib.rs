@@ -14,7 +14,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::Receiver;
 use std::time::Duration;
 
-use control::records::{Level, Next, Record, RecordSender};
+use control::records::{Level, Record, RecordSender};
 use foxglove::{McapCompression, McapWriteOptions};
 use kinematics::Robot;
 
@@ -217,8 +217,7 @@ fn record_loop(
     let mut last_dropped = 0;
     loop {
         match control::records::next_record(rx) {
-            Next::Record(r) => {
-                let r = *r;
+            Ok(Some(r)) => {
                 if let (Record::Tick(t), Some(latest)) = (&r, &options.latest)
                     && let Ok(mut slot) = latest.try_lock()
                 {
@@ -227,8 +226,8 @@ fn record_loop(
                 out.write(&r);
                 summary.messages += 1;
             }
-            Next::Empty => {}
-            Next::Closed => break,
+            Ok(None) => {}
+            Err(control::records::Closed) => break,
         }
         if last_flush.elapsed() >= flush_every {
             last_flush = std::time::Instant::now();

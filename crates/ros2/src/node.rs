@@ -10,7 +10,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use control::operator::OperatorInput;
-use control::records::{Next, Record, Tap, next_record};
+use control::records::{Record, Tap, next_record};
 use kinematics::Robot;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::qos::{Durability, History, WhenFull};
@@ -303,10 +303,8 @@ fn publish_loop(
     let clock = std::time::Instant::now();
     let mut next_diagnostics = Duration::ZERO;
     while !quit.load(Ordering::Relaxed) {
-        let record = match next_record(records) {
-            Next::Record(r) => Some(*r),
-            Next::Empty => None,
-            Next::Closed => break,
+        let Ok(record) = next_record(records) else {
+            break;
         };
         match record {
             Some(Record::Tick(t)) => {

@@ -306,17 +306,15 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
         std::thread::Builder::new()
             .name("vcr-control".into())
             .spawn(move || {
-                let fifo = match rt_priority.map(crate::rt::set_fifo_priority) {
-                    Some(Ok(())) => true,
-                    Some(Err(why)) => {
+                let fifo = rt_priority.is_some_and(|p| match crate::rt::set_fifo_priority(p) {
+                    Ok(()) => true,
+                    Err(why) => {
                         warn(&format!(
-                            "warning: --rt-priority {}: {why}; continuing at normal priority",
-                            rt_priority.unwrap_or_default()
+                            "warning: --rt-priority {p}: {why}; continuing at normal priority"
                         ));
                         false
                     }
-                    None => false,
-                };
+                });
                 if !fifo
                     && slice_us > 0
                     && let Err(why) = crate::rt::short_slice(slice_us)
