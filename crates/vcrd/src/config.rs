@@ -146,7 +146,7 @@ impl Default for ControlConfig {
             mode: Mode::Joint,
             wait: crate::rt::WaitMode::Sleep,
             spin_margin_us: 50,
-            cpu_idle: crate::rt::CpuIdle::System,
+            cpu_idle: crate::rt::CpuIdle::ShallowControlCpu,
             slice_us: 100,
         }
     }
@@ -208,9 +208,13 @@ wait = "sleep"           # "sleep": an absolute-deadline sleep to each tick (clo
                          # "spin": sleep to 300 µs before it, then yield until it (more CPU)
 spin_margin_us = 50      # with wait = "sleep": wake this early and spin the rest (the wake-up's own
                          # latency, about 50 µs on a busy machine; less under SCHED_FIFO)
-cpu_idle = "system"      # "shallow": keep the CPUs in their shallowest idle state while running
-                         # (PM QoS, /dev/cpu_dma_latency; needs root), so the sleeping loop wakes
-                         # on time; an idle CPU then polls, yielding at once to any work
+cpu_idle = "shallow_control_cpu"
+                         # keep the control thread's CPU in its shallowest idle state (its PM QoS
+                         # resume latency; needs write access to
+                         # /sys/devices/system/cpu/cpu*/power/pm_qos_resume_latency_us), so the
+                         # sleeping loop wakes on time; that CPU then polls when idle, yielding at
+                         # once to any work; "shallow": every CPU so (/dev/cpu_dma_latency);
+                         # "system": the CPUs idle as the system has it
 slice_us = 100           # at normal priority, ask the kernel (Linux 6.12+) for slices this short
                          # for the control thread, so that it preempts the display server when
                          # it wakes; 0: the kernel's own (100 to 100000 otherwise)
@@ -378,6 +382,13 @@ impl Config {
                 self.control.slice_us
             ));
         }
+        let period_us = 1e6 / self.control.rate_hz;
+        let margin = self.control.spin_margin_us;
+        if margin as f64 >= period_us {
+            return Err(format!(
+                "control.spin_margin_us = {margin} is not shorter than a tick ({period_us:.0} µs)"
+            ));
+        }
         self.sim.validate().map_err(|e| format!("sim.{e}"))?;
         if self.link.transport != TransportKind::Sim && self.link.device.is_empty() {
             return Err(format!(
@@ -448,6 +459,16 @@ mod tests {
             Config::from_toml("[control]\nrate_hz = 5000.0\n")
                 .unwrap_err()
                 .contains("rate_hz")
+        );
+        assert!(
+            Config::from_toml("[control]\nrate_hz = 1000.0\nspin_margin_us = 1000\n")
+                .unwrap_err()
+                .contains("spin_margin_us")
+        );
+        assert!(
+            Config::from_toml("[control]\ncpu_idle = \"deep\"\n")
+                .unwrap_err()
+                .contains("shallow_control_cpu")
         );
         assert!(
             Config::from_toml("[control]\nslice_us = 50\n")

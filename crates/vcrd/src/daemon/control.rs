@@ -27,8 +27,6 @@ pub struct Rates {
     pub show_predicted: bool,
     /// A gamepad reads the force feedback: worked out each tick only then.
     pub feedback: bool,
-    pub wait: crate::rt::WaitMode,
-    pub spin_margin_us: u64,
 }
 
 /// What the operator's display shows, written by the control thread each tick.
@@ -130,6 +128,7 @@ pub fn control_loop(
     mut core: ControlCore,
     clock: MonotonicClock,
     rates: Rates,
+    pacer: crate::rt::Pacer,
     telemetry: Receiver<(u64, Telemetry)>,
     inputs: Receiver<(u64, OperatorInput)>,
     commands: CommandQueue,
@@ -145,10 +144,7 @@ pub fn control_loop(
         record_every,
         show_predicted,
         feedback,
-        wait,
-        spin_margin_us,
     } = rates;
-    let pacer = crate::rt::Pacer::new(wait, spin_margin_us, &clock);
     let mut safety_state = SafetyState::default();
     let mut safety_event_us = 0u64;
     let period_us = (1.0e6 / rate_hz) as u64;

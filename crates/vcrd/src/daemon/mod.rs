@@ -225,17 +225,10 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, &STOP).context("installing the signal handlers")?;
     }
-    // Held to the end of the run: the kernel drops the request when it is closed.
-    let idle_limit = match config.control.cpu_idle {
-        crate::rt::CpuIdle::System => None,
-        crate::rt::CpuIdle::Shallow => crate::rt::limit_idle_exit(0)
-            .map_err(|why| {
-                warn(&format!(
-                    "warning: control.cpu_idle = \"shallow\": {why}; the CPUs idle as the system has it"
-                ));
-            })
-            .ok(),
-    };
+    // Held to the end of the run (the kernel drops the request when it is closed), or moved
+    // into the control thread's pacer, which raises and drops it around each tick.
+    let (_idle_limit, mut idle_hold, cpu_idle) =
+        idle_request(config.control.cpu_idle, config.control.wait);
     if lock_memory && let Err(why) = crate::rt::lock_memory() {
         warn(&format!(
             "warning: --lock-memory: {why}; continuing without it"
@@ -296,9 +289,9 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
             record_every: ((config.control.rate_hz / config.record.state_hz).round() as u64).max(1),
             show_predicted: config.predictor.enabled,
             feedback: config.input.kind == InputKind::Gamepad,
-            wait: config.control.wait,
-            spin_margin_us: config.control.spin_margin_us,
         };
+        let (wait, spin_margin_us) = (config.control.wait, config.control.spin_margin_us);
+        let idle_hold = idle_hold.take();
         let record = record.clone();
         let display = display.clone();
         let handoff = window.is_some().then(|| handoff.clone());
@@ -323,10 +316,15 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
                         "warning: control.slice_us = {slice_us}: {why}; the kernel's own slices"
                     ));
                 }
+                let mut pacer = crate::rt::Pacer::new(wait, spin_margin_us, &clock);
+                if let Some(hold) = idle_hold {
+                    pacer = pacer.with_idle_hold(hold);
+                }
                 control::control_loop(
                     core,
                     clock,
                     rates,
+                    pacer,
                     tel_rx,
                     input_rx,
                     cmd_tx,
@@ -405,11 +403,7 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
         live: live.map(|(_, s)| s),
         ros2,
         cpu_percent,
-        cpu_idle: if idle_limit.is_some() {
-            crate::rt::CpuIdle::Shallow
-        } else {
-            crate::rt::CpuIdle::System
-        },
+        cpu_idle,
         display,
     })
 }
@@ -453,6 +447,48 @@ struct HudFeed<'a> {
 }
 
 /// One line on stderr, for the operator at the console.
+/// The PM QoS requests `mode` asks for, and the mode granted: `system` where the system
+/// refuses them (said once) or `mode` asks for none; the control thread's CPU is held only by
+/// the sleeping loop (the spinning one never lets it idle).
+fn idle_request(
+    mode: crate::rt::CpuIdle,
+    wait: crate::rt::WaitMode,
+) -> (
+    Option<crate::rt::IdleLimit>,
+    Option<crate::rt::CpuIdleHold>,
+    crate::rt::CpuIdle,
+) {
+    use crate::rt::CpuIdle;
+    let refused = |name: &str, why: String| {
+        warn(&format!(
+            "warning: control.cpu_idle = \"{name}\": {why}; the CPUs idle as the system has it"
+        ));
+        (None, None, CpuIdle::System)
+    };
+    match mode {
+        CpuIdle::System => (None, None, CpuIdle::System),
+        CpuIdle::Shallow => match crate::rt::limit_idle_exit(0) {
+            Ok(limit) => (Some(limit), None, mode),
+            Err(why) => refused("shallow", why),
+        },
+        CpuIdle::ShallowControlCpu if wait == crate::rt::WaitMode::Spin => {
+            (None, None, CpuIdle::System)
+        }
+        CpuIdle::ShallowControlCpu => match crate::rt::CpuIdleHold::open() {
+            Ok(hold) => {
+                if !hold.lifted_stale.is_empty() {
+                    warn(&format!(
+                        "note: lifted the idle requests a daemon that is gone left on CPU {:?}",
+                        hold.lifted_stale
+                    ));
+                }
+                (None, Some(hold), mode)
+            }
+            Err(why) => refused("shallow_control_cpu", why),
+        },
+    }
+}
+
 fn warn(line: &str) {
     let _ = writeln!(std::io::stderr().lock(), "{line}");
 }

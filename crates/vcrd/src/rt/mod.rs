@@ -2,6 +2,10 @@
 //! locked memory (no page faults in the loop). Each returns why it could not apply, so the
 //! daemon warns and carries on at normal priority.
 
+mod idle;
+
+pub use idle::{CpuIdle, CpuIdleHold, IdleLimit, limit_idle_exit};
+
 /// Puts the calling thread under SCHED_FIFO at `priority` (1–99).
 #[cfg(target_os = "linux")]
 #[allow(unsafe_code)]
@@ -111,44 +115,6 @@ pub fn lock_memory() -> Result<(), String> {
     Err("memory locking is only available on Linux".into())
 }
 
-/// How the CPUs may idle while the daemon runs.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CpuIdle {
-    /// As the system has it.
-    #[default]
-    System,
-    /// Only in the shallowest idle state (PM QoS: 0 µs written to `/dev/cpu_dma_latency`
-    /// and held while the daemon runs), so that a sleeping control thread wakes without a
-    /// deep idle state's exit latency (or, in a virtual machine, the host's wake-up of a
-    /// halted vCPU). An idle CPU then polls: it gives way at once to any work, the
-    /// renderer's included, but draws more power, and in a virtual machine a vCPU that never
-    /// halts may be preempted by its host for a whole scheduling slice (100 ms measured).
-    Shallow,
-}
-
-/// The PM QoS request of [`CpuIdle::Shallow`]: held until dropped.
-#[derive(Debug)]
-pub struct IdleLimit {
-    _device: std::fs::File,
-}
-
-/// Asks the kernel to keep every CPU in idle states that take at most `us` µs to leave, for
-/// as long as the returned request lives; needs write access to `/dev/cpu_dma_latency`.
-pub fn limit_idle_exit(us: i32) -> Result<IdleLimit, String> {
-    use std::io::Write as _;
-    let path = "/dev/cpu_dma_latency";
-    let mut device = std::fs::OpenOptions::new()
-        .write(true)
-        .open(path)
-        .map_err(|e| format!("{path}: {e}"))?;
-    // The kernel takes the limit as a binary 32-bit integer, and drops it when the file closes.
-    device
-        .write_all(&us.to_ne_bytes())
-        .map_err(|e| format!("{path}: {e}"))?;
-    Ok(IdleLimit { _device: device })
-}
-
 /// Sets the calling thread's timer slack to the minimum, so that its timed waits (a tick's
 /// sleep, a transport's readiness wait until the link emulation's next release) end when
 /// asked instead of up to 50 µs later. Best effort.
@@ -175,6 +141,7 @@ pub enum WaitMode {
 pub struct Pacer {
     mode: WaitMode,
     spin_margin_us: u64,
+    idle_hold: Option<CpuIdleHold>,
     /// CLOCK_MONOTONIC at the daemon clock's zero, so its deadlines can be slept to directly.
     #[cfg(target_os = "linux")]
     zero: nix::sys::time::TimeSpec,
@@ -197,9 +164,19 @@ impl Pacer {
         Self {
             mode,
             spin_margin_us,
+            idle_hold: None,
             #[cfg(target_os = "linux")]
             zero,
         }
+    }
+
+    /// With `Sleep`, keeps the idle of the CPU it sleeps on shallow
+    /// ([`CpuIdle::ShallowControlCpu`]).
+    pub fn with_idle_hold(mut self, hold: CpuIdleHold) -> Self {
+        if self.mode == WaitMode::Sleep {
+            self.idle_hold = Some(hold);
+        }
+        self
     }
 
     /// Returns at `deadline_us` on `clock` or just after; never before.
@@ -212,6 +189,9 @@ impl Pacer {
                 }
             }
             WaitMode::Sleep => {
+                if let Some(hold) = &self.idle_hold {
+                    hold.follow_here();
+                }
                 self.sleep_until(clock, deadline_us.saturating_sub(self.spin_margin_us));
                 // A busy spin, never a yield: a yield hands the core to whatever else is
                 // runnable (the window's software rendering) for up to a scheduler tick.
@@ -406,30 +386,5 @@ mod tests {
     fn out_of_range_priorities_are_refused_before_the_system_is_asked() {
         assert!(set_fifo_priority(0).unwrap_err().contains("outside"));
         assert!(set_fifo_priority(100).unwrap_err().contains("outside"));
-    }
-
-    /// The kernel's PM QoS target as `/dev/cpu_dma_latency` reads it, where it can be read.
-    fn idle_exit_target_us() -> Option<i32> {
-        let bytes = std::fs::read("/dev/cpu_dma_latency").ok()?;
-        Some(i32::from_ne_bytes(bytes.get(..4)?.try_into().ok()?))
-    }
-
-    #[test]
-    fn the_idle_limit_holds_while_it_lives_and_is_dropped_with_it() {
-        match limit_idle_exit(0) {
-            Ok(limit) => {
-                if let Some(held) = idle_exit_target_us() {
-                    assert_eq!(held, 0);
-                    drop(limit);
-                    assert_ne!(
-                        idle_exit_target_us(),
-                        Some(0),
-                        "the request outlived its file"
-                    );
-                }
-            }
-            // Without the permission (not root), the error names the device.
-            Err(why) => assert!(why.contains("/dev/cpu_dma_latency"), "{why}"),
-        }
     }
 }
