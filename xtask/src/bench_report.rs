@@ -209,8 +209,12 @@ impl Waiting {
             wait,
             margin_us,
             fifo: false,
-            cpu_idle: "system",
+            cpu_idle: "shallow_control_cpu",
         }
+    }
+
+    const fn idle(self, cpu_idle: &'static str) -> Self {
+        Self { cpu_idle, ..self }
     }
 
     fn label(self, fifo_refused: bool) -> String {
@@ -219,7 +223,7 @@ impl Waiting {
         } else {
             format!("`{}`", self.wait)
         };
-        if self.cpu_idle != "system" {
+        if self.wait == "sleep" {
             l.push_str(&format!(", `cpu_idle = \"{}\"`", self.cpu_idle));
         }
         match (self.fifo, fifo_refused) {
@@ -269,14 +273,18 @@ fn cpu_table(root: &Path, seconds: u32, rounds: usize) -> anyhow::Result<String>
         bail!("building vcrd failed");
     }
     let mut o = String::from(
-        "| run | waiting | tick lateness p50 / p99 / max (µs) | vcr-control | vcr-link | vcr-input | main | daemon total | vcr-sim (the simulated robot) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+        "| run | waiting | granted | tick lateness p50 / p99 / max (µs) | vcr-control | vcr-link | vcr-input | main | daemon total | vcr-sim (the simulated robot) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
     );
-    // Alternating, so that a change in the machine's load shows in both.
+    // Each configuration's p99 and daemon CPU over the rounds, for the medians.
+    let mut by_label: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
+    // Alternating, so that a change in the machine's load shows in all.
     for round in 1..=rounds {
-        // The default margin (50 µs) with and without FIFO, and the margins either side of it:
-        // what spinning longer before each deadline buys and costs.
+        // The old loop; the default (margin 50 µs, the control thread's CPU held shallow)
+        // with and without FIFO; the margins either side of it; then the default margin with
+        // the CPUs idling as the system has them (what a daemon without the permission gets)
+        // and with every CPU held shallow.
         for w in [
-            Waiting::new("spin", 50),
+            Waiting::new("spin", 50).idle("system"),
             Waiting::new("sleep", 50),
             Waiting {
                 fifo: true,
@@ -284,10 +292,8 @@ fn cpu_table(root: &Path, seconds: u32, rounds: usize) -> anyhow::Result<String>
             },
             Waiting::new("sleep", 0),
             Waiting::new("sleep", 100),
-            Waiting {
-                cpu_idle: "shallow",
-                ..Waiting::new("sleep", 50)
-            },
+            Waiting::new("sleep", 50).idle("system"),
+            Waiting::new("sleep", 50).idle("shallow"),
         ] {
             let (v, refused) = daemon_run(root, w, seconds)?;
             let label = w.label(refused);
@@ -296,7 +302,8 @@ fn cpu_table(root: &Path, seconds: u32, rounds: usize) -> anyhow::Result<String>
             let total = cpu("vcr-control") + cpu("vcr-link") + cpu("vcr-input") + cpu("vcrd");
             let _ = writeln!(
                 o,
-                "| {round} | {label} | {:.0} / {:.0} / {:.0} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | **{total:.1} %** | {:.1} % |",
+                "| {round} | {label} | `{}` | {:.0} / {:.0} / {:.0} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | **{total:.1} %** | {:.1} % |",
+                v["cpu_idle"].as_str().unwrap_or("?"),
                 late(0),
                 late(1),
                 late(2),
@@ -306,7 +313,29 @@ fn cpu_table(root: &Path, seconds: u32, rounds: usize) -> anyhow::Result<String>
                 cpu("vcrd"),
                 cpu("vcr-sim"),
             );
+            match by_label.iter_mut().find(|(l, _, _)| *l == label) {
+                Some((_, p99, cpu)) => {
+                    p99.push(late(1));
+                    cpu.push(total);
+                }
+                None => by_label.push((label, vec![late(1)], vec![total])),
+            }
         }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    o.push_str(&format!(
+        "\nMedians over the {rounds} rounds:\n\n| waiting | tick lateness p99 (µs) | daemon total |\n| --- | --- | --- |\n"
+    ));
+    for (label, mut p99, mut cpu) in by_label {
+        let _ = writeln!(
+            o,
+            "| {label} | {:.0} | {:.1} % |",
+            median(&mut p99),
+            median(&mut cpu)
+        );
     }
     Ok(o)
 }
@@ -320,7 +349,7 @@ pub fn bench_report(root: &Path) -> anyhow::Result<()> {
     }
     let mut ratios = closed_form_ratios(root, 7)?;
     ratios.sort_by(f64::total_cmp);
-    let cpu = cpu_table(root, 20, 2)?;
+    let cpu = cpu_table(root, 20, 3)?;
     let mut doc = String::from(
         "# Benchmarks\n\nOne run of `cargo xtask bench-report` on the machine below: every criterion group \
          (`cargo bench -p vcr-benches`, 1 s warm-up and 3 s measurement each), then the daemon's CPU \
@@ -347,14 +376,17 @@ pub fn bench_report(root: &Path) -> anyhow::Result<()> {
     }
     doc.push_str(
         "## The daemon's CPU at 500 Hz\n\n\
-         `vcrd run --sim --no-live --no-record --duration 20` (release), UDP link, no window, with \
-         `[control] wait` set each way in turn, the sleeping loop once more under SCHED_FIFO \
-         (`--rt-priority 50`), then with `spin_margin_us` (how long before each deadline \
-         the sleeping loop wakes and spins) at 0 and 100 µs besides the default 50, and last with \
-         `cpu_idle = \"shallow\"` (a PM QoS request that keeps idle CPUs polling rather than \
-         halting, so a sleeping thread wakes on time); CPU is each thread's share of one core from \
-         `/proc/self/task` (the run summary's `cpu_percent`). `vcr-sim` is the built-in simulated \
-         robot, which runs beside the daemon on its own thread.\n\n",
+         `vcrd run --sim --no-live --no-record --duration 20` (release), UDP link, no window: the old \
+         loop (`wait = \"spin\"`); the default (`wait = \"sleep\"`, `spin_margin_us` 50, \
+         `cpu_idle = \"shallow_control_cpu\"`: a PM QoS request that keeps the control thread's \
+         CPU polling rather than halting when idle, so that the loop's sleep ends on time), once \
+         more under SCHED_FIFO (`--rt-priority 50`); `spin_margin_us` (how long before each \
+         deadline the sleeping loop wakes and spins) at 0 and 100 µs; then the default margin \
+         with `cpu_idle = \"system\"` (what a daemon without the permission gets) and with \
+         `\"shallow\"` (every CPU polling). \"granted\" is the idle setting the run's summary \
+         says it got. CPU is each thread's share of one core from `/proc/self/task` (the run \
+         summary's `cpu_percent`). `vcr-sim` is the built-in simulated robot, which runs beside \
+         the daemon on its own thread.\n\n",
     );
     doc.push_str(&cpu);
     let path = root.join("docs/benchmarks.md");
