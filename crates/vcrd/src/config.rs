@@ -455,47 +455,18 @@ mod tests {
 
     #[test]
     fn bad_configs_say_what_is_wrong() {
-        assert!(
-            Config::from_toml("[control]\nrate_hz = 5000.0\n")
-                .unwrap_err()
-                .contains("rate_hz")
-        );
-        assert!(
-            Config::from_toml("[control]\nrate_hz = 1000.0\nspin_margin_us = 1000\n")
-                .unwrap_err()
-                .contains("spin_margin_us")
-        );
-        assert!(
-            Config::from_toml("[control]\ncpu_idle = \"deep\"\n")
-                .unwrap_err()
-                .contains("shallow_control_cpu")
-        );
-        assert!(
-            Config::from_toml("[control]\nslice_us = 50\n")
-                .unwrap_err()
-                .contains("slice_us")
-        );
-        assert!(
-            Config::from_toml("[link]\ntransport = \"serial\"\n")
-                .unwrap_err()
-                .contains("device")
-        );
-        assert!(
-            Config::from_toml("[sim]\nloss = 2.0\n")
-                .unwrap_err()
-                .contains("loss")
-        );
-        assert!(
-            Config::from_toml("[safety]\nsurface_stop_m = 0.5\n")
-                .unwrap_err()
-                .contains("stop")
-        );
-        assert!(
-            Config::from_toml("[contol]\n")
-                .unwrap_err()
-                .contains("contol")
-        );
         for (text, key) in [
+            ("[control]\nrate_hz = 5000.0\n", "rate_hz"),
+            (
+                "[control]\nrate_hz = 1000.0\nspin_margin_us = 1000\n",
+                "spin_margin_us",
+            ),
+            ("[control]\ncpu_idle = \"deep\"\n", "shallow_control_cpu"),
+            ("[control]\nslice_us = 50\n", "slice_us"),
+            ("[link]\ntransport = \"serial\"\n", "device"),
+            ("[sim]\nloss = 2.0\n", "loss"),
+            ("[safety]\nsurface_stop_m = 0.5\n", "stop"),
+            ("[contol]\n", "contol"),
             ("[window]\nmsaa_samples = 3\n", "window.msaa_samples"),
             ("[window]\nwidth = 10\n", "window"),
             ("[window]\ncamera = \"fisheye\"\n", "window.camera"),

@@ -289,10 +289,14 @@ mod tests {
         assert_eq!(current_cpu(), Some(cpu));
     }
 
-    /// The hold where this process may write the requests, or why the test is skipped.
-    fn hold_or_skip() -> Option<CpuIdleHold> {
+    /// The requests to this test alone, and a hold where this process may write them; or
+    /// why the test is skipped.
+    fn hold_or_skip() -> Option<(std::sync::MutexGuard<'static, ()>, CpuIdleHold)> {
+        let one = REQUESTS
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         match CpuIdleHold::open() {
-            Ok(hold) => Some(hold),
+            Ok(hold) => Some((one, hold)),
             Err(why) => {
                 // Without the permission (not root), the error names the file.
                 assert!(why.contains("pm_qos_resume_latency_us"), "{why}");
@@ -316,10 +320,9 @@ mod tests {
     #[cfg(target_os = "linux")]
     #[test]
     fn the_idle_hold_follows_the_thread_from_cpu_to_cpu_and_is_lifted_when_dropped() {
-        let _one = REQUESTS
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let Some(hold) = hold_or_skip() else { return };
+        let Some((_one, hold)) = hold_or_skip() else {
+            return;
+        };
         let [a, b] = free_cpus(2)[..] else {
             eprintln!("skipped: fewer than two CPUs free of other requests");
             return;
@@ -346,10 +349,9 @@ mod tests {
     #[test]
     fn a_hold_left_by_a_killed_daemon_is_lifted_by_the_next_and_a_running_ones_is_not() {
         use std::os::unix::fs::FileExt as _;
-        let _one = REQUESTS
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let Some(probe) = hold_or_skip() else { return };
+        let Some((_one, probe)) = hold_or_skip() else {
+            return;
+        };
         drop(probe);
         let [a] = free_cpus(1)[..] else {
             eprintln!("skipped: no CPU free of other requests");
