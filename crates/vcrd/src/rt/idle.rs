@@ -22,7 +22,8 @@ pub enum CpuIdle {
     /// with the thread when the scheduler moves it: the loop wakes on time, and the other
     /// CPUs idle as the system has it. Needs write access to
     /// `/sys/devices/system/cpu/cpu*/power/pm_qos_resume_latency_us` (root, or a group the
-    /// files are given to at boot). The kernel keeps these requests past the process, so the
+    /// files are given to at boot). The request is written again every second, so that one
+    /// lifted by someone else is soon back. The kernel keeps these requests past the process, so the
     /// daemon lifts its own when it ends and lists the CPUs it held in a file of its own,
     /// from which the next run lifts what a killed daemon left.
     ShallowControlCpu,
@@ -66,6 +67,8 @@ pub struct CpuIdleHold {
     /// By CPU number; none for a CPU whose file could not be opened.
     cpus: Vec<Option<File>>,
     held: std::cell::Cell<Option<usize>>,
+    /// When the held request was last written, µs on the caller's clock.
+    written_us: std::cell::Cell<u64>,
     /// Every CPU held in this run, as written to `list`.
     ever: std::cell::RefCell<Vec<usize>>,
     /// This daemon's list of the CPUs it held, where one could be written.
@@ -83,6 +86,7 @@ impl CpuIdleHold {
         let mut hold = Self {
             cpus,
             held: std::cell::Cell::new(None),
+            written_us: std::cell::Cell::new(0),
             ever: std::cell::RefCell::new(Vec::new()),
             list: Some(dir.join(format!("{LIST_PREFIX}{}", std::process::id()))),
             lifted_stale: Vec::new(),
@@ -92,13 +96,18 @@ impl CpuIdleHold {
     }
 
     /// Holds the request on the CPU the calling thread runs on, lifting it where it was held
-    /// before; it writes only when the thread has moved.
-    pub fn follow_here(&self) {
+    /// before; it writes only when the thread has moved, or to renew the request once
+    /// [`CpuIdleHold::RENEW_US`] has passed (`now_us`), since anyone with the permission can
+    /// lift it (another daemon on the same machine lifting its own, a tuning tool).
+    pub fn follow_here(&self, now_us: u64) {
         let here = current_cpu();
-        if here == self.held.get() {
+        if here == self.held.get() && now_us.saturating_sub(self.written_us.get()) < Self::RENEW_US
+        {
             return;
         }
-        self.lift();
+        if here != self.held.get() {
+            self.lift();
+        }
         let Some(cpu) = here else { return };
         if !self.ever.borrow().contains(&cpu) {
             // Listed before it is held, so that no kill leaves a hold unlisted.
@@ -107,8 +116,12 @@ impl CpuIdleHold {
         }
         if self.write(cpu, HELD) {
             self.held.set(Some(cpu));
+            self.written_us.set(now_us);
         }
     }
+
+    /// How often a held request is written again although the thread has not moved.
+    pub const RENEW_US: u64 = 1_000_000;
 
     /// The CPU whose request is held.
     pub fn held(&self) -> Option<usize> {
@@ -319,7 +332,7 @@ mod tests {
 
     #[cfg(target_os = "linux")]
     #[test]
-    fn the_idle_hold_follows_the_thread_from_cpu_to_cpu_and_is_lifted_when_dropped() {
+    fn the_idle_hold_follows_the_thread_from_cpu_to_cpu_is_renewed_and_is_lifted_when_dropped() {
         let Some((_one, hold)) = hold_or_skip() else {
             return;
         };
@@ -330,14 +343,25 @@ mod tests {
         // On a thread of its own, so that pinning it moves no other test.
         std::thread::spawn(move || {
             pin_to(a);
-            hold.follow_here();
+            hold.follow_here(0);
             assert_eq!(hold.held(), Some(a));
             assert_eq!(request(a), "n/a", "the thread's CPU is not held");
             assert_eq!(request(b), "0", "another CPU is held");
             pin_to(b);
-            hold.follow_here();
+            hold.follow_here(1);
             assert_eq!(request(a), "0", "the CPU it left is still held");
             assert_eq!(request(b), "n/a", "the CPU it moved to is not held");
+            // Lifted by someone else: renewed once its time has come, not before.
+            let cpus = open_cpu_requests(Path::new(CPU_ROOT)).unwrap();
+            let lift_b = || {
+                use std::os::unix::fs::FileExt as _;
+                cpus[b].as_ref().unwrap().write_at(LIFTED, 0).unwrap();
+            };
+            lift_b();
+            hold.follow_here(2);
+            assert_eq!(request(b), "0", "renewed on every tick");
+            hold.follow_here(1 + CpuIdleHold::RENEW_US);
+            assert_eq!(request(b), "n/a", "a lifted request was not renewed");
             drop(hold);
             assert_eq!(request(b), "0", "the request outlived the daemon's hold");
         })

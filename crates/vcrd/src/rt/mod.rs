@@ -190,7 +190,7 @@ impl Pacer {
             }
             WaitMode::Sleep => {
                 if let Some(hold) = &self.idle_hold {
-                    hold.follow_here();
+                    hold.follow_here(clock.now_us());
                 }
                 self.sleep_until(clock, deadline_us.saturating_sub(self.spin_margin_us));
                 // A busy spin, never a yield: a yield hands the core to whatever else is
