@@ -226,7 +226,7 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
         signal_hook::flag::register(sig, &STOP).context("installing the signal handlers")?;
     }
     // Held to the end of the run (the kernel drops the request when it is closed), or moved
-    // into the control thread's pacer, which raises and drops it around each tick.
+    // into the control thread's pacer, which holds its own CPU's request and lifts it at the end.
     let (_idle_limit, mut idle_hold, cpu_idle) =
         idle_request(config.control.cpu_idle, config.control.wait);
     if lock_memory && let Err(why) = crate::rt::lock_memory() {
@@ -446,7 +446,6 @@ struct HudFeed<'a> {
     window: &'a window::Window,
 }
 
-/// One line on stderr, for the operator at the console.
 /// The PM QoS requests `mode` asks for, and the mode granted: `system` where the system
 /// refuses them (said once) or `mode` asks for none; the control thread's CPU is held only by
 /// the sleeping loop (the spinning one never lets it idle).
@@ -489,6 +488,7 @@ fn idle_request(
     }
 }
 
+/// One line on stderr, for the operator at the console.
 fn warn(line: &str) {
     let _ = writeln!(std::io::stderr().lock(), "{line}");
 }

@@ -1,6 +1,7 @@
-//! Real-time settings where the system allows them: SCHED_FIFO for the control thread and
-//! locked memory (no page faults in the loop). Each returns why it could not apply, so the
-//! daemon warns and carries on at normal priority.
+//! Real-time settings where the system allows them: SCHED_FIFO or short slices for the
+//! control thread, locked memory (no page faults in the loop), the CPUs' idle requests
+//! (`idle`), and the pacer that waits for each tick. Each returns why it could not apply, so
+//! the daemon warns and carries on without it.
 
 mod idle;
 
