@@ -23,9 +23,9 @@ pub enum CpuIdle {
     /// CPUs idle as the system has it. Needs write access to
     /// `/sys/devices/system/cpu/cpu*/power/pm_qos_resume_latency_us` (root, or a group the
     /// files are given to at boot). The request is written again every second, so that one
-    /// lifted by someone else is soon back. The kernel keeps these requests past the process, so the
-    /// daemon lifts its own when it ends and lists the CPUs it held in a file of its own,
-    /// from which the next run lifts what a killed daemon left.
+    /// lifted by someone else is soon back. The kernel keeps these requests past the
+    /// process, so the daemon lifts its own when it ends and lists the CPUs it held in a file
+    /// of its own, from which the next run lifts what a killed daemon left.
     ShallowControlCpu,
 }
 
