@@ -128,7 +128,7 @@ pub fn control_loop(
     mut core: ControlCore,
     clock: MonotonicClock,
     rates: Rates,
-    pacer: crate::rt::Pacer,
+    mut pacer: crate::rt::Pacer,
     telemetry: Receiver<(u64, Telemetry)>,
     inputs: Receiver<(u64, OperatorInput)>,
     commands: CommandQueue,

@@ -227,7 +227,7 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
     }
     // Held to the end of the run (the kernel drops the request when it is closed), or moved
     // into the control thread's pacer, which holds its own CPU's request and lifts it at the end.
-    let (_idle_limit, mut idle_hold, cpu_idle) =
+    let (_idle_limit, idle_hold, cpu_idle) =
         idle_request(config.control.cpu_idle, config.control.wait);
     if lock_memory && let Err(why) = crate::rt::lock_memory() {
         warn(&format!(
@@ -291,7 +291,6 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
             feedback: config.input.kind == InputKind::Gamepad,
         };
         let (wait, spin_margin_us) = (config.control.wait, config.control.spin_margin_us);
-        let idle_hold = idle_hold.take();
         let record = record.clone();
         let display = display.clone();
         let handoff = window.is_some().then(|| handoff.clone());
@@ -316,10 +315,7 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
                         "warning: control.slice_us = {slice_us}: {why}; the kernel's own slices"
                     ));
                 }
-                let mut pacer = crate::rt::Pacer::new(wait, spin_margin_us, &clock);
-                if let Some(hold) = idle_hold {
-                    pacer = pacer.with_idle_hold(hold);
-                }
+                let pacer = crate::rt::Pacer::new(wait, spin_margin_us, idle_hold, &clock);
                 control::control_loop(
                     core,
                     clock,

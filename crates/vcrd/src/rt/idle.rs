@@ -66,13 +66,13 @@ const LIST_PREFIX: &str = "vcrd-cpu-idle.";
 pub struct CpuIdleHold {
     /// By CPU number; none for a CPU whose file could not be opened.
     cpus: Vec<Option<File>>,
-    held: std::cell::Cell<Option<usize>>,
+    held: Option<usize>,
     /// When the held request was last written, µs on the caller's clock.
-    written_us: std::cell::Cell<u64>,
+    written_us: u64,
     /// Every CPU held in this run, as written to `list`.
-    ever: std::cell::RefCell<Vec<usize>>,
-    /// This daemon's list of the CPUs it held, where one could be written.
-    list: Option<PathBuf>,
+    ever: Vec<usize>,
+    /// This daemon's list of the CPUs it held (written where it can be).
+    list: PathBuf,
     /// CPUs whose request a daemon that is gone had left held, lifted on opening.
     pub lifted_stale: Vec<usize>,
 }
@@ -85,10 +85,10 @@ impl CpuIdleHold {
         let dir = list_dir();
         let mut hold = Self {
             cpus,
-            held: std::cell::Cell::new(None),
-            written_us: std::cell::Cell::new(0),
-            ever: std::cell::RefCell::new(Vec::new()),
-            list: Some(dir.join(format!("{LIST_PREFIX}{}", std::process::id()))),
+            held: None,
+            written_us: 0,
+            ever: Vec::new(),
+            list: dir.join(format!("{LIST_PREFIX}{}", std::process::id())),
             lifted_stale: Vec::new(),
         };
         hold.lifted_stale = hold.lift_stale(&dir);
@@ -99,24 +99,23 @@ impl CpuIdleHold {
     /// before; it writes only when the thread has moved, or to renew the request once
     /// [`CpuIdleHold::RENEW_US`] has passed (`now_us`), since anyone with the permission can
     /// lift it (another daemon on the same machine lifting its own, a tuning tool).
-    pub fn follow_here(&self, now_us: u64) {
+    pub fn follow_here(&mut self, now_us: u64) {
         let here = current_cpu();
-        if here == self.held.get() && now_us.saturating_sub(self.written_us.get()) < Self::RENEW_US
-        {
+        if here == self.held && now_us.saturating_sub(self.written_us) < Self::RENEW_US {
             return;
         }
-        if here != self.held.get() {
+        if here != self.held {
             self.lift();
         }
         let Some(cpu) = here else { return };
-        if !self.ever.borrow().contains(&cpu) {
+        if !self.ever.contains(&cpu) {
             // Listed before it is held, so that no kill leaves a hold unlisted.
-            self.ever.borrow_mut().push(cpu);
+            self.ever.push(cpu);
             self.write_list();
         }
         if self.write(cpu, HELD) {
-            self.held.set(Some(cpu));
-            self.written_us.set(now_us);
+            self.held = Some(cpu);
+            self.written_us = now_us;
         }
     }
 
@@ -125,10 +124,10 @@ impl CpuIdleHold {
 
     /// The CPU whose request is held.
     pub fn held(&self) -> Option<usize> {
-        self.held.get()
+        self.held
     }
 
-    fn lift(&self) {
+    fn lift(&mut self) {
         if let Some(cpu) = self.held.take() {
             self.write(cpu, LIFTED);
         }
@@ -143,14 +142,8 @@ impl CpuIdleHold {
     }
 
     fn write_list(&self) {
-        let Some(path) = &self.list else { return };
-        let text: String = self
-            .ever
-            .borrow()
-            .iter()
-            .map(|c| format!("{c}\n"))
-            .collect();
-        let _ = std::fs::write(path, text);
+        let text: String = self.ever.iter().map(|c| format!("{c}\n")).collect();
+        let _ = std::fs::write(&self.list, text);
     }
 
     /// Lifts, on the CPUs listed by daemons that are no longer running, the requests still
@@ -192,9 +185,7 @@ impl CpuIdleHold {
 impl Drop for CpuIdleHold {
     fn drop(&mut self) {
         self.lift();
-        if let Some(path) = &self.list {
-            let _ = std::fs::remove_file(path);
-        }
+        let _ = std::fs::remove_file(&self.list);
     }
 }
 
@@ -333,7 +324,7 @@ mod tests {
     #[cfg(target_os = "linux")]
     #[test]
     fn the_idle_hold_follows_the_thread_from_cpu_to_cpu_is_renewed_and_is_lifted_when_dropped() {
-        let Some((_one, hold)) = hold_or_skip() else {
+        let Some((_one, mut hold)) = hold_or_skip() else {
             return;
         };
         let [a, b] = free_cpus(2)[..] else {

@@ -150,8 +150,15 @@ pub struct Pacer {
 
 impl Pacer {
     /// A pacer for the calling thread; with `Sleep`, the thread's timer slack is set to the
-    /// minimum, so that the kernel does not defer its wake-ups by the default 50 µs.
-    pub fn new(mode: WaitMode, spin_margin_us: u64, clock: &impl wire::Clock) -> Self {
+    /// minimum, so that the kernel does not defer its wake-ups by the default 50 µs, and
+    /// `idle_hold` keeps the CPU it sleeps on shallow ([`CpuIdle::ShallowControlCpu`]; the
+    /// spinning loop never idles, so it holds nothing).
+    pub fn new(
+        mode: WaitMode,
+        spin_margin_us: u64,
+        idle_hold: Option<CpuIdleHold>,
+        clock: &impl wire::Clock,
+    ) -> Self {
         if mode == WaitMode::Sleep {
             precise_timers();
         }
@@ -165,23 +172,14 @@ impl Pacer {
         Self {
             mode,
             spin_margin_us,
-            idle_hold: None,
+            idle_hold,
             #[cfg(target_os = "linux")]
             zero,
         }
     }
 
-    /// With `Sleep`, keeps the idle of the CPU it sleeps on shallow
-    /// ([`CpuIdle::ShallowControlCpu`]).
-    pub fn with_idle_hold(mut self, hold: CpuIdleHold) -> Self {
-        if self.mode == WaitMode::Sleep {
-            self.idle_hold = Some(hold);
-        }
-        self
-    }
-
     /// Returns at `deadline_us` on `clock` or just after; never before.
-    pub fn wait_until(&self, clock: &impl wire::Clock, deadline_us: u64) {
+    pub fn wait_until(&mut self, clock: &impl wire::Clock, deadline_us: u64) {
         match self.mode {
             WaitMode::Spin => {
                 let now = clock.now_us();
@@ -190,8 +188,10 @@ impl Pacer {
                 }
             }
             WaitMode::Sleep => {
-                if let Some(hold) = &self.idle_hold {
-                    hold.follow_here(clock.now_us());
+                // The deadline is a tick from now at most: time enough to renew the hold by,
+                // without reading the clock once more.
+                if let Some(hold) = &mut self.idle_hold {
+                    hold.follow_here(deadline_us);
                 }
                 self.sleep_until(clock, deadline_us.saturating_sub(self.spin_margin_us));
                 // A busy spin, never a yield: a yield hands the core to whatever else is
@@ -346,7 +346,7 @@ mod tests {
         use wire::Clock as _;
         let clock = wire::MonotonicClock::new();
         for mode in [WaitMode::Sleep, WaitMode::Spin] {
-            let pacer = Pacer::new(mode, 0, &clock);
+            let mut pacer = Pacer::new(mode, 0, None, &clock);
             for k in 1..=20u64 {
                 let deadline = clock.now_us() + 500 * k;
                 pacer.wait_until(&clock, deadline);
