@@ -322,20 +322,12 @@ fn cpu_table(root: &Path, seconds: u32, rounds: usize) -> anyhow::Result<String>
             }
         }
     }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
     o.push_str(&format!(
         "\nMedians over the {rounds} rounds:\n\n| waiting | tick lateness p99 (µs) | daemon total |\n| --- | --- | --- |\n"
     ));
-    for (label, mut p99, mut cpu) in by_label {
-        let _ = writeln!(
-            o,
-            "| {label} | {:.0} | {:.1} % |",
-            median(&mut p99),
-            median(&mut cpu)
-        );
+    for (label, p99, cpu) in by_label {
+        let (p99, cpu) = (crate::soak::median(p99), crate::soak::median(cpu));
+        let _ = writeln!(o, "| {label} | {p99:.0} | {cpu:.1} % |");
     }
     Ok(o)
 }

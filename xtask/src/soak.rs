@@ -62,7 +62,8 @@ fn late_p99(line: &str) -> Option<f64> {
         .ok()
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// The middle value (the upper of the two middle ones for an even count); NaN for none.
+pub(crate) fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }

@@ -231,12 +231,11 @@ fn read_request(root: &Path, cpu: usize) -> Option<String> {
 /// where it can be written, the temporary directory otherwise.
 fn list_dir() -> PathBuf {
     let run = Path::new("/run");
-    #[cfg(target_os = "linux")]
     if nix::unistd::access(run, nix::unistd::AccessFlags::W_OK).is_ok() {
-        return run.to_path_buf();
+        run.to_path_buf()
+    } else {
+        std::env::temp_dir()
     }
-    let _ = run;
-    std::env::temp_dir()
 }
 
 /// Whether process `pid` is a running daemon: named `vcrd` (not a process that has since
