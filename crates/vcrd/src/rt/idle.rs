@@ -284,6 +284,12 @@ mod tests {
         read_request(Path::new(CPU_ROOT), cpu).unwrap()
     }
 
+    /// Writes `cpu`'s request as someone other than the hold under test would.
+    fn set_request(cpu: usize, value: &[u8]) {
+        let path = format!("{CPU_ROOT}/cpu{cpu}/power/pm_qos_resume_latency_us");
+        std::fs::write(path, value).unwrap();
+    }
+
     #[cfg(target_os = "linux")]
     fn pin_to(cpu: usize) {
         let mut set = nix::sched::CpuSet::new();
@@ -342,12 +348,7 @@ mod tests {
             assert_eq!(request(a), "0", "the CPU it left is still held");
             assert_eq!(request(b), "n/a", "the CPU it moved to is not held");
             // Lifted by someone else: renewed once its time has come, not before.
-            let cpus = open_cpu_requests(Path::new(CPU_ROOT)).unwrap();
-            let lift_b = || {
-                use std::os::unix::fs::FileExt as _;
-                cpus[b].as_ref().unwrap().write_at(LIFTED, 0).unwrap();
-            };
-            lift_b();
+            set_request(b, LIFTED);
             hold.follow_here(2);
             assert_eq!(request(b), "0", "renewed on every tick");
             hold.follow_here(1 + CpuIdleHold::RENEW_US);
@@ -362,7 +363,6 @@ mod tests {
     #[cfg(target_os = "linux")]
     #[test]
     fn a_hold_left_by_a_killed_daemon_is_lifted_by_the_next_and_a_running_ones_is_not() {
-        use std::os::unix::fs::FileExt as _;
         let Some((_one, probe)) = hold_or_skip() else {
             return;
         };
@@ -371,8 +371,7 @@ mod tests {
             eprintln!("skipped: no CPU free of other requests");
             return;
         };
-        let cpus = open_cpu_requests(Path::new(CPU_ROOT)).unwrap();
-        let set = |value: &[u8]| cpus[a].as_ref().unwrap().write_at(value, 0).unwrap();
+        let set = |value: &[u8]| set_request(a, value);
         let list_of = |pid: u32| list_dir().join(format!("{LIST_PREFIX}{pid}"));
 
         // A running daemon that holds `a`: a process named `vcrd` (a copy of `sleep`).
