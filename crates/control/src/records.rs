@@ -343,9 +343,14 @@ pub type Latest = Arc<Mutex<Option<TickRecord>>>;
 
 /// The control thread's handoff to a display: the newest tick, and the oldest operator input
 /// sample that no frame has shown yet (for input-to-photon). The control thread only ever
-/// tries the lock, so a display holding it costs a tick nothing but one skipped update.
+/// tries the lock, so a display holding it costs a tick nothing but one skipped update. The
+/// display stamps each frame it presents, which safety watches (`reason::DISPLAY`).
 #[derive(Clone, Debug, Default)]
-pub struct DisplayHandoff(Arc<Mutex<HandoffSlot>>);
+pub struct DisplayHandoff {
+    slot: Arc<Mutex<HandoffSlot>>,
+    /// When the display last presented a frame, µs on the daemon's clock plus one (0: never).
+    presented: Arc<AtomicU64>,
+}
 
 #[derive(Clone, Copy, Debug, Default)]
 struct HandoffSlot {
@@ -367,7 +372,7 @@ impl DisplayHandoff {
     /// caller's) for the next offer.
     pub fn offer(&self, tick: &TickRecord, input_us: Option<u64>, missed: &mut Option<u64>) {
         let input_us = missed.or(input_us);
-        match self.0.try_lock() {
+        match self.slot.try_lock() {
             Ok(mut slot) => {
                 slot.tick = Some(*tick);
                 if slot.unshown_input_us.is_none() {
@@ -381,12 +386,22 @@ impl DisplayHandoff {
 
     /// Takes the newest tick (it stays for the next take) and the oldest input not yet taken.
     pub fn take(&self) -> Option<Handed> {
-        let mut slot = self.0.lock().ok()?;
+        let mut slot = self.slot.lock().ok()?;
         let tick = slot.tick?;
         Some(Handed {
             tick,
             oldest_new_input_us: slot.unshown_input_us.take(),
         })
+    }
+
+    /// The display presented a frame at `now_us`.
+    pub fn presented(&self, now_us: u64) {
+        self.presented.fetch_max(now_us + 1, Ordering::Relaxed);
+    }
+
+    /// When the display last presented a frame, if it has.
+    pub fn last_presented_us(&self) -> Option<u64> {
+        self.presented.load(Ordering::Relaxed).checked_sub(1)
     }
 }
 

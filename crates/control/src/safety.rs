@@ -35,6 +35,9 @@ pub struct SafetyConfig {
     /// frozen (a hung sensor task): rejected, the machine held. 0 turns the check off (for a
     /// simulated robot without sensor noise).
     pub telemetry_freeze_s: f64,
+    /// The operator's display (where one is watched) not presenting a frame for this long
+    /// stops motion: the operator cannot see the machine. 0 turns the check off.
+    pub display_timeout_ms: f64,
 }
 
 impl Default for SafetyConfig {
@@ -50,6 +53,7 @@ impl Default for SafetyConfig {
             machine_slow_m: 0.15,
             machine_stop_m: 0.03,
             telemetry_freeze_s: 1.0,
+            display_timeout_ms: 500.0,
         }
     }
 }
@@ -82,6 +86,12 @@ impl SafetyConfig {
                 self.telemetry_freeze_s
             ));
         }
+        if !(self.display_timeout_ms.is_finite() && self.display_timeout_ms >= 0.0) {
+            return Err(format!(
+                "safety.display_timeout_ms = {} must be 0 (off) or a positive number",
+                self.display_timeout_ms
+            ));
+        }
         if self.surface_stop_m >= self.surface_slow_m || self.machine_stop_m >= self.machine_slow_m
         {
             return Err("safety: each stop distance must be below its slow-down distance".into());
@@ -108,12 +118,15 @@ pub mod reason {
     pub const REARM: u32 = 1 << 10;
     /// The telemetry froze, ran backwards or jumped: not taken as the machine's state.
     pub const TELEMETRY: u32 = 1 << 11;
+    /// The operator's display has not presented a frame within its timeout: the operator
+    /// cannot see what the machine does.
+    pub const DISPLAY: u32 = 1 << 12;
 
     /// Stops after which the deadman must be released before motion resumes.
-    pub const NEEDS_REARM: u32 = ESTOP | LINK | STALE_INPUT | NOT_ANCHORED | TELEMETRY;
+    pub const NEEDS_REARM: u32 = ESTOP | LINK | STALE_INPUT | NOT_ANCHORED | TELEMETRY | DISPLAY;
 
     /// Every reason with its name, in the order they are reported.
-    pub const NAMES: [(u32, &str); 12] = [
+    pub const NAMES: [(u32, &str); 13] = [
         (ESTOP, "estop"),
         (LINK, "link"),
         (STALE_INPUT, "stale_input"),
@@ -126,6 +139,7 @@ pub mod reason {
         (NOT_ANCHORED, "not_anchored"),
         (REARM, "rearm"),
         (TELEMETRY, "telemetry"),
+        (DISPLAY, "display"),
     ];
 
     /// The names of the reasons set in `bits`.
@@ -145,7 +159,7 @@ pub mod reason {
     }
 
     /// Each reason as the operator's display says it, in the order of [`NAMES`].
-    pub const WORDS: [(u32, &str); 12] = [
+    pub const WORDS: [(u32, &str); 13] = [
         (ESTOP, "e-stop latched"),
         (LINK, "link to the machine lost"),
         (STALE_INPUT, "operator input silent"),
@@ -158,6 +172,7 @@ pub mod reason {
         (NOT_ANCHORED, "no telemetry yet: machine pose unknown"),
         (REARM, "release the deadman and press it again"),
         (TELEMETRY, "telemetry fault (frozen, backwards or jumping)"),
+        (DISPLAY, "operator's display frozen"),
     ];
 
     /// The reasons set in `bits`, in words.
@@ -178,6 +193,8 @@ pub fn status_text(reasons: u32, estop_latched: bool, link_alarm: bool) -> Strin
         "held: release the deadman and press it again to move".to_owned()
     } else if reasons & reason::TELEMETRY != 0 {
         "telemetry fault (frozen, backwards or jumping), machine held".to_owned()
+    } else if reasons & reason::DISPLAY != 0 {
+        "operator's display frozen, machine held".to_owned()
     } else {
         let names: Vec<&str> = reason::names(reasons).collect();
         format!("limited by {}", names.join(", "))
@@ -241,6 +258,8 @@ pub struct Safety {
     /// that sees the deadman released.
     armed: bool,
     telemetry_fault: bool,
+    /// Where a display is watched: when it last presented a frame (none yet: `Some(None)`).
+    display: Option<Option<u64>>,
 }
 
 fn guard(now: f64, ahead: f64, slow: f64, stop: f64) -> f64 {
@@ -278,6 +297,30 @@ impl Safety {
     /// stops while it is, and needs a fresh deadman press after.
     pub fn set_telemetry_fault(&mut self, fault: bool) {
         self.telemetry_fault = fault;
+    }
+
+    /// Watches the operator's display from now on: motion needs a frame presented within
+    /// `display_timeout_ms` (and one at all).
+    pub fn watch_display(&mut self) {
+        self.display.get_or_insert(None);
+    }
+
+    /// The watched display presented a frame at `now_us` (the daemon's clock).
+    pub fn on_display_presented(&mut self, now_us: u64) {
+        if let Some(last) = &mut self.display {
+            *last = Some(last.map_or(now_us, |t| t.max(now_us)));
+        }
+    }
+
+    /// Whether the watched display is behind its timeout at `now_us`.
+    fn display_frozen(&self, now_us: u64) -> bool {
+        let timeout_us = (self.config.display_timeout_ms * 1000.0) as u64;
+        match self.display {
+            Some(_) if timeout_us == 0 => false,
+            Some(Some(t)) => now_us.saturating_sub(t) > timeout_us,
+            Some(None) => true,
+            None => false,
+        }
     }
 
     /// Whether the deadman must be released and pressed again before motion resumes.
@@ -322,6 +365,9 @@ impl Safety {
         }
         if self.telemetry_fault {
             return Some(reason::TELEMETRY);
+        }
+        if self.display_frozen(now_us) {
+            return Some(reason::DISPLAY);
         }
         let stale = (self.config.stale_input_ms * 1000.0) as u64;
         let Some((t_in, i)) = self.last_input else {
@@ -783,5 +829,49 @@ mod tests {
         // The refused inputs did not refresh the input: it goes stale.
         let d = tick(&mut s, 150_000, [0.0; 5], &clear());
         assert!(d.reasons & reason::STALE_INPUT != 0);
+    }
+
+    #[test]
+    fn a_display_that_stops_presenting_stops_motion_until_a_fresh_press() {
+        let mut s = running();
+        let t = |s: &mut Safety, at: u64| {
+            s.on_input(at, moving());
+            s.on_telemetry(at);
+            s.link_ok(at);
+            tick(s, at, [0.0; 5], &clear())
+        };
+        // Unwatched (no window), a display never matters.
+        assert!(t(&mut s, 1_000).rates[0] > 0.0);
+        // Watched but nothing presented yet: the operator sees nothing.
+        s.watch_display();
+        let d = t(&mut s, 2_000);
+        assert!(
+            d.rates == [0.0; 5] && d.reasons & reason::DISPLAY != 0,
+            "{d:?}"
+        );
+        s.on_display_presented(3_000);
+        assert_eq!(t(&mut s, 3_000).reasons, reason::REARM);
+        rearm(&mut s, 3_100);
+        assert!(t(&mut s, 4_000).rates[0] > 0.0);
+        // Presents stop: fine up to the timeout, a stop after it.
+        assert!(t(&mut s, 503_000).rates[0] > 0.0);
+        let d = t(&mut s, 503_001);
+        assert!(d.enable && d.rates == [0.0; 5] && d.reasons & reason::DISPLAY != 0);
+        assert!(status_text(d.reasons, false, false).contains("display frozen"));
+        // It presents again with the deadman held through: still, until it is re-pressed.
+        s.on_display_presented(900_000);
+        assert_eq!(t(&mut s, 900_000).reasons, reason::REARM);
+        rearm(&mut s, 900_100);
+        assert!(t(&mut s, 900_200).rates[0] > 0.0);
+        // 0 turns the check off.
+        let mut off = Safety::new(SafetyConfig {
+            display_timeout_ms: 0.0,
+            ..SafetyConfig::default()
+        });
+        off.watch_display();
+        off.on_telemetry(0);
+        off.link_ok(0);
+        rearm(&mut off, 0);
+        assert!(t(&mut off, 10_000_000).rates[0] > 0.0);
     }
 }

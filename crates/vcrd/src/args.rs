@@ -366,7 +366,8 @@ pub struct RunArgs {
     /// Print the default configuration, every key documented, and exit.
     #[arg(long)]
     pub print_default_config: bool,
-    /// Run the control thread under SCHED_FIFO at this priority (1–99), where permitted.
+    /// Run the control thread under SCHED_FIFO at this priority (1–99; 0: normal priority),
+    /// where permitted; overrides `control.rt_priority`.
     #[arg(long, value_name = "PRIORITY")]
     pub rt_priority: Option<i32>,
     /// Lock the daemon's memory into RAM (mlockall), where permitted.

@@ -67,6 +67,8 @@ pub struct ControlConfig {
     pub cpu_idle: crate::rt::CpuIdle,
     /// The control thread's scheduler slice at normal priority, µs; 0: the kernel's.
     pub slice_us: u64,
+    /// SCHED_FIFO priority of the control thread where permitted; 0: normal priority.
+    pub rt_priority: u8,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -148,6 +150,7 @@ impl Default for ControlConfig {
             spin_margin_us: 50,
             cpu_idle: crate::rt::CpuIdle::ShallowControlCpu,
             slice_us: 100,
+            rt_priority: 40,
         }
     }
 }
@@ -218,6 +221,9 @@ cpu_idle = "shallow_control_cpu"
 slice_us = 100           # at normal priority, ask the kernel (Linux 6.12+) for slices this short
                          # for the control thread, so that it preempts the display server when
                          # it wakes; 0: the kernel's own (100 to 100000 otherwise)
+rt_priority = 40         # run the control thread under SCHED_FIFO at this priority (1-99) where
+                         # permitted (root, CAP_SYS_NICE, or the unit's LimitRTPRIO); otherwise, or
+                         # with 0, at normal priority with slice_us; --rt-priority overrides
 
 [link]
 transport = "sim"        # "sim" (the built-in simulated robot), "serial", "slcan", "can" or "udp"
@@ -294,6 +300,8 @@ machine_slow_m = 0.15    # collision guard, the machine itself
 machine_stop_m = 0.03
 telemetry_freeze_s = 1.0 # telemetry repeating bit for bit this long is frozen: rejected, machine
                          # held (0: off, for a simulated robot without sensor noise)
+display_timeout_ms = 500.0  # the operator's window presenting no frame for this long stops motion
+                         # (a re-press of the deadman after); 0: off. Only where a window is open
 
 [status]
 interval_s = 1.0         # status line period
@@ -347,6 +355,9 @@ height = 720
 msaa_samples = 0         # 4: anti-aliased; 1: none; 0: 4 on a GPU, 1 in software rendering
 camera = "operator"      # operator, side, top, gripper or orbit:YAW,PITCH[,DIST] (keys 1-4 switch)
 max_fps = 60.0           # frames a second at most
+nice = -10               # the window's and its software renderer's nice value where permitted (root,
+                         # CAP_SYS_NICE, or the unit's LimitNICE), so that busy programs beside
+                         # vcr do not starve the operator's display; otherwise 0
 
 [scene]
 bricks = []              # bricks on the work surface: [x_m, y_m, z_m, yaw_rad] each (base frame, y up)
@@ -374,6 +385,12 @@ impl Config {
             return Err(format!(
                 "control.rate_hz = {} is outside [1, 1000]",
                 self.control.rate_hz
+            ));
+        }
+        if self.control.rt_priority > 99 {
+            return Err(format!(
+                "control.rt_priority = {} is outside [1, 99] (or 0, normal priority)",
+                self.control.rt_priority
             ));
         }
         if self.control.slice_us != 0 && !(100..=100_000).contains(&self.control.slice_us) {
@@ -463,6 +480,12 @@ mod tests {
             ),
             ("[control]\ncpu_idle = \"deep\"\n", "shallow_control_cpu"),
             ("[control]\nslice_us = 50\n", "slice_us"),
+            ("[control]\nrt_priority = 100\n", "control.rt_priority"),
+            (
+                "[safety]\ndisplay_timeout_ms = -1.0\n",
+                "safety.display_timeout_ms",
+            ),
+            ("[window]\nnice = 20\n", "window.nice"),
             ("[link]\ntransport = \"serial\"\n", "device"),
             ("[sim]\nloss = 2.0\n", "loss"),
             ("[safety]\nsurface_stop_m = 0.5\n", "stop"),

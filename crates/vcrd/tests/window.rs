@@ -191,6 +191,77 @@ fn keys_held_in_the_window_drive_the_machine_only_while_the_deadman_key_is_held(
     assert_eq!(summary["bad_inputs"], 0);
 }
 
+/// The thread of process `pid` named `name` (its `comm`).
+fn thread_named(pid: u32, name: &str) -> i32 {
+    std::fs::read_dir(format!("/proc/{pid}/task"))
+        .unwrap()
+        .filter_map(Result::ok)
+        .find(|t| std::fs::read_to_string(t.path().join("comm")).is_ok_and(|c| c.trim() == name))
+        .and_then(|t| t.file_name().to_str()?.parse().ok())
+        .unwrap_or_else(|| panic!("no thread {name} in {pid}"))
+}
+
+/// A thread stopped by the kernel, as a debugger stops it (`PTRACE_INTERRUPT` stops that one
+/// thread, not its process), until dropped.
+struct Frozen(nix::unistd::Pid);
+
+impl Frozen {
+    fn thread(tid: i32) -> Self {
+        use nix::sys::ptrace;
+        use nix::sys::wait::{WaitPidFlag, waitpid};
+        let pid = nix::unistd::Pid::from_raw(tid);
+        ptrace::seize(pid, ptrace::Options::empty())
+            .expect("ptrace: the test needs to trace its child");
+        ptrace::interrupt(pid).unwrap();
+        waitpid(pid, Some(WaitPidFlag::__WALL)).unwrap();
+        Self(pid)
+    }
+}
+
+impl Drop for Frozen {
+    fn drop(&mut self) {
+        let _ = nix::sys::ptrace::detach(self.0, None);
+    }
+}
+
+#[test]
+fn a_window_that_stops_presenting_stops_the_machine_until_the_deadman_is_pressed_again() {
+    let _one = one_at_a_time();
+    let Some((x, python)) = setup() else { return };
+    let dir = tempfile_dir("window_frozen");
+    let config = dir.join("keys.toml");
+    std::fs::write(&config, "[input]\nkind = \"keyboard\"\n").unwrap();
+    let daemon = sim_run(&["--config", config.to_str().unwrap()], Some(&x.display));
+    daemon.wait_for("the deadman released", |l| {
+        (l.starts_with("t ") && l.contains("telemetry") && l.contains("deadman")).then_some(())
+    });
+    let mut held = Command::new(&python)
+        .arg(client())
+        .args(["hold", "space", "q"])
+        .env("DISPLAY", &x.display)
+        .stdin(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    daemon.wait_for("safety clear with the keys held", |l| {
+        (l.starts_with("t ") && l.contains("| safety clear")).then_some(())
+    });
+    // The window's thread stops; its key sampler goes on sending the held keys, so only the
+    // display is behind.
+    let frozen = Frozen::thread(thread_named(daemon.child.id(), "vcr-window"));
+    daemon.wait_for("the stop for the frozen display", |l| {
+        (l.starts_with("t ") && l.contains("| safety operator's display frozen")).then_some(())
+    });
+    drop(frozen);
+    // Drawing again with the deadman held through the stop: held until it is pressed again.
+    daemon.wait_for("the call for a fresh press", |l| {
+        (l.starts_with("t ") && l.contains("| safety held: release the deadman")).then_some(())
+    });
+    drop(held.stdin.take());
+    assert!(held.wait().unwrap().success());
+    let summary = daemon.interrupt();
+    assert_eq!(summary["bad_inputs"], 0);
+}
+
 #[test]
 fn a_recording_plays_in_the_window() {
     let _one = one_at_a_time();

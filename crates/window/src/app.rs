@@ -476,6 +476,9 @@ impl App {
         queue.present(surface_texture);
         let present_us = self.clock.now_us();
         self.stats.presented(start_us, present_us, input_us);
+        if let Source::Live { handoff, .. } = &self.source {
+            handoff.presented(present_us);
+        }
         if let Ok(mut r) = self.shared.recent.lock() {
             r.fps = self.fps;
             if let Some(i) = input_us {

@@ -64,6 +64,9 @@ pub struct WindowConfig {
     /// operator, side, top, gripper or orbit:YAW,PITCH[,DIST].
     pub camera: String,
     pub max_fps: f64,
+    /// The nice value the daemon gives the window's thread (and the renderer's threads it
+    /// starts) where permitted: -20 to 19.
+    pub nice: i32,
 }
 
 impl Default for WindowConfig {
@@ -75,6 +78,7 @@ impl Default for WindowConfig {
             msaa_samples: 0,
             camera: "operator".into(),
             max_fps: 60.0,
+            nice: -10,
         }
     }
 }
@@ -92,6 +96,9 @@ impl WindowConfig {
         }
         if !(self.max_fps.is_finite() && (1.0..=1000.0).contains(&self.max_fps)) {
             return Err("window.max_fps is outside [1, 1000]".into());
+        }
+        if !(-20..=19).contains(&self.nice) {
+            return Err(format!("window.nice = {} is outside [-20, 19]", self.nice));
         }
         self.camera
             .parse::<CameraName>()

@@ -162,6 +162,9 @@ pub fn control_loop(
     let full_grip_n = control::feedback::full_grip_force_n(core.robot());
     let mut estop_sent = false;
     let mut stopping_ticks = 0;
+    if handoff.is_some() {
+        core.safety.watch_display();
+    }
     loop {
         // Wait for the deadline only: never block on anything else.
         pacer.wait_until(&clock, next);
@@ -179,6 +182,9 @@ pub fn control_loop(
         while let Ok((t, tel)) = telemetry.try_recv() {
             core.on_telemetry(t, &tel);
             telemetry_count += 1;
+        }
+        if let Some(t) = handoff.and_then(DisplayHandoff::last_presented_us) {
+            core.safety.on_display_presented(t);
         }
         let quitting = quit.load(Ordering::SeqCst);
         let mut oldest_input: Option<u64> = None;

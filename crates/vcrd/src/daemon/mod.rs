@@ -97,7 +97,6 @@ pub struct RunSummary {
 pub struct RunOptions {
     /// Stop by itself after this long.
     pub duration_s: Option<f64>,
-    pub rt_priority: Option<i32>,
     pub lock_memory: bool,
     /// Write the window's last presented frame here at the end.
     pub screenshot: Option<std::path::PathBuf>,
@@ -146,6 +145,10 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
     if a.no_window {
         config.window.enabled = false;
     }
+    if let Some(p) = a.rt_priority {
+        // Out of range, it is refused below as the configuration's would be.
+        config.control.rt_priority = u8::try_from(p).unwrap_or(u8::MAX);
+    }
     if config.input.kind == InputKind::Keyboard && !config.window.enabled {
         anyhow::bail!(
             "configuration: input.kind = \"keyboard\" needs the window ([window] enabled = true, no --no-window)"
@@ -164,7 +167,6 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
     }
     let options = RunOptions {
         duration_s: a.duration,
-        rt_priority: a.rt_priority,
         lock_memory: a.lock_memory,
         screenshot: a.screenshot.clone(),
     };
@@ -177,10 +179,11 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
 pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSummary> {
     let RunOptions {
         duration_s,
-        rt_priority,
         lock_memory,
         screenshot,
     } = options;
+    let rt_priority =
+        (config.control.rt_priority > 0).then_some(i32::from(config.control.rt_priority));
     let robot = load_robot(&config)?;
     // What the operator's display shows, for the scripted operator that watches it.
     let display: Display = Arc::new(Mutex::new(Shown::default()));
@@ -302,7 +305,8 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
                     Ok(()) => true,
                     Err(why) => {
                         warn(&format!(
-                            "warning: --rt-priority {p}: {why}; continuing at normal priority"
+                            "warning: control.rt_priority = {p}: {why}; the control thread runs \
+                             at normal priority (grant CAP_SYS_NICE or LimitRTPRIO={p})"
                         ));
                         false
                     }
@@ -419,6 +423,7 @@ fn open_window(
     }
     let needed = screenshot.is_some() || input.keyboard.is_some();
     let title = format!("vcr — {}", robot.description().name);
+    crate::rt::set_display_nice(config.window.nice);
     let options = window::WindowOptions {
         thread_setup: Some(crate::rt::display_priority),
         ..config.window.options(title, config.safety, screenshot)

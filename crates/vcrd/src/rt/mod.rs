@@ -67,18 +67,40 @@ pub fn short_slice(_us: u64) -> Result<(), String> {
     Err("slices are only set on Linux".into())
 }
 
-/// Puts the calling thread under SCHED_IDLE, which the threads it starts inherit: the
-/// window's thread, so that software rendering (lavapipe's worker threads, which would take
-/// every core) gives way at once to the control, link and simulator threads whenever they
-/// wake. A lower nice value is not enough: a waking thread then waits for the next scheduler
-/// tick (4 ms here), measured as the control loop's lateness p99.
+/// The nice value `display_priority` gives the window's thread (`[window] nice`).
+static DISPLAY_NICE: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
+
+/// Sets the nice value the next window's thread takes (`display_priority`).
+pub fn set_display_nice(nice: i32) {
+    DISPLAY_NICE.store(nice, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Gives the calling thread, the window's, the nice value `set_display_nice` set, which the
+/// threads it starts inherit (the software renderer's workers among them), so that busy
+/// programs at normal priority beside the daemon do not starve the operator's display. Under
+/// SCHED_IDLE, as it once ran, two such programs cut it from 24.7 to 0.6 frames a second. The
+/// control thread keeps ahead of it under SCHED_FIFO (`[control] rt_priority`). Where the
+/// system refuses a negative value (no CAP_SYS_NICE, no RLIMIT_NICE), it says so once and the
+/// window draws at normal priority.
 #[cfg(target_os = "linux")]
 #[allow(unsafe_code)]
 pub fn display_priority() {
-    let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: `pthread_self` is always valid for the calling thread and `param` outlives the
-    // call; the function only reads it.
-    let _ = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_IDLE, &param) };
+    let nice = DISPLAY_NICE.load(std::sync::atomic::Ordering::Relaxed);
+    if nice == 0 {
+        return;
+    }
+    // SAFETY: gettid has no arguments and cannot fail.
+    let tid = unsafe { libc::gettid() };
+    // SAFETY: setpriority only reads its integer arguments; on Linux a thread id names the
+    // thread alone.
+    let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, nice) };
+    if rc != 0 {
+        let why = std::io::Error::last_os_error();
+        eprintln!(
+            "warning: window.nice = {nice}: {why}; the window draws at normal priority (grant \
+             CAP_SYS_NICE or LimitNICE={nice} to keep it drawing beside busy programs)"
+        );
+    }
 }
 
 #[cfg(not(target_os = "linux"))]
