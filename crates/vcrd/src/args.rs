@@ -35,6 +35,14 @@ pub enum Command {
     Replay(ReplayArgs),
     /// Run a scenario end to end (predictor on and off) and write its report.
     Experiment(ExperimentArgs),
+    /// Check a configuration and every file it names, as `run` would, starting nothing.
+    CheckConfig(CheckConfigArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CheckConfigArgs {
+    /// The configuration (default: /etc/vcr/vcrd.toml where it exists, else the defaults).
+    pub file: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -351,7 +359,8 @@ pub struct ExperimentArgs {
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// Daemon configuration (TOML); default: the built-in defaults.
+    /// Daemon configuration (TOML); default: /etc/vcr/vcrd.toml where a package installed
+    /// it, else the built-in defaults.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Run against the built-in simulated robot over a conditioned link (the default link).

@@ -8,5 +8,7 @@ pub mod config;
 pub mod daemon;
 pub mod feedback;
 pub mod gamepad;
+pub mod log;
 pub mod rt;
+pub mod service;
 pub mod tools;

@@ -9,7 +9,7 @@ use std::process::ExitCode;
 use clap::Parser as _;
 
 use vcrd::args::{Cli, Command};
-use vcrd::commands::{eval, experiment, replay, robot_sim};
+use vcrd::commands::{check_config, eval, experiment, replay, robot_sim};
 use vcrd::{daemon, tools};
 
 fn main() -> ExitCode {
@@ -27,6 +27,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    vcrd::log::init();
     let result = match cli.command {
         Command::Fk(a) => tools::fk::run(&a),
         Command::Ik(a) => tools::ik::run(&a),
@@ -38,6 +39,7 @@ fn main() -> ExitCode {
         Command::Run(a) => daemon::run(&a),
         Command::Replay(a) => replay::run(&a),
         Command::Experiment(a) => experiment::run(&a),
+        Command::CheckConfig(a) => check_config::run(&a),
     };
     match result {
         Ok(text) => match writeln!(std::io::stdout().lock(), "{text}") {

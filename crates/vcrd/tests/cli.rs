@@ -564,3 +564,64 @@ fn run_config_defaults_print_and_bad_configs_fail_clearly() {
     assert!(err.contains("Elbow"), "{err}");
     one_line_error(&vcrd(&["run", "--config", "/no/such.toml"]), 1);
 }
+
+#[test]
+fn check_config_names_the_bad_key_or_file_as_run_does_and_changes_nothing() {
+    let dir = std::env::temp_dir().join(format!("vcrd-check-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let good = dir.join("good.toml");
+    std::fs::write(&good, "[record]\ndir = \"recs\"\n").unwrap();
+    let out = vcrd(&["check-config", good.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains(": ok"));
+    let plain_file = dir.join("plain");
+    std::fs::write(&plain_file, "").unwrap();
+    let cases = [
+        ("[control]\nrate_hx = 500.0\n".to_owned(), "rate_hx"),
+        ("[control]\nrate_hz = \"fast\"\n".to_owned(), "rate_hz"),
+        (
+            "[safety]\ndisplay_timeout_ms = -5.0\n".to_owned(),
+            "safety.display_timeout_ms",
+        ),
+        (
+            "robot = \"/no/such/robot.toml\"\n".to_owned(),
+            "/no/such/robot.toml",
+        ),
+        (
+            format!(
+                "[record]\ndir = {:?}\n",
+                plain_file.join("recs").display().to_string()
+            ),
+            "record.dir",
+        ),
+        (
+            "[input]\nkind = \"script\"\nscript = \"/no/such.toml\"\n".to_owned(),
+            "input.script",
+        ),
+    ];
+    for (text, names) in cases {
+        let bad = dir.join("bad.toml");
+        std::fs::write(&bad, &text).unwrap();
+        let checked = one_line_error(&vcrd(&["check-config", bad.to_str().unwrap()]), 1);
+        assert!(checked.contains(names), "{text}: {checked}");
+        let ran = one_line_error(
+            &vcrd(&[
+                "run",
+                "--sim",
+                "--no-live",
+                "--config",
+                bad.to_str().unwrap(),
+                "--duration",
+                "1",
+            ]),
+            1,
+        );
+        assert!(ran.contains(names), "{text}: run said {ran}");
+    }
+    assert!(!dir.join("recs").exists(), "nothing was written");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -11,7 +11,7 @@ mod support;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use support::{Daemon, Weston, Xvfb, one_at_a_time, python_with};
+use support::{Daemon, Frozen, Weston, Xvfb, one_at_a_time, python_with, thread_named};
 
 /// Mean FLIP between the run's last frame and its reference, and between it and the X screen.
 /// Set by measurement: runs of this scripted motion differ in the HUD's live numbers (delays,
@@ -189,39 +189,6 @@ fn keys_held_in_the_window_drive_the_machine_only_while_the_deadman_key_is_held(
     });
     let summary = daemon.interrupt();
     assert_eq!(summary["bad_inputs"], 0);
-}
-
-/// The thread of process `pid` named `name` (its `comm`).
-fn thread_named(pid: u32, name: &str) -> i32 {
-    std::fs::read_dir(format!("/proc/{pid}/task"))
-        .unwrap()
-        .filter_map(Result::ok)
-        .find(|t| std::fs::read_to_string(t.path().join("comm")).is_ok_and(|c| c.trim() == name))
-        .and_then(|t| t.file_name().to_str()?.parse().ok())
-        .unwrap_or_else(|| panic!("no thread {name} in {pid}"))
-}
-
-/// A thread stopped by the kernel, as a debugger stops it (`PTRACE_INTERRUPT` stops that one
-/// thread, not its process), until dropped.
-struct Frozen(nix::unistd::Pid);
-
-impl Frozen {
-    fn thread(tid: i32) -> Self {
-        use nix::sys::ptrace;
-        use nix::sys::wait::{WaitPidFlag, waitpid};
-        let pid = nix::unistd::Pid::from_raw(tid);
-        ptrace::seize(pid, ptrace::Options::empty())
-            .expect("ptrace: the test needs to trace its child");
-        ptrace::interrupt(pid).unwrap();
-        waitpid(pid, Some(WaitPidFlag::__WALL)).unwrap();
-        Self(pid)
-    }
-}
-
-impl Drop for Frozen {
-    fn drop(&mut self) {
-        let _ = nix::sys::ptrace::detach(self.0, None);
-    }
 }
 
 #[test]

@@ -458,7 +458,7 @@ impl Link {
 
 fn print_notes(notes: Vec<String>) {
     for note in notes {
-        let _ = writeln!(std::io::stderr().lock(), "{note}");
+        crate::log::line(&note);
     }
 }
 

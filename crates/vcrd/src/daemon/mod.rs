@@ -11,7 +11,6 @@ mod outputs;
 mod sim;
 mod status;
 
-use std::io::Write as _;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, sync_channel};
 use std::sync::{Arc, Mutex};
@@ -106,14 +105,7 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
     if a.print_default_config {
         return Ok(DEFAULT_CONFIG.trim_end().to_owned());
     }
-    let mut config = match &a.config {
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            Config::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
-        }
-        None => Config::default(),
-    };
+    let (mut config, _) = crate::commands::check_config::read(a.config.as_deref())?;
     if a.sim {
         config.link.transport = TransportKind::Sim;
     }
@@ -160,6 +152,7 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
     config
         .validate()
         .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
+    crate::commands::check_config::check_files(&config)?;
     if let Some(d) = a.duration
         && !(d.is_finite() && d > 0.0)
     {
@@ -348,9 +341,16 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
         recording: outputs.recording_path(),
         window: w,
     });
-    let watched = watch(&status_rx, sim.as_mut(), &record, clock, hud, || {
-        stop_when(&input_done) || window.as_ref().is_some_and(window::Window::closed)
-    });
+    let mut service = crate::service::Service::from_env(config.status.interval_s);
+    let watched = watch(
+        &status_rx,
+        sim.as_mut(),
+        &record,
+        clock,
+        hud,
+        &mut service,
+        || stop_when(&input_done) || window.as_ref().is_some_and(window::Window::closed),
+    );
 
     let cpu_percent = crate::rt::cpu_percent(
         &cpu_start.1,
@@ -362,6 +362,7 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
     let display = window.map(window::Window::stop).transpose();
     quit.store(true, Ordering::SeqCst);
     let looped = control_thread.join().unwrap_or_default();
+    service.stopping();
     let _ = input_thread.join();
     let (sent, link_stats) = link_thread
         .join()
@@ -491,10 +492,10 @@ fn idle_request(
 
 /// One line on stderr, for the operator at the console.
 fn warn(line: &str) {
-    let _ = writeln!(std::io::stderr().lock(), "{line}");
+    crate::log::line(line);
 }
 
-fn load_robot(config: &Config) -> anyhow::Result<Robot> {
+pub(crate) fn load_robot(config: &Config) -> anyhow::Result<Robot> {
     Ok(if config.robot.is_empty() {
         Robot::builtin()?
     } else {
@@ -567,6 +568,7 @@ fn watch(
     record: &RecordSender,
     clock: MonotonicClock,
     hud: Option<HudFeed<'_>>,
+    service: &mut crate::service::Service,
     stop: impl Fn() -> bool,
 ) -> Watched {
     let mut errors = Vec::new();
@@ -622,7 +624,8 @@ fn watch(
             if let Some(why) = &robot_lost {
                 line.push_str(&format!(" | machine lost: {why}"));
             }
-            warn(&line);
+            log_status(&s, &line);
+            service.on_report(s.ticks, s.telemetry, s.link_alarm, &line);
             record.send(Record::Log {
                 t_us: s.t_us,
                 level: Level::Info,
@@ -653,6 +656,23 @@ fn watch(
         robot_lost,
         last,
     }
+}
+
+/// The status line as a log event, with the fields the site's tools filter on.
+fn log_status(s: &Status, line: &str) {
+    let reasons: Vec<&str> = ::control::safety::reason::names(s.reasons).collect();
+    tracing::info!(
+        target: "vcrd::status",
+        safety = %::control::safety::status_text(s.reasons, s.estop, s.link_alarm),
+        reasons = %reasons.join(","),
+        estop = s.estop,
+        link_alarm = s.link_alarm,
+        uplink_ms = s.uplink_ms.unwrap_or(f64::NAN),
+        downlink_ms = s.downlink_ms.unwrap_or(f64::NAN),
+        telemetry = s.telemetry,
+        late_p99_us = s.late_p99_us,
+        "{line}"
+    );
 }
 
 /// What the main thread saw while the daemon ran.

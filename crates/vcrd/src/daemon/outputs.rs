@@ -197,7 +197,7 @@ fn start_recorder(
     };
     let r = record::Recorder::start(robot.clone(), options)?;
     if let Some(p) = &path {
-        let _ = writeln!(std::io::stderr().lock(), "recording to {}", p.display());
+        tracing::info!(path = %p.display(), "recording to {}", p.display());
     }
     Ok((r, path))
 }

@@ -96,8 +96,8 @@ pub fn display_priority() {
     let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, nice) };
     if rc != 0 {
         let why = std::io::Error::last_os_error();
-        eprintln!(
-            "warning: window.nice = {nice}: {why}; the window draws at normal priority (grant \
+        tracing::warn!(
+            "window.nice = {nice}: {why}; the window draws at normal priority (grant \
              CAP_SYS_NICE or LimitNICE={nice} to keep it drawing beside busy programs)"
         );
     }

@@ -339,3 +339,36 @@ impl Weston {
         ]
     }
 }
+
+/// The thread of process `pid` named `name` (its `comm`).
+pub fn thread_named(pid: u32, name: &str) -> i32 {
+    std::fs::read_dir(format!("/proc/{pid}/task"))
+        .unwrap()
+        .filter_map(Result::ok)
+        .find(|t| std::fs::read_to_string(t.path().join("comm")).is_ok_and(|c| c.trim() == name))
+        .and_then(|t| t.file_name().to_str()?.parse().ok())
+        .unwrap_or_else(|| panic!("no thread {name} in {pid}"))
+}
+
+/// A thread stopped by the kernel, as a debugger stops it (`PTRACE_INTERRUPT` stops that one
+/// thread, not its process), until dropped.
+pub struct Frozen(nix::unistd::Pid);
+
+impl Frozen {
+    pub fn thread(tid: i32) -> Self {
+        use nix::sys::ptrace;
+        use nix::sys::wait::{WaitPidFlag, waitpid};
+        let pid = nix::unistd::Pid::from_raw(tid);
+        ptrace::seize(pid, ptrace::Options::empty())
+            .expect("ptrace: the test needs to trace its child");
+        ptrace::interrupt(pid).unwrap();
+        waitpid(pid, Some(WaitPidFlag::__WALL)).unwrap();
+        Self(pid)
+    }
+}
+
+impl Drop for Frozen {
+    fn drop(&mut self) {
+        let _ = nix::sys::ptrace::detach(self.0, None);
+    }
+}

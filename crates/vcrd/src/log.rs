@@ -1,0 +1,95 @@
+//! The daemon's logs: structured events (`tracing`) with levels, to the journal with their
+//! fields when systemd runs the daemon (it sets `JOURNAL_STREAM`), to stderr otherwise as
+//! plain lines: the message alone, with `warning: ` or `error: ` before those levels.
+//! `VCRD_LOG` sets the levels (`warn`, `vcrd=debug`, …; `info` by default).
+
+use std::fmt;
+
+use tracing::{Event, Level, Subscriber};
+use tracing_subscriber::filter::Targets;
+use tracing_subscriber::fmt::format::Writer;
+use tracing_subscriber::fmt::{FmtContext, FormatEvent, FormatFields};
+use tracing_subscriber::layer::SubscriberExt as _;
+use tracing_subscriber::registry::LookupSpan;
+use tracing_subscriber::util::SubscriberInitExt as _;
+use tracing_subscriber::{Layer as _, field::Visit};
+
+/// Sets the process's logger once; a second call changes nothing.
+pub fn init() {
+    let filter = std::env::var("VCRD_LOG")
+        .ok()
+        .and_then(|s| s.parse::<Targets>().ok())
+        .unwrap_or_else(|| Targets::new().with_default(Level::INFO));
+    let journal = std::env::var_os("JOURNAL_STREAM")
+        .is_some()
+        .then(|| tracing_journald::layer().ok())
+        .flatten();
+    let registry = tracing_subscriber::registry();
+    let _ = match journal {
+        Some(j) => registry
+            .with(j.with_syslog_identifier("vcrd".into()).with_filter(filter))
+            .try_init(),
+        None => registry
+            .with(
+                tracing_subscriber::fmt::layer()
+                    .event_format(Plain)
+                    .with_writer(std::io::stderr)
+                    .with_filter(filter),
+            )
+            .try_init(),
+    };
+}
+
+/// Logs a line the daemon prints as it always has: one that starts `warning: ` or `error: `
+/// at that level (without the prefix, which stderr's format writes back), others as info.
+pub fn line(text: &str) {
+    if let Some(rest) = text.strip_prefix("warning: ") {
+        tracing::warn!("{rest}");
+    } else if let Some(rest) = text.strip_prefix("error: ") {
+        tracing::error!("{rest}");
+    } else {
+        tracing::info!("{text}");
+    }
+}
+
+/// A line on stderr: the message, after `warning: ` or `error: ` for those levels.
+struct Plain;
+
+impl<S, N> FormatEvent<S, N> for Plain
+where
+    S: Subscriber + for<'a> LookupSpan<'a>,
+    N: for<'a> FormatFields<'a> + 'static,
+{
+    fn format_event(
+        &self,
+        _ctx: &FmtContext<'_, S, N>,
+        mut writer: Writer<'_>,
+        event: &Event<'_>,
+    ) -> fmt::Result {
+        let prefix = match *event.metadata().level() {
+            Level::ERROR => "error: ",
+            Level::WARN => "warning: ",
+            _ => "",
+        };
+        let mut message = Message(String::new());
+        event.record(&mut message);
+        writeln!(writer, "{prefix}{}", message.0)
+    }
+}
+
+/// The event's message field alone.
+struct Message(String);
+
+impl Visit for Message {
+    fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn fmt::Debug) {
+        if field.name() == "message" {
+            self.0 = format!("{value:?}");
+        }
+    }
+
+    fn record_str(&mut self, field: &tracing::field::Field, value: &str) {
+        if field.name() == "message" {
+            value.clone_into(&mut self.0);
+        }
+    }
+}
