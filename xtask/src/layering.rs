@@ -62,6 +62,8 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
         ],
     ),
     ("ros2", &["kinematics", "wire", "control"]),
+    // Plain numbers in, a page over HTTP out: it knows none of the deciding crates.
+    ("metrics", &[]),
     (
         "window",
         &[
@@ -78,6 +80,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
         &[
             "ros2",
             "window",
+            "metrics",
             "kinematics",
             "collision",
             "wire",
@@ -118,6 +121,7 @@ pub const DEVICE_CRATES: &[&str] = &[
     "plotters",
     "rustdds",
     "winit",
+    "tiny_http",
 ];
 
 /// Heavy external crates and the only workspace crates that may name them directly (normal
@@ -137,6 +141,10 @@ pub const CONFINED: &[(&str, &[&str])] = &[
     ("egui", &["window"]),
     ("egui-winit", &["window"]),
     ("anyhow", &["vcrd"]),
+    ("tiny_http", &["metrics"]),
+    ("prometheus-client", &["metrics"]),
+    ("sd-notify", &["vcrd"]),
+    ("tracing-journald", &["vcrd"]),
 ];
 
 /// No crate under `crates/` may hold more than this share of its lines of Rust.

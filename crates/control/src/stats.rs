@@ -55,6 +55,22 @@ pub fn rms(v: &[f64]) -> f64 {
     (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt()
 }
 
+/// The upper bounds of the tick-lateness histogram's buckets, µs (the metrics' buckets): from
+/// what a real-time loop achieves to what the window or a busy machine costs.
+pub const LATENESS_BOUNDS_US: [f64; 10] = [
+    5.0, 10.0, 25.0, 50.0, 100.0, 250.0, 500.0, 1000.0, 5000.0, 20000.0,
+];
+
+/// Counts of `samples` (µs) per bucket of [`LATENESS_BOUNDS_US`], the last above them all.
+pub fn lateness_counts(samples: &[f64]) -> [u32; LATENESS_BOUNDS_US.len() + 1] {
+    let mut counts = [0; LATENESS_BOUNDS_US.len() + 1];
+    for s in samples {
+        let k = LATENESS_BOUNDS_US.partition_point(|b| b < s);
+        counts[k] += 1;
+    }
+    counts
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -75,5 +91,15 @@ mod tests {
         assert!((p50 - 3.0).abs() < 1e-12 && (max - 4.0).abs() < 1e-12);
         assert!((rms(&[3.0, 4.0]) - 12.5f64.sqrt()).abs() < 1e-12);
         assert!(rms(&[]).is_nan());
+    }
+
+    #[test]
+    fn lateness_counts_fall_in_the_first_bucket_at_or_above_them() {
+        let c = lateness_counts(&[0.0, 5.0, 5.1, 99.0, 30_000.0]);
+        assert_eq!(c[0], 2, "at or below 5 µs");
+        assert_eq!(c[1], 1);
+        assert_eq!(c[4], 1, "99 µs in the 100 µs bucket");
+        assert_eq!(c[LATENESS_BOUNDS_US.len()], 1, "above every bound");
+        assert_eq!(c.iter().sum::<u32>(), 5);
     }
 }

@@ -24,6 +24,7 @@ pub struct Config {
     pub ros2: ros2::Ros2Config,
     pub window: window::WindowConfig,
     pub scene: SceneConfig,
+    pub metrics: metrics::MetricsConfig,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -333,6 +334,11 @@ estop_button = 1
 reset_button = 7
 dead_zone = 0.0          # axis travel ignored around the centre
 
+[metrics]                # an OpenMetrics (Prometheus) page: GET http://LISTEN/metrics
+enabled = false
+listen = "127.0.0.1:9465"  # loopback; a site's monitoring host needs e.g. "0.0.0.0:9465"
+final_scrape_s = 0.0     # at the end, wait up to this long for one scrape of the final figures
+
 [ros2]                   # the machine in the ROS 2 graph, over DDS (no ROS installation needed)
 enabled = false          # or `vcrd run --ros2`
 namespace = ""           # topics under /<namespace>; empty: from the robot's name (vcr-lab-1 -> vcr_lab_1)
@@ -452,6 +458,7 @@ impl Config {
         }
         self.live.validate()?;
         self.window.validate()?;
+        self.metrics.validate()?;
         self.input.keyboard.validate()?;
         self.safety.validate()
     }

@@ -201,7 +201,12 @@ pub struct Ends {
     pub wire: Arc<Mutex<Samples>>,
     pub count: Arc<AtomicU64>,
     pub record: RecordSender,
+    /// The commands sent and the link's counters, as of the last second (for the metrics).
+    pub latest: LatestStats,
 }
+
+/// The link's counters as the link thread last took them: commands sent, and the rest.
+pub type LatestStats = Arc<Mutex<(u64, wire::LinkStats)>>;
 
 /// The link's state between wake-ups.
 struct Link {
@@ -224,6 +229,7 @@ struct Link {
     wire: Arc<Mutex<Samples>>,
     count: Arc<AtomicU64>,
     record: RecordSender,
+    latest: LatestStats,
     sent: u64,
     reported: bool,
     last_send_us: Option<u64>,
@@ -257,6 +263,7 @@ pub fn link(
         wire,
         count,
         record,
+        latest,
     } = ends;
     let link = Link {
         direct: transport.sends_without_waiting(),
@@ -274,6 +281,7 @@ pub fn link(
         wire,
         count,
         record,
+        latest,
         sent: 0,
         reported: false,
         last_send_us: None,
@@ -425,6 +433,9 @@ impl Link {
             t_us: self.clock.now_us(),
             stats,
         });
+        if let Ok(mut l) = self.latest.lock() {
+            *l = (self.sent, stats);
+        }
         stats
     }
 
@@ -592,6 +603,7 @@ mod tests {
                 wire: Arc::new(Mutex::new(Samples::new(16))),
                 count: Arc::new(AtomicU64::new(0)),
                 record: RecordSender::disabled(),
+                latest: LatestStats::default(),
             },
             8,
         );

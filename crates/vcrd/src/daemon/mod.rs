@@ -33,7 +33,7 @@ use self::control::{Display, Rates, Shown};
 use self::input::InputSource;
 use self::outputs::Outputs;
 use self::sim::{SimThread, TruthTail};
-use self::status::{Status, status_line};
+use self::status::{MetricsFeed, OutputCounters, Status, status_line};
 use crate::config::{Config, DEFAULT_CONFIG, InputKind, TransportKind};
 
 /// The predictor at the end of a run.
@@ -236,6 +236,8 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
     let quit = Arc::new(AtomicBool::new(false));
     let wire_latency = Arc::new(Mutex::new(Samples::new(1 << 17)));
     let telemetry_count = Arc::new(AtomicU64::new(0));
+    let link_latest = link::LatestStats::default();
+    let metrics = start_metrics(&config, &link_latest)?;
 
     let (cmd_tx, shared_link) = link::link(
         transport,
@@ -246,6 +248,7 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
             wire: wire_latency.clone(),
             count: telemetry_count.clone(),
             record: record.clone(),
+            latest: link_latest,
         },
         64,
     );
@@ -342,13 +345,18 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
         window: w,
     });
     let mut service = crate::service::Service::from_env(config.status.interval_s);
+    let (metrics_server, mut feed) = metrics.unzip();
+    let mut metrics_feed = feed.as_mut().map(|f| (f, &outputs));
     let watched = watch(
         &status_rx,
         sim.as_mut(),
         &record,
         clock,
-        hud,
-        &mut service,
+        Listeners {
+            hud,
+            service: &mut service,
+            metrics: metrics_feed.as_mut(),
+        },
         || stop_when(&input_done) || window.as_ref().is_some_and(window::Window::closed),
     );
 
@@ -370,12 +378,24 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
     if let Some((thread, _)) = sim {
         thread.stop();
     }
+    if let Some(f) = feed.as_mut() {
+        f.finished(
+            looped.ticks,
+            telemetry_count.load(Ordering::Relaxed),
+            sent,
+            looped.commands_dropped,
+            output_counters(&record, &outputs),
+        );
+    }
     drop(record);
     let outputs::Finished {
         recording,
         live,
         ros2,
     } = outputs.finish();
+    if let Some(m) = metrics_server {
+        m.finish(Duration::from_secs_f64(config.metrics.final_scrape_s));
+    }
     // The recording is finished before a failed screenshot is reported.
     let display = display.map_err(|e| anyhow::anyhow!("the window: {e}"))?;
     let wire = wire_latency.lock().map(|s| s.sorted()).unwrap_or_default();
@@ -439,6 +459,14 @@ fn open_window(
             Ok(None)
         }
     }
+}
+
+/// Who hears each status report besides the status line: the window's HUD, the service
+/// manager and the metrics page.
+struct Listeners<'a, 'b> {
+    hud: Option<HudFeed<'a>>,
+    service: &'a mut crate::service::Service,
+    metrics: Option<&'a mut (&'b mut MetricsFeed, &'b Outputs)>,
 }
 
 /// What the window's HUD hears from the main thread.
@@ -567,10 +595,14 @@ fn watch(
     mut sim: Option<&mut (SimThread, TruthTail)>,
     record: &RecordSender,
     clock: MonotonicClock,
-    hud: Option<HudFeed<'_>>,
-    service: &mut crate::service::Service,
+    listeners: Listeners<'_, '_>,
     stop: impl Fn() -> bool,
 ) -> Watched {
+    let Listeners {
+        hud,
+        service,
+        mut metrics,
+    } = listeners;
     let mut errors = Vec::new();
     let mut last = None;
     let mut offset_us: Option<f64> = None;
@@ -626,6 +658,9 @@ fn watch(
             }
             log_status(&s, &line);
             service.on_report(s.ticks, s.telemetry, s.link_alarm, &line);
+            if let Some((feed, outputs)) = metrics.as_deref_mut() {
+                feed.on_status(&s, output_counters(record, outputs));
+            }
             record.send(Record::Log {
                 t_us: s.t_us,
                 level: Level::Info,
@@ -655,6 +690,28 @@ fn watch(
         errors,
         robot_lost,
         last,
+    }
+}
+
+/// The metrics server and the feed that fills it, where the configuration asks for them.
+fn start_metrics(
+    config: &Config,
+    link: &link::LatestStats,
+) -> anyhow::Result<Option<(metrics::MetricsServer, MetricsFeed)>> {
+    if !config.metrics.enabled {
+        return Ok(None);
+    }
+    let shared = metrics::Shared::default();
+    let server = metrics::MetricsServer::start(&config.metrics, shared.clone())?;
+    tracing::info!(addr = %server.addr(), "metrics on http://{}/metrics", server.addr());
+    Ok(Some((server, MetricsFeed::new(shared, link.clone()))))
+}
+
+/// The recorder's and the live view's counters now.
+fn output_counters(record: &RecordSender, outputs: &Outputs) -> OutputCounters {
+    OutputCounters {
+        recorder_dropped: record.dropped(),
+        live: outputs.live_stats(),
     }
 }
 

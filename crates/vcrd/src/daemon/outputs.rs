@@ -103,6 +103,11 @@ impl Outputs {
             .map(|p| p.display().to_string())
     }
 
+    /// The live view's clients now and what its gate refused, where it runs.
+    pub fn live_stats(&self) -> Option<(usize, live::gate::LiveStats)> {
+        self.live.as_ref().map(|l| (l.client_count(), l.stats()))
+    }
+
     /// The producers' end of the recorder's queue (a disabled one when nothing records).
     pub fn sender(&self) -> RecordSender {
         let s = self

@@ -23,6 +23,12 @@ pub struct Status {
     /// The predictor's running RMS fingertip error against the telemetry, mm.
     pub uncertainty_mm: Option<f64>,
     pub estimates: control::identify::Estimates,
+    /// The interval's tick lateness per bucket of `control::stats::LATENESS_BOUNDS_US`, and
+    /// its sum (µs).
+    pub late_counts: [u32; control::stats::LATENESS_BOUNDS_US.len() + 1],
+    pub late_sum_us: f64,
+    /// Telemetry the sequence numbers say was sent and never arrived.
+    pub telemetry_lost: u64,
 }
 
 /// The identification's factors, in one short field: flow gain and lag per axis.
@@ -66,4 +72,117 @@ pub fn status_line(s: &Status, err_mm: Option<f64>) -> String {
         s.clearance_m,
         safety,
     )
+}
+
+/// The daemon's figures for the metrics page, built by the main thread from each status
+/// report and the link's and outputs' counters.
+#[derive(Debug)]
+pub struct MetricsFeed {
+    shared: metrics::Shared,
+    /// The run's tick lateness so far, in seconds.
+    lateness_s: metrics::Histogram,
+    link: super::link::LatestStats,
+    ready: bool,
+    last: metrics::Snapshot,
+}
+
+/// What the report's counters do not say: the recorder's and the live view's.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct OutputCounters {
+    pub recorder_dropped: u64,
+    pub live: Option<(usize, live::gate::LiveStats)>,
+}
+
+impl MetricsFeed {
+    pub fn new(shared: metrics::Shared, link: super::link::LatestStats) -> Self {
+        let bounds = control::stats::LATENESS_BOUNDS_US
+            .iter()
+            .map(|b| b / 1e6)
+            .collect();
+        Self {
+            shared,
+            lateness_s: metrics::Histogram {
+                bounds,
+                counts: vec![0; control::stats::LATENESS_BOUNDS_US.len() + 1],
+                sum: 0.0,
+            },
+            link,
+            ready: false,
+            last: metrics::Snapshot::default(),
+        }
+    }
+
+    /// A status report from the control loop.
+    pub fn on_status(&mut self, s: &Status, outputs: OutputCounters) {
+        for (total, n) in self.lateness_s.counts.iter_mut().zip(s.late_counts) {
+            *total += u64::from(n);
+        }
+        self.lateness_s.sum += s.late_sum_us * 1e-6;
+        self.ready |= s.telemetry > 0 && !s.link_alarm;
+        let (sent, link) = self.link.lock().map(|l| *l).unwrap_or_default();
+        let framing = link.framing.unwrap_or_default();
+        let snapshot = metrics::Snapshot {
+            running: true,
+            ready: self.ready,
+            ticks: s.ticks,
+            lateness_s: self.lateness_s.clone(),
+            uplink_s: s.uplink_ms.map(|m| m * 1e-3),
+            downlink_s: s.downlink_ms.map(|m| m * 1e-3),
+            telemetry_received: s.telemetry,
+            telemetry_lost: s.telemetry_lost,
+            commands_sent: sent,
+            commands_dropped: s.commands_dropped,
+            frames_refused: vec![
+                ("crc", framing.crc_errors),
+                ("auth", framing.auth_failures),
+                (
+                    "malformed",
+                    framing.cobs_errors + framing.short_frames + framing.length_errors,
+                ),
+                ("foreign", link.foreign),
+            ],
+            estop_latched: s.estop,
+            link_alarm: s.link_alarm,
+            safety_reasons: control::safety::reason::NAMES
+                .iter()
+                .map(|(bit, name)| (*name, s.reasons & bit != 0))
+                .collect(),
+            recorder_dropped: outputs.recorder_dropped,
+            live_clients: outputs.live.map_or(0, |(n, _)| n as u64),
+            live_refused: outputs.live.map_or_else(Vec::new, |(_, l)| {
+                vec![
+                    ("clients", l.clients_refused),
+                    ("bad_token", l.bad_tokens),
+                    ("frame_too_large", l.frames_too_large),
+                    ("throttled", l.frames_throttled),
+                ]
+            }),
+            thread_cpu_s: crate::rt::thread_cpu_s().into_iter().collect(),
+        };
+        self.last = snapshot.clone();
+        self.shared.set(snapshot);
+    }
+
+    /// The run has ended: its final counters, as the run summary gives them.
+    pub fn finished(
+        &mut self,
+        ticks: u64,
+        telemetry: u64,
+        sent: u64,
+        dropped: u64,
+        outputs: OutputCounters,
+    ) {
+        let mut s = std::mem::take(&mut self.last);
+        s.running = false;
+        s.ticks = ticks;
+        s.telemetry_received = telemetry;
+        s.commands_sent = sent;
+        s.commands_dropped = dropped;
+        s.recorder_dropped = outputs.recorder_dropped;
+        // The threads that have ended keep their last figures.
+        let mut cpu: std::collections::BTreeMap<String, f64> = s.thread_cpu_s.drain(..).collect();
+        cpu.extend(crate::rt::thread_cpu_s());
+        s.thread_cpu_s = cpu.into_iter().collect();
+        self.shared.set(s);
+    }
 }
