@@ -368,6 +368,7 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
     // Bring the machine to a stop, then close everything: the window first, so that its
     // last frame shows the run as it ended.
     let display = window.map(window::Window::stop).transpose();
+    crate::rt::restore_autogroup();
     quit.store(true, Ordering::SeqCst);
     let looped = control_thread.join().unwrap_or_default();
     service.stopping();

@@ -70,9 +70,57 @@ pub fn short_slice(_us: u64) -> Result<(), String> {
 /// The nice value `display_priority` gives the window's thread (`[window] nice`).
 static DISPLAY_NICE: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
 
-/// Sets the nice value the next window's thread takes (`display_priority`).
+/// Sets the nice value the next window's thread takes (`display_priority`), and gives the
+/// daemon's scheduling group the same where the kernel groups processes by session
+/// (autogroup): there a thread's nice value weighs only against its own process's threads,
+/// and a busy program in another session (a browser, a build) took as much of the machine as
+/// the whole daemon, 13.5 frames a second instead of 25.
 pub fn set_display_nice(nice: i32) {
     DISPLAY_NICE.store(nice, std::sync::atomic::Ordering::Relaxed);
+    if nice < 0
+        && let Err(why) = autogroup_nice(nice)
+    {
+        tracing::warn!(
+            "window.nice = {nice}: the daemon's scheduling group: {why}; busy programs in other \
+             sessions may slow the window (grant CAP_SYS_NICE or LimitNICE={nice})"
+        );
+    }
+}
+
+/// The autogroup's nice value before the daemon set it, to be put back at the end: the group
+/// is the session's, shared with the shell that started the daemon.
+static AUTOGROUP_BEFORE: std::sync::Mutex<Option<i32>> = std::sync::Mutex::new(None);
+
+const AUTOGROUP: &str = "/proc/self/autogroup";
+
+/// Sets the nice value of the process's autogroup where autogroup is on; nothing otherwise
+/// (under a service manager's CPU cgroups it does not apply).
+fn autogroup_nice(nice: i32) -> Result<(), String> {
+    let on = std::fs::read_to_string("/proc/sys/kernel/sched_autogroup_enabled")
+        .is_ok_and(|s| s.trim() == "1");
+    // "/autogroup-N nice V"
+    let Some(before) = std::fs::read_to_string(AUTOGROUP)
+        .ok()
+        .and_then(|s| s.split_whitespace().last()?.parse::<i32>().ok())
+    else {
+        return Ok(());
+    };
+    if !on {
+        return Ok(());
+    }
+    std::fs::write(AUTOGROUP, nice.to_string()).map_err(|e| e.to_string())?;
+    if let Ok(mut b) = AUTOGROUP_BEFORE.lock() {
+        b.get_or_insert(before);
+    }
+    Ok(())
+}
+
+/// Puts back the autogroup's nice value `set_display_nice` changed, if it did.
+pub fn restore_autogroup() {
+    let before = AUTOGROUP_BEFORE.lock().ok().and_then(|mut b| b.take());
+    if let Some(n) = before {
+        let _ = std::fs::write(AUTOGROUP, n.to_string());
+    }
 }
 
 /// Gives the calling thread, the window's, the nice value `set_display_nice` set, which the
