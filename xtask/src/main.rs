@@ -13,12 +13,15 @@
 //!   with every core kept busy, and report the failures of each test.
 //! - `bench-report`: run every criterion group briefly and the daemon's CPU measurement, and
 //!   write `docs/benchmarks.md`.
+//! - `deb`: the Debian package (cargo-deb) with the unit, user, udev rules and configuration,
+//!   checked by lintian.
 //! - `display-load [--secs S] [--hogs N]`: the window's frame rate and the loop's lateness
 //!   under Xvfb, alone and beside N busy programs, with and without the priorities' grant.
 //! - `tidy`: check the layering (which crates may depend on what) and that every source file
 //!   says what it is for.
 
 mod bench_report;
+mod deb;
 mod display_load;
 mod fuzz;
 mod layering;
@@ -43,6 +46,7 @@ fn main() -> anyhow::Result<()> {
             experiment(&root, has("--docs"), has("--sweep"))
         }
         "bench-report" => bench_report::bench_report(&root),
+        "deb" => deb::deb(&root),
         "display-load" => {
             display_load::display_load(&root, &std::env::args().skip(2).collect::<Vec<_>>())
         }
@@ -50,7 +54,7 @@ fn main() -> anyhow::Result<()> {
         "soak" => soak::soak(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "fuzz" => fuzz::fuzz(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         _ => bail!(
-            "usage: cargo xtask <urdf|meshes|bless|experiment [--sweep] [--docs]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|display-load [--secs S] [--hogs N]|soak [--minutes N]|fuzz [--secs N] [TARGET...]>"
+            "usage: cargo xtask <urdf|meshes|bless|experiment [--sweep] [--docs]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|fuzz [--secs N] [TARGET...]>"
         ),
     }
 }

@@ -5,6 +5,7 @@
 pub mod feedback;
 pub mod identify;
 pub mod operator;
+pub mod pattern;
 pub mod predictor;
 pub mod records;
 pub mod safety;

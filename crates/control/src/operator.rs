@@ -48,6 +48,12 @@ pub struct JoyMapping {
     pub reset_button: i32,
     /// Axis travel ignored around the centre.
     pub dead_zone: f64,
+    /// The stick pattern, set from `[input] pattern` (not per table); with `custom` the
+    /// `axes` above say which axis does what. The presets read `sensor_msgs/Joy` as ROS's
+    /// `joy` driver gives an Xbox-layout pad: sticks on axes 0, 1 (left) and 3, 4 (right),
+    /// horizontal axes positive to the left, vertical ones positive forward.
+    #[serde(skip)]
+    pub pattern: crate::pattern::PatternSwitch,
 }
 
 impl Default for JoyMapping {
@@ -59,6 +65,7 @@ impl Default for JoyMapping {
             estop_button: 1,
             reset_button: 7,
             dead_zone: 0.0,
+            pattern: crate::pattern::PatternSwitch::new(crate::pattern::StickPattern::Custom),
         }
     }
 }
@@ -111,17 +118,35 @@ impl JoyMapping {
                 .and_then(|k| buttons.get(k))
                 .is_some_and(|b| *b != 0)
         };
+        let shaped = |a: f64, scale: f64| {
+            if a.abs() <= self.dead_zone {
+                0.0
+            } else {
+                a * scale
+            }
+        };
+        let deadman = button(self.deadman_button);
+        let mut rates: [f64; 5] =
+            core::array::from_fn(|k| shaped(axis(self.axes[k]), self.scale[k]));
+        if let Some(layout) = self.pattern.at(deadman).layout() {
+            let stick = |s: crate::pattern::StickAxis| {
+                use crate::pattern::StickAxis::{LeftX, LeftY, RightX, RightY};
+                match s {
+                    // Positive to the left on the driver's horizontal axes.
+                    LeftX => -axis(0),
+                    LeftY => axis(1),
+                    RightX => -axis(3),
+                    RightY => axis(4),
+                }
+            };
+            for (k, d) in layout.deflections(stick).into_iter().enumerate() {
+                rates[k] = shaped(d, self.scale[k].abs());
+            }
+        }
         OperatorInput {
             mode: Mode::Joint,
-            rates: core::array::from_fn(|k| {
-                let a = axis(self.axes[k]);
-                if a.abs() <= self.dead_zone {
-                    0.0
-                } else {
-                    a * self.scale[k]
-                }
-            }),
-            deadman: button(self.deadman_button),
+            rates,
+            deadman,
             estop: button(self.estop_button),
             reset: button(self.reset_button),
         }

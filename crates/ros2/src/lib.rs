@@ -50,6 +50,7 @@ impl Default for Ros2Config {
                 estop_button: 1,
                 reset_button: -1,
                 dead_zone: 0.05,
+                ..JoyMapping::default()
             },
         }
     }

@@ -120,6 +120,8 @@ pub struct InputConfig {
     pub scenario: String,
     pub gamepad: crate::gamepad::GamepadMapping,
     pub keyboard: window::KeyboardMapping,
+    /// The stick pattern of every stick input: gamepad, Foxglove Joy, ROS Joy.
+    pub pattern: control::pattern::StickPattern,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -178,6 +180,7 @@ impl Default for InputConfig {
             scenario: String::new(),
             gamepad: crate::gamepad::GamepadMapping::default(),
             keyboard: window::KeyboardMapping::default(),
+            pattern: control::pattern::StickPattern::Iso,
         }
     }
 }
@@ -260,6 +263,10 @@ kind = "demo"            # "demo" (built-in scripted operator), "script" (a time
                          # "ros2" (Twist and Joy from the ROS graph) or "keyboard" (keys held in the window)
 script = ""              # the timed command file, for kind = "script"
 scenario = ""            # the scenario file, for kind = "scenario"
+pattern = "iso"          # the sticks of a gamepad or a Joy message: "iso" (ISO 10968: left stick swing
+                         # and arm, right stick boom and bucket, i.e. the wrist), "sae" (backhoe: boom
+                         # and arm swapped) or "custom" ([input.gamepad] axes, [live.joy]/[ros2.joy]
+                         # axes); a change in the window takes effect with the deadman released
 
 [input.gamepad]          # gilrs names of the controls, for kind = "gamepad"
 axes = ["LeftStickX", "LeftStickY", "RightStickY", "RightStickX"]  # swing, boom, arm, wrist

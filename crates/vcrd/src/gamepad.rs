@@ -29,6 +29,10 @@ pub struct GamepadMapping {
     /// Rate at full deflection: swing, boom, arm, wrist, opening (rad/s); in Cartesian mode
     /// the first three are m/s of the fingertip.
     pub full_scale: [f64; 5],
+    /// The stick pattern (from `[input] pattern`); with `custom`, `axes` and `signs` say
+    /// which stick does what. The gripper stays on `open` and `close` in every pattern.
+    #[serde(skip)]
+    pub pattern: control::pattern::PatternSwitch,
 }
 
 impl Default for GamepadMapping {
@@ -49,6 +53,7 @@ impl Default for GamepadMapping {
             mode_toggle: Button::North,
             dead_zone: 0.1,
             full_scale: [0.4, 0.2, 0.3, 0.5, 0.8],
+            pattern: control::pattern::PatternSwitch::new(control::pattern::StickPattern::Custom),
         }
     }
 }
@@ -83,16 +88,30 @@ fn shaped(v: f64, dead_zone: f64) -> f64 {
 
 /// Reads the controls into an operator input.
 pub fn read(c: &impl Controls, m: &GamepadMapping, mode: Mode) -> OperatorInput {
+    let deadman = c.pressed(m.deadman);
+    let sticks: [f64; 4] = match m.pattern.at(deadman).layout() {
+        Some(layout) => layout.deflections(|s| {
+            use control::pattern::StickAxis::{LeftX, LeftY, RightX, RightY};
+            // gilrs: X positive to the right, Y positive up (forward), as the layout reads.
+            c.axis(match s {
+                LeftX => Axis::LeftStickX,
+                LeftY => Axis::LeftStickY,
+                RightX => Axis::RightStickX,
+                RightY => Axis::RightStickY,
+            })
+        }),
+        None => core::array::from_fn(|k| m.signs[k] * c.axis(m.axes[k])),
+    };
     let mut rates = [0.0; 5];
     for (k, r) in rates.iter_mut().take(4).enumerate() {
-        *r = m.signs[k] * shaped(c.axis(m.axes[k]), m.dead_zone) * m.full_scale[k];
+        *r = shaped(sticks[k], m.dead_zone) * m.full_scale[k];
     }
     let open = c.button_value(m.open).clamp(0.0, 1.0) - c.button_value(m.close).clamp(0.0, 1.0);
     rates[4] = open * m.full_scale[4];
     OperatorInput {
         mode,
         rates,
-        deadman: c.pressed(m.deadman),
+        deadman,
         estop: c.pressed(m.estop),
         reset: c.pressed(m.reset),
     }
@@ -149,5 +168,35 @@ mod tests {
         let m: GamepadMapping = toml::from_str("deadman = \"RightTrigger\"\naxes = [\"LeftStickX\", \"LeftStickY\", \"RightStickY\", \"RightStickX\"]\n").unwrap();
         assert_eq!(m.deadman, Button::RightTrigger);
         assert!(toml::from_str::<GamepadMapping>("deadman = \"Elbow\"\n").is_err());
+    }
+
+    #[test]
+    fn the_iso_and_sae_presets_put_boom_and_arm_on_the_standards_hands() {
+        use control::pattern::{PatternSwitch, StickPattern};
+        let m = GamepadMapping {
+            pattern: PatternSwitch::new(StickPattern::Iso),
+            ..GamepadMapping::default()
+        };
+        let mut pad = Fake::default();
+        // Right stick pushed forward, deadman released: under ISO, boom down.
+        pad.axes.insert(Axis::RightStickY, 1.0);
+        let i = read(&pad, &m, Mode::Joint);
+        assert!(i.rates[1] < 0.0 && i.rates[2] == 0.0, "{:?}", i.rates);
+        // Asked for SAE with the deadman held: ISO until it is released.
+        m.pattern.request(StickPattern::Sae);
+        pad.buttons.insert(Button::LeftTrigger, 1.0);
+        assert!(
+            read(&pad, &m, Mode::Joint).rates[1] < 0.0,
+            "still ISO while held"
+        );
+        pad.buttons.insert(Button::LeftTrigger, 0.0);
+        let i = read(&pad, &m, Mode::Joint);
+        assert!(
+            i.rates[2] > 0.0 && i.rates[1] == 0.0,
+            "SAE: the right stick is the arm, out"
+        );
+        // The gripper stays on the triggers.
+        pad.buttons.insert(Button::RightTrigger2, 1.0);
+        assert!(read(&pad, &m, Mode::Joint).rates[4] > 0.0);
     }
 }

@@ -1,7 +1,8 @@
 //! The daemon's logs: structured events (`tracing`) with levels, to the journal with their
 //! fields when systemd runs the daemon (it sets `JOURNAL_STREAM`), to stderr otherwise as
 //! plain lines: the message alone, with `warning: ` or `error: ` before those levels.
-//! `VCRD_LOG` sets the levels (`warn`, `vcrd=debug`, …; `info` by default).
+//! `VCRD_LOG` sets the levels (`warn`, `vcrd=debug,winit=warn`, …; by default `vcrd` at
+//! `info` and the libraries at `error`).
 
 use std::fmt;
 
@@ -19,7 +20,12 @@ pub fn init() {
     let filter = std::env::var("VCRD_LOG")
         .ok()
         .and_then(|s| s.parse::<Targets>().ok())
-        .unwrap_or_else(|| Targets::new().with_default(Level::INFO));
+        .unwrap_or_else(|| {
+            // The daemon's own lines; of the libraries' (winit's X11 notes among them), errors.
+            Targets::new()
+                .with_default(Level::ERROR)
+                .with_target("vcrd", Level::INFO)
+        });
     let journal = std::env::var_os("JOURNAL_STREAM")
         .is_some()
         .then(|| tracing_journald::layer().ok())

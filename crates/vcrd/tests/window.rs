@@ -230,6 +230,39 @@ fn a_window_that_stops_presenting_stops_the_machine_until_the_deadman_is_pressed
 }
 
 #[test]
+fn a_window_opened_without_a_desktop_session_prints_no_error() {
+    let _one = one_at_a_time();
+    let Some((x, _python)) = setup() else { return };
+    // As under a system service: an X display, no session's runtime directory.
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .env_remove("WAYLAND_DISPLAY")
+        .env_remove("XDG_RUNTIME_DIR")
+        .env("DISPLAY", &x.display)
+        .args([
+            "run",
+            "--sim",
+            "--no-live",
+            "--no-record",
+            "--duration",
+            "2",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let errors: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.to_lowercase().starts_with("error"))
+        .collect();
+    assert!(errors.is_empty(), "a clean start printed {errors:?}");
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(
+        summary["display"]["frames_presented"].as_u64().unwrap() > 0,
+        "the window opened: {summary}"
+    );
+}
+
+#[test]
 fn a_recording_plays_in_the_window() {
     let _one = one_at_a_time();
     let Some((x, _python)) = setup() else { return };

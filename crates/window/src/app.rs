@@ -223,17 +223,32 @@ fn open_gpu(event_loop: &ActiveEventLoop, options: &WindowOptions) -> Result<Gpu
             .create_window(attributes)
             .map_err(|e| WindowError::Open(e.to_string()))?,
     );
-    let backends =
-        wgpu::Backends::from_env().unwrap_or(wgpu::Backends::VULKAN | wgpu::Backends::GL);
-    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
-        display: Some(Box::new(event_loop.owned_display_handle())),
-        ..render::instance_descriptor(backends)
-    });
-    let surface = instance
-        .create_surface(window.clone())
-        .map_err(|e| WindowError::Open(e.to_string()))?;
     let meshes = assets::Meshes::load(None).map_err(|e| WindowError::Meshes(e.to_string()))?;
-    let renderer = render::Renderer::for_surface(|n| meshes.get(n).cloned(), &instance, &surface)?;
+    // Vulkan first (a GPU, or lavapipe), GL only where Vulkan cannot present: GL's start
+    // probes for a Wayland display, which prints an error of its own without a desktop session.
+    let tries = match wgpu::Backends::from_env() {
+        Some(b) => vec![b],
+        None => vec![wgpu::Backends::VULKAN, wgpu::Backends::GL],
+    };
+    let mut opened = Err(WindowError::Open("no graphics backend tried".into()));
+    for backends in tries {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+            display: Some(Box::new(event_loop.owned_display_handle())),
+            ..render::instance_descriptor(backends)
+        });
+        opened = instance
+            .create_surface(window.clone())
+            .map_err(|e| WindowError::Open(e.to_string()))
+            .and_then(|surface| {
+                let renderer =
+                    render::Renderer::for_surface(|n| meshes.get(n).cloned(), &instance, &surface)?;
+                Ok((surface, renderer))
+            });
+        if opened.is_ok() {
+            break;
+        }
+    }
+    let (surface, renderer) = opened?;
     let size = window.inner_size();
     let config = surface_config(&surface, &renderer, size, options.screenshot.is_some())?;
     surface.configure(renderer.device(), &config);
@@ -439,6 +454,7 @@ impl App {
         let mut encoder = device.create_command_encoder(&Default::default());
         let toggles = &mut self.toggles;
         let fps = self.fps;
+        let pattern = self.input.as_ref().and_then(|i| i.pattern.as_ref());
         let platform = gpu.station.draw(
             &mut encoder,
             &surface_texture.texture,
@@ -456,6 +472,7 @@ impl App {
                         close_up: Some(close_up),
                         timeline: timeline.as_deref_mut(),
                         live,
+                        pattern,
                     },
                 );
             },

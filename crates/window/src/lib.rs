@@ -168,6 +168,8 @@ pub struct InputSink {
     pub clock: MonotonicClock,
     /// Drive the machine from the keyboard (`input.kind = "keyboard"`).
     pub keyboard: Option<KeyboardMapping>,
+    /// The sticks' pattern, where the input has sticks: shown, and changed from the panel.
+    pub pattern: Option<control::pattern::PatternSwitch>,
 }
 
 #[derive(Debug, Default)]

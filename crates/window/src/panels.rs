@@ -5,6 +5,8 @@
 use egui::{Align2, Color32, RichText, Vec2};
 use render::CameraName;
 
+use control::pattern::{PatternSwitch, StickPattern};
+
 use crate::hud::{Level, Line};
 use crate::scene::Toggles;
 use crate::timeline::{SPEEDS, Timeline};
@@ -27,6 +29,8 @@ pub struct Panels<'a> {
     pub timeline: Option<&'a mut Timeline>,
     /// E-STOP and reset act on a live machine only.
     pub live: bool,
+    /// The sticks' pattern, where the input has sticks.
+    pub pattern: Option<&'a PatternSwitch>,
 }
 
 fn colour(level: Level) -> Color32 {
@@ -132,6 +136,10 @@ fn controls(ctx: &egui::Context, p: &mut Panels<'_>, actions: &mut Actions) {
                         }
                     }
                 });
+                if let Some(switch) = p.pattern {
+                    sticks(ui, switch);
+                    ui.separator();
+                }
                 ui.checkbox(&mut p.toggles.predicted, "predicted machine");
                 ui.checkbox(&mut p.toggles.real, "delayed real machine");
                 ui.checkbox(&mut p.toggles.path, "predicted path");
@@ -176,6 +184,72 @@ fn timeline(ctx: &egui::Context, t: &mut Timeline) {
 }
 
 /// Draws every panel; returns what the operator pressed.
+/// The active stick pattern as a small diagram — each stick a circle with what its two axes do
+/// (forward at the top, right at the side) — and the choice of pattern, which takes effect
+/// once the deadman is released.
+fn sticks(ui: &mut egui::Ui, switch: &PatternSwitch) {
+    let active = switch.active();
+    ui.horizontal(|ui| {
+        ui.label(RichText::new("sticks").color(Color32::from_gray(170)));
+        for p in StickPattern::ALL {
+            if ui
+                .selectable_label(switch.requested() == p, p.name())
+                .clicked()
+            {
+                switch.request(p);
+            }
+        }
+    });
+    if switch.pending() {
+        ui.label(
+            RichText::new(format!(
+                "{} on the deadman's release",
+                switch.requested().name()
+            ))
+            .color(colour(Level::Notice)),
+        );
+    }
+    let Some(layout) = active.layout() else {
+        ui.label(RichText::new("custom mapping").color(colour(Level::Ok)));
+        return;
+    };
+    let [lx, ly, rx, ry] = layout.words();
+    let (rect, _) = ui.allocate_exact_size(Vec2::new(180.0, 70.0), egui::Sense::hover());
+    let painter = ui.painter_at(rect);
+    let text = colour(Level::Ok);
+    let font = egui::FontId::proportional(11.0);
+    for (k, (vertical, horizontal)) in [(ly, lx), (ry, rx)].into_iter().enumerate() {
+        let centre = rect.left_center() + Vec2::new(45.0 + 90.0 * k as f32, 5.0);
+        painter.circle_stroke(
+            centre,
+            16.0,
+            egui::Stroke::new(1.5, Color32::from_gray(150)),
+        );
+        painter.circle_filled(centre, 4.0, Color32::from_gray(200));
+        painter.text(
+            centre - Vec2::new(0.0, 20.0),
+            Align2::CENTER_BOTTOM,
+            format!("↕ {vertical}"),
+            font.clone(),
+            text,
+        );
+        painter.text(
+            centre + Vec2::new(0.0, 20.0),
+            Align2::CENTER_TOP,
+            format!("↔ {horizontal}"),
+            font.clone(),
+            text,
+        );
+        painter.text(
+            centre,
+            Align2::CENTER_CENTER,
+            ["L", "R"][k],
+            egui::FontId::monospace(9.0),
+            Color32::BLACK,
+        );
+    }
+}
+
 pub fn draw(ctx: &egui::Context, mut p: Panels<'_>) -> Actions {
     let mut actions = Actions::default();
     hud(ctx, p.lines, p.fps);

@@ -368,6 +368,7 @@ impl Offscreen {
                         close_up: Some(close_up),
                         timeline: None,
                         live: true,
+                        pattern: None,
                     },
                 );
             })?;

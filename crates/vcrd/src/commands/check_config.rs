@@ -80,10 +80,10 @@ fn writable_dir(dir: &Path) -> anyhow::Result<()> {
         };
     }
     if !at.is_dir() {
-        anyhow::bail!("{} is not a directory", at.display());
+        anyhow::bail!("the recording folder {} is not a directory", at.display());
     }
     nix::unistd::access(at, nix::unistd::AccessFlags::W_OK)
-        .with_context(|| format!("{} is not writable", at.display()))
+        .with_context(|| format!("the recording folder {} is not writable", at.display()))
 }
 
 /// The subcommand: one line on success, the error (naming the key or file) otherwise.

@@ -169,7 +169,7 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
 
 /// Runs the daemon with a checked configuration until SIGINT, `duration_s`, or the end of a
 /// scenario.
-pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSummary> {
+pub fn run_config(mut config: Config, options: RunOptions) -> anyhow::Result<RunSummary> {
     let RunOptions {
         duration_s,
         lock_memory,
@@ -177,6 +177,7 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
     } = options;
     let rt_priority =
         (config.control.rt_priority > 0).then_some(i32::from(config.control.rt_priority));
+    let pattern = stick_pattern(&mut config);
     let robot = load_robot(&config)?;
     // What the operator's display shows, for the scripted operator that watches it.
     let display: Display = Arc::new(Mutex::new(Shown::default()));
@@ -199,6 +200,7 @@ pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSumm
             clock,
             keyboard: (config.input.kind == InputKind::Keyboard)
                 .then(|| config.input.keyboard.clone()),
+            pattern,
         },
         screenshot,
     )?;
@@ -692,6 +694,20 @@ fn watch(
         robot_lost,
         last,
     }
+}
+
+/// One stick-pattern switch for every stick input, from `[input] pattern`, and for the
+/// window, which shows it and asks for changes, where the input has sticks.
+fn stick_pattern(config: &mut Config) -> Option<::control::pattern::PatternSwitch> {
+    let switch = ::control::pattern::PatternSwitch::new(config.input.pattern);
+    config.input.gamepad.pattern = switch.clone();
+    config.live.joy.pattern = switch.clone();
+    config.ros2.joy.pattern = switch.clone();
+    matches!(
+        config.input.kind,
+        InputKind::Gamepad | InputKind::Foxglove | InputKind::Ros2
+    )
+    .then_some(switch)
 }
 
 /// The metrics server and the feed that fills it, where the configuration asks for them.
