@@ -25,9 +25,14 @@ pub fn deb(root: &Path) -> anyhow::Result<()> {
         bail!("cargo-deb is not installed: cargo install cargo-deb --locked");
     }
     run(
-        Command::new("cargo")
-            .current_dir(root)
-            .args(["build", "--release", "-p", "vcrd"]),
+        Command::new("cargo").current_dir(root).args([
+            "build",
+            "--release",
+            "-p",
+            "vcrd",
+            "--features",
+            "gamepad",
+        ]),
         "building vcrd",
     )?;
     let defaults = Command::new(root.join("target/release/vcrd"))

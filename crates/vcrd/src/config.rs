@@ -202,6 +202,11 @@ impl Default for StatusConfig {
     }
 }
 
+/// Why `input.kind = "gamepad"` is refused by a build without gilrs.
+pub const GAMEPAD_NOT_BUILT: &str = "input.kind = \"gamepad\": this vcrd was built without \
+     gamepad support; build it with `--features gamepad` (gilrs, which needs `apt-get install \
+     pkg-config libudev-dev`), or install the vcr package, which has it";
+
 /// The defaults, documented key by key.
 pub const DEFAULT_CONFIG: &str = r#"# vcr daemon configuration. Every key is optional; these are the defaults.
 
@@ -268,7 +273,7 @@ pattern = "iso"          # the sticks of a gamepad or a Joy message: "iso" (ISO 
                          # and arm swapped) or "custom" ([input.gamepad] axes, [live.joy]/[ros2.joy]
                          # axes); a change in the window takes effect with the deadman released
 
-[input.gamepad]          # gilrs names of the controls, for kind = "gamepad"
+[input.gamepad]          # gilrs names of the controls, for kind = "gamepad" (a build with --features gamepad)
 axes = ["LeftStickX", "LeftStickY", "RightStickY", "RightStickX"]  # swing, boom, arm, wrist
 signs = [-1.0, 1.0, 1.0, 1.0]   # -1 inverts an axis
 open = "RightTrigger2"   # analog: opens the gripper
@@ -466,6 +471,9 @@ impl Config {
         self.live.validate()?;
         self.window.validate()?;
         self.metrics.validate()?;
+        if self.input.kind == InputKind::Gamepad && !cfg!(feature = "gamepad") {
+            return Err(GAMEPAD_NOT_BUILT.into());
+        }
         self.input.keyboard.validate()?;
         self.safety.validate()
     }

@@ -16,17 +16,20 @@ pub trait Rumble: Send {
 }
 
 /// The effects on a gilrs gamepad with force feedback.
+#[cfg(feature = "gamepad")]
 pub struct GilrsRumble {
     grip: gilrs::ff::Effect,
     guard: gilrs::ff::Effect,
 }
 
+#[cfg(feature = "gamepad")]
 impl std::fmt::Debug for GilrsRumble {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str("GilrsRumble")
     }
 }
 
+#[cfg(feature = "gamepad")]
 impl GilrsRumble {
     /// Both effects on gamepad `id`, playing at zero gain until there is something to feel.
     pub fn new(gilrs: &mut gilrs::Gilrs, id: gilrs::GamepadId) -> Result<Self, String> {
@@ -74,6 +77,7 @@ impl GilrsRumble {
     }
 }
 
+#[cfg(feature = "gamepad")]
 impl Rumble for GilrsRumble {
     fn play(&mut self, f: Feedback) -> Result<(), String> {
         self.grip.set_gain(f.grip).map_err(|e| e.to_string())?;

@@ -1,10 +1,109 @@
-//! Gamepads and joysticks through gilrs: two sticks as in the paper (swing/boom, arm/wrist),
+//! Gamepads and joysticks through gilrs: two sticks in a stick pattern (`control::pattern`),
 //! the gripper on the triggers, a deadman, an e-stop and a reset button, and a button that
 //! switches joint and Cartesian mode at run time. A lost device sends nothing more, so the
 //! input goes stale and the machine stops.
+//!
+//! The controls are named as gilrs names them, so that a configuration reads the same in every
+//! build; gilrs itself (which needs libudev to build) comes with the `gamepad` feature, which
+//! the package enables.
 
-use gilrs::{Axis, Button};
 use serde::{Deserialize, Serialize};
+
+/// A gamepad's axes, by gilrs's names: X positive to the right, Y positive up (forward).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Axis {
+    LeftStickX,
+    LeftStickY,
+    LeftZ,
+    RightStickX,
+    RightStickY,
+    RightZ,
+    DPadX,
+    DPadY,
+}
+
+/// A gamepad's buttons, by gilrs's names (the triggers' second stage is analog).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Button {
+    South,
+    East,
+    North,
+    West,
+    C,
+    Z,
+    LeftTrigger,
+    LeftTrigger2,
+    RightTrigger,
+    RightTrigger2,
+    Select,
+    Start,
+    Mode,
+    LeftThumb,
+    RightThumb,
+    DPadUp,
+    DPadDown,
+    DPadLeft,
+    DPadRight,
+}
+
+#[cfg(feature = "gamepad")]
+mod gilrs_names {
+    use super::{Axis, Button};
+
+    impl From<Axis> for gilrs::Axis {
+        fn from(a: Axis) -> Self {
+            match a {
+                Axis::LeftStickX => Self::LeftStickX,
+                Axis::LeftStickY => Self::LeftStickY,
+                Axis::LeftZ => Self::LeftZ,
+                Axis::RightStickX => Self::RightStickX,
+                Axis::RightStickY => Self::RightStickY,
+                Axis::RightZ => Self::RightZ,
+                Axis::DPadX => Self::DPadX,
+                Axis::DPadY => Self::DPadY,
+            }
+        }
+    }
+
+    impl From<Button> for gilrs::Button {
+        fn from(b: Button) -> Self {
+            match b {
+                Button::South => Self::South,
+                Button::East => Self::East,
+                Button::North => Self::North,
+                Button::West => Self::West,
+                Button::C => Self::C,
+                Button::Z => Self::Z,
+                Button::LeftTrigger => Self::LeftTrigger,
+                Button::LeftTrigger2 => Self::LeftTrigger2,
+                Button::RightTrigger => Self::RightTrigger,
+                Button::RightTrigger2 => Self::RightTrigger2,
+                Button::Select => Self::Select,
+                Button::Start => Self::Start,
+                Button::Mode => Self::Mode,
+                Button::LeftThumb => Self::LeftThumb,
+                Button::RightThumb => Self::RightThumb,
+                Button::DPadUp => Self::DPadUp,
+                Button::DPadDown => Self::DPadDown,
+                Button::DPadLeft => Self::DPadLeft,
+                Button::DPadRight => Self::DPadRight,
+            }
+        }
+    }
+
+    impl super::Controls for gilrs::Gamepad<'_> {
+        fn axis(&self, a: Axis) -> f64 {
+            f64::from(self.value(a.into()))
+        }
+        fn pressed(&self, b: Button) -> bool {
+            self.is_pressed(b.into())
+        }
+        fn button_value(&self, b: Button) -> f64 {
+            self.button_data(b.into())
+                .map_or(0.0, |d| f64::from(d.value()))
+        }
+    }
+}
 
 use control::operator::{Mode, OperatorInput};
 
@@ -64,18 +163,6 @@ pub trait Controls {
     fn pressed(&self, b: Button) -> bool;
     /// Analog value of a button, 0..1.
     fn button_value(&self, b: Button) -> f64;
-}
-
-impl Controls for gilrs::Gamepad<'_> {
-    fn axis(&self, a: Axis) -> f64 {
-        f64::from(self.value(a))
-    }
-    fn pressed(&self, b: Button) -> bool {
-        self.is_pressed(b)
-    }
-    fn button_value(&self, b: Button) -> f64 {
-        self.button_data(b).map_or(0.0, |d| f64::from(d.value()))
-    }
 }
 
 fn shaped(v: f64, dead_zone: f64) -> f64 {

@@ -13,6 +13,7 @@ use vcrd::commands::{check_config, eval, experiment, replay, robot_sim};
 use vcrd::{daemon, tools};
 
 fn main() -> ExitCode {
+    vcrd::rt::quiet_graphics_without_session();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {

@@ -36,7 +36,8 @@ pub struct Shown {
     pub robot: Option<kinematics::MachineJoints>,
     /// The safety reasons of the last tick (`control::safety::reason`).
     pub safety_reasons: u32,
-    /// What the operator's joystick should make felt.
+    /// What the operator's joystick should make felt (read by the gamepad, where it is built in).
+    #[cfg_attr(not(feature = "gamepad"), allow(dead_code))]
     pub feedback: control::feedback::Feedback,
 }
 

@@ -6,7 +6,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::SyncSender;
 use std::time::Duration;
 
-use control::operator::{Mode, OperatorInput, Script, demo};
+#[cfg(feature = "gamepad")]
+use control::operator::Mode;
+use control::operator::{OperatorInput, Script, demo};
 use control::records::{Marker, Record, RecordSender};
 use control::scenario::{Act, ScenarioOperator};
 use wire::{Clock as _, MonotonicClock};
@@ -58,6 +60,7 @@ impl InputSource for ScriptSource {
 
 /// The first connected gamepad. When it is lost nothing more is read: the input goes stale
 /// and the control loop stops the machine.
+#[cfg(feature = "gamepad")]
 pub struct GamepadSource {
     gilrs: gilrs::Gilrs,
     mapping: crate::gamepad::GamepadMapping,
@@ -68,6 +71,7 @@ pub struct GamepadSource {
     feedback: Option<crate::feedback::FeedbackDriver>,
 }
 
+#[cfg(feature = "gamepad")]
 impl std::fmt::Debug for GamepadSource {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("GamepadSource")
@@ -77,6 +81,7 @@ impl std::fmt::Debug for GamepadSource {
     }
 }
 
+#[cfg(feature = "gamepad")]
 impl GamepadSource {
     pub fn new(
         gilrs: gilrs::Gilrs,
@@ -133,7 +138,8 @@ impl GamepadSource {
                 say_line("gamepad: lost; stopping the machine");
             }
             gilrs::EventType::ButtonPressed(b, _)
-                if b == self.mapping.mode_toggle && self.active == Some(ev.id) =>
+                if b == gilrs::Button::from(self.mapping.mode_toggle)
+                    && self.active == Some(ev.id) =>
             {
                 self.mode = match self.mode {
                     Mode::Joint => Mode::Cartesian,
@@ -146,6 +152,7 @@ impl GamepadSource {
     }
 }
 
+#[cfg(feature = "gamepad")]
 impl InputSource for GamepadSource {
     fn poll(&mut self, _now_us: u64, _t_s: f64) -> Poll {
         while let Some(ev) = self.gilrs.next_event() {

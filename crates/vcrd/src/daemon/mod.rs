@@ -568,6 +568,7 @@ fn input_source(
                 display.clone(),
             )))
         }
+        #[cfg(feature = "gamepad")]
         InputKind::Gamepad => {
             let gilrs = gilrs::Gilrs::new()
                 .map_err(|e| anyhow::anyhow!("opening the gamepad subsystem: {e}"))?;
@@ -578,6 +579,9 @@ fn input_source(
                 display.clone(),
             )))
         }
+        // Refused by `Config::validate`, which says how to build it in.
+        #[cfg(not(feature = "gamepad"))]
+        InputKind::Gamepad => None,
         InputKind::Scenario => {
             let s = Scenario::load(std::path::Path::new(&config.input.scenario))?;
             let operator = ScenarioOperator::new(&s, robot)?;

@@ -154,6 +154,26 @@ pub fn display_priority() {
 #[cfg(not(target_os = "linux"))]
 pub fn display_priority() {}
 
+/// Without a desktop session (no `XDG_RUNTIME_DIR`, as under a system service) and without
+/// Wayland, Mesa's Vulkan device-select layer still looks for a Wayland display while it lists
+/// the adapters, and libwayland prints `error: XDG_RUNTIME_DIR is invalid or not set` for it,
+/// twice. The layer's own switch (`NODEVICE_SELECT=1`) turns it off there; wgpu then picks the
+/// adapter itself. Call first in `main`.
+#[allow(unsafe_code)]
+pub fn quiet_graphics_without_session() {
+    let session =
+        std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_dir());
+    if session
+        || std::env::var_os("WAYLAND_DISPLAY").is_some()
+        || std::env::var_os("NODEVICE_SELECT").is_some()
+    {
+        return;
+    }
+    // SAFETY: called first in `main`, before any thread exists, so nothing reads or writes the
+    // environment at the same time.
+    unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+}
+
 /// Gives the memory the allocator holds free back to the system. glibc keeps freed memory
 /// in its per-thread arenas, so a burst of live clients leaves its high-water mark behind in
 /// the process's size long after the clients have gone.
