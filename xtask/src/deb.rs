@@ -54,7 +54,7 @@ pub fn deb(root: &Path) -> anyhow::Result<()> {
     run(
         Command::new("cargo")
             .current_dir(root)
-            .args(["deb", "-p", "vcrd", "--no-build", "--no-strip", "--output"])
+            .args(["deb", "-p", "vcrd", "--no-build", "--strip", "--output"])
             .arg(&dir),
         "cargo deb",
     )?;
