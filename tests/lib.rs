@@ -1,5 +1,36 @@
 //! Integration tests live in `tests/tests/`; this library holds what they and the daemon's
-//! tests share: comparing a frame with its reference image by NVIDIA FLIP.
+//! tests share: comparing a frame with its reference image by NVIDIA FLIP, and whether the
+//! machine can render at all.
+
+/// Whether a Vulkan driver is installed (Mesa's lavapipe renders in software), for the tests
+/// that draw. Without one a test says so and skips, as the tests do for every other program
+/// they need; `VCR_REQUIRE_CLIENTS=1` (set by CI) makes it a failure.
+pub fn graphics() -> bool {
+    let listed = |dir: &str| {
+        std::fs::read_dir(dir).is_ok_and(|d| {
+            d.filter_map(Result::ok)
+                .any(|e| e.path().extension().is_some_and(|x| x == "json"))
+        })
+    };
+    let found = std::env::var_os("VK_ICD_FILENAMES").is_some()
+        || std::env::var_os("VK_DRIVER_FILES").is_some()
+        || [
+            "/usr/share/vulkan/icd.d",
+            "/etc/vulkan/icd.d",
+            "/usr/local/share/vulkan/icd.d",
+        ]
+        .into_iter()
+        .any(listed);
+    if found {
+        return true;
+    }
+    assert!(
+        std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
+        "a Vulkan driver is required (VCR_REQUIRE_CLIENTS is set): apt-get install mesa-vulkan-drivers"
+    );
+    eprintln!("skipped: no Vulkan driver to render with (apt-get install mesa-vulkan-drivers)");
+    false
+}
 
 pub mod golden {
     //! Golden images: a frame against its reference PNG by mean FLIP error. On a mismatch the

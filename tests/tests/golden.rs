@@ -145,11 +145,17 @@ fn grasp_scene() -> FrameSpec {
 
 #[test]
 fn golden_home() {
+    if !vcr_tests::graphics() {
+        return;
+    }
     check("home", &spec("operator", home(), 0.35));
 }
 
 #[test]
 fn golden_reach() {
+    if !vcr_tests::graphics() {
+        return;
+    }
     let robot = Robot::builtin().unwrap();
     let m = kinematics::MachineJoints {
         swing_rad: 0.0,
@@ -163,11 +169,17 @@ fn golden_reach() {
 
 #[test]
 fn golden_grasp() {
+    if !vcr_tests::graphics() {
+        return;
+    }
     check("grasp", &grasp_scene());
 }
 
 #[test]
 fn golden_ghost() {
+    if !vcr_tests::graphics() {
+        return;
+    }
     let mut s = spec("operator", home(), 0.35);
     let mut ghost = home();
     ghost[0] -= 0.35;
@@ -178,11 +190,17 @@ fn golden_ghost() {
 
 #[test]
 fn golden_gripper_closeup() {
+    if !vcr_tests::graphics() {
+        return;
+    }
     check("gripper_closeup", &spec("gripper", home(), 0.6));
 }
 
 #[test]
 fn harness_catches_small_real_changes() {
+    if !vcr_tests::graphics() {
+        return;
+    }
     let base = spec("operator", home(), 0.35);
     let reference = render(&base);
     // Run to run, the software renderer is exact.
@@ -210,6 +228,9 @@ fn harness_catches_small_real_changes() {
 
 #[test]
 fn a_changed_picture_fails_against_its_reference_and_leaves_the_evidence() {
+    if !vcr_tests::graphics() {
+        return;
+    }
     if std::env::var_os("VCR_BLESS").is_some() {
         return;
     }
@@ -237,6 +258,9 @@ fn a_changed_picture_fails_against_its_reference_and_leaves_the_evidence() {
 /// the safety reasons in words. Drawn with the MSAA the window picks on lavapipe (none).
 #[test]
 fn golden_window_frame() {
+    if !vcr_tests::graphics() {
+        return;
+    }
     let robot = Robot::builtin().unwrap();
     let m = home_machine();
     let mut real = m;

@@ -262,6 +262,9 @@ fn contacts_reports_a_grasp_of_a_brick_between_the_fingers() {
 
 #[test]
 fn render_writes_a_png_of_the_requested_size() {
+    if !vcr_tests::graphics() {
+        return;
+    }
     let dir = std::env::temp_dir().join(format!("vcrd-render-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let out = dir.join("frame.png");

@@ -261,7 +261,11 @@ fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
     let text = String::from_utf8(text.stdout).unwrap();
     assert!(text.contains("/link/command") && text.contains("prediction error"));
 
-    // And it renders the predictive display from it.
+    // And it renders the predictive display from it, where the machine can render.
+    if !vcr_tests::graphics() {
+        let _ = std::fs::remove_dir_all(&dir);
+        return;
+    }
     let frames = dir.join("frames");
     let out = vcrd(&[
         "replay",
@@ -371,6 +375,9 @@ fn a_file_that_is_not_mcap_is_refused_clearly() {
 
 #[test]
 fn the_rendered_predictive_display_is_recorded_as_compressed_images() {
+    if !vcr_tests::graphics() {
+        return;
+    }
     let dir = scratch("image");
     let file = dir.join("image.mcap");
     record_session(&dir, &file, "[live]\nimage_hz = 4.0\n");
