@@ -287,4 +287,32 @@ mod tests {
                 .is_err()
         );
     }
+
+    #[test]
+    fn joy_presets_read_ros_joy_axes_as_the_patterns_say() {
+        use crate::pattern::{PatternSwitch, StickPattern};
+        let map = JoyMapping {
+            pattern: PatternSwitch::new(StickPattern::Iso),
+            ..JoyMapping::default()
+        };
+        let deadman = [0, 0, 0, 0, 1];
+        // ROS's joy: axis 0 is the left stick, +1 to the left: swing left (+).
+        let i = map.input(&[1.0, 0.0, 0.0, 0.0, 0.0], &deadman);
+        assert!(
+            i.rates[0] > 0.0 && i.rates[1..4] == [0.0; 3],
+            "{:?}",
+            i.rates
+        );
+        // Axis 4, the right stick forward: ISO's boom down.
+        let i = map.input(&[0.0, 0.0, 0.0, 0.0, 1.0], &deadman);
+        assert!(i.rates[1] < 0.0 && i.rates[2] == 0.0, "{:?}", i.rates);
+        // Asked for SAE while held: still ISO; released, the right stick forward is arm out.
+        map.pattern.request(StickPattern::Sae);
+        assert!(map.input(&[0.0, 0.0, 0.0, 0.0, 1.0], &deadman).rates[1] < 0.0);
+        let i = map.input(&[0.0, 0.0, 0.0, 0.0, 1.0], &[0, 0, 0, 0, 0]);
+        assert!(i.rates[2] > 0.0 && i.rates[1] == 0.0, "{:?}", i.rates);
+        // Custom keeps the table's axes: axis 4 is the arm there.
+        let custom = JoyMapping::default();
+        assert!(custom.input(&[0.0, 0.0, 0.0, 0.0, 1.0], &deadman).rates[2] > 0.0);
+    }
 }
