@@ -33,7 +33,13 @@ pub fn init() {
     let registry = tracing_subscriber::registry();
     let _ = match journal {
         Some(j) => registry
-            .with(j.with_syslog_identifier("vcrd".into()).with_filter(filter))
+            .with(
+                // Fields as the status line names them (`journalctl REASONS=display`), not
+                // under the library's `F_` prefix.
+                j.with_syslog_identifier("vcrd".into())
+                    .with_field_prefix(None)
+                    .with_filter(filter),
+            )
             .try_init(),
         None => registry
             .with(

@@ -158,11 +158,13 @@ fn the_estop_key_in_the_window_latches_the_estop_end_to_end() {
     assert!(summary["display"]["frames_presented"].as_u64().unwrap() > 0);
 }
 
-#[test]
-fn keys_held_in_the_window_drive_the_machine_only_while_the_deadman_key_is_held() {
-    let _one = one_at_a_time();
-    let Some((x, python)) = setup() else { return };
-    let dir = tempfile_dir("window_keys");
+/// A run driven from the window's keyboard on a fresh X screen, with Space (the deadman) and Q
+/// (swing +) held by an independent X client once the run says the deadman is released, and
+/// safety clear with them held (the first press after the start re-arms): the screen, the
+/// daemon and the client, whose stdin closing releases the keys.
+fn keys_held(name: &str) -> Option<(Xvfb, Daemon, std::process::Child)> {
+    let (x, python) = setup()?;
+    let dir = tempfile_dir(name);
     let config = dir.join("keys.toml");
     std::fs::write(&config, "[input]\nkind = \"keyboard\"\n").unwrap();
     let daemon = sim_run(&["--config", config.to_str().unwrap()], Some(&x.display));
@@ -170,18 +172,25 @@ fn keys_held_in_the_window_drive_the_machine_only_while_the_deadman_key_is_held(
     daemon.wait_for("the deadman released", |l| {
         (l.starts_with("t ") && l.contains("telemetry") && l.contains("deadman")).then_some(())
     });
-    let mut held = Command::new(&python)
+    let held = Command::new(&python)
         .arg(client())
         .args(["hold", "space", "q"])
         .env("DISPLAY", &x.display)
         .stdin(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    // Space (the deadman) and Q (swing +) held: motion is allowed, the rearm is done by the
-    // first press after the start, and safety clears.
     daemon.wait_for("safety clear with the keys held", |l| {
         (l.starts_with("t ") && l.contains("| safety clear")).then_some(())
     });
+    Some((x, daemon, held))
+}
+
+#[test]
+fn keys_held_in_the_window_drive_the_machine_only_while_the_deadman_key_is_held() {
+    let _one = one_at_a_time();
+    let Some((_x, daemon, mut held)) = keys_held("window_keys") else {
+        return;
+    };
     drop(held.stdin.take());
     assert!(held.wait().unwrap().success());
     daemon.wait_for("the deadman released again", |l| {
@@ -194,24 +203,9 @@ fn keys_held_in_the_window_drive_the_machine_only_while_the_deadman_key_is_held(
 #[test]
 fn a_window_that_stops_presenting_stops_the_machine_until_the_deadman_is_pressed_again() {
     let _one = one_at_a_time();
-    let Some((x, python)) = setup() else { return };
-    let dir = tempfile_dir("window_frozen");
-    let config = dir.join("keys.toml");
-    std::fs::write(&config, "[input]\nkind = \"keyboard\"\n").unwrap();
-    let daemon = sim_run(&["--config", config.to_str().unwrap()], Some(&x.display));
-    daemon.wait_for("the deadman released", |l| {
-        (l.starts_with("t ") && l.contains("telemetry") && l.contains("deadman")).then_some(())
-    });
-    let mut held = Command::new(&python)
-        .arg(client())
-        .args(["hold", "space", "q"])
-        .env("DISPLAY", &x.display)
-        .stdin(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    daemon.wait_for("safety clear with the keys held", |l| {
-        (l.starts_with("t ") && l.contains("| safety clear")).then_some(())
-    });
+    let Some((_x, daemon, mut held)) = keys_held("window_frozen") else {
+        return;
+    };
     // The window's thread stops; its key sampler goes on sending the held keys, so only the
     // display is behind.
     let frozen = Frozen::thread(thread_named(daemon.child.id(), "vcr-window"));

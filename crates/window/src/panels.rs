@@ -225,7 +225,7 @@ fn sticks(ui: &mut egui::Ui, switch: &PatternSwitch) {
             16.0,
             egui::Stroke::new(1.5, Color32::from_gray(150)),
         );
-        painter.circle_filled(centre, 4.0, Color32::from_gray(200));
+        painter.circle_filled(centre, 7.0, Color32::from_gray(200));
         painter.text(
             centre - Vec2::new(0.0, 20.0),
             Align2::CENTER_BOTTOM,
