@@ -17,14 +17,16 @@
 //!   checked by lintian.
 //! - `display-load [--secs S] [--hogs N]`: the window's frame rate and the loop's lateness
 //!   under Xvfb, alone and beside N busy programs, with and without the priorities' grant.
-//! - `tidy`: check the layering (which crates may depend on what) and that every source file
-//!   says what it is for.
+//! - `tidy`: check the layering (which crates may depend on what), that every source file
+//!   says what it is for, that no crate's files import each other round a circle, and that no
+//!   function is longer than 120 lines but those `shape::LONG_FUNCTIONS` names.
 
 mod bench_report;
 mod deb;
 mod display_load;
 mod fuzz;
 mod layering;
+mod shape;
 mod soak;
 mod stress;
 
@@ -181,6 +183,7 @@ fn tidy(root: &Path) -> anyhow::Result<()> {
     layering::purity(root, &mut problems)?;
     layering::sizes(root, &mut problems)?;
     layering::predictor_blind(root, &mut problems)?;
+    shape::check(root, &mut problems)?;
     module_docs(&root.join("crates"), &mut problems)?;
     if problems.is_empty() {
         eprintln!("tidy: ok");

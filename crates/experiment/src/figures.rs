@@ -298,20 +298,23 @@ fn plot_error<E: std::fmt::Debug>(e: E) -> ExperimentError {
     ExperimentError::Plot(format!("{e:?}"))
 }
 
+/// One display's task times over delay: (one-way delay ms, mean s, standard deviation s).
+#[derive(Clone, Debug, Default)]
+pub struct TaskTimes {
+    /// The virtual robot shown (predictor on), or the delayed telemetry.
+    pub predictor: bool,
+    pub points: Vec<(f64, f64, f64)>,
+}
+
 /// Task time against one-way delay, predictor on and off: the mean with a bar of ± one
 /// standard deviation, over the completed runs.
-pub fn plot_sweep(cells: &[crate::sweep::SweepCell]) -> Result<Vec<u8>, ExperimentError> {
+pub fn plot_sweep(lines: &[TaskTimes]) -> Result<Vec<u8>, ExperimentError> {
     use plotters::prelude::*;
     let (w, h) = (960u32, 480u32);
     let mut buf = vec![0u8; (w * h * 3) as usize];
-    let x_max = cells
-        .iter()
-        .map(|c| c.one_way_delay_ms)
-        .fold(100.0, f64::max);
-    let y_max = cells
-        .iter()
-        .filter_map(|c| c.task_time_s.map(|(m, sd)| m + sd))
-        .fold(10.0, f64::max);
+    let all = || lines.iter().flat_map(|l| l.points.iter());
+    let x_max = all().map(|p| p.0).fold(100.0, f64::max);
+    let y_max = all().map(|p| p.1 + p.2).fold(10.0, f64::max);
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_error)?;
@@ -337,10 +340,10 @@ pub fn plot_sweep(cells: &[crate::sweep::SweepCell]) -> Result<Vec<u8>, Experime
             ),
             (false, "delayed telemetry shown", RGBColor(200, 40, 40)),
         ] {
-            let points: Vec<(f64, f64, f64)> = cells
+            let points: Vec<(f64, f64, f64)> = lines
                 .iter()
-                .filter(|c| c.predictor == predictor)
-                .filter_map(|c| c.task_time_s.map(|(m, sd)| (c.one_way_delay_ms, m, sd)))
+                .filter(|l| l.predictor == predictor)
+                .flat_map(|l| l.points.iter().copied())
                 .collect();
             chart
                 .draw_series(LineSeries::new(
@@ -362,4 +365,26 @@ pub fn plot_sweep(cells: &[crate::sweep::SweepCell]) -> Result<Vec<u8>, Experime
         root.present().map_err(plot_error)?;
     }
     encode_rgb(w, h, &buf)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_sweep_plot_draws_both_displays_as_a_png() {
+        register_font();
+        let line = |predictor, slope| TaskTimes {
+            predictor,
+            points: [0.0, 250.0, 1000.0]
+                .map(|d| (d, 50.0 + slope * d * 1e-3, 3.0))
+                .to_vec(),
+        };
+        let png = plot_sweep(&[line(true, 5.0), line(false, 200.0)]).unwrap();
+        let image = render::Image::from_png(&png).unwrap();
+        assert_eq!((image.width, image.height), (960, 480));
+        // Not a blank page: the two series' colours are drawn.
+        let has = |r: u8, g: u8, b: u8| image.rgba.chunks_exact(4).any(|p| p[..3] == [r, g, b]);
+        assert!(has(20, 150, 60) && has(200, 40, 40));
+    }
 }

@@ -216,9 +216,17 @@ pub fn report(a: &SweepOptions, runs: &[SweepRun]) -> Result<String, ExperimentE
     let rows = runs.iter().map(row).collect::<Result<Vec<_>, _>>()?;
     let cells = cells(&rows);
     crate::figures::register_font();
+    let times = [true, false].map(|predictor| crate::figures::TaskTimes {
+        predictor,
+        points: cells
+            .iter()
+            .filter(|c| c.predictor == predictor)
+            .filter_map(|c| c.task_time_s.map(|(m, sd)| (c.one_way_delay_ms, m, sd)))
+            .collect(),
+    });
     write(
         &a.out.join("sweep_task_time.png"),
-        crate::figures::plot_sweep(&cells)?,
+        crate::figures::plot_sweep(&times)?,
     )?;
     write(&a.out.join("sweep.md"), markdown(a, &cells))?;
     let summary_path = a.out.join("summary.json");

@@ -175,140 +175,163 @@ fn flag(b: bool) -> f64 {
 impl prometheus_client::collector::Collector for Collector {
     fn encode(&self, mut e: DescriptorEncoder) -> std::fmt::Result {
         let s = self.0.get();
-        gauge(
-            &mut e,
-            "vcr_running",
-            "1 while the control loop runs",
-            None,
-            flag(s.running),
-        )?;
-        gauge(
-            &mut e,
-            "vcr_ready",
-            "1 once the link is up and telemetry arrives",
-            None,
-            flag(s.ready),
-        )?;
-        counter(&mut e, "vcr_control_ticks", "control loop ticks", s.ticks)?;
-        // A histogram needs its +Inf bucket: none before the daemon states its buckets.
-        if s.lateness_s.counts.len() == s.lateness_s.bounds.len() + 1 {
-            let buckets = s.lateness_s.buckets();
-            e.encode_descriptor(
-                "vcr_control_tick_lateness",
-                "how late each control tick started after its deadline",
-                Some(&Unit::Seconds),
-                MetricType::Histogram,
-            )?
-            .encode_histogram::<NoLabelSet>(
-                s.lateness_s.sum,
-                s.lateness_s.count(),
-                &buckets,
-                None,
-            )?;
-        }
-        for (name, help, v) in [
-            (
-                "vcr_link_uplink_delay",
-                "estimated one-way delay to the machine",
-                s.uplink_s,
-            ),
-            (
-                "vcr_link_downlink_delay",
-                "estimated one-way delay from the machine",
-                s.downlink_s,
-            ),
-        ] {
-            if let Some(v) = v {
-                gauge(&mut e, name, help, Some(&Unit::Seconds), v)?;
-            }
-        }
-        counter(
-            &mut e,
-            "vcr_telemetry_received",
-            "telemetry samples received",
-            s.telemetry_received,
-        )?;
-        counter(
-            &mut e,
-            "vcr_telemetry_lost",
-            "telemetry samples the sequence says were lost",
-            s.telemetry_lost,
-        )?;
-        counter(
-            &mut e,
-            "vcr_commands_sent",
-            "commands sent to the machine",
-            s.commands_sent,
-        )?;
-        counter(
-            &mut e,
-            "vcr_commands_dropped",
-            "commands the link queue refused",
-            s.commands_dropped,
-        )?;
-        labelled_counters(
-            &mut e,
-            "vcr_link_frames_refused",
-            "frames refused by framing or authentication",
-            "reason",
-            &s.frames_refused,
-        )?;
-        gauge(
-            &mut e,
-            "vcr_safety_estop_latched",
-            "1 while the e-stop is latched",
-            None,
-            flag(s.estop_latched),
-        )?;
-        gauge(
-            &mut e,
-            "vcr_safety_link_alarm",
-            "1 while the link watchdog holds the machine",
-            None,
-            flag(s.link_alarm),
-        )?;
-        let mut m = e.encode_descriptor(
-            "vcr_safety_reason",
-            "1 where the reason limits or stops motion now",
-            None,
-            MetricType::Gauge,
-        )?;
-        for (reason, on) in &s.safety_reasons {
-            m.encode_family(&[("reason", *reason)])?
-                .encode_gauge(&flag(*on))?;
-        }
-        counter(
-            &mut e,
-            "vcr_recorder_dropped",
-            "records the recorder queue refused",
-            s.recorder_dropped,
-        )?;
-        gauge(
-            &mut e,
-            "vcr_live_clients",
-            "Foxglove clients connected",
-            None,
-            s.live_clients as f64,
-        )?;
-        labelled_counters(
-            &mut e,
-            "vcr_live_refused",
-            "what the live view's gate refused or slowed",
-            "kind",
-            &s.live_refused,
-        )?;
-        let mut m = e.encode_descriptor(
-            "vcr_thread_cpu",
-            "CPU time of each of the daemon's threads",
-            Some(&Unit::Seconds),
-            MetricType::Counter,
-        )?;
-        for (thread, v) in &s.thread_cpu_s {
-            m.encode_family(&[("thread", thread.as_str())])?
-                .encode_counter::<NoLabelSet, _, u64>(v, None)?;
-        }
-        Ok(())
+        loop_figures(&mut e, &s)?;
+        link_figures(&mut e, &s)?;
+        safety_figures(&mut e, &s)?;
+        output_figures(&mut e, &s)
     }
+}
+
+/// Whether the loop runs and is ready, its ticks and their lateness.
+fn loop_figures(e: &mut DescriptorEncoder, s: &Snapshot) -> std::fmt::Result {
+    gauge(
+        e,
+        "vcr_running",
+        "1 while the control loop runs",
+        None,
+        flag(s.running),
+    )?;
+    gauge(
+        e,
+        "vcr_ready",
+        "1 once the link is up and telemetry arrives",
+        None,
+        flag(s.ready),
+    )?;
+    counter(e, "vcr_control_ticks", "control loop ticks", s.ticks)?;
+    // A histogram needs its +Inf bucket: none before the daemon states its buckets.
+    if s.lateness_s.counts.len() == s.lateness_s.bounds.len() + 1 {
+        let buckets = s.lateness_s.buckets();
+        e.encode_descriptor(
+            "vcr_control_tick_lateness",
+            "how late each control tick started after its deadline",
+            Some(&Unit::Seconds),
+            MetricType::Histogram,
+        )?
+        .encode_histogram::<NoLabelSet>(
+            s.lateness_s.sum,
+            s.lateness_s.count(),
+            &buckets,
+            None,
+        )?;
+    }
+    Ok(())
+}
+
+/// The link's delays, telemetry, commands and refused frames.
+fn link_figures(e: &mut DescriptorEncoder, s: &Snapshot) -> std::fmt::Result {
+    for (name, help, v) in [
+        (
+            "vcr_link_uplink_delay",
+            "estimated one-way delay to the machine",
+            s.uplink_s,
+        ),
+        (
+            "vcr_link_downlink_delay",
+            "estimated one-way delay from the machine",
+            s.downlink_s,
+        ),
+    ] {
+        if let Some(v) = v {
+            gauge(e, name, help, Some(&Unit::Seconds), v)?;
+        }
+    }
+    counter(
+        e,
+        "vcr_telemetry_received",
+        "telemetry samples received",
+        s.telemetry_received,
+    )?;
+    counter(
+        e,
+        "vcr_telemetry_lost",
+        "telemetry samples the sequence says were lost",
+        s.telemetry_lost,
+    )?;
+    counter(
+        e,
+        "vcr_commands_sent",
+        "commands sent to the machine",
+        s.commands_sent,
+    )?;
+    counter(
+        e,
+        "vcr_commands_dropped",
+        "commands the link queue refused",
+        s.commands_dropped,
+    )?;
+    labelled_counters(
+        e,
+        "vcr_link_frames_refused",
+        "frames refused by framing or authentication",
+        "reason",
+        &s.frames_refused,
+    )?;
+    Ok(())
+}
+
+/// The e-stop, the link alarm and each safety reason.
+fn safety_figures(e: &mut DescriptorEncoder, s: &Snapshot) -> std::fmt::Result {
+    gauge(
+        e,
+        "vcr_safety_estop_latched",
+        "1 while the e-stop is latched",
+        None,
+        flag(s.estop_latched),
+    )?;
+    gauge(
+        e,
+        "vcr_safety_link_alarm",
+        "1 while the link watchdog holds the machine",
+        None,
+        flag(s.link_alarm),
+    )?;
+    let mut m = e.encode_descriptor(
+        "vcr_safety_reason",
+        "1 where the reason limits or stops motion now",
+        None,
+        MetricType::Gauge,
+    )?;
+    for (reason, on) in &s.safety_reasons {
+        m.encode_family(&[("reason", *reason)])?
+            .encode_gauge(&flag(*on))?;
+    }
+    Ok(())
+}
+
+/// The recorder's and the live view's counters, and CPU per thread.
+fn output_figures(e: &mut DescriptorEncoder, s: &Snapshot) -> std::fmt::Result {
+    counter(
+        e,
+        "vcr_recorder_dropped",
+        "records the recorder queue refused",
+        s.recorder_dropped,
+    )?;
+    gauge(
+        e,
+        "vcr_live_clients",
+        "Foxglove clients connected",
+        None,
+        s.live_clients as f64,
+    )?;
+    labelled_counters(
+        e,
+        "vcr_live_refused",
+        "what the live view's gate refused or slowed",
+        "kind",
+        &s.live_refused,
+    )?;
+    let mut m = e.encode_descriptor(
+        "vcr_thread_cpu",
+        "CPU time of each of the daemon's threads",
+        Some(&Unit::Seconds),
+        MetricType::Counter,
+    )?;
+    for (thread, v) in &s.thread_cpu_s {
+        m.encode_family(&[("thread", thread.as_str())])?
+            .encode_counter::<NoLabelSet, _, u64>(v, None)?;
+    }
+    Ok(())
 }
 
 /// The page for a snapshot, as a scrape gets it.

@@ -65,17 +65,8 @@ impl Impairment {
     }
 }
 
-/// What the conditioner did.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, schemars::JsonSchema)]
-pub struct ConditionerStats {
-    pub delivered: u64,
-    pub lost: u64,
-    pub duplicated: u64,
-    /// Dropped because the delay line was full.
-    pub overflowed: u64,
-    /// Delay bursts begun.
-    pub bursts: u64,
-}
+// Its counters are part of the link's (`transport::LinkStats`), which they are defined beside.
+pub use crate::transport::ConditionerStats;
 
 /// Messages in flight in one direction, released at their due time.
 #[derive(Debug)]

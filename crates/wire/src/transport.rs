@@ -6,7 +6,6 @@ use std::time::Duration;
 use serde::Serialize;
 
 use crate::can::AssemblerStats;
-use crate::conditioner::ConditionerStats;
 use crate::framing::DecoderStats;
 use crate::protocol::Message;
 use crate::slcan::SlcanStats;
@@ -51,6 +50,18 @@ pub struct LinkStats {
     pub can: Option<AssemblerStats>,
     pub uplink: Option<ConditionerStats>,
     pub downlink: Option<ConditionerStats>,
+}
+
+/// What a link conditioner (`conditioner`) did to one direction's messages.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, schemars::JsonSchema)]
+pub struct ConditionerStats {
+    pub delivered: u64,
+    pub lost: u64,
+    pub duplicated: u64,
+    /// Dropped because the delay line was full.
+    pub overflowed: u64,
+    /// Delay bursts begun.
+    pub bursts: u64,
 }
 
 /// One end of the link to the robot (or, in the simulator, to the daemon).

@@ -105,7 +105,7 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
     if a.print_default_config {
         return Ok(DEFAULT_CONFIG.trim_end().to_owned());
     }
-    let (mut config, _) = crate::commands::check_config::read(a.config.as_deref())?;
+    let (mut config, _) = crate::config::read(a.config.as_deref())?;
     if a.sim {
         config.link.transport = TransportKind::Sim;
     }
@@ -152,7 +152,7 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
     config
         .validate()
         .map_err(|e| anyhow::anyhow!("configuration: {e}"))?;
-    crate::commands::check_config::check_files(&config)?;
+    crate::config::check_files(&config)?;
     if let Some(d) = a.duration
         && !(d.is_finite() && d > 0.0)
     {
@@ -178,7 +178,7 @@ pub fn run_config(mut config: Config, options: RunOptions) -> anyhow::Result<Run
     let rt_priority =
         (config.control.rt_priority > 0).then_some(i32::from(config.control.rt_priority));
     let pattern = stick_pattern(&mut config);
-    let robot = load_robot(&config)?;
+    let robot = crate::config::load_robot(&config)?;
     // What the operator's display shows, for the scripted operator that watches it.
     let display: Display = Arc::new(Mutex::new(Shown::default()));
     let mut source = input_source(&config, &robot, &display)?;
@@ -524,16 +524,6 @@ fn idle_request(
 /// One line on stderr, for the operator at the console.
 fn warn(line: &str) {
     crate::log::line(line);
-}
-
-pub(crate) fn load_robot(config: &Config) -> anyhow::Result<Robot> {
-    Ok(if config.robot.is_empty() {
-        Robot::builtin()?
-    } else {
-        let text = std::fs::read_to_string(&config.robot)
-            .with_context(|| format!("reading {}", config.robot))?;
-        Robot::from_toml_str(&text)?
-    })
 }
 
 /// The collision scene with the configured bricks.
