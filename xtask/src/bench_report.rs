@@ -253,14 +253,13 @@ fn daemon_run(root: &Path, w: Waiting, seconds: u32) -> anyhow::Result<(serde_js
         .arg(seconds.to_string())
         .arg("--config")
         .arg(&config);
-    if fifo {
-        cmd.args(["--rt-priority", "50"]);
-    }
+    // The daemon asks for SCHED_FIFO by default: the rows at normal priority say so.
+    cmd.args(["--rt-priority", if fifo { "50" } else { "0" }]);
     let out = cmd.output().context("running the daemon")?;
     if !out.status.success() {
         bail!("vcrd run failed: {}", String::from_utf8_lossy(&out.stderr));
     }
-    let refused = String::from_utf8_lossy(&out.stderr).contains("--rt-priority");
+    let refused = String::from_utf8_lossy(&out.stderr).contains("control.rt_priority");
     Ok((serde_json::from_slice(&out.stdout)?, refused))
 }
 

@@ -122,6 +122,10 @@ pub mod reason {
     /// cannot see what the machine does.
     pub const DISPLAY: u32 = 1 << 12;
 
+    /// Stops the status line says hold the machine (rather than limiting its motion), where no
+    /// e-stop, link alarm or re-arm is the news.
+    pub const HOLDS: u32 = TELEMETRY | DISPLAY;
+
     /// Stops after which the deadman must be released before motion resumes.
     pub const NEEDS_REARM: u32 = ESTOP | LINK | STALE_INPUT | NOT_ANCHORED | TELEMETRY | DISPLAY;
 
@@ -191,10 +195,8 @@ pub fn status_text(reasons: u32, estop_latched: bool, link_alarm: bool) -> Strin
         "clear".to_owned()
     } else if reasons & reason::REARM != 0 {
         "held: release the deadman and press it again to move".to_owned()
-    } else if reasons & reason::TELEMETRY != 0 {
-        "telemetry fault (frozen, backwards or jumping), machine held".to_owned()
-    } else if reasons & reason::DISPLAY != 0 {
-        "operator's display frozen, machine held".to_owned()
+    } else if let Some(words) = reason::words(reasons & reason::HOLDS).next() {
+        format!("{words}, machine held")
     } else {
         let names: Vec<&str> = reason::names(reasons).collect();
         format!("limited by {}", names.join(", "))
@@ -258,8 +260,18 @@ pub struct Safety {
     /// that sees the deadman released.
     armed: bool,
     telemetry_fault: bool,
-    /// Where a display is watched: when it last presented a frame (none yet: `Some(None)`).
-    display: Option<Option<u64>>,
+    display: DisplayWatch,
+}
+
+/// Whether safety watches an operator's display, and when it last presented a frame.
+#[derive(Clone, Copy, Debug, Default)]
+enum DisplayWatch {
+    /// No window (headless, a replay): nothing to watch.
+    #[default]
+    Unwatched,
+    Watched {
+        last_presented_us: Option<u64>,
+    },
 }
 
 fn guard(now: f64, ahead: f64, slow: f64, stop: f64) -> f64 {
@@ -302,13 +314,17 @@ impl Safety {
     /// Watches the operator's display from now on: motion needs a frame presented within
     /// `display_timeout_ms` (and one at all).
     pub fn watch_display(&mut self) {
-        self.display.get_or_insert(None);
+        if let DisplayWatch::Unwatched = self.display {
+            self.display = DisplayWatch::Watched {
+                last_presented_us: None,
+            };
+        }
     }
 
     /// The watched display presented a frame at `now_us` (the daemon's clock).
     pub fn on_display_presented(&mut self, now_us: u64) {
-        if let Some(last) = &mut self.display {
-            *last = Some(last.map_or(now_us, |t| t.max(now_us)));
+        if let DisplayWatch::Watched { last_presented_us } = &mut self.display {
+            *last_presented_us = Some(last_presented_us.map_or(now_us, |t| t.max(now_us)));
         }
     }
 
@@ -316,10 +332,14 @@ impl Safety {
     fn display_frozen(&self, now_us: u64) -> bool {
         let timeout_us = (self.config.display_timeout_ms * 1000.0) as u64;
         match self.display {
-            Some(_) if timeout_us == 0 => false,
-            Some(Some(t)) => now_us.saturating_sub(t) > timeout_us,
-            Some(None) => true,
-            None => false,
+            DisplayWatch::Watched { .. } if timeout_us == 0 => false,
+            DisplayWatch::Watched {
+                last_presented_us: Some(t),
+            } => now_us.saturating_sub(t) > timeout_us,
+            DisplayWatch::Watched {
+                last_presented_us: None,
+            } => true,
+            DisplayWatch::Unwatched => false,
         }
     }
 

@@ -69,6 +69,9 @@ pub enum Verdict {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct TelemetryCheckStats {
     pub stale: u64,
+    /// Sequence numbers passed over between samples taken in order: lost on the link, or
+    /// come too late to be used (then also counted `stale`).
+    pub skipped: u64,
     pub restarts: u64,
     pub frozen: u64,
     pub backwards: u64,
@@ -143,6 +146,10 @@ impl TelemetryCheck {
             values: values(t),
         };
         let verdict = self.classify(&sample);
+        if let (Some(last), Verdict::Take | Verdict::Fault(_)) = (self.last, verdict) {
+            // Past `classify`, a sample that is neither stale nor a restart comes after the last.
+            self.stats.skipped += u64::from(sample.seq.wrapping_sub(last.seq).saturating_sub(1));
+        }
         match verdict {
             Verdict::Stale => {
                 self.stats.stale += 1;
@@ -300,6 +307,20 @@ mod tests {
             }
         }
         assert_eq!(c.fault(), None);
+        assert_eq!(c.stats.skipped, 0, "duplicates and late ones skip nothing");
+        // Three samples lost on the link: passed over, then one of them comes late.
+        let mut late = s[199];
+        late.seq += 2;
+        let mut next = s[199];
+        next.seq += 4;
+        next.robot_time_us += 40_000;
+        feed(&mut c, &robot, &next, next.robot_time_us + 250_000);
+        assert_eq!(c.stats.skipped, 3);
+        assert_eq!(
+            feed(&mut c, &robot, &late, next.robot_time_us + 250_010),
+            Verdict::Stale
+        );
+        assert_eq!(c.stats.skipped, 3);
     }
 
     #[test]

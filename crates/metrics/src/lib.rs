@@ -99,8 +99,8 @@ pub struct Snapshot {
     pub uplink_s: Option<f64>,
     pub downlink_s: Option<f64>,
     pub telemetry_received: u64,
-    /// Telemetry the sequence numbers say never arrived.
-    pub telemetry_lost: u64,
+    /// Telemetry sequence numbers passed over: lost, or too late to use.
+    pub telemetry_skipped: u64,
     pub commands_sent: u64,
     pub commands_dropped: u64,
     /// Frames refused by framing or authentication, by reason.
@@ -244,9 +244,9 @@ fn link_figures(e: &mut DescriptorEncoder, s: &Snapshot) -> std::fmt::Result {
     )?;
     counter(
         e,
-        "vcr_telemetry_lost",
-        "telemetry samples the sequence says were lost",
-        s.telemetry_lost,
+        "vcr_telemetry_skipped",
+        "telemetry sequence numbers passed over: lost, or too late to use",
+        s.telemetry_skipped,
     )?;
     counter(
         e,

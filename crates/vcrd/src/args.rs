@@ -377,8 +377,8 @@ pub struct RunArgs {
     pub print_default_config: bool,
     /// Run the control thread under SCHED_FIFO at this priority (1–99; 0: normal priority),
     /// where permitted; overrides `control.rt_priority`.
-    #[arg(long, value_name = "PRIORITY")]
-    pub rt_priority: Option<i32>,
+    #[arg(long, value_name = "PRIORITY", value_parser = clap::value_parser!(u8).range(0..=99))]
+    pub rt_priority: Option<u8>,
     /// Lock the daemon's memory into RAM (mlockall), where permitted.
     #[arg(long)]
     pub lock_memory: bool,

@@ -28,6 +28,11 @@ pub struct Health {
 }
 
 impl Health {
+    /// Whether a report has shown the link up with telemetry (it stays so).
+    pub fn ready(&self) -> bool {
+        self.ready
+    }
+
     /// A report at `ticks` ticks, with telemetry received so far and the link alarm.
     pub fn on_report(&mut self, ticks: u64, telemetry: u64, link_alarm: bool) -> Notice {
         let ready = !self.ready && telemetry > 0 && !link_alarm;
@@ -80,6 +85,11 @@ impl Service {
             states.push(NotifyState::Watchdog);
         }
         self.send(&states);
+    }
+
+    /// Whether the daemon has been ready (link up, telemetry arriving), as the manager heard.
+    pub fn ready(&self) -> bool {
+        self.health.ready()
     }
 
     /// The machine is stopped and the daemon is closing down.

@@ -122,6 +122,7 @@ impl WindowConfig {
             max_fps: self.max_fps,
             screenshot,
             safety,
+            nice: self.nice,
             thread_setup: None,
         }
     }
@@ -143,9 +144,11 @@ pub struct WindowOptions {
     pub screenshot: Option<PathBuf>,
     /// The guard's distances, for the clearance cues.
     pub safety: SafetyConfig,
-    /// Run first on the window's thread, before any graphics thread is started from it (the
-    /// daemon lowers its priority there).
-    pub thread_setup: Option<fn()>,
+    /// Run first on the window's thread with `nice`, before any graphics thread is started
+    /// from it (the daemon sets its priority there).
+    pub thread_setup: Option<fn(i32)>,
+    /// The nice value `thread_setup` is asked to give the window's thread.
+    pub nice: i32,
 }
 
 /// What the window shows.
@@ -214,7 +217,7 @@ pub fn start(
             .name("vcr-window".into())
             .spawn(move || {
                 if let Some(setup) = options.thread_setup {
-                    setup();
+                    setup(options.nice);
                 }
                 app::run(robot, options, source, input, &shared, ready_tx)
             })?

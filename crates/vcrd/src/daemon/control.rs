@@ -92,42 +92,6 @@ fn feel(
     )
 }
 
-/// The telemetry sequence numbers seen since the robot last started counting, for the losses.
-/// A restarted robot starts a new span (the losses before it are forgotten: rare, and its
-/// telemetry check counts the restart).
-#[derive(Clone, Copy, Debug, Default)]
-struct SeqSpan {
-    first: Option<u32>,
-    last: u32,
-    span_received: u64,
-}
-
-impl SeqSpan {
-    fn see(&mut self, seq: u32) {
-        match self.first {
-            // A sequence far behind is a restarted robot: a new span.
-            Some(_) if seq.wrapping_add(1000) < self.last => {
-                self.first = Some(seq);
-                self.last = seq;
-                self.span_received = 0;
-            }
-            Some(_) => self.last = self.last.max(seq),
-            None => {
-                self.first = Some(seq);
-                self.last = seq;
-            }
-        }
-        self.span_received += 1;
-    }
-
-    /// Samples sent in the current span that never arrived (duplicates counted as arrived).
-    fn lost(&self) -> u64 {
-        let Some(first) = self.first else { return 0 };
-        let sent = u64::from(self.last - first) + 1;
-        sent.saturating_sub(self.span_received)
-    }
-}
-
 /// Reason-only changes are recorded at most this often (a limit can flicker every tick).
 const SAFETY_EVENT_MIN_US: u64 = 50_000;
 
@@ -198,7 +162,6 @@ pub fn control_loop(
     let mut window_missed: Option<u64> = None;
     let full_grip_n = control::feedback::full_grip_force_n(core.robot());
     let mut estop_sent = false;
-    let mut seq_span = SeqSpan::default();
     let mut stopping_ticks = 0;
     if handoff.is_some() {
         core.safety.watch_display();
@@ -220,7 +183,6 @@ pub fn control_loop(
         while let Ok((t, tel)) = telemetry.try_recv() {
             core.on_telemetry(t, &tel);
             telemetry_count += 1;
-            seq_span.see(tel.seq);
         }
         if let Some(t) = handoff.and_then(DisplayHandoff::last_presented_us) {
             core.safety.on_display_presented(t);
@@ -373,7 +335,7 @@ pub fn control_loop(
                 estimates,
                 late_counts,
                 late_sum_us,
-                telemetry_lost: seq_span.lost(),
+                telemetry_skipped: core.telemetry_check.stats.skipped,
             });
         }
         // A quarter second of hold commands, so the machine is stopped when the link closes.

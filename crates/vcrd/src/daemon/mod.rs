@@ -138,8 +138,7 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
         config.window.enabled = false;
     }
     if let Some(p) = a.rt_priority {
-        // Out of range, it is refused below as the configuration's would be.
-        config.control.rt_priority = u8::try_from(p).unwrap_or(u8::MAX);
+        config.control.rt_priority = p;
     }
     if config.input.kind == InputKind::Keyboard && !config.window.enabled {
         anyhow::bail!(
@@ -447,7 +446,7 @@ fn open_window(
     }
     let needed = screenshot.is_some() || input.keyboard.is_some();
     let title = format!("vcr — {}", robot.description().name);
-    crate::rt::set_display_nice(config.window.nice);
+    crate::rt::raise_autogroup(config.window.nice);
     let options = window::WindowOptions {
         thread_setup: Some(crate::rt::display_priority),
         ..config.window.options(title, config.safety, screenshot)
@@ -656,7 +655,7 @@ fn watch(
             log_status(&s, &line);
             service.on_report(s.ticks, s.telemetry, s.link_alarm, &line);
             if let Some((feed, outputs)) = metrics.as_deref_mut() {
-                feed.on_status(&s, output_counters(record, outputs));
+                feed.on_status(&s, output_counters(record, outputs), service.ready());
             }
             record.send(Record::Log {
                 t_us: s.t_us,

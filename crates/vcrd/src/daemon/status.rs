@@ -27,8 +27,8 @@ pub struct Status {
     /// its sum (µs).
     pub late_counts: [u32; control::stats::LATENESS_BOUNDS_US.len() + 1],
     pub late_sum_us: f64,
-    /// Telemetry the sequence numbers say was sent and never arrived.
-    pub telemetry_lost: u64,
+    /// Telemetry sequence numbers passed over (`TelemetryCheckStats::skipped`).
+    pub telemetry_skipped: u64,
 }
 
 /// The identification's factors, in one short field: flow gain and lag per axis.
@@ -82,7 +82,6 @@ pub struct MetricsFeed {
     /// The run's tick lateness so far, in seconds.
     lateness_s: metrics::Histogram,
     link: super::link::LatestStats,
-    ready: bool,
     last: metrics::Snapshot,
 }
 
@@ -99,37 +98,43 @@ impl MetricsFeed {
             .iter()
             .map(|b| b / 1e6)
             .collect();
+        let lateness_s = metrics::Histogram {
+            bounds,
+            counts: vec![0; control::stats::LATENESS_BOUNDS_US.len() + 1],
+            sum: 0.0,
+        };
+        // Before the first report: running, nothing counted yet.
+        let last = metrics::Snapshot {
+            running: true,
+            lateness_s: lateness_s.clone(),
+            ..metrics::Snapshot::default()
+        };
+        shared.set(last.clone());
         Self {
             shared,
-            lateness_s: metrics::Histogram {
-                bounds,
-                counts: vec![0; control::stats::LATENESS_BOUNDS_US.len() + 1],
-                sum: 0.0,
-            },
+            lateness_s,
             link,
-            ready: false,
-            last: metrics::Snapshot::default(),
+            last,
         }
     }
 
-    /// A status report from the control loop.
-    pub fn on_status(&mut self, s: &Status, outputs: OutputCounters) {
+    /// A status report from the control loop; `ready` as the service manager was told.
+    pub fn on_status(&mut self, s: &Status, outputs: OutputCounters, ready: bool) {
         for (total, n) in self.lateness_s.counts.iter_mut().zip(s.late_counts) {
             *total += u64::from(n);
         }
         self.lateness_s.sum += s.late_sum_us * 1e-6;
-        self.ready |= s.telemetry > 0 && !s.link_alarm;
         let (sent, link) = self.link.lock().map(|l| *l).unwrap_or_default();
         let framing = link.framing.unwrap_or_default();
         let snapshot = metrics::Snapshot {
             running: true,
-            ready: self.ready,
+            ready,
             ticks: s.ticks,
             lateness_s: self.lateness_s.clone(),
             uplink_s: s.uplink_ms.map(|m| m * 1e-3),
             downlink_s: s.downlink_ms.map(|m| m * 1e-3),
             telemetry_received: s.telemetry,
-            telemetry_lost: s.telemetry_lost,
+            telemetry_skipped: s.telemetry_skipped,
             commands_sent: sent,
             commands_dropped: s.commands_dropped,
             frames_refused: vec![

@@ -67,16 +67,12 @@ pub fn short_slice(_us: u64) -> Result<(), String> {
     Err("slices are only set on Linux".into())
 }
 
-/// The nice value `display_priority` gives the window's thread (`[window] nice`).
-static DISPLAY_NICE: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
-
-/// Sets the nice value the next window's thread takes (`display_priority`), and gives the
-/// daemon's scheduling group the same where the kernel groups processes by session
-/// (autogroup): there a thread's nice value weighs only against its own process's threads,
-/// and a busy program in another session (a browser, a build) took as much of the machine as
-/// the whole daemon, 13.5 frames a second instead of 25.
-pub fn set_display_nice(nice: i32) {
-    DISPLAY_NICE.store(nice, std::sync::atomic::Ordering::Relaxed);
+/// Gives the daemon's scheduling group the window's nice value where the kernel groups
+/// processes by session (autogroup): there a thread's nice value (`display_priority`) weighs
+/// only against its own process's threads, and a busy program in another session (a browser,
+/// a build) took as much of the machine as the whole daemon, 13.5 frames a second instead of
+/// 25. Put back by `restore_autogroup`.
+pub fn raise_autogroup(nice: i32) {
     if nice < 0
         && let Err(why) = autogroup_nice(nice)
     {
@@ -115,7 +111,7 @@ fn autogroup_nice(nice: i32) -> Result<(), String> {
     Ok(())
 }
 
-/// Puts back the autogroup's nice value `set_display_nice` changed, if it did.
+/// Puts back the autogroup's nice value `raise_autogroup` changed, if it did.
 pub fn restore_autogroup() {
     let before = AUTOGROUP_BEFORE.lock().ok().and_then(|mut b| b.take());
     if let Some(n) = before {
@@ -123,8 +119,8 @@ pub fn restore_autogroup() {
     }
 }
 
-/// Gives the calling thread, the window's, the nice value `set_display_nice` set, which the
-/// threads it starts inherit (the software renderer's workers among them), so that busy
+/// Gives the calling thread, the window's, the nice value `nice`, which the threads it starts
+/// inherit (the software renderer's workers among them), so that busy
 /// programs at normal priority beside the daemon do not starve the operator's display. Under
 /// SCHED_IDLE, as it once ran, two such programs cut it from 24.7 to 0.6 frames a second. The
 /// control thread keeps ahead of it under SCHED_FIFO (`[control] rt_priority`). Where the
@@ -132,8 +128,7 @@ pub fn restore_autogroup() {
 /// window draws at normal priority.
 #[cfg(target_os = "linux")]
 #[allow(unsafe_code)]
-pub fn display_priority() {
-    let nice = DISPLAY_NICE.load(std::sync::atomic::Ordering::Relaxed);
+pub fn display_priority(nice: i32) {
     if nice == 0 {
         return;
     }
@@ -152,7 +147,7 @@ pub fn display_priority() {
 }
 
 #[cfg(not(target_os = "linux"))]
-pub fn display_priority() {}
+pub fn display_priority(_nice: i32) {}
 
 /// Without a desktop session (no `XDG_RUNTIME_DIR`, as under a system service) and without
 /// Wayland, Mesa's Vulkan device-select layer still looks for a Wayland display while it lists
