@@ -40,11 +40,6 @@ pub const LONG_FUNCTIONS: &[(&str, &str, &str)] = &[
         "every check of the description, one after another; to be split by table",
     ),
     (
-        "kinematics/src/urdf.rs",
-        "robot_urdf",
-        "every link, joint and inertial in one body; to be split by part",
-    ),
-    (
         "render/src/gpu.rs",
         "open",
         "device, pipelines and buffers in one body; to be split by resource",

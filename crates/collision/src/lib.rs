@@ -9,4 +9,4 @@ pub mod scene;
 pub mod shapes;
 
 pub use mesh::{MeshError, TriMesh};
-pub use scene::{Clearances, Contact, GraspEvent, Link, Report, Scene};
+pub use scene::{Clearances, Contact, GraspEvent, Report, Scene};

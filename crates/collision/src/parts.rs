@@ -7,7 +7,7 @@
 //! `robot.toml` (`chain`, `linkage`, `cylinders`, `gripper`, `parts`), so geometry and
 //! kinematics cannot drift apart.
 
-use kinematics::RobotDescription;
+use kinematics::{Part, RobotDescription};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::mesh::{TriMesh, bar, circle, rect};
@@ -17,24 +17,25 @@ const ROUND_SEGMENTS: usize = 24;
 /// How far a boss stands out of the plates or section it passes through, each side.
 const BOSS_PROUD_M: f64 = 0.002;
 
-/// The parts, in the order of the paper's list, then brick and work surface.
+/// The meshes: the robot's parts in the order of the paper's list ([`Part::ALL`]), then brick
+/// and work surface.
 pub const PART_NAMES: [&str; 11] = [
-    "base",
-    "swing",
-    "boom",
-    "arm",
-    "fixed_plate",
-    "upper_gripper",
-    "lower_gripper",
-    "gripper_rods",
-    "knighthead",
+    Part::ALL[0].mesh_name(),
+    Part::ALL[1].mesh_name(),
+    Part::ALL[2].mesh_name(),
+    Part::ALL[3].mesh_name(),
+    Part::ALL[4].mesh_name(),
+    Part::ALL[5].mesh_name(),
+    Part::ALL[6].mesh_name(),
+    Part::ALL[7].mesh_name(),
+    Part::ALL[8].mesh_name(),
     "brick",
     "work_surface",
 ];
 
-/// One generated part.
+/// One generated mesh.
 #[derive(Clone, Debug)]
-pub struct Part {
+pub struct PartMesh {
     pub name: &'static str,
     pub mesh: TriMesh,
 }
@@ -118,8 +119,8 @@ impl Builder {
         self.prism(&outline, -0.5 * width, 0.5 * width)
     }
 
-    fn done(&mut self, name: &'static str) -> Part {
-        Part {
+    fn done(&mut self, name: &'static str) -> PartMesh {
+        PartMesh {
             name,
             mesh: std::mem::take(&mut self.mesh),
         }
@@ -131,7 +132,7 @@ fn xy(v: [f64; 3]) -> [f64; 2] {
 }
 
 /// Generates every part from a description.
-pub fn generate(d: &RobotDescription) -> Vec<Part> {
+pub fn generate(d: &RobotDescription) -> Vec<PartMesh> {
     let p = &d.parts;
     let c = &d.cylinders;
     let l = &d.linkage;

@@ -12,10 +12,10 @@
 //! drops onto the highest surface beneath it (work surface or another brick), and tips over
 //! the supporting brick's edge when its centre lies beyond it.
 
-use kinematics::{Robot, RobotFrames};
+use kinematics::{Part, Robot, RobotFrames};
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
 use parry3d_f64::bounding_volume::BoundingVolume;
-use parry3d_f64::math::{Pose, Vector};
+use parry3d_f64::math::{Pose as ParryPose, Vector};
 use parry3d_f64::query::epa::EPA;
 use parry3d_f64::query::gjk::{self, CsoPoint, GJKResult, VoronoiSimplex};
 use parry3d_f64::query::{self, ShapeCastOptions};
@@ -38,59 +38,10 @@ const PREDICTION_M: f64 = 0.01;
 /// bounding boxes, which is all a guard that acts within centimetres needs.
 pub const EXACT_CLEARANCE_M: f64 = 0.3;
 
-/// The robot's collision bodies.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Link {
-    Base,
-    Swing,
-    Boom,
-    Arm,
-    FixedPlate,
-    UpperGripper,
-    LowerGripper,
-}
-
-impl Link {
-    pub const ALL: [Link; 7] = [
-        Link::Base,
-        Link::Swing,
-        Link::Boom,
-        Link::Arm,
-        Link::FixedPlate,
-        Link::UpperGripper,
-        Link::LowerGripper,
-    ];
-
-    pub fn mesh_name(self) -> &'static str {
-        match self {
-            Link::Base => "base",
-            Link::Swing => "swing",
-            Link::Boom => "boom",
-            Link::Arm => "arm",
-            Link::FixedPlate => "fixed_plate",
-            Link::UpperGripper => "upper_gripper",
-            Link::LowerGripper => "lower_gripper",
-        }
-    }
-
-    fn pose(self, f: &RobotFrames) -> kinematics::Pose {
-        match self {
-            Link::Base => kinematics::Pose::identity(),
-            Link::Swing => f.chain[0],
-            Link::Boom => f.chain[1],
-            Link::Arm => f.chain[2],
-            Link::FixedPlate => f.base_from_fixed_plate,
-            Link::UpperGripper => f.chain[3],
-            Link::LowerGripper => f.base_from_lower_gripper,
-        }
-    }
-}
-
 /// One finger–brick contact.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct Contact {
-    pub finger: Link,
+    pub finger: Part,
     pub brick: usize,
     /// On the brick's surface, base frame.
     pub point_m: [f64; 3],
@@ -199,7 +150,7 @@ pub struct Scene {
     surface: HalfSpace,
     fingertip: Ball,
     bricks: Vec<Brick>,
-    poses: [Pose; 7],
+    poses: [ParryPose; 7],
     last_opening_rad: Option<f64>,
     report: Report,
     query: ContactQuery,
@@ -224,9 +175,9 @@ impl ContactQuery {
     /// shapes are within `prediction` of each other.
     fn contact<G1, G2>(
         &mut self,
-        pos1: &Pose,
+        pos1: &ParryPose,
         g1: &G1,
-        pos2: &Pose,
+        pos2: &ParryPose,
         g2: &G2,
         prediction: f64,
     ) -> Option<(Vector, Vector, f64)>
@@ -251,10 +202,10 @@ impl ContactQuery {
     }
 }
 
-fn parry_iso(p: &Isometry3<f64>) -> Pose {
+fn parry_iso(p: &Isometry3<f64>) -> ParryPose {
     let t = p.translation.vector;
     let q = p.rotation;
-    Pose::from_parts(
+    ParryPose::from_parts(
         Vector::new(t.x, t.y, t.z),
         parry3d_f64::math::Rot3::from_xyzw(q.i, q.j, q.k, q.w),
     )
@@ -267,8 +218,8 @@ fn v3(v: Vector) -> [f64; 3] {
 impl Scene {
     /// Builds the scene's shapes from the robot's part meshes, looked up by name.
     pub fn new(robot: &Robot, mesh: impl Fn(&str) -> Option<TriMesh>) -> Result<Self, MeshError> {
-        let shape = |link: Link| {
-            let name = link.mesh_name();
+        let shape = |part: Part| {
+            let name = part.mesh_name();
             let m = mesh(name).ok_or_else(|| MeshError::Invalid {
                 name: name.to_owned(),
                 why: "mesh missing".into(),
@@ -276,13 +227,13 @@ impl Scene {
             PartShape::from_mesh(name, &m)
         };
         let links = [
-            shape(Link::Base)?,
-            shape(Link::Swing)?,
-            shape(Link::Boom)?,
-            shape(Link::Arm)?,
-            shape(Link::FixedPlate)?,
-            shape(Link::UpperGripper)?,
-            shape(Link::LowerGripper)?,
+            shape(Part::RIGID_CHAIN[0])?,
+            shape(Part::RIGID_CHAIN[1])?,
+            shape(Part::RIGID_CHAIN[2])?,
+            shape(Part::RIGID_CHAIN[3])?,
+            shape(Part::RIGID_CHAIN[4])?,
+            shape(Part::RIGID_CHAIN[5])?,
+            shape(Part::RIGID_CHAIN[6])?,
         ];
         let p = &robot.description().parts;
         let half = Vector3::new(p.brick_size_m[0], p.brick_size_m[1], p.brick_size_m[2]) * 0.5;
@@ -294,7 +245,7 @@ impl Scene {
             surface: HalfSpace::new(Vector::new(0.0, 1.0, 0.0)),
             fingertip: Ball::new(0.5 * p.finger_section_m[0] + p.pad_height_m),
             bricks: Vec::new(),
-            poses: [Pose::IDENTITY; 7],
+            poses: [ParryPose::IDENTITY; 7],
             last_opening_rad: None,
             query: ContactQuery::default(),
             report: Report {
@@ -342,13 +293,13 @@ impl Scene {
         &self.report
     }
 
-    fn brick_center(&self, b: &Isometry3<f64>) -> Pose {
+    fn brick_center(&self, b: &Isometry3<f64>) -> ParryPose {
         parry_iso(&(b * Translation3::new(0.0, self.brick_half_m.y, 0.0)))
     }
 
     fn pose_links(&mut self, frames: &RobotFrames) {
-        for (k, link) in Link::ALL.iter().enumerate() {
-            self.poses[k] = to_parry(&link.pose(frames));
+        for (k, part) in Part::RIGID_CHAIN.iter().enumerate() {
+            self.poses[k] = to_parry(&part.base_from_rigid(frames));
         }
     }
 
@@ -403,7 +354,7 @@ impl Scene {
             let center = brick.base_from_brick * Translation3::new(0.0, brick_half_m.y, 0.0);
             let brick_pose = parry_iso(&center);
             let brick_aabb = brick_shape.compute_aabb(&brick_pose).loosened(PREDICTION_M);
-            for (li, link) in [(5, Link::UpperGripper), (6, Link::LowerGripper)] {
+            for (li, link) in [(5, Part::UpperGripper), (6, Part::LowerGripper)] {
                 let pose = &poses[li];
                 for piece in &links[li].pieces {
                     if !piece.local_aabb.transform_by(pose).intersects(&brick_aabb) {
@@ -427,7 +378,7 @@ impl Scene {
     }
 
     /// The deepest contact of a finger on a brick.
-    fn deepest(&self, brick: usize, finger: Link) -> Option<&Contact> {
+    fn deepest(&self, brick: usize, finger: Part) -> Option<&Contact> {
         self.report
             .contacts
             .iter()
@@ -463,8 +414,8 @@ impl Scene {
     /// Both fingers press on opposite faces of the brick.
     pub fn opposing_grip(&self, brick: usize) -> bool {
         let (Some(u), Some(l)) = (
-            self.deepest(brick, Link::UpperGripper),
-            self.deepest(brick, Link::LowerGripper),
+            self.deepest(brick, Part::UpperGripper),
+            self.deepest(brick, Part::LowerGripper),
         ) else {
             return false;
         };
@@ -571,7 +522,7 @@ impl Scene {
             &pose,
             down,
             &self.brick_shape,
-            &Pose::IDENTITY,
+            &ParryPose::IDENTITY,
             Vector::ZERO,
             &self.surface,
             opts,
@@ -657,7 +608,7 @@ impl Scene {
             query::distance(
                 &self.poses[k],
                 &self.links[k].hull.shape,
-                &Pose::IDENTITY,
+                &ParryPose::IDENTITY,
                 &self.surface,
             )
             .map(|d| d.distance)
@@ -709,7 +660,7 @@ fn aabb_gap(a: &parry3d_f64::bounding_volume::Aabb, b: &parry3d_f64::bounding_vo
     d.length()
 }
 
-fn hull_distance(pa: &Pose, a: &Piece, pb: &Pose, b: &Piece) -> f64 {
+fn hull_distance(pa: &ParryPose, a: &Piece, pb: &ParryPose, b: &Piece) -> f64 {
     query::distance(pa, &a.shape, pb, &b.shape)
         .map(|d| d.distance)
         .unwrap_or(f64::INFINITY)

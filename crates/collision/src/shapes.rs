@@ -4,16 +4,16 @@
 
 use nalgebra::{Point3, UnitQuaternion};
 use parry3d_f64::bounding_volume::Aabb;
-use parry3d_f64::math::{Pose, Rot3, Vector};
+use parry3d_f64::math::{Pose as ParryPose, Rot3, Vector};
 use parry3d_f64::shape::{ConvexPolyhedron, Shape};
 
 use crate::mesh::{MeshError, TriMesh};
 
 /// A nalgebra pose as parry's.
-pub fn to_parry(p: &kinematics::Pose) -> Pose {
+pub fn to_parry(p: &kinematics::Pose) -> ParryPose {
     let q = UnitQuaternion::from_rotation_matrix(&p.rotation);
     let t = p.translation.vector;
-    Pose::from_parts(
+    ParryPose::from_parts(
         Vector::new(t.x, t.y, t.z),
         Rot3::from_xyzw(q.i, q.j, q.k, q.w),
     )

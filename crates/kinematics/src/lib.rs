@@ -48,6 +48,7 @@ pub mod chain;
 pub mod closed_form;
 pub mod cylinder;
 pub mod description;
+pub mod frames;
 pub mod ik;
 pub mod jacobian;
 pub mod robot;
@@ -59,4 +60,5 @@ pub type Pose = nalgebra::IsometryMatrix3<f64>;
 
 pub use chain::{JOINT_COUNT, JointAngles, Offsets};
 pub use description::{DescriptionError, DetailedPlantDescription, RobotDescription};
-pub use robot::{ActuatorPositions, CHAIN_JOINT_NAMES, MachineJoints, Robot, RobotFrames};
+pub use frames::{Part, RobotFrames};
+pub use robot::{ActuatorPositions, CHAIN_JOINT_NAMES, MachineJoints, Robot};

@@ -12,6 +12,7 @@ use crate::chain::{self, JointAngles, Offsets};
 use crate::closed_form;
 use crate::cylinder::{CylinderBody, CylinderError, PinTriangle, WristFourBar};
 use crate::description::{DescriptionError, JointRange, RobotDescription};
+use crate::frames::{Part, RobotFrames};
 
 /// The built-in description: the lab-scale machine of `assets/robot.toml`.
 pub const BUILTIN_DESCRIPTION: &str = include_str!("../../../assets/robot.toml");
@@ -27,6 +28,9 @@ pub const CHAIN_JOINT_NAMES: [&str; 5] = [
 
 /// Names of the four cylinders, in the order used everywhere.
 pub const CYLINDER_NAMES: [&str; 4] = ["boom", "arm", "wrist", "gripper"];
+
+/// The part each cylinder's barrel (cap-end) pin is on, in [`CYLINDER_NAMES`] order.
+pub const CYLINDER_BARREL_ON: [Part; 4] = [Part::Swing, Part::Boom, Part::Arm, Part::FixedPlate];
 
 /// The actuated degrees of freedom (also used for their rates, in rad/s).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -95,43 +99,6 @@ impl From<&JointRange> for Range {
             lower: r.lower_rad,
             upper: r.upper_rad,
         }
-    }
-}
-
-/// Every link frame of the robot in the base frame.
-#[derive(Clone, Copy, Debug)]
-pub struct RobotFrames {
-    /// 0T1..0T5: swing, boom, arm, upper gripper, upper fingertip.
-    pub chain: [Pose; 5],
-    pub base_from_fixed_plate: Pose,
-    pub base_from_lower_gripper: Pose,
-    pub base_from_lower_tip: Pose,
-    /// The wrist linkage's moving links, when it can close at this pitch.
-    pub base_from_knighthead: Option<Pose>,
-    pub base_from_gripper_rods: Option<Pose>,
-}
-
-impl RobotFrames {
-    /// (name, frame) pairs, base first; the names are the URDF's link names.
-    pub fn named(&self) -> Vec<(&'static str, Pose)> {
-        let mut out = vec![
-            ("base_link", Pose::identity()),
-            ("swing", self.chain[0]),
-            ("boom", self.chain[1]),
-            ("arm", self.chain[2]),
-            ("upper_gripper", self.chain[3]),
-            ("upper_tip", self.chain[4]),
-            ("fixed_plate", self.base_from_fixed_plate),
-            ("lower_gripper", self.base_from_lower_gripper),
-            ("lower_tip", self.base_from_lower_tip),
-        ];
-        if let Some(k) = self.base_from_knighthead {
-            out.push(("knighthead", k));
-        }
-        if let Some(r) = self.base_from_gripper_rods {
-            out.push(("gripper_rods", r));
-        }
-        out
     }
 }
 
@@ -433,10 +400,10 @@ impl Robot {
             Some(self.gripper.length_m(alpha)),
         ];
         let barrels = [
-            pin(&frames.chain[0], c.boom.barrel_pin_m),
-            pin(&frames.chain[1], c.arm.barrel_pin_m),
-            pin(&frames.chain[2], c.wrist.barrel_pin_m),
-            pin(&frames.base_from_fixed_plate, c.gripper.barrel_pin_m),
+            c.boom.barrel_pin_m,
+            c.arm.barrel_pin_m,
+            c.wrist.barrel_pin_m,
+            c.gripper.barrel_pin_m,
         ];
         let rods = [
             Some(pin(&frames.chain[1], rod_pin(&c.boom))),
@@ -448,7 +415,7 @@ impl Robot {
             let body = &self.bodies[k];
             CylinderState {
                 name: CYLINDER_NAMES[k],
-                barrel_pin_base_m: barrels[k],
+                barrel_pin_base_m: pin(&CYLINDER_BARREL_ON[k].base_from_rigid(frames), barrels[k]),
                 rod_pin_base_m: rods[k],
                 length_m: lengths[k],
                 stroke_m: lengths[k].map(|l| body.stroke_of(l)),

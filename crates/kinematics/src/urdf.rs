@@ -18,7 +18,8 @@
 use nalgebra::{Point3, Vector2};
 use urdf_rs::{Axis, Joint, JointLimit, JointType, Link, LinkName, Mimic, Pose as UrdfPose, Vec3};
 
-use crate::robot::{CYLINDER_NAMES, MachineJoints, Robot, RobotFrames};
+use crate::frames::{Part, RobotFrames};
+use crate::robot::{CYLINDER_BARREL_ON, CYLINDER_NAMES, MachineJoints, Robot};
 
 fn link(name: &str) -> Link {
     Link {
@@ -76,211 +77,237 @@ fn joint(s: JointSpec<'_>) -> Joint {
     }
 }
 
-/// (parent link, child-side link) of each cylinder, in [`CYLINDER_NAMES`] order.
-const CYLINDER_PARENTS: [&str; 4] = ["swing", "boom", "arm", "fixed_plate"];
+/// What the chain's joints can do, from the limits and the cylinders at mid-range.
+struct Ratings {
+    limits: [crate::robot::Range; 5],
+    gear_ratio: f64,
+    swing_speed_rad_s: f64,
+    /// Each cylinder's force at supply pressure on its bore.
+    force_n: [f64; 4],
+    /// Nominal effort and speed of the joint each cylinder drives, from its lever arm there.
+    effort: [f64; 4],
+    speed: [f64; 4],
+}
 
-/// The URDF model of the robot.
-pub fn robot_urdf(robot: &Robot) -> urdf_rs::Robot {
+impl Ratings {
+    fn of(robot: &Robot) -> Self {
+        use core::f64::consts::PI;
+        let lim = robot.limits();
+        let bodies = robot.cylinder_bodies();
+        let force_n = core::array::from_fn(|k| {
+            robot.description().hydraulics.supply_pa * PI * 0.25 * bodies[k].bore_m.powi(2)
+        });
+        let mid = MachineJoints::from_array(core::array::from_fn(|k| {
+            0.5 * (lim[k].lower + lim[k].upper)
+        }));
+        let arms = robot.cylinder_lever_arms(&mid).unwrap_or([1.0; 4]);
+        Self {
+            limits: *lim,
+            gear_ratio: robot.gear_ratio(),
+            swing_speed_rad_s: robot.description().swing_max_speed_rad_s(),
+            force_n,
+            effort: core::array::from_fn(|k| force_n[k] * arms[k].abs()),
+            speed: core::array::from_fn(|k| bodies[k].max_speed_m_s / arms[k].abs()),
+        }
+    }
+
+    /// The upper finger's share of an opening.
+    fn alpha(&self, opening_rad: f64) -> f64 {
+        opening_rad / (1.0 + self.gear_ratio)
+    }
+}
+
+/// A revolute joint about the parent's −z (the paper's Rz(−θ)) with no limit of its own.
+fn passive(name: &str, parent: &str, child: &str, xyz: [f64; 3], axis: [f64; 3]) -> Joint {
+    use core::f64::consts::PI;
+    joint(JointSpec {
+        name,
+        kind: JointType::Revolute,
+        parent,
+        child,
+        xyz,
+        rpy: [0.0; 3],
+        axis,
+        limit: (-PI, PI),
+        effort: 0.0,
+        velocity: 0.0,
+        mimic: None,
+    })
+}
+
+/// A1..A5: swing, boom, arm, upper gripper and upper tip.
+fn chain_joints(robot: &Robot, r: &Ratings) -> Vec<Joint> {
     use core::f64::consts::PI;
     let o = robot.offsets_m();
     let xyz = |k: usize| [o[k].x, o[k].y, o[k].z];
-    let lim = robot.limits();
-    let g = robot.gear_ratio();
-    let bodies = robot.cylinder_bodies();
-    let swing_speed = robot.description().swing_max_speed_rad_s();
-    let force =
-        |k: usize| robot.description().hydraulics.supply_pa * PI * 0.25 * bodies[k].bore_m.powi(2);
-    // Nominal joint effort and speed at mid-range, from the cylinder's lever arm there.
-    let mid = MachineJoints::from_array(core::array::from_fn(|k| {
-        0.5 * (lim[k].lower + lim[k].upper)
-    }));
-    let arms = robot.cylinder_lever_arms(&mid).unwrap_or([1.0; 4]);
-    let effort = |k: usize| force(k) * arms[k].abs();
-    let speed = |k: usize| bodies[k].max_speed_m_s / arms[k].abs();
-    let alpha = |v: f64| v / (1.0 + g);
-    let z_neg = [0.0, 0.0, -1.0];
-
-    let mut links: Vec<Link> = [
-        "base_link",
-        "swing",
-        "boom",
-        "arm",
-        "upper_gripper",
-        "upper_tip",
-        "fixed_plate",
-        "lower_gripper",
-        "lower_tip",
-        "knighthead",
-        "gripper_rods",
+    let lim = &r.limits;
+    let revolute = |name, parent, child, k: usize, rpy, axis, limit, rating: Option<usize>| {
+        joint(JointSpec {
+            name,
+            kind: JointType::Revolute,
+            parent,
+            child,
+            xyz: xyz(k),
+            rpy,
+            axis,
+            limit,
+            effort: rating.map_or(5_000.0, |c| r.effort[c]),
+            velocity: rating.map_or(r.swing_speed_rad_s, |c| r.speed[c]),
+            mimic: None,
+        })
+    };
+    let upper_limit = (
+        lim[3].lower + r.alpha(lim[4].lower),
+        lim[3].upper + r.alpha(lim[4].upper),
+    );
+    let (swing, boom, arm, upper) = (
+        Part::Swing.link_name(),
+        Part::Boom.link_name(),
+        Part::Arm.link_name(),
+        Part::UpperGripper.link_name(),
+    );
+    vec![
+        revolute(
+            "swing_joint",
+            Part::Base.link_name(),
+            swing,
+            0,
+            [0.0; 3],
+            [0.0, 1.0, 0.0],
+            (lim[0].lower, lim[0].upper),
+            None,
+        ),
+        revolute(
+            "boom_joint",
+            swing,
+            boom,
+            1,
+            [0.0, PI, 0.0],
+            Z_NEG,
+            (lim[1].lower, lim[1].upper),
+            Some(0),
+        ),
+        revolute(
+            "arm_joint",
+            boom,
+            arm,
+            2,
+            [0.0, 0.0, -0.5 * PI],
+            Z_NEG,
+            (lim[2].lower, lim[2].upper),
+            Some(1),
+        ),
+        revolute(
+            "upper_gripper_joint",
+            arm,
+            upper,
+            3,
+            [0.0; 3],
+            Z_NEG,
+            upper_limit,
+            Some(2),
+        ),
+        passive("upper_tip_joint", upper, "upper_tip", xyz(4), Z_NEG),
     ]
-    .iter()
-    .map(|n| link(n))
-    .collect();
+}
 
-    let mut joints = vec![
-        joint(JointSpec {
-            name: "swing_joint",
-            kind: JointType::Revolute,
-            parent: "base_link",
-            child: "swing",
-            xyz: xyz(0),
-            rpy: [0.0; 3],
-            axis: [0.0, 1.0, 0.0],
-            limit: (lim[0].lower, lim[0].upper),
-            effort: 5_000.0,
-            velocity: swing_speed,
-            mimic: None,
-        }),
-        joint(JointSpec {
-            name: "boom_joint",
-            kind: JointType::Revolute,
-            parent: "swing",
-            child: "boom",
-            xyz: xyz(1),
-            rpy: [0.0, PI, 0.0],
-            axis: z_neg,
-            limit: (lim[1].lower, lim[1].upper),
-            effort: effort(0),
-            velocity: speed(0),
-            mimic: None,
-        }),
-        joint(JointSpec {
-            name: "arm_joint",
-            kind: JointType::Revolute,
-            parent: "boom",
-            child: "arm",
-            xyz: xyz(2),
-            rpy: [0.0, 0.0, -0.5 * PI],
-            axis: z_neg,
-            limit: (lim[2].lower, lim[2].upper),
-            effort: effort(1),
-            velocity: speed(1),
-            mimic: None,
-        }),
-        joint(JointSpec {
-            name: "upper_gripper_joint",
-            kind: JointType::Revolute,
-            parent: "arm",
-            child: "upper_gripper",
-            xyz: xyz(3),
-            rpy: [0.0; 3],
-            axis: z_neg,
-            limit: (
-                lim[3].lower + alpha(lim[4].lower),
-                lim[3].upper + alpha(lim[4].upper),
-            ),
-            effort: effort(2),
-            velocity: speed(2),
-            mimic: None,
-        }),
-        joint(JointSpec {
-            name: "upper_tip_joint",
-            kind: JointType::Revolute,
-            parent: "upper_gripper",
-            child: "upper_tip",
-            xyz: xyz(4),
-            rpy: [0.0; 3],
-            axis: z_neg,
-            limit: (-PI, PI),
-            effort: 0.0,
-            velocity: 0.0,
-            mimic: None,
-        }),
+const Z_NEG: [f64; 3] = [0.0, 0.0, -1.0];
+
+/// The fixed plate on the upper finger's hinge, the lower finger geared to it (a mimic) and
+/// the lower tip.
+fn gripper_joints(robot: &Robot, r: &Ratings) -> Vec<Joint> {
+    use core::f64::consts::PI;
+    let o = robot.offsets_m();
+    let (g, lim) = (r.gear_ratio, &r.limits);
+    let (plate, lower) = (Part::FixedPlate.link_name(), Part::LowerGripper.link_name());
+    let mut lower_tip = passive(
+        "lower_tip_joint",
+        lower,
+        "lower_tip",
+        [o[4].x, o[4].y, o[4].z],
+        Z_NEG,
+    );
+    lower_tip.mimic = Some(Mimic {
+        joint: "upper_tip_joint".to_owned(),
+        multiplier: Some(1.0),
+        offset: None,
+    });
+    vec![
         joint(JointSpec {
             name: "gripper_joint",
             kind: JointType::Revolute,
-            parent: "upper_gripper",
-            child: "fixed_plate",
+            parent: Part::UpperGripper.link_name(),
+            child: plate,
             xyz: [0.0; 3],
             rpy: [0.0; 3],
             axis: [0.0, 0.0, 1.0],
-            limit: (alpha(lim[4].lower), alpha(lim[4].upper)),
-            effort: effort(3),
-            velocity: speed(3),
+            limit: (r.alpha(lim[4].lower), r.alpha(lim[4].upper)),
+            effort: r.effort[3],
+            velocity: r.speed[3],
             mimic: None,
         }),
         joint(JointSpec {
             name: "lower_gripper_joint",
             kind: JointType::Revolute,
-            parent: "fixed_plate",
-            child: "lower_gripper",
+            parent: plate,
+            child: lower,
             xyz: [robot.description().gripper.gear_center_distance_m, 0.0, 0.0],
             rpy: [0.0, PI, 0.0],
-            axis: z_neg,
-            limit: (g * alpha(lim[4].lower), g * alpha(lim[4].upper)),
-            effort: effort(3),
-            velocity: g * speed(3),
+            axis: Z_NEG,
+            limit: (g * r.alpha(lim[4].lower), g * r.alpha(lim[4].upper)),
+            effort: r.effort[3],
+            velocity: g * r.speed[3],
             mimic: Some(("gripper_joint", g)),
         }),
-        joint(JointSpec {
-            name: "lower_tip_joint",
-            kind: JointType::Revolute,
-            parent: "lower_gripper",
-            child: "lower_tip",
-            xyz: xyz(4),
-            rpy: [0.0; 3],
-            axis: z_neg,
-            limit: (-PI, PI),
-            effort: 0.0,
-            velocity: 0.0,
-            mimic: Some(("upper_tip_joint", 1.0)),
-        }),
-    ];
+        lower_tip,
+    ]
+}
 
+/// The wrist linkage's moving links: the knighthead on the arm, the gripper rods on it.
+fn linkage_joints(robot: &Robot) -> Vec<Joint> {
     let l = &robot.description().linkage;
     let k = l.knighthead_pivot_arm_m;
-    joints.push(joint(JointSpec {
-        name: "knighthead_joint",
-        kind: JointType::Revolute,
-        parent: "arm",
-        child: "knighthead",
-        xyz: [k[0], k[1], 0.0],
-        rpy: [0.0; 3],
-        axis: [0.0, 0.0, 1.0],
-        limit: (-PI, PI),
-        effort: 0.0,
-        velocity: 0.0,
-        mimic: None,
-    }));
-    joints.push(joint(JointSpec {
-        name: "gripper_rods_joint",
-        kind: JointType::Revolute,
-        parent: "knighthead",
-        child: "gripper_rods",
-        xyz: [l.knighthead_length_m, 0.0, 0.0],
-        rpy: [0.0; 3],
-        axis: [0.0, 0.0, 1.0],
-        limit: (-PI, PI),
-        effort: 0.0,
-        velocity: 0.0,
-        mimic: None,
-    }));
+    let z = [0.0, 0.0, 1.0];
+    vec![
+        passive(
+            "knighthead_joint",
+            Part::Arm.link_name(),
+            Part::Knighthead.link_name(),
+            [k[0], k[1], 0.0],
+            z,
+        ),
+        passive(
+            "gripper_rods_joint",
+            Part::Knighthead.link_name(),
+            Part::GripperRods.link_name(),
+            [l.knighthead_length_m, 0.0, 0.0],
+            z,
+        ),
+    ]
+}
 
+/// Each cylinder as a barrel link on a revolute joint at its cap-end pin and a rod link on a
+/// prismatic joint along the barrel.
+fn cylinder_joints(robot: &Robot, r: &Ratings) -> Vec<Joint> {
     let c = &robot.description().cylinders;
+    let bodies = robot.cylinder_bodies();
     let barrels = [
         c.boom.barrel_pin_m,
         c.arm.barrel_pin_m,
         c.wrist.barrel_pin_m,
         c.gripper.barrel_pin_m,
     ];
+    let mut joints = Vec::new();
     for (k, name) in CYLINDER_NAMES.iter().enumerate() {
         let barrel = format!("{name}_cylinder_barrel");
         let rod = format!("{name}_cylinder_rod");
-        links.push(link(&barrel));
-        links.push(link(&rod));
-        joints.push(joint(JointSpec {
-            name: &format!("{barrel}_joint"),
-            kind: JointType::Revolute,
-            parent: CYLINDER_PARENTS[k],
-            child: &barrel,
-            xyz: [barrels[k][0], barrels[k][1], 0.0],
-            rpy: [0.0; 3],
-            axis: [0.0, 0.0, 1.0],
-            limit: (-PI, PI),
-            effort: 0.0,
-            velocity: 0.0,
-            mimic: None,
-        }));
+        joints.push(passive(
+            &format!("{barrel}_joint"),
+            CYLINDER_BARREL_ON[k].link_name(),
+            &barrel,
+            [barrels[k][0], barrels[k][1], 0.0],
+            [0.0, 0.0, 1.0],
+        ));
         joints.push(joint(JointSpec {
             name: &format!("{rod}_joint"),
             kind: JointType::Prismatic,
@@ -290,18 +317,32 @@ pub fn robot_urdf(robot: &Robot) -> urdf_rs::Robot {
             rpy: [0.0; 3],
             axis: [1.0, 0.0, 0.0],
             limit: (0.0, bodies[k].stroke_m),
-            effort: force(k),
+            effort: r.force_n[k],
             velocity: bodies[k].max_speed_m_s,
             mimic: None,
         }));
     }
+    joints
+}
 
+/// The URDF model of the robot: every part's link, the two tips, the cylinders' links, and
+/// the joints between them, with inertials from the description's masses.
+pub fn robot_urdf(robot: &Robot) -> urdf_rs::Robot {
+    let r = Ratings::of(robot);
+    let mut joints = chain_joints(robot, &r);
+    joints.extend(gripper_joints(robot, &r));
+    joints.extend(linkage_joints(robot));
+    joints.extend(cylinder_joints(robot, &r));
+    // The tree's links in its order: the root, then each joint's child.
+    let mut links: Vec<Link> = std::iter::once(Part::Base.link_name())
+        .chain(joints.iter().map(|j| j.child.link.as_str()))
+        .map(link)
+        .collect();
     for link in &mut links {
         if let Some(i) = link_inertial(robot, &link.name) {
             link.inertial = i;
         }
     }
-
     urdf_rs::Robot {
         name: robot.name().to_owned(),
         version: None,
@@ -402,17 +443,11 @@ pub fn passive_joint_positions(
 
     let m = robot.machine_joints(chain, opening_rad);
     let cylinders = robot.cylinders(frames, &m);
-    let parents = [
-        frames.chain[0],
-        frames.chain[1],
-        frames.chain[2],
-        frames.base_from_fixed_plate,
-    ];
     for (k, cyl) in cylinders.iter().enumerate() {
         let (Some(rod), Some(stroke)) = (cyl.rod_pin_base_m, cyl.stroke_m) else {
             continue;
         };
-        let inv = parents[k].inverse();
+        let inv = CYLINDER_BARREL_ON[k].base_from_rigid(frames).inverse();
         let a: Point3<f64> = inv * cyl.barrel_pin_base_m;
         let b: Point3<f64> = inv * rod;
         let d = b - a;

@@ -2,7 +2,7 @@
 //! bricks and work surface, each with its material; the ghost robot in one translucent colour.
 
 use collision::cylinders;
-use kinematics::{MachineJoints, Robot, RobotFrames};
+use kinematics::{MachineJoints, Part, Robot, RobotFrames};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, Unit, Vector3};
 
 /// The meshes the renderer uploads, by index: the generated parts in their order, then a
@@ -130,6 +130,15 @@ fn segment(seg: &cylinders::Segment, material: Material) -> Option<Item> {
     })
 }
 
+/// Each part's material: the steelwork painted, the fingers bare steel, base and linkage dark.
+fn material(part: Part) -> Material {
+    match part {
+        Part::Base | Part::GripperRods | Part::Knighthead => DARK,
+        Part::Swing | Part::Boom | Part::Arm | Part::FixedPlate => PAINT,
+        Part::UpperGripper | Part::LowerGripper => STEEL,
+    }
+}
+
 /// The robot at chain angles θ1..θ5 and an opening: nine parts and four cylinders. `ghost`
 /// draws it all in the ghost colour.
 pub fn robot_items(
@@ -141,23 +150,11 @@ pub fn robot_items(
 ) {
     let frames: RobotFrames = robot.frames(chain, opening_rad);
     let pick = |m: Material| if ghost { GHOST } else { m };
-    let parts = [
-        (0, kinematics::Pose::identity(), DARK),
-        (1, frames.chain[0], PAINT),
-        (2, frames.chain[1], PAINT),
-        (3, frames.chain[2], PAINT),
-        (4, frames.base_from_fixed_plate, PAINT),
-        (5, frames.chain[3], STEEL),
-        (6, frames.base_from_lower_gripper, STEEL),
-    ];
-    for (mesh, pose, material) in parts {
-        out.push(rigid(mesh, &pose, pick(material)));
-    }
-    if let Some(p) = frames.base_from_gripper_rods {
-        out.push(rigid(7, &p, pick(DARK)));
-    }
-    if let Some(p) = frames.base_from_knighthead {
-        out.push(rigid(8, &p, pick(DARK)));
+    // Mesh k is part k: the meshes are uploaded in `Part::ALL`'s order.
+    for (mesh, part) in Part::ALL.iter().enumerate() {
+        if let Some(pose) = part.base_from(&frames) {
+            out.push(rigid(mesh, &pose, pick(material(*part))));
+        }
     }
     let m: MachineJoints = robot.machine_joints(chain, opening_rad);
     for (state, body) in robot

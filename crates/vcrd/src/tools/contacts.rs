@@ -3,7 +3,8 @@
 //! The grasp state is the one the gripper would reach by closing to this opening: the scene is
 //! updated once slightly more open, then at the pose.
 
-use collision::{Link, Scene};
+use collision::Scene;
+use kinematics::Part;
 use serde::Serialize;
 
 use super::load_robot;
@@ -36,7 +37,7 @@ struct ContactsOut {
     bricks: Vec<BrickOut>,
 }
 
-fn link_name(l: Link) -> String {
+fn link_name(l: Part) -> String {
     l.mesh_name().to_owned()
 }
 
