@@ -98,7 +98,7 @@ fn window_frame(
         clearances: collision::Clearances::FAR,
         ..Default::default()
     };
-    let status = window::hud::Status::default();
+    let status = window::hud::HudStatus::default();
     let mut k = 0u64;
     g.bench_function("window_frame_1280x720", |b| {
         b.iter(|| {

@@ -4,14 +4,14 @@
 
 use libfuzzer_sys::fuzz_target;
 use wire::auth::{Direction, Key, Opener};
-use wire::framing::Decoder;
+use wire::framing::FrameDecoder;
 
 fuzz_target!(|data: &[u8]| {
     let key = Key::from_bytes([7; 32]);
     let Ok(opener) = Opener::new(&key, Direction::Uplink) else {
         return;
     };
-    let mut decoder = Decoder::authenticated(opener);
+    let mut decoder = FrameDecoder::authenticated(opener);
     decoder.feed(data, |m| panic!("a made-up frame was taken: {m:?}"));
     let s = decoder.stats();
     assert_eq!(s.bytes, data.len() as u64);

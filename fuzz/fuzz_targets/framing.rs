@@ -3,10 +3,10 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use wire::framing::{Decoder, MAX_ENCODED, decode_frame, encode};
+use wire::framing::{FrameDecoder, MAX_ENCODED, decode_frame, encode};
 
 fuzz_target!(|data: &[u8]| {
-    let mut decoder = Decoder::default();
+    let mut decoder = FrameDecoder::default();
     decoder.feed(data, |m| {
         let mut out = [0u8; MAX_ENCODED];
         let n = encode(&m, &mut out);

@@ -2,15 +2,15 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use wire::slcan::{Decoder, Event, encode_frame};
+use wire::slcan::{SlcanDecoder, Event, encode_frame};
 
 fuzz_target!(|data: &[u8]| {
-    let mut d = Decoder::default();
+    let mut d = SlcanDecoder::default();
     for &b in data {
         if let Some(Event::Frame(f)) = d.push(b) {
             let mut line = [0u8; 27];
             let n = encode_frame(&f, &mut line);
-            let mut again = Decoder::default();
+            let mut again = SlcanDecoder::default();
             let back: Vec<_> = line[..n].iter().filter_map(|&b| again.push(b)).collect();
             assert_eq!(back, vec![Event::Frame(f)]);
         }

@@ -278,7 +278,7 @@ fn golden_window_frame() {
     };
     tick.clearances.gripper_surface_m = 0.03;
     tick.decision.reasons = control::safety::reason::ESTOP | control::safety::reason::DEADMAN;
-    let status = window::hud::Status {
+    let status = window::hud::HudStatus {
         late_p99_us: 140.0,
         late_max_us: 900.0,
         recording: Some("recordings/vcr-20261215-080000.mcap".into()),

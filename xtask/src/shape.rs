@@ -1,7 +1,8 @@
 //! The shape checks `cargo xtask tidy` makes inside each crate: no import circle between its
 //! files (a file naming `crate::b` while `b` names it back, directly or round a longer loop),
 //! and no function longer than [`MAX_FN_LINES`] outside [`LONG_FUNCTIONS`], which names each
-//! exception and why.
+//! exception and why; and one type per name across the workspace, so that a name a newcomer
+//! meets means one thing wherever it is met.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -282,10 +283,39 @@ fn functions(code: &str) -> Vec<(String, usize, usize)> {
     out
 }
 
-/// Both checks over every crate under `crates/`.
+/// The types a file declares at its top level (structs, enums, unions, traits, aliases), with
+/// their lines. Items inside functions, impls and test modules are indented, so left out.
+fn types(code: &str) -> Vec<(String, usize)> {
+    let mut out = Vec::new();
+    for (k, line) in code.lines().enumerate() {
+        let mut rest = line;
+        if let Some(r) = rest.strip_prefix("pub") {
+            rest = match r.strip_prefix('(') {
+                Some(r) => r.split_once(')').map_or("", |(_, r)| r),
+                None => r,
+            }
+            .trim_start();
+        }
+        for keyword in ["struct ", "enum ", "union ", "trait ", "type "] {
+            if let Some(r) = rest.strip_prefix(keyword) {
+                let name: String = r
+                    .chars()
+                    .take_while(|c| c.is_alphanumeric() || *c == '_')
+                    .collect();
+                if !name.is_empty() {
+                    out.push((name, k + 1));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The checks over every crate under `crates/`.
 pub fn check(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
     let crates = root.join("crates");
     let mut allowed_seen = BTreeSet::new();
+    let mut declared: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for entry in std::fs::read_dir(&crates)? {
         let dir = entry?.path();
         let src = dir.join("src");
@@ -303,6 +333,12 @@ pub fn check(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
                 edges.insert(module.clone(), to);
             }
             let file = path.strip_prefix(&crates)?.display().to_string();
+            for (name, line) in types(&code) {
+                declared
+                    .entry(name)
+                    .or_default()
+                    .push(format!("crates/{file}:{line}"));
+            }
             for (name, line, len) in functions(&code) {
                 if len <= MAX_FN_LINES {
                     continue;
@@ -330,6 +366,15 @@ pub fn check(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
             problems.push(format!(
                 "{name}: the files import each other round a circle: {}",
                 shown.join(" → ")
+            ));
+        }
+    }
+    for (name, places) in declared {
+        if places.len() > 1 {
+            problems.push(format!(
+                "type {name} is declared {} times ({}): one type per name, so rename all but one",
+                places.len(),
+                places.join(", ")
             ));
         }
     }
@@ -370,5 +415,10 @@ mod tests {
             &known,
         );
         assert_eq!(to, ["x", "z"].into_iter().map(str::to_owned).collect());
+        let code = code_only(
+            "pub struct A;\npub(crate) enum B {}\ntrait C {}\nimpl C for A {\n    type D = A;\n}\n// struct E\n",
+        );
+        let names: Vec<String> = types(&code).into_iter().map(|(n, _)| n).collect();
+        assert_eq!(names, ["A", "B", "C"]);
     }
 }

@@ -4,7 +4,7 @@
 //! eye.
 
 use kinematics::cylinder::CylinderBody;
-use kinematics::robot::CylinderState;
+use kinematics::robot::CylinderPins;
 use nalgebra::Point3;
 
 /// Distance from the barrel's head to the rod-end pin when fully retracted (the rod eye and
@@ -46,7 +46,7 @@ pub fn rod_length_m(body: &CylinderBody) -> f64 {
 
 /// Builds the cylinder's solids from its pins; `None` when the rod-end pin is unknown (the
 /// wrist linkage cannot close at this pose).
-pub fn solid(state: &CylinderState, body: &CylinderBody) -> Option<CylinderSolid> {
+pub fn solid(state: &CylinderPins, body: &CylinderBody) -> Option<CylinderSolid> {
     let rod_pin = state.rod_pin_base_m?;
     let axis = rod_pin - state.barrel_pin_base_m;
     let length = axis.norm();

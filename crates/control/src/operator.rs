@@ -1,7 +1,10 @@
 //! Operator input: what the sticks and buttons ask for, from a scripted (timed) command file
 //! or the built-in demo operator. Every input is checked before it reaches the control loop.
 
+use std::sync::mpsc::{SyncSender, TrySendError};
+
 use serde::{Deserialize, Serialize};
+use wire::{Clock as _, MonotonicClock};
 
 /// How the sticks are read.
 #[derive(
@@ -155,6 +158,47 @@ impl JoyMapping {
 
 /// Largest rate an input may ask for (rad/s or m/s); beyond is refused as corrupt.
 pub const MAX_INPUT_RATE: f64 = 5.0;
+
+/// Where operator input goes: the control loop's bounded queue, each input stamped on the
+/// daemon's clock. Every source (window, keyboard, gamepad, script, live app, ROS) sends
+/// through one, and never waits: a full queue drops the sample, which the next replaces.
+#[derive(Clone, Debug)]
+pub struct InputQueue {
+    tx: SyncSender<(u64, OperatorInput)>,
+    clock: MonotonicClock,
+}
+
+impl InputQueue {
+    pub fn new(tx: SyncSender<(u64, OperatorInput)>, clock: MonotonicClock) -> Self {
+        Self { tx, clock }
+    }
+
+    pub fn clock(&self) -> MonotonicClock {
+        self.clock
+    }
+
+    /// Sends stamped now.
+    pub fn send(&self, input: OperatorInput) -> Result<(), Refused> {
+        self.send_at(self.clock.now_us(), input)
+    }
+
+    /// Sends stamped `t_us` (when the source read it).
+    pub fn send_at(&self, t_us: u64, input: OperatorInput) -> Result<(), Refused> {
+        self.tx.try_send((t_us, input)).map_err(|e| match e {
+            TrySendError::Full(_) => Refused::Full,
+            TrySendError::Disconnected(_) => Refused::Closed,
+        })
+    }
+}
+
+/// Why the queue did not take an input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Refused {
+    /// The control loop has not taken the last ones yet.
+    Full,
+    /// The control loop has stopped.
+    Closed,
+}
 
 impl OperatorInput {
     /// A Cartesian request from a `geometry_msgs/Twist`, as ROS and the Foxglove Teleop panel

@@ -43,8 +43,8 @@ impl StickPattern {
 
     /// What each stick axis does, where the pattern fixes it (not for `custom`).
     pub fn layout(self) -> Option<Layout> {
-        use Direction::{Negative, Positive};
         use StickAxis::{LeftX, LeftY, RightX, RightY};
+        use StickSense::{Negative, Positive};
         // Joint directions on vcr's machine (checked against the kinematics by the tests):
         // swing +: to the operator's left; boom +: up; arm +: out (away from the cab);
         // wrist +: dump (away from the cab), so curl is −.
@@ -90,12 +90,12 @@ pub enum StickAxis {
 
 /// Whether the stick's positive direction drives the joint's positive direction.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Direction {
+pub enum StickSense {
     Positive,
     Negative,
 }
 
-impl Direction {
+impl StickSense {
     pub fn sign(self) -> f64 {
         match self {
             Self::Positive => 1.0,
@@ -107,15 +107,15 @@ impl Direction {
 /// The stick axis (and its sense) of each of the four stick functions.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Layout {
-    pub swing: (StickAxis, Direction),
-    pub boom: (StickAxis, Direction),
-    pub arm: (StickAxis, Direction),
-    pub wrist: (StickAxis, Direction),
+    pub swing: (StickAxis, StickSense),
+    pub boom: (StickAxis, StickSense),
+    pub arm: (StickAxis, StickSense),
+    pub wrist: (StickAxis, StickSense),
 }
 
 impl Layout {
     /// Swing, boom, arm and wrist, in the order of the operator input's rates.
-    pub fn functions(&self) -> [(StickAxis, Direction); 4] {
+    pub fn functions(&self) -> [(StickAxis, StickSense); 4] {
         [self.swing, self.boom, self.arm, self.wrist]
     }
 

@@ -72,7 +72,7 @@ pub struct TickRecord {
 
 /// Severity of a log record (the foxglove.Log levels).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Level {
+pub enum LogLevel {
     Info,
     Warning,
     Error,
@@ -145,7 +145,7 @@ pub enum Record {
     },
     Log {
         t_us: u64,
-        level: Level,
+        level: LogLevel,
         text: String,
     },
     /// A rendered predictive display (PNG).
@@ -436,7 +436,7 @@ mod tests {
         }
         s.send(Record::Log {
             t_us: 0,
-            level: Level::Info,
+            level: LogLevel::Info,
             text: "not for the tap".into(),
         });
         let got: Vec<u64> = rx

@@ -46,7 +46,7 @@ pub struct RunResult {
 }
 
 #[derive(Debug, Serialize)]
-pub struct Summary {
+pub struct ExperimentSummary {
     pub scenario: String,
     pub completed: bool,
     pub brick_error_m: Option<f64>,

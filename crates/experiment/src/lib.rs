@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use control::scenario::{INSTANTS, Scenario};
 use kinematics::Robot;
 
-pub use analysis::{InstantResult, RunResult, Series, Summary, analyse};
+pub use analysis::{ExperimentSummary, InstantResult, RunResult, Series, analyse};
 use figures::{label_halves, plot_disagreement, plot_trajectories, register_font, render_instant};
 
 /// Why the experiment could not run or report.
@@ -62,7 +62,7 @@ fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), ExperimentError> {
 
 /// Where a scenario is read and its report written, and what is run.
 #[derive(Clone, Debug)]
-pub struct Options {
+pub struct ExperimentOptions {
     pub scenario: PathBuf,
     /// Where the report, figures, recordings and summary go.
     pub out: PathBuf,
@@ -87,7 +87,7 @@ pub struct RunRequest<'a> {
 /// Runs the scenario (through `run_daemon`, once per predictor setting) and writes the report;
 /// returns the summary as JSON.
 pub fn run(
-    a: &Options,
+    a: &ExperimentOptions,
     run_daemon: &mut dyn FnMut(&RunRequest<'_>) -> Result<(), String>,
 ) -> Result<String, ExperimentError> {
     let scenario = Scenario::load(&a.scenario)?;
@@ -190,7 +190,7 @@ pub fn run(
         && tip_disagreement_m
             .iter()
             .all(|d| *d <= t.tip_disagreement_m);
-    let summary = Summary {
+    let summary = ExperimentSummary {
         scenario: scenario.name.clone(),
         completed: on.completed,
         brick_error_m: on.brick_error_m,

@@ -5,13 +5,18 @@ use std::path::Path;
 
 use control::scenario::{INSTANTS, Scenario};
 
-use crate::{RunResult, Summary};
+use crate::{ExperimentSummary, RunResult};
 
 fn mm(v: Option<f64>) -> String {
     v.map_or("n/a".into(), |v| format!("{:.1} mm", v * 1e3))
 }
 
-pub fn report(s: &Scenario, scenario_path: &Path, summary: &Summary, figures: bool) -> String {
+pub fn report(
+    s: &Scenario,
+    scenario_path: &Path,
+    summary: &ExperimentSummary,
+    figures: bool,
+) -> String {
     let mut o = String::new();
     let on = &summary.predictor_on;
     let _ = writeln!(o, "# Experiment: {}\n", s.description);

@@ -104,7 +104,7 @@ impl From<&JointRange> for Range {
 
 /// One cylinder at a pose: its pins in the base frame and its length.
 #[derive(Clone, Copy, Debug)]
-pub struct CylinderState {
+pub struct CylinderPins {
     pub name: &'static str,
     pub barrel_pin_base_m: Point3<f64>,
     /// `None` only for the wrist cylinder when its linkage cannot close.
@@ -386,7 +386,7 @@ impl Robot {
     }
 
     /// The four cylinders at a pose: pins in the base frame, lengths, strokes and limits.
-    pub fn cylinders(&self, frames: &RobotFrames, m: &MachineJoints) -> [CylinderState; 4] {
+    pub fn cylinders(&self, frames: &RobotFrames, m: &MachineJoints) -> [CylinderPins; 4] {
         let c = &self.description.cylinders;
         let pin = |frame: &Pose, p: [f64; 2]| frame * Point3::new(p[0], p[1], 0.0);
         let rod_pin =
@@ -413,7 +413,7 @@ impl Robot {
         ];
         core::array::from_fn(|k| {
             let body = &self.bodies[k];
-            CylinderState {
+            CylinderPins {
                 name: CYLINDER_NAMES[k],
                 barrel_pin_base_m: pin(&CYLINDER_BARREL_ON[k].base_from_rigid(frames), barrels[k]),
                 rod_pin_base_m: rods[k],

@@ -110,7 +110,7 @@ fn tls_config(config: &LiveConfig) -> Result<rustls::ServerConfig, LiveError> {
 }
 
 /// What every connection shares.
-struct Shared {
+struct GateShared {
     tls: Option<tokio_rustls::TlsAcceptor>,
     token: Option<String>,
     inner_port: u16,
@@ -157,7 +157,7 @@ impl Gate {
             .map_err(LiveError::io("reading the gate's port"))?
             .port();
         let counters = Arc::new(Counters::default());
-        let shared = Arc::new(Shared {
+        let shared = Arc::new(GateShared {
             tls,
             token: beyond.then(|| config.token.clone()),
             inner_port,
@@ -196,7 +196,7 @@ impl Gate {
     }
 }
 
-async fn accept(shared: Arc<Shared>, stream: TcpStream, from: IpAddr) -> std::io::Result<()> {
+async fn accept(shared: Arc<GateShared>, stream: TcpStream, from: IpAddr) -> std::io::Result<()> {
     if shared.active.fetch_add(1, Ordering::SeqCst) >= shared.max_clients {
         shared.active.fetch_sub(1, Ordering::SeqCst);
         shared
@@ -219,7 +219,7 @@ async fn accept(shared: Arc<Shared>, stream: TcpStream, from: IpAddr) -> std::io
 /// Reads the request head, checks the token where one is needed, then relays both ways with
 /// the client's frames bounded.
 async fn serve<S: AsyncRead + AsyncWrite + Unpin + Send + 'static>(
-    shared: &Shared,
+    shared: &GateShared,
     mut client: S,
     from: IpAddr,
 ) -> std::io::Result<()> {

@@ -14,14 +14,12 @@ pub use control::operator::JoyMapping;
 pub use error::LiveError;
 
 use std::sync::Arc;
-use std::sync::mpsc::SyncSender;
 
 use foxglove::websocket::{Capability, Client, ClientChannel, ServerListener};
 use foxglove::{Context, WebSocketServerHandle};
 use serde::Deserialize;
-use wire::{Clock as _, MonotonicClock};
 
-use control::operator::OperatorInput;
+use control::operator::{InputQueue, OperatorInput};
 
 /// Messages queued for one client at most (the rest are dropped, oldest first).
 pub const CLIENT_BACKLOG: usize = 256;
@@ -46,10 +44,7 @@ impl std::fmt::Debug for LiveServer {
 impl LiveServer {
     /// Starts serving. `teleop` is where operator input from the app goes; without it client
     /// publishing is not offered and anything published is ignored.
-    pub fn start(
-        config: &LiveConfig,
-        teleop: Option<(SyncSender<(u64, OperatorInput)>, MonotonicClock)>,
-    ) -> Result<Self, LiveError> {
+    pub fn start(config: &LiveConfig, teleop: Option<InputQueue>) -> Result<Self, LiveError> {
         Self::start_on(config, teleop, Context::new())
     }
 
@@ -58,7 +53,7 @@ impl LiveServer {
     /// then cannot subscribe to.
     pub fn start_on(
         config: &LiveConfig,
-        teleop: Option<(SyncSender<(u64, OperatorInput)>, MonotonicClock)>,
+        teleop: Option<InputQueue>,
         ctx: Arc<Context>,
     ) -> Result<Self, LiveError> {
         config.validate().map_err(LiveError::Invalid)?;
@@ -71,13 +66,12 @@ impl LiveServer {
             // Clients reach the server only through the gate (client cap, frame limits, and
             // beyond loopback TLS and the token), on the configured address.
             .bind("127.0.0.1", 0);
-        if let Some((tx, clock)) = teleop {
+        if let Some(queue) = teleop {
             server = server
                 .capabilities([Capability::ClientPublish])
                 .supported_encodings(["json"])
                 .listener(Arc::new(Teleop {
-                    tx,
-                    clock,
+                    queue,
                     joy: config.joy.clone(),
                 }));
         }
@@ -148,13 +142,12 @@ impl LiveServer {
 
 /// Operator input from the app's panels.
 struct Teleop {
-    tx: SyncSender<(u64, OperatorInput)>,
-    clock: MonotonicClock,
+    queue: InputQueue,
     joy: JoyMapping,
 }
 
 #[derive(Deserialize)]
-struct Joy {
+struct PanelJoy {
     #[serde(default)]
     axes: Vec<f64>,
     #[serde(default)]
@@ -172,7 +165,7 @@ struct Vector {
 }
 
 #[derive(Deserialize)]
-struct Twist {
+struct PanelTwist {
     #[serde(default)]
     linear: Vector,
     #[serde(default)]
@@ -187,13 +180,13 @@ pub fn input_from_panel(
 ) -> Option<OperatorInput> {
     match schema_name.rsplit('/').next()? {
         "Joy" => {
-            let m: Joy = serde_json::from_slice(payload).ok()?;
+            let m: PanelJoy = serde_json::from_slice(payload).ok()?;
             Some(joy.input(&m.axes, &m.buttons))
         }
         // Read as ROS's cmd_vel is: world frame, a zero twist releases the deadman, and when
         // the panel stops publishing the stale-input rule stops the machine.
         "Twist" => {
-            let m: Twist = serde_json::from_slice(payload).ok()?;
+            let m: PanelTwist = serde_json::from_slice(payload).ok()?;
             Some(OperatorInput::from_twist(
                 [m.linear.x, m.linear.y, m.linear.z],
                 [m.angular.x, m.angular.y, m.angular.z],
@@ -210,7 +203,7 @@ impl ServerListener for Teleop {
         }
         if let Some(input) = input_from_panel(&channel.schema_name, payload, &self.joy) {
             // The control loop validates it like any other input (NaN or out of range stops).
-            let _ = self.tx.try_send((self.clock.now_us(), input));
+            let _ = self.queue.send(input);
         }
     }
 }

@@ -12,12 +12,12 @@ use control::records::{Latest, Record, RecordSender};
 
 /// A running view thread.
 #[derive(Debug)]
-pub struct View {
+pub struct LiveView {
     stop: Arc<std::sync::atomic::AtomicBool>,
     thread: std::thread::JoinHandle<()>,
 }
 
-impl View {
+impl LiveView {
     pub fn start(
         robot: Robot,
         rate_hz: f64,

@@ -119,9 +119,9 @@ pub struct Snapshot {
 
 /// The newest snapshot, shared by the daemon and the server.
 #[derive(Clone, Debug, Default)]
-pub struct Shared(Arc<Mutex<Snapshot>>);
+pub struct SnapshotSlot(Arc<Mutex<Snapshot>>);
 
-impl Shared {
+impl SnapshotSlot {
     pub fn set(&self, s: Snapshot) {
         if let Ok(mut slot) = self.0.lock() {
             *slot = s;
@@ -135,7 +135,7 @@ impl Shared {
 
 /// Encodes the snapshot behind a registry as the OpenMetrics text format.
 #[derive(Debug)]
-struct Collector(Shared);
+struct Collector(SnapshotSlot);
 
 fn gauge(
     e: &mut DescriptorEncoder,
@@ -335,7 +335,7 @@ fn output_figures(e: &mut DescriptorEncoder, s: &Snapshot) -> std::fmt::Result {
 }
 
 /// The page for a snapshot, as a scrape gets it.
-pub fn encode(shared: &Shared) -> String {
+pub fn encode(shared: &SnapshotSlot) -> String {
     let mut registry = Registry::default();
     registry.register_collector(Box::new(Collector(shared.clone())));
     let mut text = String::new();
@@ -363,7 +363,7 @@ impl std::fmt::Debug for MetricsServer {
 
 impl MetricsServer {
     /// Listens on `config.listen` and serves `shared` on the `vcr-metrics` thread.
-    pub fn start(config: &MetricsConfig, shared: Shared) -> Result<Self, MetricsError> {
+    pub fn start(config: &MetricsConfig, shared: SnapshotSlot) -> Result<Self, MetricsError> {
         let server = tiny_http::Server::http(&config.listen).map_err(|e| MetricsError::Listen {
             addr: config.listen.clone(),
             why: e.to_string(),
@@ -424,7 +424,12 @@ impl Drop for MetricsServer {
 
 const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
 
-fn serve(server: &tiny_http::Server, shared: &Shared, stop: &AtomicBool, scrapes: &AtomicU64) {
+fn serve(
+    server: &tiny_http::Server,
+    shared: &SnapshotSlot,
+    stop: &AtomicBool,
+    scrapes: &AtomicU64,
+) {
     while !stop.load(Ordering::SeqCst) {
         let Ok(request) = server.recv() else { return };
         let found = request.method() == &tiny_http::Method::Get
@@ -453,7 +458,7 @@ mod tests {
 
     #[test]
     fn the_page_holds_a_cumulative_histogram_and_labelled_families() {
-        let shared = Shared::default();
+        let shared = SnapshotSlot::default();
         shared.set(Snapshot {
             running: true,
             ticks: 10,

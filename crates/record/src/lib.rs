@@ -14,7 +14,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::Receiver;
 use std::time::Duration;
 
-use control::records::{Level, Record, RecordSender};
+use control::records::{LogLevel, Record, RecordSender};
 use foxglove::{McapCompression, McapWriteOptions};
 use kinematics::Robot;
 
@@ -246,7 +246,7 @@ fn record_loop(
                     with_causes(&e)
                 );
                 report(&text);
-                out.log(Level::Error, &text);
+                out.log(LogLevel::Error, &text);
                 summary.error = Some(text);
                 file = None;
             }

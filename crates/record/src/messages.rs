@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use wire::protocol::{Command, Telemetry};
 
 use control::operator::OperatorInput;
-use control::records::{Level, Marker, Record, TickRecord, frame_hex};
+use control::records::{LogLevel, Marker, Record, TickRecord, frame_hex};
 
 /// Joint names in the joint-state messages: the machine joints the operator drives.
 pub const JOINT_NAMES: [&str; 5] = MachineJoints::NAMES;
@@ -387,17 +387,17 @@ impl Writer {
         self.epoch_ns + t_us * 1000
     }
 
-    pub fn log(&self, level: Level, text: &str) {
+    pub fn log(&self, level: LogLevel, text: &str) {
         let ns = unix_now_or(self.epoch_ns);
         self.log_at(ns, level, text);
     }
 
-    fn log_at(&self, ns: u64, level: Level, text: &str) {
+    fn log_at(&self, ns: u64, level: LogLevel, text: &str) {
         use foxglove::messages::log::Level as L;
         let level = match level {
-            Level::Info => L::Info,
-            Level::Warning => L::Warning,
-            Level::Error => L::Error,
+            LogLevel::Info => L::Info,
+            LogLevel::Warning => L::Warning,
+            LogLevel::Error => L::Error,
         };
         self.log.log_with_time(
             &Log {
@@ -460,11 +460,11 @@ impl Writer {
                     control::safety::status_text(*reasons, *estop_latched, *link_alarm)
                 );
                 let level = if *estop_latched || *link_alarm {
-                    Level::Error
+                    LogLevel::Error
                 } else if names.is_empty() {
-                    Level::Info
+                    LogLevel::Info
                 } else {
-                    Level::Warning
+                    LogLevel::Warning
                 };
                 self.log_at(ns, level, &text);
                 self.safety.log_with_time(
@@ -488,7 +488,7 @@ impl Writer {
                     }
                 };
                 let ns = self.ns(*t_us);
-                self.log_at(ns, Level::Info, &format!("brick {brick} {name}"));
+                self.log_at(ns, LogLevel::Info, &format!("brick {brick} {name}"));
                 self.grasp.log_with_time(
                     &GraspMsg {
                         event: name.into(),
@@ -543,7 +543,7 @@ impl Writer {
                 let ns = self.ns(*t_us);
                 self.log_at(
                     ns,
-                    Level::Info,
+                    LogLevel::Info,
                     &format!("scenario: {} {name}", marker.as_str()),
                 );
                 self.scenario.log_with_time(

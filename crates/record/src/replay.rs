@@ -297,7 +297,7 @@ pub struct ChannelSummary {
 }
 
 #[derive(Debug, Serialize)]
-pub struct Summary {
+pub struct RecordingSummary {
     pub file: PathBuf,
     pub complete: bool,
     pub truncated: Option<String>,
@@ -314,12 +314,12 @@ pub struct Summary {
     pub delayed_error: Option<ErrorStats>,
 }
 
-pub fn summarize(path: &Path, rec: &Recording) -> Result<Summary, ReplayError> {
+pub fn summarize(path: &Path, rec: &Recording) -> Result<RecordingSummary, ReplayError> {
     let robot = rec.robot()?;
     let truth = rec.joints(JointStatesTopic::Truth);
     let (t0, t1) = rec.time_range_ns().unwrap_or((0, 0));
     let dropped: Vec<(u64, crate::RecorderMsg)> = rec.json(topics::RECORDER);
-    Ok(Summary {
+    Ok(RecordingSummary {
         file: path.to_owned(),
         complete: rec.complete,
         truncated: rec.truncated.clone(),
@@ -352,7 +352,7 @@ pub fn summarize(path: &Path, rec: &Recording) -> Result<Summary, ReplayError> {
 }
 
 /// The summary as the text `vcrd replay` prints.
-pub fn text(s: &Summary) -> String {
+pub fn text(s: &RecordingSummary) -> String {
     use std::fmt::Write as _;
     let mut o = String::new();
     let _ = writeln!(o, "{}", s.file.display());

@@ -67,7 +67,7 @@ impl std::str::FromStr for CameraName {
 
 /// Eye, target and up of a camera; `gripper_m` is where the gripper is, for the close-up.
 #[derive(Clone, Copy, Debug)]
-pub struct View {
+pub struct CameraView {
     pub eye: Point3<f64>,
     pub target: Point3<f64>,
     pub up: Vector3<f64>,
@@ -78,7 +78,7 @@ pub struct View {
 const WORK_CENTER: [f64; 3] = [0.75, 0.45, 0.0];
 
 impl CameraName {
-    pub fn view(self, gripper_m: Point3<f64>) -> View {
+    pub fn view(self, gripper_m: Point3<f64>) -> CameraView {
         let center = Point3::from(WORK_CENTER);
         let fov = 45f64.to_radians();
         let (eye, target, up) = match self {
@@ -112,7 +112,7 @@ impl CameraName {
                 Vector3::y(),
             ),
         };
-        View {
+        CameraView {
             eye,
             target,
             up,
@@ -148,7 +148,7 @@ pub fn orthographic(half_width: f64, half_height: f64, near: f64, far: f64) -> M
     m
 }
 
-impl View {
+impl CameraView {
     pub fn view_proj(&self, aspect: f64) -> Matrix4<f64> {
         perspective(self.fov_y_rad, aspect, 0.05, 30.0)
             * Matrix4::look_at_rh(&self.eye, &self.target, &self.up)

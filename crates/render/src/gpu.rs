@@ -9,7 +9,7 @@ use collision::TriMesh;
 use nalgebra::{Matrix4, Point3, Vector3};
 use wgpu::util::DeviceExt as _;
 
-use crate::camera::{View, orthographic};
+use crate::camera::{CameraView, orthographic};
 use crate::content::{Item, MESH_NAMES, UNIT_CYLINDER};
 use crate::image::Image;
 
@@ -82,7 +82,7 @@ struct Attachments {
 }
 
 /// The offscreen frame and the buffer it is read back through.
-struct Offscreen {
+struct OffscreenFrame {
     width: u32,
     height: u32,
     resolve: wgpu::Texture,
@@ -126,7 +126,7 @@ pub struct Renderer {
     )>,
     /// The few targets in use (a window and its close-up), newest last.
     attachments: Vec<Attachments>,
-    offscreen: Option<Offscreen>,
+    offscreen: Option<OffscreenFrame>,
     /// Reused while frames keep their size.
     readback: Option<wgpu::Buffer>,
     /// Whether the shadow pass draws (off: the shadow map stays clear, everything is lit).
@@ -592,7 +592,7 @@ impl Renderer {
             wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
         );
         let resolve_view = resolve.create_view(&Default::default());
-        self.offscreen = Some(Offscreen {
+        self.offscreen = Some(OffscreenFrame {
             width,
             height,
             resolve,
@@ -604,7 +604,7 @@ impl Renderer {
     pub fn render(
         &mut self,
         items: &[Item],
-        view: &View,
+        view: &CameraView,
         width: u32,
         height: u32,
         samples: u32,
@@ -640,7 +640,7 @@ impl Renderer {
         &mut self,
         encoder: &mut wgpu::CommandEncoder,
         items: &[Item],
-        view: &View,
+        view: &CameraView,
         target: ColorTarget<'_>,
         samples: u32,
     ) -> Result<(), RenderError> {
@@ -767,7 +767,7 @@ impl Renderer {
         opaque.iter().chain(&translucent).map(|i| i.mesh).collect()
     }
 
-    fn write_globals(&self, view: &View, aspect: f64) {
+    fn write_globals(&self, view: &CameraView, aspect: f64) {
         let light_dir = Vector3::new(0.45, 1.0, 0.35).normalize();
         let center = Point3::new(0.7, 0.3, 0.0);
         let light_view = Matrix4::look_at_rh(&(center + light_dir * 6.0), &center, &Vector3::y());

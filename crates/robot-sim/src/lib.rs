@@ -17,7 +17,7 @@ pub const STEP_US: u64 = 1000;
 
 /// What the simulator did, printed as JSON when the process stops.
 #[derive(Debug, Default, Serialize)]
-pub struct Summary {
+pub struct SimSummary {
     pub commands: u64,
     pub rejected_commands: u64,
     pub telemetry: u64,
@@ -50,7 +50,7 @@ pub struct SimRobot {
     pub payload_kg: f64,
     pub noise: f64,
     seq: u32,
-    pub summary: Summary,
+    pub summary: SimSummary,
 }
 
 impl SimRobot {
@@ -94,7 +94,7 @@ impl SimRobot {
             payload_kg: 0.0,
             noise: 1.0,
             seq: 0,
-            summary: Summary::default(),
+            summary: SimSummary::default(),
         }
     }
 

@@ -33,7 +33,7 @@ pub enum SimError {
         hi: f64,
     },
     #[error("link emulation: {0}")]
-    Machine(String),
+    RunningMachine(String),
     #[error("--brick {0:?} holds a number that is not finite")]
     Brick([f64; 4]),
     #[error(transparent)]
@@ -63,7 +63,7 @@ pub enum TruthSink {
 
 /// Everything the simulated robot needs besides its robot description.
 #[derive(Clone, Debug)]
-pub struct Options {
+pub struct SimOptions {
     pub link: LinkAddress,
     /// The link key: with one, only authenticated frames are taken (protocol version 2).
     pub key: Option<wire::auth::Key>,
@@ -102,7 +102,7 @@ pub struct Truth {
     pub grasped: bool,
 }
 
-fn check_ranges(a: &Options, watchdog_ms: f64, brick_mass_kg: f64) -> Result<(), SimError> {
+fn check_ranges(a: &SimOptions, watchdog_ms: f64, brick_mass_kg: f64) -> Result<(), SimError> {
     for (name, value, lo, hi) in [
         ("--telemetry-hz", a.telemetry_hz, 1.0, 1000.0),
         ("--watchdog-ms", watchdog_ms, 1.0, 60_000.0),
@@ -163,7 +163,7 @@ impl TruthOut {
 }
 
 /// The running machine: its controller, its own collision scene, its link and its truth.
-struct Machine {
+struct RunningMachine {
     robot: Robot,
     ctl: SimRobot,
     scene: Scene,
@@ -174,9 +174,9 @@ struct Machine {
     brick_mass_kg: f64,
 }
 
-impl Machine {
-    fn start(robot: Robot, a: &Options) -> Result<Self, SimError> {
-        a.machine.validate().map_err(SimError::Machine)?;
+impl RunningMachine {
+    fn start(robot: Robot, a: &SimOptions) -> Result<Self, SimError> {
+        a.machine.validate().map_err(SimError::RunningMachine)?;
         let d = robot.description();
         let watchdog_ms = a.watchdog_ms.unwrap_or(d.controller.watchdog_s * 1e3);
         let brick_mass_kg = a.brick_mass_kg.unwrap_or(d.masses.brick_kg);
@@ -258,8 +258,8 @@ fn brick_pose(b: &collision::scene::Brick) -> [f64; 4] {
 
 /// Runs the simulated robot until its duration ends or `stop` is set; returns its summary as
 /// JSON. Only a bad start is an error: once running, nothing a peer does ends it.
-pub fn run(robot: Robot, a: &Options, stop: &AtomicBool) -> Result<String, SimError> {
-    let mut m = Machine::start(robot, a)?;
+pub fn run(robot: Robot, a: &SimOptions, stop: &AtomicBool) -> Result<String, SimError> {
+    let mut m = RunningMachine::start(robot, a)?;
     let clock = MonotonicClock::new();
     let period_us = (1.0e6 / a.telemetry_hz) as u64;
     let end_us = a.duration_s.map(|d| (d.max(0.0) * 1.0e6) as u64);

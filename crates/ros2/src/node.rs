@@ -4,7 +4,7 @@
 //! thread the way every other input does.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender};
+use std::sync::mpsc::Receiver;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -18,10 +18,9 @@ use ros2_client::{
     Context, ContextOptions, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
 };
 use serde::Serialize;
-use wire::Clock as _;
 
 use crate::msg::{BoolMsg, DiagnosticArray, JointState, Joy, RosType, StringMsg, TfMessage, Twist};
-use crate::state::{Health, Machine, StateMessages};
+use crate::state::{Machine, RecordedHealth, StateMessages};
 use crate::{Ros2Config, Ros2Error};
 
 /// What the node did, for the run summary.
@@ -40,11 +39,10 @@ pub struct Ros2Stats {
     pub inputs_dropped: u64,
 }
 
-/// Where the node's operator input goes.
+/// Where the node's operator input goes (the daemon's input queue), and what it reads.
 #[derive(Clone, Debug)]
-pub struct InputSink {
-    pub tx: SyncSender<(u64, OperatorInput)>,
-    pub clock: wire::MonotonicClock,
+pub struct RosInput {
+    pub queue: control::operator::InputQueue,
     /// Twist and Joy drive the machine (`input.kind = "ros2"`); otherwise only the e-stop
     /// topic is subscribed to.
     pub drive: bool,
@@ -184,7 +182,7 @@ impl Ros2Node {
         robot: &Robot,
         urdf: String,
         epoch_ns: u64,
-        input: InputSink,
+        input: RosInput,
         recorder: Option<Arc<AtomicU64>>,
     ) -> Result<Self, Ros2Error> {
         let ns_name = config.namespace_for(&robot.description().name);
@@ -296,9 +294,9 @@ fn publish_loop(
     dropped: &AtomicU64,
     recorder: Option<&AtomicU64>,
 ) {
-    let mut health = Health {
+    let mut health = RecordedHealth {
         recorder_enabled: recorder.is_some(),
-        ..Health::default()
+        ..RecordedHealth::default()
     };
     let clock = std::time::Instant::now();
     let mut next_diagnostics = Duration::ZERO;
@@ -348,7 +346,7 @@ const ESTOP: Token = Token(2);
 
 fn input_loop(
     mut subs: Subscriptions,
-    sink: &InputSink,
+    sink: &RosInput,
     joy: &control::operator::JoyMapping,
     quit: &AtomicBool,
     stats: &Mutex<Ros2Stats>,
@@ -371,7 +369,7 @@ fn input_loop(
         bump(stats, |s| {
             s.inputs += 1;
             if let Some(i) = i
-                && sink.tx.try_send((sink.clock.now_us(), i)).is_err()
+                && sink.queue.send(i).is_err()
             {
                 s.inputs_dropped += 1;
             }

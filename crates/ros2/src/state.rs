@@ -182,7 +182,7 @@ fn transform(p: &Isometry3<f64>) -> Transform {
 
 /// The latest link, safety, loop and recorder state, as the records report it.
 #[derive(Clone, Debug, Default)]
-pub struct Health {
+pub struct RecordedHealth {
     /// The newest tick: the machines, the delays and the safety state.
     pub tick: Option<TickRecord>,
     pub link: Option<wire::LinkStats>,
@@ -205,7 +205,7 @@ fn ms(v: Option<f64>) -> String {
     v.map_or_else(|| "unknown".into(), |v| format!("{v:.1}"))
 }
 
-impl Health {
+impl RecordedHealth {
     /// `diagnostic_msgs/DiagnosticArray`: one status each for the link, safety, the control
     /// loop and the recorder, named `vcrd/<namespace>: …` with the namespace as hardware id.
     pub fn diagnostics(&self, namespace: &str, stamp: Time) -> DiagnosticArray {
@@ -398,9 +398,9 @@ mod tests {
             ..TickRecord::default()
         };
         tick.decision.reasons = control::safety::reason::ESTOP;
-        let h = Health {
+        let h = RecordedHealth {
             tick: Some(tick),
-            ..Health::default()
+            ..RecordedHealth::default()
         };
         let d = h.diagnostics("m1", Time::default());
         let safety = d

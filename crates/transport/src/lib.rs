@@ -219,7 +219,7 @@ pub enum SlcanRole {
 pub struct SlcanTransport<C> {
     line: SerialLine,
     role: SlcanRole,
-    decoder: slcan::Decoder,
+    decoder: slcan::SlcanDecoder,
     assembler: can::Assembler,
     node: u8,
     clock: C,
@@ -244,7 +244,7 @@ impl<C: Clock> SlcanTransport<C> {
         let mut t = Self {
             line: SerialLine::new(device, port),
             role,
-            decoder: slcan::Decoder::default(),
+            decoder: slcan::SlcanDecoder::default(),
             assembler: can::Assembler::new(node),
             node,
             clock,

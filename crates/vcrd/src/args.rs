@@ -10,11 +10,11 @@ use robot_sim::process::TruthSink;
 #[command(name = "vcrd", version, about = "vcr: the virtual construction robot")]
 pub struct Cli {
     #[command(subcommand)]
-    pub command: Command,
+    pub command: CliCommand,
 }
 
 #[derive(Debug, Subcommand)]
-pub enum Command {
+pub enum CliCommand {
     /// Forward kinematics: every frame, the fingertips and the cylinders for five chain angles.
     Fk(FkArgs),
     /// Inverse kinematics: joint angles and cylinder strokes for an upper-fingertip target.
@@ -435,14 +435,14 @@ impl RobotSimArgs {
         })
     }
 
-    pub fn options(&self) -> anyhow::Result<robot_sim::process::Options> {
+    pub fn options(&self) -> anyhow::Result<robot_sim::process::SimOptions> {
         let link = self.link().context("no transport given")?;
         let key = self
             .key_file
             .as_deref()
             .map(crate::config::read_key_file)
             .transpose()?;
-        Ok(robot_sim::process::Options {
+        Ok(robot_sim::process::SimOptions {
             link,
             key,
             machine: plant::SimulatedMachine {
@@ -487,8 +487,8 @@ impl EvalArgs {
 }
 
 impl ExperimentArgs {
-    pub fn options(&self) -> experiment::Options {
-        experiment::Options {
+    pub fn options(&self) -> experiment::ExperimentOptions {
+        experiment::ExperimentOptions {
             scenario: self.scenario.clone(),
             out: self.out.clone(),
             baseline: !self.no_baseline,
@@ -525,7 +525,7 @@ mod tests {
     fn delays_take_commas_or_spaces_and_the_help_shows_a_form_that_parses() {
         use clap::{CommandFactory as _, Parser as _};
         let delays = |args: &[&str]| match Cli::try_parse_from(args).map(|c| c.command) {
-            Ok(Command::EvalPredictor(e)) => e.delays_ms,
+            Ok(CliCommand::EvalPredictor(e)) => e.delays_ms,
             other => panic!("{other:?}"),
         };
         let want = [0.0, 250.0, 1000.0];

@@ -83,16 +83,16 @@ where
             Level::WARN => "warning: ",
             _ => "",
         };
-        let mut message = Message(String::new());
+        let mut message = MessageField(String::new());
         event.record(&mut message);
         writeln!(writer, "{prefix}{}", message.0)
     }
 }
 
 /// The event's message field alone.
-struct Message(String);
+struct MessageField(String);
 
-impl Visit for Message {
+impl Visit for MessageField {
     fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn fmt::Debug) {
         if field.name() == "message" {
             self.0 = format!("{value:?}");

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use clap::Parser as _;
 
-use vcrd::args::{Cli, Command};
+use vcrd::args::{Cli, CliCommand};
 use vcrd::commands::{check_config, eval, experiment, replay, robot_sim};
 use vcrd::{daemon, tools};
 
@@ -30,17 +30,17 @@ fn main() -> ExitCode {
     };
     vcrd::log::init();
     let result = match cli.command {
-        Command::Fk(a) => tools::fk::run(&a),
-        Command::Ik(a) => tools::ik::run(&a),
-        Command::Urdf(a) => tools::urdf::run(&a),
-        Command::Contacts(a) => tools::contacts::run(&a),
-        Command::Render(a) => tools::render::run(&a),
-        Command::RobotSim(a) => robot_sim::run(&a),
-        Command::EvalPredictor(a) => eval::run(&a),
-        Command::Run(a) => daemon::run(&a),
-        Command::Replay(a) => replay::run(&a),
-        Command::Experiment(a) => experiment::run(&a),
-        Command::CheckConfig(a) => check_config::run(&a),
+        CliCommand::Fk(a) => tools::fk::run(&a),
+        CliCommand::Ik(a) => tools::ik::run(&a),
+        CliCommand::Urdf(a) => tools::urdf::run(&a),
+        CliCommand::Contacts(a) => tools::contacts::run(&a),
+        CliCommand::Render(a) => tools::render::run(&a),
+        CliCommand::RobotSim(a) => robot_sim::run(&a),
+        CliCommand::EvalPredictor(a) => eval::run(&a),
+        CliCommand::Run(a) => daemon::run(&a),
+        CliCommand::Replay(a) => replay::run(&a),
+        CliCommand::Experiment(a) => experiment::run(&a),
+        CliCommand::CheckConfig(a) => check_config::run(&a),
     };
     match result {
         Ok(text) => match writeln!(std::io::stdout().lock(), "{text}") {

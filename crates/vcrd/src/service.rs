@@ -22,12 +22,12 @@ pub struct Notice {
 /// Decides the notices from the control loop's reports: pure, so that each rule is tested
 /// without a service manager.
 #[derive(Clone, Copy, Debug, Default)]
-pub struct Health {
+pub struct ServiceHealth {
     ready: bool,
     last_ticks: Option<u64>,
 }
 
-impl Health {
+impl ServiceHealth {
     /// Whether a report has shown the link up with telemetry (it stays so).
     pub fn ready(&self) -> bool {
         self.ready
@@ -47,7 +47,7 @@ impl Health {
 #[derive(Debug)]
 pub struct Service {
     listening: bool,
-    health: Health,
+    health: ServiceHealth,
 }
 
 impl Service {
@@ -67,7 +67,7 @@ impl Service {
         }
         Self {
             listening,
-            health: Health::default(),
+            health: ServiceHealth::default(),
         }
     }
 
@@ -115,7 +115,7 @@ mod tests {
 
     #[test]
     fn ready_once_with_telemetry_and_the_link_up_and_pings_only_while_the_loop_ticks() {
-        let mut h = Health::default();
+        let mut h = ServiceHealth::default();
         // The link is not up yet: alive, not ready.
         assert_eq!(
             h.on_report(500, 0, true),

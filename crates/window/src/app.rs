@@ -7,7 +7,7 @@ use std::sync::atomic::Ordering;
 use std::sync::mpsc::SyncSender;
 use std::time::{Duration, Instant};
 
-use control::operator::OperatorInput;
+use control::operator::{OperatorInput, Refused};
 use control::records::TickRecord;
 use kinematics::Robot;
 use nalgebra::Vector3;
@@ -20,13 +20,13 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop, EventLoopProxy}
 use winit::keyboard::PhysicalKey;
 use wire::{Clock as _, MonotonicClock};
 
-use crate::hud::{self, Status};
+use crate::hud::{self, HudStatus};
 use crate::panels::{self, Panels};
 use crate::path::PathTracker;
 use crate::scene::Toggles;
 use crate::station::{self, Station};
 use crate::stats::{DisplaySummary, FrameStats};
-use crate::{InputSink, Shared, Source, WindowError, WindowOptions};
+use crate::{Source, WindowError, WindowInput, WindowOptions, WindowShared};
 
 /// Wakes the event loop (the daemon asks it to close).
 #[derive(Debug)]
@@ -57,9 +57,9 @@ struct App {
     robot: Robot,
     options: WindowOptions,
     source: Source,
-    input: Option<InputSink>,
+    input: Option<WindowInput>,
     clock: MonotonicClock,
-    shared: Arc<Shared>,
+    shared: Arc<WindowShared>,
     ready: Option<Ready>,
     proxy: EventLoopProxy<Wake>,
     gpu: Option<Gpu>,
@@ -101,8 +101,8 @@ pub fn run(
     robot: Robot,
     options: WindowOptions,
     source: Source,
-    input: Option<InputSink>,
-    shared: &Arc<Shared>,
+    input: Option<WindowInput>,
+    shared: &Arc<WindowShared>,
     ready: Ready,
 ) -> Result<DisplaySummary, WindowError> {
     let event_loop = match event_loop() {
@@ -112,7 +112,9 @@ pub fn run(
             return Ok(DisplaySummary::default());
         }
     };
-    let clock = input.as_ref().map_or_else(MonotonicClock::new, |i| i.clock);
+    let clock = input
+        .as_ref()
+        .map_or_else(MonotonicClock::new, |i| i.queue.clock());
     let mut app = App {
         camera: CameraControl {
             name: options.camera,
@@ -182,7 +184,7 @@ struct KeySampler {
 }
 
 impl KeySampler {
-    fn start(sink: InputSink) -> Result<Self, WindowError> {
+    fn start(sink: WindowInput) -> Result<Self, WindowError> {
         let current = Arc::new(std::sync::Mutex::new(OperatorInput::default()));
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let thread = {
@@ -192,9 +194,7 @@ impl KeySampler {
                 .spawn(move || {
                     while !stop.load(Ordering::SeqCst) {
                         let input = current.lock().map(|c| *c).unwrap_or_default();
-                        if let Err(std::sync::mpsc::TrySendError::Disconnected(_)) =
-                            sink.tx.try_send((sink.clock.now_us(), input))
-                        {
+                        if let Err(Refused::Closed) = sink.queue.send(input) {
                             return;
                         }
                         std::thread::sleep(KEY_PERIOD);
@@ -357,7 +357,7 @@ impl App {
             self.pending_reset = false;
             return;
         };
-        let send = |i: OperatorInput| sink.tx.try_send((sink.clock.now_us(), i)).is_ok();
+        let send = |i: OperatorInput| sink.queue.send(i).is_ok();
         if self.pending_estop {
             self.pending_estop = !send(OperatorInput {
                 estop: true,
@@ -378,7 +378,7 @@ impl App {
     }
 
     /// The tick to draw and the oldest input it is the first frame to show.
-    fn state(&mut self, dt_s: f64) -> (Option<TickRecord>, Option<u64>, Status) {
+    fn state(&mut self, dt_s: f64) -> (Option<TickRecord>, Option<u64>, HudStatus) {
         match &mut self.source {
             Source::Live { handoff, status } => {
                 let status = status.lock().map(|s| s.clone()).unwrap_or_default();
@@ -392,12 +392,12 @@ impl App {
             }
             Source::Replay(t) => {
                 t.advance(dt_s);
-                (Some(*t.current()), None, Status::default())
+                (Some(*t.current()), None, HudStatus::default())
             }
         }
     }
 
-    fn view(&self, name: CameraName, tick: Option<&TickRecord>) -> render::camera::View {
+    fn view(&self, name: CameraName, tick: Option<&TickRecord>) -> render::camera::CameraView {
         station::camera_view(&self.robot, name, self.camera.pan, tick)
     }
 
@@ -506,7 +506,7 @@ impl App {
     }
 
     /// The HUD's lines; a replay says only what a recording shows.
-    fn hud_lines(&self, tick: Option<&TickRecord>, status: &Status) -> Vec<hud::Line> {
+    fn hud_lines(&self, tick: Option<&TickRecord>, status: &HudStatus) -> Vec<hud::Line> {
         let mut lines = hud::lines(tick, status);
         if let Source::Replay(t) = &self.source {
             lines.retain(|l| matches!(l.label, "link" | "grasp"));
@@ -515,7 +515,7 @@ impl App {
                 hud::Line {
                     label: "replay",
                     value: format!("{:.1} s of {:.1} s", t.position_s(), t.duration_s()),
-                    level: hud::Level::Ok,
+                    level: hud::LineLevel::Ok,
                 },
             );
         }

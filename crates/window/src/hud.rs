@@ -10,7 +10,7 @@ use control::safety::reason;
 
 /// What the daemon's main thread knows once a second, for the HUD.
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct Status {
+pub struct HudStatus {
     pub late_p99_us: f64,
     pub late_max_us: f64,
     pub telemetry: u64,
@@ -25,11 +25,11 @@ pub struct Status {
 }
 
 /// The main thread writes it, the window reads it.
-pub type StatusSlot = Arc<Mutex<Status>>;
+pub type StatusSlot = Arc<Mutex<HudStatus>>;
 
 /// How a line is shown.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Level {
+pub enum LineLevel {
     Ok,
     Notice,
     Alarm,
@@ -39,10 +39,10 @@ pub enum Level {
 pub struct Line {
     pub label: &'static str,
     pub value: String,
-    pub level: Level,
+    pub level: LineLevel,
 }
 
-fn line(label: &'static str, value: impl Into<String>, level: Level) -> Line {
+fn line(label: &'static str, value: impl Into<String>, level: LineLevel) -> Line {
     Line {
         label,
         value: value.into(),
@@ -55,56 +55,60 @@ fn ms(v: Option<f64>) -> String {
 }
 
 /// The safety state in words: every reason that holds, never a bit mask.
-pub fn safety_words(tick: &TickRecord) -> (String, Level) {
+pub fn safety_words(tick: &TickRecord) -> (String, LineLevel) {
     let reasons = tick.decision.reasons;
     if tick.estop_latched {
         return (
             "E-STOP latched: reset with the deadman released".into(),
-            Level::Alarm,
+            LineLevel::Alarm,
         );
     }
     if reasons == 0 {
-        return ("clear".into(), Level::Ok);
+        return ("clear".into(), LineLevel::Ok);
     }
     let words: Vec<&str> = reason::words(reasons).collect();
     let stopping = reasons & (reason::NEEDS_REARM | reason::REARM | reason::COLLISION) != 0;
     let level = if tick.link_alarm || stopping {
-        Level::Alarm
+        LineLevel::Alarm
     } else {
-        Level::Notice
+        LineLevel::Notice
     };
     (words.join("; "), level)
 }
 
 /// The HUD's lines for the newest tick (none before the first) and the latest status.
-pub fn lines(tick: Option<&TickRecord>, status: &Status) -> Vec<Line> {
+pub fn lines(tick: Option<&TickRecord>, status: &HudStatus) -> Vec<Line> {
     let mut out = Vec::with_capacity(10);
     if let Some(why) = &status.robot_lost {
-        out.push(line("machine", format!("LOST: {why}"), Level::Alarm));
+        out.push(line("machine", format!("LOST: {why}"), LineLevel::Alarm));
     }
     let Some(t) = tick else {
-        out.push(line("state", "waiting for the control loop", Level::Notice));
+        out.push(line(
+            "state",
+            "waiting for the control loop",
+            LineLevel::Notice,
+        ));
         return out;
     };
     out.push(line(
         "delay",
         format!("up {} · down {}", ms(t.uplink_ms), ms(t.downlink_ms)),
-        Level::Ok,
+        LineLevel::Ok,
     ));
     out.push(if t.link_alarm {
-        line("link", "LOST: machine held", Level::Alarm)
+        line("link", "LOST: machine held", LineLevel::Alarm)
     } else if t.real_q.is_none() {
-        line("link", "no telemetry yet", Level::Notice)
+        line("link", "no telemetry yet", LineLevel::Notice)
     } else {
-        line("link", "ok", Level::Ok)
+        line("link", "ok", LineLevel::Ok)
     });
     let (words, level) = safety_words(t);
     out.push(line("safety", words, level));
     let released = t.decision.reasons & reason::DEADMAN != 0;
     out.push(if released {
-        line("deadman", "released", Level::Notice)
+        line("deadman", "released", LineLevel::Notice)
     } else {
-        line("deadman", "held", Level::Ok)
+        line("deadman", "held", LineLevel::Ok)
     });
     out.push(line(
         "mode",
@@ -112,7 +116,7 @@ pub fn lines(tick: Option<&TickRecord>, status: &Status) -> Vec<Line> {
             Mode::Joint => "joint",
             Mode::Cartesian => "Cartesian",
         },
-        Level::Ok,
+        LineLevel::Ok,
     ));
     out.push(line(
         "grasp",
@@ -121,16 +125,16 @@ pub fn lines(tick: Option<&TickRecord>, status: &Status) -> Vec<Line> {
         } else {
             format!("open · {} contacts", t.contacts)
         },
-        Level::Ok,
+        LineLevel::Ok,
     ));
     out.push(match &status.recording {
         Some(path) if status.recorder_dropped > 0 => line(
             "recording",
             format!("{path} ({} records dropped)", status.recorder_dropped),
-            Level::Alarm,
+            LineLevel::Alarm,
         ),
-        Some(path) => line("recording", path.clone(), Level::Ok),
-        None => line("recording", "off", Level::Notice),
+        Some(path) => line("recording", path.clone(), LineLevel::Ok),
+        None => line("recording", "off", LineLevel::Notice),
     });
     out.push(line(
         "loop",
@@ -138,7 +142,7 @@ pub fn lines(tick: Option<&TickRecord>, status: &Status) -> Vec<Line> {
             "late p99 {:.0} µs · max {:.0} µs",
             status.late_p99_us, status.late_max_us
         ),
-        Level::Ok,
+        LineLevel::Ok,
     ));
     // The predictor's own estimate, from telemetry (any machine), then the simulator's truth.
     let estimate = t.uncertainty_mm.map(|u| format!("± {u:.1} mm"));
@@ -147,7 +151,7 @@ pub fn lines(tick: Option<&TickRecord>, status: &Status) -> Vec<Line> {
         .map(|e| format!("{e:.1} mm from truth"));
     let said: Vec<String> = estimate.into_iter().chain(truth).collect();
     if !said.is_empty() {
-        out.push(line("prediction", said.join(" · "), Level::Ok));
+        out.push(line("prediction", said.join(" · "), LineLevel::Ok));
     }
     out
 }
@@ -162,12 +166,12 @@ mod tests {
         t.decision.reasons = reason::DEADMAN | reason::SOFT_LIMIT;
         let (words, level) = safety_words(&t);
         assert_eq!(words, "deadman released; slowing at a joint limit");
-        assert_eq!(level, Level::Notice);
+        assert_eq!(level, LineLevel::Notice);
         t.decision.reasons = reason::LINK | reason::REARM;
         t.link_alarm = true;
         let (words, level) = safety_words(&t);
         assert!(words.contains("link to the machine lost") && words.contains("press it again"));
-        assert_eq!(level, Level::Alarm);
+        assert_eq!(level, LineLevel::Alarm);
         t.estop_latched = true;
         assert!(safety_words(&t).0.starts_with("E-STOP latched"));
         // Every reason has words, none of them hex or a bare number.
@@ -188,11 +192,11 @@ mod tests {
             uplink_ms: Some(251.4),
             ..TickRecord::default()
         };
-        let status = Status {
+        let status = HudStatus {
             recording: Some("runs/a.mcap".into()),
             recorder_dropped: 3,
             robot_lost: Some("the simulated robot stopped".into()),
-            ..Status::default()
+            ..HudStatus::default()
         };
         let l = lines(Some(&t), &status);
         let get = |label| l.iter().find(|x| x.label == label).cloned();
@@ -200,10 +204,10 @@ mod tests {
             get("delay").map(|x| x.value),
             Some("up 251 ms · down measuring".into())
         );
-        assert_eq!(get("link").map(|x| x.level), Some(Level::Notice));
-        assert_eq!(get("recording").map(|x| x.level), Some(Level::Alarm));
-        assert_eq!(get("machine").map(|x| x.level), Some(Level::Alarm));
-        assert_eq!(lines(None, &Status::default()).len(), 1);
+        assert_eq!(get("link").map(|x| x.level), Some(LineLevel::Notice));
+        assert_eq!(get("recording").map(|x| x.level), Some(LineLevel::Alarm));
+        assert_eq!(get("machine").map(|x| x.level), Some(LineLevel::Alarm));
+        assert_eq!(lines(None, &HudStatus::default()).len(), 1);
         assert!(get("prediction").is_none(), "nothing to say yet");
     }
 
@@ -213,9 +217,9 @@ mod tests {
             uncertainty_mm: Some(4.26),
             ..TickRecord::default()
         };
-        let status = Status {
+        let status = HudStatus {
             prediction_error_mm: Some(3.9),
-            ..Status::default()
+            ..HudStatus::default()
         };
         let l = lines(Some(&t), &status);
         let p = l.iter().find(|x| x.label == "prediction").unwrap();

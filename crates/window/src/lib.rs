@@ -19,14 +19,11 @@ pub mod timeline;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::SyncSender;
 
-use control::operator::OperatorInput;
 use control::records::DisplayHandoff;
 use control::safety::SafetyConfig;
 use kinematics::Robot;
 use render::CameraName;
-use wire::MonotonicClock;
 
 pub use keyboard::KeyboardMapping;
 pub use station::Offscreen;
@@ -163,12 +160,11 @@ pub enum Source {
     Replay(timeline::Timeline),
 }
 
-/// Where the window's E-STOP and keyboard input go: the daemon's input queue, timestamped on
-/// its clock.
+/// Where the window's E-STOP and keyboard input go (the daemon's input queue), and what the
+/// window offers of the input.
 #[derive(Clone, Debug)]
-pub struct InputSink {
-    pub tx: SyncSender<(u64, OperatorInput)>,
-    pub clock: MonotonicClock,
+pub struct WindowInput {
+    pub queue: control::operator::InputQueue,
     /// Drive the machine from the keyboard (`input.kind = "keyboard"`).
     pub keyboard: Option<KeyboardMapping>,
     /// The sticks' pattern, where the input has sticks: shown, and changed from the panel.
@@ -176,7 +172,7 @@ pub struct InputSink {
 }
 
 #[derive(Debug, Default)]
-struct Shared {
+struct WindowShared {
     /// The daemon asks the window to close.
     stop: AtomicBool,
     /// The operator closed the window.
@@ -196,7 +192,7 @@ pub struct Recent {
 /// The running window.
 #[derive(Debug)]
 pub struct Window {
-    shared: Arc<Shared>,
+    shared: Arc<WindowShared>,
     proxy: winit::event_loop::EventLoopProxy<app::Wake>,
     thread: std::thread::JoinHandle<Result<DisplaySummary, WindowError>>,
 }
@@ -207,9 +203,9 @@ pub fn start(
     robot: Robot,
     options: WindowOptions,
     source: Source,
-    input: Option<InputSink>,
+    input: Option<WindowInput>,
 ) -> Result<Window, WindowError> {
-    let shared = Arc::new(Shared::default());
+    let shared = Arc::new(WindowShared::default());
     let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
     let thread = {
         let shared = shared.clone();

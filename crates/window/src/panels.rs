@@ -7,7 +7,7 @@ use render::CameraName;
 
 use control::pattern::{PatternSwitch, StickPattern};
 
-use crate::hud::{Level, Line};
+use crate::hud::{Line, LineLevel};
 use crate::scene::Toggles;
 use crate::timeline::{SPEEDS, Timeline};
 
@@ -33,11 +33,11 @@ pub struct Panels<'a> {
     pub pattern: Option<&'a PatternSwitch>,
 }
 
-fn colour(level: Level) -> Color32 {
+fn colour(level: LineLevel) -> Color32 {
     match level {
-        Level::Ok => Color32::from_rgb(225, 235, 240),
-        Level::Notice => Color32::from_rgb(255, 205, 90),
-        Level::Alarm => Color32::from_rgb(255, 95, 80),
+        LineLevel::Ok => Color32::from_rgb(225, 235, 240),
+        LineLevel::Notice => Color32::from_rgb(255, 205, 90),
+        LineLevel::Alarm => Color32::from_rgb(255, 95, 80),
     }
 }
 
@@ -72,7 +72,7 @@ fn hud(ctx: &egui::Context, lines: &[Line], fps: f64) {
                     );
                     ui.label(
                         RichText::new(format!("{fps:.0} fps"))
-                            .color(colour(Level::Ok))
+                            .color(colour(LineLevel::Ok))
                             .monospace(),
                     );
                     ui.end_row();
@@ -206,17 +206,17 @@ fn sticks(ui: &mut egui::Ui, switch: &PatternSwitch) {
                 "{} on the deadman's release",
                 switch.requested().name()
             ))
-            .color(colour(Level::Notice)),
+            .color(colour(LineLevel::Notice)),
         );
     }
     let Some(layout) = active.layout() else {
-        ui.label(RichText::new("custom mapping").color(colour(Level::Ok)));
+        ui.label(RichText::new("custom mapping").color(colour(LineLevel::Ok)));
         return;
     };
     let [lx, ly, rx, ry] = layout.words();
     let (rect, _) = ui.allocate_exact_size(Vec2::new(180.0, 70.0), egui::Sense::hover());
     let painter = ui.painter_at(rect);
-    let text = colour(Level::Ok);
+    let text = colour(LineLevel::Ok);
     let font = egui::FontId::proportional(11.0);
     for (k, (vertical, horizontal)) in [(ly, lx), (ry, rx)].into_iter().enumerate() {
         let centre = rect.left_center() + Vec2::new(45.0 + 90.0 * k as f32, 5.0);

@@ -67,8 +67,8 @@ pub struct Station {
 #[derive(Debug)]
 pub struct Frame<'a> {
     pub items: &'a [Item],
-    pub main_view: render::camera::View,
-    pub close_view: render::camera::View,
+    pub main_view: render::camera::CameraView,
+    pub close_view: render::camera::CameraView,
     pub draw_close_up: bool,
 }
 
@@ -226,7 +226,7 @@ pub fn camera_view(
     name: CameraName,
     pan: Vector3<f64>,
     tick: Option<&TickRecord>,
-) -> render::camera::View {
+) -> render::camera::CameraView {
     let q = tick.and_then(|t| t.virtual_q.or(t.predicted_q).or(t.real_q));
     let gripper: Point3<f64> = q.map_or(Point3::new(0.9, 0.3, 0.0), |q| {
         robot
@@ -331,7 +331,7 @@ impl Offscreen {
     }
 
     /// Draws one frame of `tick` with `status` in the HUD, and waits for it to finish.
-    pub fn draw(&mut self, tick: &TickRecord, status: &hud::Status) -> Result<(), WindowError> {
+    pub fn draw(&mut self, tick: &TickRecord, status: &hud::HudStatus) -> Result<(), WindowError> {
         let frame = build_frame(
             &self.robot,
             Some(tick),

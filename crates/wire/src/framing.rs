@@ -192,7 +192,7 @@ pub fn decode_frame_with(
 
 /// Streaming decoder with a fixed buffer: feed it bytes, take messages out.
 #[derive(Debug)]
-pub struct Decoder {
+pub struct FrameDecoder {
     buf: [u8; MAX_ENCODED],
     len: usize,
     overflowed: bool,
@@ -200,7 +200,7 @@ pub struct Decoder {
     opener: Option<Opener>,
 }
 
-impl Default for Decoder {
+impl Default for FrameDecoder {
     fn default() -> Self {
         Self {
             buf: [0; MAX_ENCODED],
@@ -212,7 +212,7 @@ impl Default for Decoder {
     }
 }
 
-impl Decoder {
+impl FrameDecoder {
     /// A decoder that takes only the frames this opener verifies.
     pub fn authenticated(opener: Opener) -> Self {
         Self {
@@ -272,7 +272,7 @@ impl Decoder {
 #[derive(Debug, Default)]
 pub struct Framing {
     sealer: Option<Sealer>,
-    pub decoder: Decoder,
+    pub decoder: FrameDecoder,
 }
 
 impl Framing {
@@ -285,7 +285,7 @@ impl Framing {
     pub fn authenticated(auth: LinkAuth) -> Self {
         Self {
             sealer: Some(auth.sealer),
-            decoder: Decoder::authenticated(auth.opener),
+            decoder: FrameDecoder::authenticated(auth.opener),
         }
     }
 
@@ -366,7 +366,7 @@ mod tests {
         fn round_trip(m in arb_message()) {
             let bytes = encoded(&m);
             prop_assert_eq!(bytes.iter().filter(|&&b| b == 0).count(), 1);
-            let mut d = Decoder::default();
+            let mut d = FrameDecoder::default();
             let mut got = Vec::new();
             d.feed(&bytes, |x| got.push(x));
             prop_assert_eq!(got, vec![m]);
@@ -374,7 +374,7 @@ mod tests {
 
         #[test]
         fn random_bytes_never_panic_and_are_counted(bytes in proptest::collection::vec(any::<u8>(), 0..2000)) {
-            let mut d = Decoder::default();
+            let mut d = FrameDecoder::default();
             let mut n = 0;
             d.feed(&bytes, |_| n += 1);
             let s = d.stats();
@@ -395,7 +395,7 @@ mod tests {
                 stream.push(0);
                 stream.extend(encoded(m));
             }
-            let mut d = Decoder::default();
+            let mut d = FrameDecoder::default();
             let mut got = Vec::new();
             d.feed(&stream, |x| got.push(x));
             // Garbage may itself decode only if it carries a valid CRC: vanishingly unlikely,
@@ -410,7 +410,7 @@ mod tests {
     #[test]
     fn each_error_kind_is_counted() {
         let good = encoded(&Message::Heartbeat(Heartbeat { seq: 7, time_us: 9 }));
-        let mut d = Decoder::default();
+        let mut d = FrameDecoder::default();
         // Corrupt one byte: CRC (or COBS) error.
         let mut bad = good.clone();
         bad[3] ^= 0x5a;
@@ -520,7 +520,7 @@ mod tests {
             );
             assert_eq!(daemon.decoder.stats().auth_failures, 1);
             // A keyed frame at a plain end is a version error, not a message.
-            let mut plain = Decoder::default();
+            let mut plain = FrameDecoder::default();
             assert_eq!(
                 plain.decode(&fresh[..fresh.len() - 1]),
                 Err(FrameError::Message(DecodeError::Version(2)))
@@ -559,7 +559,7 @@ mod tests {
                 doc.contains(&encoded),
                 "docs/protocol.md lacks the encoding {encoded}"
             );
-            let mut rx = Decoder::authenticated(Opener::new(&key, Direction::Uplink).unwrap());
+            let mut rx = FrameDecoder::authenticated(Opener::new(&key, Direction::Uplink).unwrap());
             assert_eq!(rx.decode(&out[..n - 1]), Ok(hb));
         }
     }

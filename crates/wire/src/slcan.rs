@@ -91,14 +91,14 @@ fn parse(line: &[u8]) -> Option<Event> {
 
 /// Streaming slcan decoder with a fixed line buffer.
 #[derive(Debug, Default)]
-pub struct Decoder {
+pub struct SlcanDecoder {
     line: [u8; MAX_LINE],
     len: usize,
     overflowed: bool,
     stats: SlcanStats,
 }
 
-impl Decoder {
+impl SlcanDecoder {
     pub fn stats(&self) -> SlcanStats {
         self.stats
     }
@@ -161,7 +161,7 @@ mod tests {
 
     #[test]
     fn frames_and_commands_parse() {
-        let mut d = Decoder::default();
+        let mut d = SlcanDecoder::default();
         let mut events = Vec::new();
         for &b in b"S6\rO\rt1A13112233\r\rjunk\r\x07" {
             events.extend(d.push(b));
@@ -185,14 +185,14 @@ mod tests {
             let f = CanFrame::new(id, &data);
             let mut line = [0u8; MAX_LINE];
             let n = encode_frame(&f, &mut line);
-            let mut d = Decoder::default();
+            let mut d = SlcanDecoder::default();
             let got: Vec<_> = line[..n].iter().filter_map(|&b| d.push(b)).collect();
             prop_assert_eq!(got, vec![Event::Frame(f)]);
         }
 
         #[test]
         fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..2000)) {
-            let mut d = Decoder::default();
+            let mut d = SlcanDecoder::default();
             for b in bytes {
                 let _ = d.push(b);
             }

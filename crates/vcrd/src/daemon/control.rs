@@ -14,7 +14,7 @@ use wire::protocol::{EStop, Message, Telemetry};
 use wire::{Clock as _, MonotonicClock};
 
 use super::link::{CommandQueue, Queued};
-use super::status::Status;
+use super::status::ControlStatus;
 
 /// The control loop's rates.
 #[derive(Clone, Copy, Debug)]
@@ -133,7 +133,7 @@ pub fn control_loop(
     telemetry: Receiver<(u64, Telemetry)>,
     inputs: Receiver<(u64, OperatorInput)>,
     commands: CommandQueue,
-    status: SyncSender<Status>,
+    status: SyncSender<ControlStatus>,
     quit: Arc<AtomicBool>,
     record: &RecordSender,
     display: &Display,
@@ -314,7 +314,7 @@ pub fn control_loop(
                 estimates,
                 uncertainty_mm,
             });
-            let _ = status.try_send(Status {
+            let _ = status.try_send(ControlStatus {
                 t_us: now,
                 ticks,
                 late_p99_us: p99,

@@ -3,15 +3,14 @@
 //! that hands what it reads to the control thread through a bounded queue.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::SyncSender;
 use std::time::Duration;
 
 #[cfg(feature = "gamepad")]
 use control::operator::Mode;
-use control::operator::{OperatorInput, Script, demo};
+use control::operator::{InputQueue, OperatorInput, Script, demo};
 use control::records::{Marker, Record, RecordSender};
 use control::scenario::{Act, ScenarioOperator};
-use wire::{Clock as _, MonotonicClock};
+use wire::Clock as _;
 
 use super::control::Display;
 use super::warn as say_line;
@@ -291,17 +290,17 @@ impl<S: InputSource> InputSource for Rearming<S> {
 /// Polls `source` until the daemon quits or the source finishes; sets `finished` then.
 pub fn input_loop(
     mut source: Box<dyn InputSource>,
-    clock: MonotonicClock,
-    inputs: &SyncSender<(u64, OperatorInput)>,
+    inputs: &InputQueue,
     quit: &AtomicBool,
     finished: &AtomicBool,
 ) {
+    let clock = inputs.clock();
     let start = clock.now_us();
     while !quit.load(Ordering::SeqCst) {
         let now = clock.now_us();
         match source.poll(now, (now - start) as f64 * 1e-6) {
             Poll::Input(i) => {
-                let _ = inputs.try_send((now, i));
+                let _ = inputs.send_at(now, i);
             }
             Poll::Nothing => {}
             Poll::Finished => {

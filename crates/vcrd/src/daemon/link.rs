@@ -130,12 +130,12 @@ impl Doorbell {
 
 /// What the link thread and the control thread share: the link's state behind a lock that
 /// the control thread only ever tries, and the doorbell.
-pub struct Shared {
+pub struct LinkShared {
     link: Mutex<Link>,
     doorbell: Doorbell,
 }
 
-impl Shared {
+impl LinkShared {
     fn lock(&self) -> std::sync::MutexGuard<'_, Link> {
         self.link
             .lock()
@@ -150,7 +150,7 @@ impl Shared {
 /// the commands leave in the order they were given.
 pub struct CommandQueue {
     tx: SyncSender<Queued>,
-    shared: Arc<Shared>,
+    shared: Arc<LinkShared>,
 }
 
 impl std::fmt::Debug for CommandQueue {
@@ -254,7 +254,7 @@ pub fn link(
     transport: Box<dyn Transport>,
     ends: Ends,
     capacity: usize,
-) -> (CommandQueue, Arc<Shared>) {
+) -> (CommandQueue, Arc<LinkShared>) {
     let (tx, commands) = std::sync::mpsc::sync_channel(capacity);
     let Ends {
         reopen,
@@ -287,7 +287,7 @@ pub fn link(
         last_send_us: None,
         heartbeat_seq: 0,
     };
-    let shared = Arc::new(Shared {
+    let shared = Arc::new(LinkShared {
         link: Mutex::new(link),
         doorbell: Doorbell::new(),
     });
@@ -476,7 +476,7 @@ fn print_notes(notes: Vec<String>) {
 /// Runs until the control thread has finished (its hold commands included) and hung up;
 /// returns the commands sent and the link's counters. It holds the link's lock only while it
 /// works, never while it sleeps, so that the control thread's direct sends find it free.
-pub fn link_loop(shared: &Shared) -> (u64, wire::LinkStats) {
+pub fn link_loop(shared: &LinkShared) -> (u64, wire::LinkStats) {
     let clock = shared.lock().clock;
     let mut next_stats_us = clock.now_us() + 1_000_000;
     let mut readiness = shared.lock().readiness();
@@ -583,7 +583,7 @@ mod tests {
         }
     }
 
-    fn link_over(without_waiting: bool) -> (CommandQueue, Arc<Shared>, Arc<Mutex<Vec<u32>>>) {
+    fn link_over(without_waiting: bool) -> (CommandQueue, Arc<LinkShared>, Arc<Mutex<Vec<u32>>>) {
         link_to(Kept {
             sent: Arc::new(Mutex::new(Vec::new())),
             without_waiting,
@@ -591,7 +591,7 @@ mod tests {
         })
     }
 
-    fn link_to(kept: Kept) -> (CommandQueue, Arc<Shared>, Arc<Mutex<Vec<u32>>>) {
+    fn link_to(kept: Kept) -> (CommandQueue, Arc<LinkShared>, Arc<Mutex<Vec<u32>>>) {
         let sent = kept.sent.clone();
         let (telemetry, _) = std::sync::mpsc::sync_channel(1);
         let (queue, shared) = link(

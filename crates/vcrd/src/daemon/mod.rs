@@ -17,8 +17,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use ::control::ControlCore;
-use ::control::operator::{OperatorInput, Script};
-use ::control::records::{Level, Record, RecordSender};
+use ::control::operator::{InputQueue, OperatorInput, Script};
+use ::control::records::{LogLevel, Record, RecordSender};
 use ::control::scenario::{Scenario, ScenarioOperator};
 use ::control::stats::{Samples, percentiles, rms};
 use anyhow::Context as _;
@@ -33,7 +33,7 @@ use self::control::{Display, Rates, Shown};
 use self::input::InputSource;
 use self::outputs::Outputs;
 use self::sim::{SimThread, TruthTail};
-use self::status::{MetricsFeed, OutputCounters, Status, status_line};
+use self::status::{ControlStatus, MetricsFeed, OutputCounters, status_line};
 use crate::config::{Config, DEFAULT_CONFIG, InputKind, TransportKind};
 
 /// The predictor at the end of a run.
@@ -184,7 +184,8 @@ pub fn run_config(mut config: Config, options: RunOptions) -> anyhow::Result<Run
     let scene = load_scene(&config, &robot)?;
     let clock = MonotonicClock::new();
     let (input_tx, input_rx) = sync_channel::<(u64, OperatorInput)>(64);
-    let outputs = Outputs::start(&config, &robot, &input_tx, clock)?;
+    let inputs = InputQueue::new(input_tx, clock);
+    let outputs = Outputs::start(&config, &robot, &inputs)?;
     let handoff = ::control::records::DisplayHandoff::default();
     let hud_status = window::hud::StatusSlot::default();
     let window = open_window(
@@ -194,9 +195,8 @@ pub fn run_config(mut config: Config, options: RunOptions) -> anyhow::Result<Run
             handoff: handoff.clone(),
             status: hud_status.clone(),
         },
-        window::InputSink {
-            tx: input_tx.clone(),
-            clock,
+        window::WindowInput {
+            queue: inputs.clone(),
             keyboard: (config.input.kind == InputKind::Keyboard)
                 .then(|| config.input.keyboard.clone()),
             pattern,
@@ -233,7 +233,7 @@ pub fn run_config(mut config: Config, options: RunOptions) -> anyhow::Result<Run
     }
 
     let (tel_tx, tel_rx) = sync_channel::<(u64, Telemetry)>(256);
-    let (status_tx, status_rx) = sync_channel::<Status>(8);
+    let (status_tx, status_rx) = sync_channel::<ControlStatus>(8);
     let quit = Arc::new(AtomicBool::new(false));
     let wire_latency = Arc::new(Mutex::new(Samples::new(1 << 17)));
     let telemetry_count = Arc::new(AtomicU64::new(0));
@@ -266,9 +266,9 @@ pub fn run_config(mut config: Config, options: RunOptions) -> anyhow::Result<Run
         std::thread::Builder::new()
             .name("vcr-input".into())
             .spawn(move || match source {
-                Some(source) => input::input_loop(source, clock, &input_tx, &quit, &done),
+                Some(source) => input::input_loop(source, &inputs, &quit, &done),
                 // The live server's panels send the input; this thread has nothing to read.
-                None => drop(input_tx),
+                None => drop(inputs),
             })?
     };
     let nominal_up = (config.predictor.nominal_one_way_delay_ms * 1000.0) as u64;
@@ -438,7 +438,7 @@ fn open_window(
     config: &Config,
     robot: &Robot,
     source: window::Source,
-    input: window::InputSink,
+    input: window::WindowInput,
     screenshot: Option<std::path::PathBuf>,
 ) -> anyhow::Result<Option<window::Window>> {
     if !config.window.enabled {
@@ -587,7 +587,7 @@ fn input_source(
 /// The main thread while the daemon runs: prints and records each status line, scores the
 /// prediction against the simulator's truth, and returns those errors (mm) once `stop` says.
 fn watch(
-    status_rx: &Receiver<Status>,
+    status_rx: &Receiver<ControlStatus>,
     mut sim: Option<&mut (SimThread, TruthTail)>,
     record: &RecordSender,
     clock: MonotonicClock,
@@ -613,7 +613,7 @@ fn watch(
             warn(&line);
             record.send(Record::Log {
                 t_us: clock.now_us(),
-                level: Level::Error,
+                level: LogLevel::Error,
                 text: line,
             });
             robot_lost = Some(format!("the simulated robot stopped: {why}"));
@@ -659,7 +659,7 @@ fn watch(
             }
             record.send(Record::Log {
                 t_us: s.t_us,
-                level: Level::Info,
+                level: LogLevel::Info,
                 text: line,
             });
             statuses += 1;
@@ -669,7 +669,7 @@ fn watch(
             if let Some(h) = &hud
                 && let Ok(mut slot) = h.slot.lock()
             {
-                *slot = window::hud::Status {
+                *slot = window::hud::HudStatus {
                     late_p99_us: s.late_p99_us,
                     late_max_us: s.late_max_us,
                     telemetry: s.telemetry,
@@ -711,7 +711,7 @@ fn start_metrics(
     if !config.metrics.enabled {
         return Ok(None);
     }
-    let shared = metrics::Shared::default();
+    let shared = metrics::SnapshotSlot::default();
     let server = metrics::MetricsServer::start(&config.metrics, shared.clone())?;
     tracing::info!(addr = %server.addr(), "metrics on http://{}/metrics", server.addr());
     Ok(Some((server, MetricsFeed::new(shared, link.clone()))))
@@ -726,7 +726,7 @@ fn output_counters(record: &RecordSender, outputs: &Outputs) -> OutputCounters {
 }
 
 /// The status line as a log event, with the fields the site's tools filter on.
-fn log_status(s: &Status, line: &str) {
+fn log_status(s: &ControlStatus, line: &str) {
     let reasons: Vec<&str> = ::control::safety::reason::names(s.reasons).collect();
     tracing::info!(
         target: "vcrd::status",
@@ -749,7 +749,7 @@ struct Watched {
     /// Why the machine was lost, if it was.
     robot_lost: Option<String>,
     /// The last status the control thread sent.
-    last: Option<Status>,
+    last: Option<ControlStatus>,
 }
 
 /// RMS, p99 and max of the prediction errors, when there are any.

@@ -4,13 +4,11 @@
 
 use std::io::Write as _;
 use std::path::PathBuf;
-use std::sync::mpsc::SyncSender;
 use std::sync::{Arc, Mutex};
 
-use control::operator::OperatorInput;
+use control::operator::InputQueue;
 use control::records::{Latest, RecordSender};
 use kinematics::Robot;
-use wire::MonotonicClock;
 
 use crate::config::{Config, InputKind};
 
@@ -19,7 +17,7 @@ use crate::config::{Config, InputKind};
 pub struct Outputs {
     live: Option<live::LiveServer>,
     recorder: Option<record::Recorder>,
-    view: Option<live::view::View>,
+    view: Option<live::view::LiveView>,
     ros2: Option<ros2::Ros2Node>,
     /// Where the run records, if it does.
     recording_path: Option<PathBuf>,
@@ -37,12 +35,7 @@ pub struct Finished {
 impl Outputs {
     /// Starts what the configuration enables. With Foxglove as the operator input, the live
     /// server's panels send to `inputs`.
-    pub fn start(
-        config: &Config,
-        robot: &Robot,
-        inputs: &SyncSender<(u64, OperatorInput)>,
-        clock: MonotonicClock,
-    ) -> anyhow::Result<Self> {
+    pub fn start(config: &Config, robot: &Robot, inputs: &InputQueue) -> anyhow::Result<Self> {
         // The recorder first, so that the live server starts once every channel exists (a
         // client connecting while channels are still being added can be advertised one it
         // cannot subscribe to). A live configuration that cannot work was refused before
@@ -55,8 +48,7 @@ impl Outputs {
             (None, None)
         };
         let live = if let (true, Some(r)) = (config.live.enabled, &recorder) {
-            let teleop =
-                (config.input.kind == InputKind::Foxglove).then(|| (inputs.clone(), clock));
+            let teleop = (config.input.kind == InputKind::Foxglove).then(|| inputs.clone());
             let l = live::LiveServer::start_on(&config.live, teleop, r.context().clone())?;
             let scheme = if config.live.tls_cert.is_empty() {
                 "ws"
@@ -74,7 +66,7 @@ impl Outputs {
             None
         };
         let view = match &recorder {
-            Some(r) if config.live.image_hz > 0.0 => Some(live::view::View::start(
+            Some(r) if config.live.image_hz > 0.0 => Some(live::view::LiveView::start(
                 robot.clone(),
                 config.live.image_hz,
                 latest,
@@ -83,7 +75,7 @@ impl Outputs {
             _ => None,
         };
         let ros2 = if config.ros2.enabled {
-            Some(start_ros2(config, robot, inputs, clock, recorder.as_ref())?)
+            Some(start_ros2(config, robot, inputs, recorder.as_ref())?)
         } else {
             None
         };
@@ -143,15 +135,14 @@ impl Outputs {
 fn start_ros2(
     config: &Config,
     robot: &Robot,
-    inputs: &SyncSender<(u64, OperatorInput)>,
-    clock: MonotonicClock,
+    inputs: &InputQueue,
     recorder: Option<&record::Recorder>,
 ) -> anyhow::Result<ros2::Ros2Node> {
     use wire::Clock as _;
+    let clock = inputs.clock();
     // The e-stop topic is read whatever the input; Twist and Joy drive only as the input.
-    let sink = ros2::node::InputSink {
-        tx: inputs.clone(),
-        clock,
+    let sink = ros2::node::RosInput {
+        queue: inputs.clone(),
         drive: config.input.kind == InputKind::Ros2,
     };
     let epoch_ns = record::unix_now_ns().saturating_sub(clock.now_us() * 1000);

@@ -10,12 +10,12 @@ use std::thread::JoinHandle;
 
 use anyhow::Context as _;
 use kinematics::Robot;
-use robot_sim::process::{Options, SimError, Truth, TruthSink};
+use robot_sim::process::{SimError, SimOptions, Truth, TruthSink};
 use transport::{LinkAddress, UdpTransport};
 use wire::Transport;
 use wire::auth::{Direction, Key};
 
-use super::status::Status;
+use super::status::ControlStatus;
 use crate::config::Config;
 
 /// How many ground-truth samples may wait for the main thread (a few seconds' worth).
@@ -37,7 +37,7 @@ impl SimThread {
         key: Key,
     ) -> anyhow::Result<(Self, Receiver<Truth>)> {
         let (truth_tx, truth_rx) = sync_channel(TRUTH_QUEUE);
-        let options = Options {
+        let options = SimOptions {
             link: LinkAddress::Udp {
                 bind: "127.0.0.1:0".into(),
                 peer: Some(std::net::SocketAddr::from(([127, 0, 0, 1], daemon_port))),
@@ -144,7 +144,7 @@ impl TruthTail {
     }
     /// Fingertip error (mm) of a status snapshot's prediction against the truth at the same
     /// instant (robot time = daemon time + clock offset).
-    pub fn error_mm(&mut self, s: &Status) -> Option<f64> {
+    pub fn error_mm(&mut self, s: &ControlStatus) -> Option<f64> {
         self.read_new(|_| {});
         let at = (s.t_us as f64 + s.offset_us?) as u64;
         let tip = s.predicted_tip?;

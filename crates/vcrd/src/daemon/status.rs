@@ -3,7 +3,7 @@
 
 /// A snapshot the control thread hands to the main thread once per status interval.
 #[derive(Clone, Copy, Debug, Default)]
-pub struct Status {
+pub struct ControlStatus {
     pub t_us: u64,
     pub ticks: u64,
     pub late_p99_us: f64,
@@ -32,7 +32,7 @@ pub struct Status {
 }
 
 /// The identification's factors, in one short field: flow gain and lag per axis.
-fn identified(s: &Status) -> String {
+fn identified(s: &ControlStatus) -> String {
     if !s.adaptive {
         return "nominal model".into();
     }
@@ -51,7 +51,7 @@ fn identified(s: &Status) -> String {
     )
 }
 
-pub fn status_line(s: &Status, err_mm: Option<f64>) -> String {
+pub fn status_line(s: &ControlStatus, err_mm: Option<f64>) -> String {
     let ms = |v: Option<f64>| v.map_or("  ?".to_owned(), |v| format!("{v:3.0}"));
     let safety = control::safety::status_text(s.reasons, s.estop, s.link_alarm);
     format!(
@@ -78,7 +78,7 @@ pub fn status_line(s: &Status, err_mm: Option<f64>) -> String {
 /// report and the link's and outputs' counters.
 #[derive(Debug)]
 pub struct MetricsFeed {
-    shared: metrics::Shared,
+    shared: metrics::SnapshotSlot,
     /// The run's tick lateness so far, in seconds.
     lateness_s: metrics::Histogram,
     link: super::link::LatestStats,
@@ -93,7 +93,7 @@ pub struct OutputCounters {
 }
 
 impl MetricsFeed {
-    pub fn new(shared: metrics::Shared, link: super::link::LatestStats) -> Self {
+    pub fn new(shared: metrics::SnapshotSlot, link: super::link::LatestStats) -> Self {
         let bounds = control::stats::LATENESS_BOUNDS_US
             .iter()
             .map(|b| b / 1e6)
@@ -119,7 +119,7 @@ impl MetricsFeed {
     }
 
     /// A status report from the control loop; `ready` as the service manager was told.
-    pub fn on_status(&mut self, s: &Status, outputs: OutputCounters, ready: bool) {
+    pub fn on_status(&mut self, s: &ControlStatus, outputs: OutputCounters, ready: bool) {
         for (total, n) in self.lateness_s.counts.iter_mut().zip(s.late_counts) {
             *total += u64::from(n);
         }
