@@ -277,7 +277,7 @@ fn golden_window_frame() {
         ..Default::default()
     };
     tick.clearances.gripper_surface_m = 0.03;
-    tick.decision.reasons = control::safety::reason::ESTOP | control::safety::reason::DEADMAN;
+    tick.decision.reasons = control::safety::Reasons::ESTOP | control::safety::Reasons::DEADMAN;
     let status = window::hud::HudStatus {
         late_p99_us: 140.0,
         late_max_us: 900.0,

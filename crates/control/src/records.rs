@@ -102,7 +102,7 @@ pub enum Record {
     /// The safety state changed (a rule started or stopped limiting, e-stop, link alarm).
     Safety {
         t_us: u64,
-        reasons: u32,
+        reasons: crate::safety::Reasons,
         estop_latched: bool,
         link_alarm: bool,
     },
@@ -344,7 +344,7 @@ pub type Latest = Arc<Mutex<Option<TickRecord>>>;
 /// The control thread's handoff to a display: the newest tick, and the oldest operator input
 /// sample that no frame has shown yet (for input-to-photon). The control thread only ever
 /// tries the lock, so a display holding it costs a tick nothing but one skipped update. The
-/// display stamps each frame it presents, which safety watches (`reason::DISPLAY`).
+/// display stamps each frame it presents, which safety watches (`Reasons::DISPLAY`).
 #[derive(Clone, Debug, Default)]
 pub struct DisplayHandoff {
     slot: Arc<Mutex<HandoffSlot>>,

@@ -100,105 +100,119 @@ impl SafetyConfig {
     }
 }
 
-/// Why motion was limited this tick (bit flags, for status and recording).
-pub mod reason {
-    pub const ESTOP: u32 = 1 << 0;
-    pub const LINK: u32 = 1 << 1;
-    pub const STALE_INPUT: u32 = 1 << 2;
-    pub const DEADMAN: u32 = 1 << 3;
-    pub const SOFT_LIMIT: u32 = 1 << 4;
-    pub const SPEED: u32 = 1 << 5;
-    pub const ACCEL: u32 = 1 << 6;
-    pub const COLLISION: u32 = 1 << 7;
-    pub const BAD_INPUT: u32 = 1 << 8;
-    pub const NOT_ANCHORED: u32 = 1 << 9;
-    /// The deadman was held through a stop (a link outage, stale input, an e-stop, a
-    /// telemetry fault, the start): motion resumes only after it is released and pressed
-    /// again, so that a gap never ends in a surge of motion.
-    pub const REARM: u32 = 1 << 10;
-    /// The telemetry froze, ran backwards or jumped: not taken as the machine's state.
-    pub const TELEMETRY: u32 = 1 << 11;
-    /// The operator's display has not presented a frame within its timeout: the operator
-    /// cannot see what the machine does.
-    pub const DISPLAY: u32 = 1 << 12;
+bitflags::bitflags! {
+    /// Why motion was limited this tick: several at once, recorded as their bits
+    /// ([`Reasons::bits`]) and named by [`Reasons::NAMES`].
+    #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+    pub struct Reasons: u32 {
+        const ESTOP = 1 << 0;
+        const LINK = 1 << 1;
+        const STALE_INPUT = 1 << 2;
+        const DEADMAN = 1 << 3;
+        const SOFT_LIMIT = 1 << 4;
+        const SPEED = 1 << 5;
+        const ACCEL = 1 << 6;
+        const COLLISION = 1 << 7;
+        const BAD_INPUT = 1 << 8;
+        const NOT_ANCHORED = 1 << 9;
+        /// The deadman was held through a stop (a link outage, stale input, an e-stop, a
+        /// telemetry fault, the start): motion resumes only after it is released and pressed
+        /// again, so that a gap never ends in a surge of motion.
+        const REARM = 1 << 10;
+        /// The telemetry froze, ran backwards or jumped: not taken as the machine's state.
+        const TELEMETRY = 1 << 11;
+        /// The operator's display has not presented a frame within its timeout: the operator
+        /// cannot see what the machine does.
+        const DISPLAY = 1 << 12;
+    }
+}
 
+impl Reasons {
     /// Stops the status line says hold the machine (rather than limiting its motion), where no
     /// e-stop, link alarm or re-arm is the news.
-    pub const HOLDS: u32 = TELEMETRY | DISPLAY;
+    pub const HOLDS: Self = Self::TELEMETRY.union(Self::DISPLAY);
 
     /// Stops after which the deadman must be released before motion resumes.
-    pub const NEEDS_REARM: u32 = ESTOP | LINK | STALE_INPUT | NOT_ANCHORED | TELEMETRY | DISPLAY;
+    pub const NEEDS_REARM: Self = Self::ESTOP
+        .union(Self::LINK)
+        .union(Self::STALE_INPUT)
+        .union(Self::NOT_ANCHORED)
+        .union(Self::TELEMETRY)
+        .union(Self::DISPLAY);
 
     /// Every reason with its name, in the order they are reported.
-    pub const NAMES: [(u32, &str); 13] = [
-        (ESTOP, "estop"),
-        (LINK, "link"),
-        (STALE_INPUT, "stale_input"),
-        (DEADMAN, "deadman"),
-        (SOFT_LIMIT, "soft_limit"),
-        (SPEED, "speed"),
-        (ACCEL, "accel"),
-        (COLLISION, "collision"),
-        (BAD_INPUT, "bad_input"),
-        (NOT_ANCHORED, "not_anchored"),
-        (REARM, "rearm"),
-        (TELEMETRY, "telemetry"),
-        (DISPLAY, "display"),
+    pub const NAMES: [(Self, &'static str); 13] = [
+        (Self::ESTOP, "estop"),
+        (Self::LINK, "link"),
+        (Self::STALE_INPUT, "stale_input"),
+        (Self::DEADMAN, "deadman"),
+        (Self::SOFT_LIMIT, "soft_limit"),
+        (Self::SPEED, "speed"),
+        (Self::ACCEL, "accel"),
+        (Self::COLLISION, "collision"),
+        (Self::BAD_INPUT, "bad_input"),
+        (Self::NOT_ANCHORED, "not_anchored"),
+        (Self::REARM, "rearm"),
+        (Self::TELEMETRY, "telemetry"),
+        (Self::DISPLAY, "display"),
     ];
 
-    /// The names of the reasons set in `bits`.
-    pub fn names(bits: u32) -> impl Iterator<Item = &'static str> {
-        set_in(&NAMES, bits)
+    /// Each reason as the operator's display says it, in the order of [`Reasons::NAMES`].
+    pub const WORDS: [(Self, &'static str); 13] = [
+        (Self::ESTOP, "e-stop latched"),
+        (Self::LINK, "link to the machine lost"),
+        (Self::STALE_INPUT, "operator input silent"),
+        (Self::DEADMAN, "deadman released"),
+        (Self::SOFT_LIMIT, "slowing at a joint limit"),
+        (Self::SPEED, "speed limited"),
+        (Self::ACCEL, "acceleration limited"),
+        (Self::COLLISION, "collision guard slowing or stopping"),
+        (Self::BAD_INPUT, "corrupt input refused"),
+        (Self::NOT_ANCHORED, "no telemetry yet: machine pose unknown"),
+        (Self::REARM, "release the deadman and press it again"),
+        (
+            Self::TELEMETRY,
+            "telemetry fault (frozen, backwards or jumping)",
+        ),
+        (Self::DISPLAY, "operator's display frozen"),
+    ];
+
+    /// The names of the reasons set, in the order of [`Reasons::NAMES`].
+    pub fn names(self) -> impl Iterator<Item = &'static str> {
+        Self::set_in(&Self::NAMES, self)
     }
 
-    /// The entries of `table` whose bit is set in `bits`, in the table's order.
+    /// The reasons set, in words.
+    pub fn words(self) -> impl Iterator<Item = &'static str> {
+        Self::set_in(&Self::WORDS, self)
+    }
+
+    /// The entries of `table` set in `set`, in the table's order.
     fn set_in(
-        table: &'static [(u32, &'static str)],
-        bits: u32,
+        table: &'static [(Self, &'static str)],
+        set: Self,
     ) -> impl Iterator<Item = &'static str> {
         table
             .iter()
-            .filter(move |(b, _)| bits & b != 0)
+            .filter(move |(r, _)| set.intersects(*r))
             .map(|(_, n)| *n)
-    }
-
-    /// Each reason as the operator's display says it, in the order of [`NAMES`].
-    pub const WORDS: [(u32, &str); 13] = [
-        (ESTOP, "e-stop latched"),
-        (LINK, "link to the machine lost"),
-        (STALE_INPUT, "operator input silent"),
-        (DEADMAN, "deadman released"),
-        (SOFT_LIMIT, "slowing at a joint limit"),
-        (SPEED, "speed limited"),
-        (ACCEL, "acceleration limited"),
-        (COLLISION, "collision guard slowing or stopping"),
-        (BAD_INPUT, "corrupt input refused"),
-        (NOT_ANCHORED, "no telemetry yet: machine pose unknown"),
-        (REARM, "release the deadman and press it again"),
-        (TELEMETRY, "telemetry fault (frozen, backwards or jumping)"),
-        (DISPLAY, "operator's display frozen"),
-    ];
-
-    /// The reasons set in `bits`, in words.
-    pub fn words(bits: u32) -> impl Iterator<Item = &'static str> {
-        set_in(&WORDS, bits)
     }
 }
 
 /// The safety state in words, as the status line, the log and the operator's display say it.
-pub fn status_text(reasons: u32, estop_latched: bool, link_alarm: bool) -> String {
+pub fn status_text(reasons: Reasons, estop_latched: bool, link_alarm: bool) -> String {
     if estop_latched {
         "E-STOP latched".to_owned()
     } else if link_alarm {
         "link alarm, machine held".to_owned()
-    } else if reasons == 0 {
+    } else if reasons.is_empty() {
         "clear".to_owned()
-    } else if reasons & reason::REARM != 0 {
+    } else if reasons.intersects(Reasons::REARM) {
         "held: release the deadman and press it again to move".to_owned()
-    } else if let Some(words) = reason::words(reasons & reason::HOLDS).next() {
+    } else if let Some(words) = (reasons & Reasons::HOLDS).words().next() {
         format!("{words}, machine held")
     } else {
-        let names: Vec<&str> = reason::names(reasons).collect();
+        let names: Vec<&str> = reasons.names().collect();
         format!("limited by {}", names.join(", "))
     }
 }
@@ -243,7 +257,7 @@ pub struct Decision {
     pub estop: bool,
     /// An e-stop reset is to be sent.
     pub reset: bool,
-    pub reasons: u32,
+    pub reasons: Reasons,
 }
 
 /// Safety state between ticks.
@@ -256,7 +270,7 @@ pub struct Safety {
     link_alarm: bool,
     last_rates: [f64; 5],
     bad_inputs: u64,
-    /// Set by every stop in [`reason::NEEDS_REARM`] (and at the start), cleared by a tick
+    /// Set by every stop in [`Reasons::NEEDS_REARM`] (and at the start), cleared by a tick
     /// that sees the deadman released.
     armed: bool,
     telemetry_fault: bool,
@@ -373,34 +387,34 @@ impl Safety {
     }
 
     /// The one reason motion stops altogether this tick, in order of precedence, if any.
-    fn stop_reason(&self, now_us: u64, anchored: bool) -> Option<u32> {
+    fn stop_reason(&self, now_us: u64, anchored: bool) -> Option<Reasons> {
         if self.estop_latched {
-            return Some(reason::ESTOP);
+            return Some(Reasons::ESTOP);
         }
         if self.link_alarm {
-            return Some(reason::LINK);
+            return Some(Reasons::LINK);
         }
         if !anchored {
-            return Some(reason::NOT_ANCHORED);
+            return Some(Reasons::NOT_ANCHORED);
         }
         if self.telemetry_fault {
-            return Some(reason::TELEMETRY);
+            return Some(Reasons::TELEMETRY);
         }
         if self.display_frozen(now_us) {
-            return Some(reason::DISPLAY);
+            return Some(Reasons::DISPLAY);
         }
         let stale = (self.config.stale_input_ms * 1000.0) as u64;
         let Some((t_in, i)) = self.last_input else {
-            return Some(reason::STALE_INPUT);
+            return Some(Reasons::STALE_INPUT);
         };
         if now_us.saturating_sub(t_in) > stale {
-            return Some(reason::STALE_INPUT);
+            return Some(Reasons::STALE_INPUT);
         }
         if !i.deadman {
-            return Some(reason::DEADMAN);
+            return Some(Reasons::DEADMAN);
         }
         if !self.armed {
-            return Some(reason::REARM);
+            return Some(Reasons::REARM);
         }
         None
     }
@@ -433,26 +447,26 @@ impl Safety {
             reset = true;
         }
         d.reset = reset;
-        let stop = |d: &mut Decision, why: u32| {
+        let stop = |d: &mut Decision, why: Reasons| {
             d.rates = [0.0; 5];
             d.reasons |= why;
         };
         match self.stop_reason(now_us, anchored) {
             Some(why) => {
-                d.estop = why == reason::ESTOP;
+                d.estop = why == Reasons::ESTOP;
                 // Where the machine's state is unknown or an e-stop holds, nothing is enabled
                 // (the valves close); the others command zero rates with the machine enabled.
                 let valves_closed =
-                    reason::ESTOP | reason::LINK | reason::NOT_ANCHORED | reason::TELEMETRY;
-                d.enable = why & valves_closed == 0;
+                    Reasons::ESTOP | Reasons::LINK | Reasons::NOT_ANCHORED | Reasons::TELEMETRY;
+                d.enable = !why.intersects(valves_closed);
                 // Input that fell silent after a release held nothing through the stop: the
                 // next press is a press (a teleop stream stops after its zero twist).
                 let released_then_silent =
-                    why == reason::STALE_INPUT && self.last_input.is_some_and(|(_, i)| !i.deadman);
-                if why & reason::NEEDS_REARM != 0 && !released_then_silent {
+                    why == Reasons::STALE_INPUT && self.last_input.is_some_and(|(_, i)| !i.deadman);
+                if why.intersects(Reasons::NEEDS_REARM) && !released_then_silent {
                     self.armed = false;
                 }
-                if why == reason::DEADMAN {
+                if why == Reasons::DEADMAN {
                     self.armed = true;
                 }
                 stop(&mut d, why);
@@ -463,7 +477,7 @@ impl Safety {
         }
         let mut rates = requested;
         if rates.iter().any(|r| !r.is_finite()) {
-            stop(&mut d, reason::BAD_INPUT);
+            stop(&mut d, Reasons::BAD_INPUT);
             self.last_rates = d.rates;
             return d;
         }
@@ -474,11 +488,11 @@ impl Safety {
             let room = if rates[k] > 0.0 { hi - q[k] } else { q[k] - lo };
             if rates[k] != 0.0 && room < c.soft_zone_rad {
                 rates[k] *= (room / c.soft_zone_rad).clamp(0.0, 1.0);
-                d.reasons |= reason::SOFT_LIMIT;
+                d.reasons |= Reasons::SOFT_LIMIT;
             }
             if rates[k].abs() > c.max_rate_rad_s[k] {
                 rates[k] = rates[k].signum() * c.max_rate_rad_s[k];
-                d.reasons |= reason::SPEED;
+                d.reasons |= Reasons::SPEED;
             }
         }
         // Collision guard on the predicted state, for motion that closes a clearance.
@@ -498,7 +512,7 @@ impl Safety {
             for r in &mut rates {
                 *r *= factor;
             }
-            d.reasons |= reason::COLLISION;
+            d.reasons |= Reasons::COLLISION;
         }
         // Acceleration limits last, so every change of rate is bounded (stops above are not).
         for ((r, last), accel) in rates
@@ -510,7 +524,7 @@ impl Safety {
             let delta = *r - last;
             if delta.abs() > step {
                 *r = last + delta.signum() * step;
-                d.reasons |= reason::ACCEL;
+                d.reasons |= Reasons::ACCEL;
             }
         }
         d.rates = rates;
@@ -603,7 +617,7 @@ mod tests {
         );
         let d = tick(&mut s, 1000, [0.0; 5], &clear());
         assert_eq!(d.rates, [0.0; 5]);
-        assert!(d.reasons & reason::DEADMAN != 0);
+        assert!(d.reasons.intersects(Reasons::DEADMAN));
     }
 
     #[test]
@@ -617,7 +631,7 @@ mod tests {
         );
         let d = tick(&mut s, 100_001, [0.0; 5], &clear());
         assert_eq!(d.rates, [0.0; 5]);
-        assert!(d.reasons & reason::STALE_INPUT != 0);
+        assert!(d.reasons.intersects(Reasons::STALE_INPUT));
     }
 
     #[test]
@@ -627,7 +641,7 @@ mod tests {
         assert_eq!(s.link_ok(300_001), (false, false));
         s.on_input(300_001, moving());
         let d = tick(&mut s, 300_001, [0.0; 5], &clear());
-        assert!(!d.enable && d.rates == [0.0; 5] && d.reasons & reason::LINK != 0);
+        assert!(!d.enable && d.rates == [0.0; 5] && d.reasons.intersects(Reasons::LINK));
         assert!(s.link_alarm());
         s.on_telemetry(400_000);
         assert_eq!(
@@ -639,7 +653,7 @@ mod tests {
         // The deadman held through the outage: enabled, but still, until it is re-pressed.
         s.on_input(400_100, moving());
         let d = tick(&mut s, 400_100, [0.0; 5], &clear());
-        assert!(d.enable && d.rates == [0.0; 5] && d.reasons & reason::REARM != 0);
+        assert!(d.enable && d.rates == [0.0; 5] && d.reasons.intersects(Reasons::REARM));
         assert!(s.needs_rearm());
         rearm(&mut s, 400_200);
         let d = tick(&mut s, 400_300, [0.0; 5], &clear());
@@ -650,9 +664,13 @@ mod tests {
     fn input_silent_after_a_release_needs_only_a_press() {
         let mut s = running();
         s.on_input(10_000, released());
-        assert!(tick(&mut s, 10_000, [0.0; 5], &clear()).reasons & reason::DEADMAN != 0);
+        assert!(
+            tick(&mut s, 10_000, [0.0; 5], &clear())
+                .reasons
+                .intersects(Reasons::DEADMAN)
+        );
         let d = tick(&mut s, 500_000, [0.0; 5], &clear());
-        assert!(d.reasons & reason::STALE_INPUT != 0);
+        assert!(d.reasons.intersects(Reasons::STALE_INPUT));
         // Pressed again after the silence: the release came before it, so it moves.
         s.on_input(500_100, moving());
         assert!(tick(&mut s, 500_100, [0.0; 5], &clear()).rates[0] > 0.0);
@@ -665,16 +683,16 @@ mod tests {
         s.link_ok(0);
         s.on_input(0, moving());
         let d = tick(&mut s, 0, [0.0; 5], &clear());
-        assert_eq!(d.reasons, reason::REARM, "held from the start");
+        assert_eq!(d.reasons, Reasons::REARM, "held from the start");
         rearm(&mut s, 1_000);
         assert!(tick(&mut s, 2_000, [0.0; 5], &clear()).rates[0] > 0.0);
         // Input goes stale (a gamepad thread stalls) and comes back held.
         let d = tick(&mut s, 200_000, [0.0; 5], &clear());
-        assert!(d.reasons & reason::STALE_INPUT != 0);
+        assert!(d.reasons.intersects(Reasons::STALE_INPUT));
         s.on_input(200_100, moving());
         assert_eq!(
             tick(&mut s, 200_100, [0.0; 5], &clear()).reasons,
-            reason::REARM
+            Reasons::REARM
         );
         rearm(&mut s, 200_200);
         assert!(tick(&mut s, 200_300, [0.0; 5], &clear()).rates[0] > 0.0);
@@ -682,11 +700,11 @@ mod tests {
         s.set_telemetry_fault(true);
         s.on_input(200_400, moving());
         let d = tick(&mut s, 200_400, [0.0; 5], &clear());
-        assert!(!d.enable && d.reasons & reason::TELEMETRY != 0);
+        assert!(!d.enable && d.reasons.intersects(Reasons::TELEMETRY));
         s.set_telemetry_fault(false);
         assert_eq!(
             tick(&mut s, 200_500, [0.0; 5], &clear()).reasons,
-            reason::REARM
+            Reasons::REARM
         );
     }
 
@@ -736,7 +754,7 @@ mod tests {
         let near = tick(&mut s, 100_000, [0.95; 5], &clear());
         assert!(
             near.rates.iter().all(|r| *r > 0.0 && *r < 0.2)
-                && near.reasons & reason::SOFT_LIMIT != 0
+                && near.reasons.intersects(Reasons::SOFT_LIMIT)
         );
         let at = tick(&mut s, 100_500, [1.0; 5], &clear());
         assert!(at.rates.iter().all(|r| *r <= near.rates[0]));
@@ -798,7 +816,7 @@ mod tests {
             ..clear()
         };
         let slowed = tick(&mut s, 100_000, [0.0; 5], &closing);
-        assert!(slowed.reasons & reason::COLLISION != 0 && slowed.rates[0] < 0.2);
+        assert!(slowed.reasons.intersects(Reasons::COLLISION) && slowed.rates[0] < 0.2);
         let touching = Clearance {
             surface_now_m: 0.004,
             surface_ahead_m: 0.0,
@@ -848,7 +866,7 @@ mod tests {
         assert_eq!(s.bad_inputs(), 2);
         // The refused inputs did not refresh the input: it goes stale.
         let d = tick(&mut s, 150_000, [0.0; 5], &clear());
-        assert!(d.reasons & reason::STALE_INPUT != 0);
+        assert!(d.reasons.intersects(Reasons::STALE_INPUT));
     }
 
     #[test]
@@ -866,21 +884,21 @@ mod tests {
         s.watch_display();
         let d = t(&mut s, 2_000);
         assert!(
-            d.rates == [0.0; 5] && d.reasons & reason::DISPLAY != 0,
+            d.rates == [0.0; 5] && d.reasons.intersects(Reasons::DISPLAY),
             "{d:?}"
         );
         s.on_display_presented(3_000);
-        assert_eq!(t(&mut s, 3_000).reasons, reason::REARM);
+        assert_eq!(t(&mut s, 3_000).reasons, Reasons::REARM);
         rearm(&mut s, 3_100);
         assert!(t(&mut s, 4_000).rates[0] > 0.0);
         // Presents stop: fine up to the timeout, a stop after it.
         assert!(t(&mut s, 503_000).rates[0] > 0.0);
         let d = t(&mut s, 503_001);
-        assert!(d.enable && d.rates == [0.0; 5] && d.reasons & reason::DISPLAY != 0);
+        assert!(d.enable && d.rates == [0.0; 5] && d.reasons.intersects(Reasons::DISPLAY));
         assert!(status_text(d.reasons, false, false).contains("display frozen"));
         // It presents again with the deadman held through: still, until it is re-pressed.
         s.on_display_presented(900_000);
-        assert_eq!(t(&mut s, 900_000).reasons, reason::REARM);
+        assert_eq!(t(&mut s, 900_000).reasons, Reasons::REARM);
         rearm(&mut s, 900_100);
         assert!(t(&mut s, 900_200).rates[0] > 0.0);
         // 0 turns the check off.

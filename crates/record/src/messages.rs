@@ -469,7 +469,7 @@ impl Writer {
                 self.log_at(ns, level, &text);
                 self.safety.log_with_time(
                     &SafetyMsg {
-                        reasons: *reasons,
+                        reasons: reasons.bits(),
                         reason_names: names,
                         enable: false,
                         estop_latched: *estop_latched,
@@ -671,7 +671,7 @@ impl Writer {
         }
         self.safety.log_with_time(
             &SafetyMsg {
-                reasons: t.decision.reasons,
+                reasons: t.decision.reasons.bits(),
                 reason_names: reason_names(t.decision.reasons),
                 enable: t.decision.enable,
                 estop_latched: t.estop_latched,
@@ -856,11 +856,9 @@ fn unix_now_or(fallback: u64) -> u64 {
     }
 }
 
-/// The names of the safety reasons set in `bits`.
-pub fn reason_names(bits: u32) -> Vec<String> {
-    control::safety::reason::names(bits)
-        .map(str::to_owned)
-        .collect()
+/// The names of the safety reasons set.
+pub fn reason_names(reasons: control::safety::Reasons) -> Vec<String> {
+    reasons.names().map(str::to_owned).collect()
 }
 
 #[cfg(test)]

@@ -263,7 +263,7 @@ impl RecordedHealth {
         };
         let safety_level = if estop_latched || link_alarm {
             DiagnosticStatus::ERROR
-        } else if reasons != 0 {
+        } else if !reasons.is_empty() {
             DiagnosticStatus::WARN
         } else {
             DiagnosticStatus::OK
@@ -273,12 +273,7 @@ impl RecordedHealth {
             "safety",
             control::safety::status_text(reasons, estop_latched, link_alarm),
             vec![
-                kv(
-                    "reasons",
-                    control::safety::reason::names(reasons)
-                        .collect::<Vec<_>>()
-                        .join(", "),
-                ),
+                kv("reasons", reasons.names().collect::<Vec<_>>().join(", ")),
                 kv("estop_latched", estop_latched),
             ],
         );
@@ -397,7 +392,7 @@ mod tests {
             estop_latched: true,
             ..TickRecord::default()
         };
-        tick.decision.reasons = control::safety::reason::ESTOP;
+        tick.decision.reasons = control::safety::Reasons::ESTOP;
         let h = RecordedHealth {
             tick: Some(tick),
             ..RecordedHealth::default()

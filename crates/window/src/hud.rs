@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex};
 
 use control::operator::Mode;
 use control::records::TickRecord;
-use control::safety::reason;
+use control::safety::Reasons;
 
 /// What the daemon's main thread knows once a second, for the HUD.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -63,11 +63,11 @@ pub fn safety_words(tick: &TickRecord) -> (String, LineLevel) {
             LineLevel::Alarm,
         );
     }
-    if reasons == 0 {
+    if reasons.is_empty() {
         return ("clear".into(), LineLevel::Ok);
     }
-    let words: Vec<&str> = reason::words(reasons).collect();
-    let stopping = reasons & (reason::NEEDS_REARM | reason::REARM | reason::COLLISION) != 0;
+    let words: Vec<&str> = reasons.words().collect();
+    let stopping = reasons.intersects(Reasons::NEEDS_REARM | Reasons::REARM | Reasons::COLLISION);
     let level = if tick.link_alarm || stopping {
         LineLevel::Alarm
     } else {
@@ -104,7 +104,7 @@ pub fn lines(tick: Option<&TickRecord>, status: &HudStatus) -> Vec<Line> {
     });
     let (words, level) = safety_words(t);
     out.push(line("safety", words, level));
-    let released = t.decision.reasons & reason::DEADMAN != 0;
+    let released = t.decision.reasons.intersects(Reasons::DEADMAN);
     out.push(if released {
         line("deadman", "released", LineLevel::Notice)
     } else {
@@ -163,11 +163,11 @@ mod tests {
     #[test]
     fn safety_is_said_in_words_with_every_reason_and_never_as_a_mask() {
         let mut t = TickRecord::default();
-        t.decision.reasons = reason::DEADMAN | reason::SOFT_LIMIT;
+        t.decision.reasons = Reasons::DEADMAN | Reasons::SOFT_LIMIT;
         let (words, level) = safety_words(&t);
         assert_eq!(words, "deadman released; slowing at a joint limit");
         assert_eq!(level, LineLevel::Notice);
-        t.decision.reasons = reason::LINK | reason::REARM;
+        t.decision.reasons = Reasons::LINK | Reasons::REARM;
         t.link_alarm = true;
         let (words, level) = safety_words(&t);
         assert!(words.contains("link to the machine lost") && words.contains("press it again"));
@@ -175,7 +175,7 @@ mod tests {
         t.estop_latched = true;
         assert!(safety_words(&t).0.starts_with("E-STOP latched"));
         // Every reason has words, none of them hex or a bare number.
-        for (bit, name) in reason::NAMES {
+        for (bit, name) in Reasons::NAMES {
             t.estop_latched = false;
             t.decision.reasons = bit;
             let (w, _) = safety_words(&t);

@@ -34,8 +34,8 @@ pub struct Rates {
 pub struct Shown {
     /// The robot drawn solid (none before the first telemetry).
     pub robot: Option<kinematics::MachineJoints>,
-    /// The safety reasons of the last tick (`control::safety::reason`).
-    pub safety_reasons: u32,
+    /// The safety reasons of the last tick.
+    pub safety_reasons: control::safety::Reasons,
     /// What the operator's joystick should make felt (read by the gamepad, where it is built in).
     #[cfg_attr(not(feature = "gamepad"), allow(dead_code))]
     pub feedback: control::feedback::Feedback,
@@ -72,7 +72,7 @@ impl Default for LoopSummary {
 /// The safety state the recording marks changes of.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 struct SafetyState {
-    reasons: u32,
+    reasons: control::safety::Reasons,
     estop_latched: bool,
     link_alarm: bool,
 }

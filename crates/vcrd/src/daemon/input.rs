@@ -266,7 +266,7 @@ impl<S: InputSource> InputSource for Rearming<S> {
         let asked = self
             .display
             .lock()
-            .is_ok_and(|d| d.safety_reasons & control::safety::reason::REARM != 0);
+            .is_ok_and(|d| d.safety_reasons.intersects(control::safety::Reasons::REARM));
         if asked
             && self
                 .releasing_until_us

@@ -727,7 +727,7 @@ fn output_counters(record: &RecordSender, outputs: &Outputs) -> OutputCounters {
 
 /// The status line as a log event, with the fields the site's tools filter on.
 fn log_status(s: &ControlStatus, line: &str) {
-    let reasons: Vec<&str> = ::control::safety::reason::names(s.reasons).collect();
+    let reasons: Vec<&str> = s.reasons.names().collect();
     tracing::info!(
         target: "vcrd::status",
         safety = %::control::safety::status_text(s.reasons, s.estop, s.link_alarm),

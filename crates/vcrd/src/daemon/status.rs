@@ -14,7 +14,7 @@ pub struct ControlStatus {
     pub predicted_tip: Option<[f64; 3]>,
     pub link_alarm: bool,
     pub estop: bool,
-    pub reasons: u32,
+    pub reasons: control::safety::Reasons,
     pub grasped: bool,
     pub clearance_m: f64,
     pub telemetry: u64,
@@ -148,9 +148,9 @@ impl MetricsFeed {
             ],
             estop_latched: s.estop,
             link_alarm: s.link_alarm,
-            safety_reasons: control::safety::reason::NAMES
+            safety_reasons: control::safety::Reasons::NAMES
                 .iter()
-                .map(|(bit, name)| (*name, s.reasons & bit != 0))
+                .map(|(bit, name)| (*name, s.reasons.intersects(*bit)))
                 .collect(),
             recorder_dropped: outputs.recorder_dropped,
             live_clients: outputs.live.map_or(0, |(n, _)| n as u64),
