@@ -55,16 +55,6 @@ pub const LONG_FUNCTIONS: &[(&str, &str, &str)] = &[
         "write",
         "one arm per record kind; to be split by record",
     ),
-    (
-        "vcrd/src/daemon/mod.rs",
-        "run_config",
-        "the daemon's stages and thread wiring; to be split by stage",
-    ),
-    (
-        "vcrd/src/daemon/control.rs",
-        "control_loop",
-        "the control thread's loop with its records and status; to be split",
-    ),
 ];
 
 /// The `.rs` files of one crate's `src/`, with their module paths (`a::b`; the crate's root

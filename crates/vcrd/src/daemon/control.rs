@@ -124,137 +124,221 @@ fn tick_record(core: &ControlCore, now: u64, out: &control::tick::TickOutput) ->
     r
 }
 
-#[allow(clippy::too_many_arguments)]
+/// What the control thread takes and gives: its queues, its records and the display's
+/// handoffs.
+pub struct ControlEnds {
+    pub clock: MonotonicClock,
+    pub telemetry: Receiver<(u64, Telemetry)>,
+    pub inputs: Receiver<(u64, OperatorInput)>,
+    pub commands: CommandQueue,
+    pub status: SyncSender<ControlStatus>,
+    pub quit: Arc<AtomicBool>,
+    pub record: RecordSender,
+    pub display: Display,
+    /// The window's handoff, where a window is open: safety then watches its frames.
+    pub handoff: Option<DisplayHandoff>,
+}
+
+/// Runs the loop until asked to quit, then commands a quarter second of hold so that the
+/// machine is stopped when the link closes.
 pub fn control_loop(
-    mut core: ControlCore,
-    clock: MonotonicClock,
+    core: ControlCore,
+    ends: ControlEnds,
     rates: Rates,
     mut pacer: crate::rt::Pacer,
-    telemetry: Receiver<(u64, Telemetry)>,
-    inputs: Receiver<(u64, OperatorInput)>,
-    commands: CommandQueue,
-    status: SyncSender<ControlStatus>,
-    quit: Arc<AtomicBool>,
-    record: &RecordSender,
-    display: &Display,
-    handoff: Option<&DisplayHandoff>,
 ) -> LoopSummary {
-    let Rates {
-        rate_hz,
-        status_interval_s,
-        record_every,
-        show_predicted,
-        feedback,
-    } = rates;
-    let mut safety_state = SafetyState::default();
-    let mut safety_event_us = 0u64;
-    let period_us = (1.0e6 / rate_hz) as u64;
-    let mut lateness = Samples::new(1 << 18);
-    // Lateness of the current status interval, and scratch space to rank it: both sized once.
-    let window_len = (rate_hz * status_interval_s) as usize + 16;
-    let mut window: Vec<f64> = Vec::with_capacity(window_len);
-    let mut scratch: Vec<f64> = Vec::with_capacity(window_len);
-    let mut next = clock.now_us() + period_us;
-    let mut next_status = clock.now_us() + (status_interval_s * 1e6) as u64;
-    let (mut ticks, mut dropped, mut telemetry_count) = (0u64, 0u64, 0u64);
-    let mut newest_input: Option<u64> = None;
-    // The window's input-to-photon: the oldest input it has not been handed yet.
-    let mut window_missed: Option<u64> = None;
-    let full_grip_n = control::feedback::full_grip_force_n(core.robot());
-    let mut estop_sent = false;
-    let mut stopping_ticks = 0;
-    if handoff.is_some() {
-        core.safety.watch_display();
-    }
+    let mut l = ControlLoop::new(core, ends, rates);
+    let period_us = (1.0e6 / rates.rate_hz) as u64;
+    let mut next = l.ends.clock.now_us() + period_us;
     loop {
         // Wait for the deadline only: never block on anything else.
-        pacer.wait_until(&clock, next);
-        let now = clock.now_us();
-        let late = now.saturating_sub(next) as f64;
-        lateness.push(late);
-        if window.len() < window.capacity() {
-            window.push(late);
-        }
+        pacer.wait_until(&l.ends.clock, next);
+        let now = l.ends.clock.now_us();
+        l.on_wake(now.saturating_sub(next) as f64);
         next += period_us;
         if next <= now {
             next = now + period_us;
         }
-        ticks += 1;
-        while let Ok((t, tel)) = telemetry.try_recv() {
-            core.on_telemetry(t, &tel);
-            telemetry_count += 1;
+        let (quitting, oldest_input) = l.drain(now);
+        let out = l.core.tick(now);
+        l.show(&out);
+        l.hand_off_and_record(now, &out, oldest_input);
+        l.send_commands(now, &out);
+        if now >= l.next_status_us {
+            l.report(now, &out);
         }
-        if let Some(t) = handoff.and_then(DisplayHandoff::last_presented_us) {
+        if quitting && l.stopping_ticks > (rates.rate_hz * 0.25) as u64 {
+            return l.summary();
+        }
+    }
+}
+
+/// The loop's state between ticks, sized once at the start.
+struct ControlLoop {
+    core: ControlCore,
+    ends: ControlEnds,
+    rates: Rates,
+    lateness: Samples,
+    /// Lateness of the current status interval, and scratch space to rank it.
+    window: Vec<f64>,
+    scratch: Vec<f64>,
+    next_status_us: u64,
+    ticks: u64,
+    dropped: u64,
+    telemetry_count: u64,
+    newest_input: Option<u64>,
+    /// The window's input-to-photon: the oldest input it has not been handed yet.
+    window_missed: Option<u64>,
+    full_grip_n: f64,
+    estop_sent: bool,
+    stopping_ticks: u64,
+    safety_state: SafetyState,
+    safety_event_us: u64,
+}
+
+impl ControlLoop {
+    fn new(mut core: ControlCore, ends: ControlEnds, rates: Rates) -> Self {
+        let window_len = (rates.rate_hz * rates.status_interval_s) as usize + 16;
+        if ends.handoff.is_some() {
+            core.safety.watch_display();
+        }
+        let next_status_us = ends.clock.now_us() + (rates.status_interval_s * 1e6) as u64;
+        Self {
+            full_grip_n: control::feedback::full_grip_force_n(core.robot()),
+            core,
+            ends,
+            rates,
+            lateness: Samples::new(1 << 18),
+            window: Vec::with_capacity(window_len),
+            scratch: Vec::with_capacity(window_len),
+            next_status_us,
+            ticks: 0,
+            dropped: 0,
+            telemetry_count: 0,
+            newest_input: None,
+            window_missed: None,
+            estop_sent: false,
+            stopping_ticks: 0,
+            safety_state: SafetyState::default(),
+            safety_event_us: 0,
+        }
+    }
+
+    fn on_wake(&mut self, late_us: f64) {
+        self.lateness.push(late_us);
+        if self.window.len() < self.window.capacity() {
+            self.window.push(late_us);
+        }
+        self.ticks += 1;
+    }
+
+    /// Takes the telemetry, the display's last present and the inputs that arrived; once
+    /// quitting, inputs are dropped and the deadman released. Returns whether quitting and the
+    /// oldest input taken.
+    fn drain(&mut self, now: u64) -> (bool, Option<u64>) {
+        let core = &mut self.core;
+        while let Ok((t, tel)) = self.ends.telemetry.try_recv() {
+            core.on_telemetry(t, &tel);
+            self.telemetry_count += 1;
+        }
+        if let Some(t) = self
+            .ends
+            .handoff
+            .as_ref()
+            .and_then(DisplayHandoff::last_presented_us)
+        {
             core.safety.on_display_presented(t);
         }
-        let quitting = quit.load(Ordering::SeqCst);
+        let quitting = self.ends.quit.load(Ordering::SeqCst);
         let mut oldest_input: Option<u64> = None;
-        while let Ok((t, i)) = inputs.try_recv() {
+        while let Ok((t, i)) = self.ends.inputs.try_recv() {
             if !quitting {
                 core.on_input(t, i);
-                newest_input = Some(t);
+                self.newest_input = Some(t);
                 oldest_input = oldest_input.or(Some(t));
-                record.send(Record::Input { t_us: t, input: i });
+                self.ends.record.send(Record::Input { t_us: t, input: i });
             }
         }
         if quitting {
             // Stop: the deadman is released, so the next ticks command a hold.
             core.on_input(now, OperatorInput::default());
-            stopping_ticks += 1;
+            self.stopping_ticks += 1;
         }
-        let out = core.tick(now);
-        if let Ok(mut d) = display.try_lock() {
+        (quitting, oldest_input)
+    }
+
+    /// What the operator's display and joystick show, where the display is not being read.
+    fn show(&self, out: &control::tick::TickOutput) {
+        let core = &self.core;
+        if let Ok(mut d) = self.ends.display.try_lock() {
             *d = Shown {
-                robot: if show_predicted {
+                robot: if self.rates.show_predicted {
                     core.virtual_q
                 } else {
                     core.delayed_q()
                 },
                 safety_reasons: out.decision.reasons,
-                feedback: if feedback {
-                    feel(&core, &out, full_grip_n)
+                feedback: if self.rates.feedback {
+                    feel(core, out, self.full_grip_n)
                 } else {
                     control::feedback::Feedback::default()
                 },
             };
         }
-        // One state record a tick at most, for the window and the recorder alike.
-        let recording_tick = record.is_enabled() && ticks.is_multiple_of(record_every);
-        if handoff.is_some() || recording_tick {
-            let state = tick_record(&core, now, &out);
-            if let Some(h) = handoff {
-                h.offer(&state, oldest_input, &mut window_missed);
+    }
+
+    /// One state record a tick at most, for the window and the recorder alike; and the grasp
+    /// and safety events.
+    fn hand_off_and_record(
+        &mut self,
+        now: u64,
+        out: &control::tick::TickOutput,
+        oldest_input: Option<u64>,
+    ) {
+        let record = &self.ends.record;
+        let recording_tick =
+            record.is_enabled() && self.ticks.is_multiple_of(self.rates.record_every);
+        if self.ends.handoff.is_some() || recording_tick {
+            let state = tick_record(&self.core, now, out);
+            if let Some(h) = &self.ends.handoff {
+                h.offer(&state, oldest_input, &mut self.window_missed);
             }
             if recording_tick {
                 record.send(Record::Tick(state));
             }
         }
-        if record.is_enabled() {
-            if let Some(event) = out.grasp_event {
-                record.send(Record::Grasp { t_us: now, event });
-            }
-            let s = SafetyState {
-                reasons: out.decision.reasons,
-                estop_latched: core.safety.estop_latched(),
-                link_alarm: core.safety.link_alarm(),
-            };
-            let major = s.estop_latched != safety_state.estop_latched
-                || s.link_alarm != safety_state.link_alarm;
-            if s != safety_state
-                && (major || now.saturating_sub(safety_event_us) >= SAFETY_EVENT_MIN_US)
-            {
-                safety_state = s;
-                safety_event_us = now;
-                record.send(Record::Safety {
-                    t_us: now,
-                    reasons: s.reasons,
-                    estop_latched: s.estop_latched,
-                    link_alarm: s.link_alarm,
-                });
-            }
+        if !record.is_enabled() {
+            return;
         }
-        if out.decision.estop && !estop_sent {
-            estop_sent = true;
+        if let Some(event) = out.grasp_event {
+            record.send(Record::Grasp { t_us: now, event });
+        }
+        let s = SafetyState {
+            reasons: out.decision.reasons,
+            estop_latched: self.core.safety.estop_latched(),
+            link_alarm: self.core.safety.link_alarm(),
+        };
+        let major = s.estop_latched != self.safety_state.estop_latched
+            || s.link_alarm != self.safety_state.link_alarm;
+        if s != self.safety_state
+            && (major || now.saturating_sub(self.safety_event_us) >= SAFETY_EVENT_MIN_US)
+        {
+            self.safety_state = s;
+            self.safety_event_us = now;
+            record.send(Record::Safety {
+                t_us: now,
+                reasons: s.reasons,
+                estop_latched: s.estop_latched,
+                link_alarm: s.link_alarm,
+            });
+        }
+    }
+
+    /// An e-stop once when it latches, and the tick's command.
+    fn send_commands(&mut self, now: u64, out: &control::tick::TickOutput) {
+        let commands = &self.ends.commands;
+        if out.decision.estop && !self.estop_sent {
+            self.estop_sent = true;
             let _ = commands.try_send(Queued {
                 message: Message::EStop(EStop {
                     seq: 1,
@@ -265,89 +349,95 @@ pub fn control_loop(
             });
         }
         if !out.decision.estop {
-            estop_sent = false;
+            self.estop_sent = false;
         }
         if let Some(c) = out.command {
             let q = Queued {
                 message: Message::Command(c),
-                input_us: newest_input.take(),
+                input_us: self.newest_input.take(),
             };
             if !commands.try_send(q) {
-                dropped += 1;
+                self.dropped += 1;
             }
         }
-        if now >= next_status {
-            next_status += (status_interval_s * 1e6) as u64;
-            scratch.clear();
-            scratch.extend_from_slice(&window);
-            window.clear();
-            let max = scratch.iter().copied().fold(0.0, f64::max);
-            let late_counts = control::stats::lateness_counts(&scratch);
-            let late_sum_us = scratch.iter().sum();
-            let p99 = if scratch.is_empty() {
-                f64::NAN
-            } else {
-                let k = ((scratch.len() as f64 * 0.99) as usize).min(scratch.len() - 1);
-                *scratch.select_nth_unstable_by(k, f64::total_cmp).1
-            };
-            let tip = core.predictor.predicted_joints().map(|m| {
-                core.robot()
-                    .base_from_upper_tip(&m)
-                    .translation
-                    .vector
-                    .into()
-            });
-            let d = &core.predictor.delays;
-            record.send(Record::Loop {
-                t_us: now,
-                ticks,
-                late_p99_us: p99,
-                late_max_us: max,
-                commands_dropped: dropped,
-                telemetry: telemetry_count,
-            });
-            let uncertainty_mm = core.predictor.uncertainty_m().map(|m| m * 1e3);
-            let estimates = core.predictor.estimates();
-            record.send(Record::Predictor {
-                t_us: now,
-                adaptive: core.predictor.adaptive,
-                estimates,
-                uncertainty_mm,
-            });
-            let _ = status.try_send(ControlStatus {
-                t_us: now,
-                ticks,
-                late_p99_us: p99,
-                late_max_us: max,
-                uplink_ms: d.uplink_us.map(|u| u * 1e-3),
-                downlink_ms: d.downlink_us.map(|u| u * 1e-3),
-                offset_us: d.offset_us,
-                predicted_tip: tip,
-                link_alarm: core.safety.link_alarm(),
-                estop: core.safety.estop_latched(),
-                reasons: out.decision.reasons,
-                grasped: out.grasped,
-                clearance_m: out.clearance_m,
-                telemetry: telemetry_count,
-                commands_dropped: dropped,
-                adaptive: core.predictor.adaptive,
-                uncertainty_mm,
-                estimates,
-                late_counts,
-                late_sum_us,
-                telemetry_skipped: core.telemetry_check.stats.skipped,
-            });
-        }
-        // A quarter second of hold commands, so the machine is stopped when the link closes.
-        if quitting && stopping_ticks > (rate_hz * 0.25) as u64 {
-            let (p50, p99, max) = percentiles(&lateness.sorted());
-            return LoopSummary {
-                ticks,
-                lateness_us: [p50, p99, max],
-                commands_dropped: dropped,
-                bad_inputs: core.safety.bad_inputs(),
-                telemetry_check: core.telemetry_check.stats,
-            };
+    }
+
+    /// The status interval's lateness, the loop and predictor records, and the status the
+    /// main thread prints.
+    fn report(&mut self, now: u64, out: &control::tick::TickOutput) {
+        self.next_status_us += (self.rates.status_interval_s * 1e6) as u64;
+        let scratch = &mut self.scratch;
+        scratch.clear();
+        scratch.extend_from_slice(&self.window);
+        self.window.clear();
+        let max = scratch.iter().copied().fold(0.0, f64::max);
+        let late_counts = control::stats::lateness_counts(scratch);
+        let late_sum_us = scratch.iter().sum();
+        let p99 = if scratch.is_empty() {
+            f64::NAN
+        } else {
+            let k = ((scratch.len() as f64 * 0.99) as usize).min(scratch.len() - 1);
+            *scratch.select_nth_unstable_by(k, f64::total_cmp).1
+        };
+        let core = &self.core;
+        let tip = core.predictor.predicted_joints().map(|m| {
+            core.robot()
+                .base_from_upper_tip(&m)
+                .translation
+                .vector
+                .into()
+        });
+        let d = &core.predictor.delays;
+        let record = &self.ends.record;
+        record.send(Record::Loop {
+            t_us: now,
+            ticks: self.ticks,
+            late_p99_us: p99,
+            late_max_us: max,
+            commands_dropped: self.dropped,
+            telemetry: self.telemetry_count,
+        });
+        let uncertainty_mm = core.predictor.uncertainty_m().map(|m| m * 1e3);
+        let estimates = core.predictor.estimates();
+        record.send(Record::Predictor {
+            t_us: now,
+            adaptive: core.predictor.adaptive,
+            estimates,
+            uncertainty_mm,
+        });
+        let _ = self.ends.status.try_send(ControlStatus {
+            t_us: now,
+            ticks: self.ticks,
+            late_p99_us: p99,
+            late_max_us: max,
+            uplink_ms: d.uplink_us.map(|u| u * 1e-3),
+            downlink_ms: d.downlink_us.map(|u| u * 1e-3),
+            offset_us: d.offset_us,
+            predicted_tip: tip,
+            link_alarm: core.safety.link_alarm(),
+            estop: core.safety.estop_latched(),
+            reasons: out.decision.reasons,
+            grasped: out.grasped,
+            clearance_m: out.clearance_m,
+            telemetry: self.telemetry_count,
+            commands_dropped: self.dropped,
+            adaptive: core.predictor.adaptive,
+            uncertainty_mm,
+            estimates,
+            late_counts,
+            late_sum_us,
+            telemetry_skipped: core.telemetry_check.stats.skipped,
+        });
+    }
+
+    fn summary(&self) -> LoopSummary {
+        let (p50, p99, max) = percentiles(&self.lateness.sorted());
+        LoopSummary {
+            ticks: self.ticks,
+            lateness_us: [p50, p99, max],
+            commands_dropped: self.dropped,
+            bad_inputs: self.core.safety.bad_inputs(),
+            telemetry_check: self.core.telemetry_check.stats,
         }
     }
 }

@@ -168,14 +168,49 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
 
 /// Runs the daemon with a checked configuration until SIGINT, `duration_s`, or the end of a
 /// scenario.
-pub fn run_config(mut config: Config, options: RunOptions) -> anyhow::Result<RunSummary> {
-    let RunOptions {
-        duration_s,
-        lock_memory,
-        screenshot,
-    } = options;
-    let rt_priority =
-        (config.control.rt_priority > 0).then_some(i32::from(config.control.rt_priority));
+/// Runs the daemon: starts it, watches it from the main thread until it is asked to stop,
+/// then brings the machine to a stop and closes everything.
+pub fn run_config(config: Config, options: RunOptions) -> anyhow::Result<RunSummary> {
+    let duration_s = options.duration_s;
+    let mut running = start(config, options)?;
+    let cpu_start = (running.clock.now_us(), crate::rt::thread_cpu_s());
+    let watched = running.watch(duration_s);
+    let cpu_percent = crate::rt::cpu_percent(
+        &cpu_start.1,
+        &crate::rt::thread_cpu_s(),
+        (running.clock.now_us() - cpu_start.0) as f64 * 1e-6,
+    );
+    running.stop(watched, cpu_percent)
+}
+
+/// A started daemon: its threads, its outputs and what the main thread reads.
+struct Running {
+    config: Config,
+    clock: MonotonicClock,
+    outputs: Outputs,
+    record: RecordSender,
+    window: Option<window::Window>,
+    hud_status: window::hud::StatusSlot,
+    sim: Option<(SimThread, TruthTail)>,
+    quit: Arc<AtomicBool>,
+    link_thread: std::thread::JoinHandle<(u64, wire::LinkStats)>,
+    input_thread: std::thread::JoinHandle<()>,
+    /// Set when the input source has finished (a script's end).
+    input_done: Arc<AtomicBool>,
+    control_thread: std::thread::JoinHandle<control::LoopSummary>,
+    status_rx: Receiver<ControlStatus>,
+    telemetry_count: Arc<AtomicU64>,
+    wire_latency: Arc<Mutex<Samples>>,
+    metrics: Option<(metrics::MetricsServer, MetricsFeed)>,
+    service: crate::service::Service,
+    cpu_idle: crate::rt::CpuIdle,
+    /// Held to the end of the run: the kernel drops the request when it is closed.
+    _idle_limit: Option<crate::rt::IdleLimit>,
+}
+
+/// Loads what the configuration names, opens the outputs, the window and the link, and starts
+/// the link, input and control threads.
+fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
     let pattern = stick_pattern(&mut config);
     let robot = crate::config::load_robot(&config)?;
     // What the operator's display shows, for the scripted operator that watches it.
@@ -201,37 +236,24 @@ pub fn run_config(mut config: Config, options: RunOptions) -> anyhow::Result<Run
                 .then(|| config.input.keyboard.clone()),
             pattern,
         },
-        screenshot,
+        options.screenshot,
     )?;
     let record = outputs.sender();
     if let Some(s) = source.as_mut() {
         s.attach_recorder(record.clone());
     }
-    let (mut sim, transport, reopen) = if config.link.transport == TransportKind::Sim {
-        let (transport, port, key) = sim::sim_link()?;
-        let (thread, truth) = SimThread::start(&config, robot.clone(), port, key)?;
-        (Some((thread, TruthTail::new(truth))), transport, None)
-    } else {
-        let reopen: link::Reopen = {
-            let config = config.clone();
-            Box::new(move || link::open_link(&config, clock))
-        };
-        (None, link::open_link(&config, clock)?, Some(reopen))
-    };
-    STOP.store(false, Ordering::SeqCst);
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, &STOP).context("installing the signal handlers")?;
-    }
-    // Held to the end of the run (the kernel drops the request when it is closed), or moved
-    // into the control thread's pacer, which holds its own CPU's request and lifts it at the end.
-    let (_idle_limit, idle_hold, cpu_idle) =
+    let (sim, transport, reopen) = machine_link(&config, &robot, clock)?;
+    install_stop_signals()?;
+    // The control thread's pacer holds its own CPU's request and lifts it at the end.
+    let (idle_limit, idle_hold, cpu_idle) =
         idle_request(config.control.cpu_idle, config.control.wait);
-    if lock_memory && let Err(why) = crate::rt::lock_memory() {
+    if options.lock_memory
+        && let Err(why) = crate::rt::lock_memory()
+    {
         warn(&format!(
             "warning: --lock-memory: {why}; continuing without it"
         ));
     }
-
     let (tel_tx, tel_rx) = sync_channel::<(u64, Telemetry)>(256);
     let (status_tx, status_rx) = sync_channel::<ControlStatus>(8);
     let quit = Arc::new(AtomicBool::new(false));
@@ -239,8 +261,7 @@ pub fn run_config(mut config: Config, options: RunOptions) -> anyhow::Result<Run
     let telemetry_count = Arc::new(AtomicU64::new(0));
     let link_latest = link::LatestStats::default();
     let metrics = start_metrics(&config, &link_latest)?;
-
-    let (cmd_tx, shared_link) = link::link(
+    let (commands, link_thread) = spawn_link(
         transport,
         link::Ends {
             reopen,
@@ -251,184 +272,300 @@ pub fn run_config(mut config: Config, options: RunOptions) -> anyhow::Result<Run
             record: record.clone(),
             latest: link_latest,
         },
-        64,
-    );
-    let link_thread = std::thread::Builder::new()
+    )?;
+    let (input_thread, input_done) = spawn_input(source, inputs, &quit)?;
+    let ends = control::ControlEnds {
+        clock,
+        telemetry: tel_rx,
+        inputs: input_rx,
+        commands,
+        status: status_tx,
+        quit: quit.clone(),
+        record: record.clone(),
+        display,
+        handoff: window.is_some().then_some(handoff),
+    };
+    let control_thread = spawn_control(
+        &config,
+        control_core(&config, robot, scene),
+        ends,
+        idle_hold,
+    )?;
+    Ok(Running {
+        service: crate::service::Service::from_env(config.status.interval_s),
+        config,
+        clock,
+        outputs,
+        record,
+        window,
+        hud_status,
+        sim,
+        quit,
+        link_thread,
+        input_thread,
+        input_done,
+        control_thread,
+        status_rx,
+        telemetry_count,
+        wire_latency,
+        metrics,
+        cpu_idle,
+        _idle_limit: idle_limit,
+    })
+}
+
+/// The far end of the link: the simulated robot in process (`link.transport = "sim"`), or
+/// the configured transport with a way to open it again when it fails.
+#[allow(clippy::type_complexity)]
+fn machine_link(
+    config: &Config,
+    robot: &Robot,
+    clock: MonotonicClock,
+) -> anyhow::Result<(
+    Option<(SimThread, TruthTail)>,
+    Box<dyn transport::Transport>,
+    Option<link::Reopen>,
+)> {
+    if config.link.transport == TransportKind::Sim {
+        let (transport, port, key) = sim::sim_link()?;
+        let (thread, truth) = SimThread::start(config, robot.clone(), port, key)?;
+        return Ok((Some((thread, TruthTail::new(truth))), transport, None));
+    }
+    let reopen: link::Reopen = {
+        let config = config.clone();
+        Box::new(move || link::open_link(&config, clock))
+    };
+    Ok((None, link::open_link(config, clock)?, Some(reopen)))
+}
+
+/// SIGINT and SIGTERM set [`STOP`]: the run then stops the machine and closes.
+fn install_stop_signals() -> anyhow::Result<()> {
+    STOP.store(false, Ordering::SeqCst);
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, &STOP).context("installing the signal handlers")?;
+    }
+    Ok(())
+}
+
+/// The `vcr-link` thread, and the queue the control thread sends commands into.
+fn spawn_link(
+    transport: Box<dyn transport::Transport>,
+    ends: link::Ends,
+) -> anyhow::Result<(
+    link::CommandQueue,
+    std::thread::JoinHandle<(u64, wire::LinkStats)>,
+)> {
+    let (commands, shared) = link::link(transport, ends, 64);
+    let thread = std::thread::Builder::new()
         .name("vcr-link".into())
         .spawn(move || {
             crate::rt::precise_timers();
-            link::link_loop(&shared_link)
+            link::link_loop(&shared)
         })?;
-    let input_done = Arc::new(AtomicBool::new(false));
-    let input_thread = {
-        let quit = quit.clone();
-        let done = input_done.clone();
+    Ok((commands, thread))
+}
+
+/// The `vcr-input` thread, polling the input source into the queue, and the flag it sets when
+/// the source has finished.
+fn spawn_input(
+    source: Option<Box<dyn InputSource>>,
+    inputs: InputQueue,
+    quit: &Arc<AtomicBool>,
+) -> anyhow::Result<(std::thread::JoinHandle<()>, Arc<AtomicBool>)> {
+    let quit = quit.clone();
+    let done = Arc::new(AtomicBool::new(false));
+    let finished = done.clone();
+    let thread =
         std::thread::Builder::new()
             .name("vcr-input".into())
             .spawn(move || match source {
-                Some(source) => input::input_loop(source, &inputs, &quit, &done),
+                Some(source) => input::input_loop(source, &inputs, &quit, &finished),
                 // The live server's panels send the input; this thread has nothing to read.
                 None => drop(inputs),
-            })?
-    };
+            })?;
+    Ok((thread, done))
+}
+
+/// The deciding core, as the configuration sets its safety and predictor.
+fn control_core(config: &Config, robot: Robot, scene: Scene) -> ControlCore {
     let nominal_up = (config.predictor.nominal_one_way_delay_ms * 1000.0) as u64;
-    let mut core = ControlCore::new(
-        robot.clone(),
-        scene,
-        config.safety,
-        nominal_up,
-        State::default(),
-    );
+    let mut core = ControlCore::new(robot, scene, config.safety, nominal_up, State::default());
     core.predictor.adaptive = config.predictor.adaptive;
     core.predictor.delays.known_offset_us = config.predictor.robot_clock_offset_us;
-    let control_thread = {
-        let quit = quit.clone();
-        let rates = Rates {
-            rate_hz: config.control.rate_hz,
-            status_interval_s: config.status.interval_s,
-            record_every: ((config.control.rate_hz / config.record.state_hz).round() as u64).max(1),
-            show_predicted: config.predictor.enabled,
-            feedback: config.input.kind == InputKind::Gamepad,
-        };
-        let (wait, spin_margin_us) = (config.control.wait, config.control.spin_margin_us);
-        let record = record.clone();
-        let display = display.clone();
-        let handoff = window.is_some().then(|| handoff.clone());
-        let slice_us = config.control.slice_us;
-        std::thread::Builder::new()
-            .name("vcr-control".into())
-            .spawn(move || {
-                let fifo = rt_priority.is_some_and(|p| match crate::rt::set_fifo_priority(p) {
-                    Ok(()) => true,
-                    Err(why) => {
-                        warn(&format!(
-                            "warning: control.rt_priority = {p}: {why}; the control thread runs \
-                             at normal priority (grant CAP_SYS_NICE or LimitRTPRIO={p})"
-                        ));
-                        false
-                    }
-                });
-                if !fifo
-                    && slice_us > 0
-                    && let Err(why) = crate::rt::short_slice(slice_us)
-                {
-                    warn(&format!(
-                        "warning: control.slice_us = {slice_us}: {why}; the kernel's own slices"
-                    ));
-                }
-                let pacer = crate::rt::Pacer::new(wait, spin_margin_us, idle_hold, &clock);
-                control::control_loop(
-                    core,
-                    clock,
-                    rates,
-                    pacer,
-                    tel_rx,
-                    input_rx,
-                    cmd_tx,
-                    status_tx,
-                    quit,
-                    &record,
-                    &display,
-                    handoff.as_ref(),
-                )
-            })?
-    };
+    core
+}
 
-    let cpu_start = (clock.now_us(), crate::rt::thread_cpu_s());
-    let stop_when = |done: &AtomicBool| {
-        STOP.load(Ordering::SeqCst)
-            || duration_s.is_some_and(|d| clock.now_us() as f64 >= d * 1e6)
-            || done.load(Ordering::SeqCst)
+/// The `vcr-control` thread at its priority, pacing the loop as configured.
+fn spawn_control(
+    config: &Config,
+    core: ControlCore,
+    ends: control::ControlEnds,
+    idle_hold: Option<crate::rt::CpuIdleHold>,
+) -> anyhow::Result<std::thread::JoinHandle<control::LoopSummary>> {
+    let c = &config.control;
+    let rates = Rates {
+        rate_hz: c.rate_hz,
+        status_interval_s: config.status.interval_s,
+        record_every: ((c.rate_hz / config.record.state_hz).round() as u64).max(1),
+        show_predicted: config.predictor.enabled,
+        feedback: config.input.kind == InputKind::Gamepad,
     };
-    let hud = window.as_ref().map(|w| HudFeed {
-        slot: &hud_status,
-        recording: outputs.recording_path(),
-        window: w,
+    let rt_priority = (c.rt_priority > 0).then_some(i32::from(c.rt_priority));
+    let (wait, spin_margin_us, slice_us) = (c.wait, c.spin_margin_us, c.slice_us);
+    Ok(std::thread::Builder::new()
+        .name("vcr-control".into())
+        .spawn(move || {
+            control_priority(rt_priority, slice_us);
+            let pacer = crate::rt::Pacer::new(wait, spin_margin_us, idle_hold, &ends.clock);
+            control::control_loop(core, ends, rates, pacer)
+        })?)
+}
+
+/// The calling (control) thread under SCHED_FIFO at `rt_priority`, or else, where asked, with
+/// a short slice; each refusal said once, the thread going on at normal priority.
+fn control_priority(rt_priority: Option<i32>, slice_us: u64) {
+    let fifo = rt_priority.is_some_and(|p| match crate::rt::set_fifo_priority(p) {
+        Ok(()) => true,
+        Err(why) => {
+            warn(&format!(
+                "warning: control.rt_priority = {p}: {why}; the control thread runs \
+                 at normal priority (grant CAP_SYS_NICE or LimitRTPRIO={p})"
+            ));
+            false
+        }
     });
-    let mut service = crate::service::Service::from_env(config.status.interval_s);
-    let (metrics_server, mut feed) = metrics.unzip();
-    let mut metrics_feed = feed.as_mut().map(|f| (f, &outputs));
-    let watched = watch(
-        &status_rx,
-        sim.as_mut(),
-        &record,
-        clock,
-        Listeners {
-            hud,
-            service: &mut service,
-            metrics: metrics_feed.as_mut(),
-        },
-        || stop_when(&input_done) || window.as_ref().is_some_and(window::Window::closed),
-    );
+    if !fifo
+        && slice_us > 0
+        && let Err(why) = crate::rt::short_slice(slice_us)
+    {
+        warn(&format!(
+            "warning: control.slice_us = {slice_us}: {why}; the kernel's own slices"
+        ));
+    }
+}
 
-    let cpu_percent = crate::rt::cpu_percent(
-        &cpu_start.1,
-        &crate::rt::thread_cpu_s(),
-        (clock.now_us() - cpu_start.0) as f64 * 1e-6,
-    );
-    // Bring the machine to a stop, then close everything: the window first, so that its
-    // last frame shows the run as it ended.
-    let display = window.map(window::Window::stop).transpose();
-    crate::rt::restore_autogroup();
-    quit.store(true, Ordering::SeqCst);
-    let looped = control_thread.join().unwrap_or_default();
-    service.stopping();
-    let _ = input_thread.join();
-    let (sent, link_stats) = link_thread
-        .join()
-        .unwrap_or((0, wire::LinkStats::default()));
-    if let Some((thread, _)) = sim {
-        thread.stop();
+impl Running {
+    /// The main thread until SIGINT/SIGTERM, the run's duration, the input's end or the
+    /// window's closing.
+    fn watch(&mut self, duration_s: Option<f64>) -> Watched {
+        let clock = self.clock;
+        let input_done = &self.input_done;
+        let window = &self.window;
+        let stop = || {
+            STOP.load(Ordering::SeqCst)
+                || duration_s.is_some_and(|d| clock.now_us() as f64 >= d * 1e6)
+                || input_done.load(Ordering::SeqCst)
+                || window.as_ref().is_some_and(window::Window::closed)
+        };
+        let hud = window.as_ref().map(|w| HudFeed {
+            slot: &self.hud_status,
+            recording: self.outputs.recording_path(),
+            window: w,
+        });
+        let mut metrics_feed = self.metrics.as_mut().map(|(_, f)| (f, &self.outputs));
+        watch(
+            &self.status_rx,
+            self.sim.as_mut(),
+            &self.record,
+            clock,
+            Listeners {
+                hud,
+                service: &mut self.service,
+                metrics: metrics_feed.as_mut(),
+            },
+            stop,
+        )
     }
-    if let Some(f) = feed.as_mut() {
-        f.finished(
-            looped.ticks,
-            telemetry_count.load(Ordering::Relaxed),
-            sent,
-            looped.commands_dropped,
-            output_counters(&record, &outputs),
-        );
+
+    /// Brings the machine to a stop, then closes everything: the window first, so that its
+    /// last frame shows the run as it ended; the recording is finished before a failed
+    /// screenshot is reported.
+    fn stop(
+        self,
+        watched: Watched,
+        cpu_percent: std::collections::BTreeMap<String, f64>,
+    ) -> anyhow::Result<RunSummary> {
+        let Running {
+            config,
+            clock,
+            outputs,
+            record,
+            window,
+            sim,
+            quit,
+            link_thread,
+            input_thread,
+            control_thread,
+            telemetry_count,
+            wire_latency,
+            metrics,
+            service,
+            cpu_idle,
+            ..
+        } = self;
+        let display = window.map(window::Window::stop).transpose();
+        crate::rt::restore_autogroup();
+        quit.store(true, Ordering::SeqCst);
+        let looped = control_thread.join().unwrap_or_default();
+        service.stopping();
+        let _ = input_thread.join();
+        let (sent, link_stats) = link_thread
+            .join()
+            .unwrap_or((0, wire::LinkStats::default()));
+        if let Some((thread, _)) = sim {
+            thread.stop();
+        }
+        let telemetry_received = telemetry_count.load(Ordering::Relaxed);
+        let (metrics_server, mut feed) = metrics.unzip();
+        if let Some(f) = feed.as_mut() {
+            f.finished(
+                looped.ticks,
+                telemetry_received,
+                sent,
+                looped.commands_dropped,
+                output_counters(&record, &outputs),
+            );
+        }
+        drop(record);
+        let outputs::Finished {
+            recording,
+            live,
+            ros2,
+        } = outputs.finish();
+        if let Some(m) = metrics_server {
+            m.finish(Duration::from_secs_f64(config.metrics.final_scrape_s));
+        }
+        let display = display.map_err(|e| anyhow::anyhow!("the window: {e}"))?;
+        let wire = wire_latency.lock().map(|s| s.sorted()).unwrap_or_default();
+        let (w50, w99, wmax) = percentiles(&wire);
+        Ok(RunSummary {
+            duration_s: clock.now_us() as f64 * 1e-6,
+            rate_hz: config.control.rate_hz,
+            ticks: looped.ticks,
+            tick_lateness_us: looped.lateness_us,
+            input_to_wire_us: [w50, w99, wmax],
+            commands_sent: sent,
+            commands_dropped: looped.commands_dropped,
+            bad_inputs: looped.bad_inputs,
+            telemetry_check: looped.telemetry_check,
+            telemetry_received,
+            prediction_error_mm: error_stats(watched.errors),
+            predictor: watched.last.map(|s| PredictorSummary {
+                adaptive: s.adaptive,
+                uncertainty_mm: s.uncertainty_mm,
+                estimates: s.estimates,
+            }),
+            robot_lost: watched.robot_lost,
+            link: link_stats,
+            recording,
+            live_port: live.map(|(p, _)| p),
+            live: live.map(|(_, s)| s),
+            ros2,
+            cpu_percent,
+            cpu_idle,
+            display,
+        })
     }
-    drop(record);
-    let outputs::Finished {
-        recording,
-        live,
-        ros2,
-    } = outputs.finish();
-    if let Some(m) = metrics_server {
-        m.finish(Duration::from_secs_f64(config.metrics.final_scrape_s));
-    }
-    // The recording is finished before a failed screenshot is reported.
-    let display = display.map_err(|e| anyhow::anyhow!("the window: {e}"))?;
-    let wire = wire_latency.lock().map(|s| s.sorted()).unwrap_or_default();
-    let (w50, w99, wmax) = percentiles(&wire);
-    Ok(RunSummary {
-        duration_s: clock.now_us() as f64 * 1e-6,
-        rate_hz: config.control.rate_hz,
-        ticks: looped.ticks,
-        tick_lateness_us: looped.lateness_us,
-        input_to_wire_us: [w50, w99, wmax],
-        commands_sent: sent,
-        commands_dropped: looped.commands_dropped,
-        bad_inputs: looped.bad_inputs,
-        telemetry_check: looped.telemetry_check,
-        telemetry_received: telemetry_count.load(Ordering::Relaxed),
-        prediction_error_mm: error_stats(watched.errors),
-        predictor: watched.last.map(|s| PredictorSummary {
-            adaptive: s.adaptive,
-            uncertainty_mm: s.uncertainty_mm,
-            estimates: s.estimates,
-        }),
-        robot_lost: watched.robot_lost,
-        link: link_stats,
-        recording,
-        live_port: live.map(|(p, _)| p),
-        live: live.map(|(_, s)| s),
-        ros2,
-        cpu_percent,
-        cpu_idle,
-        display,
-    })
 }
 
 /// Opens the operator's window where the configuration asks and a display exists. Without a
