@@ -16,21 +16,6 @@ pub const MAX_FN_LINES: usize = 120;
 /// known debt (#33, "keep the house"): the list only shrinks.
 pub const LONG_FUNCTIONS: &[(&str, &str, &str)] = &[
     (
-        "collision/src/parts.rs",
-        "generate",
-        "all eleven parts' meshes in one body; to be split part by part",
-    ),
-    (
-        "experiment/src/lib.rs",
-        "run",
-        "the experiment's stages in one body; to be split by stage",
-    ),
-    (
-        "experiment/src/eval.rs",
-        "evaluate",
-        "one delay's evaluation with its setup; to be split",
-    ),
-    (
         "experiment/src/report.rs",
         "report",
         "the report's sections in one body; to be split by section",

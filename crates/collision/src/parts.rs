@@ -131,26 +131,63 @@ fn xy(v: [f64; 3]) -> [f64; 2] {
     [v[0], v[1]]
 }
 
-/// Generates every part from a description.
+/// Generates every part from a description: the robot's in [`Part::ALL`]'s order, then brick
+/// and work surface.
 pub fn generate(d: &RobotDescription) -> Vec<PartMesh> {
-    let p = &d.parts;
-    let c = &d.cylinders;
-    let l = &d.linkage;
-    let r = p.boss_radius_m;
-    let t = p.plate_thickness_m;
+    type Build = fn(&RobotDescription, &mut Builder);
+    let robot: [(Part, Build); 9] = [
+        (Part::Base, base),
+        (Part::Swing, swing),
+        (Part::Boom, boom),
+        (Part::Arm, arm),
+        (Part::FixedPlate, fixed_plate),
+        (Part::UpperGripper, upper_gripper),
+        (Part::LowerGripper, lower_gripper),
+        (Part::GripperRods, gripper_rods),
+        (Part::Knighthead, knighthead),
+    ];
     let mut b = Builder::new();
-    let mut parts = Vec::with_capacity(PART_NAMES.len());
+    let mut parts: Vec<PartMesh> = robot
+        .iter()
+        .map(|(part, build)| {
+            build(d, &mut b);
+            b.done(part.mesh_name())
+        })
+        .collect();
+    // Brick: origin at the centre of its bottom face. Work surface: top face at y = 0.
+    let p = &d.parts;
+    let [bl, bh, bw] = p.brick_size_m;
+    b.block([0.0, 0.5 * bh, 0.0], [bl, bh, bw]);
+    parts.push(b.done("brick"));
+    let [sx, sz] = p.surface_size_m;
+    b.block(
+        [0.0, -0.5 * p.surface_thickness_m, 0.0],
+        [sx, p.surface_thickness_m, sz],
+    );
+    parts.push(b.done("work_surface"));
+    parts
+}
 
-    // Base (frame 0, on the floor): undercarriage block and the slewing ring up to joint 1.
+/// The clear width between the fixed plate's cheeks, where the fingers turn.
+fn finger_gap_m(d: &RobotDescription) -> f64 {
+    d.parts.finger_section_m[1] + 0.004
+}
+
+/// Base (frame 0, on the floor): undercarriage block and the slewing ring up to joint 1.
+fn base(d: &RobotDescription, b: &mut Builder) {
+    let p = &d.parts;
     let a1 = d.chain.a1_m;
     let base_h = p.base_size_m[1];
     b.block([a1[0], 0.5 * base_h, a1[2]], p.base_size_m);
     if a1[1] > base_h {
         b.column([a1[0], a1[2]], p.slew_ring_radius_m, base_h, a1[1]);
     }
-    parts.push(b.done("base"));
+}
 
-    // Swing (frame 1, at the bearing): turntable, cab, boom-foot lugs and the boom cylinder's.
+/// Swing (frame 1, at the bearing): turntable, cab, boom-foot lugs and the boom cylinder's.
+fn swing(d: &RobotDescription, b: &mut Builder) {
+    let p = &d.parts;
+    let (r, t) = (p.boss_radius_m, p.plate_thickness_m);
     let [tx, ty, tz] = p.turntable_size_m;
     b.block(
         [0.5 * tx - p.slew_ring_radius_m, 0.5 * ty, 0.0],
@@ -165,12 +202,15 @@ pub fn generate(d: &RobotDescription) -> Vec<PartMesh> {
     let boom_w = p.boom_section_m[1];
     b.cheeks([foot[0], ty * 0.5], foot, 2.0 * r, boom_w, t)
         .boss(foot, r, boom_w + 2.0 * t);
-    let barrel = c.boom.barrel_pin_m;
+    let barrel = d.cylinders.boom.barrel_pin_m;
     b.cheeks([barrel[0], ty * 0.5], barrel, 2.0 * r, boom_w * 0.5, t)
         .boss(barrel, r, boom_w * 0.5 + 2.0 * t);
-    parts.push(b.done("swing"));
+}
 
-    // Boom (frame 2, at the foot pin) to the boom-tip pin, with the cylinder lugs.
+/// Boom (frame 2, at the foot pin) to the boom-tip pin, with the cylinder lugs.
+fn boom(d: &RobotDescription, b: &mut Builder) {
+    let (p, c) = (&d.parts, &d.cylinders);
+    let (r, t) = (p.boss_radius_m, p.plate_thickness_m);
     let tip = xy(d.chain.a3_m);
     let [bh, bw] = p.boom_section_m;
     b.section([0.0, 0.0], tip, bh, bw)
@@ -181,9 +221,12 @@ pub fn generate(d: &RobotDescription) -> Vec<PartMesh> {
         b.section(root, pin, 2.0 * r, t * 2.0)
             .boss(pin, r, bw * 0.5);
     }
-    parts.push(b.done("boom"));
+}
 
-    // Arm (frame 3, at the boom-tip pin) to the wrist pin, with its lever and lugs.
+/// Arm (frame 3, at the boom-tip pin) to the wrist pin, with its lever and lugs.
+fn arm(d: &RobotDescription, b: &mut Builder) {
+    let (p, c) = (&d.parts, &d.cylinders);
+    let (r, t) = (p.boss_radius_m, p.plate_thickness_m);
     let wrist = xy(d.chain.a4_m);
     let [ah, aw] = p.arm_section_m;
     let lever = c.arm.rod_pin_m.unwrap_or_default();
@@ -191,96 +234,103 @@ pub fn generate(d: &RobotDescription) -> Vec<PartMesh> {
         .boss([0.0, 0.0], 0.5 * ah + t, aw + 2.0 * t)
         .boss(lever, r, aw)
         .boss(wrist, 0.5 * ah, aw);
-    for pin in [c.wrist.barrel_pin_m, l.knighthead_pivot_arm_m] {
+    for pin in [c.wrist.barrel_pin_m, d.linkage.knighthead_pivot_arm_m] {
         let root = closest_on_segment(lever, wrist, pin);
         b.section(root, pin, 2.0 * r, t * 2.0)
             .boss(pin, r, aw * 0.5);
     }
-    parts.push(b.done("arm"));
+}
 
-    // Fixed plate (plate frame, at the wrist pin): cheeks holding both finger hinges, the
-    // gripper rods' pin and the gripper cylinder's barrel.
-    let [ft, fw] = p.finger_section_m;
-    let d_gear = d.gripper.gear_center_distance_m;
-    let gap = fw + 0.004;
-    let hinge_lower = [d_gear, 0.0];
-    for pin in [hinge_lower, l.rod_pin_plate_m, c.gripper.barrel_pin_m] {
+/// Fixed plate (plate frame, at the wrist pin): cheeks holding both finger hinges, the
+/// gripper rods' pin and the gripper cylinder's barrel.
+fn fixed_plate(d: &RobotDescription, b: &mut Builder) {
+    let p = &d.parts;
+    let (r, t) = (p.boss_radius_m, p.plate_thickness_m);
+    let gap = finger_gap_m(d);
+    let hinge_lower = [d.gripper.gear_center_distance_m, 0.0];
+    let (rods, barrel) = (d.linkage.rod_pin_plate_m, d.cylinders.gripper.barrel_pin_m);
+    for pin in [hinge_lower, rods, barrel] {
         b.cheeks([0.0, 0.0], pin, 2.0 * r, gap, t);
     }
-    for pin in [
-        [0.0, 0.0],
-        hinge_lower,
-        l.rod_pin_plate_m,
-        c.gripper.barrel_pin_m,
-    ] {
+    for pin in [[0.0, 0.0], hinge_lower, rods, barrel] {
         b.boss(pin, r, gap + 2.0 * t);
     }
-    parts.push(b.done("fixed_plate"));
+}
 
-    // Fingers (their own frames, at their hinges): blade along −y to the fingertip, a pad on
-    // the inner (+x) side at the tip, the gear, and on the upper one the cylinder lever.
+/// A finger (its own frame, at its hinge): blade along −y to the fingertip, a pad on the
+/// inner (+x) side at the tip, and its gear.
+fn finger(d: &RobotDescription, b: &mut Builder, pitch_radius: f64, teeth: u32, phase: f64) {
+    let p = &d.parts;
+    let [ft, fw] = p.finger_section_m;
+    let tip = xy(d.chain.a5_m);
+    let pad_y0 = tip[1];
+    let pad_y1 = tip[1] + p.pad_length_m.copysign(-tip[1]);
+    b.section([0.0, 0.0], tip, ft, fw)
+        .prism(
+            &rect(
+                0.0,
+                0.5 * ft + p.pad_height_m,
+                pad_y0.min(pad_y1),
+                pad_y0.max(pad_y1),
+            ),
+            -0.5 * fw,
+            0.5 * fw,
+        )
+        .gear(pitch_radius, teeth, phase, fw * 0.6);
+}
+
+/// The upper finger, with the gripper cylinder's lever.
+fn upper_gripper(d: &RobotDescription, b: &mut Builder) {
+    let p = &d.parts;
     let g = d.gripper.gear_ratio;
-    let finger_tip = xy(d.chain.a5_m);
-    let finger = |b: &mut Builder, pitch_radius: f64, teeth: u32, phase: f64| {
-        let pad_y0 = finger_tip[1];
-        let pad_y1 = finger_tip[1] + p.pad_length_m.copysign(-finger_tip[1]);
-        b.section([0.0, 0.0], finger_tip, ft, fw)
-            .prism(
-                &rect(
-                    0.0,
-                    0.5 * ft + p.pad_height_m,
-                    pad_y0.min(pad_y1),
-                    pad_y0.max(pad_y1),
-                ),
-                -0.5 * fw,
-                0.5 * fw,
-            )
-            .gear(pitch_radius, teeth, phase, fw * 0.6);
-    };
-    let upper_r = d_gear * g / (1.0 + g);
-    finger(&mut b, upper_r, p.gear_teeth, 0.0);
-    let lever_pin = c.gripper.rod_pin_m.unwrap_or_default();
-    b.section([0.0, 0.0], lever_pin, 2.0 * r, t)
-        .boss(lever_pin, r * 0.8, fw * 0.5);
-    parts.push(b.done("upper_gripper"));
-    let lower_teeth = ((f64::from(p.gear_teeth) / g).round() as u32).max(6);
+    let d_gear = d.gripper.gear_center_distance_m;
+    finger(d, b, d_gear * g / (1.0 + g), p.gear_teeth, 0.0);
+    let lever_pin = d.cylinders.gripper.rod_pin_m.unwrap_or_default();
+    b.section(
+        [0.0, 0.0],
+        lever_pin,
+        2.0 * p.boss_radius_m,
+        p.plate_thickness_m,
+    )
+    .boss(
+        lever_pin,
+        p.boss_radius_m * 0.8,
+        p.finger_section_m[1] * 0.5,
+    );
+}
+
+/// The lower finger, its gear meshing with the upper's.
+fn lower_gripper(d: &RobotDescription, b: &mut Builder) {
+    let g = d.gripper.gear_ratio;
+    let teeth = ((f64::from(d.parts.gear_teeth) / g).round() as u32).max(6);
     finger(
-        &mut b,
-        d_gear / (1.0 + g),
-        lower_teeth,
-        core::f64::consts::PI / f64::from(lower_teeth),
+        d,
+        b,
+        d.gripper.gear_center_distance_m / (1.0 + g),
+        teeth,
+        core::f64::consts::PI / f64::from(teeth),
     );
-    parts.push(b.done("lower_gripper"));
+}
 
-    // Gripper rods (at the knuckle, x towards the plate pin) and knighthead (at its pivot, x
-    // towards the knuckle): paired plates with bosses at both pins.
-    for (name, length) in [
-        ("gripper_rods", l.rod_length_m),
-        ("knighthead", l.knighthead_length_m),
-    ] {
-        let end = [length, 0.0];
-        let spread = if name == "gripper_rods" {
-            gap + 4.0 * t
-        } else {
-            aw + 2.0 * t
-        };
-        b.cheeks([0.0, 0.0], end, 1.6 * r, spread, t)
-            .boss([0.0, 0.0], 0.8 * r, spread + 2.0 * t)
-            .boss(end, 0.8 * r, spread + 2.0 * t);
-        parts.push(b.done(name));
-    }
+/// Paired plates of `length` with bosses at both pins, `spread` apart across the plane.
+fn link_plates(d: &RobotDescription, b: &mut Builder, length: f64, spread: f64) {
+    let (r, t) = (d.parts.boss_radius_m, d.parts.plate_thickness_m);
+    let end = [length, 0.0];
+    b.cheeks([0.0, 0.0], end, 1.6 * r, spread, t)
+        .boss([0.0, 0.0], 0.8 * r, spread + 2.0 * t)
+        .boss(end, 0.8 * r, spread + 2.0 * t);
+}
 
-    // Brick: origin at the centre of its bottom face. Work surface: top face at y = 0.
-    let [bl, bh2, bw2] = p.brick_size_m;
-    b.block([0.0, 0.5 * bh2, 0.0], [bl, bh2, bw2]);
-    parts.push(b.done("brick"));
-    let [sx, sz] = p.surface_size_m;
-    b.block(
-        [0.0, -0.5 * p.surface_thickness_m, 0.0],
-        [sx, p.surface_thickness_m, sz],
-    );
-    parts.push(b.done("work_surface"));
-    parts
+/// Gripper rods (at the knuckle, x towards the plate pin), outside the fixed plate's cheeks.
+fn gripper_rods(d: &RobotDescription, b: &mut Builder) {
+    let spread = finger_gap_m(d) + 4.0 * d.parts.plate_thickness_m;
+    link_plates(d, b, d.linkage.rod_length_m, spread);
+}
+
+/// Knighthead (at its pivot, x towards the knuckle), either side of the arm.
+fn knighthead(d: &RobotDescription, b: &mut Builder) {
+    let spread = d.parts.arm_section_m[1] + 2.0 * d.parts.plate_thickness_m;
+    link_plates(d, b, d.linkage.knighthead_length_m, spread);
 }
 
 fn closest_on_segment(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> [f64; 2] {

@@ -82,125 +82,176 @@ pub struct Setup {
     pub seed: u64,
 }
 
+/// The robot's clock runs from another origin than the daemon's.
+const ROBOT_CLOCK_OFFSET_US: u64 = 3_217_000;
+
+/// The daemon's side (scripted commands, the predictor) and the robot's (the simulated
+/// machine) of one condition, with the link between them, stepped on one simulated clock.
+struct Lockstep<'a> {
+    robot: &'a Robot,
+    uplink: DelayLine,
+    downlink: DelayLine,
+    sim: SimRobot,
+    predictor: Predictor,
+    rng: rand::rngs::StdRng,
+    /// The joints last commanded.
+    q: MachineJoints,
+    /// The joints of the latest telemetry.
+    latest: Option<MachineJoints>,
+    seq: u32,
+    next_telemetry_us: u64,
+}
+
+/// The fingertip errors collected after the warm-up, mm.
+#[derive(Default)]
+struct Errors {
+    predicted: Vec<f64>,
+    delayed: Vec<f64>,
+    uncertainty: Vec<f64>,
+}
+
+impl<'a> Lockstep<'a> {
+    fn new(robot: &'a Robot, c: &Setup, imp: Impairment) -> Self {
+        let uplink = DelayLine::new(imp, c.seed, 1 << 16);
+        let downlink = DelayLine::new(imp, c.seed ^ 0xabcdef, 1 << 16);
+        let nominal = Params::nominal(robot);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(c.seed);
+        let real = nominal.perturbed(c.mismatch, || rng.random::<f64>());
+        let sim = SimRobot::with_plant(robot.clone(), real, c.plant, 200_000);
+        let mut predictor = Predictor::new(
+            robot.clone(),
+            nominal,
+            sim.state,
+            (imp.delay_ms * 1000.0) as u64,
+        );
+        predictor.adaptive = c.adaptive;
+        if c.synchronized_clocks {
+            predictor.delays.known_offset_us = Some(ROBOT_CLOCK_OFFSET_US as f64);
+        }
+        Self {
+            q: sim.joints().unwrap_or_default(),
+            robot,
+            uplink,
+            downlink,
+            sim,
+            predictor,
+            rng,
+            latest: None,
+            seq: 0,
+            next_telemetry_us: 0,
+        }
+    }
+
+    /// The daemon at 500 Hz: the scripted rates kept well inside the working range, the
+    /// command sent and the prediction advanced.
+    fn command(&mut self, t: u64) {
+        let lim = *self.robot.limits();
+        let r = scripted_rates(t as f64 * 1e-6);
+        let mut next = self.q.to_array();
+        for k in 0..5 {
+            let v = next[k] + r[k] * 0.002;
+            let (lo, hi) = (lim[k].lower + 0.05, lim[k].upper - 0.05);
+            next[k] = v.clamp(lo, hi);
+        }
+        let nq = MachineJoints::from_array(next);
+        let rates = MachineJoints::from_array(core::array::from_fn(|k| {
+            (next[k] - self.q.to_array()[k]) / 0.002
+        }));
+        if let Some(sp) = setpoint_for(self.robot, &nq, &rates) {
+            self.q = nq;
+            self.seq += 1;
+            let c = command_for(self.seq, t, &sp);
+            self.uplink.push(t, Message::Command(c));
+            self.predictor.on_command_sent(self.seq, t, sp);
+        }
+        self.predictor.advance(t);
+    }
+
+    /// The predicted and the latest telemetry's fingertip against the truth, now.
+    fn score(&self, errors: &mut Errors) {
+        let (robot, predictor) = (self.robot, &self.predictor);
+        if !predictor.is_anchored() {
+            return;
+        }
+        let (Some(truth), Some(pred)) = (self.sim.tip_m(), predictor.predicted_joints()) else {
+            return;
+        };
+        errors
+            .predicted
+            .push((tip(robot, &pred) - truth).norm() * 1e3);
+        errors
+            .uncertainty
+            .extend(predictor.uncertainty_m().map(|u| u * 1e3));
+        if let Some(m) = self.latest {
+            errors.delayed.push((tip(robot, &m) - truth).norm() * 1e3);
+        }
+    }
+
+    /// The robot: commands in, physics, telemetry out at 100 Hz; then the daemon takes the
+    /// telemetry that has arrived.
+    fn robot_and_telemetry(&mut self, t: u64) {
+        let robot_t = t + ROBOT_CLOCK_OFFSET_US;
+        while let Some(m) = self.uplink.pop_due(t) {
+            self.sim.on_message(m, robot_t);
+        }
+        self.sim.step(robot_t);
+        if t >= self.next_telemetry_us {
+            self.next_telemetry_us += 10_000;
+            let tel = self.sim.telemetry(robot_t, &mut self.rng);
+            self.downlink.push(t, Message::Telemetry(tel));
+        }
+        while let Some(m) = self.downlink.pop_due(t) {
+            if let Message::Telemetry(tel) = m {
+                self.predictor.on_telemetry(t, &tel);
+                self.latest = telemetry_joints(self.robot, &tel).or(self.latest);
+            }
+        }
+    }
+}
+
 /// Runs one condition.
 pub fn evaluate(robot: &Robot, c: &Setup, one_way_ms: f64) -> Condition {
-    let Setup {
-        plant,
-        adaptive,
-        synchronized_clocks,
-        loss,
-        mismatch,
-        duration_s,
-        seed,
-    } = *c;
     let jitter_ms = (0.1 * one_way_ms).min(25.0);
     let imp = Impairment {
         delay_ms: one_way_ms,
         jitter_ms,
-        loss,
+        loss: c.loss,
         ..Impairment::default()
     };
-    let mut uplink = DelayLine::new(imp, seed, 1 << 16);
-    let mut downlink = DelayLine::new(imp, seed ^ 0xabcdef, 1 << 16);
-    let nominal = Params::nominal(robot);
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let real = nominal.perturbed(mismatch, || rng.random::<f64>());
-    let mut sim = SimRobot::with_plant(robot.clone(), real, plant, 200_000);
-    let mut predictor = Predictor::new(
-        robot.clone(),
-        nominal,
-        sim.state,
-        (one_way_ms * 1000.0) as u64,
-    );
-    // The robot's clock runs from another origin than the daemon's.
-    let robot_clock_offset_us: u64 = 3_217_000;
-    predictor.adaptive = adaptive;
-    if synchronized_clocks {
-        predictor.delays.known_offset_us = Some(robot_clock_offset_us as f64);
-    }
-
-    let lim = *robot.limits();
-    let mut q = sim.joints().unwrap_or_default();
-    let mut latest: Option<MachineJoints> = None;
-    let (mut predicted_err, mut delayed_err) = (Vec::new(), Vec::new());
-    let mut uncertainty = Vec::new();
+    let mut world = Lockstep::new(robot, c, imp);
+    let mut errors = Errors::default();
     let warmup_us = (CONVERGE_S * 1e6) as u64 + (4.0 * one_way_ms * 1000.0) as u64;
-    let end_us = (duration_s * 1.0e6) as u64 + warmup_us;
-    let mut seq = 0u32;
+    let end_us = (c.duration_s * 1.0e6) as u64 + warmup_us;
     let mut t = 0u64;
-    let mut next_telemetry = 0u64;
     while t < end_us {
         t += STEP_US;
-        // Daemon: 500 Hz control.
         if t.is_multiple_of(2000) {
-            let r = scripted_rates(t as f64 * 1e-6);
-            let mut next = q.to_array();
-            for k in 0..5 {
-                let v = next[k] + r[k] * 0.002;
-                // Reflect off the working range, keeping well inside it.
-                let (lo, hi) = (lim[k].lower + 0.05, lim[k].upper - 0.05);
-                next[k] = v.clamp(lo, hi);
-            }
-            let nq = MachineJoints::from_array(next);
-            let rates = MachineJoints::from_array(core::array::from_fn(|k| {
-                (next[k] - q.to_array()[k]) / 0.002
-            }));
-            if let Some(sp) = setpoint_for(robot, &nq, &rates) {
-                q = nq;
-                seq += 1;
-                let c = command_for(seq, t, &sp);
-                uplink.push(t, Message::Command(c));
-                predictor.on_command_sent(seq, t, sp);
-            }
-            predictor.advance(t);
-            if t > warmup_us
-                && predictor.is_anchored()
-                && let (Some(truth), Some(pred)) = (sim.tip_m(), predictor.predicted_joints())
-            {
-                predicted_err.push((tip(robot, &pred) - truth).norm() * 1e3);
-                uncertainty.extend(predictor.uncertainty_m().map(|u| u * 1e3));
-                if let Some(m) = latest {
-                    delayed_err.push((tip(robot, &m) - truth).norm() * 1e3);
-                }
+            world.command(t);
+            if t > warmup_us {
+                world.score(&mut errors);
             }
         }
-        // Robot: commands in, physics, telemetry out at 100 Hz.
-        while let Some(m) = uplink.pop_due(t) {
-            sim.on_message(m, t + robot_clock_offset_us);
-        }
-        sim.step(t + robot_clock_offset_us);
-        if t >= next_telemetry {
-            next_telemetry += 10_000;
-            let tel = sim.telemetry(t + robot_clock_offset_us, &mut rng);
-            downlink.push(t, Message::Telemetry(tel));
-        }
-        // Daemon: telemetry in.
-        while let Some(m) = downlink.pop_due(t) {
-            if let Message::Telemetry(tel) = m {
-                predictor.on_telemetry(t, &tel);
-                latest = telemetry_joints(robot, &tel).or(latest);
-            }
-        }
+        world.robot_and_telemetry(t);
     }
-    let samples = predicted_err.len();
-    let (prms, pp99, pmax) = stats(predicted_err);
-    let (drms, dp99, dmax) = stats(delayed_err);
+    let samples = errors.predicted.len();
+    let (prms, pp99, pmax) = stats(errors.predicted);
+    let (drms, dp99, dmax) = stats(errors.delayed);
     Condition {
-        plant,
-        adaptive,
-        clock: if synchronized_clocks {
+        plant: c.plant,
+        adaptive: c.adaptive,
+        clock: if c.synchronized_clocks {
             "synchronized"
         } else {
             "estimated"
         },
         one_way_delay_ms: one_way_ms,
         jitter_ms,
-        loss,
-        mismatch,
+        loss: c.loss,
+        mismatch: c.mismatch,
         predicted_rms_mm: prms,
         predicted_p99_mm: pp99,
         predicted_max_mm: pmax,
-        uncertainty_mm: stats(uncertainty).0,
+        uncertainty_mm: stats(errors.uncertainty).0,
         delayed_rms_mm: drms,
         delayed_p99_mm: dp99,
         delayed_max_mm: dmax,

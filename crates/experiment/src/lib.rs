@@ -98,35 +98,9 @@ pub fn run(
         path: a.out.display().to_string(),
         source,
     })?;
-    let say = |m: String| {
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stderr().lock(), "{m}");
-    };
     let mut results = Vec::new();
     for predictor in std::iter::once(true).chain(a.baseline.then_some(false)) {
-        let name = if predictor {
-            "predictor_on"
-        } else {
-            "predictor_off"
-        };
-        let file = a.out.join(format!("{name}.mcap"));
-        if !a.reuse {
-            if file.exists() {
-                std::fs::remove_file(&file).map_err(|source| ExperimentError::Io {
-                    what: "replacing",
-                    path: file.display().to_string(),
-                    source,
-                })?;
-            }
-            say(format!("experiment: running {name} (about a minute)"));
-            run_daemon(&RunRequest {
-                scenario: &scenario,
-                scenario_path: &a.scenario,
-                recording: &file,
-                predictor,
-            })
-            .map_err(ExperimentError::Run)?;
-        }
+        let file = record_run(a, &scenario, predictor, run_daemon)?;
         results.push(analyse(&scenario, &file, predictor)?);
     }
     let mut results = results.into_iter();
@@ -135,49 +109,126 @@ pub fn run(
         .ok_or_else(|| ExperimentError::Invalid("no run".into()))?;
     let off = results.next();
     if a.figures {
-        register_font();
-        let meshes = assets::Meshes::load(None)?;
-        let mut renderer = render::Renderer::new(|n| meshes.get(n).cloned())?;
-        for i in &on.instants {
-            let image = render_instant(&mut renderer, &robot, &on_series, i.t_s)?;
-            let png = label_halves(
-                &image,
-                &format!("virtual robot: {} (t = {:.1} s)", i.name, i.t_s),
-                "real (simulated) robot",
-            )?;
-            write(&a.out.join(format!("fig5_{}.png", i.name)), png)?;
-        }
-        write(
-            &a.out.join("tip_trajectory.png"),
-            plot_trajectories(&on_series, "Fingertip, predictor on")?,
+        write_figures(
+            &a.out,
+            &robot,
+            &on,
+            &on_series,
+            off.as_ref().map(|(_, s)| s),
         )?;
-        if let Some((_, off_series)) = &off {
-            write(
-                &a.out.join("tip_trajectory_predictor_off.png"),
-                plot_trajectories(off_series, "Fingertip, predictor off")?,
-            )?;
-            write(
-                &a.out.join("tip_disagreement.png"),
-                plot_disagreement(&[
-                    (
-                        "predictor on: the virtual robot (the command)",
-                        &on_series.display_tip,
-                        &on_series.real_tip,
-                    ),
-                    (
-                        "predictor off: the delayed telemetry",
-                        &off_series.display_tip,
-                        &off_series.real_tip,
-                    ),
-                    (
-                        "predictor on: the predicted machine",
-                        &on_series.predicted_tip,
-                        &on_series.real_tip,
-                    ),
-                ])?,
-            )?;
-        }
     }
+    let summary = judge(&scenario, on, off.map(|(r, _)| r));
+    let json = serde_json::to_string_pretty(&summary)?;
+    write(&a.out.join("summary.json"), &json)?;
+    write(
+        &a.out.join("report.md"),
+        report::report(&scenario, &a.scenario, &summary, a.figures),
+    )?;
+    say(format!(
+        "experiment: {} — report in {}",
+        if summary.passed { "passed" } else { "FAILED" },
+        a.out.join("report.md").display()
+    ));
+    Ok(json)
+}
+
+/// One line on stderr, for whoever runs the experiment.
+fn say(m: String) {
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr().lock(), "{m}");
+}
+
+/// The recording of one run, made by `run_daemon` unless the options reuse the one in `out`.
+fn record_run(
+    a: &ExperimentOptions,
+    scenario: &Scenario,
+    predictor: bool,
+    run_daemon: &mut dyn FnMut(&RunRequest<'_>) -> Result<(), String>,
+) -> Result<PathBuf, ExperimentError> {
+    let name = if predictor {
+        "predictor_on"
+    } else {
+        "predictor_off"
+    };
+    let file = a.out.join(format!("{name}.mcap"));
+    if a.reuse {
+        return Ok(file);
+    }
+    if file.exists() {
+        std::fs::remove_file(&file).map_err(|source| ExperimentError::Io {
+            what: "replacing",
+            path: file.display().to_string(),
+            source,
+        })?;
+    }
+    say(format!("experiment: running {name} (about a minute)"));
+    run_daemon(&RunRequest {
+        scenario,
+        scenario_path: &a.scenario,
+        recording: &file,
+        predictor,
+    })
+    .map_err(ExperimentError::Run)?;
+    Ok(file)
+}
+
+/// Fig. 5 at each instant (virtual and real side by side), the fingertip trajectories and,
+/// with the baseline, the disagreement of each display with the machine.
+fn write_figures(
+    out: &Path,
+    robot: &Robot,
+    on: &RunResult,
+    on_series: &Series,
+    off_series: Option<&Series>,
+) -> Result<(), ExperimentError> {
+    register_font();
+    let meshes = assets::Meshes::load(None)?;
+    let mut renderer = render::Renderer::new(|n| meshes.get(n).cloned())?;
+    for i in &on.instants {
+        let image = render_instant(&mut renderer, robot, on_series, i.t_s)?;
+        let png = label_halves(
+            &image,
+            &format!("virtual robot: {} (t = {:.1} s)", i.name, i.t_s),
+            "real (simulated) robot",
+        )?;
+        write(&out.join(format!("fig5_{}.png", i.name)), png)?;
+    }
+    write(
+        &out.join("tip_trajectory.png"),
+        plot_trajectories(on_series, "Fingertip, predictor on")?,
+    )?;
+    let Some(off_series) = off_series else {
+        return Ok(());
+    };
+    write(
+        &out.join("tip_trajectory_predictor_off.png"),
+        plot_trajectories(off_series, "Fingertip, predictor off")?,
+    )?;
+    write(
+        &out.join("tip_disagreement.png"),
+        plot_disagreement(&[
+            (
+                "predictor on: the virtual robot (the command)",
+                &on_series.display_tip,
+                &on_series.real_tip,
+            ),
+            (
+                "predictor off: the delayed telemetry",
+                &off_series.display_tip,
+                &off_series.real_tip,
+            ),
+            (
+                "predictor on: the predicted machine",
+                &on_series.predicted_tip,
+                &on_series.real_tip,
+            ),
+        ])?,
+    )
+}
+
+/// The runs against the scenario's tolerances: the brick placed, and the virtual and real
+/// fingertips settled together at every instant.
+fn judge(scenario: &Scenario, on: RunResult, off: Option<RunResult>) -> ExperimentSummary {
     let tip_disagreement_m: Vec<f64> = INSTANTS
         .iter()
         .filter_map(|n| on.instants.iter().find(|i| i.name == *n))
@@ -190,7 +241,7 @@ pub fn run(
         && tip_disagreement_m
             .iter()
             .all(|d| *d <= t.tip_disagreement_m);
-    let summary = ExperimentSummary {
+    ExperimentSummary {
         scenario: scenario.name.clone(),
         completed: on.completed,
         brick_error_m: on.brick_error_m,
@@ -198,18 +249,6 @@ pub fn run(
         tolerances: t,
         passed,
         predictor_on: on,
-        predictor_off: off.map(|(r, _)| r),
-    };
-    let json = serde_json::to_string_pretty(&summary)?;
-    write(&a.out.join("summary.json"), &json)?;
-    write(
-        &a.out.join("report.md"),
-        report::report(&scenario, &a.scenario, &summary, a.figures),
-    )?;
-    say(format!(
-        "experiment: {} — report in {}",
-        if passed { "passed" } else { "FAILED" },
-        a.out.join("report.md").display()
-    ));
-    Ok(json)
+        predictor_off: off,
+    }
 }
