@@ -16,16 +16,6 @@ pub const MAX_FN_LINES: usize = 120;
 /// known debt (#33, "keep the house"): the list only shrinks.
 pub const LONG_FUNCTIONS: &[(&str, &str, &str)] = &[
     (
-        "experiment/src/report.rs",
-        "report",
-        "the report's sections in one body; to be split by section",
-    ),
-    (
-        "kinematics/src/description.rs",
-        "validate",
-        "every check of the description, one after another; to be split by table",
-    ),
-    (
         "render/src/gpu.rs",
         "open",
         "device, pipelines and buffers in one body; to be split by resource",

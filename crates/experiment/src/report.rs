@@ -11,6 +11,7 @@ fn mm(v: Option<f64>) -> String {
     v.map_or("n/a".into(), |v| format!("{:.1} mm", v * 1e3))
 }
 
+/// The report, section by section; `figures` says whether the figures were made.
 pub fn report(
     s: &Scenario,
     scenario_path: &Path,
@@ -18,7 +19,36 @@ pub fn report(
     figures: bool,
 ) -> String {
     let mut o = String::new();
-    let on = &summary.predictor_on;
+    introduction(&mut o, s, summary);
+    if figures {
+        let _ = writeln!(
+            o,
+            "## The three instants (Fig. 5): virtual robot (left) beside the real robot (right)\n"
+        );
+        for name in INSTANTS {
+            let _ = writeln!(o, "**{name}**\n\n![{name}](fig5_{name}.png)\n");
+        }
+    }
+    instants(&mut o, summary);
+    if figures {
+        trajectories(&mut o, summary);
+    }
+    whole_run(&mut o, summary);
+    let _ = writeln!(
+        o,
+        "Scheduled location: {:.4}, {:.4}, {:.4} m. Reproduce with `cargo xtask experiment` \
+         (scenario `{}`); it also leaves both runs' recordings, `predictor_on.mcap` and \
+         `predictor_off.mcap`, in `target/experiment/`, for Foxglove and `vcrd replay`.",
+        s.place_m[0],
+        s.place_m[1],
+        s.place_m[2],
+        scenario_path.display()
+    );
+    o
+}
+
+/// What was run, and the result against the tolerances.
+fn introduction(o: &mut String, s: &Scenario, summary: &ExperimentSummary) {
     let _ = writeln!(o, "# Experiment: {}\n", s.description);
     let _ = writeln!(
         o,
@@ -47,17 +77,12 @@ pub fn report(
             .join(", "),
         s.tolerances.tip_disagreement_m * 1e3,
     );
-    if figures {
-        let _ = writeln!(
-            o,
-            "## The three instants (Fig. 5): virtual robot (left) beside the real robot (right)\n"
-        );
-        for name in INSTANTS {
-            let _ = writeln!(o, "**{name}**\n\n![{name}](fig5_{name}.png)\n");
-        }
-    }
+}
+
+/// A table per run of the virtual and real fingertips at each instant, once settled.
+fn instants(o: &mut String, summary: &ExperimentSummary) {
     let _ = writeln!(o, "## Differences at each instant, once settled\n");
-    for run in std::iter::once(on).chain(summary.predictor_off.as_ref()) {
+    for run in std::iter::once(&summary.predictor_on).chain(summary.predictor_off.as_ref()) {
         let _ = writeln!(
             o,
             "Predictor {}:\n\n| instant | t (s) | virtual tip (m) | real tip (m) | position difference | attitude difference |\n| --- | --- | --- | --- | --- | --- |",
@@ -78,33 +103,39 @@ pub fn report(
         }
         let _ = writeln!(o);
     }
-    if figures {
+}
+
+/// The trajectory figures, and with the baseline the displays against the machine.
+fn trajectories(o: &mut String, summary: &ExperimentSummary) {
+    let _ = writeln!(
+        o,
+        "## Fingertip trajectories\n\nThe virtual robot, the real (simulated) robot and the \
+         theoretical D-H model (the matrix product 0T5 = A1·A2·A3·A4·A5 on the virtual \
+         robot's joints; the renderer and the daemon use the closed form, which it \
+         checks: largest difference {:.1e} m).\n\n![trajectories](tip_trajectory.png)\n",
+        summary.predictor_on.dh_vs_virtual_max_m
+    );
+    if summary.predictor_off.is_some() {
         let _ = writeln!(
             o,
-            "## Fingertip trajectories\n\nThe virtual robot, the real (simulated) robot and the \
-             theoretical D-H model (the matrix product 0T5 = A1·A2·A3·A4·A5 on the virtual \
-             robot's joints; the renderer and the daemon use the closed form, which it \
-             checks: largest difference {:.1e} m).\n\n![trajectories](tip_trajectory.png)\n",
-            on.dh_vs_virtual_max_m
+            "With the predictor off, the operator watches the delayed telemetry instead:\n\n\
+             ![trajectories, predictor off](tip_trajectory_predictor_off.png)\n\n\
+             The displayed robots against where the machine is: the virtual robot (the \
+             command, answering the sticks at once) leads the machine by the link and servo \
+             delay while moving and meets it once settled; the delayed telemetry (all an \
+             operator has without vcr) trails it by as much; the predictor's estimate of the \
+             machine now stays within a few millimetres throughout.\n\n![disagreement](tip_disagreement.png)\n"
         );
-        if summary.predictor_off.is_some() {
-            let _ = writeln!(
-                o,
-                "With the predictor off, the operator watches the delayed telemetry instead:\n\n\
-                 ![trajectories, predictor off](tip_trajectory_predictor_off.png)\n\n\
-                 The displayed robots against where the machine is: the virtual robot (the \
-                 command, answering the sticks at once) leads the machine by the link and servo \
-                 delay while moving and meets it once settled; the delayed telemetry (all an \
-                 operator has without vcr) trails it by as much; the predictor's estimate of the \
-                 machine now stays within a few millimetres throughout.\n\n![disagreement](tip_disagreement.png)\n"
-            );
-        }
     }
+}
+
+/// The brick and the whole run, predictor on beside off.
+fn whole_run(o: &mut String, summary: &ExperimentSummary) {
     let _ = writeln!(
         o,
         "## The brick and the whole run\n\n| | predictor on | predictor off |\n| --- | --- | --- |"
     );
-    let off = summary.predictor_off.as_ref();
+    let (on, off) = (&summary.predictor_on, summary.predictor_off.as_ref());
     let row = |name: &str, f: &dyn Fn(&RunResult) -> String| {
         format!(
             "| {name} | {} | {} |",
@@ -141,15 +172,4 @@ pub fn report(
         }),
     ];
     let _ = writeln!(o, "{}\n", rows.join("\n"));
-    let _ = writeln!(
-        o,
-        "Scheduled location: {:.4}, {:.4}, {:.4} m. Reproduce with `cargo xtask experiment` \
-         (scenario `{}`); it also leaves both runs' recordings, `predictor_on.mcap` and \
-         `predictor_off.mcap`, in `target/experiment/`, for Foxglove and `vcrd replay`.",
-        s.place_m[0],
-        s.place_m[1],
-        s.place_m[2],
-        scenario_path.display()
-    );
-    o
 }

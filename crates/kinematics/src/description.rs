@@ -299,6 +299,19 @@ impl RobotDescription {
 
     /// Field-level checks: every number finite, lengths positive, ranges ordered.
     pub fn validate(&self) -> Result<(), DescriptionError> {
+        self.validate_chain()?;
+        self.validate_joints()?;
+        self.validate_gripper()?;
+        self.validate_linkage()?;
+        self.validate_cylinders()?;
+        finite("ik.preferred_pitch_rad", self.ik.preferred_pitch_rad)?;
+        self.validate_machine()?;
+        self.validate_detailed_plant()?;
+        self.validate_parts()
+    }
+
+    /// The D-H offsets: finite.
+    fn validate_chain(&self) -> Result<(), DescriptionError> {
         let c = &self.chain;
         for (name, v) in [
             ("a1_m", c.a1_m),
@@ -310,7 +323,11 @@ impl RobotDescription {
             finite_all(&format!("chain.{name}"), &v)?;
         }
         finite("chain.tip_attitude_rad", c.tip_attitude_rad)?;
+        Ok(())
+    }
 
+    /// Each joint's range, speed and home; the swing's drive.
+    fn validate_joints(&self) -> Result<(), DescriptionError> {
         let j = &self.joints;
         for (name, r) in [
             ("swing", &j.swing),
@@ -356,19 +373,27 @@ impl RobotDescription {
                 "swing range wider than one turn",
             ));
         }
+        Ok(())
+    }
 
+    /// The gears and the default opening, within the opening's range.
+    fn validate_gripper(&self) -> Result<(), DescriptionError> {
         let g = &self.gripper;
         positive("gripper.gear_ratio", g.gear_ratio)?;
         positive("gripper.gear_center_distance_m", g.gear_center_distance_m)?;
         finite("gripper.default_opening_rad", g.default_opening_rad)?;
-        let o = &j.opening;
+        let o = &self.joints.opening;
         if !(o.lower_rad..=o.upper_rad).contains(&g.default_opening_rad) {
             return Err(DescriptionError::invalid(
                 "gripper.default_opening_rad",
                 format!("outside joints.opening [{}, {}]", o.lower_rad, o.upper_rad),
             ));
         }
+        Ok(())
+    }
 
+    /// The wrist linkage's pins and lengths.
+    fn validate_linkage(&self) -> Result<(), DescriptionError> {
         let l = &self.linkage;
         finite_all("linkage.knighthead_pivot_arm_m", &l.knighthead_pivot_arm_m)?;
         finite_all("linkage.rod_pin_plate_m", &l.rod_pin_plate_m)?;
@@ -380,7 +405,11 @@ impl RobotDescription {
                 "must be +1 or -1",
             ));
         }
+        Ok(())
+    }
 
+    /// Each cylinder's pins, sizes and servo: a stroke that fits its barrel, a rod inside its bore.
+    fn validate_cylinders(&self) -> Result<(), DescriptionError> {
         let cy = &self.cylinders;
         for (name, cyl, has_rod_pin) in [
             ("boom", &cy.boom, true),
@@ -436,10 +465,11 @@ impl RobotDescription {
                 ));
             }
         }
-        finite("ik.preferred_pitch_rad", self.ik.preferred_pitch_rad)?;
-        self.validate_machine()?;
-        self.validate_detailed_plant()?;
+        Ok(())
+    }
 
+    /// The parts' sizes, for the meshes: positive.
+    fn validate_parts(&self) -> Result<(), DescriptionError> {
         let p = &self.parts;
         for (name, v) in [
             ("base_size_m", &p.base_size_m[..]),
