@@ -16,11 +16,6 @@ pub const MAX_FN_LINES: usize = 120;
 /// known debt (#33, "keep the house"): the list only shrinks.
 pub const LONG_FUNCTIONS: &[(&str, &str, &str)] = &[
     (
-        "control/src/tick.rs",
-        "tick",
-        "the tick's order of steps is its meaning; to be split without reordering",
-    ),
-    (
         "record/src/messages.rs",
         "write",
         "one arm per record kind; to be split by record",

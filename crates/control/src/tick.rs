@@ -189,54 +189,11 @@ impl ControlCore {
             Mode::Joint => input.rates,
             Mode::Cartesian => cartesian_rates(&self.robot, &q, &input.rates).unwrap_or([0.0; 5]),
         };
-        // The collision guard looks at the predicted machine (the scene's one real update this
-        // tick: contacts and grasps), at the virtual robot, where the commands already in
-        // flight take the machine whatever is asked now, and on from there along the request
-        // (clearances only). Looking at the predicted machine alone, the guard was blind to
-        // the last uplink delay of motion: at a second's delay the commands drove the fingers
-        // onto the surface before it saw them near it.
         // Before the first telemetry there is no pose to look at; safety holds anyway.
-        let (clearance, clearances, grasped, contacts, grasp_event) = if anchored {
-            let base = predicted.unwrap_or(q);
-            let ahead = MachineJoints::from_array(core::array::from_fn(|k| {
-                q.to_array()[k] + requested[k] * GUARD_LOOKAHEAD_S
-            }));
-            // Standing still, ahead is here: half the tick's collision work saved.
-            let moving = requested.iter().any(|r| *r != 0.0);
-            let ahead_c = moving.then(|| self.scene.clearances_at(&self.frames_at(&ahead)));
-            // Where the commands in flight take the machine, when that is not where it is.
-            let apart = q
-                .to_array()
-                .iter()
-                .zip(base.to_array())
-                .any(|(a, b)| (a - b).abs() > COMMAND_APART_RAD);
-            let command_c =
-                (moving && apart).then(|| self.scene.clearances_at(&self.frames_at(&q)));
-            let report = self.scene.update(&self.frames_at(&base), base.opening_rad);
-            let now_c = report.clearances;
-            let ahead_c = ahead_c.unwrap_or(now_c);
-            let commanded = command_c.unwrap_or(now_c);
-            let clearance = Clearance {
-                surface_now_m: now_c.surface_m().min(commanded.surface_m()),
-                surface_ahead_m: ahead_c.surface_m(),
-                machine_now_m: now_c.machine_m().min(commanded.machine_m()),
-                machine_ahead_m: ahead_c.machine_m(),
-            };
-            (
-                clearance,
-                now_c,
-                report.grasped.is_some(),
-                report.contacts.len() as u32,
-                report.events.first().copied(),
-            )
+        let seen = if anchored {
+            self.look(&q, predicted.unwrap_or(q), &requested)
         } else {
-            (
-                Clearance::default(),
-                collision::Clearances::FAR,
-                false,
-                0,
-                None,
-            )
+            Seen::default()
         };
         let limits = *self.robot.limits();
         let decision = self.safety.filter(
@@ -245,39 +202,90 @@ impl ControlCore {
             &q.to_array(),
             requested,
             &limits,
-            &clearance,
+            &seen.clearance,
             anchored,
         );
         let mut out = TickOutput {
             decision,
-            clearance_m: clearance.surface_now_m.min(clearance.machine_now_m),
-            grasped,
-            contacts,
-            grasp_event,
+            clearance_m: seen
+                .clearance
+                .surface_now_m
+                .min(seen.clearance.machine_now_m),
+            grasped: seen.grasped,
+            contacts: seen.contacts,
+            grasp_event: seen.grasp_event,
             requested,
-            clearances,
+            clearances: seen.clearances,
             mode: input.mode,
             ..TickOutput::default()
         };
-        if !anchored {
-            return out;
+        if anchored {
+            out.command = self.command(now, dt, &q, &decision);
         }
+        out
+    }
+
+    /// The collision guard looks at the predicted machine (the scene's one real update this
+    /// tick: contacts and grasps), at the virtual robot, where the commands already in flight
+    /// take the machine whatever is asked now, and on from there along the request
+    /// (clearances only). Looking at the predicted machine alone, the guard was blind to the
+    /// last uplink delay of motion: at a second's delay the commands drove the fingers onto
+    /// the surface before it saw them near it.
+    fn look(&mut self, q: &MachineJoints, base: MachineJoints, requested: &[f64; 5]) -> Seen {
+        let ahead = MachineJoints::from_array(core::array::from_fn(|k| {
+            q.to_array()[k] + requested[k] * GUARD_LOOKAHEAD_S
+        }));
+        // Standing still, ahead is here: half the tick's collision work saved.
+        let moving = requested.iter().any(|r| *r != 0.0);
+        let ahead_c = moving.then(|| self.scene.clearances_at(&self.frames_at(&ahead)));
+        // Where the commands in flight take the machine, when that is not where it is.
+        let apart = q
+            .to_array()
+            .iter()
+            .zip(base.to_array())
+            .any(|(a, b)| (a - b).abs() > COMMAND_APART_RAD);
+        let command_c = (moving && apart).then(|| self.scene.clearances_at(&self.frames_at(q)));
+        let report = self.scene.update(&self.frames_at(&base), base.opening_rad);
+        let now_c = report.clearances;
+        let ahead_c = ahead_c.unwrap_or(now_c);
+        let commanded = command_c.unwrap_or(now_c);
+        Seen {
+            clearance: Clearance {
+                surface_now_m: now_c.surface_m().min(commanded.surface_m()),
+                surface_ahead_m: ahead_c.surface_m(),
+                machine_now_m: now_c.machine_m().min(commanded.machine_m()),
+                machine_ahead_m: ahead_c.machine_m(),
+            },
+            clearances: now_c,
+            grasped: report.grasped.is_some(),
+            contacts: report.contacts.len() as u32,
+            grasp_event: report.events.first().copied(),
+        }
+    }
+
+    /// The virtual robot moved at the decided rates within its limits, and the command that
+    /// takes the machine there; a setpoint outside the strokes is never sent: the last good
+    /// one is held instead.
+    fn command(
+        &mut self,
+        now: u64,
+        dt: f64,
+        q: &MachineJoints,
+        decision: &Decision,
+    ) -> Option<Command> {
+        let limits = *self.robot.limits();
         let mut next = q.to_array();
         for k in 0..5 {
             next[k] = (next[k] + decision.rates[k] * dt).clamp(limits[k].lower, limits[k].upper);
         }
         let nq = MachineJoints::from_array(next);
         let rates = MachineJoints::from_array(decision.rates);
-        // A setpoint outside the strokes is never sent: hold the last good one instead.
         let sp = match setpoint_for(&self.robot, &nq, &rates) {
             Some(sp) => {
                 self.virtual_q = Some(nq);
                 sp
             }
-            None => match setpoint_for(&self.robot, &q, &MachineJoints::default()) {
-                Some(sp) => sp,
-                None => return out,
-            },
+            None => setpoint_for(&self.robot, q, &MachineJoints::default())?,
         };
         let sp = Setpoint {
             enabled: decision.enable,
@@ -291,8 +299,29 @@ impl ControlCore {
             c.flags = command_flags::ESTOP_RESET;
         }
         self.predictor.on_command_sent(self.seq, now, sp);
-        out.command = Some(c);
-        out
+        Some(c)
+    }
+}
+
+/// What the collision guard saw this tick.
+struct Seen {
+    clearance: Clearance,
+    clearances: collision::Clearances,
+    grasped: bool,
+    contacts: u32,
+    grasp_event: Option<collision::GraspEvent>,
+}
+
+impl Default for Seen {
+    /// Nothing seen (no pose yet): nothing near.
+    fn default() -> Self {
+        Self {
+            clearance: Clearance::default(),
+            clearances: collision::Clearances::FAR,
+            grasped: false,
+            contacts: 0,
+            grasp_event: None,
+        }
     }
 }
 
