@@ -12,15 +12,9 @@ use anyhow::Context as _;
 /// Lines a function may span, its signature and closing brace included.
 pub const MAX_FN_LINES: usize = 120;
 
-/// The functions allowed to be longer: (file under `crates/`, function, why). Each is a
-/// known debt (#33, "keep the house"): the list only shrinks.
-pub const LONG_FUNCTIONS: &[(&str, &str, &str)] = &[
-    (
-        "record/src/messages.rs",
-        "write",
-        "one arm per record kind; to be split by record",
-    ),
-];
+/// The functions allowed to be longer: (file under `crates/`, function, why). Empty: an entry
+/// is a debt that says why it is owed, and the list only shrinks.
+pub const LONG_FUNCTIONS: &[(&str, &str, &str)] = &[];
 
 /// The `.rs` files of one crate's `src/`, with their module paths (`a::b`; the crate's root
 /// file is the empty path).

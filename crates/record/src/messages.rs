@@ -17,7 +17,8 @@ use serde::{Deserialize, Serialize};
 use wire::protocol::{Command, Telemetry};
 
 use control::operator::OperatorInput;
-use control::records::{LogLevel, Marker, Record, TickRecord, frame_hex};
+use control::records::{LogLevel, Marker, RawFrame, Record, TickRecord, frame_hex};
+use control::safety::Reasons;
 
 /// Joint names in the joint-state messages: the machine joints the operator drives.
 pub const JOINT_NAMES: [&str; 5] = MachineJoints::NAMES;
@@ -417,87 +418,28 @@ impl Writer {
             .log_with_time(&RecorderMsg { dropped }, unix_now_or(self.epoch_ns));
     }
 
+    /// Writes one record to its channels (and the log where it says something).
     pub fn write(&mut self, r: &Record) {
         match r {
             Record::Tick(t) => self.tick(t),
             Record::Input { t_us, input } => self.operator.log_with_time(input, self.ns(*t_us)),
             Record::Command {
                 t_us,
-                command: c,
+                command,
                 frame,
-            } => {
-                use wire::protocol::command_flags as f;
-                let msg = CommandMsg {
-                    command: *c,
-                    enable: c.flags & f::ENABLE != 0,
-                    estop: c.flags & f::ESTOP != 0,
-                    estop_reset: c.flags & f::ESTOP_RESET != 0,
-                    frame_hex: frame_hex(frame.as_slice()),
-                };
-                self.command.log_with_time(&msg, self.ns(*t_us));
-            }
+            } => self.write_command(*t_us, command, frame),
             Record::Telemetry {
                 t_us,
-                telemetry: t,
+                telemetry,
                 frame,
-            } => {
-                let msg = TelemetryMsg {
-                    telemetry: *t,
-                    frame_hex: frame_hex(frame.as_slice()),
-                };
-                self.telemetry.log_with_time(&msg, self.ns(*t_us));
-            }
+            } => self.write_telemetry(*t_us, telemetry, frame),
             Record::Safety {
                 t_us,
                 reasons,
                 estop_latched,
                 link_alarm,
-            } => {
-                let names = reason_names(*reasons);
-                let ns = self.ns(*t_us);
-                let text = format!(
-                    "safety: {}",
-                    control::safety::status_text(*reasons, *estop_latched, *link_alarm)
-                );
-                let level = if *estop_latched || *link_alarm {
-                    LogLevel::Error
-                } else if names.is_empty() {
-                    LogLevel::Info
-                } else {
-                    LogLevel::Warning
-                };
-                self.log_at(ns, level, &text);
-                self.safety.log_with_time(
-                    &SafetyMsg {
-                        reasons: reasons.bits(),
-                        reason_names: names,
-                        enable: false,
-                        estop_latched: *estop_latched,
-                        link_alarm: *link_alarm,
-                        requested_rates: None,
-                        allowed_rates: None,
-                    },
-                    ns,
-                );
-            }
-            Record::Grasp { t_us, event } => {
-                let (name, brick, tipped) = match event {
-                    collision::GraspEvent::Grasped { brick } => ("grasped", *brick, false),
-                    collision::GraspEvent::Released { brick, tipped } => {
-                        ("released", *brick, *tipped)
-                    }
-                };
-                let ns = self.ns(*t_us);
-                self.log_at(ns, LogLevel::Info, &format!("brick {brick} {name}"));
-                self.grasp.log_with_time(
-                    &GraspMsg {
-                        event: name.into(),
-                        brick,
-                        tipped,
-                    },
-                    ns,
-                );
-            }
+            } => self.write_safety(*t_us, *reasons, *estop_latched, *link_alarm),
+            Record::Grasp { t_us, event } => self.write_grasp(*t_us, event),
             Record::Loop {
                 t_us,
                 ticks,
@@ -521,75 +463,160 @@ impl Writer {
                 adaptive,
                 estimates,
                 uncertainty_mm,
-            } => self.predictor.log_with_time(
-                &PredictorMsg {
-                    adaptive: *adaptive,
-                    uncertainty_mm: *uncertainty_mm,
-                    updates: estimates.updates,
-                    axes: control::identify::AXIS_NAMES
-                        .iter()
-                        .zip(estimates.axes)
-                        .map(|(name, a)| IdentifiedAxisMsg {
-                            name: (*name).to_owned(),
-                            flow_gain: a.flow_gain,
-                            lag: a.lag,
-                            servo_gain: a.servo_gain,
-                        })
-                        .collect(),
-                },
-                self.ns(*t_us),
-            ),
-            Record::Marker { t_us, marker, name } => {
-                let ns = self.ns(*t_us);
-                self.log_at(
-                    ns,
-                    LogLevel::Info,
-                    &format!("scenario: {} {name}", marker.as_str()),
-                );
-                self.scenario.log_with_time(
-                    &MarkerMsg {
-                        event: *marker,
-                        name: (*name).into(),
-                    },
-                    ns,
-                );
-            }
+            } => self.write_predictor(*t_us, *adaptive, estimates, *uncertainty_mm),
+            Record::Marker { t_us, marker, name } => self.write_marker(*t_us, *marker, name),
             Record::Truth {
                 t_us,
                 joints,
                 brick,
                 grasped,
-            } => {
-                let ns = self.ns(*t_us);
-                if let Some(brick) = brick {
-                    self.truth_brick.log_with_time(
-                        &TruthBrickMsg {
-                            brick: *brick,
-                            grasped: *grasped,
-                        },
-                        ns,
-                    );
-                }
-                self.joint_states(JointStatesTopic::Truth, joints, ns);
-                let mut tf = Vec::with_capacity(12);
-                self.robot_transforms(JointStatesTopic::Truth.prefix(), joints, ns, &mut tf);
-                self.tf
-                    .log_with_time(&FrameTransforms { transforms: tf }, ns);
-            }
+            } => self.write_truth(*t_us, joints, *brick, *grasped),
             Record::Log { t_us, level, text } => self.log_at(self.ns(*t_us), *level, text),
-            Record::Image { t_us, png } => {
-                let ns = self.ns(*t_us);
-                self.image.log_with_time(
-                    &CompressedImage {
-                        timestamp: Some(timestamp(ns)),
-                        frame_id: "predictive_display".into(),
-                        data: png.clone().into(),
-                        format: "png".into(),
-                    },
-                    ns,
-                );
-            }
+            Record::Image { t_us, png } => self.write_image(*t_us, png),
         }
+    }
+
+    fn write_command(&self, t_us: u64, c: &Command, frame: &RawFrame) {
+        use wire::protocol::command_flags as f;
+        let msg = CommandMsg {
+            command: *c,
+            enable: c.flags & f::ENABLE != 0,
+            estop: c.flags & f::ESTOP != 0,
+            estop_reset: c.flags & f::ESTOP_RESET != 0,
+            frame_hex: frame_hex(frame.as_slice()),
+        };
+        self.command.log_with_time(&msg, self.ns(t_us));
+    }
+
+    fn write_telemetry(&self, t_us: u64, t: &Telemetry, frame: &RawFrame) {
+        let msg = TelemetryMsg {
+            telemetry: *t,
+            frame_hex: frame_hex(frame.as_slice()),
+        };
+        self.telemetry.log_with_time(&msg, self.ns(t_us));
+    }
+
+    /// A change of the safety state: a log line at its level, and the safety channel.
+    fn write_safety(&self, t_us: u64, reasons: Reasons, estop_latched: bool, link_alarm: bool) {
+        let names = reason_names(reasons);
+        let ns = self.ns(t_us);
+        let text = format!(
+            "safety: {}",
+            control::safety::status_text(reasons, estop_latched, link_alarm)
+        );
+        let level = if estop_latched || link_alarm {
+            LogLevel::Error
+        } else if names.is_empty() {
+            LogLevel::Info
+        } else {
+            LogLevel::Warning
+        };
+        self.log_at(ns, level, &text);
+        self.safety.log_with_time(
+            &SafetyMsg {
+                reasons: reasons.bits(),
+                reason_names: names,
+                enable: false,
+                estop_latched,
+                link_alarm,
+                requested_rates: None,
+                allowed_rates: None,
+            },
+            ns,
+        );
+    }
+
+    fn write_grasp(&self, t_us: u64, event: &collision::GraspEvent) {
+        let (name, brick, tipped) = match event {
+            collision::GraspEvent::Grasped { brick } => ("grasped", *brick, false),
+            collision::GraspEvent::Released { brick, tipped } => ("released", *brick, *tipped),
+        };
+        let ns = self.ns(t_us);
+        self.log_at(ns, LogLevel::Info, &format!("brick {brick} {name}"));
+        self.grasp.log_with_time(
+            &GraspMsg {
+                event: name.into(),
+                brick,
+                tipped,
+            },
+            ns,
+        );
+    }
+
+    fn write_predictor(
+        &self,
+        t_us: u64,
+        adaptive: bool,
+        estimates: &control::identify::Estimates,
+        uncertainty_mm: Option<f64>,
+    ) {
+        self.predictor.log_with_time(
+            &PredictorMsg {
+                adaptive,
+                uncertainty_mm,
+                updates: estimates.updates,
+                axes: control::identify::AXIS_NAMES
+                    .iter()
+                    .zip(estimates.axes)
+                    .map(|(name, a)| IdentifiedAxisMsg {
+                        name: (*name).to_owned(),
+                        flow_gain: a.flow_gain,
+                        lag: a.lag,
+                        servo_gain: a.servo_gain,
+                    })
+                    .collect(),
+            },
+            self.ns(t_us),
+        );
+    }
+
+    fn write_marker(&self, t_us: u64, marker: Marker, name: &str) {
+        let ns = self.ns(t_us);
+        self.log_at(
+            ns,
+            LogLevel::Info,
+            &format!("scenario: {} {name}", marker.as_str()),
+        );
+        self.scenario.log_with_time(
+            &MarkerMsg {
+                event: marker,
+                name: name.into(),
+            },
+            ns,
+        );
+    }
+
+    /// The simulated machine's truth: its brick, its joints and its frames.
+    fn write_truth(
+        &self,
+        t_us: u64,
+        joints: &MachineJoints,
+        brick: Option<[f64; 4]>,
+        grasped: bool,
+    ) {
+        let ns = self.ns(t_us);
+        if let Some(brick) = brick {
+            self.truth_brick
+                .log_with_time(&TruthBrickMsg { brick, grasped }, ns);
+        }
+        self.joint_states(JointStatesTopic::Truth, joints, ns);
+        let mut tf = Vec::with_capacity(12);
+        self.robot_transforms(JointStatesTopic::Truth.prefix(), joints, ns, &mut tf);
+        self.tf
+            .log_with_time(&FrameTransforms { transforms: tf }, ns);
+    }
+
+    fn write_image(&self, t_us: u64, png: &[u8]) {
+        let ns = self.ns(t_us);
+        self.image.log_with_time(
+            &CompressedImage {
+                timestamp: Some(timestamp(ns)),
+                frame_id: "predictive_display".into(),
+                data: png.to_vec().into(),
+                format: "png".into(),
+            },
+            ns,
+        );
     }
 
     /// The URDF's joint names and values, as the ROS topics carry them, so that a URDF layer
@@ -857,7 +884,7 @@ fn unix_now_or(fallback: u64) -> u64 {
 }
 
 /// The names of the safety reasons set.
-pub fn reason_names(reasons: control::safety::Reasons) -> Vec<String> {
+pub fn reason_names(reasons: Reasons) -> Vec<String> {
     reasons.names().map(str::to_owned).collect()
 }
 
