@@ -16,13 +16,15 @@
 //! gripper rods are revolute links of the same kind.
 
 use nalgebra::{Point3, Vector2};
-use urdf_rs::{Axis, Joint, JointLimit, JointType, Link, LinkName, Mimic, Pose as UrdfPose, Vec3};
+use urdf_rs::{
+    Axis, Joint, JointLimit, JointType, Link as UrdfLink, LinkName, Mimic, Pose as UrdfPose, Vec3,
+};
 
 use crate::frames::{Part, RobotFrames};
 use crate::robot::{CYLINDER_BARREL_ON, CYLINDER_NAMES, MachineJoints, Robot};
 
-fn link(name: &str) -> Link {
-    Link {
+fn link(name: &str) -> UrdfLink {
+    UrdfLink {
         name: name.to_owned(),
         inertial: urdf_rs::Inertial::default(),
         visual: Vec::new(),
@@ -334,7 +336,7 @@ pub fn robot_urdf(robot: &Robot) -> urdf_rs::Robot {
     joints.extend(linkage_joints(robot));
     joints.extend(cylinder_joints(robot, &r));
     // The tree's links in its order: the root, then each joint's child.
-    let mut links: Vec<Link> = std::iter::once(Part::Base.link_name())
+    let mut links: Vec<UrdfLink> = std::iter::once(Part::Base.link_name())
         .chain(joints.iter().map(|j| j.child.link.as_str()))
         .map(link)
         .collect();
