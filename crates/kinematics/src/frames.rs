@@ -35,16 +35,17 @@ impl Part {
         Part::Knighthead,
     ];
 
-    /// The parts that always have a frame: all but the wrist linkage's moving links.
-    pub const RIGID_CHAIN: [Part; 7] = [
-        Part::Base,
-        Part::Swing,
-        Part::Boom,
-        Part::Arm,
-        Part::FixedPlate,
-        Part::UpperGripper,
-        Part::LowerGripper,
-    ];
+    /// The parts that always have a frame: [`Part::ALL`] but the wrist linkage's moving links,
+    /// which come last.
+    pub const RIGID_CHAIN: [Part; 7] = {
+        let mut out = [Part::Base; 7];
+        let mut k = 0;
+        while k < out.len() {
+            out[k] = Self::ALL[k];
+            k += 1;
+        }
+        out
+    };
 
     /// The mesh's name (and its file's stem under `assets/meshes`).
     pub const fn mesh_name(self) -> &'static str {
@@ -116,5 +117,29 @@ impl RobotFrames {
         out.push(("upper_tip", self.chain[4]));
         out.push(("lower_tip", self.base_from_lower_tip));
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_part_is_a_urdf_link_and_every_rigid_part_has_a_frame() {
+        let robot = crate::Robot::builtin().unwrap();
+        let urdf = crate::urdf::robot_urdf(&robot);
+        for p in Part::ALL {
+            assert!(
+                urdf.links.iter().any(|l| l.name == p.link_name()),
+                "{p:?} is no URDF link"
+            );
+        }
+        let f = robot.frames_at(&crate::MachineJoints::default());
+        for p in Part::RIGID_CHAIN {
+            assert!(p.base_from(&f).is_some(), "{p:?} has no frame");
+        }
+        let names: Vec<&str> = f.named().iter().map(|(n, _)| *n).collect();
+        assert_eq!(names[0], "base_link");
+        assert!(names.contains(&"upper_tip") && names.contains(&"lower_tip"));
     }
 }
