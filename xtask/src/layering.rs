@@ -13,7 +13,9 @@ use anyhow::Context as _;
 pub const ALLOWED: &[(&str, &[&str])] = &[
     ("kinematics", &[]),
     ("collision", &["kinematics"]),
-    ("wire", &[]),
+    // CANopen's codec without std: a microcontroller's firmware links it alone.
+    ("canopen", &[]),
+    ("wire", &["canopen"]),
     ("plant", &["kinematics", "wire"]),
     ("control", &["kinematics", "collision", "wire", "plant"]),
     ("assets", &["kinematics", "collision"]),
@@ -101,6 +103,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
 /// everything that decides is tested without processes, devices or a GPU.
 pub const PURE_CRATES: &[&str] = &[
     "kinematics",
+    "canopen",
     "collision",
     "wire",
     "plant",

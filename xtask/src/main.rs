@@ -17,6 +17,8 @@
 //!   checked by lintian.
 //! - `display-load [--secs S] [--hogs N]`: the window's frame rate and the loop's lateness
 //!   under Xvfb, alone and beside N busy programs, with and without the priorities' grant.
+//! - `firmware`: build the crates a microcontroller's firmware links (`canopen`) `no_std` for
+//!   `thumbv7em-none-eabihf`, so that nothing in them reaches for `std`.
 //! - `tidy`: check the layering (which crates may depend on what), that every source file
 //!   says what it is for, that no crate's files import each other round a circle, and that no
 //!   function is longer than 120 lines but those `shape::LONG_FUNCTIONS` names.
@@ -55,10 +57,47 @@ fn main() -> anyhow::Result<()> {
         "stress" => stress::stress(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "soak" => soak::soak(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "fuzz" => fuzz::fuzz(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
+        "firmware" => firmware(&root),
         _ => bail!(
-            "usage: cargo xtask <urdf|meshes|bless|experiment [--sweep] [--docs]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|fuzz [--secs N] [TARGET...]>"
+            "usage: cargo xtask <urdf|meshes|bless|experiment [--sweep] [--docs]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|fuzz [--secs N] [TARGET...]|firmware>"
         ),
     }
+}
+
+/// The embedded target the firmware crates are checked against (a Cortex-M4F or M7).
+const FIRMWARE_TARGET: &str = "thumbv7em-none-eabihf";
+
+/// The crates a microcontroller links, built for a target that has no `std`.
+const FIRMWARE_CRATES: &[&str] = &["canopen"];
+
+fn firmware(root: &Path) -> anyhow::Result<()> {
+    let installed = Command::new("rustup")
+        .args(["target", "list", "--installed"])
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).contains(FIRMWARE_TARGET))
+        .unwrap_or(false);
+    if !installed {
+        bail!("the {FIRMWARE_TARGET} target is missing: rustup target add {FIRMWARE_TARGET}");
+    }
+    for krate in FIRMWARE_CRATES {
+        let status = Command::new(env!("CARGO"))
+            .args([
+                "build",
+                "--locked",
+                "-p",
+                krate,
+                "--target",
+                FIRMWARE_TARGET,
+            ])
+            .current_dir(root)
+            .status()
+            .context("running cargo build")?;
+        if !status.success() {
+            bail!("{krate} does not build for {FIRMWARE_TARGET} (no_std)");
+        }
+        eprintln!("firmware: {krate} builds for {FIRMWARE_TARGET}");
+    }
+    Ok(())
 }
 
 fn project_root() -> PathBuf {

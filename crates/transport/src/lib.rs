@@ -26,7 +26,7 @@ fn nothing_yet(e: &std::io::Error) -> bool {
     )
 }
 
-fn push_bounded(pending: &mut VecDeque<Message>, stats: &mut LinkStats, m: Message) {
+fn push_bounded<T>(pending: &mut VecDeque<T>, stats: &mut LinkStats, m: T) {
     if pending.len() >= PENDING_CAPACITY {
         pending.pop_front();
         stats.pending_dropped += 1;
@@ -74,29 +74,29 @@ fn read_some(
     }
 }
 
-/// Decoded messages waiting to be taken, bounded.
-struct Inbox<'a> {
-    pending: &'a mut VecDeque<Message>,
+/// Decoded messages (or frames) waiting to be taken, bounded.
+struct Inbox<'a, T> {
+    pending: &'a mut VecDeque<T>,
     stats: &'a mut LinkStats,
 }
 
-impl Inbox<'_> {
-    fn push(&mut self, m: Message) {
+impl<T> Inbox<'_, T> {
+    fn push(&mut self, m: T) {
         push_bounded(self.pending, self.stats, m);
     }
 }
 
 /// A serial port with its read buffer and the queue of what was decoded from it: what the
-/// COBS and the slcan transports share.
-struct SerialLine {
+/// COBS and the slcan transports and the slcan bus share.
+struct SerialLine<T> {
     device: String,
     port: Box<dyn serialport::SerialPort>,
     buf: [u8; 1024],
-    pending: VecDeque<Message>,
+    pending: VecDeque<T>,
     stats: LinkStats,
 }
 
-impl SerialLine {
+impl<T> SerialLine<T> {
     fn new(device: &str, port: Box<dyn serialport::SerialPort>) -> Self {
         Self {
             device: device.to_owned(),
@@ -119,8 +119,8 @@ impl SerialLine {
     fn recv(
         &mut self,
         timeout: Duration,
-        mut decode: impl FnMut(&[u8], &mut Inbox<'_>, &mut dyn std::io::Write) -> std::io::Result<()>,
-    ) -> Result<Option<Message>, LinkError> {
+        mut decode: impl FnMut(&[u8], &mut Inbox<'_, T>, &mut dyn std::io::Write) -> std::io::Result<()>,
+    ) -> Result<Option<T>, LinkError> {
         let deadline = Instant::now() + timeout;
         loop {
             if let Some(m) = self.pending.pop_front() {
@@ -146,7 +146,7 @@ impl SerialLine {
 
 /// COBS frames over a serial line.
 pub struct SerialTransport {
-    line: SerialLine,
+    line: SerialLine<Message>,
     framing: Framing,
 }
 
@@ -217,7 +217,7 @@ pub enum SlcanRole {
 
 /// CAN frames over an slcan serial line.
 pub struct SlcanTransport<C> {
-    line: SerialLine,
+    line: SerialLine<Message>,
     role: SlcanRole,
     decoder: slcan::SlcanDecoder,
     assembler: can::Assembler,
@@ -250,16 +250,7 @@ impl<C: Clock> SlcanTransport<C> {
             clock,
         };
         if let SlcanRole::Host { bitrate_code } = role {
-            let setup = [
-                b'C',
-                b'\r',
-                b'S',
-                b'0' + bitrate_code.min(8),
-                b'\r',
-                b'O',
-                b'\r',
-            ];
-            t.line.write(&setup)?;
+            t.line.write(&slcan_host_setup(bitrate_code))?;
         }
         Ok(t)
     }
@@ -314,6 +305,84 @@ impl<C: Clock> Transport for SlcanTransport<C> {
         LinkStats {
             slcan: Some(self.decoder.stats()),
             can: Some(self.assembler.stats()),
+            ..self.line.stats
+        }
+    }
+}
+
+/// What a host writes to an slcan adapter to (re)start it: close, set the bitrate (`S0`..`S8`,
+/// 10 kbit/s to 1 Mbit/s; `S6` is 500 kbit/s), open.
+fn slcan_host_setup(bitrate_code: u8) -> [u8; 7] {
+    [
+        b'C',
+        b'\r',
+        b'S',
+        b'0' + bitrate_code.min(8),
+        b'\r',
+        b'O',
+        b'\r',
+    ]
+}
+
+/// Raw CAN frames over an slcan serial line (a USB–CAN adapter): the bus a CANopen master
+/// drives. Frames that arrive while none is taken wait in a bounded queue; the oldest go.
+pub struct SlcanBus {
+    line: SerialLine<CanFrame>,
+    decoder: slcan::SlcanDecoder,
+}
+
+impl std::fmt::Debug for SlcanBus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SlcanBus")
+            .field("device", &self.line.device)
+            .finish()
+    }
+}
+
+impl SlcanBus {
+    /// Opens the adapter at `path` and starts it at `bitrate_code` (6: 500 kbit/s).
+    pub fn open(path: &str, baud: u32, bitrate_code: u8) -> Result<Self, LinkError> {
+        Self::from_port(path, open_serial(path, baud)?, bitrate_code)
+    }
+
+    pub fn from_port(
+        device: &str,
+        port: Box<dyn serialport::SerialPort>,
+        bitrate_code: u8,
+    ) -> Result<Self, LinkError> {
+        let mut bus = Self {
+            line: SerialLine::new(device, port),
+            decoder: slcan::SlcanDecoder::default(),
+        };
+        bus.line.write(&slcan_host_setup(bitrate_code))?;
+        Ok(bus)
+    }
+
+    pub fn send(&mut self, f: &CanFrame) -> Result<(), LinkError> {
+        let mut line = [0u8; 27];
+        let n = slcan::encode_frame(f, &mut line);
+        self.line.write(&line[..n])?;
+        self.line.stats.sent += 1;
+        Ok(())
+    }
+
+    /// The next frame within `timeout`; `Ok(None)` when none came.
+    pub fn recv(&mut self, timeout: Duration) -> Result<Option<CanFrame>, LinkError> {
+        let decoder = &mut self.decoder;
+        self.line.recv(timeout, |bytes, inbox, _| {
+            for &b in bytes {
+                if let Some(slcan::Event::Frame(f)) = decoder.push(b) {
+                    inbox.push(f);
+                }
+            }
+            Ok(())
+        })
+    }
+
+    /// Frames sent and taken, and what the line's decoder refused.
+    pub fn stats(&self) -> LinkStats {
+        LinkStats {
+            slcan: Some(self.decoder.stats()),
             ..self.line.stats
         }
     }

@@ -6,49 +6,19 @@ use crate::protocol::{
     CYLINDERS, Command, CylinderState, CylinderTarget, EStop, Heartbeat, Message, Telemetry,
 };
 
-/// A classic CAN data frame with an 11-bit identifier.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct CanFrame {
-    pub id: u16,
-    pub len: u8,
-    pub data: [u8; 8],
-}
-
-impl CanFrame {
-    pub fn new(id: u16, data: &[u8]) -> Self {
-        let mut d = [0; 8];
-        let n = data.len().min(8);
-        d[..n].copy_from_slice(&data[..n]);
-        Self {
-            id: id & 0x7ff,
-            len: n as u8,
-            data: d,
-        }
-    }
-
-    pub fn payload(&self) -> &[u8] {
-        &self.data[..usize::from(self.len.min(8))]
-    }
-}
+/// The CAN frame is CANopen's ([`canopen::CanFrame`]): one type on both sides of the bus.
+pub use canopen::CanFrame;
 
 /// Function codes (added to the node id), as in CANopen's pre-defined connection set.
 pub mod cob {
-    pub const NMT: u16 = 0x000;
-    pub const EMCY: u16 = 0x080;
-    pub const TPDO1: u16 = 0x180;
-    pub const RPDO1: u16 = 0x200;
-    pub const TPDO2: u16 = 0x280;
-    pub const RPDO2: u16 = 0x300;
-    pub const TPDO3: u16 = 0x380;
-    pub const RPDO3: u16 = 0x400;
-    pub const TPDO4: u16 = 0x480;
-    pub const RPDO4: u16 = 0x500;
+    pub use canopen::cob::{
+        EMCY, HEARTBEAT, NMT, RPDO1, RPDO2, RPDO3, RPDO4, TPDO1, TPDO2, TPDO3, TPDO4,
+    };
     /// Beyond the four default PDOs: pressures and the time echo.
     pub const TPDO5: u16 = 0x1a0;
     pub const TPDO6: u16 = 0x2a0;
     pub const TPDO7: u16 = 0x3a0;
     pub const TPDO8: u16 = 0x4a0;
-    pub const HEARTBEAT: u16 = 0x700;
 }
 
 /// Scaling: strokes in 10 µm, speeds in 0.1 mm/s, angles in µrad, rates in mrad/s,

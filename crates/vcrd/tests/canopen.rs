@@ -1,0 +1,224 @@
+//! The CANopen master's codec and SDO client against an independent node: python `canopen`
+//! serving the committed EDS on python-can's slcan interface, over a pseudo-terminal pair.
+//! Its boot-up is heard; SDO reads (expedited and segmented) return the EDS's values; writes
+//! (expedited and segmented) reach its object dictionary; a read of a missing object comes
+//! back as the abort CiA 301 names; an NMT start shows in its heartbeat; and when its
+//! heartbeat stops, the monitor finds it silent within 1.5 of its periods.
+
+// Helpers outside #[test] functions: a failed setup should fail the test loudly.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod support;
+
+use std::io::{BufRead as _, Write as _};
+
+use serialport::SerialPort as _;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+use canopen::CanFrame;
+use canopen::heartbeat::HeartbeatMonitor;
+use canopen::nmt::{NmtCommand, NodeState, decode_heartbeat};
+use canopen::sdo::{AbortCode, Progress, SdoClient, SdoError};
+use transport::SlcanBus;
+
+const NODE: u8 = 5;
+
+/// The Python node, its stdin and its events.
+struct Node {
+    child: Child,
+    stdin: ChildStdin,
+    events: Receiver<serde_json::Value>,
+}
+
+impl Node {
+    fn start(python: &str, tty: &str) -> Self {
+        let dir = env!("CARGO_MANIFEST_DIR");
+        let mut child = Command::new(python)
+            .arg(format!("{dir}/tests/support/canopen_node.py"))
+            .arg(tty)
+            .arg(format!("{dir}/../../assets/eds/vcr_valve_drive.eds"))
+            .arg(NODE.to_string())
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stdin = child.stdin.take().unwrap();
+        let stdout = child.stdout.take().unwrap();
+        let (tx, events) = channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stdout)
+                .lines()
+                .map_while(Result::ok)
+            {
+                if let Ok(v) = serde_json::from_str(&line) {
+                    let _ = tx.send(v);
+                }
+            }
+        });
+        Self {
+            child,
+            stdin,
+            events,
+        }
+    }
+
+    fn tell(&mut self, command: &str) {
+        writeln!(self.stdin, "{command}").unwrap();
+        self.stdin.flush().unwrap();
+    }
+
+    /// The next event named `name`.
+    fn expect(&self, name: &str) -> serde_json::Value {
+        loop {
+            let e = self
+                .events
+                .recv_timeout(support::HANG_GUARD)
+                .unwrap_or_else(|_| panic!("the node said no {name}"));
+            if e["event"] == name {
+                return e;
+            }
+        }
+    }
+}
+
+impl Drop for Node {
+    fn drop(&mut self) {
+        let _ = writeln!(self.stdin, "quit");
+        let _ = self.child.wait();
+    }
+}
+
+/// Runs one SDO transfer to its end, frames that are not its answers (heartbeats) aside.
+fn transfer(bus: &mut SlcanBus, c: &mut SdoClient, first: CanFrame) -> Result<(), SdoError> {
+    bus.send(&first).unwrap();
+    let deadline = Instant::now() + support::HANG_GUARD;
+    while Instant::now() < deadline {
+        let Some(f) = bus.recv(Duration::from_millis(50)).unwrap() else {
+            continue;
+        };
+        match c.on_frame(&f)? {
+            Some(Progress::Send(next)) => bus.send(&next).unwrap(),
+            Some(Progress::Done) => return Ok(()),
+            None => {}
+        }
+    }
+    panic!("the node did not answer the transfer");
+}
+
+/// Frames until `pick` returns something, bounded by the hang guard.
+fn until<T>(bus: &mut SlcanBus, mut pick: impl FnMut(&CanFrame) -> Option<T>) -> T {
+    let deadline = Instant::now() + support::HANG_GUARD;
+    while Instant::now() < deadline {
+        if let Some(f) = bus.recv(Duration::from_millis(50)).unwrap()
+            && let Some(t) = pick(&f)
+        {
+            return t;
+        }
+    }
+    panic!("the awaited frame never came");
+}
+
+#[test]
+fn the_master_boots_reads_writes_and_watches_a_python_canopen_node() {
+    let Some(python) = support::python_with("canopen, can, serial", "canopen python-can pyserial")
+    else {
+        return;
+    };
+    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    let tty = slave.name().unwrap();
+    let mut bus = SlcanBus::from_port("pty master", Box::new(master), 6).unwrap();
+    let mut node = Node::start(&python, &tty);
+    node.expect("ready");
+    let booted = until(&mut bus, |f| match decode_heartbeat(f) {
+        Ok(Some((NODE, state))) => Some(state),
+        _ => None,
+    });
+    assert_eq!(booted, NodeState::BootUp);
+
+    let mut sdo = SdoClient::new(NODE).unwrap();
+    // Expedited read: the device type, CiA 408's profile number.
+    let first = sdo.upload(0x1000, 0).unwrap();
+    transfer(&mut bus, &mut sdo, first).unwrap();
+    assert_eq!(sdo.data(), &0x0000_0198u32.to_le_bytes());
+    // Segmented read: the device name.
+    let first = sdo.upload(0x1008, 0).unwrap();
+    transfer(&mut bus, &mut sdo, first).unwrap();
+    assert_eq!(sdo.data(), b"vcr boom valve drive");
+    // Expedited write: the device mode; the node takes it.
+    let first = sdo.download(0x6042, 0, &[2]).unwrap();
+    transfer(&mut bus, &mut sdo, first).unwrap();
+    let w = node.expect("write");
+    assert_eq!(
+        (w["index"].as_u64(), w["sub"].as_u64()),
+        (Some(0x6042), Some(0))
+    );
+    assert_eq!(w["data"], "02");
+    // Segmented write of a string past a segment's seven bytes.
+    let note = b"boom cylinder, HYDAC sensor";
+    let first = sdo.download(0x2000, 0, note).unwrap();
+    transfer(&mut bus, &mut sdo, first).unwrap();
+    let w = node.expect("write");
+    assert_eq!(w["index"].as_u64(), Some(0x2000));
+    assert_eq!(w["data"].as_str().unwrap(), hex(note));
+    // Read back through the node's dictionary.
+    let first = sdo.upload(0x2000, 0).unwrap();
+    transfer(&mut bus, &mut sdo, first).unwrap();
+    assert_eq!(sdo.data(), note);
+    // A missing object: the node's abort, named.
+    let first = sdo.upload(0x5fff, 0).unwrap();
+    let e = transfer(&mut bus, &mut sdo, first).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            SdoError::Aborted {
+                code: AbortCode(0x0602_0000),
+                index: 0x5fff,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("object does not exist"), "{e}");
+    // A read-only object written: refused.
+    let first = sdo.download(0x1000, 0, &[1, 0, 0, 0]).unwrap();
+    let e = transfer(&mut bus, &mut sdo, first).unwrap_err();
+    assert!(matches!(e, SdoError::Aborted { .. }), "{e}");
+
+    // NMT start, taken by the node; then its heartbeat reports it operational. (The
+    // heartbeat is started after the command: python canopen's producer keeps the state it
+    // started with.)
+    bus.send(&NmtCommand::Start.frame(NODE)).unwrap();
+    let nmt = node.expect("nmt");
+    assert_eq!(
+        (nmt["data"].as_str(), nmt["state"].as_str()),
+        (Some("0105"), Some("OPERATIONAL"))
+    );
+    node.tell("heartbeat 50");
+    let mut monitor = HeartbeatMonitor::<4>::default();
+    let t0 = Instant::now();
+    let now_us = || t0.elapsed().as_micros() as u64;
+    assert!(monitor.watch(NODE, 50, now_us()));
+    until(&mut bus, |f| {
+        let heard = monitor.on_frame(f, now_us())?;
+        (heard.state == NodeState::Operational).then_some(())
+    });
+    // Its heartbeat stops: silent past 75 ms after the last one, found by the monitor.
+    node.tell("silence");
+    let (silent_node, quiet_us) = loop {
+        if let Some(f) = bus.recv(Duration::from_millis(5)).unwrap() {
+            monitor.on_frame(&f, now_us());
+        }
+        if let Some(s) = monitor.silent(now_us()).next() {
+            break s;
+        }
+        assert!(t0.elapsed() < support::HANG_GUARD, "never silent");
+    };
+    assert_eq!(silent_node, NODE);
+    assert!(quiet_us > 75_000, "silent after {quiet_us} µs");
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
