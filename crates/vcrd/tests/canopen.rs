@@ -18,8 +18,10 @@ use std::sync::mpsc::{Receiver, channel};
 use std::time::{Duration, Instant};
 
 use canopen::CanFrame;
+use canopen::boot::{Boot, BootError, BootStep, NodePlan};
 use canopen::heartbeat::HeartbeatMonitor;
 use canopen::nmt::{NmtCommand, NodeState, decode_heartbeat};
+use canopen::pdo::{MAX_ENTRIES, MapEntry, Pdo, PdoDirection, Write};
 use canopen::sdo::{AbortCode, Progress, SdoClient, SdoError};
 use transport::SlcanBus;
 
@@ -221,4 +223,116 @@ fn the_master_boots_reads_writes_and_watches_a_python_canopen_node() {
 
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The master's boot of the node: reset, boot-up, device type checked against CiA 408, its
+/// heartbeat, device mode and first receive PDO configured by SDO, NMT start, operational in
+/// its heartbeat; then a plan that expects another profile is refused with both named.
+#[test]
+fn the_master_boots_a_python_canopen_node_and_refuses_the_wrong_profile() {
+    let Some(python) = support::python_with("canopen, can, serial", "canopen python-can pyserial")
+    else {
+        return;
+    };
+    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    let tty = slave.name().unwrap();
+    let mut bus = SlcanBus::from_port("pty master", Box::new(master), 6).unwrap();
+    let node = Node::start(&python, &tty);
+    node.expect("ready");
+    let mut entries = [None; MAX_ENTRIES];
+    entries[0] = Some(MapEntry {
+        index: 0x6040,
+        sub: 0,
+        bits: 16,
+    });
+    let rpdo = Pdo {
+        direction: PdoDirection::Receive,
+        number: 1,
+        cob_id: 0x200 + u16::from(NODE),
+        transmission_type: 1,
+        event_timer_ms: 0,
+        entries,
+    };
+    let (pdo_writes, n) = rpdo.configuration().unwrap();
+    let mut writes = vec![Write {
+        index: 0x6042,
+        sub: 0,
+        value: 2,
+        size: 1,
+    }];
+    writes.extend_from_slice(&pdo_writes[..n]);
+    let plan = NodePlan {
+        node: NODE,
+        profile: 408,
+        heartbeat_ms: 50,
+        writes: &writes,
+    };
+    let t0 = Instant::now();
+    let now_us = || t0.elapsed().as_micros() as u64;
+    let boot = run_boot(&mut bus, &[plan], now_us);
+    assert_eq!(
+        boot.step(NODE),
+        Some(BootStep::Operational),
+        "{:?}",
+        boot.failures().collect::<Vec<_>>()
+    );
+    let took_us = boot.boot_time_us(NODE).unwrap();
+    eprintln!("boot-up to operational: {:.1} ms", took_us as f64 / 1e3);
+    // Every configuration write reached the node's dictionary, in order.
+    let mut seen = Vec::new();
+    while let Ok(e) = node.events.try_recv() {
+        if e["event"] == "write" {
+            seen.push((
+                e["index"].as_u64().unwrap() as u16,
+                e["sub"].as_u64().unwrap() as u8,
+            ));
+        }
+    }
+    let mut wanted = vec![(0x1017, 0)];
+    wanted.extend(writes.iter().map(|w| (w.index, w.sub)));
+    assert_eq!(seen, wanted);
+
+    let wrong = NodePlan {
+        profile: 406,
+        ..plan
+    };
+    let boot = run_boot(&mut bus, &[wrong], now_us);
+    let failures: Vec<BootError> = boot.failures().collect();
+    assert!(
+        matches!(
+            failures[..],
+            [BootError::WrongProfile {
+                node: NODE,
+                found: 0x198,
+                expected: 406
+            }]
+        ),
+        "{failures:?}"
+    );
+    let said = failures[0].to_string();
+    assert!(
+        said.contains("profile 408") && said.contains("not profile 406"),
+        "{said}"
+    );
+}
+
+/// Runs a boot over the bus until every node is operational or has failed.
+fn run_boot<'a>(
+    bus: &mut SlcanBus,
+    plans: &[NodePlan<'a>],
+    now_us: impl Fn() -> u64,
+) -> Boot<'a, 4> {
+    let (reset, mut boot) = Boot::<4>::start(plans, now_us()).unwrap();
+    bus.send(&reset).unwrap();
+    let mut out = Vec::new();
+    while !boot.finished() {
+        if let Some(f) = bus.recv(Duration::from_millis(5)).unwrap() {
+            boot.on_frame(&f, now_us(), &mut |f| out.push(f));
+        }
+        boot.poll(now_us(), &mut |f| out.push(f));
+        for f in out.drain(..) {
+            bus.send(&f).unwrap();
+        }
+    }
+    boot
 }

@@ -27,7 +27,23 @@ def main():
         say(event="write", index=index, sub=subindex, data=data.hex())
 
     node.add_write_callback(written)
-    network.subscribe(0, lambda can_id, data, timestamp: say(event="nmt", data=bytes(data).hex(), state=node.nmt.state))
+
+    def nmt(can_id, data, timestamp):
+        command, addressed = data[0], data[1]
+        if addressed not in (0, node_id):
+            return
+        if command in (0x81, 0x82):
+            # python canopen's node takes a reset's state and leaves the rest to its
+            # application, which this is: the boot-up message, then pre-operational (where
+            # the heartbeat of 0x1017 starts).
+            node.nmt.send_command(0x82)
+            node.nmt.send_command(0x80)
+        elif node.nmt._heartbeat_time_ms:
+            # A fresh producer, so that the next heartbeat carries the new state.
+            node.nmt.start_heartbeat(node.nmt._heartbeat_time_ms)
+        say(event="nmt", data=bytes(data).hex(), state=node.nmt.state)
+
+    network.subscribe(0, nmt)
 
     # Boot-up: pre-operational, announced by its boot-up message.
     node.nmt.state = "PRE-OPERATIONAL"

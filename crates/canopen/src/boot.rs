@@ -1,0 +1,341 @@
+//! The master's boot of its nodes (after CiA 302's outline): reset communication, then for
+//! each node its boot-up message, its device type checked against the profile the machine
+//! description expects, its configuration written by SDO (heartbeat producer, PDOs, profile
+//! objects), NMT start, and its heartbeat showing it operational. Driven by the frames that
+//! arrive and the time passed in; every node's failure is kept and said.
+
+use crate::CanFrame;
+use crate::heartbeat::HeartbeatMonitor;
+use crate::nmt::{NmtCommand, NodeState};
+use crate::pdo::Write;
+use crate::sdo::{AbortCode, Progress, SdoClient, SdoError};
+
+/// How long a node has to send its boot-up message after the reset.
+pub const BOOT_UP_TIMEOUT_US: u64 = 2_000_000;
+/// How long an SDO server has to answer one step of a transfer.
+pub const SDO_TIMEOUT_US: u64 = 500_000;
+/// How long a started node has to show itself operational in its heartbeat.
+pub const START_TIMEOUT_US: u64 = 1_000_000;
+
+/// One node as the machine description states it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct NodePlan<'a> {
+    pub node: u8,
+    /// The device profile the node must implement (object 0x1000's low 16 bits: 408 for a
+    /// proportional valve, 406 for an encoder).
+    pub profile: u16,
+    /// The node's heartbeat period, written to 0x1017 and then watched.
+    pub heartbeat_ms: u16,
+    /// The rest of its configuration, written in order after the heartbeat.
+    pub writes: &'a [Write],
+}
+
+/// Where one node's boot stands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BootStep {
+    WaitingBootUp,
+    CheckingDeviceType,
+    /// Writing configuration entry k (0 is the heartbeat period).
+    Configuring(usize),
+    Starting,
+    Operational,
+    Failed(BootError),
+}
+
+/// Why a node did not boot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum BootError {
+    #[error("node {0} sent no boot-up message")]
+    NoBootUp(u8),
+    #[error("node {node} is device type {found:#010x} (profile {}), not profile {expected}", found & 0xffff)]
+    WrongProfile { node: u8, found: u32, expected: u16 },
+    #[error("node {node}: reading its device type: {error}")]
+    DeviceType { node: u8, error: SdoError },
+    #[error("node {node}: writing {index:#06x}:{sub}: {error}")]
+    Configure {
+        node: u8,
+        index: u16,
+        sub: u8,
+        error: SdoError,
+    },
+    #[error("node {node} did not answer an SDO step within {} ms", SDO_TIMEOUT_US / 1000)]
+    SdoTimeout { node: u8 },
+    #[error("node {node} was started but its heartbeat does not show it operational")]
+    NotStarted { node: u8 },
+    #[error("node {node} is not a valid node id (1..=127)")]
+    Node { node: u8 },
+    #[error("{nodes} nodes to boot, more than the {max} this master holds")]
+    TooMany { nodes: usize, max: usize },
+}
+
+#[derive(Clone, Debug)]
+struct NodeBoot<'a> {
+    plan: NodePlan<'a>,
+    step: BootStep,
+    sdo: SdoClient,
+    /// When the current step began or its last frame was sent.
+    since_us: u64,
+    /// When its boot-up message came.
+    booted_us: Option<u64>,
+    operational_us: Option<u64>,
+}
+
+/// Boots up to `N` nodes at once.
+#[derive(Clone, Debug)]
+pub struct Boot<'a, const N: usize> {
+    nodes: [Option<NodeBoot<'a>>; N],
+    monitor: HeartbeatMonitor<N>,
+}
+
+fn heartbeat_write(ms: u16) -> Write {
+    Write {
+        index: 0x1017,
+        sub: 0,
+        value: u32::from(ms),
+        size: 2,
+    }
+}
+
+impl<'a, const N: usize> Boot<'a, N> {
+    /// Starts the boot: the reset-communication command to send now (to every node), and the
+    /// boot. Refused for a node id outside 1..=127 or more plans than `N`.
+    pub fn start(plans: &[NodePlan<'a>], now_us: u64) -> Result<(CanFrame, Self), BootError> {
+        let mut nodes: [Option<NodeBoot<'a>>; N] = core::array::from_fn(|_| None);
+        if plans.len() > N {
+            return Err(BootError::TooMany {
+                nodes: plans.len(),
+                max: N,
+            });
+        }
+        for (slot, plan) in nodes.iter_mut().zip(plans) {
+            let sdo = SdoClient::new(plan.node).map_err(|_| BootError::Node { node: plan.node })?;
+            *slot = Some(NodeBoot {
+                plan: *plan,
+                step: BootStep::WaitingBootUp,
+                sdo,
+                since_us: now_us,
+                booted_us: None,
+                operational_us: None,
+            });
+        }
+        let boot = Self {
+            nodes,
+            monitor: HeartbeatMonitor::default(),
+        };
+        Ok((NmtCommand::ResetCommunication.frame(0), boot))
+    }
+
+    /// Where `node`'s boot stands.
+    pub fn step(&self, node: u8) -> Option<BootStep> {
+        self.all().find(|n| n.plan.node == node).map(|n| n.step)
+    }
+
+    /// From its boot-up message to its operational heartbeat, µs, once it is operational.
+    pub fn boot_time_us(&self, node: u8) -> Option<u64> {
+        let n = self.all().find(|n| n.plan.node == node)?;
+        Some(n.operational_us?.saturating_sub(n.booted_us?))
+    }
+
+    /// Whether every node is operational or has failed.
+    pub fn finished(&self) -> bool {
+        self.all()
+            .all(|n| matches!(n.step, BootStep::Operational | BootStep::Failed(_)))
+    }
+
+    /// The nodes that failed, with why.
+    pub fn failures(&self) -> impl Iterator<Item = BootError> + '_ {
+        self.all().filter_map(|n| match n.step {
+            BootStep::Failed(e) => Some(e),
+            _ => None,
+        })
+    }
+
+    fn all(&self) -> impl Iterator<Item = &NodeBoot<'a>> {
+        self.nodes.iter().flatten()
+    }
+
+    /// Takes a frame from the bus; `send` gets what to answer.
+    pub fn on_frame(&mut self, f: &CanFrame, now_us: u64, send: &mut impl FnMut(CanFrame)) {
+        let heard = self.monitor.on_frame(f, now_us);
+        for n in self.nodes.iter_mut().flatten() {
+            match (n.step, heard) {
+                (BootStep::WaitingBootUp, _)
+                    if f.id == crate::cob::HEARTBEAT + u16::from(n.plan.node)
+                        && f.payload() == [0x00] =>
+                {
+                    n.booted_us = Some(now_us);
+                    n.since_us = now_us;
+                    n.step = BootStep::CheckingDeviceType;
+                    if let Ok(ask) = n.sdo.upload(0x1000, 0) {
+                        send(ask);
+                    }
+                }
+                (BootStep::Starting, Some(h))
+                    if h.node == n.plan.node && h.state == NodeState::Operational =>
+                {
+                    n.operational_us = Some(now_us);
+                    n.step = BootStep::Operational;
+                }
+                (BootStep::CheckingDeviceType | BootStep::Configuring(_), _) => {
+                    match n.sdo.on_frame(f) {
+                        Ok(Some(Progress::Send(next))) => {
+                            n.since_us = now_us;
+                            send(next);
+                        }
+                        Ok(Some(Progress::Done)) => {
+                            n.since_us = now_us;
+                            Self::advance(n, &mut self.monitor, now_us, send);
+                        }
+                        Ok(None) => {}
+                        Err(error) => n.step = BootStep::Failed(Self::failure(n, error)),
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+
+    fn failure(n: &NodeBoot<'a>, error: SdoError) -> BootError {
+        let node = n.plan.node;
+        match n.step {
+            BootStep::Configuring(k) => {
+                let w = Self::write_at(&n.plan, k);
+                BootError::Configure {
+                    node,
+                    index: w.index,
+                    sub: w.sub,
+                    error,
+                }
+            }
+            _ => BootError::DeviceType { node, error },
+        }
+    }
+
+    fn write_at(plan: &NodePlan<'a>, k: usize) -> Write {
+        if k == 0 {
+            heartbeat_write(plan.heartbeat_ms)
+        } else {
+            plan.writes[k - 1]
+        }
+    }
+
+    /// The step after a finished transfer.
+    fn advance(
+        n: &mut NodeBoot<'a>,
+        monitor: &mut HeartbeatMonitor<N>,
+        now_us: u64,
+        send: &mut impl FnMut(CanFrame),
+    ) {
+        let node = n.plan.node;
+        let next = match n.step {
+            BootStep::CheckingDeviceType => {
+                let d = n.sdo.data();
+                let found = match *d {
+                    [a, b, c, e] => u32::from_le_bytes([a, b, c, e]),
+                    _ => u32::MAX,
+                };
+                if found & 0xffff != u32::from(n.plan.profile) {
+                    n.step = BootStep::Failed(BootError::WrongProfile {
+                        node,
+                        found,
+                        expected: n.plan.profile,
+                    });
+                    return;
+                }
+                0
+            }
+            BootStep::Configuring(k) => k + 1,
+            _ => return,
+        };
+        if next <= n.plan.writes.len() {
+            let w = Self::write_at(&n.plan, next);
+            let (bytes, len) = w.bytes();
+            match n.sdo.download(w.index, w.sub, &bytes[..len]) {
+                Ok(f) => {
+                    n.step = BootStep::Configuring(next);
+                    send(f);
+                }
+                Err(error) => n.step = BootStep::Failed(Self::failure(n, error)),
+            }
+            return;
+        }
+        n.step = BootStep::Starting;
+        monitor.watch(node, n.plan.heartbeat_ms, now_us);
+        send(NmtCommand::Start.frame(node));
+    }
+
+    /// Times the steps out: an SDO server that does not answer is aborted, a node without a
+    /// boot-up message or an operational heartbeat fails.
+    pub fn poll(&mut self, now_us: u64, send: &mut impl FnMut(CanFrame)) {
+        for n in self.nodes.iter_mut().flatten() {
+            let waited = now_us.saturating_sub(n.since_us);
+            let node = n.plan.node;
+            match n.step {
+                BootStep::WaitingBootUp if waited > BOOT_UP_TIMEOUT_US => {
+                    n.step = BootStep::Failed(BootError::NoBootUp(node));
+                }
+                BootStep::CheckingDeviceType | BootStep::Configuring(_)
+                    if waited > SDO_TIMEOUT_US =>
+                {
+                    if let Some(abort) = n.sdo.abort(AbortCode::TIMED_OUT) {
+                        send(abort);
+                    }
+                    n.step = BootStep::Failed(BootError::SdoTimeout { node });
+                }
+                BootStep::Starting if waited > START_TIMEOUT_US => {
+                    n.step = BootStep::Failed(BootError::NotStarted { node });
+                }
+                _ => {}
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nmt::heartbeat;
+
+    const PLAN: NodePlan<'static> = NodePlan {
+        node: 4,
+        profile: 408,
+        heartbeat_ms: 20,
+        writes: &[],
+    };
+
+    #[test]
+    fn silent_nodes_and_servers_time_out_with_their_reason() {
+        let (reset, mut boot) = Boot::<2>::start(&[PLAN], 0).unwrap();
+        assert_eq!(reset.payload(), &[0x82, 0]);
+        let mut sent = [CanFrame::default(); 4];
+        let mut n = 0;
+        let mut send = |f: CanFrame| {
+            sent[n] = f;
+            n += 1;
+        };
+        boot.poll(BOOT_UP_TIMEOUT_US, &mut send);
+        assert_eq!(boot.step(4), Some(BootStep::WaitingBootUp));
+        boot.poll(BOOT_UP_TIMEOUT_US + 1, &mut send);
+        assert_eq!(boot.step(4), Some(BootStep::Failed(BootError::NoBootUp(4))));
+        assert!(boot.finished());
+
+        let (_, mut boot) = Boot::<2>::start(&[PLAN], 0).unwrap();
+        boot.on_frame(&heartbeat(4, NodeState::BootUp), 1_000, &mut send);
+        assert_eq!(boot.step(4), Some(BootStep::CheckingDeviceType));
+        boot.poll(1_000 + SDO_TIMEOUT_US + 1, &mut send);
+        assert_eq!(
+            boot.step(4),
+            Some(BootStep::Failed(BootError::SdoTimeout { node: 4 }))
+        );
+        // The device-type read, then the abort that gave it up.
+        assert_eq!(n, 2);
+        assert_eq!(sent[0].payload()[..4], [0x40, 0x00, 0x10, 0]);
+        assert_eq!(sent[1].payload()[0], 0x80);
+        assert!(Boot::<1>::start(&[PLAN, PLAN], 0).is_err());
+        let bad = NodePlan { node: 0, ..PLAN };
+        assert!(matches!(
+            Boot::<1>::start(&[bad], 0),
+            Err(BootError::Node { node: 0 })
+        ));
+    }
+}
