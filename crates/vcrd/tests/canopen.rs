@@ -122,17 +122,24 @@ fn until<T>(bus: &mut SlcanBus, mut pick: impl FnMut(&CanFrame) -> Option<T>) ->
     panic!("the awaited frame never came");
 }
 
-#[test]
-fn the_master_boots_reads_writes_and_watches_a_python_canopen_node() {
-    let Some(python) = support::python_with("canopen, can, serial", "canopen python-can pyserial")
-    else {
-        return;
-    };
+/// The Python node on one end of a pseudo-terminal pair and the master's bus on the other,
+/// once the node is ready (the pair's other end is held for as long as the test runs);
+/// `None` where there is no Python with the packages.
+fn node_on_bus() -> Option<(Node, SlcanBus, serialport::TTYPort)> {
+    let python = support::python_with("canopen, can, serial", "canopen python-can pyserial")?;
     let (master, slave) = serialport::TTYPort::pair().unwrap();
     let tty = slave.name().unwrap();
-    let mut bus = SlcanBus::from_port("pty master", Box::new(master), 6).unwrap();
-    let mut node = Node::start(&python, &tty);
+    let bus = SlcanBus::from_port("pty master", Box::new(master), 6).unwrap();
+    let node = Node::start(&python, &tty);
     node.expect("ready");
+    Some((node, bus, slave))
+}
+
+#[test]
+fn the_master_boots_reads_writes_and_watches_a_python_canopen_node() {
+    let Some((mut node, mut bus, _slave)) = node_on_bus() else {
+        return;
+    };
     let booted = until(&mut bus, |f| match decode_heartbeat(f) {
         Ok(Some((NODE, state))) => Some(state),
         _ => None,
@@ -230,15 +237,9 @@ fn hex(bytes: &[u8]) -> String {
 /// its heartbeat; then a plan that expects another profile is refused with both named.
 #[test]
 fn the_master_boots_a_python_canopen_node_and_refuses_the_wrong_profile() {
-    let Some(python) = support::python_with("canopen, can, serial", "canopen python-can pyserial")
-    else {
+    let Some((node, mut bus, _slave)) = node_on_bus() else {
         return;
     };
-    let (master, slave) = serialport::TTYPort::pair().unwrap();
-    let tty = slave.name().unwrap();
-    let mut bus = SlcanBus::from_port("pty master", Box::new(master), 6).unwrap();
-    let node = Node::start(&python, &tty);
-    node.expect("ready");
     let mut entries = [None; MAX_ENTRIES];
     entries[0] = Some(MapEntry {
         index: 0x6040,
