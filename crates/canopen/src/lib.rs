@@ -2,14 +2,16 @@
 //! microcontroller's firmware share one codec: classic CAN frames ([`CanFrame`]), network
 //! management and heartbeats ([`nmt`]), SDO client transfers with the standard's abort codes
 //! named ([`sdo`]), emergency messages ([`emcy`]), the heartbeat consumer ([`heartbeat`]) and PDO
-//! configuration and packing ([`pdo`]), and the master's boot of its nodes ([`boot`]). Time
-//! is an argument (µs), never read.
+//! configuration and packing ([`pdo`]), the master's boot of its nodes ([`boot`]) and the
+//! CiA 408 valve drive's objects and state machine ([`cia408`]). Time is an argument (µs),
+//! never read.
 //!
 //! COB-IDs follow CiA 301's pre-defined connection set: function code + node id (1..=127).
 
 #![no_std]
 
 pub mod boot;
+pub mod cia408;
 pub mod emcy;
 pub mod frame;
 pub mod heartbeat;
