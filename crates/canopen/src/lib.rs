@@ -3,14 +3,15 @@
 //! management and heartbeats ([`nmt`]), SDO client transfers with the standard's abort codes
 //! named ([`sdo`]), emergency messages ([`emcy`]), the heartbeat consumer ([`heartbeat`]) and PDO
 //! configuration and packing ([`pdo`]), the master's boot of its nodes ([`boot`]) and the
-//! CiA 408 valve drive's objects and state machine ([`cia408`]). Time is an argument (µs),
-//! never read.
+//! CiA 408 valve drive's objects and state machine ([`cia408`]), and the bus load a set of
+//! periodic frames makes ([`bus`]). Time is an argument (µs), never read.
 //!
 //! COB-IDs follow CiA 301's pre-defined connection set: function code + node id (1..=127).
 
 #![no_std]
 
 pub mod boot;
+pub mod bus;
 pub mod cia408;
 pub mod emcy;
 pub mod frame;
