@@ -1,7 +1,7 @@
 //! CANopen (CiA 301) without IO and without `std`, so that the onboard computer's master and a
 //! microcontroller's firmware share one codec: classic CAN frames ([`CanFrame`]), network
 //! management and heartbeats ([`nmt`]), SDO client transfers with the standard's abort codes
-//! named ([`sdo`]), emergency messages ([`emcy`]), the heartbeat consumer ([`heartbeat`]) and PDO
+//! named ([`sdo`]) and the server a node runs ([`sdo_server`]), emergency messages ([`emcy`]), the heartbeat consumer ([`heartbeat`]) and PDO
 //! configuration and packing ([`pdo`]), the master's boot of its nodes ([`boot`]) and the
 //! CiA 408 valve drive's objects and state machine ([`cia408`]), and the bus load a set of
 //! periodic frames makes ([`bus`]). Time is an argument (µs), never read.
@@ -19,6 +19,7 @@ pub mod heartbeat;
 pub mod nmt;
 pub mod pdo;
 pub mod sdo;
+pub mod sdo_server;
 
 pub use frame::CanFrame;
 

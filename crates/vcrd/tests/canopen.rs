@@ -3,7 +3,9 @@
 //! Its boot-up is heard; SDO reads (expedited and segmented) return the EDS's values; writes
 //! (expedited and segmented) reach its object dictionary; a read of a missing object comes
 //! back as the abort CiA 301 names; an NMT start shows in its heartbeat; and when its
-//! heartbeat stops, the monitor finds it silent within 1.5 of its periods.
+//! heartbeat stops, the monitor finds it silent within 1.5 of its periods. The master boots it
+//! and refuses it for the wrong profile. And the other way round: python `canopen`'s client
+//! reads and writes a node vcr's SDO server answers for.
 
 // Helpers outside #[test] functions: a failed setup should fail the test loudly.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -22,7 +24,8 @@ use canopen::boot::{Boot, BootError, BootStep, NodePlan};
 use canopen::heartbeat::HeartbeatMonitor;
 use canopen::nmt::{NmtCommand, NodeState, decode_heartbeat};
 use canopen::pdo::{MAX_ENTRIES, MapEntry, Pdo, PdoDirection, Write};
-use canopen::sdo::{AbortCode, Progress, SdoClient, SdoError};
+use canopen::sdo::{AbortCode, MAX_TRANSFER, Progress, SdoClient, SdoError};
+use canopen::sdo_server::SdoServer;
 use transport::SlcanBus;
 
 const NODE: u8 = 5;
@@ -336,4 +339,75 @@ fn run_boot<'a>(
         }
     }
     boot
+}
+
+/// The other direction: vcr's SDO server, answering python `canopen`'s client (a remote node
+/// from the same EDS) for an expedited and a segmented read, a segmented write read back, and a
+/// missing object.
+#[test]
+fn a_python_canopen_client_reads_and_writes_a_node_vcr_serves() {
+    let Some(python) = support::python_with("canopen, can, serial", "canopen python-can pyserial")
+    else {
+        return;
+    };
+    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    let tty = slave.name().unwrap();
+    let mut bus = SlcanBus::from_port("pty node", Box::new(master), 6).unwrap();
+    let dir = env!("CARGO_MANIFEST_DIR");
+    let mut client = Command::new(python)
+        .arg(format!("{dir}/tests/support/canopen_master.py"))
+        .arg(&tty)
+        .arg(format!("{dir}/../../assets/eds/vcr_valve_drive.eds"))
+        .arg(NODE.to_string())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut server = SdoServer::new(NODE).unwrap();
+    let mut od = ServedDictionary::default();
+    let deadline = Instant::now() + support::HANG_GUARD;
+    while client.try_wait().unwrap().is_none() {
+        assert!(Instant::now() < deadline, "the client never finished");
+        if let Some(f) = bus.recv(Duration::from_millis(20)).unwrap()
+            && let Some(answer) = server.on_frame(&f, &mut od)
+        {
+            bus.send(&answer).unwrap();
+        }
+    }
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut client.stdout.take().unwrap(), &mut out).unwrap();
+    let got: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(got["device_type"], "98010000");
+    assert_eq!(got["name"], "vcr boom valve drive");
+    assert_eq!(got["note"], "arm cylinder, Temposonics sensor");
+    assert_eq!(got["missing"].as_u64(), Some(0x0602_0000));
+}
+
+/// The served node's few objects: its device type and name, and a note it takes.
+#[derive(Default)]
+struct ServedDictionary {
+    note: Vec<u8>,
+}
+
+impl canopen::sdo_server::Dictionary for ServedDictionary {
+    fn read(&self, index: u16, sub: u8, out: &mut [u8; MAX_TRANSFER]) -> Result<usize, AbortCode> {
+        let value: &[u8] = match (index, sub) {
+            (0x1000, 0) => &0x198u32.to_le_bytes(),
+            (0x1008, 0) => b"vcr boom valve drive",
+            (0x2000, 0) => &self.note,
+            _ => return Err(canopen::sdo_server::NO_OBJECT),
+        };
+        out[..value.len()].copy_from_slice(value);
+        Ok(value.len())
+    }
+
+    fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
+        match (index, sub) {
+            (0x2000, 0) => {
+                self.note = data.to_vec();
+                Ok(())
+            }
+            (0x1000 | 0x1008, 0) => Err(canopen::sdo_server::READ_ONLY),
+            _ => Err(canopen::sdo_server::NO_OBJECT),
+        }
+    }
 }
