@@ -10,12 +10,26 @@ use crate::nmt::{NmtCommand, NodeState};
 use crate::pdo::Write;
 use crate::sdo::{AbortCode, Progress, SdoClient, SdoError};
 
-/// How long a node has to send its boot-up message after the reset.
-pub const BOOT_UP_TIMEOUT_US: u64 = 2_000_000;
-/// How long an SDO server has to answer one step of a transfer.
-pub const SDO_TIMEOUT_US: u64 = 500_000;
-/// How long a started node has to show itself operational in its heartbeat.
-pub const START_TIMEOUT_US: u64 = 1_000_000;
+/// How long each step may take (the machine description may lengthen them for slow nodes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Timeouts {
+    /// For a node's boot-up message after the reset.
+    pub boot_up_us: u64,
+    /// For an SDO server's answer to one step of a transfer.
+    pub sdo_us: u64,
+    /// For a started node to show itself operational in its heartbeat.
+    pub start_us: u64,
+}
+
+impl Default for Timeouts {
+    fn default() -> Self {
+        Self {
+            boot_up_us: 2_000_000,
+            sdo_us: 500_000,
+            start_us: 1_000_000,
+        }
+    }
+}
 
 /// One node as the machine description states it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -58,8 +72,8 @@ pub enum BootError {
         sub: u8,
         error: SdoError,
     },
-    #[error("node {node} did not answer an SDO step within {} ms", SDO_TIMEOUT_US / 1000)]
-    SdoTimeout { node: u8 },
+    #[error("node {node} did not answer an SDO step within {} ms", waited_us / 1000)]
+    SdoTimeout { node: u8, waited_us: u64 },
     #[error("node {node} was started but its heartbeat does not show it operational")]
     NotStarted { node: u8 },
     #[error("node {node} is not a valid node id (1..=127)")]
@@ -85,6 +99,7 @@ struct NodeBoot<'a> {
 pub struct Boot<'a, const N: usize> {
     nodes: [Option<NodeBoot<'a>>; N],
     monitor: HeartbeatMonitor<N>,
+    timeouts: Timeouts,
 }
 
 fn heartbeat_write(ms: u16) -> Write {
@@ -99,7 +114,11 @@ fn heartbeat_write(ms: u16) -> Write {
 impl<'a, const N: usize> Boot<'a, N> {
     /// Starts the boot: the reset-communication command to send now (to every node), and the
     /// boot. Refused for a node id outside 1..=127 or more plans than `N`.
-    pub fn start(plans: &[NodePlan<'a>], now_us: u64) -> Result<(CanFrame, Self), BootError> {
+    pub fn start(
+        plans: &[NodePlan<'a>],
+        timeouts: Timeouts,
+        now_us: u64,
+    ) -> Result<(CanFrame, Self), BootError> {
         let mut nodes: [Option<NodeBoot<'a>>; N] = core::array::from_fn(|_| None);
         if plans.len() > N {
             return Err(BootError::TooMany {
@@ -121,6 +140,7 @@ impl<'a, const N: usize> Boot<'a, N> {
         let boot = Self {
             nodes,
             monitor: HeartbeatMonitor::default(),
+            timeouts,
         };
         Ok((NmtCommand::ResetCommunication.frame(0), boot))
     }
@@ -267,22 +287,24 @@ impl<'a, const N: usize> Boot<'a, N> {
     /// Times the steps out: an SDO server that does not answer is aborted, a node without a
     /// boot-up message or an operational heartbeat fails.
     pub fn poll(&mut self, now_us: u64, send: &mut impl FnMut(CanFrame)) {
+        let t = self.timeouts;
         for n in self.nodes.iter_mut().flatten() {
             let waited = now_us.saturating_sub(n.since_us);
             let node = n.plan.node;
             match n.step {
-                BootStep::WaitingBootUp if waited > BOOT_UP_TIMEOUT_US => {
+                BootStep::WaitingBootUp if waited > t.boot_up_us => {
                     n.step = BootStep::Failed(BootError::NoBootUp(node));
                 }
-                BootStep::CheckingDeviceType | BootStep::Configuring(_)
-                    if waited > SDO_TIMEOUT_US =>
-                {
+                BootStep::CheckingDeviceType | BootStep::Configuring(_) if waited > t.sdo_us => {
                     if let Some(abort) = n.sdo.abort(AbortCode::TIMED_OUT) {
                         send(abort);
                     }
-                    n.step = BootStep::Failed(BootError::SdoTimeout { node });
+                    n.step = BootStep::Failed(BootError::SdoTimeout {
+                        node,
+                        waited_us: waited,
+                    });
                 }
-                BootStep::Starting if waited > START_TIMEOUT_US => {
+                BootStep::Starting if waited > t.start_us => {
                     n.step = BootStep::Failed(BootError::NotStarted { node });
                 }
                 _ => {}
@@ -305,7 +327,8 @@ mod tests {
 
     #[test]
     fn silent_nodes_and_servers_time_out_with_their_reason() {
-        let (reset, mut boot) = Boot::<2>::start(&[PLAN], 0).unwrap();
+        let t = Timeouts::default();
+        let (reset, mut boot) = Boot::<2>::start(&[PLAN], t, 0).unwrap();
         assert_eq!(reset.payload(), &[0x82, 0]);
         let mut sent = [CanFrame::default(); 4];
         let mut n = 0;
@@ -313,28 +336,31 @@ mod tests {
             sent[n] = f;
             n += 1;
         };
-        boot.poll(BOOT_UP_TIMEOUT_US, &mut send);
+        boot.poll(t.boot_up_us, &mut send);
         assert_eq!(boot.step(4), Some(BootStep::WaitingBootUp));
-        boot.poll(BOOT_UP_TIMEOUT_US + 1, &mut send);
+        boot.poll(t.boot_up_us + 1, &mut send);
         assert_eq!(boot.step(4), Some(BootStep::Failed(BootError::NoBootUp(4))));
         assert!(boot.finished());
 
-        let (_, mut boot) = Boot::<2>::start(&[PLAN], 0).unwrap();
+        let (_, mut boot) = Boot::<2>::start(&[PLAN], t, 0).unwrap();
         boot.on_frame(&heartbeat(4, NodeState::BootUp), 1_000, &mut send);
         assert_eq!(boot.step(4), Some(BootStep::CheckingDeviceType));
-        boot.poll(1_000 + SDO_TIMEOUT_US + 1, &mut send);
+        boot.poll(1_000 + t.sdo_us + 1, &mut send);
         assert_eq!(
             boot.step(4),
-            Some(BootStep::Failed(BootError::SdoTimeout { node: 4 }))
+            Some(BootStep::Failed(BootError::SdoTimeout {
+                node: 4,
+                waited_us: t.sdo_us + 1
+            }))
         );
         // The device-type read, then the abort that gave it up.
         assert_eq!(n, 2);
         assert_eq!(sent[0].payload()[..4], [0x40, 0x00, 0x10, 0]);
         assert_eq!(sent[1].payload()[0], 0x80);
-        assert!(Boot::<1>::start(&[PLAN, PLAN], 0).is_err());
+        assert!(Boot::<1>::start(&[PLAN, PLAN], t, 0).is_err());
         let bad = NodePlan { node: 0, ..PLAN };
         assert!(matches!(
-            Boot::<1>::start(&[bad], 0),
+            Boot::<1>::start(&[bad], t, 0),
             Err(BootError::Node { node: 0 })
         ));
     }

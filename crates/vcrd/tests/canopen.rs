@@ -20,7 +20,7 @@ use std::sync::mpsc::{Receiver, channel};
 use std::time::{Duration, Instant};
 
 use canopen::CanFrame;
-use canopen::boot::{Boot, BootError, BootStep, NodePlan};
+use canopen::boot::{Boot, BootError, BootStep, NodePlan, Timeouts};
 use canopen::heartbeat::HeartbeatMonitor;
 use canopen::nmt::{NmtCommand, NodeState, decode_heartbeat};
 use canopen::pdo::{MAX_ENTRIES, MapEntry, Pdo, PdoDirection, Write};
@@ -326,7 +326,13 @@ fn run_boot<'a>(
     plans: &[NodePlan<'a>],
     now_us: impl Fn() -> u64,
 ) -> Boot<'a, 4> {
-    let (reset, mut boot) = Boot::<4>::start(plans, now_us()).unwrap();
+    // Generous steps: the node is a Python process on a busy two-core machine.
+    let timeouts = Timeouts {
+        boot_up_us: 20_000_000,
+        sdo_us: 10_000_000,
+        start_us: 10_000_000,
+    };
+    let (reset, mut boot) = Boot::<4>::start(plans, timeouts, now_us()).unwrap();
     bus.send(&reset).unwrap();
     let mut out = Vec::new();
     while !boot.finished() {
