@@ -17,6 +17,7 @@ const DEFAULT_BINARIES: &[(&str, &str)] = &[
     ("vcrd", "recording"),
     ("vcrd", "robot_sim"),
     ("vcrd", "experiment"),
+    ("vcrd", "canopen"),
     ("transport", "transports"),
 ];
 

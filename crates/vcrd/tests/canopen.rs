@@ -282,18 +282,20 @@ fn the_master_boots_a_python_canopen_node_and_refuses_the_wrong_profile() {
     );
     let took_us = boot.boot_time_us(NODE).unwrap();
     eprintln!("boot-up to operational: {:.1} ms", took_us as f64 / 1e3);
-    // Every configuration write reached the node's dictionary, in order.
-    let mut seen = Vec::new();
-    while let Ok(e) = node.events.try_recv() {
-        if e["event"] == "write" {
-            seen.push((
-                e["index"].as_u64().unwrap() as u16,
-                e["sub"].as_u64().unwrap() as u8,
-            ));
-        }
-    }
+    // Every configuration write reached the node's dictionary, in order (the node says each
+    // as it takes it; its words may trail its confirmations on the bus).
     let mut wanted = vec![(0x1017, 0)];
     wanted.extend(writes.iter().map(|w| (w.index, w.sub)));
+    let seen: Vec<(u16, u8)> = wanted
+        .iter()
+        .map(|_| {
+            let e = node.expect("write");
+            (
+                e["index"].as_u64().unwrap() as u16,
+                e["sub"].as_u64().unwrap() as u8,
+            )
+        })
+        .collect();
     assert_eq!(seen, wanted);
 
     let wrong = NodePlan {
