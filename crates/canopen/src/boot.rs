@@ -6,7 +6,7 @@
 
 use crate::CanFrame;
 use crate::heartbeat::HeartbeatMonitor;
-use crate::nmt::{NmtCommand, NodeState};
+use crate::nmt::{NmtCommand, NodeState, decode_heartbeat};
 use crate::pdo::Write;
 use crate::sdo::{AbortCode, Progress, SdoClient, SdoError};
 
@@ -177,12 +177,13 @@ impl<'a, const N: usize> Boot<'a, N> {
     /// Takes a frame from the bus; `send` gets what to answer.
     pub fn on_frame(&mut self, f: &CanFrame, now_us: u64, send: &mut impl FnMut(CanFrame)) {
         let heard = self.monitor.on_frame(f, now_us);
+        let booted = match decode_heartbeat(f) {
+            Ok(Some((node, NodeState::BootUp))) => Some(node),
+            _ => None,
+        };
         for n in self.nodes.iter_mut().flatten() {
             match (n.step, heard) {
-                (BootStep::WaitingBootUp, _)
-                    if f.id == crate::cob::HEARTBEAT + u16::from(n.plan.node)
-                        && f.payload() == [0x00] =>
-                {
+                (BootStep::WaitingBootUp, _) if booted == Some(n.plan.node) => {
                     n.booted_us = Some(now_us);
                     n.since_us = now_us;
                     n.step = BootStep::CheckingDeviceType;

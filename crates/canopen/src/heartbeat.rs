@@ -120,28 +120,10 @@ mod tests {
         );
         // Node 6 has never spoken: silent after 75 ms from the start of watching.
         assert_eq!(m.silent(75_000).count(), 0);
-        assert_eq!(
-            m.silent(75_001).collect::<heapless_vec::V>().0,
-            [(6, 75_001)]
-        );
+        assert!(m.silent(75_001).eq([(6, 75_001)]));
         // Node 5: 150 ms after its last heartbeat, and not a microsecond before.
         assert!(m.silent(170_000).all(|(n, _)| n != 5));
         assert!(m.silent(170_001).any(|(n, q)| n == 5 && q == 150_001));
         assert_eq!(m.state(5), Some(NodeState::PreOperational));
-    }
-
-    /// Collects a few items without `alloc`.
-    mod heapless_vec {
-        #[derive(Default)]
-        pub struct V(pub [(u8, u64); 1]);
-        impl FromIterator<(u8, u64)> for V {
-            fn from_iter<I: IntoIterator<Item = (u8, u64)>>(iter: I) -> Self {
-                let mut v = Self::default();
-                let mut it = iter.into_iter();
-                v.0[0] = it.next().unwrap_or_default();
-                assert!(it.next().is_none());
-                v
-            }
-        }
     }
 }

@@ -14,6 +14,14 @@ pub enum NmtCommand {
 }
 
 impl NmtCommand {
+    pub const ALL: [Self; 5] = [
+        Self::Start,
+        Self::Stop,
+        Self::EnterPreOperational,
+        Self::ResetNode,
+        Self::ResetCommunication,
+    ];
+
     /// The command frame for `node` (0: every node).
     pub fn frame(self, node: u8) -> CanFrame {
         CanFrame::new(cob::NMT, &[self as u8, node])
@@ -27,14 +35,10 @@ impl NmtCommand {
         let [cs, node] = *f.payload() else {
             return Err(NmtError::Length(f.len));
         };
-        let command = match cs {
-            0x01 => Self::Start,
-            0x02 => Self::Stop,
-            0x80 => Self::EnterPreOperational,
-            0x81 => Self::ResetNode,
-            0x82 => Self::ResetCommunication,
-            other => return Err(NmtError::UnknownCommand(other)),
-        };
+        let command = Self::ALL
+            .into_iter()
+            .find(|c| *c as u8 == cs)
+            .ok_or(NmtError::UnknownCommand(cs))?;
         if node > 127 {
             return Err(NmtError::Node(node));
         }
@@ -53,6 +57,13 @@ pub enum NodeState {
 }
 
 impl NodeState {
+    pub const ALL: [Self; 4] = [
+        Self::BootUp,
+        Self::Stopped,
+        Self::Operational,
+        Self::PreOperational,
+    ];
+
     pub fn name(self) -> &'static str {
         match self {
             Self::BootUp => "boot-up",
@@ -78,13 +89,11 @@ pub fn decode_heartbeat(f: &CanFrame) -> Result<Option<(u8, NodeState)>, NmtErro
         return Err(NmtError::Length(f.len));
     };
     // Bit 7 is node guarding's toggle; a heartbeat sends it clear.
-    let state = match byte & 0x7f {
-        0x00 => NodeState::BootUp,
-        0x04 => NodeState::Stopped,
-        0x05 => NodeState::Operational,
-        0x7f => NodeState::PreOperational,
-        other => return Err(NmtError::UnknownState { node, state: other }),
-    };
+    let code = byte & 0x7f;
+    let state = NodeState::ALL
+        .into_iter()
+        .find(|s| *s as u8 == code)
+        .ok_or(NmtError::UnknownState { node, state: code })?;
     Ok(Some((node, state)))
 }
 
@@ -113,22 +122,11 @@ mod tests {
 
     #[test]
     fn commands_and_heartbeats_round_trip_and_bad_ones_are_named() {
-        for c in [
-            NmtCommand::Start,
-            NmtCommand::Stop,
-            NmtCommand::EnterPreOperational,
-            NmtCommand::ResetNode,
-            NmtCommand::ResetCommunication,
-        ] {
+        for c in NmtCommand::ALL {
             assert_eq!(NmtCommand::decode(&c.frame(5)), Ok((c, 5)));
         }
         assert_eq!(NmtCommand::Start.frame(0).payload(), &[0x01, 0x00]);
-        for s in [
-            NodeState::BootUp,
-            NodeState::Stopped,
-            NodeState::Operational,
-            NodeState::PreOperational,
-        ] {
+        for s in NodeState::ALL {
             assert_eq!(decode_heartbeat(&heartbeat(9, s)), Ok(Some((9, s))));
         }
         assert_eq!(heartbeat(0x12, NodeState::Operational).id, 0x712);

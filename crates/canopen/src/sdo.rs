@@ -169,9 +169,44 @@ fn request(node: u8, bytes: [u8; 8]) -> CanFrame {
     CanFrame::new(cob::SDO_RX + u16::from(node), &bytes)
 }
 
-fn multiplexed(command: u8, index: u16, sub: u8, data: [u8; 4]) -> [u8; 8] {
+/// An initiate or abort frame's bytes: command, index, sub-index and four bytes of data (the
+/// layout both ends share).
+pub(crate) fn multiplexed(command: u8, index: u16, sub: u8, data: [u8; 4]) -> [u8; 8] {
     let [lo, hi] = index.to_le_bytes();
     [command, lo, hi, sub, data[0], data[1], data[2], data[3]]
+}
+
+/// An expedited initiate's data bytes: four, less the `n` that carry none where the size is
+/// indicated.
+pub(crate) fn expedited_len(command: u8) -> usize {
+    if command & 0x01 != 0 {
+        4 - usize::from((command >> 2) & 0x03)
+    } else {
+        4
+    }
+}
+
+/// An expedited initiate's command and data for `value` (one to four bytes, size indicated).
+pub(crate) fn expedited(command_class: u8, value: &[u8]) -> (u8, [u8; 4]) {
+    let n = value.len().min(4);
+    let mut d = [0; 4];
+    d[..n].copy_from_slice(&value[..n]);
+    (command_class | 0x03 | (((4 - n) as u8) << 2), d)
+}
+
+/// A segment's bytes: the toggle, the count of the seven that carry no data, the last flag,
+/// then up to seven bytes of `data`.
+pub(crate) fn segment(command_class: u8, toggle: bool, data: &[u8], last: bool) -> [u8; 8] {
+    let n = data.len().min(7);
+    let mut b = [0u8; 8];
+    b[0] = command_class | (u8::from(toggle) << 4) | (((7 - n) as u8) << 1) | u8::from(last);
+    b[1..1 + n].copy_from_slice(&data[..n]);
+    b
+}
+
+/// A segment's data bytes.
+pub(crate) fn segment_len(command: u8) -> usize {
+    7 - usize::from((command >> 1) & 0x07)
 }
 
 impl SdoClient {
@@ -242,15 +277,9 @@ impl SdoClient {
         self.len = data.len();
         self.state = SdoState::DownloadInit;
         if (1..=4).contains(&data.len()) {
-            // Expedited, size indicated: n = the bytes of the four that carry no data.
-            let n = (4 - data.len()) as u8;
-            let mut d = [0; 4];
-            d[..data.len()].copy_from_slice(data);
             self.pos = data.len();
-            return Ok(request(
-                self.node,
-                multiplexed(0x23 | (n << 2), index, sub, d),
-            ));
+            let (command, d) = expedited(0x20, data);
+            return Ok(request(self.node, multiplexed(command, index, sub, d)));
         }
         let size = (data.len() as u32).to_le_bytes();
         Ok(request(self.node, multiplexed(0x21, index, sub, size)))
@@ -348,13 +377,9 @@ impl SdoClient {
     }
 
     fn upload_initiated(&mut self, command: u8, d: &[u8; 8]) -> Result<Option<Progress>, SdoError> {
-        let (expedited, sized) = (command & 0x02 != 0, command & 0x01 != 0);
-        if expedited {
-            let n = if sized {
-                4 - usize::from((command >> 2) & 0x03)
-            } else {
-                4
-            };
+        let sized = command & 0x01 != 0;
+        if command & 0x02 != 0 {
+            let n = expedited_len(command);
             self.buf[..n].copy_from_slice(&d[4..4 + n]);
             self.len = n;
             return Ok(Some(Progress::Done));
@@ -389,7 +414,7 @@ impl SdoClient {
         if (command & 0x10 != 0) != toggle {
             return Err(SdoError::Toggle { node, index, sub });
         }
-        let n = 7 - usize::from((command >> 1) & 0x07);
+        let n = segment_len(command);
         if self.len + n > MAX_TRANSFER {
             return Err(SdoError::TooLong {
                 node,
@@ -429,9 +454,7 @@ impl SdoClient {
         }
         let n = (self.len - self.pos).min(7);
         let last = self.pos + n >= self.len;
-        let mut bytes = [0u8; 8];
-        bytes[0] = (u8::from(toggle) << 4) | (((7 - n) as u8) << 1) | u8::from(last);
-        bytes[1..1 + n].copy_from_slice(&self.buf[self.pos..self.pos + n]);
+        let bytes = segment(0x00, toggle, &self.buf[self.pos..self.pos + n], last);
         self.pos += n;
         self.state = SdoState::DownloadSegment { toggle, last };
         Progress::Send(request(self.node, bytes))
@@ -440,108 +463,11 @@ impl SdoClient {
 
 #[cfg(test)]
 mod tests {
+    // Transfers of every length run against the server, in `sdo_server`'s tests.
+    extern crate std;
+    use std::string::ToString as _;
+
     use super::*;
-
-    /// A server holding one value, answering as CiA 301 says (the other end of every test).
-    struct Server {
-        node: u8,
-        value: [u8; MAX_TRANSFER],
-        len: usize,
-        pos: usize,
-        toggle: bool,
-    }
-
-    impl Server {
-        fn answer(&mut self, f: &CanFrame) -> CanFrame {
-            assert_eq!(f.id, 0x600 + u16::from(self.node));
-            let d = f.data;
-            let tx = 0x580 + u16::from(self.node);
-            let reply = |b: [u8; 8]| CanFrame::new(tx, &b);
-            match d[0] >> 5 {
-                2 if self.len <= 4 => {
-                    let n = (4 - self.len) as u8;
-                    let mut b = [0x43 | (n << 2), d[1], d[2], d[3], 0, 0, 0, 0];
-                    b[4..4 + self.len].copy_from_slice(&self.value[..self.len]);
-                    reply(b)
-                }
-                2 => {
-                    self.pos = 0;
-                    self.toggle = false;
-                    let s = (self.len as u32).to_le_bytes();
-                    reply([0x41, d[1], d[2], d[3], s[0], s[1], s[2], s[3]])
-                }
-                3 => {
-                    let t = d[0] & 0x10;
-                    assert_eq!(t != 0, self.toggle);
-                    self.toggle = !self.toggle;
-                    let n = (self.len - self.pos).min(7);
-                    let last = self.pos + n == self.len;
-                    let mut b = [0u8; 8];
-                    b[0] = t | (((7 - n) as u8) << 1) | u8::from(last);
-                    b[1..1 + n].copy_from_slice(&self.value[self.pos..self.pos + n]);
-                    self.pos += n;
-                    reply(b)
-                }
-                1 => {
-                    self.len = 0;
-                    if d[0] & 0x02 != 0 {
-                        let n = 4 - usize::from((d[0] >> 2) & 3);
-                        self.value[..n].copy_from_slice(&d[4..4 + n]);
-                        self.len = n;
-                    }
-                    reply([0x60, d[1], d[2], d[3], 0, 0, 0, 0])
-                }
-                0 => {
-                    let n = 7 - usize::from((d[0] >> 1) & 7);
-                    self.value[self.len..self.len + n].copy_from_slice(&d[1..1 + n]);
-                    self.len += n;
-                    reply([0x20 | (d[0] & 0x10), 0, 0, 0, 0, 0, 0, 0])
-                }
-                other => panic!("command class {other}"),
-            }
-        }
-    }
-
-    fn transfer(c: &mut SdoClient, s: &mut Server, first: CanFrame) -> Result<(), SdoError> {
-        let mut out = first;
-        for _ in 0..100 {
-            match c.on_frame(&s.answer(&out))? {
-                Some(Progress::Send(f)) => out = f,
-                Some(Progress::Done) => return Ok(()),
-                None => panic!("answer ignored"),
-            }
-        }
-        panic!("no end");
-    }
-
-    fn server(value: &[u8]) -> Server {
-        let mut s = Server {
-            node: 7,
-            value: [0; MAX_TRANSFER],
-            len: value.len(),
-            pos: 0,
-            toggle: false,
-        };
-        s.value[..value.len()].copy_from_slice(value);
-        s
-    }
-
-    #[test]
-    fn expedited_and_segmented_transfers_of_every_length_round_trip() {
-        for len in [1usize, 2, 3, 4, 5, 7, 8, 13, 14, 15, 100, MAX_TRANSFER] {
-            let value: [u8; MAX_TRANSFER] = core::array::from_fn(|k| (k * 7 + len) as u8);
-            let value = &value[..len];
-            let mut c = SdoClient::new(7).unwrap();
-            let mut s = server(&[]);
-            let first = c.download(0x2000, 1, value).unwrap();
-            transfer(&mut c, &mut s, first).unwrap();
-            assert_eq!(&s.value[..s.len], value, "download of {len}");
-            let first = c.upload(0x2000, 1).unwrap();
-            transfer(&mut c, &mut s, first).unwrap();
-            assert_eq!(c.data(), value, "upload of {len}");
-            assert!(!c.busy());
-        }
-    }
 
     #[test]
     fn aborts_are_named_and_end_the_transfer() {
@@ -558,9 +484,7 @@ mod tests {
                 code: AbortCode(0x0602_0000)
             }
         );
-        let mut text = Text::default();
-        core::fmt::write(&mut text, format_args!("{e}")).unwrap();
-        assert!(text.as_str().contains("object does not exist"));
+        assert!(e.to_string().contains("object does not exist"));
         assert!(!c.busy());
         assert_eq!(c.on_frame(&abort), Ok(None), "nothing under way: ignored");
     }
@@ -626,35 +550,5 @@ mod tests {
         assert!(matches!(c.upload(0x1009, 0), Err(SdoError::Busy { .. })));
         let abort = c.abort(AbortCode::TIMED_OUT).unwrap();
         assert_eq!(abort.payload(), &[0x80, 0x08, 0x10, 0, 0, 0, 0x04, 0x05]);
-    }
-
-    /// A fixed buffer to format into without `alloc`.
-    struct Text {
-        buf: [u8; 256],
-        len: usize,
-    }
-
-    impl Default for Text {
-        fn default() -> Self {
-            Self {
-                buf: [0; 256],
-                len: 0,
-            }
-        }
-    }
-
-    impl Text {
-        fn as_str(&self) -> &str {
-            core::str::from_utf8(&self.buf[..self.len]).unwrap()
-        }
-    }
-
-    impl core::fmt::Write for Text {
-        fn write_str(&mut self, s: &str) -> core::fmt::Result {
-            let b = s.as_bytes();
-            self.buf[self.len..self.len + b.len()].copy_from_slice(b);
-            self.len += b.len();
-            Ok(())
-        }
     }
 }

@@ -3,7 +3,9 @@
 //! the node's own ([`Dictionary`]); without allocation, a value is at most
 //! [`MAX_TRANSFER`](crate::sdo::MAX_TRANSFER) bytes.
 
-use crate::sdo::{AbortCode, MAX_TRANSFER};
+use crate::sdo::{
+    AbortCode, MAX_TRANSFER, expedited, expedited_len, multiplexed, segment, segment_len,
+};
 use crate::{CanFrame, cob, valid_node};
 
 /// What a node's object dictionary answers.
@@ -66,9 +68,7 @@ impl SdoServer {
 
     fn abort(&mut self, index: u16, sub: u8, code: AbortCode) -> CanFrame {
         self.transfer = Transfer::Idle;
-        let [lo, hi] = index.to_le_bytes();
-        let c = code.0.to_le_bytes();
-        self.reply([0x80, lo, hi, sub, c[0], c[1], c[2], c[3]])
+        self.reply(multiplexed(0x80, index, sub, code.0.to_le_bytes()))
     }
 
     /// Takes a frame from the bus: the answer to send, for a request to this node.
@@ -101,18 +101,14 @@ impl SdoServer {
             Ok(len) => len.min(MAX_TRANSFER),
             Err(code) => return self.abort(index, sub, code),
         };
-        let [lo, hi] = index.to_le_bytes();
         if (1..=4).contains(&len) {
             self.transfer = Transfer::Idle;
-            let n = (4 - len) as u8;
-            let mut b = [0x43 | (n << 2), lo, hi, sub, 0, 0, 0, 0];
-            b[4..4 + len].copy_from_slice(&self.buf[..len]);
-            return self.reply(b);
+            let (command, d) = expedited(0x40, &self.buf[..len]);
+            return self.reply(multiplexed(command, index, sub, d));
         }
         (self.len, self.pos) = (len, 0);
         self.transfer = Transfer::Upload { toggle: false };
-        let s = (len as u32).to_le_bytes();
-        self.reply([0x41, lo, hi, sub, s[0], s[1], s[2], s[3]])
+        self.reply(multiplexed(0x41, index, sub, (len as u32).to_le_bytes()))
     }
 
     fn upload_segment(&mut self, command: u8, toggle: bool) -> CanFrame {
@@ -121,9 +117,7 @@ impl SdoServer {
         }
         let n = (self.len - self.pos).min(7);
         let last = self.pos + n >= self.len;
-        let mut b = [0u8; 8];
-        b[0] = (u8::from(toggle) << 4) | (((7 - n) as u8) << 1) | u8::from(last);
-        b[1..1 + n].copy_from_slice(&self.buf[self.pos..self.pos + n]);
+        let b = segment(0x00, toggle, &self.buf[self.pos..self.pos + n], last);
         self.pos += n;
         self.transfer = if last {
             Transfer::Idle
@@ -141,15 +135,10 @@ impl SdoServer {
         dict: &mut impl Dictionary,
     ) -> CanFrame {
         (self.index, self.sub) = (index, sub);
-        let (expedited, sized) = (d[0] & 0x02 != 0, d[0] & 0x01 != 0);
-        let [lo, hi] = index.to_le_bytes();
-        let confirm = [0x60, lo, hi, sub, 0, 0, 0, 0];
-        if expedited {
-            let n = if sized {
-                4 - usize::from((d[0] >> 2) & 0x03)
-            } else {
-                4
-            };
+        let sized = d[0] & 0x01 != 0;
+        let confirm = multiplexed(0x60, index, sub, [0; 4]);
+        if d[0] & 0x02 != 0 {
+            let n = expedited_len(d[0]);
             self.transfer = Transfer::Idle;
             return match dict.write(index, sub, &d[4..4 + n]) {
                 Ok(()) => self.reply(confirm),
@@ -174,7 +163,7 @@ impl SdoServer {
         if (d[0] & 0x10 != 0) != toggle {
             return self.abort(index, sub, AbortCode::TOGGLE);
         }
-        let n = 7 - usize::from((d[0] >> 1) & 0x07);
+        let n = segment_len(d[0]);
         if self.len + n > MAX_TRANSFER {
             return self.abort(index, sub, AbortCode::OUT_OF_MEMORY);
         }
@@ -265,7 +254,7 @@ mod tests {
         };
         let mut s = SdoServer::new(9).unwrap();
         let mut c = SdoClient::new(9).unwrap();
-        for len in [0usize, 1, 4, 5, 7, 8, 14, 100, MAX_TRANSFER] {
+        for len in [0usize, 1, 2, 3, 4, 5, 7, 8, 13, 14, 15, 100, MAX_TRANSFER] {
             let value: [u8; MAX_TRANSFER] = core::array::from_fn(|k| (k * 3 + len) as u8);
             let first = c.download(0x2000, 0, &value[..len]).unwrap();
             run(&mut c, &mut s, &mut od, first).unwrap();
@@ -273,8 +262,9 @@ mod tests {
             if len > 0 {
                 let first = c.upload(0x2000, 0).unwrap();
                 run(&mut c, &mut s, &mut od, first).unwrap();
-                assert_eq!(c.data(), &value[..len]);
+                assert_eq!(c.data(), &value[..len], "upload of {len}");
             }
+            assert!(!c.busy());
         }
         let first = c.upload(0x1000, 0).unwrap();
         run(&mut c, &mut s, &mut od, first).unwrap();

@@ -102,7 +102,7 @@ impl SafetyConfig {
 
 bitflags::bitflags! {
     /// Why motion was limited this tick: several at once, recorded as their bits
-    /// ([`Reasons::bits`]) and named by [`Reasons::NAMES`].
+    /// ([`Reasons::bits`]) and named by [`Reasons::DESCRIBED`].
     #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
     pub struct Reasons: u32 {
         const ESTOP = 1 << 0;
@@ -140,62 +140,56 @@ impl Reasons {
         .union(Self::TELEMETRY)
         .union(Self::DISPLAY);
 
-    /// Every reason with its name, in the order they are reported.
-    pub const NAMES: [(Self, &'static str); 13] = [
-        (Self::ESTOP, "estop"),
-        (Self::LINK, "link"),
-        (Self::STALE_INPUT, "stale_input"),
-        (Self::DEADMAN, "deadman"),
-        (Self::SOFT_LIMIT, "soft_limit"),
-        (Self::SPEED, "speed"),
-        (Self::ACCEL, "accel"),
-        (Self::COLLISION, "collision"),
-        (Self::BAD_INPUT, "bad_input"),
-        (Self::NOT_ANCHORED, "not_anchored"),
-        (Self::REARM, "rearm"),
-        (Self::TELEMETRY, "telemetry"),
-        (Self::DISPLAY, "display"),
-    ];
-
-    /// Each reason as the operator's display says it, in the order of [`Reasons::NAMES`].
-    pub const WORDS: [(Self, &'static str); 13] = [
-        (Self::ESTOP, "e-stop latched"),
-        (Self::LINK, "link to the machine lost"),
-        (Self::STALE_INPUT, "operator input silent"),
-        (Self::DEADMAN, "deadman released"),
-        (Self::SOFT_LIMIT, "slowing at a joint limit"),
-        (Self::SPEED, "speed limited"),
-        (Self::ACCEL, "acceleration limited"),
-        (Self::COLLISION, "collision guard slowing or stopping"),
-        (Self::BAD_INPUT, "corrupt input refused"),
-        (Self::NOT_ANCHORED, "no telemetry yet: machine pose unknown"),
-        (Self::REARM, "release the deadman and press it again"),
+    /// Every reason with its name and its words on the operator's display, in the order they
+    /// are reported.
+    pub const DESCRIBED: [(Self, &'static str, &'static str); 13] = [
+        (Self::ESTOP, "estop", "e-stop latched"),
+        (Self::LINK, "link", "link to the machine lost"),
+        (Self::STALE_INPUT, "stale_input", "operator input silent"),
+        (Self::DEADMAN, "deadman", "deadman released"),
+        (Self::SOFT_LIMIT, "soft_limit", "slowing at a joint limit"),
+        (Self::SPEED, "speed", "speed limited"),
+        (Self::ACCEL, "accel", "acceleration limited"),
+        (
+            Self::COLLISION,
+            "collision",
+            "collision guard slowing or stopping",
+        ),
+        (Self::BAD_INPUT, "bad_input", "corrupt input refused"),
+        (
+            Self::NOT_ANCHORED,
+            "not_anchored",
+            "no telemetry yet: machine pose unknown",
+        ),
+        (
+            Self::REARM,
+            "rearm",
+            "release the deadman and press it again",
+        ),
         (
             Self::TELEMETRY,
+            "telemetry",
             "telemetry fault (frozen, backwards or jumping)",
         ),
-        (Self::DISPLAY, "operator's display frozen"),
+        (Self::DISPLAY, "display", "operator's display frozen"),
     ];
 
-    /// The names of the reasons set, in the order of [`Reasons::NAMES`].
+    /// The names of the reasons set, in the order of [`Reasons::DESCRIBED`].
     pub fn names(self) -> impl Iterator<Item = &'static str> {
-        Self::set_in(&Self::NAMES, self)
+        self.described().map(|(name, _)| name)
     }
 
     /// The reasons set, in words.
     pub fn words(self) -> impl Iterator<Item = &'static str> {
-        Self::set_in(&Self::WORDS, self)
+        self.described().map(|(_, words)| words)
     }
 
-    /// The entries of `table` set in `set`, in the table's order.
-    fn set_in(
-        table: &'static [(Self, &'static str)],
-        set: Self,
-    ) -> impl Iterator<Item = &'static str> {
-        table
+    /// The name and words of each reason set, in the table's order.
+    fn described(self) -> impl Iterator<Item = (&'static str, &'static str)> {
+        Self::DESCRIBED
             .iter()
-            .filter(move |(r, _)| set.intersects(*r))
-            .map(|(_, n)| *n)
+            .filter(move |(r, _, _)| self.intersects(*r))
+            .map(|(_, name, words)| (*name, *words))
     }
 }
 

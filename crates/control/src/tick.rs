@@ -220,7 +220,7 @@ impl ControlCore {
             ..TickOutput::default()
         };
         if anchored {
-            out.command = self.command(now, dt, &q, &decision);
+            out.command = self.command(now, dt, &q, &decision, &limits);
         }
         out
     }
@@ -272,8 +272,8 @@ impl ControlCore {
         dt: f64,
         q: &MachineJoints,
         decision: &Decision,
+        limits: &[kinematics::robot::Range; 5],
     ) -> Option<Command> {
-        let limits = *self.robot.limits();
         let mut next = q.to_array();
         for k in 0..5 {
             next[k] = (next[k] + decision.rates[k] * dt).clamp(limits[k].lower, limits[k].upper);

@@ -107,6 +107,13 @@ impl<T> SerialLine<T> {
         }
     }
 
+    /// One CAN frame as an slcan line.
+    fn write_frame(&mut self, f: &CanFrame) -> Result<(), LinkError> {
+        let mut line = [0u8; slcan::MAX_LINE];
+        let n = slcan::encode_frame(f, &mut line);
+        self.write(&line[..n])
+    }
+
     fn write(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
         self.port.write_all(bytes).map_err(|source| LinkError::Io {
             device: self.device.clone(),
@@ -256,9 +263,7 @@ impl<C: Clock> SlcanTransport<C> {
     }
 
     fn send_frame(&mut self, f: &CanFrame) -> Result<(), LinkError> {
-        let mut line = [0u8; 27];
-        let n = slcan::encode_frame(f, &mut line);
-        self.line.write(&line[..n])
+        self.line.write_frame(f)
     }
 }
 
@@ -359,9 +364,7 @@ impl SlcanBus {
     }
 
     pub fn send(&mut self, f: &CanFrame) -> Result<(), LinkError> {
-        let mut line = [0u8; 27];
-        let n = slcan::encode_frame(f, &mut line);
-        self.line.write(&line[..n])?;
+        self.line.write_frame(f)?;
         self.line.stats.sent += 1;
         Ok(())
     }

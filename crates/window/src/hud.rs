@@ -175,7 +175,7 @@ mod tests {
         t.estop_latched = true;
         assert!(safety_words(&t).0.starts_with("E-STOP latched"));
         // Every reason has words, none of them hex or a bare number.
-        for (bit, name) in Reasons::NAMES {
+        for (bit, name, _) in Reasons::DESCRIBED {
             t.estop_latched = false;
             t.decision.reasons = bit;
             let (w, _) = safety_words(&t);

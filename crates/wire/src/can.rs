@@ -8,6 +8,7 @@ use crate::protocol::{
 
 /// The CAN frame is CANopen's ([`canopen::CanFrame`]): one type on both sides of the bus.
 pub use canopen::CanFrame;
+use canopen::nmt::NodeState;
 
 /// Function codes (added to the node id), as in CANopen's pre-defined connection set.
 pub mod cob {
@@ -31,10 +32,8 @@ pub mod scale {
     pub const PRESSURE_PA: f64 = 1.0e3;
 }
 
-/// NMT heartbeat state "operational".
-pub const NMT_OPERATIONAL: u8 = 0x05;
-/// NMT command "stop remote node": the e-stop.
-pub const NMT_STOP: u8 = 0x02;
+/// The e-stop is CANopen's NMT "stop remote node".
+const NMT_STOP: u8 = canopen::nmt::NmtCommand::Stop as u8;
 
 fn to_u16(v: f32, unit: f64) -> u16 {
     (f64::from(v) / unit)
@@ -155,8 +154,10 @@ pub fn encode(msg: &Message, node: u8) -> Frames {
             d[4..8].copy_from_slice(&(t.last_command_receive_time_us as u32).to_le_bytes());
             out.push(CanFrame::new(cob::TPDO8 + n, &d));
         }
-        Message::Heartbeat(_) => out.push(CanFrame::new(cob::HEARTBEAT + n, &[NMT_OPERATIONAL])),
-        Message::EStop(_) => out.push(CanFrame::new(cob::NMT, &[NMT_STOP, node])),
+        Message::Heartbeat(_) => {
+            out.push(canopen::nmt::heartbeat(node & 0x7f, NodeState::Operational))
+        }
+        Message::EStop(_) => out.push(canopen::nmt::NmtCommand::Stop.frame(node)),
     }
     out
 }

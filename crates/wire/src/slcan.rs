@@ -5,7 +5,7 @@
 use crate::can::CanFrame;
 
 /// Longest line: `T` + 8 id + 1 len + 16 data + `\r`.
-const MAX_LINE: usize = 27;
+pub const MAX_LINE: usize = 27;
 
 /// What a line says.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

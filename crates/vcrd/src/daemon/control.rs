@@ -179,9 +179,9 @@ struct ControlLoop {
     ends: ControlEnds,
     rates: Rates,
     lateness: Samples,
-    /// Lateness of the current status interval, and scratch space to rank it.
+    /// Lateness of the current status interval, sized once; ranked in place and cleared at
+    /// each status.
     window: Vec<f64>,
-    scratch: Vec<f64>,
     next_status_us: u64,
     ticks: u64,
     dropped: u64,
@@ -210,7 +210,6 @@ impl ControlLoop {
             rates,
             lateness: Samples::new(1 << 18),
             window: Vec::with_capacity(window_len),
-            scratch: Vec::with_capacity(window_len),
             next_status_us,
             ticks: 0,
             dropped: 0,
@@ -366,19 +365,17 @@ impl ControlLoop {
     /// main thread prints.
     fn report(&mut self, now: u64, out: &control::tick::TickOutput) {
         self.next_status_us += (self.rates.status_interval_s * 1e6) as u64;
-        let scratch = &mut self.scratch;
-        scratch.clear();
-        scratch.extend_from_slice(&self.window);
-        self.window.clear();
-        let max = scratch.iter().copied().fold(0.0, f64::max);
-        let late_counts = control::stats::lateness_counts(scratch);
-        let late_sum_us = scratch.iter().sum();
-        let p99 = if scratch.is_empty() {
+        let window = &mut self.window;
+        let max = window.iter().copied().fold(0.0, f64::max);
+        let late_counts = control::stats::lateness_counts(window);
+        let late_sum_us = window.iter().sum();
+        let p99 = if window.is_empty() {
             f64::NAN
         } else {
-            let k = ((scratch.len() as f64 * 0.99) as usize).min(scratch.len() - 1);
-            *scratch.select_nth_unstable_by(k, f64::total_cmp).1
+            let k = ((window.len() as f64 * 0.99) as usize).min(window.len() - 1);
+            *window.select_nth_unstable_by(k, f64::total_cmp).1
         };
+        window.clear();
         let core = &self.core;
         let tip = core.predictor.predicted_joints().map(|m| {
             core.robot()

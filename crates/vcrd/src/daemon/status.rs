@@ -148,9 +148,9 @@ impl MetricsFeed {
             ],
             estop_latched: s.estop,
             link_alarm: s.link_alarm,
-            safety_reasons: control::safety::Reasons::NAMES
+            safety_reasons: control::safety::Reasons::DESCRIBED
                 .iter()
-                .map(|(bit, name)| (*name, s.reasons.intersects(*bit)))
+                .map(|(bit, name, _)| (*name, s.reasons.intersects(*bit)))
                 .collect(),
             recorder_dropped: outputs.recorder_dropped,
             live_clients: outputs.live.map_or(0, |(n, _)| n as u64),

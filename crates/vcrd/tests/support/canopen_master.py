@@ -6,14 +6,12 @@ import json
 import sys
 
 import canopen
+from canopen_bus import connect
 
 
 def main():
     channel, eds, node_id = sys.argv[1], sys.argv[2], int(sys.argv[3])
-    network = canopen.Network()
-    network.connect(
-        interface="slcan", channel=channel, bitrate=500000, ttyBaudrate=115200, sleep_after_open=0
-    )
+    network = connect(channel)
     node = canopen.RemoteNode(node_id, eds)
     network.add_node(node)
     node.sdo.RESPONSE_TIMEOUT = 5.0

@@ -8,6 +8,7 @@ import sys
 import time
 
 import canopen
+from canopen_bus import connect
 
 
 def say(**event):
@@ -16,10 +17,7 @@ def say(**event):
 
 def main():
     channel, eds, node_id = sys.argv[1], sys.argv[2], int(sys.argv[3])
-    network = canopen.Network()
-    network.connect(
-        interface="slcan", channel=channel, bitrate=500000, ttyBaudrate=115200, sleep_after_open=0
-    )
+    network = connect(channel)
     node = canopen.LocalNode(node_id, eds)
     network.add_node(node)
 
