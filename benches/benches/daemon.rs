@@ -22,7 +22,7 @@ fn daemon(c: &mut Criterion) {
         return;
     };
     let mut sim = SimRobot::new(robot.clone(), Params::nominal(&robot), 200_000);
-    let mut core = ControlCore::new(robot, scene, SafetyConfig::default(), 250_000, sim.state);
+    let mut core = ControlCore::new(robot, scene, SafetyConfig::default(), 250_000, *sim.state());
     let mut rng = rand::rngs::StdRng::seed_from_u64(1);
     let mut t = 0u64;
     // Warm up: anchored, moving.

@@ -93,7 +93,7 @@ fn a_control_tick_allocates_nothing_once_warm() {
     let robot = Robot::builtin().unwrap();
     let scene = Scene::generated(&robot).unwrap();
     let mut sim = SimRobot::new(robot.clone(), Params::nominal(&robot), 200_000);
-    let mut core = ControlCore::new(robot, scene, SafetyConfig::default(), 250_000, sim.state);
+    let mut core = ControlCore::new(robot, scene, SafetyConfig::default(), 250_000, *sim.state());
     let mut rng = rand::rngs::StdRng::seed_from_u64(1);
     let mut commands = 0;
     let mut run = |core: &mut ControlCore, sim: &mut SimRobot, from: u64, ticks: u64| {

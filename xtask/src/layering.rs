@@ -17,12 +17,21 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
     ("canopen", &[]),
     ("wire", &["canopen"]),
     ("plant", &["kinematics", "wire"]),
+    ("onboard", &["kinematics", "wire", "plant", "canopen"]),
     ("control", &["kinematics", "collision", "wire", "plant"]),
     ("assets", &["kinematics", "collision"]),
     ("transport", &["wire"]),
     (
         "robot-sim",
-        &["kinematics", "collision", "wire", "plant", "transport"],
+        &[
+            "kinematics",
+            "collision",
+            "wire",
+            "plant",
+            "onboard",
+            "canopen",
+            "transport",
+        ],
     ),
     ("render", &["kinematics", "collision"]),
     (
@@ -104,6 +113,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
 pub const PURE_CRATES: &[&str] = &[
     "kinematics",
     "canopen",
+    "onboard",
     "collision",
     "wire",
     "plant",

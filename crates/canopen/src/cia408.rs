@@ -105,7 +105,7 @@ impl DriveState {
 
 /// What the master asks of a drive.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Demand {
+pub enum DriveDemand {
     Disabled,
     Hold,
     Active,
@@ -113,11 +113,11 @@ pub enum Demand {
 
 /// The control word for `demand`; `reset` sets the reset-fault bit (a drive resets on its
 /// rising edge, so the master sends it for one exchange, then clears it).
-pub fn control_word(demand: Demand, reset: bool) -> u16 {
+pub fn control_word(demand: DriveDemand, reset: bool) -> u16 {
     let mhd = match demand {
-        Demand::Disabled => bit::DISABLED,
-        Demand::Hold => bit::DISABLED | bit::HOLD,
-        Demand::Active => bit::DISABLED | bit::HOLD | bit::ACTIVE,
+        DriveDemand::Disabled => bit::DISABLED,
+        DriveDemand::Hold => bit::DISABLED | bit::HOLD,
+        DriveDemand::Active => bit::DISABLED | bit::HOLD | bit::ACTIVE,
     };
     mhd | if reset { bit::READY_OR_RESET } else { 0 }
 }
@@ -198,11 +198,11 @@ mod tests {
         let mut d = DriveStateMachine::default();
         assert_eq!(d.state(), DriveState::Disabled);
         for (demand, state) in [
-            (Demand::Hold, DriveState::Hold),
-            (Demand::Active, DriveState::Active),
-            (Demand::Hold, DriveState::Hold),
-            (Demand::Disabled, DriveState::Disabled),
-            (Demand::Active, DriveState::Active),
+            (DriveDemand::Hold, DriveState::Hold),
+            (DriveDemand::Active, DriveState::Active),
+            (DriveDemand::Hold, DriveState::Hold),
+            (DriveDemand::Disabled, DriveState::Disabled),
+            (DriveDemand::Active, DriveState::Active),
         ] {
             d.on_control(control_word(demand, false));
             assert_eq!(d.state(), state);
@@ -211,18 +211,18 @@ mod tests {
         d.fault(true);
         assert_eq!(d.state(), DriveState::FaultHold);
         // Asking for ACTIVE does not leave the fault; the reset's rising edge does, to HOLD.
-        d.on_control(control_word(Demand::Active, false));
+        d.on_control(control_word(DriveDemand::Active, false));
         assert_eq!(d.state(), DriveState::FaultHold);
-        d.on_control(control_word(Demand::Active, true));
+        d.on_control(control_word(DriveDemand::Active, true));
         assert_eq!(d.state(), DriveState::Hold);
         // A reset bit held high is no second edge.
         d.fault(false);
-        d.on_control(control_word(Demand::Active, true));
+        d.on_control(control_word(DriveDemand::Active, true));
         assert_eq!(d.state(), DriveState::FaultDisabled);
-        d.on_control(control_word(Demand::Active, false));
-        d.on_control(control_word(Demand::Active, true));
+        d.on_control(control_word(DriveDemand::Active, false));
+        d.on_control(control_word(DriveDemand::Active, true));
         assert_eq!(d.state(), DriveState::Hold);
-        d.on_control(control_word(Demand::Active, false));
+        d.on_control(control_word(DriveDemand::Active, false));
         assert_eq!(d.state(), DriveState::Active);
         assert_eq!(DriveState::from_status(0b0011).name(), "FAULT_HOLD");
         assert!(DriveState::from_status(0b0111).is_fault());

@@ -12,6 +12,7 @@
 
 pub mod boot;
 pub mod bus;
+pub mod cia406;
 pub mod cia408;
 pub mod emcy;
 pub mod frame;

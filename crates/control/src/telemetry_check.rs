@@ -255,7 +255,7 @@ mod tests {
         let mut sim = SimRobot::new(robot.clone(), Params::nominal(&robot), 200_000);
         let mut rng = rand::rngs::StdRng::seed_from_u64(1);
         let mut out = Vec::new();
-        let start = sim.state;
+        let start = *sim.state();
         let mut t = 0;
         for i in 0..n {
             for _ in 0..10 {

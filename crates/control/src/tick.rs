@@ -337,7 +337,7 @@ mod tests {
         let robot = Robot::builtin().unwrap();
         let sim = SimRobot::new(robot.clone(), Params::nominal(&robot), 200_000);
         let scene = Scene::generated(&robot).unwrap();
-        let core = ControlCore::new(robot, scene, SafetyConfig::default(), 0, sim.state);
+        let core = ControlCore::new(robot, scene, SafetyConfig::default(), 0, *sim.state());
         (core, sim)
     }
 
@@ -393,7 +393,7 @@ mod tests {
             scene,
             SafetyConfig::default(),
             delay_us,
-            sim.state,
+            *sim.state(),
         );
         let imp = wire::conditioner::Impairment {
             delay_ms: 1000.0,
@@ -456,7 +456,7 @@ mod tests {
     #[test]
     fn a_deadman_held_from_the_start_moves_nothing() {
         let (mut core, mut sim) = rig();
-        let swing0 = sim.state.swing_rad;
+        let swing0 = sim.state().swing_rad;
         let held = |_| {
             Some(OperatorInput {
                 rates: [0.2, 0.0, 0.0, 0.0, 0.0],
@@ -465,7 +465,7 @@ mod tests {
             })
         };
         run(&mut core, &mut sim, 0, 1_000_000, held);
-        assert!((sim.state.swing_rad - swing0).abs() < 1e-3);
+        assert!((sim.state().swing_rad - swing0).abs() < 1e-3);
         let repressed = |t| {
             held(t).map(|i| OperatorInput {
                 deadman: t >= 1_100_000,
@@ -473,13 +473,13 @@ mod tests {
             })
         };
         run(&mut core, &mut sim, 1_000_000, 3_000_000, repressed);
-        assert!(sim.state.swing_rad - swing0 > 0.2);
+        assert!(sim.state().swing_rad - swing0 > 0.2);
     }
 
     #[test]
     fn operator_motion_reaches_the_machine_and_a_deadman_release_stops_it() {
         let (mut core, mut sim) = rig();
-        let swing0 = sim.state.swing_rad;
+        let swing0 = sim.state().swing_rad;
         let go = armed(OperatorInput {
             rates: [0.2, 0.0, 0.0, 0.0, 0.0],
             deadman: true,
@@ -487,9 +487,9 @@ mod tests {
         });
         run(&mut core, &mut sim, 0, 2_000_000, go);
         assert!(
-            sim.state.swing_rad - swing0 > 0.2,
+            sim.state().swing_rad - swing0 > 0.2,
             "swung: {}",
-            sim.state.swing_rad - swing0
+            sim.state().swing_rad - swing0
         );
         assert!(sim.status() & status_flags::ENABLED != 0);
         let stop = |_| {
@@ -508,11 +508,11 @@ mod tests {
             "command kept moving"
         );
         assert!(
-            sim.state.swing_rate_rad_s.abs() < 0.01,
+            sim.state().swing_rate_rad_s.abs() < 0.01,
             "still swinging: {}",
-            sim.state.swing_rate_rad_s
+            sim.state().swing_rate_rad_s
         );
-        assert!((sim.state.swing_rad - held).abs() < 0.01);
+        assert!((sim.state().swing_rad - held).abs() < 0.01);
     }
 
     #[test]

@@ -121,7 +121,7 @@ impl<'a> Lockstep<'a> {
         let mut predictor = Predictor::new(
             robot.clone(),
             nominal,
-            sim.state,
+            *sim.state(),
             (imp.delay_ms * 1000.0) as u64,
         );
         predictor.adaptive = c.adaptive;

@@ -44,6 +44,80 @@ pub struct RobotDescription {
     /// The detailed machine of `robot-sim --plant detailed` (never the predictor's model).
     #[serde(default)]
     pub detailed_plant: DetailedPlantDescription,
+    /// The machine's CANopen bus, where its onboard controller drives valves and reads sensors.
+    #[serde(default)]
+    pub bus: BusDescription,
+}
+
+/// The machine's CANopen bus (`docs/wiring.md`): the onboard controller is its NMT master and
+/// SYNC producer; each cylinder has a CiA 408 valve drive and a CiA 406 linear encoder, the
+/// swing a CiA 408 drive for its motor's valve and a CiA 406 rotary encoder.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct BusDescription {
+    pub bitrate: u32,
+    /// The master's own node id, for its heartbeat.
+    pub master_node: u8,
+    /// SYNC period: drives take their setpoints and sensors send their values on each.
+    pub sync_period_ms: u16,
+    /// Every node's heartbeat period; one silent for 1.5 periods stops the machine.
+    pub heartbeat_ms: u16,
+    /// The master's own heartbeat period.
+    pub master_heartbeat_ms: u16,
+    /// Valve drives of the boom, arm, wrist and gripper cylinders.
+    pub valve_nodes: [u8; 4],
+    /// The swing motor's valve drive.
+    pub swing_valve_node: u8,
+    /// Linear encoders of the boom, arm, wrist and gripper strokes.
+    pub stroke_encoder_nodes: [u8; 4],
+    pub swing_encoder_node: u8,
+    /// A linear encoder's position step (its 0x6005:1 measuring step), in metres per count.
+    pub stroke_step_m: f64,
+    /// A linear encoder's speed unit (0x6030:1), in metres per second per count.
+    pub stroke_speed_step_m_s: f64,
+    /// The rotary encoder's counts per revolution (its 0x6001).
+    pub swing_counts_per_rev: u32,
+    /// The rotary encoder's speed unit (0x6030:1), in radians per second per count.
+    pub swing_speed_step_rad_s: f64,
+}
+
+impl Default for BusDescription {
+    fn default() -> Self {
+        Self {
+            bitrate: 500_000,
+            master_node: 1,
+            sync_period_ms: 10,
+            heartbeat_ms: 50,
+            master_heartbeat_ms: 50,
+            valve_nodes: [0x10, 0x11, 0x12, 0x13],
+            swing_valve_node: 0x14,
+            stroke_encoder_nodes: [0x20, 0x21, 0x22, 0x23],
+            swing_encoder_node: 0x24,
+            stroke_step_m: 1.0e-5,
+            stroke_speed_step_m_s: 1.0e-4,
+            swing_counts_per_rev: 1 << 20,
+            swing_speed_step_rad_s: 1.0e-3,
+        }
+    }
+}
+
+impl BusDescription {
+    /// Every node on the bus: the valve drives, then the encoders.
+    pub fn nodes(&self) -> [u8; 10] {
+        let (v, e) = (self.valve_nodes, self.stroke_encoder_nodes);
+        [
+            v[0],
+            v[1],
+            v[2],
+            v[3],
+            self.swing_valve_node,
+            e[0],
+            e[1],
+            e[2],
+            e[3],
+            self.swing_encoder_node,
+        ]
+    }
 }
 
 /// What the detailed simulated machine adds to the nominal model: a shared pump, second-order
@@ -307,6 +381,7 @@ impl RobotDescription {
         finite("ik.preferred_pitch_rad", self.ik.preferred_pitch_rad)?;
         self.validate_machine()?;
         self.validate_detailed_plant()?;
+        self.validate_bus()?;
         self.validate_parts()
     }
 
@@ -506,6 +581,54 @@ impl RobotDescription {
 }
 
 impl RobotDescription {
+    /// The bus: node ids in 1..=127, each once and none the master's; periods that let a
+    /// heartbeat be told from silence; scales that are positive.
+    fn validate_bus(&self) -> Result<(), DescriptionError> {
+        let b = &self.bus;
+        let nodes = b.nodes();
+        for (k, n) in nodes.iter().chain([&b.master_node]).enumerate() {
+            if !(1..=127).contains(n) {
+                return Err(DescriptionError::invalid(
+                    "bus",
+                    format!("node id {n} is outside 1..=127"),
+                ));
+            }
+            if nodes[..k.min(nodes.len())].contains(n) {
+                return Err(DescriptionError::invalid(
+                    "bus",
+                    format!("node id {n} is used twice"),
+                ));
+            }
+        }
+        if !(10_000..=1_000_000).contains(&b.bitrate) {
+            return Err(DescriptionError::invalid(
+                "bus.bitrate",
+                format!("{} is outside CiA 301's 10 kbit/s..1 Mbit/s", b.bitrate),
+            ));
+        }
+        for (name, ms) in [
+            ("sync_period_ms", b.sync_period_ms),
+            ("heartbeat_ms", b.heartbeat_ms),
+            ("master_heartbeat_ms", b.master_heartbeat_ms),
+        ] {
+            if ms == 0 {
+                return Err(DescriptionError::invalid(
+                    format!("bus.{name}"),
+                    "must be at least 1 ms",
+                ));
+            }
+        }
+        for (name, v) in [
+            ("stroke_step_m", b.stroke_step_m),
+            ("stroke_speed_step_m_s", b.stroke_speed_step_m_s),
+            ("swing_speed_step_rad_s", b.swing_speed_step_rad_s),
+            ("swing_counts_per_rev", f64::from(b.swing_counts_per_rev)),
+        ] {
+            positive(&format!("bus.{name}"), v)?;
+        }
+        Ok(())
+    }
+
     /// The detailed plant: every number positive, dampings and the hysteresis band sensible,
     /// the relief valve above the return line.
     fn validate_detailed_plant(&self) -> Result<(), DescriptionError> {

@@ -59,6 +59,8 @@ pub mod urdf;
 pub type Pose = nalgebra::IsometryMatrix3<f64>;
 
 pub use chain::{JOINT_COUNT, JointAngles, Offsets};
-pub use description::{DescriptionError, DetailedPlantDescription, RobotDescription};
+pub use description::{
+    BusDescription, DescriptionError, DetailedPlantDescription, RobotDescription,
+};
 pub use frames::{Part, RobotFrames};
 pub use robot::{ActuatorPositions, CHAIN_JOINT_NAMES, MachineJoints, Robot};

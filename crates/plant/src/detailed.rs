@@ -14,10 +14,11 @@
 //! - a swing driven by a torque-limited motor against an inertia that grows with the payload.
 //!
 //! The machine's local servo laws (spool command from the stroke error and the feed-forward)
-//! are the controller's, the same as in the nominal model.
+//! are the controller's (`servo`), the same as in the nominal model.
 
 use kinematics::DetailedPlantDescription;
 
+use crate::servo::{self, ValveCommand};
 use crate::{AxisParams, Params, Setpoint, State};
 
 /// Sub-steps per call: the oil spring rings at several hertz and the spools faster.
@@ -67,7 +68,8 @@ impl DetailedMachine {
     }
 
     /// Steps the machine by `dt` against the gravity loads, with `payload_kg` held
-    /// `payload_reach_m` from the swing axis.
+    /// `payload_reach_m` from the swing axis, its local servos closing on the setpoint at
+    /// every sub-step.
     pub fn step(
         &mut self,
         state: &mut State,
@@ -79,34 +81,63 @@ impl DetailedMachine {
     ) {
         let h = dt / SUBSTEPS as f64;
         for _ in 0..SUBSTEPS {
-            let mut flows: [Flow; 4] = core::array::from_fn(|k| {
-                let p = self.params.axes[k];
-                let command = servo_command(&p, state.axes[k].stroke_m, sp, k);
-                self.spool(k, command, &mut state.axes[k].spool, h);
-                self.flow(&p, state.axes[k].spool, state.axes[k].speed_m_s, loads_n[k])
-            });
-            let swing_rate_cmd = self.swing_rate_command(state, sp);
-            let swing_demand = self.extra.swing_flow_m3_s * swing_rate_cmd.abs()
-                / self.params.swing.max_speed_rad_s.max(1e-9);
-            let demand: f64 = flows.iter().map(|f| f.demand_m3_s).sum::<f64>() + swing_demand;
-            self.pump_share = if demand > self.extra.pump_flow_m3_s {
-                self.extra.pump_flow_m3_s / demand
-            } else {
-                1.0
-            };
-            for (k, f) in flows.iter_mut().enumerate() {
-                f.speed_m_s *= self.pump_share;
-                let p = self.params.axes[k];
-                self.piston(k, &p, &mut state.axes[k], f, h);
-            }
-            self.swing(
-                state,
-                swing_rate_cmd * self.pump_share,
-                payload_kg,
-                payload_reach_m,
-                h,
-            );
+            let valves = servo::valve_command(&self.params, state, sp);
+            self.substep(state, &valves, loads_n, payload_kg, payload_reach_m, h);
         }
+    }
+
+    /// Steps the machine by `dt` with its valves held at `valves` (from a controller of its
+    /// own, as the onboard one is), as [`DetailedMachine::step`] otherwise.
+    pub fn step_valves(
+        &mut self,
+        state: &mut State,
+        valves: &ValveCommand,
+        loads_n: &[f64; 4],
+        payload_kg: f64,
+        payload_reach_m: f64,
+        dt: f64,
+    ) {
+        let h = dt / SUBSTEPS as f64;
+        for _ in 0..SUBSTEPS {
+            self.substep(state, valves, loads_n, payload_kg, payload_reach_m, h);
+        }
+    }
+
+    fn substep(
+        &mut self,
+        state: &mut State,
+        valves: &ValveCommand,
+        loads_n: &[f64; 4],
+        payload_kg: f64,
+        payload_reach_m: f64,
+        h: f64,
+    ) {
+        let mut flows: [Flow; 4] = core::array::from_fn(|k| {
+            let p = self.params.axes[k];
+            self.spool(k, valves.spools[k], &mut state.axes[k].spool, h);
+            self.flow(&p, state.axes[k].spool, state.axes[k].speed_m_s, loads_n[k])
+        });
+        let swing_rate_cmd = valves.swing_rate_rad_s;
+        let swing_demand = self.extra.swing_flow_m3_s * swing_rate_cmd.abs()
+            / self.params.swing.max_speed_rad_s.max(1e-9);
+        let total: f64 = flows.iter().map(|f| f.demand_m3_s).sum::<f64>() + swing_demand;
+        self.pump_share = if total > self.extra.pump_flow_m3_s {
+            self.extra.pump_flow_m3_s / total
+        } else {
+            1.0
+        };
+        for (k, f) in flows.iter_mut().enumerate() {
+            f.speed_m_s *= self.pump_share;
+            let p = self.params.axes[k];
+            self.piston(k, &p, &mut state.axes[k], f, h);
+        }
+        self.swing(
+            state,
+            swing_rate_cmd * self.pump_share,
+            payload_kg,
+            payload_reach_m,
+            h,
+        );
     }
 
     /// The spool: hysteresis on the command, then a second-order response, within its travel.
@@ -229,17 +260,6 @@ impl DetailedMachine {
         s.pressure_b_pa = f.pressure_b_pa;
     }
 
-    /// The swing valve's rate command: the controller's law, as in the nominal model.
-    fn swing_rate_command(&self, state: &State, sp: &Setpoint) -> f64 {
-        let s = &self.params.swing;
-        if sp.enabled {
-            (s.servo_gain_per_rad * (sp.swing_rad - state.swing_rad) + sp.swing_rate_rad_s)
-                .clamp(-s.max_speed_rad_s, s.max_speed_rad_s)
-        } else {
-            0.0
-        }
-    }
-
     /// The swing: the motor's torque, limited, closes on the rate the valve asks for against
     /// the turntable's inertia and the payload's at its reach.
     fn swing(&mut self, state: &mut State, rate_cmd: f64, payload_kg: f64, reach_m: f64, h: f64) {
@@ -256,17 +276,6 @@ impl DetailedMachine {
             state.swing_rad = state.swing_rad.clamp(s.lower_rad, s.upper_rad);
             state.swing_rate_rad_s = 0.0;
         }
-    }
-}
-
-/// The local servo's spool command for axis `k` (the controller's law, shared with the
-/// nominal machine).
-fn servo_command(p: &AxisParams, stroke_m: f64, sp: &Setpoint, k: usize) -> f64 {
-    if sp.enabled {
-        (p.servo_gain_per_m * (sp.strokes_m[k] - stroke_m) + sp.speeds_m_s[k] / p.max_speed_m_s)
-            .clamp(-1.0, 1.0)
-    } else {
-        0.0
     }
 }
 

@@ -10,9 +10,11 @@
 
 pub mod convert;
 pub mod detailed;
+pub mod servo;
 pub mod simulated;
 
 pub use detailed::DetailedMachine;
+pub use servo::ValveCommand;
 pub use simulated::{PlantKind, SimulatedMachine};
 
 use kinematics::{MachineJoints, Robot};
@@ -153,7 +155,8 @@ pub struct Setpoint {
     pub enabled: bool,
 }
 
-/// Steps one axis by `dt` against a load force (N, positive resisting extension).
+/// Steps one axis by `dt` against a load force (N, positive resisting extension), its local
+/// servo closing on `target_m` with the feed-forward `ff_m_s`.
 pub fn step_axis(
     p: &AxisParams,
     s: &mut AxisState,
@@ -163,11 +166,12 @@ pub fn step_axis(
     load_n: f64,
     dt: f64,
 ) {
-    let command = if enabled {
-        (p.servo_gain_per_m * (target_m - s.stroke_m) + ff_m_s / p.max_speed_m_s).clamp(-1.0, 1.0)
-    } else {
-        0.0
-    };
+    let command = servo::spool_command(p, target_m, ff_m_s, s.stroke_m, enabled);
+    step_valve(p, s, command, load_n, dt);
+}
+
+/// Steps one axis by `dt` with its spool commanded to `command` (−1..1) against a load force.
+pub fn step_valve(p: &AxisParams, s: &mut AxisState, command: f64, load_n: f64, dt: f64) {
     // First-order spool lag, exact for a constant command over the step.
     let alpha = 1.0 - (-dt / p.valve_lag_s.max(1e-4)).exp();
     s.spool += (command - s.spool) * alpha;
@@ -263,31 +267,42 @@ pub fn gravity_loads_n(
     out
 }
 
-/// Steps the machine by `dt`.
+/// Steps the machine by `dt`, its local servos closing on the setpoint.
 pub fn step(params: &Params, state: &mut State, sp: &Setpoint, loads_n: &[f64; 4], dt: f64) {
+    let valves = servo::valve_command(params, state, sp);
+    step_valves(params, state, &valves, loads_n, dt);
+}
+
+/// Steps the machine by `dt` with its valves commanded to `valves` (from a controller of its
+/// own, as the onboard one is).
+pub fn step_valves(
+    params: &Params,
+    state: &mut State,
+    valves: &ValveCommand,
+    loads_n: &[f64; 4],
+    dt: f64,
+) {
     for (k, (axis, load)) in state.axes.iter_mut().zip(loads_n).enumerate() {
-        step_axis(
-            &params.axes[k],
-            axis,
-            sp.strokes_m[k],
-            sp.speeds_m_s[k],
-            sp.enabled,
-            *load,
-            dt,
-        );
+        step_valve(&params.axes[k], axis, valves.spools[k], *load, dt);
     }
-    step_swing(&params.swing, state, sp, dt);
+    step_swing_drive(&params.swing, state, valves.swing_rate_rad_s, dt);
 }
 
 /// Steps the swing drive by `dt`: its servo's rate command through a first-order lag.
 pub fn step_swing(s: &SwingParams, state: &mut State, sp: &Setpoint, dt: f64) {
-    let rate_cmd = if sp.enabled {
-        (s.servo_gain_per_rad * (sp.swing_rad - state.swing_rad) + sp.swing_rate_rad_s)
-            .clamp(-s.max_speed_rad_s, s.max_speed_rad_s)
-            * s.flow_gain
-    } else {
-        0.0
-    };
+    let rate_cmd = servo::swing_rate_command(
+        s,
+        sp.swing_rad,
+        sp.swing_rate_rad_s,
+        state.swing_rad,
+        sp.enabled,
+    );
+    step_swing_drive(s, state, rate_cmd, dt);
+}
+
+/// Steps the swing drive by `dt` towards the rate its valve is commanded to, within its stops.
+pub fn step_swing_drive(s: &SwingParams, state: &mut State, rate_cmd_rad_s: f64, dt: f64) {
+    let rate_cmd = rate_cmd_rad_s * s.flow_gain;
     let alpha = 1.0 - (-dt / s.lag_s.max(1e-4)).exp();
     state.swing_rate_rad_s += (rate_cmd - state.swing_rate_rad_s) * alpha;
     state.swing_rad += state.swing_rate_rad_s * dt;

@@ -203,7 +203,7 @@ impl RunningMachine {
             a.machine.plant,
             (watchdog_ms * 1000.0) as u64,
         );
-        ctl.payload_kg = a.payload_kg;
+        ctl.machine.payload_kg = a.payload_kg;
         ctl.noise = a.noise;
         Ok(Self {
             robot,
@@ -225,7 +225,8 @@ impl RunningMachine {
             let frames = self.robot.frames_at(&q);
             self.scene.update(&frames, q.opening_rad).grasped.is_some()
         });
-        self.ctl.payload_kg = self.payload_kg + if grasped { self.brick_mass_kg } else { 0.0 };
+        self.ctl.machine.payload_kg =
+            self.payload_kg + if grasped { self.brick_mass_kg } else { 0.0 };
         let tel = self.ctl.telemetry(now, &mut self.rng);
         if self.link.send(&Message::Telemetry(tel)).is_err() {
             // A stalled device or a vanished peer: the frame is dropped and counted.
@@ -234,8 +235,8 @@ impl RunningMachine {
         if self.truth.is_some() {
             let sample = Truth {
                 t_us: now,
-                swing_rad: self.ctl.state.swing_rad,
-                strokes_m: core::array::from_fn(|k| self.ctl.state.axes[k].stroke_m),
+                swing_rad: self.ctl.state().swing_rad,
+                strokes_m: core::array::from_fn(|k| self.ctl.state().axes[k].stroke_m),
                 joints,
                 tip_m: self.ctl.tip_m().map(|t| [t.x, t.y, t.z]),
                 enabled: tel.status & status_flags::ENABLED != 0,

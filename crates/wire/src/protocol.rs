@@ -37,6 +37,8 @@ pub mod fault_flags {
     pub const SENSOR: u16 = 1 << 0;
     pub const OVERPRESSURE: u16 = 1 << 1;
     pub const BAD_COMMAND: u16 = 1 << 2;
+    /// A device on the machine's bus is silent, faulted or not booted: the machine holds.
+    pub const NODE: u16 = 1 << 3;
 }
 
 /// Targets for one servo cylinder.

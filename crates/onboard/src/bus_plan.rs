@@ -1,0 +1,208 @@
+//! The machine's CANopen bus as the master configures it, from the description's `[bus]`:
+//! which node is which device, the profile each must implement, the objects written at boot
+//! and the PDOs each exchanges on SYNC.
+//!
+//! A valve drive (CiA 408) takes its control word and spool setpoint (0x6040, 0x6300:1) in
+//! RPDO1 and sends its status word and spool actual value (0x6041, 0x6301:1) in TPDO1, both
+//! synchronous. A linear encoder (CiA 406) sends position and speed (0x6020:1, 0x6030:1), the
+//! rotary one position and speed (0x6004, 0x6030:1), in TPDO1 on every SYNC.
+
+use canopen::boot::NodePlan;
+use canopen::pdo::{MapEntry, Pdo, PdoDirection, PdoError, Write};
+use canopen::{cia406, cia408, cob};
+use kinematics::BusDescription;
+
+/// Which device a node is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    /// The valve drive of cylinder k (0..4: boom, arm, wrist, gripper).
+    CylinderValve(usize),
+    /// The swing motor's valve drive.
+    SwingValve,
+    /// The linear encoder on cylinder k.
+    StrokeEncoder(usize),
+    /// The rotary encoder on the slewing ring.
+    SwingEncoder,
+}
+
+impl Role {
+    pub fn profile(self) -> u16 {
+        match self {
+            Self::CylinderValve(_) | Self::SwingValve => cia408::object::PROFILE,
+            Self::StrokeEncoder(_) | Self::SwingEncoder => cia406::object::PROFILE,
+        }
+    }
+
+    /// Its name in messages: "boom valve", "swing encoder".
+    pub fn name(self) -> String {
+        const CYLINDERS: [&str; 4] = ["boom", "arm", "wrist", "gripper"];
+        match self {
+            Self::CylinderValve(k) => format!("{} valve", CYLINDERS[k]),
+            Self::SwingValve => "swing valve".into(),
+            Self::StrokeEncoder(k) => format!("{} encoder", CYLINDERS[k]),
+            Self::SwingEncoder => "swing encoder".into(),
+        }
+    }
+}
+
+/// One node as the master configures it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlannedNode {
+    pub node: u8,
+    pub role: Role,
+    /// What the master sends it on SYNC (valve drives only).
+    pub rpdo: Option<Pdo>,
+    /// What it sends on SYNC.
+    pub tpdo: Pdo,
+    /// Written at boot after its heartbeat period, in order.
+    pub writes: Vec<Write>,
+}
+
+/// The whole bus.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BusPlan {
+    pub bus: BusDescription,
+    pub nodes: Vec<PlannedNode>,
+}
+
+fn pdo(direction: PdoDirection, cob_id: u16, mapped: &[(u16, u8, u8)]) -> Pdo {
+    let mut entries = [None; canopen::pdo::MAX_ENTRIES];
+    for (slot, &(index, sub, bits)) in entries.iter_mut().zip(mapped) {
+        *slot = Some(MapEntry { index, sub, bits });
+    }
+    Pdo {
+        direction,
+        number: 1,
+        cob_id,
+        // Synchronous: a drive applies an RPDO at the next SYNC, a sensor samples on each.
+        transmission_type: 1,
+        event_timer_ms: 0,
+        entries,
+    }
+}
+
+fn write(index: u16, sub: u8, value: u32, size: u8) -> Write {
+    Write {
+        index,
+        sub,
+        value,
+        size,
+    }
+}
+
+impl BusPlan {
+    /// The plan for a described bus (already validated with its robot description).
+    pub fn new(bus: &BusDescription) -> Result<Self, PdoError> {
+        let mut nodes = Vec::new();
+        let valves = bus
+            .valve_nodes
+            .iter()
+            .enumerate()
+            .map(|(k, n)| (*n, Role::CylinderValve(k)))
+            .chain([(bus.swing_valve_node, Role::SwingValve)]);
+        for (node, role) in valves {
+            nodes.push(Self::valve(node, role)?);
+        }
+        for (k, &node) in bus.stroke_encoder_nodes.iter().enumerate() {
+            let step_nm = (bus.stroke_step_m * 1e9).round() as u32;
+            let setting = write(cia406::object::MEASURING_STEP, 1, step_nm, 4);
+            let position = (cia406::object::LINEAR_POSITION, 1, 32);
+            nodes.push(Self::encoder(
+                node,
+                Role::StrokeEncoder(k),
+                setting,
+                position,
+            )?);
+        }
+        let setting = write(
+            cia406::object::COUNTS_PER_REV,
+            0,
+            bus.swing_counts_per_rev,
+            4,
+        );
+        let position = (cia406::object::ROTARY_POSITION, 0, 32);
+        nodes.push(Self::encoder(
+            bus.swing_encoder_node,
+            Role::SwingEncoder,
+            setting,
+            position,
+        )?);
+        Ok(Self { bus: *bus, nodes })
+    }
+
+    fn valve(node: u8, role: Role) -> Result<PlannedNode, PdoError> {
+        use cia408::object::{CONTROL_MODE, CONTROL_WORD, DEVICE_MODE, SPOOL_ACTUAL};
+        use cia408::object::{SPOOL_SETPOINT, STATUS_WORD};
+        let rpdo = pdo(
+            PdoDirection::Receive,
+            cob::RPDO1 + u16::from(node),
+            &[(CONTROL_WORD, 0, 16), (SPOOL_SETPOINT, 1, 16)],
+        );
+        let tpdo = pdo(
+            PdoDirection::Transmit,
+            cob::TPDO1 + u16::from(node),
+            &[(STATUS_WORD, 0, 16), (SPOOL_ACTUAL, 1, 16)],
+        );
+        let mut writes = vec![
+            write(DEVICE_MODE, 0, cia408::DEVICE_MODE_BUS as u32, 1),
+            write(
+                CONTROL_MODE,
+                0,
+                cia408::CONTROL_MODE_SPOOL_CLOSED_LOOP as u32,
+                1,
+            ),
+        ];
+        for p in [&rpdo, &tpdo] {
+            let (w, n) = p.configuration()?;
+            writes.extend_from_slice(&w[..n]);
+        }
+        Ok(PlannedNode {
+            node,
+            role,
+            rpdo: Some(rpdo),
+            tpdo,
+            writes,
+        })
+    }
+
+    fn encoder(
+        node: u8,
+        role: Role,
+        setting: Write,
+        position: (u16, u8, u8),
+    ) -> Result<PlannedNode, PdoError> {
+        let tpdo = pdo(
+            PdoDirection::Transmit,
+            cob::TPDO1 + u16::from(node),
+            &[position, (cia406::object::SPEED, 1, 16)],
+        );
+        let mut writes = vec![setting];
+        let (w, n) = tpdo.configuration()?;
+        writes.extend_from_slice(&w[..n]);
+        Ok(PlannedNode {
+            node,
+            role,
+            rpdo: None,
+            tpdo,
+            writes,
+        })
+    }
+
+    /// What the boot needs of each node.
+    pub fn boot_plans(&self) -> Vec<NodePlan<'_>> {
+        self.nodes
+            .iter()
+            .map(|n| NodePlan {
+                node: n.node,
+                profile: n.role.profile(),
+                heartbeat_ms: self.bus.heartbeat_ms,
+                writes: &n.writes,
+            })
+            .collect()
+    }
+
+    /// The node with id `node`.
+    pub fn find(&self, node: u8) -> Option<&PlannedNode> {
+        self.nodes.iter().find(|n| n.node == node)
+    }
+}

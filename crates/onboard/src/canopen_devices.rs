@@ -1,0 +1,388 @@
+//! The machine's devices on a CANopen bus, driven by the onboard controller as their master:
+//! the boot (reset, profile checks, configuration by SDO, NMT start), then on each control
+//! tick the valve drives' control words and spool setpoints in their RPDOs followed by SYNC,
+//! and what the drives and encoders send back in their TPDOs as what the sensors read. Every
+//! node's heartbeat is watched, the master sends its own, and an EMCY is said in words.
+//!
+//! Anything wrong on the bus — a node that failed its boot, fell silent, sent a PDO of the
+//! wrong length or stopped sending them, a drive in a fault state — sets the `NODE` fault,
+//! and the controller holds the machine. Frames go out through a queue the process drains
+//! onto its bus, so this decides without doing IO.
+
+use std::collections::VecDeque;
+
+use canopen::CanFrame;
+use canopen::boot::{Boot, BootError, Timeouts};
+use canopen::cia408::{self, DriveDemand, DriveState};
+use canopen::emcy::{EmcyError, Emergency};
+use canopen::heartbeat::HeartbeatMonitor;
+use canopen::nmt::{self, NodeState};
+use canopen::pdo::{MAX_ENTRIES, PdoError};
+use plant::ValveCommand;
+use wire::protocol::fault_flags;
+
+use crate::bus_plan::{BusPlan, PlannedNode, Role};
+use crate::devices::{Devices, DriveMode, Sensed};
+
+/// The most nodes the master boots and watches.
+pub const MAX_NODES: usize = 16;
+/// A sensor whose TPDO has not come for this many SYNC periods is stale.
+const STALE_PERIODS: u64 = 3;
+
+/// Something on the bus the operator and the log should hear of.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum BusEvent {
+    #[error("every node operational, {} ms after the reset", boot_us / 1000)]
+    Operational { boot_us: u64 },
+    #[error("boot: {0}")]
+    BootFailed(BootError),
+    #[error("node {node} ({role}) is silent: no heartbeat for {} ms", silent_us / 1000)]
+    Silent {
+        node: u8,
+        role: String,
+        silent_us: u64,
+    },
+    #[error("node {node} ({role}) stopped sending its values ({} ms since the last)", since_us / 1000)]
+    Stale {
+        node: u8,
+        role: String,
+        since_us: u64,
+    },
+    #[error("node {node} ({role}) reports {state}", state = state.name())]
+    DriveState {
+        node: u8,
+        role: String,
+        state: DriveState,
+    },
+    #[error("node {node} ({role}) left operational: {}", state.name())]
+    NotOperational {
+        node: u8,
+        role: String,
+        state: NodeState,
+    },
+    #[error("node {node} ({role}): {error}")]
+    BadPdo {
+        node: u8,
+        role: String,
+        error: PdoError,
+    },
+    #[error("a malformed emergency: {0}")]
+    BadEmergency(EmcyError),
+    #[error("node {} ({role}) emergency {:#06x} ({}), error register {:#04x} [{}]",
+        emcy.node, emcy.error_code, emcy.error_words(), emcy.register,
+        emcy.register_words().collect::<Vec<_>>().join(", "))]
+    Emergency { role: String, emcy: Emergency },
+}
+
+#[derive(Debug)]
+enum BusPhase<'a> {
+    Booting(Box<Boot<'a, MAX_NODES>>),
+    Running,
+    Failed,
+}
+
+/// One node's state as the master keeps it.
+#[derive(Clone, Copy, Debug, Default)]
+struct NodeSeen {
+    /// When its last TPDO came.
+    tpdo_us: Option<u64>,
+    drive: Option<DriveState>,
+    silent: bool,
+    stale: bool,
+    operational: bool,
+}
+
+/// The master and the devices it drives.
+#[derive(Debug)]
+pub struct CanopenDevices<'a> {
+    plan: &'a BusPlan,
+    phase: BusPhase<'a>,
+    started_us: u64,
+    monitor: HeartbeatMonitor<MAX_NODES>,
+    seen: Vec<NodeSeen>,
+    sensed: Sensed,
+    /// The swing valve's full spool is this rate.
+    swing_max_rad_s: f64,
+    next_heartbeat_us: u64,
+    outbox: VecDeque<CanFrame>,
+    events: VecDeque<BusEvent>,
+}
+
+impl<'a> CanopenDevices<'a> {
+    /// Starts the boot at `now`: the reset to every node is the first frame out.
+    pub fn start(
+        plan: &'a BusPlan,
+        timeouts: Timeouts,
+        swing_max_rad_s: f64,
+        now: u64,
+    ) -> Result<Self, BootError> {
+        let plans = plan.boot_plans();
+        let (reset, boot) = Boot::start(&plans, timeouts, now)?;
+        // The boot keeps the plans' borrows of `plan`, not of this vector.
+        let boot = Box::new(boot);
+        let mut me = Self {
+            plan,
+            phase: BusPhase::Booting(boot),
+            started_us: now,
+            monitor: HeartbeatMonitor::default(),
+            seen: vec![NodeSeen::default(); plan.nodes.len()],
+            sensed: Sensed::default(),
+            swing_max_rad_s,
+            next_heartbeat_us: now,
+            outbox: VecDeque::new(),
+            events: VecDeque::new(),
+        };
+        me.outbox.push_back(reset);
+        Ok(me)
+    }
+
+    /// Whether every node is operational and none has fallen out.
+    pub fn running(&self) -> bool {
+        matches!(self.phase, BusPhase::Running)
+    }
+
+    /// Frames to put on the bus, oldest first.
+    pub fn take_frames(&mut self) -> impl Iterator<Item = CanFrame> + '_ {
+        self.outbox.drain(..)
+    }
+
+    /// What happened since the last call, oldest first.
+    pub fn take_events(&mut self) -> impl Iterator<Item = BusEvent> + '_ {
+        self.events.drain(..)
+    }
+
+    fn index_of(&self, node: u8) -> Option<usize> {
+        self.plan.nodes.iter().position(|n| n.node == node)
+    }
+
+    /// Takes one frame from the bus at `now`.
+    pub fn on_frame(&mut self, f: &CanFrame, now: u64) {
+        if let BusPhase::Booting(boot) = &mut self.phase {
+            let out = &mut self.outbox;
+            boot.on_frame(f, now, &mut |g| out.push_back(g));
+            self.finish_boot(now);
+            return;
+        }
+        if let Some(heard) = self.monitor.on_frame(f, now) {
+            self.on_heartbeat(heard.node, heard.state);
+        }
+        match Emergency::decode(f) {
+            Ok(Some(emcy)) => {
+                let role = self.role_name(emcy.node);
+                self.events.push_back(BusEvent::Emergency { role, emcy });
+            }
+            Ok(None) => {}
+            Err(error) => self.events.push_back(BusEvent::BadEmergency(error)),
+        }
+        self.on_tpdo(f, now);
+    }
+
+    fn role_name(&self, node: u8) -> String {
+        self.plan
+            .find(node)
+            .map_or_else(|| "not on the plan".into(), |n| n.role.name())
+    }
+
+    fn on_heartbeat(&mut self, node: u8, state: NodeState) {
+        let Some(k) = self.index_of(node) else { return };
+        let seen = &mut self.seen[k];
+        seen.silent = false;
+        let operational = state == NodeState::Operational;
+        if seen.operational && !operational {
+            let role = self.plan.nodes[k].role.name();
+            self.events
+                .push_back(BusEvent::NotOperational { node, role, state });
+        }
+        self.seen[k].operational = operational;
+    }
+
+    /// A TPDO from a planned node: what its sensors read, or its drive's state.
+    fn on_tpdo(&mut self, f: &CanFrame, now: u64) {
+        let Some(k) = self.plan.nodes.iter().position(|n| n.tpdo.cob_id == f.id) else {
+            return;
+        };
+        let planned: &PlannedNode = &self.plan.nodes[k];
+        let mut v = [0u32; MAX_ENTRIES];
+        if let Err(error) = planned.tpdo.unpack(f, &mut v) {
+            let (node, role) = (planned.node, planned.role.name());
+            self.events
+                .push_back(BusEvent::BadPdo { node, role, error });
+            return;
+        }
+        self.seen[k].tpdo_us = Some(now);
+        self.seen[k].stale = false;
+        let bus = &self.plan.bus;
+        let st = &mut self.sensed.state;
+        match planned.role {
+            Role::CylinderValve(_) | Role::SwingValve => {
+                let state = DriveState::from_status(v[0] as u16);
+                let spool = f64::from(v[1] as u16 as i16) / f64::from(cia408::SPOOL_FULL_SCALE);
+                if let Role::CylinderValve(c) = planned.role {
+                    st.axes[c].spool = spool;
+                }
+                if self.seen[k].drive != Some(state) && state.is_fault() {
+                    let (node, role) = (planned.node, planned.role.name());
+                    self.events
+                        .push_back(BusEvent::DriveState { node, role, state });
+                }
+                self.seen[k].drive = Some(state);
+            }
+            Role::StrokeEncoder(c) => {
+                st.axes[c].stroke_m = f64::from(v[0] as i32) * bus.stroke_step_m;
+                st.axes[c].speed_m_s = f64::from(v[1] as u16 as i16) * bus.stroke_speed_step_m_s;
+            }
+            Role::SwingEncoder => {
+                let per_rev = f64::from(bus.swing_counts_per_rev);
+                st.swing_rad = f64::from(v[0] as i32) * core::f64::consts::TAU / per_rev;
+                st.swing_rate_rad_s = f64::from(v[1] as u16 as i16) * bus.swing_speed_step_rad_s;
+            }
+        }
+    }
+
+    /// Once the boot has finished: running if every node came up, failed (and said why)
+    /// otherwise; every node's heartbeat watched from now on.
+    fn finish_boot(&mut self, now: u64) {
+        let BusPhase::Booting(boot) = &self.phase else {
+            return;
+        };
+        if !boot.finished() {
+            return;
+        }
+        let failures: Vec<BootError> = boot.failures().collect();
+        if failures.is_empty() {
+            for (k, n) in self.plan.nodes.iter().enumerate() {
+                self.monitor.watch(n.node, self.plan.bus.heartbeat_ms, now);
+                self.seen[k].operational = true;
+                self.seen[k].tpdo_us = Some(now);
+            }
+            self.phase = BusPhase::Running;
+            let boot_us = now.saturating_sub(self.started_us);
+            self.events.push_back(BusEvent::Operational { boot_us });
+        } else {
+            self.events
+                .extend(failures.into_iter().map(BusEvent::BootFailed));
+            self.phase = BusPhase::Failed;
+        }
+    }
+
+    /// Time passing: the boot's timeouts, silent nodes and stale sensors, and the master's own
+    /// heartbeat when due.
+    pub fn poll(&mut self, now: u64) {
+        if let BusPhase::Booting(boot) = &mut self.phase {
+            let out = &mut self.outbox;
+            boot.poll(now, &mut |g| out.push_back(g));
+            self.finish_boot(now);
+        }
+        if now >= self.next_heartbeat_us {
+            let period_us = u64::from(self.plan.bus.master_heartbeat_ms) * 1000;
+            self.next_heartbeat_us = now + period_us;
+            let state = if self.running() {
+                NodeState::Operational
+            } else {
+                NodeState::PreOperational
+            };
+            self.outbox
+                .push_back(nmt::heartbeat(self.plan.bus.master_node, state));
+        }
+        if !self.running() {
+            return;
+        }
+        let silent: Vec<(u8, u64)> = self.monitor.silent(now).collect();
+        for (node, silent_us) in silent {
+            let Some(k) = self.index_of(node) else {
+                continue;
+            };
+            if !self.seen[k].silent {
+                self.seen[k].silent = true;
+                let role = self.plan.nodes[k].role.name();
+                self.events.push_back(BusEvent::Silent {
+                    node,
+                    role,
+                    silent_us,
+                });
+            }
+        }
+        let stale_us = STALE_PERIODS * u64::from(self.plan.bus.sync_period_ms) * 1000;
+        for (k, n) in self.plan.nodes.iter().enumerate() {
+            let since_us = self.seen[k]
+                .tpdo_us
+                .map_or(u64::MAX, |t| now.saturating_sub(t));
+            if since_us > stale_us && !self.seen[k].stale {
+                self.seen[k].stale = true;
+                let (node, role) = (n.node, n.role.name());
+                self.events.push_back(BusEvent::Stale {
+                    node,
+                    role,
+                    since_us,
+                });
+            }
+        }
+    }
+
+    /// Whether anything on the bus keeps the machine from moving.
+    fn node_fault(&self) -> bool {
+        !self.running()
+            || self.seen.iter().any(|s| {
+                s.silent || s.stale || !s.operational || s.drive.is_some_and(DriveState::is_fault)
+            })
+    }
+
+    /// The drives' states as they last reported them, in the plan's order of valve nodes.
+    pub fn drive_states(&self) -> impl Iterator<Item = (u8, Option<DriveState>)> + '_ {
+        self.plan
+            .nodes
+            .iter()
+            .zip(&self.seen)
+            .filter(|(n, _)| n.rpdo.is_some())
+            .map(|(n, s)| (n.node, s.drive))
+    }
+
+    /// A valve drive's spool setpoint (±16384 = ±100 %) for its share of `valves`.
+    fn spool_setpoint(valves: &ValveCommand, role: Role, swing_max_rad_s: f64) -> i16 {
+        let fraction = match role {
+            Role::CylinderValve(c) => valves.spools[c],
+            Role::SwingValve => valves.swing_rate_rad_s / swing_max_rad_s.max(1e-9),
+            Role::StrokeEncoder(_) | Role::SwingEncoder => 0.0,
+        };
+        let full = f64::from(cia408::SPOOL_FULL_SCALE);
+        (fraction.clamp(-1.0, 1.0) * full).round() as i16
+    }
+}
+
+impl Devices for CanopenDevices<'_> {
+    fn sense(&mut self, now_us: u64) -> Sensed {
+        self.poll(now_us);
+        let mut sensed = self.sensed;
+        if self.node_fault() {
+            sensed.faults |= fault_flags::NODE;
+        }
+        sensed
+    }
+
+    /// Each valve drive's control word and spool setpoint in its RPDO, then SYNC: the drives
+    /// apply them together and every node sends its values. Nothing before the bus runs.
+    fn drive(&mut self, mode: DriveMode, valves: &ValveCommand, _now_us: u64) {
+        if !self.running() {
+            return;
+        }
+        let demand = match mode {
+            DriveMode::Disabled => DriveDemand::Disabled,
+            DriveMode::Hold => DriveDemand::Hold,
+            DriveMode::Active => DriveDemand::Active,
+        };
+        let word = u32::from(cia408::control_word(demand, false));
+        for n in &self.plan.nodes {
+            let Some(rpdo) = &n.rpdo else { continue };
+            let spool = if mode == DriveMode::Active {
+                Self::spool_setpoint(valves, n.role, self.swing_max_rad_s)
+            } else {
+                0
+            };
+            // The plan's PDOs were checked when it was made, so packing cannot fail here.
+            if let Ok(frame) = rpdo.pack(&[word, u32::from(spool as u16)]) {
+                self.outbox.push_back(frame);
+            }
+        }
+        self.outbox.push_back(nmt::sync());
+    }
+}

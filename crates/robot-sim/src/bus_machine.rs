@@ -1,0 +1,199 @@
+//! The simulated machine behind a CANopen bus: its valve drives and encoders as nodes
+//! ([`crate::nodes`]) with the plant behind them, as the description's `[bus]` numbers them.
+//! The encoders measure the plant's strokes and swing; the plant's valves open as the drives
+//! hold their spools. And the whole chain in lockstep on a virtual clock ([`BusChain`]): the
+//! onboard controller and its CANopen master, the bus, the nodes and the plant, no sleeping.
+
+use canopen::CanFrame;
+use canopen::boot::{BootError, Timeouts};
+use kinematics::BusDescription;
+use onboard::bus_plan::BusPlan;
+use onboard::canopen_devices::{BusEvent, CanopenDevices};
+use onboard::{Controller, DriveOutputs};
+use plant::ValveCommand;
+use wire::protocol::{Message, Telemetry};
+
+use crate::nodes::{NodeKind, SimNode};
+use crate::{InProcessMachine, STEP_US, SimRobot};
+
+/// The plant and the nodes on its bus.
+#[derive(Debug)]
+pub struct BusMachine {
+    pub machine: InProcessMachine,
+    /// Valve drives (boom, arm, wrist, gripper, swing), then encoders (the four strokes, swing).
+    pub nodes: Vec<SimNode>,
+    bus: BusDescription,
+    swing_max_rad_s: f64,
+}
+
+impl BusMachine {
+    /// The nodes the description's bus names, each as it powers on, in front of `machine`.
+    pub fn new(machine: InProcessMachine) -> Self {
+        let bus = machine.robot.description().bus;
+        let swing_max_rad_s = machine.params.swing.max_speed_rad_s;
+        let kinds = [NodeKind::Valve; 5]
+            .into_iter()
+            .chain([NodeKind::LinearEncoder; 4])
+            .chain([NodeKind::RotaryEncoder]);
+        let nodes = bus
+            .nodes()
+            .into_iter()
+            .zip(kinds)
+            .filter_map(|(n, kind)| SimNode::new(n, kind))
+            .collect();
+        Self {
+            machine,
+            nodes,
+            bus,
+            swing_max_rad_s,
+        }
+    }
+
+    /// The node with id `node`.
+    pub fn node_mut(&mut self, node: u8) -> Option<&mut SimNode> {
+        self.nodes.iter_mut().find(|n| n.node == node)
+    }
+
+    /// What the sensors see now, set in the encoders before a SYNC samples them.
+    fn measure(&mut self) {
+        let st = self.machine.state;
+        let b = self.bus;
+        for (k, n) in self.nodes.iter_mut().enumerate() {
+            match k {
+                0..=3 => n.report_spool(st.axes[k].spool),
+                4 => {
+                    let spool = st.swing_rate_rad_s / self.swing_max_rad_s.max(1e-9);
+                    n.report_spool(spool);
+                }
+                5..=8 => {
+                    let a = st.axes[k - 5];
+                    n.measure(a.stroke_m, a.speed_m_s, b.stroke_speed_step_m_s);
+                }
+                _ => n.measure(st.swing_rad, st.swing_rate_rad_s, b.swing_speed_step_rad_s),
+            }
+        }
+    }
+
+    /// A frame on the bus at `now`: every node hears it; `send` gets what they answer.
+    pub fn on_frame(&mut self, f: &CanFrame, now: u64, send: &mut impl FnMut(CanFrame)) {
+        if f.id == canopen::cob::SYNC && f.len == 0 {
+            self.measure();
+        }
+        for n in &mut self.nodes {
+            n.on_frame(f, now, send);
+        }
+    }
+
+    /// Time passing: the nodes' heartbeats.
+    pub fn poll(&mut self, now: u64, send: &mut impl FnMut(CanFrame)) {
+        for n in &mut self.nodes {
+            n.poll(now, send);
+        }
+    }
+
+    /// One physics step of `dt`, each valve where its drive holds it.
+    pub fn step(&mut self, dt: f64) {
+        let spools: [f64; 5] = core::array::from_fn(|k| self.nodes[k].spool());
+        self.machine.valves = ValveCommand {
+            spools: [spools[0], spools[1], spools[2], spools[3]],
+            swing_rate_rad_s: spools[4] * self.swing_max_rad_s,
+        };
+        self.machine.step(dt);
+    }
+}
+
+/// The chain in lockstep: controller and master at the SYNC period, bus, nodes, plant at the
+/// physics step. Frames cross the bus within the step they are sent in.
+#[derive(Debug)]
+pub struct BusChain<'a> {
+    pub controller: Controller,
+    pub master: CanopenDevices<'a>,
+    pub machine: BusMachine,
+    pub now_us: u64,
+    next_sync_us: u64,
+    /// Everything the master said, oldest first.
+    pub events: Vec<BusEvent>,
+    /// The last tick's outputs.
+    pub outputs: DriveOutputs,
+}
+
+impl<'a> BusChain<'a> {
+    /// The simulated robot's machine and controller put behind the bus of `plan`, booting.
+    pub fn new(sim: SimRobot, plan: &'a BusPlan) -> Result<Self, BootError> {
+        let swing_max = sim.machine.params.swing.max_speed_rad_s;
+        let master = CanopenDevices::start(plan, Timeouts::default(), swing_max, 0)?;
+        Ok(Self {
+            controller: sim.controller,
+            master,
+            machine: BusMachine::new(sim.machine),
+            now_us: 0,
+            next_sync_us: 0,
+            events: Vec::new(),
+            outputs: DriveOutputs::default(),
+        })
+    }
+
+    /// Carries frames both ways until the bus is quiet.
+    fn exchange(&mut self) {
+        let now = self.now_us;
+        for _ in 0..64 {
+            let down: Vec<CanFrame> = self.master.take_frames().collect();
+            let mut up = Vec::new();
+            for f in &down {
+                self.machine.on_frame(f, now, &mut |g| up.push(g));
+            }
+            self.machine.poll(now, &mut |g| up.push(g));
+            if down.is_empty() && up.is_empty() {
+                break;
+            }
+            for f in &up {
+                self.master.on_frame(f, now);
+            }
+        }
+        self.events.extend(self.master.take_events());
+    }
+
+    /// One physics step: the master's time, a control tick when SYNC is due, the plant.
+    pub fn step(&mut self) {
+        self.master.poll(self.now_us);
+        self.exchange();
+        if self.now_us >= self.next_sync_us {
+            let period_us = u64::from(self.machine.bus.sync_period_ms) * 1000;
+            self.next_sync_us += period_us;
+            self.outputs = self.controller.run(&mut self.master, self.now_us);
+            self.exchange();
+        }
+        self.machine.step(STEP_US as f64 * 1e-6);
+        self.now_us += STEP_US;
+    }
+
+    /// Steps until `until_us`.
+    pub fn run_until(&mut self, until_us: u64) {
+        while self.now_us < until_us {
+            self.step();
+        }
+    }
+
+    /// Steps until `done` holds or `limit_us` has passed: whether it held.
+    pub fn run_until_true(&mut self, limit_us: u64, mut done: impl FnMut(&Self) -> bool) -> bool {
+        let end = self.now_us + limit_us;
+        while self.now_us < end {
+            if done(self) {
+                return true;
+            }
+            self.step();
+        }
+        done(self)
+    }
+
+    pub fn on_message(&mut self, m: Message) {
+        self.controller.on_message(m, self.now_us);
+    }
+
+    /// Telemetry now, of what the bus's sensors read.
+    pub fn telemetry(&mut self) -> Telemetry {
+        use onboard::Devices as _;
+        let sensed = self.master.sense(self.now_us);
+        self.controller.telemetry(self.now_us, &sensed)
+    }
+}

@@ -1,0 +1,371 @@
+//! The simulated machine's devices as CANopen nodes: CiA 408 valve drives and CiA 406
+//! encoders, each a CiA 301 node of its own — NMT states and boot-up, its heartbeat producer
+//! (0x1017), an SDO server over its object dictionary, and its PDOs built from whatever its
+//! communication and mapping objects (0x1400/0x1600, 0x1800/0x1A00) say, as the master wrote
+//! them. Synchronous PDOs: an RPDO's values take effect at the next SYNC, TPDOs are sent on
+//! each. The plant behind them sets what the encoders measure and takes what the drives open.
+
+use std::collections::BTreeMap;
+
+use canopen::cia408::{self, DriveState, DriveStateMachine};
+use canopen::nmt::{self, NmtCommand, NodeState};
+use canopen::pdo::{MAX_ENTRIES, MapEntry, Pdo, PdoDirection};
+use canopen::sdo::{AbortCode, MAX_TRANSFER};
+use canopen::sdo_server::{Dictionary, NO_OBJECT, READ_ONLY, SdoServer};
+use canopen::{CanFrame, cia406, cob};
+
+/// Data type length does not match.
+const WRONG_LENGTH: AbortCode = AbortCode(0x0607_0010);
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Object {
+    value: u32,
+    size: u8,
+    writable: bool,
+}
+
+/// A node's object dictionary: every object a value of at most four bytes.
+#[derive(Clone, Debug, Default)]
+pub struct ObjectMap {
+    objects: BTreeMap<(u16, u8), Object>,
+}
+
+impl ObjectMap {
+    fn add(&mut self, index: u16, sub: u8, value: u32, size: u8, writable: bool) {
+        self.objects.insert(
+            (index, sub),
+            Object {
+                value,
+                size,
+                writable,
+            },
+        );
+    }
+
+    /// The value of `index:sub`, 0 where there is none.
+    pub fn get(&self, index: u16, sub: u8) -> u32 {
+        self.objects.get(&(index, sub)).map_or(0, |o| o.value)
+    }
+
+    /// Sets a value the device itself produces (read-only ones too).
+    fn set(&mut self, index: u16, sub: u8, value: u32) {
+        if let Some(o) = self.objects.get_mut(&(index, sub)) {
+            o.value = value;
+        }
+    }
+
+    /// The PDO its communication and mapping objects describe, if it is valid and enabled.
+    fn pdo(&self, direction: PdoDirection, number: u16) -> Option<Pdo> {
+        let (comm, map) = match direction {
+            PdoDirection::Receive => (0x1400 + number - 1, 0x1600 + number - 1),
+            PdoDirection::Transmit => (0x1800 + number - 1, 0x1a00 + number - 1),
+        };
+        let cob_id = self.get(comm, 1);
+        if cob_id & canopen::pdo::COB_ID_INVALID != 0 || !self.objects.contains_key(&(comm, 1)) {
+            return None;
+        }
+        let mut entries = [None; MAX_ENTRIES];
+        let count = (self.get(map, 0) as usize).min(MAX_ENTRIES);
+        for (k, slot) in entries.iter_mut().enumerate().take(count) {
+            let v = self.get(map, k as u8 + 1);
+            *slot = Some(MapEntry {
+                index: (v >> 16) as u16,
+                sub: (v >> 8) as u8,
+                bits: v as u8,
+            });
+        }
+        Some(Pdo {
+            direction,
+            number,
+            cob_id: cob_id as u16 & 0x7ff,
+            transmission_type: self.get(comm, 2) as u8,
+            event_timer_ms: self.get(comm, 5) as u16,
+            entries,
+        })
+    }
+
+    /// The communication and mapping objects of PDO 1 in `direction`, disabled.
+    fn add_pdo_objects(&mut self, direction: PdoDirection, default_cob: u16) {
+        let (comm, map) = match direction {
+            PdoDirection::Receive => (0x1400, 0x1600),
+            PdoDirection::Transmit => (0x1800, 0x1a00),
+        };
+        self.add(
+            comm,
+            1,
+            u32::from(default_cob) | canopen::pdo::COB_ID_INVALID,
+            4,
+            true,
+        );
+        self.add(comm, 2, 255, 1, true);
+        self.add(comm, 5, 0, 2, true);
+        self.add(map, 0, 0, 1, true);
+        for sub in 1..=MAX_ENTRIES as u8 {
+            self.add(map, sub, 0, 4, true);
+        }
+    }
+}
+
+impl Dictionary for ObjectMap {
+    fn read(&self, index: u16, sub: u8, out: &mut [u8; MAX_TRANSFER]) -> Result<usize, AbortCode> {
+        let o = self.objects.get(&(index, sub)).ok_or(NO_OBJECT)?;
+        let n = usize::from(o.size);
+        out[..n].copy_from_slice(&o.value.to_le_bytes()[..n]);
+        Ok(n)
+    }
+
+    fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
+        let o = self.objects.get_mut(&(index, sub)).ok_or(NO_OBJECT)?;
+        if !o.writable {
+            return Err(READ_ONLY);
+        }
+        if data.len() != usize::from(o.size) {
+            return Err(WRONG_LENGTH);
+        }
+        let mut b = [0u8; 4];
+        b[..data.len()].copy_from_slice(data);
+        o.value = u32::from_le_bytes(b);
+        Ok(())
+    }
+}
+
+/// What kind of device a simulated node is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NodeKind {
+    /// A CiA 408 valve drive.
+    Valve,
+    /// A CiA 406 linear encoder.
+    LinearEncoder,
+    /// A CiA 406 rotary encoder.
+    RotaryEncoder,
+}
+
+/// One simulated node.
+#[derive(Clone, Debug)]
+pub struct SimNode {
+    pub node: u8,
+    pub kind: NodeKind,
+    pub objects: ObjectMap,
+    sdo: SdoServer,
+    nmt: NodeState,
+    drive: DriveStateMachine,
+    /// The spool the drive holds its valve at (−1..1): the bus setpoint in ACTIVE, else 0.
+    spool: f64,
+    next_heartbeat_us: Option<u64>,
+    /// Silenced (a broken cable, a dead node): it neither hears nor sends.
+    pub cut: bool,
+}
+
+impl SimNode {
+    /// A node as it comes from the factory, powered off until its first reset.
+    pub fn new(node: u8, kind: NodeKind) -> Option<Self> {
+        let mut o = ObjectMap::default();
+        let profile = match kind {
+            NodeKind::Valve => cia408::object::PROFILE,
+            NodeKind::LinearEncoder | NodeKind::RotaryEncoder => cia406::object::PROFILE,
+        };
+        o.add(0x1000, 0, u32::from(profile), 4, false);
+        o.add(0x1001, 0, 0, 1, false);
+        o.add(0x1017, 0, 0, 2, true);
+        o.add_pdo_objects(PdoDirection::Transmit, cob::TPDO1 + u16::from(node));
+        match kind {
+            NodeKind::Valve => {
+                use cia408::object::*;
+                o.add_pdo_objects(PdoDirection::Receive, cob::RPDO1 + u16::from(node));
+                o.add(CONTROL_WORD, 0, 0, 2, true);
+                o.add(
+                    STATUS_WORD,
+                    0,
+                    u32::from(DriveState::Disabled.status()),
+                    2,
+                    false,
+                );
+                o.add(DEVICE_MODE, 0, 0, 1, true);
+                o.add(CONTROL_MODE, 0, 0, 1, true);
+                o.add(SPOOL_SETPOINT, 1, 0, 2, true);
+                o.add(SPOOL_ACTUAL, 1, 0, 2, false);
+            }
+            NodeKind::LinearEncoder => {
+                use cia406::object::*;
+                o.add(MEASURING_STEP, 1, 10_000, 4, true);
+                o.add(LINEAR_POSITION, 1, 0, 4, false);
+                o.add(SPEED, 1, 0, 2, false);
+            }
+            NodeKind::RotaryEncoder => {
+                use cia406::object::*;
+                o.add(COUNTS_PER_REV, 0, 1 << 16, 4, true);
+                o.add(ROTARY_POSITION, 0, 0, 4, false);
+                o.add(SPEED, 1, 0, 2, false);
+            }
+        }
+        Some(Self {
+            node,
+            kind,
+            objects: o,
+            sdo: SdoServer::new(node)?,
+            nmt: NodeState::Stopped,
+            drive: DriveStateMachine::default(),
+            spool: 0.0,
+            next_heartbeat_us: None,
+            cut: false,
+        })
+    }
+
+    pub fn nmt_state(&self) -> NodeState {
+        self.nmt
+    }
+
+    pub fn drive_state(&self) -> DriveState {
+        self.drive.state()
+    }
+
+    /// The spool the valve is held at (−1..1).
+    pub fn spool(&self) -> f64 {
+        self.spool
+    }
+
+    /// Takes one frame from the bus at `now`; `send` gets what the node puts on it.
+    pub fn on_frame(&mut self, f: &CanFrame, now: u64, send: &mut impl FnMut(CanFrame)) {
+        if self.cut {
+            return;
+        }
+        if f.id == cob::NMT {
+            if let Ok((command, target)) = NmtCommand::decode(f)
+                && (target == 0 || target == self.node)
+            {
+                self.on_nmt(command, now, send);
+            }
+            return;
+        }
+        if self.nmt == NodeState::Stopped {
+            return;
+        }
+        if f.id == cob::SDO_RX + u16::from(self.node) {
+            if let Some(answer) = self.sdo.on_frame(f, &mut self.objects) {
+                send(answer);
+            }
+            return;
+        }
+        if self.nmt != NodeState::Operational {
+            return;
+        }
+        if f.id == cob::SYNC && f.len == 0 {
+            self.on_sync(send);
+        } else if let Some(rpdo) = self.objects.pdo(PdoDirection::Receive, 1)
+            && rpdo.cob_id == f.id
+        {
+            let mut v = [0u32; MAX_ENTRIES];
+            // A frame of the wrong length is not this PDO: CiA 301 has the node ignore it.
+            if let Ok(n) = rpdo.unpack(f, &mut v) {
+                for (e, value) in rpdo.entries.iter().flatten().zip(&v[..n]) {
+                    self.objects.set(e.index, e.sub, *value);
+                }
+            }
+        }
+    }
+
+    fn on_nmt(&mut self, command: NmtCommand, now: u64, send: &mut impl FnMut(CanFrame)) {
+        match command {
+            NmtCommand::ResetNode | NmtCommand::ResetCommunication => {
+                // Back to the factory's communication settings, then boot-up.
+                let fresh = Self::new(self.node, self.kind);
+                if let Some(fresh) = fresh {
+                    let (objects, drive) = (fresh.objects, self.drive);
+                    *self = Self {
+                        objects,
+                        drive,
+                        ..fresh
+                    };
+                }
+                self.nmt = NodeState::PreOperational;
+                send(nmt::heartbeat(self.node, NodeState::BootUp));
+                self.next_heartbeat_us = Some(now);
+            }
+            NmtCommand::Start => self.nmt = NodeState::Operational,
+            NmtCommand::Stop => self.nmt = NodeState::Stopped,
+            NmtCommand::EnterPreOperational => self.nmt = NodeState::PreOperational,
+        }
+        if self.nmt != NodeState::Operational && self.kind == NodeKind::Valve {
+            // A drive that leaves operational falls back to holding its valve.
+            if self.drive.state() == DriveState::Active {
+                self.drive
+                    .on_control(cia408::control_word(cia408::DriveDemand::Hold, false));
+            }
+            self.spool = 0.0;
+        }
+    }
+
+    /// SYNC: the RPDO's values take effect, then the TPDO goes out.
+    fn on_sync(&mut self, send: &mut impl FnMut(CanFrame)) {
+        if self.kind == NodeKind::Valve {
+            use cia408::object::*;
+            self.drive
+                .on_control(self.objects.get(CONTROL_WORD, 0) as u16);
+            self.spool = if self.drive.state() == DriveState::Active {
+                f64::from(self.objects.get(SPOOL_SETPOINT, 1) as u16 as i16)
+                    / f64::from(cia408::SPOOL_FULL_SCALE)
+            } else {
+                0.0
+            };
+            self.objects
+                .set(STATUS_WORD, 0, u32::from(self.drive.status()));
+        }
+        if let Some(tpdo) = self.objects.pdo(PdoDirection::Transmit, 1) {
+            let values: Vec<u32> = tpdo
+                .entries
+                .iter()
+                .flatten()
+                .map(|e| self.objects.get(e.index, e.sub))
+                .collect();
+            if let Ok(frame) = tpdo.pack(&values) {
+                send(frame);
+            }
+        }
+    }
+
+    /// Time passing: its heartbeat when due.
+    pub fn poll(&mut self, now: u64, send: &mut impl FnMut(CanFrame)) {
+        if self.cut {
+            return;
+        }
+        let period_ms = self.objects.get(0x1017, 0);
+        let Some(due) = self.next_heartbeat_us else {
+            return;
+        };
+        if period_ms > 0 && now >= due {
+            send(nmt::heartbeat(self.node, self.nmt));
+            self.next_heartbeat_us = Some(now + u64::from(period_ms) * 1000);
+        } else if period_ms == 0 {
+            self.next_heartbeat_us = Some(now);
+        }
+    }
+
+    /// What the plant shows the sensor: a stroke (linear) or an angle (rotary) and its speed,
+    /// in the node's own units as the master configured them.
+    pub fn measure(&mut self, position: f64, speed: f64, speed_step: f64) {
+        use cia406::object::*;
+        let speed_counts = (speed / speed_step).round().clamp(-32768.0, 32767.0) as i16;
+        self.objects.set(SPEED, 1, u32::from(speed_counts as u16));
+        match self.kind {
+            NodeKind::LinearEncoder => {
+                let step_m = f64::from(self.objects.get(MEASURING_STEP, 1).max(1)) * 1e-9;
+                let counts = (position / step_m).round() as i32;
+                self.objects.set(LINEAR_POSITION, 1, counts as u32);
+            }
+            NodeKind::RotaryEncoder => {
+                let per_rev = f64::from(self.objects.get(COUNTS_PER_REV, 0).max(1));
+                let counts = (position / core::f64::consts::TAU * per_rev).round() as i32;
+                self.objects.set(ROTARY_POSITION, 0, counts as u32);
+            }
+            NodeKind::Valve => {}
+        }
+    }
+
+    /// The valve's spool as its position sensor reads it (0x6301:1).
+    pub fn report_spool(&mut self, spool: f64) {
+        let full = f64::from(cia408::SPOOL_FULL_SCALE);
+        let v = (spool.clamp(-1.0, 1.0) * full).round() as i16;
+        self.objects
+            .set(cia408::object::SPOOL_ACTUAL, 1, u32::from(v as u16));
+    }
+}

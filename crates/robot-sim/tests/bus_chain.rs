@@ -1,0 +1,222 @@
+//! The onboard controller driving the simulated machine through its CANopen bus, in lockstep:
+//! boot to ACTIVE, the servo through the drives, and the machine-side safety (link loss to
+//! HOLD, e-stop to DISABLED, a silent node stopping the machine, a wrong device refused).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use canopen::cia408::DriveState;
+use kinematics::Robot;
+use onboard::bus_plan::BusPlan;
+use onboard::canopen_devices::BusEvent;
+use plant::Params;
+use robot_sim::SimRobot;
+use robot_sim::bus_machine::BusChain;
+use wire::protocol::{Command, EStop, Message, command_flags, fault_flags};
+
+const WATCHDOG_US: u64 = 200_000;
+
+fn sim() -> SimRobot {
+    let robot = Robot::builtin().unwrap();
+    let params = Params::nominal(&robot);
+    SimRobot::new(robot, params, WATCHDOG_US)
+}
+
+fn plan() -> BusPlan {
+    BusPlan::new(&Robot::builtin().unwrap().description().bus).unwrap()
+}
+
+/// A command holding the machine where it is, boom `boom_m` further out.
+fn command(chain: &BusChain, seq: u32, boom_m: f32) -> Command {
+    let st = chain.machine.machine.state;
+    let mut c = Command {
+        seq,
+        flags: command_flags::ENABLE,
+        swing_target_rad: st.swing_rad as f32,
+        ..Command::default()
+    };
+    for (t, a) in c.cylinders.iter_mut().zip(st.axes) {
+        t.stroke_m = a.stroke_m as f32;
+    }
+    c.cylinders[0].stroke_m += boom_m;
+    c
+}
+
+fn drives(chain: &BusChain) -> Vec<DriveState> {
+    chain.machine.nodes[..5]
+        .iter()
+        .map(|n| n.drive_state())
+        .collect()
+}
+
+fn booted(plan: &BusPlan) -> BusChain<'_> {
+    let mut chain = BusChain::new(sim(), plan).unwrap();
+    assert!(
+        chain.run_until_true(3_000_000, |c| c.master.running()),
+        "{:?}",
+        chain.events
+    );
+    chain
+}
+
+#[test]
+fn the_master_boots_every_node_and_the_servo_moves_the_boom_through_its_drive() {
+    let plan = plan();
+    let mut chain = booted(&plan);
+    let boot_us = chain.events.iter().find_map(|e| match e {
+        BusEvent::Operational { boot_us } => Some(*boot_us),
+        _ => None,
+    });
+    assert!(boot_us.is_some_and(|t| t <= 500_000), "{:?}", chain.events);
+    eprintln!(
+        "boot to operational, ten nodes: {} ms",
+        boot_us.unwrap_or(0) / 1000
+    );
+    assert!(
+        drives(&chain)
+            .iter()
+            .all(|d| *d == DriveState::Hold || *d == DriveState::Disabled)
+    );
+    let start_m = chain.machine.machine.state.axes[0].stroke_m;
+    let target = command(&chain, 1, -0.04);
+    for seq in 0..150 {
+        chain.on_message(Message::Command(Command { seq, ..target }));
+        chain.run_until(chain.now_us + 10_000);
+    }
+    assert!(
+        drives(&chain).iter().all(|d| *d == DriveState::Active),
+        "{:?}",
+        drives(&chain)
+    );
+    let stroke = chain.machine.machine.state.axes[0].stroke_m;
+    assert!(
+        (stroke - f64::from(target.cylinders[0].stroke_m)).abs() < 0.002,
+        "boom from {start_m} to {stroke}, target {}",
+        target.cylinders[0].stroke_m
+    );
+    // Telemetry reads the encoders: within their step of the plant.
+    let tel = chain.telemetry();
+    assert!((f64::from(tel.cylinders[0].stroke_m) - stroke).abs() < 2e-5);
+    assert_eq!(tel.faults & fault_flags::NODE, 0);
+}
+
+#[test]
+fn link_loss_puts_every_drive_in_hold_with_closed_spools_within_100_ms_of_the_watchdog() {
+    let plan = plan();
+    let mut chain = booted(&plan);
+    let mut worst_us = 0;
+    let mut seq = 0;
+    for k in 0..1000u64 {
+        // Commands for a while (a varying phase against the SYNC), moving the boom a little.
+        let until = chain.now_us + 40_000 + (k * 7_919) % 60_000;
+        let sign = if k % 2 == 0 { -1.0 } else { 1.0 };
+        let c = command(&chain, seq, sign * 0.002);
+        while chain.now_us < until {
+            seq += 1;
+            chain.on_message(Message::Command(Command { seq, ..c }));
+            chain.run_until(chain.now_us + 5_000);
+        }
+        assert!(
+            drives(&chain).iter().all(|d| *d == DriveState::Active),
+            "dropout {k}"
+        );
+        // The last command came one 5 ms step ago.
+        let last_us = chain.now_us - 5_000;
+        let held = chain.run_until_true(WATCHDOG_US + 500_000, |c| {
+            c.machine.nodes[..5]
+                .iter()
+                .all(|n| n.drive_state() == DriveState::Hold && n.spool() == 0.0)
+        });
+        assert!(held, "dropout {k}: {:?}", drives(&chain));
+        worst_us = worst_us.max(chain.now_us.saturating_sub(last_us + WATCHDOG_US));
+    }
+    eprintln!(
+        "worst of 1000 dropouts: HOLD {} ms after the watchdog time",
+        worst_us / 1000
+    );
+    assert!(worst_us <= 100_000, "{worst_us} µs");
+    assert_eq!(chain.controller.counts.watchdog_trips, 1000);
+}
+
+#[test]
+fn an_estop_disables_every_drive_and_they_stay_disabled_until_reset() {
+    let plan = plan();
+    let mut chain = booted(&plan);
+    let c = command(&chain, 1, 0.0);
+    chain.on_message(Message::Command(c));
+    chain.run_until(chain.now_us + 30_000);
+    assert!(drives(&chain).iter().all(|d| *d == DriveState::Active));
+    chain.on_message(Message::EStop(EStop::default()));
+    let t0 = chain.now_us;
+    assert!(chain.run_until_true(100_000, |c| {
+        drives(c).iter().all(|d| *d == DriveState::Disabled)
+    }));
+    eprintln!("e-stop to DISABLED: {} ms", (chain.now_us - t0) / 1000);
+    for seq in 2..20 {
+        chain.on_message(Message::Command(Command { seq, ..c }));
+        chain.run_until(chain.now_us + 10_000);
+    }
+    assert!(drives(&chain).iter().all(|d| *d == DriveState::Disabled));
+}
+
+#[test]
+fn a_silent_node_is_named_within_one_and_a_half_periods_and_the_machine_holds() {
+    let plan = plan();
+    let mut chain = booted(&plan);
+    let c = command(&chain, 1, 0.0);
+    chain.on_message(Message::Command(c));
+    chain.run_until(chain.now_us + 30_000);
+    let arm_encoder = plan.bus.stroke_encoder_nodes[1];
+    chain.machine.node_mut(arm_encoder).unwrap().cut = true;
+    let t0 = chain.now_us;
+    let heard = chain.run_until_true(1_000_000, |c| {
+        c.events
+            .iter()
+            .any(|e| matches!(e, BusEvent::Silent { node, .. } if *node == arm_encoder))
+    });
+    assert!(heard, "{:?}", chain.events);
+    let heartbeat_us = u64::from(plan.bus.heartbeat_ms) * 1000;
+    assert!(
+        chain.now_us - t0 <= heartbeat_us * 3 / 2 + 2_000,
+        "{} µs",
+        chain.now_us - t0
+    );
+    let said = chain
+        .events
+        .iter()
+        .map(|e| e.to_string())
+        .collect::<Vec<_>>();
+    assert!(said.iter().any(|s| s.contains("arm encoder")), "{said:?}");
+    // Commands keep coming, but the machine holds and says why.
+    for seq in 2..12 {
+        chain.on_message(Message::Command(Command { seq, ..c }));
+        chain.run_until(chain.now_us + 10_000);
+    }
+    assert!(
+        drives(&chain).iter().all(|d| *d == DriveState::Hold),
+        "{:?}",
+        drives(&chain)
+    );
+    assert!(chain.telemetry().faults & fault_flags::NODE != 0);
+}
+
+#[test]
+fn an_encoder_where_a_valve_drive_belongs_is_refused_at_boot() {
+    let mut bus = Robot::builtin().unwrap().description().bus;
+    // The plan expects a valve drive at the first encoder's id, and an encoder there answers.
+    bus.valve_nodes[0] = bus.stroke_encoder_nodes[0];
+    bus.stroke_encoder_nodes[0] = 0x30;
+    let plan = BusPlan::new(&bus).unwrap();
+    let mut chain = BusChain::new(sim(), &plan).unwrap();
+    chain.run_until(3_000_000);
+    assert!(!chain.master.running());
+    let said = chain
+        .events
+        .iter()
+        .map(|e| e.to_string())
+        .collect::<Vec<_>>();
+    assert!(
+        said.iter()
+            .any(|s| s.contains("node 32") && s.contains("(profile 406), not profile 408")),
+        "{said:?}"
+    );
+}
