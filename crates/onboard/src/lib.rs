@@ -10,4 +10,4 @@ pub mod controller;
 pub mod devices;
 
 pub use controller::{Controller, ControllerCounts, DriveOutputs};
-pub use devices::{Devices, DriveMode, Sensed};
+pub use devices::{Devices, DriveMode, EnableError, EnableLine, Sensed, SimEnableLine, WithEnable};

@@ -9,7 +9,7 @@ use canopen::boot::{BootError, Timeouts};
 use kinematics::BusDescription;
 use onboard::bus_plan::BusPlan;
 use onboard::canopen_devices::{BusEvent, CanopenDevices};
-use onboard::{Controller, DriveOutputs};
+use onboard::{Controller, DriveOutputs, SimEnableLine, WithEnable};
 use plant::ValveCommand;
 use wire::protocol::{Message, Telemetry};
 
@@ -109,6 +109,8 @@ pub struct BusChain<'a> {
     pub controller: Controller,
     pub master: CanopenDevices<'a>,
     pub machine: BusMachine,
+    /// The hardware enable output beside the bus.
+    pub enable: SimEnableLine,
     pub now_us: u64,
     next_sync_us: u64,
     /// Everything the master said, oldest first.
@@ -126,6 +128,7 @@ impl<'a> BusChain<'a> {
             controller: sim.controller,
             master,
             machine: BusMachine::new(sim.machine),
+            enable: SimEnableLine::default(),
             now_us: 0,
             next_sync_us: 0,
             events: Vec::new(),
@@ -160,7 +163,8 @@ impl<'a> BusChain<'a> {
         if self.now_us >= self.next_sync_us {
             let period_us = u64::from(self.machine.bus.sync_period_ms) * 1000;
             self.next_sync_us += period_us;
-            self.outputs = self.controller.run(&mut self.master, self.now_us);
+            let mut devices = WithEnable::new(&mut self.master, &mut self.enable);
+            self.outputs = self.controller.run(&mut devices, self.now_us);
             self.exchange();
         }
         self.machine.step(STEP_US as f64 * 1e-6);

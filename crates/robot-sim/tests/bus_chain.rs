@@ -145,17 +145,23 @@ fn an_estop_disables_every_drive_and_they_stay_disabled_until_reset() {
     chain.on_message(Message::Command(c));
     chain.run_until(chain.now_us + 30_000);
     assert!(drives(&chain).iter().all(|d| *d == DriveState::Active));
+    assert!(chain.enable.enabled);
     chain.on_message(Message::EStop(EStop::default()));
     let t0 = chain.now_us;
     assert!(chain.run_until_true(100_000, |c| {
         drives(c).iter().all(|d| *d == DriveState::Disabled)
     }));
     eprintln!("e-stop to DISABLED: {} ms", (chain.now_us - t0) / 1000);
+    assert!(
+        !chain.enable.enabled,
+        "the enable output stays up after an e-stop"
+    );
     for seq in 2..20 {
         chain.on_message(Message::Command(Command { seq, ..c }));
         chain.run_until(chain.now_us + 10_000);
     }
     assert!(drives(&chain).iter().all(|d| *d == DriveState::Disabled));
+    assert!(!chain.enable.enabled);
 }
 
 #[test]

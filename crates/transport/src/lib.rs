@@ -553,6 +553,8 @@ impl Transport for UdpTransport {
 
 /// CAN frames over a SocketCAN interface (Linux).
 #[cfg(target_os = "linux")]
+pub mod gpio;
+#[cfg(target_os = "linux")]
 pub struct SocketCanTransport<C> {
     iface: String,
     socket: socketcan::CanSocket,
