@@ -96,6 +96,8 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "collision",
             "wire",
             "plant",
+            "onboard",
+            "canopen",
             "control",
             "assets",
             "transport",

@@ -4,6 +4,7 @@
 //! `eval-predictor` runs it in-process.
 
 pub mod bus_machine;
+pub mod devices_process;
 pub mod nodes;
 pub mod process;
 

@@ -20,7 +20,7 @@ use transport::LinkAddress;
 use wire::protocol::{Message, status_flags};
 use wire::{Clock as _, Conditioned, MonotonicClock, Transport};
 
-use crate::{STEP_US, SimRobot};
+use crate::{InProcessMachine, STEP_US, SimRobot};
 
 /// Why the simulated robot could not start.
 #[derive(Debug, thiserror::Error)]
@@ -162,16 +162,90 @@ impl TruthOut {
     }
 }
 
-/// The running machine: its controller, its own collision scene, its link and its truth.
-struct RunningMachine {
-    robot: Robot,
-    ctl: SimRobot,
+/// The site around the simulated machine: its collision scene with the bricks, what a grasped
+/// brick adds to the payload, and where the ground truth goes.
+pub(crate) struct Site {
     scene: Scene,
-    link: Box<dyn Transport>,
-    rng: StdRng,
     truth: TruthOut,
     payload_kg: f64,
     brick_mass_kg: f64,
+    pub(crate) truth_write_errors: u64,
+}
+
+impl Site {
+    pub(crate) fn open(robot: &Robot, a: &SiteOptions) -> Result<Self, SimError> {
+        let mut scene = Scene::generated(robot)?;
+        for b in &a.bricks {
+            if b.iter().any(|v| !v.is_finite()) {
+                return Err(SimError::Brick(*b));
+            }
+            scene.add_brick([b[0], b[1], b[2]], b[3]);
+        }
+        Ok(Self {
+            scene,
+            truth: TruthOut::open(&a.truth)?,
+            payload_kg: a.payload_kg,
+            brick_mass_kg: a.brick_mass_kg,
+            truth_write_errors: 0,
+        })
+    }
+
+    /// Checks the grasp at the machine's true pose, sets the payload it holds, and writes
+    /// the ground truth at `now`.
+    pub(crate) fn observe(&mut self, machine: &mut InProcessMachine, now: u64, enabled: bool) {
+        let joints = machine.joints();
+        let grasped = joints.is_some_and(|q| {
+            let frames = machine.robot.frames_at(&q);
+            self.scene.update(&frames, q.opening_rad).grasped.is_some()
+        });
+        machine.payload_kg = self.payload_kg + if grasped { self.brick_mass_kg } else { 0.0 };
+        if self.truth.is_some() {
+            let tip = joints.map(|m| machine.robot.base_from_upper_tip(&m).translation.vector);
+            let sample = Truth {
+                t_us: now,
+                swing_rad: machine.state.swing_rad,
+                strokes_m: core::array::from_fn(|k| machine.state.axes[k].stroke_m),
+                joints,
+                tip_m: tip.map(|t| [t.x, t.y, t.z]),
+                enabled,
+                bricks: self.scene.bricks().iter().map(brick_pose).collect(),
+                grasped,
+            };
+            self.truth.write(sample, &mut self.truth_write_errors);
+        }
+    }
+}
+
+/// What the site holds, as both the linked simulator and its devices' process take it.
+#[derive(Clone, Debug, Default)]
+pub struct SiteOptions {
+    /// Mass held in the gripper beyond any brick it grasps.
+    pub payload_kg: f64,
+    /// Bricks on the work surface: x, y, z of the bottom face's centre and yaw.
+    pub bricks: Vec<[f64; 4]>,
+    pub brick_mass_kg: f64,
+    pub truth: TruthSink,
+}
+
+/// The machine as the simulator builds it: its parameters strayed from the nominal model by
+/// the mismatch (drawn from the seed), of the plant's structure.
+pub(crate) fn simulated_robot(
+    robot: Robot,
+    machine: &SimulatedMachine,
+    watchdog_us: u64,
+) -> (SimRobot, StdRng) {
+    let mut rng = StdRng::seed_from_u64(machine.seed.wrapping_mul(0x2545_f491_4f6c_dd1d));
+    let params = Params::nominal(&robot).perturbed(machine.mismatch, || rng.random::<f64>());
+    let sim = SimRobot::with_plant(robot, params, machine.plant, watchdog_us);
+    (sim, rng)
+}
+
+/// The running machine: its controller, its site, its link.
+struct RunningMachine {
+    ctl: SimRobot,
+    site: Site,
+    link: Box<dyn Transport>,
+    rng: StdRng,
 }
 
 impl RunningMachine {
@@ -181,71 +255,43 @@ impl RunningMachine {
         let watchdog_ms = a.watchdog_ms.unwrap_or(d.controller.watchdog_s * 1e3);
         let brick_mass_kg = a.brick_mass_kg.unwrap_or(d.masses.brick_kg);
         check_ranges(a, watchdog_ms, brick_mass_kg)?;
-        let mut scene = Scene::generated(&robot)?;
-        for b in &a.bricks {
-            if b.iter().any(|v| !v.is_finite()) {
-                return Err(SimError::Brick(*b));
-            }
-            scene.add_brick([b[0], b[1], b[2]], b[3]);
-        }
-        let truth = TruthOut::open(&a.truth)?;
+        let site = Site::open(
+            &robot,
+            &SiteOptions {
+                payload_kg: a.payload_kg,
+                bricks: a.bricks.clone(),
+                brick_mass_kg,
+                truth: a.truth.clone(),
+            },
+        )?;
         let clock = MonotonicClock::new();
         let impairment = a.machine.impairment();
         let seed = a.machine.seed;
         let key = a.key.as_ref().map(|k| (k, wire::auth::Direction::Downlink));
         let inner = transport::open(&a.link, clock, key)?;
         let link = Box::new(Conditioned::new(inner, clock, impairment, impairment, seed));
-        let mut rng = StdRng::seed_from_u64(seed.wrapping_mul(0x2545_f491_4f6c_dd1d));
-        let params = Params::nominal(&robot).perturbed(a.machine.mismatch, || rng.random::<f64>());
-        let mut ctl = SimRobot::with_plant(
-            robot.clone(),
-            params,
-            a.machine.plant,
-            (watchdog_ms * 1000.0) as u64,
-        );
+        let (mut ctl, rng) = simulated_robot(robot, &a.machine, (watchdog_ms * 1000.0) as u64);
         ctl.machine.payload_kg = a.payload_kg;
         ctl.noise = a.noise;
         Ok(Self {
-            robot,
             ctl,
-            scene,
+            site,
             link,
             rng,
-            truth,
-            payload_kg: a.payload_kg,
-            brick_mass_kg,
         })
     }
 
     /// Sends one telemetry sample at `now` (after checking the grasp at the true pose) and
     /// writes its ground truth.
     fn telemetry(&mut self, now: u64) {
-        let joints = self.ctl.joints();
-        let grasped = joints.is_some_and(|q| {
-            let frames = self.robot.frames_at(&q);
-            self.scene.update(&frames, q.opening_rad).grasped.is_some()
-        });
-        self.ctl.machine.payload_kg =
-            self.payload_kg + if grasped { self.brick_mass_kg } else { 0.0 };
+        let enabled = self.ctl.status() & status_flags::ENABLED != 0;
+        self.site.observe(&mut self.ctl.machine, now, enabled);
         let tel = self.ctl.telemetry(now, &mut self.rng);
         if self.link.send(&Message::Telemetry(tel)).is_err() {
             // A stalled device or a vanished peer: the frame is dropped and counted.
             self.ctl.summary.send_errors += 1;
         }
-        if self.truth.is_some() {
-            let sample = Truth {
-                t_us: now,
-                swing_rad: self.ctl.state().swing_rad,
-                strokes_m: core::array::from_fn(|k| self.ctl.state().axes[k].stroke_m),
-                joints,
-                tip_m: self.ctl.tip_m().map(|t| [t.x, t.y, t.z]),
-                enabled: tel.status & status_flags::ENABLED != 0,
-                bricks: self.scene.bricks().iter().map(brick_pose).collect(),
-                grasped,
-            };
-            self.truth
-                .write(sample, &mut self.ctl.summary.truth_write_errors);
-        }
+        self.ctl.summary.truth_write_errors = self.site.truth_write_errors;
     }
 }
 

@@ -1,6 +1,10 @@
 //! Transports behind one trait: serial (COBS frames), slcan over serial, SocketCAN, and UDP
-//! (the serial frames, one per datagram). Bounded buffers throughout; a missing or unplugged
-//! device is an error that names it.
+//! (the serial frames, one per datagram); the raw CAN bus a CANopen master or node uses
+//! (`CanBus`: slcan or SocketCAN); the GPIO enable output (`gpio`). Bounded buffers
+//! throughout; a missing or unplugged device is an error that names it.
+
+#[cfg(target_os = "linux")]
+pub mod gpio;
 
 use std::collections::VecDeque;
 use std::io::Write as _;
@@ -391,6 +395,68 @@ impl SlcanBus {
     }
 }
 
+/// A raw CAN bus as a CANopen master or node uses it: frames out, frames in.
+pub trait CanBus: Send {
+    fn send(&mut self, f: &CanFrame) -> Result<(), LinkError>;
+    /// The next frame within `timeout`; `Ok(None)` when none came.
+    fn recv(&mut self, timeout: Duration) -> Result<Option<CanFrame>, LinkError>;
+    fn stats(&self) -> LinkStats;
+}
+
+impl CanBus for SlcanBus {
+    fn send(&mut self, f: &CanFrame) -> Result<(), LinkError> {
+        SlcanBus::send(self, f)
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<CanFrame>, LinkError> {
+        SlcanBus::recv(self, timeout)
+    }
+
+    fn stats(&self) -> LinkStats {
+        SlcanBus::stats(self)
+    }
+}
+
+/// Where a raw CAN bus is.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum BusAddress {
+    /// A USB–CAN adapter speaking slcan on a serial port, started at `bitrate_code` (6: 500
+    /// kbit/s).
+    Slcan {
+        path: String,
+        baud: u32,
+        bitrate_code: u8,
+    },
+    /// A SocketCAN interface (Linux only), its bitrate set by `ip link`.
+    SocketCan { iface: String },
+}
+
+/// slcan's code for a bitrate (`S0`..`S8`: 10 k to 1 M), if it has one.
+pub fn slcan_bitrate_code(bitrate: u32) -> Option<u8> {
+    const RATES: [u32; 9] = [
+        10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 800_000, 1_000_000,
+    ];
+    RATES.iter().position(|r| *r == bitrate).map(|k| k as u8)
+}
+
+/// Opens the bus at `address`.
+pub fn open_bus(address: &BusAddress) -> Result<Box<dyn CanBus>, LinkError> {
+    match address {
+        BusAddress::Slcan {
+            path,
+            baud,
+            bitrate_code,
+        } => Ok(Box::new(SlcanBus::open(path, *baud, *bitrate_code)?)),
+        #[cfg(target_os = "linux")]
+        BusAddress::SocketCan { iface } => Ok(Box::new(SocketCanBus::open(iface)?)),
+        #[cfg(not(target_os = "linux"))]
+        BusAddress::SocketCan { iface } => Err(LinkError::Open {
+            device: iface.clone(),
+            why: "SocketCAN is Linux only".into(),
+        }),
+    }
+}
+
 /// How long an unkeyed UDP end keeps its peer after the peer fell silent, before it answers
 /// a new one (a restarted peer on another port).
 pub const UDP_PEER_SILENCE: Duration = Duration::from_secs(1);
@@ -553,11 +619,8 @@ impl Transport for UdpTransport {
 
 /// CAN frames over a SocketCAN interface (Linux).
 #[cfg(target_os = "linux")]
-pub mod gpio;
-#[cfg(target_os = "linux")]
 pub struct SocketCanTransport<C> {
-    iface: String,
-    socket: socketcan::CanSocket,
+    bus: SocketCanBus,
     assembler: can::Assembler,
     node: u8,
     clock: C,
@@ -568,7 +631,7 @@ pub struct SocketCanTransport<C> {
 impl<C> std::fmt::Debug for SocketCanTransport<C> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SocketCanTransport")
-            .field("iface", &self.iface)
+            .field("iface", &self.bus.iface)
             .finish()
     }
 }
@@ -576,16 +639,8 @@ impl<C> std::fmt::Debug for SocketCanTransport<C> {
 #[cfg(target_os = "linux")]
 impl<C: Clock> SocketCanTransport<C> {
     pub fn open(iface: &str, node: u8, clock: C) -> Result<Self, LinkError> {
-        use socketcan::Socket as _;
-        let socket = socketcan::CanSocket::open(iface).map_err(|e| LinkError::Open {
-            device: iface.to_owned(),
-            why: format!(
-                "{e} (is the interface up? `ip link set {iface} up type can bitrate 500000`)"
-            ),
-        })?;
         Ok(Self {
-            iface: iface.to_owned(),
-            socket,
+            bus: SocketCanBus::open(iface)?,
             assembler: can::Assembler::new(node),
             node,
             clock,
@@ -597,50 +652,23 @@ impl<C: Clock> SocketCanTransport<C> {
 #[cfg(target_os = "linux")]
 impl<C: Clock> Transport for SocketCanTransport<C> {
     fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
-        use socketcan::{EmbeddedFrame as _, Socket as _, StandardId};
         for f in can::encode(msg, self.node).as_slice() {
-            let frame = StandardId::new(f.id)
-                .and_then(|id| socketcan::CanFrame::new(id, f.payload()))
-                .ok_or_else(|| LinkError::Open {
-                    device: self.iface.clone(),
-                    why: format!("cannot build frame {:#x}", f.id),
-                })?;
-            self.socket
-                .write_frame(&frame)
-                .map_err(|source| LinkError::Io {
-                    device: self.iface.clone(),
-                    source,
-                })?;
+            self.bus.send(f)?;
         }
         self.stats.sent += 1;
         Ok(())
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
-        use socketcan::{EmbeddedFrame as _, Frame as _, Socket as _};
         let deadline = Instant::now() + timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
+            let Some(f) = self.bus.recv(left)? else {
                 return Ok(None);
-            }
-            match self.socket.read_frame_timeout(left) {
-                Ok(frame) => {
-                    let f = CanFrame::new(frame.raw_id() as u16, frame.data());
-                    if let Some(m) = self.assembler.push(&f, self.clock.now_us()) {
-                        self.stats.received += 1;
-                        return Ok(Some(m));
-                    }
-                }
-                Err(e) if nothing_yet(&e) => {
-                    return Ok(None);
-                }
-                Err(source) => {
-                    return Err(LinkError::Io {
-                        device: self.iface.clone(),
-                        source,
-                    });
-                }
+            };
+            if let Some(m) = self.assembler.push(&f, self.clock.now_us()) {
+                self.stats.received += 1;
+                return Ok(Some(m));
             }
         }
     }
@@ -650,6 +678,85 @@ impl<C: Clock> Transport for SocketCanTransport<C> {
             can: Some(self.assembler.stats()),
             ..self.stats
         }
+    }
+}
+
+/// Raw frames on a SocketCAN interface: the bus a CANopen master drives through the kernel.
+#[cfg(target_os = "linux")]
+pub struct SocketCanBus {
+    iface: String,
+    socket: socketcan::CanSocket,
+    stats: LinkStats,
+}
+
+#[cfg(target_os = "linux")]
+impl std::fmt::Debug for SocketCanBus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SocketCanBus")
+            .field("iface", &self.iface)
+            .finish()
+    }
+}
+
+#[cfg(target_os = "linux")]
+impl SocketCanBus {
+    pub fn open(iface: &str) -> Result<Self, LinkError> {
+        use socketcan::Socket as _;
+        let socket = socketcan::CanSocket::open(iface).map_err(|e| LinkError::Open {
+            device: iface.to_owned(),
+            why: format!(
+                "{e} (is the interface up? `ip link set {iface} up type can bitrate 500000`)"
+            ),
+        })?;
+        Ok(Self {
+            iface: iface.to_owned(),
+            socket,
+            stats: LinkStats::default(),
+        })
+    }
+}
+
+#[cfg(target_os = "linux")]
+impl CanBus for SocketCanBus {
+    fn send(&mut self, f: &CanFrame) -> Result<(), LinkError> {
+        use socketcan::{EmbeddedFrame as _, Socket as _, StandardId};
+        let frame = StandardId::new(f.id)
+            .and_then(|id| socketcan::CanFrame::new(id, f.payload()))
+            .ok_or_else(|| LinkError::Open {
+                device: self.iface.clone(),
+                why: format!("cannot build frame {:#x}", f.id),
+            })?;
+        self.socket
+            .write_frame(&frame)
+            .map_err(|source| LinkError::Io {
+                device: self.iface.clone(),
+                source,
+            })?;
+        self.stats.sent += 1;
+        Ok(())
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<CanFrame>, LinkError> {
+        use socketcan::{EmbeddedFrame as _, Frame as _, Socket as _};
+        if timeout.is_zero() {
+            return Ok(None);
+        }
+        match self.socket.read_frame_timeout(timeout) {
+            Ok(frame) if frame.is_extended() || frame.is_remote_frame() => Ok(None),
+            Ok(frame) => {
+                self.stats.received += 1;
+                Ok(Some(CanFrame::new(frame.raw_id() as u16, frame.data())))
+            }
+            Err(e) if nothing_yet(&e) => Ok(None),
+            Err(source) => Err(LinkError::Io {
+                device: self.iface.clone(),
+                source,
+            }),
+        }
+    }
+
+    fn stats(&self) -> LinkStats {
+        self.stats
     }
 }
 

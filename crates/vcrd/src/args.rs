@@ -27,6 +27,9 @@ pub enum CliCommand {
     Render(RenderArgs),
     /// The simulated robot: the far end of the link, as a separate process.
     RobotSim(RobotSimArgs),
+    /// The onboard controller on the machine's computer: the robot's end of the link, driving
+    /// the valve drives and reading the encoders on the machine's CANopen bus.
+    Onboard(OnboardArgs),
     /// Evaluate the delay-compensating predictor against the simulated robot.
     EvalPredictor(EvalArgs),
     /// Run the daemon: control loop, predictor, safety, operator input and the link.
@@ -212,7 +215,43 @@ fn parse_brick(s: &str) -> Result<[f64; 4], String> {
 
 #[derive(Debug, Args)]
 #[command(group = clap::ArgGroup::new("transport").required(true))]
-pub struct RobotSimArgs {
+#[command(group = clap::ArgGroup::new("bus").required(true))]
+pub struct OnboardArgs {
+    #[command(flatten)]
+    pub link: LinkArgs,
+    /// The machine's CANopen bus through a USB–CAN adapter speaking slcan.
+    #[arg(long, group = "bus", value_name = "PATH")]
+    pub bus_slcan: Option<String>,
+    /// The machine's CANopen bus on a SocketCAN interface (bitrate set with `ip link`).
+    #[arg(long, group = "bus", value_name = "IFACE")]
+    pub bus_can: Option<String>,
+    /// The slcan adapter's serial speed.
+    #[arg(long, default_value_t = 115_200)]
+    pub bus_baud: u32,
+    /// The hardware enable output: a GPIO line as CHIP:LINE (`/dev/gpiochip0:17`), up while
+    /// the drives may move, dropped on an e-stop. Without it there is none (said at start).
+    #[arg(long, value_name = "CHIP:LINE")]
+    pub enable_gpio: Option<String>,
+    /// Telemetry rate, sent whether or not commands arrive.
+    #[arg(long, default_value_t = 100.0)]
+    pub telemetry_hz: f64,
+    /// No valid command for this long: the drives hold (default: the robot description's
+    /// `controller.watchdog_s`).
+    #[arg(long)]
+    pub watchdog_ms: Option<f64>,
+    /// Stop after this many seconds and print a summary (default: run until stopped).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Stop when standard input closes.
+    #[arg(long)]
+    pub exit_on_stdin_close: bool,
+    #[command(flatten)]
+    pub robot: RobotArg,
+}
+
+/// The robot's end of the link: exactly one transport (the command declares the group).
+#[derive(Debug, Args)]
+pub struct LinkArgs {
     /// Serial port (COBS frames).
     #[arg(long, group = "transport", value_name = "PATH")]
     pub serial: Option<String>,
@@ -237,6 +276,17 @@ pub struct RobotSimArgs {
     /// CANopen-style node id of the robot.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=127))]
     pub node: u8,
+}
+
+#[derive(Debug, Args)]
+#[command(group = clap::ArgGroup::new("transport").required(true))]
+pub struct RobotSimArgs {
+    #[command(flatten)]
+    pub link: LinkArgs,
+    /// No link: serve the machine's devices as CANopen nodes on this slcan line (a USB–CAN
+    /// adapter, a pseudo-terminal) with the plant behind them, for `vcrd onboard` to drive.
+    #[arg(long, group = "transport", value_name = "PATH")]
+    pub devices_slcan: Option<String>,
     /// One-way delay added in each direction.
     #[arg(long, default_value_t = 0.0)]
     pub delay_ms: f64,
@@ -405,9 +455,9 @@ pub struct RunArgs {
     pub screenshot: Option<PathBuf>,
 }
 
-impl RobotSimArgs {
+impl LinkArgs {
     /// The transport these arguments name (clap makes exactly one of them present).
-    fn link(&self) -> Option<transport::LinkAddress> {
+    pub fn address(&self) -> Option<transport::LinkAddress> {
         use transport::{LinkAddress, SlcanRole};
         if let Some(path) = &self.serial {
             return Some(LinkAddress::Serial {
@@ -435,30 +485,68 @@ impl RobotSimArgs {
         })
     }
 
-    pub fn options(&self) -> anyhow::Result<robot_sim::process::SimOptions> {
-        let link = self.link().context("no transport given")?;
-        let key = self
-            .key_file
+    /// The link key, read from its file, if one is named.
+    pub fn key(&self) -> anyhow::Result<Option<wire::auth::Key>> {
+        self.key_file
             .as_deref()
             .map(crate::config::read_key_file)
-            .transpose()?;
+            .transpose()
+    }
+}
+
+impl RobotSimArgs {
+    /// The simulated machine these arguments state.
+    fn machine(&self) -> plant::SimulatedMachine {
+        plant::SimulatedMachine {
+            delay_ms: self.delay_ms,
+            jitter_ms: self.jitter_ms,
+            loss: self.loss,
+            duplicate: self.duplicate,
+            reorder: self.reorder,
+            burst_probability: 0.0,
+            burst_ms: 0.0,
+            mismatch: self.mismatch,
+            plant: self.plant,
+            seed: self.seed,
+            // --duration ends this process instead.
+            power_off_after_s: 0.0,
+        }
+    }
+
+    /// The devices' process these arguments state (`--devices-slcan`), on the bus of `robot`.
+    pub fn devices_options(
+        &self,
+        path: &str,
+        robot: &kinematics::Robot,
+    ) -> anyhow::Result<robot_sim::devices_process::DevicesOptions> {
+        let d = robot.description();
+        let bitrate_code = transport::slcan_bitrate_code(d.bus.bitrate)
+            .with_context(|| format!("slcan has no code for bus.bitrate {}", d.bus.bitrate))?;
+        Ok(robot_sim::devices_process::DevicesOptions {
+            bus: transport::BusAddress::Slcan {
+                path: path.to_owned(),
+                baud: self.link.baud,
+                bitrate_code,
+            },
+            machine: self.machine(),
+            site: robot_sim::process::SiteOptions {
+                payload_kg: self.payload_kg,
+                bricks: self.bricks.clone(),
+                brick_mass_kg: self.brick_mass_kg.unwrap_or(d.masses.brick_kg),
+                truth: self.truth.clone().map_or(TruthSink::None, TruthSink::File),
+            },
+            truth_hz: self.telemetry_hz,
+            duration_s: self.duration,
+        })
+    }
+
+    pub fn options(&self) -> anyhow::Result<robot_sim::process::SimOptions> {
+        let link = self.link.address().context("no transport given")?;
+        let key = self.link.key()?;
         Ok(robot_sim::process::SimOptions {
             link,
             key,
-            machine: plant::SimulatedMachine {
-                delay_ms: self.delay_ms,
-                jitter_ms: self.jitter_ms,
-                loss: self.loss,
-                duplicate: self.duplicate,
-                reorder: self.reorder,
-                burst_probability: 0.0,
-                burst_ms: 0.0,
-                mismatch: self.mismatch,
-                plant: self.plant,
-                seed: self.seed,
-                // --duration ends this process instead.
-                power_off_after_s: 0.0,
-            },
+            machine: self.machine(),
             telemetry_hz: self.telemetry_hz,
             watchdog_ms: self.watchdog_ms,
             noise: self.noise,

@@ -9,7 +9,7 @@ use std::process::ExitCode;
 use clap::Parser as _;
 
 use vcrd::args::{Cli, CliCommand};
-use vcrd::commands::{check_config, eval, experiment, replay, robot_sim};
+use vcrd::commands::{check_config, eval, experiment, onboard, replay, robot_sim};
 use vcrd::{daemon, tools};
 
 fn main() -> ExitCode {
@@ -36,6 +36,7 @@ fn main() -> ExitCode {
         CliCommand::Contacts(a) => tools::contacts::run(&a),
         CliCommand::Render(a) => tools::render::run(&a),
         CliCommand::RobotSim(a) => robot_sim::run(&a),
+        CliCommand::Onboard(a) => onboard::run(&a),
         CliCommand::EvalPredictor(a) => eval::run(&a),
         CliCommand::Run(a) => daemon::run(&a),
         CliCommand::Replay(a) => replay::run(&a),

@@ -4,5 +4,31 @@
 pub mod check_config;
 pub mod eval;
 pub mod experiment;
+pub mod onboard;
 pub mod replay;
 pub mod robot_sim;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::Context as _;
+
+/// The flag SIGINT and SIGTERM set, and (with `on_stdin_close`) the end of standard input, so
+/// that a process started by another ends with it however that one ends.
+pub fn stop_flag(on_stdin_close: bool) -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone()).context("installing the signal handlers")?;
+    }
+    if on_stdin_close {
+        let closed = stop.clone();
+        std::thread::Builder::new()
+            .name("stdin-watch".into())
+            .spawn(move || {
+                let _ = std::io::copy(&mut std::io::stdin().lock(), &mut std::io::sink());
+                closed.store(true, Ordering::SeqCst);
+            })
+            .context("starting the stdin watcher")?;
+    }
+    Ok(stop)
+}
