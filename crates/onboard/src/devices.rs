@@ -81,14 +81,14 @@ impl EnableLine for SimEnableLine {
 /// Devices with the enable output beside them: the line is up unless the drives are
 /// DISABLED, and a line that cannot be set is a device fault that holds the machine.
 #[derive(Debug)]
-pub struct WithEnable<'a, D, L> {
+pub struct WithEnable<'a, D, L: ?Sized> {
     pub devices: &'a mut D,
     pub line: &'a mut L,
     /// The last write failed.
     pub line_failed: bool,
 }
 
-impl<'a, D: Devices, L: EnableLine> WithEnable<'a, D, L> {
+impl<'a, D: Devices, L: EnableLine + ?Sized> WithEnable<'a, D, L> {
     pub fn new(devices: &'a mut D, line: &'a mut L) -> Self {
         Self {
             devices,
@@ -98,7 +98,7 @@ impl<'a, D: Devices, L: EnableLine> WithEnable<'a, D, L> {
     }
 }
 
-impl<D: Devices, L: EnableLine> Devices for WithEnable<'_, D, L> {
+impl<D: Devices, L: EnableLine + ?Sized> Devices for WithEnable<'_, D, L> {
     fn sense(&mut self, now_us: u64) -> Sensed {
         let mut sensed = self.devices.sense(now_us);
         if self.line_failed {

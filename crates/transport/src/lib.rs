@@ -17,7 +17,7 @@ use wire::clock::Clock;
 use wire::framing::{Framing, MAX_ENCODED};
 use wire::protocol::Message;
 use wire::slcan;
-pub use wire::{LinkError, LinkStats, Transport};
+pub use wire::{CanBus, LinkError, LinkStats, Transport};
 
 /// How many decoded messages may wait to be taken before the oldest are dropped.
 const PENDING_CAPACITY: usize = 64;
@@ -393,14 +393,6 @@ impl SlcanBus {
             ..self.line.stats
         }
     }
-}
-
-/// A raw CAN bus as a CANopen master or node uses it: frames out, frames in.
-pub trait CanBus: Send {
-    fn send(&mut self, f: &CanFrame) -> Result<(), LinkError>;
-    /// The next frame within `timeout`; `Ok(None)` when none came.
-    fn recv(&mut self, timeout: Duration) -> Result<Option<CanFrame>, LinkError>;
-    fn stats(&self) -> LinkStats;
 }
 
 impl CanBus for SlcanBus {

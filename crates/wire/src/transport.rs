@@ -1,5 +1,6 @@
 //! One end of a link behind one trait, its error and its counters: what every transport, real
-//! or simulated, and the link conditioner implement.
+//! or simulated, and the link conditioner implement; and the raw CAN bus a CANopen master or
+//! node uses, behind one of its own.
 
 use std::time::Duration;
 
@@ -101,4 +102,12 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
     fn sends_without_waiting(&self) -> bool {
         (**self).sends_without_waiting()
     }
+}
+
+/// A raw CAN bus as a CANopen master or node uses it: frames out, frames in.
+pub trait CanBus: Send {
+    fn send(&mut self, f: &crate::can::CanFrame) -> Result<(), LinkError>;
+    /// The next frame within `timeout`; `Ok(None)` when none came.
+    fn recv(&mut self, timeout: Duration) -> Result<Option<crate::can::CanFrame>, LinkError>;
+    fn stats(&self) -> LinkStats;
 }

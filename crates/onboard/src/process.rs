@@ -1,0 +1,204 @@
+//! The onboard controller's loop, as `vcrd onboard` runs it on the machine's computer and the
+//! experiment runs it in a thread: the link to the daemon, the machine's CANopen bus and the
+//! enable output handed in (so this does no IO of its own), the clock injected. Each turn
+//! takes what the bus and the link brought, ticks the controller at the SYNC period, sends its
+//! frames, and telemetry at its rate. Nothing a peer or a node does ends it: errors are
+//! counted, bus events said through `on_event`.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use canopen::boot::{BootError, Timeouts};
+use canopen::pdo::PdoError;
+use kinematics::Robot;
+use serde::Serialize;
+use wire::protocol::Message;
+use wire::{CanBus, Clock, Transport};
+
+use crate::bus_plan::BusPlan;
+use crate::canopen_devices::{BusEvent, CanopenDevices};
+use crate::{Controller, ControllerCounts, Devices as _, EnableLine, WithEnable};
+
+/// How the loop runs.
+#[derive(Clone, Copy, Debug)]
+pub struct OnboardOptions {
+    pub telemetry_hz: f64,
+    pub watchdog_us: u64,
+    /// Stop after this long (default: until `stop`).
+    pub duration_us: Option<u64>,
+    pub timeouts: Timeouts,
+}
+
+/// The loop's ends.
+pub struct OnboardEnds<'e> {
+    pub link: &'e mut dyn Transport,
+    pub bus: &'e mut dyn CanBus,
+    pub enable: &'e mut dyn EnableLine,
+}
+
+impl std::fmt::Debug for OnboardEnds<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OnboardEnds").finish_non_exhaustive()
+    }
+}
+
+/// Why the loop could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum OnboardError {
+    #[error("the machine description's bus: {0}")]
+    Plan(#[from] PdoError),
+    #[error("the bus's boot: {0}")]
+    Boot(#[from] BootError),
+    #[error("a telemetry rate of {0} Hz is outside [1, 1000]")]
+    TelemetryRate(f64),
+}
+
+/// What the onboard controller did.
+#[derive(Debug, Default, Serialize)]
+pub struct OnboardSummary {
+    #[serde(flatten)]
+    pub controller: ControllerCounts,
+    /// From the reset to every node operational, when they all came up.
+    pub boot_ms: Option<f64>,
+    pub bus_frames_sent: u64,
+    pub bus_frames_received: u64,
+    pub bus_errors: u64,
+    pub link_send_errors: u64,
+    pub link_receive_errors: u64,
+    /// Everything the bus said, in order (the last 100).
+    pub events: Vec<String>,
+    pub link: wire::LinkStats,
+    pub bus: wire::LinkStats,
+}
+
+/// Most frames taken from the bus in one turn, so that a babbling node cannot starve the link.
+const FRAMES_PER_TURN: usize = 256;
+
+struct Turn<'e, 'p, 'c, C> {
+    ends: OnboardEnds<'e>,
+    master: CanopenDevices<'p>,
+    clock: &'c C,
+    summary: OnboardSummary,
+}
+
+impl<C: Clock> Turn<'_, '_, '_, C> {
+    /// Everything waiting on the bus, the first within `wait`.
+    fn drain_bus(&mut self, wait: Duration) {
+        let mut wait = wait;
+        for _ in 0..FRAMES_PER_TURN {
+            match self.ends.bus.recv(wait) {
+                Ok(Some(f)) => {
+                    self.summary.bus_frames_received += 1;
+                    self.master.on_frame(&f, self.clock.now_us());
+                }
+                Ok(None) => return,
+                Err(_) => {
+                    // An unplugged adapter: counted; the nodes' silence holds the machine.
+                    self.summary.bus_errors += 1;
+                    std::thread::sleep(Duration::from_millis(10));
+                    return;
+                }
+            }
+            wait = Duration::ZERO;
+        }
+    }
+
+    fn flush_bus(&mut self) {
+        for f in self.master.take_frames() {
+            match self.ends.bus.send(&f) {
+                Ok(()) => self.summary.bus_frames_sent += 1,
+                Err(_) => self.summary.bus_errors += 1,
+            }
+        }
+    }
+
+    fn take_events(&mut self, on_event: &mut impl FnMut(&BusEvent)) {
+        for e in self.master.take_events() {
+            if let BusEvent::Operational { boot_us } = e {
+                self.summary.boot_ms = Some(boot_us as f64 / 1000.0);
+            }
+            on_event(&e);
+            let events = &mut self.summary.events;
+            if events.len() == 100 {
+                events.remove(0);
+            }
+            events.push(e.to_string());
+        }
+    }
+}
+
+/// The controller for `robot`, holding until the first valid command (its setpoint the home
+/// pose's, with the nominal model's servo gains).
+pub fn controller_for(robot: &Robot, watchdog_us: u64) -> Controller {
+    let mut start = plant::State::default();
+    if let Ok(home) = robot.actuators(&robot.home()) {
+        start.swing_rad = home.swing_rad;
+        for (axis, s) in start.axes.iter_mut().zip(home.strokes_m) {
+            axis.stroke_m = s;
+        }
+    }
+    Controller::new(robot, plant::Params::nominal(robot), watchdog_us, &start)
+}
+
+/// Runs until the duration ends or `stop` is set.
+pub fn run<C: Clock>(
+    robot: &Robot,
+    o: &OnboardOptions,
+    ends: OnboardEnds<'_>,
+    clock: &C,
+    stop: &AtomicBool,
+    mut on_event: impl FnMut(&BusEvent),
+) -> Result<OnboardSummary, OnboardError> {
+    if !(o.telemetry_hz.is_finite() && (1.0..=1000.0).contains(&o.telemetry_hz)) {
+        return Err(OnboardError::TelemetryRate(o.telemetry_hz));
+    }
+    let d = robot.description();
+    let plan = BusPlan::new(&d.bus)?;
+    let mut ctl = controller_for(robot, o.watchdog_us);
+    let t0 = clock.now_us();
+    let swing_max = plant::Params::nominal(robot).swing.max_speed_rad_s;
+    let mut turn = Turn {
+        master: CanopenDevices::start(&plan, o.timeouts, swing_max, t0)?,
+        ends,
+        clock,
+        summary: OnboardSummary::default(),
+    };
+    let sync_us = u64::from(d.bus.sync_period_ms) * 1000;
+    let telemetry_us = (1.0e6 / o.telemetry_hz) as u64;
+    let end_us = o.duration_us.map(|d| t0 + d);
+    let (mut next_sync, mut next_telemetry) = (t0, t0);
+    while !stop.load(Ordering::SeqCst) && end_us.is_none_or(|e| clock.now_us() < e) {
+        let due = next_sync.min(next_telemetry);
+        turn.drain_bus(Duration::from_micros(
+            due.saturating_sub(clock.now_us()).clamp(100, 1000),
+        ));
+        match turn.ends.link.recv(Duration::ZERO) {
+            Ok(Some(m)) => ctl.on_message(m, clock.now_us()),
+            Ok(None) => {}
+            Err(_) => turn.summary.link_receive_errors += 1,
+        }
+        let now = clock.now_us();
+        turn.master.poll(now);
+        if now >= next_sync {
+            next_sync = (next_sync + sync_us).max(now + sync_us / 2);
+            let mut devices = WithEnable::new(&mut turn.master, &mut *turn.ends.enable);
+            ctl.run(&mut devices, now);
+        }
+        turn.flush_bus();
+        if now >= next_telemetry {
+            next_telemetry = (next_telemetry + telemetry_us).max(now + telemetry_us / 2);
+            let sensed = turn.master.sense(now);
+            let tel = ctl.telemetry(now, &sensed);
+            if turn.ends.link.send(&Message::Telemetry(tel)).is_err() {
+                turn.summary.link_send_errors += 1;
+            }
+            turn.flush_bus();
+        }
+        turn.take_events(&mut on_event);
+    }
+    let mut summary = turn.summary;
+    summary.controller = ctl.counts;
+    summary.link = turn.ends.link.stats();
+    summary.bus = turn.ends.bus.stats();
+    Ok(summary)
+}
