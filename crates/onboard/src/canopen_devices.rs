@@ -4,8 +4,8 @@
 //! and what the drives and encoders send back in their TPDOs as what the sensors read. Every
 //! node's heartbeat is watched, the master sends its own, and an EMCY is said in words.
 //!
-//! Anything wrong on the bus — a node that failed its boot, fell silent, sent a PDO of the
-//! wrong length or stopped sending them, a drive in a fault state — sets the `NODE` fault,
+//! Anything wrong on the bus — a node that failed its boot, fell silent, has not yet sent its
+//! first PDO or stopped sending them, a drive in a fault state — sets the `NODE` fault,
 //! and the controller holds the machine. Frames go out through a queue the process drains
 //! onto its bus, so this decides without doing IO.
 
@@ -104,6 +104,8 @@ pub struct CanopenDevices<'a> {
     /// The swing valve's full spool is this rate.
     swing_max_rad_s: f64,
     next_heartbeat_us: u64,
+    /// When every node became operational: a node's values are awaited from then.
+    running_since_us: u64,
     outbox: VecDeque<CanFrame>,
     events: VecDeque<BusEvent>,
 }
@@ -129,6 +131,7 @@ impl<'a> CanopenDevices<'a> {
             sensed: Sensed::default(),
             swing_max_rad_s,
             next_heartbeat_us: now,
+            running_since_us: now,
             outbox: VecDeque::new(),
             events: VecDeque::new(),
         };
@@ -253,9 +256,9 @@ impl<'a> CanopenDevices<'a> {
             for (k, n) in self.plan.nodes.iter().enumerate() {
                 self.monitor.watch(n.node, self.plan.bus.heartbeat_ms, now);
                 self.seen[k].operational = true;
-                self.seen[k].tpdo_us = Some(now);
             }
             self.phase = BusPhase::Running;
+            self.running_since_us = now;
             let boot_us = now.saturating_sub(self.started_us);
             self.events.push_back(BusEvent::Operational { boot_us });
         } else {
@@ -304,9 +307,8 @@ impl<'a> CanopenDevices<'a> {
         }
         let stale_us = STALE_PERIODS * u64::from(self.plan.bus.sync_period_ms) * 1000;
         for (k, n) in self.plan.nodes.iter().enumerate() {
-            let since_us = self.seen[k]
-                .tpdo_us
-                .map_or(u64::MAX, |t| now.saturating_sub(t));
+            let last_us = self.seen[k].tpdo_us.unwrap_or(self.running_since_us);
+            let since_us = now.saturating_sub(last_us);
             if since_us > stale_us && !self.seen[k].stale {
                 self.seen[k].stale = true;
                 let (node, role) = (n.node, n.role.name());
@@ -323,7 +325,13 @@ impl<'a> CanopenDevices<'a> {
     fn node_fault(&self) -> bool {
         !self.running()
             || self.seen.iter().any(|s| {
-                s.silent || s.stale || !s.operational || s.drive.is_some_and(DriveState::is_fault)
+                // Until its first values have come, what the master holds for a sensor is
+                // nothing it measured.
+                s.silent
+                    || s.stale
+                    || s.tpdo_us.is_none()
+                    || !s.operational
+                    || s.drive.is_some_and(DriveState::is_fault)
             })
     }
 

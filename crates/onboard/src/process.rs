@@ -63,6 +63,8 @@ pub struct OnboardSummary {
     pub bus_frames_sent: u64,
     pub bus_frames_received: u64,
     pub bus_errors: u64,
+    /// The last of them, in words.
+    pub last_bus_error: Option<String>,
     pub link_send_errors: u64,
     pub link_receive_errors: u64,
     /// Everything the bus said, in order (the last 100).
@@ -92,9 +94,10 @@ impl<C: Clock> Turn<'_, '_, '_, C> {
                     self.master.on_frame(&f, self.clock.now_us());
                 }
                 Ok(None) => return,
-                Err(_) => {
+                Err(e) => {
                     // An unplugged adapter: counted; the nodes' silence holds the machine.
                     self.summary.bus_errors += 1;
+                    self.summary.last_bus_error = Some(e.to_string());
                     std::thread::sleep(Duration::from_millis(10));
                     return;
                 }
@@ -107,7 +110,10 @@ impl<C: Clock> Turn<'_, '_, '_, C> {
         for f in self.master.take_frames() {
             match self.ends.bus.send(&f) {
                 Ok(()) => self.summary.bus_frames_sent += 1,
-                Err(_) => self.summary.bus_errors += 1,
+                Err(e) => {
+                    self.summary.bus_errors += 1;
+                    self.summary.last_bus_error = Some(e.to_string());
+                }
             }
         }
     }

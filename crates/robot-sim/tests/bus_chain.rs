@@ -226,3 +226,33 @@ fn an_encoder_where_a_valve_drive_belongs_is_refused_at_boot() {
         "{said:?}"
     );
 }
+
+#[test]
+fn no_valve_opens_on_values_the_sensors_have_not_yet_sent() {
+    let plan = plan();
+    let mut chain = BusChain::new(sim(), &plan).unwrap();
+    // The operator holds the machine where it is, enabled, from before the bus is up.
+    let hold = command(&chain, 1, 0.0);
+    let mut widest: f64 = 0.0;
+    let mut seq = 1;
+    let mut running_at = None;
+    while running_at.is_none_or(|t| chain.now_us < t + 200_000) {
+        seq += 1;
+        chain.on_message(Message::Command(Command { seq, ..hold }));
+        for _ in 0..10 {
+            chain.step();
+            let open = chain.machine.nodes[..5].iter().map(|n| n.spool().abs());
+            widest = open.fold(widest, f64::max);
+        }
+        if running_at.is_none() && chain.master.running() {
+            running_at = Some(chain.now_us);
+        }
+        assert!(chain.now_us < 5_000_000, "{:?}", chain.events);
+    }
+    assert!(drives(&chain).iter().all(|d| *d == DriveState::Active));
+    assert!(
+        widest < 0.05,
+        "a valve opened {:.0} % on a hold",
+        widest * 100.0
+    );
+}

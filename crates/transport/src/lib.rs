@@ -68,9 +68,14 @@ fn read_some(
             "device closed (unplugged?)",
         ))),
         Ok(n) => Ok(n),
+        // A signal (the SIGINT that stops the process) interrupts a read; nothing came.
         Err(e)
-            if e.kind() == std::io::ErrorKind::TimedOut
-                || e.kind() == std::io::ErrorKind::WouldBlock =>
+            if matches!(
+                e.kind(),
+                std::io::ErrorKind::TimedOut
+                    | std::io::ErrorKind::WouldBlock
+                    | std::io::ErrorKind::Interrupted
+            ) =>
         {
             Ok(0)
         }

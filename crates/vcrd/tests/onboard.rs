@@ -1,8 +1,10 @@
 //! The whole machine side as processes: `vcrd onboard` (the onboard controller and its CANopen
-//! master) and `vcrd robot-sim --devices-slcan` (the valve drives and encoders as nodes, the
-//! plant behind them), their slcan lines joined by a cable of two pseudo-terminals, and the
-//! test as the daemon over UDP: the boot, the servo through the bus, and link loss holding the
-//! drives.
+//! master) and its devices on the other end of a cable of two pseudo-terminals, the test as
+//! the daemon over UDP. The devices are `vcrd robot-sim --devices-slcan` (the valve drives and
+//! encoders as nodes, the plant behind them): the boot, the servo through the bus, link loss
+//! holding the drives. Or they are python `canopen` nodes from the committed EDS files, an
+//! independent implementation: booted, configured, made ACTIVE, and their setpoints following
+//! the servo as the Python side receives them.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -14,6 +16,9 @@ use serialport::SerialPort as _;
 use std::time::{Duration, Instant};
 
 use kinematics::Robot;
+use std::io::BufRead as _;
+use std::process::Stdio;
+
 use support::{Daemon, HANG_GUARD};
 use transport::UdpTransport;
 use wire::Transport as _;
@@ -174,4 +179,167 @@ fn the_onboard_controller_boots_the_simulated_devices_drives_them_and_holds_them
         "{devices}"
     );
     let _ = std::fs::remove_file(&truth);
+}
+
+/// A command holding the home pose, the boom `boom_m` from its home stroke.
+fn home_command(robot: &Robot, boom_m: f32) -> Command {
+    let home = robot.actuators(&robot.home()).unwrap();
+    let mut c = Command {
+        flags: command_flags::ENABLE,
+        swing_target_rad: home.swing_rad as f32,
+        ..Command::default()
+    };
+    for (t, s) in c.cylinders.iter_mut().zip(home.strokes_m) {
+        t.stroke_m = s as f32;
+    }
+    c.cylinders[0].stroke_m += boom_m;
+    c
+}
+
+/// The Python machine: its stdin and its JSON events.
+struct PythonMachine {
+    child: std::process::Child,
+    stdin: std::process::ChildStdin,
+    events: std::sync::mpsc::Receiver<serde_json::Value>,
+}
+
+impl PythonMachine {
+    fn start(python: &str, tty: &str, robot: &Robot) -> Self {
+        let dir = env!("CARGO_MANIFEST_DIR");
+        let d = robot.description();
+        let b = d.bus;
+        let home = robot.actuators(&robot.home()).unwrap();
+        let params = plant::Params::nominal(robot);
+        let bus = serde_json::json!({
+            "valves": [b.valve_nodes[0], b.valve_nodes[1], b.valve_nodes[2], b.valve_nodes[3], b.swing_valve_node],
+            "linear": b.stroke_encoder_nodes,
+            "rotary": b.swing_encoder_node,
+            "strokes_m": home.strokes_m,
+            "swing_rad": home.swing_rad,
+            "full_speed_m_s": params.axes.map(|a| a.max_speed_m_s),
+            "swing_full_rad_s": params.swing.max_speed_rad_s,
+            "stroke_step_m": b.stroke_step_m,
+            "stroke_speed_step_m_s": b.stroke_speed_step_m_s,
+            "swing_counts_per_rev": b.swing_counts_per_rev,
+            "swing_speed_step_rad_s": b.swing_speed_step_rad_s,
+        });
+        let mut child = std::process::Command::new(python)
+            .arg(format!("{dir}/tests/support/canopen_machine.py"))
+            .arg(tty)
+            .arg(format!("{dir}/../../assets/eds"))
+            .arg(bus.to_string())
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stdin = child.stdin.take().unwrap();
+        let stdout = child.stdout.take().unwrap();
+        let (tx, events) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stdout)
+                .lines()
+                .map_while(Result::ok)
+            {
+                if let Ok(v) = serde_json::from_str(&line) {
+                    let _ = tx.send(v);
+                }
+            }
+        });
+        Self {
+            child,
+            stdin,
+            events,
+        }
+    }
+
+    fn expect(&self, event: &str) -> serde_json::Value {
+        let deadline = Instant::now() + HANG_GUARD;
+        while Instant::now() < deadline {
+            if let Ok(v) = self.events.recv_timeout(Duration::from_millis(100))
+                && v["event"] == event
+            {
+                return v;
+            }
+        }
+        panic!("the Python machine never said {event}");
+    }
+
+    fn report(&mut self) -> serde_json::Value {
+        writeln!(self.stdin, "report").unwrap();
+        self.expect("report")
+    }
+}
+
+impl Drop for PythonMachine {
+    fn drop(&mut self) {
+        let _ = writeln!(self.stdin, "quit");
+        let _ = self.child.wait();
+    }
+}
+
+#[test]
+fn the_onboard_controller_boots_python_canopen_nodes_and_their_setpoints_follow_the_servo() {
+    let Some(python) = support::python_with("canopen, can, serial", "canopen python-can pyserial")
+    else {
+        return;
+    };
+    let _one = support::one_at_a_time();
+    let robot = Robot::builtin().unwrap();
+    let (machine_tty, onboard_tty, _ends) = cable();
+    let mut machine = PythonMachine::start(&python, &machine_tty, &robot);
+    machine.expect("ready");
+    let mut link = UdpTransport::bind("127.0.0.1:0", None, None).unwrap();
+    let us = link.local_addr().unwrap().to_string();
+    let onboard = Daemon::start(&[
+        "onboard",
+        "--udp",
+        "127.0.0.1:0",
+        "--udp-peer",
+        &us,
+        "--bus-slcan",
+        &onboard_tty,
+    ]);
+    let boot_ms = onboard.wait_for("every node operational", |l| {
+        l.contains("every node operational").then(|| l.to_owned())
+    });
+    eprintln!("python canopen nodes: {boot_ms}");
+    let valve = robot.description().bus.valve_nodes[0].to_string();
+    let mut c = home_command(&robot, -0.03);
+    let target = f64::from(c.cylinders[0].stroke_m);
+    // The first commands: every drive ACTIVE, the boom's setpoint opening it inwards.
+    let deadline = Instant::now() + HANG_GUARD;
+    let first = loop {
+        c.seq += 1;
+        link.send(&Message::Command(c)).unwrap();
+        let _ = next_telemetry(&mut link);
+        let r = machine.report();
+        let states = r["states"].as_object().unwrap();
+        if states.values().all(|s| s == "ACTIVE") && r["setpoints"][&valve].as_i64() != Some(0) {
+            break r;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the drives never became ACTIVE: {r}"
+        );
+    };
+    let opening = first["setpoints"][&valve].as_i64().unwrap();
+    assert!(opening < 0, "the boom's valve opens the wrong way: {first}");
+    // The servo closes on the target: the setpoint the drive receives shrinks as the stroke
+    // the encoder reports nears it.
+    let deadline = Instant::now() + HANG_GUARD;
+    let settled = loop {
+        c.seq += 1;
+        link.send(&Message::Command(c)).unwrap();
+        let _ = next_telemetry(&mut link);
+        let r = machine.report();
+        if (r["strokes_m"][0].as_f64().unwrap() - target).abs() < 0.001 {
+            break r;
+        }
+        assert!(Instant::now() < deadline, "the boom never got there: {r}");
+    };
+    let closing = settled["setpoints"][&valve].as_i64().unwrap();
+    assert!(closing.abs() < opening.abs() / 4, "{first} then {settled}");
+    eprintln!("boom valve setpoint {opening} at the start, {closing} at 1 mm from the target");
+    let summary = onboard.interrupt();
+    assert_eq!(summary["bus_errors"], 0, "{summary}");
 }

@@ -1,0 +1,167 @@
+"""The machine's bus as an independent implementation: its five valve drives and five encoders
+as python `canopen` nodes (LocalNode, from the committed EDS files) on python-can's slcan
+interface, for `vcrd onboard` to boot and drive. python canopen does NMT, the SDO server, the
+heartbeat producer and the PDOs, configured from what the master wrote (`rpdo.read()` and
+`tpdo.read()` on start); this script is the devices' application: a CiA 408 state machine of
+its own on each drive, and a plant as plain as can be (each stroke moves at its spool times
+its full speed) behind the encoders.
+
+argv: channel, EDS folder, the bus as JSON. Prints one JSON line per event (ready, a drive's
+state change) and, on the stdin command `report`, the drives' setpoints and the strokes."""
+
+import json
+import sys
+import threading
+import time
+
+import canopen
+from canopen_bus import connect
+
+FULL = 16384
+STATES = {0b1001: "DISABLED", 0b1011: "HOLD", 0b1111: "ACTIVE"}
+
+
+def say(**event):
+    print(json.dumps(event), flush=True)
+
+
+def drive_state(word):
+    """CiA 408's demanded state from the control word's D, H, M bits (no faults here)."""
+    if word & 0b001 == 0:
+        return 0b1000, "INIT"
+    if word & 0b010 == 0:
+        return 0b1001, "DISABLED"
+    if word & 0b100 == 0:
+        return 0b1011, "HOLD"
+    return 0b1111, "ACTIVE"
+
+
+def mapped(pdo_map, index, sub):
+    for var in pdo_map.map:
+        if var.index == index and var.subindex == sub:
+            return var
+    raise KeyError(f"{index:#06x}:{sub} is not mapped in {pdo_map.name}")
+
+
+class Machine:
+    def __init__(self, network, eds, bus):
+        self.lock = threading.Lock()
+        self.bus = bus
+        self.nodes = {}
+        self.started = set()
+        self.strokes = list(bus["strokes_m"])
+        self.swing = bus["swing_rad"]
+        self.spools = {n: 0.0 for n in bus["valves"]}
+        self.setpoints = {n: 0 for n in bus["valves"]}
+        self.states = {n: "DISABLED" for n in bus["valves"]}
+        self.last_sync = None
+        kinds = [(n, "vcr_valve_drive.eds") for n in bus["valves"]]
+        kinds += [(n, "vcr_linear_encoder.eds") for n in bus["linear"]]
+        kinds += [(bus["rotary"], "vcr_rotary_encoder.eds")]
+        for node_id, file in kinds:
+            node = canopen.LocalNode(node_id, f"{eds}/{file}")
+            network.add_node(node)
+            self.nodes[node_id] = node
+        network.subscribe(0, self.on_nmt)
+        network.subscribe(0x80, self.on_sync)
+
+    def on_nmt(self, can_id, data, timestamp):
+        command, addressed = data[0], data[1]
+        for node_id, node in self.nodes.items():
+            if addressed not in (0, node_id):
+                continue
+            if command in (0x81, 0x82):
+                # python canopen leaves the reset's boot-up to its application.
+                node.nmt.send_command(0x82)
+                node.nmt.send_command(0x80)
+                self.started.discard(node_id)
+            elif command == 0x01 and node_id not in self.started:
+                # Operational: the PDOs as the master configured them.
+                if node_id in self.spools:
+                    node.rpdo.read()
+                node.tpdo.read()
+                self.started.add(node_id)
+            if node.nmt._heartbeat_time_ms:
+                node.nmt.start_heartbeat(node.nmt._heartbeat_time_ms)
+
+    def on_sync(self, can_id, data, timestamp):
+        if len(data) != 0:
+            return
+        with self.lock:
+            dt = 0.0 if self.last_sync is None else timestamp - self.last_sync
+            self.last_sync = timestamp
+            self.move(dt)
+            for node_id in sorted(self.started):
+                node = self.nodes[node_id]
+                if node_id in self.spools:
+                    self.drive(node_id, node)
+                self.sense(node_id, node)
+                node.tpdo[1].transmit()
+
+    def drive(self, node_id, node):
+        rpdo = node.rpdo[1]
+        word = mapped(rpdo, 0x6040, 0).raw if rpdo.is_received else 0
+        setpoint = mapped(rpdo, 0x6300, 1).raw if rpdo.is_received else 0
+        status, name = drive_state(word)
+        if name != self.states[node_id]:
+            self.states[node_id] = name
+            say(event="drive", node=node_id, state=name)
+        self.setpoints[node_id] = setpoint
+        self.spools[node_id] = setpoint / FULL if name == "ACTIVE" else 0.0
+        tpdo = node.tpdo[1]
+        mapped(tpdo, 0x6041, 0).raw = status
+        mapped(tpdo, 0x6301, 1).raw = round(self.spools[node_id] * FULL)
+
+    def move(self, dt):
+        b = self.bus
+        for k, n in enumerate(b["valves"][:4]):
+            self.strokes[k] += self.spools[n] * b["full_speed_m_s"][k] * dt
+        self.swing += self.spools[b["valves"][4]] * b["swing_full_rad_s"] * dt
+
+    def sense(self, node_id, node):
+        b = self.bus
+        tpdo = node.tpdo[1]
+        if node_id in b["linear"]:
+            k = b["linear"].index(node_id)
+            speed = self.spools[b["valves"][k]] * b["full_speed_m_s"][k]
+            mapped(tpdo, 0x6020, 1).raw = round(self.strokes[k] / b["stroke_step_m"])
+            mapped(tpdo, 0x6030, 1).raw = round(speed / b["stroke_speed_step_m_s"])
+        elif node_id == b["rotary"]:
+            counts = round(self.swing / (2 * 3.141592653589793) * b["swing_counts_per_rev"])
+            rate = self.spools[b["valves"][4]] * b["swing_full_rad_s"]
+            mapped(tpdo, 0x6004, 0).raw = counts & 0xFFFFFFFF
+            mapped(tpdo, 0x6030, 1).raw = round(rate / b["swing_speed_step_rad_s"])
+
+    def report(self):
+        with self.lock:
+            say(
+                event="report",
+                setpoints={str(n): v for n, v in self.setpoints.items()},
+                states={str(n): v for n, v in self.states.items()},
+                strokes_m=self.strokes,
+            )
+
+
+def main():
+    channel, eds, bus = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
+    network = connect(channel)
+    machine = Machine(network, eds, bus)
+    for node in machine.nodes.values():
+        # Powered on: boot-up, pre-operational.
+        node.nmt.state = "PRE-OPERATIONAL"
+        network.send_message(0x700 + node.id, [0x00])
+    say(event="ready")
+    for line in sys.stdin:
+        words = line.split()
+        if words and words[0] == "report":
+            machine.report()
+        elif words and words[0] == "quit":
+            break
+    for node in machine.nodes.values():
+        node.nmt.stop_heartbeat()
+    network.disconnect()
+    time.sleep(0.05)
+
+
+if __name__ == "__main__":
+    main()
