@@ -18,7 +18,10 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
     ("wire", &["canopen"]),
     ("plant", &["kinematics", "wire"]),
     ("onboard", &["kinematics", "wire", "plant", "canopen"]),
-    ("control", &["kinematics", "collision", "wire", "plant"]),
+    (
+        "control",
+        &["kinematics", "collision", "canopen", "wire", "plant"],
+    ),
     ("assets", &["kinematics", "collision"]),
     ("transport", &["wire"]),
     (

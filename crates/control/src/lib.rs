@@ -4,6 +4,7 @@
 
 pub mod feedback;
 pub mod identify;
+pub mod machine_faults;
 pub mod operator;
 pub mod pattern;
 pub mod predictor;

@@ -102,6 +102,17 @@ impl Default for BusDescription {
 }
 
 impl BusDescription {
+    /// What node `node` is, in words ("boom valve", "swing encoder"), if the bus has it.
+    pub fn describe(&self, node: u8) -> Option<String> {
+        const PARTS: [&str; 5] = ["boom", "arm", "wrist", "gripper", "swing"];
+        let k = self.nodes().iter().position(|n| *n == node)?;
+        Some(if k < 5 {
+            format!("{} valve", PARTS[k])
+        } else {
+            format!("{} encoder", PARTS[k - 5])
+        })
+    }
+
     /// Every node on the bus: the valve drives, then the encoders.
     pub fn nodes(&self) -> [u8; 10] {
         let (v, e) = (self.valve_nodes, self.stroke_encoder_nodes);

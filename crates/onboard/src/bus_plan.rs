@@ -32,17 +32,6 @@ impl Role {
             Self::StrokeEncoder(_) | Self::SwingEncoder => cia406::object::PROFILE,
         }
     }
-
-    /// Its name in messages: "boom valve", "swing encoder".
-    pub fn name(self) -> String {
-        const CYLINDERS: [&str; 4] = ["boom", "arm", "wrist", "gripper"];
-        match self {
-            Self::CylinderValve(k) => format!("{} valve", CYLINDERS[k]),
-            Self::SwingValve => "swing valve".into(),
-            Self::StrokeEncoder(k) => format!("{} encoder", CYLINDERS[k]),
-            Self::SwingEncoder => "swing encoder".into(),
-        }
-    }
 }
 
 /// One node as the master configures it.

@@ -74,6 +74,25 @@ pub enum BusEvent {
     Emergency { role: String, emcy: Emergency },
 }
 
+/// One standing fault of one node.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct NodeFault {
+    pub node: u8,
+    /// One of `wire::protocol::machine_fault`.
+    pub what: u8,
+    pub code: u16,
+}
+
+impl BusEvent {
+    /// The emergency this event relays, as the link carries it: node, error code, register.
+    pub fn emergency(&self) -> Option<(u8, u16, u8)> {
+        match self {
+            Self::Emergency { emcy, .. } => Some((emcy.node, emcy.error_code, emcy.register)),
+            _ => None,
+        }
+    }
+}
+
 #[derive(Debug)]
 enum BusPhase<'a> {
     Booting(Box<Boot<'a, MAX_NODES>>),
@@ -182,8 +201,9 @@ impl<'a> CanopenDevices<'a> {
 
     fn role_name(&self, node: u8) -> String {
         self.plan
-            .find(node)
-            .map_or_else(|| "not on the plan".into(), |n| n.role.name())
+            .bus
+            .describe(node)
+            .unwrap_or_else(|| "not on the plan".into())
     }
 
     fn on_heartbeat(&mut self, node: u8, state: NodeState) {
@@ -192,7 +212,7 @@ impl<'a> CanopenDevices<'a> {
         seen.silent = false;
         let operational = state == NodeState::Operational;
         if seen.operational && !operational {
-            let role = self.plan.nodes[k].role.name();
+            let role = self.role_name(node);
             self.events
                 .push_back(BusEvent::NotOperational { node, role, state });
         }
@@ -207,7 +227,7 @@ impl<'a> CanopenDevices<'a> {
         let planned: &PlannedNode = &self.plan.nodes[k];
         let mut v = [0u32; MAX_ENTRIES];
         if let Err(error) = planned.tpdo.unpack(f, &mut v) {
-            let (node, role) = (planned.node, planned.role.name());
+            let (node, role) = (planned.node, self.role_name(planned.node));
             self.events
                 .push_back(BusEvent::BadPdo { node, role, error });
             return;
@@ -224,7 +244,7 @@ impl<'a> CanopenDevices<'a> {
                     st.axes[c].spool = spool;
                 }
                 if self.seen[k].drive != Some(state) && state.is_fault() {
-                    let (node, role) = (planned.node, planned.role.name());
+                    let (node, role) = (planned.node, self.role_name(planned.node));
                     self.events
                         .push_back(BusEvent::DriveState { node, role, state });
                 }
@@ -297,7 +317,7 @@ impl<'a> CanopenDevices<'a> {
             };
             if !self.seen[k].silent {
                 self.seen[k].silent = true;
-                let role = self.plan.nodes[k].role.name();
+                let role = self.role_name(node);
                 self.events.push_back(BusEvent::Silent {
                     node,
                     role,
@@ -311,7 +331,7 @@ impl<'a> CanopenDevices<'a> {
             let since_us = now.saturating_sub(last_us);
             if since_us > stale_us && !self.seen[k].stale {
                 self.seen[k].stale = true;
-                let (node, role) = (n.node, n.role.name());
+                let (node, role) = (n.node, self.role_name(n.node));
                 self.events.push_back(BusEvent::Stale {
                     node,
                     role,
@@ -319,6 +339,43 @@ impl<'a> CanopenDevices<'a> {
                 });
             }
         }
+    }
+
+    /// The faults that stand now, one per node and kind, as the link names them: silent,
+    /// values stopped, not operational, a drive in a fault state (its status bits), a failed
+    /// boot (every planned node, when the boot failed).
+    pub fn standing(&self) -> Vec<NodeFault> {
+        use wire::protocol::machine_fault as what;
+        let mut out = Vec::new();
+        for (n, s) in self.plan.nodes.iter().zip(&self.seen) {
+            let mut push = |what, code| {
+                out.push(NodeFault {
+                    node: n.node,
+                    what,
+                    code,
+                })
+            };
+            if matches!(self.phase, BusPhase::Failed) {
+                push(what::BOOT, 0);
+                continue;
+            }
+            if !self.running() {
+                continue;
+            }
+            if s.silent {
+                push(what::SILENT, 0);
+            }
+            if s.stale {
+                push(what::STALE, 0);
+            }
+            if !s.operational {
+                push(what::NOT_OPERATIONAL, 0);
+            }
+            if let Some(d) = s.drive.filter(|d| d.is_fault()) {
+                push(what::DRIVE_FAULT, d.status());
+            }
+        }
+        out
     }
 
     /// Whether anything on the bus keeps the machine from moving.

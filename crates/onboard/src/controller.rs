@@ -106,7 +106,7 @@ impl Controller {
         match m {
             Message::Command(c) => self.on_command(c, now),
             Message::EStop(_) => self.latch_estop(),
-            Message::Heartbeat(_) | Message::Telemetry(_) => {}
+            Message::Heartbeat(_) | Message::Telemetry(_) | Message::MachineFault(_) => {}
         }
     }
 

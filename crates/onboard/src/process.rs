@@ -12,11 +12,11 @@ use canopen::boot::{BootError, Timeouts};
 use canopen::pdo::PdoError;
 use kinematics::Robot;
 use serde::Serialize;
-use wire::protocol::Message;
+use wire::protocol::{MachineFault, Message, machine_fault};
 use wire::{CanBus, Clock, Transport};
 
 use crate::bus_plan::BusPlan;
-use crate::canopen_devices::{BusEvent, CanopenDevices};
+use crate::canopen_devices::{BusEvent, CanopenDevices, NodeFault};
 use crate::{Controller, ControllerCounts, Devices as _, EnableLine, WithEnable};
 
 /// How the loop runs.
@@ -73,6 +73,66 @@ pub struct OnboardSummary {
     pub bus: wire::LinkStats,
 }
 
+/// What the link hears of the bus's faults: each standing one when it starts and every second
+/// while it stands (a lost datagram is made good), its clearing once, and each emergency as it
+/// comes.
+#[derive(Debug, Default)]
+pub struct FaultReports {
+    standing: Vec<NodeFault>,
+    next_repeat_us: u64,
+    seq: u32,
+}
+
+/// A standing fault is said again this often.
+pub const FAULT_REPEAT_US: u64 = 1_000_000;
+
+impl FaultReports {
+    fn message(&mut self, now: u64, f: &NodeFault, register: u8, active: bool) -> MachineFault {
+        self.seq = self.seq.wrapping_add(1);
+        MachineFault {
+            seq: self.seq,
+            time_us: now,
+            node: f.node,
+            what: f.what,
+            code: f.code,
+            register,
+            active,
+        }
+    }
+
+    /// The messages for the faults standing at `now`.
+    pub fn update(&mut self, now: u64, current: Vec<NodeFault>, out: &mut Vec<MachineFault>) {
+        let gone: Vec<NodeFault> = self
+            .standing
+            .iter()
+            .filter(|f| !current.contains(f))
+            .copied()
+            .collect();
+        for f in &gone {
+            let m = self.message(now, f, 0, false);
+            out.push(m);
+        }
+        if current != self.standing || (now >= self.next_repeat_us && !current.is_empty()) {
+            for f in &current {
+                let m = self.message(now, f, 0, true);
+                out.push(m);
+            }
+            self.next_repeat_us = now + FAULT_REPEAT_US;
+        }
+        self.standing = current;
+    }
+
+    /// The message relaying an emergency.
+    pub fn emergency(&mut self, now: u64, (node, code, register): (u8, u16, u8)) -> MachineFault {
+        let f = NodeFault {
+            node,
+            what: machine_fault::EMERGENCY,
+            code,
+        };
+        self.message(now, &f, register, true)
+    }
+}
+
 /// Most frames taken from the bus in one turn, so that a babbling node cannot starve the link.
 const FRAMES_PER_TURN: usize = 256;
 
@@ -81,6 +141,7 @@ struct Turn<'e, 'p, 'c, C> {
     master: CanopenDevices<'p>,
     clock: &'c C,
     summary: OnboardSummary,
+    faults: FaultReports,
 }
 
 impl<C: Clock> Turn<'_, '_, '_, C> {
@@ -118,8 +179,15 @@ impl<C: Clock> Turn<'_, '_, '_, C> {
         }
     }
 
+    /// The bus's events said (and emergencies relayed), and its standing faults reported.
     fn take_events(&mut self, on_event: &mut impl FnMut(&BusEvent)) {
-        for e in self.master.take_events() {
+        let now = self.clock.now_us();
+        let mut out = Vec::new();
+        let events: Vec<BusEvent> = self.master.take_events().collect();
+        for e in events {
+            if let Some(emergency) = e.emergency() {
+                out.push(self.faults.emergency(now, emergency));
+            }
             if let BusEvent::Operational { boot_us } = e {
                 self.summary.boot_ms = Some(boot_us as f64 / 1000.0);
             }
@@ -129,6 +197,12 @@ impl<C: Clock> Turn<'_, '_, '_, C> {
                 events.remove(0);
             }
             events.push(e.to_string());
+        }
+        self.faults.update(now, self.master.standing(), &mut out);
+        for m in out {
+            if self.ends.link.send(&Message::MachineFault(m)).is_err() {
+                self.summary.link_send_errors += 1;
+            }
         }
     }
 }
@@ -168,6 +242,7 @@ pub fn run<C: Clock>(
         ends,
         clock,
         summary: OnboardSummary::default(),
+        faults: FaultReports::default(),
     };
     let sync_us = u64::from(d.bus.sync_period_ms) * 1000;
     let telemetry_us = (1.0e6 / o.telemetry_hz) as u64;
@@ -207,4 +282,38 @@ pub fn run<C: Clock>(
     summary.link = turn.ends.link.stats();
     summary.bus = turn.ends.bus.stats();
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn silent(node: u8) -> NodeFault {
+        NodeFault {
+            node,
+            what: machine_fault::SILENT,
+            code: 0,
+        }
+    }
+
+    #[test]
+    fn a_standing_fault_is_said_at_once_every_second_and_once_more_when_it_clears() {
+        let mut r = FaultReports::default();
+        let mut out = Vec::new();
+        r.update(0, vec![], &mut out);
+        assert!(out.is_empty());
+        r.update(10, vec![silent(33)], &mut out);
+        assert_eq!(out.len(), 1);
+        assert!(out[0].active && out[0].node == 33);
+        r.update(500_000, vec![silent(33)], &mut out);
+        assert_eq!(out.len(), 1, "said again before its second");
+        r.update(1_000_010, vec![silent(33)], &mut out);
+        assert_eq!(out.len(), 2);
+        r.update(1_000_020, vec![], &mut out);
+        assert_eq!(out.len(), 3);
+        assert!(!out[2].active && out[2].node == 33);
+        r.update(3_000_000, vec![], &mut out);
+        assert_eq!(out.len(), 3, "nothing standing, nothing said");
+        assert!(out.windows(2).all(|w| w[1].seq == w[0].seq.wrapping_add(1)));
+    }
 }

@@ -340,6 +340,103 @@ fn the_onboard_controller_boots_python_canopen_nodes_and_their_setpoints_follow_
     let closing = settled["setpoints"][&valve].as_i64().unwrap();
     assert!(closing.abs() < opening.abs() / 4, "{first} then {settled}");
     eprintln!("boom valve setpoint {opening} at the start, {closing} at 1 mm from the target");
+
+    // The arm's encoder off the bus: the link names it, and every drive holds.
+    let arm_encoder = robot.description().bus.stroke_encoder_nodes[1];
+    writeln!(machine.stdin, "silence {arm_encoder}").unwrap();
+    machine.expect("silenced");
+    let deadline = Instant::now() + HANG_GUARD;
+    let named = loop {
+        c.seq += 1;
+        link.send(&Message::Command(c)).unwrap();
+        if let Some(Message::MachineFault(f)) = link.recv(Duration::from_millis(20)).unwrap()
+            && f.active
+            && f.what == wire::protocol::machine_fault::SILENT
+        {
+            break f;
+        }
+        assert!(Instant::now() < deadline, "no fault named the silent node");
+    };
+    assert_eq!(named.node, arm_encoder);
+    let deadline = Instant::now() + HANG_GUARD;
+    loop {
+        c.seq += 1;
+        link.send(&Message::Command(c)).unwrap();
+        let _ = next_telemetry(&mut link);
+        let r = machine.report();
+        if r["states"]
+            .as_object()
+            .unwrap()
+            .values()
+            .all(|s| s == "HOLD")
+        {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the drives go on without the arm's encoder: {r}"
+        );
+    }
+    onboard.wait_for("the log names it", |l| {
+        l.contains(&format!("node {arm_encoder} (arm encoder) is silent"))
+            .then_some(())
+    });
     let summary = onboard.interrupt();
     assert_eq!(summary["bus_errors"], 0, "{summary}");
+}
+
+#[test]
+fn the_daemons_status_line_names_a_silent_node_on_the_machines_bus() {
+    let Some(python) = support::python_with("canopen, can, serial", "canopen python-can pyserial")
+    else {
+        return;
+    };
+    let _one = support::one_at_a_time();
+    let robot = Robot::builtin().unwrap();
+    let (machine_tty, onboard_tty, _ends) = cable();
+    let mut machine = PythonMachine::start(&python, &machine_tty, &robot);
+    machine.expect("ready");
+    // A port for the onboard controller: the daemon's configuration must name it.
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let onboard_addr = format!("127.0.0.1:{port}");
+    let onboard = Daemon::start(&[
+        "onboard",
+        "--udp",
+        &onboard_addr,
+        "--bus-slcan",
+        &onboard_tty,
+    ]);
+    onboard.wait_for("every node operational", |l| {
+        l.contains("every node operational").then_some(())
+    });
+    let dir = std::env::temp_dir().join(format!("vcrd-onboard-daemon-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("vcrd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[link]\ntransport = \"udp\"\ndevice = \"{onboard_addr}\"\nlocal_udp = \"127.0.0.1:0\"\n"
+        ),
+    )
+    .unwrap();
+    let daemon = Daemon::with_config(&config);
+    daemon.wait_running(1.0);
+    let wrist_valve = robot.description().bus.valve_nodes[2];
+    writeln!(machine.stdin, "silence {wrist_valve}").unwrap();
+    machine.expect("silenced");
+    let line = daemon.wait_for("the status line naming the node", |l| {
+        let said = l.split(" | machine: ").nth(1)?;
+        (l.starts_with("t ")
+            && said.contains(&format!("node {wrist_valve} (wrist valve) "))
+            && said.contains("silent"))
+        .then(|| l.to_owned())
+    });
+    eprintln!("{line}");
+    let _ = daemon.interrupt();
+    let _ = onboard.interrupt();
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -3,7 +3,8 @@
 //! `docs/protocol.md` has the tables.
 
 use crate::protocol::{
-    CYLINDERS, Command, CylinderState, CylinderTarget, EStop, Heartbeat, Message, Telemetry,
+    CYLINDERS, Command, CylinderState, CylinderTarget, EStop, Heartbeat, MachineFault, Message,
+    Telemetry,
 };
 
 /// The CAN frame is CANopen's ([`canopen::CanFrame`]): one type on both sides of the bus.
@@ -158,6 +159,16 @@ pub fn encode(msg: &Message, node: u8) -> Frames {
             out.push(canopen::nmt::heartbeat(node & 0x7f, NodeState::Operational))
         }
         Message::EStop(_) => out.push(canopen::nmt::NmtCommand::Stop.frame(node)),
+        Message::MachineFault(f) => {
+            let [seq_lo, seq_hi] = (f.seq as u16).to_le_bytes();
+            let emcy = canopen::emcy::Emergency {
+                node: node & 0x7f,
+                error_code: f.code,
+                register: f.register,
+                manufacturer: [f.node, f.what, u8::from(f.active), seq_lo, seq_hi],
+            };
+            out.push(emcy.frame());
+        }
     }
     out
 }
@@ -228,6 +239,23 @@ impl Assembler {
                 }));
             }
             return None;
+        }
+        if id == cob::EMCY + n && n != 0 {
+            let Ok(Some(e)) = canopen::emcy::Emergency::decode(f) else {
+                self.stats.bad_length += 1;
+                return None;
+            };
+            let [node, what, active, seq_lo, seq_hi] = e.manufacturer;
+            self.stats.messages += 1;
+            return Some(Message::MachineFault(MachineFault {
+                seq: u32::from(u16::from_le_bytes([seq_lo, seq_hi])),
+                time_us: now_us,
+                node,
+                what,
+                code: e.error_code,
+                register: e.register,
+                active: active != 0,
+            }));
         }
         if id == cob::HEARTBEAT + n {
             self.stats.messages += 1;
@@ -411,6 +439,30 @@ mod tests {
                     && (x.speed_m_s - y.speed_m_s).abs() <= 5e-5
             );
         }
+    }
+
+    #[test]
+    fn a_machine_fault_travels_as_the_robots_emergency() {
+        let f = MachineFault {
+            seq: 0x1_2345,
+            time_us: 7,
+            node: 33,
+            what: crate::protocol::machine_fault::SILENT,
+            code: 0x8130,
+            register: 0x11,
+            active: true,
+        };
+        let frames = encode(&Message::MachineFault(f), 4);
+        assert_eq!(frames.as_slice()[0].id, cob::EMCY + 4);
+        let back = Assembler::new(4).push(&frames.as_slice()[0], 9);
+        let expected = MachineFault {
+            seq: 0x2345,
+            time_us: 9,
+            ..f
+        };
+        assert_eq!(back, Some(Message::MachineFault(expected)));
+        // Another node's emergency is not this robot's.
+        assert_eq!(Assembler::new(5).push(&frames.as_slice()[0], 9), None);
     }
 
     #[test]

@@ -352,6 +352,24 @@ mod tests {
                 })),
             (any::<u32>(), any::<u64>())
                 .prop_map(|(seq, t)| Message::Heartbeat(Heartbeat { seq, time_us: t })),
+            (
+                any::<u32>(),
+                any::<u64>(),
+                any::<[u8; 3]>(),
+                any::<u16>(),
+                any::<bool>()
+            )
+                .prop_map(|(seq, time_us, [node, what, register], code, active)| {
+                    Message::MachineFault(crate::protocol::MachineFault {
+                        seq,
+                        time_us,
+                        node,
+                        what,
+                        code,
+                        register,
+                        active,
+                    })
+                }),
         ]
     }
 

@@ -142,6 +142,57 @@ pub struct EStop {
     pub source: u8,
 }
 
+/// Robot → daemon: a device on the machine's own bus is in trouble (or no longer is). Sent
+/// when it starts and every second while it stands, so that a lost one is made good.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct MachineFault {
+    pub seq: u32,
+    /// The robot's clock, µs.
+    pub time_us: u64,
+    /// The node on the machine's bus (CANopen node id).
+    pub node: u8,
+    /// What is wrong: one of [`machine_fault`].
+    pub what: u8,
+    /// An emergency's error code, or a drive's CiA 408 status bits 0–3; 0 otherwise.
+    pub code: u16,
+    /// An emergency's error register (CiA 301's object 0x1001); 0 otherwise.
+    pub register: u8,
+    /// False: the fault has cleared.
+    pub active: bool,
+}
+
+/// What a [`MachineFault`] says.
+pub mod machine_fault {
+    /// No heartbeat for 1.5 of its periods.
+    pub const SILENT: u8 = 1;
+    /// It sent an emergency.
+    pub const EMERGENCY: u8 = 2;
+    /// A valve drive in a fault state.
+    pub const DRIVE_FAULT: u8 = 3;
+    /// It failed the boot (absent, wrong device type, refused its configuration).
+    pub const BOOT: u8 = 4;
+    /// Its values stopped coming.
+    pub const STALE: u8 = 5;
+    /// It sent a PDO of the wrong length.
+    pub const BAD_PDO: u8 = 6;
+    /// It left the operational state.
+    pub const NOT_OPERATIONAL: u8 = 7;
+
+    /// Its words, for the status line and the log.
+    pub fn words(what: u8) -> &'static str {
+        match what {
+            SILENT => "silent",
+            EMERGENCY => "emergency",
+            DRIVE_FAULT => "drive fault",
+            BOOT => "failed its boot",
+            STALE => "values stopped",
+            BAD_PDO => "malformed PDO",
+            NOT_OPERATIONAL => "not operational",
+            _ => "unknown fault",
+        }
+    }
+}
+
 /// Every message.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Message {
@@ -149,6 +200,7 @@ pub enum Message {
     Telemetry(Telemetry),
     Heartbeat(Heartbeat),
     EStop(EStop),
+    MachineFault(MachineFault),
 }
 
 /// Message type bytes.
@@ -157,12 +209,14 @@ pub mod kind {
     pub const TELEMETRY: u8 = 2;
     pub const HEARTBEAT: u8 = 3;
     pub const ESTOP: u8 = 4;
+    pub const MACHINE_FAULT: u8 = 5;
 }
 
 pub const COMMAND_LEN: usize = 4 + 8 + 1 + 3 + 4 + 4 + CYLINDERS * 8;
 pub const TELEMETRY_LEN: usize = 4 + 8 + 4 + 8 + 8 + 2 + 2 + 4 + 4 + CYLINDERS * 16;
 pub const HEARTBEAT_LEN: usize = 4 + 8;
 pub const ESTOP_LEN: usize = 4 + 8 + 1;
+pub const MACHINE_FAULT_LEN: usize = 4 + 8 + 1 + 1 + 2 + 1 + 1;
 /// The longest payload.
 pub const MAX_PAYLOAD: usize = TELEMETRY_LEN;
 
@@ -253,6 +307,7 @@ impl Message {
             Message::Telemetry(_) => kind::TELEMETRY,
             Message::Heartbeat(_) => kind::HEARTBEAT,
             Message::EStop(_) => kind::ESTOP,
+            Message::MachineFault(_) => kind::MACHINE_FAULT,
         }
     }
 
@@ -301,6 +356,15 @@ impl Message {
                 p.u32(e.seq);
                 p.u64(e.time_us);
                 p.u8(e.source);
+            }
+            Message::MachineFault(f) => {
+                p.u32(f.seq);
+                p.u64(f.time_us);
+                p.u8(f.node);
+                p.u8(f.what);
+                p.u16(f.code);
+                p.u8(f.register);
+                p.u8(u8::from(f.active));
             }
         }
         p.at
@@ -372,6 +436,15 @@ impl Message {
                 time_us: g.u64(),
                 source: g.u8(),
             }),
+            kind::MACHINE_FAULT => Message::MachineFault(MachineFault {
+                seq: g.u32(),
+                time_us: g.u64(),
+                node: g.u8(),
+                what: g.u8(),
+                code: g.u16(),
+                register: g.u8(),
+                active: g.u8() != 0,
+            }),
             other => return Err(DecodeError::Kind(other)),
         })
     }
@@ -384,6 +457,7 @@ pub fn payload_len(kind: u8) -> Option<usize> {
         kind::TELEMETRY => Some(TELEMETRY_LEN),
         kind::HEARTBEAT => Some(HEARTBEAT_LEN),
         kind::ESTOP => Some(ESTOP_LEN),
+        kind::MACHINE_FAULT => Some(MACHINE_FAULT_LEN),
         _ => None,
     }
 }

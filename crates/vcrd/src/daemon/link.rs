@@ -203,7 +203,14 @@ pub struct Ends {
     pub record: RecordSender,
     /// The commands sent and the link's counters, as of the last second (for the metrics).
     pub latest: LatestStats,
+    /// What the robot says of the devices on its bus, for the status line.
+    pub machine_faults: SharedMachineFaults,
+    /// The machine's bus, to name its nodes.
+    pub bus: kinematics::BusDescription,
 }
+
+/// The machine's faults as the link thread last heard them.
+pub type SharedMachineFaults = Arc<Mutex<control::machine_faults::MachineFaults>>;
 
 /// The link's counters as the link thread last took them: commands sent, and the rest.
 pub type LatestStats = Arc<Mutex<(u64, wire::LinkStats)>>;
@@ -230,6 +237,8 @@ struct Link {
     count: Arc<AtomicU64>,
     record: RecordSender,
     latest: LatestStats,
+    machine_faults: SharedMachineFaults,
+    bus: kinematics::BusDescription,
     sent: u64,
     reported: bool,
     last_send_us: Option<u64>,
@@ -264,6 +273,8 @@ pub fn link(
         count,
         record,
         latest,
+        machine_faults,
+        bus,
     } = ends;
     let link = Link {
         direct: transport.sends_without_waiting(),
@@ -282,6 +293,8 @@ pub fn link(
         count,
         record,
         latest,
+        machine_faults,
+        bus,
         sent: 0,
         reported: false,
         last_send_us: None,
@@ -400,6 +413,20 @@ impl Link {
     /// Takes one message off the link within `timeout`.
     fn receive(&mut self, timeout: Duration) -> Received {
         match self.transport.recv(timeout) {
+            Ok(Some(Message::MachineFault(f))) => {
+                let now = self.clock.now_us();
+                let news = self
+                    .machine_faults
+                    .lock()
+                    .is_ok_and(|mut m| m.on_fault(f, now));
+                if news {
+                    self.notes.push(format!(
+                        "warning: the machine: {}",
+                        control::machine_faults::fault_words(&f, &self.bus)
+                    ));
+                }
+                Received::Message
+            }
             Ok(Some(m)) => {
                 if let Message::Telemetry(t) = m {
                     self.count.fetch_add(1, Ordering::Relaxed);
@@ -604,6 +631,8 @@ mod tests {
                 count: Arc::new(AtomicU64::new(0)),
                 record: RecordSender::disabled(),
                 latest: LatestStats::default(),
+                machine_faults: SharedMachineFaults::default(),
+                bus: kinematics::BusDescription::default(),
             },
             8,
         );

@@ -206,6 +206,8 @@ struct Running {
     cpu_idle: crate::rt::CpuIdle,
     /// Held to the end of the run: the kernel drops the request when it is closed.
     _idle_limit: Option<crate::rt::IdleLimit>,
+    /// What the robot says of its bus's devices, and that bus, for the status line.
+    machine: (link::SharedMachineFaults, kinematics::BusDescription),
 }
 
 /// Loads what the configuration names, opens the outputs, the window and the link, and starts
@@ -260,6 +262,8 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
     let wire_latency = Arc::new(Mutex::new(Samples::new(1 << 17)));
     let telemetry_count = Arc::new(AtomicU64::new(0));
     let link_latest = link::LatestStats::default();
+    let machine_faults = link::SharedMachineFaults::default();
+    let bus = robot.description().bus;
     let metrics = start_metrics(&config, &link_latest)?;
     let (commands, link_thread) = spawn_link(
         transport,
@@ -271,6 +275,8 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
             count: telemetry_count.clone(),
             record: record.clone(),
             latest: link_latest,
+            machine_faults: machine_faults.clone(),
+            bus,
         },
     )?;
     let (input_thread, input_done) = spawn_input(source, inputs, &quit)?;
@@ -311,6 +317,7 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
         metrics,
         cpu_idle,
         _idle_limit: idle_limit,
+        machine: (machine_faults, bus),
     })
 }
 
@@ -469,6 +476,7 @@ impl Running {
             &self.record,
             clock,
             Listeners {
+                machine: &self.machine,
                 hud,
                 service: &mut self.service,
                 metrics: metrics_feed.as_mut(),
@@ -603,6 +611,8 @@ fn open_window(
 /// Who hears each status report besides the status line: the window's HUD, the service
 /// manager and the metrics page.
 struct Listeners<'a, 'b> {
+    /// What the robot says of its bus's devices, and that bus.
+    machine: &'a (link::SharedMachineFaults, kinematics::BusDescription),
     hud: Option<HudFeed<'a>>,
     service: &'a mut crate::service::Service,
     metrics: Option<&'a mut (&'b mut MetricsFeed, &'b Outputs)>,
@@ -732,6 +742,7 @@ fn watch(
     stop: impl Fn() -> bool,
 ) -> Watched {
     let Listeners {
+        machine,
         hud,
         service,
         mut metrics,
@@ -788,6 +799,12 @@ fn watch(
             }
             if let Some(why) = &robot_lost {
                 line.push_str(&format!(" | machine lost: {why}"));
+            }
+            if let Ok(mut faults) = machine.0.lock() {
+                faults.expire(clock.now_us());
+                if !faults.is_empty() {
+                    line.push_str(&format!(" | machine: {}", faults.words(&machine.1)));
+                }
             }
             log_status(&s, &line);
             service.on_report(s.ticks, s.telemetry, s.link_alarm, &line);

@@ -7,7 +7,8 @@ its own on each drive, and a plant as plain as can be (each stroke moves at its 
 its full speed) behind the encoders.
 
 argv: channel, EDS folder, the bus as JSON. Prints one JSON line per event (ready, a drive's
-state change) and, on the stdin command `report`, the drives' setpoints and the strokes."""
+state change) and, on the stdin command `report`, the drives' setpoints and the strokes;
+`silence NODE` cuts a node off the bus (no heartbeat, no PDOs) as a broken cable would."""
 
 import json
 import sys
@@ -49,6 +50,7 @@ class Machine:
         self.bus = bus
         self.nodes = {}
         self.started = set()
+        self.cut = set()
         self.strokes = list(bus["strokes_m"])
         self.swing = bus["swing_rad"]
         self.spools = {n: 0.0 for n in bus["valves"]}
@@ -68,7 +70,7 @@ class Machine:
     def on_nmt(self, can_id, data, timestamp):
         command, addressed = data[0], data[1]
         for node_id, node in self.nodes.items():
-            if addressed not in (0, node_id):
+            if addressed not in (0, node_id) or node_id in self.cut:
                 continue
             if command in (0x81, 0x82):
                 # python canopen leaves the reset's boot-up to its application.
@@ -91,7 +93,7 @@ class Machine:
             dt = 0.0 if self.last_sync is None else timestamp - self.last_sync
             self.last_sync = timestamp
             self.move(dt)
-            for node_id in sorted(self.started):
+            for node_id in sorted(self.started - self.cut):
                 node = self.nodes[node_id]
                 if node_id in self.spools:
                     self.drive(node_id, node)
@@ -132,6 +134,11 @@ class Machine:
             mapped(tpdo, 0x6004, 0).raw = counts & 0xFFFFFFFF
             mapped(tpdo, 0x6030, 1).raw = round(rate / b["swing_speed_step_rad_s"])
 
+    def silence(self, node_id):
+        with self.lock:
+            self.cut.add(node_id)
+            self.nodes[node_id].nmt.stop_heartbeat()
+
     def report(self):
         with self.lock:
             say(
@@ -155,6 +162,9 @@ def main():
         words = line.split()
         if words and words[0] == "report":
             machine.report()
+        elif words and words[0] == "silence":
+            machine.silence(int(words[1]))
+            say(event="silenced", node=int(words[1]))
         elif words and words[0] == "quit":
             break
     for node in machine.nodes.values():
