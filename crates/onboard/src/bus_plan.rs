@@ -8,6 +8,7 @@
 //! rotary one position and speed (0x6004, 0x6030:1), in TPDO1 on every SYNC.
 
 use canopen::boot::NodePlan;
+use canopen::bus::Periodic;
 use canopen::pdo::{MapEntry, Pdo, PdoDirection, PdoError, Write};
 use canopen::{cia406, cia408, cob};
 use kinematics::BusDescription;
@@ -190,8 +191,69 @@ impl BusPlan {
             .collect()
     }
 
+    /// Every periodic frame on the bus at the described rates: per SYNC the SYNC itself, each
+    /// drive's RPDO and every node's TPDO; every node's heartbeat and the master's.
+    pub fn periodic_frames(&self) -> Vec<Periodic> {
+        let sync_hz = 1000.0 / f64::from(self.bus.sync_period_ms);
+        let heartbeat_hz = 1000.0 / f64::from(self.bus.heartbeat_ms);
+        let pdo_len = |p: &Pdo| p.len_bytes().unwrap_or(8) as u8;
+        let mut frames = vec![
+            Periodic {
+                len: 0,
+                per_s: sync_hz,
+            },
+            Periodic {
+                len: 1,
+                per_s: 1000.0 / f64::from(self.bus.master_heartbeat_ms),
+            },
+        ];
+        for n in &self.nodes {
+            let pdos = n.rpdo.iter().chain([&n.tpdo]);
+            frames.extend(pdos.map(|p| Periodic {
+                len: pdo_len(p),
+                per_s: sync_hz,
+            }));
+            frames.push(Periodic {
+                len: 1,
+                per_s: heartbeat_hz,
+            });
+        }
+        frames
+    }
+
+    /// Frames per second and the share of the bitrate they take (worst-case stuffing).
+    pub fn load(&self) -> (f64, f64) {
+        canopen::bus::load(&self.periodic_frames(), self.bus.bitrate)
+    }
+
     /// The node with id `node`.
     pub fn find(&self, node: u8) -> Option<&PlannedNode> {
         self.nodes.iter().find(|n| n.node == node)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_described_bus_takes_what_its_frames_add_up_to() {
+        let plan = BusPlan::new(&BusDescription::default()).unwrap();
+        let (per_s, share) = plan.load();
+        // Per 10 ms SYNC: the SYNC, five RPDOs and five TPDOs of four bytes, five TPDOs of six;
+        // heartbeats of ten nodes and the master at 20 Hz.
+        let by_hand_frames = 100.0 * 16.0 + 11.0 * 20.0;
+        assert!((per_s - by_hand_frames).abs() < 1e-9, "{per_s}");
+        let bits = 100.0
+            * (55.0
+                + 10.0 * f64::from(canopen::bus::frame_bits(4, true))
+                + 5.0 * f64::from(canopen::bus::frame_bits(6, true)))
+            + 220.0 * f64::from(canopen::bus::frame_bits(1, true));
+        assert!((share - bits / 500_000.0).abs() < 1e-12, "{share}");
+        assert!(
+            share < 0.5,
+            "the described bus is {:.0} % loaded",
+            share * 100.0
+        );
     }
 }

@@ -71,6 +71,14 @@ pub struct OnboardSummary {
     pub events: Vec<String>,
     pub link: wire::LinkStats,
     pub bus: wire::LinkStats,
+    /// The frames the plan puts on the bus each second, and the share of its bitrate they
+    /// take with worst-case stuffing.
+    pub bus_planned_frames_per_s: f64,
+    pub bus_planned_load: f64,
+    /// Frames on the bus each second, as this end sent and received them.
+    pub bus_frames_per_s: f64,
+    /// How regularly the first stroke encoder's TPDO arrived.
+    pub encoder_tpdo: Option<crate::period::PeriodSummary>,
 }
 
 /// What the link hears of the bus's faults: each standing one when it starts and every second
@@ -142,6 +150,8 @@ struct Turn<'e, 'p, 'c, C> {
     clock: &'c C,
     summary: OnboardSummary,
     faults: FaultReports,
+    /// The first stroke encoder's TPDO: its COB-ID and its arrivals.
+    encoder_tpdo: (u16, crate::period::PeriodStats),
 }
 
 impl<C: Clock> Turn<'_, '_, '_, C> {
@@ -152,6 +162,9 @@ impl<C: Clock> Turn<'_, '_, '_, C> {
             match self.ends.bus.recv(wait) {
                 Ok(Some(f)) => {
                     self.summary.bus_frames_received += 1;
+                    if f.id == self.encoder_tpdo.0 {
+                        self.encoder_tpdo.1.arrived(self.clock.now_us());
+                    }
                     self.master.on_frame(&f, self.clock.now_us());
                 }
                 Ok(None) => return,
@@ -243,6 +256,10 @@ pub fn run<C: Clock>(
         clock,
         summary: OnboardSummary::default(),
         faults: FaultReports::default(),
+        encoder_tpdo: (
+            canopen::cob::TPDO1 + u16::from(d.bus.stroke_encoder_nodes[0]),
+            crate::period::PeriodStats::default(),
+        ),
     };
     let sync_us = u64::from(d.bus.sync_period_ms) * 1000;
     let telemetry_us = (1.0e6 / o.telemetry_hz) as u64;
@@ -277,7 +294,12 @@ pub fn run<C: Clock>(
         }
         turn.take_events(&mut on_event);
     }
+    let run_s = clock.now_us().saturating_sub(t0) as f64 * 1e-6;
     let mut summary = turn.summary;
+    (summary.bus_planned_frames_per_s, summary.bus_planned_load) = plan.load();
+    summary.bus_frames_per_s =
+        (summary.bus_frames_sent + summary.bus_frames_received) as f64 / run_s.max(1e-6);
+    summary.encoder_tpdo = turn.encoder_tpdo.1.summary(f64::from(d.bus.sync_period_ms));
     summary.controller = ctl.counts;
     summary.link = turn.ends.link.stats();
     summary.bus = turn.ends.bus.stats();

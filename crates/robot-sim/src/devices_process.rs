@@ -39,6 +39,8 @@ pub struct DevicesSummary {
     pub truth_write_errors: u64,
     /// Each node's NMT state and (valve drives) CiA 408 state at the end.
     pub nodes: Vec<String>,
+    /// How regularly the master's SYNC (and with it the drives' RPDOs) arrived.
+    pub sync: Option<onboard::period::PeriodSummary>,
 }
 
 /// Runs the nodes and the plant until the duration ends or `stop` is set.
@@ -59,11 +61,15 @@ pub fn run_devices(
     let mut next_step = clock.now_us();
     let mut next_truth = next_step;
     let mut out = Vec::new();
+    let mut sync = onboard::period::PeriodStats::default();
     while !stop.load(Ordering::SeqCst) && end_us.is_none_or(|e| clock.now_us() < e) {
         let wait = Duration::from_micros(next_step.saturating_sub(clock.now_us()).max(100));
         match bus.recv(wait) {
             Ok(Some(f)) => {
                 summary.frames_received += 1;
+                if f.id == canopen::cob::SYNC && f.len == 0 {
+                    sync.arrived(clock.now_us());
+                }
                 machine.on_frame(&f, clock.now_us(), &mut |g| out.push(g));
             }
             Ok(None) => {}
@@ -99,6 +105,8 @@ pub fn run_devices(
         }
     }
     summary.truth_write_errors = site.truth_write_errors;
+    let bus = robot_bus(&machine);
+    summary.sync = sync.summary(f64::from(bus.sync_period_ms));
     summary.nodes = machine
         .nodes
         .iter()
@@ -116,4 +124,8 @@ pub fn run_devices(
         })
         .collect();
     Ok(serde_json::to_string(&summary)?)
+}
+
+fn robot_bus(machine: &BusMachine) -> kinematics::BusDescription {
+    machine.machine.robot.description().bus
 }

@@ -166,10 +166,30 @@ fn the_onboard_controller_boots_the_simulated_devices_drives_them_and_holds_them
     }
     assert_eq!(tel.status & status_flags::ENABLED, 0, "{tel:?}");
 
+    // Five more seconds of the bus as it runs, for its timing; then the figures.
+    let until = Instant::now() + Duration::from_secs(5);
+    while Instant::now() < until {
+        let _ = next_telemetry(&mut link);
+    }
     let onboard = onboard.interrupt();
+    eprintln!(
+        "bus: planned {:.0} frames/s ({:.1} % of the bitrate, worst-case stuffing), seen {:.0} frames/s",
+        onboard["bus_planned_frames_per_s"].as_f64().unwrap(),
+        100.0 * onboard["bus_planned_load"].as_f64().unwrap(),
+        onboard["bus_frames_per_s"].as_f64().unwrap(),
+    );
+    eprintln!(
+        "boom encoder TPDO at the master: {}",
+        onboard["encoder_tpdo"]
+    );
     assert!(onboard["watchdog_trips"].as_u64() == Some(1), "{onboard}");
     assert!(onboard["boot_ms"].as_f64().is_some(), "{onboard}");
     let devices = devices.interrupt();
+    eprintln!("SYNC at the devices: {}", devices["sync"]);
+    assert!(
+        devices["sync"]["count"].as_u64().unwrap() > 100,
+        "{devices}"
+    );
     let nodes = devices["nodes"].as_array().unwrap();
     assert_eq!(nodes.len(), 10, "{devices}");
     assert!(
