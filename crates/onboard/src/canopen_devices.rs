@@ -125,6 +125,8 @@ pub struct CanopenDevices<'a> {
     next_heartbeat_us: u64,
     /// When every node became operational: a node's values are awaited from then.
     running_since_us: u64,
+    /// Every node has sent its values at least once.
+    ever_measured: bool,
     outbox: VecDeque<CanFrame>,
     events: VecDeque<BusEvent>,
 }
@@ -151,6 +153,7 @@ impl<'a> CanopenDevices<'a> {
             swing_max_rad_s,
             next_heartbeat_us: now,
             running_since_us: now,
+            ever_measured: false,
             outbox: VecDeque::new(),
             events: VecDeque::new(),
         };
@@ -234,6 +237,9 @@ impl<'a> CanopenDevices<'a> {
         }
         self.seen[k].tpdo_us = Some(now);
         self.seen[k].stale = false;
+        if !self.ever_measured {
+            self.ever_measured = self.seen.iter().all(|s| s.tpdo_us.is_some());
+        }
         let bus = &self.plan.bus;
         let st = &mut self.sensed.state;
         match planned.role {
@@ -376,6 +382,12 @@ impl<'a> CanopenDevices<'a> {
             }
         }
         out
+    }
+
+    /// Whether every node has sent its values at least once since the bus came up: before,
+    /// what the master holds for them was never measured, and no telemetry may say it was.
+    pub fn has_measured(&self) -> bool {
+        self.ever_measured
     }
 
     /// Whether anything on the bus keeps the machine from moving.

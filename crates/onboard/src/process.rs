@@ -265,6 +265,7 @@ pub fn run<C: Clock>(
     let telemetry_us = (1.0e6 / o.telemetry_hz) as u64;
     let end_us = o.duration_us.map(|d| t0 + d);
     let (mut next_sync, mut next_telemetry) = (t0, t0);
+    let mut heartbeat_seq = 0u32;
     while !stop.load(Ordering::SeqCst) && end_us.is_none_or(|e| clock.now_us() < e) {
         let due = next_sync.min(next_telemetry);
         turn.drain_bus(Duration::from_micros(
@@ -285,9 +286,19 @@ pub fn run<C: Clock>(
         turn.flush_bus();
         if now >= next_telemetry {
             next_telemetry = (next_telemetry + telemetry_us).max(now + telemetry_us / 2);
-            let sensed = turn.master.sense(now);
-            let tel = ctl.telemetry(now, &sensed);
-            if turn.ends.link.send(&Message::Telemetry(tel)).is_err() {
+            // Until every sensor has spoken there is nothing measured to report: heartbeats
+            // keep the link alive meanwhile (and the machine's faults say why).
+            let m = if turn.master.has_measured() {
+                let sensed = turn.master.sense(now);
+                Message::Telemetry(ctl.telemetry(now, &sensed))
+            } else {
+                heartbeat_seq = heartbeat_seq.wrapping_add(1);
+                Message::Heartbeat(wire::protocol::Heartbeat {
+                    seq: heartbeat_seq,
+                    time_us: now,
+                })
+            };
+            if turn.ends.link.send(&m).is_err() {
                 turn.summary.link_send_errors += 1;
             }
             turn.flush_bus();

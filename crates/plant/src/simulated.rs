@@ -64,6 +64,10 @@ pub struct SimulatedMachine {
     /// The simulated controller powers off after this long (0: never): to rehearse losing
     /// the machine.
     pub power_off_after_s: f64,
+    /// The whole chain of a real machine: the onboard controller drives the machine's valve
+    /// drives and encoders as CANopen nodes over a bus (in memory), the plant behind them.
+    /// False: the controller drives the plant in process.
+    pub bus: bool,
 }
 
 /// The built-in simulated robot of `vcrd run --sim`: a slow radio link of 250 ms each way.
@@ -81,6 +85,7 @@ impl Default for SimulatedMachine {
             plant: PlantKind::Nominal,
             seed: 1,
             power_off_after_s: 0.0,
+            bus: false,
         }
     }
 }

@@ -24,6 +24,9 @@ pub struct BusMachine {
     pub nodes: Vec<SimNode>,
     bus: BusDescription,
     swing_max_rad_s: f64,
+    /// The encoders' noise (the description's, scaled; 0: none) and its draws.
+    pub noise: f64,
+    rng: rand::rngs::StdRng,
 }
 
 impl BusMachine {
@@ -46,6 +49,8 @@ impl BusMachine {
             nodes,
             bus,
             swing_max_rad_s,
+            noise: 1.0,
+            rng: rand::SeedableRng::seed_from_u64(0x5eed),
         }
     }
 
@@ -54,9 +59,11 @@ impl BusMachine {
         self.nodes.iter_mut().find(|n| n.node == node)
     }
 
-    /// What the sensors see now, set in the encoders before a SYNC samples them.
+    /// What the sensors see now, with their noise, set in the encoders before a SYNC samples
+    /// them.
     fn measure(&mut self) {
-        let st = self.machine.state;
+        let c = self.machine.robot.description().controller;
+        let st = crate::sensor_reading(&self.machine.state, &c, self.noise, &mut self.rng);
         let b = self.bus;
         for (k, n) in self.nodes.iter_mut().enumerate() {
             match k {

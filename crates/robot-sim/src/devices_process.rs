@@ -15,7 +15,7 @@ use wire::{Clock as _, MonotonicClock};
 
 use crate::STEP_US;
 use crate::bus_machine::BusMachine;
-use crate::process::{SimError, Site, SiteOptions, simulated_robot};
+use crate::site::{SimError, Site, SiteOptions, simulated_robot};
 
 /// Everything the devices' process needs besides its robot description.
 #[derive(Clone, Debug)]
@@ -49,15 +49,37 @@ pub fn run_devices(
     a: &DevicesOptions,
     stop: &AtomicBool,
 ) -> Result<String, SimError> {
-    a.machine.validate().map_err(SimError::RunningMachine)?;
-    let mut site = Site::open(&robot, &a.site)?;
-    let (sim, _) = simulated_robot(robot, &a.machine, u64::MAX);
-    let mut machine = BusMachine::new(sim.machine);
     let mut bus = transport::open_bus(&a.bus)?;
+    let summary = serve_devices(
+        robot,
+        &a.machine,
+        &a.site,
+        a.truth_hz,
+        a.duration_s,
+        bus.as_mut(),
+        stop,
+    )?;
+    Ok(serde_json::to_string(&summary)?)
+}
+
+/// The nodes and the plant on `bus` until `duration_s` ends or `stop` is set.
+pub fn serve_devices(
+    robot: Robot,
+    machine: &SimulatedMachine,
+    site: &SiteOptions,
+    truth_hz: f64,
+    duration_s: Option<f64>,
+    bus: &mut dyn wire::CanBus,
+    stop: &AtomicBool,
+) -> Result<DevicesSummary, SimError> {
+    machine.validate().map_err(SimError::RunningMachine)?;
+    let mut site = Site::open(&robot, site)?;
+    let (sim, _) = simulated_robot(robot, machine, u64::MAX);
+    let mut machine = BusMachine::new(sim.machine);
     let clock = MonotonicClock::new();
     let mut summary = DevicesSummary::default();
-    let truth_period_us = (1.0e6 / a.truth_hz.clamp(1.0, 1000.0)) as u64;
-    let end_us = a.duration_s.map(|d| (d.max(0.0) * 1.0e6) as u64);
+    let truth_period_us = (1.0e6 / truth_hz.clamp(1.0, 1000.0)) as u64;
+    let end_us = duration_s.map(|d| (d.max(0.0) * 1.0e6) as u64);
     let mut next_step = clock.now_us();
     let mut next_truth = next_step;
     let mut out = Vec::new();
@@ -123,7 +145,7 @@ pub fn run_devices(
             )
         })
         .collect();
-    Ok(serde_json::to_string(&summary)?)
+    Ok(summary)
 }
 
 fn robot_bus(machine: &BusMachine) -> kinematics::BusDescription {

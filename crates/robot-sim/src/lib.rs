@@ -4,9 +4,12 @@
 //! `eval-predictor` runs it in-process.
 
 pub mod bus_machine;
+pub mod chain_process;
 pub mod devices_process;
+pub mod memory_bus;
 pub mod nodes;
 pub mod process;
+pub mod site;
 
 use kinematics::{ActuatorPositions, MachineJoints, Robot};
 use onboard::{Controller, ControllerCounts, Devices, DriveMode, Sensed};
@@ -99,6 +102,35 @@ impl InProcessMachine {
             }
         }
     }
+}
+
+/// What the machine's sensors read of `state`: the description's noise (scaled by `noise`)
+/// and each sensor's resolution.
+pub fn sensor_reading(
+    state: &State,
+    c: &kinematics::description::ControllerDescription,
+    noise: f64,
+    rng: &mut impl rand::Rng,
+) -> State {
+    let mut sample = |sigma: f64, quantum: f64, v: f64| {
+        let n = sigma * noise * (2.0 * rng.random::<f64>() - 1.0) * 3f64.sqrt();
+        ((v + n) / quantum).round() * quantum
+    };
+    let mut out = *state;
+    for a in &mut out.axes {
+        let (pn, pr) = (c.pressure_noise_pa, c.pressure_resolution_pa);
+        a.stroke_m = sample(c.stroke_noise_m, c.stroke_resolution_m, a.stroke_m);
+        a.speed_m_s = sample(c.speed_noise_m_s, c.speed_resolution_m_s, a.speed_m_s);
+        a.pressure_a_pa = sample(pn, pr, a.pressure_a_pa);
+        a.pressure_b_pa = sample(pn, pr, a.pressure_b_pa);
+    }
+    out.swing_rad = sample(c.swing_noise_rad, c.swing_resolution_rad, out.swing_rad);
+    out.swing_rate_rad_s = sample(
+        c.swing_rate_noise_rad_s,
+        c.swing_rate_resolution_rad_s,
+        out.swing_rate_rad_s,
+    );
+    out
 }
 
 /// The onboard controller and the machine it drives, in one process.
@@ -202,27 +234,11 @@ impl SimRobot {
     /// What the machine's sensors would report: the true state with the description's noise
     /// (scaled by [`SimRobot::noise`]) and each sensor's resolution.
     fn noisy_sensors(&self, rng: &mut impl rand::Rng) -> Sensed {
-        let noise = self.noise;
         let c = self.machine.robot.description().controller;
-        let mut sample = |sigma: f64, quantum: f64, v: f64| {
-            let n = sigma * noise * (2.0 * rng.random::<f64>() - 1.0) * 3f64.sqrt();
-            ((v + n) / quantum).round() * quantum
-        };
-        let mut state = self.machine.state;
-        for a in &mut state.axes {
-            let (pn, pr) = (c.pressure_noise_pa, c.pressure_resolution_pa);
-            a.stroke_m = sample(c.stroke_noise_m, c.stroke_resolution_m, a.stroke_m);
-            a.speed_m_s = sample(c.speed_noise_m_s, c.speed_resolution_m_s, a.speed_m_s);
-            a.pressure_a_pa = sample(pn, pr, a.pressure_a_pa);
-            a.pressure_b_pa = sample(pn, pr, a.pressure_b_pa);
+        Sensed {
+            state: sensor_reading(&self.machine.state, &c, self.noise, rng),
+            faults: 0,
         }
-        state.swing_rad = sample(c.swing_noise_rad, c.swing_resolution_rad, state.swing_rad);
-        state.swing_rate_rad_s = sample(
-            c.swing_rate_noise_rad_s,
-            c.swing_rate_resolution_rad_s,
-            state.swing_rate_rad_s,
-        );
-        Sensed { state, faults: 0 }
     }
 
     /// The true upper fingertip position, when the strokes map to a pose.

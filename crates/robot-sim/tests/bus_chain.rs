@@ -93,9 +93,9 @@ fn the_master_boots_every_node_and_the_servo_moves_the_boom_through_its_drive() 
         "boom from {start_m} to {stroke}, target {}",
         target.cylinders[0].stroke_m
     );
-    // Telemetry reads the encoders: within their step of the plant.
+    // Telemetry reads the encoders: within their noise (0.05 mm, uniform) of the plant.
     let tel = chain.telemetry();
-    assert!((f64::from(tel.cylinders[0].stroke_m) - stroke).abs() < 2e-5);
+    assert!((f64::from(tel.cylinders[0].stroke_m) - stroke).abs() < 2e-4);
     assert_eq!(tel.faults & fault_flags::NODE, 0);
 }
 
@@ -254,5 +254,37 @@ fn no_valve_opens_on_values_the_sensors_have_not_yet_sent() {
         widest < 0.05,
         "a valve opened {:.0} % on a hold",
         widest * 100.0
+    );
+}
+
+#[test]
+fn telemetry_through_the_bus_is_the_plant_within_each_sensors_step() {
+    let plan = plan();
+    let mut chain = booted(&plan);
+    chain.machine.noise = 0.0;
+    let hold = command(&chain, 1, 0.0);
+    for seq in 2..40 {
+        chain.on_message(Message::Command(Command { seq, ..hold }));
+        chain.run_until(chain.now_us + 10_000);
+    }
+    let tel = chain.telemetry();
+    let st = chain.machine.machine.state;
+    let b = plan.bus;
+    for (k, (t, a)) in tel.cylinders.iter().zip(st.axes).enumerate() {
+        assert!(
+            (f64::from(t.stroke_m) - a.stroke_m).abs() <= b.stroke_step_m,
+            "cylinder {k}: {t:?} {a:?}"
+        );
+        assert!(
+            (f64::from(t.speed_m_s) - a.speed_m_s).abs() <= b.stroke_speed_step_m_s + 1e-3,
+            "cylinder {k}: {t:?} {a:?}"
+        );
+    }
+    let step_rad = core::f64::consts::TAU / f64::from(b.swing_counts_per_rev);
+    assert!(
+        (f64::from(tel.swing_rad) - st.swing_rad).abs() <= step_rad,
+        "{} {}",
+        tel.swing_rad,
+        st.swing_rad
     );
 }

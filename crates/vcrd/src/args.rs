@@ -510,6 +510,8 @@ impl RobotSimArgs {
             seed: self.seed,
             // --duration ends this process instead.
             power_off_after_s: 0.0,
+            // The devices on a bus are --devices-slcan, a process of their own.
+            bus: false,
         }
     }
 

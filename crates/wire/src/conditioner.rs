@@ -218,10 +218,8 @@ impl<T: Transport, C: Clock> Transport for Conditioned<T, C> {
             if let Some(m) = self.inbound.pop_due(now) {
                 return Ok(Some(m));
             }
-            if now >= deadline {
-                return Ok(None);
-            }
-            // Wait on the wire until the next thing is due on either side, or the deadline.
+            // Wait on the wire until the next thing is due on either side, or the deadline;
+            // past the deadline (a zero timeout: a poll) it still takes what has arrived.
             let next = [
                 self.inbound.next_due_us(),
                 self.outbound.next_due_us(),
@@ -231,10 +229,17 @@ impl<T: Transport, C: Clock> Transport for Conditioned<T, C> {
             .flatten()
             .min()
             .unwrap_or(deadline);
-            let wait = Duration::from_micros(next.saturating_sub(now).max(1).min(deadline - now));
+            let wait = if now >= deadline {
+                Duration::ZERO
+            } else {
+                Duration::from_micros(next.saturating_sub(now).max(1).min(deadline - now))
+            };
             if let Some(m) = self.inner.recv(wait)? {
                 let at = self.clock.now_us();
                 self.inbound.push(at, m);
+            }
+            if now >= deadline {
+                return Ok(self.inbound.pop_due(self.clock.now_us()));
             }
         }
     }
@@ -261,6 +266,35 @@ mod tests {
             Message::Heartbeat(h) => h.seq,
             _ => u32::MAX,
         }
+    }
+
+    /// A link whose messages are all there at once.
+    struct Waiting(VecDeque<Message>);
+
+    impl Transport for Waiting {
+        fn send(&mut self, _: &Message) -> Result<(), LinkError> {
+            Ok(())
+        }
+        fn recv(&mut self, _: Duration) -> Result<Option<Message>, LinkError> {
+            Ok(self.0.pop_front())
+        }
+        fn stats(&self) -> LinkStats {
+            LinkStats::default()
+        }
+    }
+
+    #[test]
+    fn a_zero_timeout_polls_the_link_underneath_and_delays_what_it_finds() {
+        let clock = crate::clock::ManualClock::default();
+        let inner = Waiting(VecDeque::from([hb(1), hb(2)]));
+        let delay = Impairment::delay(50.0);
+        let mut c = Conditioned::new(inner, clock.clone(), delay, delay, 1);
+        // Polled: taken off the wire, held for its delay.
+        assert!(c.recv(Duration::ZERO).unwrap().is_none());
+        assert!(c.recv(Duration::ZERO).unwrap().is_none());
+        clock.advance_us(50_000);
+        assert_eq!(c.recv(Duration::ZERO).unwrap().map(seq), Some(1));
+        assert_eq!(c.recv(Duration::ZERO).unwrap().map(seq), Some(2));
     }
 
     #[test]

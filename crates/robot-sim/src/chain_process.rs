@@ -1,0 +1,83 @@
+//! The simulated robot as a real machine's whole chain (`[sim] bus = true`): the onboard
+//! controller (`onboard::process`, the program a real machine runs) at the far end of the
+//! link, driving the machine's valve drives and encoders as CANopen nodes over a bus in
+//! memory, with the plant behind them in a thread of their own. What the link sees is what a
+//! real machine's onboard computer would send.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use kinematics::Robot;
+use onboard::SimEnableLine;
+use onboard::process::{OnboardEnds, OnboardOptions};
+use serde::Serialize;
+use wire::{Conditioned, MonotonicClock};
+
+use crate::devices_process::{DevicesSummary, serve_devices};
+use crate::memory_bus::memory_bus;
+use crate::site::{SimError, SimOptions, SiteOptions};
+
+#[derive(Serialize)]
+struct ChainSummary {
+    onboard: onboard::process::OnboardSummary,
+    devices: DevicesSummary,
+}
+
+/// Runs the chain until its duration ends or `stop` is set; its summary as JSON.
+pub fn run_chain(robot: Robot, a: &SimOptions, stop: &AtomicBool) -> Result<String, SimError> {
+    a.machine.validate().map_err(SimError::RunningMachine)?;
+    let d = robot.description();
+    let watchdog_ms = a.watchdog_ms.unwrap_or(d.controller.watchdog_s * 1e3);
+    let site = SiteOptions {
+        payload_kg: a.payload_kg,
+        bricks: a.bricks.clone(),
+        brick_mass_kg: a.brick_mass_kg.unwrap_or(d.masses.brick_kg),
+        truth: a.truth.clone(),
+    };
+    let clock = MonotonicClock::new();
+    let impairment = a.machine.impairment();
+    let key = a.key.as_ref().map(|k| (k, wire::auth::Direction::Downlink));
+    let inner = transport::open(&a.link, clock, key)?;
+    let mut link = Conditioned::new(inner, clock, impairment, impairment, a.machine.seed);
+    let (mut master_end, mut nodes_end) = memory_bus();
+    let devices_stop = Arc::new(AtomicBool::new(false));
+    let devices = {
+        let (robot, machine, stop) = (robot.clone(), a.machine, devices_stop.clone());
+        let truth_hz = a.telemetry_hz;
+        std::thread::Builder::new()
+            .name("vcr-sim-devices".into())
+            .spawn(move || {
+                serve_devices(
+                    robot,
+                    &machine,
+                    &site,
+                    truth_hz,
+                    None,
+                    &mut nodes_end,
+                    &stop,
+                )
+            })
+            .map_err(|source| SimError::Io {
+                what: "starting the simulated devices".into(),
+                source,
+            })?
+    };
+    let options = OnboardOptions {
+        telemetry_hz: a.telemetry_hz,
+        watchdog_us: (watchdog_ms * 1000.0) as u64,
+        duration_us: a.duration_s.map(|s| (s.max(0.0) * 1e6) as u64),
+        timeouts: canopen::boot::Timeouts::default(),
+    };
+    let ends = OnboardEnds {
+        link: &mut link,
+        bus: &mut master_end,
+        enable: &mut SimEnableLine::default(),
+    };
+    let onboard = onboard::process::run(&robot, &options, ends, &clock, stop, |_| {});
+    devices_stop.store(true, Ordering::SeqCst);
+    let devices = devices
+        .join()
+        .map_err(|_| SimError::RunningMachine("the simulated devices panicked".into()))??;
+    let onboard = onboard.map_err(|e| SimError::RunningMachine(e.to_string()))?;
+    Ok(serde_json::to_string(&ChainSummary { onboard, devices })?)
+}
