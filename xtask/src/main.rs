@@ -8,7 +8,9 @@
 //!   `summary.json`; `--docs` also copies the figures to `docs/experiment/` for the README.
 //!   `--sweep` runs the sweep over delay instead (human-like operator, detailed plant, 0 to
 //!   2000 ms, predictor on and off, three seeds: several minutes) and writes `sweep.md`, its
-//!   plot and the `sweep` array of `summary.json`.
+//!   plot and the `sweep` array of `summary.json`. `--bus` runs it through the machine's
+//!   whole chain (the onboard controller, its CANopen bus, the nodes, the plant) into
+//!   `target/experiment-bus`.
 //! - `stress [--runs N] [TEST_BINARY...]`: run the process-spawning test binaries N times
 //!   with every core kept busy, and report the failures of each test.
 //! - `bench-report`: run every criterion group briefly and the daemon's CPU measurement, and
@@ -47,7 +49,7 @@ fn main() -> anyhow::Result<()> {
         "tidy" => tidy(&root),
         "experiment" => {
             let has = |flag: &str| std::env::args().skip(2).any(|a| a == flag);
-            experiment(&root, has("--docs"), has("--sweep"))
+            experiment(&root, has("--docs"), has("--sweep"), has("--bus"))
         }
         "bench-report" => bench_report::bench_report(&root),
         "deb" => deb::deb(&root),
@@ -59,7 +61,7 @@ fn main() -> anyhow::Result<()> {
         "fuzz" => fuzz::fuzz(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "firmware" => firmware(&root),
         _ => bail!(
-            "usage: cargo xtask <urdf|meshes|bless|experiment [--sweep] [--docs]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|fuzz [--secs N] [TARGET...]|firmware>"
+            "usage: cargo xtask <urdf|meshes|bless|experiment [--sweep] [--docs] [--bus]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|fuzz [--secs N] [TARGET...]|firmware>"
         ),
     }
 }
@@ -148,8 +150,15 @@ fn bless(root: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn experiment(root: &Path, docs: bool, sweep: bool) -> anyhow::Result<()> {
-    let out = root.join("target/experiment");
+fn experiment(root: &Path, docs: bool, sweep: bool, bus: bool) -> anyhow::Result<()> {
+    if bus && (docs || sweep) {
+        bail!("--bus runs the experiment alone, into target/experiment-bus");
+    }
+    let out = root.join(if bus {
+        "target/experiment-bus"
+    } else {
+        "target/experiment"
+    });
     let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
         .args([
             "run",
@@ -161,9 +170,10 @@ fn experiment(root: &Path, docs: bool, sweep: bool) -> anyhow::Result<()> {
             "--scenario",
             "assets/scenarios/paper_iv.toml",
             "--out",
-            "target/experiment",
         ])
+        .arg(&out)
         .args(sweep.then_some("--sweep"))
+        .args(bus.then_some("--bus"))
         .current_dir(root)
         .stdout(std::process::Stdio::null())
         .status()

@@ -29,8 +29,9 @@ const NUDGE: f64 = 0.05;
 /// Adaptation rate of the normalised step.
 const RATE: f64 = 0.15;
 /// Sensitivity below which an axis counts as unexcited, squared (stroke m, swing rad, per
-/// unit of log factor): about half a millimetre or half a milliradian.
-const QUIET: [f64; 5] = [2.5e-7, 2.5e-7, 2.5e-7, 2.5e-7, 2.5e-7];
+/// unit of log factor): about a quarter of a millimetre or of a milliradian. The servo's
+/// dead-band compensation tracks so closely that a machine's flow gain shows in little more.
+const QUIET: [f64; 5] = [5.0e-8, 5.0e-8, 5.0e-8, 5.0e-8, 5.0e-8];
 /// Samples kept to start the replays from (a little over the window at 100 Hz).
 const KEPT: usize = 64;
 

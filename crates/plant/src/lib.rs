@@ -354,6 +354,31 @@ mod tests {
     }
 
     #[test]
+    fn the_servo_settles_on_its_target_not_a_dead_band_short_of_it() {
+        // Without compensation the stroke stops dead band / gain = 0.5 mm short.
+        let (_, params, start) = setup();
+        for step_m in [0.01, -0.01] {
+            let mut state = start;
+            let mut sp = Setpoint {
+                enabled: true,
+                ..Setpoint::default()
+            };
+            for (k, a) in state.axes.iter().enumerate() {
+                sp.strokes_m[k] = a.stroke_m;
+            }
+            sp.strokes_m[3] += step_m;
+            for _ in 0..5000 {
+                step(&params, &mut state, &sp, &[0.0; 4], 0.001);
+            }
+            let short_m = (sp.strokes_m[3] - state.axes[3].stroke_m).abs();
+            assert!(
+                short_m < servo::COMPENSATION_RAMP_M,
+                "{short_m} m short after {step_m} m"
+            );
+        }
+    }
+
+    #[test]
     fn retracting_is_faster_by_the_area_ratio_and_load_shows_in_pressure() {
         let (_, params, mut state) = setup();
         let mut sp = Setpoint {

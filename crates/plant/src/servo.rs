@@ -13,8 +13,15 @@ pub struct ValveCommand {
     pub swing_rate_rad_s: f64,
 }
 
+/// Below this stroke error the dead-band compensation fades out (linearly to zero), so that
+/// sensor noise around the target cannot make the spool jump across its dead band.
+pub const COMPENSATION_RAMP_M: f64 = 1.0e-4;
+
 /// One cylinder's spool command: proportional to the stroke error, plus the feed-forward as a
-/// share of full speed, within the spool's travel; closed when not enabled.
+/// share of full speed, plus the spool's dead band in the direction of the error (a valve's
+/// dead-band compensation: without it the stroke stops where the proportional term alone no
+/// longer opens the valve, dead band / gain short of the target); within the spool's travel,
+/// closed when not enabled.
 pub fn spool_command(
     p: &AxisParams,
     target_m: f64,
@@ -22,11 +29,12 @@ pub fn spool_command(
     stroke_m: f64,
     enabled: bool,
 ) -> f64 {
-    if enabled {
-        (p.servo_gain_per_m * (target_m - stroke_m) + ff_m_s / p.max_speed_m_s).clamp(-1.0, 1.0)
-    } else {
-        0.0
+    if !enabled {
+        return 0.0;
     }
+    let error_m = target_m - stroke_m;
+    let compensation = p.dead_band * (error_m / COMPENSATION_RAMP_M).clamp(-1.0, 1.0);
+    (p.servo_gain_per_m * error_m + ff_m_s / p.max_speed_m_s + compensation).clamp(-1.0, 1.0)
 }
 
 /// The swing valve's rate command: proportional to the angle error plus the feed-forward rate,

@@ -391,6 +391,10 @@ pub struct ExperimentArgs {
     /// Re-make the report from the recordings already in the output folder, without running.
     #[arg(long)]
     pub reuse: bool,
+    /// Through the machine's whole chain: the onboard controller driving the valve drives and
+    /// encoders as CANopen nodes over a bus, the plant behind them (`[sim] bus`).
+    #[arg(long)]
+    pub bus: bool,
     /// Sweep over delay instead: the human-like operator on `--plant`, at each of
     /// `--delays-ms`, predictor on and off, `--seeds` each (minutes: each run is real time).
     #[arg(long)]

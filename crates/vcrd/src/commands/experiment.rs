@@ -112,7 +112,8 @@ pub fn run(a: &ExperimentArgs) -> anyhow::Result<String> {
         return sweep(a);
     }
     let run_one = |r: &experiment::RunRequest<'_>| -> anyhow::Result<()> {
-        let config = config_for(r.scenario, r.scenario_path, r.recording, r.predictor);
+        let mut config = config_for(r.scenario, r.scenario_path, r.recording, r.predictor);
+        config.sim.bus |= a.bus;
         config
             .validate()
             .map_err(|e| anyhow::anyhow!("the scenario's configuration: {e}"))?;
