@@ -29,6 +29,19 @@ pub struct OnboardOptions {
     pub timeouts: Timeouts,
 }
 
+impl OnboardOptions {
+    /// Telemetry at `telemetry_hz`, the watchdog at `watchdog_ms`, for `duration_s` (or until
+    /// stopped), the boot's default timeouts.
+    pub fn new(telemetry_hz: f64, watchdog_ms: f64, duration_s: Option<f64>) -> Self {
+        Self {
+            telemetry_hz,
+            watchdog_us: (watchdog_ms * 1000.0) as u64,
+            duration_us: duration_s.map(|s| (s.max(0.0) * 1e6) as u64),
+            timeouts: Timeouts::default(),
+        }
+    }
+}
+
 /// The loop's ends.
 pub struct OnboardEnds<'e> {
     pub link: &'e mut dyn Transport,

@@ -62,12 +62,7 @@ pub fn run_chain(robot: Robot, a: &SimOptions, stop: &AtomicBool) -> Result<Stri
                 source,
             })?
     };
-    let options = OnboardOptions {
-        telemetry_hz: a.telemetry_hz,
-        watchdog_us: (watchdog_ms * 1000.0) as u64,
-        duration_us: a.duration_s.map(|s| (s.max(0.0) * 1e6) as u64),
-        timeouts: canopen::boot::Timeouts::default(),
-    };
+    let options = OnboardOptions::new(a.telemetry_hz, watchdog_ms, a.duration_s);
     let ends = OnboardEnds {
         link: &mut link,
         bus: &mut master_end,

@@ -239,12 +239,8 @@ pub struct OnboardArgs {
     /// `controller.watchdog_s`).
     #[arg(long)]
     pub watchdog_ms: Option<f64>,
-    /// Stop after this many seconds and print a summary (default: run until stopped).
-    #[arg(long)]
-    pub duration: Option<f64>,
-    /// Stop when standard input closes.
-    #[arg(long)]
-    pub exit_on_stdin_close: bool,
+    #[command(flatten)]
+    pub end: EndArgs,
     #[command(flatten)]
     pub robot: RobotArg,
 }
@@ -333,15 +329,22 @@ pub struct RobotSimArgs {
     /// Ground truth (not sent over the link), one JSON object per telemetry tick.
     #[arg(long, value_name = "FILE")]
     pub truth: Option<PathBuf>,
-    /// Stop after this many seconds and print a summary (default: run until killed).
+    #[command(flatten)]
+    pub end: EndArgs,
+    #[command(flatten)]
+    pub robot: RobotArg,
+}
+
+/// When a machine-side process ends, besides SIGINT and SIGTERM.
+#[derive(Debug, Args)]
+pub struct EndArgs {
+    /// Stop after this many seconds and print a summary (default: run until stopped).
     #[arg(long)]
     pub duration: Option<f64>,
     /// Stop when standard input closes (so that it ends with the process that started it,
     /// however that ends).
     #[arg(long)]
     pub exit_on_stdin_close: bool,
-    #[command(flatten)]
-    pub robot: RobotArg,
 }
 
 #[derive(Debug, Args)]
@@ -542,7 +545,7 @@ impl RobotSimArgs {
                 truth: self.truth.clone().map_or(TruthSink::None, TruthSink::File),
             },
             truth_hz: self.telemetry_hz,
-            duration_s: self.duration,
+            duration_s: self.end.duration,
         })
     }
 
@@ -560,7 +563,7 @@ impl RobotSimArgs {
             bricks: self.bricks.clone(),
             brick_mass_kg: self.brick_mass_kg,
             truth: self.truth.clone().map_or(TruthSink::None, TruthSink::File),
-            duration_s: self.duration,
+            duration_s: self.end.duration,
         })
     }
 }

@@ -12,11 +12,8 @@
 
 mod support;
 
-use std::io::{BufRead as _, Write as _};
-
 use serialport::SerialPort as _;
-use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::mpsc::{Receiver, channel};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use canopen::CanFrame;
@@ -30,69 +27,17 @@ use transport::SlcanBus;
 
 const NODE: u8 = 5;
 
-/// The Python node, its stdin and its events.
-struct Node {
-    child: Child,
-    stdin: ChildStdin,
-    events: Receiver<serde_json::Value>,
-}
-
-impl Node {
-    fn start(python: &str, tty: &str) -> Self {
-        let dir = env!("CARGO_MANIFEST_DIR");
-        let mut child = Command::new(python)
-            .arg(format!("{dir}/tests/support/canopen_node.py"))
-            .arg(tty)
-            .arg(format!("{dir}/../../assets/eds/vcr_valve_drive.eds"))
-            .arg(NODE.to_string())
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let stdin = child.stdin.take().unwrap();
-        let stdout = child.stdout.take().unwrap();
-        let (tx, events) = channel();
-        std::thread::spawn(move || {
-            for line in std::io::BufReader::new(stdout)
-                .lines()
-                .map_while(Result::ok)
-            {
-                if let Ok(v) = serde_json::from_str(&line) {
-                    let _ = tx.send(v);
-                }
-            }
-        });
-        Self {
-            child,
-            stdin,
-            events,
-        }
-    }
-
-    fn tell(&mut self, command: &str) {
-        writeln!(self.stdin, "{command}").unwrap();
-        self.stdin.flush().unwrap();
-    }
-
-    /// The next event named `name`.
-    fn expect(&self, name: &str) -> serde_json::Value {
-        loop {
-            let e = self
-                .events
-                .recv_timeout(support::HANG_GUARD)
-                .unwrap_or_else(|_| panic!("the node said no {name}"));
-            if e["event"] == name {
-                return e;
-            }
-        }
-    }
-}
-
-impl Drop for Node {
-    fn drop(&mut self) {
-        let _ = writeln!(self.stdin, "quit");
-        let _ = self.child.wait();
-    }
+/// The Python node (`canopen_node.py`) serving the valve drive's EDS as node [`NODE`].
+fn start_node(python: &str, tty: &str) -> support::PythonEnd {
+    let eds = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/eds/vcr_valve_drive.eds"
+    );
+    support::PythonEnd::start(
+        python,
+        "canopen_node.py",
+        &[tty.to_owned(), eds.to_owned(), NODE.to_string()],
+    )
 }
 
 /// Runs one SDO transfer to its end, frames that are not its answers (heartbeats) aside.
@@ -128,12 +73,12 @@ fn until<T>(bus: &mut SlcanBus, mut pick: impl FnMut(&CanFrame) -> Option<T>) ->
 /// The Python node on one end of a pseudo-terminal pair and the master's bus on the other,
 /// once the node is ready (the pair's other end is held for as long as the test runs);
 /// `None` where there is no Python with the packages.
-fn node_on_bus() -> Option<(Node, SlcanBus, serialport::TTYPort)> {
+fn node_on_bus() -> Option<(support::PythonEnd, SlcanBus, serialport::TTYPort)> {
     let python = support::python_with("canopen, can, serial", "canopen python-can pyserial")?;
     let (master, slave) = serialport::TTYPort::pair().unwrap();
     let tty = slave.name().unwrap();
     let bus = SlcanBus::from_port("pty master", Box::new(master), 6).unwrap();
-    let node = Node::start(&python, &tty);
+    let node = start_node(&python, &tty);
     node.expect("ready");
     Some((node, bus, slave))
 }

@@ -16,8 +16,6 @@ use serialport::SerialPort as _;
 use std::time::{Duration, Instant};
 
 use kinematics::Robot;
-use std::io::BufRead as _;
-use std::process::Stdio;
 
 use support::{Daemon, HANG_GUARD};
 use transport::UdpTransport;
@@ -216,98 +214,62 @@ fn home_command(robot: &Robot, boom_m: f32) -> Command {
     c
 }
 
-/// The Python machine: its stdin and its JSON events.
-struct PythonMachine {
-    child: std::process::Child,
-    stdin: std::process::ChildStdin,
-    events: std::sync::mpsc::Receiver<serde_json::Value>,
+/// What the Python machine holds now: its drives' setpoints and states, its strokes.
+fn report(machine: &mut support::PythonEnd) -> serde_json::Value {
+    machine.tell("report");
+    machine.expect("report")
 }
 
-impl PythonMachine {
-    fn start(python: &str, tty: &str, robot: &Robot) -> Self {
-        let dir = env!("CARGO_MANIFEST_DIR");
-        let d = robot.description();
-        let b = d.bus;
-        let home = robot.actuators(&robot.home()).unwrap();
-        let params = plant::Params::nominal(robot);
-        let bus = serde_json::json!({
-            "valves": [b.valve_nodes[0], b.valve_nodes[1], b.valve_nodes[2], b.valve_nodes[3], b.swing_valve_node],
-            "linear": b.stroke_encoder_nodes,
-            "rotary": b.swing_encoder_node,
-            "strokes_m": home.strokes_m,
-            "swing_rad": home.swing_rad,
-            "full_speed_m_s": params.axes.map(|a| a.max_speed_m_s),
-            "swing_full_rad_s": params.swing.max_speed_rad_s,
-            "stroke_step_m": b.stroke_step_m,
-            "stroke_speed_step_m_s": b.stroke_speed_step_m_s,
-            "swing_counts_per_rev": b.swing_counts_per_rev,
-            "swing_speed_step_rad_s": b.swing_speed_step_rad_s,
-        });
-        let mut child = std::process::Command::new(python)
-            .arg(format!("{dir}/tests/support/canopen_machine.py"))
-            .arg(tty)
-            .arg(format!("{dir}/../../assets/eds"))
-            .arg(bus.to_string())
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let stdin = child.stdin.take().unwrap();
-        let stdout = child.stdout.take().unwrap();
-        let (tx, events) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            for line in std::io::BufReader::new(stdout)
-                .lines()
-                .map_while(Result::ok)
-            {
-                if let Ok(v) = serde_json::from_str(&line) {
-                    let _ = tx.send(v);
-                }
-            }
-        });
-        Self {
-            child,
-            stdin,
-            events,
-        }
-    }
-
-    fn expect(&self, event: &str) -> serde_json::Value {
-        let deadline = Instant::now() + HANG_GUARD;
-        while Instant::now() < deadline {
-            if let Ok(v) = self.events.recv_timeout(Duration::from_millis(100))
-                && v["event"] == event
-            {
-                return v;
-            }
-        }
-        panic!("the Python machine never said {event}");
-    }
-
-    fn report(&mut self) -> serde_json::Value {
-        writeln!(self.stdin, "report").unwrap();
-        self.expect("report")
-    }
+/// The Python machine (`canopen_machine.py`): the described bus's ten nodes, ready.
+fn python_machine(python: &str, tty: &str, robot: &Robot) -> support::PythonEnd {
+    let dir = env!("CARGO_MANIFEST_DIR");
+    let b = robot.description().bus;
+    let home = robot.actuators(&robot.home()).unwrap();
+    let params = plant::Params::nominal(robot);
+    let bus = serde_json::json!({
+        "valves": [b.valve_nodes[0], b.valve_nodes[1], b.valve_nodes[2], b.valve_nodes[3], b.swing_valve_node],
+        "linear": b.stroke_encoder_nodes,
+        "rotary": b.swing_encoder_node,
+        "strokes_m": home.strokes_m,
+        "swing_rad": home.swing_rad,
+        "full_speed_m_s": params.axes.map(|a| a.max_speed_m_s),
+        "swing_full_rad_s": params.swing.max_speed_rad_s,
+        "stroke_step_m": b.stroke_step_m,
+        "stroke_speed_step_m_s": b.stroke_speed_step_m_s,
+        "swing_counts_per_rev": b.swing_counts_per_rev,
+        "swing_speed_step_rad_s": b.swing_speed_step_rad_s,
+    });
+    let args = [
+        tty.to_owned(),
+        format!("{dir}/../../assets/eds"),
+        bus.to_string(),
+    ];
+    let machine = support::PythonEnd::start(python, "canopen_machine.py", &args);
+    machine.expect("ready");
+    machine
 }
 
-impl Drop for PythonMachine {
-    fn drop(&mut self) {
-        let _ = writeln!(self.stdin, "quit");
-        let _ = self.child.wait();
-    }
+/// The Python machine on one end of a cable and the other end's path, for a test that holds
+/// the one-at-a-time lock; `None` where there is no Python with the packages.
+fn python_on_cable(
+    robot: &Robot,
+) -> Option<(support::PythonEnd, String, Vec<serialport::TTYPort>)> {
+    let python = support::python_with("canopen, can, serial", "canopen python-can pyserial")?;
+    let (machine_tty, onboard_tty, ends) = cable();
+    Some((
+        python_machine(&python, &machine_tty, robot),
+        onboard_tty,
+        ends,
+    ))
 }
 
 #[test]
 fn the_onboard_controller_boots_python_canopen_nodes_and_their_setpoints_follow_the_servo() {
-    let Some(python) = support::python_with("canopen, can, serial", "canopen python-can pyserial")
-    else {
-        return;
-    };
     let _one = support::one_at_a_time();
     let robot = Robot::builtin().unwrap();
-    let (machine_tty, onboard_tty, _ends) = cable();
-    let mut machine = PythonMachine::start(&python, &machine_tty, &robot);
-    machine.expect("ready");
+    let Some((mut machine, onboard_tty, _ends)) = python_on_cable(&robot) else {
+        return;
+    };
     let mut link = UdpTransport::bind("127.0.0.1:0", None, None).unwrap();
     let us = link.local_addr().unwrap().to_string();
     let onboard = Daemon::start(&[
@@ -332,7 +294,7 @@ fn the_onboard_controller_boots_python_canopen_nodes_and_their_setpoints_follow_
         c.seq += 1;
         link.send(&Message::Command(c)).unwrap();
         let _ = next_telemetry(&mut link);
-        let r = machine.report();
+        let r = report(&mut machine);
         let states = r["states"].as_object().unwrap();
         if states.values().all(|s| s == "ACTIVE") && r["setpoints"][&valve].as_i64() != Some(0) {
             break r;
@@ -351,7 +313,7 @@ fn the_onboard_controller_boots_python_canopen_nodes_and_their_setpoints_follow_
         c.seq += 1;
         link.send(&Message::Command(c)).unwrap();
         let _ = next_telemetry(&mut link);
-        let r = machine.report();
+        let r = report(&mut machine);
         if (r["strokes_m"][0].as_f64().unwrap() - target).abs() < 0.001 {
             break r;
         }
@@ -363,7 +325,7 @@ fn the_onboard_controller_boots_python_canopen_nodes_and_their_setpoints_follow_
 
     // The arm's encoder off the bus: the link names it, and every drive holds.
     let arm_encoder = robot.description().bus.stroke_encoder_nodes[1];
-    writeln!(machine.stdin, "silence {arm_encoder}").unwrap();
+    machine.tell(&format!("silence {arm_encoder}"));
     machine.expect("silenced");
     let deadline = Instant::now() + HANG_GUARD;
     let named = loop {
@@ -383,7 +345,7 @@ fn the_onboard_controller_boots_python_canopen_nodes_and_their_setpoints_follow_
         c.seq += 1;
         link.send(&Message::Command(c)).unwrap();
         let _ = next_telemetry(&mut link);
-        let r = machine.report();
+        let r = report(&mut machine);
         if r["states"]
             .as_object()
             .unwrap()
@@ -407,15 +369,11 @@ fn the_onboard_controller_boots_python_canopen_nodes_and_their_setpoints_follow_
 
 #[test]
 fn the_daemons_status_line_names_a_silent_node_on_the_machines_bus() {
-    let Some(python) = support::python_with("canopen, can, serial", "canopen python-can pyserial")
-    else {
-        return;
-    };
     let _one = support::one_at_a_time();
     let robot = Robot::builtin().unwrap();
-    let (machine_tty, onboard_tty, _ends) = cable();
-    let mut machine = PythonMachine::start(&python, &machine_tty, &robot);
-    machine.expect("ready");
+    let Some((mut machine, onboard_tty, _ends)) = python_on_cable(&robot) else {
+        return;
+    };
     // A port for the onboard controller: the daemon's configuration must name it.
     let port = std::net::UdpSocket::bind("127.0.0.1:0")
         .unwrap()
@@ -446,7 +404,7 @@ fn the_daemons_status_line_names_a_silent_node_on_the_machines_bus() {
     let daemon = Daemon::with_config(&config);
     daemon.wait_running(1.0);
     let wrist_valve = robot.description().bus.valve_nodes[2];
-    writeln!(machine.stdin, "silence {wrist_valve}").unwrap();
+    machine.tell(&format!("silence {wrist_valve}"));
     machine.expect("silenced");
     let line = daemon.wait_for("the status line naming the node", |l| {
         let said = l.split(" | machine: ").nth(1)?;

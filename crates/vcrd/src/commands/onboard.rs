@@ -70,7 +70,7 @@ fn log(e: &BusEvent) {
 pub fn run(a: &OnboardArgs) -> anyhow::Result<String> {
     let robot = crate::tools::load_robot(&a.robot)?;
     let d = robot.description();
-    let stop = super::stop_flag(a.exit_on_stdin_close)?;
+    let stop = super::stop_flag(a.end.exit_on_stdin_close)?;
     let watchdog_ms = a.watchdog_ms.unwrap_or(d.controller.watchdog_s * 1e3);
     if !(watchdog_ms.is_finite() && (1.0..=60_000.0).contains(&watchdog_ms)) {
         anyhow::bail!("--watchdog-ms {watchdog_ms} is outside [1, 60000]");
@@ -82,12 +82,7 @@ pub fn run(a: &OnboardArgs) -> anyhow::Result<String> {
     let link_address = a.link.address().context("no transport given")?;
     let mut link = transport::open(&link_address, clock, key)?;
     let mut bus = transport::open_bus(&bus_address(a, d.bus.bitrate)?)?;
-    let options = OnboardOptions {
-        telemetry_hz: a.telemetry_hz,
-        watchdog_us: (watchdog_ms * 1000.0) as u64,
-        duration_us: a.duration.map(|s| (s.max(0.0) * 1e6) as u64),
-        timeouts: canopen::boot::Timeouts::default(),
-    };
+    let options = OnboardOptions::new(a.telemetry_hz, watchdog_ms, a.end.duration);
     let ends = OnboardEnds {
         link: link.as_mut(),
         bus: bus.as_mut(),

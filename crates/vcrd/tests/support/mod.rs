@@ -372,3 +372,73 @@ impl Drop for Frozen {
         let _ = nix::sys::ptrace::detach(self.0, None);
     }
 }
+
+/// A Python test end that prints one JSON event a line and takes commands on stdin (the
+/// CANopen nodes of `tests/support/*.py`); told `quit` and waited for when dropped.
+pub struct PythonEnd {
+    child: Child,
+    stdin: std::process::ChildStdin,
+    events: Receiver<serde_json::Value>,
+}
+
+impl PythonEnd {
+    /// `python` running `tests/support/<script>` with `args`.
+    pub fn start(python: &str, script: &str, args: &[String]) -> Self {
+        let dir = env!("CARGO_MANIFEST_DIR");
+        let mut child = Command::new(python)
+            .arg(format!("{dir}/tests/support/{script}"))
+            .args(args)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stdin = child.stdin.take().unwrap();
+        let stdout = child.stdout.take().unwrap();
+        let (tx, events) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if let Ok(v) = serde_json::from_str(&line) {
+                    let _ = tx.send(v);
+                }
+            }
+        });
+        Self {
+            child,
+            stdin,
+            events,
+        }
+    }
+
+    pub fn tell(&mut self, command: &str) {
+        use std::io::Write as _;
+        writeln!(self.stdin, "{command}").unwrap();
+        self.stdin.flush().unwrap();
+    }
+
+    /// The next event named `name`, within the hang guard.
+    pub fn expect(&self, name: &str) -> serde_json::Value {
+        let deadline = Instant::now() + HANG_GUARD;
+        while Instant::now() < deadline {
+            if let Ok(e) = self.events.recv_timeout(Duration::from_millis(100))
+                && e["event"] == name
+            {
+                return e;
+            }
+        }
+        panic!("the Python end said no {name}");
+    }
+}
+
+impl Drop for PythonEnd {
+    fn drop(&mut self) {
+        self.tell_quietly("quit");
+        let _ = self.child.wait();
+    }
+}
+
+impl PythonEnd {
+    fn tell_quietly(&mut self, command: &str) {
+        use std::io::Write as _;
+        let _ = writeln!(self.stdin, "{command}");
+    }
+}
