@@ -69,8 +69,9 @@ fn main() -> anyhow::Result<()> {
 /// The embedded target the firmware crates are checked against (a Cortex-M4F or M7).
 const FIRMWARE_TARGET: &str = "thumbv7em-none-eabihf";
 
-/// The crates a microcontroller links, built for a target that has no `std`.
-const FIRMWARE_CRATES: &[&str] = &["canopen"];
+/// The crates a microcontroller links, built without their default features for a target that
+/// has no `std`.
+const FIRMWARE_CRATES: &[&str] = &["canopen", "wire"];
 
 fn firmware(root: &Path) -> anyhow::Result<()> {
     let installed = Command::new("rustup")
@@ -86,6 +87,7 @@ fn firmware(root: &Path) -> anyhow::Result<()> {
             .args([
                 "build",
                 "--locked",
+                "--no-default-features",
                 "-p",
                 krate,
                 "--target",

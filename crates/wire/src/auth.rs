@@ -5,6 +5,7 @@
 //! The direction is part of the nonce, not of the frame: both ends share one key, and a frame
 //! reflected back to its sender fails its tag there.
 
+#[cfg(feature = "std")]
 use ring::aead::{Aad, CHACHA20_POLY1305, LessSafeKey, NONCE_LEN, Nonce, UnboundKey};
 
 /// The protocol version of authenticated frames.
@@ -53,15 +54,18 @@ pub enum KeyError {
 }
 
 /// The pre-shared link key. Its bytes are never printed (`Debug` shows only that it is one).
+#[cfg(feature = "std")]
 #[derive(Clone, PartialEq, Eq)]
 pub struct Key([u8; KEY_LEN]);
 
+#[cfg(feature = "std")]
 impl core::fmt::Debug for Key {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.write_str("Key(..)")
     }
 }
 
+#[cfg(feature = "std")]
 impl Key {
     pub fn from_bytes(bytes: [u8; KEY_LEN]) -> Self {
         Self(bytes)
@@ -112,6 +116,7 @@ impl Key {
 }
 
 /// The 96-bit nonce: direction, three zero bytes, the counter little-endian.
+#[cfg(feature = "std")]
 pub fn nonce_bytes(direction: Direction, counter: u64) -> [u8; NONCE_LEN] {
     let mut n = [0u8; NONCE_LEN];
     n[0] = direction as u8;
@@ -120,12 +125,14 @@ pub fn nonce_bytes(direction: Direction, counter: u64) -> [u8; NONCE_LEN] {
 }
 
 /// Seals the frames one end sends, numbering them.
+#[cfg(feature = "std")]
 pub struct Sealer {
     key: LessSafeKey,
     direction: Direction,
     next: u64,
 }
 
+#[cfg(feature = "std")]
 impl core::fmt::Debug for Sealer {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Sealer")
@@ -135,6 +142,7 @@ impl core::fmt::Debug for Sealer {
     }
 }
 
+#[cfg(feature = "std")]
 impl Sealer {
     /// `first_counter` must never have been used with this key in this direction: a sender
     /// starts it from a clock that does not go back (the transports use UNIX time in µs, so a
@@ -168,6 +176,7 @@ impl Sealer {
 }
 
 /// The version, type and counter: the associated data of a frame's tag.
+#[cfg(feature = "std")]
 fn header(kind: u8, counter: u64) -> [u8; 2 + COUNTER_LEN] {
     let mut h = [0u8; 2 + COUNTER_LEN];
     h[0] = AUTH_VERSION;
@@ -237,12 +246,14 @@ impl ReplayWindow {
 }
 
 /// Verifies and decrypts the frames one end receives.
+#[cfg(feature = "std")]
 pub struct Opener {
     key: LessSafeKey,
     direction: Direction,
     window: ReplayWindow,
 }
 
+#[cfg(feature = "std")]
 impl core::fmt::Debug for Opener {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Opener")
@@ -252,6 +263,7 @@ impl core::fmt::Debug for Opener {
     }
 }
 
+#[cfg(feature = "std")]
 impl Opener {
     /// Opens frames that travel in `direction` (the one the peer seals with).
     pub fn new(key: &Key, direction: Direction) -> Result<Self, KeyError> {
@@ -287,12 +299,14 @@ impl Opener {
 }
 
 /// Both halves of one end's authentication: what it seals and what it opens.
+#[cfg(feature = "std")]
 #[derive(Debug)]
 pub struct LinkAuth {
     pub sealer: Sealer,
     pub opener: Opener,
 }
 
+#[cfg(feature = "std")]
 impl LinkAuth {
     /// One end that sends in `sends` and receives the other way, its counter starting at
     /// `first_counter`.
@@ -304,6 +318,7 @@ impl LinkAuth {
     }
 }
 
+#[cfg(feature = "std")]
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -36,20 +36,32 @@ pub mod scale {
 /// The e-stop is CANopen's NMT "stop remote node".
 const NMT_STOP: u8 = canopen::nmt::NmtCommand::Stop as u8;
 
+/// Rounds half away from zero, as `f64::round` (which needs `std`) does.
+fn round(x: f64) -> f64 {
+    #[cfg(feature = "std")]
+    return x.round();
+    #[cfg(not(feature = "std"))]
+    {
+        let t = x as i64 as f64;
+        let frac = x - t;
+        if frac >= 0.5 {
+            t + 1.0
+        } else if frac <= -0.5 {
+            t - 1.0
+        } else {
+            t
+        }
+    }
+}
+
 fn to_u16(v: f32, unit: f64) -> u16 {
-    (f64::from(v) / unit)
-        .round()
-        .clamp(0.0, f64::from(u16::MAX)) as u16
+    round(f64::from(v) / unit).clamp(0.0, f64::from(u16::MAX)) as u16
 }
 fn to_i16(v: f32, unit: f64) -> i16 {
-    (f64::from(v) / unit)
-        .round()
-        .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
+    round(f64::from(v) / unit).clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
 }
 fn to_i32(v: f32, unit: f64) -> i32 {
-    (f64::from(v) / unit)
-        .round()
-        .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+    round(f64::from(v) / unit).clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
 }
 fn from_u16(b: &[u8], unit: f64) -> f32 {
     (f64::from(u16::from_le_bytes([b[0], b[1]])) * unit) as f32
@@ -174,7 +186,8 @@ pub fn encode(msg: &Message, node: u8) -> Frames {
 }
 
 /// Counts of the assembler.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, schemars::JsonSchema)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "std", derive(serde::Serialize, schemars::JsonSchema))]
 pub struct AssemblerStats {
     pub frames: u64,
     pub messages: u64,
@@ -285,7 +298,7 @@ impl Assembler {
             }
             self.command[k] = Some(*f);
             if k == 3 {
-                let parts = std::mem::take(&mut self.command);
+                let parts = core::mem::take(&mut self.command);
                 return self.command_from(parts, now_us);
             }
             return None;
@@ -299,7 +312,7 @@ impl Assembler {
             }
             self.telemetry[k] = Some(*f);
             if k == 7 {
-                let parts = std::mem::take(&mut self.telemetry);
+                let parts = core::mem::take(&mut self.telemetry);
                 return self.telemetry_from(parts, now_us);
             }
             return None;

@@ -4,8 +4,13 @@
 //! at most the frame it hit; every kind of error is counted. The CRC stays in version 2 so
 //! that noise on a line is told apart from a forged frame.
 
-use crate::auth::{AUTH_VERSION, AuthError, COUNTER_LEN, LinkAuth, Opener, Sealer, TAG_LEN};
+#[cfg(feature = "std")]
+use crate::auth::{AUTH_VERSION, LinkAuth, Opener, Sealer};
+use crate::auth::{AuthError, COUNTER_LEN, TAG_LEN};
+// A build without `std` has no authentication: no opener can exist, and the compiler knows.
 use crate::protocol::{DecodeError, MAX_PAYLOAD, Message, VERSION};
+#[cfg(not(feature = "std"))]
+use core::convert::Infallible as Opener;
 
 /// CRC-32/ISO-HDLC (the Ethernet, zlib and PNG CRC), over everything before it.
 const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
@@ -18,26 +23,40 @@ pub const MAX_ENCODED: usize = MAX_RAW + MAX_RAW / 254 + 2;
 /// Encodes a message into `out` as a plain (version 1) frame; returns the encoded length
 /// (delimiter included).
 pub fn encode(msg: &Message, out: &mut [u8; MAX_ENCODED]) -> usize {
-    encode_with(msg, None, out)
+    let mut raw = [0u8; MAX_RAW];
+    let mut payload = [0u8; MAX_PAYLOAD];
+    let n = msg.encode_payload(&mut payload);
+    raw[0] = VERSION;
+    raw[1] = msg.kind();
+    raw[2..2 + n].copy_from_slice(&payload[..n]);
+    finish(&mut raw, 2 + n, out)
+}
+
+/// The CRC after the first `body` bytes of `raw`, COBS into `out`, the delimiter: its length.
+fn finish(raw: &mut [u8; MAX_RAW], body: usize, out: &mut [u8; MAX_ENCODED]) -> usize {
+    let crc = CRC.checksum(&raw[..body]);
+    raw[body..body + 4].copy_from_slice(&crc.to_le_bytes());
+    let len = cobs::encode(&raw[..body + 4], &mut out[..MAX_ENCODED - 1]);
+    out[len] = 0;
+    len + 1
 }
 
 /// Encodes a message, sealed (version 2) when given a sealer.
+#[cfg(feature = "std")]
 pub fn encode_with(
     msg: &Message,
     sealer: Option<&mut Sealer>,
     out: &mut [u8; MAX_ENCODED],
 ) -> usize {
+    let Some(sealer) = sealer else {
+        return encode(msg, out);
+    };
     let mut raw = [0u8; MAX_RAW];
     let mut payload = [0u8; MAX_PAYLOAD];
     let n = msg.encode_payload(&mut payload);
     raw[1] = msg.kind();
-    let body = match sealer {
-        None => {
-            raw[0] = VERSION;
-            raw[2..2 + n].copy_from_slice(&payload[..n]);
-            2 + n
-        }
-        Some(sealer) => {
+    let body = {
+        {
             raw[0] = AUTH_VERSION;
             let (counter, tag) = sealer.seal(msg.kind(), &mut payload[..n]);
             let c = 2 + COUNTER_LEN;
@@ -47,15 +66,12 @@ pub fn encode_with(
             c + n + TAG_LEN
         }
     };
-    let crc = CRC.checksum(&raw[..body]);
-    raw[body..body + 4].copy_from_slice(&crc.to_le_bytes());
-    let len = cobs::encode(&raw[..body + 4], &mut out[..MAX_ENCODED - 1]);
-    out[len] = 0;
-    len + 1
+    finish(&mut raw, body, out)
 }
 
 /// Counts of everything the decoder saw.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, schemars::JsonSchema)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "std", derive(serde::Serialize, schemars::JsonSchema))]
 pub struct DecoderStats {
     pub frames: u64,
     pub bytes: u64,
@@ -174,6 +190,7 @@ pub fn decode_frame_with(
     match (body[0], opener) {
         (VERSION, None) => Ok(Message::decode_payload(body[1], &body[2..])?),
         (VERSION, Some(_)) => Err(AuthError::Unauthenticated.into()),
+        #[cfg(feature = "std")]
         (AUTH_VERSION, Some(opener)) => {
             let c = 2 + COUNTER_LEN;
             if body.len() < c + TAG_LEN {
@@ -214,6 +231,7 @@ impl Default for FrameDecoder {
 
 impl FrameDecoder {
     /// A decoder that takes only the frames this opener verifies.
+    #[cfg(feature = "std")]
     pub fn authenticated(opener: Opener) -> Self {
         Self {
             opener: Some(opener),
@@ -245,8 +263,8 @@ impl FrameDecoder {
             }
             return None;
         }
-        let len = std::mem::take(&mut self.len);
-        if std::mem::take(&mut self.overflowed) {
+        let len = core::mem::take(&mut self.len);
+        if core::mem::take(&mut self.overflowed) {
             return Some(Err(FrameError::Overflow));
         }
         if len == 0 {
@@ -269,12 +287,14 @@ impl FrameDecoder {
 }
 
 /// One end's framing: the encoder's sealer (if keyed) and the stream decoder.
+#[cfg(feature = "std")]
 #[derive(Debug, Default)]
 pub struct Framing {
     sealer: Option<Sealer>,
     pub decoder: FrameDecoder,
 }
 
+#[cfg(feature = "std")]
 impl Framing {
     /// Plain frames both ways (version 1).
     pub fn plain() -> Self {

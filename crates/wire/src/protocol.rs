@@ -42,15 +42,10 @@ pub mod fault_flags {
 }
 
 /// Targets for one servo cylinder.
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    serde::Serialize,
-    serde::Deserialize,
-    schemars::JsonSchema,
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(
+    feature = "std",
+    derive(serde::Serialize, serde::Deserialize, schemars::JsonSchema)
 )]
 pub struct CylinderTarget {
     pub stroke_m: f32,
@@ -59,15 +54,10 @@ pub struct CylinderTarget {
 }
 
 /// Daemon → robot, at the control rate.
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    serde::Serialize,
-    serde::Deserialize,
-    schemars::JsonSchema,
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(
+    feature = "std",
+    derive(serde::Serialize, serde::Deserialize, schemars::JsonSchema)
 )]
 pub struct Command {
     pub seq: u32,
@@ -80,15 +70,10 @@ pub struct Command {
 }
 
 /// One cylinder's measured state.
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    serde::Serialize,
-    serde::Deserialize,
-    schemars::JsonSchema,
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(
+    feature = "std",
+    derive(serde::Serialize, serde::Deserialize, schemars::JsonSchema)
 )]
 pub struct CylinderState {
     pub stroke_m: f32,
@@ -99,15 +84,10 @@ pub struct CylinderState {
 }
 
 /// Robot → daemon, at a fixed rate whether or not commands arrive.
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    serde::Serialize,
-    serde::Deserialize,
-    schemars::JsonSchema,
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(
+    feature = "std",
+    derive(serde::Serialize, serde::Deserialize, schemars::JsonSchema)
 )]
 pub struct Telemetry {
     pub seq: u32,

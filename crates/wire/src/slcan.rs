@@ -22,7 +22,8 @@ pub enum Event {
 }
 
 /// Counts of the decoder.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, schemars::JsonSchema)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "std", derive(serde::Serialize, schemars::JsonSchema))]
 pub struct SlcanStats {
     pub lines: u64,
     pub frames: u64,
@@ -111,8 +112,8 @@ impl SlcanDecoder {
                 Some(Event::Nack)
             }
             b'\r' | b'\n' => {
-                let len = std::mem::take(&mut self.len);
-                if std::mem::take(&mut self.overflowed) {
+                let len = core::mem::take(&mut self.len);
+                if core::mem::take(&mut self.overflowed) {
                     self.stats.overflows += 1;
                     return None;
                 }
