@@ -18,6 +18,8 @@ const DEFAULT_BINARIES: &[(&str, &str)] = &[
     ("vcrd", "robot_sim"),
     ("vcrd", "experiment"),
     ("vcrd", "canopen"),
+    ("vcrd", "onboard"),
+    ("robot-sim", "chain_process"),
     ("transport", "transports"),
 ];
 
