@@ -17,6 +17,9 @@ use crate::STEP_US;
 use crate::bus_machine::BusMachine;
 use crate::site::{SimError, Site, SiteOptions, simulated_robot};
 
+/// Most frames taken off the bus in one turn (a babbling node cannot starve the physics).
+const FRAMES_PER_TURN: usize = 256;
+
 /// Everything the devices' process needs besides its robot description.
 #[derive(Clone, Debug)]
 pub struct DevicesOptions {
@@ -85,20 +88,26 @@ pub fn serve_devices(
     let mut out = Vec::new();
     let mut sync = onboard::period::PeriodStats::default();
     while !stop.load(Ordering::SeqCst) && end_us.is_none_or(|e| clock.now_us() < e) {
-        let wait = Duration::from_micros(next_step.saturating_sub(clock.now_us()).max(100));
-        match bus.recv(wait) {
-            Ok(Some(f)) => {
-                summary.frames_received += 1;
-                if f.id == canopen::cob::SYNC && f.len == 0 {
-                    sync.arrived(clock.now_us());
+        // Everything waiting on the bus, the first within the wait: a turn that took one frame
+        // while the physics caught up would fall further behind with every turn.
+        let mut wait = Duration::from_micros(next_step.saturating_sub(clock.now_us()).max(100));
+        for _ in 0..FRAMES_PER_TURN {
+            match bus.recv(wait) {
+                Ok(Some(f)) => {
+                    summary.frames_received += 1;
+                    if f.id == canopen::cob::SYNC && f.len == 0 {
+                        sync.arrived(clock.now_us());
+                    }
+                    machine.on_frame(&f, clock.now_us(), &mut |g| out.push(g));
                 }
-                machine.on_frame(&f, clock.now_us(), &mut |g| out.push(g));
+                Ok(None) => break,
+                Err(_) => {
+                    summary.receive_errors += 1;
+                    std::thread::sleep(Duration::from_millis(10));
+                    break;
+                }
             }
-            Ok(None) => {}
-            Err(_) => {
-                summary.receive_errors += 1;
-                std::thread::sleep(Duration::from_millis(10));
-            }
+            wait = Duration::ZERO;
         }
         let now = clock.now_us();
         machine.poll(now, &mut |g| out.push(g));
