@@ -225,11 +225,6 @@ impl BusPlan {
     pub fn load(&self) -> (f64, f64) {
         canopen::bus::load(&self.periodic_frames(), self.bus.bitrate)
     }
-
-    /// The node with id `node`.
-    pub fn find(&self, node: u8) -> Option<&PlannedNode> {
-        self.nodes.iter().find(|n| n.node == node)
-    }
 }
 
 #[cfg(test)]

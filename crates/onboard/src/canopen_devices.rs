@@ -404,16 +404,6 @@ impl<'a> CanopenDevices<'a> {
             })
     }
 
-    /// The drives' states as they last reported them, in the plan's order of valve nodes.
-    pub fn drive_states(&self) -> impl Iterator<Item = (u8, Option<DriveState>)> + '_ {
-        self.plan
-            .nodes
-            .iter()
-            .zip(&self.seen)
-            .filter(|(n, _)| n.rpdo.is_some())
-            .map(|(n, s)| (n.node, s.drive))
-    }
-
     /// A valve drive's spool setpoint (±16384 = ±100 %) for its share of `valves`.
     fn spool_setpoint(valves: &ValveCommand, role: Role, swing_max_rad_s: f64) -> i16 {
         let fraction = match role {
@@ -427,8 +417,8 @@ impl<'a> CanopenDevices<'a> {
 }
 
 impl Devices for CanopenDevices<'_> {
-    fn sense(&mut self, now_us: u64) -> Sensed {
-        self.poll(now_us);
+    /// What the last TPDOs said; the caller's [`CanopenDevices::poll`] keeps time for it.
+    fn sense(&mut self, _now_us: u64) -> Sensed {
         let mut sensed = self.sensed;
         if self.node_fault() {
             sensed.faults |= fault_flags::NODE;

@@ -1,13 +1,15 @@
 //! How regularly something periodic arrives: the intervals between arrivals against the
 //! configured period — their mean, and the p99 and largest deviation (jitter).
 
+use std::collections::VecDeque;
+
 use serde::Serialize;
 
 /// The intervals between arrivals.
 #[derive(Clone, Debug, Default)]
 pub struct PeriodStats {
     last_us: Option<u64>,
-    intervals_us: Vec<u64>,
+    intervals_us: VecDeque<u64>,
 }
 
 /// What the intervals came to, in milliseconds.
@@ -27,9 +29,9 @@ impl PeriodStats {
     pub fn arrived(&mut self, now_us: u64) {
         if let Some(last) = self.last_us {
             if self.intervals_us.len() == MAX_INTERVALS {
-                self.intervals_us.remove(0);
+                self.intervals_us.pop_front();
             }
-            self.intervals_us.push(now_us.saturating_sub(last));
+            self.intervals_us.push_back(now_us.saturating_sub(last));
         }
         self.last_us = Some(now_us);
     }

@@ -9,7 +9,7 @@ use canopen::boot::{BootError, Timeouts};
 use kinematics::BusDescription;
 use onboard::bus_plan::BusPlan;
 use onboard::canopen_devices::{BusEvent, CanopenDevices};
-use onboard::{Controller, DriveOutputs, SimEnableLine, WithEnable};
+use onboard::{Controller, SimEnableLine, WithEnable};
 use plant::ValveCommand;
 use wire::protocol::{Message, Telemetry};
 
@@ -122,8 +122,6 @@ pub struct BusChain<'a> {
     next_sync_us: u64,
     /// Everything the master said, oldest first.
     pub events: Vec<BusEvent>,
-    /// The last tick's outputs.
-    pub outputs: DriveOutputs,
 }
 
 impl<'a> BusChain<'a> {
@@ -139,7 +137,6 @@ impl<'a> BusChain<'a> {
             now_us: 0,
             next_sync_us: 0,
             events: Vec::new(),
-            outputs: DriveOutputs::default(),
         })
     }
 
@@ -171,7 +168,7 @@ impl<'a> BusChain<'a> {
             let period_us = u64::from(self.machine.bus.sync_period_ms) * 1000;
             self.next_sync_us += period_us;
             let mut devices = WithEnable::new(&mut self.master, &mut self.enable);
-            self.outputs = self.controller.run(&mut devices, self.now_us);
+            self.controller.run(&mut devices, self.now_us);
             self.exchange();
         }
         self.machine.step(STEP_US as f64 * 1e-6);

@@ -136,8 +136,8 @@ pub fn serve_devices(
         }
     }
     summary.truth_write_errors = site.truth_write_errors;
-    let bus = robot_bus(&machine);
-    summary.sync = sync.summary(f64::from(bus.sync_period_ms));
+    let sync_ms = machine.machine.robot.description().bus.sync_period_ms;
+    summary.sync = sync.summary(f64::from(sync_ms));
     summary.nodes = machine
         .nodes
         .iter()
@@ -155,8 +155,4 @@ pub fn serve_devices(
         })
         .collect();
     Ok(summary)
-}
-
-fn robot_bus(machine: &BusMachine) -> kinematics::BusDescription {
-    machine.machine.robot.description().bus
 }

@@ -140,6 +140,7 @@ pub struct SimRobot {
     pub controller: Controller,
     /// Scale of the sensor noise in telemetry (1: the description's).
     pub noise: f64,
+    /// The process's own counters; the controller's join them when the summary is written.
     pub summary: SimSummary,
 }
 
@@ -197,13 +198,11 @@ impl SimRobot {
 
     pub fn on_message(&mut self, m: Message, now: u64) {
         self.controller.on_message(m, now);
-        self.summary.controller = self.controller.counts;
     }
 
     /// One physics step ending at `now`, the controller's tick at its start.
     pub fn step(&mut self, now: u64) {
         self.controller.run(&mut self.machine, now);
-        self.summary.controller = self.controller.counts;
         self.machine.step(STEP_US as f64 * 1e-6);
     }
 
@@ -226,9 +225,7 @@ impl SimRobot {
     /// A telemetry sample at `now`, with sensor noise and quantisation.
     pub fn telemetry(&mut self, now: u64, rng: &mut impl rand::Rng) -> Telemetry {
         let sensed = self.noisy_sensors(rng);
-        let tel = self.controller.telemetry(now, &sensed);
-        self.summary.controller = self.controller.counts;
-        tel
+        self.controller.telemetry(now, &sensed)
     }
 
     /// What the machine's sensors would report: the true state with the description's noise

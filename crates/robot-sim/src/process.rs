@@ -68,7 +68,6 @@ impl RunningMachine {
             // A stalled device or a vanished peer: the frame is dropped and counted.
             self.ctl.summary.send_errors += 1;
         }
-        self.ctl.summary.truth_write_errors = self.site.truth_write_errors;
     }
 }
 
@@ -124,5 +123,7 @@ pub fn run(robot: Robot, a: &SimOptions, stop: &AtomicBool) -> Result<String, Si
         }
     }
     m.ctl.summary.link = m.link.stats();
+    m.ctl.summary.controller = m.ctl.controller.counts;
+    m.ctl.summary.truth_write_errors = m.site.truth_write_errors;
     Ok(serde_json::to_string(&m.ctl.summary)?)
 }

@@ -48,6 +48,26 @@ fn cable() -> (String, String, Vec<serialport::TTYPort>) {
     (paths.0, paths.1, vec![a_end, b_end])
 }
 
+/// `vcrd onboard` on the bus at `tty`, its link to this test (the daemon) over UDP, once it
+/// says every node is operational (that line too).
+fn booted_onboard(tty: &str) -> (UdpTransport, Daemon, String) {
+    let link = UdpTransport::bind("127.0.0.1:0", None, None).unwrap();
+    let us = link.local_addr().unwrap().to_string();
+    let onboard = Daemon::start(&[
+        "onboard",
+        "--udp",
+        "127.0.0.1:0",
+        "--udp-peer",
+        &us,
+        "--bus-slcan",
+        tty,
+    ]);
+    let line = onboard.wait_for("every node operational", |l| {
+        l.contains("every node operational").then(|| l.to_owned())
+    });
+    (link, onboard, line)
+}
+
 fn next_telemetry(link: &mut UdpTransport) -> Telemetry {
     let deadline = Instant::now() + HANG_GUARD;
     while Instant::now() < deadline {
@@ -79,20 +99,7 @@ fn the_onboard_controller_boots_the_simulated_devices_drives_them_and_holds_them
         "--telemetry-hz",
         "200",
     ]);
-    let mut link = UdpTransport::bind("127.0.0.1:0", None, None).unwrap();
-    let us = link.local_addr().unwrap().to_string();
-    let onboard = Daemon::start(&[
-        "onboard",
-        "--udp",
-        "127.0.0.1:0",
-        "--udp-peer",
-        &us,
-        "--bus-slcan",
-        &onboard_tty,
-    ]);
-    onboard.wait_for("every node operational", |l| {
-        l.contains("every node operational").then_some(())
-    });
+    let (mut link, onboard, _) = booted_onboard(&onboard_tty);
     // Booted: telemetry without the NODE fault, holding.
     let deadline = Instant::now() + HANG_GUARD;
     let mut tel = next_telemetry(&mut link);
@@ -271,21 +278,8 @@ fn the_onboard_controller_boots_python_canopen_nodes_and_their_setpoints_follow_
     let Some((mut machine, onboard_tty, _ends)) = python_on_cable(&robot) else {
         return;
     };
-    let mut link = UdpTransport::bind("127.0.0.1:0", None, None).unwrap();
-    let us = link.local_addr().unwrap().to_string();
-    let onboard = Daemon::start(&[
-        "onboard",
-        "--udp",
-        "127.0.0.1:0",
-        "--udp-peer",
-        &us,
-        "--bus-slcan",
-        &onboard_tty,
-    ]);
-    let boot_ms = onboard.wait_for("every node operational", |l| {
-        l.contains("every node operational").then(|| l.to_owned())
-    });
-    eprintln!("python canopen nodes: {boot_ms}");
+    let (mut link, onboard, boot_line) = booted_onboard(&onboard_tty);
+    eprintln!("python canopen nodes: {boot_line}");
     let valve = robot.description().bus.valve_nodes[0].to_string();
     let mut c = home_command(&robot, -0.03);
     let target = f64::from(c.cylinders[0].stroke_m);
