@@ -74,6 +74,24 @@ pub struct CameraView {
     pub fov_y_rad: f64,
 }
 
+impl CameraView {
+    /// The view of a pinhole camera whose optical frame (z along the view, x right and y down
+    /// on the image, as ROS has it) is `base_from_optical`, with this vertical field of view:
+    /// what a site camera of known pose and intrinsics sees, with the principal point at the
+    /// image's centre.
+    pub fn from_optical(base_from_optical: &nalgebra::Isometry3<f64>, fov_y_rad: f64) -> Self {
+        let eye = Point3::from(base_from_optical.translation.vector);
+        let forward = base_from_optical.rotation * Vector3::z();
+        let up = -(base_from_optical.rotation * Vector3::y());
+        Self {
+            eye,
+            target: eye + forward,
+            up,
+            fov_y_rad,
+        }
+    }
+}
+
 /// The work area the fixed cameras look at.
 const WORK_CENTER: [f64; 3] = [0.75, 0.45, 0.0];
 
@@ -158,6 +176,44 @@ impl CameraView {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_optical_frame_projects_as_its_pinhole_does() {
+        // A camera 3 m out, looking back and down; a point in its view lands where the pinhole
+        // model puts it (square pixels, principal point at the centre).
+        let (w, h) = (640.0, 480.0);
+        let fov_y = 0.9f64;
+        let f = 0.5 * h / (0.5 * fov_y).tan();
+        let eye = Point3::new(3.0, 1.5, 2.0);
+        let z = (Point3::new(0.5, 0.2, 0.0) - eye).normalize();
+        let x = z.cross(&Vector3::y()).normalize();
+        let y = z.cross(&x);
+        let r = nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]);
+        let base_from_optical = nalgebra::Isometry3::from_parts(
+            eye.coords.into(),
+            nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+        );
+        let view = CameraView::from_optical(&base_from_optical, fov_y);
+        let m = view.view_proj(w / h);
+        for p_optical in [
+            Point3::new(0.0, 0.0, 3.0),
+            Point3::new(0.4, -0.2, 2.5),
+            Point3::new(-0.7, 0.5, 4.0),
+        ] {
+            let p = base_from_optical * p_optical;
+            let c = m * p.to_homogeneous();
+            let (nx, ny) = (c.x / c.w, c.y / c.w);
+            let (u, v) = ((nx + 1.0) * 0.5 * w, (1.0 - ny) * 0.5 * h);
+            let (pu, pv) = (
+                f * p_optical.x / p_optical.z + 0.5 * w,
+                f * p_optical.y / p_optical.z + 0.5 * h,
+            );
+            assert!(
+                (u - pu).abs() < 1e-9 && (v - pv).abs() < 1e-9,
+                "{u},{v} vs {pu},{pv}"
+            );
+        }
+    }
 
     #[test]
     fn names_parse_and_bad_ones_say_why() {

@@ -33,6 +33,7 @@ pub fn run_chain(robot: Robot, a: &SimOptions, stop: &AtomicBool) -> Result<Stri
         bricks: a.bricks.clone(),
         brick_mass_kg: a.brick_mass_kg.unwrap_or(d.masses.brick_kg),
         truth: a.truth.clone(),
+        watch: a.watch.clone(),
     };
     let clock = MonotonicClock::new();
     let impairment = a.machine.impairment();

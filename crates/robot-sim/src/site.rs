@@ -5,6 +5,7 @@
 use std::io::Write as _;
 use std::path::PathBuf;
 use std::sync::mpsc::SyncSender;
+use std::sync::{Arc, Mutex};
 
 use collision::Scene;
 use kinematics::{MachineJoints, Robot};
@@ -55,6 +56,24 @@ pub enum TruthSink {
     Channel(SyncSender<Truth>),
 }
 
+/// The site's latest ground truth, for threads that sample it at their own rate (the simulated
+/// cameras render it): clones share it; the machine replaces it at each telemetry tick.
+#[derive(Clone, Debug, Default)]
+pub struct SiteWatch(Arc<Mutex<Option<Truth>>>);
+
+impl SiteWatch {
+    /// The latest sample, if the machine has taken one.
+    pub fn latest(&self) -> Option<Truth> {
+        self.0.lock().ok().and_then(|t| t.clone())
+    }
+
+    fn set(&self, t: &Truth) {
+        if let Ok(mut slot) = self.0.lock() {
+            *slot = Some(t.clone());
+        }
+    }
+}
+
 /// Everything the simulated robot needs besides its robot description.
 #[derive(Clone, Debug)]
 pub struct SimOptions {
@@ -77,6 +96,8 @@ pub struct SimOptions {
     /// Each brick's mass (default: the robot description's).
     pub brick_mass_kg: Option<f64>,
     pub truth: TruthSink,
+    /// Where the latest ground truth is shown to the site's cameras, if it has any.
+    pub watch: Option<SiteWatch>,
     /// Stop after this many seconds (default: run until stopped).
     pub duration_s: Option<f64>,
 }
@@ -165,6 +186,7 @@ impl TruthOut {
 pub(crate) struct Site {
     scene: Scene,
     truth: TruthOut,
+    watch: Option<SiteWatch>,
     payload_kg: f64,
     brick_mass_kg: f64,
     pub(crate) truth_write_errors: u64,
@@ -182,6 +204,7 @@ impl Site {
         Ok(Self {
             scene,
             truth: TruthOut::open(&a.truth)?,
+            watch: a.watch.clone(),
             payload_kg: a.payload_kg,
             brick_mass_kg: a.brick_mass_kg,
             truth_write_errors: 0,
@@ -197,7 +220,7 @@ impl Site {
             self.scene.update(&frames, q.opening_rad).grasped.is_some()
         });
         machine.payload_kg = self.payload_kg + if grasped { self.brick_mass_kg } else { 0.0 };
-        if self.truth.is_some() {
+        if self.truth.is_some() || self.watch.is_some() {
             let tip = joints.map(|m| machine.robot.base_from_upper_tip(&m).translation.vector);
             let sample = Truth {
                 t_us: now,
@@ -209,6 +232,9 @@ impl Site {
                 bricks: self.scene.bricks().iter().map(brick_pose).collect(),
                 grasped,
             };
+            if let Some(w) = &self.watch {
+                w.set(&sample);
+            }
             self.truth.write(sample, &mut self.truth_write_errors);
         }
     }
@@ -223,6 +249,7 @@ pub struct SiteOptions {
     pub bricks: Vec<[f64; 4]>,
     pub brick_mass_kg: f64,
     pub truth: TruthSink,
+    pub watch: Option<SiteWatch>,
 }
 
 /// The machine as the simulator builds it: its parameters strayed from the nominal model by
@@ -274,6 +301,7 @@ impl SiteMachine {
             bricks: a.bricks.clone(),
             brick_mass_kg,
             truth: a.truth.clone(),
+            watch: a.watch.clone(),
         };
         Self::new(robot, &a.machine, &site, watchdog_ms, a.noise)
     }

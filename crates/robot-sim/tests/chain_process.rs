@@ -37,6 +37,7 @@ fn the_chain_reports_only_measured_values_from_its_first_telemetry_on() {
         bricks: Vec::new(),
         brick_mass_kg: None,
         truth: TruthSink::None,
+        watch: None,
         duration_s: Some(2.0),
     };
     let robot = Robot::builtin().unwrap();

@@ -576,6 +576,7 @@ impl RobotSimArgs {
                 bricks: self.bricks.clone(),
                 brick_mass_kg: self.brick_mass_kg.unwrap_or(d.masses.brick_kg),
                 truth: self.truth.clone().map_or(TruthSink::None, TruthSink::File),
+                watch: None,
             },
             truth_hz: self.telemetry_hz,
             duration_s: self.end.duration,
@@ -596,6 +597,7 @@ impl RobotSimArgs {
             bricks: self.bricks.clone(),
             brick_mass_kg: self.brick_mass_kg,
             truth: self.truth.clone().map_or(TruthSink::None, TruthSink::File),
+            watch: None,
             duration_s: self.end.duration,
         })
     }

@@ -27,6 +27,9 @@ pub enum Direction {
     Uplink = 0,
     /// Robot to daemon: telemetry.
     Downlink = 1,
+    /// The site's cameras to the operator side: RTP packets sealed whole
+    /// ([`seal_datagram`]), one way only.
+    Video = 2,
 }
 
 impl Direction {
@@ -34,6 +37,7 @@ impl Direction {
         match self {
             Self::Uplink => Self::Downlink,
             Self::Downlink => Self::Uplink,
+            Self::Video => Self::Video,
         }
     }
 }
@@ -318,6 +322,45 @@ impl LinkAuth {
     }
 }
 
+/// The first byte of a sealed datagram: never the first byte of an RTP packet (version 2 puts
+/// it in 0x80–0xBF), so a receiver tells a sealed stream from a plain one by it.
+pub const SEALED_DATAGRAM: u8 = 0x56;
+/// The type byte a sealed datagram's tag covers.
+#[cfg(feature = "std")]
+const DATAGRAM_KIND: u8 = 0x56;
+
+/// Seals a whole datagram (a camera's RTP packet) with the link's key: the marker, the
+/// counter, the ciphertext and the tag.
+#[cfg(feature = "std")]
+pub fn seal_datagram(sealer: &mut Sealer, plain: &[u8]) -> Vec<u8> {
+    let mut body = plain.to_vec();
+    let (counter, tag) = sealer.seal(DATAGRAM_KIND, &mut body);
+    let mut out = Vec::with_capacity(1 + COUNTER_LEN + body.len() + TAG_LEN);
+    out.push(SEALED_DATAGRAM);
+    out.extend_from_slice(&counter);
+    out.extend_from_slice(&body);
+    out.extend_from_slice(&tag);
+    out
+}
+
+/// Opens a datagram [`seal_datagram`] made; anything else (a plain RTP packet, a short or
+/// forged one, a replay) is refused.
+#[cfg(feature = "std")]
+pub fn open_datagram(opener: &mut Opener, sealed: &[u8]) -> Result<Vec<u8>, AuthError> {
+    if sealed.first() != Some(&SEALED_DATAGRAM) {
+        return Err(AuthError::Unauthenticated);
+    }
+    if sealed.len() < 1 + COUNTER_LEN + TAG_LEN {
+        return Err(AuthError::Tag);
+    }
+    let mut counter = [0u8; COUNTER_LEN];
+    counter.copy_from_slice(&sealed[1..=COUNTER_LEN]);
+    let mut body = sealed[1 + COUNTER_LEN..].to_vec();
+    let n = opener.open(DATAGRAM_KIND, u64::from_le_bytes(counter), &mut body)?;
+    body.truncate(n);
+    Ok(body)
+}
+
 #[cfg(feature = "std")]
 #[cfg(test)]
 mod tests {
@@ -354,6 +397,33 @@ mod tests {
         assert!(w.check(36).is_err());
         assert!(w.check(37).is_ok());
         assert!(w.check(12).is_err());
+    }
+
+    #[test]
+    fn a_sealed_datagram_opens_once_and_a_plain_one_never() {
+        let key = Key::generate().unwrap();
+        let mut tx = Sealer::new(&key, Direction::Video, 7).unwrap();
+        let mut rx = Opener::new(&key, Direction::Video).unwrap();
+        let rtp = [0x80u8, 96, 0, 1, 0, 0, 0, 0, 0, 0, 0, 9, 0x65, 1, 2, 3];
+        let sealed = seal_datagram(&mut tx, &rtp);
+        assert_eq!(sealed[0], SEALED_DATAGRAM);
+        assert_eq!(open_datagram(&mut rx, &sealed).unwrap(), rtp);
+        assert!(matches!(
+            open_datagram(&mut rx, &sealed),
+            Err(AuthError::Replay { .. })
+        ));
+        assert_eq!(
+            open_datagram(&mut rx, &rtp),
+            Err(AuthError::Unauthenticated)
+        );
+        assert_eq!(open_datagram(&mut rx, &sealed[..20]), Err(AuthError::Tag));
+        // The telemetry's opener (same key, another direction) refuses it: no nonce is shared.
+        let mut telemetry = Opener::new(&key, Direction::Downlink).unwrap();
+        let again = seal_datagram(&mut tx, &rtp);
+        assert_eq!(open_datagram(&mut telemetry, &again), Err(AuthError::Tag));
+        let other = Key::generate().unwrap();
+        let mut stranger = Opener::new(&other, Direction::Video).unwrap();
+        assert_eq!(open_datagram(&mut stranger, &again), Err(AuthError::Tag));
     }
 
     proptest! {

@@ -68,12 +68,13 @@ impl Impairment {
 // Its counters are part of the link's (`transport::LinkStats`), which they are defined beside.
 pub use crate::transport::ConditionerStats;
 
-/// Messages in flight in one direction, released at their due time.
+/// Messages in flight in one direction, released at their due time: the link's messages, or
+/// any other datagram (a camera's RTP packets) that shares the link's impairment.
 #[derive(Debug)]
-pub struct DelayLine {
+pub struct DelayLine<M = Message> {
     impairment: Impairment,
     rng: StdRng,
-    queue: VecDeque<(u64, Message)>,
+    queue: VecDeque<(u64, M)>,
     capacity: usize,
     last_release_us: u64,
     /// The end of the delay burst in progress, if one is.
@@ -81,7 +82,7 @@ pub struct DelayLine {
     stats: ConditionerStats,
 }
 
-impl DelayLine {
+impl<M: Clone> DelayLine<M> {
     pub fn new(impairment: Impairment, seed: u64, capacity: usize) -> Self {
         Self {
             impairment,
@@ -118,7 +119,7 @@ impl DelayLine {
         }
     }
 
-    fn insert(&mut self, at_us: u64, msg: Message) {
+    fn insert(&mut self, at_us: u64, msg: M) {
         if self.queue.len() >= self.capacity {
             self.stats.overflowed += 1;
             return;
@@ -130,7 +131,7 @@ impl DelayLine {
     }
 
     /// Takes a message in at `now_us`.
-    pub fn push(&mut self, now_us: u64, msg: Message) {
+    pub fn push(&mut self, now_us: u64, msg: M) {
         let i = self.impairment;
         if i.loss > 0.0 && self.rng.random_bool(i.loss) {
             self.stats.lost += 1;
@@ -144,16 +145,18 @@ impl DelayLine {
             self.stats.bursts += 1;
         }
         let t = self.release_time(now_us);
-        self.insert(t, msg);
         if i.duplicate > 0.0 && self.rng.random_bool(i.duplicate) {
             self.stats.duplicated += 1;
+            self.insert(t, msg.clone());
             let t2 = self.release_time(now_us);
             self.insert(t2, msg);
+        } else {
+            self.insert(t, msg);
         }
     }
 
     /// The next message due at or before `now_us`.
-    pub fn pop_due(&mut self, now_us: u64) -> Option<Message> {
+    pub fn pop_due(&mut self, now_us: u64) -> Option<M> {
         if self.queue.front().is_some_and(|(t, _)| *t <= now_us) {
             self.stats.delivered += 1;
             return self.queue.pop_front().map(|(_, m)| m);

@@ -51,6 +51,7 @@ impl SimThread {
             bricks: config.scene.bricks.clone(),
             brick_mass_kg: None,
             truth: TruthSink::Channel(truth_tx),
+            watch: None,
             duration_s: (config.sim.power_off_after_s > 0.0)
                 .then_some(config.sim.power_off_after_s),
         };
