@@ -39,6 +39,11 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
     ("render", &["kinematics", "collision"]),
     // Site video: camera models, the H.264 codec, RTP and SDP; no sockets, no GPU.
     ("video", &["kinematics"]),
+    // The site's cameras simulated: the ground truth rendered, encoded and sent as RTP.
+    (
+        "camera-sim",
+        &["kinematics", "wire", "render", "video", "assets"],
+    ),
     (
         "record",
         &[

@@ -1,0 +1,212 @@
+//! The capture thread: each camera at its rate renders the site's latest ground truth from
+//! its pose, encodes the frame and hands its RTP packets, stamped with the truth's robot time,
+//! to the send thread.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use kinematics::Robot;
+use nalgebra::{Isometry3, Vector3};
+use render::Renderer;
+use render::camera::CameraView;
+use render::content::{robot_items, world_items};
+use video::camera::Camera;
+use video::codec::{EncoderSettings, H264Encoder};
+use video::stream::RtpSender;
+
+use crate::{CameraError, CameraOptions, CameraStats, Rendered, SiteSample};
+
+/// A datagram for the send thread: which camera's stream, and its bytes.
+pub(crate) type Datagram = (usize, Vec<u8>);
+
+/// One camera's encoder, packetizer and schedule.
+struct Stream {
+    camera: Camera,
+    encoder: H264Encoder,
+    sender: RtpSender,
+    period: Duration,
+    next: Instant,
+}
+
+pub(crate) struct Capture {
+    robot: Robot,
+    renderer: Renderer,
+    streams: Vec<Stream>,
+    msaa_samples: u32,
+    out: SyncSender<Datagram>,
+    tap: Option<SyncSender<Rendered>>,
+}
+
+/// The site's bricks as the renderer places them.
+pub fn brick_poses(bricks: &[[f64; 4]]) -> Vec<Isometry3<f64>> {
+    bricks
+        .iter()
+        .map(|[x, y, z, yaw]| Isometry3::new(Vector3::new(*x, *y, *z), Vector3::y() * *yaw))
+        .collect()
+}
+
+/// The renderer's view of a camera with the swing at `swing_rad`.
+pub fn camera_view(camera: &Camera, swing_rad: f64) -> CameraView {
+    CameraView::from_optical(
+        &camera.base_from_camera(swing_rad),
+        camera.intrinsics.vertical_fov_rad(),
+    )
+}
+
+/// Renders what `camera` sees of `sample`: RGB, row-major.
+pub fn render_view(
+    renderer: &mut Renderer,
+    robot: &Robot,
+    camera: &Camera,
+    sample: &SiteSample,
+    msaa_samples: u32,
+) -> Result<Vec<u8>, CameraError> {
+    let mut items = Vec::with_capacity(64);
+    world_items(&brick_poses(&sample.bricks), &mut items);
+    let q = &sample.joints;
+    robot_items(
+        robot,
+        &robot.chain_angles(q),
+        q.opening_rad,
+        false,
+        &mut items,
+    );
+    let view = camera_view(camera, q.swing_rad);
+    let i = &camera.intrinsics;
+    let image = renderer.render(&items, &view, i.width_px, i.height_px, msaa_samples)?;
+    Ok(image.rgb())
+}
+
+impl Capture {
+    pub(crate) fn new(
+        robot: Robot,
+        o: &CameraOptions,
+        out: SyncSender<Datagram>,
+    ) -> Result<Self, CameraError> {
+        let meshes = assets::Meshes::load(None).map_err(|e| CameraError::Meshes(e.to_string()))?;
+        let renderer = Renderer::new(|n| meshes.get(n).cloned())?;
+        let now = Instant::now();
+        let streams = o
+            .cameras
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let settings = EncoderSettings {
+                    bitrate_bps: o.bitrate_bps,
+                    ..EncoderSettings::for_rate(c.rate_hz)
+                };
+                Ok(Stream {
+                    encoder: H264Encoder::new(
+                        c.intrinsics.width_px,
+                        c.intrinsics.height_px,
+                        &settings,
+                    )?,
+                    // Each stream its own synchronisation source, from the seed.
+                    sender: RtpSender::new((o.seed as u32).wrapping_mul(2_654_435_761) ^ k as u32),
+                    period: Duration::from_secs_f64(1.0 / c.rate_hz),
+                    next: now,
+                    camera: c.clone(),
+                })
+            })
+            .collect::<Result<_, CameraError>>()?;
+        Ok(Self {
+            robot,
+            renderer,
+            streams,
+            msaa_samples: o.msaa_samples,
+            out,
+            tap: o.tap.clone(),
+        })
+    }
+
+    /// Runs until `stop`: each camera when due, the one most overdue first.
+    pub(crate) fn run(
+        mut self,
+        stop: &AtomicBool,
+        stats: &Mutex<Vec<CameraStats>>,
+        sample: impl Fn() -> Option<SiteSample>,
+    ) {
+        while !stop.load(Ordering::SeqCst) {
+            let Some((k, due)) = self
+                .streams
+                .iter()
+                .enumerate()
+                .map(|(k, s)| (k, s.next))
+                .min_by_key(|(_, t)| *t)
+            else {
+                return;
+            };
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep((due - now).min(Duration::from_millis(20)));
+                continue;
+            }
+            let s = &mut self.streams[k];
+            s.next += s.period;
+            let mut late = 0;
+            while s.next <= now {
+                s.next += s.period;
+                late += 1;
+            }
+            let counts = match sample() {
+                Some(site) => self.frame(k, &site),
+                None => Ok(CameraStats::default()),
+            };
+            if let Ok(mut all) = stats.lock() {
+                let c = &mut all[k];
+                c.frames_late += late;
+                match counts {
+                    Ok(d) => {
+                        c.frames_rendered += d.frames_rendered;
+                        c.frames_skipped += d.frames_skipped;
+                        c.key_frames += d.key_frames;
+                        c.render_s += d.render_s;
+                        c.encode_s += d.encode_s;
+                    }
+                    Err(_) => c.send_errors += 1,
+                }
+            }
+        }
+    }
+
+    /// Renders, encodes and hands on one frame of camera `k`; what it counted.
+    fn frame(&mut self, k: usize, site: &SiteSample) -> Result<CameraStats, CameraError> {
+        let mut d = CameraStats::default();
+        let t0 = Instant::now();
+        let s = &mut self.streams[k];
+        let rgb = render_view(
+            &mut self.renderer,
+            &self.robot,
+            &s.camera,
+            site,
+            self.msaa_samples,
+        )?;
+        let t1 = Instant::now();
+        d.frames_rendered = 1;
+        d.render_s = (t1 - t0).as_secs_f64();
+        let encoded = s.encoder.encode(&rgb, false)?;
+        d.encode_s = t1.elapsed().as_secs_f64();
+        if let Some(tap) = &self.tap {
+            let _ = tap.try_send(Rendered {
+                camera: k,
+                capture_us: site.t_us,
+                rgb: Arc::new(rgb),
+            });
+        }
+        let Some(au) = encoded else {
+            d.frames_skipped = 1;
+            return Ok(d);
+        };
+        d.key_frames = u64::from(au.key);
+        for p in s.sender.packetize(&au.annexb, site.t_us)? {
+            match self.out.try_send((k, p)) {
+                // The send thread is far behind: this packet is lost, as on a full link.
+                Ok(()) | Err(TrySendError::Full(_)) => {}
+                Err(TrySendError::Disconnected(_)) => return Ok(d),
+            }
+        }
+        Ok(d)
+    }
+}

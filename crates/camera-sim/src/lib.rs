@@ -1,0 +1,204 @@
+//! The site's cameras simulated: at each camera's rate the site's latest ground truth (the
+//! machine's joints and the bricks, stamped on the robot's clock) is rendered from the
+//! camera's pose and intrinsics with the headless renderer, encoded as H.264 and packetized
+//! as RTP with the capture time; a second thread holds the packets in the link's delay line
+//! (the same delay, jitter and loss model as commands and telemetry) and sends each camera's
+//! stream to its own UDP port. Beyond loopback every packet is sealed with the link's key, or
+//! the cameras refuse to start.
+
+mod capture;
+mod send;
+
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{SyncSender, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use kinematics::{MachineJoints, Robot};
+use serde::Serialize;
+use video::camera::Camera;
+use wire::auth::Key;
+use wire::conditioner::Impairment;
+
+/// What a camera sees at one instant: the site's ground truth.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SiteSample {
+    /// On the robot's clock.
+    pub t_us: u64,
+    pub joints: MachineJoints,
+    /// Each brick's x, y, z (bottom face centre) and yaw about +y.
+    pub bricks: Vec<[f64; 4]>,
+}
+
+/// A frame as rendered, before encoding: what a quality measurement compares the received
+/// video against.
+#[derive(Clone, Debug)]
+pub struct Rendered {
+    pub camera: usize,
+    pub capture_us: u64,
+    pub rgb: Arc<Vec<u8>>,
+}
+
+/// The simulated cameras' options.
+#[derive(Clone, Debug)]
+pub struct CameraOptions {
+    pub cameras: Vec<Camera>,
+    /// Where each camera's stream goes, in `cameras`' order (one port each, as its SDP says).
+    pub peers: Vec<SocketAddr>,
+    /// The link's key: with one, each packet is sealed with it; without, the streams go only
+    /// to loopback.
+    pub key: Option<Key>,
+    pub impairment: Impairment,
+    pub seed: u64,
+    pub bitrate_bps: u32,
+    /// 4 for anti-aliased frames (as a real lens blurs edges), 1 for none.
+    pub msaa_samples: u32,
+    /// Where each rendered frame is also handed (bounded: a full queue drops it).
+    pub tap: Option<SyncSender<Rendered>>,
+}
+
+/// Why the cameras could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum CameraError {
+    #[error("{0}")]
+    Camera(String),
+    #[error("{cameras} cameras but {peers} destinations")]
+    Peers { cameras: usize, peers: usize },
+    #[error(
+        "camera {camera}: {peer} is beyond loopback and there is no link key to seal its stream with"
+    )]
+    Unauthenticated { camera: String, peer: SocketAddr },
+    #[error("the meshes: {0}")]
+    Meshes(String),
+    #[error("the renderer: {0}")]
+    Render(#[from] render::RenderError),
+    #[error("the encoder: {0}")]
+    Video(#[from] video::VideoError),
+    #[error("the link key: {0}")]
+    Key(#[from] wire::auth::KeyError),
+    #[error("{what}: {source}")]
+    Io {
+        what: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// One camera's counts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct CameraStats {
+    pub frames_rendered: u64,
+    /// Frames the encoder's rate control skipped to hold the bitrate.
+    pub frames_skipped: u64,
+    /// Frames due while the thread was still busy with earlier ones: not rendered.
+    pub frames_late: u64,
+    pub key_frames: u64,
+    pub packets: u64,
+    pub bytes: u64,
+    pub send_errors: u64,
+    /// Time spent rendering and reading back, and encoding (s).
+    pub render_s: f64,
+    pub encode_s: f64,
+}
+
+impl CameraOptions {
+    /// Checks each camera, its destination, and that a stream beyond loopback can be sealed.
+    pub fn validate(&self) -> Result<(), CameraError> {
+        if self.cameras.len() != self.peers.len() {
+            return Err(CameraError::Peers {
+                cameras: self.cameras.len(),
+                peers: self.peers.len(),
+            });
+        }
+        for (c, peer) in self.cameras.iter().zip(&self.peers) {
+            c.validate().map_err(CameraError::Camera)?;
+            let centred = (c.intrinsics.cx_px - 0.5 * f64::from(c.intrinsics.width_px)).abs()
+                < 1e-6
+                && (c.intrinsics.cy_px - 0.5 * f64::from(c.intrinsics.height_px)).abs() < 1e-6
+                && (c.intrinsics.fx_px - c.intrinsics.fy_px).abs() < 1e-6;
+            if !centred {
+                return Err(CameraError::Camera(format!(
+                    "camera {}: a simulated camera has square pixels and its principal point at the centre",
+                    c.name
+                )));
+            }
+            if self.key.is_none() && !peer.ip().is_loopback() {
+                return Err(CameraError::Unauthenticated {
+                    camera: c.name.clone(),
+                    peer: *peer,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The running cameras: a capture thread and a send thread.
+#[derive(Debug)]
+pub struct SiteCameras {
+    stop: Arc<AtomicBool>,
+    stats: Arc<Mutex<Vec<CameraStats>>>,
+    threads: Vec<JoinHandle<()>>,
+}
+
+/// How many datagrams may wait between the capture and the send thread: several key frames.
+const PACKET_QUEUE: usize = 4096;
+
+impl SiteCameras {
+    /// Starts the cameras; `sample` gives the site's latest ground truth (None before the
+    /// machine's first).
+    pub fn start(
+        robot: Robot,
+        options: CameraOptions,
+        sample: impl Fn() -> Option<SiteSample> + Send + 'static,
+    ) -> Result<Self, CameraError> {
+        options.validate()?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let stats = Arc::new(Mutex::new(vec![
+            CameraStats::default();
+            options.cameras.len()
+        ]));
+        let (tx, rx) = sync_channel(PACKET_QUEUE);
+        let capture = capture::Capture::new(robot, &options, tx)?;
+        let send = send::Send::new(&options, rx)?;
+        let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
+            std::thread::Builder::new()
+                .name(name.into())
+                .spawn(f)
+                .map_err(|source| CameraError::Io {
+                    what: format!("starting {name}"),
+                    source,
+                })
+        };
+        let threads = vec![
+            spawn("vcr-cam-render", {
+                let (stop, stats) = (stop.clone(), stats.clone());
+                Box::new(move || capture.run(&stop, &stats, sample))
+            })?,
+            spawn("vcr-cam-link", {
+                let stats = stats.clone();
+                Box::new(move || send.run(&stats))
+            })?,
+        ];
+        Ok(Self {
+            stop,
+            stats,
+            threads,
+        })
+    }
+
+    /// Each camera's counts so far.
+    pub fn stats(&self) -> Vec<CameraStats> {
+        self.stats.lock().map(|s| s.clone()).unwrap_or_default()
+    }
+
+    /// Stops both threads (packets still in the delay line are dropped) and gives the counts.
+    pub fn stop(self) -> Vec<CameraStats> {
+        self.stop.store(true, Ordering::SeqCst);
+        for t in self.threads {
+            let _ = t.join();
+        }
+        self.stats.lock().map(|s| s.clone()).unwrap_or_default()
+    }
+}

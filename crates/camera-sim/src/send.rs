@@ -1,0 +1,98 @@
+//! The send thread: each camera's packets wait in the link's delay line (delay, jitter, loss,
+//! bursts, as commands and telemetry do) and go out at their due time to the camera's port,
+//! sealed with the link's key where there is one.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::Mutex;
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::time::{Duration, Instant};
+
+use wire::auth::{Direction, Sealer, seal_datagram};
+use wire::conditioner::DelayLine;
+
+use crate::capture::Datagram;
+use crate::{CameraError, CameraOptions, CameraStats};
+
+pub(crate) struct Send {
+    socket: UdpSocket,
+    peers: Vec<SocketAddr>,
+    sealer: Option<Sealer>,
+    line: DelayLine<Datagram>,
+    input: Receiver<Datagram>,
+}
+
+/// Packets the delay line holds at most: a few seconds of two cameras at their bitrate.
+const IN_FLIGHT: usize = 1 << 14;
+
+impl Send {
+    pub(crate) fn new(o: &CameraOptions, input: Receiver<Datagram>) -> Result<Self, CameraError> {
+        let any_v6 = o.peers.iter().any(SocketAddr::is_ipv6);
+        let bind = if any_v6 { "[::]:0" } else { "0.0.0.0:0" };
+        let socket = UdpSocket::bind(bind).map_err(|source| CameraError::Io {
+            what: format!("binding the cameras' socket at {bind}"),
+            source,
+        })?;
+        // The counter starts from UNIX time in µs, as the link's does, so that a restarted
+        // sender never reuses a nonce under the same key.
+        let first = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_micros() as u64);
+        let sealer = o
+            .key
+            .as_ref()
+            .map(|k| Sealer::new(k, Direction::Video, first))
+            .transpose()?;
+        Ok(Self {
+            socket,
+            peers: o.peers.clone(),
+            sealer,
+            line: DelayLine::new(o.impairment, o.seed ^ 0x00ca_3e7a, IN_FLIGHT),
+            input,
+        })
+    }
+
+    pub(crate) fn run(mut self, stats: &Mutex<Vec<CameraStats>>) {
+        let origin = Instant::now();
+        let now_us = || origin.elapsed().as_micros() as u64;
+        loop {
+            let now = now_us();
+            while let Some((k, packet)) = self.line.pop_due(now) {
+                self.send(k, &packet, stats);
+            }
+            let wait = self
+                .line
+                .next_due_us()
+                .map_or(Duration::from_millis(50), |t| {
+                    Duration::from_micros(t.saturating_sub(now))
+                });
+            match self.input.recv_timeout(wait) {
+                Ok(d) => self.line.push(now_us(), d),
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => return,
+            }
+        }
+    }
+
+    fn send(&mut self, k: usize, packet: &[u8], stats: &Mutex<Vec<CameraStats>>) {
+        let sealed;
+        let bytes = match &mut self.sealer {
+            Some(s) => {
+                sealed = seal_datagram(s, packet);
+                &sealed[..]
+            }
+            None => packet,
+        };
+        let sent = self.socket.send_to(bytes, self.peers[k]);
+        if let Ok(mut all) = stats.lock() {
+            let c = &mut all[k];
+            match sent {
+                Ok(n) => {
+                    c.packets += 1;
+                    c.bytes += n as u64;
+                }
+                // Nobody listening yet, or a full buffer: the packet is lost, as on a link.
+                Err(_) => c.send_errors += 1,
+            }
+        }
+    }
+}

@@ -1,0 +1,165 @@
+//! The simulated cameras end to end on loopback: rendered frames come back through RTP and the
+//! decoder close to what was rendered, within the bitrate, stamped with the truth's time and no
+//! earlier than the link's delay; with a key every packet is sealed and opens only with it.
+
+use std::collections::HashMap;
+use std::net::UdpSocket;
+use std::sync::mpsc::sync_channel;
+use std::time::{Duration, Instant};
+
+use camera_sim::{CameraOptions, Rendered, SiteCameras, SiteSample};
+use kinematics::Robot;
+use video::camera::default_cameras;
+use video::codec::{H264Decoder, psnr_db};
+use video::stream::RtpReceiver;
+use wire::auth::{Direction, Key, Opener, open_datagram};
+use wire::conditioner::Impairment;
+
+/// The machine swinging and lifting slowly, on a clock that starts at 1 s.
+fn moving_site(robot: &Robot) -> impl Fn() -> Option<SiteSample> + Send + 'static {
+    let start = Instant::now();
+    let home = robot.home();
+    move || {
+        let t = start.elapsed().as_secs_f64();
+        let mut joints = home;
+        joints.swing_rad += 0.3 * (0.8 * t).sin();
+        joints.boom_rad += 0.1 * (0.5 * t).sin();
+        Some(SiteSample {
+            t_us: 1_000_000 + (t * 1e6) as u64,
+            joints,
+            bricks: vec![[0.9, 0.0, 0.0, 0.2]],
+        })
+    }
+}
+
+struct Received {
+    /// Capture time → PSNR against the frame rendered then.
+    psnr_db: Vec<f64>,
+    bytes: u64,
+    first_arrival: Option<Instant>,
+}
+
+fn receive(
+    socket: &UdpSocket,
+    frames: usize,
+    mut opener: Option<Opener>,
+    rendered: &std::sync::mpsc::Receiver<Rendered>,
+    camera: usize,
+) -> Received {
+    socket
+        .set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    let mut rx = RtpReceiver::new(96);
+    let mut decoder = H264Decoder::new().unwrap();
+    let mut truth: HashMap<u64, Rendered> = HashMap::new();
+    let mut out = Received {
+        psnr_db: Vec::new(),
+        bytes: 0,
+        first_arrival: None,
+    };
+    let mut buf = vec![0u8; 2048];
+    while out.psnr_db.len() < frames {
+        let n = socket.recv(&mut buf).expect("a packet within 30 s");
+        out.first_arrival.get_or_insert_with(Instant::now);
+        out.bytes += n as u64;
+        let datagram = match &mut opener {
+            Some(o) => open_datagram(o, &buf[..n]).expect("sealed with the key"),
+            None => buf[..n].to_vec(),
+        };
+        let Some(frame) = rx.push(&datagram).unwrap() else {
+            continue;
+        };
+        let Some(picture) = decoder.decode(&frame.annexb).unwrap() else {
+            continue;
+        };
+        let at = frame
+            .capture_us
+            .expect("the capture time travels with the frame");
+        while !truth.contains_key(&at) {
+            let r = rendered.recv_timeout(Duration::from_secs(30)).unwrap();
+            if r.camera == camera {
+                truth.insert(r.capture_us, r);
+            }
+        }
+        out.psnr_db
+            .push(psnr_db(&picture.rgb, &truth[&at].rgb).expect("the same size"));
+    }
+    out
+}
+
+fn options(peers: Vec<std::net::SocketAddr>, key: Option<Key>) -> CameraOptions {
+    let mut cameras = default_cameras();
+    cameras.truncate(peers.len());
+    CameraOptions {
+        cameras,
+        peers,
+        key,
+        impairment: Impairment::delay(150.0),
+        seed: 3,
+        bitrate_bps: 800_000,
+        msaa_samples: 4,
+        tap: None,
+    }
+}
+
+#[test]
+fn rendered_frames_come_back_close_within_the_bitrate_after_the_delay() {
+    let robot = Robot::builtin().unwrap();
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (tap, rendered) = sync_channel(256);
+    let o = CameraOptions {
+        tap: Some(tap),
+        ..options(vec![socket.local_addr().unwrap()], None)
+    };
+    let started = Instant::now();
+    let cams = SiteCameras::start(robot.clone(), o, moving_site(&robot)).unwrap();
+    let got = receive(&socket, 30, None, &rendered, 0);
+    let stats = cams.stop();
+    let elapsed = got.first_arrival.unwrap() - started;
+    assert!(
+        elapsed >= Duration::from_millis(150),
+        "the first packet came {elapsed:?} after the start, inside the link's delay"
+    );
+    let worst = got.psnr_db.iter().copied().fold(f64::INFINITY, f64::min);
+    let frames = got.psnr_db.len() as f64;
+    let kbit_s = got.bytes as f64 * 8.0 / (frames / 15.0) / 1e3;
+    eprintln!(
+        "{} frames, worst PSNR {worst:.1} dB, {kbit_s:.0} kbit/s, {:?}",
+        got.psnr_db.len(),
+        stats[0]
+    );
+    assert!(worst >= 35.0, "worst PSNR {worst:.1} dB");
+    assert!(kbit_s <= 1000.0, "{kbit_s:.0} kbit/s");
+}
+
+#[test]
+fn with_a_key_every_packet_is_sealed_and_opens_only_with_it() {
+    let robot = Robot::builtin().unwrap();
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let key = Key::generate().unwrap();
+    let (tap, rendered) = sync_channel(256);
+    let o = CameraOptions {
+        tap: Some(tap),
+        impairment: Impairment::default(),
+        ..options(vec![socket.local_addr().unwrap()], Some(key.clone()))
+    };
+    let cams = SiteCameras::start(robot.clone(), o, moving_site(&robot)).unwrap();
+    let opener = Opener::new(&key, Direction::Video).unwrap();
+    let got = receive(&socket, 5, Some(opener), &rendered, 0);
+    assert_eq!(got.psnr_db.len(), 5);
+    // Another key opens none of it; a receiver without one sees no RTP.
+    let mut buf = [0u8; 2048];
+    let n = socket.recv(&mut buf).unwrap();
+    let mut stranger = Opener::new(&Key::generate().unwrap(), Direction::Video).unwrap();
+    assert!(open_datagram(&mut stranger, &buf[..n]).is_err());
+    assert!(RtpReceiver::new(96).push(&buf[..n]).is_err());
+    cams.stop();
+}
+
+#[test]
+fn a_stream_beyond_loopback_without_a_key_refuses_to_start() {
+    let robot = Robot::builtin().unwrap();
+    let o = options(vec!["192.0.2.7:5004".parse().unwrap()], None);
+    let err = SiteCameras::start(robot.clone(), o, moving_site(&robot)).unwrap_err();
+    assert!(err.to_string().contains("beyond loopback"), "{err}");
+}
