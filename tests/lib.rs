@@ -47,6 +47,45 @@ pub fn ffmpeg() -> bool {
     found
 }
 
+/// ffmpeg receiving the stream an SDP file describes and writing its first `frames` frames
+/// as raw RGB to its standard output (read it with [`ffmpeg_output`]).
+pub fn ffmpeg_receive(
+    sdp: &std::path::Path,
+    frames: usize,
+) -> std::io::Result<std::process::Child> {
+    use std::process::{Command, Stdio};
+    Command::new("ffmpeg")
+        .args(["-hide_banner", "-loglevel", "error"])
+        .args(["-protocol_whitelist", "file,udp,rtp"])
+        .args(["-reorder_queue_size", "0", "-i"])
+        .arg(sdp)
+        .args(["-frames:v", &frames.to_string(), "-fps_mode", "passthrough"])
+        .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+}
+
+/// What an ffmpeg process wrote to its standard output, once it has ended well; its errors
+/// where it did not.
+pub fn ffmpeg_output(mut child: std::process::Child) -> Result<Vec<u8>, String> {
+    use std::io::Read as _;
+    let mut out = Vec::new();
+    let mut err = String::new();
+    if let Some(mut o) = child.stdout.take() {
+        o.read_to_end(&mut out).map_err(|e| e.to_string())?;
+    }
+    if let Some(mut e) = child.stderr.take() {
+        let _ = e.read_to_string(&mut err);
+    }
+    let status = child.wait().map_err(|e| e.to_string())?;
+    if status.success() {
+        Ok(out)
+    } else {
+        Err(format!("ffmpeg {status}: {err}"))
+    }
+}
+
 /// Waits until another process has bound UDP `port` on `host` (our own bind fails then): the
 /// peer is listening. Panics after 30 s.
 pub fn wait_until_udp_bound(host: &str, port: u16) {

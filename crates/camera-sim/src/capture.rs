@@ -193,6 +193,7 @@ impl Capture {
                 camera: k,
                 capture_us: site.t_us,
                 rgb: Arc::new(rgb),
+                sent: encoded.is_some(),
             });
         }
         let Some(au) = encoded else {

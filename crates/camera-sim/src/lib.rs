@@ -38,6 +38,8 @@ pub struct Rendered {
     pub camera: usize,
     pub capture_us: u64,
     pub rgb: Arc<Vec<u8>>,
+    /// Encoded and sent (not skipped by the encoder's rate control).
+    pub sent: bool,
 }
 
 /// The simulated cameras' options.

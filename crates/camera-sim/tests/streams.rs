@@ -2,6 +2,8 @@
 //! decoder close to what was rendered, within the bitrate, stamped with the truth's time and no
 //! earlier than the link's delay; with a key every packet is sealed and opens only with it.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::collections::HashMap;
 use std::net::UdpSocket;
 use std::sync::mpsc::sync_channel;
@@ -104,6 +106,9 @@ fn options(peers: Vec<std::net::SocketAddr>, key: Option<Key>) -> CameraOptions 
 
 #[test]
 fn rendered_frames_come_back_close_within_the_bitrate_after_the_delay() {
+    if !vcr_tests::graphics() {
+        return;
+    }
     let robot = Robot::builtin().unwrap();
     let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
     let (tap, rendered) = sync_channel(256);
@@ -134,6 +139,9 @@ fn rendered_frames_come_back_close_within_the_bitrate_after_the_delay() {
 
 #[test]
 fn with_a_key_every_packet_is_sealed_and_opens_only_with_it() {
+    if !vcr_tests::graphics() {
+        return;
+    }
     let robot = Robot::builtin().unwrap();
     let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
     let key = Key::generate().unwrap();

@@ -25,6 +25,20 @@ pub struct StreamDescription {
 }
 
 impl StreamDescription {
+    /// How vcr sends a camera's stream to `peer`: its payload type, packetization mode 1 and
+    /// the capture-time extension.
+    pub fn of_camera(name: &str, peer: std::net::SocketAddr) -> Self {
+        Self {
+            name: name.to_owned(),
+            address: peer.ip(),
+            port: peer.port(),
+            payload_type: crate::stream::PAYLOAD_TYPE,
+            profile_level_id: None,
+            packetization_mode: 1,
+            capture_time_id: Some(crate::stream::CAPTURE_TIME_ID),
+        }
+    }
+
     /// The SDP text.
     pub fn write(&self) -> String {
         let ip = if self.address.is_ipv4() { "IP4" } else { "IP6" };

@@ -5,14 +5,12 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::io::Read as _;
 use std::net::UdpSocket;
-use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use video::codec::{EncoderSettings, H264Decoder, H264Encoder, psnr_db};
 use video::sdp::StreamDescription;
-use video::stream::{CAPTURE_TIME_ID, PAYLOAD_TYPE, RtpReceiver, RtpSender};
+use video::stream::{PAYLOAD_TYPE, RtpReceiver, RtpSender};
 
 /// A free UDP port on loopback (bound, then let go).
 fn free_port() -> u16 {
@@ -32,40 +30,10 @@ fn ffmpeg_receives_and_decodes_vcrs_stream_through_its_sdp() {
     let dir = std::env::temp_dir().join(format!("vcr-video-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let port = free_port();
-    let sdp = StreamDescription {
-        name: "vcr site camera".into(),
-        address: "127.0.0.1".parse().unwrap(),
-        port,
-        payload_type: PAYLOAD_TYPE,
-        profile_level_id: None,
-        packetization_mode: 1,
-        capture_time_id: Some(CAPTURE_TIME_ID),
-    };
+    let sdp = StreamDescription::of_camera("vcr site camera", ([127, 0, 0, 1], port).into());
     let sdp_path = dir.join("camera.sdp");
     std::fs::write(&sdp_path, sdp.write()).unwrap();
-    let mut child = Command::new("ffmpeg")
-        .args([
-            "-hide_banner",
-            "-loglevel",
-            "error",
-            "-protocol_whitelist",
-            "file,udp,rtp",
-        ])
-        .args(["-reorder_queue_size", "0", "-i"])
-        .arg(&sdp_path)
-        .args([
-            "-frames:v",
-            &frames.to_string(),
-            "-f",
-            "rawvideo",
-            "-pix_fmt",
-            "rgb24",
-            "-",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = vcr_tests::ffmpeg_receive(&sdp_path, frames).unwrap();
     vcr_tests::wait_until_udp_bound("127.0.0.1", port);
     let mut enc = H264Encoder::new(w, h, &EncoderSettings::for_rate(15.0)).unwrap();
     let mut tx = RtpSender::new(0x5eed);
@@ -86,22 +54,12 @@ fn ffmpeg_receives_and_decodes_vcrs_stream_through_its_sdp() {
         }
         sent.push(rgb);
     }
-    let mut out = Vec::new();
-    child.stdout.take().unwrap().read_to_end(&mut out).unwrap();
-    let status = child.wait().unwrap();
-    let mut err = String::new();
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut err)
-        .unwrap();
-    assert!(status.success(), "{err}");
+    let out = vcr_tests::ffmpeg_output(child).unwrap();
     let size = (w * h * 3) as usize;
     assert_eq!(
         out.len(),
         frames * size,
-        "ffmpeg decoded {} frames: {err}",
+        "ffmpeg decoded {} frames",
         out.len() / size
     );
     let worst = out
