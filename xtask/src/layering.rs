@@ -117,6 +117,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "live",
             "experiment",
             "video",
+            "camera-sim",
         ],
     ),
 ];

@@ -158,6 +158,28 @@ pub enum Record {
         t_us: u64,
         png: Vec<u8>,
     },
+    /// One picture of a site camera as it arrived (H.264 Annex B), stamped with its arrival,
+    /// as the real robot's telemetry is: the two then show the same instant on a link of one
+    /// delay. A key frame carries the camera's calibration and mount.
+    Video {
+        t_us: u64,
+        camera: Arc<str>,
+        annexb: Vec<u8>,
+        calibration: Option<Box<CameraInfo>>,
+    },
+}
+
+/// A camera's calibration and mount, as the recording gives them to a viewer.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraInfo {
+    pub width: u32,
+    pub height: u32,
+    /// The pinhole matrix, row-major.
+    pub k: [f64; 9],
+    /// The frame it is fixed to (`real/base_link` at the site, `real/swing` on the cab) and
+    /// its optical frame (z forward, x right, y down) in it.
+    pub parent_frame: String,
+    pub parent_from_camera: Isometry3<f64>,
 }
 
 /// A scenario's progress, as the recording marks it.

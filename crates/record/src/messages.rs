@@ -5,9 +5,9 @@
 use std::sync::Arc;
 
 use foxglove::messages::{
-    Color, CompressedImage, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms,
-    JointState, JointStates, Log, ModelPrimitive, Pose as FgPose, Quaternion, SceneEntity,
-    SceneUpdate, Timestamp, Vector3 as FgVector3,
+    CameraCalibration, Color, CompressedImage, CompressedVideo, CubePrimitive, CylinderPrimitive,
+    FrameTransform, FrameTransforms, JointState, JointStates, Log, ModelPrimitive, Pose as FgPose,
+    Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector3 as FgVector3,
 };
 use foxglove::{Channel, Context};
 use kinematics::{MachineJoints, Pose, Robot};
@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use wire::protocol::{Command, Telemetry};
 
 use control::operator::OperatorInput;
-use control::records::{LogLevel, Marker, RawFrame, Record, TickRecord, frame_hex};
+use control::records::{CameraInfo, LogLevel, Marker, RawFrame, Record, TickRecord, frame_hex};
 use control::safety::Reasons;
 
 /// Joint names in the joint-state messages: the machine joints the operator drives.
@@ -45,6 +45,21 @@ pub mod topics {
     /// A human operator's move-and-wait cycles, one message as each ends.
     pub const OPERATOR_CYCLES: &str = "/scenario/cycles";
     pub const TRUTH_BRICK: &str = "/truth/brick";
+
+    /// A site camera's H.264 pictures (`foxglove.CompressedVideo`).
+    pub fn camera_video(camera: &str) -> String {
+        format!("/camera/{camera}/video")
+    }
+
+    /// A site camera's calibration (`foxglove.CameraCalibration`).
+    pub fn camera_calibration(camera: &str) -> String {
+        format!("/camera/{camera}/calibration")
+    }
+
+    /// A site camera's optical frame in `/tf`.
+    pub fn camera_frame(camera: &str) -> String {
+        format!("camera/{camera}")
+    }
 }
 
 /// The four robots whose joints are recorded, each under its own topic and frame prefix.
@@ -332,6 +347,12 @@ pub struct Writer {
     cycles: JsonChannel<control::human::Cycle>,
     truth_brick: JsonChannel<TruthBrickMsg>,
     image: Channel<CompressedImage>,
+    /// Each site camera's video and calibration channels, opened at its first picture.
+    cameras: Vec<(
+        Arc<str>,
+        Channel<CompressedVideo>,
+        Channel<CameraCalibration>,
+    )>,
     urdf: String,
     next_world_ns: u64,
     next_robot_ns: u64,
@@ -375,6 +396,7 @@ impl Writer {
             scenario: JsonChannel::new(ctx, topics::SCENARIO, "vcr.Marker")?,
             cycles: JsonChannel::new(ctx, topics::OPERATOR_CYCLES, "vcr.OperatorCycle")?,
             truth_brick: JsonChannel::new(ctx, topics::TRUTH_BRICK, "vcr.TruthBrick")?,
+            cameras: Vec::new(),
             urdf: urdf.to_owned(),
             next_world_ns: 0,
             next_robot_ns: 0,
@@ -478,7 +500,83 @@ impl Writer {
             Record::Cycle { t_us, cycle } => self.cycles.log_with_time(cycle, self.ns(*t_us)),
             Record::Log { t_us, level, text } => self.log_at(self.ns(*t_us), *level, text),
             Record::Image { t_us, png } => self.write_image(*t_us, png),
+            Record::Video {
+                t_us,
+                camera,
+                annexb,
+                calibration,
+            } => self.write_video(*t_us, camera, annexb, calibration.as_deref()),
         }
+    }
+
+    /// A camera's picture; with a key frame its calibration, and its optical frame in `/tf`.
+    fn write_video(
+        &mut self,
+        t_us: u64,
+        camera: &Arc<str>,
+        annexb: &[u8],
+        calibration: Option<&CameraInfo>,
+    ) {
+        let ns = self.ns(t_us);
+        let k = match self.cameras.iter().position(|(c, ..)| c == camera) {
+            Some(k) => k,
+            None => {
+                let ctx = &self._ctx;
+                self.cameras.push((
+                    camera.clone(),
+                    ctx.channel_builder(topics::camera_video(camera)).build(),
+                    ctx.channel_builder(topics::camera_calibration(camera))
+                        .build(),
+                ));
+                self.cameras.len() - 1
+            }
+        };
+        let frame_id = topics::camera_frame(camera);
+        let (_, video, calib) = &self.cameras[k];
+        if let Some(c) = calibration {
+            // The projection of a camera without distortion: K with a zero fourth column.
+            let p = vec![
+                c.k[0], c.k[1], c.k[2], 0.0, c.k[3], c.k[4], c.k[5], 0.0, c.k[6], c.k[7], c.k[8],
+                0.0,
+            ];
+            calib.log_with_time(
+                &CameraCalibration {
+                    timestamp: Some(timestamp(ns)),
+                    frame_id: frame_id.clone(),
+                    width: c.width,
+                    height: c.height,
+                    distortion_model: "plumb_bob".into(),
+                    d: vec![0.0; 5],
+                    k: c.k.to_vec(),
+                    r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                    p,
+                },
+                ns,
+            );
+            let pose = &c.parent_from_camera;
+            let tf = FrameTransform {
+                timestamp: Some(timestamp(ns)),
+                parent_frame_id: c.parent_frame.clone(),
+                child_frame_id: frame_id.clone(),
+                translation: Some(vector(&pose.translation.vector)),
+                rotation: Some(quaternion(&pose.rotation)),
+            };
+            self.tf.log_with_time(
+                &FrameTransforms {
+                    transforms: vec![tf],
+                },
+                ns,
+            );
+        }
+        video.log_with_time(
+            &CompressedVideo {
+                timestamp: Some(timestamp(ns)),
+                frame_id,
+                data: annexb.to_vec().into(),
+                format: "h264".into(),
+            },
+            ns,
+        );
     }
 
     fn write_command(&self, t_us: u64, c: &Command, frame: &RawFrame) {

@@ -490,6 +490,9 @@ pub struct RunArgs {
     /// Run without the operator's window, even where a display is available.
     #[arg(long)]
     pub no_window: bool,
+    /// Run without the site's video: no camera is received, the simulated robot renders none.
+    #[arg(long)]
+    pub no_video: bool,
     /// Write the window's last presented frame to this PNG file when the run ends.
     #[arg(long, value_name = "FILE", conflicts_with = "no_window")]
     pub screenshot: Option<PathBuf>,

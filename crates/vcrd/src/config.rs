@@ -29,6 +29,65 @@ pub struct Config {
     pub window: window::WindowConfig,
     pub scene: SceneConfig,
     pub metrics: metrics::MetricsConfig,
+    pub video: VideoConfig,
+}
+
+/// The site's cameras: which there are, how the simulated ones are sent, and whether to show
+/// them at all.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VideoConfig {
+    pub enabled: bool,
+    /// The simulated cameras' encoder's aim.
+    pub bitrate_kbit_s: u32,
+    /// 4: the simulated cameras render anti-aliased edges, as a lens blurs them; 1: none.
+    pub msaa_samples: u32,
+    pub cameras: Vec<video::camera::Camera>,
+}
+
+impl Default for VideoConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            bitrate_kbit_s: 800,
+            msaa_samples: 4,
+            cameras: video::camera::default_cameras(),
+        }
+    }
+}
+
+impl VideoConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(50..=20_000).contains(&self.bitrate_kbit_s) {
+            return Err(format!(
+                "video.bitrate_kbit_s = {} is outside [50, 20000]",
+                self.bitrate_kbit_s
+            ));
+        }
+        if ![1, 4].contains(&self.msaa_samples) {
+            return Err(format!(
+                "video.msaa_samples = {} is neither 1 nor 4",
+                self.msaa_samples
+            ));
+        }
+        for (k, c) in self.cameras.iter().enumerate() {
+            c.validate().map_err(|e| format!("video.cameras: {e}"))?;
+            let name_ok = !c.name.is_empty()
+                && c.name
+                    .chars()
+                    .all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-');
+            if !name_ok {
+                return Err(format!(
+                    "video.cameras: the name {:?} must be letters, digits, _ or - (it names topics and frames)",
+                    c.name
+                ));
+            }
+            if self.cameras[..k].iter().any(|o| o.name == c.name) {
+                return Err(format!("video.cameras: two cameras are named {:?}", c.name));
+            }
+        }
+        Ok(())
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -381,6 +440,18 @@ nice = -10               # the window's and its software renderer's nice value w
                          # CAP_SYS_NICE, or the unit's LimitNICE), so that busy programs beside
                          # vcr do not starve the operator's display; otherwise 0
 
+[video]                  # the site's cameras: video over its own RTP stream, the robot drawn over it
+enabled = true           # (or --no-video)
+bitrate_kbit_s = 800     # the simulated cameras' H.264 encoder's aim
+msaa_samples = 4         # the simulated cameras' anti-aliasing: 4, or 1 for none
+# cameras: by default a site camera looking over the work area and one on the cab, 640×480 at
+# 15 frames/s, rendered by the simulated robot. Each is a [[video.cameras]] table:
+#   name = "site"; rate_hz = 15.0
+#   intrinsics = { width_px = 640, height_px = 480, fx_px = 457.0, fy_px = 457.0,
+#                  cx_px = 320.0, cy_px = 240.0 }
+#   mount = { on = "site", eye_m = [2.6, 1.9, 1.6], target_m = [0.9, 0.2, -0.4] }  # or on = "cab"
+#   sdp = "site.sdp"     # a real camera: its RTP H.264 stream as this SDP file describes it
+
 [scene]
 bricks = []              # bricks on the work surface: [x_m, y_m, z_m, yaw_rad] each (base frame, y up)
 "#;
@@ -562,6 +633,7 @@ impl Config {
         self.live.validate()?;
         self.window.validate()?;
         self.metrics.validate()?;
+        self.video.validate()?;
         if self.input.kind == InputKind::Gamepad && !cfg!(feature = "gamepad") {
             return Err(GAMEPAD_NOT_BUILT.into());
         }

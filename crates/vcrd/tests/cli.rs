@@ -453,6 +453,7 @@ fn run_sim_drives_the_simulated_robot_and_reports() {
         .args([
             "run",
             "--sim",
+            "--no-video",
             "--duration",
             "4",
             "--no-record",
@@ -615,6 +616,7 @@ fn check_config_names_the_bad_key_or_file_as_run_does_and_changes_nothing() {
             &vcrd(&[
                 "run",
                 "--sim",
+                "--no-video",
                 "--no-live",
                 "--config",
                 bad.to_str().unwrap(),

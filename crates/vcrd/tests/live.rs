@@ -27,6 +27,7 @@ fn start_with_config(config: &std::path::Path, extra: &[&str]) -> Daemon {
     let mut args = vec![
         "run",
         "--sim",
+        "--no-video",
         "--duration",
         "600",
         "--no-record",
@@ -139,6 +140,7 @@ fn a_websocket_client_gets_the_advertised_channels_and_their_messages() {
     let d = Daemon::start(&[
         "run",
         "--sim",
+        "--no-video",
         "--duration",
         "600",
         "--no-record",
@@ -268,7 +270,15 @@ fn a_recording_is_served_live_by_replay() {
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("r.mcap");
     let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args(["run", "--sim", "--duration", "3", "--no-live", "--record"])
+        .args([
+            "run",
+            "--sim",
+            "--no-video",
+            "--duration",
+            "3",
+            "--no-live",
+            "--record",
+        ])
         .arg(&file)
         .output()
         .unwrap();
@@ -384,7 +394,15 @@ fn beyond_loopback_clients_need_tls_and_the_token() {
     // Without TLS and a token, listening on every interface is refused at start.
     std::fs::write(&config, "[live]\nhost = \"0.0.0.0\"\nport = 0\n").unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args(["run", "--sim", "--duration", "1", "--no-record", "--config"])
+        .args([
+            "run",
+            "--sim",
+            "--no-video",
+            "--duration",
+            "1",
+            "--no-record",
+            "--config",
+        ])
         .arg(&config)
         .output()
         .unwrap();

@@ -30,6 +30,7 @@ fn prometheus_client_reads_the_metrics_page_and_its_final_figures_are_the_summar
     let daemon = Daemon::start(&[
         "run",
         "--sim",
+        "--no-video",
         "--no-live",
         "--no-record",
         "--duration",

@@ -36,6 +36,7 @@ fn record_session(dir: &Path, file: &Path, config_text: &str) -> serde_json::Val
     let out = vcrd(&[
         "run",
         "--sim",
+        "--no-video",
         "--duration",
         "4",
         "--no-live",
@@ -346,6 +347,7 @@ fn paths_that_cannot_be_recorded_to_are_refused_before_anything_moves() {
         let out = vcrd(&[
             "run",
             "--sim",
+            "--no-video",
             "--duration",
             "1",
             "--no-live",
@@ -389,5 +391,101 @@ fn the_rendered_predictive_display_is_recorded_as_compressed_images() {
         assert_eq!(i.format, "png");
         assert!(i.data.starts_with(b"\x89PNG\r\n\x1a\n"));
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_site_cameras_are_recorded_as_video_that_ffmpeg_decodes() {
+    if !vcr_tests::graphics() || !vcr_tests::ffmpeg() {
+        return;
+    }
+    use foxglove::messages::{CameraCalibration, CompressedVideo};
+    let dir = scratch("video");
+    let file = dir.join("video.mcap");
+    let config = dir.join("vcrd.toml");
+    // No loss: every picture that is sent arrives, so the count is the simulator's.
+    std::fs::write(&config, "[sim]\nloss = 0.0\n").unwrap();
+    let out = {
+        let _one = support::one_at_a_time();
+        vcrd(&[
+            "run",
+            "--sim",
+            "--duration",
+            "5",
+            "--no-live",
+            "--config",
+            config.to_str().unwrap(),
+            "--record",
+            file.to_str().unwrap(),
+        ])
+    };
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let site = &run["video"][0];
+    assert_eq!(site["name"], "site");
+    let pictures = site["pictures"].as_u64().unwrap();
+    assert!(pictures >= 5, "{site}");
+    assert_eq!(site["unauthenticated"], 0, "{site}");
+
+    let rec = Recording::from_bytes(&std::fs::read(&file).unwrap()).unwrap();
+    let video = rec.protobuf::<CompressedVideo>(&topics::camera_video("site"));
+    let calibration = rec.protobuf::<CameraCalibration>(&topics::camera_calibration("site"));
+    assert!(
+        video.len() as u64 >= pictures,
+        "{} pictures recorded",
+        video.len()
+    );
+    assert!(
+        video
+            .iter()
+            .all(|(_, v)| v.format == "h264" && v.frame_id == "camera/site")
+    );
+    let c = &calibration
+        .first()
+        .expect("a calibration with the first key frame")
+        .1;
+    assert_eq!(
+        (c.width, c.height, c.frame_id.as_str()),
+        (640, 480, "camera/site")
+    );
+    assert!(
+        (c.k[0] - 457.0).abs() < 1.0
+            && (c.k[2] - 320.0).abs() < 1e-9
+            && (c.k[5] - 240.0).abs() < 1e-9,
+        "{:?}",
+        c.k
+    );
+    let tf = rec.protobuf::<FrameTransforms>(topics::TF);
+    assert!(tf.iter().any(|(_, m)| {
+        m.transforms
+            .iter()
+            .any(|t| t.child_frame_id == "camera/cab" && t.parent_frame_id == "real/swing")
+    }));
+
+    // An independent decoder takes the recorded pictures as one H.264 stream.
+    let stream: Vec<u8> = video.iter().flat_map(|(_, v)| v.data.to_vec()).collect();
+    let h264 = dir.join("site.h264");
+    std::fs::write(&h264, &stream).unwrap();
+    let decoded = Command::new("ffmpeg")
+        .args(["-hide_banner", "-loglevel", "error", "-f", "h264", "-i"])
+        .arg(&h264)
+        .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
+        .output()
+        .unwrap();
+    assert!(
+        decoded.status.success(),
+        "{}",
+        String::from_utf8_lossy(&decoded.stderr)
+    );
+    let frames = decoded.stdout.len() / (640 * 480 * 3);
+    assert_eq!(decoded.stdout.len() % (640 * 480 * 3), 0);
+    assert!(
+        frames as u64 >= pictures,
+        "ffmpeg decoded {frames} of {pictures}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

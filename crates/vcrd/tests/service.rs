@@ -77,7 +77,7 @@ fn the_service_manager_hears_ready_status_and_pings_that_stop_with_the_control_l
     let socket = dir.join("notify.sock");
     let (mut listening, heard) = listener(&python, &socket);
     let daemon = Daemon::start_with_env(
-        &["run", "--sim", "--no-live", "--no-record"],
+        &["run", "--sim", "--no-video", "--no-live", "--no-record"],
         &[
             ("NOTIFY_SOCKET", socket.to_str().unwrap().to_owned()),
             ("WATCHDOG_USEC", "5000000".to_owned()),

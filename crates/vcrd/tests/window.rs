@@ -45,7 +45,7 @@ fn png(path: &Path) -> render::Image {
 
 /// `vcrd run --sim` with no live view and no recording, and `extra` arguments, on `display`.
 fn sim_run(extra: &[&str], display: Option<&str>) -> Daemon {
-    let mut args = vec!["run", "--sim", "--no-live", "--no-record"];
+    let mut args = vec!["run", "--sim", "--no-video", "--no-live", "--no-record"];
     args.extend_from_slice(extra);
     Daemon::start_on(&args, display)
 }
@@ -68,6 +68,7 @@ fn scripted_run(dir: &Path, env: &[(&str, String)]) -> (Daemon, PathBuf) {
     let args = [
         "run",
         "--sim",
+        "--no-video",
         "--no-live",
         "--no-record",
         "--config",
@@ -235,6 +236,7 @@ fn a_window_opened_without_a_desktop_session_prints_no_error() {
         .args([
             "run",
             "--sim",
+            "--no-video",
             "--no-live",
             "--no-record",
             "--duration",
@@ -314,6 +316,7 @@ fn without_a_display_the_run_says_so_once_and_goes_on_headless_unless_it_needs_t
         .args([
             "run",
             "--sim",
+            "--no-video",
             "--no-live",
             "--no-record",
             "--duration",

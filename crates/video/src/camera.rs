@@ -72,6 +72,10 @@ pub struct Camera {
     pub intrinsics: Intrinsics,
     pub mount: Mount,
     pub rate_hz: f64,
+    /// A real camera (an IP camera, an encoder): the SDP file that describes its stream.
+    /// None: the simulated robot renders it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sdp: Option<String>,
 }
 
 /// The optical frame of a camera at `eye` looking at `target`, with the base frame's +y up:
@@ -154,6 +158,7 @@ pub fn default_cameras() -> Vec<Camera> {
                 target_m: [0.9, 0.2, -0.4],
             },
             rate_hz: 15.0,
+            sdp: None,
         },
         Camera {
             name: "cab".into(),
@@ -163,6 +168,7 @@ pub fn default_cameras() -> Vec<Camera> {
                 target_m: [1.3, 0.0, 0.0],
             },
             rate_hz: 15.0,
+            sdp: None,
         },
     ]
 }

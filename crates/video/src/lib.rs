@@ -5,6 +5,7 @@
 //! (`stream`), and the SDP that describes a stream to standard tools and describes a real
 //! camera's stream to vcr (`sdp`). No sockets: the caller sends and receives the datagrams.
 
+pub mod board;
 pub mod camera;
 pub mod codec;
 pub mod sdp;

@@ -22,8 +22,10 @@ pub fn config_for(s: &Scenario, scenario_path: &Path, recording: &Path, predicto
     c.record.enabled = true;
     c.record.path = recording.display().to_string();
     c.live.enabled = false;
-    // The experiment's runs are headless, whatever the display.
+    // The experiment's runs are headless, whatever the display; its operator watches the
+    // model's display, not the site's video, which would only load the CPU.
     c.window.enabled = false;
+    c.video.enabled = false;
     c
 }
 

@@ -10,6 +10,7 @@ mod link;
 mod outputs;
 mod sim;
 mod status;
+mod video;
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, sync_channel};
@@ -35,6 +36,7 @@ use self::outputs::Outputs;
 use self::sim::{SimThread, TruthTail};
 use self::status::{ControlStatus, MetricsFeed, OutputCounters, status_line};
 use crate::config::{Config, DEFAULT_CONFIG, InputKind, TransportKind};
+use robot_sim::site::SiteWatch;
 
 /// The predictor at the end of a run.
 #[derive(Debug, Serialize)]
@@ -89,6 +91,8 @@ pub struct RunSummary {
     pub cpu_idle: crate::rt::CpuIdle,
     /// What the operator's window presented and how fast, where it was open.
     pub display: Option<window::DisplaySummary>,
+    /// Each site camera's stream: pictures, bitrate, loss, age; the simulated ones' rendering.
+    pub video: Option<Vec<video::CameraSummary>>,
 }
 
 /// What a run takes besides its configuration.
@@ -136,6 +140,9 @@ pub fn run(a: &crate::args::RunArgs) -> anyhow::Result<String> {
     }
     if a.no_window {
         config.window.enabled = false;
+    }
+    if a.no_video {
+        config.video.enabled = false;
     }
     if let Some(p) = a.rt_priority {
         config.control.rt_priority = p;
@@ -192,6 +199,7 @@ struct Running {
     window: Option<window::Window>,
     hud_status: window::hud::StatusSlot,
     sim: Option<(SimThread, TruthTail)>,
+    video: Option<video::SiteVideo>,
     quit: Arc<AtomicBool>,
     link_thread: std::thread::JoinHandle<(u64, wire::LinkStats)>,
     input_thread: std::thread::JoinHandle<()>,
@@ -244,7 +252,8 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
     if let Some(s) = source.as_mut() {
         s.attach_recorder(record.clone());
     }
-    let (sim, transport, reopen) = machine_link(&config, &robot, clock)?;
+    let (sim, sim_cameras, transport, reopen) = machine_link(&config, &robot, clock)?;
+    let video = video::SiteVideo::start(&config, &robot, sim_cameras, &record, clock)?;
     install_stop_signals()?;
     // The control thread's pacer holds its own CPU's request and lifts it at the end.
     let (idle_limit, idle_hold, cpu_idle) =
@@ -306,6 +315,7 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
         window,
         hud_status,
         sim,
+        video,
         quit,
         link_thread,
         input_thread,
@@ -330,19 +340,30 @@ fn machine_link(
     clock: MonotonicClock,
 ) -> anyhow::Result<(
     Option<(SimThread, TruthTail)>,
+    Option<video::SimCameras>,
     Box<dyn transport::Transport>,
     Option<link::Reopen>,
 )> {
     if config.link.transport == TransportKind::Sim {
         let (transport, port, key) = sim::sim_link()?;
-        let (thread, truth) = SimThread::start(config, robot.clone(), port, key)?;
-        return Ok((Some((thread, TruthTail::new(truth))), transport, None));
+        let cameras = config.video.enabled.then(|| video::SimCameras {
+            watch: SiteWatch::default(),
+            key: key.clone(),
+        });
+        let watch = cameras.as_ref().map(|c| c.watch.clone());
+        let (thread, truth) = SimThread::start(config, robot.clone(), port, key, watch)?;
+        return Ok((
+            Some((thread, TruthTail::new(truth))),
+            cameras,
+            transport,
+            None,
+        ));
     }
     let reopen: link::Reopen = {
         let config = config.clone();
         Box::new(move || link::open_link(&config, clock))
     };
-    Ok((None, link::open_link(config, clock)?, Some(reopen)))
+    Ok((None, None, link::open_link(config, clock)?, Some(reopen)))
 }
 
 /// SIGINT and SIGTERM set [`STOP`]: the run then stops the machine and closes.
@@ -470,9 +491,11 @@ impl Running {
             window: w,
         });
         let mut metrics_feed = self.metrics.as_mut().map(|(_, f)| (f, &self.outputs));
+        let board = self.video.as_ref().map(|v| v.board.clone());
         watch(
             &self.status_rx,
             self.sim.as_mut(),
+            board.as_ref(),
             &self.record,
             clock,
             Listeners {
@@ -500,6 +523,7 @@ impl Running {
             record,
             window,
             sim,
+            video,
             quit,
             link_thread,
             input_thread,
@@ -520,6 +544,7 @@ impl Running {
         let (sent, link_stats) = link_thread
             .join()
             .unwrap_or((0, wire::LinkStats::default()));
+        let video = video.map(video::SiteVideo::stop);
         if let Some((thread, _)) = sim {
             thread.stop();
         }
@@ -572,6 +597,7 @@ impl Running {
             cpu_percent,
             cpu_idle,
             display,
+            video,
         })
     }
 }
@@ -736,6 +762,7 @@ fn input_source(
 fn watch(
     status_rx: &Receiver<ControlStatus>,
     mut sim: Option<&mut (SimThread, TruthTail)>,
+    video: Option<&::video::board::Board>,
     record: &RecordSender,
     clock: MonotonicClock,
     listeners: Listeners<'_, '_>,
@@ -783,6 +810,9 @@ fn watch(
         if let Ok(s) = status_rx.recv_timeout(Duration::from_millis(50)) {
             last = Some(s);
             offset_us = s.offset_us.or(offset_us);
+            if let Some(b) = video {
+                b.set_offset_us(offset_us);
+            }
             let err = sim.as_deref_mut().and_then(|(_, t)| t.error_mm(&s));
             if let Some(e) = err {
                 errors.push(e);

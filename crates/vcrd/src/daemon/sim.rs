@@ -11,6 +11,7 @@ use std::thread::JoinHandle;
 use anyhow::Context as _;
 use kinematics::Robot;
 use robot_sim::process::{SimError, SimOptions, Truth, TruthSink};
+use robot_sim::site::SiteWatch;
 use transport::{LinkAddress, UdpTransport};
 use wire::Transport;
 use wire::auth::{Direction, Key};
@@ -35,6 +36,7 @@ impl SimThread {
         robot: Robot,
         daemon_port: u16,
         key: Key,
+        watch: Option<SiteWatch>,
     ) -> anyhow::Result<(Self, Receiver<Truth>)> {
         let (truth_tx, truth_rx) = sync_channel(TRUTH_QUEUE);
         let options = SimOptions {
@@ -51,7 +53,7 @@ impl SimThread {
             bricks: config.scene.bricks.clone(),
             brick_mass_kg: None,
             truth: TruthSink::Channel(truth_tx),
-            watch: None,
+            watch,
             duration_s: (config.sim.power_off_after_s > 0.0)
                 .then_some(config.sim.power_off_after_s),
         };

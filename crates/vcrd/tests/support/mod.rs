@@ -79,6 +79,7 @@ impl Daemon {
         Self::start(&[
             "run",
             "--sim",
+            "--no-video",
             "--no-live",
             "--record",
             file.to_str().unwrap(),

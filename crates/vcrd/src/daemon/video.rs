@@ -1,0 +1,386 @@
+//! The site's video on the operator side: a socket and a named thread per camera that
+//! receives its RTP stream (sealed with the link's key from the simulated robot, plain from a
+//! real camera its SDP describes), reassembles and decodes each picture, puts it on the
+//! board the window reads, and records it as `foxglove.CompressedVideo` with the camera's
+//! calibration; and, with the simulated robot, its cameras rendering the site's ground truth.
+//! A bad packet, a stream that stops or a picture of the wrong size is counted and named on
+//! the board; the last good picture stays, and nothing else is touched.
+
+use std::collections::VecDeque;
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use anyhow::Context as _;
+use camera_sim::{CameraOptions, CameraStats, SiteCameras, SiteSample};
+use control::records::{CameraInfo, Record, RecordSender};
+use control::stats::Samples;
+use kinematics::Robot;
+use kinematics::frames::Part;
+use robot_sim::site::SiteWatch;
+use serde::Serialize;
+use video::board::{Board, FeedStats, Picture};
+use video::camera::{Camera, Mount};
+use video::codec::H264Decoder;
+use video::sdp::StreamDescription;
+use video::stream::{PAYLOAD_TYPE, RtpReceiver};
+use wire::auth::{Direction, Key, Opener, open_datagram};
+use wire::{Clock as _, MonotonicClock};
+
+use crate::config::Config;
+
+/// The simulated robot's side of its cameras: the truth they render and the link's key.
+pub struct SimCameras {
+    pub watch: SiteWatch,
+    pub key: Key,
+}
+
+/// One camera's figures at the end of a run.
+#[derive(Clone, Debug, Serialize)]
+pub struct CameraSummary {
+    pub name: String,
+    /// `simulated`, or the SDP file of a real camera.
+    pub source: String,
+    #[serde(flatten)]
+    pub feed: FeedStats,
+    /// Capture to decoded on the operator side (ms): p50, p95, max. Includes the link's
+    /// delay; `added_ms` is beyond it.
+    pub age_ms: Option<[f64; 3]>,
+    /// The age beyond the link's configured one-way delay (ms): p50, p95, max (simulated).
+    pub added_ms: Option<[f64; 3]>,
+    /// The simulated camera's own counts: frames rendered, skipped, late; time rendering and
+    /// encoding.
+    pub sim: Option<CameraStats>,
+}
+
+/// The running video: the board, the receiving threads and the simulated cameras.
+pub struct SiteVideo {
+    pub board: Board,
+    stop: Arc<AtomicBool>,
+    receivers: Vec<Receiver>,
+    cameras: Option<SiteCameras>,
+    one_way_delay_ms: Option<f64>,
+}
+
+/// A camera's receiving thread: its name, its source's label, and its pictures' ages.
+type Receiver = (String, String, JoinHandle<()>, Arc<Mutex<Samples>>);
+
+/// Where a camera's stream comes from.
+enum StreamSource {
+    Simulated,
+    Sdp(StreamDescription, String),
+}
+
+/// What each camera's receiving thread takes.
+struct Receiving {
+    k: usize,
+    camera: Camera,
+    socket: UdpSocket,
+    opener: Option<Opener>,
+    payload_type: u8,
+    info: CameraInfo,
+    board: Board,
+    record: RecordSender,
+    clock: MonotonicClock,
+    stop: Arc<AtomicBool>,
+    ages: Arc<Mutex<Samples>>,
+}
+
+/// The camera's calibration and mount as the recording gives them: fixed at the site, in the
+/// real robot's base; on the cab, in its swing link.
+pub fn camera_info(robot: &Robot, c: &Camera) -> CameraInfo {
+    let (parent_frame, parent_from_camera) = match c.mount {
+        Mount::Site { .. } => ("real/base_link".to_owned(), c.base_from_camera(0.0)),
+        Mount::Cab { .. } => {
+            let mut q = robot.home();
+            q.swing_rad = 0.0;
+            let swing = Part::Swing.base_from(&robot.frames_at(&q)).map_or_else(
+                nalgebra::Isometry3::identity,
+                |p| {
+                    nalgebra::Isometry3::from_parts(
+                        p.translation,
+                        nalgebra::UnitQuaternion::from_rotation_matrix(&p.rotation),
+                    )
+                },
+            );
+            (
+                format!("real/{}", Part::Swing.link_name()),
+                swing.inverse() * c.base_from_camera(0.0),
+            )
+        }
+    };
+    CameraInfo {
+        width: c.intrinsics.width_px,
+        height: c.intrinsics.height_px,
+        k: c.intrinsics.k(),
+        parent_frame,
+        parent_from_camera,
+    }
+}
+
+fn bind(c: &Camera, source: &StreamSource) -> anyhow::Result<UdpSocket> {
+    let at: SocketAddr = match source {
+        StreamSource::Simulated => ([127, 0, 0, 1], 0).into(),
+        StreamSource::Sdp(d, _) => (d.address, d.port).into(),
+    };
+    let socket = UdpSocket::bind(at)
+        .or_else(|_| UdpSocket::bind(SocketAddr::from(([0, 0, 0, 0], at.port()))))
+        .with_context(|| format!("camera {}: binding {at}", c.name))?;
+    // Poll the stop flag between packets.
+    socket.set_read_timeout(Some(Duration::from_millis(100)))?;
+    Ok(socket)
+}
+
+impl SiteVideo {
+    /// Starts what the configuration's `[video]` names: each real camera its SDP describes,
+    /// and with the simulated robot its simulated cameras. None where video is off or there is
+    /// no camera to show.
+    pub fn start(
+        config: &Config,
+        robot: &Robot,
+        sim: Option<SimCameras>,
+        record: &RecordSender,
+        clock: MonotonicClock,
+    ) -> anyhow::Result<Option<Self>> {
+        if !config.video.enabled {
+            return Ok(None);
+        }
+        let mut chosen = Vec::new();
+        for c in &config.video.cameras {
+            match &c.sdp {
+                Some(path) => {
+                    let text = std::fs::read_to_string(path)
+                        .with_context(|| format!("camera {}: reading {path}", c.name))?;
+                    let d = StreamDescription::parse(&text)
+                        .with_context(|| format!("camera {}: {path}", c.name))?;
+                    chosen.push((c.clone(), StreamSource::Sdp(d, path.clone())));
+                }
+                None if sim.is_some() => chosen.push((c.clone(), StreamSource::Simulated)),
+                None => {}
+            }
+        }
+        if chosen.is_empty() {
+            return Ok(None);
+        }
+        let cameras: Vec<Camera> = chosen.iter().map(|(c, _)| c.clone()).collect();
+        let board = Board::new(&cameras);
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut receivers = Vec::new();
+        let mut simulated = Vec::new();
+        for (k, (camera, source)) in chosen.into_iter().enumerate() {
+            let socket = bind(&camera, &source)?;
+            let (opener, payload_type, label) = match &source {
+                StreamSource::Simulated => {
+                    simulated.push((camera.clone(), socket.local_addr()?));
+                    let key = sim.as_ref().map(|s| &s.key);
+                    let opener = key.map(|k| Opener::new(k, Direction::Video)).transpose()?;
+                    (opener, PAYLOAD_TYPE, "simulated".to_owned())
+                }
+                StreamSource::Sdp(d, path) => (None, d.payload_type, path.clone()),
+            };
+            let ages = Arc::new(Mutex::new(Samples::new(1 << 14)));
+            let r = Receiving {
+                k,
+                info: camera_info(robot, &camera),
+                camera: camera.clone(),
+                socket,
+                opener,
+                payload_type,
+                board: board.clone(),
+                record: record.clone(),
+                clock,
+                stop: stop.clone(),
+                ages: ages.clone(),
+            };
+            let thread = std::thread::Builder::new()
+                .name(format!("vcr-video-{}", camera.name))
+                .spawn(move || r.run())
+                .context("starting a camera's receiver")?;
+            receivers.push((camera.name.clone(), label, thread, ages));
+        }
+        let cameras = match (sim, simulated.is_empty()) {
+            (Some(s), false) => Some(start_sim_cameras(config, robot, s, simulated)?),
+            _ => None,
+        };
+        Ok(Some(Self {
+            board,
+            stop,
+            receivers,
+            one_way_delay_ms: cameras.as_ref().map(|_| config.sim.delay_ms),
+            cameras,
+        }))
+    }
+
+    /// Stops the cameras and the receivers; each camera's figures.
+    pub fn stop(self) -> Vec<CameraSummary> {
+        let sim = self.cameras.map(SiteCameras::stop).unwrap_or_default();
+        self.stop.store(true, Ordering::SeqCst);
+        let stats = self.board.stats();
+        let mut sim_k = 0;
+        let mut out = Vec::new();
+        for (k, (name, source, thread, ages)) in self.receivers.into_iter().enumerate() {
+            let _ = thread.join();
+            let ages = ages.lock().map(|s| s.sorted()).unwrap_or_default();
+            // p50, p95 and max of sorted values.
+            let pct = |v: &[f64]| {
+                let at = |q: f64| v[((v.len() as f64 * q) as usize).min(v.len() - 1)];
+                (!v.is_empty()).then(|| [at(0.5), at(0.95), v[v.len() - 1]])
+            };
+            let simulated = source == "simulated";
+            let added: Vec<f64> = match self.one_way_delay_ms {
+                Some(d) if simulated => ages.iter().map(|a| a - d).collect(),
+                _ => Vec::new(),
+            };
+            out.push(CameraSummary {
+                name,
+                feed: stats.get(k).map(|(_, s)| s.clone()).unwrap_or_default(),
+                age_ms: pct(&ages),
+                added_ms: pct(&added),
+                sim: simulated.then(|| {
+                    sim_k += 1;
+                    sim.get(sim_k - 1).copied().unwrap_or_default()
+                }),
+                source,
+            });
+        }
+        out
+    }
+}
+
+/// The simulated robot's cameras, rendering its ground truth and sending to `to`.
+fn start_sim_cameras(
+    config: &Config,
+    robot: &Robot,
+    s: SimCameras,
+    to: Vec<(Camera, SocketAddr)>,
+) -> anyhow::Result<SiteCameras> {
+    let (cameras, peers) = to.into_iter().unzip();
+    let options = CameraOptions {
+        cameras,
+        peers,
+        key: Some(s.key),
+        impairment: config.sim.impairment(),
+        seed: config.sim.seed,
+        bitrate_bps: config.video.bitrate_kbit_s * 1000,
+        msaa_samples: config.video.msaa_samples,
+        tap: None,
+    };
+    let watch = s.watch;
+    let sample = move || {
+        let t = watch.latest()?;
+        Some(SiteSample {
+            t_us: t.t_us,
+            joints: t.joints?,
+            bricks: t.bricks,
+        })
+    };
+    SiteCameras::start(robot.clone(), options, sample).context("the simulated cameras")
+}
+
+impl Receiving {
+    fn run(mut self) {
+        let mut rx = RtpReceiver::new(self.payload_type);
+        let mut decoder = match H264Decoder::new() {
+            Ok(d) => d,
+            Err(e) => {
+                let why = e.to_string();
+                self.board
+                    .update(self.k, |f| f.stats.last_error = Some(why));
+                return;
+            }
+        };
+        let mut recent: VecDeque<(u64, usize)> = VecDeque::new();
+        let mut buf = vec![0u8; 65_536];
+        let mut serial = 0;
+        while !self.stop.load(Ordering::SeqCst) {
+            let Ok(n) = self.socket.recv(&mut buf) else {
+                continue;
+            };
+            let now = self.clock.now_us();
+            recent.push_back((now, n));
+            while recent.front().is_some_and(|(t, _)| now - t > 1_000_000) {
+                recent.pop_front();
+            }
+            let kbit_s = recent.iter().map(|(_, b)| *b).sum::<usize>() as f64 * 8e-3;
+            let opened = match &mut self.opener {
+                Some(o) => open_datagram(o, &buf[..n]).map_err(|e| e.to_string()),
+                None => Ok(buf[..n].to_vec()),
+            };
+            let datagram = match opened {
+                Ok(d) => d,
+                Err(why) => {
+                    self.board.update(self.k, |f| {
+                        f.stats.unauthenticated += 1;
+                        f.stats.last_error = Some(format!("refused a packet: {why}"));
+                    });
+                    continue;
+                }
+            };
+            let pushed = rx.push(&datagram);
+            let stats = rx.stats;
+            self.board.update(self.k, |f| {
+                f.stats.receiver = stats;
+                f.stats.kbit_s = kbit_s;
+            });
+            let frame = match pushed {
+                Ok(Some(frame)) => frame,
+                Ok(None) => continue,
+                Err(e) => {
+                    let why = e.to_string();
+                    self.board
+                        .update(self.k, |f| f.stats.last_error = Some(why));
+                    continue;
+                }
+            };
+            self.record.send(Record::Video {
+                t_us: now,
+                camera: Arc::from(self.camera.name.as_str()),
+                annexb: frame.annexb.clone(),
+                calibration: frame.key.then(|| Box::new(self.info.clone())),
+            });
+            match decoder.decode(&frame.annexb) {
+                Ok(Some(pic)) => {
+                    let i = &self.camera.intrinsics;
+                    if (pic.width, pic.height) != (i.width_px, i.height_px) {
+                        let why = format!(
+                            "a picture of {}×{}, not the camera's {}×{}: refused",
+                            pic.width, pic.height, i.width_px, i.height_px
+                        );
+                        self.board.update(self.k, |f| {
+                            f.stats.wrong_size += 1;
+                            f.stats.last_error = Some(why);
+                        });
+                        continue;
+                    }
+                    serial += 1;
+                    let done = self.clock.now_us();
+                    if let Some(age) = frame.capture_us.and_then(|c| self.board.age_us(c, done))
+                        && let Ok(mut a) = self.ages.lock()
+                    {
+                        a.push(age * 1e-3);
+                    }
+                    let picture = Arc::new(Picture {
+                        width: pic.width,
+                        height: pic.height,
+                        rgb: pic.rgb,
+                        capture_us: frame.capture_us,
+                        decoded_us: done,
+                        serial,
+                    });
+                    self.board.update(self.k, |f| {
+                        f.latest = Some(picture);
+                        f.stats.pictures += 1;
+                    });
+                }
+                Ok(None) => {}
+                Err(e) => {
+                    let why = e.to_string();
+                    self.board
+                        .update(self.k, |f| f.stats.last_error = Some(why));
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,126 @@
+//! What the operator side holds of each camera: its model, the latest decoded picture with
+//! the robot time it was captured and the local time it was shown, and the stream's figures;
+//! shared between the receiving threads that write it and the window, the recorder and the
+//! summary that read it. No IO: a lock around the latest state.
+
+use std::sync::{Arc, Mutex};
+
+use crate::camera::Camera;
+use crate::stream::ReceiverStats;
+
+/// One decoded picture.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Picture {
+    pub width: u32,
+    pub height: u32,
+    /// RGB, row-major, top row first.
+    pub rgb: Vec<u8>,
+    /// When the camera took it, on the robot's clock (µs), where the stream says.
+    pub capture_us: Option<u64>,
+    /// When it was decoded, on the operator side's clock (µs).
+    pub decoded_us: u64,
+    /// Counts up with every new picture of this camera.
+    pub serial: u64,
+}
+
+/// One camera's stream as received.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct FeedStats {
+    pub receiver: ReceiverStats,
+    pub pictures: u64,
+    /// The stream's bitrate over the last second (kbit/s).
+    pub kbit_s: f64,
+    /// Why the last packet or picture was refused, where one was.
+    pub last_error: Option<String>,
+    /// Pictures of a size other than the camera's: refused, the last good one kept.
+    pub wrong_size: u64,
+    /// Datagrams that failed the link key's check.
+    pub unauthenticated: u64,
+}
+
+/// One camera: its model, its latest picture and its stream's figures.
+#[derive(Clone, Debug)]
+pub struct Feed {
+    pub camera: Camera,
+    pub latest: Option<Arc<Picture>>,
+    pub stats: FeedStats,
+}
+
+/// Every camera's feed, shared, and the robot's clock offset that dates their pictures.
+#[derive(Clone, Debug, Default)]
+pub struct Board {
+    feeds: Arc<Mutex<Vec<Feed>>>,
+    /// Robot clock minus the operator side's (µs), as the link's exchanges estimate it.
+    offset_us: Arc<Mutex<Option<f64>>>,
+}
+
+impl Board {
+    pub fn new(cameras: &[Camera]) -> Self {
+        let feeds = Arc::new(Mutex::new(
+            cameras
+                .iter()
+                .map(|c| Feed {
+                    camera: c.clone(),
+                    latest: None,
+                    stats: FeedStats::default(),
+                })
+                .collect(),
+        ));
+        Self {
+            feeds,
+            offset_us: Arc::default(),
+        }
+    }
+
+    /// Robot clock minus the operator side's (µs), where known.
+    pub fn offset_us(&self) -> Option<f64> {
+        self.offset_us.lock().ok().and_then(|o| *o)
+    }
+
+    pub fn set_offset_us(&self, offset_us: Option<f64>) {
+        if let (Some(o), Ok(mut slot)) = (offset_us, self.offset_us.lock()) {
+            *slot = Some(o);
+        }
+    }
+
+    /// How old a picture captured at `capture_us` (robot clock) is at `now_us` (the operator
+    /// side's), µs, where the offset is known.
+    pub fn age_us(&self, capture_us: u64, now_us: u64) -> Option<f64> {
+        Some(now_us as f64 + self.offset_us()? - capture_us as f64)
+    }
+
+    /// How many cameras it holds.
+    pub fn len(&self) -> usize {
+        self.feeds.lock().map_or(0, |f| f.len())
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// A copy of camera `k`'s feed (its picture shared, not copied).
+    pub fn feed(&self, k: usize) -> Option<Feed> {
+        self.feeds.lock().ok().and_then(|f| f.get(k).cloned())
+    }
+
+    /// Every camera's figures, by name.
+    pub fn stats(&self) -> Vec<(String, FeedStats)> {
+        self.feeds.lock().map_or_else(
+            |_| Vec::new(),
+            |f| {
+                f.iter()
+                    .map(|x| (x.camera.name.clone(), x.stats.clone()))
+                    .collect()
+            },
+        )
+    }
+
+    /// Changes camera `k`'s feed under the lock.
+    pub fn update(&self, k: usize, f: impl FnOnce(&mut Feed)) {
+        if let Ok(mut feeds) = self.feeds.lock()
+            && let Some(feed) = feeds.get_mut(k)
+        {
+            f(feed);
+        }
+    }
+}
