@@ -85,3 +85,70 @@ fn a_wrong_sdp_is_one_line_naming_its_line() {
     assert!(err.contains("line 4") && err.contains("90000"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_daemon_shows_and_records_a_real_camera_its_configuration_names() {
+    if !vcr_tests::ffmpeg() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("vcrd-ipcam-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let port = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let sdp = dir.join("yard.sdp");
+    std::fs::write(
+        &sdp,
+        format!(
+            "v=0\r\no=- 0 0 IN IP4 127.0.0.1\r\ns=yard camera\r\nc=IN IP4 127.0.0.1\r\nt=0 0\r\n\
+             m=video {port} RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\n\
+             a=fmtp:96 packetization-mode=1\r\n"
+        ),
+    )
+    .unwrap();
+    let config = dir.join("vcrd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[[video.cameras]]\nname = \"yard\"\nrate_hz = 15.0\nsdp = {:?}\n\
+             intrinsics = {{ width_px = 320, height_px = 240, fx_px = 230.0, fy_px = 230.0, cx_px = 160.0, cy_px = 120.0 }}\n\
+             mount = {{ on = \"site\", eye_m = [2.6, 1.9, 1.6], target_m = [0.9, 0.2, -0.4] }}\n",
+            sdp.display().to_string()
+        ),
+    )
+    .unwrap();
+    let recording = dir.join("yard.mcap");
+    let vcrd = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(["run", "--sim", "--no-live", "--duration", "8", "--config"])
+        .arg(&config)
+        .arg("--record")
+        .arg(&recording)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    vcr_tests::wait_until_udp_bound("127.0.0.1", port);
+    let mut camera = vcr_tests::ffmpeg_camera(port, 75, None).unwrap();
+    let out = vcrd.wait_with_output().unwrap();
+    let _ = camera.kill();
+    let _ = camera.wait();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let yard = &v["video"][0];
+    assert_eq!(yard["name"], "yard", "{v}");
+    assert_eq!(yard["source"], sdp.display().to_string());
+    assert!(yard["pictures"].as_u64().unwrap() >= 20, "{yard}");
+    assert_eq!(yard["wrong_size"], 0, "{yard}");
+    assert!(yard["sim"].is_null(), "no simulated camera: {yard}");
+    let rec = record::replay::Recording::from_bytes(&std::fs::read(&recording).unwrap()).unwrap();
+    let video =
+        rec.protobuf::<foxglove::messages::CompressedVideo>(&record::topics::camera_video("yard"));
+    assert!(video.len() >= 20, "{} pictures recorded", video.len());
+    let _ = std::fs::remove_dir_all(&dir);
+}
