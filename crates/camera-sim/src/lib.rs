@@ -6,7 +6,7 @@
 //! stream to its own UDP port. Beyond loopback every packet is sealed with the link's key, or
 //! the cameras refuse to start.
 
-mod capture;
+pub mod capture;
 mod send;
 
 use std::net::SocketAddr;

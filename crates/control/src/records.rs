@@ -52,6 +52,9 @@ pub struct TickRecord {
     pub virtual_q: Option<MachineJoints>,
     pub predicted_q: Option<MachineJoints>,
     pub real_q: Option<MachineJoints>,
+    /// When the machine sampled `real_q`, on its clock (µs): where a camera's picture of the
+    /// same instant finds it.
+    pub real_sampled_us: Option<u64>,
     pub requested_rates: [f64; 5],
     pub decision: Decision,
     pub link_alarm: bool,

@@ -63,6 +63,8 @@ pub struct ControlCore {
     pub virtual_q: Option<MachineJoints>,
     /// The machine as its latest telemetry shows it, solved once when it arrives.
     delayed_q: Option<MachineJoints>,
+    /// When the machine sampled `delayed_q`, on its clock.
+    delayed_sampled_us: Option<u64>,
     /// The gripper cylinder's force in the latest telemetry (N), for the joystick's feedback.
     pub grip_force_n: Option<f64>,
     seq: u32,
@@ -111,6 +113,7 @@ impl ControlCore {
             scene,
             virtual_q: None,
             delayed_q: None,
+            delayed_sampled_us: None,
             grip_force_n: None,
             seq: 0,
             last_tick_us: None,
@@ -147,6 +150,7 @@ impl ControlCore {
             self.predictor.on_telemetry(now, t);
             self.safety.on_telemetry(now);
             self.delayed_q = joints;
+            self.delayed_sampled_us = Some(t.robot_time_us);
             let g = &self.robot.description().cylinders.gripper;
             self.grip_force_n = Some(crate::feedback::cylinder_force_n(
                 &t.cylinders[GRIPPER_CYLINDER],
@@ -169,6 +173,11 @@ impl ControlCore {
     /// The delayed real robot, as its latest telemetry shows it.
     pub fn delayed_q(&self) -> Option<MachineJoints> {
         self.delayed_q
+    }
+
+    /// When the machine sampled [`Self::delayed_q`], on its clock.
+    pub fn delayed_sampled_us(&self) -> Option<u64> {
+        self.delayed_sampled_us
     }
 
     /// What the operator's display shows: the virtual robot, which answers at once, or the

@@ -72,6 +72,11 @@ pub struct CameraView {
     pub target: Point3<f64>,
     pub up: Vector3<f64>,
     pub fov_y_rad: f64,
+    /// The image's width over its height where it is a camera's (drawn at that aspect in the
+    /// middle of the target); None: the target's.
+    pub aspect: Option<f64>,
+    /// Draw the renderer's backdrop (a camera's picture) behind the scene.
+    pub backdrop: bool,
 }
 
 impl CameraView {
@@ -88,6 +93,8 @@ impl CameraView {
             target: eye + forward,
             up,
             fov_y_rad,
+            aspect: None,
+            backdrop: false,
         }
     }
 }
@@ -135,6 +142,8 @@ impl CameraName {
             target,
             up,
             fov_y_rad: fov,
+            aspect: None,
+            backdrop: false,
         }
     }
 }

@@ -132,6 +132,8 @@ pub struct Renderer {
     /// Whether the shadow pass draws (off: the shadow map stays clear, everything is lit).
     shadows: bool,
     staging: Vec<Instance>,
+    /// A camera's picture behind the scene, once one has been given.
+    backdrop: Option<crate::backdrop::Backdrop>,
 }
 
 impl std::fmt::Debug for Renderer {
@@ -168,6 +170,22 @@ fn unit_cylinder() -> TriMesh {
         &nalgebra::Isometry3::identity(),
     );
     m
+}
+
+/// Where a view's image goes in a `width`×`height` target: all of it, or for a view of a given
+/// aspect (a camera's picture) the largest centred rectangle of that aspect, as x, y, w, h.
+pub fn image_area(aspect: Option<f64>, width: u32, height: u32) -> [u32; 4] {
+    let Some(a) = aspect.filter(|a| a.is_finite() && *a > 0.0) else {
+        return [0, 0, width, height];
+    };
+    let target = f64::from(width) / f64::from(height);
+    if a > target {
+        let h = ((f64::from(width) / a).round() as u32).clamp(1, height);
+        [0, (height - h) / 2, width, h]
+    } else {
+        let w = ((f64::from(height) * a).round() as u32).clamp(1, width);
+        [(width - w) / 2, 0, w, height]
+    }
 }
 
 /// The instance's settings for `backends`, without a display (a window adds its own).
@@ -471,7 +489,33 @@ impl Renderer {
             readback: None,
             shadows: true,
             staging: Vec::with_capacity(MAX_ITEMS),
+            backdrop: None,
         })
+    }
+
+    /// Draws this RGB picture (rows top to bottom) behind the scene of every view that asks for
+    /// it, over the view's image area: a camera's video under the robot.
+    pub fn set_backdrop(&mut self, rgb: &[u8], width: u32, height: u32) -> Result<(), RenderError> {
+        check_size(width, height)?;
+        if rgb.len() != (width * height * 3) as usize {
+            return Err(RenderError::Readback(format!(
+                "a backdrop of {} bytes is not {width}×{height} RGB",
+                rgb.len()
+            )));
+        }
+        let device = self.device.clone();
+        let b = self
+            .backdrop
+            .get_or_insert_with(|| crate::backdrop::Backdrop::new(&device, width, height));
+        b.upload(&self.device, &self.queue, rgb, width, height);
+        Ok(())
+    }
+
+    /// Draws the sky behind the scene again.
+    pub fn clear_backdrop(&mut self) {
+        if let Some(b) = &mut self.backdrop {
+            b.shown = false;
+        }
     }
 
     pub fn adapter_info(&self) -> &AdapterInfo {
@@ -704,7 +748,8 @@ impl Renderer {
         }
         let meshes = self.stage(items);
         let n_opaque = items.iter().filter(|i| i.material.color[3] >= 1.0).count();
-        self.write_globals(view, f64::from(width) / f64::from(height));
+        let viewport = image_area(view.aspect, width, height);
+        self.write_globals(view, f64::from(viewport[2]) / f64::from(viewport[3]));
 
         let pipeline = self.main_pipeline(format, samples);
         let attachments = self.ensure_attachments(format, width, height, samples);
@@ -778,6 +823,11 @@ impl Renderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
+            let [x, y, w, h] = viewport.map(|v| v as f32);
+            pass.set_viewport(x, y, w, h, 0.0, 1.0);
+            if let Some(b) = self.backdrop.as_mut().filter(|b| b.shown && view.backdrop) {
+                b.draw(&self.device, &mut pass, format, samples, DEPTH_FORMAT);
+            }
             pass.set_bind_group(0, &self.bind_group, &[]);
             pass.set_pipeline(opaque_pipeline);
             draw(&mut pass, 0..n_opaque);

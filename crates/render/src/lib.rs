@@ -2,13 +2,14 @@
 //! robot as a translucent ghost (the predictive display), with bricks and the work surface.
 //! No window, no display: frames are rendered offscreen and read back as images.
 
+mod backdrop;
 pub mod camera;
 pub mod content;
 pub mod gpu;
 pub mod image;
 
 pub use camera::CameraName;
-pub use gpu::{ColorTarget, RenderError, Renderer, instance_descriptor};
+pub use gpu::{ColorTarget, RenderError, Renderer, image_area, instance_descriptor};
 pub use image::{Image, PngError};
 pub use wgpu;
 pub use wgpu::DeviceType;

@@ -106,6 +106,7 @@ fn tick_record(core: &ControlCore, now: u64, out: &control::tick::TickOutput) ->
         virtual_q: core.virtual_q,
         predicted_q: core.predictor.predicted_joints(),
         real_q: core.delayed_q(),
+        real_sampled_us: core.delayed_sampled_us(),
         requested_rates: out.requested,
         decision: out.decision,
         link_alarm: core.safety.link_alarm(),
