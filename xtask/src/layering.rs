@@ -94,6 +94,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "control",
             "render",
             "assets",
+            "video",
         ],
     ),
     (

@@ -24,6 +24,7 @@ use crate::hud::{self, HudStatus};
 use crate::panels::{self, Panels};
 use crate::path::PathTracker;
 use crate::scene::Toggles;
+use crate::site_view::SiteView;
 use crate::station::{self, Station};
 use crate::stats::{DisplaySummary, FrameStats};
 use crate::{Source, WindowError, WindowInput, WindowOptions, WindowShared};
@@ -80,6 +81,8 @@ struct App {
     last_tick: Option<TickRecord>,
     refresh_hz: Option<f64>,
     backend: &'static str,
+    /// The site's cameras, where the run has any.
+    site: Option<SiteView>,
 }
 
 fn event_loop() -> Result<EventLoop<Wake>, WindowError> {
@@ -115,7 +118,23 @@ pub fn run(
     let clock = input
         .as_ref()
         .map_or_else(MonotonicClock::new, |i| i.queue.clock());
+    let site = match &source {
+        Source::Live {
+            video: Some(board), ..
+        } => {
+            let names: Vec<String> = (0..board.len())
+                .filter_map(|k| board.feed(k).map(|f| f.camera.name))
+                .collect();
+            let selected = options
+                .video_camera
+                .as_ref()
+                .and_then(|n| names.iter().position(|c| c == n));
+            Some(SiteView::new(board.clone(), selected))
+        }
+        _ => None,
+    };
     let mut app = App {
+        site,
         camera: CameraControl {
             name: options.camera,
             pan: Vector3::zeros(),
@@ -344,6 +363,19 @@ impl App {
         if let Some(c) = camera {
             self.camera.name = c;
             self.camera.pan = Vector3::zeros();
+            if let Some(site) = &mut self.site {
+                site.selected = None;
+            }
+        }
+        // 5 to 9: the site cameras, in their order.
+        let site_key = name
+            .strip_prefix("Digit")
+            .and_then(|d| d.parse::<usize>().ok())
+            .filter(|d| (5..=9).contains(d));
+        if let (Some(d), Some(site)) = (site_key, &mut self.site)
+            && d - 5 < site.names().len()
+        {
+            site.selected = Some(d - 5);
         }
         self.held.insert(name);
     }
@@ -380,11 +412,16 @@ impl App {
     /// The tick to draw and the oldest input it is the first frame to show.
     fn state(&mut self, dt_s: f64) -> (Option<TickRecord>, Option<u64>, HudStatus) {
         match &mut self.source {
-            Source::Live { handoff, status } => {
+            Source::Live {
+                handoff, status, ..
+            } => {
                 let status = status.lock().map(|s| s.clone()).unwrap_or_default();
                 match handoff.take() {
                     Some(h) => {
                         self.last_tick = Some(h.tick);
+                        if let Some(site) = &mut self.site {
+                            site.observe(&h.tick);
+                        }
                         (Some(h.tick), h.oldest_new_input_us, status)
                     }
                     None => (self.last_tick, None, status),
@@ -419,6 +456,10 @@ impl App {
         let (tick, input_us, status) = self.state(dt_s);
         let lines = self.hud_lines(tick.as_ref(), &status);
         let pan = self.camera.pan;
+        let shot = match (&mut self.site, &mut self.gpu) {
+            (Some(site), Some(gpu)) => site.shot(&mut gpu.station.renderer),
+            _ => None,
+        };
         let frame = station::build_frame(
             &self.robot,
             tick.as_ref(),
@@ -427,6 +468,7 @@ impl App {
             &self.options.safety,
             self.camera.name,
             pan,
+            shot.as_ref(),
             &mut self.items,
         );
         let live = matches!(self.source, Source::Live { .. });
@@ -455,6 +497,8 @@ impl App {
         let toggles = &mut self.toggles;
         let fps = self.fps;
         let pattern = self.input.as_ref().and_then(|i| i.pattern.as_ref());
+        let site_cameras = self.site.as_ref().map(SiteView::names).unwrap_or_default();
+        let mut site_camera = self.site.as_ref().and_then(|s| s.selected);
         let platform = gpu.station.draw(
             &mut encoder,
             &surface_texture.texture,
@@ -473,6 +517,8 @@ impl App {
                         timeline: timeline.as_deref_mut(),
                         live,
                         pattern,
+                        site_cameras: &site_cameras,
+                        site_camera: &mut site_camera,
                     },
                 );
             },
@@ -481,6 +527,9 @@ impl App {
         if camera != self.camera.name {
             self.camera.name = camera;
             self.camera.pan = Vector3::zeros();
+        }
+        if let Some(site) = &mut self.site {
+            site.selected = site_camera;
         }
         self.pending_estop |= actions.estop;
         self.pending_reset |= actions.reset;
@@ -508,6 +557,9 @@ impl App {
     /// The HUD's lines; a replay says only what a recording shows.
     fn hud_lines(&self, tick: Option<&TickRecord>, status: &HudStatus) -> Vec<hud::Line> {
         let mut lines = hud::lines(tick, status);
+        if let Some(site) = &self.site {
+            lines.extend(site.lines(self.clock.now_us()));
+        }
         if let Source::Replay(t) = &self.source {
             lines.retain(|l| matches!(l.label, "link" | "grasp"));
             lines.insert(

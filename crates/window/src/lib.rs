@@ -12,6 +12,7 @@ mod painter;
 mod panels;
 pub mod path;
 pub mod scene;
+pub mod site_view;
 pub mod station;
 pub mod stats;
 pub mod timeline;
@@ -60,6 +61,9 @@ pub struct WindowConfig {
     pub msaa_samples: u32,
     /// operator, side, top, gripper or orbit:YAW,PITCH[,DIST].
     pub camera: String,
+    /// The site camera ([video]) the window opens on, its video behind the robot; empty, or
+    /// a camera the run does not have: it opens on `camera`.
+    pub video_camera: String,
     pub max_fps: f64,
     /// The nice value the daemon gives the window's thread (and the renderer's threads it
     /// starts) where permitted: -20 to 19.
@@ -74,6 +78,7 @@ impl Default for WindowConfig {
             height: 720,
             msaa_samples: 0,
             camera: "operator".into(),
+            video_camera: "site".into(),
             max_fps: 60.0,
             nice: -10,
         }
@@ -116,6 +121,7 @@ impl WindowConfig {
             height: self.height,
             msaa_samples: self.msaa_samples,
             camera: self.camera.parse().unwrap_or(CameraName::Operator),
+            video_camera: (!self.video_camera.is_empty()).then(|| self.video_camera.clone()),
             max_fps: self.max_fps,
             screenshot,
             safety,
@@ -135,6 +141,8 @@ pub struct WindowOptions {
     /// software, where 4× MSAA more than doubles the scene's cost (the `render` benches).
     pub msaa_samples: u32,
     pub camera: CameraName,
+    /// The site camera to open on, where the run has it.
+    pub video_camera: Option<String>,
     /// Frames a second at most (a GPU's vsync may hold it lower).
     pub max_fps: f64,
     /// Where to write the last presented frame as PNG when the window closes.
@@ -155,6 +163,8 @@ pub enum Source {
     Live {
         handoff: DisplayHandoff,
         status: hud::StatusSlot,
+        /// The site cameras' pictures, where the run has any.
+        video: Option<video::board::Board>,
     },
     /// A recording, with a timeline.
     Replay(timeline::Timeline),

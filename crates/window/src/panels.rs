@@ -31,6 +31,9 @@ pub struct Panels<'a> {
     pub live: bool,
     /// The sticks' pattern, where the input has sticks.
     pub pattern: Option<&'a PatternSwitch>,
+    /// The site cameras by name, and which one is shown (its video behind the robot).
+    pub site_cameras: &'a [String],
+    pub site_camera: &'a mut Option<usize>,
 }
 
 fn colour(level: LineLevel) -> Color32 {
@@ -131,8 +134,19 @@ fn controls(ctx: &egui::Context, p: &mut Panels<'_>, actions: &mut Actions) {
                         ("top", CameraName::Top),
                         ("gripper", CameraName::Gripper),
                     ] {
-                        if ui.selectable_label(*p.camera == cam, name).clicked() {
+                        let chosen = *p.camera == cam && p.site_camera.is_none();
+                        if ui.selectable_label(chosen, name).clicked() {
                             *p.camera = cam;
+                            *p.site_camera = None;
+                        }
+                    }
+                    for (k, name) in p.site_cameras.iter().enumerate() {
+                        let label = format!("{name} (video)");
+                        if ui
+                            .selectable_label(*p.site_camera == Some(k), label)
+                            .clicked()
+                        {
+                            *p.site_camera = Some(k);
                         }
                     }
                 });

@@ -73,17 +73,25 @@ fn robot(robot: &Robot, q: &MachineJoints, ghost: Option<Material>, out: &mut Ve
     }
 }
 
-/// The items of one frame.
+/// How opaque the virtual robot is over a camera's picture: a phantom, through which the
+/// machine in the picture shows.
+const PHANTOM_ALPHA: f32 = 0.55;
+
+/// The items of one frame; `over_video`: drawn over a camera's picture of the site, which
+/// shows the work surface and the bricks itself, with the virtual robot as a phantom.
 pub fn items(
     robot_model: &Robot,
     tick: &TickRecord,
     path: Option<&PredictedPath>,
     toggles: Toggles,
     safety: &SafetyConfig,
+    over_video: bool,
     out: &mut Vec<Item>,
 ) {
     out.clear();
-    content::world_items(&tick.bricks[..usize::from(tick.brick_count)], out);
+    if !over_video {
+        content::world_items(&tick.bricks[..usize::from(tick.brick_count)], out);
+    }
     if let Some(q) = tick.virtual_q.or(tick.predicted_q).or(tick.real_q) {
         let start = out.len();
         robot(robot_model, &q, None, out);
@@ -107,6 +115,11 @@ pub fn items(
                 color: [HOLDING[0], HOLDING[1], HOLDING[2], m.color[3]],
                 ..m
             });
+        }
+        if over_video {
+            for item in solid.iter_mut() {
+                item.material.color[3] = PHANTOM_ALPHA;
+            }
         }
     }
     if toggles.predicted
@@ -166,7 +179,15 @@ mod tests {
         tick.virtual_q = Some(MachineJoints::default());
         tick.predicted_q = tick.virtual_q;
         let mut out = Vec::new();
-        items(&r, &tick, None, Toggles::default(), &safety, &mut out);
+        items(
+            &r,
+            &tick,
+            None,
+            Toggles::default(),
+            &safety,
+            false,
+            &mut out,
+        );
         // The solid robot comes before the ghosts.
         let colour = |mesh| {
             out.iter()
@@ -197,7 +218,7 @@ mod tests {
         let safety = SafetyConfig::default();
         let count = |t: Toggles| {
             let mut out = Vec::new();
-            items(&r, &tick, Some(&path), t, &safety, &mut out);
+            items(&r, &tick, Some(&path), t, &safety, false, &mut out);
             out
         };
         let all = count(Toggles::default());

@@ -253,10 +253,16 @@ pub fn build_frame<'a>(
     safety: &control::safety::SafetyConfig,
     camera: CameraName,
     pan: Vector3<f64>,
+    site: Option<&crate::site_view::SiteShot>,
     items: &'a mut Vec<Item>,
 ) -> Frame<'a> {
     items.clear();
-    if let Some(t) = tick {
+    // Over a camera's picture the delayed robot is the one the picture shows: at its capture.
+    let shown = tick.map(|t| TickRecord {
+        real_q: site.and_then(|s| s.real_at_capture).or(t.real_q),
+        ..*t
+    });
+    if let Some(t) = shown.as_ref() {
         let predicted_path = t.virtual_q.map(|v| {
             path.observe(robot, t.t_us, &v);
             let uplink_us = (t.uplink_ms.unwrap_or(0.0) * 1e3) as u64;
@@ -269,11 +275,19 @@ pub fn build_frame<'a>(
                 &t.decision.rates,
             )
         });
-        scene::items(robot, t, predicted_path.as_ref(), toggles, safety, items);
+        scene::items(
+            robot,
+            t,
+            predicted_path.as_ref(),
+            toggles,
+            safety,
+            site.is_some(),
+            items,
+        );
     }
     Frame {
         items,
-        main_view: camera_view(robot, camera, pan, tick),
+        main_view: site.map_or_else(|| camera_view(robot, camera, pan, tick), |s| s.view),
         close_view: camera_view(robot, CameraName::Gripper, pan, tick),
         draw_close_up: toggles.close_up,
     }
@@ -340,6 +354,7 @@ impl Offscreen {
             &self.options.safety,
             self.options.camera,
             Vector3::zeros(),
+            None,
             &mut self.items,
         );
         let raw = egui::RawInput {
@@ -369,6 +384,8 @@ impl Offscreen {
                         timeline: None,
                         live: true,
                         pattern: None,
+                        site_cameras: &[],
+                        site_camera: &mut None,
                     },
                 );
             })?;

@@ -233,12 +233,14 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
     let outputs = Outputs::start(&config, &robot, &inputs)?;
     let handoff = ::control::records::DisplayHandoff::default();
     let hud_status = window::hud::StatusSlot::default();
+    let video_plan = video::plan(&config, config.link.transport == TransportKind::Sim)?;
     let window = open_window(
         &config,
         &robot,
         window::Source::Live {
             handoff: handoff.clone(),
             status: hud_status.clone(),
+            video: video_plan.as_ref().map(|p| p.board.clone()),
         },
         window::WindowInput {
             queue: inputs.clone(),
@@ -253,7 +255,9 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
         s.attach_recorder(record.clone());
     }
     let (sim, sim_cameras, transport, reopen) = machine_link(&config, &robot, clock)?;
-    let video = video::SiteVideo::start(&config, &robot, sim_cameras, &record, clock)?;
+    let video = video_plan
+        .map(|p| video::SiteVideo::start(p, &config, &robot, sim_cameras, &record, clock))
+        .transpose()?;
     install_stop_signals()?;
     // The control thread's pacer holds its own CPU's request and lifts it at the end.
     let (idle_limit, idle_hold, cpu_idle) =

@@ -133,39 +133,55 @@ fn bind(c: &Camera, source: &StreamSource) -> anyhow::Result<UdpSocket> {
     Ok(socket)
 }
 
+/// The cameras a run will show, each with where its stream comes from, and their board.
+pub struct Plan {
+    chosen: Vec<(Camera, StreamSource)>,
+    pub board: Board,
+}
+
+/// What the configuration's `[video]` names for this run: each real camera its SDP describes,
+/// and with the simulated robot (`sim`) its simulated cameras. None where video is off or
+/// there is no camera to show.
+pub fn plan(config: &Config, sim: bool) -> anyhow::Result<Option<Plan>> {
+    if !config.video.enabled {
+        return Ok(None);
+    }
+    let mut chosen = Vec::new();
+    for c in &config.video.cameras {
+        match &c.sdp {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("camera {}: reading {path}", c.name))?;
+                let d = StreamDescription::parse(&text)
+                    .with_context(|| format!("camera {}: {path}", c.name))?;
+                chosen.push((c.clone(), StreamSource::Sdp(d, path.clone())));
+            }
+            None if sim => chosen.push((c.clone(), StreamSource::Simulated)),
+            None => {}
+        }
+    }
+    if chosen.is_empty() {
+        return Ok(None);
+    }
+    let cameras: Vec<Camera> = chosen.iter().map(|(c, _)| c.clone()).collect();
+    Ok(Some(Plan {
+        board: Board::new(&cameras),
+        chosen,
+    }))
+}
+
 impl SiteVideo {
-    /// Starts what the configuration's `[video]` names: each real camera its SDP describes,
-    /// and with the simulated robot its simulated cameras. None where video is off or there is
-    /// no camera to show.
+    /// Starts the cameras of a plan: the receivers of each, and with the simulated robot its
+    /// simulated cameras.
     pub fn start(
+        plan: Plan,
         config: &Config,
         robot: &Robot,
         sim: Option<SimCameras>,
         record: &RecordSender,
         clock: MonotonicClock,
-    ) -> anyhow::Result<Option<Self>> {
-        if !config.video.enabled {
-            return Ok(None);
-        }
-        let mut chosen = Vec::new();
-        for c in &config.video.cameras {
-            match &c.sdp {
-                Some(path) => {
-                    let text = std::fs::read_to_string(path)
-                        .with_context(|| format!("camera {}: reading {path}", c.name))?;
-                    let d = StreamDescription::parse(&text)
-                        .with_context(|| format!("camera {}: {path}", c.name))?;
-                    chosen.push((c.clone(), StreamSource::Sdp(d, path.clone())));
-                }
-                None if sim.is_some() => chosen.push((c.clone(), StreamSource::Simulated)),
-                None => {}
-            }
-        }
-        if chosen.is_empty() {
-            return Ok(None);
-        }
-        let cameras: Vec<Camera> = chosen.iter().map(|(c, _)| c.clone()).collect();
-        let board = Board::new(&cameras);
+    ) -> anyhow::Result<Self> {
+        let Plan { chosen, board } = plan;
         let stop = Arc::new(AtomicBool::new(false));
         let mut receivers = Vec::new();
         let mut simulated = Vec::new();
@@ -204,13 +220,13 @@ impl SiteVideo {
             (Some(s), false) => Some(start_sim_cameras(config, robot, s, simulated)?),
             _ => None,
         };
-        Ok(Some(Self {
+        Ok(Self {
             board,
             stop,
             receivers,
             one_way_delay_ms: cameras.as_ref().map(|_| config.sim.delay_ms),
             cameras,
-        }))
+        })
     }
 
     /// Stops the cameras and the receivers; each camera's figures.
