@@ -168,6 +168,7 @@ pub const CONFINED: &[(&str, &[&str])] = &[
     ("plotters", &["experiment"]),
     ("openh264", &["video"]),
     ("rtp", &["video"]),
+    ("rtcp", &["video"]),
     ("ros2-client", &["ros2"]),
     ("winit", &["window"]),
     ("egui", &["window"]),

@@ -37,6 +37,8 @@ pub(crate) struct Capture {
     msaa_samples: u32,
     out: SyncSender<Datagram>,
     tap: Option<SyncSender<Rendered>>,
+    /// Set by the feedback thread: the camera's next frame is a key frame.
+    force_key: Arc<Vec<AtomicBool>>,
 }
 
 /// The site's bricks as the renderer places them.
@@ -84,6 +86,7 @@ impl Capture {
         robot: Robot,
         o: &CameraOptions,
         out: SyncSender<Datagram>,
+        force_key: Arc<Vec<AtomicBool>>,
     ) -> Result<Self, CameraError> {
         let meshes = assets::Meshes::load(None).map_err(|e| CameraError::Meshes(e.to_string()))?;
         let renderer = Renderer::new(|n| meshes.get(n).cloned())?;
@@ -103,8 +106,7 @@ impl Capture {
                         c.intrinsics.height_px,
                         &settings,
                     )?,
-                    // Each stream its own synchronisation source, from the seed.
-                    sender: RtpSender::new((o.seed as u32).wrapping_mul(2_654_435_761) ^ k as u32),
+                    sender: RtpSender::new(crate::ssrc(o.seed, k)),
                     period: Duration::from_secs_f64(1.0 / c.rate_hz),
                     next: now,
                     camera: c.clone(),
@@ -118,6 +120,7 @@ impl Capture {
             msaa_samples: o.msaa_samples,
             out,
             tap: o.tap.clone(),
+            force_key,
         })
     }
 
@@ -186,7 +189,8 @@ impl Capture {
         let t1 = Instant::now();
         d.frames_rendered = 1;
         d.render_s = (t1 - t0).as_secs_f64();
-        let encoded = s.encoder.encode(&rgb, false)?;
+        let key = self.force_key[k].swap(false, Ordering::SeqCst);
+        let encoded = s.encoder.encode(&rgb, key)?;
         d.encode_s = t1.elapsed().as_secs_f64();
         if let Some(tap) = &self.tap {
             let _ = tap.try_send(Rendered {

@@ -7,6 +7,7 @@
 //! the cameras refuse to start.
 
 pub mod capture;
+mod feedback;
 mod send;
 
 use std::net::SocketAddr;
@@ -96,6 +97,8 @@ pub struct CameraStats {
     /// Frames due while the thread was still busy with earlier ones: not rendered.
     pub frames_late: u64,
     pub key_frames: u64,
+    /// Key frames the operator side asked for (picture loss indications taken).
+    pub key_requests: u64,
     pub packets: u64,
     pub bytes: u64,
     pub send_errors: u64,
@@ -147,6 +150,11 @@ pub struct SiteCameras {
 /// How many datagrams may wait between the capture and the send thread: several key frames.
 const PACKET_QUEUE: usize = 4096;
 
+/// Camera `k`'s RTP synchronisation source, from the seed.
+pub fn ssrc(seed: u64, k: usize) -> u32 {
+    (seed as u32).wrapping_mul(2_654_435_761) ^ k as u32
+}
+
 impl SiteCameras {
     /// Starts the cameras; `sample` gives the site's latest ground truth (None before the
     /// machine's first).
@@ -162,8 +170,16 @@ impl SiteCameras {
             options.cameras.len()
         ]));
         let (tx, rx) = sync_channel(PACKET_QUEUE);
-        let capture = capture::Capture::new(robot, &options, tx)?;
+        let force_key: Arc<Vec<AtomicBool>> = Arc::new(
+            options
+                .cameras
+                .iter()
+                .map(|_| AtomicBool::new(false))
+                .collect(),
+        );
+        let capture = capture::Capture::new(robot, &options, tx, force_key.clone())?;
         let send = send::Send::new(&options, rx)?;
+        let feedback = feedback::Feedback::new(&options, send.socket()?, force_key)?;
         let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
             std::thread::Builder::new()
                 .name(name.into())
@@ -181,6 +197,10 @@ impl SiteCameras {
             spawn("vcr-cam-link", {
                 let stats = stats.clone();
                 Box::new(move || send.run(&stats))
+            })?,
+            spawn("vcr-cam-feedback", {
+                let (stop, stats) = (stop.clone(), stats.clone());
+                Box::new(move || feedback.run(&stop, &stats))
             })?,
         ];
         Ok(Self {

@@ -51,6 +51,14 @@ impl Send {
         })
     }
 
+    /// The socket the cameras send from, where their receivers' feedback comes back.
+    pub(crate) fn socket(&self) -> Result<UdpSocket, CameraError> {
+        self.socket.try_clone().map_err(|source| CameraError::Io {
+            what: "sharing the cameras' socket".into(),
+            source,
+        })
+    }
+
     pub(crate) fn run(mut self, stats: &Mutex<Vec<CameraStats>>) {
         let origin = Instant::now();
         let now_us = || origin.elapsed().as_micros() as u64;

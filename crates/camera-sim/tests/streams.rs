@@ -171,3 +171,50 @@ fn a_stream_beyond_loopback_without_a_key_refuses_to_start() {
     let err = SiteCameras::start(robot.clone(), o, moving_site(&robot)).unwrap_err();
     assert!(err.to_string().contains("beyond loopback"), "{err}");
 }
+
+#[test]
+fn a_picture_loss_indication_brings_a_key_frame_before_the_periodic_one() {
+    if !vcr_tests::graphics() {
+        return;
+    }
+    let robot = Robot::builtin().unwrap();
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    socket
+        .set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    let o = CameraOptions {
+        impairment: Impairment::default(),
+        ..options(vec![socket.local_addr().unwrap()], None)
+    };
+    let cams = SiteCameras::start(robot.clone(), o, moving_site(&robot)).unwrap();
+    let mut rx = RtpReceiver::new(96);
+    let mut buf = vec![0u8; 2048];
+    // Frames in order of arrival, and whether each was a key frame.
+    let mut keys = Vec::new();
+    let mut asked_at = None;
+    while keys.len() < 14 {
+        let (n, from) = socket.recv_from(&mut buf).unwrap();
+        let Some(frame) = rx.push(&buf[..n]).unwrap() else {
+            continue;
+        };
+        keys.push(frame.key);
+        if keys.len() == 2 {
+            // As a receiver does after a loss: ask for a key frame.
+            let pli = video::stream::picture_loss_indication(1, rx.ssrc().unwrap());
+            socket.send_to(&pli, from).unwrap();
+            asked_at = Some(keys.len());
+        }
+        if asked_at.is_some() && keys.len() > 2 && frame.key {
+            break;
+        }
+    }
+    let stats = cams.stop();
+    let first_key_after = keys.iter().skip(2).position(|k| *k).map(|p| p + 2);
+    assert!(keys[0], "the stream starts with a key frame: {keys:?}");
+    // The periodic key frame is the 16th (one a second at 15 frames/s).
+    assert!(
+        first_key_after.is_some_and(|k| k < 10),
+        "no key frame soon after the request: {keys:?}"
+    );
+    assert_eq!(stats[0].key_requests, 1, "{:?}", stats[0]);
+}

@@ -50,7 +50,7 @@ impl Default for VideoConfig {
         Self {
             enabled: true,
             bitrate_kbit_s: 800,
-            msaa_samples: 4,
+            msaa_samples: 1,
             cameras: video::camera::default_cameras(),
         }
     }
@@ -445,9 +445,10 @@ nice = -10               # the window's and its software renderer's nice value w
 [video]                  # the site's cameras: video over its own RTP stream, the robot drawn over it
 enabled = true           # (or --no-video)
 bitrate_kbit_s = 800     # the simulated cameras' H.264 encoder's aim
-msaa_samples = 4         # the simulated cameras' anti-aliasing: 4, or 1 for none
-# cameras: by default a site camera looking over the work area and one on the cab, 640×480 at
-# 15 frames/s, rendered by the simulated robot. Each is a [[video.cameras]] table:
+msaa_samples = 1         # the simulated cameras' anti-aliasing: 1 for none, or 4 (more than twice
+                         # the cost in software rendering, where the window needs the CPU)
+# cameras: by default a site camera looking over the work area at 15 frames/s and one on the cab
+# at 7.5, both 640×480, rendered by the simulated robot. Each is a [[video.cameras]] table:
 #   name = "site"; rate_hz = 15.0
 #   intrinsics = { width_px = 640, height_px = 480, fx_px = 457.0, fy_px = 457.0,
 #                  cx_px = 320.0, cy_px = 240.0 }

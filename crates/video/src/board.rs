@@ -36,6 +36,8 @@ pub struct FeedStats {
     pub wrong_size: u64,
     /// Datagrams that failed the link key's check.
     pub unauthenticated: u64,
+    /// Key frames asked of the sender after a loss (picture loss indications sent).
+    pub key_requests: u64,
 }
 
 /// One camera: its model, its latest picture and its stream's figures.

@@ -146,7 +146,8 @@ impl Camera {
 }
 
 /// The cameras a site has unless configured: one fixed at the site looking over the work area
-/// from the side, and one on the cab looking along the boom; 640×480 at 15 frames a second.
+/// from the side at 15 frames a second, and one on the cab looking along the boom at 7.5
+/// (software rendering on a small control PC draws both and the operator's window); 640×480.
 pub fn default_cameras() -> Vec<Camera> {
     let intrinsics = Intrinsics::from_horizontal_fov(640, 480, 70.0);
     vec![
@@ -167,7 +168,7 @@ pub fn default_cameras() -> Vec<Camera> {
                 eye_m: [-0.2, 1.4, 0.35],
                 target_m: [1.3, 0.0, 0.0],
             },
-            rate_hz: 15.0,
+            rate_hz: 7.5,
             sdp: None,
         },
     ]

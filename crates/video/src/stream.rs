@@ -232,7 +232,45 @@ pub fn has_idr(annexb: &[u8]) -> bool {
         .any(|w| w[..3] == [0, 0, 1] && w[3] & 0x1f == 5)
 }
 
+/// A picture loss indication (RFC 4585, RTCP payload-specific feedback): the receiver of
+/// stream `media_ssrc` asks its sender for a key frame, having lost a picture.
+pub fn picture_loss_indication(sender_ssrc: u32, media_ssrc: u32) -> Vec<u8> {
+    use webrtc_util::marshal::Marshal as _;
+    let pli = rtcp::payload_feedbacks::picture_loss_indication::PictureLossIndication {
+        sender_ssrc,
+        media_ssrc,
+    };
+    pli.marshal().map_or_else(|_| Vec::new(), |b| b.to_vec())
+}
+
+/// The stream a datagram asks a key frame of, if it is a picture loss indication. Only a
+/// datagram of exactly a PLI's shape reaches the RTCP parser.
+pub fn parse_picture_loss_indication(d: &[u8]) -> Option<u32> {
+    // V=2, no padding, FMT 1; PT 206 (payload-specific feedback); length 2 words after.
+    if d.len() != 12 || d[..4] != [0x81, 206, 0, 2] {
+        return None;
+    }
+    let mut bytes = Bytes::copy_from_slice(d);
+    let packets = rtcp::packet::unmarshal(&mut bytes).ok()?;
+    packets.iter().find_map(|p| {
+        p.as_any()
+            .downcast_ref::<rtcp::payload_feedbacks::picture_loss_indication::PictureLossIndication>()
+            .map(|pli| pli.media_ssrc)
+    })
+}
+
 impl RtpReceiver {
+    /// The stream it takes, once it has heard one.
+    pub fn ssrc(&self) -> Option<u32> {
+        self.ssrc
+    }
+
+    /// Whether it shows nothing until a key frame (at the start, and since a loss): the time
+    /// to ask the sender for one.
+    pub fn awaiting_key(&self) -> bool {
+        self.awaiting_key
+    }
+
     /// A receiver of `payload_type`, taking the first stream (SSRC) it hears.
     pub fn new(payload_type: u8) -> Self {
         Self {
@@ -363,6 +401,18 @@ impl RtpReceiver {
 mod tests {
     use super::*;
     use crate::codec::{EncoderSettings, H264Decoder, H264Encoder, psnr_db, tests::picture};
+
+    #[test]
+    fn a_picture_loss_indication_names_its_stream_and_nothing_else_passes_for_one() {
+        let pli = picture_loss_indication(7, 0xdead_beef);
+        assert_eq!(pli.len(), 12);
+        assert_eq!(parse_picture_loss_indication(&pli), Some(0xdead_beef));
+        let mut other = pli.clone();
+        other[0] = 0x82; // FMT 2: another feedback message
+        assert_eq!(parse_picture_loss_indication(&other), None);
+        assert_eq!(parse_picture_loss_indication(&pli[..8]), None);
+        assert_eq!(parse_picture_loss_indication(&[0x80; 12]), None);
+    }
 
     fn encoded(frames: u32) -> Vec<(Vec<u8>, Vec<u8>)> {
         let (w, h) = (320, 240);

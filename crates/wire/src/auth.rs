@@ -28,8 +28,11 @@ pub enum Direction {
     /// Robot to daemon: telemetry.
     Downlink = 1,
     /// The site's cameras to the operator side: RTP packets sealed whole
-    /// ([`seal_datagram`]), one way only.
+    /// ([`seal_datagram`]).
     Video = 2,
+    /// The operator side back to the cameras: their receivers' RTCP feedback (a request for
+    /// a key frame after a loss).
+    VideoFeedback = 3,
 }
 
 impl Direction {
@@ -37,7 +40,8 @@ impl Direction {
         match self {
             Self::Uplink => Self::Downlink,
             Self::Downlink => Self::Uplink,
-            Self::Video => Self::Video,
+            Self::Video => Self::VideoFeedback,
+            Self::VideoFeedback => Self::Video,
         }
     }
 }

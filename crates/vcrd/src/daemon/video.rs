@@ -26,7 +26,7 @@ use video::camera::{Camera, Mount};
 use video::codec::H264Decoder;
 use video::sdp::StreamDescription;
 use video::stream::{PAYLOAD_TYPE, RtpReceiver};
-use wire::auth::{Direction, Key, Opener, open_datagram};
+use wire::auth::{Direction, Key, Opener, Sealer, open_datagram, seal_datagram};
 use wire::{Clock as _, MonotonicClock};
 
 use crate::config::Config;
@@ -79,6 +79,9 @@ struct Receiving {
     camera: Camera,
     socket: UdpSocket,
     opener: Option<Opener>,
+    /// Seals the requests for a key frame sent back, where the stream is sealed: one sealer
+    /// for every camera's receiver, so that no two number their datagrams alike.
+    sealer: Option<Arc<Mutex<Sealer>>>,
     payload_type: u8,
     info: CameraInfo,
     board: Board,
@@ -185,16 +188,26 @@ impl SiteVideo {
         let stop = Arc::new(AtomicBool::new(false));
         let mut receivers = Vec::new();
         let mut simulated = Vec::new();
+        let feedback_sealer = sim
+            .as_ref()
+            .map(|s| Sealer::new(&s.key, Direction::VideoFeedback, unix_us()))
+            .transpose()?
+            .map(|s| Arc::new(Mutex::new(s)));
         for (k, (camera, source)) in chosen.into_iter().enumerate() {
             let socket = bind(&camera, &source)?;
-            let (opener, payload_type, label) = match &source {
+            let (opener, sealer, payload_type, label) = match &source {
                 StreamSource::Simulated => {
                     simulated.push((camera.clone(), socket.local_addr()?));
                     let key = sim.as_ref().map(|s| &s.key);
                     let opener = key.map(|k| Opener::new(k, Direction::Video)).transpose()?;
-                    (opener, PAYLOAD_TYPE, "simulated".to_owned())
+                    (
+                        opener,
+                        feedback_sealer.clone(),
+                        PAYLOAD_TYPE,
+                        "simulated".to_owned(),
+                    )
                 }
-                StreamSource::Sdp(d, path) => (None, d.payload_type, path.clone()),
+                StreamSource::Sdp(d, path) => (None, None, d.payload_type, path.clone()),
             };
             let ages = Arc::new(Mutex::new(Samples::new(1 << 14)));
             let r = Receiving {
@@ -203,6 +216,7 @@ impl SiteVideo {
                 camera: camera.clone(),
                 socket,
                 opener,
+                sealer,
                 payload_type,
                 board: board.clone(),
                 record: record.clone(),
@@ -265,6 +279,16 @@ impl SiteVideo {
     }
 }
 
+/// UNIX time in µs: where a sealer's counter starts, so that a restart never reuses one.
+fn unix_us() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
+}
+
+/// How often a receiver waiting for a key frame asks for one again: about a round trip.
+const KEY_REQUEST_EVERY_US: u64 = 300_000;
+
 /// The simulated robot's cameras, rendering its ground truth and sending to `to`.
 fn start_sim_cameras(
     config: &Config,
@@ -296,6 +320,21 @@ fn start_sim_cameras(
 }
 
 impl Receiving {
+    /// Sends the stream's sender a picture loss indication: it answers with a key frame.
+    fn ask_for_key_frame(&mut self, media_ssrc: u32, to: SocketAddr) {
+        let pli = video::stream::picture_loss_indication(0, media_ssrc);
+        let bytes = match &self.sealer {
+            Some(s) => match s.lock() {
+                Ok(mut s) => seal_datagram(&mut s, &pli),
+                Err(_) => return,
+            },
+            None => pli,
+        };
+        if self.socket.send_to(&bytes, to).is_ok() {
+            self.board.update(self.k, |f| f.stats.key_requests += 1);
+        }
+    }
+
     fn run(mut self) {
         let mut rx = RtpReceiver::new(self.payload_type);
         let mut decoder = match H264Decoder::new() {
@@ -310,8 +349,9 @@ impl Receiving {
         let mut recent: VecDeque<(u64, usize)> = VecDeque::new();
         let mut buf = vec![0u8; 65_536];
         let mut serial = 0;
+        let mut last_request_us: Option<u64> = None;
         while !self.stop.load(Ordering::SeqCst) {
-            let Ok(n) = self.socket.recv(&mut buf) else {
+            let Ok((n, from)) = self.socket.recv_from(&mut buf) else {
                 continue;
             };
             let now = self.clock.now_us();
@@ -335,6 +375,12 @@ impl Receiving {
                 }
             };
             let pushed = rx.push(&datagram);
+            if let Some(ssrc) = rx.ssrc().filter(|_| rx.awaiting_key())
+                && last_request_us.is_none_or(|t| now - t >= KEY_REQUEST_EVERY_US)
+            {
+                last_request_us = Some(now);
+                self.ask_for_key_frame(ssrc, from);
+            }
             let stats = rx.stats;
             self.board.update(self.k, |f| {
                 f.stats.receiver = stats;

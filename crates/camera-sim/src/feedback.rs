@@ -1,0 +1,85 @@
+//! The feedback thread: the operator side's requests for a key frame (RTCP picture loss
+//! indications, RFC 4585) come back on the cameras' socket, wait in the link's delay line as
+//! everything sent to the robot does, and then ask the capture thread for a key frame of that
+//! camera, so that a lost picture is replaced within a round trip instead of at the next
+//! periodic key frame.
+
+use std::net::UdpSocket;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use video::stream::parse_picture_loss_indication;
+use wire::auth::{Direction, Opener, open_datagram};
+use wire::conditioner::DelayLine;
+
+use crate::{CameraError, CameraOptions, CameraStats};
+
+pub(crate) struct Feedback {
+    socket: UdpSocket,
+    opener: Option<Opener>,
+    ssrcs: Vec<u32>,
+    line: DelayLine<usize>,
+    force_key: Arc<Vec<AtomicBool>>,
+}
+
+impl Feedback {
+    pub(crate) fn new(
+        o: &CameraOptions,
+        socket: UdpSocket,
+        force_key: Arc<Vec<AtomicBool>>,
+    ) -> Result<Self, CameraError> {
+        let opener = o
+            .key
+            .as_ref()
+            .map(|k| Opener::new(k, Direction::VideoFeedback))
+            .transpose()?;
+        Ok(Self {
+            socket,
+            opener,
+            ssrcs: (0..o.cameras.len())
+                .map(|k| crate::ssrc(o.seed, k))
+                .collect(),
+            line: DelayLine::new(o.impairment, o.seed ^ 0xfeed_bacc, 256),
+            force_key,
+        })
+    }
+
+    pub(crate) fn run(mut self, stop: &AtomicBool, stats: &Mutex<Vec<CameraStats>>) {
+        let origin = Instant::now();
+        let now_us = || origin.elapsed().as_micros() as u64;
+        let mut buf = [0u8; 256];
+        while !stop.load(Ordering::SeqCst) {
+            let now = now_us();
+            while let Some(k) = self.line.pop_due(now) {
+                self.force_key[k].store(true, Ordering::SeqCst);
+            }
+            let wait = self
+                .line
+                .next_due_us()
+                .map_or(100_000, |t| t.saturating_sub(now).clamp(1_000, 100_000));
+            let _ = self
+                .socket
+                .set_read_timeout(Some(Duration::from_micros(wait)));
+            let Ok(n) = self.socket.recv(&mut buf) else {
+                continue;
+            };
+            let plain = match &mut self.opener {
+                Some(o) => match open_datagram(o, &buf[..n]) {
+                    Ok(p) => p,
+                    // Forged, replayed or unsealed: not acted on.
+                    Err(_) => continue,
+                },
+                None => buf[..n].to_vec(),
+            };
+            let camera = parse_picture_loss_indication(&plain)
+                .and_then(|ssrc| self.ssrcs.iter().position(|s| *s == ssrc));
+            if let Some(k) = camera {
+                if let Ok(mut all) = stats.lock() {
+                    all[k].key_requests += 1;
+                }
+                self.line.push(now_us(), k);
+            }
+        }
+    }
+}
