@@ -47,6 +47,12 @@ pub fn percentiles(v: &[f64]) -> (f64, f64, f64) {
     (at(0.5), at(0.99), v[v.len() - 1])
 }
 
+/// p50, p95, max of a sorted slice; None when empty.
+pub fn p50_p95_max(v: &[f64]) -> Option<[f64; 3]> {
+    let at = |q: f64| v[((v.len() as f64 * q) as usize).min(v.len() - 1)];
+    (!v.is_empty()).then(|| [at(0.5), at(0.95), v[v.len() - 1]])
+}
+
 /// Root mean square (NaN when empty).
 pub fn rms(v: &[f64]) -> f64 {
     if v.is_empty() {

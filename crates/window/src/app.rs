@@ -542,6 +542,9 @@ impl App {
         queue.present(surface_texture);
         let present_us = self.clock.now_us();
         self.stats.presented(start_us, present_us, input_us);
+        if let Some(site) = &mut self.site {
+            site.presented(present_us);
+        }
         if let Source::Live { handoff, .. } = &self.source {
             handoff.presented(present_us);
         }
@@ -636,6 +639,7 @@ impl App {
     fn finish(self) -> Result<DisplaySummary, WindowError> {
         let mut summary = self.stats.summary();
         summary.refresh_hz = self.refresh_hz;
+        summary.video_age_ms = self.site.as_ref().and_then(SiteView::age_ms);
         summary.backend = self.backend.to_owned();
         if let Some(gpu) = &self.gpu {
             summary.adapter = gpu.station.renderer.adapter_info().name.clone();

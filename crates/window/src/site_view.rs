@@ -36,6 +36,10 @@ pub struct SiteView {
     history: VecDeque<(u64, MachineJoints)>,
     /// The camera and picture now uploaded as the backdrop.
     uploaded: Option<(usize, u64)>,
+    /// A new picture's capture time, until the frame that shows it is presented.
+    pending_capture_us: Option<u64>,
+    /// Capture to present of each picture shown (ms).
+    ages_ms: Vec<f64>,
 }
 
 /// Linear between two poses, `s` in [0, 1].
@@ -51,6 +55,8 @@ impl SiteView {
             selected,
             history: VecDeque::with_capacity(HISTORY),
             uploaded: None,
+            pending_capture_us: None,
+            ages_ms: Vec::new(),
         }
     }
 
@@ -112,6 +118,7 @@ impl SiteView {
                 .is_ok()
         {
             self.uploaded = Some((k, picture.serial));
+            self.pending_capture_us = picture.capture_us;
         }
         let real_at_capture = picture.capture_us.and_then(|c| self.real_at(c));
         let swing = real_at_capture
@@ -126,6 +133,25 @@ impl SiteView {
             view,
             real_at_capture,
         })
+    }
+
+    /// The frame that shows the newest picture was presented at `present_us`.
+    pub fn presented(&mut self, present_us: u64) {
+        if let Some(age) = self
+            .pending_capture_us
+            .take()
+            .and_then(|c| self.board.age_us(c, present_us))
+            && self.ages_ms.len() < 1 << 16
+        {
+            self.ages_ms.push(age * 1e-3);
+        }
+    }
+
+    /// Capture to present (ms): p50, p95, max, where a picture was shown.
+    pub fn age_ms(&self) -> Option<[f64; 3]> {
+        let mut v = self.ages_ms.clone();
+        v.sort_by(f64::total_cmp);
+        control::stats::p50_p95_max(&v)
     }
 
     /// The HUD's line for each camera: age capture to display, bitrate, loss; stale or failing

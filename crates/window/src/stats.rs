@@ -25,6 +25,9 @@ pub struct DisplaySummary {
     /// The display server the window opened on: `wayland` or `x11`.
     pub backend: String,
     pub screenshot: Option<String>,
+    /// A site camera's pictures, capture to the present that first showed each (ms): p50,
+    /// p95, max; the link's delay included.
+    pub video_age_ms: Option<[f64; 3]>,
 }
 
 #[derive(Debug)]

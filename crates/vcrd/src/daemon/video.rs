@@ -253,11 +253,6 @@ impl SiteVideo {
         for (k, (name, source, thread, ages)) in self.receivers.into_iter().enumerate() {
             let _ = thread.join();
             let ages = ages.lock().map(|s| s.sorted()).unwrap_or_default();
-            // p50, p95 and max of sorted values.
-            let pct = |v: &[f64]| {
-                let at = |q: f64| v[((v.len() as f64 * q) as usize).min(v.len() - 1)];
-                (!v.is_empty()).then(|| [at(0.5), at(0.95), v[v.len() - 1]])
-            };
             let simulated = source == "simulated";
             let added: Vec<f64> = match self.one_way_delay_ms {
                 Some(d) if simulated => ages.iter().map(|a| a - d).collect(),
@@ -266,8 +261,8 @@ impl SiteVideo {
             out.push(CameraSummary {
                 name,
                 feed: stats.get(k).map(|(_, s)| s.clone()).unwrap_or_default(),
-                age_ms: pct(&ages),
-                added_ms: pct(&added),
+                age_ms: control::stats::p50_p95_max(&ages),
+                added_ms: control::stats::p50_p95_max(&added),
                 sim: simulated.then(|| {
                     sim_k += 1;
                     sim.get(sim_k - 1).copied().unwrap_or_default()
