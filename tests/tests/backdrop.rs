@@ -96,3 +96,60 @@ fn the_robot_drawn_over_its_camera_picture_lands_on_it() {
         .unwrap();
     assert_eq!(corner, &sky.rgba[..3]);
 }
+
+#[test]
+fn the_overlay_error_is_a_pixel_when_calibrated_and_the_predicted_size_when_not() {
+    if !vcr_tests::graphics() {
+        return;
+    }
+    use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+    use video::overlay::{overlay_error, robot_triangles, silhouette};
+    let robot = Robot::builtin().unwrap();
+    let meshes = assets::Meshes::load(None).unwrap();
+    let mut renderer = Renderer::new(|n| meshes.get(n).cloned()).unwrap();
+    for camera in default_cameras() {
+        let mut joints = robot.home();
+        joints.swing_rad += 0.15;
+        joints.boom_rad -= 0.1;
+        let site = SiteSample {
+            t_us: 0,
+            joints,
+            bricks: vec![[0.9, 0.0, 0.0, 0.3]],
+        };
+        let i = camera.intrinsics;
+        let picture = render_view(&mut renderer, &robot, &camera, &site, 1).unwrap();
+        let camera_from_base = camera.base_from_camera(joints.swing_rad).inverse();
+        let measure = |camera_from_base: &Isometry3<f64>| {
+            let t = robot_triangles(&robot, |n| meshes.get(n), &joints, camera_from_base);
+            let s = silhouette(&i, &t);
+            overlay_error(&s, &picture, i.width_px, i.height_px).unwrap()
+        };
+        let exact = measure(&camera_from_base);
+        // The model's camera panned by one degree: the outline moves by f·tan(1°) across.
+        let pan = 1f64.to_radians();
+        let off = Isometry3::from_parts(
+            nalgebra::Translation3::identity(),
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), pan),
+        ) * camera_from_base;
+        let wrong = measure(&off);
+        // What the camera model predicts: the image moves by f·tan(angle) across.
+        let predicted = i.fx_px * pan.tan();
+        eprintln!(
+            "{}: {:.2} px calibrated (residual {:.2} px, {} outline px, {:.1} % unmatched); one degree off {:.2} px {:?}, predicted {predicted:.2} px",
+            camera.name,
+            exact.error_px,
+            exact.residual_px,
+            exact.outline_px,
+            exact.unmatched * 100.0,
+            wrong.error_px,
+            wrong.shift_px
+        );
+        assert!(exact.error_px <= 1.5, "{}: {exact:?}", camera.name);
+        assert!(
+            (wrong.error_px - predicted).abs() <= 1.5,
+            "{}: {:.2} px against {predicted:.2} predicted",
+            camera.name,
+            wrong.error_px
+        );
+    }
+}

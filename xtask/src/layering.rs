@@ -37,8 +37,9 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
         ],
     ),
     ("render", &["kinematics", "collision"]),
-    // Site video: camera models, the H.264 codec, RTP and SDP; no sockets, no GPU.
-    ("video", &["kinematics"]),
+    // Site video: camera models, the H.264 codec, RTP and SDP, the overlay error; no sockets,
+    // no GPU.
+    ("video", &["kinematics", "collision"]),
     // The site's cameras simulated: the ground truth rendered, encoded and sent as RTP.
     (
         "camera-sim",

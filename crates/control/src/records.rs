@@ -170,6 +170,27 @@ pub enum Record {
         annexb: Vec<u8>,
         calibration: Option<Box<CameraInfo>>,
     },
+    /// A camera picture's overlay error, stamped with the picture's arrival.
+    Overlay {
+        t_us: u64,
+        camera: Arc<str>,
+        measure: OverlayMeasure,
+    },
+}
+
+/// How far a camera's picture of the robot is from the model's (the overlay error).
+#[derive(
+    Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
+pub struct OverlayMeasure {
+    /// The shift (px) that lays the model's silhouette outline best on the picture's edges.
+    pub error_px: f64,
+    /// The mean distance from the shifted outline to the picture's edges (px).
+    pub residual_px: f64,
+    /// The outline's share with no picture edge near it.
+    pub unmatched: f64,
+    /// The machine was moving when the picture was taken.
+    pub moving: bool,
 }
 
 /// A camera's calibration and mount, as the recording gives them to a viewer.

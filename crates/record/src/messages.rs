@@ -45,6 +45,8 @@ pub mod topics {
     /// A human operator's move-and-wait cycles, one message as each ends.
     pub const OPERATOR_CYCLES: &str = "/scenario/cycles";
     pub const TRUTH_BRICK: &str = "/truth/brick";
+    /// Each camera picture's overlay error, as it is measured.
+    pub const VIDEO_OVERLAY: &str = "/video/overlay";
 
     /// A site camera's H.264 pictures (`foxglove.CompressedVideo`).
     pub fn camera_video(camera: &str) -> String {
@@ -112,6 +114,14 @@ pub struct TelemetryMsg {
     #[serde(flatten)]
     pub telemetry: Telemetry,
     pub frame_hex: String,
+}
+
+/// A camera picture's overlay error.
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct OverlayMsg {
+    pub camera: String,
+    #[serde(flatten)]
+    pub measure: control::records::OverlayMeasure,
 }
 
 #[derive(Debug, Serialize, Deserialize, JsonSchema)]
@@ -346,6 +356,7 @@ pub struct Writer {
     scenario: JsonChannel<MarkerMsg>,
     cycles: JsonChannel<control::human::Cycle>,
     truth_brick: JsonChannel<TruthBrickMsg>,
+    overlay: JsonChannel<OverlayMsg>,
     image: Channel<CompressedImage>,
     /// Each site camera's video and calibration channels, opened at its first picture.
     cameras: Vec<(
@@ -396,6 +407,7 @@ impl Writer {
             scenario: JsonChannel::new(ctx, topics::SCENARIO, "vcr.Marker")?,
             cycles: JsonChannel::new(ctx, topics::OPERATOR_CYCLES, "vcr.OperatorCycle")?,
             truth_brick: JsonChannel::new(ctx, topics::TRUTH_BRICK, "vcr.TruthBrick")?,
+            overlay: JsonChannel::new(ctx, topics::VIDEO_OVERLAY, "vcr.VideoOverlay")?,
             cameras: Vec::new(),
             urdf: urdf.to_owned(),
             next_world_ns: 0,
@@ -506,6 +518,17 @@ impl Writer {
                 annexb,
                 calibration,
             } => self.write_video(*t_us, camera, annexb, calibration.as_deref()),
+            Record::Overlay {
+                t_us,
+                camera,
+                measure,
+            } => self.overlay.log_with_time(
+                &OverlayMsg {
+                    camera: camera.to_string(),
+                    measure: *measure,
+                },
+                self.ns(*t_us),
+            ),
         }
     }
 

@@ -38,6 +38,8 @@ pub struct FeedStats {
     pub unauthenticated: u64,
     /// Key frames asked of the sender after a loss (picture loss indications sent).
     pub key_requests: u64,
+    /// The latest picture's overlay error (px), where measured.
+    pub overlay_px: Option<f64>,
 }
 
 /// One camera: its model, its latest picture and its stream's figures.

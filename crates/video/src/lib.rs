@@ -8,6 +8,7 @@
 pub mod board;
 pub mod camera;
 pub mod codec;
+pub mod overlay;
 pub mod sdp;
 pub mod stream;
 

@@ -4,8 +4,7 @@
 //! seen, and the stream's line in the HUD: age from capture to display, bitrate, loss, and
 //! "stale" where no picture has come for a while.
 
-use std::collections::VecDeque;
-
+use control::history::PoseHistory;
 use control::records::TickRecord;
 use kinematics::MachineJoints;
 use render::camera::CameraView;
@@ -33,7 +32,7 @@ pub struct SiteShot {
 pub struct SiteView {
     board: Board,
     pub selected: Option<usize>,
-    history: VecDeque<(u64, MachineJoints)>,
+    history: PoseHistory,
     /// The camera and picture now uploaded as the backdrop.
     uploaded: Option<(usize, u64)>,
     /// A new picture's capture time, until the frame that shows it is presented.
@@ -42,18 +41,12 @@ pub struct SiteView {
     ages_ms: Vec<f64>,
 }
 
-/// Linear between two poses, `s` in [0, 1].
-fn blend(a: &MachineJoints, b: &MachineJoints, s: f64) -> MachineJoints {
-    let (a, b) = (a.to_array(), b.to_array());
-    MachineJoints::from_array(core::array::from_fn(|k| a[k] + (b[k] - a[k]) * s))
-}
-
 impl SiteView {
     pub fn new(board: Board, selected: Option<usize>) -> Self {
         Self {
             board,
             selected,
-            history: VecDeque::with_capacity(HISTORY),
+            history: PoseHistory::new(HISTORY),
             uploaded: None,
             pending_capture_us: None,
             ages_ms: Vec::new(),
@@ -69,32 +62,8 @@ impl SiteView {
 
     /// Notes the delayed robot a tick shows, at its sample time.
     pub fn observe(&mut self, tick: &TickRecord) {
-        let (Some(t), Some(q)) = (tick.real_sampled_us, tick.real_q) else {
-            return;
-        };
-        if self.history.back().is_some_and(|(last, _)| *last >= t) {
-            return;
-        }
-        if self.history.len() == HISTORY {
-            self.history.pop_front();
-        }
-        self.history.push_back((t, q));
-    }
-
-    /// The delayed robot at robot time `t_us`: between the two samples around it, or the
-    /// nearest within 50 ms beyond the ends.
-    pub fn real_at(&self, t_us: u64) -> Option<MachineJoints> {
-        let k = self.history.partition_point(|(t, _)| *t <= t_us);
-        match (
-            k.checked_sub(1).map(|i| self.history[i]),
-            self.history.get(k),
-        ) {
-            (Some((t0, a)), Some((t1, b))) => {
-                Some(blend(&a, b, (t_us - t0) as f64 / (t1 - t0).max(1) as f64))
-            }
-            (Some((t0, a)), None) if t_us - t0 <= 50_000 => Some(a),
-            (None, Some((t1, b))) if t1 - t_us <= 50_000 => Some(*b),
-            _ => None,
+        if let (Some(t), Some(q)) = (tick.real_sampled_us, tick.real_q) {
+            self.history.push(t, q);
         }
     }
 
@@ -120,9 +89,9 @@ impl SiteView {
             self.uploaded = Some((k, picture.serial));
             self.pending_capture_us = picture.capture_us;
         }
-        let real_at_capture = picture.capture_us.and_then(|c| self.real_at(c));
+        let real_at_capture = picture.capture_us.and_then(|c| self.history.at(c));
         let swing = real_at_capture
-            .or_else(|| self.history.back().map(|(_, q)| *q))
+            .or_else(|| self.history.newest())
             .map_or(0.0, |q| q.swing_rad);
         let c = &feed.camera;
         let mut view =
@@ -204,42 +173,5 @@ impl SiteView {
                 })
             })
             .collect()
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn tick(t: u64, swing: f64) -> TickRecord {
-        TickRecord {
-            real_sampled_us: Some(t),
-            real_q: Some(MachineJoints {
-                swing_rad: swing,
-                ..MachineJoints::default()
-            }),
-            ..TickRecord::default()
-        }
-    }
-
-    #[test]
-    fn the_delayed_robot_is_found_at_a_pictures_capture_time() {
-        let mut v = SiteView::new(Board::default(), None);
-        for (t, s) in [
-            (1_000_000, 0.0),
-            (1_020_000, 0.2),
-            (1_020_000, 9.0),
-            (1_040_000, 0.4),
-        ] {
-            v.observe(&tick(t, s));
-        }
-        let at = |t| v.real_at(t).map(|q| q.swing_rad);
-        assert!((at(1_010_000).unwrap() - 0.1).abs() < 1e-12);
-        assert!((at(1_030_000).unwrap() - 0.3).abs() < 1e-12);
-        // A repeated sample time keeps the first.
-        assert!((at(1_020_000).unwrap() - 0.2).abs() < 1e-12);
-        assert_eq!(at(1_060_000), Some(0.4));
-        assert_eq!(at(2_000_000), None);
-        assert_eq!(at(900_000), None);
     }
 }

@@ -207,6 +207,9 @@ pub struct Ends {
     pub machine_faults: SharedMachineFaults,
     /// The machine's bus, to name its nodes.
     pub bus: kinematics::BusDescription,
+    /// The site video's overlay measurement, which finds the machine's pose at each
+    /// picture's instant in the telemetry (a full queue drops the sample).
+    pub video: Option<SyncSender<Telemetry>>,
 }
 
 /// The machine's faults as the link thread last heard them.
@@ -239,6 +242,7 @@ struct Link {
     latest: LatestStats,
     machine_faults: SharedMachineFaults,
     bus: kinematics::BusDescription,
+    video: Option<SyncSender<Telemetry>>,
     sent: u64,
     reported: bool,
     last_send_us: Option<u64>,
@@ -275,6 +279,7 @@ pub fn link(
         latest,
         machine_faults,
         bus,
+        video,
     } = ends;
     let link = Link {
         direct: transport.sends_without_waiting(),
@@ -295,6 +300,7 @@ pub fn link(
         latest,
         machine_faults,
         bus,
+        video,
         sent: 0,
         reported: false,
         last_send_us: None,
@@ -432,6 +438,9 @@ impl Link {
                     self.count.fetch_add(1, Ordering::Relaxed);
                     let now = self.clock.now_us();
                     let _ = self.telemetry.try_send((now, t));
+                    if let Some(v) = &self.video {
+                        let _ = v.try_send(t);
+                    }
                     if self.record.is_enabled() {
                         self.record.send(Record::Telemetry {
                             t_us: now,
@@ -633,6 +642,7 @@ mod tests {
                 latest: LatestStats::default(),
                 machine_faults: SharedMachineFaults::default(),
                 bus: kinematics::BusDescription::default(),
+                video: None,
             },
             8,
         );

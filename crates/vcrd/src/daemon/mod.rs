@@ -8,6 +8,7 @@ mod control;
 mod input;
 mod link;
 mod outputs;
+mod overlay;
 mod sim;
 mod status;
 mod video;
@@ -290,6 +291,7 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
             latest: link_latest,
             machine_faults: machine_faults.clone(),
             bus,
+            video: video.as_ref().and_then(video::SiteVideo::telemetry_tap),
         },
     )?;
     let (input_thread, input_done) = spawn_input(source, inputs, &quit)?;

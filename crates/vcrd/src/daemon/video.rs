@@ -9,6 +9,7 @@
 use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::SyncSender;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -53,6 +54,9 @@ pub struct CameraSummary {
     /// The simulated camera's own counts: frames rendered, skipped, late; time rendering and
     /// encoding.
     pub sim: Option<CameraStats>,
+    /// The overlay error: the model's silhouette from this camera's calibration against the
+    /// picture's edges (px), still and moving.
+    pub overlay: Option<super::overlay::OverlaySummary>,
 }
 
 /// The running video: the board, the receiving threads and the simulated cameras.
@@ -62,6 +66,7 @@ pub struct SiteVideo {
     receivers: Vec<Receiver>,
     cameras: Option<SiteCameras>,
     one_way_delay_ms: Option<f64>,
+    overlay: Option<super::overlay::Overlay>,
 }
 
 /// A camera's receiving thread: its name, its source's label, and its pictures' ages.
@@ -89,6 +94,8 @@ struct Receiving {
     clock: MonotonicClock,
     stop: Arc<AtomicBool>,
     ages: Arc<Mutex<Samples>>,
+    /// Where each new picture is offered for the overlay measurement.
+    overlay: Option<SyncSender<(usize, Arc<Picture>)>>,
 }
 
 /// The camera's calibration and mount as the recording gives them: fixed at the site, in the
@@ -185,6 +192,8 @@ impl SiteVideo {
         clock: MonotonicClock,
     ) -> anyhow::Result<Self> {
         let Plan { chosen, board } = plan;
+        let overlay =
+            super::overlay::Overlay::start(robot.clone(), board.clone(), record.clone(), clock)?;
         let stop = Arc::new(AtomicBool::new(false));
         let mut receivers = Vec::new();
         let mut simulated = Vec::new();
@@ -223,6 +232,7 @@ impl SiteVideo {
                 clock,
                 stop: stop.clone(),
                 ages: ages.clone(),
+                overlay: Some(overlay.pictures.clone()),
             };
             let thread = std::thread::Builder::new()
                 .name(format!("vcr-video-{}", camera.name))
@@ -240,13 +250,23 @@ impl SiteVideo {
             receivers,
             one_way_delay_ms: cameras.as_ref().map(|_| config.sim.delay_ms),
             cameras,
+            overlay: Some(overlay),
         })
+    }
+
+    /// Where the link thread hands the telemetry for the overlay measurement.
+    pub fn telemetry_tap(&self) -> Option<SyncSender<wire::protocol::Telemetry>> {
+        self.overlay.as_ref().map(|o| o.telemetry.clone())
     }
 
     /// Stops the cameras and the receivers; each camera's figures.
     pub fn stop(self) -> Vec<CameraSummary> {
         let sim = self.cameras.map(SiteCameras::stop).unwrap_or_default();
         self.stop.store(true, Ordering::SeqCst);
+        let overlay = self
+            .overlay
+            .map(super::overlay::Overlay::stop)
+            .unwrap_or_default();
         let stats = self.board.stats();
         let mut sim_k = 0;
         let mut out = Vec::new();
@@ -263,6 +283,7 @@ impl SiteVideo {
                 feed: stats.get(k).map(|(_, s)| s.clone()).unwrap_or_default(),
                 age_ms: control::stats::p50_p95_max(&ages),
                 added_ms: control::stats::p50_p95_max(&added),
+                overlay: overlay.get(k).cloned(),
                 sim: simulated.then(|| {
                     sim_k += 1;
                     sim.get(sim_k - 1).copied().unwrap_or_default()
@@ -426,6 +447,10 @@ impl Receiving {
                         decoded_us: done,
                         serial,
                     });
+                    if let Some(o) = &self.overlay {
+                        // Dropped where the measurement is still busy with an earlier one.
+                        let _ = o.try_send((self.k, picture.clone()));
+                    }
                     self.board.update(self.k, |f| {
                         f.latest = Some(picture);
                         f.stats.pictures += 1;
