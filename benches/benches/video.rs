@@ -1,6 +1,8 @@
 //! Video benchmarks: group `video` with `encode_640x480` (one site-camera frame to H.264, a P
 //! frame of a moving picture), `decode_key_and_p_640x480` (a key frame and the P frame after it back to RGB), `packetize`
-//! (one access unit to RTP datagrams) and `receive` (the datagrams back to an access unit).
+//! (one access unit to RTP datagrams), `receive` (the datagrams back to an access unit),
+//! `silhouette_640x480` (the robot's parts rasterized through the site camera) and
+//! `overlay_error_640x480` (that outline matched against a picture's edges).
 //! A camera at 15 frames/s has 66.7 ms for each frame.
 
 use std::hint::black_box;
@@ -65,7 +67,28 @@ fn video(c: &mut Criterion) {
             criterion::BatchSize::SmallInput,
         );
     });
+    overlay(&mut g);
     g.finish();
+}
+
+/// The overlay measurement's two steps on the site camera, the robot at home.
+fn overlay(g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>) {
+    use video::overlay::{overlay_error, robot_triangles, silhouette};
+    let (Ok(robot), Ok(meshes)) = (kinematics::Robot::builtin(), assets::Meshes::load(None)) else {
+        return;
+    };
+    let camera = video::camera::default_cameras().remove(0);
+    let q = robot.home();
+    let camera_from_base = camera.base_from_camera(q.swing_rad).inverse();
+    let triangles = robot_triangles(&robot, |n| meshes.get(n), &q, &camera_from_base);
+    g.bench_function("silhouette_640x480", |b| {
+        b.iter(|| black_box(silhouette(&camera.intrinsics, &triangles)));
+    });
+    let s = silhouette(&camera.intrinsics, &triangles);
+    let picture = vcr_tests::moving_picture(W, H, 0);
+    g.bench_function("overlay_error_640x480", |b| {
+        b.iter(|| black_box(overlay_error(&s, &picture, W, H)));
+    });
 }
 
 criterion_group!(benches, video);

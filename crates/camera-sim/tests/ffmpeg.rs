@@ -49,7 +49,8 @@ fn ffmpeg_decodes_the_rendered_site_camera_through_vcrs_sdp() {
         impairment: Impairment::delay(100.0),
         seed: 1,
         bitrate_bps: 800_000,
-        msaa_samples: 4,
+        // As the daemon's simulated cameras render by default.
+        msaa_samples: 1,
         tap: Some(tap),
     };
     let start = Instant::now();
