@@ -86,12 +86,14 @@ fn a_wrong_sdp_is_one_line_naming_its_line() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-#[test]
-fn the_daemon_shows_and_records_a_real_camera_its_configuration_names() {
-    if !vcr_tests::ffmpeg() {
-        return;
-    }
-    let dir = std::env::temp_dir().join(format!("vcrd-ipcam-{}", std::process::id()));
+/// `vcrd run --sim` with one real camera, `yard`, its SDP and calibration of `width`×`height`
+/// while ffmpeg sends 320×240 to it; the run's summary and its recording.
+fn run_with_yard_camera(
+    tag: &str,
+    width: u32,
+    height: u32,
+) -> (serde_json::Value, std::path::PathBuf, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(format!("vcrd-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let port = UdpSocket::bind("127.0.0.1:0")
         .unwrap()
@@ -109,11 +111,12 @@ fn the_daemon_shows_and_records_a_real_camera_its_configuration_names() {
     )
     .unwrap();
     let config = dir.join("vcrd.toml");
+    let (cx, cy) = (width / 2, height / 2);
     std::fs::write(
         &config,
         format!(
             "[[video.cameras]]\nname = \"yard\"\nrate_hz = 15.0\nsdp = {:?}\n\
-             intrinsics = {{ width_px = 320, height_px = 240, fx_px = 230.0, fy_px = 230.0, cx_px = 160.0, cy_px = 120.0 }}\n\
+             intrinsics = {{ width_px = {width}, height_px = {height}, fx_px = 230.0, fy_px = 230.0, cx_px = {cx}.0, cy_px = {cy}.0 }}\n\
              mount = {{ on = \"site\", eye_m = [2.6, 1.9, 1.6], target_m = [0.9, 0.2, -0.4] }}\n",
             sdp.display().to_string()
         ),
@@ -139,7 +142,15 @@ fn the_daemon_shows_and_records_a_real_camera_its_configuration_names() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    (serde_json::from_slice(&out.stdout).unwrap(), sdp, recording)
+}
+
+#[test]
+fn the_daemon_shows_and_records_a_real_camera_its_configuration_names() {
+    if !vcr_tests::ffmpeg() {
+        return;
+    }
+    let (v, sdp, recording) = run_with_yard_camera("ipcam", 320, 240);
     let yard = &v["video"][0];
     assert_eq!(yard["name"], "yard", "{v}");
     assert_eq!(yard["source"], sdp.display().to_string());
@@ -150,5 +161,19 @@ fn the_daemon_shows_and_records_a_real_camera_its_configuration_names() {
     let video =
         rec.protobuf::<foxglove::messages::CompressedVideo>(&record::topics::camera_video("yard"));
     assert!(video.len() >= 20, "{} pictures recorded", video.len());
-    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(recording.parent().unwrap());
+}
+
+#[test]
+fn a_camera_that_sends_another_size_than_its_calibration_is_refused_and_named() {
+    if !vcr_tests::ffmpeg() {
+        return;
+    }
+    let (v, _, recording) = run_with_yard_camera("ipcam-size", 640, 480);
+    let yard = &v["video"][0];
+    assert_eq!(yard["pictures"], 0, "{yard}");
+    assert!(yard["wrong_size"].as_u64().unwrap() >= 20, "{yard}");
+    let why = yard["last_error"].as_str().unwrap();
+    assert!(why.contains("320×240") && why.contains("640×480"), "{why}");
+    let _ = std::fs::remove_dir_all(recording.parent().unwrap());
 }
