@@ -51,9 +51,9 @@ fn sim_run(extra: &[&str], display: Option<&str>) -> Daemon {
 }
 
 /// The scripted run, six seconds on the display `env` names, its configuration (the script,
-/// a link without jitter or loss, the side camera) and last frame in `dir`: the daemon, and
-/// where its screenshot will be.
-fn scripted_run(dir: &Path, env: &[(&str, String)]) -> (Daemon, PathBuf) {
+/// a link without jitter or loss, the side camera; with `video`, the site camera's video) and
+/// last frame in `dir`: the daemon, and where its screenshot will be.
+fn scripted_run(dir: &Path, env: &[(&str, String)], video: bool) -> (Daemon, PathBuf) {
     let config = dir.join("run.toml");
     let script =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/window_script.toml");
@@ -65,19 +65,18 @@ fn scripted_run(dir: &Path, env: &[(&str, String)]) -> (Daemon, PathBuf) {
     )
     .unwrap();
     let shot = dir.join("last.png");
-    let args = [
-        "run",
-        "--sim",
-        "--no-video",
-        "--no-live",
-        "--no-record",
+    let mut args = vec!["run", "--sim", "--no-live", "--no-record"];
+    if !video {
+        args.push("--no-video");
+    }
+    args.extend([
         "--config",
         config.to_str().unwrap(),
         "--duration",
         "6",
         "--screenshot",
         shot.to_str().unwrap(),
-    ];
+    ]);
     (Daemon::start_with_env(&args, env), shot)
 }
 
@@ -91,7 +90,7 @@ fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_th
     let _one = one_at_a_time();
     let Some((x, python)) = setup() else { return };
     let dir = tempfile_dir("window_run");
-    let (daemon, shot) = scripted_run(&dir, &[("DISPLAY", x.display.clone())]);
+    let (daemon, shot) = scripted_run(&dir, &[("DISPLAY", x.display.clone())], false);
     // The script has moved and let go by 2.5 s; the machine has followed by 4.5 s.
     daemon.wait_running(4.5);
     let grab = dir.join("grab.png");
@@ -124,6 +123,45 @@ fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_th
     );
 }
 
+/// The scripted run with the site camera's video: the window opens on it, shows pictures (the
+/// summary dates them from capture to display), and the X screen shows what the window drew,
+/// which is not the model's own view of the same instant.
+#[test]
+fn the_x_screen_shows_the_site_cameras_video_under_the_robot() {
+    let _one = one_at_a_time();
+    let Some((x, python)) = setup() else { return };
+    let dir = tempfile_dir("window_video");
+    let (daemon, shot) = scripted_run(&dir, &[("DISPLAY", x.display.clone())], true);
+    daemon.wait_running(4.5);
+    let grab = dir.join("grab.png");
+    x_client(&python, &x.display, &["grab", grab.to_str().unwrap()]);
+    let summary = daemon.finished();
+    let age = &summary["display"]["video_age_ms"];
+    assert!(
+        age.as_array().is_some_and(|a| a.len() == 3),
+        "no picture was shown: {}",
+        summary["display"]
+    );
+    let site = &summary["video"][0];
+    assert_eq!(site["name"], "site");
+    assert!(site["overlay"]["pictures"].as_u64().unwrap() > 0, "{site}");
+    let (last, grabbed) = (png(&shot), png(&grab));
+    let (seen, _) = vcr_tests::golden::flip(&last, &grabbed).unwrap();
+    let model = png(&golden_dir().join("window_run.png"));
+    let (unlike, _) = vcr_tests::golden::flip(&model, &grabbed).unwrap();
+    eprintln!(
+        "mean FLIP: X screen against the window's frame {seen}, against the model's view {unlike}"
+    );
+    assert!(
+        seen <= RUN_FLIP,
+        "the X screen shows something else: {seen}"
+    );
+    assert!(
+        unlike > 4.0 * RUN_FLIP,
+        "the video view looks like the model's: {unlike}"
+    );
+}
+
 /// The same scripted run on a Wayland compositor (Weston, headless) instead of X: the window
 /// opens there, says so, presents, and its last frame matches the same reference.
 #[test]
@@ -132,7 +170,7 @@ fn on_wayland_the_window_shows_the_scripted_run_as_on_x() {
     let Some(weston) = Weston::start(1280, 720) else {
         return;
     };
-    let (daemon, shot) = scripted_run(&tempfile_dir("window_wayland"), &weston.env());
+    let (daemon, shot) = scripted_run(&tempfile_dir("window_wayland"), &weston.env(), false);
     let summary = daemon.finished();
     let display = &summary["display"];
     assert_eq!(display["backend"], "wayland", "{display}");
