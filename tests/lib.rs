@@ -86,6 +86,27 @@ pub fn ffmpeg_output(mut child: std::process::Child) -> Result<Vec<u8>, String> 
     }
 }
 
+/// The PSNR (dB) of each of the `frames` RGB frames ffmpeg wrote (`out`) against the frame
+/// sent in its place; panics where ffmpeg decoded another number of frames.
+pub fn psnr_of_frames<F: AsRef<[u8]>>(
+    out: &[u8],
+    frames: usize,
+    (width, height): (u32, u32),
+    sent: &[F],
+) -> Vec<f64> {
+    let size = (width * height * 3) as usize;
+    assert_eq!(
+        out.len(),
+        frames * size,
+        "ffmpeg decoded {} frames of {width}×{height}, not {frames}",
+        out.len() as f64 / size as f64
+    );
+    out.chunks_exact(size)
+        .zip(sent)
+        .map(|(got, want)| video::codec::psnr_db(got, want.as_ref()).unwrap_or(0.0))
+        .collect()
+}
+
 /// Waits until another process has bound UDP `port` on `host` (our own bind fails then): the
 /// peer is listening. Panics after 30 s.
 pub fn wait_until_udp_bound(host: &str, port: u16) {

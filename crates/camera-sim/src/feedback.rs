@@ -15,7 +15,7 @@ use wire::conditioner::DelayLine;
 
 use crate::{CameraError, CameraOptions, CameraStats};
 
-pub(crate) struct Feedback {
+pub(crate) struct KeyRequests {
     socket: UdpSocket,
     opener: Option<Opener>,
     ssrcs: Vec<u32>,
@@ -23,7 +23,7 @@ pub(crate) struct Feedback {
     force_key: Arc<Vec<AtomicBool>>,
 }
 
-impl Feedback {
+impl KeyRequests {
     pub(crate) fn new(
         o: &CameraOptions,
         socket: UdpSocket,

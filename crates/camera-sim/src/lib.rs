@@ -179,7 +179,7 @@ impl SiteCameras {
         );
         let capture = capture::Capture::new(robot, &options, tx, force_key.clone())?;
         let send = send::Send::new(&options, rx)?;
-        let feedback = feedback::Feedback::new(&options, send.socket()?, force_key)?;
+        let feedback = feedback::KeyRequests::new(&options, send.socket()?, force_key)?;
         let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
             std::thread::Builder::new()
                 .name(name.into())

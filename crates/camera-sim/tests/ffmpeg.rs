@@ -12,7 +12,6 @@ use std::time::Instant;
 use camera_sim::{CameraOptions, SiteCameras, SiteSample};
 use kinematics::Robot;
 use video::camera::default_cameras;
-use video::codec::psnr_db;
 use video::sdp::StreamDescription;
 use wire::conditioner::Impairment;
 
@@ -69,23 +68,13 @@ fn ffmpeg_decodes_the_rendered_site_camera_through_vcrs_sdp() {
     .unwrap();
     let out = vcr_tests::ffmpeg_output(child).unwrap();
     let stats = cams.stop();
-    let sent: Vec<_> = rendered
+    let sent: Vec<Vec<u8>> = rendered
         .try_iter()
         .filter(|r| r.sent)
         .take(frames)
+        .map(|r| r.rgb.to_vec())
         .collect();
-    let size = (w * h * 3) as usize;
-    assert_eq!(
-        out.len(),
-        frames * size,
-        "ffmpeg decoded {} frames",
-        out.len() / size
-    );
-    let psnr: Vec<f64> = out
-        .chunks_exact(size)
-        .zip(&sent)
-        .map(|(got, want)| psnr_db(got, &want.rgb).unwrap())
-        .collect();
+    let psnr = vcr_tests::psnr_of_frames(&out, frames, (w, h), &sent);
     let worst = psnr.iter().copied().fold(f64::INFINITY, f64::min);
     let kbit_s = stats[0].bytes as f64 * 8.0 / (stats[0].frames_rendered as f64 / 15.0) / 1e3;
     eprintln!(

@@ -8,6 +8,15 @@
 use std::net::UdpSocket;
 use std::process::{Command, Stdio};
 
+/// The SDP an engineer writes for an IP camera sending H.264 to `port` on loopback.
+fn ip_camera_sdp(port: u16) -> String {
+    format!(
+        "v=0\r\no=- 0 0 IN IP4 127.0.0.1\r\ns=yard camera\r\nc=IN IP4 127.0.0.1\r\nt=0 0\r\n\
+         m=video {port} RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\n\
+         a=fmtp:96 packetization-mode=1\r\n"
+    )
+}
+
 #[test]
 fn vcrd_camera_receives_and_decodes_an_ip_cameras_stream_from_its_sdp() {
     if !vcr_tests::ffmpeg() {
@@ -21,15 +30,7 @@ fn vcrd_camera_receives_and_decodes_an_ip_cameras_stream_from_its_sdp() {
         .unwrap()
         .port();
     let sdp = dir.join("camera.sdp");
-    std::fs::write(
-        &sdp,
-        format!(
-            "v=0\r\no=- 0 0 IN IP4 127.0.0.1\r\ns=yard camera\r\nc=IN IP4 127.0.0.1\r\nt=0 0\r\n\
-             m=video {port} RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\n\
-             a=fmtp:96 packetization-mode=1\r\n"
-        ),
-    )
-    .unwrap();
+    std::fs::write(&sdp, ip_camera_sdp(port)).unwrap();
     let png = dir.join("last.png");
     let vcrd = Command::new(env!("CARGO_BIN_EXE_vcrd"))
         .args(["camera", "--frames", "20", "--timeout-s", "60", "--sdp"])
@@ -101,15 +102,7 @@ fn run_with_yard_camera(
         .unwrap()
         .port();
     let sdp = dir.join("yard.sdp");
-    std::fs::write(
-        &sdp,
-        format!(
-            "v=0\r\no=- 0 0 IN IP4 127.0.0.1\r\ns=yard camera\r\nc=IN IP4 127.0.0.1\r\nt=0 0\r\n\
-             m=video {port} RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\n\
-             a=fmtp:96 packetization-mode=1\r\n"
-        ),
-    )
-    .unwrap();
+    std::fs::write(&sdp, ip_camera_sdp(port)).unwrap();
     let config = dir.join("vcrd.toml");
     let (cx, cy) = (width / 2, height / 2);
     std::fs::write(

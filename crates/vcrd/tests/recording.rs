@@ -30,21 +30,18 @@ fn vcrd(args: &[&str]) -> Output {
 /// A four-second simulated session with this configuration, recorded to `file`; its run
 /// summary.
 fn record_session(dir: &Path, file: &Path, config_text: &str) -> serde_json::Value {
+    run_session(dir, file, config_text, &["--no-video", "--duration", "4"])
+}
+
+/// A simulated session with this configuration and `args`, recorded to `file`; its summary.
+fn run_session(dir: &Path, file: &Path, config_text: &str, args: &[&str]) -> serde_json::Value {
     let _one = support::one_at_a_time();
     let config = dir.join("vcrd.toml");
     std::fs::write(&config, config_text).unwrap();
-    let out = vcrd(&[
-        "run",
-        "--sim",
-        "--no-video",
-        "--duration",
-        "4",
-        "--no-live",
-        "--config",
-        config.to_str().unwrap(),
-        "--record",
-        file.to_str().unwrap(),
-    ]);
+    let mut all = vec!["run", "--sim", "--no-live", "--config"];
+    all.extend([config.to_str().unwrap(), "--record", file.to_str().unwrap()]);
+    all.extend_from_slice(args);
+    let out = vcrd(&all);
     assert!(
         out.status.success(),
         "{}",
@@ -402,29 +399,8 @@ fn the_site_cameras_are_recorded_as_video_that_ffmpeg_decodes() {
     use foxglove::messages::{CameraCalibration, CompressedVideo};
     let dir = scratch("video");
     let file = dir.join("video.mcap");
-    let config = dir.join("vcrd.toml");
     // No loss: every picture that is sent arrives, so the count is the simulator's.
-    std::fs::write(&config, "[sim]\nloss = 0.0\n").unwrap();
-    let out = {
-        let _one = support::one_at_a_time();
-        vcrd(&[
-            "run",
-            "--sim",
-            "--duration",
-            "5",
-            "--no-live",
-            "--config",
-            config.to_str().unwrap(),
-            "--record",
-            file.to_str().unwrap(),
-        ])
-    };
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let run: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let run = run_session(&dir, &file, "[sim]\nloss = 0.0\n", &["--duration", "5"]);
     let site = &run["video"][0];
     assert_eq!(site["name"], "site");
     let pictures = site["pictures"].as_u64().unwrap();

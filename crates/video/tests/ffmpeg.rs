@@ -8,7 +8,7 @@
 use std::net::UdpSocket;
 use std::time::Duration;
 
-use video::codec::{EncoderSettings, H264Decoder, H264Encoder, psnr_db};
+use video::codec::{EncoderSettings, H264Decoder, H264Encoder};
 use video::sdp::StreamDescription;
 use video::stream::{PAYLOAD_TYPE, RtpReceiver, RtpSender};
 
@@ -55,17 +55,8 @@ fn ffmpeg_receives_and_decodes_vcrs_stream_through_its_sdp() {
         sent.push(rgb);
     }
     let out = vcr_tests::ffmpeg_output(child).unwrap();
-    let size = (w * h * 3) as usize;
-    assert_eq!(
-        out.len(),
-        frames * size,
-        "ffmpeg decoded {} frames",
-        out.len() / size
-    );
-    let worst = out
-        .chunks_exact(size)
-        .zip(&sent)
-        .map(|(got, want)| psnr_db(got, want).unwrap())
+    let worst = vcr_tests::psnr_of_frames(&out, frames, (w, h), &sent)
+        .into_iter()
         .fold(f64::INFINITY, f64::min);
     let kbit_s = bytes as f64 * 8.0 / (sent.len() as f64 / 15.0) / 1e3;
     eprintln!(
