@@ -109,7 +109,65 @@ impl Iterator for Records<'_> {
     }
 }
 
+/// A site camera as a recording holds it: its name, its calibration and frame as recorded
+/// with its first key frame, and its pictures (log time ns, Annex B).
+#[derive(Clone, Debug)]
+pub struct RecordedCamera {
+    pub name: String,
+    pub info: control::records::CameraInfo,
+    pub pictures: Vec<(u64, Vec<u8>)>,
+}
+
 impl Recording {
+    /// Every site camera with a calibration and a frame in `/tf`, by name.
+    pub fn cameras(&self) -> Vec<RecordedCamera> {
+        use foxglove::messages::{CameraCalibration, CompressedVideo, FrameTransforms};
+        let names: std::collections::BTreeSet<String> = self
+            .channels
+            .values()
+            .filter_map(|c| c.topic.strip_prefix("/camera/")?.strip_suffix("/video"))
+            .map(str::to_owned)
+            .collect();
+        let tf = self.protobuf::<FrameTransforms>(topics::TF);
+        names
+            .into_iter()
+            .filter_map(|name| {
+                let (_, c) = self
+                    .protobuf::<CameraCalibration>(&topics::camera_calibration(&name))
+                    .into_iter()
+                    .next()?;
+                let frame = topics::camera_frame(&name);
+                let t = tf
+                    .iter()
+                    .flat_map(|(_, m)| &m.transforms)
+                    .find(|t| t.child_frame_id == frame)?;
+                let (p, r) = (t.translation?, t.rotation?);
+                let info = control::records::CameraInfo {
+                    width: c.width,
+                    height: c.height,
+                    k: c.k.get(..9)?.try_into().ok()?,
+                    parent_frame: t.parent_frame_id.clone(),
+                    parent_from_camera: nalgebra::Isometry3::from_parts(
+                        nalgebra::Translation3::new(p.x, p.y, p.z),
+                        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                            r.w, r.x, r.y, r.z,
+                        )),
+                    ),
+                };
+                let pictures = self
+                    .protobuf::<CompressedVideo>(&topics::camera_video(&name))
+                    .into_iter()
+                    .map(|(ns, v)| (ns, v.data.to_vec()))
+                    .collect();
+                Some(RecordedCamera {
+                    name,
+                    info,
+                    pictures,
+                })
+            })
+            .collect()
+    }
+
     pub fn read(path: &Path) -> Result<Self, ReplayError> {
         let shown = path.display().to_string();
         let bytes = std::fs::read(path).map_err(|source| ReplayError::Read {

@@ -11,4 +11,5 @@ pub mod gamepad;
 pub mod log;
 pub mod rt;
 pub mod service;
+pub mod site_cameras;
 pub mod tools;

@@ -330,6 +330,49 @@ fn a_recording_plays_in_the_window() {
     assert!(distinct.len() > 500, "{} colours", distinct.len());
 }
 
+/// A recording with the site's video plays it in the window, each camera decoded to the
+/// timeline's position.
+#[test]
+fn a_recording_with_video_plays_it_in_the_window() {
+    let _one = one_at_a_time();
+    let Some((x, _python)) = setup() else { return };
+    let dir = tempfile_dir("window_replay_video");
+    let file = dir.join("run.mcap");
+    let config = dir.join("run.toml");
+    std::fs::write(&config, "[sim]\nloss = 0.0\n").unwrap();
+    let recording = Daemon::start(&[
+        "run",
+        "--sim",
+        "--no-live",
+        "--config",
+        config.to_str().unwrap(),
+        "--record",
+        file.to_str().unwrap(),
+    ]);
+    recording.wait_running(4.0);
+    recording.interrupt();
+    let replay = Daemon::start_on(
+        &[
+            "replay",
+            file.to_str().unwrap(),
+            "--window",
+            "--duration",
+            "3",
+        ],
+        Some(&x.display),
+    );
+    let summary = replay.finished();
+    let cameras = summary["video"].as_array().unwrap();
+    let names: Vec<&str> = cameras.iter().filter_map(|c| c["name"].as_str()).collect();
+    assert_eq!(names, ["cab", "site"], "{summary}");
+    // Four seconds recorded at 15 and 7.5 frames a second: most of them shown as the
+    // timeline plays (it once stalled in its first second, at 3 or 4 pictures).
+    assert!(
+        cameras.iter().all(|c| c["pictures"].as_u64().unwrap() >= 8),
+        "{summary}"
+    );
+}
+
 #[test]
 fn without_a_display_the_run_says_so_once_and_goes_on_headless_unless_it_needs_the_window() {
     let _one = one_at_a_time();

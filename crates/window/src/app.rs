@@ -23,6 +23,7 @@ use wire::{Clock as _, MonotonicClock};
 use crate::hud::{self, HudStatus};
 use crate::panels::{self, Panels};
 use crate::path::PathTracker;
+use crate::replay_video::ReplayVideo;
 use crate::scene::Toggles;
 use crate::site_view::SiteView;
 use crate::station::{self, Station};
@@ -118,10 +119,12 @@ pub fn run(
     let clock = input
         .as_ref()
         .map_or_else(MonotonicClock::new, |i| i.queue.clock());
-    let site = match &source {
-        Source::Live {
-            video: Some(board), ..
-        } => {
+    let board = match &source {
+        Source::Live { video, .. } => video.clone(),
+        Source::Replay { video, .. } => video.as_ref().map(ReplayVideo::board),
+    };
+    let site = match board {
+        Some(board) => {
             let names: Vec<String> = (0..board.len())
                 .filter_map(|k| board.feed(k).map(|f| f.camera.name))
                 .collect();
@@ -427,9 +430,12 @@ impl App {
                     None => (self.last_tick, None, status),
                 }
             }
-            Source::Replay(t) => {
-                t.advance(dt_s);
-                (Some(*t.current()), None, HudStatus::default())
+            Source::Replay { timeline, video } => {
+                timeline.advance(dt_s);
+                if let Some(v) = video {
+                    v.show(timeline.current().t_us, self.clock.now_us());
+                }
+                (Some(*timeline.current()), None, HudStatus::default())
             }
         }
     }
@@ -488,7 +494,7 @@ impl App {
         let raw = gpu.egui_state.take_egui_input(&gpu.window);
         let mut camera = self.camera.name;
         let mut timeline = match &mut self.source {
-            Source::Replay(t) => Some(t),
+            Source::Replay { timeline, .. } => Some(timeline),
             Source::Live { .. } => None,
         };
         let mut actions = panels::Actions::default();
@@ -563,7 +569,7 @@ impl App {
         if let Some(site) = &self.site {
             lines.extend(site.lines(self.clock.now_us()));
         }
-        if let Source::Replay(t) = &self.source {
+        if let Source::Replay { timeline: t, .. } = &self.source {
             lines.retain(|l| matches!(l.label, "link" | "grasp"));
             lines.insert(
                 0,

@@ -11,6 +11,7 @@ pub mod keyboard;
 mod painter;
 mod panels;
 pub mod path;
+pub mod replay_video;
 pub mod scene;
 pub mod site_view;
 pub mod station;
@@ -166,8 +167,11 @@ pub enum Source {
         /// The site cameras' pictures, where the run has any.
         video: Option<video::board::Board>,
     },
-    /// A recording, with a timeline.
-    Replay(timeline::Timeline),
+    /// A recording, with a timeline, and its cameras' video where it has any.
+    Replay {
+        timeline: timeline::Timeline,
+        video: Option<replay_video::ReplayVideo>,
+    },
 }
 
 /// Where the window's E-STOP and keyboard input go (the daemon's input queue), and what the

@@ -179,9 +179,12 @@ fn timeline(ctx: &egui::Context, t: &mut Timeline) {
                         t.toggle();
                     }
                     let mut s = t.position_s();
+                    // Shown to a tenth of a second without rounding the value itself: a
+                    // rounded value reads as a change, a seek back each frame, and at more
+                    // than 20 frames a second the replay never got past its first second.
                     let slider = egui::Slider::new(&mut s, 0.0..=t.duration_s())
                         .suffix(" s")
-                        .fixed_decimals(1);
+                        .custom_formatter(|v, _| format!("{v:.1}"));
                     if ui.add_sized([420.0, 20.0], slider).changed() {
                         t.seek(s);
                     }

@@ -55,6 +55,8 @@ fn play_in_window(
     let (robot, ticks) = live::replay::ticks(rec)?;
     let timeline = window::timeline::Timeline::new(ticks)
         .ok_or_else(|| anyhow::anyhow!("the recording holds no robot state to play"))?;
+    let video = window::replay_video::ReplayVideo::new(recorded_cameras(rec, &robot))
+        .map_err(|e| anyhow::anyhow!("the recording's video: {e}"))?;
     let config = window::WindowConfig::default();
     let options = window::WindowOptions {
         camera: a.camera,
@@ -65,8 +67,14 @@ fn play_in_window(
             a.screenshot.clone(),
         )
     };
-    let w = window::start(robot, options, window::Source::Replay(timeline), None)
-        .map_err(|e| anyhow::anyhow!("the window: {e}"))?;
+    let board = video.as_ref().map(window::replay_video::ReplayVideo::board);
+    let w = window::start(
+        robot,
+        options,
+        window::Source::Replay { timeline, video },
+        None,
+    )
+    .map_err(|e| anyhow::anyhow!("the window: {e}"))?;
     let summary = match a.duration {
         Some(d) => {
             let end = std::time::Instant::now() + std::time::Duration::from_secs_f64(d);
@@ -78,7 +86,44 @@ fn play_in_window(
         None => w.wait(),
     }
     .map_err(|e| anyhow::anyhow!("the window: {e}"))?;
+    // Each recorded camera, and how many of its pictures the window was given.
+    let cameras: Vec<serde_json::Value> = board
+        .map(|b| b.stats())
+        .unwrap_or_default()
+        .into_iter()
+        .map(|(name, s)| serde_json::json!({ "name": name, "pictures": s.pictures }))
+        .collect();
     Ok(serde_json::to_string_pretty(
-        &serde_json::json!({ "display": summary }),
+        &serde_json::json!({ "display": summary, "video": cameras }),
     )?)
+}
+
+/// The recording's site cameras, their pictures on the ticks' clock (µs from the first
+/// predicted state, as `live::replay::ticks` has it).
+fn recorded_cameras(
+    rec: &record::replay::Recording,
+    robot: &kinematics::Robot,
+) -> Vec<window::replay_video::CameraRecording> {
+    let t0 = rec
+        .joints(record::JointStatesTopic::Predicted)
+        .first()
+        .map_or(0, |(t, _)| *t);
+    rec.cameras()
+        .into_iter()
+        .filter_map(|c| {
+            let frames: Vec<(u64, Vec<u8>)> = c
+                .pictures
+                .into_iter()
+                .map(|(ns, au)| (ns.saturating_sub(t0) / 1000, au))
+                .collect();
+            // The recording keeps no rate: what its pictures came at.
+            let span_s = match (frames.first(), frames.last()) {
+                (Some(a), Some(b)) if b.0 > a.0 => (b.0 - a.0) as f64 * 1e-6,
+                _ => 1.0,
+            };
+            let rate_hz = (frames.len() as f64 / span_s).clamp(0.1, 60.0);
+            let camera = crate::site_cameras::camera_from_info(robot, &c.name, rate_hz, &c.info)?;
+            Some(window::replay_video::CameraRecording { camera, frames })
+        })
+        .collect()
 }

@@ -19,11 +19,10 @@ use camera_sim::{CameraOptions, CameraStats, SiteCameras, SiteSample};
 use control::records::{CameraInfo, Record, RecordSender};
 use control::stats::Samples;
 use kinematics::Robot;
-use kinematics::frames::Part;
 use robot_sim::site::SiteWatch;
 use serde::Serialize;
 use video::board::{Board, FeedStats, Picture};
-use video::camera::{Camera, Mount};
+use video::camera::Camera;
 use video::codec::H264Decoder;
 use video::sdp::StreamDescription;
 use video::stream::{PAYLOAD_TYPE, RtpReceiver};
@@ -96,38 +95,6 @@ struct Receiving {
     ages: Arc<Mutex<Samples>>,
     /// Where each new picture is offered for the overlay measurement.
     overlay: Option<SyncSender<(usize, Arc<Picture>)>>,
-}
-
-/// The camera's calibration and mount as the recording gives them: fixed at the site, in the
-/// real robot's base; on the cab, in its swing link.
-pub fn camera_info(robot: &Robot, c: &Camera) -> CameraInfo {
-    let (parent_frame, parent_from_camera) = match c.mount {
-        Mount::Site { .. } => ("real/base_link".to_owned(), c.base_from_camera(0.0)),
-        Mount::Cab { .. } => {
-            let mut q = robot.home();
-            q.swing_rad = 0.0;
-            let swing = Part::Swing.base_from(&robot.frames_at(&q)).map_or_else(
-                nalgebra::Isometry3::identity,
-                |p| {
-                    nalgebra::Isometry3::from_parts(
-                        p.translation,
-                        nalgebra::UnitQuaternion::from_rotation_matrix(&p.rotation),
-                    )
-                },
-            );
-            (
-                format!("real/{}", Part::Swing.link_name()),
-                swing.inverse() * c.base_from_camera(0.0),
-            )
-        }
-    };
-    CameraInfo {
-        width: c.intrinsics.width_px,
-        height: c.intrinsics.height_px,
-        k: c.intrinsics.k(),
-        parent_frame,
-        parent_from_camera,
-    }
 }
 
 fn bind(c: &Camera, source: &StreamSource) -> anyhow::Result<UdpSocket> {
@@ -221,7 +188,7 @@ impl SiteVideo {
             let ages = Arc::new(Mutex::new(Samples::new(1 << 14)));
             let r = Receiving {
                 k,
-                info: camera_info(robot, &camera),
+                info: crate::site_cameras::camera_info(robot, &camera),
                 camera: camera.clone(),
                 socket,
                 opener,
