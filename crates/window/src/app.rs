@@ -458,12 +458,33 @@ impl App {
                 0.9 * self.fps + 0.1 / dt_s
             };
         }
+        // The surface's next image first: where presentation holds the frame back, it is
+        // held before the state is sampled, not after, so that the frame shows the newest.
+        let surface_texture = match self.gpu.as_mut() {
+            Some(gpu) => match gpu.surface.get_current_texture() {
+                wgpu::CurrentSurfaceTexture::Success(t)
+                | wgpu::CurrentSurfaceTexture::Suboptimal(t) => Some(t),
+                wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
+                    gpu.surface
+                        .configure(gpu.station.renderer.device(), &gpu.config);
+                    return Ok(());
+                }
+                _ => return Ok(()),
+            },
+            None => None,
+        };
         self.send_input();
         let (tick, input_us, status) = self.state(dt_s);
         let lines = self.hud_lines(tick.as_ref(), &status);
         let pan = self.camera.pan;
         let shot = match (&mut self.site, &mut self.gpu) {
-            (Some(site), Some(gpu)) => site.shot(&mut gpu.station.renderer),
+            (Some(site), Some(gpu)) => {
+                let shot = site.shot(&mut gpu.station.renderer);
+                // Over a picture there is no floor for the model's shadows to fall on (the
+                // picture has the machine's own): the shadow pass would be work for nothing.
+                gpu.station.renderer.set_shadows(shot.is_none());
+                shot
+            }
             _ => None,
         };
         let frame = station::build_frame(
@@ -478,18 +499,8 @@ impl App {
             &mut self.items,
         );
         let live = matches!(self.source, Source::Live { .. });
-        let Some(gpu) = self.gpu.as_mut() else {
+        let (Some(gpu), Some(surface_texture)) = (self.gpu.as_mut(), surface_texture) else {
             return Ok(());
-        };
-        let surface_texture = match gpu.surface.get_current_texture() {
-            wgpu::CurrentSurfaceTexture::Success(t)
-            | wgpu::CurrentSurfaceTexture::Suboptimal(t) => t,
-            wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
-                gpu.surface
-                    .configure(gpu.station.renderer.device(), &gpu.config);
-                return Ok(());
-            }
-            _ => return Ok(()),
         };
         let raw = gpu.egui_state.take_egui_input(&gpu.window);
         let mut camera = self.camera.name;
