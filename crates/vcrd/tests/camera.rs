@@ -150,6 +150,15 @@ fn the_daemon_shows_and_records_a_real_camera_its_configuration_names() {
     assert!(yard["pictures"].as_u64().unwrap() >= 20, "{yard}");
     assert_eq!(yard["wrong_size"], 0, "{yard}");
     assert!(yard["sim"].is_null(), "no simulated camera: {yard}");
+    // ffmpeg sends five seconds of an eight-second run: the stream is called stopped.
+    assert_eq!(yard["stalls"], 1, "{yard}");
+    assert!(
+        yard["last_error"]
+            .as_str()
+            .unwrap()
+            .starts_with("the stream stopped"),
+        "{yard}"
+    );
     let rec = record::replay::Recording::from_bytes(&std::fs::read(&recording).unwrap()).unwrap();
     let video =
         rec.protobuf::<foxglove::messages::CompressedVideo>(&record::topics::camera_video("yard"));

@@ -23,6 +23,12 @@ pub struct Picture {
     pub serial: u64,
 }
 
+/// How long without a picture a stream counts as stopped and its last picture as stale: a
+/// second, or three frame periods of a slow camera.
+pub fn stale_after_us(rate_hz: f64) -> u64 {
+    1_000_000u64.max((3e6 / rate_hz) as u64)
+}
+
 /// One camera's stream as received.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct FeedStats {
@@ -40,6 +46,8 @@ pub struct FeedStats {
     pub key_requests: u64,
     /// The latest picture's overlay error (px), where measured.
     pub overlay_px: Option<f64>,
+    /// Times the stream stopped (no picture for a second or three frame periods).
+    pub stalls: u64,
 }
 
 /// One camera: its model, its latest picture and its stream's figures.

@@ -444,6 +444,36 @@ impl App {
         station::camera_view(&self.robot, name, self.camera.pan, tick)
     }
 
+    /// The surface's next image (None inside where there is no surface yet); None where the
+    /// frame is skipped: the surface was outdated (it is configured again) or not ready.
+    fn next_image(&mut self) -> Option<Option<wgpu::SurfaceTexture>> {
+        let Some(gpu) = self.gpu.as_mut() else {
+            return Some(None);
+        };
+        match gpu.surface.get_current_texture() {
+            wgpu::CurrentSurfaceTexture::Success(t)
+            | wgpu::CurrentSurfaceTexture::Suboptimal(t) => Some(Some(t)),
+            wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
+                gpu.surface
+                    .configure(gpu.station.renderer.device(), &gpu.config);
+                None
+            }
+            _ => None,
+        }
+    }
+
+    /// The selected site camera's shot, its picture uploaded behind the scene.
+    fn site_shot(&mut self) -> Option<crate::site_view::SiteShot> {
+        let (Some(site), Some(gpu)) = (&mut self.site, &mut self.gpu) else {
+            return None;
+        };
+        let shot = site.shot(&mut gpu.station.renderer);
+        // Over a picture there is no floor for the model's shadows to fall on (the picture
+        // has the machine's own): the shadow pass would be work for nothing.
+        gpu.station.renderer.set_shadows(shot.is_none());
+        shot
+    }
+
     fn frame(&mut self) -> Result<(), WindowError> {
         let started = Instant::now();
         let start_us = self.clock.now_us();
@@ -460,33 +490,14 @@ impl App {
         }
         // The surface's next image first: where presentation holds the frame back, it is
         // held before the state is sampled, not after, so that the frame shows the newest.
-        let surface_texture = match self.gpu.as_mut() {
-            Some(gpu) => match gpu.surface.get_current_texture() {
-                wgpu::CurrentSurfaceTexture::Success(t)
-                | wgpu::CurrentSurfaceTexture::Suboptimal(t) => Some(t),
-                wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
-                    gpu.surface
-                        .configure(gpu.station.renderer.device(), &gpu.config);
-                    return Ok(());
-                }
-                _ => return Ok(()),
-            },
-            None => None,
+        let Some(surface_texture) = self.next_image() else {
+            return Ok(());
         };
         self.send_input();
         let (tick, input_us, status) = self.state(dt_s);
         let lines = self.hud_lines(tick.as_ref(), &status);
         let pan = self.camera.pan;
-        let shot = match (&mut self.site, &mut self.gpu) {
-            (Some(site), Some(gpu)) => {
-                let shot = site.shot(&mut gpu.station.renderer);
-                // Over a picture there is no floor for the model's shadows to fall on (the
-                // picture has the machine's own): the shadow pass would be work for nothing.
-                gpu.station.renderer.set_shadows(shot.is_none());
-                shot
-            }
-            _ => None,
-        };
+        let shot = self.site_shot();
         let frame = station::build_frame(
             &self.robot,
             tick.as_ref(),

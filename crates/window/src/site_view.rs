@@ -16,9 +16,6 @@ use crate::hud::{Line, LineLevel};
 /// as the link's slowest picture takes.
 const HISTORY: usize = 512;
 
-/// A picture older than this (or than three of its frame periods) is marked stale.
-const STALE_US: u64 = 1_000_000;
-
 /// What a frame shows from a site camera.
 #[derive(Clone, Debug)]
 pub struct SiteShot {
@@ -136,7 +133,7 @@ impl SiteView {
                 } else {
                     100.0 * s.receiver.lost as f64 / sent as f64
                 };
-                let stale_us = STALE_US.max((3e6 / f.camera.rate_hz) as u64);
+                let stale_us = video::board::stale_after_us(f.camera.rate_hz);
                 let (age, stale) = match &f.latest {
                     Some(p) => (
                         p.capture_us

@@ -333,8 +333,24 @@ impl Receiving {
         let mut buf = vec![0u8; 65_536];
         let mut serial = 0;
         let mut last_request_us: Option<u64> = None;
+        // When the last picture came, and whether the stream has been called stopped since.
+        let mut last_picture_us = self.clock.now_us();
+        let mut stalled = false;
+        let stall_us = video::board::stale_after_us(self.camera.rate_hz);
         while !self.stop.load(Ordering::SeqCst) {
             let Ok((n, from)) = self.socket.recv_from(&mut buf) else {
+                let idle_us = self.clock.now_us().saturating_sub(last_picture_us);
+                if !stalled && idle_us > stall_us && serial > 0 {
+                    stalled = true;
+                    let why = format!(
+                        "the stream stopped: no picture for {:.1} s",
+                        idle_us as f64 * 1e-6
+                    );
+                    self.board.update(self.k, |f| {
+                        f.stats.stalls += 1;
+                        f.stats.last_error = Some(why);
+                    });
+                }
                 continue;
             };
             let now = self.clock.now_us();
@@ -385,51 +401,65 @@ impl Receiving {
                 annexb: frame.annexb.clone(),
                 calibration: frame.key.then(|| Box::new(self.info.clone())),
             });
-            match decoder.decode(&frame.annexb) {
-                Ok(Some(pic)) => {
-                    let i = &self.camera.intrinsics;
-                    if (pic.width, pic.height) != (i.width_px, i.height_px) {
-                        let why = format!(
-                            "a picture of {}×{}, not the camera's {}×{}: refused",
-                            pic.width, pic.height, i.width_px, i.height_px
-                        );
-                        self.board.update(self.k, |f| {
-                            f.stats.wrong_size += 1;
-                            f.stats.last_error = Some(why);
-                        });
-                        continue;
-                    }
-                    serial += 1;
-                    let done = self.clock.now_us();
-                    if let Some(age) = frame.capture_us.and_then(|c| self.board.age_us(c, done))
-                        && let Ok(mut a) = self.ages.lock()
-                    {
-                        a.push(age * 1e-3);
-                    }
-                    let picture = Arc::new(Picture {
-                        width: pic.width,
-                        height: pic.height,
-                        rgb: pic.rgb,
-                        capture_us: frame.capture_us,
-                        decoded_us: done,
-                        serial,
-                    });
-                    if let Some(o) = &self.overlay {
-                        // Dropped where the measurement is still busy with an earlier one.
-                        let _ = o.try_send((self.k, picture.clone()));
-                    }
-                    self.board.update(self.k, |f| {
-                        f.latest = Some(picture);
-                        f.stats.pictures += 1;
-                    });
-                }
-                Ok(None) => {}
-                Err(e) => {
-                    let why = e.to_string();
-                    self.board
-                        .update(self.k, |f| f.stats.last_error = Some(why));
-                }
+            if let Some(done) = self.show(&mut decoder, &frame, serial + 1) {
+                serial += 1;
+                (last_picture_us, stalled) = (done, false);
             }
         }
+    }
+
+    /// Decodes a frame and puts its picture on the board (and offers it to the overlay
+    /// measurement) as picture `serial`; when it was shown, where it was.
+    fn show(
+        &mut self,
+        decoder: &mut H264Decoder,
+        frame: &video::stream::ReceivedFrame,
+        serial: u64,
+    ) -> Option<u64> {
+        let pic = match decoder.decode(&frame.annexb) {
+            Ok(Some(pic)) => pic,
+            Ok(None) => return None,
+            Err(e) => {
+                let why = e.to_string();
+                self.board
+                    .update(self.k, |f| f.stats.last_error = Some(why));
+                return None;
+            }
+        };
+        let i = &self.camera.intrinsics;
+        if (pic.width, pic.height) != (i.width_px, i.height_px) {
+            let why = format!(
+                "a picture of {}×{}, not the camera's {}×{}: refused",
+                pic.width, pic.height, i.width_px, i.height_px
+            );
+            self.board.update(self.k, |f| {
+                f.stats.wrong_size += 1;
+                f.stats.last_error = Some(why);
+            });
+            return None;
+        }
+        let done = self.clock.now_us();
+        if let Some(age) = frame.capture_us.and_then(|c| self.board.age_us(c, done))
+            && let Ok(mut a) = self.ages.lock()
+        {
+            a.push(age * 1e-3);
+        }
+        let picture = Arc::new(Picture {
+            width: pic.width,
+            height: pic.height,
+            rgb: pic.rgb,
+            capture_us: frame.capture_us,
+            decoded_us: done,
+            serial,
+        });
+        if let Some(o) = &self.overlay {
+            // Dropped where the measurement is still busy with an earlier one.
+            let _ = o.try_send((self.k, picture.clone()));
+        }
+        self.board.update(self.k, |f| {
+            f.latest = Some(picture);
+            f.stats.pictures += 1;
+        });
+        Some(done)
     }
 }
