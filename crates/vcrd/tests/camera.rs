@@ -8,6 +8,31 @@
 use std::net::UdpSocket;
 use std::process::{Command, Stdio};
 
+/// Runs `vcrd` while ffmpeg, as an IP camera, sends `frames` to `port` once vcrd listens on
+/// it at `host`; vcrd's JSON output once it has ended well.
+fn beside_ip_camera(
+    mut vcrd: Command,
+    (host, port): (&str, u16),
+    frames: u32,
+) -> serde_json::Value {
+    let vcrd = vcrd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    vcr_tests::wait_until_udp_bound(host, port);
+    let mut camera = vcr_tests::ffmpeg_camera(port, frames, None).unwrap();
+    let out = vcrd.wait_with_output().unwrap();
+    let _ = camera.kill();
+    let _ = camera.wait();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 /// The SDP an engineer writes for an IP camera sending H.264 to `port` on loopback.
 fn ip_camera_sdp(port: u16) -> String {
     format!(
@@ -32,28 +57,13 @@ fn vcrd_camera_receives_and_decodes_an_ip_cameras_stream_from_its_sdp() {
     let sdp = dir.join("camera.sdp");
     std::fs::write(&sdp, ip_camera_sdp(port)).unwrap();
     let png = dir.join("last.png");
-    let vcrd = Command::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args(["camera", "--frames", "20", "--timeout-s", "60", "--sdp"])
+    let mut vcrd = Command::new(env!("CARGO_BIN_EXE_vcrd"));
+    vcrd.args(["camera", "--frames", "20", "--timeout-s", "60", "--sdp"])
         .arg(&sdp)
         .arg("--png")
-        .arg(&png)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    // Send once vcrd listens.
-    vcr_tests::wait_until_udp_bound("0.0.0.0", port);
+        .arg(&png);
     // Six seconds of camera, more than vcrd waits for.
-    let mut camera = vcr_tests::ffmpeg_camera(port, 90, None).unwrap();
-    let out = vcrd.wait_with_output().unwrap();
-    let _ = camera.kill();
-    let _ = camera.wait();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = beside_ip_camera(vcrd, ("0.0.0.0", port), 90);
     assert_eq!(v["frames_decoded"], 20, "{v}");
     assert_eq!(
         (v["width"].as_u64(), v["height"].as_u64()),
@@ -116,26 +126,16 @@ fn run_with_yard_camera(
     )
     .unwrap();
     let recording = dir.join("yard.mcap");
-    let vcrd = Command::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args(["run", "--sim", "--no-live", "--duration", "8", "--config"])
+    let mut vcrd = Command::new(env!("CARGO_BIN_EXE_vcrd"));
+    vcrd.args(["run", "--sim", "--no-live", "--duration", "8", "--config"])
         .arg(&config)
         .arg("--record")
-        .arg(&recording)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    vcr_tests::wait_until_udp_bound("127.0.0.1", port);
-    let mut camera = vcr_tests::ffmpeg_camera(port, 75, None).unwrap();
-    let out = vcrd.wait_with_output().unwrap();
-    let _ = camera.kill();
-    let _ = camera.wait();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    (serde_json::from_slice(&out.stdout).unwrap(), sdp, recording)
+        .arg(&recording);
+    (
+        beside_ip_camera(vcrd, ("127.0.0.1", port), 75),
+        sdp,
+        recording,
+    )
 }
 
 #[test]

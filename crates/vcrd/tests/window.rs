@@ -85,17 +85,25 @@ fn setup() -> Option<(Xvfb, String)> {
     Some((Xvfb::start(1280, 720)?, python))
 }
 
-#[test]
-fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_the_same() {
-    let _one = one_at_a_time();
-    let Some((x, python)) = setup() else { return };
-    let dir = tempfile_dir("window_run");
-    let (daemon, shot) = scripted_run(&dir, &[("DISPLAY", x.display.clone())], false);
-    // The script has moved and let go by 2.5 s; the machine has followed by 4.5 s.
+/// The scripted run on Xvfb (with the site's video where `video`), the X screen grabbed once
+/// the machine has followed the script (it has moved and let go by 2.5 s, the machine has
+/// followed by 4.5 s): its summary, the window's last frame and the grab; None without Xvfb.
+fn scripted_run_grabbed(name: &str, video: bool) -> Option<(serde_json::Value, PathBuf, PathBuf)> {
+    let (x, python) = setup()?;
+    let dir = tempfile_dir(name);
+    let (daemon, shot) = scripted_run(&dir, &[("DISPLAY", x.display.clone())], video);
     daemon.wait_running(4.5);
     let grab = dir.join("grab.png");
     x_client(&python, &x.display, &["grab", grab.to_str().unwrap()]);
-    let summary = daemon.finished();
+    Some((daemon.finished(), shot, grab))
+}
+
+#[test]
+fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_the_same() {
+    let _one = one_at_a_time();
+    let Some((summary, shot, grab)) = scripted_run_grabbed("window_run", false) else {
+        return;
+    };
     let display = &summary["display"];
     assert!(
         display["frames_presented"].as_u64().unwrap() > 10,
@@ -129,13 +137,9 @@ fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_th
 #[test]
 fn the_x_screen_shows_the_site_cameras_video_under_the_robot() {
     let _one = one_at_a_time();
-    let Some((x, python)) = setup() else { return };
-    let dir = tempfile_dir("window_video");
-    let (daemon, shot) = scripted_run(&dir, &[("DISPLAY", x.display.clone())], true);
-    daemon.wait_running(4.5);
-    let grab = dir.join("grab.png");
-    x_client(&python, &x.display, &["grab", grab.to_str().unwrap()]);
-    let summary = daemon.finished();
+    let Some((summary, shot, grab)) = scripted_run_grabbed("window_video", true) else {
+        return;
+    };
     let age = &summary["display"]["video_age_ms"];
     assert!(
         age.as_array().is_some_and(|a| a.len() == 3),
