@@ -126,6 +126,39 @@ fn next_message<T: foxglove::Decode>(ws: &mut Ws, subscription: u32) -> Option<(
     None
 }
 
+/// The site cameras on the live view: each camera's video and calibration are advertised,
+/// and a subscriber gets H.264 pictures in the camera's optical frame.
+#[test]
+fn the_site_cameras_are_served_live_as_video_with_their_calibration() {
+    let _one = one_at_a_time();
+    let d = Daemon::start(&[
+        "run",
+        "--sim",
+        "--duration",
+        "600",
+        "--no-record",
+        "--live-port",
+        "0",
+    ]);
+    let port = live_port(&d);
+    let mut ws = connect(port);
+    let (_, channels) = handshake(
+        &mut ws,
+        &[
+            "/camera/site/video",
+            "/camera/site/calibration",
+            "/camera/cab/video",
+        ],
+    );
+    subscribe(&mut ws, 5, channels["/camera/site/video"]);
+    let (_, picture) = next_message::<foxglove::messages::CompressedVideo>(&mut ws, 5)
+        .expect("a picture of the site camera");
+    assert_eq!(picture.format, "h264");
+    assert_eq!(picture.frame_id, "camera/site");
+    assert!(!picture.data.is_empty());
+    d.interrupt();
+}
+
 fn swing(m: &JointStates) -> f64 {
     m.joints
         .iter()
