@@ -62,8 +62,8 @@ impl PoseHistory {
         }
     }
 
-    /// How fast the fastest joint moved around `t_us` (rad/s, or m/s for none: all are
-    /// angles), from the samples around it.
+    /// How fast the fastest joint moved around `t_us` (rad/s: every machine joint is an
+    /// angle), from the two samples around it.
     pub fn speed_at(&self, t_us: u64) -> Option<f64> {
         let k = self.samples.partition_point(|(t, _)| *t <= t_us);
         let (t0, a) = self.samples.get(k.checked_sub(1)?)?;

@@ -33,21 +33,10 @@ fn beside_ip_camera(
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
-/// The SDP an engineer writes for an IP camera sending H.264 to `port` on loopback.
-fn ip_camera_sdp(port: u16) -> String {
-    format!(
-        "v=0\r\no=- 0 0 IN IP4 127.0.0.1\r\ns=yard camera\r\nc=IN IP4 127.0.0.1\r\nt=0 0\r\n\
-         m=video {port} RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\n\
-         a=fmtp:96 packetization-mode=1\r\n"
-    )
-}
-
-#[test]
-fn vcrd_camera_receives_and_decodes_an_ip_cameras_stream_from_its_sdp() {
-    if !vcr_tests::ffmpeg() {
-        return;
-    }
-    let dir = std::env::temp_dir().join(format!("vcrd-camera-{}", std::process::id()));
+/// A scratch folder named for `tag`, a free port on loopback, and there the SDP an engineer
+/// writes for an IP camera sending H.264 to that port.
+fn ip_camera(tag: &str) -> (std::path::PathBuf, u16, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(format!("vcrd-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let port = UdpSocket::bind("127.0.0.1:0")
         .unwrap()
@@ -55,7 +44,24 @@ fn vcrd_camera_receives_and_decodes_an_ip_cameras_stream_from_its_sdp() {
         .unwrap()
         .port();
     let sdp = dir.join("camera.sdp");
-    std::fs::write(&sdp, ip_camera_sdp(port)).unwrap();
+    std::fs::write(
+        &sdp,
+        format!(
+            "v=0\r\no=- 0 0 IN IP4 127.0.0.1\r\ns=yard camera\r\nc=IN IP4 127.0.0.1\r\nt=0 0\r\n\
+             m=video {port} RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\n\
+             a=fmtp:96 packetization-mode=1\r\n"
+        ),
+    )
+    .unwrap();
+    (dir, port, sdp)
+}
+
+#[test]
+fn vcrd_camera_receives_and_decodes_an_ip_cameras_stream_from_its_sdp() {
+    if !vcr_tests::ffmpeg() {
+        return;
+    }
+    let (dir, port, sdp) = ip_camera("camera");
     let png = dir.join("last.png");
     let mut vcrd = Command::new(env!("CARGO_BIN_EXE_vcrd"));
     vcrd.args(["camera", "--frames", "20", "--timeout-s", "60", "--sdp"])
@@ -104,15 +110,7 @@ fn run_with_yard_camera(
     width: u32,
     height: u32,
 ) -> (serde_json::Value, std::path::PathBuf, std::path::PathBuf) {
-    let dir = std::env::temp_dir().join(format!("vcrd-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let port = UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let sdp = dir.join("yard.sdp");
-    std::fs::write(&sdp, ip_camera_sdp(port)).unwrap();
+    let (dir, port, sdp) = ip_camera(tag);
     let config = dir.join("vcrd.toml");
     let (cx, cy) = (width / 2, height / 2);
     std::fs::write(

@@ -38,6 +38,22 @@ fn start_with_config(config: &std::path::Path, extra: &[&str]) -> Daemon {
     Daemon::start(&args)
 }
 
+/// A simulated session serving the live view on a free port, recording nothing, with `extra`
+/// arguments.
+fn live_session(extra: &[&str]) -> Daemon {
+    let mut args = vec![
+        "run",
+        "--sim",
+        "--duration",
+        "600",
+        "--no-record",
+        "--live-port",
+        "0",
+    ];
+    args.extend_from_slice(extra);
+    Daemon::start(&args)
+}
+
 /// The port from the "live view: ws://127.0.0.1:PORT" line.
 fn live_port(d: &Daemon) -> u16 {
     d.wait_for("live view line", |line| {
@@ -131,17 +147,8 @@ fn next_message<T: foxglove::Decode>(ws: &mut Ws, subscription: u32) -> Option<(
 #[test]
 fn the_site_cameras_are_served_live_as_video_with_their_calibration() {
     let _one = one_at_a_time();
-    let d = Daemon::start(&[
-        "run",
-        "--sim",
-        "--duration",
-        "600",
-        "--no-record",
-        "--live-port",
-        "0",
-    ]);
-    let port = live_port(&d);
-    let mut ws = connect(port);
+    let d = live_session(&[]);
+    let mut ws = connect(live_port(&d));
     let (_, channels) = handshake(
         &mut ws,
         &[
@@ -170,16 +177,7 @@ fn swing(m: &JointStates) -> f64 {
 #[test]
 fn a_websocket_client_gets_the_advertised_channels_and_their_messages() {
     let _one = one_at_a_time();
-    let d = Daemon::start(&[
-        "run",
-        "--sim",
-        "--no-video",
-        "--duration",
-        "600",
-        "--no-record",
-        "--live-port",
-        "0",
-    ]);
+    let d = live_session(&["--no-video"]);
     let port = live_port(&d);
     let mut ws = connect(port);
     let (info, channels) = handshake(

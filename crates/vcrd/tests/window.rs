@@ -344,15 +344,7 @@ fn a_recording_with_video_plays_it_in_the_window() {
     let file = dir.join("run.mcap");
     let config = dir.join("run.toml");
     std::fs::write(&config, "[sim]\nloss = 0.0\n").unwrap();
-    let recording = Daemon::start(&[
-        "run",
-        "--sim",
-        "--no-live",
-        "--config",
-        config.to_str().unwrap(),
-        "--record",
-        file.to_str().unwrap(),
-    ]);
+    let recording = Daemon::recording_with(&file, &["--config", config.to_str().unwrap()]);
     recording.wait_running(4.0);
     recording.interrupt();
     let replay = Daemon::start_on(
@@ -361,7 +353,7 @@ fn a_recording_with_video_plays_it_in_the_window() {
             file.to_str().unwrap(),
             "--window",
             "--duration",
-            "3",
+            "5",
         ],
         Some(&x.display),
     );

@@ -123,19 +123,7 @@ pub fn run(
         Source::Live { video, .. } => video.clone(),
         Source::Replay { video, .. } => video.as_ref().map(ReplayVideo::board),
     };
-    let site = match board {
-        Some(board) => {
-            let names: Vec<String> = (0..board.len())
-                .filter_map(|k| board.feed(k).map(|f| f.camera.name))
-                .collect();
-            let selected = options
-                .video_camera
-                .as_ref()
-                .and_then(|n| names.iter().position(|c| c == n));
-            Some(SiteView::new(board.clone(), selected))
-        }
-        _ => None,
-    };
+    let site = board.map(|b| SiteView::new(b, options.video_camera.as_deref()));
     let mut app = App {
         site,
         camera: CameraControl {
@@ -525,7 +513,7 @@ impl App {
         let toggles = &mut self.toggles;
         let fps = self.fps;
         let pattern = self.input.as_ref().and_then(|i| i.pattern.as_ref());
-        let site_cameras = self.site.as_ref().map(SiteView::names).unwrap_or_default();
+        let site_cameras = self.site.as_ref().map_or(&[][..], SiteView::names);
         let mut site_camera = self.site.as_ref().and_then(|s| s.selected);
         let platform = gpu.station.draw(
             &mut encoder,
@@ -545,7 +533,7 @@ impl App {
                         timeline: timeline.as_deref_mut(),
                         live,
                         pattern,
-                        site_cameras: &site_cameras,
+                        site_cameras,
                         site_camera: &mut site_camera,
                     },
                 );

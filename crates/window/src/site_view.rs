@@ -28,6 +28,8 @@ pub struct SiteShot {
 #[derive(Debug)]
 pub struct SiteView {
     board: Board,
+    /// Each camera's name, in the board's order (the cameras do not change during a run).
+    names: Vec<String>,
     pub selected: Option<usize>,
     history: PoseHistory,
     /// The camera and picture now uploaded as the backdrop.
@@ -39,9 +41,15 @@ pub struct SiteView {
 }
 
 impl SiteView {
-    pub fn new(board: Board, selected: Option<usize>) -> Self {
+    /// The board's cameras, showing the one named `open_on` where there is one.
+    pub fn new(board: Board, open_on: Option<&str>) -> Self {
+        let names: Vec<String> = (0..board.len())
+            .filter_map(|k| board.feed(k).map(|f| f.camera.name))
+            .collect();
+        let selected = open_on.and_then(|n| names.iter().position(|c| c == n));
         Self {
             board,
+            names,
             selected,
             history: PoseHistory::new(HISTORY),
             uploaded: None,
@@ -51,10 +59,8 @@ impl SiteView {
     }
 
     /// Each camera's name, in order.
-    pub fn names(&self) -> Vec<String> {
-        (0..self.board.len())
-            .filter_map(|k| self.board.feed(k).map(|f| f.camera.name))
-            .collect()
+    pub fn names(&self) -> &[String] {
+        &self.names
     }
 
     /// Notes the delayed robot a tick shows, at its sample time.

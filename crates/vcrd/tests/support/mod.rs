@@ -74,16 +74,23 @@ impl Daemon {
         Self { child, lines }
     }
 
-    /// A simulated session recorded to `file`, with no live view, until killed.
+    /// A simulated session recorded to `file`, with no live view and no video, until killed.
     pub fn recording(file: &std::path::Path) -> Self {
-        Self::start(&[
+        Self::recording_with(file, &["--no-video"])
+    }
+
+    /// A simulated session recorded to `file`, with no live view and `extra` arguments, until
+    /// killed.
+    pub fn recording_with(file: &std::path::Path, extra: &[&str]) -> Self {
+        let mut args = vec![
             "run",
             "--sim",
-            "--no-video",
             "--no-live",
             "--record",
             file.to_str().unwrap(),
-        ])
+        ];
+        args.extend_from_slice(extra);
+        Self::start(&args)
     }
 
     /// The first line (from now on) for which `f` gives something.
