@@ -68,8 +68,15 @@ pub struct SiteVideo {
     overlay: Option<super::overlay::Overlay>,
 }
 
-/// A camera's receiving thread: its name, its source's label, and its pictures' ages.
-type Receiver = (String, String, JoinHandle<()>, Arc<Mutex<Samples>>);
+/// A camera's receiving thread: its name, its source's label, its pictures' ages, and which of
+/// the simulated cameras it is, where it is one.
+struct Receiver {
+    name: String,
+    source: String,
+    thread: JoinHandle<()>,
+    ages: Arc<Mutex<Samples>>,
+    simulated: Option<usize>,
+}
 
 /// Where a camera's stream comes from.
 enum StreamSource {
@@ -171,6 +178,7 @@ impl SiteVideo {
             .map(|s| Arc::new(Mutex::new(s)));
         for (k, (camera, source)) in chosen.into_iter().enumerate() {
             let socket = bind(&camera, &source)?;
+            let sim_index = matches!(source, StreamSource::Simulated).then_some(simulated.len());
             let (opener, sealer, payload_type, label) = match &source {
                 StreamSource::Simulated => {
                     simulated.push((camera.clone(), socket.local_addr()?));
@@ -205,7 +213,13 @@ impl SiteVideo {
                 .name(format!("vcr-video-{}", camera.name))
                 .spawn(move || r.run())
                 .context("starting a camera's receiver")?;
-            receivers.push((camera.name.clone(), label, thread, ages));
+            receivers.push(Receiver {
+                name: camera.name.clone(),
+                source: label,
+                thread,
+                ages,
+                simulated: sim_index,
+            });
         }
         let cameras = match (sim, simulated.is_empty()) {
             (Some(s), false) => Some(start_sim_cameras(config, robot, s, simulated)?),
@@ -235,27 +249,22 @@ impl SiteVideo {
             .map(super::overlay::Overlay::stop)
             .unwrap_or_default();
         let stats = self.board.stats();
-        let mut sim_k = 0;
         let mut out = Vec::new();
-        for (k, (name, source, thread, ages)) in self.receivers.into_iter().enumerate() {
-            let _ = thread.join();
-            let ages = ages.lock().map(|s| s.sorted()).unwrap_or_default();
-            let simulated = source == "simulated";
-            let added: Vec<f64> = match self.one_way_delay_ms {
-                Some(d) if simulated => ages.iter().map(|a| a - d).collect(),
+        for (k, r) in self.receivers.into_iter().enumerate() {
+            let _ = r.thread.join();
+            let ages = r.ages.lock().map(|s| s.sorted()).unwrap_or_default();
+            let added: Vec<f64> = match (self.one_way_delay_ms, r.simulated) {
+                (Some(d), Some(_)) => ages.iter().map(|a| a - d).collect(),
                 _ => Vec::new(),
             };
             out.push(CameraSummary {
-                name,
+                name: r.name,
                 feed: stats.get(k).map(|(_, s)| s.clone()).unwrap_or_default(),
                 age_ms: control::stats::p50_p95_max(&ages),
                 added_ms: control::stats::p50_p95_max(&added),
                 overlay: overlay.get(k).cloned(),
-                sim: simulated.then(|| {
-                    sim_k += 1;
-                    sim.get(sim_k - 1).copied().unwrap_or_default()
-                }),
-                source,
+                sim: r.simulated.map(|i| sim.get(i).copied().unwrap_or_default()),
+                source: r.source,
             });
         }
         out
