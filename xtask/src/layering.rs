@@ -40,10 +40,13 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
     // Site video: camera models, the H.264 codec, RTP and SDP, the overlay error; no sockets,
     // no GPU.
     ("video", &["kinematics", "collision"]),
+    // The depth sensor and the world registered to it: noise model, wire form, surface and
+    // robot removed, clusters, ICP against the cuboid, the world model; no IO.
+    ("depth", &["kinematics", "collision", "video"]),
     // The site's cameras simulated: the ground truth rendered, encoded and sent as RTP.
     (
         "camera-sim",
-        &["kinematics", "wire", "render", "video", "assets"],
+        &["kinematics", "wire", "render", "video", "depth", "assets"],
     ),
     (
         "record",
@@ -119,6 +122,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "live",
             "experiment",
             "video",
+            "depth",
             "camera-sim",
         ],
     ),

@@ -1,0 +1,307 @@
+//! The world model that follows the site: the configured bricks to begin with, then each
+//! frame's registration taken in. A brick fitted moves to the mean of its fits since it last
+//! moved (so noise averages out over frames); one that moves more than the change threshold
+//! is announced ("brick 2 moved 42 mm"); one the surface shows through is removed; a new one
+//! is added, or where a brick went missing in the same frame, that brick moved there. A frame
+//! that cannot be registered changes nothing: the model keeps its last good state, and is
+//! stale once frames stop coming.
+
+use serde::Serialize;
+
+use crate::BrickPose;
+use crate::fit::pose_error;
+use crate::register::{Known, Observation, Seen, Unexplained};
+
+/// One object the model holds.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Object {
+    /// Its name's number: configured bricks count from 1 in the configuration's order.
+    pub id: u32,
+    /// Where the configuration put it; None for a brick only the site has.
+    pub configured: Option<BrickPose>,
+    /// Where the model has it now.
+    pub pose: BrickPose,
+    pub state: ObjectState,
+    /// The last fit's RMS residual (m).
+    pub residual_m: Option<f64>,
+    pub points: usize,
+    /// Capture time of the last frame that fitted it.
+    pub seen_us: Option<u64>,
+    /// The pose last announced: a change is measured from here.
+    #[serde(skip)]
+    anchor: BrickPose,
+    #[serde(skip)]
+    fits: (usize, [f64; 4]),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectState {
+    /// As configured; no frame has fitted it yet.
+    Configured,
+    Registered,
+    Removed,
+}
+
+/// A change the model made, as the operator is told it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(tag = "change", rename_all = "snake_case")]
+pub enum Change {
+    Moved { id: u32, by_m: f64, by_deg: f64 },
+    Added { id: u32 },
+    Removed { id: u32 },
+}
+
+impl std::fmt::Display for Change {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Moved { id, by_m, by_deg } => {
+                write!(f, "brick {id} moved {:.0} mm", by_m * 1e3)?;
+                if *by_deg >= 1.0 {
+                    write!(f, ", turned {by_deg:.0}°")?;
+                }
+                Ok(())
+            }
+            Self::Added { id } => write!(f, "brick {id} added"),
+            Self::Removed { id } => write!(f, "brick {id} removed"),
+        }
+    }
+}
+
+/// The model's settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WorldParams {
+    /// A brick that moves farther than this (m) or turns more (rad) has changed.
+    pub change_m: f64,
+    pub change_rad: f64,
+    /// A new brick this near (m) to one that went missing is that one moved.
+    pub reappear_m: f64,
+}
+
+impl Default for WorldParams {
+    fn default() -> Self {
+        Self {
+            change_m: 0.02,
+            change_rad: 3f64.to_radians(),
+            reappear_m: 0.3,
+        }
+    }
+}
+
+/// The virtual world's objects.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct World {
+    pub objects: Vec<Object>,
+    /// The last frame's points that fit no brick.
+    pub unexplained: Vec<Unexplained>,
+    /// Capture time of the last frame taken in.
+    pub frame_us: Option<u64>,
+    #[serde(skip)]
+    params: WorldParams,
+}
+
+impl World {
+    /// The configured bricks, named 1, 2, … in order.
+    pub fn configured(bricks: &[BrickPose], params: WorldParams) -> Self {
+        let objects = bricks
+            .iter()
+            .zip(1..)
+            .map(|(b, id)| Object::new(id, Some(*b), *b, ObjectState::Configured))
+            .collect();
+        Self {
+            objects,
+            unexplained: Vec::new(),
+            frame_us: None,
+            params,
+        }
+    }
+
+    /// The bricks the site has now, in id order: what the collision scene and the renderer
+    /// take.
+    pub fn present(&self) -> impl Iterator<Item = &Object> {
+        self.objects
+            .iter()
+            .filter(|o| o.state != ObjectState::Removed)
+    }
+
+    /// The present bricks as registration takes them; `held` are the ids in the gripper.
+    pub fn known(&self, held: &[u32]) -> Vec<Known> {
+        self.present()
+            .map(|o| Known {
+                id: o.id,
+                pose: o.pose,
+                held: held.contains(&o.id),
+            })
+            .collect()
+    }
+
+    /// Takes in one frame's registration; returns the changes it made.
+    pub fn apply(&mut self, obs: &Observation) -> Vec<Change> {
+        let mut changes = Vec::new();
+        let mut missing = Vec::new();
+        for (id, seen) in &obs.known {
+            let Some(at) = self.objects.iter().position(|o| o.id == *id) else {
+                continue;
+            };
+            let o = &mut self.objects[at];
+            match seen {
+                Seen::Fitted { fit } => {
+                    if let Some(c) = o.take_fit(fit.pose, &self.params) {
+                        changes.push(c);
+                    }
+                    o.residual_m = Some(fit.residual_m);
+                    o.points = fit.inliers;
+                    o.seen_us = Some(obs.capture_us);
+                }
+                Seen::Absent => {
+                    o.state = ObjectState::Removed;
+                    missing.push(at);
+                }
+                Seen::Hidden => {}
+            }
+        }
+        for fit in &obs.new {
+            // A brick gone missing this frame, near enough: it moved.
+            let moved = missing.iter().position(|at| {
+                pose_error(&self.objects[*at].pose, &fit.pose).0 < self.params.reappear_m
+            });
+            let change = if let Some(k) = moved {
+                let o = &mut self.objects[missing.remove(k)];
+                let (by_m, by_rad) = pose_error(&o.pose, &fit.pose);
+                o.state = ObjectState::Registered;
+                o.restart(fit.pose);
+                Change::Moved {
+                    id: o.id,
+                    by_m,
+                    by_deg: by_rad.to_degrees(),
+                }
+            } else {
+                let id = self.objects.iter().map(|o| o.id).max().unwrap_or(0) + 1;
+                self.objects
+                    .push(Object::new(id, None, fit.pose, ObjectState::Registered));
+                Change::Added { id }
+            };
+            if let Some(o) = self
+                .objects
+                .iter_mut()
+                .find(|o| Some(o.id) == change_id(&change))
+            {
+                o.residual_m = Some(fit.residual_m);
+                o.points = fit.inliers;
+                o.seen_us = Some(obs.capture_us);
+            }
+            changes.push(change);
+        }
+        changes.extend(missing.into_iter().map(|at| Change::Removed {
+            id: self.objects[at].id,
+        }));
+        self.unexplained = obs.unexplained.clone();
+        self.frame_us = Some(obs.capture_us);
+        changes
+    }
+
+    /// The brick between the fingers at `grip_m` (base frame), if the model has one there.
+    pub fn brick_at(&self, grip_m: [f64; 3], brick_size_m: [f64; 3]) -> Option<&Object> {
+        self.present().find(|o| {
+            let local = crate::raster::base_from_brick(&o.pose)
+                .inverse_transform_point(&nalgebra::Point3::from(grip_m));
+            local.x.abs() <= 0.5 * brick_size_m[0]
+                && (-0.02..=brick_size_m[1] + 0.02).contains(&local.y)
+                && local.z.abs() <= 0.5 * brick_size_m[2] + 0.03
+        })
+    }
+
+    /// The warning for an operator closing the gripper at `grip_m`: where the site has no
+    /// brick but the configuration put one (or the model had one before it moved or went).
+    pub fn grasp_warning(&self, grip_m: [f64; 3], brick_size_m: [f64; 3]) -> Option<String> {
+        if self.brick_at(grip_m, brick_size_m).is_some() {
+            return None;
+        }
+        let configured = World::configured(
+            &self
+                .objects
+                .iter()
+                .filter_map(|o| o.configured)
+                .collect::<Vec<_>>(),
+            self.params,
+        );
+        let was = configured.brick_at(grip_m, brick_size_m)?;
+        let o = self
+            .objects
+            .iter()
+            .find(|o| o.configured == was.configured)?;
+        Some(match o.state {
+            ObjectState::Removed => format!(
+                "grasping where the site has no brick: brick {} was removed",
+                o.id
+            ),
+            _ => {
+                let (d, _) = pose_error(&o.pose, &was.pose);
+                format!(
+                    "grasping where the site has no brick: brick {} lies {:.0} mm from its configured place",
+                    o.id,
+                    d * 1e3
+                )
+            }
+        })
+    }
+}
+
+fn change_id(c: &Change) -> Option<u32> {
+    match c {
+        Change::Moved { id, .. } | Change::Added { id } | Change::Removed { id } => Some(*id),
+    }
+}
+
+impl Object {
+    fn new(id: u32, configured: Option<BrickPose>, pose: BrickPose, state: ObjectState) -> Self {
+        Self {
+            id,
+            configured,
+            pose,
+            state,
+            residual_m: None,
+            points: 0,
+            seen_us: None,
+            anchor: pose,
+            fits: (0, [0.0; 4]),
+        }
+    }
+
+    /// Starts the mean over again at `pose`: it moved there.
+    fn restart(&mut self, pose: BrickPose) {
+        self.pose = pose;
+        self.anchor = pose;
+        self.fits = (1, pose);
+    }
+
+    /// Takes one fit: a move beyond the threshold from the announced pose is a change and
+    /// starts the mean again; otherwise the pose is the mean of the fits since.
+    fn take_fit(&mut self, fit: BrickPose, p: &WorldParams) -> Option<Change> {
+        let first = self.state == ObjectState::Configured;
+        self.state = ObjectState::Registered;
+        // The same brick turned by a half-turn is the same pose: keep yaw near the anchor's.
+        let mut fit = fit;
+        let half = core::f64::consts::PI;
+        fit[3] -= ((fit[3] - self.anchor[3]) / half).round() * half;
+        let (by_m, by_rad) = pose_error(&self.anchor, &fit);
+        if by_m > p.change_m || by_rad > p.change_rad {
+            self.restart(fit);
+            return Some(Change::Moved {
+                id: self.id,
+                by_m,
+                by_deg: by_rad.to_degrees(),
+            });
+        }
+        if first {
+            self.fits = (0, [0.0; 4]);
+        }
+        let (n, sum) = &mut self.fits;
+        *n += 1;
+        for (s, v) in sum.iter_mut().zip(fit) {
+            *s += v;
+        }
+        self.pose = sum.map(|s| s / *n as f64);
+        None
+    }
+}
