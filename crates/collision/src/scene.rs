@@ -285,6 +285,27 @@ impl Scene {
         self.bricks.len() - 1
     }
 
+    /// Moves brick `k` to rest at `position_m` with `yaw_rad`, unless it is held or not there.
+    pub fn move_brick(&mut self, k: usize, position_m: [f64; 3], yaw_rad: f64) -> bool {
+        let Some(b) = self.bricks.get_mut(k).filter(|b| b.grasp.is_none()) else {
+            return false;
+        };
+        b.base_from_brick = Isometry3::from_parts(
+            Translation3::new(position_m[0], position_m[1], position_m[2]),
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), yaw_rad),
+        );
+        true
+    }
+
+    /// Removes brick `k` (later bricks move down one), unless it is held or not there.
+    pub fn remove_brick(&mut self, k: usize) -> bool {
+        if self.bricks.get(k).is_none_or(|b| b.grasp.is_some()) {
+            return false;
+        }
+        self.bricks.remove(k);
+        true
+    }
+
     pub fn bricks(&self) -> &[Brick] {
         &self.bricks
     }

@@ -45,6 +45,79 @@ pub enum SimError {
     Json(#[from] serde_json::Error),
 }
 
+/// How the simulated site differs from the configuration: its bricks lie off the configured
+/// places, it has bricks the configuration does not know, and it changes during a run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SiteDifference {
+    /// Added to each configured brick in turn: dx, dy, dz (m) and dyaw (rad).
+    pub brick_offsets: Vec<[f64; 4]>,
+    /// Bricks at the site the configuration does not know: x, y, z, yaw; numbered after the
+    /// configured ones.
+    pub unknown_bricks: Vec<[f64; 4]>,
+    /// Changes at their times (s from the start).
+    pub changes: Vec<SiteChange>,
+}
+
+/// One scheduled change: `brick` and `to` move that brick (numbered from 1: the configured
+/// bricks, then the unknown ones, then the added ones), `brick` alone removes it, `to` alone
+/// adds one.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SiteChange {
+    pub at_s: f64,
+    #[serde(default)]
+    pub brick: Option<usize>,
+    #[serde(default)]
+    pub to: Option<[f64; 4]>,
+}
+
+impl SiteDifference {
+    /// The site's bricks at the start: the configured ones with their offsets, then the
+    /// unknown ones.
+    pub fn bricks(&self, configured: &[[f64; 4]]) -> Vec<[f64; 4]> {
+        let mut out: Vec<[f64; 4]> = configured
+            .iter()
+            .enumerate()
+            .map(|(k, b)| {
+                let o = self.brick_offsets.get(k).copied().unwrap_or_default();
+                core::array::from_fn(|i| b[i] + o[i])
+            })
+            .collect();
+        out.extend(&self.unknown_bricks);
+        out
+    }
+
+    /// Checks the numbers; names the bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !self
+            .brick_offsets
+            .iter()
+            .chain(&self.unknown_bricks)
+            .all(|b| finite(b))
+        {
+            return Err(
+                "site: a brick offset or unknown brick holds a number that is not finite".into(),
+            );
+        }
+        for (k, c) in self.changes.iter().enumerate() {
+            let ok = c.at_s.is_finite()
+                && c.at_s >= 0.0
+                && (c.brick.is_some() || c.to.is_some())
+                && c.brick != Some(0)
+                && c.to.is_none_or(|b| finite(&b));
+            if !ok {
+                return Err(format!(
+                    "site: change {} needs at_s ≥ 0 and a brick (from 1) or a finite `to`, or both",
+                    k + 1
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Where the ground truth goes, one [`Truth`] per telemetry tick.
 #[derive(Clone, Debug, Default)]
 pub enum TruthSink {
@@ -95,6 +168,8 @@ pub struct SimOptions {
     pub bricks: Vec<[f64; 4]>,
     /// Each brick's mass (default: the robot description's).
     pub brick_mass_kg: Option<f64>,
+    /// How the site differs from `bricks`.
+    pub site: SiteDifference,
     pub truth: TruthSink,
     /// Where the latest ground truth is shown to the site's cameras, if it has any.
     pub watch: Option<SiteWatch>,
@@ -117,6 +192,20 @@ pub struct Truth {
     pub grasped: bool,
 }
 
+impl SimOptions {
+    /// The site these options describe: the configured bricks as the site differs from them.
+    pub fn site_options(&self, brick_mass_kg: f64) -> SiteOptions {
+        SiteOptions {
+            payload_kg: self.payload_kg,
+            bricks: self.site.bricks(&self.bricks),
+            brick_mass_kg,
+            changes: self.site.changes.clone(),
+            truth: self.truth.clone(),
+            watch: self.watch.clone(),
+        }
+    }
+}
+
 pub(crate) fn check_ranges(
     a: &SimOptions,
     watchdog_ms: f64,
@@ -129,6 +218,7 @@ pub(crate) fn check_ranges(
         ("--payload-kg", a.payload_kg, 0.0, 100.0),
         ("--brick-mass-kg", brick_mass_kg, 0.0, 100.0),
     ] {
+        a.site.validate().map_err(SimError::RunningMachine)?;
         if !(value.is_finite() && (lo..=hi).contains(&value)) {
             return Err(SimError::OutOfRange {
                 name,
@@ -185,6 +275,13 @@ impl TruthOut {
 /// brick adds to the payload, and where the ground truth goes.
 pub(crate) struct Site {
     scene: Scene,
+    /// Changes still to come, soonest last.
+    changes: Vec<SiteChange>,
+    /// The robot time of the first tick, when the changes' clock starts.
+    start_us: Option<u64>,
+    /// Each brick's number (from 1, the index here plus one) to its index in the scene, while
+    /// it is there.
+    numbered: Vec<Option<usize>>,
     truth: TruthOut,
     watch: Option<SiteWatch>,
     payload_kg: f64,
@@ -201,8 +298,13 @@ impl Site {
             }
             scene.add_brick([b[0], b[1], b[2]], b[3]);
         }
+        let mut changes = a.changes.clone();
+        changes.sort_by(|x, y| y.at_s.total_cmp(&x.at_s));
         Ok(Self {
+            numbered: (0..scene.bricks().len()).map(Some).collect(),
             scene,
+            changes,
+            start_us: None,
             truth: TruthOut::open(&a.truth)?,
             watch: a.watch.clone(),
             payload_kg: a.payload_kg,
@@ -214,6 +316,7 @@ impl Site {
     /// Checks the grasp at the machine's true pose, sets the payload it holds, and writes
     /// the ground truth at `now`.
     pub(crate) fn observe(&mut self, machine: &mut InProcessMachine, now: u64, enabled: bool) {
+        self.change(now);
         let joints = machine.joints();
         let grasped = joints.is_some_and(|q| {
             let frames = machine.robot.frames_at(&q);
@@ -240,6 +343,42 @@ impl Site {
     }
 }
 
+impl Site {
+    /// Makes the changes that are due at `now`. A brick in the gripper is not moved or
+    /// removed, and a change naming a brick the site no longer has is skipped.
+    fn change(&mut self, now: u64) {
+        let start = *self.start_us.get_or_insert(now);
+        let elapsed_s = now.saturating_sub(start) as f64 * 1e-6;
+        while self.changes.last().is_some_and(|c| c.at_s <= elapsed_s) {
+            let Some(c) = self.changes.pop() else { break };
+            let index = c
+                .brick
+                .and_then(|n| self.numbered.get(n - 1).copied().flatten());
+            match (index, c.to) {
+                (Some(k), Some(to)) => {
+                    self.scene.move_brick(k, [to[0], to[1], to[2]], to[3]);
+                }
+                (Some(k), None) => {
+                    if self.scene.remove_brick(k) {
+                        for slot in &mut self.numbered {
+                            *slot = match *slot {
+                                Some(j) if j == k => None,
+                                Some(j) if j > k => Some(j - 1),
+                                other => other,
+                            };
+                        }
+                    }
+                }
+                (None, Some(to)) if c.brick.is_none() => {
+                    let k = self.scene.add_brick([to[0], to[1], to[2]], to[3]);
+                    self.numbered.push(Some(k));
+                }
+                _ => {}
+            }
+        }
+    }
+}
+
 /// What the site holds, as both the linked simulator and its devices' process take it.
 #[derive(Clone, Debug, Default)]
 pub struct SiteOptions {
@@ -248,6 +387,8 @@ pub struct SiteOptions {
     /// Bricks on the work surface: x, y, z of the bottom face's centre and yaw.
     pub bricks: Vec<[f64; 4]>,
     pub brick_mass_kg: f64,
+    /// Changes during the run.
+    pub changes: Vec<SiteChange>,
     pub truth: TruthSink,
     pub watch: Option<SiteWatch>,
 }
@@ -296,13 +437,7 @@ impl SiteMachine {
         let watchdog_ms = a.watchdog_ms.unwrap_or(d.controller.watchdog_s * 1e3);
         let brick_mass_kg = a.brick_mass_kg.unwrap_or(d.masses.brick_kg);
         check_ranges(a, watchdog_ms, brick_mass_kg)?;
-        let site = SiteOptions {
-            payload_kg: a.payload_kg,
-            bricks: a.bricks.clone(),
-            brick_mass_kg,
-            truth: a.truth.clone(),
-            watch: a.watch.clone(),
-        };
+        let site = a.site_options(brick_mass_kg);
         Self::new(robot, &a.machine, &site, watchdog_ms, a.noise)
     }
 
@@ -338,5 +473,72 @@ impl SiteMachine {
     /// Each brick's x, y, z (bottom face centre) and yaw, as the site has them now.
     pub fn bricks(&self) -> Vec<[f64; 4]> {
         self.site.scene.bricks().iter().map(brick_pose).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn the_site_lies_off_the_configuration_and_changes_on_schedule() {
+        let difference = SiteDifference {
+            brick_offsets: vec![[0.04, 0.0, -0.01, 0.05]],
+            unknown_bricks: vec![[0.8, 0.0, -0.8, 0.0]],
+            changes: vec![
+                SiteChange {
+                    at_s: 2.0,
+                    brick: Some(2),
+                    to: None,
+                },
+                SiteChange {
+                    at_s: 1.0,
+                    brick: Some(1),
+                    to: Some([1.1, 0.0, 0.1, 0.0]),
+                },
+                SiteChange {
+                    at_s: 3.0,
+                    brick: None,
+                    to: Some([0.5, 0.0, 0.9, 0.0]),
+                },
+            ],
+        };
+        difference.validate().unwrap();
+        let site = SiteOptions {
+            bricks: difference.bricks(&[[1.2, 0.0, 0.0, 1.0]]),
+            changes: difference.changes.clone(),
+            brick_mass_kg: 2.0,
+            ..SiteOptions::default()
+        };
+        let robot = Robot::builtin().unwrap();
+        let mut m =
+            SiteMachine::new(robot, &SimulatedMachine::default(), &site, 500.0, 1.0).unwrap();
+        let at = |m: &mut SiteMachine, s: f64| {
+            m.telemetry((s * 1e6) as u64);
+            m.bricks()
+        };
+        let start = at(&mut m, 0.0);
+        assert_eq!(start.len(), 2);
+        assert!((start[0][0] - 1.24).abs() < 1e-9 && (start[0][3] - 1.05).abs() < 1e-9);
+        assert_eq!(at(&mut m, 0.9).len(), 2);
+        assert!((at(&mut m, 1.0)[0][2] - 0.1).abs() < 1e-9, "brick 1 moved");
+        assert_eq!(at(&mut m, 2.0).len(), 1, "brick 2 removed");
+        let end = at(&mut m, 3.0);
+        assert_eq!(end.len(), 2, "one added");
+        assert!((end[1][2] - 0.9).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_change_without_a_brick_or_a_place_is_refused() {
+        let d = SiteDifference {
+            changes: vec![SiteChange {
+                at_s: 1.0,
+                brick: None,
+                to: None,
+            }],
+            ..SiteDifference::default()
+        };
+        assert!(d.validate().unwrap_err().contains("change 1"));
     }
 }

@@ -35,6 +35,7 @@ fn the_chain_reports_only_measured_values_from_its_first_telemetry_on() {
         noise: 1.0,
         payload_kg: 0.0,
         bricks: Vec::new(),
+        site: Default::default(),
         brick_mass_kg: None,
         truth: TruthSink::None,
         watch: None,

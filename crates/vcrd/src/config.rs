@@ -30,6 +30,34 @@ pub struct Config {
     pub scene: SceneConfig,
     pub metrics: metrics::MetricsConfig,
     pub video: VideoConfig,
+    pub depth: DepthConfig,
+    /// How the simulated robot's site differs from `[scene]` (`link.transport = "sim"`).
+    pub site: robot_sim::site::SiteDifference,
+}
+
+/// The site's depth sensor and the registration of the virtual world to it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DepthConfig {
+    pub enabled: bool,
+    /// Registered poses replace the configured ones; off, the world stays as configured and
+    /// the registration only reports how far the site is from it.
+    pub follow: bool,
+    /// Where a real sensor's frames come from (`host:port` to listen on); empty: the
+    /// simulated robot's sensor.
+    pub listen: String,
+    pub sensor: depth::sensor::DepthSensor,
+}
+
+impl Default for DepthConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            follow: true,
+            listen: String::new(),
+            sensor: depth::sensor::DepthSensor::default(),
+        }
+    }
 }
 
 /// The site's cameras: which there are, how the simulated ones are sent, and whether to show
@@ -457,6 +485,27 @@ msaa_samples = 1         # the simulated cameras' anti-aliasing: 1 for none, or 
 
 [scene]
 bricks = []              # bricks on the work surface: [x_m, y_m, z_m, yaw_rad] each (base frame, y up)
+
+[depth]                  # the site's depth sensor: the virtual world registered to the site
+enabled = true
+follow = true            # registered poses replace the configured ones (false: only reported)
+listen = ""              # a real sensor's frames: the host:port to listen on; "": the simulated one
+
+[depth.sensor]           # 320×240 at 5 Hz beside the work area; the depth's RMS error grows with
+name = "depth"           # the square of the distance: z²·disparity_sigma_px / (fx·baseline_m),
+eye_m = [2.0, 1.8, 0.6]  # 5 mm at 2 m, 11 mm at 3 m
+target_m = [0.9, 0.0, -0.5]
+rate_hz = 5.0
+range_m = [0.3, 6.0]
+intrinsics = { width_px = 320, height_px = 240, fx_px = 277.1281292110204, fy_px = 277.1281292110204, cx_px = 160.0, cy_px = 120.0 }
+noise = { baseline_m = 0.12, disparity_sigma_px = 0.05 }   # leave out: exact depth
+
+[site]                   # the simulated robot's site, where it differs from [scene]
+brick_offsets = []       # added to each configured brick in turn: [dx_m, dy_m, dz_m, dyaw_rad]
+unknown_bricks = []      # bricks only the site has: [x_m, y_m, z_m, yaw_rad]
+changes = []             # during the run, each { at_s, brick, to }: brick and to move it (bricks
+                         # numbered from 1: configured, then unknown, then added), brick alone
+                         # removes it, to alone adds one
 "#;
 
 /// Reads a link key file: 32 raw bytes or 64 hex digits. The error names the file and never
@@ -633,6 +682,8 @@ impl Config {
         if self.scene.bricks.iter().flatten().any(|v| !v.is_finite()) {
             return Err("scene.bricks holds a number that is not finite".into());
         }
+        self.site.validate()?;
+        self.depth.sensor.validate()?;
         self.live.validate()?;
         self.window.validate()?;
         self.metrics.validate()?;

@@ -52,6 +52,7 @@ impl SimThread {
             payload_kg: 0.0,
             bricks: config.scene.bricks.clone(),
             brick_mass_kg: None,
+            site: config.site.clone(),
             truth: TruthSink::Channel(truth_tx),
             watch,
             duration_s: (config.sim.power_off_after_s > 0.0)
