@@ -15,7 +15,7 @@ use wire::{Conditioned, MonotonicClock};
 
 use crate::devices_process::{DevicesSummary, serve_devices};
 use crate::memory_bus::memory_bus;
-use crate::site::{SimError, SimOptions, SiteOptions};
+use crate::site::{SimError, SimOptions};
 
 #[derive(Serialize)]
 struct ChainSummary {

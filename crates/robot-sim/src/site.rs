@@ -358,15 +358,13 @@ impl Site {
                 (Some(k), Some(to)) => {
                     self.scene.move_brick(k, [to[0], to[1], to[2]], to[3]);
                 }
-                (Some(k), None) => {
-                    if self.scene.remove_brick(k) {
-                        for slot in &mut self.numbered {
-                            *slot = match *slot {
-                                Some(j) if j == k => None,
-                                Some(j) if j > k => Some(j - 1),
-                                other => other,
-                            };
-                        }
+                (Some(k), None) if self.scene.remove_brick(k) => {
+                    for slot in &mut self.numbered {
+                        *slot = match *slot {
+                            Some(j) if j == k => None,
+                            Some(j) if j > k => Some(j - 1),
+                            other => other,
+                        };
                     }
                 }
                 (None, Some(to)) if c.brick.is_none() => {
