@@ -49,6 +49,7 @@ fn the_robot_drawn_over_its_camera_picture_lands_on_it() {
         t_us: 0,
         joints,
         bricks: vec![[0.9, 0.0, 0.0, 0.3]],
+        grasped: false,
     };
     let (pw, ph) = (camera.intrinsics.width_px, camera.intrinsics.height_px);
     let picture = render_view(&mut renderer, &robot, &camera, &site, 4).unwrap();
@@ -115,6 +116,7 @@ fn the_overlay_error_is_a_pixel_when_calibrated_and_the_predicted_size_when_not(
             t_us: 0,
             joints,
             bricks: vec![[0.9, 0.0, 0.0, 0.3]],
+            grasped: false,
         };
         let i = camera.intrinsics;
         let picture = render_view(&mut renderer, &robot, &camera, &site, 1).unwrap();

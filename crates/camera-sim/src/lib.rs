@@ -7,6 +7,7 @@
 //! the cameras refuse to start.
 
 pub mod capture;
+pub mod depth_sensor;
 mod feedback;
 mod send;
 
@@ -30,6 +31,8 @@ pub struct SiteSample {
     pub joints: MachineJoints,
     /// Each brick's x, y, z (bottom face centre) and yaw about +y.
     pub bricks: Vec<[f64; 4]>,
+    /// The gripper holds a brick.
+    pub grasped: bool,
 }
 
 /// A frame as rendered, before encoding: what a quality measurement compares the received

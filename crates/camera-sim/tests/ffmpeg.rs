@@ -63,6 +63,7 @@ fn ffmpeg_decodes_the_rendered_site_camera_through_vcrs_sdp() {
             t_us: (t * 1e6) as u64,
             joints,
             bricks: vec![[0.9, 0.0, 0.0, 0.3]],
+            grasped: false,
         })
     })
     .unwrap();

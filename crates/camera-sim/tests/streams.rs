@@ -30,6 +30,7 @@ fn moving_site(robot: &Robot) -> impl Fn() -> Option<SiteSample> + Send + 'stati
             t_us: 1_000_000 + (t * 1e6) as u64,
             joints,
             bricks: vec![[0.9, 0.0, 0.0, 0.2]],
+            grasped: false,
         })
     }
 }

@@ -306,6 +306,26 @@ impl Scene {
         true
     }
 
+    /// Makes the bricks those at `poses` (x, y, z, yaw each, in order), as a world model that
+    /// follows the site has them. A held brick stays where the gripper has it: while one is
+    /// held the number of bricks is not changed (false, nothing changed), so that it keeps
+    /// its place in the order.
+    pub fn set_bricks(&mut self, poses: &[[f64; 4]]) -> bool {
+        let holding = self.bricks.iter().any(Brick::is_grasped);
+        if holding && poses.len() != self.bricks.len() {
+            return false;
+        }
+        for (k, p) in poses.iter().enumerate() {
+            if k < self.bricks.len() {
+                self.move_brick(k, [p[0], p[1], p[2]], p[3]);
+            } else {
+                self.add_brick([p[0], p[1], p[2]], p[3]);
+            }
+        }
+        self.bricks.truncate(poses.len());
+        true
+    }
+
     pub fn bricks(&self) -> &[Brick] {
         &self.bricks
     }

@@ -176,6 +176,36 @@ pub enum Record {
         camera: Arc<str>,
         measure: OverlayMeasure,
     },
+    /// The site's world as registered after a depth frame, stamped with its arrival: each
+    /// object where the site has it and where the configuration put it, and the changes it
+    /// made, in words.
+    SiteWorld {
+        t_us: u64,
+        objects: Vec<SiteObject>,
+        changes: Vec<String>,
+    },
+    /// The site's depth as points in the base frame (m), stamped with its arrival.
+    DepthPoints {
+        t_us: u64,
+        points: Vec<[f32; 3]>,
+    },
+}
+
+/// One object of the site's registered world.
+#[derive(
+    Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
+pub struct SiteObject {
+    pub id: u32,
+    /// The site has it (it was not removed).
+    pub present: bool,
+    /// A depth frame has fitted it.
+    pub registered: bool,
+    /// x, y, z of the bottom face's centre (m, base frame) and yaw (rad).
+    pub pose: [f64; 4],
+    pub configured: Option<[f64; 4]>,
+    /// RMS point-to-surface distance of its last fit (m).
+    pub residual_m: Option<f64>,
 }
 
 /// How far a camera's picture of the robot is from the model's (the overlay error).

@@ -129,6 +129,13 @@ impl ControlCore {
         &self.scene
     }
 
+    /// The world as the site has it now (registered from depth): the bricks the guard, the
+    /// grasp, the display and the recording take from the next tick on. False where a held
+    /// brick keeps the count as it is (tried again with the next).
+    pub fn set_bricks(&mut self, poses: &[[f64; 4]]) -> bool {
+        self.scene.set_bricks(poses)
+    }
+
     /// Takes a telemetry sample that arrived at `now`, if it passes the plausibility check;
     /// returns the fault it showed, if any (a rejected sample feeds neither the predictor nor
     /// the link watchdog).

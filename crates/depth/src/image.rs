@@ -55,6 +55,45 @@ impl DepthImage {
     }
 }
 
+/// Every `factor`-th pixel each way, and the intrinsics that put each at its true ray: what
+/// the site sends for display and recording beside the registered world (a 320×240 frame at 4:
+/// 80×60, a few datagrams).
+pub fn decimate(image: &DepthImage, i: &Intrinsics, factor: u32) -> (DepthImage, Intrinsics) {
+    let f = factor.max(1);
+    let (w, h) = (image.width / f, image.height / f);
+    // The pixel kept of each block is its (f/2 − ½)-th: its centre is f·(x' + ½) − ½ before.
+    let off = (f - 1) / 2;
+    let mut depth_m = Vec::with_capacity((w * h) as usize);
+    for y in 0..h {
+        for x in 0..w {
+            depth_m.push(image.depth_m[((y * f + off) * image.width + x * f + off) as usize]);
+        }
+    }
+    (
+        DepthImage {
+            width: w,
+            height: h,
+            capture_us: image.capture_us,
+            depth_m,
+        },
+        decimated(i, f),
+    )
+}
+
+/// The intrinsics of an image decimated by `factor` as [`decimate`] does it.
+pub fn decimated(i: &Intrinsics, factor: u32) -> Intrinsics {
+    let f = factor.max(1);
+    let shift = f64::from((f - 1) / 2) + 0.5 - 0.5 * f64::from(f);
+    Intrinsics {
+        width_px: i.width_px / f,
+        height_px: i.height_px / f,
+        fx_px: i.fx_px / f64::from(f),
+        fy_px: i.fy_px / f64::from(f),
+        cx_px: (i.cx_px - shift) / f64::from(f),
+        cy_px: (i.cy_px - shift) / f64::from(f),
+    }
+}
+
 /// A frame on the wire: "VCRD", the format's version, then this header, then the zstd'd
 /// millimetres.
 const MAGIC: &[u8; 4] = b"VCRD";
@@ -263,6 +302,21 @@ mod tests {
         assert_eq!(got.capture_us, image.capture_us);
         for (a, b) in got.depth_m.iter().zip(&image.depth_m) {
             assert!(a.is_nan() == b.is_nan() && (a.is_nan() || (a - b).abs() <= 0.0005));
+        }
+    }
+
+    #[test]
+    fn a_decimated_pixel_keeps_its_ray() {
+        let (i, image) = frame();
+        let (small, si) = decimate(&image, &i, 4);
+        assert_eq!((small.width, small.height), (16, 12));
+        for (x, y) in [(0, 0), (5, 7), (15, 11)] {
+            let a = small.point(&si, x, y);
+            let b = image.point(&i, 4 * x + 1, 4 * y + 1);
+            match (a, b) {
+                (Some(a), Some(b)) => assert!((a - b).norm() < 1e-9, "{a} {b}"),
+                (a, b) => assert_eq!(a.is_none(), b.is_none()),
+            }
         }
     }
 

@@ -8,9 +8,11 @@
 
 pub mod fit;
 pub mod image;
+pub mod message;
 pub mod raster;
 pub mod register;
 pub mod sensor;
+pub mod site;
 pub mod world;
 
 /// A brick's pose as the scene, the configuration and the simulator state it: x, y, z of its

@@ -97,32 +97,37 @@ impl Params {
 }
 
 /// The robot's silhouette (its parts, and any brick it holds, as triangles in the sensor's
-/// optical frame) widened by `margin_px`: the pixels whose returns are the robot's.
-pub fn robot_mask(sensor: &DepthSensor, triangles: &[Triangle], margin_px: u32) -> Vec<bool> {
-    let s = video::overlay::silhouette(&sensor.intrinsics, triangles);
-    dilate(&s.inside, s.width, s.height, margin_px)
+/// optical frame) widened by `margin_px`: at each pixel the nearest depth (m) of the robot
+/// within the margin, NaN where the robot is not. A return there is the robot's.
+pub fn robot_mask(sensor: &DepthSensor, triangles: &[Triangle], margin_px: u32) -> Vec<f32> {
+    let i = &sensor.intrinsics;
+    let mut depth = vec![f32::NAN; (i.width_px * i.height_px) as usize];
+    crate::raster::rasterize(i, triangles, &mut depth);
+    widen(&depth, i.width_px, i.height_px, margin_px)
 }
 
-fn dilate(inside: &[bool], w: u32, h: u32, r: u32) -> Vec<bool> {
-    let (w, h, r) = (w as i64, h as i64, r as i64);
-    let mut rows = vec![false; inside.len()];
+/// Each pixel's nearest depth within `r` pixels each way (NaN where none is).
+fn widen(depth: &[f32], w: u32, h: u32, r: u32) -> Vec<f32> {
+    let (w, h, r) = (i64::from(w), i64::from(h), i64::from(r));
+    let nearer = |a: f32, b: f32| if a.is_nan() || b < a { b } else { a };
+    let mut rows = vec![f32::NAN; depth.len()];
     for y in 0..h {
         for x in 0..w {
-            if inside[(y * w + x) as usize] {
-                for dx in (x - r).max(0)..=(x + r).min(w - 1) {
-                    rows[(y * w + dx) as usize] = true;
-                }
+            let mut m = f32::NAN;
+            for dx in (x - r).max(0)..=(x + r).min(w - 1) {
+                m = nearer(m, depth[(y * w + dx) as usize]);
             }
+            rows[(y * w + x) as usize] = m;
         }
     }
-    let mut out = vec![false; inside.len()];
+    let mut out = vec![f32::NAN; depth.len()];
     for y in 0..h {
         for x in 0..w {
-            if rows[(y * w + x) as usize] {
-                for dy in (y - r).max(0)..=(y + r).min(h - 1) {
-                    out[(dy * w + x) as usize] = true;
-                }
+            let mut m = f32::NAN;
+            for dy in (y - r).max(0)..=(y + r).min(h - 1) {
+                m = nearer(m, rows[(dy * w + x) as usize]);
             }
+            out[(y * w + x) as usize] = m;
         }
     }
     out
@@ -134,7 +139,7 @@ struct Cluster {
     /// Its points and the surface's around it: what a brick is fitted to.
     fit_points: Vec<Point3<f64>>,
     centroid: Vector3<f64>,
-    /// It touches the robot's silhouette: part of it may be the robot's.
+    /// The robot is in front of it at its edge: part of it may be hidden.
     by_robot: bool,
 }
 
@@ -142,7 +147,7 @@ struct Cluster {
 pub fn register(
     sensor: &DepthSensor,
     image: &DepthImage,
-    robot: &[bool],
+    robot: &[f32],
     known: &[Known],
     p: &Params,
 ) -> Result<Observation, DepthError> {
@@ -211,7 +216,7 @@ pub fn register(
 fn segment(
     sensor: &DepthSensor,
     image: &DepthImage,
-    robot: &[bool],
+    robot: &[f32],
     base_from_sensor: &Isometry3<f64>,
     p: &Params,
 ) -> (Vec<Cluster>, Counts) {
@@ -227,7 +232,7 @@ fn segment(
                 continue;
             };
             counts.returns += 1;
-            if robot[k] {
+            if robot[k].is_finite() {
                 counts.robot += 1;
                 continue;
             }
@@ -276,7 +281,7 @@ fn segment(
             clusters.len() - 1
         });
         clusters[c].points.push(*q);
-        if touches(robot, k, w, h) {
+        if occluded(robot, k, f64::from(image.depth_m[k]), w, h) {
             clusters[c].by_robot = true;
         }
     }
@@ -302,7 +307,9 @@ fn surface_band_m(sensor: &DepthSensor, z_m: f64) -> f64 {
     (2.0 * sensor.sigma_m(z_m)).max(0.01)
 }
 
-fn touches(mask: &[bool], k: usize, w: u32, h: u32) -> bool {
+/// Whether the robot is in front of the return at `k` next to it: part of what lies there may
+/// be hidden behind the robot.
+fn occluded(robot: &[f32], k: usize, z_m: f64, w: u32, h: u32) -> bool {
     let (x, y) = ((k as u32 % w) as i64, (k as u32 / w) as i64);
     [(1, 0), (-1, 0), (0, 1), (0, -1)].iter().any(|(dx, dy)| {
         let (nx, ny) = (x + dx, y + dy);
@@ -310,7 +317,7 @@ fn touches(mask: &[bool], k: usize, w: u32, h: u32) -> bool {
             && ny >= 0
             && nx < i64::from(w)
             && ny < i64::from(h)
-            && mask[(ny * i64::from(w) + nx) as usize]
+            && f64::from(robot[(ny * i64::from(w) + nx) as usize]) < z_m - 0.02
     })
 }
 
@@ -365,7 +372,7 @@ fn seed_from_shape(c: &Cluster, p: &Params) -> BrickPose {
 fn match_known(
     sensor: &DepthSensor,
     image: &DepthImage,
-    robot: &[bool],
+    robot: &[f32],
     base_from_sensor: &Isometry3<f64>,
     k: &Known,
     clusters: &[Cluster],
@@ -385,12 +392,18 @@ fn match_known(
         })
         .filter(|(_, d)| *d < p.match_m)
         .min_by(|a, b| a.1.total_cmp(&b.1));
-    if let Some((c, _)) = near
-        && let Some(f) = fit_cluster(sensor, &clusters[c], k.pose, p)
-        && pose_error(&f.pose, &k.pose).0 < p.max_move_m
-    {
-        taken[c] = true;
-        return Seen::Fitted { fit: f };
+    if let Some((c, _)) = near {
+        // Part of it behind the robot: its points would pull the fit off; say nothing of it.
+        if clusters[c].by_robot {
+            taken[c] = true;
+            return Seen::Hidden;
+        }
+        if let Some(f) = fit_cluster(sensor, &clusters[c], k.pose, p)
+            && pose_error(&f.pose, &k.pose).0 < p.max_move_m
+        {
+            taken[c] = true;
+            return Seen::Fitted { fit: f };
+        }
     }
     if see_through(sensor, image, robot, base_from_sensor, &k.pose, p) {
         Seen::Absent
@@ -405,7 +418,7 @@ fn match_known(
 fn see_through(
     sensor: &DepthSensor,
     image: &DepthImage,
-    robot: &[bool],
+    robot: &[f32],
     base_from_sensor: &Isometry3<f64>,
     pose: &BrickPose,
     p: &Params,
@@ -426,7 +439,7 @@ fn see_through(
         };
         let k = (y * image.width + x) as usize;
         let z = f64::from(image.depth_m[k]);
-        if robot[k] || !z.is_finite() {
+        if robot[k].is_finite() || !z.is_finite() {
             return false;
         }
         if z > spot.z + 0.02 + 3.0 * sensor.sigma_m(spot.z) {

@@ -199,52 +199,6 @@ impl World {
         self.frame_us = Some(obs.capture_us);
         changes
     }
-
-    /// The brick between the fingers at `grip_m` (base frame), if the model has one there.
-    pub fn brick_at(&self, grip_m: [f64; 3], brick_size_m: [f64; 3]) -> Option<&Object> {
-        self.present().find(|o| {
-            let local = crate::raster::base_from_brick(&o.pose)
-                .inverse_transform_point(&nalgebra::Point3::from(grip_m));
-            local.x.abs() <= 0.5 * brick_size_m[0]
-                && (-0.02..=brick_size_m[1] + 0.02).contains(&local.y)
-                && local.z.abs() <= 0.5 * brick_size_m[2] + 0.03
-        })
-    }
-
-    /// The warning for an operator closing the gripper at `grip_m`: where the site has no
-    /// brick but the configuration put one (or the model had one before it moved or went).
-    pub fn grasp_warning(&self, grip_m: [f64; 3], brick_size_m: [f64; 3]) -> Option<String> {
-        if self.brick_at(grip_m, brick_size_m).is_some() {
-            return None;
-        }
-        let configured = World::configured(
-            &self
-                .objects
-                .iter()
-                .filter_map(|o| o.configured)
-                .collect::<Vec<_>>(),
-            self.params,
-        );
-        let was = configured.brick_at(grip_m, brick_size_m)?;
-        let o = self
-            .objects
-            .iter()
-            .find(|o| o.configured == was.configured)?;
-        Some(match o.state {
-            ObjectState::Removed => format!(
-                "grasping where the site has no brick: brick {} was removed",
-                o.id
-            ),
-            _ => {
-                let (d, _) = pose_error(&o.pose, &was.pose);
-                format!(
-                    "grasping where the site has no brick: brick {} lies {:.0} mm from its configured place",
-                    o.id,
-                    d * 1e3
-                )
-            }
-        })
-    }
 }
 
 fn change_id(c: &Change) -> Option<u32> {

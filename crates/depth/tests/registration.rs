@@ -8,6 +8,7 @@
 use depth::BrickPose;
 use depth::fit::pose_error;
 use depth::image::DepthImage;
+use depth::message::WorldMessage;
 use depth::raster::SiteModel;
 use depth::register::{Params, Seen, register, robot_mask};
 use depth::sensor::DepthSensor;
@@ -17,7 +18,12 @@ use rand::SeedableRng as _;
 
 fn site() -> (SiteModel, MachineJoints) {
     let robot = kinematics::Robot::builtin().unwrap();
-    let q = robot.home();
+    // Swung away from the bricks: the robot hides none of them here (occlusion is the
+    // daemon's runs' business).
+    let q = MachineJoints {
+        swing_rad: -1.2,
+        ..robot.home()
+    };
     (SiteModel::generated(robot), q)
 }
 
@@ -173,14 +179,19 @@ fn a_moved_a_removed_and_an_added_brick_are_each_named_from_one_frame() {
     let (d, _) = pose_error(&world.objects[2].pose, &now[1]);
     assert!(d < 0.005, "the new brick {d} m off");
     // The configured place of brick 2 is empty now: closing there is warned of.
-    let warn = world
+    let told = WorldMessage::of(&world, 2, 0, &changes, Default::default());
+    let warn = told
         .grasp_warning([0.9, 0.035, -0.6], m.brick_size_m())
         .unwrap();
     assert!(warn.contains("brick 2 was removed"), "{warn}");
     assert_eq!(
-        world.grasp_warning([1.242, 0.035, 0.0], m.brick_size_m()),
+        told.grasp_warning([1.242, 0.035, 0.0], m.brick_size_m()),
         None
     );
+    let back = depth::message::decode(&depth::message::encode(&told)).unwrap();
+    assert_eq!(back.objects.len(), 3);
+    let said: Vec<String> = back.changes.iter().map(ToString::to_string).collect();
+    assert_eq!(said, words, "the changes in words, through the message");
 }
 
 #[test]
@@ -231,7 +242,7 @@ fn an_empty_or_all_nan_frame_is_refused_and_changes_nothing() {
     let before = world.clone();
     let p = Params::for_brick(m.brick_size_m());
     let n = (sensor.intrinsics.width_px * sensor.intrinsics.height_px) as usize;
-    let mask = vec![false; n];
+    let mask = vec![f32::NAN; n];
     let nan = DepthImage {
         width: 320,
         height: 240,

@@ -6,8 +6,9 @@ use std::sync::Arc;
 
 use foxglove::messages::{
     CameraCalibration, Color, CompressedImage, CompressedVideo, CubePrimitive, CylinderPrimitive,
-    FrameTransform, FrameTransforms, JointState, JointStates, Log, ModelPrimitive, Pose as FgPose,
-    Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector3 as FgVector3,
+    FrameTransform, FrameTransforms, JointState, JointStates, Log, ModelPrimitive,
+    PackedElementField, PointCloud, Pose as FgPose, Quaternion, SceneEntity, SceneUpdate,
+    TextPrimitive, Timestamp, Vector3 as FgVector3,
 };
 use foxglove::{Channel, Context};
 use kinematics::{MachineJoints, Pose, Robot};
@@ -17,7 +18,9 @@ use serde::{Deserialize, Serialize};
 use wire::protocol::{Command, Telemetry};
 
 use control::operator::OperatorInput;
-use control::records::{CameraInfo, LogLevel, Marker, RawFrame, Record, TickRecord, frame_hex};
+use control::records::{
+    CameraInfo, LogLevel, Marker, RawFrame, Record, SiteObject, TickRecord, frame_hex,
+};
 use control::safety::Reasons;
 
 /// Joint names in the joint-state messages: the machine joints the operator drives.
@@ -47,6 +50,12 @@ pub mod topics {
     pub const TRUTH_BRICK: &str = "/truth/brick";
     /// Each camera picture's overlay error, as it is measured.
     pub const VIDEO_OVERLAY: &str = "/video/overlay";
+    /// The site's depth as points in the base frame (`foxglove.PointCloud`).
+    pub const DEPTH_POINTS: &str = "/depth/points";
+    /// The registered and the configured objects (`foxglove.SceneUpdate`).
+    pub const WORLD_OBJECTS: &str = "/world/objects";
+    /// The registration's figures and changes after each depth frame.
+    pub const WORLD_REGISTRATION: &str = "/world/registration";
 
     /// A site camera's H.264 pictures (`foxglove.CompressedVideo`).
     pub fn camera_video(camera: &str) -> String {
@@ -193,6 +202,14 @@ pub struct MarkerMsg {
     pub name: String,
 }
 
+/// The site's registered world after a depth frame.
+#[derive(Debug, Serialize, Deserialize, JsonSchema)]
+pub struct WorldMsg {
+    pub objects: Vec<SiteObject>,
+    /// What the frame changed, in words ("brick 2 moved 42 mm").
+    pub changes: Vec<String>,
+}
+
 /// The simulated machine's first brick, as the machine itself moved it.
 #[derive(Debug, Serialize, Deserialize, JsonSchema)]
 pub struct TruthBrickMsg {
@@ -260,6 +277,14 @@ fn quaternion(q: &UnitQuaternion<f64>) -> Quaternion {
         z: q.k,
         w: q.w,
     }
+}
+
+/// A brick's pose (x, y, z, yaw about +y) as a frame.
+fn brick_isometry(p: &[f64; 4]) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        nalgebra::Translation3::new(p[0], p[1], p[2]),
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), p[3]),
+    )
 }
 
 fn fg_pose(p: &Isometry3<f64>) -> FgPose {
@@ -357,6 +382,9 @@ pub struct Writer {
     cycles: JsonChannel<control::human::Cycle>,
     truth_brick: JsonChannel<TruthBrickMsg>,
     overlay: JsonChannel<OverlayMsg>,
+    depth_points: Channel<PointCloud>,
+    world_objects: Channel<SceneUpdate>,
+    world_registration: JsonChannel<WorldMsg>,
     image: Channel<CompressedImage>,
     /// Each site camera's video and calibration channels, opened at its first picture.
     cameras: Vec<(
@@ -408,6 +436,13 @@ impl Writer {
             cycles: JsonChannel::new(ctx, topics::OPERATOR_CYCLES, "vcr.OperatorCycle")?,
             truth_brick: JsonChannel::new(ctx, topics::TRUTH_BRICK, "vcr.TruthBrick")?,
             overlay: JsonChannel::new(ctx, topics::VIDEO_OVERLAY, "vcr.VideoOverlay")?,
+            depth_points: ctx.channel_builder(topics::DEPTH_POINTS).build(),
+            world_objects: ctx.channel_builder(topics::WORLD_OBJECTS).build(),
+            world_registration: JsonChannel::new(
+                ctx,
+                topics::WORLD_REGISTRATION,
+                "vcr.WorldRegistration",
+            )?,
             cameras: Vec::new(),
             urdf: urdf.to_owned(),
             next_world_ns: 0,
@@ -518,6 +553,12 @@ impl Writer {
                 annexb,
                 calibration,
             } => self.write_video(*t_us, camera, annexb, calibration.as_deref()),
+            Record::SiteWorld {
+                t_us,
+                objects,
+                changes,
+            } => self.write_world(*t_us, objects, changes),
+            Record::DepthPoints { t_us, points } => self.write_depth(*t_us, points),
             Record::Overlay {
                 t_us,
                 camera,
@@ -907,6 +948,118 @@ impl Writer {
             deletions: Vec::new(),
             entities,
         }
+    }
+
+    /// The depth's points as `foxglove.PointCloud` in the base frame: x, y, z as float32.
+    fn write_depth(&self, t_us: u64, points: &[[f32; 3]]) {
+        let ns = self.ns(t_us);
+        let mut data = Vec::with_capacity(points.len() * 12);
+        for p in points {
+            for v in p {
+                data.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        let field = |name: &str, offset: u32| PackedElementField {
+            name: name.into(),
+            offset,
+            r#type: foxglove::messages::packed_element_field::NumericType::Float32 as i32,
+        };
+        self.depth_points.log_with_time(
+            &PointCloud {
+                timestamp: Some(timestamp(ns)),
+                frame_id: "real/base_link".into(),
+                pose: Some(fg_pose(&Isometry3::identity())),
+                point_stride: 12,
+                fields: vec![field("x", 0), field("y", 4), field("z", 8)],
+                data: data.into(),
+            },
+            ns,
+        );
+    }
+
+    /// The registered objects as solid cubes, the configured ones as faint ones with their
+    /// names, and the figures as JSON.
+    fn write_world(&self, t_us: u64, objects: &[SiteObject], changes: &[String]) {
+        let ns = self.ns(t_us);
+        let [bl, bh, bw] = self.robot.description().parts.brick_size_m;
+        let cube = |pose: &[f64; 4], color: Color| CubePrimitive {
+            pose: Some(fg_pose(
+                &(brick_isometry(pose) * Isometry3::translation(0.0, 0.5 * bh, 0.0)),
+            )),
+            size: Some(FgVector3 {
+                x: bl,
+                y: bh,
+                z: bw,
+            }),
+            color: Some(color),
+        };
+        let label = |o: &SiteObject| TextPrimitive {
+            pose: Some(fg_pose(&Isometry3::translation(
+                o.pose[0],
+                o.pose[1] + bh + 0.05,
+                o.pose[2],
+            ))),
+            billboard: true,
+            font_size: 14.0,
+            scale_invariant: true,
+            color: Some(Color {
+                r: 1.0,
+                g: 1.0,
+                b: 1.0,
+                a: 1.0,
+            }),
+            text: format!("brick {}", o.id),
+        };
+        let registered = Color {
+            r: 0.2,
+            g: 0.8,
+            b: 0.3,
+            a: 0.9,
+        };
+        let configured = Color {
+            r: 0.7,
+            g: 0.7,
+            b: 0.7,
+            a: 0.3,
+        };
+        let entity = |id: &str, cubes: Vec<CubePrimitive>, texts: Vec<TextPrimitive>| SceneEntity {
+            timestamp: Some(timestamp(ns)),
+            frame_id: "real/base_link".into(),
+            id: id.into(),
+            cubes,
+            texts,
+            ..SceneEntity::default()
+        };
+        let present: Vec<&SiteObject> = objects.iter().filter(|o| o.present).collect();
+        self.world_objects.log_with_time(
+            &SceneUpdate {
+                deletions: Vec::new(),
+                entities: vec![
+                    entity(
+                        "registered",
+                        present.iter().map(|o| cube(&o.pose, registered)).collect(),
+                        present.iter().map(|o| label(o)).collect(),
+                    ),
+                    entity(
+                        "configured",
+                        objects
+                            .iter()
+                            .filter_map(|o| o.configured.as_ref())
+                            .map(|p| cube(p, configured))
+                            .collect(),
+                        Vec::new(),
+                    ),
+                ],
+            },
+            ns,
+        );
+        self.world_registration.log_with_time(
+            &WorldMsg {
+                objects: objects.to_vec(),
+                changes: changes.to_vec(),
+            },
+            ns,
+        );
     }
 
     fn world_entity(&self, ns: u64, bricks: &[Isometry3<f64>]) -> SceneEntity {

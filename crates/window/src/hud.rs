@@ -22,6 +22,9 @@ pub struct HudStatus {
     pub prediction_error_mm: Option<f64>,
     /// Why the machine was lost, if it was.
     pub robot_lost: Option<String>,
+    /// The site's registered world: its objects and residuals, recent changes, warnings.
+    /// Written by the thread that receives it as each depth frame's registration arrives.
+    pub world: Vec<Line>,
 }
 
 /// The main thread writes it, the window reads it.
@@ -153,6 +156,7 @@ pub fn lines(tick: Option<&TickRecord>, status: &HudStatus) -> Vec<Line> {
     if !said.is_empty() {
         out.push(line("prediction", said.join(" · "), LineLevel::Ok));
     }
+    out.extend(status.world.iter().cloned());
     out
 }
 

@@ -33,6 +33,12 @@ pub enum Direction {
     /// The operator side back to the cameras: their receivers' RTCP feedback (a request for
     /// a key frame after a loss).
     VideoFeedback = 3,
+    /// The site's depth sensor to the operator side: the registered world and the decimated
+    /// depth, sealed whole.
+    Depth = 4,
+    /// The operator side back to the depth sensor: nothing is sent that way yet; it is the
+    /// reverse of `Depth`, so that a two-way end there never shares another's nonces.
+    DepthFeedback = 5,
 }
 
 impl Direction {
@@ -42,6 +48,8 @@ impl Direction {
             Self::Downlink => Self::Uplink,
             Self::Video => Self::VideoFeedback,
             Self::VideoFeedback => Self::Video,
+            Self::Depth => Self::DepthFeedback,
+            Self::DepthFeedback => Self::Depth,
         }
     }
 }

@@ -141,6 +141,8 @@ pub struct ControlEnds {
     pub display: Display,
     /// The window's handoff, where a window is open: safety then watches its frames.
     pub handoff: Option<DisplayHandoff>,
+    /// The bricks as the site's registered world has them, where the world follows the site.
+    pub world: Option<Receiver<Vec<[f64; 4]>>>,
 }
 
 /// Runs the loop until asked to quit, then commands a quarter second of hold so that the
@@ -243,6 +245,12 @@ impl ControlLoop {
         while let Ok((t, tel)) = self.ends.telemetry.try_recv() {
             core.on_telemetry(t, &tel);
             self.telemetry_count += 1;
+        }
+        if let Some(world) = &self.ends.world {
+            // The newest world only; one that a held brick defers waits for the next.
+            if let Some(bricks) = world.try_iter().last() {
+                core.set_bricks(&bricks);
+            }
         }
         if let Some(t) = self
             .ends

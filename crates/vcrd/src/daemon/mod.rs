@@ -12,6 +12,7 @@ mod overlay;
 mod sim;
 mod status;
 mod video;
+mod world;
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, sync_channel};
@@ -94,6 +95,8 @@ pub struct RunSummary {
     pub display: Option<window::DisplaySummary>,
     /// Each site camera's stream: pictures, bitrate, loss, age; the simulated ones' rendering.
     pub video: Option<Vec<video::CameraSummary>>,
+    /// The site's world registered from depth: messages, changes, the bricks at the end.
+    pub world: Option<world::WorldSummary>,
 }
 
 /// What a run takes besides its configuration.
@@ -201,6 +204,7 @@ struct Running {
     hud_status: window::hud::StatusSlot,
     sim: Option<(SimThread, TruthTail)>,
     video: Option<video::SiteVideo>,
+    world: Option<world::SiteWorld>,
     quit: Arc<AtomicBool>,
     link_thread: std::thread::JoinHandle<(u64, wire::LinkStats)>,
     input_thread: std::thread::JoinHandle<()>,
@@ -257,8 +261,20 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
     }
     let (sim, sim_cameras, transport, reopen) = machine_link(&config, &robot, clock)?;
     let video = video_plan
-        .map(|p| video::SiteVideo::start(p, &config, &robot, sim_cameras, &record, clock))
+        .map(|p| video::SiteVideo::start(p, &config, &robot, sim_cameras.clone(), &record, clock))
         .transpose()?;
+    let (world, world_bricks) = if config.depth.enabled {
+        let ends = (
+            record.clone(),
+            Some(hud_status.clone()),
+            display.clone(),
+            clock,
+        );
+        let (w, rx) = world::SiteWorld::start(&config, &robot, sim_cameras, ends)?;
+        (Some(w), rx)
+    } else {
+        (None, None)
+    };
     install_stop_signals()?;
     // The control thread's pacer holds its own CPU's request and lifts it at the end.
     let (idle_limit, idle_hold, cpu_idle) =
@@ -305,6 +321,7 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
         record: record.clone(),
         display,
         handoff: window.is_some().then_some(handoff),
+        world: world_bricks,
     };
     let control_thread = spawn_control(
         &config,
@@ -322,6 +339,7 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
         hud_status,
         sim,
         video,
+        world,
         quit,
         link_thread,
         input_thread,
@@ -352,7 +370,7 @@ fn machine_link(
 )> {
     if config.link.transport == TransportKind::Sim {
         let (transport, port, key) = sim::sim_link()?;
-        let cameras = config.video.enabled.then(|| video::SimCameras {
+        let cameras = (config.video.enabled || config.depth.enabled).then(|| video::SimCameras {
             watch: SiteWatch::default(),
             key: key.clone(),
         });
@@ -530,6 +548,7 @@ impl Running {
             window,
             sim,
             video,
+            world,
             quit,
             link_thread,
             input_thread,
@@ -551,6 +570,7 @@ impl Running {
             .join()
             .unwrap_or((0, wire::LinkStats::default()));
         let video = video.map(video::SiteVideo::stop);
+        let world = world.map(world::SiteWorld::stop);
         if let Some((thread, _)) = sim {
             thread.stop();
         }
@@ -604,6 +624,7 @@ impl Running {
             cpu_idle,
             display,
             video,
+            world,
         })
     }
 }
@@ -860,6 +881,7 @@ fn watch(
                 && let Ok(mut slot) = h.slot.lock()
             {
                 *slot = window::hud::HudStatus {
+                    world: std::mem::take(&mut slot.world),
                     late_p99_us: s.late_p99_us,
                     late_max_us: s.late_max_us,
                     telemetry: s.telemetry,

@@ -31,7 +31,9 @@ use wire::{Clock as _, MonotonicClock};
 
 use crate::config::Config;
 
-/// The simulated robot's side of its cameras: the truth they render and the link's key.
+/// The simulated robot's side of its cameras and depth sensor: the truth they render and the
+/// link's key.
+#[derive(Clone)]
 pub struct SimCameras {
     pub watch: SiteWatch,
     pub key: Key,
@@ -306,6 +308,7 @@ fn start_sim_cameras(
             t_us: t.t_us,
             joints: t.joints?,
             bricks: t.bricks,
+            grasped: t.grasped,
         })
     };
     SiteCameras::start(robot.clone(), options, sample).context("the simulated cameras")

@@ -1,0 +1,242 @@
+//! The site's depth sensor simulated, with the registration that runs beside it: at the
+//! sensor's rate the site's latest ground truth is rendered as a depth image (the robot and
+//! the bricks through a z-buffer over the surface's plane), the stereo noise added, the frame
+//! registered against the site's world model with the robot's silhouette from its own joints,
+//! and the world message — with the depth decimated to 80×60 for display and recording — sent
+//! through the link's delay line to the operator side, sealed with the link's key.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use depth::image::{DepthImage, decimate, encode, fragments};
+use depth::raster::SiteModel;
+use depth::sensor::DepthSensor;
+use depth::site::SiteRegistration;
+use kinematics::Robot;
+use rand::SeedableRng as _;
+use serde::Serialize;
+use wire::auth::{Direction, Key, Sealer, seal_datagram};
+use wire::conditioner::{DelayLine, Impairment};
+
+use crate::{CameraError, SiteSample};
+
+/// The depth sent for display is every this many pixels each way.
+pub const DISPLAY_DECIMATION: u32 = 4;
+
+/// The simulated depth sensor's options.
+#[derive(Clone, Debug)]
+pub struct DepthOptions {
+    pub sensor: DepthSensor,
+    /// The bricks the configuration gives: the site's world model starts from them.
+    pub configured: Vec<[f64; 4]>,
+    pub peer: SocketAddr,
+    pub key: Option<Key>,
+    pub impairment: Impairment,
+    pub seed: u64,
+}
+
+/// The sensor's counts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct DepthStats {
+    pub frames: u64,
+    /// Frames due while the thread was still busy: not taken.
+    pub frames_late: u64,
+    pub refused: u64,
+    pub datagrams: u64,
+    pub bytes: u64,
+    /// Of which the world messages.
+    pub world_bytes: u64,
+    pub send_errors: u64,
+    /// Time rendering the truth, and registering (s).
+    pub render_s: f64,
+    pub register_s: f64,
+}
+
+/// The running sensor: one thread.
+#[derive(Debug)]
+pub struct SiteDepth {
+    stop: Arc<AtomicBool>,
+    stats: Arc<Mutex<DepthStats>>,
+    thread: Option<JoinHandle<()>>,
+}
+
+struct Sensing {
+    registration: SiteRegistration,
+    socket: UdpSocket,
+    peer: SocketAddr,
+    sealer: Option<Sealer>,
+    line: DelayLine<Vec<u8>>,
+    rng: rand::rngs::StdRng,
+    frame_id: u32,
+}
+
+impl SiteDepth {
+    /// Starts the sensor; `sample` gives the site's latest ground truth.
+    pub fn start(
+        robot: Robot,
+        o: DepthOptions,
+        sample: impl Fn() -> Option<SiteSample> + Send + 'static,
+    ) -> Result<Self, CameraError> {
+        o.sensor.validate().map_err(CameraError::Camera)?;
+        if o.key.is_none() && !o.peer.ip().is_loopback() {
+            return Err(CameraError::Unauthenticated {
+                camera: o.sensor.name.clone(),
+                peer: o.peer,
+            });
+        }
+        let bind = if o.peer.is_ipv6() {
+            "[::]:0"
+        } else {
+            "0.0.0.0:0"
+        };
+        let socket = UdpSocket::bind(bind).map_err(|source| CameraError::Io {
+            what: format!("binding the depth sensor's socket at {bind}"),
+            source,
+        })?;
+        let first = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_micros() as u64);
+        let sealer = o
+            .key
+            .as_ref()
+            .map(|k| Sealer::new(k, Direction::Depth, first))
+            .transpose()?;
+        let s = Sensing {
+            registration: SiteRegistration::new(
+                o.sensor.clone(),
+                SiteModel::generated(robot),
+                &o.configured,
+            ),
+            socket,
+            peer: o.peer,
+            sealer,
+            line: DelayLine::new(o.impairment, o.seed ^ 0xde97, 1 << 12),
+            rng: rand::rngs::StdRng::seed_from_u64(o.seed ^ 0x5e45),
+            frame_id: 0,
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let stats = Arc::new(Mutex::new(DepthStats::default()));
+        let thread = {
+            let (stop, stats) = (stop.clone(), stats.clone());
+            std::thread::Builder::new()
+                .name("vcr-depth-sim".into())
+                .spawn(move || s.run(&stop, &stats, sample))
+                .map_err(|source| CameraError::Io {
+                    what: "starting the depth sensor".into(),
+                    source,
+                })?
+        };
+        Ok(Self {
+            stop,
+            stats,
+            thread: Some(thread),
+        })
+    }
+
+    pub fn stats(&self) -> DepthStats {
+        self.stats.lock().map(|s| *s).unwrap_or_default()
+    }
+
+    /// Stops the thread (what the delay line holds is dropped) and gives the counts.
+    pub fn stop(mut self) -> DepthStats {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        self.stats()
+    }
+}
+
+impl Sensing {
+    fn run(
+        mut self,
+        stop: &AtomicBool,
+        stats: &Mutex<DepthStats>,
+        sample: impl Fn() -> Option<SiteSample>,
+    ) {
+        let origin = Instant::now();
+        let now_us = || origin.elapsed().as_micros() as u64;
+        let period_us = (1e6 / self.registration.sensor.rate_hz) as u64;
+        let mut next = period_us;
+        while !stop.load(Ordering::SeqCst) {
+            let now = now_us();
+            if now >= next {
+                if let Some(s) = sample() {
+                    self.take(&s, now, stats);
+                }
+                next += period_us;
+                let mut late = 0;
+                while next <= now_us() {
+                    next += period_us;
+                    late += 1;
+                }
+                if let Ok(mut st) = stats.lock() {
+                    st.frames_late += late;
+                }
+            }
+            let now = now_us();
+            while let Some(d) = self.line.pop_due(now) {
+                self.send(&d, stats);
+            }
+            let until = self.line.next_due_us().map_or(next, |t| t.min(next));
+            std::thread::sleep(Duration::from_micros(
+                until.saturating_sub(now_us()).clamp(200, 20_000),
+            ));
+        }
+    }
+
+    /// One frame: rendered, measured, registered, and its datagrams into the delay line.
+    fn take(&mut self, s: &SiteSample, now_us: u64, stats: &Mutex<DepthStats>) {
+        let t0 = Instant::now();
+        let r = &mut self.registration;
+        let mut depth_m = r.model.depth(&r.sensor, &s.joints, &s.bricks);
+        r.sensor.measure(&mut depth_m, &mut self.rng);
+        let image = DepthImage {
+            width: r.sensor.intrinsics.width_px,
+            height: r.sensor.intrinsics.height_px,
+            capture_us: s.t_us,
+            depth_m,
+        };
+        let rendered = t0.elapsed().as_secs_f64();
+        let message = r.frame(&image, &s.joints, s.grasped);
+        let registered = t0.elapsed().as_secs_f64() - rendered;
+        let world = depth::message::encode(&message);
+        let (small, _) = decimate(&image, &r.sensor.intrinsics, DISPLAY_DECIMATION);
+        self.frame_id = self.frame_id.wrapping_add(1);
+        if let Ok(mut st) = stats.lock() {
+            st.frames += 1;
+            st.refused += u64::from(message.refused.is_some());
+            st.render_s += rendered;
+            st.register_s += registered;
+            st.world_bytes += world.len() as u64;
+        }
+        self.line.push(now_us, world);
+        for d in fragments(self.frame_id, &encode(&small)) {
+            self.line.push(now_us, d);
+        }
+    }
+
+    fn send(&mut self, d: &[u8], stats: &Mutex<DepthStats>) {
+        let sealed;
+        let bytes = match &mut self.sealer {
+            Some(s) => {
+                sealed = seal_datagram(s, d);
+                &sealed[..]
+            }
+            None => d,
+        };
+        let sent = self.socket.send_to(bytes, self.peer);
+        if let Ok(mut st) = stats.lock() {
+            match sent {
+                Ok(n) => {
+                    st.datagrams += 1;
+                    st.bytes += n as u64;
+                }
+                Err(_) => st.send_errors += 1,
+            }
+        }
+    }
+}

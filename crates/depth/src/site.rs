@@ -1,0 +1,104 @@
+//! The registration as it runs beside the sensor: each frame, the robot's silhouette from its
+//! own joints at the frame's instant (the machine's sensors, not the delayed telemetry), the
+//! frame registered against the site's world model, and the world's state as the small
+//! message the operator side takes. Beside the sensor, because a depth frame is about 120 kB
+//! with the noise in it (a hundred datagrams: at the link's 2 % loss one frame in eight would
+//! arrive whole) and a serial or CAN link cannot carry it at all, where the world message is a
+//! few dozen bytes a brick.
+
+use kinematics::MachineJoints;
+
+use crate::BrickPose;
+use crate::image::DepthImage;
+use crate::message::WorldMessage;
+use crate::raster::SiteModel;
+use crate::register::{Params, register, robot_mask};
+use crate::sensor::DepthSensor;
+use crate::world::{World, WorldParams};
+
+/// The site's registration: its sensor, its model of the robot, and the world it keeps.
+#[derive(Debug)]
+pub struct SiteRegistration {
+    pub sensor: DepthSensor,
+    pub model: SiteModel,
+    pub world: World,
+    params: Params,
+    frame: u32,
+}
+
+/// How near the fingertips a brick must be to be the one the gripper holds (m).
+const HELD_M: f64 = 0.15;
+
+impl SiteRegistration {
+    /// Registration against the configured bricks.
+    pub fn new(sensor: DepthSensor, model: SiteModel, configured: &[BrickPose]) -> Self {
+        let params = Params::for_brick(model.brick_size_m());
+        Self {
+            sensor,
+            world: World::configured(configured, WorldParams::default()),
+            params,
+            model,
+            frame: 0,
+        }
+    }
+
+    /// One frame at the robot's joints `q`; `grasping` where the gripper holds a brick (the
+    /// model's brick nearest its fingertips is then the held one).
+    pub fn frame(&mut self, image: &DepthImage, q: &MachineJoints, grasping: bool) -> WorldMessage {
+        self.frame = self.frame.wrapping_add(1);
+        let held = if grasping { self.held(q) } else { Vec::new() };
+        let held_poses: Vec<BrickPose> = self
+            .world
+            .present()
+            .filter(|o| held.contains(&o.id))
+            .map(|o| o.pose)
+            .collect();
+        let triangles = self.model.robot_triangles(&self.sensor, q, &held_poses);
+        let mask = robot_mask(&self.sensor, &triangles, self.params.robot_margin_px);
+        match register(
+            &self.sensor,
+            image,
+            &mask,
+            &self.world.known(&held),
+            &self.params,
+        ) {
+            Ok(obs) => {
+                let changes = self.world.apply(&obs);
+                WorldMessage::of(
+                    &self.world,
+                    self.frame,
+                    image.capture_us,
+                    &changes,
+                    obs.counts,
+                )
+            }
+            Err(e) => WorldMessage {
+                refused: Some(e.to_string()),
+                ..WorldMessage::of(
+                    &self.world,
+                    self.frame,
+                    image.capture_us,
+                    &[],
+                    Default::default(),
+                )
+            },
+        }
+    }
+
+    /// The model's brick between the fingers, where one is near enough.
+    fn held(&self, q: &MachineJoints) -> Vec<u32> {
+        let tip = self.model.robot.base_from_upper_tip(q).translation.vector;
+        self.world
+            .present()
+            .map(|o| {
+                (
+                    o.id,
+                    (nalgebra::Vector3::new(o.pose[0], o.pose[1], o.pose[2]) - tip).norm(),
+                )
+            })
+            .filter(|(_, d)| *d < HELD_M)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(id, _)| vec![id])
+            .unwrap_or_default()
+    }
+}

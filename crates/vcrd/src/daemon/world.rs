@@ -1,0 +1,459 @@
+//! The site's registered world on the operator side: a socket and the `vcr-depth` thread take
+//! what the depth sensor's side sends after each frame — the world message (the bricks as
+//! registered, the changes, the points nothing explains) and the decimated depth — sealed with
+//! the link's key from the simulated robot. Where the world follows the site, the present
+//! bricks go to the control thread, which puts them in the collision scene (guard, grasp,
+//! predictor's checks) and so in the display and the recording; the HUD names each change and
+//! each brick's residual, warns of a grasp where the site has no brick, and says when frames
+//! stop coming (the world then stays as last registered, marked stale). With the simulated
+//! robot, its depth sensor renders the site's ground truth.
+
+use std::collections::VecDeque;
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use anyhow::Context as _;
+use camera_sim::SiteSample;
+use camera_sim::depth_sensor::{DISPLAY_DECIMATION, DepthOptions, DepthStats, SiteDepth};
+use control::records::{Record, RecordSender, SiteObject};
+use depth::image::{Reassembler, decimated};
+use depth::message::{ObjectReport, WorldMessage, is_world_message};
+use depth::world::ObjectState;
+use kinematics::Robot;
+use serde::Serialize;
+use window::hud::{Line, LineLevel, StatusSlot};
+use wire::auth::{Direction, Opener, open_datagram};
+use wire::{Clock as _, MonotonicClock};
+
+use super::control::Display;
+use super::video::SimCameras;
+use crate::config::Config;
+
+/// Where the control thread takes the followed bricks from.
+pub type FollowedBricks = Receiver<Vec<[f64; 4]>>;
+
+/// How long a change stays on the HUD (µs).
+const CHANGE_SHOWN_US: u64 = 10_000_000;
+/// Frames missed before the world is called stale.
+const STALE_FRAMES: f64 = 3.0;
+
+/// The registration's figures over a run.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct WorldSummary {
+    pub messages: u64,
+    /// Frames the sensor's side could not register (empty, all NaN), each named in `last_error`.
+    pub refused: u64,
+    /// Datagrams that were not a sealed world message or depth piece.
+    pub rejected: u64,
+    pub depth_frames: u64,
+    pub depth_frames_lost: u64,
+    pub last_error: Option<String>,
+    /// Each change as the operator was told it, with when (s since the start).
+    pub changes: Vec<(f64, String)>,
+    /// The world at the end.
+    pub objects: Vec<ObjectReport>,
+    /// The largest residual of the present bricks' last fits (mm).
+    pub residual_max_mm: Option<f64>,
+    /// No world message for three frames at the end.
+    pub stale: bool,
+    /// The simulated sensor's counts: frames, bytes, time rendering and registering.
+    pub sensor: Option<DepthStats>,
+}
+
+/// The running world: its thread and, with the simulated robot, its sensor.
+pub struct SiteWorld {
+    stop: Arc<AtomicBool>,
+    thread: JoinHandle<WorldSummary>,
+    sensor: Option<SiteDepth>,
+}
+
+/// What the `vcr-depth` thread holds.
+struct Following {
+    socket: UdpSocket,
+    opener: Option<Opener>,
+    sensor: depth::sensor::DepthSensor,
+    brick_size_m: [f64; 3],
+    robot: Robot,
+    follow: Option<SyncSender<Vec<[f64; 4]>>>,
+    hud: Option<StatusSlot>,
+    display: Display,
+    record: RecordSender,
+    clock: MonotonicClock,
+    pieces: Reassembler,
+    last: Option<(u64, WorldMessage)>,
+    recent: VecDeque<(u64, String)>,
+    last_opening: Option<f64>,
+    summary: WorldSummary,
+}
+
+impl SiteWorld {
+    /// Starts the world's receiver and, with the simulated robot (`sim`), its depth sensor;
+    /// the channel the control thread takes the followed bricks from.
+    pub fn start(
+        config: &Config,
+        robot: &Robot,
+        sim: Option<SimCameras>,
+        ends: (RecordSender, Option<StatusSlot>, Display, MonotonicClock),
+    ) -> anyhow::Result<(Self, Option<FollowedBricks>)> {
+        let (record, hud, display, clock) = ends;
+        let at: SocketAddr = if config.depth.listen.is_empty() {
+            ([127, 0, 0, 1], 0).into()
+        } else {
+            config
+                .depth
+                .listen
+                .parse()
+                .with_context(|| format!("depth.listen = {:?}", config.depth.listen))?
+        };
+        let socket =
+            UdpSocket::bind(at).with_context(|| format!("the depth sensor: binding {at}"))?;
+        socket.set_read_timeout(Some(Duration::from_millis(100)))?;
+        let opener = sim
+            .as_ref()
+            .map(|s| Opener::new(&s.key, Direction::Depth))
+            .transpose()?;
+        let (tx, rx) = sync_channel(4);
+        let follow = config.depth.follow.then_some(tx);
+        let stop = Arc::new(AtomicBool::new(false));
+        let sensor = match sim {
+            Some(s) if config.depth.listen.is_empty() => {
+                Some(start_sensor(config, robot, s, socket.local_addr()?)?)
+            }
+            _ => None,
+        };
+        let f = Following {
+            socket,
+            opener,
+            sensor: config.depth.sensor.clone(),
+            brick_size_m: robot.description().parts.brick_size_m,
+            robot: robot.clone(),
+            follow,
+            hud,
+            display,
+            record,
+            clock,
+            pieces: Reassembler::default(),
+            last: None,
+            recent: VecDeque::new(),
+            last_opening: None,
+            summary: WorldSummary::default(),
+        };
+        let thread = {
+            let stop = stop.clone();
+            std::thread::Builder::new()
+                .name("vcr-depth".into())
+                .spawn(move || f.run(&stop))
+                .context("starting the depth receiver")?
+        };
+        let rx = config.depth.follow.then_some(rx);
+        Ok((
+            Self {
+                stop,
+                thread,
+                sensor,
+            },
+            rx,
+        ))
+    }
+
+    /// Stops the sensor and the receiver; the run's figures.
+    pub fn stop(self) -> WorldSummary {
+        let sensor = self.sensor.map(SiteDepth::stop);
+        self.stop.store(true, Ordering::SeqCst);
+        let mut s = self.thread.join().unwrap_or_default();
+        s.sensor = sensor;
+        s
+    }
+}
+
+/// The simulated robot's depth sensor, rendering its ground truth and sending to `to`.
+fn start_sensor(
+    config: &Config,
+    robot: &Robot,
+    s: SimCameras,
+    to: SocketAddr,
+) -> anyhow::Result<SiteDepth> {
+    let options = DepthOptions {
+        sensor: config.depth.sensor.clone(),
+        configured: config.scene.bricks.clone(),
+        peer: to,
+        key: Some(s.key),
+        impairment: config.sim.impairment(),
+        seed: config.sim.seed,
+    };
+    let watch = s.watch;
+    let sample = move || {
+        let t = watch.latest()?;
+        Some(SiteSample {
+            t_us: t.t_us,
+            joints: t.joints?,
+            bricks: t.bricks,
+            grasped: t.grasped,
+        })
+    };
+    SiteDepth::start(robot.clone(), options, sample).context("the simulated depth sensor")
+}
+
+impl Following {
+    fn run(mut self, stop: &AtomicBool) -> WorldSummary {
+        let mut buf = vec![0u8; 65_536];
+        while !stop.load(Ordering::SeqCst) {
+            match self.socket.recv_from(&mut buf) {
+                Ok((n, _)) => {
+                    let datagram = buf[..n].to_vec();
+                    self.take(&datagram);
+                }
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) => {}
+                Err(e) => self.summary.last_error = Some(format!("the depth socket: {e}")),
+            }
+            self.watch_grasp();
+            self.show();
+        }
+        let now = self.clock.now_us();
+        self.summary.stale = self.is_stale(now);
+        if let Some((_, m)) = &self.last {
+            self.summary.objects = m.objects.clone();
+            self.summary.residual_max_mm = residual_max_mm(m);
+        }
+        self.summary.depth_frames_lost = self.pieces.frames_lost;
+        self.summary
+    }
+
+    /// One datagram: opened, then a world message or a piece of the depth.
+    fn take(&mut self, datagram: &[u8]) {
+        let plain = match &mut self.opener {
+            Some(o) => match open_datagram(o, datagram) {
+                Ok(p) => p,
+                Err(e) => return self.reject(format!("a depth datagram refused: {e}")),
+            },
+            None => datagram.to_vec(),
+        };
+        if is_world_message(&plain) {
+            match depth::message::decode(&plain) {
+                Ok(m) => self.on_world(m),
+                Err(e) => self.reject(e.to_string()),
+            }
+            return;
+        }
+        match self.pieces.push(&plain) {
+            Ok(Some(frame)) => self.on_depth(&frame),
+            Ok(None) => {}
+            Err(e) => self.reject(e.to_string()),
+        }
+    }
+
+    fn reject(&mut self, why: String) {
+        self.summary.rejected += 1;
+        self.summary.last_error = Some(why);
+    }
+
+    fn on_world(&mut self, m: WorldMessage) {
+        let now = self.clock.now_us();
+        self.summary.messages += 1;
+        if let Some(why) = &m.refused {
+            self.summary.refused += 1;
+            self.summary.last_error = Some(why.clone());
+        }
+        for c in &m.changes {
+            let words = c.to_string();
+            self.summary
+                .changes
+                .push((now as f64 * 1e-6, words.clone()));
+            self.recent.push_back((now, words));
+        }
+        if let Some(tx) = &self.follow {
+            let present: Vec<[f64; 4]> = m
+                .objects
+                .iter()
+                .filter(|o| o.state != ObjectState::Removed)
+                .map(|o| o.pose)
+                .collect();
+            let _ = tx.try_send(present);
+        }
+        if self.record.is_enabled() {
+            self.record.send(Record::SiteWorld {
+                t_us: now,
+                objects: m.objects.iter().map(site_object).collect(),
+                changes: m.changes.iter().map(ToString::to_string).collect(),
+            });
+        }
+        self.last = Some((now, m));
+    }
+
+    /// The decimated depth, recorded as points in the base frame.
+    fn on_depth(&mut self, frame: &[u8]) {
+        let i = decimated(&self.sensor.intrinsics, DISPLAY_DECIMATION);
+        let image = match depth::image::decode(frame, &i) {
+            Ok(d) => d,
+            Err(e) => return self.reject(e.to_string()),
+        };
+        self.summary.depth_frames += 1;
+        if !self.record.is_enabled() {
+            return;
+        }
+        let base_from_sensor = self.sensor.base_from_sensor();
+        let points = image
+            .points(&i, &base_from_sensor)
+            .into_iter()
+            .map(|(_, p)| [p.x as f32, p.y as f32, p.z as f32])
+            .collect();
+        self.record.send(Record::DepthPoints {
+            t_us: self.clock.now_us(),
+            points,
+        });
+    }
+
+    fn is_stale(&self, now: u64) -> bool {
+        let period_us = 1e6 / self.sensor.rate_hz;
+        self.last
+            .as_ref()
+            .is_none_or(|(t, _)| now.saturating_sub(*t) as f64 > STALE_FRAMES * period_us)
+    }
+
+    /// Warns, through the HUD, when the gripper closes where the site has no brick but the
+    /// configuration put one.
+    fn watch_grasp(&mut self) {
+        let Some(q) = self.display.lock().ok().and_then(|d| d.robot) else {
+            return;
+        };
+        let closing = self.last_opening.is_some_and(|o| q.opening_rad < o - 1e-4);
+        self.last_opening = Some(q.opening_rad);
+        if !closing {
+            return;
+        }
+        let Some((_, m)) = &self.last else { return };
+        let grip = self.robot.base_from_upper_tip(&q).translation.vector;
+        if let Some(w) = m.grasp_warning([grip.x, grip.y, grip.z], self.brick_size_m) {
+            let now = self.clock.now_us();
+            if self.recent.back().is_none_or(|(_, last)| *last != w) {
+                self.summary.changes.push((now as f64 * 1e-6, w.clone()));
+                self.recent.push_back((now, w));
+            }
+        }
+    }
+
+    /// The HUD's world lines: the bricks and their residuals, the recent changes, staleness.
+    fn show(&mut self) {
+        let Some(hud) = &self.hud else { return };
+        let now = self.clock.now_us();
+        while self
+            .recent
+            .front()
+            .is_some_and(|(t, _)| now.saturating_sub(*t) > CHANGE_SHOWN_US)
+        {
+            self.recent.pop_front();
+        }
+        let mut lines = Vec::new();
+        let stale = self.is_stale(now);
+        match &self.last {
+            None => lines.push(Line {
+                label: "world",
+                value: "as configured: no depth frame yet".into(),
+                level: if stale {
+                    LineLevel::Notice
+                } else {
+                    LineLevel::Ok
+                },
+            }),
+            Some((t, m)) => {
+                let mut value = world_words(m);
+                if stale {
+                    value = format!(
+                        "STALE {:.1} s, as last registered: {value}",
+                        now.saturating_sub(*t) as f64 * 1e-6
+                    );
+                }
+                lines.push(Line {
+                    label: "world",
+                    value,
+                    level: if stale {
+                        LineLevel::Alarm
+                    } else {
+                        LineLevel::Ok
+                    },
+                });
+                if let Some(why) = &m.refused {
+                    lines.push(Line {
+                        label: "depth",
+                        value: why.clone(),
+                        level: LineLevel::Alarm,
+                    });
+                }
+                for u in &m.unexplained {
+                    lines.push(Line {
+                        label: "site",
+                        value: format!(
+                            "{} points at ({:.2}, {:.2}) m fit no brick",
+                            u.points, u.centroid_m[0], u.centroid_m[2]
+                        ),
+                        level: LineLevel::Notice,
+                    });
+                }
+            }
+        }
+        for (_, words) in &self.recent {
+            let level = if words.starts_with("grasping") {
+                LineLevel::Alarm
+            } else {
+                LineLevel::Notice
+            };
+            lines.push(Line {
+                label: "site",
+                value: words.clone(),
+                level,
+            });
+        }
+        if let Ok(mut slot) = hud.lock() {
+            slot.world = lines;
+        }
+    }
+}
+
+/// "2 bricks · brick 1 res 1.2 mm · brick 3 res 0.9 mm".
+fn world_words(m: &WorldMessage) -> String {
+    let present: Vec<&ObjectReport> = m
+        .objects
+        .iter()
+        .filter(|o| o.state != ObjectState::Removed)
+        .collect();
+    let mut words = vec![format!(
+        "{} brick{}",
+        present.len(),
+        if present.len() == 1 { "" } else { "s" }
+    )];
+    for o in present {
+        words.push(match (o.state, o.residual_m) {
+            (ObjectState::Registered, Some(r)) => format!("brick {} res {:.1} mm", o.id, r * 1e3),
+            _ => format!("brick {} not seen", o.id),
+        });
+    }
+    words.join(" · ")
+}
+
+fn residual_max_mm(m: &WorldMessage) -> Option<f64> {
+    m.objects
+        .iter()
+        .filter(|o| o.state == ObjectState::Registered)
+        .filter_map(|o| o.residual_m)
+        .map(|r| r * 1e3)
+        .reduce(f64::max)
+}
+
+fn site_object(o: &ObjectReport) -> SiteObject {
+    SiteObject {
+        id: o.id,
+        present: o.state != ObjectState::Removed,
+        registered: o.state == ObjectState::Registered,
+        pose: o.pose,
+        configured: o.configured,
+        residual_m: o.residual_m,
+    }
+}
