@@ -132,12 +132,12 @@ pub enum Record {
         estimates: crate::identify::Estimates,
         uncertainty_mm: Option<f64>,
     },
-    /// The simulated machine's ground truth, on the daemon's clock: its joints, its first
-    /// brick (x, y, z, yaw) and whether it holds one.
+    /// The simulated machine's ground truth, on the daemon's clock: its joints, the site's
+    /// bricks (x, y, z, yaw each) and whether it holds one.
     Truth {
         t_us: u64,
         joints: MachineJoints,
-        brick: Option<[f64; 4]>,
+        bricks: Vec<[f64; 4]>,
         grasped: bool,
     },
     /// A scenario's progress: a step begun, an instant reached, the task done or abandoned.

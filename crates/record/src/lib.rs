@@ -20,8 +20,8 @@ use kinematics::Robot;
 
 pub use messages::{
     CommandMsg, ContactsMsg, GraspMsg, JOINT_NAMES, JointStatesTopic, LoopMsg, MarkerMsg,
-    RecorderMsg, RobotDescriptionMsg, SafetyMsg, TelemetryMsg, TruthBrickMsg, joints_from_states,
-    parse_hex, reason_names, topics,
+    RecorderMsg, RobotDescriptionMsg, SafetyMsg, TelemetryMsg, TruthBrickMsg, WorldMsg,
+    joints_from_states, parse_hex, reason_names, topics,
 };
 
 /// Why a recording could not start.

@@ -210,12 +210,15 @@ pub struct WorldMsg {
     pub changes: Vec<String>,
 }
 
-/// The simulated machine's first brick, as the machine itself moved it.
+/// The simulated machine's bricks, as the machine itself and the site's changes moved them.
 #[derive(Debug, Serialize, Deserialize, JsonSchema)]
 pub struct TruthBrickMsg {
-    /// x, y, z of the bottom face's centre (m, base frame) and yaw (rad).
+    /// The first brick: x, y, z of the bottom face's centre (m, base frame) and yaw (rad).
     pub brick: [f64; 4],
     pub grasped: bool,
+    /// Every brick the site has, in its numbering's order.
+    #[serde(default)]
+    pub bricks: Vec<[f64; 4]>,
 }
 
 /// The URDF, as ROS's `std_msgs/String` carries `robot_description`.
@@ -541,9 +544,9 @@ impl Writer {
             Record::Truth {
                 t_us,
                 joints,
-                brick,
+                bricks,
                 grasped,
-            } => self.write_truth(*t_us, joints, *brick, *grasped),
+            } => self.write_truth(*t_us, joints, bricks, *grasped),
             Record::Cycle { t_us, cycle } => self.cycles.log_with_time(cycle, self.ns(*t_us)),
             Record::Log { t_us, level, text } => self.log_at(self.ns(*t_us), *level, text),
             Record::Image { t_us, png } => self.write_image(*t_us, png),
@@ -754,17 +757,17 @@ impl Writer {
     }
 
     /// The simulated machine's truth: its brick, its joints and its frames.
-    fn write_truth(
-        &self,
-        t_us: u64,
-        joints: &MachineJoints,
-        brick: Option<[f64; 4]>,
-        grasped: bool,
-    ) {
+    fn write_truth(&self, t_us: u64, joints: &MachineJoints, bricks: &[[f64; 4]], grasped: bool) {
         let ns = self.ns(t_us);
-        if let Some(brick) = brick {
-            self.truth_brick
-                .log_with_time(&TruthBrickMsg { brick, grasped }, ns);
+        if let Some(brick) = bricks.first().copied() {
+            self.truth_brick.log_with_time(
+                &TruthBrickMsg {
+                    brick,
+                    grasped,
+                    bricks: bricks.to_vec(),
+                },
+                ns,
+            );
         }
         self.joint_states(JointStatesTopic::Truth, joints, ns);
         let mut tf = Vec::with_capacity(12);

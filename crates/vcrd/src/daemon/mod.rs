@@ -828,7 +828,7 @@ fn watch(
                     record.send(Record::Truth {
                         t_us,
                         joints,
-                        brick: sample.bricks.first().copied(),
+                        bricks: sample.bricks.clone(),
                         grasped: sample.grasped,
                     });
                 }

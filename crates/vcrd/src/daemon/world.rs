@@ -112,10 +112,10 @@ impl SiteWorld {
         let socket =
             UdpSocket::bind(at).with_context(|| format!("the depth sensor: binding {at}"))?;
         socket.set_read_timeout(Some(Duration::from_millis(100)))?;
-        let opener = sim
-            .as_ref()
-            .map(|s| Opener::new(&s.key, Direction::Depth))
-            .transpose()?;
+        let opener = match (&sim, config.depth.listen.is_empty()) {
+            (Some(s), true) => Some(Opener::new(&s.key, Direction::Depth)?),
+            _ => real_sensor_opener(config, &at)?,
+        };
         let (tx, rx) = sync_channel(4);
         let follow = config.depth.follow.then_some(tx);
         let stop = Arc::new(AtomicBool::new(false));
@@ -168,6 +168,22 @@ impl SiteWorld {
         s.sensor = sensor;
         s
     }
+}
+
+/// A real sensor's side seals its datagrams with the link's key where there is one; without,
+/// only a sensor on this host (loopback) is taken: anyone who can send to the port would
+/// otherwise move the bricks the guard checks against.
+fn real_sensor_opener(config: &Config, at: &SocketAddr) -> anyhow::Result<Option<Opener>> {
+    if config.link.key_file.is_empty() {
+        anyhow::ensure!(
+            at.ip().is_loopback(),
+            "depth.listen = {:?} is beyond loopback and there is no link.key_file to authenticate the sensor's side with",
+            config.depth.listen
+        );
+        return Ok(None);
+    }
+    let key = crate::config::read_key_file(std::path::Path::new(&config.link.key_file))?;
+    Ok(Some(Opener::new(&key, Direction::Depth)?))
 }
 
 /// The simulated robot's depth sensor, rendering its ground truth and sending to `to`.

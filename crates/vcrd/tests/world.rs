@@ -1,0 +1,216 @@
+//! The virtual world registered to the site: `vcrd run --sim` on a site whose bricks lie off
+//! the configured places, with a brick the configuration does not know and changes during the
+//! run; the world the daemon ends with against the simulator's truth, each change named within
+//! a second, the recording read back with the mcap crate. And a real sensor's side on
+//! `depth.listen`: its world taken, bad datagrams named, the world kept and marked stale when
+//! it stops.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod support;
+
+use std::net::UdpSocket;
+use std::process::Command;
+
+use depth::fit::pose_error;
+use foxglove::messages::{PointCloud, SceneUpdate};
+use record::replay::Recording;
+use record::{WorldMsg, topics};
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("vcrd-world-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Brick 1 lies 42 mm and 3° off its configured place; brick 2 moves at 6 s; brick 3, which
+/// only the site has, goes at 9 s.
+const SITE: &str = r#"
+[scene]
+bricks = [[1.2, 0.0, 0.0, 1.5708], [0.9, 0.0, -0.6, 0.5]]
+
+[site]
+brick_offsets = [[0.04, 0.0, -0.015, 0.05]]
+unknown_bricks = [[0.7, 0.0, -1.0, 0.3]]
+changes = [{ at_s = 6.0, brick = 2, to = [0.95, 0.0, -0.55, 0.6] }, { at_s = 9.0, brick = 3 }]
+"#;
+
+fn change_at(changes: &[serde_json::Value], starts: &str) -> Option<f64> {
+    changes
+        .iter()
+        .find(|c| c[1].as_str().unwrap().starts_with(starts))
+        .map(|c| c[0].as_f64().unwrap())
+}
+
+#[test]
+fn the_world_follows_a_site_that_differs_from_its_configuration() {
+    let _one = support::one_at_a_time();
+    let dir = scratch("follow");
+    let (config, file) = (dir.join("vcrd.toml"), dir.join("world.mcap"));
+    std::fs::write(&config, SITE).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args([
+            "run",
+            "--sim",
+            "--no-live",
+            "--no-video",
+            "--duration",
+            "11",
+        ])
+        .args([
+            "--config",
+            config.to_str().unwrap(),
+            "--record",
+            file.to_str().unwrap(),
+        ])
+        .env_remove("DISPLAY")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let world = &run["world"];
+    let changes = world["changes"].as_array().unwrap();
+    println!("changes: {changes:?}\nsensor: {}", world["sensor"]);
+    assert!(
+        change_at(changes, "brick 1 moved 4").is_some_and(|t| t < 3.0),
+        "{changes:?}"
+    );
+    assert!(
+        change_at(changes, "brick 3 added").is_some_and(|t| t < 3.0),
+        "{changes:?}"
+    );
+    // Each scheduled change named within a second of it: the link's 250 ms, a frame's wait
+    // (200 ms at most) and the registration.
+    let moved = change_at(changes, "brick 2 moved").expect("brick 2's move");
+    let removed = change_at(changes, "brick 3 removed").expect("brick 3's removal");
+    println!(
+        "shown {:.2} s and {:.2} s after the change",
+        moved - 6.0,
+        removed - 9.0
+    );
+    assert!(
+        (6.0..7.0).contains(&moved) && (9.0..10.0).contains(&removed),
+        "{changes:?}"
+    );
+    assert_eq!(changes.len(), 4, "no change but the site's: {changes:?}");
+    // The world at the end against the simulator's truth.
+    let truth = [[1.24, 0.0, -0.015, 1.6208], [0.95, 0.0, -0.55, 0.6]];
+    let objects = world["objects"].as_array().unwrap();
+    for (o, t) in objects.iter().zip(&truth) {
+        assert_eq!(o["state"], "registered", "{o}");
+        let pose: [f64; 4] = serde_json::from_value(o["pose"].clone()).unwrap();
+        let (d, turn) = pose_error(&pose, t);
+        println!(
+            "brick {}: {:.1} mm, {:.2}° from the truth",
+            o["id"],
+            d * 1e3,
+            turn.to_degrees()
+        );
+        assert!(d < 0.005 && turn < 1f64.to_radians(), "{o}");
+    }
+    assert_eq!(objects[2]["state"], "removed");
+    assert_eq!(world["stale"], false);
+    assert!(
+        run["cpu_percent"]["vcr-depth-sim"].as_f64().is_some(),
+        "{}",
+        run["cpu_percent"]
+    );
+
+    let rec = Recording::from_bytes(&std::fs::read(&file).unwrap()).unwrap();
+    let clouds = rec.protobuf::<PointCloud>(topics::DEPTH_POINTS);
+    assert!(clouds.len() > 10, "{} clouds", clouds.len());
+    let c = &clouds.last().unwrap().1;
+    assert_eq!(
+        (c.point_stride, c.frame_id.as_str(), c.fields.len()),
+        (12, "real/base_link", 3)
+    );
+    assert!(c.data.len() / 12 > 2000, "{} points", c.data.len() / 12);
+    let scenes = rec.protobuf::<SceneUpdate>(topics::WORLD_OBJECTS);
+    let last = &scenes.last().unwrap().1;
+    let registered = last.entities.iter().find(|e| e.id == "registered").unwrap();
+    assert_eq!(registered.cubes.len(), 2, "bricks 1 and 2 at the end");
+    let figures = rec.json::<WorldMsg>(topics::WORLD_REGISTRATION);
+    assert!(
+        figures
+            .iter()
+            .any(|(_, m)| m.changes.iter().any(|c| c.starts_with("brick 2 moved")))
+    );
+    // The truth of every brick is in the recording beside the registered world.
+    let truth = rec.json::<record::TruthBrickMsg>(topics::TRUTH_BRICK);
+    assert_eq!(
+        truth.last().unwrap().1.bricks.len(),
+        2,
+        "brick 3 gone from the site"
+    );
+}
+
+/// A free loopback UDP port.
+fn free_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[test]
+fn a_real_sensors_world_is_taken_bad_datagrams_named_and_a_silent_sensor_leaves_it_stale() {
+    let _one = support::one_at_a_time();
+    let dir = scratch("listen");
+    let config = dir.join("vcrd.toml");
+    let port = free_port();
+    std::fs::write(
+        &config,
+        format!(
+            "[scene]\nbricks = [[1.2, 0.0, 0.0, 1.5708]]\n[depth]\nlisten = \"127.0.0.1:{port}\"\n"
+        ),
+    )
+    .unwrap();
+    let daemon = support::Daemon::start(&[
+        "run",
+        "--sim",
+        "--no-live",
+        "--no-video",
+        "--no-record",
+        "--duration",
+        "5",
+        "--config",
+        config.to_str().unwrap(),
+    ]);
+    daemon.wait_running(1.0);
+    let sensor = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let to = ("127.0.0.1", port);
+    // The sensor's side: brick 1 found 30 mm off, then nonsense.
+    let mut world = depth::world::World::configured(&[[1.2, 0.0, 0.0, 1.5708]], Default::default());
+    let mut obs = depth::register::Observation::default();
+    let fit = depth::fit::Fit {
+        pose: [1.23, 0.0, 0.0, 1.5708],
+        residual_m: 0.002,
+        inliers: 500,
+        iterations: 3,
+    };
+    obs.known.push((1, depth::register::Seen::Fitted { fit }));
+    let changes = world.apply(&obs);
+    let m = depth::message::WorldMessage::of(&world, 1, 0, &changes, Default::default());
+    sensor.send_to(&depth::message::encode(&m), to).unwrap();
+    sensor.send_to(b"VCRW\x01 cut short", to).unwrap();
+    sensor.send_to(&[0u8; 40], to).unwrap();
+    let run = daemon.finished();
+    let w = &run["world"];
+    println!("{w}");
+    assert_eq!(w["messages"], 1, "{w}");
+    assert_eq!(w["rejected"], 2, "{w}");
+    assert!(w["last_error"].as_str().unwrap().contains("depth"), "{w}");
+    assert_eq!(w["stale"], true, "{w}");
+    assert_eq!(w["changes"][0][1], "brick 1 moved 30 mm");
+    let pose: [f64; 4] = serde_json::from_value(w["objects"][0]["pose"].clone()).unwrap();
+    assert!(
+        (pose[0] - 1.23).abs() < 1e-3,
+        "the last good world kept: {pose:?}"
+    );
+}
