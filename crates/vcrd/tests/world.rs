@@ -167,7 +167,7 @@ fn a_real_sensors_world_is_taken_bad_datagrams_named_and_a_silent_sensor_leaves_
     std::fs::write(
         &config,
         format!(
-            "[scene]\nbricks = [[1.2, 0.0, 0.0, 1.5708]]\n[depth]\nlisten = \"127.0.0.1:{port}\"\n"
+            "[scene]\nbricks = [[1.2, 0.0, 0.0, 1.5]]\n[depth]\nlisten = \"127.0.0.1:{port}\"\n"
         ),
     )
     .unwrap();
@@ -186,10 +186,10 @@ fn a_real_sensors_world_is_taken_bad_datagrams_named_and_a_silent_sensor_leaves_
     let sensor = UdpSocket::bind("127.0.0.1:0").unwrap();
     let to = ("127.0.0.1", port);
     // The sensor's side: brick 1 found 30 mm off, then nonsense.
-    let mut world = depth::world::World::configured(&[[1.2, 0.0, 0.0, 1.5708]], Default::default());
+    let mut world = depth::world::World::configured(&[[1.2, 0.0, 0.0, 1.5]], Default::default());
     let mut obs = depth::register::Observation::default();
     let fit = depth::fit::Fit {
-        pose: [1.23, 0.0, 0.0, 1.5708],
+        pose: [1.23, 0.0, 0.0, 1.5],
         residual_m: 0.002,
         inliers: 500,
         iterations: 3,
