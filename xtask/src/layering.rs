@@ -84,6 +84,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "record",
             "render",
             "assets",
+            "depth",
         ],
     ),
     ("ros2", &["kinematics", "wire", "control"]),

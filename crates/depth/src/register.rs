@@ -393,8 +393,8 @@ fn match_known(
         .filter(|(_, d)| *d < p.match_m)
         .min_by(|a, b| a.1.total_cmp(&b.1));
     if let Some((c, _)) = near {
-        // Part of it behind the robot: its points would pull the fit off; say nothing of it.
-        if clusters[c].by_robot {
+        // Much of it behind the robot: its points would pull the fit off; say nothing of it.
+        if clusters[c].by_robot && hidden_share(sensor, robot, &k.pose, p) > MAX_HIDDEN_SHARE {
             taken[c] = true;
             return Seen::Hidden;
         }
@@ -410,6 +410,68 @@ fn match_known(
     } else {
         Seen::Hidden
     }
+}
+
+/// A brick fitted with more of it than this behind the robot is not fitted.
+const MAX_HIDDEN_SHARE: f64 = 0.1;
+
+/// The share of a brick at `pose` that the robot hides from the sensor: of the pixels it
+/// would cover above the surface's band, those where the robot is nearer.
+fn hidden_share(sensor: &DepthSensor, robot: &[f32], pose: &BrickPose, p: &Params) -> f64 {
+    let i = &sensor.intrinsics;
+    let sensor_from_brick = sensor.base_from_sensor().inverse() * base_from_brick(pose);
+    let [l, h, w] = p.brick_size_m;
+    let corner = |k: usize| {
+        let (x, y, z) = (
+            if k & 1 == 0 { -0.5 * l } else { 0.5 * l },
+            if k & 2 == 0 { 0.0 } else { h },
+            if k & 4 == 0 { -0.5 * w } else { 0.5 * w },
+        );
+        sensor_from_brick * Point3::new(x, y, z)
+    };
+    // The cuboid's six faces, two triangles each (winding does not matter to a z-buffer).
+    let faces = [
+        [0, 1, 3, 2],
+        [4, 5, 7, 6],
+        [0, 1, 5, 4],
+        [2, 3, 7, 6],
+        [0, 2, 6, 4],
+        [1, 3, 7, 5],
+    ];
+    let triangles: Vec<Triangle> = faces
+        .iter()
+        .flat_map(|f| {
+            [
+                [corner(f[0]), corner(f[1]), corner(f[2])],
+                [corner(f[0]), corner(f[2]), corner(f[3])],
+            ]
+        })
+        .collect();
+    let mut depth = vec![f32::NAN; robot.len()];
+    crate::raster::rasterize(i, &triangles, &mut depth);
+    let base_from_sensor = sensor.base_from_sensor();
+    let (mut seen, mut hidden) = (0usize, 0usize);
+    for (k, z) in depth.iter().enumerate() {
+        if !z.is_finite() {
+            continue;
+        }
+        let (x, y) = (k as u32 % i.width_px, k as u32 / i.width_px);
+        let ray = Point3::new(
+            (f64::from(x) + 0.5 - i.cx_px) / i.fx_px,
+            (f64::from(y) + 0.5 - i.cy_px) / i.fy_px,
+            1.0,
+        );
+        let at = base_from_sensor * (ray * f64::from(*z));
+        if at.y < surface_band_m(sensor, f64::from(*z)) {
+            continue;
+        }
+        if robot[k] < *z {
+            hidden += 1;
+        } else {
+            seen += 1;
+        }
+    }
+    hidden as f64 / (seen + hidden).max(1) as f64
 }
 
 /// Whether the sensor sees past where the brick's top should be: at four of five spots on

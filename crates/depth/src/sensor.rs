@@ -43,14 +43,14 @@ pub struct DepthSensor {
 }
 
 impl Default for DepthSensor {
-    /// 320×240 at 5 Hz, 60° across, 1.8 m above the surface beside the work area, looking
-    /// over the brick and the place it goes (about 2.0 and 2.8 m away); σ_d = 0.05 px over a
-    /// 12 cm baseline: 5 mm RMS at 2 m, 11 mm at 3 m.
+    /// 320×240 at 5 Hz, 60° across, 2.2 m above the surface beyond the place the brick goes,
+    /// looking over it and the brick (about 2.5 and 2.75 m away) past the robot at home, which
+    /// hides neither; σ_d = 0.05 px over a 12 cm baseline: 6 mm RMS at 2 m, 14 mm at 3 m.
     fn default() -> Self {
         Self {
             name: "depth".into(),
             intrinsics: Intrinsics::from_horizontal_fov(320, 240, 60.0),
-            eye_m: [2.0, 1.8, 0.6],
+            eye_m: [1.6, 2.2, -1.6],
             target_m: [0.9, 0.0, -0.5],
             rate_hz: 5.0,
             range_m: [0.3, 6.0],

@@ -1,7 +1,7 @@
 //! The world model that follows the site: the configured bricks to begin with, then each
 //! frame's registration taken in. A brick fitted moves to the mean of its fits since it last
 //! moved (so noise averages out over frames); one that moves more than the change threshold
-//! is announced ("brick 2 moved 42 mm"); one the surface shows through is removed; a new one
+//! in two frames in a row is announced ("brick 2 moved 42 mm"); one the surface shows through is removed; a new one
 //! is added, or where a brick went missing in the same frame, that brick moved there. A frame
 //! that cannot be registered changes nothing: the model keeps its last good state, and is
 //! stale once frames stop coming.
@@ -32,6 +32,9 @@ pub struct Object {
     anchor: BrickPose,
     #[serde(skip)]
     fits: (usize, [f64; 4]),
+    /// A fit beyond the change threshold, waiting for the next frame to agree.
+    #[serde(skip)]
+    pending: Option<BrickPose>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -82,7 +85,7 @@ impl Default for WorldParams {
     fn default() -> Self {
         Self {
             change_m: 0.02,
-            change_rad: 3f64.to_radians(),
+            change_rad: 5f64.to_radians(),
             reappear_m: 0.3,
         }
     }
@@ -219,6 +222,7 @@ impl Object {
             seen_us: None,
             anchor: pose,
             fits: (0, [0.0; 4]),
+            pending: None,
         }
     }
 
@@ -227,6 +231,7 @@ impl Object {
         self.pose = pose;
         self.anchor = pose;
         self.fits = (1, pose);
+        self.pending = None;
     }
 
     /// Takes one fit: a move beyond the threshold from the announced pose is a change and
@@ -238,15 +243,29 @@ impl Object {
         let mut fit = fit;
         let half = core::f64::consts::PI;
         fit[3] -= ((fit[3] - self.anchor[3]) / half).round() * half;
-        let (by_m, by_rad) = pose_error(&self.anchor, &fit);
-        if by_m > p.change_m || by_rad > p.change_rad {
-            self.restart(fit);
+        let beyond = |a: &BrickPose, b: &BrickPose| {
+            let (d, turn) = pose_error(a, b);
+            d > p.change_m || turn > p.change_rad
+        };
+        if beyond(&self.anchor, &fit) {
+            // Two frames in a row that agree make a move; one alone (noise, a brick half in
+            // view) waits for the next.
+            let confirmed = self.pending.filter(|prev| !beyond(prev, &fit));
+            let Some(prev) = confirmed else {
+                self.pending = Some(fit);
+                return None;
+            };
+            let both: BrickPose = core::array::from_fn(|k| 0.5 * (prev[k] + fit[k]));
+            let (by_m, by_rad) = pose_error(&self.anchor, &both);
+            self.restart(both);
+            self.fits = (2, both.map(|v| 2.0 * v));
             return Some(Change::Moved {
                 id: self.id,
                 by_m,
                 by_deg: by_rad.to_degrees(),
             });
         }
+        self.pending = None;
         if first {
             self.fits = (0, [0.0; 4]);
         }

@@ -150,7 +150,7 @@ fn with_stereo_noise_at_1_5_to_3_m_within_5_mm_and_1_degree() {
 }
 
 #[test]
-fn a_moved_a_removed_and_an_added_brick_are_each_named_from_one_frame() {
+fn a_moved_a_removed_and_an_added_brick_are_each_named_within_two_frames() {
     let (m, q) = site();
     let sensor = DepthSensor::default();
     let configured = [[1.2, 0.0, 0.0, 1.57], [0.9, 0.0, -0.6, 0.5]];
@@ -159,13 +159,21 @@ fn a_moved_a_removed_and_an_added_brick_are_each_named_from_one_frame() {
     assert_eq!(observe(&m, &sensor, &q, &mut world, &first), vec![]);
     // Brick 1 moves 42 mm, brick 2 goes, a third appears.
     let now = [[1.242, 0.0, 0.0, 1.57], [1.4, 0.0, -0.9, 0.2]];
-    let changes = observe(
+    // A removal and an addition show in one frame; a move, when the next frame agrees.
+    let mut changes = observe(
         &m,
         &sensor,
         &q,
         &mut world,
         &frame(&m, &sensor, &q, &now, 2),
     );
+    changes.extend(observe(
+        &m,
+        &sensor,
+        &q,
+        &mut world,
+        &frame(&m, &sensor, &q, &now, 3),
+    ));
     let words: Vec<String> = changes.iter().map(ToString::to_string).collect();
     println!("{words:?}");
     assert!(

@@ -58,6 +58,9 @@ pub struct ExperimentSummary {
     pub passed: bool,
     pub predictor_on: RunResult,
     pub predictor_off: Option<RunResult>,
+    /// The task on sites whose brick lies off the configured place, with the virtual world
+    /// registered to the site from depth and without (lockstep runs).
+    pub offset_site: Vec<crate::lockstep::OffsetSite>,
 }
 
 fn dh_tip(robot: &Robot, q: &MachineJoints) -> Matrix4<f64> {

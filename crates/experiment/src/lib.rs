@@ -120,7 +120,9 @@ pub fn run(
             off.as_ref().map(|(_, s)| s),
         )?;
     }
-    let summary = judge(&scenario, on, off.map(|(r, _)| r));
+    let mut summary = judge(&scenario, on, off.map(|(r, _)| r));
+    say("experiment: the task on sites whose brick lies off the configuration (lockstep)".into());
+    summary.offset_site = lockstep::offset_sites(&robot, &scenario)?;
     let json = serde_json::to_string_pretty(&summary)?;
     write(&a.out.join("summary.json"), &json)?;
     write(
@@ -253,5 +255,6 @@ fn judge(scenario: &Scenario, on: RunResult, off: Option<RunResult>) -> Experime
         passed,
         predictor_on: on,
         predictor_off: off,
+        offset_site: Vec::new(),
     }
 }

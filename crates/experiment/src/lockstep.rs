@@ -34,6 +34,28 @@ pub struct TaskRun {
     /// The operator watches the virtual robot (predictor on) or the delayed telemetry.
     pub predictor: bool,
     pub limit_s: f64,
+    /// The site's brick lies off the scenario's, and the virtual world is or is not
+    /// registered to the site.
+    pub site: Option<SiteRun>,
+}
+
+/// A site whose brick lies off the configured place.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct SiteRun {
+    /// Added to the scenario's brick: dx, dy, dz (m), dyaw (rad).
+    pub offset: [f64; 4],
+    /// The site's depth sensor registers the world: the operator sees, and the scene holds,
+    /// the brick where it is. Off: where the configuration says.
+    pub registered: bool,
+}
+
+/// The site's depth sensor and its registration on the virtual clock: a frame of the truth
+/// at the sensor's rate, its world message through the link's delay.
+struct Sensing {
+    registration: depth::site::SiteRegistration,
+    rng: rand::rngs::StdRng,
+    period_us: u64,
+    messages: DelayLine<depth::message::WorldMessage>,
 }
 
 /// What one run did.
@@ -58,7 +80,11 @@ const SETTLE_US: u64 = 2_000_000;
 struct World {
     core: ControlCore,
     machine: SiteMachine,
-    operator: ScenarioOperator,
+    /// Planned once the operator sees the brick: at once as configured, or at the first
+    /// registered world.
+    operator: Option<ScenarioOperator>,
+    scenario: Scenario,
+    sensing: Option<Sensing>,
     uplink: DelayLine,
     downlink: DelayLine,
     show_predicted: bool,
@@ -72,7 +98,8 @@ struct World {
 }
 
 impl World {
-    fn new(robot: &Robot, s: &Scenario, predictor: bool) -> Result<Self, ExperimentError> {
+    fn new(robot: &Robot, s: &Scenario, run: &TaskRun) -> Result<Self, ExperimentError> {
+        let predictor = run.predictor;
         let meshes = assets::Meshes::load(None)?;
         let mut scene = Scene::new(robot, |n| meshes.get(n).cloned())
             .map_err(|e| ExperimentError::Invalid(format!("the collision scene: {e}")))?;
@@ -88,8 +115,10 @@ impl World {
         );
         // As `vcrd run --sim` starts it: the description's watchdog, brick mass and noise.
         let d = robot.description();
+        let offset = run.site.map_or([0.0; 4], |r| r.offset);
+        let configured = s.brick();
         let site = SiteOptions {
-            bricks: vec![s.brick()],
+            bricks: vec![core::array::from_fn(|k| configured[k] + offset[k])],
             brick_mass_kg: d.masses.brick_kg,
             ..SiteOptions::default()
         };
@@ -97,10 +126,25 @@ impl World {
         let machine = SiteMachine::new(robot.clone(), &s.link, &site, watchdog_ms, 1.0)
             .map_err(|e| ExperimentError::Run(e.to_string()))?;
         let imp = s.link.impairment();
+        let sensing = run.site.filter(|r| r.registered).map(|_| Sensing {
+            registration: depth::site::SiteRegistration::new(
+                depth::sensor::DepthSensor::default(),
+                depth::raster::SiteModel::generated(robot.clone()),
+                &[configured],
+            ),
+            rng: rand::SeedableRng::seed_from_u64(s.link.seed),
+            period_us: (1e6 / depth::sensor::DepthSensor::default().rate_hz) as u64,
+            messages: DelayLine::new(imp, s.link.seed ^ 0xde97, 64),
+        });
         Ok(Self {
             core,
             machine,
-            operator: ScenarioOperator::new(s, robot)?,
+            operator: match sensing {
+                None => Some(ScenarioOperator::new(s, robot)?),
+                Some(_) => None,
+            },
+            scenario: s.clone(),
+            sensing,
             uplink: DelayLine::new(imp, s.link.seed, LINK_CAPACITY),
             downlink: DelayLine::new(imp, s.link.seed ^ 0x5eed_d0e5, LINK_CAPACITY),
             show_predicted: predictor,
@@ -130,6 +174,48 @@ impl World {
                 self.core.on_telemetry(t, &tel);
             }
         }
+        self.sense(t, robot_t);
+    }
+
+    /// The depth sensor's frame when due, and the registered world that has arrived: its
+    /// bricks into the scene, and, the first time, the operator's plan made on it.
+    fn sense(&mut self, t: u64, robot_t: u64) -> Option<()> {
+        let s = self.sensing.as_mut()?;
+        if t.is_multiple_of(s.period_us)
+            && let Some(q) = self.machine.ctl.joints()
+        {
+            let r = &mut s.registration;
+            let mut depth_m = r.model.depth(&r.sensor, &q, &self.machine.bricks());
+            r.sensor.measure(&mut depth_m, &mut s.rng);
+            let image = depth::image::DepthImage {
+                width: r.sensor.intrinsics.width_px,
+                height: r.sensor.intrinsics.height_px,
+                capture_us: robot_t,
+                depth_m,
+            };
+            let m = r.frame(&image, &q, self.machine.grasped());
+            s.messages.push(t, m);
+        }
+        while let Some(m) = s.messages.pop_due(t) {
+            let present: Vec<[f64; 4]> = m
+                .objects
+                .iter()
+                .filter(|o| o.state != depth::world::ObjectState::Removed)
+                .map(|o| o.pose)
+                .collect();
+            self.core.set_bricks(&present);
+            if self.operator.is_none()
+                && let Some(b) = m
+                    .objects
+                    .iter()
+                    .find(|o| o.state == depth::world::ObjectState::Registered)
+            {
+                let mut seen = self.scenario.clone();
+                seen.brick_m = [b.pose[0], b.pose[1], b.pose[2]];
+                self.operator = ScenarioOperator::new(&seen, self.core.robot()).ok();
+            }
+        }
+        Some(())
     }
 
     /// The control thread's tick: the command out, the display updated.
@@ -154,11 +240,18 @@ impl World {
     /// the deadman for a moment when the display asks for a re-press.
     fn input_poll(&mut self, t: u64) -> Option<Act> {
         self.rearm.note(t, self.reasons.intersects(Reasons::REARM));
+        // Until the operator sees where the brick is, they hold the deadman and wait.
+        let Some(operator) = self.operator.as_mut() else {
+            let hold = OperatorInput {
+                deadman: true,
+                ..OperatorInput::default()
+            };
+            self.core.on_input(t, hold);
+            return None;
+        };
         let start = *self.started_us.get_or_insert(t);
-        self.operator.set_shown_lag_s(self.shown.lag_s);
-        let act = self
-            .operator
-            .act((t - start) as f64 * 1e-6, self.shown.robot.as_ref());
+        operator.set_shown_lag_s(self.shown.lag_s);
+        let act = operator.act((t - start) as f64 * 1e-6, self.shown.robot.as_ref());
         let input = match act {
             Act::Input(i) | Act::Instant(_, i) => self.rearm.filter(t, i),
             Act::Abandoned(_) | Act::Done => return Some(act),
@@ -179,7 +272,7 @@ pub fn run_task(
     s: &Scenario,
     run: &TaskRun,
 ) -> Result<TaskOutcome, ExperimentError> {
-    let mut w = World::new(robot, s, run.predictor)?;
+    let mut w = World::new(robot, s, run)?;
     let end_us = (run.limit_s * 1e6) as u64;
     let mut t = 0u64;
     let mut finished = None;
@@ -219,6 +312,59 @@ pub fn run_task(
         completed,
         brick_error_m,
         corrections: w.corrections,
-        cycles: w.operator.cycles().to_vec(),
+        cycles: w
+            .operator
+            .as_ref()
+            .map(|o| o.cycles().to_vec())
+            .unwrap_or_default(),
     })
+}
+
+/// The task on a site whose brick lies off the configured place: registered and not.
+#[derive(Clone, Debug, Serialize)]
+pub struct OffsetSite {
+    pub offset: [f64; 4],
+    pub registered: TaskOutcome,
+    pub configured: TaskOutcome,
+    /// Each placed within the scenario's tolerance.
+    pub registered_placed: bool,
+    pub configured_placed: bool,
+}
+
+/// The site offsets the experiment's report tries: 40 mm along the brick and 3° (the fingers
+/// still close on it, off its middle), and 35 mm across it (they close beside it).
+pub const OFFSETS: [[f64; 4]; 2] = [[0.0, 0.0, 0.04, 0.05], [0.035, 0.0, 0.0, 0.0]];
+
+/// Runs the task at each offset, with the predictor, registered and not.
+pub fn offset_sites(robot: &Robot, s: &Scenario) -> Result<Vec<OffsetSite>, ExperimentError> {
+    let tolerance = s.tolerances.brick_error_m;
+    let placed = |o: &TaskOutcome| o.completed && o.brick_error_m.is_some_and(|e| e <= tolerance);
+    OFFSETS
+        .iter()
+        .map(|offset| {
+            let outcome = |registered| {
+                let site = Some(SiteRun {
+                    offset: *offset,
+                    registered,
+                });
+                run_task(
+                    robot,
+                    s,
+                    &TaskRun {
+                        predictor: true,
+                        limit_s: 120.0,
+                        site,
+                    },
+                )
+            };
+            let (registered, configured) = (outcome(true)?, outcome(false)?);
+            Ok(OffsetSite {
+                offset: *offset,
+                registered_placed: placed(&registered),
+                configured_placed: placed(&configured),
+                registered,
+                configured,
+            })
+        })
+        .collect()
 }

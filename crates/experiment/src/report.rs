@@ -34,6 +34,7 @@ pub fn report(
         trajectories(&mut o, summary);
     }
     whole_run(&mut o, summary);
+    offset_site(&mut o, summary);
     let _ = writeln!(
         o,
         "Scheduled location: {:.4}, {:.4}, {:.4} m. Reproduce with `cargo xtask experiment` \
@@ -45,6 +46,48 @@ pub fn report(
         scenario_path.display()
     );
     o
+}
+
+/// The task where the site's brick lies off the configured place: the virtual world
+/// registered to the site from depth, and not.
+fn offset_site(o: &mut String, summary: &ExperimentSummary) {
+    if summary.offset_site.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        o,
+        "## A site whose brick lies off the configuration\n\n\
+         The same task in lockstep, the site's brick moved from the configured place. \
+         *Registered*: the site's depth sensor (`[depth]`, with its noise) registers the brick \
+         and the operator works on the virtual world that follows it. *Configured*: the \
+         virtual world stays as configured, as without a depth sensor. Tolerance {:.0} mm.\n\n\
+         | offset (dx, dz mm; dyaw °) | registered: placed | brick error | configured: placed | brick error |\n\
+         | --- | --- | --- | --- | --- |",
+        summary.tolerances.brick_error_m * 1e3
+    );
+    let error = |t: &crate::lockstep::TaskOutcome| match (t.completed, t.brick_error_m) {
+        (true, Some(e)) if e > 0.5 => {
+            format!("{:.0} mm: the grasp failed, the brick never left", e * 1e3)
+        }
+        (true, Some(e)) => format!("{:.1} mm", e * 1e3),
+        (false, _) => "not completed".into(),
+        (true, None) => "no brick".into(),
+    };
+    let word = |b: bool| if b { "yes" } else { "**no**" };
+    for r in &summary.offset_site {
+        let _ = writeln!(
+            o,
+            "| {:.0}, {:.0}; {:.1} | {} | {} | {} | {} |",
+            r.offset[0] * 1e3,
+            r.offset[2] * 1e3,
+            r.offset[3].to_degrees(),
+            word(r.registered_placed),
+            error(&r.registered),
+            word(r.configured_placed),
+            error(&r.configured)
+        );
+    }
+    let _ = writeln!(o);
 }
 
 /// What was run, and the result against the tolerances.

@@ -187,6 +187,7 @@ pub fn run_all(
                         &TaskRun {
                             predictor: r.predictor,
                             limit_s: RUN_LIMIT_S,
+                            site: None,
                         },
                     )
                     .map(|o| (row_of(r, &o, tolerance_m), o.cycles));

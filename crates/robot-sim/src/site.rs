@@ -286,6 +286,8 @@ pub(crate) struct Site {
     watch: Option<SiteWatch>,
     payload_kg: f64,
     brick_mass_kg: f64,
+    /// The gripper held a brick at the last tick.
+    grasped: bool,
     pub(crate) truth_write_errors: u64,
 }
 
@@ -309,6 +311,7 @@ impl Site {
             watch: a.watch.clone(),
             payload_kg: a.payload_kg,
             brick_mass_kg: a.brick_mass_kg,
+            grasped: false,
             truth_write_errors: 0,
         })
     }
@@ -323,6 +326,7 @@ impl Site {
             self.scene.update(&frames, q.opening_rad).grasped.is_some()
         });
         machine.payload_kg = self.payload_kg + if grasped { self.brick_mass_kg } else { 0.0 };
+        self.grasped = grasped;
         if self.truth.is_some() || self.watch.is_some() {
             let tip = joints.map(|m| machine.robot.base_from_upper_tip(&m).translation.vector);
             let sample = Truth {
@@ -471,6 +475,11 @@ impl SiteMachine {
     /// Each brick's x, y, z (bottom face centre) and yaw, as the site has them now.
     pub fn bricks(&self) -> Vec<[f64; 4]> {
         self.site.scene.bricks().iter().map(brick_pose).collect()
+    }
+
+    /// The gripper held a brick at the last telemetry tick.
+    pub fn grasped(&self) -> bool {
+        self.site.grasped
     }
 }
 

@@ -491,9 +491,9 @@ enabled = true
 follow = true            # registered poses replace the configured ones (false: only reported)
 listen = ""              # a real sensor's frames: the host:port to listen on; "": the simulated one
 
-[depth.sensor]           # 320×240 at 5 Hz beside the work area; the depth's RMS error grows with
+[depth.sensor]           # 320×240 at 5 Hz beyond the work area; the depth's RMS error grows with
 name = "depth"           # the square of the distance: z²·disparity_sigma_px / (fx·baseline_m),
-eye_m = [2.0, 1.8, 0.6]  # 5 mm at 2 m, 11 mm at 3 m
+eye_m = [1.6, 2.2, -1.6] # 6 mm at 2 m, 14 mm at 3 m
 target_m = [0.9, 0.0, -0.5]
 rate_hz = 5.0
 range_m = [0.3, 6.0]

@@ -25,8 +25,13 @@ fn scratch(name: &str) -> std::path::PathBuf {
 }
 
 /// Brick 1 lies 42 mm and 3° off its configured place; brick 2 moves at 6 s; brick 3, which
-/// only the site has, goes at 9 s.
+/// only the site has, goes at 9 s. The machine holds still (a moving one hides bricks from the
+/// sensor for a while, which would measure the demo's motion, not the registration).
 const SITE: &str = r#"
+[input]
+kind = "script"
+script = "SCRIPT"
+
 [scene]
 bricks = [[1.2, 0.0, 0.0, 1.5708], [0.9, 0.0, -0.6, 0.5]]
 
@@ -48,7 +53,14 @@ fn the_world_follows_a_site_that_differs_from_its_configuration() {
     let _one = support::one_at_a_time();
     let dir = scratch("follow");
     let (config, file) = (dir.join("vcrd.toml"), dir.join("world.mcap"));
-    std::fs::write(&config, SITE).unwrap();
+    let script = dir.join("still.toml");
+    std::fs::write(
+        &script,
+        "[[step]]\nat_s = 0.0\nrates = [0.0, 0.0, 0.0, 0.0, 0.0]\ndeadman = false\n\n\
+         [[step]]\nat_s = 60.0\nrates = [0.0, 0.0, 0.0, 0.0, 0.0]\ndeadman = false\n",
+    )
+    .unwrap();
+    std::fs::write(&config, SITE.replace("SCRIPT", script.to_str().unwrap())).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
         .args([
             "run",

@@ -23,9 +23,11 @@ pub fn config_for(s: &Scenario, scenario_path: &Path, recording: &Path, predicto
     c.record.path = recording.display().to_string();
     c.live.enabled = false;
     // The experiment's runs are headless, whatever the display; its operator watches the
-    // model's display, not the site's video, which would only load the CPU.
+    // model's display, not the site's video, which would only load the CPU. Its site is as
+    // configured (the offset site is the lockstep's), so it needs no depth sensor.
     c.window.enabled = false;
     c.video.enabled = false;
+    c.depth.enabled = false;
     c
 }
 
