@@ -168,24 +168,9 @@ impl Daemon {
     }
 }
 
-/// A Python that imports `module` (from the package `package`) for the independent clients,
-/// or `None` (with a note) where there is none; `VCR_REQUIRE_CLIENTS=1` (set by CI) makes its
-/// absence a failure.
+/// A Python that imports `module` for the independent clients (`vcr_tests::python_with`).
 pub fn python_with(module: &str, package: &str) -> Option<String> {
-    let python = std::env::var("VCR_TEST_PYTHON").unwrap_or_else(|_| "python3".into());
-    let ok = Command::new(&python)
-        .args(["-c", &format!("import {module}")])
-        .status()
-        .is_ok_and(|s| s.success());
-    if ok {
-        return Some(python);
-    }
-    assert!(
-        std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
-        "{python} with the `{package}` package is required (VCR_REQUIRE_CLIENTS is set)"
-    );
-    eprintln!("skipped: no {python} with the `{package}` package (pip install {package})");
-    None
+    vcr_tests::python_with(module, package)
 }
 
 /// A virtual X screen (Xvfb) for the window tests, stopped when dropped; `None` (with a note)
