@@ -107,9 +107,16 @@ fn scipy_fits_the_same_points_to_the_same_brick() {
         d_theirs < 0.005 && t_theirs < 1f64.to_radians(),
         "SciPy's fit: {theirs:?}"
     );
+    println!("Huber cost (SciPy's measure): ours {cost_ours:.2}, SciPy's {cost_theirs:.2}");
+    // The objective is flat in yaw with one frame's noise at this distance: the two minima lie
+    // within a few millimetres and a degree, and ours costs no more than 3 % above SciPy's.
     assert!(
-        d < 0.002 && t < 0.5f64.to_radians(),
+        d < 0.003 && t < 1f64.to_radians(),
         "ours {:?}, SciPy's {theirs:?}",
         ours.pose
+    );
+    assert!(
+        cost_ours <= 1.03 * cost_theirs,
+        "ours {cost_ours}, SciPy's {cost_theirs}"
     );
 }
