@@ -41,7 +41,7 @@ fn scipy_fits_the_same_points_to_the_same_brick() {
         .map(|(_, p)| p)
         .filter(|p| (p.x - truth[0]).hypot(p.z - truth[2]) < 0.2 && p.y < 0.2)
         .collect();
-    let seed = [1.2, 0.0, 0.0, 1.5708];
+    let seed = [1.2, 0.0, 0.0, core::f64::consts::FRAC_PI_2];
     let distance = (sensor.base_from_sensor().translation.vector
         - nalgebra::Vector3::new(1.2, 0.0, 0.0))
     .norm();
