@@ -166,6 +166,26 @@ fn the_site_cameras_are_served_live_as_video_with_their_calibration() {
     d.interrupt();
 }
 
+#[test]
+fn the_sites_depth_and_registered_world_are_served_live() {
+    let _one = one_at_a_time();
+    let d = live_session(&["--no-video"]);
+    let mut ws = connect(live_port(&d));
+    let (_, channels) = handshake(
+        &mut ws,
+        &["/depth/points", "/world/objects", "/world/registration"],
+    );
+    subscribe(&mut ws, 6, channels["/depth/points"]);
+    let (_, cloud) = next_message::<foxglove::messages::PointCloud>(&mut ws, 6)
+        .expect("the site's depth as points");
+    assert_eq!(
+        (cloud.frame_id.as_str(), cloud.point_stride),
+        ("real/base_link", 12)
+    );
+    assert!(cloud.data.len() >= 12 * 1000, "{} bytes", cloud.data.len());
+    d.interrupt();
+}
+
 fn swing(m: &JointStates) -> f64 {
     m.joints
         .iter()
