@@ -11,10 +11,10 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use depth::image::{DepthImage, decimate, encode};
 use depth::raster::SiteModel;
-use depth::register::{Params, register, robot_mask};
+use depth::register::{RegisterParams, register, robot_mask};
 use depth::sensor::DepthSensor;
 use depth::site::SiteRegistration;
-use depth::world::World;
+use depth::world::WorldModel;
 use rand::SeedableRng as _;
 
 fn depth(c: &mut Criterion) {
@@ -35,13 +35,13 @@ fn depth(c: &mut Criterion) {
         capture_us: 0,
         depth_m,
     };
-    let params = Params::for_brick(model.brick_size_m());
+    let params = RegisterParams::for_brick(model.brick_size_m());
     let mask = robot_mask(
         &sensor,
         &model.robot_triangles(&sensor, &q, &[]),
         params.robot_margin_px,
     );
-    let world = World::configured(&configured, Default::default());
+    let world = WorldModel::configured(&configured, Default::default());
     let known = world.known(&[]);
     let mut g = c.benchmark_group("depth");
     g.bench_function("render_320x240", |b| {

@@ -63,7 +63,7 @@ pub struct SiteDepth {
     thread: Option<JoinHandle<()>>,
 }
 
-struct Sensing {
+struct DepthSensing {
     registration: SiteRegistration,
     socket: UdpSocket,
     peer: SocketAddr,
@@ -104,7 +104,7 @@ impl SiteDepth {
             .as_ref()
             .map(|k| Sealer::new(k, Direction::Depth, first))
             .transpose()?;
-        let s = Sensing {
+        let s = DepthSensing {
             registration: SiteRegistration::new(
                 o.sensor.clone(),
                 SiteModel::generated(robot),
@@ -150,7 +150,7 @@ impl SiteDepth {
     }
 }
 
-impl Sensing {
+impl DepthSensing {
     fn run(
         mut self,
         stop: &AtomicBool,

@@ -10,7 +10,7 @@ use crate::BrickPose;
 
 /// A fitted brick.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct Fit {
+pub struct BrickFit {
     pub pose: BrickPose,
     /// RMS point-to-surface distance of the points within the Huber threshold (m).
     pub residual_m: f64,
@@ -67,7 +67,7 @@ pub fn fit_brick(
     size_m: [f64; 3],
     seed: BrickPose,
     params: &FitParams,
-) -> Fit {
+) -> BrickFit {
     let half = Vector3::new(size_m[0], size_m[1], size_m[2]) * 0.5;
     let mut pose = seed;
     let mut iterations = 0;
@@ -88,7 +88,7 @@ pub fn fit_brick(
         }
     }
     let (residual_m, inliers) = residual(points, &half, &pose, params);
-    Fit {
+    BrickFit {
         pose,
         residual_m,
         inliers,

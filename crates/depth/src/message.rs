@@ -5,7 +5,7 @@
 
 use crate::DepthError;
 use crate::register::{Counts, Unexplained};
-use crate::world::{Change, Object, ObjectState, World};
+use crate::world::{Change, ObjectState, WorldModel, WorldObject};
 
 const MAGIC: &[u8; 4] = b"VCRW";
 const VERSION: u8 = 1;
@@ -41,7 +41,7 @@ pub struct WorldMessage {
 impl WorldMessage {
     /// The world's state after a frame and the changes it made.
     pub fn of(
-        world: &World,
+        world: &WorldModel,
         frame: u32,
         capture_us: u64,
         changes: &[Change],
@@ -100,7 +100,7 @@ impl WorldMessage {
 }
 
 impl ObjectReport {
-    fn of(o: &Object) -> Self {
+    fn of(o: &WorldObject) -> Self {
         Self {
             id: o.id,
             state: o.state,

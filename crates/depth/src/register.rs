@@ -10,7 +10,7 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 use video::overlay::Triangle;
 
-use crate::fit::{Fit, FitParams, fit_brick, pose_error};
+use crate::fit::{BrickFit, FitParams, fit_brick, pose_error};
 use crate::image::DepthImage;
 use crate::raster::{base_from_brick, pixel};
 use crate::sensor::DepthSensor;
@@ -28,9 +28,9 @@ pub struct Known {
 /// What the frame says of one model brick.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 #[serde(tag = "seen", rename_all = "snake_case")]
-pub enum Seen {
+pub enum Sighting {
     Fitted {
-        fit: Fit,
+        fit: BrickFit,
     },
     /// The surface shows through where its top should be.
     Absent,
@@ -51,8 +51,8 @@ pub struct Unexplained {
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Observation {
     pub capture_us: u64,
-    pub known: Vec<(u32, Seen)>,
-    pub new: Vec<Fit>,
+    pub known: Vec<(u32, Sighting)>,
+    pub new: Vec<BrickFit>,
     pub unexplained: Vec<Unexplained>,
     pub counts: Counts,
 }
@@ -69,7 +69,7 @@ pub struct Counts {
 
 /// The registration's settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Params {
+pub struct RegisterParams {
     pub brick_size_m: [f64; 3],
     /// Pixels the robot's silhouette is widened by.
     pub robot_margin_px: u32,
@@ -83,7 +83,7 @@ pub struct Params {
     pub min_inlier_share: f64,
 }
 
-impl Params {
+impl RegisterParams {
     pub fn for_brick(brick_size_m: [f64; 3]) -> Self {
         Self {
             brick_size_m,
@@ -149,7 +149,7 @@ pub fn register(
     image: &DepthImage,
     robot: &[f32],
     known: &[Known],
-    p: &Params,
+    p: &RegisterParams,
 ) -> Result<Observation, DepthError> {
     let i = &sensor.intrinsics;
     if image.depth_m.len() != (i.width_px * i.height_px) as usize
@@ -174,7 +174,7 @@ pub fn register(
     };
     for k in known {
         let seen = if k.held {
-            Seen::Hidden
+            Sighting::Hidden
         } else {
             match_known(
                 sensor,
@@ -218,7 +218,7 @@ fn segment(
     image: &DepthImage,
     robot: &[f32],
     base_from_sensor: &Isometry3<f64>,
-    p: &Params,
+    p: &RegisterParams,
 ) -> (Vec<Cluster>, Counts) {
     let i = &sensor.intrinsics;
     let (w, h) = (image.width, image.height);
@@ -333,7 +333,12 @@ fn fit_params(sensor: &DepthSensor, c: &Cluster) -> FitParams {
 }
 
 /// A brick fitted to a cluster from `seed`, if it holds: most points near the cuboid.
-fn fit_cluster(sensor: &DepthSensor, c: &Cluster, seed: BrickPose, p: &Params) -> Option<Fit> {
+fn fit_cluster(
+    sensor: &DepthSensor,
+    c: &Cluster,
+    seed: BrickPose,
+    p: &RegisterParams,
+) -> Option<BrickFit> {
     let f = fit_brick(&c.fit_points, p.brick_size_m, seed, &fit_params(sensor, c));
     let share = f.inliers as f64 / c.fit_points.len() as f64;
     (share >= p.min_inlier_share && f.pose.iter().all(|v| v.is_finite())).then_some(f)
@@ -341,7 +346,7 @@ fn fit_cluster(sensor: &DepthSensor, c: &Cluster, seed: BrickPose, p: &Params) -
 
 /// A seed from a cluster's own shape: its spread's long axis across the surface, its middle,
 /// resting on whatever is under its top.
-fn seed_from_shape(c: &Cluster, p: &Params) -> BrickPose {
+fn seed_from_shape(c: &Cluster, p: &RegisterParams) -> BrickPose {
     let (mut sxx, mut sxz, mut szz) = (0.0, 0.0, 0.0);
     for q in &c.points {
         let (dx, dz) = (q.x - c.centroid.x, q.z - c.centroid.z);
@@ -377,8 +382,8 @@ fn match_known(
     k: &Known,
     clusters: &[Cluster],
     taken: &mut [bool],
-    p: &Params,
-) -> Seen {
+    p: &RegisterParams,
+) -> Sighting {
     let middle = base_from_brick(&k.pose) * Point3::new(0.0, 0.5 * p.brick_size_m[1], 0.0);
     let near = clusters
         .iter()
@@ -396,19 +401,19 @@ fn match_known(
         // Much of it behind the robot: its points would pull the fit off; say nothing of it.
         if clusters[c].by_robot && hidden_share(sensor, robot, &k.pose, p) > MAX_HIDDEN_SHARE {
             taken[c] = true;
-            return Seen::Hidden;
+            return Sighting::Hidden;
         }
         if let Some(f) = fit_cluster(sensor, &clusters[c], k.pose, p)
             && pose_error(&f.pose, &k.pose).0 < p.max_move_m
         {
             taken[c] = true;
-            return Seen::Fitted { fit: f };
+            return Sighting::Fitted { fit: f };
         }
     }
     if see_through(sensor, image, robot, base_from_sensor, &k.pose, p) {
-        Seen::Absent
+        Sighting::Absent
     } else {
-        Seen::Hidden
+        Sighting::Hidden
     }
 }
 
@@ -417,7 +422,7 @@ const MAX_HIDDEN_SHARE: f64 = 0.1;
 
 /// The share of a brick at `pose` that the robot hides from the sensor: of the pixels it
 /// would cover above the surface's band, those where the robot is nearer.
-fn hidden_share(sensor: &DepthSensor, robot: &[f32], pose: &BrickPose, p: &Params) -> f64 {
+fn hidden_share(sensor: &DepthSensor, robot: &[f32], pose: &BrickPose, p: &RegisterParams) -> f64 {
     let i = &sensor.intrinsics;
     let sensor_from_brick = sensor.base_from_sensor().inverse() * base_from_brick(pose);
     let [l, h, w] = p.brick_size_m;
@@ -483,7 +488,7 @@ fn see_through(
     robot: &[f32],
     base_from_sensor: &Isometry3<f64>,
     pose: &BrickPose,
-    p: &Params,
+    p: &RegisterParams,
 ) -> bool {
     let [l, h, w] = p.brick_size_m;
     let sensor_from_brick = base_from_sensor.inverse() * base_from_brick(pose);

@@ -12,17 +12,17 @@ use crate::BrickPose;
 use crate::image::DepthImage;
 use crate::message::WorldMessage;
 use crate::raster::SiteModel;
-use crate::register::{Params, register, robot_mask};
+use crate::register::{RegisterParams, register, robot_mask};
 use crate::sensor::DepthSensor;
-use crate::world::{World, WorldParams};
+use crate::world::{WorldModel, WorldParams};
 
 /// The site's registration: its sensor, its model of the robot, and the world it keeps.
 #[derive(Debug)]
 pub struct SiteRegistration {
     pub sensor: DepthSensor,
     pub model: SiteModel,
-    pub world: World,
-    params: Params,
+    pub world: WorldModel,
+    params: RegisterParams,
     frame: u32,
 }
 
@@ -32,10 +32,10 @@ const HELD_M: f64 = 0.15;
 impl SiteRegistration {
     /// Registration against the configured bricks.
     pub fn new(sensor: DepthSensor, model: SiteModel, configured: &[BrickPose]) -> Self {
-        let params = Params::for_brick(model.brick_size_m());
+        let params = RegisterParams::for_brick(model.brick_size_m());
         Self {
             sensor,
-            world: World::configured(configured, WorldParams::default()),
+            world: WorldModel::configured(configured, WorldParams::default()),
             params,
             model,
             frame: 0,

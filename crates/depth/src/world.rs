@@ -10,11 +10,11 @@ use serde::Serialize;
 
 use crate::BrickPose;
 use crate::fit::pose_error;
-use crate::register::{Known, Observation, Seen, Unexplained};
+use crate::register::{Known, Observation, Sighting, Unexplained};
 
 /// One object the model holds.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Object {
+pub struct WorldObject {
     /// Its name's number: configured bricks count from 1 in the configuration's order.
     pub id: u32,
     /// Where the configuration put it; None for a brick only the site has.
@@ -93,8 +93,8 @@ impl Default for WorldParams {
 
 /// The virtual world's objects.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct World {
-    pub objects: Vec<Object>,
+pub struct WorldModel {
+    pub objects: Vec<WorldObject>,
     /// The last frame's points that fit no brick.
     pub unexplained: Vec<Unexplained>,
     /// Capture time of the last frame taken in.
@@ -103,13 +103,13 @@ pub struct World {
     params: WorldParams,
 }
 
-impl World {
+impl WorldModel {
     /// The configured bricks, named 1, 2, … in order.
     pub fn configured(bricks: &[BrickPose], params: WorldParams) -> Self {
         let objects = bricks
             .iter()
             .zip(1..)
-            .map(|(b, id)| Object::new(id, Some(*b), *b, ObjectState::Configured))
+            .map(|(b, id)| WorldObject::new(id, Some(*b), *b, ObjectState::Configured))
             .collect();
         Self {
             objects,
@@ -121,7 +121,7 @@ impl World {
 
     /// The bricks the site has now, in id order: what the collision scene and the renderer
     /// take.
-    pub fn present(&self) -> impl Iterator<Item = &Object> {
+    pub fn present(&self) -> impl Iterator<Item = &WorldObject> {
         self.objects
             .iter()
             .filter(|o| o.state != ObjectState::Removed)
@@ -148,7 +148,7 @@ impl World {
             };
             let o = &mut self.objects[at];
             match seen {
-                Seen::Fitted { fit } => {
+                Sighting::Fitted { fit } => {
                     if let Some(c) = o.take_fit(fit.pose, &self.params) {
                         changes.push(c);
                     }
@@ -156,11 +156,11 @@ impl World {
                     o.points = fit.inliers;
                     o.seen_us = Some(obs.capture_us);
                 }
-                Seen::Absent => {
+                Sighting::Absent => {
                     o.state = ObjectState::Removed;
                     missing.push(at);
                 }
-                Seen::Hidden => {}
+                Sighting::Hidden => {}
             }
         }
         for fit in &obs.new {
@@ -180,8 +180,12 @@ impl World {
                 }
             } else {
                 let id = self.objects.iter().map(|o| o.id).max().unwrap_or(0) + 1;
-                self.objects
-                    .push(Object::new(id, None, fit.pose, ObjectState::Registered));
+                self.objects.push(WorldObject::new(
+                    id,
+                    None,
+                    fit.pose,
+                    ObjectState::Registered,
+                ));
                 Change::Added { id }
             };
             if let Some(o) = self
@@ -210,7 +214,7 @@ fn change_id(c: &Change) -> Option<u32> {
     }
 }
 
-impl Object {
+impl WorldObject {
     fn new(id: u32, configured: Option<BrickPose>, pose: BrickPose, state: ObjectState) -> Self {
         Self {
             id,

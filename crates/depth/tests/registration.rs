@@ -10,9 +10,9 @@ use depth::fit::pose_error;
 use depth::image::DepthImage;
 use depth::message::WorldMessage;
 use depth::raster::SiteModel;
-use depth::register::{Params, Seen, register, robot_mask};
+use depth::register::{RegisterParams, Sighting, register, robot_mask};
 use depth::sensor::DepthSensor;
-use depth::world::{Change, World, WorldParams};
+use depth::world::{Change, WorldModel, WorldParams};
 use kinematics::MachineJoints;
 use rand::SeedableRng as _;
 
@@ -49,10 +49,10 @@ fn observe(
     m: &SiteModel,
     sensor: &DepthSensor,
     q: &MachineJoints,
-    world: &mut World,
+    world: &mut WorldModel,
     image: &DepthImage,
 ) -> Vec<Change> {
-    let p = Params::for_brick(m.brick_size_m());
+    let p = RegisterParams::for_brick(m.brick_size_m());
     let mask = robot_mask(
         sensor,
         &m.robot_triangles(sensor, q, &[]),
@@ -87,10 +87,10 @@ fn worst_error(noisy: bool, distance_m: f64, frames: u64) -> (f64, f64, f64, f64
     let truth = [1.235, 0.0, -0.02, 0.4 + 4f64.to_radians()];
     let sensor = sensor_at([1.2, 0.0, 0.0], distance_m, noisy);
     let (mut worst_m, mut worst_rad) = (0.0f64, 0.0f64);
-    let mut world = World::configured(&[configured], WorldParams::default());
+    let mut world = WorldModel::configured(&[configured], WorldParams::default());
     for seed in 1..=frames {
         let image = frame(&m, &sensor, &q, &[truth], seed);
-        let p = Params::for_brick(m.brick_size_m());
+        let p = RegisterParams::for_brick(m.brick_size_m());
         let mask = robot_mask(
             &sensor,
             &m.robot_triangles(&sensor, &q, &[]),
@@ -100,11 +100,11 @@ fn worst_error(noisy: bool, distance_m: f64, frames: u64) -> (f64, f64, f64, f64
             &sensor,
             &image,
             &mask,
-            &World::configured(&[configured], WorldParams::default()).known(&[]),
+            &WorldModel::configured(&[configured], WorldParams::default()).known(&[]),
             &p,
         )
         .unwrap();
-        let Seen::Fitted { fit } = obs.known[0].1 else {
+        let Sighting::Fitted { fit } = obs.known[0].1 else {
             panic!("frame {seed}: the brick is {:?}", obs.known[0].1)
         };
         let (d, turn) = pose_error(&fit.pose, &truth);
@@ -154,7 +154,7 @@ fn a_moved_a_removed_and_an_added_brick_are_each_named_within_two_frames() {
     let (m, q) = site();
     let sensor = DepthSensor::default();
     let configured = [[1.2, 0.0, 0.0, 1.57], [0.9, 0.0, -0.6, 0.5]];
-    let mut world = World::configured(&configured, WorldParams::default());
+    let mut world = WorldModel::configured(&configured, WorldParams::default());
     let first = frame(&m, &sensor, &q, &configured, 1);
     assert_eq!(observe(&m, &sensor, &q, &mut world, &first), vec![]);
     // Brick 1 moves 42 mm, brick 2 goes, a third appears.
@@ -209,7 +209,7 @@ fn points_from_nothing_the_model_knows_are_named_not_taken_for_a_brick() {
         noise: None,
         ..DepthSensor::default()
     };
-    let mut world = World::configured(&[], WorldParams::default());
+    let mut world = WorldModel::configured(&[], WorldParams::default());
     // A wide low block (a pallet, 50 × 50 cm) where nothing is configured.
     let mut image = frame(&m, &sensor, &q, &[], 1);
     let base_from_sensor = sensor.base_from_sensor();
@@ -228,7 +228,7 @@ fn points_from_nothing_the_model_knows_are_named_not_taken_for_a_brick() {
             }
         }
     }
-    let p = Params::for_brick(m.brick_size_m());
+    let p = RegisterParams::for_brick(m.brick_size_m());
     let mask = robot_mask(
         &sensor,
         &m.robot_triangles(&sensor, &q, &[]),
@@ -246,9 +246,9 @@ fn points_from_nothing_the_model_knows_are_named_not_taken_for_a_brick() {
 fn an_empty_or_all_nan_frame_is_refused_and_changes_nothing() {
     let (m, _) = site();
     let sensor = DepthSensor::default();
-    let mut world = World::configured(&[[1.2, 0.0, 0.0, 1.57]], WorldParams::default());
+    let mut world = WorldModel::configured(&[[1.2, 0.0, 0.0, 1.57]], WorldParams::default());
     let before = world.clone();
-    let p = Params::for_brick(m.brick_size_m());
+    let p = RegisterParams::for_brick(m.brick_size_m());
     let n = (sensor.intrinsics.width_px * sensor.intrinsics.height_px) as usize;
     let mask = vec![f32::NAN; n];
     let nan = DepthImage {

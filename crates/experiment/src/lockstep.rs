@@ -51,7 +51,7 @@ pub struct SiteRun {
 
 /// The site's depth sensor and its registration on the virtual clock: a frame of the truth
 /// at the sensor's rate, its world message through the link's delay.
-struct Sensing {
+struct SiteSensing {
     registration: depth::site::SiteRegistration,
     rng: rand::rngs::StdRng,
     period_us: u64,
@@ -84,7 +84,7 @@ struct World {
     /// registered world.
     operator: Option<ScenarioOperator>,
     scenario: Scenario,
-    sensing: Option<Sensing>,
+    sensing: Option<SiteSensing>,
     uplink: DelayLine,
     downlink: DelayLine,
     show_predicted: bool,
@@ -126,7 +126,7 @@ impl World {
         let machine = SiteMachine::new(robot.clone(), &s.link, &site, watchdog_ms, 1.0)
             .map_err(|e| ExperimentError::Run(e.to_string()))?;
         let imp = s.link.impairment();
-        let sensing = run.site.filter(|r| r.registered).map(|_| Sensing {
+        let sensing = run.site.filter(|r| r.registered).map(|_| SiteSensing {
             registration: depth::site::SiteRegistration::new(
                 depth::sensor::DepthSensor::default(),
                 depth::raster::SiteModel::generated(robot.clone()),

@@ -198,15 +198,17 @@ fn a_real_sensors_world_is_taken_bad_datagrams_named_and_a_silent_sensor_leaves_
     let sensor = UdpSocket::bind("127.0.0.1:0").unwrap();
     let to = ("127.0.0.1", port);
     // The sensor's side: brick 1 found 30 mm off, then nonsense.
-    let mut world = depth::world::World::configured(&[[1.2, 0.0, 0.0, 1.5]], Default::default());
+    let mut world =
+        depth::world::WorldModel::configured(&[[1.2, 0.0, 0.0, 1.5]], Default::default());
     let mut obs = depth::register::Observation::default();
-    let fit = depth::fit::Fit {
+    let fit = depth::fit::BrickFit {
         pose: [1.23, 0.0, 0.0, 1.5],
         residual_m: 0.002,
         inliers: 500,
         iterations: 3,
     };
-    obs.known.push((1, depth::register::Seen::Fitted { fit }));
+    obs.known
+        .push((1, depth::register::Sighting::Fitted { fit }));
     let changes = world.apply(&obs);
     let m = depth::message::WorldMessage::of(&world, 1, 0, &changes, Default::default());
     sensor.send_to(&depth::message::encode(&m), to).unwrap();

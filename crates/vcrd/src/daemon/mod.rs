@@ -260,21 +260,9 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
         s.attach_recorder(record.clone());
     }
     let (sim, sim_cameras, transport, reopen) = machine_link(&config, &robot, clock)?;
-    let video = video_plan
-        .map(|p| video::SiteVideo::start(p, &config, &robot, sim_cameras.clone(), &record, clock))
-        .transpose()?;
-    let (world, world_bricks) = if config.depth.enabled {
-        let ends = (
-            record.clone(),
-            Some(hud_status.clone()),
-            display.clone(),
-            clock,
-        );
-        let (w, rx) = world::SiteWorld::start(&config, &robot, sim_cameras, ends)?;
-        (Some(w), rx)
-    } else {
-        (None, None)
-    };
+    let site = (record.clone(), hud_status.clone(), display.clone(), clock);
+    let (video, world, world_bricks) =
+        site_sensing(&config, &robot, video_plan, sim_cameras, site)?;
     install_stop_signals()?;
     // The control thread's pacer holds its own CPU's request and lifts it at the end.
     let (idle_limit, idle_hold, cpu_idle) =
@@ -353,6 +341,36 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
         _idle_limit: idle_limit,
         machine: (machine_faults, bus),
     })
+}
+
+/// The site's cameras and depth sensor on the operator side, each where the configuration
+/// has it: the video's receivers, the registered world's receiver and the bricks it sends the
+/// control thread; with the simulated robot, their simulated sides.
+#[allow(clippy::type_complexity)]
+fn site_sensing(
+    config: &Config,
+    robot: &Robot,
+    video_plan: Option<video::Plan>,
+    sim: Option<video::SimCameras>,
+    (record, hud, display, clock): (
+        RecordSender,
+        window::hud::StatusSlot,
+        Display,
+        MonotonicClock,
+    ),
+) -> anyhow::Result<(
+    Option<video::SiteVideo>,
+    Option<world::SiteWorld>,
+    Option<world::FollowedBricks>,
+)> {
+    let video = video_plan
+        .map(|p| video::SiteVideo::start(p, config, robot, sim.clone(), &record, clock))
+        .transpose()?;
+    if !config.depth.enabled {
+        return Ok((video, None, None));
+    }
+    let (w, rx) = world::SiteWorld::start(config, robot, sim, (record, Some(hud), display, clock))?;
+    Ok((video, Some(w), rx))
 }
 
 /// The far end of the link: the simulated robot in process (`link.transport = "sim"`), or
