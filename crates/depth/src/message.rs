@@ -138,8 +138,12 @@ pub fn encode(m: &WorldMessage) -> Vec<u8> {
     for n in [c.returns, c.robot, c.surface, c.clustered, c.clusters] {
         out.extend_from_slice(&(n.min(u32::MAX as usize) as u32).to_le_bytes());
     }
-    let refused = m.refused.as_deref().unwrap_or("").as_bytes();
-    let refused = &refused[..refused.len().min(255)];
+    let refused = m.refused.as_deref().unwrap_or("");
+    let mut cut = refused.len().min(255);
+    while !refused.is_char_boundary(cut) {
+        cut -= 1;
+    }
+    let refused = &refused.as_bytes()[..cut];
     out.push(refused.len() as u8);
     out.extend_from_slice(refused);
     out.push(m.objects.len().min(MAX_ITEMS) as u8);
@@ -179,7 +183,10 @@ pub fn encode(m: &WorldMessage) -> Vec<u8> {
             out.extend_from_slice(&mm(v).to_le_bytes());
         }
         out.extend_from_slice(&(u.points.min(u32::MAX as usize) as u32).to_le_bytes());
-        out.extend_from_slice(&(mm(u.residual_m).max(0) as u32).to_le_bytes());
+        let residual_mm = (u.residual_m * 1000.0)
+            .round()
+            .clamp(0.0, f64::from(u32::MAX));
+        out.extend_from_slice(&(residual_mm as u32).to_le_bytes());
     }
     out
 }
@@ -252,7 +259,8 @@ pub fn decode(bytes: &[u8]) -> Result<WorldMessage, DepthError> {
         clusters: n[4],
     };
     let len = usize::from(r.u8()?);
-    let refused = String::from_utf8_lossy(r.take(len)?).into_owned();
+    let refused = String::from_utf8(r.take(len)?.to_vec())
+        .map_err(|_| DepthError::Datagram("a world message's reason is not UTF-8".into()))?;
     let mut objects = Vec::new();
     for _ in 0..r.u8()? {
         let id = u32::from(r.u16()?);

@@ -241,8 +241,9 @@ impl WorldObject {
     /// Takes one fit: a move beyond the threshold from the announced pose is a change and
     /// starts the mean again; otherwise the pose is the mean of the fits since.
     fn take_fit(&mut self, fit: BrickPose, p: &WorldParams) -> Option<Change> {
+        // Registered once a fit is in its pose: a first fit that would move it waits, as
+        // configured, for the next frame to agree.
         let first = self.state == ObjectState::Configured;
-        self.state = ObjectState::Registered;
         // The same brick turned by a half-turn is the same pose: keep yaw near the anchor's.
         let mut fit = fit;
         let half = core::f64::consts::PI;
@@ -261,6 +262,7 @@ impl WorldObject {
             };
             let both: BrickPose = core::array::from_fn(|k| 0.5 * (prev[k] + fit[k]));
             let (by_m, by_rad) = pose_error(&self.anchor, &both);
+            self.state = ObjectState::Registered;
             self.restart(both);
             self.fits = (2, both.map(|v| 2.0 * v));
             return Some(Change::Moved {
@@ -270,6 +272,7 @@ impl WorldObject {
             });
         }
         self.pending = None;
+        self.state = ObjectState::Registered;
         if first {
             self.fits = (0, [0.0; 4]);
         }
