@@ -266,3 +266,11 @@ pub fn python_with(module: &str, package: &str) -> Option<String> {
     eprintln!("skipped: no {python} with the `{package}` package (pip install {package})");
     None
 }
+
+/// A free UDP port on loopback (bound, then let go).
+pub fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .unwrap_or(0)
+}

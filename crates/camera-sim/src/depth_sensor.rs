@@ -87,23 +87,12 @@ impl SiteDepth {
                 peer: o.peer,
             });
         }
-        let bind = if o.peer.is_ipv6() {
-            "[::]:0"
-        } else {
-            "0.0.0.0:0"
-        };
-        let socket = UdpSocket::bind(bind).map_err(|source| CameraError::Io {
-            what: format!("binding the depth sensor's socket at {bind}"),
-            source,
-        })?;
-        let first = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_micros() as u64);
-        let sealer = o
-            .key
-            .as_ref()
-            .map(|k| Sealer::new(k, Direction::Depth, first))
-            .transpose()?;
+        let (socket, sealer) = crate::send::sending_socket(
+            "the depth sensor",
+            &[o.peer],
+            o.key.as_ref(),
+            Direction::Depth,
+        )?;
         let s = DepthSensing {
             registration: SiteRegistration::new(
                 o.sensor.clone(),

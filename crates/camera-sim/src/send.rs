@@ -13,6 +13,31 @@ use wire::conditioner::DelayLine;
 use crate::capture::Datagram;
 use crate::{CameraError, CameraOptions, CameraStats};
 
+/// A socket to send to `peers` from (IPv6 where one of them is) and, with a key, the sealer
+/// of `direction`: its counter starts from UNIX time in µs, as the link's does, so that a
+/// restarted sender never reuses a nonce under the same key.
+pub(crate) fn sending_socket(
+    who: &str,
+    peers: &[SocketAddr],
+    key: Option<&wire::auth::Key>,
+    direction: Direction,
+) -> Result<(UdpSocket, Option<Sealer>), CameraError> {
+    let bind = if peers.iter().any(SocketAddr::is_ipv6) {
+        "[::]:0"
+    } else {
+        "0.0.0.0:0"
+    };
+    let socket = UdpSocket::bind(bind).map_err(|source| CameraError::Io {
+        what: format!("binding {who}' socket at {bind}"),
+        source,
+    })?;
+    let first = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64);
+    let sealer = key.map(|k| Sealer::new(k, direction, first)).transpose()?;
+    Ok((socket, sealer))
+}
+
 pub(crate) struct Send {
     socket: UdpSocket,
     peers: Vec<SocketAddr>,
@@ -26,22 +51,8 @@ const IN_FLIGHT: usize = 1 << 14;
 
 impl Send {
     pub(crate) fn new(o: &CameraOptions, input: Receiver<Datagram>) -> Result<Self, CameraError> {
-        let any_v6 = o.peers.iter().any(SocketAddr::is_ipv6);
-        let bind = if any_v6 { "[::]:0" } else { "0.0.0.0:0" };
-        let socket = UdpSocket::bind(bind).map_err(|source| CameraError::Io {
-            what: format!("binding the cameras' socket at {bind}"),
-            source,
-        })?;
-        // The counter starts from UNIX time in µs, as the link's does, so that a restarted
-        // sender never reuses a nonce under the same key.
-        let first = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_micros() as u64);
-        let sealer = o
-            .key
-            .as_ref()
-            .map(|k| Sealer::new(k, Direction::Video, first))
-            .transpose()?;
+        let (socket, sealer) =
+            sending_socket("the cameras", &o.peers, o.key.as_ref(), Direction::Video)?;
         Ok(Self {
             socket,
             peers: o.peers.clone(),

@@ -6,7 +6,7 @@
 use collision::mesh::TriMesh;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
 use video::camera::Intrinsics;
-use video::overlay::Triangle;
+use video::overlay::{Triangle, cross, project_all, span};
 
 use crate::BrickPose;
 use crate::sensor::DepthSensor;
@@ -18,7 +18,7 @@ pub fn rasterize(i: &Intrinsics, triangles: &[Triangle], depth: &mut [f32]) {
     let w = i.width_px;
     let h = i.height_px;
     for t in triangles {
-        let Some(p) = project(i, t) else { continue };
+        let Some(p) = project_all(i, t) else { continue };
         let area = cross(&(p[1] - p[0]), &(p[2] - p[0]));
         if area.abs() < 1e-12 {
             continue;
@@ -165,30 +165,6 @@ pub fn nearer(a: &mut [f32], b: &[f32]) {
             *x = *y;
         }
     }
-}
-
-fn cross(a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
-    a.x * b.y - a.y * b.x
-}
-
-/// The pixel range a coordinate range covers, clipped to `0..n`.
-fn span(v: impl Iterator<Item = f64> + Clone, n: u32) -> (u32, u32) {
-    let lo = v.clone().fold(f64::INFINITY, f64::min).floor().max(0.0);
-    let hi = v.fold(f64::NEG_INFINITY, f64::max).ceil().min(f64::from(n));
-    if hi <= lo {
-        return (0, 0);
-    }
-    (lo as u32, hi as u32)
-}
-
-/// A triangle's corners on the image, where all three are in front of the sensor.
-fn project(i: &Intrinsics, t: &Triangle) -> Option<[Vector2<f64>; 3]> {
-    let mut out = [Vector2::zeros(); 3];
-    for (o, p) in out.iter_mut().zip(t) {
-        let [u, v] = i.project(p)?;
-        *o = Vector2::new(u, v);
-    }
-    Some(out)
 }
 
 /// A point's pixel, if on the image.

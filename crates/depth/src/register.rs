@@ -106,26 +106,29 @@ pub fn robot_mask(sensor: &DepthSensor, triangles: &[Triangle], margin_px: u32) 
     widen(&depth, i.width_px, i.height_px, margin_px)
 }
 
-/// Each pixel's nearest depth within `r` pixels each way (NaN where none is).
+/// Each pixel's nearest depth within `r` pixels each way (NaN where none is): along the rows,
+/// then along the columns.
 fn widen(depth: &[f32], w: u32, h: u32, r: u32) -> Vec<f32> {
+    let rows = nearest_along(depth, w, h, r, (1, 0));
+    nearest_along(&rows, w, h, r, (0, 1))
+}
+
+/// Each pixel's nearest depth within `r` pixels along `step` (a row or a column).
+fn nearest_along(depth: &[f32], w: u32, h: u32, r: u32, step: (i64, i64)) -> Vec<f32> {
     let (w, h, r) = (i64::from(w), i64::from(h), i64::from(r));
-    let nearer = |a: f32, b: f32| if a.is_nan() || b < a { b } else { a };
-    let mut rows = vec![f32::NAN; depth.len()];
-    for y in 0..h {
-        for x in 0..w {
-            let mut m = f32::NAN;
-            for dx in (x - r).max(0)..=(x + r).min(w - 1) {
-                m = nearer(m, depth[(y * w + dx) as usize]);
-            }
-            rows[(y * w + x) as usize] = m;
-        }
-    }
     let mut out = vec![f32::NAN; depth.len()];
     for y in 0..h {
         for x in 0..w {
             let mut m = f32::NAN;
-            for dy in (y - r).max(0)..=(y + r).min(h - 1) {
-                m = nearer(m, rows[(dy * w + x) as usize]);
+            for k in -r..=r {
+                let (nx, ny) = (x + k * step.0, y + k * step.1);
+                if nx < 0 || ny < 0 || nx >= w || ny >= h {
+                    continue;
+                }
+                let v = depth[(ny * w + nx) as usize];
+                if m.is_nan() || v < m {
+                    m = v;
+                }
             }
             out[(y * w + x) as usize] = m;
         }

@@ -161,21 +161,12 @@ fn the_world_follows_a_site_that_differs_from_its_configuration() {
     );
 }
 
-/// A free loopback UDP port.
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 #[test]
 fn a_real_sensors_world_is_taken_bad_datagrams_named_and_a_silent_sensor_leaves_it_stale() {
     let _one = support::one_at_a_time();
     let dir = scratch("listen");
     let config = dir.join("vcrd.toml");
-    let port = free_port();
+    let port = vcr_tests::free_udp_port();
     std::fs::write(
         &config,
         format!(

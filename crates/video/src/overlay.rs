@@ -82,12 +82,13 @@ pub fn silhouette(intrinsics: &Intrinsics, triangles: &[Triangle]) -> Silhouette
     }
 }
 
-fn cross(a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
+/// The z of the cross product of two image vectors: twice the signed area they span.
+pub fn cross(a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
     a.x * b.y - a.y * b.x
 }
 
 /// The pixel range a coordinate range covers, clipped to `0..n`.
-fn span(v: impl Iterator<Item = f64> + Clone, n: u32) -> (u32, u32) {
+pub fn span(v: impl Iterator<Item = f64> + Clone, n: u32) -> (u32, u32) {
     let lo = v.clone().fold(f64::INFINITY, f64::min).floor().max(0.0);
     let hi = v.fold(f64::NEG_INFINITY, f64::max).ceil().min(f64::from(n));
     if hi <= lo {
@@ -98,7 +99,7 @@ fn span(v: impl Iterator<Item = f64> + Clone, n: u32) -> (u32, u32) {
 
 /// A triangle's corners on the image, where all three are in front of the camera (a
 /// triangle crossing the image plane is dropped: the robot is well in front of its cameras).
-fn project_all(i: &Intrinsics, t: &Triangle) -> Option<[Vector2<f64>; 3]> {
+pub fn project_all(i: &Intrinsics, t: &Triangle) -> Option<[Vector2<f64>; 3]> {
     let mut out = [Vector2::zeros(); 3];
     for (o, p) in out.iter_mut().zip(t) {
         let [u, v] = i.project(p)?;

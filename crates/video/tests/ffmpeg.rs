@@ -12,15 +12,6 @@ use video::codec::{EncoderSettings, H264Decoder, H264Encoder};
 use video::sdp::StreamDescription;
 use video::stream::{PAYLOAD_TYPE, RtpReceiver, RtpSender};
 
-/// A free UDP port on loopback (bound, then let go).
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 #[test]
 fn ffmpeg_receives_and_decodes_vcrs_stream_through_its_sdp() {
     if !vcr_tests::ffmpeg() {
@@ -29,7 +20,7 @@ fn ffmpeg_receives_and_decodes_vcrs_stream_through_its_sdp() {
     let (w, h, frames) = (640u32, 480u32, 30usize);
     let dir = std::env::temp_dir().join(format!("vcr-video-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let port = free_port();
+    let port = vcr_tests::free_udp_port();
     let sdp = StreamDescription::of_camera("vcr site camera", ([127, 0, 0, 1], port).into());
     let sdp_path = dir.join("camera.sdp");
     std::fs::write(&sdp_path, sdp.write()).unwrap();

@@ -39,6 +39,23 @@ pub struct SimCameras {
     pub key: Key,
 }
 
+impl SimCameras {
+    /// The site's latest truth as the simulated cameras and depth sensor take it (None before
+    /// the machine's first tick, or while its joints are unknown).
+    pub fn sampler(&self) -> impl Fn() -> Option<SiteSample> + Send + 'static {
+        let watch = self.watch.clone();
+        move || {
+            let t = watch.latest()?;
+            Some(SiteSample {
+                t_us: t.t_us,
+                joints: t.joints?,
+                bricks: t.bricks,
+                grasped: t.grasped,
+            })
+        }
+    }
+}
+
 /// One camera's figures at the end of a run.
 #[derive(Clone, Debug, Serialize)]
 pub struct CameraSummary {
@@ -294,24 +311,14 @@ fn start_sim_cameras(
     let options = CameraOptions {
         cameras,
         peers,
-        key: Some(s.key),
+        key: Some(s.key.clone()),
         impairment: config.sim.impairment(),
         seed: config.sim.seed,
         bitrate_bps: config.video.bitrate_kbit_s * 1000,
         msaa_samples: config.video.msaa_samples,
         tap: None,
     };
-    let watch = s.watch;
-    let sample = move || {
-        let t = watch.latest()?;
-        Some(SiteSample {
-            t_us: t.t_us,
-            joints: t.joints?,
-            bricks: t.bricks,
-            grasped: t.grasped,
-        })
-    };
-    SiteCameras::start(robot.clone(), options, sample).context("the simulated cameras")
+    SiteCameras::start(robot.clone(), options, s.sampler()).context("the simulated cameras")
 }
 
 impl Receiving {

@@ -17,7 +17,6 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use anyhow::Context as _;
-use camera_sim::SiteSample;
 use camera_sim::depth_sensor::{DISPLAY_DECIMATION, DepthOptions, DepthStats, SiteDepth};
 use control::records::{Record, RecordSender, SiteObject};
 use depth::image::{Reassembler, decimated};
@@ -197,21 +196,11 @@ fn start_sensor(
         sensor: config.depth.sensor.clone(),
         configured: config.scene.bricks.clone(),
         peer: to,
-        key: Some(s.key),
+        key: Some(s.key.clone()),
         impairment: config.sim.impairment(),
         seed: config.sim.seed,
     };
-    let watch = s.watch;
-    let sample = move || {
-        let t = watch.latest()?;
-        Some(SiteSample {
-            t_us: t.t_us,
-            joints: t.joints?,
-            bricks: t.bricks,
-            grasped: t.grasped,
-        })
-    };
-    SiteDepth::start(robot.clone(), options, sample).context("the simulated depth sensor")
+    SiteDepth::start(robot.clone(), options, s.sampler()).context("the simulated depth sensor")
 }
 
 impl Following {
