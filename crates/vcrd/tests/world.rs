@@ -200,7 +200,9 @@ fn a_real_sensors_world_is_taken_bad_datagrams_named_and_a_silent_sensor_leaves_
     };
     obs.known
         .push((1, depth::register::Sighting::Fitted { fit }));
-    let changes = world.apply(&obs);
+    // Two frames that agree: a move.
+    let mut changes = world.apply(&obs);
+    changes.extend(world.apply(&obs));
     let m = depth::message::WorldMessage::of(&world, 1, 0, &changes, Default::default());
     sensor.send_to(&depth::message::encode(&m), to).unwrap();
     sensor.send_to(b"VCRW\x01 cut short", to).unwrap();
