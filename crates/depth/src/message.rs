@@ -220,12 +220,28 @@ impl Reader<'_> {
     fn u64(&mut self) -> Result<u64, DepthError> {
         Ok(u64::from(self.u32()?) | (u64::from(self.u32()?) << 32))
     }
+    /// A count of items, at most [`MAX_ITEMS`].
+    fn count(&mut self) -> Result<u8, DepthError> {
+        let n = self.u8()?;
+        if usize::from(n) > MAX_ITEMS {
+            return Err(DepthError::Datagram(format!(
+                "a world message of {n} items in a list (at most {MAX_ITEMS})"
+            )));
+        }
+        Ok(n)
+    }
+
     fn pose(&mut self) -> Result<crate::BrickPose, DepthError> {
         let x = f64::from(self.i32()?) * 1e-3;
         let y = f64::from(self.i32()?) * 1e-3;
         let z = f64::from(self.i32()?) * 1e-3;
-        let yaw = f64::from(self.u16()? as i16).to_radians() * 0.1;
-        Ok([x, y, z, yaw])
+        let decideg = self.u16()?;
+        if decideg >= 3600 {
+            return Err(DepthError::Datagram(
+                "a world message's yaw beyond a turn".into(),
+            ));
+        }
+        Ok([x, y, z, (f64::from(decideg) * 0.1).to_radians()])
     }
 }
 
@@ -262,7 +278,7 @@ pub fn decode(bytes: &[u8]) -> Result<WorldMessage, DepthError> {
     let refused = String::from_utf8(r.take(len)?.to_vec())
         .map_err(|_| DepthError::Datagram("a world message's reason is not UTF-8".into()))?;
     let mut objects = Vec::new();
-    for _ in 0..r.u8()? {
+    for _ in 0..r.count()? {
         let id = u32::from(r.u16()?);
         let s = r.u8()?;
         let state = match s & 0x7f {
@@ -285,11 +301,17 @@ pub fn decode(bytes: &[u8]) -> Result<WorldMessage, DepthError> {
         });
     }
     let mut changes = Vec::new();
-    for _ in 0..r.u8()? {
+    for _ in 0..r.count()? {
         let kind = r.u8()?;
         let id = u32::from(r.u16()?);
         let by_m = f64::from(r.i32()?) * 1e-3;
-        let by_deg = f64::from(r.u16()?) * 0.1;
+        let by_decideg = r.u16()?;
+        if by_decideg > 1800 {
+            return Err(DepthError::Datagram(
+                "a world message's turn beyond a half-turn".into(),
+            ));
+        }
+        let by_deg = f64::from(by_decideg) * 0.1;
         changes.push(match kind {
             0 => Change::Moved { id, by_m, by_deg },
             1 => Change::Added { id },
@@ -298,7 +320,7 @@ pub fn decode(bytes: &[u8]) -> Result<WorldMessage, DepthError> {
         });
     }
     let mut unexplained = Vec::new();
-    for _ in 0..r.u8()? {
+    for _ in 0..r.count()? {
         let c = [r.i32()?, r.i32()?, r.i32()?].map(|v| f64::from(v) * 1e-3);
         let points = r.u32()? as usize;
         let residual_m = f64::from(r.u32()?) * 1e-3;
