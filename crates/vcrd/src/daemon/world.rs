@@ -85,7 +85,7 @@ struct Following {
     pieces: Reassembler,
     last: Option<(u64, WorldMessage)>,
     recent: VecDeque<(u64, String)>,
-    last_opening: Option<f64>,
+    grasp: GraspWatch,
     summary: WorldSummary,
 }
 
@@ -138,7 +138,7 @@ impl SiteWorld {
             pieces: Reassembler::default(),
             last: None,
             recent: VecDeque::new(),
-            last_opening: None,
+            grasp: GraspWatch::default(),
             summary: WorldSummary::default(),
         };
         let thread = {
@@ -329,14 +329,9 @@ impl Following {
         let Some(q) = self.display.lock().ok().and_then(|d| d.robot) else {
             return;
         };
-        let closing = self.last_opening.is_some_and(|o| q.opening_rad < o - 1e-4);
-        self.last_opening = Some(q.opening_rad);
-        if !closing {
-            return;
-        }
         let Some((_, m)) = &self.last else { return };
-        let grip = self.robot.base_from_upper_tip(&q).translation.vector;
-        if let Some(w) = m.grasp_warning([grip.x, grip.y, grip.z], self.brick_size_m) {
+        let warning = self.grasp.check(&self.robot, &q, m, self.brick_size_m);
+        if let Some(w) = warning {
             let now = self.clock.now_us();
             if self.recent.back().is_none_or(|(_, last)| *last != w) {
                 self.summary.changes.push((now as f64 * 1e-6, w.clone()));
@@ -422,6 +417,34 @@ impl Following {
     }
 }
 
+/// Whether the gripper, as the display shows it, is closing where the site has no brick.
+#[derive(Debug, Default)]
+struct GraspWatch {
+    last_opening_rad: Option<f64>,
+}
+
+impl GraspWatch {
+    /// The warning for this pose of the robot drawn solid, against the last registered world:
+    /// only while its gripper closes, at its upper fingertip (where it meets the brick first).
+    fn check(
+        &mut self,
+        robot: &Robot,
+        q: &kinematics::MachineJoints,
+        m: &WorldMessage,
+        brick_size_m: [f64; 3],
+    ) -> Option<String> {
+        let closing = self
+            .last_opening_rad
+            .is_some_and(|o| q.opening_rad < o - 1e-4);
+        self.last_opening_rad = Some(q.opening_rad);
+        if !closing {
+            return None;
+        }
+        let grip = robot.base_from_upper_tip(q).translation.vector;
+        m.grasp_warning([grip.x, grip.y, grip.z], brick_size_m)
+    }
+}
+
 /// "2 bricks · brick 1 res 1.2 mm · brick 3 res 0.9 mm".
 fn world_words(m: &WorldMessage) -> String {
     let present: Vec<&ObjectReport> = m
@@ -460,5 +483,51 @@ fn site_object(o: &ObjectReport) -> SiteObject {
         pose: o.pose,
         configured: o.configured,
         residual_m: o.residual_m,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// A world where brick 1 was configured at the gripper's upper fingertip at home, as the
+    /// site has it: removed, or still there.
+    fn world_at_the_gripper(robot: &Robot, state: ObjectState) -> WorldMessage {
+        let tip = robot.base_from_upper_tip(&robot.home()).translation.vector;
+        let brick = [tip.x, tip.y - 0.03, tip.z, 0.0];
+        let report = ObjectReport {
+            id: 1,
+            state,
+            configured: Some(brick),
+            pose: brick,
+            residual_m: None,
+            points: 0,
+        };
+        WorldMessage {
+            objects: vec![report],
+            ..WorldMessage::default()
+        }
+    }
+
+    #[test]
+    fn closing_where_the_site_has_no_brick_is_warned_of_and_nothing_else_is() {
+        let robot = Robot::builtin().unwrap();
+        let size = robot.description().parts.brick_size_m;
+        let (open, mut closing) = (robot.home(), robot.home());
+        closing.opening_rad -= 0.05;
+        let removed = world_at_the_gripper(&robot, ObjectState::Removed);
+        let mut watch = GraspWatch::default();
+        assert_eq!(
+            watch.check(&robot, &open, &removed, size),
+            None,
+            "not closing yet"
+        );
+        let warning = watch.check(&robot, &closing, &removed, size).unwrap();
+        assert!(warning.contains("brick 1 was removed"), "{warning}");
+        // Opening again, or closing on the brick the site still has: no warning.
+        assert_eq!(watch.check(&robot, &open, &removed, size), None);
+        let there = world_at_the_gripper(&robot, ObjectState::Registered);
+        assert_eq!(watch.check(&robot, &closing, &there, size), None);
     }
 }
