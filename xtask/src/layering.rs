@@ -46,7 +46,15 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
     // The site's cameras simulated: the ground truth rendered, encoded and sent as RTP.
     (
         "camera-sim",
-        &["kinematics", "wire", "render", "video", "depth", "assets"],
+        &[
+            "kinematics",
+            "collision",
+            "wire",
+            "render",
+            "video",
+            "depth",
+            "assets",
+        ],
     ),
     (
         "record",

@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use kinematics::Robot;
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::Isometry3;
 use render::Renderer;
 use render::camera::CameraView;
 use render::content::{robot_items, world_items};
@@ -45,7 +45,7 @@ pub(crate) struct Capture {
 pub fn brick_poses(bricks: &[[f64; 4]]) -> Vec<Isometry3<f64>> {
     bricks
         .iter()
-        .map(|[x, y, z, yaw]| Isometry3::new(Vector3::new(*x, *y, *z), Vector3::y() * *yaw))
+        .map(collision::scene::base_from_brick)
         .collect()
 }
 

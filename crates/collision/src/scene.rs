@@ -112,6 +112,23 @@ pub enum GraspEvent {
     Released { brick: usize, tipped: bool },
 }
 
+/// A brick's frame from its pose as configurations, the simulator and the site's registration
+/// state it: x, y, z of its bottom face's centre (m, base frame, y up) and yaw about +y (rad).
+pub fn base_from_brick(pose: &[f64; 4]) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(pose[0], pose[1], pose[2]),
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), pose[3]),
+    )
+}
+
+/// A brick's pose (x, y, z, yaw about +y) from its frame: the inverse of [`base_from_brick`]
+/// for a brick that rests level.
+pub fn brick_pose(base_from_brick: &Isometry3<f64>) -> [f64; 4] {
+    let t = base_from_brick.translation.vector;
+    let x = base_from_brick.rotation * Vector3::x();
+    [t.x, t.y, t.z, (-x.z).atan2(x.x)]
+}
+
 /// A brick's state.
 #[derive(Clone, Copy, Debug)]
 pub struct Brick {
@@ -268,12 +285,9 @@ impl Scene {
 
     /// Adds a brick resting at (x, z) on the surface (or at height y) with a yaw about +y.
     pub fn add_brick(&mut self, position_m: [f64; 3], yaw_rad: f64) -> usize {
-        let pose = Isometry3::from_parts(
-            Translation3::new(position_m[0], position_m[1], position_m[2]),
-            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), yaw_rad),
-        );
+        let [x, y, z] = position_m;
         self.bricks.push(Brick {
-            base_from_brick: pose,
+            base_from_brick: base_from_brick(&[x, y, z, yaw_rad]),
             grasp: None,
         });
         // Room for every finger piece touching every brick, so updates never reallocate.
@@ -290,10 +304,8 @@ impl Scene {
         let Some(b) = self.bricks.get_mut(k).filter(|b| b.grasp.is_none()) else {
             return false;
         };
-        b.base_from_brick = Isometry3::from_parts(
-            Translation3::new(position_m[0], position_m[1], position_m[2]),
-            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), yaw_rad),
-        );
+        let [x, y, z] = position_m;
+        b.base_from_brick = base_from_brick(&[x, y, z, yaw_rad]);
         true
     }
 

@@ -19,12 +19,6 @@ pub struct DepthImage {
 }
 
 impl DepthImage {
-    /// The share of pixels with a return.
-    pub fn valid_share(&self) -> f64 {
-        let n = self.depth_m.iter().filter(|z| z.is_finite()).count();
-        n as f64 / self.depth_m.len().max(1) as f64
-    }
-
     /// The point a pixel's depth puts in the sensor's optical frame.
     pub fn point(&self, i: &Intrinsics, x: u32, y: u32) -> Option<Point3<f64>> {
         let z = f64::from(*self.depth_m.get((y * self.width + x) as usize)?);

@@ -26,8 +26,6 @@ pub enum DepthError {
     Datagram(String),
     #[error("a depth frame of {got} values is not {width}×{height}")]
     Size { got: usize, width: u32, height: u32 },
-    #[error("the depth sensor: {0}")]
-    Sensor(String),
     #[error("the depth frame holds no valid distance")]
     Empty,
 }

@@ -69,7 +69,7 @@ impl WorldMessage {
     /// site has no brick but the configuration put one there.
     pub fn grasp_warning(&self, grip_m: [f64; 3], brick_size_m: [f64; 3]) -> Option<String> {
         let at = |p: &crate::BrickPose| {
-            let local = crate::raster::base_from_brick(p)
+            let local = collision::scene::base_from_brick(p)
                 .inverse_transform_point(&nalgebra::Point3::from(grip_m));
             local.x.abs() <= 0.5 * brick_size_m[0]
                 && (-0.02..=brick_size_m[1] + 0.02).contains(&local.y)

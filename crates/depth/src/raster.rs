@@ -4,7 +4,8 @@
 //! sensor sees, and what the registration expects the robot to hide.
 
 use collision::mesh::TriMesh;
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
+use collision::scene::base_from_brick;
+use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use video::camera::Intrinsics;
 use video::overlay::{Triangle, cross, project_all, span};
 
@@ -69,14 +70,6 @@ pub fn surface(i: &Intrinsics, base_from_sensor: &Isometry3<f64>) -> Vec<f32> {
         }
     }
     out
-}
-
-/// A brick's pose as a frame.
-pub fn base_from_brick(b: &BrickPose) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(b[0], b[1], b[2]),
-        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), b[3]),
-    )
 }
 
 /// The brick mesh's triangles at each pose, in the sensor's optical frame.
@@ -155,15 +148,6 @@ impl SiteModel {
         ));
         rasterize(i, &t, &mut depth);
         depth
-    }
-}
-
-/// Each pixel's nearer of two depth images.
-pub fn nearer(a: &mut [f32], b: &[f32]) {
-    for (x, y) in a.iter_mut().zip(b) {
-        if x.is_nan() || (y.is_finite() && y < x) {
-            *x = *y;
-        }
     }
 }
 

@@ -12,9 +12,10 @@ use video::overlay::Triangle;
 
 use crate::fit::{BrickFit, FitParams, fit_brick, pose_error};
 use crate::image::DepthImage;
-use crate::raster::{base_from_brick, pixel};
+use crate::raster::pixel;
 use crate::sensor::DepthSensor;
 use crate::{BrickPose, DepthError};
+use collision::scene::base_from_brick;
 
 /// A model brick as registration takes it.
 #[derive(Clone, Copy, Debug, PartialEq)]

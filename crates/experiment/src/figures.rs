@@ -1,19 +1,13 @@
 //! The report's figures: Fig. 5 renders of the virtual robot beside the real one, the
 //! fingertip trajectories and the display-against-machine plot (plotters).
 
+use collision::scene::base_from_brick;
 use kinematics::{MachineJoints, Robot};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Vector3};
 use record::replay::at;
 
 use crate::ExperimentError;
 use crate::analysis::Series;
-
-fn brick_pose(b: [f64; 4]) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(b[0], b[1], b[2]),
-        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), b[3]),
-    )
-}
 
 const FIG5_CAMERA: &str = "orbit:70,28,3.4";
 
@@ -43,8 +37,8 @@ pub fn render_instant(
         .ok_or_else(|| ExperimentError::Invalid("no real robot at this instant".into()))?;
     // The virtual brick keeps the yaw it lies across the swing plane with.
     let vb = at(&series.virtual_brick, t)
-        .map(|p| brick_pose([p[0], p[1], p[2], control::scenario::across_swing_plane(p)]));
-    let rb = at(&series.real_brick, t).map(|b| brick_pose(*b));
+        .map(|p| base_from_brick(&[p[0], p[1], p[2], control::scenario::across_swing_plane(p)]));
+    let rb = at(&series.real_brick, t).map(base_from_brick);
     let left = render::render_frame(renderer, robot, &frame(v, vb))?;
     let right = render::render_frame(renderer, robot, &frame(r, rb))?;
     let (w, h) = (left.width as usize, left.height as usize);

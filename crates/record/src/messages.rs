@@ -17,6 +17,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use wire::protocol::{Command, Telemetry};
 
+use collision::scene::base_from_brick;
 use control::operator::OperatorInput;
 use control::records::{
     CameraInfo, LogLevel, Marker, RawFrame, Record, SiteObject, TickRecord, frame_hex,
@@ -280,14 +281,6 @@ fn quaternion(q: &UnitQuaternion<f64>) -> Quaternion {
         z: q.k,
         w: q.w,
     }
-}
-
-/// A brick's pose (x, y, z, yaw about +y) as a frame.
-fn brick_isometry(p: &[f64; 4]) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        nalgebra::Translation3::new(p[0], p[1], p[2]),
-        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), p[3]),
-    )
 }
 
 fn fg_pose(p: &Isometry3<f64>) -> FgPose {
@@ -987,7 +980,7 @@ impl Writer {
         let [bl, bh, bw] = self.robot.description().parts.brick_size_m;
         let cube = |pose: &[f64; 4], color: Color| CubePrimitive {
             pose: Some(fg_pose(
-                &(brick_isometry(pose) * Isometry3::translation(0.0, 0.5 * bh, 0.0)),
+                &(base_from_brick(pose) * Isometry3::translation(0.0, 0.5 * bh, 0.0)),
             )),
             size: Some(FgVector3 {
                 x: bl,

@@ -8,6 +8,7 @@ use std::sync::mpsc::SyncSender;
 use std::sync::{Arc, Mutex};
 
 use collision::Scene;
+use collision::scene::brick_pose;
 use kinematics::{MachineJoints, Robot};
 use plant::{Params, SimulatedMachine};
 use rand::rngs::StdRng;
@@ -336,7 +337,12 @@ impl Site {
                 joints,
                 tip_m: tip.map(|t| [t.x, t.y, t.z]),
                 enabled,
-                bricks: self.scene.bricks().iter().map(brick_pose).collect(),
+                bricks: self
+                    .scene
+                    .bricks()
+                    .iter()
+                    .map(|b| brick_pose(&b.base_from_brick))
+                    .collect(),
                 grasped,
             };
             if let Some(w) = &self.watch {
@@ -408,14 +414,6 @@ pub(crate) fn simulated_robot(
     (sim, rng)
 }
 
-/// A brick's bottom-face centre and its yaw about +y, from where its x axis points.
-fn brick_pose(b: &collision::scene::Brick) -> [f64; 4] {
-    let p = b.base_from_brick;
-    let t = p.translation.vector;
-    let x = p.rotation * nalgebra::Vector3::x();
-    [t.x, t.y, t.z, (-x.z).atan2(x.x)]
-}
-
 /// The simulated machine at its site, stepped by whoever owns the clock: the robot-sim
 /// process in real time, the experiment's lockstep runs on a virtual one.
 pub struct SiteMachine {
@@ -474,7 +472,12 @@ impl SiteMachine {
 
     /// Each brick's x, y, z (bottom face centre) and yaw, as the site has them now.
     pub fn bricks(&self) -> Vec<[f64; 4]> {
-        self.site.scene.bricks().iter().map(brick_pose).collect()
+        self.site
+            .scene
+            .bricks()
+            .iter()
+            .map(|b| brick_pose(&b.base_from_brick))
+            .collect()
     }
 
     /// The gripper held a brick at the last telemetry tick.
