@@ -35,7 +35,7 @@ fn depth(c: &mut Criterion) {
         capture_us: 0,
         depth_m,
     };
-    let params = RegisterParams::for_brick(model.brick_size_m());
+    let params = RegisterParams::for_model(&model);
     let mask = robot_mask(
         &sensor,
         &model.robot_triangles(&sensor, &q, &[]),

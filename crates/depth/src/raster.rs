@@ -112,6 +112,11 @@ impl SiteModel {
         }
     }
 
+    /// The brick's mesh, its frame at the centre of its bottom face.
+    pub fn brick(&self) -> &TriMesh {
+        &self.brick
+    }
+
     pub fn brick_size_m(&self) -> [f64; 3] {
         self.robot.description().parts.brick_size_m
     }

@@ -69,8 +69,11 @@ pub struct Counts {
 }
 
 /// The registration's settings.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct RegisterParams {
+    /// The brick's mesh (its frame at the centre of its bottom face) and its size: length
+    /// along its x, height, width.
+    pub brick: collision::mesh::TriMesh,
     pub brick_size_m: [f64; 3],
     /// Pixels the robot's silhouette is widened by.
     pub robot_margin_px: u32,
@@ -85,9 +88,11 @@ pub struct RegisterParams {
 }
 
 impl RegisterParams {
-    pub fn for_brick(brick_size_m: [f64; 3]) -> Self {
+    /// The settings for the bricks of `model`'s robot description.
+    pub fn for_model(model: &crate::raster::SiteModel) -> Self {
         Self {
-            brick_size_m,
+            brick: model.brick().clone(),
+            brick_size_m: model.brick_size_m(),
             robot_margin_px: 4,
             min_points: 25,
             match_m: 0.2,
@@ -197,19 +202,12 @@ pub fn register(
         if taken[c] || cluster.by_robot {
             continue;
         }
-        let fit = fit_cluster(sensor, cluster, seed_from_shape(cluster, p), p);
-        match fit {
-            Some(f) => out.new.push(f),
-            None => out.unexplained.push(Unexplained {
+        match fit_cluster(sensor, cluster, seed_from_shape(cluster, p), p) {
+            (f, true) => out.new.push(f),
+            (f, false) => out.unexplained.push(Unexplained {
                 centroid_m: cluster.centroid.into(),
                 points: cluster.points.len(),
-                residual_m: fit_brick(
-                    &cluster.fit_points,
-                    p.brick_size_m,
-                    seed_from_shape(cluster, p),
-                    &fit_params(sensor, cluster),
-                )
-                .residual_m,
+                residual_m: f.residual_m,
             }),
         }
     }
@@ -336,16 +334,17 @@ fn fit_params(sensor: &DepthSensor, c: &Cluster) -> FitParams {
     }
 }
 
-/// A brick fitted to a cluster from `seed`, if it holds: most points near the cuboid.
+/// A brick fitted to a cluster from `seed`, and whether it holds: most points near the cuboid.
 fn fit_cluster(
     sensor: &DepthSensor,
     c: &Cluster,
     seed: BrickPose,
     p: &RegisterParams,
-) -> Option<BrickFit> {
+) -> (BrickFit, bool) {
     let f = fit_brick(&c.fit_points, p.brick_size_m, seed, &fit_params(sensor, c));
     let share = f.inliers as f64 / c.fit_points.len() as f64;
-    (share >= p.min_inlier_share && f.pose.iter().all(|v| v.is_finite())).then_some(f)
+    let holds = share >= p.min_inlier_share && f.pose.iter().all(|v| v.is_finite());
+    (f, holds)
 }
 
 /// A seed from a cluster's own shape: its spread's long axis across the surface, its middle,
@@ -407,9 +406,8 @@ fn match_known(
             taken[c] = true;
             return Sighting::Hidden;
         }
-        if let Some(f) = fit_cluster(sensor, &clusters[c], k.pose, p)
-            && pose_error(&f.pose, &k.pose).0 < p.max_move_m
-        {
+        let (f, holds) = fit_cluster(sensor, &clusters[c], k.pose, p);
+        if holds && pose_error(&f.pose, &k.pose).0 < p.max_move_m {
             taken[c] = true;
             return Sighting::Fitted { fit: f };
         }
@@ -428,34 +426,8 @@ const MAX_HIDDEN_SHARE: f64 = 0.1;
 /// would cover above the surface's band, those where the robot is nearer.
 fn hidden_share(sensor: &DepthSensor, robot: &[f32], pose: &BrickPose, p: &RegisterParams) -> f64 {
     let i = &sensor.intrinsics;
-    let sensor_from_brick = sensor.base_from_sensor().inverse() * base_from_brick(pose);
-    let [l, h, w] = p.brick_size_m;
-    let corner = |k: usize| {
-        let (x, y, z) = (
-            if k & 1 == 0 { -0.5 * l } else { 0.5 * l },
-            if k & 2 == 0 { 0.0 } else { h },
-            if k & 4 == 0 { -0.5 * w } else { 0.5 * w },
-        );
-        sensor_from_brick * Point3::new(x, y, z)
-    };
-    // The cuboid's six faces, two triangles each (winding does not matter to a z-buffer).
-    let faces = [
-        [0, 1, 3, 2],
-        [4, 5, 7, 6],
-        [0, 1, 5, 4],
-        [2, 3, 7, 6],
-        [0, 2, 6, 4],
-        [1, 3, 7, 5],
-    ];
-    let triangles: Vec<Triangle> = faces
-        .iter()
-        .flat_map(|f| {
-            [
-                [corner(f[0]), corner(f[1]), corner(f[2])],
-                [corner(f[0]), corner(f[2]), corner(f[3])],
-            ]
-        })
-        .collect();
+    let sensor_from_base = sensor.base_from_sensor().inverse();
+    let triangles = crate::raster::brick_triangles(&p.brick, &[*pose], &sensor_from_base);
     let mut depth = vec![f32::NAN; robot.len()];
     crate::raster::rasterize(i, &triangles, &mut depth);
     let base_from_sensor = sensor.base_from_sensor();

@@ -32,7 +32,7 @@ const HELD_M: f64 = 0.15;
 impl SiteRegistration {
     /// Registration against the configured bricks.
     pub fn new(sensor: DepthSensor, model: SiteModel, configured: &[BrickPose]) -> Self {
-        let params = RegisterParams::for_brick(model.brick_size_m());
+        let params = RegisterParams::for_model(&model);
         Self {
             sensor,
             world: WorldModel::configured(configured, WorldParams::default()),

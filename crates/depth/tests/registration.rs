@@ -52,7 +52,7 @@ fn observe(
     world: &mut WorldModel,
     image: &DepthImage,
 ) -> Vec<Change> {
-    let p = RegisterParams::for_brick(m.brick_size_m());
+    let p = RegisterParams::for_model(&m);
     let mask = robot_mask(
         sensor,
         &m.robot_triangles(sensor, q, &[]),
@@ -90,7 +90,7 @@ fn worst_error(noisy: bool, distance_m: f64, frames: u64) -> (f64, f64, f64, f64
     let mut world = WorldModel::configured(&[configured], WorldParams::default());
     for seed in 1..=frames {
         let image = frame(&m, &sensor, &q, &[truth], seed);
-        let p = RegisterParams::for_brick(m.brick_size_m());
+        let p = RegisterParams::for_model(&m);
         let mask = robot_mask(
             &sensor,
             &m.robot_triangles(&sensor, &q, &[]),
@@ -228,7 +228,7 @@ fn points_from_nothing_the_model_knows_are_named_not_taken_for_a_brick() {
             }
         }
     }
-    let p = RegisterParams::for_brick(m.brick_size_m());
+    let p = RegisterParams::for_model(&m);
     let mask = robot_mask(
         &sensor,
         &m.robot_triangles(&sensor, &q, &[]),
@@ -248,7 +248,7 @@ fn an_empty_or_all_nan_frame_is_refused_and_changes_nothing() {
     let sensor = DepthSensor::default();
     let mut world = WorldModel::configured(&[[1.2, 0.0, 0.0, 1.57]], WorldParams::default());
     let before = world.clone();
-    let p = RegisterParams::for_brick(m.brick_size_m());
+    let p = RegisterParams::for_model(&m);
     let n = (sensor.intrinsics.width_px * sensor.intrinsics.height_px) as usize;
     let mask = vec![f32::NAN; n];
     let nan = DepthImage {
