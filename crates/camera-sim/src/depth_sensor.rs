@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use depth::image::{DepthImage, decimate, encode, fragments};
+use depth::image::{decimate, encode, fragments};
 use depth::raster::SiteModel;
 use depth::sensor::DepthSensor;
 use depth::site::SiteRegistration;
@@ -148,7 +148,7 @@ impl DepthSensing {
     ) {
         let origin = Instant::now();
         let now_us = || origin.elapsed().as_micros() as u64;
-        let period_us = (1e6 / self.registration.sensor.rate_hz) as u64;
+        let period_us = self.registration.sensor.period_us();
         let mut next = period_us;
         while !stop.load(Ordering::SeqCst) {
             let now = now_us();
@@ -181,14 +181,7 @@ impl DepthSensing {
     fn take(&mut self, s: &SiteSample, now_us: u64, stats: &Mutex<DepthStats>) {
         let t0 = Instant::now();
         let r = &mut self.registration;
-        let mut depth_m = r.model.depth(&r.sensor, &s.joints, &s.bricks);
-        r.sensor.measure(&mut depth_m, &mut self.rng);
-        let image = DepthImage {
-            width: r.sensor.intrinsics.width_px,
-            height: r.sensor.intrinsics.height_px,
-            capture_us: s.t_us,
-            depth_m,
-        };
+        let image = r.measure(&s.joints, &s.bricks, s.t_us, &mut self.rng);
         let rendered = t0.elapsed().as_secs_f64();
         let message = r.frame(&image, &s.joints, s.grasped);
         let registered = t0.elapsed().as_secs_f64() - rendered;

@@ -65,6 +65,16 @@ impl WorldMessage {
 }
 
 impl WorldMessage {
+    /// The poses of the bricks the site has (not removed), in id order: what the collision
+    /// scene takes.
+    pub fn present_poses(&self) -> Vec<crate::BrickPose> {
+        self.objects
+            .iter()
+            .filter(|o| o.state != ObjectState::Removed)
+            .map(|o| o.pose)
+            .collect()
+    }
+
     /// The warning for an operator closing the gripper at `grip_m` (base frame): where the
     /// site has no brick but the configuration put one there.
     pub fn grasp_warning(&self, grip_m: [f64; 3], brick_size_m: [f64; 3]) -> Option<String> {

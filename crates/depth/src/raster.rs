@@ -129,10 +129,19 @@ impl SiteModel {
         q: &kinematics::MachineJoints,
         held: &[BrickPose],
     ) -> Vec<Triangle> {
-        let sensor_from_base = sensor.base_from_sensor().inverse();
+        self.triangles(&sensor.base_from_sensor().inverse(), q, held)
+    }
+
+    /// The robot at `q` and bricks at `bricks`, `sensor_from_base` away.
+    fn triangles(
+        &self,
+        sensor_from_base: &Isometry3<f64>,
+        q: &kinematics::MachineJoints,
+        bricks: &[BrickPose],
+    ) -> Vec<Triangle> {
         let mesh = |n: &str| self.parts.iter().find(|p| p.name == n).map(|p| &p.mesh);
-        let mut t = video::overlay::robot_triangles(&self.robot, mesh, q, &sensor_from_base);
-        t.extend(brick_triangles(&self.brick, held, &sensor_from_base));
+        let mut t = video::overlay::robot_triangles(&self.robot, mesh, q, sensor_from_base);
+        t.extend(brick_triangles(&self.brick, bricks, sensor_from_base));
         t
     }
 
@@ -144,14 +153,13 @@ impl SiteModel {
         bricks: &[BrickPose],
     ) -> Vec<f32> {
         let i = &sensor.intrinsics;
-        let mut depth = surface(i, &sensor.base_from_sensor());
-        let mut t = self.robot_triangles(sensor, q, &[]);
-        t.extend(brick_triangles(
-            &self.brick,
-            bricks,
-            &sensor.base_from_sensor().inverse(),
-        ));
-        rasterize(i, &t, &mut depth);
+        let base_from_sensor = sensor.base_from_sensor();
+        let mut depth = surface(i, &base_from_sensor);
+        rasterize(
+            i,
+            &self.triangles(&base_from_sensor.inverse(), q, bricks),
+            &mut depth,
+        );
         depth
     }
 }

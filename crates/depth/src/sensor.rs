@@ -82,6 +82,11 @@ impl DepthSensor {
         self.camera().base_from_camera(0.0)
     }
 
+    /// The time between frames (µs).
+    pub fn period_us(&self) -> u64 {
+        (1e6 / self.rate_hz) as u64
+    }
+
     /// The RMS depth error at `z_m` (0 without noise).
     pub fn sigma_m(&self, z_m: f64) -> f64 {
         self.noise

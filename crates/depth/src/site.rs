@@ -42,6 +42,25 @@ impl SiteRegistration {
         }
     }
 
+    /// What the sensor measures of a site with the robot at `q` and `bricks`, at `capture_us`:
+    /// the exact depth rendered, the sensor's noise added.
+    pub fn measure(
+        &self,
+        q: &MachineJoints,
+        bricks: &[BrickPose],
+        capture_us: u64,
+        rng: &mut impl rand::Rng,
+    ) -> DepthImage {
+        let mut depth_m = self.model.depth(&self.sensor, q, bricks);
+        self.sensor.measure(&mut depth_m, rng);
+        DepthImage {
+            width: self.sensor.intrinsics.width_px,
+            height: self.sensor.intrinsics.height_px,
+            capture_us,
+            depth_m,
+        }
+    }
+
     /// One frame at the robot's joints `q`; `grasping` where the gripper holds a brick (the
     /// model's brick nearest its fingertips is then the held one).
     pub fn frame(&mut self, image: &DepthImage, q: &MachineJoints, grasping: bool) -> WorldMessage {

@@ -52,7 +52,7 @@ fn observe(
     world: &mut WorldModel,
     image: &DepthImage,
 ) -> Vec<Change> {
-    let p = RegisterParams::for_model(&m);
+    let p = RegisterParams::for_model(m);
     let mask = robot_mask(
         sensor,
         &m.robot_triangles(sensor, q, &[]),

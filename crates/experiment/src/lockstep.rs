@@ -54,7 +54,6 @@ pub struct SiteRun {
 struct SiteSensing {
     registration: depth::site::SiteRegistration,
     rng: rand::rngs::StdRng,
-    period_us: u64,
     messages: DelayLine<depth::message::WorldMessage>,
 }
 
@@ -133,7 +132,6 @@ impl World {
                 &[configured],
             ),
             rng: rand::SeedableRng::seed_from_u64(s.link.seed),
-            period_us: (1e6 / depth::sensor::DepthSensor::default().rate_hz) as u64,
             messages: DelayLine::new(imp, s.link.seed ^ 0xde97, 64),
         });
         Ok(Self {
@@ -181,29 +179,16 @@ impl World {
     /// bricks into the scene, and, the first time, the operator's plan made on it.
     fn sense(&mut self, t: u64, robot_t: u64) -> Option<()> {
         let s = self.sensing.as_mut()?;
-        if t.is_multiple_of(s.period_us)
+        if t.is_multiple_of(s.registration.sensor.period_us())
             && let Some(q) = self.machine.ctl.joints()
         {
             let r = &mut s.registration;
-            let mut depth_m = r.model.depth(&r.sensor, &q, &self.machine.bricks());
-            r.sensor.measure(&mut depth_m, &mut s.rng);
-            let image = depth::image::DepthImage {
-                width: r.sensor.intrinsics.width_px,
-                height: r.sensor.intrinsics.height_px,
-                capture_us: robot_t,
-                depth_m,
-            };
+            let image = r.measure(&q, &self.machine.bricks(), robot_t, &mut s.rng);
             let m = r.frame(&image, &q, self.machine.grasped());
             s.messages.push(t, m);
         }
         while let Some(m) = s.messages.pop_due(t) {
-            let present: Vec<[f64; 4]> = m
-                .objects
-                .iter()
-                .filter(|o| o.state != depth::world::ObjectState::Removed)
-                .map(|o| o.pose)
-                .collect();
-            self.core.set_bricks(&present);
+            self.core.set_bricks(&m.present_poses());
             if self.operator.is_none()
                 && let Some(b) = m
                     .objects

@@ -37,6 +37,8 @@ pub type FollowedBricks = Receiver<Vec<[f64; 4]>>;
 
 /// How long a change stays on the HUD (µs).
 const CHANGE_SHOWN_US: u64 = 10_000_000;
+/// How often the HUD's lines and the grasp warning are made between world messages (µs).
+const HUD_EVERY_US: u64 = 50_000;
 /// Frames missed before the world is called stale.
 const STALE_FRAMES: f64 = 3.0;
 
@@ -86,6 +88,10 @@ struct Following {
     last: Option<(u64, WorldMessage)>,
     recent: VecDeque<(u64, String)>,
     grasp: GraspWatch,
+    /// When the HUD's lines were last made; None: a world message came since.
+    shown_at: Option<u64>,
+    /// The bricks last handed to the control thread.
+    followed: Option<Vec<[f64; 4]>>,
     summary: WorldSummary,
 }
 
@@ -139,6 +145,8 @@ impl SiteWorld {
             last: None,
             recent: VecDeque::new(),
             grasp: GraspWatch::default(),
+            shown_at: None,
+            followed: None,
             summary: WorldSummary::default(),
         };
         let thread = {
@@ -208,10 +216,7 @@ impl Following {
         let mut buf = vec![0u8; 65_536];
         while !stop.load(Ordering::SeqCst) {
             match self.socket.recv_from(&mut buf) {
-                Ok((n, _)) => {
-                    let datagram = buf[..n].to_vec();
-                    self.take(&datagram);
-                }
+                Ok((n, _)) => self.take(&buf[..n]),
                 Err(e)
                     if matches!(
                         e.kind(),
@@ -219,8 +224,17 @@ impl Following {
                     ) => {}
                 Err(e) => self.summary.last_error = Some(format!("the depth socket: {e}")),
             }
-            self.watch_grasp();
-            self.show();
+            // The HUD at once after a world message, else at the display's pace at most:
+            // the datagrams of a depth frame come in a burst.
+            let now = self.clock.now_us();
+            if self
+                .shown_at
+                .is_none_or(|t| now.saturating_sub(t) >= HUD_EVERY_US)
+            {
+                self.shown_at = Some(now);
+                self.watch_grasp();
+                self.show();
+            }
         }
         let now = self.clock.now_us();
         self.summary.stale = self.is_stale(now);
@@ -274,14 +288,14 @@ impl Following {
                 .push((now as f64 * 1e-6, words.clone()));
             self.recent.push_back((now, words));
         }
-        if let Some(tx) = &self.follow {
-            let present: Vec<[f64; 4]> = m
-                .objects
-                .iter()
-                .filter(|o| o.state != ObjectState::Removed)
-                .map(|o| o.pose)
-                .collect();
-            let _ = tx.try_send(present);
+        // The control thread takes the bricks only when they change (the message carries
+        // millimetres and tenths of a degree, so a brick at rest sends the same pose).
+        let present = m.present_poses();
+        if let Some(tx) = &self.follow
+            && self.followed.as_ref() != Some(&present)
+            && tx.try_send(present.clone()).is_ok()
+        {
+            self.followed = Some(present);
         }
         if self.record.is_enabled() {
             self.record.send(Record::SiteWorld {
@@ -291,6 +305,7 @@ impl Following {
             });
         }
         self.last = Some((now, m));
+        self.shown_at = None;
     }
 
     /// The decimated depth, recorded as points in the base frame.
