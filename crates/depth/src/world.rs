@@ -152,9 +152,7 @@ impl WorldModel {
                     if let Some(c) = o.take_fit(fit.pose, &self.params) {
                         changes.push(c);
                     }
-                    o.residual_m = Some(fit.residual_m);
-                    o.points = fit.inliers;
-                    o.seen_us = Some(obs.capture_us);
+                    o.fitted(fit, obs.capture_us);
                 }
                 Sighting::Absent => {
                     o.state = ObjectState::Removed;
@@ -173,6 +171,7 @@ impl WorldModel {
                 let (by_m, by_rad) = pose_error(&o.pose, &fit.pose);
                 o.state = ObjectState::Registered;
                 o.restart(fit.pose);
+                o.fitted(fit, obs.capture_us);
                 Change::Moved {
                     id: o.id,
                     by_m,
@@ -180,23 +179,11 @@ impl WorldModel {
                 }
             } else {
                 let id = self.objects.iter().map(|o| o.id).max().unwrap_or(0) + 1;
-                self.objects.push(WorldObject::new(
-                    id,
-                    None,
-                    fit.pose,
-                    ObjectState::Registered,
-                ));
+                let mut o = WorldObject::new(id, None, fit.pose, ObjectState::Registered);
+                o.fitted(fit, obs.capture_us);
+                self.objects.push(o);
                 Change::Added { id }
             };
-            if let Some(o) = self
-                .objects
-                .iter_mut()
-                .find(|o| Some(o.id) == change_id(&change))
-            {
-                o.residual_m = Some(fit.residual_m);
-                o.points = fit.inliers;
-                o.seen_us = Some(obs.capture_us);
-            }
             changes.push(change);
         }
         changes.extend(missing.into_iter().map(|at| Change::Removed {
@@ -205,12 +192,6 @@ impl WorldModel {
         self.unexplained = obs.unexplained.clone();
         self.frame_us = Some(obs.capture_us);
         changes
-    }
-}
-
-fn change_id(c: &Change) -> Option<u32> {
-    match c {
-        Change::Moved { id, .. } | Change::Added { id } | Change::Removed { id } => Some(*id),
     }
 }
 
@@ -228,6 +209,13 @@ impl WorldObject {
             fits: (0, [0.0; 4]),
             pending: None,
         }
+    }
+
+    /// What the fit says besides the pose: its residual, its points, the frame's time.
+    fn fitted(&mut self, fit: &crate::fit::BrickFit, capture_us: u64) {
+        self.residual_m = Some(fit.residual_m);
+        self.points = fit.inliers;
+        self.seen_us = Some(capture_us);
     }
 
     /// Starts the mean over again at `pose`: it moved there.

@@ -200,6 +200,9 @@ struct ControlLoop {
     stopping_ticks: u64,
     safety_state: SafetyState,
     safety_event_us: u64,
+    /// The site's bricks as last received, until the scene takes them (a held brick keeps
+    /// their number as it is until it is let go).
+    pending_bricks: Option<Vec<[f64; 4]>>,
 }
 
 impl ControlLoop {
@@ -226,6 +229,7 @@ impl ControlLoop {
             stopping_ticks: 0,
             safety_state: SafetyState::default(),
             safety_event_us: 0,
+            pending_bricks: None,
         }
     }
 
@@ -247,9 +251,16 @@ impl ControlLoop {
             self.telemetry_count += 1;
         }
         if let Some(world) = &self.ends.world {
-            // The newest world only; one that a held brick defers waits for the next.
+            // The newest world only: the world thread sends one only when it changes.
             if let Some(bricks) = world.try_iter().last() {
-                core.set_bricks(&bricks);
+                self.pending_bricks = Some(bricks);
+            }
+            if self
+                .pending_bricks
+                .as_ref()
+                .is_some_and(|b| core.set_bricks(b))
+            {
+                self.pending_bricks = None;
             }
         }
         if let Some(t) = self

@@ -259,10 +259,10 @@ fn start(mut config: Config, options: RunOptions) -> anyhow::Result<Running> {
     if let Some(s) = source.as_mut() {
         s.attach_recorder(record.clone());
     }
-    let (sim, sim_cameras, transport, reopen) = machine_link(&config, &robot, clock)?;
+    let (sim, sim_sensors, transport, reopen) = machine_link(&config, &robot, clock)?;
     let site = (record.clone(), hud_status.clone(), display.clone(), clock);
     let (video, world, world_bricks) =
-        site_sensing(&config, &robot, video_plan, sim_cameras, site)?;
+        site_sensing(&config, &robot, video_plan, sim_sensors, site)?;
     install_stop_signals()?;
     // The control thread's pacer holds its own CPU's request and lifts it at the end.
     let (idle_limit, idle_hold, cpu_idle) =
@@ -351,7 +351,7 @@ fn site_sensing(
     config: &Config,
     robot: &Robot,
     video_plan: Option<video::Plan>,
-    sim: Option<video::SimCameras>,
+    sim: Option<video::SimSensors>,
     (record, hud, display, clock): (
         RecordSender,
         window::hud::StatusSlot,
@@ -382,13 +382,13 @@ fn machine_link(
     clock: MonotonicClock,
 ) -> anyhow::Result<(
     Option<(SimThread, TruthTail)>,
-    Option<video::SimCameras>,
+    Option<video::SimSensors>,
     Box<dyn transport::Transport>,
     Option<link::Reopen>,
 )> {
     if config.link.transport == TransportKind::Sim {
         let (transport, port, key) = sim::sim_link()?;
-        let cameras = (config.video.enabled || config.depth.enabled).then(|| video::SimCameras {
+        let cameras = (config.video.enabled || config.depth.enabled).then(|| video::SimSensors {
             watch: SiteWatch::default(),
             key: key.clone(),
         });

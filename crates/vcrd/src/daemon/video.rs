@@ -34,12 +34,12 @@ use crate::config::Config;
 /// The simulated robot's side of its cameras and depth sensor: the truth they render and the
 /// link's key.
 #[derive(Clone)]
-pub struct SimCameras {
+pub struct SimSensors {
     pub watch: SiteWatch,
     pub key: Key,
 }
 
-impl SimCameras {
+impl SimSensors {
     /// The site's latest truth as the simulated cameras and depth sensor take it (None before
     /// the machine's first tick, or while its joints are unknown).
     pub fn sampler(&self) -> impl Fn() -> Option<SiteSample> + Send + 'static {
@@ -180,7 +180,7 @@ impl SiteVideo {
         plan: Plan,
         config: &Config,
         robot: &Robot,
-        sim: Option<SimCameras>,
+        sim: Option<SimSensors>,
         record: &RecordSender,
         clock: MonotonicClock,
     ) -> anyhow::Result<Self> {
@@ -304,7 +304,7 @@ const KEY_REQUEST_EVERY_US: u64 = 300_000;
 fn start_sim_cameras(
     config: &Config,
     robot: &Robot,
-    s: SimCameras,
+    s: SimSensors,
     to: Vec<(Camera, SocketAddr)>,
 ) -> anyhow::Result<SiteCameras> {
     let (cameras, peers) = to.into_iter().unzip();

@@ -29,7 +29,7 @@ use wire::auth::{Direction, Opener, open_datagram};
 use wire::{Clock as _, MonotonicClock};
 
 use super::control::Display;
-use super::video::SimCameras;
+use super::video::SimSensors;
 use crate::config::Config;
 
 /// Where the control thread takes the followed bricks from.
@@ -101,7 +101,7 @@ impl SiteWorld {
     pub fn start(
         config: &Config,
         robot: &Robot,
-        sim: Option<SimCameras>,
+        sim: Option<SimSensors>,
         ends: (RecordSender, Option<StatusSlot>, Display, MonotonicClock),
     ) -> anyhow::Result<(Self, Option<FollowedBricks>)> {
         let (record, hud, display, clock) = ends;
@@ -197,7 +197,7 @@ fn real_sensor_opener(config: &Config, at: &SocketAddr) -> anyhow::Result<Option
 fn start_sensor(
     config: &Config,
     robot: &Robot,
-    s: SimCameras,
+    s: SimSensors,
     to: SocketAddr,
 ) -> anyhow::Result<SiteDepth> {
     let options = DepthOptions {
