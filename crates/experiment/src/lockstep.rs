@@ -114,10 +114,13 @@ impl World {
         );
         // As `vcrd run --sim` starts it: the description's watchdog, brick mass and noise.
         let d = robot.description();
-        let offset = run.site.map_or([0.0; 4], |r| r.offset);
         let configured = s.brick();
+        let differs = robot_sim::site::SiteDifference {
+            brick_offsets: run.site.map(|r| r.offset).into_iter().collect(),
+            ..Default::default()
+        };
         let site = SiteOptions {
-            bricks: vec![core::array::from_fn(|k| configured[k] + offset[k])],
+            bricks: differs.bricks(&[configured]),
             brick_mass_kg: d.masses.brick_kg,
             ..SiteOptions::default()
         };

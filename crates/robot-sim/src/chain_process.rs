@@ -28,7 +28,6 @@ pub fn run_chain(robot: Robot, a: &SimOptions, stop: &AtomicBool) -> Result<Stri
     a.machine.validate().map_err(SimError::RunningMachine)?;
     let d = robot.description();
     let watchdog_ms = a.watchdog_ms.unwrap_or(d.controller.watchdog_s * 1e3);
-    a.site.validate().map_err(SimError::RunningMachine)?;
     let site = a.site_options(a.brick_mass_kg.unwrap_or(d.masses.brick_kg));
     let clock = MonotonicClock::new();
     let impairment = a.machine.impairment();

@@ -32,6 +32,8 @@ pub enum SimError {
     RunningMachine(String),
     #[error("--brick {0:?} holds a number that is not finite")]
     Brick([f64; 4]),
+    #[error("{0}")]
+    Site(String),
     #[error(transparent)]
     Link(#[from] wire::LinkError),
     #[error("{what}: {source}")]
@@ -102,21 +104,26 @@ impl SiteDifference {
                 "site: a brick offset or unknown brick holds a number that is not finite".into(),
             );
         }
-        for (k, c) in self.changes.iter().enumerate() {
-            let ok = c.at_s.is_finite()
-                && c.at_s >= 0.0
-                && (c.brick.is_some() || c.to.is_some())
-                && c.brick != Some(0)
-                && c.to.is_none_or(|b| finite(&b));
-            if !ok {
-                return Err(format!(
-                    "site: change {} needs at_s ≥ 0 and a brick (from 1) or a finite `to`, or both",
-                    k + 1
-                ));
-            }
-        }
-        Ok(())
+        validate_changes(&self.changes)
     }
+}
+
+/// Checks each scheduled change; names the first bad one.
+fn validate_changes(changes: &[SiteChange]) -> Result<(), String> {
+    for (k, c) in changes.iter().enumerate() {
+        let ok = c.at_s.is_finite()
+            && c.at_s >= 0.0
+            && (c.brick.is_some() || c.to.is_some())
+            && c.brick != Some(0)
+            && c.to.is_none_or(|b| b.iter().all(|v| v.is_finite()));
+        if !ok {
+            return Err(format!(
+                "site: change {} needs at_s ≥ 0 and a brick (from 1) or a finite `to`, or both",
+                k + 1
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Where the ground truth goes, one [`Truth`] per telemetry tick.
@@ -219,7 +226,6 @@ pub(crate) fn check_ranges(
         ("--payload-kg", a.payload_kg, 0.0, 100.0),
         ("--brick-mass-kg", brick_mass_kg, 0.0, 100.0),
     ] {
-        a.site.validate().map_err(SimError::RunningMachine)?;
         if !(value.is_finite() && (lo..=hi).contains(&value)) {
             return Err(SimError::OutOfRange {
                 name,
@@ -301,6 +307,7 @@ impl Site {
             }
             scene.add_brick([b[0], b[1], b[2]], b[3]);
         }
+        validate_changes(&a.changes).map_err(SimError::Site)?;
         let mut changes = a.changes.clone();
         changes.sort_by(|x, y| y.at_s.total_cmp(&x.at_s));
         Ok(Self {
