@@ -977,18 +977,8 @@ impl Writer {
     /// names, and the figures as JSON.
     fn write_world(&self, t_us: u64, objects: &[SiteObject], changes: &[String]) {
         let ns = self.ns(t_us);
-        let [bl, bh, bw] = self.robot.description().parts.brick_size_m;
-        let cube = |pose: &[f64; 4], color: Color| CubePrimitive {
-            pose: Some(fg_pose(
-                &(base_from_brick(pose) * Isometry3::translation(0.0, 0.5 * bh, 0.0)),
-            )),
-            size: Some(FgVector3 {
-                x: bl,
-                y: bh,
-                z: bw,
-            }),
-            color: Some(color),
-        };
+        let bh = self.robot.description().parts.brick_size_m[1];
+        let cube = |pose: &[f64; 4], color: Color| self.brick_cube(&base_from_brick(pose), color);
         let label = |o: &SiteObject| TextPrimitive {
             pose: Some(fg_pose(&Isometry3::translation(
                 o.pose[0],
@@ -1058,20 +1048,27 @@ impl Writer {
         );
     }
 
+    /// A brick of the description's size at `base_from_brick` (its bottom face's centre).
+    fn brick_cube(&self, base_from_brick: &Isometry3<f64>, color: Color) -> CubePrimitive {
+        let [bl, bh, bw] = self.robot.description().parts.brick_size_m;
+        CubePrimitive {
+            pose: Some(fg_pose(
+                &(base_from_brick * Isometry3::translation(0.0, 0.5 * bh, 0.0)),
+            )),
+            size: Some(FgVector3 {
+                x: bl,
+                y: bh,
+                z: bw,
+            }),
+            color: Some(color),
+        }
+    }
+
     fn world_entity(&self, ns: u64, bricks: &[Isometry3<f64>]) -> SceneEntity {
         let parts = &self.robot.description().parts;
-        let [bl, bh, bw] = parts.brick_size_m;
         let mut cubes: Vec<CubePrimitive> = bricks
             .iter()
-            .map(|b| CubePrimitive {
-                pose: Some(fg_pose(&(b * Isometry3::translation(0.0, 0.5 * bh, 0.0)))),
-                size: Some(FgVector3 {
-                    x: bl,
-                    y: bh,
-                    z: bw,
-                }),
-                color: Some(colour(&render::content::BRICK)),
-            })
+            .map(|b| self.brick_cube(b, colour(&render::content::BRICK)))
             .collect();
         let [sx, sz] = parts.surface_size_m;
         let th = parts.surface_thickness_m;
