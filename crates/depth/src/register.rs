@@ -125,12 +125,11 @@ fn nearest_along(depth: &[f32], w: u32, h: u32, r: u32, step: (i64, i64)) -> Vec
     let mut out = vec![f32::NAN; depth.len()];
     for y in 0..h {
         for x in 0..w {
+            // The stretch of the row or column within `r` of the pixel, on the image.
+            let (at, len) = if step.0 != 0 { (x, w) } else { (y, h) };
             let mut m = f32::NAN;
-            for k in -r..=r {
+            for k in (-r).max(-at)..=r.min(len - 1 - at) {
                 let (nx, ny) = (x + k * step.0, y + k * step.1);
-                if nx < 0 || ny < 0 || nx >= w || ny >= h {
-                    continue;
-                }
                 let v = depth[(ny * w + nx) as usize];
                 if m.is_nan() || v < m {
                     m = v;
