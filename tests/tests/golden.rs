@@ -22,6 +22,9 @@ use render::{FrameSpec, Image, Renderer};
 /// these scenes byte-identically run to run (mean 0.0), while the smallest real changes the
 /// harness must catch — one joint moved by one degree, MSAA switched off — measured 0.0049 and
 /// 0.0043 mean FLIP (`harness_catches_small_real_changes` prints them). 0.001 sits well between.
+/// The references are lavapipe's on the CI machine: another machine's build of it (its CPU's
+/// code generation) moved the floor grid's anti-aliased lines by 0.0010 to 0.0049 mean FLIP,
+/// as much as a real change, so a new CI machine takes `cargo xtask bless` once.
 const MEAN_FLIP_THRESHOLD: f32 = 0.001;
 
 const WIDTH: u32 = 480;
