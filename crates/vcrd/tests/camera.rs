@@ -5,6 +5,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod support;
+
 use std::net::UdpSocket;
 use std::process::{Command, Stdio};
 
@@ -61,6 +63,7 @@ fn vcrd_camera_receives_and_decodes_an_ip_cameras_stream_from_its_sdp() {
     if !vcr_tests::ffmpeg() {
         return;
     }
+    let _one = support::one_at_a_time();
     let (dir, port, sdp) = ip_camera("camera");
     let png = dir.join("last.png");
     let mut vcrd = Command::new(env!("CARGO_BIN_EXE_vcrd"));
@@ -104,12 +107,15 @@ fn a_wrong_sdp_is_one_line_naming_its_line() {
 }
 
 /// `vcrd run --sim` with one real camera, `yard`, its SDP and calibration of `width`×`height`
-/// while ffmpeg sends 320×240 to it; the run's summary and its recording.
+/// while ffmpeg sends five seconds of 320×240 to it, until the daemon has logged `until` after
+/// ffmpeg ended; the run's summary and its recording.
 fn run_with_yard_camera(
     tag: &str,
     width: u32,
     height: u32,
+    until: &str,
 ) -> (serde_json::Value, std::path::PathBuf, std::path::PathBuf) {
+    let _one = support::one_at_a_time();
     let (dir, port, sdp) = ip_camera(tag);
     let config = dir.join("vcrd.toml");
     let (cx, cy) = (width / 2, height / 2);
@@ -124,16 +130,20 @@ fn run_with_yard_camera(
     )
     .unwrap();
     let recording = dir.join("yard.mcap");
-    let mut vcrd = Command::new(env!("CARGO_BIN_EXE_vcrd"));
-    vcrd.args(["run", "--sim", "--no-live", "--duration", "8", "--config"])
-        .arg(&config)
-        .arg("--record")
-        .arg(&recording);
-    (
-        beside_ip_camera(vcrd, ("127.0.0.1", port), 75),
-        sdp,
-        recording,
-    )
+    let vcrd = support::Daemon::start(&[
+        "run",
+        "--sim",
+        "--no-live",
+        "--config",
+        config.to_str().unwrap(),
+        "--record",
+        recording.to_str().unwrap(),
+    ]);
+    vcr_tests::wait_until_udp_bound("127.0.0.1", port);
+    let mut camera = vcr_tests::ffmpeg_camera(port, 75, None).unwrap();
+    assert!(camera.wait().unwrap().success(), "ffmpeg failed");
+    vcrd.wait_for(until, |l| l.contains(until).then_some(()));
+    (vcrd.interrupt(), sdp, recording)
 }
 
 #[test]
@@ -141,14 +151,14 @@ fn the_daemon_shows_and_records_a_real_camera_its_configuration_names() {
     if !vcr_tests::ffmpeg() {
         return;
     }
-    let (v, sdp, recording) = run_with_yard_camera("ipcam", 320, 240);
+    let (v, sdp, recording) = run_with_yard_camera("ipcam", 320, 240, "the stream stopped");
     let yard = &v["video"][0];
     assert_eq!(yard["name"], "yard", "{v}");
     assert_eq!(yard["source"], sdp.display().to_string());
     assert!(yard["pictures"].as_u64().unwrap() >= 20, "{yard}");
     assert_eq!(yard["wrong_size"], 0, "{yard}");
     assert!(yard["sim"].is_null(), "no simulated camera: {yard}");
-    // ffmpeg sends five seconds of an eight-second run: the stream is called stopped.
+    // ffmpeg's stream ended before the run did: it is called stopped, once.
     assert_eq!(yard["stalls"], 1, "{yard}");
     assert!(
         yard["last_error"]
@@ -169,7 +179,8 @@ fn a_camera_that_sends_another_size_than_its_calibration_is_refused_and_named() 
     if !vcr_tests::ffmpeg() {
         return;
     }
-    let (v, _, recording) = run_with_yard_camera("ipcam-size", 640, 480);
+    let (v, _, recording) =
+        run_with_yard_camera("ipcam-size", 640, 480, "not the camera's 640×480");
     let yard = &v["video"][0];
     assert_eq!(yard["pictures"], 0, "{yard}");
     assert!(yard["wrong_size"].as_u64().unwrap() >= 20, "{yard}");

@@ -365,6 +365,7 @@ impl Receiving {
                         "the stream stopped: no picture for {:.1} s",
                         idle_us as f64 * 1e-6
                     );
+                    tracing::warn!("camera {}: {why}", self.camera.name);
                     self.board.update(self.k, |f| {
                         f.stats.stalls += 1;
                         f.stats.last_error = Some(why);
@@ -451,10 +452,18 @@ impl Receiving {
                 "a picture of {}×{}, not the camera's {}×{}: refused",
                 pic.width, pic.height, i.width_px, i.height_px
             );
+            let mut refused = 0;
             self.board.update(self.k, |f| {
                 f.stats.wrong_size += 1;
-                f.stats.last_error = Some(why);
+                refused = f.stats.wrong_size;
+                f.stats.last_error = Some(why.clone());
             });
+            if refused == 1 {
+                tracing::warn!(
+                    "camera {}: {why} (and every such picture)",
+                    self.camera.name
+                );
+            }
             return None;
         }
         let done = self.clock.now_us();
