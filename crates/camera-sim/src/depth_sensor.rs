@@ -11,10 +11,9 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use depth::image::{decimate, encode, fragments};
 use depth::raster::SiteModel;
 use depth::sensor::DepthSensor;
-use depth::site::SiteRegistration;
+use depth::site::{SiteRegistration, datagrams};
 use kinematics::Robot;
 use rand::SeedableRng as _;
 use serde::Serialize;
@@ -22,9 +21,6 @@ use wire::auth::{Direction, Key, Sealer, seal_datagram};
 use wire::conditioner::{DelayLine, Impairment};
 
 use crate::{CameraError, SiteSample};
-
-/// The depth sent for display is every this many pixels each way.
-pub const DISPLAY_DECIMATION: u32 = 4;
 
 /// The simulated depth sensor's options.
 #[derive(Clone, Debug)]
@@ -185,18 +181,16 @@ impl DepthSensing {
         let rendered = t0.elapsed().as_secs_f64();
         let message = r.frame(&image, &s.joints, s.grasped);
         let registered = t0.elapsed().as_secs_f64() - rendered;
-        let world = depth::message::encode(&message);
-        let (small, _) = decimate(&image, &r.sensor.intrinsics, DISPLAY_DECIMATION);
         self.frame_id = self.frame_id.wrapping_add(1);
+        let out = datagrams(&message, &image, &r.sensor, self.frame_id);
         if let Ok(mut st) = stats.lock() {
             st.frames += 1;
             st.refused += u64::from(message.refused.is_some());
             st.render_s += rendered;
             st.register_s += registered;
-            st.world_bytes += world.len() as u64;
+            st.world_bytes += out[0].len() as u64;
         }
-        self.line.push(now_us, world);
-        for d in fragments(self.frame_id, &encode(&small)) {
+        for d in out {
             self.line.push(now_us, d);
         }
     }

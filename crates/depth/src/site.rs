@@ -9,7 +9,7 @@
 use kinematics::MachineJoints;
 
 use crate::BrickPose;
-use crate::image::DepthImage;
+use crate::image::{DepthImage, decimate, encode, fragments};
 use crate::message::WorldMessage;
 use crate::raster::SiteModel;
 use crate::register::{RegisterParams, register, robot_mask};
@@ -25,6 +25,9 @@ pub struct SiteRegistration {
     params: RegisterParams,
     frame: u32,
 }
+
+/// The depth sent for display is every this many pixels each way.
+pub const DISPLAY_DECIMATION: u32 = 4;
 
 /// How near the fingertips a brick must be to be the one the gripper holds (m).
 const HELD_M: f64 = 0.15;
@@ -120,4 +123,18 @@ impl SiteRegistration {
             .map(|(id, _)| vec![id])
             .unwrap_or_default()
     }
+}
+
+/// What the sensor's side sends of one frame, in order: the world message, then the depth
+/// decimated for display (by [`DISPLAY_DECIMATION`]) in the pieces of frame `frame_id`.
+pub fn datagrams(
+    message: &WorldMessage,
+    image: &DepthImage,
+    sensor: &DepthSensor,
+    frame_id: u32,
+) -> Vec<Vec<u8>> {
+    let (small, _) = decimate(image, &sensor.intrinsics, DISPLAY_DECIMATION);
+    let mut out = vec![crate::message::encode(message)];
+    out.extend(fragments(frame_id, &encode(&small)));
+    out
 }

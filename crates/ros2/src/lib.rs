@@ -7,6 +7,7 @@
 pub mod input;
 pub mod msg;
 pub mod node;
+pub mod site_sensor;
 pub mod state;
 
 use control::operator::JoyMapping;

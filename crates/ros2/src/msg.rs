@@ -133,6 +133,47 @@ pub struct Joy {
     pub buttons: Vec<i32>,
 }
 
+/// `sensor_msgs/msg/Image`: a depth camera's driver publishes its depth as `16UC1` (mm) or
+/// `32FC1` (m), z along the optical axis (REP 118).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Image {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub encoding: String,
+    pub is_bigendian: u8,
+    /// Bytes a row.
+    pub step: u32,
+    pub data: Vec<u8>,
+}
+
+/// `sensor_msgs/msg/RegionOfInterest`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RegionOfInterest {
+    pub x_offset: u32,
+    pub y_offset: u32,
+    pub height: u32,
+    pub width: u32,
+    pub do_rectify: bool,
+}
+
+/// `sensor_msgs/msg/CameraInfo`: the camera's calibration (`k`, row-major: fx, 0, cx; 0, fy,
+/// cy; 0, 0, 1).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CameraInfo {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub distortion_model: String,
+    pub d: Vec<f64>,
+    pub k: [f64; 9],
+    pub r: [f64; 9],
+    pub p: [f64; 12],
+    pub binning_x: u32,
+    pub binning_y: u32,
+    pub roi: RegionOfInterest,
+}
+
 macro_rules! messages {
     ($($t:ty => $package:literal / $name:literal),* $(,)?) => {
         $(
@@ -164,4 +205,6 @@ messages! {
     DiagnosticArray => "diagnostic_msgs" / "DiagnosticArray",
     Twist => "geometry_msgs" / "Twist",
     Joy => "sensor_msgs" / "Joy",
+    Image => "sensor_msgs" / "Image",
+    CameraInfo => "sensor_msgs" / "CameraInfo",
 }

@@ -130,7 +130,7 @@ impl Subscriptions {
 }
 
 /// A topic name under a namespace; `topic` may hold slashes (`virtual/joint_states`).
-fn name(ns: &str, topic: &str) -> Result<Name, Ros2Error> {
+pub(crate) fn name(ns: &str, topic: &str) -> Result<Name, Ros2Error> {
     let full = format!("{}/{topic}", ns.trim_end_matches('/'));
     let (ns, base) = full.rsplit_once('/').unwrap_or(("/", &full));
     Name::new(if ns.is_empty() { "/" } else { ns }, base).map_err(|e| Ros2Error::Name {
@@ -139,7 +139,7 @@ fn name(ns: &str, topic: &str) -> Result<Name, Ros2Error> {
     })
 }
 
-fn dds(domain: u16) -> impl Fn(ros2_client::CreateError) -> Ros2Error {
+pub(crate) fn dds(domain: u16) -> impl Fn(ros2_client::CreateError) -> Ros2Error {
     move |e| Ros2Error::Dds {
         domain,
         why: e.to_string(),
@@ -159,7 +159,7 @@ fn publisher<M: RosType>(
     node.create_publisher(&topic, Some(q)).map_err(dds(domain))
 }
 
-fn subscription<M: RosType + 'static>(
+pub(crate) fn subscription<M: RosType + 'static>(
     node: &mut Node,
     name: &Name,
     domain: u16,

@@ -40,9 +40,22 @@ pub enum CliCommand {
     Experiment(ExperimentArgs),
     /// Check a configuration and every file it names, as `run` would, starting nothing.
     CheckConfig(CheckConfigArgs),
+    /// The registration beside a real depth camera at the site: its ROS 2 driver's depth and
+    /// calibration and the machine's joint states in, the registered world out to the daemon.
+    DepthSite(DepthSiteArgs),
     /// Receive a site camera's RTP H.264 stream as its SDP describes it, decode it, and say
     /// what arrived (frames, size, bitrate, loss, capture times); keep the last picture.
     Camera(CameraArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct DepthSiteArgs {
+    /// The configuration: `[depth.site]`, `[depth.sensor]`, `[scene]`, `[ros2] domain_id`,
+    /// `link.key_file` and `robot` (default: /etc/vcr/vcrd.toml where it exists).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub end: EndArgs,
 }
 
 #[derive(Debug, Args)]

@@ -47,6 +47,32 @@ pub struct DepthConfig {
     /// simulated robot's sensor.
     pub listen: String,
     pub sensor: depth::sensor::DepthSensor,
+    /// `vcrd depth-site`: the registration beside a real depth camera.
+    pub site: DepthSiteConfig,
+}
+
+/// `vcrd depth-site`, on a computer at the site: the depth camera's and the machine's ROS 2
+/// topics (on `[ros2] domain_id`) in, the registered world out to the daemon's `[depth]
+/// listen`, sealed with `link.key_file`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DepthSiteConfig {
+    /// The daemon's `[depth] listen` (`host:port`).
+    pub to: String,
+    pub topics: ros2::site_sensor::SiteTopics,
+    /// A depth frame is registered with the joint state nearest it in time, at most this far
+    /// from its stamp; farther, the frame waits (the robot's silhouette would be off).
+    pub max_joint_age_ms: f64,
+}
+
+impl Default for DepthSiteConfig {
+    fn default() -> Self {
+        Self {
+            to: "127.0.0.1:9466".into(),
+            topics: ros2::site_sensor::SiteTopics::default(),
+            max_joint_age_ms: 100.0,
+        }
+    }
 }
 
 impl Default for DepthConfig {
@@ -56,6 +82,7 @@ impl Default for DepthConfig {
             follow: true,
             listen: String::new(),
             sensor: depth::sensor::DepthSensor::default(),
+            site: DepthSiteConfig::default(),
         }
     }
 }
@@ -499,6 +526,11 @@ rate_hz = 5.0
 range_m = [0.3, 6.0]
 intrinsics = { width_px = 320, height_px = 240, fx_px = 277.1281292110204, fy_px = 277.1281292110204, cx_px = 160.0, cy_px = 120.0 }
 noise = { baseline_m = 0.12, disparity_sigma_px = 0.05 }   # leave out: exact depth
+
+[depth.site]             # `vcrd depth-site` beside a real depth camera (its ROS 2 driver's topics,
+to = "127.0.0.1:9466"    # on [ros2] domain_id): the daemon's [depth] listen to send the world to
+max_joint_age_ms = 100.0 # a frame is registered with joints at most this far from its stamp
+topics = { image = "/camera/depth/image_rect_raw", camera_info = "/camera/depth/camera_info", joint_states = "/joint_states" }
 
 [site]                   # the simulated robot's site, where it differs from [scene]
 brick_offsets = []       # added to each configured brick in turn: [dx_m, dy_m, dz_m, dyaw_rad]

@@ -9,7 +9,7 @@ use std::process::ExitCode;
 use clap::Parser as _;
 
 use vcrd::args::{Cli, CliCommand};
-use vcrd::commands::{check_config, eval, experiment, onboard, replay, robot_sim};
+use vcrd::commands::{check_config, depth_site, eval, experiment, onboard, replay, robot_sim};
 use vcrd::{daemon, tools};
 
 fn main() -> ExitCode {
@@ -43,6 +43,7 @@ fn main() -> ExitCode {
         CliCommand::Experiment(a) => experiment::run(&a),
         CliCommand::CheckConfig(a) => check_config::run(&a),
         CliCommand::Camera(a) => tools::camera::run(&a),
+        CliCommand::DepthSite(a) => depth_site::run(&a),
     };
     match result {
         Ok(text) => match writeln!(std::io::stdout().lock(), "{text}") {

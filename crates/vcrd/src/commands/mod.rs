@@ -2,6 +2,7 @@
 //! and calls it.
 
 pub mod check_config;
+pub mod depth_site;
 pub mod eval;
 pub mod experiment;
 pub mod onboard;

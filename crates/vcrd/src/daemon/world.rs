@@ -17,10 +17,11 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use anyhow::Context as _;
-use camera_sim::depth_sensor::{DISPLAY_DECIMATION, DepthOptions, DepthStats, SiteDepth};
+use camera_sim::depth_sensor::{DepthOptions, DepthStats, SiteDepth};
 use control::records::{Record, RecordSender, SiteObject};
 use depth::image::{Reassembler, decimated};
 use depth::message::{ObjectReport, WorldMessage, is_world_message};
+use depth::site::DISPLAY_DECIMATION;
 use depth::world::ObjectState;
 use kinematics::Robot;
 use serde::Serialize;
@@ -283,6 +284,7 @@ impl Following {
         }
         for c in &m.changes {
             let words = c.to_string();
+            tracing::info!("the site: {words}");
             self.summary
                 .changes
                 .push((now as f64 * 1e-6, words.clone()));

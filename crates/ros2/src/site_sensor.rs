@@ -1,0 +1,430 @@
+//! A real depth camera at the site, as its ROS 2 driver publishes it: the depth image
+//! (`sensor_msgs/Image`, `16UC1` in millimetres or `32FC1` in metres, REP 118), its
+//! calibration (`sensor_msgs/CameraInfo`) and the machine's joints (`sensor_msgs/JointState`
+//! with the URDF's names). The conversions are pure; [`SiteSensorNode`] takes the three topics
+//! on a thread of its own and hands them on through a bounded channel.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use kinematics::{MachineJoints, Robot};
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::{Context, ContextOptions, NodeName, NodeOptions, Subscription};
+use serde::{Deserialize, Serialize};
+
+use crate::Ros2Error;
+use crate::msg::{CameraInfo, Image, JointState};
+use crate::node::{dds, name, subscription};
+
+/// An image or calibration that cannot be taken as depth.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum SensorMsgError {
+    #[error("a depth image in encoding {0:?}: only 16UC1 (mm) and 32FC1 (m) are depth")]
+    Encoding(String),
+    #[error(
+        "a {width}x{height} {encoding} image needs {needed} bytes at step {step}, it has {got}"
+    )]
+    Size {
+        width: u32,
+        height: u32,
+        encoding: String,
+        step: u32,
+        needed: usize,
+        got: usize,
+    },
+    #[error("camera_info: {0}")]
+    Calibration(String),
+}
+
+/// A depth image's returns in metres, row by row; no return (0 in `16UC1`, NaN, ±∞ or ≤ 0 in
+/// `32FC1`, as REP 118 has them) is NaN.
+pub fn depth_m_from_image(image: &Image) -> Result<Vec<f32>, SensorMsgError> {
+    let (bytes, to_m): (usize, fn([u8; 4], bool) -> f32) = match image.encoding.as_str() {
+        "16UC1" | "mono16" => (2, |b, big| {
+            let mm = if big {
+                u16::from_be_bytes([b[0], b[1]])
+            } else {
+                u16::from_le_bytes([b[0], b[1]])
+            };
+            if mm == 0 {
+                f32::NAN
+            } else {
+                f32::from(mm) * 1e-3
+            }
+        }),
+        "32FC1" => (4, |b, big| {
+            let m = if big {
+                f32::from_be_bytes(b)
+            } else {
+                f32::from_le_bytes(b)
+            };
+            if m.is_finite() && m > 0.0 {
+                m
+            } else {
+                f32::NAN
+            }
+        }),
+        other => return Err(SensorMsgError::Encoding(other.to_owned())),
+    };
+    let (w, h, step) = (
+        image.width as usize,
+        image.height as usize,
+        image.step as usize,
+    );
+    let needed = if h == 0 {
+        0
+    } else {
+        step * (h - 1) + w * bytes
+    };
+    if step < w * bytes || image.data.len() < needed || w == 0 || h == 0 {
+        return Err(SensorMsgError::Size {
+            width: image.width,
+            height: image.height,
+            encoding: image.encoding.clone(),
+            step: image.step,
+            needed: needed.max(w * bytes * h),
+            got: image.data.len(),
+        });
+    }
+    let big = image.is_bigendian != 0;
+    let mut out = Vec::with_capacity(w * h);
+    for row in 0..h {
+        let start = row * step;
+        for px in image.data[start..start + w * bytes].chunks_exact(bytes) {
+            let mut b = [0; 4];
+            b[..bytes].copy_from_slice(px);
+            out.push(to_m(b, big));
+        }
+    }
+    Ok(out)
+}
+
+/// A camera's pinhole intrinsics as its `camera_info` gives them.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InfoPinhole {
+    pub width_px: u32,
+    pub height_px: u32,
+    pub fx_px: f64,
+    pub fy_px: f64,
+    pub cx_px: f64,
+    pub cy_px: f64,
+}
+
+impl InfoPinhole {
+    /// The intrinsics from `k`; refused where they are not a camera's (a zero or negative
+    /// focal length, a principal point off the image, no size). A rectified depth image has
+    /// no distortion left, so `d` is not used.
+    pub fn from_info(info: &CameraInfo) -> Result<Self, SensorMsgError> {
+        let k = info.k;
+        let p = Self {
+            width_px: info.width,
+            height_px: info.height,
+            fx_px: k[0],
+            fy_px: k[4],
+            cx_px: k[2],
+            cy_px: k[5],
+        };
+        let finite = k.iter().all(|v| v.is_finite());
+        if !finite || p.fx_px <= 0.0 || p.fy_px <= 0.0 {
+            return Err(SensorMsgError::Calibration(format!(
+                "k = {k:?} has no positive focal lengths"
+            )));
+        }
+        if p.width_px == 0 || p.height_px == 0 {
+            return Err(SensorMsgError::Calibration("the image size is 0".into()));
+        }
+        if !(0.0..=f64::from(p.width_px)).contains(&p.cx_px)
+            || !(0.0..=f64::from(p.height_px)).contains(&p.cy_px)
+        {
+            return Err(SensorMsgError::Calibration(format!(
+                "the principal point ({}, {}) is off the {}x{} image",
+                p.cx_px, p.cy_px, p.width_px, p.height_px
+            )));
+        }
+        Ok(p)
+    }
+}
+
+/// The machine's joints from a joint state with the URDF's names; `None` where a joint is
+/// missing or a position is not a number.
+pub fn joints_from_state(robot: &Robot, state: &JointState) -> Option<MachineJoints> {
+    kinematics::urdf::machine_from_positions(robot, |joint| {
+        let k = state.name.iter().position(|n| n == joint)?;
+        state.position.get(k).copied().filter(|v| v.is_finite())
+    })
+}
+
+/// A message's stamp in µs since the UNIX epoch.
+pub fn stamp_us(header: &crate::msg::Header) -> u64 {
+    u64::try_from(header.stamp.sec).unwrap_or(0) * 1_000_000
+        + u64::from(header.stamp.nanosec / 1000)
+}
+
+/// The topics a site's depth camera and machine publish (full names).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SiteTopics {
+    pub image: String,
+    pub camera_info: String,
+    pub joint_states: String,
+}
+
+impl Default for SiteTopics {
+    /// As the RealSense driver names its aligned depth, and the machine's joint states.
+    fn default() -> Self {
+        Self {
+            image: "/camera/depth/image_rect_raw".into(),
+            camera_info: "/camera/depth/camera_info".into(),
+            joint_states: "/joint_states".into(),
+        }
+    }
+}
+
+/// One message from the site's topics.
+#[derive(Clone, Debug)]
+pub enum SiteSample {
+    Depth(Image),
+    Calibration(CameraInfo),
+    Joints(JointState),
+}
+
+/// What the node took, and what a full queue refused.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct SiteSensorStats {
+    pub images: u64,
+    pub camera_infos: u64,
+    pub joint_states: u64,
+    pub dropped: u64,
+}
+
+/// The site's topics on DDS: one node (`/vcrd_site`), one thread (`vcr-ros2-site`).
+#[derive(Debug)]
+pub struct SiteSensorNode {
+    quit: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+    stats: Arc<Mutex<SiteSensorStats>>,
+}
+
+struct SiteSubscriptions {
+    image: Subscription<Image>,
+    info: Subscription<CameraInfo>,
+    joints: Subscription<JointState>,
+}
+
+const IMAGE: Token = Token(0);
+const INFO: Token = Token(1);
+const JOINTS: Token = Token(2);
+
+impl SiteSensorNode {
+    /// Joins `domain` and subscribes to `topics`; samples arrive on the receiver, at most
+    /// `queue` waiting (beyond, they are dropped and counted: a slow registration takes the
+    /// newest frames, not a growing backlog).
+    pub fn start(
+        domain: u16,
+        topics: &SiteTopics,
+        queue: usize,
+    ) -> Result<(Self, Receiver<SiteSample>), Ros2Error> {
+        let context =
+            Context::with_options(ContextOptions::new().domain_id(domain)).map_err(dds(domain))?;
+        let mut node = context
+            .new_node(
+                NodeName::new("/", "vcrd_site").map_err(|e| Ros2Error::Name {
+                    name: "/vcrd_site".into(),
+                    why: format!("{e:?}"),
+                })?,
+                NodeOptions::new().enable_rosout(false),
+            )
+            .map_err(|e| Ros2Error::Dds {
+                domain,
+                why: format!("{e:?}"),
+            })?;
+        let topic = |t: &str| name("", t.trim_start_matches('/'));
+        let subs = SiteSubscriptions {
+            image: subscription(&mut node, &topic(&topics.image)?, domain)?,
+            info: subscription(&mut node, &topic(&topics.camera_info)?, domain)?,
+            joints: subscription(&mut node, &topic(&topics.joint_states)?, domain)?,
+        };
+        let (tx, rx) = sync_channel(queue.max(1));
+        let quit = Arc::new(AtomicBool::new(false));
+        let stats = Arc::new(Mutex::new(SiteSensorStats::default()));
+        let thread = {
+            let (quit, stats) = (quit.clone(), stats.clone());
+            std::thread::Builder::new()
+                .name("vcr-ros2-site".into())
+                .spawn(move || {
+                    let _node = node;
+                    let _context = context;
+                    take_loop(subs, &tx, &quit, &stats);
+                })?
+        };
+        Ok((
+            Self {
+                quit,
+                thread: Some(thread),
+                stats,
+            },
+            rx,
+        ))
+    }
+
+    pub fn stats(&self) -> SiteSensorStats {
+        self.stats.lock().map(|s| *s).unwrap_or_default()
+    }
+
+    /// Stops the thread and leaves the domain.
+    pub fn stop(mut self) -> SiteSensorStats {
+        self.quit.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        self.stats()
+    }
+}
+
+fn take_loop(
+    mut subs: SiteSubscriptions,
+    tx: &SyncSender<SiteSample>,
+    quit: &AtomicBool,
+    stats: &Mutex<SiteSensorStats>,
+) {
+    let Ok(mut poll) = Poll::new() else {
+        return;
+    };
+    let registry = poll.registry();
+    if registry
+        .register(&mut subs.image, IMAGE, Interest::READABLE)
+        .and_then(|()| registry.register(&mut subs.info, INFO, Interest::READABLE))
+        .and_then(|()| registry.register(&mut subs.joints, JOINTS, Interest::READABLE))
+        .is_err()
+    {
+        return;
+    }
+    let mut events = Events::with_capacity(8);
+    let give = |sample: SiteSample| {
+        if let Ok(mut s) = stats.lock() {
+            match &sample {
+                SiteSample::Depth(_) => s.images += 1,
+                SiteSample::Calibration(_) => s.camera_infos += 1,
+                SiteSample::Joints(_) => s.joint_states += 1,
+            }
+            if let Err(TrySendError::Full(_)) = tx.try_send(sample) {
+                s.dropped += 1;
+            }
+        }
+    };
+    while !quit.load(Ordering::Relaxed) {
+        if poll
+            .poll(&mut events, Some(Duration::from_millis(200)))
+            .is_err()
+        {
+            continue;
+        }
+        // Edge-triggered: take everything each time, whatever woke us.
+        while let Ok(Some((m, _))) = subs.info.take() {
+            give(SiteSample::Calibration(m));
+        }
+        while let Ok(Some((m, _))) = subs.joints.take() {
+            give(SiteSample::Joints(m));
+        }
+        while let Ok(Some((m, _))) = subs.image.take() {
+            give(SiteSample::Depth(m));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn image(encoding: &str, w: u32, h: u32, step: u32, big: bool, data: Vec<u8>) -> Image {
+        Image {
+            encoding: encoding.into(),
+            width: w,
+            height: h,
+            step,
+            is_bigendian: u8::from(big),
+            data,
+            ..Image::default()
+        }
+    }
+
+    #[test]
+    fn depth_in_millimetres_or_metres_either_byte_order_with_padded_rows() {
+        // 2×2, 16UC1 little-endian, rows padded to 6 bytes: 1500 mm, no return; 2000, 65535.
+        let mut data = Vec::new();
+        for row in [[1500u16, 0], [2000, 65535]] {
+            for v in row {
+                data.extend_from_slice(&v.to_le_bytes());
+            }
+            data.extend_from_slice(&[0xaa, 0xbb]);
+        }
+        let d = depth_m_from_image(&image("16UC1", 2, 2, 6, false, data)).unwrap();
+        assert_eq!(d[0], 1.5);
+        assert!(d[1].is_nan());
+        assert_eq!(d[2], 2.0);
+        assert_eq!(d[3], 65.535);
+
+        let mut data = Vec::new();
+        for v in [2.25f32, f32::NAN, -1.0, f32::INFINITY] {
+            data.extend_from_slice(&v.to_be_bytes());
+        }
+        let d = depth_m_from_image(&image("32FC1", 4, 1, 16, true, data)).unwrap();
+        assert_eq!(d[0], 2.25);
+        assert!(d[1..].iter().all(|v| v.is_nan()), "{d:?}");
+    }
+
+    #[test]
+    fn colour_short_or_empty_images_and_bad_calibrations_are_named() {
+        let e = depth_m_from_image(&image("rgb8", 2, 2, 6, false, vec![0; 12])).unwrap_err();
+        assert!(e.to_string().contains("rgb8"), "{e}");
+        let e = depth_m_from_image(&image("16UC1", 4, 4, 8, false, vec![0; 30])).unwrap_err();
+        assert!(e.to_string().contains("needs 32 bytes"), "{e}");
+        let e = depth_m_from_image(&image("16UC1", 4, 2, 6, false, vec![0; 16])).unwrap_err();
+        assert!(
+            matches!(e, SensorMsgError::Size { .. }),
+            "a step shorter than a row: {e}"
+        );
+        assert!(depth_m_from_image(&image("16UC1", 0, 0, 0, false, Vec::new())).is_err());
+
+        let mut info = CameraInfo {
+            width: 320,
+            height: 240,
+            k: [277.0, 0.0, 160.0, 0.0, 277.0, 120.0, 0.0, 0.0, 1.0],
+            ..CameraInfo::default()
+        };
+        let p = InfoPinhole::from_info(&info).unwrap();
+        assert_eq!((p.fx_px, p.cy_px, p.width_px), (277.0, 120.0, 320));
+        info.k[0] = 0.0;
+        assert!(InfoPinhole::from_info(&info).is_err());
+        info.k[0] = 277.0;
+        info.k[2] = 900.0;
+        let e = InfoPinhole::from_info(&info).unwrap_err();
+        assert!(e.to_string().contains("off the 320x240"), "{e}");
+        info.k[2] = f64::NAN;
+        assert!(InfoPinhole::from_info(&info).is_err());
+    }
+
+    #[test]
+    fn the_machine_from_its_urdf_joint_state() {
+        let robot = Robot::builtin().unwrap();
+        let m = MachineJoints {
+            swing_rad: 0.3,
+            ..robot.home()
+        };
+        let state = crate::state::StateMessages::new(robot.clone(), "m", 0).joint_state(&m, 0);
+        let back = joints_from_state(&robot, &state).unwrap();
+        for (a, b) in back.to_array().iter().zip(m.to_array()) {
+            assert!((a - b).abs() < 1e-9, "{back:?} {m:?}");
+        }
+        let mut missing = state.clone();
+        missing.name.retain(|n| n != "gripper_joint");
+        assert!(joints_from_state(&robot, &missing).is_none());
+        let mut nan = state;
+        nan.position[0] = f64::NAN;
+        assert!(joints_from_state(&robot, &nan).is_none());
+    }
+}

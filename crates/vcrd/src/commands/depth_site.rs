@@ -1,0 +1,344 @@
+//! `vcrd depth-site`: the registration beside a real depth camera, on a computer at the site.
+//! The camera's ROS 2 driver publishes its depth and calibration, the machine its joint
+//! states; each frame (at most at `[depth.sensor] rate_hz`) is registered with the joints
+//! nearest its stamp, and the world message with the depth decimated for display goes to the
+//! daemon's `[depth] listen`, sealed with the link's key, as the simulated sensor's side does.
+//! Frames that cannot be registered are counted by their reason and the world keeps its state.
+
+use std::collections::VecDeque;
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::RecvTimeoutError;
+use std::time::{Duration, Instant};
+
+use anyhow::Context as _;
+use collision::scene::Scene;
+use depth::image::DepthImage;
+use depth::message::ObjectReport;
+use depth::raster::SiteModel;
+use depth::site::{SiteRegistration, datagrams};
+use kinematics::{MachineJoints, Robot};
+use ros2::msg::{CameraInfo, Header, Image, JointState};
+use ros2::site_sensor::{
+    InfoPinhole, SiteSample, SiteSensorNode, SiteSensorStats, depth_m_from_image,
+    joints_from_state, stamp_us,
+};
+use serde::Serialize;
+use wire::auth::{Direction, Sealer, seal_datagram};
+
+use crate::args::DepthSiteArgs;
+use crate::config::Config;
+
+/// Joint states kept to find the one nearest a frame's stamp: a few seconds at 100 Hz.
+const JOINT_HISTORY: usize = 512;
+
+/// Why frames were not registered, and what was.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct SiteSideSummary {
+    pub images: u64,
+    /// Taken and registered (the world message sent).
+    pub frames: u64,
+    /// Beyond `[depth.sensor] rate_hz`: not taken.
+    pub frames_skipped: u64,
+    /// Not depth (an encoding or size the image cannot be read in).
+    pub bad_images: u64,
+    /// Before a camera_info came, or while it disagrees with `[depth.sensor] intrinsics`.
+    pub without_calibration: u64,
+    /// No joint state within `max_joint_age_ms` of the frame's stamp.
+    pub without_joints: u64,
+    /// Joint states that were not the machine's (a joint missing or not a number).
+    pub bad_joint_states: u64,
+    /// Registered but refused by the registration (empty, all no-return).
+    pub refused: u64,
+    pub last_error: Option<String>,
+    pub changes: Vec<String>,
+    pub objects: Vec<ObjectReport>,
+}
+
+/// The deciding part, without DDS or sockets: samples in, datagrams out.
+#[derive(Debug)]
+pub struct SiteSide {
+    registration: SiteRegistration,
+    robot: Robot,
+    scene: Scene,
+    calibration: Option<Result<(), String>>,
+    joints: VecDeque<(u64, MachineJoints)>,
+    max_joint_age_us: u64,
+    last_frame_us: Option<u64>,
+    frame_id: u32,
+    pub summary: SiteSideSummary,
+}
+
+impl SiteSide {
+    pub fn new(config: &Config, robot: Robot) -> anyhow::Result<Self> {
+        config
+            .depth
+            .sensor
+            .validate()
+            .map_err(|e| anyhow::anyhow!("[depth.sensor]: {e}"))?;
+        let age_ms = config.depth.site.max_joint_age_ms;
+        anyhow::ensure!(
+            age_ms.is_finite() && age_ms > 0.0,
+            "depth.site.max_joint_age_ms = {age_ms}: a positive number of milliseconds"
+        );
+        let mut scene = Scene::generated(&robot).context("the robot's collision model")?;
+        scene.set_bricks(&config.scene.bricks);
+        Ok(Self {
+            registration: SiteRegistration::new(
+                config.depth.sensor.clone(),
+                SiteModel::generated(robot.clone()),
+                &config.scene.bricks,
+            ),
+            robot,
+            scene,
+            calibration: None,
+            joints: VecDeque::new(),
+            max_joint_age_us: (age_ms * 1e3) as u64,
+            last_frame_us: None,
+            frame_id: 0,
+            summary: SiteSideSummary::default(),
+        })
+    }
+
+    /// One sample at `now_us` (UNIX µs, for messages that carry no stamp): a depth frame
+    /// gives the datagrams to send.
+    pub fn take(&mut self, sample: SiteSample, now_us: u64) -> Vec<Vec<u8>> {
+        match sample {
+            SiteSample::Calibration(info) => {
+                self.calibration = Some(self.check_calibration(&info));
+                Vec::new()
+            }
+            SiteSample::Joints(state) => {
+                self.take_joints(&state, now_us);
+                Vec::new()
+            }
+            SiteSample::Depth(image) => self.take_image(&image, now_us).unwrap_or_else(|why| {
+                self.summary.last_error = Some(why);
+                Vec::new()
+            }),
+        }
+    }
+
+    /// The camera's calibration must be the one the daemon reads the depth through.
+    fn check_calibration(&self, info: &CameraInfo) -> Result<(), String> {
+        let p = InfoPinhole::from_info(info).map_err(|e| e.to_string())?;
+        let c = &self.registration.sensor.intrinsics;
+        let near = |a: f64, b: f64| (a - b).abs() <= 0.5;
+        if p.width_px == c.width_px
+            && p.height_px == c.height_px
+            && near(p.fx_px, c.fx_px)
+            && near(p.fy_px, c.fy_px)
+            && near(p.cx_px, c.cx_px)
+            && near(p.cy_px, c.cy_px)
+        {
+            return Ok(());
+        }
+        Err(format!(
+            "camera_info is {}x{} fx {:.1} fy {:.1} cx {:.1} cy {:.1} but [depth.sensor] intrinsics are {}x{} fx {:.1} fy {:.1} cx {:.1} cy {:.1}: make them the camera's",
+            p.width_px,
+            p.height_px,
+            p.fx_px,
+            p.fy_px,
+            p.cx_px,
+            p.cy_px,
+            c.width_px,
+            c.height_px,
+            c.fx_px,
+            c.fy_px,
+            c.cx_px,
+            c.cy_px
+        ))
+    }
+
+    fn take_joints(&mut self, state: &JointState, now_us: u64) {
+        let Some(q) = joints_from_state(&self.robot, state) else {
+            self.summary.bad_joint_states += 1;
+            self.summary.last_error = Some(format!(
+                "a joint state without the machine's joints (it has {:?})",
+                state.name
+            ));
+            return;
+        };
+        if self.joints.len() == JOINT_HISTORY {
+            self.joints.pop_front();
+        }
+        self.joints.push_back((stamped(&state.header, now_us), q));
+    }
+
+    /// The joint state nearest `t_us`, where one is near enough.
+    fn joints_at(&self, t_us: u64) -> Option<MachineJoints> {
+        self.joints
+            .iter()
+            .map(|(t, q)| (t.abs_diff(t_us), *q))
+            .filter(|(d, _)| *d <= self.max_joint_age_us)
+            .min_by_key(|(d, _)| *d)
+            .map(|(_, q)| q)
+    }
+
+    fn take_image(&mut self, image: &Image, now_us: u64) -> Result<Vec<Vec<u8>>, String> {
+        self.summary.images += 1;
+        let depth_m = depth_m_from_image(image).map_err(|e| {
+            self.summary.bad_images += 1;
+            e.to_string()
+        })?;
+        let t_us = stamped(&image.header, now_us);
+        let period_us = self.registration.sensor.period_us();
+        if self
+            .last_frame_us
+            .is_some_and(|last| t_us < last.saturating_add(period_us * 9 / 10))
+        {
+            self.summary.frames_skipped += 1;
+            return Ok(Vec::new());
+        }
+        match &self.calibration {
+            Some(Ok(())) => {}
+            Some(Err(why)) => {
+                self.summary.without_calibration += 1;
+                return Err(why.clone());
+            }
+            None => {
+                self.summary.without_calibration += 1;
+                return Err("no camera_info yet: the depth cannot be read without it".into());
+            }
+        }
+        let i = &self.registration.sensor.intrinsics;
+        if (image.width, image.height) != (i.width_px, i.height_px) {
+            self.summary.bad_images += 1;
+            return Err(format!(
+                "a {}x{} depth image from a {}x{} camera",
+                image.width, image.height, i.width_px, i.height_px
+            ));
+        }
+        let Some(q) = self.joints_at(t_us) else {
+            self.summary.without_joints += 1;
+            return Err(format!(
+                "no joint state within {} ms of the frame: the robot's own points cannot be told apart",
+                self.max_joint_age_us / 1000
+            ));
+        };
+        self.last_frame_us = Some(t_us);
+        Ok(self.register(
+            &DepthImage {
+                width: image.width,
+                height: image.height,
+                capture_us: t_us,
+                depth_m,
+            },
+            &q,
+        ))
+    }
+
+    fn register(&mut self, image: &DepthImage, q: &MachineJoints) -> Vec<Vec<u8>> {
+        let present: Vec<[f64; 4]> = self.registration.world.present().map(|o| o.pose).collect();
+        self.scene.set_bricks(&present);
+        let grasping = self
+            .scene
+            .update(&self.robot.frames_at(q), q.opening_rad)
+            .grasped
+            .is_some();
+        let message = self.registration.frame(image, q, grasping);
+        self.summary.frames += 1;
+        if let Some(why) = &message.refused {
+            self.summary.refused += 1;
+            self.summary.last_error = Some(why.clone());
+        }
+        for c in &message.changes {
+            tracing::info!("the site: {c}");
+            self.summary.changes.push(c.to_string());
+        }
+        self.summary.objects = message.objects.clone();
+        self.frame_id = self.frame_id.wrapping_add(1);
+        datagrams(&message, image, &self.registration.sensor, self.frame_id)
+    }
+}
+
+/// A message's stamp, or `now_us` where it has none.
+fn stamped(header: &Header, now_us: u64) -> u64 {
+    match stamp_us(header) {
+        0 => now_us,
+        t => t,
+    }
+}
+
+fn unix_us() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
+}
+
+/// What the run sent.
+#[derive(Debug, Default, Serialize)]
+struct Sent {
+    datagrams: u64,
+    bytes: u64,
+    send_errors: u64,
+    last_send_error: Option<String>,
+}
+
+/// The daemon's address, and the sealer for it: without a key only one on this host.
+fn daemon_end(config: &Config) -> anyhow::Result<(SocketAddr, Option<Sealer>)> {
+    let to: SocketAddr = config
+        .depth
+        .site
+        .to
+        .parse()
+        .with_context(|| format!("depth.site.to = {:?}", config.depth.site.to))?;
+    if config.link.key_file.is_empty() {
+        anyhow::ensure!(
+            to.ip().is_loopback(),
+            "depth.site.to = {to} is beyond loopback and there is no link.key_file to seal the world with"
+        );
+        return Ok((to, None));
+    }
+    let key = crate::config::read_key_file(std::path::Path::new(&config.link.key_file))?;
+    Ok((to, Some(Sealer::new(&key, Direction::Depth, unix_us())?)))
+}
+
+pub fn run(a: &DepthSiteArgs) -> anyhow::Result<String> {
+    let (config, _) = crate::config::read(a.config.as_deref())?;
+    let robot = crate::config::load_robot(&config)?;
+    let mut side = SiteSide::new(&config, robot)?;
+    let (to, mut sealer) = daemon_end(&config)?;
+    let socket = UdpSocket::bind(if to.is_ipv6() { "[::]:0" } else { "0.0.0.0:0" })
+        .context("binding the world's socket")?;
+    let stop = super::stop_flag(a.end.exit_on_stdin_close)?;
+    let (node, samples) =
+        SiteSensorNode::start(config.ros2.domain_id, &config.depth.site.topics, 4)?;
+    tracing::info!(
+        "depth-site: {:?} on ROS 2 domain {}, the world to {to}",
+        config.depth.site.topics,
+        config.ros2.domain_id
+    );
+    let end = a
+        .end
+        .duration
+        .map(|s| Instant::now() + Duration::from_secs_f64(s.max(0.0)));
+    let mut sent = Sent::default();
+    while !stop.load(Ordering::SeqCst) && end.is_none_or(|e| Instant::now() < e) {
+        let sample = match samples.recv_timeout(Duration::from_millis(100)) {
+            Ok(s) => s,
+            Err(RecvTimeoutError::Timeout) => continue,
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        for d in side.take(sample, unix_us()) {
+            let sealed = sealer.as_mut().map(|s| seal_datagram(s, &d));
+            match socket.send_to(sealed.as_deref().unwrap_or(&d), to) {
+                Ok(n) => {
+                    sent.datagrams += 1;
+                    sent.bytes += n as u64;
+                }
+                Err(e) => {
+                    sent.send_errors += 1;
+                    sent.last_send_error = Some(format!("sending to {to}: {e}"));
+                }
+            }
+        }
+    }
+    let ros: SiteSensorStats = node.stop();
+    let summary = serde_json::json!({
+        "depth_site": side.summary,
+        "sent": sent,
+        "ros2": ros,
+    });
+    Ok(serde_json::to_string_pretty(&summary)?)
+}

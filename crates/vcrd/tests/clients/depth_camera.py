@@ -1,0 +1,139 @@
+"""A depth camera's ROS 2 driver and the machine's joint states, for `vcrd depth-site`'s tests:
+Eclipse Cyclone DDS (its Python binding) publishing `sensor_msgs/Image` (16UC1, millimetres,
+REP 118), `sensor_msgs/CameraInfo` and `sensor_msgs/JointState` under their DDS names, with
+the topics a RealSense driver uses. The depth is a file of little-endian uint16 millimetres.
+
+    depth_camera.py --domain D --depth FILE --width W --height H --k FX,FY,CX,CY
+                    --joints '{"name": position, ...}' [--rate HZ] [--seconds S] [--colour-at N]
+
+With --colour-at N, the N-th image published on the depth topic is a small `rgb8` one (a
+wrongly wired driver). Prints one JSON object: what it published.
+"""
+
+import argparse
+import json
+import time
+from dataclasses import dataclass
+
+from cyclonedds.core import Policy, Qos
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.idl import IdlStruct
+from cyclonedds.idl import types as t
+from cyclonedds.pub import DataWriter
+from cyclonedds.topic import Topic
+
+from ros2_peer import Header, JointState, Time, qos
+
+
+@dataclass
+class Image(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
+    header: Header
+    height: t.uint32
+    width: t.uint32
+    encoding: str
+    is_bigendian: t.uint8
+    step: t.uint32
+    data: t.sequence[t.uint8]
+
+
+@dataclass
+class RegionOfInterest(IdlStruct, typename="sensor_msgs::msg::dds_::RegionOfInterest_"):
+    x_offset: t.uint32
+    y_offset: t.uint32
+    height: t.uint32
+    width: t.uint32
+    do_rectify: bool
+
+
+@dataclass
+class CameraInfo(IdlStruct, typename="sensor_msgs::msg::dds_::CameraInfo_"):
+    header: Header
+    height: t.uint32
+    width: t.uint32
+    distortion_model: str
+    d: t.sequence[t.float64]
+    k: t.array[t.float64, 9]
+    r: t.array[t.float64, 9]
+    p: t.array[t.float64, 12]
+    binning_x: t.uint32
+    binning_y: t.uint32
+    roi: RegionOfInterest
+
+
+def sensor_qos():
+    # The sensor-data profile camera drivers publish images with: best effort, keep last 5.
+    return Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5))
+
+
+def header(frame_id):
+    now = time.time()
+    return Header(stamp=Time(sec=int(now), nanosec=int((now % 1) * 1e9)), frame_id=frame_id)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--domain", type=int, required=True)
+    ap.add_argument("--depth", required=True)
+    ap.add_argument("--width", type=int, required=True)
+    ap.add_argument("--height", type=int, required=True)
+    ap.add_argument("--k", required=True)
+    ap.add_argument("--joints", required=True)
+    ap.add_argument("--rate", type=float, default=15.0)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--colour-at", type=int, default=0)
+    a = ap.parse_args()
+
+    fx, fy, cx, cy = (float(v) for v in a.k.split(","))
+    joints = json.loads(a.joints)
+    with open(a.depth, "rb") as f:
+        depth = f.read()
+    assert len(depth) == 2 * a.width * a.height, "the depth file is not W*H uint16"
+
+    dp = DomainParticipant(a.domain)
+    frame = "depth_optical_frame"
+    image_w = DataWriter(dp, Topic(dp, "rt/camera/depth/image_rect_raw", Image), qos=sensor_qos())
+    info_w = DataWriter(dp, Topic(dp, "rt/camera/depth/camera_info", CameraInfo), qos=qos(5))
+    joints_w = DataWriter(dp, Topic(dp, "rt/joint_states", JointState), qos=qos(10))
+
+    def info():
+        return CameraInfo(
+            header=header(frame), height=a.height, width=a.width,
+            distortion_model="plumb_bob", d=[0.0] * 5,
+            k=[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+            r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p=[fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            binning_x=0, binning_y=0,
+            roi=RegionOfInterest(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
+        )
+
+    def joint_state():
+        return JointState(header=header(""), name=list(joints), position=list(joints.values()),
+                          velocity=[], effort=[])
+
+    published = {"images": 0, "camera_infos": 0, "joint_states": 0, "colour": 0}
+    start = time.monotonic()
+    next_image = start
+    while time.monotonic() - start < a.seconds:
+        joints_w.write(joint_state())
+        published["joint_states"] += 1
+        now = time.monotonic()
+        if now >= next_image:
+            next_image += 1.0 / a.rate
+            info_w.write(info())
+            published["camera_infos"] += 1
+            # Stamped after the joint state just written: the frame's joints are 0-20 ms old.
+            h = header(frame)
+            if published["images"] + published["colour"] + 1 == a.colour_at:
+                image_w.write(Image(header=h, height=4, width=4, encoding="rgb8",
+                                    is_bigendian=0, step=12, data=[0] * 48))
+                published["colour"] += 1
+            else:
+                image_w.write(Image(header=h, height=a.height, width=a.width, encoding="16UC1",
+                                    is_bigendian=0, step=2 * a.width, data=depth))
+                published["images"] += 1
+        time.sleep(0.02)
+    print(json.dumps({"published": published}))
+
+
+if __name__ == "__main__":
+    main()
