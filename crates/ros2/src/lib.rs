@@ -2,7 +2,9 @@
 //! and real machine as `sensor_msgs/JointState` with the URDF's joint names, their links on
 //! `/tf`, the URDF on `robot_description`, the link, safety and recorder state on
 //! `/diagnostics`, and operator input from `geometry_msgs/Twist`, `sensor_msgs/Joy` and an
-//! e-stop topic. The conversions are pure (`state`, `input`); `node` runs them on DDS.
+//! e-stop topic; and a real depth camera's topics at the site for `vcrd depth-site`
+//! (`site_sensor`). The conversions are pure (`state`, `input`, `site_sensor`'s); `node` and
+//! `site_sensor::SiteSensorNode` run them on DDS.
 
 pub mod input;
 pub mod msg;

@@ -342,3 +342,138 @@ pub fn run(a: &DepthSiteArgs) -> anyhow::Result<String> {
     });
     Ok(serde_json::to_string_pretty(&summary)?)
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use ros2::msg::Time;
+
+    const CONFIGURED: [f64; 4] = [0.9, 0.0, -0.6, 0.5];
+    const SITE: [f64; 4] = [0.94, 0.0, -0.6, 0.55];
+
+    fn side() -> SiteSide {
+        let mut config = Config::default();
+        config.scene.bricks = vec![CONFIGURED];
+        SiteSide::new(&config, Robot::builtin().unwrap()).unwrap()
+    }
+
+    fn header(t_us: u64) -> Header {
+        Header {
+            stamp: Time::from_unix_ns(t_us * 1000),
+            frame_id: String::new(),
+        }
+    }
+
+    fn info(side: &SiteSide) -> CameraInfo {
+        let i = side.registration.sensor.intrinsics;
+        CameraInfo {
+            width: i.width_px,
+            height: i.height_px,
+            k: [i.fx_px, 0.0, i.cx_px, 0.0, i.fy_px, i.cy_px, 0.0, 0.0, 1.0],
+            ..CameraInfo::default()
+        }
+    }
+
+    fn joints(side: &SiteSide, t_us: u64) -> JointState {
+        let names = ros2::state::StateMessages::new(side.robot.clone(), "m", 0);
+        JointState {
+            header: header(t_us),
+            ..names.joint_state(&side.robot.home(), 0)
+        }
+    }
+
+    /// The site's depth at the robot's home pose, as a camera driver's 16UC1 image.
+    fn image(side: &SiteSide, t_us: u64) -> Image {
+        let depth_m = side.registration.model.depth(
+            &side.registration.sensor,
+            &side.robot.home(),
+            &[SITE],
+        );
+        let i = side.registration.sensor.intrinsics;
+        Image {
+            header: header(t_us),
+            width: i.width_px,
+            height: i.height_px,
+            encoding: "16UC1".into(),
+            is_bigendian: 0,
+            step: 2 * i.width_px,
+            data: depth_m
+                .iter()
+                .flat_map(|z| {
+                    let mm = if z.is_finite() { (z * 1e3).round() as u16 } else { 0 };
+                    mm.to_le_bytes()
+                })
+                .collect(),
+        }
+    }
+
+    const T0: u64 = 1_800_000_000_000_000;
+
+    #[test]
+    fn the_cameras_frames_register_the_site_at_the_joints_of_their_instant() {
+        let mut s = side();
+        let i = info(&s);
+        assert!(s.take(SiteSample::Calibration(i), T0).is_empty());
+        let mut sent = Vec::new();
+        for k in 0..3 {
+            let t = T0 + k * 200_000;
+            let j = joints(&s, t - 10_000);
+            s.take(SiteSample::Joints(j), t);
+            sent.push(s.take(SiteSample::Depth(image(&s, t)), t));
+            // A frame 50 ms later is beyond the sensor's 5 Hz: not taken.
+            let extra = s.take(SiteSample::Depth(image(&s, t + 50_000)), t);
+            assert!(extra.is_empty());
+        }
+        let sm = &s.summary;
+        assert_eq!((sm.frames, sm.frames_skipped), (3, 3), "{sm:?}");
+        assert!(sent.iter().all(|d| d.len() > 1), "the world message and the depth's pieces");
+        assert!(depth::message::is_world_message(&sent[0][0]));
+        assert!(
+            sm.changes.iter().any(|c| c.starts_with("brick 1 moved 4")),
+            "{sm:?}"
+        );
+        let pose = sm.objects[0].pose;
+        let off_mm = ((pose[0] - SITE[0]).powi(2) + (pose[2] - SITE[2]).powi(2)).sqrt() * 1e3;
+        assert!(off_mm < 2.0 && (pose[3] - SITE[3]).abs() < 0.5f64.to_radians(), "{pose:?}");
+    }
+
+    #[test]
+    fn frames_without_calibration_joints_or_depth_are_named_and_register_nothing() {
+        let mut s = side();
+        let image_at = |s: &SiteSide, t| SiteSample::Depth(image(s, t));
+        assert!(s.take(image_at(&s, T0), T0).is_empty());
+        assert_eq!(s.summary.without_calibration, 1);
+        assert!(s.summary.last_error.as_ref().unwrap().contains("camera_info"));
+
+        let mut wrong = info(&s);
+        wrong.k[0] = 600.0;
+        s.take(SiteSample::Calibration(wrong), T0);
+        assert!(s.take(image_at(&s, T0), T0).is_empty());
+        let why = s.summary.last_error.clone().unwrap();
+        assert!(why.contains("fx 600.0") && why.contains("fx 277.1"), "{why}");
+
+        let i = info(&s);
+        s.take(SiteSample::Calibration(i), T0);
+        // Joints a second before the frame: too old for its silhouette.
+        let old = joints(&s, T0 - 1_000_000);
+        s.take(SiteSample::Joints(old), T0);
+        assert!(s.take(image_at(&s, T0), T0).is_empty());
+        assert_eq!(s.summary.without_joints, 1);
+
+        let mut partial = joints(&s, T0);
+        partial.name.truncate(2);
+        s.take(SiteSample::Joints(partial), T0);
+        assert_eq!(s.summary.bad_joint_states, 1);
+
+        let colour = Image {
+            encoding: "bgr8".into(),
+            ..image(&s, T0)
+        };
+        assert!(s.take(SiteSample::Depth(colour), T0).is_empty());
+        assert_eq!(s.summary.bad_images, 1);
+        assert!(s.summary.last_error.as_ref().unwrap().contains("bgr8"));
+        assert_eq!(s.summary.frames, 0);
+        assert_eq!(s.summary.objects, Vec::new(), "no world message was made");
+    }
+}
