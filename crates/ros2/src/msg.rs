@@ -136,7 +136,7 @@ pub struct Joy {
 /// `sensor_msgs/msg/Image`: a depth camera's driver publishes its depth as `16UC1` (mm) or
 /// `32FC1` (m), z along the optical axis (REP 118).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Image {
+pub struct ImageMsg {
     pub header: Header,
     pub height: u32,
     pub width: u32,
@@ -160,7 +160,7 @@ pub struct RegionOfInterest {
 /// `sensor_msgs/msg/CameraInfo`: the camera's calibration (`k`, row-major: fx, 0, cx; 0, fy,
 /// cy; 0, 0, 1).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct CameraInfo {
+pub struct CameraInfoMsg {
     pub header: Header,
     pub height: u32,
     pub width: u32,
@@ -205,6 +205,6 @@ messages! {
     DiagnosticArray => "diagnostic_msgs" / "DiagnosticArray",
     Twist => "geometry_msgs" / "Twist",
     Joy => "sensor_msgs" / "Joy",
-    Image => "sensor_msgs" / "Image",
-    CameraInfo => "sensor_msgs" / "CameraInfo",
+    ImageMsg => "sensor_msgs" / "Image",
+    CameraInfoMsg => "sensor_msgs" / "CameraInfo",
 }

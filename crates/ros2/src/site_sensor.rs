@@ -16,7 +16,7 @@ use ros2_client::{Context, ContextOptions, NodeName, NodeOptions, Subscription};
 use serde::{Deserialize, Serialize};
 
 use crate::Ros2Error;
-use crate::msg::{CameraInfo, Image, JointState};
+use crate::msg::{CameraInfoMsg, ImageMsg, JointState};
 use crate::node::{dds, name, subscription};
 
 /// An image or calibration that cannot be taken as depth.
@@ -41,7 +41,7 @@ pub enum SensorMsgError {
 
 /// A depth image's returns in metres, row by row; no return (0 in `16UC1`, NaN, ±∞ or ≤ 0 in
 /// `32FC1`, as REP 118 has them) is NaN.
-pub fn depth_m_from_image(image: &Image) -> Result<Vec<f32>, SensorMsgError> {
+pub fn depth_m_from_image(image: &ImageMsg) -> Result<Vec<f32>, SensorMsgError> {
     let (bytes, to_m): (usize, fn([u8; 4], bool) -> f32) = match image.encoding.as_str() {
         "16UC1" | "mono16" => (2, |b, big| {
             let mm = if big {
@@ -117,7 +117,7 @@ impl InfoPinhole {
     /// The intrinsics from `k`; refused where they are not a camera's (a zero or negative
     /// focal length, a principal point off the image, no size). A rectified depth image has
     /// no distortion left, so `d` is not used.
-    pub fn from_info(info: &CameraInfo) -> Result<Self, SensorMsgError> {
+    pub fn from_info(info: &CameraInfoMsg) -> Result<Self, SensorMsgError> {
         let k = info.k;
         let p = Self {
             width_px: info.width,
@@ -185,9 +185,9 @@ impl Default for SiteTopics {
 
 /// One message from the site's topics.
 #[derive(Clone, Debug)]
-pub enum SiteSample {
-    Depth(Image),
-    Calibration(CameraInfo),
+pub enum SiteSensorMessage {
+    Depth(ImageMsg),
+    Calibration(CameraInfoMsg),
     Joints(JointState),
 }
 
@@ -209,8 +209,8 @@ pub struct SiteSensorNode {
 }
 
 struct SiteSubscriptions {
-    image: Subscription<Image>,
-    info: Subscription<CameraInfo>,
+    image: Subscription<ImageMsg>,
+    info: Subscription<CameraInfoMsg>,
     joints: Subscription<JointState>,
 }
 
@@ -226,7 +226,7 @@ impl SiteSensorNode {
         domain: u16,
         topics: &SiteTopics,
         queue: usize,
-    ) -> Result<(Self, Receiver<SiteSample>), Ros2Error> {
+    ) -> Result<(Self, Receiver<SiteSensorMessage>), Ros2Error> {
         let context =
             Context::with_options(ContextOptions::new().domain_id(domain)).map_err(dds(domain))?;
         let mut node = context
@@ -286,7 +286,7 @@ impl SiteSensorNode {
 
 fn take_loop(
     mut subs: SiteSubscriptions,
-    tx: &SyncSender<SiteSample>,
+    tx: &SyncSender<SiteSensorMessage>,
     quit: &AtomicBool,
     stats: &Mutex<SiteSensorStats>,
 ) {
@@ -303,12 +303,12 @@ fn take_loop(
         return;
     }
     let mut events = Events::with_capacity(8);
-    let give = |sample: SiteSample| {
+    let give = |sample: SiteSensorMessage| {
         if let Ok(mut s) = stats.lock() {
             match &sample {
-                SiteSample::Depth(_) => s.images += 1,
-                SiteSample::Calibration(_) => s.camera_infos += 1,
-                SiteSample::Joints(_) => s.joint_states += 1,
+                SiteSensorMessage::Depth(_) => s.images += 1,
+                SiteSensorMessage::Calibration(_) => s.camera_infos += 1,
+                SiteSensorMessage::Joints(_) => s.joint_states += 1,
             }
             if let Err(TrySendError::Full(_)) = tx.try_send(sample) {
                 s.dropped += 1;
@@ -324,13 +324,13 @@ fn take_loop(
         }
         // Edge-triggered: take everything each time, whatever woke us.
         while let Ok(Some((m, _))) = subs.info.take() {
-            give(SiteSample::Calibration(m));
+            give(SiteSensorMessage::Calibration(m));
         }
         while let Ok(Some((m, _))) = subs.joints.take() {
-            give(SiteSample::Joints(m));
+            give(SiteSensorMessage::Joints(m));
         }
         while let Ok(Some((m, _))) = subs.image.take() {
-            give(SiteSample::Depth(m));
+            give(SiteSensorMessage::Depth(m));
         }
     }
 }
@@ -340,15 +340,15 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
 
-    fn image(encoding: &str, w: u32, h: u32, step: u32, big: bool, data: Vec<u8>) -> Image {
-        Image {
+    fn image(encoding: &str, w: u32, h: u32, step: u32, big: bool, data: Vec<u8>) -> ImageMsg {
+        ImageMsg {
             encoding: encoding.into(),
             width: w,
             height: h,
             step,
             is_bigendian: u8::from(big),
             data,
-            ..Image::default()
+            ..ImageMsg::default()
         }
     }
 
@@ -390,11 +390,11 @@ mod tests {
         );
         assert!(depth_m_from_image(&image("16UC1", 0, 0, 0, false, Vec::new())).is_err());
 
-        let mut info = CameraInfo {
+        let mut info = CameraInfoMsg {
             width: 320,
             height: 240,
             k: [277.0, 0.0, 160.0, 0.0, 277.0, 120.0, 0.0, 0.0, 1.0],
-            ..CameraInfo::default()
+            ..CameraInfoMsg::default()
         };
         let p = InfoPinhole::from_info(&info).unwrap();
         assert_eq!((p.fx_px, p.cy_px, p.width_px), (277.0, 120.0, 320));

@@ -18,9 +18,9 @@ use depth::message::ObjectReport;
 use depth::raster::SiteModel;
 use depth::site::{SiteRegistration, datagrams};
 use kinematics::{MachineJoints, Robot};
-use ros2::msg::{CameraInfo, Header, Image, JointState};
+use ros2::msg::{CameraInfoMsg, Header, ImageMsg, JointState};
 use ros2::site_sensor::{
-    InfoPinhole, SiteSample, SiteSensorNode, SiteSensorStats, depth_m_from_image,
+    InfoPinhole, SiteSensorMessage, SiteSensorNode, SiteSensorStats, depth_m_from_image,
     joints_from_state, stamp_us,
 };
 use serde::Serialize;
@@ -102,17 +102,17 @@ impl SiteSide {
 
     /// One sample at `now_us` (UNIX µs, for messages that carry no stamp): a depth frame
     /// gives the datagrams to send.
-    pub fn take(&mut self, sample: SiteSample, now_us: u64) -> Vec<Vec<u8>> {
+    pub fn take(&mut self, sample: SiteSensorMessage, now_us: u64) -> Vec<Vec<u8>> {
         match sample {
-            SiteSample::Calibration(info) => {
+            SiteSensorMessage::Calibration(info) => {
                 self.calibration = Some(self.check_calibration(&info));
                 Vec::new()
             }
-            SiteSample::Joints(state) => {
+            SiteSensorMessage::Joints(state) => {
                 self.take_joints(&state, now_us);
                 Vec::new()
             }
-            SiteSample::Depth(image) => self.take_image(&image, now_us).unwrap_or_else(|why| {
+            SiteSensorMessage::Depth(image) => self.take_image(&image, now_us).unwrap_or_else(|why| {
                 self.summary.last_error = Some(why);
                 Vec::new()
             }),
@@ -120,7 +120,7 @@ impl SiteSide {
     }
 
     /// The camera's calibration must be the one the daemon reads the depth through.
-    fn check_calibration(&self, info: &CameraInfo) -> Result<(), String> {
+    fn check_calibration(&self, info: &CameraInfoMsg) -> Result<(), String> {
         let p = InfoPinhole::from_info(info).map_err(|e| e.to_string())?;
         let c = &self.registration.sensor.intrinsics;
         let near = |a: f64, b: f64| (a - b).abs() <= 0.5;
@@ -175,7 +175,7 @@ impl SiteSide {
             .map(|(_, q)| q)
     }
 
-    fn take_image(&mut self, image: &Image, now_us: u64) -> Result<Vec<Vec<u8>>, String> {
+    fn take_image(&mut self, image: &ImageMsg, now_us: u64) -> Result<Vec<Vec<u8>>, String> {
         self.summary.images += 1;
         let depth_m = depth_m_from_image(image).map_err(|e| {
             self.summary.bad_images += 1;
@@ -365,13 +365,13 @@ mod tests {
         }
     }
 
-    fn info(side: &SiteSide) -> CameraInfo {
+    fn info(side: &SiteSide) -> CameraInfoMsg {
         let i = side.registration.sensor.intrinsics;
-        CameraInfo {
+        CameraInfoMsg {
             width: i.width_px,
             height: i.height_px,
             k: [i.fx_px, 0.0, i.cx_px, 0.0, i.fy_px, i.cy_px, 0.0, 0.0, 1.0],
-            ..CameraInfo::default()
+            ..CameraInfoMsg::default()
         }
     }
 
@@ -384,14 +384,14 @@ mod tests {
     }
 
     /// The site's depth at the robot's home pose, as a camera driver's 16UC1 image.
-    fn image(side: &SiteSide, t_us: u64) -> Image {
+    fn image(side: &SiteSide, t_us: u64) -> ImageMsg {
         let depth_m = side.registration.model.depth(
             &side.registration.sensor,
             &side.robot.home(),
             &[SITE],
         );
         let i = side.registration.sensor.intrinsics;
-        Image {
+        ImageMsg {
             header: header(t_us),
             width: i.width_px,
             height: i.height_px,
@@ -414,15 +414,15 @@ mod tests {
     fn the_cameras_frames_register_the_site_at_the_joints_of_their_instant() {
         let mut s = side();
         let i = info(&s);
-        assert!(s.take(SiteSample::Calibration(i), T0).is_empty());
+        assert!(s.take(SiteSensorMessage::Calibration(i), T0).is_empty());
         let mut sent = Vec::new();
         for k in 0..3 {
             let t = T0 + k * 200_000;
             let j = joints(&s, t - 10_000);
-            s.take(SiteSample::Joints(j), t);
-            sent.push(s.take(SiteSample::Depth(image(&s, t)), t));
+            s.take(SiteSensorMessage::Joints(j), t);
+            sent.push(s.take(SiteSensorMessage::Depth(image(&s, t)), t));
             // A frame 50 ms later is beyond the sensor's 5 Hz: not taken.
-            let extra = s.take(SiteSample::Depth(image(&s, t + 50_000)), t);
+            let extra = s.take(SiteSensorMessage::Depth(image(&s, t + 50_000)), t);
             assert!(extra.is_empty());
         }
         let sm = &s.summary;
@@ -441,36 +441,36 @@ mod tests {
     #[test]
     fn frames_without_calibration_joints_or_depth_are_named_and_register_nothing() {
         let mut s = side();
-        let image_at = |s: &SiteSide, t| SiteSample::Depth(image(s, t));
+        let image_at = |s: &SiteSide, t| SiteSensorMessage::Depth(image(s, t));
         assert!(s.take(image_at(&s, T0), T0).is_empty());
         assert_eq!(s.summary.without_calibration, 1);
         assert!(s.summary.last_error.as_ref().unwrap().contains("camera_info"));
 
         let mut wrong = info(&s);
         wrong.k[0] = 600.0;
-        s.take(SiteSample::Calibration(wrong), T0);
+        s.take(SiteSensorMessage::Calibration(wrong), T0);
         assert!(s.take(image_at(&s, T0), T0).is_empty());
         let why = s.summary.last_error.clone().unwrap();
         assert!(why.contains("fx 600.0") && why.contains("fx 277.1"), "{why}");
 
         let i = info(&s);
-        s.take(SiteSample::Calibration(i), T0);
+        s.take(SiteSensorMessage::Calibration(i), T0);
         // Joints a second before the frame: too old for its silhouette.
         let old = joints(&s, T0 - 1_000_000);
-        s.take(SiteSample::Joints(old), T0);
+        s.take(SiteSensorMessage::Joints(old), T0);
         assert!(s.take(image_at(&s, T0), T0).is_empty());
         assert_eq!(s.summary.without_joints, 1);
 
         let mut partial = joints(&s, T0);
         partial.name.truncate(2);
-        s.take(SiteSample::Joints(partial), T0);
+        s.take(SiteSensorMessage::Joints(partial), T0);
         assert_eq!(s.summary.bad_joint_states, 1);
 
-        let colour = Image {
+        let colour = ImageMsg {
             encoding: "bgr8".into(),
             ..image(&s, T0)
         };
-        assert!(s.take(SiteSample::Depth(colour), T0).is_empty());
+        assert!(s.take(SiteSensorMessage::Depth(colour), T0).is_empty());
         assert_eq!(s.summary.bad_images, 1);
         assert!(s.summary.last_error.as_ref().unwrap().contains("bgr8"));
         assert_eq!(s.summary.frames, 0);
