@@ -52,7 +52,7 @@ pub fn depth_m_from_image(image: &ImageMsg) -> Result<Vec<f32>, SensorMsgError> 
             if mm == 0 {
                 f32::NAN
             } else {
-                f32::from(mm) * 1e-3
+                f32::from(mm) / 1000.0
             }
         }),
         "32FC1" => (4, |b, big| {

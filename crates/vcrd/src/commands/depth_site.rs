@@ -29,6 +29,10 @@ use wire::auth::{Direction, Sealer, seal_datagram};
 use crate::args::DepthSiteArgs;
 use crate::config::Config;
 
+/// Messages waiting for the registration: joint states come at the machine's rate (100 Hz and
+/// more) between the camera's frames, and a frame's registration takes tens of ms.
+const QUEUE: usize = 64;
+
 /// Joint states kept to find the one nearest a frame's stamp: a few seconds at 100 Hz.
 const JOINT_HISTORY: usize = 512;
 
@@ -112,10 +116,12 @@ impl SiteSide {
                 self.take_joints(&state, now_us);
                 Vec::new()
             }
-            SiteSensorMessage::Depth(image) => self.take_image(&image, now_us).unwrap_or_else(|why| {
-                self.summary.last_error = Some(why);
-                Vec::new()
-            }),
+            SiteSensorMessage::Depth(image) => {
+                self.take_image(&image, now_us).unwrap_or_else(|why| {
+                    self.summary.last_error = Some(why);
+                    Vec::new()
+                })
+            }
         }
     }
 
@@ -303,7 +309,7 @@ pub fn run(a: &DepthSiteArgs) -> anyhow::Result<String> {
         .context("binding the world's socket")?;
     let stop = super::stop_flag(a.end.exit_on_stdin_close)?;
     let (node, samples) =
-        SiteSensorNode::start(config.ros2.domain_id, &config.depth.site.topics, 4)?;
+        SiteSensorNode::start(config.ros2.domain_id, &config.depth.site.topics, QUEUE)?;
     tracing::info!(
         "depth-site: {:?} on ROS 2 domain {}, the world to {to}",
         config.depth.site.topics,
@@ -385,11 +391,10 @@ mod tests {
 
     /// The site's depth at the robot's home pose, as a camera driver's 16UC1 image.
     fn image(side: &SiteSide, t_us: u64) -> ImageMsg {
-        let depth_m = side.registration.model.depth(
-            &side.registration.sensor,
-            &side.robot.home(),
-            &[SITE],
-        );
+        let depth_m =
+            side.registration
+                .model
+                .depth(&side.registration.sensor, &side.robot.home(), &[SITE]);
         let i = side.registration.sensor.intrinsics;
         ImageMsg {
             header: header(t_us),
@@ -401,7 +406,11 @@ mod tests {
             data: depth_m
                 .iter()
                 .flat_map(|z| {
-                    let mm = if z.is_finite() { (z * 1e3).round() as u16 } else { 0 };
+                    let mm = if z.is_finite() {
+                        (z * 1e3).round() as u16
+                    } else {
+                        0
+                    };
                     mm.to_le_bytes()
                 })
                 .collect(),
@@ -427,7 +436,10 @@ mod tests {
         }
         let sm = &s.summary;
         assert_eq!((sm.frames, sm.frames_skipped), (3, 3), "{sm:?}");
-        assert!(sent.iter().all(|d| d.len() > 1), "the world message and the depth's pieces");
+        assert!(
+            sent.iter().all(|d| d.len() > 1),
+            "the world message and the depth's pieces"
+        );
         assert!(depth::message::is_world_message(&sent[0][0]));
         assert!(
             sm.changes.iter().any(|c| c.starts_with("brick 1 moved 4")),
@@ -435,7 +447,10 @@ mod tests {
         );
         let pose = sm.objects[0].pose;
         let off_mm = ((pose[0] - SITE[0]).powi(2) + (pose[2] - SITE[2]).powi(2)).sqrt() * 1e3;
-        assert!(off_mm < 2.0 && (pose[3] - SITE[3]).abs() < 0.5f64.to_radians(), "{pose:?}");
+        assert!(
+            off_mm < 2.0 && (pose[3] - SITE[3]).abs() < 0.5f64.to_radians(),
+            "{pose:?}"
+        );
     }
 
     #[test]
@@ -444,14 +459,23 @@ mod tests {
         let image_at = |s: &SiteSide, t| SiteSensorMessage::Depth(image(s, t));
         assert!(s.take(image_at(&s, T0), T0).is_empty());
         assert_eq!(s.summary.without_calibration, 1);
-        assert!(s.summary.last_error.as_ref().unwrap().contains("camera_info"));
+        assert!(
+            s.summary
+                .last_error
+                .as_ref()
+                .unwrap()
+                .contains("camera_info")
+        );
 
         let mut wrong = info(&s);
         wrong.k[0] = 600.0;
         s.take(SiteSensorMessage::Calibration(wrong), T0);
         assert!(s.take(image_at(&s, T0), T0).is_empty());
         let why = s.summary.last_error.clone().unwrap();
-        assert!(why.contains("fx 600.0") && why.contains("fx 277.1"), "{why}");
+        assert!(
+            why.contains("fx 600.0") && why.contains("fx 277.1"),
+            "{why}"
+        );
 
         let i = info(&s);
         s.take(SiteSensorMessage::Calibration(i), T0);
