@@ -110,6 +110,10 @@ def main():
         return JointState(header=header(""), name=list(joints), position=list(joints.values()),
                           velocity=[], effort=[])
 
+    # Publish once the depth site reads all three topics: an image sent before discovery has
+    # matched it is lost (best effort, volatile), and the test counts the colour one.
+    while not all(w.get_matched_subscriptions() for w in (image_w, info_w, joints_w)):
+        time.sleep(0.05)
     published = {"images": 0, "camera_infos": 0, "joint_states": 0, "colour": 0}
     start = time.monotonic()
     next_image = start
