@@ -112,7 +112,10 @@ def main():
 
     # Publish once the depth site reads all three topics: an image sent before discovery has
     # matched it is lost (best effort, volatile), and the test counts the colour one.
+    give_up = time.monotonic() + a.seconds
     while not all(w.get_matched_subscriptions() for w in (image_w, info_w, joints_w)):
+        if time.monotonic() > give_up:
+            raise SystemExit("no depth site subscribed to the camera's topics")
         time.sleep(0.05)
     published = {"images": 0, "camera_infos": 0, "joint_states": 0, "colour": 0}
     start = time.monotonic()
