@@ -35,8 +35,6 @@ pub enum SensorMsgError {
         needed: usize,
         got: usize,
     },
-    #[error("camera_info: {0}")]
-    Calibration(String),
 }
 
 /// A depth image's returns in metres, row by row; no return (0 in `16UC1`, NaN, ±∞ or ≤ 0 in
@@ -100,52 +98,6 @@ pub fn depth_m_from_image(image: &ImageMsg) -> Result<Vec<f32>, SensorMsgError> 
         }
     }
     Ok(out)
-}
-
-/// A camera's pinhole intrinsics as its `camera_info` gives them.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct InfoPinhole {
-    pub width_px: u32,
-    pub height_px: u32,
-    pub fx_px: f64,
-    pub fy_px: f64,
-    pub cx_px: f64,
-    pub cy_px: f64,
-}
-
-impl InfoPinhole {
-    /// The intrinsics from `k`; refused where they are not a camera's (a zero or negative
-    /// focal length, a principal point off the image, no size). A rectified depth image has
-    /// no distortion left, so `d` is not used.
-    pub fn from_info(info: &CameraInfoMsg) -> Result<Self, SensorMsgError> {
-        let k = info.k;
-        let p = Self {
-            width_px: info.width,
-            height_px: info.height,
-            fx_px: k[0],
-            fy_px: k[4],
-            cx_px: k[2],
-            cy_px: k[5],
-        };
-        let finite = k.iter().all(|v| v.is_finite());
-        if !finite || p.fx_px <= 0.0 || p.fy_px <= 0.0 {
-            return Err(SensorMsgError::Calibration(format!(
-                "k = {k:?} has no positive focal lengths"
-            )));
-        }
-        if p.width_px == 0 || p.height_px == 0 {
-            return Err(SensorMsgError::Calibration("the image size is 0".into()));
-        }
-        if !(0.0..=f64::from(p.width_px)).contains(&p.cx_px)
-            || !(0.0..=f64::from(p.height_px)).contains(&p.cy_px)
-        {
-            return Err(SensorMsgError::Calibration(format!(
-                "the principal point ({}, {}) is off the {}x{} image",
-                p.cx_px, p.cy_px, p.width_px, p.height_px
-            )));
-        }
-        Ok(p)
-    }
 }
 
 /// The machine's joints from a joint state with the URDF's names; `None` where a joint is
@@ -378,7 +330,7 @@ mod tests {
     }
 
     #[test]
-    fn colour_short_or_empty_images_and_bad_calibrations_are_named() {
+    fn colour_short_or_empty_images_are_named() {
         let e = depth_m_from_image(&image("rgb8", 2, 2, 6, false, vec![0; 12])).unwrap_err();
         assert!(e.to_string().contains("rgb8"), "{e}");
         let e = depth_m_from_image(&image("16UC1", 4, 4, 8, false, vec![0; 30])).unwrap_err();
@@ -389,23 +341,6 @@ mod tests {
             "a step shorter than a row: {e}"
         );
         assert!(depth_m_from_image(&image("16UC1", 0, 0, 0, false, Vec::new())).is_err());
-
-        let mut info = CameraInfoMsg {
-            width: 320,
-            height: 240,
-            k: [277.0, 0.0, 160.0, 0.0, 277.0, 120.0, 0.0, 0.0, 1.0],
-            ..CameraInfoMsg::default()
-        };
-        let p = InfoPinhole::from_info(&info).unwrap();
-        assert_eq!((p.fx_px, p.cy_px, p.width_px), (277.0, 120.0, 320));
-        info.k[0] = 0.0;
-        assert!(InfoPinhole::from_info(&info).is_err());
-        info.k[0] = 277.0;
-        info.k[2] = 900.0;
-        let e = InfoPinhole::from_info(&info).unwrap_err();
-        assert!(e.to_string().contains("off the 320x240"), "{e}");
-        info.k[2] = f64::NAN;
-        assert!(InfoPinhole::from_info(&info).is_err());
     }
 
     #[test]

@@ -70,17 +70,9 @@ pub fn camera_from_info(
     } else {
         Mount::Cab { eye_m, target_m }
     };
-    let k = info.k;
     let camera = Camera {
         name: name.to_owned(),
-        intrinsics: Intrinsics {
-            width_px: info.width,
-            height_px: info.height,
-            fx_px: k[0],
-            fy_px: k[4],
-            cx_px: k[2],
-            cy_px: k[5],
-        },
+        intrinsics: Intrinsics::from_k(info.width, info.height, &info.k),
         mount,
         rate_hz,
         sdp: None,

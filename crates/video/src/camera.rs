@@ -31,6 +31,19 @@ impl Intrinsics {
         }
     }
 
+    /// From a calibration's camera matrix `k` (row-major: fx, 0, cx; 0, fy, cy; 0, 0, 1), as
+    /// `sensor_msgs/CameraInfo` and Foxglove's `CameraCalibration` carry it.
+    pub fn from_k(width_px: u32, height_px: u32, k: &[f64; 9]) -> Self {
+        Self {
+            width_px,
+            height_px,
+            fx_px: k[0],
+            fy_px: k[4],
+            cx_px: k[2],
+            cy_px: k[5],
+        }
+    }
+
     /// Where a point in the camera's optical frame lands on the image (pixels), if in front.
     pub fn project(&self, p: &Point3<f64>) -> Option<[f64; 2]> {
         (p.z > 1e-6).then(|| {

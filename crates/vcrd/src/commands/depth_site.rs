@@ -20,10 +20,11 @@ use depth::site::{SiteRegistration, datagrams};
 use kinematics::{MachineJoints, Robot};
 use ros2::msg::{CameraInfoMsg, Header, ImageMsg, JointState};
 use ros2::site_sensor::{
-    InfoPinhole, SiteSensorMessage, SiteSensorNode, SiteSensorStats, depth_m_from_image,
-    joints_from_state, stamp_us,
+    SiteSensorMessage, SiteSensorNode, SiteSensorStats, depth_m_from_image, joints_from_state,
+    stamp_us,
 };
 use serde::Serialize;
+use video::camera::Intrinsics;
 use wire::auth::{Direction, Sealer, seal_datagram};
 
 use crate::args::DepthSiteArgs;
@@ -126,12 +127,13 @@ impl SiteSide {
     }
 
     /// The camera's calibration must be the one the daemon reads the depth through.
+    /// The camera's calibration must be the one the daemon reads the depth through (a NaN or
+    /// a zero in it is as far off as any other).
     fn check_calibration(&self, info: &CameraInfoMsg) -> Result<(), String> {
-        let p = InfoPinhole::from_info(info).map_err(|e| e.to_string())?;
+        let p = Intrinsics::from_k(info.width, info.height, &info.k);
         let c = &self.registration.sensor.intrinsics;
         let near = |a: f64, b: f64| (a - b).abs() <= 0.5;
-        if p.width_px == c.width_px
-            && p.height_px == c.height_px
+        if (p.width_px, p.height_px) == (c.width_px, c.height_px)
             && near(p.fx_px, c.fx_px)
             && near(p.fy_px, c.fy_px)
             && near(p.cx_px, c.cx_px)
@@ -139,20 +141,16 @@ impl SiteSide {
         {
             return Ok(());
         }
+        let words = |i: &Intrinsics| {
+            format!(
+                "{}x{} fx {:.1} fy {:.1} cx {:.1} cy {:.1}",
+                i.width_px, i.height_px, i.fx_px, i.fy_px, i.cx_px, i.cy_px
+            )
+        };
         Err(format!(
-            "camera_info is {}x{} fx {:.1} fy {:.1} cx {:.1} cy {:.1} but [depth.sensor] intrinsics are {}x{} fx {:.1} fy {:.1} cx {:.1} cy {:.1}: make them the camera's",
-            p.width_px,
-            p.height_px,
-            p.fx_px,
-            p.fy_px,
-            p.cx_px,
-            p.cy_px,
-            c.width_px,
-            c.height_px,
-            c.fx_px,
-            c.fy_px,
-            c.cx_px,
-            c.cy_px
+            "camera_info is {} but [depth.sensor] intrinsics are {}: make them the camera's",
+            words(&p),
+            words(c)
         ))
     }
 
@@ -476,6 +474,12 @@ mod tests {
             why.contains("fx 600.0") && why.contains("fx 277.1"),
             "{why}"
         );
+
+        let mut nan = info(&s);
+        nan.k[4] = f64::NAN;
+        s.take(SiteSensorMessage::Calibration(nan), T0);
+        assert!(s.take(image_at(&s, T0), T0).is_empty());
+        assert_eq!(s.summary.without_calibration, 3);
 
         let i = info(&s);
         s.take(SiteSensorMessage::Calibration(i), T0);
