@@ -364,7 +364,6 @@ fn input_loop(
     if registered.is_err() {
         return;
     }
-    let mut events = Events::with_capacity(8);
     let give = |i: Option<OperatorInput>| {
         bump(stats, |s| {
             s.inputs += 1;
@@ -375,14 +374,7 @@ fn input_loop(
             }
         });
     };
-    while !quit.load(Ordering::Relaxed) {
-        if poll
-            .poll(&mut events, Some(Duration::from_millis(200)))
-            .is_err()
-        {
-            continue;
-        }
-        // Registrations are edge-triggered: take everything each time, whatever woke us.
+    wake_loop(&mut poll, quit, || {
         while let Ok(Some((e, _))) = subs.estop.take() {
             give(crate::input::from_estop(e.data));
         }
@@ -393,6 +385,20 @@ fn input_loop(
             while let Ok(Some((j, _))) = joy_sub.take() {
                 give(Some(crate::input::from_joy(&j, joy)));
             }
+        }
+    });
+}
+
+/// Calls `take` each time `poll` wakes (or every 200 ms) until `quit`. Registrations are
+/// edge-triggered: `take` must take everything waiting, whatever woke it.
+pub(crate) fn wake_loop(poll: &mut Poll, quit: &AtomicBool, mut take: impl FnMut()) {
+    let mut events = Events::with_capacity(8);
+    while !quit.load(Ordering::Relaxed) {
+        if poll
+            .poll(&mut events, Some(Duration::from_millis(200)))
+            .is_ok()
+        {
+            take();
         }
     }
 }

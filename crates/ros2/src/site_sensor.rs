@@ -8,16 +8,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::Duration;
 
 use kinematics::{MachineJoints, Robot};
-use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::dds::rustdds::mio1::{Interest, Poll, Token};
 use ros2_client::{Context, ContextOptions, NodeName, NodeOptions, Subscription};
 use serde::{Deserialize, Serialize};
 
 use crate::Ros2Error;
 use crate::msg::{CameraInfoMsg, ImageMsg, JointState};
-use crate::node::{dds, name, subscription};
+use crate::node::{dds, name, subscription, wake_loop};
 
 /// An image or calibration that cannot be taken as depth.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -254,7 +253,6 @@ fn take_loop(
     {
         return;
     }
-    let mut events = Events::with_capacity(8);
     let give = |sample: SiteSensorMessage| {
         if let Ok(mut s) = stats.lock() {
             match &sample {
@@ -267,14 +265,7 @@ fn take_loop(
             }
         }
     };
-    while !quit.load(Ordering::Relaxed) {
-        if poll
-            .poll(&mut events, Some(Duration::from_millis(200)))
-            .is_err()
-        {
-            continue;
-        }
-        // Edge-triggered: take everything each time, whatever woke us.
+    wake_loop(&mut poll, quit, || {
         while let Ok(Some((m, _))) = subs.info.take() {
             give(SiteSensorMessage::Calibration(m));
         }
@@ -284,7 +275,7 @@ fn take_loop(
         while let Ok(Some((m, _))) = subs.image.take() {
             give(SiteSensorMessage::Depth(m));
         }
-    }
+    });
 }
 
 #[cfg(test)]
