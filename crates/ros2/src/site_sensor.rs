@@ -280,7 +280,8 @@ fn take_loop(
 
 #[cfg(test)]
 mod tests {
-    #![allow(clippy::unwrap_used)]
+    // The depths compared are exact: millimetres divided by 1000, metres as written.
+    #![allow(clippy::unwrap_used, clippy::float_cmp)]
     use super::*;
 
     fn image(encoding: &str, w: u32, h: u32, step: u32, big: bool, data: Vec<u8>) -> ImageMsg {
