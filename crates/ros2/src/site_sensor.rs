@@ -36,10 +36,13 @@ pub enum SensorMsgError {
     },
 }
 
+/// A pixel's bytes (the first 2 or 4 of them) and whether they are big-endian, to metres.
+type PixelToMetres = fn([u8; 4], bool) -> f32;
+
 /// A depth image's returns in metres, row by row; no return (0 in `16UC1`, NaN, ±∞ or ≤ 0 in
 /// `32FC1`, as REP 118 has them) is NaN.
 pub fn depth_m_from_image(image: &ImageMsg) -> Result<Vec<f32>, SensorMsgError> {
-    let (bytes, to_m): (usize, fn([u8; 4], bool) -> f32) = match image.encoding.as_str() {
+    let (bytes, to_m): (usize, PixelToMetres) = match image.encoding.as_str() {
         "16UC1" | "mono16" => (2, |b, big| {
             let mm = if big {
                 u16::from_be_bytes([b[0], b[1]])
@@ -138,7 +141,8 @@ impl Default for SiteTopics {
 #[derive(Clone, Debug)]
 pub enum SiteSensorMessage {
     Depth(ImageMsg),
-    Calibration(CameraInfoMsg),
+    /// Boxed: the calibration's matrices are the largest of the three, and the rarest.
+    Calibration(Box<CameraInfoMsg>),
     Joints(JointState),
 }
 
@@ -267,7 +271,7 @@ fn take_loop(
     };
     wake_loop(&mut poll, quit, || {
         while let Ok(Some((m, _))) = subs.info.take() {
-            give(SiteSensorMessage::Calibration(m));
+            give(SiteSensorMessage::Calibration(Box::new(m)));
         }
         while let Ok(Some((m, _))) = subs.joints.take() {
             give(SiteSensorMessage::Joints(m));

@@ -272,7 +272,7 @@ fn unix_us() -> u64 {
 
 /// What the run sent.
 #[derive(Debug, Default, Serialize)]
-struct Sent {
+struct WorldSent {
     datagrams: u64,
     bytes: u64,
     send_errors: u64,
@@ -317,7 +317,7 @@ pub fn run(a: &DepthSiteArgs) -> anyhow::Result<String> {
         .end
         .duration
         .map(|s| Instant::now() + Duration::from_secs_f64(s.max(0.0)));
-    let mut sent = Sent::default();
+    let mut sent = WorldSent::default();
     while !stop.load(Ordering::SeqCst) && end.is_none_or(|e| Instant::now() < e) {
         let sample = match samples.recv_timeout(Duration::from_millis(100)) {
             Ok(s) => s,
@@ -421,7 +421,10 @@ mod tests {
     fn the_cameras_frames_register_the_site_at_the_joints_of_their_instant() {
         let mut s = side();
         let i = info(&s);
-        assert!(s.take(SiteSensorMessage::Calibration(i), T0).is_empty());
+        assert!(
+            s.take(SiteSensorMessage::Calibration(Box::new(i)), T0)
+                .is_empty()
+        );
         let mut sent = Vec::new();
         for k in 0..3 {
             let t = T0 + k * 200_000;
@@ -467,7 +470,7 @@ mod tests {
 
         let mut wrong = info(&s);
         wrong.k[0] = 600.0;
-        s.take(SiteSensorMessage::Calibration(wrong), T0);
+        s.take(SiteSensorMessage::Calibration(Box::new(wrong)), T0);
         assert!(s.take(image_at(&s, T0), T0).is_empty());
         let why = s.summary.last_error.clone().unwrap();
         assert!(
@@ -477,12 +480,12 @@ mod tests {
 
         let mut nan = info(&s);
         nan.k[4] = f64::NAN;
-        s.take(SiteSensorMessage::Calibration(nan), T0);
+        s.take(SiteSensorMessage::Calibration(Box::new(nan)), T0);
         assert!(s.take(image_at(&s, T0), T0).is_empty());
         assert_eq!(s.summary.without_calibration, 3);
 
         let i = info(&s);
-        s.take(SiteSensorMessage::Calibration(i), T0);
+        s.take(SiteSensorMessage::Calibration(Box::new(i)), T0);
         // Joints a second before the frame: too old for its silhouette.
         let old = joints(&s, T0 - 1_000_000);
         s.take(SiteSensorMessage::Joints(old), T0);
