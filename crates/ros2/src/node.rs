@@ -139,6 +139,25 @@ pub(crate) fn name(ns: &str, topic: &str) -> Result<Name, Ros2Error> {
     })
 }
 
+/// Joins `domain` as the node `name` in the namespace `ns`.
+pub(crate) fn join(domain: u16, ns: &str, name: &str) -> Result<(Context, Node), Ros2Error> {
+    let context =
+        Context::with_options(ContextOptions::new().domain_id(domain)).map_err(dds(domain))?;
+    let node = context
+        .new_node(
+            NodeName::new(ns, name).map_err(|e| Ros2Error::Name {
+                name: format!("{ns}/{name}"),
+                why: format!("{e:?}"),
+            })?,
+            NodeOptions::new().enable_rosout(false),
+        )
+        .map_err(|e| Ros2Error::Dds {
+            domain,
+            why: format!("{e:?}"),
+        })?;
+    Ok((context, node))
+}
+
 pub(crate) fn dds(domain: u16) -> impl Fn(ros2_client::CreateError) -> Ros2Error {
     move |e| Ros2Error::Dds {
         domain,
@@ -188,20 +207,7 @@ impl Ros2Node {
         let ns_name = config.namespace_for(&robot.description().name);
         let ns = format!("/{ns_name}");
         let domain = config.domain_id;
-        let context =
-            Context::with_options(ContextOptions::new().domain_id(domain)).map_err(dds(domain))?;
-        let mut node = context
-            .new_node(
-                NodeName::new(&ns, "vcrd").map_err(|e| Ros2Error::Name {
-                    name: ns.clone(),
-                    why: format!("{e:?}"),
-                })?,
-                NodeOptions::new().enable_rosout(false),
-            )
-            .map_err(|e| Ros2Error::Dds {
-                domain,
-                why: format!("{e:?}"),
-            })?;
+        let (context, mut node) = join(domain, &ns, "vcrd")?;
         let pubs = Publishers::create(&mut node, &ns, domain)?;
         let stats = Arc::new(Mutex::new(Ros2Stats {
             namespace: ns_name.clone(),

@@ -10,13 +10,13 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use kinematics::{MachineJoints, Robot};
+use ros2_client::Subscription;
 use ros2_client::dds::rustdds::mio1::{Interest, Poll, Token};
-use ros2_client::{Context, ContextOptions, NodeName, NodeOptions, Subscription};
 use serde::{Deserialize, Serialize};
 
 use crate::Ros2Error;
 use crate::msg::{CameraInfoMsg, ImageMsg, JointState};
-use crate::node::{dds, name, subscription, wake_loop};
+use crate::node::{join, name, subscription, wake_loop};
 
 /// An image or calibration that cannot be taken as depth.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -182,20 +182,7 @@ impl SiteSensorNode {
         topics: &SiteTopics,
         queue: usize,
     ) -> Result<(Self, Receiver<SiteSensorMessage>), Ros2Error> {
-        let context =
-            Context::with_options(ContextOptions::new().domain_id(domain)).map_err(dds(domain))?;
-        let mut node = context
-            .new_node(
-                NodeName::new("/", "vcrd_site").map_err(|e| Ros2Error::Name {
-                    name: "/vcrd_site".into(),
-                    why: format!("{e:?}"),
-                })?,
-                NodeOptions::new().enable_rosout(false),
-            )
-            .map_err(|e| Ros2Error::Dds {
-                domain,
-                why: format!("{e:?}"),
-            })?;
+        let (context, mut node) = join(domain, "/", "vcrd_site")?;
         let topic = |t: &str| name("", t.trim_start_matches('/'));
         let subs = SiteSubscriptions {
             image: subscription(&mut node, &topic(&topics.image)?, domain)?,

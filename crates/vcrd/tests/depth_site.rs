@@ -13,13 +13,6 @@ use depth::raster::SiteModel;
 use depth::sensor::DepthSensor;
 use kinematics::Robot;
 
-fn scratch(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("vcrd-depth-site-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
 const CONFIGURED: [f64; 4] = [0.9, 0.0, -0.6, 0.5];
 /// Where the site has the brick: 40 mm along x, 3° turned.
 const TRUTH: [f64; 4] = [0.94, 0.0, -0.6, 0.5524];
@@ -47,7 +40,7 @@ fn a_cameras_ros2_depth_is_registered_at_the_site_and_the_daemon_follows_it() {
     let Some(python) = support::python_with("cyclonedds.domain", "cyclonedds") else {
         return;
     };
-    let dir = scratch("follow");
+    let dir = support::scratch("depth-site-follow");
     let robot = Robot::builtin().unwrap();
     let sensor = DepthSensor::default();
     let i = sensor.intrinsics;

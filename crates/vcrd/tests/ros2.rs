@@ -29,12 +29,6 @@ fn peer(python: &str, args: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
-fn scratch(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("vcrd-ros2-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
 fn daemon(dir: &std::path::Path, name: &str, config: &str) -> Daemon {
     let path = dir.join(format!("{name}.toml"));
     std::fs::write(&path, config).unwrap();
@@ -47,7 +41,7 @@ fn the_machine_is_in_the_ros_graph_and_a_twist_from_it_drives_the_machine() {
     let Some(python) = support::python_with("cyclonedds.domain", "cyclonedds") else {
         return;
     };
-    let dir = scratch("one");
+    let dir = support::scratch("ros2-one");
     let d = daemon(
         &dir,
         "vcrd",
@@ -140,7 +134,7 @@ fn three_daemons_on_one_domain_are_all_seen_by_one_subscriber() {
     let Some(python) = support::python_with("cyclonedds.domain", "cyclonedds") else {
         return;
     };
-    let dir = scratch("three");
+    let dir = support::scratch("ros2-three");
     // Three debug-built daemons share two cores: each runs at 100 Hz.
     let daemons: Vec<Daemon> = ["m1", "m2", "m3"]
         .iter()

@@ -17,13 +17,6 @@ use foxglove::messages::{PointCloud, SceneUpdate};
 use record::replay::Recording;
 use record::{WorldMsg, topics};
 
-fn scratch(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("vcrd-world-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
 /// Brick 1 lies 42 mm and 3° off its configured place; brick 2 moves at 6 s; brick 3, which
 /// only the site has, goes at 9 s. The machine holds still (a moving one hides bricks from the
 /// sensor for a while, which would measure the demo's motion, not the registration).
@@ -51,7 +44,7 @@ fn change_at(changes: &[serde_json::Value], starts: &str) -> Option<f64> {
 #[test]
 fn the_world_follows_a_site_that_differs_from_its_configuration() {
     let _one = support::one_at_a_time();
-    let dir = scratch("follow");
+    let dir = support::scratch("world-follow");
     let (config, file) = (dir.join("vcrd.toml"), dir.join("world.mcap"));
     let script = dir.join("still.toml");
     std::fs::write(
@@ -164,7 +157,7 @@ fn the_world_follows_a_site_that_differs_from_its_configuration() {
 #[test]
 fn a_real_sensors_world_is_taken_bad_datagrams_named_and_a_silent_sensor_leaves_it_stale() {
     let _one = support::one_at_a_time();
-    let dir = scratch("listen");
+    let dir = support::scratch("world-listen");
     let config = dir.join("vcrd.toml");
     let port = vcr_tests::free_udp_port();
     std::fs::write(
