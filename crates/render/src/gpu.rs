@@ -16,6 +16,13 @@ use crate::image::Image;
 /// The offscreen frame's format (a window's surface brings its own).
 const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+
+/// How far behind its true depth a translucent overlay (the delayed or the predicted robot) is
+/// tested against the solid robot. Where the machine agrees with the model the surfaces
+/// coincide, and without this each pixel went to whichever rounded nearer: a patchwork of tint
+/// that changed with a tenth of a millimetre. Overlays now show only where they stand out from
+/// the solid robot by more than this, far below what the operator can see at the site's scale.
+const OVERLAY_DEPTH_PUSH_M: f32 = 0.01;
 const SHADOW_SIZE: u32 = 1024;
 const MAX_ITEMS: usize = 512;
 /// Plain sky background (sRGB-linear clear colour).
@@ -853,7 +860,11 @@ impl Renderer {
                     item.material.specular,
                     item.material.shininess,
                     if item.material.grid { 1.0 } else { 0.0 },
-                    0.0,
+                    if item.material.color[3] < 1.0 {
+                        OVERLAY_DEPTH_PUSH_M
+                    } else {
+                        0.0
+                    },
                 ],
             });
         }

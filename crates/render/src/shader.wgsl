@@ -25,7 +25,8 @@ struct VertexIn {
     @location(7) n1: vec3<f32>,
     @location(8) n2: vec3<f32>,
     @location(9) color: vec4<f32>,
-    // x: specular strength, y: shininess, z: grid (1 = draw), w: unused
+    // x: specular strength, y: shininess, z: grid (1 = draw), w: depth pushed away from the
+    // camera in metres (translucent overlays, so that they yield where they meet a solid surface)
     @location(10) material: vec4<f32>,
 };
 
@@ -44,7 +45,14 @@ fn vs_main(v: VertexIn) -> VertexOut {
     let normal_matrix = mat3x3<f32>(v.n0, v.n1, v.n2);
     let world = model * vec4<f32>(v.position, 1.0);
     var out: VertexOut;
-    out.clip = g.view_proj * world;
+    let clip = g.view_proj * world;
+    out.clip = clip;
+    if (v.material.w > 0.0) {
+        // Only the depth moves: the overlay lands on the same pixels, nearer the far plane.
+        let away = normalize(world.xyz - g.camera_pos.xyz) * v.material.w;
+        let pushed = g.view_proj * vec4<f32>(world.xyz + away, 1.0);
+        out.clip = vec4<f32>(clip.xy, pushed.z / pushed.w * clip.w, clip.w);
+    }
     out.world = world.xyz;
     out.normal = normalize(normal_matrix * v.normal);
     out.color = v.color;

@@ -15,9 +15,12 @@ use support::{Daemon, Frozen, Weston, Xvfb, one_at_a_time, python_with, thread_n
 
 /// Mean FLIP between the run's last frame and its reference, and between it and the X screen.
 /// Set by measurement: runs of this scripted motion differ in the HUD's live numbers (delays,
-/// loop timing, frame rate) and by a little in where the motion stopped, measured at 0.012 to
-/// 0.014 against the reference; 0.03 leaves room for that, while a frame of another camera, a
-/// blank window or a scene without its robot differs in most of its pixels.
+/// loop timing, frame rate) and by a little in where the motion stopped, measured at 0.0006 to
+/// 0.0062 against the reference in four runs (0.012 to 0.014 before the translucent robots
+/// stopped z-fighting with the solid one at rest); 0.03 leaves room for that, while a frame of
+/// another camera, a blank window or a scene without its robot differs in most of its pixels.
+/// The reference is blessed again (`VCR_BLESS=1` on this test) whenever the window's content
+/// changes: a HUD row added since it was blessed took a run past the threshold.
 const RUN_FLIP: f32 = 0.03;
 
 fn client() -> PathBuf {
