@@ -199,6 +199,39 @@ fn golden_gripper_closeup() {
     check("gripper_closeup", &spec("gripper", home(), 0.6));
 }
 
+/// The delayed robot where the virtual one stands (at rest, the machine agrees with the model
+/// to a fraction of a millimetre) leaves the robot as it is drawn alone, rather than tinting
+/// whichever pixels of the two coincident surfaces round nearer; a few centimetres off, it shows.
+#[test]
+fn a_ghost_that_coincides_with_the_robot_leaves_it_as_drawn_alone() {
+    if !vcr_tests::graphics() {
+        return;
+    }
+    let alone = spec("side", home(), 0.35);
+    let reference = render(&alone);
+    let with_ghost = |offset_rad: f64| {
+        let mut s = alone.clone();
+        let mut ghost = home();
+        for q in ghost.iter_mut() {
+            *q += offset_rad;
+        }
+        s.ghost = Some((ghost, 0.35));
+        vcr_tests::golden::flip(&reference, &render(&s)).unwrap().0
+    };
+    // 1e-5 rad moves the gripper a few hundredths of a millimetre: the depths of the two
+    // surfaces then differ in their last bits, pixel by pixel.
+    let (agreeing, off) = (with_ghost(1e-5), with_ghost(0.03));
+    eprintln!("mean FLIP against the robot alone: ghost agreeing {agreeing}, 0.03 rad off {off}");
+    assert!(
+        agreeing <= MEAN_FLIP_THRESHOLD / 10.0,
+        "a coinciding ghost tinted the robot: {agreeing}"
+    );
+    assert!(
+        off > MEAN_FLIP_THRESHOLD,
+        "a ghost 0.03 rad off went unseen: {off}"
+    );
+}
+
 #[test]
 fn harness_catches_small_real_changes() {
     if !vcr_tests::graphics() {
