@@ -27,17 +27,7 @@ fn prometheus_client_reads_the_metrics_page_and_its_final_figures_are_the_summar
         "[metrics]\nenabled = true\nlisten = \"127.0.0.1:0\"\nfinal_scrape_s = 30.0\n",
     )
     .unwrap();
-    let daemon = Daemon::start(&[
-        "run",
-        "--sim",
-        "--no-video",
-        "--no-live",
-        "--no-record",
-        "--duration",
-        "4",
-        "--config",
-        config.to_str().unwrap(),
-    ]);
+    let daemon = Daemon::sim_with_config(&config, &["--duration", "4"]);
     let url = daemon.wait_for("the metrics address", |l| {
         l.split("metrics on ").nth(1).map(str::to_owned)
     });

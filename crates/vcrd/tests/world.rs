@@ -167,17 +167,7 @@ fn a_real_sensors_world_is_taken_bad_datagrams_named_and_a_silent_sensor_leaves_
         ),
     )
     .unwrap();
-    let daemon = support::Daemon::start(&[
-        "run",
-        "--sim",
-        "--no-live",
-        "--no-video",
-        "--no-record",
-        "--duration",
-        "5",
-        "--config",
-        config.to_str().unwrap(),
-    ]);
+    let daemon = support::Daemon::sim_with_config(&config, &["--duration", "5"]);
     daemon.wait_running(1.0);
     let sensor = UdpSocket::bind("127.0.0.1:0").unwrap();
     let to = ("127.0.0.1", port);

@@ -148,6 +148,22 @@ impl Daemon {
         ])
     }
 
+    /// `vcrd run --sim` with this configuration file and `extra` arguments, with no live view,
+    /// no video and no recording.
+    pub fn sim_with_config(config: &std::path::Path, extra: &[&str]) -> Self {
+        let mut args = vec![
+            "run",
+            "--sim",
+            "--no-live",
+            "--no-video",
+            "--no-record",
+            "--config",
+            config.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        Self::start(&args)
+    }
+
     /// Waits for the daemon to end by itself and returns its JSON summary.
     pub fn finished(mut self) -> serde_json::Value {
         let status = self.child.wait().unwrap();
