@@ -3,7 +3,8 @@
 //! `/tf`, the URDF on `robot_description`, the link, safety and recorder state on
 //! `/diagnostics`, and operator input from `geometry_msgs/Twist`, `sensor_msgs/Joy` and an
 //! e-stop topic; and a real depth camera's topics at the site for `vcrd depth-site`
-//! (`site_sensor`). The conversions are pure (`state`, `input`, `site_sensor`'s); `node` and
+//! (`site_sensor`, its fixed frames in `tf_static`). The conversions are pure (`state`,
+//! `input`, `site_sensor`'s, `tf_static`); `node` and
 //! `site_sensor::SiteSensorNode` run them on DDS.
 
 pub mod input;
@@ -11,6 +12,7 @@ pub mod msg;
 pub mod node;
 pub mod site_sensor;
 pub mod state;
+pub mod tf_static;
 
 use control::operator::JoyMapping;
 use serde::{Deserialize, Serialize};

@@ -71,6 +71,8 @@ const STATE_QOS: (usize, Durability) = (10, Durability::Volatile);
 const TF_QOS: (usize, Durability) = (100, Durability::Volatile);
 /// `robot_description` is latched: a late subscriber still gets it.
 const DESCRIPTION_QOS: (usize, Durability) = (1, Durability::TransientLocal);
+/// Read latched topics deep enough for every static publisher's message on `/tf_static`.
+const LATCHED_QOS: (usize, Durability) = (100, Durability::TransientLocal);
 
 struct Publishers {
     joint_states: Vec<(Machine, Publisher<JointState>)>,
@@ -186,6 +188,26 @@ pub(crate) fn subscription<M: RosType + 'static>(
     // Best effort: a reliable reader refuses best-effort writers, while
     // a best-effort reader matches writers of both kinds.
     let q = QosProfile::subscription_default().history(History::KeepLast { depth: 10 });
+    subscribe(node, name, domain, q)
+}
+
+/// A subscription to a latched topic (`/tf_static`, `robot_description`): reliable and
+/// transient-local, so that what was published before it joined still reaches it.
+pub(crate) fn latched_subscription<M: RosType + 'static>(
+    node: &mut Node,
+    name: &Name,
+    domain: u16,
+) -> Result<Subscription<M>, Ros2Error> {
+    let (depth, durability) = LATCHED_QOS;
+    subscribe(node, name, domain, qos(depth, durability))
+}
+
+fn subscribe<M: RosType + 'static>(
+    node: &mut Node,
+    name: &Name,
+    domain: u16,
+    q: QosProfile,
+) -> Result<Subscription<M>, Ros2Error> {
     let topic = node
         .create_topic(name, M::type_name(), &q)
         .map_err(dds(domain))?;

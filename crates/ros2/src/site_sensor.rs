@@ -1,8 +1,9 @@
 //! A real depth camera at the site, as its ROS 2 driver publishes it: the depth image
 //! (`sensor_msgs/Image`, `16UC1` in millimetres or `32FC1` in metres, REP 118), its
 //! calibration (`sensor_msgs/CameraInfo`) and the machine's joints (`sensor_msgs/JointState`
-//! with the URDF's names). The conversions are pure; [`SiteSensorNode`] takes the three topics
-//! on a thread of its own and hands them on through a bounded channel.
+//! with the URDF's names), and where the camera stands (`/tf_static`). The conversions are
+//! pure; [`SiteSensorNode`] takes the four topics on a thread of its own and hands them on
+//! through a bounded channel.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
@@ -15,8 +16,8 @@ use ros2_client::dds::rustdds::mio1::{Interest, Poll, Token};
 use serde::{Deserialize, Serialize};
 
 use crate::Ros2Error;
-use crate::msg::{CameraInfoMsg, ImageMsg, JointState};
-use crate::node::{join, name, subscription, wake_loop};
+use crate::msg::{CameraInfoMsg, ImageMsg, JointState, TfMessage};
+use crate::node::{join, latched_subscription, name, subscription, wake_loop};
 
 /// An image or calibration that cannot be taken as depth.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -124,6 +125,8 @@ pub struct SiteTopics {
     pub image: String,
     pub camera_info: String,
     pub joint_states: String,
+    /// The fixed frames: where the camera stands on the machine's base.
+    pub tf_static: String,
 }
 
 impl Default for SiteTopics {
@@ -133,6 +136,7 @@ impl Default for SiteTopics {
             image: "/camera/depth/image_rect_raw".into(),
             camera_info: "/camera/depth/camera_info".into(),
             joint_states: "/joint_states".into(),
+            tf_static: "/tf_static".into(),
         }
     }
 }
@@ -144,6 +148,7 @@ pub enum SiteSensorMessage {
     /// Boxed: the calibration's matrices are the largest of the three, and the rarest.
     Calibration(Box<CameraInfoMsg>),
     Joints(JointState),
+    StaticTransforms(TfMessage),
 }
 
 /// What the node took, and what a full queue refused.
@@ -152,6 +157,7 @@ pub struct SiteSensorStats {
     pub images: u64,
     pub camera_infos: u64,
     pub joint_states: u64,
+    pub tf_static: u64,
     pub dropped: u64,
 }
 
@@ -167,11 +173,13 @@ struct SiteSubscriptions {
     image: Subscription<ImageMsg>,
     info: Subscription<CameraInfoMsg>,
     joints: Subscription<JointState>,
+    tf_static: Subscription<TfMessage>,
 }
 
 const IMAGE: Token = Token(0);
 const INFO: Token = Token(1);
 const JOINTS: Token = Token(2);
+const TF_STATIC: Token = Token(3);
 
 impl SiteSensorNode {
     /// Joins `domain` and subscribes to `topics`; samples arrive on the receiver, at most
@@ -188,6 +196,7 @@ impl SiteSensorNode {
             image: subscription(&mut node, &topic(&topics.image)?, domain)?,
             info: subscription(&mut node, &topic(&topics.camera_info)?, domain)?,
             joints: subscription(&mut node, &topic(&topics.joint_states)?, domain)?,
+            tf_static: latched_subscription(&mut node, &topic(&topics.tf_static)?, domain)?,
         };
         let (tx, rx) = sync_channel(queue.max(1));
         let quit = Arc::new(AtomicBool::new(false));
@@ -240,23 +249,33 @@ fn take_loop(
         .register(&mut subs.image, IMAGE, Interest::READABLE)
         .and_then(|()| registry.register(&mut subs.info, INFO, Interest::READABLE))
         .and_then(|()| registry.register(&mut subs.joints, JOINTS, Interest::READABLE))
+        .and_then(|()| registry.register(&mut subs.tf_static, TF_STATIC, Interest::READABLE))
         .is_err()
     {
         return;
     }
     let give = |sample: SiteSensorMessage| {
-        if let Ok(mut s) = stats.lock() {
-            match &sample {
-                SiteSensorMessage::Depth(_) => s.images += 1,
-                SiteSensorMessage::Calibration(_) => s.camera_infos += 1,
-                SiteSensorMessage::Joints(_) => s.joint_states += 1,
-            }
-            if let Err(TrySendError::Full(_)) = tx.try_send(sample) {
-                s.dropped += 1;
-            }
+        let Ok(mut s) = stats.lock() else {
+            return;
+        };
+        match &sample {
+            SiteSensorMessage::Depth(_) => s.images += 1,
+            SiteSensorMessage::Calibration(_) => s.camera_infos += 1,
+            SiteSensorMessage::Joints(_) => s.joint_states += 1,
+            SiteSensorMessage::StaticTransforms(_) => s.tf_static += 1,
+        }
+        if let SiteSensorMessage::StaticTransforms(_) = sample {
+            // Latched and sent once: waiting for room is better than losing where the camera is.
+            drop(s);
+            let _ = tx.send(sample);
+        } else if let Err(TrySendError::Full(_)) = tx.try_send(sample) {
+            s.dropped += 1;
         }
     };
     wake_loop(&mut poll, quit, || {
+        while let Ok(Some((m, _))) = subs.tf_static.take() {
+            give(SiteSensorMessage::StaticTransforms(m));
+        }
         while let Ok(Some((m, _))) = subs.info.take() {
             give(SiteSensorMessage::Calibration(Box::new(m)));
         }

@@ -63,6 +63,9 @@ pub struct DepthSiteConfig {
     /// A depth frame is registered with the joint state nearest it in time, at most this far
     /// from its stamp; farther, the frame waits (the robot's silhouette would be off).
     pub max_joint_age_ms: f64,
+    /// The machine's base frame on `/tf_static` (the URDF's root link): where the camera's
+    /// optical frame is looked up, to check it against `[depth.sensor]` eye and target.
+    pub base_frame: String,
 }
 
 impl Default for DepthSiteConfig {
@@ -71,6 +74,7 @@ impl Default for DepthSiteConfig {
             to: "127.0.0.1:9466".into(),
             topics: ros2::site_sensor::SiteTopics::default(),
             max_joint_age_ms: 100.0,
+            base_frame: "base_link".into(),
         }
     }
 }
@@ -530,7 +534,8 @@ noise = { baseline_m = 0.12, disparity_sigma_px = 0.05 }   # leave out: exact de
 [depth.site]             # `vcrd depth-site` beside a real depth camera (its ROS 2 driver's topics,
 to = "127.0.0.1:9466"    # on [ros2] domain_id): the daemon's [depth] listen to send the world to
 max_joint_age_ms = 100.0 # a frame is registered with joints at most this far from its stamp
-topics = { image = "/camera/depth/image_rect_raw", camera_info = "/camera/depth/camera_info", joint_states = "/joint_states" }
+base_frame = "base_link" # the camera's optical frame on /tf_static is checked against [depth.sensor] from here
+topics = { image = "/camera/depth/image_rect_raw", camera_info = "/camera/depth/camera_info", joint_states = "/joint_states", tf_static = "/tf_static" }
 
 [site]                   # the simulated robot's site, where it differs from [scene]
 brick_offsets = []       # added to each configured brick in turn: [dx_m, dy_m, dz_m, dyaw_rad]

@@ -1,7 +1,8 @@
 //! `vcrd depth-site` beside a real depth camera: an independent DDS implementation (Eclipse
 //! Cyclone DDS's Python binding, `tests/clients/depth_camera.py`) plays the camera's ROS 2
-//! driver and the machine's joint states; the site lies 40 mm and 3° off the configuration;
-//! the registered world goes sealed to a daemon listening for a real sensor, which follows it.
+//! driver (its depth, calibration and pose on `/tf_static`) and the machine's joint states; the
+//! site lies 40 mm and 3° off the configuration; the registered world goes sealed to a daemon
+//! listening for a real sensor, which follows it.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -34,6 +35,10 @@ fn site_depth_mm(robot: &Robot, sensor: &DepthSensor) -> Vec<u8> {
         .collect()
 }
 
+fn comma(v: [f64; 3]) -> String {
+    v.map(|x| x.to_string()).join(",")
+}
+
 #[test]
 fn a_cameras_ros2_depth_is_registered_at_the_site_and_the_daemon_follows_it() {
     let _one = support::one_at_a_time();
@@ -57,18 +62,9 @@ fn a_cameras_ros2_depth_is_registered_at_the_site_and_the_daemon_follows_it() {
         ),
     )
     .unwrap();
-    let config = config.to_str().unwrap();
-    let daemon = support::Daemon::start(&[
-        "run",
-        "--sim",
-        "--no-live",
-        "--no-video",
-        "--no-record",
-        "--config",
-        config,
-    ]);
+    let daemon = support::Daemon::sim_with_config(&config, &[]);
     daemon.wait_running(1.0);
-    let site = support::Daemon::start(&["depth-site", "--config", config]);
+    let site = support::Daemon::start(&["depth-site", "--config", config.to_str().unwrap()]);
 
     let joints: serde_json::Map<String, serde_json::Value> =
         kinematics::urdf::joint_positions(&robot, &robot.home())
@@ -88,6 +84,12 @@ fn a_cameras_ros2_depth_is_registered_at_the_site_and_the_daemon_follows_it() {
         ])
         .args(["--joints", &serde_json::Value::Object(joints).to_string()])
         .args(["--seconds", "120", "--colour-at", "3"])
+        .args([
+            "--eye",
+            &comma(sensor.eye_m),
+            "--target",
+            &comma(sensor.target_m),
+        ])
         .stdout(Stdio::null())
         .spawn()
         .unwrap();
@@ -116,6 +118,14 @@ fn a_cameras_ros2_depth_is_registered_at_the_site_and_the_daemon_follows_it() {
         "{at_site}"
     );
     assert_eq!(at_site["sent"]["send_errors"], 0, "{at_site}");
+    // The camera's pose, chained through its driver's frames on /tf_static, is the one
+    // configured.
+    let said = s["extrinsics"].as_str().unwrap();
+    assert!(
+        said.starts_with("/tf_static base_link → depth_optical_frame agrees"),
+        "{said}"
+    );
+    assert_eq!(s["wrong_extrinsics"], 0, "{s}");
 
     let w = &run["world"];
     println!("{w}");

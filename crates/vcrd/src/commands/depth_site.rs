@@ -3,7 +3,9 @@
 //! states; each frame (at most at `[depth.sensor] rate_hz`) is registered with the joints
 //! nearest its stamp, and the world message with the depth decimated for display goes to the
 //! daemon's `[depth] listen`, sealed with the link's key, as the simulated sensor's side does.
-//! Frames that cannot be registered are counted by their reason and the world keeps its state.
+//! The camera's pose comes from `[depth.sensor]`, as the daemon places the depth by it; where
+//! `/tf_static` states it too, the two must agree. Frames that cannot be registered are
+//! counted by their reason and the world keeps its state.
 
 use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
@@ -18,11 +20,13 @@ use depth::message::ObjectReport;
 use depth::raster::SiteModel;
 use depth::site::{SiteRegistration, datagrams};
 use kinematics::{MachineJoints, Robot};
+use nalgebra::{Isometry3, Vector3};
 use ros2::msg::{CameraInfoMsg, Header, ImageMsg, JointState};
 use ros2::site_sensor::{
     SiteSensorMessage, SiteSensorNode, SiteSensorStats, depth_m_from_image, joints_from_state,
     stamp_us,
 };
+use ros2::tf_static::StaticTree;
 use serde::Serialize;
 use video::camera::Intrinsics;
 use wire::auth::{Direction, Sealer, seal_datagram};
@@ -37,6 +41,12 @@ const QUEUE: usize = 64;
 /// Joint states kept to find the one nearest a frame's stamp: a few seconds at 100 Hz.
 const JOINT_HISTORY: usize = 512;
 
+/// How far the camera's pose on `/tf_static` may lie from `[depth.sensor]`'s eye and target:
+/// the daemon places the decimated depth by the configuration, and the registration's aims
+/// are a few millimetres and tenths of a degree.
+const EXTRINSICS_TOLERANCE_M: f64 = 0.005;
+const EXTRINSICS_TOLERANCE_DEG: f64 = 0.25;
+
 /// Why frames were not registered, and what was.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct SiteSideSummary {
@@ -49,6 +59,10 @@ pub struct SiteSideSummary {
     pub bad_images: u64,
     /// Before a camera_info came, or while it disagrees with `[depth.sensor] intrinsics`.
     pub without_calibration: u64,
+    /// While the camera's pose on `/tf_static` disagrees with `[depth.sensor]`.
+    pub wrong_extrinsics: u64,
+    /// Where the camera's pose was last checked: against `/tf_static`, or why not.
+    pub extrinsics: Option<String>,
     /// No joint state within `max_joint_age_ms` of the frame's stamp.
     pub without_joints: u64,
     /// Joint states that were not the machine's (a joint missing or not a number).
@@ -67,6 +81,8 @@ pub struct SiteSide {
     robot: Robot,
     scene: Scene,
     calibration: Option<Result<(), String>>,
+    tree: StaticTree,
+    base_frame: String,
     joints: VecDeque<(u64, MachineJoints)>,
     max_joint_age_us: u64,
     last_frame_us: Option<u64>,
@@ -97,6 +113,8 @@ impl SiteSide {
             robot,
             scene,
             calibration: None,
+            tree: StaticTree::default(),
+            base_frame: config.depth.site.base_frame.clone(),
             joints: VecDeque::new(),
             max_joint_age_us: (age_ms * 1e3) as u64,
             last_frame_us: None,
@@ -117,6 +135,16 @@ impl SiteSide {
                 self.take_joints(&state, now_us);
                 Vec::new()
             }
+            SiteSensorMessage::StaticTransforms(tf) => {
+                let refused = self.tree.take(&tf);
+                if refused > 0 {
+                    self.summary.last_error = Some(format!(
+                        "{refused} of {} transforms on /tf_static are not poses (a frame its own parent, unnamed, or a rotation that is none)",
+                        tf.transforms.len()
+                    ));
+                }
+                Vec::new()
+            }
             SiteSensorMessage::Depth(image) => {
                 self.take_image(&image, now_us).unwrap_or_else(|why| {
                     self.summary.last_error = Some(why);
@@ -126,7 +154,6 @@ impl SiteSide {
         }
     }
 
-    /// The camera's calibration must be the one the daemon reads the depth through.
     /// The camera's calibration must be the one the daemon reads the depth through (a NaN or
     /// a zero in it is as far off as any other).
     fn check_calibration(&self, info: &CameraInfoMsg) -> Result<(), String> {
@@ -151,6 +178,49 @@ impl SiteSide {
             "camera_info is {} but [depth.sensor] intrinsics are {}: make them the camera's",
             words(&p),
             words(c)
+        ))
+    }
+
+    /// The camera's pose on `/tf_static`, where it is there, must be `[depth.sensor]`'s: the
+    /// daemon places the depth by the configuration. Disagreeing, the error gives the eye and
+    /// target that would agree.
+    fn check_extrinsics(&mut self, frame_id: &str) -> Result<(), String> {
+        let base = &self.base_frame;
+        let stated = if frame_id.is_empty() {
+            Err("the depth image names no frame".to_owned())
+        } else {
+            self.tree
+                .parent_from_child(base, frame_id)
+                .map_err(|e| e.to_string())
+        };
+        let base_from_stated = match stated {
+            Ok(pose) => pose,
+            Err(why) => {
+                self.summary.extrinsics = Some(format!("[depth.sensor] alone: {why}"));
+                return Ok(());
+            }
+        };
+        let sensor = &self.registration.sensor;
+        let configured = sensor.base_from_sensor();
+        let off_m = (base_from_stated.translation.vector - configured.translation.vector).norm();
+        let off_deg = configured
+            .rotation
+            .angle_to(&base_from_stated.rotation)
+            .to_degrees();
+        if off_m <= EXTRINSICS_TOLERANCE_M && off_deg <= EXTRINSICS_TOLERANCE_DEG {
+            self.summary.extrinsics = Some(format!(
+                "/tf_static {base} → {frame_id} agrees with [depth.sensor] to {:.1} mm, {off_deg:.2}°",
+                off_m * 1e3
+            ));
+            return Ok(());
+        }
+        Err(extrinsics_disagree(
+            sensor,
+            &base_from_stated,
+            base,
+            frame_id,
+            off_m,
+            off_deg,
         ))
     }
 
@@ -205,6 +275,10 @@ impl SiteSide {
                 return Err("no camera_info yet: the depth cannot be read without it".into());
             }
         }
+        if let Err(why) = self.check_extrinsics(&image.header.frame_id) {
+            self.summary.wrong_extrinsics += 1;
+            return Err(why);
+        }
         let i = &self.registration.sensor.intrinsics;
         if (image.width, image.height) != (i.width_px, i.height_px) {
             self.summary.bad_images += 1;
@@ -254,6 +328,45 @@ impl SiteSide {
         self.frame_id = self.frame_id.wrapping_add(1);
         datagrams(&message, image, &self.registration.sensor, self.frame_id)
     }
+}
+
+/// Why the camera's pose on `/tf_static` is not `[depth.sensor]`'s, and the eye and target
+/// that would be (the target as far from the eye as the configured one); a camera rolled about
+/// its optical axis is said to be, as eye and target cannot state a roll.
+fn extrinsics_disagree(
+    sensor: &depth::sensor::DepthSensor,
+    base_from_stated: &Isometry3<f64>,
+    base: &str,
+    frame_id: &str,
+    off_m: f64,
+    off_deg: f64,
+) -> String {
+    let eye = base_from_stated.translation.vector;
+    let reach_m = (Vector3::from(sensor.target_m) - Vector3::from(sensor.eye_m)).norm();
+    let target = eye + base_from_stated.rotation * Vector3::z() * reach_m;
+    let level = depth::sensor::DepthSensor {
+        eye_m: eye.into(),
+        target_m: target.into(),
+        ..sensor.clone()
+    }
+    .base_from_sensor();
+    let roll_deg = level
+        .rotation
+        .angle_to(&base_from_stated.rotation)
+        .to_degrees();
+    let metres = |v: &Vector3<f64>| format!("[{:.3}, {:.3}, {:.3}]", v.x, v.y, v.z);
+    let mut why = format!(
+        "/tf_static puts {frame_id} {:.1} mm and {off_deg:.2}° from [depth.sensor] (in {base}):          eye_m = {}, target_m = {} would agree",
+        off_m * 1e3,
+        metres(&eye),
+        metres(&target),
+    );
+    if roll_deg > EXTRINSICS_TOLERANCE_DEG {
+        why.push_str(&format!(
+            "; the camera is rolled {roll_deg:.1}° about its optical axis, which eye and target cannot state: level it"
+        ));
+    }
+    why
 }
 
 /// A message's stamp, or `now_us` where it has none.
@@ -506,5 +619,105 @@ mod tests {
         assert!(s.summary.last_error.as_ref().unwrap().contains("bgr8"));
         assert_eq!(s.summary.frames, 0);
         assert_eq!(s.summary.objects, Vec::new(), "no world message was made");
+    }
+
+    const OPTICAL: &str = "camera_depth_optical_frame";
+
+    /// `/tf_static` as a camera's driver and a static publisher state it: `base_link →
+    /// camera_link` (REP 103: x along the view, z up) and `camera_link → OPTICAL`.
+    fn tf_static(base_from_optical: &Isometry3<f64>) -> ros2::msg::TfMessage {
+        let link_from_optical = Isometry3::from_parts(
+            nalgebra::Translation3::identity(),
+            nalgebra::UnitQuaternion::from_euler_angles(
+                -90f64.to_radians(),
+                0.0,
+                -90f64.to_radians(),
+            ),
+        );
+        let stamped = |parent: &str, child: &str, p: &Isometry3<f64>| {
+            let (t, q) = (p.translation.vector, p.rotation.quaternion());
+            ros2::msg::TransformStamped {
+                header: Header {
+                    frame_id: parent.into(),
+                    ..Header::default()
+                },
+                child_frame_id: child.into(),
+                transform: ros2::msg::Transform {
+                    translation: ros2::msg::Vector3 {
+                        x: t.x,
+                        y: t.y,
+                        z: t.z,
+                    },
+                    rotation: ros2::msg::Quaternion {
+                        x: q.i,
+                        y: q.j,
+                        z: q.k,
+                        w: q.w,
+                    },
+                },
+            }
+        };
+        ros2::msg::TfMessage {
+            transforms: vec![
+                stamped(
+                    "base_link",
+                    "camera_link",
+                    &(base_from_optical * link_from_optical.inverse()),
+                ),
+                stamped("camera_link", OPTICAL, &link_from_optical),
+            ],
+        }
+    }
+
+    /// A side with its calibration and joints, and one frame of `OPTICAL` at `t_us` taken.
+    fn frame_with_tf(s: &mut SiteSide, tf: Option<ros2::msg::TfMessage>, t_us: u64) -> usize {
+        let i = info(s);
+        s.take(SiteSensorMessage::Calibration(Box::new(i)), t_us);
+        if let Some(tf) = tf {
+            s.take(SiteSensorMessage::StaticTransforms(tf), t_us);
+        }
+        let j = joints(s, t_us);
+        s.take(SiteSensorMessage::Joints(j), t_us);
+        let mut frame = image(s, t_us);
+        frame.header.frame_id = OPTICAL.into();
+        s.take(SiteSensorMessage::Depth(frame), t_us).len()
+    }
+
+    #[test]
+    fn the_cameras_pose_on_tf_static_is_checked_against_the_configuration() {
+        let mut s = side();
+        assert!(frame_with_tf(&mut s, None, T0) > 0);
+        let said = s.summary.extrinsics.clone().unwrap();
+        assert!(
+            said.starts_with("[depth.sensor] alone: no /tf_static"),
+            "{said}"
+        );
+
+        let configured = s.registration.sensor.base_from_sensor();
+        let mut s = side();
+        assert!(frame_with_tf(&mut s, Some(tf_static(&configured)), T0) > 0);
+        let said = s.summary.extrinsics.clone().unwrap();
+        assert!(
+            said.contains("agrees with [depth.sensor] to 0.0 mm, 0.00°"),
+            "{said}"
+        );
+
+        // 40 mm off: refused, with the eye and target that would agree.
+        let mut s = side();
+        let off = Isometry3::translation(0.04, 0.0, 0.0) * configured;
+        assert_eq!(frame_with_tf(&mut s, Some(tf_static(&off)), T0), 0);
+        assert_eq!((s.summary.wrong_extrinsics, s.summary.frames), (1, 0));
+        let why = s.summary.last_error.clone().unwrap();
+        let eye = off.translation.vector;
+        let eye = format!("eye_m = [{:.3}, {:.3}, {:.3}]", eye.x, eye.y, eye.z);
+        assert!(why.contains("40.0 mm") && why.contains(&eye), "{why}");
+        assert!(!why.contains("rolled"), "{why}");
+
+        // Rolled 5° about its optical axis: said so.
+        let mut s = side();
+        let rolled = configured * Isometry3::rotation(Vector3::z() * 5f64.to_radians());
+        assert_eq!(frame_with_tf(&mut s, Some(tf_static(&rolled)), T0), 0);
+        let why = s.summary.last_error.clone().unwrap();
+        assert!(why.contains("rolled 5.0°"), "{why}");
     }
 }

@@ -5,15 +5,22 @@ the topics a RealSense driver uses. The depth is a file of little-endian uint16 
 
     depth_camera.py --domain D --depth FILE --width W --height H --k FX,FY,CX,CY
                     --joints '{"name": position, ...}' [--rate HZ] [--seconds S] [--colour-at N]
+                    [--eye X,Y,Z --target X,Y,Z]
 
 With --colour-at N, the N-th image published on the depth topic is a small `rgb8` one (a
-wrongly wired driver). Prints one JSON object: what it published.
+wrongly wired driver). With --eye and --target (in the machine's base frame, +y up), the
+camera's pose is latched on `/tf_static` as a RealSense driver and a static transform publisher
+state it: `base_link -> camera_link` (REP 103, x along the view) and `camera_link ->
+depth_optical_frame` (rpy -90°, 0, -90°). Prints one JSON object: what it published.
 """
 
 import argparse
 import json
 import time
 from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
 
 from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
@@ -22,7 +29,8 @@ from cyclonedds.idl import types as t
 from cyclonedds.pub import DataWriter
 from cyclonedds.topic import Topic
 
-from ros2_peer import Header, JointState, Time, qos
+from ros2_peer import (Header, JointState, Quaternion, TFMessage, Time, Transform,
+                       TransformStamped, Vector3, qos)
 
 
 @dataclass
@@ -70,6 +78,36 @@ def header(frame_id):
     return Header(stamp=Time(sec=int(now), nanosec=int((now % 1) * 1e9)), frame_id=frame_id)
 
 
+def base_from_optical(eye, target):
+    """The optical frame (z along the view, x right, y down) of a camera at `eye` looking at
+    `target`, with the base frame's +y up: rotation matrix and translation."""
+    z = target - eye
+    z = z / np.linalg.norm(z)
+    x = np.cross(z, [0.0, 1.0, 0.0])
+    x = x / np.linalg.norm(x)
+    y = np.cross(z, x)
+    return Rotation.from_matrix(np.column_stack([x, y, z])), eye
+
+
+def stamped(parent, child, rotation, translation):
+    qx, qy, qz, qw = rotation.as_quat()
+    return TransformStamped(
+        header=header(parent), child_frame_id=child,
+        transform=Transform(translation=Vector3(*(float(v) for v in translation)),
+                            rotation=Quaternion(float(qx), float(qy), float(qz), float(qw))))
+
+
+def tf_static(eye, target, frame):
+    r_base_optical, t_base_optical = base_from_optical(eye, target)
+    # ROS's rpy is fixed-axis x, y, z: SciPy's lower-case "xyz".
+    r_link_optical = Rotation.from_euler("xyz", [-90.0, 0.0, -90.0], degrees=True)
+    r_base_link = r_base_optical * r_link_optical.inv()
+    return TFMessage(transforms=[
+        stamped("base_link", "camera_link", r_base_link, t_base_optical),
+        stamped("camera_link", frame, r_link_optical, [0.0, 0.0, 0.0]),
+    ])
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--domain", type=int, required=True)
@@ -81,6 +119,8 @@ def main():
     ap.add_argument("--rate", type=float, default=15.0)
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--colour-at", type=int, default=0)
+    ap.add_argument("--eye")
+    ap.add_argument("--target")
     a = ap.parse_args()
 
     fx, fy, cx, cy = (float(v) for v in a.k.split(","))
@@ -94,6 +134,11 @@ def main():
     image_w = DataWriter(dp, Topic(dp, "rt/camera/depth/image_rect_raw", Image), qos=sensor_qos())
     info_w = DataWriter(dp, Topic(dp, "rt/camera/depth/camera_info", CameraInfo), qos=qos(5))
     joints_w = DataWriter(dp, Topic(dp, "rt/joint_states", JointState), qos=qos(10))
+    if a.eye:
+        # Latched: a depth site that joins later still gets it.
+        tf_w = DataWriter(dp, Topic(dp, "rt/tf_static", TFMessage), qos=qos(1, transient=True))
+        point = lambda s: np.array([float(v) for v in s.split(",")])
+        tf_w.write(tf_static(point(a.eye), point(a.target), frame))
 
     def info():
         return CameraInfo(
