@@ -134,11 +134,13 @@ def main():
     image_w = DataWriter(dp, Topic(dp, "rt/camera/depth/image_rect_raw", Image), qos=sensor_qos())
     info_w = DataWriter(dp, Topic(dp, "rt/camera/depth/camera_info", CameraInfo), qos=qos(5))
     joints_w = DataWriter(dp, Topic(dp, "rt/joint_states", JointState), qos=qos(10))
+    writers = [image_w, info_w, joints_w]
     if a.eye:
         # Latched: a depth site that joins later still gets it.
         tf_w = DataWriter(dp, Topic(dp, "rt/tf_static", TFMessage), qos=qos(1, transient=True))
         point = lambda s: np.array([float(v) for v in s.split(",")])
         tf_w.write(tf_static(point(a.eye), point(a.target), frame))
+        writers.append(tf_w)
 
     def info():
         return CameraInfo(
@@ -155,10 +157,11 @@ def main():
         return JointState(header=header(""), name=list(joints), position=list(joints.values()),
                           velocity=[], effort=[])
 
-    # Publish once the depth site reads all three topics: an image sent before discovery has
-    # matched it is lost (best effort, volatile), and the test counts the colour one.
+    # Publish once the depth site reads every topic: an image sent before discovery has
+    # matched it is lost (best effort, volatile), and the test counts the colour one; the
+    # camera's pose is on its way once its topic has matched.
     give_up = time.monotonic() + a.seconds
-    while not all(w.get_matched_subscriptions() for w in (image_w, info_w, joints_w)):
+    while not all(w.get_matched_subscriptions() for w in writers):
         if time.monotonic() > give_up:
             raise SystemExit("no depth site subscribed to the camera's topics")
         time.sleep(0.05)
