@@ -20,6 +20,14 @@ pub struct Material {
     pub grid: bool,
 }
 
+impl Material {
+    /// Drawn as an overlay: after the solid items, blended, without writing depth, and giving
+    /// way to a solid surface it coincides with.
+    pub fn is_translucent(&self) -> bool {
+        self.color[3] < 1.0
+    }
+}
+
 pub const PAINT: Material = Material {
     color: [0.93, 0.64, 0.08, 1.0],
     specular: 0.25,

@@ -754,7 +754,10 @@ impl Renderer {
             return Err(RenderError::TooManyItems(items.len()));
         }
         let meshes = self.stage(items);
-        let n_opaque = items.iter().filter(|i| i.material.color[3] >= 1.0).count();
+        let n_opaque = items
+            .iter()
+            .filter(|i| !i.material.is_translucent())
+            .count();
         let viewport = image_area(view.aspect, width, height);
         self.write_globals(view, f64::from(viewport[2]) / f64::from(viewport[3]));
 
@@ -849,7 +852,7 @@ impl Renderer {
     fn stage(&mut self, items: &[Item]) -> Vec<usize> {
         self.staging.clear();
         let (opaque, translucent): (Vec<&Item>, Vec<&Item>) =
-            items.iter().partition(|i| i.material.color[3] >= 1.0);
+            items.iter().partition(|i| !i.material.is_translucent());
         for item in opaque.iter().chain(&translucent) {
             let n = item.normal;
             self.staging.push(Instance {
@@ -860,7 +863,7 @@ impl Renderer {
                     item.material.specular,
                     item.material.shininess,
                     if item.material.grid { 1.0 } else { 0.0 },
-                    if item.material.color[3] < 1.0 {
+                    if item.material.is_translucent() {
                         OVERLAY_DEPTH_PUSH_M
                     } else {
                         0.0

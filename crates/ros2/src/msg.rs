@@ -1,6 +1,7 @@
 //! The ROS 2 message types vcr speaks, field for field as their `.msg` files define them (the
 //! order is the CDR layout, so it must not change), and their DDS type names.
 
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 
 /// `builtin_interfaces/msg/Time`.
@@ -61,12 +62,66 @@ pub struct Transform {
     pub rotation: Quaternion,
 }
 
+impl Transform {
+    pub fn from_isometry(p: &Isometry3<f64>) -> Self {
+        let (t, q) = (p.translation.vector, p.rotation.quaternion());
+        Self {
+            translation: Vector3 {
+                x: t.x,
+                y: t.y,
+                z: t.z,
+            },
+            rotation: Quaternion {
+                x: q.i,
+                y: q.j,
+                z: q.k,
+                w: q.w,
+            },
+        }
+    }
+
+    /// The pose, where it is one: finite, and a quaternion of more than zero length
+    /// (normalized, as tf2 does).
+    pub fn to_isometry(&self) -> Option<Isometry3<f64>> {
+        let (v, r) = (self.translation, self.rotation);
+        let q = nalgebra::Quaternion::new(r.w, r.x, r.y, r.z);
+        let finite = [v.x, v.y, v.z, r.x, r.y, r.z, r.w]
+            .iter()
+            .all(|x| x.is_finite());
+        (finite && q.norm() > 1e-6).then(|| {
+            Isometry3::from_parts(
+                Translation3::new(v.x, v.y, v.z),
+                UnitQuaternion::from_quaternion(q),
+            )
+        })
+    }
+}
+
 /// `geometry_msgs/msg/TransformStamped`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TransformStamped {
     pub header: Header,
     pub child_frame_id: String,
     pub transform: Transform,
+}
+
+impl TransformStamped {
+    /// `child`'s pose `parent_from_child` in `parent`, at `stamp`.
+    pub fn new(
+        parent: String,
+        child: String,
+        stamp: Time,
+        parent_from_child: &Isometry3<f64>,
+    ) -> Self {
+        Self {
+            header: Header {
+                stamp,
+                frame_id: parent,
+            },
+            child_frame_id: child,
+            transform: Transform::from_isometry(parent_from_child),
+        }
+    }
 }
 
 /// `tf2_msgs/msg/TFMessage`.

@@ -6,8 +6,7 @@ use kinematics::{MachineJoints, Robot};
 use nalgebra::{Isometry3, UnitQuaternion};
 
 use crate::msg::{
-    DiagnosticArray, DiagnosticStatus, Header, JointState, KeyValue, Quaternion, Time, Transform,
-    TransformStamped, Vector3,
+    DiagnosticArray, DiagnosticStatus, Header, JointState, KeyValue, Time, TransformStamped,
 };
 
 /// The three machines the daemon publishes, each with its topic and frame prefix.
@@ -128,13 +127,8 @@ impl StateMessages {
                 .find(|(n, _)| *n == link)
                 .map(|(_, p)| isometry(p))
         };
-        let stamped = |parent: String, child: String, p: &Isometry3<f64>| TransformStamped {
-            header: Header {
-                stamp,
-                frame_id: parent,
-            },
-            child_frame_id: child,
-            transform: transform(p),
+        let stamped = |parent: String, child: String, p: &Isometry3<f64>| {
+            TransformStamped::new(parent, child, stamp, p)
         };
         let mut out = vec![stamped(
             "world".into(),
@@ -160,24 +154,6 @@ fn isometry(p: &kinematics::Pose) -> Isometry3<f64> {
         p.translation,
         UnitQuaternion::from_rotation_matrix(&p.rotation),
     )
-}
-
-fn transform(p: &Isometry3<f64>) -> Transform {
-    let t = p.translation.vector;
-    let q = p.rotation.quaternion();
-    Transform {
-        translation: Vector3 {
-            x: t.x,
-            y: t.y,
-            z: t.z,
-        },
-        rotation: Quaternion {
-            x: q.i,
-            y: q.j,
-            z: q.k,
-            w: q.w,
-        },
-    }
 }
 
 /// The latest link, safety, loop and recorder state, as the records report it.
@@ -366,23 +342,17 @@ mod tests {
         // Chaining the tree from base_link reproduces the upper tip's pose in the base.
         let robot = &m.robot;
         let want = robot.frames_at(&q).chain[4];
-        let mut pose = Isometry3::identity();
-        let mut frame = "vcr_lab_1/predicted/upper_tip".to_owned();
-        while frame != "vcr_lab_1/predicted/base_link" {
-            let t = tf.iter().find(|t| t.child_frame_id == frame).unwrap();
-            let tr = &t.transform;
-            let iso = Isometry3::from_parts(
-                nalgebra::Translation3::new(tr.translation.x, tr.translation.y, tr.translation.z),
-                UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                    tr.rotation.w,
-                    tr.rotation.x,
-                    tr.rotation.y,
-                    tr.rotation.z,
-                )),
-            );
-            pose = iso * pose;
-            frame = t.header.frame_id.clone();
-        }
+        let mut tree = crate::tf_static::StaticTree::default();
+        let refused = tree.take(&crate::msg::TfMessage {
+            transforms: tf.clone(),
+        });
+        assert_eq!(refused, 0);
+        let pose = tree
+            .parent_from_child(
+                "vcr_lab_1/predicted/base_link",
+                "vcr_lab_1/predicted/upper_tip",
+            )
+            .unwrap();
         assert!((pose.translation.vector - want.translation.vector).norm() < 1e-9);
     }
 

@@ -4,9 +4,9 @@
 
 use std::collections::HashMap;
 
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::Isometry3;
 
-use crate::msg::{TfMessage, Transform};
+use crate::msg::TfMessage;
 
 /// A frame looked up in a tree that does not join it to the frame asked for.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -36,7 +36,7 @@ impl StaticTree {
         let mut refused = 0;
         for t in &message.transforms {
             let (parent, child) = (bare(&t.header.frame_id), bare(&t.child_frame_id));
-            match isometry(&t.transform) {
+            match t.transform.to_isometry() {
                 Some(pose) if !parent.is_empty() && !child.is_empty() && parent != child => {
                     self.parent_from_child
                         .insert(child.to_owned(), (parent.to_owned(), pose));
@@ -87,49 +87,15 @@ fn bare(frame: &str) -> &str {
     frame.trim_start_matches('/')
 }
 
-fn isometry(t: &Transform) -> Option<Isometry3<f64>> {
-    let (v, r) = (t.translation, t.rotation);
-    let q = Quaternion::new(r.w, r.x, r.y, r.z);
-    let finite = [v.x, v.y, v.z, r.x, r.y, r.z, r.w]
-        .iter()
-        .all(|x| x.is_finite());
-    (finite && q.norm() > 1e-6).then(|| {
-        Isometry3::from_parts(
-            Translation3::new(v.x, v.y, v.z),
-            UnitQuaternion::from_quaternion(q),
-        )
-    })
-}
-
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use crate::msg::{Header, Quaternion as QuaternionMsg, TransformStamped, Vector3};
-    use nalgebra::{Point3, Vector3 as V3};
+    use crate::msg::{Quaternion as QuaternionMsg, Time, TransformStamped};
+    use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3 as V3};
 
     fn stamped(parent: &str, child: &str, pose: &Isometry3<f64>) -> TransformStamped {
-        let (t, q) = (pose.translation.vector, pose.rotation.quaternion());
-        TransformStamped {
-            header: Header {
-                frame_id: parent.into(),
-                ..Header::default()
-            },
-            child_frame_id: child.into(),
-            transform: Transform {
-                translation: Vector3 {
-                    x: t.x,
-                    y: t.y,
-                    z: t.z,
-                },
-                rotation: QuaternionMsg {
-                    x: q.i,
-                    y: q.j,
-                    z: q.k,
-                    w: q.w,
-                },
-            },
-        }
+        TransformStamped::new(parent.into(), child.into(), Time::default(), pose)
     }
 
     #[test]

@@ -93,7 +93,7 @@ pub struct Camera {
 
 /// The optical frame of a camera at `eye` looking at `target`, with the base frame's +y up:
 /// z along the view, x to the right on the image, y down.
-fn looking_at(eye: &[f64; 3], target: &[f64; 3]) -> Isometry3<f64> {
+pub fn looking_at(eye: &[f64; 3], target: &[f64; 3]) -> Isometry3<f64> {
     let eye = Point3::from(*eye);
     let z = (Point3::from(*target) - eye).normalize();
     let x = z.cross(&Vector3::y()).normalize();

@@ -344,19 +344,14 @@ fn extrinsics_disagree(
     let eye = base_from_stated.translation.vector;
     let reach_m = (Vector3::from(sensor.target_m) - Vector3::from(sensor.eye_m)).norm();
     let target = eye + base_from_stated.rotation * Vector3::z() * reach_m;
-    let level = depth::sensor::DepthSensor {
-        eye_m: eye.into(),
-        target_m: target.into(),
-        ..sensor.clone()
-    }
-    .base_from_sensor();
+    let level = video::camera::looking_at(&eye.into(), &target.into());
     let roll_deg = level
         .rotation
         .angle_to(&base_from_stated.rotation)
         .to_degrees();
     let metres = |v: &Vector3<f64>| format!("[{:.3}, {:.3}, {:.3}]", v.x, v.y, v.z);
     let mut why = format!(
-        "/tf_static puts {frame_id} {:.1} mm and {off_deg:.2}° from [depth.sensor] (in {base}):          eye_m = {}, target_m = {} would agree",
+        "/tf_static puts {frame_id} {:.1} mm and {off_deg:.2}° from [depth.sensor] (in {base}): eye_m = {}, target_m = {} would agree",
         off_m * 1e3,
         metres(&eye),
         metres(&target),
@@ -635,27 +630,7 @@ mod tests {
             ),
         );
         let stamped = |parent: &str, child: &str, p: &Isometry3<f64>| {
-            let (t, q) = (p.translation.vector, p.rotation.quaternion());
-            ros2::msg::TransformStamped {
-                header: Header {
-                    frame_id: parent.into(),
-                    ..Header::default()
-                },
-                child_frame_id: child.into(),
-                transform: ros2::msg::Transform {
-                    translation: ros2::msg::Vector3 {
-                        x: t.x,
-                        y: t.y,
-                        z: t.z,
-                    },
-                    rotation: ros2::msg::Quaternion {
-                        x: q.i,
-                        y: q.j,
-                        z: q.k,
-                        w: q.w,
-                    },
-                },
-            }
+            ros2::msg::TransformStamped::new(parent.into(), child.into(), Time::default(), p)
         };
         ros2::msg::TfMessage {
             transforms: vec![
@@ -709,7 +684,10 @@ mod tests {
         assert_eq!((s.summary.wrong_extrinsics, s.summary.frames), (1, 0));
         let why = s.summary.last_error.clone().unwrap();
         let eye = off.translation.vector;
-        let eye = format!("eye_m = [{:.3}, {:.3}, {:.3}]", eye.x, eye.y, eye.z);
+        let eye = format!(
+            "(in base_link): eye_m = [{:.3}, {:.3}, {:.3}]",
+            eye.x, eye.y, eye.z
+        );
         assert!(why.contains("40.0 mm") && why.contains(&eye), "{why}");
         assert!(!why.contains("rolled"), "{why}");
 
