@@ -89,8 +89,11 @@ fn build(root: &Path, wanted: &[String]) -> anyhow::Result<Vec<(String, PathBuf)
             continue;
         };
         let name = v["target"]["name"].as_str().unwrap_or_default();
+        // Integration tests only: a crate's own unit tests can share a binary's name (the
+        // `window` crate's and `vcrd`'s `tests/window.rs`).
         if v["reason"] == "compiler-artifact"
             && v["profile"]["test"] == true
+            && v["target"]["kind"] == serde_json::json!(["test"])
             && wanted.iter().any(|w| w == name)
             && let Some(exe) = v["executable"].as_str()
         {
