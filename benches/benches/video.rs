@@ -73,11 +73,11 @@ fn video(c: &mut Criterion) {
 
 /// The overlay measurement's two steps on the site camera, the robot at home.
 fn overlay(g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>) {
-    use video::overlay::{overlay_error, robot_triangles, silhouette};
+    use optics::overlay::{overlay_error, robot_triangles, silhouette};
     let (Ok(robot), Ok(meshes)) = (kinematics::Robot::builtin(), assets::Meshes::load(None)) else {
         return;
     };
-    let camera = video::camera::default_cameras().remove(0);
+    let camera = optics::camera::default_cameras().remove(0);
     let q = robot.home();
     let camera_from_base = camera.base_from_camera(q.swing_rad).inverse();
     let triangles = robot_triangles(&robot, |n| meshes.get(n), &q, &camera_from_base);

@@ -7,9 +7,9 @@
 use camera_sim::SiteSample;
 use camera_sim::capture::{camera_view, render_view};
 use kinematics::Robot;
+use optics::camera::default_cameras;
 use render::Renderer;
 use render::content::robot_items;
-use video::camera::default_cameras;
 
 /// The share of the image area's pixels where the overlay differs from the picture (any
 /// channel by more than 40 of 255).
@@ -104,7 +104,7 @@ fn the_overlay_error_is_a_pixel_when_calibrated_and_the_predicted_size_when_not(
         return;
     }
     use nalgebra::{Isometry3, UnitQuaternion, Vector3};
-    use video::overlay::{overlay_error, robot_triangles, silhouette};
+    use optics::overlay::{overlay_error, robot_triangles, silhouette};
     let robot = Robot::builtin().unwrap();
     let meshes = assets::Meshes::load(None).unwrap();
     let mut renderer = Renderer::new(|n| meshes.get(n).cloned()).unwrap();

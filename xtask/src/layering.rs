@@ -36,13 +36,15 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "transport",
         ],
     ),
-    ("render", &["kinematics", "collision"]),
-    // Site video: camera models, the H.264 codec, RTP and SDP, the overlay error; no sockets,
-    // no GPU.
-    ("video", &["kinematics", "collision"]),
+    // How the parts look (the palette) lives in `assets`, so that the recording needs no GPU.
+    ("render", &["kinematics", "collision", "assets"]),
+    // Cameras as geometry: intrinsics, mounts, projection, the robot's silhouette; no IO.
+    ("optics", &["kinematics", "collision"]),
+    // Site video: the H.264 codec, RTP and SDP, the operator side's board; no sockets, no GPU.
+    ("video", &["kinematics", "collision", "optics"]),
     // The depth sensor and the world registered to it: noise model, wire form, surface and
     // robot removed, clusters, ICP against the cuboid, the world model; no IO.
-    ("depth", &["kinematics", "collision", "video"]),
+    ("depth", &["kinematics", "collision", "optics"]),
     // The site's cameras simulated: the ground truth rendered, encoded and sent as RTP.
     (
         "camera-sim",
@@ -51,21 +53,16 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "collision",
             "wire",
             "render",
+            "optics",
             "video",
             "depth",
             "assets",
         ],
     ),
+    // The recording's scene takes its colours from `assets::palette`: no GPU.
     (
         "record",
-        &[
-            "kinematics",
-            "collision",
-            "wire",
-            "control",
-            "render",
-            "assets",
-        ],
+        &["kinematics", "collision", "wire", "control", "assets"],
     ),
     (
         "live",
@@ -107,12 +104,62 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "control",
             "render",
             "assets",
+            "optics",
             "video",
         ],
     ),
+    // The configuration file's types: every section, from the crates whose settings they are.
+    (
+        "config",
+        &[
+            "kinematics",
+            "wire",
+            "plant",
+            "control",
+            "robot-sim",
+            "live",
+            "ros2",
+            "window",
+            "metrics",
+            "optics",
+            "depth",
+        ],
+    ),
+    // The operator station's runtime: its threads and their wiring. Everything that decides
+    // is in the crates below it.
+    (
+        "station",
+        &[
+            "config",
+            "ros2",
+            "window",
+            "metrics",
+            "kinematics",
+            "collision",
+            "wire",
+            "plant",
+            "onboard",
+            "canopen",
+            "control",
+            "assets",
+            "transport",
+            "robot-sim",
+            "render",
+            "record",
+            "live",
+            "optics",
+            "video",
+            "depth",
+            "camera-sim",
+        ],
+    ),
+    // Arguments, the configuration's flags and the subcommands' dispatch.
     (
         "vcrd",
         &[
+            "station",
+            "config",
+            "optics",
             "ros2",
             "window",
             "metrics",
@@ -174,7 +221,7 @@ pub const CONFINED: &[(&str, &[&str])] = &[
     ("serialport", &["transport"]),
     ("socketcan", &["transport"]),
     ("gpiocdev", &["transport"]),
-    ("gilrs", &["vcrd"]),
+    ("gilrs", &["station"]),
     ("mcap", &["record"]),
     ("foxglove", &["record", "live"]),
     ("tokio", &["live"]),
@@ -190,7 +237,7 @@ pub const CONFINED: &[(&str, &[&str])] = &[
     ("anyhow", &["vcrd"]),
     ("tiny_http", &["metrics"]),
     ("prometheus-client", &["metrics"]),
-    ("sd-notify", &["vcrd"]),
+    ("sd-notify", &["station"]),
     ("tracing-journald", &["vcrd"]),
 ];
 

@@ -1,5 +1,8 @@
 //! The built-in part meshes, embedded so that `vcrd` runs from anywhere, and loading them from
-//! a directory instead (`--meshes DIR`) with errors that name the file.
+//! a directory instead (`--meshes DIR`) with errors that name the file; and the palette the
+//! parts are drawn in (`palette`).
+
+pub mod palette;
 
 use std::path::Path;
 

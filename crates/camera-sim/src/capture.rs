@@ -9,10 +9,10 @@ use std::time::{Duration, Instant};
 
 use kinematics::Robot;
 use nalgebra::Isometry3;
+use optics::camera::Camera;
 use render::Renderer;
 use render::camera::CameraView;
 use render::content::{robot_items, world_items};
-use video::camera::Camera;
 use video::codec::{EncoderSettings, H264Encoder};
 use video::stream::RtpSender;
 

@@ -18,8 +18,8 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use kinematics::{MachineJoints, Robot};
+use optics::camera::Camera;
 use serde::Serialize;
-use video::camera::Camera;
 use wire::auth::Key;
 use wire::conditioner::Impairment;
 

@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use camera_sim::{CameraOptions, SiteCameras, SiteSample};
 use kinematics::Robot;
-use video::camera::default_cameras;
+use optics::camera::default_cameras;
 use video::sdp::StreamDescription;
 use wire::conditioner::Impairment;
 

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use camera_sim::{CameraOptions, Rendered, SiteCameras, SiteSample};
 use kinematics::Robot;
-use video::camera::default_cameras;
+use optics::camera::default_cameras;
 use video::codec::{H264Decoder, psnr_db};
 use video::stream::RtpReceiver;
 use wire::auth::{Direction, Key, Opener, open_datagram};

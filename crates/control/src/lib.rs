@@ -3,6 +3,7 @@
 //! and link threads hand to the recorder. Time is always an argument.
 
 pub mod feedback;
+pub mod gamepad;
 pub mod history;
 pub mod human;
 pub mod identify;

@@ -6,7 +6,7 @@
 use nalgebra::{Isometry3, Point3};
 
 use crate::DepthError;
-use video::camera::Intrinsics;
+use optics::camera::Intrinsics;
 
 /// One depth image: z along the optical axis (m), row-major, NaN where there is no return.
 #[derive(Clone, Debug, PartialEq)]

@@ -6,8 +6,8 @@
 use collision::mesh::TriMesh;
 use collision::scene::base_from_brick;
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
-use video::camera::Intrinsics;
-use video::overlay::{Triangle, cross, project_all, span};
+use optics::camera::Intrinsics;
+use optics::overlay::{Triangle, cross, project_all, span};
 
 use crate::BrickPose;
 use crate::sensor::DepthSensor;
@@ -140,7 +140,7 @@ impl SiteModel {
         bricks: &[BrickPose],
     ) -> Vec<Triangle> {
         let mesh = |n: &str| self.parts.iter().find(|p| p.name == n).map(|p| &p.mesh);
-        let mut t = video::overlay::robot_triangles(&self.robot, mesh, q, sensor_from_base);
+        let mut t = optics::overlay::robot_triangles(&self.robot, mesh, q, sensor_from_base);
         t.extend(brick_triangles(&self.brick, bricks, sensor_from_base));
         t
     }

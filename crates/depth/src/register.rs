@@ -8,7 +8,7 @@
 //! the surface through where its top should be.
 
 use nalgebra::{Isometry3, Point3, Vector3};
-use video::overlay::Triangle;
+use optics::overlay::Triangle;
 
 use crate::fit::{BrickFit, FitParams, fit_brick, pose_error};
 use crate::image::DepthImage;

@@ -5,9 +5,9 @@
 //! σ_z = z²·σ_d / (f·b).
 
 use nalgebra::Isometry3;
+use optics::camera::{Camera, Intrinsics, Mount};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
-use video::camera::{Camera, Intrinsics, Mount};
 
 /// A stereo pair's depth noise.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -269,7 +269,7 @@ fn vector(v: &Vector3<f64>) -> FgVector3 {
 }
 
 /// The renderer's colours, so that the app's 3D panel looks like the predictive display.
-fn colour(m: &render::content::Material) -> Color {
+fn colour(m: &assets::palette::Material) -> Color {
     let [r, g, b, a] = m.color.map(f64::from);
     Color { r, g, b, a }
 }
@@ -910,8 +910,8 @@ impl Writer {
     /// robot a translucent ghost (as on the renderer's predictive display).
     fn robot_scene(&self, ns: u64) -> SceneUpdate {
         let entities = [
-            (JointStatesTopic::Predicted, colour(&render::content::PAINT)),
-            (JointStatesTopic::Real, colour(&render::content::GHOST)),
+            (JointStatesTopic::Predicted, colour(&assets::palette::PAINT)),
+            (JointStatesTopic::Real, colour(&assets::palette::GHOST)),
         ]
         .into_iter()
         .flat_map(|(which, color)| {
@@ -1068,7 +1068,7 @@ impl Writer {
         let parts = &self.robot.description().parts;
         let mut cubes: Vec<CubePrimitive> = bricks
             .iter()
-            .map(|b| self.brick_cube(b, colour(&render::content::BRICK)))
+            .map(|b| self.brick_cube(b, colour(&assets::palette::BRICK)))
             .collect();
         let [sx, sz] = parts.surface_size_m;
         let th = parts.surface_thickness_m;
@@ -1079,7 +1079,7 @@ impl Writer {
                 y: th,
                 z: sz,
             }),
-            color: Some(colour(&render::content::SURFACE)),
+            color: Some(colour(&assets::palette::SURFACE)),
         });
         SceneEntity {
             timestamp: Some(timestamp(ns)),
@@ -1094,8 +1094,8 @@ impl Writer {
     fn cylinder_entity(&self, which: JointStatesTopic, q: &MachineJoints, ns: u64) -> SceneEntity {
         let frames = self.robot.frames_at(q);
         let color = colour(match which {
-            JointStatesTopic::Real => &render::content::GHOST,
-            _ => &render::content::CHROME,
+            JointStatesTopic::Real => &assets::palette::GHOST,
+            _ => &assets::palette::CHROME,
         });
         let mut cylinders = Vec::with_capacity(8);
         for (state, body) in self
@@ -1178,7 +1178,7 @@ mod tests {
             Point3::new(0.0, 0.0, 0.0),
             Point3::new(0.0, 2.0, 0.0),
             0.1,
-            colour(&render::content::PAINT),
+            colour(&assets::palette::PAINT),
         );
         let p = c.pose.unwrap();
         let q = p.orientation.unwrap();

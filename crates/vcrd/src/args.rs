@@ -545,8 +545,9 @@ impl LinkArgs {
     pub fn key(&self) -> anyhow::Result<Option<wire::auth::Key>> {
         self.key_file
             .as_deref()
-            .map(crate::config::read_key_file)
+            .map(config::read_key_file)
             .transpose()
+            .map_err(Into::into)
     }
 }
 

@@ -2,7 +2,7 @@
 //! fields when systemd runs the daemon (it sets `JOURNAL_STREAM`), to stderr otherwise as
 //! plain lines: the message alone, with `warning: ` or `error: ` before those levels.
 //! `VCRD_LOG` sets the levels (`warn`, `vcrd=debug,winit=warn`, …; by default `vcrd` at
-//! `info` and the libraries at `error`).
+//! `info`, the station's runtime too, and the other libraries at `error`).
 
 use std::fmt;
 
@@ -25,6 +25,7 @@ pub fn init() {
             Targets::new()
                 .with_default(Level::ERROR)
                 .with_target("vcrd", Level::INFO)
+                .with_target("station", Level::INFO)
         });
     let journal = std::env::var_os("JOURNAL_STREAM")
         .is_some()
@@ -50,18 +51,6 @@ pub fn init() {
             )
             .try_init(),
     };
-}
-
-/// Logs a line the daemon prints as it always has: one that starts `warning: ` or `error: `
-/// at that level (without the prefix, which stderr's format writes back), others as info.
-pub fn line(text: &str) {
-    if let Some(rest) = text.strip_prefix("warning: ") {
-        tracing::warn!("{rest}");
-    } else if let Some(rest) = text.strip_prefix("error: ") {
-        tracing::error!("{rest}");
-    } else {
-        tracing::info!("{text}");
-    }
 }
 
 /// A line on stderr: the message, after `warning: ` or `error: ` for those levels.

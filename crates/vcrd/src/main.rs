@@ -9,11 +9,11 @@ use std::process::ExitCode;
 use clap::Parser as _;
 
 use vcrd::args::{Cli, CliCommand};
-use vcrd::commands::{check_config, depth_site, eval, experiment, onboard, replay, robot_sim};
-use vcrd::{daemon, tools};
+use vcrd::commands::{check_config, depth_site, eval, experiment, onboard, replay, robot_sim, run};
+use vcrd::tools;
 
 fn main() -> ExitCode {
-    vcrd::rt::quiet_graphics_without_session();
+    station::rt::quiet_graphics_without_session();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {
@@ -38,7 +38,7 @@ fn main() -> ExitCode {
         CliCommand::RobotSim(a) => robot_sim::run(&a),
         CliCommand::Onboard(a) => onboard::run(&a),
         CliCommand::EvalPredictor(a) => eval::run(&a),
-        CliCommand::Run(a) => daemon::run(&a),
+        CliCommand::Run(a) => run::run(&a),
         CliCommand::Replay(a) => replay::run(&a),
         CliCommand::Experiment(a) => experiment::run(&a),
         CliCommand::CheckConfig(a) => check_config::run(&a),

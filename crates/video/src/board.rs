@@ -5,8 +5,8 @@
 
 use std::sync::{Arc, Mutex};
 
-use crate::camera::Camera;
 use crate::stream::ReceiverStats;
+use optics::camera::Camera;
 
 /// One decoded picture.
 #[derive(Clone, Debug, PartialEq, Eq)]

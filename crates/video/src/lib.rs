@@ -1,14 +1,13 @@
-//! Site video: the cameras a site has (pinhole intrinsics, a pose fixed at the site or turning
-//! with the swing, a rate: `camera`), H.264 encoding and decoding of their frames (`codec`,
+//! Site video: H.264 encoding and decoding of their frames (`codec`,
 //! OpenH264 built from source), the frames as RTP with the standard H.264 payload format
 //! (RFC 6184) and each frame's capture time in the abs-capture-time header extension
 //! (`stream`), and the SDP that describes a stream to standard tools and describes a real
-//! camera's stream to vcr (`sdp`). No sockets: the caller sends and receives the datagrams.
+//! camera's stream to vcr (`sdp`), and what the operator side holds of each camera (`board`).
+//! The cameras themselves are geometry, in `optics`. No sockets: the caller sends and
+//! receives the datagrams.
 
 pub mod board;
-pub mod camera;
 pub mod codec;
-pub mod overlay;
 pub mod sdp;
 pub mod stream;
 

@@ -5,9 +5,9 @@
 
 use std::sync::Arc;
 
+use optics::camera::Camera;
 use video::VideoError;
 use video::board::{Board, Picture};
-use video::camera::Camera;
 use video::codec::H264Decoder;
 use video::stream::has_idr;
 

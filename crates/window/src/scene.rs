@@ -2,10 +2,11 @@
 //! cues, the predicted and the delayed real machine as ghosts (each can be hidden), the bricks,
 //! the work surface and the predicted path.
 
+use assets::palette::{self, Material};
 use control::records::TickRecord;
 use control::safety::SafetyConfig;
 use kinematics::{MachineJoints, Robot};
-use render::content::{self, Item, Material};
+use render::content::{self, Item};
 
 use crate::path::PredictedPath;
 
@@ -125,18 +126,18 @@ pub fn items(
     if toggles.predicted
         && let Some(q) = tick.predicted_q
     {
-        robot(robot_model, &q, Some(content::PREDICTED), out);
+        robot(robot_model, &q, Some(palette::PREDICTED), out);
     }
     if toggles.real
         && let Some(q) = tick.real_q
     {
-        robot(robot_model, &q, Some(content::GHOST), out);
+        robot(robot_model, &q, Some(palette::GHOST), out);
     }
     if toggles.path
         && let Some(p) = path
     {
-        content::polyline_items(&p.in_flight, TRAIL_RADIUS_M, content::TRAIL_IN_FLIGHT, out);
-        content::polyline_items(&p.ahead, TRAIL_RADIUS_M, content::TRAIL_AHEAD, out);
+        content::polyline_items(&p.in_flight, TRAIL_RADIUS_M, palette::TRAIL_IN_FLIGHT, out);
+        content::polyline_items(&p.ahead, TRAIL_RADIUS_M, palette::TRAIL_AHEAD, out);
     }
 }
 
@@ -148,7 +149,7 @@ mod tests {
 
     #[test]
     fn a_part_turns_amber_in_the_slow_zone_and_red_at_the_stop() {
-        let own = content::PAINT.color;
+        let own = palette::PAINT.color;
         assert_eq!(cue_color(own, closeness(0.10, 0.06, 0.005)), own);
         let amber = cue_color(own, closeness(0.059, 0.06, 0.005));
         assert!(amber[0] > 0.99 && (amber[1] - 0.55).abs() < 0.02);
@@ -195,7 +196,7 @@ mod tests {
                 .map(|i| i.material.color)
         };
         assert_eq!(colour(5).map(|c| [c[0], c[1], c[2]]), Some(RED));
-        assert_eq!(colour(content::ARM_MESH), Some(content::PAINT.color));
+        assert_eq!(colour(content::ARM_MESH), Some(palette::PAINT.color));
     }
 
     #[test]
@@ -229,12 +230,12 @@ mod tests {
             close_up: false,
         });
         let ghosts = |v: &[Item], m: Material| v.iter().filter(|i| i.material == m).count();
-        assert!(ghosts(&all, content::PREDICTED) > 0 && ghosts(&all, content::GHOST) > 0);
+        assert!(ghosts(&all, palette::PREDICTED) > 0 && ghosts(&all, palette::GHOST) > 0);
         assert_eq!(
-            ghosts(&none, content::PREDICTED) + ghosts(&none, content::GHOST),
+            ghosts(&none, palette::PREDICTED) + ghosts(&none, palette::GHOST),
             0
         );
-        assert_eq!(ghosts(&all, content::TRAIL_IN_FLIGHT), 1);
-        assert_eq!(ghosts(&none, content::TRAIL_IN_FLIGHT), 0);
+        assert_eq!(ghosts(&all, palette::TRAIL_IN_FLIGHT), 1);
+        assert_eq!(ghosts(&none, palette::TRAIL_IN_FLIGHT), 0);
     }
 }

@@ -6,8 +6,8 @@
 
 /// The subcommand: one line on success, the error (naming the key or file) otherwise.
 pub fn run(a: &crate::args::CheckConfigArgs) -> anyhow::Result<String> {
-    let (config, from) = crate::config::read(a.file.as_deref())?;
-    crate::config::check_files(&config)?;
+    let (config, from) = config::read(a.file.as_deref())?;
+    config::check_files(&config)?;
     Ok(match from {
         Some(p) => format!("{}: ok", p.display()),
         None => "no configuration file: the defaults are ok".to_owned(),

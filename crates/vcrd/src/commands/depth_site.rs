@@ -21,6 +21,7 @@ use depth::raster::SiteModel;
 use depth::site::{SiteRegistration, datagrams};
 use kinematics::{MachineJoints, Robot};
 use nalgebra::{Isometry3, Vector3};
+use optics::camera::Intrinsics;
 use ros2::msg::{CameraInfoMsg, Header, ImageMsg, JointState};
 use ros2::site_sensor::{
     SiteSensorMessage, SiteSensorNode, SiteSensorStats, depth_m_from_image, joints_from_state,
@@ -28,11 +29,10 @@ use ros2::site_sensor::{
 };
 use ros2::tf_static::StaticTree;
 use serde::Serialize;
-use video::camera::Intrinsics;
 use wire::auth::{Direction, Sealer, seal_datagram};
 
 use crate::args::DepthSiteArgs;
-use crate::config::Config;
+use config::Config;
 
 /// Messages waiting for the registration: joint states come at the machine's rate (100 Hz and
 /// more) between the camera's frames, and a frame's registration takes tens of ms.
@@ -344,7 +344,7 @@ fn extrinsics_disagree(
     let eye = base_from_stated.translation.vector;
     let reach_m = (Vector3::from(sensor.target_m) - Vector3::from(sensor.eye_m)).norm();
     let target = eye + base_from_stated.rotation * Vector3::z() * reach_m;
-    let level = video::camera::looking_at(&eye.into(), &target.into());
+    let level = optics::camera::looking_at(&eye.into(), &target.into());
     let roll_deg = level
         .rotation
         .angle_to(&base_from_stated.rotation)
@@ -402,13 +402,13 @@ fn daemon_end(config: &Config) -> anyhow::Result<(SocketAddr, Option<Sealer>)> {
         );
         return Ok((to, None));
     }
-    let key = crate::config::read_key_file(std::path::Path::new(&config.link.key_file))?;
+    let key = config::read_key_file(std::path::Path::new(&config.link.key_file))?;
     Ok((to, Some(Sealer::new(&key, Direction::Depth, unix_us())?)))
 }
 
 pub fn run(a: &DepthSiteArgs) -> anyhow::Result<String> {
-    let (config, _) = crate::config::read(a.config.as_deref())?;
-    let robot = crate::config::load_robot(&config)?;
+    let (config, _) = config::read(a.config.as_deref())?;
+    let robot = config::load_robot(&config)?;
     let mut side = SiteSide::new(&config, robot)?;
     let (to, mut sealer) = daemon_end(&config)?;
     let socket = UdpSocket::bind(if to.is_ipv6() { "[::]:0" } else { "0.0.0.0:0" })

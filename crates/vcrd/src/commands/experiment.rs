@@ -6,7 +6,7 @@ use std::path::Path;
 use control::scenario::Scenario;
 
 use crate::args::ExperimentArgs;
-use crate::config::{Config, InputKind, TransportKind};
+use config::{Config, InputKind, TransportKind};
 
 /// The daemon's configuration for one run of a scenario: the simulated robot behind the
 /// scenario's link, its operator, the recording; headless.
@@ -48,9 +48,9 @@ pub fn run(a: &ExperimentArgs) -> anyhow::Result<String> {
             .validate()
             .map_err(|e| anyhow::anyhow!("the scenario's configuration: {e}"))?;
         // Ends when the scripted operator is done; the limit only stops a stuck run.
-        crate::daemon::run_config(
+        station::run(
             config,
-            crate::daemon::RunOptions {
+            station::RunOptions {
                 duration_s: Some(300.0),
                 ..Default::default()
             },

@@ -8,6 +8,7 @@ pub mod experiment;
 pub mod onboard;
 pub mod replay;
 pub mod robot_sim;
+pub mod run;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -88,7 +88,7 @@ pub fn run(a: &OnboardArgs) -> anyhow::Result<String> {
         bus: bus.as_mut(),
         enable: &mut enable,
     };
-    crate::rt::precise_timers();
+    station::rt::precise_timers();
     let summary = onboard::process::run(&robot, &options, ends, &clock, &stop, log)?;
     Ok(serde_json::to_string(&summary)?)
 }

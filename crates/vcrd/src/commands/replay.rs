@@ -60,7 +60,7 @@ fn play_in_window(
     let config = window::WindowConfig::default();
     let options = window::WindowOptions {
         camera: a.camera,
-        thread_setup: Some(crate::rt::display_priority),
+        thread_setup: Some(station::rt::display_priority),
         ..config.options(
             format!("vcr replay — {}", a.file.display()),
             control::safety::SafetyConfig::default(),
@@ -122,7 +122,7 @@ fn recorded_cameras(
                 _ => 1.0,
             };
             let rate_hz = (frames.len() as f64 / span_s).clamp(0.1, 60.0);
-            let camera = crate::site_cameras::camera_from_info(robot, &c.name, rate_hz, &c.info)?;
+            let camera = station::site_cameras::camera_from_info(robot, &c.name, rate_hz, &c.info)?;
             Some(window::replay_video::CameraRecording { camera, frames })
         })
         .collect()

@@ -7,7 +7,7 @@ use crate::args::RobotSimArgs;
 pub fn run(a: &RobotSimArgs) -> anyhow::Result<String> {
     let robot = crate::tools::load_robot(&a.robot)?;
     let stop = super::stop_flag(a.end.exit_on_stdin_close)?;
-    crate::rt::precise_timers();
+    station::rt::precise_timers();
     if let Some(path) = &a.devices_slcan {
         let options = a.devices_options(path, &robot)?;
         return Ok(robot_sim::devices_process::run_devices(

@@ -12,8 +12,8 @@ use control::records::{Marker, Record, RecordSender};
 use control::scenario::{Act, ScenarioOperator};
 use wire::Clock as _;
 
-use super::control::Display;
-use super::warn as say_line;
+use crate::control_loop::Display;
+use crate::warn as say_line;
 
 /// How often the input thread polls its source.
 const POLL_PERIOD: Duration = Duration::from_millis(10);
@@ -62,7 +62,7 @@ impl InputSource for ScriptSource {
 #[cfg(feature = "gamepad")]
 pub struct GamepadSource {
     gilrs: gilrs::Gilrs,
-    mapping: crate::gamepad::GamepadMapping,
+    mapping: control::gamepad::GamepadMapping,
     active: Option<gilrs::GamepadId>,
     mode: Mode,
     /// Where the control thread says what the joystick should make felt.
@@ -84,7 +84,7 @@ impl std::fmt::Debug for GamepadSource {
 impl GamepadSource {
     pub fn new(
         gilrs: gilrs::Gilrs,
-        mapping: crate::gamepad::GamepadMapping,
+        mapping: control::gamepad::GamepadMapping,
         mode: Mode,
         display: Display,
     ) -> Self {
@@ -137,7 +137,7 @@ impl GamepadSource {
                 say_line("gamepad: lost; stopping the machine");
             }
             gilrs::EventType::ButtonPressed(b, _)
-                if b == gilrs::Button::from(self.mapping.mode_toggle)
+                if b == crate::gamepad::button(self.mapping.mode_toggle)
                     && self.active == Some(ev.id) =>
             {
                 self.mode = match self.mode {
@@ -164,8 +164,8 @@ impl InputSource for GamepadSource {
             say_line(&format!("gamepad: force feedback stopped ({why})"));
         }
         match self.active {
-            Some(id) => Poll::Input(crate::gamepad::read(
-                &self.gilrs.gamepad(id),
+            Some(id) => Poll::Input(control::gamepad::read(
+                &crate::gamepad::Pad(self.gilrs.gamepad(id)),
                 &self.mapping,
                 self.mode,
             )),

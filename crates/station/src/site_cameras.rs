@@ -7,7 +7,7 @@ use control::records::CameraInfo;
 use kinematics::Robot;
 use kinematics::frames::Part;
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
-use video::camera::{Camera, Intrinsics, Mount};
+use optics::camera::{Camera, Intrinsics, Mount};
 
 const SITE_PARENT: &str = "real/base_link";
 
@@ -87,7 +87,7 @@ mod tests {
     #[test]
     fn a_camera_comes_back_from_what_the_recording_gives_of_it() {
         let robot = Robot::builtin().unwrap();
-        for c in video::camera::default_cameras() {
+        for c in optics::camera::default_cameras() {
             let back =
                 camera_from_info(&robot, &c.name, c.rate_hz, &camera_info(&robot, &c)).unwrap();
             assert_eq!(back.intrinsics, c.intrinsics);
@@ -101,7 +101,7 @@ mod tests {
                 assert!(a.rotation.angle_to(&b.rotation) < 1e-9, "{}", c.name);
             }
         }
-        let mut odd = camera_info(&robot, &video::camera::default_cameras()[0]);
+        let mut odd = camera_info(&robot, &optics::camera::default_cameras()[0]);
         odd.parent_frame = "map".into();
         assert!(camera_from_info(&robot, "x", 15.0, &odd).is_none());
     }

@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, TryRecvError, sync_channel};
 use std::thread::JoinHandle;
 
-use anyhow::Context as _;
+use crate::error::Context as _;
 use kinematics::Robot;
 use robot_sim::process::{SimError, SimOptions, Truth, TruthSink};
 use robot_sim::site::SiteWatch;
@@ -16,8 +16,8 @@ use transport::{LinkAddress, UdpTransport};
 use wire::Transport;
 use wire::auth::{Direction, Key};
 
-use super::status::ControlStatus;
-use crate::config::Config;
+use crate::status::ControlStatus;
+use config::Config;
 
 /// How many ground-truth samples may wait for the main thread (a few seconds' worth).
 const TRUTH_QUEUE: usize = 1024;
@@ -37,7 +37,7 @@ impl SimThread {
         daemon_port: u16,
         key: Key,
         watch: Option<SiteWatch>,
-    ) -> anyhow::Result<(Self, Receiver<Truth>)> {
+    ) -> crate::Result<(Self, Receiver<Truth>)> {
         let (truth_tx, truth_rx) = sync_channel(TRUTH_QUEUE);
         let options = SimOptions {
             link: LinkAddress::Udp {
@@ -103,7 +103,7 @@ impl SimThread {
 /// The daemon's end of the link to the simulated robot, its port, and the fresh key the pair
 /// shares: it answers only frames sealed with that key, so no other program on the host can
 /// drive the simulated machine.
-pub fn sim_link() -> anyhow::Result<(Box<dyn Transport>, u16, Key)> {
+pub fn sim_link() -> crate::Result<(Box<dyn Transport>, u16, Key)> {
     let key = Key::generate().context("making the simulated robot's link key")?;
     let auth = transport::link_auth(&key, Direction::Uplink)?;
     let t = UdpTransport::bind("127.0.0.1:0", None, Some(auth))?;

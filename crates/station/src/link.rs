@@ -8,14 +8,14 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use anyhow::Context as _;
+use crate::error::Context as _;
 use control::records::{RawFrame, Record, RecordSender};
 use control::stats::Samples;
 use transport::{LinkAddress, SlcanRole};
 use wire::protocol::{Message, Telemetry};
 use wire::{Clock as _, MonotonicClock, Transport};
 
-use crate::config::{Config, TransportKind};
+use config::{Config, TransportKind};
 
 /// A message the control thread queued for the robot.
 #[derive(Debug)]
@@ -25,11 +25,13 @@ pub struct Queued {
     pub input_us: Option<u64>,
 }
 
-pub fn open_link(c: &Config, clock: MonotonicClock) -> anyhow::Result<Box<dyn Transport>> {
+pub fn open_link(c: &Config, clock: MonotonicClock) -> crate::Result<Box<dyn Transport>> {
     let l = &c.link;
     let address = match l.transport {
         TransportKind::Sim => {
-            anyhow::bail!("the simulated robot's link is opened as the simulator starts")
+            return Err(crate::StationError::refused(
+                "the simulated robot's link is opened as the simulator starts",
+            ));
         }
         TransportKind::Serial => LinkAddress::Serial {
             path: l.device.clone(),
@@ -57,7 +59,7 @@ pub fn open_link(c: &Config, clock: MonotonicClock) -> anyhow::Result<Box<dyn Tr
         },
     };
     let key = (!l.key_file.is_empty())
-        .then(|| crate::config::read_key_file(std::path::Path::new(&l.key_file)))
+        .then(|| config::read_key_file(std::path::Path::new(&l.key_file)))
         .transpose()?;
     let auth = key.as_ref().map(|k| (k, wire::auth::Direction::Uplink));
     Ok(transport::open(&address, clock, auth)?)
@@ -188,7 +190,7 @@ impl Drop for CommandQueue {
 
 /// Opens the link's device again after it failed (`None` for links that cannot fail so,
 /// such as the built-in simulator's loopback socket).
-pub type Reopen = Box<dyn FnMut() -> anyhow::Result<Box<dyn Transport>> + Send>;
+pub type Reopen = Box<dyn FnMut() -> crate::Result<Box<dyn Transport>> + Send>;
 
 /// How often a failed device is tried again.
 const REOPEN_EVERY_US: u64 = 1_000_000;
@@ -505,7 +507,7 @@ impl Link {
 
 fn print_notes(notes: Vec<String>) {
     for note in notes {
-        crate::log::line(&note);
+        crate::log_line(&note);
     }
 }
 

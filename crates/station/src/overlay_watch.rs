@@ -2,7 +2,7 @@
 //! newest decoded picture (skipping those that come while it is busy) and the telemetry as it
 //! arrives, finds the delayed machine's pose at the picture's capture time, and compares the
 //! model's silhouette from the camera's calibration with the picture's edges
-//! (`video::overlay`). The figure goes on the board (the HUD), into the recording and, split by
+//! (`optics::overlay`). The figure goes on the board (the HUD), into the recording and, split by
 //! whether the machine was moving, into the run summary.
 
 use std::sync::Arc;
@@ -11,13 +11,13 @@ use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use anyhow::Context as _;
+use crate::error::Context as _;
 use control::history::PoseHistory;
 use control::records::{OverlayMeasure, Record, RecordSender};
 use kinematics::Robot;
+use optics::overlay::{overlay_error, robot_triangles, silhouette};
 use serde::Serialize;
 use video::board::{Board, Picture};
-use video::overlay::{overlay_error, robot_triangles, silhouette};
 use wire::protocol::Telemetry;
 use wire::{Clock as _, MonotonicClock};
 
@@ -61,8 +61,9 @@ impl Overlay {
         board: Board,
         record: RecordSender,
         clock: MonotonicClock,
-    ) -> anyhow::Result<Self> {
-        let meshes = assets::Meshes::load(None).map_err(|e| anyhow::anyhow!("the meshes: {e}"))?;
+    ) -> crate::Result<Self> {
+        let meshes = assets::Meshes::load(None)
+            .map_err(|e| crate::StationError::refused(format!("the meshes: {e}")))?;
         let (pictures, picture_rx) = sync_channel(2);
         let (telemetry, telemetry_rx) = sync_channel(512);
         let stop = Arc::new(AtomicBool::new(false));

@@ -81,7 +81,7 @@ pub struct MetricsFeed {
     shared: metrics::SnapshotSlot,
     /// The run's tick lateness so far, in seconds.
     lateness_s: metrics::Histogram,
-    link: super::link::LatestStats,
+    link: crate::link::LatestStats,
     last: metrics::Snapshot,
 }
 
@@ -93,7 +93,7 @@ pub struct OutputCounters {
 }
 
 impl MetricsFeed {
-    pub fn new(shared: metrics::SnapshotSlot, link: super::link::LatestStats) -> Self {
+    pub fn new(shared: metrics::SnapshotSlot, link: crate::link::LatestStats) -> Self {
         let bounds = control::stats::LATENESS_BOUNDS_US
             .iter()
             .map(|b| b / 1e6)

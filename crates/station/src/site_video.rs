@@ -14,22 +14,22 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use anyhow::Context as _;
+use crate::error::Context as _;
 use camera_sim::{CameraOptions, CameraStats, SiteCameras, SiteSample};
 use control::records::{CameraInfo, Record, RecordSender};
 use control::stats::Samples;
 use kinematics::Robot;
+use optics::camera::Camera;
 use robot_sim::site::SiteWatch;
 use serde::Serialize;
 use video::board::{Board, FeedStats, Picture};
-use video::camera::Camera;
 use video::codec::H264Decoder;
 use video::sdp::StreamDescription;
 use video::stream::{PAYLOAD_TYPE, RtpReceiver};
 use wire::auth::{Direction, Key, Opener, Sealer, open_datagram, seal_datagram};
 use wire::{Clock as _, MonotonicClock};
 
-use crate::config::Config;
+use config::Config;
 
 /// The simulated robot's side of its cameras and depth sensor: the truth they render and the
 /// link's key.
@@ -74,7 +74,7 @@ pub struct CameraSummary {
     pub sim: Option<CameraStats>,
     /// The overlay error: the model's silhouette from this camera's calibration against the
     /// picture's edges (px), still and moving.
-    pub overlay: Option<super::overlay::OverlaySummary>,
+    pub overlay: Option<crate::overlay_watch::OverlaySummary>,
 }
 
 /// The running video: the board, the receiving threads and the simulated cameras.
@@ -84,7 +84,7 @@ pub struct SiteVideo {
     receivers: Vec<Receiver>,
     cameras: Option<SiteCameras>,
     one_way_delay_ms: Option<f64>,
-    overlay: Option<super::overlay::Overlay>,
+    overlay: Option<crate::overlay_watch::Overlay>,
 }
 
 /// A camera's receiving thread: its name, its source's label, its pictures' ages, and which of
@@ -123,7 +123,7 @@ struct Receiving {
     overlay: Option<SyncSender<(usize, Arc<Picture>)>>,
 }
 
-fn bind(c: &Camera, source: &StreamSource) -> anyhow::Result<UdpSocket> {
+fn bind(c: &Camera, source: &StreamSource) -> crate::Result<UdpSocket> {
     let at: SocketAddr = match source {
         StreamSource::Simulated => ([127, 0, 0, 1], 0).into(),
         StreamSource::Sdp(d, _) => (d.address, d.port).into(),
@@ -145,7 +145,7 @@ pub struct Plan {
 /// What the configuration's `[video]` names for this run: each real camera its SDP describes,
 /// and with the simulated robot (`sim`) its simulated cameras. None where video is off or
 /// there is no camera to show.
-pub fn plan(config: &Config, sim: bool) -> anyhow::Result<Option<Plan>> {
+pub fn plan(config: &Config, sim: bool) -> crate::Result<Option<Plan>> {
     if !config.video.enabled {
         return Ok(None);
     }
@@ -183,10 +183,14 @@ impl SiteVideo {
         sim: Option<SimSensors>,
         record: &RecordSender,
         clock: MonotonicClock,
-    ) -> anyhow::Result<Self> {
+    ) -> crate::Result<Self> {
         let Plan { chosen, board } = plan;
-        let overlay =
-            super::overlay::Overlay::start(robot.clone(), board.clone(), record.clone(), clock)?;
+        let overlay = crate::overlay_watch::Overlay::start(
+            robot.clone(),
+            board.clone(),
+            record.clone(),
+            clock,
+        )?;
         let stop = Arc::new(AtomicBool::new(false));
         let mut receivers = Vec::new();
         let mut simulated = Vec::new();
@@ -265,7 +269,7 @@ impl SiteVideo {
         self.stop.store(true, Ordering::SeqCst);
         let overlay = self
             .overlay
-            .map(super::overlay::Overlay::stop)
+            .map(crate::overlay_watch::Overlay::stop)
             .unwrap_or_default();
         let stats = self.board.stats();
         let mut out = Vec::new();
@@ -306,7 +310,7 @@ fn start_sim_cameras(
     robot: &Robot,
     s: SimSensors,
     to: Vec<(Camera, SocketAddr)>,
-) -> anyhow::Result<SiteCameras> {
+) -> crate::Result<SiteCameras> {
     let (cameras, peers) = to.into_iter().unzip();
     let options = CameraOptions {
         cameras,

@@ -1,11 +1,11 @@
-//! Gamepads and joysticks through gilrs: two sticks in a stick pattern (`control::pattern`),
+//! What a gamepad's controls mean: two sticks in a stick pattern (`control::pattern`),
 //! the gripper on the triggers, a deadman, an e-stop and a reset button, and a button that
 //! switches joint and Cartesian mode at run time. A lost device sends nothing more, so the
 //! input goes stale and the machine stops.
 //!
 //! The controls are named as gilrs names them, so that a configuration reads the same in every
-//! build; gilrs itself (which needs libudev to build) comes with the `gamepad` feature, which
-//! the package enables.
+//! build; the device itself is read by the station (gilrs, which needs libudev to build, comes
+//! with its `gamepad` feature), through [`Controls`].
 
 use serde::{Deserialize, Serialize};
 
@@ -46,66 +46,7 @@ pub enum Button {
     DPadRight,
 }
 
-#[cfg(feature = "gamepad")]
-mod gilrs_names {
-    use super::{Axis, Button};
-
-    impl From<Axis> for gilrs::Axis {
-        fn from(a: Axis) -> Self {
-            match a {
-                Axis::LeftStickX => Self::LeftStickX,
-                Axis::LeftStickY => Self::LeftStickY,
-                Axis::LeftZ => Self::LeftZ,
-                Axis::RightStickX => Self::RightStickX,
-                Axis::RightStickY => Self::RightStickY,
-                Axis::RightZ => Self::RightZ,
-                Axis::DPadX => Self::DPadX,
-                Axis::DPadY => Self::DPadY,
-            }
-        }
-    }
-
-    impl From<Button> for gilrs::Button {
-        fn from(b: Button) -> Self {
-            match b {
-                Button::South => Self::South,
-                Button::East => Self::East,
-                Button::North => Self::North,
-                Button::West => Self::West,
-                Button::C => Self::C,
-                Button::Z => Self::Z,
-                Button::LeftTrigger => Self::LeftTrigger,
-                Button::LeftTrigger2 => Self::LeftTrigger2,
-                Button::RightTrigger => Self::RightTrigger,
-                Button::RightTrigger2 => Self::RightTrigger2,
-                Button::Select => Self::Select,
-                Button::Start => Self::Start,
-                Button::Mode => Self::Mode,
-                Button::LeftThumb => Self::LeftThumb,
-                Button::RightThumb => Self::RightThumb,
-                Button::DPadUp => Self::DPadUp,
-                Button::DPadDown => Self::DPadDown,
-                Button::DPadLeft => Self::DPadLeft,
-                Button::DPadRight => Self::DPadRight,
-            }
-        }
-    }
-
-    impl super::Controls for gilrs::Gamepad<'_> {
-        fn axis(&self, a: Axis) -> f64 {
-            f64::from(self.value(a.into()))
-        }
-        fn pressed(&self, b: Button) -> bool {
-            self.is_pressed(b.into())
-        }
-        fn button_value(&self, b: Button) -> f64 {
-            self.button_data(b.into())
-                .map_or(0.0, |d| f64::from(d.value()))
-        }
-    }
-}
-
-use control::operator::{Mode, OperatorInput};
+use crate::operator::{Mode, OperatorInput};
 
 /// Which control does what (the `[input.gamepad]` table). Names are gilrs's (`LeftStickX`,
 /// `RightTrigger2`, `South`, …).
@@ -131,7 +72,7 @@ pub struct GamepadMapping {
     /// The stick pattern (from `[input] pattern`); with `custom`, `axes` and `signs` say
     /// which stick does what. The gripper stays on `open` and `close` in every pattern.
     #[serde(skip)]
-    pub pattern: control::pattern::PatternSwitch,
+    pub pattern: crate::pattern::PatternSwitch,
 }
 
 impl Default for GamepadMapping {
@@ -152,7 +93,7 @@ impl Default for GamepadMapping {
             mode_toggle: Button::North,
             dead_zone: 0.1,
             full_scale: [0.4, 0.2, 0.3, 0.5, 0.8],
-            pattern: control::pattern::PatternSwitch::new(control::pattern::StickPattern::Custom),
+            pattern: crate::pattern::PatternSwitch::new(crate::pattern::StickPattern::Custom),
         }
     }
 }
@@ -178,7 +119,7 @@ pub fn read(c: &impl Controls, m: &GamepadMapping, mode: Mode) -> OperatorInput 
     let deadman = c.pressed(m.deadman);
     let sticks: [f64; 4] = match m.pattern.at(deadman).layout() {
         Some(layout) => layout.deflections(|s| {
-            use control::pattern::StickAxis::{LeftX, LeftY, RightX, RightY};
+            use crate::pattern::StickAxis::{LeftX, LeftY, RightX, RightY};
             // gilrs: X positive to the right, Y positive up (forward), as the layout reads.
             c.axis(match s {
                 LeftX => Axis::LeftStickX,
@@ -259,7 +200,7 @@ mod tests {
 
     #[test]
     fn the_iso_and_sae_presets_put_boom_and_arm_on_the_standards_hands() {
-        use control::pattern::{PatternSwitch, StickPattern};
+        use crate::pattern::{PatternSwitch, StickPattern};
         let m = GamepadMapping {
             pattern: PatternSwitch::new(StickPattern::Iso),
             ..GamepadMapping::default()

@@ -10,7 +10,7 @@ use control::operator::InputQueue;
 use control::records::{Latest, RecordSender};
 use kinematics::Robot;
 
-use crate::config::{Config, InputKind};
+use config::{Config, InputKind};
 
 /// The running live server, recorder and view thread, each where the configuration asks.
 #[derive(Debug)]
@@ -35,7 +35,7 @@ pub struct Finished {
 impl Outputs {
     /// Starts what the configuration enables. With Foxglove as the operator input, the live
     /// server's panels send to `inputs`.
-    pub fn start(config: &Config, robot: &Robot, inputs: &InputQueue) -> anyhow::Result<Self> {
+    pub fn start(config: &Config, robot: &Robot, inputs: &InputQueue) -> crate::Result<Self> {
         // The recorder first, so that the live server starts once every channel exists (a
         // client connecting while channels are still being added can be advertised one it
         // cannot subscribe to). A live configuration that cannot work was refused before
@@ -137,7 +137,7 @@ fn start_ros2(
     robot: &Robot,
     inputs: &InputQueue,
     recorder: Option<&record::Recorder>,
-) -> anyhow::Result<ros2::Ros2Node> {
+) -> crate::Result<ros2::Ros2Node> {
     use wire::Clock as _;
     let clock = inputs.clock();
     // The e-stop topic is read whatever the input; Twist and Joy drive only as the input.
@@ -147,7 +147,7 @@ fn start_ros2(
     };
     let epoch_ns = record::unix_now_ns().saturating_sub(clock.now_us() * 1000);
     let urdf = kinematics::urdf::robot_urdf_string(robot)
-        .map_err(|e| anyhow::anyhow!("writing the URDF: {e}"))?;
+        .map_err(|e| crate::StationError::refused(format!("writing the URDF: {e}")))?;
     let node = ros2::Ros2Node::start(
         &config.ros2,
         robot,
@@ -171,7 +171,7 @@ fn start_recorder(
     config: &Config,
     robot: &Robot,
     latest: &Latest,
-) -> anyhow::Result<(record::Recorder, Option<PathBuf>)> {
+) -> crate::Result<(record::Recorder, Option<PathBuf>)> {
     let epoch_ns = record::unix_now_ns();
     let path = config.record.enabled.then(|| {
         if config.record.path.is_empty() {
@@ -185,7 +185,7 @@ fn start_recorder(
         queue_len: config.record.queue_len,
         flush_interval_s: config.record.flush_interval_s,
         urdf: kinematics::urdf::robot_urdf_string(robot)
-            .map_err(|e| anyhow::anyhow!("writing the URDF: {e}"))?,
+            .map_err(|e| crate::StationError::refused(format!("writing the URDF: {e}")))?,
         config_toml: toml::to_string(config).unwrap_or_default(),
         robot_toml: toml::to_string(robot.description()).unwrap_or_default(),
         epoch_ns,

@@ -5,30 +5,6 @@
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-/// How the CPUs may idle while the daemon runs.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CpuIdle {
-    /// As the system has it.
-    #[default]
-    System,
-    /// Only in the shallowest idle state (PM QoS: 0 µs written to `/dev/cpu_dma_latency`
-    /// and held while the daemon runs). An idle CPU then polls: it gives way at once to any
-    /// work, the renderer's included, but draws more power, and in a virtual machine whose
-    /// every vCPU polls the host took the whole machine away for 100 ms at a time (measured:
-    /// in about one 15 s run in three on the development machine).
-    Shallow,
-    /// Shallow on the control thread's CPU only (that CPU's PM QoS resume latency), moved
-    /// with the thread when the scheduler moves it: the loop wakes on time, and the other
-    /// CPUs idle as the system has it. Needs write access to
-    /// `/sys/devices/system/cpu/cpu*/power/pm_qos_resume_latency_us` (root, or a group the
-    /// files are given to at boot). The request is written again every second, so that one
-    /// lifted by someone else is soon back. The kernel keeps these requests past the
-    /// process, so the daemon lifts its own when it ends and lists the CPUs it held in a file
-    /// of its own, from which the next run lifts what a killed daemon left.
-    ShallowControlCpu,
-}
-
 /// A PM QoS request on every CPU's idle exit latency: held until dropped.
 #[derive(Debug)]
 pub struct IdleLimit {

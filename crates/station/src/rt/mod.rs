@@ -5,7 +5,8 @@
 
 mod idle;
 
-pub use idle::{CpuIdle, CpuIdleHold, IdleLimit, limit_idle_exit};
+use config::WaitMode;
+pub use idle::{CpuIdleHold, IdleLimit, limit_idle_exit};
 
 /// Puts the calling thread under SCHED_FIFO at `priority` (1–99).
 #[cfg(target_os = "linux")]
@@ -207,19 +208,6 @@ pub fn lock_memory() -> Result<(), String> {
 pub fn precise_timers() {
     #[cfg(target_os = "linux")]
     let _ = nix::sys::prctl::set_timerslack(1);
-}
-
-/// How the control thread waits for its next tick.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum WaitMode {
-    /// An absolute-deadline sleep (`clock_nanosleep` with `TIMER_ABSTIME`), then spin for the
-    /// configured margin: the CPU is idle between ticks.
-    #[default]
-    Sleep,
-    /// Sleep to 300 µs before the deadline, then yield until it: the old loop, kept for
-    /// comparison and for machines whose timer wake-ups are late.
-    Spin,
 }
 
 /// Waits for tick deadlines on the daemon's clock.

@@ -5,7 +5,6 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context as _;
 use serde::{Deserialize, Serialize};
 
 use control::operator::Mode;
@@ -101,7 +100,7 @@ pub struct VideoConfig {
     pub bitrate_kbit_s: u32,
     /// 4: the simulated cameras render anti-aliased edges, as a lens blurs them; 1: none.
     pub msaa_samples: u32,
-    pub cameras: Vec<video::camera::Camera>,
+    pub cameras: Vec<optics::camera::Camera>,
 }
 
 impl Default for VideoConfig {
@@ -110,7 +109,7 @@ impl Default for VideoConfig {
             enabled: true,
             bitrate_kbit_s: 800,
             msaa_samples: 1,
-            cameras: video::camera::default_cameras(),
+            cameras: optics::camera::default_cameras(),
         }
     }
 }
@@ -185,9 +184,9 @@ pub struct SceneConfig {
 pub struct ControlConfig {
     pub rate_hz: f64,
     pub mode: Mode,
-    pub wait: crate::rt::WaitMode,
+    pub wait: WaitMode,
     pub spin_margin_us: u64,
-    pub cpu_idle: crate::rt::CpuIdle,
+    pub cpu_idle: CpuIdle,
     /// The control thread's scheduler slice at normal priority, µs; 0: the kernel's.
     pub slice_us: u64,
     /// SCHED_FIFO priority of the control thread where permitted; 0: normal priority.
@@ -240,7 +239,7 @@ pub struct InputConfig {
     pub kind: InputKind,
     pub script: String,
     pub scenario: String,
-    pub gamepad: crate::gamepad::GamepadMapping,
+    pub gamepad: control::gamepad::GamepadMapping,
     pub keyboard: window::KeyboardMapping,
     /// The stick pattern of every stick input: gamepad, Foxglove Joy, ROS Joy.
     pub pattern: control::pattern::StickPattern,
@@ -271,9 +270,9 @@ impl Default for ControlConfig {
         Self {
             rate_hz: 500.0,
             mode: Mode::Joint,
-            wait: crate::rt::WaitMode::Sleep,
+            wait: WaitMode::Sleep,
             spin_margin_us: 50,
-            cpu_idle: crate::rt::CpuIdle::ShallowControlCpu,
+            cpu_idle: CpuIdle::ShallowControlCpu,
             slice_us: 100,
             rt_priority: 40,
         }
@@ -300,7 +299,7 @@ impl Default for InputConfig {
             kind: InputKind::Demo,
             script: String::new(),
             scenario: String::new(),
-            gamepad: crate::gamepad::GamepadMapping::default(),
+            gamepad: control::gamepad::GamepadMapping::default(),
             keyboard: window::KeyboardMapping::default(),
             pattern: control::pattern::StickPattern::Iso,
         }
@@ -325,6 +324,43 @@ impl Default for StatusConfig {
 }
 
 /// Why `input.kind = "gamepad"` is refused by a build without gilrs.
+/// How the control thread waits for its next tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WaitMode {
+    /// An absolute-deadline sleep (`clock_nanosleep` with `TIMER_ABSTIME`), then spin for the
+    /// configured margin: the CPU is idle between ticks.
+    #[default]
+    Sleep,
+    /// Sleep to 300 µs before the deadline, then yield until it: the old loop, kept for
+    /// comparison and for machines whose timer wake-ups are late.
+    Spin,
+}
+
+/// How the CPUs may idle while the daemon runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CpuIdle {
+    /// As the system has it.
+    #[default]
+    System,
+    /// Only in the shallowest idle state (PM QoS: 0 µs written to `/dev/cpu_dma_latency`
+    /// and held while the daemon runs). An idle CPU then polls: it gives way at once to any
+    /// work, the renderer's included, but draws more power, and in a virtual machine whose
+    /// every vCPU polls the host took the whole machine away for 100 ms at a time (measured:
+    /// in about one 15 s run in three on the development machine).
+    Shallow,
+    /// Shallow on the control thread's CPU only (that CPU's PM QoS resume latency), moved
+    /// with the thread when the scheduler moves it: the loop wakes on time, and the other
+    /// CPUs idle as the system has it. Needs write access to
+    /// `/sys/devices/system/cpu/cpu*/power/pm_qos_resume_latency_us` (root, or a group the
+    /// files are given to at boot). The request is written again every second, so that one
+    /// lifted by someone else is soon back. The kernel keeps these requests past the
+    /// process, so the daemon lifts its own when it ends and lists the CPUs it held in a file
+    /// of its own, from which the next run lifts what a killed daemon left.
+    ShallowControlCpu,
+}
+
 pub const GAMEPAD_NOT_BUILT: &str = "input.kind = \"gamepad\": this vcrd was built without \
      gamepad support; build it with `--features gamepad` (gilrs, which needs `apt-get install \
      pkg-config libudev-dev`), or install the vcr package, which has it";
@@ -545,21 +581,85 @@ changes = []             # during the run, each { at_s, brick, to }: brick and t
                          # removes it, to alone adds one
 "#;
 
+/// Why a configuration, or a file it names, could not be used. Each names the file or the key.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("reading {path}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file's text is not a configuration: the line and what was wrong.
+    #[error("{path}: {why}")]
+    Parse { path: PathBuf, why: String },
+    /// Checked settings that disagree, in words.
+    #[error("configuration: {0}")]
+    Invalid(String),
+    #[error("the key file {path}")]
+    Key {
+        path: PathBuf,
+        #[source]
+        source: wire::auth::KeyError,
+    },
+    #[error("the robot description")]
+    Robot(#[from] kinematics::description::DescriptionError),
+    /// A file a key names does not exist or cannot be read.
+    #[error("{key} = {value:?}")]
+    Named {
+        key: String,
+        value: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("the recording folder {0} is not a directory")]
+    NotDirectory(PathBuf),
+    #[error("the recording folder {dir} is not writable")]
+    NotWritable {
+        dir: PathBuf,
+        #[source]
+        source: nix::Error,
+    },
+    /// What was being checked when a check failed.
+    #[error("{what}")]
+    In {
+        what: String,
+        #[source]
+        source: Box<ConfigError>,
+    },
+}
+
+impl ConfigError {
+    fn within(self, what: impl Into<String>) -> Self {
+        Self::In {
+            what: what.into(),
+            source: Box::new(self),
+        }
+    }
+}
+
 /// Reads a link key file: 32 raw bytes or 64 hex digits. The error names the file and never
 /// shows its contents.
-pub fn read_key_file(path: &Path) -> anyhow::Result<wire::auth::Key> {
-    let bytes =
-        std::fs::read(path).with_context(|| format!("reading the key file {}", path.display()))?;
-    wire::auth::Key::parse(&bytes).with_context(|| format!("the key file {}", path.display()))
+pub fn read_key_file(path: &Path) -> Result<wire::auth::Key, ConfigError> {
+    let bytes = std::fs::read(path).map_err(|source| ConfigError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    wire::auth::Key::parse(&bytes).map_err(|source| ConfigError::Key {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// The robot the configuration names (`robot`), or the built-in one.
-pub fn load_robot(config: &Config) -> anyhow::Result<kinematics::Robot> {
+pub fn load_robot(config: &Config) -> Result<kinematics::Robot, ConfigError> {
     Ok(if config.robot.is_empty() {
         kinematics::Robot::builtin()?
     } else {
-        let text = std::fs::read_to_string(&config.robot)
-            .with_context(|| format!("reading {}", config.robot))?;
+        let text = std::fs::read_to_string(&config.robot).map_err(|source| ConfigError::Read {
+            path: PathBuf::from(&config.robot),
+            source,
+        })?;
         kinematics::Robot::from_toml_str(&text)?
     })
 }
@@ -569,25 +669,35 @@ pub const INSTALLED_CONFIG: &str = "/etc/vcr/vcrd.toml";
 
 /// The configuration in `path`, or else the installed one where it exists, or else the
 /// defaults; with the file it came from.
-pub fn read(path: Option<&Path>) -> anyhow::Result<(Config, Option<PathBuf>)> {
+pub fn read(path: Option<&Path>) -> Result<(Config, Option<PathBuf>), ConfigError> {
     let path = path
         .map(Path::to_path_buf)
         .or_else(|| Some(PathBuf::from(INSTALLED_CONFIG)).filter(|p| p.exists()));
     let Some(p) = path else {
         return Ok((Config::default(), None));
     };
-    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-    let config = Config::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    let text = std::fs::read_to_string(&p).map_err(|source| ConfigError::Read {
+        path: p.clone(),
+        source,
+    })?;
+    let config = Config::from_toml(&text).map_err(|why| ConfigError::Parse {
+        path: p.clone(),
+        why,
+    })?;
     Ok((config, Some(p)))
 }
 
 /// Checks every file the configuration names, as the daemon would need them, changing none.
-pub fn check_files(config: &Config) -> anyhow::Result<()> {
-    load_robot(config).context("the configuration's robot")?;
-    let named = |key: &str, value: &str| -> anyhow::Result<()> {
+pub fn check_files(config: &Config) -> Result<(), ConfigError> {
+    load_robot(config).map_err(|e| e.within("the configuration's robot"))?;
+    let named = |key: &str, value: &str| -> Result<(), ConfigError> {
         std::fs::metadata(value)
             .map(|_| ())
-            .with_context(|| format!("{key} = {value:?}"))
+            .map_err(|source| ConfigError::Named {
+                key: key.to_owned(),
+                value: value.to_owned(),
+                source,
+            })
     };
     match config.input.kind {
         InputKind::Script => named("input.script", &config.input.script)?,
@@ -595,7 +705,7 @@ pub fn check_files(config: &Config) -> anyhow::Result<()> {
         _ => {}
     }
     if !config.link.key_file.is_empty() {
-        read_key_file(Path::new(&config.link.key_file)).context("link.key_file")?;
+        read_key_file(Path::new(&config.link.key_file)).map_err(|e| e.within("link.key_file"))?;
     }
     if config.live.enabled {
         for (key, value) in [
@@ -615,14 +725,14 @@ pub fn check_files(config: &Config) -> anyhow::Result<()> {
             let parent = p.parent().map(Path::to_path_buf).unwrap_or_default();
             ("record.path", parent)
         };
-        writable_dir(&dir).with_context(|| format!("{key}: {}", dir.display()))?;
+        writable_dir(&dir).map_err(|e| e.within(format!("{key}: {}", dir.display())))?;
     }
     Ok(())
 }
 
 /// Whether a recording could be written in `dir`: it is a writable directory, or the nearest
 /// folder above it that exists is one (the recorder makes the rest).
-fn writable_dir(dir: &Path) -> anyhow::Result<()> {
+fn writable_dir(dir: &Path) -> Result<(), ConfigError> {
     let mut at = if dir.as_os_str().is_empty() {
         Path::new(".")
     } else {
@@ -635,10 +745,14 @@ fn writable_dir(dir: &Path) -> anyhow::Result<()> {
         };
     }
     if !at.is_dir() {
-        anyhow::bail!("the recording folder {} is not a directory", at.display());
+        return Err(ConfigError::NotDirectory(at.to_path_buf()));
     }
-    nix::unistd::access(at, nix::unistd::AccessFlags::W_OK)
-        .with_context(|| format!("the recording folder {} is not writable", at.display()))
+    nix::unistd::access(at, nix::unistd::AccessFlags::W_OK).map_err(|source| {
+        ConfigError::NotWritable {
+            dir: at.to_path_buf(),
+            source,
+        }
+    })
 }
 
 impl Config {

@@ -16,7 +16,7 @@ use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use anyhow::Context as _;
+use crate::error::Context as _;
 use camera_sim::depth_sensor::{DepthOptions, DepthStats, SiteDepth};
 use control::records::{Record, RecordSender, SiteObject};
 use depth::image::{Reassembler, decimated};
@@ -29,9 +29,9 @@ use window::hud::{Line, LineLevel, StatusSlot};
 use wire::auth::{Direction, Opener, open_datagram};
 use wire::{Clock as _, MonotonicClock};
 
-use super::control::Display;
-use super::video::SimSensors;
-use crate::config::Config;
+use crate::control_loop::Display;
+use crate::site_video::SimSensors;
+use config::Config;
 
 /// Where the control thread takes the followed bricks from.
 pub type FollowedBricks = Receiver<Vec<[f64; 4]>>;
@@ -104,7 +104,7 @@ impl SiteWorld {
         robot: &Robot,
         sim: Option<SimSensors>,
         ends: (RecordSender, Option<StatusSlot>, Display, MonotonicClock),
-    ) -> anyhow::Result<(Self, Option<FollowedBricks>)> {
+    ) -> crate::Result<(Self, Option<FollowedBricks>)> {
         let (record, hud, display, clock) = ends;
         let at: SocketAddr = if config.depth.listen.is_empty() {
             ([127, 0, 0, 1], 0).into()
@@ -181,16 +181,17 @@ impl SiteWorld {
 /// A real sensor's side seals its datagrams with the link's key where there is one; without,
 /// only a sensor on this host (loopback) is taken: anyone who can send to the port would
 /// otherwise move the bricks the guard checks against.
-fn real_sensor_opener(config: &Config, at: &SocketAddr) -> anyhow::Result<Option<Opener>> {
+fn real_sensor_opener(config: &Config, at: &SocketAddr) -> crate::Result<Option<Opener>> {
     if config.link.key_file.is_empty() {
-        anyhow::ensure!(
-            at.ip().is_loopback(),
-            "depth.listen = {:?} is beyond loopback and there is no link.key_file to authenticate the sensor's side with",
-            config.depth.listen
-        );
+        if !at.ip().is_loopback() {
+            return Err(crate::StationError::refused(format!(
+                "depth.listen = {:?} is beyond loopback and there is no link.key_file to authenticate the sensor's side with",
+                config.depth.listen
+            )));
+        }
         return Ok(None);
     }
-    let key = crate::config::read_key_file(std::path::Path::new(&config.link.key_file))?;
+    let key = config::read_key_file(std::path::Path::new(&config.link.key_file))?;
     Ok(Some(Opener::new(&key, Direction::Depth)?))
 }
 
@@ -200,7 +201,7 @@ fn start_sensor(
     robot: &Robot,
     s: SimSensors,
     to: SocketAddr,
-) -> anyhow::Result<SiteDepth> {
+) -> crate::Result<SiteDepth> {
     let options = DepthOptions {
         sensor: config.depth.sensor.clone(),
         configured: config.scene.bricks.clone(),

@@ -13,8 +13,8 @@ use control::stats::{Samples, percentiles};
 use wire::protocol::{EStop, Message, Telemetry};
 use wire::{Clock as _, MonotonicClock};
 
-use super::link::{CommandQueue, Queued};
-use super::status::ControlStatus;
+use crate::link::{CommandQueue, Queued};
+use crate::status::ControlStatus;
 
 /// The control loop's rates.
 #[derive(Clone, Copy, Debug)]

@@ -1,0 +1,226 @@
+//! The main thread while the station runs: each status report printed, logged, recorded and
+//! handed to the HUD, the service manager and the metrics page, and the prediction scored
+//! against the simulator's truth, until something asks the run to stop.
+
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::Receiver;
+use std::time::Duration;
+
+use control::records::{LogLevel, Record, RecordSender};
+use wire::{Clock as _, MonotonicClock};
+
+use crate::outputs::Outputs;
+use crate::sim::{SimThread, TruthTail};
+use crate::start::Running;
+use crate::status::{ControlStatus, MetricsFeed, OutputCounters, status_line};
+use crate::{STOP, link, warn};
+
+/// Status lines between handing the allocator's free memory back (ten seconds at the
+/// default interval).
+const TRIM_EVERY_STATUS: u64 = 10;
+
+impl Running {
+    /// The main thread until SIGINT/SIGTERM, the run's duration, the input's end or the
+    /// window's closing.
+    pub(crate) fn watch(&mut self, duration_s: Option<f64>) -> Watched {
+        let clock = self.clock;
+        let input_done = &self.input_done;
+        let window = &self.window;
+        let stop = || {
+            STOP.load(Ordering::SeqCst)
+                || duration_s.is_some_and(|d| clock.now_us() as f64 >= d * 1e6)
+                || input_done.load(Ordering::SeqCst)
+                || window.as_ref().is_some_and(window::Window::closed)
+        };
+        let hud = window.as_ref().map(|w| HudFeed {
+            slot: &self.hud_status,
+            recording: self.outputs.recording_path(),
+            window: w,
+        });
+        let mut metrics_feed = self.metrics.as_mut().map(|(_, f)| (f, &self.outputs));
+        let board = self.video.as_ref().map(|v| v.board.clone());
+        watch(
+            &self.status_rx,
+            self.sim.as_mut(),
+            board.as_ref(),
+            &self.record,
+            clock,
+            Listeners {
+                machine: &self.machine,
+                hud,
+                service: &mut self.service,
+                metrics: metrics_feed.as_mut(),
+            },
+            stop,
+        )
+    }
+}
+
+/// Who hears each status report besides the status line: the window's HUD, the service
+/// manager and the metrics page.
+struct Listeners<'a, 'b> {
+    /// What the robot says of its bus's devices, and that bus.
+    machine: &'a (link::SharedMachineFaults, kinematics::BusDescription),
+    hud: Option<HudFeed<'a>>,
+    service: &'a mut crate::service::Service,
+    metrics: Option<&'a mut (&'b mut MetricsFeed, &'b Outputs)>,
+}
+
+/// What the window's HUD hears from the main thread.
+struct HudFeed<'a> {
+    slot: &'a window::hud::StatusSlot,
+    recording: Option<String>,
+    window: &'a window::Window,
+}
+
+/// The main thread while the daemon runs: prints and records each status line, scores the
+/// prediction against the simulator's truth, and returns those errors (mm) once `stop` says.
+fn watch(
+    status_rx: &Receiver<ControlStatus>,
+    mut sim: Option<&mut (SimThread, TruthTail)>,
+    video: Option<&video::board::Board>,
+    record: &RecordSender,
+    clock: MonotonicClock,
+    listeners: Listeners<'_, '_>,
+    stop: impl Fn() -> bool,
+) -> Watched {
+    let Listeners {
+        machine,
+        hud,
+        service,
+        mut metrics,
+    } = listeners;
+    let mut errors = Vec::new();
+    let mut last = None;
+    let mut offset_us: Option<f64> = None;
+    let mut robot_lost = None;
+    let mut statuses = 0u64;
+    while !stop() {
+        if let Some((thread, _)) = sim.as_deref_mut()
+            && let Some(why) = thread.take_exit()
+        {
+            // The machine is lost: the link watchdog stops commanding and alarms.
+            let line = format!("error: the simulated robot stopped: {why}; the machine is lost");
+            warn(&line);
+            record.send(Record::Log {
+                t_us: clock.now_us(),
+                level: LogLevel::Error,
+                text: line,
+            });
+            robot_lost = Some(format!("the simulated robot stopped: {why}"));
+        }
+        if let Some((_, t)) = sim.as_deref_mut() {
+            t.read_new(|sample| {
+                // On the daemon's clock: robot time = daemon time + offset.
+                if let (Some(off), Some(joints)) = (offset_us, sample.joints) {
+                    let t_us = (sample.t_us as f64 - off).max(0.0) as u64;
+                    record.send(Record::Truth {
+                        t_us,
+                        joints,
+                        bricks: sample.bricks.clone(),
+                        grasped: sample.grasped,
+                    });
+                }
+            });
+        }
+        if let Ok(s) = status_rx.recv_timeout(Duration::from_millis(50)) {
+            last = Some(s);
+            offset_us = s.offset_us.or(offset_us);
+            if let Some(b) = video {
+                b.set_offset_us(offset_us);
+            }
+            let err = sim.as_deref_mut().and_then(|(_, t)| t.error_mm(&s));
+            if let Some(e) = err {
+                errors.push(e);
+            }
+            let mut line = status_line(&s, err);
+            if let Some(r) = hud.as_ref().map(|h| h.window.recent()) {
+                let photon = r
+                    .input_to_photon_ms
+                    .map_or_else(|| "?".to_owned(), |ms| format!("{ms:.0} ms"));
+                line.push_str(&format!(
+                    " | display {:.0} fps, input-to-photon {photon}",
+                    r.fps
+                ));
+            }
+            if let Some(why) = &robot_lost {
+                line.push_str(&format!(" | machine lost: {why}"));
+            }
+            if let Ok(mut faults) = machine.0.lock() {
+                faults.expire(clock.now_us());
+                if !faults.is_empty() {
+                    line.push_str(&format!(" | machine: {}", faults.words(&machine.1)));
+                }
+            }
+            log_status(&s, &line);
+            service.on_report(s.ticks, s.telemetry, s.link_alarm, &line);
+            if let Some((feed, outputs)) = metrics.as_deref_mut() {
+                feed.on_status(&s, output_counters(record, outputs), service.ready());
+            }
+            record.send(Record::Log {
+                t_us: s.t_us,
+                level: LogLevel::Info,
+                text: line,
+            });
+            statuses += 1;
+            if statuses.is_multiple_of(TRIM_EVERY_STATUS) {
+                crate::rt::release_free_memory();
+            }
+            if let Some(h) = &hud
+                && let Ok(mut slot) = h.slot.lock()
+            {
+                *slot = window::hud::HudStatus {
+                    world: std::mem::take(&mut slot.world),
+                    late_p99_us: s.late_p99_us,
+                    late_max_us: s.late_max_us,
+                    telemetry: s.telemetry,
+                    commands_dropped: s.commands_dropped,
+                    recording: h.recording.clone(),
+                    recorder_dropped: record.dropped(),
+                    prediction_error_mm: err,
+                    robot_lost: robot_lost.clone(),
+                };
+            }
+        }
+    }
+    Watched {
+        errors,
+        robot_lost,
+        last,
+    }
+}
+
+/// The recorder's and the live view's counters now.
+pub(crate) fn output_counters(record: &RecordSender, outputs: &Outputs) -> OutputCounters {
+    OutputCounters {
+        recorder_dropped: record.dropped(),
+        live: outputs.live_stats(),
+    }
+}
+
+/// The status line as a log event, with the fields the site's tools filter on.
+fn log_status(s: &ControlStatus, line: &str) {
+    let reasons: Vec<&str> = s.reasons.names().collect();
+    tracing::info!(
+        target: "vcrd::status",
+        safety = %control::safety::status_text(s.reasons, s.estop, s.link_alarm),
+        reasons = %reasons.join(","),
+        estop = s.estop,
+        link_alarm = s.link_alarm,
+        uplink_ms = s.uplink_ms.unwrap_or(f64::NAN),
+        downlink_ms = s.downlink_ms.unwrap_or(f64::NAN),
+        telemetry = s.telemetry,
+        late_p99_us = s.late_p99_us,
+        "{line}"
+    );
+}
+
+/// What the main thread saw while the daemon ran.
+pub(crate) struct Watched {
+    /// Prediction errors against the simulator's truth, mm.
+    pub(crate) errors: Vec<f64>,
+    /// Why the machine was lost, if it was.
+    pub(crate) robot_lost: Option<String>,
+    /// The last status the control thread sent.
+    pub(crate) last: Option<ControlStatus>,
+}
