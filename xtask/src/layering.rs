@@ -2,7 +2,7 @@
 //! which crates must stay free of IO, where the heavy external crates may appear, and how
 //! large one crate may grow. ARCHITECTURE.md states the same rules in words.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use std::process::Command;
 
@@ -195,6 +195,9 @@ pub const PURE_CRATES: &[&str] = &[
     "plant",
     "control",
     "assets",
+    "optics",
+    "depth",
+    "video",
 ];
 
 /// External crates that touch devices, sockets, files in their own formats or the GPU.
@@ -208,10 +211,78 @@ pub const DEVICE_CRATES: &[&str] = &[
     "mcap",
     "foxglove",
     "mio",
+    "socket2",
+    "nix",
     "plotters",
     "rustdds",
     "winit",
     "tiny_http",
+];
+
+/// Where a pure crate may reach a device crate after all: (crate, device crate, the crate
+/// through which it does, why). Each is checked to be still needed.
+pub const PURITY_EXCEPTIONS: &[(&str, &str, &str, &str)] = &[
+    // webrtc-util 0.17 depends on tokio and nix whatever its features (`marshal` alone is
+    // asked for); `video` calls only the RTP and RTCP crates' marshalling, and its source
+    // opens no socket (checked by `io_owners`).
+    (
+        "video",
+        "tokio",
+        "webrtc-util",
+        "the RTP crates' utility crate links it unconditionally",
+    ),
+    ("video", "mio", "webrtc-util", "tokio's"),
+    ("video", "socket2", "webrtc-util", "tokio's"),
+    (
+        "video",
+        "nix",
+        "webrtc-util",
+        "the RTP crates' utility crate links it unconditionally",
+    ),
+];
+
+/// Crates that draw nothing and so must not reach the GPU or a window, even transitively.
+pub const GPU_FREE: &[&str] = &[
+    "record",
+    "ros2",
+    "metrics",
+    "transport",
+    "robot-sim",
+    "optics",
+    "video",
+    "depth",
+];
+
+/// The test-support crate: tests and benches may use it, nothing may link it in a build.
+pub const TEST_SUPPORT: &str = "vcr-tests";
+
+/// The crates whose own source (tests apart) opens sockets or devices, writes files or
+/// starts threads; ARCHITECTURE.md lists the same. Everything else is handed its IO.
+pub const IO_OWNERS: &[&str] = &[
+    "transport",
+    "record",
+    "live",
+    "ros2",
+    "metrics",
+    "robot-sim",
+    "camera-sim",
+    "experiment",
+    "window",
+    "station",
+    "vcrd",
+];
+
+/// What in a crate's source opens a socket or a device, writes a file or starts a thread.
+const IO_CALLS: &[&str] = &[
+    "UdpSocket::bind",
+    "TcpListener::bind",
+    "TcpStream::connect",
+    "File::create",
+    "fs::write(",
+    "OpenOptions::new",
+    "serialport::new",
+    "thread::Builder",
+    "thread::spawn",
 ];
 
 /// Heavy external crates and the only workspace crates that may name them directly (normal
@@ -313,39 +384,227 @@ pub fn graph(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Checks that no pure crate reaches an IO-facing crate, even transitively.
+/// The resolved graph on this host: each package's normal and build dependencies, by name,
+/// and which packages are the workspace's.
+#[derive(Debug, Default)]
+pub struct Resolved {
+    pub deps: BTreeMap<String, BTreeSet<String>>,
+    pub workspace: BTreeSet<String>,
+}
+
+/// The whole dependency graph as cargo resolves it for this host (`cargo metadata`, dev edges
+/// left out: what a build links, not what its tests do).
+pub fn resolved(root: &Path) -> anyhow::Result<Resolved> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let host = Command::new(&cargo)
+        .args(["-vV"])
+        .output()
+        .context("running cargo -vV")?;
+    let host = String::from_utf8_lossy(&host.stdout)
+        .lines()
+        .find_map(|l| l.strip_prefix("host: ").map(str::to_owned))
+        .context("cargo -vV names no host")?;
+    let out = Command::new(&cargo)
+        .args([
+            "metadata",
+            "--format-version",
+            "1",
+            "--filter-platform",
+            &host,
+        ])
+        .current_dir(root)
+        .output()
+        .context("running cargo metadata")?;
+    anyhow::ensure!(
+        out.status.success(),
+        "cargo metadata failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let meta: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+    let mut names = BTreeMap::new();
+    for p in meta["packages"].as_array().into_iter().flatten() {
+        if let (Some(id), Some(name)) = (p["id"].as_str(), p["name"].as_str()) {
+            names.insert(id.to_owned(), name.to_owned());
+        }
+    }
+    let name = |id: &serde_json::Value| names.get(id.as_str().unwrap_or_default()).cloned();
+    let mut graph = Resolved::default();
+    for id in meta["workspace_members"].as_array().into_iter().flatten() {
+        graph.workspace.extend(name(id));
+    }
+    for node in meta["resolve"]["nodes"].as_array().into_iter().flatten() {
+        let Some(from) = name(&node["id"]) else {
+            continue;
+        };
+        let to = graph.deps.entry(from).or_default();
+        for d in node["deps"].as_array().into_iter().flatten() {
+            let linked = d["dep_kinds"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .any(|k| k["kind"].is_null() || k["kind"] == "build");
+            if linked {
+                to.extend(name(&d["pkg"]));
+            }
+        }
+    }
+    Ok(graph)
+}
+
+impl Resolved {
+    /// Everything `krate` links, each with the chain that first reaches it (`a ← b ← krate`).
+    pub fn closure(&self, krate: &str) -> BTreeMap<String, String> {
+        let mut via = BTreeMap::new();
+        let mut queue = std::collections::VecDeque::from([(krate.to_owned(), krate.to_owned())]);
+        while let Some((at, chain)) = queue.pop_front() {
+            for d in self.deps.get(&at).into_iter().flatten() {
+                if !via.contains_key(d) && d != krate {
+                    let path = format!("{d} ← {chain}");
+                    via.insert(d.clone(), path.clone());
+                    queue.push_back((d.clone(), path));
+                }
+            }
+        }
+        via
+    }
+}
+
+/// Checks on the whole dependency closure: no pure crate reaches a device crate (but for the
+/// named exceptions, each still needed), no drawing-free crate reaches the GPU or a window, and
+/// no build links the test-support crate.
 pub fn purity(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
+    let graph = resolved(root)?;
+    let mut used = BTreeSet::new();
     for krate in PURE_CRATES {
-        let out = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
-            .args([
-                "tree",
-                "-p",
-                krate,
-                "--edges",
-                "normal,build",
-                "--prefix",
-                "none",
-                "--format",
-                "{p}",
-            ])
-            .current_dir(root)
-            .output()
-            .context("running cargo tree")?;
-        if !out.status.success() {
-            problems.push(format!("{krate}: cargo tree failed"));
+        for (dep, chain) in graph.closure(krate) {
+            if !DEVICE_CRATES.contains(&dep.as_str()) {
+                continue;
+            }
+            let excused = PURITY_EXCEPTIONS
+                .iter()
+                .find(|(c, d, through, _)| c == krate && *d == dep && chain.contains(through));
+            match excused {
+                Some(e) => {
+                    used.insert(*e);
+                }
+                None => problems.push(format!(
+                    "{krate} reaches {dep} ({chain}): it must do no IO (ARCHITECTURE.md)"
+                )),
+            }
+        }
+    }
+    for e in PURITY_EXCEPTIONS {
+        if !used.contains(e) {
+            problems.push(format!(
+                "PURITY_EXCEPTIONS lets {} reach {} through {}, which it no longer does: remove the entry",
+                e.0, e.1, e.2
+            ));
+        }
+    }
+    for krate in GPU_FREE {
+        for (dep, chain) in graph.closure(krate) {
+            if ["wgpu", "winit"].contains(&dep.as_str()) {
+                problems.push(format!(
+                    "{krate} reaches {dep} ({chain}): it draws nothing (ARCHITECTURE.md)"
+                ));
+            }
+        }
+    }
+    for krate in &graph.workspace {
+        if let Some(chain) = graph.closure(krate).get(TEST_SUPPORT) {
+            problems.push(format!(
+                "{krate} links the test-support crate ({chain}): make it a dev-dependency"
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Checks that only [`IO_OWNERS`] open sockets or devices, write files or start threads in
+/// their own source (a file's tests, after `#[cfg(test)]`, apart).
+pub fn io_owners(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
+    for entry in std::fs::read_dir(root.join("crates"))? {
+        let dir = entry?.path();
+        let name = dir
+            .file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .into_owned();
+        if !dir.join("src").is_dir() || IO_OWNERS.contains(&name.as_str()) {
             continue;
         }
-        let text = String::from_utf8_lossy(&out.stdout);
-        for line in text.lines() {
-            let name = line.split_whitespace().next().unwrap_or_default();
-            if DEVICE_CRATES.contains(&name) {
+        for file in rust_files(&dir.join("src"))? {
+            let text = std::fs::read_to_string(&file)?;
+            let code = text.split("#[cfg(test)]").next().unwrap_or_default();
+            if let Some(call) = IO_CALLS.iter().find(|c| code.contains(*c)) {
                 problems.push(format!(
-                    "{krate} depends on {name}: it must do no IO (ARCHITECTURE.md)"
+                    "{} calls {call}: only {} own IO (ARCHITECTURE.md; add the crate to IO_OWNERS and the invariant, or hand it its IO)",
+                    file.display(),
+                    IO_OWNERS.join(", ")
                 ));
             }
         }
     }
     Ok(())
+}
+
+/// Checks that no module is named like a crate its crate links (`station::control` would
+/// shadow `control`, and `::control::` paths follow).
+pub fn module_names(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
+    let graph = resolved(root)?;
+    for entry in std::fs::read_dir(root.join("crates"))? {
+        let dir = entry?.path();
+        let Ok(manifest) = std::fs::read_to_string(dir.join("Cargo.toml")) else {
+            continue;
+        };
+        let Some(krate) = manifest
+            .lines()
+            .find_map(|l| l.strip_prefix("name = \""))
+            .and_then(|l| l.strip_suffix('"'))
+        else {
+            continue;
+        };
+        let deps: BTreeSet<String> = graph
+            .deps
+            .get(krate)
+            .into_iter()
+            .flatten()
+            .map(|d| d.replace('-', "_"))
+            .collect();
+        for file in rust_files(&dir.join("src"))? {
+            let stem = file.file_stem().unwrap_or_default().to_string_lossy();
+            let module = if stem == "mod" {
+                file.parent()
+                    .and_then(Path::file_name)
+                    .unwrap_or_default()
+                    .to_string_lossy()
+                    .into_owned()
+            } else {
+                stem.into_owned()
+            };
+            if deps.contains(&module) {
+                problems.push(format!(
+                    "{}: module `{module}` is named like the crate {krate} uses; rename it",
+                    file.display()
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Every `.rs` file under `dir`.
+fn rust_files(dir: &Path) -> anyhow::Result<Vec<std::path::PathBuf>> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
+        let path = entry?.path();
+        if path.is_dir() {
+            out.extend(rust_files(&path)?);
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            out.push(path);
+        }
+    }
+    Ok(out)
 }
 
 fn rust_lines(dir: &Path) -> anyhow::Result<usize> {

@@ -22,10 +22,15 @@
 //!   under Xvfb, alone and beside N busy programs, with and without the priorities' grant.
 //! - `firmware`: build the crates a microcontroller's firmware links (`canopen`) `no_std` for
 //!   `thumbv7em-none-eabihf`, so that nothing in them reaches for `std`.
-//! - `tidy`: check the layering (which crates may depend on what), that every source file
-//!   says what it is for, that no crate's files import each other round a circle, and that no
-//!   function is longer than 120 lines but those `shape::LONG_FUNCTIONS` names.
+//! - `architecture`: write ARCHITECTURE.md's crate picture from `cargo metadata`.
+//! - `tidy`: check the layering (which crates may depend on what, and what each may reach in
+//!   its whole dependency closure), which crates own IO, that no module is named like a crate
+//!   it uses, that ARCHITECTURE.md's picture is current and its code map names every module,
+//!   that every source file says what it is for, that no crate's files import each other round
+//!   a circle, and that no function (in `crates/` and `xtask`) is longer than 120 lines but
+//!   those `shape::LONG_FUNCTIONS` names.
 
+mod architecture;
 mod bench_report;
 mod deb;
 mod display_load;
@@ -48,6 +53,7 @@ fn main() -> anyhow::Result<()> {
         "meshes" => meshes(&root),
         "bless" => bless(&root),
         "tidy" => tidy(&root),
+        "architecture" => architecture::write(&root),
         "experiment" => {
             let has = |flag: &str| std::env::args().skip(2).any(|a| a == flag);
             experiment(&root, has("--docs"), has("--sweep"), has("--bus"))
@@ -62,7 +68,7 @@ fn main() -> anyhow::Result<()> {
         "fuzz" => fuzz::fuzz(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "firmware" => firmware(&root),
         _ => bail!(
-            "usage: cargo xtask <urdf|meshes|bless|experiment [--sweep] [--docs] [--bus]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|fuzz [--secs N] [TARGET...]|firmware>"
+            "usage: cargo xtask <urdf|meshes|bless|architecture|experiment [--sweep] [--docs] [--bus]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|fuzz [--secs N] [TARGET...]|firmware>"
         ),
     }
 }
@@ -239,6 +245,9 @@ fn tidy(root: &Path) -> anyhow::Result<()> {
     let mut problems = Vec::new();
     layering::graph(root, &mut problems)?;
     layering::purity(root, &mut problems)?;
+    layering::io_owners(root, &mut problems)?;
+    layering::module_names(root, &mut problems)?;
+    architecture::check(root, &mut problems)?;
     layering::sizes(root, &mut problems)?;
     layering::predictor_blind(root, &mut problems)?;
     shape::check(root, &mut problems)?;

@@ -260,13 +260,15 @@ fn types(code: &str) -> Vec<(String, usize)> {
     out
 }
 
-/// The checks over every crate under `crates/`.
+/// The checks over every crate under `crates/`, and over `xtask` itself.
 pub fn check(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
-    let crates = root.join("crates");
     let mut allowed_seen = BTreeSet::new();
     let mut declared: BTreeMap<String, Vec<String>> = BTreeMap::new();
-    for entry in std::fs::read_dir(&crates)? {
-        let dir = entry?.path();
+    let mut dirs = vec![root.join("xtask")];
+    for entry in std::fs::read_dir(root.join("crates"))? {
+        dirs.push(entry?.path());
+    }
+    for dir in dirs {
         let src = dir.join("src");
         if !src.is_dir() {
             continue;
@@ -281,12 +283,12 @@ pub fn check(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
                 to.remove("");
                 edges.insert(module.clone(), to);
             }
-            let file = path.strip_prefix(&crates)?.display().to_string();
+            let file = path.strip_prefix(root)?.display().to_string();
             for (name, line) in types(&code) {
                 declared
                     .entry(name)
                     .or_default()
-                    .push(format!("crates/{file}:{line}"));
+                    .push(format!("{file}:{line}"));
             }
             for (name, line, len) in functions(&code) {
                 if len <= MAX_FN_LINES {
@@ -300,7 +302,7 @@ pub fn check(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
                     continue;
                 }
                 problems.push(format!(
-                    "crates/{file}:{line}: fn {name} is {len} lines (at most {MAX_FN_LINES}, or an entry in LONG_FUNCTIONS saying why)"
+                    "{file}:{line}: fn {name} is {len} lines (at most {MAX_FN_LINES}, or an entry in LONG_FUNCTIONS saying why)"
                 ));
             }
         }
@@ -330,7 +332,7 @@ pub fn check(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
     for (file, function, _) in LONG_FUNCTIONS {
         if !allowed_seen.contains(&((*file).to_owned(), (*function).to_owned())) {
             problems.push(format!(
-                "LONG_FUNCTIONS names crates/{file} fn {function}, which is no longer long (or gone): remove the entry"
+                "LONG_FUNCTIONS names {file} fn {function}, which is no longer long (or gone): remove the entry"
             ));
         }
     }

@@ -167,8 +167,14 @@ fn wait_line<T>(
     )
 }
 
-pub fn soak(root: &Path, args: &[String]) -> anyhow::Result<()> {
-    let minutes: f64 = arg(args, "--minutes").map_or(Ok(30.0), |m| m.parse())?;
+/// The release daemon built and started for `seconds` on the soak's configuration, recording
+/// to `recording`, with its stderr's lines as they come.
+fn start_daemon(
+    root: &Path,
+    dir: &Path,
+    recording: &Path,
+    seconds: f64,
+) -> anyhow::Result<(std::process::Child, Receiver<String>)> {
     let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
         .args(["build", "--release", "-p", "vcrd"])
         .current_dir(root)
@@ -176,25 +182,21 @@ pub fn soak(root: &Path, args: &[String]) -> anyhow::Result<()> {
     if !status.success() {
         bail!("building vcrd failed");
     }
-    let dir = root.join("target/soak");
-    std::fs::create_dir_all(&dir)?;
+    std::fs::create_dir_all(dir)?;
     let config = dir.join("soak.toml");
     std::fs::write(&config, SOAK_CONFIG)?;
-    let recording = dir.join("soak.mcap");
     // The daemon never overwrites a recording; the last soak's goes.
-    let _ = std::fs::remove_file(&recording);
-    let seconds = (minutes * 60.0).max(20.0);
+    let _ = std::fs::remove_file(recording);
     let mut daemon = Command::new(root.join("target/release/vcrd"))
         .args(["run", "--config"])
         .arg(&config)
         .arg("--record")
-        .arg(&recording)
+        .arg(recording)
         .args(["--duration", &format!("{seconds}")])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .context("starting the daemon")?;
-    let pid = daemon.id();
     let stderr = daemon.stderr.take().context("the daemon's stderr")?;
     let (tx, lines) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
@@ -202,6 +204,16 @@ pub fn soak(root: &Path, args: &[String]) -> anyhow::Result<()> {
             let _ = tx.send(l);
         }
     });
+    Ok((daemon, lines))
+}
+
+pub fn soak(root: &Path, args: &[String]) -> anyhow::Result<()> {
+    let minutes: f64 = arg(args, "--minutes").map_or(Ok(30.0), |m| m.parse())?;
+    let seconds = (minutes * 60.0).max(20.0);
+    let dir = root.join("target/soak");
+    let recording = dir.join("soak.mcap");
+    let (mut daemon, lines) = start_daemon(root, &dir, &recording, seconds)?;
+    let pid = daemon.id();
     let mut seen = Vec::new();
     let port: u16 = wait_line(&lines, &mut seen, |l| {
         l.strip_prefix("live view: ws://127.0.0.1:")?

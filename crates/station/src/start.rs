@@ -68,53 +68,44 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
     let (input_tx, input_rx) = sync_channel::<(u64, OperatorInput)>(64);
     let inputs = InputQueue::new(input_tx, clock);
     let outputs = Outputs::start(&config, &robot, &inputs)?;
-    let handoff = control::records::DisplayHandoff::default();
-    let hud_status = window::hud::StatusSlot::default();
+    let (handoff, hud_status) = (
+        control::records::DisplayHandoff::default(),
+        window::hud::StatusSlot::default(),
+    );
     let video_plan = site_video::plan(&config, config.link.transport == TransportKind::Sim)?;
+    let live = window::Source::Live {
+        handoff: handoff.clone(),
+        status: hud_status.clone(),
+        video: video_plan.as_ref().map(|p| p.board.clone()),
+    };
     let window = open_window(
         &config,
         &robot,
-        window::Source::Live {
-            handoff: handoff.clone(),
-            status: hud_status.clone(),
-            video: video_plan.as_ref().map(|p| p.board.clone()),
-        },
-        window::WindowInput {
-            queue: inputs.clone(),
-            keyboard: (config.input.kind == InputKind::Keyboard)
-                .then(|| config.input.keyboard.clone()),
-            pattern,
-        },
+        live,
+        window_input(&config, &inputs, pattern),
         options.screenshot,
     )?;
     let record = outputs.sender();
-    if let Some(s) = source.as_mut() {
-        s.attach_recorder(record.clone());
-    }
+    source
+        .iter_mut()
+        .for_each(|s| s.attach_recorder(record.clone()));
     let (sim, sim_sensors, transport, reopen) = machine_link(&config, &robot, clock)?;
     let site = (record.clone(), hud_status.clone(), display.clone(), clock);
     let (video, world, world_bricks) =
         site_sensing(&config, &robot, video_plan, sim_sensors, site)?;
     install_stop_signals()?;
-    // The control thread's pacer holds its own CPU's request and lifts it at the end.
-    let (idle_limit, idle_hold, cpu_idle) =
-        idle_request(config.control.cpu_idle, config.control.wait);
-    if options.lock_memory
-        && let Err(why) = crate::rt::lock_memory()
-    {
-        warn(&format!(
-            "warning: --lock-memory: {why}; continuing without it"
-        ));
-    }
+    let (idle_limit, idle_hold, cpu_idle) = realtime_setup(&config, options.lock_memory);
     let (tel_tx, tel_rx) = sync_channel::<(u64, Telemetry)>(256);
     let (status_tx, status_rx) = sync_channel::<ControlStatus>(8);
     let quit = Arc::new(AtomicBool::new(false));
     let wire_latency = Arc::new(Mutex::new(Samples::new(1 << 17)));
     let telemetry_count = Arc::new(AtomicU64::new(0));
-    let link_latest = link::LatestStats::default();
+    let (link_latest, bus) = (link::LatestStats::default(), robot.description().bus);
     let machine_faults = link::SharedMachineFaults::default();
-    let bus = robot.description().bus;
     let metrics = start_metrics(&config, &link_latest)?;
+    let tap = video
+        .as_ref()
+        .and_then(site_video::SiteVideo::telemetry_tap);
     let (commands, link_thread) = spawn_link(
         transport,
         link::Ends {
@@ -127,9 +118,7 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
             latest: link_latest,
             machine_faults: machine_faults.clone(),
             bus,
-            video: video
-                .as_ref()
-                .and_then(site_video::SiteVideo::telemetry_tap),
+            video: tap,
         },
     )?;
     let (input_thread, input_done) = spawn_input(source, inputs, &quit)?;
@@ -145,12 +134,7 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
         handoff: window.is_some().then_some(handoff),
         world: world_bricks,
     };
-    let control_thread = spawn_control(
-        &config,
-        control_core(&config, robot, scene),
-        ends,
-        idle_hold,
-    )?;
+    let control_thread = spawn_control(&config, (robot, scene), ends, idle_hold)?;
     Ok(Running {
         service: crate::service::Service::from_env(config.status.interval_s),
         config,
@@ -175,6 +159,39 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
         _idle_limit: idle_limit,
         machine: (machine_faults, bus),
     })
+}
+
+/// What the window takes as input: the station's input queue, the keys where the keyboard
+/// drives, and the stick-pattern switch it shows.
+fn window_input(
+    config: &Config,
+    inputs: &InputQueue,
+    pattern: Option<control::pattern::PatternSwitch>,
+) -> window::WindowInput {
+    window::WindowInput {
+        queue: inputs.clone(),
+        keyboard: (config.input.kind == InputKind::Keyboard).then(|| config.input.keyboard.clone()),
+        pattern,
+    }
+}
+
+/// The CPUs' idle requests the configuration asks for (the control thread's pacer holds its
+/// own CPU's and lifts it at the end) and, where asked, the process's memory locked.
+fn realtime_setup(
+    config: &Config,
+    lock_memory: bool,
+) -> (
+    Option<crate::rt::IdleLimit>,
+    Option<crate::rt::CpuIdleHold>,
+    config::CpuIdle,
+) {
+    let granted = idle_request(config.control.cpu_idle, config.control.wait);
+    if lock_memory && let Err(why) = crate::rt::lock_memory() {
+        warn(&format!(
+            "warning: --lock-memory: {why}; continuing without it"
+        ));
+    }
+    granted
 }
 
 /// The site's cameras and depth sensor on the operator side, each where the configuration
@@ -304,10 +321,11 @@ fn control_core(config: &Config, robot: Robot, scene: Scene) -> ControlCore {
 /// The `vcr-control` thread at its priority, pacing the loop as configured.
 fn spawn_control(
     config: &Config,
-    core: ControlCore,
+    (robot, scene): (Robot, Scene),
     ends: control_loop::ControlEnds,
     idle_hold: Option<crate::rt::CpuIdleHold>,
 ) -> crate::Result<std::thread::JoinHandle<control_loop::LoopSummary>> {
+    let core = control_core(config, robot, scene);
     let c = &config.control;
     let rates = Rates {
         rate_hz: c.rate_hz,

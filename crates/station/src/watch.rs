@@ -96,32 +96,8 @@ fn watch(
     let mut robot_lost = None;
     let mut statuses = 0u64;
     while !stop() {
-        if let Some((thread, _)) = sim.as_deref_mut()
-            && let Some(why) = thread.take_exit()
-        {
-            // The machine is lost: the link watchdog stops commanding and alarms.
-            let line = format!("error: the simulated robot stopped: {why}; the machine is lost");
-            warn(&line);
-            record.send(Record::Log {
-                t_us: clock.now_us(),
-                level: LogLevel::Error,
-                text: line,
-            });
-            robot_lost = Some(format!("the simulated robot stopped: {why}"));
-        }
-        if let Some((_, t)) = sim.as_deref_mut() {
-            t.read_new(|sample| {
-                // On the daemon's clock: robot time = daemon time + offset.
-                if let (Some(off), Some(joints)) = (offset_us, sample.joints) {
-                    let t_us = (sample.t_us as f64 - off).max(0.0) as u64;
-                    record.send(Record::Truth {
-                        t_us,
-                        joints,
-                        bricks: sample.bricks.clone(),
-                        grasped: sample.grasped,
-                    });
-                }
-            });
+        if let Some(sim) = sim.as_deref_mut() {
+            watch_sim(sim, record, clock, offset_us, &mut robot_lost);
         }
         if let Ok(s) = status_rx.recv_timeout(Duration::from_millis(50)) {
             last = Some(s);
@@ -166,20 +142,8 @@ fn watch(
             if statuses.is_multiple_of(TRIM_EVERY_STATUS) {
                 crate::rt::release_free_memory();
             }
-            if let Some(h) = &hud
-                && let Ok(mut slot) = h.slot.lock()
-            {
-                *slot = window::hud::HudStatus {
-                    world: std::mem::take(&mut slot.world),
-                    late_p99_us: s.late_p99_us,
-                    late_max_us: s.late_max_us,
-                    telemetry: s.telemetry,
-                    commands_dropped: s.commands_dropped,
-                    recording: h.recording.clone(),
-                    recorder_dropped: record.dropped(),
-                    prediction_error_mm: err,
-                    robot_lost: robot_lost.clone(),
-                };
+            if let Some(h) = &hud {
+                fill_hud(h, &s, record, err, robot_lost.clone());
             }
         }
     }
@@ -187,6 +151,63 @@ fn watch(
         errors,
         robot_lost,
         last,
+    }
+}
+
+/// The simulated robot, where it runs: its exit named once (the machine is then lost), and its
+/// ground truth recorded on the station's clock (robot time = station time + offset).
+fn watch_sim(
+    sim: &mut (SimThread, TruthTail),
+    record: &RecordSender,
+    clock: MonotonicClock,
+    offset_us: Option<f64>,
+    robot_lost: &mut Option<String>,
+) {
+    let (thread, truth) = sim;
+    if let Some(why) = thread.take_exit() {
+        // The machine is lost: the link watchdog stops commanding and alarms.
+        let line = format!("error: the simulated robot stopped: {why}; the machine is lost");
+        warn(&line);
+        record.send(Record::Log {
+            t_us: clock.now_us(),
+            level: LogLevel::Error,
+            text: line,
+        });
+        *robot_lost = Some(format!("the simulated robot stopped: {why}"));
+    }
+    truth.read_new(|sample| {
+        if let (Some(off), Some(joints)) = (offset_us, sample.joints) {
+            let t_us = (sample.t_us as f64 - off).max(0.0) as u64;
+            record.send(Record::Truth {
+                t_us,
+                joints,
+                bricks: sample.bricks.clone(),
+                grasped: sample.grasped,
+            });
+        }
+    });
+}
+
+/// The window's HUD from a status report.
+fn fill_hud(
+    h: &HudFeed<'_>,
+    s: &ControlStatus,
+    record: &RecordSender,
+    err: Option<f64>,
+    robot_lost: Option<String>,
+) {
+    if let Ok(mut slot) = h.slot.lock() {
+        *slot = window::hud::HudStatus {
+            world: std::mem::take(&mut slot.world),
+            late_p99_us: s.late_p99_us,
+            late_max_us: s.late_max_us,
+            telemetry: s.telemetry,
+            commands_dropped: s.commands_dropped,
+            recording: h.recording.clone(),
+            recorder_dropped: record.dropped(),
+            prediction_error_mm: err,
+            robot_lost,
+        };
     }
 }
 

@@ -9,7 +9,9 @@ use std::process::ExitCode;
 use clap::Parser as _;
 
 use vcrd::args::{Cli, CliCommand};
-use vcrd::commands::{check_config, depth_site, eval, experiment, onboard, replay, robot_sim, run};
+use vcrd::commands::{
+    check_config, depth_site, eval, on_machine, paper_experiment, replay, run, simulated_robot,
+};
 use vcrd::tools;
 
 fn main() -> ExitCode {
@@ -34,13 +36,13 @@ fn main() -> ExitCode {
         CliCommand::Ik(a) => tools::ik::run(&a),
         CliCommand::Urdf(a) => tools::urdf::run(&a),
         CliCommand::Contacts(a) => tools::contacts::run(&a),
-        CliCommand::Render(a) => tools::render::run(&a),
-        CliCommand::RobotSim(a) => robot_sim::run(&a),
-        CliCommand::Onboard(a) => onboard::run(&a),
+        CliCommand::Render(a) => tools::picture::run(&a),
+        CliCommand::RobotSim(a) => simulated_robot::run(&a),
+        CliCommand::Onboard(a) => on_machine::run(&a),
         CliCommand::EvalPredictor(a) => eval::run(&a),
         CliCommand::Run(a) => run::run(&a),
         CliCommand::Replay(a) => replay::run(&a),
-        CliCommand::Experiment(a) => experiment::run(&a),
+        CliCommand::Experiment(a) => paper_experiment::run(&a),
         CliCommand::CheckConfig(a) => check_config::run(&a),
         CliCommand::Camera(a) => tools::camera::run(&a),
         CliCommand::DepthSite(a) => depth_site::run(&a),

@@ -110,7 +110,7 @@ fn the_same_seeds_in_lockstep_and_in_real_time_give_the_same_task_time() {
         let scenario_path = out_dir.join(format!("{name}.toml"));
         std::fs::write(&scenario_path, toml::to_string(&scenario).unwrap()).unwrap();
         let recording = out_dir.join(format!("{name}.mcap"));
-        let config = vcrd::commands::experiment::config_for(
+        let config = vcrd::commands::paper_experiment::config_for(
             &scenario,
             &scenario_path,
             &recording,

@@ -4,11 +4,11 @@
 pub mod check_config;
 pub mod depth_site;
 pub mod eval;
-pub mod experiment;
-pub mod onboard;
+pub mod on_machine;
+pub mod paper_experiment;
 pub mod replay;
-pub mod robot_sim;
 pub mod run;
+pub mod simulated_robot;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};

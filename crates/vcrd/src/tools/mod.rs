@@ -4,7 +4,7 @@ pub mod camera;
 pub mod contacts;
 pub mod fk;
 pub mod ik;
-pub mod render;
+pub mod picture;
 pub mod urdf;
 
 use anyhow::Context as _;
