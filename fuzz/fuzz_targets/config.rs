@@ -8,7 +8,7 @@ fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };
-    if let Err(e) = vcrd::config::Config::from_toml(text) {
+    if let Err(e) = config::Config::from_toml(text) {
         assert!(!e.is_empty());
     }
 });
