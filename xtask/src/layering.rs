@@ -523,14 +523,8 @@ pub fn purity(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
 /// Checks that only [`IO_OWNERS`] open sockets or devices, write files or start threads in
 /// their own source (a file's tests, after `#[cfg(test)]`, apart).
 pub fn io_owners(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
-    for entry in std::fs::read_dir(root.join("crates"))? {
-        let dir = entry?.path();
-        let name = dir
-            .file_name()
-            .unwrap_or_default()
-            .to_string_lossy()
-            .into_owned();
-        if !dir.join("src").is_dir() || IO_OWNERS.contains(&name.as_str()) {
+    for (name, dir) in crate_dirs(root)? {
+        if IO_OWNERS.contains(&name.as_str()) {
             continue;
         }
         for file in rust_files(&dir.join("src"))? {
@@ -591,6 +585,20 @@ pub fn module_names(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<(
         }
     }
     Ok(())
+}
+
+/// The crates under `crates/` (the folders with sources), by folder name.
+pub fn crate_dirs(root: &Path) -> anyhow::Result<Vec<(String, std::path::PathBuf)>> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(root.join("crates"))? {
+        let dir = entry?.path();
+        if dir.join("src").is_dir() {
+            let name = dir.file_name().unwrap_or_default().to_string_lossy();
+            out.push((name.into_owned(), dir));
+        }
+    }
+    out.sort();
+    Ok(out)
 }
 
 /// Every `.rs` file under `dir`.
