@@ -4,12 +4,12 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use camera_sim::SiteSample;
-use camera_sim::capture::{camera_view, render_view};
 use kinematics::Robot;
 use optics::camera::default_cameras;
 use render::Renderer;
 use render::content::robot_items;
+use site_sensors::SiteSample;
+use site_sensors::capture::{camera_view, render_view};
 
 /// The share of the image area's pixels where the overlay differs from the picture (any
 /// channel by more than 40 of 255).

@@ -45,10 +45,13 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
     // The depth sensor and the world registered to it: noise model, wire form, surface and
     // robot removed, clusters, ICP against the cuboid, the world model; no IO.
     ("depth", &["kinematics", "collision", "optics"]),
-    // The site's cameras simulated: the ground truth rendered, encoded and sent as RTP.
+    // The site's sensors and what each sends the station: the simulated cameras (the ground
+    // truth rendered, encoded and sent as RTP), the simulated depth sensor, and the
+    // registration beside a real depth camera's ROS 2 driver. A new sensor goes here.
     (
-        "camera-sim",
+        "site-sensors",
         &[
+            "ros2",
             "kinematics",
             "collision",
             "wire",
@@ -123,6 +126,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "metrics",
             "optics",
             "depth",
+            "site-sensors",
         ],
     ),
     // The operator station's runtime: its threads and their wiring. Everything that decides
@@ -150,7 +154,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "optics",
             "video",
             "depth",
-            "camera-sim",
+            "site-sensors",
         ],
     ),
     // Arguments, the configuration's flags and the subcommands' dispatch.
@@ -159,6 +163,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
         &[
             "station",
             "config",
+            "site-sensors",
             "optics",
             "ros2",
             "window",
@@ -179,7 +184,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "experiment",
             "video",
             "depth",
-            "camera-sim",
+            "site-sensors",
         ],
     ),
 ];
@@ -265,7 +270,7 @@ pub const IO_OWNERS: &[&str] = &[
     "ros2",
     "metrics",
     "robot-sim",
-    "camera-sim",
+    "site-sensors",
     "experiment",
     "window",
     "station",

@@ -47,35 +47,7 @@ pub struct DepthConfig {
     pub listen: String,
     pub sensor: depth::sensor::DepthSensor,
     /// `vcrd depth-site`: the registration beside a real depth camera.
-    pub site: DepthSiteConfig,
-}
-
-/// `vcrd depth-site`, on a computer at the site: the depth camera's and the machine's ROS 2
-/// topics (on `[ros2] domain_id`) in, the registered world out to the daemon's `[depth]
-/// listen`, sealed with `link.key_file`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct DepthSiteConfig {
-    /// The daemon's `[depth] listen` (`host:port`).
-    pub to: String,
-    pub topics: ros2::site_sensor::SiteTopics,
-    /// A depth frame is registered with the joint state nearest it in time, at most this far
-    /// from its stamp; farther, the frame waits (the robot's silhouette would be off).
-    pub max_joint_age_ms: f64,
-    /// The machine's base frame on `/tf_static` (the URDF's root link): where the camera's
-    /// optical frame is looked up, to check it against `[depth.sensor]` eye and target.
-    pub base_frame: String,
-}
-
-impl Default for DepthSiteConfig {
-    fn default() -> Self {
-        Self {
-            to: "127.0.0.1:9466".into(),
-            topics: ros2::site_sensor::SiteTopics::default(),
-            max_joint_age_ms: 100.0,
-            base_frame: "base_link".into(),
-        }
-    }
+    pub site: site_sensors::depth_site::DepthSiteConfig,
 }
 
 impl Default for DepthConfig {
@@ -85,7 +57,7 @@ impl Default for DepthConfig {
             follow: true,
             listen: String::new(),
             sensor: depth::sensor::DepthSensor::default(),
-            site: DepthSiteConfig::default(),
+            site: site_sensors::depth_site::DepthSiteConfig::default(),
         }
     }
 }

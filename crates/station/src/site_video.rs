@@ -15,13 +15,13 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::error::Context as _;
-use camera_sim::{CameraOptions, CameraStats, SiteCameras, SiteSample};
 use control::records::{CameraInfo, Record, RecordSender};
 use control::stats::Samples;
 use kinematics::Robot;
 use optics::camera::Camera;
 use robot_sim::site::SiteWatch;
 use serde::Serialize;
+use site_sensors::{CameraOptions, CameraStats, SiteCameras, SiteSample};
 use video::board::{Board, FeedStats, Picture};
 use video::codec::H264Decoder;
 use video::sdp::StreamDescription;

@@ -17,7 +17,6 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::error::Context as _;
-use camera_sim::depth_sensor::{DepthOptions, DepthStats, SiteDepth};
 use control::records::{Record, RecordSender, SiteObject};
 use depth::image::{Reassembler, decimated};
 use depth::message::{ObjectReport, WorldMessage, is_world_message};
@@ -25,6 +24,7 @@ use depth::site::DISPLAY_DECIMATION;
 use depth::world::ObjectState;
 use kinematics::Robot;
 use serde::Serialize;
+use site_sensors::depth_sensor::{DepthOptions, DepthStats, SiteDepth};
 use window::hud::{Line, LineLevel, StatusSlot};
 use wire::auth::{Direction, Opener, open_datagram};
 use wire::{Clock as _, MonotonicClock};

@@ -9,9 +9,9 @@ use std::net::UdpSocket;
 use std::sync::mpsc::sync_channel;
 use std::time::{Duration, Instant};
 
-use camera_sim::{CameraOptions, Rendered, SiteCameras, SiteSample};
 use kinematics::Robot;
 use optics::camera::default_cameras;
+use site_sensors::{CameraOptions, Rendered, SiteCameras, SiteSample};
 use video::codec::{H264Decoder, psnr_db};
 use video::stream::RtpReceiver;
 use wire::auth::{Direction, Key, Opener, open_datagram};

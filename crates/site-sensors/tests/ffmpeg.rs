@@ -9,9 +9,9 @@ use std::net::UdpSocket;
 use std::sync::mpsc::sync_channel;
 use std::time::Instant;
 
-use camera_sim::{CameraOptions, SiteCameras, SiteSample};
 use kinematics::Robot;
 use optics::camera::default_cameras;
+use site_sensors::{CameraOptions, SiteCameras, SiteSample};
 use video::sdp::StreamDescription;
 use wire::conditioner::Impairment;
 

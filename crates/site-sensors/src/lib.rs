@@ -1,4 +1,10 @@
-//! The site's cameras simulated: at each camera's rate the site's latest ground truth (the
+//! The site's sensors and what each sends the station, through the link, sealed with its key:
+//! the simulated cameras (this file, `capture`, `send`, `feedback`), the simulated depth
+//! sensor with the registration beside it (`depth_sensor`), and the registration beside a real
+//! depth camera's ROS 2 driver (`depth_site`). A new sensor's site side goes here; what the
+//! station does with what it sends is in `station`'s `site_*` modules.
+//!
+//! The cameras: at each camera's rate the site's latest ground truth (the
 //! machine's joints and the bricks, stamped on the robot's clock) is rendered from the
 //! camera's pose and intrinsics with the headless renderer, encoded as H.264 and packetized
 //! as RTP with the capture time; a second thread holds the packets in the link's delay line
@@ -8,6 +14,7 @@
 
 pub mod capture;
 pub mod depth_sensor;
+pub mod depth_site;
 mod feedback;
 mod send;
 
