@@ -129,12 +129,33 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "site-sensors",
         ],
     ),
+    // What the station takes from the site's sensors: the cameras' streams, the registered
+    // world, the overlay watch. A new sensor's station side goes here.
+    (
+        "site-view",
+        &[
+            "config",
+            "kinematics",
+            "collision",
+            "video",
+            "optics",
+            "depth",
+            "site-sensors",
+            "wire",
+            "assets",
+            "plant",
+            "control",
+            "robot-sim",
+            "window",
+        ],
+    ),
     // The operator station's runtime: its threads and their wiring. Everything that decides
     // is in the crates below it.
     (
         "station",
         &[
             "config",
+            "site-view",
             "ros2",
             "window",
             "metrics",
@@ -164,6 +185,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "station",
             "config",
             "site-sensors",
+            "site-view",
             "optics",
             "ros2",
             "window",
@@ -271,6 +293,7 @@ pub const IO_OWNERS: &[&str] = &[
     "metrics",
     "robot-sim",
     "site-sensors",
+    "site-view",
     "experiment",
     "window",
     "station",

@@ -486,6 +486,23 @@ impl DisplayHandoff {
     }
 }
 
+/// What the operator's display shows, written by the control thread each tick.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Shown {
+    /// The robot drawn solid (none before the first telemetry).
+    pub robot: Option<MachineJoints>,
+    /// The safety reasons of the last tick.
+    pub safety_reasons: crate::safety::Reasons,
+    /// How late the robot drawn solid is, as the HUD shows it (s): the link's round trip for
+    /// the delayed telemetry, none for the virtual robot.
+    pub lag_s: f64,
+    /// What the operator's joystick should make felt (read by the gamepad, where it is built in).
+    pub feedback: crate::feedback::Feedback,
+}
+
+/// The handoff of what the display shows: the control thread only ever `try_lock`s it.
+pub type Display = Arc<Mutex<Shown>>;
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -2,7 +2,7 @@
 //! the simulated cameras (this file, `capture`, `send`, `feedback`), the simulated depth
 //! sensor with the registration beside it (`depth_sensor`), and the registration beside a real
 //! depth camera's ROS 2 driver (`depth_site`). A new sensor's site side goes here; what the
-//! station does with what it sends is in `station`'s `site_*` modules.
+//! station does with what it sends is in `site-view`.
 //!
 //! The cameras: at each camera's rate the site's latest ground truth (the
 //! machine's joints and the bricks, stamped on the robot's clock) is rendered from the

@@ -2,13 +2,13 @@
 //! and never allocates once started. It drains telemetry and input, ticks, queues the
 //! command, shows the display, records state and safety changes, and reports its timing.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender};
-use std::sync::{Arc, Mutex};
 
 use control::ControlCore;
 use control::operator::OperatorInput;
-use control::records::{DisplayHandoff, Record, RecordSender, TickRecord};
+use control::records::{Display, DisplayHandoff, Record, RecordSender, Shown, TickRecord};
 use control::stats::{Samples, percentiles};
 use wire::protocol::{EStop, Message, Telemetry};
 use wire::{Clock as _, MonotonicClock};
@@ -28,24 +28,6 @@ pub struct Rates {
     /// A gamepad reads the force feedback: worked out each tick only then.
     pub feedback: bool,
 }
-
-/// What the operator's display shows, written by the control thread each tick.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct Shown {
-    /// The robot drawn solid (none before the first telemetry).
-    pub robot: Option<kinematics::MachineJoints>,
-    /// The safety reasons of the last tick.
-    pub safety_reasons: control::safety::Reasons,
-    /// How late the robot drawn solid is, as the HUD shows it (s): the link's round trip for
-    /// the delayed telemetry, none for the virtual robot.
-    pub lag_s: f64,
-    /// What the operator's joystick should make felt (read by the gamepad, where it is built in).
-    #[cfg_attr(not(feature = "gamepad"), allow(dead_code))]
-    pub feedback: control::feedback::Feedback,
-}
-
-/// The handoff of what the display shows: the control thread only ever `try_lock`s it.
-pub type Display = Arc<Mutex<Shown>>;
 
 /// What the control loop reports when it ends.
 #[derive(Clone, Copy, Debug)]

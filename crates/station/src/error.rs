@@ -43,6 +43,9 @@ pub enum StationError {
     Mesh(#[from] collision::mesh::MeshError),
     #[error(transparent)]
     Ros2(#[from] ros2::Ros2Error),
+    /// A camera's receiver, the world's or the overlay watch.
+    #[error(transparent)]
+    SiteView(#[from] site_view::SiteViewError),
 }
 
 impl StationError {

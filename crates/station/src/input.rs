@@ -12,8 +12,8 @@ use control::records::{Marker, Record, RecordSender};
 use control::scenario::{Act, ScenarioOperator};
 use wire::Clock as _;
 
-use crate::control_loop::Display;
 use crate::warn as say_line;
+use control::records::Display;
 
 /// How often the input thread polls its source.
 const POLL_PERIOD: Duration = Duration::from_millis(10);

@@ -17,13 +17,9 @@ mod gamepad;
 mod input;
 mod link;
 mod outputs;
-mod overlay_watch;
 pub mod rt;
 pub mod service;
 mod sim;
-pub mod site_cameras;
-mod site_video;
-mod site_world;
 mod start;
 mod status;
 mod stop;
@@ -36,8 +32,6 @@ use config::Config;
 use wire::Clock as _;
 
 pub use error::StationError;
-pub use site_video::CameraSummary;
-pub use site_world::WorldSummary;
 pub use summary::{PredictorSummary, RunSummary};
 
 /// The station's result: what was wrong, with what it was doing.

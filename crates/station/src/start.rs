@@ -18,13 +18,14 @@ use robot_sim::site::SiteWatch;
 use wire::MonotonicClock;
 use wire::protocol::Telemetry;
 
-use crate::control_loop::{Display, Rates, Shown};
+use crate::control_loop::Rates;
 use crate::error::Context as _;
 use crate::input::InputSource;
 use crate::outputs::Outputs;
 use crate::sim::{SimThread, TruthTail};
 use crate::status::{ControlStatus, MetricsFeed};
-use crate::{RunOptions, STOP, control_loop, input, link, sim, site_video, site_world, warn};
+use crate::{RunOptions, STOP, control_loop, input, link, sim, warn};
+use control::records::{Display, Shown};
 
 /// A started daemon: its threads, its outputs and what the main thread reads.
 pub(crate) struct Running {
@@ -35,8 +36,8 @@ pub(crate) struct Running {
     pub(crate) window: Option<window::Window>,
     pub(crate) hud_status: window::hud::StatusSlot,
     pub(crate) sim: Option<(SimThread, TruthTail)>,
-    pub(crate) video: Option<site_video::SiteVideo>,
-    pub(crate) world: Option<site_world::SiteWorld>,
+    pub(crate) video: Option<site_view::streams::SiteVideo>,
+    pub(crate) world: Option<site_view::world_in::SiteWorld>,
     pub(crate) quit: Arc<AtomicBool>,
     pub(crate) link_thread: std::thread::JoinHandle<(u64, wire::LinkStats)>,
     pub(crate) input_thread: std::thread::JoinHandle<()>,
@@ -72,7 +73,8 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
         control::records::DisplayHandoff::default(),
         window::hud::StatusSlot::default(),
     );
-    let video_plan = site_video::plan(&config, config.link.transport == TransportKind::Sim)?;
+    let video_plan =
+        site_view::streams::plan(&config, config.link.transport == TransportKind::Sim)?;
     let live = window::Source::Live {
         handoff: handoff.clone(),
         status: hud_status.clone(),
@@ -105,7 +107,7 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
     let metrics = start_metrics(&config, &link_latest)?;
     let tap = video
         .as_ref()
-        .and_then(site_video::SiteVideo::telemetry_tap);
+        .and_then(site_view::streams::SiteVideo::telemetry_tap);
     let (commands, link_thread) = spawn_link(
         transport,
         link::Ends {
@@ -201,8 +203,8 @@ fn realtime_setup(
 fn site_sensing(
     config: &Config,
     robot: &Robot,
-    video_plan: Option<site_video::Plan>,
-    sim: Option<site_video::SimSensors>,
+    video_plan: Option<site_view::streams::Plan>,
+    sim: Option<site_view::streams::SimSensors>,
     (record, hud, display, clock): (
         RecordSender,
         window::hud::StatusSlot,
@@ -210,18 +212,24 @@ fn site_sensing(
         MonotonicClock,
     ),
 ) -> crate::Result<(
-    Option<site_video::SiteVideo>,
-    Option<site_world::SiteWorld>,
-    Option<site_world::FollowedBricks>,
+    Option<site_view::streams::SiteVideo>,
+    Option<site_view::world_in::SiteWorld>,
+    Option<site_view::world_in::FollowedBricks>,
 )> {
     let video = video_plan
-        .map(|p| site_video::SiteVideo::start(p, config, robot, sim.clone(), &record, clock))
+        .map(|p| {
+            site_view::streams::SiteVideo::start(p, config, robot, sim.clone(), &record, clock)
+        })
         .transpose()?;
     if !config.depth.enabled {
         return Ok((video, None, None));
     }
-    let (w, rx) =
-        site_world::SiteWorld::start(config, robot, sim, (record, Some(hud), display, clock))?;
+    let (w, rx) = site_view::world_in::SiteWorld::start(
+        config,
+        robot,
+        sim,
+        (record, Some(hud), display, clock),
+    )?;
     Ok((video, Some(w), rx))
 }
 
@@ -234,17 +242,18 @@ fn machine_link(
     clock: MonotonicClock,
 ) -> crate::Result<(
     Option<(SimThread, TruthTail)>,
-    Option<site_video::SimSensors>,
+    Option<site_view::streams::SimSensors>,
     Box<dyn transport::Transport>,
     Option<link::Reopen>,
 )> {
     if config.link.transport == TransportKind::Sim {
         let (transport, port, key) = sim::sim_link()?;
-        let cameras =
-            (config.video.enabled || config.depth.enabled).then(|| site_video::SimSensors {
+        let cameras = (config.video.enabled || config.depth.enabled).then(|| {
+            site_view::streams::SimSensors {
                 watch: SiteWatch::default(),
                 key: key.clone(),
-            });
+            }
+        });
         let watch = cameras.as_ref().map(|c| c.watch.clone());
         let (thread, truth) = SimThread::start(config, robot.clone(), port, key, watch)?;
         return Ok((

@@ -11,7 +11,6 @@ use crate::outputs;
 use crate::start::Running;
 use crate::summary::{PredictorSummary, RunSummary, error_stats};
 use crate::watch::{Watched, output_counters};
-use crate::{site_video, site_world};
 
 impl Running {
     /// Brings the machine to a stop, then closes everything: the window first, so that its
@@ -51,8 +50,8 @@ impl Running {
         let (sent, link_stats) = link_thread
             .join()
             .unwrap_or((0, wire::LinkStats::default()));
-        let video = video.map(site_video::SiteVideo::stop);
-        let world = world.map(site_world::SiteWorld::stop);
+        let video = video.map(site_view::streams::SiteVideo::stop);
+        let world = world.map(site_view::world_in::SiteWorld::stop);
         if let Some((thread, _)) = sim {
             thread.stop();
         }

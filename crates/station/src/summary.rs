@@ -3,8 +3,6 @@
 use control::stats::{percentiles, rms};
 use serde::Serialize;
 
-use crate::{site_video, site_world};
-
 /// The predictor at the end of a run.
 #[derive(Debug, Serialize)]
 pub struct PredictorSummary {
@@ -52,9 +50,9 @@ pub struct RunSummary {
     /// What the operator's window presented and how fast, where it was open.
     pub display: Option<window::DisplaySummary>,
     /// Each site camera's stream: pictures, bitrate, loss, age; the simulated ones' rendering.
-    pub video: Option<Vec<site_video::CameraSummary>>,
+    pub video: Option<Vec<site_view::streams::CameraSummary>>,
     /// The site's world registered from depth: messages, changes, the bricks at the end.
-    pub world: Option<site_world::WorldSummary>,
+    pub world: Option<site_view::world_in::WorldSummary>,
 }
 
 /// RMS, p99 and max of the prediction errors, when there are any.

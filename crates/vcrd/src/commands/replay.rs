@@ -122,7 +122,8 @@ fn recorded_cameras(
                 _ => 1.0,
             };
             let rate_hz = (frames.len() as f64 / span_s).clamp(0.1, 60.0);
-            let camera = station::site_cameras::camera_from_info(robot, &c.name, rate_hz, &c.info)?;
+            let camera =
+                site_view::camera_frames::camera_from_info(robot, &c.name, rate_hz, &c.info)?;
             Some(window::replay_video::CameraRecording { camera, frames })
         })
         .collect()

@@ -16,7 +16,7 @@ use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use crate::error::Context as _;
+use crate::SiteViewError;
 use control::records::{Record, RecordSender, SiteObject};
 use depth::image::{Reassembler, decimated};
 use depth::message::{ObjectReport, WorldMessage, is_world_message};
@@ -29,9 +29,9 @@ use window::hud::{Line, LineLevel, StatusSlot};
 use wire::auth::{Direction, Opener, open_datagram};
 use wire::{Clock as _, MonotonicClock};
 
-use crate::control_loop::Display;
-use crate::site_video::SimSensors;
+use crate::streams::SimSensors;
 use config::Config;
+use control::records::Display;
 
 /// Where the control thread takes the followed bricks from.
 pub type FollowedBricks = Receiver<Vec<[f64; 4]>>;
@@ -67,6 +67,7 @@ pub struct WorldSummary {
 }
 
 /// The running world: its thread and, with the simulated robot, its sensor.
+#[derive(Debug)]
 pub struct SiteWorld {
     stop: Arc<AtomicBool>,
     thread: JoinHandle<WorldSummary>,
@@ -104,7 +105,7 @@ impl SiteWorld {
         robot: &Robot,
         sim: Option<SimSensors>,
         ends: (RecordSender, Option<StatusSlot>, Display, MonotonicClock),
-    ) -> crate::Result<(Self, Option<FollowedBricks>)> {
+    ) -> Result<(Self, Option<FollowedBricks>), SiteViewError> {
         let (record, hud, display, clock) = ends;
         let at: SocketAddr = if config.depth.listen.is_empty() {
             ([127, 0, 0, 1], 0).into()
@@ -113,10 +114,13 @@ impl SiteWorld {
                 .depth
                 .listen
                 .parse()
-                .with_context(|| format!("depth.listen = {:?}", config.depth.listen))?
+                .map_err(|source| SiteViewError::Listen {
+                    value: config.depth.listen.clone(),
+                    source,
+                })?
         };
-        let socket =
-            UdpSocket::bind(at).with_context(|| format!("the depth sensor: binding {at}"))?;
+        let socket = UdpSocket::bind(at)
+            .map_err(SiteViewError::io(format!("the depth sensor: binding {at}")))?;
         socket.set_read_timeout(Some(Duration::from_millis(100)))?;
         let opener = match (&sim, config.depth.listen.is_empty()) {
             (Some(s), true) => Some(Opener::new(&s.key, Direction::Depth)?),
@@ -155,7 +159,7 @@ impl SiteWorld {
             std::thread::Builder::new()
                 .name("vcr-depth".into())
                 .spawn(move || f.run(&stop))
-                .context("starting the depth receiver")?
+                .map_err(SiteViewError::io("starting the depth receiver"))?
         };
         let rx = config.depth.follow.then_some(rx);
         Ok((
@@ -181,10 +185,10 @@ impl SiteWorld {
 /// A real sensor's side seals its datagrams with the link's key where there is one; without,
 /// only a sensor on this host (loopback) is taken: anyone who can send to the port would
 /// otherwise move the bricks the guard checks against.
-fn real_sensor_opener(config: &Config, at: &SocketAddr) -> crate::Result<Option<Opener>> {
+fn real_sensor_opener(config: &Config, at: &SocketAddr) -> Result<Option<Opener>, SiteViewError> {
     if config.link.key_file.is_empty() {
         if !at.ip().is_loopback() {
-            return Err(crate::StationError::refused(format!(
+            return Err(SiteViewError::Refused(format!(
                 "depth.listen = {:?} is beyond loopback and there is no link.key_file to authenticate the sensor's side with",
                 config.depth.listen
             )));
@@ -201,7 +205,7 @@ fn start_sensor(
     robot: &Robot,
     s: SimSensors,
     to: SocketAddr,
-) -> crate::Result<SiteDepth> {
+) -> Result<SiteDepth, SiteViewError> {
     let options = DepthOptions {
         sensor: config.depth.sensor.clone(),
         configured: config.scene.bricks.clone(),
@@ -210,7 +214,12 @@ fn start_sensor(
         impairment: config.sim.impairment(),
         seed: config.sim.seed,
     };
-    SiteDepth::start(robot.clone(), options, s.sampler()).context("the simulated depth sensor")
+    SiteDepth::start(robot.clone(), options, s.sampler()).map_err(|source| {
+        SiteViewError::Simulated {
+            what: "the simulated depth sensor",
+            source,
+        }
+    })
 }
 
 impl Following {

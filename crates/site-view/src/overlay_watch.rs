@@ -11,7 +11,7 @@ use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use crate::error::Context as _;
+use crate::SiteViewError;
 use control::history::PoseHistory;
 use control::records::{OverlayMeasure, Record, RecordSender};
 use kinematics::Robot;
@@ -37,6 +37,7 @@ pub struct OverlaySummary {
 }
 
 /// The running measurement: where pictures and telemetry go, and its thread.
+#[derive(Debug)]
 pub struct Overlay {
     pub pictures: SyncSender<(usize, Arc<Picture>)>,
     pub telemetry: SyncSender<Telemetry>,
@@ -61,9 +62,9 @@ impl Overlay {
         board: Board,
         record: RecordSender,
         clock: MonotonicClock,
-    ) -> crate::Result<Self> {
+    ) -> Result<Self, SiteViewError> {
         let meshes = assets::Meshes::load(None)
-            .map_err(|e| crate::StationError::refused(format!("the meshes: {e}")))?;
+            .map_err(|e| SiteViewError::Refused(format!("the meshes: {e}")))?;
         let (pictures, picture_rx) = sync_channel(2);
         let (telemetry, telemetry_rx) = sync_channel(512);
         let stop = Arc::new(AtomicBool::new(false));
@@ -81,7 +82,7 @@ impl Overlay {
             std::thread::Builder::new()
                 .name("vcr-video-overlay".into())
                 .spawn(move || m.run(&picture_rx, &telemetry_rx, &stop))
-                .context("starting the overlay measurement")?
+                .map_err(SiteViewError::io("starting the overlay measurement"))?
         };
         Ok(Self {
             pictures,

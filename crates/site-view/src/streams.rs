@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use crate::error::Context as _;
+use crate::SiteViewError;
 use control::records::{CameraInfo, Record, RecordSender};
 use control::stats::Samples;
 use kinematics::Robot;
@@ -33,7 +33,7 @@ use config::Config;
 
 /// The simulated robot's side of its cameras and depth sensor: the truth they render and the
 /// link's key.
-#[derive(Clone)]
+#[derive(Debug, Clone)]
 pub struct SimSensors {
     pub watch: SiteWatch,
     pub key: Key,
@@ -78,6 +78,7 @@ pub struct CameraSummary {
 }
 
 /// The running video: the board, the receiving threads and the simulated cameras.
+#[derive(Debug)]
 pub struct SiteVideo {
     pub board: Board,
     stop: Arc<AtomicBool>,
@@ -89,6 +90,7 @@ pub struct SiteVideo {
 
 /// A camera's receiving thread: its name, its source's label, its pictures' ages, and which of
 /// the simulated cameras it is, where it is one.
+#[derive(Debug)]
 struct Receiver {
     name: String,
     source: String,
@@ -98,6 +100,7 @@ struct Receiver {
 }
 
 /// Where a camera's stream comes from.
+#[derive(Debug)]
 enum StreamSource {
     Simulated,
     Sdp(StreamDescription, String),
@@ -123,20 +126,24 @@ struct Receiving {
     overlay: Option<SyncSender<(usize, Arc<Picture>)>>,
 }
 
-fn bind(c: &Camera, source: &StreamSource) -> crate::Result<UdpSocket> {
+fn bind(c: &Camera, source: &StreamSource) -> Result<UdpSocket, SiteViewError> {
     let at: SocketAddr = match source {
         StreamSource::Simulated => ([127, 0, 0, 1], 0).into(),
         StreamSource::Sdp(d, _) => (d.address, d.port).into(),
     };
     let socket = UdpSocket::bind(at)
         .or_else(|_| UdpSocket::bind(SocketAddr::from(([0, 0, 0, 0], at.port()))))
-        .with_context(|| format!("camera {}: binding {at}", c.name))?;
+        .map_err(SiteViewError::io(format!(
+            "camera {}: binding {at}",
+            c.name
+        )))?;
     // Poll the stop flag between packets.
     socket.set_read_timeout(Some(Duration::from_millis(100)))?;
     Ok(socket)
 }
 
 /// The cameras a run will show, each with where its stream comes from, and their board.
+#[derive(Debug)]
 pub struct Plan {
     chosen: Vec<(Camera, StreamSource)>,
     pub board: Board,
@@ -145,7 +152,7 @@ pub struct Plan {
 /// What the configuration's `[video]` names for this run: each real camera its SDP describes,
 /// and with the simulated robot (`sim`) its simulated cameras. None where video is off or
 /// there is no camera to show.
-pub fn plan(config: &Config, sim: bool) -> crate::Result<Option<Plan>> {
+pub fn plan(config: &Config, sim: bool) -> Result<Option<Plan>, SiteViewError> {
     if !config.video.enabled {
         return Ok(None);
     }
@@ -153,10 +160,14 @@ pub fn plan(config: &Config, sim: bool) -> crate::Result<Option<Plan>> {
     for c in &config.video.cameras {
         match &c.sdp {
             Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .with_context(|| format!("camera {}: reading {path}", c.name))?;
-                let d = StreamDescription::parse(&text)
-                    .with_context(|| format!("camera {}: {path}", c.name))?;
+                let text = std::fs::read_to_string(path).map_err(SiteViewError::io(format!(
+                    "camera {}: reading {path}",
+                    c.name
+                )))?;
+                let d = StreamDescription::parse(&text).map_err(|source| SiteViewError::Sdp {
+                    what: format!("camera {}: {path}", c.name),
+                    source,
+                })?;
                 chosen.push((c.clone(), StreamSource::Sdp(d, path.clone())));
             }
             None if sim => chosen.push((c.clone(), StreamSource::Simulated)),
@@ -183,7 +194,7 @@ impl SiteVideo {
         sim: Option<SimSensors>,
         record: &RecordSender,
         clock: MonotonicClock,
-    ) -> crate::Result<Self> {
+    ) -> Result<Self, SiteViewError> {
         let Plan { chosen, board } = plan;
         let overlay = crate::overlay_watch::Overlay::start(
             robot.clone(),
@@ -219,7 +230,7 @@ impl SiteVideo {
             let ages = Arc::new(Mutex::new(Samples::new(1 << 14)));
             let r = Receiving {
                 k,
-                info: crate::site_cameras::camera_info(robot, &camera),
+                info: crate::camera_frames::camera_info(robot, &camera),
                 camera: camera.clone(),
                 socket,
                 opener,
@@ -235,7 +246,7 @@ impl SiteVideo {
             let thread = std::thread::Builder::new()
                 .name(format!("vcr-video-{}", camera.name))
                 .spawn(move || r.run())
-                .context("starting a camera's receiver")?;
+                .map_err(SiteViewError::io("starting a camera's receiver"))?;
             receivers.push(Receiver {
                 name: camera.name.clone(),
                 source: label,
@@ -310,7 +321,7 @@ fn start_sim_cameras(
     robot: &Robot,
     s: SimSensors,
     to: Vec<(Camera, SocketAddr)>,
-) -> crate::Result<SiteCameras> {
+) -> Result<SiteCameras, SiteViewError> {
     let (cameras, peers) = to.into_iter().unzip();
     let options = CameraOptions {
         cameras,
@@ -322,7 +333,12 @@ fn start_sim_cameras(
         msaa_samples: config.video.msaa_samples,
         tap: None,
     };
-    SiteCameras::start(robot.clone(), options, s.sampler()).context("the simulated cameras")
+    SiteCameras::start(robot.clone(), options, s.sampler()).map_err(|source| {
+        SiteViewError::Simulated {
+            what: "the simulated cameras",
+            source,
+        }
+    })
 }
 
 impl Receiving {
