@@ -27,7 +27,7 @@
 //!   its whole dependency closure), which crates own IO, that no module is named like a crate
 //!   it uses, that ARCHITECTURE.md's picture is current and its code map names every module,
 //!   that every source file says what it is for, that no crate's files import each other round
-//!   a circle, and that no function (in `crates/` and `xtask`) is longer than 120 lines but
+//!   a circle, and that no function (in `crates/` and `xtask`) is longer than 100 lines but
 //!   those `shape::LONG_FUNCTIONS` names.
 
 mod architecture;

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 
 /// Lines a function may span, its signature and closing brace included.
-pub const MAX_FN_LINES: usize = 120;
+pub const MAX_FN_LINES: usize = 100;
 
 /// The functions allowed to be longer: (file under `crates/`, function, why). Empty: an entry
 /// is a debt that says why it is owed, and the list only shrinks.

@@ -207,6 +207,25 @@ fn start_daemon(
     Ok((daemon, lines))
 }
 
+/// The live view's port, from the daemon's line that announces it.
+fn live_port(line: &str) -> Option<u16> {
+    line.strip_prefix("live view: ws://127.0.0.1:")?
+        .split(' ')
+        .next()?
+        .parse()
+        .ok()
+}
+
+/// Whether `vcrd replay` reads the whole recording.
+fn readable(root: &Path, recording: &Path) -> anyhow::Result<bool> {
+    let replay = Command::new(root.join("target/release/vcrd"))
+        .args(["replay"])
+        .arg(recording)
+        .output()?;
+    let text = String::from_utf8_lossy(&replay.stdout);
+    Ok(replay.status.success() && !text.contains("cut short"))
+}
+
 pub fn soak(root: &Path, args: &[String]) -> anyhow::Result<()> {
     let minutes: f64 = arg(args, "--minutes").map_or(Ok(30.0), |m| m.parse())?;
     let seconds = (minutes * 60.0).max(20.0);
@@ -215,13 +234,7 @@ pub fn soak(root: &Path, args: &[String]) -> anyhow::Result<()> {
     let (mut daemon, lines) = start_daemon(root, &dir, &recording, seconds)?;
     let pid = daemon.id();
     let mut seen = Vec::new();
-    let port: u16 = wait_line(&lines, &mut seen, |l| {
-        l.strip_prefix("live view: ws://127.0.0.1:")?
-            .split(' ')
-            .next()?
-            .parse()
-            .ok()
-    })?;
+    let port: u16 = wait_line(&lines, &mut seen, live_port)?;
     let started = Instant::now();
     // The first status line: the link is up.
     wait_line(&lines, &mut seen, late_p99)?;
@@ -266,21 +279,14 @@ pub fn soak(root: &Path, args: &[String]) -> anyhow::Result<()> {
     }
     stop.store(true, Ordering::SeqCst);
     let out = daemon.wait_with_output()?;
-    for t in flood_threads {
-        let _ = t.join();
-    }
+    flood_threads.into_iter().for_each(|t| drop(t.join()));
     // The rest of its stderr.
     while let Ok(l) = lines.recv_timeout(Duration::from_millis(200)) {
         seen.push(l);
     }
     let panics = seen.iter().filter(|l| l.contains("panicked")).count();
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
-    let replay = Command::new(root.join("target/release/vcrd"))
-        .args(["replay"])
-        .arg(&recording)
-        .output()?;
-    let replay_text = String::from_utf8_lossy(&replay.stdout);
-    let recording_readable = replay.status.success() && !replay_text.contains("cut short");
+    let recording_readable = readable(root, &recording)?;
     let result = json!({
         "minutes": seconds / 60.0,
         "exit_ok": out.status.success(),

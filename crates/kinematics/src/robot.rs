@@ -149,6 +149,26 @@ fn rot_z_neg(theta_rad: f64) -> Pose {
     )
 }
 
+/// Each stated joint range (but the swing's) lies within what its cylinder's stroke allows.
+fn within_strokes(limits: &[Range; 5], stroke_limits: &[Range; 5]) -> Result<(), DescriptionError> {
+    for (k, name) in MachineJoints::NAMES.iter().enumerate().skip(1) {
+        let (stated, allowed) = (limits[k], stroke_limits[k]);
+        let slack = 1e-9;
+        for (bound, value) in [("lower_rad", stated.lower), ("upper_rad", stated.upper)] {
+            if value < allowed.lower - slack || value > allowed.upper + slack {
+                return Err(DescriptionError::invalid(
+                    format!("joints.{name}.{bound}"),
+                    format!(
+                        "{value:.6} rad is outside what the cylinder stroke allows [{:.6}, {:.6}] rad",
+                        allowed.lower, allowed.upper
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 impl Robot {
     /// The built-in lab machine.
     pub fn builtin() -> Result<Self, DescriptionError> {
@@ -219,8 +239,7 @@ impl Robot {
             alpha(limits[4]),
             &bodies[3],
         )?;
-        let (boom_tri, boom_range) = boom;
-        let (arm_tri, arm_range) = arm;
+        let ((boom_tri, boom_range), (arm_tri, arm_range)) = (boom, arm);
         let (gripper_tri, alpha_range) = gripper;
 
         let l = &d.linkage;
@@ -248,21 +267,7 @@ impl Robot {
                 upper: alpha_range.upper * (1.0 + g),
             },
         ];
-        for (k, name) in MachineJoints::NAMES.iter().enumerate().skip(1) {
-            let (stated, allowed) = (limits[k], stroke_limits[k]);
-            let slack = 1e-9;
-            for (bound, value) in [("lower_rad", stated.lower), ("upper_rad", stated.upper)] {
-                if value < allowed.lower - slack || value > allowed.upper + slack {
-                    return Err(DescriptionError::invalid(
-                        format!("joints.{name}.{bound}"),
-                        format!(
-                            "{value:.6} rad is outside what the cylinder stroke allows [{:.6}, {:.6}] rad",
-                            allowed.lower, allowed.upper
-                        ),
-                    ));
-                }
-            }
-        }
+        within_strokes(&limits, &stroke_limits)?;
 
         Ok(Self {
             description,

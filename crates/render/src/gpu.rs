@@ -805,34 +805,8 @@ impl Renderer {
                 Some(msaa) => (msaa, Some(color)),
                 None => (color, None),
             };
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("main"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: view_target,
-                    depth_slice: None,
-                    resolve_target,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color {
-                            r: SKY[0],
-                            g: SKY[1],
-                            b: SKY[2],
-                            a: 1.0,
-                        }),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &attachments.depth,
-                    depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(1.0),
-                        store: wgpu::StoreOp::Discard,
-                    }),
-                    stencil_ops: None,
-                }),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
+            let mut pass =
+                begin_main_pass(encoder, view_target, resolve_target, &attachments.depth);
             let [x, y, w, h] = viewport.map(|v| v as f32);
             pass.set_viewport(x, y, w, h, 0.0, 1.0);
             if let Some(b) = self.backdrop.as_mut().filter(|b| b.shown && view.backdrop) {
@@ -1012,4 +986,41 @@ fn vertex_layouts() -> [Option<wgpu::VertexBufferLayout<'static>>; 2] {
             attributes: &INSTANCE,
         }),
     ]
+}
+/// The main pass: the sky cleared, a fresh depth buffer (discarded after), the picture
+/// resolved into `resolve_target` where the colour target is multisampled.
+fn begin_main_pass<'e>(
+    encoder: &'e mut wgpu::CommandEncoder,
+    view_target: &wgpu::TextureView,
+    resolve_target: Option<&wgpu::TextureView>,
+    depth: &wgpu::TextureView,
+) -> wgpu::RenderPass<'e> {
+    encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+        label: Some("main"),
+        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+            view: view_target,
+            depth_slice: None,
+            resolve_target,
+            ops: wgpu::Operations {
+                load: wgpu::LoadOp::Clear(wgpu::Color {
+                    r: SKY[0],
+                    g: SKY[1],
+                    b: SKY[2],
+                    a: 1.0,
+                }),
+                store: wgpu::StoreOp::Store,
+            },
+        })],
+        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+            view: depth,
+            depth_ops: Some(wgpu::Operations {
+                load: wgpu::LoadOp::Clear(1.0),
+                store: wgpu::StoreOp::Discard,
+            }),
+            stencil_ops: None,
+        }),
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    })
 }

@@ -184,6 +184,29 @@ fn ms(v: Option<f64>) -> String {
 impl RecordedHealth {
     /// `diagnostic_msgs/DiagnosticArray`: one status each for the link, safety, the control
     /// loop and the recorder, named `vcrd/<namespace>: …` with the namespace as hardware id.
+    /// The link's figures as diagnostic values: the delays, and the link's counters where
+    /// they are known.
+    fn link_values(&self, up: Option<f64>, down: Option<f64>) -> Vec<KeyValue> {
+        let mut values = vec![kv("uplink_ms", ms(up)), kv("downlink_ms", ms(down))];
+        if let Some(l) = &self.link {
+            values.extend([
+                kv("frames_sent", l.sent),
+                kv("frames_received", l.received),
+                kv("write_errors", l.write_errors),
+                kv("reopens", l.reopens),
+                kv("foreign_datagrams", l.foreign),
+            ]);
+            if let Some(f) = &l.framing {
+                values.extend([
+                    kv("crc_errors", f.crc_errors),
+                    kv("auth_failures", f.auth_failures),
+                    kv("replays", f.replays),
+                ]);
+            }
+        }
+        values
+    }
+
     pub fn diagnostics(&self, namespace: &str, stamp: Time) -> DiagnosticArray {
         let status =
             |level: u8, what: &str, message: String, values: Vec<KeyValue>| DiagnosticStatus {
@@ -196,25 +219,7 @@ impl RecordedHealth {
         let t = self.tick.unwrap_or_default();
         let (reasons, estop_latched, link_alarm) =
             (t.decision.reasons, t.estop_latched, t.link_alarm);
-        let up = t.uplink_ms;
-        let down = t.downlink_ms;
-        let mut link_values = vec![kv("uplink_ms", ms(up)), kv("downlink_ms", ms(down))];
-        if let Some(l) = &self.link {
-            link_values.extend([
-                kv("frames_sent", l.sent),
-                kv("frames_received", l.received),
-                kv("write_errors", l.write_errors),
-                kv("reopens", l.reopens),
-                kv("foreign_datagrams", l.foreign),
-            ]);
-            if let Some(f) = &l.framing {
-                link_values.extend([
-                    kv("crc_errors", f.crc_errors),
-                    kv("auth_failures", f.auth_failures),
-                    kv("replays", f.replays),
-                ]);
-            }
-        }
+        let link_values = self.link_values(t.uplink_ms, t.downlink_ms);
         let link = if self.tick.is_none() {
             status(
                 DiagnosticStatus::STALE,

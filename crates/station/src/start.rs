@@ -25,7 +25,8 @@ use crate::outputs::Outputs;
 use crate::sim::{SimThread, TruthTail};
 use crate::status::{ControlStatus, MetricsFeed};
 use crate::{RunOptions, STOP, control_loop, input, link, sim, warn};
-use control::records::{Display, Shown};
+use control::records::{Display, DisplayHandoff, Shown};
+use window::hud::StatusSlot;
 
 /// A started daemon: its threads, its outputs and what the main thread reads.
 pub(crate) struct Running {
@@ -34,7 +35,7 @@ pub(crate) struct Running {
     pub(crate) outputs: Outputs,
     pub(crate) record: RecordSender,
     pub(crate) window: Option<window::Window>,
-    pub(crate) hud_status: window::hud::StatusSlot,
+    pub(crate) hud_status: StatusSlot,
     pub(crate) sim: Option<(SimThread, TruthTail)>,
     pub(crate) video: Option<site_view::streams::SiteVideo>,
     pub(crate) world: Option<site_view::world_in::SiteWorld>,
@@ -69,10 +70,7 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
     let (input_tx, input_rx) = sync_channel::<(u64, OperatorInput)>(64);
     let inputs = InputQueue::new(input_tx, clock);
     let outputs = Outputs::start(&config, &robot, &inputs)?;
-    let (handoff, hud_status) = (
-        control::records::DisplayHandoff::default(),
-        window::hud::StatusSlot::default(),
-    );
+    let (handoff, hud_status) = (DisplayHandoff::default(), StatusSlot::default());
     let video_plan =
         site_view::streams::plan(&config, config.link.transport == TransportKind::Sim)?;
     let live = window::Source::Live {
@@ -80,13 +78,8 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
         status: hud_status.clone(),
         video: video_plan.as_ref().map(|p| p.board.clone()),
     };
-    let window = open_window(
-        &config,
-        &robot,
-        live,
-        window_input(&config, &inputs, pattern),
-        options.screenshot,
-    )?;
+    let input = window_input(&config, &inputs, pattern);
+    let window = open_window(&config, &robot, live, input, options.screenshot)?;
     let record = outputs.sender();
     source
         .iter_mut()
@@ -205,12 +198,7 @@ fn site_sensing(
     robot: &Robot,
     video_plan: Option<site_view::streams::Plan>,
     sim: Option<site_view::streams::SimSensors>,
-    (record, hud, display, clock): (
-        RecordSender,
-        window::hud::StatusSlot,
-        Display,
-        MonotonicClock,
-    ),
+    (record, hud, display, clock): (RecordSender, StatusSlot, Display, MonotonicClock),
 ) -> crate::Result<(
     Option<site_view::streams::SiteVideo>,
     Option<site_view::world_in::SiteWorld>,

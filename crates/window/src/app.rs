@@ -463,19 +463,8 @@ impl App {
     }
 
     fn frame(&mut self) -> Result<(), WindowError> {
-        let started = Instant::now();
         let start_us = self.clock.now_us();
-        let dt_s = self
-            .last_frame_at
-            .map_or(0.0, |t| started.duration_since(t).as_secs_f64());
-        self.last_frame_at = Some(started);
-        if dt_s > 0.0 {
-            self.fps = if self.fps == 0.0 {
-                1.0 / dt_s
-            } else {
-                0.9 * self.fps + 0.1 / dt_s
-            };
-        }
+        let dt_s = self.frame_started();
         // The surface's next image first: where presentation holds the frame back, it is
         // held before the state is sampled, not after, so that the frame shows the newest.
         let Some(surface_texture) = self.next_image() else {
@@ -556,6 +545,30 @@ impl App {
         queue.submit([encoder.finish()]);
         gpu.window.pre_present_notify();
         queue.present(surface_texture);
+        self.presented(start_us, input_us);
+        Ok(())
+    }
+
+    /// A frame begins: the time since the last one, and the frame rate smoothed over it.
+    fn frame_started(&mut self) -> f64 {
+        let started = Instant::now();
+        let dt_s = self
+            .last_frame_at
+            .map_or(0.0, |t| started.duration_since(t).as_secs_f64());
+        self.last_frame_at = Some(started);
+        if dt_s > 0.0 {
+            self.fps = if self.fps == 0.0 {
+                1.0 / dt_s
+            } else {
+                0.9 * self.fps + 0.1 / dt_s
+            };
+        }
+        dt_s
+    }
+
+    /// A frame was presented: its figures, and the instant, to those who wait for it (the
+    /// site's cameras' ages, the control thread's display watchdog, the status line).
+    fn presented(&mut self, start_us: u64, input_us: Option<u64>) {
         let present_us = self.clock.now_us();
         self.stats.presented(start_us, present_us, input_us);
         if let Some(site) = &mut self.site {
@@ -570,7 +583,6 @@ impl App {
                 r.input_to_photon_ms = Some(present_us.saturating_sub(i) as f64 * 1e-3);
             }
         }
-        Ok(())
     }
 
     /// The HUD's lines; a replay says only what a recording shows.
