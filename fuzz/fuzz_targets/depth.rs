@@ -5,7 +5,7 @@
 
 use depth::image::{Reassembler, decode};
 use libfuzzer_sys::fuzz_target;
-use video::camera::Intrinsics;
+use optics::camera::Intrinsics;
 
 fuzz_target!(|data: &[u8]| {
     let i = Intrinsics::from_horizontal_fov(80, 60, 60.0);

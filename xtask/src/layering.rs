@@ -332,6 +332,7 @@ pub const CONFINED: &[(&str, &[&str])] = &[
     ("ros2-client", &["ros2"]),
     ("winit", &["window"]),
     ("egui", &["window"]),
+    ("epaint", &["render"]),
     ("egui-winit", &["window"]),
     ("anyhow", &["vcrd"]),
     ("tiny_http", &["metrics"]),

@@ -7,6 +7,7 @@ pub mod camera;
 pub mod content;
 pub mod gpu;
 pub mod image;
+pub mod ui;
 
 pub use camera::CameraName;
 pub use gpu::{ColorTarget, RenderError, Renderer, image_area, instance_descriptor};

@@ -8,7 +8,6 @@
 mod app;
 pub mod hud;
 pub mod keyboard;
-mod painter;
 mod panels;
 pub mod path;
 pub mod replay_video;

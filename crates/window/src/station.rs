@@ -14,10 +14,10 @@ use render::{CameraName, ColorTarget};
 
 use crate::WindowError;
 use crate::hud;
-use crate::painter::Painter;
 use crate::panels::{self, Actions, Panels};
 use crate::path::PathTracker;
 use crate::scene::{self, Toggles};
+use render::ui::Painter;
 
 /// The gripper close-up's size in the panel.
 pub const CLOSE_UP: [u32; 2] = [320, 240];

@@ -1,5 +1,5 @@
-//! egui's panels drawn with wgpu: its textures, its meshes in one vertex and one index buffer,
-//! a scissor per clip rectangle.
+//! The operator's panels (egui's output, as epaint's meshes and textures) drawn with wgpu: its
+//! textures, its meshes in one vertex and one index buffer, a scissor per clip rectangle.
 //!
 //! Why not egui-wgpu's renderer: its one fragment shader carries a runtime branch for its
 //! "predictable" texture filtering (four loads and integer wrap arithmetic). A GPU skips it; a
@@ -10,11 +10,10 @@
 
 use std::collections::HashMap;
 
-use egui::epaint::{self, Primitive, Vertex};
-use egui::{TextureFilter, TextureId, TextureOptions, TextureWrapMode};
-use render::wgpu;
+use epaint::textures::{TextureFilter, TextureOptions, TextureWrapMode};
+use epaint::{Primitive, TextureId, Vertex};
 
-const SHADER: &str = include_str!("painter.wgsl");
+const SHADER: &str = include_str!("ui.wgsl");
 
 struct Texture {
     /// `None` for a texture the caller owns (registered by its view).
@@ -113,7 +112,7 @@ fn address_mode(w: TextureWrapMode) -> wgpu::AddressMode {
 }
 
 /// The clip rectangle in pixels, inside the target; `None` where nothing of it is.
-fn scissor(clip: egui::Rect, pixels_per_point: f32, size: [u32; 2]) -> Option<[u32; 4]> {
+fn scissor(clip: epaint::Rect, pixels_per_point: f32, size: [u32; 2]) -> Option<[u32; 4]> {
     let px = |v: f32, max: u32| ((v * pixels_per_point).round().max(0.0) as u32).min(max);
     let (x0, y0) = (px(clip.min.x, size[0]), px(clip.min.y, size[1]));
     let (x1, y1) = (px(clip.max.x, size[0]), px(clip.max.y, size[1]));
@@ -279,7 +278,7 @@ impl Painter {
         &mut self,
         device: &wgpu::Device,
         queue: &wgpu::Queue,
-        mut delta: egui::TexturesDelta,
+        mut delta: epaint::textures::TexturesDelta,
     ) {
         for (id, deltas) in &delta.set {
             for d in deltas {
@@ -397,7 +396,7 @@ impl Painter {
         &mut self,
         device: &wgpu::Device,
         queue: &wgpu::Queue,
-        primitives: &[egui::ClippedPrimitive],
+        primitives: &[epaint::ClippedPrimitive],
         size: [u32; 2],
         pixels_per_point: f32,
     ) -> Prepared {
@@ -485,7 +484,8 @@ mod tests {
 
     #[test]
     fn a_clip_rectangle_is_cut_to_the_target_and_scaled_to_pixels() {
-        let r = |x0, y0, x1, y1| egui::Rect::from_min_max(egui::pos2(x0, y0), egui::pos2(x1, y1));
+        let r =
+            |x0, y0, x1, y1| epaint::Rect::from_min_max(epaint::pos2(x0, y0), epaint::pos2(x1, y1));
         assert_eq!(
             scissor(r(10.0, 20.0, 110.0, 70.0), 1.0, [1280, 720]),
             Some([10, 20, 100, 50])
@@ -496,7 +496,7 @@ mod tests {
         );
         // egui's "everything" clip is infinite.
         assert_eq!(
-            scissor(egui::Rect::EVERYTHING, 1.0, [1280, 720]),
+            scissor(epaint::Rect::EVERYTHING, 1.0, [1280, 720]),
             Some([0, 0, 1280, 720])
         );
         assert_eq!(
