@@ -6,7 +6,7 @@
 mod config;
 mod error;
 pub mod gate;
-pub mod replay;
+pub mod playback;
 pub mod view;
 
 pub use config::LiveConfig;

@@ -11,7 +11,7 @@ use wgpu::util::DeviceExt as _;
 
 use crate::camera::{CameraView, orthographic};
 use crate::content::{Item, MESH_NAMES, UNIT_CYLINDER};
-use crate::image::Image;
+use crate::pixels::Image;
 
 /// The offscreen frame's format (a window's surface brings its own).
 const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;

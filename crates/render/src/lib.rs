@@ -6,12 +6,12 @@ mod backdrop;
 pub mod camera;
 pub mod content;
 pub mod gpu;
-pub mod image;
+pub mod pixels;
 pub mod ui;
 
 pub use camera::CameraName;
 pub use gpu::{ColorTarget, RenderError, Renderer, image_area, instance_descriptor};
-pub use image::{Image, PngError};
+pub use pixels::{Image, PngError};
 pub use wgpu;
 pub use wgpu::DeviceType;
 

@@ -15,7 +15,7 @@
 pub mod capture;
 pub mod depth_sensor;
 pub mod depth_site;
-mod feedback;
+mod keyframe_requests;
 mod send;
 
 use std::net::SocketAddr;
@@ -189,7 +189,7 @@ impl SiteCameras {
         );
         let capture = capture::Capture::new(robot, &options, tx, force_key.clone())?;
         let send = send::Send::new(&options, rx)?;
-        let feedback = feedback::KeyRequests::new(&options, send.socket()?, force_key)?;
+        let feedback = keyframe_requests::KeyRequests::new(&options, send.socket()?, force_key)?;
         let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
             std::thread::Builder::new()
                 .name(name.into())

@@ -67,7 +67,7 @@ pub struct GamepadSource {
     mode: Mode,
     /// Where the control thread says what the joystick should make felt.
     display: Display,
-    feedback: Option<crate::feedback::FeedbackDriver>,
+    feedback: Option<crate::rumble::FeedbackDriver>,
 }
 
 #[cfg(feature = "gamepad")]
@@ -107,18 +107,19 @@ impl GamepadSource {
 
     /// Force feedback on the active gamepad, where it has any.
     fn attach_feedback(&mut self) {
-        self.feedback = self.active.and_then(|id| {
-            match crate::feedback::GilrsRumble::new(&mut self.gilrs, id) {
-                Ok(r) => {
-                    say_line("gamepad: force feedback for the grip and the collision guard");
-                    Some(crate::feedback::FeedbackDriver::new(Box::new(r)))
-                }
-                Err(why) => {
-                    say_line(&format!("gamepad: no force feedback ({why})"));
-                    None
-                }
-            }
-        });
+        self.feedback =
+            self.active.and_then(
+                |id| match crate::rumble::GilrsRumble::new(&mut self.gilrs, id) {
+                    Ok(r) => {
+                        say_line("gamepad: force feedback for the grip and the collision guard");
+                        Some(crate::rumble::FeedbackDriver::new(Box::new(r)))
+                    }
+                    Err(why) => {
+                        say_line(&format!("gamepad: no force feedback ({why})"));
+                        None
+                    }
+                },
+            );
     }
 
     fn handle(&mut self, ev: gilrs::Event) {
@@ -137,7 +138,7 @@ impl GamepadSource {
                 say_line("gamepad: lost; stopping the machine");
             }
             gilrs::EventType::ButtonPressed(b, _)
-                if b == crate::gamepad::button(self.mapping.mode_toggle)
+                if b == crate::gilrs_pad::button(self.mapping.mode_toggle)
                     && self.active == Some(ev.id) =>
             {
                 self.mode = match self.mode {
@@ -165,7 +166,7 @@ impl InputSource for GamepadSource {
         }
         match self.active {
             Some(id) => Poll::Input(control::gamepad::read(
-                &crate::gamepad::Pad(self.gilrs.gamepad(id)),
+                &crate::gilrs_pad::Pad(self.gilrs.gamepad(id)),
                 &self.mapping,
                 self.mode,
             )),

@@ -11,13 +11,13 @@
 
 mod control_loop;
 mod error;
-pub mod feedback;
 #[cfg(feature = "gamepad")]
-mod gamepad;
+mod gilrs_pad;
 mod input;
 mod link;
 mod outputs;
 pub mod rt;
+pub mod rumble;
 pub mod service;
 mod sim;
 mod start;

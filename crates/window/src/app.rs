@@ -20,6 +20,7 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop, EventLoopProxy}
 use winit::keyboard::PhysicalKey;
 use wire::{Clock as _, MonotonicClock};
 
+use crate::frame_stats::{DisplaySummary, FrameStats};
 use crate::hud::{self, HudStatus};
 use crate::panels::{self, Panels};
 use crate::path::PathTracker;
@@ -27,7 +28,6 @@ use crate::replay_video::ReplayVideo;
 use crate::scene::Toggles;
 use crate::site_view::SiteView;
 use crate::station::{self, Station};
-use crate::stats::{DisplaySummary, FrameStats};
 use crate::{Source, WindowError, WindowInput, WindowOptions, WindowShared};
 
 /// Wakes the event loop (the daemon asks it to close).

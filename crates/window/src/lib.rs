@@ -6,6 +6,7 @@
 //! input. A recording plays in the same window with a timeline.
 
 mod app;
+pub mod frame_stats;
 pub mod hud;
 pub mod keyboard;
 mod panels;
@@ -14,7 +15,6 @@ pub mod replay_video;
 pub mod scene;
 pub mod site_view;
 pub mod station;
-pub mod stats;
 pub mod timeline;
 
 use std::path::PathBuf;
@@ -26,9 +26,9 @@ use control::safety::SafetyConfig;
 use kinematics::Robot;
 use render::CameraName;
 
+pub use frame_stats::DisplaySummary;
 pub use keyboard::KeyboardMapping;
 pub use station::Offscreen;
-pub use stats::DisplaySummary;
 
 /// Why the window cannot run.
 #[derive(Debug, thiserror::Error)]

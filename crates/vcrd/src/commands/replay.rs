@@ -25,17 +25,17 @@ pub fn run(a: &crate::args::ReplayArgs) -> anyhow::Result<String> {
         record::replay::text(&summary)
     };
     if let Some(dir) = &a.render {
-        let options = live::replay::FrameOptions {
+        let options = live::playback::FrameOptions {
             fps: a.fps,
             width: a.width,
             height: a.height,
             camera: a.camera,
         };
-        let n = live::replay::render_frames(&rec, &options, dir)?;
+        let n = live::playback::render_frames(&rec, &options, dir)?;
         out.push_str(&format!("\nrendered {n} frames to {}", dir.display()));
     }
     if a.live {
-        let n = live::replay::serve_live(&rec, a.live_port, a.speed)?;
+        let n = live::playback::serve_live(&rec, a.live_port, a.speed)?;
         out.push_str(&format!("\nserved {n} messages"));
     }
     Ok(out)
@@ -52,7 +52,7 @@ fn play_in_window(
     {
         anyhow::bail!("--duration {d} must be a positive number of seconds");
     }
-    let (robot, ticks) = live::replay::ticks(rec)?;
+    let (robot, ticks) = live::playback::ticks(rec)?;
     let timeline = window::timeline::Timeline::new(ticks)
         .ok_or_else(|| anyhow::anyhow!("the recording holds no robot state to play"))?;
     let video = window::replay_video::ReplayVideo::new(recorded_cameras(rec, &robot))
@@ -99,7 +99,7 @@ fn play_in_window(
 }
 
 /// The recording's site cameras, their pictures on the ticks' clock (µs from the first
-/// predicted state, as `live::replay::ticks` has it).
+/// predicted state, as `live::playback::ticks` has it).
 fn recorded_cameras(
     rec: &record::replay::Recording,
     robot: &kinematics::Robot,
