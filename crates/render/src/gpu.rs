@@ -401,6 +401,30 @@ fn shadow_pipeline(
     })
 }
 
+/// The adapter a renderer without a window opens: Vulkan first (a GPU, or lavapipe), GL only
+/// where no Vulkan adapter exists; `WGPU_BACKEND` names one instead.
+fn find_adapter() -> Result<wgpu::Adapter, RenderError> {
+    let backends = match wgpu::Backends::from_env() {
+        Some(b) => vec![b],
+        None => vec![wgpu::Backends::VULKAN, wgpu::Backends::GL],
+    };
+    let mut last_error = String::from("no backend tried");
+    for backends in backends {
+        let instance = wgpu::Instance::new(instance_descriptor(backends));
+        match pollster::block_on(instance.request_adapter(&adapter_options(None))) {
+            Ok(adapter) => return Ok(adapter),
+            Err(e) => last_error = e.to_string(),
+        }
+    }
+    Err(RenderError::NoAdapter(last_error))
+}
+
+/// The name of the adapter a renderer would open, or why there is none: asked once before
+/// starting what renders, so that a machine without graphics runs on without it.
+pub fn graphics_adapter() -> Result<String, RenderError> {
+    find_adapter().map(|a| a.get_info().name)
+}
+
 fn matrix(m: &Matrix4<f64>) -> [[f32; 4]; 4] {
     // Column-major, as WGSL's mat4x4 expects.
     core::array::from_fn(|c| core::array::from_fn(|r| m[(r, c)] as f32))
@@ -410,20 +434,7 @@ impl Renderer {
     /// Opens a device (any adapter: a GPU, or lavapipe in software) and uploads the meshes,
     /// looked up by the names in [`MESH_NAMES`].
     pub fn new(mesh: impl Fn(&str) -> Option<TriMesh>) -> Result<Self, RenderError> {
-        // Vulkan first (a GPU, or lavapipe); GL only where no Vulkan adapter exists.
-        let backends = match wgpu::Backends::from_env() {
-            Some(b) => vec![b],
-            None => vec![wgpu::Backends::VULKAN, wgpu::Backends::GL],
-        };
-        let mut last_error = String::from("no backend tried");
-        for backends in backends {
-            let instance = wgpu::Instance::new(instance_descriptor(backends));
-            match pollster::block_on(instance.request_adapter(&adapter_options(None))) {
-                Ok(adapter) => return Self::open(&adapter, mesh),
-                Err(e) => last_error = e.to_string(),
-            }
-        }
-        Err(RenderError::NoAdapter(last_error))
+        Self::open(&find_adapter()?, mesh)
     }
 
     /// Opens a device that can present to `surface` (made from `instance`, which a window

@@ -10,7 +10,9 @@ pub mod pixels;
 pub mod ui;
 
 pub use camera::CameraName;
-pub use gpu::{ColorTarget, RenderError, Renderer, image_area, instance_descriptor};
+pub use gpu::{
+    ColorTarget, RenderError, Renderer, graphics_adapter, image_area, instance_descriptor,
+};
 pub use pixels::{Image, PngError};
 pub use wgpu;
 pub use wgpu::DeviceType;

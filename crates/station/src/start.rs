@@ -55,6 +55,8 @@ pub(crate) struct Running {
     pub(crate) _idle_limit: Option<crate::rt::IdleLimit>,
     /// What the robot says of its bus's devices, and that bus, for the status line.
     pub(crate) machine: (link::SharedMachineFaults, kinematics::BusDescription),
+    /// What the run goes without, and why (no graphics adapter).
+    pub(crate) left_out: Vec<String>,
 }
 
 /// Loads what the configuration names, opens the outputs, the window and the link, and starts
@@ -62,6 +64,7 @@ pub(crate) struct Running {
 pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Running> {
     let pattern = stick_pattern(&mut config);
     let robot = config::load_robot(&config)?;
+    let left_out = without_graphics(&mut config, &options);
     // What the operator's display shows, for the scripted operator that watches it.
     let display: Display = Arc::new(Mutex::new(Shown::default()));
     let mut source = input_source(&config, &robot, &display)?;
@@ -153,7 +156,56 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
         cpu_idle,
         _idle_limit: idle_limit,
         machine: (machine_faults, bus),
+        left_out,
     })
+}
+
+/// Where the run would render (the window, the simulated cameras and depth sensor, the live
+/// view's image) and no graphics adapter exists: says so in one line with what to install and
+/// turns off what needs one, so that the run goes on without it. A run that needs the window (a screenshot,
+/// keyboard input) keeps it and fails on opening it, with the same reason.
+fn without_graphics(config: &mut Config, options: &RunOptions) -> Vec<String> {
+    let sim = config.link.transport == TransportKind::Sim;
+    let sim_cameras =
+        sim && config.video.enabled && config.video.cameras.iter().any(|c| c.sdp.is_none());
+    let sim_depth = sim && config.depth.enabled && config.depth.listen.is_empty();
+    let window_wanted = config.window.enabled;
+    let live_image = config.live.image_hz > 0.0;
+    if !(sim_cameras || sim_depth || window_wanted || live_image) {
+        return Vec::new();
+    }
+    let Err(why) = render::graphics_adapter() else {
+        return Vec::new();
+    };
+    let mut left_out = Vec::new();
+    if sim_cameras {
+        config.video.cameras.retain(|c| c.sdp.is_some());
+        left_out.push("the simulated cameras");
+    }
+    if sim_depth {
+        config.depth.enabled = false;
+        left_out.push("the simulated depth sensor");
+    }
+    if live_image {
+        config.live.image_hz = 0.0;
+        left_out.push("the live view's rendered image");
+    }
+    let window_needed = options.screenshot.is_some() || config.input.kind == InputKind::Keyboard;
+    if window_wanted && !window_needed {
+        config.window.enabled = false;
+        left_out.push("the window");
+    }
+    if left_out.is_empty() {
+        return Vec::new();
+    }
+    warn(&format!(
+        "warning: running without {}: {why}",
+        left_out.join(", ")
+    ));
+    left_out
+        .into_iter()
+        .map(|what| format!("{what}: no graphics adapter"))
+        .collect()
 }
 
 /// What the window takes as input: the station's input queue, the keys where the keyboard

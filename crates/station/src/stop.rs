@@ -39,6 +39,7 @@ impl Running {
             metrics,
             service,
             cpu_idle,
+            left_out,
             ..
         } = self;
         let display = window.map(window::Window::stop).transpose();
@@ -107,6 +108,7 @@ impl Running {
             display,
             video,
             world,
+            left_out,
         })
     }
 }

@@ -53,6 +53,8 @@ pub struct RunSummary {
     pub video: Option<Vec<site_view::streams::CameraSummary>>,
     /// The site's world registered from depth: messages, changes, the bricks at the end.
     pub world: Option<site_view::world_in::WorldSummary>,
+    /// What the run went without, each with why (`the window: no graphics adapter`).
+    pub left_out: Vec<String>,
 }
 
 /// RMS, p99 and max of the prediction errors, when there are any.

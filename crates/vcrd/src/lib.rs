@@ -6,4 +6,5 @@
 pub mod args;
 pub mod commands;
 pub mod log;
+pub mod report;
 pub mod tools;

@@ -59,9 +59,7 @@ fn main() -> ExitCode {
 }
 
 fn report(e: &anyhow::Error) -> ExitCode {
-    // One line, whatever the error's own formatting.
-    let text = format!("{e:#}");
-    let line = text.split_whitespace().collect::<Vec<_>>().join(" ");
+    let line = vcrd::report::one_line(e);
     let _ = writeln!(std::io::stderr().lock(), "error: {line}");
     ExitCode::from(1)
 }

@@ -545,3 +545,57 @@ fn check_config_names_the_bad_key_or_file_as_run_does_and_changes_nothing() {
     assert!(!dir.join("recs").exists(), "nothing was written");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A fresh server without a Vulkan driver or a display (here: the Vulkan loader pointed at no
+/// driver, GL not tried, no DISPLAY): the README's first command runs on without what renders,
+/// says so in one line with what to install, and its summary names what it left out.
+#[test]
+fn run_sim_without_graphics_goes_on_without_what_renders_and_says_so_once() {
+    let _one = support::one_at_a_time();
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args([
+            "run",
+            "--sim",
+            "--duration",
+            "3",
+            "--no-record",
+            "--live-port",
+            "0",
+        ])
+        .env("WGPU_BACKEND", "vulkan")
+        .env("VK_ICD_FILENAMES", "/nonexistent/no_driver.json")
+        .env("VK_DRIVER_FILES", "/nonexistent/no_driver.json")
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let said: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("graphics adapter"))
+        .collect();
+    assert_eq!(said.len(), 1, "{stderr}");
+    assert!(said[0].contains("running without"), "{stderr}");
+    assert!(said[0].contains("mesa-vulkan-drivers"), "{stderr}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let left_out: Vec<&str> = v["left_out"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|s| s.as_str())
+        .collect();
+    for what in [
+        "the simulated cameras",
+        "the simulated depth sensor",
+        "the window",
+    ] {
+        assert!(
+            left_out.iter().any(|l| l.starts_with(what)),
+            "{what} not in {left_out:?}"
+        );
+    }
+    assert!(v["video"].is_null(), "{v}");
+    // The machine was driven all the same.
+    assert!(v["telemetry_received"].as_u64().unwrap() > 100, "{v}");
+}

@@ -97,7 +97,28 @@ fn event_loop() -> Result<EventLoop<Wake>, WindowError> {
     if std::env::var_os("WAYLAND_DISPLAY").is_none() && std::env::var_os("DISPLAY").is_some() {
         b.with_x11();
     }
-    b.build().map_err(|e| WindowError::NoDisplay(e.to_string()))
+    let no_server = ["WAYLAND_DISPLAY", "WAYLAND_SOCKET", "DISPLAY"]
+        .iter()
+        .all(|v| std::env::var_os(v).is_none_or(|s| s.is_empty()));
+    if no_server {
+        return Err(WindowError::NoDisplay(
+            "neither DISPLAY nor WAYLAND_DISPLAY is set".into(),
+        ));
+    }
+    b.build()
+        .map_err(|e| WindowError::NoDisplay(without_source_place(&e.to_string())))
+}
+
+/// winit's text without the source file and line it puts before an OS error's own words
+/// (`os error at /…/winit-0.30/src/…rs:123: the words`): a place in winit's code tells the
+/// operator nothing.
+fn without_source_place(text: &str) -> String {
+    text.split_once("os error at ")
+        .and_then(|(before, rest)| {
+            let (place, words) = rest.split_once(": ")?;
+            place.contains(".rs:").then(|| format!("{before}{words}"))
+        })
+        .unwrap_or_else(|| text.to_owned())
 }
 
 /// The window thread: runs the event loop until the daemon or the operator closes it.
@@ -828,5 +849,27 @@ impl ApplicationHandler<Wake> for App {
             }
         }
         event_loop.set_control_flow(ControlFlow::WaitUntil(self.next_frame));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::without_source_place;
+
+    #[test]
+    fn an_os_error_loses_the_place_in_winits_code_and_keeps_its_words() {
+        let text = "os error at /root/.cargo/registry/src/index.crates.io-1949cf8c6b5b557f/\
+                    winit-0.30.13/src/platform_impl/linux/mod.rs:765: neither WAYLAND_DISPLAY \
+                    nor WAYLAND_SOCKET nor DISPLAY is set.";
+        assert_eq!(
+            without_source_place(text),
+            "neither WAYLAND_DISPLAY nor WAYLAND_SOCKET nor DISPLAY is set."
+        );
+        assert_eq!(without_source_place("the words"), "the words");
+        // Not a place: kept as it is.
+        assert_eq!(
+            without_source_place("os error at startup: refused"),
+            "os error at startup: refused"
+        );
     }
 }
