@@ -571,6 +571,34 @@ pub fn io_owners(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> 
     Ok(())
 }
 
+/// Checks that every crate that logs through `tracing` has its lines let through by the
+/// daemon's default filter (`crates/vcrd/src/log.rs`), which keeps other libraries' to errors:
+/// a crate moved or renamed would otherwise fall silent, its warnings with it.
+pub fn logged(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {
+    let filter = std::fs::read_to_string(root.join("crates/vcrd/src/log.rs"))?;
+    for (name, dir) in crate_dirs(root)? {
+        let target = name.replace('-', "_");
+        let mut logs = false;
+        for file in rust_files(&dir.join("src"))? {
+            let text = std::fs::read_to_string(&file)?;
+            logs |= [
+                "tracing::info!",
+                "tracing::warn!",
+                "tracing::error!",
+                "use tracing",
+            ]
+            .iter()
+            .any(|c| text.contains(*c));
+        }
+        if logs && !filter.contains(&format!(".with_target(\"{target}\"")) {
+            problems.push(format!(
+                "crates/{name} logs through tracing, but vcrd's default filter (crates/vcrd/src/log.rs) has no target `{target}`: its warnings would not be shown"
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Checks that no module is named like a crate its crate links (`station::control` would
 /// shadow `control`, and `::control::` paths follow).
 pub fn module_names(root: &Path, problems: &mut Vec<String>) -> anyhow::Result<()> {

@@ -247,6 +247,7 @@ fn tidy(root: &Path) -> anyhow::Result<()> {
     layering::purity(root, &mut problems)?;
     layering::io_owners(root, &mut problems)?;
     layering::module_names(root, &mut problems)?;
+    layering::logged(root, &mut problems)?;
     architecture::check(root, &mut problems)?;
     layering::sizes(root, &mut problems)?;
     layering::predictor_blind(root, &mut problems)?;

@@ -2,7 +2,7 @@
 //! fields when systemd runs the daemon (it sets `JOURNAL_STREAM`), to stderr otherwise as
 //! plain lines: the message alone, with `warning: ` or `error: ` before those levels.
 //! `VCRD_LOG` sets the levels (`warn`, `vcrd=debug,winit=warn`, …; by default `vcrd` at
-//! `info`, the station's runtime and the site's sensors too, and the other libraries at
+//! `info`, the station's runtime and both sides of the site's sensing too, and the other libraries at
 //! `error`).
 
 use std::fmt;
@@ -28,6 +28,7 @@ pub fn init() {
                 .with_target("vcrd", Level::INFO)
                 .with_target("station", Level::INFO)
                 .with_target("site_sensors", Level::INFO)
+                .with_target("site_view", Level::INFO)
         });
     let journal = std::env::var_os("JOURNAL_STREAM")
         .is_some()
