@@ -1,6 +1,7 @@
 //! The master's boot of its nodes (after CiA 302's outline): reset communication, then for
 //! each node its boot-up message, its device type checked against the profile the machine
-//! description expects, its configuration written by SDO (heartbeat producer, PDOs, profile
+//! description expects, its identity (0x1018) read and checked where the description names
+//! the vendor or product, its configuration written by SDO (heartbeat producer, PDOs, profile
 //! objects), NMT start, and its heartbeat showing it operational. Driven by the frames that
 //! arrive and the time passed in; every node's failure is kept and said.
 
@@ -40,8 +41,20 @@ pub struct NodePlan<'a> {
     pub profile: u16,
     /// The node's heartbeat period, written to 0x1017 and then watched.
     pub heartbeat_ms: u16,
+    /// The vendor id and product code its identity (0x1018:1, :2) must show, where given.
+    pub identity: ExpectedIdentity,
     /// The rest of its configuration, written in order after the heartbeat.
     pub writes: &'a [Write],
+}
+
+/// The identity object (0x1018).
+pub const IDENTITY: u16 = 0x1018;
+
+/// What a node's identity must show; `None` accepts any.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ExpectedIdentity {
+    pub vendor_id: Option<u32>,
+    pub product_code: Option<u32>,
 }
 
 /// Where one node's boot stands.
@@ -49,6 +62,8 @@ pub struct NodePlan<'a> {
 pub enum BootStep {
     WaitingBootUp,
     CheckingDeviceType,
+    /// Reading its identity's sub-index k (1 vendor, 2 product, 3 revision, 4 serial).
+    ReadingIdentity(u8),
     /// Writing configuration entry k (0 is the heartbeat period).
     Configuring(usize),
     Starting,
@@ -65,6 +80,17 @@ pub enum BootError {
     WrongProfile { node: u8, found: u32, expected: u16 },
     #[error("node {node}: reading its device type: {error}")]
     DeviceType { node: u8, error: SdoError },
+    #[error("node {node}: reading its identity 0x1018:{sub}: {error}")]
+    Identity { node: u8, sub: u8, error: SdoError },
+    #[error(
+        "node {node} is {what} {found:#010x}, not the {expected:#010x} the bus description names"
+    )]
+    WrongIdentity {
+        node: u8,
+        what: &'static str,
+        found: u32,
+        expected: u32,
+    },
     #[error("node {node}: writing {index:#06x}:{sub}: {error}")]
     Configure {
         node: u8,
@@ -92,6 +118,8 @@ struct NodeBoot<'a> {
     /// When its boot-up message came.
     booted_us: Option<u64>,
     operational_us: Option<u64>,
+    /// Its identity as read: vendor, product, revision, serial.
+    identity: [u32; 4],
 }
 
 /// Boots up to `N` nodes at once.
@@ -135,6 +163,7 @@ impl<'a, const N: usize> Boot<'a, N> {
                 since_us: now_us,
                 booted_us: None,
                 operational_us: None,
+                identity: [0; 4],
             });
         }
         let boot = Self {
@@ -154,6 +183,16 @@ impl<'a, const N: usize> Boot<'a, N> {
     pub fn boot_time_us(&self, node: u8) -> Option<u64> {
         let n = self.all().find(|n| n.plan.node == node)?;
         Some(n.operational_us?.saturating_sub(n.booted_us?))
+    }
+
+    /// Its identity (vendor, product, revision, serial) once read.
+    pub fn identity(&self, node: u8) -> Option<[u32; 4]> {
+        let n = self.all().find(|n| n.plan.node == node)?;
+        matches!(
+            n.step,
+            BootStep::Configuring(_) | BootStep::Starting | BootStep::Operational
+        )
+        .then_some(n.identity)
     }
 
     /// Whether every node is operational or has failed.
@@ -197,20 +236,23 @@ impl<'a, const N: usize> Boot<'a, N> {
                     n.operational_us = Some(now_us);
                     n.step = BootStep::Operational;
                 }
-                (BootStep::CheckingDeviceType | BootStep::Configuring(_), _) => {
-                    match n.sdo.on_frame(f) {
-                        Ok(Some(Progress::Send(next))) => {
-                            n.since_us = now_us;
-                            send(next);
-                        }
-                        Ok(Some(Progress::Done)) => {
-                            n.since_us = now_us;
-                            Self::advance(n, &mut self.monitor, now_us, send);
-                        }
-                        Ok(None) => {}
-                        Err(error) => n.step = BootStep::Failed(Self::failure(n, error)),
+                (
+                    BootStep::CheckingDeviceType
+                    | BootStep::ReadingIdentity(_)
+                    | BootStep::Configuring(_),
+                    _,
+                ) => match n.sdo.on_frame(f) {
+                    Ok(Some(Progress::Send(next))) => {
+                        n.since_us = now_us;
+                        send(next);
                     }
-                }
+                    Ok(Some(Progress::Done)) => {
+                        n.since_us = now_us;
+                        Self::advance(n, &mut self.monitor, now_us, send);
+                    }
+                    Ok(None) => {}
+                    Err(error) => n.step = BootStep::Failed(Self::failure(n, error)),
+                },
                 _ => {}
             }
         }
@@ -228,6 +270,7 @@ impl<'a, const N: usize> Boot<'a, N> {
                     error,
                 }
             }
+            BootStep::ReadingIdentity(sub) => BootError::Identity { node, sub, error },
             _ => BootError::DeviceType { node, error },
         }
     }
@@ -248,19 +291,29 @@ impl<'a, const N: usize> Boot<'a, N> {
         send: &mut impl FnMut(CanFrame),
     ) {
         let node = n.plan.node;
+        let found = match *n.sdo.data() {
+            [a, b, c, e] => u32::from_le_bytes([a, b, c, e]),
+            _ => u32::MAX,
+        };
         let next = match n.step {
             BootStep::CheckingDeviceType => {
-                let d = n.sdo.data();
-                let found = match *d {
-                    [a, b, c, e] => u32::from_le_bytes([a, b, c, e]),
-                    _ => u32::MAX,
-                };
                 if found & 0xffff != u32::from(n.plan.profile) {
                     n.step = BootStep::Failed(BootError::WrongProfile {
                         node,
                         found,
                         expected: n.plan.profile,
                     });
+                    return;
+                }
+                return Self::read_identity(n, 1, send);
+            }
+            BootStep::ReadingIdentity(sub) => {
+                n.identity[usize::from(sub - 1)] = found;
+                if sub < 4 {
+                    return Self::read_identity(n, sub + 1, send);
+                }
+                if let Some(e) = Self::identity_mismatch(n) {
+                    n.step = BootStep::Failed(e);
                     return;
                 }
                 0
@@ -285,6 +338,41 @@ impl<'a, const N: usize> Boot<'a, N> {
         send(NmtCommand::Start.frame(node));
     }
 
+    fn read_identity(n: &mut NodeBoot<'a>, sub: u8, send: &mut impl FnMut(CanFrame)) {
+        match n.sdo.upload(IDENTITY, sub) {
+            Ok(f) => {
+                n.step = BootStep::ReadingIdentity(sub);
+                send(f);
+            }
+            Err(error) => {
+                n.step = BootStep::Failed(BootError::Identity {
+                    node: n.plan.node,
+                    sub,
+                    error,
+                });
+            }
+        }
+    }
+
+    /// The first of vendor and product that is not what the plan names.
+    fn identity_mismatch(n: &NodeBoot<'a>) -> Option<BootError> {
+        let want = n.plan.identity;
+        [
+            ("vendor", want.vendor_id, n.identity[0]),
+            ("product", want.product_code, n.identity[1]),
+        ]
+        .into_iter()
+        .find_map(|(what, expected, found)| {
+            let expected = expected?;
+            (found != expected).then_some(BootError::WrongIdentity {
+                node: n.plan.node,
+                what,
+                found,
+                expected,
+            })
+        })
+    }
+
     /// Times the steps out: an SDO server that does not answer is aborted, a node without a
     /// boot-up message or an operational heartbeat fails.
     pub fn poll(&mut self, now_us: u64, send: &mut impl FnMut(CanFrame)) {
@@ -296,7 +384,11 @@ impl<'a, const N: usize> Boot<'a, N> {
                 BootStep::WaitingBootUp if waited > t.boot_up_us => {
                     n.step = BootStep::Failed(BootError::NoBootUp(node));
                 }
-                BootStep::CheckingDeviceType | BootStep::Configuring(_) if waited > t.sdo_us => {
+                BootStep::CheckingDeviceType
+                | BootStep::ReadingIdentity(_)
+                | BootStep::Configuring(_)
+                    if waited > t.sdo_us =>
+                {
                     if let Some(abort) = n.sdo.abort(AbortCode::TIMED_OUT) {
                         send(abort);
                     }
@@ -323,6 +415,10 @@ mod tests {
         node: 4,
         profile: 408,
         heartbeat_ms: 20,
+        identity: ExpectedIdentity {
+            vendor_id: None,
+            product_code: None,
+        },
         writes: &[],
     };
 

@@ -3,6 +3,9 @@
 
 use crate::{CanFrame, cob, node_of};
 
+/// CiA 301's error code for a life guard or heartbeat error (a consumer's timeout).
+pub const HEARTBEAT_ERROR: u16 = 0x8130;
+
 /// One EMCY message.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Emergency {
@@ -60,7 +63,7 @@ impl Emergency {
             0x0000 => "error reset or no error",
             0x8110 => "CAN overrun (objects lost)",
             0x8120 => "CAN in error passive mode",
-            0x8130 => "life guard or heartbeat error",
+            HEARTBEAT_ERROR => "life guard or heartbeat error",
             0x8140 => "recovered from bus off",
             0x8150 => "CAN-ID collision",
             0x8210 => "PDO not processed due to length error",

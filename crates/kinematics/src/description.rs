@@ -64,6 +64,10 @@ pub struct BusDescription {
     pub heartbeat_ms: u16,
     /// The master's own heartbeat period.
     pub master_heartbeat_ms: u16,
+    /// The consumer time each drive watches the master's heartbeat with (its 0x1016:1): a
+    /// drive that hears nothing of the master for this long goes to its fault state on its
+    /// own. Two to three master heartbeat periods (CiA 301 leaves the margin to the designer).
+    pub master_consumer_ms: u16,
     /// Valve drives of the boom, arm, wrist and gripper cylinders.
     pub valve_nodes: [u8; 4],
     /// The swing motor's valve drive.
@@ -79,6 +83,19 @@ pub struct BusDescription {
     pub swing_counts_per_rev: u32,
     /// The rotary encoder's speed unit (0x6030:1), in radians per second per count.
     pub swing_speed_step_rad_s: f64,
+    /// What the valve drives' identity (0x1018) must show, checked at boot where given.
+    pub valve_identity: NodeIdentity,
+    pub linear_encoder_identity: NodeIdentity,
+    pub rotary_encoder_identity: NodeIdentity,
+}
+
+/// A device's vendor id and product code (its 0x1018:1 and :2, from its data sheet or EDS);
+/// each unset accepts any device of the right profile.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(deny_unknown_fields, default)]
+pub struct NodeIdentity {
+    pub vendor_id: Option<u32>,
+    pub product_code: Option<u32>,
 }
 
 impl Default for BusDescription {
@@ -89,6 +106,7 @@ impl Default for BusDescription {
             sync_period_ms: 10,
             heartbeat_ms: 50,
             master_heartbeat_ms: 50,
+            master_consumer_ms: 150,
             valve_nodes: [0x10, 0x11, 0x12, 0x13],
             swing_valve_node: 0x14,
             stroke_encoder_nodes: [0x20, 0x21, 0x22, 0x23],
@@ -97,6 +115,9 @@ impl Default for BusDescription {
             stroke_speed_step_m_s: 1.0e-4,
             swing_counts_per_rev: 1 << 20,
             swing_speed_step_rad_s: 1.0e-3,
+            valve_identity: NodeIdentity::default(),
+            linear_encoder_identity: NodeIdentity::default(),
+            rotary_encoder_identity: NodeIdentity::default(),
         }
     }
 }
@@ -628,6 +649,19 @@ impl RobotDescription {
                     "must be at least 1 ms",
                 ));
             }
+        }
+        let beat = u32::from(b.master_heartbeat_ms);
+        if !(2 * beat..=3 * beat).contains(&u32::from(b.master_consumer_ms)) {
+            return Err(DescriptionError::invalid(
+                "bus.master_consumer_ms",
+                format!(
+                    "{} ms is not two to three master heartbeats ({}..={} ms): shorter trips the \
+                     drives on one late heartbeat, longer leaves them on a dead master's setpoint",
+                    b.master_consumer_ms,
+                    2 * beat,
+                    3 * beat
+                ),
+            ));
         }
         for (name, v) in [
             ("stroke_step_m", b.stroke_step_m),

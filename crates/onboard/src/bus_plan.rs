@@ -91,7 +91,7 @@ impl BusPlan {
             .map(|(k, n)| (*n, Role::CylinderValve(k)))
             .chain([(bus.swing_valve_node, Role::SwingValve)]);
         for (node, role) in valves {
-            nodes.push(Self::valve(node, role)?);
+            nodes.push(Self::valve(node, role, bus)?);
         }
         for (k, &node) in bus.stroke_encoder_nodes.iter().enumerate() {
             let step_nm = (bus.stroke_step_m * 1e9).round() as u32;
@@ -120,7 +120,21 @@ impl BusPlan {
         Ok(Self { bus: *bus, nodes })
     }
 
-    fn valve(node: u8, role: Role) -> Result<PlannedNode, PdoError> {
+    /// What a drive is told of the master it must watch: its consumer entry (0x1016:1) for
+    /// the master's heartbeat, and pre-operational on a communication error (0x1029:1), where
+    /// its CiA 408 fault reaction holds the valve.
+    fn master_watch(bus: &BusDescription) -> [Write; 2] {
+        let entry = canopen::heartbeat::ConsumerEntry {
+            node: bus.master_node,
+            time_ms: bus.master_consumer_ms,
+        };
+        [
+            write(canopen::heartbeat::CONSUMER_OBJECT, 1, entry.value(), 4),
+            write(canopen::heartbeat::ERROR_BEHAVIOUR, 1, 0, 1),
+        ]
+    }
+
+    fn valve(node: u8, role: Role, bus: &BusDescription) -> Result<PlannedNode, PdoError> {
         use cia408::object::{CONTROL_MODE, CONTROL_WORD, DEVICE_MODE, SPOOL_ACTUAL};
         use cia408::object::{SPOOL_SETPOINT, STATUS_WORD};
         let rpdo = pdo(
@@ -133,7 +147,8 @@ impl BusPlan {
             cob::TPDO1 + u16::from(node),
             &[(STATUS_WORD, 0, 16), (SPOOL_ACTUAL, 1, 16)],
         );
-        let mut writes = vec![
+        let mut writes = Self::master_watch(bus).to_vec();
+        writes.extend([
             write(DEVICE_MODE, 0, cia408::DEVICE_MODE_BUS as u32, 1),
             write(
                 CONTROL_MODE,
@@ -141,7 +156,7 @@ impl BusPlan {
                 cia408::CONTROL_MODE_SPOOL_CLOSED_LOOP as u32,
                 1,
             ),
-        ];
+        ]);
         for p in [&rpdo, &tpdo] {
             let (w, n) = p.configuration()?;
             writes.extend_from_slice(&w[..n]);
@@ -186,9 +201,23 @@ impl BusPlan {
                 node: n.node,
                 profile: n.role.profile(),
                 heartbeat_ms: self.bus.heartbeat_ms,
+                identity: self.identity(n.role),
                 writes: &n.writes,
             })
             .collect()
+    }
+
+    /// What the description says a node of `role` must be.
+    fn identity(&self, role: Role) -> canopen::boot::ExpectedIdentity {
+        let i = match role {
+            Role::CylinderValve(_) | Role::SwingValve => self.bus.valve_identity,
+            Role::StrokeEncoder(_) => self.bus.linear_encoder_identity,
+            Role::SwingEncoder => self.bus.rotary_encoder_identity,
+        };
+        canopen::boot::ExpectedIdentity {
+            vendor_id: i.vendor_id,
+            product_code: i.product_code,
+        }
     }
 
     /// Every periodic frame on the bus at the described rates: per SYNC the SYNC itself, each

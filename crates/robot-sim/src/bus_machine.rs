@@ -122,6 +122,11 @@ pub struct BusChain<'a> {
     next_sync_us: u64,
     /// Everything the master said, oldest first.
     pub events: Vec<BusEvent>,
+    /// The onboard computer dead (hung, powered off): from this instant the controller and
+    /// its master send nothing and hear nothing; the nodes go on alone.
+    pub master_dead: bool,
+    /// What the nodes sent while the master was dead, with when.
+    pub unheard: Vec<(u64, CanFrame)>,
 }
 
 impl<'a> BusChain<'a> {
@@ -137,6 +142,8 @@ impl<'a> BusChain<'a> {
             now_us: 0,
             next_sync_us: 0,
             events: Vec::new(),
+            master_dead: false,
+            unheard: Vec::new(),
         })
     }
 
@@ -162,6 +169,13 @@ impl<'a> BusChain<'a> {
 
     /// One physics step: the master's time, a control tick when SYNC is due, the plant.
     pub fn step(&mut self) {
+        if self.master_dead {
+            let (now, unheard) = (self.now_us, &mut self.unheard);
+            self.machine.poll(now, &mut |f| unheard.push((now, f)));
+            self.machine.step(STEP_US as f64 * 1e-6);
+            self.now_us += STEP_US;
+            return;
+        }
         self.master.poll(self.now_us);
         self.exchange();
         if self.now_us >= self.next_sync_us {

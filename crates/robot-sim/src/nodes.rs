@@ -8,6 +8,8 @@
 use std::collections::BTreeMap;
 
 use canopen::cia408::{self, DriveState, DriveStateMachine};
+use canopen::emcy::Emergency;
+use canopen::heartbeat::{CONSUMER_OBJECT, ERROR_BEHAVIOUR, HeartbeatConsumer};
 use canopen::nmt::{self, NmtCommand, NodeState};
 use canopen::pdo::{MAX_ENTRIES, MapEntry, Pdo, PdoDirection};
 use canopen::sdo::{AbortCode, MAX_TRANSFER};
@@ -24,11 +26,23 @@ struct Object {
     writable: bool,
 }
 
-/// A node's object dictionary: every object a value of at most four bytes.
+/// A node's object dictionary: every object a value of at most four bytes, and its heartbeat
+/// consumer's entries (0x1016), whose writes CiA 301 checks against each other.
 #[derive(Clone, Debug, Default)]
 pub struct ObjectMap {
     objects: BTreeMap<(u16, u8), Object>,
+    /// Visible strings (a device name, an integrator's note), with whether they may be written.
+    strings: BTreeMap<(u16, u8), (Vec<u8>, bool)>,
+    consumer: HeartbeatConsumer<CONSUMER_ENTRIES>,
 }
+
+/// Sub-indices of 0x1016 a node has.
+pub const CONSUMER_ENTRIES: usize = 4;
+/// The error register's generic and communication bits (0x1001).
+const REGISTER_COMMUNICATION: u8 = 0x11;
+/// What every simulated node says of itself in 0x1018 (vendor, product by kind, revision).
+pub const VENDOR_ID: u32 = 0;
+pub const REVISION: u32 = 1;
 
 impl ObjectMap {
     fn add(&mut self, index: u16, sub: u8, value: u32, size: u8, writable: bool) {
@@ -44,7 +58,25 @@ impl ObjectMap {
 
     /// The value of `index:sub`, 0 where there is none.
     pub fn get(&self, index: u16, sub: u8) -> u32 {
+        if index == CONSUMER_OBJECT && sub > 0 {
+            return self.consumer.get(sub).unwrap_or(0);
+        }
         self.objects.get(&(index, sub)).map_or(0, |o| o.value)
+    }
+
+    /// Whether `index:sub` exists as a number, and whether it may be written.
+    pub fn access(&self, index: u16, sub: u8) -> Option<bool> {
+        self.objects.get(&(index, sub)).map(|o| o.writable)
+    }
+
+    /// Whether `index:sub` exists as a string, and whether it may be written.
+    pub fn string_access(&self, index: u16, sub: u8) -> Option<bool> {
+        self.strings.get(&(index, sub)).map(|(_, w)| *w)
+    }
+
+    fn add_string(&mut self, index: u16, sub: u8, text: &str, writable: bool) {
+        self.strings
+            .insert((index, sub), (text.as_bytes().to_vec(), writable));
     }
 
     /// Sets a value the device itself produces (read-only ones too).
@@ -97,6 +129,7 @@ impl ObjectMap {
             4,
             true,
         );
+        self.add(comm, 0, 5, 1, false);
         self.add(comm, 2, 255, 1, true);
         self.add(comm, 5, 0, 2, true);
         self.add(map, 0, 0, 1, true);
@@ -108,13 +141,25 @@ impl ObjectMap {
 
 impl Dictionary for ObjectMap {
     fn read(&self, index: u16, sub: u8, out: &mut [u8; MAX_TRANSFER]) -> Result<usize, AbortCode> {
+        if let Some((text, _)) = self.strings.get(&(index, sub)) {
+            let n = text.len().min(MAX_TRANSFER);
+            out[..n].copy_from_slice(&text[..n]);
+            return Ok(n);
+        }
         let o = self.objects.get(&(index, sub)).ok_or(NO_OBJECT)?;
         let n = usize::from(o.size);
-        out[..n].copy_from_slice(&o.value.to_le_bytes()[..n]);
+        out[..n].copy_from_slice(&self.get(index, sub).to_le_bytes()[..n]);
         Ok(n)
     }
 
     fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
+        if let Some((text, writable)) = self.strings.get_mut(&(index, sub)) {
+            if !*writable {
+                return Err(READ_ONLY);
+            }
+            *text = data.to_vec();
+            return Ok(());
+        }
         let o = self.objects.get_mut(&(index, sub)).ok_or(NO_OBJECT)?;
         if !o.writable {
             return Err(READ_ONLY);
@@ -124,7 +169,11 @@ impl Dictionary for ObjectMap {
         }
         let mut b = [0u8; 4];
         b[..data.len()].copy_from_slice(data);
-        o.value = u32::from_le_bytes(b);
+        let value = u32::from_le_bytes(b);
+        if index == CONSUMER_OBJECT {
+            return self.consumer.set(sub, value);
+        }
+        o.value = value;
         Ok(())
     }
 }
@@ -138,6 +187,26 @@ pub enum NodeKind {
     LinearEncoder,
     /// A CiA 406 rotary encoder.
     RotaryEncoder,
+}
+
+impl NodeKind {
+    /// Its manufacturer device name (0x1008), as its EDS file says.
+    pub fn device_name(self) -> &'static str {
+        match self {
+            Self::Valve => "vcr valve drive",
+            Self::LinearEncoder => "vcr linear encoder",
+            Self::RotaryEncoder => "vcr rotary encoder",
+        }
+    }
+
+    /// Its product code in 0x1018:2, as its EDS file says.
+    pub fn product_code(self) -> u32 {
+        match self {
+            Self::Valve => 0x0408,
+            Self::LinearEncoder => 0x0406,
+            Self::RotaryEncoder => 0x1406,
+        }
+    }
 }
 
 /// One simulated node.
@@ -165,8 +234,21 @@ impl SimNode {
             NodeKind::LinearEncoder | NodeKind::RotaryEncoder => cia406::object::PROFILE,
         };
         o.add(0x1000, 0, u32::from(profile), 4, false);
+        o.add_string(0x1008, 0, kind.device_name(), false);
         o.add(0x1001, 0, 0, 1, false);
+        o.add(CONSUMER_OBJECT, 0, CONSUMER_ENTRIES as u32, 1, false);
+        for sub in 1..=CONSUMER_ENTRIES as u8 {
+            o.add(CONSUMER_OBJECT, sub, 0, 4, true);
+        }
         o.add(0x1017, 0, 0, 2, true);
+        o.add(0x1018, 0, 4, 1, false);
+        o.add(0x1018, 1, VENDOR_ID, 4, false);
+        o.add(0x1018, 2, kind.product_code(), 4, false);
+        o.add(0x1018, 3, REVISION, 4, false);
+        o.add(0x1018, 4, u32::from(node), 4, false);
+        // The communication error behaviour: 0 pre-operational, 1 no change, 2 stopped.
+        o.add(ERROR_BEHAVIOUR, 0, 1, 1, false);
+        o.add(ERROR_BEHAVIOUR, 1, 0, 1, true);
         o.add_pdo_objects(PdoDirection::Transmit, cob::TPDO1 + u16::from(node));
         match kind {
             NodeKind::Valve => {
@@ -180,13 +262,22 @@ impl SimNode {
                     2,
                     false,
                 );
-                o.add(DEVICE_MODE, 0, 0, 1, true);
-                o.add(CONTROL_MODE, 0, 0, 1, true);
+                o.add(DEVICE_MODE, 0, 1, 1, true);
+                o.add(CONTROL_MODE, 0, 1, 1, true);
+                o.add(SPOOL_SETPOINT, 0, 1, 1, false);
                 o.add(SPOOL_SETPOINT, 1, 0, 2, true);
+                o.add(SPOOL_ACTUAL, 0, 1, 1, false);
                 o.add(SPOOL_ACTUAL, 1, 0, 2, false);
+                // Where the integrator notes what is wired to this drive.
+                o.add_string(0x2000, 0, "none", true);
+                o.add(SPOOL_HOLD_SETPOINT, 0, 1, 1, false);
+                o.add(SPOOL_HOLD_SETPOINT, 1, 0, 2, true);
             }
             NodeKind::LinearEncoder => {
                 use cia406::object::*;
+                for index in [MEASURING_STEP, LINEAR_POSITION, SPEED] {
+                    o.add(index, 0, 1, 1, false);
+                }
                 o.add(MEASURING_STEP, 1, 10_000, 4, true);
                 o.add(LINEAR_POSITION, 1, 0, 4, false);
                 o.add(SPEED, 1, 0, 2, false);
@@ -195,6 +286,7 @@ impl SimNode {
                 use cia406::object::*;
                 o.add(COUNTS_PER_REV, 0, 1 << 16, 4, true);
                 o.add(ROTARY_POSITION, 0, 0, 4, false);
+                o.add(SPEED, 0, 1, 1, false);
                 o.add(SPEED, 1, 0, 2, false);
             }
         }
@@ -229,6 +321,7 @@ impl SimNode {
         if self.cut {
             return;
         }
+        self.objects.consumer.on_frame(f, now);
         if f.id == cob::NMT {
             if let Ok((command, target)) = NmtCommand::decode(f)
                 && (target == 0 || target == self.node)
@@ -295,17 +388,49 @@ impl SimNode {
         }
     }
 
+    /// A producer it consumes fell silent (the master dead, its cable cut): said in an EMCY,
+    /// then CiA 301's communication error behaviour (0x1029:1) and, on a drive, CiA 408's
+    /// fault reaction: FAULT_HOLD, the spool at its hold setpoint (0x6314:1, by default
+    /// centred, the fail-safe position), which no SYNC or RPDO can leave; only a fault reset.
+    fn on_heartbeat_lost(&mut self, producer: u8, send: &mut impl FnMut(CanFrame)) {
+        let register = self.objects.get(0x1001, 0) as u8 | REGISTER_COMMUNICATION;
+        self.objects.set(0x1001, 0, u32::from(register));
+        let emcy = Emergency {
+            node: self.node,
+            error_code: canopen::emcy::HEARTBEAT_ERROR,
+            register,
+            manufacturer: [producer, 0, 0, 0, 0],
+        };
+        send(emcy.frame());
+        match self.objects.get(ERROR_BEHAVIOUR, 1) {
+            0 if self.nmt == NodeState::Operational => self.nmt = NodeState::PreOperational,
+            2 => self.nmt = NodeState::Stopped,
+            _ => {}
+        }
+        if self.kind == NodeKind::Valve {
+            use cia408::object::{SPOOL_HOLD_SETPOINT, STATUS_WORD};
+            self.drive.fault(true);
+            self.spool = self.setpoint(SPOOL_HOLD_SETPOINT);
+            self.objects
+                .set(STATUS_WORD, 0, u32::from(self.drive.status()));
+        }
+    }
+
+    /// A spool setpoint object's sub-index 1, as a share of full travel.
+    fn setpoint(&self, index: u16) -> f64 {
+        f64::from(self.objects.get(index, 1) as u16 as i16) / f64::from(cia408::SPOOL_FULL_SCALE)
+    }
+
     /// SYNC: the RPDO's values take effect, then the TPDO goes out.
     fn on_sync(&mut self, send: &mut impl FnMut(CanFrame)) {
         if self.kind == NodeKind::Valve {
             use cia408::object::*;
             self.drive
                 .on_control(self.objects.get(CONTROL_WORD, 0) as u16);
-            self.spool = if self.drive.state() == DriveState::Active {
-                f64::from(self.objects.get(SPOOL_SETPOINT, 1) as u16 as i16)
-                    / f64::from(cia408::SPOOL_FULL_SCALE)
-            } else {
-                0.0
+            self.spool = match self.drive.state() {
+                DriveState::Active => self.setpoint(SPOOL_SETPOINT),
+                DriveState::Hold | DriveState::FaultHold => self.setpoint(SPOOL_HOLD_SETPOINT),
+                _ => 0.0,
             };
             self.objects
                 .set(STATUS_WORD, 0, u32::from(self.drive.status()));
@@ -323,10 +448,14 @@ impl SimNode {
         }
     }
 
-    /// Time passing: its heartbeat when due.
+    /// Time passing: a producer its consumer watches overdue, its heartbeat when due.
     pub fn poll(&mut self, now: u64, send: &mut impl FnMut(CanFrame)) {
         if self.cut {
             return;
+        }
+        let lost: Vec<u8> = self.objects.consumer.expired(now).collect();
+        for producer in lost {
+            self.on_heartbeat_lost(producer, send);
         }
         let period_ms = self.objects.get(0x1017, 0);
         let Some(due) = self.next_heartbeat_us else {

@@ -288,3 +288,84 @@ fn telemetry_through_the_bus_is_the_plant_within_each_sensors_step() {
         st.swing_rad
     );
 }
+
+/// The onboard computer dies (no heartbeat, SYNC or RPDO from one instant) 1000 times, at
+/// instants spread over the master's heartbeat and SYNC periods, the boom moving: every drive
+/// goes to FAULT_HOLD with its spool centred on its own, within its consumer time (0x1016:1,
+/// counted from the master's last heartbeat) plus one drive cycle, and says so in an EMCY
+/// with CiA 301's heartbeat error. No drive faults while the master lives.
+#[test]
+fn a_dead_master_puts_every_drive_in_its_fault_state_within_the_consumer_time() {
+    let plan = plan();
+    let consumer_us = u64::from(plan.bus.master_consumer_ms) * 1000;
+    let mut worst_us = 0;
+    for k in 0..1000u64 {
+        let mut chain = booted(&plan);
+        let c = command(&chain, 1, if k % 2 == 0 { -0.01 } else { 0.01 });
+        let until = chain.now_us + 30_000 + (k * 7_919) % 100_000;
+        let mut seq = 1;
+        while chain.now_us < until {
+            seq += 1;
+            chain.on_message(Message::Command(Command { seq, ..c }));
+            chain.run_until(chain.now_us + 1_000);
+        }
+        assert!(
+            drives(&chain).iter().all(|d| *d == DriveState::Active),
+            "death {k}: {:?}",
+            drives(&chain)
+        );
+        chain.master_dead = true;
+        let died_us = chain.now_us;
+        let faulted = chain.run_until_true(consumer_us + 50_000, |c| {
+            c.machine.nodes[..5]
+                .iter()
+                .all(|n| n.drive_state() == DriveState::FaultHold && n.spool() == 0.0)
+        });
+        assert!(faulted, "death {k}: {:?}", drives(&chain));
+        worst_us = worst_us.max(chain.now_us - died_us);
+        for n in &plan.bus.nodes()[..5] {
+            let said = chain.unheard.iter().any(|(_, f)| {
+                canopen::emcy::Emergency::decode(f)
+                    .ok()
+                    .flatten()
+                    .is_some_and(|e| e.node == *n && e.error_code == canopen::emcy::HEARTBEAT_ERROR)
+            });
+            assert!(said, "death {k}: node {n} sent no heartbeat EMCY");
+        }
+    }
+    eprintln!(
+        "worst of 1000 master deaths: every drive in FAULT_HOLD {} ms after (consumer time {} ms)",
+        worst_us / 1000,
+        consumer_us / 1000
+    );
+    assert!(
+        worst_us <= consumer_us + robot_sim::STEP_US,
+        "{worst_us} µs"
+    );
+}
+
+/// A drive of the right profile but another product than the description names (its
+/// identity, 0x1018:2) is refused at boot, both products named; the rest of the bus as usual.
+#[test]
+fn a_drive_of_another_product_is_refused_at_boot_by_its_identity() {
+    let mut bus = Robot::builtin().unwrap().description().bus;
+    bus.valve_identity.product_code = Some(0x0999);
+    let plan = BusPlan::new(&bus).unwrap();
+    let mut chain = BusChain::new(sim(), &plan).unwrap();
+    chain.run_until(3_000_000);
+    assert!(!chain.master.running());
+    let said: Vec<String> = chain.events.iter().map(|e| e.to_string()).collect();
+    for n in bus.valve_nodes {
+        assert!(
+            said.iter()
+                .any(|s| s.contains(&format!("node {n} is product 0x00000408"))
+                    && s.contains("not the 0x00000999")),
+            "{said:?}"
+        );
+    }
+    // The encoders' identities are as described: none of them is named.
+    assert!(
+        !said.iter().any(|s| s.contains("node 32 is product")),
+        "{said:?}"
+    );
+}

@@ -17,7 +17,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use canopen::CanFrame;
-use canopen::boot::{Boot, BootError, BootStep, NodePlan, Timeouts};
+use canopen::boot::{Boot, BootError, BootStep, ExpectedIdentity, NodePlan, Timeouts};
 use canopen::heartbeat::HeartbeatMonitor;
 use canopen::nmt::{NmtCommand, NodeState, decode_heartbeat};
 use canopen::pdo::{MAX_ENTRIES, MapEntry, Pdo, PdoDirection, Write};
@@ -102,7 +102,7 @@ fn the_master_boots_reads_writes_and_watches_a_python_canopen_node() {
     // Segmented read: the device name.
     let first = sdo.upload(0x1008, 0).unwrap();
     transfer(&mut bus, &mut sdo, first).unwrap();
-    assert_eq!(sdo.data(), b"vcr boom valve drive");
+    assert_eq!(sdo.data(), b"vcr valve drive");
     // Expedited write: the device mode; the node takes it.
     let first = sdo.download(0x6042, 0, &[2]).unwrap();
     transfer(&mut bus, &mut sdo, first).unwrap();
@@ -214,6 +214,11 @@ fn the_master_boots_a_python_canopen_node_and_refuses_the_wrong_profile() {
         node: NODE,
         profile: 408,
         heartbeat_ms: 50,
+        // The valve drive's EDS: vendor 0, product 0x408.
+        identity: ExpectedIdentity {
+            vendor_id: Some(0),
+            product_code: Some(0x408),
+        },
         writes: &writes,
     };
     let t0 = Instant::now();
@@ -225,6 +230,8 @@ fn the_master_boots_a_python_canopen_node_and_refuses_the_wrong_profile() {
         "{:?}",
         boot.failures().collect::<Vec<_>>()
     );
+    // The identity as python `canopen` serves it from the EDS: vendor, product, revision, serial.
+    assert_eq!(boot.identity(NODE), Some([0, 0x408, 1, 1]));
     let took_us = boot.boot_time_us(NODE).unwrap();
     eprintln!("boot-up to operational: {:.1} ms", took_us as f64 / 1e3);
     // Every configuration write reached the node's dictionary, in order (the node says each
@@ -264,6 +271,21 @@ fn the_master_boots_a_python_canopen_node_and_refuses_the_wrong_profile() {
     assert!(
         said.contains("profile 408") && said.contains("not profile 406"),
         "{said}"
+    );
+
+    // A device of the right profile from another product line is refused, both named.
+    let other = NodePlan {
+        identity: ExpectedIdentity {
+            vendor_id: Some(0),
+            product_code: Some(0x1234),
+        },
+        ..plan
+    };
+    let boot = run_boot(&mut bus, &[other], now_us);
+    let failures: Vec<String> = boot.failures().map(|e| e.to_string()).collect();
+    assert!(
+        matches!(&failures[..], [s] if s.contains("product 0x00000408") && s.contains("not the 0x00001234")),
+        "{failures:?}"
     );
 }
 
