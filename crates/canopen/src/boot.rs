@@ -147,6 +147,29 @@ impl<'a, const N: usize> Boot<'a, N> {
         timeouts: Timeouts,
         now_us: u64,
     ) -> Result<(CanFrame, Self), BootError> {
+        let boot = Self::new(plans, timeouts, now_us)?;
+        Ok((NmtCommand::ResetCommunication.frame(0), boot))
+    }
+
+    /// CiA 302's "boot slave" for a node that has just sent its boot-up message (powered on
+    /// again, or reset on its own) while the others run: its boot from the device type on,
+    /// without resetting anyone.
+    pub fn after_boot_up(
+        plan: NodePlan<'a>,
+        timeouts: Timeouts,
+        now_us: u64,
+        send: &mut impl FnMut(CanFrame),
+    ) -> Result<Self, BootError> {
+        let mut boot = Self::new(&[plan], timeouts, now_us)?;
+        boot.on_frame(
+            &crate::nmt::heartbeat(plan.node, NodeState::BootUp),
+            now_us,
+            send,
+        );
+        Ok(boot)
+    }
+
+    fn new(plans: &[NodePlan<'a>], timeouts: Timeouts, now_us: u64) -> Result<Self, BootError> {
         let mut nodes: [Option<NodeBoot<'a>>; N] = core::array::from_fn(|_| None);
         if plans.len() > N {
             return Err(BootError::TooMany {
@@ -166,12 +189,11 @@ impl<'a, const N: usize> Boot<'a, N> {
                 identity: [0; 4],
             });
         }
-        let boot = Self {
+        Ok(Self {
             nodes,
             monitor: HeartbeatMonitor::default(),
             timeouts,
-        };
-        Ok((NmtCommand::ResetCommunication.frame(0), boot))
+        })
     }
 
     /// Where `node`'s boot stands.

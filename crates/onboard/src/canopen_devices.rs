@@ -68,6 +68,16 @@ pub enum BusEvent {
     },
     #[error("a malformed emergency: {0}")]
     BadEmergency(EmcyError),
+    #[error("node {node} ({role}) booted again on its own: configuring it again")]
+    BootedAgain { node: u8, role: String },
+    #[error("node {node} ({role}) configured again and operational, {} ms after its boot-up", boot_us / 1000)]
+    Rebooted {
+        node: u8,
+        role: String,
+        boot_us: u64,
+    },
+    #[error("fault reset sent to {drives} drive(s) in a fault state")]
+    FaultReset { drives: usize },
     #[error("node {} ({role}) emergency {:#06x} ({}), error register {:#04x} [{}]",
         emcy.node, emcy.error_code, emcy.error_words(), emcy.register,
         emcy.register_words().collect::<Vec<_>>().join(", "))]
@@ -129,6 +139,11 @@ pub struct CanopenDevices<'a> {
     ever_measured: bool,
     outbox: VecDeque<CanFrame>,
     events: VecDeque<BusEvent>,
+    timeouts: Timeouts,
+    /// Nodes that booted again while the bus ran, each being configured again on its own.
+    reboots: Vec<Boot<'a, 1>>,
+    /// The operator's fault reset, sent in the drives' next control words.
+    reset_pending: bool,
 }
 
 impl<'a> CanopenDevices<'a> {
@@ -156,6 +171,9 @@ impl<'a> CanopenDevices<'a> {
             ever_measured: false,
             outbox: VecDeque::new(),
             events: VecDeque::new(),
+            timeouts,
+            reboots: Vec::new(),
+            reset_pending: false,
         };
         me.outbox.push_back(reset);
         Ok(me)
@@ -188,8 +206,15 @@ impl<'a> CanopenDevices<'a> {
             self.finish_boot(now);
             return;
         }
+        for boot in &mut self.reboots {
+            let out = &mut self.outbox;
+            boot.on_frame(f, now, &mut |g| out.push_back(g));
+        }
         if let Some(heard) = self.monitor.on_frame(f, now) {
             self.on_heartbeat(heard.node, heard.state);
+            if heard.state == NodeState::BootUp {
+                self.boot_again(heard.node, now);
+            }
         }
         match Emergency::decode(f) {
             Ok(Some(emcy)) => {
@@ -220,6 +245,53 @@ impl<'a> CanopenDevices<'a> {
                 .push_back(BusEvent::NotOperational { node, role, state });
         }
         self.seen[k].operational = operational;
+    }
+
+    /// A node's boot-up while the bus runs (it was powered off, or reset itself): it has lost
+    /// its configuration, so it is booted again on its own (identity and profile checked,
+    /// configured, started) while the machine holds on its fault.
+    fn boot_again(&mut self, node: u8, now: u64) {
+        let plans = self.plan.boot_plans();
+        let Some(plan) = plans.into_iter().find(|p| p.node == node) else {
+            return;
+        };
+        self.reboots.retain(|b| b.step(node).is_none());
+        let out = &mut self.outbox;
+        if let Ok(boot) = Boot::after_boot_up(plan, self.timeouts, now, &mut |g| out.push_back(g)) {
+            let role = self.role_name(node);
+            self.events.push_back(BusEvent::BootedAgain { node, role });
+            self.reboots.push(boot);
+        }
+    }
+
+    /// The re-boots that have ended: an operational node watched again and awaited for its
+    /// values, a failed one (another device's identity, a refused write) said and left out.
+    fn finish_reboots(&mut self, now: u64) {
+        let (done, going): (Vec<_>, Vec<_>) = self.reboots.drain(..).partition(|b| b.finished());
+        self.reboots = going;
+        for boot in done {
+            let Some(p) = self.plan.nodes.iter().find(|n| boot.step(n.node).is_some()) else {
+                continue;
+            };
+            let (node, role) = (p.node, self.role_name(p.node));
+            if let Some(e) = boot.failures().next() {
+                self.events.push_back(BusEvent::BootFailed(e));
+                continue;
+            }
+            if let Some(k) = self.index_of(node) {
+                self.monitor.watch(node, self.plan.bus.heartbeat_ms, now);
+                self.seen[k] = NodeSeen {
+                    operational: true,
+                    ..NodeSeen::default()
+                };
+            }
+            let boot_us = boot.boot_time_us(node).unwrap_or(0);
+            self.events.push_back(BusEvent::Rebooted {
+                node,
+                role,
+                boot_us,
+            });
+        }
     }
 
     /// A TPDO from a planned node: what its sensors read, or its drive's state.
@@ -316,6 +388,11 @@ impl<'a> CanopenDevices<'a> {
         if !self.running() {
             return;
         }
+        for boot in &mut self.reboots {
+            let out = &mut self.outbox;
+            boot.poll(now, &mut |g| out.push_back(g));
+        }
+        self.finish_reboots(now);
         let silent: Vec<(u8, u64)> = self.monitor.silent(now).collect();
         for (node, silent_us) in silent {
             let Some(k) = self.index_of(node) else {
@@ -426,6 +503,19 @@ impl Devices for CanopenDevices<'_> {
         sensed
     }
 
+    /// Asks every drive in a fault state to leave it with the next control words; said.
+    fn reset_faults(&mut self, _now_us: u64) {
+        let drives = self
+            .seen
+            .iter()
+            .filter(|s| s.drive.is_some_and(DriveState::is_fault))
+            .count();
+        if drives > 0 && self.running() {
+            self.reset_pending = true;
+            self.events.push_back(BusEvent::FaultReset { drives });
+        }
+    }
+
     /// Each valve drive's control word and spool setpoint in its RPDO, then SYNC: the drives
     /// apply them together and every node sends its values. Nothing before the bus runs.
     fn drive(&mut self, mode: DriveMode, valves: &ValveCommand, _now_us: u64) {
@@ -437,7 +527,9 @@ impl Devices for CanopenDevices<'_> {
             DriveMode::Hold => DriveDemand::Hold,
             DriveMode::Active => DriveDemand::Active,
         };
-        let word = u32::from(cia408::control_word(demand, false));
+        // The reset bit for one exchange: a drive resets on its rising edge.
+        let reset = std::mem::take(&mut self.reset_pending);
+        let word = u32::from(cia408::control_word(demand, reset));
         for n in &self.plan.nodes {
             let Some(rpdo) = &n.rpdo else { continue };
             let spool = if mode == DriveMode::Active {

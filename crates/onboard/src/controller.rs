@@ -72,6 +72,13 @@ pub struct Controller {
     last_valid_us: Option<u64>,
     estop_latched: bool,
     watchdog_tripped: bool,
+    /// A device fault stopped the machine while it moved: it stays held, the fault gone,
+    /// until the operator re-arms (a command without enable, the deadman released).
+    rearm_needed: bool,
+    /// The operator asked for a reset: the drives' faults are reset at the next tick.
+    fault_reset: bool,
+    /// The last tick drove the machine.
+    moving: bool,
     faults: u16,
     seq: u32,
     pub counts: ControllerCounts,
@@ -95,6 +102,9 @@ impl Controller {
             last_valid_us: None,
             estop_latched: false,
             watchdog_tripped: true,
+            rearm_needed: false,
+            fault_reset: false,
+            moving: false,
             faults: 0,
             seq: 0,
             counts: ControllerCounts::default(),
@@ -126,6 +136,7 @@ impl Controller {
             && c.flags & (command_flags::ESTOP | command_flags::ENABLE) == 0
         {
             self.estop_latched = false;
+            self.fault_reset = true;
         }
         self.last_command = Some((c, now));
         self.last_valid_us = Some(now);
@@ -170,10 +181,18 @@ impl Controller {
     /// A device that is silent or faulted (the `NODE` fault) holds the machine too.
     pub fn tick(&mut self, now: u64, sensed: &Sensed) -> DriveOutputs {
         self.watch(now);
+        let node_fault = sensed.faults & fault_flags::NODE != 0;
+        if node_fault && self.moving {
+            self.rearm_needed = true;
+        }
+        if !node_fault && !self.setpoint.enabled {
+            self.rearm_needed = false;
+        }
         let mode = match self.mode() {
-            DriveMode::Active if sensed.faults & fault_flags::NODE != 0 => DriveMode::Hold,
+            DriveMode::Active if node_fault || self.rearm_needed => DriveMode::Hold,
             mode => mode,
         };
+        self.moving = mode == DriveMode::Active;
         let sp = Setpoint {
             enabled: mode == DriveMode::Active,
             ..self.setpoint
@@ -187,6 +206,9 @@ impl Controller {
     /// One control tick of `devices` at `now`: sense, decide, drive.
     pub fn run(&mut self, devices: &mut impl Devices, now: u64) -> DriveOutputs {
         let sensed = devices.sense(now);
+        if std::mem::take(&mut self.fault_reset) {
+            devices.reset_faults(now);
+        }
         let out = self.tick(now, &sensed);
         devices.drive(out.mode, &out.valves, now);
         out
@@ -195,8 +217,14 @@ impl Controller {
     /// The status word for what the sensors read.
     pub fn status(&self, sensed: &Sensed) -> u16 {
         let mut s = 0;
-        if self.mode() == DriveMode::Active && sensed.faults & fault_flags::NODE == 0 {
+        if self.mode() == DriveMode::Active
+            && sensed.faults & fault_flags::NODE == 0
+            && !self.rearm_needed
+        {
             s |= status_flags::ENABLED;
+        }
+        if self.rearm_needed {
+            s |= status_flags::REARM_NEEDED;
         }
         if self.estop_latched {
             s |= status_flags::ESTOP_LATCHED;

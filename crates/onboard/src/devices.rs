@@ -42,6 +42,9 @@ pub trait Devices {
     fn sense(&mut self, now_us: u64) -> Sensed;
     /// Sets the drives to `mode` with `valves` (zero unless `mode` is ACTIVE).
     fn drive(&mut self, mode: DriveMode, valves: &ValveCommand, now_us: u64);
+    /// The operator's reset: drives in a fault state are asked to leave it (CiA 408's fault
+    /// reset) with the next setpoints. Devices without fault states have nothing to do.
+    fn reset_faults(&mut self, _now_us: u64) {}
 }
 
 /// Why the enable output could not be set.
@@ -105,6 +108,10 @@ impl<D: Devices, L: EnableLine + ?Sized> Devices for WithEnable<'_, D, L> {
             sensed.faults |= wire::protocol::fault_flags::NODE;
         }
         sensed
+    }
+
+    fn reset_faults(&mut self, now_us: u64) {
+        self.devices.reset_faults(now_us);
     }
 
     fn drive(&mut self, mode: DriveMode, valves: &ValveCommand, now_us: u64) {

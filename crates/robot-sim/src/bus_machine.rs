@@ -189,6 +189,27 @@ impl<'a> BusChain<'a> {
         self.now_us += STEP_US;
     }
 
+    /// A new onboard computer (or the old one restarted) in place of a dead one: a fresh
+    /// controller's master boots the bus from its reset; the controller keeps its state.
+    pub fn restart_master(&mut self, plan: &'a BusPlan) -> Result<(), BootError> {
+        let swing_max = self.machine.machine.params.swing.max_speed_rad_s;
+        self.master = CanopenDevices::start(plan, Timeouts::default(), swing_max, self.now_us)?;
+        self.master_dead = false;
+        Ok(())
+    }
+
+    /// Powers node `node` on again: its boot-up goes out on the bus at once.
+    pub fn power_on(&mut self, node: u8) {
+        let now = self.now_us;
+        let mut up = Vec::new();
+        if let Some(n) = self.machine.node_mut(node) {
+            n.power_on(now, &mut |f| up.push(f));
+        }
+        for f in &up {
+            self.master.on_frame(f, now);
+        }
+    }
+
     /// Steps until `until_us`.
     pub fn run_until(&mut self, until_us: u64) {
         while self.now_us < until_us {

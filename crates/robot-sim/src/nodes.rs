@@ -303,6 +303,22 @@ impl SimNode {
         })
     }
 
+    /// Powered on again after being off (`cut`): as from the factory, its configuration lost
+    /// and its drive DISABLED, it sends its boot-up message.
+    pub fn power_on(&mut self, now: u64, send: &mut impl FnMut(CanFrame)) {
+        if let Some(fresh) = Self::new(self.node, self.kind) {
+            *self = fresh;
+        }
+        self.nmt = NodeState::PreOperational;
+        send(nmt::heartbeat(self.node, NodeState::BootUp));
+        self.next_heartbeat_us = Some(now);
+    }
+
+    /// Another device of the same profile in its place: its identity says another product.
+    pub fn set_product_code(&mut self, code: u32) {
+        self.objects.set(0x1018, 2, code);
+    }
+
     pub fn nmt_state(&self) -> NodeState {
         self.nmt
     }

@@ -11,7 +11,7 @@ use onboard::canopen_devices::BusEvent;
 use plant::Params;
 use robot_sim::SimRobot;
 use robot_sim::bus_machine::BusChain;
-use wire::protocol::{Command, EStop, Message, command_flags, fault_flags};
+use wire::protocol::{Command, EStop, Message, command_flags, fault_flags, status_flags};
 
 const WATCHDOG_US: u64 = 200_000;
 
@@ -368,4 +368,142 @@ fn a_drive_of_another_product_is_refused_at_boot_by_its_identity() {
         !said.iter().any(|s| s.contains("node 32 is product")),
         "{said:?}"
     );
+}
+
+/// Sends `c` every 10 ms for `ms`.
+fn commanding(chain: &mut BusChain, seq: &mut u32, c: Command, ms: u64) {
+    for _ in 0..ms / 10 {
+        *seq += 1;
+        chain.on_message(Message::Command(Command { seq: *seq, ..c }));
+        chain.run_until(chain.now_us + 10_000);
+    }
+}
+
+/// After a master death the drives stay in FAULT_HOLD through the new master's boot and any
+/// enabled command; the operator's reset (the e-stop reset, deadman released) clears them with
+/// CiA 408's fault-reset bit, and the deadman pressed again drives the machine.
+#[test]
+fn after_a_master_death_the_operators_reset_clears_the_drives_faults() {
+    let plan = plan();
+    let mut chain = booted(&plan);
+    let mut seq = 0;
+    let c = command(&chain, 0, 0.0);
+    commanding(&mut chain, &mut seq, c, 100);
+    assert!(drives(&chain).iter().all(|d| *d == DriveState::Active));
+    chain.master_dead = true;
+    chain.run_until(chain.now_us + 300_000);
+    assert!(drives(&chain).iter().all(|d| *d == DriveState::FaultHold));
+    chain.restart_master(&plan).unwrap();
+    assert!(chain.run_until_true(3_000_000, |c| c.master.running()));
+    let c = command(&chain, 0, 0.0);
+    commanding(&mut chain, &mut seq, c, 200);
+    assert!(
+        drives(&chain).iter().all(|d| *d == DriveState::FaultHold),
+        "{:?}",
+        drives(&chain)
+    );
+    let reset = Command {
+        flags: command_flags::ESTOP_RESET,
+        ..c
+    };
+    commanding(&mut chain, &mut seq, reset, 50);
+    assert!(
+        drives(&chain).iter().all(|d| *d == DriveState::Hold),
+        "{:?}",
+        drives(&chain)
+    );
+    assert!(
+        chain
+            .events
+            .iter()
+            .any(|e| matches!(e, BusEvent::FaultReset { drives: 5 })),
+        "{:?}",
+        chain.events
+    );
+    commanding(&mut chain, &mut seq, c, 100);
+    assert!(
+        drives(&chain).iter().all(|d| *d == DriveState::Active),
+        "{:?}",
+        drives(&chain)
+    );
+}
+
+/// A drive powered off for 2 s and back while the machine moves: the master boots it again on
+/// its own (identity, profile, configuration, start); the machine holds, the fault gone,
+/// until the operator releases the deadman and presses it again. Back with another device's
+/// identity it is refused and named, and the machine stays held.
+#[test]
+fn a_node_powered_off_and_back_is_booted_again_and_the_machine_rearmed() {
+    let plan = plan();
+    for other_device in [false, true] {
+        let mut chain = booted(&plan);
+        let mut seq = 0;
+        let c = command(&chain, 0, 0.0);
+        commanding(&mut chain, &mut seq, c, 100);
+        let arm_valve = plan.bus.valve_nodes[1];
+        chain.machine.node_mut(arm_valve).unwrap().cut = true;
+        commanding(&mut chain, &mut seq, c, 2_000);
+        assert!(
+            drives(&chain)
+                .iter()
+                .enumerate()
+                .all(|(k, d)| k == 1 || *d == DriveState::Hold)
+        );
+        let n = chain.machine.node_mut(arm_valve).unwrap();
+        n.cut = false;
+        chain.power_on(arm_valve);
+        if other_device {
+            chain
+                .machine
+                .node_mut(arm_valve)
+                .unwrap()
+                .set_product_code(0x0999);
+        }
+        commanding(&mut chain, &mut seq, c, 1_000);
+        let said: Vec<String> = chain.events.iter().map(|e| e.to_string()).collect();
+        assert!(
+            said.iter()
+                .any(|s| s.contains("node 17 (arm valve) booted again")),
+            "{said:?}"
+        );
+        if other_device {
+            assert!(
+                said.iter()
+                    .any(|s| s.contains("node 17 is product 0x00000999, not the 0x00000408")),
+                "{said:?}"
+            );
+            assert!(drives(&chain).iter().all(|d| *d != DriveState::Active));
+            assert!(chain.telemetry().faults & fault_flags::NODE != 0);
+            continue;
+        }
+        let boot_us = chain.events.iter().find_map(|e| match e {
+            BusEvent::Rebooted { node, boot_us, .. } if *node == arm_valve => Some(*boot_us),
+            _ => None,
+        });
+        eprintln!(
+            "the arm valve, powered on again: operational {} ms after its boot-up",
+            boot_us.unwrap() / 1000
+        );
+        // The fault is gone, the deadman still held: the machine holds and says why.
+        assert_eq!(chain.telemetry().faults & fault_flags::NODE, 0);
+        assert!(
+            drives(&chain).iter().all(|d| *d == DriveState::Hold),
+            "{:?}",
+            drives(&chain)
+        );
+        let tel = chain.telemetry();
+        assert!(
+            tel.status & status_flags::REARM_NEEDED != 0,
+            "{:#x}",
+            tel.status
+        );
+        let released = Command { flags: 0, ..c };
+        commanding(&mut chain, &mut seq, released, 50);
+        commanding(&mut chain, &mut seq, c, 100);
+        assert!(
+            drives(&chain).iter().all(|d| *d == DriveState::Active),
+            "{:?}",
+            drives(&chain)
+        );
+    }
 }

@@ -30,6 +30,9 @@ pub mod status_flags {
     pub const END_STOP: u16 = 1 << 3;
     /// The swing drive is at a limit.
     pub const SWING_LIMIT: u16 = 1 << 4;
+    /// A device fault stopped the machine while it moved; the fault is gone or going, and the
+    /// machine holds until the operator releases the deadman and presses it again.
+    pub const REARM_NEEDED: u16 = 1 << 5;
 }
 
 /// Telemetry fault flags.
