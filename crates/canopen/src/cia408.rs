@@ -19,6 +19,11 @@ pub mod object {
     pub const SPOOL_ACTUAL: u16 = 0x6301;
     /// The spool setpoint held in HOLD and FAULT_HOLD, sub-index 1.
     pub const SPOOL_HOLD_SETPOINT: u16 = 0x6314;
+    /// Transducer interface 1's actual value, sub-index 1: the cylinder's port A (cap end)
+    /// pressure, INTEGER16 (the Moog ACV's mapping of its pressure inputs; check the drive's).
+    pub const PRESSURE_A_ACTUAL: u16 = 0x6210;
+    /// Transducer interface 2's actual value, sub-index 1: port B (rod end).
+    pub const PRESSURE_B_ACTUAL: u16 = 0x6211;
 }
 
 /// The setpoint from the bus.

@@ -83,6 +83,8 @@ pub struct BusDescription {
     pub swing_counts_per_rev: u32,
     /// The rotary encoder's speed unit (0x6030:1), in radians per second per count.
     pub swing_speed_step_rad_s: f64,
+    /// A valve drive's pressure transducers' unit (0x6210:1, 0x6211:1), in pascals per count.
+    pub pressure_step_pa: f64,
     /// What the valve drives' identity (0x1018) must show, checked at boot where given.
     pub valve_identity: NodeIdentity,
     pub linear_encoder_identity: NodeIdentity,
@@ -115,6 +117,7 @@ impl Default for BusDescription {
             stroke_speed_step_m_s: 1.0e-4,
             swing_counts_per_rev: 1 << 20,
             swing_speed_step_rad_s: 1.0e-3,
+            pressure_step_pa: 1.0e4,
             valve_identity: NodeIdentity::default(),
             linear_encoder_identity: NodeIdentity::default(),
             rotary_encoder_identity: NodeIdentity::default(),
@@ -667,6 +670,7 @@ impl RobotDescription {
             ("stroke_step_m", b.stroke_step_m),
             ("stroke_speed_step_m_s", b.stroke_speed_step_m_s),
             ("swing_speed_step_rad_s", b.swing_speed_step_rad_s),
+            ("pressure_step_pa", b.pressure_step_pa),
             ("swing_counts_per_rev", f64::from(b.swing_counts_per_rev)),
         ] {
             positive(&format!("bus.{name}"), v)?;

@@ -3,8 +3,8 @@
 //! and the PDOs each exchanges on SYNC.
 //!
 //! A valve drive (CiA 408) takes its control word and spool setpoint (0x6040, 0x6300:1) in
-//! RPDO1 and sends its status word and spool actual value (0x6041, 0x6301:1) in TPDO1, both
-//! synchronous. A linear encoder (CiA 406) sends position and speed (0x6020:1, 0x6030:1), the
+//! RPDO1 and sends its status word and spool actual value (0x6041, 0x6301:1) in TPDO1, a
+//! cylinder's drive its port pressures (0x6210:1, 0x6211:1) in TPDO2, all synchronous. A linear encoder (CiA 406) sends position and speed (0x6020:1, 0x6030:1), the
 //! rotary one position and speed (0x6004, 0x6030:1), in TPDO1 on every SYNC.
 
 use canopen::boot::NodePlan;
@@ -44,6 +44,8 @@ pub struct PlannedNode {
     pub rpdo: Option<Pdo>,
     /// What it sends on SYNC.
     pub tpdo: Pdo,
+    /// A cylinder's drive: its port pressures, in a second TPDO on each SYNC.
+    pub pressures: Option<Pdo>,
     /// Written at boot after its heartbeat period, in order.
     pub writes: Vec<Write>,
 }
@@ -56,13 +58,22 @@ pub struct BusPlan {
 }
 
 fn pdo(direction: PdoDirection, cob_id: u16, mapped: &[(u16, u8, u8)]) -> Pdo {
+    numbered_pdo(direction, 1, cob_id, mapped)
+}
+
+fn numbered_pdo(
+    direction: PdoDirection,
+    number: u16,
+    cob_id: u16,
+    mapped: &[(u16, u8, u8)],
+) -> Pdo {
     let mut entries = [None; canopen::pdo::MAX_ENTRIES];
     for (slot, &(index, sub, bits)) in entries.iter_mut().zip(mapped) {
         *slot = Some(MapEntry { index, sub, bits });
     }
     Pdo {
         direction,
-        number: 1,
+        number,
         cob_id,
         // Synchronous: a drive applies an RPDO at the next SYNC, a sensor samples on each.
         transmission_type: 1,
@@ -157,7 +168,17 @@ impl BusPlan {
                 1,
             ),
         ]);
-        for p in [&rpdo, &tpdo] {
+        use cia408::object::{PRESSURE_A_ACTUAL, PRESSURE_B_ACTUAL};
+        // The swing motor's drive has no pressures the machine uses.
+        let pressures = matches!(role, Role::CylinderValve(_)).then(|| {
+            numbered_pdo(
+                PdoDirection::Transmit,
+                2,
+                cob::TPDO2 + u16::from(node),
+                &[(PRESSURE_A_ACTUAL, 1, 16), (PRESSURE_B_ACTUAL, 1, 16)],
+            )
+        });
+        for p in [&rpdo, &tpdo].into_iter().chain(&pressures) {
             let (w, n) = p.configuration()?;
             writes.extend_from_slice(&w[..n]);
         }
@@ -166,6 +187,7 @@ impl BusPlan {
             role,
             rpdo: Some(rpdo),
             tpdo,
+            pressures,
             writes,
         })
     }
@@ -189,6 +211,7 @@ impl BusPlan {
             role,
             rpdo: None,
             tpdo,
+            pressures: None,
             writes,
         })
     }
@@ -237,7 +260,7 @@ impl BusPlan {
             },
         ];
         for n in &self.nodes {
-            let pdos = n.rpdo.iter().chain([&n.tpdo]);
+            let pdos = n.rpdo.iter().chain([&n.tpdo]).chain(&n.pressures);
             frames.extend(pdos.map(|p| Periodic {
                 len: pdo_len(p),
                 per_s: sync_hz,
@@ -264,16 +287,20 @@ mod tests {
     fn the_described_bus_takes_what_its_frames_add_up_to() {
         let plan = BusPlan::new(&BusDescription::default()).unwrap();
         let (per_s, share) = plan.load();
-        // Per 10 ms SYNC: the SYNC, five RPDOs and five TPDOs of four bytes, five TPDOs of six;
-        // heartbeats of ten nodes and the master at 20 Hz.
-        let by_hand_frames = 100.0 * 16.0 + 11.0 * 20.0;
+        // Per 10 ms SYNC: the SYNC, five RPDOs and five TPDOs of four bytes, five TPDOs of six,
+        // four pressure TPDOs of four; heartbeats of ten nodes and the master at 20 Hz.
+        let by_hand_frames = 100.0 * 20.0 + 11.0 * 20.0;
         assert!((per_s - by_hand_frames).abs() < 1e-9, "{per_s}");
         let bits = 100.0
             * (55.0
-                + 10.0 * f64::from(canopen::bus::frame_bits(4, true))
+                + 14.0 * f64::from(canopen::bus::frame_bits(4, true))
                 + 5.0 * f64::from(canopen::bus::frame_bits(6, true)))
             + 220.0 * f64::from(canopen::bus::frame_bits(1, true));
         assert!((share - bits / 500_000.0).abs() < 1e-12, "{share}");
+        eprintln!(
+            "the described bus: {per_s} frames/s, {:.1} % of its bitrate",
+            share * 100.0
+        );
         assert!(
             share < 0.5,
             "the described bus is {:.0} % loaded",

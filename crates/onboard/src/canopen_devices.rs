@@ -294,8 +294,38 @@ impl<'a> CanopenDevices<'a> {
         }
     }
 
+    /// A cylinder drive's pressures TPDO: its port pressures into what the sensors read.
+    fn on_pressures(&mut self, f: &CanFrame) -> bool {
+        let found = self
+            .plan
+            .nodes
+            .iter()
+            .find_map(|n| match (n.role, &n.pressures) {
+                (Role::CylinderValve(c), Some(p)) if p.cob_id == f.id => Some((n.node, c, p)),
+                _ => None,
+            });
+        let Some((node, c, pdo)) = found else {
+            return false;
+        };
+        let mut v = [0u32; MAX_ENTRIES];
+        if let Err(error) = pdo.unpack(f, &mut v) {
+            let role = self.role_name(node);
+            self.events
+                .push_back(BusEvent::BadPdo { node, role, error });
+            return true;
+        }
+        let step = self.plan.bus.pressure_step_pa;
+        let axis = &mut self.sensed.state.axes[c];
+        axis.pressure_a_pa = f64::from(v[0] as u16 as i16) * step;
+        axis.pressure_b_pa = f64::from(v[1] as u16 as i16) * step;
+        true
+    }
+
     /// A TPDO from a planned node: what its sensors read, or its drive's state.
     fn on_tpdo(&mut self, f: &CanFrame, now: u64) {
+        if self.on_pressures(f) {
+            return;
+        }
         let Some(k) = self.plan.nodes.iter().position(|n| n.tpdo.cob_id == f.id) else {
             return;
         };

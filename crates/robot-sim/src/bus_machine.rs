@@ -67,7 +67,11 @@ impl BusMachine {
         let b = self.bus;
         for (k, n) in self.nodes.iter_mut().enumerate() {
             match k {
-                0..=3 => n.report_spool(st.axes[k].spool),
+                0..=3 => {
+                    let a = st.axes[k];
+                    n.report_spool(a.spool);
+                    n.report_pressures(a.pressure_a_pa, a.pressure_b_pa, b.pressure_step_pa);
+                }
                 4 => {
                     let spool = st.swing_rate_rad_s / self.swing_max_rad_s.max(1e-9);
                     n.report_spool(spool);

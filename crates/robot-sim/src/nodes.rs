@@ -116,11 +116,11 @@ impl ObjectMap {
         })
     }
 
-    /// The communication and mapping objects of PDO 1 in `direction`, disabled.
-    fn add_pdo_objects(&mut self, direction: PdoDirection, default_cob: u16) {
+    /// The communication and mapping objects of PDO `number` in `direction`, disabled.
+    fn add_pdo_objects(&mut self, direction: PdoDirection, number: u16, default_cob: u16) {
         let (comm, map) = match direction {
-            PdoDirection::Receive => (0x1400, 0x1600),
-            PdoDirection::Transmit => (0x1800, 0x1a00),
+            PdoDirection::Receive => (0x1400 + number - 1, 0x1600 + number - 1),
+            PdoDirection::Transmit => (0x1800 + number - 1, 0x1a00 + number - 1),
         };
         self.add(
             comm,
@@ -249,11 +249,16 @@ impl SimNode {
         // The communication error behaviour: 0 pre-operational, 1 no change, 2 stopped.
         o.add(ERROR_BEHAVIOUR, 0, 1, 1, false);
         o.add(ERROR_BEHAVIOUR, 1, 0, 1, true);
-        o.add_pdo_objects(PdoDirection::Transmit, cob::TPDO1 + u16::from(node));
+        o.add_pdo_objects(PdoDirection::Transmit, 1, cob::TPDO1 + u16::from(node));
         match kind {
             NodeKind::Valve => {
                 use cia408::object::*;
-                o.add_pdo_objects(PdoDirection::Receive, cob::RPDO1 + u16::from(node));
+                o.add_pdo_objects(PdoDirection::Receive, 1, cob::RPDO1 + u16::from(node));
+                o.add_pdo_objects(PdoDirection::Transmit, 2, cob::TPDO2 + u16::from(node));
+                for index in [PRESSURE_A_ACTUAL, PRESSURE_B_ACTUAL] {
+                    o.add(index, 0, 1, 1, false);
+                    o.add(index, 1, 0, 2, false);
+                }
                 o.add(CONTROL_WORD, 0, 0, 2, true);
                 o.add(
                     STATUS_WORD,
@@ -451,7 +456,8 @@ impl SimNode {
             self.objects
                 .set(STATUS_WORD, 0, u32::from(self.drive.status()));
         }
-        if let Some(tpdo) = self.objects.pdo(PdoDirection::Transmit, 1) {
+        for tpdo in [1, 2].map(|k| self.objects.pdo(PdoDirection::Transmit, k)) {
+            let Some(tpdo) = tpdo else { continue };
             let values: Vec<u32> = tpdo
                 .entries
                 .iter()
@@ -503,6 +509,16 @@ impl SimNode {
                 self.objects.set(ROTARY_POSITION, 0, counts as u32);
             }
             NodeKind::Valve => {}
+        }
+    }
+
+    /// The cylinder's port pressures as the drive's transducers read them (0x6210:1,
+    /// 0x6211:1), in counts of `step_pa`.
+    pub fn report_pressures(&mut self, a_pa: f64, b_pa: f64, step_pa: f64) {
+        use cia408::object::{PRESSURE_A_ACTUAL, PRESSURE_B_ACTUAL};
+        let counts = |p: f64| (p / step_pa).round().clamp(-32768.0, 32767.0) as i16;
+        for (index, p) in [(PRESSURE_A_ACTUAL, a_pa), (PRESSURE_B_ACTUAL, b_pa)] {
+            self.objects.set(index, 1, u32::from(counts(p) as u16));
         }
     }
 

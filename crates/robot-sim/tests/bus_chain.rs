@@ -280,6 +280,22 @@ fn telemetry_through_the_bus_is_the_plant_within_each_sensors_step() {
             "cylinder {k}: {t:?} {a:?}"
         );
     }
+    // The cylinders' port pressures, from the drives' transducers (TPDO2): within a count of
+    // the plant's (and the description's pressure resolution, which the plant's sensors keep).
+    let c = Robot::builtin().unwrap().description().controller;
+    let within_pa = b.pressure_step_pa + c.pressure_resolution_pa;
+    for (k, (t, a)) in tel.cylinders.iter().zip(st.axes).enumerate() {
+        assert!(a.pressure_a_pa > 1e5, "cylinder {k}: {a:?}");
+        for (got, truth) in [
+            (t.pressure_a_pa, a.pressure_a_pa),
+            (t.pressure_b_pa, a.pressure_b_pa),
+        ] {
+            assert!(
+                (f64::from(got) - truth).abs() <= within_pa,
+                "cylinder {k}: {got} Pa over the bus, {truth} Pa in the plant"
+            );
+        }
+    }
     let step_rad = core::f64::consts::TAU / f64::from(b.swing_counts_per_rev);
     assert!(
         (f64::from(tel.swing_rad) - st.swing_rad).abs() <= step_rad,
