@@ -416,3 +416,79 @@ fn the_daemons_status_line_names_a_silent_node_on_the_machines_bus() {
     let _ = onboard.interrupt();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The onboard computer dies (SIGKILL: no heartbeat, SYNC or RPDO from that instant) with the
+/// drives ACTIVE, three times: python `canopen`'s drives (their heartbeat consumer is the
+/// script's own code, from the 0x1016:1 `vcrd onboard` wrote at boot) each go to FAULT_HOLD on
+/// their own, their spools closed, after at least the consumer time.
+#[test]
+fn the_python_drives_fault_on_their_own_when_the_onboard_controller_dies() {
+    let _one = support::one_at_a_time();
+    let robot = Robot::builtin().unwrap();
+    let b = robot.description().bus;
+    let consumer_ms = f64::from(b.master_consumer_ms);
+    let valves = [
+        b.valve_nodes[0],
+        b.valve_nodes[1],
+        b.valve_nodes[2],
+        b.valve_nodes[3],
+        b.swing_valve_node,
+    ];
+    for death in 0..3 {
+        let Some((mut machine, onboard_tty, _ends)) = python_on_cable(&robot) else {
+            return;
+        };
+        let (mut link, mut onboard, _) = booted_onboard(&onboard_tty);
+        let mut c = home_command(&robot, 0.0);
+        let deadline = Instant::now() + HANG_GUARD;
+        loop {
+            c.seq += 1;
+            link.send(&Message::Command(c)).unwrap();
+            let _ = next_telemetry(&mut link);
+            let r = report(&mut machine);
+            if r["states"]
+                .as_object()
+                .unwrap()
+                .values()
+                .all(|s| s == "ACTIVE")
+            {
+                break;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "death {death}: never ACTIVE: {r}"
+            );
+        }
+        onboard.child.kill().unwrap();
+        let _ = onboard.child.wait();
+        let mut faulted = std::collections::BTreeMap::new();
+        while faulted.len() < valves.len() {
+            let e = machine.expect("drive");
+            if e["state"] == "FAULT_HOLD" {
+                faulted.insert(
+                    e["node"].as_u64().unwrap() as u8,
+                    e["after_ms"].as_f64().unwrap(),
+                );
+            }
+        }
+        assert!(
+            faulted.keys().copied().eq(valves.iter().copied()),
+            "{faulted:?}"
+        );
+        for (node, after_ms) in &faulted {
+            assert!(
+                *after_ms >= consumer_ms,
+                "death {death}: node {node} after {after_ms} ms"
+            );
+        }
+        eprintln!(
+            "death {death}: every python drive in FAULT_HOLD {:.0}–{:.0} ms after the master's last heartbeat (consumer time {consumer_ms} ms)",
+            faulted.values().copied().fold(f64::MAX, f64::min),
+            faulted.values().copied().fold(0.0, f64::max)
+        );
+        let r = report(&mut machine);
+        for v in valves {
+            assert_eq!(r["spools"][v.to_string()].as_f64(), Some(0.0), "{r}");
+        }
+    }
+}

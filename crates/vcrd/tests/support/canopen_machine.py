@@ -4,7 +4,11 @@ interface, for `vcrd onboard` to boot and drive. python canopen does NMT, the SD
 heartbeat producer and the PDOs, configured from what the master wrote (`rpdo.read()` and
 `tpdo.read()` on start); this script is the devices' application: a CiA 408 state machine of
 its own on each drive, and a plant as plain as can be (each stroke moves at its spool times
-its full speed) behind the encoders.
+its full speed) behind the encoders. python canopen has no heartbeat consumer for a local node,
+so the drives' consumer is this script's own code, from the 0x1016:1 the master wrote (CiA
+301: watched from the producer's first heartbeat): a master silent past the consumer time puts
+the drive in FAULT_HOLD, spool closed, with an EMCY 0x8130; only the fault-reset bit's rising
+edge leaves it.
 
 argv: channel, EDS folder, the bus as JSON. Prints one JSON line per event (ready, a drive's
 state change) and, on the stdin command `report`, the drives' setpoints and the strokes;
@@ -20,6 +24,8 @@ from canopen_bus import connect
 
 FULL = 16384
 STATES = {0b1001: "DISABLED", 0b1011: "HOLD", 0b1111: "ACTIVE"}
+FAULT_HOLD = 0b0011
+RESET = 0b1000
 
 
 def say(**event):
@@ -57,6 +63,9 @@ class Machine:
         self.setpoints = {n: 0 for n in bus["valves"]}
         self.states = {n: "DISABLED" for n in bus["valves"]}
         self.last_sync = None
+        self.words = {n: 0 for n in bus["valves"]}
+        # Each producer's last heartbeat, by node id, on this script's clock.
+        self.heard = {}
         kinds = [(n, "vcr_valve_drive.eds") for n in bus["valves"]]
         kinds += [(n, "vcr_linear_encoder.eds") for n in bus["linear"]]
         kinds += [(bus["rotary"], "vcr_rotary_encoder.eds")]
@@ -66,6 +75,37 @@ class Machine:
             self.nodes[node_id] = node
         network.subscribe(0, self.on_nmt)
         network.subscribe(0x80, self.on_sync)
+        for producer in range(1, 128):
+            network.subscribe(0x700 + producer, self.on_heartbeat)
+        self.network = network
+        self.stopping = threading.Event()
+        threading.Thread(target=self.consume, daemon=True).start()
+
+    def on_heartbeat(self, can_id, data, timestamp):
+        with self.lock:
+            self.heard[can_id - 0x700] = time.monotonic()
+
+    def consume(self):
+        """The drives' heartbeat consumers, checked every 2 ms."""
+        while not self.stopping.wait(0.002):
+            with self.lock:
+                now = time.monotonic()
+                for node_id in self.spools:
+                    if node_id in self.cut or self.states[node_id] == "FAULT_HOLD":
+                        continue
+                    entry = self.nodes[node_id].sdo[0x1016][1].raw
+                    producer, time_ms = (entry >> 16) & 0xFF, entry & 0xFFFF
+                    last = self.heard.get(producer)
+                    if producer == 0 or time_ms == 0 or last is None:
+                        continue
+                    if now - last > time_ms / 1000:
+                        self.fault(node_id, producer, (now - last) * 1000, time_ms)
+
+    def fault(self, node_id, producer, after_ms, time_ms):
+        self.states[node_id] = "FAULT_HOLD"
+        self.spools[node_id] = 0.0
+        self.network.send_message(0x80 + node_id, [0x30, 0x81, 0x11, producer, 0, 0, 0, 0])
+        say(event="drive", node=node_id, state="FAULT_HOLD", after_ms=after_ms, consumer_ms=time_ms)
 
     def on_nmt(self, can_id, data, timestamp):
         command, addressed = data[0], data[1]
@@ -104,7 +144,16 @@ class Machine:
         rpdo = node.rpdo[1]
         word = mapped(rpdo, 0x6040, 0).raw if rpdo.is_received else 0
         setpoint = mapped(rpdo, 0x6300, 1).raw if rpdo.is_received else 0
+        rising_reset = word & RESET and not self.words[node_id] & RESET
+        self.words[node_id] = word
         status, name = drive_state(word)
+        if self.states[node_id] == "FAULT_HOLD":
+            if not rising_reset:
+                tpdo = node.tpdo[1]
+                mapped(tpdo, 0x6041, 0).raw = FAULT_HOLD
+                mapped(tpdo, 0x6301, 1).raw = 0
+                return
+            status, name = 0b1011, "HOLD"
         if name != self.states[node_id]:
             self.states[node_id] = name
             say(event="drive", node=node_id, state=name)
@@ -145,6 +194,7 @@ class Machine:
                 event="report",
                 setpoints={str(n): v for n, v in self.setpoints.items()},
                 states={str(n): v for n, v in self.states.items()},
+                spools={str(n): v for n, v in self.spools.items()},
                 strokes_m=self.strokes,
             )
 
@@ -167,6 +217,7 @@ def main():
             say(event="silenced", node=int(words[1]))
         elif words and words[0] == "quit":
             break
+    machine.stopping.set()
     for node in machine.nodes.values():
         node.nmt.stop_heartbeat()
     network.disconnect()
