@@ -28,6 +28,9 @@ use crate::devices::{Devices, DriveMode, Sensed};
 pub const MAX_NODES: usize = 16;
 /// A sensor whose TPDO has not come for this many SYNC periods is stale.
 const STALE_PERIODS: u64 = 3;
+/// The emergencies of one node passed on in one second; more are a storm, counted and said
+/// once a second, so that a babbling node cannot flood the log or the link.
+const EMCY_PER_S: u32 = 10;
 
 /// Something on the bus the operator and the log should hear of.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -78,6 +81,14 @@ pub enum BusEvent {
     },
     #[error("fault reset sent to {drives} drive(s) in a fault state")]
     FaultReset { drives: usize },
+    #[error(
+        "node {node} ({role}): an emergency storm, {withheld} more emergencies in the last second withheld"
+    )]
+    EmergencyStorm {
+        node: u8,
+        role: String,
+        withheld: u64,
+    },
     #[error("node {} ({role}) emergency {:#06x} ({}), error register {:#04x} [{}]",
         emcy.node, emcy.error_code, emcy.error_words(), emcy.register,
         emcy.register_words().collect::<Vec<_>>().join(", "))]
@@ -144,6 +155,8 @@ pub struct CanopenDevices<'a> {
     reboots: Vec<Boot<'a, 1>>,
     /// The operator's fault reset, sent in the drives' next control words.
     reset_pending: bool,
+    /// Per node id: its emergency window's start, the emergencies passed and withheld in it.
+    emcy_gate: std::collections::BTreeMap<u8, (u64, u32, u64)>,
 }
 
 impl<'a> CanopenDevices<'a> {
@@ -174,6 +187,7 @@ impl<'a> CanopenDevices<'a> {
             timeouts,
             reboots: Vec::new(),
             reset_pending: false,
+            emcy_gate: std::collections::BTreeMap::new(),
         };
         me.outbox.push_back(reset);
         Ok(me)
@@ -217,14 +231,49 @@ impl<'a> CanopenDevices<'a> {
             }
         }
         match Emergency::decode(f) {
-            Ok(Some(emcy)) => {
+            Ok(Some(emcy)) if self.emergency_passes(emcy.node, now) => {
                 let role = self.role_name(emcy.node);
                 self.events.push_back(BusEvent::Emergency { role, emcy });
             }
+            Ok(Some(_)) => {}
             Ok(None) => {}
             Err(error) => self.events.push_back(BusEvent::BadEmergency(error)),
         }
         self.on_tpdo(f, now);
+    }
+
+    /// Whether an emergency of `node` at `now` is passed on: the first [`EMCY_PER_S`] of each
+    /// second are; the rest are counted, and said as a storm when the second ends.
+    fn emergency_passes(&mut self, node: u8, now: u64) -> bool {
+        self.end_storms(now);
+        let (_, passed, withheld) = self.emcy_gate.entry(node).or_insert((now, 0, 0));
+        if *passed < EMCY_PER_S {
+            *passed += 1;
+            return true;
+        }
+        *withheld += 1;
+        false
+    }
+
+    /// Ends every emergency window a second old, saying each storm it withheld.
+    fn end_storms(&mut self, now: u64) {
+        let ended: Vec<(u8, u64)> = self
+            .emcy_gate
+            .iter()
+            .filter(|(_, (start, _, _))| now.saturating_sub(*start) >= 1_000_000)
+            .map(|(node, (_, _, withheld))| (*node, *withheld))
+            .collect();
+        for (node, withheld) in ended {
+            self.emcy_gate.remove(&node);
+            if withheld > 0 {
+                let role = self.role_name(node);
+                self.events.push_back(BusEvent::EmergencyStorm {
+                    node,
+                    role,
+                    withheld,
+                });
+            }
+        }
     }
 
     fn role_name(&self, node: u8) -> String {
@@ -415,6 +464,7 @@ impl<'a> CanopenDevices<'a> {
             self.outbox
                 .push_back(nmt::heartbeat(self.plan.bus.master_node, state));
         }
+        self.end_storms(now);
         if !self.running() {
             return;
         }

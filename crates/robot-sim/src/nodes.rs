@@ -223,6 +223,10 @@ pub struct SimNode {
     next_heartbeat_us: Option<u64>,
     /// Silenced (a broken cable, a dead node): it neither hears nor sends.
     pub cut: bool,
+    /// What the device is, whatever a reset does: its product code (0x1018:2), and the
+    /// objects its firmware lacks (an older drive without a heartbeat consumer).
+    product_code: u32,
+    missing: Vec<u16>,
 }
 
 impl SimNode {
@@ -305,13 +309,15 @@ impl SimNode {
             spool: 0.0,
             next_heartbeat_us: None,
             cut: false,
+            product_code: kind.product_code(),
+            missing: Vec::new(),
         })
     }
 
     /// Powered on again after being off (`cut`): as from the factory, its configuration lost
     /// and its drive DISABLED, it sends its boot-up message.
     pub fn power_on(&mut self, now: u64, send: &mut impl FnMut(CanFrame)) {
-        if let Some(fresh) = Self::new(self.node, self.kind) {
+        if let Some(fresh) = self.as_from_the_factory() {
             *self = fresh;
         }
         self.nmt = NodeState::PreOperational;
@@ -321,7 +327,26 @@ impl SimNode {
 
     /// Another device of the same profile in its place: its identity says another product.
     pub fn set_product_code(&mut self, code: u32) {
+        self.product_code = code;
         self.objects.set(0x1018, 2, code);
+    }
+
+    /// A device whose firmware lacks object `index` (every sub-index): SDO access to it is
+    /// answered "object does not exist".
+    pub fn lacks(&mut self, index: u16) {
+        self.missing.push(index);
+        self.objects.objects.retain(|(i, _), _| *i != index);
+    }
+
+    /// This device as it powers on: the factory's objects, less what its firmware lacks, with
+    /// its own identity.
+    fn as_from_the_factory(&self) -> Option<Self> {
+        let mut fresh = Self::new(self.node, self.kind)?;
+        fresh.set_product_code(self.product_code);
+        for index in &self.missing {
+            fresh.lacks(*index);
+        }
+        Some(fresh)
     }
 
     pub fn nmt_state(&self) -> NodeState {
@@ -382,14 +407,9 @@ impl SimNode {
         match command {
             NmtCommand::ResetNode | NmtCommand::ResetCommunication => {
                 // Back to the factory's communication settings, then boot-up.
-                let fresh = Self::new(self.node, self.kind);
-                if let Some(fresh) = fresh {
-                    let (objects, drive) = (fresh.objects, self.drive);
-                    *self = Self {
-                        objects,
-                        drive,
-                        ..fresh
-                    };
+                let drive = self.drive;
+                if let Some(fresh) = self.as_from_the_factory() {
+                    *self = Self { drive, ..fresh };
                 }
                 self.nmt = NodeState::PreOperational;
                 send(nmt::heartbeat(self.node, NodeState::BootUp));

@@ -523,3 +523,79 @@ fn a_node_powered_off_and_back_is_booted_again_and_the_machine_rearmed() {
         );
     }
 }
+
+/// One node babbles emergencies (5000 in a second) while the boom moves: the master passes on
+/// ten a second and says the rest as one storm, naming the node; the machine goes on as
+/// commanded, and the other nodes' emergencies still come through.
+#[test]
+fn an_emergency_storm_from_one_node_is_counted_and_named_and_moves_nothing() {
+    let plan = plan();
+    let mut chain = booted(&plan);
+    let mut seq = 0;
+    let c = command(&chain, 0, -0.02);
+    commanding(&mut chain, &mut seq, c, 100);
+    let wrist = plan.bus.valve_nodes[2];
+    let babble = canopen::emcy::Emergency {
+        node: wrist,
+        error_code: 0x5000,
+        register: 0x01,
+        manufacturer: [0; 5],
+    };
+    let other = canopen::emcy::Emergency {
+        node: plan.bus.stroke_encoder_nodes[0],
+        ..babble
+    };
+    for k in 0..1000 {
+        seq += 1;
+        chain.on_message(Message::Command(Command { seq, ..c }));
+        for _ in 0..5 {
+            chain.master.on_frame(&babble.frame(), chain.now_us);
+        }
+        if k == 500 {
+            chain.master.on_frame(&other.frame(), chain.now_us);
+        }
+        chain.step();
+    }
+    commanding(&mut chain, &mut seq, c, 1_100);
+    let relayed = |node| {
+        chain
+            .events
+            .iter()
+            .filter(|e| matches!(e, BusEvent::Emergency { emcy, .. } if emcy.node == node))
+            .count()
+    };
+    assert_eq!(relayed(wrist), 10, "{:?}", chain.events.len());
+    assert_eq!(relayed(other.node), 1);
+    let storm: Vec<String> = chain
+        .events
+        .iter()
+        .filter(|e| matches!(e, BusEvent::EmergencyStorm { .. }))
+        .map(|e| e.to_string())
+        .collect();
+    assert_eq!(
+        storm,
+        [
+            "node 18 (wrist valve): an emergency storm, 4990 more emergencies in the last second withheld"
+        ],
+    );
+    assert!(drives(&chain).iter().all(|d| *d == DriveState::Active));
+}
+
+/// A drive whose firmware has no heartbeat consumer (0x1016 absent) is refused at boot, the
+/// object and the drive's answer named: the master does not drive a machine whose drives would
+/// not stop on their own if it died.
+#[test]
+fn a_drive_that_refuses_the_masters_consumer_entry_is_refused_at_boot() {
+    let plan = plan();
+    let mut chain = BusChain::new(sim(), &plan).unwrap();
+    let swing = plan.bus.swing_valve_node;
+    chain.machine.node_mut(swing).unwrap().lacks(0x1016);
+    chain.run_until(3_000_000);
+    assert!(!chain.master.running());
+    let said: Vec<String> = chain.events.iter().map(|e| e.to_string()).collect();
+    assert!(
+        said.iter()
+            .any(|s| s.contains("node 20: writing 0x1016:1") && s.contains("does not exist")),
+        "{said:?}"
+    );
+}
