@@ -60,6 +60,11 @@ impl CommandRanges {
     }
 }
 
+/// A device fault that holds a moving machine this long (a node lost or rebooted, a drive
+/// in fault, not a sensor's value late by a few SYNC periods on a busy bus) leaves it held,
+/// once gone, until the operator re-arms.
+pub const REARM_AFTER_US: u64 = 200_000;
+
 /// The onboard controller.
 #[derive(Clone, Debug)]
 pub struct Controller {
@@ -79,6 +84,8 @@ pub struct Controller {
     fault_reset: bool,
     /// The last tick drove the machine.
     moving: bool,
+    /// Since when a device fault has held the machine, and whether it was moving then.
+    node_fault_since: Option<(u64, bool)>,
     faults: u16,
     seq: u32,
     pub counts: ControllerCounts,
@@ -105,6 +112,7 @@ impl Controller {
             rearm_needed: false,
             fault_reset: false,
             moving: false,
+            node_fault_since: None,
             faults: 0,
             seq: 0,
             counts: ControllerCounts::default(),
@@ -182,7 +190,13 @@ impl Controller {
     pub fn tick(&mut self, now: u64, sensed: &Sensed) -> DriveOutputs {
         self.watch(now);
         let node_fault = sensed.faults & fault_flags::NODE != 0;
-        if node_fault && self.moving {
+        let (since, was_moving) = match (node_fault, self.node_fault_since) {
+            (false, _) => (now, false),
+            (true, Some(held)) => held,
+            (true, None) => (now, self.moving),
+        };
+        self.node_fault_since = node_fault.then_some((since, was_moving));
+        if was_moving && now.saturating_sub(since) >= REARM_AFTER_US {
             self.rearm_needed = true;
         }
         if !node_fault && !self.setpoint.enabled {
@@ -328,6 +342,46 @@ mod tests {
         assert_eq!(held.valves, ValveCommand::default());
         assert_eq!(ctl.counts.watchdog_trips, 1);
         assert!(ctl.status(&sensed) & status_flags::WATCHDOG_TRIPPED != 0);
+    }
+
+    #[test]
+    fn a_long_device_fault_while_moving_holds_until_the_deadman_is_pressed_again() {
+        let (mut ctl, sensed, cmd) = rig();
+        let faulted = Sensed {
+            faults: fault_flags::NODE,
+            ..sensed
+        };
+        let mut t = 0;
+        let mut tick = |ctl: &mut Controller, c: Command, s: &Sensed| {
+            t += 10_000;
+            ctl.on_message(Message::Command(c), t);
+            ctl.tick(t, s).mode
+        };
+        assert_eq!(tick(&mut ctl, cmd, &sensed), DriveMode::Active);
+        // A value late for a few SYNC periods: held while it lasts, then on again.
+        for _ in 0..5 {
+            assert_eq!(tick(&mut ctl, cmd, &faulted), DriveMode::Hold);
+        }
+        assert_eq!(tick(&mut ctl, cmd, &sensed), DriveMode::Active);
+        // A node lost for longer than REARM_AFTER_US: held after it is back, deadman held.
+        for _ in 0..(REARM_AFTER_US / 10_000 + 1) {
+            assert_eq!(tick(&mut ctl, cmd, &faulted), DriveMode::Hold);
+        }
+        for _ in 0..5 {
+            assert_eq!(tick(&mut ctl, cmd, &sensed), DriveMode::Hold);
+        }
+        assert!(ctl.status(&sensed) & status_flags::REARM_NEEDED != 0);
+        assert_eq!(ctl.status(&sensed) & status_flags::ENABLED, 0);
+        let released = Command { flags: 0, ..cmd };
+        assert_eq!(tick(&mut ctl, released, &sensed), DriveMode::Hold);
+        assert_eq!(tick(&mut ctl, cmd, &sensed), DriveMode::Active);
+        assert_eq!(ctl.status(&sensed) & status_flags::REARM_NEEDED, 0);
+        // A fault that began at rest asks for no re-arm: nothing was moving to be surprised.
+        let (mut ctl, sensed, cmd) = rig();
+        for _ in 0..30 {
+            assert_eq!(tick(&mut ctl, cmd, &faulted), DriveMode::Hold);
+        }
+        assert_eq!(tick(&mut ctl, cmd, &sensed), DriveMode::Active);
     }
 
     #[test]
