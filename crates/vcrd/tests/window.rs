@@ -364,12 +364,43 @@ fn a_recording_with_video_plays_it_in_the_window() {
     let cameras = summary["video"].as_array().unwrap();
     let names: Vec<&str> = cameras.iter().filter_map(|c| c["name"].as_str()).collect();
     assert_eq!(names, ["cab", "site"], "{summary}");
-    // Four seconds recorded at 15 and 7.5 frames a second: most of them shown as the
-    // timeline plays (it once stalled in its first second, at 3 or 4 pictures).
-    assert!(
-        cameras.iter().all(|c| c["pictures"].as_u64().unwrap() >= 8),
-        "{summary}"
-    );
+    // Judged against what was recorded (read with the mcap crate), not against what a busy
+    // machine's simulated cameras managed to render: every picture of the recording's first
+    // three seconds is played in five (it once stalled in its first second, at 3 or 4).
+    let recorded = recorded_pictures(&file, 3_000_000_000);
+    for c in cameras {
+        let name = c["name"].as_str().unwrap();
+        let early = recorded[name];
+        assert!(early >= 2, "{name}: {early} pictures recorded in 3 s");
+        let played = c["pictures"].as_u64().unwrap();
+        eprintln!("{name}: {played} pictures played, {early} recorded in the first 3 s");
+        assert!(
+            played >= early,
+            "{name}: {played} played of {early}: {summary}"
+        );
+    }
+}
+
+/// Each camera's pictures in a recording's first `within_ns` of video, by camera name.
+fn recorded_pictures(file: &Path, within_ns: u64) -> std::collections::BTreeMap<String, u64> {
+    let bytes = std::fs::read(file).unwrap();
+    let mut times: Vec<(String, u64)> = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let topic = &m.channel.topic;
+        if let Some(name) = topic
+            .strip_prefix("/camera/")
+            .and_then(|t| t.strip_suffix("/video"))
+        {
+            times.push((name.to_owned(), m.log_time));
+        }
+    }
+    let start = times.iter().map(|(_, t)| *t).min().unwrap_or(0);
+    let mut out = std::collections::BTreeMap::new();
+    for (name, t) in times {
+        *out.entry(name).or_insert(0) += u64::from(t - start <= within_ns);
+    }
+    out
 }
 
 #[test]

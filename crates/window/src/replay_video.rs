@@ -90,10 +90,13 @@ impl ReplayVideo {
                 }
                 track.next = key;
             }
-            let mut shown = None;
+            // Every picture the timeline passes is decoded and counted; the window shows the
+            // newest, however many a slow frame passed.
+            let (mut shown, mut decoded) = (None, 0);
             while track.next < target {
                 if let Ok(Some(p)) = track.decoder.decode(&track.frames[track.next].1) {
                     shown = Some(p);
+                    decoded += 1;
                 }
                 track.next += 1;
             }
@@ -109,7 +112,7 @@ impl ReplayVideo {
                 });
                 self.board.update(k, |f| {
                     f.latest = Some(picture);
-                    f.stats.pictures += 1;
+                    f.stats.pictures += decoded;
                 });
             }
         }
