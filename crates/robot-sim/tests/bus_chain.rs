@@ -48,6 +48,12 @@ fn drives(chain: &BusChain) -> Vec<DriveState> {
         .collect()
 }
 
+/// Every valve drive is in `state`.
+fn all_drives(chain: &BusChain, state: DriveState) {
+    let d = drives(chain);
+    assert!(d.iter().all(|d| *d == state), "not all {state:?}: {d:?}");
+}
+
 fn booted(plan: &BusPlan) -> BusChain<'_> {
     let mut chain = BusChain::new(sim(), plan).unwrap();
     assert!(
@@ -82,11 +88,7 @@ fn the_master_boots_every_node_and_the_servo_moves_the_boom_through_its_drive() 
         chain.on_message(Message::Command(Command { seq, ..target }));
         chain.run_until(chain.now_us + 10_000);
     }
-    assert!(
-        drives(&chain).iter().all(|d| *d == DriveState::Active),
-        "{:?}",
-        drives(&chain)
-    );
+    all_drives(&chain, DriveState::Active);
     let stroke = chain.machine.machine.state.axes[0].stroke_m;
     assert!(
         (stroke - f64::from(target.cylinders[0].stroke_m)).abs() < 0.002,
@@ -197,11 +199,7 @@ fn a_silent_node_is_named_within_one_and_a_half_periods_and_the_machine_holds() 
         chain.on_message(Message::Command(Command { seq, ..c }));
         chain.run_until(chain.now_us + 10_000);
     }
-    assert!(
-        drives(&chain).iter().all(|d| *d == DriveState::Hold),
-        "{:?}",
-        drives(&chain)
-    );
+    all_drives(&chain, DriveState::Hold);
     assert!(chain.telemetry().faults & fault_flags::NODE != 0);
 }
 
@@ -413,21 +411,13 @@ fn after_a_master_death_the_operators_reset_clears_the_drives_faults() {
     assert!(chain.run_until_true(3_000_000, |c| c.master.running()));
     let c = command(&chain, 0, 0.0);
     commanding(&mut chain, &mut seq, c, 200);
-    assert!(
-        drives(&chain).iter().all(|d| *d == DriveState::FaultHold),
-        "{:?}",
-        drives(&chain)
-    );
+    all_drives(&chain, DriveState::FaultHold);
     let reset = Command {
         flags: command_flags::ESTOP_RESET,
         ..c
     };
     commanding(&mut chain, &mut seq, reset, 50);
-    assert!(
-        drives(&chain).iter().all(|d| *d == DriveState::Hold),
-        "{:?}",
-        drives(&chain)
-    );
+    all_drives(&chain, DriveState::Hold);
     assert!(
         chain
             .events
@@ -437,11 +427,7 @@ fn after_a_master_death_the_operators_reset_clears_the_drives_faults() {
         chain.events
     );
     commanding(&mut chain, &mut seq, c, 100);
-    assert!(
-        drives(&chain).iter().all(|d| *d == DriveState::Active),
-        "{:?}",
-        drives(&chain)
-    );
+    all_drives(&chain, DriveState::Active);
 }
 
 /// A drive powered off for 2 s and back while the machine moves: the master boots it again on
@@ -502,11 +488,7 @@ fn a_node_powered_off_and_back_is_booted_again_and_the_machine_rearmed() {
         );
         // The fault is gone, the deadman still held: the machine holds and says why.
         assert_eq!(chain.telemetry().faults & fault_flags::NODE, 0);
-        assert!(
-            drives(&chain).iter().all(|d| *d == DriveState::Hold),
-            "{:?}",
-            drives(&chain)
-        );
+        all_drives(&chain, DriveState::Hold);
         let tel = chain.telemetry();
         assert!(
             tel.status & status_flags::REARM_NEEDED != 0,
@@ -516,11 +498,7 @@ fn a_node_powered_off_and_back_is_booted_again_and_the_machine_rearmed() {
         let released = Command { flags: 0, ..c };
         commanding(&mut chain, &mut seq, released, 50);
         commanding(&mut chain, &mut seq, c, 100);
-        assert!(
-            drives(&chain).iter().all(|d| *d == DriveState::Active),
-            "{:?}",
-            drives(&chain)
-        );
+        all_drives(&chain, DriveState::Active);
     }
 }
 

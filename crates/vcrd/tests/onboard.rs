@@ -223,6 +223,34 @@ fn home_command(robot: &Robot, boom_m: f32) -> Command {
 }
 
 /// What the Python machine holds now: its drives' setpoints and states, its strokes.
+/// Sends `c` (its sequence counting on) until every python drive reports `state`.
+fn command_until_drives(
+    link: &mut UdpTransport,
+    machine: &mut support::PythonEnd,
+    c: &mut Command,
+    state: &str,
+) {
+    let deadline = Instant::now() + HANG_GUARD;
+    loop {
+        c.seq += 1;
+        link.send(&Message::Command(*c)).unwrap();
+        let _ = next_telemetry(link);
+        let r = report(machine);
+        if r["states"]
+            .as_object()
+            .unwrap()
+            .values()
+            .all(|s| s == state)
+        {
+            return;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the drives are never {state}: {r}"
+        );
+    }
+}
+
 fn report(machine: &mut support::PythonEnd) -> serde_json::Value {
     machine.tell("report");
     machine.expect("report")
@@ -335,25 +363,7 @@ fn the_onboard_controller_boots_python_canopen_nodes_and_their_setpoints_follow_
         assert!(Instant::now() < deadline, "no fault named the silent node");
     };
     assert_eq!(named.node, arm_encoder);
-    let deadline = Instant::now() + HANG_GUARD;
-    loop {
-        c.seq += 1;
-        link.send(&Message::Command(c)).unwrap();
-        let _ = next_telemetry(&mut link);
-        let r = report(&mut machine);
-        if r["states"]
-            .as_object()
-            .unwrap()
-            .values()
-            .all(|s| s == "HOLD")
-        {
-            break;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "the drives go on without the arm's encoder: {r}"
-        );
-    }
+    command_until_drives(&mut link, &mut machine, &mut c, "HOLD");
     onboard.wait_for("the log names it", |l| {
         l.contains(&format!("node {arm_encoder} (arm encoder) is silent"))
             .then_some(())
@@ -440,25 +450,7 @@ fn the_python_drives_fault_on_their_own_when_the_onboard_controller_dies() {
         };
         let (mut link, mut onboard, _) = booted_onboard(&onboard_tty);
         let mut c = home_command(&robot, 0.0);
-        let deadline = Instant::now() + HANG_GUARD;
-        loop {
-            c.seq += 1;
-            link.send(&Message::Command(c)).unwrap();
-            let _ = next_telemetry(&mut link);
-            let r = report(&mut machine);
-            if r["states"]
-                .as_object()
-                .unwrap()
-                .values()
-                .all(|s| s == "ACTIVE")
-            {
-                break;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "death {death}: never ACTIVE: {r}"
-            );
-        }
+        command_until_drives(&mut link, &mut machine, &mut c, "ACTIVE");
         onboard.child.kill().unwrap();
         let _ = onboard.child.wait();
         let mut faulted = std::collections::BTreeMap::new();
