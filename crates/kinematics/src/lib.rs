@@ -50,6 +50,7 @@ pub mod cylinder;
 pub mod description;
 pub mod frames;
 pub mod ik;
+pub mod inclination;
 pub mod jacobian;
 pub mod robot;
 pub mod trig;
