@@ -56,7 +56,8 @@ fn main() -> anyhow::Result<()> {
         "architecture" => architecture::write(&root),
         "experiment" => {
             let has = |flag: &str| std::env::args().skip(2).any(|a| a == flag);
-            experiment(&root, has("--docs"), has("--sweep"), has("--bus"))
+            let bus = (has("--bus"), has("--inclinometers"));
+            experiment(&root, has("--docs"), has("--sweep"), bus)
         }
         "bench-report" => bench_report::bench_report(&root),
         "deb" => deb::deb(&root),
@@ -68,7 +69,7 @@ fn main() -> anyhow::Result<()> {
         "fuzz" => fuzz::fuzz(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "firmware" => firmware(&root),
         _ => bail!(
-            "usage: cargo xtask <urdf|meshes|bless|architecture|experiment [--sweep] [--docs] [--bus]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|fuzz [--secs N] [TARGET...]|firmware>"
+            "usage: cargo xtask <urdf|meshes|bless|architecture|experiment [--sweep] [--docs] [--bus [--inclinometers]]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|fuzz [--secs N] [TARGET...]|firmware>"
         ),
     }
 }
@@ -159,7 +160,12 @@ fn bless(root: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn experiment(root: &Path, docs: bool, sweep: bool, bus: bool) -> anyhow::Result<()> {
+fn experiment(
+    root: &Path,
+    docs: bool,
+    sweep: bool,
+    (bus, inclinometers): (bool, bool),
+) -> anyhow::Result<()> {
     if bus && (docs || sweep) {
         bail!("--bus runs the experiment alone, into target/experiment-bus");
     }
@@ -183,6 +189,7 @@ fn experiment(root: &Path, docs: bool, sweep: bool, bus: bool) -> anyhow::Result
         .arg(&out)
         .args(sweep.then_some("--sweep"))
         .args(bus.then_some("--bus"))
+        .args((bus && inclinometers).then_some("--inclinometers"))
         .current_dir(root)
         .stdout(std::process::Stdio::null())
         .status()

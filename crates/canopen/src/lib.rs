@@ -3,7 +3,8 @@
 //! management and heartbeats ([`nmt`]), SDO client transfers with the standard's abort codes
 //! named ([`sdo`]) and the server a node runs ([`sdo_server`]), emergency messages ([`emcy`]), the heartbeat consumer ([`heartbeat`]) and PDO
 //! configuration and packing ([`pdo`]), the master's boot of its nodes ([`boot`]) and the
-//! CiA 408 valve drive's objects and state machine ([`cia408`]), and the bus load a set of
+//! CiA 408 valve drive's objects and state machine ([`cia408`]), CiA 410's inclinometer objects
+//! ([`cia410`]), and the bus load a set of
 //! periodic frames makes ([`bus`]). Time is an argument (µs), never read.
 //!
 //! COB-IDs follow CiA 301's pre-defined connection set: function code + node id (1..=127).
@@ -14,6 +15,7 @@ pub mod boot;
 pub mod bus;
 pub mod cia406;
 pub mod cia408;
+pub mod cia410;
 pub mod emcy;
 pub mod frame;
 pub mod heartbeat;

@@ -85,10 +85,31 @@ pub struct BusDescription {
     pub swing_speed_step_rad_s: f64,
     /// A valve drive's pressure transducers' unit (0x6210:1, 0x6211:1), in pascals per count.
     pub pressure_step_pa: f64,
+    /// How the boom, arm and wrist angles are measured: a linear encoder on each cylinder, or
+    /// (a retrofit machine) an inclinometer on each link and one on the chassis.
+    pub joint_sensors: JointSensors,
+    /// CiA 410 inclinometers on the boom, the arm, the gripper body and the chassis.
+    pub inclinometer_nodes: [u8; 4],
+    /// Their slopes' unit (CiA 410's resolution, 0x6000), in degrees per count.
+    pub inclinometer_step_deg: f64,
+    /// The simulated inclinometers' noise (standard deviation), in degrees.
+    pub inclinometer_noise_deg: f64,
     /// What the valve drives' identity (0x1018) must show, checked at boot where given.
     pub valve_identity: NodeIdentity,
     pub linear_encoder_identity: NodeIdentity,
     pub rotary_encoder_identity: NodeIdentity,
+}
+
+/// How the boom, arm and wrist angles are measured.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum JointSensors {
+    /// A CiA 406 linear encoder on each cylinder.
+    #[default]
+    Encoders,
+    /// A CiA 410 inclinometer on the boom, the arm and the gripper body, one on the chassis;
+    /// the gripper cylinder keeps its encoder.
+    Inclinometers,
 }
 
 /// A device's vendor id and product code (its 0x1018:1 and :2, from its data sheet or EDS);
@@ -118,6 +139,10 @@ impl Default for BusDescription {
             swing_counts_per_rev: 1 << 20,
             swing_speed_step_rad_s: 1.0e-3,
             pressure_step_pa: 1.0e4,
+            joint_sensors: JointSensors::Encoders,
+            inclinometer_nodes: [0x28, 0x29, 0x2a, 0x2b],
+            inclinometer_step_deg: 0.01,
+            inclinometer_noise_deg: 0.01,
             valve_identity: NodeIdentity::default(),
             linear_encoder_identity: NodeIdentity::default(),
             rotary_encoder_identity: NodeIdentity::default(),
@@ -126,32 +151,44 @@ impl Default for BusDescription {
 }
 
 impl BusDescription {
-    /// What node `node` is, in words ("boom valve", "swing encoder"), if the bus has it.
+    /// What node `node` is, in words ("boom valve", "swing encoder", "chassis inclinometer"),
+    /// if the bus has it.
     pub fn describe(&self, node: u8) -> Option<String> {
         const PARTS: [&str; 5] = ["boom", "arm", "wrist", "gripper", "swing"];
-        let k = self.nodes().iter().position(|n| *n == node)?;
-        Some(if k < 5 {
-            format!("{} valve", PARTS[k])
-        } else {
-            format!("{} encoder", PARTS[k - 5])
-        })
+        const TILTED: [&str; 4] = ["boom", "arm", "wrist", "chassis"];
+        let valves = self.valve_nodes.iter().chain([&self.swing_valve_node]);
+        if let Some(k) = valves.clone().position(|n| *n == node) {
+            return Some(format!("{} valve", PARTS[k]));
+        }
+        let encoders = self
+            .stroke_encoder_nodes
+            .iter()
+            .chain([&self.swing_encoder_node]);
+        if let Some(k) = encoders.clone().position(|n| *n == node) {
+            return self
+                .nodes()
+                .contains(&node)
+                .then(|| format!("{} encoder", PARTS[k]));
+        }
+        let k = self.inclinometer_nodes.iter().position(|n| *n == node)?;
+        (self.joint_sensors == JointSensors::Inclinometers)
+            .then(|| format!("{} inclinometer", TILTED[k]))
     }
 
-    /// Every node on the bus: the valve drives, then the encoders.
-    pub fn nodes(&self) -> [u8; 10] {
-        let (v, e) = (self.valve_nodes, self.stroke_encoder_nodes);
-        [
-            v[0],
-            v[1],
-            v[2],
-            v[3],
-            self.swing_valve_node,
-            e[0],
-            e[1],
-            e[2],
-            e[3],
-            self.swing_encoder_node,
-        ]
+    /// Every node on the bus: the valve drives, then the encoders (with inclinometers, only
+    /// the gripper's and the swing's), then the inclinometers.
+    pub fn nodes(&self) -> Vec<u8> {
+        let mut out: Vec<u8> = self.valve_nodes.to_vec();
+        out.push(self.swing_valve_node);
+        match self.joint_sensors {
+            JointSensors::Encoders => out.extend(self.stroke_encoder_nodes),
+            JointSensors::Inclinometers => out.push(self.stroke_encoder_nodes[3]),
+        }
+        out.push(self.swing_encoder_node);
+        if self.joint_sensors == JointSensors::Inclinometers {
+            out.extend(self.inclinometer_nodes);
+        }
+        out
     }
 }
 
@@ -671,6 +708,7 @@ impl RobotDescription {
             ("stroke_speed_step_m_s", b.stroke_speed_step_m_s),
             ("swing_speed_step_rad_s", b.swing_speed_step_rad_s),
             ("pressure_step_pa", b.pressure_step_pa),
+            ("inclinometer_step_deg", b.inclinometer_step_deg),
             ("swing_counts_per_rev", f64::from(b.swing_counts_per_rev)),
         ] {
             positive(&format!("bus.{name}"), v)?;

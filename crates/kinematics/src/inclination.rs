@@ -1,7 +1,8 @@
 //! The links' inclinations as inclinometers on them read them, and the joints back from them:
-//! a retrofit machine without cylinder encoders measures the boom, the arm and the gripper
-//! body each with a CiA 410 inclinometer (its long axis along the link frame's x-axis, in the
-//! swing plane; its lateral axis along the joint axis, the frame's z), and the chassis with one
+//! a retrofit machine without cylinder encoders measures the boom, the arm and the wrist (the
+//! gripper's fixed plate, which pitches with the wrist but not with the fingers) each with a CiA
+//! 410 inclinometer (its long axis along the link frame's x-axis, in the swing plane; its
+//! lateral axis along the joint axis, the frame's z), and the chassis with one
 //! more (long along the base's x, lateral along its z), whose tilt is taken out of the others.
 //! The slope of an axis is the angle between it and the horizontal plane, positive when it
 //! points up: `asin(axis · up)`, with `up` the world's up in the base frame, whose vertical is
@@ -57,6 +58,15 @@ fn up_from_chassis((long, lateral): (f64, f64)) -> Vector3<f64> {
     Vector3::new(x, (1.0 - x * x - z * z).max(0.0).sqrt(), z)
 }
 
+/// The frame inclinometer k is fixed to: the boom's, the arm's, the gripper's fixed plate.
+fn sensor_frame(f: &crate::RobotFrames, k: usize) -> crate::Pose {
+    match k {
+        0 => f.chain[1],
+        1 => f.chain[2],
+        _ => f.base_from_fixed_plate,
+    }
+}
+
 /// The boom's, the arm's or the wrist's angle (k = 0, 1, 2).
 fn joint_mut(j: &mut MachineJoints, k: usize) -> &mut f64 {
     match k {
@@ -72,12 +82,12 @@ impl Robot {
         let up = tilt.up_in_base();
         let f = self.frames_at(m);
         let link = |k: usize| {
-            let r = f.chain[k].rotation;
+            let r = sensor_frame(&f, k).rotation;
             (slope(r * Vector3::x(), &up), slope(r * Vector3::z(), &up))
         };
         Inclinations {
             chassis: (slope(Vector3::x(), &up), slope(Vector3::z(), &up)),
-            links: [link(1), link(2), link(3)],
+            links: [link(0), link(1), link(2)],
         }
     }
 
@@ -112,7 +122,7 @@ impl Robot {
         };
         for (k, (what, (want, _))) in LINKS.iter().zip(read.links).enumerate() {
             let reads = |j: &MachineJoints| {
-                let r = self.frames_at(j).chain[k + 1].rotation;
+                let r = sensor_frame(&self.frames_at(j), k).rotation;
                 slope(r * Vector3::x(), &up)
             };
             let mut solved = false;
@@ -163,10 +173,19 @@ mod tests {
                 boom_rad: home.boom_rad + boom,
                 arm_rad: home.arm_rad + arm,
                 wrist_pitch_rad: home.wrist_pitch_rad + wrist,
-                ..home
+                opening_rad: home.opening_rad + wrist,
             };
             let read = robot.inclinations(&m, tilt);
-            let back = robot.joints_from_inclinations(&m, &read).unwrap();
+            // The fingers' opening moves no inclinometer: solved at home's opening.
+            let at = MachineJoints {
+                opening_rad: home.opening_rad,
+                ..m
+            };
+            let back = robot.joints_from_inclinations(&at, &read).unwrap();
+            let back = MachineJoints {
+                opening_rad: m.opening_rad,
+                ..back
+            };
             for (a, b) in back.to_array().iter().zip(m.to_array()) {
                 assert!((a - b).abs() < 1e-9, "{back:?} from {m:?}");
             }
@@ -183,7 +202,10 @@ mod tests {
             ..Inclinations::default()
         };
         let e = robot.joints_from_inclinations(&home, &beyond).unwrap_err();
-        assert_eq!(e.to_string(), "the boom inclinometer reads 97.40°, beyond ±90°");
+        assert_eq!(
+            e.to_string(),
+            "the boom inclinometer reads 97.40°, beyond ±90°"
+        );
         let nan = Inclinations {
             chassis: (f64::NAN, 0.0),
             ..beyond

@@ -61,7 +61,8 @@ pub type Pose = nalgebra::IsometryMatrix3<f64>;
 
 pub use chain::{JOINT_COUNT, JointAngles, Offsets};
 pub use description::{
-    BusDescription, DescriptionError, DetailedPlantDescription, NodeIdentity, RobotDescription,
+    BusDescription, DescriptionError, DetailedPlantDescription, JointSensors, NodeIdentity,
+    RobotDescription,
 };
 pub use frames::{Part, RobotFrames};
 pub use robot::{ActuatorPositions, CHAIN_JOINT_NAMES, MachineJoints, Robot};

@@ -10,7 +10,7 @@
 use canopen::boot::NodePlan;
 use canopen::bus::Periodic;
 use canopen::pdo::{MapEntry, Pdo, PdoDirection, PdoError, Write};
-use canopen::{cia406, cia408, cob};
+use canopen::{cia406, cia408, cia410, cob};
 use kinematics::BusDescription;
 
 /// Which device a node is.
@@ -24,6 +24,8 @@ pub enum Role {
     StrokeEncoder(usize),
     /// The rotary encoder on the slewing ring.
     SwingEncoder,
+    /// The CiA 410 inclinometer on the boom, the arm, the gripper body or the chassis (0..4).
+    Inclinometer(usize),
 }
 
 impl Role {
@@ -31,6 +33,7 @@ impl Role {
         match self {
             Self::CylinderValve(_) | Self::SwingValve => cia408::object::PROFILE,
             Self::StrokeEncoder(_) | Self::SwingEncoder => cia406::object::PROFILE,
+            Self::Inclinometer(_) => cia410::PROFILE,
         }
     }
 }
@@ -104,7 +107,12 @@ impl BusPlan {
         for (node, role) in valves {
             nodes.push(Self::valve(node, role, bus)?);
         }
+        let inclinometers = bus.joint_sensors == kinematics::JointSensors::Inclinometers;
         for (k, &node) in bus.stroke_encoder_nodes.iter().enumerate() {
+            // With inclinometers only the gripper's cylinder keeps its encoder.
+            if inclinometers && k < 3 {
+                continue;
+            }
             let step_nm = (bus.stroke_step_m * 1e9).round() as u32;
             let setting = write(cia406::object::MEASURING_STEP, 1, step_nm, 4);
             let position = (cia406::object::LINEAR_POSITION, 1, 32);
@@ -128,6 +136,31 @@ impl BusPlan {
             setting,
             position,
         )?);
+        if inclinometers {
+            let units = (bus.inclinometer_step_deg * 1000.0).round() as u32;
+            let setting = write(cia410::RESOLUTION, 0, units, 2);
+            for (k, &node) in bus.inclinometer_nodes.iter().enumerate() {
+                let tpdo = pdo(
+                    PdoDirection::Transmit,
+                    cob::TPDO1 + u16::from(node),
+                    &[
+                        (cia410::SLOPE_LONG16, 0, 16),
+                        (cia410::SLOPE_LATERAL16, 0, 16),
+                    ],
+                );
+                let mut writes = vec![setting];
+                let (w, n) = tpdo.configuration()?;
+                writes.extend_from_slice(&w[..n]);
+                nodes.push(PlannedNode {
+                    node,
+                    role: Role::Inclinometer(k),
+                    rpdo: None,
+                    tpdo,
+                    pressures: None,
+                    writes,
+                });
+            }
+        }
         Ok(Self { bus: *bus, nodes })
     }
 
@@ -236,6 +269,7 @@ impl BusPlan {
             Role::CylinderValve(_) | Role::SwingValve => self.bus.valve_identity,
             Role::StrokeEncoder(_) => self.bus.linear_encoder_identity,
             Role::SwingEncoder => self.bus.rotary_encoder_identity,
+            Role::Inclinometer(_) => kinematics::NodeIdentity::default(),
         };
         canopen::boot::ExpectedIdentity {
             vendor_id: i.vendor_id,
@@ -306,5 +340,16 @@ mod tests {
             "the described bus is {:.0} % loaded",
             share * 100.0
         );
+        // A retrofit machine's: the three cylinders' encoders out, four inclinometers in.
+        let tilted = BusDescription {
+            joint_sensors: kinematics::JointSensors::Inclinometers,
+            ..BusDescription::default()
+        };
+        let (tilted_per_s, tilted_share) = BusPlan::new(&tilted).unwrap().load();
+        eprintln!(
+            "with inclinometers: {tilted_per_s} frames/s, {:.1} % of its bitrate",
+            tilted_share * 100.0
+        );
+        assert!(tilted_per_s > per_s && tilted_share < 0.5);
     }
 }

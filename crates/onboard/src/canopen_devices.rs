@@ -79,6 +79,8 @@ pub enum BusEvent {
         role: String,
         boot_us: u64,
     },
+    #[error("the inclinometers: {0}; the machine holds")]
+    Inclination(String),
     #[error("fault reset sent to {drives} drive(s) in a fault state")]
     FaultReset { drives: usize },
     #[error(
@@ -157,12 +159,16 @@ pub struct CanopenDevices<'a> {
     reset_pending: bool,
     /// Per node id: its emergency window's start, the emergencies passed and withheld in it.
     emcy_gate: std::collections::BTreeMap<u8, (u64, u32, u64)>,
+    /// With inclinometers instead of encoders: the joints from their slopes, and the last
+    /// refusal said (said once until it changes).
+    tilted: Option<(crate::inclinometers::JointsFromSlopes, Option<String>)>,
 }
 
 impl<'a> CanopenDevices<'a> {
     /// Starts the boot at `now`: the reset to every node is the first frame out.
     pub fn start(
         plan: &'a BusPlan,
+        robot: &kinematics::Robot,
         timeouts: Timeouts,
         swing_max_rad_s: f64,
         now: u64,
@@ -188,6 +194,8 @@ impl<'a> CanopenDevices<'a> {
             reboots: Vec::new(),
             reset_pending: false,
             emcy_gate: std::collections::BTreeMap::new(),
+            tilted: (plan.bus.joint_sensors == kinematics::JointSensors::Inclinometers)
+                .then(|| (crate::inclinometers::JointsFromSlopes::new(robot), None)),
         };
         me.outbox.push_back(reset);
         Ok(me)
@@ -411,6 +419,13 @@ impl<'a> CanopenDevices<'a> {
                 st.axes[c].stroke_m = f64::from(v[0] as i32) * bus.stroke_step_m;
                 st.axes[c].speed_m_s = f64::from(v[1] as u16 as i16) * bus.stroke_speed_step_m_s;
             }
+            Role::Inclinometer(k) => {
+                let rad =
+                    |v: u32| (f64::from(v as u16 as i16) * bus.inclinometer_step_deg).to_radians();
+                if let Some((t, _)) = &mut self.tilted {
+                    t.take(k, rad(v[0]), rad(v[1]));
+                }
+            }
             Role::SwingEncoder => {
                 let per_rev = f64::from(bus.swing_counts_per_rev);
                 st.swing_rad = f64::from(v[0] as i32) * core::f64::consts::TAU / per_rev;
@@ -541,6 +556,30 @@ impl<'a> CanopenDevices<'a> {
         out
     }
 
+    /// With inclinometers: the boom's, arm's and wrist's strokes from their slopes into
+    /// `sensed`; false where the slopes are refused (beyond ±90°, no angle reads them), which
+    /// is said once and holds the machine as a sensor fault.
+    fn joints_from_slopes(&mut self, sensed: &mut Sensed, now_us: u64) -> bool {
+        let Some((t, said)) = &mut self.tilted else {
+            return true;
+        };
+        match t.apply(&mut sensed.state, now_us) {
+            Ok(_) => {
+                *said = None;
+                self.sensed.state = sensed.state;
+                true
+            }
+            Err(e) => {
+                let why = e.to_string();
+                if said.as_deref() != Some(why.as_str()) {
+                    self.events.push_back(BusEvent::Inclination(why.clone()));
+                    *said = Some(why);
+                }
+                false
+            }
+        }
+    }
+
     /// Whether every node has sent its values at least once since the bus came up: before,
     /// what the master holds for them was never measured, and no telemetry may say it was.
     pub fn has_measured(&self) -> bool {
@@ -566,7 +605,7 @@ impl<'a> CanopenDevices<'a> {
         let fraction = match role {
             Role::CylinderValve(c) => valves.spools[c],
             Role::SwingValve => valves.swing_rate_rad_s / swing_max_rad_s.max(1e-9),
-            Role::StrokeEncoder(_) | Role::SwingEncoder => 0.0,
+            Role::StrokeEncoder(_) | Role::SwingEncoder | Role::Inclinometer(_) => 0.0,
         };
         let full = f64::from(cia408::SPOOL_FULL_SCALE);
         (fraction.clamp(-1.0, 1.0) * full).round() as i16
@@ -575,10 +614,13 @@ impl<'a> CanopenDevices<'a> {
 
 impl Devices for CanopenDevices<'_> {
     /// What the last TPDOs said; the caller's [`CanopenDevices::poll`] keeps time for it.
-    fn sense(&mut self, _now_us: u64) -> Sensed {
+    fn sense(&mut self, now_us: u64) -> Sensed {
         let mut sensed = self.sensed;
         if self.node_fault() {
             sensed.faults |= fault_flags::NODE;
+        }
+        if !self.joints_from_slopes(&mut sensed, now_us) {
+            sensed.faults |= fault_flags::SENSOR | fault_flags::NODE;
         }
         sensed
     }

@@ -8,6 +8,7 @@ pub mod bus_plan;
 pub mod canopen_devices;
 pub mod controller;
 pub mod devices;
+pub mod inclinometers;
 pub mod period;
 pub mod process;
 

@@ -264,13 +264,13 @@ pub fn run<C: Clock>(
     let t0 = clock.now_us();
     let swing_max = plant::Params::nominal(robot).swing.max_speed_rad_s;
     let mut turn = Turn {
-        master: CanopenDevices::start(&plan, o.timeouts, swing_max, t0)?,
+        master: CanopenDevices::start(&plan, robot, o.timeouts, swing_max, t0)?,
         ends,
         clock,
         summary: OnboardSummary::default(),
         faults: FaultReports::default(),
         encoder_tpdo: (
-            canopen::cob::TPDO1 + u16::from(d.bus.stroke_encoder_nodes[0]),
+            canopen::cob::TPDO1 + u16::from(first_sensor(&d.bus)),
             crate::period::PeriodStats::default(),
         ),
     };
@@ -328,6 +328,14 @@ pub fn run<C: Clock>(
     summary.link = turn.ends.link.stats();
     summary.bus = turn.ends.bus.stats();
     Ok(summary)
+}
+
+/// The node whose TPDO's period the summary reports: the boom's encoder, or its inclinometer.
+fn first_sensor(bus: &kinematics::BusDescription) -> u8 {
+    match bus.joint_sensors {
+        kinematics::JointSensors::Encoders => bus.stroke_encoder_nodes[0],
+        kinematics::JointSensors::Inclinometers => bus.inclinometer_nodes[0],
+    }
 }
 
 #[cfg(test)]

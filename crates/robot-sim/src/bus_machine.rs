@@ -7,6 +7,7 @@
 use canopen::CanFrame;
 use canopen::boot::{BootError, Timeouts};
 use kinematics::BusDescription;
+use kinematics::inclination::{Inclinations, Tilt};
 use onboard::bus_plan::BusPlan;
 use onboard::canopen_devices::{BusEvent, CanopenDevices};
 use onboard::{Controller, SimEnableLine, WithEnable};
@@ -24,9 +25,24 @@ pub struct BusMachine {
     pub nodes: Vec<SimNode>,
     bus: BusDescription,
     swing_max_rad_s: f64,
-    /// The encoders' noise (the description's, scaled; 0: none) and its draws.
+    /// The sensors' noise (the description's, scaled; 0: none) and its draws.
     pub noise: f64,
     rng: rand::rngs::StdRng,
+    /// The chassis's tilt on the site, which the inclinometers feel.
+    pub tilt: Tilt,
+}
+
+/// What kind of device node `node` of `bus` is.
+fn kind_of(bus: &BusDescription, node: u8) -> NodeKind {
+    if bus.valve_nodes.contains(&node) || node == bus.swing_valve_node {
+        NodeKind::Valve
+    } else if bus.stroke_encoder_nodes.contains(&node) {
+        NodeKind::LinearEncoder
+    } else if node == bus.swing_encoder_node {
+        NodeKind::RotaryEncoder
+    } else {
+        NodeKind::Inclinometer
+    }
 }
 
 impl BusMachine {
@@ -34,15 +50,10 @@ impl BusMachine {
     pub fn new(machine: InProcessMachine) -> Self {
         let bus = machine.robot.description().bus;
         let swing_max_rad_s = machine.params.swing.max_speed_rad_s;
-        let kinds = [NodeKind::Valve; 5]
-            .into_iter()
-            .chain([NodeKind::LinearEncoder; 4])
-            .chain([NodeKind::RotaryEncoder]);
         let nodes = bus
             .nodes()
             .into_iter()
-            .zip(kinds)
-            .filter_map(|(n, kind)| SimNode::new(n, kind))
+            .filter_map(|n| SimNode::new(n, kind_of(&bus, n)))
             .collect();
         Self {
             machine,
@@ -51,6 +62,7 @@ impl BusMachine {
             swing_max_rad_s,
             noise: 1.0,
             rng: rand::SeedableRng::seed_from_u64(0x5eed),
+            tilt: Tilt::default(),
         }
     }
 
@@ -59,30 +71,61 @@ impl BusMachine {
         self.nodes.iter_mut().find(|n| n.node == node)
     }
 
-    /// What the sensors see now, with their noise, set in the encoders before a SYNC samples
-    /// them.
+    /// What the sensors see now, with their noise, set in the nodes before a SYNC samples
+    /// them: each drive its spool (and a cylinder's its pressures), each encoder its stroke or
+    /// the swing, each inclinometer its link's or the chassis's slopes.
     fn measure(&mut self) {
         let c = self.machine.robot.description().controller;
         let st = crate::sensor_reading(&self.machine.state, &c, self.noise, &mut self.rng);
+        let slopes = self.slopes();
         let b = self.bus;
-        for (k, n) in self.nodes.iter_mut().enumerate() {
-            match k {
-                0..=3 => {
-                    let a = st.axes[k];
-                    n.report_spool(a.spool);
-                    n.report_pressures(a.pressure_a_pa, a.pressure_b_pa, b.pressure_step_pa);
-                }
-                4 => {
-                    let spool = st.swing_rate_rad_s / self.swing_max_rad_s.max(1e-9);
-                    n.report_spool(spool);
-                }
-                5..=8 => {
-                    let a = st.axes[k - 5];
-                    n.measure(a.stroke_m, a.speed_m_s, b.stroke_speed_step_m_s);
-                }
-                _ => n.measure(st.swing_rad, st.swing_rate_rad_s, b.swing_speed_step_rad_s),
+        for n in &mut self.nodes {
+            let id = n.node;
+            if let Some(k) = b.valve_nodes.iter().position(|v| *v == id) {
+                let a = st.axes[k];
+                n.report_spool(a.spool);
+                n.report_pressures(a.pressure_a_pa, a.pressure_b_pa, b.pressure_step_pa);
+            } else if id == b.swing_valve_node {
+                n.report_spool(st.swing_rate_rad_s / self.swing_max_rad_s.max(1e-9));
+            } else if let Some(k) = b.stroke_encoder_nodes.iter().position(|e| *e == id) {
+                let a = st.axes[k];
+                n.measure(a.stroke_m, a.speed_m_s, b.stroke_speed_step_m_s);
+            } else if id == b.swing_encoder_node {
+                n.measure(st.swing_rad, st.swing_rate_rad_s, b.swing_speed_step_rad_s);
+            } else if let Some(k) = b.inclinometer_nodes.iter().position(|i| *i == id)
+                && let Some(s) = slopes
+            {
+                let (long, lateral) = if k < 3 { s.links[k] } else { s.chassis };
+                n.measure_slopes(long, lateral);
             }
         }
+    }
+
+    /// What the inclinometers' sensing elements read, with their noise; None on a bus without
+    /// them, or where the plant's strokes close no linkage.
+    fn slopes(&mut self) -> Option<Inclinations> {
+        if self.bus.joint_sensors != kinematics::JointSensors::Inclinometers {
+            return None;
+        }
+        let robot = &self.machine.robot;
+        let st = &self.machine.state;
+        let a = kinematics::ActuatorPositions {
+            swing_rad: st.swing_rad,
+            strokes_m: core::array::from_fn(|k| st.axes[k].stroke_m),
+        };
+        let m = robot.joints_from_actuators(&a).ok()?;
+        let mut s = robot.inclinations(&m, self.tilt);
+        let sigma = self.bus.inclinometer_noise_deg.to_radians() * self.noise;
+        let mut noisy = |v: &mut f64| {
+            *v += sigma * (2.0 * rand::Rng::random::<f64>(&mut self.rng) - 1.0) * 3f64.sqrt();
+        };
+        noisy(&mut s.chassis.0);
+        noisy(&mut s.chassis.1);
+        for l in &mut s.links {
+            noisy(&mut l.0);
+            noisy(&mut l.1);
+        }
+        Some(s)
     }
 
     /// A frame on the bus at `now`: every node hears it; `send` gets what they answer.
@@ -137,7 +180,8 @@ impl<'a> BusChain<'a> {
     /// The simulated robot's machine and controller put behind the bus of `plan`, booting.
     pub fn new(sim: SimRobot, plan: &'a BusPlan) -> Result<Self, BootError> {
         let swing_max = sim.machine.params.swing.max_speed_rad_s;
-        let master = CanopenDevices::start(plan, Timeouts::default(), swing_max, 0)?;
+        let master =
+            CanopenDevices::start(plan, &sim.machine.robot, Timeouts::default(), swing_max, 0)?;
         Ok(Self {
             controller: sim.controller,
             master,
@@ -197,7 +241,9 @@ impl<'a> BusChain<'a> {
     /// controller's master boots the bus from its reset; the controller keeps its state.
     pub fn restart_master(&mut self, plan: &'a BusPlan) -> Result<(), BootError> {
         let swing_max = self.machine.machine.params.swing.max_speed_rad_s;
-        self.master = CanopenDevices::start(plan, Timeouts::default(), swing_max, self.now_us)?;
+        let robot = &self.machine.machine.robot;
+        self.master =
+            CanopenDevices::start(plan, robot, Timeouts::default(), swing_max, self.now_us)?;
         self.master_dead = false;
         Ok(())
     }

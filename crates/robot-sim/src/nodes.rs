@@ -14,7 +14,7 @@ use canopen::nmt::{self, NmtCommand, NodeState};
 use canopen::pdo::{MAX_ENTRIES, MapEntry, Pdo, PdoDirection};
 use canopen::sdo::{AbortCode, MAX_TRANSFER};
 use canopen::sdo_server::{Dictionary, NO_OBJECT, READ_ONLY, SdoServer};
-use canopen::{CanFrame, cia406, cob};
+use canopen::{CanFrame, cia406, cia410, cob};
 
 /// Data type length does not match.
 const WRONG_LENGTH: AbortCode = AbortCode(0x0607_0010);
@@ -187,6 +187,8 @@ pub enum NodeKind {
     LinearEncoder,
     /// A CiA 406 rotary encoder.
     RotaryEncoder,
+    /// A CiA 410 two-axis inclinometer.
+    Inclinometer,
 }
 
 impl NodeKind {
@@ -196,6 +198,7 @@ impl NodeKind {
             Self::Valve => "vcr valve drive",
             Self::LinearEncoder => "vcr linear encoder",
             Self::RotaryEncoder => "vcr rotary encoder",
+            Self::Inclinometer => "vcr inclinometer",
         }
     }
 
@@ -205,6 +208,7 @@ impl NodeKind {
             Self::Valve => 0x0408,
             Self::LinearEncoder => 0x0406,
             Self::RotaryEncoder => 0x1406,
+            Self::Inclinometer => 0x0410,
         }
     }
 }
@@ -236,6 +240,7 @@ impl SimNode {
         let profile = match kind {
             NodeKind::Valve => cia408::object::PROFILE,
             NodeKind::LinearEncoder | NodeKind::RotaryEncoder => cia406::object::PROFILE,
+            NodeKind::Inclinometer => cia410::PROFILE,
         };
         o.add(0x1000, 0, u32::from(profile), 4, false);
         o.add_string(0x1008, 0, kind.device_name(), false);
@@ -290,6 +295,13 @@ impl SimNode {
                 o.add(MEASURING_STEP, 1, 10_000, 4, true);
                 o.add(LINEAR_POSITION, 1, 0, 4, false);
                 o.add(SPEED, 1, 0, 2, false);
+            }
+            NodeKind::Inclinometer => {
+                use cia410::*;
+                // 0.01°, as the master sets it at boot.
+                o.add(RESOLUTION, 0, 10, 2, true);
+                o.add(SLOPE_LONG16, 0, 0, 2, false);
+                o.add(SLOPE_LATERAL16, 0, 0, 2, false);
             }
             NodeKind::RotaryEncoder => {
                 use cia406::object::*;
@@ -528,8 +540,20 @@ impl SimNode {
                 let counts = (position / core::f64::consts::TAU * per_rev).round() as i32;
                 self.objects.set(ROTARY_POSITION, 0, counts as u32);
             }
-            NodeKind::Valve => {}
+            NodeKind::Valve | NodeKind::Inclinometer => {}
         }
+    }
+
+    /// What the inclinometer's sensing element reads (long, lateral; radians), in its slopes'
+    /// unit (0x6000, in 0.001°) as the master set it.
+    pub fn measure_slopes(&mut self, long_rad: f64, lateral_rad: f64) {
+        use cia410::*;
+        let unit_deg = f64::from(self.objects.get(RESOLUTION, 0).max(1)) * 1e-3;
+        let counts = |r: f64| (r.to_degrees() / unit_deg).round().clamp(-32768.0, 32767.0) as i16;
+        self.objects
+            .set(SLOPE_LONG16, 0, u32::from(counts(long_rad) as u16));
+        self.objects
+            .set(SLOPE_LATERAL16, 0, u32::from(counts(lateral_rad) as u16));
     }
 
     /// The cylinder's port pressures as the drive's transducers read them (0x6210:1,

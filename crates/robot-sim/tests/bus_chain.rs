@@ -577,3 +577,97 @@ fn a_drive_that_refuses_the_masters_consumer_entry_is_refused_at_boot() {
         "{said:?}"
     );
 }
+
+/// A retrofit machine: inclinometers on the boom, the arm and the gripper body and one on a
+/// chassis tilted on the site, instead of the three cylinders' encoders. The master boots them
+/// (CiA 410), turns their slopes into the strokes on the chain's own geometry with the tilt
+/// taken out, and the servo moves the boom to its target through them.
+#[test]
+fn with_inclinometers_the_strokes_come_from_the_slopes_and_the_servo_closes_on_them() {
+    let mut description = Robot::builtin().unwrap().description().clone();
+    description.bus.joint_sensors = kinematics::JointSensors::Inclinometers;
+    let robot = Robot::from_description(description).unwrap();
+    let plan = BusPlan::new(&robot.description().bus).unwrap();
+    assert_eq!(plan.nodes.len(), 11);
+    let params = Params::nominal(&robot);
+    let mut chain = BusChain::new(SimRobot::new(robot, params, WATCHDOG_US), &plan).unwrap();
+    chain.machine.tilt = kinematics::inclination::Tilt {
+        pitch_rad: 0.05,
+        roll_rad: -0.03,
+    };
+    assert!(
+        chain.run_until_true(3_000_000, |c| c.master.running()),
+        "{:?}",
+        chain.events
+    );
+    let said: Vec<String> = chain.events.iter().map(|e| e.to_string()).collect();
+    assert!(
+        said.iter().all(|s| !s.contains("inclinometers:")),
+        "{said:?}"
+    );
+    let mut seq = 0;
+    let target = command(&chain, 0, -0.03);
+    commanding(&mut chain, &mut seq, target, 1_500);
+    all_drives(&chain, DriveState::Active);
+    let tel = chain.telemetry();
+    let st = chain.machine.machine.state;
+    for (k, (t, a)) in tel.cylinders.iter().zip(st.axes).enumerate().take(3) {
+        let err_m = (f64::from(t.stroke_m) - a.stroke_m).abs();
+        eprintln!(
+            "cylinder {k}: the stroke from the slopes {:.3} mm off the plant's",
+            err_m * 1e3
+        );
+        assert!(
+            err_m < 5e-4,
+            "cylinder {k}: {t:?} against the plant's {a:?}"
+        );
+    }
+    let boom_m = st.axes[0].stroke_m;
+    let aim_m = f64::from(target.cylinders[0].stroke_m);
+    assert!(
+        (boom_m - aim_m).abs() < 0.002,
+        "boom at {boom_m} m, aim {aim_m} m"
+    );
+}
+
+/// An inclinometer that reads beyond ±90° (a loose mounting, a sensor upside down): the slope
+/// is refused and named once, the machine holds, and it moves again when the readings are
+/// whole (after a re-arm: the fault held a moving machine).
+#[test]
+fn an_inclinometer_reading_beyond_ninety_degrees_is_named_and_moves_nothing() {
+    let mut description = Robot::builtin().unwrap().description().clone();
+    description.bus.joint_sensors = kinematics::JointSensors::Inclinometers;
+    let robot = Robot::from_description(description).unwrap();
+    let plan = BusPlan::new(&robot.description().bus).unwrap();
+    let params = Params::nominal(&robot);
+    let mut chain = BusChain::new(SimRobot::new(robot, params, WATCHDOG_US), &plan).unwrap();
+    assert!(chain.run_until_true(3_000_000, |c| c.master.running()));
+    let mut seq = 0;
+    let c = command(&chain, 0, -0.02);
+    commanding(&mut chain, &mut seq, c, 200);
+    all_drives(&chain, DriveState::Active);
+    let boom = plan.bus.inclinometer_nodes[0];
+    // 95.00° in 0.01° counts, in the boom inclinometer's TPDO.
+    let [lo, hi] = 9500i16.to_le_bytes();
+    let bad = canopen::CanFrame::new(canopen::cob::TPDO1 + u16::from(boom), &[lo, hi, 0, 0]);
+    for _ in 0..300 {
+        seq += 1;
+        chain.on_message(Message::Command(Command { seq, ..c }));
+        chain.step();
+        chain.master.on_frame(&bad, chain.now_us);
+    }
+    all_drives(&chain, DriveState::Hold);
+    let said: Vec<String> = chain
+        .events
+        .iter()
+        .map(|e| e.to_string())
+        .filter(|s| s.contains("inclinometers:"))
+        .collect();
+    assert_eq!(
+        said,
+        ["the inclinometers: the boom inclinometer reads 95.00°, beyond ±90°; the machine holds"]
+    );
+    commanding(&mut chain, &mut seq, Command { flags: 0, ..c }, 50);
+    commanding(&mut chain, &mut seq, c, 100);
+    all_drives(&chain, DriveState::Active);
+}

@@ -116,6 +116,7 @@ fn every_object_an_eds_declares_is_on_its_simulated_node_with_its_access_and_def
         ("vcr_valve_drive.eds", NodeKind::Valve),
         ("vcr_linear_encoder.eds", NodeKind::LinearEncoder),
         ("vcr_rotary_encoder.eds", NodeKind::RotaryEncoder),
+        ("vcr_inclinometer.eds", NodeKind::Inclinometer),
     ] {
         let path = format!("{}/../../assets/eds/{file}", env!("CARGO_MANIFEST_DIR"));
         let objects = declared(&std::fs::read_to_string(&path).unwrap());

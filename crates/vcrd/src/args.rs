@@ -439,6 +439,10 @@ pub struct ExperimentArgs {
     /// encoders as CANopen nodes over a bus, the plant behind them (`[sim] bus`).
     #[arg(long)]
     pub bus: bool,
+    /// With `--bus`: a retrofit machine's sensing, inclinometers on the boom, the arm, the
+    /// gripper body and the chassis instead of the three cylinders' encoders.
+    #[arg(long, requires = "bus")]
+    pub inclinometers: bool,
     /// Sweep over delay instead: the human operator model at each of `--delays-ms`, each
     /// display, each of `--plants`, `--seeds` each, in lockstep on a virtual clock (minutes),
     /// and the sensitivity runs unless `--no-sensitivity`.

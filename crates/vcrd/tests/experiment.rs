@@ -23,6 +23,14 @@ fn the_brick_is_picked_swung_and_placed_through_the_machines_canopen_bus() {
     the_paper_task(&["--bus"]);
 }
 
+/// The same on a retrofit machine: inclinometers on the boom, the arm, the gripper's fixed
+/// plate and the chassis instead of the three cylinders' encoders (their noise and resolution
+/// in the simulated nodes), judged by the same tolerances.
+#[test]
+fn the_brick_is_picked_swung_and_placed_with_inclinometers_instead_of_encoders() {
+    the_paper_task(&["--bus", "--inclinometers"]);
+}
+
 /// The paper's section IV with `extra` arguments, judged by the scenario's tolerances.
 fn the_paper_task(extra: &[&str]) {
     // Two 500 Hz daemons at once on two cores would test the scheduler, not the task.

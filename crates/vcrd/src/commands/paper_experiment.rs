@@ -37,13 +37,31 @@ fn sweep(a: &ExperimentArgs) -> anyhow::Result<String> {
     Ok(experiment::sweep::run(&robot, &a.sweep_options())?)
 }
 
+/// The built-in machine with inclinometers instead of the boom's, arm's and wrist's encoders,
+/// as a description file in `out` for the runs to load.
+fn inclinometer_machine(out: &Path) -> anyhow::Result<String> {
+    let mut d = kinematics::Robot::builtin()?.description().clone();
+    d.bus.joint_sensors = kinematics::JointSensors::Inclinometers;
+    std::fs::create_dir_all(out)?;
+    let path = out.join("robot_inclinometers.toml");
+    std::fs::write(&path, toml::to_string(&d)?)?;
+    Ok(path.display().to_string())
+}
+
 pub fn run(a: &ExperimentArgs) -> anyhow::Result<String> {
     if a.sweep {
         return sweep(a);
     }
+    let robot = a
+        .inclinometers
+        .then(|| inclinometer_machine(&a.out))
+        .transpose()?;
     let run_one = |r: &experiment::RunRequest<'_>| -> anyhow::Result<()> {
         let mut config = config_for(r.scenario, r.scenario_path, r.recording, r.predictor);
         config.sim.bus |= a.bus;
+        if let Some(path) = &robot {
+            config.robot.clone_from(path);
+        }
         config
             .validate()
             .map_err(|e| anyhow::anyhow!("the scenario's configuration: {e}"))?;
