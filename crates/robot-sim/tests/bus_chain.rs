@@ -21,6 +21,17 @@ fn sim() -> SimRobot {
     SimRobot::new(robot, params, WATCHDOG_US)
 }
 
+/// The built-in machine with inclinometers instead of the three cylinders' encoders, and its
+/// bus.
+fn with_inclinometers() -> (SimRobot, BusPlan) {
+    let mut description = Robot::builtin().unwrap().description().clone();
+    description.bus.joint_sensors = kinematics::JointSensors::Inclinometers;
+    let robot = Robot::from_description(description).unwrap();
+    let plan = BusPlan::new(&robot.description().bus).unwrap();
+    let params = Params::nominal(&robot);
+    (SimRobot::new(robot, params, WATCHDOG_US), plan)
+}
+
 fn plan() -> BusPlan {
     BusPlan::new(&Robot::builtin().unwrap().description().bus).unwrap()
 }
@@ -584,13 +595,9 @@ fn a_drive_that_refuses_the_masters_consumer_entry_is_refused_at_boot() {
 /// taken out, and the servo moves the boom to its target through them.
 #[test]
 fn with_inclinometers_the_strokes_come_from_the_slopes_and_the_servo_closes_on_them() {
-    let mut description = Robot::builtin().unwrap().description().clone();
-    description.bus.joint_sensors = kinematics::JointSensors::Inclinometers;
-    let robot = Robot::from_description(description).unwrap();
-    let plan = BusPlan::new(&robot.description().bus).unwrap();
+    let (sim, plan) = with_inclinometers();
     assert_eq!(plan.nodes.len(), 11);
-    let params = Params::nominal(&robot);
-    let mut chain = BusChain::new(SimRobot::new(robot, params, WATCHDOG_US), &plan).unwrap();
+    let mut chain = BusChain::new(sim, &plan).unwrap();
     chain.machine.tilt = kinematics::inclination::Tilt {
         pitch_rad: 0.05,
         roll_rad: -0.03,
@@ -635,12 +642,8 @@ fn with_inclinometers_the_strokes_come_from_the_slopes_and_the_servo_closes_on_t
 /// whole (after a re-arm: the fault held a moving machine).
 #[test]
 fn an_inclinometer_reading_beyond_ninety_degrees_is_named_and_moves_nothing() {
-    let mut description = Robot::builtin().unwrap().description().clone();
-    description.bus.joint_sensors = kinematics::JointSensors::Inclinometers;
-    let robot = Robot::from_description(description).unwrap();
-    let plan = BusPlan::new(&robot.description().bus).unwrap();
-    let params = Params::nominal(&robot);
-    let mut chain = BusChain::new(SimRobot::new(robot, params, WATCHDOG_US), &plan).unwrap();
+    let (sim, plan) = with_inclinometers();
+    let mut chain = BusChain::new(sim, &plan).unwrap();
     assert!(chain.run_until_true(3_000_000, |c| c.master.running()));
     let mut seq = 0;
     let c = command(&chain, 0, -0.02);
