@@ -172,3 +172,59 @@ fn systemd_accepts_the_unit_without_a_warning() {
     // verify reports a bad setting as a warning and still exits 0.
     assert!(!said.contains("vcrd.service"), "systemd-analyze: {said}");
 }
+
+/// The desktop entry the package installs: valid by the freedesktop.org validator
+/// (`desktop-file-validate`), starting the station as installed (`vcrd run`, which reads
+/// `/etc/vcr/vcrd.toml`) with the package's icon, and each `Exec` word one the binary takes.
+#[test]
+fn the_desktop_entry_is_valid_and_starts_the_station_with_its_icon() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../packaging/desktop");
+    let entry = dir.join("vcr-station.desktop");
+    let text = std::fs::read_to_string(&entry).unwrap();
+    let key = |k: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix(&format!("{k}=")))
+            .unwrap_or_else(|| panic!("no {k}= in the entry"))
+    };
+    assert_eq!(key("Exec"), "vcrd run");
+    assert_eq!(key("Icon"), "vcr");
+    let icon = std::fs::read_to_string(dir.join("vcr.svg")).unwrap();
+    assert!(icon.contains("<svg") && icon.trim_end().ends_with("</svg>"));
+    // The words after the program are arguments vcrd takes.
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(key("Exec").split_whitespace().skip(1))
+        .arg("--help")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let manifest =
+        std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml"))
+            .unwrap();
+    for installed in [
+        "usr/share/applications/",
+        "usr/share/icons/hicolor/scalable/apps/",
+    ] {
+        assert!(
+            manifest.contains(installed),
+            "the package does not install {installed}"
+        );
+    }
+    let Ok(out) = Command::new("desktop-file-validate").arg(&entry).output() else {
+        assert!(
+            std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
+            "desktop-file-validate is required (VCR_REQUIRE_CLIENTS is set): apt-get install desktop-file-utils"
+        );
+        eprintln!("skipped: no desktop-file-validate (apt-get install desktop-file-utils)");
+        return;
+    };
+    let said =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && said.trim().is_empty(),
+        "desktop-file-validate: {said}"
+    );
+}
