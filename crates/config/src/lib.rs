@@ -380,6 +380,7 @@ key_file = ""            # the link key (32 raw bytes or 64 hex digits: `openssl
 delay_ms = 250.0         # one-way delay, each direction
 jitter_ms = 20.0         # ± jitter around it
 loss = 0.02              # probability a message is lost, each direction
+loss_burst_ms = 0.0      # > 0: losses in bursts of this mean length (Gilbert–Elliott), `loss` the share lost
 duplicate = 0.0          # probability a message is delivered twice
 reorder = 0.0            # probability a message may overtake earlier ones
 burst_probability = 0.0  # probability per message that a delay burst (a radio fade) starts:

@@ -28,6 +28,8 @@ pub struct EvalOptions {
     pub duration_s: f64,
     pub delays_ms: Vec<f64>,
     pub loss: f64,
+    /// Losses in bursts of this mean length (`loss` the long-run share); 0: one by one.
+    pub loss_burst_ms: f64,
     pub mismatch: f64,
     pub seed: u64,
     /// The machine behind the link.
@@ -77,6 +79,7 @@ pub struct Setup {
     pub adaptive: bool,
     pub synchronized_clocks: bool,
     pub loss: f64,
+    pub loss_burst_ms: f64,
     pub mismatch: f64,
     pub duration_s: f64,
     pub seed: u64,
@@ -216,6 +219,7 @@ pub fn evaluate(robot: &Robot, c: &Setup, one_way_ms: f64) -> Condition {
         delay_ms: one_way_ms,
         jitter_ms,
         loss: c.loss,
+        loss_burst_ms: c.loss_burst_ms,
         ..Impairment::default()
     };
     let mut world = Lockstep::new(robot, c, imp);
@@ -276,6 +280,12 @@ pub fn run(robot: &Robot, a: &EvalOptions) -> Result<String, crate::ExperimentEr
     if !(0.0..=0.9).contains(&a.loss) || !(0.0..=0.9).contains(&a.mismatch) {
         return invalid("--loss and --mismatch must be within [0, 0.9]".into());
     }
+    if !(0.0..=10_000.0).contains(&a.loss_burst_ms) {
+        return invalid(format!(
+            "--loss-burst-ms {} is outside [0, 10000]",
+            a.loss_burst_ms
+        ));
+    }
     let mut results = Vec::new();
     for adaptive in [true, false] {
         let setup = Setup {
@@ -283,6 +293,7 @@ pub fn run(robot: &Robot, a: &EvalOptions) -> Result<String, crate::ExperimentEr
             adaptive,
             synchronized_clocks: a.synchronized_clocks,
             loss: a.loss,
+            loss_burst_ms: a.loss_burst_ms,
             mismatch: a.mismatch,
             duration_s: a.duration_s,
             seed: a.seed,

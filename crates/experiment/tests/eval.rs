@@ -15,6 +15,7 @@ fn defaults() -> EvalOptions {
         duration_s: 30.0,
         delays_ms: vec![0.0, 100.0, 250.0, 500.0, 1000.0],
         loss: 0.05,
+        loss_burst_ms: 0.0,
         mismatch: 0.15,
         seed: 7,
         plant: PlantKind::Nominal,
@@ -102,4 +103,40 @@ fn eval_predictor_uncertainty_agrees_with_the_error_against_truth() {
             "uncertainty {said} mm against an error of {rms} mm: {r}"
         );
     }
+}
+
+/// Losses in bursts (Gilbert–Elliott: 2 % of the messages, in bursts of 30 ms on average)
+/// against the same share lost one by one, at 250 ms one way: the predictor's error under
+/// each, printed; under bursts it still beats the latest telemetry tenfold.
+#[test]
+fn eval_predictor_under_bursty_loss_against_random_loss_at_the_same_rate() {
+    let at = |burst_ms: f64| {
+        let v = eval(EvalOptions {
+            delays_ms: vec![250.0],
+            loss: 0.02,
+            loss_burst_ms: burst_ms,
+            duration_s: 20.0,
+            ..defaults()
+        });
+        let row = v
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["adaptive"] == true)
+            .unwrap()
+            .clone();
+        (
+            row["predicted_rms_mm"].as_f64().unwrap(),
+            row["delayed_rms_mm"].as_f64().unwrap(),
+        )
+    };
+    let (random_mm, random_delayed_mm) = at(0.0);
+    let (bursty_mm, bursty_delayed_mm) = at(30.0);
+    eprintln!(
+        "250 ms one way, 2 % loss: predicted RMS {random_mm:.2} mm one by one, {bursty_mm:.2} mm in 30 ms bursts (latest telemetry {random_delayed_mm:.1} / {bursty_delayed_mm:.1} mm)"
+    );
+    assert!(
+        bursty_delayed_mm > 10.0 * bursty_mm,
+        "{bursty_mm} vs {bursty_delayed_mm}"
+    );
 }

@@ -48,6 +48,9 @@ pub struct SimulatedMachine {
     pub jitter_ms: f64,
     /// Probability that a message is lost, each direction.
     pub loss: f64,
+    /// Losses in bursts of this mean length (Gilbert–Elliott, `loss` the long-run share); 0:
+    /// independent losses.
+    pub loss_burst_ms: f64,
     /// Probability that a message is delivered twice.
     pub duplicate: f64,
     /// Probability that a message may overtake earlier ones.
@@ -77,6 +80,7 @@ impl Default for SimulatedMachine {
             delay_ms: 250.0,
             jitter_ms: 20.0,
             loss: 0.02,
+            loss_burst_ms: 0.0,
             duplicate: 0.0,
             reorder: 0.0,
             burst_probability: 0.0,
@@ -97,6 +101,7 @@ impl SimulatedMachine {
             delay_ms: self.delay_ms,
             jitter_ms: self.jitter_ms,
             loss: self.loss,
+            loss_burst_ms: self.loss_burst_ms,
             duplicate: self.duplicate,
             reorder: self.reorder,
             burst_probability: self.burst_probability,

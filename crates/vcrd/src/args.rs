@@ -402,6 +402,10 @@ pub struct EvalArgs {
     pub delays_ms: Vec<f64>,
     #[arg(long, default_value_t = 0.05)]
     pub loss: f64,
+    /// Losses in bursts of this mean length (Gilbert–Elliott, `--loss` the long-run share)
+    /// instead of one by one.
+    #[arg(long, default_value_t = 0.0)]
+    pub loss_burst_ms: f64,
     #[arg(long, default_value_t = 0.15)]
     pub mismatch: f64,
     #[arg(long, default_value_t = 7)]
@@ -562,6 +566,7 @@ impl RobotSimArgs {
             delay_ms: self.delay_ms,
             jitter_ms: self.jitter_ms,
             loss: self.loss,
+            loss_burst_ms: 0.0,
             duplicate: self.duplicate,
             reorder: self.reorder,
             burst_probability: 0.0,
@@ -633,6 +638,7 @@ impl EvalArgs {
             duration_s: self.duration,
             delays_ms: self.delays_ms.clone(),
             loss: self.loss,
+            loss_burst_ms: self.loss_burst_ms,
             mismatch: self.mismatch,
             seed: self.seed,
             plant: self.plant,

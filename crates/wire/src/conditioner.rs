@@ -20,8 +20,12 @@ pub struct Impairment {
     pub delay_ms: f64,
     /// Uniform jitter ±`jitter_ms` around the delay.
     pub jitter_ms: f64,
-    /// Probability that a message is lost.
+    /// Probability that a message is lost; with `loss_burst_ms`, the long-run share lost.
     pub loss: f64,
+    /// Losses in bursts instead of one by one (Gilbert's model, in time so that every flow
+    /// through the direction sees the same bursts): a bad state, in which everything is lost,
+    /// lasts this long on average, and comes as often as `loss` needs. 0: independent losses.
+    pub loss_burst_ms: f64,
     /// Probability that a message is delivered twice.
     pub duplicate: f64,
     /// Probability that a message may overtake earlier ones (otherwise jitter keeps order).
@@ -50,10 +54,17 @@ impl Impairment {
             ("reorder", self.reorder, 1.0),
             ("burst_probability", self.burst_probability, 1.0),
             ("burst_ms", self.burst_ms, 60_000.0),
+            ("loss_burst_ms", self.loss_burst_ms, 60_000.0),
         ] {
             if !(v.is_finite() && (0.0..=hi).contains(&v)) {
                 return Err(format!("{name} = {v} is outside [0, {hi}]"));
             }
+        }
+        if self.loss_burst_ms > 0.0 && self.loss >= 1.0 {
+            return Err(format!(
+                "loss = {} with loss_burst_ms: bursts need a share below 1",
+                self.loss
+            ));
         }
         if self.jitter_ms > self.delay_ms {
             return Err(format!(
@@ -79,6 +90,9 @@ pub struct DelayLine<M = Message> {
     last_release_us: u64,
     /// The end of the delay burst in progress, if one is.
     burst_until_us: u64,
+    /// Bursty loss: whether the link is in its bad state, and until when it stays in it.
+    losing: bool,
+    state_until_us: u64,
     stats: ConditionerStats,
 }
 
@@ -91,6 +105,9 @@ impl<M: Clone> DelayLine<M> {
             capacity,
             last_release_us: 0,
             burst_until_us: 0,
+            // Bad until 0: the first message starts a good stretch.
+            losing: true,
+            state_until_us: 0,
             stats: ConditionerStats::default(),
         }
     }
@@ -130,10 +147,36 @@ impl<M: Clone> DelayLine<M> {
         self.queue.insert(pos, (at_us, msg));
     }
 
+    /// Whether a message sent at `now_us` is lost: independently with probability `loss`, or
+    /// in the bad state of the loss bursts, whose stretches (exponential, good ones as long as
+    /// the share lost needs) are drawn as time passes.
+    fn lost(&mut self, now_us: u64) -> bool {
+        let i = self.impairment;
+        if i.loss <= 0.0 {
+            return false;
+        }
+        if i.loss_burst_ms <= 0.0 {
+            return self.rng.random_bool(i.loss);
+        }
+        while now_us >= self.state_until_us {
+            self.losing = !self.losing;
+            let mean_ms = if self.losing {
+                i.loss_burst_ms
+            } else {
+                i.loss_burst_ms * (1.0 - i.loss) / i.loss
+            };
+            let u: f64 = self.rng.random();
+            let stretch_us = (-mean_ms * 1000.0 * (1.0 - u).ln()).max(1.0) as u64;
+            self.state_until_us =
+                self.state_until_us.max(now_us.saturating_sub(stretch_us)) + stretch_us;
+        }
+        self.losing
+    }
+
     /// Takes a message in at `now_us`.
     pub fn push(&mut self, now_us: u64, msg: M) {
         let i = self.impairment;
-        if i.loss > 0.0 && self.rng.random_bool(i.loss) {
+        if self.lost(now_us) {
             self.stats.lost += 1;
             return;
         }
@@ -257,6 +300,47 @@ impl<T: Transport, C: Clock> Transport for Conditioned<T, C> {
 
 #[cfg(test)]
 mod tests {
+    /// Losses in bursts: the share lost is the one asked for, in runs of about the mean burst
+    /// (at 1 kHz, 30 ms of loss is 30 messages), where independent losses come one by one.
+    #[test]
+    fn bursty_loss_loses_the_share_asked_for_in_runs_of_the_burst_length() {
+        let runs = |burst_ms: f64| {
+            let imp = Impairment {
+                loss: 0.02,
+                loss_burst_ms: burst_ms,
+                ..Impairment::default()
+            };
+            imp.validate().unwrap();
+            let mut line = DelayLine::<u32>::new(imp, 7, 8);
+            let (mut lost, mut runs, mut in_run) = (0u32, 0u32, false);
+            for k in 0..2_000_000u64 {
+                let before = line.stats().lost;
+                line.push(k * 1000, 0);
+                let now_lost = line.stats().lost > before;
+                lost += u32::from(now_lost);
+                runs += u32::from(now_lost && !in_run);
+                in_run = now_lost;
+                while line.pop_due(u64::MAX).is_some() {}
+            }
+            (
+                f64::from(lost) / 2e6,
+                f64::from(lost) / f64::from(runs.max(1)),
+            )
+        };
+        let (share, run) = runs(30.0);
+        assert!((share - 0.02).abs() < 0.004, "{share}");
+        assert!((20.0..40.0).contains(&run), "mean run {run} messages");
+        let (share, run) = runs(0.0);
+        assert!((share - 0.02).abs() < 0.001, "{share}");
+        assert!(run < 1.1, "mean run {run} messages");
+        let bad = Impairment {
+            loss: 1.0,
+            loss_burst_ms: 30.0,
+            ..Impairment::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("loss_burst_ms"));
+    }
+
     use super::*;
     use crate::protocol::Heartbeat;
 
