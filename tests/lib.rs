@@ -32,19 +32,29 @@ pub fn graphics() -> bool {
     false
 }
 
-/// Whether ffmpeg is installed, for the tests that check video against it; without it a test
-/// skips, unless `VCR_REQUIRE_CLIENTS` is set (CI sets it).
-pub fn ffmpeg() -> bool {
-    let found = std::process::Command::new("ffmpeg")
-        .arg("-version")
+/// Whether `program` runs (`program version_arg` succeeds), for a test that checks against
+/// it; without it the test says so and skips, unless `VCR_REQUIRE_CLIENTS` is set (CI sets it),
+/// which makes it a failure naming the Debian `package` to install.
+pub fn installed(program: &str, version_arg: &str, package: &str) -> bool {
+    let found = std::process::Command::new(program)
+        .arg(version_arg)
         .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
         .status()
         .is_ok_and(|s| s.success());
     assert!(
         found || std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
-        "ffmpeg is required (VCR_REQUIRE_CLIENTS is set) but missing: apt-get install ffmpeg"
+        "{program} is required (VCR_REQUIRE_CLIENTS is set) but missing: apt-get install {package}"
     );
+    if !found {
+        eprintln!("skipped: no {program} (apt-get install {package})");
+    }
     found
+}
+
+/// Whether ffmpeg is installed, for the tests that check video against it ([`installed`]).
+pub fn ffmpeg() -> bool {
+    installed("ffmpeg", "-version", "ffmpeg")
 }
 
 /// ffmpeg receiving the stream an SDP file describes and writing its first `frames` frames

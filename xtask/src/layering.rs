@@ -206,7 +206,6 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "experiment",
             "video",
             "depth",
-            "site-sensors",
         ],
     ),
 ];

@@ -157,14 +157,15 @@ impl BusDescription {
         const PARTS: [&str; 5] = ["boom", "arm", "wrist", "gripper", "swing"];
         const TILTED: [&str; 4] = ["boom", "arm", "wrist", "chassis"];
         let valves = self.valve_nodes.iter().chain([&self.swing_valve_node]);
-        if let Some(k) = valves.clone().position(|n| *n == node) {
+        if let Some(k) = valves.into_iter().position(|n| *n == node) {
             return Some(format!("{} valve", PARTS[k]));
         }
         let encoders = self
             .stroke_encoder_nodes
             .iter()
             .chain([&self.swing_encoder_node]);
-        if let Some(k) = encoders.clone().position(|n| *n == node) {
+        if let Some(k) = encoders.into_iter().position(|n| *n == node) {
+            // With inclinometers the boom's, arm's and wrist's encoders are not on the bus.
             return self
                 .nodes()
                 .contains(&node)

@@ -159,8 +159,8 @@ pub struct CanopenDevices<'a> {
     reset_pending: bool,
     /// Per node id: its emergency window's start, the emergencies passed and withheld in it.
     emcy_gate: std::collections::BTreeMap<u8, (u64, u32, u64)>,
-    /// With inclinometers instead of encoders: the joints from their slopes, and the last
-    /// refusal said (said once until it changes).
+    /// With inclinometers instead of encoders: the joints from their slopes, and why the last
+    /// set was refused (said once until it changes; the machine holds while it stands).
     tilted: Option<(crate::inclinometers::JointsFromSlopes, Option<String>)>,
 }
 
@@ -422,8 +422,14 @@ impl<'a> CanopenDevices<'a> {
             Role::Inclinometer(k) => {
                 let rad =
                     |v: u32| (f64::from(v as u16 as i16) * bus.inclinometer_step_deg).to_radians();
-                if let Some((t, _)) = &mut self.tilted {
-                    t.take(k, rad(v[0]), rad(v[1]));
+                if let Some((t, refused)) = &mut self.tilted
+                    && let Some(derived) = t.take(k, (rad(v[0]), rad(v[1])), st, now)
+                {
+                    let why = derived.err().map(|e| e.to_string());
+                    if let Some(said) = why.clone().filter(|w| Some(w) != refused.as_ref()) {
+                        self.events.push_back(BusEvent::Inclination(said));
+                    }
+                    *refused = why;
                 }
             }
             Role::SwingEncoder => {
@@ -556,30 +562,6 @@ impl<'a> CanopenDevices<'a> {
         out
     }
 
-    /// With inclinometers: the boom's, arm's and wrist's strokes from their slopes into
-    /// `sensed`; false where the slopes are refused (beyond ±90°, no angle reads them), which
-    /// is said once and holds the machine as a sensor fault.
-    fn joints_from_slopes(&mut self, sensed: &mut Sensed, now_us: u64) -> bool {
-        let Some((t, said)) = &mut self.tilted else {
-            return true;
-        };
-        match t.apply(&mut sensed.state, now_us) {
-            Ok(_) => {
-                *said = None;
-                self.sensed.state = sensed.state;
-                true
-            }
-            Err(e) => {
-                let why = e.to_string();
-                if said.as_deref() != Some(why.as_str()) {
-                    self.events.push_back(BusEvent::Inclination(why.clone()));
-                    *said = Some(why);
-                }
-                false
-            }
-        }
-    }
-
     /// Whether every node has sent its values at least once since the bus came up: before,
     /// what the master holds for them was never measured, and no telemetry may say it was.
     pub fn has_measured(&self) -> bool {
@@ -614,12 +596,16 @@ impl<'a> CanopenDevices<'a> {
 
 impl Devices for CanopenDevices<'_> {
     /// What the last TPDOs said; the caller's [`CanopenDevices::poll`] keeps time for it.
-    fn sense(&mut self, now_us: u64) -> Sensed {
+    fn sense(&mut self, _now_us: u64) -> Sensed {
         let mut sensed = self.sensed;
         if self.node_fault() {
             sensed.faults |= fault_flags::NODE;
         }
-        if !self.joints_from_slopes(&mut sensed, now_us) {
+        if self
+            .tilted
+            .as_ref()
+            .is_some_and(|(_, refused)| refused.is_some())
+        {
             sensed.faults |= fault_flags::SENSOR | fault_flags::NODE;
         }
         sensed

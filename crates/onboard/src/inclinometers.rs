@@ -1,7 +1,7 @@
 //! The boom, arm and wrist strokes from inclinometers, for a machine without cylinder encoders:
-//! the slopes the master last received (boom, arm, gripper body, chassis) turned into joint
-//! angles on the chain's own geometry (the chassis's tilt taken out), then into the strokes the
-//! servo closes on, with speeds from their change between SYNCs, smoothed.
+//! each fresh set of slopes (boom, arm, gripper body, chassis: one SYNC's TPDOs) turned once
+//! into joint angles on the chain's own geometry (the chassis's tilt taken out), then into the
+//! strokes the servo closes on, with speeds from their change between sets, smoothed.
 
 use kinematics::inclination::{InclinationError, Inclinations};
 use kinematics::{MachineJoints, Robot};
@@ -15,41 +15,50 @@ const SPEED_TAU_S: f64 = 0.05;
 pub struct JointsFromSlopes {
     robot: Robot,
     /// (long, lateral) in radians, by inclinometer: boom, arm, gripper body, chassis.
-    slopes: [Option<(f64, f64)>; 4],
+    slopes: [(f64, f64); 4],
+    /// Which of them have come since the last set was turned into strokes (bit k).
+    fresh: u8,
     /// The last strokes derived and when, for their speeds.
     last: Option<(u64, [f64; 3])>,
     speeds_m_s: [f64; 3],
 }
 
+/// Every inclinometer's bit in [`JointsFromSlopes::fresh`].
+const ALL: u8 = 0b1111;
+
 impl JointsFromSlopes {
     pub fn new(robot: &Robot) -> Self {
         Self {
             robot: robot.clone(),
-            slopes: [None; 4],
+            slopes: [(0.0, 0.0); 4],
+            fresh: 0,
             last: None,
             speeds_m_s: [0.0; 3],
         }
     }
 
-    /// Inclinometer `k`'s slopes (radians), as its TPDO said them.
-    pub fn take(&mut self, k: usize, long_rad: f64, lateral_rad: f64) {
-        if let Some(s) = self.slopes.get_mut(k) {
-            *s = Some((long_rad, lateral_rad));
-        }
-    }
-
-    /// Sets the boom's, arm's and wrist's strokes and speeds in `state` (whose swing and
-    /// gripper the encoders set) from the slopes, at `now_us`; `Ok(false)` until every
-    /// inclinometer has spoken. A slope beyond ±90° or one no angle reads is refused, the
-    /// strokes left as they were.
-    pub fn apply(
+    /// Inclinometer `k`'s slopes (radians) as its TPDO said them at `now_us`. Once all four
+    /// have come anew, the boom's, arm's and wrist's strokes and speeds in `state` (whose swing
+    /// the encoder sets) are derived from them: `Some(Ok)`; a slope beyond ±90° or one no angle
+    /// reads is refused, `Some(Err)`, the strokes left as they were. `None` until a set is whole.
+    pub fn take(
         &mut self,
+        k: usize,
+        (long_rad, lateral_rad): (f64, f64),
         state: &mut plant::State,
         now_us: u64,
-    ) -> Result<bool, InclinationError> {
-        let [Some(boom), Some(arm), Some(wrist), Some(chassis)] = self.slopes else {
-            return Ok(false);
-        };
+    ) -> Option<Result<(), InclinationError>> {
+        *self.slopes.get_mut(k)? = (long_rad, lateral_rad);
+        self.fresh |= 1 << k;
+        if self.fresh != ALL {
+            return None;
+        }
+        self.fresh = 0;
+        Some(self.derive(state, now_us))
+    }
+
+    fn derive(&mut self, state: &mut plant::State, now_us: u64) -> Result<(), InclinationError> {
+        let [boom, arm, wrist, chassis] = self.slopes;
         let read = Inclinations {
             chassis,
             links: [boom, arm, wrist],
@@ -81,6 +90,6 @@ impl JointsFromSlopes {
             axis.stroke_m = stroke;
             axis.speed_m_s = speed;
         }
-        Ok(true)
+        Ok(())
     }
 }

@@ -119,10 +119,11 @@ fn scissor(clip: epaint::Rect, pixels_per_point: f32, size: [u32; 2]) -> Option<
     (x1 > x0 && y1 > y0).then_some([x0, y0, x1 - x0, y1 - y0])
 }
 
-/// The layout of a texture's bind group: the texture and its sampler, in the fragment stage.
-fn texture_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
+/// The layout of a texture's bind group: the texture and its sampler, in the fragment stage
+/// (the panels' textures and the video backdrop alike).
+pub(crate) fn texture_layout(device: &wgpu::Device, label: &str) -> wgpu::BindGroupLayout {
     device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-        label: Some("egui texture"),
+        label: Some(label),
         entries: &[
             wgpu::BindGroupLayoutEntry {
                 binding: 0,
@@ -173,7 +174,7 @@ impl Painter {
                 resource: screen.as_entire_binding(),
             }],
         });
-        let texture_layout = texture_layout(device);
+        let texture_layout = texture_layout(device, "egui texture");
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("egui"),
             bind_group_layouts: &[Some(&screen_layout), Some(&texture_layout)],

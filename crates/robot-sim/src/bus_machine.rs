@@ -30,6 +30,9 @@ pub struct BusMachine {
     rng: rand::rngs::StdRng,
     /// The chassis's tilt on the site, which the inclinometers feel.
     pub tilt: Tilt,
+    /// Each inclinometer's error on its long axis (boom, arm, wrist, chassis): what an
+    /// integrator zeroes with the vendor's tool, or a sensor come loose.
+    pub inclinometer_offset_rad: [f64; 4],
 }
 
 /// What kind of device node `node` of `bus` is.
@@ -63,6 +66,7 @@ impl BusMachine {
             noise: 1.0,
             rng: rand::SeedableRng::seed_from_u64(0x5eed),
             tilt: Tilt::default(),
+            inclinometer_offset_rad: [0.0; 4],
         }
     }
 
@@ -125,6 +129,11 @@ impl BusMachine {
             noisy(&mut l.0);
             noisy(&mut l.1);
         }
+        let [boom, arm, wrist, chassis] = self.inclinometer_offset_rad;
+        for (l, offset) in s.links.iter_mut().zip([boom, arm, wrist]) {
+            l.0 += offset;
+        }
+        s.chassis.0 += chassis;
         Some(s)
     }
 

@@ -637,8 +637,8 @@ fn with_inclinometers_the_strokes_come_from_the_slopes_and_the_servo_closes_on_t
     );
 }
 
-/// An inclinometer that reads beyond ±90° (a loose mounting, a sensor upside down): the slope
-/// is refused and named once, the machine holds, and it moves again when the readings are
+/// An inclinometer that reads beyond ±90° (a sensor come loose, turned past the vertical): the
+/// slope is refused and named once, the machine holds, and it moves again when the readings are
 /// whole (after a re-arm: the fault held a moving machine).
 #[test]
 fn an_inclinometer_reading_beyond_ninety_degrees_is_named_and_moves_nothing() {
@@ -649,16 +649,9 @@ fn an_inclinometer_reading_beyond_ninety_degrees_is_named_and_moves_nothing() {
     let c = command(&chain, 0, -0.02);
     commanding(&mut chain, &mut seq, c, 200);
     all_drives(&chain, DriveState::Active);
-    let boom = plan.bus.inclinometer_nodes[0];
-    // 95.00° in 0.01° counts, in the boom inclinometer's TPDO.
-    let [lo, hi] = 9500i16.to_le_bytes();
-    let bad = canopen::CanFrame::new(canopen::cob::TPDO1 + u16::from(boom), &[lo, hi, 0, 0]);
-    for _ in 0..300 {
-        seq += 1;
-        chain.on_message(Message::Command(Command { seq, ..c }));
-        chain.step();
-        chain.master.on_frame(&bad, chain.now_us);
-    }
+    // 10 rad off: the sensor's 16-bit slope at its limit, 327.67°, whatever the pose.
+    chain.machine.inclinometer_offset_rad[0] = 10.0;
+    commanding(&mut chain, &mut seq, c, 300);
     all_drives(&chain, DriveState::Hold);
     let said: Vec<String> = chain
         .events
@@ -668,8 +661,11 @@ fn an_inclinometer_reading_beyond_ninety_degrees_is_named_and_moves_nothing() {
         .collect();
     assert_eq!(
         said,
-        ["the inclinometers: the boom inclinometer reads 95.00°, beyond ±90°; the machine holds"]
+        ["the inclinometers: the boom inclinometer reads 327.67°, beyond ±90°; the machine holds"]
     );
+    chain.machine.inclinometer_offset_rad[0] = 0.0;
+    commanding(&mut chain, &mut seq, c, 100);
+    all_drives(&chain, DriveState::Hold);
     commanding(&mut chain, &mut seq, Command { flags: 0, ..c }, 50);
     commanding(&mut chain, &mut seq, c, 100);
     all_drives(&chain, DriveState::Active);

@@ -190,8 +190,7 @@ fn without_graphics(config: &mut Config, options: &RunOptions) -> Vec<String> {
         config.live.image_hz = 0.0;
         left_out.push("the live view's rendered image");
     }
-    let window_needed = options.screenshot.is_some() || config.input.kind == InputKind::Keyboard;
-    if window_wanted && !window_needed {
+    if window_wanted && !window_needed(config, options.screenshot.as_deref()) {
         config.window.enabled = false;
         left_out.push("the window");
     }
@@ -417,6 +416,12 @@ fn control_priority(rt_priority: Option<i32>, slice_us: u64) {
     }
 }
 
+/// Whether the run cannot go on without its window: it is to write a screenshot, or the
+/// keyboard drives.
+fn window_needed(config: &Config, screenshot: Option<&std::path::Path>) -> bool {
+    screenshot.is_some() || config.input.kind == InputKind::Keyboard
+}
+
 /// Opens the operator's window where the configuration asks and a display exists. Without a
 /// display it says so in one line and the run goes on headless, unless the run needs the
 /// window (keyboard input, a screenshot).
@@ -430,7 +435,7 @@ fn open_window(
     if !config.window.enabled {
         return Ok(None);
     }
-    let needed = screenshot.is_some() || input.keyboard.is_some();
+    let needed = window_needed(config, screenshot.as_deref());
     let title = format!("vcr — {}", robot.description().name);
     crate::rt::raise_autogroup(config.window.nice);
     let options = window::WindowOptions {

@@ -118,29 +118,11 @@ fn the_service_manager_hears_ready_status_and_pings_that_stop_with_the_control_l
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// systemd's own checker, or `None` (with a note) where it is not installed; a failure where
-/// `VCR_REQUIRE_CLIENTS=1` (set by CI).
-fn systemd_analyze() -> Option<&'static str> {
-    let found = Command::new("systemd-analyze")
-        .arg("--version")
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if found {
-        return Some("systemd-analyze");
-    }
-    assert!(
-        std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
-        "systemd-analyze is required (VCR_REQUIRE_CLIENTS is set): apt-get install systemd"
-    );
-    eprintln!("skipped: no systemd-analyze (apt-get install systemd)");
-    None
-}
-
 #[test]
 fn systemd_accepts_the_unit_without_a_warning() {
-    let Some(analyze) = systemd_analyze() else {
+    if !vcr_tests::installed("systemd-analyze", "--version", "systemd") {
         return;
-    };
+    }
     let unit =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../packaging/systemd/vcrd.service");
     let text = std::fs::read_to_string(&unit).unwrap();
@@ -161,7 +143,7 @@ fn systemd_accepts_the_unit_without_a_warning() {
         text.replace("/usr/bin/vcrd", env!("CARGO_BIN_EXE_vcrd")),
     )
     .unwrap();
-    let out = Command::new(analyze)
+    let out = Command::new("systemd-analyze")
         .arg("verify")
         .arg(&copy)
         .output()
@@ -213,14 +195,13 @@ fn the_desktop_entry_is_valid_and_starts_the_station_with_its_icon() {
             "the package does not install {installed}"
         );
     }
-    let Ok(out) = Command::new("desktop-file-validate").arg(&entry).output() else {
-        assert!(
-            std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
-            "desktop-file-validate is required (VCR_REQUIRE_CLIENTS is set): apt-get install desktop-file-utils"
-        );
-        eprintln!("skipped: no desktop-file-validate (apt-get install desktop-file-utils)");
+    if !vcr_tests::installed("desktop-file-validate", "--help", "desktop-file-utils") {
         return;
-    };
+    }
+    let out = Command::new("desktop-file-validate")
+        .arg(&entry)
+        .output()
+        .unwrap();
     let said =
         String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
     assert!(
