@@ -15,6 +15,7 @@ pub mod records;
 pub mod safety;
 pub mod scenario;
 pub mod stats;
+pub mod task;
 pub mod telemetry_check;
 pub mod tick;
 

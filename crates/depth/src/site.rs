@@ -24,6 +24,10 @@ pub struct SiteRegistration {
     pub world: WorldModel,
     params: RegisterParams,
     frame: u32,
+    /// The brick in the gripper and where it sits on the fixed plate, so that the model
+    /// carries it with the gripper: once let go it is fitted where it was put, as the same
+    /// brick moved, not as one gone and another come.
+    carried: Option<(u32, kinematics::Pose)>,
 }
 
 /// The depth sent for display is every this many pixels each way.
@@ -42,6 +46,7 @@ impl SiteRegistration {
             params,
             model,
             frame: 0,
+            carried: None,
         }
     }
 
@@ -69,6 +74,7 @@ impl SiteRegistration {
     pub fn frame(&mut self, image: &DepthImage, q: &MachineJoints, grasping: bool) -> WorldMessage {
         self.frame = self.frame.wrapping_add(1);
         let held = if grasping { self.held(q) } else { Vec::new() };
+        self.carry(q, held.first().copied());
         let held_poses: Vec<BrickPose> = self
             .world
             .present()
@@ -104,6 +110,30 @@ impl SiteRegistration {
                     Default::default(),
                 )
             },
+        }
+    }
+
+    /// Moves the held brick `id` with the fixed plate since the last frame (none: nothing held).
+    fn carry(&mut self, q: &MachineJoints, id: Option<u32>) {
+        let Some(id) = id else {
+            self.carried = None;
+            return;
+        };
+        let base_from_plate = self.model.robot.frames_at(q).base_from_fixed_plate;
+        let Some(pose) = self.world.present().find(|o| o.id == id).map(|o| o.pose) else {
+            return;
+        };
+        match self.carried {
+            Some((held, plate_from_brick)) if held == id => {
+                let base_from_brick = base_from_plate * plate_from_brick;
+                let moved = collision::scene::brick_pose(&nalgebra::convert(base_from_brick));
+                self.world.carried(id, moved);
+            }
+            _ => {
+                let base_from_brick: kinematics::Pose =
+                    nalgebra::convert(collision::scene::base_from_brick(&pose));
+                self.carried = Some((id, base_from_plate.inverse() * base_from_brick));
+            }
         }
     }
 

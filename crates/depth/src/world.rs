@@ -138,6 +138,14 @@ impl WorldModel {
             .collect()
     }
 
+    /// Brick `id` carried by the gripper to `pose`: the model follows it, and fits it again
+    /// from there once it is let go.
+    pub fn carried(&mut self, id: u32, pose: BrickPose) {
+        if let Some(o) = self.objects.iter_mut().find(|o| o.id == id) {
+            o.restart(pose);
+        }
+    }
+
     /// Takes in one frame's registration; returns the changes it made.
     pub fn apply(&mut self, obs: &Observation) -> Vec<Change> {
         let mut changes = Vec::new();

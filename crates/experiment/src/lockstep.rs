@@ -7,7 +7,8 @@
 use collision::Scene;
 use control::operator::{OperatorInput, Rearm};
 use control::safety::{Reasons, SafetyConfig};
-use control::scenario::{Act, Cycle, Scenario, ScenarioOperator};
+use control::scenario::{Act, Cycle, Scenario};
+use control::task::{FirstPlan, SeenWorld, TaskLoop, Trip};
 use control::{ControlCore, Displayed};
 use kinematics::Robot;
 use plant::State;
@@ -34,6 +35,8 @@ pub struct TaskRun {
     /// The operator watches the virtual robot (predictor on) or the delayed telemetry.
     pub predictor: bool,
     pub limit_s: f64,
+    /// Trips of the task: the first to the scheduled spot, the next back, and so on.
+    pub trips: u32,
     /// The site's brick lies off the scenario's, and the virtual world is or is not
     /// registered to the site.
     pub site: Option<SiteRun>,
@@ -69,6 +72,9 @@ pub struct TaskOutcome {
     pub corrections: u32,
     /// The operator's move-and-wait cycles, as they logged them.
     pub cycles: Vec<Cycle>,
+    /// Each trip as the operator's loop judged it (the last one's brick error is the
+    /// truth's, above).
+    pub trips: Vec<Trip>,
 }
 
 /// How long the machine is simulated after the task, with the sticks at rest, so that the
@@ -79,10 +85,12 @@ const SETTLE_US: u64 = 2_000_000;
 struct World {
     core: ControlCore,
     machine: SiteMachine,
-    /// Planned once the operator sees the brick: at once as configured, or at the first
-    /// registered world.
-    operator: Option<ScenarioOperator>,
-    scenario: Scenario,
+    /// The scripted operator: its first trip planned once it sees the brick, at once as
+    /// configured, or at the first registered world.
+    operator: TaskLoop,
+    /// The bricks as the operator's display shows them, and whether from the site's depth.
+    seen_bricks: Vec<[f64; 4]>,
+    registered: bool,
     sensing: Option<SiteSensing>,
     uplink: DelayLine,
     downlink: DelayLine,
@@ -140,11 +148,19 @@ impl World {
         Ok(Self {
             core,
             machine,
-            operator: match sensing {
-                None => Some(ScenarioOperator::new(s, robot)?),
-                Some(_) => None,
-            },
-            scenario: s.clone(),
+            operator: TaskLoop::new(
+                s,
+                robot,
+                Some(run.trips),
+                match sensing {
+                    None => FirstPlan::AtOnce,
+                    Some(_) => FirstPlan::OnRegistration {
+                        give_up_s: f64::INFINITY,
+                    },
+                },
+            )?,
+            seen_bricks: vec![configured],
+            registered: false,
             sensing,
             uplink: DelayLine::new(imp, s.link.seed, LINK_CAPACITY),
             downlink: DelayLine::new(imp, s.link.seed ^ 0x5eed_d0e5, LINK_CAPACITY),
@@ -179,7 +195,7 @@ impl World {
     }
 
     /// The depth sensor's frame when due, and the registered world that has arrived: its
-    /// bricks into the scene, and, the first time, the operator's plan made on it.
+    /// bricks into the scene and before the operator.
     fn sense(&mut self, t: u64, robot_t: u64) -> Option<()> {
         let s = self.sensing.as_mut()?;
         if t.is_multiple_of(s.registration.sensor.period_us())
@@ -191,17 +207,12 @@ impl World {
             s.messages.push(t, m);
         }
         while let Some(m) = s.messages.pop_due(t) {
-            self.core.set_bricks(&m.present_poses());
-            if self.operator.is_none()
-                && let Some(b) = m
-                    .objects
-                    .iter()
-                    .find(|o| o.state == depth::world::ObjectState::Registered)
-            {
-                let mut seen = self.scenario.clone();
-                seen.brick_m = [b.pose[0], b.pose[1], b.pose[2]];
-                self.operator = ScenarioOperator::new(&seen, self.core.robot()).ok();
-            }
+            self.seen_bricks = m.present_poses();
+            self.core.set_bricks(&self.seen_bricks);
+            self.registered |= m
+                .objects
+                .iter()
+                .any(|o| o.state == depth::world::ObjectState::Registered);
         }
         Some(())
     }
@@ -228,18 +239,17 @@ impl World {
     /// the deadman for a moment when the display asks for a re-press.
     fn input_poll(&mut self, t: u64) -> Option<Act> {
         self.rearm.note(t, self.reasons.intersects(Reasons::REARM));
-        // Until the operator sees where the brick is, they hold the deadman and wait.
-        let Some(operator) = self.operator.as_mut() else {
-            let hold = OperatorInput {
-                deadman: true,
-                ..OperatorInput::default()
-            };
-            self.core.on_input(t, hold);
-            return None;
-        };
         let start = *self.started_us.get_or_insert(t);
-        operator.set_shown_lag_s(self.shown.lag_s);
-        let act = operator.act((t - start) as f64 * 1e-6, self.shown.robot.as_ref());
+        let world = SeenWorld {
+            bricks: &self.seen_bricks,
+            registered: self.registered,
+        };
+        let act = self.operator.act(
+            (t - start) as f64 * 1e-6,
+            self.shown.robot.as_ref(),
+            &world,
+            self.shown.lag_s,
+        );
         let input = match act {
             Act::Input(i) | Act::Instant(_, i) => self.rearm.filter(t, i),
             Act::Abandoned(_) | Act::Done => return Some(act),
@@ -285,11 +295,17 @@ pub fn run_task(
         }
     }
     let completed = finished == Some(Act::Done);
-    let task_time_s = w
-        .started_us
-        .filter(|_| completed)
-        .map(|s0| (done_us - s0) as f64 * 1e-6);
-    let place = nalgebra::Vector3::from(s.place_m);
+    let trips = w.operator.trips().to_vec();
+    let task_time_s = trips
+        .iter()
+        .map(|t| t.task_time_s)
+        .sum::<Option<f64>>()
+        .filter(|_| completed);
+    let place = trips
+        .last()
+        .map_or(nalgebra::Vector3::from(s.place_m), |t| {
+            nalgebra::Vector3::from(t.to_m)
+        });
     let brick_error_m = w
         .machine
         .bricks()
@@ -300,11 +316,8 @@ pub fn run_task(
         completed,
         brick_error_m,
         corrections: w.corrections,
-        cycles: w
-            .operator
-            .as_ref()
-            .map(|o| o.cycles().to_vec())
-            .unwrap_or_default(),
+        cycles: w.operator.cycles(),
+        trips,
     })
 }
 
@@ -341,6 +354,7 @@ pub fn offset_sites(robot: &Robot, s: &Scenario) -> Result<Vec<OffsetSite>, Expe
                     &TaskRun {
                         predictor: true,
                         limit_s: 120.0,
+                        trips: 1,
                         site,
                     },
                 )

@@ -187,6 +187,7 @@ pub fn run_all(
                         &TaskRun {
                             predictor: r.predictor,
                             limit_s: RUN_LIMIT_S,
+                            trips: 1,
                             site: None,
                         },
                     )

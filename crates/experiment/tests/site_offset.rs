@@ -1,6 +1,7 @@
 //! The paper's task on a site whose brick lies off the configured place, in lockstep: with the
 //! virtual world registered to the site from depth the brick is placed within the scenario's
-//! tolerance; without, the run misses (or the grasp fails), and says so.
+//! tolerance; without, the run misses (or the grasp fails), and says so. And the station's
+//! default task, there and back again, each trip planned on the brick as the site shows it.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -25,6 +26,7 @@ fn an_offset_brick_is_placed_with_registration_and_missed_without() {
                 &TaskRun {
                     predictor: true,
                     limit_s: 120.0,
+                    trips: 1,
                     site: Some(SiteRun { offset, registered }),
                 },
             )
@@ -48,4 +50,42 @@ fn an_offset_brick_is_placed_with_registration_and_missed_without() {
             "{without:?}"
         );
     }
+}
+
+#[test]
+fn the_task_there_and_back_places_the_brick_each_way_on_the_registered_world() {
+    let robot = kinematics::Robot::builtin().unwrap();
+    let scenario = control::scenario::Scenario::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/scenarios/paper_iv.toml"
+    )))
+    .unwrap();
+    let tolerance = scenario.tolerances.brick_error_m;
+    let out = run_task(
+        &robot,
+        &scenario,
+        &TaskRun {
+            predictor: true,
+            limit_s: 240.0,
+            trips: 2,
+            site: Some(SiteRun {
+                offset: [0.0, 0.0, 0.04, 0.05],
+                registered: true,
+            }),
+        },
+    )
+    .unwrap();
+    println!("{:#?}", out.trips);
+    assert!(out.completed, "{out:?}");
+    let [there, back] = &out.trips[..] else {
+        panic!("two trips: {:?}", out.trips)
+    };
+    // Out from where the site has the brick (40 mm off the configured place), to the spot...
+    assert!((there.from_m[2] - 0.04).abs() < 0.01, "{there:?}");
+    assert_eq!(there.to_m, scenario.place_m);
+    // ...judged on the registered world once at rest, then back to where it was found,
+    // judged on the site's truth.
+    assert!(there.brick_error_m.unwrap() <= tolerance, "{there:?}");
+    assert_eq!(back.to_m, there.from_m);
+    assert!(out.brick_error_m.unwrap() <= tolerance, "{out:?}");
 }

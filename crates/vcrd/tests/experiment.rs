@@ -165,6 +165,7 @@ fn the_same_seeds_in_lockstep_and_in_real_time_give_the_same_task_time() {
             &experiment::lockstep::TaskRun {
                 predictor: r.predictor,
                 limit_s: experiment::sweep::RUN_LIMIT_S,
+                trips: 1,
                 site: None,
             },
         )
