@@ -1,6 +1,6 @@
 //! The built-in part meshes, embedded so that `vcrd` runs from anywhere, and loading them from
-//! a directory instead (`--meshes DIR`) with errors that name the file; and the palette the
-//! parts are drawn in (`palette`).
+//! a directory instead (`--meshes DIR`) with errors that name the file; the paper's task, the
+//! station's default; and the palette the parts are drawn in (`palette`).
 
 pub mod palette;
 
@@ -8,6 +8,10 @@ use std::path::Path;
 
 use collision::TriMesh;
 use collision::parts::PART_NAMES;
+
+/// The paper's task (section IV), the scenario the station's default run works: the text of
+/// `assets/scenarios/paper_iv.toml`.
+pub const PAPER_TASK: &str = include_str!("../../../assets/scenarios/paper_iv.toml");
 
 const EMBEDDED: [(&str, &[u8]); 11] = [
     ("base", include_bytes!("../../../assets/meshes/base.stl")),

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use control::operator::Mode;
 use control::safety::SafetyConfig;
 
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// Robot description file; empty for the built-in machine.
@@ -32,6 +32,35 @@ pub struct Config {
     pub depth: DepthConfig,
     /// How the simulated robot's site differs from `[scene]` (`link.transport = "sim"`).
     pub site: robot_sim::site::SiteDifference,
+}
+
+impl Default for Config {
+    /// The README's run: the paper's brick on the work surface, and the simulated site's
+    /// brick 40 mm along it and 3° off that place, for the registration to correct.
+    fn default() -> Self {
+        Self {
+            robot: String::new(),
+            control: ControlConfig::default(),
+            link: LinkConfig::default(),
+            sim: plant::SimulatedMachine::default(),
+            input: InputConfig::default(),
+            predictor: PredictorConfig::default(),
+            safety: SafetyConfig::default(),
+            status: StatusConfig::default(),
+            record: RecordConfig::default(),
+            live: live::LiveConfig::default(),
+            ros2: ros2::Ros2Config::default(),
+            window: window::WindowConfig::default(),
+            scene: SceneConfig::default(),
+            metrics: metrics::MetricsConfig::default(),
+            video: VideoConfig::default(),
+            depth: DepthConfig::default(),
+            site: robot_sim::site::SiteDifference {
+                brick_offsets: vec![[0.0, 0.0, 0.04, 0.05]],
+                ..Default::default()
+            },
+        }
+    }
 }
 
 /// The site's depth sensor and the registration of the virtual world to it.
@@ -144,11 +173,21 @@ impl Default for RecordConfig {
     }
 }
 
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SceneConfig {
     /// Bricks on the work surface: x, y, z (m, base frame, y up) and yaw (rad).
     pub bricks: Vec<[f64; 4]>,
+}
+
+impl Default for SceneConfig {
+    /// The paper's brick, where the built-in task picks it up: 1.2 m ahead, across the swing
+    /// plane.
+    fn default() -> Self {
+        Self {
+            bricks: vec![[1.2, 0.0, 0.0, core::f64::consts::FRAC_PI_2]],
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -192,6 +231,8 @@ pub struct LinkConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InputKind {
+    /// The paper's task, trip after trip (`input.scenario`, or the built-in one).
+    Task,
     Demo,
     Script,
     Gamepad,
@@ -268,7 +309,7 @@ impl Default for LinkConfig {
 impl Default for InputConfig {
     fn default() -> Self {
         Self {
-            kind: InputKind::Demo,
+            kind: InputKind::Task,
             script: String::new(),
             scenario: String::new(),
             gamepad: control::gamepad::GamepadMapping::default(),
@@ -393,12 +434,14 @@ power_off_after_s = 0.0  # the simulated controller powers off after this long (
                          # rehearse losing the machine
 
 [input]
-kind = "demo"            # "demo" (built-in scripted operator), "script" (a timed command file), "gamepad",
+kind = "task"            # "task" (the paper's task by a scripted operator: the brick picked up where the
+                         # site shows it, put on its spot, brought back, and again), "demo" (every
+                         # joint moved in turn, no task), "script" (a timed command file), "gamepad",
                          # "foxglove" (the app's Joystick or Teleop panel, through the live server),
-                         # "scenario" (a scenario's scripted operator, e.g. assets/scenarios/paper_iv.toml),
+                         # "scenario" (a scenario's task done once, e.g. assets/scenarios/paper_iv.toml),
                          # "ros2" (Twist and Joy from the ROS graph) or "keyboard" (keys held in the window)
 script = ""              # the timed command file, for kind = "script"
-scenario = ""            # the scenario file, for kind = "scenario"
+scenario = ""            # the scenario file, for kind = "scenario" (and "task": empty, the paper's)
 pattern = "iso"          # the sticks of a gamepad or a Joy message: "iso" (ISO 10968: left stick swing
                          # and arm, right stick boom and bucket, i.e. the wrist), "sae" (backhoe: boom
                          # and arm swapped) or "custom" ([input.gamepad] axes, [live.joy]/[ros2.joy]
@@ -524,7 +567,9 @@ msaa_samples = 1         # the simulated cameras' anti-aliasing: 1 for none, or 
 #   sdp = "site.sdp"     # a real camera: its RTP H.264 stream as this SDP file describes it
 
 [scene]
-bricks = []              # bricks on the work surface: [x_m, y_m, z_m, yaw_rad] each (base frame, y up)
+bricks = [[1.2, 0.0, 0.0, 1.5707963267948966]]
+                         # bricks on the work surface: [x_m, y_m, z_m, yaw_rad] each (base frame,
+                         # y up); this one is the paper's, which the task picks up
 
 [depth]                  # the site's depth sensor: the virtual world registered to the site
 enabled = true
@@ -547,7 +592,9 @@ base_frame = "base_link" # the camera's optical frame on /tf_static is checked a
 topics = { image = "/camera/depth/image_rect_raw", camera_info = "/camera/depth/camera_info", joint_states = "/joint_states", tf_static = "/tf_static" }
 
 [site]                   # the simulated robot's site, where it differs from [scene]
-brick_offsets = []       # added to each configured brick in turn: [dx_m, dy_m, dz_m, dyaw_rad]
+brick_offsets = [[0.0, 0.0, 0.04, 0.05]]
+                         # added to each configured brick in turn: [dx_m, dy_m, dz_m, dyaw_rad];
+                         # the paper's brick lies 40 mm along itself and 3° off its place
 unknown_bricks = []      # bricks only the site has: [x_m, y_m, z_m, yaw_rad]
 changes = []             # during the run, each { at_s, brick, to }: brick and to move it (bricks
                          # numbered from 1: configured, then unknown, then added), brick alone
@@ -675,6 +722,9 @@ pub fn check_files(config: &Config) -> Result<(), ConfigError> {
     match config.input.kind {
         InputKind::Script => named("input.script", &config.input.script)?,
         InputKind::Scenario => named("input.scenario", &config.input.scenario)?,
+        InputKind::Task if !config.input.scenario.is_empty() => {
+            named("input.scenario", &config.input.scenario)?;
+        }
         _ => {}
     }
     if !config.link.key_file.is_empty() {

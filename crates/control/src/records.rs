@@ -498,6 +498,20 @@ pub struct Shown {
     pub lag_s: f64,
     /// What the operator's joystick should make felt (read by the gamepad, where it is built in).
     pub feedback: crate::feedback::Feedback,
+    /// The bricks the display shows (x, y, z, yaw; the first `brick_count`), and whether
+    /// they are the site's, registered from depth.
+    pub bricks: [[f64; 4]; MAX_RECORDED_BRICKS],
+    pub brick_count: u8,
+    pub world_registered: bool,
+    /// The gripper holds one of them.
+    pub grasped: bool,
+}
+
+impl Shown {
+    /// The bricks shown.
+    pub fn bricks(&self) -> &[[f64; 4]] {
+        &self.bricks[..usize::from(self.brick_count).min(MAX_RECORDED_BRICKS)]
+    }
 }
 
 /// The handoff of what the display shows: the control thread only ever `try_lock`s it.

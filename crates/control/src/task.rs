@@ -94,7 +94,8 @@ pub struct TaskLoop {
     cycles: Vec<Cycle>,
 }
 
-fn hold() -> OperatorInput {
+/// The sticks at rest, the deadman held: the operator holding still.
+pub fn hold() -> OperatorInput {
     OperatorInput {
         mode: Mode::Joint,
         deadman: true,
@@ -144,7 +145,15 @@ impl TaskLoop {
         &self.trips
     }
 
-    /// The trip under way (its number and step), if one is.
+    /// The step of the trip under way, if one is.
+    pub fn step_name(&self) -> Option<&'static str> {
+        match &self.phase {
+            Phase::Going(p) => p.operator.step_name(),
+            _ => None,
+        }
+    }
+
+    /// The trip under way (its number and step, or what the operator waits for), if any.
     pub fn doing(&self) -> Option<(u32, &'static str)> {
         match &self.phase {
             Phase::Going(p) => p.operator.step_name().map(|s| (p.trip.number, s)),

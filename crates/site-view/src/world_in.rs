@@ -302,8 +302,11 @@ impl Following {
         }
         // The control thread takes the bricks only when they change (the message carries
         // millimetres and tenths of a degree, so a brick at rest sends the same pose).
+        // Nothing to follow until a frame has measured the site: before, it is the configuration.
+        let measured = m.objects.iter().any(|o| o.state != ObjectState::Configured);
         let present = m.present_poses();
         if let Some(tx) = &self.follow
+            && measured
             && self.followed.as_ref() != Some(&present)
             && tx.try_send(present.clone()).is_ok()
         {
@@ -353,7 +356,13 @@ impl Following {
     /// Warns, through the HUD, when the gripper closes where the site has no brick but the
     /// configuration put one.
     fn watch_grasp(&mut self) {
-        let Some(q) = self.display.lock().ok().and_then(|d| d.robot) else {
+        // A brick in the gripper is where the gripper is; the site's picture of it lags.
+        let Some(q) = self
+            .display
+            .lock()
+            .ok()
+            .and_then(|d| d.robot.filter(|_| !d.grasped))
+        else {
             return;
         };
         let Some((_, m)) = &self.last else { return };

@@ -6,9 +6,12 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender};
 
+use collision::scene::brick_pose;
 use control::ControlCore;
 use control::operator::OperatorInput;
-use control::records::{Display, DisplayHandoff, Record, RecordSender, Shown, TickRecord};
+use control::records::{
+    Display, DisplayHandoff, MAX_RECORDED_BRICKS, Record, RecordSender, Shown, TickRecord,
+};
 use control::stats::{Samples, percentiles};
 use wire::protocol::{EStop, Message, Telemetry};
 use wire::{Clock as _, MonotonicClock};
@@ -98,7 +101,7 @@ fn tick_record(core: &ControlCore, now: u64, out: &control::tick::TickOutput) ->
         contacts: out.contacts,
         uplink_ms: d.uplink_us.map(|u| u * 1e-3),
         downlink_ms: d.downlink_us.map(|u| u * 1e-3),
-        brick_count: bricks.len().min(control::records::MAX_RECORDED_BRICKS) as u8,
+        brick_count: bricks.len().min(MAX_RECORDED_BRICKS) as u8,
         mode: out.mode,
         clearances: out.clearances,
         uncertainty_mm: core.predictor.uncertainty_m().map(|m| m * 1e3),
@@ -185,6 +188,8 @@ struct ControlLoop {
     /// The site's bricks as last received, until the scene takes them (a held brick keeps
     /// their number as it is until it is let go).
     pending_bricks: Option<Vec<[f64; 4]>>,
+    /// A world registered from depth has been taken into the scene.
+    world_applied: bool,
 }
 
 impl ControlLoop {
@@ -212,6 +217,7 @@ impl ControlLoop {
             safety_state: SafetyState::default(),
             safety_event_us: 0,
             pending_bricks: None,
+            world_applied: false,
         }
     }
 
@@ -243,6 +249,7 @@ impl ControlLoop {
                 .is_some_and(|b| core.set_bricks(b))
             {
                 self.pending_bricks = None;
+                self.world_applied = true;
             }
         }
         if let Some(t) = self
@@ -276,7 +283,22 @@ impl ControlLoop {
         let core = &self.core;
         if let Ok(mut d) = self.ends.display.try_lock() {
             let shown = core.displayed(self.rates.show_predicted);
+            let mut bricks = [[0.0; 4]; MAX_RECORDED_BRICKS];
+            let poses = core
+                .scene()
+                .bricks()
+                .iter()
+                .map(|b| brick_pose(&b.base_from_brick));
+            let brick_count = bricks.iter_mut().zip(poses).map(|(to, p)| *to = p).count();
             *d = Shown {
+                bricks,
+                brick_count: brick_count as u8,
+                world_registered: self.world_applied,
+                grasped: core
+                    .scene()
+                    .bricks()
+                    .iter()
+                    .any(collision::scene::Brick::is_grasped),
                 robot: shown.robot,
                 safety_reasons: out.decision.reasons,
                 lag_s: shown.lag_s,

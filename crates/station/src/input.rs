@@ -9,7 +9,9 @@ use std::time::Duration;
 use control::operator::Mode;
 use control::operator::{InputQueue, OperatorInput, Rearm, Script, demo};
 use control::records::{Marker, Record, RecordSender};
-use control::scenario::{Act, ScenarioOperator};
+use control::scenario::Act;
+use control::task::{SeenWorld, TaskLoop, Trip};
+use window::hud::{Line, LineLevel, StatusSlot};
 use wire::Clock as _;
 
 use crate::warn as say_line;
@@ -175,32 +177,59 @@ impl InputSource for GamepadSource {
     }
 }
 
-/// A scenario's scripted operator, watching what the display shows; marks its progress in
-/// the recording and finishes when the task is done or abandoned.
-#[derive(Debug)]
-pub struct ScenarioSource {
-    pub operator: ScenarioOperator,
-    pub display: Display,
-    pub record: RecordSender,
-    step: Option<&'static str>,
-    /// The operator's cycles recorded so far.
-    cycles_recorded: usize,
+/// What the task's trips came to, shared with the run's summary.
+pub type TaskReport = std::sync::Arc<std::sync::Mutex<TaskTrips>>;
+
+/// The trips judged so far, and the brick error within which one counts as placed (m).
+#[derive(Clone, Debug, Default)]
+pub struct TaskTrips {
+    pub trips: Vec<Trip>,
+    pub tolerance_m: f64,
 }
 
-impl ScenarioSource {
-    pub fn new(operator: ScenarioOperator, display: Display, record: RecordSender) -> Self {
+/// The task's scripted operator (a scenario, once, or the station's default task, trip after
+/// trip), watching what the display shows; marks its progress in the recording, names the
+/// step on the HUD and reports each trip; finishes when every wanted trip is done.
+#[derive(Debug)]
+pub struct TaskSource {
+    task: TaskLoop,
+    display: Display,
+    record: RecordSender,
+    hud: StatusSlot,
+    report: TaskReport,
+    /// The brick error (m) within which a trip counts as placed.
+    tolerance_m: f64,
+    step: Option<&'static str>,
+    /// The operator's cycles recorded so far, and the trips reported.
+    cycles_recorded: usize,
+    trips_reported: usize,
+}
+
+impl TaskSource {
+    pub fn new(
+        task: TaskLoop,
+        tolerance_m: f64,
+        (display, hud, report): (Display, StatusSlot, TaskReport),
+    ) -> Self {
+        if let Ok(mut r) = report.lock() {
+            r.tolerance_m = tolerance_m;
+        }
         Self {
-            operator,
+            task,
             display,
-            record,
+            record: RecordSender::disabled(),
+            hud,
+            report,
+            tolerance_m,
             step: None,
             cycles_recorded: 0,
+            trips_reported: 0,
         }
     }
 
     /// Each of the operator's cycles once it has ended (its wait known).
     fn record_cycles(&mut self, t_us: u64) {
-        let cycles = self.operator.cycles();
+        let cycles = self.task.cycles();
         while let Some(c) = cycles.get(self.cycles_recorded)
             && !c.wait_s.is_nan()
         {
@@ -212,29 +241,92 @@ impl ScenarioSource {
         }
     }
 
+    /// Each trip once judged: said in a line, into the summary's report.
+    fn report_trips(&mut self) {
+        let trips = self.task.trips();
+        for trip in trips.get(self.trips_reported..).unwrap_or_default() {
+            say_line(&format!("task: {}", trip_words(trip)));
+            if let Ok(mut r) = self.report.lock() {
+                r.trips.push(trip.clone());
+            }
+        }
+        self.trips_reported = trips.len();
+    }
+
+    /// The HUD's task lines: the trip and step under way, and how the last trip ended.
+    fn show(&self) {
+        let doing = self.task.doing().map_or_else(
+            || "ended".to_owned(),
+            |(n, step)| {
+                format!(
+                    "trip {n} ({}): {step}",
+                    if n % 2 == 1 { "there" } else { "back" }
+                )
+            },
+        );
+        let mut lines = vec![Line {
+            label: "task",
+            value: doing,
+            level: LineLevel::Ok,
+        }];
+        if let Some(t) = self.task.trips().last() {
+            let placed = t.brick_error_m.is_some_and(|e| e <= self.tolerance_m);
+            lines.push(Line {
+                label: "last trip",
+                value: trip_words(t),
+                level: match (t.abandoned_at, placed) {
+                    (Some(_), _) => LineLevel::Alarm,
+                    (None, true) => LineLevel::Ok,
+                    (None, false) => LineLevel::Notice,
+                },
+            });
+        }
+        if let Ok(mut hud) = self.hud.lock() {
+            hud.task = lines;
+        }
+    }
+
     fn mark(&self, t_us: u64, marker: Marker, name: &'static str) {
         self.record.send(Record::Marker { t_us, marker, name });
     }
 }
 
-impl InputSource for ScenarioSource {
+/// A trip in words: where the brick ended and how long it took, or where it was given up.
+fn trip_words(t: &Trip) -> String {
+    match (t.abandoned_at, t.brick_error_m, t.task_time_s) {
+        (Some(step), _, _) => format!("trip {} given up at {step}", t.number),
+        (None, Some(e), Some(s)) => format!(
+            "trip {} placed {:.0} mm from its spot in {s:.1} s",
+            t.number,
+            e * 1e3
+        ),
+        (None, None, Some(s)) => format!("trip {} done in {s:.1} s", t.number),
+        (None, _, None) => format!("trip {}", t.number),
+    }
+}
+
+impl InputSource for TaskSource {
     fn attach_recorder(&mut self, record: RecordSender) {
         self.record = record;
     }
 
     fn poll(&mut self, now_us: u64, t_s: f64) -> Poll {
-        let (shown, lag_s) = self
-            .display
-            .lock()
-            .map_or((None, 0.0), |d| (d.robot, d.lag_s));
-        self.operator.set_shown_lag_s(lag_s);
-        let act = self.operator.act(t_s, shown.as_ref());
+        let shown = self.display.lock().map(|d| *d).unwrap_or_default();
+        let world = SeenWorld {
+            bricks: shown.bricks(),
+            registered: shown.world_registered,
+        };
+        let act = self
+            .task
+            .act(t_s, shown.robot.as_ref(), &world, shown.lag_s);
         self.record_cycles(now_us);
-        if self.operator.step_name() != self.step {
-            self.step = self.operator.step_name();
+        self.report_trips();
+        if self.task.step_name() != self.step {
+            self.step = self.task.step_name();
             if let Some(name) = self.step {
                 self.mark(now_us, Marker::Step, name);
             }
+            self.show();
         }
         match act {
             Act::Input(i) => Poll::Input(i),
@@ -244,13 +336,15 @@ impl InputSource for ScenarioSource {
             }
             Act::Abandoned(name) => {
                 say_line(&format!(
-                    "scenario: step {name} timed out; abandoning the task"
+                    "task: step {name} went wrong; the machine holds (the deadman held, the sticks at rest)"
                 ));
                 self.mark(now_us, Marker::Abandoned, name);
-                Poll::Finished
+                self.show();
+                Poll::Input(control::task::hold())
             }
             Act::Done => {
                 self.mark(now_us, Marker::Done, "");
+                self.show();
                 Poll::Finished
             }
         }

@@ -10,8 +10,9 @@ use config::{Config, InputKind, TransportKind};
 use control::ControlCore;
 use control::operator::{InputQueue, OperatorInput, Script};
 use control::records::RecordSender;
-use control::scenario::{Scenario, ScenarioOperator};
+use control::scenario::Scenario;
 use control::stats::Samples;
+use control::task::{FirstPlan, TaskLoop};
 use kinematics::Robot;
 use plant::State;
 use robot_sim::site::SiteWatch;
@@ -57,6 +58,8 @@ pub(crate) struct Running {
     pub(crate) machine: (link::SharedMachineFaults, kinematics::BusDescription),
     /// What the run goes without, and why (no graphics adapter).
     pub(crate) left_out: Vec<String>,
+    /// The scripted task's trips, where the input is one.
+    pub(crate) task: Option<input::TaskReport>,
 }
 
 /// Loads what the configuration names, opens the outputs, the window and the link, and starts
@@ -67,13 +70,14 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
     let left_out = without_graphics(&mut config, &options);
     // What the operator's display shows, for the scripted operator that watches it.
     let display: Display = Arc::new(Mutex::new(Shown::default()));
-    let mut source = input_source(&config, &robot, &display)?;
+    let (handoff, hud_status) = (DisplayHandoff::default(), StatusSlot::default());
+    let task = input::TaskReport::default();
+    let mut source = input_source(&config, &robot, (&display, &hud_status, &task))?;
     let scene = load_scene(&config, &robot)?;
     let clock = MonotonicClock::new();
     let (input_tx, input_rx) = sync_channel::<(u64, OperatorInput)>(64);
     let inputs = InputQueue::new(input_tx, clock);
     let outputs = Outputs::start(&config, &robot, &inputs)?;
-    let (handoff, hud_status) = (DisplayHandoff::default(), StatusSlot::default());
     let video_plan =
         site_view::streams::plan(&config, config.link.transport == TransportKind::Sim)?;
     let live = window::Source::Live {
@@ -133,6 +137,7 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
         world: world_bricks,
     };
     let control_thread = spawn_control(&config, (robot, scene), ends, idle_hold)?;
+    let scripted_task = matches!(config.input.kind, InputKind::Task | InputKind::Scenario);
     Ok(Running {
         service: crate::service::Service::from_env(config.status.interval_s),
         config,
@@ -157,6 +162,7 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
         _idle_limit: idle_limit,
         machine: (machine_faults, bus),
         left_out,
+        task: scripted_task.then_some(task),
     })
 }
 
@@ -512,7 +518,7 @@ fn load_scene(config: &Config, robot: &Robot) -> crate::Result<Scene> {
 fn input_source(
     config: &Config,
     robot: &Robot,
-    display: &Display,
+    (display, hud, report): (&Display, &StatusSlot, &input::TaskReport),
 ) -> crate::Result<Option<Box<dyn InputSource>>> {
     Ok(match config.input.kind {
         InputKind::Demo => Some(Box::new(input::Rearming::new(
@@ -544,11 +550,16 @@ fn input_source(
         // Refused by `Config::validate`, which says how to build it in.
         #[cfg(not(feature = "gamepad"))]
         InputKind::Gamepad => None,
-        InputKind::Scenario => {
-            let s = Scenario::load(std::path::Path::new(&config.input.scenario))?;
-            let operator = ScenarioOperator::new(&s, robot)?;
+        InputKind::Scenario | InputKind::Task => {
+            let (scenario, trips, first) = task_plan(config)?;
+            let task = TaskLoop::new(&scenario, robot, trips, first)?;
+            let tolerance = scenario.tolerances.brick_error_m;
             Some(Box::new(input::Rearming::new(
-                input::ScenarioSource::new(operator, display.clone(), RecordSender::disabled()),
+                input::TaskSource::new(
+                    task,
+                    tolerance,
+                    (display.clone(), hud.clone(), report.clone()),
+                ),
                 display.clone(),
             )))
         }
@@ -556,6 +567,35 @@ fn input_source(
         InputKind::Foxglove | InputKind::Ros2 | InputKind::Keyboard => None,
     })
 }
+
+/// The task the scripted operator works: a scenario once, planned at once as configured (as
+/// the experiment runs it); or the station's task (the built-in paper task unless a scenario
+/// is named) trip after trip, its first trip planned on the site's registered world where a
+/// depth sensor is configured (a few seconds at most).
+fn task_plan(config: &Config) -> crate::Result<(Scenario, Option<u32>, FirstPlan)> {
+    let path = &config.input.scenario;
+    let scenario = if path.is_empty() {
+        Scenario::from_toml_str(assets::PAPER_TASK)
+            .map_err(|e| crate::StationError::refused(format!("the built-in task: {e}")))?
+    } else {
+        Scenario::load(std::path::Path::new(path))?
+    };
+    Ok(match config.input.kind {
+        InputKind::Task if config.depth.enabled => (
+            scenario,
+            None,
+            FirstPlan::OnRegistration {
+                give_up_s: REGISTRATION_WAIT_S,
+            },
+        ),
+        InputKind::Task => (scenario, None, FirstPlan::AtOnce),
+        _ => (scenario, Some(1), FirstPlan::AtOnce),
+    })
+}
+
+/// How long the task's first trip waits for the site's registered world before it goes by
+/// the configured bricks (s): the depth sensor's first frames and the link's delay.
+const REGISTRATION_WAIT_S: f64 = 10.0;
 
 /// One stick-pattern switch for every stick input, from `[input] pattern`, and for the
 /// window, which shows it and asks for changes, where the input has sticks.

@@ -40,6 +40,7 @@ impl Running {
             service,
             cpu_idle,
             left_out,
+            task,
             ..
         } = self;
         let display = window.map(window::Window::stop).transpose();
@@ -109,6 +110,7 @@ impl Running {
             video,
             world,
             left_out,
+            task: task.map(|t| crate::summary::TaskSummary::of(&t)),
         })
     }
 }

@@ -55,6 +55,33 @@ pub struct RunSummary {
     pub world: Option<site_view::world_in::WorldSummary>,
     /// What the run went without, each with why (`the window: no graphics adapter`).
     pub left_out: Vec<String>,
+    /// The scripted task's trips, where the input was one.
+    pub task: Option<TaskSummary>,
+}
+
+/// The scripted task's trips: each brick error (as the site showed the brick at rest, the
+/// last trip's only once it is judged) and task time.
+#[derive(Debug, Serialize)]
+pub struct TaskSummary {
+    pub trips: Vec<control::task::Trip>,
+    /// Trips whose brick ended within `tolerance_mm` of its spot.
+    pub placed: usize,
+    pub tolerance_mm: f64,
+}
+
+impl TaskSummary {
+    pub(crate) fn of(report: &crate::input::TaskReport) -> Self {
+        let crate::input::TaskTrips { trips, tolerance_m } =
+            report.lock().map(|t| t.clone()).unwrap_or_default();
+        Self {
+            placed: trips
+                .iter()
+                .filter(|t| t.brick_error_m.is_some_and(|e| e <= tolerance_m))
+                .count(),
+            tolerance_mm: tolerance_m * 1e3,
+            trips,
+        }
+    }
 }
 
 /// RMS, p99 and max of the prediction errors, when there are any.

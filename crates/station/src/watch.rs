@@ -199,6 +199,7 @@ fn fill_hud(
     if let Ok(mut slot) = h.slot.lock() {
         *slot = window::hud::HudStatus {
             world: std::mem::take(&mut slot.world),
+            task: std::mem::take(&mut slot.task),
             late_p99_us: s.late_p99_us,
             late_max_us: s.late_max_us,
             telemetry: s.telemetry,

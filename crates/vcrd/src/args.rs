@@ -215,6 +215,13 @@ fn parse_camera(s: &str) -> Result<render::CameraName, String> {
     s.parse()
 }
 
+fn parse_input_kind(s: &str) -> Result<config::InputKind, String> {
+    use serde::Deserialize as _;
+    use serde::de::IntoDeserializer as _;
+    config::InputKind::deserialize(s.into_deserializer())
+        .map_err(|e: serde::de::value::Error| e.to_string())
+}
+
 fn parse_finite(s: &str) -> Result<f64, String> {
     let v: f64 = s
         .trim()
@@ -483,6 +490,10 @@ pub struct RunArgs {
     /// Control rate, overriding the config (Hz).
     #[arg(long)]
     pub rate_hz: Option<f64>,
+    /// The operator input, overriding the config's `[input] kind`: task (the default: the
+    /// paper's task, trip after trip), demo (every joint moved in turn), gamepad, keyboard, …
+    #[arg(long, value_name = "KIND", value_parser = parse_input_kind)]
+    pub input: Option<config::InputKind>,
     /// Print the default configuration, every key documented, and exit.
     #[arg(long)]
     pub print_default_config: bool,

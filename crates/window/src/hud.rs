@@ -25,6 +25,9 @@ pub struct HudStatus {
     /// The site's registered world: its objects and residuals, recent changes, warnings.
     /// Written by the thread that receives it as each depth frame's registration arrives.
     pub world: Vec<Line>,
+    /// The scripted task's trip and step, and its last trip's result. Written by the input
+    /// thread as the step changes.
+    pub task: Vec<Line>,
 }
 
 /// The main thread writes it, the window reads it.
@@ -156,6 +159,7 @@ pub fn lines(tick: Option<&TickRecord>, status: &HudStatus) -> Vec<Line> {
     if !said.is_empty() {
         out.push(line("prediction", said.join(" · "), LineLevel::Ok));
     }
+    out.extend(status.task.iter().cloned());
     out.extend(status.world.iter().cloned());
     out
 }

@@ -18,6 +18,9 @@ pub fn run(a: &RunArgs) -> anyhow::Result<String> {
     if let Some(r) = a.rate_hz {
         config.control.rate_hz = r;
     }
+    if let Some(k) = a.input {
+        config.input.kind = k;
+    }
     if let Some(p) = &a.record {
         config.record.enabled = true;
         config.record.path = p.display().to_string();
