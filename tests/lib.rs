@@ -223,6 +223,17 @@ pub mod golden {
         Ok((mean, image))
     }
 
+    /// The FLIP error of each pixel (row by row) between two frames of one size.
+    pub fn flip_per_pixel(reference: &Image, test: &Image) -> Result<Vec<f32>, String> {
+        if (reference.width, reference.height) != (test.width, test.height) {
+            return Err("frame sizes differ".into());
+        }
+        let a =
+            nv_flip::FlipImageRgb8::with_data(reference.width, reference.height, &reference.rgb());
+        let b = nv_flip::FlipImageRgb8::with_data(test.width, test.height, &test.rgb());
+        Ok(nv_flip::flip(a, b, nv_flip::DEFAULT_PIXELS_PER_DEGREE).to_vec())
+    }
+
     /// Compares `actual` with `dir/NAME.png` within `threshold` mean FLIP; returns the error.
     pub fn compare(dir: &Path, name: &str, actual: &Image, threshold: f32) -> Result<f32, String> {
         let path = dir.join(format!("{name}.png"));

@@ -82,3 +82,21 @@ pub const TRAIL_AHEAD: Material = Material {
     shininess: 16.0,
     grid: false,
 };
+
+/// Over a camera's picture, the virtual robot's outline: a hot pink that neither the machine's
+/// paint, the site's ground and sky nor the bricks have.
+pub const PHANTOM_OUTLINE: Material = Material {
+    color: [1.0, 0.15, 0.6, 1.0],
+    specular: 0.0,
+    shininess: 1.0,
+    grid: false,
+};
+
+/// Over a camera's picture, the predicted machine's outline: lime, the predicted machine's
+/// green made bright enough for a daylit site.
+pub const PREDICTED_OUTLINE: Material = Material {
+    color: [0.35, 1.0, 0.2, 1.0],
+    specular: 0.0,
+    shininess: 1.0,
+    grid: false,
+};

@@ -24,6 +24,8 @@ pub struct Item {
     pub model: Matrix4<f32>,
     pub normal: Matrix3<f32>,
     pub material: Material,
+    /// Drawn as its feature edges' outline in the material's colour, not shaded.
+    pub outline: bool,
 }
 
 fn rigid(mesh: usize, pose: &kinematics::Pose, material: Material) -> Item {
@@ -32,6 +34,7 @@ fn rigid(mesh: usize, pose: &kinematics::Pose, material: Material) -> Item {
         model: nalgebra::convert(pose.to_homogeneous()),
         normal: nalgebra::convert(*pose.rotation.matrix()),
         material,
+        outline: false,
     }
 }
 
@@ -54,6 +57,7 @@ fn segment(seg: &cylinders::Segment, material: Material) -> Option<Item> {
         model: nalgebra::convert(model),
         normal: nalgebra::convert(normal),
         material,
+        outline: false,
     })
 }
 

@@ -74,11 +74,15 @@ struct Globals {
     light_dir: [f32; 4],
     camera_pos: [f32; 4],
     sky: [f32; 4],
+    viewport: [f32; 4],
 }
 
 struct GpuMesh {
     vertices: wgpu::Buffer,
     count: u32,
+    /// Its feature edges' quads, for drawing it as an outline.
+    edges: wgpu::Buffer,
+    edge_count: u32,
 }
 
 /// The MSAA colour and depth attachments for one target size, format and sample count.
@@ -106,6 +110,13 @@ pub struct ColorTarget<'a> {
     pub height: u32,
 }
 
+/// The main pass's pipelines for one target.
+struct Pipelines {
+    opaque: wgpu::RenderPipeline,
+    translucent: wgpu::RenderPipeline,
+    outline: wgpu::RenderPipeline,
+}
+
 /// What the adapter is, for logs and for tests that expect a particular one.
 pub use wgpu::AdapterInfo;
 
@@ -124,13 +135,8 @@ pub struct Renderer {
     pipeline_layout: wgpu::PipelineLayout,
     shader: wgpu::ShaderModule,
     shadow_pipeline: wgpu::RenderPipeline,
-    /// (format, samples, opaque, translucent) pipelines, built on first use per target.
-    main_pipelines: Vec<(
-        wgpu::TextureFormat,
-        u32,
-        wgpu::RenderPipeline,
-        wgpu::RenderPipeline,
-    )>,
+    /// (format, samples) and their pipelines, built on first use per target.
+    main_pipelines: Vec<(wgpu::TextureFormat, u32, Pipelines)>,
     /// The few targets in use (a window and its close-up), newest last.
     attachments: Vec<Attachments>,
     offscreen: Option<OffscreenFrame>,
@@ -234,13 +240,24 @@ fn upload_meshes(
             mesh(name).ok_or_else(|| RenderError::MissingMesh((*name).to_owned()))?
         };
         let verts = flat_vertices(&m);
-        meshes.push(GpuMesh {
-            vertices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        let edges = crate::outline::edge_vertices(&m);
+        let buffer = |contents: &[u8]| {
+            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some(name),
-                contents: bytemuck::cast_slice(&verts),
+                // wgpu refuses an empty buffer: a mesh without edges keeps one zeroed corner.
+                contents: if contents.is_empty() {
+                    &[0; 28]
+                } else {
+                    contents
+                },
                 usage: wgpu::BufferUsages::VERTEX,
-            }),
+            })
+        };
+        meshes.push(GpuMesh {
+            vertices: buffer(bytemuck::cast_slice(&verts)),
             count: verts.len() as u32,
+            edges: buffer(bytemuck::cast_slice(&edges)),
+            edge_count: edges.len() as u32,
         });
     }
     Ok(meshes)
@@ -612,8 +629,18 @@ impl Renderer {
                     cache: None,
                 })
         };
-        let (opaque, ghost) = (make(false), make(true));
-        self.main_pipelines.push((format, samples, opaque, ghost));
+        let outline = crate::outline::pipeline(
+            &self.device,
+            (&self.pipeline_layout, &self.shader),
+            vertex_layouts()[1].clone().expect("the instance layout"),
+            (format, samples, DEPTH_FORMAT),
+        );
+        let pipelines = Pipelines {
+            opaque: make(false),
+            translucent: make(true),
+            outline,
+        };
+        self.main_pipelines.push((format, samples, pipelines));
         self.main_pipelines.len() - 1
     }
 
@@ -764,31 +791,36 @@ impl Renderer {
         if items.len() > MAX_ITEMS {
             return Err(RenderError::TooManyItems(items.len()));
         }
-        let meshes = self.stage(items);
-        let n_opaque = items
-            .iter()
-            .filter(|i| !i.material.is_translucent())
-            .count();
+        let (meshes, [n_opaque, n_shaded]) = self.stage(items);
         let viewport = image_area(view.aspect, width, height);
-        self.write_globals(view, f64::from(viewport[2]) / f64::from(viewport[3]));
+        self.write_globals(view, [viewport[2], viewport[3]]);
 
         let pipeline = self.main_pipeline(format, samples);
         let attachments = self.ensure_attachments(format, width, height, samples);
         let attachments = &self.attachments[attachments];
-        let (_, _, opaque_pipeline, ghost_pipeline) = &self.main_pipelines[pipeline];
+        let pipelines = &self.main_pipelines[pipeline].2;
         let stride = size_of::<Instance>() as u64;
-        let draw = |pass: &mut wgpu::RenderPass<'_>, range: std::ops::Range<usize>| {
+        let draw_as = |pass: &mut wgpu::RenderPass<'_>, range: std::ops::Range<usize>, edges| {
             for k in range {
                 let mesh = &self.meshes[meshes[k]];
-                pass.set_vertex_buffer(0, mesh.vertices.slice(..));
+                let (buffer, count) = if edges {
+                    (&mesh.edges, mesh.edge_count)
+                } else {
+                    (&mesh.vertices, mesh.count)
+                };
+                if count == 0 {
+                    continue;
+                }
+                pass.set_vertex_buffer(0, buffer.slice(..));
                 pass.set_vertex_buffer(
                     1,
                     self.instances
                         .slice(k as u64 * stride..(k as u64 + 1) * stride),
                 );
-                pass.draw(0..mesh.count, 0..1);
+                pass.draw(0..count, 0..1);
             }
         };
+        let draw = |pass: &mut wgpu::RenderPass<'_>, range| draw_as(pass, range, false);
         {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("shadow"),
@@ -824,21 +856,32 @@ impl Renderer {
                 b.draw(&self.device, &mut pass, format, samples, DEPTH_FORMAT);
             }
             pass.set_bind_group(0, &self.bind_group, &[]);
-            pass.set_pipeline(opaque_pipeline);
+            pass.set_pipeline(&pipelines.opaque);
             draw(&mut pass, 0..n_opaque);
-            pass.set_pipeline(ghost_pipeline);
-            draw(&mut pass, n_opaque..meshes.len());
+            pass.set_pipeline(&pipelines.translucent);
+            draw(&mut pass, n_opaque..n_shaded);
+            pass.set_pipeline(&pipelines.outline);
+            draw_as(&mut pass, n_shaded..meshes.len(), true);
         }
         Ok(())
     }
 
-    /// Uploads the items' instances, opaque first and then translucent (the ghost, drawn over
-    /// them without writing depth); returns each one's mesh in that order.
-    fn stage(&mut self, items: &[Item]) -> Vec<usize> {
+    /// Uploads the items' instances, opaque first, then translucent (the ghost, drawn over
+    /// them without writing depth), then outlines; returns each one's mesh in that order, and
+    /// where the translucent and the outlines begin.
+    fn stage(&mut self, items: &[Item]) -> (Vec<usize>, [usize; 2]) {
         self.staging.clear();
-        let (opaque, translucent): (Vec<&Item>, Vec<&Item>) =
-            items.iter().partition(|i| !i.material.is_translucent());
-        for item in opaque.iter().chain(&translucent) {
+        let (outlines, shaded): (Vec<&Item>, Vec<&Item>) = items.iter().partition(|i| i.outline);
+        let (opaque, translucent): (Vec<&Item>, Vec<&Item>) = shaded
+            .into_iter()
+            .partition(|i| !i.material.is_translucent());
+        let ends = [opaque.len(), opaque.len() + translucent.len()];
+        let order: Vec<&Item> = opaque
+            .into_iter()
+            .chain(translucent)
+            .chain(outlines)
+            .collect();
+        for item in &order {
             let n = item.normal;
             self.staging.push(Instance {
                 model: core::array::from_fn(|c| core::array::from_fn(|r| item.model[(r, c)])),
@@ -848,7 +891,7 @@ impl Renderer {
                     item.material.specular,
                     item.material.shininess,
                     if item.material.grid { 1.0 } else { 0.0 },
-                    if item.material.is_translucent() {
+                    if item.material.is_translucent() && !item.outline {
                         OVERLAY_DEPTH_PUSH_M
                     } else {
                         0.0
@@ -858,10 +901,12 @@ impl Renderer {
         }
         self.queue
             .write_buffer(&self.instances, 0, bytemuck::cast_slice(&self.staging));
-        opaque.iter().chain(&translucent).map(|i| i.mesh).collect()
+        (order.iter().map(|i| i.mesh).collect(), ends)
     }
 
-    fn write_globals(&self, view: &CameraView, aspect: f64) {
+    /// The view's matrices and light for a viewport of `size_px`.
+    fn write_globals(&self, view: &CameraView, size_px: [u32; 2]) {
+        let aspect = f64::from(size_px[0]) / f64::from(size_px[1]);
         let light_dir = Vector3::new(0.45, 1.0, 0.35).normalize();
         let center = Point3::new(0.7, 0.3, 0.0);
         let light_view = Matrix4::look_at_rh(&(center + light_dir * 6.0), &center, &Vector3::y());
@@ -877,6 +922,12 @@ impl Renderer {
             ],
             camera_pos: [view.eye.x as f32, view.eye.y as f32, view.eye.z as f32, 1.0],
             sky: [SKY[0] as f32, SKY[1] as f32, SKY[2] as f32, 1.0],
+            viewport: [
+                size_px[0] as f32,
+                size_px[1] as f32,
+                crate::outline::WIDTH_PX,
+                0.0,
+            ],
         };
         self.queue
             .write_buffer(&self.globals, 0, bytemuck::bytes_of(&globals));

@@ -5,7 +5,9 @@
 mod backdrop;
 pub mod camera;
 pub mod content;
+pub mod edges;
 pub mod gpu;
+mod outline;
 pub mod pixels;
 pub mod ui;
 

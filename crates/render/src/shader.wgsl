@@ -8,6 +8,8 @@ struct Globals {
     light_dir: vec4<f32>,
     camera_pos: vec4<f32>,
     sky: vec4<f32>,
+    // xy: the view's size in pixels; z: the outlines' width in pixels.
+    viewport: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> g: Globals;
@@ -113,4 +115,51 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
     let spec = in.material.x * pow(max(dot(n, h), 0.0), in.material.y) * n_dot_l;
     let color = base * (ambient + vec3<f32>(1.0, 0.97, 0.92) * n_dot_l * shadow) + spec * shadow;
     return vec4<f32>(color, in.color.a);
+}
+
+// Outlines: each feature edge a quad, its corners pushed across the edge's direction on the
+// screen by half the line width (g.viewport: the view's size in pixels, the width).
+struct EdgeIn {
+    @location(0) position: vec3<f32>,
+    @location(1) other: vec3<f32>,
+    @location(11) side: f32,
+    @location(2) m0: vec4<f32>,
+    @location(3) m1: vec4<f32>,
+    @location(4) m2: vec4<f32>,
+    @location(5) m3: vec4<f32>,
+    @location(6) n0: vec3<f32>,
+    @location(7) n1: vec3<f32>,
+    @location(8) n2: vec3<f32>,
+    @location(9) color: vec4<f32>,
+    @location(10) material: vec4<f32>,
+};
+
+struct OutlineOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) color: vec4<f32>,
+};
+
+@vertex
+fn vs_outline(v: EdgeIn) -> OutlineOut {
+    let model = mat4x4<f32>(v.m0, v.m1, v.m2, v.m3);
+    let here = g.view_proj * model * vec4<f32>(v.position, 1.0);
+    let there = g.view_proj * model * vec4<f32>(v.other, 1.0);
+    let half = 0.5 * g.viewport.xy;
+    let a = here.xy / max(here.w, 1e-6) * half;
+    let b = there.xy / max(there.w, 1e-6) * half;
+    var d = b - a;
+    if (dot(d, d) < 1e-12) {
+        d = vec2<f32>(1.0, 0.0);
+    }
+    let n = normalize(vec2<f32>(-d.y, d.x));
+    let pushed = a + n * v.side * 0.5 * g.viewport.z;
+    var out: OutlineOut;
+    out.clip = vec4<f32>(pushed / half * here.w, here.z, here.w);
+    out.color = v.color;
+    return out;
+}
+
+@fragment
+fn fs_outline(in: OutlineOut) -> @location(0) vec4<f32> {
+    return in.color;
 }

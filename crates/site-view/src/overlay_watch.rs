@@ -1,6 +1,7 @@
 //! The overlay error, measured on the operator side: a named thread takes each camera's
 //! newest decoded picture (skipping those that come while it is busy) and the telemetry as it
-//! arrives, finds the delayed machine's pose at the picture's capture time, and compares the
+//! arrives, at most every [`MEASURE_PERIOD_US`] per camera (it watches the calibration, which
+//! drifts over minutes, not the frame), finds the delayed machine's pose at the picture's capture time, and compares the
 //! model's silhouette from the camera's calibration with the picture's edges
 //! (`optics::overlay`). The figure goes on the board (the HUD), into the recording and, split by
 //! whether the machine was moving, into the run summary.
@@ -23,6 +24,10 @@ use wire::{Clock as _, MonotonicClock};
 
 /// Faster than this (the fastest joint, rad/s) the machine counts as moving.
 const MOVING_RAD_S: f64 = 0.02;
+/// A camera's pictures are measured this far apart at least (µs, capture time): twice a
+/// second answers whether the camera has moved as well as every picture did, for a tenth of
+/// the work (the silhouette's rasterisation and the chamfer match cost more than decoding).
+pub const MEASURE_PERIOD_US: u64 = 500_000;
 /// Telemetry samples kept: a few seconds at 100 Hz, longer than any picture takes.
 const HISTORY: usize = 1024;
 
@@ -54,6 +59,8 @@ struct Measuring {
     history: PoseHistory,
     /// Per camera: (error px, moving, unmatched share).
     measured: Vec<Vec<(f64, bool, f64)>>,
+    /// Per camera: the capture time of the picture last measured.
+    last_us: Vec<Option<u64>>,
 }
 
 impl Overlay {
@@ -70,6 +77,7 @@ impl Overlay {
         let stop = Arc::new(AtomicBool::new(false));
         let m = Measuring {
             measured: vec![Vec::new(); board.len()],
+            last_us: vec![None; board.len()],
             robot,
             meshes,
             board,
@@ -126,6 +134,9 @@ impl Measuring {
         let Some(capture) = picture.capture_us else {
             return;
         };
+        if self.last_us[k].is_some_and(|t| capture < t + MEASURE_PERIOD_US) {
+            return;
+        }
         // Telemetry may arrive after the picture: wait for the samples around its instant.
         let Some(q) = self.history.at(capture) else {
             return;
@@ -138,6 +149,7 @@ impl Measuring {
         let camera_from_base = c.base_from_camera(q.swing_rad).inverse();
         let triangles = robot_triangles(&self.robot, |n| self.meshes.get(n), &q, &camera_from_base);
         let s = silhouette(&c.intrinsics, &triangles);
+        self.last_us[k] = Some(capture);
         let Some(e) = overlay_error(&s, &picture.rgb, picture.width, picture.height) else {
             return;
         };

@@ -56,7 +56,7 @@ fn a_cameras_ros2_depth_is_registered_at_the_site_and_the_daemon_follows_it() {
     std::fs::write(
         &config,
         format!(
-            "[link]\nkey_file = {key:?}\n[ros2]\ndomain_id = 64\n[scene]\nbricks = [{CONFIGURED:?}]\n\
+            "[link]\nkey_file = {key:?}\n[ros2]\ndomain_id = 64\n[scene]\nbricks = [{CONFIGURED:?}]\n[site]\nbrick_offsets = []\n\
              [depth]\nlisten = \"127.0.0.1:{port}\"\n[depth.site]\nto = \"127.0.0.1:{port}\"\n",
             key = dir.join("link.key").to_str().unwrap(),
         ),

@@ -54,7 +54,11 @@ fn run_session(dir: &Path, file: &Path, config_text: &str, args: &[&str]) -> ser
 fn a_session_is_recorded_on_every_channel_with_complete_schemas() {
     let dir = scratch("record");
     let file = dir.join("session.mcap");
-    let run = record_session(&dir, &file, "[scene]\nbricks = [[0.9, 0.0, 0.3, 0.2]]\n");
+    let run = record_session(
+        &dir,
+        &file,
+        "[scene]\nbricks = [[0.9, 0.0, 0.3, 0.2]]\n[site]\nbrick_offsets = []\n",
+    );
     let bytes = std::fs::read(&file).unwrap();
 
     // The mcap crate's own reader: a summary with chunk indexes, zstd chunks, every message.

@@ -163,7 +163,7 @@ fn a_real_sensors_world_is_taken_bad_datagrams_named_and_a_silent_sensor_leaves_
     std::fs::write(
         &config,
         format!(
-            "[scene]\nbricks = [[1.2, 0.0, 0.0, 1.5]]\n[depth]\nlisten = \"127.0.0.1:{port}\"\n"
+            "[scene]\nbricks = [[1.2, 0.0, 0.0, 1.5]]\n[site]\nbrick_offsets = []\n[depth]\nlisten = \"127.0.0.1:{port}\"\n"
         ),
     )
     .unwrap();

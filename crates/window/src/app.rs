@@ -145,6 +145,10 @@ pub fn run(
         Source::Replay { video, .. } => video.as_ref().map(ReplayVideo::board),
     };
     let site = board.map(|b| SiteView::new(b, options.video_camera.as_deref()));
+    let toggles = Toggles {
+        outline: options.overlay == crate::Overlay::Outline,
+        ..Toggles::default()
+    };
     let mut app = App {
         site,
         camera: CameraControl {
@@ -166,7 +170,7 @@ pub fn run(
         stats: FrameStats::default(),
         held: BTreeSet::new(),
         keys: None,
-        toggles: Toggles::default(),
+        toggles,
         path: PathTracker::default(),
         items: Vec::with_capacity(256),
         pending_estop: false,

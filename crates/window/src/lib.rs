@@ -64,6 +64,8 @@ pub struct WindowConfig {
     /// The site camera ([video]) the window opens on, its video behind the robot; empty, or
     /// a camera the run does not have: it opens on `camera`.
     pub video_camera: String,
+    /// How the virtual and the predicted robot are drawn over a camera's picture.
+    pub overlay: Overlay,
     pub max_fps: f64,
     /// The nice value the daemon gives the window's thread (and the renderer's threads it
     /// starts) where permitted: -20 to 19.
@@ -79,6 +81,7 @@ impl Default for WindowConfig {
             msaa_samples: 0,
             camera: "operator".into(),
             video_camera: "site".into(),
+            overlay: Overlay::Outline,
             max_fps: 60.0,
             nice: -10,
         }
@@ -122,6 +125,7 @@ impl WindowConfig {
             msaa_samples: self.msaa_samples,
             camera: self.camera.parse().unwrap_or(CameraName::Operator),
             video_camera: (!self.video_camera.is_empty()).then(|| self.video_camera.clone()),
+            overlay: self.overlay,
             max_fps: self.max_fps,
             screenshot,
             safety,
@@ -129,6 +133,18 @@ impl WindowConfig {
             thread_setup: None,
         }
     }
+}
+
+/// How the virtual and the predicted robot are drawn over a camera's picture.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Overlay {
+    /// Their parts' feature edges as lines, and the delayed robot not at all (the picture
+    /// shows it): the picture stays readable.
+    #[default]
+    Outline,
+    /// Translucent solids, the delayed robot among them, as over the model's own view.
+    Shaded,
 }
 
 /// How the window looks.
@@ -143,6 +159,7 @@ pub struct WindowOptions {
     pub camera: CameraName,
     /// The site camera to open on, where the run has it.
     pub video_camera: Option<String>,
+    pub overlay: Overlay,
     /// Frames a second at most (a GPU's vsync may hold it lower).
     pub max_fps: f64,
     /// Where to write the last presented frame as PNG when the window closes.

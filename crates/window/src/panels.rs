@@ -158,6 +158,7 @@ fn controls(ctx: &egui::Context, p: &mut Panels<'_>, actions: &mut Actions) {
                 ui.checkbox(&mut p.toggles.real, "delayed real machine");
                 ui.checkbox(&mut p.toggles.path, "predicted path");
                 ui.checkbox(&mut p.toggles.close_up, "gripper close-up");
+                ui.checkbox(&mut p.toggles.outline, "outlines over video");
                 if let (true, Some((id, size))) = (p.toggles.close_up, p.close_up) {
                     ui.image(egui::load::SizedTexture::new(id, size));
                 }

@@ -18,6 +18,9 @@ pub struct Toggles {
     pub path: bool,
     /// The picture-in-picture gripper close-up.
     pub close_up: bool,
+    /// Over a camera's picture: the virtual and the predicted robot as outlines, and the
+    /// delayed one not drawn (the picture shows it); off: shaded, as over the model's view.
+    pub outline: bool,
 }
 
 impl Default for Toggles {
@@ -27,6 +30,7 @@ impl Default for Toggles {
             real: true,
             path: true,
             close_up: true,
+            outline: true,
         }
     }
 }
@@ -79,7 +83,8 @@ fn robot(robot: &Robot, q: &MachineJoints, ghost: Option<Material>, out: &mut Ve
 const PHANTOM_ALPHA: f32 = 0.55;
 
 /// The items of one frame; `over_video`: drawn over a camera's picture of the site, which
-/// shows the work surface and the bricks itself, with the virtual robot as a phantom.
+/// shows the work surface, the bricks and the delayed machine itself, with the virtual robot
+/// as a phantom (outlined, or translucent where `toggles.outline` is off).
 pub fn items(
     robot_model: &Robot,
     tick: &TickRecord,
@@ -93,9 +98,17 @@ pub fn items(
     if !over_video {
         content::world_items(&tick.bricks[..usize::from(tick.brick_count)], out);
     }
+    let outlined = over_video && toggles.outline;
+    let mut phantom = 0..0;
     if let Some(q) = tick.virtual_q.or(tick.predicted_q).or(tick.real_q) {
         let start = out.len();
-        robot(robot_model, &q, None, out);
+        robot(
+            robot_model,
+            &q,
+            outlined.then_some(palette::PHANTOM_OUTLINE),
+            out,
+        );
+        phantom = start..out.len();
         // Clearances exist only where the machine's pose is known.
         let (gripper, arm) = if tick.predicted_q.is_some() {
             control::safety::guard_closeness(&tick.clearances, safety)
@@ -117,7 +130,7 @@ pub fn items(
                 ..m
             });
         }
-        if over_video {
+        if over_video && !outlined {
             for item in solid.iter_mut() {
                 item.material.color[3] = PHANTOM_ALPHA;
             }
@@ -126,12 +139,25 @@ pub fn items(
     if toggles.predicted
         && let Some(q) = tick.predicted_q
     {
-        robot(robot_model, &q, Some(palette::PREDICTED), out);
+        if outlined {
+            robot(robot_model, &q, Some(palette::PREDICTED_OUTLINE), out);
+            // The phantom last, over the predicted machine where the two agree: it is what
+            // the operator drives.
+            out[phantom.start..].rotate_left(phantom.len());
+        } else {
+            robot(robot_model, &q, Some(palette::PREDICTED), out);
+        }
     }
     if toggles.real
+        && !outlined
         && let Some(q) = tick.real_q
     {
         robot(robot_model, &q, Some(palette::GHOST), out);
+    }
+    if outlined {
+        for item in out.iter_mut() {
+            item.outline = true;
+        }
     }
     if toggles.path
         && let Some(p) = path
