@@ -3,7 +3,9 @@
 //! and the window's scene as it draws it — into a BGRA sRGB texture like a surface's, waited
 //! for but not read back — with and without MSAA and shadows, and its gripper close-up; and
 //! `window_frame_1280x720`, the window's whole frame offscreen (scene, close-up, HUD) as the
-//! window draws it, with the MSAA it picks for the adapter.
+//! window draws it, with the MSAA it picks for the adapter; and the scene over a camera's
+//! picture (`over_video_1280x720_shaded` against `_outline`: the overlays as solids and as
+//! edges, MSAA and shadows off as the window has them there in software).
 //! Runs on whatever adapter wgpu finds (lavapipe in CI; a GPU where there is one).
 
 use std::hint::black_box;
@@ -68,6 +70,7 @@ fn render(c: &mut Criterion) {
     }
     window_scene(&mut g, &mut renderer, &robot, &spec_for_window(&robot, &m));
     window_frame(&mut g, &robot, &m);
+    over_video(&mut g, &mut renderer, &robot, &m);
     g.finish();
 }
 
@@ -107,6 +110,82 @@ fn window_frame(
             display.draw(black_box(&tick), &status)
         })
     });
+}
+
+/// The scene over a camera's picture, shaded and outlined.
+fn over_video(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    renderer: &mut Renderer,
+    robot: &Robot,
+    m: &MachineJoints,
+) {
+    use render::wgpu;
+    let (w, h) = (1280, 720);
+    let mut view = render::CameraName::Operator.view(nalgebra::Point3::new(0.9, 0.3, 0.0));
+    let picture = match renderer.render(&spec_for_window(robot, m), &view, w, h, 1) {
+        Ok(p) => p,
+        Err(e) => return eprintln!("over-video benchmark skipped: {e}"),
+    };
+    if renderer.set_backdrop(&picture.rgb(), w, h).is_err() {
+        return;
+    }
+    view.backdrop = true;
+    view.aspect = Some(f64::from(w) / f64::from(h));
+    let tick = control::records::TickRecord {
+        virtual_q: Some(*m),
+        predicted_q: Some(*m),
+        real_q: Some(*m),
+        clearances: collision::Clearances::FAR,
+        ..Default::default()
+    };
+    let format = wgpu::TextureFormat::Bgra8UnormSrgb;
+    let texture = renderer.device().create_texture(&wgpu::TextureDescriptor {
+        label: Some("bench target"),
+        size: wgpu::Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+        view_formats: &[],
+    });
+    let target_view = texture.create_view(&Default::default());
+    renderer.set_shadows(false);
+    let safety = control::safety::SafetyConfig::default();
+    for (name, overlay) in [
+        ("over_video_1280x720_shaded", window::Overlay::Shaded),
+        ("over_video_1280x720_outline", window::Overlay::Outline),
+    ] {
+        let toggles = window::scene::Toggles {
+            overlay,
+            ..Default::default()
+        };
+        let mut items = Vec::new();
+        window::scene::items(robot, &tick, None, toggles, &safety, true, &mut items);
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let mut encoder = renderer
+                    .device()
+                    .create_command_encoder(&Default::default());
+                let target = render::ColorTarget {
+                    view: &target_view,
+                    format,
+                    width: w,
+                    height: h,
+                };
+                let r = renderer.encode(&mut encoder, black_box(&items), &view, target, 1);
+                renderer.queue().submit([encoder.finish()]);
+                let _ = renderer.device().poll(wgpu::PollType::wait_indefinitely());
+                r
+            })
+        });
+    }
+    renderer.set_shadows(true);
+    renderer.clear_backdrop();
 }
 
 fn spec_for_window(robot: &Robot, m: &MachineJoints) -> Vec<render::content::Item> {

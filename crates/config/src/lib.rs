@@ -550,7 +550,8 @@ video_camera = "site"    # the site camera ([video]) it opens on, its video behi
                          # 5-9 switch); "", or a camera the run lacks: it opens on `camera`
 overlay = "outline"      # over the video: "outline" (the virtual and the predicted robot as their
                          # parts' edges, the delayed robot left to the picture, which shows it) or
-                         # "shaded" (translucent solids, all three); the model's own view is shaded
+                         # "shaded" (translucent solids, all three) or "none" (the picture alone);
+                         # the model's own view is shaded
 max_fps = 60.0           # frames a second at most
 nice = -10               # the window's and its software renderer's nice value where permitted (root,
                          # CAP_SYS_NICE, or the unit's LimitNICE), so that busy programs beside

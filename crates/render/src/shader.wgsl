@@ -75,14 +75,11 @@ fn shadow_factor(light_clip: vec4<f32>, n_dot_l: f32) -> f32 {
     // Slope-scaled bias against acne on surfaces turned away from the light.
     let bias = 0.0015 + 0.004 * (1.0 - n_dot_l);
     let depth = ndc.z - bias;
-    // Four taps of the linearly filtered comparison (each itself 2×2 PCF) half a texel apart.
-    let t = 0.5 * g.light_dir.w;
-    var lit = textureSampleCompareLevel(shadow_map, shadow_sampler, uv + vec2<f32>(-t, -t), depth);
-    lit = lit + textureSampleCompareLevel(shadow_map, shadow_sampler, uv + vec2<f32>(t, -t), depth);
-    lit = lit + textureSampleCompareLevel(shadow_map, shadow_sampler, uv + vec2<f32>(-t, t), depth);
-    lit = lit + textureSampleCompareLevel(shadow_map, shadow_sampler, uv + vec2<f32>(t, t), depth);
+    // One comparison, which the linear sampler makes a 2×2 PCF: four (a 4×4 PCF) cost a fifth of
+    // the model view's frame in software rendering, for shadow edges a little harder.
+    let lit = textureSampleCompareLevel(shadow_map, shadow_sampler, uv, depth);
     let inside = all(uv >= vec2<f32>(0.0)) && all(uv <= vec2<f32>(1.0)) && ndc.z <= 1.0;
-    return select(1.0, lit / 4.0, inside);
+    return select(1.0, lit, inside);
 }
 
 fn grid(world: vec3<f32>) -> f32 {

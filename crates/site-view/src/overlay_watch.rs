@@ -1,7 +1,7 @@
 //! The overlay error, measured on the operator side: a named thread takes each camera's
 //! newest decoded picture (skipping those that come while it is busy) and the telemetry as it
 //! arrives, at most every [`MEASURE_PERIOD_US`] per camera (it watches the calibration, which
-//! drifts over minutes, not the frame), finds the delayed machine's pose at the picture's capture time, and compares the
+//! is knocked or drifts, not the frame), finds the delayed machine's pose at the picture's capture time, and compares the
 //! model's silhouette from the camera's calibration with the picture's edges
 //! (`optics::overlay`). The figure goes on the board (the HUD), into the recording and, split by
 //! whether the machine was moving, into the run summary.
@@ -24,10 +24,11 @@ use wire::{Clock as _, MonotonicClock};
 
 /// Faster than this (the fastest joint, rad/s) the machine counts as moving.
 const MOVING_RAD_S: f64 = 0.02;
-/// A camera's pictures are measured this far apart at least (µs, capture time): twice a
-/// second answers whether the camera has moved as well as every picture did, for a tenth of
-/// the work (the silhouette's rasterisation and the chamfer match cost more than decoding).
-pub const MEASURE_PERIOD_US: u64 = 500_000;
+/// A camera's pictures are measured this far apart at least (µs, capture time): every two
+/// seconds answers whether the camera has moved as well as every picture did (a knocked
+/// camera stays knocked), for a fortieth of the work: the silhouette's rasterisation and the
+/// chamfer match of one picture cost several times its decoding.
+pub const MEASURE_PERIOD_US: u64 = 2_000_000;
 /// Telemetry samples kept: a few seconds at 100 Hz, longer than any picture takes.
 const HISTORY: usize = 1024;
 

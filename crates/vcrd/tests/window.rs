@@ -54,22 +54,24 @@ fn sim_run(extra: &[&str], display: Option<&str>) -> Daemon {
 }
 
 /// The scripted run, six seconds on the display `env` names, its configuration (the script,
-/// a link without jitter or loss, the side camera; with `video`, the site camera's video) and
-/// last frame in `dir`: the daemon, and where its screenshot will be.
-fn scripted_run(dir: &Path, env: &[(&str, String)], video: bool) -> (Daemon, PathBuf) {
+/// a link without jitter or loss, no bricks, the side camera; with `video`, the site camera's
+/// video and the overlays drawn over it as it says) and last frame in `dir`: the daemon, and
+/// where its screenshot will be.
+fn scripted_run(dir: &Path, env: &[(&str, String)], video: Option<&str>) -> (Daemon, PathBuf) {
     let config = dir.join("run.toml");
     let script =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/window_script.toml");
     std::fs::write(
         &config,
         format!(
-            "[input]\nkind = \"script\"\nscript = {script:?}\n[sim]\njitter_ms = 0.0\nloss = 0.0\n[window]\ncamera = \"side\"\n"
+            "[input]\nkind = \"script\"\nscript = {script:?}\n[sim]\njitter_ms = 0.0\nloss = 0.0\n[scene]\nbricks = []\n[window]\ncamera = \"side\"\noverlay = \"{}\"\n",
+            video.unwrap_or("outline")
         ),
     )
     .unwrap();
     let shot = dir.join("last.png");
     let mut args = vec!["run", "--sim", "--no-live", "--no-record"];
-    if !video {
+    if video.is_none() {
         args.push("--no-video");
     }
     args.extend([
@@ -91,7 +93,10 @@ fn setup() -> Option<(Xvfb, String)> {
 /// The scripted run on Xvfb (with the site's video where `video`), the X screen grabbed once
 /// the machine has followed the script (it has moved and let go by 2.5 s, the machine has
 /// followed by 4.5 s): its summary, the window's last frame and the grab; None without Xvfb.
-fn scripted_run_grabbed(name: &str, video: bool) -> Option<(serde_json::Value, PathBuf, PathBuf)> {
+fn scripted_run_grabbed(
+    name: &str,
+    video: Option<&str>,
+) -> Option<(serde_json::Value, PathBuf, PathBuf)> {
     let (x, python) = setup()?;
     let dir = tempfile_dir(name);
     let (daemon, shot) = scripted_run(&dir, &[("DISPLAY", x.display.clone())], video);
@@ -104,7 +109,7 @@ fn scripted_run_grabbed(name: &str, video: bool) -> Option<(serde_json::Value, P
 #[test]
 fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_the_same() {
     let _one = one_at_a_time();
-    let Some((summary, shot, grab)) = scripted_run_grabbed("window_run", false) else {
+    let Some((summary, shot, grab)) = scripted_run_grabbed("window_run", None) else {
         return;
     };
     let display = &summary["display"];
@@ -140,7 +145,7 @@ fn the_window_shows_a_scripted_run_as_its_golden_image_and_the_x_screen_shows_th
 #[test]
 fn the_x_screen_shows_the_site_cameras_video_under_the_robot() {
     let _one = one_at_a_time();
-    let Some((summary, shot, grab)) = scripted_run_grabbed("window_video", true) else {
+    let Some((summary, shot, grab)) = scripted_run_grabbed("window_video", Some("outline")) else {
         return;
     };
     let age = &summary["display"]["video_age_ms"];
@@ -169,6 +174,64 @@ fn the_x_screen_shows_the_site_cameras_video_under_the_robot() {
     );
 }
 
+/// The machine's paint as the site camera's video shows it: orange-yellow, neither the grey
+/// ground, the sky nor a brick's red-brown.
+fn paint(p: &[u8]) -> bool {
+    let [r, g, b] = [p[0], p[1], p[2]].map(f64::from);
+    r > 110.0 && (0.45..0.9).contains(&(g / r)) && b < 0.4 * r
+}
+
+/// The share of the machine's pixels in `reference` (the video alone) that `shown` leaves
+/// within a video's noise of them.
+fn machine_left(reference: &render::Image, shown: &render::Image) -> (f64, usize) {
+    let (mut machine, mut kept) = (0usize, 0usize);
+    for (a, b) in reference
+        .rgba
+        .chunks_exact(4)
+        .zip(shown.rgba.chunks_exact(4))
+    {
+        if paint(a) {
+            machine += 1;
+            kept += usize::from(a.iter().zip(b).take(3).all(|(x, y)| x.abs_diff(*y) <= 28));
+        }
+    }
+    (kept as f64 / machine.max(1) as f64, machine)
+}
+
+/// The X screen of the scripted run with video, grabbed once the machine has come to rest
+/// where the script leaves it: with no overlay (the video's machine, the reference), with the
+/// outlines, and with the shaded overlays. The outlines leave most of the machine's pixels as
+/// the video shows them; the shaded overlays do not (which shows the measure can fail).
+#[test]
+fn the_x_screen_shows_the_videos_machine_through_the_outlines() {
+    let _one = one_at_a_time();
+    let mut grabs = Vec::new();
+    for overlay in ["none", "outline", "shaded"] {
+        let Some((_, _, grab)) =
+            scripted_run_grabbed(&format!("window_overlay_{overlay}"), Some(overlay))
+        else {
+            return;
+        };
+        grabs.push(png(&grab));
+    }
+    let (outline, machine) = machine_left(&grabs[0], &grabs[1]);
+    let (shaded, _) = machine_left(&grabs[0], &grabs[2]);
+    eprintln!(
+        "the video's machine ({machine} px) left readable: outlines {:.1} %, shaded {:.1} %",
+        100.0 * outline,
+        100.0 * shaded
+    );
+    assert!(machine > 5_000, "the video shows no machine: {machine} px");
+    assert!(
+        outline >= 0.6,
+        "the outlines hide the video's machine: {outline}"
+    );
+    assert!(
+        shaded < outline,
+        "shaded {shaded} against outlines {outline}"
+    );
+}
+
 /// The same scripted run on a Wayland compositor (Weston, headless) instead of X: the window
 /// opens there, says so, presents, and its last frame matches the same reference.
 #[test]
@@ -177,7 +240,7 @@ fn on_wayland_the_window_shows_the_scripted_run_as_on_x() {
     let Some(weston) = Weston::start(1280, 720) else {
         return;
     };
-    let (daemon, shot) = scripted_run(&tempfile_dir("window_wayland"), &weston.env(), false);
+    let (daemon, shot) = scripted_run(&tempfile_dir("window_wayland"), &weston.env(), None);
     let summary = daemon.finished();
     let display = &summary["display"];
     assert_eq!(display["backend"], "wayland", "{display}");

@@ -74,6 +74,8 @@ struct App {
     camera: CameraControl,
     path: PathTracker,
     items: Vec<Item>,
+    /// The close-up's, where the main view is over a camera's picture.
+    close_items: Vec<Item>,
     pending_estop: bool,
     pending_reset: bool,
     next_frame: Instant,
@@ -146,7 +148,7 @@ pub fn run(
     };
     let site = board.map(|b| SiteView::new(b, options.video_camera.as_deref()));
     let toggles = Toggles {
-        outline: options.overlay == crate::Overlay::Outline,
+        overlay: options.overlay,
         ..Toggles::default()
     };
     let mut app = App {
@@ -173,6 +175,7 @@ pub fn run(
         toggles,
         path: PathTracker::default(),
         items: Vec::with_capacity(256),
+        close_items: Vec::with_capacity(256),
         pending_estop: false,
         pending_reset: false,
         next_frame: Instant::now(),
@@ -330,7 +333,15 @@ fn surface_config(
     } else if let Some(f) = caps.formats.iter().find(|f| f.is_srgb()) {
         config.format = *f;
     }
-    config.present_mode = wgpu::PresentMode::AutoVsync;
+    // The least queueing that does not tear: a new frame replaces one waiting (mailbox) where
+    // the display has it, else vsync's queue; either way one frame in flight, not two, so that
+    // what is drawn from the newest state is not held behind an older frame.
+    config.present_mode = if caps.present_modes.contains(&wgpu::PresentMode::Mailbox) {
+        wgpu::PresentMode::Mailbox
+    } else {
+        wgpu::PresentMode::AutoVsync
+    };
+    config.desired_maximum_frame_latency = 1;
     if screenshot {
         if !caps.usages.contains(wgpu::TextureUsages::COPY_SRC) {
             return Err(WindowError::Open(
@@ -497,6 +508,7 @@ impl App {
         };
         self.send_input();
         let (tick, input_us, status) = self.state(dt_s);
+        let sampled_us = self.clock.now_us();
         let lines = self.hud_lines(tick.as_ref(), &status);
         let pan = self.camera.pan;
         let shot = self.site_shot();
@@ -509,7 +521,7 @@ impl App {
             self.camera.name,
             pan,
             shot.as_ref(),
-            &mut self.items,
+            (&mut self.items, &mut self.close_items),
         );
         let live = matches!(self.source, Source::Live { .. });
         let (Some(gpu), Some(surface_texture)) = (self.gpu.as_mut(), surface_texture) else {
@@ -570,7 +582,7 @@ impl App {
         queue.submit([encoder.finish()]);
         gpu.window.pre_present_notify();
         queue.present(surface_texture);
-        self.presented(start_us, input_us);
+        self.presented(start_us, sampled_us, input_us);
         Ok(())
     }
 
@@ -593,9 +605,14 @@ impl App {
 
     /// A frame was presented: its figures, and the instant, to those who wait for it (the
     /// site's cameras' ages, the control thread's display watchdog, the status line).
-    fn presented(&mut self, start_us: u64, input_us: Option<u64>) {
+    fn presented(&mut self, start_us: u64, sampled_us: u64, input_us: Option<u64>) {
         let present_us = self.clock.now_us();
-        self.stats.presented(start_us, present_us, input_us);
+        let times = crate::frame_stats::FrameTimes {
+            start_us,
+            sampled_us,
+            present_us,
+        };
+        self.stats.presented(times, input_us);
         if let Some(site) = &mut self.site {
             site.presented(present_us);
         }

@@ -16,6 +16,11 @@ pub struct DisplaySummary {
     /// Operator input sample to the present of the first frame that shows it: p50, p99, max
     /// (null where no input came while the window was open).
     pub input_to_photon_ms: [f64; 3],
+    /// Where input-to-photon goes: from the input sample to the frame that takes the state
+    /// showing it (the wait for the next frame), and in that frame, the wait for the surface's
+    /// image before the state is taken; the rest is drawing and presenting. p50, p99, max.
+    pub input_to_frame_ms: [f64; 3],
+    pub acquire_ms: [f64; 3],
     pub adapter: String,
     pub present_mode: String,
     pub size: [u32; 2],
@@ -37,6 +42,17 @@ pub struct FrameStats {
     frame_ms: Samples,
     draw_ms: Samples,
     photon_ms: Samples,
+    to_frame_ms: Samples,
+    acquire_ms: Samples,
+}
+
+/// When one frame's steps happened (µs on the daemon's clock).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FrameTimes {
+    pub start_us: u64,
+    /// The surface's image acquired and the state taken.
+    pub sampled_us: u64,
+    pub present_us: u64,
 }
 
 impl Default for FrameStats {
@@ -47,15 +63,23 @@ impl Default for FrameStats {
             frame_ms: Samples::new(1 << 16),
             draw_ms: Samples::new(1 << 16),
             photon_ms: Samples::new(1 << 16),
+            to_frame_ms: Samples::new(1 << 16),
+            acquire_ms: Samples::new(1 << 16),
         }
     }
 }
 
 impl FrameStats {
-    /// A frame begun at `start_us` was presented at `present_us`; it was the first to show the
-    /// input sampled at `input_us`, if any.
-    pub fn presented(&mut self, start_us: u64, present_us: u64, input_us: Option<u64>) {
+    /// A frame was presented; it was the first to show the input sampled at `input_us`, if any.
+    pub fn presented(&mut self, t: FrameTimes, input_us: Option<u64>) {
+        let FrameTimes {
+            start_us,
+            sampled_us,
+            present_us,
+        } = t;
         self.frames += 1;
+        self.acquire_ms
+            .push(sampled_us.saturating_sub(start_us) as f64 * 1e-3);
         if let Some(last) = self.last_present_us {
             self.frame_ms
                 .push(present_us.saturating_sub(last) as f64 * 1e-3);
@@ -66,6 +90,8 @@ impl FrameStats {
         if let Some(i) = input_us {
             self.photon_ms
                 .push(present_us.saturating_sub(i) as f64 * 1e-3);
+            self.to_frame_ms
+                .push(sampled_us.saturating_sub(i) as f64 * 1e-3);
         }
     }
 
@@ -84,6 +110,8 @@ impl FrameStats {
             frame_time_ms: p(&self.frame_ms),
             draw_time_ms: p(&self.draw_ms),
             input_to_photon_ms: p(&self.photon_ms),
+            input_to_frame_ms: p(&self.to_frame_ms),
+            acquire_ms: p(&self.acquire_ms),
             ..DisplaySummary::default()
         }
     }
@@ -97,9 +125,14 @@ mod tests {
     #[test]
     fn frame_times_are_between_presents_and_latency_from_the_input() {
         let mut s = FrameStats::default();
-        s.presented(0, 10_000, None);
-        s.presented(40_000, 50_000, Some(20_000));
-        s.presented(80_000, 90_000, Some(85_000));
+        let at = |start_us, present_us| FrameTimes {
+            start_us,
+            sampled_us: start_us + 1_000,
+            present_us,
+        };
+        s.presented(at(0, 10_000), None);
+        s.presented(at(40_000, 50_000), Some(20_000));
+        s.presented(at(80_000, 90_000), Some(85_000));
         let d = s.summary();
         assert_eq!(d.frames_presented, 3);
         assert_eq!(d.frame_time_ms[2], 40.0);

@@ -145,6 +145,8 @@ pub enum Overlay {
     Outline,
     /// Translucent solids, the delayed robot among them, as over the model's own view.
     Shaded,
+    /// Nothing: the picture alone.
+    None,
 }
 
 /// How the window looks.

@@ -2,6 +2,7 @@
 //! the E-STOP and reset buttons, cameras and what is shown, the gripper close-up, and for a
 //! recording the timeline.
 
+use crate::Overlay;
 use egui::{Align2, Color32, RichText, Vec2};
 use render::CameraName;
 
@@ -158,7 +159,19 @@ fn controls(ctx: &egui::Context, p: &mut Panels<'_>, actions: &mut Actions) {
                 ui.checkbox(&mut p.toggles.real, "delayed real machine");
                 ui.checkbox(&mut p.toggles.path, "predicted path");
                 ui.checkbox(&mut p.toggles.close_up, "gripper close-up");
-                ui.checkbox(&mut p.toggles.outline, "outlines over video");
+                // Only where there is a picture to draw over.
+                if !p.site_cameras.is_empty() {
+                    ui.horizontal(|ui| {
+                        ui.label("over video");
+                        for (o, words) in [
+                            (Overlay::Outline, "outlines"),
+                            (Overlay::Shaded, "shaded"),
+                            (Overlay::None, "none"),
+                        ] {
+                            ui.radio_value(&mut p.toggles.overlay, o, words);
+                        }
+                    });
+                }
                 if let (true, Some((id, size))) = (p.toggles.close_up, p.close_up) {
                     ui.image(egui::load::SizedTexture::new(id, size));
                 }

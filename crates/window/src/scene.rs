@@ -18,9 +18,8 @@ pub struct Toggles {
     pub path: bool,
     /// The picture-in-picture gripper close-up.
     pub close_up: bool,
-    /// Over a camera's picture: the virtual and the predicted robot as outlines, and the
-    /// delayed one not drawn (the picture shows it); off: shaded, as over the model's view.
-    pub outline: bool,
+    /// How the robots are drawn over a camera's picture.
+    pub overlay: crate::Overlay,
 }
 
 impl Default for Toggles {
@@ -30,7 +29,7 @@ impl Default for Toggles {
             real: true,
             path: true,
             close_up: true,
-            outline: true,
+            overlay: crate::Overlay::Outline,
         }
     }
 }
@@ -84,7 +83,7 @@ const PHANTOM_ALPHA: f32 = 0.55;
 
 /// The items of one frame; `over_video`: drawn over a camera's picture of the site, which
 /// shows the work surface, the bricks and the delayed machine itself, with the virtual robot
-/// as a phantom (outlined, or translucent where `toggles.outline` is off).
+/// as a phantom (outlined, translucent, or not at all, as `toggles.overlay` says).
 pub fn items(
     robot_model: &Robot,
     tick: &TickRecord,
@@ -98,7 +97,10 @@ pub fn items(
     if !over_video {
         content::world_items(&tick.bricks[..usize::from(tick.brick_count)], out);
     }
-    let outlined = over_video && toggles.outline;
+    if over_video && toggles.overlay == crate::Overlay::None {
+        return;
+    }
+    let outlined = over_video && toggles.overlay == crate::Overlay::Outline;
     let mut phantom = 0..0;
     if let Some(q) = tick.virtual_q.or(tick.predicted_q).or(tick.real_q) {
         let start = out.len();

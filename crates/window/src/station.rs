@@ -67,6 +67,8 @@ pub struct Station {
 #[derive(Debug)]
 pub struct Frame<'a> {
     pub items: &'a [Item],
+    /// The close-up's: the model's own scene, also where the main view is over a picture.
+    pub close_items: &'a [Item],
     pub main_view: render::camera::CameraView,
     pub close_view: render::camera::CameraView,
     pub draw_close_up: bool,
@@ -174,7 +176,7 @@ impl Station {
             };
             self.renderer.encode(
                 &mut close,
-                frame.items,
+                frame.close_items,
                 &frame.close_view,
                 close_target,
                 self.samples,
@@ -254,9 +256,10 @@ pub fn build_frame<'a>(
     camera: CameraName,
     pan: Vector3<f64>,
     site: Option<&crate::site_view::SiteShot>,
-    items: &'a mut Vec<Item>,
+    (items, close_items): (&'a mut Vec<Item>, &'a mut Vec<Item>),
 ) -> Frame<'a> {
     items.clear();
+    close_items.clear();
     // Over a camera's picture the delayed robot is the one the picture shows: at its capture.
     let shown = tick.map(|t| TickRecord {
         real_q: site.and_then(|s| s.real_at_capture).or(t.real_q),
@@ -284,8 +287,14 @@ pub fn build_frame<'a>(
             site.is_some(),
             items,
         );
+        if site.is_some() {
+            let path = predicted_path.as_ref();
+            scene::items(robot, t, path, toggles, safety, false, close_items);
+        }
     }
+    let (items, close_items): (&'a Vec<Item>, &'a Vec<Item>) = (items, close_items);
     Frame {
+        close_items: if site.is_some() { close_items } else { items },
         items,
         main_view: site.map_or_else(|| camera_view(robot, camera, pan, tick), |s| s.view),
         close_view: camera_view(robot, CameraName::Gripper, pan, tick),
@@ -303,6 +312,7 @@ pub struct Offscreen {
     toggles: Toggles,
     path: PathTracker,
     items: Vec<Item>,
+    close_items: Vec<Item>,
 }
 
 impl std::fmt::Debug for Offscreen {
@@ -341,6 +351,7 @@ impl Offscreen {
             toggles: Toggles::default(),
             path: PathTracker::default(),
             items: Vec::with_capacity(256),
+            close_items: Vec::with_capacity(256),
         })
     }
 
@@ -355,7 +366,7 @@ impl Offscreen {
             self.options.camera,
             Vector3::zeros(),
             None,
-            &mut self.items,
+            (&mut self.items, &mut self.close_items),
         );
         let raw = egui::RawInput {
             screen_rect: Some(egui::Rect::from_min_size(

@@ -61,24 +61,14 @@ fn measure(renderer: &mut Renderer, robot: &Robot, q: &MachineJoints, toggles: T
         .unwrap();
     view.backdrop = true;
     view.aspect = Some(f64::from(w) / f64::from(h));
-    let mut tick = TickRecord {
+    let tick = TickRecord {
         virtual_q: Some(*q),
         predicted_q: Some(*q),
         real_q: Some(*q),
+        // Clear of everything: no guard's colours.
+        clearances: collision::Clearances::FAR,
         ..TickRecord::default()
     };
-    // Clear of everything: no guard's colours.
-    let c = &mut tick.clearances;
-    for d in [
-        &mut c.gripper_surface_m,
-        &mut c.arm_surface_m,
-        &mut c.arm_base_m,
-        &mut c.gripper_boom_m,
-        &mut c.gripper_arm_m,
-        &mut c.gripper_base_m,
-    ] {
-        *d = 1.0;
-    }
     let mut overlays = Vec::new();
     let safety = control::safety::SafetyConfig::default();
     items(robot, &tick, None, toggles, &safety, true, &mut overlays);
@@ -94,7 +84,7 @@ fn measure(renderer: &mut Renderer, robot: &Robot, q: &MachineJoints, toggles: T
         flip_sum += f64::from(flip[k]);
     }
     if let Some(dir) = std::env::var_os("VCR_OVERLAY_SHOTS") {
-        let name = if toggles.outline { "outline" } else { "shaded" };
+        let name = format!("{:?}", toggles.overlay).to_lowercase();
         let path = std::path::Path::new(&dir).join(format!("overlay_{name}.png"));
         std::fs::write(path, shown.to_png().unwrap()).unwrap();
     }
@@ -125,7 +115,7 @@ fn outlines_leave_the_videos_machine_readable_where_shaded_overlays_covered_it()
         &robot,
         &q,
         Toggles {
-            outline: false,
+            overlay: window::Overlay::Shaded,
             ..Toggles::default()
         },
     );
