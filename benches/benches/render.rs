@@ -157,8 +157,8 @@ fn over_video(
     renderer.set_shadows(false);
     let safety = control::safety::SafetyConfig::default();
     for (name, overlay) in [
-        ("over_video_1280x720_shaded", window::Overlay::Shaded),
-        ("over_video_1280x720_outline", window::Overlay::Outline),
+        ("over_video_1280x720_shaded", window::OverlayStyle::Shaded),
+        ("over_video_1280x720_outline", window::OverlayStyle::Outline),
     ] {
         let toggles = window::scene::Toggles {
             overlay,

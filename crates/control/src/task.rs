@@ -63,7 +63,7 @@ struct Planned {
 
 /// Where the loop stands.
 #[derive(Debug)]
-enum Phase {
+enum Stage {
     /// Before the first plan.
     Waiting {
         since_s: Option<f64>,
@@ -86,7 +86,7 @@ pub struct TaskLoop {
     /// `None`: for as long as the run lasts.
     trips_wanted: Option<u32>,
     first: FirstPlan,
-    phase: Phase,
+    stage: Stage,
     trips: Vec<Trip>,
     /// The first trip's start: where later trips bring the brick back to.
     home_m: Option<[f64; 3]>,
@@ -133,7 +133,7 @@ impl TaskLoop {
             robot: robot.clone(),
             trips_wanted,
             first,
-            phase: Phase::Waiting { since_s: None },
+            stage: Stage::Waiting { since_s: None },
             trips: Vec::new(),
             home_m: None,
             cycles: Vec::new(),
@@ -147,26 +147,26 @@ impl TaskLoop {
 
     /// The step of the trip under way, if one is.
     pub fn step_name(&self) -> Option<&'static str> {
-        match &self.phase {
-            Phase::Going(p) => p.operator.step_name(),
+        match &self.stage {
+            Stage::Going(p) => p.operator.step_name(),
             _ => None,
         }
     }
 
     /// The trip under way (its number and step, or what the operator waits for), if any.
     pub fn doing(&self) -> Option<(u32, &'static str)> {
-        match &self.phase {
-            Phase::Going(p) => p.operator.step_name().map(|s| (p.trip.number, s)),
-            Phase::Settling { trip, .. } => Some((trip.number, "settle")),
-            Phase::Waiting { .. } => Some((1, "locate")),
-            Phase::Over => None,
+        match &self.stage {
+            Stage::Going(p) => p.operator.step_name().map(|s| (p.trip.number, s)),
+            Stage::Settling { trip, .. } => Some((trip.number, "settle")),
+            Stage::Waiting { .. } => Some((1, "locate")),
+            Stage::Over => None,
         }
     }
 
     /// The human operator's move-and-wait cycles, every trip's.
     pub fn cycles(&self) -> Vec<Cycle> {
         let mut all = self.cycles.clone();
-        if let Phase::Going(p) = &self.phase {
+        if let Stage::Going(p) = &self.stage {
             all.extend_from_slice(p.operator.cycles());
         }
         all
@@ -174,7 +174,7 @@ impl TaskLoop {
 
     /// The display lag the HUD shows (s), for a human operator's timing.
     pub fn set_shown_lag_s(&mut self, lag_s: f64) {
-        if let Phase::Going(p) = &mut self.phase {
+        if let Stage::Going(p) = &mut self.stage {
             p.operator.set_shown_lag_s(lag_s);
         }
     }
@@ -187,7 +187,7 @@ impl TaskLoop {
         match ScenarioOperator::new(&s, &self.robot) {
             Ok(mut operator) => {
                 operator.set_shown_lag_s(lag_s);
-                self.phase = Phase::Going(Box::new(Planned {
+                self.stage = Stage::Going(Box::new(Planned {
                     operator,
                     trip: Trip {
                         number,
@@ -207,7 +207,7 @@ impl TaskLoop {
 
     /// Ends the loop, the trip under way (if any) abandoned at `step`.
     fn over(&mut self, step: &'static str) -> Act {
-        self.phase = Phase::Over;
+        self.stage = Stage::Over;
         Act::Abandoned(step)
     }
 
@@ -221,12 +221,12 @@ impl TaskLoop {
         world: &SeenWorld<'_>,
         lag_s: f64,
     ) -> Act {
-        match &mut self.phase {
-            Phase::Over => match self.trips.last() {
+        match &mut self.stage {
+            Stage::Over => match self.trips.last() {
                 Some(t) if t.abandoned_at.is_none() => Act::Done,
                 _ => Act::Input(hold()),
             },
-            Phase::Waiting { since_s } => {
+            Stage::Waiting { since_s } => {
                 let since = *since_s.get_or_insert(t_s);
                 let ready = match self.first {
                     FirstPlan::AtOnce => true,
@@ -243,7 +243,7 @@ impl TaskLoop {
                 self.home_m = Some(seen);
                 self.plan(1, seen, self.scenario.place_m, lag_s)
             }
-            Phase::Going(p) => {
+            Stage::Going(p) => {
                 let started = *p.started_s.get_or_insert(t_s);
                 match p.operator.act(t_s, shown) {
                     Act::Done => {
@@ -253,10 +253,10 @@ impl TaskLoop {
                         let last = self.trips_wanted.is_some_and(|n| trip.number >= n);
                         if last {
                             self.trips.push(trip);
-                            self.phase = Phase::Over;
+                            self.stage = Stage::Over;
                             return Act::Done;
                         }
-                        self.phase = Phase::Settling { trip, since_s: t_s };
+                        self.stage = Stage::Settling { trip, since_s: t_s };
                         Act::Input(hold())
                     }
                     Act::Abandoned(step) => {
@@ -269,7 +269,7 @@ impl TaskLoop {
                     other => other,
                 }
             }
-            Phase::Settling { trip, since_s } => {
+            Stage::Settling { trip, since_s } => {
                 if t_s - *since_s < self.scenario.settle_s {
                     return Act::Input(hold());
                 }

@@ -4,6 +4,7 @@
 //! default task, there and back again, each trip planned on the brick as the site shows it.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
+#![allow(clippy::float_cmp)] // the trips' ends are copied, not computed, where compared exactly
 
 use experiment::lockstep::{SiteRun, TaskRun, run_task};
 

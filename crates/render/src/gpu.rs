@@ -632,7 +632,7 @@ impl Renderer {
         let outline = crate::outline::pipeline(
             &self.device,
             (&self.pipeline_layout, &self.shader),
-            vertex_layouts()[1].clone().expect("the instance layout"),
+            instance_layout(),
             (format, samples, DEPTH_FORMAT),
         );
         let pipelines = Pipelines {
@@ -1031,24 +1031,30 @@ fn check_size(width: u32, height: u32) -> Result<(), RenderError> {
 fn vertex_layouts() -> [Option<wgpu::VertexBufferLayout<'static>>; 2] {
     const VERTEX: [wgpu::VertexAttribute; 2] =
         wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
-    const INSTANCE: [wgpu::VertexAttribute; 9] = wgpu::vertex_attr_array![
-        2 => Float32x4, 3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
-        6 => Float32x3, 7 => Float32x3, 8 => Float32x3,
-        9 => Float32x4, 10 => Float32x4
-    ];
     [
         Some(wgpu::VertexBufferLayout {
             array_stride: size_of::<Vertex>() as u64,
             step_mode: wgpu::VertexStepMode::Vertex,
             attributes: &VERTEX,
         }),
-        Some(wgpu::VertexBufferLayout {
-            array_stride: size_of::<Instance>() as u64,
-            step_mode: wgpu::VertexStepMode::Instance,
-            attributes: &INSTANCE,
-        }),
+        Some(instance_layout()),
     ]
 }
+
+/// Each item's instance: its model and normal matrices, colour and material.
+fn instance_layout() -> wgpu::VertexBufferLayout<'static> {
+    const INSTANCE: [wgpu::VertexAttribute; 9] = wgpu::vertex_attr_array![
+        2 => Float32x4, 3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
+        6 => Float32x3, 7 => Float32x3, 8 => Float32x3,
+        9 => Float32x4, 10 => Float32x4
+    ];
+    wgpu::VertexBufferLayout {
+        array_stride: size_of::<Instance>() as u64,
+        step_mode: wgpu::VertexStepMode::Instance,
+        attributes: &INSTANCE,
+    }
+}
+
 /// The main pass: the sky cleared, a fresh depth buffer (discarded after), the picture
 /// resolved into `resolve_target` where the colour target is multisampled.
 fn begin_main_pass<'e>(

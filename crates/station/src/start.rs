@@ -71,8 +71,7 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
     // What the operator's display shows, for the scripted operator that watches it.
     let display: Display = Arc::new(Mutex::new(Shown::default()));
     let (handoff, hud_status) = (DisplayHandoff::default(), StatusSlot::default());
-    let task = input::TaskReport::default();
-    let mut source = input_source(&config, &robot, (&display, &hud_status, &task))?;
+    let (mut source, task) = input_source(&config, &robot, (&display, &hud_status))?;
     let scene = load_scene(&config, &robot)?;
     let clock = MonotonicClock::new();
     let (input_tx, input_rx) = sync_channel::<(u64, OperatorInput)>(64);
@@ -137,7 +136,6 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
         world: world_bricks,
     };
     let control_thread = spawn_control(&config, (robot, scene), ends, idle_hold)?;
-    let scripted_task = matches!(config.input.kind, InputKind::Task | InputKind::Scenario);
     Ok(Running {
         service: crate::service::Service::from_env(config.status.interval_s),
         config,
@@ -162,7 +160,7 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
         _idle_limit: idle_limit,
         machine: (machine_faults, bus),
         left_out,
-        task: scripted_task.then_some(task),
+        task,
     })
 }
 
@@ -513,13 +511,34 @@ fn load_scene(config: &Config, robot: &Robot) -> crate::Result<Scene> {
 }
 
 /// The configured operator input, read on the input thread; `None` where the live server's
-/// panels deliver it instead. Loaded before anything starts, so that a bad file costs no
-/// recording; the recorder is attached once it runs.
+/// panels deliver it instead; and where it is a scripted task, where its trips are reported.
+/// Loaded before anything starts, so that a bad file costs no recording; the recorder is
+/// attached once it runs.
 fn input_source(
     config: &Config,
     robot: &Robot,
-    (display, hud, report): (&Display, &StatusSlot, &input::TaskReport),
-) -> crate::Result<Option<Box<dyn InputSource>>> {
+    (display, hud): (&Display, &StatusSlot),
+) -> crate::Result<(Option<BoxedInput>, Option<input::TaskReport>)> {
+    if matches!(config.input.kind, InputKind::Scenario | InputKind::Task) {
+        let (scenario, trips, first) = task_plan(config)?;
+        let task = TaskLoop::new(&scenario, robot, trips, first)?;
+        let report = input::TaskReport::default();
+        let source = input::TaskSource::new(
+            task,
+            scenario.tolerances.brick_error_m,
+            (display.clone(), hud.clone(), report.clone()),
+        );
+        let source: BoxedInput = Box::new(input::Rearming::new(source, display.clone()));
+        return Ok((Some(source), Some(report)));
+    }
+    Ok((other_input(config, display)?, None))
+}
+
+/// An input source, for the input thread.
+type BoxedInput = Box<dyn InputSource>;
+
+/// The inputs that are not a scripted task.
+fn other_input(config: &Config, display: &Display) -> crate::Result<Option<BoxedInput>> {
     Ok(match config.input.kind {
         InputKind::Demo => Some(Box::new(input::Rearming::new(
             input::DemoSource,
@@ -550,21 +569,12 @@ fn input_source(
         // Refused by `Config::validate`, which says how to build it in.
         #[cfg(not(feature = "gamepad"))]
         InputKind::Gamepad => None,
-        InputKind::Scenario | InputKind::Task => {
-            let (scenario, trips, first) = task_plan(config)?;
-            let task = TaskLoop::new(&scenario, robot, trips, first)?;
-            let tolerance = scenario.tolerances.brick_error_m;
-            Some(Box::new(input::Rearming::new(
-                input::TaskSource::new(
-                    task,
-                    tolerance,
-                    (display.clone(), hud.clone(), report.clone()),
-                ),
-                display.clone(),
-            )))
-        }
-        // The live server's panels, the ROS node or the window deliver it.
-        InputKind::Foxglove | InputKind::Ros2 | InputKind::Keyboard => None,
+        // The live server's panels, the ROS node or the window deliver it; the tasks above.
+        InputKind::Foxglove
+        | InputKind::Ros2
+        | InputKind::Keyboard
+        | InputKind::Scenario
+        | InputKind::Task => None,
     })
 }
 

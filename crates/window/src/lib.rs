@@ -65,7 +65,7 @@ pub struct WindowConfig {
     /// a camera the run does not have: it opens on `camera`.
     pub video_camera: String,
     /// How the virtual and the predicted robot are drawn over a camera's picture.
-    pub overlay: Overlay,
+    pub overlay: OverlayStyle,
     pub max_fps: f64,
     /// The nice value the daemon gives the window's thread (and the renderer's threads it
     /// starts) where permitted: -20 to 19.
@@ -81,7 +81,7 @@ impl Default for WindowConfig {
             msaa_samples: 0,
             camera: "operator".into(),
             video_camera: "site".into(),
-            overlay: Overlay::Outline,
+            overlay: OverlayStyle::Outline,
             max_fps: 60.0,
             nice: -10,
         }
@@ -138,7 +138,7 @@ impl WindowConfig {
 /// How the virtual and the predicted robot are drawn over a camera's picture.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Overlay {
+pub enum OverlayStyle {
     /// Their parts' feature edges as lines, and the delayed robot not at all (the picture
     /// shows it): the picture stays readable.
     #[default]
@@ -161,7 +161,7 @@ pub struct WindowOptions {
     pub camera: CameraName,
     /// The site camera to open on, where the run has it.
     pub video_camera: Option<String>,
-    pub overlay: Overlay,
+    pub overlay: OverlayStyle,
     /// Frames a second at most (a GPU's vsync may hold it lower).
     pub max_fps: f64,
     /// Where to write the last presented frame as PNG when the window closes.

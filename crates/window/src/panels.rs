@@ -2,7 +2,7 @@
 //! the E-STOP and reset buttons, cameras and what is shown, the gripper close-up, and for a
 //! recording the timeline.
 
-use crate::Overlay;
+use crate::OverlayStyle;
 use egui::{Align2, Color32, RichText, Vec2};
 use render::CameraName;
 
@@ -164,9 +164,9 @@ fn controls(ctx: &egui::Context, p: &mut Panels<'_>, actions: &mut Actions) {
                     ui.horizontal(|ui| {
                         ui.label("over video");
                         for (o, words) in [
-                            (Overlay::Outline, "outlines"),
-                            (Overlay::Shaded, "shaded"),
-                            (Overlay::None, "none"),
+                            (OverlayStyle::Outline, "outlines"),
+                            (OverlayStyle::Shaded, "shaded"),
+                            (OverlayStyle::None, "none"),
                         ] {
                             ui.radio_value(&mut p.toggles.overlay, o, words);
                         }

@@ -19,7 +19,7 @@ pub struct Toggles {
     /// The picture-in-picture gripper close-up.
     pub close_up: bool,
     /// How the robots are drawn over a camera's picture.
-    pub overlay: crate::Overlay,
+    pub overlay: crate::OverlayStyle,
 }
 
 impl Default for Toggles {
@@ -29,7 +29,7 @@ impl Default for Toggles {
             real: true,
             path: true,
             close_up: true,
-            overlay: crate::Overlay::Outline,
+            overlay: crate::OverlayStyle::Outline,
         }
     }
 }
@@ -97,10 +97,10 @@ pub fn items(
     if !over_video {
         content::world_items(&tick.bricks[..usize::from(tick.brick_count)], out);
     }
-    if over_video && toggles.overlay == crate::Overlay::None {
+    if over_video && toggles.overlay == crate::OverlayStyle::None {
         return;
     }
-    let outlined = over_video && toggles.overlay == crate::Overlay::Outline;
+    let outlined = over_video && toggles.overlay == crate::OverlayStyle::Outline;
     let mut phantom = 0..0;
     if let Some(q) = tick.virtual_q.or(tick.predicted_q).or(tick.real_q) {
         let start = out.len();
@@ -256,6 +256,7 @@ mod tests {
             real: false,
             path: false,
             close_up: false,
+            ..Toggles::default()
         });
         let ghosts = |v: &[Item], m: Material| v.iter().filter(|i| i.material == m).count();
         assert!(ghosts(&all, palette::PREDICTED) > 0 && ghosts(&all, palette::GHOST) > 0);
@@ -265,5 +266,50 @@ mod tests {
         );
         assert_eq!(ghosts(&all, palette::TRAIL_IN_FLIGHT), 1);
         assert_eq!(ghosts(&none, palette::TRAIL_IN_FLIGHT), 0);
+    }
+
+    #[test]
+    fn over_video_the_robots_are_outlines_the_phantom_on_top_and_the_delayed_one_left_out() {
+        let r = Robot::builtin().expect("the built-in robot loads");
+        let q = MachineJoints::default();
+        let tick = TickRecord {
+            virtual_q: Some(q),
+            predicted_q: Some(q),
+            real_q: Some(q),
+            clearances: collision::Clearances::FAR,
+            ..TickRecord::default()
+        };
+        let safety = SafetyConfig::default();
+        let over = |overlay| {
+            let mut out = Vec::new();
+            let t = Toggles {
+                overlay,
+                ..Toggles::default()
+            };
+            items(&r, &tick, None, t, &safety, true, &mut out);
+            out
+        };
+        let outlined = over(crate::OverlayStyle::Outline);
+        assert!(!outlined.is_empty() && outlined.iter().all(|i| i.outline));
+        let colours: Vec<Material> = outlined.iter().map(|i| i.material).collect();
+        assert!(
+            !colours.contains(&palette::GHOST),
+            "the picture shows the delayed robot"
+        );
+        let half = colours.len() / 2;
+        assert!(
+            colours[..half]
+                .iter()
+                .all(|m| *m == palette::PREDICTED_OUTLINE)
+        );
+        assert!(
+            colours[half..]
+                .iter()
+                .all(|m| *m == palette::PHANTOM_OUTLINE)
+        );
+        let shaded = over(crate::OverlayStyle::Shaded);
+        assert!(shaded.iter().all(|i| !i.outline));
+        assert!(shaded.iter().any(|i| i.material == palette::GHOST));
+        assert!(over(crate::OverlayStyle::None).is_empty());
     }
 }

@@ -115,7 +115,7 @@ fn outlines_leave_the_videos_machine_readable_where_shaded_overlays_covered_it()
         &robot,
         &q,
         Toggles {
-            overlay: window::Overlay::Shaded,
+            overlay: window::OverlayStyle::Shaded,
             ..Toggles::default()
         },
     );
