@@ -119,7 +119,6 @@ fn over_video(
     robot: &Robot,
     m: &MachineJoints,
 ) {
-    use render::wgpu;
     let (w, h) = (1280, 720);
     let mut view = render::CameraName::Operator.view(nalgebra::Point3::new(0.9, 0.3, 0.0));
     let picture = match renderer.render(&spec_for_window(robot, m), &view, w, h, 1) {
@@ -138,22 +137,6 @@ fn over_video(
         clearances: collision::Clearances::FAR,
         ..Default::default()
     };
-    let format = wgpu::TextureFormat::Bgra8UnormSrgb;
-    let texture = renderer.device().create_texture(&wgpu::TextureDescriptor {
-        label: Some("bench target"),
-        size: wgpu::Extent3d {
-            width: w,
-            height: h,
-            depth_or_array_layers: 1,
-        },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format,
-        usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
-        view_formats: &[],
-    });
-    let target_view = texture.create_view(&Default::default());
     renderer.set_shadows(false);
     let safety = control::safety::SafetyConfig::default();
     for (name, overlay) in [
@@ -166,23 +149,7 @@ fn over_video(
         };
         let mut items = Vec::new();
         window::scene::items(robot, &tick, None, toggles, &safety, true, &mut items);
-        g.bench_function(name, |b| {
-            b.iter(|| {
-                let mut encoder = renderer
-                    .device()
-                    .create_command_encoder(&Default::default());
-                let target = render::ColorTarget {
-                    view: &target_view,
-                    format,
-                    width: w,
-                    height: h,
-                };
-                let r = renderer.encode(&mut encoder, black_box(&items), &view, target, 1);
-                renderer.queue().submit([encoder.finish()]);
-                let _ = renderer.device().poll(wgpu::PollType::wait_indefinitely());
-                r
-            })
-        });
+        scene_bench(g, name, renderer, (&items, &view), (w, h, 1));
     }
     renderer.set_shadows(true);
     renderer.clear_backdrop();
@@ -211,7 +178,6 @@ fn window_scene(
     robot: &Robot,
     items: &[render::content::Item],
 ) {
-    use render::wgpu;
     let view = render::CameraName::Operator.view(nalgebra::Point3::new(0.9, 0.3, 0.0));
     let close = render::CameraName::Gripper.view(nalgebra::Point3::new(0.9, 0.3, 0.0));
     let _ = robot;
@@ -227,42 +193,55 @@ fn window_scene(
         ),
         ("window_close_up_320x240_msaa4", (320, 240), 4, true, close),
     ] {
-        let format = wgpu::TextureFormat::Bgra8UnormSrgb;
-        let texture = renderer.device().create_texture(&wgpu::TextureDescriptor {
-            label: Some("bench target"),
-            size: wgpu::Extent3d {
-                width: w,
-                height: h,
-                depth_or_array_layers: 1,
-            },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format,
-            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
-            view_formats: &[],
-        });
-        let target_view = texture.create_view(&Default::default());
         renderer.set_shadows(shadows);
-        g.bench_function(name, |b| {
-            b.iter(|| {
-                let mut encoder = renderer
-                    .device()
-                    .create_command_encoder(&Default::default());
-                let target = render::ColorTarget {
-                    view: &target_view,
-                    format,
-                    width: w,
-                    height: h,
-                };
-                let r = renderer.encode(&mut encoder, black_box(items), &camera, target, samples);
-                renderer.queue().submit([encoder.finish()]);
-                let _ = renderer.device().poll(wgpu::PollType::wait_indefinitely());
-                r
-            })
-        });
+        scene_bench(g, name, renderer, (items, &camera), (w, h, samples));
     }
     renderer.set_shadows(true);
+}
+
+/// One bench: `items` from `view` into a BGRA sRGB target of `w`×`h` like a window surface's,
+/// with `samples`, waited for but not read back.
+fn scene_bench(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    renderer: &mut Renderer,
+    (items, view): (&[render::content::Item], &render::camera::CameraView),
+    (w, h, samples): (u32, u32, u32),
+) {
+    use render::wgpu;
+    let format = wgpu::TextureFormat::Bgra8UnormSrgb;
+    let texture = renderer.device().create_texture(&wgpu::TextureDescriptor {
+        label: Some("bench target"),
+        size: wgpu::Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+        view_formats: &[],
+    });
+    let target_view = texture.create_view(&Default::default());
+    g.bench_function(name, |b| {
+        b.iter(|| {
+            let mut encoder = renderer
+                .device()
+                .create_command_encoder(&Default::default());
+            let target = render::ColorTarget {
+                view: &target_view,
+                format,
+                width: w,
+                height: h,
+            };
+            let r = renderer.encode(&mut encoder, black_box(items), view, target, samples);
+            renderer.queue().submit([encoder.finish()]);
+            let _ = renderer.device().poll(wgpu::PollType::wait_indefinitely());
+            r
+        })
+    });
 }
 
 criterion_group!(benches, render);

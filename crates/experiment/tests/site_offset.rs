@@ -8,14 +8,14 @@
 
 use experiment::lockstep::{SiteRun, TaskRun, run_task};
 
+fn paper_task() -> control::scenario::Scenario {
+    control::scenario::Scenario::from_toml_str(assets::PAPER_TASK).unwrap()
+}
+
 #[test]
 fn an_offset_brick_is_placed_with_registration_and_missed_without() {
     let robot = kinematics::Robot::builtin().unwrap();
-    let scenario = control::scenario::Scenario::load(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../assets/scenarios/paper_iv.toml"
-    )))
-    .unwrap();
+    let scenario = paper_task();
     let tolerance = scenario.tolerances.brick_error_m;
     // 40 mm along the brick and 3° (the report adds 35 mm across it, where the grasp fails).
     {
@@ -56,11 +56,7 @@ fn an_offset_brick_is_placed_with_registration_and_missed_without() {
 #[test]
 fn the_task_there_and_back_places_the_brick_each_way_on_the_registered_world() {
     let robot = kinematics::Robot::builtin().unwrap();
-    let scenario = control::scenario::Scenario::load(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../assets/scenarios/paper_iv.toml"
-    )))
-    .unwrap();
+    let scenario = paper_task();
     let tolerance = scenario.tolerances.brick_error_m;
     let out = run_task(
         &robot,

@@ -182,13 +182,11 @@ impl Backdrop {
                     },
                     primitive: wgpu::PrimitiveState::default(),
                     // Behind everything: it neither tests nor writes depth.
-                    depth_stencil: Some(wgpu::DepthStencilState {
-                        format: depth,
-                        depth_write_enabled: Some(false),
-                        depth_compare: Some(wgpu::CompareFunction::Always),
-                        stencil: Default::default(),
-                        bias: Default::default(),
-                    }),
+                    depth_stencil: Some(crate::gpu::depth_state(
+                        depth,
+                        false,
+                        wgpu::CompareFunction::Always,
+                    )),
                     multisample: wgpu::MultisampleState {
                         count: samples,
                         ..Default::default()

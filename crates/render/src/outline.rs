@@ -76,13 +76,11 @@ pub(crate) fn pipeline(
             ],
         },
         primitive: wgpu::PrimitiveState::default(),
-        depth_stencil: Some(wgpu::DepthStencilState {
-            format: depth_format,
-            depth_write_enabled: Some(false),
-            depth_compare: Some(wgpu::CompareFunction::Always),
-            stencil: Default::default(),
-            bias: Default::default(),
-        }),
+        depth_stencil: Some(crate::gpu::depth_state(
+            depth_format,
+            false,
+            wgpu::CompareFunction::Always,
+        )),
         multisample: wgpu::MultisampleState {
             count: samples,
             ..Default::default()

@@ -19,6 +19,10 @@ struct Globals {
 struct VertexIn {
     @location(0) position: vec3<f32>,
     @location(1) normal: vec3<f32>,
+};
+
+// Each item's instance, for every pipeline: its model and normal matrices, colour, material.
+struct InstanceIn {
     @location(2) m0: vec4<f32>,
     @location(3) m1: vec4<f32>,
     @location(4) m2: vec4<f32>,
@@ -42,30 +46,30 @@ struct VertexOut {
 };
 
 @vertex
-fn vs_main(v: VertexIn) -> VertexOut {
-    let model = mat4x4<f32>(v.m0, v.m1, v.m2, v.m3);
-    let normal_matrix = mat3x3<f32>(v.n0, v.n1, v.n2);
+fn vs_main(v: VertexIn, i: InstanceIn) -> VertexOut {
+    let model = mat4x4<f32>(i.m0, i.m1, i.m2, i.m3);
+    let normal_matrix = mat3x3<f32>(i.n0, i.n1, i.n2);
     let world = model * vec4<f32>(v.position, 1.0);
     var out: VertexOut;
     let clip = g.view_proj * world;
     out.clip = clip;
-    if (v.material.w > 0.0) {
+    if (i.material.w > 0.0) {
         // Only the depth moves: the overlay lands on the same pixels, nearer the far plane.
-        let away = normalize(world.xyz - g.camera_pos.xyz) * v.material.w;
+        let away = normalize(world.xyz - g.camera_pos.xyz) * i.material.w;
         let pushed = g.view_proj * vec4<f32>(world.xyz + away, 1.0);
         out.clip = vec4<f32>(clip.xy, pushed.z / pushed.w * clip.w, clip.w);
     }
     out.world = world.xyz;
     out.normal = normalize(normal_matrix * v.normal);
-    out.color = v.color;
-    out.material = v.material;
+    out.color = i.color;
+    out.material = i.material;
     out.light_clip = g.light_view_proj * world;
     return out;
 }
 
 @vertex
-fn vs_shadow(v: VertexIn) -> @builtin(position) vec4<f32> {
-    let model = mat4x4<f32>(v.m0, v.m1, v.m2, v.m3);
+fn vs_shadow(v: VertexIn, i: InstanceIn) -> @builtin(position) vec4<f32> {
+    let model = mat4x4<f32>(i.m0, i.m1, i.m2, i.m3);
     return g.light_view_proj * model * vec4<f32>(v.position, 1.0);
 }
 
@@ -120,15 +124,6 @@ struct EdgeIn {
     @location(0) position: vec3<f32>,
     @location(1) other: vec3<f32>,
     @location(11) side: f32,
-    @location(2) m0: vec4<f32>,
-    @location(3) m1: vec4<f32>,
-    @location(4) m2: vec4<f32>,
-    @location(5) m3: vec4<f32>,
-    @location(6) n0: vec3<f32>,
-    @location(7) n1: vec3<f32>,
-    @location(8) n2: vec3<f32>,
-    @location(9) color: vec4<f32>,
-    @location(10) material: vec4<f32>,
 };
 
 struct OutlineOut {
@@ -137,8 +132,8 @@ struct OutlineOut {
 };
 
 @vertex
-fn vs_outline(v: EdgeIn) -> OutlineOut {
-    let model = mat4x4<f32>(v.m0, v.m1, v.m2, v.m3);
+fn vs_outline(v: EdgeIn, i: InstanceIn) -> OutlineOut {
+    let model = mat4x4<f32>(i.m0, i.m1, i.m2, i.m3);
     let here = g.view_proj * model * vec4<f32>(v.position, 1.0);
     let there = g.view_proj * model * vec4<f32>(v.other, 1.0);
     let half = 0.5 * g.viewport.xy;
@@ -152,7 +147,7 @@ fn vs_outline(v: EdgeIn) -> OutlineOut {
     let pushed = a + n * v.side * 0.5 * g.viewport.z;
     var out: OutlineOut;
     out.clip = vec4<f32>(pushed / half * here.w, here.z, here.w);
-    out.color = v.color;
+    out.color = i.color;
     return out;
 }
 

@@ -227,16 +227,21 @@ mod tests {
         assert_eq!(colour(content::ARM_MESH), Some(palette::PAINT.color));
     }
 
-    #[test]
-    fn ghosts_and_the_path_follow_the_toggles() {
-        let r = Robot::builtin().expect("the built-in robot loads");
-        let q = MachineJoints::default();
-        let tick = TickRecord {
+    /// A tick with all three robots at `q`, clear of everything.
+    fn agreeing(q: MachineJoints) -> TickRecord {
+        TickRecord {
             virtual_q: Some(q),
             predicted_q: Some(q),
             real_q: Some(q),
+            clearances: collision::Clearances::FAR,
             ..TickRecord::default()
-        };
+        }
+    }
+
+    #[test]
+    fn ghosts_and_the_path_follow_the_toggles() {
+        let r = Robot::builtin().expect("the built-in robot loads");
+        let tick = agreeing(MachineJoints::default());
         let path = PredictedPath {
             in_flight: vec![
                 nalgebra::Point3::origin(),
@@ -271,14 +276,7 @@ mod tests {
     #[test]
     fn over_video_the_robots_are_outlines_the_phantom_on_top_and_the_delayed_one_left_out() {
         let r = Robot::builtin().expect("the built-in robot loads");
-        let q = MachineJoints::default();
-        let tick = TickRecord {
-            virtual_q: Some(q),
-            predicted_q: Some(q),
-            real_q: Some(q),
-            clearances: collision::Clearances::FAR,
-            ..TickRecord::default()
-        };
+        let tick = agreeing(MachineJoints::default());
         let safety = SafetyConfig::default();
         let over = |overlay| {
             let mut out = Vec::new();
