@@ -182,7 +182,7 @@ impl Backdrop {
                     },
                     primitive: wgpu::PrimitiveState::default(),
                     // Behind everything: it neither tests nor writes depth.
-                    depth_stencil: Some(crate::gpu::depth_state(
+                    depth_stencil: Some(crate::states::depth_state(
                         depth,
                         false,
                         wgpu::CompareFunction::Always,

@@ -604,7 +604,7 @@ impl Renderer {
                         },
                         ..Default::default()
                     },
-                    depth_stencil: Some(depth_state(
+                    depth_stencil: Some(crate::states::depth_state(
                         DEPTH_FORMAT,
                         !translucent,
                         wgpu::CompareFunction::Less,
@@ -1050,21 +1050,6 @@ fn instance_layout() -> wgpu::VertexBufferLayout<'static> {
         array_stride: size_of::<Instance>() as u64,
         step_mode: wgpu::VertexStepMode::Instance,
         attributes: &INSTANCE,
-    }
-}
-
-/// A pipeline's depth test: `compare`, writing depth where `write`.
-pub(crate) fn depth_state(
-    format: wgpu::TextureFormat,
-    write: bool,
-    compare: wgpu::CompareFunction,
-) -> wgpu::DepthStencilState {
-    wgpu::DepthStencilState {
-        format,
-        depth_write_enabled: Some(write),
-        depth_compare: Some(compare),
-        stencil: Default::default(),
-        bias: Default::default(),
     }
 }
 

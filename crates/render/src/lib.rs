@@ -9,6 +9,7 @@ pub mod edges;
 pub mod gpu;
 mod outline;
 pub mod pixels;
+mod states;
 pub mod ui;
 
 pub use camera::CameraName;

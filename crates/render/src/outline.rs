@@ -76,7 +76,7 @@ pub(crate) fn pipeline(
             ],
         },
         primitive: wgpu::PrimitiveState::default(),
-        depth_stencil: Some(crate::gpu::depth_state(
+        depth_stencil: Some(crate::states::depth_state(
             depth_format,
             false,
             wgpu::CompareFunction::Always,
