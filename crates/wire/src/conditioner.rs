@@ -94,6 +94,9 @@ pub struct DelayLine<M = Message> {
     losing: bool,
     state_until_us: u64,
     stats: ConditionerStats,
+    /// The radio the direction's flows share, where its capacity is modelled: a message
+    /// waits in its queue and takes its size over the rate before the delay begins.
+    radio: Option<crate::radio::SharedRadio>,
 }
 
 impl<M: Clone> DelayLine<M> {
@@ -109,7 +112,15 @@ impl<M: Clone> DelayLine<M> {
             losing: true,
             state_until_us: 0,
             stats: ConditionerStats::default(),
+            radio: None,
         }
+    }
+
+    /// The same, its messages sent through `radio`, which other flows may share.
+    #[must_use]
+    pub fn through(mut self, radio: crate::radio::SharedRadio) -> Self {
+        self.radio = Some(radio);
+        self
     }
 
     pub fn stats(&self) -> ConditionerStats {
@@ -173,8 +184,28 @@ impl<M: Clone> DelayLine<M> {
         self.losing
     }
 
-    /// Takes a message in at `now_us`.
+    /// Takes a message in at `now_us` (one that costs the radio nothing: without a radio).
     pub fn push(&mut self, now_us: u64, msg: M) {
+        self.push_sized(now_us, msg, 0);
+    }
+
+    /// Takes a message of `bytes` on the wire in at `now_us`: through the radio's queue
+    /// first, where there is one, then the air's loss and delay from when it has been sent.
+    pub fn push_sized(&mut self, now_us: u64, msg: M, bytes: usize) {
+        let sent_us = match &self.radio {
+            Some(r) => match r.lock().map(|mut r| r.send(now_us, bytes)) {
+                Ok(Some(t)) => t,
+                Ok(None) | Err(_) => {
+                    self.stats.radio_dropped += 1;
+                    return;
+                }
+            },
+            None => now_us,
+        };
+        self.push_at(sent_us, msg);
+    }
+
+    fn push_at(&mut self, now_us: u64, msg: M) {
         let i = self.impairment;
         if self.lost(now_us) {
             self.stats.lost += 1;
@@ -508,5 +539,48 @@ mod tests {
         }
         assert_eq!(out.len(), 100, "everything held comes at once, in order");
         assert_eq!(d.stats().bursts, 1);
+    }
+
+    #[test]
+    fn flows_through_one_radio_queue_behind_each_other_and_a_full_queue_drops_the_latecomers() {
+        use crate::radio::{Radio, RadioConfig};
+        // 1000 kbit/s with 200 ms of queue, 250 ms each way.
+        let radio = Radio::new(RadioConfig {
+            kbit_s: 1000.0,
+            queue_ms: 200.0,
+            changes: Vec::new(),
+        })
+        .unwrap()
+        .shared();
+        let imp = Impairment::delay(250.0);
+        let mut video = DelayLine::<u32>::new(imp, 1, 1024).through(radio.clone());
+        let mut telemetry = DelayLine::<u32>::new(imp, 2, 1024).through(radio.clone());
+        let mut alone = DelayLine::<u32>::new(imp, 3, 1024);
+        // A picture of 30 packets of 1250 bytes (10 ms each on the air) handed over at once,
+        // then one telemetry sample.
+        for k in 0..30 {
+            video.push_sized(0, k, 1250);
+        }
+        telemetry.push_sized(0, 99, 100);
+        alone.push_sized(0, 99, 100);
+        // The queue held 200 ms: 21 packets went, 9 were dropped at its tail, and so was the
+        // sample behind them; one 15 ms later waits for the 21 (until 210 ms) and takes its
+        // own 0.8 ms on the air.
+        assert_eq!(video.stats().radio_dropped, 9);
+        assert_eq!(video.in_flight(), 21);
+        assert_eq!(
+            telemetry.stats().radio_dropped,
+            1,
+            "the queue was full for it too"
+        );
+        let mut telemetry = DelayLine::<u32>::new(imp, 2, 1024).through(radio.clone());
+        telemetry.push_sized(15_000, 7, 100);
+        assert_eq!(telemetry.next_due_us(), Some(210_000 + 800 + 250_000));
+        assert_eq!(
+            alone.next_due_us(),
+            Some(250_000),
+            "without the radio: the delay alone"
+        );
+        assert_eq!(radio.lock().unwrap().stats().sent, 22);
     }
 }

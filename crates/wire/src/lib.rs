@@ -18,6 +18,7 @@ pub mod clock;
 pub mod conditioner;
 pub mod framing;
 pub mod protocol;
+pub mod radio;
 pub mod slcan;
 #[cfg(feature = "std")]
 pub mod transport;

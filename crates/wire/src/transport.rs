@@ -63,6 +63,8 @@ pub struct ConditionerStats {
     pub overflowed: u64,
     /// Delay bursts begun.
     pub bursts: u64,
+    /// Refused by the radio's full queue.
+    pub radio_dropped: u64,
 }
 
 /// One end of the link to the robot (or, in the simulator, to the daemon).
