@@ -256,6 +256,9 @@ pub struct InputConfig {
     pub keyboard: window::KeyboardMapping,
     /// The stick pattern of every stick input: gamepad, Foxglove Joy, ROS Joy.
     pub pattern: control::pattern::StickPattern,
+    /// Lets the built-in scripted operators (`task`, `demo`) drive a real machine; off, a
+    /// configuration that would is refused, so that the default input never moves one.
+    pub scripted_on_machine: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -315,6 +318,7 @@ impl Default for InputConfig {
             gamepad: control::gamepad::GamepadMapping::default(),
             keyboard: window::KeyboardMapping::default(),
             pattern: control::pattern::StickPattern::Iso,
+            scripted_on_machine: false,
         }
     }
 }
@@ -446,6 +450,8 @@ pattern = "iso"          # the sticks of a gamepad or a Joy message: "iso" (ISO 
                          # and arm, right stick boom and bucket, i.e. the wrist), "sae" (backhoe: boom
                          # and arm swapped) or "custom" ([input.gamepad] axes, [live.joy]/[ros2.joy]
                          # axes); a change in the window takes effect with the deadman released
+scripted_on_machine = false  # true: "task" and "demo" may drive a real machine (transport other
+                         # than "sim"); false: such a configuration is refused
 
 [input.gamepad]          # gilrs names of the controls, for kind = "gamepad" (a build with --features gamepad)
 axes = ["LeftStickX", "LeftStickY", "RightStickY", "RightStickX"]  # swing, boom, arm, wrist
@@ -823,6 +829,21 @@ impl Config {
                 self.link.transport
             ));
         }
+        if self.link.transport != TransportKind::Sim
+            && matches!(self.input.kind, InputKind::Task | InputKind::Demo)
+            && !self.input.scripted_on_machine
+        {
+            let kind = if self.input.kind == InputKind::Task {
+                "task"
+            } else {
+                "demo"
+            };
+            return Err(format!(
+                "input.kind = \"{kind}\" is a scripted operator and link.transport is a real \
+                 machine: choose the operator's input (gamepad, keyboard, foxglove, ros2), or set \
+                 [input] scripted_on_machine = true to let the script drive it"
+            ));
+        }
         if self.input.kind == InputKind::Scenario && self.input.scenario.is_empty() {
             return Err("input.scenario is needed for kind = \"scenario\"".into());
         }
@@ -885,6 +906,23 @@ mod tests {
             Config::default()
         );
         assert_eq!(Config::from_toml("").unwrap(), Config::default());
+    }
+
+    #[test]
+    fn the_built_in_scripted_operators_drive_a_real_machine_only_when_told_to() {
+        let real = "[link]\ntransport = \"udp\"\ndevice = \"192.0.2.7:9000\"\n";
+        for kind in ["", "[input]\nkind = \"demo\"\n"] {
+            let e = Config::from_toml(&format!("{real}{kind}"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("scripted_on_machine"), "{e}");
+        }
+        let allowed = format!("{real}[input]\nscripted_on_machine = true\n");
+        assert!(Config::from_toml(&allowed).is_ok());
+        let operator = format!("{real}[input]\nkind = \"keyboard\"\n");
+        assert!(Config::from_toml(&operator).is_ok());
+        // The simulated robot: the default task, as the README runs it.
+        assert!(Config::from_toml("").is_ok());
     }
 
     #[test]

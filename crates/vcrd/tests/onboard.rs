@@ -405,7 +405,8 @@ fn the_daemons_status_line_names_a_silent_node_on_the_machines_bus() {
     std::fs::write(
         &config,
         format!(
-            "[link]\ntransport = \"udp\"\ndevice = \"{onboard_addr}\"\nlocal_udp = \"127.0.0.1:0\"\n"
+            "[link]\ntransport = \"udp\"\ndevice = \"{onboard_addr}\"\nlocal_udp = \"127.0.0.1:0\"\n\
+             [input]\nkind = \"demo\"\nscripted_on_machine = true\n"
         ),
     )
     .unwrap();

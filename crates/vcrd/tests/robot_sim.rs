@@ -481,7 +481,8 @@ fn serial_config(dir: &std::path::Path, device: &str) -> std::path::PathBuf {
     std::fs::write(
         &config,
         format!(
-            "[link]\ntransport = \"serial\"\ndevice = \"{device}\"\n[safety]\ntelemetry_freeze_s = 0.0\n"
+            "[link]\ntransport = \"serial\"\ndevice = \"{device}\"\n[safety]\ntelemetry_freeze_s = 0.0\n\
+             [input]\nkind = \"demo\"\nscripted_on_machine = true\n"
         ),
     )
     .unwrap();
