@@ -77,6 +77,28 @@ fn robot(robot: &Robot, q: &MachineJoints, ghost: Option<Material>, out: &mut Ve
     }
 }
 
+/// A ghost whose every link lies this close to the solid robot's is not drawn: it would give
+/// way to it everywhere (the renderer lets an overlay within 10 mm yield), so drawing it would
+/// be work for nothing — two robots' worth of blended pixels in software, each frame the
+/// machine agrees with the model.
+const COINCIDE_M: f64 = 0.002;
+
+/// Whether the robot at `b` lies within [`COINCIDE_M`] of the one at `a`, link by link.
+fn coincides(robot: &Robot, a: &MachineJoints, b: &MachineJoints) -> bool {
+    let (fa, fb) = (robot.frames_at(a), robot.frames_at(b));
+    let origins = |f: &kinematics::RobotFrames| {
+        let mut o: Vec<nalgebra::Vector3<f64>> =
+            f.chain.iter().map(|p| p.translation.vector).collect();
+        o.push(f.base_from_lower_tip.translation.vector);
+        o.push(f.base_from_fixed_plate.translation.vector);
+        o
+    };
+    origins(&fa)
+        .iter()
+        .zip(origins(&fb))
+        .all(|(p, q)| (p - q).norm() < COINCIDE_M)
+}
+
 /// How opaque the virtual robot is over a camera's picture: a phantom, through which the
 /// machine in the picture shows.
 const PHANTOM_ALPHA: f32 = 0.55;
@@ -102,7 +124,11 @@ pub fn items(
     }
     let outlined = over_video && toggles.overlay == crate::OverlayStyle::Outline;
     let mut phantom = 0..0;
-    if let Some(q) = tick.virtual_q.or(tick.predicted_q).or(tick.real_q) {
+    let solid_q = tick.virtual_q.or(tick.predicted_q).or(tick.real_q);
+    // A shaded ghost that coincides with the solid robot would not show.
+    let shows =
+        |q: &MachineJoints| outlined || solid_q.is_none_or(|s| !coincides(robot_model, &s, q));
+    if let Some(q) = solid_q {
         let start = out.len();
         robot(
             robot_model,
@@ -140,6 +166,7 @@ pub fn items(
     }
     if toggles.predicted
         && let Some(q) = tick.predicted_q
+        && shows(&q)
     {
         if outlined {
             robot(robot_model, &q, Some(palette::PREDICTED_OUTLINE), out);
@@ -153,6 +180,7 @@ pub fn items(
     if toggles.real
         && !outlined
         && let Some(q) = tick.real_q
+        && shows(&q)
     {
         robot(robot_model, &q, Some(palette::GHOST), out);
     }
@@ -241,7 +269,14 @@ mod tests {
     #[test]
     fn ghosts_and_the_path_follow_the_toggles() {
         let r = Robot::builtin().expect("the built-in robot loads");
-        let tick = agreeing(MachineJoints::default());
+        // The machine lags the model: both ghosts stand out from the solid robot.
+        let mut tick = agreeing(MachineJoints::default());
+        let lagging = MachineJoints {
+            boom_rad: 0.05,
+            ..MachineJoints::default()
+        };
+        tick.predicted_q = Some(lagging);
+        tick.real_q = Some(lagging);
         let path = PredictedPath {
             in_flight: vec![
                 nalgebra::Point3::origin(),
@@ -307,7 +342,10 @@ mod tests {
         );
         let shaded = over(crate::OverlayStyle::Shaded);
         assert!(shaded.iter().all(|i| !i.outline));
-        assert!(shaded.iter().any(|i| i.material == palette::GHOST));
+        assert!(
+            !shaded.iter().any(|i| i.material == palette::GHOST),
+            "a shaded ghost that coincides with the solid robot is left out"
+        );
         assert!(over(crate::OverlayStyle::None).is_empty());
     }
 }
