@@ -182,15 +182,8 @@ impl Backdrop {
                     },
                     primitive: wgpu::PrimitiveState::default(),
                     // Behind everything: it neither tests nor writes depth.
-                    depth_stencil: Some(crate::states::depth_state(
-                        depth,
-                        false,
-                        wgpu::CompareFunction::Always,
-                    )),
-                    multisample: wgpu::MultisampleState {
-                        count: samples,
-                        ..Default::default()
-                    },
+                    depth_stencil: Some(crate::states::no_depth(depth)),
+                    multisample: crate::states::samples(samples),
                     fragment: Some(wgpu::FragmentState {
                         module: &self.shader,
                         entry_point: Some("fs_backdrop"),

@@ -609,10 +609,7 @@ impl Renderer {
                         !translucent,
                         wgpu::CompareFunction::Less,
                     )),
-                    multisample: wgpu::MultisampleState {
-                        count: samples,
-                        ..Default::default()
-                    },
+                    multisample: crate::states::samples(samples),
                     fragment: Some(wgpu::FragmentState {
                         module: &self.shader,
                         entry_point: Some("fs_main"),

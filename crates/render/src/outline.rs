@@ -76,15 +76,8 @@ pub(crate) fn pipeline(
             ],
         },
         primitive: wgpu::PrimitiveState::default(),
-        depth_stencil: Some(crate::states::depth_state(
-            depth_format,
-            false,
-            wgpu::CompareFunction::Always,
-        )),
-        multisample: wgpu::MultisampleState {
-            count: samples,
-            ..Default::default()
-        },
+        depth_stencil: Some(crate::states::no_depth(depth_format)),
+        multisample: crate::states::samples(samples),
         fragment: Some(wgpu::FragmentState {
             module: shader,
             entry_point: Some("fs_outline"),

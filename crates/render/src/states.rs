@@ -14,3 +14,16 @@ pub(crate) fn depth_state(
         bias: Default::default(),
     }
 }
+
+/// For what is drawn over (or under) everything: it neither tests nor writes depth.
+pub(crate) fn no_depth(format: wgpu::TextureFormat) -> wgpu::DepthStencilState {
+    depth_state(format, false, wgpu::CompareFunction::Always)
+}
+
+/// `count` samples a pixel, every one covered.
+pub(crate) fn samples(count: u32) -> wgpu::MultisampleState {
+    wgpu::MultisampleState {
+        count,
+        ..Default::default()
+    }
+}

@@ -125,9 +125,10 @@ pub fn items(
     let outlined = over_video && toggles.overlay == crate::OverlayStyle::Outline;
     let mut phantom = 0..0;
     let solid_q = tick.virtual_q.or(tick.predicted_q).or(tick.real_q);
-    // A shaded ghost that coincides with the solid robot would not show.
+    // A ghost that coincides with the opaque robot would not show: the robot's depth hides it.
+    // Over a picture the phantom is translucent and writes no depth, so every ghost shows.
     let shows =
-        |q: &MachineJoints| outlined || solid_q.is_none_or(|s| !coincides(robot_model, &s, q));
+        |q: &MachineJoints| over_video || solid_q.is_none_or(|s| !coincides(robot_model, &s, q));
     if let Some(q) = solid_q {
         let start = out.len();
         robot(
@@ -343,8 +344,22 @@ mod tests {
         let shaded = over(crate::OverlayStyle::Shaded);
         assert!(shaded.iter().all(|i| !i.outline));
         assert!(
-            !shaded.iter().any(|i| i.material == palette::GHOST),
-            "a shaded ghost that coincides with the solid robot is left out"
+            shaded.iter().any(|i| i.material == palette::GHOST),
+            "over the picture the phantom hides no ghost"
+        );
+        let mut model = Vec::new();
+        items(
+            &r,
+            &tick,
+            None,
+            Toggles::default(),
+            &safety,
+            false,
+            &mut model,
+        );
+        assert!(
+            !model.iter().any(|i| i.material == palette::GHOST),
+            "over the model's view a ghost that coincides with the solid robot is left out"
         );
         assert!(over(crate::OverlayStyle::None).is_empty());
     }

@@ -185,16 +185,19 @@ impl Radio {
 mod tests {
     use super::*;
 
-    fn radio(kbit_s: f64, queue_ms: f64, changes: &[(f64, f64)]) -> Radio {
-        Radio::new(RadioConfig {
+    fn config(kbit_s: f64, queue_ms: f64, changes: &[(f64, f64)]) -> RadioConfig {
+        RadioConfig {
             kbit_s,
             queue_ms,
             changes: changes
                 .iter()
                 .map(|&(at_s, kbit_s)| RateChange { at_s, kbit_s })
                 .collect(),
-        })
-        .unwrap()
+        }
+    }
+
+    fn radio(kbit_s: f64, queue_ms: f64, changes: &[(f64, f64)]) -> Radio {
+        Radio::new(config(kbit_s, queue_ms, changes)).unwrap()
     }
 
     #[test]
@@ -237,15 +240,7 @@ mod tests {
     #[test]
     fn a_bad_schedule_is_refused_and_named() {
         let bad = |kbit_s: f64, queue_ms: f64, changes: &[(f64, f64)]| {
-            Radio::new(RadioConfig {
-                kbit_s,
-                queue_ms,
-                changes: changes
-                    .iter()
-                    .map(|&(at_s, kbit_s)| RateChange { at_s, kbit_s })
-                    .collect(),
-            })
-            .unwrap_err()
+            Radio::new(config(kbit_s, queue_ms, changes)).unwrap_err()
         };
         assert!(bad(-1.0, 100.0, &[]).starts_with("kbit_s = -1"));
         assert!(bad(1000.0, 0.0, &[]).starts_with("queue_ms = 0"));
