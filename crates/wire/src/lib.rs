@@ -6,7 +6,7 @@
 //! Without its default `std` feature it builds for a microcontroller (`#![no_std]`, no
 //! allocation): the messages, plain (version 1) serial frames, the CAN layouts and the slcan
 //! codec, which is what firmware on the machine needs to speak the protocol. Authentication,
-//! the impairment model, the clocks and the transport traits come with `std`.
+//! the impairment model and the radio's queue, the clocks and the transport traits come with `std`.
 
 #![cfg_attr(not(feature = "std"), no_std)]
 
@@ -18,6 +18,7 @@ pub mod clock;
 pub mod conditioner;
 pub mod framing;
 pub mod protocol;
+#[cfg(feature = "std")]
 pub mod radio;
 pub mod slcan;
 #[cfg(feature = "std")]
