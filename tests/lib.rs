@@ -199,16 +199,7 @@ pub mod golden {
 
     /// Mean FLIP error between two frames of one size, and the error image (RGBA).
     pub fn flip(reference: &Image, test: &Image) -> Result<(f32, Image), String> {
-        if (reference.width, reference.height) != (test.width, test.height) {
-            return Err(format!(
-                "frame size changed: {}×{} against {}×{}",
-                test.width, test.height, reference.width, reference.height
-            ));
-        }
-        let a =
-            nv_flip::FlipImageRgb8::with_data(reference.width, reference.height, &reference.rgb());
-        let b = nv_flip::FlipImageRgb8::with_data(test.width, test.height, &test.rgb());
-        let err = nv_flip::flip(a, b, nv_flip::DEFAULT_PIXELS_PER_DEGREE);
+        let err = flip_image(reference, test)?;
         let mean = nv_flip::FlipPool::from_image(&err).mean();
         let diff = err.apply_color_lut(&nv_flip::magma_lut());
         let image = Image {
@@ -225,13 +216,21 @@ pub mod golden {
 
     /// The FLIP error of each pixel (row by row) between two frames of one size.
     pub fn flip_per_pixel(reference: &Image, test: &Image) -> Result<Vec<f32>, String> {
+        Ok(flip_image(reference, test)?.to_vec())
+    }
+
+    /// FLIP's error image between two frames of one size.
+    fn flip_image(reference: &Image, test: &Image) -> Result<nv_flip::FlipImageFloat, String> {
         if (reference.width, reference.height) != (test.width, test.height) {
-            return Err("frame sizes differ".into());
+            return Err(format!(
+                "frame size changed: {}×{} against {}×{}",
+                test.width, test.height, reference.width, reference.height
+            ));
         }
         let a =
             nv_flip::FlipImageRgb8::with_data(reference.width, reference.height, &reference.rgb());
         let b = nv_flip::FlipImageRgb8::with_data(test.width, test.height, &test.rgb());
-        Ok(nv_flip::flip(a, b, nv_flip::DEFAULT_PIXELS_PER_DEGREE).to_vec())
+        Ok(nv_flip::flip(a, b, nv_flip::DEFAULT_PIXELS_PER_DEGREE))
     }
 
     /// Compares `actual` with `dir/NAME.png` within `threshold` mean FLIP; returns the error.

@@ -201,6 +201,15 @@ pub enum Refused {
 }
 
 impl OperatorInput {
+    /// The sticks at rest, the deadman held: an operator holding still.
+    pub fn hold() -> Self {
+        Self {
+            mode: Mode::Joint,
+            deadman: true,
+            ..Self::default()
+        }
+    }
+
     /// A Cartesian request from a `geometry_msgs/Twist`, as ROS and the Foxglove Teleop panel
     /// send it, in ROS's `world` frame (z up, REP 103): `linear` is the fingertip velocity
     /// (m/s), `angular.y` the pitch rate and `angular.x` the opening rate (rad/s). A zero twist

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::human::{Aim, Human};
 pub use crate::human::{Cycle, CycleMode, HumanModel, WaitEnd};
-use crate::operator::{Mode, OperatorInput};
+use crate::operator::OperatorInput;
 
 /// A scenario file (`assets/scenarios/*.toml`).
 #[derive(Clone, Debug, Deserialize, Serialize)]
@@ -335,11 +335,7 @@ impl ScenarioOperator {
 
     /// The operator at `t_s`, looking at the displayed robot `shown` (none yet: hold still).
     pub fn act(&mut self, t_s: f64, shown: Option<&MachineJoints>) -> Act {
-        let hold = OperatorInput {
-            mode: Mode::Joint,
-            deadman: true,
-            ..OperatorInput::default()
-        };
+        let hold = OperatorInput::hold();
         let Some(step) = self.steps.get(self.current) else {
             return Act::Done;
         };

@@ -9,7 +9,7 @@ use kinematics::{MachineJoints, Robot};
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use crate::operator::{Mode, OperatorInput};
+use crate::operator::OperatorInput;
 use crate::scenario::{Act, Cycle, Scenario, ScenarioError, ScenarioOperator};
 
 /// How far from where a trip expects it a brick is still taken as the trip's brick (m): a
@@ -92,15 +92,6 @@ pub struct TaskLoop {
     home_m: Option<[f64; 3]>,
     /// Move-and-wait cycles of the trips before the current one.
     cycles: Vec<Cycle>,
-}
-
-/// The sticks at rest, the deadman held: the operator holding still.
-pub fn hold() -> OperatorInput {
-    OperatorInput {
-        mode: Mode::Joint,
-        deadman: true,
-        ..OperatorInput::default()
-    }
 }
 
 fn position(b: &[f64; 4]) -> Vector3<f64> {
@@ -199,7 +190,7 @@ impl TaskLoop {
                     },
                     started_s: None,
                 }));
-                Act::Input(hold())
+                Act::Input(OperatorInput::hold())
             }
             Err(_) => self.over("plan"),
         }
@@ -224,7 +215,7 @@ impl TaskLoop {
         match &mut self.stage {
             Stage::Over => match self.trips.last() {
                 Some(t) if t.abandoned_at.is_none() => Act::Done,
-                _ => Act::Input(hold()),
+                _ => Act::Input(OperatorInput::hold()),
             },
             Stage::Waiting { since_s } => {
                 let since = *since_s.get_or_insert(t_s);
@@ -235,7 +226,7 @@ impl TaskLoop {
                     }
                 };
                 if !ready || shown.is_none() {
-                    return Act::Input(hold());
+                    return Act::Input(OperatorInput::hold());
                 }
                 let configured = self.scenario.brick_m;
                 let seen = brick_near(world.bricks, &configured)
@@ -257,7 +248,7 @@ impl TaskLoop {
                             return Act::Done;
                         }
                         self.stage = Stage::Settling { trip, since_s: t_s };
-                        Act::Input(hold())
+                        Act::Input(OperatorInput::hold())
                     }
                     Act::Abandoned(step) => {
                         let mut trip = p.trip.clone();
@@ -271,7 +262,7 @@ impl TaskLoop {
             }
             Stage::Settling { trip, since_s } => {
                 if t_s - *since_s < self.scenario.settle_s {
-                    return Act::Input(hold());
+                    return Act::Input(OperatorInput::hold());
                 }
                 let mut trip = trip.clone();
                 let found = brick_near(world.bricks, &trip.to_m);

@@ -287,11 +287,7 @@ pub fn run_task(
         t += robot_sim::STEP_US;
         w.step(t);
         if t.is_multiple_of(INPUT_PERIOD_US) {
-            let hold = OperatorInput {
-                deadman: true,
-                ..OperatorInput::default()
-            };
-            w.core.on_input(t, hold);
+            w.core.on_input(t, OperatorInput::hold());
         }
     }
     let completed = finished == Some(Act::Done);

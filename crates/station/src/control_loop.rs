@@ -294,11 +294,7 @@ impl ControlLoop {
                 bricks,
                 brick_count: brick_count as u8,
                 world_registered: self.world_applied,
-                grasped: core
-                    .scene()
-                    .bricks()
-                    .iter()
-                    .any(collision::scene::Brick::is_grasped),
+                grasped: out.grasped,
                 robot: shown.robot,
                 safety_reasons: out.decision.reasons,
                 lag_s: shown.lag_s,

@@ -340,7 +340,7 @@ impl InputSource for TaskSource {
                 ));
                 self.mark(now_us, Marker::Abandoned, name);
                 self.show();
-                Poll::Input(control::task::hold())
+                Poll::Input(OperatorInput::hold())
             }
             Act::Done => {
                 self.mark(now_us, Marker::Done, "");

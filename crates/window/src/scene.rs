@@ -83,20 +83,28 @@ fn robot(robot: &Robot, q: &MachineJoints, ghost: Option<Material>, out: &mut Ve
 /// machine agrees with the model.
 const COINCIDE_M: f64 = 0.002;
 
-/// Whether the robot at `b` lies within [`COINCIDE_M`] of the one at `a`, link by link.
-fn coincides(robot: &Robot, a: &MachineJoints, b: &MachineJoints) -> bool {
-    let (fa, fb) = (robot.frames_at(a), robot.frames_at(b));
-    let origins = |f: &kinematics::RobotFrames| {
-        let mut o: Vec<nalgebra::Vector3<f64>> =
-            f.chain.iter().map(|p| p.translation.vector).collect();
-        o.push(f.base_from_lower_tip.translation.vector);
-        o.push(f.base_from_fixed_plate.translation.vector);
-        o
-    };
-    origins(&fa)
+/// The frame origins that place a robot's parts: the chain's, the lower fingertip's and the
+/// fixed plate's.
+fn origins(f: &kinematics::RobotFrames) -> [nalgebra::Vector3<f64>; 7] {
+    let c = &f.chain;
+    [
+        c[0].translation.vector,
+        c[1].translation.vector,
+        c[2].translation.vector,
+        c[3].translation.vector,
+        c[4].translation.vector,
+        f.base_from_lower_tip.translation.vector,
+        f.base_from_fixed_plate.translation.vector,
+    ]
+}
+
+/// Whether the robot at `q` lies within [`COINCIDE_M`] of the one whose part origins are
+/// `solid`, link by link.
+fn coincides(robot: &Robot, solid: &[nalgebra::Vector3<f64>; 7], q: &MachineJoints) -> bool {
+    origins(&robot.frames_at(q))
         .iter()
-        .zip(origins(&fb))
-        .all(|(p, q)| (p - q).norm() < COINCIDE_M)
+        .zip(solid)
+        .all(|(p, s)| (p - s).norm() < COINCIDE_M)
 }
 
 /// How opaque the virtual robot is over a camera's picture: a phantom, through which the
@@ -127,8 +135,10 @@ pub fn items(
     let solid_q = tick.virtual_q.or(tick.predicted_q).or(tick.real_q);
     // A ghost that coincides with the opaque robot would not show: the robot's depth hides it.
     // Over a picture the phantom is translucent and writes no depth, so every ghost shows.
-    let shows =
-        |q: &MachineJoints| over_video || solid_q.is_none_or(|s| !coincides(robot_model, &s, q));
+    let solid = solid_q
+        .filter(|_| !over_video)
+        .map(|s| origins(&robot_model.frames_at(&s)));
+    let shows = |q: &MachineJoints| solid.is_none_or(|s| !coincides(robot_model, &s, q));
     if let Some(q) = solid_q {
         let start = out.len();
         robot(
@@ -256,6 +266,21 @@ mod tests {
         assert_eq!(colour(content::ARM_MESH), Some(palette::PAINT.color));
     }
 
+    /// The items of `tick` without a path, under the default safety distances.
+    fn drawn(r: &Robot, tick: &TickRecord, t: Toggles, over_video: bool) -> Vec<Item> {
+        let mut out = Vec::new();
+        items(
+            r,
+            tick,
+            None,
+            t,
+            &SafetyConfig::default(),
+            over_video,
+            &mut out,
+        );
+        out
+    }
+
     /// A tick with all three robots at `q`, clear of everything.
     fn agreeing(q: MachineJoints) -> TickRecord {
         TickRecord {
@@ -313,15 +338,12 @@ mod tests {
     fn over_video_the_robots_are_outlines_the_phantom_on_top_and_the_delayed_one_left_out() {
         let r = Robot::builtin().expect("the built-in robot loads");
         let tick = agreeing(MachineJoints::default());
-        let safety = SafetyConfig::default();
         let over = |overlay| {
-            let mut out = Vec::new();
             let t = Toggles {
                 overlay,
                 ..Toggles::default()
             };
-            items(&r, &tick, None, t, &safety, true, &mut out);
-            out
+            drawn(&r, &tick, t, true)
         };
         let outlined = over(crate::OverlayStyle::Outline);
         assert!(!outlined.is_empty() && outlined.iter().all(|i| i.outline));
@@ -347,16 +369,7 @@ mod tests {
             shaded.iter().any(|i| i.material == palette::GHOST),
             "over the picture the phantom hides no ghost"
         );
-        let mut model = Vec::new();
-        items(
-            &r,
-            &tick,
-            None,
-            Toggles::default(),
-            &safety,
-            false,
-            &mut model,
-        );
+        let model = drawn(&r, &tick, Toggles::default(), false);
         assert!(
             !model.iter().any(|i| i.material == palette::GHOST),
             "over the model's view a ghost that coincides with the solid robot is left out"
