@@ -39,7 +39,7 @@ impl core::str::FromStr for PlantKind {
 }
 
 /// A simulated machine behind an emulated link.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimulatedMachine {
     /// One-way delay, each direction.
@@ -71,6 +71,10 @@ pub struct SimulatedMachine {
     /// drives and encoders as CANopen nodes over a bus (in memory), the plant behind them.
     /// False: the controller drives the plant in process.
     pub bus: bool,
+    /// The radio between the machine and the network (`[sim.radio.from_machine]`, the
+    /// machine's uplink, and `[sim.radio.to_machine]`): a rate, the queue in front of it and
+    /// the rate's changes, shared by every flow of its direction. Unset: no limit.
+    pub radio: wire::radio::RadioLinkConfig,
 }
 
 /// The built-in simulated robot of `vcrd run --sim`: a slow radio link of 250 ms each way.
@@ -90,6 +94,7 @@ impl Default for SimulatedMachine {
             seed: 1,
             power_off_after_s: 0.0,
             bus: false,
+            radio: wire::radio::RadioLinkConfig::default(),
         }
     }
 }
@@ -121,6 +126,6 @@ impl SimulatedMachine {
                 self.power_off_after_s
             ));
         }
-        Ok(())
+        self.radio.validate().map_err(|e| format!("radio.{e}"))
     }
 }

@@ -11,7 +11,6 @@ use kinematics::Robot;
 use onboard::SimEnableLine;
 use onboard::process::{OnboardEnds, OnboardOptions};
 use serde::Serialize;
-use wire::{Conditioned, MonotonicClock};
 
 use crate::devices_process::{DevicesSummary, serve_devices};
 use crate::memory_bus::memory_bus;
@@ -29,15 +28,11 @@ pub fn run_chain(robot: Robot, a: &SimOptions, stop: &AtomicBool) -> Result<Stri
     let d = robot.description();
     let watchdog_ms = a.watchdog_ms.unwrap_or(d.controller.watchdog_s * 1e3);
     let site = a.site_options(a.brick_mass_kg.unwrap_or(d.masses.brick_kg));
-    let clock = MonotonicClock::new();
-    let impairment = a.machine.impairment();
-    let key = a.key.as_ref().map(|k| (k, wire::auth::Direction::Downlink));
-    let inner = transport::open(&a.link, clock, key)?;
-    let mut link = Conditioned::new(inner, clock, impairment, impairment, a.machine.seed);
+    let (mut link, clock) = crate::process::machine_link(a)?;
     let (mut master_end, mut nodes_end) = memory_bus();
     let devices_stop = Arc::new(AtomicBool::new(false));
     let devices = {
-        let (robot, machine, stop) = (robot.clone(), a.machine, devices_stop.clone());
+        let (robot, machine, stop) = (robot.clone(), a.machine.clone(), devices_stop.clone());
         let truth_hz = a.telemetry_hz;
         std::thread::Builder::new()
             .name("vcr-sim-devices".into())

@@ -23,15 +23,16 @@ struct RunningMachine {
 }
 
 impl RunningMachine {
-    fn start(robot: Robot, a: &SimOptions) -> Result<Self, SimError> {
-        let clock = MonotonicClock::new();
-        let impairment = a.machine.impairment();
-        let seed = a.machine.seed;
-        let key = a.key.as_ref().map(|k| (k, wire::auth::Direction::Downlink));
+    fn start(robot: Robot, a: &SimOptions) -> Result<(Self, MonotonicClock), SimError> {
         let m = SiteMachine::start(robot, a)?;
-        let inner = transport::open(&a.link, clock, key)?;
-        let link = Box::new(Conditioned::new(inner, clock, impairment, impairment, seed));
-        Ok(Self { m, link })
+        let (link, clock) = machine_link(a)?;
+        Ok((
+            Self {
+                m,
+                link: Box::new(link),
+            },
+            clock,
+        ))
     }
 
     /// Sends one telemetry sample at `now` (after checking the grasp at the true pose) and
@@ -45,14 +46,33 @@ impl RunningMachine {
     }
 }
 
+/// The machine's end of the link as the simulated machine sees it.
+pub(crate) type MachineLink = Conditioned<Box<dyn Transport>, MonotonicClock>;
+
+/// The machine's end of the link: its transport seen through the emulated slow link and,
+/// where one is modelled, the radio its other flows share; and the clock they all read.
+pub(crate) fn machine_link(a: &SimOptions) -> Result<(MachineLink, MonotonicClock), SimError> {
+    let radio = match &a.radio {
+        Some(r) => r.clone(),
+        None => wire::radio::RadioLink::new(&a.machine.radio, MonotonicClock::new())
+            .map_err(|e| SimError::RunningMachine(format!("[sim] radio.{e}")))?,
+    };
+    let clock = radio.clock;
+    let impairment = a.machine.impairment();
+    let key = a.key.as_ref().map(|k| (k, wire::auth::Direction::Downlink));
+    let inner = transport::open(&a.link, clock, key)?;
+    let link = Conditioned::new(inner, clock, impairment, impairment, a.machine.seed)
+        .through(radio.from_machine, radio.to_machine);
+    Ok((link, clock))
+}
+
 /// Runs the simulated robot until its duration ends or `stop` is set; returns its summary as
 /// JSON. Only a bad start is an error: once running, nothing a peer does ends it.
 pub fn run(robot: Robot, a: &SimOptions, stop: &AtomicBool) -> Result<String, SimError> {
     if a.machine.bus {
         return crate::chain_process::run_chain(robot, a, stop);
     }
-    let mut m = RunningMachine::start(robot, a)?;
-    let clock = MonotonicClock::new();
+    let (mut m, clock) = RunningMachine::start(robot, a)?;
     let period_us = (1.0e6 / a.telemetry_hz) as u64;
     let end_us = a.duration_s.map(|d| (d.max(0.0) * 1.0e6) as u64);
     let mut next_step = clock.now_us();

@@ -183,6 +183,10 @@ pub struct SimOptions {
     pub watch: Option<SiteWatch>,
     /// Stop after this many seconds (default: run until stopped).
     pub duration_s: Option<f64>,
+    /// The radio this machine's flows share and their clock (in `vcrd run --sim`, the
+    /// station's, with the cameras and the depth sensor through the same radio). `None`: the
+    /// machine's own, from `machine.radio`.
+    pub radio: Option<wire::radio::RadioLink>,
 }
 
 /// The simulated machine's ground truth at one telemetry tick, on its own clock: what the

@@ -40,6 +40,7 @@ fn the_chain_reports_only_measured_values_from_its_first_telemetry_on() {
         truth: TruthSink::None,
         watch: None,
         duration_s: Some(2.0),
+        radio: None,
     };
     let robot = Robot::builtin().unwrap();
     let home = robot.actuators(&robot.home()).unwrap();

@@ -11,6 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use crate::send::Toward;
 use depth::raster::SiteModel;
 use depth::sensor::DepthSensor;
 use depth::site::{SiteRegistration, datagrams};
@@ -19,6 +20,7 @@ use rand::SeedableRng as _;
 use serde::Serialize;
 use wire::auth::{Direction, Key, Sealer, seal_datagram};
 use wire::conditioner::{DelayLine, Impairment};
+use wire::{Clock as _, MonotonicClock};
 
 use crate::{CameraError, SiteSample};
 
@@ -31,6 +33,8 @@ pub struct DepthOptions {
     pub peer: SocketAddr,
     pub key: Option<Key>,
     pub impairment: Impairment,
+    /// The radio the machine's flows share, where one is modelled.
+    pub radio: Option<wire::radio::RadioLink>,
     pub seed: u64,
 }
 
@@ -65,6 +69,8 @@ struct DepthSensing {
     peer: SocketAddr,
     sealer: Option<Sealer>,
     line: DelayLine<Vec<u8>>,
+    /// The clock the delay line's times are on (the radio's, where there is one).
+    clock: MonotonicClock,
     rng: rand::rngs::StdRng,
     frame_id: u32,
 }
@@ -98,7 +104,15 @@ impl SiteDepth {
             socket,
             peer: o.peer,
             sealer,
-            line: DelayLine::new(o.impairment, o.seed ^ 0xde97, 1 << 12),
+            line: crate::send::machine_line(
+                (o.impairment, o.seed ^ 0xde97, 1 << 12),
+                o.radio.as_ref(),
+                Toward::Operator,
+            ),
+            clock: o
+                .radio
+                .as_ref()
+                .map_or_else(MonotonicClock::new, |r| r.clock),
             rng: rand::rngs::StdRng::seed_from_u64(o.seed ^ 0x5e45),
             frame_id: 0,
         };
@@ -142,8 +156,8 @@ impl DepthSensing {
         stats: &Mutex<DepthStats>,
         sample: impl Fn() -> Option<SiteSample>,
     ) {
-        let origin = Instant::now();
-        let now_us = || origin.elapsed().as_micros() as u64;
+        let clock = self.clock;
+        let now_us = || clock.now_us();
         let period_us = self.registration.sensor.period_us();
         let mut next = period_us;
         while !stop.load(Ordering::SeqCst) {
@@ -191,7 +205,8 @@ impl DepthSensing {
             st.world_bytes += out[0].len() as u64;
         }
         for d in out {
-            self.line.push(now_us, d);
+            let bytes = crate::send::on_air(d.len(), self.sealer.is_some());
+            self.line.push_sized(now_us, d, bytes);
         }
     }
 

@@ -7,11 +7,12 @@
 use std::net::UdpSocket;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use video::stream::parse_picture_loss_indication;
 use wire::auth::{Direction, Opener, open_datagram};
 use wire::conditioner::DelayLine;
+use wire::{Clock as _, MonotonicClock};
 
 use crate::{CameraError, CameraOptions, CameraStats};
 
@@ -20,6 +21,8 @@ pub(crate) struct KeyRequests {
     opener: Option<Opener>,
     ssrcs: Vec<u32>,
     line: DelayLine<usize>,
+    /// The clock the delay line's times are on (the radio's, where there is one).
+    clock: MonotonicClock,
     force_key: Arc<Vec<AtomicBool>>,
 }
 
@@ -40,14 +43,22 @@ impl KeyRequests {
             ssrcs: (0..o.cameras.len())
                 .map(|k| crate::ssrc(o.seed, k))
                 .collect(),
-            line: DelayLine::new(o.impairment, o.seed ^ 0xfeed_bacc, 256),
+            line: crate::send::machine_line(
+                (o.impairment, o.seed ^ 0xfeed_bacc, 256),
+                o.radio.as_ref(),
+                crate::send::Toward::Machine,
+            ),
+            clock: o
+                .radio
+                .as_ref()
+                .map_or_else(MonotonicClock::new, |r| r.clock),
             force_key,
         })
     }
 
     pub(crate) fn run(mut self, stop: &AtomicBool, stats: &Mutex<Vec<CameraStats>>) {
-        let origin = Instant::now();
-        let now_us = || origin.elapsed().as_micros() as u64;
+        let clock = self.clock;
+        let now_us = || clock.now_us();
         let mut buf = [0u8; 256];
         while !stop.load(Ordering::SeqCst) {
             let now = now_us();
@@ -78,7 +89,8 @@ impl KeyRequests {
                 if let Ok(mut all) = stats.lock() {
                     all[k].key_requests += 1;
                 }
-                self.line.push(now_us(), k);
+                self.line
+                    .push_sized(now_us(), k, crate::send::on_air(n, self.opener.is_some()));
             }
         }
     }

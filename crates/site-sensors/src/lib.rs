@@ -63,6 +63,9 @@ pub struct CameraOptions {
     /// to loopback.
     pub key: Option<Key>,
     pub impairment: Impairment,
+    /// The radio the machine's flows share, where one is modelled: the streams queue for its
+    /// uplink with the telemetry, and the feedback for the way back.
+    pub radio: Option<wire::radio::RadioLink>,
     pub seed: u64,
     pub bitrate_bps: u32,
     /// 4 for anti-aliased frames (as a real lens blurs edges), 1 for none.

@@ -5,10 +5,11 @@
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Mutex;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use wire::auth::{Direction, Sealer, seal_datagram};
 use wire::conditioner::DelayLine;
+use wire::{Clock as _, MonotonicClock};
 
 use crate::capture::Datagram;
 use crate::{CameraError, CameraOptions, CameraStats};
@@ -38,11 +39,45 @@ pub(crate) fn sending_socket(
     Ok((socket, sealer))
 }
 
+/// Which way a machine-side delay line carries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Toward {
+    Operator,
+    Machine,
+}
+
+/// A delay line of `(impairment, seed, capacity)` on the machine's side, through the radio's
+/// direction `toward` where one is modelled.
+pub(crate) fn machine_line<M: Clone>(
+    (impairment, seed, capacity): (wire::Impairment, u64, usize),
+    radio: Option<&wire::radio::RadioLink>,
+    toward: Toward,
+) -> DelayLine<M> {
+    let line = DelayLine::new(impairment, seed, capacity);
+    match (radio, toward) {
+        (Some(r), Toward::Operator) => line.through(r.from_machine.clone()),
+        (Some(r), Toward::Machine) => line.through(r.to_machine.clone()),
+        (None, _) => line,
+    }
+}
+
+/// What a datagram of `len` bytes takes on the air, sealed or not.
+pub(crate) fn on_air(len: usize, sealed: bool) -> usize {
+    let seal = if sealed {
+        1 + wire::auth::COUNTER_LEN + wire::auth::TAG_LEN
+    } else {
+        0
+    };
+    wire::radio::on_air_bytes(len + seal)
+}
+
 pub(crate) struct Send {
     socket: UdpSocket,
     peers: Vec<SocketAddr>,
     sealer: Option<Sealer>,
     line: DelayLine<Datagram>,
+    /// The clock the delay line's times are on (the radio's, where there is one).
+    clock: MonotonicClock,
     input: Receiver<Datagram>,
 }
 
@@ -57,7 +92,15 @@ impl Send {
             socket,
             peers: o.peers.clone(),
             sealer,
-            line: DelayLine::new(o.impairment, o.seed ^ 0x00ca_3e7a, IN_FLIGHT),
+            line: machine_line(
+                (o.impairment, o.seed ^ 0x00ca_3e7a, IN_FLIGHT),
+                o.radio.as_ref(),
+                Toward::Operator,
+            ),
+            clock: o
+                .radio
+                .as_ref()
+                .map_or_else(MonotonicClock::new, |r| r.clock),
             input,
         })
     }
@@ -71,8 +114,8 @@ impl Send {
     }
 
     pub(crate) fn run(mut self, stats: &Mutex<Vec<CameraStats>>) {
-        let origin = Instant::now();
-        let now_us = || origin.elapsed().as_micros() as u64;
+        let clock = self.clock;
+        let now_us = || clock.now_us();
         loop {
             let now = now_us();
             while let Some((k, packet)) = self.line.pop_due(now) {
@@ -85,7 +128,10 @@ impl Send {
                     Duration::from_micros(t.saturating_sub(now))
                 });
             match self.input.recv_timeout(wait) {
-                Ok(d) => self.line.push(now_us(), d),
+                Ok(d) => {
+                    let bytes = on_air(d.1.len(), self.sealer.is_some());
+                    self.line.push_sized(now_us(), d, bytes);
+                }
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => return,
             }

@@ -46,6 +46,7 @@ fn ffmpeg_decodes_the_rendered_site_camera_through_vcrs_sdp() {
         peers: vec![peer],
         key: None,
         impairment: Impairment::delay(100.0),
+        radio: None,
         seed: 1,
         bitrate_bps: 800_000,
         // As the daemon's simulated cameras render by default.

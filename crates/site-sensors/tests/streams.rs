@@ -98,6 +98,7 @@ fn options(peers: Vec<std::net::SocketAddr>, key: Option<Key>) -> CameraOptions 
         peers,
         key,
         impairment: Impairment::delay(150.0),
+        radio: None,
         seed: 3,
         bitrate_bps: 800_000,
         msaa_samples: 4,

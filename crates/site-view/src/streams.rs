@@ -37,6 +37,8 @@ use config::Config;
 pub struct SimSensors {
     pub watch: SiteWatch,
     pub key: Key,
+    /// The radio the simulated machine's flows share, where one is modelled.
+    pub radio: Option<wire::radio::RadioLink>,
 }
 
 impl SimSensors {
@@ -72,6 +74,11 @@ pub struct CameraSummary {
     /// The simulated camera's own counts: frames rendered, skipped, late; time rendering and
     /// encoding.
     pub sim: Option<CameraStats>,
+    /// The stream's freezes (the W3C's rule).
+    pub freezes: video::board::Freezes,
+    /// When each picture was shown (the station's clock, µs; the first hour).
+    #[serde(skip)]
+    pub shown_us: Vec<u64>,
     /// The overlay error: the model's silhouette from this camera's calibration against the
     /// picture's edges (px), still and moving.
     pub overlay: Option<crate::overlay_watch::OverlaySummary>,
@@ -95,8 +102,36 @@ struct Receiver {
     name: String,
     source: String,
     thread: JoinHandle<()>,
-    ages: Arc<Mutex<Samples>>,
+    pictures: Arc<Mutex<ShownPictures>>,
     simulated: Option<usize>,
+}
+
+/// A camera's pictures as they were shown: their ages (ms), and when.
+#[derive(Debug)]
+struct ShownPictures {
+    ages_ms: Samples,
+    at_us: Vec<u64>,
+}
+
+/// The shown pictures' times kept: the first hour of two cameras at 30 frames a second.
+const SHOWN_KEPT: usize = 1 << 17;
+
+impl ShownPictures {
+    fn new() -> Self {
+        Self {
+            ages_ms: Samples::new(1 << 14),
+            at_us: Vec::with_capacity(SHOWN_KEPT),
+        }
+    }
+
+    fn push(&mut self, at_us: u64, age_us: Option<f64>) {
+        if let Some(a) = age_us {
+            self.ages_ms.push(a * 1e-3);
+        }
+        if self.at_us.len() < SHOWN_KEPT {
+            self.at_us.push(at_us);
+        }
+    }
 }
 
 /// Where a camera's stream comes from.
@@ -121,7 +156,7 @@ struct Receiving {
     record: RecordSender,
     clock: MonotonicClock,
     stop: Arc<AtomicBool>,
-    ages: Arc<Mutex<Samples>>,
+    pictures: Arc<Mutex<ShownPictures>>,
     /// Where each new picture is offered for the overlay measurement.
     overlay: Option<SyncSender<(usize, Arc<Picture>)>>,
 }
@@ -227,7 +262,7 @@ impl SiteVideo {
                 }
                 StreamSource::Sdp(d, path) => (None, None, d.payload_type, path.clone()),
             };
-            let ages = Arc::new(Mutex::new(Samples::new(1 << 14)));
+            let pictures = Arc::new(Mutex::new(ShownPictures::new()));
             let r = Receiving {
                 k,
                 info: crate::camera_frames::camera_info(robot, &camera),
@@ -240,7 +275,7 @@ impl SiteVideo {
                 record: record.clone(),
                 clock,
                 stop: stop.clone(),
-                ages: ages.clone(),
+                pictures: pictures.clone(),
                 overlay: Some(overlay.pictures.clone()),
             };
             let thread = std::thread::Builder::new()
@@ -251,7 +286,7 @@ impl SiteVideo {
                 name: camera.name.clone(),
                 source: label,
                 thread,
-                ages,
+                pictures,
                 simulated: sim_index,
             });
         }
@@ -286,7 +321,11 @@ impl SiteVideo {
         let mut out = Vec::new();
         for (k, r) in self.receivers.into_iter().enumerate() {
             let _ = r.thread.join();
-            let ages = r.ages.lock().map(|s| s.sorted()).unwrap_or_default();
+            let (ages, shown_us) = r
+                .pictures
+                .lock()
+                .map(|p| (p.ages_ms.sorted(), p.at_us.clone()))
+                .unwrap_or_default();
             let added: Vec<f64> = match (self.one_way_delay_ms, r.simulated) {
                 (Some(d), Some(_)) => ages.iter().map(|a| a - d).collect(),
                 _ => Vec::new(),
@@ -299,6 +338,8 @@ impl SiteVideo {
                 overlay: overlay.get(k).cloned(),
                 sim: r.simulated.map(|i| sim.get(i).copied().unwrap_or_default()),
                 source: r.source,
+                freezes: video::board::freezes(&shown_us),
+                shown_us,
             });
         }
         out
@@ -328,6 +369,7 @@ fn start_sim_cameras(
         peers,
         key: Some(s.key.clone()),
         impairment: config.sim.impairment(),
+        radio: s.radio.clone(),
         seed: config.sim.seed,
         bitrate_bps: config.video.bitrate_kbit_s * 1000,
         msaa_samples: config.video.msaa_samples,
@@ -487,10 +529,9 @@ impl Receiving {
             return None;
         }
         let done = self.clock.now_us();
-        if let Some(age) = frame.capture_us.and_then(|c| self.board.age_us(c, done))
-            && let Ok(mut a) = self.ages.lock()
-        {
-            a.push(age * 1e-3);
+        let age_us = frame.capture_us.and_then(|c| self.board.age_us(c, done));
+        if let Ok(mut p) = self.pictures.lock() {
+            p.push(done, age_us);
         }
         let picture = Arc::new(Picture {
             width: pic.width,

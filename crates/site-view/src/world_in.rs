@@ -212,6 +212,7 @@ fn start_sensor(
         peer: to,
         key: Some(s.key.clone()),
         impairment: config.sim.impairment(),
+        radio: s.radio.clone(),
         seed: config.sim.seed,
     };
     SiteDepth::start(robot.clone(), options, s.sampler()).map_err(|source| {

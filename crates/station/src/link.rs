@@ -212,6 +212,31 @@ pub struct Ends {
     /// The site video's overlay measurement, which finds the machine's pose at each
     /// picture's instant in the telemetry (a full queue drops the sample).
     pub video: Option<SyncSender<Telemetry>>,
+    /// Where the machine's clock is the station's (the simulated one in process): each
+    /// telemetry's arrival and its one-way delay, read directly.
+    pub telemetry_delays: Option<TelemetryDelays>,
+}
+
+/// Each telemetry's arrival (µs) and one-way delay (µs), the first hour's at 100 Hz.
+#[derive(Clone, Debug, Default)]
+pub struct TelemetryDelays(Arc<Mutex<Vec<(u64, u32)>>>);
+
+const TELEMETRY_DELAYS_KEPT: usize = 360_000;
+
+impl TelemetryDelays {
+    fn push(&self, arrived_us: u64, sampled_us: u64) {
+        if let Ok(mut d) = self.0.lock()
+            && d.len() < TELEMETRY_DELAYS_KEPT
+        {
+            let delay = u32::try_from(arrived_us.saturating_sub(sampled_us)).unwrap_or(u32::MAX);
+            d.push((arrived_us, delay));
+        }
+    }
+
+    /// What was kept.
+    pub fn taken(&self) -> Vec<(u64, u32)> {
+        self.0.lock().map(|d| d.clone()).unwrap_or_default()
+    }
 }
 
 /// The machine's faults as the link thread last heard them.
@@ -245,6 +270,7 @@ struct Link {
     machine_faults: SharedMachineFaults,
     bus: kinematics::BusDescription,
     video: Option<SyncSender<Telemetry>>,
+    telemetry_delays: Option<TelemetryDelays>,
     sent: u64,
     reported: bool,
     last_send_us: Option<u64>,
@@ -282,6 +308,7 @@ pub fn link(
         machine_faults,
         bus,
         video,
+        telemetry_delays,
     } = ends;
     let link = Link {
         direct: transport.sends_without_waiting(),
@@ -303,6 +330,7 @@ pub fn link(
         machine_faults,
         bus,
         video,
+        telemetry_delays,
         sent: 0,
         reported: false,
         last_send_us: None,
@@ -440,6 +468,9 @@ impl Link {
                     self.count.fetch_add(1, Ordering::Relaxed);
                     let now = self.clock.now_us();
                     let _ = self.telemetry.try_send((now, t));
+                    if let Some(d) = &self.telemetry_delays {
+                        d.push(now, t.robot_time_us);
+                    }
                     if let Some(v) = &self.video {
                         let _ = v.try_send(t);
                     }
@@ -645,6 +676,7 @@ mod tests {
                 machine_faults: SharedMachineFaults::default(),
                 bus: kinematics::BusDescription::default(),
                 video: None,
+                telemetry_delays: None,
             },
             8,
         );

@@ -27,6 +27,15 @@ const TRUTH_QUEUE: usize = 1024;
 pub struct SimThread {
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<Result<String, SimError>>>,
+    radio: Option<wire::radio::RadioLink>,
+}
+
+/// What the simulated machine shares with its site's sensors: where its ground truth is shown
+/// to them, and the radio all their flows cross.
+#[derive(Debug, Default)]
+pub struct SimSite {
+    pub watch: Option<SiteWatch>,
+    pub radio: Option<wire::radio::RadioLink>,
 }
 
 impl SimThread {
@@ -34,9 +43,8 @@ impl SimThread {
     pub fn start(
         config: &Config,
         robot: Robot,
-        daemon_port: u16,
-        key: Key,
-        watch: Option<SiteWatch>,
+        (daemon_port, key): (u16, Key),
+        SimSite { watch, radio }: SimSite,
     ) -> crate::Result<(Self, Receiver<Truth>)> {
         let (truth_tx, truth_rx) = sync_channel(TRUTH_QUEUE);
         let options = SimOptions {
@@ -45,7 +53,7 @@ impl SimThread {
                 peer: Some(std::net::SocketAddr::from(([127, 0, 0, 1], daemon_port))),
             },
             key: Some(key),
-            machine: config.sim,
+            machine: config.sim.clone(),
             telemetry_hz: 100.0,
             watchdog_ms: None,
             noise: 1.0,
@@ -57,6 +65,7 @@ impl SimThread {
             watch,
             duration_s: (config.sim.power_off_after_s > 0.0)
                 .then_some(config.sim.power_off_after_s),
+            radio: radio.clone(),
         };
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
@@ -73,9 +82,15 @@ impl SimThread {
             Self {
                 stop,
                 thread: Some(thread),
+                radio,
             },
             truth_rx,
         ))
+    }
+
+    /// The radio the machine's flows cross, where one is modelled.
+    pub fn radio(&self) -> Option<&wire::radio::RadioLink> {
+        self.radio.as_ref()
     }
 
     /// Why the simulated robot stopped, once, if it stopped by itself.

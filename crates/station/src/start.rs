@@ -49,6 +49,7 @@ pub(crate) struct Running {
     pub(crate) status_rx: Receiver<ControlStatus>,
     pub(crate) telemetry_count: Arc<AtomicU64>,
     pub(crate) wire_latency: Arc<Mutex<Samples>>,
+    pub(crate) telemetry_delays: Option<link::TelemetryDelays>,
     pub(crate) metrics: Option<(metrics::MetricsServer, MetricsFeed)>,
     pub(crate) service: crate::service::Service,
     pub(crate) cpu_idle: config::CpuIdle,
@@ -104,6 +105,8 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
     let (link_latest, bus) = (link::LatestStats::default(), robot.description().bus);
     let machine_faults = link::SharedMachineFaults::default();
     let metrics = start_metrics(&config, &link_latest)?;
+    // The simulated machine reads the station's clock: its telemetry's delay is read directly.
+    let telemetry_delays = sim.is_some().then(link::TelemetryDelays::default);
     let tap = video
         .as_ref()
         .and_then(site_view::streams::SiteVideo::telemetry_tap);
@@ -120,6 +123,7 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
             machine_faults: machine_faults.clone(),
             bus,
             video: tap,
+            telemetry_delays: telemetry_delays.clone(),
         },
     )?;
     let (input_thread, input_done) = spawn_input(source, inputs, &quit)?;
@@ -155,6 +159,7 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
         status_rx,
         telemetry_count,
         wire_latency,
+        telemetry_delays,
         metrics,
         cpu_idle,
         _idle_limit: idle_limit,
@@ -291,14 +296,26 @@ fn machine_link(
 )> {
     if config.link.transport == TransportKind::Sim {
         let (transport, port, key) = sim::sim_link()?;
+        // On the station's clock, so that every flow through the radio and the telemetry's
+        // times are on one.
+        let radio = Some(
+            wire::radio::RadioLink::new(&config.sim.radio, clock)
+                .map_err(|e| crate::StationError::refused(format!("[sim] radio.{e}")))?,
+        );
         let cameras = (config.video.enabled || config.depth.enabled).then(|| {
             site_view::streams::SimSensors {
                 watch: SiteWatch::default(),
                 key: key.clone(),
+                radio: radio.clone(),
             }
         });
         let watch = cameras.as_ref().map(|c| c.watch.clone());
-        let (thread, truth) = SimThread::start(config, robot.clone(), port, key, watch)?;
+        let (thread, truth) = SimThread::start(
+            config,
+            robot.clone(),
+            (port, key),
+            sim::SimSite { watch, radio },
+        )?;
         return Ok((
             Some((thread, TruthTail::new(truth))),
             cameras,

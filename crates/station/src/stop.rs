@@ -36,6 +36,7 @@ impl Running {
             control_thread,
             telemetry_count,
             wire_latency,
+            telemetry_delays,
             metrics,
             service,
             cpu_idle,
@@ -54,9 +55,18 @@ impl Running {
             .unwrap_or((0, wire::LinkStats::default()));
         let video = video.map(site_view::streams::SiteVideo::stop);
         let world = world.map(site_view::world_in::SiteWorld::stop);
-        if let Some((thread, _)) = sim {
+        let sim_link = sim.map(|(thread, _)| {
+            let shown: Vec<&[u64]> = video
+                .iter()
+                .flatten()
+                .map(|c| c.shown_us.as_slice())
+                .collect();
+            let delays = telemetry_delays.map(|d| d.taken()).unwrap_or_default();
+            let radio = thread.radio().filter(|_| config.sim.radio.limited());
+            let s = crate::summary::SimLinkSummary::of(&delays, radio, &shown, clock.now_us());
             thread.stop();
-        }
+            s
+        });
         let telemetry_received = telemetry_count.load(Ordering::Relaxed);
         let (metrics_server, mut feed) = metrics.unzip();
         if let Some(f) = feed.as_mut() {
@@ -111,6 +121,7 @@ impl Running {
             world,
             left_out,
             task: task.map(|t| crate::summary::TaskSummary::of(&t)),
+            sim_link,
         })
     }
 }

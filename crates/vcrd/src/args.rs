@@ -589,6 +589,7 @@ impl RobotSimArgs {
             power_off_after_s: 0.0,
             // The devices on a bus are --devices-slcan, a process of their own.
             bus: false,
+            radio: wire::radio::RadioLinkConfig::default(),
         }
     }
 
@@ -638,6 +639,7 @@ impl RobotSimArgs {
             truth: self.truth.clone().map_or(TruthSink::None, TruthSink::File),
             watch: None,
             duration_s: self.end.duration,
+            radio: None,
         })
     }
 }

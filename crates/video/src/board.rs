@@ -136,3 +136,66 @@ impl Board {
         }
     }
 }
+
+/// The stream's freezes by the W3C's rule (webrtc-stats' `freezeCount`): a gap between two
+/// shown pictures of at least max(3 × the mean of the last 30 gaps, that mean + 150 ms).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Freezes {
+    pub count: u64,
+    /// Their time together, and the longest (s).
+    pub total_s: f64,
+    pub longest_s: f64,
+}
+
+/// The freezes among pictures shown at `shown_us` (in order).
+pub fn freezes(shown_us: &[u64]) -> Freezes {
+    const MEAN_OF: usize = 30;
+    let mut out = Freezes::default();
+    let gaps: Vec<f64> = shown_us
+        .windows(2)
+        .map(|w| w[1].saturating_sub(w[0]) as f64 * 1e-6)
+        .collect();
+    for (k, &gap) in gaps.iter().enumerate() {
+        let recent = &gaps[k.saturating_sub(MEAN_OF)..k];
+        if recent.is_empty() {
+            continue;
+        }
+        let mean = recent.iter().sum::<f64>() / recent.len() as f64;
+        if gap >= (3.0 * mean).max(mean + 0.150) {
+            out.count += 1;
+            out.total_s += gap;
+            out.longest_s = out.longest_s.max(gap);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod freeze_tests {
+    use super::*;
+
+    #[test]
+    fn a_gap_past_the_w3c_rule_is_a_freeze_and_a_short_one_is_not() {
+        // 30 fps: 33 ms gaps. 160 ms is under 3 × 33 + … no: over 3 × 33 = 100 but under
+        // 33 + 150 = 183: not a freeze; 200 ms is.
+        let mut t = 0;
+        let mut shown = Vec::new();
+        let mut at = |gap_ms: u64, shown: &mut Vec<u64>| {
+            t += gap_ms * 1000;
+            shown.push(t);
+        };
+        for _ in 0..40 {
+            at(33, &mut shown);
+        }
+        at(160, &mut shown);
+        for _ in 0..40 {
+            at(33, &mut shown);
+        }
+        assert_eq!(freezes(&shown).count, 0);
+        at(200, &mut shown);
+        let f = freezes(&shown);
+        assert_eq!(f.count, 1);
+        assert!((f.longest_s - 0.2).abs() < 1e-9 && (f.total_s - 0.2).abs() < 1e-9);
+        assert_eq!(freezes(&[]), Freezes::default());
+    }
+}

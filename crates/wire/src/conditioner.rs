@@ -247,6 +247,13 @@ impl<M: Clone> DelayLine<M> {
     }
 }
 
+/// What a message takes on the air: its sealed frame in a UDP datagram.
+fn message_bytes(msg: &Message) -> usize {
+    let mut frame = [0u8; crate::framing::MAX_ENCODED];
+    let plain = crate::framing::encode(msg, &mut frame);
+    crate::radio::on_air_bytes(plain + crate::auth::COUNTER_LEN + crate::auth::TAG_LEN)
+}
+
 /// A transport seen through a conditioned link: what is sent waits in the uplink delay line,
 /// what arrives waits in the downlink one. It must be polled (`recv`) to move messages.
 #[derive(Debug)]
@@ -267,6 +274,19 @@ impl<T: Transport, C: Clock> Conditioned<T, C> {
         }
     }
 
+    /// The same, what it sends taking its turn in `outbound`'s queue and what arrives in
+    /// `inbound`'s (the radio each direction shares with the other flows that cross it).
+    #[must_use]
+    pub fn through(
+        mut self,
+        outbound: crate::radio::SharedRadio,
+        inbound: crate::radio::SharedRadio,
+    ) -> Self {
+        self.outbound.radio = Some(outbound);
+        self.inbound.radio = Some(inbound);
+        self
+    }
+
     pub fn inner(&self) -> &T {
         &self.inner
     }
@@ -282,7 +302,7 @@ impl<T: Transport, C: Clock> Conditioned<T, C> {
 impl<T: Transport, C: Clock> Transport for Conditioned<T, C> {
     fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
         let now = self.clock.now_us();
-        self.outbound.push(now, *msg);
+        self.outbound.push_sized(now, *msg, message_bytes(msg));
         self.flush_outbound(now)
     }
 
@@ -313,7 +333,7 @@ impl<T: Transport, C: Clock> Transport for Conditioned<T, C> {
             };
             if let Some(m) = self.inner.recv(wait)? {
                 let at = self.clock.now_us();
-                self.inbound.push(at, m);
+                self.inbound.push_sized(at, m, message_bytes(&m));
             }
             if now >= deadline {
                 return Ok(self.inbound.pop_due(self.clock.now_us()));

@@ -8,6 +8,8 @@ use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
 
+use crate::clock::{Clock as _, MonotonicClock};
+
 /// A change of the rate during a run.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -94,6 +96,22 @@ pub struct RadioStats {
     pub max_queue_us: u64,
 }
 
+/// One stretch of [`TRACE_BIN_US`] of the run, as the radio saw it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct TraceBin {
+    /// The longest wait in the queue of a packet handed over in it.
+    pub max_queue_ms: f32,
+    /// What was handed over and taken (bytes), and refused (packets).
+    pub bytes: u32,
+    pub dropped: u32,
+}
+
+/// The trace's stretch: 100 ms.
+pub const TRACE_BIN_US: u64 = 100_000;
+
+/// The trace covers the first hour.
+const TRACE_BINS: usize = 36_000;
+
 /// One direction's radio: when each packet handed to it has been sent.
 #[derive(Debug)]
 pub struct Radio {
@@ -101,10 +119,96 @@ pub struct Radio {
     /// When the radio has sent everything handed to it so far.
     busy_until_us: u64,
     stats: RadioStats,
+    trace: Vec<TraceBin>,
 }
 
 /// A radio every flow of its direction hands its packets to.
 pub type SharedRadio = Arc<Mutex<Radio>>;
+
+/// What a datagram of `payload` bytes takes on the air: its IPv4 and UDP headers added.
+pub fn on_air_bytes(payload: usize) -> usize {
+    payload + IP_UDP_HEADERS
+}
+
+/// IPv4's 20 bytes and UDP's 8.
+const IP_UDP_HEADERS: usize = 28;
+
+/// The radio between a machine and the network, both ways, as configured (`[sim.radio]`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RadioLinkConfig {
+    /// The machine's uplink: telemetry, faults, the world message, video and depth.
+    pub from_machine: RadioConfig,
+    /// Towards the machine: commands and the operator side's feedback.
+    pub to_machine: RadioConfig,
+}
+
+impl RadioLinkConfig {
+    /// Whether either direction is modelled.
+    pub fn limited(&self) -> bool {
+        self.from_machine.limited() || self.to_machine.limited()
+    }
+
+    /// Checks both directions; names the bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        self.from_machine
+            .validate()
+            .map_err(|e| format!("from_machine: {e}"))?;
+        self.to_machine
+            .validate()
+            .map_err(|e| format!("to_machine: {e}"))
+    }
+}
+
+/// The radio both ways, shared by every flow that crosses it, and the one clock its times
+/// are on: every flow through it takes its time from `clock`.
+#[derive(Clone, Debug)]
+pub struct RadioLink {
+    pub from_machine: SharedRadio,
+    pub to_machine: SharedRadio,
+    pub clock: MonotonicClock,
+}
+
+impl RadioLink {
+    /// The radio `config` describes (checked) on `clock`; a direction without a rate passes
+    /// everything at once.
+    pub fn new(config: &RadioLinkConfig, clock: MonotonicClock) -> Result<Self, String> {
+        config.validate()?;
+        Ok(Self {
+            from_machine: Radio::new(config.from_machine.clone())?.shared(),
+            to_machine: Radio::new(config.to_machine.clone())?.shared(),
+            clock,
+        })
+    }
+
+    /// Each direction now.
+    pub fn now(&self) -> [RadioNow; 2] {
+        self.read(self.clock.now_us())
+    }
+
+    /// Each direction's counts and its queue's delay at `now_us`.
+    pub fn read(&self, now_us: u64) -> [RadioNow; 2] {
+        [&self.from_machine, &self.to_machine].map(|r| {
+            r.lock()
+                .map(|r| RadioNow {
+                    kbit_s: r.kbit_s_at(now_us),
+                    queue_ms: r.queue_delay_us(now_us) as f64 * 1e-3,
+                    stats: r.stats(),
+                })
+                .unwrap_or_default()
+        })
+    }
+}
+
+/// One direction of the radio at a moment.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct RadioNow {
+    /// Its rate then (0: no limit).
+    pub kbit_s: f64,
+    /// What a packet handed over then would wait before its first bit is sent.
+    pub queue_ms: f64,
+    pub stats: RadioStats,
+}
 
 impl Radio {
     /// A radio as `config` says (checked: a bad one is refused with its reason).
@@ -114,6 +218,7 @@ impl Radio {
             config,
             busy_until_us: 0,
             stats: RadioStats::default(),
+            trace: Vec::new(),
         })
     }
 
@@ -123,6 +228,23 @@ impl Radio {
 
     pub fn stats(&self) -> RadioStats {
         self.stats
+    }
+
+    /// Each 100 ms from the clock's origin: the queue's longest wait, what was taken and
+    /// what refused.
+    pub fn trace(&self) -> &[TraceBin] {
+        &self.trace
+    }
+
+    fn bin(&mut self, now_us: u64) -> Option<&mut TraceBin> {
+        let k = usize::try_from(now_us / TRACE_BIN_US).ok()?;
+        if k >= TRACE_BINS {
+            return None;
+        }
+        if self.trace.len() <= k {
+            self.trace.resize(k + 1, TraceBin::default());
+        }
+        self.trace.get_mut(k)
     }
 
     /// The rate at `t_us` (kbit/s; 0: no limit), and until when it holds.
@@ -158,6 +280,9 @@ impl Radio {
         // The queue's depth is in time at the rate now: what a full queue takes to drain.
         if wait_us as f64 > self.config.queue_ms * 1e3 {
             self.stats.dropped += 1;
+            if let Some(b) = self.bin(now_us) {
+                b.dropped += 1;
+            }
             return None;
         }
         let mut t = now_us.max(self.busy_until_us);
@@ -177,6 +302,12 @@ impl Radio {
         self.stats.sent += 1;
         self.stats.bytes += bytes as u64;
         self.stats.max_queue_us = self.stats.max_queue_us.max(wait_us);
+        if let Some(b) = self.bin(now_us) {
+            b.max_queue_ms = b.max_queue_ms.max(wait_us as f32 * 1e-3);
+            b.bytes = b
+                .bytes
+                .saturating_add(u32::try_from(bytes).unwrap_or(u32::MAX));
+        }
         Some(t)
     }
 }
@@ -229,6 +360,19 @@ mod tests {
         assert_eq!(r.send(999_000, 1000), Some(1_004_000));
         assert!((r.kbit_s_at(1_500_000) - 1000.0).abs() < 1e-9);
         assert!((r.kbit_s_at(2_000_000) - 4000.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_trace_holds_each_stretchs_longest_wait_and_its_bytes() {
+        let mut r = radio(1000.0, 100.0, &[]);
+        r.send(0, 1250);
+        r.send(0, 1250);
+        r.send(250_000, 125);
+        let t = r.trace();
+        assert_eq!(t.len(), 3);
+        assert_eq!((t[0].bytes, t[0].max_queue_ms), (2500, 10.0));
+        assert_eq!(t[1], TraceBin::default());
+        assert_eq!((t[2].bytes, t[2].max_queue_ms), (125, 0.0));
     }
 
     #[test]

@@ -13,7 +13,7 @@ use config::{Config, InputKind, TransportKind};
 pub fn config_for(s: &Scenario, scenario_path: &Path, recording: &Path, predictor: bool) -> Config {
     let mut c = Config::default();
     c.link.transport = TransportKind::Sim;
-    c.sim = s.link;
+    c.sim = s.link.clone();
     c.predictor.nominal_one_way_delay_ms = s.link.delay_ms;
     c.predictor.enabled = predictor;
     c.input.kind = InputKind::Scenario;
