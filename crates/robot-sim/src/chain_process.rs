@@ -28,7 +28,7 @@ pub fn run_chain(robot: Robot, a: &SimOptions, stop: &AtomicBool) -> Result<Stri
     let d = robot.description();
     let watchdog_ms = a.watchdog_ms.unwrap_or(d.controller.watchdog_s * 1e3);
     let site = a.site_options(a.brick_mass_kg.unwrap_or(d.masses.brick_kg));
-    let (mut link, clock) = crate::process::machine_link(a)?;
+    let (mut link, clock) = crate::machine_link::machine_link(a)?;
     let (mut master_end, mut nodes_end) = memory_bus();
     let devices_stop = Arc::new(AtomicBool::new(false));
     let devices = {

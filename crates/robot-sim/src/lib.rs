@@ -6,6 +6,7 @@
 pub mod bus_machine;
 pub mod chain_process;
 pub mod devices_process;
+mod machine_link;
 pub mod memory_bus;
 pub mod nodes;
 pub mod process;

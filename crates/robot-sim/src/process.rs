@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use kinematics::Robot;
 use wire::protocol::Message;
-use wire::{Clock as _, Conditioned, MonotonicClock, Transport};
+use wire::{Clock as _, MonotonicClock, Transport};
 
 use crate::STEP_US;
 use crate::site::SiteMachine;
@@ -25,7 +25,7 @@ struct RunningMachine {
 impl RunningMachine {
     fn start(robot: Robot, a: &SimOptions) -> Result<(Self, MonotonicClock), SimError> {
         let m = SiteMachine::start(robot, a)?;
-        let (link, clock) = machine_link(a)?;
+        let (link, clock) = crate::machine_link::machine_link(a)?;
         Ok((
             Self {
                 m,
@@ -44,26 +44,6 @@ impl RunningMachine {
             self.m.ctl.summary.send_errors += 1;
         }
     }
-}
-
-/// The machine's end of the link as the simulated machine sees it.
-pub(crate) type MachineLink = Conditioned<Box<dyn Transport>, MonotonicClock>;
-
-/// The machine's end of the link: its transport seen through the emulated slow link and,
-/// where one is modelled, the radio its other flows share; and the clock they all read.
-pub(crate) fn machine_link(a: &SimOptions) -> Result<(MachineLink, MonotonicClock), SimError> {
-    let radio = match &a.radio {
-        Some(r) => r.clone(),
-        None => wire::radio::RadioLink::new(&a.machine.radio, MonotonicClock::new())
-            .map_err(|e| SimError::RunningMachine(format!("[sim] radio.{e}")))?,
-    };
-    let clock = radio.clock;
-    let impairment = a.machine.impairment();
-    let key = a.key.as_ref().map(|k| (k, wire::auth::Direction::Downlink));
-    let inner = transport::open(&a.link, clock, key)?;
-    let link = Conditioned::new(inner, clock, impairment, impairment, a.machine.seed)
-        .through(radio.from_machine, radio.to_machine);
-    Ok((link, clock))
 }
 
 /// Runs the simulated robot until its duration ends or `stop` is set; returns its summary as

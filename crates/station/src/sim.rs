@@ -67,6 +67,7 @@ impl SimThread {
                 .then_some(config.sim.power_off_after_s),
             radio: radio.clone(),
         };
+        let radio = options.radio.clone();
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
             let stop = stop.clone();
@@ -82,13 +83,13 @@ impl SimThread {
             Self {
                 stop,
                 thread: Some(thread),
-                radio,
+                radio: radio.filter(|_| config.sim.radio.limited()),
             },
             truth_rx,
         ))
     }
 
-    /// The radio the machine's flows cross, where one is modelled.
+    /// The radio the machine's flows cross, where `[sim.radio]` models one.
     pub fn radio(&self) -> Option<&wire::radio::RadioLink> {
         self.radio.as_ref()
     }

@@ -47,9 +47,8 @@ pub(crate) struct Running {
     pub(crate) input_done: Arc<AtomicBool>,
     pub(crate) control_thread: std::thread::JoinHandle<control_loop::LoopSummary>,
     pub(crate) status_rx: Receiver<ControlStatus>,
-    pub(crate) telemetry_count: Arc<AtomicU64>,
-    pub(crate) wire_latency: Arc<Mutex<Samples>>,
-    pub(crate) telemetry_delays: Option<link::TelemetryDelays>,
+    /// What the link thread counts and measures for the summary.
+    pub(crate) readings: LinkReadings,
     pub(crate) metrics: Option<(metrics::MetricsServer, MetricsFeed)>,
     pub(crate) service: crate::service::Service,
     pub(crate) cpu_idle: config::CpuIdle,
@@ -61,6 +60,25 @@ pub(crate) struct Running {
     pub(crate) left_out: Vec<String>,
     /// The scripted task's trips, where the input is one.
     pub(crate) task: Option<input::TaskReport>,
+}
+
+/// What the link thread counts and measures for the run's summary: the telemetry taken, each
+/// command's time from input to the wire, and (with the simulated machine) each telemetry's
+/// one-way delay.
+pub(crate) struct LinkReadings {
+    pub(crate) telemetry_count: Arc<AtomicU64>,
+    pub(crate) wire_latency: Arc<Mutex<Samples>>,
+    pub(crate) telemetry_delays: Option<link::TelemetryDelays>,
+}
+
+impl LinkReadings {
+    fn new(same_clock: bool) -> Self {
+        Self {
+            telemetry_count: Arc::new(AtomicU64::new(0)),
+            wire_latency: Arc::new(Mutex::new(Samples::new(1 << 17))),
+            telemetry_delays: same_clock.then(link::TelemetryDelays::default),
+        }
+    }
 }
 
 /// Loads what the configuration names, opens the outputs, the window and the link, and starts
@@ -100,13 +118,11 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
     let (tel_tx, tel_rx) = sync_channel::<(u64, Telemetry)>(256);
     let (status_tx, status_rx) = sync_channel::<ControlStatus>(8);
     let quit = Arc::new(AtomicBool::new(false));
-    let wire_latency = Arc::new(Mutex::new(Samples::new(1 << 17)));
-    let telemetry_count = Arc::new(AtomicU64::new(0));
+    // The simulated machine reads the station's clock: its telemetry's delay is read directly.
+    let readings = LinkReadings::new(sim.is_some());
     let (link_latest, bus) = (link::LatestStats::default(), robot.description().bus);
     let machine_faults = link::SharedMachineFaults::default();
     let metrics = start_metrics(&config, &link_latest)?;
-    // The simulated machine reads the station's clock: its telemetry's delay is read directly.
-    let telemetry_delays = sim.is_some().then(link::TelemetryDelays::default);
     let tap = video
         .as_ref()
         .and_then(site_view::streams::SiteVideo::telemetry_tap);
@@ -116,14 +132,14 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
             reopen,
             clock,
             telemetry: tel_tx,
-            wire: wire_latency.clone(),
-            count: telemetry_count.clone(),
+            wire: readings.wire_latency.clone(),
+            count: readings.telemetry_count.clone(),
             record: record.clone(),
             latest: link_latest,
             machine_faults: machine_faults.clone(),
             bus,
             video: tap,
-            telemetry_delays: telemetry_delays.clone(),
+            telemetry_delays: readings.telemetry_delays.clone(),
         },
     )?;
     let (input_thread, input_done) = spawn_input(source, inputs, &quit)?;
@@ -157,9 +173,7 @@ pub(crate) fn start(mut config: Config, options: RunOptions) -> crate::Result<Ru
         input_done,
         control_thread,
         status_rx,
-        telemetry_count,
-        wire_latency,
-        telemetry_delays,
+        readings,
         metrics,
         cpu_idle,
         _idle_limit: idle_limit,

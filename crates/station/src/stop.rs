@@ -12,6 +12,25 @@ use crate::start::Running;
 use crate::summary::{PredictorSummary, RunSummary, error_stats};
 use crate::watch::{Watched, output_counters};
 
+/// Stops the simulated machine; its link as its flows crossed it.
+fn sim_link(
+    thread: crate::sim::SimThread,
+    delays: Option<crate::link::TelemetryDelays>,
+    video: Option<&[site_view::streams::CameraSummary]>,
+    clock: &wire::MonotonicClock,
+) -> crate::summary::SimLinkSummary {
+    let now_us = clock.now_us();
+    let shown: Vec<&[u64]> = video
+        .unwrap_or_default()
+        .iter()
+        .map(|c| c.shown_us.as_slice())
+        .collect();
+    let delays = delays.map(|d| d.taken()).unwrap_or_default();
+    let summary = crate::summary::SimLinkSummary::of(&delays, thread.radio(), &shown, now_us);
+    thread.stop();
+    summary
+}
+
 impl Running {
     /// Brings the machine to a stop, then closes everything: the window first, so that its
     /// last frame shows the run as it ended; the recording is finished before a failed
@@ -34,9 +53,12 @@ impl Running {
             link_thread,
             input_thread,
             control_thread,
-            telemetry_count,
-            wire_latency,
-            telemetry_delays,
+            readings:
+                crate::start::LinkReadings {
+                    telemetry_count,
+                    wire_latency,
+                    telemetry_delays,
+                },
             metrics,
             service,
             cpu_idle,
@@ -55,18 +77,7 @@ impl Running {
             .unwrap_or((0, wire::LinkStats::default()));
         let video = video.map(site_view::streams::SiteVideo::stop);
         let world = world.map(site_view::world_in::SiteWorld::stop);
-        let sim_link = sim.map(|(thread, _)| {
-            let shown: Vec<&[u64]> = video
-                .iter()
-                .flatten()
-                .map(|c| c.shown_us.as_slice())
-                .collect();
-            let delays = telemetry_delays.map(|d| d.taken()).unwrap_or_default();
-            let radio = thread.radio().filter(|_| config.sim.radio.limited());
-            let s = crate::summary::SimLinkSummary::of(&delays, radio, &shown, clock.now_us());
-            thread.stop();
-            s
-        });
+        let sim_link = sim.map(|(t, _)| sim_link(t, telemetry_delays, video.as_deref(), &clock));
         let telemetry_received = telemetry_count.load(Ordering::Relaxed);
         let (metrics_server, mut feed) = metrics.unzip();
         if let Some(f) = feed.as_mut() {
