@@ -98,6 +98,8 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
     ("ros2", &["kinematics", "wire", "control"]),
     // Plain numbers in, a page over HTTP out: it knows none of the deciding crates.
     ("metrics", &[]),
+    // Sends and reports in, a rate out: it knows nothing of packets' formats or sockets.
+    ("congestion", &[]),
     (
         "window",
         &[

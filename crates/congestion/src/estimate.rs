@@ -1,0 +1,538 @@
+//! The estimate: sends recorded, reports taken, the rate they allow.
+
+use std::collections::VecDeque;
+
+/// Keeps each second's least `value` (at `t_us`) for the last [`BASE_WINDOW_S`] seconds.
+fn windowed_min<T: Ord + Copy>(w: &mut VecDeque<(u64, T)>, t_us: u64, value: T) {
+    let second = t_us / 1_000_000;
+    match w.back_mut() {
+        Some((s, v)) if *s == second => *v = (*v).min(value),
+        _ => w.push_back((second, value)),
+    }
+    while w.len() > BASE_WINDOW_S {
+        w.pop_front();
+    }
+}
+
+use serde::{Deserialize, Serialize};
+
+/// Rate control's settings (`[video.rate_control]`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RateConfig {
+    /// Off: every stream at its configured rate, whatever the link carries (for comparison).
+    pub enabled: bool,
+    /// The estimate at the start, its floor and its ceiling (kbit/s).
+    pub start_kbit_s: f64,
+    pub min_kbit_s: f64,
+    pub max_kbit_s: f64,
+    /// The queue the control aims to keep under (ms): above it the rate stops growing, above
+    /// one and a half times it the rate comes down.
+    pub queue_aim_ms: f64,
+}
+
+impl Default for RateConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            start_kbit_s: 1500.0,
+            min_kbit_s: 150.0,
+            max_kbit_s: 8000.0,
+            queue_aim_ms: 25.0,
+        }
+    }
+}
+
+impl RateConfig {
+    /// Checks the numbers; names the bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("start_kbit_s", self.start_kbit_s),
+            ("min_kbit_s", self.min_kbit_s),
+            ("max_kbit_s", self.max_kbit_s),
+            ("queue_aim_ms", self.queue_aim_ms),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= 1e7) {
+                return Err(format!("{name} = {v} is not in (0, 1e7]"));
+            }
+        }
+        if !(self.min_kbit_s <= self.start_kbit_s && self.start_kbit_s <= self.max_kbit_s) {
+            return Err(format!(
+                "start_kbit_s = {} is not between min_kbit_s = {} and max_kbit_s = {}",
+                self.start_kbit_s, self.min_kbit_s, self.max_kbit_s
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What rate control took and refused.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct RateStats {
+    pub sent: u64,
+    pub reports: u64,
+    /// Packets reported arrived, and reported lost.
+    pub acked: u64,
+    pub lost: u64,
+    /// Reports of packets never sent or already forgotten, or arriving before they were
+    /// sent by more than the link could explain: not believed.
+    pub unknown: u64,
+    pub absurd: u64,
+    /// Packets reported again (a report out of order, or a duplicate): taken once.
+    pub repeated: u64,
+    /// Times the rate came down.
+    pub decreases: u64,
+}
+
+/// One packet as sent.
+#[derive(Clone, Copy, Debug)]
+struct Sent {
+    seq: u64,
+    send_us: u64,
+    bytes: u32,
+    reported: bool,
+}
+
+/// Packets remembered for their reports: a few seconds at the highest rates.
+const REMEMBERED: usize = 8192;
+/// The acked rate is measured over this long.
+const ACKED_WINDOW_US: u64 = 250_000;
+/// The least one-way delay is taken over this long, in stretches of a second (a route that
+/// gets longer is followed within it).
+const BASE_WINDOW_S: usize = 10;
+/// After a decrease, the next waits this long (the queue needs a round trip to answer).
+const DECREASE_HOLD_US: u64 = 300_000;
+/// Growth per second at an empty queue (×): far from the last decrease's rate, and near it.
+const GROWTH_PER_S: f64 = 0.5;
+const GROWTH_NEAR_PER_S: f64 = 0.03;
+/// Packets unreported for this long are taken as lost with their report.
+const IN_FLIGHT_HORIZON_US: u64 = 2_000_000;
+/// A queue this many times the aim brings the rate down.
+const DECREASE_AT: f64 = 1.5;
+/// A queue is to drain within about this long (s).
+const DRAIN_S: f64 = 1.0;
+/// A decrease's rate is remembered this long.
+const CONGESTION_MEMORY_US: u64 = 10_000_000;
+/// A one-way delay this much shorter than the least seen cannot be a delay: a clock step or
+/// a forged report.
+const ABSURD_US: i64 = 5_000_000;
+
+/// The machine's rate control: what it sent, and the rate its reports allow.
+#[derive(Debug)]
+pub struct RateControl {
+    config: RateConfig,
+    next_seq: u64,
+    sent: VecDeque<Sent>,
+    /// Each second's least one-way delay (µs, the receiver's clock minus the sender's).
+    base: VecDeque<(u64, i64)>,
+    /// Packets acked: arrival on the receiver's clock and size; the rate they show.
+    acked: VecDeque<(i64, u32)>,
+    acked_bps: Option<f64>,
+    /// The rate at the last decrease, where one was lately: growth slows near it.
+    congested_bps: Option<(u64, f64)>,
+
+    queue_ms: f64,
+    target_bps: f64,
+    last_update_us: Option<u64>,
+    last_decrease_us: u64,
+    /// The newest packet any report has covered (its send, µs), and each second's least lag
+    /// of the reports behind the sends (a round trip and a report's interval): lag beyond
+    /// that is a queue the reports have not shown yet.
+    newest_reported_send_us: Option<u64>,
+    least_lag: VecDeque<(u64, u64)>,
+    /// The queue the last decrease answered (ms).
+    queue_at_decrease_ms: f64,
+    /// The time between reports (µs), smoothed: the reports fall behind by up to that much
+    /// between two.
+    report_gap_us: f64,
+    last_report_us: Option<u64>,
+    stats: RateStats,
+}
+
+impl RateControl {
+    /// Rate control as `config` says (checked).
+    pub fn new(config: RateConfig) -> Result<Self, String> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            next_seq: 0,
+            sent: VecDeque::with_capacity(REMEMBERED),
+            base: VecDeque::new(),
+            acked: VecDeque::new(),
+            acked_bps: None,
+            congested_bps: None,
+
+            queue_ms: 0.0,
+            target_bps: config.start_kbit_s * 1e3,
+            last_update_us: None,
+            last_decrease_us: 0,
+            newest_reported_send_us: None,
+            least_lag: VecDeque::new(),
+            queue_at_decrease_ms: 0.0,
+            report_gap_us: 0.0,
+            last_report_us: None,
+            stats: RateStats::default(),
+        })
+    }
+
+    pub fn config(&self) -> &RateConfig {
+        &self.config
+    }
+
+    /// The rate the link has room for now (bit/s).
+    pub fn target_bps(&self) -> f64 {
+        self.target_bps
+    }
+
+    /// The queue the latest report showed (ms).
+    pub fn queue_ms(&self) -> f64 {
+        self.queue_ms
+    }
+
+    pub fn stats(&self) -> RateStats {
+        self.stats
+    }
+
+    /// A packet of `bytes` goes out at `send_us`: its transport-wide number on the wire.
+    pub fn on_sent(&mut self, send_us: u64, bytes: usize) -> u16 {
+        let seq = self.next_seq;
+        self.next_seq += 1;
+        if self.sent.len() == REMEMBERED {
+            self.sent.pop_front();
+        }
+        self.sent.push_back(Sent {
+            seq,
+            send_us,
+            bytes: u32::try_from(bytes).unwrap_or(u32::MAX),
+            reported: false,
+        });
+        self.stats.sent += 1;
+        (seq & 0xffff) as u16
+    }
+
+    /// The packet sent last with the 16-bit number `wire` (the newest such: numbers wrap).
+    fn find(&self, wire: u16) -> Option<usize> {
+        let newest = self.sent.back()?.seq;
+        let back = newest.wrapping_sub(u64::from(wire)) & 0xffff;
+        let seq = newest.checked_sub(back)?;
+        let first = self.sent.front()?.seq;
+        (seq >= first).then(|| (seq - first) as usize)
+    }
+
+    /// A report taken at `now_us` (the sender's clock): each packet's number and its arrival
+    /// on the receiver's clock (µs), or `None` where it was not received.
+    pub fn on_report(&mut self, now_us: u64, packets: &[(u16, Option<i64>)]) {
+        self.stats.reports += 1;
+        if let Some(t) = self.last_report_us {
+            let gap = now_us.saturating_sub(t) as f64;
+            self.report_gap_us += 0.1 * (gap - self.report_gap_us);
+        }
+        self.last_report_us = Some(now_us);
+        let mut queue_sum_us = 0.0;
+        let mut newest_send_us = None;
+        let (mut queued, mut lost, mut taken) = (0u32, 0u32, 0u32);
+        for &(wire, arrival) in packets {
+            let Some(k) = self.find(wire) else {
+                self.stats.unknown += 1;
+                continue;
+            };
+            if self.sent[k].reported {
+                self.stats.repeated += 1;
+                continue;
+            }
+            let sent = self.sent[k];
+            let Some(arrival_us) = arrival else {
+                // Reported missing: it may still be reported arrived later.
+                lost += 1;
+                continue;
+            };
+            let owd = arrival_us - sent.send_us as i64;
+            let base = self.base_us().unwrap_or(owd);
+            if owd < base - ABSURD_US {
+                self.stats.absurd += 1;
+                continue;
+            }
+            self.sent[k].reported = true;
+            newest_send_us = newest_send_us.max(Some(sent.send_us));
+            self.note_base(sent.send_us, owd);
+            let queue_us = (owd - self.base_us().unwrap_or(owd)).max(0) as f64;
+            queue_sum_us += queue_us;
+            queued += 1;
+            taken += 1;
+            self.acked.push_back((arrival_us, sent.bytes));
+        }
+        self.stats.acked += u64::from(taken);
+        self.stats.lost += u64::from(lost);
+        if queued > 0 {
+            self.queue_ms = queue_sum_us / f64::from(queued) * 1e-3;
+        }
+
+        if let Some(t) = newest_send_us {
+            self.newest_reported_send_us = self.newest_reported_send_us.max(Some(t));
+            windowed_min(&mut self.least_lag, now_us, now_us.saturating_sub(t));
+        }
+        let loss = f64::from(lost) / f64::from((taken + lost).max(1));
+        self.acked_bps = self.measure_acked().or(self.acked_bps);
+        self.update(now_us, loss);
+    }
+
+    /// Between reports (as often as the sender likes): where the reports fall behind the
+    /// sends by more than they lately did, a queue holds them, and the rate comes down
+    /// without waiting for the reports that show it.
+    pub fn tick(&mut self, now_us: u64) {
+        let behind = self.unreported_queue_ms(now_us);
+        if behind > DECREASE_AT * self.config.queue_aim_ms {
+            self.queue_ms = self.queue_ms.max(behind);
+            self.decrease(now_us, self.acked_bps);
+        }
+    }
+
+    /// How far the reports run behind the sends beyond their least lag lately and a report's
+    /// interval (ms): a queue the reports have not shown yet.
+    fn unreported_queue_ms(&self, now_us: u64) -> f64 {
+        let (Some(newest), Some(least)) = (
+            self.newest_reported_send_us,
+            self.least_lag.iter().map(|(_, l)| *l).min(),
+        ) else {
+            return 0.0;
+        };
+        let allowance_us = (1.5 * self.report_gap_us) as u64;
+        now_us
+            .saturating_sub(newest)
+            .saturating_sub(least)
+            .saturating_sub(allowance_us) as f64
+            * 1e-3
+    }
+
+    /// The queue now as the sender knows it without waiting for a report: what it sent
+    /// longer ago than the path's least lag and no report has covered is queued (or lost),
+    /// in time at the rate that gets through (ms). Taken as a report arrives, it stops the
+    /// growth at once, where the reports would show the queue only a round trip later.
+    fn in_flight_queue_ms(&self, now_us: u64) -> f64 {
+        let (Some(rate), Some(least_us)) = (
+            self.acked_bps.filter(|r| *r > 0.0),
+            self.least_lag.iter().map(|(_, l)| *l).min(),
+        ) else {
+            return 0.0;
+        };
+        let horizon_us = now_us.saturating_sub(IN_FLIGHT_HORIZON_US);
+        let in_path_us = now_us.saturating_sub(least_us);
+        let queued: u64 = self
+            .sent
+            .iter()
+            .rev()
+            .skip_while(|p| p.send_us >= in_path_us)
+            .take_while(|p| p.send_us >= horizon_us)
+            .filter(|p| !p.reported)
+            .map(|p| u64::from(p.bytes))
+            .sum();
+        queued as f64 * 8.0 / rate * 1e3
+    }
+
+    fn base_us(&self) -> Option<i64> {
+        self.base.iter().map(|(_, b)| *b).min()
+    }
+
+    fn note_base(&mut self, send_us: u64, owd: i64) {
+        windowed_min(&mut self.base, send_us, owd);
+    }
+
+    /// What got through lately (bit/s): the bytes that arrived in the last half second of
+    /// arrivals over the time they took.
+    fn measure_acked(&mut self) -> Option<f64> {
+        let newest = self.acked.iter().map(|(t, _)| *t).max()?;
+        self.acked
+            .retain(|(t, _)| newest - *t <= ACKED_WINDOW_US as i64);
+        let (oldest, first_bytes) = self.acked.iter().copied().min_by_key(|(t, _)| *t)?;
+        let span_us = (newest - oldest).max(ACKED_WINDOW_US as i64 / 5);
+        // The first packet's bytes arrived before the span began.
+        let bytes: u64 = self.acked.iter().map(|(_, b)| u64::from(*b)).sum::<u64>()
+            - u64::from(first_bytes);
+        Some(bytes as f64 * 8.0 / (span_us as f64 * 1e-6))
+    }
+
+    /// The control law, once a report: down to what got through where the queue is over
+    /// one and a half times the aim (or a tenth is lost), held over the aim, grown below it: fast far from
+    /// the rate of the last decrease, slowly near it.
+    fn update(&mut self, now_us: u64, loss: f64) {
+        let dt_s = self
+            .last_update_us
+            .map_or(0.0, |t| now_us.saturating_sub(t) as f64 * 1e-6)
+            .min(0.5);
+        self.last_update_us = Some(now_us);
+        let aim = self.config.queue_aim_ms;
+        let acked = self.acked_bps;
+        let (lo, hi) = (self.config.min_kbit_s * 1e3, self.config.max_kbit_s * 1e3);
+        if self
+            .congested_bps
+            .is_some_and(|(t, _)| now_us.saturating_sub(t) > CONGESTION_MEMORY_US)
+        {
+            self.congested_bps = None;
+        }
+        if self.queue_ms > DECREASE_AT * aim || loss > 0.1 {
+            self.decrease(now_us, acked);
+        } else if self.queue_ms.max(self.in_flight_queue_ms(now_us)) < aim {
+            let room = 1.0 - self.queue_ms / aim;
+            // Near the rate of the last decrease the link is at its capacity: grow slowly
+            // there, fast away from it.
+            let near = self
+                .congested_bps
+                .is_some_and(|(_, c)| self.target_bps > 0.95 * c && self.target_bps < 1.05 * c);
+            let per_s = if near { GROWTH_NEAR_PER_S } else { GROWTH_PER_S };
+            let grown = self.target_bps * (1.0 + per_s * room * dt_s);
+            // Never far beyond what has been seen to get through: an estimate is a
+            // measurement, not a hope.
+            let ceiling = acked.map_or(hi, |a| (1.3 * a).max(lo));
+            self.target_bps = grown.min(ceiling.max(self.target_bps)).clamp(lo, hi);
+        }
+    }
+
+    /// Down to what got through, less what drains the queue within about a second (a queue
+    /// of a second at the rate that got through is that rate for a second); once a decrease
+    /// has had the time to show in the reports, unless the queue has grown since.
+    fn decrease(&mut self, now_us: u64, acked: Option<f64>) {
+        let least_lag_us = self.least_lag.iter().map(|(_, l)| *l).min().unwrap_or(0);
+        let hold_us = (DECREASE_HOLD_US + least_lag_us) as f64 + self.queue_at_decrease_ms * 1e3;
+        let grown = self.queue_ms > 1.5 * self.queue_at_decrease_ms + self.config.queue_aim_ms;
+        if (now_us.saturating_sub(self.last_decrease_us) as f64) < hold_us && !grown {
+            return;
+        }
+        let (lo, hi) = (self.config.min_kbit_s * 1e3, self.config.max_kbit_s * 1e3);
+        let capacity = acked.unwrap_or(self.target_bps);
+        let through = capacity.min(self.target_bps);
+        let drain = (self.queue_ms * 1e-3 / DRAIN_S).min(0.65);
+        self.target_bps = (through * (0.9 - drain)).clamp(lo, hi);
+        self.congested_bps = Some((now_us, capacity));
+        self.last_decrease_us = now_us;
+        self.queue_at_decrease_ms = self.queue_ms;
+        self.stats.decreases += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A bottleneck of `bps` with a queue in front, as the machine's radio, then 250 ms on the
+    /// air: each packet's arrival on the sender's clock, or `None` where the queue (at most
+    /// `queue_ms`) is full.
+    struct Bottleneck {
+        bps: f64,
+        queue_ms: f64,
+        busy_until_us: f64,
+    }
+
+    impl Bottleneck {
+        fn pass(&mut self, now_us: u64, bytes: usize) -> Option<u64> {
+            let now = now_us as f64;
+            if self.busy_until_us - now > self.queue_ms * 1e3 {
+                return None;
+            }
+            self.busy_until_us = self.busy_until_us.max(now) + bytes as f64 * 8.0 / self.bps * 1e6;
+            Some(self.busy_until_us as u64 + 250_000)
+        }
+    }
+
+    /// The receiver's clock is 3 s ahead of the sender's.
+    const OFFSET_US: i64 = 3_000_000;
+
+    /// A sender that sends what the control allows (1200-byte packets) through a bottleneck of
+    /// `bps_at`; the receiver reports every 50 ms what has arrived (and what a later packet
+    /// shows lost), each report 250 ms on its way back. Each 100 ms's queue and target.
+    fn run(bps_at: impl Fn(u64) -> f64, seconds: u64) -> Vec<(u64, f64, f64)> {
+        let mut rc = RateControl::new(RateConfig::default()).unwrap();
+        let mut link = Bottleneck {
+            bps: bps_at(0),
+            queue_ms: 500.0,
+            busy_until_us: 0.0,
+        };
+        // (when the receiver knows of it, number, arrival)
+        let mut air: VecDeque<(u64, u16, Option<i64>)> = VecDeque::new();
+        let mut back: VecDeque<(u64, Vec<(u16, Option<i64>)>)> = VecDeque::new();
+        let (mut credit, mut out) = (0.0, Vec::new());
+        for ms in 0..seconds * 1000 {
+            let now = ms * 1000;
+            link.bps = bps_at(now);
+            credit += rc.target_bps() * 1e-3 / 8.0;
+            while credit >= 1200.0 {
+                credit -= 1200.0;
+                let seq = rc.on_sent(now, 1200);
+                match link.pass(now, 1200) {
+                    Some(at) => air.push_back((at, seq, Some(at as i64 + OFFSET_US))),
+                    // Known lost once the packets behind it arrive: about now + 250 ms.
+                    None => air.push_back((now + 250_000, seq, None)),
+                }
+            }
+            if ms % 50 == 0 {
+                let mut report = Vec::new();
+                air.retain(|&(known, seq, arrival)| {
+                    let arrived = known <= now;
+                    if arrived {
+                        report.push((seq, arrival));
+                    }
+                    !arrived
+                });
+                back.push_back((now + 250_000, report));
+            }
+            while back.front().is_some_and(|(t, _)| *t <= now) {
+                let (_, r) = back.pop_front().unwrap();
+                rc.on_report(now, &r);
+            }
+            rc.tick(now);
+            if ms % 100 == 0 {
+                let queue = (link.busy_until_us - now as f64).max(0.0) * 1e-3;
+                out.push((now, queue, rc.target_bps()));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_cut_brings_the_queue_back_under_the_aim_and_a_restore_the_rate_back() {
+        // 4 Mbit/s, 1 Mbit/s from 10 s to 25 s, 4 again.
+        let rate = |t: u64| if (10_000_000..25_000_000).contains(&t) { 1e6 } else { 4e6 };
+        let trace = run(rate, 35);
+        let at = |s: f64| trace.iter().find(|(t, ..)| *t as f64 * 1e-6 >= s).unwrap();
+        // Settled before the cut: near the capacity, the queue short.
+        assert!(at(9.5).2 > 2.5e6, "before the cut {:?}", at(9.5));
+        // Within 2 s of the cut the queue is back under 50 ms, and mostly stays there (the
+        // probing for room brings it over now and then, for a report's round trip).
+        let mut during: Vec<f64> = trace
+            .iter()
+            .filter(|(t, ..)| (12_000_000..25_000_000).contains(t))
+            .map(|(_, q, _)| *q)
+            .collect();
+        during.sort_by(f64::total_cmp);
+        let p90 = during[during.len() * 9 / 10];
+        let worst = during[during.len() - 1];
+        assert!(at(12.0).1 < 50.0, "2 s after the cut {:?}", at(12.0));
+        assert!(p90 < 50.0 && worst < 100.0, "queue p90 {p90} ms, max {worst} ms");
+        // The rate back over 80 % of 4 Mbit/s within 8 s of the restore (the aim is 5 s:
+        // without probing, the growth near the last decrease's rate is slow for a while).
+        assert!(at(33.0).2 > 3.2e6, "8 s after the restore {:?}", at(33.0));
+    }
+
+    #[test]
+    fn reports_of_packets_never_sent_or_from_another_clock_are_counted_not_believed() {
+        let mut rc = RateControl::new(RateConfig::default()).unwrap();
+        for k in 0..10 {
+            rc.on_sent(k * 1000, 1200);
+        }
+        let before = rc.target_bps();
+        // Number 500 was never sent; 3 arrives 20 s before it was sent.
+        rc.on_report(20_000, &[(0, Some(300_000)), (500, Some(301_000))]);
+        rc.on_report(21_000, &[(3, Some(-20_000_000))]);
+        // 0 again: a report out of order or repeated.
+        rc.on_report(22_000, &[(0, Some(300_000))]);
+        let s = rc.stats();
+        assert_eq!((s.acked, s.unknown, s.absurd, s.repeated), (1, 1, 1, 1));
+        assert!(rc.target_bps() >= before * 0.99, "a bad report moved the rate");
+        assert!(RateConfig {
+            min_kbit_s: -1.0,
+            ..RateConfig::default()
+        }
+        .validate()
+        .unwrap_err()
+        .starts_with("min_kbit_s = -1"));
+    }
+}
