@@ -86,7 +86,7 @@ pub struct RateStats {
 
 /// One packet as sent.
 #[derive(Clone, Copy, Debug)]
-struct Sent {
+struct SentPacket {
     seq: u64,
     send_us: u64,
     bytes: u32,
@@ -122,7 +122,7 @@ const ABSURD_US: i64 = 5_000_000;
 pub struct RateControl {
     config: RateConfig,
     next_seq: u64,
-    sent: VecDeque<Sent>,
+    sent: VecDeque<SentPacket>,
     /// Each second's least one-way delay (µs, the receiver's clock minus the sender's).
     base: VecDeque<(u64, i64)>,
     /// Packets acked: arrival on the receiver's clock and size; the rate they show.
@@ -200,7 +200,7 @@ impl RateControl {
         if self.sent.len() == REMEMBERED {
             self.sent.pop_front();
         }
-        self.sent.push_back(Sent {
+        self.sent.push_back(SentPacket {
             seq,
             send_us,
             bytes: u32::try_from(bytes).unwrap_or(u32::MAX),
