@@ -250,17 +250,18 @@ pub const DEVICE_CRATES: &[&str] = &[
 /// Where a pure crate may reach a device crate after all: (crate, device crate, the crate
 /// through which it does, why). Each is checked to be still needed.
 pub const PURITY_EXCEPTIONS: &[(&str, &str, &str, &str)] = &[
-    // webrtc-util 0.17 depends on tokio and nix whatever its features (`marshal` alone is
-    // asked for); `video` calls only the RTP and RTCP crates' marshalling, and its source
-    // opens no socket (checked by `io_owners`).
+    // webrtc-util 0.17 and interceptor 0.17 depend on tokio (and webrtc-util on nix)
+    // whatever their features (`marshal` alone is asked for); `video` calls only the RTP and
+    // RTCP crates' marshalling and interceptor's transport-wide feedback recorder (plain
+    // data), and its source opens no socket (checked by `io_owners`).
     (
         "video",
         "tokio",
-        "webrtc-util",
-        "the RTP crates' utility crate links it unconditionally",
+        "interceptor",
+        "the RTP crates' interceptors link it unconditionally",
     ),
-    ("video", "mio", "webrtc-util", "tokio's"),
-    ("video", "socket2", "webrtc-util", "tokio's"),
+    ("video", "mio", "interceptor", "tokio's"),
+    ("video", "socket2", "interceptor", "tokio's"),
     (
         "video",
         "nix",
@@ -330,6 +331,7 @@ pub const CONFINED: &[(&str, &[&str])] = &[
     ("openh264", &["video"]),
     ("rtp", &["video"]),
     ("rtcp", &["video"]),
+    ("interceptor", &["video"]),
     ("ros2-client", &["ros2"]),
     ("winit", &["window"]),
     ("egui", &["window"]),

@@ -88,9 +88,15 @@ mod tests {
         assert!((s[1].bps - 1e6).abs() < 1.0, "{s:?}");
         // More than both can use: each at its ceiling.
         let s = allocate(10e6, 300e3, &[camera(2.0), camera(1.0)]);
-        assert!(s.iter().all(|x| (x.bps - 2e6).abs() < 1.0 && x.frame_share == 1.0));
+        assert!(
+            s.iter()
+                .all(|x| (x.bps - 2e6).abs() < 1.0 && x.frame_share == 1.0)
+        );
         // Under the floor: the floor's bits for a share of the frames.
         let s = allocate(500e3, 300e3, &[camera(1.0), camera(1.0)]);
-        assert!(s.iter().all(|x| x.bps == 200e3 && (x.frame_share - 0.5).abs() < 1e-9));
+        assert!(
+            s.iter()
+                .all(|x| x.bps == 200e3 && (x.frame_share - 0.5).abs() < 1e-9)
+        );
     }
 }

@@ -346,8 +346,8 @@ impl RateControl {
         let (oldest, first_bytes) = self.acked.iter().copied().min_by_key(|(t, _)| *t)?;
         let span_us = (newest - oldest).max(ACKED_WINDOW_US as i64 / 5);
         // The first packet's bytes arrived before the span began.
-        let bytes: u64 = self.acked.iter().map(|(_, b)| u64::from(*b)).sum::<u64>()
-            - u64::from(first_bytes);
+        let bytes: u64 =
+            self.acked.iter().map(|(_, b)| u64::from(*b)).sum::<u64>() - u64::from(first_bytes);
         Some(bytes as f64 * 8.0 / (span_us as f64 * 1e-6))
     }
 
@@ -378,7 +378,11 @@ impl RateControl {
             let near = self
                 .congested_bps
                 .is_some_and(|(_, c)| self.target_bps > 0.95 * c && self.target_bps < 1.05 * c);
-            let per_s = if near { GROWTH_NEAR_PER_S } else { GROWTH_PER_S };
+            let per_s = if near {
+                GROWTH_NEAR_PER_S
+            } else {
+                GROWTH_PER_S
+            };
             let grown = self.target_bps * (1.0 + per_s * room * dt_s);
             // Never far beyond what has been seen to get through: an estimate is a
             // measurement, not a hope.
@@ -490,7 +494,13 @@ mod tests {
     #[test]
     fn a_cut_brings_the_queue_back_under_the_aim_and_a_restore_the_rate_back() {
         // 4 Mbit/s, 1 Mbit/s from 10 s to 25 s, 4 again.
-        let rate = |t: u64| if (10_000_000..25_000_000).contains(&t) { 1e6 } else { 4e6 };
+        let rate = |t: u64| {
+            if (10_000_000..25_000_000).contains(&t) {
+                1e6
+            } else {
+                4e6
+            }
+        };
         let trace = run(rate, 35);
         let at = |s: f64| trace.iter().find(|(t, ..)| *t as f64 * 1e-6 >= s).unwrap();
         // Settled before the cut: near the capacity, the queue short.
@@ -506,7 +516,10 @@ mod tests {
         let p90 = during[during.len() * 9 / 10];
         let worst = during[during.len() - 1];
         assert!(at(12.0).1 < 50.0, "2 s after the cut {:?}", at(12.0));
-        assert!(p90 < 50.0 && worst < 100.0, "queue p90 {p90} ms, max {worst} ms");
+        assert!(
+            p90 < 50.0 && worst < 100.0,
+            "queue p90 {p90} ms, max {worst} ms"
+        );
         // The rate back over 80 % of 4 Mbit/s within 8 s of the restore (the aim is 5 s:
         // without probing, the growth near the last decrease's rate is slow for a while).
         assert!(at(33.0).2 > 3.2e6, "8 s after the restore {:?}", at(33.0));
@@ -526,13 +539,18 @@ mod tests {
         rc.on_report(22_000, &[(0, Some(300_000))]);
         let s = rc.stats();
         assert_eq!((s.acked, s.unknown, s.absurd, s.repeated), (1, 1, 1, 1));
-        assert!(rc.target_bps() >= before * 0.99, "a bad report moved the rate");
-        assert!(RateConfig {
-            min_kbit_s: -1.0,
-            ..RateConfig::default()
-        }
-        .validate()
-        .unwrap_err()
-        .starts_with("min_kbit_s = -1"));
+        assert!(
+            rc.target_bps() >= before * 0.99,
+            "a bad report moved the rate"
+        );
+        assert!(
+            RateConfig {
+                min_kbit_s: -1.0,
+                ..RateConfig::default()
+            }
+            .validate()
+            .unwrap_err()
+            .starts_with("min_kbit_s = -1")
+        );
     }
 }

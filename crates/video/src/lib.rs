@@ -2,7 +2,8 @@
 //! OpenH264 built from source), the frames as RTP with the standard H.264 payload format
 //! (RFC 6184) and each frame's capture time in the abs-capture-time header extension
 //! (`stream`), and the SDP that describes a stream to standard tools and describes a real
-//! camera's stream to vcr (`sdp`), and what the operator side holds of each camera (`board`).
+//! camera's stream to vcr (`sdp`), what the operator side holds of each camera (`board`), and
+//! the transport-wide numbers and arrival feedback that rate control reads (`transport_cc`).
 //! The cameras themselves are geometry, in `optics`. No sockets: the caller sends and
 //! receives the datagrams.
 
@@ -10,6 +11,7 @@ pub mod board;
 pub mod codec;
 pub mod sdp;
 pub mod stream;
+pub mod transport_cc;
 
 /// Why a frame, a packet or a description was refused.
 #[derive(Debug, thiserror::Error)]

@@ -1,0 +1,149 @@
+//! Transport-wide congestion control on the wire (draft-holmer-rmcat-transport-wide-cc-
+//! extensions-01, as libwebrtc and browsers speak it): the sender's number in each RTP packet
+//! (a one-byte header extension), the receiver's record of when each arrived as RTCP
+//! transport feedback (the `interceptor` crate's recorder), and that feedback read back into
+//! each number's arrival on the receiver's clock (the `rtcp` crate's packet).
+
+use bytes::Bytes;
+use rtcp::transport_feedbacks::transport_layer_cc::{
+    PacketStatusChunk, SymbolTypeTcc, TransportLayerCc,
+};
+use rtp::packet::Packet;
+use webrtc_util::marshal::{Marshal as _, Unmarshal as _};
+
+use crate::VideoError;
+
+/// The one-byte extension id of the transport-wide sequence number (an SDP `extmap` names it).
+pub const TRANSPORT_CC_ID: u8 = 2;
+pub const TRANSPORT_CC_URI: &str =
+    "http://www.ietf.org/id/draft-holmer-rmcat-transport-wide-cc-extensions-01";
+
+/// `packet` (RTP) with the transport-wide number `seq` in its header extension.
+pub fn numbered(packet: &[u8], seq: u16) -> Result<Vec<u8>, VideoError> {
+    let mut p =
+        Packet::unmarshal(&mut &packet[..]).map_err(|e| VideoError::Packet(e.to_string()))?;
+    p.header
+        .set_extension(TRANSPORT_CC_ID, Bytes::copy_from_slice(&seq.to_be_bytes()))
+        .map_err(|e| VideoError::Packet(e.to_string()))?;
+    let bytes = p.marshal().map_err(|e| VideoError::Packet(e.to_string()))?;
+    Ok(bytes.to_vec())
+}
+
+/// An RTP packet's stream and transport-wide number, where it carries one.
+pub fn number_of(packet: &[u8]) -> Option<(u32, u16)> {
+    let header = rtp::header::Header::unmarshal(&mut &packet[..]).ok()?;
+    let e = header.get_extension(TRANSPORT_CC_ID)?;
+    (e.len() >= 2).then(|| (header.ssrc, u16::from_be_bytes([e[0], e[1]])))
+}
+
+/// The receiver's record of arrivals, turned into feedback as often as it is asked.
+pub struct ArrivalRecorder {
+    inner: interceptor::twcc::Recorder,
+}
+
+impl std::fmt::Debug for ArrivalRecorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ArrivalRecorder").finish_non_exhaustive()
+    }
+}
+
+impl ArrivalRecorder {
+    pub fn new(sender_ssrc: u32) -> Self {
+        Self {
+            inner: interceptor::twcc::Recorder::new(sender_ssrc),
+        }
+    }
+
+    /// A packet of stream `ssrc` numbered `seq` arrived at `arrival_us` (the receiver's clock).
+    pub fn record(&mut self, ssrc: u32, seq: u16, arrival_us: u64) {
+        self.inner
+            .record(ssrc, seq, i64::try_from(arrival_us).unwrap_or(i64::MAX));
+    }
+
+    /// The feedback on what arrived since the last call: RTCP packets, each marshalled.
+    pub fn feedback(&mut self) -> Vec<Vec<u8>> {
+        self.inner
+            .build_feedback_packet()
+            .into_iter()
+            .filter_map(|p| p.marshal().ok().map(|b| b.to_vec()))
+            .collect()
+    }
+}
+
+/// Transport feedback (RTCP): each number it reports and when that packet arrived (µs, the
+/// receiver's clock), or `None` where it did not. `None` where `d` is not such feedback or
+/// does not add up (more deltas claimed than it carries).
+pub fn arrivals(d: &[u8]) -> Option<Vec<(u16, Option<i64>)>> {
+    let fb = TransportLayerCc::unmarshal(&mut &d[..]).ok()?;
+    let mut statuses = Vec::with_capacity(usize::from(fb.packet_status_count));
+    for chunk in &fb.packet_chunks {
+        match chunk {
+            PacketStatusChunk::RunLengthChunk(r) => {
+                statuses.extend(std::iter::repeat_n(
+                    r.packet_status_symbol,
+                    usize::from(r.run_length),
+                ));
+            }
+            PacketStatusChunk::StatusVectorChunk(v) => {
+                statuses.extend(v.symbol_list.iter().copied())
+            }
+        }
+    }
+    statuses.truncate(usize::from(fb.packet_status_count));
+    let mut deltas = fb.recv_deltas.iter();
+    let mut t = i64::from(fb.reference_time) * 64_000;
+    let mut out = Vec::with_capacity(statuses.len());
+    for (k, status) in statuses.into_iter().enumerate() {
+        let seq = fb.base_sequence_number.wrapping_add(k as u16);
+        let arrival = match status {
+            SymbolTypeTcc::PacketReceivedSmallDelta | SymbolTypeTcc::PacketReceivedLargeDelta => {
+                t += deltas.next()?.delta;
+                Some(t)
+            }
+            _ => None,
+        };
+        out.push((seq, arrival));
+    }
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arrivals_recorded_come_back_from_the_feedback_with_the_losses_between() {
+        let mut r = ArrivalRecorder::new(7);
+        // 0..10 arrive 1 ms apart from 5 s on, except 3 and 4.
+        for seq in (0u16..10).filter(|s| !matches!(s, 3 | 4)) {
+            r.record(0xcafe, seq, 5_000_000 + u64::from(seq) * 1000);
+        }
+        let fb = r.feedback();
+        assert_eq!(fb.len(), 1);
+        let got = arrivals(&fb[0]).unwrap();
+        assert_eq!(got.len(), 10);
+        for (seq, arrival) in got {
+            if matches!(seq, 3 | 4) {
+                assert_eq!(arrival, None);
+            } else {
+                // The wire's unit is 250 µs.
+                let want = 5_000_000 + i64::from(seq) * 1000;
+                assert!((arrival.unwrap() - want).abs() <= 250, "{seq}: {arrival:?}");
+            }
+        }
+        assert!(arrivals(&[0x80, 0xcd, 0, 1]).is_none(), "a short packet");
+        assert!(r.feedback().is_empty(), "nothing new");
+    }
+
+    #[test]
+    fn a_numbered_packet_says_its_number() {
+        let mut s = crate::stream::RtpSender::new(0x1234);
+        let p = s
+            .packetize(&[0, 0, 0, 1, 0x65, 1, 2, 3], 0)
+            .unwrap()
+            .remove(0);
+        assert_eq!(number_of(&p), None);
+        let n = numbered(&p, 65_000).unwrap();
+        assert_eq!(number_of(&n), Some((0x1234, 65_000)));
+    }
+}
