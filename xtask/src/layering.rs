@@ -329,6 +329,7 @@ pub const CONFINED: &[(&str, &[&str])] = &[
     ("rustls", &["live"]),
     ("plotters", &["experiment"]),
     ("openh264", &["video"]),
+    ("openh264-sys2", &["video"]),
     ("rtp", &["video"]),
     ("rtcp", &["video"]),
     ("interceptor", &["video"]),

@@ -99,6 +99,32 @@ impl H264Encoder {
         })
     }
 
+    /// Aims the rate control at `bitrate_bps` from the next frame on, without a key frame
+    /// (rate control moves it as the link's room changes).
+    pub fn set_bitrate(&mut self, bitrate_bps: u32) -> Result<(), VideoError> {
+        let mut info = openh264_sys2::SBitrateInfo {
+            iLayer: openh264_sys2::SPATIAL_LAYER_ALL,
+            iBitrate: i32::try_from(bitrate_bps).unwrap_or(i32::MAX),
+        };
+        // SAFETY: the encoder is initialised (its constructor succeeded), and the option
+        // ENCODER_OPTION_BITRATE takes a pointer to an SBitrateInfo, which lives across the
+        // call; OpenH264 copies it and keeps no pointer.
+        #[allow(unsafe_code)]
+        let rc = unsafe {
+            self.inner.raw_api().set_option(
+                openh264_sys2::ENCODER_OPTION_BITRATE,
+                std::ptr::addr_of_mut!(info).cast(),
+            )
+        };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(VideoError::Codec(format!(
+                "setting the bitrate to {bitrate_bps} bit/s: error {rc}"
+            )))
+        }
+    }
+
     /// Encodes one RGB frame (row-major, 3 bytes a pixel); `key` forces a key frame. None
     /// where the rate control skipped the frame to hold the bitrate.
     pub fn encode(&mut self, rgb: &[u8], key: bool) -> Result<Option<AccessUnit>, VideoError> {
@@ -214,5 +240,45 @@ pub(crate) mod tests {
         let mut dec = H264Decoder::new().unwrap();
         // Garbage is an error or no picture, never a panic.
         let _ = dec.decode(&[0, 0, 0, 1, 0x65, 1, 2, 3]);
+    }
+
+    #[test]
+    fn a_lower_bitrate_set_while_running_gives_smaller_frames_without_a_key_frame() {
+        let (w, h) = (320, 240);
+        let settings = EncoderSettings {
+            bitrate_bps: 1_500_000,
+            key_frame_interval: 1000,
+            ..EncoderSettings::for_rate(15.0)
+        };
+        let mut enc = H264Encoder::new(w, h, &settings).unwrap();
+        let bytes = |enc: &mut H264Encoder, from: u32| -> (usize, bool) {
+            let (mut n, mut key) = (0, false);
+            for k in from..from + 30 {
+                // Noise: a picture that takes every bit it is given.
+                let mut x = 0x9e37_79b9_u32.wrapping_mul(k + 1);
+                let noise: Vec<u8> = (0..w * h * 3)
+                    .map(|_| {
+                        x ^= x << 13;
+                        x ^= x >> 17;
+                        x ^= x << 5;
+                        x as u8
+                    })
+                    .collect();
+                if let Some(au) = enc.encode(&noise, false).unwrap() {
+                    n += au.annexb.len();
+                    key |= au.key && k > 0;
+                }
+            }
+            (n, key)
+        };
+        let (high, _) = bytes(&mut enc, 0);
+        enc.set_bitrate(150_000).unwrap();
+        let _ = bytes(&mut enc, 30);
+        let (low, key) = bytes(&mut enc, 60);
+        assert!(!key, "a key frame after the change");
+        assert!(
+            low * 3 < high,
+            "{high} bytes at 1.5 Mbit/s, {low} at 150 kbit/s"
+        );
     }
 }
