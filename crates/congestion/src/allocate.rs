@@ -90,13 +90,13 @@ mod tests {
         let s = allocate(10e6, 300e3, &[camera(2.0), camera(1.0)]);
         assert!(
             s.iter()
-                .all(|x| (x.bps - 2e6).abs() < 1.0 && x.frame_share == 1.0)
+                .all(|x| (x.bps - 2e6).abs() < 1.0 && (x.frame_share - 1.0).abs() < 1e-9)
         );
         // Under the floor: the floor's bits for a share of the frames.
         let s = allocate(500e3, 300e3, &[camera(1.0), camera(1.0)]);
         assert!(
             s.iter()
-                .all(|x| x.bps == 200e3 && (x.frame_share - 0.5).abs() < 1e-9)
+                .all(|x| (x.bps - 200e3).abs() < 1e-6 && (x.frame_share - 0.5).abs() < 1e-9)
         );
     }
 }

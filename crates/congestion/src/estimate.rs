@@ -17,7 +17,7 @@ fn windowed_min<T: Ord + Copy>(w: &mut VecDeque<(u64, T)>, t_us: u64, value: T) 
 use serde::{Deserialize, Serialize};
 
 /// Rate control's settings (`[video.rate_control]`).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RateConfig {
     /// Off: every stream at its configured rate, whatever the link carries (for comparison).
@@ -29,6 +29,12 @@ pub struct RateConfig {
     /// The queue the control aims to keep under (ms): above it the rate stops growing, above
     /// one and a half times it the rate comes down.
     pub queue_aim_ms: f64,
+    /// Each camera's share: at least this (below, fewer frames instead) and at most that
+    /// (kbit/s).
+    pub camera_min_kbit_s: f64,
+    pub camera_max_kbit_s: f64,
+    /// Each camera's weight in the sharing, by name (1 for one not named).
+    pub priorities: std::collections::BTreeMap<String, f64>,
 }
 
 impl Default for RateConfig {
@@ -39,6 +45,9 @@ impl Default for RateConfig {
             min_kbit_s: 150.0,
             max_kbit_s: 8000.0,
             queue_aim_ms: 25.0,
+            camera_min_kbit_s: 150.0,
+            camera_max_kbit_s: 800.0,
+            priorities: std::collections::BTreeMap::new(),
         }
     }
 }
@@ -51,6 +60,8 @@ impl RateConfig {
             ("min_kbit_s", self.min_kbit_s),
             ("max_kbit_s", self.max_kbit_s),
             ("queue_aim_ms", self.queue_aim_ms),
+            ("camera_min_kbit_s", self.camera_min_kbit_s),
+            ("camera_max_kbit_s", self.camera_max_kbit_s),
         ] {
             if !(v.is_finite() && v > 0.0 && v <= 1e7) {
                 return Err(format!("{name} = {v} is not in (0, 1e7]"));
@@ -62,7 +73,29 @@ impl RateConfig {
                 self.start_kbit_s, self.min_kbit_s, self.max_kbit_s
             ));
         }
+        if self.camera_min_kbit_s > self.camera_max_kbit_s {
+            return Err(format!(
+                "camera_min_kbit_s = {} exceeds camera_max_kbit_s = {}",
+                self.camera_min_kbit_s, self.camera_max_kbit_s
+            ));
+        }
+        if let Some((name, w)) = self
+            .priorities
+            .iter()
+            .find(|(_, w)| !(w.is_finite() && **w > 0.0 && **w <= 1000.0))
+        {
+            return Err(format!("priorities.{name} = {w} is not in (0, 1000]"));
+        }
         Ok(())
+    }
+
+    /// What camera `name` asks of the link.
+    pub fn demand(&self, name: &str) -> crate::StreamDemand {
+        crate::StreamDemand {
+            weight: self.priorities.get(name).copied().unwrap_or(1.0),
+            floor_bps: self.camera_min_kbit_s * 1e3,
+            ceiling_bps: self.camera_max_kbit_s * 1e3,
+        }
     }
 }
 
@@ -80,8 +113,20 @@ pub struct RateStats {
     pub absurd: u64,
     /// Packets reported again (a report out of order, or a duplicate): taken once.
     pub repeated: u64,
-    /// Times the rate came down.
+    /// Times the rate came down, for a queue the reports showed, for loss, and for reports
+    /// falling behind the sends.
     pub decreases: u64,
+    pub queue_decreases: u64,
+    pub loss_decreases: u64,
+    pub late_report_decreases: u64,
+}
+
+/// Why the rate comes down.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum DecreaseCause {
+    Queue,
+    Loss,
+    LateReports,
 }
 
 /// One packet as sent.
@@ -107,6 +152,22 @@ const GROWTH_PER_S: f64 = 0.5;
 const GROWTH_NEAR_PER_S: f64 = 0.03;
 /// Packets unreported for this long are taken as lost with their report.
 const IN_FLIGHT_HORIZON_US: u64 = 2_000_000;
+/// The queue is the least a packet met over this long of arrivals (µs), and over at least
+/// this many packets (at a low rate a few packets' jitter is not a queue).
+const QUEUE_WINDOW_US: i64 = 100_000;
+const QUEUE_WINDOW_PACKETS: usize = 20;
+/// The share lost is taken over the reports of this long (µs): one report's few packets
+/// say little.
+const LOSS_WINDOW_US: u64 = 1_000_000;
+/// What the in-flight watch lets the air's jitter and a report's interval add (µs).
+const IN_FLIGHT_SLACK_US: u64 = 50_000;
+/// Packets that took this many times longer to arrive than to be sent were held back by
+/// the link.
+const LINK_LIMITED: f64 = 1.1;
+/// The estimate grows to at most this many times what got through lately.
+const ACKED_HEADROOM: f64 = 1.3;
+/// A share lost over this (lately) brings the rate down: more than a radio's random loss.
+const LOSS_DECREASE: f64 = 0.1;
 /// A queue this many times the aim brings the rate down.
 const DECREASE_AT: f64 = 1.5;
 /// A queue is to drain within about this long (s).
@@ -125,11 +186,18 @@ pub struct RateControl {
     sent: VecDeque<SentPacket>,
     /// Each second's least one-way delay (µs, the receiver's clock minus the sender's).
     base: VecDeque<(u64, i64)>,
-    /// Packets acked: arrival on the receiver's clock and size; the rate they show.
-    acked: VecDeque<(i64, u32)>,
+    /// Packets acked: arrival on the receiver's clock, send on the sender's, and size; the
+    /// rate they show, and whether it was the link's (they arrived slower than they were
+    /// sent) or only what the sender had to send.
+    acked: VecDeque<(i64, u64, u32)>,
     acked_bps: Option<f64>,
+    link_limited: bool,
     /// The rate at the last decrease, where one was lately: growth slows near it.
     congested_bps: Option<(u64, f64)>,
+    /// Each packet's queue lately, by its arrival (the receiver's clock, µs).
+    recent_queue: VecDeque<(i64, f64)>,
+    /// Each recent report: when, how many it said lost and how many arrived.
+    recent_loss: VecDeque<(u64, u32, u32)>,
 
     queue_ms: f64,
     target_bps: f64,
@@ -153,6 +221,7 @@ impl RateControl {
     /// Rate control as `config` says (checked).
     pub fn new(config: RateConfig) -> Result<Self, String> {
         config.validate()?;
+        let start_bps = config.start_kbit_s * 1e3;
         Ok(Self {
             config,
             next_seq: 0,
@@ -160,10 +229,13 @@ impl RateControl {
             base: VecDeque::new(),
             acked: VecDeque::new(),
             acked_bps: None,
+            link_limited: false,
             congested_bps: None,
+            recent_queue: VecDeque::new(),
+            recent_loss: VecDeque::new(),
 
             queue_ms: 0.0,
-            target_bps: config.start_kbit_s * 1e3,
+            target_bps: start_bps,
             last_update_us: None,
             last_decrease_us: 0,
             newest_reported_send_us: None,
@@ -228,7 +300,6 @@ impl RateControl {
             self.report_gap_us += 0.1 * (gap - self.report_gap_us);
         }
         self.last_report_us = Some(now_us);
-        let mut queue_sum_us = 0.0;
         let mut newest_send_us = None;
         let (mut queued, mut lost, mut taken) = (0u32, 0u32, 0u32);
         for &(wire, arrival) in packets {
@@ -256,24 +327,64 @@ impl RateControl {
             newest_send_us = newest_send_us.max(Some(sent.send_us));
             self.note_base(sent.send_us, owd);
             let queue_us = (owd - self.base_us().unwrap_or(owd)).max(0) as f64;
-            queue_sum_us += queue_us;
+            self.recent_queue.push_back((arrival_us, queue_us));
             queued += 1;
             taken += 1;
-            self.acked.push_back((arrival_us, sent.bytes));
+            self.acked.push_back((arrival_us, sent.send_us, sent.bytes));
         }
         self.stats.acked += u64::from(taken);
         self.stats.lost += u64::from(lost);
         if queued > 0 {
-            self.queue_ms = queue_sum_us / f64::from(queued) * 1e-3;
+            // The least queue a packet met lately: a standing queue raises it; the air's
+            // jitter and a burst of the sender's own (a frame's packets one behind the
+            // other) do not.
+            let newest = self.recent_queue.back().map_or(0, |(t, _)| *t);
+            while self
+                .recent_queue
+                .front()
+                .is_some_and(|(t, _)| newest - *t > QUEUE_WINDOW_US)
+                && self.recent_queue.len() > QUEUE_WINDOW_PACKETS
+            {
+                self.recent_queue.pop_front();
+            }
+            let least = self
+                .recent_queue
+                .iter()
+                .map(|(_, q)| *q)
+                .fold(f64::INFINITY, f64::min);
+            self.queue_ms = least * 1e-3;
         }
 
         if let Some(t) = newest_send_us {
             self.newest_reported_send_us = self.newest_reported_send_us.max(Some(t));
             windowed_min(&mut self.least_lag, now_us, now_us.saturating_sub(t));
         }
-        let loss = f64::from(lost) / f64::from((taken + lost).max(1));
-        self.acked_bps = self.measure_acked().or(self.acked_bps);
+        let loss = self.loss_lately(now_us, lost, taken);
+        if let Some((bps, limited)) = self.measure_acked() {
+            self.acked_bps = Some(bps);
+            self.link_limited = limited;
+        }
         self.update(now_us, loss);
+    }
+
+    /// The share of packets the reports of the last [`LOSS_WINDOW_US`] said lost, this
+    /// report's `lost` and `taken` with them.
+    fn loss_lately(&mut self, now_us: u64, lost: u32, taken: u32) -> f64 {
+        self.recent_loss.push_back((now_us, lost, taken));
+        while self
+            .recent_loss
+            .front()
+            .is_some_and(|(t, ..)| now_us.saturating_sub(*t) > LOSS_WINDOW_US)
+        {
+            self.recent_loss.pop_front();
+        }
+        let (l, a) = self
+            .recent_loss
+            .iter()
+            .fold((0u64, 0u64), |(l, a), (_, x, y)| {
+                (l + u64::from(*x), a + u64::from(*y))
+            });
+        l as f64 / (l + a).max(1) as f64
     }
 
     /// Between reports (as often as the sender likes): where the reports fall behind the
@@ -283,12 +394,13 @@ impl RateControl {
         let behind = self.unreported_queue_ms(now_us);
         if behind > DECREASE_AT * self.config.queue_aim_ms {
             self.queue_ms = self.queue_ms.max(behind);
-            self.decrease(now_us, self.acked_bps);
+            self.decrease(now_us, self.acked_bps, DecreaseCause::LateReports);
         }
     }
 
     /// How far the reports run behind the sends beyond their least lag lately and a report's
-    /// interval (ms): a queue the reports have not shown yet.
+    /// interval (ms): a queue the reports have not shown yet. Only a packet sent after the
+    /// newest reported one can be behind: a sender that sent nothing has nothing queued.
     fn unreported_queue_ms(&self, now_us: u64) -> f64 {
         let (Some(newest), Some(least)) = (
             self.newest_reported_send_us,
@@ -296,9 +408,21 @@ impl RateControl {
         ) else {
             return 0.0;
         };
-        let allowance_us = (1.5 * self.report_gap_us) as u64;
+        let Some(waiting) = self
+            .sent
+            .iter()
+            .rev()
+            .take_while(|p| p.send_us > newest)
+            .filter(|p| !p.reported)
+            .map(|p| p.send_us)
+            .min()
+        else {
+            return 0.0;
+        };
+        // A report lost on its way, and the jitter of both ways, are not a queue.
+        let allowance_us = (2.5 * self.report_gap_us) as u64 + IN_FLIGHT_SLACK_US;
         now_us
-            .saturating_sub(newest)
+            .saturating_sub(waiting)
             .saturating_sub(least)
             .saturating_sub(allowance_us) as f64
             * 1e-3
@@ -316,7 +440,8 @@ impl RateControl {
             return 0.0;
         };
         let horizon_us = now_us.saturating_sub(IN_FLIGHT_HORIZON_US);
-        let in_path_us = now_us.saturating_sub(least_us);
+        let slack_us = (1.5 * self.report_gap_us) as u64 + IN_FLIGHT_SLACK_US;
+        let in_path_us = now_us.saturating_sub(least_us + slack_us);
         let queued: u64 = self
             .sent
             .iter()
@@ -337,18 +462,27 @@ impl RateControl {
         windowed_min(&mut self.base, send_us, owd);
     }
 
-    /// What got through lately (bit/s): the bytes that arrived in the last half second of
-    /// arrivals over the time they took.
-    fn measure_acked(&mut self) -> Option<f64> {
-        let newest = self.acked.iter().map(|(t, _)| *t).max()?;
+    /// What got through lately (bit/s): the bytes that arrived in the last quarter second
+    /// of arrivals over the time they took; and whether they arrived slower than they were
+    /// sent (then it is the link's rate, not the sender's).
+    fn measure_acked(&mut self) -> Option<(f64, bool)> {
+        let newest = self.acked.iter().map(|(t, ..)| *t).max()?;
         self.acked
-            .retain(|(t, _)| newest - *t <= ACKED_WINDOW_US as i64);
-        let (oldest, first_bytes) = self.acked.iter().copied().min_by_key(|(t, _)| *t)?;
-        let span_us = (newest - oldest).max(ACKED_WINDOW_US as i64 / 5);
+            .retain(|(t, ..)| newest - *t <= ACKED_WINDOW_US as i64);
+        let (oldest, _, first_bytes) = self.acked.iter().copied().min_by_key(|(t, ..)| *t)?;
+        let least_span_us = ACKED_WINDOW_US as f64 / 5.0;
+        let arrival_span_us = ((newest - oldest) as f64).max(least_span_us);
+        let (first_send, last_send) = self
+            .acked
+            .iter()
+            .fold((u64::MAX, 0), |(a, b), (_, s, _)| (a.min(*s), b.max(*s)));
+        let send_span_us = (last_send.saturating_sub(first_send) as f64).max(least_span_us);
         // The first packet's bytes arrived before the span began.
         let bytes: u64 =
-            self.acked.iter().map(|(_, b)| u64::from(*b)).sum::<u64>() - u64::from(first_bytes);
-        Some(bytes as f64 * 8.0 / (span_us as f64 * 1e-6))
+            self.acked.iter().map(|(.., b)| u64::from(*b)).sum::<u64>() - u64::from(first_bytes);
+        // The air's jitter spreads arrivals a little whatever the link's rate.
+        let link_limited = arrival_span_us > LINK_LIMITED * send_span_us;
+        Some((bytes as f64 * 8.0 / (arrival_span_us * 1e-6), link_limited))
     }
 
     /// The control law, once a report: down to what got through where the queue is over
@@ -369,8 +503,10 @@ impl RateControl {
         {
             self.congested_bps = None;
         }
-        if self.queue_ms > DECREASE_AT * aim || loss > 0.1 {
-            self.decrease(now_us, acked);
+        if self.queue_ms > DECREASE_AT * aim {
+            self.decrease(now_us, acked, DecreaseCause::Queue);
+        } else if loss > LOSS_DECREASE {
+            self.decrease(now_us, acked, DecreaseCause::Loss);
         } else if self.queue_ms.max(self.in_flight_queue_ms(now_us)) < aim {
             let room = 1.0 - self.queue_ms / aim;
             // Near the rate of the last decrease the link is at its capacity: grow slowly
@@ -386,7 +522,7 @@ impl RateControl {
             let grown = self.target_bps * (1.0 + per_s * room * dt_s);
             // Never far beyond what has been seen to get through: an estimate is a
             // measurement, not a hope.
-            let ceiling = acked.map_or(hi, |a| (1.3 * a).max(lo));
+            let ceiling = acked.map_or(hi, |a| (ACKED_HEADROOM * a).max(lo));
             self.target_bps = grown.min(ceiling.max(self.target_bps)).clamp(lo, hi);
         }
     }
@@ -394,7 +530,7 @@ impl RateControl {
     /// Down to what got through, less what drains the queue within about a second (a queue
     /// of a second at the rate that got through is that rate for a second); once a decrease
     /// has had the time to show in the reports, unless the queue has grown since.
-    fn decrease(&mut self, now_us: u64, acked: Option<f64>) {
+    fn decrease(&mut self, now_us: u64, acked: Option<f64>, cause: DecreaseCause) {
         let least_lag_us = self.least_lag.iter().map(|(_, l)| *l).min().unwrap_or(0);
         let hold_us = (DECREASE_HOLD_US + least_lag_us) as f64 + self.queue_at_decrease_ms * 1e3;
         let grown = self.queue_ms > 1.5 * self.queue_at_decrease_ms + self.config.queue_aim_ms;
@@ -402,7 +538,12 @@ impl RateControl {
             return;
         }
         let (lo, hi) = (self.config.min_kbit_s * 1e3, self.config.max_kbit_s * 1e3);
-        let capacity = acked.unwrap_or(self.target_bps);
+        // What got through is the link's capacity only where the link held the packets back
+        // and the reports showed it; where the sender sent less than its target, or only the
+        // reports are late, it says nothing of the link, and the rate comes down by a step.
+        let capacity = acked
+            .filter(|_| self.link_limited && cause == DecreaseCause::Queue)
+            .unwrap_or(self.target_bps);
         let through = capacity.min(self.target_bps);
         let drain = (self.queue_ms * 1e-3 / DRAIN_S).min(0.65);
         self.target_bps = (through * (0.9 - drain)).clamp(lo, hi);
@@ -410,6 +551,11 @@ impl RateControl {
         self.last_decrease_us = now_us;
         self.queue_at_decrease_ms = self.queue_ms;
         self.stats.decreases += 1;
+        *match cause {
+            DecreaseCause::Queue => &mut self.stats.queue_decreases,
+            DecreaseCause::Loss => &mut self.stats.loss_decreases,
+            DecreaseCause::LateReports => &mut self.stats.late_report_decreases,
+        } += 1;
     }
 }
 
@@ -437,6 +583,9 @@ mod tests {
         }
     }
 
+    /// A report: each packet's number and arrival.
+    type Report = Vec<(u16, Option<i64>)>;
+
     /// The receiver's clock is 3 s ahead of the sender's.
     const OFFSET_US: i64 = 3_000_000;
 
@@ -452,7 +601,7 @@ mod tests {
         };
         // (when the receiver knows of it, number, arrival)
         let mut air: VecDeque<(u64, u16, Option<i64>)> = VecDeque::new();
-        let mut back: VecDeque<(u64, Vec<(u16, Option<i64>)>)> = VecDeque::new();
+        let mut back: VecDeque<(u64, Report)> = VecDeque::new();
         let (mut credit, mut out) = (0.0, Vec::new());
         for ms in 0..seconds * 1000 {
             let now = ms * 1000;

@@ -3,10 +3,13 @@
 //! [`RateControl`] turns the reports into the rate the radio has room for, in the manner of
 //! SCReAM (RFC 8298): each packet's one-way delay against the least seen lately is the queue
 //! it met; a queue over the aim brings the rate down to what got through, an empty one lets it
-//! grow. [`allocate`] shares the rate among the cameras by their priority. Time is given.
+//! grow. [`allocate`] shares the rate among the cameras by their priority; a [`MediaPacer`] spreads
+//! what they send at a rate. Time is given.
 
 mod allocate;
 mod estimate;
+mod pace;
 
 pub use allocate::{Share, StreamDemand, allocate};
 pub use estimate::{RateConfig, RateControl, RateStats};
+pub use pace::{MediaPacer, MediaPacerStats};
