@@ -60,6 +60,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "video",
             "depth",
             "assets",
+            "congestion",
         ],
     ),
     // The recording's scene takes its colours from `assets::palette`: no GPU.
@@ -129,6 +130,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "optics",
             "depth",
             "site-sensors",
+            "congestion",
         ],
     ),
     // What the station takes from the site's sensors: the cameras' streams, the registered

@@ -28,6 +28,9 @@ struct Stream {
     sender: RtpSender,
     period: Duration,
     next: Instant,
+    /// The encoder's aim now (bit/s), and the frames owed by rate control's share of them.
+    bitrate_bps: u32,
+    frame_credit: f64,
 }
 
 pub(crate) struct Capture {
@@ -39,6 +42,8 @@ pub(crate) struct Capture {
     tap: Option<SyncSender<Rendered>>,
     /// Set by the feedback thread: the camera's next frame is a key frame.
     force_key: Arc<Vec<AtomicBool>>,
+    /// Rate control, where it runs: each camera's bitrate and share of frames.
+    rate: Option<crate::rate::SharedRate>,
 }
 
 /// The site's bricks as the renderer places them.
@@ -86,7 +91,7 @@ impl Capture {
         robot: Robot,
         o: &CameraOptions,
         out: SyncSender<Datagram>,
-        force_key: Arc<Vec<AtomicBool>>,
+        (force_key, rate): (Arc<Vec<AtomicBool>>, Option<crate::rate::SharedRate>),
     ) -> Result<Self, CameraError> {
         let meshes = assets::Meshes::load(None).map_err(|e| CameraError::Meshes(e.to_string()))?;
         let renderer = Renderer::new(|n| meshes.get(n).cloned())?;
@@ -110,6 +115,8 @@ impl Capture {
                     period: Duration::from_secs_f64(1.0 / c.rate_hz),
                     next: now,
                     camera: c.clone(),
+                    bitrate_bps: o.bitrate_bps,
+                    frame_credit: 1.0,
                 })
             })
             .collect::<Result<_, CameraError>>()?;
@@ -121,6 +128,7 @@ impl Capture {
             out,
             tap: o.tap.clone(),
             force_key,
+            rate,
         })
     }
 
@@ -174,9 +182,34 @@ impl Capture {
         }
     }
 
+    /// Whether camera `k` takes this frame under rate control's share, its encoder aimed at
+    /// its share of the rate.
+    fn rate_controlled(&mut self, k: usize) -> Result<bool, CameraError> {
+        let Some(share) = self.rate.as_ref().and_then(|r| r.share(k)) else {
+            return Ok(true);
+        };
+        let s = &mut self.streams[k];
+        let bps = share.bps.round() as u32;
+        // A change of less than 5 % is not worth the encoder's new aim.
+        if bps.abs_diff(s.bitrate_bps) > s.bitrate_bps / 20 {
+            s.encoder.set_bitrate(bps)?;
+            s.bitrate_bps = bps;
+        }
+        s.frame_credit = (s.frame_credit + share.frame_share).min(1.0);
+        if s.frame_credit < 1.0 - 1e-9 {
+            return Ok(false);
+        }
+        s.frame_credit -= 1.0;
+        Ok(true)
+    }
+
     /// Renders, encodes and hands on one frame of camera `k`; what it counted.
     fn frame(&mut self, k: usize, site: &SiteSample) -> Result<CameraStats, CameraError> {
         let mut d = CameraStats::default();
+        if !self.rate_controlled(k)? {
+            d.frames_skipped = 1;
+            return Ok(d);
+        }
         let t0 = Instant::now();
         let s = &mut self.streams[k];
         let rgb = render_view(

@@ -73,7 +73,13 @@ struct DepthSensing {
     clock: MonotonicClock,
     rng: rand::rngs::StdRng,
     frame_id: u32,
+    /// The image's datagrams wait here and leave spread over half the sensor's period, not
+    /// in one burst at the radio (where one is modelled); the world message does not wait.
+    pacer: congestion::MediaPacer<Vec<u8>>,
 }
+
+/// A depth image leaves within this share of the sensor's period.
+const IMAGE_SPREAD: f64 = 0.5;
 
 impl SiteDepth {
     /// Starts the sensor; `sample` gives the site's latest ground truth.
@@ -115,6 +121,8 @@ impl SiteDepth {
                 .map_or_else(MonotonicClock::new, |r| r.clock),
             rng: rand::rngs::StdRng::seed_from_u64(o.seed ^ 0x5e45),
             frame_id: 0,
+            // Paced at each image's size from the first; unpaced where no radio is modelled.
+            pacer: congestion::MediaPacer::new(o.radio.as_ref().map(|_| 1e6), 1000.0),
         };
         let stop = Arc::new(AtomicBool::new(false));
         let stats = Arc::new(Mutex::new(DepthStats::default()));
@@ -177,10 +185,16 @@ impl DepthSensing {
                 }
             }
             let now = now_us();
+            while let Some((d, bytes)) = self.pacer.pop_ready(now) {
+                self.line.push_sized(now, d, bytes);
+            }
             while let Some(d) = self.line.pop_due(now) {
                 self.send(&d, stats);
             }
-            let until = self.line.next_due_us().map_or(next, |t| t.min(next));
+            let until = [self.line.next_due_us(), self.pacer.next_ready_us()]
+                .into_iter()
+                .flatten()
+                .fold(next, u64::min);
             std::thread::sleep(Duration::from_micros(
                 until.saturating_sub(now_us()).clamp(200, 20_000),
             ));
@@ -204,9 +218,20 @@ impl DepthSensing {
             st.register_s += registered;
             st.world_bytes += out[0].len() as u64;
         }
-        for d in out {
-            let bytes = crate::send::on_air(d.len(), self.sealer.is_some());
-            self.line.push_sized(now_us, d, bytes);
+        let sealed = self.sealer.is_some();
+        let image_bytes: usize = out[1..]
+            .iter()
+            .map(|d| crate::send::on_air(d.len(), sealed))
+            .sum();
+        let spread_s = r.sensor.period_us() as f64 * 1e-6 * IMAGE_SPREAD;
+        self.pacer.set_rate(image_bytes as f64 * 8.0 / spread_s);
+        for (k, d) in out.into_iter().enumerate() {
+            let bytes = crate::send::on_air(d.len(), sealed);
+            if k == 0 {
+                self.line.push_sized(now_us, d, bytes);
+            } else {
+                self.pacer.push(now_us, d, bytes);
+            }
         }
     }
 

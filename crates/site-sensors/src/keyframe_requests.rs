@@ -16,11 +16,21 @@ use wire::{Clock as _, MonotonicClock};
 
 use crate::{CameraError, CameraOptions, CameraStats};
 
+/// What the operator side's feedback asks, once it has crossed the link.
+#[derive(Clone, Debug)]
+enum FeedbackMessage {
+    /// A key frame of camera k.
+    KeyFrame(usize),
+    /// The arrivals a transport-wide report gives, for rate control.
+    Arrivals(Vec<(u16, Option<i64>)>),
+}
+
 pub(crate) struct KeyRequests {
     socket: UdpSocket,
     opener: Option<Opener>,
     ssrcs: Vec<u32>,
-    line: DelayLine<usize>,
+    line: DelayLine<FeedbackMessage>,
+    rate: Option<crate::rate::SharedRate>,
     /// The clock the delay line's times are on (the radio's, where there is one).
     clock: MonotonicClock,
     force_key: Arc<Vec<AtomicBool>>,
@@ -30,7 +40,7 @@ impl KeyRequests {
     pub(crate) fn new(
         o: &CameraOptions,
         socket: UdpSocket,
-        force_key: Arc<Vec<AtomicBool>>,
+        (force_key, rate): (Arc<Vec<AtomicBool>>, Option<crate::rate::SharedRate>),
     ) -> Result<Self, CameraError> {
         let opener = o
             .key
@@ -53,17 +63,25 @@ impl KeyRequests {
                 .as_ref()
                 .map_or_else(MonotonicClock::new, |r| r.clock),
             force_key,
+            rate,
         })
     }
 
     pub(crate) fn run(mut self, stop: &AtomicBool, stats: &Mutex<Vec<CameraStats>>) {
         let clock = self.clock;
         let now_us = || clock.now_us();
-        let mut buf = [0u8; 256];
+        let mut buf = [0u8; 1500];
         while !stop.load(Ordering::SeqCst) {
             let now = now_us();
-            while let Some(k) = self.line.pop_due(now) {
-                self.force_key[k].store(true, Ordering::SeqCst);
+            while let Some(f) = self.line.pop_due(now) {
+                match f {
+                    FeedbackMessage::KeyFrame(k) => self.force_key[k].store(true, Ordering::SeqCst),
+                    FeedbackMessage::Arrivals(a) => {
+                        if let Some(r) = &self.rate {
+                            r.on_report(now, &a);
+                        }
+                    }
+                }
             }
             let wait = self
                 .line
@@ -83,6 +101,7 @@ impl KeyRequests {
                 },
                 None => buf[..n].to_vec(),
             };
+            let bytes = crate::send::on_air(n, self.opener.is_some());
             let camera = parse_picture_loss_indication(&plain)
                 .and_then(|ssrc| self.ssrcs.iter().position(|s| *s == ssrc));
             if let Some(k) = camera {
@@ -90,7 +109,12 @@ impl KeyRequests {
                     all[k].key_requests += 1;
                 }
                 self.line
-                    .push_sized(now_us(), k, crate::send::on_air(n, self.opener.is_some()));
+                    .push_sized(now_us(), FeedbackMessage::KeyFrame(k), bytes);
+            } else if self.rate.is_some()
+                && let Some(a) = video::transport_cc::arrivals(&plain)
+            {
+                self.line
+                    .push_sized(now_us(), FeedbackMessage::Arrivals(a), bytes);
             }
         }
     }

@@ -16,6 +16,8 @@ pub mod capture;
 pub mod depth_sensor;
 pub mod depth_site;
 mod keyframe_requests;
+mod rate;
+pub use rate::{RatePoint, RateReport};
 mod send;
 
 use std::net::SocketAddr;
@@ -68,6 +70,9 @@ pub struct CameraOptions {
     pub radio: Option<wire::radio::RadioLink>,
     pub seed: u64,
     pub bitrate_bps: u32,
+    /// Rate control: each camera's bitrate from the room the operator side's arrival
+    /// reports show (None, or not enabled: each at `bitrate_bps`).
+    pub rate_control: Option<congestion::RateConfig>,
     /// 4 for anti-aliased frames (as a real lens blurs edges), 1 for none.
     pub msaa_samples: u32,
     /// Where each rendered frame is also handed (bounded: a full queue drops it).
@@ -158,6 +163,7 @@ pub struct SiteCameras {
     stop: Arc<AtomicBool>,
     stats: Arc<Mutex<Vec<CameraStats>>>,
     threads: Vec<JoinHandle<()>>,
+    rate: Option<rate::SharedRate>,
 }
 
 /// How many datagrams may wait between the capture and the send thread: several key frames.
@@ -190,9 +196,21 @@ impl SiteCameras {
                 .map(|_| AtomicBool::new(false))
                 .collect(),
         );
-        let capture = capture::Capture::new(robot, &options, tx, force_key.clone())?;
-        let send = send::Send::new(&options, rx)?;
-        let feedback = keyframe_requests::KeyRequests::new(&options, send.socket()?, force_key)?;
+        let rate = match &options.rate_control {
+            Some(c) if c.enabled => {
+                let names: Vec<&str> = options.cameras.iter().map(|c| c.name.as_str()).collect();
+                Some(rate::SharedRate::new(c, &names)?)
+            }
+            _ => None,
+        };
+        let capture =
+            capture::Capture::new(robot, &options, tx, (force_key.clone(), rate.clone()))?;
+        let send = send::Send::new(&options, rx, rate.clone())?;
+        let feedback = keyframe_requests::KeyRequests::new(
+            &options,
+            send.socket()?,
+            (force_key, rate.clone()),
+        )?;
         let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
             std::thread::Builder::new()
                 .name(name.into())
@@ -220,7 +238,13 @@ impl SiteCameras {
             stop,
             stats,
             threads,
+            rate,
         })
+    }
+
+    /// What rate control did, where it runs.
+    pub fn rate_report(&self) -> Option<RateReport> {
+        self.rate.as_ref().map(rate::SharedRate::report)
     }
 
     /// Each camera's counts so far.

@@ -79,13 +79,28 @@ pub(crate) struct Send {
     /// The clock the delay line's times are on (the radio's, where there is one).
     clock: MonotonicClock,
     input: Receiver<Datagram>,
+    /// Rate control, where it runs: each packet numbered for the operator side's reports.
+    rate: Option<crate::rate::SharedRate>,
+    /// The cameras' own queue in front of the radio, where rate control runs: a frame's
+    /// packets leave it at a multiple of the estimate, not all at once.
+    pacer: congestion::MediaPacer<Datagram>,
 }
+
+/// The pacer sends at this multiple of the estimate (libwebrtc's pacer uses 2.5): a frame
+/// leaves within a fraction of its interval without a burst at the radio.
+const PACING_FACTOR: f64 = 1.5;
+/// A packet that has waited this long in the pacer is stale for the display (ms).
+const PACER_HOLD_MS: f64 = 500.0;
 
 /// Packets the delay line holds at most: a few seconds of two cameras at their bitrate.
 const IN_FLIGHT: usize = 1 << 14;
 
 impl Send {
-    pub(crate) fn new(o: &CameraOptions, input: Receiver<Datagram>) -> Result<Self, CameraError> {
+    pub(crate) fn new(
+        o: &CameraOptions,
+        input: Receiver<Datagram>,
+        rate: Option<crate::rate::SharedRate>,
+    ) -> Result<Self, CameraError> {
         let (socket, sealer) =
             sending_socket("the cameras", &o.peers, o.key.as_ref(), Direction::Video)?;
         Ok(Self {
@@ -101,7 +116,12 @@ impl Send {
                 .radio
                 .as_ref()
                 .map_or_else(MonotonicClock::new, |r| r.clock),
+            pacer: congestion::MediaPacer::new(
+                rate.as_ref().map(|r| PACING_FACTOR * r.target_bps()),
+                PACER_HOLD_MS,
+            ),
             input,
+            rate,
         })
     }
 
@@ -121,20 +141,49 @@ impl Send {
             while let Some((k, packet)) = self.line.pop_due(now) {
                 self.send(k, &packet, stats);
             }
-            let wait = self
-                .line
-                .next_due_us()
-                .map_or(Duration::from_millis(50), |t| {
-                    Duration::from_micros(t.saturating_sub(now))
-                });
+            if let Some(r) = &self.rate {
+                r.tick(now);
+                self.pacer.set_rate(PACING_FACTOR * r.target_bps());
+            }
+            while let Some((d, _)) = self.pacer.pop_ready(now) {
+                let d = self.numbered(now, d);
+                let bytes = on_air(d.1.len(), self.sealer.is_some());
+                self.line.push_sized(now, d, bytes);
+            }
+            // With rate control, awake often enough to watch for reports falling behind.
+            let idle = if self.rate.is_some() { 10 } else { 50 };
+            let due = [self.line.next_due_us(), self.pacer.next_ready_us()]
+                .into_iter()
+                .flatten()
+                .min();
+            let wait = due.map_or(Duration::from_millis(idle), |t| {
+                Duration::from_micros(t.saturating_sub(now)).min(Duration::from_millis(idle))
+            });
             match self.input.recv_timeout(wait) {
                 Ok(d) => {
                     let bytes = on_air(d.1.len(), self.sealer.is_some());
-                    self.line.push_sized(now_us(), d, bytes);
+                    self.pacer.push(now_us(), d, bytes);
                 }
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => return,
             }
+        }
+    }
+
+    /// The packet with its transport-wide number, where rate control runs (as it goes out:
+    /// the number's send time is the moment it is handed to the link).
+    fn numbered(&self, now_us: u64, (k, packet): Datagram) -> Datagram {
+        let Some(rate) = &self.rate else {
+            return (k, packet);
+        };
+        // The extension's 8 bytes (its block's header and the element) count on the air.
+        let bytes = on_air(packet.len() + 8, self.sealer.is_some());
+        match rate.on_sent(now_us, bytes) {
+            Some(seq) => match video::transport_cc::numbered(&packet, seq) {
+                Ok(p) => (k, p),
+                Err(_) => (k, packet),
+            },
+            None => (k, packet),
         }
     }
 

@@ -49,6 +49,7 @@ fn ffmpeg_decodes_the_rendered_site_camera_through_vcrs_sdp() {
         radio: None,
         seed: 1,
         bitrate_bps: 800_000,
+        rate_control: None,
         // As the daemon's simulated cameras render by default.
         msaa_samples: 1,
         tap: Some(tap),

@@ -101,6 +101,7 @@ fn options(peers: Vec<std::net::SocketAddr>, key: Option<Key>) -> CameraOptions 
         radio: None,
         seed: 3,
         bitrate_bps: 800_000,
+        rate_control: None,
         msaa_samples: 4,
         tap: None,
     }

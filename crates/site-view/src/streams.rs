@@ -159,7 +159,20 @@ struct Receiving {
     pictures: Arc<Mutex<ShownPictures>>,
     /// Where each new picture is offered for the overlay measurement.
     overlay: Option<SyncSender<(usize, Arc<Picture>)>>,
+    /// Every camera's packets' arrivals, for the machine's rate control.
+    arrivals: Arc<Mutex<Arrivals>>,
 }
+
+/// The arrivals of every camera's packets that carry a transport-wide number, recorded
+/// together as the numbers run across the streams, and reported to the sender each
+/// [`REPORT_EVERY_US`] (as libwebrtc's transport feedback is).
+#[derive(Debug)]
+struct Arrivals {
+    recorder: video::transport_cc::ArrivalRecorder,
+    last_report_us: u64,
+}
+
+const REPORT_EVERY_US: u64 = 50_000;
 
 fn bind(c: &Camera, source: &StreamSource) -> Result<UdpSocket, SiteViewError> {
     let at: SocketAddr = match source {
@@ -245,6 +258,10 @@ impl SiteVideo {
             .map(|s| Sealer::new(&s.key, Direction::VideoFeedback, unix_us()))
             .transpose()?
             .map(|s| Arc::new(Mutex::new(s)));
+        let arrivals = Arc::new(Mutex::new(Arrivals {
+            recorder: video::transport_cc::ArrivalRecorder::new(0),
+            last_report_us: 0,
+        }));
         for (k, (camera, source)) in chosen.into_iter().enumerate() {
             let socket = bind(&camera, &source)?;
             let sim_index = matches!(source, StreamSource::Simulated).then_some(simulated.len());
@@ -277,6 +294,7 @@ impl SiteVideo {
                 stop: stop.clone(),
                 pictures: pictures.clone(),
                 overlay: Some(overlay.pictures.clone()),
+                arrivals: arrivals.clone(),
             };
             let thread = std::thread::Builder::new()
                 .name(format!("vcr-video-{}", camera.name))
@@ -309,8 +327,10 @@ impl SiteVideo {
         self.overlay.as_ref().map(|o| o.telemetry.clone())
     }
 
-    /// Stops the cameras and the receivers; each camera's figures.
-    pub fn stop(self) -> Vec<CameraSummary> {
+    /// Stops the cameras and the receivers; each camera's figures, and what the simulated
+    /// cameras' rate control did where it ran.
+    pub fn stop(self) -> (Vec<CameraSummary>, Option<site_sensors::RateReport>) {
+        let rate = self.cameras.as_ref().and_then(SiteCameras::rate_report);
         let sim = self.cameras.map(SiteCameras::stop).unwrap_or_default();
         self.stop.store(true, Ordering::SeqCst);
         let overlay = self
@@ -342,7 +362,7 @@ impl SiteVideo {
                 shown_us,
             });
         }
-        out
+        (out, rate)
     }
 }
 
@@ -372,6 +392,7 @@ fn start_sim_cameras(
         radio: s.radio.clone(),
         seed: config.sim.seed,
         bitrate_bps: config.video.bitrate_kbit_s * 1000,
+        rate_control: Some(config.video.rate_control.clone()),
         msaa_samples: config.video.msaa_samples,
         tap: None,
     };
@@ -387,15 +408,42 @@ impl Receiving {
     /// Sends the stream's sender a picture loss indication: it answers with a key frame.
     fn ask_for_key_frame(&mut self, media_ssrc: u32, to: SocketAddr) {
         let pli = video::stream::picture_loss_indication(0, media_ssrc);
+        if self.send_feedback(pli, to) {
+            self.board.update(self.k, |f| f.stats.key_requests += 1);
+        }
+    }
+
+    /// Sends the stream's sender an RTCP packet, sealed where the stream is; whether it went.
+    fn send_feedback(&self, rtcp: Vec<u8>, to: SocketAddr) -> bool {
         let bytes = match &self.sealer {
             Some(s) => match s.lock() {
-                Ok(mut s) => seal_datagram(&mut s, &pli),
-                Err(_) => return,
+                Ok(mut s) => seal_datagram(&mut s, &rtcp),
+                Err(_) => return false,
             },
-            None => pli,
+            None => rtcp,
         };
-        if self.socket.send_to(&bytes, to).is_ok() {
-            self.board.update(self.k, |f| f.stats.key_requests += 1);
+        self.socket.send_to(&bytes, to).is_ok()
+    }
+
+    /// Records an authenticated packet's arrival at `now` where it carries a transport-wide
+    /// number, and sends the report of the arrivals when one is due.
+    fn note_arrival(&self, datagram: &[u8], now: u64, to: SocketAddr) {
+        let Some((ssrc, seq)) = video::transport_cc::number_of(datagram) else {
+            return;
+        };
+        let due = match self.arrivals.lock() {
+            Ok(mut a) => {
+                a.recorder.record(ssrc, seq, now);
+                let due = now.saturating_sub(a.last_report_us) >= REPORT_EVERY_US;
+                if due {
+                    a.last_report_us = now;
+                }
+                due.then(|| a.recorder.feedback())
+            }
+            Err(_) => None,
+        };
+        for report in due.into_iter().flatten() {
+            self.send_feedback(report, to);
         }
     }
 
@@ -455,6 +503,7 @@ impl Receiving {
                     continue;
                 }
             };
+            self.note_arrival(&datagram, now, from);
             let pushed = rx.push(&datagram);
             if let Some(ssrc) = rx.ssrc().filter(|_| rx.awaiting_key())
                 && last_request_us.is_none_or(|t| now - t >= KEY_REQUEST_EVERY_US)

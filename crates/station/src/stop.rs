@@ -15,7 +15,10 @@ use crate::watch::{Watched, output_counters};
 /// Stops the simulated machine; its link as its flows crossed it.
 fn sim_link(
     thread: crate::sim::SimThread,
-    delays: Option<crate::link::TelemetryDelays>,
+    (delays, rate): (
+        Option<crate::link::TelemetryDelays>,
+        Option<site_sensors::RateReport>,
+    ),
     video: Option<&[site_view::streams::CameraSummary]>,
     clock: &wire::MonotonicClock,
 ) -> crate::summary::SimLinkSummary {
@@ -26,9 +29,23 @@ fn sim_link(
         .map(|c| c.shown_us.as_slice())
         .collect();
     let delays = delays.map(|d| d.taken()).unwrap_or_default();
-    let summary = crate::summary::SimLinkSummary::of(&delays, thread.radio(), &shown, now_us);
+    let mut summary = crate::summary::SimLinkSummary::of(&delays, thread.radio(), &shown, now_us);
+    summary.rate_control = rate;
     thread.stop();
     summary
+}
+
+impl crate::start::LinkReadings {
+    /// From the operator's input to the command on the wire: p50, p99, max (µs).
+    fn input_to_wire_us(&self) -> [f64; 3] {
+        let wire = self
+            .wire_latency
+            .lock()
+            .map(|s| s.sorted())
+            .unwrap_or_default();
+        let (w50, w99, wmax) = percentiles(&wire);
+        [w50, w99, wmax]
+    }
 }
 
 impl Running {
@@ -53,12 +70,7 @@ impl Running {
             link_thread,
             input_thread,
             control_thread,
-            readings:
-                crate::start::LinkReadings {
-                    telemetry_count,
-                    wire_latency,
-                    telemetry_delays,
-                },
+            readings,
             metrics,
             service,
             cpu_idle,
@@ -72,13 +84,19 @@ impl Running {
         let looped = control_thread.join().unwrap_or_default();
         service.stopping();
         let _ = input_thread.join();
-        let (sent, link_stats) = link_thread
-            .join()
-            .unwrap_or((0, wire::LinkStats::default()));
-        let video = video.map(site_view::streams::SiteVideo::stop);
+        let (sent, link_stats) = link_thread.join().unwrap_or_default();
+        let input_to_wire_us = readings.input_to_wire_us();
+        let (video, rate) = video.map(site_view::streams::SiteVideo::stop).unzip();
         let world = world.map(site_view::world_in::SiteWorld::stop);
-        let sim_link = sim.map(|(t, _)| sim_link(t, telemetry_delays, video.as_deref(), &clock));
-        let telemetry_received = telemetry_count.load(Ordering::Relaxed);
+        let sim_link = sim.map(|(t, _)| {
+            sim_link(
+                t,
+                (readings.telemetry_delays, rate.flatten()),
+                video.as_deref(),
+                &clock,
+            )
+        });
+        let telemetry_received = readings.telemetry_count.load(Ordering::Relaxed);
         let (metrics_server, mut feed) = metrics.unzip();
         if let Some(f) = feed.as_mut() {
             f.finished(
@@ -100,14 +118,12 @@ impl Running {
         }
         let display =
             display.map_err(|e| crate::StationError::refused(format!("the window: {e}")))?;
-        let wire = wire_latency.lock().map(|s| s.sorted()).unwrap_or_default();
-        let (w50, w99, wmax) = percentiles(&wire);
         Ok(RunSummary {
             duration_s: clock.now_us() as f64 * 1e-6,
             rate_hz: config.control.rate_hz,
             ticks: looped.ticks,
             tick_lateness_us: looped.lateness_us,
-            input_to_wire_us: [w50, w99, wmax],
+            input_to_wire_us,
             commands_sent: sent,
             commands_dropped: looped.commands_dropped,
             bad_inputs: looped.bad_inputs,

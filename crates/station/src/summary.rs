@@ -103,6 +103,9 @@ pub struct SimLinkSummary {
     pub telemetry_delay_ms: Option<[f64; 3]>,
     /// The radio each way, where `[sim.radio]` models one.
     pub radio: Option<RadioSummary>,
+    /// What the simulated cameras' rate control did, where it ran: its counts and its
+    /// estimate, queue and each camera's aim each 100 ms.
+    pub rate_control: Option<site_sensors::RateReport>,
 }
 
 /// The radio each way, and its run in stretches of 100 ms.
@@ -145,6 +148,7 @@ impl SimLinkSummary {
         Self {
             telemetry_delay_ms: (!sorted.is_empty()).then_some([p50, p99, max]),
             radio: radio.map(|r| RadioSummary::of(r, delays, shown_us, until_us)),
+            rate_control: None,
         }
     }
 }

@@ -43,6 +43,10 @@ pub struct H264Encoder {
     inner: Encoder,
     width: u32,
     height: u32,
+    /// Whether a frame has been encoded (the encoder starts on the first), and the bitrate
+    /// asked for before it.
+    started: bool,
+    pending_bps: Option<u32>,
 }
 
 impl std::fmt::Debug for H264Encoder {
@@ -96,12 +100,23 @@ impl H264Encoder {
             inner,
             width,
             height,
+            started: false,
+            pending_bps: None,
         })
     }
 
     /// Aims the rate control at `bitrate_bps` from the next frame on, without a key frame
-    /// (rate control moves it as the link's room changes).
+    /// (rate control moves it as the link's room changes). Before the first frame, the
+    /// encoder (which starts on it) takes it after that frame.
     pub fn set_bitrate(&mut self, bitrate_bps: u32) -> Result<(), VideoError> {
+        if !self.started {
+            self.pending_bps = Some(bitrate_bps);
+            return Ok(());
+        }
+        self.apply_bitrate(bitrate_bps)
+    }
+
+    fn apply_bitrate(&mut self, bitrate_bps: u32) -> Result<(), VideoError> {
         let mut info = openh264_sys2::SBitrateInfo {
             iLayer: openh264_sys2::SPATIAL_LAYER_ALL,
             iBitrate: i32::try_from(bitrate_bps).unwrap_or(i32::MAX),
@@ -137,14 +152,19 @@ impl H264Encoder {
             (self.width as usize, self.height as usize),
         ));
         let bits = self.inner.encode(&yuv).map_err(codec_error)?;
+        let first = !self.started;
+        self.started = true;
         let key = matches!(bits.frame_type(), FrameType::IDR | FrameType::I);
-        if matches!(bits.frame_type(), FrameType::Skip | FrameType::Invalid) {
-            return Ok(None);
+        let au = (!matches!(bits.frame_type(), FrameType::Skip | FrameType::Invalid)).then(|| {
+            AccessUnit {
+                annexb: bits.to_vec(),
+                key,
+            }
+        });
+        if let Some(bps) = self.pending_bps.take().filter(|_| first) {
+            self.apply_bitrate(bps)?;
         }
-        Ok(Some(AccessUnit {
-            annexb: bits.to_vec(),
-            key,
-        }))
+        Ok(au)
     }
 }
 
@@ -251,6 +271,8 @@ pub(crate) mod tests {
             ..EncoderSettings::for_rate(15.0)
         };
         let mut enc = H264Encoder::new(w, h, &settings).unwrap();
+        // Before the first frame: taken after it.
+        enc.set_bitrate(1_500_000).unwrap();
         let bytes = |enc: &mut H264Encoder, from: u32| -> (usize, bool) {
             let (mut n, mut key) = (0, false);
             for k in from..from + 30 {

@@ -1,0 +1,125 @@
+//! The cameras' rate control on the machine: the estimate the send thread numbers each
+//! packet for, the feedback thread hands the operator side's reports to, and the capture
+//! thread takes each camera's share from; and its trace, each 100 ms.
+
+use std::sync::{Arc, Mutex};
+
+use congestion::{RateConfig, RateControl, RateStats, Share, StreamDemand, allocate};
+use serde::Serialize;
+
+use crate::CameraError;
+
+/// Rate control's state at one moment.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RatePoint {
+    /// On the cameras' clock (the radio's, where there is one).
+    pub t_s: f64,
+    pub estimate_kbit_s: f64,
+    /// The queue the reports showed.
+    pub queue_ms: f64,
+    /// Each camera's encoder's aim, and the share of its frames it sends.
+    pub cameras_kbit_s: Vec<f64>,
+    pub frame_shares: Vec<f64>,
+}
+
+/// What rate control did over a run.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct RateReport {
+    pub stats: RateStats,
+    pub trace: Vec<RatePoint>,
+}
+
+/// The trace's interval, and how much of it is kept (an hour).
+const TRACE_EVERY_US: u64 = 100_000;
+const TRACE_KEPT: usize = 36_000;
+
+#[derive(Debug)]
+struct Inner {
+    control: RateControl,
+    demands: Vec<StreamDemand>,
+    shares: Vec<Share>,
+    trace: Vec<RatePoint>,
+    next_trace_us: u64,
+}
+
+impl Inner {
+    fn reshare(&mut self) {
+        self.shares = allocate(self.control.target_bps(), 0.0, &self.demands);
+    }
+}
+
+/// The cameras' rate control, shared by their threads.
+#[derive(Clone, Debug)]
+pub(crate) struct SharedRate(Arc<Mutex<Inner>>);
+
+impl SharedRate {
+    /// Rate control as `config` says for the cameras `names`.
+    pub(crate) fn new(config: &RateConfig, names: &[&str]) -> Result<Self, CameraError> {
+        let control = RateControl::new(config.clone())
+            .map_err(|e| CameraError::Camera(format!("rate control: {e}")))?;
+        let demands = names.iter().map(|n| config.demand(n)).collect();
+        let mut inner = Inner {
+            control,
+            demands,
+            shares: Vec::new(),
+            trace: Vec::new(),
+            next_trace_us: 0,
+        };
+        inner.reshare();
+        Ok(Self(Arc::new(Mutex::new(inner))))
+    }
+
+    /// A packet of `bytes` on the air goes out at `now_us`: its transport-wide number.
+    pub(crate) fn on_sent(&self, now_us: u64, bytes: usize) -> Option<u16> {
+        self.0
+            .lock()
+            .ok()
+            .map(|mut r| r.control.on_sent(now_us, bytes))
+    }
+
+    /// The operator side's report of arrivals, taken at `now_us`.
+    pub(crate) fn on_report(&self, now_us: u64, arrivals: &[(u16, Option<i64>)]) {
+        if let Ok(mut r) = self.0.lock() {
+            r.control.on_report(now_us, arrivals);
+            r.reshare();
+        }
+    }
+
+    /// Between reports: the control's watch on reports that fall behind, and the trace.
+    pub(crate) fn tick(&self, now_us: u64) {
+        let Ok(mut r) = self.0.lock() else { return };
+        r.control.tick(now_us);
+        r.reshare();
+        if now_us >= r.next_trace_us && r.trace.len() < TRACE_KEPT {
+            r.next_trace_us = now_us + TRACE_EVERY_US;
+            let point = RatePoint {
+                t_s: now_us as f64 * 1e-6,
+                estimate_kbit_s: r.control.target_bps() * 1e-3,
+                queue_ms: r.control.queue_ms(),
+                cameras_kbit_s: r.shares.iter().map(|s| s.bps * 1e-3).collect(),
+                frame_shares: r.shares.iter().map(|s| s.frame_share).collect(),
+            };
+            r.trace.push(point);
+        }
+    }
+
+    /// The rate the link has room for now (bit/s).
+    pub(crate) fn target_bps(&self) -> f64 {
+        self.0.lock().map_or(0.0, |r| r.control.target_bps())
+    }
+
+    /// Camera `k`'s share now.
+    pub(crate) fn share(&self, k: usize) -> Option<Share> {
+        self.0.lock().ok().and_then(|r| r.shares.get(k).copied())
+    }
+
+    pub(crate) fn report(&self) -> RateReport {
+        self.0
+            .lock()
+            .map(|r| RateReport {
+                stats: r.control.stats(),
+                trace: r.trace.clone(),
+            })
+            .unwrap_or_default()
+    }
+}
