@@ -102,6 +102,9 @@ pub struct VideoConfig {
     /// 4: the simulated cameras render anti-aliased edges, as a lens blurs them; 1: none.
     pub msaa_samples: u32,
     pub cameras: Vec<optics::camera::Camera>,
+    /// The simulated cameras' rate control (`[video.rate_control]`): their bitrates from the
+    /// room the operator side's arrival reports show, `bitrate_kbit_s` where it is off.
+    pub rate_control: congestion::RateConfig,
 }
 
 impl Default for VideoConfig {
@@ -111,6 +114,7 @@ impl Default for VideoConfig {
             bitrate_kbit_s: 800,
             msaa_samples: 1,
             cameras: optics::camera::default_cameras(),
+            rate_control: congestion::RateConfig::default(),
         }
     }
 }
@@ -123,6 +127,9 @@ impl VideoConfig {
                 self.bitrate_kbit_s
             ));
         }
+        self.rate_control
+            .validate()
+            .map_err(|e| format!("video.rate_control.{e}"))?;
         if ![1, 4].contains(&self.msaa_samples) {
             return Err(format!(
                 "video.msaa_samples = {} is neither 1 nor 4",
@@ -437,6 +444,15 @@ seed = 1                 # seeds the link emulation and the mismatch
 power_off_after_s = 0.0  # the simulated controller powers off after this long (0: never), to
                          # rehearse losing the machine
 
+[sim.radio.from_machine] # the machine's uplink as a radio (docs/link.md): every flow of the direction
+kbit_s = 0.0             # (telemetry, faults, the world message, video, depth) through one queue in
+queue_ms = 0.0           # front of a rate; 0: no radio modelled. queue_ms: the drop-tail queue's depth
+changes = []             # later rates, e.g. [{ at_s = 10.0, kbit_s = 1000.0 }, { at_s = 25.0, kbit_s = 4000.0 }]
+[sim.radio.to_machine]   # the downlink the same way: the commands, the receivers' feedback
+kbit_s = 0.0
+queue_ms = 0.0
+changes = []
+
 [input]
 kind = "task"            # "task" (the paper's task by a scripted operator: the brick picked up where the
                          # site shows it, put on its spot, brought back, and again), "demo" (every
@@ -575,6 +591,17 @@ msaa_samples = 1         # the simulated cameras' anti-aliasing: 1 for none, or 
 #                  cx_px = 320.0, cy_px = 240.0 }
 #   mount = { on = "site", eye_m = [2.6, 1.9, 1.6], target_m = [0.9, 0.2, -0.4] }  # or on = "cab"
 #   sdp = "site.sdp"     # a real camera: its RTP H.264 stream as this SDP file describes it
+
+[video.rate_control]     # the simulated cameras' bitrate from the uplink's room (docs/link.md): each
+enabled = true           # packet numbered, the station's arrival reports, an estimate shared by priority;
+                         # false: each encoder at bitrate_kbit_s whatever the link carries
+start_kbit_s = 1500.0    # the estimate at the start, for all the cameras together,
+min_kbit_s = 150.0       # its floor
+max_kbit_s = 8000.0      # and its ceiling
+queue_aim_ms = 25.0      # the queue it keeps under; over 1.5 times that the rate comes down
+camera_min_kbit_s = 150.0  # a camera's least share: below it, fewer frames instead
+camera_max_kbit_s = 800.0  # a camera's most share
+priorities = {}          # a camera's weight in the share by name, e.g. { site = 2.0 } (1 if not named)
 
 [scene]
 bricks = [[1.2, 0.0, 0.0, 1.5707963267948966]]
