@@ -20,6 +20,9 @@
 //!   checked by lintian.
 //! - `display-load [--secs S] [--hogs N]`: the window's frame rate and the loop's lateness
 //!   under Xvfb, alone and beside N busy programs, with and without the priorities' grant.
+//! - `link-report [--secs S]`: the simulated machine over a radio uplink cut from 4 to
+//!   1 Mbit/s and back, with rate control and without, and random against bursty loss: the
+//!   table for `docs/link.md` and its figure `docs/link.svg`.
 //! - `firmware`: build the crates a microcontroller's firmware links (`canopen`) `no_std` for
 //!   `thumbv7em-none-eabihf`, so that nothing in them reaches for `std`.
 //! - `architecture`: write ARCHITECTURE.md's crate picture from `cargo metadata`.
@@ -36,6 +39,8 @@ mod deb;
 mod display_load;
 mod fuzz;
 mod layering;
+mod link_plot;
+mod link_report;
 mod shape;
 mod soak;
 mod stress;
@@ -66,10 +71,13 @@ fn main() -> anyhow::Result<()> {
         }
         "stress" => stress::stress(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "soak" => soak::soak(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
+        "link-report" => {
+            link_report::link_report(&root, &std::env::args().skip(2).collect::<Vec<_>>())
+        }
         "fuzz" => fuzz::fuzz(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "firmware" => firmware(&root),
         _ => bail!(
-            "usage: cargo xtask <urdf|meshes|bless|architecture|experiment [--sweep] [--docs] [--bus [--inclinometers]]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|fuzz [--secs N] [TARGET...]|firmware>"
+            "usage: cargo xtask <urdf|meshes|bless|architecture|experiment [--sweep] [--docs] [--bus [--inclinometers]]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|link-report [--secs S]|fuzz [--secs N] [TARGET...]|firmware>"
         ),
     }
 }
