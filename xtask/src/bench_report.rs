@@ -264,13 +264,7 @@ fn daemon_run(root: &Path, w: Waiting, seconds: u32) -> anyhow::Result<(serde_js
 }
 
 fn cpu_table(root: &Path, seconds: u32, rounds: usize) -> anyhow::Result<String> {
-    let status = Command::new(cargo())
-        .args(["build", "--release", "-p", "vcrd"])
-        .current_dir(root)
-        .status()?;
-    if !status.success() {
-        bail!("building vcrd failed");
-    }
+    crate::release_vcrd(root)?;
     let mut o = String::from(
         "| run | waiting | granted | tick lateness p50 / p99 / max (µs) | vcr-control | vcr-link | vcr-input | main | daemon total | vcr-sim (the simulated robot) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
     );

@@ -82,15 +82,7 @@ fn run(vcrd: &Path, display: &str, secs: f64, config: Option<&Path>) -> anyhow::
 pub fn display_load(root: &Path, args: &[String]) -> anyhow::Result<()> {
     let secs: f64 = arg(args, "--secs").map_or(Ok(15.0), |s| s.parse())?;
     let hogs: usize = arg(args, "--hogs").map_or(Ok(2), |s| s.parse())?;
-    let ok = Command::new("cargo")
-        .current_dir(root)
-        .args(["build", "--release", "-p", "vcrd"])
-        .status()?
-        .success();
-    if !ok {
-        bail!("building vcrd failed");
-    }
-    let vcrd = root.join("target/release/vcrd");
+    let vcrd = crate::release_vcrd(root)?;
     let display = ":93";
     let mut xvfb = Command::new("Xvfb")
         .args([display, "-screen", "0", "1280x720x24", "-nolisten", "tcp"])

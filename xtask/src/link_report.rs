@@ -136,14 +136,7 @@ fn loss_row(name: &str, s: &Value) -> String {
 
 pub fn link_report(root: &Path, args: &[String]) -> anyhow::Result<()> {
     let secs: f64 = arg(args, "--secs").map_or(Ok(40.0), |s| s.parse())?;
-    let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
-        .args(["build", "--release", "-p", "vcrd"])
-        .current_dir(root)
-        .status()?;
-    if !status.success() {
-        bail!("building vcrd failed");
-    }
-    let vcrd = root.join("target/release/vcrd");
+    let vcrd = crate::release_vcrd(root)?;
     let dir: PathBuf = root.join("target/link-report");
     std::fs::create_dir_all(&dir)?;
     let on = run(&vcrd, &dir, "cut-rate-control", CUT, secs)?;

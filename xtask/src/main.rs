@@ -50,6 +50,18 @@ use std::process::Command;
 
 use anyhow::{Context as _, bail};
 
+/// Builds the daemon in release and gives its path.
+fn release_vcrd(root: &Path) -> anyhow::Result<PathBuf> {
+    let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+        .args(["build", "--release", "-p", "vcrd"])
+        .current_dir(root)
+        .status()?;
+    if !status.success() {
+        bail!("building vcrd failed");
+    }
+    Ok(root.join("target/release/vcrd"))
+}
+
 fn main() -> anyhow::Result<()> {
     let task = std::env::args().nth(1).unwrap_or_default();
     let root = project_root();

@@ -175,13 +175,7 @@ fn start_daemon(
     recording: &Path,
     seconds: f64,
 ) -> anyhow::Result<(std::process::Child, Receiver<String>)> {
-    let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
-        .args(["build", "--release", "-p", "vcrd"])
-        .current_dir(root)
-        .status()?;
-    if !status.success() {
-        bail!("building vcrd failed");
-    }
+    crate::release_vcrd(root)?;
     std::fs::create_dir_all(dir)?;
     let config = dir.join("soak.toml");
     std::fs::write(&config, SOAK_CONFIG)?;

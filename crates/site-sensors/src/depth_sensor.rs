@@ -115,10 +115,7 @@ impl SiteDepth {
                 o.radio.as_ref(),
                 Toward::Operator,
             ),
-            clock: o
-                .radio
-                .as_ref()
-                .map_or_else(MonotonicClock::new, |r| r.clock),
+            clock: crate::send::machine_clock(o.radio.as_ref()),
             rng: rand::rngs::StdRng::seed_from_u64(o.seed ^ 0x5e45),
             frame_id: 0,
             // Paced at each image's size from the first; unpaced where no radio is modelled.

@@ -61,6 +61,11 @@ pub(crate) fn machine_line<M: Clone>(
     }
 }
 
+/// The clock a machine-side delay line's times are on: the radio's, where there is one.
+pub(crate) fn machine_clock(radio: Option<&wire::radio::RadioLink>) -> MonotonicClock {
+    radio.map_or_else(MonotonicClock::new, |r| r.clock)
+}
+
 /// What a datagram of `len` bytes takes on the air, sealed or not.
 pub(crate) fn on_air(len: usize, sealed: bool) -> usize {
     let seal = if sealed {
@@ -112,10 +117,7 @@ impl Send {
                 o.radio.as_ref(),
                 Toward::Operator,
             ),
-            clock: o
-                .radio
-                .as_ref()
-                .map_or_else(MonotonicClock::new, |r| r.clock),
+            clock: machine_clock(o.radio.as_ref()),
             pacer: congestion::MediaPacer::new(
                 rate.as_ref().map(|r| PACING_FACTOR * r.target_bps()),
                 PACER_HOLD_MS,
