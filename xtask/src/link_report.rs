@@ -95,6 +95,15 @@ fn freezes(s: &Value) -> String {
         .unwrap_or_default()
 }
 
+/// A rate in the table; a dash where the run has none (no rate control).
+fn kbit_s(x: f64) -> String {
+    if x.is_nan() {
+        "—".into()
+    } else {
+        format!("{x:.0}")
+    }
+}
+
 /// The cut's table row of one run.
 fn cut_row(name: &str, s: &Value) -> String {
     let queue = timeline(s, "queue_ms");
@@ -110,10 +119,10 @@ fn cut_row(name: &str, s: &Value) -> String {
     };
     let dropped: f64 = timeline(s, "dropped").iter().map(|(_, d)| d).sum();
     format!(
-        "| {name} | {q90:.0} / {q_max:.0} | {dropped:.0} | {t_before:.0} → {t_cut:.0} (max {t_max:.0}) | {} | {:.0} / {:.0} |",
+        "| {name} | {q90:.0} / {q_max:.0} | {dropped:.0} | {t_before:.0} → {t_cut:.0} (max {t_max:.0}) | {} | {} / {} |",
         freezes(s),
-        at(9.5),
-        at(30.0)
+        kbit_s(at(9.5)),
+        kbit_s(at(30.0))
     )
 }
 
