@@ -302,7 +302,13 @@ impl<T: Transport, C: Clock> Conditioned<T, C> {
 impl<T: Transport, C: Clock> Transport for Conditioned<T, C> {
     fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
         let now = self.clock.now_us();
-        self.outbound.push_sized(now, *msg, message_bytes(msg));
+        // A message's size is worked out only for a radio that has a rate to spend it on.
+        let bytes = if self.outbound.radio.is_some() {
+            message_bytes(msg)
+        } else {
+            0
+        };
+        self.outbound.push_sized(now, *msg, bytes);
         self.flush_outbound(now)
     }
 
@@ -333,7 +339,12 @@ impl<T: Transport, C: Clock> Transport for Conditioned<T, C> {
             };
             if let Some(m) = self.inner.recv(wait)? {
                 let at = self.clock.now_us();
-                self.inbound.push_sized(at, m, message_bytes(&m));
+                let bytes = if self.inbound.radio.is_some() {
+                    message_bytes(&m)
+                } else {
+                    0
+                };
+                self.inbound.push_sized(at, m, bytes);
             }
             if now >= deadline {
                 return Ok(self.inbound.pop_due(self.clock.now_us()));
