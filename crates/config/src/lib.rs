@@ -989,6 +989,18 @@ mod tests {
                 "predictor.robot_clock_offset_us",
             ),
             ("[sim]\nplant = \"hydraulic\"\n", "`hydraulic`"),
+            (
+                "[sim.radio.from_machine]\nkbit_s = 1000.0\nqueue_ms = 0.0\n",
+                "sim.radio.from_machine: queue_ms = 0",
+            ),
+            (
+                "[sim.radio.to_machine]\nkbit_s = 1000.0\nqueue_ms = 100.0\nchanges = [{ at_s = 1.0, kbit_s = -5.0 }]\n",
+                "sim.radio.to_machine: changes[0].kbit_s = -5",
+            ),
+            (
+                "[video.rate_control]\nmin_kbit_s = -1.0\n",
+                "video.rate_control.min_kbit_s",
+            ),
         ] {
             let e = Config::from_toml(text).unwrap_err();
             assert!(e.contains(key), "{text}: {e}");

@@ -22,11 +22,11 @@ pub struct Share {
     pub frame_share: f64,
 }
 
-/// `target_bps` less `reserved_bps` (the telemetry and what is not controlled) shared among
-/// `streams` by weight, each within its ceiling (what one cannot use goes to the others);
-/// a stream whose part is under its floor sends the floor's bits for fewer frames.
-pub fn allocate(target_bps: f64, reserved_bps: f64, streams: &[StreamDemand]) -> Vec<Share> {
-    let mut left = (target_bps - reserved_bps).max(0.0);
+/// `target_bps` shared among `streams` by weight, each within its ceiling (what one cannot
+/// use goes to the others); a stream whose part is under its floor sends the floor's bits for
+/// fewer frames.
+pub fn allocate(target_bps: f64, streams: &[StreamDemand]) -> Vec<Share> {
+    let mut left = target_bps.max(0.0);
     let mut bps = vec![0.0; streams.len()];
     let mut open: Vec<usize> = (0..streams.len()).collect();
     // Water-filling: those that reach their ceiling are capped and the rest shared again.
@@ -83,17 +83,17 @@ mod tests {
 
     #[test]
     fn the_rate_is_shared_by_weight_within_each_ceiling() {
-        let s = allocate(3.3e6, 300e3, &[camera(2.0), camera(1.0)]);
+        let s = allocate(3.0e6, &[camera(2.0), camera(1.0)]);
         assert!((s[0].bps - 2e6).abs() < 1.0, "{s:?}");
         assert!((s[1].bps - 1e6).abs() < 1.0, "{s:?}");
         // More than both can use: each at its ceiling.
-        let s = allocate(10e6, 300e3, &[camera(2.0), camera(1.0)]);
+        let s = allocate(9.7e6, &[camera(2.0), camera(1.0)]);
         assert!(
             s.iter()
                 .all(|x| (x.bps - 2e6).abs() < 1.0 && (x.frame_share - 1.0).abs() < 1e-9)
         );
         // Under the floor: the floor's bits for a share of the frames.
-        let s = allocate(500e3, 300e3, &[camera(1.0), camera(1.0)]);
+        let s = allocate(200e3, &[camera(1.0), camera(1.0)]);
         assert!(
             s.iter()
                 .all(|x| (x.bps - 200e3).abs() < 1e-6 && (x.frame_share - 0.5).abs() < 1e-9)

@@ -61,12 +61,6 @@ impl<M> MediaPacer<M> {
         self.stats
     }
 
-    /// What waits, in time at the rate now (ms).
-    pub fn queue_ms(&self) -> f64 {
-        let bytes: usize = self.queue.iter().map(|(_, _, b)| b).sum();
-        self.rate_bps.map_or(0.0, |r| bytes as f64 * 8.0 / r * 1e3)
-    }
-
     /// A packet of `bytes` on the air, handed over at `now_us`.
     pub fn push(&mut self, now_us: u64, packet: M, bytes: usize) {
         self.queue.push_back((now_us, packet, bytes));

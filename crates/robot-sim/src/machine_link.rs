@@ -19,12 +19,7 @@ pub(crate) fn machine_link(a: &SimOptions) -> Result<(MachineLink, MonotonicCloc
     let impairment = a.machine.impairment();
     let key = a.key.as_ref().map(|k| (k, wire::auth::Direction::Downlink));
     let inner = transport::open(&a.link, clock, key)?;
-    let link = Conditioned::new(inner, clock, impairment, impairment, a.machine.seed);
-    // Without a radio modelled the link is exactly the emulated one.
-    let link = if a.machine.radio.limited() {
-        link.through(radio.from_machine, radio.to_machine)
-    } else {
-        link
-    };
+    let link = Conditioned::new(inner, clock, impairment, impairment, a.machine.seed)
+        .through(radio.from_machine, radio.to_machine);
     Ok((link, clock))
 }

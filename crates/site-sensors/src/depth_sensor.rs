@@ -50,6 +50,8 @@ pub struct DepthStats {
     /// Of which the world messages.
     pub world_bytes: u64,
     pub send_errors: u64,
+    /// Image datagrams dropped by the sender's pacer, having waited too long.
+    pub pacer_dropped: u64,
     /// Time rendering the truth, and registering (s).
     pub render_s: f64,
     pub register_s: f64,
@@ -214,21 +216,22 @@ impl DepthSensing {
             st.render_s += rendered;
             st.register_s += registered;
             st.world_bytes += out[0].len() as u64;
+            st.pacer_dropped = self.pacer.stats().dropped;
         }
         let sealed = self.sealer.is_some();
-        let image_bytes: usize = out[1..]
-            .iter()
-            .map(|d| crate::send::on_air(d.len(), sealed))
-            .sum();
+        let mut sized = out.into_iter().map(|d| {
+            let bytes = crate::send::on_air(d.len(), sealed);
+            (d, bytes)
+        });
+        if let Some((world, bytes)) = sized.next() {
+            self.line.push_sized(now_us, world, bytes);
+        }
+        let image: Vec<(Vec<u8>, usize)> = sized.collect();
+        let image_bytes: usize = image.iter().map(|(_, b)| b).sum();
         let spread_s = r.sensor.period_us() as f64 * 1e-6 * IMAGE_SPREAD;
         self.pacer.set_rate(image_bytes as f64 * 8.0 / spread_s);
-        for (k, d) in out.into_iter().enumerate() {
-            let bytes = crate::send::on_air(d.len(), sealed);
-            if k == 0 {
-                self.line.push_sized(now_us, d, bytes);
-            } else {
-                self.pacer.push(now_us, d, bytes);
-            }
+        for (d, bytes) in image {
+            self.pacer.push(now_us, d, bytes);
         }
     }
 

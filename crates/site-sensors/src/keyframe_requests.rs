@@ -58,10 +58,7 @@ impl KeyRequests {
                 o.radio.as_ref(),
                 crate::send::Toward::Machine,
             ),
-            clock: o
-                .radio
-                .as_ref()
-                .map_or_else(MonotonicClock::new, |r| r.clock),
+            clock: crate::send::machine_clock(o.radio.as_ref()),
             force_key,
             rate,
         })

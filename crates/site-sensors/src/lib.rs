@@ -71,7 +71,7 @@ pub struct CameraOptions {
     pub seed: u64,
     pub bitrate_bps: u32,
     /// Rate control: each camera's bitrate from the room the operator side's arrival
-    /// reports show (None, or not enabled: each at `bitrate_bps`).
+    /// reports show (None: each at `bitrate_bps`).
     pub rate_control: Option<congestion::RateConfig>,
     /// 4 for anti-aliased frames (as a real lens blurs edges), 1 for none.
     pub msaa_samples: u32,
@@ -196,13 +196,12 @@ impl SiteCameras {
                 .map(|_| AtomicBool::new(false))
                 .collect(),
         );
-        let rate = match &options.rate_control {
-            Some(c) if c.enabled => {
-                let names: Vec<&str> = options.cameras.iter().map(|c| c.name.as_str()).collect();
-                Some(rate::SharedRate::new(c, &names)?)
-            }
-            _ => None,
-        };
+        let names: Vec<&str> = options.cameras.iter().map(|c| c.name.as_str()).collect();
+        let rate = options
+            .rate_control
+            .as_ref()
+            .map(|c| rate::SharedRate::new(c, &names))
+            .transpose()?;
         let capture =
             capture::Capture::new(robot, &options, tx, (force_key.clone(), rate.clone()))?;
         let send = send::Send::new(&options, rx, rate.clone())?;

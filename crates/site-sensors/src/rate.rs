@@ -26,6 +26,8 @@ pub struct RatePoint {
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct RateReport {
     pub stats: RateStats,
+    /// The cameras' own queue in front of the radio: what it sent and what waited too long.
+    pub pacer: congestion::MediaPacerStats,
     pub trace: Vec<RatePoint>,
 }
 
@@ -40,11 +42,12 @@ struct Inner {
     shares: Vec<Share>,
     trace: Vec<RatePoint>,
     next_trace_us: u64,
+    pacer: congestion::MediaPacerStats,
 }
 
 impl Inner {
     fn reshare(&mut self) {
-        self.shares = allocate(self.control.target_bps(), 0.0, &self.demands);
+        self.shares = allocate(self.control.target_bps(), &self.demands);
     }
 }
 
@@ -64,6 +67,7 @@ impl SharedRate {
             shares: Vec::new(),
             trace: Vec::new(),
             next_trace_us: 0,
+            pacer: congestion::MediaPacerStats::default(),
         };
         inner.reshare();
         Ok(Self(Arc::new(Mutex::new(inner))))
@@ -85,9 +89,11 @@ impl SharedRate {
         }
     }
 
-    /// Between reports: the control's watch on reports that fall behind, and the trace.
-    pub(crate) fn tick(&self, now_us: u64) {
+    /// Between reports: the control's watch on reports that fall behind, the trace, and the
+    /// pacer's counts as they are now.
+    pub(crate) fn tick(&self, now_us: u64, pacer: congestion::MediaPacerStats) {
         let Ok(mut r) = self.0.lock() else { return };
+        r.pacer = pacer;
         r.control.tick(now_us);
         r.reshare();
         if now_us >= r.next_trace_us && r.trace.len() < TRACE_KEPT {
@@ -118,6 +124,7 @@ impl SharedRate {
             .lock()
             .map(|r| RateReport {
                 stats: r.control.stats(),
+                pacer: r.pacer,
                 trace: r.trace.clone(),
             })
             .unwrap_or_default()

@@ -69,7 +69,7 @@ pub(crate) fn machine_clock(radio: Option<&wire::radio::RadioLink>) -> Monotonic
 /// What a datagram of `len` bytes takes on the air, sealed or not.
 pub(crate) fn on_air(len: usize, sealed: bool) -> usize {
     let seal = if sealed {
-        1 + wire::auth::COUNTER_LEN + wire::auth::TAG_LEN
+        wire::auth::SEALED_DATAGRAM_OVERHEAD
     } else {
         0
     };
@@ -144,7 +144,7 @@ impl Send {
                 self.send(k, &packet, stats);
             }
             if let Some(r) = &self.rate {
-                r.tick(now);
+                r.tick(now, self.pacer.stats());
                 self.pacer.set_rate(PACING_FACTOR * r.target_bps());
             }
             while let Some((d, _)) = self.pacer.pop_ready(now) {

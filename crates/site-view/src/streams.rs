@@ -392,7 +392,7 @@ fn start_sim_cameras(
         radio: s.radio.clone(),
         seed: config.sim.seed,
         bitrate_bps: config.video.bitrate_kbit_s * 1000,
-        rate_control: Some(config.video.rate_control.clone()),
+        rate_control: Some(config.video.rate_control.clone()).filter(|c| c.enabled),
         msaa_samples: config.video.msaa_samples,
         tap: None,
     };

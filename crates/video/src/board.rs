@@ -176,8 +176,8 @@ mod freeze_tests {
 
     #[test]
     fn a_gap_past_the_w3c_rule_is_a_freeze_and_a_short_one_is_not() {
-        // 30 fps: 33 ms gaps. 160 ms is under 3 × 33 + … no: over 3 × 33 = 100 but under
-        // 33 + 150 = 183: not a freeze; 200 ms is.
+        // 30 fps: 33 ms gaps. 160 ms is over 3 × 33 = 100 but under 33 + 150 = 183: not a
+        // freeze; 200 ms is over both.
         let mut t = 0;
         let mut shown = Vec::new();
         let mut at = |gap_ms: u64, shown: &mut Vec<u64>| {

@@ -152,7 +152,6 @@ impl H264Encoder {
             (self.width as usize, self.height as usize),
         ));
         let bits = self.inner.encode(&yuv).map_err(codec_error)?;
-        let first = !self.started;
         self.started = true;
         let key = matches!(bits.frame_type(), FrameType::IDR | FrameType::I);
         let au = (!matches!(bits.frame_type(), FrameType::Skip | FrameType::Invalid)).then(|| {
@@ -161,7 +160,8 @@ impl H264Encoder {
                 key,
             }
         });
-        if let Some(bps) = self.pending_bps.take().filter(|_| first) {
+        // Asked for before the first frame: the encoder has started now.
+        if let Some(bps) = self.pending_bps.take() {
             self.apply_bitrate(bps)?;
         }
         Ok(au)

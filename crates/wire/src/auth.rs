@@ -341,13 +341,17 @@ pub const SEALED_DATAGRAM: u8 = 0x56;
 #[cfg(feature = "std")]
 const DATAGRAM_KIND: u8 = 0x56;
 
+/// What sealing adds to a datagram: the marker, the counter and the tag.
+#[cfg(feature = "std")]
+pub const SEALED_DATAGRAM_OVERHEAD: usize = 1 + COUNTER_LEN + TAG_LEN;
+
 /// Seals a whole datagram (a camera's RTP packet) with the link's key: the marker, the
 /// counter, the ciphertext and the tag.
 #[cfg(feature = "std")]
 pub fn seal_datagram(sealer: &mut Sealer, plain: &[u8]) -> Vec<u8> {
     let mut body = plain.to_vec();
     let (counter, tag) = sealer.seal(DATAGRAM_KIND, &mut body);
-    let mut out = Vec::with_capacity(1 + COUNTER_LEN + body.len() + TAG_LEN);
+    let mut out = Vec::with_capacity(SEALED_DATAGRAM_OVERHEAD + body.len());
     out.push(SEALED_DATAGRAM);
     out.extend_from_slice(&counter);
     out.extend_from_slice(&body);
@@ -362,7 +366,7 @@ pub fn open_datagram(opener: &mut Opener, sealed: &[u8]) -> Result<Vec<u8>, Auth
     if sealed.first() != Some(&SEALED_DATAGRAM) {
         return Err(AuthError::Unauthenticated);
     }
-    if sealed.len() < 1 + COUNTER_LEN + TAG_LEN {
+    if sealed.len() < SEALED_DATAGRAM_OVERHEAD {
         return Err(AuthError::Tag);
     }
     let mut counter = [0u8; COUNTER_LEN];

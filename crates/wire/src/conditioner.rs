@@ -116,11 +116,20 @@ impl<M: Clone> DelayLine<M> {
         }
     }
 
-    /// The same, its messages sent through `radio`, which other flows may share.
+    /// The same, its messages sent through `radio`, which other flows may share. A radio
+    /// without a rate takes nothing away: the line is left exactly as it was.
     #[must_use]
     pub fn through(mut self, radio: crate::radio::SharedRadio) -> Self {
-        self.radio = Some(radio);
+        if radio.lock().is_ok_and(|r| r.limited()) {
+            self.radio = Some(radio);
+        }
         self
+    }
+
+    /// What `msg` takes on the air, by `size`, where a radio has a rate to spend it on (0
+    /// where none: nothing is worked out for nothing).
+    fn size_for_radio(&self, msg: &M, size: impl FnOnce(&M) -> usize) -> usize {
+        if self.radio.is_some() { size(msg) } else { 0 }
     }
 
     pub fn stats(&self) -> ConditionerStats {
@@ -282,8 +291,8 @@ impl<T: Transport, C: Clock> Conditioned<T, C> {
         outbound: crate::radio::SharedRadio,
         inbound: crate::radio::SharedRadio,
     ) -> Self {
-        self.outbound.radio = Some(outbound);
-        self.inbound.radio = Some(inbound);
+        self.outbound = self.outbound.through(outbound);
+        self.inbound = self.inbound.through(inbound);
         self
     }
 
@@ -302,12 +311,7 @@ impl<T: Transport, C: Clock> Conditioned<T, C> {
 impl<T: Transport, C: Clock> Transport for Conditioned<T, C> {
     fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
         let now = self.clock.now_us();
-        // A message's size is worked out only for a radio that has a rate to spend it on.
-        let bytes = if self.outbound.radio.is_some() {
-            message_bytes(msg)
-        } else {
-            0
-        };
+        let bytes = self.outbound.size_for_radio(msg, message_bytes);
         self.outbound.push_sized(now, *msg, bytes);
         self.flush_outbound(now)
     }
@@ -339,11 +343,7 @@ impl<T: Transport, C: Clock> Transport for Conditioned<T, C> {
             };
             if let Some(m) = self.inner.recv(wait)? {
                 let at = self.clock.now_us();
-                let bytes = if self.inbound.radio.is_some() {
-                    message_bytes(&m)
-                } else {
-                    0
-                };
+                let bytes = self.inbound.size_for_radio(&m, message_bytes);
                 self.inbound.push_sized(at, m, bytes);
             }
             if now >= deadline {

@@ -222,6 +222,11 @@ impl Radio {
         })
     }
 
+    /// Whether it has a rate at all (without, it passes everything at once).
+    pub fn limited(&self) -> bool {
+        self.config.limited()
+    }
+
     pub fn shared(self) -> SharedRadio {
         Arc::new(Mutex::new(self))
     }
