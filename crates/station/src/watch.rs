@@ -119,6 +119,9 @@ fn watch(
                     r.fps
                 ));
             }
+            if let Some(b) = video {
+                line.push_str(&video_ages(b, clock.now_us()));
+            }
             if let Some(why) = &robot_lost {
                 line.push_str(&format!(" | machine lost: {why}"));
             }
@@ -221,6 +224,20 @@ pub(crate) fn output_counters(record: &RecordSender, outputs: &Outputs) -> Outpu
 }
 
 /// The status line as a log event, with the fields the site's tools filter on.
+/// The status line's word on the cameras: how old each one's latest picture is, so that a
+/// reader of the log sees a stream that lags or has stopped.
+fn video_ages(board: &video::board::Board, now_us: u64) -> String {
+    let ages: Vec<String> = board
+        .picture_ages_s(now_us)
+        .into_iter()
+        .map(|(name, age)| match age {
+            Some(s) => format!("{name} {s:.1} s"),
+            None => format!("{name} none"),
+        })
+        .collect();
+    format!(" | pictures' age {}", ages.join(", "))
+}
+
 fn log_status(s: &ControlStatus, line: &str) {
     let reasons: Vec<&str> = s.reasons.names().collect();
     tracing::info!(

@@ -53,7 +53,12 @@ fn sim_run(extra: &[&str], display: Option<&str>) -> Daemon {
     Daemon::start_on(&args, display)
 }
 
-/// The scripted run, six seconds on the display `env` names, its configuration (the script,
+/// The runs with video compare pictures across runs, so each encodes at its configured rate:
+/// a busy machine's late feedback would otherwise lower one run's bitrate and blur its
+/// pictures (rate control has its own checks, in `congestion` and the link report).
+const FIXED_BITRATE: &str = "[video.rate_control]\nenabled = false\n";
+
+/// The scripted run, six seconds (ten with video) on the display `env` names, its configuration (the script,
 /// a link without jitter or loss, no bricks, the side camera; with `video`, the site camera's
 /// video and the overlays drawn over it as it says) and last frame in `dir`: the daemon, and
 /// where its screenshot will be.
@@ -64,7 +69,7 @@ fn scripted_run(dir: &Path, env: &[(&str, String)], video: Option<&str>) -> (Dae
     std::fs::write(
         &config,
         format!(
-            "[input]\nkind = \"script\"\nscript = {script:?}\n[sim]\njitter_ms = 0.0\nloss = 0.0\n[scene]\nbricks = []\n[window]\ncamera = \"side\"\noverlay = \"{}\"\n",
+            "[input]\nkind = \"script\"\nscript = {script:?}\n[sim]\njitter_ms = 0.0\nloss = 0.0\n[scene]\nbricks = []\n[window]\ncamera = \"side\"\noverlay = \"{}\"\n{FIXED_BITRATE}",
             video.unwrap_or("outline")
         ),
     )
@@ -78,7 +83,7 @@ fn scripted_run(dir: &Path, env: &[(&str, String)], video: Option<&str>) -> (Dae
         "--config",
         config.to_str().unwrap(),
         "--duration",
-        "6",
+        if video.is_some() { "10" } else { "6" },
         "--screenshot",
         shot.to_str().unwrap(),
     ]);
@@ -100,10 +105,43 @@ fn scripted_run_grabbed(
     let (x, python) = setup()?;
     let dir = tempfile_dir(name);
     let (daemon, shot) = scripted_run(&dir, &[("DISPLAY", x.display.clone())], video);
-    daemon.wait_running(4.5);
+    if video.is_some() {
+        wait_for_the_pictures_at_rest(&daemon);
+    } else {
+        daemon.wait_running(4.5);
+    }
     let grab = dir.join("grab.png");
     x_client(&python, &x.display, &["grab", grab.to_str().unwrap()]);
     Some((daemon.finished(), shot, grab))
+}
+
+/// Waits for a status line that shows every camera's latest picture taken after the machine
+/// came to rest (by 3.5 s on the daemon's clock: the script lets go at 2.5 s, the command takes
+/// 250 ms to arrive), however long a busy machine takes to render and send it.
+fn wait_for_the_pictures_at_rest(daemon: &Daemon) {
+    daemon.wait_for(
+        "a status line with every camera's picture taken at rest",
+        |line| {
+            let t: f64 = line
+                .strip_prefix("t ")?
+                .split(" s |")
+                .next()?
+                .trim()
+                .parse()
+                .ok()?;
+            let ages = line.split("pictures' age ").nth(1)?.split(" | ").next()?;
+            ages.split(", ")
+                .all(|camera| {
+                    camera
+                        .rsplit_once(' ')
+                        .and_then(|(rest, unit)| (unit == "s").then_some(rest))
+                        .and_then(|rest| rest.rsplit_once(' '))
+                        .and_then(|(_, age)| age.parse::<f64>().ok())
+                        .is_some_and(|age| t - age >= 3.5)
+                })
+                .then_some(())
+        },
+    );
 }
 
 #[test]

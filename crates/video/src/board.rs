@@ -127,6 +127,24 @@ impl Board {
         )
     }
 
+    /// Each camera's name and how old its latest picture is at `now_us` (the operator side's
+    /// clock), seconds; None before its first dated picture or while the clocks' offset is
+    /// unknown.
+    pub fn picture_ages_s(&self, now_us: u64) -> Vec<(String, Option<f64>)> {
+        self.feeds.lock().map_or_else(
+            |_| Vec::new(),
+            |f| {
+                f.iter()
+                    .map(|x| {
+                        let capture_us = x.latest.as_ref().and_then(|p| p.capture_us);
+                        let age_us = capture_us.and_then(|c| self.age_us(c, now_us));
+                        (x.camera.name.clone(), age_us.map(|a| a * 1e-6))
+                    })
+                    .collect()
+            },
+        )
+    }
+
     /// Changes camera `k`'s feed under the lock.
     pub fn update(&self, k: usize, f: impl FnOnce(&mut Feed)) {
         if let Ok(mut feeds) = self.feeds.lock()
