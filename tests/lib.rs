@@ -66,7 +66,7 @@ pub fn ffmpeg_receive(
     use std::process::{Command, Stdio};
     Command::new("ffmpeg")
         .args(["-hide_banner", "-loglevel", "error"])
-        .args(["-protocol_whitelist", "file,udp,rtp"])
+        .args(["-protocol_whitelist", "file,udp,rtp,srtp"])
         .args(["-reorder_queue_size", "0", "-i"])
         .arg(sdp)
         .args(["-frames:v", &frames.to_string(), "-fps_mode", "passthrough"])
@@ -159,6 +159,28 @@ pub fn ffmpeg_camera(
     frames: u32,
     sdp_file: Option<&std::path::Path>,
 ) -> std::io::Result<std::process::Child> {
+    let mut c = ffmpeg_camera_command(frames, sdp_file);
+    c.arg(format!("rtp://127.0.0.1:{port}?pkt_size=1200"));
+    c.spawn()
+}
+
+/// The same camera as SRTP (AES_CM_128_HMAC_SHA1_80) under `material` (key and salt, base64,
+/// as `a=crypto`'s `inline:` takes them): ffmpeg's own SRTP, its SDP (where written) with
+/// ffmpeg's `a=crypto` line.
+pub fn ffmpeg_srtp_camera(
+    port: u16,
+    frames: u32,
+    sdp_file: &std::path::Path,
+    material: &str,
+) -> std::io::Result<std::process::Child> {
+    let mut c = ffmpeg_camera_command(frames, Some(sdp_file));
+    c.args(["-srtp_out_suite", "AES_CM_128_HMAC_SHA1_80"])
+        .args(["-srtp_out_params", material])
+        .arg(format!("srtp://127.0.0.1:{port}?pkt_size=1200"));
+    c.spawn()
+}
+
+fn ffmpeg_camera_command(frames: u32, sdp_file: Option<&std::path::Path>) -> std::process::Command {
     let mut c = std::process::Command::new("ffmpeg");
     c.args(["-hide_banner", "-loglevel", "error", "-re", "-f", "lavfi"])
         .args([
@@ -177,14 +199,13 @@ pub fn ffmpeg_camera(
             "-pix_fmt",
             "yuv420p",
         ])
-        .args(["-f", "rtp", "-payload_type", "96"]);
+        .args(["-f", "rtp", "-payload_type", "96"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
     if let Some(sdp) = sdp_file {
         c.arg("-sdp_file").arg(sdp);
     }
-    c.arg(format!("rtp://127.0.0.1:{port}?pkt_size=1200"))
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
+    c
 }
 
 pub mod golden {

@@ -91,7 +91,11 @@ impl Capture {
         robot: Robot,
         o: &CameraOptions,
         out: SyncSender<Datagram>,
-        (force_key, rate): (Arc<Vec<AtomicBool>>, Option<crate::rate::SharedRate>),
+        (ssrcs, force_key, rate): (
+            &[u32],
+            Arc<Vec<AtomicBool>>,
+            Option<crate::rate::SharedRate>,
+        ),
     ) -> Result<Self, CameraError> {
         let meshes = assets::Meshes::load(None).map_err(|e| CameraError::Meshes(e.to_string()))?;
         let renderer = Renderer::new(|n| meshes.get(n).cloned())?;
@@ -111,7 +115,7 @@ impl Capture {
                         c.intrinsics.height_px,
                         &settings,
                     )?,
-                    sender: RtpSender::new(crate::ssrc(o.seed, k)),
+                    sender: RtpSender::new(ssrcs[k]),
                     period: Duration::from_secs_f64(1.0 / c.rate_hz),
                     next: now,
                     camera: c.clone(),

@@ -218,9 +218,13 @@ impl DepthSensing {
             st.world_bytes += out[0].len() as u64;
             st.pacer_dropped = self.pacer.stats().dropped;
         }
-        let sealed = self.sealer.is_some();
+        let seal = if self.sealer.is_some() {
+            wire::auth::SEALED_DATAGRAM_OVERHEAD
+        } else {
+            0
+        };
         let mut sized = out.into_iter().map(|d| {
-            let bytes = crate::send::on_air(d.len(), sealed);
+            let bytes = crate::send::on_air(d.len(), seal);
             (d, bytes)
         });
         if let Some((world, bytes)) = sized.next() {

@@ -40,7 +40,11 @@ impl KeyRequests {
     pub(crate) fn new(
         o: &CameraOptions,
         socket: UdpSocket,
-        (force_key, rate): (Arc<Vec<AtomicBool>>, Option<crate::rate::SharedRate>),
+        (ssrcs, force_key, rate): (
+            Vec<u32>,
+            Arc<Vec<AtomicBool>>,
+            Option<crate::rate::SharedRate>,
+        ),
     ) -> Result<Self, CameraError> {
         let opener = o
             .key
@@ -50,9 +54,7 @@ impl KeyRequests {
         Ok(Self {
             socket,
             opener,
-            ssrcs: (0..o.cameras.len())
-                .map(|k| crate::ssrc(o.seed, k))
-                .collect(),
+            ssrcs,
             line: crate::send::machine_line(
                 (o.impairment, o.seed ^ 0xfeed_bacc, 256),
                 o.radio.as_ref(),
@@ -98,7 +100,8 @@ impl KeyRequests {
                 },
                 None => buf[..n].to_vec(),
             };
-            let bytes = crate::send::on_air(n, self.opener.is_some());
+            // `n` is what crossed, its seal included.
+            let bytes = crate::send::on_air(n, 0);
             let camera = parse_picture_loss_indication(&plain)
                 .and_then(|ssrc| self.ssrcs.iter().position(|s| *s == ssrc));
             if let Some(k) = camera {

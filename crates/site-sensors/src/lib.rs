@@ -19,6 +19,7 @@ mod keyframe_requests;
 mod rate;
 pub use rate::{RatePoint, RateReport};
 mod send;
+pub use send::camera_keys;
 
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -164,14 +165,48 @@ pub struct SiteCameras {
     stats: Arc<Mutex<Vec<CameraStats>>>,
     threads: Vec<JoinHandle<()>>,
     rate: Option<rate::SharedRate>,
+    /// Each camera's stream as it is sent: where to, its SSRC and its SRTP key.
+    descriptions: Vec<video::sdp::StreamDescription>,
 }
 
 /// How many datagrams may wait between the capture and the send thread: several key frames.
 const PACKET_QUEUE: usize = 4096;
 
-/// Camera `k`'s RTP synchronisation source, from the seed.
-pub fn ssrc(seed: u64, k: usize) -> u32 {
-    (seed as u32).wrapping_mul(2_654_435_761) ^ k as u32
+/// The cameras' RTP synchronisation sources, drawn at random for each start (RFC 3550 §8.1):
+/// SRTP's key stream is the key's and the SSRC's, so a restarted sender under the same key
+/// must not take the SSRCs it had (RFC 3711 §9.1).
+fn draw_ssrcs(n: usize) -> Vec<u32> {
+    let mut ssrcs: Vec<u32> = Vec::with_capacity(n);
+    while ssrcs.len() < n {
+        let s = rand::random::<u32>();
+        if s != 0 && !ssrcs.contains(&s) {
+            ssrcs.push(s);
+        }
+    }
+    ssrcs
+}
+
+/// Each camera's stream as the options and the drawn SSRCs send it.
+fn describe(
+    o: &CameraOptions,
+    ssrcs: &[u32],
+) -> Result<Vec<video::sdp::StreamDescription>, CameraError> {
+    o.cameras
+        .iter()
+        .zip(&o.peers)
+        .zip(ssrcs)
+        .map(|((c, peer), ssrc)| {
+            Ok(video::sdp::StreamDescription {
+                srtp: o
+                    .key
+                    .as_ref()
+                    .map(|k| camera_keys(k, &c.name))
+                    .transpose()?,
+                ssrc: Some(*ssrc),
+                ..video::sdp::StreamDescription::of_camera(&c.name, *peer)
+            })
+        })
+        .collect()
 }
 
 impl SiteCameras {
@@ -202,13 +237,19 @@ impl SiteCameras {
             .as_ref()
             .map(|c| rate::SharedRate::new(c, &names))
             .transpose()?;
-        let capture =
-            capture::Capture::new(robot, &options, tx, (force_key.clone(), rate.clone()))?;
+        let ssrcs = draw_ssrcs(options.cameras.len());
+        let descriptions = describe(&options, &ssrcs)?;
+        let capture = capture::Capture::new(
+            robot,
+            &options,
+            tx,
+            (&ssrcs, force_key.clone(), rate.clone()),
+        )?;
         let send = send::Send::new(&options, rx, rate.clone())?;
         let feedback = keyframe_requests::KeyRequests::new(
             &options,
             send.socket()?,
-            (force_key, rate.clone()),
+            (ssrcs, force_key, rate.clone()),
         )?;
         let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
             std::thread::Builder::new()
@@ -238,7 +279,16 @@ impl SiteCameras {
             stats,
             threads,
             rate,
+            descriptions,
         })
+    }
+
+    /// Camera `k`'s SDP as this sender sends it — its destination, its SSRC and, with a link
+    /// key, its SRTP key — for a standard receiver there (GStreamer, ffmpeg).
+    pub fn sdp(&self, k: usize) -> Option<String> {
+        self.descriptions
+            .get(k)
+            .map(video::sdp::StreamDescription::write)
     }
 
     /// What rate control did, where it runs.

@@ -1,13 +1,14 @@
 //! The send thread: each camera's packets wait in the link's delay line (delay, jitter, loss,
 //! bursts, as commands and telemetry do) and go out at their due time to the camera's port,
-//! sealed with the link's key where there is one.
+//! as SRTP under the camera's key (from the link's key) where there is one.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Mutex;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::Duration;
 
-use wire::auth::{Direction, Sealer, seal_datagram};
+use video::srtp::SrtpSender;
+use wire::auth::{Direction, Sealer};
 use wire::conditioner::DelayLine;
 use wire::{Clock as _, MonotonicClock};
 
@@ -23,20 +24,35 @@ pub(crate) fn sending_socket(
     key: Option<&wire::auth::Key>,
     direction: Direction,
 ) -> Result<(UdpSocket, Option<Sealer>), CameraError> {
-    let bind = if peers.iter().any(SocketAddr::is_ipv6) {
-        "[::]:0"
-    } else {
-        "0.0.0.0:0"
-    };
-    let socket = UdpSocket::bind(bind).map_err(|source| CameraError::Io {
-        what: format!("binding {who}' socket at {bind}"),
-        source,
-    })?;
+    let socket = bind_for(who, peers)?;
     let first = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_micros() as u64);
     let sealer = key.map(|k| Sealer::new(k, direction, first)).transpose()?;
     Ok((socket, sealer))
+}
+
+/// Camera `name`'s SRTP keys, derived from the link's key: the same on the operator side,
+/// which states them in the camera's SDP.
+pub fn camera_keys(
+    key: &wire::auth::Key,
+    name: &str,
+) -> Result<video::srtp::SrtpKeys, wire::auth::KeyError> {
+    key.derive(&video::srtp::SrtpKeys::label(name))
+        .map(video::srtp::SrtpKeys::from_material)
+}
+
+/// A socket to send to `peers` from: IPv6 where one of them is.
+fn bind_for(who: &str, peers: &[SocketAddr]) -> Result<UdpSocket, CameraError> {
+    let bind = if peers.iter().any(SocketAddr::is_ipv6) {
+        "[::]:0"
+    } else {
+        "0.0.0.0:0"
+    };
+    UdpSocket::bind(bind).map_err(|source| CameraError::Io {
+        what: format!("binding {who}' socket at {bind}"),
+        source,
+    })
 }
 
 /// Which way a machine-side delay line carries.
@@ -66,20 +82,17 @@ pub(crate) fn machine_clock(radio: Option<&wire::radio::RadioLink>) -> Monotonic
     radio.map_or_else(MonotonicClock::new, |r| r.clock)
 }
 
-/// What a datagram of `len` bytes takes on the air, sealed or not.
-pub(crate) fn on_air(len: usize, sealed: bool) -> usize {
-    let seal = if sealed {
-        wire::auth::SEALED_DATAGRAM_OVERHEAD
-    } else {
-        0
-    };
-    wire::radio::on_air_bytes(len + seal)
+/// What a datagram of `len` bytes takes on the air, with `protection` bytes added to it
+/// (a seal's or SRTP's).
+pub(crate) fn on_air(len: usize, protection: usize) -> usize {
+    wire::radio::on_air_bytes(len + protection)
 }
 
 pub(crate) struct Send {
     socket: UdpSocket,
     peers: Vec<SocketAddr>,
-    sealer: Option<Sealer>,
+    /// Each camera's SRTP context, where there is a key.
+    srtp: Option<Vec<SrtpSender>>,
     line: DelayLine<Datagram>,
     /// The clock the delay line's times are on (the radio's, where there is one).
     clock: MonotonicClock,
@@ -106,12 +119,20 @@ impl Send {
         input: Receiver<Datagram>,
         rate: Option<crate::rate::SharedRate>,
     ) -> Result<Self, CameraError> {
-        let (socket, sealer) =
-            sending_socket("the cameras", &o.peers, o.key.as_ref(), Direction::Video)?;
+        let srtp = o
+            .key
+            .as_ref()
+            .map(|key| {
+                o.cameras
+                    .iter()
+                    .map(|c| Ok(SrtpSender::new(&camera_keys(key, &c.name)?)?))
+                    .collect::<Result<Vec<_>, CameraError>>()
+            })
+            .transpose()?;
         Ok(Self {
-            socket,
+            socket: bind_for("the cameras", &o.peers)?,
             peers: o.peers.clone(),
-            sealer,
+            srtp,
             line: machine_line(
                 (o.impairment, o.seed ^ 0x00ca_3e7a, IN_FLIGHT),
                 o.radio.as_ref(),
@@ -149,7 +170,7 @@ impl Send {
             }
             while let Some((d, _)) = self.pacer.pop_ready(now) {
                 let d = self.numbered(now, d);
-                let bytes = on_air(d.1.len(), self.sealer.is_some());
+                let bytes = on_air(d.1.len(), self.protection());
                 self.line.push_sized(now, d, bytes);
             }
             // With rate control, awake often enough to watch for reports falling behind.
@@ -163,7 +184,7 @@ impl Send {
             });
             match self.input.recv_timeout(wait) {
                 Ok(d) => {
-                    let bytes = on_air(d.1.len(), self.sealer.is_some());
+                    let bytes = on_air(d.1.len(), self.protection());
                     self.pacer.push(now_us(), d, bytes);
                 }
                 Err(RecvTimeoutError::Timeout) => {}
@@ -179,7 +200,7 @@ impl Send {
             return (k, packet);
         };
         // The extension's 8 bytes (its block's header and the element) count on the air.
-        let bytes = on_air(packet.len() + 8, self.sealer.is_some());
+        let bytes = on_air(packet.len() + 8, self.protection());
         match rate.on_sent(now_us, bytes) {
             Some(seq) => match video::transport_cc::numbered(&packet, seq) {
                 Ok(p) => (k, p),
@@ -189,12 +210,28 @@ impl Send {
         }
     }
 
+    /// What protection adds to each packet.
+    fn protection(&self) -> usize {
+        if self.srtp.is_some() {
+            video::srtp::OVERHEAD
+        } else {
+            0
+        }
+    }
+
     fn send(&mut self, k: usize, packet: &[u8], stats: &Mutex<Vec<CameraStats>>) {
-        let sealed;
-        let bytes = match &mut self.sealer {
-            Some(s) => {
-                sealed = seal_datagram(s, packet);
-                &sealed[..]
+        let protected;
+        let bytes = match self.srtp.as_mut().map(|s| s[k].protect(packet)) {
+            Some(Ok(p)) => {
+                protected = p;
+                &protected[..]
+            }
+            // Not an RTP packet SRTP can take: nothing goes out unprotected.
+            Some(Err(_)) => {
+                if let Ok(mut all) = stats.lock() {
+                    all[k].send_errors += 1;
+                }
+                return;
             }
             None => packet,
         };

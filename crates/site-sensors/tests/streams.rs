@@ -1,6 +1,7 @@
 //! The simulated cameras end to end on loopback: rendered frames come back through RTP and the
 //! decoder close to what was rendered, within the bitrate, stamped with the truth's time and no
-//! earlier than the link's delay; with a key every packet is sealed and opens only with it.
+//! earlier than the link's delay; with a key every packet is SRTP under the camera's key and
+//! opens only with it, once.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -13,8 +14,9 @@ use kinematics::Robot;
 use optics::camera::default_cameras;
 use site_sensors::{CameraOptions, Rendered, SiteCameras, SiteSample};
 use video::codec::{H264Decoder, psnr_db};
+use video::srtp::SrtpReceiver;
 use video::stream::RtpReceiver;
-use wire::auth::{Direction, Key, Opener, open_datagram};
+use wire::auth::Key;
 use wire::conditioner::Impairment;
 
 /// The machine swinging and lifting slowly, on a clock that starts at 1 s.
@@ -45,7 +47,7 @@ struct Received {
 fn receive(
     socket: &UdpSocket,
     frames: usize,
-    mut opener: Option<Opener>,
+    mut srtp: Option<SrtpReceiver>,
     rendered: &std::sync::mpsc::Receiver<Rendered>,
     camera: usize,
 ) -> Received {
@@ -65,8 +67,10 @@ fn receive(
         let n = socket.recv(&mut buf).expect("a packet within 30 s");
         out.first_arrival.get_or_insert_with(Instant::now);
         out.bytes += n as u64;
-        let datagram = match &mut opener {
-            Some(o) => open_datagram(o, &buf[..n]).expect("sealed with the key"),
+        let datagram = match &mut srtp {
+            Some(o) => o
+                .unprotect(&buf[..n])
+                .expect("protected with the camera's key"),
             None => buf[..n].to_vec(),
         };
         let Some(frame) = rx.push(&datagram).unwrap() else {
@@ -141,7 +145,7 @@ fn rendered_frames_come_back_close_within_the_bitrate_after_the_delay() {
 }
 
 #[test]
-fn with_a_key_every_packet_is_sealed_and_opens_only_with_it() {
+fn with_a_key_every_packet_is_srtp_under_the_cameras_key_and_opens_only_with_it() {
     if !vcr_tests::graphics() {
         return;
     }
@@ -154,16 +158,34 @@ fn with_a_key_every_packet_is_sealed_and_opens_only_with_it() {
         impairment: Impairment::default(),
         ..options(vec![socket.local_addr().unwrap()], Some(key.clone()))
     };
+    let name = o.cameras[0].name.clone();
     let cams = SiteCameras::start(robot.clone(), o, moving_site(&robot)).unwrap();
-    let opener = Opener::new(&key, Direction::Video).unwrap();
-    let got = receive(&socket, 5, Some(opener), &rendered, 0);
+    let keys = site_sensors::camera_keys(&key, &name).unwrap();
+    let got = receive(
+        &socket,
+        5,
+        Some(SrtpReceiver::new(&keys).unwrap()),
+        &rendered,
+        0,
+    );
     assert_eq!(got.psnr_db.len(), 5);
-    // Another key opens none of it; a receiver without one sees no RTP.
     let mut buf = [0u8; 2048];
     let n = socket.recv(&mut buf).unwrap();
-    let mut stranger = Opener::new(&Key::generate().unwrap(), Direction::Video).unwrap();
-    assert!(open_datagram(&mut stranger, &buf[..n]).is_err());
-    assert!(RtpReceiver::new(96).push(&buf[..n]).is_err());
+    let packet = &buf[..n];
+    // Another link's key, or another camera's under this one, opens none of it.
+    let stranger = site_sensors::camera_keys(&Key::generate().unwrap(), &name).unwrap();
+    assert!(
+        SrtpReceiver::new(&stranger)
+            .unwrap()
+            .unprotect(packet)
+            .is_err()
+    );
+    let cab = site_sensors::camera_keys(&key, "cab").unwrap();
+    assert!(SrtpReceiver::new(&cab).unwrap().unprotect(packet).is_err());
+    let mut right = SrtpReceiver::new(&keys).unwrap();
+    let n = socket.recv(&mut buf).unwrap();
+    right.unprotect(&buf[..n]).unwrap();
+    assert!(right.unprotect(&buf[..n]).is_err(), "a replayed packet");
     cams.stop();
 }
 

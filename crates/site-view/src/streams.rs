@@ -25,8 +25,9 @@ use site_sensors::{CameraOptions, CameraStats, SiteCameras, SiteSample};
 use video::board::{Board, FeedStats, Picture};
 use video::codec::H264Decoder;
 use video::sdp::StreamDescription;
+use video::srtp::SrtpReceiver;
 use video::stream::{PAYLOAD_TYPE, RtpReceiver};
-use wire::auth::{Direction, Key, Opener, Sealer, open_datagram, seal_datagram};
+use wire::auth::{Direction, Key, Sealer, seal_datagram};
 use wire::{Clock as _, MonotonicClock};
 
 use config::Config;
@@ -146,7 +147,9 @@ struct Receiving {
     k: usize,
     camera: Camera,
     socket: UdpSocket,
-    opener: Option<Opener>,
+    /// The stream's SRTP context, where it is protected: its packets are taken only once
+    /// each and only under its key.
+    srtp: Option<SrtpReceiver>,
     /// Seals the requests for a key frame sent back, where the stream is sealed: one sealer
     /// for every camera's receiver, so that no two number their datagrams alike.
     sealer: Option<Arc<Mutex<Sealer>>>,
@@ -265,27 +268,37 @@ impl SiteVideo {
         for (k, (camera, source)) in chosen.into_iter().enumerate() {
             let socket = bind(&camera, &source)?;
             let sim_index = matches!(source, StreamSource::Simulated).then_some(simulated.len());
-            let (opener, sealer, payload_type, label) = match &source {
+            let (srtp, sealer, payload_type, label) = match &source {
                 StreamSource::Simulated => {
                     simulated.push((camera.clone(), socket.local_addr()?));
-                    let key = sim.as_ref().map(|s| &s.key);
-                    let opener = key.map(|k| Opener::new(k, Direction::Video)).transpose()?;
+                    let keys = sim
+                        .as_ref()
+                        .map(|s| site_sensors::camera_keys(&s.key, &camera.name))
+                        .transpose()?;
                     (
-                        opener,
+                        keys,
                         feedback_sealer.clone(),
                         PAYLOAD_TYPE,
                         "simulated".to_owned(),
                     )
                 }
-                StreamSource::Sdp(d, path) => (None, None, d.payload_type, path.clone()),
+                StreamSource::Sdp(d, path) => (d.srtp.clone(), None, d.payload_type, path.clone()),
             };
+            let srtp = srtp
+                .as_ref()
+                .map(SrtpReceiver::new)
+                .transpose()
+                .map_err(|source| SiteViewError::Sdp {
+                    what: format!("camera {}: its SRTP key", camera.name),
+                    source,
+                })?;
             let pictures = Arc::new(Mutex::new(ShownPictures::new()));
             let r = Receiving {
                 k,
                 info: crate::camera_frames::camera_info(robot, &camera),
                 camera: camera.clone(),
                 socket,
-                opener,
+                srtp,
                 sealer,
                 payload_type,
                 board: board.clone(),
@@ -489,8 +502,8 @@ impl Receiving {
                 recent.pop_front();
             }
             let kbit_s = recent.iter().map(|(_, b)| *b).sum::<usize>() as f64 * 8e-3;
-            let opened = match &mut self.opener {
-                Some(o) => open_datagram(o, &buf[..n]).map_err(|e| e.to_string()),
+            let opened = match &mut self.srtp {
+                Some(o) => o.unprotect(&buf[..n]).map_err(|e| e.to_string()),
                 None => Ok(buf[..n].to_vec()),
             };
             let datagram = match opened {

@@ -84,6 +84,65 @@ fn vcrd_camera_receives_and_decodes_an_ip_cameras_stream_from_its_sdp() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// An SRTP IP camera (ffmpeg's own SRTP, under `material`) sending to a free port; `vcrd
+/// camera` reading the SDP ffmpeg wrote for it, `altered` as given; vcrd's JSON output, or
+/// its error where it ended with one.
+fn vcrd_beside_srtp_camera(
+    tag: &str,
+    material: &str,
+    altered: impl Fn(String) -> String,
+) -> Result<serde_json::Value, String> {
+    let (dir, port, _) = ip_camera(tag);
+    let written = dir.join("ffmpeg.sdp");
+    // Seven seconds of camera, more than vcrd waits for.
+    let mut camera = vcr_tests::ffmpeg_srtp_camera(port, 105, &written, material).unwrap();
+    let text = loop {
+        match std::fs::read_to_string(&written) {
+            Ok(t) if t.contains("a=crypto") => break t,
+            _ => std::thread::sleep(std::time::Duration::from_millis(20)),
+        }
+    };
+    let sdp = dir.join("camera.sdp");
+    std::fs::write(&sdp, altered(text)).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(["camera", "--frames", "20", "--timeout-s", "5", "--sdp"])
+        .arg(&sdp)
+        .output()
+        .unwrap();
+    let _ = camera.kill();
+    let _ = camera.wait();
+    let _ = std::fs::remove_dir_all(&dir);
+    if out.status.success() {
+        Ok(serde_json::from_slice(&out.stdout).unwrap())
+    } else {
+        Err(String::from_utf8_lossy(&out.stderr).into_owned())
+    }
+}
+
+/// ffmpeg as an SRTP camera writes its key in its SDP (`a=crypto`); vcrd takes the camera
+/// from that SDP and decodes it; with one byte of the key changed, it shows nothing and
+/// says why.
+#[test]
+fn vcrd_camera_receives_an_srtp_cameras_stream_with_the_key_its_sdp_states() {
+    if !vcr_tests::ffmpeg() {
+        return;
+    }
+    let _one = support::one_at_a_time();
+    let material = "S8v7FhmdjDrbp1rjXVnNI8hdm680Ng2pnabTRgrF";
+    let v = vcrd_beside_srtp_camera("camera-srtp", material, |t| t).unwrap();
+    assert_eq!(v["frames_decoded"], 20, "{v}");
+    assert_eq!(v["refused"].as_array().map(Vec::len), Some(0), "{v}");
+    let wrong = vcrd_beside_srtp_camera("camera-srtp-wrong", material, |t| {
+        t.replace(material, &format!("T{}", &material[1..]))
+    })
+    .unwrap_err();
+    assert_eq!(wrong.trim_end().lines().count(), 1, "{wrong}");
+    assert!(
+        wrong.contains("no picture") && wrong.contains("SRTP: failed to verify"),
+        "{wrong}"
+    );
+}
+
 #[test]
 fn a_wrong_sdp_is_one_line_naming_its_line() {
     let dir = std::env::temp_dir().join(format!("vcrd-camera-bad-{}", std::process::id()));

@@ -3,13 +3,15 @@
 //! (RFC 6184) and each frame's capture time in the abs-capture-time header extension
 //! (`stream`), and the SDP that describes a stream to standard tools and describes a real
 //! camera's stream to vcr (`sdp`), what the operator side holds of each camera (`board`), and
-//! the transport-wide numbers and arrival feedback that rate control reads (`transport_cc`).
+//! the transport-wide numbers and arrival feedback that rate control reads (`transport_cc`),
+//! and the stream's protection with SRTP, its key stated in the SDP (`srtp`).
 //! The cameras themselves are geometry, in `optics`. No sockets: the caller sends and
 //! receives the datagrams.
 
 pub mod board;
 pub mod codec;
 pub mod sdp;
+pub mod srtp;
 pub mod stream;
 pub mod transport_cc;
 
@@ -27,6 +29,8 @@ pub enum VideoError {
     },
     #[error("an RTP packet: {0}")]
     Packet(String),
+    #[error("SRTP: {0}")]
+    Srtp(String),
     #[error("the SDP, line {line}: {why}")]
     Sdp { line: usize, why: String },
 }

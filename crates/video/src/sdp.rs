@@ -1,11 +1,13 @@
 //! The SDP (RFC 8866) of one H.264 stream over RTP: what vcr writes so that a standard tool
 //! can receive its cameras (`ffmpeg -i camera.sdp`), and what it reads to receive a real
 //! camera's or encoder's stream — address and port, payload type, the 90 kHz clock, the
-//! RFC 6184 format parameters and the capture-time extension's id.
+//! RFC 6184 format parameters, the capture-time extension's id and, for an SRTP stream, its
+//! key (`RTP/SAVP` with RFC 4568's `a=crypto`).
 
 use std::net::IpAddr;
 
 use crate::VideoError;
+use crate::srtp::{SUITE, SrtpKeys};
 use crate::stream::{CAPTURE_TIME_URI, CLOCK_HZ};
 
 /// One H.264 video stream, as its SDP describes it.
@@ -22,6 +24,11 @@ pub struct StreamDescription {
     pub packetization_mode: u8,
     /// The capture-time extension's id, where the stream carries it.
     pub capture_time_id: Option<u8>,
+    /// The SRTP key, where the stream is protected (`RTP/SAVP`).
+    pub srtp: Option<SrtpKeys>,
+    /// The sender's synchronisation source (`a=ssrc`, RFC 5576), where the sender states it:
+    /// GStreamer's `srtpdec` takes a stream's key for its SSRC.
+    pub ssrc: Option<u32>,
 }
 
 impl StreamDescription {
@@ -36,6 +43,8 @@ impl StreamDescription {
             profile_level_id: None,
             packetization_mode: 1,
             capture_time_id: Some(crate::stream::CAPTURE_TIME_ID),
+            srtp: None,
+            ssrc: None,
         }
     }
 
@@ -44,13 +53,18 @@ impl StreamDescription {
         let ip = if self.address.is_ipv4() { "IP4" } else { "IP6" };
         let mut s = format!(
             "v=0\r\no=- 0 0 IN {ip} {a}\r\ns={n}\r\nc=IN {ip} {a}\r\nt=0 0\r\n\
-             m=video {p} RTP/AVP {pt}\r\na=rtpmap:{pt} H264/{CLOCK_HZ}\r\n\
+             m=video {p} {profile} {pt}\r\na=rtpmap:{pt} H264/{CLOCK_HZ}\r\n\
              a=fmtp:{pt} packetization-mode={m}{pl}\r\n",
             a = self.address,
             n = self.name,
             p = self.port,
             pt = self.payload_type,
             m = self.packetization_mode,
+            profile = if self.srtp.is_some() {
+                "RTP/SAVP"
+            } else {
+                "RTP/AVP"
+            },
             pl = self
                 .profile_level_id
                 .as_ref()
@@ -58,6 +72,12 @@ impl StreamDescription {
         );
         if let Some(id) = self.capture_time_id {
             s.push_str(&format!("a=extmap:{id} {CAPTURE_TIME_URI}\r\n"));
+        }
+        if let Some(k) = &self.srtp {
+            s.push_str(&format!("a={}\r\n", k.crypto_attribute()));
+        }
+        if let Some(ssrc) = self.ssrc {
+            s.push_str(&format!("a=ssrc:{ssrc} cname:{}\r\n", self.name));
         }
         s.push_str("a=recvonly\r\n");
         s
@@ -88,8 +108,10 @@ fn bad(line: usize, why: &str) -> VideoError {
 struct Parsed {
     name: String,
     address: Option<IpAddr>,
-    /// The first video medium's port and payload types.
-    media: Option<(u16, Vec<u8>)>,
+    /// The first video medium's port and payload types, and whether it is SRTP.
+    media: Option<(u16, Vec<u8>, bool)>,
+    srtp: Option<SrtpKeys>,
+    ssrc: Option<u32>,
     h264_pt: Option<u8>,
     capture: Option<u8>,
     /// Each `a=fmtp` line of the video medium: its number, payload type and parameters.
@@ -142,7 +164,7 @@ impl Parsed {
                     .map_err(|_| bad(n, "a payload type must be a number 0–127"))
             })
             .collect::<Result<Vec<_>, _>>()?;
-        self.media = Some((port, types));
+        self.media = Some((port, types, f[2] == "RTP/SAVP"));
         Ok(())
     }
 
@@ -168,6 +190,14 @@ impl Parsed {
                 .parse()
                 .map_err(|_| bad(n, "fmtp's payload type is not a number"))?;
             self.fmtp.push((n, pt, params.to_owned()));
+        } else if let Some(rest) = value.strip_prefix("ssrc:") {
+            let id = rest.split_whitespace().next().unwrap_or("");
+            let ssrc = id
+                .parse()
+                .map_err(|_| bad(n, "a=ssrc's source is not a 32-bit number"))?;
+            self.ssrc = self.ssrc.or(Some(ssrc));
+        } else if let Some(rest) = value.strip_prefix("crypto:") {
+            self.crypto(n, rest)?;
         } else if let Some(rest) = value.strip_prefix("extmap:") {
             let (id, uri) = rest.split_once(' ').unwrap_or((rest, ""));
             let id = id.split('/').next().unwrap_or(id);
@@ -181,8 +211,33 @@ impl Parsed {
         Ok(())
     }
 
+    /// `a=crypto:tag suite key-params`: the first line of the one suite vcr speaks is taken.
+    fn crypto(&mut self, n: usize, rest: &str) -> Result<(), VideoError> {
+        let f: Vec<&str> = rest.split_whitespace().collect();
+        let [_tag, suite, params, ..] = f[..] else {
+            return Err(bad(n, "a=crypto needs `tag suite inline:key`"));
+        };
+        if suite != SUITE {
+            return Err(bad(
+                n,
+                &format!("the SRTP suite {suite} is not received: {SUITE} is"),
+            ));
+        }
+        if self.srtp.is_none() {
+            self.srtp = Some(SrtpKeys::from_inline(params).map_err(|why| bad(n, &why))?);
+        }
+        Ok(())
+    }
+
     fn finish(self) -> Result<StreamDescription, VideoError> {
-        let (port, types) = self.media.ok_or_else(|| bad(0, "no m=video line"))?;
+        let (port, types, savp) = self.media.ok_or_else(|| bad(0, "no m=video line"))?;
+        // ffmpeg writes its SRTP streams as RTP/AVP with an a=crypto line: the key decides.
+        if savp && self.srtp.is_none() {
+            return Err(bad(
+                0,
+                "RTP/SAVP without an a=crypto line: the stream's key is not given",
+            ));
+        }
         let payload_type = self.h264_pt.ok_or_else(|| bad(0, "no a=rtpmap for H264"))?;
         if !types.contains(&payload_type) {
             return Err(bad(0, "the H264 payload type is not in the m=video line"));
@@ -216,6 +271,8 @@ impl Parsed {
             profile_level_id: profile,
             packetization_mode: mode,
             capture_time_id: self.capture,
+            srtp: self.srtp,
+            ssrc: self.ssrc,
         })
     }
 }
@@ -233,6 +290,8 @@ mod tests {
             profile_level_id: Some("42c01f".into()),
             packetization_mode: 1,
             capture_time_id: Some(1),
+            srtp: None,
+            ssrc: None,
         }
     }
 
@@ -240,6 +299,50 @@ mod tests {
     fn what_is_written_reads_back() {
         let d = ours();
         assert_eq!(StreamDescription::parse(&d.write()).unwrap(), d);
+        let protected = StreamDescription {
+            srtp: Some(SrtpKeys::from_material([3; 30])),
+            ssrc: Some(0xdead_beef),
+            ..ours()
+        };
+        let text = protected.write();
+        assert!(
+            text.contains("a=ssrc:3735928559 cname:vcr site camera"),
+            "{text}"
+        );
+        assert!(text.contains("m=video 5004 RTP/SAVP 96"), "{text}");
+        assert!(
+            text.contains("a=crypto:1 AES_CM_128_HMAC_SHA1_80 inline:"),
+            "{text}"
+        );
+        assert_eq!(StreamDescription::parse(&text).unwrap(), protected);
+    }
+
+    #[test]
+    fn an_srtp_sdp_without_its_key_or_with_another_suite_is_refused_and_ffmpegs_is_read() {
+        let protected = StreamDescription {
+            srtp: Some(SrtpKeys::from_material([3; 30])),
+            ..ours()
+        }
+        .write();
+        let keyless: String = protected
+            .lines()
+            .filter(|l| !l.starts_with("a=crypto"))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let e = StreamDescription::parse(&keyless).unwrap_err();
+        assert!(e.to_string().contains("without an a=crypto"), "{e}");
+        // As ffmpeg writes an SRTP stream's SDP: RTP/AVP, and the key.
+        let as_ffmpeg = StreamDescription::parse(&protected.replace("RTP/SAVP", "RTP/AVP"));
+        assert!(as_ffmpeg.unwrap().srtp.is_some());
+        let gcm = protected.replace("AES_CM_128_HMAC_SHA1_80", "AEAD_AES_256_GCM");
+        let e = StreamDescription::parse(&gcm).unwrap_err();
+        assert!(
+            e.to_string().contains("AEAD_AES_256_GCM is not received"),
+            "{e}"
+        );
+        let short = protected.replace("inline:", "inline:AAAA");
+        let e = StreamDescription::parse(&short).unwrap_err();
+        assert!(e.to_string().contains("line"), "{e}");
     }
 
     #[test]

@@ -124,6 +124,27 @@ impl Key {
         s
     }
 
+    /// `N` bytes of key material for one use of this key, named by `label` (HKDF-SHA256,
+    /// RFC 5869, with the label as its info): a camera's SRTP master key and salt come from
+    /// the link key this way, so that neither end needs a second secret and no two uses share
+    /// key material.
+    pub fn derive<const N: usize>(&self, label: &str) -> Result<[u8; N], KeyError> {
+        struct Len(usize);
+        impl ring::hkdf::KeyType for Len {
+            fn len(&self) -> usize {
+                self.0
+            }
+        }
+        let salt = ring::hkdf::Salt::new(ring::hkdf::HKDF_SHA256, b"vcr link key derivation");
+        let info = [label.as_bytes()];
+        let mut out = [0u8; N];
+        salt.extract(&self.0)
+            .expand(&info, Len(N))
+            .and_then(|okm| okm.fill(&mut out))
+            .map_err(|_| KeyError::Refused)?;
+        Ok(out)
+    }
+
     fn aead(&self) -> Result<LessSafeKey, KeyError> {
         UnboundKey::new(&CHACHA20_POLY1305, &self.0)
             .map(LessSafeKey::new)
@@ -473,5 +494,16 @@ mod tests {
             let replay = rx.open(1, counter, &mut buf.clone());
             prop_assert!(matches!(replay, Err(AuthError::Replay { .. })), "{replay:?}");
         }
+    }
+
+    #[test]
+    fn derived_keys_differ_by_label_and_link_key_and_are_stable() {
+        let a = Key::from_bytes([7; KEY_LEN]);
+        let b = Key::from_bytes([8; KEY_LEN]);
+        let site: [u8; 30] = a.derive("srtp site").unwrap();
+        assert_eq!(site, a.derive::<30>("srtp site").unwrap());
+        assert_ne!(site, a.derive::<30>("srtp cab").unwrap());
+        assert_ne!(site, b.derive::<30>("srtp site").unwrap());
+        assert_ne!(&site[..], &[7; 30][..]);
     }
 }

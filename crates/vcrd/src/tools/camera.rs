@@ -1,5 +1,5 @@
 //! `vcrd camera --sdp FILE`: receive a site camera's RTP H.264 stream as its SDP describes it
-//! (an IP camera, a hardware encoder, or vcr's own), decode it, and say what arrived — frames,
+//! (an IP camera, a hardware encoder, or vcr's own; SRTP where the SDP gives its key), decode it, and say what arrived — frames,
 //! size, bitrate, loss, whether each frame carries its capture time — and keep the last
 //! picture as a PNG. What the engineer wiring a real camera to vcr runs first.
 
@@ -28,6 +28,15 @@ struct StreamReport {
     refused: Vec<String>,
 }
 
+impl StreamReport {
+    /// Notes why a packet or frame was refused (the first few).
+    fn refuse(&mut self, why: &dyn std::fmt::Display) {
+        if self.refused.len() < 5 {
+            self.refused.push(why.to_string());
+        }
+    }
+}
+
 pub fn run(a: &CameraArgs) -> anyhow::Result<String> {
     let text =
         std::fs::read_to_string(&a.sdp).with_context(|| format!("reading {}", a.sdp.display()))?;
@@ -42,6 +51,12 @@ pub fn run(a: &CameraArgs) -> anyhow::Result<String> {
     let socket = UdpSocket::bind(bind).with_context(|| format!("listening on {bind}"))?;
     socket.set_read_timeout(Some(Duration::from_millis(200)))?;
     let mut rx = RtpReceiver::new(d.payload_type);
+    // An SRTP stream (its key in the SDP's a=crypto): each packet checked and opened first.
+    let mut srtp = d
+        .srtp
+        .as_ref()
+        .map(video::srtp::SrtpReceiver::new)
+        .transpose()?;
     let mut dec = H264Decoder::new()?;
     let mut out = StreamReport::default();
     let mut last = None;
@@ -61,13 +76,19 @@ pub fn run(a: &CameraArgs) -> anyhow::Result<String> {
             }
             Err(e) => return Err(e).context("receiving the stream"),
         };
-        let frame = match rx.push(&buf[..n]) {
+        let opened = match srtp.as_mut().map(|s| s.unprotect(&buf[..n])) {
+            Some(Ok(plain)) => plain,
+            Some(Err(e)) => {
+                out.refuse(&e);
+                continue;
+            }
+            None => buf[..n].to_vec(),
+        };
+        let frame = match rx.push(&opened) {
             Ok(Some(f)) => f,
             Ok(None) => continue,
             Err(e) => {
-                if out.refused.len() < 5 {
-                    out.refused.push(e.to_string());
-                }
+                out.refuse(&e);
                 continue;
             }
         };
@@ -79,8 +100,7 @@ pub fn run(a: &CameraArgs) -> anyhow::Result<String> {
                 last = Some(pic);
             }
             Ok(None) => {}
-            Err(e) if out.refused.len() < 5 => out.refused.push(e.to_string()),
-            Err(_) => {}
+            Err(e) => out.refuse(&e),
         }
     }
     out.seconds = start.elapsed().as_secs_f64();
