@@ -131,6 +131,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "depth",
             "site-sensors",
             "congestion",
+            "video",
         ],
     ),
     // What the station takes from the site's sensors: the cameras' streams, the registered

@@ -105,6 +105,8 @@ pub struct VideoConfig {
     /// The simulated cameras' rate control (`[video.rate_control]`): their bitrates from the
     /// room the operator side's arrival reports show, `bitrate_kbit_s` where it is off.
     pub rate_control: congestion::RateConfig,
+    /// The simulated cameras' repair packets against loss (`[video.fec]`).
+    pub fec: video::fec::FecConfig,
 }
 
 impl Default for VideoConfig {
@@ -115,6 +117,7 @@ impl Default for VideoConfig {
             msaa_samples: 1,
             cameras: optics::camera::default_cameras(),
             rate_control: congestion::RateConfig::default(),
+            fec: video::fec::FecConfig::default(),
         }
     }
 }
@@ -130,6 +133,7 @@ impl VideoConfig {
         self.rate_control
             .validate()
             .map_err(|e| format!("video.rate_control.{e}"))?;
+        self.fec.validate().map_err(|e| format!("video.fec.{e}"))?;
         if ![1, 4].contains(&self.msaa_samples) {
             return Err(format!(
                 "video.msaa_samples = {} is neither 1 nor 4",
@@ -603,6 +607,11 @@ camera_min_kbit_s = 150.0  # a camera's least share: below it, fewer frames inst
 camera_max_kbit_s = 800.0  # a camera's most share
 priorities = {}          # a camera's weight in the share by name, e.g. { site = 2.0 } (1 if not named)
 
+[video.fec]              # the simulated cameras' repair packets (docs/video.md): each frame's packets one
+enabled = true           # Reed-Solomon block and repairs after them, so a lost packet is rebuilt without
+overhead = 0.15          # a round trip or a key frame; repairs per packet of a frame (at least one)
+hold_ms = 80.0           # how long the station holds the packets behind a gap for its frame's repairs
+
 [scene]
 bricks = [[1.2, 0.0, 0.0, 1.5707963267948966]]
                          # bricks on the work surface: [x_m, y_m, z_m, yaw_rad] each (base frame,
@@ -1001,6 +1010,7 @@ mod tests {
                 "[video.rate_control]\nmin_kbit_s = -1.0\n",
                 "video.rate_control.min_kbit_s",
             ),
+            ("[video.fec]\noverhead = 2.0\n", "video.fec.overhead"),
         ] {
             let e = Config::from_toml(text).unwrap_err();
             assert!(e.contains(key), "{text}: {e}");

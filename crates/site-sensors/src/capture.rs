@@ -14,6 +14,7 @@ use render::Renderer;
 use render::camera::CameraView;
 use render::content::{robot_items, world_items};
 use video::codec::{EncoderSettings, H264Encoder};
+use video::fec::FecSender;
 use video::stream::RtpSender;
 
 use crate::{CameraError, CameraOptions, CameraStats, Rendered, SiteSample};
@@ -26,6 +27,8 @@ struct Stream {
     camera: Camera,
     encoder: H264Encoder,
     sender: RtpSender,
+    /// The frames' repairs, where they are sent.
+    repair: Option<FecSender>,
     period: Duration,
     next: Instant,
     /// The encoder's aim now (bit/s), and the frames owed by rate control's share of them.
@@ -44,6 +47,8 @@ pub(crate) struct Capture {
     force_key: Arc<Vec<AtomicBool>>,
     /// Rate control, where it runs: each camera's bitrate and share of frames.
     rate: Option<crate::rate::SharedRate>,
+    /// The repairs' share of what a frame sends (0 without them).
+    fec_overhead: f64,
 }
 
 /// The site's bricks as the renderer places them.
@@ -91,11 +96,8 @@ impl Capture {
         robot: Robot,
         o: &CameraOptions,
         out: SyncSender<Datagram>,
-        (ssrcs, force_key, rate): (
-            &[u32],
-            Arc<Vec<AtomicBool>>,
-            Option<crate::rate::SharedRate>,
-        ),
+        (ssrcs, repair_ssrcs): (&[u32], &[u32]),
+        (force_key, rate): (Arc<Vec<AtomicBool>>, Option<crate::rate::SharedRate>),
     ) -> Result<Self, CameraError> {
         let meshes = assets::Meshes::load(None).map_err(|e| CameraError::Meshes(e.to_string()))?;
         let renderer = Renderer::new(|n| meshes.get(n).cloned())?;
@@ -116,6 +118,7 @@ impl Capture {
                         &settings,
                     )?,
                     sender: RtpSender::new(ssrcs[k]),
+                    repair: o.fec.map(|c| FecSender::new(c, repair_ssrcs[k])),
                     period: Duration::from_secs_f64(1.0 / c.rate_hz),
                     next: now,
                     camera: c.clone(),
@@ -133,6 +136,7 @@ impl Capture {
             tap: o.tap.clone(),
             force_key,
             rate,
+            fec_overhead: o.fec.map_or(0.0, |c| c.overhead),
         })
     }
 
@@ -177,6 +181,8 @@ impl Capture {
                         c.frames_rendered += d.frames_rendered;
                         c.frames_skipped += d.frames_skipped;
                         c.key_frames += d.key_frames;
+                        c.repairs += d.repairs;
+                        c.repair_bytes += d.repair_bytes;
                         c.render_s += d.render_s;
                         c.encode_s += d.encode_s;
                     }
@@ -193,7 +199,9 @@ impl Capture {
             return Ok(true);
         };
         let s = &mut self.streams[k];
-        let bps = share.bps.round() as u32;
+        // The share carries the frame's repairs too.
+        let repair_share = 1.0 + self.fec_overhead;
+        let bps = (share.bps / repair_share).round() as u32;
         // A change of less than 5 % is not worth the encoder's new aim.
         if bps.abs_diff(s.bitrate_bps) > s.bitrate_bps / 20 {
             s.encoder.set_bitrate(bps)?;
@@ -242,7 +250,14 @@ impl Capture {
             return Ok(d);
         };
         d.key_frames = u64::from(au.key);
-        for p in s.sender.packetize(&au.annexb, site.t_us)? {
+        let mut packets = s.sender.packetize(&au.annexb, site.t_us)?;
+        if let Some(fec) = &mut s.repair {
+            let repairs = fec.protect(&packets)?;
+            d.repairs = repairs.len() as u64;
+            d.repair_bytes = repairs.iter().map(|r| r.len() as u64).sum();
+            packets.extend(repairs);
+        }
+        for p in packets {
             match self.out.try_send((k, p)) {
                 // The send thread is far behind: this packet is lost, as on a full link.
                 Ok(()) | Err(TrySendError::Full(_)) => {}

@@ -74,6 +74,8 @@ pub struct CameraOptions {
     /// Rate control: each camera's bitrate from the room the operator side's arrival
     /// reports show (None: each at `bitrate_bps`).
     pub rate_control: Option<congestion::RateConfig>,
+    /// Each frame's repair packets (`[video.fec]`), where they are sent.
+    pub fec: Option<video::fec::FecConfig>,
     /// 4 for anti-aliased frames (as a real lens blurs edges), 1 for none.
     pub msaa_samples: u32,
     /// Where each rendered frame is also handed (bounded: a full queue drops it).
@@ -116,6 +118,9 @@ pub struct CameraStats {
     /// Frames due while the thread was still busy with earlier ones: not rendered.
     pub frames_late: u64,
     pub key_frames: u64,
+    /// Repair packets sent after the frames, and their bytes (before protection).
+    pub repairs: u64,
+    pub repair_bytes: u64,
     /// Key frames the operator side asked for (picture loss indications taken).
     pub key_requests: u64,
     pub packets: u64,
@@ -237,13 +242,16 @@ impl SiteCameras {
             .as_ref()
             .map(|c| rate::SharedRate::new(c, &names))
             .transpose()?;
-        let ssrcs = draw_ssrcs(options.cameras.len());
+        // Each camera's stream and then its repairs' stream.
+        let mut ssrcs = draw_ssrcs(2 * options.cameras.len());
+        let repair_ssrcs = ssrcs.split_off(options.cameras.len());
         let descriptions = describe(&options, &ssrcs)?;
         let capture = capture::Capture::new(
             robot,
             &options,
             tx,
-            (&ssrcs, force_key.clone(), rate.clone()),
+            (&ssrcs, &repair_ssrcs),
+            (force_key.clone(), rate.clone()),
         )?;
         let send = send::Send::new(&options, rx, rate.clone())?;
         let feedback = keyframe_requests::KeyRequests::new(

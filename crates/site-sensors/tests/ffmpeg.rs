@@ -49,6 +49,7 @@ fn site_camera(
         seed: 1,
         bitrate_bps: 800_000,
         rate_control: None,
+        fec: None,
         // As the daemon's simulated cameras render by default.
         msaa_samples: 1,
         tap: Some(tap),

@@ -106,6 +106,7 @@ fn options(peers: Vec<std::net::SocketAddr>, key: Option<Key>) -> CameraOptions 
         seed: 3,
         bitrate_bps: 800_000,
         rate_control: None,
+        fec: None,
         msaa_samples: 4,
         tap: None,
     }

@@ -24,6 +24,7 @@ use serde::Serialize;
 use site_sensors::{CameraOptions, CameraStats, SiteCameras, SiteSample};
 use video::board::{Board, FeedStats, Picture};
 use video::codec::H264Decoder;
+use video::fec::FecReceiver;
 use video::sdp::StreamDescription;
 use video::srtp::SrtpReceiver;
 use video::stream::{PAYLOAD_TYPE, RtpReceiver};
@@ -142,6 +143,21 @@ enum StreamSource {
     Sdp(StreamDescription, String),
 }
 
+/// A receiving thread's state between packets.
+struct Playing {
+    rx: RtpReceiver,
+    decoder: H264Decoder,
+    /// The frames' repairs and the order of packets, where the sender sends repairs.
+    repair: Option<FecReceiver>,
+    serial: u64,
+    last_request_us: Option<u64>,
+    /// When the last picture came, and whether the stream has been called stopped since.
+    last_picture_us: u64,
+    stalled: bool,
+    /// The stream's bitrate over the last second.
+    kbit_s: f64,
+}
+
 /// What each camera's receiving thread takes.
 struct Receiving {
     k: usize,
@@ -150,6 +166,8 @@ struct Receiving {
     /// The stream's SRTP context, where it is protected: its packets are taken only once
     /// each and only under its key.
     srtp: Option<SrtpReceiver>,
+    /// The repairs' receiver, where the sender sends them (vcr's simulated cameras).
+    repair: Option<FecReceiver>,
     /// Seals the requests for a key frame sent back, where the stream is sealed: one sealer
     /// for every camera's receiver, so that no two number their datagrams alike.
     sealer: Option<Arc<Mutex<Sealer>>>,
@@ -299,6 +317,10 @@ impl SiteVideo {
                 camera: camera.clone(),
                 socket,
                 srtp,
+                repair: matches!(source, StreamSource::Simulated)
+                    .then_some(config.video.fec)
+                    .filter(|c| c.enabled)
+                    .map(|c| FecReceiver::new(payload_type, &c)),
                 sealer,
                 payload_type,
                 board: board.clone(),
@@ -406,6 +428,7 @@ fn start_sim_cameras(
         seed: config.sim.seed,
         bitrate_bps: config.video.bitrate_kbit_s * 1000,
         rate_control: Some(config.video.rate_control.clone()).filter(|c| c.enabled),
+        fec: Some(config.video.fec).filter(|c| c.enabled),
         msaa_samples: config.video.msaa_samples,
         tap: None,
     };
@@ -461,8 +484,7 @@ impl Receiving {
     }
 
     fn run(mut self) {
-        let mut rx = RtpReceiver::new(self.payload_type);
-        let mut decoder = match H264Decoder::new() {
+        let decoder = match H264Decoder::new() {
             Ok(d) => d,
             Err(e) => {
                 let why = e.to_string();
@@ -471,37 +493,39 @@ impl Receiving {
                 return;
             }
         };
+        let mut st = Playing {
+            rx: RtpReceiver::new(self.payload_type),
+            decoder,
+            repair: self.repair.take(),
+            serial: 0,
+            last_request_us: None,
+            last_picture_us: self.clock.now_us(),
+            stalled: false,
+            kbit_s: 0.0,
+        };
         let mut recent: VecDeque<(u64, usize)> = VecDeque::new();
         let mut buf = vec![0u8; 65_536];
-        let mut serial = 0;
-        let mut last_request_us: Option<u64> = None;
-        // When the last picture came, and whether the stream has been called stopped since.
-        let mut last_picture_us = self.clock.now_us();
-        let mut stalled = false;
-        let stall_us = video::board::stale_after_us(self.camera.rate_hz);
+        let mut from = None;
         while !self.stop.load(Ordering::SeqCst) {
-            let Ok((n, from)) = self.socket.recv_from(&mut buf) else {
-                let idle_us = self.clock.now_us().saturating_sub(last_picture_us);
-                if !stalled && idle_us > stall_us && serial > 0 {
-                    stalled = true;
-                    let why = format!(
-                        "the stream stopped: no picture for {:.1} s",
-                        idle_us as f64 * 1e-6
-                    );
-                    tracing::warn!("camera {}: {why}", self.camera.name);
-                    self.board.update(self.k, |f| {
-                        f.stats.stalls += 1;
-                        f.stats.last_error = Some(why);
-                    });
+            let Ok((n, sender)) = self.socket.recv_from(&mut buf) else {
+                let now = self.clock.now_us();
+                // A gap given up on while nothing came.
+                let due = st.repair.as_mut().map(|r| r.poll(now)).unwrap_or_default();
+                if let Some(from) = from {
+                    for p in due {
+                        self.take(&mut st, &p, now, from);
+                    }
                 }
+                self.watch_stall(&mut st, now);
                 continue;
             };
+            from = Some(sender);
             let now = self.clock.now_us();
             recent.push_back((now, n));
             while recent.front().is_some_and(|(t, _)| now - t > 1_000_000) {
                 recent.pop_front();
             }
-            let kbit_s = recent.iter().map(|(_, b)| *b).sum::<usize>() as f64 * 8e-3;
+            st.kbit_s = recent.iter().map(|(_, b)| *b).sum::<usize>() as f64 * 8e-3;
             let opened = match &mut self.srtp {
                 Some(o) => o.unprotect(&buf[..n]).map_err(|e| e.to_string()),
                 None => Ok(buf[..n].to_vec()),
@@ -516,39 +540,73 @@ impl Receiving {
                     continue;
                 }
             };
-            self.note_arrival(&datagram, now, from);
-            let pushed = rx.push(&datagram);
-            if let Some(ssrc) = rx.ssrc().filter(|_| rx.awaiting_key())
-                && last_request_us.is_none_or(|t| now - t >= KEY_REQUEST_EVERY_US)
-            {
-                last_request_us = Some(now);
-                self.ask_for_key_frame(ssrc, from);
-            }
-            let stats = rx.stats;
-            self.board.update(self.k, |f| {
-                f.stats.receiver = stats;
-                f.stats.kbit_s = kbit_s;
-            });
-            let frame = match pushed {
-                Ok(Some(frame)) => frame,
-                Ok(None) => continue,
-                Err(e) => {
-                    let why = e.to_string();
-                    self.board
-                        .update(self.k, |f| f.stats.last_error = Some(why));
-                    continue;
-                }
+            self.note_arrival(&datagram, now, sender);
+            let due = match st.repair.as_mut() {
+                Some(r) => r.push(&datagram, now),
+                None => vec![datagram],
             };
-            self.record.send(Record::Video {
-                t_us: now,
-                camera: Arc::from(self.camera.name.as_str()),
-                annexb: frame.annexb.clone(),
-                calibration: frame.key.then(|| Box::new(self.info.clone())),
-            });
-            if let Some(done) = self.show(&mut decoder, &frame, serial + 1) {
-                serial += 1;
-                (last_picture_us, stalled) = (done, false);
+            for p in due {
+                self.take(&mut st, &p, now, sender);
             }
+        }
+    }
+
+    /// Says once that the stream stopped, where no picture came for a while.
+    fn watch_stall(&self, st: &mut Playing, now_us: u64) {
+        let idle_us = now_us.saturating_sub(st.last_picture_us);
+        let stall_us = video::board::stale_after_us(self.camera.rate_hz);
+        if !st.stalled && idle_us > stall_us && st.serial > 0 {
+            st.stalled = true;
+            let why = format!(
+                "the stream stopped: no picture for {:.1} s",
+                idle_us as f64 * 1e-6
+            );
+            tracing::warn!("camera {}: {why}", self.camera.name);
+            self.board.update(self.k, |f| {
+                f.stats.stalls += 1;
+                f.stats.last_error = Some(why);
+            });
+        }
+    }
+
+    /// One media packet, in order: into the frame it belongs to, the frame shown and recorded
+    /// once whole, a key frame asked for while the receiver waits for one.
+    fn take(&mut self, st: &mut Playing, datagram: &[u8], now: u64, from: SocketAddr) {
+        let pushed = st.rx.push(datagram);
+        if let Some(ssrc) = st.rx.ssrc().filter(|_| st.rx.awaiting_key())
+            && st
+                .last_request_us
+                .is_none_or(|t| now - t >= KEY_REQUEST_EVERY_US)
+        {
+            st.last_request_us = Some(now);
+            self.ask_for_key_frame(ssrc, from);
+        }
+        let (stats, kbit_s) = (st.rx.stats, st.kbit_s);
+        let repair = st.repair.as_ref().map(|r| r.stats);
+        self.board.update(self.k, |f| {
+            f.stats.receiver = stats;
+            f.stats.kbit_s = kbit_s;
+            f.stats.repair = repair;
+        });
+        let frame = match pushed {
+            Ok(Some(frame)) => frame,
+            Ok(None) => return,
+            Err(e) => {
+                let why = e.to_string();
+                self.board
+                    .update(self.k, |f| f.stats.last_error = Some(why));
+                return;
+            }
+        };
+        self.record.send(Record::Video {
+            t_us: now,
+            camera: Arc::from(self.camera.name.as_str()),
+            annexb: frame.annexb.clone(),
+            calibration: frame.key.then(|| Box::new(self.info.clone())),
+        });
+        if let Some(done) = self.show(&mut st.decoder, &frame, st.serial + 1) {
+            st.serial += 1;
+            (st.last_picture_us, st.stalled) = (done, false);
         }
     }
 

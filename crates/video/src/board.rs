@@ -48,6 +48,8 @@ pub struct FeedStats {
     pub overlay_px: Option<f64>,
     /// Times the stream stopped (no picture for a second or three frame periods).
     pub stalls: u64,
+    /// What the frames' repairs did, where the sender sends them.
+    pub repair: Option<crate::fec::FecStats>,
 }
 
 /// One camera: its model, its latest picture and its stream's figures.
