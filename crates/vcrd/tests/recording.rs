@@ -395,6 +395,30 @@ fn the_rendered_predictive_display_is_recorded_as_compressed_images() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Over a link that loses 5 % of packets, the site camera's repairs rebuild lost packets at
+/// the station (without them each such loss drops frames until a key frame), and nothing they
+/// carry is refused.
+#[test]
+fn over_a_lossy_link_the_cameras_repairs_rebuild_lost_packets() {
+    if !vcr_tests::graphics() {
+        return;
+    }
+    let dir = scratch("video-repairs");
+    let file = dir.join("video.mcap");
+    let run = run_session(&dir, &file, "[sim]\nloss = 0.05\n", &["--duration", "8"]);
+    let site = &run["video"][0];
+    let repair = &site["repair"];
+    assert!(repair["recovered"].as_u64().unwrap() > 0, "{site}");
+    assert_eq!(repair["refused"], 0, "{site}");
+    assert_eq!(site["unauthenticated"], 0, "{site}");
+    let sent = &site["sim"];
+    assert!(
+        sent["repairs"].as_u64().unwrap() >= repair["repairs"].as_u64().unwrap(),
+        "{site}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn the_site_cameras_are_recorded_as_video_that_ffmpeg_decodes() {
     if !vcr_tests::graphics() || !vcr_tests::ffmpeg() {
