@@ -30,7 +30,7 @@ queue_ms = 500.0
 "#;
 
 /// A steady 4 Mbit/s radio.
-const STEADY: &str = r#"
+pub(crate) const STEADY: &str = r#"
 [sim.radio.from_machine]
 kbit_s = 4000.0
 queue_ms = 500.0
@@ -39,11 +39,18 @@ kbit_s = 4000.0
 queue_ms = 500.0
 "#;
 
-/// One run of `secs` with `config`: its summary.
-fn run(vcrd: &Path, dir: &Path, name: &str, config: &str, secs: f64) -> anyhow::Result<Value> {
+/// One run of `secs` with `config`, headless: its summary (kept in `dir` beside the
+/// configuration).
+pub(crate) fn run(
+    vcrd: &Path,
+    dir: &Path,
+    name: &str,
+    config: &str,
+    secs: f64,
+) -> anyhow::Result<Value> {
     let path = dir.join(format!("{name}.toml"));
     std::fs::write(&path, config)?;
-    eprintln!("link-report: {name} ({secs} s)");
+    eprintln!("{name} ({secs} s)");
     let out = Command::new(vcrd)
         .args(["run", "--sim", "--no-window", "--no-live", "--no-record"])
         .arg("--duration")

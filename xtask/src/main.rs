@@ -23,6 +23,8 @@
 //! - `link-report [--secs S]`: the simulated machine over a radio uplink cut from 4 to
 //!   1 Mbit/s and back, with rate control and without, and random against bursty loss: the
 //!   table for `docs/link.md` and its figure `docs/link.svg`.
+//! - `video-report [--secs S]`: the cameras under random and bursty loss through a 4 Mbit/s
+//!   radio, with their repairs and without: the table for `docs/video.md`.
 //! - `firmware`: build the crates a microcontroller's firmware links (`canopen`) `no_std` for
 //!   `thumbv7em-none-eabihf`, so that nothing in them reaches for `std`.
 //! - `architecture`: write ARCHITECTURE.md's crate picture from `cargo metadata`.
@@ -44,6 +46,7 @@ mod link_report;
 mod shape;
 mod soak;
 mod stress;
+mod video_report;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -83,13 +86,16 @@ fn main() -> anyhow::Result<()> {
         }
         "stress" => stress::stress(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "soak" => soak::soak(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
+        "video-report" => {
+            video_report::video_report(&root, &std::env::args().skip(2).collect::<Vec<_>>())
+        }
         "link-report" => {
             link_report::link_report(&root, &std::env::args().skip(2).collect::<Vec<_>>())
         }
         "fuzz" => fuzz::fuzz(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "firmware" => firmware(&root),
         _ => bail!(
-            "usage: cargo xtask <urdf|meshes|bless|architecture|experiment [--sweep] [--docs] [--bus [--inclinometers]]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|link-report [--secs S]|fuzz [--secs N] [TARGET...]|firmware>"
+            "usage: cargo xtask <urdf|meshes|bless|architecture|experiment [--sweep] [--docs] [--bus [--inclinometers]]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|link-report [--secs S]|video-report [--secs S]|fuzz [--secs N] [TARGET...]|firmware>"
         ),
     }
 }

@@ -179,6 +179,7 @@ impl Capture {
                 match counts {
                     Ok(d) => {
                         c.frames_rendered += d.frames_rendered;
+                        c.frames_sent += d.frames_sent;
                         c.frames_skipped += d.frames_skipped;
                         c.key_frames += d.key_frames;
                         c.repairs += d.repairs;
@@ -250,6 +251,7 @@ impl Capture {
             return Ok(d);
         };
         d.key_frames = u64::from(au.key);
+        d.frames_sent = 1;
         let mut packets = s.sender.packetize(&au.annexb, site.t_us)?;
         if let Some(fec) = &mut s.repair {
             let repairs = fec.protect(&packets)?;

@@ -113,6 +113,8 @@ pub enum CameraError {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct CameraStats {
     pub frames_rendered: u64,
+    /// Frames encoded and handed to the link.
+    pub frames_sent: u64,
     /// Frames the encoder's rate control skipped to hold the bitrate.
     pub frames_skipped: u64,
     /// Frames due while the thread was still busy with earlier ones: not rendered.
