@@ -122,13 +122,7 @@ fn wait_for_the_pictures_at_rest(daemon: &Daemon) {
     daemon.wait_for(
         "a status line with every camera's picture taken at rest",
         |line| {
-            let t: f64 = line
-                .strip_prefix("t ")?
-                .split(" s |")
-                .next()?
-                .trim()
-                .parse()
-                .ok()?;
+            let t = support::status_time_s(line)?;
             let ages = line.split("pictures' age ").nth(1)?.split(" | ").next()?;
             ages.split(", ")
                 .all(|camera| {

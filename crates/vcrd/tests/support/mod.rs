@@ -118,13 +118,7 @@ impl Daemon {
     /// flowing: the link is up and the control loop has run that long.
     pub fn wait_running(&self, n: f64) {
         self.wait_for("status line with telemetry", |line| {
-            let t: f64 = line
-                .strip_prefix("t ")?
-                .split(" s |")
-                .next()?
-                .trim()
-                .parse()
-                .ok()?;
+            let t = status_time_s(line)?;
             let telemetry: u64 = line
                 .split("telemetry ")
                 .nth(1)?
@@ -458,4 +452,14 @@ impl PythonEnd {
         use std::io::Write as _;
         let _ = writeln!(self.stdin, "{command}");
     }
+}
+
+/// The daemon's clock (s) at the start of one of its status lines (`t    4.4 s | …`).
+pub fn status_time_s(line: &str) -> Option<f64> {
+    line.strip_prefix("t ")?
+        .split(" s |")
+        .next()?
+        .trim()
+        .parse()
+        .ok()
 }
