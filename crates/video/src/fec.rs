@@ -233,9 +233,12 @@ pub struct FecReceiver {
     ssrc: Option<u32>,
     /// The next sequence number to hand on.
     next: Option<u16>,
-    /// Media packets waiting behind a gap, by sequence number, with when the first came.
+    /// Media packets waiting behind a gap, by sequence number, and since when the frames at
+    /// the gap have had nothing new (the hold runs from their last packet or repair).
     waiting: BTreeMap<u16, Vec<u8>>,
     waiting_since_us: Option<u64>,
+    /// The timestamp of the last packet handed on: a gap's frame, or the one before it.
+    last_timestamp: Option<u32>,
     /// Recent media packets' shards by sequence number, for rebuilding a block.
     shards: HashMap<u16, Vec<u8>>,
     /// Blocks by first sequence number.
@@ -255,6 +258,7 @@ impl FecReceiver {
             next: None,
             waiting: BTreeMap::new(),
             waiting_since_us: None,
+            last_timestamp: None,
             shards: HashMap::new(),
             blocks: HashMap::new(),
             stats: FecStats::default(),
@@ -270,7 +274,7 @@ impl FecReceiver {
     pub fn push(&mut self, datagram: &[u8], now_us: u64) -> Vec<Vec<u8>> {
         let mut out = Vec::new();
         if Self::is_repair(datagram) {
-            if self.take_repair(datagram).is_err() {
+            if self.take_repair(datagram, now_us).is_err() {
                 self.stats.refused += 1;
             }
         } else if let Some(late) = self.take_media(datagram, now_us) {
@@ -312,7 +316,28 @@ impl FecReceiver {
             self.stats.reordered += 1;
         }
         self.waiting.insert(seq, datagram.to_vec());
+        self.note_progress(p.header.timestamp, now_us);
         None
+    }
+
+    /// A packet or repair of a frame at the gap came: its repairs may still be on their way
+    /// (a large frame's packets are spread over its interval), so the hold starts again.
+    fn note_progress(&mut self, timestamp: u32, now_us: u64) {
+        let first_waiting = self
+            .next
+            .and_then(|n| {
+                self.waiting
+                    .range(n..)
+                    .chain(self.waiting.range(..n))
+                    .next()
+            })
+            .and_then(|(_, d)| d.get(4..8))
+            .map(|b| u32::from_be_bytes([b[0], b[1], b[2], b[3]]));
+        if self.waiting_since_us.is_some()
+            && (Some(timestamp) == self.last_timestamp || Some(timestamp) == first_waiting)
+        {
+            self.waiting_since_us = Some(now_us);
+        }
     }
 
     fn forget_before(&mut self, seq: u16) {
@@ -320,8 +345,9 @@ impl FecReceiver {
         self.blocks.retain(|s, _| s.wrapping_sub(seq) < 0x8000);
     }
 
-    fn take_repair(&mut self, datagram: &[u8]) -> Result<(), ()> {
+    fn take_repair(&mut self, datagram: &[u8], now_us: u64) -> Result<(), ()> {
         let p = Packet::unmarshal(&mut &datagram[..]).map_err(|_| ())?;
+        self.note_progress(p.header.timestamp, now_us);
         let b = &p.payload;
         if b.len() < REPAIR_HEADER + 2 {
             return Err(());
@@ -418,6 +444,9 @@ impl FecReceiver {
         };
         loop {
             while let Some(p) = self.waiting.remove(&next) {
+                if let Some(b) = p.get(4..8) {
+                    self.last_timestamp = Some(u32::from_be_bytes([b[0], b[1], b[2], b[3]]));
+                }
                 out.push(p);
                 next = next.wrapping_add(1);
             }
@@ -484,6 +513,15 @@ mod tests {
         frames: &[Vec<Vec<u8>>],
         lost: impl Fn(usize, usize) -> bool,
     ) -> (FecStats, crate::stream::ReceiverStats) {
+        spread(frames, lost, 1_000)
+    }
+
+    /// As [`through`], a packet every `spacing_us`.
+    fn spread(
+        frames: &[Vec<Vec<u8>>],
+        lost: impl Fn(usize, usize) -> bool,
+        spacing_us: u64,
+    ) -> (FecStats, crate::stream::ReceiverStats) {
         let config = FecConfig::default();
         let mut fec = FecSender::new(config, 0xfec);
         let mut rx = FecReceiver::new(PAYLOAD_TYPE, &config);
@@ -493,7 +531,7 @@ mod tests {
             let repairs = fec.protect(media).unwrap();
             assert_eq!(repairs.len(), config.repairs(media.len()));
             for (i, p) in media.iter().chain(&repairs).enumerate() {
-                now += 1_000;
+                now += spacing_us;
                 if lost(f, i) {
                     continue;
                 }
@@ -540,6 +578,17 @@ mod tests {
             (1, 12, 0),
             "{fec:?} {rtp:?}"
         );
+    }
+
+    #[test]
+    fn a_large_frame_spread_over_longer_than_the_hold_is_still_repaired() {
+        // A key frame of some 30 packets, a packet every 10 ms: its repairs come 300 ms after
+        // its first packet, lost here, long past the 80 ms hold.
+        let frames = frames(3, 34_000);
+        assert!(frames[0].len() >= 25, "{}", frames[0].len());
+        let (fec, rtp) = spread(&frames, |f, i| f == 0 && i == 1, 10_000);
+        assert_eq!((fec.recovered, fec.unrecovered), (1, 0), "{fec:?}");
+        assert_eq!((rtp.frames, rtp.frames_dropped), (3, 0), "{rtp:?}");
     }
 
     #[test]
