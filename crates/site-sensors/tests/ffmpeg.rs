@@ -1,7 +1,8 @@
 //! The simulated cameras against independent receivers: ffmpeg, and GStreamer's `srtpdec`,
 //! take a rendered camera's stream through the SDP vcr writes for it and decode it — as plain
 //! RTP, and as SRTP with the key the SDP states (`a=crypto`); frame count, size and PSNR
-//! against the frames the simulator rendered. Skipped without ffmpeg, GStreamer or a Vulkan
+//! against the frames the simulator rendered, with the cameras' repairs (payload type 127,
+//! which the SDP does not name) passed over. Skipped without ffmpeg, GStreamer or a Vulkan
 //! driver, unless `VCR_REQUIRE_CLIENTS` is set (CI sets it).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -49,7 +50,8 @@ fn site_camera(
         seed: 1,
         bitrate_bps: 800_000,
         rate_control: None,
-        fec: None,
+        // With the repairs vcr sends by default: a standard receiver passes them over.
+        fec: Some(video::fec::FecConfig::default()),
         // As the daemon's simulated cameras render by default.
         msaa_samples: 1,
         tap: Some(tap),
