@@ -24,6 +24,7 @@ fuzz_target!(|data: &[u8]| {
         let (datagram, after) = tail.split_at(n);
         assert!(srtp.unprotect(datagram).is_err(), "a forged SRTP packet opened");
         now_us += 10_000;
+        let _ = video::transport_cc::number_of(datagram);
         for p in repair.push(datagram, now_us) {
             let _ = behind.push(&p);
         }

@@ -70,10 +70,17 @@ impl FecConfig {
     }
 }
 
+/// An RTP packet, where the datagram is one (checked first: the RTP crate's parser panics on
+/// an extension element that runs past its block).
+fn parsed(datagram: &[u8]) -> Option<Packet> {
+    crate::stream::check_header(datagram).ok()?;
+    Packet::unmarshal(&mut &datagram[..]).ok()
+}
+
 /// A media packet's protected part: its length (2 bytes) and marker, timestamp, capture
 /// time and payload; None for what is not an RTP packet.
 fn shard_of(packet: &[u8]) -> Option<Vec<u8>> {
-    let p = Packet::unmarshal(&mut &packet[..]).ok()?;
+    let p = parsed(packet)?;
     let capture = p.header.get_extension(CAPTURE_TIME_ID).unwrap_or_default();
     let mut s = Vec::with_capacity(8 + capture.len() + p.payload.len());
     s.extend_from_slice(&[0, 0, u8::from(p.header.marker)]);
@@ -152,8 +159,8 @@ impl FecSender {
     pub fn protect(&mut self, media: &[Vec<u8>]) -> Result<Vec<Vec<u8>>, VideoError> {
         let bad = |why: String| VideoError::Packet(format!("protecting a frame: {why}"));
         let first = media.first().ok_or_else(|| bad("no packet".into()))?;
-        let head = Packet::unmarshal(&mut &first[..])
-            .map_err(|e| bad(e.to_string()))?
+        let head = parsed(first)
+            .ok_or_else(|| bad("a packet that is not RTP".into()))?
             .header;
         if media.len() > MAX_BLOCK {
             return Err(bad(format!("{} packets in one frame", media.len())));
@@ -293,7 +300,7 @@ impl FecReceiver {
 
     /// Files a media packet; gives it back where it is not one to wait for.
     fn take_media(&mut self, datagram: &[u8], now_us: u64) -> Option<Vec<u8>> {
-        let Ok(p) = Packet::unmarshal(&mut &datagram[..]) else {
+        let Some(p) = parsed(datagram) else {
             return Some(datagram.to_vec());
         };
         let seq = p.header.sequence_number;
@@ -346,7 +353,7 @@ impl FecReceiver {
     }
 
     fn take_repair(&mut self, datagram: &[u8], now_us: u64) -> Result<(), ()> {
-        let p = Packet::unmarshal(&mut &datagram[..]).map_err(|_| ())?;
+        let p = parsed(datagram).ok_or(())?;
         self.note_progress(p.header.timestamp, now_us);
         let b = &p.payload;
         if b.len() < REPAIR_HEADER + 2 {

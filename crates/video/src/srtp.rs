@@ -107,6 +107,7 @@ impl SrtpSender {
 
     /// The SRTP packet of an RTP packet.
     pub fn protect(&mut self, rtp: &[u8]) -> Result<Vec<u8>, VideoError> {
+        crate::stream::check_header(rtp).map_err(VideoError::Srtp)?;
         self.0
             .encrypt_rtp(rtp)
             .map(|b| b.to_vec())
@@ -131,6 +132,9 @@ impl SrtpReceiver {
 
     /// The RTP packet inside an SRTP packet.
     pub fn unprotect(&mut self, srtp: &[u8]) -> Result<Vec<u8>, VideoError> {
+        // The SRTP crate parses the header with the RTP crate's parser, which panics on an
+        // extension element that runs past its block.
+        crate::stream::check_header_fields(srtp).map_err(VideoError::Srtp)?;
         self.0
             .decrypt_rtp(srtp)
             .map(|b| b.to_vec())
@@ -174,6 +178,20 @@ mod tests {
         assert_eq!(rx.unprotect(&srtp).unwrap(), rtp);
         let replay = rx.unprotect(&srtp).unwrap_err();
         assert!(replay.to_string().contains("SRTP"), "{replay}");
+    }
+
+    #[test]
+    fn a_header_whose_extension_runs_past_its_block_is_refused_not_a_panic() {
+        // Found by fuzzing: the SRTP crate's header parser panicked on it.
+        let d: Vec<u8> = (0..39)
+            .map(|i| {
+                let hex = "906000000000000000000001bede0003170000000000000000000c004267000078c00d8c684720";
+                u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).unwrap()
+            })
+            .collect();
+        let mut rx = SrtpReceiver::new(&keys(1)).unwrap();
+        assert!(rx.unprotect(&d).is_err());
+        assert!(SrtpSender::new(&keys(1)).unwrap().protect(&d).is_err());
     }
 
     #[test]

@@ -144,12 +144,25 @@ pub struct RtpReceiver {
 /// fixed header, the CSRCs, the extension block and each of its elements, and the padding all
 /// within the datagram. (The RTP parser underneath trusts an element's length and panics on
 /// one that runs past the block: found by fuzzing.)
-fn check_header(d: &[u8]) -> Result<(), String> {
+pub(crate) fn check_header(d: &[u8]) -> Result<(), String> {
+    let at = check_header_fields(d)?;
+    if d[0] & 0x20 != 0 {
+        let pad = usize::from(d[d.len() - 1]);
+        if pad == 0 || at + pad > d.len() {
+            return Err(format!("padding of {pad} bytes does not fit"));
+        }
+    }
+    Ok(())
+}
+
+/// As [`check_header`] without the padding, which an SRTP packet's tag hides until it is
+/// opened; where the header ends.
+pub(crate) fn check_header_fields(d: &[u8]) -> Result<usize, String> {
     let short = |what: &str| Err(format!("{} bytes: too short for {what}", d.len()));
     if d.len() < 12 {
         return short("the fixed header");
     }
-    let (extension, padding) = (d[0] & 0x10 != 0, d[0] & 0x20 != 0);
+    let extension = d[0] & 0x10 != 0;
     let mut at = 12 + 4 * usize::from(d[0] & 0x0f);
     if d.len() < at {
         return short("its CSRCs");
@@ -196,13 +209,7 @@ fn check_header(d: &[u8]) -> Result<(), String> {
         }
         at = end;
     }
-    if padding {
-        let pad = usize::from(d[d.len() - 1]);
-        if pad == 0 || at + pad > d.len() {
-            return Err(format!("padding of {pad} bytes does not fit"));
-        }
-    }
-    Ok(())
+    Ok(at)
 }
 
 /// Checks an RFC 6184 payload's aggregation structure before it is taken apart: each NAL unit

@@ -20,6 +20,7 @@ pub const TRANSPORT_CC_URI: &str =
 
 /// `packet` (RTP) with the transport-wide number `seq` in its header extension.
 pub fn numbered(packet: &[u8], seq: u16) -> Result<Vec<u8>, VideoError> {
+    crate::stream::check_header(packet).map_err(VideoError::Packet)?;
     let mut p =
         Packet::unmarshal(&mut &packet[..]).map_err(|e| VideoError::Packet(e.to_string()))?;
     p.header
@@ -31,6 +32,8 @@ pub fn numbered(packet: &[u8], seq: u16) -> Result<Vec<u8>, VideoError> {
 
 /// An RTP packet's stream and transport-wide number, where it carries one.
 pub fn number_of(packet: &[u8]) -> Option<(u32, u16)> {
+    // The RTP crate's parser panics on an extension element that runs past its block.
+    crate::stream::check_header_fields(packet).ok()?;
     let header = rtp::header::Header::unmarshal(&mut &packet[..]).ok()?;
     let e = header.get_extension(TRANSPORT_CC_ID)?;
     (e.len() >= 2).then(|| (header.ssrc, u16::from_be_bytes([e[0], e[1]])))
