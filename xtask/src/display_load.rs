@@ -11,11 +11,7 @@ use std::time::Duration;
 
 use anyhow::{Context as _, bail};
 
-fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1).cloned())
-}
+use crate::arg;
 
 /// A busy loop in a session of its own, killed when dropped.
 struct Hog(Child);

@@ -12,11 +12,7 @@ use serde_json::Value;
 
 use crate::link_plot::{estimate, timeline};
 
-fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1).cloned())
-}
+use crate::arg;
 
 /// The uplink's schedule: 4 Mbit/s, 1 from 10 s, 4 again from 25 s; a 500 ms queue.
 const CUT: &str = r#"

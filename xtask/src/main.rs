@@ -54,6 +54,13 @@ use std::process::Command;
 use anyhow::{Context as _, bail};
 
 /// Builds the daemon in release and gives its path.
+/// The value after `name` in a task's arguments (`--secs 20`), where given.
+fn arg(args: &[String], name: &str) -> Option<String> {
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1).cloned())
+}
+
 fn release_vcrd(root: &Path) -> anyhow::Result<PathBuf> {
     let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
         .args(["build", "--release", "-p", "vcrd"])

@@ -16,6 +16,8 @@ use anyhow::{Context as _, bail};
 use serde_json::json;
 use tungstenite::client::IntoClientRequest as _;
 
+use crate::arg;
+
 /// The link of the soak: far worse than a site radio on a bad day.
 const SOAK_CONFIG: &str = r#"[sim]
 delay_ms = 250.0
@@ -33,12 +35,6 @@ port = 0
 
 /// Clients of the flood that come and go at once.
 const FLOOD_CLIENTS: usize = 6;
-
-fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1).cloned())
-}
 
 /// Resident memory of a process, MB.
 fn rss_mb(pid: u32) -> anyhow::Result<f64> {

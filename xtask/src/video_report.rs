@@ -9,13 +9,8 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
+use crate::arg;
 use crate::link_report::{STEADY, run};
-
-fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1).cloned())
-}
 
 /// One camera's row of a run.
 fn row(loss: &str, repairs: bool, c: &Value, secs: f64) -> String {

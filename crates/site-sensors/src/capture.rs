@@ -47,8 +47,6 @@ pub(crate) struct Capture {
     force_key: Arc<Vec<AtomicBool>>,
     /// Rate control, where it runs: each camera's bitrate and share of frames.
     rate: Option<crate::rate::SharedRate>,
-    /// The repairs' share of what a frame sends (0 without them).
-    fec_overhead: f64,
 }
 
 /// The site's bricks as the renderer places them.
@@ -136,7 +134,6 @@ impl Capture {
             tap: o.tap.clone(),
             force_key,
             rate,
-            fec_overhead: o.fec.map_or(0.0, |c| c.overhead),
         })
     }
 
@@ -201,7 +198,7 @@ impl Capture {
         };
         let s = &mut self.streams[k];
         // The share carries the frame's repairs too.
-        let repair_share = 1.0 + self.fec_overhead;
+        let repair_share = 1.0 + s.repair.as_ref().map_or(0.0, |r| r.config().overhead);
         let bps = (share.bps / repair_share).round() as u32;
         // A change of less than 5 % is not worth the encoder's new aim.
         if bps.abs_diff(s.bitrate_bps) > s.bitrate_bps / 20 {

@@ -114,19 +114,22 @@ const PACER_HOLD_MS: f64 = 500.0;
 const IN_FLIGHT: usize = 1 << 14;
 
 impl Send {
+    /// The send thread of the cameras `described` (their SRTP keys, where they have them).
     pub(crate) fn new(
         o: &CameraOptions,
+        described: &[video::sdp::StreamDescription],
         input: Receiver<Datagram>,
         rate: Option<crate::rate::SharedRate>,
     ) -> Result<Self, CameraError> {
         let srtp = o
             .key
-            .as_ref()
-            .map(|key| {
-                o.cameras
+            .is_some()
+            .then(|| {
+                described
                     .iter()
-                    .map(|c| Ok(SrtpSender::new(&camera_keys(key, &c.name)?)?))
-                    .collect::<Result<Vec<_>, CameraError>>()
+                    .filter_map(|d| d.srtp.as_ref())
+                    .map(SrtpSender::new)
+                    .collect::<Result<Vec<_>, _>>()
             })
             .transpose()?;
         Ok(Self {

@@ -166,8 +166,8 @@ struct Receiving {
     /// The stream's SRTP context, where it is protected: its packets are taken only once
     /// each and only under its key.
     srtp: Option<SrtpReceiver>,
-    /// The repairs' receiver, where the sender sends them (vcr's simulated cameras).
-    repair: Option<FecReceiver>,
+    /// The repairs, where the sender sends them (vcr's simulated cameras).
+    repair: Option<video::fec::FecConfig>,
     /// Seals the requests for a key frame sent back, where the stream is sealed: one sealer
     /// for every camera's receiver, so that no two number their datagrams alike.
     sealer: Option<Arc<Mutex<Sealer>>>,
@@ -319,8 +319,7 @@ impl SiteVideo {
                 srtp,
                 repair: matches!(source, StreamSource::Simulated)
                     .then_some(config.video.fec)
-                    .filter(|c| c.enabled)
-                    .map(|c| FecReceiver::new(payload_type, &c)),
+                    .filter(|c| c.enabled),
                 sealer,
                 payload_type,
                 board: board.clone(),
@@ -488,15 +487,14 @@ impl Receiving {
             Ok(d) => d,
             Err(e) => {
                 let why = e.to_string();
-                self.board
-                    .update(self.k, |f| f.stats.last_error = Some(why));
+                self.note_error(why);
                 return;
             }
         };
         let mut st = Playing {
             rx: RtpReceiver::new(self.payload_type),
             decoder,
-            repair: self.repair.take(),
+            repair: self.repair.map(|c| FecReceiver::new(self.payload_type, &c)),
             serial: 0,
             last_request_us: None,
             last_picture_us: self.clock.now_us(),
@@ -551,6 +549,12 @@ impl Receiving {
         }
     }
 
+    /// Why the last packet, frame or picture was not shown.
+    fn note_error(&self, why: String) {
+        self.board
+            .update(self.k, |f| f.stats.last_error = Some(why));
+    }
+
     /// Says once that the stream stopped, where no picture came for a while.
     fn watch_stall(&self, st: &mut Playing, now_us: u64) {
         let idle_us = now_us.saturating_sub(st.last_picture_us);
@@ -593,8 +597,7 @@ impl Receiving {
             Ok(None) => return,
             Err(e) => {
                 let why = e.to_string();
-                self.board
-                    .update(self.k, |f| f.stats.last_error = Some(why));
+                self.note_error(why);
                 return;
             }
         };
@@ -623,8 +626,7 @@ impl Receiving {
             Ok(None) => return None,
             Err(e) => {
                 let why = e.to_string();
-                self.board
-                    .update(self.k, |f| f.stats.last_error = Some(why));
+                self.note_error(why);
                 return None;
             }
         };

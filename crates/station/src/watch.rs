@@ -223,7 +223,6 @@ pub(crate) fn output_counters(record: &RecordSender, outputs: &Outputs) -> Outpu
     }
 }
 
-/// The status line as a log event, with the fields the site's tools filter on.
 /// The status line's word on the cameras: how old each one's latest picture is, so that a
 /// reader of the log sees a stream that lags or has stopped.
 fn video_ages(board: &video::board::Board, now_us: u64) -> String {
@@ -238,6 +237,7 @@ fn video_ages(board: &video::board::Board, now_us: u64) -> String {
     format!(" | pictures' age {}", ages.join(", "))
 }
 
+/// The status line as a log event, with the fields the site's tools filter on.
 fn log_status(s: &ControlStatus, line: &str) {
     let reasons: Vec<&str> = s.reasons.names().collect();
     tracing::info!(

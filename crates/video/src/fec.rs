@@ -77,10 +77,15 @@ fn parsed(datagram: &[u8]) -> Option<Packet> {
     Packet::unmarshal(&mut &datagram[..]).ok()
 }
 
+/// A datagram's RTP timestamp, read off its fixed header.
+fn timestamp_of(datagram: &[u8]) -> Option<u32> {
+    let b = datagram.get(4..8)?;
+    Some(u32::from_be_bytes([b[0], b[1], b[2], b[3]]))
+}
+
 /// A media packet's protected part: its length (2 bytes) and marker, timestamp, capture
-/// time and payload; None for what is not an RTP packet.
-fn shard_of(packet: &[u8]) -> Option<Vec<u8>> {
-    let p = parsed(packet)?;
+/// time and payload; None where it does not fit the lengths.
+fn shard_of(p: &Packet) -> Option<Vec<u8>> {
     let capture = p.header.get_extension(CAPTURE_TIME_ID).unwrap_or_default();
     let mut s = Vec::with_capacity(8 + capture.len() + p.payload.len());
     s.extend_from_slice(&[0, 0, u8::from(p.header.marker)]);
@@ -155,19 +160,27 @@ impl FecSender {
         }
     }
 
+    pub fn config(&self) -> &FecConfig {
+        &self.config
+    }
+
     /// The repair packets of one frame's media packets (in their order, as sent).
     pub fn protect(&mut self, media: &[Vec<u8>]) -> Result<Vec<Vec<u8>>, VideoError> {
         let bad = |why: String| VideoError::Packet(format!("protecting a frame: {why}"));
-        let first = media.first().ok_or_else(|| bad("no packet".into()))?;
-        let head = parsed(first)
-            .ok_or_else(|| bad("a packet that is not RTP".into()))?
-            .header;
         if media.len() > MAX_BLOCK {
             return Err(bad(format!("{} packets in one frame", media.len())));
         }
-        let mut shards = media
+        let packets = media
             .iter()
-            .map(|p| shard_of(p).ok_or_else(|| bad("a packet that is not RTP".into())))
+            .map(|p| parsed(p).ok_or_else(|| bad("a packet that is not RTP".into())))
+            .collect::<Result<Vec<_>, _>>()?;
+        let head = &packets
+            .first()
+            .ok_or_else(|| bad("no packet".into()))?
+            .header;
+        let mut shards = packets
+            .iter()
+            .map(|p| shard_of(p).ok_or_else(|| bad("a packet too long to protect".into())))
             .collect::<Result<Vec<_>, _>>()?;
         padded(&mut shards);
         let repairs = self.config.repairs(media.len());
@@ -273,7 +286,7 @@ impl FecReceiver {
     }
 
     /// Whether a datagram (opened) is a repair rather than media.
-    pub fn is_repair(datagram: &[u8]) -> bool {
+    fn is_repair(datagram: &[u8]) -> bool {
         datagram.len() >= 2 && datagram[1] & 0x7f == FEC_PAYLOAD_TYPE
     }
 
@@ -307,7 +320,7 @@ impl FecReceiver {
         if p.header.payload_type == self.media_payload_type {
             self.ssrc.get_or_insert(p.header.ssrc);
         }
-        if let Some(s) = shard_of(datagram) {
+        if let Some(s) = shard_of(&p) {
             if self.shards.len() >= SHARDS_KEPT {
                 self.forget_before(seq.wrapping_sub(SHARDS_KEPT as u16 / 2));
             }
@@ -338,8 +351,7 @@ impl FecReceiver {
                     .chain(self.waiting.range(..n))
                     .next()
             })
-            .and_then(|(_, d)| d.get(4..8))
-            .map(|b| u32::from_be_bytes([b[0], b[1], b[2], b[3]]));
+            .and_then(|(_, d)| timestamp_of(d));
         if self.waiting_since_us.is_some()
             && (Some(timestamp) == self.last_timestamp || Some(timestamp) == first_waiting)
         {
@@ -399,23 +411,23 @@ impl FecReceiver {
         let Some(len) = block.shards.values().next().map(Vec::len) else {
             return;
         };
-        let seqs = (0..block.count).map(|i| first.wrapping_add(i));
-        let have: Vec<(usize, Vec<u8>)> = seqs
-            .clone()
-            .enumerate()
-            .filter_map(|(i, s)| {
-                let mut shard = self.shards.get(&s)?.clone();
-                // A packet longer than the block's shards is not of this block.
-                (shard.len() <= len).then(|| {
-                    shard.resize(len, 0);
-                    (i, shard)
-                })
-            })
-            .collect();
-        let missing = usize::from(block.count) - have.len();
+        // A packet longer than the block's shards is not of this block.
+        let held = |i: u16| {
+            self.shards
+                .get(&first.wrapping_add(i))
+                .filter(|s| s.len() <= len)
+        };
+        let missing = (0..block.count).filter(|&i| held(i).is_none()).count();
         if missing == 0 || missing > block.shards.len() {
             return;
         }
+        let have: Vec<(usize, Vec<u8>)> = (0..block.count)
+            .filter_map(|i| {
+                let mut shard = held(i)?.clone();
+                shard.resize(len, 0);
+                Some((usize::from(i), shard))
+            })
+            .collect();
         let restored = reed_solomon_simd::decode(
             usize::from(block.count),
             usize::from(block.repairs),
@@ -451,9 +463,7 @@ impl FecReceiver {
         };
         loop {
             while let Some(p) = self.waiting.remove(&next) {
-                if let Some(b) = p.get(4..8) {
-                    self.last_timestamp = Some(u32::from_be_bytes([b[0], b[1], b[2], b[3]]));
-                }
+                self.last_timestamp = timestamp_of(&p).or(self.last_timestamp);
                 out.push(p);
                 next = next.wrapping_add(1);
             }

@@ -78,11 +78,6 @@ impl SrtpKeys {
         format!("crypto:1 {SUITE} {}", self.inline())
     }
 
-    /// The key as GStreamer's `srtpdec` takes it in its caps (`srtp-key`): hex.
-    pub fn hex(&self) -> String {
-        self.0.iter().map(|b| format!("{b:02x}")).collect()
-    }
-
     fn context(&self, replay: bool) -> Result<Context, VideoError> {
         let option = replay.then(|| srtp_replay_protection(REPLAY_WINDOW));
         Context::new(

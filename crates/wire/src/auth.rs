@@ -27,8 +27,9 @@ pub enum Direction {
     Uplink = 0,
     /// Robot to daemon: telemetry.
     Downlink = 1,
-    /// The site's cameras to the operator side: RTP packets sealed whole
-    /// ([`seal_datagram`]).
+    /// The site's cameras to the operator side: nothing is sealed that way now (the cameras
+    /// are SRTP, each under a key [`Key::derive`] gives); it is the reverse of
+    /// `VideoFeedback`, so that a two-way end there never shares another's nonces.
     Video = 2,
     /// The operator side back to the cameras: their receivers' RTCP feedback (a request for
     /// a key frame after a loss).
