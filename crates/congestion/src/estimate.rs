@@ -35,6 +35,9 @@ pub struct RateConfig {
     pub camera_max_kbit_s: f64,
     /// Each camera's weight in the sharing, by name (1 for one not named).
     pub priorities: std::collections::BTreeMap<String, f64>,
+    /// Probe for room with short clusters of padding while the streams send less than the
+    /// estimate (`crate::probe`).
+    pub probing: bool,
 }
 
 impl Default for RateConfig {
@@ -48,6 +51,7 @@ impl Default for RateConfig {
             camera_min_kbit_s: 150.0,
             camera_max_kbit_s: 800.0,
             priorities: std::collections::BTreeMap::new(),
+            probing: true,
         }
     }
 }
@@ -136,6 +140,8 @@ struct SentPacket {
     send_us: u64,
     bytes: u32,
     reported: bool,
+    /// The probe cluster it is padding of.
+    probe: Option<u32>,
 }
 
 /// Packets remembered for their reports: a few seconds at the highest rates.
@@ -147,7 +153,7 @@ const ACKED_WINDOW_US: u64 = 250_000;
 const BASE_WINDOW_S: usize = 10;
 /// After a decrease, the next waits this long (the queue needs a round trip to answer).
 const DECREASE_HOLD_US: u64 = 300_000;
-/// Growth per second at an empty queue (×): far from the last decrease's rate, and near it.
+/// Growth per second at an empty queue (×): up to the last decrease's rate, and past it.
 const GROWTH_PER_S: f64 = 0.5;
 const GROWTH_NEAR_PER_S: f64 = 0.03;
 /// Packets unreported for this long are taken as lost with their report.
@@ -174,6 +180,11 @@ const DECREASE_AT: f64 = 1.5;
 const DRAIN_S: f64 = 1.0;
 /// A decrease's rate is remembered this long.
 const CONGESTION_MEMORY_US: u64 = 10_000_000;
+/// A probe that met the link's capacity puts the estimate at this share of it.
+const PROBED_CAPACITY: f64 = 0.9;
+/// The streams are held back by what they have to send, not by the link, where they send
+/// less than this share of the estimate: then only probing shows the room.
+const APPLICATION_LIMITED: f64 = 0.8;
 /// A one-way delay this much shorter than the least seen cannot be a delay: a clock step or
 /// a forged report.
 const ABSURD_US: i64 = 5_000_000;
@@ -214,6 +225,7 @@ pub struct RateControl {
     /// between two.
     report_gap_us: f64,
     last_report_us: Option<u64>,
+    prober: crate::probe::Prober,
     stats: RateStats,
 }
 
@@ -243,6 +255,7 @@ impl RateControl {
             queue_at_decrease_ms: 0.0,
             report_gap_us: 0.0,
             last_report_us: None,
+            prober: crate::probe::Prober::default(),
             stats: RateStats::default(),
         })
     }
@@ -265,8 +278,69 @@ impl RateControl {
         self.stats
     }
 
+    pub fn probe_stats(&self) -> crate::ProbeStats {
+        self.prober.stats
+    }
+
     /// A packet of `bytes` goes out at `send_us`: its transport-wide number on the wire.
     pub fn on_sent(&mut self, send_us: u64, bytes: usize) -> u16 {
+        self.record_sent(send_us, bytes, None)
+    }
+
+    /// A padding packet of `bytes` of probe cluster `cluster` goes out at `send_us`: its
+    /// transport-wide number.
+    pub fn on_sent_probe(&mut self, send_us: u64, bytes: usize, cluster: u32) -> u16 {
+        self.prober.on_sent(cluster, send_us, bytes);
+        self.record_sent(send_us, bytes, Some(cluster))
+    }
+
+    /// A cluster of padding to send now, where one is due: the queue is short, no decrease
+    /// is recent, none is in flight, and the last long enough ago (sooner where the streams
+    /// lately sent less than the estimate).
+    pub fn probe_due(&mut self, now_us: u64) -> Option<crate::ProbeCluster> {
+        let aim = self.config.queue_aim_ms;
+        let hi = self.config.max_kbit_s * 1e3;
+        let least_lag_us = self.least_lag.iter().map(|(_, l)| *l).min()?;
+        let settled = now_us.saturating_sub(self.last_decrease_us)
+            > DECREASE_HOLD_US + least_lag_us;
+        if !self.config.probing
+            || self.acked_bps.is_none()
+            || self.target_bps >= 0.99 * hi
+            || self.queue_ms > 0.5 * aim
+            || self.in_flight_queue_ms(now_us) > 0.5 * aim
+            || !settled
+        {
+            return None;
+        }
+        let every_us = if self.sending_bps(now_us) < APPLICATION_LIMITED * self.target_bps {
+            crate::probe::PROBE_EVERY_US
+        } else {
+            crate::probe::PROBE_EVERY_BUSY_US
+        };
+        if !self
+            .prober
+            .may_start(now_us, least_lag_us + 1_000_000, every_us)
+        {
+            return None;
+        }
+        Some(self.prober.start(now_us, (2.0 * self.target_bps).min(hi)))
+    }
+
+    /// What the streams (not the probes) sent over the last [`ACKED_WINDOW_US`] (bit/s).
+    fn sending_bps(&self, now_us: u64) -> f64 {
+        let since = now_us.saturating_sub(ACKED_WINDOW_US);
+        let bytes: u64 = self
+            .sent
+            .iter()
+            .rev()
+            .take_while(|p| p.send_us >= since)
+            .filter(|p| p.probe.is_none())
+            .map(|p| u64::from(p.bytes))
+            .sum();
+        bytes as f64 * 8.0 / (ACKED_WINDOW_US as f64 * 1e-6)
+    }
+
+    fn record_sent(&mut self, send_us: u64, bytes: usize, probe: Option<u32>) -> u16 {
         let seq = self.next_seq;
         self.next_seq += 1;
         if self.sent.len() == REMEMBERED {
@@ -277,6 +351,7 @@ impl RateControl {
             send_us,
             bytes: u32::try_from(bytes).unwrap_or(u32::MAX),
             reported: false,
+            probe,
         });
         self.stats.sent += 1;
         (seq & 0xffff) as u16
@@ -315,6 +390,8 @@ impl RateControl {
             let Some(arrival_us) = arrival else {
                 // Reported missing: it may still be reported arrived later.
                 lost += 1;
+                self.prober
+                    .on_reported(sent.probe, sent.send_us, None, sent.bytes);
                 continue;
             };
             let owd = arrival_us - sent.send_us as i64;
@@ -324,6 +401,8 @@ impl RateControl {
                 continue;
             }
             self.sent[k].reported = true;
+            self.prober
+                .on_reported(sent.probe, sent.send_us, Some(arrival_us), sent.bytes);
             newest_send_us = newest_send_us.max(Some(sent.send_us));
             self.note_base(sent.send_us, owd);
             let queue_us = (owd - self.base_us().unwrap_or(owd)).max(0) as f64;
@@ -365,6 +444,31 @@ impl RateControl {
             self.link_limited = limited;
         }
         self.update(now_us, loss);
+        self.take_probe(now_us);
+    }
+
+    /// A probe cluster's measure, once its reports are in, where the queue is short: the
+    /// estimate rises to what got through. A cluster that arrived slower than it was sent
+    /// met the link's capacity: the estimate stops a tenth short of it (to drain what the
+    /// cluster queued) and grows slowly there, as after a decrease.
+    fn take_probe(&mut self, now_us: u64) {
+        let Some(m) = self.prober.measured(now_us) else {
+            return;
+        };
+        if self.queue_ms >= self.config.queue_aim_ms {
+            return;
+        }
+        let hi = self.config.max_kbit_s * 1e3;
+        if m.at_capacity {
+            self.congested_bps = Some((now_us, m.bps));
+            self.target_bps = self.target_bps.max(PROBED_CAPACITY * m.bps).min(hi);
+        } else if m.bps > self.target_bps {
+            self.target_bps = m.bps.min(hi);
+            // Room was shown beyond the last decrease's rate: growth need not creep there.
+            if self.congested_bps.is_some_and(|(_, c)| m.bps > c) {
+                self.congested_bps = None;
+            }
+        }
     }
 
     /// The share of packets the reports of the last [`LOSS_WINDOW_US`] said lost, this
@@ -509,17 +613,22 @@ impl RateControl {
             self.decrease(now_us, acked, DecreaseCause::Loss);
         } else if self.queue_ms.max(self.in_flight_queue_ms(now_us)) < aim {
             let room = 1.0 - self.queue_ms / aim;
-            // Near the rate of the last decrease the link is at its capacity: grow slowly
-            // there, fast away from it.
+            // From the rate of the last decrease (or a probe's measure of the capacity) the
+            // link is at its capacity: grow slowly past it (a probe finds more room sooner),
+            // fast up to it.
             let near = self
                 .congested_bps
-                .is_some_and(|(_, c)| self.target_bps > 0.95 * c && self.target_bps < 1.05 * c);
+                .is_some_and(|(_, c)| self.target_bps > 0.95 * c);
             let per_s = if near {
                 GROWTH_NEAR_PER_S
             } else {
                 GROWTH_PER_S
             };
-            let grown = self.target_bps * (1.0 + per_s * room * dt_s);
+            let mut grown = self.target_bps * (1.0 + per_s * room * dt_s);
+            // Fast up to the last decrease's rate, then slowly past it.
+            if let Some((_, c)) = self.congested_bps.filter(|(_, c)| self.target_bps < 0.95 * c) {
+                grown = grown.min(0.95 * c);
+            }
             // Never far beyond what has been seen to get through: an estimate is a
             // measurement, not a hope.
             let ceiling = acked.map_or(hi, |a| (ACKED_HEADROOM * a).max(lo));
@@ -589,11 +698,18 @@ mod tests {
     /// The receiver's clock is 3 s ahead of the sender's.
     const OFFSET_US: i64 = 3_000_000;
 
-    /// A sender that sends what the control allows (1200-byte packets) through a bottleneck of
-    /// `bps_at`; the receiver reports every 50 ms what has arrived (and what a later packet
-    /// shows lost), each report 250 ms on its way back. Each 100 ms's queue and target.
-    fn run(bps_at: impl Fn(u64) -> f64, seconds: u64) -> Vec<(u64, f64, f64)> {
-        let mut rc = RateControl::new(RateConfig::default()).unwrap();
+    /// A sender that sends what the control allows, up to `demand_bps` (1200-byte packets),
+    /// and the probes it asks for (300-byte padding at the cluster's rate), through a
+    /// bottleneck of `bps_at`; the receiver reports every 50 ms what has arrived (and what a
+    /// later packet shows lost), each report 250 ms on its way back. Each 100 ms's queue and
+    /// target.
+    fn run(
+        config: RateConfig,
+        demand_bps: f64,
+        bps_at: impl Fn(u64) -> f64,
+        seconds: u64,
+    ) -> Vec<(u64, f64, f64)> {
+        let mut rc = RateControl::new(config).unwrap();
         let mut link = Bottleneck {
             bps: bps_at(0),
             queue_ms: 500.0,
@@ -603,17 +719,37 @@ mod tests {
         let mut air: VecDeque<(u64, u16, Option<i64>)> = VecDeque::new();
         let mut back: VecDeque<(u64, Report)> = VecDeque::new();
         let (mut credit, mut out) = (0.0, Vec::new());
+        // The probe being sent: its cluster, packets left, the next one's time, their gap.
+        let mut probe: Option<(u32, usize, f64, f64)> = None;
         for ms in 0..seconds * 1000 {
             let now = ms * 1000;
             link.bps = bps_at(now);
-            credit += rc.target_bps() * 1e-3 / 8.0;
+            let mut send = |bytes: usize, seq: u16| match link.pass(now, bytes) {
+                Some(at) => air.push_back((at, seq, Some(at as i64 + OFFSET_US))),
+                // Known lost once the packets behind it arrive: about now + 250 ms.
+                None => air.push_back((now + 250_000, seq, None)),
+            };
+            credit += rc.target_bps().min(demand_bps) * 1e-3 / 8.0;
             while credit >= 1200.0 {
                 credit -= 1200.0;
                 let seq = rc.on_sent(now, 1200);
-                match link.pass(now, 1200) {
-                    Some(at) => air.push_back((at, seq, Some(at as i64 + OFFSET_US))),
-                    // Known lost once the packets behind it arrive: about now + 250 ms.
-                    None => air.push_back((now + 250_000, seq, None)),
+                send(1200, seq);
+            }
+            if probe.is_none()
+                && let Some(c) = rc.probe_due(now)
+            {
+                let n = crate::packets_for(c.bytes, 300);
+                probe = Some((c.id, n, now as f64, 300.0 * 8.0 / c.rate_bps * 1e6));
+            }
+            while let Some((id, left, at, gap)) = probe.as_mut()
+                && *at <= now as f64 + 1000.0
+            {
+                let seq = rc.on_sent_probe(now, 300, *id);
+                send(300, seq);
+                *at += *gap;
+                *left -= 1;
+                if *left == 0 {
+                    probe = None;
                 }
             }
             if ms % 50 == 0 {
@@ -640,18 +776,23 @@ mod tests {
         out
     }
 
+    /// 4 Mbit/s, 1 Mbit/s from 10 s to 25 s, 4 again.
+    fn cut(t: u64) -> f64 {
+        if (10_000_000..25_000_000).contains(&t) {
+            1e6
+        } else {
+            4e6
+        }
+    }
+
+    fn at(trace: &[(u64, f64, f64)], s: f64) -> (u64, f64, f64) {
+        *trace.iter().find(|(t, ..)| *t as f64 * 1e-6 >= s).unwrap()
+    }
+
     #[test]
     fn a_cut_brings_the_queue_back_under_the_aim_and_a_restore_the_rate_back() {
-        // 4 Mbit/s, 1 Mbit/s from 10 s to 25 s, 4 again.
-        let rate = |t: u64| {
-            if (10_000_000..25_000_000).contains(&t) {
-                1e6
-            } else {
-                4e6
-            }
-        };
-        let trace = run(rate, 35);
-        let at = |s: f64| trace.iter().find(|(t, ..)| *t as f64 * 1e-6 >= s).unwrap();
+        let trace = run(RateConfig::default(), f64::INFINITY, cut, 35);
+        let at = |s: f64| at(&trace, s);
         // Settled before the cut: near the capacity, the queue short.
         assert!(at(9.5).2 > 2.5e6, "before the cut {:?}", at(9.5));
         // Within 2 s of the cut the queue is back under 50 ms, and mostly stays there (the
@@ -669,9 +810,33 @@ mod tests {
             p90 < 50.0 && worst < 100.0,
             "queue p90 {p90} ms, max {worst} ms"
         );
-        // The rate back over 80 % of 4 Mbit/s within 8 s of the restore (the aim is 5 s:
-        // without probing, the growth near the last decrease's rate is slow for a while).
-        assert!(at(33.0).2 > 3.2e6, "8 s after the restore {:?}", at(33.0));
+        // The rate back over 80 % of 4 Mbit/s within 5 s of the restore.
+        assert!(at(30.0).2 > 3.2e6, "5 s after the restore {:?}", at(30.0));
+    }
+
+    #[test]
+    fn streams_that_send_less_than_the_link_carries_find_its_room_by_probing() {
+        // The streams want at most 1.6 Mbit/s (two cameras at their ceiling): only the
+        // probes can show that the link carries 4.
+        let probing = run(RateConfig::default(), 1.6e6, cut, 35);
+        let at_p = |s: f64| at(&probing, s);
+        assert!(at_p(9.5).2 > 3.2e6, "before the cut {:?}", at_p(9.5));
+        assert!(at_p(12.0).1 < 50.0, "2 s after the cut {:?}", at_p(12.0));
+        assert!(at_p(30.0).2 > 3.2e6, "5 s after the restore {:?}", at_p(30.0));
+        // The probes' own queue stays short.
+        let worst = probing
+            .iter()
+            .filter(|(t, ..)| (12_000_000..25_000_000).contains(t))
+            .map(|(_, q, _)| *q)
+            .fold(0.0, f64::max);
+        assert!(worst < 100.0, "queue during the cut up to {worst} ms");
+        // Without probing, the estimate stays near what the streams send.
+        let config = RateConfig {
+            probing: false,
+            ..RateConfig::default()
+        };
+        let plain = run(config, 1.6e6, cut, 35);
+        assert!(at(&plain, 30.0).2 < 3.2e6, "{:?}", at(&plain, 30.0));
     }
 
     #[test]

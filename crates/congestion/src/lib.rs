@@ -9,7 +9,9 @@
 mod allocate;
 mod estimate;
 mod pace;
+mod probe;
 
 pub use allocate::{Share, StreamDemand, allocate};
 pub use estimate::{RateConfig, RateControl, RateStats};
 pub use pace::{MediaPacer, MediaPacerStats};
+pub use probe::{ProbeCluster, ProbeStats, packets_for};
