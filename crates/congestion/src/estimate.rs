@@ -180,8 +180,18 @@ const DECREASE_AT: f64 = 1.5;
 const DRAIN_S: f64 = 1.0;
 /// A decrease's rate is remembered this long.
 const CONGESTION_MEMORY_US: u64 = 10_000_000;
-/// A probe that met the link's capacity puts the estimate at this share of it.
-const PROBED_CAPACITY: f64 = 0.9;
+/// A queue the reports show within this long (µs) after a probe's last packet, beyond the
+/// path's lag, is the probe's.
+const PROBE_QUEUE_US: u64 = 200_000;
+/// A probe that got through puts the estimate at this share of what it showed: its
+/// measure is of tens of milliseconds through the air's jitter.
+const PROBED_ROOM: f64 = 0.9;
+/// A probe sends this many times the estimate (the streams' packets and padding), where the
+/// streams fill the estimate (libwebrtc's probes go at twice it).
+const BUSY_PROBE: f64 = 1.5;
+/// A probe that met the link's capacity puts the estimate at this share of it (the streams' key
+/// frames and the unnumbered flows beside them need room).
+const PROBED_CAPACITY: f64 = 0.8;
 /// The streams are held back by what they have to send, not by the link, where they send
 /// less than this share of the estimate: then only probing shows the room.
 const APPLICATION_LIMITED: f64 = 0.8;
@@ -301,21 +311,24 @@ impl RateControl {
         let aim = self.config.queue_aim_ms;
         let hi = self.config.max_kbit_s * 1e3;
         let least_lag_us = self.least_lag.iter().map(|(_, l)| *l).min()?;
-        let settled = now_us.saturating_sub(self.last_decrease_us)
-            > DECREASE_HOLD_US + least_lag_us;
+        let settled =
+            now_us.saturating_sub(self.last_decrease_us) > DECREASE_HOLD_US + least_lag_us;
         if !self.config.probing
             || self.acked_bps.is_none()
             || self.target_bps >= 0.99 * hi
-            || self.queue_ms > 0.5 * aim
-            || self.in_flight_queue_ms(now_us) > 0.5 * aim
+            || self.queue_ms > aim
+            || self.in_flight_queue_ms(now_us) > aim
             || !settled
         {
             return None;
         }
-        let every_us = if self.sending_bps(now_us) < APPLICATION_LIMITED * self.target_bps {
-            crate::probe::PROBE_EVERY_US
+        // Where the streams fill the estimate, a probe only a little over it: at the link's
+        // capacity it queues what it sends beyond.
+        let sending = self.sent_bps(now_us, false);
+        let (every_us, multiple) = if sending < APPLICATION_LIMITED * self.target_bps {
+            (crate::probe::PROBE_EVERY_US, 2.0)
         } else {
-            crate::probe::PROBE_EVERY_BUSY_US
+            (crate::probe::PROBE_EVERY_BUSY_US, BUSY_PROBE)
         };
         if !self
             .prober
@@ -323,18 +336,22 @@ impl RateControl {
         {
             return None;
         }
-        Some(self.prober.start(now_us, (2.0 * self.target_bps).min(hi)))
+        // The padding fills what the streams leave of the probe's rate.
+        let total = (multiple * self.target_bps).min(hi);
+        let padding = (total - sending).max(0.25 * self.target_bps);
+        Some(self.prober.start(now_us, padding))
     }
 
-    /// What the streams (not the probes) sent over the last [`ACKED_WINDOW_US`] (bit/s).
-    fn sending_bps(&self, now_us: u64) -> f64 {
+    /// What the streams (and the probes, `with_probes`) sent over the last
+    /// [`ACKED_WINDOW_US`] (bit/s).
+    fn sent_bps(&self, now_us: u64, with_probes: bool) -> f64 {
         let since = now_us.saturating_sub(ACKED_WINDOW_US);
         let bytes: u64 = self
             .sent
             .iter()
             .rev()
             .take_while(|p| p.send_us >= since)
-            .filter(|p| p.probe.is_none())
+            .filter(|p| with_probes || p.probe.is_none())
             .map(|p| u64::from(p.bytes))
             .sum();
         bytes as f64 * 8.0 / (ACKED_WINDOW_US as f64 * 1e-6)
@@ -448,8 +465,8 @@ impl RateControl {
     }
 
     /// A probe cluster's measure, once its reports are in, where the queue is short: the
-    /// estimate rises to what got through. A cluster that arrived slower than it was sent
-    /// met the link's capacity: the estimate stops a tenth short of it (to drain what the
+    /// estimate rises to nearly what got through. A cluster that arrived slower than it was sent
+    /// met the link's capacity: the estimate stops a fifth short of it (to drain what the
     /// cluster queued) and grows slowly there, as after a decrease.
     fn take_probe(&mut self, now_us: u64) {
         let Some(m) = self.prober.measured(now_us) else {
@@ -462,8 +479,8 @@ impl RateControl {
         if m.at_capacity {
             self.congested_bps = Some((now_us, m.bps));
             self.target_bps = self.target_bps.max(PROBED_CAPACITY * m.bps).min(hi);
-        } else if m.bps > self.target_bps {
-            self.target_bps = m.bps.min(hi);
+        } else if PROBED_ROOM * m.bps > self.target_bps {
+            self.target_bps = (PROBED_ROOM * m.bps).min(hi);
             // Room was shown beyond the last decrease's rate: growth need not creep there.
             if self.congested_bps.is_some_and(|(_, c)| m.bps > c) {
                 self.congested_bps = None;
@@ -535,10 +552,12 @@ impl RateControl {
     /// The queue now as the sender knows it without waiting for a report: what it sent
     /// longer ago than the path's least lag and no report has covered is queued (or lost),
     /// in time at the rate that gets through (ms). Taken as a report arrives, it stops the
-    /// growth at once, where the reports would show the queue only a round trip later.
+    /// growth at once, where the reports would show the queue only a round trip later. Only
+    /// where what got through was the link's rate: a sender's own pace says nothing of how
+    /// fast the link drains a key frame.
     fn in_flight_queue_ms(&self, now_us: u64) -> f64 {
         let (Some(rate), Some(least_us)) = (
-            self.acked_bps.filter(|r| *r > 0.0),
+            self.acked_bps.filter(|r| *r > 0.0 && self.link_limited),
             self.least_lag.iter().map(|(_, l)| *l).min(),
         ) else {
             return 0.0;
@@ -626,7 +645,10 @@ impl RateControl {
             };
             let mut grown = self.target_bps * (1.0 + per_s * room * dt_s);
             // Fast up to the last decrease's rate, then slowly past it.
-            if let Some((_, c)) = self.congested_bps.filter(|(_, c)| self.target_bps < 0.95 * c) {
+            if let Some((_, c)) = self
+                .congested_bps
+                .filter(|(_, c)| self.target_bps < 0.95 * c)
+            {
                 grown = grown.min(0.95 * c);
             }
             // Never far beyond what has been seen to get through: an estimate is a
@@ -646,13 +668,24 @@ impl RateControl {
         if (now_us.saturating_sub(self.last_decrease_us) as f64) < hold_us && !grown {
             return;
         }
+        // A queue a probe made is the probe's to measure: its measure sets the rate.
+        let probed = self
+            .prober
+            .last_sent_us
+            .is_some_and(|t| now_us.saturating_sub(t) < least_lag_us + PROBE_QUEUE_US);
+        if probed && cause != DecreaseCause::Loss {
+            return;
+        }
         let (lo, hi) = (self.config.min_kbit_s * 1e3, self.config.max_kbit_s * 1e3);
         // What got through is the link's capacity only where the link held the packets back
         // and the reports showed it; where the sender sent less than its target, or only the
         // reports are late, it says nothing of the link, and the rate comes down by a step.
+        // And a queue that formed while the streams sent less than the estimate says the
+        // link carries less than what they sent.
         let capacity = acked
             .filter(|_| self.link_limited && cause == DecreaseCause::Queue)
-            .unwrap_or(self.target_bps);
+            .unwrap_or(self.target_bps)
+            .min(self.sent_bps(now_us, true).max(lo));
         let through = capacity.min(self.target_bps);
         let drain = (self.queue_ms * 1e-3 / DRAIN_S).min(0.65);
         self.target_bps = (through * (0.9 - drain)).clamp(lo, hi);
@@ -822,7 +855,11 @@ mod tests {
         let at_p = |s: f64| at(&probing, s);
         assert!(at_p(9.5).2 > 3.2e6, "before the cut {:?}", at_p(9.5));
         assert!(at_p(12.0).1 < 50.0, "2 s after the cut {:?}", at_p(12.0));
-        assert!(at_p(30.0).2 > 3.2e6, "5 s after the restore {:?}", at_p(30.0));
+        assert!(
+            at_p(30.0).2 > 3.2e6,
+            "5 s after the restore {:?}",
+            at_p(30.0)
+        );
         // The probes' own queue stays short.
         let worst = probing
             .iter()

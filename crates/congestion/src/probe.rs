@@ -29,16 +29,19 @@ pub struct ProbeStats {
 }
 
 /// A cluster lasts at least this long and has at least this many packets: shorter, the
-/// air's jitter and the report's resolution (250 µs) make the rate up.
-const CLUSTER_US: f64 = 20_000.0;
-const CLUSTER_PACKETS: usize = 6;
+/// report's resolution (250 µs) and the air's jitter make the rate up, and fewer, the jitter
+/// hides the floor of the delays (a slow cluster lasts longer instead).
+const CLUSTER_US: f64 = 80_000.0;
+const CLUSTER_PACKETS: usize = 20;
 /// A cluster is measured once this share of its packets is reported arrived.
 const ARRIVED_SHARE: f64 = 0.8;
 /// Probing at most this often, unless the last cluster got through at its rate: while the
 /// streams send less than the estimate, and while they fill it (then the growth finds room,
 /// slowly near the last decrease's rate, and a probe costs a short queue).
 pub(crate) const PROBE_EVERY_US: u64 = 2_000_000;
-pub(crate) const PROBE_EVERY_BUSY_US: u64 = 2_000_000;
+pub(crate) const PROBE_EVERY_BUSY_US: u64 = 4_000_000;
+/// After a cluster that met the link's capacity, the next waits this long: the link is full.
+const PROBE_AFTER_FULL_US: u64 = 5_000_000;
 /// A cluster got through where it arrived at this share of its rate: probe further.
 const GOT_THROUGH: f64 = 0.8;
 
@@ -70,8 +73,12 @@ pub(crate) struct Prober {
     next_id: u32,
     flight: Option<Flight>,
     last_end_us: Option<u64>,
-    /// The last cluster got through at its rate: the next may follow at once.
+    /// The last cluster got through at its rate: the next may follow at once; or it met the
+    /// link's capacity: the next waits longer.
     further: bool,
+    found_full: bool,
+    /// When the last padding packet went.
+    pub(crate) last_sent_us: Option<u64>,
     pub(crate) stats: ProbeStats,
 }
 
@@ -87,13 +94,18 @@ impl Prober {
             self.further = false;
             self.last_end_us = Some(now_us);
         }
+        let every_us = if self.found_full {
+            every_us.max(PROBE_AFTER_FULL_US)
+        } else {
+            every_us
+        };
         self.further
             || self
                 .last_end_us
                 .is_none_or(|t| now_us.saturating_sub(t) >= every_us)
     }
 
-    /// A cluster at `rate_bps` starts at `now_us`.
+    /// A cluster of padding at `rate_bps` starts at `now_us`.
     pub(crate) fn start(&mut self, now_us: u64, rate_bps: f64) -> ProbeCluster {
         let id = self.next_id;
         self.next_id = self.next_id.wrapping_add(1);
@@ -122,6 +134,7 @@ impl Prober {
             f.sent += 1;
             f.last_sent_us = f.last_sent_us.max(send_us);
         }
+        self.last_sent_us = self.last_sent_us.max(Some(send_us));
         self.stats.packets += 1;
         self.stats.bytes += bytes as u64;
     }
@@ -156,7 +169,7 @@ impl Prober {
     /// then done.
     pub(crate) fn measured(&mut self, now_us: u64) -> Option<Measure> {
         let f = self.flight.as_ref()?;
-        let needed = ((f.sent.max(CLUSTER_PACKETS) as f64) * ARRIVED_SHARE).ceil() as usize;
+        let needed = ((f.sent.max(1) as f64) * ARRIVED_SHARE).ceil() as usize;
         if f.arrived < needed || f.arrived + f.lost < f.sent {
             return None;
         }
@@ -166,6 +179,7 @@ impl Prober {
         self.stats.measured += 1;
         self.stats.last_kbit_s = m.bps * 1e-3;
         self.further = !m.at_capacity && m.bps >= GOT_THROUGH * f.rate_bps;
+        self.found_full = m.at_capacity;
         Some(m)
     }
 }
@@ -179,31 +193,39 @@ pub(crate) struct Measure {
 }
 
 /// What a cluster's arrivals show: the least of the rate it was sent at and the rate it
-/// arrived at, each over its packets less the one that opened (or closed) its span.
+/// arrived at, each over its packets less the one that opened (or closed) its span. The air
+/// keeps order, so a packet held by its jitter holds those behind it: a dense cluster's first
+/// packets arrive early and the rest near the jitter's top, in a sawtooth. The rate it arrived
+/// at is taken past its first quarter, where only the sawtooth's depth (a few ms against the
+/// cluster's tens) is left of the jitter.
 fn cluster_rate(arrivals: &[(u64, i64, u32)]) -> Option<Measure> {
-    let first_send = arrivals.iter().map(|a| a.0).min()?;
-    let last_send = arrivals.iter().map(|a| a.0).max()?;
-    let first_arrival = arrivals.iter().min_by_key(|a| a.1)?;
-    let last_arrival = arrivals.iter().map(|a| a.1).max()?;
-    let total: u64 = arrivals.iter().map(|a| u64::from(a.2)).sum();
-    let last_sent_bytes = arrivals.iter().max_by_key(|a| a.0).map_or(0, |a| a.2);
-    let send_span_s = (last_send - first_send) as f64 * 1e-6;
-    let arrival_span_s = (last_arrival - first_arrival.1) as f64 * 1e-6;
-    // Spans under a millisecond are the report's resolution, not a rate.
-    if send_span_s < 1e-3 || arrival_span_s < 1e-3 {
+    let mut a = arrivals.to_vec();
+    a.sort_by_key(|p| p.0);
+    if a.len() < 8 {
         return None;
     }
-    let send_bps = (total - u64::from(last_sent_bytes)) as f64 * 8.0 / send_span_s;
-    let arrival_bps = (total - u64::from(first_arrival.2)) as f64 * 8.0 / arrival_span_s;
+    let send_span_us = a[a.len() - 1].0 - a[0].0;
+    let settled = &a[a.len() / 4..];
+    let first = settled.iter().min_by_key(|p| p.1)?;
+    let arrival_span_us = settled.iter().map(|p| p.1).max()? - first.1;
+    // Spans under a millisecond are the report's resolution, not a rate.
+    if send_span_us < 1000 || arrival_span_us < 1000 {
+        return None;
+    }
+    let total: u64 = a.iter().map(|p| u64::from(p.2)).sum();
+    let send_bps =
+        (total - u64::from(a[a.len() - 1].2)) as f64 * 8.0 / (send_span_us as f64 * 1e-6);
+    let settled_bytes: u64 = settled.iter().map(|p| u64::from(p.2)).sum();
+    let arrival_bps =
+        (settled_bytes - u64::from(first.2)) as f64 * 8.0 / (arrival_span_us as f64 * 1e-6);
     Some(Measure {
         bps: send_bps.min(arrival_bps),
         at_capacity: arrival_bps < LINK_LIMITED * send_bps,
     })
 }
 
-/// Arriving slower than this share of the send rate is the link's doing, not the air's
-/// jitter.
-const LINK_LIMITED: f64 = 0.9;
+/// Arriving slower than this share of the send rate is the link's doing, not the jitter's.
+const LINK_LIMITED: f64 = 0.8;
 
 #[cfg(test)]
 mod tests {
@@ -224,30 +246,59 @@ mod tests {
         let r = cluster_rate(&arrivals).unwrap();
         assert!((r.bps - 8e6).abs() < 1e3 && !r.at_capacity, "{r:?}");
         // All at one instant: no rate at all.
-        assert!(cluster_rate(&[(0, 9, 1000), (0, 9, 1000)]).is_none());
+        assert!(cluster_rate(&[(0, 9, 1000); 8]).is_none());
+        // Through ±20 ms of jitter (order kept, as the air does): the arrivals scatter over
+        // three times the cluster's span, and still it got through at its rate.
+        let mut seed = 7u64;
+        let mut last = 0i64;
+        let arrivals: Vec<_> = (0..60u64)
+            .map(|k| {
+                seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+                let jitter = ((seed >> 33) % 40_001) as i64 - 20_000;
+                last = last.max(k as i64 * 333 + 250_000 + jitter);
+                (k * 333, last, 300)
+            })
+            .collect();
+        let r = cluster_rate(&arrivals).unwrap();
+        assert!(!r.at_capacity && (r.bps - 7.2e6).abs() < 0.1e6, "{r:?}");
+        // Sent at 5 Mbit/s into a 4 Mbit/s link, through the same jitter: the floor rises
+        // with the queue, and the link is found within a quarter.
+        let (mut busy, mut last) = (0.0f64, 0i64);
+        let arrivals: Vec<_> = (0..100u64)
+            .map(|k| {
+                seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+                let jitter = ((seed >> 33) % 40_001) as i64 - 20_000;
+                let send = k * 480;
+                busy = busy.max(send as f64) + 600.0;
+                last = last.max(busy as i64 + 250_000 + jitter);
+                (send, last, 300)
+            })
+            .collect();
+        let r = cluster_rate(&arrivals).unwrap();
+        assert!(r.at_capacity && (r.bps - 4e6).abs() < 1e6, "{r:?}");
     }
 
     #[test]
     fn a_cluster_is_measured_once_reported_and_given_up_on_when_not() {
         let mut p = Prober::default();
         assert!(p.may_start(0, 1_000_000, PROBE_EVERY_US));
-        let c = p.start(0, 2e6);
-        assert_eq!(c.bytes, 5000);
-        for k in 0..6u64 {
+        let c = p.start(0, 1e6);
+        assert_eq!(c.bytes, 10_000);
+        for k in 0..10u64 {
             p.on_sent(c.id, k * 4000, 1000);
         }
-        for k in 0..5u64 {
+        for k in 0..9u64 {
             p.on_reported(Some(c.id), k * 4000, Some(100_000 + 4000 * k as i64), 1000);
         }
         // A stream's packet sent between counts; one sent after the cluster does not.
-        p.on_reported(None, 10_000, Some(106_000), 1000);
-        p.on_reported(None, 30_000, Some(130_000), 1000);
-        // Five of six arrived: more are owed (one may only be late).
+        p.on_reported(None, 10_000, Some(110_000), 1000);
+        p.on_reported(None, 50_000, Some(150_000), 1000);
+        // Nine of ten arrived: more are owed (one may only be late).
         assert_eq!(p.measured(300_000), None);
-        p.on_reported(Some(c.id), 20_000, None, 1000);
+        p.on_reported(Some(c.id), 36_000, None, 1000);
         let r = p.measured(300_000).unwrap().bps;
-        // 6000 bytes less the last over 16 ms sent, less the first over 16 ms arrived.
-        assert!((r - 2.5e6).abs() < 1e3, "{r}");
+        // 10 000 bytes less the last over 32 ms sent, arriving as sent.
+        assert!((r - 2.25e6).abs() < 1e3, "{r}");
         // It got through at its rate: the next may follow at once.
         assert!(p.may_start(300_000, 1_000_000, PROBE_EVERY_US));
         // One never reported stops probing until given up on, then the interval holds.

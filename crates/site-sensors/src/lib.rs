@@ -255,7 +255,7 @@ impl SiteCameras {
             (&ssrcs, &repair_ssrcs),
             (force_key.clone(), rate.clone()),
         )?;
-        let send = send::Send::new(&options, &descriptions, rx, rate.clone())?;
+        let send = send::Send::new(&options, (&descriptions, &repair_ssrcs), rx, rate.clone())?;
         let feedback = keyframe_requests::KeyRequests::new(
             &options,
             send.socket()?,

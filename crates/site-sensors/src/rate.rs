@@ -26,6 +26,8 @@ pub struct RatePoint {
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct RateReport {
     pub stats: RateStats,
+    /// The probes for room: clusters sent and measured, their padding.
+    pub probes: congestion::ProbeStats,
     /// The cameras' own queue in front of the radio: what it sent and what waited too long.
     pub pacer: congestion::MediaPacerStats,
     pub trace: Vec<RatePoint>,
@@ -81,6 +83,23 @@ impl SharedRate {
             .map(|mut r| r.control.on_sent(now_us, bytes))
     }
 
+    /// A padding packet of `bytes` of probe cluster `cluster` goes out at `now_us`: its
+    /// transport-wide number.
+    pub(crate) fn on_sent_probe(&self, now_us: u64, bytes: usize, cluster: u32) -> Option<u16> {
+        self.0
+            .lock()
+            .ok()
+            .map(|mut r| r.control.on_sent_probe(now_us, bytes, cluster))
+    }
+
+    /// The probe cluster to send now, where one is due.
+    pub(crate) fn probe_due(&self, now_us: u64) -> Option<congestion::ProbeCluster> {
+        self.0
+            .lock()
+            .ok()
+            .and_then(|mut r| r.control.probe_due(now_us))
+    }
+
     /// The operator side's report of arrivals, taken at `now_us`.
     pub(crate) fn on_report(&self, now_us: u64, arrivals: &[(u16, Option<i64>)]) {
         if let Ok(mut r) = self.0.lock() {
@@ -124,6 +143,7 @@ impl SharedRate {
             .lock()
             .map(|r| RateReport {
                 stats: r.control.stats(),
+                probes: r.control.probe_stats(),
                 pacer: r.pacer,
                 trace: r.trace.clone(),
             })

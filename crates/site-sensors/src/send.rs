@@ -102,7 +102,34 @@ pub(crate) struct Send {
     /// The cameras' own queue in front of the radio, where rate control runs: a frame's
     /// packets leave it at a multiple of the estimate, not all at once.
     pacer: congestion::MediaPacer<Datagram>,
+    /// Each camera's repair stream, where the probes' padding goes too.
+    repairs: Vec<RepairStream>,
+    /// The probe cluster going out, where one is.
+    probe: Option<Probing>,
 }
+
+/// A camera's repair stream as it leaves: its sequence numbers are given here, in the order
+/// its packets go to the air, so that the repairs and the probes' padding share them.
+#[derive(Debug)]
+struct RepairStream {
+    ssrc: u32,
+    next_seq: u16,
+    timestamp: u32,
+}
+
+/// A probe cluster going out: its packets left and when the next goes.
+#[derive(Debug)]
+struct Probing {
+    cluster: u32,
+    left: usize,
+    next_us: f64,
+    gap_us: f64,
+    /// The camera whose repair stream carries it (each cluster the next camera's).
+    camera: usize,
+}
+
+/// A probe packet: an RTP header, the transport-wide number's extension and the padding.
+const PROBE_PACKET: usize = 12 + 8 + video::transport_cc::PROBE_PADDING as usize;
 
 /// The pacer sends at this multiple of the estimate (libwebrtc's pacer uses 2.5): a frame
 /// leaves within a fraction of its interval without a burst at the radio.
@@ -114,10 +141,11 @@ const PACER_HOLD_MS: f64 = 500.0;
 const IN_FLIGHT: usize = 1 << 14;
 
 impl Send {
-    /// The send thread of the cameras `described` (their SRTP keys, where they have them).
+    /// The send thread of the cameras `described` (their SRTP keys, where they have them),
+    /// whose repairs go as `repair_ssrcs`.
     pub(crate) fn new(
         o: &CameraOptions,
-        described: &[video::sdp::StreamDescription],
+        (described, repair_ssrcs): (&[video::sdp::StreamDescription], &[u32]),
         input: Receiver<Datagram>,
         rate: Option<crate::rate::SharedRate>,
     ) -> Result<Self, CameraError> {
@@ -148,6 +176,15 @@ impl Send {
             ),
             input,
             rate,
+            repairs: repair_ssrcs
+                .iter()
+                .map(|&ssrc| RepairStream {
+                    ssrc,
+                    next_seq: rand::random(),
+                    timestamp: 0,
+                })
+                .collect(),
+            probe: None,
         })
     }
 
@@ -170,18 +207,28 @@ impl Send {
             if let Some(r) = &self.rate {
                 r.tick(now, self.pacer.stats());
                 self.pacer.set_rate(PACING_FACTOR * r.target_bps());
+                if self.probe.is_none() {
+                    self.probe = r.probe_due(now).map(|c| self.probing(c, now));
+                }
             }
+            self.send_probes(now);
             while let Some((d, _)) = self.pacer.pop_ready(now) {
+                let d = self.sequenced(d);
                 let d = self.numbered(now, d);
                 let bytes = on_air(d.1.len(), self.protection());
                 self.line.push_sized(now, d, bytes);
             }
             // With rate control, awake often enough to watch for reports falling behind.
             let idle = if self.rate.is_some() { 10 } else { 50 };
-            let due = [self.line.next_due_us(), self.pacer.next_ready_us()]
-                .into_iter()
-                .flatten()
-                .min();
+            let probe_us = self.probe.as_ref().map(|p| p.next_us as u64);
+            let due = [
+                self.line.next_due_us(),
+                self.pacer.next_ready_us(),
+                probe_us,
+            ]
+            .into_iter()
+            .flatten()
+            .min();
             let wait = due.map_or(Duration::from_millis(idle), |t| {
                 Duration::from_micros(t.saturating_sub(now)).min(Duration::from_millis(idle))
             });
@@ -194,6 +241,63 @@ impl Send {
                 Err(RecvTimeoutError::Disconnected) => return,
             }
         }
+    }
+
+    /// Cluster `c` as it starts at `now_us`: on the next camera's repair stream.
+    fn probing(&self, c: congestion::ProbeCluster, now_us: u64) -> Probing {
+        let n = self.repairs.len().max(1);
+        Probing {
+            cluster: c.id,
+            left: congestion::packets_for(c.bytes, PROBE_PACKET),
+            next_us: now_us as f64,
+            gap_us: on_air(PROBE_PACKET, self.protection()) as f64 * 8.0 / c.rate_bps * 1e6,
+            camera: c.id as usize % n,
+        }
+    }
+
+    /// The probe packets whose time has come, straight to the radio (past the pacer: they
+    /// go at the cluster's rate).
+    fn send_probes(&mut self, now_us: u64) {
+        let bytes = on_air(PROBE_PACKET, self.protection());
+        let (Some(rate), Some(p)) = (&self.rate, self.probe.as_mut()) else {
+            return;
+        };
+        let Some(repair) = self.repairs.get_mut(p.camera) else {
+            self.probe = None;
+            return;
+        };
+        while p.left > 0 && p.next_us <= now_us as f64 {
+            let Some(transport_seq) = rate.on_sent_probe(now_us, bytes, p.cluster) else {
+                break;
+            };
+            let packet = video::transport_cc::probe_packet(
+                (repair.ssrc, repair.next_seq, repair.timestamp),
+                video::fec::FEC_PAYLOAD_TYPE,
+                transport_seq,
+                video::transport_cc::PROBE_PADDING,
+            );
+            repair.next_seq = repair.next_seq.wrapping_add(1);
+            self.line.push_sized(now_us, (p.camera, packet), bytes);
+            p.next_us += p.gap_us;
+            p.left -= 1;
+        }
+        if p.left == 0 {
+            self.probe = None;
+        }
+    }
+
+    /// A repair packet with its stream's next sequence number (the probes' padding takes
+    /// numbers of the same stream); any other packet as it is.
+    fn sequenced(&mut self, (k, mut packet): Datagram) -> Datagram {
+        if let Some(r) = self.repairs.get_mut(k)
+            && packet.len() >= 12
+            && packet[8..12] == r.ssrc.to_be_bytes()
+        {
+            packet[2..4].copy_from_slice(&r.next_seq.to_be_bytes());
+            r.next_seq = r.next_seq.wrapping_add(1);
+            r.timestamp = u32::from_be_bytes([packet[4], packet[5], packet[6], packet[7]]);
+        }
+        (k, packet)
     }
 
     /// The packet with its transport-wide number, where rate control runs (as it goes out:

@@ -539,6 +539,10 @@ impl Receiving {
                 }
             };
             self.note_arrival(&datagram, now, sender);
+            if video::transport_cc::is_padding_only(&datagram) {
+                self.board.update(self.k, |f| f.stats.probes += 1);
+                continue;
+            }
             let due = match st.repair.as_mut() {
                 Some(r) => r.push(&datagram, now),
                 None => vec![datagram],

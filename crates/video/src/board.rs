@@ -50,6 +50,9 @@ pub struct FeedStats {
     pub stalls: u64,
     /// What the frames' repairs did, where the sender sends them.
     pub repair: Option<crate::fec::FecStats>,
+    /// Padding-only packets (the sender's probes for room): counted for the feedback, not
+    /// played.
+    pub probes: u64,
 }
 
 /// One camera: its model, its latest picture and its stream's figures.

@@ -39,6 +39,47 @@ pub fn number_of(packet: &[u8]) -> Option<(u32, u16)> {
     (e.len() >= 2).then(|| (header.ssrc, u16::from_be_bytes([e[0], e[1]])))
 }
 
+/// The padding a probe packet carries at most (RTP's padding length is one byte).
+pub const PROBE_PADDING: u8 = 255;
+
+/// A padding-only RTP packet of stream `ssrc` (RFC 3550 §5.1: the P bit set, the padding's
+/// length in its last byte, no payload) numbered `transport_seq`: what a sender probes the
+/// link's room with. Receivers count it for the feedback and pass it over.
+pub fn probe_packet(
+    (ssrc, seq, timestamp): (u32, u16, u32),
+    payload_type: u8,
+    transport_seq: u16,
+    padding: u8,
+) -> Vec<u8> {
+    let padding = padding.max(1);
+    let mut p = Vec::with_capacity(20 + usize::from(padding));
+    // V=2, P=1, X=1; no marker.
+    p.push(0x80 | 0x20 | 0x10);
+    p.push(payload_type & 0x7f);
+    p.extend_from_slice(&seq.to_be_bytes());
+    p.extend_from_slice(&timestamp.to_be_bytes());
+    p.extend_from_slice(&ssrc.to_be_bytes());
+    // The one-byte extension block (RFC 8285): one element of two bytes, one of padding.
+    p.extend_from_slice(&[0xbe, 0xde, 0x00, 0x01]);
+    p.push((TRANSPORT_CC_ID << 4) | 1);
+    p.extend_from_slice(&transport_seq.to_be_bytes());
+    p.push(0);
+    p.resize(p.len() + usize::from(padding) - 1, 0);
+    p.push(padding);
+    p
+}
+
+/// Whether an (opened) RTP packet is padding only: a probe, with nothing to play.
+pub fn is_padding_only(packet: &[u8]) -> bool {
+    let Ok(at) = crate::stream::check_header_fields(packet) else {
+        return false;
+    };
+    packet[0] & 0x20 != 0
+        && packet
+            .last()
+            .is_some_and(|&pad| pad > 0 && at + usize::from(pad) == packet.len())
+}
+
 /// The receiver's record of arrivals, turned into feedback as often as it is asked.
 pub struct ArrivalRecorder {
     inner: interceptor::twcc::Recorder,
@@ -113,6 +154,29 @@ pub fn arrivals(d: &[u8]) -> Option<Vec<(u16, Option<i64>)>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_probe_packet_is_rtp_padding_with_its_number_and_nothing_to_play() {
+        let p = probe_packet((0x1234_5678, 7, 9000), 127, 4242, PROBE_PADDING);
+        assert_eq!(p.len(), 12 + 8 + 255);
+        assert!(is_padding_only(&p));
+        assert_eq!(number_of(&p), Some((0x1234_5678, 4242)));
+        // The RTP crate reads it as a packet of no payload.
+        let parsed = Packet::unmarshal(&mut &p[..]).unwrap();
+        assert!(parsed.header.padding && parsed.payload.is_empty());
+        assert_eq!(parsed.header.sequence_number, 7);
+        // A media packet is not padding, nor is one whose padding claims more than it has.
+        let mut s = crate::stream::RtpSender::new(0x1234);
+        let media = s
+            .packetize(&[0, 0, 0, 1, 0x65, 1, 2, 3], 0)
+            .unwrap()
+            .remove(0);
+        let media = numbered(&media, 1).unwrap();
+        assert!(!is_padding_only(&media));
+        let mut bad = p.clone();
+        *bad.last_mut().unwrap() = 254;
+        assert!(!is_padding_only(&bad));
+    }
 
     #[test]
     fn arrivals_recorded_come_back_from_the_feedback_with_the_losses_between() {
