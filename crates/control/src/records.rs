@@ -184,11 +184,38 @@ pub enum Record {
         objects: Vec<SiteObject>,
         changes: Vec<String>,
     },
+    /// The machine's uplink as its rate control sees it, once a status report.
+    Uplink {
+        t_us: u64,
+        rate: UplinkRate,
+    },
     /// The site's depth as points in the base frame (m), stamped with its arrival.
     DepthPoints {
         t_us: u64,
         points: Vec<[f32; 3]>,
     },
+}
+
+/// The machine's uplink as its rate control sees it: the room the reports show, the queue
+/// they met, and each camera's share of the room.
+#[derive(
+    Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
+pub struct UplinkRate {
+    pub estimate_kbit_s: f64,
+    pub queue_ms: f64,
+    pub cameras: Vec<CameraRate>,
+}
+
+/// A camera's share of the uplink: its encoder's aim, and the share of its frames it sends
+/// (under 1 where the aim is below the camera's floor).
+#[derive(
+    Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
+pub struct CameraRate {
+    pub camera: String,
+    pub kbit_s: f64,
+    pub frame_share: f64,
 }
 
 /// One object of the site's registered world.

@@ -115,6 +115,11 @@ pub struct Snapshot {
     pub live_refused: Vec<(&'static str, u64)>,
     /// CPU time of each named thread, seconds.
     pub thread_cpu_s: Vec<(String, f64)>,
+    /// The machine's uplink as the cameras' rate control sees it, where it runs: the room
+    /// (bit/s), the queue (s) and each camera's aim (bit/s).
+    pub uplink_estimate_bps: Option<f64>,
+    pub uplink_queue_s: Option<f64>,
+    pub camera_target_bps: Vec<(String, f64)>,
 }
 
 /// The newest snapshot, shared by the daemon and the server.
@@ -177,6 +182,7 @@ impl prometheus_client::collector::Collector for Collector {
         let s = self.0.get();
         loop_figures(&mut e, &s)?;
         link_figures(&mut e, &s)?;
+        uplink_figures(&mut e, &s)?;
         safety_figures(&mut e, &s)?;
         output_figures(&mut e, &s)
     }
@@ -267,6 +273,42 @@ fn link_figures(e: &mut DescriptorEncoder, s: &Snapshot) -> std::fmt::Result {
         "reason",
         &s.frames_refused,
     )?;
+    Ok(())
+}
+
+/// The uplink's room and queue and each camera's aim, where rate control runs.
+fn uplink_figures(e: &mut DescriptorEncoder, s: &Snapshot) -> std::fmt::Result {
+    let bits_per_second = Unit::Other("bits_per_second".into());
+    if let Some(v) = s.uplink_estimate_bps {
+        gauge(
+            e,
+            "vcr_uplink_estimate",
+            "the room on the machine's uplink its rate control estimates",
+            Some(&bits_per_second),
+            v,
+        )?;
+    }
+    if let Some(v) = s.uplink_queue_s {
+        gauge(
+            e,
+            "vcr_uplink_queue",
+            "the queue the rate control's reports show on the machine's uplink",
+            Some(&Unit::Seconds),
+            v,
+        )?;
+    }
+    if !s.camera_target_bps.is_empty() {
+        let mut m = e.encode_descriptor(
+            "vcr_camera_target",
+            "each camera's encoder aim under rate control",
+            Some(&bits_per_second),
+            MetricType::Gauge,
+        )?;
+        for (camera, v) in &s.camera_target_bps {
+            m.encode_family(&[("camera", camera.as_str())])?
+                .encode_gauge(v)?;
+        }
+    }
     Ok(())
 }
 
@@ -468,9 +510,19 @@ mod tests {
                 sum: 2e-4,
             },
             safety_reasons: vec![("deadman", true), ("link", false)],
+            uplink_estimate_bps: Some(2.5e6),
+            uplink_queue_s: Some(0.004),
+            camera_target_bps: vec![("site".into(), 8e5), ("cab".into(), 6e5)],
             ..Snapshot::default()
         });
         let page = encode(&shared);
+        for figure in [
+            "vcr_uplink_estimate_bits_per_second 2500000",
+            "vcr_uplink_queue_seconds 0.004",
+            "vcr_camera_target_bits_per_second{camera=\"cab\"} 600000",
+        ] {
+            assert!(page.contains(figure), "{figure} in {page}");
+        }
         assert!(
             page.contains("vcr_control_tick_lateness_seconds_bucket{le=\"0.0001\"} 9"),
             "{page}"

@@ -37,6 +37,8 @@ pub mod topics {
     pub const COMMAND: &str = "/link/command";
     pub const TELEMETRY: &str = "/link/telemetry";
     pub const LINK_STATS: &str = "/link/stats";
+    /// The machine's uplink as its rate control sees it.
+    pub const UPLINK: &str = "/link/uplink";
     pub const LOOP: &str = "/loop";
     pub const PREDICTOR: &str = "/predictor";
     pub const SAFETY: &str = "/safety";
@@ -367,6 +369,7 @@ pub struct Writer {
     command: JsonChannel<CommandMsg>,
     telemetry: JsonChannel<TelemetryMsg>,
     link_stats: JsonChannel<wire::LinkStats>,
+    uplink: JsonChannel<control::records::UplinkRate>,
     loop_stats: JsonChannel<LoopMsg>,
     predictor: JsonChannel<PredictorMsg>,
     safety: JsonChannel<SafetyMsg>,
@@ -420,6 +423,7 @@ impl Writer {
             command: JsonChannel::new(ctx, topics::COMMAND, "vcr.Command")?,
             telemetry: JsonChannel::new(ctx, topics::TELEMETRY, "vcr.Telemetry")?,
             link_stats: JsonChannel::new(ctx, topics::LINK_STATS, "vcr.LinkStats")?,
+            uplink: JsonChannel::new(ctx, topics::UPLINK, "vcr.UplinkRate")?,
             loop_stats: JsonChannel::new(ctx, topics::LOOP, "vcr.Loop")?,
             predictor: JsonChannel::new(ctx, topics::PREDICTOR, "vcr.Predictor")?,
             safety: JsonChannel::new(ctx, topics::SAFETY, "vcr.Safety")?,
@@ -555,6 +559,7 @@ impl Writer {
                 changes,
             } => self.write_world(*t_us, objects, changes),
             Record::DepthPoints { t_us, points } => self.write_depth(*t_us, points),
+            Record::Uplink { t_us, rate } => self.uplink.log_with_time(rate, self.ns(*t_us)),
             Record::Overlay {
                 t_us,
                 camera,

@@ -17,7 +17,7 @@ pub mod depth_sensor;
 pub mod depth_site;
 mod keyframe_requests;
 mod rate;
-pub use rate::{RatePoint, RateReport};
+pub use rate::{RatePoint, RateReport, RateSampler};
 mod send;
 pub use send::camera_keys;
 
@@ -299,6 +299,12 @@ impl SiteCameras {
         self.descriptions
             .get(k)
             .map(video::sdp::StreamDescription::write)
+    }
+
+    /// Rate control's state as it goes, where it runs.
+    pub fn rate_sampler(&self) -> Option<RateSampler> {
+        let names = self.descriptions.iter().map(|d| d.name.clone()).collect();
+        self.rate.clone().map(|r| RateSampler::new(r, names))
     }
 
     /// What rate control did, where it runs.

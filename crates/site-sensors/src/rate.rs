@@ -43,6 +43,8 @@ struct Inner {
     demands: Vec<StreamDemand>,
     shares: Vec<Share>,
     trace: Vec<RatePoint>,
+    /// The latest point (the trace stops growing after an hour; this does not).
+    latest: Option<RatePoint>,
     next_trace_us: u64,
     pacer: congestion::MediaPacerStats,
 }
@@ -50,6 +52,30 @@ struct Inner {
 impl Inner {
     fn reshare(&mut self) {
         self.shares = allocate(self.control.target_bps(), &self.demands);
+    }
+}
+
+/// Rate control's state as it goes, for the operator side's HUD, recording and metrics where
+/// the cameras run beside it (the simulated site): each camera's name with its share.
+#[derive(Clone, Debug)]
+pub struct RateSampler {
+    rate: SharedRate,
+    names: Vec<String>,
+}
+
+impl RateSampler {
+    pub(crate) fn new(rate: SharedRate, names: Vec<String>) -> Self {
+        Self { rate, names }
+    }
+
+    /// The latest state (every 100 ms), where there is one yet.
+    pub fn now(&self) -> Option<RatePoint> {
+        self.rate.latest()
+    }
+
+    /// The cameras' names, in the order of the point's shares.
+    pub fn names(&self) -> &[String] {
+        &self.names
     }
 }
 
@@ -68,6 +94,7 @@ impl SharedRate {
             demands,
             shares: Vec::new(),
             trace: Vec::new(),
+            latest: None,
             next_trace_us: 0,
             pacer: congestion::MediaPacerStats::default(),
         };
@@ -115,7 +142,7 @@ impl SharedRate {
         r.pacer = pacer;
         r.control.tick(now_us);
         r.reshare();
-        if now_us >= r.next_trace_us && r.trace.len() < TRACE_KEPT {
+        if now_us >= r.next_trace_us {
             r.next_trace_us = now_us + TRACE_EVERY_US;
             let point = RatePoint {
                 t_s: now_us as f64 * 1e-6,
@@ -124,7 +151,10 @@ impl SharedRate {
                 cameras_kbit_s: r.shares.iter().map(|s| s.bps * 1e-3).collect(),
                 frame_shares: r.shares.iter().map(|s| s.frame_share).collect(),
             };
-            r.trace.push(point);
+            if r.trace.len() < TRACE_KEPT {
+                r.trace.push(point.clone());
+            }
+            r.latest = Some(point);
         }
     }
 
@@ -136,6 +166,11 @@ impl SharedRate {
     /// Camera `k`'s share now.
     pub(crate) fn share(&self, k: usize) -> Option<Share> {
         self.0.lock().ok().and_then(|r| r.shares.get(k).copied())
+    }
+
+    /// The latest point of the trace.
+    pub(crate) fn latest(&self) -> Option<RatePoint> {
+        self.0.lock().ok().and_then(|r| r.latest.clone())
     }
 
     pub(crate) fn report(&self) -> RateReport {

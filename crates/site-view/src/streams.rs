@@ -356,6 +356,11 @@ impl SiteVideo {
         })
     }
 
+    /// The simulated cameras' rate control as it goes, where it runs.
+    pub fn uplink(&self) -> Option<site_sensors::RateSampler> {
+        self.cameras.as_ref().and_then(SiteCameras::rate_sampler)
+    }
+
     /// Where the link thread hands the telemetry for the overlay measurement.
     pub fn telemetry_tap(&self) -> Option<SyncSender<wire::protocol::Telemetry>> {
         self.overlay.as_ref().map(|o| o.telemetry.clone())

@@ -86,10 +86,12 @@ pub struct MetricsFeed {
 }
 
 /// What the report's counters do not say: the recorder's and the live view's.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Debug, Default)]
 pub struct OutputCounters {
     pub recorder_dropped: u64,
     pub live: Option<(usize, live::gate::LiveStats)>,
+    /// The simulated cameras' rate control, where it runs.
+    pub uplink: Option<control::records::UplinkRate>,
 }
 
 impl MetricsFeed {
@@ -163,6 +165,14 @@ impl MetricsFeed {
                 ]
             }),
             thread_cpu_s: crate::rt::thread_cpu_s().into_iter().collect(),
+            uplink_estimate_bps: outputs.uplink.as_ref().map(|u| u.estimate_kbit_s * 1e3),
+            uplink_queue_s: outputs.uplink.as_ref().map(|u| u.queue_ms * 1e-3),
+            camera_target_bps: outputs
+                .uplink
+                .iter()
+                .flat_map(|u| &u.cameras)
+                .map(|c| (c.camera.clone(), c.kbit_s * 1e3))
+                .collect(),
         };
         self.last = snapshot.clone();
         self.shared.set(snapshot);

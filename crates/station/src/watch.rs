@@ -39,10 +39,14 @@ impl Running {
         });
         let mut metrics_feed = self.metrics.as_mut().map(|(_, f)| (f, &self.outputs));
         let board = self.video.as_ref().map(|v| v.board.clone());
+        let uplink = self.video.as_ref().and_then(|v| v.uplink());
         watch(
             &self.status_rx,
             self.sim.as_mut(),
-            board.as_ref(),
+            Cameras {
+                board: board.as_ref(),
+                uplink: uplink.as_ref(),
+            },
             &self.record,
             clock,
             Listeners {
@@ -66,6 +70,13 @@ struct Listeners<'a, 'b> {
     metrics: Option<&'a mut (&'b mut MetricsFeed, &'b Outputs)>,
 }
 
+/// What the main thread reads of the cameras: their board, and the simulated cameras' rate
+/// control where it runs.
+struct Cameras<'a> {
+    board: Option<&'a video::board::Board>,
+    uplink: Option<&'a site_sensors::RateSampler>,
+}
+
 /// What the window's HUD hears from the main thread.
 struct HudFeed<'a> {
     slot: &'a window::hud::StatusSlot,
@@ -78,7 +89,7 @@ struct HudFeed<'a> {
 fn watch(
     status_rx: &Receiver<ControlStatus>,
     mut sim: Option<&mut (SimThread, TruthTail)>,
-    video: Option<&video::board::Board>,
+    cameras: Cameras<'_>,
     record: &RecordSender,
     clock: MonotonicClock,
     listeners: Listeners<'_, '_>,
@@ -102,7 +113,7 @@ fn watch(
         if let Ok(s) = status_rx.recv_timeout(Duration::from_millis(50)) {
             last = Some(s);
             offset_us = s.offset_us.or(offset_us);
-            if let Some(b) = video {
+            if let Some(b) = cameras.board {
                 b.set_offset_us(offset_us);
             }
             let err = sim.as_deref_mut().and_then(|(_, t)| t.error_mm(&s));
@@ -119,8 +130,16 @@ fn watch(
                     r.fps
                 ));
             }
-            if let Some(b) = video {
+            if let Some(b) = cameras.board {
                 line.push_str(&video_ages(b, clock.now_us()));
+            }
+            let uplink = cameras.uplink.and_then(uplink_rate);
+            if let Some(u) = &uplink {
+                line.push_str(&format!(" | uplink {}", uplink_words(u)));
+                record.send(Record::Uplink {
+                    t_us: s.t_us,
+                    rate: u.clone(),
+                });
             }
             if let Some(why) = &robot_lost {
                 line.push_str(&format!(" | machine lost: {why}"));
@@ -134,7 +153,11 @@ fn watch(
             log_status(&s, &line);
             service.on_report(s.ticks, s.telemetry, s.link_alarm, &line);
             if let Some((feed, outputs)) = metrics.as_deref_mut() {
-                feed.on_status(&s, output_counters(record, outputs), service.ready());
+                let counters = OutputCounters {
+                    uplink: uplink.clone(),
+                    ..output_counters(record, outputs)
+                };
+                feed.on_status(&s, counters, service.ready());
             }
             record.send(Record::Log {
                 t_us: s.t_us,
@@ -146,7 +169,8 @@ fn watch(
                 crate::rt::release_free_memory();
             }
             if let Some(h) = &hud {
-                fill_hud(h, &s, record, err, robot_lost.clone());
+                let words = uplink.as_ref().map(uplink_words);
+                fill_hud(h, &s, record, (err, robot_lost.clone(), words));
             }
         }
     }
@@ -191,13 +215,13 @@ fn watch_sim(
     });
 }
 
-/// The window's HUD from a status report.
+/// The window's HUD from a status report, with the prediction's error, why the machine was
+/// lost and the uplink in words, where each is known.
 fn fill_hud(
     h: &HudFeed<'_>,
     s: &ControlStatus,
     record: &RecordSender,
-    err: Option<f64>,
-    robot_lost: Option<String>,
+    (err, robot_lost, uplink): (Option<f64>, Option<String>, Option<String>),
 ) {
     if let Ok(mut slot) = h.slot.lock() {
         *slot = window::hud::HudStatus {
@@ -211,6 +235,7 @@ fn fill_hud(
             recorder_dropped: record.dropped(),
             prediction_error_mm: err,
             robot_lost,
+            uplink,
         };
     }
 }
@@ -220,7 +245,50 @@ pub(crate) fn output_counters(record: &RecordSender, outputs: &Outputs) -> Outpu
     OutputCounters {
         recorder_dropped: record.dropped(),
         live: outputs.live_stats(),
+        uplink: None,
     }
+}
+
+/// The simulated cameras' rate control now, as the recording names it.
+fn uplink_rate(sampler: &site_sensors::RateSampler) -> Option<control::records::UplinkRate> {
+    let p = sampler.now()?;
+    Some(control::records::UplinkRate {
+        estimate_kbit_s: p.estimate_kbit_s,
+        queue_ms: p.queue_ms,
+        cameras: sampler
+            .names()
+            .iter()
+            .zip(p.cameras_kbit_s.iter().zip(&p.frame_shares))
+            .map(|(name, (kbit_s, share))| control::records::CameraRate {
+                camera: name.clone(),
+                kbit_s: *kbit_s,
+                frame_share: *share,
+            })
+            .collect(),
+    })
+}
+
+/// The uplink in words: the estimate, the queue and each camera's aim (with the share of
+/// its frames where it sends fewer).
+fn uplink_words(u: &control::records::UplinkRate) -> String {
+    let cameras: Vec<String> = u
+        .cameras
+        .iter()
+        .map(|c| {
+            let share = if c.frame_share < 1.0 {
+                format!(" ({:.0} % of frames)", 100.0 * c.frame_share)
+            } else {
+                String::new()
+            };
+            format!("{} {:.0}{share}", c.camera, c.kbit_s)
+        })
+        .collect();
+    format!(
+        "{:.2} Mbit/s, queue {:.0} ms, cameras {} kbit/s",
+        u.estimate_kbit_s * 1e-3,
+        u.queue_ms,
+        cameras.join(", ")
+    )
 }
 
 /// The status line's word on the cameras: how old each one's latest picture is, so that a

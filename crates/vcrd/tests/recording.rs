@@ -469,6 +469,19 @@ fn the_site_cameras_are_recorded_as_video_that_ffmpeg_decodes() {
             .iter()
             .any(|t| t.child_frame_id == "camera/cab" && t.parent_frame_id == "real/swing")
     }));
+    // The uplink as rate control saw it, once a status report: its room, its queue and each
+    // camera's aim, the cameras by name.
+    let uplink = rec.json::<control::records::UplinkRate>(topics::UPLINK);
+    assert!(uplink.len() >= 3, "{} uplink messages", uplink.len());
+    assert!(uplink.iter().all(|(_, u)| {
+        u.estimate_kbit_s > 0.0
+            && u.queue_ms >= 0.0
+            && u.cameras
+                .iter()
+                .map(|c| c.camera.as_str())
+                .eq(["site", "cab"])
+            && u.cameras.iter().all(|c| c.kbit_s > 0.0)
+    }));
 
     // An independent decoder takes the recorded pictures as one H.264 stream.
     let stream: Vec<u8> = video.iter().flat_map(|(_, v)| v.data.to_vec()).collect();

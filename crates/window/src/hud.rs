@@ -28,6 +28,8 @@ pub struct HudStatus {
     /// The scripted task's trip and step, and its last trip's result. Written by the input
     /// thread as the step changes.
     pub task: Vec<Line>,
+    /// The machine's uplink as its rate control sees it, in words, where that is known.
+    pub uplink: Option<String>,
 }
 
 /// The main thread writes it, the window reads it.
@@ -108,6 +110,9 @@ pub fn lines(tick: Option<&TickRecord>, status: &HudStatus) -> Vec<Line> {
     } else {
         line("link", "ok", LineLevel::Ok)
     });
+    if let Some(u) = &status.uplink {
+        out.push(line("uplink", u.clone(), LineLevel::Ok));
+    }
     let (words, level) = safety_words(t);
     out.push(line("safety", words, level));
     let released = t.decision.reasons.intersects(Reasons::DEADMAN);
@@ -217,6 +222,23 @@ mod tests {
         assert_eq!(get("machine").map(|x| x.level), Some(LineLevel::Alarm));
         assert_eq!(lines(None, &HudStatus::default()).len(), 1);
         assert!(get("prediction").is_none(), "nothing to say yet");
+    }
+
+    #[test]
+    fn the_uplink_line_is_there_where_rate_control_runs() {
+        let t = TickRecord::default();
+        let status = HudStatus {
+            uplink: Some("2.90 Mbit/s, queue 4 ms, cameras site 800, cab 800 kbit/s".into()),
+            ..HudStatus::default()
+        };
+        let l = lines(Some(&t), &status);
+        let u = l.iter().find(|x| x.label == "uplink").unwrap();
+        assert!(u.value.starts_with("2.90 Mbit/s"), "{u:?}");
+        assert!(
+            !lines(Some(&t), &HudStatus::default())
+                .iter()
+                .any(|x| x.label == "uplink")
+        );
     }
 
     #[test]
