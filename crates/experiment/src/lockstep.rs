@@ -14,7 +14,7 @@ use kinematics::Robot;
 use plant::State;
 use robot_sim::site::{SiteMachine, SiteOptions};
 use serde::Serialize;
-use wire::conditioner::DelayLine;
+use wire::conditioner::{DelayLine, message_bytes};
 use wire::protocol::Message;
 
 use crate::ExperimentError;
@@ -75,6 +75,8 @@ pub struct TaskOutcome {
     /// Each trip as the operator's loop judged it (the last one's brick error is the
     /// truth's, above).
     pub trips: Vec<Trip>,
+    /// Telemetry messages the uplink's full queue dropped, where a radio is modelled.
+    pub telemetry_radio_dropped: u64,
 }
 
 /// How long the machine is simulated after the task, with the sticks at rest, so that the
@@ -102,6 +104,43 @@ struct World {
     started_us: Option<u64>,
     corrections: u32,
     resting: bool,
+}
+
+/// The scenario's radio (`[sim.radio]`), where it models one: the commands through the
+/// direction to the machine; telemetry and the world message through one uplink queue, as
+/// `vcrd run --sim` sends them. Its times are the run's virtual ones.
+struct LockstepRadio {
+    from_machine: wire::radio::SharedRadio,
+    to_machine: wire::radio::SharedRadio,
+}
+
+impl LockstepRadio {
+    fn new(config: &wire::radio::RadioLinkConfig) -> Result<Self, ExperimentError> {
+        let radio = |c: &wire::radio::RadioConfig, which: &str| {
+            wire::radio::Radio::new(c.clone())
+                .map(wire::radio::Radio::shared)
+                .map_err(|e| ExperimentError::Invalid(format!("sim.radio.{which}: {e}")))
+        };
+        Ok(Self {
+            from_machine: radio(&config.from_machine, "from_machine")?,
+            to_machine: radio(&config.to_machine, "to_machine")?,
+        })
+    }
+
+    fn from_machine<M: Clone>(&self, line: DelayLine<M>) -> DelayLine<M> {
+        line.through(self.from_machine.clone())
+    }
+
+    fn to_machine<M: Clone>(&self, line: DelayLine<M>) -> DelayLine<M> {
+        line.through(self.to_machine.clone())
+    }
+}
+
+/// What the world message takes on the air: its encoding, sealed, in a datagram.
+fn world_message_bytes(m: &depth::message::WorldMessage) -> usize {
+    wire::radio::on_air_bytes(
+        depth::message::encode(m).len() + wire::auth::COUNTER_LEN + wire::auth::TAG_LEN,
+    )
 }
 
 impl World {
@@ -136,6 +175,7 @@ impl World {
         let machine = SiteMachine::new(robot.clone(), &s.link, &site, watchdog_ms, 1.0)
             .map_err(|e| ExperimentError::Run(e.to_string()))?;
         let imp = s.link.impairment();
+        let radio = LockstepRadio::new(&s.link.radio)?;
         let sensing = run.site.filter(|r| r.registered).map(|_| SiteSensing {
             registration: depth::site::SiteRegistration::new(
                 depth::sensor::DepthSensor::default(),
@@ -143,7 +183,7 @@ impl World {
                 &[configured],
             ),
             rng: rand::SeedableRng::seed_from_u64(s.link.seed),
-            messages: DelayLine::new(imp, s.link.seed ^ 0xde97, 64),
+            messages: radio.from_machine(DelayLine::new(imp, s.link.seed ^ 0xde97, 64)),
         });
         Ok(Self {
             core,
@@ -162,8 +202,12 @@ impl World {
             seen_bricks: vec![configured],
             registered: false,
             sensing,
-            uplink: DelayLine::new(imp, s.link.seed, LINK_CAPACITY),
-            downlink: DelayLine::new(imp, s.link.seed ^ 0x5eed_d0e5, LINK_CAPACITY),
+            uplink: radio.to_machine(DelayLine::new(imp, s.link.seed, LINK_CAPACITY)),
+            downlink: radio.from_machine(DelayLine::new(
+                imp,
+                s.link.seed ^ 0x5eed_d0e5,
+                LINK_CAPACITY,
+            )),
             show_predicted: predictor,
             shown: Displayed::default(),
             reasons: Reasons::empty(),
@@ -184,7 +228,8 @@ impl World {
         self.machine.ctl.step(robot_t);
         if t.is_multiple_of(TELEMETRY_PERIOD_US) {
             let tel = self.machine.telemetry(robot_t);
-            self.downlink.push(t, Message::Telemetry(tel));
+            self.downlink
+                .push_on_air(t, Message::Telemetry(tel), message_bytes);
         }
         while let Some(m) = self.downlink.pop_due(t) {
             if let Message::Telemetry(tel) = m {
@@ -204,7 +249,7 @@ impl World {
             let r = &mut s.registration;
             let image = r.measure(&q, &self.machine.bricks(), robot_t, &mut s.rng);
             let m = r.frame(&image, &q, self.machine.grasped());
-            s.messages.push(t, m);
+            s.messages.push_on_air(t, m, world_message_bytes);
         }
         while let Some(m) = s.messages.pop_due(t) {
             self.seen_bricks = m.present_poses();
@@ -221,7 +266,8 @@ impl World {
     fn control_tick(&mut self, t: u64) {
         let out = self.core.tick(t);
         if let Some(c) = out.command {
-            self.uplink.push(t, Message::Command(c));
+            self.uplink
+                .push_on_air(t, Message::Command(c), message_bytes);
         }
         self.reasons = out.decision.reasons;
         self.shown = self.core.displayed(self.show_predicted);
@@ -314,6 +360,7 @@ pub fn run_task(
         corrections: w.corrections,
         cycles: w.operator.cycles(),
         trips,
+        telemetry_radio_dropped: w.downlink.stats().radio_dropped,
     })
 }
 

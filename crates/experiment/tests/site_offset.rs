@@ -86,3 +86,34 @@ fn the_task_there_and_back_places_the_brick_each_way_on_the_registered_world() {
     assert_eq!(back.to_m, there.from_m);
     assert!(out.brick_error_m.unwrap() <= tolerance, "{out:?}");
 }
+
+#[test]
+fn the_lockstep_run_goes_through_the_scenarios_radio() {
+    let robot = kinematics::Robot::builtin().unwrap();
+    let run = TaskRun {
+        predictor: true,
+        limit_s: 60.0,
+        trips: 1,
+        site: None,
+    };
+    let radio = |kbit_s: f64| wire::radio::RadioConfig {
+        kbit_s,
+        queue_ms: 500.0,
+        changes: Vec::new(),
+    };
+    // A 4 Mbit/s uplink carries the telemetry as if there were none: the task as without.
+    let mut wide = paper_task();
+    wide.link.radio.from_machine = radio(4000.0);
+    let out = run_task(&robot, &wide, &run).unwrap();
+    assert!(out.completed, "{out:?}");
+    assert_eq!(out.telemetry_radio_dropped, 0);
+    // 20 kbit/s cannot carry it: its queue fills and drops what it cannot hold.
+    let mut narrow = paper_task();
+    narrow.link.radio.from_machine = radio(20.0);
+    let out = run_task(&robot, &narrow, &run).unwrap();
+    println!(
+        "20 kbit/s: completed {}, {} telemetry messages dropped at the radio",
+        out.completed, out.telemetry_radio_dropped
+    );
+    assert!(out.telemetry_radio_dropped > 100, "{out:?}");
+}

@@ -198,6 +198,13 @@ impl<M: Clone> DelayLine<M> {
         self.push_sized(now_us, msg, 0);
     }
 
+    /// Takes `msg` in at `now_us` as [`Self::push_sized`] does, its size on the air by
+    /// `size`, worked out only where a radio has a rate to spend it on.
+    pub fn push_on_air(&mut self, now_us: u64, msg: M, size: impl FnOnce(&M) -> usize) {
+        let bytes = self.size_for_radio(&msg, size);
+        self.push_sized(now_us, msg, bytes);
+    }
+
     /// Takes a message of `bytes` on the wire in at `now_us`: through the radio's queue
     /// first, where there is one, then the air's loss and delay from when it has been sent.
     pub fn push_sized(&mut self, now_us: u64, msg: M, bytes: usize) {
@@ -257,7 +264,7 @@ impl<M: Clone> DelayLine<M> {
 }
 
 /// What a message takes on the air: its sealed frame in a UDP datagram.
-fn message_bytes(msg: &Message) -> usize {
+pub fn message_bytes(msg: &Message) -> usize {
     let mut frame = [0u8; crate::framing::MAX_ENCODED];
     let plain = crate::framing::encode(msg, &mut frame);
     crate::radio::on_air_bytes(plain + crate::auth::COUNTER_LEN + crate::auth::TAG_LEN)
@@ -311,8 +318,7 @@ impl<T: Transport, C: Clock> Conditioned<T, C> {
 impl<T: Transport, C: Clock> Transport for Conditioned<T, C> {
     fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
         let now = self.clock.now_us();
-        let bytes = self.outbound.size_for_radio(msg, message_bytes);
-        self.outbound.push_sized(now, *msg, bytes);
+        self.outbound.push_on_air(now, *msg, message_bytes);
         self.flush_outbound(now)
     }
 
@@ -343,8 +349,7 @@ impl<T: Transport, C: Clock> Transport for Conditioned<T, C> {
             };
             if let Some(m) = self.inner.recv(wait)? {
                 let at = self.clock.now_us();
-                let bytes = self.inbound.size_for_radio(&m, message_bytes);
-                self.inbound.push_sized(at, m, bytes);
+                self.inbound.push_on_air(at, m, message_bytes);
             }
             if now >= deadline {
                 return Ok(self.inbound.pop_due(self.clock.now_us()));
