@@ -114,6 +114,7 @@ fn cut_row(name: &str, s: &Value) -> String {
     let (q90, q_max) = within(&queue, 12.0, 25.0, 0.9);
     let (t_before, _) = within(&telemetry, 2.0, 10.0, 0.99);
     let (t_cut, t_max) = within(&telemetry, 10.0, 25.0, 0.99);
+    let (t_settled, _) = within(&telemetry, 12.0, 25.0, 0.99);
     let est = estimate(s);
     let at = |t: f64| {
         est.iter()
@@ -122,7 +123,7 @@ fn cut_row(name: &str, s: &Value) -> String {
     };
     let dropped: f64 = timeline(s, "dropped").iter().map(|(_, d)| d).sum();
     format!(
-        "| {name} | {q90:.0} / {q_max:.0} | {dropped:.0} | {t_before:.0} → {t_cut:.0} (max {t_max:.0}) | {} | {} / {} |",
+        "| {name} | {q90:.0} / {q_max:.0} | {dropped:.0} | {t_before:.0} → {t_cut:.0} (max {t_max:.0}); from 12 s {t_settled:.0} | {} | {} / {} |",
         freezes(s),
         kbit_s(at(9.5)),
         kbit_s(at(30.0))

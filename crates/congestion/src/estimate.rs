@@ -181,8 +181,9 @@ const DRAIN_S: f64 = 1.0;
 /// A decrease's rate is remembered this long.
 const CONGESTION_MEMORY_US: u64 = 10_000_000;
 /// A queue the reports show within this long (µs) after a probe's last packet, beyond the
-/// path's lag, is the probe's.
+/// path's lag, is the probe's, where it is shorter than a cluster lasts (ms).
 const PROBE_QUEUE_US: u64 = 200_000;
+const PROBE_QUEUE_MS: f64 = 80.0;
 /// A probe that got through puts the estimate at this share of what it showed: its
 /// measure is of tens of milliseconds through the air's jitter.
 const PROBED_ROOM: f64 = 0.9;
@@ -668,11 +669,13 @@ impl RateControl {
         if (now_us.saturating_sub(self.last_decrease_us) as f64) < hold_us && !grown {
             return;
         }
-        // A queue a probe made is the probe's to measure: its measure sets the rate.
-        let probed = self
-            .prober
-            .last_sent_us
-            .is_some_and(|t| now_us.saturating_sub(t) < least_lag_us + PROBE_QUEUE_US);
+        // A queue a probe made is the probe's to measure: its measure sets the rate. A
+        // longer one than a cluster could make is the link's.
+        let probed = self.queue_ms < PROBE_QUEUE_MS
+            && self
+                .prober
+                .last_sent_us
+                .is_some_and(|t| now_us.saturating_sub(t) < least_lag_us + PROBE_QUEUE_US);
         if probed && cause != DecreaseCause::Loss {
             return;
         }
