@@ -127,11 +127,11 @@ impl LockstepRadio {
         })
     }
 
-    fn from_machine<M: Clone>(&self, line: DelayLine<M>) -> DelayLine<M> {
+    fn machine_sends<M: Clone>(&self, line: DelayLine<M>) -> DelayLine<M> {
         line.through(self.from_machine.clone())
     }
 
-    fn to_machine<M: Clone>(&self, line: DelayLine<M>) -> DelayLine<M> {
+    fn machine_receives<M: Clone>(&self, line: DelayLine<M>) -> DelayLine<M> {
         line.through(self.to_machine.clone())
     }
 }
@@ -183,7 +183,7 @@ impl World {
                 &[configured],
             ),
             rng: rand::SeedableRng::seed_from_u64(s.link.seed),
-            messages: radio.from_machine(DelayLine::new(imp, s.link.seed ^ 0xde97, 64)),
+            messages: radio.machine_sends(DelayLine::new(imp, s.link.seed ^ 0xde97, 64)),
         });
         Ok(Self {
             core,
@@ -202,8 +202,8 @@ impl World {
             seen_bricks: vec![configured],
             registered: false,
             sensing,
-            uplink: radio.to_machine(DelayLine::new(imp, s.link.seed, LINK_CAPACITY)),
-            downlink: radio.from_machine(DelayLine::new(
+            uplink: radio.machine_receives(DelayLine::new(imp, s.link.seed, LINK_CAPACITY)),
+            downlink: radio.machine_sends(DelayLine::new(
                 imp,
                 s.link.seed ^ 0x5eed_d0e5,
                 LINK_CAPACITY,
