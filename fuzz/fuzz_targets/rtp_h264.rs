@@ -1,5 +1,5 @@
-//! Fuzzes the camera stream's receiver, its SRTP check, the repairs' receiver and the SDP
-//! reader: any datagrams, any text, no panic; a frame only ever comes out of packets that
+//! Fuzzes the camera stream's receiver, its SRTP check, the repairs' receiver, the probes'
+//! padding check and the SDP reader: any datagrams, any text, no panic; a frame only ever comes out of packets that
 //! parsed, the counts add up, and no datagram the fuzzer made opens under a key it does not
 //! have.
 #![no_main]
@@ -25,6 +25,7 @@ fuzz_target!(|data: &[u8]| {
         assert!(srtp.unprotect(datagram).is_err(), "a forged SRTP packet opened");
         now_us += 10_000;
         let _ = video::transport_cc::number_of(datagram);
+        let _ = video::transport_cc::is_padding_only(datagram);
         for p in repair.push(datagram, now_us) {
             let _ = behind.push(&p);
         }
