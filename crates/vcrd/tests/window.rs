@@ -22,6 +22,9 @@ use support::{Daemon, Frozen, Weston, Xvfb, one_at_a_time, python_with, thread_n
 /// The reference is blessed again (`VCR_BLESS=1` on this test) whenever the window's content
 /// changes: a HUD row added since it was blessed took a run past the threshold.
 const RUN_FLIP: f32 = 0.03;
+/// The X screen against the window's last frame where both show the video (pictures seconds
+/// apart: see the test).
+const VIDEO_RUN_FLIP: f32 = 0.12;
 
 fn client() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/clients/x_client.py")
@@ -196,9 +199,13 @@ fn the_x_screen_shows_the_site_cameras_video_under_the_robot() {
     eprintln!(
         "mean FLIP: X screen against the window's frame {seen}, against the model's view {unlike}"
     );
+    // The grab and the last frame show pictures seconds apart: the machine at rest in both,
+    // but each second's key frame quantizes the picture anew, so they differ by more than two
+    // renders of one scene do. Still the grab is far nearer the window's frame than the model's
+    // own view is.
     assert!(
-        seen <= RUN_FLIP,
-        "the X screen shows something else: {seen}"
+        seen <= VIDEO_RUN_FLIP && seen < unlike / 2.0,
+        "the X screen shows something else: {seen} (the model's view: {unlike})"
     );
     assert!(
         unlike > 4.0 * RUN_FLIP,
