@@ -311,7 +311,7 @@ impl RateControl {
     pub fn probe_due(&mut self, now_us: u64) -> Option<crate::ProbeCluster> {
         let aim = self.config.queue_aim_ms;
         let hi = self.config.max_kbit_s * 1e3;
-        let least_lag_us = self.least_lag.iter().map(|(_, l)| *l).min()?;
+        let least_lag_us = self.least_lag_us()?;
         let settled =
             now_us.saturating_sub(self.last_decrease_us) > DECREASE_HOLD_US + least_lag_us;
         if !self.config.probing
@@ -524,10 +524,8 @@ impl RateControl {
     /// interval (ms): a queue the reports have not shown yet. Only a packet sent after the
     /// newest reported one can be behind: a sender that sent nothing has nothing queued.
     fn unreported_queue_ms(&self, now_us: u64) -> f64 {
-        let (Some(newest), Some(least)) = (
-            self.newest_reported_send_us,
-            self.least_lag.iter().map(|(_, l)| *l).min(),
-        ) else {
+        let (Some(newest), Some(least)) = (self.newest_reported_send_us, self.least_lag_us())
+        else {
             return 0.0;
         };
         let Some(waiting) = self
@@ -559,7 +557,7 @@ impl RateControl {
     fn in_flight_queue_ms(&self, now_us: u64) -> f64 {
         let (Some(rate), Some(least_us)) = (
             self.acked_bps.filter(|r| *r > 0.0 && self.link_limited),
-            self.least_lag.iter().map(|(_, l)| *l).min(),
+            self.least_lag_us(),
         ) else {
             return 0.0;
         };
@@ -576,6 +574,12 @@ impl RateControl {
             .map(|p| u64::from(p.bytes))
             .sum();
         queued as f64 * 8.0 / rate * 1e3
+    }
+
+    /// The least the reports lately ran behind the sends: a round trip and a report's
+    /// interval (µs).
+    fn least_lag_us(&self) -> Option<u64> {
+        self.least_lag.iter().map(|(_, l)| *l).min()
     }
 
     fn base_us(&self) -> Option<i64> {
@@ -663,7 +667,7 @@ impl RateControl {
     /// of a second at the rate that got through is that rate for a second); once a decrease
     /// has had the time to show in the reports, unless the queue has grown since.
     fn decrease(&mut self, now_us: u64, acked: Option<f64>, cause: DecreaseCause) {
-        let least_lag_us = self.least_lag.iter().map(|(_, l)| *l).min().unwrap_or(0);
+        let least_lag_us = self.least_lag_us().unwrap_or(0);
         let hold_us = (DECREASE_HOLD_US + least_lag_us) as f64 + self.queue_at_decrease_ms * 1e3;
         let grown = self.queue_ms > 1.5 * self.queue_at_decrease_ms + self.config.queue_aim_ms;
         if (now_us.saturating_sub(self.last_decrease_us) as f64) < hold_us && !grown {

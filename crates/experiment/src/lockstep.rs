@@ -136,10 +136,11 @@ impl LockstepRadio {
     }
 }
 
-/// What the world message takes on the air: its encoding, sealed, in a datagram.
+/// What the world message takes on the air: its encoding in a sealed datagram, as the depth
+/// sensor sends it.
 fn world_message_bytes(m: &depth::message::WorldMessage) -> usize {
     wire::radio::on_air_bytes(
-        depth::message::encode(m).len() + wire::auth::COUNTER_LEN + wire::auth::TAG_LEN,
+        depth::message::encode(m).len() + wire::auth::SEALED_DATAGRAM_OVERHEAD,
     )
 }
 

@@ -245,8 +245,12 @@ impl SiteCameras {
             .map(|c| rate::SharedRate::new(c, &names))
             .transpose()?;
         // Each camera's stream and then its repairs' stream.
-        let mut ssrcs = draw_ssrcs(2 * options.cameras.len());
-        let repair_ssrcs = ssrcs.split_off(options.cameras.len());
+        // Each camera's stream, its repairs' and its probes' (padding the send thread numbers
+        // itself, as it paces them).
+        let n = options.cameras.len();
+        let mut ssrcs = draw_ssrcs(3 * n);
+        let probe_ssrcs = ssrcs.split_off(2 * n);
+        let repair_ssrcs = ssrcs.split_off(n);
         let descriptions = describe(&options, &ssrcs)?;
         let capture = capture::Capture::new(
             robot,
@@ -255,7 +259,7 @@ impl SiteCameras {
             (&ssrcs, &repair_ssrcs),
             (force_key.clone(), rate.clone()),
         )?;
-        let send = send::Send::new(&options, (&descriptions, &repair_ssrcs), rx, rate.clone())?;
+        let send = send::Send::new(&options, (&descriptions, &probe_ssrcs), rx, rate.clone())?;
         let feedback = keyframe_requests::KeyRequests::new(
             &options,
             send.socket()?,

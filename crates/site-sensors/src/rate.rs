@@ -119,14 +119,6 @@ impl SharedRate {
             .map(|mut r| r.control.on_sent_probe(now_us, bytes, cluster))
     }
 
-    /// The probe cluster to send now, where one is due.
-    pub(crate) fn probe_due(&self, now_us: u64) -> Option<congestion::ProbeCluster> {
-        self.0
-            .lock()
-            .ok()
-            .and_then(|mut r| r.control.probe_due(now_us))
-    }
-
     /// The operator side's report of arrivals, taken at `now_us`.
     pub(crate) fn on_report(&self, now_us: u64, arrivals: &[(u16, Option<i64>)]) {
         if let Ok(mut r) = self.0.lock() {
@@ -135,13 +127,22 @@ impl SharedRate {
         }
     }
 
-    /// Between reports: the control's watch on reports that fall behind, the trace, and the
-    /// pacer's counts as they are now.
-    pub(crate) fn tick(&self, now_us: u64, pacer: congestion::MediaPacerStats) {
-        let Ok(mut r) = self.0.lock() else { return };
+    /// Between reports, once a turn of the send thread (one lock): the control's watch on
+    /// reports that fall behind, the trace, and the pacer's counts as they are now; the rate
+    /// the link has room for (bit/s) and, where `may_probe`, the probe cluster due now.
+    pub(crate) fn tick(
+        &self,
+        now_us: u64,
+        pacer: congestion::MediaPacerStats,
+        may_probe: bool,
+    ) -> (f64, Option<congestion::ProbeCluster>) {
+        let Ok(mut r) = self.0.lock() else {
+            return (0.0, None);
+        };
         r.pacer = pacer;
         r.control.tick(now_us);
         r.reshare();
+        let due = may_probe.then(|| r.control.probe_due(now_us)).flatten();
         if now_us >= r.next_trace_us {
             r.next_trace_us = now_us + TRACE_EVERY_US;
             let point = RatePoint {
@@ -156,6 +157,7 @@ impl SharedRate {
             }
             r.latest = Some(point);
         }
+        (r.control.target_bps(), due)
     }
 
     /// The rate the link has room for now (bit/s).

@@ -102,19 +102,18 @@ pub(crate) struct Send {
     /// The cameras' own queue in front of the radio, where rate control runs: a frame's
     /// packets leave it at a multiple of the estimate, not all at once.
     pacer: congestion::MediaPacer<Datagram>,
-    /// Each camera's repair stream, where the probes' padding goes too.
-    repairs: Vec<RepairStream>,
+    /// Each camera's stream of probes' padding.
+    probes: Vec<ProbeStream>,
     /// The probe cluster going out, where one is.
     probe: Option<Probing>,
 }
 
-/// A camera's repair stream as it leaves: its sequence numbers are given here, in the order
-/// its packets go to the air, so that the repairs and the probes' padding share them.
+/// A camera's stream of probes' padding (its own SSRC, not signalled: receivers count its
+/// packets for the feedback and pass them over).
 #[derive(Debug)]
-struct RepairStream {
+struct ProbeStream {
     ssrc: u32,
     next_seq: u16,
-    timestamp: u32,
 }
 
 /// A probe cluster going out: its packets left and when the next goes.
@@ -124,7 +123,7 @@ struct Probing {
     left: usize,
     next_us: f64,
     gap_us: f64,
-    /// The camera whose repair stream carries it (each cluster the next camera's).
+    /// The camera whose probe stream carries it (each cluster the next camera's).
     camera: usize,
 }
 
@@ -142,10 +141,10 @@ const IN_FLIGHT: usize = 1 << 14;
 
 impl Send {
     /// The send thread of the cameras `described` (their SRTP keys, where they have them),
-    /// whose repairs go as `repair_ssrcs`.
+    /// whose probes go as `probe_ssrcs`.
     pub(crate) fn new(
         o: &CameraOptions,
-        (described, repair_ssrcs): (&[video::sdp::StreamDescription], &[u32]),
+        (described, probe_ssrcs): (&[video::sdp::StreamDescription], &[u32]),
         input: Receiver<Datagram>,
         rate: Option<crate::rate::SharedRate>,
     ) -> Result<Self, CameraError> {
@@ -176,12 +175,11 @@ impl Send {
             ),
             input,
             rate,
-            repairs: repair_ssrcs
+            probes: probe_ssrcs
                 .iter()
-                .map(|&ssrc| RepairStream {
+                .map(|&ssrc| ProbeStream {
                     ssrc,
                     next_seq: rand::random(),
-                    timestamp: 0,
                 })
                 .collect(),
             probe: None,
@@ -205,15 +203,14 @@ impl Send {
                 self.send(k, &packet, stats);
             }
             if let Some(r) = &self.rate {
-                r.tick(now, self.pacer.stats());
-                self.pacer.set_rate(PACING_FACTOR * r.target_bps());
-                if self.probe.is_none() {
-                    self.probe = r.probe_due(now).map(|c| self.probing(c, now));
+                let (target_bps, due) = r.tick(now, self.pacer.stats(), self.probe.is_none());
+                self.pacer.set_rate(PACING_FACTOR * target_bps);
+                if let Some(c) = due {
+                    self.probe = Some(self.probing(c, now));
                 }
             }
             self.send_probes(now);
             while let Some((d, _)) = self.pacer.pop_ready(now) {
-                let d = self.sequenced(d);
                 let d = self.numbered(now, d);
                 let bytes = on_air(d.1.len(), self.protection());
                 self.line.push_sized(now, d, bytes);
@@ -243,9 +240,9 @@ impl Send {
         }
     }
 
-    /// Cluster `c` as it starts at `now_us`: on the next camera's repair stream.
+    /// Cluster `c` as it starts at `now_us`: on the next camera's probe stream.
     fn probing(&self, c: congestion::ProbeCluster, now_us: u64) -> Probing {
-        let n = self.repairs.len().max(1);
+        let n = self.probes.len().max(1);
         Probing {
             cluster: c.id,
             left: congestion::packets_for(c.bytes, PROBE_PACKET),
@@ -262,7 +259,7 @@ impl Send {
         let (Some(rate), Some(p)) = (&self.rate, self.probe.as_mut()) else {
             return;
         };
-        let Some(repair) = self.repairs.get_mut(p.camera) else {
+        let Some(stream) = self.probes.get_mut(p.camera) else {
             self.probe = None;
             return;
         };
@@ -271,12 +268,12 @@ impl Send {
                 break;
             };
             let packet = video::transport_cc::probe_packet(
-                (repair.ssrc, repair.next_seq, repair.timestamp),
+                (stream.ssrc, stream.next_seq, 0),
                 video::fec::FEC_PAYLOAD_TYPE,
                 transport_seq,
                 video::transport_cc::PROBE_PADDING,
             );
-            repair.next_seq = repair.next_seq.wrapping_add(1);
+            stream.next_seq = stream.next_seq.wrapping_add(1);
             self.line.push_sized(now_us, (p.camera, packet), bytes);
             p.next_us += p.gap_us;
             p.left -= 1;
@@ -284,20 +281,6 @@ impl Send {
         if p.left == 0 {
             self.probe = None;
         }
-    }
-
-    /// A repair packet with its stream's next sequence number (the probes' padding takes
-    /// numbers of the same stream); any other packet as it is.
-    fn sequenced(&mut self, (k, mut packet): Datagram) -> Datagram {
-        if let Some(r) = self.repairs.get_mut(k)
-            && packet.len() >= 12
-            && packet[8..12] == r.ssrc.to_be_bytes()
-        {
-            packet[2..4].copy_from_slice(&r.next_seq.to_be_bytes());
-            r.next_seq = r.next_seq.wrapping_add(1);
-            r.timestamp = u32::from_be_bytes([packet[4], packet[5], packet[6], packet[7]]);
-        }
-        (k, packet)
     }
 
     /// The packet with its transport-wide number, where rate control runs (as it goes out:

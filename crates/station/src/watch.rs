@@ -134,8 +134,9 @@ fn watch(
                 line.push_str(&video_ages(b, clock.now_us()));
             }
             let uplink = cameras.uplink.and_then(uplink_rate);
-            if let Some(u) = &uplink {
-                line.push_str(&format!(" | uplink {}", uplink_words(u)));
+            let uplink_said = uplink.as_ref().map(uplink_words);
+            if let (Some(u), Some(words)) = (&uplink, &uplink_said) {
+                line.push_str(&format!(" | uplink {words}"));
                 record.send(Record::Uplink {
                     t_us: s.t_us,
                     rate: u.clone(),
@@ -169,8 +170,7 @@ fn watch(
                 crate::rt::release_free_memory();
             }
             if let Some(h) = &hud {
-                let words = uplink.as_ref().map(uplink_words);
-                fill_hud(h, &s, record, (err, robot_lost.clone(), words));
+                fill_hud(h, &s, record, (err, robot_lost.clone(), uplink_said));
             }
         }
     }

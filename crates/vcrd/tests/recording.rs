@@ -469,6 +469,21 @@ fn the_site_cameras_are_recorded_as_video_that_ffmpeg_decodes() {
             .iter()
             .any(|t| t.child_frame_id == "camera/cab" && t.parent_frame_id == "real/swing")
     }));
+    // Rate control probed for room: its padding came to the receivers on the cameras' probe
+    // streams (authenticated, counted for the feedback, not played), none of it made up.
+    let padding_sent = run["sim_link"]["rate_control"]["probes"]["packets"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("no probes in {}", run["sim_link"]));
+    let padding_received: u64 = run["video"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["probes"].as_u64().unwrap())
+        .sum();
+    assert!(
+        padding_received > 0 && padding_received <= padding_sent,
+        "{padding_received} probe packets received of {padding_sent}"
+    );
     // The uplink as rate control saw it, once a status report: its room, its queue and each
     // camera's aim, the cameras by name.
     let uplink = rec.json::<control::records::UplinkRate>(topics::UPLINK);

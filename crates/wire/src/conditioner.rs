@@ -126,12 +126,6 @@ impl<M: Clone> DelayLine<M> {
         self
     }
 
-    /// What `msg` takes on the air, by `size`, where a radio has a rate to spend it on (0
-    /// where none: nothing is worked out for nothing).
-    fn size_for_radio(&self, msg: &M, size: impl FnOnce(&M) -> usize) -> usize {
-        if self.radio.is_some() { size(msg) } else { 0 }
-    }
-
     pub fn stats(&self) -> ConditionerStats {
         self.stats
     }
@@ -199,9 +193,10 @@ impl<M: Clone> DelayLine<M> {
     }
 
     /// Takes `msg` in at `now_us` as [`Self::push_sized`] does, its size on the air by
-    /// `size`, worked out only where a radio has a rate to spend it on.
+    /// `size`, worked out only where a radio has a rate to spend it on (nothing is worked out
+    /// for nothing).
     pub fn push_on_air(&mut self, now_us: u64, msg: M, size: impl FnOnce(&M) -> usize) {
-        let bytes = self.size_for_radio(&msg, size);
+        let bytes = if self.radio.is_some() { size(&msg) } else { 0 };
         self.push_sized(now_us, msg, bytes);
     }
 
