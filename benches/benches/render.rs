@@ -1,7 +1,8 @@
 //! Renderer benchmarks: group `render` with `frame_1280x720_msaa4` and `frame_640x360` (4×
 //! MSAA), each a whole headless frame: upload of the poses, shadow and main passes, readback;
 //! and the window's scene as it draws it — into a BGRA sRGB texture like a surface's, waited
-//! for but not read back — with and without MSAA and shadows, and its gripper close-up; and
+//! for but not read back — with and without MSAA and shadows, with the floor kept between
+//! frames (the default) and drawn in full (`_floor_drawn`), and its gripper close-up; and
 //! `window_frame_1280x720`, the window's whole frame offscreen (scene, close-up, HUD) as the
 //! window draws it, with the MSAA it picks for the adapter; and the scene over a camera's
 //! picture (`over_video_1280x720_shaded` against `_outline`: the overlays as solids and as
@@ -197,6 +198,16 @@ fn window_scene(
         scene_bench(g, name, renderer, (items, &camera), (w, h, samples));
     }
     renderer.set_shadows(true);
+    // The same scene with the floor drawn in full every frame, as before it was kept.
+    renderer.set_floor_cache(false);
+    scene_bench(
+        g,
+        "window_scene_1280x720_msaa1_floor_drawn",
+        renderer,
+        (items, &view),
+        (1280, 720, 1),
+    );
+    renderer.set_floor_cache(true);
 }
 
 /// One bench: `items` from `view` into a BGRA sRGB target of `w`×`h` like a window surface's,
@@ -221,7 +232,8 @@ fn scene_bench(
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
         format,
-        usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+        // As a window's surface where it can be copied into (the kept floor needs it).
+        usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_DST,
         view_formats: &[],
     });
     let target_view = texture.create_view(&Default::default());

@@ -11,6 +11,7 @@ use wgpu::util::DeviceExt as _;
 
 use crate::camera::{CameraView, orthographic};
 use crate::content::{Item, MESH_NAMES, UNIT_CYLINDER};
+use crate::floor_cache::FloorPlan;
 use crate::pixels::Image;
 
 /// The offscreen frame's format (a window's surface brings its own).
@@ -80,6 +81,8 @@ struct Globals {
 struct GpuMesh {
     vertices: wgpu::Buffer,
     count: u32,
+    /// The mesh's box in its own frame (least and greatest corner).
+    bounds: [Point3<f64>; 2],
     /// Its feature edges' quads, for drawing it as an outline.
     edges: wgpu::Buffer,
     edge_count: u32,
@@ -112,6 +115,8 @@ pub struct ColorTarget<'a> {
 
 /// The main pass's pipelines for one target.
 struct Pipelines {
+    /// The work surface (gridded).
+    floor: wgpu::RenderPipeline,
     opaque: wgpu::RenderPipeline,
     translucent: wgpu::RenderPipeline,
     outline: wgpu::RenderPipeline,
@@ -147,6 +152,8 @@ pub struct Renderer {
     staging: Vec<Instance>,
     /// A camera's picture behind the scene, once one has been given.
     backdrop: Option<crate::backdrop::Backdrop>,
+    /// The floor kept while a view stands still (off: drawn every frame).
+    floor_cache: Option<crate::floor_cache::FloorCache>,
 }
 
 impl std::fmt::Debug for Renderer {
@@ -171,6 +178,18 @@ fn flat_vertices(mesh: &TriMesh) -> Vec<Vertex> {
         }
     }
     out
+}
+
+/// A mesh's box: its least and greatest corner.
+fn bounds(mesh: &TriMesh) -> [Point3<f64>; 2] {
+    let mut b = [Point3::origin(); 2];
+    for (k, p) in mesh.positions.iter().enumerate() {
+        if k == 0 {
+            b = [*p, *p];
+        }
+        b = [b[0].inf(p), b[1].sup(p)];
+    }
+    b
 }
 
 /// A unit cylinder (radius 1, z from 0 to 1), capped.
@@ -256,6 +275,7 @@ fn upload_meshes(
         meshes.push(GpuMesh {
             vertices: buffer(bytemuck::cast_slice(&verts)),
             count: verts.len() as u32,
+            bounds: bounds(&m),
             edges: buffer(bytemuck::cast_slice(&edges)),
             edge_count: edges.len() as u32,
         });
@@ -504,6 +524,7 @@ impl Renderer {
             immediate_size: 0,
         });
         let shadow_pipeline = shadow_pipeline(&device, &shader, &b.shadow_layout);
+        let floor_cache = Some(crate::floor_cache::FloorCache::default());
         Ok(Self {
             adapter: adapter.clone(),
             device,
@@ -525,6 +546,7 @@ impl Renderer {
             shadows: true,
             staging: Vec::with_capacity(MAX_ITEMS),
             backdrop: None,
+            floor_cache,
         })
     }
 
@@ -569,6 +591,16 @@ impl Renderer {
     }
 
     /// The adapter, for what a surface on it supports.
+    /// Turns keeping the floor between frames of a still view on (the default) or off (it is
+    /// then drawn in full every frame: the pictures are the same, only slower).
+    pub fn set_floor_cache(&mut self, on: bool) {
+        self.floor_cache = match self.floor_cache.take() {
+            Some(cache) if on => Some(cache),
+            _ if on => Some(crate::floor_cache::FloorCache::default()),
+            _ => None,
+        };
+    }
+
     pub fn adapter(&self) -> &wgpu::Adapter {
         &self.adapter
     }
@@ -585,10 +617,10 @@ impl Renderer {
         {
             return k;
         }
-        let make = |translucent: bool| {
+        let make = |translucent: bool, fragment: &str| {
             self.device
                 .create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                    label: Some(if translucent { "ghost" } else { "opaque" }),
+                    label: Some(fragment),
                     layout: Some(&self.pipeline_layout),
                     vertex: wgpu::VertexState {
                         module: &self.shader,
@@ -597,22 +629,24 @@ impl Renderer {
                         buffers: &vertex_layouts(),
                     },
                     primitive: wgpu::PrimitiveState {
-                        cull_mode: if translucent {
-                            Some(wgpu::Face::Back)
-                        } else {
-                            None
-                        },
+                        // The meshes are closed and face outwards (the generated ones are
+                        // built so, loaded ones are checked so): a back face is always behind
+                        // a front one. Culled, the robot costs a third less in software
+                        // rendering, and pictures differ by a few edge pixels.
+                        cull_mode: Some(wgpu::Face::Back),
                         ..Default::default()
                     },
+                    // Less-or-equal: the floor shaded again where shadows fall passes over the
+                    // same floor's depth restored from the kept one.
                     depth_stencil: Some(crate::states::depth_state(
                         DEPTH_FORMAT,
                         !translucent,
-                        wgpu::CompareFunction::Less,
+                        wgpu::CompareFunction::LessEqual,
                     )),
                     multisample: crate::states::samples(samples),
                     fragment: Some(wgpu::FragmentState {
                         module: &self.shader,
-                        entry_point: Some("fs_main"),
+                        entry_point: Some(fragment),
                         compilation_options: Default::default(),
                         targets: &[Some(wgpu::ColorTargetState {
                             format,
@@ -631,8 +665,9 @@ impl Renderer {
             (format, samples, DEPTH_FORMAT),
         );
         let pipelines = Pipelines {
-            opaque: make(false),
-            translucent: make(true),
+            floor: make(false, "fs_floor"),
+            opaque: make(false, "fs_main"),
+            translucent: make(true, "fs_ghost"),
             outline,
         };
         self.main_pipelines.push((format, samples, pipelines));
@@ -694,7 +729,7 @@ impl Renderer {
                 (w, h),
                 DEPTH_FORMAT,
                 samples,
-                wgpu::TextureUsages::RENDER_ATTACHMENT,
+                wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_DST,
             )
             .create_view(&Default::default());
         self.attachments.push(Attachments {
@@ -718,7 +753,9 @@ impl Renderer {
             (width, height),
             COLOR_FORMAT,
             1,
-            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+            wgpu::TextureUsages::RENDER_ATTACHMENT
+                | wgpu::TextureUsages::COPY_SRC
+                | wgpu::TextureUsages::COPY_DST,
         );
         let resolve_view = resolve.create_view(&Default::default());
         self.offscreen = Some(OffscreenFrame {
@@ -786,93 +823,278 @@ impl Renderer {
         if items.len() > MAX_ITEMS {
             return Err(RenderError::TooManyItems(items.len()));
         }
-        let (meshes, [n_opaque, n_shaded]) = self.stage(items);
+        let (meshes, [n_floor, n_opaque, n_shaded]) = self.stage(items);
         let viewport = image_area(view.aspect, width, height);
-        self.write_globals(view, [viewport[2], viewport[3]]);
+        let globals = self.globals(view, [viewport[2], viewport[3]]);
+        self.queue
+            .write_buffer(&self.globals, 0, bytemuck::bytes_of(&globals));
+        let backdrop = self.backdrop.as_ref().is_some_and(|b| b.shown) && view.backdrop;
+        // The floor is kept only for targets it can be copied into.
+        let copyable = color
+            .texture()
+            .usage()
+            .contains(wgpu::TextureUsages::COPY_DST);
+        let floor = (samples == 1 && !backdrop && copyable)
+            .then(|| {
+                let formats = (color.texture().format(), format);
+                self.floor_plan(
+                    (&meshes[..n_opaque], n_floor),
+                    &globals,
+                    (formats, [width, height]),
+                    viewport,
+                )
+            })
+            .flatten();
 
         let pipeline = self.main_pipeline(format, samples);
+        if let Some((FloorPlan::Build(entry), _)) = floor {
+            self.shadow_pass(encoder, &meshes, 0..1);
+            self.floor_pass(encoder, (pipeline, entry), &meshes, viewport);
+        }
+        self.shadow_pass(encoder, &meshes, 0..n_opaque);
         let attachments = self.ensure_attachments(format, width, height, samples);
         let attachments = &self.attachments[attachments];
-        let pipelines = &self.main_pipelines[pipeline].2;
-        let stride = size_of::<Instance>() as u64;
-        let draw_as = |pass: &mut wgpu::RenderPass<'_>, range: std::ops::Range<usize>, edges| {
-            for k in range {
-                let mesh = &self.meshes[meshes[k]];
-                let (buffer, count) = if edges {
-                    (&mesh.edges, mesh.edge_count)
-                } else {
-                    (&mesh.vertices, mesh.count)
-                };
-                if count == 0 {
-                    continue;
-                }
-                pass.set_vertex_buffer(0, buffer.slice(..));
-                pass.set_vertex_buffer(
-                    1,
-                    self.instances
-                        .slice(k as u64 * stride..(k as u64 + 1) * stride),
+        let restored = match (floor, &self.floor_cache) {
+            (Some((FloorPlan::Build(entry) | FloorPlan::Restore(entry), _)), Some(cache)) => {
+                cache.restore(
+                    encoder,
+                    entry,
+                    (color.texture(), attachments.depth.texture()),
                 );
-                pass.draw(0..count, 0..1);
+                true
             }
+            _ => false,
         };
-        let draw = |pass: &mut wgpu::RenderPass<'_>, range| draw_as(pass, range, false);
-        {
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("shadow"),
-                color_attachments: &[],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &self.shadow_view,
-                    depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(1.0),
-                        store: wgpu::StoreOp::Store,
-                    }),
-                    stencil_ops: None,
-                }),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            pass.set_pipeline(&self.shadow_pipeline);
-            pass.set_bind_group(0, &self.shadow_bind_group, &[]);
-            if self.shadows {
-                draw(&mut pass, 0..n_opaque);
-            }
+        let (view_target, resolve_target) = match &attachments.color_msaa {
+            Some(msaa) => (msaa, Some(color)),
+            None => (color, None),
+        };
+        let mut pass = begin_main_pass(
+            encoder,
+            (view_target, resolve_target),
+            &attachments.depth,
+            restored,
+        );
+        let [x, y, w, h] = viewport.map(|v| v as f32);
+        pass.set_viewport(x, y, w, h, 0.0, 1.0);
+        if let Some(b) = self.backdrop.as_mut().filter(|_| backdrop) {
+            b.draw(&self.device, &mut pass, format, samples, DEPTH_FORMAT);
         }
-        {
-            let (view_target, resolve_target) = match &attachments.color_msaa {
-                Some(msaa) => (msaa, Some(color)),
-                None => (color, None),
-            };
-            let mut pass =
-                begin_main_pass(encoder, view_target, resolve_target, &attachments.depth);
-            let [x, y, w, h] = viewport.map(|v| v as f32);
-            pass.set_viewport(x, y, w, h, 0.0, 1.0);
-            if let Some(b) = self.backdrop.as_mut().filter(|b| b.shown && view.backdrop) {
-                b.draw(&self.device, &mut pass, format, samples, DEPTH_FORMAT);
+        let pipelines = &self.main_pipelines[pipeline].2;
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        pass.set_pipeline(&pipelines.floor);
+        match floor {
+            // Kept: shaded again only where shadows may fall.
+            Some((_, Some([rx, ry, rw, rh]))) if restored => {
+                pass.set_scissor_rect(rx, ry, rw, rh);
+                self.draw_items(&mut pass, &meshes, 0..n_floor, false);
+                pass.set_scissor_rect(0, 0, width, height);
             }
-            pass.set_bind_group(0, &self.bind_group, &[]);
-            pass.set_pipeline(&pipelines.opaque);
-            draw(&mut pass, 0..n_opaque);
-            pass.set_pipeline(&pipelines.translucent);
-            draw(&mut pass, n_opaque..n_shaded);
-            pass.set_pipeline(&pipelines.outline);
-            draw_as(&mut pass, n_shaded..meshes.len(), true);
+            Some(_) if restored => {}
+            _ => self.draw_items(&mut pass, &meshes, 0..n_floor, false),
         }
+        pass.set_pipeline(&pipelines.opaque);
+        self.draw_items(&mut pass, &meshes, n_floor..n_opaque, false);
+        pass.set_pipeline(&pipelines.translucent);
+        self.draw_items(&mut pass, &meshes, n_opaque..n_shaded, false);
+        pass.set_pipeline(&pipelines.outline);
+        self.draw_items(&mut pass, &meshes, n_shaded..meshes.len(), true);
         Ok(())
     }
 
-    /// Uploads the items' instances, opaque first, then translucent (the ghost, drawn over
-    /// them without writing depth), then outlines; returns each one's mesh in that order, and
-    /// where the translucent and the outlines begin.
-    fn stage(&mut self, items: &[Item]) -> (Vec<usize>, [usize; 2]) {
+    /// Draws the staged items `range` (of meshes `meshes`) into `pass`, shaded or as edges.
+    fn draw_items(
+        &self,
+        pass: &mut wgpu::RenderPass<'_>,
+        meshes: &[usize],
+        range: std::ops::Range<usize>,
+        edges: bool,
+    ) {
+        let stride = size_of::<Instance>() as u64;
+        for k in range {
+            let mesh = &self.meshes[meshes[k]];
+            let (buffer, count) = if edges {
+                (&mesh.edges, mesh.edge_count)
+            } else {
+                (&mesh.vertices, mesh.count)
+            };
+            if count == 0 {
+                continue;
+            }
+            pass.set_vertex_buffer(0, buffer.slice(..));
+            pass.set_vertex_buffer(
+                1,
+                self.instances
+                    .slice(k as u64 * stride..(k as u64 + 1) * stride),
+            );
+            pass.draw(0..count, 0..1);
+        }
+    }
+
+    /// The shadow map drawn anew from the staged items `range` (none while shadows are off).
+    fn shadow_pass(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        meshes: &[usize],
+        range: std::ops::Range<usize>,
+    ) {
+        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("shadow"),
+            color_attachments: &[],
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: &self.shadow_view,
+                depth_ops: Some(wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(1.0),
+                    store: wgpu::StoreOp::Store,
+                }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        pass.set_pipeline(&self.shadow_pipeline);
+        pass.set_bind_group(0, &self.shadow_bind_group, &[]);
+        if self.shadows {
+            self.draw_items(&mut pass, meshes, range, false);
+        }
+    }
+
+    /// The floor (the first staged item) alone into the kept floor `entry`, lit by its own
+    /// shadows.
+    fn floor_pass(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        (pipeline, entry): (usize, usize),
+        meshes: &[usize],
+        viewport: [u32; 4],
+    ) {
+        let Some(cache) = &self.floor_cache else {
+            return;
+        };
+        let (color, depth) = cache.targets(entry);
+        let (color, depth) = (&color, &depth);
+        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("kept floor"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view: color,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(sky_color()),
+                    store: wgpu::StoreOp::Store,
+                },
+            })],
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: depth,
+                depth_ops: Some(wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(1.0),
+                    store: wgpu::StoreOp::Store,
+                }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        let [x, y, w, h] = viewport.map(|v| v as f32);
+        pass.set_viewport(x, y, w, h, 0.0, 1.0);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        pass.set_pipeline(&self.main_pipelines[pipeline].2.floor);
+        self.draw_items(&mut pass, meshes, 0..1, false);
+    }
+
+    /// Whether this frame keeps, restores or draws the floor (where the staged opaque items,
+    /// `meshes`, begin with exactly one gridded one), with the rectangle where the others'
+    /// shadows fall on it.
+    fn floor_plan(
+        &mut self,
+        (meshes, n_floor): (&[usize], usize),
+        globals: &Globals,
+        ((texture_format, format), size): ((wgpu::TextureFormat, wgpu::TextureFormat), [u32; 2]),
+        viewport: [u32; 4],
+    ) -> Option<(FloorPlan, Option<[u32; 4]>)> {
+        if n_floor != 1 {
+            return None;
+        }
+        let k = 0;
+        let mut bytes = bytemuck::bytes_of(globals).to_vec();
+        bytes.extend_from_slice(bytemuck::bytes_of(&self.staging[k]));
+        bytes.push(u8::from(self.shadows));
+        let key = crate::floor_cache::FloorKey {
+            texture_format,
+            format,
+            size,
+            viewport,
+            bytes,
+        };
+        let plan = self
+            .floor_cache
+            .as_mut()?
+            .plan(&self.device, key, DEPTH_FORMAT);
+        if plan == FloorPlan::Draw {
+            return Some((plan, None));
+        }
+        let world = |j: usize| -> [Point3<f64>; 8] {
+            let model: Matrix4<f64> = nalgebra::convert(Matrix4::from(self.staging[j].model));
+            let [lo, hi] = self.meshes[meshes[j]].bounds;
+            core::array::from_fn(|c| {
+                let pick = |bit: usize, a: f64, b: f64| if c & bit == 0 { a } else { b };
+                model.transform_point(&Point3::new(
+                    pick(1, lo.x, hi.x),
+                    pick(2, lo.y, hi.y),
+                    pick(4, lo.z, hi.z),
+                ))
+            })
+        };
+        let floor = world(k);
+        let floor_y = floor
+            .iter()
+            .fold([f64::INFINITY, f64::NEG_INFINITY], |[lo, hi], p| {
+                [lo.min(p.y), hi.max(p.y)]
+            });
+        let casters: Vec<[Point3<f64>; 8]> = if self.shadows {
+            (0..meshes.len()).filter(|&j| j != k).map(world).collect()
+        } else {
+            Vec::new()
+        };
+        let view_proj: Matrix4<f64> = nalgebra::convert(Matrix4::from(globals.view_proj));
+        let light = Vector3::new(
+            globals.light_dir[0],
+            globals.light_dir[1],
+            globals.light_dir[2],
+        );
+        let rect = crate::floor_cache::shadow_rect(
+            &view_proj,
+            &nalgebra::convert(light),
+            &casters,
+            [floor_y[1], floor_y[0]],
+            viewport,
+        );
+
+        Some((plan, rect))
+    }
+
+    /// Uploads the items' instances, the gridded floor first, the other opaque ones, then
+    /// translucent (the ghost, drawn over them without writing depth), then outlines; returns
+    /// each one's mesh in that order, and where the other opaque, the translucent and the
+    /// outlines begin.
+    fn stage(&mut self, items: &[Item]) -> (Vec<usize>, [usize; 3]) {
         self.staging.clear();
         let (outlines, shaded): (Vec<&Item>, Vec<&Item>) = items.iter().partition(|i| i.outline);
         let (opaque, translucent): (Vec<&Item>, Vec<&Item>) = shaded
             .into_iter()
             .partition(|i| !i.material.is_translucent());
-        let ends = [opaque.len(), opaque.len() + translucent.len()];
-        let order: Vec<&Item> = opaque
+        let (floor, opaque): (Vec<&Item>, Vec<&Item>) =
+            opaque.into_iter().partition(|i| i.material.grid);
+        let ends = [
+            floor.len(),
+            floor.len() + opaque.len(),
+            floor.len() + opaque.len() + translucent.len(),
+        ];
+        let order: Vec<&Item> = floor
             .into_iter()
+            .chain(opaque)
             .chain(translucent)
             .chain(outlines)
             .collect();
@@ -900,13 +1122,13 @@ impl Renderer {
     }
 
     /// The view's matrices and light for a viewport of `size_px`.
-    fn write_globals(&self, view: &CameraView, size_px: [u32; 2]) {
+    fn globals(&self, view: &CameraView, size_px: [u32; 2]) -> Globals {
         let aspect = f64::from(size_px[0]) / f64::from(size_px[1]);
         let light_dir = Vector3::new(0.45, 1.0, 0.35).normalize();
         let center = Point3::new(0.7, 0.3, 0.0);
         let light_view = Matrix4::look_at_rh(&(center + light_dir * 6.0), &center, &Vector3::y());
         let light_view_proj = orthographic(2.6, 2.6, 0.5, 12.0) * light_view;
-        let globals = Globals {
+        Globals {
             view_proj: matrix(&view.view_proj(aspect)),
             light_view_proj: matrix(&light_view_proj),
             light_dir: [
@@ -923,9 +1145,7 @@ impl Renderer {
                 crate::outline::WIDTH_PX,
                 0.0,
             ],
-        };
-        self.queue
-            .write_buffer(&self.globals, 0, bytemuck::bytes_of(&globals));
+        }
     }
 
     /// Reads an 8-bit RGBA or BGRA texture made with `COPY_SRC` (an offscreen frame, or a
@@ -1050,13 +1270,23 @@ fn instance_layout() -> wgpu::VertexBufferLayout<'static> {
     }
 }
 
-/// The main pass: the sky cleared, a fresh depth buffer (discarded after), the picture
-/// resolved into `resolve_target` where the colour target is multisampled.
+fn sky_color() -> wgpu::Color {
+    wgpu::Color {
+        r: SKY[0],
+        g: SKY[1],
+        b: SKY[2],
+        a: 1.0,
+    }
+}
+
+/// The main pass: the sky cleared and a fresh depth buffer (discarded after), or where
+/// `restored` what the kept floor's copy left in them; the picture resolved into the second
+/// target where the first is multisampled.
 fn begin_main_pass<'e>(
     encoder: &'e mut wgpu::CommandEncoder,
-    view_target: &wgpu::TextureView,
-    resolve_target: Option<&wgpu::TextureView>,
+    (view_target, resolve_target): (&wgpu::TextureView, Option<&wgpu::TextureView>),
     depth: &wgpu::TextureView,
+    restored: bool,
 ) -> wgpu::RenderPass<'e> {
     encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
         label: Some("main"),
@@ -1065,19 +1295,22 @@ fn begin_main_pass<'e>(
             depth_slice: None,
             resolve_target,
             ops: wgpu::Operations {
-                load: wgpu::LoadOp::Clear(wgpu::Color {
-                    r: SKY[0],
-                    g: SKY[1],
-                    b: SKY[2],
-                    a: 1.0,
-                }),
+                load: if restored {
+                    wgpu::LoadOp::Load
+                } else {
+                    wgpu::LoadOp::Clear(sky_color())
+                },
                 store: wgpu::StoreOp::Store,
             },
         })],
         depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
             view: depth,
             depth_ops: Some(wgpu::Operations {
-                load: wgpu::LoadOp::Clear(1.0),
+                load: if restored {
+                    wgpu::LoadOp::Load
+                } else {
+                    wgpu::LoadOp::Clear(1.0)
+                },
                 store: wgpu::StoreOp::Discard,
             }),
             stencil_ops: None,

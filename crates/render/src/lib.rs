@@ -6,6 +6,7 @@ mod backdrop;
 pub mod camera;
 pub mod content;
 pub mod edges;
+mod floor_cache;
 pub mod gpu;
 mod outline;
 pub mod pixels;

@@ -96,26 +96,50 @@ fn grid(world: vec3<f32>) -> f32 {
     return max(0.35 * fine_line, 0.7 * coarse_line);
 }
 
-@fragment
-fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
-    var n = normalize(in.normal);
-    if (!front) {
-        n = -n;
-    }
+fn facing(in: VertexOut, front: bool) -> vec3<f32> {
+    let n = normalize(in.normal);
+    return select(-n, n, front);
+}
+
+fn n_dot_l(n: vec3<f32>) -> f32 {
+    return max(dot(n, normalize(g.light_dir.xyz)), 0.0);
+}
+
+// Blinn-Phong under the hemisphere's ambient light, the sun's share times `shadow`.
+fn shade(in: VertexOut, n: vec3<f32>, base: vec3<f32>, shadow: f32) -> vec4<f32> {
     let l = normalize(g.light_dir.xyz);
     let v = normalize(g.camera_pos.xyz - in.world);
-    let n_dot_l = max(dot(n, l), 0.0);
-    let shadow = shadow_factor(in.light_clip, n_dot_l);
-    var base = in.color.rgb;
-    let grid_amount = grid(in.world) * in.material.z;
-    base = mix(base, vec3<f32>(0.25, 0.27, 0.30), grid_amount);
+    let lit = n_dot_l(n);
     // Hemisphere ambient: sky above, ground bounce below.
     let hemi = 0.5 + 0.5 * n.y;
     let ambient = mix(vec3<f32>(0.20, 0.19, 0.17), g.sky.rgb * 0.55, hemi);
     let h = normalize(l + v);
-    let spec = in.material.x * pow(max(dot(n, h), 0.0), in.material.y) * n_dot_l;
-    let color = base * (ambient + vec3<f32>(1.0, 0.97, 0.92) * n_dot_l * shadow) + spec * shadow;
+    let spec = in.material.x * pow(max(dot(n, h), 0.0), in.material.y) * lit;
+    let color = base * (ambient + vec3<f32>(1.0, 0.97, 0.92) * lit * shadow) + spec * shadow;
     return vec4<f32>(color, in.color.a);
+}
+
+// The solid parts: lit and shadowed.
+@fragment
+fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
+    let n = facing(in, front);
+    return shade(in, n, in.color.rgb, shadow_factor(in.light_clip, n_dot_l(n)));
+}
+
+// The work surface: the solid's shading over its grid (a pipeline of its own, so that no other
+// part pays for the grid's derivatives).
+@fragment
+fn fs_floor(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
+    let n = facing(in, front);
+    let base = mix(in.color.rgb, vec3<f32>(0.25, 0.27, 0.30), grid(in.world) * in.material.z);
+    return shade(in, n, base, shadow_factor(in.light_clip, n_dot_l(n)));
+}
+
+// The translucent overlays (the delayed and the predicted machine): a tint, lit but not
+// shadowed, which in software rendering would cost a shadow lookup under each of them.
+@fragment
+fn fs_ghost(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
+    return shade(in, facing(in, front), in.color.rgb, 1.0);
 }
 
 // Outlines: each feature edge a quad, its corners pushed across the edge's direction on the

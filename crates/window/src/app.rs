@@ -342,6 +342,11 @@ fn surface_config(
         wgpu::PresentMode::AutoVsync
     };
     config.desired_maximum_frame_latency = 1;
+    // The model's view starts each frame from the floor kept while the view stands still,
+    // copied in (in software rendering the floor is most of a frame's work).
+    if caps.usages.contains(wgpu::TextureUsages::COPY_DST) {
+        config.usage |= wgpu::TextureUsages::COPY_DST;
+    }
     if screenshot {
         if !caps.usages.contains(wgpu::TextureUsages::COPY_SRC) {
             return Err(WindowError::Open(
