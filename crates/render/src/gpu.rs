@@ -872,7 +872,7 @@ impl Renderer {
         let mut pass = begin_main_pass(
             encoder,
             (view_target, resolve_target),
-            &attachments.depth,
+            (&attachments.depth, false),
             restored,
         );
         let [x, y, w, h] = viewport.map(|v| v as f32);
@@ -941,14 +941,7 @@ impl Renderer {
         let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
             label: Some("shadow"),
             color_attachments: &[],
-            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                view: &self.shadow_view,
-                depth_ops: Some(wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(1.0),
-                    store: wgpu::StoreOp::Store,
-                }),
-                stencil_ops: None,
-            }),
+            depth_stencil_attachment: Some(depth_attachment(&self.shadow_view, false, true)),
             timestamp_writes: None,
             occlusion_query_set: None,
             multiview_mask: None,
@@ -973,30 +966,7 @@ impl Renderer {
             return;
         };
         let (color, depth) = cache.targets(entry);
-        let (color, depth) = (&color, &depth);
-        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-            label: Some("kept floor"),
-            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                view: color,
-                depth_slice: None,
-                resolve_target: None,
-                ops: wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(sky_color()),
-                    store: wgpu::StoreOp::Store,
-                },
-            })],
-            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                view: depth,
-                depth_ops: Some(wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(1.0),
-                    store: wgpu::StoreOp::Store,
-                }),
-                stencil_ops: None,
-            }),
-            timestamp_writes: None,
-            occlusion_query_set: None,
-            multiview_mask: None,
-        });
+        let mut pass = begin_main_pass(encoder, (&color, None), (&depth, true), false);
         let [x, y, w, h] = viewport.map(|v| v as f32);
         pass.set_viewport(x, y, w, h, 0.0, 1.0);
         pass.set_bind_group(0, &self.bind_group, &[]);
@@ -1279,13 +1249,39 @@ fn sky_color() -> wgpu::Color {
     }
 }
 
-/// The main pass: the sky cleared and a fresh depth buffer (discarded after), or where
-/// `restored` what the kept floor's copy left in them; the picture resolved into the second
-/// target where the first is multisampled.
+/// A pass's depth attachment: cleared to the far plane or, where `load`, as it was; kept after
+/// the pass where `store`.
+fn depth_attachment(
+    view: &wgpu::TextureView,
+    load: bool,
+    store: bool,
+) -> wgpu::RenderPassDepthStencilAttachment<'_> {
+    wgpu::RenderPassDepthStencilAttachment {
+        view,
+        depth_ops: Some(wgpu::Operations {
+            load: if load {
+                wgpu::LoadOp::Load
+            } else {
+                wgpu::LoadOp::Clear(1.0)
+            },
+            store: if store {
+                wgpu::StoreOp::Store
+            } else {
+                wgpu::StoreOp::Discard
+            },
+        }),
+        stencil_ops: None,
+    }
+}
+
+/// The main pass (or the kept floor's): the sky cleared and a fresh depth buffer, or where
+/// `restored` what the kept floor's copy left in them; the depth kept after it where the
+/// depth's flag says; the picture resolved into the second target where the first is
+/// multisampled.
 fn begin_main_pass<'e>(
     encoder: &'e mut wgpu::CommandEncoder,
     (view_target, resolve_target): (&wgpu::TextureView, Option<&wgpu::TextureView>),
-    depth: &wgpu::TextureView,
+    (depth, keep_depth): (&wgpu::TextureView, bool),
     restored: bool,
 ) -> wgpu::RenderPass<'e> {
     encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -1303,18 +1299,7 @@ fn begin_main_pass<'e>(
                 store: wgpu::StoreOp::Store,
             },
         })],
-        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-            view: depth,
-            depth_ops: Some(wgpu::Operations {
-                load: if restored {
-                    wgpu::LoadOp::Load
-                } else {
-                    wgpu::LoadOp::Clear(1.0)
-                },
-                store: wgpu::StoreOp::Discard,
-            }),
-            stencil_ops: None,
-        }),
+        depth_stencil_attachment: Some(depth_attachment(depth, restored, keep_depth)),
         timestamp_writes: None,
         occlusion_query_set: None,
         multiview_mask: None,
