@@ -416,8 +416,9 @@ fn shadow_pipeline(
             compilation_options: Default::default(),
             buffers: &vertex_layouts(),
         },
+        // Closed meshes: the faces turned to the light are the nearest to it.
         primitive: wgpu::PrimitiveState {
-            cull_mode: None,
+            cull_mode: Some(wgpu::Face::Back),
             ..Default::default()
         },
         depth_stencil: Some(wgpu::DepthStencilState {
@@ -847,11 +848,13 @@ impl Renderer {
             .flatten();
 
         let pipeline = self.main_pipeline(format, samples);
+        // The floor casts no shadow: nothing stands under it, and its own top is its nearest
+        // surface to the light (which cast, would fill the whole shadow map every frame).
         if let Some((FloorPlan::Build(entry), _)) = floor {
-            self.shadow_pass(encoder, &meshes, 0..1);
+            self.shadow_pass(encoder, &meshes, 0..0);
             self.floor_pass(encoder, (pipeline, entry), &meshes, viewport);
         }
-        self.shadow_pass(encoder, &meshes, 0..n_opaque);
+        self.shadow_pass(encoder, &meshes, n_floor..n_opaque);
         let attachments = self.ensure_attachments(format, width, height, samples);
         let attachments = &self.attachments[attachments];
         let restored = match (floor, &self.floor_cache) {
@@ -953,8 +956,8 @@ impl Renderer {
         }
     }
 
-    /// The floor (the first staged item) alone into the kept floor `entry`, lit by its own
-    /// shadows.
+    /// The floor (the first staged item) alone into the kept floor `entry`, with no shadow on
+    /// it.
     fn floor_pass(
         &self,
         encoder: &mut wgpu::CommandEncoder,
