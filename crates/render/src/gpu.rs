@@ -830,20 +830,10 @@ impl Renderer {
         self.queue
             .write_buffer(&self.globals, 0, bytemuck::bytes_of(&globals));
         let backdrop = self.backdrop.as_ref().is_some_and(|b| b.shown) && view.backdrop;
-        // The floor is kept only for targets it can be copied into.
-        let copyable = color
-            .texture()
-            .usage()
-            .contains(wgpu::TextureUsages::COPY_DST);
-        let floor = (samples == 1 && !backdrop && copyable)
+        let floor = (samples == 1 && !backdrop)
             .then(|| {
-                let formats = (color.texture().format(), format);
-                self.floor_plan(
-                    (&meshes[..n_opaque], n_floor),
-                    &globals,
-                    (formats, [width, height]),
-                    viewport,
-                )
+                let target = (color, format, [width, height]);
+                self.floor_plan((&meshes[..n_opaque], n_floor), &globals, target, viewport)
             })
             .flatten();
 
@@ -984,12 +974,18 @@ impl Renderer {
         &mut self,
         (meshes, n_floor): (&[usize], usize),
         globals: &Globals,
-        ((texture_format, format), size): ((wgpu::TextureFormat, wgpu::TextureFormat), [u32; 2]),
+        (color, format, size): (&wgpu::TextureView, wgpu::TextureFormat, [u32; 2]),
         viewport: [u32; 4],
     ) -> Option<(FloorPlan, Option<[u32; 4]>)> {
-        if n_floor != 1 {
+        // The floor is kept only for targets it can be copied into.
+        let copyable = color
+            .texture()
+            .usage()
+            .contains(wgpu::TextureUsages::COPY_DST);
+        if n_floor != 1 || !copyable {
             return None;
         }
+        let texture_format = color.texture().format();
         let k = 0;
         let mut bytes = bytemuck::bytes_of(globals).to_vec();
         bytes.extend_from_slice(bytemuck::bytes_of(&self.staging[k]));
