@@ -52,10 +52,12 @@ impl FloorCache {
         key: FloorKey,
         depth: wgpu::TextureFormat,
     ) -> FloorPlan {
-        let slot = self
-            .entries
-            .iter()
-            .position(|e| e.key.format == key.format && e.key.size == key.size);
+        // An entry's textures are made for its target's formats and size: a new key reuses
+        // them only where those agree.
+        let slot = self.entries.iter().position(|e| {
+            (e.key.texture_format, e.key.format, e.key.size)
+                == (key.texture_format, key.format, key.size)
+        });
         match slot {
             Some(k) if self.entries[k].key == key => {
                 if self.entries[k].built {
@@ -79,8 +81,32 @@ impl FloorCache {
             }
         }
     }
+
+    /// Entry `k`'s colour and depth, for the pass that draws the floor into them.
+    pub(crate) fn targets(&self, k: usize) -> (wgpu::TextureView, wgpu::TextureView) {
+        let e = &self.entries[k];
+        let color = e.color.create_view(&wgpu::TextureViewDescriptor {
+            format: Some(e.key.format),
+            ..Default::default()
+        });
+        (color, e.depth.create_view(&Default::default()))
+    }
+
+    /// Copies entry `k`'s floor into a frame's colour and depth textures (of its size).
+    pub(crate) fn restore(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        k: usize,
+        (color, depth): (&wgpu::Texture, &wgpu::Texture),
+    ) {
+        let e = &self.entries[k];
+        for (from, to) in [(&e.color, color), (&e.depth, depth)] {
+            encoder.copy_texture_to_texture(from.as_image_copy(), to.as_image_copy(), from.size());
+        }
+    }
 }
 
+/// A kept floor's textures, made for `key`'s target.
 fn entry(device: &wgpu::Device, key: FloorKey, depth: wgpu::TextureFormat) -> Entry {
     let texture = |label, format, view_formats: &[wgpu::TextureFormat]| {
         device.create_texture(&wgpu::TextureDescriptor {
@@ -105,31 +131,6 @@ fn entry(device: &wgpu::Device, key: FloorKey, depth: wgpu::TextureFormat) -> En
         built: false,
         color,
         depth,
-    }
-}
-
-impl FloorCache {
-    /// Entry `k`'s colour and depth, for the pass that draws the floor into them.
-    pub(crate) fn targets(&self, k: usize) -> (wgpu::TextureView, wgpu::TextureView) {
-        let e = &self.entries[k];
-        let color = e.color.create_view(&wgpu::TextureViewDescriptor {
-            format: Some(e.key.format),
-            ..Default::default()
-        });
-        (color, e.depth.create_view(&Default::default()))
-    }
-
-    /// Copies entry `k`'s floor into a frame's colour and depth textures (of its size).
-    pub(crate) fn restore(
-        &self,
-        encoder: &mut wgpu::CommandEncoder,
-        k: usize,
-        (color, depth): (&wgpu::Texture, &wgpu::Texture),
-    ) {
-        let e = &self.entries[k];
-        for (from, to) in [(&e.color, color), (&e.depth, depth)] {
-            encoder.copy_texture_to_texture(from.as_image_copy(), to.as_image_copy(), from.size());
-        }
     }
 }
 

@@ -82,7 +82,7 @@ struct GpuMesh {
     vertices: wgpu::Buffer,
     count: u32,
     /// The mesh's box in its own frame (least and greatest corner).
-    bounds: [Point3<f64>; 2],
+    bounds: (Point3<f64>, Point3<f64>),
     /// Its feature edges' quads, for drawing it as an outline.
     edges: wgpu::Buffer,
     edge_count: u32,
@@ -180,18 +180,6 @@ fn flat_vertices(mesh: &TriMesh) -> Vec<Vertex> {
     out
 }
 
-/// A mesh's box: its least and greatest corner.
-fn bounds(mesh: &TriMesh) -> [Point3<f64>; 2] {
-    let mut b = [Point3::origin(); 2];
-    for (k, p) in mesh.positions.iter().enumerate() {
-        if k == 0 {
-            b = [*p, *p];
-        }
-        b = [b[0].inf(p), b[1].sup(p)];
-    }
-    b
-}
-
 /// A unit cylinder (radius 1, z from 0 to 1), capped.
 fn unit_cylinder() -> TriMesh {
     let mut m = TriMesh::default();
@@ -275,7 +263,7 @@ fn upload_meshes(
         meshes.push(GpuMesh {
             vertices: buffer(bytemuck::cast_slice(&verts)),
             count: verts.len() as u32,
-            bounds: bounds(&m),
+            bounds: m.bounds(),
             edges: buffer(bytemuck::cast_slice(&edges)),
             edge_count: edges.len() as u32,
         });
@@ -591,7 +579,6 @@ impl Renderer {
         self.shadows = on;
     }
 
-    /// The adapter, for what a surface on it supports.
     /// Turns keeping the floor between frames of a still view on (the default) or off (it is
     /// then drawn in full every frame: the pictures are the same, only slower).
     pub fn set_floor_cache(&mut self, on: bool) {
@@ -602,6 +589,7 @@ impl Renderer {
         };
     }
 
+    /// The adapter, for what a surface on it supports.
     pub fn adapter(&self) -> &wgpu::Adapter {
         &self.adapter
     }
@@ -838,8 +826,9 @@ impl Renderer {
             .flatten();
 
         let pipeline = self.main_pipeline(format, samples);
-        // The floor casts no shadow: nothing stands under it, and its own top is its nearest
-        // surface to the light (which cast, would fill the whole shadow map every frame).
+        // The kept floor is drawn under an empty shadow map (cleared of the last frame's):
+        // the floor casts no shadow, as nothing stands under it and its own top is its
+        // nearest surface to the light (cast, it would fill the whole map every frame).
         if let Some((FloorPlan::Build(entry), _)) = floor {
             self.shadow_pass(encoder, &meshes, 0..0);
             self.floor_pass(encoder, (pipeline, entry), &meshes, viewport);
@@ -1006,7 +995,7 @@ impl Renderer {
         }
         let world = |j: usize| -> [Point3<f64>; 8] {
             let model: Matrix4<f64> = nalgebra::convert(Matrix4::from(self.staging[j].model));
-            let [lo, hi] = self.meshes[meshes[j]].bounds;
+            let (lo, hi) = self.meshes[meshes[j]].bounds;
             core::array::from_fn(|c| {
                 let pick = |bit: usize, a: f64, b: f64| if c & bit == 0 { a } else { b };
                 model.transform_point(&Point3::new(

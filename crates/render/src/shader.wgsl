@@ -96,10 +96,6 @@ fn grid(world: vec3<f32>) -> f32 {
     return max(0.35 * fine_line, 0.7 * coarse_line);
 }
 
-fn facing(in: VertexOut, front: bool) -> vec3<f32> {
-    let n = normalize(in.normal);
-    return select(-n, n, front);
-}
 
 fn n_dot_l(n: vec3<f32>) -> f32 {
     return max(dot(n, normalize(g.light_dir.xyz)), 0.0);
@@ -119,18 +115,18 @@ fn shade(in: VertexOut, n: vec3<f32>, base: vec3<f32>, shadow: f32) -> vec4<f32>
     return vec4<f32>(color, in.color.a);
 }
 
-// The solid parts: lit and shadowed.
+// The solid parts: lit and shadowed. (Back faces are culled: a normal needs no turning.)
 @fragment
-fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
-    let n = facing(in, front);
+fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
+    let n = normalize(in.normal);
     return shade(in, n, in.color.rgb, shadow_factor(in.light_clip, n_dot_l(n)));
 }
 
 // The work surface: the solid's shading over its grid (a pipeline of its own, so that no other
 // part pays for the grid's derivatives).
 @fragment
-fn fs_floor(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
-    let n = facing(in, front);
+fn fs_floor(in: VertexOut) -> @location(0) vec4<f32> {
+    let n = normalize(in.normal);
     let base = mix(in.color.rgb, vec3<f32>(0.25, 0.27, 0.30), grid(in.world) * in.material.z);
     return shade(in, n, base, shadow_factor(in.light_clip, n_dot_l(n)));
 }
@@ -138,8 +134,8 @@ fn fs_floor(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) v
 // The translucent overlays (the delayed and the predicted machine): a tint, lit but not
 // shadowed, which in software rendering would cost a shadow lookup under each of them.
 @fragment
-fn fs_ghost(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
-    return shade(in, facing(in, front), in.color.rgb, 1.0);
+fn fs_ghost(in: VertexOut) -> @location(0) vec4<f32> {
+    return shade(in, normalize(in.normal), in.color.rgb, 1.0);
 }
 
 // Outlines: each feature edge a quad, its corners pushed across the edge's direction on the
