@@ -315,3 +315,11 @@ pub fn free_udp_port() -> u16 {
         .map(|a| a.port())
         .unwrap_or(0)
 }
+
+/// A free TCP port on loopback (bound, then let go).
+pub fn free_tcp_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .unwrap_or(0)
+}

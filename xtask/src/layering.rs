@@ -24,6 +24,10 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
     ),
     ("assets", &["kinematics", "collision"]),
     ("transport", &["wire"]),
+    // The fleet's decisions: names as key expressions, the lease, the announcement; no IO.
+    ("fleet", &["wire"]),
+    // The fleet on a Zenoh session: the link's ends, tokens, queryables, the survey.
+    ("fleet-zenoh", &["wire", "fleet"]),
     (
         "robot-sim",
         &[
@@ -229,6 +233,7 @@ pub const PURE_CRATES: &[&str] = &[
     "optics",
     "depth",
     "video",
+    "fleet",
 ];
 
 /// External crates that touch devices, sockets, files in their own formats or the GPU.
@@ -248,6 +253,7 @@ pub const DEVICE_CRATES: &[&str] = &[
     "rustdds",
     "winit",
     "tiny_http",
+    "zenoh",
 ];
 
 /// Where a pure crate may reach a device crate after all: (crate, device crate, the crate
@@ -283,6 +289,8 @@ pub const GPU_FREE: &[&str] = &[
     "optics",
     "video",
     "depth",
+    "fleet",
+    "fleet-zenoh",
 ];
 
 /// The test-support crate: tests and benches may use it, nothing may link it in a build.
@@ -292,6 +300,7 @@ pub const TEST_SUPPORT: &str = "vcr-tests";
 /// starts threads; ARCHITECTURE.md lists the same. Everything else is handed its IO.
 pub const IO_OWNERS: &[&str] = &[
     "transport",
+    "fleet-zenoh",
     "record",
     "live",
     "ros2",
@@ -346,6 +355,7 @@ pub const CONFINED: &[(&str, &[&str])] = &[
     ("prometheus-client", &["metrics"]),
     ("sd-notify", &["station"]),
     ("tracing-journald", &["vcrd"]),
+    ("zenoh", &["fleet-zenoh"]),
 ];
 
 /// No crate under `crates/` may hold more than this share of its lines of Rust.

@@ -1,0 +1,23 @@
+//! The fleet on Eclipse Zenoh: a machine's end of the link (`machine_end`: every station's
+//! sealed frames taken on the machine's key expression, the lease decided there, telemetry
+//! sealed to the holder; its liveliness token and its announcement's queryable), a station's
+//! end (`station_end`), the Zenoh session as vcr's configuration states it (`settings`), and
+//! the fleet surveyed from tokens and announcements (`survey`).
+//!
+//! Frames stay sealed end to end with the link's keys exactly as on UDP, so that a router or
+//! another member of the fleet can neither forge nor replay one; the routers only carry them.
+
+pub mod machine_end;
+pub mod settings;
+pub mod station_end;
+pub mod survey;
+
+pub use machine_end::{MachineEnd, MachineEndStats};
+pub use settings::{SessionError, ZenohMode, ZenohSettings, ZenohTls};
+pub use station_end::StationEnd;
+pub use survey::survey;
+
+/// The microseconds since `start`, the lease's clock.
+fn micros_since(start: std::time::Instant) -> u64 {
+    start.elapsed().as_micros() as u64
+}

@@ -1,0 +1,162 @@
+//! An operator station's end of the link over Zenoh: its frames sealed with its own key for
+//! this machine on the machine's key expression, the machine's sealed frames back on the
+//! station's, and the machine's word on the lease (granted, refused and by whom, lost) kept
+//! for the station's status.
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+use fleet::{LeaseWord, MachineName, StationName, keys};
+use wire::auth::LinkAuth;
+use wire::framing::{Framing, MAX_ENCODED};
+use wire::protocol::Message;
+use wire::transport::{LinkError, LinkStats, Transport};
+use zenoh::Wait as _;
+use zenoh::handlers::{RingChannel, RingChannelHandler};
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::Sample;
+
+const INBOX: usize = 256;
+const PENDING: usize = 64;
+
+/// A station's end of the link to one machine over Zenoh.
+pub struct StationEnd {
+    machine: MachineName,
+    station: StationName,
+    framing: Framing,
+    commands: Publisher<'static>,
+    inbox: Subscriber<RingChannelHandler<Sample>>,
+    lease_inbox: Subscriber<RingChannelHandler<Sample>>,
+    lease: Option<LeaseWord>,
+    pending: VecDeque<Message>,
+    stats: LinkStats,
+    _session: zenoh::Session,
+}
+
+impl std::fmt::Debug for StationEnd {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StationEnd")
+            .field("machine", &self.machine)
+            .field("station", &self.station)
+            .field("lease", &self.lease)
+            .finish_non_exhaustive()
+    }
+}
+
+impl StationEnd {
+    /// Opens `station`'s end of the link to `machine` with its key for it (this end sends
+    /// uplink).
+    pub fn open(
+        session: zenoh::Session,
+        machine: MachineName,
+        station: StationName,
+        auth: LinkAuth,
+    ) -> Result<Self, LinkError> {
+        let err = |e: zenoh::Error| LinkError::Open {
+            device: format!("zenoh {machine}"),
+            why: e.to_string(),
+        };
+        let commands = session
+            .declare_publisher(keys::to_machine(&machine, &station))
+            .priority(Priority::RealTime)
+            .express(true)
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(err)?;
+        let inbox = session
+            .declare_subscriber(keys::to_station(&machine, &station))
+            .with(RingChannel::new(INBOX))
+            .wait()
+            .map_err(err)?;
+        let lease_inbox = session
+            .declare_subscriber(keys::lease(&machine, &station))
+            .with(RingChannel::new(8))
+            .wait()
+            .map_err(err)?;
+        Ok(Self {
+            framing: Framing::authenticated(auth),
+            commands,
+            inbox,
+            lease_inbox,
+            lease: None,
+            pending: VecDeque::with_capacity(PENDING),
+            stats: LinkStats::default(),
+            machine,
+            station,
+            _session: session,
+        })
+    }
+
+    /// The machine's latest word on this station's lease; `None` before any.
+    pub fn lease(&mut self) -> Option<&LeaseWord> {
+        while let Ok(Some(s)) = self.lease_inbox.try_recv() {
+            if let Ok(word) = serde_json::from_slice(&s.payload().to_bytes()) {
+                self.lease = Some(word);
+            }
+        }
+        self.lease.as_ref()
+    }
+
+    fn io(&self, e: impl std::fmt::Display) -> LinkError {
+        LinkError::Io {
+            device: format!("zenoh {}", self.machine),
+            source: std::io::Error::other(e.to_string()),
+        }
+    }
+
+    fn take(&mut self, sample: &Sample) {
+        let bytes = sample.payload().to_bytes();
+        for frame in bytes.split(|&b| b == 0).filter(|f| !f.is_empty()) {
+            if let Ok(m) = self.framing.decoder.decode(frame) {
+                if self.pending.len() == PENDING {
+                    self.pending.pop_front();
+                    self.stats.pending_dropped += 1;
+                }
+                self.pending.push_back(m);
+            }
+        }
+    }
+}
+
+impl Transport for StationEnd {
+    fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
+        let mut out = [0u8; MAX_ENCODED];
+        let n = self.framing.encode(msg, &mut out);
+        self.commands
+            .put(out[..n].to_vec())
+            .wait()
+            .map_err(|e| self.io(e))?;
+        self.stats.sent += 1;
+        Ok(())
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(m) = self.pending.pop_front() {
+                self.stats.received += 1;
+                return Ok(Some(m));
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            let sample = if left.is_zero() {
+                self.inbox.try_recv()
+            } else {
+                self.inbox.recv_timeout(left)
+            };
+            match sample {
+                Ok(Some(s)) => self.take(&s),
+                Ok(None) if left.is_zero() => return Ok(None),
+                Ok(None) => {}
+                Err(e) => return Err(self.io(e)),
+            }
+        }
+    }
+
+    fn stats(&self) -> LinkStats {
+        LinkStats {
+            framing: Some(self.framing.decoder.stats()),
+            ..self.stats
+        }
+    }
+}
