@@ -23,7 +23,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
         &["kinematics", "collision", "canopen", "wire", "plant"],
     ),
     ("assets", &["kinematics", "collision"]),
-    ("transport", &["wire"]),
+    ("transport", &["wire", "fleet", "fleet-zenoh"]),
     // The fleet's decisions: names as key expressions, the lease, the announcement; no IO.
     ("fleet", &["wire"]),
     // The fleet on a Zenoh session: the link's ends, tokens, queryables, the survey.
@@ -136,6 +136,8 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "site-sensors",
             "congestion",
             "video",
+            "fleet",
+            "fleet-zenoh",
         ],
     ),
     // What the station takes from the site's sensors: the cameras' streams, the registered
@@ -215,6 +217,8 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "experiment",
             "video",
             "depth",
+            "fleet",
+            "fleet-zenoh",
         ],
     ),
 ];

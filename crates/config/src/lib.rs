@@ -223,6 +223,8 @@ pub enum TransportKind {
     Slcan,
     Can,
     Udp,
+    /// The fleet's Zenoh session (`[link.zenoh]`, docs/fleet.md).
+    Zenoh,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -237,6 +239,8 @@ pub struct LinkConfig {
     /// The link key's file (32 raw bytes or 64 hex digits); empty: no authentication, which
     /// only a loopback UDP link or a wired serial or CAN link allows.
     pub key_file: String,
+    /// With `transport = "zenoh"`: the machine, this station, and the session.
+    pub zenoh: fleet_zenoh::ZenohSettings,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -316,6 +320,7 @@ impl Default for LinkConfig {
             local_udp: "0.0.0.0:0".into(),
             slcan_bitrate_code: 6,
             key_file: String::new(),
+            zenoh: fleet_zenoh::ZenohSettings::default(),
         }
     }
 }
@@ -421,7 +426,7 @@ rt_priority = 40         # run the control thread under SCHED_FIFO at this prior
                          # with 0, at normal priority with slice_us; --rt-priority overrides
 
 [link]
-transport = "sim"        # "sim" (the built-in simulated robot), "serial", "slcan", "can" or "udp"
+transport = "sim"        # "sim" (the built-in simulated robot), "serial", "slcan", "can", "udp" or "zenoh"
 device = ""              # serial or slcan port path, CAN interface, or the robot's UDP address
 baud = 921600            # serial and slcan line speed
 node = 1                 # the robot's CAN node id
@@ -430,7 +435,17 @@ slcan_bitrate_code = 6   # slcan S-code: 6 = 500 kbit/s, 8 = 1 Mbit/s
 key_file = ""            # the link key (32 raw bytes or 64 hex digits: `openssl rand -hex 32`),
                          # the same file as the robot's; frames are then authenticated both
                          # ways (docs/protocol.md, version 2). Required for UDP beyond loopback;
-                         # with transport = "sim" a fresh key is made for the pair at each start
+                         # with transport = "sim" a fresh key is made for the pair at each start;
+                         # with "zenoh", this station's own key for the machine
+
+[link.zenoh]             # transport = "zenoh": the machine through the fleet's routers (docs/fleet.md)
+machine = ""             # the machine to drive, "site/machine" (e.g. "site-a/exc-3")
+station = ""             # this station's name in the fleet (e.g. "centre-1"), as the machine knows it
+mode = "peer"            # "peer", "client" (of one router) or "router"
+connect = []             # routers to connect to, e.g. ["tls/centre.example.org:7447"]
+listen = []              # endpoints to listen on, e.g. ["tcp/0.0.0.0:7447"]
+multicast_scouting = false # find peers on the local network by multicast
+                         # [link.zenoh.tls]: root_ca, certificate, private_key, mutual = true|false
 
 [sim]                    # the simulated robot started with transport = "sim" (or --sim)
 delay_ms = 250.0         # one-way delay, each direction
@@ -859,7 +874,9 @@ impl Config {
             ));
         }
         self.sim.validate().map_err(|e| format!("sim.{e}"))?;
-        if self.link.transport != TransportKind::Sim && self.link.device.is_empty() {
+        if self.link.transport == TransportKind::Zenoh {
+            self.validate_zenoh()?;
+        } else if self.link.transport != TransportKind::Sim && self.link.device.is_empty() {
             return Err(format!(
                 "link.device is needed for transport {:?}",
                 self.link.transport
@@ -931,6 +948,23 @@ impl Config {
     }
 }
 
+impl Config {
+    /// The fleet link's names, key and session, each mistake in one line.
+    fn validate_zenoh(&self) -> Result<(), String> {
+        let z = &self.link.zenoh;
+        fleet::MachineName::new(&z.machine).map_err(|e| format!("link.zenoh.machine: {e}"))?;
+        fleet::StationName::new(&z.station).map_err(|e| format!("link.zenoh.station: {e}"))?;
+        if self.link.key_file.is_empty() {
+            return Err(
+                "link.key_file is needed for transport \"zenoh\": this station's own key \
+                        for the machine, the one the machine lists for it"
+                    .into(),
+            );
+        }
+        z.check().map_err(|e| format!("link.zenoh: {e}"))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -942,6 +976,44 @@ mod tests {
             Config::default()
         );
         assert_eq!(Config::from_toml("").unwrap(), Config::default());
+    }
+
+    #[test]
+    fn a_fleet_links_mistakes_are_each_named() {
+        let base = "[input]\nkind = \"keyboard\"\n[link]\ntransport = \"zenoh\"\n";
+        let keyed = format!("{base}key_file = \"/etc/vcr/centre-1.key\"\n");
+        let cases = [
+            (
+                format!("{keyed}[link.zenoh]\nmachine = \"site-a/exc*\"\nstation = \"c\"\n"),
+                "`*`",
+            ),
+            (
+                format!("{keyed}[link.zenoh]\nmachine = \"exc-3\"\nstation = \"c\"\n"),
+                "site",
+            ),
+            (
+                format!("{keyed}[link.zenoh]\nmachine = \"site-a/exc-3\"\n"),
+                "link.zenoh.station",
+            ),
+            (
+                format!("{base}[link.zenoh]\nmachine = \"site-a/exc-3\"\nstation = \"c\"\n"),
+                "key_file",
+            ),
+            (
+                format!(
+                    "{keyed}[link.zenoh]\nmachine = \"site-a/exc-3\"\nstation = \"c\"\nconnect = [\"tcp/centre\"]\n"
+                ),
+                "tcp/centre",
+            ),
+        ];
+        for (text, said) in cases {
+            let e = Config::from_toml(&text).unwrap_err().to_string();
+            assert!(e.contains(said), "{said}: {e}");
+        }
+        let good = format!(
+            "{keyed}[link.zenoh]\nmachine = \"site-a/exc-3\"\nstation = \"centre-1\"\nmode = \"client\"\nconnect = [\"tcp/127.0.0.1:7447\"]\n"
+        );
+        assert!(Config::from_toml(&good).is_ok());
     }
 
     #[test]

@@ -13,7 +13,7 @@ pub mod station_end;
 pub mod survey;
 
 pub use machine_end::{MachineEnd, MachineEndStats};
-pub use settings::{SessionError, ZenohMode, ZenohSettings, ZenohTls};
+pub use settings::{SessionError, StationKeyFile, ZenohMode, ZenohSettings, ZenohTls};
 pub use station_end::StationEnd;
 pub use survey::survey;
 

@@ -45,10 +45,32 @@ pub struct ZenohTls {
     pub mutual: bool,
 }
 
-/// The `[link.zenoh]` section: how this end joins the fleet.
+/// A station a machine may be taken by, and the file of that station's own key for it.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StationKeyFile {
+    pub name: String,
+    pub key_file: PathBuf,
+}
+
+/// How one end joins the fleet: the station's `[link.zenoh]`, or the machine's Zenoh file.
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ZenohSettings {
+    /// The machine, `site/machine` (`site-a/exc-3`): the one this station drives, or this
+    /// machine itself.
+    #[serde(default)]
+    pub machine: String,
+    /// This station's name (a station's end).
+    #[serde(default)]
+    pub station: String,
+    /// The stations that may take this machine, each with its own key (a machine's end).
+    #[serde(default)]
+    pub stations: Vec<StationKeyFile>,
+    /// How long the lease outlives its holder's last frame (a machine's end; default: the
+    /// machine's watchdog).
+    #[serde(default)]
+    pub lease_ms: Option<u64>,
     #[serde(default)]
     pub mode: ZenohMode,
     /// Routers or peers to connect to (`tcp/centre.example:7447`, `tls/…`).

@@ -79,6 +79,16 @@ pub struct MachineAnnouncement {
     pub telemetry_age_ms: Option<u64>,
 }
 
+/// A robot description's hash as announced: SHA-256 of its bytes, the first 16 in hex, so that
+/// a station tells a machine whose description differs from the one it holds.
+pub fn description_hash(bytes: &[u8]) -> String {
+    let digest = ring::digest::digest(&ring::digest::SHA256, bytes);
+    digest.as_ref()[..16]
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
 impl MachineAnnouncement {
     pub fn to_json(&self) -> String {
         serde_json::to_string(self).unwrap_or_default()

@@ -57,6 +57,10 @@ pub fn open_link(c: &Config, clock: MonotonicClock) -> crate::Result<Box<dyn Tra
             iface: l.device.clone(),
             node: l.node,
         },
+        TransportKind::Zenoh => LinkAddress::Zenoh {
+            settings: Box::new(l.zenoh.clone()),
+            end: transport::ZenohEnd::Station,
+        },
     };
     let key = (!l.key_file.is_empty())
         .then(|| config::read_key_file(std::path::Path::new(&l.key_file)))

@@ -4,6 +4,7 @@
 //! throughout; a missing or unplugged device is an error that names it.
 
 #[cfg(target_os = "linux")]
+pub mod fleet_link;
 pub mod gpio;
 
 use std::collections::VecDeque;
@@ -11,6 +12,7 @@ use std::io::Write as _;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
+pub use fleet_link::ZenohEnd;
 use wire::auth::{Direction, Key, KeyError, LinkAuth};
 use wire::can::{self, CanFrame};
 use wire::clock::Clock;
@@ -796,6 +798,11 @@ pub enum LinkAddress {
         bind: String,
         peer: Option<SocketAddr>,
     },
+    /// A machine's link over the fleet's Zenoh session, at one end or the other.
+    Zenoh {
+        settings: Box<fleet_zenoh::ZenohSettings>,
+        end: ZenohEnd,
+    },
 }
 
 /// The authentication of one end of a link: a key, and which way this end sends. Its counter
@@ -831,6 +838,7 @@ pub fn open<C: Clock + 'static>(
         LinkAddress::Serial { path, .. } | LinkAddress::Slcan { path, .. } => path.clone(),
         LinkAddress::Can { iface, .. } => iface.clone(),
         LinkAddress::Udp { bind, .. } => bind.clone(),
+        LinkAddress::Zenoh { settings, .. } => format!("zenoh {}", settings.machine),
     };
     let refuse = |why: &str| LinkError::Open {
         device: device(),
@@ -842,6 +850,7 @@ pub fn open<C: Clock + 'static>(
         .map_err(|e| refuse(&e.to_string()))?;
     Ok(match address {
         LinkAddress::Serial { path, baud } => Box::new(SerialTransport::open(path, *baud, auth)?),
+        LinkAddress::Zenoh { settings, end } => fleet_link::open(settings, end, key)?,
         LinkAddress::Udp { bind, peer } => {
             if auth.is_none() && udp_beyond_loopback(bind, *peer) {
                 return Err(refuse(

@@ -46,6 +46,23 @@ pub enum CliCommand {
     /// Receive a site camera's RTP H.264 stream as its SDP describes it, decode it, and say
     /// what arrived (frames, size, bitrate, loss, capture times); keep the last picture.
     Camera(CameraArgs),
+    /// List the fleet the configuration's `[link.zenoh]` session reaches: every machine, its
+    /// site, state, holder, link delay and the age of its latest telemetry.
+    Fleet(FleetArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct FleetArgs {
+    /// The station's configuration, whose `[link.zenoh]` names the routers (default:
+    /// /etc/vcr/vcrd.toml where it exists).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// How long to wait for the machines' answers.
+    #[arg(long, default_value_t = 2.0, value_parser = parse_positive_seconds)]
+    pub timeout_s: f64,
+    /// One JSON object a machine instead of the table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -308,6 +325,10 @@ pub struct LinkArgs {
     /// UDP address to bind (answers whoever sends to it, unless --udp-peer is given).
     #[arg(long, group = "transport", value_name = "ADDR")]
     pub udp: Option<String>,
+    /// The fleet's Zenoh session: a TOML file naming this machine, the stations that may take
+    /// it each with its own key file, and the routers (docs/fleet.md).
+    #[arg(long, group = "transport", value_name = "FILE")]
+    pub zenoh: Option<PathBuf>,
     /// With --udp: the daemon's address, sent to from the start.
     #[arg(long, requires = "udp", value_name = "ADDR")]
     pub udp_peer: Option<std::net::SocketAddr>,
@@ -530,9 +551,47 @@ pub struct RunArgs {
     pub screenshot: Option<PathBuf>,
 }
 
+/// The machine's end of the fleet's link from its Zenoh file; the stations' key files are
+/// found relative to the file.
+fn zenoh_address(
+    file: &std::path::Path,
+    robot: &kinematics::Robot,
+    watchdog_ms: f64,
+) -> anyhow::Result<transport::LinkAddress> {
+    let text = std::fs::read_to_string(file)
+        .with_context(|| format!("reading the Zenoh file {}", file.display()))?;
+    let mut settings: fleet_zenoh::ZenohSettings =
+        toml::from_str(&text).with_context(|| format!("in {}", file.display()))?;
+    let dir = file.parent().unwrap_or(std::path::Path::new("."));
+    for s in &mut settings.stations {
+        s.key_file = dir.join(&s.key_file);
+    }
+    let d = robot.description();
+    Ok(transport::LinkAddress::Zenoh {
+        settings: Box::new(settings),
+        end: transport::ZenohEnd::Machine {
+            description_name: d.name.clone(),
+            description_hash: fleet::announce::description_hash(&serde_json::to_vec(d)?),
+            lease_ms: watchdog_ms.round() as u64,
+        },
+    })
+}
+
 impl LinkArgs {
-    /// The transport these arguments name (clap makes exactly one of them present).
-    pub fn address(&self) -> Option<transport::LinkAddress> {
+    /// The transport these arguments name (clap makes exactly one of them present), for a
+    /// machine with this robot description whose watchdog is `watchdog_ms`.
+    pub fn address(
+        &self,
+        robot: &kinematics::Robot,
+        watchdog_ms: f64,
+    ) -> anyhow::Result<Option<transport::LinkAddress>> {
+        if let Some(file) = &self.zenoh {
+            return zenoh_address(file, robot, watchdog_ms).map(Some);
+        }
+        Ok(self.wired_address())
+    }
+
+    fn wired_address(&self) -> Option<transport::LinkAddress> {
         use transport::{LinkAddress, SlcanRole};
         if let Some(path) = &self.serial {
             return Some(LinkAddress::Serial {
@@ -622,8 +681,17 @@ impl RobotSimArgs {
         })
     }
 
-    pub fn options(&self) -> anyhow::Result<robot_sim::process::SimOptions> {
-        let link = self.link.address().context("no transport given")?;
+    pub fn options(
+        &self,
+        robot: &kinematics::Robot,
+    ) -> anyhow::Result<robot_sim::process::SimOptions> {
+        let watchdog_ms = self
+            .watchdog_ms
+            .unwrap_or(robot.description().controller.watchdog_s * 1e3);
+        let link = self
+            .link
+            .address(robot, watchdog_ms)?
+            .context("no transport given")?;
         let key = self.link.key()?;
         Ok(robot_sim::process::SimOptions {
             link,

@@ -10,7 +10,8 @@ use clap::Parser as _;
 
 use vcrd::args::{Cli, CliCommand};
 use vcrd::commands::{
-    check_config, depth_site, eval, on_machine, paper_experiment, replay, run, simulated_robot,
+    check_config, depth_site, eval, fleet_list, on_machine, paper_experiment, replay, run,
+    simulated_robot,
 };
 use vcrd::tools;
 
@@ -46,6 +47,7 @@ fn main() -> ExitCode {
         CliCommand::CheckConfig(a) => check_config::run(&a),
         CliCommand::Camera(a) => tools::camera::run(&a),
         CliCommand::DepthSite(a) => depth_site::run(&a),
+        CliCommand::Fleet(a) => fleet_list::run(&a),
     };
     match result {
         Ok(text) => match writeln!(std::io::stdout().lock(), "{text}") {

@@ -4,6 +4,7 @@
 pub mod check_config;
 pub mod depth_site;
 pub mod eval;
+pub mod fleet_list;
 pub mod on_machine;
 pub mod paper_experiment;
 pub mod replay;

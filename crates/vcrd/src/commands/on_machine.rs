@@ -79,7 +79,10 @@ pub fn run(a: &OnboardArgs) -> anyhow::Result<String> {
     let clock = MonotonicClock::new();
     let key = a.link.key()?;
     let key = key.as_ref().map(|k| (k, wire::auth::Direction::Downlink));
-    let link_address = a.link.address().context("no transport given")?;
+    let link_address = a
+        .link
+        .address(&robot, watchdog_ms)?
+        .context("no transport given")?;
     let mut link = transport::open(&link_address, clock, key)?;
     let mut bus = transport::open_bus(&bus_address(a, d.bus.bitrate)?)?;
     let options = OnboardOptions::new(a.telemetry_hz, watchdog_ms, a.end.duration);

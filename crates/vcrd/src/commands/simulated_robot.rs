@@ -14,6 +14,6 @@ pub fn run(a: &RobotSimArgs) -> anyhow::Result<String> {
             robot, &options, &stop,
         )?);
     }
-    let options = a.options()?;
+    let options = a.options(&robot)?;
     Ok(robot_sim::process::run(robot, &options, &stop)?)
 }

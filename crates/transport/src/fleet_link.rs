@@ -1,0 +1,104 @@
+//! The link over the fleet's Zenoh session (`fleet-zenoh`), opened from its settings like any
+//! other transport: a station's end with its key for the machine, or a machine's end with
+//! the key of each station that may take it, read from their files.
+
+use fleet::{MachineAnnouncement, MachineName, MachineState, StationName};
+use fleet_zenoh::{MachineEnd, StationEnd, ZenohSettings};
+use wire::auth::{Direction, Key};
+use wire::transport::{LinkError, Transport};
+
+use crate::link_auth;
+
+/// Which end of a machine's link this is.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ZenohEnd {
+    /// An operator station's, driving `settings.machine` as `settings.station`.
+    Station,
+    /// The machine's own, announcing its robot description and holding its lease for
+    /// `lease_ms` past the holder's last frame where the settings name no other.
+    Machine {
+        description_name: String,
+        description_hash: String,
+        lease_ms: u64,
+    },
+}
+
+fn refused(settings: &ZenohSettings, why: impl std::fmt::Display) -> LinkError {
+    LinkError::Open {
+        device: format!("zenoh {}", settings.machine),
+        why: why.to_string(),
+    }
+}
+
+/// Opens `end` of the machine's link over a session with `settings`.
+pub fn open(
+    settings: &ZenohSettings,
+    end: &ZenohEnd,
+    key: Option<(&Key, Direction)>,
+) -> Result<Box<dyn Transport>, LinkError> {
+    let err = |why: &dyn std::fmt::Display| refused(settings, why);
+    let machine = MachineName::new(&settings.machine).map_err(|e| err(&e))?;
+    Ok(match end {
+        ZenohEnd::Station => {
+            let station = StationName::new(&settings.station).map_err(|e| err(&e))?;
+            let Some((key, _)) = key else {
+                return Err(err(
+                    &"a Zenoh link needs this station's key for the machine \
+                                 (`[link] key_file`)",
+                ));
+            };
+            let auth = link_auth(key, Direction::Uplink).map_err(|e| err(&e))?;
+            let session = settings.open().map_err(|e| err(&e))?;
+            Box::new(StationEnd::open(session, machine, station, auth)?)
+        }
+        ZenohEnd::Machine {
+            description_name,
+            description_hash,
+            lease_ms,
+        } => {
+            if key.is_some() {
+                return Err(err(
+                    &"a machine on Zenoh takes each station's own key from its \
+                                 `[[stations]]`, not one link key",
+                ));
+            }
+            let stations = station_keys(settings)?;
+            let announcement = MachineAnnouncement {
+                machine,
+                description_name: description_name.clone(),
+                description_hash: description_hash.clone(),
+                cameras: Vec::new(),
+                state: MachineState::Starting,
+                holder: None,
+                telemetry_age_ms: None,
+            };
+            let lease = std::time::Duration::from_millis(settings.lease_ms.unwrap_or(*lease_ms));
+            let session = settings.open().map_err(|e| err(&e))?;
+            Box::new(MachineEnd::open(session, announcement, stations, lease)?)
+        }
+    })
+}
+
+/// Each station's name and its key, read from the file the settings name.
+fn station_keys(
+    settings: &ZenohSettings,
+) -> Result<Vec<(StationName, wire::auth::LinkAuth)>, LinkError> {
+    if settings.stations.is_empty() {
+        return Err(refused(
+            settings,
+            "no station may take this machine: list each in `[[stations]]` with its key_file",
+        ));
+    }
+    let mut out = Vec::new();
+    for s in &settings.stations {
+        let name = StationName::new(&s.name).map_err(|e| refused(settings, e))?;
+        let file = s.key_file.display();
+        let bytes = std::fs::read(&s.key_file)
+            .map_err(|e| refused(settings, format!("station `{name}`'s key {file}: {e}")))?;
+        let key = Key::parse(&bytes)
+            .map_err(|e| refused(settings, format!("station `{name}`'s key {file}: {e}")))?;
+        let auth = link_auth(&key, Direction::Downlink).map_err(|e| refused(settings, e))?;
+        out.push((name, auth));
+    }
+    Ok(out)
+}
