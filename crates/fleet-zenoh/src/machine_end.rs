@@ -203,6 +203,7 @@ impl MachineEnd {
 
     fn refuse(&mut self, station: &StationName, why: &fleet::Refusal, now_us: u64) {
         self.fleet.refused += 1;
+        self.stats.refused += 1;
         let holder = self.lease.holder().cloned();
         let Some(peer) = self.peers.get_mut(station) else {
             return;

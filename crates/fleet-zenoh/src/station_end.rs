@@ -159,4 +159,13 @@ impl Transport for StationEnd {
             ..self.stats
         }
     }
+
+    fn standing(&mut self) -> Option<String> {
+        let machine = self.machine.clone();
+        self.lease().map(|w| match w {
+            LeaseWord::Granted => format!("{machine}: lease granted"),
+            LeaseWord::Refused { why, .. } => format!("{machine}: lease refused: {why}"),
+            LeaseWord::Lost => format!("{machine}: lease lost: silent for longer than the lease"),
+        })
+    }
 }

@@ -279,6 +279,8 @@ struct Link {
     reported: bool,
     last_send_us: Option<u64>,
     heartbeat_seq: u32,
+    /// What the far end last said of this station's standing, as noted.
+    standing: Option<String>,
 }
 
 /// What one look at the link found.
@@ -339,6 +341,7 @@ pub fn link(
         reported: false,
         last_send_us: None,
         heartbeat_seq: 0,
+        standing: None,
     };
     let shared = Arc::new(LinkShared {
         link: Mutex::new(link),
@@ -496,6 +499,17 @@ impl Link {
         }
     }
 
+    /// Notes a change in what the far end says of this station's standing (a fleet
+    /// machine's lease granted, refused, lost).
+    fn note_standing(&mut self) {
+        let standing = self.transport.standing();
+        if standing.is_some() && standing != self.standing {
+            self.notes
+                .push(format!("link: {}", standing.as_deref().unwrap_or_default()));
+            self.standing = standing;
+        }
+    }
+
     fn record_stats(&self) -> wire::LinkStats {
         let stats = wire::LinkStats {
             reopens: self.reopens,
@@ -571,6 +585,7 @@ pub fn link_loop(shared: &LinkShared) -> (u64, wire::LinkStats) {
             if clock.now_us() >= next_stats_us {
                 next_stats_us += 1_000_000;
                 link.record_stats();
+                link.note_standing();
             }
             link.sleep_for()
         };

@@ -358,6 +358,10 @@ impl<T: Transport, C: Clock> Transport for Conditioned<T, C> {
         s.downlink = Some(self.inbound.stats());
         s
     }
+
+    fn standing(&mut self) -> Option<String> {
+        self.inner.standing()
+    }
 }
 
 #[cfg(test)]

@@ -40,8 +40,12 @@ pub struct LinkStats {
     pub received: u64,
     /// Decoded but dropped because nobody took them in time.
     pub pending_dropped: u64,
-    /// UDP datagrams from an address other than the peer's, dropped unread.
+    /// UDP datagrams from an address other than the peer's, or fleet frames from a station
+    /// the machine holds no key for, dropped unread.
     pub foreign: u64,
+    /// Authenticated frames of a station that does not hold the machine's lease (a fleet
+    /// link), refused.
+    pub refused: u64,
     /// Times the device was opened again after it failed (an unplugged adapter back).
     pub reopens: u64,
     /// Frames that could not be written in time (a peer that does not read): dropped.
@@ -85,6 +89,11 @@ pub trait Transport: Send {
     fn sends_without_waiting(&self) -> bool {
         false
     }
+    /// What the far end last said of this end's standing that its operator must see, in
+    /// words (a fleet machine held by another station); `None` where it said nothing.
+    fn standing(&mut self) -> Option<String> {
+        None
+    }
 }
 
 impl<T: Transport + ?Sized> Transport for Box<T> {
@@ -103,6 +112,9 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
     }
     fn sends_without_waiting(&self) -> bool {
         (**self).sends_without_waiting()
+    }
+    fn standing(&mut self) -> Option<String> {
+        (**self).standing()
     }
 }
 

@@ -1,0 +1,474 @@
+//! The fleet across separate networks: the site, the centre and the WAN between them each in
+//! a network namespace of its own (veth pairs), an Eclipse Zenoh router (its own Python
+//! binding, in router mode) in the site and in the centre, the site's connecting out to the
+//! centre's through a relay that delays every byte as a WAN would (the kernel here has no
+//! netem). The machine (`vcrd robot-sim --zenoh`) is behind the site's router and is never
+//! dialled into; a station in the centre (`vcrd run`, `transport = "zenoh"`) finds it, takes
+//! it and drives it, its predictor measuring the WAN's delay as the link's; a second station
+//! with its own key is refused and told who holds it; Python's `eclipse-zenoh` as a third
+//! member sees the machine, its announcement and its telemetry, and its replayed, reflected
+//! and forged frames on the machine's key expression are refused, every one.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod support;
+
+use std::io::{BufRead as _, BufReader, Write as _};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::Receiver;
+use std::time::{Duration, Instant};
+
+use support::HANG_GUARD;
+
+/// The WAN's one-way delay, each direction.
+const WAN_MS: f64 = 80.0;
+
+fn run(args: &[&str]) -> bool {
+    Command::new(args[0])
+        .args(&args[1..])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// The three networks, removed (and everything in them with them) when dropped.
+struct Networks {
+    site: String,
+    wan: String,
+    centre: String,
+}
+
+impl Networks {
+    /// The site (10.77.1.1) and the centre (10.77.2.1), each joined to the WAN's namespace
+    /// (10.77.1.2, 10.77.2.2) by a veth pair; no routes between them: only the relay in the
+    /// WAN carries anything across. `None` where namespaces cannot be made (not root).
+    fn new() -> Option<Self> {
+        let id = std::process::id();
+        let n = Self {
+            site: format!("vcr-site-{id}"),
+            wan: format!("vcr-wan-{id}"),
+            centre: format!("vcr-centre-{id}"),
+        };
+        if !run(&["ip", "netns", "add", &n.site]) {
+            return None;
+        }
+        let (sa, sb, ca, cb) = (
+            format!("vs{id}a"),
+            format!("vs{id}b"),
+            format!("vc{id}a"),
+            format!("vc{id}b"),
+        );
+        let steps: Vec<Vec<&str>> = vec![
+            vec!["ip", "netns", "add", &n.wan],
+            vec!["ip", "netns", "add", &n.centre],
+            vec![
+                "ip", "link", "add", &sa, "type", "veth", "peer", "name", &sb,
+            ],
+            vec!["ip", "link", "set", &sa, "netns", &n.site],
+            vec!["ip", "link", "set", &sb, "netns", &n.wan],
+            vec![
+                "ip", "link", "add", &ca, "type", "veth", "peer", "name", &cb,
+            ],
+            vec!["ip", "link", "set", &ca, "netns", &n.centre],
+            vec!["ip", "link", "set", &cb, "netns", &n.wan],
+            vec![
+                "ip",
+                "-n",
+                &n.site,
+                "addr",
+                "add",
+                "10.77.1.1/24",
+                "dev",
+                &sa,
+            ],
+            vec![
+                "ip",
+                "-n",
+                &n.wan,
+                "addr",
+                "add",
+                "10.77.1.2/24",
+                "dev",
+                &sb,
+            ],
+            vec![
+                "ip",
+                "-n",
+                &n.wan,
+                "addr",
+                "add",
+                "10.77.2.2/24",
+                "dev",
+                &cb,
+            ],
+            vec![
+                "ip",
+                "-n",
+                &n.centre,
+                "addr",
+                "add",
+                "10.77.2.1/24",
+                "dev",
+                &ca,
+            ],
+            vec!["ip", "-n", &n.site, "link", "set", &sa, "up"],
+            vec!["ip", "-n", &n.wan, "link", "set", &sb, "up"],
+            vec!["ip", "-n", &n.wan, "link", "set", &cb, "up"],
+            vec!["ip", "-n", &n.centre, "link", "set", &ca, "up"],
+            vec!["ip", "-n", &n.site, "link", "set", "lo", "up"],
+            vec!["ip", "-n", &n.wan, "link", "set", "lo", "up"],
+            vec!["ip", "-n", &n.centre, "link", "set", "lo", "up"],
+        ];
+        for step in steps {
+            assert!(run(&step), "setting up the networks: {}", step.join(" "));
+        }
+        Some(n)
+    }
+}
+
+impl Drop for Networks {
+    fn drop(&mut self) {
+        for ns in [&self.site, &self.wan, &self.centre] {
+            run(&["ip", "netns", "del", ns]);
+        }
+    }
+}
+
+/// A process in a namespace, its stdin held open (it ends when the test lets go of it), its
+/// stderr's lines as they come; killed when dropped.
+struct Proc {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    lines: Receiver<String>,
+}
+
+impl Proc {
+    fn start(ns: &str, program: &str, args: &[&str]) -> Self {
+        let mut child = Command::new("ip")
+            .args(["netns", "exec", ns, program])
+            .args(args)
+            .env_remove("DISPLAY")
+            .env_remove("WAYLAND_DISPLAY")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stderr = child.stderr.take().unwrap();
+        let (tx, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                let _ = tx.send(line);
+            }
+        });
+        let stdin = child.stdin.take();
+        Self {
+            child,
+            stdin,
+            lines,
+        }
+    }
+
+    /// Waits for the line `ready` on stdout (a router or the relay listening).
+    fn ready(mut self) -> Self {
+        let mut out = BufReader::new(self.child.stdout.take().unwrap());
+        let mut line = String::new();
+        out.read_line(&mut line).unwrap();
+        assert_eq!(line.trim(), "ready", "{:?}", self.drain());
+        self
+    }
+
+    fn wait_for<T>(&self, what: &str, mut f: impl FnMut(&str) -> Option<T>) -> T {
+        let deadline = Instant::now() + HANG_GUARD;
+        while Instant::now() < deadline {
+            if let Ok(line) = self.lines.recv_timeout(Duration::from_millis(100))
+                && let Some(v) = f(&line)
+            {
+                return v;
+            }
+        }
+        panic!("no {what} within {HANG_GUARD:?}");
+    }
+
+    fn drain(&self) -> Vec<String> {
+        self.lines.try_iter().collect()
+    }
+
+    /// Closes its stdin and returns its stdout once it ends.
+    fn finish(mut self) -> String {
+        drop(self.stdin.take());
+        let mut out = String::new();
+        std::io::Read::read_to_string(&mut self.child.stdout.take().unwrap(), &mut out).unwrap();
+        assert!(self.child.wait().unwrap().success(), "{out}");
+        out
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::File::create(&p)
+        .and_then(|mut f| f.write_all(text.as_bytes()))
+        .unwrap();
+    p
+}
+
+/// A fresh link key file: 64 hex digits.
+fn key(dir: &Path, name: &str) -> PathBuf {
+    let bytes: [u8; 32] = rand::random();
+    let hex: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
+    write(dir, name, &hex)
+}
+
+fn station_config(dir: &Path, station: &str, key: &Path) -> PathBuf {
+    write(
+        dir,
+        &format!("{station}.toml"),
+        &format!(
+            "[link]\ntransport = \"zenoh\"\nkey_file = \"{}\"\n\
+             [link.zenoh]\nmachine = \"site-a/exc-3\"\nstation = \"{station}\"\n\
+             mode = \"client\"\nconnect = [\"tcp/127.0.0.1:7447\"]\n\
+             [input]\nscripted_on_machine = true\n",
+            key.display()
+        ),
+    )
+}
+
+/// The `delay up U ms down D ms` of a status line.
+fn delays_ms(line: &str) -> Option<(f64, f64)> {
+    let rest = line.split("delay up ").nth(1)?;
+    let (up, rest) = rest.split_once(" ms down ")?;
+    let down = rest.split(" ms").next()?;
+    Some((up.trim().parse().ok()?, down.trim().parse().ok()?))
+}
+
+/// `vcrd fleet` in the centre until its table shows `want` in the machine's row.
+fn fleet_row(centre: &str, config: &Path, want: &str) -> String {
+    let deadline = Instant::now() + HANG_GUARD;
+    loop {
+        let out = Command::new("ip")
+            .args([
+                "netns",
+                "exec",
+                centre,
+                env!("CARGO_BIN_EXE_vcrd"),
+                "fleet",
+                "--config",
+            ])
+            .arg(config)
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).to_string();
+        if let Some(row) = text.lines().find(|l| l.starts_with("site-a/exc-3"))
+            && row.contains(want)
+        {
+            return row.to_owned();
+        }
+        assert!(
+            Instant::now() < deadline,
+            "`vcrd fleet` never showed {want}: {text}"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+#[test]
+fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre() {
+    let _one = support::one_at_a_time();
+    let Some(python) = support::python_with("zenoh", "eclipse-zenoh") else {
+        return;
+    };
+    let Some(nets) = Networks::new() else {
+        assert!(
+            std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
+            "network namespaces are required (VCR_REQUIRE_CLIENTS is set): run as root"
+        );
+        eprintln!("skipped: network namespaces need root");
+        return;
+    };
+    let clients = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients");
+    let peer = clients.join("zenoh_peer.py");
+    let peer = peer.to_str().unwrap();
+    let relay = clients.join("wan_relay.py");
+    let dir = support::scratch("fleet");
+    let vcrd = env!("CARGO_BIN_EXE_vcrd");
+
+    let _centre_router =
+        Proc::start(&nets.centre, &python, &[peer, "router", "tcp/0.0.0.0:7447"]).ready();
+    let wan_ms = WAN_MS.to_string();
+    let _wan = Proc::start(
+        &nets.wan,
+        &python,
+        &[
+            relay.to_str().unwrap(),
+            "10.77.1.2:7447",
+            "10.77.2.1:7447",
+            &wan_ms,
+        ],
+    )
+    .ready();
+    // The site's router listens only inside the site and connects out through the WAN.
+    let _site_router = Proc::start(
+        &nets.site,
+        &python,
+        &[peer, "router", "tcp/127.0.0.1:7447", "tcp/10.77.1.2:7447"],
+    )
+    .ready();
+
+    let (k1, k2) = (key(&dir, "centre-1.key"), key(&dir, "centre-2.key"));
+    let machine_file = write(
+        &dir,
+        "machine.toml",
+        "machine = \"site-a/exc-3\"\nmode = \"client\"\nconnect = [\"tcp/127.0.0.1:7447\"]\n\
+         [[stations]]\nname = \"centre-1\"\nkey_file = \"centre-1.key\"\n\
+         [[stations]]\nname = \"centre-2\"\nkey_file = \"centre-2.key\"\n",
+    );
+    let machine = Proc::start(
+        &nets.site,
+        vcrd,
+        &[
+            "robot-sim",
+            "--zenoh",
+            machine_file.to_str().unwrap(),
+            "--exit-on-stdin-close",
+        ],
+    );
+    let (c1, c2) = (
+        station_config(&dir, "centre-1", &k1),
+        station_config(&dir, "centre-2", &k2),
+    );
+
+    // Found from the centre before anyone takes it.
+    let row = fleet_row(&nets.centre, &c1, "site-a ");
+    assert!(row.contains(" - "), "held before anyone took it: {row}");
+
+    let common = [
+        "--no-record",
+        "--no-live",
+        "--no-window",
+        "--no-video",
+        "--duration",
+    ];
+    let s1 = Proc::start(
+        &nets.centre,
+        vcrd,
+        &[
+            &["run", "--config", c1.to_str().unwrap()][..],
+            &common,
+            &["12"],
+        ]
+        .concat(),
+    );
+    s1.wait_for("centre-1's lease", |l| {
+        l.contains("lease granted").then_some(())
+    });
+    let row = fleet_row(&nets.centre, &c1, "centre-1");
+    assert!(row.contains("site-a/exc-3"), "{row}");
+
+    // A second station with its own key is refused, and told who holds the machine.
+    let s2 = Proc::start(
+        &nets.centre,
+        vcrd,
+        &[
+            &["run", "--config", c2.to_str().unwrap()][..],
+            &common,
+            &["6"],
+        ]
+        .concat(),
+    );
+    let refusal = s2.wait_for("centre-2's refusal", |l| {
+        l.contains("lease refused").then(|| l.to_owned())
+    });
+    assert!(refusal.contains("held by station `centre-1`"), "{refusal}");
+
+    // A third member of the fleet watches, and replays, reflects and forges frames.
+    let watched = Command::new("ip")
+        .args([
+            "netns",
+            "exec",
+            &nets.centre,
+            &python,
+            peer,
+            "watch",
+            "tcp/127.0.0.1:7447",
+        ])
+        .args(["site-a/exc-3", "4"])
+        .output()
+        .unwrap();
+    assert!(
+        watched.status.success(),
+        "{}",
+        String::from_utf8_lossy(&watched.stderr)
+    );
+    let seen: serde_json::Value = serde_json::from_slice(&watched.stdout).unwrap();
+    assert!(
+        seen["machines"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|m| m == "site-a/exc-3"),
+        "{seen}"
+    );
+    let announced = &seen["announcements"][0];
+    assert_eq!(announced["holder"], "centre-1", "{seen}");
+    assert_eq!(announced["description_name"], "vcr-lab-1", "{seen}");
+    assert!(seen["telemetry"].as_u64().unwrap() > 0, "{seen}");
+    let sent = ["sent_replayed", "sent_reflected", "sent_forged"]
+        .iter()
+        .map(|k| seen[k].as_u64().unwrap())
+        .sum::<u64>();
+    assert!(seen["sent_replayed"].as_u64().unwrap() > 0, "{seen}");
+
+    // The predictor measures the WAN as the link: one way, each direction.
+    let (up, down) = s1.wait_for("a status line with the delays", |l| {
+        delays_ms(l).filter(|&(u, d)| u > 0.0 && d > 0.0)
+    });
+    for d in [up, down] {
+        assert!(
+            (WAN_MS..WAN_MS + 60.0).contains(&d),
+            "measured {up}/{down} ms over an {WAN_MS} ms WAN"
+        );
+    }
+    let s1_out = s1.finish();
+    let summary: serde_json::Value = serde_json::from_str(&s1_out).unwrap();
+    assert!(
+        summary["telemetry_received"].as_u64().unwrap() > 500,
+        "{summary}"
+    );
+    drop(s2);
+
+    let machine_out: serde_json::Value = serde_json::from_str(&machine.finish()).unwrap();
+    let link = &machine_out["link"];
+    let f = &link["framing"];
+    let refused_frames = [
+        "replays",
+        "auth_failures",
+        "cobs_errors",
+        "crc_errors",
+        "short_frames",
+    ]
+    .iter()
+    .map(|k| f[k].as_u64().unwrap())
+    .sum::<u64>();
+    eprintln!(
+        "fleet: delay up {up} ms down {down} ms over a {WAN_MS} ms WAN; the third member sent \
+         {sent} frames, {refused_frames} refused; centre-2's refused: {}",
+        link["refused"]
+    );
+    assert_eq!(
+        refused_frames, sent,
+        "every frame of the third member refused: {link}"
+    );
+    assert!(
+        link["refused"].as_u64().unwrap() > 0,
+        "centre-2's frames: {link}"
+    );
+}
