@@ -7,11 +7,13 @@
 //! Frames stay sealed end to end with the link's keys exactly as on UDP, so that a router or
 //! another member of the fleet can neither forge nor replay one; the routers only carry them.
 
+pub mod connecting;
 pub mod machine_end;
 pub mod settings;
 pub mod station_end;
 pub mod survey;
 
+pub use connecting::Connecting;
 pub use machine_end::{MachineEnd, MachineEndStats};
 pub use settings::{SessionError, StationKeyFile, ZenohMode, ZenohSettings, ZenohTls};
 pub use station_end::StationEnd;

@@ -13,8 +13,8 @@ use std::time::{Duration, Instant};
 
 use fleet::{LeaseBook, LeaseEvent, LeaseWord, MachineAnnouncement, MachineName, MachineState};
 use fleet::{StationName, keys};
-use wire::auth::LinkAuth;
-use wire::framing::{Framing, MAX_ENCODED};
+use wire::auth::{AuthError, LinkAuth};
+use wire::framing::{FrameError, Framing, MAX_ENCODED};
 use wire::protocol::Message;
 use wire::transport::{LinkError, LinkStats, Transport};
 use zenoh::Wait as _;
@@ -177,10 +177,19 @@ impl MachineEnd {
         };
         let bytes = sample.payload().to_bytes();
         let mut opened = Vec::new();
+        let mut forged = false;
         for frame in bytes.split(|&b| b == 0).filter(|f| !f.is_empty()) {
-            if let Ok(m) = peer.framing.decoder.decode(frame) {
-                opened.push(m);
+            match peer.framing.decoder.decode(frame) {
+                Ok(m) => opened.push(m),
+                Err(FrameError::Auth(AuthError::Tag)) => forged = true,
+                Err(_) => {}
             }
+        }
+        if forged {
+            // Said to the station the key names, so that one configured with the wrong key
+            // learns why nothing moves; a forger learns only that its frame failed.
+            let now_us = micros_since(self.start);
+            self.tell(&station, LeaseWord::Unauthenticated, now_us);
         }
         for mut msg in opened {
             let now_us = micros_since(self.start);
@@ -204,7 +213,15 @@ impl MachineEnd {
     fn refuse(&mut self, station: &StationName, why: &fleet::Refusal, now_us: u64) {
         self.fleet.refused += 1;
         self.stats.refused += 1;
-        let holder = self.lease.holder().cloned();
+        let word = LeaseWord::Refused {
+            why: why.to_string(),
+            holder: self.lease.holder().cloned(),
+        };
+        self.tell(station, word, now_us);
+    }
+
+    /// Tells `station` a word at most once a second.
+    fn tell(&mut self, station: &StationName, word: LeaseWord, now_us: u64) {
         let Some(peer) = self.peers.get_mut(station) else {
             return;
         };
@@ -215,10 +232,6 @@ impl MachineEnd {
             return;
         }
         peer.told_refusal_us = Some(now_us);
-        let word = LeaseWord::Refused {
-            why: why.to_string(),
-            holder,
-        };
         let _ = peer.lease_word.put(word.to_json()).wait();
     }
 

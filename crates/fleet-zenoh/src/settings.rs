@@ -105,7 +105,26 @@ pub enum SessionError {
 }
 
 fn zerr(e: impl std::fmt::Display) -> SessionError {
-    SessionError::Zenoh(e.to_string())
+    SessionError::Zenoh(plain(&e.to_string()))
+}
+
+/// A Zenoh error's words without the source locations it appends (` at path/file.rs:447.`).
+pub(crate) fn plain(e: &str) -> String {
+    let mut out = String::new();
+    let mut rest = e;
+    while let Some(i) = rest.find(" at ") {
+        out.push_str(&rest[..i]);
+        let tail = &rest[i + 4..];
+        let location = tail.split_whitespace().next().unwrap_or_default();
+        if location.contains(".rs:") {
+            rest = &tail[location.len()..];
+        } else {
+            out.push_str(" at ");
+            rest = tail;
+        }
+    }
+    out.push_str(rest);
+    out.trim().trim_end_matches('!').trim().to_owned()
 }
 
 impl ZenohSettings {
@@ -161,8 +180,9 @@ impl ZenohSettings {
         Ok(())
     }
 
-    /// Zenoh's own configuration for these settings. An unreachable endpoint does not fail
-    /// the session: it keeps trying, and the link's watchdog says what an operator must know.
+    /// Zenoh's own configuration for these settings. An unreachable endpoint does not fail a
+    /// peer's session: it keeps trying in the background, and the link's watchdog says what an
+    /// operator must know (a client cannot start without its router: Zenoh's own rule).
     pub fn zenoh_config(&self) -> Result<zenoh::Config, SessionError> {
         self.check()?;
         let mut c = zenoh::Config::default();
@@ -182,7 +202,6 @@ impl ZenohSettings {
             json(&self.listen.clone().into()),
         )?;
         set(&mut c, "connect/exit_on_failure", "false".into())?;
-        set(&mut c, "connect/timeout_ms", "0".into())?;
         set(
             &mut c,
             "scouting/multicast/enabled",
@@ -259,6 +278,17 @@ mod tests {
             e.contains("certificate authority") && e.contains("/nonexistent/ca.pem"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn zenohs_source_locations_are_left_out() {
+        let e = "Unable to connect to any of [Single(tcp/127.0.0.1:7447)]!  at \
+                 /root/.cargo/registry/src/zenoh-1.10.2/src/net/runtime/orchestrator.rs:447.";
+        assert_eq!(
+            plain(e),
+            "Unable to connect to any of [Single(tcp/127.0.0.1:7447)]"
+        );
+        assert_eq!(plain("no router at all"), "no router at all");
     }
 
     #[test]

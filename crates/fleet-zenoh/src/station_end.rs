@@ -18,6 +18,8 @@ use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::Sample;
 
 const INBOX: usize = 256;
+/// A machine whose token has not been seen this long after opening is said to be missing.
+const NOT_FOUND_AFTER: Duration = Duration::from_secs(3);
 const PENDING: usize = 64;
 
 /// A station's end of the link to one machine over Zenoh.
@@ -29,6 +31,10 @@ pub struct StationEnd {
     inbox: Subscriber<RingChannelHandler<Sample>>,
     lease_inbox: Subscriber<RingChannelHandler<Sample>>,
     lease: Option<LeaseWord>,
+    /// The machine's liveliness token, watched: whether it is in the fleet at all.
+    presence: Subscriber<RingChannelHandler<Sample>>,
+    present: bool,
+    opened: Instant,
     pending: VecDeque<Message>,
     stats: LinkStats,
     _session: zenoh::Session,
@@ -74,7 +80,17 @@ impl StationEnd {
             .with(RingChannel::new(8))
             .wait()
             .map_err(err)?;
+        let presence = session
+            .liveliness()
+            .declare_subscriber(keys::alive(&machine))
+            .history(true)
+            .with(RingChannel::new(8))
+            .wait()
+            .map_err(err)?;
         Ok(Self {
+            presence,
+            present: false,
+            opened: Instant::now(),
             framing: Framing::authenticated(auth),
             commands,
             inbox,
@@ -162,10 +178,23 @@ impl Transport for StationEnd {
 
     fn standing(&mut self) -> Option<String> {
         let machine = self.machine.clone();
+        while let Ok(Some(s)) = self.presence.try_recv() {
+            self.present = s.kind() == zenoh::sample::SampleKind::Put;
+        }
+        if !self.present && self.opened.elapsed() >= NOT_FOUND_AFTER {
+            return Some(format!(
+                "{machine}: not in the fleet: no machine of that name has declared itself \
+                 (is it running, and are the routers connected?)"
+            ));
+        }
         self.lease().map(|w| match w {
             LeaseWord::Granted => format!("{machine}: lease granted"),
             LeaseWord::Refused { why, .. } => format!("{machine}: lease refused: {why}"),
             LeaseWord::Lost => format!("{machine}: lease lost: silent for longer than the lease"),
+            LeaseWord::Unauthenticated => format!(
+                "{machine}: frames refused: not sealed with the key the machine holds for this \
+                 station (`[link] key_file`)"
+            ),
         })
     }
 }

@@ -58,6 +58,9 @@ pub enum LeaseWord {
     },
     /// The lease ran out: the station was silent for longer than the lease.
     Lost,
+    /// Frames on the station's key failed their tag: not sealed with the key the machine
+    /// holds for that station.
+    Unauthenticated,
 }
 
 impl LeaseWord {

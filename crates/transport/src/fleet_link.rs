@@ -3,7 +3,7 @@
 //! the key of each station that may take it, read from their files.
 
 use fleet::{MachineAnnouncement, MachineName, MachineState, StationName};
-use fleet_zenoh::{MachineEnd, StationEnd, ZenohSettings};
+use fleet_zenoh::{Connecting, MachineEnd, StationEnd, ZenohSettings};
 use wire::auth::{Direction, Key};
 use wire::transport::{LinkError, Transport};
 
@@ -48,8 +48,10 @@ pub fn open(
                 ));
             };
             let auth = link_auth(key, Direction::Uplink).map_err(|e| err(&e))?;
-            let session = settings.open().map_err(|e| err(&e))?;
-            Box::new(StationEnd::open(session, machine, station, auth)?)
+            let end = Connecting::open(settings, move |session| {
+                StationEnd::open(session, machine, station, auth)
+            });
+            Box::new(end.map_err(|e| err(&e))?)
         }
         ZenohEnd::Machine {
             description_name,
@@ -73,8 +75,10 @@ pub fn open(
                 telemetry_age_ms: None,
             };
             let lease = std::time::Duration::from_millis(settings.lease_ms.unwrap_or(*lease_ms));
-            let session = settings.open().map_err(|e| err(&e))?;
-            Box::new(MachineEnd::open(session, announcement, stations, lease)?)
+            let end = Connecting::open(settings, move |session| {
+                MachineEnd::open(session, announcement, stations, lease)
+            });
+            Box::new(end.map_err(|e| err(&e))?)
         }
     })
 }

@@ -472,3 +472,157 @@ fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre()
         "centre-2's frames: {link}"
     );
 }
+
+/// A station's configuration on loopback, reaching the router at `port`.
+fn loopback_station(dir: &Path, machine: &str, port: u16, key: &Path) -> PathBuf {
+    write(
+        dir,
+        "station.toml",
+        &format!(
+            "[link]\ntransport = \"zenoh\"\nkey_file = \"{}\"\n\
+             [link.zenoh]\nmachine = \"{machine}\"\nstation = \"centre-1\"\n\
+             mode = \"client\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\n\
+             [input]\nscripted_on_machine = true\n",
+            key.display()
+        ),
+    )
+}
+
+/// `vcrd run` with `config` for a few seconds: its stderr and its summary.
+fn short_run(config: &Path) -> (Vec<String>, serde_json::Value) {
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args([
+            "run",
+            "--no-record",
+            "--no-live",
+            "--no-window",
+            "--no-video",
+        ])
+        .args(["--duration", "5", "--config"])
+        .arg(config)
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .unwrap();
+    let err: Vec<String> = String::from_utf8_lossy(&out.stderr)
+        .lines()
+        .map(str::to_owned)
+        .collect();
+    assert!(out.status.success(), "{err:?}");
+    (err, serde_json::from_slice(&out.stdout).unwrap())
+}
+
+fn check_config(config: &Path) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(["check-config"])
+        .arg(config)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    String::from_utf8_lossy(&out.stderr).trim().to_owned()
+}
+
+#[test]
+fn each_fleet_mistake_is_named_in_one_line_and_moves_nothing() {
+    let _one = support::one_at_a_time();
+    let Some(python) = support::python_with("zenoh", "eclipse-zenoh") else {
+        return;
+    };
+    let dir = support::scratch("fleet-mistakes");
+    let (k1, wrong) = (key(&dir, "centre-1.key"), key(&dir, "wrong.key"));
+
+    // No router where the configuration says: the station runs, says so, nothing moves.
+    let nobody = vcr_tests::free_tcp_port();
+    let (err, summary) = short_run(&loopback_station(&dir, "site-a/exc-3", nobody, &k1));
+    let said = format!("link: no router reached yet (tcp/127.0.0.1:{nobody})");
+    assert!(err.iter().any(|l| l.starts_with(&said)), "{err:?}");
+    assert!(
+        err.iter().any(|l| l.contains("safety link alarm")),
+        "{err:?}"
+    );
+    assert_eq!(summary["telemetry_received"], 0);
+
+    // A router, and a machine behind it, but the station asks for one that does not exist,
+    // then for the right one with the wrong key.
+    let port = vcr_tests::free_tcp_port();
+    let peer = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients/zenoh_peer.py");
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut router = Command::new(&python)
+        .args([peer.to_str().unwrap(), "router", &endpoint])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut ready = String::new();
+    BufReader::new(router.stdout.take().unwrap())
+        .read_line(&mut ready)
+        .unwrap();
+    assert_eq!(ready.trim(), "ready");
+    let machine_file = write(
+        &dir,
+        "machine.toml",
+        &format!(
+            "machine = \"site-a/exc-3\"\nmode = \"client\"\nconnect = [\"{endpoint}\"]\n\
+             [[stations]]\nname = \"centre-1\"\nkey_file = \"centre-1.key\"\n"
+        ),
+    );
+    let mut machine = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args([
+            "robot-sim",
+            "--zenoh",
+            machine_file.to_str().unwrap(),
+            "--exit-on-stdin-close",
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let (err, summary) = short_run(&loopback_station(&dir, "site-a/exc-9", port, &k1));
+    assert!(
+        err.iter()
+            .any(|l| l.contains("site-a/exc-9: not in the fleet")),
+        "{err:?}"
+    );
+    assert_eq!(summary["telemetry_received"], 0);
+    let (err, summary) = short_run(&loopback_station(&dir, "site-a/exc-3", port, &wrong));
+    assert!(
+        err.iter()
+            .any(|l| l.contains("not sealed with the key the machine holds")),
+        "{err:?}"
+    );
+    assert_eq!(summary["telemetry_received"], 0);
+    drop(machine.stdin.take());
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut machine.stdout.take().unwrap(), &mut out).unwrap();
+    machine.wait().unwrap();
+    let m: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(
+        m["link"]["framing"]["auth_failures"].as_u64().unwrap() > 0,
+        "{m}"
+    );
+    assert_eq!(
+        m["link"]["received"], 0,
+        "a frame of the wrong key reached the controller"
+    );
+    drop(router.stdin.take());
+    let _ = router.wait();
+
+    // A name Zenoh's key expressions forbid and an endpoint without its port, each one line.
+    let bad_name = loopback_station(&dir, "site-a/exc-*", port, &k1);
+    let e = check_config(&bad_name);
+    assert!(
+        e.contains("link.zenoh.machine") && e.contains("`*`") && !e.contains('\n'),
+        "{e}"
+    );
+    let text = std::fs::read_to_string(&bad_name)
+        .unwrap()
+        .replace("site-a/exc-*", "site-a/exc-3")
+        .replace(&format!("tcp/127.0.0.1:{port}"), "tcp/centre.example.org");
+    let bad_endpoint = write(&dir, "endpoint.toml", &text);
+    let e = check_config(&bad_endpoint);
+    assert!(
+        e.contains("tcp/centre.example.org") && !e.contains('\n'),
+        "{e}"
+    );
+}
