@@ -39,6 +39,7 @@ mod architecture;
 mod bench_report;
 mod deb;
 mod display_load;
+mod fleet_load;
 mod fuzz;
 mod layering;
 mod link_plot;
@@ -101,8 +102,14 @@ fn main() -> anyhow::Result<()> {
         }
         "fuzz" => fuzz::fuzz(&root, &std::env::args().skip(2).collect::<Vec<_>>()),
         "firmware" => firmware(&root),
+        "fleet-load" => {
+            fleet_load::fleet_load(&root, &std::env::args().skip(2).collect::<Vec<_>>())
+        }
+        "fleet-station" => {
+            fleet_load::station_process(&std::env::args().skip(2).collect::<Vec<_>>())
+        }
         _ => bail!(
-            "usage: cargo xtask <urdf|meshes|bless|architecture|experiment [--sweep] [--docs] [--bus [--inclinometers]]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|link-report [--secs S]|video-report [--secs S]|fuzz [--secs N] [TARGET...]|firmware>"
+            "usage: cargo xtask <urdf|meshes|bless|architecture|experiment [--sweep] [--docs] [--bus [--inclinometers]]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|link-report [--secs S]|video-report [--secs S]|fuzz [--secs N] [TARGET...]|firmware|fleet-load [--secs S] [--kills N] [--races N]>"
         ),
     }
 }

@@ -18,6 +18,8 @@ pub use machine_end::{MachineEnd, MachineEndStats};
 pub use settings::{SessionError, StationKeyFile, ZenohMode, ZenohSettings, ZenohTls};
 pub use station_end::StationEnd;
 pub use survey::survey;
+/// The Zenoh session every end is built on, for callers that watch the fleet themselves.
+pub use zenoh::Session;
 
 /// The microseconds since `start`, the lease's clock.
 fn micros_since(start: std::time::Instant) -> u64 {

@@ -125,6 +125,13 @@ impl StationEnd {
         let bytes = sample.payload().to_bytes();
         for frame in bytes.split(|&b| b == 0).filter(|f| !f.is_empty()) {
             if let Ok(m) = self.framing.decoder.decode(frame) {
+                // Only the holder is sent telemetry, sealed to it: this station holds the
+                // machine, whether or not the word of the grant reached it (a word sent
+                // before its subscription was known is not sent again).
+                if matches!(m, Message::Telemetry(_)) && self.lease != Some(LeaseWord::Granted) {
+                    self.lease();
+                    self.lease = Some(LeaseWord::Granted);
+                }
                 if self.pending.len() == PENDING {
                     self.pending.pop_front();
                     self.stats.pending_dropped += 1;

@@ -56,6 +56,22 @@ pub fn survey(
     Ok(fleet::announce::listing(&alive, answers))
 }
 
+/// One machine's announcement as it stands, if it answers within `timeout`.
+pub fn announcement_of(
+    session: &zenoh::Session,
+    machine: &MachineName,
+    timeout: Duration,
+) -> Option<MachineAnnouncement> {
+    let replies = session
+        .get(keys::announcement(machine))
+        .timeout(timeout)
+        .wait()
+        .ok()?;
+    let reply = replies.recv().ok()?;
+    let sample = reply.result().ok()?;
+    serde_json::from_slice(&sample.payload().to_bytes()).ok()
+}
+
 /// Whether a machine is in the fleet, and since when, as its token says.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Presence {
