@@ -130,6 +130,7 @@ fn recorder(queue_len: usize) -> anyhow::Result<record::Recorder> {
         urdf: kinematics::urdf::robot_urdf_string(&robot)?,
         config_toml: String::new(),
         robot_toml: String::new(),
+        machine: None,
         epoch_ns: 1,
         latest: None,
     };

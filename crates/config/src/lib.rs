@@ -949,6 +949,11 @@ impl Config {
 }
 
 impl Config {
+    /// The fleet's machine the station drives, where it drives one (`transport = "zenoh"`).
+    pub fn fleet_machine(&self) -> Option<String> {
+        (self.link.transport == TransportKind::Zenoh).then(|| self.link.zenoh.machine.clone())
+    }
+
     /// The fleet link's names, key and session, each mistake in one line.
     fn validate_zenoh(&self) -> Result<(), String> {
         let z = &self.link.zenoh;

@@ -7,6 +7,7 @@
 //! Frames stay sealed end to end with the link's keys exactly as on UDP, so that a router or
 //! another member of the fleet can neither forge nor replay one; the routers only carry them.
 
+mod arrivals;
 pub mod connecting;
 pub mod machine_end;
 pub mod settings;

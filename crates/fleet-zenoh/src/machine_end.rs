@@ -7,7 +7,7 @@
 //! sealed to the holder alone. The machine's liveliness token and its announcement's
 //! queryable live as long as this end.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -18,19 +18,15 @@ use wire::framing::{FrameError, Framing, MAX_ENCODED};
 use wire::protocol::Message;
 use wire::transport::{LinkError, LinkStats, Transport};
 use zenoh::Wait as _;
-use zenoh::handlers::{RingChannel, RingChannelHandler};
 use zenoh::liveliness::LivelinessToken;
-use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::Queryable;
 use zenoh::sample::Sample;
 
+use crate::arrivals::{Mailbox, frames};
 use crate::micros_since;
 
-/// Frames held between `recv` calls before the oldest is dropped (commands: the newest wins).
-const INBOX: usize = 256;
-/// Messages decoded but not yet taken.
-const PENDING: usize = 64;
 /// A refused station is told why at most this often.
 const REFUSAL_EVERY_US: u64 = 1_000_000;
 
@@ -62,12 +58,11 @@ struct AnnouncedState {
 /// The machine's end of the link over Zenoh.
 pub struct MachineEnd {
     machine: MachineName,
-    inbox: Subscriber<RingChannelHandler<Sample>>,
+    inbox: Mailbox,
     peers: BTreeMap<StationName, Peer>,
     lease: LeaseBook,
     shown: Arc<Mutex<AnnouncedState>>,
     start: Instant,
-    pending: VecDeque<Message>,
     stats: LinkStats,
     fleet: MachineEndStats,
     _token: LivelinessToken,
@@ -114,11 +109,7 @@ impl MachineEnd {
     ) -> Result<Self, LinkError> {
         let machine = announcement.machine.clone();
         let err = |e: zenoh::Error| zenoh_error(&machine, e);
-        let inbox = session
-            .declare_subscriber(keys::to_machine_all(&machine))
-            .with(RingChannel::new(INBOX))
-            .wait()
-            .map_err(err)?;
+        let inbox = Mailbox::declare(&session, keys::to_machine_all(&machine)).map_err(err)?;
         let mut peers = BTreeMap::new();
         for (station, auth) in stations {
             let peer = Peer {
@@ -149,7 +140,6 @@ impl MachineEnd {
             lease: LeaseBook::new(lease),
             shown,
             start: Instant::now(),
-            pending: VecDeque::with_capacity(PENDING),
             stats: LinkStats::default(),
             fleet: MachineEndStats::default(),
             _token: token,
@@ -178,7 +168,7 @@ impl MachineEnd {
         let bytes = sample.payload().to_bytes();
         let mut opened = Vec::new();
         let mut forged = false;
-        for frame in bytes.split(|&b| b == 0).filter(|f| !f.is_empty()) {
+        for frame in frames(&bytes) {
             match peer.framing.decoder.decode(frame) {
                 Ok(m) => opened.push(m),
                 Err(FrameError::Auth(AuthError::Tag)) => forged = true,
@@ -198,13 +188,7 @@ impl MachineEnd {
                 self.lease_changed(event);
             }
             match admission.verdict {
-                Ok(()) => {
-                    if self.pending.len() == PENDING {
-                        self.pending.pop_front();
-                        self.stats.pending_dropped += 1;
-                    }
-                    self.pending.push_back(msg);
-                }
+                Ok(()) => self.inbox.push(msg, &mut self.stats),
                 Err(why) => self.refuse(&station, &why, now_us),
             }
         }
@@ -306,20 +290,12 @@ impl Transport for MachineEnd {
             if let Some(event) = self.lease.expire(micros_since(self.start)) {
                 self.lease_changed(event);
             }
-            if let Some(m) = self.pending.pop_front() {
-                self.stats.received += 1;
+            if let Some(m) = self.inbox.pop(&mut self.stats) {
                 return Ok(Some(m));
             }
-            let left = deadline.saturating_duration_since(Instant::now());
-            let sample = if left.is_zero() {
-                self.inbox.try_recv()
-            } else {
-                self.inbox.recv_timeout(left)
-            };
-            match sample {
+            match self.inbox.next(deadline) {
                 Ok(Some(s)) => self.take(&s),
-                Ok(None) if left.is_zero() => return Ok(None),
-                Ok(None) => {}
+                Ok(None) => return Ok(None),
                 Err(e) => return Err(zenoh_error(&self.machine, e)),
             }
         }

@@ -3,10 +3,11 @@
 //! station's, and the machine's word on the lease (granted, refused and by whom, lost) kept
 //! for the station's status.
 
-use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use fleet::{LeaseWord, MachineName, StationName, keys};
+
+use crate::arrivals::{Mailbox, frames};
 use wire::auth::LinkAuth;
 use wire::framing::{Framing, MAX_ENCODED};
 use wire::protocol::Message;
@@ -17,10 +18,8 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::Sample;
 
-const INBOX: usize = 256;
 /// A machine whose token has not been seen this long after opening is said to be missing.
 const NOT_FOUND_AFTER: Duration = Duration::from_secs(3);
-const PENDING: usize = 64;
 
 /// A station's end of the link to one machine over Zenoh.
 pub struct StationEnd {
@@ -28,14 +27,13 @@ pub struct StationEnd {
     station: StationName,
     framing: Framing,
     commands: Publisher<'static>,
-    inbox: Subscriber<RingChannelHandler<Sample>>,
+    inbox: Mailbox,
     lease_inbox: Subscriber<RingChannelHandler<Sample>>,
     lease: Option<LeaseWord>,
     /// The machine's liveliness token, watched: whether it is in the fleet at all.
     presence: Subscriber<RingChannelHandler<Sample>>,
     present: bool,
     opened: Instant,
-    pending: VecDeque<Message>,
     stats: LinkStats,
     _session: zenoh::Session,
 }
@@ -70,11 +68,8 @@ impl StationEnd {
             .congestion_control(CongestionControl::Block)
             .wait()
             .map_err(err)?;
-        let inbox = session
-            .declare_subscriber(keys::to_station(&machine, &station))
-            .with(RingChannel::new(INBOX))
-            .wait()
-            .map_err(err)?;
+        let inbox =
+            Mailbox::declare(&session, keys::to_station(&machine, &station)).map_err(err)?;
         let lease_inbox = session
             .declare_subscriber(keys::lease(&machine, &station))
             .with(RingChannel::new(8))
@@ -96,7 +91,6 @@ impl StationEnd {
             inbox,
             lease_inbox,
             lease: None,
-            pending: VecDeque::with_capacity(PENDING),
             stats: LinkStats::default(),
             machine,
             station,
@@ -123,7 +117,7 @@ impl StationEnd {
 
     fn take(&mut self, sample: &Sample) {
         let bytes = sample.payload().to_bytes();
-        for frame in bytes.split(|&b| b == 0).filter(|f| !f.is_empty()) {
+        for frame in frames(&bytes) {
             if let Ok(m) = self.framing.decoder.decode(frame) {
                 // Only the holder is sent telemetry, sealed to it: this station holds the
                 // machine, whether or not the word of the grant reached it (a word sent
@@ -132,11 +126,7 @@ impl StationEnd {
                     self.lease();
                     self.lease = Some(LeaseWord::Granted);
                 }
-                if self.pending.len() == PENDING {
-                    self.pending.pop_front();
-                    self.stats.pending_dropped += 1;
-                }
-                self.pending.push_back(m);
+                self.inbox.push(m, &mut self.stats);
             }
         }
     }
@@ -157,20 +147,12 @@ impl Transport for StationEnd {
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, LinkError> {
         let deadline = Instant::now() + timeout;
         loop {
-            if let Some(m) = self.pending.pop_front() {
-                self.stats.received += 1;
+            if let Some(m) = self.inbox.pop(&mut self.stats) {
                 return Ok(Some(m));
             }
-            let left = deadline.saturating_duration_since(Instant::now());
-            let sample = if left.is_zero() {
-                self.inbox.try_recv()
-            } else {
-                self.inbox.recv_timeout(left)
-            };
-            match sample {
+            match self.inbox.next(deadline) {
                 Ok(Some(s)) => self.take(&s),
-                Ok(None) if left.is_zero() => return Ok(None),
-                Ok(None) => {}
+                Ok(None) => return Ok(None),
                 Err(e) => return Err(self.io(e)),
             }
         }

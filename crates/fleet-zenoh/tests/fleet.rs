@@ -43,15 +43,7 @@ fn now_us() -> u64 {
 }
 
 fn announcement(name: &MachineName) -> MachineAnnouncement {
-    MachineAnnouncement {
-        machine: name.clone(),
-        description_name: "test".into(),
-        description_hash: "0".into(),
-        cameras: vec![],
-        state: MachineState::Starting,
-        holder: None,
-        telemetry_age_ms: None,
-    }
+    MachineAnnouncement::starting(name.clone(), "test", "0")
 }
 
 fn machine(port: u16, name: &MachineName, keys: &[(&str, &Key)], lease: Duration) -> MachineEnd {

@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use fleet::{MachineAnnouncement, MachineName, MachineState, StationName};
+use fleet::{MachineAnnouncement, MachineName, StationName};
 use fleet_zenoh::{Connecting, MachineEnd, StationEnd, ZenohMode, ZenohSettings, ZenohTls};
 use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, IsCa, KeyPair};
 use wire::auth::{Direction, Key, LinkAuth};
@@ -92,15 +92,7 @@ fn a_machine_is_driven_through_a_mutual_tls_router_and_an_end_without_a_certific
 
     let name = MachineName::new("site-a/exc-3").unwrap();
     let key = Key::generate().unwrap();
-    let announcement = MachineAnnouncement {
-        machine: name.clone(),
-        description_name: "test".into(),
-        description_hash: "0".into(),
-        cameras: vec![],
-        state: MachineState::Starting,
-        holder: None,
-        telemetry_age_ms: None,
-    };
+    let announcement = MachineAnnouncement::starting(name.clone(), "test", "0");
     let station = StationName::new("centre-1").unwrap();
     let machine_auth = LinkAuth::new(&key, Direction::Downlink, now_us()).unwrap();
     let mut machine = MachineEnd::open(

@@ -90,6 +90,20 @@ pub fn description_hash(bytes: &[u8]) -> String {
 }
 
 impl MachineAnnouncement {
+    /// A machine's announcement before its first telemetry: its description, no cameras, no
+    /// holder.
+    pub fn starting(machine: MachineName, description_name: &str, description_hash: &str) -> Self {
+        Self {
+            machine,
+            description_name: description_name.to_owned(),
+            description_hash: description_hash.to_owned(),
+            cameras: Vec::new(),
+            state: MachineState::Starting,
+            holder: None,
+            telemetry_age_ms: None,
+        }
+    }
+
     pub fn to_json(&self) -> String {
         serde_json::to_string(self).unwrap_or_default()
     }

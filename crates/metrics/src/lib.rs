@@ -120,6 +120,9 @@ pub struct Snapshot {
     pub uplink_estimate_bps: Option<f64>,
     pub uplink_queue_s: Option<f64>,
     pub camera_target_bps: Vec<(String, f64)>,
+    /// The machine the station drives where it is a fleet's (`site-a/exc-3`): every figure
+    /// carries it as the label `machine`, so that one Prometheus tells the fleet's apart.
+    pub machine: Option<String>,
 }
 
 /// The newest snapshot, shared by the daemon and the server.
@@ -378,7 +381,9 @@ fn output_figures(e: &mut DescriptorEncoder, s: &Snapshot) -> std::fmt::Result {
 
 /// The page for a snapshot, as a scrape gets it.
 pub fn encode(shared: &SnapshotSlot) -> String {
-    let mut registry = Registry::default();
+    let machine = shared.get().machine;
+    let labels = machine.map(|m| (std::borrow::Cow::Borrowed("machine"), m.into()));
+    let mut registry = Registry::with_labels(labels.into_iter());
     registry.register_collector(Box::new(Collector(shared.clone())));
     let mut text = String::new();
     // Writing to a String cannot fail.
@@ -497,6 +502,23 @@ fn serve(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_fleets_machine_labels_every_figure() {
+        let shared = SnapshotSlot::default();
+        shared.set(Snapshot {
+            running: true,
+            safety_reasons: vec![("deadman", true)],
+            machine: Some("site-a/exc-3".into()),
+            ..Snapshot::default()
+        });
+        let page = encode(&shared);
+        let samples: Vec<&str> = page.lines().filter(|l| !l.starts_with('#')).collect();
+        assert!(samples.len() > 5, "{page}");
+        for line in samples {
+            assert!(line.contains("machine=\"site-a/exc-3\""), "{line}");
+        }
+    }
 
     #[test]
     fn the_page_holds_a_cumulative_histogram_and_labelled_families() {

@@ -57,6 +57,8 @@ pub struct RecorderOptions {
     /// metadata.
     pub config_toml: String,
     pub robot_toml: String,
+    /// The fleet's machine the session drove (`site-a/exc-3`), where it drove one.
+    pub machine: Option<String>,
     /// Unix time of daemon time zero, ns.
     pub epoch_ns: u64,
     /// Where the newest state goes for the rendered display, when it runs.
@@ -196,6 +198,7 @@ fn write_header(f: &FileSink, o: &RecorderOptions) -> Result<(), foxglove::Foxgl
         ("robot_toml", o.robot_toml.clone()),
     ]
     .into_iter()
+    .chain(o.machine.clone().map(|m| ("machine", m)))
     .map(|(k, v)| (k.to_owned(), v))
     .collect();
     f.write_metadata("vcr", meta)
@@ -366,6 +369,7 @@ mod tests {
             urdf: "<robot name=\"x\"/>".into(),
             config_toml: String::new(),
             robot_toml: String::new(),
+            machine: None,
             epoch_ns: 1,
             latest: None,
         };

@@ -188,6 +188,7 @@ fn start_recorder(
             .map_err(|e| crate::StationError::refused(format!("writing the URDF: {e}")))?,
         config_toml: toml::to_string(config).unwrap_or_default(),
         robot_toml: toml::to_string(robot.description()).unwrap_or_default(),
+        machine: config.fleet_machine(),
         epoch_ns,
         latest: (config.live.image_hz > 0.0).then(|| latest.clone()),
     };

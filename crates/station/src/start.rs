@@ -663,5 +663,6 @@ fn start_metrics(
     let shared = metrics::SnapshotSlot::default();
     let server = metrics::MetricsServer::start(&config.metrics, shared.clone())?;
     tracing::info!(addr = %server.addr(), "metrics on http://{}/metrics", server.addr());
-    Ok(Some((server, MetricsFeed::new(shared, link.clone()))))
+    let feed = MetricsFeed::new(shared, link.clone(), config.fleet_machine());
+    Ok(Some((server, feed)))
 }

@@ -95,7 +95,13 @@ pub struct OutputCounters {
 }
 
 impl MetricsFeed {
-    pub fn new(shared: metrics::SnapshotSlot, link: crate::link::LatestStats) -> Self {
+    /// The feed of `shared`, its figures labelled with `machine` where the station drives a
+    /// fleet's.
+    pub fn new(
+        shared: metrics::SnapshotSlot,
+        link: crate::link::LatestStats,
+        machine: Option<String>,
+    ) -> Self {
         let bounds = control::stats::LATENESS_BOUNDS_US
             .iter()
             .map(|b| b / 1e6)
@@ -109,6 +115,7 @@ impl MetricsFeed {
         let last = metrics::Snapshot {
             running: true,
             lateness_s: lateness_s.clone(),
+            machine,
             ..metrics::Snapshot::default()
         };
         shared.set(last.clone());
@@ -173,6 +180,7 @@ impl MetricsFeed {
                 .flat_map(|u| &u.cameras)
                 .map(|c| (c.camera.clone(), c.kbit_s * 1e3))
                 .collect(),
+            machine: self.last.machine.clone(),
         };
         self.last = snapshot.clone();
         self.shared.set(snapshot);

@@ -2,7 +2,7 @@
 //! other transport: a station's end with its key for the machine, or a machine's end with
 //! the key of each station that may take it, read from their files.
 
-use fleet::{MachineAnnouncement, MachineName, MachineState, StationName};
+use fleet::{MachineAnnouncement, MachineName, StationName};
 use fleet_zenoh::{Connecting, MachineEnd, StationEnd, ZenohSettings};
 use wire::auth::{Direction, Key};
 use wire::transport::{LinkError, Transport};
@@ -65,15 +65,8 @@ pub fn open(
                 ));
             }
             let stations = station_keys(settings)?;
-            let announcement = MachineAnnouncement {
-                machine,
-                description_name: description_name.clone(),
-                description_hash: description_hash.clone(),
-                cameras: Vec::new(),
-                state: MachineState::Starting,
-                holder: None,
-                telemetry_age_ms: None,
-            };
+            let announcement =
+                MachineAnnouncement::starting(machine, description_name, description_hash);
             let lease = std::time::Duration::from_millis(settings.lease_ms.unwrap_or(*lease_ms));
             let end = Connecting::open(settings, move |session| {
                 MachineEnd::open(session, announcement, stations, lease)

@@ -156,13 +156,7 @@ impl Proc {
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
-        let stderr = child.stderr.take().unwrap();
-        let (tx, lines) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                let _ = tx.send(line);
-            }
-        });
+        let lines = support::stderr_lines(&mut child);
         let stdin = child.stdin.take();
         Self {
             child,
@@ -180,16 +174,8 @@ impl Proc {
         self
     }
 
-    fn wait_for<T>(&self, what: &str, mut f: impl FnMut(&str) -> Option<T>) -> T {
-        let deadline = Instant::now() + HANG_GUARD;
-        while Instant::now() < deadline {
-            if let Ok(line) = self.lines.recv_timeout(Duration::from_millis(100))
-                && let Some(v) = f(&line)
-            {
-                return v;
-            }
-        }
-        panic!("no {what} within {HANG_GUARD:?}");
+    fn wait_for<T>(&self, what: &str, f: impl FnMut(&str) -> Option<T>) -> T {
+        support::wait_for_line(&self.lines, what, f)
     }
 
     fn drain(&self) -> Vec<String> {
@@ -357,15 +343,22 @@ fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre()
         "--no-video",
         "--duration",
     ];
+    let recording = dir.join("centre-1.mcap");
     let s1 = Proc::start(
         &nets.centre,
         vcrd,
         &[
-            &["run", "--config", c1.to_str().unwrap()][..],
-            &common,
-            &["12"],
-        ]
-        .concat(),
+            "run",
+            "--config",
+            c1.to_str().unwrap(),
+            "--record",
+            recording.to_str().unwrap(),
+            "--no-live",
+            "--no-window",
+            "--no-video",
+            "--duration",
+            "12",
+        ],
     );
     s1.wait_for("centre-1's lease", |l| {
         l.contains("lease granted").then_some(())
@@ -442,6 +435,21 @@ fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre()
     assert!(
         summary["telemetry_received"].as_u64().unwrap() > 500,
         "{summary}"
+    );
+    // The recording names the machine it drove (the mcap crate's own reader).
+    let bytes = std::fs::read(&recording).unwrap();
+    let index = mcap::Summary::read(&bytes)
+        .unwrap()
+        .unwrap()
+        .metadata_indexes;
+    let vcr = index
+        .iter()
+        .find(|m| m.name == "vcr")
+        .expect("the vcr metadata");
+    let meta = mcap::read::metadata(&bytes, vcr).unwrap();
+    assert_eq!(
+        meta.metadata.get("machine").map(String::as_str),
+        Some("site-a/exc-3")
     );
     drop(s2);
 

@@ -75,7 +75,8 @@ def watch(endpoint, machine, seconds):
                 session.put(station_key, t)
                 seen["sent_reflected"] += 1
             forged = bytearray(cmds[-1]) if cmds else bytearray(os.urandom(60))
-            forged[len(forged) // 2] ^= 0x40
+            # One byte changed, never to the frame delimiter 0 (which would make it two).
+            forged[len(forged) // 2] = (forged[len(forged) // 2] ^ 0x40) or 0x41
             session.put(station_key, bytes(forged))
             seen["sent_forged"] += 1
         time.sleep(0.2)

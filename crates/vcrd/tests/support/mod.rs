@@ -72,13 +72,7 @@ impl Daemon {
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
-        let stderr = child.stderr.take().unwrap();
-        let (tx, lines) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                let _ = tx.send(line);
-            }
-        });
+        let lines = stderr_lines(&mut child);
         Self { child, lines }
     }
 
@@ -102,16 +96,8 @@ impl Daemon {
     }
 
     /// The first line (from now on) for which `f` gives something.
-    pub fn wait_for<T>(&self, what: &str, mut f: impl FnMut(&str) -> Option<T>) -> T {
-        let deadline = Instant::now() + HANG_GUARD;
-        while Instant::now() < deadline {
-            if let Ok(line) = self.lines.recv_timeout(Duration::from_millis(100))
-                && let Some(v) = f(&line)
-            {
-                return v;
-            }
-        }
-        panic!("no {what} within {HANG_GUARD:?}");
+    pub fn wait_for<T>(&self, what: &str, f: impl FnMut(&str) -> Option<T>) -> T {
+        wait_for_line(&self.lines, what, f)
     }
 
     /// Waits until the daemon's status lines show `n` seconds of its own clock with telemetry
@@ -184,6 +170,36 @@ impl Daemon {
         std::io::Read::read_to_end(&mut self.child.stdout.take().unwrap(), &mut stdout).unwrap();
         serde_json::from_slice(&stdout).unwrap()
     }
+}
+
+/// A child's stderr as lines, read on a thread of their own as they come.
+pub fn stderr_lines(child: &mut Child) -> Receiver<String> {
+    let stderr = child.stderr.take().unwrap();
+    let (tx, lines) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    lines
+}
+
+/// The first of `lines` (from now on) for which `f` gives something; the test fails as hung
+/// past [`HANG_GUARD`].
+pub fn wait_for_line<T>(
+    lines: &Receiver<String>,
+    what: &str,
+    mut f: impl FnMut(&str) -> Option<T>,
+) -> T {
+    let deadline = Instant::now() + HANG_GUARD;
+    while Instant::now() < deadline {
+        if let Ok(line) = lines.recv_timeout(Duration::from_millis(100))
+            && let Some(v) = f(&line)
+        {
+            return v;
+        }
+    }
+    panic!("no {what} within {HANG_GUARD:?}");
 }
 
 /// A Python that imports `module` for the independent clients (`vcr_tests::python_with`).
