@@ -16,7 +16,9 @@ pub mod survey;
 
 pub use connecting::Connecting;
 pub use machine_end::{MachineEnd, MachineEndStats};
-pub use settings::{SessionError, StationKeyFile, ZenohMode, ZenohSettings, ZenohTls};
+pub use settings::{
+    CameraSdpFile, SessionError, StationKeyFile, ZenohMode, ZenohSettings, ZenohTls,
+};
 pub use station_end::StationEnd;
 pub use survey::survey;
 /// The Zenoh session every end is built on, for callers that watch the fleet themselves.

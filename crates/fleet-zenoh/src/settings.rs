@@ -53,6 +53,15 @@ pub struct StationKeyFile {
     pub key_file: PathBuf,
 }
 
+/// One of a machine's cameras as its announcement lists it: its name and the SDP file a player
+/// opens its stream with (the IP camera's or encoder's own).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSdpFile {
+    pub name: String,
+    pub sdp_file: PathBuf,
+}
+
 /// How one end joins the fleet: the station's `[link.zenoh]`, or the machine's Zenoh file.
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -67,6 +76,9 @@ pub struct ZenohSettings {
     /// The stations that may take this machine, each with its own key (a machine's end).
     #[serde(default)]
     pub stations: Vec<StationKeyFile>,
+    /// The machine's cameras, announced with their SDP (a machine's end).
+    #[serde(default)]
+    pub cameras: Vec<CameraSdpFile>,
     /// How long the lease outlives its holder's last frame (a machine's end; default: the
     /// machine's watchdog).
     #[serde(default)]

@@ -2,7 +2,7 @@
 //! other transport: a station's end with its key for the machine, or a machine's end with
 //! the key of each station that may take it, read from their files.
 
-use fleet::{MachineAnnouncement, MachineName, StationName};
+use fleet::{CameraAnnouncement, MachineAnnouncement, MachineName, StationName};
 use fleet_zenoh::{Connecting, MachineEnd, StationEnd, ZenohSettings};
 use wire::auth::{Direction, Key};
 use wire::transport::{LinkError, Transport};
@@ -65,8 +65,9 @@ pub fn open(
                 ));
             }
             let stations = station_keys(settings)?;
-            let announcement =
+            let mut announcement =
                 MachineAnnouncement::starting(machine, description_name, description_hash);
+            announcement.cameras = camera_sdps(settings)?;
             let lease = std::time::Duration::from_millis(settings.lease_ms.unwrap_or(*lease_ms));
             let end = Connecting::open(settings, move |session| {
                 MachineEnd::open(session, announcement, stations, lease)
@@ -74,6 +75,27 @@ pub fn open(
             Box::new(end.map_err(|e| err(&e))?)
         }
     })
+}
+
+/// Each camera's SDP, read from the file the settings name; a file that is not SDP is named.
+fn camera_sdps(settings: &ZenohSettings) -> Result<Vec<CameraAnnouncement>, LinkError> {
+    settings
+        .cameras
+        .iter()
+        .map(|c| {
+            let file = c.sdp_file.display();
+            let sdp = std::fs::read_to_string(&c.sdp_file)
+                .map_err(|e| refused(settings, format!("camera `{}`'s SDP {file}: {e}", c.name)))?;
+            if !sdp.trim_start().starts_with("v=0") {
+                let why = format!("camera `{}`'s SDP {file} does not begin `v=0`", c.name);
+                return Err(refused(settings, why));
+            }
+            Ok(CameraAnnouncement {
+                name: c.name.clone(),
+                sdp,
+            })
+        })
+        .collect()
 }
 
 /// Each station's name and its key, read from the file the settings name.

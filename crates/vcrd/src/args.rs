@@ -551,8 +551,8 @@ pub struct RunArgs {
     pub screenshot: Option<PathBuf>,
 }
 
-/// The machine's end of the fleet's link from its Zenoh file; the stations' key files are
-/// found relative to the file.
+/// The machine's end of the fleet's link from its Zenoh file; the stations' key files and the
+/// cameras' SDP files are found relative to the file.
 fn zenoh_address(
     file: &std::path::Path,
     robot: &kinematics::Robot,
@@ -565,6 +565,9 @@ fn zenoh_address(
     let dir = file.parent().unwrap_or(std::path::Path::new("."));
     for s in &mut settings.stations {
         s.key_file = dir.join(&s.key_file);
+    }
+    for c in &mut settings.cameras {
+        c.sdp_file = dir.join(&c.sdp_file);
     }
     let d = robot.description();
     Ok(transport::LinkAddress::Zenoh {

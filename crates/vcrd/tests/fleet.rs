@@ -315,8 +315,13 @@ fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre()
         "machine.toml",
         "machine = \"site-a/exc-3\"\nmode = \"client\"\nconnect = [\"tcp/127.0.0.1:7447\"]\n\
          [[stations]]\nname = \"centre-1\"\nkey_file = \"centre-1.key\"\n\
-         [[stations]]\nname = \"centre-2\"\nkey_file = \"centre-2.key\"\n",
+         [[stations]]\nname = \"centre-2\"\nkey_file = \"centre-2.key\"\n\
+         [[cameras]]\nname = \"cab\"\nsdp_file = \"cab.sdp\"\n",
     );
+    // The cab camera's own SDP, as an IP camera gives it.
+    let sdp = "v=0\r\no=- 0 0 IN IP4 192.168.10.20\r\ns=cab\r\nc=IN IP4 192.168.10.20\r\nt=0 0\r\n\
+               m=video 5004 RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\n";
+    write(&dir, "cab.sdp", sdp);
     let machine = Proc::start(
         &nets.site,
         vcrd,
@@ -413,6 +418,8 @@ fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre()
     let announced = &seen["announcements"][0];
     assert_eq!(announced["holder"], "centre-1", "{seen}");
     assert_eq!(announced["description_name"], "vcr-lab-1", "{seen}");
+    assert_eq!(announced["cameras"][0]["name"], "cab", "{seen}");
+    assert_eq!(announced["cameras"][0]["sdp"], sdp, "{seen}");
     assert!(seen["telemetry"].as_u64().unwrap() > 0, "{seen}");
     let sent = ["sent_replayed", "sent_reflected", "sent_forged"]
         .iter()
@@ -615,6 +622,28 @@ fn each_fleet_mistake_is_named_in_one_line_and_moves_nothing() {
     );
     drop(router.stdin.take());
     let _ = router.wait();
+
+    // A machine whose camera's SDP file is not SDP: refused at its start, in one line.
+    write(&dir, "not.sdp", "<html>camera login</html>");
+    let bad_camera = write(
+        &dir,
+        "bad-camera.toml",
+        &format!(
+            "machine = \"site-a/exc-3\"\nmode = \"client\"\nconnect = [\"{endpoint}\"]\n\
+             [[stations]]\nname = \"centre-1\"\nkey_file = \"centre-1.key\"\n\
+             [[cameras]]\nname = \"cab\"\nsdp_file = \"not.sdp\"\n"
+        ),
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(["robot-sim", "--zenoh", bad_camera.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr).trim().to_owned();
+    assert!(!out.status.success());
+    assert!(
+        e.contains("camera `cab`") && e.contains("not.sdp") && !e.contains('\n'),
+        "{e}"
+    );
 
     // A name Zenoh's key expressions forbid and an endpoint without its port, each one line.
     let bad_name = loopback_station(&dir, "site-a/exc-*", port, &k1);
