@@ -45,21 +45,28 @@ impl LiveServer {
     /// Starts serving. `teleop` is where operator input from the app goes; without it client
     /// publishing is not offered and anything published is ignored.
     pub fn start(config: &LiveConfig, teleop: Option<InputQueue>) -> Result<Self, LiveError> {
-        Self::start_on(config, teleop, Context::new())
+        Self::start_on(config, teleop, Context::new(), None)
     }
 
-    /// As [`LiveServer::start`], serving the channels of `ctx`. Create every channel first:
-    /// a client that connects while channels are still being added can be advertised one it
-    /// then cannot subscribe to.
+    /// As [`LiveServer::start`], serving the channels of `ctx`, the server named after the
+    /// fleet's `machine` where the session drives one (what the app shows of the connection).
+    /// Create every channel first: a client that connects while channels are still being added
+    /// can be advertised one it then cannot subscribe to.
     pub fn start_on(
         config: &LiveConfig,
         teleop: Option<InputQueue>,
         ctx: Arc<Context>,
+        machine: Option<&str>,
     ) -> Result<Self, LiveError> {
         config.validate().map_err(LiveError::Invalid)?;
+        let version = env!("CARGO_PKG_VERSION");
+        let name = machine.map_or_else(
+            || format!("vcrd {version}"),
+            |m| format!("vcrd {version}: {m}"),
+        );
         let mut server = ctx
             .websocket_server()
-            .name(format!("vcrd {}", env!("CARGO_PKG_VERSION")))
+            .name(name)
             // A client that reads slowly (or not at all) holds at most this many messages; the
             // oldest go first. A quarter of the SDK's default: bounded memory per client.
             .message_backlog_size(CLIENT_BACKLOG)

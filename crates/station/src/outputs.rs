@@ -49,7 +49,9 @@ impl Outputs {
         };
         let live = if let (true, Some(r)) = (config.live.enabled, &recorder) {
             let teleop = (config.input.kind == InputKind::Foxglove).then(|| inputs.clone());
-            let l = live::LiveServer::start_on(&config.live, teleop, r.context().clone())?;
+            let machine = config.fleet_machine();
+            let ctx = r.context().clone();
+            let l = live::LiveServer::start_on(&config.live, teleop, ctx, machine.as_deref())?;
             let scheme = if config.live.tls_cert.is_empty() {
                 "ws"
             } else {

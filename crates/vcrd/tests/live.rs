@@ -226,6 +226,51 @@ fn a_websocket_client_gets_the_advertised_channels_and_their_messages() {
     assert!(span_ms < 1000.0, "{span_ms} ms");
 }
 
+#[test]
+fn a_fleet_stations_live_view_is_named_after_its_machine() {
+    let _one = one_at_a_time();
+    // A station of the fleet whose router is not there: it runs, its link alarm on, and
+    // serves the live view all the same.
+    let dir = std::env::temp_dir().join(format!("vcrd-live-fleet-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let key = dir.join("centre-1.key");
+    std::fs::write(&key, "ab".repeat(32)).unwrap();
+    let config = dir.join("vcrd.toml");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    std::fs::write(
+        &config,
+        format!(
+            "[link]\ntransport = \"zenoh\"\nkey_file = \"{}\"\n[link.zenoh]\n\
+             machine = \"site-a/exc-3\"\nstation = \"centre-1\"\nmode = \"client\"\n\
+             connect = [\"tcp/127.0.0.1:{port}\"]\n[input]\nkind = \"foxglove\"\n",
+            key.display()
+        ),
+    )
+    .unwrap();
+    let d = Daemon::start(&[
+        "run",
+        "--config",
+        config.to_str().unwrap(),
+        "--no-window",
+        "--no-record",
+        "--live-port",
+        "0",
+        "--duration",
+        "60",
+    ]);
+    let mut ws = connect(live_port(&d));
+    let (info, _) = handshake(&mut ws, &[]);
+    assert_eq!(
+        info["name"],
+        format!("vcrd {}: site-a/exc-3", env!("CARGO_PKG_VERSION")),
+        "{info}"
+    );
+}
+
 /// Publishes Joystick-panel messages (swing stick full over, deadman held), returning how far
 /// the virtual robot swung meanwhile.
 fn swing_under_joystick(config: &str, expect_publish: bool, enough: f64) -> f64 {
