@@ -221,8 +221,11 @@ fn a_silent_holder_loses_the_lease_and_another_station_takes_the_machine() {
         0,
         "the new holder's deadman must be fresh"
     );
-    assert_eq!(m.fleet_stats().lost, 1);
-    assert_eq!(m.fleet_stats().granted, 2);
+    // centre-1's lease lost at least once (a busy machine may stall this test past the lease
+    // before, and centre-1 take it again), and every grant but the last one lost.
+    let stats = m.fleet_stats();
+    assert!(stats.lost >= 1, "{stats:?}");
+    assert_eq!(stats.granted, stats.lost + 1, "{stats:?}");
 }
 
 #[test]

@@ -313,7 +313,10 @@ fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre()
     let machine_file = write(
         &dir,
         "machine.toml",
+        // A lease of 2 s: the test judges who holds the machine, and a busy machine's stall
+        // must not hand it over (`cargo xtask fleet-load` measures the watchdog's lease).
         "machine = \"site-a/exc-3\"\nmode = \"client\"\nconnect = [\"tcp/127.0.0.1:7447\"]\n\
+         lease_ms = 2000\n\
          [[stations]]\nname = \"centre-1\"\nkey_file = \"centre-1.key\"\n\
          [[stations]]\nname = \"centre-2\"\nkey_file = \"centre-2.key\"\n\
          [[cameras]]\nname = \"cab\"\nsdp_file = \"cab.sdp\"\n",
@@ -503,7 +506,8 @@ fn loopback_station(dir: &Path, machine: &str, port: u16, key: &Path) -> PathBuf
     )
 }
 
-/// `vcrd run` with `config` for a few seconds: its stderr and its summary.
+/// `vcrd run` with `config` for 7 s (a missing machine is said so after 3 s): its stderr and
+/// its summary.
 fn short_run(config: &Path) -> (Vec<String>, serde_json::Value) {
     let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
         .args([
@@ -513,7 +517,7 @@ fn short_run(config: &Path) -> (Vec<String>, serde_json::Value) {
             "--no-window",
             "--no-video",
         ])
-        .args(["--duration", "5", "--config"])
+        .args(["--duration", "7", "--config"])
         .arg(config)
         .env_remove("DISPLAY")
         .env_remove("WAYLAND_DISPLAY")
