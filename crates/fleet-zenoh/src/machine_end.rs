@@ -184,7 +184,7 @@ impl MachineEnd {
         for mut msg in opened {
             let now_us = micros_since(self.start);
             let admission = self.lease.admit(&station, &mut msg, now_us);
-            if let Some(event) = admission.event {
+            for event in admission.events.into_iter().flatten() {
                 self.lease_changed(event);
             }
             match admission.verdict {

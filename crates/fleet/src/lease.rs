@@ -74,8 +74,16 @@ impl LeaseWord {
 pub struct Admission {
     /// Taken (possibly with its motion withheld); `Err` when refused.
     pub verdict: Result<(), Refusal>,
-    /// The lease changed hands with it.
-    pub event: Option<LeaseEvent>,
+    /// The lease changed with it: a silent holder's ran out, then (or only) it was granted;
+    /// in that order.
+    pub events: [Option<LeaseEvent>; 2],
+}
+
+impl Admission {
+    /// The changes of the lease, in order.
+    pub fn events(&self) -> impl Iterator<Item = &LeaseEvent> {
+        self.events.iter().flatten()
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -130,17 +138,14 @@ impl LeaseBook {
         if matches!(msg, Message::EStop(_)) {
             return Admission {
                 verdict: Ok(()),
-                event: lost,
+                events: [lost, None],
             };
         }
         let mut granted = None;
         match &self.holder {
             Some(h) if &h.station == station => {}
             Some(h) => {
-                return Admission {
-                    verdict: Err(Refusal::HeldBy(h.station.clone())),
-                    event: lost,
-                };
+                return refused(Refusal::HeldBy(h.station.clone()), lost);
             }
             None => {
                 match self.at_rest {
@@ -168,15 +173,15 @@ impl LeaseBook {
         }
         Admission {
             verdict: Ok(()),
-            event: granted.or(lost),
+            events: [lost, granted],
         }
     }
 }
 
-fn refused(why: Refusal, event: Option<LeaseEvent>) -> Admission {
+fn refused(why: Refusal, lost: Option<LeaseEvent>) -> Admission {
     Admission {
         verdict: Err(why),
-        event,
+        events: [lost, None],
     }
 }
 
@@ -213,7 +218,10 @@ mod tests {
         let mut b = book_at_rest();
         let a = b.admit(&st("a"), &mut cmd(false), 0);
         assert_eq!(a.verdict, Ok(()));
-        assert_eq!(a.event, Some(LeaseEvent::Granted(st("a"))));
+        assert_eq!(
+            a.events().collect::<Vec<_>>(),
+            [&LeaseEvent::Granted(st("a"))]
+        );
         let second = b.admit(&st("b"), &mut cmd(false), 1_000);
         assert_eq!(second.verdict, Err(Refusal::HeldBy(st("a"))));
         assert_eq!(b.holder(), Some(&st("a")));
@@ -234,7 +242,23 @@ mod tests {
             Some(LeaseEvent::Lost(st("a")))
         );
         let b_takes = b.admit(&st("b"), &mut cmd(false), 4_600_000);
-        assert_eq!(b_takes.event, Some(LeaseEvent::Granted(st("b"))));
+        assert_eq!(
+            b_takes.events().collect::<Vec<_>>(),
+            [&LeaseEvent::Granted(st("b"))]
+        );
+    }
+
+    #[test]
+    fn a_lease_that_runs_out_as_another_takes_the_machine_is_said_lost_then_granted() {
+        let mut b = book_at_rest();
+        b.admit(&st("a"), &mut cmd(false), 0);
+        // Nothing looked at the lease between a's last frame and b's first, 1 s later.
+        let b_takes = b.admit(&st("b"), &mut cmd(false), 1_000_000);
+        assert_eq!(b_takes.verdict, Ok(()));
+        assert_eq!(
+            b_takes.events().collect::<Vec<_>>(),
+            [&LeaseEvent::Lost(st("a")), &LeaseEvent::Granted(st("b"))]
+        );
     }
 
     #[test]
