@@ -4,7 +4,7 @@
 //! on a thread of its own (`vcr-zenoh-open`), again every second until it opens; the end is
 //! built on it then, and everything after goes to it.
 
-use std::sync::mpsc::{Receiver, TryRecvError};
+use std::sync::mpsc::Receiver;
 use std::time::Duration;
 
 use wire::protocol::Message;
@@ -88,21 +88,15 @@ impl<T: Transport> Connecting<T> {
 
     /// The end, once its session is open.
     fn end(&mut self) -> Option<&mut T> {
-        if let Opening::Waiting { session, .. } = &self.state {
-            match session.try_recv() {
-                Ok(s) => {
-                    let Opening::Waiting { build, .. } =
-                        std::mem::replace(&mut self.state, Opening::Failed(String::new()))
-                    else {
-                        return None;
-                    };
-                    self.state = match build(s) {
-                        Ok(end) => Opening::Open(end),
-                        Err(e) => Opening::Failed(e.to_string()),
-                    };
-                }
-                Err(TryRecvError::Empty | TryRecvError::Disconnected) => {}
-            }
+        if let Opening::Waiting { session, .. } = &self.state
+            && let Ok(s) = session.try_recv()
+            && let Opening::Waiting { build, .. } =
+                std::mem::replace(&mut self.state, Opening::Failed(String::new()))
+        {
+            self.state = match build(s) {
+                Ok(end) => Opening::Open(end),
+                Err(e) => Opening::Failed(e.to_string()),
+            };
         }
         match &mut self.state {
             Opening::Open(end) => Some(end),

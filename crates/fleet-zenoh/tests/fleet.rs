@@ -1,7 +1,8 @@
 //! The fleet over real Zenoh sessions on loopback: a router, a machine and stations as its
 //! clients. A station takes a machine and drives it; a second is refused and told who holds
 //! it; a station without a key, forged, replayed and reflected frames move nothing; a silent
-//! holder loses the lease; the survey and the watch list the machine, and tell it gone.
+//! holder loses the lease; the survey and the watch list the machine, and tell it gone; an end
+//! started before its router joins when the router answers.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -327,4 +328,47 @@ fn replayed_and_reflected_frames_move_nothing() {
     }
     assert_eq!(refused(&m), 10);
     assert_eq!(m.stats().received, before.received);
+}
+
+#[test]
+fn a_station_started_before_its_router_joins_the_fleet_when_the_router_answers() {
+    use fleet_zenoh::Connecting;
+    let port = vcr_tests::free_tcp_port();
+    let name = MachineName::new("site-d/exc-1").unwrap();
+    let key = Key::generate().unwrap();
+    let settings = ZenohSettings {
+        mode: ZenohMode::Client,
+        connect: vec![format!("tcp/127.0.0.1:{port}")],
+        ..ZenohSettings::default()
+    };
+    let auth = LinkAuth::new(&key, Direction::Uplink, now_us()).unwrap();
+    let (n, me) = (name.clone(), StationName::new("centre-1").unwrap());
+    let mut s = Connecting::open(&settings, move |session| {
+        StationEnd::open(session, n, me, auth)
+    })
+    .unwrap();
+    // No router yet: sends go nowhere, nothing comes, and the end says why.
+    s.send(&command(1, false)).unwrap();
+    assert_eq!(s.recv(Duration::from_millis(20)).unwrap(), None);
+    assert!(s.standing().unwrap().contains("no router reached yet"));
+
+    let _router = router(port);
+    let mut m = machine(port, &name, &[("centre-1", &key)], Duration::from_secs(5));
+    let deadline = Instant::now() + PATIENCE;
+    let mut seq = 1;
+    loop {
+        assert!(
+            Instant::now() < deadline,
+            "never joined: {:?}",
+            s.standing()
+        );
+        seq += 1;
+        s.send(&command(seq, false)).unwrap();
+        m.send(&Message::Telemetry(Telemetry::default())).unwrap();
+        while m.recv(Duration::from_millis(10)).unwrap().is_some() {}
+        if let Some(Message::Telemetry(_)) = s.recv(Duration::from_millis(10)).unwrap() {
+            break;
+        }
+    }
+    assert_eq!(s.standing().as_deref(), Some("site-d/exc-1: lease granted"));
 }
