@@ -146,9 +146,20 @@ struct Proc {
 
 impl Proc {
     fn start(ns: &str, program: &str, args: &[&str]) -> Self {
-        let mut child = Command::new("ip")
-            .args(["netns", "exec", ns, program])
-            .args(args)
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", ns, program]).args(args);
+        Self::spawn(c)
+    }
+
+    /// A process here, in the test's own network namespace.
+    fn start_here(program: &str, args: &[&str]) -> Self {
+        let mut c = Command::new(program);
+        c.args(args);
+        Self::spawn(c)
+    }
+
+    fn spawn(mut c: Command) -> Self {
+        let mut child = c
             .env_remove("DISPLAY")
             .env_remove("WAYLAND_DISPLAY")
             .stdin(Stdio::piped())
@@ -266,6 +277,124 @@ fn fleet_row(centre: &str, config: &Path, want: &str) -> String {
     }
 }
 
+/// The cab camera's own SDP, as an IP camera gives it.
+const CAB_SDP: &str = "v=0\r\no=- 0 0 IN IP4 192.168.10.20\r\ns=cab\r\nc=IN IP4 192.168.10.20\r\n\
+                       t=0 0\r\nm=video 5004 RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\n";
+
+/// The site's and the centre's routers, the WAN between them and the machine behind the
+/// site's router, all running; with the two stations' configurations.
+struct Sites {
+    _routers: [Proc; 3],
+    machine: Proc,
+    stations: [PathBuf; 2],
+}
+
+fn start_sites(nets: &Networks, python: &str, peer: &str, dir: &Path) -> Sites {
+    let relay = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients/wan_relay.py");
+    let centre = Proc::start(&nets.centre, python, &[peer, "router", "tcp/0.0.0.0:7447"]).ready();
+    let wan_ms = WAN_MS.to_string();
+    let wan_args = [
+        relay.to_str().unwrap(),
+        "10.77.1.2:7447",
+        "10.77.2.1:7447",
+        &wan_ms,
+    ];
+    let wan = Proc::start(&nets.wan, python, &wan_args).ready();
+    // The site's router listens only inside the site and connects out through the WAN.
+    let site_args = [peer, "router", "tcp/127.0.0.1:7447", "tcp/10.77.1.2:7447"];
+    let site = Proc::start(&nets.site, python, &site_args).ready();
+    let (k1, k2) = (key(dir, "centre-1.key"), key(dir, "centre-2.key"));
+    let machine_file = write(
+        dir,
+        "machine.toml",
+        // A lease of 2 s: the test judges who holds the machine, and a busy machine's stall
+        // must not hand it over (`cargo xtask fleet-load` measures the watchdog's lease).
+        "machine = \"site-a/exc-3\"\nmode = \"client\"\nconnect = [\"tcp/127.0.0.1:7447\"]\n\
+         lease_ms = 2000\n\
+         [[stations]]\nname = \"centre-1\"\nkey_file = \"centre-1.key\"\n\
+         [[stations]]\nname = \"centre-2\"\nkey_file = \"centre-2.key\"\n\
+         [[cameras]]\nname = \"cab\"\nsdp_file = \"cab.sdp\"\n",
+    );
+    write(dir, "cab.sdp", CAB_SDP);
+    let machine_args = [
+        "robot-sim",
+        "--zenoh",
+        machine_file.to_str().unwrap(),
+        "--exit-on-stdin-close",
+    ];
+    let machine = Proc::start(&nets.site, env!("CARGO_BIN_EXE_vcrd"), &machine_args);
+    Sites {
+        _routers: [centre, wan, site],
+        machine,
+        stations: [
+            station_config(dir, "centre-1", &k1),
+            station_config(dir, "centre-2", &k2),
+        ],
+    }
+}
+
+/// A third member of the fleet in the centre watches for 4 s and replays, reflects and
+/// forges frames on the machine's key expression; checks what it saw, returns how many
+/// frames it sent.
+fn third_member(centre: &str, python: &str, peer: &str) -> u64 {
+    let watched = Command::new("ip")
+        .args([
+            "netns",
+            "exec",
+            centre,
+            python,
+            peer,
+            "watch",
+            "tcp/127.0.0.1:7447",
+        ])
+        .args(["site-a/exc-3", "4"])
+        .output()
+        .unwrap();
+    assert!(
+        watched.status.success(),
+        "{}",
+        String::from_utf8_lossy(&watched.stderr)
+    );
+    let seen: serde_json::Value = serde_json::from_slice(&watched.stdout).unwrap();
+    let machines = seen["machines"].as_array().unwrap();
+    assert!(machines.iter().any(|m| m == "site-a/exc-3"), "{seen}");
+    let announced = &seen["announcements"][0];
+    assert_eq!(announced["holder"], "centre-1", "{seen}");
+    assert_eq!(announced["description_name"], "vcr-lab-1", "{seen}");
+    assert_eq!(announced["cameras"][0]["name"], "cab", "{seen}");
+    assert_eq!(announced["cameras"][0]["sdp"], CAB_SDP, "{seen}");
+    assert!(seen["telemetry"].as_u64().unwrap() > 0, "{seen}");
+    assert!(seen["sent_replayed"].as_u64().unwrap() > 0, "{seen}");
+    ["sent_replayed", "sent_reflected", "sent_forged"]
+        .iter()
+        .map(|k| seen[k].as_u64().unwrap())
+        .sum()
+}
+
+/// The machine the `recording` of a session names in its `vcr` metadata (the mcap crate's
+/// own reader).
+fn recorded_machine(recording: &Path) -> Option<String> {
+    let bytes = std::fs::read(recording).unwrap();
+    let index = mcap::Summary::read(&bytes).unwrap()?.metadata_indexes;
+    let vcr = index.iter().find(|m| m.name == "vcr")?;
+    mcap::read::metadata(&bytes, vcr)
+        .unwrap()
+        .metadata
+        .get("machine")
+        .cloned()
+}
+
+/// `vcrd run` in the centre with `config` for `secs`, recording to `record` where given.
+fn station_run(centre: &str, config: &Path, record: Option<&Path>, secs: &str) -> Proc {
+    let mut args = vec!["run", "--config", config.to_str().unwrap()];
+    match record {
+        Some(r) => args.extend(["--record", r.to_str().unwrap()]),
+        None => args.push("--no-record"),
+    }
+    args.extend(["--no-live", "--no-window", "--no-video", "--duration", secs]);
+    Proc::start(centre, env!("CARGO_BIN_EXE_vcrd"), &args)
+}
+
 #[test]
 fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre() {
     let _one = support::one_at_a_time();
@@ -280,192 +409,52 @@ fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre()
         eprintln!("skipped: network namespaces need root");
         return;
     };
-    let clients = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients");
-    let peer = clients.join("zenoh_peer.py");
+    let peer = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients/zenoh_peer.py");
     let peer = peer.to_str().unwrap();
-    let relay = clients.join("wan_relay.py");
     let dir = support::scratch("fleet");
-    let vcrd = env!("CARGO_BIN_EXE_vcrd");
+    let sites = start_sites(&nets, &python, peer, &dir);
+    let [c1, c2] = &sites.stations;
 
-    let _centre_router =
-        Proc::start(&nets.centre, &python, &[peer, "router", "tcp/0.0.0.0:7447"]).ready();
-    let wan_ms = WAN_MS.to_string();
-    let _wan = Proc::start(
-        &nets.wan,
-        &python,
-        &[
-            relay.to_str().unwrap(),
-            "10.77.1.2:7447",
-            "10.77.2.1:7447",
-            &wan_ms,
-        ],
-    )
-    .ready();
-    // The site's router listens only inside the site and connects out through the WAN.
-    let _site_router = Proc::start(
-        &nets.site,
-        &python,
-        &[peer, "router", "tcp/127.0.0.1:7447", "tcp/10.77.1.2:7447"],
-    )
-    .ready();
-
-    let (k1, k2) = (key(&dir, "centre-1.key"), key(&dir, "centre-2.key"));
-    let machine_file = write(
-        &dir,
-        "machine.toml",
-        // A lease of 2 s: the test judges who holds the machine, and a busy machine's stall
-        // must not hand it over (`cargo xtask fleet-load` measures the watchdog's lease).
-        "machine = \"site-a/exc-3\"\nmode = \"client\"\nconnect = [\"tcp/127.0.0.1:7447\"]\n\
-         lease_ms = 2000\n\
-         [[stations]]\nname = \"centre-1\"\nkey_file = \"centre-1.key\"\n\
-         [[stations]]\nname = \"centre-2\"\nkey_file = \"centre-2.key\"\n\
-         [[cameras]]\nname = \"cab\"\nsdp_file = \"cab.sdp\"\n",
-    );
-    // The cab camera's own SDP, as an IP camera gives it.
-    let sdp = "v=0\r\no=- 0 0 IN IP4 192.168.10.20\r\ns=cab\r\nc=IN IP4 192.168.10.20\r\nt=0 0\r\n\
-               m=video 5004 RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\n";
-    write(&dir, "cab.sdp", sdp);
-    let machine = Proc::start(
-        &nets.site,
-        vcrd,
-        &[
-            "robot-sim",
-            "--zenoh",
-            machine_file.to_str().unwrap(),
-            "--exit-on-stdin-close",
-        ],
-    );
-    let (c1, c2) = (
-        station_config(&dir, "centre-1", &k1),
-        station_config(&dir, "centre-2", &k2),
-    );
-
-    // Found from the centre before anyone takes it.
-    let row = fleet_row(&nets.centre, &c1, "site-a ");
+    // Found from the centre before anyone takes it, then taken by centre-1.
+    let row = fleet_row(&nets.centre, c1, "site-a ");
     assert!(row.contains(" - "), "held before anyone took it: {row}");
-
-    let common = [
-        "--no-record",
-        "--no-live",
-        "--no-window",
-        "--no-video",
-        "--duration",
-    ];
     let recording = dir.join("centre-1.mcap");
-    let s1 = Proc::start(
-        &nets.centre,
-        vcrd,
-        &[
-            "run",
-            "--config",
-            c1.to_str().unwrap(),
-            "--record",
-            recording.to_str().unwrap(),
-            "--no-live",
-            "--no-window",
-            "--no-video",
-            "--duration",
-            "12",
-        ],
-    );
+    let s1 = station_run(&nets.centre, c1, Some(&recording), "12");
     s1.wait_for("centre-1's lease", |l| {
         l.contains("lease granted").then_some(())
     });
-    let row = fleet_row(&nets.centre, &c1, "centre-1");
+    let row = fleet_row(&nets.centre, c1, "centre-1");
     assert!(row.contains("site-a/exc-3"), "{row}");
 
     // A second station with its own key is refused, and told who holds the machine.
-    let s2 = Proc::start(
-        &nets.centre,
-        vcrd,
-        &[
-            &["run", "--config", c2.to_str().unwrap()][..],
-            &common,
-            &["6"],
-        ]
-        .concat(),
-    );
+    let s2 = station_run(&nets.centre, c2, None, "6");
     let refusal = s2.wait_for("centre-2's refusal", |l| {
         l.contains("lease refused").then(|| l.to_owned())
     });
     assert!(refusal.contains("held by station `centre-1`"), "{refusal}");
-
-    // A third member of the fleet watches, and replays, reflects and forges frames.
-    let watched = Command::new("ip")
-        .args([
-            "netns",
-            "exec",
-            &nets.centre,
-            &python,
-            peer,
-            "watch",
-            "tcp/127.0.0.1:7447",
-        ])
-        .args(["site-a/exc-3", "4"])
-        .output()
-        .unwrap();
-    assert!(
-        watched.status.success(),
-        "{}",
-        String::from_utf8_lossy(&watched.stderr)
-    );
-    let seen: serde_json::Value = serde_json::from_slice(&watched.stdout).unwrap();
-    assert!(
-        seen["machines"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .any(|m| m == "site-a/exc-3"),
-        "{seen}"
-    );
-    let announced = &seen["announcements"][0];
-    assert_eq!(announced["holder"], "centre-1", "{seen}");
-    assert_eq!(announced["description_name"], "vcr-lab-1", "{seen}");
-    assert_eq!(announced["cameras"][0]["name"], "cab", "{seen}");
-    assert_eq!(announced["cameras"][0]["sdp"], sdp, "{seen}");
-    assert!(seen["telemetry"].as_u64().unwrap() > 0, "{seen}");
-    let sent = ["sent_replayed", "sent_reflected", "sent_forged"]
-        .iter()
-        .map(|k| seen[k].as_u64().unwrap())
-        .sum::<u64>();
-    assert!(seen["sent_replayed"].as_u64().unwrap() > 0, "{seen}");
+    let sent = third_member(&nets.centre, &python, peer);
 
     // The predictor measures the WAN as the link: one way, each direction.
     let (up, down) = s1.wait_for("a status line with the delays", |l| {
         delays_ms(l).filter(|&(u, d)| u > 0.0 && d > 0.0)
     });
     for d in [up, down] {
-        assert!(
-            (WAN_MS..WAN_MS + 60.0).contains(&d),
-            "measured {up}/{down} ms over an {WAN_MS} ms WAN"
-        );
+        let within = (WAN_MS..WAN_MS + 60.0).contains(&d);
+        assert!(within, "measured {up}/{down} ms over an {WAN_MS} ms WAN");
     }
-    let s1_out = s1.finish();
-    let summary: serde_json::Value = serde_json::from_str(&s1_out).unwrap();
+    let summary: serde_json::Value = serde_json::from_str(&s1.finish()).unwrap();
     assert!(
         summary["telemetry_received"].as_u64().unwrap() > 500,
         "{summary}"
     );
-    // The recording names the machine it drove (the mcap crate's own reader).
-    let bytes = std::fs::read(&recording).unwrap();
-    let index = mcap::Summary::read(&bytes)
-        .unwrap()
-        .unwrap()
-        .metadata_indexes;
-    let vcr = index
-        .iter()
-        .find(|m| m.name == "vcr")
-        .expect("the vcr metadata");
-    let meta = mcap::read::metadata(&bytes, vcr).unwrap();
     assert_eq!(
-        meta.metadata.get("machine").map(String::as_str),
+        recorded_machine(&recording).as_deref(),
         Some("site-a/exc-3")
     );
     drop(s2);
 
-    let machine_out: serde_json::Value = serde_json::from_str(&machine.finish()).unwrap();
-    let link = &machine_out["link"];
-    let f = &link["framing"];
+    let machine: serde_json::Value = serde_json::from_str(&sites.machine.finish()).unwrap();
+    let link = &machine["link"];
     let refused_frames = [
         "replays",
         "auth_failures",
@@ -474,7 +463,7 @@ fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre()
         "short_frames",
     ]
     .iter()
-    .map(|k| f[k].as_u64().unwrap())
+    .map(|k| link["framing"][k].as_u64().unwrap())
     .sum::<u64>();
     eprintln!(
         "fleet: delay up {up} ms down {down} ms over a {WAN_MS} ms WAN; the third member sent \
@@ -541,16 +530,29 @@ fn check_config(config: &Path) -> String {
     String::from_utf8_lossy(&out.stderr).trim().to_owned()
 }
 
-#[test]
-fn each_fleet_mistake_is_named_in_one_line_and_moves_nothing() {
-    let _one = support::one_at_a_time();
-    let Some(python) = support::python_with("zenoh", "eclipse-zenoh") else {
-        return;
-    };
-    let dir = support::scratch("fleet-mistakes");
-    let (k1, wrong) = (key(&dir, "centre-1.key"), key(&dir, "wrong.key"));
+/// A Zenoh router (Eclipse Zenoh's Python binding) on loopback at `endpoint`, once it listens.
+fn loopback_router(python: &str, endpoint: &str) -> Proc {
+    let peer = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients/zenoh_peer.py");
+    Proc::start_here(python, &[peer.to_str().unwrap(), "router", endpoint]).ready()
+}
 
-    // No router where the configuration says: the station runs, says so, nothing moves.
+/// A machine's Zenoh file on loopback: centre-1 may take it, with `extra` lines after.
+fn loopback_machine(dir: &Path, name: &str, endpoint: &str, extra: &str) -> PathBuf {
+    write(
+        dir,
+        name,
+        &format!(
+            "machine = \"site-a/exc-3\"\nmode = \"client\"\nconnect = [\"{endpoint}\"]\n\
+             [[stations]]\nname = \"centre-1\"\nkey_file = \"centre-1.key\"\n{extra}"
+        ),
+    )
+}
+
+#[test]
+fn a_station_whose_router_is_not_there_runs_with_its_link_alarm_on_and_says_so() {
+    let _one = support::one_at_a_time();
+    let dir = support::scratch("fleet-no-router");
+    let k1 = key(&dir, "centre-1.key");
     let nobody = vcr_tests::free_tcp_port();
     let (err, summary) = short_run(&loopback_station(&dir, "site-a/exc-3", nobody, &k1));
     let said = format!("link: no router reached yet (tcp/127.0.0.1:{nobody})");
@@ -560,62 +562,41 @@ fn each_fleet_mistake_is_named_in_one_line_and_moves_nothing() {
         "{err:?}"
     );
     assert_eq!(summary["telemetry_received"], 0);
+}
 
-    // A router, and a machine behind it, but the station asks for one that does not exist,
-    // then for the right one with the wrong key.
+#[test]
+fn a_machine_that_does_not_exist_and_the_wrong_key_are_each_said_and_move_nothing() {
+    let _one = support::one_at_a_time();
+    let Some(python) = support::python_with("zenoh", "eclipse-zenoh") else {
+        return;
+    };
+    let dir = support::scratch("fleet-mistakes");
+    let (k1, wrong) = (key(&dir, "centre-1.key"), key(&dir, "wrong.key"));
     let port = vcr_tests::free_tcp_port();
-    let peer = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients/zenoh_peer.py");
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let mut router = Command::new(&python)
-        .args([peer.to_str().unwrap(), "router", &endpoint])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut ready = String::new();
-    BufReader::new(router.stdout.take().unwrap())
-        .read_line(&mut ready)
-        .unwrap();
-    assert_eq!(ready.trim(), "ready");
-    let machine_file = write(
-        &dir,
-        "machine.toml",
-        &format!(
-            "machine = \"site-a/exc-3\"\nmode = \"client\"\nconnect = [\"{endpoint}\"]\n\
-             [[stations]]\nname = \"centre-1\"\nkey_file = \"centre-1.key\"\n"
-        ),
-    );
-    let mut machine = Command::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args([
-            "robot-sim",
-            "--zenoh",
-            machine_file.to_str().unwrap(),
-            "--exit-on-stdin-close",
-        ])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let router = loopback_router(&python, &endpoint);
+    let machine_file = loopback_machine(&dir, "machine.toml", &endpoint, "");
+    let machine_args = [
+        "robot-sim",
+        "--zenoh",
+        machine_file.to_str().unwrap(),
+        "--exit-on-stdin-close",
+    ];
+    let machine = Proc::start_here(env!("CARGO_BIN_EXE_vcrd"), &machine_args);
+
     let (err, summary) = short_run(&loopback_station(&dir, "site-a/exc-9", port, &k1));
-    assert!(
-        err.iter()
-            .any(|l| l.contains("site-a/exc-9: not in the fleet")),
-        "{err:?}"
-    );
+    let missing = err
+        .iter()
+        .any(|l| l.contains("site-a/exc-9: not in the fleet"));
+    assert!(missing, "{err:?}");
     assert_eq!(summary["telemetry_received"], 0);
     let (err, summary) = short_run(&loopback_station(&dir, "site-a/exc-3", port, &wrong));
-    assert!(
-        err.iter()
-            .any(|l| l.contains("not sealed with the key the machine holds")),
-        "{err:?}"
-    );
+    let told = err
+        .iter()
+        .any(|l| l.contains("not sealed with the key the machine holds"));
+    assert!(told, "{err:?}");
     assert_eq!(summary["telemetry_received"], 0);
-    drop(machine.stdin.take());
-    let mut out = String::new();
-    std::io::Read::read_to_string(&mut machine.stdout.take().unwrap(), &mut out).unwrap();
-    machine.wait().unwrap();
-    let m: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let m: serde_json::Value = serde_json::from_str(&machine.finish()).unwrap();
     assert!(
         m["link"]["framing"]["auth_failures"].as_u64().unwrap() > 0,
         "{m}"
@@ -624,20 +605,17 @@ fn each_fleet_mistake_is_named_in_one_line_and_moves_nothing() {
         m["link"]["received"], 0,
         "a frame of the wrong key reached the controller"
     );
-    drop(router.stdin.take());
-    let _ = router.wait();
+    drop(router);
+}
 
-    // A machine whose camera's SDP file is not SDP: refused at its start, in one line.
+#[test]
+fn bad_names_endpoints_and_camera_files_are_each_refused_in_one_line() {
+    let dir = support::scratch("fleet-bad-files");
+    let k1 = key(&dir, "centre-1.key");
+    // A machine whose camera's SDP file is not SDP: refused at its start.
     write(&dir, "not.sdp", "<html>camera login</html>");
-    let bad_camera = write(
-        &dir,
-        "bad-camera.toml",
-        &format!(
-            "machine = \"site-a/exc-3\"\nmode = \"client\"\nconnect = [\"{endpoint}\"]\n\
-             [[stations]]\nname = \"centre-1\"\nkey_file = \"centre-1.key\"\n\
-             [[cameras]]\nname = \"cab\"\nsdp_file = \"not.sdp\"\n"
-        ),
-    );
+    let cameras = "[[cameras]]\nname = \"cab\"\nsdp_file = \"not.sdp\"\n";
+    let bad_camera = loopback_machine(&dir, "bad-camera.toml", "tcp/127.0.0.1:7447", cameras);
     let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
         .args(["robot-sim", "--zenoh", bad_camera.to_str().unwrap()])
         .output()
@@ -649,19 +627,16 @@ fn each_fleet_mistake_is_named_in_one_line_and_moves_nothing() {
         "{e}"
     );
 
-    // A name Zenoh's key expressions forbid and an endpoint without its port, each one line.
-    let bad_name = loopback_station(&dir, "site-a/exc-*", port, &k1);
+    // A name Zenoh's key expressions forbid, and an endpoint without its port.
+    let bad_name = loopback_station(&dir, "site-a/exc-*", 7447, &k1);
     let e = check_config(&bad_name);
-    assert!(
-        e.contains("link.zenoh.machine") && e.contains("`*`") && !e.contains('\n'),
-        "{e}"
-    );
+    let named = e.contains("link.zenoh.machine") && e.contains("`*`");
+    assert!(named && !e.contains('\n'), "{e}");
     let text = std::fs::read_to_string(&bad_name)
         .unwrap()
         .replace("site-a/exc-*", "site-a/exc-3")
-        .replace(&format!("tcp/127.0.0.1:{port}"), "tcp/centre.example.org");
-    let bad_endpoint = write(&dir, "endpoint.toml", &text);
-    let e = check_config(&bad_endpoint);
+        .replace("tcp/127.0.0.1:7447", "tcp/centre.example.org");
+    let e = check_config(&write(&dir, "endpoint.toml", &text));
     assert!(
         e.contains("tcp/centre.example.org") && !e.contains('\n'),
         "{e}"
