@@ -15,6 +15,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
+use fleet_zenoh::OpenSession as _;
 use serde_json::json;
 use wire::auth::{Direction, Key};
 use wire::protocol::{

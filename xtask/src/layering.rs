@@ -137,7 +137,6 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "congestion",
             "video",
             "fleet",
-            "fleet-zenoh",
         ],
     ),
     // What the station takes from the site's sensors: the cameras' streams, the registered

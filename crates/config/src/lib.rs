@@ -240,7 +240,7 @@ pub struct LinkConfig {
     /// only a loopback UDP link or a wired serial or CAN link allows.
     pub key_file: String,
     /// With `transport = "zenoh"`: the machine, this station, and the session.
-    pub zenoh: fleet_zenoh::ZenohSettings,
+    pub zenoh: fleet::ZenohSettings,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -320,7 +320,7 @@ impl Default for LinkConfig {
             local_udp: "0.0.0.0:0".into(),
             slcan_bitrate_code: 6,
             key_file: String::new(),
-            zenoh: fleet_zenoh::ZenohSettings::default(),
+            zenoh: fleet::ZenohSettings::default(),
         }
     }
 }

@@ -10,7 +10,9 @@ use std::time::Duration;
 use wire::protocol::Message;
 use wire::transport::{LinkError, LinkStats, Transport};
 
-use crate::settings::{SessionError, ZenohSettings};
+use fleet::settings::ZenohSettings;
+
+use crate::settings::{OpenSession as _, SessionError};
 
 /// How often an unopened session is tried again.
 const RETRY: Duration = Duration::from_secs(1);

@@ -1,7 +1,7 @@
 //! The fleet on Eclipse Zenoh: a machine's end of the link (`machine_end`: every station's
 //! sealed frames taken on the machine's key expression, the lease decided there, telemetry
 //! sealed to the holder; its liveliness token and its announcement's queryable), a station's
-//! end (`station_end`), the Zenoh session as vcr's configuration states it (`settings`), and
+//! end (`station_end`), the Zenoh session for vcr's settings (`settings`), and
 //! the fleet surveyed from tokens and announcements (`survey`).
 //!
 //! Frames stay sealed end to end with the link's keys exactly as on UDP, so that a router or
@@ -15,10 +15,11 @@ pub mod station_end;
 pub mod survey;
 
 pub use connecting::Connecting;
-pub use machine_end::{MachineEnd, MachineEndStats};
-pub use settings::{
-    CameraSdpFile, SessionError, StationKeyFile, ZenohMode, ZenohSettings, ZenohTls,
+pub use fleet::settings::{
+    CameraSdpFile, SettingsError, StationKeyFile, ZenohMode, ZenohSettings, ZenohTls,
 };
+pub use machine_end::{MachineEnd, MachineEndStats};
+pub use settings::{OpenSession, SessionError};
 pub use station_end::StationEnd;
 pub use survey::survey;
 /// The Zenoh session every end is built on, for callers that watch the fleet themselves.

@@ -9,7 +9,7 @@
 use std::time::{Duration, Instant};
 
 use fleet::{LeaseWord, MachineAnnouncement, MachineName, MachineState, StationName};
-use fleet_zenoh::{MachineEnd, StationEnd, ZenohMode, ZenohSettings};
+use fleet_zenoh::{MachineEnd, OpenSession as _, StationEnd, ZenohMode, ZenohSettings};
 use wire::auth::{Direction, Key, LinkAuth};
 use wire::protocol::{Command, Message, Telemetry, command_flags};
 use wire::transport::Transport;

@@ -9,7 +9,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use fleet::{MachineAnnouncement, MachineName, StationName};
-use fleet_zenoh::{Connecting, MachineEnd, StationEnd, ZenohMode, ZenohSettings, ZenohTls};
+use fleet_zenoh::{
+    Connecting, MachineEnd, OpenSession as _, StationEnd, ZenohMode, ZenohSettings, ZenohTls,
+};
 use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, IsCa, KeyPair};
 use wire::auth::{Direction, Key, LinkAuth};
 use wire::protocol::{Message, Telemetry};

@@ -1,7 +1,8 @@
 //! The fleet's decisions without IO: a machine's and a station's names as Zenoh key
 //! expressions allow them (`name`), the key expressions each end declares (`keys`), the lease
 //! by which a machine gives itself to one operator station at a time (`lease`), and what a
-//! machine announces of itself and the fleet's listing built from it (`announce`).
+//! machine announces of itself and the fleet's listing built from it (`announce`), and how
+//! one end joins the fleet as the configuration states it (`settings`).
 //!
 //! The transport over a Zenoh session lives in `fleet-zenoh`; everything here is decided from
 //! what it is handed, time included, so that it is tested without a network.
@@ -10,7 +11,11 @@ pub mod announce;
 pub mod keys;
 pub mod lease;
 pub mod name;
+pub mod settings;
 
 pub use announce::{CameraAnnouncement, FleetEntry, MachineAnnouncement, MachineState};
 pub use lease::{Admission, LeaseBook, LeaseEvent, LeaseWord, Refusal};
 pub use name::{MachineName, NameError, StationName};
+pub use settings::{
+    CameraSdpFile, SettingsError, StationKeyFile, ZenohMode, ZenohSettings, ZenohTls,
+};

@@ -6,6 +6,7 @@ use std::fmt::Write as _;
 use std::time::Duration;
 
 use anyhow::Context as _;
+use fleet_zenoh::OpenSession as _;
 
 pub fn run(a: &crate::args::FleetArgs) -> anyhow::Result<String> {
     let (config, _) = config::read(a.config.as_deref())?;
