@@ -12,7 +12,7 @@ use wire::transport::{LinkError, LinkStats, Transport};
 
 use fleet::settings::ZenohSettings;
 
-use crate::settings::{OpenSession as _, SessionError};
+use crate::settings::{OpenSession as _, SessionError, zerr};
 
 /// How often an unopened session is tried again.
 const RETRY: Duration = Duration::from_secs(1);
@@ -75,7 +75,7 @@ impl<T: Transport> Connecting<T> {
                     std::thread::sleep(RETRY);
                 }
             })
-            .map_err(|e| SessionError::Zenoh(e.to_string()))?;
+            .map_err(zerr)?;
         Ok(Self {
             state: Opening::Waiting {
                 session,

@@ -13,7 +13,8 @@ pub enum SessionError {
     Zenoh(String),
 }
 
-fn zerr(e: impl std::fmt::Display) -> SessionError {
+/// A Zenoh error as this crate's, in words (`plain`).
+pub(crate) fn zerr(e: impl std::fmt::Display) -> SessionError {
     SessionError::Zenoh(plain(&e.to_string()))
 }
 

@@ -11,11 +11,7 @@ use zenoh::handlers::{RingChannel, RingChannelHandler};
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::{Sample, SampleKind};
 
-use crate::settings::SessionError;
-
-fn zerr(e: impl std::fmt::Display) -> SessionError {
-    SessionError::Zenoh(e.to_string())
-}
+use crate::settings::{SessionError, zerr};
 
 /// The fleet as `session` sees it within `timeout`: every machine whose token is declared,
 /// with its announcement and the time that took to come back.

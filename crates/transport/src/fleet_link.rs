@@ -4,7 +4,7 @@
 
 use fleet::{CameraAnnouncement, MachineAnnouncement, MachineName, StationName};
 use fleet_zenoh::{Connecting, MachineEnd, StationEnd, ZenohSettings};
-use wire::auth::{Direction, Key};
+use wire::auth::{Direction, Key, LinkAuth};
 use wire::transport::{LinkError, Transport};
 
 use crate::link_auth;
@@ -30,24 +30,25 @@ fn refused(settings: &ZenohSettings, why: impl std::fmt::Display) -> LinkError {
     }
 }
 
-/// Opens `end` of the machine's link over a session with `settings`.
+/// Opens `end` of the machine's link over a session with `settings`: a station's with the
+/// authentication `open` built from its key (it sends uplink), a machine's with none (it reads
+/// each station's key itself).
 pub fn open(
     settings: &ZenohSettings,
     end: &ZenohEnd,
-    key: Option<(&Key, Direction)>,
+    auth: Option<LinkAuth>,
 ) -> Result<Box<dyn Transport>, LinkError> {
     let err = |why: &dyn std::fmt::Display| refused(settings, why);
     let machine = MachineName::new(&settings.machine).map_err(|e| err(&e))?;
     Ok(match end {
         ZenohEnd::Station => {
             let station = StationName::new(&settings.station).map_err(|e| err(&e))?;
-            let Some((key, _)) = key else {
+            let Some(auth) = auth else {
                 return Err(err(
                     &"a Zenoh link needs this station's key for the machine \
                                  (`[link] key_file`)",
                 ));
             };
-            let auth = link_auth(key, Direction::Uplink).map_err(|e| err(&e))?;
             let end = Connecting::open(settings, move |session| {
                 StationEnd::open(session, machine, station, auth)
             });
@@ -58,7 +59,7 @@ pub fn open(
             description_hash,
             lease_ms,
         } => {
-            if key.is_some() {
+            if auth.is_some() {
                 return Err(err(
                     &"a machine on Zenoh takes each station's own key from its \
                                  `[[stations]]`, not one link key",
@@ -99,9 +100,7 @@ fn camera_sdps(settings: &ZenohSettings) -> Result<Vec<CameraAnnouncement>, Link
 }
 
 /// Each station's name and its key, read from the file the settings name.
-fn station_keys(
-    settings: &ZenohSettings,
-) -> Result<Vec<(StationName, wire::auth::LinkAuth)>, LinkError> {
+fn station_keys(settings: &ZenohSettings) -> Result<Vec<(StationName, LinkAuth)>, LinkError> {
     if settings.stations.is_empty() {
         return Err(refused(
             settings,

@@ -850,7 +850,7 @@ pub fn open<C: Clock + 'static>(
         .map_err(|e| refuse(&e.to_string()))?;
     Ok(match address {
         LinkAddress::Serial { path, baud } => Box::new(SerialTransport::open(path, *baud, auth)?),
-        LinkAddress::Zenoh { settings, end } => fleet_link::open(settings, end, key)?,
+        LinkAddress::Zenoh { settings, end } => fleet_link::open(settings, end, auth)?,
         LinkAddress::Udp { bind, peer } => {
             if auth.is_none() && udp_beyond_loopback(bind, *peer) {
                 return Err(refuse(
