@@ -180,7 +180,12 @@ pub fn ffmpeg_srtp_camera(
     c.spawn()
 }
 
-fn ffmpeg_camera_command(frames: u32, sdp_file: Option<&std::path::Path>) -> std::process::Command {
+/// ffmpeg as an IP camera sending `frames` of H.264 over RTP: its destination (`rtp://…`) is
+/// the caller's last argument.
+pub fn ffmpeg_camera_command(
+    frames: u32,
+    sdp_file: Option<&std::path::Path>,
+) -> std::process::Command {
     let mut c = std::process::Command::new("ffmpeg");
     c.args(["-hide_banner", "-loglevel", "error", "-re", "-f", "lavfi"])
         .args([

@@ -157,6 +157,8 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "control",
             "robot-sim",
             "window",
+            "fleet",
+            "fleet-zenoh",
         ],
     ),
     // The operator station's runtime: its threads and their wiring. Everything that decides

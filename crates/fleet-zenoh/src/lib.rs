@@ -2,18 +2,21 @@
 //! sealed frames taken on the machine's key expression, the lease decided there, telemetry
 //! sealed to the holder; its liveliness token and its announcement's queryable), a station's
 //! end (`station_end`), the Zenoh session for vcr's settings (`settings`), and
-//! the fleet surveyed from tokens and announcements (`survey`).
+//! the fleet surveyed from tokens and announcements (`survey`), and the cameras' streams
+//! carried between a local socket and the fleet (`camera_relay`).
 //!
 //! Frames stay sealed end to end with the link's keys exactly as on UDP, so that a router or
 //! another member of the fleet can neither forge nor replay one; the routers only carry them.
 
 mod arrivals;
+pub mod camera_relay;
 pub mod connecting;
 pub mod machine_end;
 pub mod settings;
 pub mod station_end;
 pub mod survey;
 
+pub use camera_relay::{CameraRelay, RelayStats};
 pub use connecting::Connecting;
 pub use fleet::settings::{
     CameraSdpFile, SettingsError, StationKeyFile, ZenohMode, ZenohSettings, ZenohTls,

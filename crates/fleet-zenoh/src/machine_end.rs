@@ -65,6 +65,8 @@ pub struct MachineEnd {
     start: Instant,
     stats: LinkStats,
     fleet: MachineEndStats,
+    /// The machine's cameras, each relayed onto the fleet.
+    cameras: Vec<crate::CameraRelay>,
     _token: LivelinessToken,
     _queryable: Queryable<()>,
     // Declared last: dropped after everything declared on it.
@@ -142,10 +144,32 @@ impl MachineEnd {
             start: Instant::now(),
             stats: LinkStats::default(),
             fleet: MachineEndStats::default(),
+            cameras: Vec::new(),
             _token: token,
             _queryable: queryable,
             _session: session,
         })
+    }
+
+    /// The end with the machine's cameras relayed, each from the socket it sends to.
+    pub fn carrying(
+        mut self,
+        cameras: Vec<(String, std::net::UdpSocket)>,
+    ) -> Result<Self, LinkError> {
+        for (camera, socket) in cameras {
+            let relay = crate::CameraRelay::machine(&self._session, &self.machine, &camera, socket)
+                .map_err(|e| zenoh_error(&self.machine, format!("camera `{camera}`: {e}")))?;
+            self.cameras.push(relay);
+        }
+        Ok(self)
+    }
+
+    /// What each camera's relay has carried.
+    pub fn camera_stats(&self) -> Vec<(String, crate::RelayStats)> {
+        self.cameras
+            .iter()
+            .map(|c| (c.camera().to_owned(), c.stats()))
+            .collect()
     }
 
     pub fn holder(&self) -> Option<&StationName> {

@@ -64,6 +64,42 @@ pub struct CameraAnnouncement {
     pub sdp: String,
 }
 
+impl CameraAnnouncement {
+    /// Where the camera sends its stream, as its SDP says (the session's `c=` address and its
+    /// video's `m=` port): on the machine, the socket whose datagrams go out on the fleet.
+    pub fn destination(&self) -> Result<std::net::SocketAddr, String> {
+        let mut address = None;
+        let mut port = None;
+        for line in self.sdp.lines().map(str::trim) {
+            if let Some(c) = line.strip_prefix("c=IN ")
+                && address.is_none()
+            {
+                let host = c.split_whitespace().nth(1).unwrap_or_default();
+                // A multicast address's TTL and count follow a slash.
+                let host = host.split('/').next().unwrap_or_default();
+                address = Some(host.parse::<std::net::IpAddr>().map_err(|_| {
+                    format!("its `c=` line's address `{host}` is not an IP address")
+                })?);
+            } else if let Some(m) = line.strip_prefix("m=video ")
+                && port.is_none()
+            {
+                let p = m.split_whitespace().next().unwrap_or_default();
+                port = Some(
+                    p.parse::<u16>()
+                        .ok()
+                        .filter(|&p| p != 0)
+                        .ok_or_else(|| format!("its `m=video` port `{p}` is not a port"))?,
+                );
+            }
+        }
+        match (address, port) {
+            (Some(a), Some(p)) => Ok((a, p).into()),
+            (None, _) => Err("it has no `c=IN IP4` (or `IP6`) line".into()),
+            (_, None) => Err("it has no `m=video` line".into()),
+        }
+    }
+}
+
 /// What a machine answers on its announcement's queryable.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct MachineAnnouncement {
@@ -204,6 +240,42 @@ pub fn table(rows: &[FleetEntry]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_cameras_destination_is_its_sdps_address_and_video_port() {
+        let camera = |sdp: &str| CameraAnnouncement {
+            name: "cab".into(),
+            sdp: sdp.into(),
+        };
+        let sdp = "v=0\r\no=- 0 0 IN IP4 10.0.0.9\r\ns=cab\r\nc=IN IP4 127.0.0.1\r\n\
+                   t=0 0\r\nm=audio 5000 RTP/AVP 0\r\nm=video 5004 RTP/AVP 96\r\n";
+        assert_eq!(
+            camera(sdp).destination(),
+            Ok("127.0.0.1:5004".parse().unwrap())
+        );
+        let six = "v=0\r\nc=IN IP6 ::1\r\nm=video 6000 RTP/AVP 96\r\n";
+        assert_eq!(camera(six).destination(), Ok("[::1]:6000".parse().unwrap()));
+        let multicast = "v=0\r\nc=IN IP4 239.0.0.1/127\r\nm=video 6000 RTP/AVP 96\r\n";
+        assert_eq!(
+            camera(multicast).destination(),
+            Ok("239.0.0.1:6000".parse().unwrap())
+        );
+        for (bad, said) in [
+            ("v=0\r\nm=video 5004 RTP/AVP 96\r\n", "no `c=IN"),
+            ("v=0\r\nc=IN IP4 127.0.0.1\r\n", "no `m=video`"),
+            (
+                "v=0\r\nc=IN IP4 cab.local\r\nm=video 5004 RTP/AVP 96\r\n",
+                "`cab.local`",
+            ),
+            (
+                "v=0\r\nc=IN IP4 127.0.0.1\r\nm=video 0 RTP/AVP 96\r\n",
+                "port `0`",
+            ),
+        ] {
+            let e = camera(bad).destination().unwrap_err();
+            assert!(e.contains(said), "{bad}: {e}");
+        }
+    }
 
     fn announced(name: &str, holder: Option<&str>) -> MachineAnnouncement {
         MachineAnnouncement {

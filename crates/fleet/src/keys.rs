@@ -16,6 +16,7 @@ pub const ANNOUNCEMENT_ALL: &str = "vcr/info/**";
 const ALIVE: &str = "vcr/alive/";
 const ANNOUNCEMENT: &str = "vcr/info/";
 const LINK: &str = "vcr/link/";
+const VIDEO: &str = "vcr/video/";
 
 /// The token a machine declares while it runs.
 pub fn alive(m: &MachineName) -> String {
@@ -63,6 +64,16 @@ pub fn lease(m: &MachineName, station: &StationName) -> String {
     format!("{LINK}{m}/lease/{station}")
 }
 
+/// Camera `camera`'s RTP packets from `m`, as the camera sent them (SRTP where it seals them).
+pub fn pictures(m: &MachineName, camera: &str) -> String {
+    format!("{VIDEO}{m}/pictures/{camera}")
+}
+
+/// What the stations' receivers send camera `camera` of `m` back: RTCP, repair requests.
+pub fn picture_feedback(m: &MachineName, camera: &str) -> String {
+    format!("{VIDEO}{m}/feedback/{camera}")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -82,5 +93,10 @@ mod tests {
         assert_eq!(station_of(&m, &to_station(&m, &s)), None);
         assert_eq!(station_of(&m, &to_machine_all(&m)), None);
         assert_eq!(machine_of_alive("vcr/alive"), None);
+        assert_eq!(pictures(&m, "cab"), "vcr/video/site-a/exc-3/pictures/cab");
+        assert_eq!(
+            picture_feedback(&m, "cab"),
+            "vcr/video/site-a/exc-3/feedback/cab"
+        );
     }
 }

@@ -141,6 +141,11 @@ impl<'de> serde::Deserialize<'de> for StationName {
     }
 }
 
+/// Checks a camera's name: one chunk, since it ends the key expression of its pictures.
+pub fn check_camera(name: &str) -> Result<(), NameError> {
+    check("camera", name, false)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -185,6 +190,10 @@ mod tests {
         assert!(matches!(
             MachineName::new(&"a/".repeat(80)),
             Err(NameError::TooLong { .. })
+        ));
+        assert!(matches!(
+            check_camera("cab*"),
+            Err(NameError::Character { ch: '*', .. })
         ));
         assert!(matches!(
             StationName::new("centre/1"),

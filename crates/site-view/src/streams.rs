@@ -141,6 +141,9 @@ impl ShownPictures {
 enum StreamSource {
     Simulated,
     Sdp(StreamDescription, String),
+    /// The machine's own camera of this name over the fleet's Zenoh session, its SDP taken
+    /// from the machine's announcement.
+    Fleet,
 }
 
 /// A receiving thread's state between packets.
@@ -197,7 +200,7 @@ const REPORT_EVERY_US: u64 = 50_000;
 
 fn bind(c: &Camera, source: &StreamSource) -> Result<UdpSocket, SiteViewError> {
     let at: SocketAddr = match source {
-        StreamSource::Simulated => ([127, 0, 0, 1], 0).into(),
+        StreamSource::Simulated | StreamSource::Fleet => ([127, 0, 0, 1], 0).into(),
         StreamSource::Sdp(d, _) => (d.address, d.port).into(),
     };
     let socket = UdpSocket::bind(at)
@@ -219,7 +222,8 @@ pub struct Plan {
 }
 
 /// What the configuration's `[video]` names for this run: each real camera its SDP describes,
-/// and with the simulated robot (`sim`) its simulated cameras. None where video is off or
+/// with the simulated robot (`sim`) its simulated cameras, and over the fleet's link each
+/// camera without an SDP of its own as the machine announces it. None where video is off or
 /// there is no camera to show.
 pub fn plan(config: &Config, sim: bool) -> Result<Option<Plan>, SiteViewError> {
     if !config.video.enabled {
@@ -240,6 +244,9 @@ pub fn plan(config: &Config, sim: bool) -> Result<Option<Plan>, SiteViewError> {
                 chosen.push((c.clone(), StreamSource::Sdp(d, path.clone())));
             }
             None if sim => chosen.push((c.clone(), StreamSource::Simulated)),
+            None if config.fleet_machine().is_some() => {
+                chosen.push((c.clone(), StreamSource::Fleet));
+            }
             None => {}
         }
     }
@@ -286,30 +293,11 @@ impl SiteVideo {
         for (k, (camera, source)) in chosen.into_iter().enumerate() {
             let socket = bind(&camera, &source)?;
             let sim_index = matches!(source, StreamSource::Simulated).then_some(simulated.len());
-            let (srtp, sealer, payload_type, label) = match &source {
-                StreamSource::Simulated => {
-                    simulated.push((camera.clone(), socket.local_addr()?));
-                    let keys = sim
-                        .as_ref()
-                        .map(|s| site_sensors::camera_keys(&s.key, &camera.name))
-                        .transpose()?;
-                    (
-                        keys,
-                        feedback_sealer.clone(),
-                        PAYLOAD_TYPE,
-                        "simulated".to_owned(),
-                    )
-                }
-                StreamSource::Sdp(d, path) => (d.srtp.clone(), None, d.payload_type, path.clone()),
-            };
-            let srtp = srtp
-                .as_ref()
-                .map(SrtpReceiver::new)
-                .transpose()
-                .map_err(|source| SiteViewError::Sdp {
-                    what: format!("camera {}: its SRTP key", camera.name),
-                    source,
-                })?;
+            if let StreamSource::Simulated = source {
+                simulated.push((camera.clone(), socket.local_addr()?));
+            }
+            let (srtp, sealer, payload_type, label) =
+                source_terms(config, &camera, &source, sim.as_ref(), &feedback_sealer)?;
             let pictures = Arc::new(Mutex::new(ShownPictures::new()));
             let r = Receiving {
                 k,
@@ -330,9 +318,13 @@ impl SiteVideo {
                 overlay: Some(overlay.pictures.clone()),
                 arrivals: arrivals.clone(),
             };
+            let fleet = matches!(source, StreamSource::Fleet).then(|| config.link.zenoh.clone());
             let thread = std::thread::Builder::new()
                 .name(format!("vcr-video-{}", camera.name))
-                .spawn(move || r.run())
+                .spawn(move || match fleet {
+                    Some(settings) => r.run_from_fleet(&settings),
+                    None => r.run(),
+                })
                 .map_err(SiteViewError::io("starting a camera's receiver"))?;
             receivers.push(Receiver {
                 name: camera.name.clone(),
@@ -403,6 +395,49 @@ impl SiteVideo {
         }
         (out, rate)
     }
+}
+
+/// What a camera's source gives its receiver: the SRTP context, the sealer of its feedback,
+/// its payload type and its label in the summary.
+type SourceTerms = (Option<SrtpReceiver>, Option<Arc<Mutex<Sealer>>>, u8, String);
+
+fn source_terms(
+    config: &Config,
+    camera: &Camera,
+    source: &StreamSource,
+    sim: Option<&SimSensors>,
+    feedback_sealer: &Option<Arc<Mutex<Sealer>>>,
+) -> Result<SourceTerms, SiteViewError> {
+    let (srtp, sealer, payload_type, label) = match source {
+        StreamSource::Simulated => {
+            let keys = sim
+                .map(|s| site_sensors::camera_keys(&s.key, &camera.name))
+                .transpose()?;
+            (
+                keys,
+                feedback_sealer.clone(),
+                PAYLOAD_TYPE,
+                "simulated".to_owned(),
+            )
+        }
+        StreamSource::Sdp(d, path) => (d.srtp.clone(), None, d.payload_type, path.clone()),
+        // Its SDP comes with the machine's announcement, once that is in.
+        StreamSource::Fleet => (
+            None,
+            None,
+            PAYLOAD_TYPE,
+            format!("fleet {}", config.link.zenoh.machine),
+        ),
+    };
+    let srtp = srtp
+        .as_ref()
+        .map(SrtpReceiver::new)
+        .transpose()
+        .map_err(|source| SiteViewError::Sdp {
+            what: format!("camera {}: its SRTP key", camera.name),
+            source,
+        })?;
+    Ok((srtp, sealer, payload_type, label))
 }
 
 /// UNIX time in µs: where a sealer's counter starts, so that a restart never reuses one.
@@ -562,6 +597,37 @@ impl Receiving {
     fn note_error(&self, why: String) {
         self.board
             .update(self.k, |f| f.stats.last_error = Some(why));
+    }
+
+    /// Receives the machine's own camera of this name over the fleet that `settings` join,
+    /// once the machine announces it.
+    fn run_from_fleet(mut self, settings: &fleet_zenoh::ZenohSettings) {
+        let note = |why| self.note_error(why);
+        let Some(found) =
+            crate::fleet_video::wait_for_camera(settings, &self.camera.name, &self.stop, note)
+        else {
+            return;
+        };
+        if let Some(keys) = &found.description.srtp {
+            match SrtpReceiver::new(keys) {
+                Ok(srtp) => self.srtp = Some(srtp),
+                Err(e) => return self.note_error(format!("the announced SDP's SRTP key: {e}")),
+            }
+        }
+        self.payload_type = found.description.payload_type;
+        let relay = self
+            .socket
+            .local_addr()
+            .map_err(|e| e.to_string())
+            .and_then(|to| found.relay_to(&self.camera.name, to));
+        match relay {
+            Ok(relay) => {
+                self.board.update(self.k, |f| f.stats.last_error = None);
+                self.run();
+                drop(relay);
+            }
+            Err(why) => self.note_error(why),
+        }
     }
 
     /// Says once that the stream stopped, where no picture came for a while.

@@ -69,9 +69,10 @@ pub fn open(
             let mut announcement =
                 MachineAnnouncement::starting(machine, description_name, description_hash);
             announcement.cameras = camera_sdps(settings)?;
+            let sockets = camera_sockets(settings, &announcement.cameras)?;
             let lease = std::time::Duration::from_millis(settings.lease_ms.unwrap_or(*lease_ms));
             let end = Connecting::open(settings, move |session| {
-                MachineEnd::open(session, announcement, stations, lease)
+                MachineEnd::open(session, announcement, stations, lease)?.carrying(sockets)
             });
             Box::new(end.map_err(|e| err(&e))?)
         }
@@ -95,6 +96,31 @@ fn camera_sdps(settings: &ZenohSettings) -> Result<Vec<CameraAnnouncement>, Link
                 name: c.name.clone(),
                 sdp,
             })
+        })
+        .collect()
+}
+
+/// Each camera's socket where its SDP says it sends (on this machine), whose datagrams the
+/// machine relays onto the fleet; a camera whose SDP names no address here is named.
+fn camera_sockets(
+    settings: &ZenohSettings,
+    cameras: &[CameraAnnouncement],
+) -> Result<Vec<(String, std::net::UdpSocket)>, LinkError> {
+    cameras
+        .iter()
+        .map(|c| {
+            let why = |e: &dyn std::fmt::Display| {
+                refused(settings, format!("camera `{}`'s SDP: {e}", c.name))
+            };
+            fleet::name::check_camera(&c.name).map_err(|e| why(&e))?;
+            let at = c.destination().map_err(|e| why(&e))?;
+            let socket = std::net::UdpSocket::bind(at).map_err(|e| {
+                why(&format!(
+                    "receiving its stream at {at} (the address it sends to must be this \
+                     machine's): {e}"
+                ))
+            })?;
+            Ok((c.name.clone(), socket))
         })
         .collect()
 }

@@ -277,9 +277,11 @@ fn fleet_row(centre: &str, config: &Path, want: &str) -> String {
     }
 }
 
-/// The cab camera's own SDP, as an IP camera gives it.
-const CAB_SDP: &str = "v=0\r\no=- 0 0 IN IP4 192.168.10.20\r\ns=cab\r\nc=IN IP4 192.168.10.20\r\n\
-                       t=0 0\r\nm=video 5004 RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\n";
+/// The cab camera's own SDP, as an IP camera gives it: it sends to the machine's computer,
+/// here the site's loopback.
+const CAB_SDP: &str = "v=0\r\no=- 0 0 IN IP4 127.0.0.1\r\ns=cab\r\nc=IN IP4 127.0.0.1\r\n\
+                       t=0 0\r\nm=video 5004 RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\n\
+                       a=fmtp:96 packetization-mode=1\r\n";
 
 /// The site's and the centre's routers, the WAN between them and the machine behind the
 /// site's router, all running; with the two stations' configurations.
@@ -384,7 +386,8 @@ fn recorded_machine(recording: &Path) -> Option<String> {
         .cloned()
 }
 
-/// `vcrd run` in the centre with `config` for `secs`, recording to `record` where given.
+/// `vcrd run` in the centre with `config` for `secs`, recording to `record` where given,
+/// without the site's video.
 fn station_run(centre: &str, config: &Path, record: Option<&Path>, secs: &str) -> Proc {
     let mut args = vec!["run", "--config", config.to_str().unwrap()];
     match record {
@@ -395,23 +398,30 @@ fn station_run(centre: &str, config: &Path, record: Option<&Path>, secs: &str) -
     Proc::start(centre, env!("CARGO_BIN_EXE_vcrd"), &args)
 }
 
-#[test]
-fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre() {
-    let _one = support::one_at_a_time();
-    let Some(python) = support::python_with("zenoh", "eclipse-zenoh") else {
-        return;
-    };
+/// What the fleet's process tests need: a Python with `eclipse-zenoh`, the three networks,
+/// the Zenoh peer's script and a scratch folder; None (said why) where this machine has not.
+fn fleet_setup(tag: &str) -> Option<(String, Networks, String, PathBuf)> {
+    let python = support::python_with("zenoh", "eclipse-zenoh")?;
     let Some(nets) = Networks::new() else {
         assert!(
             std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
             "network namespaces are required (VCR_REQUIRE_CLIENTS is set): run as root"
         );
         eprintln!("skipped: network namespaces need root");
-        return;
+        return None;
     };
     let peer = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients/zenoh_peer.py");
-    let peer = peer.to_str().unwrap();
-    let dir = support::scratch("fleet");
+    let peer = peer.to_str().unwrap().to_owned();
+    Some((python, nets, peer, support::scratch(tag)))
+}
+
+#[test]
+fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre() {
+    let _one = support::one_at_a_time();
+    let Some((python, nets, peer, dir)) = fleet_setup("fleet") else {
+        return;
+    };
+    let peer = peer.as_str();
     let sites = start_sites(&nets, &python, peer, &dir);
     let [c1, c2] = &sites.stations;
 
@@ -478,6 +488,60 @@ fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre()
         link["refused"].as_u64().unwrap() > 0,
         "centre-2's frames: {link}"
     );
+}
+
+#[test]
+fn a_machines_camera_is_watched_from_the_centre_through_both_routers() {
+    let _one = support::one_at_a_time();
+    if !vcr_tests::ffmpeg() {
+        return;
+    }
+    let Some((python, nets, peer, dir)) = fleet_setup("fleet-video") else {
+        return;
+    };
+    let sites = start_sites(&nets, &python, &peer, &dir);
+    // The cab camera on the machine's network sends where its SDP says; the machine relays
+    // it onto the fleet. ffmpeg is the camera: 20 s at 15 frames a second.
+    let ffmpeg = vcr_tests::ffmpeg_camera_command(300, None);
+    let mut camera = Command::new("ip");
+    camera
+        .args(["netns", "exec", &nets.site])
+        .arg(ffmpeg.get_program())
+        .args(ffmpeg.get_args())
+        .arg("rtp://127.0.0.1:5004?pkt_size=1200");
+    let camera = Proc::spawn(camera);
+    // The station names the camera with its calibration and no SDP: the SDP is the one the
+    // machine announces.
+    let config = sites.stations[0].clone();
+    let mut text = std::fs::read_to_string(&config).unwrap();
+    text.push_str(
+        "[[video.cameras]]\nname = \"cab\"\nrate_hz = 15.0\n\
+         intrinsics = { width_px = 320, height_px = 240, fx_px = 230.0, fy_px = 230.0, cx_px = 160.0, cy_px = 120.0 }\n\
+         mount = { on = \"site\", eye_m = [2.6, 1.9, 1.6], target_m = [0.9, 0.2, -0.4] }\n",
+    );
+    std::fs::write(&config, text).unwrap();
+    let args = [
+        "run",
+        "--config",
+        config.to_str().unwrap(),
+        "--no-record",
+        "--no-live",
+        "--no-window",
+        "--duration",
+        "10",
+    ];
+    let station = Proc::start(&nets.centre, env!("CARGO_BIN_EXE_vcrd"), &args);
+    let summary: serde_json::Value = serde_json::from_str(&station.finish()).unwrap();
+    drop(camera);
+    let cab = &summary["video"][0];
+    eprintln!("fleet video: {cab}");
+    assert_eq!(cab["name"], "cab", "{summary}");
+    assert_eq!(cab["source"], "fleet site-a/exc-3", "{cab}");
+    assert!(cab["pictures"].as_u64().unwrap() >= 30, "{cab}");
+    assert_eq!(cab["wrong_size"], 0, "{cab}");
+    assert_eq!(cab["unauthenticated"], 0, "{cab}");
+    assert!(cab["last_error"].is_null(), "{cab}");
+    drop(sites);
 }
 
 /// A station's configuration on loopback, reaching the router at `port`.
@@ -624,6 +688,24 @@ fn bad_names_endpoints_and_camera_files_are_each_refused_in_one_line() {
     assert!(!out.status.success());
     assert!(
         e.contains("camera `cab`") && e.contains("not.sdp") && !e.contains('\n'),
+        "{e}"
+    );
+    // A camera whose SDP sends to another computer's address: the machine cannot relay it.
+    write(
+        &dir,
+        "elsewhere.sdp",
+        CAB_SDP.replace("127.0.0.1", "192.0.2.20").as_str(),
+    );
+    let cameras = "[[cameras]]\nname = \"cab\"\nsdp_file = \"elsewhere.sdp\"\n";
+    let elsewhere = loopback_machine(&dir, "elsewhere.toml", "tcp/127.0.0.1:7447", cameras);
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(["robot-sim", "--zenoh", elsewhere.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr).trim().to_owned();
+    assert!(!out.status.success());
+    assert!(
+        e.contains("camera `cab`") && e.contains("192.0.2.20:5004") && !e.contains('\n'),
         "{e}"
     );
 

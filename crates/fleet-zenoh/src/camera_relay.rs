@@ -1,0 +1,240 @@
+//! A camera's stream across the fleet. On the machine, the socket the camera sends to (its
+//! SDP's address and port): each datagram goes out on the camera's pictures key as it came
+//! (SRTP stays SRTP: the relay holds no key), and what the stations' receivers send back
+//! (RTCP, repair requests) goes to the camera's own address. On a station, the same the other
+//! way round: pictures go to the local receiver's socket, its feedback out to the machine.
+//!
+//! Pictures go at Zenoh's `DataLow` priority and feedback at `Data`, both with congestion
+//! control `Drop`, so that a congested WAN drops pictures and never holds up the link's
+//! frames, which go at `RealTime` and block instead. Routers send a camera's pictures across
+//! the WAN only while some station subscribes to them.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use fleet::{MachineName, keys};
+use zenoh::Wait as _;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::{CongestionControl, Priority};
+
+use crate::settings::{SessionError, zerr};
+
+/// How often the relay's thread looks at its stop flag between datagrams.
+const POLL: Duration = Duration::from_millis(100);
+/// The largest datagram relayed (RTP over UDP stays under the path's MTU; this is UDP's own).
+const MAX_DATAGRAM: usize = 65_536;
+
+/// What a relay has carried, each way.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RelayStats {
+    /// Datagrams the local socket received and the relay published.
+    pub published: u64,
+    /// Samples from the fleet sent on to the local peer.
+    pub delivered: u64,
+    /// Samples from the fleet with nowhere to go yet (feedback before the camera's first
+    /// packet) or whose sending failed.
+    pub undelivered: u64,
+}
+
+#[derive(Debug, Default)]
+struct RelayCounts {
+    published: AtomicU64,
+    delivered: AtomicU64,
+    undelivered: AtomicU64,
+}
+
+/// One camera's relay between a local socket and the fleet, running until dropped.
+pub struct CameraRelay {
+    camera: String,
+    counts: Arc<RelayCounts>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+    _from_fleet: Subscriber<()>,
+}
+
+impl std::fmt::Debug for CameraRelay {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CameraRelay")
+            .field("camera", &self.camera)
+            .field("stats", &self.stats())
+            .finish_non_exhaustive()
+    }
+}
+
+/// Where samples from the fleet are sent on.
+#[derive(Clone)]
+enum LocalPeer {
+    /// The camera: wherever its latest datagram came from.
+    LastSender(Arc<Mutex<Option<SocketAddr>>>),
+    /// The station's receiver.
+    Fixed(SocketAddr),
+}
+
+impl LocalPeer {
+    fn address(&self) -> Option<SocketAddr> {
+        match self {
+            Self::LastSender(a) => *a.lock().unwrap_or_else(std::sync::PoisonError::into_inner),
+            Self::Fixed(a) => Some(*a),
+        }
+    }
+}
+
+/// One direction's key expressions and the priority of what this end publishes.
+struct Route {
+    publish_on: String,
+    priority: Priority,
+    take_from: String,
+}
+
+impl CameraRelay {
+    /// The machine's end for `camera` of `machine`: `socket` is bound where the camera sends.
+    pub fn machine(
+        session: &zenoh::Session,
+        machine: &MachineName,
+        camera: &str,
+        socket: UdpSocket,
+    ) -> Result<Self, SessionError> {
+        let route = Route {
+            publish_on: keys::pictures(machine, camera),
+            priority: Priority::DataLow,
+            take_from: keys::picture_feedback(machine, camera),
+        };
+        let peer = LocalPeer::LastSender(Arc::new(Mutex::new(None)));
+        Self::start(session, camera, socket, route, peer)
+    }
+
+    /// A station's end for `camera` of `machine`, delivering its pictures to the receiver at
+    /// `receiver` (on this host) and sending what the receiver answers back to the machine.
+    pub fn station(
+        session: &zenoh::Session,
+        machine: &MachineName,
+        camera: &str,
+        receiver: SocketAddr,
+    ) -> Result<Self, SessionError> {
+        let local: SocketAddr = if receiver.is_ipv6() {
+            (std::net::Ipv6Addr::LOCALHOST, 0).into()
+        } else {
+            (std::net::Ipv4Addr::LOCALHOST, 0).into()
+        };
+        let socket = UdpSocket::bind(local).map_err(zerr)?;
+        let route = Route {
+            publish_on: keys::picture_feedback(machine, camera),
+            priority: Priority::Data,
+            take_from: keys::pictures(machine, camera),
+        };
+        Self::start(session, camera, socket, route, LocalPeer::Fixed(receiver))
+    }
+
+    fn start(
+        session: &zenoh::Session,
+        camera: &str,
+        socket: UdpSocket,
+        route: Route,
+        peer: LocalPeer,
+    ) -> Result<Self, SessionError> {
+        fleet::name::check_camera(camera).map_err(zerr)?;
+        socket.set_read_timeout(Some(POLL)).map_err(zerr)?;
+        let counts = Arc::new(RelayCounts::default());
+        let publisher = session
+            .declare_publisher(route.publish_on)
+            .priority(route.priority)
+            .express(false)
+            .congestion_control(CongestionControl::Drop)
+            .wait()
+            .map_err(zerr)?;
+        let from_fleet = {
+            let (socket, peer, counts) = (
+                socket.try_clone().map_err(zerr)?,
+                peer.clone(),
+                counts.clone(),
+            );
+            session
+                .declare_subscriber(route.take_from)
+                .callback(move |sample| {
+                    let bytes = sample.payload().to_bytes();
+                    let sent = peer.address().map(|to| socket.send_to(&bytes, to));
+                    let counter = match sent {
+                        Some(Ok(_)) => &counts.delivered,
+                        _ => &counts.undelivered,
+                    };
+                    counter.fetch_add(1, Ordering::Relaxed);
+                })
+                .wait()
+                .map_err(zerr)?
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let forward = Forward {
+            socket,
+            publisher,
+            peer,
+            counts: counts.clone(),
+            stop: stop.clone(),
+        };
+        let thread = std::thread::Builder::new()
+            .name(format!("vcr-relay-{camera}"))
+            .spawn(move || forward.run())
+            .map_err(zerr)?;
+        Ok(Self {
+            camera: camera.to_owned(),
+            counts,
+            stop,
+            thread: Some(thread),
+            _from_fleet: from_fleet,
+        })
+    }
+
+    pub fn camera(&self) -> &str {
+        &self.camera
+    }
+
+    pub fn stats(&self) -> RelayStats {
+        let c = &self.counts;
+        RelayStats {
+            published: c.published.load(Ordering::Relaxed),
+            delivered: c.delivered.load(Ordering::Relaxed),
+            undelivered: c.undelivered.load(Ordering::Relaxed),
+        }
+    }
+}
+
+impl Drop for CameraRelay {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The relay's thread: the local socket's datagrams published on the fleet.
+struct Forward {
+    socket: UdpSocket,
+    publisher: Publisher<'static>,
+    peer: LocalPeer,
+    counts: Arc<RelayCounts>,
+    stop: Arc<AtomicBool>,
+}
+
+impl Forward {
+    fn run(self) {
+        let mut buf = vec![0u8; MAX_DATAGRAM];
+        while !self.stop.load(Ordering::Relaxed) {
+            let Ok((n, from)) = self.socket.recv_from(&mut buf) else {
+                // A timeout (the stop flag's poll), or an ICMP error a peer's closed port
+                // left on the socket: neither ends the relay.
+                continue;
+            };
+            if let LocalPeer::LastSender(last) = &self.peer {
+                *last
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(from);
+            }
+            if self.publisher.put(buf[..n].to_vec()).wait().is_ok() {
+                self.counts.published.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+}
