@@ -36,8 +36,12 @@ pub fn survey(
         }
     }
     let asked = Instant::now();
+    // Every machine's queryable, each answer kept: Zenoh's default target asks only the one
+    // queryable it finds best, and so a survey heard from one machine of many.
     let replies = session
         .get(keys::ANNOUNCEMENT_ALL)
+        .target(zenoh::query::QueryTarget::All)
+        .consolidation(zenoh::query::ConsolidationMode::None)
         .timeout(timeout)
         .wait()
         .map_err(zerr)?;

@@ -230,26 +230,35 @@ fn a_silent_holder_loses_the_lease_and_another_station_takes_the_machine() {
 }
 
 #[test]
-fn the_survey_lists_a_machine_and_the_watch_tells_it_gone() {
+fn the_survey_lists_every_machine_and_the_watch_tells_one_gone() {
     let port = vcr_tests::free_tcp_port();
     let _router = router(port);
     let name = MachineName::new("site-c/exc-1").unwrap();
+    let other = MachineName::new("site-c/exc-2").unwrap();
     let key = Key::generate().unwrap();
     let mut m = machine(port, &name, &[("centre-1", &key)], Duration::from_secs(5));
+    let mut m2 = machine(port, &other, &[("centre-1", &key)], Duration::from_secs(5));
     m.send(&Message::Telemetry(Telemetry::default())).unwrap();
+    m2.send(&Message::Telemetry(Telemetry::default())).unwrap();
     let centre = client(port);
     let mut watch = fleet_zenoh::survey::FleetWatch::new(&centre).unwrap();
     let deadline = Instant::now() + PATIENCE;
-    while !watch.poll().get(&name).is_some_and(|p| p.alive) {
-        assert!(Instant::now() < deadline, "the machine never appeared");
+    while ![&name, &other]
+        .iter()
+        .all(|n| watch.poll().get(*n).is_some_and(|p| p.alive))
+    {
+        assert!(Instant::now() < deadline, "the machines never appeared");
         watch.wait(Duration::from_millis(100));
     }
+    // Each machine answers the one survey: none is left out for another's answer.
     let rows = fleet_zenoh::survey(&centre, Duration::from_secs(2)).unwrap();
-    let row = rows.iter().find(|r| r.machine == name).expect("listed");
-    assert!(row.alive);
-    let a = row.announcement.as_ref().expect("announced");
-    assert_eq!(a.state, MachineState::Holding);
-    assert!(a.telemetry_age_ms.is_some());
+    for n in [&name, &other] {
+        let row = rows.iter().find(|r| r.machine == *n).expect("listed");
+        assert!(row.alive);
+        let a = row.announcement.as_ref().expect("announced");
+        assert_eq!(a.state, MachineState::Holding);
+        assert!(a.telemetry_age_ms.is_some());
+    }
 
     drop(m);
     let gone_at = Instant::now();
