@@ -116,6 +116,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "assets",
             "optics",
             "video",
+            "fleet",
         ],
     ),
     // The configuration file's types: every section, from the crates whose settings they are.

@@ -140,6 +140,12 @@ impl MachineAnnouncement {
         }
     }
 
+    /// Nobody holds it and it stands still, its valves closed: a station may take it.
+    pub fn is_free(&self) -> bool {
+        self.holder.is_none()
+            && matches!(self.state, MachineState::Holding | MachineState::Watchdog)
+    }
+
     pub fn to_json(&self) -> String {
         serde_json::to_string(self).unwrap_or_default()
     }
@@ -187,47 +193,53 @@ pub fn listing(alive: &[MachineName], answers: Vec<(MachineAnnouncement, f64)>) 
     rows
 }
 
-/// The listing as a table for a terminal: machine, site, state, holder, link delay (half the
-/// announcement's round trip) and the age of the machine's latest telemetry.
-pub fn table(rows: &[FleetEntry]) -> String {
-    let mut cells = vec![[
-        "MACHINE".to_owned(),
-        "SITE".to_owned(),
-        "STATE".to_owned(),
-        "HOLDER".to_owned(),
-        "DELAY".to_owned(),
-        "TELEMETRY".to_owned(),
-    ]];
-    for r in rows {
-        let a = r.announcement.as_ref();
-        let state = match (r.alive, a) {
-            (false, _) => "gone".to_owned(),
-            (true, None) => "silent".to_owned(),
-            (true, Some(a)) => a.state.words().to_owned(),
-        };
-        let holder = a
-            .and_then(|a| a.holder.as_ref())
-            .map_or("-".to_owned(), |h| h.to_string());
-        let delay = r
-            .round_trip_ms
-            .map_or("-".to_owned(), |t| format!("{:.0} ms", t / 2.0));
-        let age = a
-            .and_then(|a| a.telemetry_age_ms)
-            .map_or("-".to_owned(), |t| format!("{t} ms ago"));
-        cells.push([
-            r.machine.to_string(),
-            r.machine.site().to_owned(),
-            state,
-            holder,
-            delay,
-            age,
-        ]);
+/// The listing's columns: machine, site, state, holder, link delay (half the announcement's
+/// round trip) and the age of the machine's latest telemetry.
+pub const COLUMNS: [&str; 6] = ["MACHINE", "SITE", "STATE", "HOLDER", "DELAY", "TELEMETRY"];
+
+/// A machine's state in the listing's words: its announced state; `free` where nobody holds
+/// it and it stands still (its watchdog holds a machine nobody drives: that is its rest); or
+/// `gone` (its token is not declared) or `silent` (it did not answer).
+pub fn state_words(r: &FleetEntry) -> &'static str {
+    match (r.alive, &r.announcement) {
+        (false, _) => "gone",
+        (true, None) => "silent",
+        (true, Some(a)) if a.is_free() => "free",
+        (true, Some(a)) => a.state.words(),
     }
-    let widths: Vec<usize> = (0..6)
-        .map(|c| cells.iter().map(|r| r[c].len()).max().unwrap_or(0))
+}
+
+/// One row's cells, in [`COLUMNS`]' order.
+pub fn cells(r: &FleetEntry) -> [String; 6] {
+    let a = r.announcement.as_ref();
+    let holder = a
+        .and_then(|a| a.holder.as_ref())
+        .map_or("-".to_owned(), |h| h.to_string());
+    let delay = r
+        .round_trip_ms
+        .map_or("-".to_owned(), |t| format!("{:.0} ms", t / 2.0));
+    let age = a
+        .and_then(|a| a.telemetry_age_ms)
+        .map_or("-".to_owned(), |t| format!("{t} ms ago"));
+    [
+        r.machine.to_string(),
+        r.machine.site().to_owned(),
+        state_words(r).to_owned(),
+        holder,
+        delay,
+        age,
+    ]
+}
+
+/// The listing as a table for a terminal, in [`COLUMNS`].
+pub fn table(rows: &[FleetEntry]) -> String {
+    let mut table = vec![COLUMNS.map(str::to_owned)];
+    table.extend(rows.iter().map(cells));
+    let widths: Vec<usize> = (0..COLUMNS.len())
+        .map(|c| table.iter().map(|r| r[c].len()).max().unwrap_or(0))
         .collect();
     let mut out = String::new();
-    for r in &cells {
+    for r in &table {
         for (c, cell) in r.iter().enumerate() {
             let _ = write!(out, "{cell:<w$}  ", w = widths[c]);
         }

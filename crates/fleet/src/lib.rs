@@ -2,12 +2,14 @@
 //! expressions allow them (`name`), the key expressions each end declares (`keys`), the lease
 //! by which a machine gives itself to one operator station at a time (`lease`), and what a
 //! machine announces of itself and the fleet's listing built from it (`announce`), and how
-//! one end joins the fleet as the configuration states it (`settings`).
+//! one end joins the fleet as the configuration states it (`settings`), and the operations
+//! centre's board of every machine seen (`board`).
 //!
 //! The transport over a Zenoh session lives in `fleet-zenoh`; everything here is decided from
 //! what it is handed, time included, so that it is tested without a network.
 
 pub mod announce;
+pub mod board;
 pub mod keys;
 pub mod lease;
 pub mod name;

@@ -61,8 +61,14 @@ pub struct FleetArgs {
     #[arg(long, default_value_t = 2.0, value_parser = parse_positive_seconds)]
     pub timeout_s: f64,
     /// One JSON object a machine instead of the table.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "window")]
     pub json: bool,
+    /// The operations centre's board: a window of its own showing every machine's state,
+    /// surveyed again each second, until it is closed (or SIGINT, or --duration).
+    #[arg(long)]
+    pub window: bool,
+    #[command(flatten)]
+    pub end: EndArgs,
 }
 
 #[derive(Debug, Args)]

@@ -19,6 +19,7 @@ use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
+use fleet::board::Tone;
 use support::HANG_GUARD;
 
 /// The WAN's one-way delay, each direction.
@@ -158,10 +159,12 @@ impl Proc {
         Self::spawn(c)
     }
 
+    /// Spawns `c`, without the desktop's display unless `c` names one itself.
     fn spawn(mut c: Command) -> Self {
+        if !c.get_envs().any(|(k, _)| k == "DISPLAY") {
+            c.env_remove("DISPLAY").env_remove("WAYLAND_DISPLAY");
+        }
         let mut child = c
-            .env_remove("DISPLAY")
-            .env_remove("WAYLAND_DISPLAY")
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -723,4 +726,123 @@ fn bad_names_endpoints_and_camera_files_are_each_refused_in_one_line() {
         e.contains("tcp/centre.example.org") && !e.contains('\n'),
         "{e}"
     );
+}
+
+/// The rows of the X screen `grab` that show a badge of `rgb`: bands of screen rows, each at
+/// least a line of text high, in which some pixel has that fill.
+fn badges(grab: &Path, rgb: [u8; 3]) -> usize {
+    let image = render::Image::from_png(&std::fs::read(grab).unwrap()).unwrap();
+    let width = image.width as usize;
+    let filled: Vec<bool> = image
+        .rgba
+        .chunks_exact(4 * width)
+        .map(|row| {
+            row.chunks_exact(4)
+                .filter(|p| (0..3).all(|c| p[c].abs_diff(rgb[c]) <= 6))
+                .count()
+                >= 20
+        })
+        .collect();
+    let mut bands = 0;
+    let mut run = 0;
+    for f in filled.into_iter().chain([false]) {
+        if f {
+            run += 1;
+        } else {
+            if run >= 16 {
+                bands += 1;
+            }
+            run = 0;
+        }
+    }
+    bands
+}
+
+#[test]
+fn the_fleet_board_shows_each_machine_and_one_gone_as_gone() {
+    let _one = support::one_at_a_time();
+    let Some(python) = support::python_with("zenoh", "eclipse-zenoh") else {
+        return;
+    };
+    let Some(xlib) = support::python_with("Xlib", "python-xlib") else {
+        return;
+    };
+    let Some(x) = support::Xvfb::start(1280, 720) else {
+        return;
+    };
+    let dir = support::scratch("fleet-board");
+    let port = vcr_tests::free_tcp_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let _router = loopback_router(&python, &endpoint);
+    let key = key(&dir, "centre-1.key");
+    let start = |name: &str| {
+        let file = loopback_machine(
+            &dir,
+            &format!("{}.toml", name.replace('/', "-")),
+            &endpoint,
+            "",
+        );
+        let text = std::fs::read_to_string(&file)
+            .unwrap()
+            .replace("site-a/exc-3", name);
+        std::fs::write(&file, text).unwrap();
+        let args = [
+            "robot-sim",
+            "--zenoh",
+            file.to_str().unwrap(),
+            "--exit-on-stdin-close",
+        ];
+        Proc::start_here(env!("CARGO_BIN_EXE_vcrd"), &args)
+    };
+    let (three, four) = (start("site-a/exc-3"), start("site-a/exc-4"));
+    let station = loopback_station(&dir, "site-a/exc-3", port, &key);
+    let mut board = Command::new(env!("CARGO_BIN_EXE_vcrd"));
+    board
+        .args(["fleet", "--window", "--exit-on-stdin-close", "--config"])
+        .arg(&station)
+        .env("DISPLAY", &x.display);
+    let board = Proc::spawn(board);
+    let grab = |name: &str| {
+        let path = dir.join(name);
+        let ok = Command::new(&xlib)
+            .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients/x_client.py"))
+            .args(["grab", path.to_str().unwrap()])
+            .env("DISPLAY", &x.display)
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok, "the X screen could not be grabbed");
+        path
+    };
+    let [ready, absent] = [Tone::Ready, Tone::Absent].map(window::fleet_board::tone_colour);
+
+    // Both machines free: two blue badges, none grey. The board is drawn four times a
+    // second; the grab waits for the second drawing after the survey's line.
+    board.wait_for("both machines free", |l| {
+        l.contains("site-a/exc-3 free, site-a/exc-4 free")
+            .then_some(())
+    });
+    std::thread::sleep(Duration::from_millis(600));
+    let both = grab("both.png");
+    assert_eq!(
+        (badges(&both, ready), badges(&both, absent)),
+        (2, 0),
+        "{both:?}"
+    );
+
+    // One machine's process ends: its row stays, grey, as gone.
+    drop(four);
+    board.wait_for("exc-4 gone", |l| {
+        l.contains("site-a/exc-4 gone").then_some(())
+    });
+    std::thread::sleep(Duration::from_millis(600));
+    let one_gone = grab("one-gone.png");
+    let seen = (badges(&one_gone, ready), badges(&one_gone, absent));
+    assert_eq!(seen, (1, 1), "{one_gone:?}");
+    let summary: serde_json::Value = serde_json::from_str(&board.finish()).unwrap();
+    assert!(
+        summary["board"]["frames"].as_u64().unwrap() > 0,
+        "{summary}"
+    );
+    drop(three);
 }

@@ -88,7 +88,7 @@ struct App {
     site: Option<SiteView>,
 }
 
-fn event_loop() -> Result<EventLoop<Wake>, WindowError> {
+pub(crate) fn event_loop() -> Result<EventLoop<Wake>, WindowError> {
     use winit::platform::wayland::EventLoopBuilderExtWayland;
     use winit::platform::x11::EventLoopBuilderExtX11;
     let mut b = EventLoop::<Wake>::with_user_event();
@@ -252,10 +252,24 @@ impl KeySampler {
     }
 }
 
-fn open_gpu(event_loop: &ActiveEventLoop, options: &WindowOptions) -> Result<Gpu, WindowError> {
+/// A window of `title` and `size`, its surface and a renderer that presents to it, configured
+/// as `surface_config` says.
+pub(crate) struct Opened {
+    pub(crate) window: Arc<winit::window::Window>,
+    pub(crate) surface: wgpu::Surface<'static>,
+    pub(crate) renderer: render::Renderer,
+    pub(crate) config: wgpu::SurfaceConfiguration,
+}
+
+pub(crate) fn open_surface(
+    event_loop: &ActiveEventLoop,
+    title: &str,
+    (width, height): (u32, u32),
+    screenshot: bool,
+) -> Result<Opened, WindowError> {
     let attributes = winit::window::Window::default_attributes()
-        .with_title(options.title.clone())
-        .with_inner_size(winit::dpi::PhysicalSize::new(options.width, options.height));
+        .with_title(title.to_owned())
+        .with_inner_size(winit::dpi::PhysicalSize::new(width, height));
     let window = Arc::new(
         event_loop
             .create_window(attributes)
@@ -288,9 +302,28 @@ fn open_gpu(event_loop: &ActiveEventLoop, options: &WindowOptions) -> Result<Gpu
     }
     let (surface, renderer) = opened?;
     let size = window.inner_size();
-    let config = surface_config(&surface, &renderer, size, options.screenshot.is_some())?;
+    let config = surface_config(&surface, &renderer, size, screenshot)?;
     surface.configure(renderer.device(), &config);
+    Ok(Opened {
+        window,
+        surface,
+        renderer,
+        config,
+    })
+}
 
+fn open_gpu(event_loop: &ActiveEventLoop, options: &WindowOptions) -> Result<Gpu, WindowError> {
+    let Opened {
+        window,
+        surface,
+        renderer,
+        config,
+    } = open_surface(
+        event_loop,
+        &options.title,
+        (options.width, options.height),
+        options.screenshot.is_some(),
+    )?;
     let max_texture = renderer.device().limits().max_texture_dimension_2d as usize;
     let station = Station::new(renderer, config.format, options.msaa_samples);
     let egui_state = egui_winit::State::new(
@@ -314,7 +347,7 @@ fn open_gpu(event_loop: &ActiveEventLoop, options: &WindowOptions) -> Result<Gpu
 /// A plain 8-bit format with an sRGB view where the surface offers both (the scene draws
 /// through the sRGB view, egui through the plain one), else an sRGB one; vsync; copyable where
 /// a screenshot is wanted.
-fn surface_config(
+pub(crate) fn surface_config(
     surface: &wgpu::Surface<'_>,
     renderer: &render::Renderer,
     size: winit::dpi::PhysicalSize<u32>,

@@ -3,9 +3,11 @@
 //! surface; egui draws the HUD and panels over it. It reads the control loop's newest tick
 //! through a latest-value handoff, so it never blocks or slows the control thread, and sends
 //! E-STOP and keyboard input into the same queue, and so the same safety path, as every other
-//! input. A recording plays in the same window with a timeline.
+//! input. A recording plays in the same window with a timeline. The operations centre's fleet
+//! board is a window of its own (`fleet_board`).
 
 mod app;
+pub mod fleet_board;
 pub mod frame_stats;
 pub mod hud;
 pub mod keyboard;

@@ -28,6 +28,17 @@ const SOFTWARE_CLOSE_UP_EVERY: u64 = 3;
 /// The font the plots use too (egui's own are not bundled).
 static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
 
+/// egui as every window of vcr's draws it: its font, dark, and each frame complete.
+pub(crate) fn egui_context() -> egui::Context {
+    let egui_ctx = egui::Context::default();
+    egui_ctx.set_fonts(fonts());
+    egui_ctx.set_visuals(egui::Visuals::dark());
+    // A panel's first pass only measures it (nothing is drawn): let egui run the second
+    // pass in the same frame, so that even the first frame shows every panel.
+    egui_ctx.options_mut(|o| o.max_passes = std::num::NonZeroUsize::MIN.saturating_add(1));
+    egui_ctx
+}
+
 fn fonts() -> egui::FontDefinitions {
     let mut fonts = egui::FontDefinitions::empty();
     fonts.font_data.insert(
@@ -89,12 +100,7 @@ impl Station {
     /// `msaa_samples` 0 picks by the adapter.
     pub fn new(renderer: render::Renderer, format: wgpu::TextureFormat, msaa_samples: u32) -> Self {
         let scene_format = format.add_srgb_suffix();
-        let egui_ctx = egui::Context::default();
-        egui_ctx.set_fonts(fonts());
-        egui_ctx.set_visuals(egui::Visuals::dark());
-        // A panel's first pass only measures it (nothing is drawn): let egui run the second
-        // pass in the same frame, so that even the first frame shows every panel.
-        egui_ctx.options_mut(|o| o.max_passes = std::num::NonZeroUsize::MIN.saturating_add(1));
+        let egui_ctx = egui_context();
         let mut painter = Painter::new(renderer.device(), format);
         let texture = renderer.device().create_texture(&wgpu::TextureDescriptor {
             label: Some("gripper close-up"),
