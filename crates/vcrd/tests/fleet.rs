@@ -295,15 +295,29 @@ struct Sites {
 }
 
 fn start_sites(nets: &Networks, python: &str, peer: &str, dir: &Path) -> Sites {
+    start_sites_over(nets, (python, peer), dir, None)
+}
+
+/// The sites over a WAN of `kbit_s` each way, where given (else as much as the relay moves).
+fn start_sites_over(
+    nets: &Networks,
+    (python, peer): (&str, &str),
+    dir: &Path,
+    kbit_s: Option<f64>,
+) -> Sites {
     let relay = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients/wan_relay.py");
     let centre = Proc::start(&nets.centre, python, &[peer, "router", "tcp/0.0.0.0:7447"]).ready();
     let wan_ms = WAN_MS.to_string();
-    let wan_args = [
+    let kbit = kbit_s.map(|k| k.to_string()).unwrap_or_default();
+    let mut wan_args = vec![
         relay.to_str().unwrap(),
         "10.77.1.2:7447",
         "10.77.2.1:7447",
         &wan_ms,
     ];
+    if kbit_s.is_some() {
+        wan_args.push(&kbit);
+    }
     let wan = Proc::start(&nets.wan, python, &wan_args).ready();
     // The site's router listens only inside the site and connects out through the WAN.
     let site_args = [peer, "router", "tcp/127.0.0.1:7447", "tcp/10.77.1.2:7447"];
@@ -504,36 +518,10 @@ fn a_machines_camera_is_watched_from_the_centre_through_both_routers() {
     };
     let sites = start_sites(&nets, &python, &peer, &dir);
     // The cab camera on the machine's network sends where its SDP says; the machine relays
-    // it onto the fleet. ffmpeg is the camera: 20 s at 15 frames a second.
-    let ffmpeg = vcr_tests::ffmpeg_camera_command(300, None);
-    let mut camera = Command::new("ip");
-    camera
-        .args(["netns", "exec", &nets.site])
-        .arg(ffmpeg.get_program())
-        .args(ffmpeg.get_args())
-        .arg("rtp://127.0.0.1:5004?pkt_size=1200");
-    let camera = Proc::spawn(camera);
-    // The station names the camera with its calibration and no SDP: the SDP is the one the
-    // machine announces.
-    let config = sites.stations[0].clone();
-    let mut text = std::fs::read_to_string(&config).unwrap();
-    text.push_str(
-        "[[video.cameras]]\nname = \"cab\"\nrate_hz = 15.0\n\
-         intrinsics = { width_px = 320, height_px = 240, fx_px = 230.0, fy_px = 230.0, cx_px = 160.0, cy_px = 120.0 }\n\
-         mount = { on = \"site\", eye_m = [2.6, 1.9, 1.6], target_m = [0.9, 0.2, -0.4] }\n",
-    );
-    std::fs::write(&config, text).unwrap();
-    let args = [
-        "run",
-        "--config",
-        config.to_str().unwrap(),
-        "--no-record",
-        "--no-live",
-        "--no-window",
-        "--duration",
-        "10",
-    ];
-    let station = Proc::start(&nets.centre, env!("CARGO_BIN_EXE_vcrd"), &args);
+    // it onto the fleet. ffmpeg is the camera: 20 s at 15 frames a second. The station names
+    // the camera with its calibration and no SDP: the SDP is the one the machine announces.
+    let camera = cab_camera(&nets.site, 300);
+    let station = station_with_cab(&nets.centre, &sites.stations[0], "10");
     let summary: serde_json::Value = serde_json::from_str(&station.finish()).unwrap();
     drop(camera);
     let cab = &summary["video"][0];
@@ -845,4 +833,73 @@ fn the_fleet_board_shows_each_machine_and_one_gone_as_gone() {
         "{summary}"
     );
     drop(three);
+}
+
+/// The station's camera configuration for the cab camera the machine announces: its
+/// calibration, no SDP of its own.
+const CAB_CAMERA: &str = "[[video.cameras]]\nname = \"cab\"\nrate_hz = 15.0\n\
+     intrinsics = { width_px = 320, height_px = 240, fx_px = 230.0, fy_px = 230.0, cx_px = 160.0, cy_px = 120.0 }\n\
+     mount = { on = \"site\", eye_m = [2.6, 1.9, 1.6], target_m = [0.9, 0.2, -0.4] }\n";
+
+/// ffmpeg as the cab camera in the site, sending `frames` at 15 a second to the machine's
+/// computer where its SDP says.
+fn cab_camera(site: &str, frames: u32) -> Proc {
+    let ffmpeg = vcr_tests::ffmpeg_camera_command(frames, None);
+    let mut camera = Command::new("ip");
+    camera
+        .args(["netns", "exec", site])
+        .arg(ffmpeg.get_program())
+        .args(ffmpeg.get_args())
+        .arg("rtp://127.0.0.1:5004?pkt_size=1200");
+    Proc::spawn(camera)
+}
+
+/// `vcrd run` in the centre with the cab camera over the fleet, for `secs`.
+fn station_with_cab(centre: &str, station: &Path, secs: &str) -> Proc {
+    let mut text = std::fs::read_to_string(station).unwrap();
+    text.push_str(CAB_CAMERA);
+    std::fs::write(station, text).unwrap();
+    let args = [
+        "run",
+        "--config",
+        station.to_str().unwrap(),
+        "--no-record",
+        "--no-live",
+        "--no-window",
+        "--duration",
+        secs,
+    ];
+    Proc::start(centre, env!("CARGO_BIN_EXE_vcrd"), &args)
+}
+
+/// A measurement, not a check (run it with `--ignored`): the link's delay as the station's
+/// predictor measures it each second, the camera's pictures and the telemetry received, over
+/// a WAN whose uplink carries `WAN_KBIT` kbit/s (default 180), the cab camera sending unless
+/// `NO_CAMERA` is set.
+#[test]
+#[ignore]
+fn measure_the_link_and_the_pictures_over_a_congested_uplink() {
+    let _one = support::one_at_a_time();
+    let Some((python, nets, peer, dir)) = fleet_setup("fleet-congested") else {
+        return;
+    };
+    let kbit: f64 = std::env::var("WAN_KBIT").map_or(180.0, |v| v.parse().unwrap());
+    let sites = start_sites_over(&nets, (&python, &peer), &dir, Some(kbit));
+    let _camera = std::env::var_os("NO_CAMERA")
+        .is_none()
+        .then(|| cab_camera(&nets.site, 600));
+    let station = station_with_cab(&nets.centre, &sites.stations[0], "25");
+    let mut delays = Vec::new();
+    while let Ok(l) = station.lines.recv_timeout(HANG_GUARD) {
+        delays.extend(delays_ms(&l));
+    }
+    let summary: serde_json::Value = serde_json::from_str(&station.finish()).unwrap();
+    eprintln!("uplink {kbit} kbit/s: delay up/down each second (ms) {delays:?}");
+    let cab = &summary["video"][0];
+    eprintln!(
+        "pictures {} ({} kbit/s, {} packets lost), telemetry received {}",
+        cab["pictures"], cab["kbit_s"], cab["receiver"]["lost"], summary["telemetry_received"]
+    );
+    let machine: serde_json::Value = serde_json::from_str(&sites.machine.finish()).unwrap();
+    eprintln!("machine: {machine}");
 }
