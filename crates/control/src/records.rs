@@ -532,6 +532,9 @@ pub struct Shown {
     pub world_registered: bool,
     /// The gripper holds one of them.
     pub grasped: bool,
+    /// The link's round trip as the predictor measures it (µs), once it has: what tells a
+    /// queue growing on the way.
+    pub round_trip_us: Option<f64>,
 }
 
 impl Shown {

@@ -5,9 +5,10 @@
 //! way round: pictures go to the local receiver's socket, its feedback out to the machine.
 //!
 //! Pictures go at Zenoh's `DataLow` priority and feedback at `Data`, both with congestion
-//! control `Drop`, so that a congested WAN drops pictures and never holds up the link's
-//! frames, which go at `RealTime` and block instead. Routers send a camera's pictures across
-//! the WAN only while some station subscribes to them.
+//! control `Drop`, so that Zenoh sends the link's frames (at `RealTime`, blocking) first.
+//! Routers send a camera's pictures across the WAN only while some station subscribes to
+//! them, and a station subscribes only while its gate says so: that is what keeps a full
+//! uplink's queue off the telemetry (`fleet::picture_gate`).
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -52,8 +53,12 @@ pub struct CameraRelay {
     counts: Arc<RelayCounts>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
-    _from_fleet: Subscriber<()>,
 }
+
+/// Asked by a station's relay between datagrams (every 100 ms at least): whether to take the
+/// pictures now. While it says no, the relay's subscriber is undeclared, and the routers stop
+/// sending the pictures across the WAN.
+pub type PictureTaking = Box<dyn FnMut() -> bool + Send>;
 
 impl std::fmt::Debug for CameraRelay {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -103,16 +108,18 @@ impl CameraRelay {
             take_from: keys::picture_feedback(machine, camera),
         };
         let peer = LocalPeer::LastSender(Arc::new(Mutex::new(None)));
-        Self::start(session, camera, socket, route, peer)
+        Self::start(session, camera, socket, route, (peer, None))
     }
 
     /// A station's end for `camera` of `machine`, delivering its pictures to the receiver at
-    /// `receiver` (on this host) and sending what the receiver answers back to the machine.
+    /// `receiver` (on this host) and sending what the receiver answers back to the machine;
+    /// taking the pictures only while `gate` says so.
     pub fn station(
         session: &zenoh::Session,
         machine: &MachineName,
         camera: &str,
         receiver: SocketAddr,
+        gate: PictureTaking,
     ) -> Result<Self, SessionError> {
         let local: SocketAddr = if receiver.is_ipv6() {
             (std::net::Ipv6Addr::LOCALHOST, 0).into()
@@ -125,7 +132,8 @@ impl CameraRelay {
             priority: Priority::Data,
             take_from: keys::pictures(machine, camera),
         };
-        Self::start(session, camera, socket, route, LocalPeer::Fixed(receiver))
+        let peer = LocalPeer::Fixed(receiver);
+        Self::start(session, camera, socket, route, (peer, Some(gate)))
     }
 
     fn start(
@@ -133,7 +141,7 @@ impl CameraRelay {
         camera: &str,
         socket: UdpSocket,
         route: Route,
-        peer: LocalPeer,
+        (peer, gate): (LocalPeer, Option<PictureTaking>),
     ) -> Result<Self, SessionError> {
         fleet::name::check_camera(camera).map_err(zerr)?;
         socket.set_read_timeout(Some(POLL)).map_err(zerr)?;
@@ -145,25 +153,17 @@ impl CameraRelay {
             .congestion_control(CongestionControl::Drop)
             .wait()
             .map_err(zerr)?;
-        let from_fleet = {
-            let (socket, peer, counts) = (
-                socket.try_clone().map_err(zerr)?,
-                peer.clone(),
-                counts.clone(),
-            );
-            session
-                .declare_subscriber(route.take_from)
-                .callback(move |sample| {
-                    let bytes = sample.payload().to_bytes();
-                    let sent = peer.address().map(|to| socket.send_to(&bytes, to));
-                    let counter = match sent {
-                        Some(Ok(_)) => &counts.delivered,
-                        _ => &counts.undelivered,
-                    };
-                    counter.fetch_add(1, Ordering::Relaxed);
-                })
-                .wait()
-                .map_err(zerr)?
+        let from_fleet = FromFleet {
+            session: session.clone(),
+            key: route.take_from,
+            socket: socket.try_clone().map_err(zerr)?,
+            peer: peer.clone(),
+            counts: counts.clone(),
+        };
+        // The machine's end takes feedback all along; a station's once its gate first says so.
+        let subscriber = match gate {
+            None => Some(from_fleet.subscribe().map_err(zerr)?),
+            Some(_) => None,
         };
         let stop = Arc::new(AtomicBool::new(false));
         let forward = Forward {
@@ -172,6 +172,9 @@ impl CameraRelay {
             peer,
             counts: counts.clone(),
             stop: stop.clone(),
+            from_fleet,
+            subscriber,
+            gate,
         };
         let thread = std::thread::Builder::new()
             .name(format!("vcr-relay-{camera}"))
@@ -182,7 +185,6 @@ impl CameraRelay {
             counts,
             stop,
             thread: Some(thread),
-            _from_fleet: from_fleet,
         })
     }
 
@@ -209,19 +211,55 @@ impl Drop for CameraRelay {
     }
 }
 
-/// The relay's thread: the local socket's datagrams published on the fleet.
+/// What comes from the fleet, sent on to the local peer: the subscriber's making.
+struct FromFleet {
+    session: zenoh::Session,
+    key: String,
+    socket: UdpSocket,
+    peer: LocalPeer,
+    counts: Arc<RelayCounts>,
+}
+
+impl FromFleet {
+    fn subscribe(&self) -> zenoh::Result<Subscriber<()>> {
+        let (socket, peer, counts) = (
+            self.socket.try_clone()?,
+            self.peer.clone(),
+            self.counts.clone(),
+        );
+        self.session
+            .declare_subscriber(self.key.clone())
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                let sent = peer.address().map(|to| socket.send_to(&bytes, to));
+                let counter = match sent {
+                    Some(Ok(_)) => &counts.delivered,
+                    _ => &counts.undelivered,
+                };
+                counter.fetch_add(1, Ordering::Relaxed);
+            })
+            .wait()
+    }
+}
+
+/// The relay's thread: the local socket's datagrams published on the fleet, and the
+/// subscriber to what comes from it declared while the gate (where there is one) says so.
 struct Forward {
     socket: UdpSocket,
     publisher: Publisher<'static>,
     peer: LocalPeer,
     counts: Arc<RelayCounts>,
     stop: Arc<AtomicBool>,
+    from_fleet: FromFleet,
+    subscriber: Option<Subscriber<()>>,
+    gate: Option<PictureTaking>,
 }
 
 impl Forward {
-    fn run(self) {
+    fn run(mut self) {
         let mut buf = vec![0u8; MAX_DATAGRAM];
         while !self.stop.load(Ordering::Relaxed) {
+            self.follow_gate();
             let Ok((n, from)) = self.socket.recv_from(&mut buf) else {
                 // A timeout (the stop flag's poll), or an ICMP error a peer's closed port
                 // left on the socket: neither ends the relay.
@@ -235,6 +273,19 @@ impl Forward {
             if self.publisher.put(buf[..n].to_vec()).wait().is_ok() {
                 self.counts.published.fetch_add(1, Ordering::Relaxed);
             }
+        }
+    }
+
+    /// Declares or undeclares the subscriber as the gate says (a failed declaration is tried
+    /// again next time).
+    fn follow_gate(&mut self) {
+        let Some(gate) = self.gate.as_mut() else {
+            return;
+        };
+        match (gate(), self.subscriber.is_some()) {
+            (true, false) => self.subscriber = self.from_fleet.subscribe().ok(),
+            (false, true) => self.subscriber = None,
+            _ => {}
         }
     }
 }

@@ -23,13 +23,15 @@ pub(crate) struct FleetCamera {
 }
 
 impl FleetCamera {
-    /// The camera's pictures relayed from the fleet to `receiver`, its feedback back.
+    /// The camera's pictures relayed from the fleet to `receiver` while `gate` says so, its
+    /// feedback back.
     pub(crate) fn relay_to(
         &self,
         camera: &str,
         receiver: SocketAddr,
+        gate: fleet_zenoh::camera_relay::PictureTaking,
     ) -> Result<CameraRelay, String> {
-        CameraRelay::station(&self.session, &self.machine, camera, receiver)
+        CameraRelay::station(&self.session, &self.machine, camera, receiver, gate)
             .map_err(|e| format!("relaying from the fleet: {e}"))
     }
 }

@@ -84,6 +84,9 @@ pub struct CameraSummary {
     /// The overlay error: the model's silhouette from this camera's calibration against the
     /// picture's edges (px), still and moving.
     pub overlay: Option<crate::overlay_watch::OverlaySummary>,
+    /// A camera over the fleet: how often, and how long, its pictures were paused for the
+    /// link's sake.
+    pub link_first: Option<fleet::picture_gate::GateStats>,
 }
 
 /// The running video: the board, the receiving threads and the simulated cameras.
@@ -95,6 +98,7 @@ pub struct SiteVideo {
     cameras: Option<SiteCameras>,
     one_way_delay_ms: Option<f64>,
     overlay: Option<crate::overlay_watch::Overlay>,
+    clock: MonotonicClock,
 }
 
 /// A camera's receiving thread: its name, its source's label, its pictures' ages, and which of
@@ -106,7 +110,12 @@ struct Receiver {
     thread: JoinHandle<()>,
     pictures: Arc<Mutex<ShownPictures>>,
     simulated: Option<usize>,
+    /// A camera over the fleet: its picture gate.
+    gate: Option<SharedGate>,
 }
+
+/// A fleet camera's picture gate, asked by its relay and read for the summary.
+type SharedGate = Arc<Mutex<fleet::picture_gate::PictureGate>>;
 
 /// A camera's pictures as they were shown: their ages (ms), and when.
 #[derive(Debug)]
@@ -185,6 +194,8 @@ struct Receiving {
     overlay: Option<SyncSender<(usize, Arc<Picture>)>>,
     /// Every camera's packets' arrivals, for the machine's rate control.
     arrivals: Arc<Mutex<Arrivals>>,
+    /// A camera over the fleet: its picture gate, and the display whose round trip it reads.
+    gate: Option<(SharedGate, control::records::Display)>,
 }
 
 /// The arrivals of every camera's packets that carry a transport-wide number, recorded
@@ -268,7 +279,7 @@ impl SiteVideo {
         config: &Config,
         robot: &Robot,
         sim: Option<SimSensors>,
-        record: &RecordSender,
+        (record, display): (&RecordSender, &control::records::Display),
         clock: MonotonicClock,
     ) -> Result<Self, SiteViewError> {
         let Plan { chosen, board } = plan;
@@ -299,6 +310,7 @@ impl SiteVideo {
             let (srtp, sealer, payload_type, label) =
                 source_terms(config, &camera, &source, sim.as_ref(), &feedback_sealer)?;
             let pictures = Arc::new(Mutex::new(ShownPictures::new()));
+            let gate = matches!(source, StreamSource::Fleet).then(SharedGate::default);
             let r = Receiving {
                 k,
                 info: crate::camera_frames::camera_info(robot, &camera),
@@ -317,6 +329,7 @@ impl SiteVideo {
                 pictures: pictures.clone(),
                 overlay: Some(overlay.pictures.clone()),
                 arrivals: arrivals.clone(),
+                gate: gate.clone().map(|g| (g, display.clone())),
             };
             let fleet = matches!(source, StreamSource::Fleet).then(|| config.link.zenoh.clone());
             let thread = std::thread::Builder::new()
@@ -332,6 +345,7 @@ impl SiteVideo {
                 thread,
                 pictures,
                 simulated: sim_index,
+                gate,
             });
         }
         let cameras = match (sim, simulated.is_empty()) {
@@ -345,6 +359,7 @@ impl SiteVideo {
             one_way_delay_ms: cameras.as_ref().map(|_| config.sim.delay_ms),
             cameras,
             overlay: Some(overlay),
+            clock,
         })
     }
 
@@ -361,6 +376,7 @@ impl SiteVideo {
     /// Stops the cameras and the receivers; each camera's figures, and what the simulated
     /// cameras' rate control did where it ran.
     pub fn stop(self) -> (Vec<CameraSummary>, Option<site_sensors::RateReport>) {
+        let now_us = self.clock.now_us();
         let rate = self.cameras.as_ref().and_then(SiteCameras::rate_report);
         let sim = self.cameras.map(SiteCameras::stop).unwrap_or_default();
         self.stop.store(true, Ordering::SeqCst);
@@ -389,6 +405,10 @@ impl SiteVideo {
                 overlay: overlay.get(k).cloned(),
                 sim: r.simulated.map(|i| sim.get(i).copied().unwrap_or_default()),
                 source: r.source,
+                link_first: r
+                    .gate
+                    .as_ref()
+                    .and_then(|g| g.lock().ok().map(|g| g.stats(now_us))),
                 freezes: video::board::freezes(&shown_us),
                 shown_us,
             });
@@ -599,6 +619,37 @@ impl Receiving {
             .update(self.k, |f| f.stats.last_error = Some(why));
     }
 
+    /// The relay's gate: the pictures taken while the link's round trip allows, the camera's
+    /// line saying why while they are not.
+    fn picture_gate(&self) -> fleet_zenoh::camera_relay::PictureTaking {
+        let Some((gate, display)) = self.gate.clone() else {
+            return Box::new(|| true);
+        };
+        let (board, k, clock) = (self.board.clone(), self.k, self.clock);
+        let mut was_taking = true;
+        Box::new(move || {
+            let now = clock.now_us();
+            let rtt = display.lock().ok().and_then(|d| d.round_trip_us);
+            let Ok(mut g) = gate.lock() else {
+                return true;
+            };
+            let taking = g.update(now, rtt);
+            match (taking, g.paused(now, rtt.unwrap_or_default())) {
+                (false, Some(p)) => board.update(k, |f| {
+                    f.stats.last_error = Some(format!(
+                        "pictures paused for the link: its round trip {:.0} ms over a floor of \
+                         {:.0} ms, {:.1} s",
+                        p.round_trip_ms, p.floor_ms, p.for_s
+                    ));
+                }),
+                (true, _) if !was_taking => board.update(k, |f| f.stats.last_error = None),
+                _ => {}
+            }
+            was_taking = taking;
+            taking
+        })
+    }
+
     /// Receives the machine's own camera of this name over the fleet that `settings` join,
     /// once the machine announces it.
     fn run_from_fleet(mut self, settings: &fleet_zenoh::ZenohSettings) {
@@ -615,11 +666,12 @@ impl Receiving {
             }
         }
         self.payload_type = found.description.payload_type;
+        let gate = self.picture_gate();
         let relay = self
             .socket
             .local_addr()
             .map_err(|e| e.to_string())
-            .and_then(|to| found.relay_to(&self.camera.name, to));
+            .and_then(|to| found.relay_to(&self.camera.name, to, gate));
         match relay {
             Ok(relay) => {
                 self.board.update(self.k, |f| f.stats.last_error = None);

@@ -298,6 +298,12 @@ impl ControlLoop {
                 robot: shown.robot,
                 safety_reasons: out.decision.reasons,
                 lag_s: shown.lag_s,
+                round_trip_us: core
+                    .predictor
+                    .delays
+                    .uplink_us
+                    .zip(core.predictor.delays.downlink_us)
+                    .map(|(u, d)| u + d),
                 feedback: if self.rates.feedback {
                     feel(core, out, self.full_grip_n)
                 } else {

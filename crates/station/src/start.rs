@@ -280,7 +280,8 @@ fn site_sensing(
 )> {
     let video = video_plan
         .map(|p| {
-            site_view::streams::SiteVideo::start(p, config, robot, sim.clone(), &record, clock)
+            let ends = (&record, &display);
+            site_view::streams::SiteVideo::start(p, config, robot, sim.clone(), ends, clock)
         })
         .transpose()?;
     if !config.depth.enabled {

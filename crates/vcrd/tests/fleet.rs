@@ -872,34 +872,47 @@ fn station_with_cab(centre: &str, station: &Path, secs: &str) -> Proc {
     Proc::start(centre, env!("CARGO_BIN_EXE_vcrd"), &args)
 }
 
-/// A measurement, not a check (run it with `--ignored`): the link's delay as the station's
-/// predictor measures it each second, the camera's pictures and the telemetry received, over
-/// a WAN whose uplink carries `WAN_KBIT` kbit/s (default 180), the cab camera sending unless
-/// `NO_CAMERA` is set.
+/// Over a WAN whose uplink (site to centre) carries 180 kbit/s and holds a quarter second, as
+/// a radio's queue does: the link alone (telemetry at 100 Hz, about 130 kbit/s) fits, and with
+/// the cab camera (about 75 kbit/s) it does not. The station pauses the pictures whenever the
+/// link's round trip rises over its floor, so the predictor's delay stays near the WAN's own
+/// instead of growing by a tenth of a second every second (2.4 s after 25 s, measured without
+/// the pause), and all the telemetry arrives.
 #[test]
-#[ignore]
-fn measure_the_link_and_the_pictures_over_a_congested_uplink() {
+fn a_congested_uplink_pauses_the_pictures_and_the_link_keeps_its_delay() {
     let _one = support::one_at_a_time();
+    if !vcr_tests::ffmpeg() {
+        return;
+    }
     let Some((python, nets, peer, dir)) = fleet_setup("fleet-congested") else {
         return;
     };
-    let kbit: f64 = std::env::var("WAN_KBIT").map_or(180.0, |v| v.parse().unwrap());
-    let sites = start_sites_over(&nets, (&python, &peer), &dir, Some(kbit));
-    let _camera = std::env::var_os("NO_CAMERA")
-        .is_none()
-        .then(|| cab_camera(&nets.site, 600));
-    let station = station_with_cab(&nets.centre, &sites.stations[0], "25");
+    let sites = start_sites_over(&nets, (&python, &peer), &dir, Some(180.0));
+    let _camera = cab_camera(&nets.site, 600);
+    let station = station_with_cab(&nets.centre, &sites.stations[0], "16");
     let mut delays = Vec::new();
     while let Ok(l) = station.lines.recv_timeout(HANG_GUARD) {
         delays.extend(delays_ms(&l));
     }
     let summary: serde_json::Value = serde_json::from_str(&station.finish()).unwrap();
-    eprintln!("uplink {kbit} kbit/s: delay up/down each second (ms) {delays:?}");
     let cab = &summary["video"][0];
+    eprintln!("a 180 kbit/s uplink: delay up/down each second (ms) {delays:?}");
     eprintln!(
-        "pictures {} ({} kbit/s, {} packets lost), telemetry received {}",
-        cab["pictures"], cab["kbit_s"], cab["receiver"]["lost"], summary["telemetry_received"]
+        "pictures {} ({} packets lost), paused {}, telemetry received {}",
+        cab["pictures"], cab["receiver"]["lost"], cab["link_first"], summary["telemetry_received"]
     );
-    let machine: serde_json::Value = serde_json::from_str(&sites.machine.finish()).unwrap();
-    eprintln!("machine: {machine}");
+    // The first seconds are the camera's start; from then on the round trip stays bounded.
+    let worst = delays
+        .iter()
+        .skip(4)
+        .map(|(u, d)| u + d)
+        .fold(0.0, f64::max);
+    assert!(delays.len() >= 12, "{delays:?}");
+    assert!(worst < 900.0, "round trip up to {worst} ms: {delays:?}");
+    assert!(cab["link_first"]["pauses"].as_u64().unwrap() >= 1, "{cab}");
+    let received = summary["telemetry_received"].as_u64().unwrap();
+    assert!(
+        received > 1400,
+        "telemetry received {received} in 16 s at 100 Hz"
+    );
 }
