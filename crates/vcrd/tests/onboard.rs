@@ -4,7 +4,8 @@
 //! encoders as nodes, the plant behind them): the boot, the servo through the bus, link loss
 //! holding the drives. Or they are python `canopen` nodes from the committed EDS files, an
 //! independent implementation: booted, configured, made ACTIVE, and their setpoints following
-//! the servo as the Python side receives them.
+//! the servo as the Python side receives them. And `vcrd onboard --zenoh` on the fleet: taken
+//! and driven through a Zenoh router by a station's end as `vcrd run` opens it.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -483,5 +484,133 @@ fn the_python_drives_fault_on_their_own_when_the_onboard_controller_dies() {
         for v in valves {
             assert_eq!(r["spools"][v.to_string()].as_f64(), Some(0.0), "{r}");
         }
+    }
+}
+
+/// A Zenoh router (Eclipse Zenoh's Python binding, router mode) on loopback at `port`, until
+/// dropped.
+struct Router(std::process::Child);
+
+impl Router {
+    fn start(python: &str, port: u16) -> Self {
+        use std::io::BufRead as _;
+        let script =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients/zenoh_peer.py");
+        let mut child = std::process::Command::new(python)
+            .arg(script)
+            .args(["router", &format!("tcp/127.0.0.1:{port}")])
+            .stdin(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert_eq!(line.trim(), "ready");
+        Self(child)
+    }
+}
+
+impl Drop for Router {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn the_onboard_controller_on_the_fleet_is_taken_and_driven_over_zenoh() {
+    let _one = support::one_at_a_time();
+    let Some(python) = support::python_with("zenoh", "eclipse-zenoh") else {
+        return;
+    };
+    let port = vcr_tests::free_tcp_port();
+    let _router = Router::start(&python, port);
+    let dir = support::scratch("onboard-zenoh");
+    let key = wire::auth::Key::generate().unwrap();
+    std::fs::write(dir.join("centre-1.key"), key.to_hex_file()).unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let machine_file = dir.join("machine.toml");
+    std::fs::write(
+        &machine_file,
+        format!(
+            "machine = \"site-a/exc-3\"\nmode = \"client\"\nconnect = [\"{endpoint}\"]\n\
+             [[stations]]\nname = \"centre-1\"\nkey_file = \"centre-1.key\"\n"
+        ),
+    )
+    .unwrap();
+    let (devices_tty, onboard_tty, _ends) = cable();
+    let truth = dir.join("truth.jsonl");
+    let truth_arg = truth.display().to_string();
+    let _devices = Daemon::start(&[
+        "robot-sim",
+        "--devices-slcan",
+        &devices_tty,
+        "--truth",
+        &truth_arg,
+    ]);
+    let machine_arg = machine_file.display().to_string();
+    let onboard = Daemon::start(&[
+        "onboard",
+        "--zenoh",
+        &machine_arg,
+        "--bus-slcan",
+        &onboard_tty,
+    ]);
+    onboard.wait_for("every node operational", |l| {
+        l.contains("every node operational").then_some(())
+    });
+
+    // The station's end, as `vcrd run` opens it with `transport = "zenoh"`.
+    let settings = fleet::ZenohSettings {
+        machine: "site-a/exc-3".into(),
+        station: "centre-1".into(),
+        mode: fleet::ZenohMode::Client,
+        connect: vec![endpoint],
+        ..fleet::ZenohSettings::default()
+    };
+    let address = transport::LinkAddress::Zenoh {
+        settings: Box::new(settings),
+        end: transport::ZenohEnd::Station,
+    };
+    let clock = wire::MonotonicClock::new();
+    let mut link =
+        transport::open(&address, clock, Some((&key, wire::auth::Direction::Uplink))).unwrap();
+
+    // Taken with the deadman released first, then the boom commanded 30 mm in: the drives
+    // become ACTIVE and the encoders follow, through the fleet and the bus.
+    let robot = Robot::builtin().unwrap();
+    let mut c = home_command(&robot, -0.03);
+    let target = c.cylinders[0].stroke_m;
+    let deadline = Instant::now() + HANG_GUARD;
+    let mut released = 0;
+    loop {
+        c.seq += 1;
+        c.flags = if released < 20 {
+            0
+        } else {
+            command_flags::ENABLE
+        };
+        link.send(&Message::Command(c)).unwrap();
+        while let Some(m) = link.recv(Duration::from_millis(10)).unwrap() {
+            let Message::Telemetry(t) = m else { continue };
+            released += 1;
+            let there = (t.cylinders[0].stroke_m - target).abs() < 0.002;
+            if t.status & status_flags::ENABLED != 0 && there {
+                let shown = link.standing().unwrap_or_default();
+                assert!(shown.contains("lease granted"), "{shown}");
+                let moving = last_truth(&truth).expect("no ground truth");
+                assert_eq!(moving["enabled"], true, "{moving}");
+                let summary = onboard.interrupt();
+                assert_eq!(summary["link"]["framing"]["auth_failures"], 0, "{summary}");
+                let _ = std::fs::remove_dir_all(&dir);
+                return;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the boom never got there over the fleet"
+        );
     }
 }
