@@ -49,6 +49,21 @@ struct Peer {
     told_refusal_us: Option<u64>,
 }
 
+impl Peer {
+    /// Tells the station a word on its lease, sealed with its key as the telemetry is (one
+    /// counter for both), so that no other member of the fleet can tell it a false one. The
+    /// word that its frames fail their tag goes plain: a station with the wrong key could
+    /// not open it.
+    fn say(&mut self, word: &LeaseWord) {
+        let json = word.to_json().into_bytes();
+        let bytes = match word {
+            LeaseWord::Unauthenticated => json,
+            _ => self.framing.seal_datagram(&json).unwrap_or(json),
+        };
+        let _ = self.lease_word.put(bytes).wait();
+    }
+}
+
 /// What the announcement's queryable reads.
 struct AnnouncedState {
     announcement: MachineAnnouncement,
@@ -240,7 +255,7 @@ impl MachineEnd {
             return;
         }
         peer.told_refusal_us = Some(now_us);
-        let _ = peer.lease_word.put(word.to_json()).wait();
+        peer.say(&word);
     }
 
     fn lease_changed(&mut self, event: LeaseEvent) {
@@ -259,7 +274,7 @@ impl MachineEnd {
         }
         if let Some(peer) = self.peers.get_mut(&station) {
             peer.told_refusal_us = None;
-            let _ = peer.lease_word.put(word.to_json()).wait();
+            peer.say(&word);
         }
     }
 }

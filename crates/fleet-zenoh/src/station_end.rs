@@ -98,11 +98,23 @@ impl StationEnd {
         })
     }
 
-    /// The machine's latest word on this station's lease; `None` before any.
+    /// The machine's latest word on this station's lease; `None` before any. Words come sealed
+    /// with this station's key; an unsealed one is taken only where it says the station's
+    /// frames fail their tag (a station with the wrong key cannot open the machine's words)
+    /// and nothing sealed has said otherwise. Any other is counted as foreign and dropped.
     pub fn lease(&mut self) -> Option<&LeaseWord> {
         while let Ok(Some(s)) = self.lease_inbox.try_recv() {
-            if let Ok(word) = serde_json::from_slice(&s.payload().to_bytes()) {
-                self.lease = Some(word);
+            let bytes = s.payload().to_bytes();
+            let word = match self.framing.decoder.open_datagram(&bytes) {
+                Ok(plain) => serde_json::from_slice::<LeaseWord>(&plain).ok(),
+                Err(_) => serde_json::from_slice::<LeaseWord>(&bytes)
+                    .ok()
+                    .filter(|w| *w == LeaseWord::Unauthenticated)
+                    .filter(|_| matches!(self.lease, None | Some(LeaseWord::Unauthenticated))),
+            };
+            match word {
+                Some(w) => self.lease = Some(w),
+                None => self.stats.foreign += 1,
             }
         }
         self.lease.as_ref()

@@ -166,6 +166,28 @@ fn a_station_takes_and_drives_a_machine_and_a_second_is_told_who_holds_it() {
     );
     assert!(m.fleet_stats().refused > 0);
     assert_eq!(m.holder().map(StationName::as_str), Some("centre-1"));
+
+    // Another member of the fleet tells the holder, unsealed, that it was refused or that its
+    // key is wrong: neither is believed, and both are counted.
+    use zenoh::Wait as _;
+    let mallory = client(port);
+    let key = fleet::keys::lease(&name, &StationName::new("centre-1").unwrap());
+    let forged = [
+        LeaseWord::Refused {
+            why: "held by station `mallory`".into(),
+            holder: Some(StationName::new("mallory").unwrap()),
+        },
+        LeaseWord::Unauthenticated,
+    ];
+    let deadline = Instant::now() + PATIENCE;
+    while s1.stats().foreign < 2 {
+        for w in &forged {
+            mallory.put(&key, w.to_json()).wait().unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(50));
+        assert_eq!(s1.lease(), Some(&LeaseWord::Granted));
+        assert!(Instant::now() < deadline, "the forged words never came");
+    }
 }
 
 #[test]

@@ -46,8 +46,9 @@ pub enum LeaseEvent {
     Lost(StationName),
 }
 
-/// The machine's word to a station on its lease, on that station's lease key: not sealed,
-/// since it moves nothing — the machine decides the lease from sealed frames alone.
+/// The machine's word to a station on its lease, on that station's lease key, sealed with that
+/// station's key (but the word that its key is wrong). It moves nothing — the machine decides
+/// the lease from sealed frames alone — but a false one would mislead the operator.
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(tag = "lease", rename_all = "kebab-case")]
 pub enum LeaseWord {

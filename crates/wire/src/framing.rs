@@ -250,6 +250,16 @@ impl FrameDecoder {
         result
     }
 
+    /// Opens a datagram this end's peer sealed beside its frames (`Framing::seal_datagram`),
+    /// under the same key, counter and replay window; refused where this end has no key.
+    #[cfg(feature = "std")]
+    pub fn open_datagram(&mut self, sealed: &[u8]) -> Result<Vec<u8>, AuthError> {
+        match self.opener.as_mut() {
+            Some(o) => crate::auth::open_datagram(o, sealed),
+            None => Err(AuthError::Unauthenticated),
+        }
+    }
+
     /// Feeds one byte; returns a frame's outcome when the byte ends one.
     pub fn push(&mut self, byte: u8) -> Option<Result<Message, FrameError>> {
         self.stats.bytes += 1;
@@ -316,6 +326,15 @@ impl Framing {
     /// Encodes one message for this end.
     pub fn encode(&mut self, msg: &Message, out: &mut [u8; MAX_ENCODED]) -> usize {
         encode_with(msg, self.sealer.as_mut(), out)
+    }
+
+    /// Seals bytes that are not a message (a word beside the link) with this end's sealer,
+    /// its counter shared with the frames so that no nonce is used twice; None where the
+    /// framing is plain.
+    pub fn seal_datagram(&mut self, plain: &[u8]) -> Option<Vec<u8>> {
+        self.sealer
+            .as_mut()
+            .map(|s| crate::auth::seal_datagram(s, plain))
     }
 }
 
