@@ -121,19 +121,48 @@ impl CameraRelay {
         receiver: SocketAddr,
         gate: PictureTaking,
     ) -> Result<Self, SessionError> {
+        let route = Route {
+            publish_on: keys::picture_feedback(machine, camera),
+            priority: Priority::Data,
+            take_from: keys::pictures(machine, camera),
+        };
+        Self::toward(session, camera, route, receiver, gate)
+    }
+
+    /// A station's end of the site's depth from `machine`, which the machine seals to its
+    /// holder `station`: delivered to the world's receiver at `receiver`, while `gate` says so.
+    pub fn depth(
+        session: &zenoh::Session,
+        machine: &MachineName,
+        station: &fleet::StationName,
+        receiver: SocketAddr,
+        gate: PictureTaking,
+    ) -> Result<Self, SessionError> {
+        let route = Route {
+            publish_on: keys::depth_feedback(machine, station),
+            priority: Priority::Data,
+            take_from: keys::depth(machine, station),
+        };
+        Self::toward(session, "depth", route, receiver, gate)
+    }
+
+    /// A station's end: what comes on `route` delivered to `receiver` from a loopback socket
+    /// of its own, what the receiver answers published back.
+    fn toward(
+        session: &zenoh::Session,
+        name: &str,
+        route: Route,
+        receiver: SocketAddr,
+        gate: PictureTaking,
+    ) -> Result<Self, SessionError> {
         let local: SocketAddr = if receiver.is_ipv6() {
             (std::net::Ipv6Addr::LOCALHOST, 0).into()
         } else {
             (std::net::Ipv4Addr::LOCALHOST, 0).into()
         };
         let socket = UdpSocket::bind(local).map_err(zerr)?;
-        let route = Route {
-            publish_on: keys::picture_feedback(machine, camera),
-            priority: Priority::Data,
-            take_from: keys::pictures(machine, camera),
-        };
         let peer = LocalPeer::Fixed(receiver);
-        Self::start(session, camera, socket, route, (peer, Some(gate)))
+        Self::start(session, name, socket, route, (peer, Some(gate)))
     }
 
     fn start(

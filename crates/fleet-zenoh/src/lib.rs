@@ -3,7 +3,8 @@
 //! sealed to the holder; its liveliness token and its announcement's queryable), a station's
 //! end (`station_end`), the Zenoh session for vcr's settings (`settings`), and
 //! the fleet surveyed from tokens and announcements (`survey`), and the cameras' streams
-//! carried between a local socket and the fleet (`camera_relay`).
+//! carried between a local socket and the fleet (`camera_relay`), and the site's depth sealed
+//! to the holder (`depth_relay`).
 //!
 //! Frames stay sealed end to end with the link's keys exactly as on UDP, so that a router or
 //! another member of the fleet can neither forge nor replay one; the routers only carry them.
@@ -11,6 +12,7 @@
 mod arrivals;
 pub mod camera_relay;
 pub mod connecting;
+pub mod depth_relay;
 pub mod machine_end;
 pub mod settings;
 pub mod station_end;
@@ -18,6 +20,7 @@ pub mod survey;
 
 pub use camera_relay::{CameraRelay, RelayStats};
 pub use connecting::Connecting;
+pub use depth_relay::{DepthRelay, DepthRelayStats};
 pub use fleet::settings::{
     CameraSdpFile, SettingsError, StationKeyFile, ZenohMode, ZenohSettings, ZenohTls,
 };

@@ -82,6 +82,10 @@ pub struct MachineEnd {
     fleet: MachineEndStats,
     /// The machine's cameras, each relayed onto the fleet.
     cameras: Vec<crate::CameraRelay>,
+    /// The site's depth, sealed to the holder, where the machine has it; and the holder as
+    /// its thread reads it.
+    depth: Option<crate::DepthRelay>,
+    holder: crate::depth_relay::Holder,
     _token: LivelinessToken,
     _queryable: Queryable<()>,
     // Declared last: dropped after everything declared on it.
@@ -160,6 +164,8 @@ impl MachineEnd {
             stats: LinkStats::default(),
             fleet: MachineEndStats::default(),
             cameras: Vec::new(),
+            depth: None,
+            holder: crate::depth_relay::Holder::default(),
             _token: token,
             _queryable: queryable,
             _session: session,
@@ -176,6 +182,25 @@ impl MachineEnd {
                 .map_err(|e| zenoh_error(&self.machine, format!("camera `{camera}`: {e}")))?;
             self.cameras.push(relay);
         }
+        Ok(self)
+    }
+
+    /// The end with the site's depth relayed from `socket` to the holder, sealed with each
+    /// station's own sealer for it.
+    pub fn carrying_depth(
+        mut self,
+        socket: std::net::UdpSocket,
+        sealers: Vec<(StationName, wire::auth::Sealer)>,
+    ) -> Result<Self, LinkError> {
+        let relay = crate::DepthRelay::start(
+            &self._session,
+            &self.machine,
+            socket,
+            sealers,
+            self.holder.clone(),
+        )
+        .map_err(|e| zenoh_error(&self.machine, format!("the depth: {e}")))?;
+        self.depth = Some(relay);
         Ok(self)
     }
 
@@ -269,6 +294,9 @@ impl MachineEnd {
                 (s, LeaseWord::Lost, None)
             }
         };
+        if let Ok(mut h) = self.holder.lock() {
+            h.clone_from(&holder);
+        }
         if let Ok(mut shown) = self.shown.lock() {
             shown.announcement.holder = holder;
         }

@@ -17,6 +17,7 @@ const ALIVE: &str = "vcr/alive/";
 const ANNOUNCEMENT: &str = "vcr/info/";
 const LINK: &str = "vcr/link/";
 const VIDEO: &str = "vcr/video/";
+const DEPTH: &str = "vcr/depth/";
 
 /// The token a machine declares while it runs.
 pub fn alive(m: &MachineName) -> String {
@@ -74,6 +75,18 @@ pub fn picture_feedback(m: &MachineName, camera: &str) -> String {
     format!("{VIDEO}{m}/feedback/{camera}")
 }
 
+/// The site's depth (world messages and depth pieces) from `m` to its holder `station`, sealed
+/// with that station's key.
+pub fn depth(m: &MachineName, station: &StationName) -> String {
+    format!("{DEPTH}{m}/to/{station}")
+}
+
+/// What `station`'s world receiver sends back on the depth's way (nothing, today: a key of its
+/// own so that no other flow is mistaken for it).
+pub fn depth_feedback(m: &MachineName, station: &StationName) -> String {
+    format!("{DEPTH}{m}/from/{station}")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -94,6 +107,7 @@ mod tests {
         assert_eq!(station_of(&m, &to_machine_all(&m)), None);
         assert_eq!(machine_of_alive("vcr/alive"), None);
         assert_eq!(pictures(&m, "cab"), "vcr/video/site-a/exc-3/pictures/cab");
+        assert_eq!(depth(&m, &s), "vcr/depth/site-a/exc-3/to/centre-1");
         assert_eq!(
             picture_feedback(&m, "cab"),
             "vcr/video/site-a/exc-3/feedback/cab"

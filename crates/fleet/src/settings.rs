@@ -82,6 +82,11 @@ pub struct ZenohSettings {
     /// The machine's cameras, announced with their SDP (a machine's end).
     #[serde(default)]
     pub cameras: Vec<CameraSdpFile>,
+    /// Where the site's depth sender (`vcrd depth-site`) sends on this machine, `host:port`: its
+    /// world messages and depth relayed to the holder, sealed with the holder's key (a
+    /// machine's end; none: no depth).
+    #[serde(default)]
+    pub depth: Option<String>,
     /// How long the lease outlives its holder's last frame (a machine's end; default: the
     /// machine's watchdog).
     #[serde(default)]

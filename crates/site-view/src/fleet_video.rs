@@ -12,6 +12,37 @@ use fleet::MachineName;
 use fleet_zenoh::{CameraRelay, OpenSession as _, ZenohSettings};
 use video::sdp::StreamDescription;
 
+/// A fleet stream's picture gate, asked by its relay and read for the summary.
+pub(crate) type SharedGate = std::sync::Arc<std::sync::Mutex<fleet::picture_gate::PictureGate>>;
+
+/// The relay's gate for a stream over the fleet: taken while the link's round trip (the
+/// display's, from the predictor) allows; `note` told why each time it pauses (each time it
+/// is asked while paused) and `None` once it takes the stream again.
+pub(crate) fn link_first(
+    gate: SharedGate,
+    display: control::records::Display,
+    clock: wire::MonotonicClock,
+    mut note: impl FnMut(Option<fleet::picture_gate::Paused>) + Send + 'static,
+) -> fleet_zenoh::camera_relay::PictureTaking {
+    use wire::Clock as _;
+    let mut was_taking = true;
+    Box::new(move || {
+        let now = clock.now_us();
+        let rtt = display.lock().ok().and_then(|d| d.round_trip_us);
+        let Ok(mut g) = gate.lock() else {
+            return true;
+        };
+        let taking = g.update(now, rtt);
+        match (taking, g.paused(now, rtt.unwrap_or_default())) {
+            (false, Some(p)) => note(Some(p)),
+            (true, _) if !was_taking => note(None),
+            _ => {}
+        }
+        was_taking = taking;
+        taking
+    })
+}
+
 /// How long one ask for the announcement waits, and the pause before the next.
 const ASK_EVERY: Duration = Duration::from_secs(1);
 
@@ -92,4 +123,60 @@ fn pause(stop: &AtomicBool) {
         }
         std::thread::sleep(ASK_EVERY / 10);
     }
+}
+
+/// The `vcr-fleet-depth` thread: the site's depth, which the machine seals to this station
+/// while it holds the machine, relayed from the fleet to the world's receiver at `to` (the
+/// session opened again each second until its router answers), until `stop`.
+pub(crate) fn depth_from_fleet(
+    config: &config::Config,
+    to: SocketAddr,
+    (gate, display, clock): (SharedGate, control::records::Display, wire::MonotonicClock),
+    stop: std::sync::Arc<AtomicBool>,
+) -> Result<std::thread::JoinHandle<()>, crate::SiteViewError> {
+    let settings = config.link.zenoh.clone();
+    let (machine, station) = match (
+        MachineName::new(&settings.machine),
+        fleet::StationName::new(&settings.station),
+    ) {
+        (Ok(m), Ok(s)) => (m, s),
+        (Err(e), _) | (_, Err(e)) => return Err(crate::SiteViewError::Refused(e.to_string())),
+    };
+    std::thread::Builder::new()
+        .name("vcr-fleet-depth".into())
+        .spawn(move || {
+            let mut was_paused = false;
+            let note = move |paused: Option<fleet::picture_gate::Paused>| {
+                if paused.is_some() != was_paused {
+                    was_paused = paused.is_some();
+                    match paused {
+                        Some(p) => tracing::info!(
+                            "the depth paused for the link: its round trip {:.0} ms over a \
+                             floor of {:.0} ms",
+                            p.round_trip_ms,
+                            p.floor_ms
+                        ),
+                        None => tracing::info!("the depth taken again"),
+                    }
+                }
+            };
+            let mut taking = Some(link_first(gate, display, clock, note));
+            let mut relay = None;
+            while !stop.load(Ordering::SeqCst) {
+                if relay.is_none()
+                    && let Ok(session) = settings.open()
+                    && let Some(gate) = taking.take()
+                {
+                    match CameraRelay::depth(&session, &machine, &station, to, gate) {
+                        Ok(r) => relay = Some((r, session)),
+                        Err(e) => {
+                            tracing::warn!("the depth from the fleet: {e}");
+                            return;
+                        }
+                    }
+                }
+                pause(&stop);
+            }
+        })
+        .map_err(crate::SiteViewError::io("starting the fleet's depth relay"))
 }

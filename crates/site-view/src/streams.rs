@@ -114,8 +114,7 @@ struct Receiver {
     gate: Option<SharedGate>,
 }
 
-/// A fleet camera's picture gate, asked by its relay and read for the summary.
-type SharedGate = Arc<Mutex<fleet::picture_gate::PictureGate>>;
+use crate::fleet_video::SharedGate;
 
 /// A camera's pictures as they were shown: their ages (ms), and when.
 #[derive(Debug)]
@@ -625,28 +624,16 @@ impl Receiving {
         let Some((gate, display)) = self.gate.clone() else {
             return Box::new(|| true);
         };
-        let (board, k, clock) = (self.board.clone(), self.k, self.clock);
-        let mut was_taking = true;
-        Box::new(move || {
-            let now = clock.now_us();
-            let rtt = display.lock().ok().and_then(|d| d.round_trip_us);
-            let Ok(mut g) = gate.lock() else {
-                return true;
-            };
-            let taking = g.update(now, rtt);
-            match (taking, g.paused(now, rtt.unwrap_or_default())) {
-                (false, Some(p)) => board.update(k, |f| {
-                    f.stats.last_error = Some(format!(
-                        "pictures paused for the link: its round trip {:.0} ms over a floor of \
-                         {:.0} ms, {:.1} s",
-                        p.round_trip_ms, p.floor_ms, p.for_s
-                    ));
-                }),
-                (true, _) if !was_taking => board.update(k, |f| f.stats.last_error = None),
-                _ => {}
-            }
-            was_taking = taking;
-            taking
+        let (board, k) = (self.board.clone(), self.k);
+        crate::fleet_video::link_first(gate, display, self.clock, move |paused| {
+            let why = paused.map(|p| {
+                format!(
+                    "pictures paused for the link: its round trip {:.0} ms over a floor of \
+                     {:.0} ms, {:.1} s",
+                    p.round_trip_ms, p.floor_ms, p.for_s
+                )
+            });
+            board.update(k, |f| f.stats.last_error = why);
         })
     }
 

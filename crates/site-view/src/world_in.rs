@@ -64,6 +64,8 @@ pub struct WorldSummary {
     pub stale: bool,
     /// The simulated sensor's counts: frames, bytes, time rendering and registering.
     pub sensor: Option<DepthStats>,
+    /// The depth over the fleet: how often, and how long, it was paused for the link's sake.
+    pub link_first: Option<fleet::picture_gate::GateStats>,
 }
 
 /// The running world: its thread and, with the simulated robot, its sensor.
@@ -72,6 +74,12 @@ pub struct SiteWorld {
     stop: Arc<AtomicBool>,
     thread: JoinHandle<WorldSummary>,
     sensor: Option<SiteDepth>,
+    /// The depth relayed from the machine over the fleet, where the link is the fleet's.
+    fleet: Option<(
+        JoinHandle<()>,
+        crate::fleet_video::SharedGate,
+        MonotonicClock,
+    )>,
 }
 
 /// What the `vcr-depth` thread holds.
@@ -107,6 +115,7 @@ impl SiteWorld {
         ends: (RecordSender, Option<StatusSlot>, Display, MonotonicClock),
     ) -> Result<(Self, Option<FollowedBricks>), SiteViewError> {
         let (record, hud, display, clock) = ends;
+        let display_for_gate = display.clone();
         let at: SocketAddr = if config.depth.listen.is_empty() {
             ([127, 0, 0, 1], 0).into()
         } else {
@@ -162,11 +171,21 @@ impl SiteWorld {
                 .map_err(SiteViewError::io("starting the depth receiver"))?
         };
         let rx = config.depth.follow.then_some(rx);
+        let fleet = match config.fleet_machine() {
+            Some(_) if !config.depth.listen.is_empty() => {
+                let gate = crate::fleet_video::SharedGate::default();
+                let ends = (gate.clone(), display_for_gate, clock);
+                let thread = crate::fleet_video::depth_from_fleet(config, at, ends, stop.clone())?;
+                Some((thread, gate, clock))
+            }
+            _ => None,
+        };
         Ok((
             Self {
                 stop,
                 thread,
                 sensor,
+                fleet,
             },
             rx,
         ))
@@ -178,6 +197,10 @@ impl SiteWorld {
         self.stop.store(true, Ordering::SeqCst);
         let mut s = self.thread.join().unwrap_or_default();
         s.sensor = sensor;
+        if let Some((thread, gate, clock)) = self.fleet {
+            let _ = thread.join();
+            s.link_first = gate.lock().ok().map(|g| g.stats(clock.now_us()));
+        }
         s
     }
 }

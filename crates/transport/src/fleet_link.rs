@@ -70,9 +70,15 @@ pub fn open(
                 MachineAnnouncement::starting(machine, description_name, description_hash);
             announcement.cameras = camera_sdps(settings)?;
             let sockets = camera_sockets(settings, &announcement.cameras)?;
+            let depth = depth_way(settings)?;
             let lease = std::time::Duration::from_millis(settings.lease_ms.unwrap_or(*lease_ms));
             let end = Connecting::open(settings, move |session| {
-                MachineEnd::open(session, announcement, stations, lease)?.carrying(sockets)
+                let end =
+                    MachineEnd::open(session, announcement, stations, lease)?.carrying(sockets)?;
+                match depth {
+                    Some((socket, sealers)) => end.carrying_depth(socket, sealers),
+                    None => Ok(end),
+                }
             });
             Box::new(end.map_err(|e| err(&e))?)
         }
@@ -125,6 +131,30 @@ fn camera_sockets(
         .collect()
 }
 
+/// The socket the site's depth sender sends to, where the settings name one, and each
+/// station's sealer for the depth (its counter from UNIX time, as the link's, so that a
+/// restarted machine never reuses a nonce).
+fn depth_way(settings: &ZenohSettings) -> Result<Option<DepthWay>, LinkError> {
+    let Some(at) = &settings.depth else {
+        return Ok(None);
+    };
+    let why = |e: &dyn std::fmt::Display| refused(settings, format!("depth = {at:?}: {e}"));
+    let addr: std::net::SocketAddr = at.parse().map_err(|e| why(&e))?;
+    let socket = std::net::UdpSocket::bind(addr).map_err(|e| why(&e))?;
+    let first = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64);
+    let mut sealers = Vec::new();
+    for (name, key) in station_key_files(settings)? {
+        let sealer = wire::auth::Sealer::new(&key, Direction::Depth, first).map_err(|e| why(&e))?;
+        sealers.push((name, sealer));
+    }
+    Ok(Some((socket, sealers)))
+}
+
+/// The depth's socket and each station's sealer for it.
+type DepthWay = (std::net::UdpSocket, Vec<(StationName, wire::auth::Sealer)>);
+
 /// Each station's name and its key, read from the file the settings name.
 fn station_keys(settings: &ZenohSettings) -> Result<Vec<(StationName, LinkAuth)>, LinkError> {
     if settings.stations.is_empty() {
@@ -133,6 +163,17 @@ fn station_keys(settings: &ZenohSettings) -> Result<Vec<(StationName, LinkAuth)>
             "no station may take this machine: list each in `[[stations]]` with its key_file",
         ));
     }
+    station_key_files(settings)?
+        .into_iter()
+        .map(|(name, key)| {
+            let auth = link_auth(&key, Direction::Downlink).map_err(|e| refused(settings, e))?;
+            Ok((name, auth))
+        })
+        .collect()
+}
+
+/// Each station's name and the key its file holds.
+fn station_key_files(settings: &ZenohSettings) -> Result<Vec<(StationName, Key)>, LinkError> {
     let mut out = Vec::new();
     for s in &settings.stations {
         let name = StationName::new(&s.name).map_err(|e| refused(settings, e))?;
@@ -141,8 +182,7 @@ fn station_keys(settings: &ZenohSettings) -> Result<Vec<(StationName, LinkAuth)>
             .map_err(|e| refused(settings, format!("station `{name}`'s key {file}: {e}")))?;
         let key = Key::parse(&bytes)
             .map_err(|e| refused(settings, format!("station `{name}`'s key {file}: {e}")))?;
-        let auth = link_auth(&key, Direction::Downlink).map_err(|e| refused(settings, e))?;
-        out.push((name, auth));
+        out.push((name, key));
     }
     Ok(out)
 }

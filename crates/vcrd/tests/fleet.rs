@@ -329,7 +329,7 @@ fn start_sites_over(
         // A lease of 2 s: the test judges who holds the machine, and a busy machine's stall
         // must not hand it over (`cargo xtask fleet-load` measures the watchdog's lease).
         "machine = \"site-a/exc-3\"\nmode = \"client\"\nconnect = [\"tcp/127.0.0.1:7447\"]\n\
-         lease_ms = 2000\n\
+         lease_ms = 2000\ndepth = \"127.0.0.1:5600\"\n\
          [[stations]]\nname = \"centre-1\"\nkey_file = \"centre-1.key\"\n\
          [[stations]]\nname = \"centre-2\"\nkey_file = \"centre-2.key\"\n\
          [[cameras]]\nname = \"cab\"\nsdp_file = \"cab.sdp\"\n",
@@ -915,4 +915,32 @@ fn a_congested_uplink_pauses_the_pictures_and_the_link_keeps_its_delay() {
         received > 1400,
         "telemetry received {received} in 16 s at 100 Hz"
     );
+}
+
+#[test]
+fn the_sites_depth_reaches_the_holder_sealed_with_its_key() {
+    let _one = support::one_at_a_time();
+    let Some((python, nets, peer, dir)) = fleet_setup("fleet-depth") else {
+        return;
+    };
+    let sites = start_sites(&nets, &python, &peer, &dir);
+    // The site's depth sender on the machine's computer: a world message, ten a second, plain
+    // to the machine (loopback), which seals each to the holder.
+    let world = depth::message::encode(&depth::message::WorldMessage::default());
+    let hex: String = world.iter().map(|b| format!("{b:02x}")).collect();
+    let send = "import socket, sys, time\n\
+                d = bytes.fromhex(sys.argv[1])\n\
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)\n\
+                for _ in range(300):\n    s.sendto(d, ('127.0.0.1', 5600)); time.sleep(0.1)\n";
+    let _sender = Proc::start(&nets.site, &python, &["-c", send, &hex]);
+    let station = sites.stations[0].clone();
+    let mut text = std::fs::read_to_string(&station).unwrap();
+    text.push_str("[depth]\nlisten = \"127.0.0.1:5600\"\nfollow = false\n");
+    std::fs::write(&station, text).unwrap();
+    let s1 = station_run(&nets.centre, &station, None, "8");
+    let summary: serde_json::Value = serde_json::from_str(&s1.finish()).unwrap();
+    let world = &summary["world"];
+    eprintln!("fleet depth: {world}");
+    assert!(world["messages"].as_u64().unwrap() >= 20, "{world}");
+    assert_eq!(world["rejected"], 0, "{world}");
 }
