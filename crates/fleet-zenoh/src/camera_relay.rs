@@ -11,7 +11,7 @@
 //! uplink's queue off the telemetry (`fleet::picture_gate`).
 
 use std::net::{SocketAddr, UdpSocket};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -28,29 +28,9 @@ const POLL: Duration = Duration::from_millis(100);
 /// The largest datagram relayed (RTP over UDP stays under the path's MTU; this is UDP's own).
 const MAX_DATAGRAM: usize = 65_536;
 
-/// What a relay has carried, each way.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
-pub struct RelayStats {
-    /// Datagrams the local socket received and the relay published.
-    pub published: u64,
-    /// Samples from the fleet sent on to the local peer.
-    pub delivered: u64,
-    /// Samples from the fleet with nowhere to go yet (feedback before the camera's first
-    /// packet) or whose sending failed.
-    pub undelivered: u64,
-}
-
-#[derive(Debug, Default)]
-struct RelayCounts {
-    published: AtomicU64,
-    delivered: AtomicU64,
-    undelivered: AtomicU64,
-}
-
 /// One camera's relay between a local socket and the fleet, running until dropped.
 pub struct CameraRelay {
     camera: String,
-    counts: Arc<RelayCounts>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
 }
@@ -64,7 +44,6 @@ impl std::fmt::Debug for CameraRelay {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("CameraRelay")
             .field("camera", &self.camera)
-            .field("stats", &self.stats())
             .finish_non_exhaustive()
     }
 }
@@ -174,7 +153,6 @@ impl CameraRelay {
     ) -> Result<Self, SessionError> {
         fleet::name::check_camera(camera).map_err(zerr)?;
         socket.set_read_timeout(Some(POLL)).map_err(zerr)?;
-        let counts = Arc::new(RelayCounts::default());
         let publisher = session
             .declare_publisher(route.publish_on)
             .priority(route.priority)
@@ -187,7 +165,6 @@ impl CameraRelay {
             key: route.take_from,
             socket: socket.try_clone().map_err(zerr)?,
             peer: peer.clone(),
-            counts: counts.clone(),
         };
         // The machine's end takes feedback all along; a station's once its gate first says so.
         let subscriber = match gate {
@@ -199,7 +176,6 @@ impl CameraRelay {
             socket,
             publisher,
             peer,
-            counts: counts.clone(),
             stop: stop.clone(),
             from_fleet,
             subscriber,
@@ -211,23 +187,9 @@ impl CameraRelay {
             .map_err(zerr)?;
         Ok(Self {
             camera: camera.to_owned(),
-            counts,
             stop,
             thread: Some(thread),
         })
-    }
-
-    pub fn camera(&self) -> &str {
-        &self.camera
-    }
-
-    pub fn stats(&self) -> RelayStats {
-        let c = &self.counts;
-        RelayStats {
-            published: c.published.load(Ordering::Relaxed),
-            delivered: c.delivered.load(Ordering::Relaxed),
-            undelivered: c.undelivered.load(Ordering::Relaxed),
-        }
     }
 }
 
@@ -246,26 +208,19 @@ struct FromFleet {
     key: String,
     socket: UdpSocket,
     peer: LocalPeer,
-    counts: Arc<RelayCounts>,
 }
 
 impl FromFleet {
     fn subscribe(&self) -> zenoh::Result<Subscriber<()>> {
-        let (socket, peer, counts) = (
-            self.socket.try_clone()?,
-            self.peer.clone(),
-            self.counts.clone(),
-        );
+        let (socket, peer) = (self.socket.try_clone()?, self.peer.clone());
         self.session
             .declare_subscriber(self.key.clone())
             .callback(move |sample| {
-                let bytes = sample.payload().to_bytes();
-                let sent = peer.address().map(|to| socket.send_to(&bytes, to));
-                let counter = match sent {
-                    Some(Ok(_)) => &counts.delivered,
-                    _ => &counts.undelivered,
-                };
-                counter.fetch_add(1, Ordering::Relaxed);
+                // Feedback before the camera's first packet has nowhere to go yet; a failed
+                // send is a lost datagram, as on the wire.
+                if let Some(to) = peer.address() {
+                    let _ = socket.send_to(&sample.payload().to_bytes(), to);
+                }
             })
             .wait()
     }
@@ -277,7 +232,6 @@ struct Forward {
     socket: UdpSocket,
     publisher: Publisher<'static>,
     peer: LocalPeer,
-    counts: Arc<RelayCounts>,
     stop: Arc<AtomicBool>,
     from_fleet: FromFleet,
     subscriber: Option<Subscriber<()>>,
@@ -299,9 +253,8 @@ impl Forward {
                     .lock()
                     .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(from);
             }
-            if self.publisher.put(buf[..n].to_vec()).wait().is_ok() {
-                self.counts.published.fetch_add(1, Ordering::Relaxed);
-            }
+            // Congestion control `Drop`: a put the queue has no room for is a picture lost.
+            let _ = self.publisher.put(buf[..n].to_vec()).wait();
         }
     }
 

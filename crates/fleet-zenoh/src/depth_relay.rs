@@ -7,8 +7,8 @@
 
 use std::collections::BTreeMap;
 use std::net::UdpSocket;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -20,31 +20,14 @@ use zenoh::qos::{CongestionControl, Priority};
 
 use crate::settings::{SessionError, zerr};
 
-/// Who holds the machine now, as its lease says: shared with the depth's thread.
-pub type Holder = Arc<Mutex<Option<StationName>>>;
-
-/// What the depth's relay has done.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
-pub struct DepthRelayStats {
-    /// Datagrams sealed to the holder and published.
-    pub relayed: u64,
-    /// Datagrams that came while nobody held the machine, dropped.
-    pub unheld: u64,
-}
+/// Who holds the machine now, as its lease says (read from its announcement).
+pub type Holder = Box<dyn Fn() -> Option<StationName> + Send>;
 
 /// The machine's depth relay, running until dropped.
+#[derive(Debug)]
 pub struct DepthRelay {
     stop: Arc<AtomicBool>,
-    counts: Arc<[AtomicU64; 2]>,
     thread: Option<JoinHandle<()>>,
-}
-
-impl std::fmt::Debug for DepthRelay {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("DepthRelay")
-            .field("stats", &self.stats())
-            .finish_non_exhaustive()
-    }
 }
 
 /// One station's way: its sealer for the depth and its publisher.
@@ -76,26 +59,17 @@ impl DepthRelay {
             ways.insert(station, Way { sealer, publisher });
         }
         let stop = Arc::new(AtomicBool::new(false));
-        let counts = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
         let thread = {
-            let (stop, counts) = (stop.clone(), counts.clone());
+            let stop = stop.clone();
             std::thread::Builder::new()
                 .name("vcr-relay-depth".into())
-                .spawn(move || relay(&socket, &mut ways, &holder, (&stop, &counts)))
+                .spawn(move || relay(&socket, &mut ways, &holder, &stop))
                 .map_err(zerr)?
         };
         Ok(Self {
             stop,
-            counts,
             thread: Some(thread),
         })
-    }
-
-    pub fn stats(&self) -> DepthRelayStats {
-        DepthRelayStats {
-            relayed: self.counts[0].load(Ordering::Relaxed),
-            unheld: self.counts[1].load(Ordering::Relaxed),
-        }
     }
 }
 
@@ -112,24 +86,18 @@ fn relay(
     socket: &UdpSocket,
     ways: &mut BTreeMap<StationName, Way>,
     holder: &Holder,
-    (stop, counts): (&AtomicBool, &[AtomicU64; 2]),
+    stop: &AtomicBool,
 ) {
     let mut buf = vec![0u8; 65_536];
     while !stop.load(Ordering::Relaxed) {
         let Ok(n) = socket.recv(&mut buf) else {
             continue;
         };
-        let held = holder
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .clone();
-        let Some(way) = held.and_then(|h| ways.get_mut(&h)) else {
-            counts[1].fetch_add(1, Ordering::Relaxed);
+        // Without a holder the depth goes nowhere.
+        let Some(way) = holder().and_then(|h| ways.get_mut(&h)) else {
             continue;
         };
         let sealed = seal_datagram(&mut way.sealer, &buf[..n]);
-        if way.publisher.put(sealed).wait().is_ok() {
-            counts[0].fetch_add(1, Ordering::Relaxed);
-        }
+        let _ = way.publisher.put(sealed).wait();
     }
 }

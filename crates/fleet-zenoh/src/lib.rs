@@ -18,9 +18,9 @@ pub mod settings;
 pub mod station_end;
 pub mod survey;
 
-pub use camera_relay::{CameraRelay, RelayStats};
+pub use camera_relay::CameraRelay;
 pub use connecting::Connecting;
-pub use depth_relay::{DepthRelay, DepthRelayStats};
+pub use depth_relay::DepthRelay;
 pub use fleet::settings::{
     CameraSdpFile, SettingsError, StationKeyFile, ZenohMode, ZenohSettings, ZenohTls,
 };

@@ -82,10 +82,8 @@ pub struct MachineEnd {
     fleet: MachineEndStats,
     /// The machine's cameras, each relayed onto the fleet.
     cameras: Vec<crate::CameraRelay>,
-    /// The site's depth, sealed to the holder, where the machine has it; and the holder as
-    /// its thread reads it.
+    /// The site's depth, sealed to the holder, where the machine has it.
     depth: Option<crate::DepthRelay>,
-    holder: crate::depth_relay::Holder,
     _token: LivelinessToken,
     _queryable: Queryable<()>,
     // Declared last: dropped after everything declared on it.
@@ -165,7 +163,6 @@ impl MachineEnd {
             fleet: MachineEndStats::default(),
             cameras: Vec::new(),
             depth: None,
-            holder: crate::depth_relay::Holder::default(),
             _token: token,
             _queryable: queryable,
             _session: session,
@@ -192,24 +189,18 @@ impl MachineEnd {
         socket: std::net::UdpSocket,
         sealers: Vec<(StationName, wire::auth::Sealer)>,
     ) -> Result<Self, LinkError> {
-        let relay = crate::DepthRelay::start(
-            &self._session,
-            &self.machine,
-            socket,
-            sealers,
-            self.holder.clone(),
-        )
-        .map_err(|e| zenoh_error(&self.machine, format!("the depth: {e}")))?;
+        let shown = Arc::clone(&self.shown);
+        let holder = Box::new(move || {
+            shown
+                .lock()
+                .ok()
+                .and_then(|s| s.announcement.holder.clone())
+        });
+        let relay =
+            crate::DepthRelay::start(&self._session, &self.machine, socket, sealers, holder)
+                .map_err(|e| zenoh_error(&self.machine, format!("the depth: {e}")))?;
         self.depth = Some(relay);
         Ok(self)
-    }
-
-    /// What each camera's relay has carried.
-    pub fn camera_stats(&self) -> Vec<(String, crate::RelayStats)> {
-        self.cameras
-            .iter()
-            .map(|c| (c.camera().to_owned(), c.stats()))
-            .collect()
     }
 
     pub fn holder(&self) -> Option<&StationName> {
@@ -294,9 +285,6 @@ impl MachineEnd {
                 (s, LeaseWord::Lost, None)
             }
         };
-        if let Ok(mut h) = self.holder.lock() {
-            h.clone_from(&holder);
-        }
         if let Ok(mut shown) = self.shown.lock() {
             shown.announcement.holder = holder;
         }

@@ -451,7 +451,7 @@ fn daemon_end(
         }
         return Ok((to, None));
     };
-    Ok((to, Some(Sealer::new(key, Direction::Depth, unix_us())?)))
+    Ok((to, Some(Sealer::starting_now(key, Direction::Depth)?)))
 }
 
 /// What a run of the registration beside a real depth camera takes.

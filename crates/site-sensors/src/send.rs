@@ -25,10 +25,9 @@ pub(crate) fn sending_socket(
     direction: Direction,
 ) -> Result<(UdpSocket, Option<Sealer>), CameraError> {
     let socket = bind_for(who, peers)?;
-    let first = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as u64);
-    let sealer = key.map(|k| Sealer::new(k, direction, first)).transpose()?;
+    let sealer = key
+        .map(|k| Sealer::starting_now(k, direction))
+        .transpose()?;
     Ok((socket, sealer))
 }
 

@@ -82,34 +82,42 @@ pub(crate) fn wait_for_camera(
             return None;
         }
     };
-    let mut session = None;
+    let session = open_until(settings, stop, &note)?;
     while !stop.load(Ordering::SeqCst) {
-        let why = match &session {
-            None => match settings.open() {
-                Ok(s) => {
-                    session = Some(s);
-                    continue;
-                }
-                Err(e) => format!("waiting for the fleet's router: {e}"),
-            },
-            Some(s) => match fleet_zenoh::survey::announcement_of(s, &machine, ASK_EVERY) {
-                None => format!("waiting for machine {machine}'s announcement"),
-                Some(a) => match a.cameras.iter().find(|c| c.name == camera) {
-                    None => format!("machine {machine} announces no camera of this name"),
-                    Some(c) => match StreamDescription::parse(&c.sdp) {
-                        Ok(description) => {
-                            return session.map(|session| FleetCamera {
-                                session,
-                                machine,
-                                description,
-                            });
-                        }
-                        Err(e) => format!("machine {machine}'s SDP for it: {e}"),
-                    },
+        let why = match fleet_zenoh::survey::announcement_of(&session, &machine, ASK_EVERY) {
+            None => format!("waiting for machine {machine}'s announcement"),
+            Some(a) => match a.cameras.iter().find(|c| c.name == camera) {
+                None => format!("machine {machine} announces no camera of this name"),
+                Some(c) => match StreamDescription::parse(&c.sdp) {
+                    Ok(description) => {
+                        return Some(FleetCamera {
+                            session,
+                            machine,
+                            description,
+                        });
+                    }
+                    Err(e) => format!("machine {machine}'s SDP for it: {e}"),
                 },
             },
         };
         note(why);
+        pause(stop);
+    }
+    None
+}
+
+/// The fleet's session, opened again each second (saying why to `note`) until its router
+/// answers; None if `stop` comes first.
+fn open_until(
+    settings: &ZenohSettings,
+    stop: &AtomicBool,
+    note: impl Fn(String),
+) -> Option<fleet_zenoh::Session> {
+    while !stop.load(Ordering::SeqCst) {
+        match settings.open() {
+            Ok(s) => return Some(s),
+            Err(e) => note(format!("waiting for the fleet's router: {e}")),
+        }
         pause(stop);
     }
     None
@@ -160,22 +168,18 @@ pub(crate) fn depth_from_fleet(
                     }
                 }
             };
-            let mut taking = Some(link_first(gate, display, clock, note));
-            let mut relay = None;
-            while !stop.load(Ordering::SeqCst) {
-                if relay.is_none()
-                    && let Ok(session) = settings.open()
-                    && let Some(gate) = taking.take()
-                {
-                    match CameraRelay::depth(&session, &machine, &station, to, gate) {
-                        Ok(r) => relay = Some((r, session)),
-                        Err(e) => {
-                            tracing::warn!("the depth from the fleet: {e}");
-                            return;
-                        }
+            let quiet = |_: String| {};
+            let Some(session) = open_until(&settings, &stop, quiet) else {
+                return;
+            };
+            let gate = link_first(gate, display, clock, note);
+            match CameraRelay::depth(&session, &machine, &station, to, gate) {
+                Ok(_relay) => {
+                    while !stop.load(Ordering::SeqCst) {
+                        pause(&stop);
                     }
                 }
-                pause(&stop);
+                Err(e) => tracing::warn!("the depth from the fleet: {e}"),
             }
         })
         .map_err(crate::SiteViewError::io("starting the fleet's depth relay"))

@@ -15,6 +15,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::SiteViewError;
+use crate::fleet_video::SharedGate;
 use control::records::{CameraInfo, Record, RecordSender};
 use control::stats::Samples;
 use kinematics::Robot;
@@ -113,8 +114,6 @@ struct Receiver {
     /// A camera over the fleet: its picture gate.
     gate: Option<SharedGate>,
 }
-
-use crate::fleet_video::SharedGate;
 
 /// A camera's pictures as they were shown: their ages (ms), and when.
 #[derive(Debug)]
@@ -293,7 +292,7 @@ impl SiteVideo {
         let mut simulated = Vec::new();
         let feedback_sealer = sim
             .as_ref()
-            .map(|s| Sealer::new(&s.key, Direction::VideoFeedback, unix_us()))
+            .map(|s| Sealer::starting_now(&s.key, Direction::VideoFeedback))
             .transpose()?
             .map(|s| Arc::new(Mutex::new(s)));
         let arrivals = Arc::new(Mutex::new(Arrivals {
@@ -457,13 +456,6 @@ fn source_terms(
             source,
         })?;
     Ok((srtp, sealer, payload_type, label))
-}
-
-/// UNIX time in µs: where a sealer's counter starts, so that a restart never reuses one.
-fn unix_us() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as u64)
 }
 
 /// How often a receiver waiting for a key frame asks for one again: about a round trip.

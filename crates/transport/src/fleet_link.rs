@@ -132,8 +132,7 @@ fn camera_sockets(
 }
 
 /// The socket the site's depth sender sends to, where the settings name one, and each
-/// station's sealer for the depth (its counter from UNIX time, as the link's, so that a
-/// restarted machine never reuses a nonce).
+/// station's sealer for the depth.
 fn depth_way(settings: &ZenohSettings) -> Result<Option<DepthWay>, LinkError> {
     let Some(at) = &settings.depth else {
         return Ok(None);
@@ -141,12 +140,10 @@ fn depth_way(settings: &ZenohSettings) -> Result<Option<DepthWay>, LinkError> {
     let why = |e: &dyn std::fmt::Display| refused(settings, format!("depth = {at:?}: {e}"));
     let addr: std::net::SocketAddr = at.parse().map_err(|e| why(&e))?;
     let socket = std::net::UdpSocket::bind(addr).map_err(|e| why(&e))?;
-    let first = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as u64);
     let mut sealers = Vec::new();
     for (name, key) in station_key_files(settings)? {
-        let sealer = wire::auth::Sealer::new(&key, Direction::Depth, first).map_err(|e| why(&e))?;
+        let sealer =
+            wire::auth::Sealer::starting_now(&key, Direction::Depth).map_err(|e| why(&e))?;
         sealers.push((name, sealer));
     }
     Ok(Some((socket, sealers)))

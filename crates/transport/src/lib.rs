@@ -809,10 +809,7 @@ pub enum LinkAddress {
 /// starts at the UNIX time in µs, so that a restarted end continues above every counter it
 /// used before under the same key (`docs/protocol.md`).
 pub fn link_auth(key: &Key, sends: Direction) -> Result<LinkAuth, KeyError> {
-    let now_us = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as u64);
-    LinkAuth::new(key, sends, now_us)
+    LinkAuth::starting_now(key, sends)
 }
 
 /// Whether a UDP link leaves the host: its peer, or without one the address it listens on,

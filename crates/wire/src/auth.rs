@@ -193,6 +193,13 @@ impl Sealer {
         })
     }
 
+    /// A sealer whose counter starts from UNIX time in µs: a restarted sender continues above
+    /// where it stopped, and so never reuses a nonce under the same key.
+    #[cfg(feature = "std")]
+    pub fn starting_now(key: &Key, direction: Direction) -> Result<Self, KeyError> {
+        Self::new(key, direction, unix_counter())
+    }
+
     /// Encrypts `payload` in place with `header` (version, type, counter) as associated data;
     /// returns the counter it used and the tag.
     pub fn seal(&mut self, kind: u8, payload: &mut [u8]) -> ([u8; COUNTER_LEN], [u8; TAG_LEN]) {
@@ -354,6 +361,20 @@ impl LinkAuth {
             opener: Opener::new(key, sends.reverse())?,
         })
     }
+
+    /// One end as `new` makes it, its counter starting from UNIX time in µs
+    /// ([`Sealer::starting_now`]).
+    pub fn starting_now(key: &Key, sends: Direction) -> Result<Self, KeyError> {
+        Self::new(key, sends, unix_counter())
+    }
+}
+
+/// UNIX time in µs: where a sender's counter starts.
+#[cfg(feature = "std")]
+fn unix_counter() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
 }
 
 /// The first byte of a sealed datagram: never the first byte of an RTP packet (version 2 puts

@@ -40,8 +40,9 @@ pub struct LinkStats {
     pub received: u64,
     /// Decoded but dropped because nobody took them in time.
     pub pending_dropped: u64,
-    /// UDP datagrams from an address other than the peer's, or fleet frames from a station
-    /// the machine holds no key for, dropped unread.
+    /// UDP datagrams from an address other than the peer's, fleet frames from a station
+    /// the machine holds no key for, or lease words the station's key does not open, dropped
+    /// unread.
     pub foreign: u64,
     /// Authenticated frames of a station that does not hold the machine's lease (a fleet
     /// link), refused.

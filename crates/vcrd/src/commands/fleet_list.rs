@@ -48,21 +48,16 @@ fn board(
     timeout: Duration,
 ) -> anyhow::Result<String> {
     let stop = super::stop_flag(a.end.exit_on_stdin_close)?;
-    if let Some(s) = a.end.duration {
-        let stop = stop.clone();
-        std::thread::Builder::new()
-            .name("vcr-duration".into())
-            .spawn(move || {
-                std::thread::sleep(Duration::from_secs_f64(s.max(0.0)));
-                stop.store(true, Ordering::SeqCst);
-            })?;
-    }
+    let until = a
+        .end
+        .duration
+        .map(|s| Instant::now() + Duration::from_secs_f64(s.max(0.0)));
     let slot = FleetSlot::default();
     let survey = {
         let (slot, stop) = (slot.clone(), stop.clone());
         std::thread::Builder::new()
             .name("vcr-fleet-survey".into())
-            .spawn(move || survey_loop(&session, timeout, &slot, &stop))?
+            .spawn(move || survey_loop(&session, (timeout, until), &slot, &stop))?
     };
     let options = BoardOptions {
         title: "vcr fleet".into(),
@@ -81,11 +76,11 @@ fn board(
     Ok(serde_json::to_string_pretty(&summary)?)
 }
 
-/// Surveys the fleet each second into the board's slot until `stop`; says each change of the
-/// board in one line.
+/// Surveys the fleet each second into the board's slot until `stop` (which it sets itself at
+/// `until`, ending the board too); says each change of the board in one line.
 fn survey_loop(
     session: &fleet_zenoh::Session,
-    timeout: Duration,
+    (timeout, until): (Duration, Option<Instant>),
     slot: &FleetSlot,
     stop: &AtomicBool,
 ) -> FleetBoard {
@@ -93,6 +88,10 @@ fn survey_loop(
     let mut said = String::new();
     let since = Instant::now();
     while !stop.load(Ordering::SeqCst) {
+        if until.is_some_and(|u| Instant::now() >= u) {
+            stop.store(true, Ordering::SeqCst);
+            break;
+        }
         let started = Instant::now();
         let surveyed = fleet_zenoh::survey(session, timeout);
         let now_s = since.elapsed().as_secs_f64();
