@@ -13,7 +13,6 @@
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use fleet::{MachineName, keys};
@@ -31,8 +30,7 @@ const MAX_DATAGRAM: usize = 65_536;
 /// One camera's relay between a local socket and the fleet, running until dropped.
 pub struct CameraRelay {
     camera: String,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    _thread: crate::RelayThread,
 }
 
 /// Asked by a station's relay between datagrams (every 100 ms at least): whether to take the
@@ -171,34 +169,22 @@ impl CameraRelay {
             None => Some(from_fleet.subscribe().map_err(zerr)?),
             Some(_) => None,
         };
-        let stop = Arc::new(AtomicBool::new(false));
         let forward = Forward {
             socket,
             publisher,
             peer,
-            stop: stop.clone(),
             from_fleet,
             subscriber,
             gate,
         };
-        let thread = std::thread::Builder::new()
-            .name(format!("vcr-relay-{camera}"))
-            .spawn(move || forward.run())
-            .map_err(zerr)?;
+        let thread = crate::RelayThread::spawn(format!("vcr-relay-{camera}"), move |stop| {
+            forward.run(stop);
+        })
+        .map_err(zerr)?;
         Ok(Self {
             camera: camera.to_owned(),
-            stop,
-            thread: Some(thread),
+            _thread: thread,
         })
-    }
-}
-
-impl Drop for CameraRelay {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }
 
@@ -232,16 +218,15 @@ struct Forward {
     socket: UdpSocket,
     publisher: Publisher<'static>,
     peer: LocalPeer,
-    stop: Arc<AtomicBool>,
     from_fleet: FromFleet,
     subscriber: Option<Subscriber<()>>,
     gate: Option<PictureTaking>,
 }
 
 impl Forward {
-    fn run(mut self) {
+    fn run(mut self, stop: &AtomicBool) {
         let mut buf = vec![0u8; MAX_DATAGRAM];
-        while !self.stop.load(Ordering::Relaxed) {
+        while !stop.load(Ordering::Relaxed) {
             self.follow_gate();
             let Ok((n, from)) = self.socket.recv_from(&mut buf) else {
                 // A timeout (the stop flag's poll), or an ICMP error a peer's closed port

@@ -7,9 +7,7 @@
 
 use std::collections::BTreeMap;
 use std::net::UdpSocket;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use fleet::{MachineName, StationName, keys};
@@ -26,8 +24,7 @@ pub type Holder = Box<dyn Fn() -> Option<StationName> + Send>;
 /// The machine's depth relay, running until dropped.
 #[derive(Debug)]
 pub struct DepthRelay {
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    _thread: crate::RelayThread,
 }
 
 /// One station's way: its sealer for the depth and its publisher.
@@ -58,27 +55,11 @@ impl DepthRelay {
                 .map_err(zerr)?;
             ways.insert(station, Way { sealer, publisher });
         }
-        let stop = Arc::new(AtomicBool::new(false));
-        let thread = {
-            let stop = stop.clone();
-            std::thread::Builder::new()
-                .name("vcr-relay-depth".into())
-                .spawn(move || relay(&socket, &mut ways, &holder, &stop))
-                .map_err(zerr)?
-        };
-        Ok(Self {
-            stop,
-            thread: Some(thread),
+        let thread = crate::RelayThread::spawn("vcr-relay-depth".into(), move |stop| {
+            relay(&socket, &mut ways, &holder, stop);
         })
-    }
-}
-
-impl Drop for DepthRelay {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        .map_err(zerr)?;
+        Ok(Self { _thread: thread })
     }
 }
 

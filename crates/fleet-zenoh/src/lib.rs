@@ -31,6 +31,40 @@ pub use survey::survey;
 /// The Zenoh session every end is built on, for callers that watch the fleet themselves.
 pub use zenoh::Session;
 
+/// A relay's named thread, told to stop and joined when dropped: it reads the flag between
+/// datagrams (its socket's timeout is the poll).
+#[derive(Debug)]
+struct RelayThread {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl RelayThread {
+    fn spawn(
+        name: String,
+        run: impl FnOnce(&std::sync::atomic::AtomicBool) + Send + 'static,
+    ) -> std::io::Result<Self> {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name(name)
+            .spawn(move || run(&flag))?;
+        Ok(Self {
+            stop,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for RelayThread {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 /// The microseconds since `start`, the lease's clock.
 fn micros_since(start: std::time::Instant) -> u64 {
     start.elapsed().as_micros() as u64
