@@ -1,6 +1,7 @@
-//! `cargo xtask fuzz [--secs N] [TARGET...]`: runs every cargo-fuzz target (or those named) for
-//! a bounded time each, from the seeds kept in `fuzz/seeds/TARGET` and the corpus it grows in
-//! `fuzz/corpus/TARGET`. Needs a nightly toolchain and cargo-fuzz; says so, and succeeds,
+//! `cargo xtask fuzz [--secs N] [--dev] [TARGET...]`: runs every cargo-fuzz target (or those
+//! named) for a bounded time each, from the seeds kept in `fuzz/seeds/TARGET` and the corpus it
+//! grows in `fuzz/corpus/TARGET`. `--dev` builds them unoptimised: a fraction of the build's
+//! time, for runs of seconds (CI's), where the build, not the inputs tried, takes the time. Needs a nightly toolchain and cargo-fuzz; says so, and succeeds,
 //! where they are missing. A crash fails it and names the input that crashed, which then
 //! becomes a regression test.
 
@@ -35,10 +36,13 @@ fn available(dir: &Path) -> Result<(), &'static str> {
 pub fn fuzz(root: &Path, args: &[String]) -> anyhow::Result<()> {
     let mut secs = 30u64;
     let mut named = Vec::new();
+    let mut profile: &[&str] = &[];
     let mut it = args.iter();
     while let Some(a) = it.next() {
         if a == "--secs" {
             secs = it.next().context("--secs needs a number")?.parse()?;
+        } else if a == "--dev" {
+            profile = &["--dev"];
         } else {
             named.push(a.clone());
         }
@@ -70,6 +74,7 @@ pub fn fuzz(root: &Path, args: &[String]) -> anyhow::Result<()> {
         &dir,
         &["fuzz", "build", "--sanitizer", "none", "--debug-assertions"],
     )
+    .args(profile)
     .status()?;
     if !build.success() {
         bail!("building the fuzz targets failed");
@@ -83,15 +88,10 @@ pub fn fuzz(root: &Path, args: &[String]) -> anyhow::Result<()> {
         eprintln!("fuzz: {t} for {secs} s");
         let status = nightly_cargo(
             &dir,
-            &[
-                "fuzz",
-                "run",
-                "--sanitizer",
-                "none",
-                "--debug-assertions",
-                t,
-            ],
+            &["fuzz", "run", "--sanitizer", "none", "--debug-assertions"],
         )
+        .args(profile)
+        .arg(t)
         .arg(&corpus)
         .arg(&seeds)
         .args([

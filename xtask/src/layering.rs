@@ -127,7 +127,7 @@ pub const ALLOWED: &[(&str, &[&str])] = &[
             "wire",
             "plant",
             "control",
-            "robot-sim",
+            "collision",
             "live",
             "ros2",
             "window",

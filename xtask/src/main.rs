@@ -109,7 +109,7 @@ fn main() -> anyhow::Result<()> {
             fleet_load::station_process(&std::env::args().skip(2).collect::<Vec<_>>())
         }
         _ => bail!(
-            "usage: cargo xtask <urdf|meshes|bless|architecture|experiment [--sweep] [--docs] [--bus [--inclinometers]]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|link-report [--secs S]|video-report [--secs S]|fuzz [--secs N] [TARGET...]|firmware|fleet-load [--secs S] [--kills N] [--races N]>"
+            "usage: cargo xtask <urdf|meshes|bless|architecture|experiment [--sweep] [--docs] [--bus [--inclinometers]]|tidy|stress [--runs N] [TEST_BINARY...]|bench-report|deb|display-load [--secs S] [--hogs N]|soak [--minutes N]|link-report [--secs S]|video-report [--secs S]|fuzz [--secs N] [--dev] [TARGET...]|firmware|fleet-load [--secs S] [--kills N] [--races N]>"
         ),
     }
 }

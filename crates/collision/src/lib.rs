@@ -7,6 +7,7 @@ pub mod mesh;
 pub mod parts;
 pub mod scene;
 pub mod shapes;
+pub mod site;
 
 pub use mesh::{MeshError, TriMesh};
 pub use scene::{Clearances, Contact, GraspEvent, Report, Scene};

@@ -163,7 +163,7 @@ impl World {
         // As `vcrd run --sim` starts it: the description's watchdog, brick mass and noise.
         let d = robot.description();
         let configured = s.brick();
-        let differs = robot_sim::site::SiteDifference {
+        let differs = collision::site::SiteDifference {
             brick_offsets: run.site.map(|r| r.offset).into_iter().collect(),
             ..Default::default()
         };

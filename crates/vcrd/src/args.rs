@@ -712,7 +712,7 @@ impl RobotSimArgs {
             payload_kg: self.payload_kg,
             bricks: self.bricks.clone(),
             brick_mass_kg: self.brick_mass_kg,
-            site: robot_sim::site::SiteDifference::default(),
+            site: collision::site::SiteDifference::default(),
             truth: self.truth.clone().map_or(TruthSink::None, TruthSink::File),
             watch: None,
             duration_s: self.end.duration,

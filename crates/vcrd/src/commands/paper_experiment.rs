@@ -28,7 +28,7 @@ pub fn config_for(s: &Scenario, scenario_path: &Path, recording: &Path, predicto
     c.window.enabled = false;
     c.video.enabled = false;
     c.depth.enabled = false;
-    c.site = robot_sim::site::SiteDifference::default();
+    c.site = collision::site::SiteDifference::default();
     c
 }
 
