@@ -268,6 +268,12 @@ pub struct Safety {
     /// that sees the deadman released.
     armed: bool,
     telemetry_fault: bool,
+    /// The machine holds after a device fault until the deadman is released and pressed
+    /// again (its telemetry's `REARM_NEEDED`, as of the commands it has seen).
+    machine_rearm: bool,
+    /// The deadman released while the machine waited for a re-arm: every command goes out not
+    /// enabled until it is pressed again, so that the machine's own tick sees one.
+    rearm_release: bool,
     display: DisplayWatch,
 }
 
@@ -317,6 +323,13 @@ impl Safety {
     /// stops while it is, and needs a fresh deadman press after.
     pub fn set_telemetry_fault(&mut self, fault: bool) {
         self.telemetry_fault = fault;
+    }
+
+    /// Whether the machine says it holds until a re-arm. While it does, the display asks for
+    /// one (`REARM`), and a released deadman is sent as not enabled: the machine re-arms on a
+    /// command that is not enabled followed by one that is.
+    pub fn set_machine_rearm(&mut self, holds: bool) {
+        self.machine_rearm = holds;
     }
 
     /// Watches the operator's display from now on: motion needs a frame presented within
@@ -407,7 +420,7 @@ impl Safety {
         if !i.deadman {
             return Some(Reasons::DEADMAN);
         }
-        if !self.armed {
+        if !self.armed || self.machine_rearm {
             return Some(Reasons::REARM);
         }
         None
@@ -445,14 +458,22 @@ impl Safety {
             d.rates = [0.0; 5];
             d.reasons |= why;
         };
-        match self.stop_reason(now_us, anchored) {
+        let reason = self.stop_reason(now_us, anchored);
+        if reason != Some(Reasons::DEADMAN) {
+            self.rearm_release = false;
+        } else if self.machine_rearm {
+            self.rearm_release = true;
+        }
+        match reason {
             Some(why) => {
                 d.estop = why == Reasons::ESTOP;
                 // Where the machine's state is unknown or an e-stop holds, nothing is enabled
                 // (the valves close); the others command zero rates with the machine enabled.
                 let valves_closed =
                     Reasons::ESTOP | Reasons::LINK | Reasons::NOT_ANCHORED | Reasons::TELEMETRY;
-                d.enable = !why.intersects(valves_closed);
+                // A machine waiting for a re-arm is sent the release as not enabled.
+                let rearming = why == Reasons::DEADMAN && self.rearm_release;
+                d.enable = !(why.intersects(valves_closed) || rearming);
                 // Input that fell silent after a release held nothing through the stop: the
                 // next press is a press (a teleop stream stops after its zero twist).
                 let released_then_silent =
@@ -584,6 +605,34 @@ mod tests {
 
     fn tick(s: &mut Safety, t: u64, q: [f64; 5], c: &Clearance) -> Decision {
         s.filter(t, DT, &q, moving().rates, &limits(), c, true)
+    }
+
+    #[test]
+    fn a_machine_that_holds_for_a_rearm_is_asked_for_one_and_told_of_the_release() {
+        let mut s = running();
+        s.set_machine_rearm(true);
+        let d = tick(&mut s, 500, [0.0; 5], &clear());
+        assert_eq!(d.reasons, Reasons::REARM, "the display asks for a re-press");
+        assert!(d.enable && d.rates == [0.0; 5]);
+        s.on_input(1_000, released());
+        let d = tick(&mut s, 1_000, [0.0; 5], &clear());
+        assert_eq!(d.reasons, Reasons::DEADMAN);
+        assert!(!d.enable, "the release goes to the machine as not enabled");
+        // The command sent, the machine's word is old news; the release still goes out so.
+        s.set_machine_rearm(false);
+        assert!(!tick(&mut s, 1_200, [0.0; 5], &clear()).enable);
+        // Pressed again: motion resumes.
+        s.on_input(1_500, moving());
+        let d = tick(&mut s, 2_000, [0.0; 5], &clear());
+        assert!(!d.reasons.contains(Reasons::REARM), "{:?}", d.reasons);
+        assert!(
+            d.rates.iter().all(|r| *r > 0.0),
+            "moving again: {:?}",
+            d.rates
+        );
+        // Without the machine's word, a released deadman leaves it enabled, holding.
+        s.on_input(2_500, released());
+        assert!(tick(&mut s, 2_500, [0.0; 5], &clear()).enable);
     }
 
     #[test]

@@ -68,6 +68,9 @@ pub struct ControlCore {
     /// The gripper cylinder's force in the latest telemetry (N), for the joystick's feedback.
     pub grip_force_n: Option<f64>,
     seq: u32,
+    /// The last command sent not enabled: a machine's `REARM_NEEDED` in telemetry that had not
+    /// seen it yet is news from before the re-arm it asked for.
+    last_disabled_seq: u32,
     last_tick_us: Option<u64>,
     pending_input: Option<OperatorInput>,
 }
@@ -116,6 +119,7 @@ impl ControlCore {
             delayed_sampled_us: None,
             grip_force_n: None,
             seq: 0,
+            last_disabled_seq: 0,
             last_tick_us: None,
             pending_input: None,
         }
@@ -154,6 +158,10 @@ impl ControlCore {
         self.safety
             .set_telemetry_fault(self.telemetry_check.fault().is_some());
         if take {
+            let seen_release = t.last_command_seq.wrapping_sub(self.last_disabled_seq) < 1 << 31;
+            self.safety.set_machine_rearm(
+                t.status & wire::protocol::status_flags::REARM_NEEDED != 0 && seen_release,
+            );
             self.predictor.on_telemetry(now, t);
             self.safety.on_telemetry(now);
             self.delayed_q = joints;
@@ -331,6 +339,9 @@ impl ControlCore {
             ..sp
         };
         self.seq = self.seq.wrapping_add(1);
+        if !sp.enabled {
+            self.last_disabled_seq = self.seq;
+        }
         let mut c = command_for(self.seq, now, &sp);
         if decision.estop {
             c.flags = command_flags::ESTOP;
@@ -489,6 +500,72 @@ mod tests {
         assert!(
             lowest_m > 0.0,
             "the command reached the surface: {lowest_m} m"
+        );
+    }
+
+    /// The machine holds after a device fault until it sees a command that is not enabled
+    /// (as the onboard controller does); its telemetry says so a round trip of 200 ms late.
+    /// The operator re-presses when the display asks (as the scripted operator's `Rearm`
+    /// does): the core asks, sends the release, and the machine moves again.
+    #[test]
+    fn a_machine_holding_for_a_rearm_is_asked_for_one_and_moves_after_it() {
+        let (mut core, mut sim) = rig();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let (mut holding, mut was_asking, mut asks) = (false, false, 0);
+        let mut rearm = crate::operator::Rearm::default();
+        let mut in_flight: std::collections::VecDeque<(u64, Telemetry)> = Default::default();
+        let swing = |sim: &SimRobot| sim.state().swing_rad;
+        let mut at_hold = 0.0;
+        let mut t = 0;
+        while t < 4_000_000 {
+            t += 1000;
+            sim.step(t);
+            if t == 1_000_000 {
+                (holding, at_hold) = (true, swing(&sim));
+            }
+            if t.is_multiple_of(10_000) {
+                let mut tel = sim.telemetry(t, &mut rng);
+                if holding {
+                    tel.status |= status_flags::REARM_NEEDED;
+                }
+                in_flight.push_back((t + 200_000, tel));
+            }
+            while in_flight.front().is_some_and(|(due, _)| *due <= t) {
+                let (_, tel) = in_flight.pop_front().unwrap();
+                core.on_telemetry(t, &tel);
+            }
+            if t.is_multiple_of(2000) {
+                let held = OperatorInput {
+                    rates: [0.2, 0.0, 0.0, 0.0, 0.0],
+                    deadman: t >= 100_000,
+                    ..OperatorInput::default()
+                };
+                core.on_input(t, rearm.filter(t, held));
+                let out = core.tick(t);
+                let asking = out.decision.reasons.contains(crate::safety::Reasons::REARM);
+                if asking && !was_asking && t > 1_000_000 {
+                    asks += 1;
+                }
+                was_asking = asking;
+                rearm.note(t, asking && t > 200_000);
+                if let Some(c) = out.command {
+                    holding &= c.flags & command_flags::ENABLE != 0;
+                    // Held, the machine takes nothing but the release it waits for.
+                    if !holding {
+                        sim.on_message(wire::Message::Command(c), t);
+                    }
+                }
+            }
+        }
+        assert!(!holding, "the release reached the machine");
+        assert_eq!(
+            asks, 1,
+            "the display asked for one re-press, not again on older news"
+        );
+        assert!(
+            swing(&sim) - at_hold > 0.2,
+            "it moved again: {} rad after the hold",
+            swing(&sim) - at_hold
         );
     }
 
