@@ -328,3 +328,32 @@ pub fn free_tcp_port() -> u16 {
         .map(|a| a.port())
         .unwrap_or(0)
 }
+
+/// The system's Python with GStreamer's introspection (`python3-gi`, `gir1.2-gstreamer-1.0`),
+/// for the GStreamer pipelines that need signals `gst-launch-1.0` cannot connect; None where
+/// it is missing (said), a failure where `VCR_REQUIRE_CLIENTS` is set.
+pub fn python_with_gstreamer() -> Option<&'static str> {
+    let python = "/usr/bin/python3";
+    let found = std::process::Command::new(python)
+        .args(["-c", "import gi; gi.require_version('Gst', '1.0')"])
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        found || std::env::var_os("VCR_REQUIRE_CLIENTS").is_none(),
+        "GStreamer's Python bindings are required (VCR_REQUIRE_CLIENTS is set): \
+         apt-get install python3-gi gir1.2-gstreamer-1.0"
+    );
+    if !found {
+        eprintln!(
+            "skipped: no GStreamer Python bindings (apt-get install python3-gi gir1.2-gstreamer-1.0)"
+        );
+    }
+    found.then_some(python)
+}
+
+/// GStreamer as a camera's retransmissions' other end (`tests/clients/gst_rtx.py`: a
+/// receiver that asks, a sender that answers).
+pub fn gst_rtx_script() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("clients/gst_rtx.py")
+}

@@ -31,7 +31,7 @@ pub struct Config {
     pub video: VideoConfig,
     pub depth: DepthConfig,
     /// How the simulated robot's site differs from `[scene]` (`link.transport = "sim"`).
-    pub site: robot_sim::site::SiteDifference,
+    pub site: collision::site::SiteDifference,
 }
 
 impl Default for Config {
@@ -55,7 +55,7 @@ impl Default for Config {
             metrics: metrics::MetricsConfig::default(),
             video: VideoConfig::default(),
             depth: DepthConfig::default(),
-            site: robot_sim::site::SiteDifference {
+            site: collision::site::SiteDifference {
                 brick_offsets: vec![[0.0, 0.0, 0.04, 0.05]],
                 ..Default::default()
             },
@@ -99,6 +99,9 @@ pub struct VideoConfig {
     pub enabled: bool,
     /// The simulated cameras' encoder's aim.
     pub bitrate_kbit_s: u32,
+    /// The simulated cameras' temporal layers: with 2, every other frame is one that no
+    /// later frame is predicted from, so that its loss costs that frame alone; 1 for none.
+    pub temporal_layers: u8,
     /// 4: the simulated cameras render anti-aliased edges, as a lens blurs them; 1: none.
     pub msaa_samples: u32,
     pub cameras: Vec<optics::camera::Camera>,
@@ -107,6 +110,9 @@ pub struct VideoConfig {
     pub rate_control: congestion::RateConfig,
     /// The simulated cameras' repair packets against loss (`[video.fec]`).
     pub fec: video::fec::FecConfig,
+    /// Lost packets asked for again where a round trip fits (`[video.nack]`): the simulated
+    /// cameras answer, and a camera whose SDP offers retransmissions is asked.
+    pub nack: video::rtx::NackConfig,
 }
 
 impl Default for VideoConfig {
@@ -114,10 +120,12 @@ impl Default for VideoConfig {
         Self {
             enabled: true,
             bitrate_kbit_s: 800,
+            temporal_layers: 2,
             msaa_samples: 1,
             cameras: optics::camera::default_cameras(),
             rate_control: congestion::RateConfig::default(),
             fec: video::fec::FecConfig::default(),
+            nack: video::rtx::NackConfig::default(),
         }
     }
 }
@@ -130,10 +138,19 @@ impl VideoConfig {
                 self.bitrate_kbit_s
             ));
         }
+        if !(1..=4).contains(&self.temporal_layers) {
+            return Err(format!(
+                "video.temporal_layers = {} is outside [1, 4]",
+                self.temporal_layers
+            ));
+        }
         self.rate_control
             .validate()
             .map_err(|e| format!("video.rate_control.{e}"))?;
         self.fec.validate().map_err(|e| format!("video.fec.{e}"))?;
+        self.nack
+            .validate()
+            .map_err(|e| format!("video.nack.{e}"))?;
         if ![1, 4].contains(&self.msaa_samples) {
             return Err(format!(
                 "video.msaa_samples = {} is neither 1 nor 4",
@@ -601,6 +618,8 @@ nice = -10               # the window's and its software renderer's nice value w
 [video]                  # the site's cameras: video over its own RTP stream, the robot drawn over it
 enabled = true           # (or --no-video)
 bitrate_kbit_s = 800     # the simulated cameras' H.264 encoder's aim
+temporal_layers = 2      # 2: every other frame one that no later frame is predicted from, so that
+                         # losing it costs that frame alone, not the frames up to a key frame; 1: none
 msaa_samples = 1         # the simulated cameras' anti-aliasing: 1 for none, or 4 (more than twice
                          # the cost in software rendering, where the window needs the CPU)
 # cameras: by default a site camera looking over the work area at 15 frames/s and one on the cab
@@ -625,7 +644,16 @@ priorities = {}          # a camera's weight in the share by name, e.g. { site =
 [video.fec]              # the simulated cameras' repair packets (docs/video.md): each frame's packets one
 enabled = true           # Reed-Solomon block and repairs after them, so a lost packet is rebuilt without
 overhead = 0.15          # a round trip or a key frame; repairs per packet of a frame (at least one)
+non_reference_overhead = 0.0  # the same for a frame no later frame is predicted from (its loss costs
+                         # that frame alone): 0 sends none
 hold_ms = 80.0           # how long the station holds the packets behind a gap for its frame's repairs
+
+[video.nack]             # lost packets asked for again (RTCP NACK) and sent again (RTX, RFC 4588)
+enabled = true           # where a round trip fits: the simulated cameras answer; a camera whose SDP
+deadline_ms = 150.0      # offers rtx is asked; the longest a frame waits for one (a longer round trip:
+                         # not asked, but for a probe every 2 s)
+history_ms = 1000.0      # how long a simulated camera keeps what it sent, to answer with
+max_share = 0.5          # retransmitted bytes at most, as a share of the media sent (a NACK storm)
 
 [scene]
 bricks = [[1.2, 0.0, 0.0, 1.5707963267948966]]
@@ -1059,6 +1087,7 @@ mod tests {
             ("[safety]\nsurface_stop_m = 0.5\n", "stop"),
             ("[contol]\n", "contol"),
             ("[window]\nmsaa_samples = 3\n", "window.msaa_samples"),
+            ("[video]\ntemporal_layers = 0\n", "video.temporal_layers"),
             ("[window]\nwidth = 10\n", "window"),
             ("[window]\ncamera = \"fisheye\"\n", "window.camera"),
             ("[window]\nmax_fps = nan\n", "window.max_fps"),
@@ -1088,6 +1117,7 @@ mod tests {
                 "video.rate_control.min_kbit_s",
             ),
             ("[video.fec]\noverhead = 2.0\n", "video.fec.overhead"),
+            ("[video.nack]\ndeadline_ms = 0\n", "video.nack.deadline_ms"),
         ] {
             let e = Config::from_toml(text).unwrap_err();
             assert!(e.contains(key), "{text}: {e}");

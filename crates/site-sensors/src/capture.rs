@@ -107,6 +107,7 @@ impl Capture {
             .map(|(k, c)| {
                 let settings = EncoderSettings {
                     bitrate_bps: o.bitrate_bps,
+                    temporal_layers: o.temporal_layers,
                     ..EncoderSettings::for_rate(c.rate_hz)
                 };
                 Ok(Stream {

@@ -2,10 +2,12 @@
 //! indications, RFC 4585) come back on the cameras' socket, wait in the link's delay line as
 //! everything sent to the robot does, and then ask the capture thread for a key frame of that
 //! camera, so that a lost picture is replaced within a round trip instead of at the next
-//! periodic key frame.
+//! periodic key frame; its NACKs (RFC 4585) cross the same way to the send thread, which
+//! sends the packets they name again.
 
 use std::net::UdpSocket;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::SyncSender;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -14,6 +16,7 @@ use wire::auth::{Direction, Opener, open_datagram};
 use wire::conditioner::DelayLine;
 use wire::{Clock as _, MonotonicClock};
 
+use crate::send::NackRequest;
 use crate::{CameraError, CameraOptions, CameraStats};
 
 /// What the operator side's feedback asks, once it has crossed the link.
@@ -23,6 +26,8 @@ enum FeedbackMessage {
     KeyFrame(usize),
     /// The arrivals a transport-wide report gives, for rate control.
     Arrivals(Vec<(u16, Option<i64>)>),
+    /// Camera k's packets of these sequence numbers, again.
+    Nack(usize, Vec<u16>),
 }
 
 pub(crate) struct KeyRequests {
@@ -34,16 +39,19 @@ pub(crate) struct KeyRequests {
     /// The clock the delay line's times are on (the radio's, where there is one).
     clock: MonotonicClock,
     force_key: Arc<Vec<AtomicBool>>,
+    /// Where NACKs go once they have crossed: the send thread, which keeps what it sent.
+    nacks: SyncSender<NackRequest>,
 }
 
 impl KeyRequests {
     pub(crate) fn new(
         o: &CameraOptions,
         socket: UdpSocket,
-        (ssrcs, force_key, rate): (
+        (ssrcs, force_key, rate, nacks): (
             Vec<u32>,
             Arc<Vec<AtomicBool>>,
             Option<crate::rate::SharedRate>,
+            SyncSender<NackRequest>,
         ),
     ) -> Result<Self, CameraError> {
         let opener = o
@@ -63,6 +71,7 @@ impl KeyRequests {
             clock: crate::send::machine_clock(o.radio.as_ref()),
             force_key,
             rate,
+            nacks,
         })
     }
 
@@ -80,6 +89,8 @@ impl KeyRequests {
                             r.on_report(now, &a);
                         }
                     }
+                    // A full queue drops it: the receiver asks again.
+                    FeedbackMessage::Nack(k, seqs) => drop(self.nacks.try_send((k, seqs))),
                 }
             }
             let wait = self
@@ -104,17 +115,25 @@ impl KeyRequests {
             let bytes = crate::send::on_air(n, 0);
             let camera = parse_picture_loss_indication(&plain)
                 .and_then(|ssrc| self.ssrcs.iter().position(|s| *s == ssrc));
+            // A standard receiver's compound packet may hold a key frame's request and NACKs.
             if let Some(k) = camera {
                 if let Ok(mut all) = stats.lock() {
                     all[k].key_requests += 1;
                 }
                 self.line
                     .push_sized(now_us(), FeedbackMessage::KeyFrame(k), bytes);
-            } else if self.rate.is_some()
+            }
+            if self.rate.is_some()
                 && let Some(a) = video::transport_cc::arrivals(&plain)
             {
                 self.line
                     .push_sized(now_us(), FeedbackMessage::Arrivals(a), bytes);
+            }
+            for (ssrc, seqs) in video::rtx::parse_nacks(&plain) {
+                if let Some(k) = self.ssrcs.iter().position(|s| *s == ssrc) {
+                    self.line
+                        .push_sized(now_us(), FeedbackMessage::Nack(k, seqs), bytes);
+                }
             }
         }
     }

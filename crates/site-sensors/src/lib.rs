@@ -1,5 +1,5 @@
 //! The site's sensors and what each sends the station, through the link, sealed with its key:
-//! the simulated cameras (this file, `capture`, `send`, `feedback`), the simulated depth
+//! the simulated cameras (this file, `capture`, `send`, `keyframe_requests`), the simulated depth
 //! sensor with the registration beside it (`depth_sensor`), and the registration beside a real
 //! depth camera's ROS 2 driver (`depth_site`). A new sensor's site side goes here; what the
 //! station does with what it sends is in `site-view`.
@@ -71,11 +71,16 @@ pub struct CameraOptions {
     pub radio: Option<wire::radio::RadioLink>,
     pub seed: u64,
     pub bitrate_bps: u32,
+    /// The encoders' temporal layers (`video::codec::EncoderSettings::temporal_layers`).
+    pub temporal_layers: u8,
     /// Rate control: each camera's bitrate from the room the operator side's arrival
     /// reports show (None: each at `bitrate_bps`).
     pub rate_control: Option<congestion::RateConfig>,
     /// Each frame's repair packets (`[video.fec]`), where they are sent.
     pub fec: Option<video::fec::FecConfig>,
+    /// Retransmissions of what a receiver's NACKs ask for (`[video.nack]`), where they are
+    /// sent.
+    pub nack: Option<video::rtx::NackConfig>,
     /// 4 for anti-aliased frames (as a real lens blurs edges), 1 for none.
     pub msaa_samples: u32,
     /// Where each rendered frame is also handed (bounded: a full queue drops it).
@@ -125,6 +130,8 @@ pub struct CameraStats {
     pub repair_bytes: u64,
     /// Key frames the operator side asked for (picture loss indications taken).
     pub key_requests: u64,
+    /// What the receiver's NACKs asked for and what was sent again.
+    pub retransmissions: video::rtx::RtxStats,
     pub packets: u64,
     pub bytes: u64,
     pub send_errors: u64,
@@ -174,10 +181,14 @@ pub struct SiteCameras {
     rate: Option<rate::SharedRate>,
     /// Each camera's stream as it is sent: where to, its SSRC and its SRTP key.
     descriptions: Vec<video::sdp::StreamDescription>,
+    feedback_address: SocketAddr,
 }
 
 /// How many datagrams may wait between the capture and the send thread: several key frames.
 const PACKET_QUEUE: usize = 4096;
+/// NACKs that may wait for the send thread (a full queue drops the newest: the receiver asks
+/// again).
+const NACK_QUEUE: usize = 256;
 
 /// The cameras' RTP synchronisation sources, drawn at random for each start (RFC 3550 §8.1):
 /// SRTP's key stream is the key's and the SSRC's, so a restarted sender under the same key
@@ -196,14 +207,21 @@ fn draw_ssrcs(n: usize) -> Vec<u32> {
 /// Each camera's stream as the options and the drawn SSRCs send it.
 fn describe(
     o: &CameraOptions,
-    ssrcs: &[u32],
+    (ssrcs, rtx_ssrcs): (&[u32], &[u32]),
 ) -> Result<Vec<video::sdp::StreamDescription>, CameraError> {
     o.cameras
         .iter()
         .zip(&o.peers)
-        .zip(ssrcs)
-        .map(|((c, peer), ssrc)| {
+        .zip(ssrcs.iter().zip(rtx_ssrcs))
+        .map(|((c, peer), (ssrc, rtx_ssrc))| {
             Ok(video::sdp::StreamDescription {
+                rtx: o
+                    .nack
+                    .filter(|n| n.enabled)
+                    .map(|_| video::sdp::Retransmission {
+                        payload_type: video::rtx::RTX_PAYLOAD_TYPE,
+                        ssrc: Some(*rtx_ssrc),
+                    }),
                 srtp: o
                     .key
                     .as_ref()
@@ -244,14 +262,15 @@ impl SiteCameras {
             .as_ref()
             .map(|c| rate::SharedRate::new(c, &names))
             .transpose()?;
-        // Each camera's stream and then its repairs' stream.
-        // Each camera's stream, its repairs' and its probes' (padding the send thread numbers
-        // itself, as it paces them).
+        // Each camera's stream, its repairs', its probes' (padding the send thread numbers
+        // itself, as it paces them) and its retransmissions'.
         let n = options.cameras.len();
-        let mut ssrcs = draw_ssrcs(3 * n);
+        let mut ssrcs = draw_ssrcs(4 * n);
+        let rtx_ssrcs = ssrcs.split_off(3 * n);
         let probe_ssrcs = ssrcs.split_off(2 * n);
         let repair_ssrcs = ssrcs.split_off(n);
-        let descriptions = describe(&options, &ssrcs)?;
+        let descriptions = describe(&options, (&ssrcs, &rtx_ssrcs))?;
+        let (nack_tx, nack_rx) = sync_channel(NACK_QUEUE);
         let capture = capture::Capture::new(
             robot,
             &options,
@@ -259,12 +278,18 @@ impl SiteCameras {
             (&ssrcs, &repair_ssrcs),
             (force_key.clone(), rate.clone()),
         )?;
-        let send = send::Send::new(&options, (&descriptions, &probe_ssrcs), rx, rate.clone())?;
+        let send = send::Send::new(
+            &options,
+            (&descriptions, &probe_ssrcs),
+            (rx, nack_rx),
+            rate.clone(),
+        )?;
         let feedback = keyframe_requests::KeyRequests::new(
             &options,
             send.socket()?,
-            (ssrcs, force_key, rate.clone()),
+            (ssrcs, force_key, rate.clone(), nack_tx),
         )?;
+        let feedback_address = send.local_address()?;
         let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
             std::thread::Builder::new()
                 .name(name.into())
@@ -294,6 +319,7 @@ impl SiteCameras {
             threads,
             rate,
             descriptions,
+            feedback_address,
         })
     }
 
@@ -303,6 +329,11 @@ impl SiteCameras {
         self.descriptions
             .get(k)
             .map(video::sdp::StreamDescription::write)
+    }
+
+    /// Where the cameras send from, and where their receivers' feedback (RTCP) goes.
+    pub fn feedback_address(&self) -> SocketAddr {
+        self.feedback_address
     }
 
     /// Rate control's state as it goes, where it runs.

@@ -7,6 +7,7 @@ use std::sync::Mutex;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::Duration;
 
+use video::rtx::RtxSender;
 use video::srtp::SrtpSender;
 use wire::auth::{Direction, Sealer};
 use wire::conditioner::DelayLine;
@@ -87,6 +88,9 @@ pub(crate) fn on_air(len: usize, protection: usize) -> usize {
     wire::radio::on_air_bytes(len + protection)
 }
 
+/// A NACK once it has crossed the link: the camera, and the sequence numbers it asks for.
+pub(crate) type NackRequest = (usize, Vec<u16>);
+
 pub(crate) struct Send {
     socket: UdpSocket,
     peers: Vec<SocketAddr>,
@@ -105,6 +109,10 @@ pub(crate) struct Send {
     probes: Vec<ProbeStream>,
     /// The probe cluster going out, where one is.
     probe: Option<Probing>,
+    /// Each camera's retransmissions, where they are sent, and the NACKs that ask for them
+    /// (camera, sequence numbers), once they have crossed the link.
+    rtx: Vec<RtxSender>,
+    nacks: Receiver<NackRequest>,
 }
 
 /// A camera's stream of probes' padding (its own SSRC, not signalled: receivers count its
@@ -144,9 +152,17 @@ impl Send {
     pub(crate) fn new(
         o: &CameraOptions,
         (described, probe_ssrcs): (&[video::sdp::StreamDescription], &[u32]),
-        input: Receiver<Datagram>,
+        (input, nacks): (Receiver<Datagram>, Receiver<NackRequest>),
         rate: Option<crate::rate::SharedRate>,
     ) -> Result<Self, CameraError> {
+        let rtx = match o.nack.filter(|n| n.enabled) {
+            Some(config) => described
+                .iter()
+                .filter_map(|d| d.rtx.and_then(|r| r.ssrc))
+                .map(|ssrc| RtxSender::new(config, ssrc))
+                .collect(),
+            None => Vec::new(),
+        };
         let srtp = o
             .key
             .is_some()
@@ -182,6 +198,16 @@ impl Send {
                 })
                 .collect(),
             probe: None,
+            rtx,
+            nacks,
+        })
+    }
+
+    /// Where the cameras send from.
+    pub(crate) fn local_address(&self) -> Result<SocketAddr, CameraError> {
+        self.socket.local_addr().map_err(|source| CameraError::Io {
+            what: "the cameras' socket's address".into(),
+            source,
         })
     }
 
@@ -209,13 +235,26 @@ impl Send {
                 }
             }
             self.send_probes(now);
+            self.answer_nacks(now, stats);
             while let Some((d, _)) = self.pacer.pop_ready(now) {
+                if let Some(r) = self.rtx.get_mut(d.0)
+                    && d.1
+                        .get(1)
+                        .is_some_and(|b| b & 0x7f == video::stream::PAYLOAD_TYPE)
+                {
+                    r.keep(&d.1, now);
+                }
                 let d = self.numbered(now, d);
                 let bytes = on_air(d.1.len(), self.protection());
                 self.line.push_sized(now, d, bytes);
             }
-            // With rate control, awake often enough to watch for reports falling behind.
-            let idle = if self.rate.is_some() { 10 } else { 50 };
+            // With rate control, awake often enough to watch for reports falling behind; with
+            // retransmissions, to answer a NACK within a few ms.
+            let idle = if self.rate.is_some() || !self.rtx.is_empty() {
+                10
+            } else {
+                50
+            };
             let probe_us = self.probe.as_ref().map(|p| p.next_us as u64);
             let due = [
                 self.line.next_due_us(),
@@ -235,6 +274,26 @@ impl Send {
                 }
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => return,
+            }
+        }
+    }
+
+    /// Each NACK that has crossed the link answered: the packets it asks for sent again, as
+    /// retransmissions, straight to the radio (past the pacer: they are late already).
+    fn answer_nacks(&mut self, now_us: u64, stats: &Mutex<Vec<CameraStats>>) {
+        while let Ok((k, seqs)) = self.nacks.try_recv() {
+            let Some(r) = self.rtx.get_mut(k) else {
+                continue;
+            };
+            let answer = r.answer(&seqs, now_us);
+            let counts = r.stats;
+            for packet in answer {
+                let d = self.numbered(now_us, (k, packet));
+                let bytes = on_air(d.1.len(), self.protection());
+                self.line.push_sized(now_us, d, bytes);
+            }
+            if let Ok(mut all) = stats.lock() {
+                all[k].retransmissions = counts;
             }
         }
     }

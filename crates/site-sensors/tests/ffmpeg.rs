@@ -37,6 +37,15 @@ fn site_camera(
     peer: SocketAddr,
     key: Option<Key>,
 ) -> (SiteCameras, Receiver<Rendered>, (u32, u32), Arc<AtomicBool>) {
+    site_camera_over(peer, key, 100.0)
+}
+
+/// As [`site_camera`], its link `delay_ms` each way.
+fn site_camera_over(
+    peer: SocketAddr,
+    key: Option<Key>,
+    delay_ms: f64,
+) -> (SiteCameras, Receiver<Rendered>, (u32, u32), Arc<AtomicBool>) {
     let robot = Robot::builtin().unwrap();
     let (tap, rendered) = sync_channel(1024);
     let camera = default_cameras().remove(0);
@@ -45,13 +54,15 @@ fn site_camera(
         cameras: vec![camera],
         peers: vec![peer],
         key,
-        impairment: Impairment::delay(100.0),
+        impairment: Impairment::delay(delay_ms),
         radio: None,
         seed: 1,
         bitrate_bps: 800_000,
+        temporal_layers: 2,
         rate_control: None,
         // With the repairs vcr sends by default: a standard receiver passes them over.
         fec: Some(video::fec::FecConfig::default()),
+        nack: Some(video::rtx::NackConfig::default()),
         // As the daemon's simulated cameras render by default.
         msaa_samples: 1,
         tap: Some(tap),
@@ -214,5 +225,111 @@ fn gstreamer_srtpdec_decodes_the_srtp_site_camera_through_vcrs_sdp() {
     // GStreamer's own YUV to RGB conversion (videoconvert's, not the decoder's) costs a
     // couple of dB against the rendered frames; a wrong key or frame would read under 15.
     assert!(worst >= 30.0, "worst PSNR {worst:.1} dB");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Pictures the retransmissions' test takes: four seconds of the site camera, for losses
+/// enough that each count it judges is far from none.
+const RTX_FRAMES: usize = 60;
+
+/// GStreamer's `rtpbin` receives the site camera through the SDP vcr writes, 5 % of its
+/// packets dropped by `netsim`: its jitter buffer asks for them (RTCP NACKs to the cameras'
+/// socket), the camera sends them again as RTX packets (RFC 4588), `rtprtxreceive` takes
+/// them back to the media, and the pictures decode.
+#[test]
+fn gstreamer_asks_the_site_camera_for_lost_packets_and_gets_them_as_rtx() {
+    if !vcr_tests::installed("gst-launch-1.0", "--version", "gstreamer1.0-tools")
+        || !vcr_tests::graphics()
+    {
+        return;
+    }
+    let Some(python) = vcr_tests::python_with_gstreamer() else {
+        return;
+    };
+    let dir = scratch("camera-gstreamer-rtx");
+    let port = free_port();
+    let (cams, rendered, size, go) = site_camera_over(([127, 0, 0, 1], port).into(), None, 10.0);
+    let sdp = dir.join("site.sdp");
+    std::fs::write(&sdp, cams.sdp(0).unwrap()).unwrap();
+    let out = dir.join("frames.rgb");
+    let child = Command::new(python)
+        .arg(vcr_tests::gst_rtx_script())
+        .args(["receive", sdp.to_str().unwrap()])
+        .arg(cams.feedback_address().port().to_string())
+        .arg(RTX_FRAMES.to_string())
+        .arg(&out)
+        .arg("0.05")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    vcr_tests::wait_until_udp_bound("127.0.0.1", port);
+    go.store(true, Ordering::SeqCst);
+    let output = child.wait_with_output().unwrap();
+    let stats = cams.stop();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "{}\n{stdout}\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let counts: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let sent = stats[0].retransmissions;
+    eprintln!("GStreamer: {counts}; the camera: {sent:?}");
+    assert_eq!(counts["errors"], serde_json::json!([]), "{counts}");
+    let n = |k: &str| counts[k].as_u64().unwrap_or(0);
+    assert!(
+        n("num-rtx-requests") > 0,
+        "GStreamer asked for nothing: {counts}"
+    );
+    assert!(sent.nacks > 0 && sent.resent > 0, "{sent:?}");
+    // Every packet asked for that the camera still kept was sent again, and GStreamer took
+    // them back to the media: not all (netsim drops a twentieth of them too, and those sent
+    // as GStreamer stops never arrive), and none it was not sent.
+    assert_eq!(sent.resent + sent.unknown, sent.asked, "{sent:?}");
+    assert!(sent.unknown * 10 <= sent.asked, "{sent:?}");
+    let taken = n("num-rtx-assoc-packets");
+    assert!(
+        taken > 0 && taken <= sent.resent,
+        "retransmissions taken: {counts}, of {sent:?}"
+    );
+    assert!(
+        n("rtx-success-count") > 0,
+        "no retransmission in time: {counts}"
+    );
+    // A picture a loss still broke is concealed or passed over, so the decoded frames are
+    // judged each against the rendered frame it is nearest, not by their order. (GStreamer's
+    // session sends fewer NACKs than its jitter buffer asks for, so some losses stay lost
+    // until the key frame its decoder's request brings: how many is GStreamer's part.)
+    let decoded = std::fs::read(&out).unwrap();
+    let sent: Vec<Vec<u8>> = rendered
+        .try_iter()
+        .filter(|r| r.sent)
+        .map(|r| r.rgb.to_vec())
+        .collect();
+    let frame = (size.0 * size.1 * 3) as usize;
+    assert_eq!(
+        decoded.len(),
+        RTX_FRAMES * frame,
+        "{} bytes decoded",
+        decoded.len()
+    );
+    let nearest: Vec<f64> = decoded
+        .chunks_exact(frame)
+        .map(|got| {
+            sent.iter()
+                .filter_map(|want| video::codec::psnr_db(got, want))
+                .fold(0.0, f64::max)
+        })
+        .collect();
+    let good = nearest.iter().filter(|p| **p >= 30.0).count();
+    eprintln!(
+        "{RTX_FRAMES} frames decoded, each against its nearest rendered frame: {nearest:.1?} dB"
+    );
+    assert!(
+        good * 2 >= RTX_FRAMES,
+        "{good} of {RTX_FRAMES} pictures at 30 dB or more"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

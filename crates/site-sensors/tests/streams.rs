@@ -105,8 +105,10 @@ fn options(peers: Vec<std::net::SocketAddr>, key: Option<Key>) -> CameraOptions 
         radio: None,
         seed: 3,
         bitrate_bps: 800_000,
+        temporal_layers: 2,
         rate_control: None,
         fec: None,
+        nack: None,
         msaa_samples: 4,
         tap: None,
     }

@@ -26,6 +26,7 @@ use site_sensors::{CameraOptions, CameraStats, SiteCameras, SiteSample};
 use video::board::{Board, FeedStats, Picture};
 use video::codec::H264Decoder;
 use video::fec::FecReceiver;
+use video::rtx::{NackConfig, NackList};
 use video::sdp::StreamDescription;
 use video::srtp::SrtpReceiver;
 use video::stream::{PAYLOAD_TYPE, RtpReceiver};
@@ -157,8 +158,13 @@ enum StreamSource {
 struct Playing {
     rx: RtpReceiver,
     decoder: H264Decoder,
-    /// The frames' repairs and the order of packets, where the sender sends repairs.
+    /// The frames' repairs and the order of packets, where the sender sends repairs or
+    /// retransmits.
     repair: Option<FecReceiver>,
+    /// The requests for lost packets, where the sender retransmits, and how long a gap is
+    /// held without them.
+    nack: Option<NackList>,
+    hold_us: u64,
     serial: u64,
     last_request_us: Option<u64>,
     /// When the last picture came, and whether the stream has been called stopped since.
@@ -178,6 +184,11 @@ struct Receiving {
     srtp: Option<SrtpReceiver>,
     /// The repairs, where the sender sends them (vcr's simulated cameras).
     repair: Option<video::fec::FecConfig>,
+    /// Requests for lost packets and the retransmissions' payload type, where the sender
+    /// retransmits (vcr's simulated cameras; a camera whose SDP offers rtx).
+    nack: Option<(NackConfig, u8)>,
+    /// The receiver's own source in its feedback (RFC 3550 §8.1: drawn at random).
+    feedback_ssrc: u32,
     /// Seals the requests for a key frame sent back, where the stream is sealed: one sealer
     /// for every camera's receiver, so that no two number their datagrams alike.
     sealer: Option<Arc<Mutex<Sealer>>>,
@@ -305,7 +316,7 @@ impl SiteVideo {
             if let StreamSource::Simulated = source {
                 simulated.push((camera.clone(), socket.local_addr()?));
             }
-            let (srtp, sealer, payload_type, label) =
+            let (srtp, sealer, payload_type, label, nack) =
                 source_terms(config, &camera, &source, sim.as_ref(), &feedback_sealer)?;
             let pictures = Arc::new(Mutex::new(ShownPictures::new()));
             let gate = matches!(source, StreamSource::Fleet).then(SharedGate::default);
@@ -318,6 +329,8 @@ impl SiteVideo {
                 repair: matches!(source, StreamSource::Simulated)
                     .then_some(config.video.fec)
                     .filter(|c| c.enabled),
+                nack,
+                feedback_ssrc: rand::random::<u32>() | 1,
                 sealer,
                 payload_type,
                 board: board.clone(),
@@ -417,7 +430,13 @@ impl SiteVideo {
 
 /// What a camera's source gives its receiver: the SRTP context, the sealer of its feedback,
 /// its payload type and its label in the summary.
-type SourceTerms = (Option<SrtpReceiver>, Option<Arc<Mutex<Sealer>>>, u8, String);
+type SourceTerms = (
+    Option<SrtpReceiver>,
+    Option<Arc<Mutex<Sealer>>>,
+    u8,
+    String,
+    Option<(NackConfig, u8)>,
+);
 
 fn source_terms(
     config: &Config,
@@ -426,7 +445,11 @@ fn source_terms(
     sim: Option<&SimSensors>,
     feedback_sealer: &Option<Arc<Mutex<Sealer>>>,
 ) -> Result<SourceTerms, SiteViewError> {
-    let (srtp, sealer, payload_type, label) = match source {
+    let asked = |rtx: Option<u8>| {
+        rtx.filter(|_| config.video.nack.enabled)
+            .map(|pt| (config.video.nack, pt))
+    };
+    let (srtp, sealer, payload_type, label, nack) = match source {
         StreamSource::Simulated => {
             let keys = sim
                 .map(|s| site_sensors::camera_keys(&s.key, &camera.name))
@@ -436,15 +459,23 @@ fn source_terms(
                 feedback_sealer.clone(),
                 PAYLOAD_TYPE,
                 "simulated".to_owned(),
+                asked(Some(video::rtx::RTX_PAYLOAD_TYPE)),
             )
         }
-        StreamSource::Sdp(d, path) => (d.srtp.clone(), None, d.payload_type, path.clone()),
+        StreamSource::Sdp(d, path) => (
+            d.srtp.clone(),
+            None,
+            d.payload_type,
+            path.clone(),
+            asked(d.rtx.map(|r| r.payload_type)),
+        ),
         // Its SDP comes with the machine's announcement, once that is in.
         StreamSource::Fleet => (
             None,
             None,
             PAYLOAD_TYPE,
             format!("fleet {}", config.link.zenoh.machine),
+            None,
         ),
     };
     let srtp = srtp
@@ -455,7 +486,7 @@ fn source_terms(
             what: format!("camera {}: its SRTP key", camera.name),
             source,
         })?;
-    Ok((srtp, sealer, payload_type, label))
+    Ok((srtp, sealer, payload_type, label, nack))
 }
 
 /// How often a receiver waiting for a key frame asks for one again: about a round trip.
@@ -477,8 +508,10 @@ fn start_sim_cameras(
         radio: s.radio.clone(),
         seed: config.sim.seed,
         bitrate_bps: config.video.bitrate_kbit_s * 1000,
+        temporal_layers: config.video.temporal_layers,
         rate_control: Some(config.video.rate_control.clone()).filter(|c| c.enabled),
         fec: Some(config.video.fec).filter(|c| c.enabled),
+        nack: Some(config.video.nack).filter(|c| c.enabled),
         msaa_samples: config.video.msaa_samples,
         tap: None,
     };
@@ -493,8 +526,8 @@ fn start_sim_cameras(
 impl Receiving {
     /// Sends the stream's sender a picture loss indication: it answers with a key frame.
     fn ask_for_key_frame(&mut self, media_ssrc: u32, to: SocketAddr) {
-        let pli = video::stream::picture_loss_indication(0, media_ssrc);
-        if self.send_feedback(pli, to) {
+        let pli = video::stream::picture_loss_indication(self.feedback_ssrc, media_ssrc);
+        if self.send_feedback(video::stream::compound(self.feedback_ssrc, &pli), to) {
             self.board.update(self.k, |f| f.stats.key_requests += 1);
         }
     }
@@ -542,10 +575,22 @@ impl Receiving {
                 return;
             }
         };
+        // Retransmissions need the jitter buffer the repairs' receiver is, repairs or not.
+        let jitter = self
+            .repair
+            .or_else(|| self.nack.map(|_| video::fec::FecConfig::default()));
+        if self.nack.is_some() {
+            // Awake often enough to ask again on time while nothing comes.
+            let _ = self
+                .socket
+                .set_read_timeout(Some(Duration::from_millis(10)));
+        }
         let mut st = Playing {
             rx: RtpReceiver::new(self.payload_type),
             decoder,
-            repair: self.repair.map(|c| FecReceiver::new(self.payload_type, &c)),
+            repair: jitter.map(|c| FecReceiver::new(self.payload_type, &c)),
+            nack: self.nack.map(|(c, _)| NackList::new(&c)),
+            hold_us: jitter.map_or(0, |c| (c.hold_ms * 1e3) as u64),
             serial: 0,
             last_request_us: None,
             last_picture_us: self.clock.now_us(),
@@ -564,6 +609,7 @@ impl Receiving {
                     for p in due {
                         self.take(&mut st, &p, now, from);
                     }
+                    self.ask_for_lost(&mut st, now, from);
                 }
                 self.watch_stall(&mut st, now);
                 continue;
@@ -594,6 +640,9 @@ impl Receiving {
                 self.board.update(self.k, |f| f.stats.probes += 1);
                 continue;
             }
+            let Some(datagram) = self.retransmitted(&mut st, datagram, now) else {
+                continue;
+            };
             let due = match st.repair.as_mut() {
                 Some(r) => r.push(&datagram, now),
                 None => vec![datagram],
@@ -601,6 +650,55 @@ impl Receiving {
             for p in due {
                 self.take(&mut st, &p, now, sender);
             }
+            self.ask_for_lost(&mut st, now, sender);
+        }
+    }
+
+    /// A retransmission turned back into the media packet it carries, and each media
+    /// packet's number noted for the requests; None for a retransmission that is not one.
+    fn retransmitted(&self, st: &mut Playing, datagram: Vec<u8>, now: u64) -> Option<Vec<u8>> {
+        let (Some(list), Some((_, rtx_pt))) = (st.nack.as_mut(), self.nack) else {
+            return Some(datagram);
+        };
+        let payload_type = datagram.get(1).map(|b| b & 0x7f);
+        let seq = |d: &[u8]| d.get(2..4).map(|b| u16::from_be_bytes([b[0], b[1]]));
+        if payload_type != Some(rtx_pt) {
+            if payload_type == Some(self.payload_type)
+                && let Some(s) = seq(&datagram)
+            {
+                list.on_media(s, now);
+            }
+            return Some(datagram);
+        }
+        // Before the stream's first packet there is nothing it could repair.
+        let media_ssrc = st.rx.ssrc()?;
+        match video::rtx::original_of(&datagram, media_ssrc, self.payload_type) {
+            Ok(original) => {
+                if let Some(s) = seq(&original) {
+                    list.on_retransmission(s, datagram.len(), now);
+                }
+                Some(original)
+            }
+            Err(e) => {
+                self.note_error(format!("refused a retransmission: {e}"));
+                None
+            }
+        }
+    }
+
+    /// Asks the sender for the lost packets due a request, and holds gaps as long as the
+    /// round trip its answers measure (where it fits the deadline).
+    fn ask_for_lost(&self, st: &mut Playing, now: u64, to: SocketAddr) {
+        let Some(list) = st.nack.as_mut() else {
+            return;
+        };
+        if let Some(r) = st.repair.as_mut() {
+            r.set_hold_us(list.hold_us(st.hold_us));
+        }
+        let due = list.due(now);
+        if let (false, Some(ssrc)) = (due.is_empty(), st.rx.ssrc()) {
+            let nack = video::rtx::nack(self.feedback_ssrc, ssrc, &due);
+            self.send_feedback(video::stream::compound(self.feedback_ssrc, &nack), to);
         }
     }
 
@@ -682,6 +780,10 @@ impl Receiving {
     /// One media packet, in order: into the frame it belongs to, the frame shown and recorded
     /// once whole, a key frame asked for while the receiver waits for one.
     fn take(&mut self, st: &mut Playing, datagram: &[u8], now: u64, from: SocketAddr) {
+        // A packet the repairs rebuilt fills its gap: it is not asked for again.
+        if let (Some(list), Some(b)) = (st.nack.as_mut(), datagram.get(2..4)) {
+            list.on_media(u16::from_be_bytes([b[0], b[1]]), now);
+        }
         let pushed = st.rx.push(datagram);
         if let Some(ssrc) = st.rx.ssrc().filter(|_| st.rx.awaiting_key())
             && st
@@ -693,10 +795,12 @@ impl Receiving {
         }
         let (stats, kbit_s) = (st.rx.stats, st.kbit_s);
         let repair = st.repair.as_ref().map(|r| r.stats);
+        let nack = st.nack.as_ref().map(|n| n.stats);
         self.board.update(self.k, |f| {
             f.stats.receiver = stats;
             f.stats.kbit_s = kbit_s;
             f.stats.repair = repair;
+            f.stats.nack = nack;
         });
         let frame = match pushed {
             Ok(Some(frame)) => frame,

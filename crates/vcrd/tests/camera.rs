@@ -247,3 +247,95 @@ fn a_camera_that_sends_another_size_than_its_calibration_is_refused_and_named() 
     assert!(why.contains("320×240") && why.contains("640×480"), "{why}");
     let _ = std::fs::remove_dir_all(recording.parent().unwrap());
 }
+
+/// GStreamer as a real camera that retransmits: `rtpbin` with `rtprtxsend`, `netsim`
+/// dropping 5 % of what leaves it, its SDP offering rtx (`apt`) and NACK feedback. The daemon
+/// shows it through that SDP, asks for the lost packets with NACKs to the socket the stream
+/// comes from, and takes GStreamer's RTX packets back to the media.
+#[test]
+fn the_daemon_asks_a_gstreamer_camera_for_lost_packets_and_takes_its_retransmissions() {
+    if !vcr_tests::installed("gst-launch-1.0", "--version", "gstreamer1.0-tools") {
+        return;
+    }
+    let Some(python) = vcr_tests::python_with_gstreamer() else {
+        return;
+    };
+    let _one = support::one_at_a_time();
+    let (dir, port, sdp) = ip_camera("gstreamer-rtx");
+    let mut camera = Command::new(python)
+        .arg(vcr_tests::gst_rtx_script())
+        .args(["send", "127.0.0.1", &port.to_string(), "8", "0.05"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = std::io::BufReader::new(camera.stdout.take().unwrap());
+    let mut first = String::new();
+    std::io::BufRead::read_line(&mut out, &mut first).unwrap();
+    let offered: serde_json::Value = serde_json::from_str(&first).unwrap();
+    std::fs::write(&sdp, offered["sdp"].as_str().unwrap()).unwrap();
+    let config = dir.join("vcrd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[[video.cameras]]\nname = \"yard\"\nrate_hz = 15.0\nsdp = {:?}\n\
+             intrinsics = {{ width_px = 320, height_px = 240, fx_px = 230.0, fy_px = 230.0, cx_px = 160.0, cy_px = 120.0 }}\n\
+             mount = {{ on = \"site\", eye_m = [2.6, 1.9, 1.6], target_m = [0.9, 0.2, -0.4] }}\n",
+            sdp.display().to_string()
+        ),
+    )
+    .unwrap();
+    let vcrd = support::Daemon::start(&[
+        "run",
+        "--sim",
+        "--no-live",
+        "--no-record",
+        "--config",
+        config.to_str().unwrap(),
+    ]);
+    vcr_tests::wait_until_udp_bound("127.0.0.1", port);
+    std::io::Write::write_all(camera.stdin.as_mut().unwrap(), b"go\n").unwrap();
+    let mut last = String::new();
+    std::io::BufRead::read_line(&mut out, &mut last).unwrap();
+    assert!(
+        camera.wait().unwrap().success(),
+        "GStreamer's camera failed"
+    );
+    vcrd.wait_for("the stream stopped", |l| {
+        l.contains("the stream stopped").then_some(())
+    });
+    let v = vcrd.interrupt();
+    let sent: serde_json::Value = serde_json::from_str(&last).unwrap();
+    let yard = &v["video"][0];
+    eprintln!("GStreamer: {sent}\nthe daemon: {yard}");
+    assert_eq!(sent["errors"], serde_json::json!([]), "{sent}");
+    let n = |v: &serde_json::Value| v.as_u64().unwrap_or(0);
+    let asked = &yard["nack"];
+    assert!(n(&asked["nacks"]) > 0, "{yard}");
+    assert!(
+        n(&sent["num-rtx-requests"]) > 0,
+        "GStreamer was asked nothing: {sent}"
+    );
+    assert!(
+        n(&sent["num-rtx-packets"]) > 0,
+        "GStreamer sent nothing again: {sent}"
+    );
+    // What GStreamer sent again came back as media (none of it refused), and the round trip
+    // its answers measured is loopback's.
+    assert!(n(&asked["retransmitted"]) > 0, "{yard}");
+    assert!(
+        n(&asked["retransmitted"]) <= n(&sent["num-rtx-packets"]),
+        "{yard}"
+    );
+    assert!(
+        asked["round_trip_ms"].as_f64().is_some_and(|r| r < 100.0),
+        "{yard}"
+    );
+    assert_eq!(asked["suspended"], false, "{yard}");
+    // Every gap closed (an answer netsim drops is asked for again), so eight seconds at
+    // 15 frames/s lose no picture to a lost packet.
+    assert_eq!(n(&asked["expired"]), 0, "{yard}");
+    assert_eq!(n(&yard["receiver"]["lost"]), 0, "{yard}");
+    assert!(n(&yard["pictures"]) >= 100, "{yard}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -461,14 +461,19 @@ fn a_machine_behind_its_sites_router_is_found_taken_and_driven_from_the_centre()
     assert!(refusal.contains("held by station `centre-1`"), "{refusal}");
     let sent = third_member(&nets.centre, &python, peer);
 
-    // The predictor measures the WAN as the link: one way, each direction.
+    // The predictor measures the WAN as the link: one way, each direction, once its first
+    // seconds' estimate (the lease's exchange, the relays' start) has settled.
+    let within = |d: f64| (WAN_MS..WAN_MS + 60.0).contains(&d);
+    let mut seen = Vec::new();
     let (up, down) = s1.wait_for("a status line with the delays", |l| {
-        delays_ms(l).filter(|&(u, d)| u > 0.0 && d > 0.0)
+        let (u, d) = delays_ms(l).filter(|&(u, d)| u > 0.0 && d > 0.0)?;
+        seen.push((u, d));
+        (within(u) && within(d) || seen.len() >= 6).then_some((u, d))
     });
-    for d in [up, down] {
-        let within = (WAN_MS..WAN_MS + 60.0).contains(&d);
-        assert!(within, "measured {up}/{down} ms over an {WAN_MS} ms WAN");
-    }
+    assert!(
+        within(up) && within(down),
+        "measured {seen:?} ms (up/down) over an {WAN_MS} ms WAN"
+    );
     let summary: serde_json::Value = serde_json::from_str(&s1.finish()).unwrap();
     assert!(
         summary["telemetry_received"].as_u64().unwrap() > 500,

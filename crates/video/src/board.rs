@@ -50,6 +50,8 @@ pub struct FeedStats {
     pub stalls: u64,
     /// What the frames' repairs did, where the sender sends them.
     pub repair: Option<crate::fec::FecStats>,
+    /// What the requests for lost packets did, where the sender retransmits.
+    pub nack: Option<crate::rtx::NackStats>,
     /// Padding-only packets (the sender's probes for room): counted for the feedback, not
     /// played.
     pub probes: u64,

@@ -18,15 +18,20 @@ pub struct EncoderSettings {
     pub rate_hz: f64,
     /// A key frame at least this often (frames): how soon a receiver recovers after a loss.
     pub key_frame_interval: u32,
+    /// Temporal layers (1–4): with two, every other frame is a non-reference frame
+    /// (`nal_ref_idc` 0) that no later frame is predicted from, so that losing it costs that
+    /// frame alone and not the frames up to the next key frame.
+    pub temporal_layers: u8,
 }
 
 impl EncoderSettings {
-    /// 800 kbit/s, a key frame a second.
+    /// 800 kbit/s, a key frame a second, two temporal layers.
     pub fn for_rate(rate_hz: f64) -> Self {
         Self {
             bitrate_bps: 800_000,
             rate_hz,
             key_frame_interval: rate_hz.round().max(1.0) as u32,
+            temporal_layers: 2,
         }
     }
 }
@@ -43,10 +48,7 @@ pub struct H264Encoder {
     inner: Encoder,
     width: u32,
     height: u32,
-    /// Whether a frame has been encoded (the encoder starts on the first), and the bitrate
-    /// asked for before it.
-    started: bool,
-    pending_bps: Option<u32>,
+    temporal_layers: u8,
 }
 
 impl std::fmt::Debug for H264Encoder {
@@ -96,27 +98,71 @@ impl H264Encoder {
             .skip_frames(true);
         let inner =
             Encoder::with_api_config(OpenH264API::from_source(), config).map_err(codec_error)?;
-        Ok(Self {
+        let mut encoder = Self {
             inner,
             width,
             height,
-            started: false,
-            pending_bps: None,
-        })
+            temporal_layers: s.temporal_layers.clamp(1, 4),
+        };
+        encoder.start()?;
+        Ok(encoder)
+    }
+
+    /// Starts the encoder on a grey frame it throws away: the crate's encoder starts on its
+    /// first frame, and only a started one takes the options its configuration lacks (the
+    /// temporal layers, a bitrate). The first frame it is given is then a key frame.
+    fn start(&mut self) -> Result<(), VideoError> {
+        let grey = vec![128; self.width as usize * self.height as usize * 3];
+        let yuv = YUVBuffer::from_rgb_source(RgbSliceU8::new(
+            &grey,
+            (self.width as usize, self.height as usize),
+        ));
+        self.inner.encode(&yuv).map_err(codec_error)?;
+        self.apply_temporal_layers()?;
+        self.inner.force_intra_frame();
+        Ok(())
+    }
+
+    /// Sets the temporal layers on the started encoder (the crate's configuration has none:
+    /// it sets one layer as it starts).
+    fn apply_temporal_layers(&mut self) -> Result<(), VideoError> {
+        if self.temporal_layers <= 1 {
+            return Ok(());
+        }
+        // SAFETY: the encoder is started (it has encoded a frame); the option
+        // ENCODER_OPTION_SVC_ENCODE_PARAM_EXT reads and takes an SEncParamExt, which lives
+        // across both calls; OpenH264 copies it and keeps no pointer.
+        #[allow(unsafe_code)]
+        let rc = unsafe {
+            let mut params = openh264_sys2::SEncParamExt::default();
+            let api = self.inner.raw_api();
+            let got = api.get_option(
+                openh264_sys2::ENCODER_OPTION_SVC_ENCODE_PARAM_EXT,
+                std::ptr::addr_of_mut!(params).cast(),
+            );
+            if got == 0 {
+                params.iTemporalLayerNum = i32::from(self.temporal_layers);
+                api.set_option(
+                    openh264_sys2::ENCODER_OPTION_SVC_ENCODE_PARAM_EXT,
+                    std::ptr::addr_of_mut!(params).cast(),
+                )
+            } else {
+                got
+            }
+        };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(VideoError::Codec(format!(
+                "setting {} temporal layers: error {rc}",
+                self.temporal_layers
+            )))
+        }
     }
 
     /// Aims the rate control at `bitrate_bps` from the next frame on, without a key frame
-    /// (rate control moves it as the link's room changes). Before the first frame, the
-    /// encoder (which starts on it) takes it after that frame.
+    /// (rate control moves it as the link's room changes).
     pub fn set_bitrate(&mut self, bitrate_bps: u32) -> Result<(), VideoError> {
-        if !self.started {
-            self.pending_bps = Some(bitrate_bps);
-            return Ok(());
-        }
-        self.apply_bitrate(bitrate_bps)
-    }
-
-    fn apply_bitrate(&mut self, bitrate_bps: u32) -> Result<(), VideoError> {
         let mut info = openh264_sys2::SBitrateInfo {
             iLayer: openh264_sys2::SPATIAL_LAYER_ALL,
             iBitrate: i32::try_from(bitrate_bps).unwrap_or(i32::MAX),
@@ -152,7 +198,6 @@ impl H264Encoder {
             (self.width as usize, self.height as usize),
         ));
         let bits = self.inner.encode(&yuv).map_err(codec_error)?;
-        self.started = true;
         let key = matches!(bits.frame_type(), FrameType::IDR | FrameType::I);
         let au = (!matches!(bits.frame_type(), FrameType::Skip | FrameType::Invalid)).then(|| {
             AccessUnit {
@@ -160,10 +205,6 @@ impl H264Encoder {
                 key,
             }
         });
-        // Asked for before the first frame: the encoder has started now.
-        if let Some(bps) = self.pending_bps.take() {
-            self.apply_bitrate(bps)?;
-        }
         Ok(au)
     }
 }
@@ -243,7 +284,8 @@ pub(crate) mod tests {
         for k in 0..20 {
             let rgb = picture(w, h, k);
             let au = enc.encode(&rgb, false).unwrap().expect("no frame skipped");
-            assert_eq!(au.key, k % 15 == 0, "frame {k}");
+            // A key frame a second, as near as two temporal layers' pairs of frames let it.
+            assert_eq!(au.key, k % 16 == 0, "frame {k}");
             let out = dec.decode(&au.annexb).unwrap().unwrap();
             assert_eq!((out.width, out.height), (w, h));
             worst = worst.min(psnr_db(&rgb, &out.rgb).unwrap());

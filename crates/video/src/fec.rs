@@ -38,6 +38,9 @@ pub struct FecConfig {
     pub enabled: bool,
     /// Repair packets per media packet of a frame (rounded up; at least one a frame).
     pub overhead: f64,
+    /// The same for a frame that no later frame is predicted from (`nal_ref_idc` 0): its loss
+    /// costs that frame alone, so its repairs are worth less; 0 sends it none.
+    pub non_reference_overhead: f64,
     /// How long the receiver holds the packets behind a gap for the frame's repairs (ms).
     pub hold_ms: f64,
 }
@@ -47,6 +50,7 @@ impl Default for FecConfig {
         Self {
             enabled: true,
             overhead: 0.15,
+            non_reference_overhead: 0.0,
             hold_ms: 80.0,
         }
     }
@@ -58,21 +62,33 @@ impl FecConfig {
         if !(self.overhead.is_finite() && self.overhead > 0.0 && self.overhead <= 1.0) {
             return Err(format!("overhead = {} is not in (0, 1]", self.overhead));
         }
+        let n = self.non_reference_overhead;
+        if !(n.is_finite() && (0.0..=1.0).contains(&n)) {
+            return Err(format!("non_reference_overhead = {n} is not in [0, 1]"));
+        }
         if !(self.hold_ms.is_finite() && self.hold_ms > 0.0 && self.hold_ms <= 2000.0) {
             return Err(format!("hold_ms = {} is not in (0, 2000]", self.hold_ms));
         }
         Ok(())
     }
 
-    /// The repairs a frame of `packets` packets carries.
-    pub fn repairs(&self, packets: usize) -> usize {
-        ((packets as f64 * self.overhead).ceil() as usize).max(1)
+    /// The repairs a frame of `packets` packets carries, a `reference` frame or not.
+    pub fn repairs(&self, packets: usize, reference: bool) -> usize {
+        let share = if reference {
+            self.overhead
+        } else {
+            self.non_reference_overhead
+        };
+        if share == 0.0 {
+            return 0;
+        }
+        ((packets as f64 * share).ceil() as usize).max(1)
     }
 }
 
 /// An RTP packet, where the datagram is one (checked first: the RTP crate's parser panics on
 /// an extension element that runs past its block).
-fn parsed(datagram: &[u8]) -> Option<Packet> {
+pub(crate) fn parsed(datagram: &[u8]) -> Option<Packet> {
     crate::stream::check_header(datagram).ok()?;
     Packet::unmarshal(&mut &datagram[..]).ok()
 }
@@ -164,7 +180,9 @@ impl FecSender {
         &self.config
     }
 
-    /// The repair packets of one frame's media packets (in their order, as sent).
+    /// The repair packets of one frame's media packets (in their order, as sent): as many as
+    /// its kind deserves, which every packet's payload header says (RFC 6184 §5.3: the NAL
+    /// unit's, a fragment's or an aggregate's `nal_ref_idc`, the highest of its units').
     pub fn protect(&mut self, media: &[Vec<u8>]) -> Result<Vec<Vec<u8>>, VideoError> {
         let bad = |why: String| VideoError::Packet(format!("protecting a frame: {why}"));
         if media.len() > MAX_BLOCK {
@@ -182,8 +200,14 @@ impl FecSender {
             .iter()
             .map(|p| shard_of(p).ok_or_else(|| bad("a packet too long to protect".into())))
             .collect::<Result<Vec<_>, _>>()?;
+        let reference = packets
+            .iter()
+            .any(|p| p.payload.first().is_some_and(|b| b & 0x60 != 0));
+        let repairs = self.config.repairs(media.len(), reference);
+        if repairs == 0 {
+            return Ok(Vec::new());
+        }
         padded(&mut shards);
-        let repairs = self.config.repairs(media.len());
         let recovery = reed_solomon_simd::encode(media.len(), repairs, &shards)
             .map_err(|e| bad(e.to_string()))?;
         recovery
@@ -283,6 +307,12 @@ impl FecReceiver {
             blocks: HashMap::new(),
             stats: FecStats::default(),
         }
+    }
+
+    /// Holds a gap this long from now on: as long as a retransmission takes, where one can
+    /// come in time.
+    pub fn set_hold_us(&mut self, hold_us: u64) {
+        self.hold_us = hold_us;
     }
 
     /// Whether a datagram (opened) is a repair rather than media.
@@ -546,7 +576,7 @@ mod tests {
         let mut now = 0;
         for (f, media) in frames.iter().enumerate() {
             let repairs = fec.protect(media).unwrap();
-            assert_eq!(repairs.len(), config.repairs(media.len()));
+            assert_eq!(repairs.len(), config.repairs(media.len(), true));
             for (i, p) in media.iter().chain(&repairs).enumerate() {
                 now += spacing_us;
                 if lost(f, i) {
@@ -567,7 +597,7 @@ mod tests {
     fn as_many_lost_packets_as_repairs_come_back_and_every_frame_is_shown() {
         let frames = frames(12, 9_000);
         let per_frame = frames[0].len();
-        let repairs = FecConfig::default().repairs(per_frame);
+        let repairs = FecConfig::default().repairs(per_frame, true);
         assert!(repairs >= 2, "{per_frame} packets, {repairs} repairs");
         // The first `repairs` packets of every frame but the first and the last (its head,
         // its tail included where the repairs reach it); of the last, one packet fewer and a
@@ -611,7 +641,7 @@ mod tests {
     #[test]
     fn more_lost_than_repairs_is_given_up_after_the_hold_and_the_receiver_waits_for_a_key() {
         let frames = frames(6, 9_000);
-        let repairs = FecConfig::default().repairs(frames[0].len());
+        let repairs = FecConfig::default().repairs(frames[0].len(), true);
         let (fec, rtp) = through(&frames, |f, i| f == 2 && i <= repairs);
         assert_eq!(fec.recovered, 0, "{fec:?}");
         assert!(fec.unrecovered >= 1, "{fec:?}");
@@ -705,7 +735,33 @@ mod tests {
         ] {
             assert!(c.validate().unwrap_err().contains(says));
         }
-        assert_eq!(FecConfig::default().repairs(1), 1);
-        assert_eq!(FecConfig::default().repairs(30), 5);
+        assert_eq!(FecConfig::default().repairs(1, true), 1);
+        assert_eq!(FecConfig::default().repairs(30, true), 5);
+        assert_eq!(FecConfig::default().repairs(30, false), 0);
+    }
+
+    #[test]
+    fn a_frame_nothing_is_predicted_from_carries_its_own_share_of_repairs() {
+        let mut tx = RtpSender::new(0xcafe);
+        // nal_ref_idc 0 (a non-reference slice), in one packet and in FU-A fragments.
+        let small = tx.packetize(&[0, 0, 0, 1, 0x01, 7, 7, 7], 0).unwrap();
+        let mut au = vec![0, 0, 0, 1, 0x01];
+        au.extend(std::iter::repeat_n(9u8, 3000));
+        let large = tx.packetize(&au, 66_667).unwrap();
+        assert!(large.len() > 2);
+        let mut fec = FecSender::new(FecConfig::default(), 0xfec);
+        assert!(fec.protect(&small).unwrap().is_empty());
+        assert!(fec.protect(&large).unwrap().is_empty());
+        let mut fec = FecSender::new(
+            FecConfig {
+                non_reference_overhead: 0.5,
+                ..FecConfig::default()
+            },
+            0xfec,
+        );
+        assert_eq!(fec.protect(&large).unwrap().len(), large.len().div_ceil(2));
+        // A reference frame (nal_ref_idc 2) keeps the frame's share.
+        let reference = tx.packetize(&[0, 0, 0, 1, 0x41, 7, 7, 7], 133_333).unwrap();
+        assert_eq!(fec.protect(&reference).unwrap().len(), 1);
     }
 }

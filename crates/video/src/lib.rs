@@ -4,14 +4,17 @@
 //! (`stream`), and the SDP that describes a stream to standard tools and describes a real
 //! camera's stream to vcr (`sdp`), what the operator side holds of each camera (`board`), and
 //! the transport-wide numbers and arrival feedback that rate control reads (`transport_cc`),
-//! the stream's protection with SRTP, its key stated in the SDP (`srtp`), and each frame's
-//! repair packets against loss (`fec`).
+//! the stream's protection with SRTP, its key stated in the SDP (`srtp`), each frame's
+//! repair packets against loss (`fec`), and lost packets asked for and sent again where a
+//! round trip fits (`rtx`).
 //! The cameras themselves are geometry, in `optics`. No sockets: the caller sends and
 //! receives the datagrams.
 
 pub mod board;
 pub mod codec;
 pub mod fec;
+pub mod reference;
+pub mod rtx;
 pub mod sdp;
 pub mod srtp;
 pub mod stream;

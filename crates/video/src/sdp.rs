@@ -29,6 +29,17 @@ pub struct StreamDescription {
     /// The sender's synchronisation source (`a=ssrc`, RFC 5576), where the sender states it:
     /// GStreamer's `srtpdec` takes a stream's key for its SSRC.
     pub ssrc: Option<u32>,
+    /// Retransmissions (RFC 4588), where the sender answers generic NACKs (`a=rtcp-fb:PT
+    /// nack`) with them.
+    pub rtx: Option<Retransmission>,
+}
+
+/// How a stream's retransmissions come: their payload type (`a=rtpmap:PT rtx/90000`,
+/// `a=fmtp:PT apt=MEDIA`) and, where stated, their SSRC (`a=ssrc-group:FID MEDIA RTX`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Retransmission {
+    pub payload_type: u8,
+    pub ssrc: Option<u32>,
 }
 
 impl StreamDescription {
@@ -45,6 +56,7 @@ impl StreamDescription {
             capture_time_id: Some(crate::stream::CAPTURE_TIME_ID),
             srtp: None,
             ssrc: None,
+            rtx: None,
         }
     }
 
@@ -53,8 +65,11 @@ impl StreamDescription {
         let ip = if self.address.is_ipv4() { "IP4" } else { "IP6" };
         let mut s = format!(
             "v=0\r\no=- 0 0 IN {ip} {a}\r\ns={n}\r\nc=IN {ip} {a}\r\nt=0 0\r\n\
-             m=video {p} {profile} {pt}\r\na=rtpmap:{pt} H264/{CLOCK_HZ}\r\n\
+             m=video {p} {profile} {pt}{rtx_pt}\r\na=rtpmap:{pt} H264/{CLOCK_HZ}\r\n\
              a=fmtp:{pt} packetization-mode={m}{pl}\r\n",
+            rtx_pt = self
+                .rtx
+                .map_or(String::new(), |r| format!(" {}", r.payload_type)),
             a = self.address,
             n = self.name,
             p = self.port,
@@ -70,13 +85,25 @@ impl StreamDescription {
                 .as_ref()
                 .map_or(String::new(), |p| format!(";profile-level-id={p}")),
         );
+        if let Some(r) = self.rtx {
+            s.push_str(&format!(
+                "a=rtpmap:{rt} rtx/{CLOCK_HZ}\r\na=fmtp:{rt} apt={pt}\r\n\
+                 a=rtcp-fb:{pt} nack\r\na=rtcp-fb:{pt} nack pli\r\n",
+                rt = r.payload_type,
+                pt = self.payload_type,
+            ));
+        }
         if let Some(id) = self.capture_time_id {
             s.push_str(&format!("a=extmap:{id} {CAPTURE_TIME_URI}\r\n"));
         }
         if let Some(k) = &self.srtp {
             s.push_str(&format!("a={}\r\n", k.crypto_attribute()));
         }
-        if let Some(ssrc) = self.ssrc {
+        let rtx_ssrc = self.rtx.and_then(|r| r.ssrc);
+        if let (Some(ssrc), Some(rtx)) = (self.ssrc, rtx_ssrc) {
+            s.push_str(&format!("a=ssrc-group:FID {ssrc} {rtx}\r\n"));
+        }
+        for ssrc in self.ssrc.into_iter().chain(rtx_ssrc) {
             s.push_str(&format!("a=ssrc:{ssrc} cname:{}\r\n", self.name));
         }
         s.push_str("a=recvonly\r\n");
@@ -116,6 +143,12 @@ struct Parsed {
     capture: Option<u8>,
     /// Each `a=fmtp` line of the video medium: its number, payload type and parameters.
     fmtp: Vec<(usize, u8, String)>,
+    /// The payload types `a=rtpmap` names `rtx`.
+    rtx_pts: Vec<u8>,
+    /// The payload types (`*` as none) whose receivers may send generic NACKs.
+    nack_pts: Vec<Option<u8>>,
+    /// `a=ssrc-group:FID media retransmissions`.
+    fid: Option<(u32, u32)>,
 }
 
 impl Parsed {
@@ -183,6 +216,25 @@ impl Parsed {
                     return Err(bad(n, "H.264 over RTP runs a 90000 Hz clock"));
                 }
                 self.h264_pt = self.h264_pt.or(Some(pt));
+            } else if enc.eq_ignore_ascii_case("rtx") {
+                self.rtx_pts.push(pt);
+            }
+        } else if let Some(rest) = value.strip_prefix("rtcp-fb:") {
+            let (pt, kind) = rest.split_once(' ').unwrap_or((rest, ""));
+            if kind.trim() == "nack" {
+                match pt {
+                    "*" => self.nack_pts.push(None),
+                    pt => self.nack_pts.extend(pt.parse().ok().map(Some)),
+                }
+            }
+        } else if let Some(rest) = value.strip_prefix("ssrc-group:FID ") {
+            let ids: Vec<u32> = rest
+                .split_whitespace()
+                .map(str::parse)
+                .collect::<Result<_, _>>()
+                .map_err(|_| bad(n, "a=ssrc-group's sources are not 32-bit numbers"))?;
+            if let [media, rtx] = ids[..] {
+                self.fid = self.fid.or(Some((media, rtx)));
             }
         } else if let Some(rest) = value.strip_prefix("fmtp:") {
             let (pt, params) = rest.split_once(' ').unwrap_or((rest, ""));
@@ -230,7 +282,10 @@ impl Parsed {
     }
 
     fn finish(self) -> Result<StreamDescription, VideoError> {
-        let (port, types, savp) = self.media.ok_or_else(|| bad(0, "no m=video line"))?;
+        let (port, types, savp) = self
+            .media
+            .clone()
+            .ok_or_else(|| bad(0, "no m=video line"))?;
         // ffmpeg writes its SRTP streams as RTP/AVP with an a=crypto line: the key decides.
         if savp && self.srtp.is_none() {
             return Err(bad(
@@ -263,7 +318,9 @@ impl Parsed {
                 }
             }
         }
+        let rtx = self.retransmission(payload_type, &types);
         Ok(StreamDescription {
+            rtx,
             name: self.name,
             address: self.address.ok_or_else(|| bad(0, "no c= line"))?,
             port,
@@ -272,7 +329,28 @@ impl Parsed {
             packetization_mode: mode,
             capture_time_id: self.capture,
             srtp: self.srtp,
-            ssrc: self.ssrc,
+            ssrc: self.fid.map(|(m, _)| m).or(self.ssrc),
+        })
+    }
+
+    /// The retransmissions of media `payload_type`, where the medium lists an `rtx` type for
+    /// it and its receivers may ask for them.
+    fn retransmission(&self, payload_type: u8, types: &[u8]) -> Option<Retransmission> {
+        let apt = format!("apt={payload_type}");
+        let rtx = self.rtx_pts.iter().copied().find(|pt| {
+            types.contains(pt)
+                && self
+                    .fmtp
+                    .iter()
+                    .any(|(_, p, params)| p == pt && params.split(';').any(|kv| kv.trim() == apt))
+        })?;
+        let asks = self
+            .nack_pts
+            .iter()
+            .any(|p| p.is_none_or(|p| p == payload_type));
+        asks.then_some(Retransmission {
+            payload_type: rtx,
+            ssrc: self.fid.map(|(_, r)| r),
         })
     }
 }
@@ -292,7 +370,53 @@ mod tests {
             capture_time_id: Some(1),
             srtp: None,
             ssrc: None,
+            rtx: None,
         }
+    }
+
+    #[test]
+    fn retransmissions_are_written_and_read_as_a_browser_states_them() {
+        let d = StreamDescription {
+            ssrc: Some(11),
+            rtx: Some(Retransmission {
+                payload_type: 97,
+                ssrc: Some(12),
+            }),
+            ..ours()
+        };
+        let text = d.write();
+        for line in [
+            "m=video 5004 RTP/AVP 96 97",
+            "a=rtpmap:97 rtx/90000",
+            "a=fmtp:97 apt=96",
+            "a=rtcp-fb:96 nack\r\n",
+            "a=ssrc-group:FID 11 12",
+            "a=ssrc:12 cname:",
+        ] {
+            assert!(text.contains(line), "{line} in {text}");
+        }
+        assert_eq!(StreamDescription::parse(&text).unwrap(), d);
+        // As libwebrtc offers it: several codecs, rtx for each, feedback for all (`*`).
+        let offer = "v=0\r\no=- 1 2 IN IP4 10.0.0.2\r\ns=-\r\nc=IN IP4 10.0.0.2\r\nt=0 0\r\n\
+            m=video 6000 RTP/AVP 102 103 96 97\r\na=rtpmap:102 H264/90000\r\n\
+            a=fmtp:102 packetization-mode=1;profile-level-id=42e01f\r\n\
+            a=rtpmap:103 rtx/90000\r\na=fmtp:103 apt=102\r\na=rtpmap:96 VP8/90000\r\n\
+            a=rtpmap:97 rtx/90000\r\na=fmtp:97 apt=96\r\na=rtcp-fb:* nack\r\n\
+            a=ssrc-group:FID 5 6\r\na=ssrc:5 cname:x\r\na=ssrc:6 cname:x\r\n";
+        let o = StreamDescription::parse(offer).unwrap();
+        assert_eq!((o.payload_type, o.ssrc), (102, Some(5)));
+        assert_eq!(
+            o.rtx,
+            Some(Retransmission {
+                payload_type: 103,
+                ssrc: Some(6)
+            })
+        );
+        // No receiver feedback stated, or an rtx type for another codec: no retransmissions.
+        let quiet = offer.replace("a=rtcp-fb:* nack\r\n", "a=rtcp-fb:* nack pli\r\n");
+        assert_eq!(StreamDescription::parse(&quiet).unwrap().rtx, None);
+        let other = offer.replace("apt=102", "apt=101");
+        assert_eq!(StreamDescription::parse(&other).unwrap().rtx, None);
     }
 
     #[test]

@@ -3,8 +3,9 @@
 //! bit on each frame's last packet, and each frame's capture time on the robot's clock in the
 //! abs-capture-time header extension (RFC 8285 one-byte form, its 64-bit NTP-format time), so
 //! that the operator side knows how old a picture is. The receiver puts frames back together,
-//! counts what was lost, and after a loss waits for the next key frame rather than show a
-//! broken picture.
+//! counts what was lost, and after a loss goes on at the next frame that does not depend on
+//! what was lost (`reference`), or waits for the next key frame, rather than show a broken
+//! picture.
 
 use bytes::Bytes;
 use rtp::codecs::h264::{H264Packet, H264Payloader};
@@ -14,6 +15,7 @@ use rtp::packetizer::{Depacketizer as _, Payloader as _};
 use webrtc_util::marshal::{Marshal as _, Unmarshal as _};
 
 use crate::VideoError;
+use crate::reference::ReferenceChain;
 
 /// The media clock of video (RFC 6184).
 pub const CLOCK_HZ: u64 = 90_000;
@@ -121,6 +123,8 @@ pub struct ReceiverStats {
     pub frames: u64,
     /// Frames dropped because a packet of theirs (or of a frame they depend on) was lost.
     pub frames_dropped: u64,
+    /// Frames shown after a loss without a key frame: only non-reference frames were lost.
+    pub frames_recovered: u64,
 }
 
 /// One stream's receiver: datagrams in, whole frames out.
@@ -135,8 +139,8 @@ pub struct RtpReceiver {
     frame_capture_us: Option<u64>,
     /// A packet of the current frame was lost.
     broken: bool,
-    /// Since a loss, nothing is shown until a key frame.
-    awaiting_key: bool,
+    /// Which frames the decoder can take after a loss.
+    chain: ReferenceChain,
     pub stats: ReceiverStats,
 }
 
@@ -239,6 +243,20 @@ pub fn has_idr(annexb: &[u8]) -> bool {
         .any(|w| w[..3] == [0, 0, 1] && w[3] & 0x1f == 5)
 }
 
+/// Feedback `packet` as RFC 3550 §6.1 has RTCP go, compound: behind a receiver report of
+/// `receiver_ssrc` (with no report blocks), which standard senders (GStreamer's session)
+/// require before they read what follows.
+pub fn compound(receiver_ssrc: u32, packet: &[u8]) -> Vec<u8> {
+    use webrtc_util::marshal::Marshal as _;
+    let rr = rtcp::receiver_report::ReceiverReport {
+        ssrc: receiver_ssrc,
+        ..Default::default()
+    };
+    let mut out = rr.marshal().map_or_else(|_| Vec::new(), |b| b.to_vec());
+    out.extend_from_slice(packet);
+    out
+}
+
 /// A picture loss indication (RFC 4585, RTCP payload-specific feedback): the receiver of
 /// stream `media_ssrc` asks its sender for a key frame, having lost a picture.
 pub fn picture_loss_indication(sender_ssrc: u32, media_ssrc: u32) -> Vec<u8> {
@@ -250,20 +268,24 @@ pub fn picture_loss_indication(sender_ssrc: u32, media_ssrc: u32) -> Vec<u8> {
     pli.marshal().map_or_else(|_| Vec::new(), |b| b.to_vec())
 }
 
-/// The stream a datagram asks a key frame of, if it is a picture loss indication. Only a
-/// datagram of exactly a PLI's shape reaches the RTCP parser.
+/// The streams a datagram asks key frames of: its picture loss indications, alone or in a
+/// compound packet as a standard receiver sends them.
 pub fn parse_picture_loss_indication(d: &[u8]) -> Option<u32> {
-    // V=2, no padding, FMT 1; PT 206 (payload-specific feedback); length 2 words after.
-    if d.len() != 12 || d[..4] != [0x81, 206, 0, 2] {
-        return None;
-    }
-    let mut bytes = Bytes::copy_from_slice(d);
-    let packets = rtcp::packet::unmarshal(&mut bytes).ok()?;
-    packets.iter().find_map(|p| {
+    rtcp_packets(d).iter().find_map(|p| {
         p.as_any()
             .downcast_ref::<rtcp::payload_feedbacks::picture_loss_indication::PictureLossIndication>()
             .map(|pli| pli.media_ssrc)
     })
+}
+
+/// The RTCP packets of a datagram (compound or not); none where it is not RTCP (version 2, a
+/// first packet type of 200–206, RFC 5761 §4) or the RTCP parser refuses it.
+pub(crate) fn rtcp_packets(d: &[u8]) -> Vec<Box<dyn rtcp::packet::Packet + Send + Sync>> {
+    if d.len() < 8 || d.len() > 1500 || d[0] >> 6 != 2 || !(200..=206).contains(&d[1]) {
+        return Vec::new();
+    }
+    let mut bytes = Bytes::copy_from_slice(d);
+    rtcp::packet::unmarshal(&mut bytes).unwrap_or_default()
 }
 
 impl RtpReceiver {
@@ -272,10 +294,10 @@ impl RtpReceiver {
         self.ssrc
     }
 
-    /// Whether it shows nothing until a key frame (at the start, and since a loss): the time
-    /// to ask the sender for one.
+    /// Whether it shows nothing until a key frame (at the start, and since a reference frame
+    /// was lost): the time to ask the sender for one.
     pub fn awaiting_key(&self) -> bool {
-        self.awaiting_key
+        self.chain.awaiting_key()
     }
 
     /// A receiver of `payload_type`, taking the first stream (SSRC) it hears.
@@ -289,7 +311,7 @@ impl RtpReceiver {
             frame_timestamp: None,
             frame_capture_us: None,
             broken: false,
-            awaiting_key: true,
+            chain: ReferenceChain::default(),
             stats: ReceiverStats::default(),
         }
     }
@@ -335,7 +357,7 @@ impl RtpReceiver {
         }
         if gap > 0 {
             self.stats.lost += u64::from(gap);
-            self.awaiting_key = true;
+            self.chain.lost();
             // Lost before a frame's first packet: whose they were, its head says. A frame
             // that starts with the head of a NAL unit lost nothing of its own.
             self.broken |= !first_of_frame || !self.depacketizer.is_partition_head(&packet.payload);
@@ -374,26 +396,28 @@ impl RtpReceiver {
 
     fn drop_frame(&mut self) {
         self.stats.frames_dropped += 1;
-        self.awaiting_key = true;
+        self.chain.lost();
         self.frame.clear();
         self.broken = false;
         self.frame_timestamp = None;
         self.depacketizer = H264Packet::default();
     }
 
-    /// The frame is complete: shown unless broken or waiting for a key frame.
+    /// The frame is complete: shown unless broken or predicted from a frame that was lost.
     fn finish(&mut self, timestamp: u32) -> Option<ReceivedFrame> {
         let annexb = std::mem::take(&mut self.frame);
         let key = has_idr(&annexb);
         let broken = self.broken;
         self.broken = false;
         self.frame_timestamp = None;
-        if broken || (self.awaiting_key && !key) {
+        if broken {
+            self.chain.lost();
+        }
+        if broken || !self.chain.take(&annexb, key) {
             self.stats.frames_dropped += 1;
-            self.awaiting_key = true;
             return None;
         }
-        self.awaiting_key = false;
+        self.stats.frames_recovered = self.chain.recovered;
         self.stats.frames += 1;
         Some(ReceivedFrame {
             annexb,
@@ -419,6 +443,22 @@ mod tests {
         assert_eq!(parse_picture_loss_indication(&other), None);
         assert_eq!(parse_picture_loss_indication(&pli[..8]), None);
         assert_eq!(parse_picture_loss_indication(&[0x80; 12]), None);
+        // As GStreamer's session sends it: behind a receiver report, beside a NACK.
+        use webrtc_util::marshal::Marshal as _;
+        let rr = rtcp::receiver_report::ReceiverReport {
+            ssrc: 7,
+            ..Default::default()
+        };
+        let nack = crate::rtx::nack(7, 0xdead_beef, &[3, 4]);
+        let mut compound = rr.marshal().unwrap().to_vec();
+        compound.extend_from_slice(&nack);
+        assert_eq!(parse_picture_loss_indication(&compound), None);
+        compound.extend_from_slice(&pli);
+        assert_eq!(parse_picture_loss_indication(&compound), Some(0xdead_beef));
+        let ours = super::compound(7, &pli);
+        assert_eq!(ours.len(), 8 + 12);
+        assert_eq!(parse_picture_loss_indication(&ours), Some(0xdead_beef));
+        assert_eq!(crate::rtx::parse_nacks(&super::compound(7, &nack)).len(), 1);
     }
 
     fn encoded(frames: u32) -> Vec<(Vec<u8>, Vec<u8>)> {
@@ -474,16 +514,19 @@ mod tests {
         assert_eq!((rx.stats.lost, rx.stats.frames), (0, 20));
     }
 
-    #[test]
-    fn after_a_loss_nothing_is_shown_until_the_next_key_frame() {
+    /// The frames shown of `frames` where `lose(frame, packet, packets)` says which packets
+    /// are lost, and the receiver's counts.
+    fn shown_losing(
+        frames: u32,
+        lose: impl Fn(usize, usize, usize) -> bool,
+    ) -> (Vec<(usize, bool)>, ReceiverStats) {
         let mut tx = RtpSender::new(7);
         let mut rx = RtpReceiver::new(PAYLOAD_TYPE);
         let mut shown = Vec::new();
-        for (k, (_, au)) in encoded(32).into_iter().enumerate() {
+        for (k, (_, au)) in encoded(frames).into_iter().enumerate() {
             let packets = tx.packetize(&au, k as u64 * 66_667).unwrap();
             for (n, p) in packets.iter().enumerate() {
-                // Frame 3 loses its last packet.
-                if k == 3 && n == packets.len() - 1 {
+                if lose(k, n, packets.len()) {
                     continue;
                 }
                 if let Some(f) = rx.push(p).unwrap() {
@@ -491,13 +534,31 @@ mod tests {
                 }
             }
         }
+        (shown, rx.stats)
+    }
+
+    #[test]
+    fn after_a_lost_reference_frame_nothing_is_shown_until_the_next_key_frame() {
+        // Two temporal layers: the odd frames are non-reference frames, the even ones
+        // reference frames; key frames every 16.
+        let (shown, stats) = shown_losing(40, |k, n, len| k == 4 && n == len - 1);
         let ks: Vec<usize> = shown.iter().map(|(k, _)| *k).collect();
-        // 0..=2 shown, 3 lost, 4..=14 depend on it, 15 is the next key frame.
-        assert_eq!(&ks[..3], &[0, 1, 2]);
-        assert_eq!(ks[3], 15, "{ks:?}");
-        assert!(shown[3].1);
-        assert_eq!(rx.stats.lost, 1, "{:?}", rx.stats);
-        assert_eq!(ks.len(), 32 - 12, "{ks:?}");
+        // 0..=3 shown, 4 lost, 5..=15 depend on it, 16 is the next key frame.
+        assert_eq!(&ks[..4], &[0, 1, 2, 3]);
+        assert_eq!(ks[4], 16, "{ks:?}");
+        assert!(shown[4].1);
+        assert_eq!(stats.lost, 1, "{stats:?}");
+        assert_eq!(ks.len(), 40 - 12, "{ks:?}");
+        assert_eq!(stats.frames_recovered, 0);
+    }
+
+    #[test]
+    fn a_lost_non_reference_frame_costs_that_frame_alone() {
+        // Frames 3 and 7 lost (a packet each at this size).
+        let (shown, stats) = shown_losing(12, |k, _, _| k == 3 || k == 7);
+        let ks: Vec<usize> = shown.iter().map(|(k, _)| *k).collect();
+        assert_eq!(ks, [0, 1, 2, 4, 5, 6, 8, 9, 10, 11], "{stats:?}");
+        assert_eq!((stats.lost, stats.frames_recovered), (2, 2), "{stats:?}");
     }
 
     #[test]
