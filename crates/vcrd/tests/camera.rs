@@ -264,7 +264,7 @@ fn the_daemon_asks_a_gstreamer_camera_for_lost_packets_and_takes_its_retransmiss
     let (dir, port, sdp) = ip_camera("gstreamer-rtx");
     let mut camera = Command::new(python)
         .arg(vcr_tests::gst_rtx_script())
-        .args(["send", "127.0.0.1", &port.to_string(), "8", "0.05"])
+        .args(["send", "127.0.0.1", &port.to_string(), "12", "0.05"])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .spawn()
@@ -332,10 +332,12 @@ fn the_daemon_asks_a_gstreamer_camera_for_lost_packets_and_takes_its_retransmiss
         "{yard}"
     );
     assert_eq!(asked["suspended"], false, "{yard}");
-    // Every gap closed (an answer netsim drops is asked for again), so eight seconds at
-    // 15 frames/s lose no picture to a lost packet.
-    assert_eq!(n(&asked["expired"]), 0, "{yard}");
-    assert_eq!(n(&yard["receiver"]["lost"]), 0, "{yard}");
-    assert!(n(&yard["pictures"]) >= 100, "{yard}");
+    // Every gap closed (an answer netsim drops is asked for again) but at most one: about
+    // nine of twelve seconds' 180 packets are dropped, and one in the camera's last moments
+    // may find it gone before its answer (once in CI a run's single loss stayed lost).
+    // Without the requests all nine stay lost.
+    assert!(n(&asked["expired"]) <= 1, "{yard}");
+    assert!(n(&yard["receiver"]["lost"]) <= 1, "{yard}");
+    assert!(n(&yard["pictures"]) >= 150, "{yard}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -403,14 +403,18 @@ impl NackList {
     }
 
     /// How long the jitter buffer should hold a gap for its retransmission: the round trip
-    /// and a margin where it fits the deadline, else `otherwise_us`.
+    /// and a margin where it fits the deadline; the deadline before any answer has measured
+    /// it (so that a retry, where the first answer was lost, can still close the gap); else
+    /// `otherwise_us`.
     pub fn hold_us(&self, otherwise_us: u64) -> u64 {
+        let most_us = self.deadline_us.max(otherwise_us);
         match self.stats.round_trip_ms {
             Some(r) if !self.stats.suspended => {
                 let want = (r * 1.5e3) as u64 + 10_000;
-                want.clamp(otherwise_us, self.deadline_us.max(otherwise_us))
+                want.clamp(otherwise_us, most_us)
             }
-            _ => otherwise_us,
+            Some(_) => otherwise_us,
+            None => most_us,
         }
     }
 
@@ -599,6 +603,9 @@ mod tests {
         let mut first = list.due(1_000);
         first.sort_unstable();
         assert_eq!(first, [11, 12, 13]);
+        // No answer has measured the round trip yet: the gap is held until the deadline, so
+        // that a retry's answer can still close it.
+        assert_eq!(list.hold_us(80_000), 150_000);
         assert!(
             list.due(2_000).is_empty(),
             "asked once until a retry is due"
