@@ -284,10 +284,17 @@ fn gstreamer_asks_the_site_camera_for_lost_packets_and_gets_them_as_rtx() {
         "GStreamer asked for nothing: {counts}"
     );
     assert!(sent.nacks > 0 && sent.resent > 0, "{sent:?}");
-    // Every packet asked for that the camera still kept was sent again, and GStreamer took
-    // them back to the media: not all (netsim drops a twentieth of them too, and those sent
-    // as GStreamer stops never arrive), and none it was not sent.
-    assert_eq!(sent.resent + sent.unknown, sent.asked, "{sent:?}");
+    // Every packet asked for that the camera still kept was sent again (once: a number asked
+    // for twice within 10 ms is answered once, counted as repeated; none was over the share,
+    // as 5 % of the media is far below half), and GStreamer took them back to the media: not
+    // all (netsim drops a twentieth of them too, and those sent as GStreamer stops never
+    // arrive), and none it was not sent.
+    assert_eq!(sent.throttled, 0, "{sent:?}");
+    assert_eq!(
+        sent.resent + sent.unknown + sent.repeated,
+        sent.asked,
+        "{sent:?}"
+    );
     assert!(sent.unknown * 10 <= sent.asked, "{sent:?}");
     let taken = n("num-rtx-assoc-packets");
     assert!(
