@@ -200,9 +200,11 @@ impl FecSender {
             .iter()
             .map(|p| shard_of(p).ok_or_else(|| bad("a packet too long to protect".into())))
             .collect::<Result<Vec<_>, _>>()?;
-        let reference = packets
-            .iter()
-            .any(|p| p.payload.first().is_some_and(|b| b & 0x60 != 0));
+        let reference = packets.iter().any(|p| {
+            p.payload.first().is_some_and(|&b| {
+                h264_reader::nal::NalHeader::new(b).is_ok_and(|h| h.nal_ref_idc() > 0)
+            })
+        });
         let repairs = self.config.repairs(media.len(), reference);
         if repairs == 0 {
             return Ok(Vec::new());

@@ -156,7 +156,7 @@ impl ReferenceChain {
 
 /// The NAL units of an Annex B byte stream (between start codes, trailing zeros left to the
 /// parser, which reads the RBSP's stop bit), none empty.
-fn nal_units(annexb: &[u8]) -> impl Iterator<Item = &[u8]> {
+pub(crate) fn nal_units(annexb: &[u8]) -> impl Iterator<Item = &[u8]> {
     let mut starts = Vec::new();
     let mut k = 0;
     while k + 3 <= annexb.len() {

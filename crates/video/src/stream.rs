@@ -238,16 +238,13 @@ fn check_payload(p: &[u8]) -> Result<(), String> {
 
 /// Whether an Annex B access unit holds an IDR slice (NAL unit type 5).
 pub fn has_idr(annexb: &[u8]) -> bool {
-    annexb
-        .windows(4)
-        .any(|w| w[..3] == [0, 0, 1] && w[3] & 0x1f == 5)
+    crate::reference::nal_units(annexb).any(|nal| nal[0] & 0x1f == 5)
 }
 
 /// Feedback `packet` as RFC 3550 §6.1 has RTCP go, compound: behind a receiver report of
 /// `receiver_ssrc` (with no report blocks), which standard senders (GStreamer's session)
 /// require before they read what follows.
 pub fn compound(receiver_ssrc: u32, packet: &[u8]) -> Vec<u8> {
-    use webrtc_util::marshal::Marshal as _;
     let rr = rtcp::receiver_report::ReceiverReport {
         ssrc: receiver_ssrc,
         ..Default::default()
