@@ -115,7 +115,8 @@ pub struct RateStats {
     /// sent by more than the link could explain: not believed.
     pub unknown: u64,
     pub absurd: u64,
-    /// Packets reported again (a report out of order, or a duplicate): taken once.
+    /// Packets reported again (each report repeats the one before; or a report out of order,
+    /// or a duplicate): taken once.
     pub repeated: u64,
     /// Times the rate came down, for a queue the reports showed, for loss, and for reports
     /// falling behind the sends.
@@ -140,6 +141,8 @@ struct SentPacket {
     send_us: u64,
     bytes: u32,
     reported: bool,
+    /// A report has said it missing (it may yet be reported arrived).
+    missing: bool,
     /// The probe cluster it is padding of.
     probe: Option<u32>,
 }
@@ -156,6 +159,11 @@ const DECREASE_HOLD_US: u64 = 300_000;
 /// Growth per second at an empty queue (×): up to the last decrease's rate, and past it.
 const GROWTH_PER_S: f64 = 0.5;
 const GROWTH_NEAR_PER_S: f64 = 0.03;
+/// A packet a report said missing is lost only where no report says it arrived within this
+/// long (µs): each stream meets the air on its own way, so a later number may arrive first,
+/// and a report that says it missing may be followed by one that says it arrived (a few
+/// reports' intervals, each report repeating the one before).
+const REORDER_WINDOW_US: u64 = 250_000;
 /// Packets unreported for this long are taken as lost with their report.
 const IN_FLIGHT_HORIZON_US: u64 = 2_000_000;
 /// The queue is the least a packet met over this long of arrivals (µs), and over at least
@@ -220,6 +228,9 @@ pub struct RateControl {
     recent_queue: VecDeque<(i64, f64)>,
     /// Each recent report: when, how many it said lost and how many arrived.
     recent_loss: VecDeque<(u64, u32, u32)>,
+    /// Packets reported missing, by number, and when: lost where still missing after
+    /// [`REORDER_WINDOW_US`].
+    missing: VecDeque<(u64, u64)>,
 
     queue_ms: f64,
     target_bps: f64,
@@ -256,6 +267,7 @@ impl RateControl {
             congested_bps: None,
             recent_queue: VecDeque::new(),
             recent_loss: VecDeque::new(),
+            missing: VecDeque::new(),
 
             queue_ms: 0.0,
             target_bps: start_bps,
@@ -369,6 +381,7 @@ impl RateControl {
             send_us,
             bytes: u32::try_from(bytes).unwrap_or(u32::MAX),
             reported: false,
+            missing: false,
             probe,
         });
         self.stats.sent += 1;
@@ -394,7 +407,8 @@ impl RateControl {
         }
         self.last_report_us = Some(now_us);
         let mut newest_send_us = None;
-        let (mut queued, mut lost, mut taken) = (0u32, 0u32, 0u32);
+        let (mut queued, mut taken) = (0u32, 0u32);
+
         for &(wire, arrival) in packets {
             let Some(k) = self.find(wire) else {
                 self.stats.unknown += 1;
@@ -407,9 +421,12 @@ impl RateControl {
             let sent = self.sent[k];
             let Some(arrival_us) = arrival else {
                 // Reported missing: it may still be reported arrived later.
-                lost += 1;
-                self.prober
-                    .on_reported(sent.probe, sent.send_us, None, sent.bytes);
+                if !sent.missing {
+                    self.sent[k].missing = true;
+                    self.missing.push_back((sent.seq, now_us));
+                    self.prober
+                        .on_reported(sent.probe, sent.send_us, None, sent.bytes);
+                }
                 continue;
             };
             let owd = arrival_us - sent.send_us as i64;
@@ -429,6 +446,7 @@ impl RateControl {
             taken += 1;
             self.acked.push_back((arrival_us, sent.send_us, sent.bytes));
         }
+        let lost = self.take_losses(now_us);
         self.stats.acked += u64::from(taken);
         self.stats.lost += u64::from(lost);
         if queued > 0 {
@@ -487,6 +505,25 @@ impl RateControl {
                 self.congested_bps = None;
             }
         }
+    }
+
+    /// The packets reported missing over [`REORDER_WINDOW_US`] ago that no report has said
+    /// arrived since (or that are forgotten unreported): lost.
+    fn take_losses(&mut self, now_us: u64) -> u32 {
+        let mut lost = 0;
+        while let Some(&(seq, since)) = self.missing.front() {
+            if now_us.saturating_sub(since) < REORDER_WINDOW_US {
+                break;
+            }
+            self.missing.pop_front();
+            let first = self.sent.front().map_or(u64::MAX, |p| p.seq);
+            let arrived = seq
+                .checked_sub(first)
+                .and_then(|k| self.sent.get(k as usize))
+                .is_some_and(|p| p.reported);
+            lost += u32::from(!arrived);
+        }
+        lost
     }
 
     /// The share of packets the reports of the last [`LOSS_WINDOW_US`] said lost, this
@@ -881,6 +918,35 @@ mod tests {
         };
         let plain = run(config, 1.6e6, cut, 35);
         assert!(at(&plain, 30.0).2 < 3.2e6, "{:?}", at(&plain, 30.0));
+    }
+
+    #[test]
+    fn a_packet_reported_missing_and_then_arrived_is_not_lost() {
+        let mut rc = RateControl::new(RateConfig::default()).unwrap();
+        for k in 0..6 {
+            rc.on_sent(k * 1000, 1200);
+        }
+        // 2 arrives after 3 and 4 (another stream's way through the air); 5 never does.
+        rc.on_report(
+            300_000,
+            &[
+                (0, Some(250_000)),
+                (1, Some(251_000)),
+                (2, None),
+                (3, Some(253_000)),
+                (4, Some(254_000)),
+            ],
+        );
+        rc.on_report(
+            350_000,
+            &[(2, Some(290_000)), (3, None), (4, None), (5, None)],
+        );
+        assert_eq!(rc.stats().lost, 0, "nothing is lost before the window");
+        rc.on_report(400_000, &[]);
+        rc.on_report(620_000, &[]);
+        let s = rc.stats();
+        // 3 and 4 were reported once arrived, and are not lost for a later report's gap.
+        assert_eq!((s.acked, s.lost, s.repeated), (5, 1, 2), "{s:?}");
     }
 
     #[test]

@@ -80,9 +80,16 @@ pub fn is_padding_only(packet: &[u8]) -> bool {
             .is_some_and(|&pad| pad > 0 && at + usize::from(pad) == packet.len())
 }
 
-/// The receiver's record of arrivals, turned into feedback as often as it is asked.
+/// The receiver's record of arrivals, turned into feedback as often as it is asked. Each
+/// report covers the arrivals of the one before it as well (RFC 8888 §3.1 lets a report
+/// repeat what earlier ones said): a lost report costs the sender nothing, and a packet an
+/// earlier report called missing that arrived late behind another stream's is reported
+/// arrived even where the report that said so first is lost.
 pub struct ArrivalRecorder {
     inner: interceptor::twcc::Recorder,
+    /// What the last report covered, and what arrived since.
+    reported: Vec<(u32, u16, i64)>,
+    since: Vec<(u32, u16, i64)>,
 }
 
 impl std::fmt::Debug for ArrivalRecorder {
@@ -95,17 +102,27 @@ impl ArrivalRecorder {
     pub fn new(sender_ssrc: u32) -> Self {
         Self {
             inner: interceptor::twcc::Recorder::new(sender_ssrc),
+            reported: Vec::new(),
+            since: Vec::new(),
         }
     }
 
     /// A packet of stream `ssrc` numbered `seq` arrived at `arrival_us` (the receiver's clock).
     pub fn record(&mut self, ssrc: u32, seq: u16, arrival_us: u64) {
-        self.inner
-            .record(ssrc, seq, i64::try_from(arrival_us).unwrap_or(i64::MAX));
+        self.since
+            .push((ssrc, seq, i64::try_from(arrival_us).unwrap_or(i64::MAX)));
     }
 
-    /// The feedback on what arrived since the last call: RTCP packets, each marshalled.
+    /// The feedback on what arrived since the last call and what the last call covered: RTCP
+    /// packets, each marshalled; none where nothing arrived since.
     pub fn feedback(&mut self) -> Vec<Vec<u8>> {
+        if self.since.is_empty() {
+            return Vec::new();
+        }
+        for &(ssrc, seq, at) in self.reported.iter().chain(&self.since) {
+            self.inner.record(ssrc, seq, at);
+        }
+        self.reported = std::mem::take(&mut self.since);
         self.inner
             .build_feedback_packet()
             .into_iter()
@@ -176,6 +193,38 @@ mod tests {
         let mut bad = p.clone();
         *bad.last_mut().unwrap() = 254;
         assert!(!is_padding_only(&bad));
+    }
+
+    #[test]
+    fn each_report_repeats_the_last_so_that_a_lost_one_costs_nothing() {
+        let mut r = ArrivalRecorder::new(7);
+        // 10 (another stream's) arrives before 3..9: the first report calls them missing.
+        for seq in [0u16, 1, 2, 10] {
+            r.record(1, seq, 5_000_000 + u64::from(seq) * 1000);
+        }
+        let first = arrivals(&r.feedback()[0]).unwrap();
+        assert!(
+            first
+                .iter()
+                .filter(|(s, _)| (3..10).contains(s))
+                .all(|(_, a)| a.is_none())
+        );
+        for seq in 3u16..10 {
+            r.record(1, seq, 5_020_000 + u64::from(seq) * 1000);
+        }
+        let _lost_on_its_way = r.feedback();
+        r.record(1, 11, 5_040_000);
+        let third = arrivals(&r.feedback()[0]).unwrap();
+        // The third says what the lost second said: 3..9 arrived, and 11.
+        for seq in (3u16..10).chain([11]) {
+            assert!(
+                third.iter().any(|&(s, a)| s == seq && a.is_some()),
+                "{seq} in {third:?}"
+            );
+        }
+        assert_eq!(third.first().map(|p| p.0), Some(3));
+        // Nothing new: no report.
+        assert!(r.feedback().is_empty());
     }
 
     #[test]
