@@ -1,6 +1,7 @@
 //! Fuzzes what the depth sensor's side sends: any datagrams into the depth frame's reassembly
-//! and decoding, and any bytes as a world message; no panic, a frame only from pieces that
-//! parsed, and a world message that decodes encodes back to the same bytes.
+//! and decoding (numbered pieces among them), and any bytes as a world message; no panic, a
+//! frame only from pieces that parsed, and a world message that decodes encodes back to the
+//! same bytes.
 #![no_main]
 
 use depth::image::{Reassembler, decode};
@@ -14,6 +15,9 @@ fuzz_target!(|data: &[u8]| {
     while let Some((&n, tail)) = rest.split_first() {
         let n = (usize::from(n) * 8).min(tail.len());
         let (datagram, after) = tail.split_at(n);
+        if let Some(seq) = depth::image::number_of(datagram) {
+            assert!(depth::image::numbered(datagram, seq).is_none());
+        }
         if let Ok(Some(frame)) = pieces.push(datagram) {
             if let Ok(image) = decode(&frame, &i) {
                 assert_eq!(image.depth_m.len(), 80 * 60);

@@ -197,7 +197,7 @@ pub enum Record {
 }
 
 /// The machine's uplink as its rate control sees it: the room the reports show, the queue
-/// they met, and each camera's share of the room.
+/// they met, each camera's share of the room and the depth image's.
 #[derive(
     Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
 )]
@@ -205,6 +205,20 @@ pub struct UplinkRate {
     pub estimate_kbit_s: f64,
     pub queue_ms: f64,
     pub cameras: Vec<CameraRate>,
+    /// Where the depth image takes part in the share.
+    #[serde(default)]
+    pub depth: Option<DepthRate>,
+}
+
+/// The depth image's share of the uplink: what its images may send, and the share of its
+/// frames whose image goes (under 1 where that is below what the images need; the world
+/// message goes with every frame).
+#[derive(
+    Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
+pub struct DepthRate {
+    pub kbit_s: f64,
+    pub image_share: f64,
 }
 
 /// A camera's share of the uplink: its encoder's aim, and the share of its frames it sends

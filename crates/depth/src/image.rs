@@ -89,13 +89,17 @@ pub fn decimated(i: &Intrinsics, factor: u32) -> Intrinsics {
 }
 
 /// A frame on the wire: "VCRD", the format's version, then this header, then the zstd'd
-/// millimetres.
+/// millimetres. Version 2 is version 1 with the sender's transport-wide number (as the
+/// cameras' RTP carries it, for the uplink's rate control) after the header.
 const MAGIC: &[u8; 4] = b"VCRD";
 const VERSION: u8 = 1;
-/// The most a datagram carries of a frame.
+const VERSION_NUMBERED: u8 = 2;
+/// The most a datagram carries of a frame (a numbered one two bytes more).
 pub const FRAGMENT_BYTES: usize = 1200;
 /// magic 4, version 1, frame id 4, piece 2, pieces 2.
 const FRAGMENT_HEADER: usize = 13;
+/// The transport-wide number's bytes in a numbered piece.
+const NUMBER_BYTES: usize = 2;
 
 /// A frame's bytes: capture time, size, and its compressed millimetres.
 pub fn encode(image: &DepthImage) -> Vec<u8> {
@@ -177,6 +181,28 @@ pub fn fragments(frame_id: u32, bytes: &[u8]) -> Vec<Vec<u8>> {
         .collect()
 }
 
+/// A piece of a frame (from [`fragments`]) numbered `seq` on the transport, as it leaves the
+/// sender; None where `fragment` is not an unnumbered piece.
+pub fn numbered(fragment: &[u8], seq: u16) -> Option<Vec<u8>> {
+    if fragment.len() < FRAGMENT_HEADER || &fragment[..4] != MAGIC || fragment[4] != VERSION {
+        return None;
+    }
+    let mut d = Vec::with_capacity(fragment.len() + NUMBER_BYTES);
+    d.extend_from_slice(&fragment[..FRAGMENT_HEADER]);
+    d[4] = VERSION_NUMBERED;
+    d.extend_from_slice(&seq.to_le_bytes());
+    d.extend_from_slice(&fragment[FRAGMENT_HEADER..]);
+    Some(d)
+}
+
+/// A piece's transport-wide number, where it carries one.
+pub fn number_of(datagram: &[u8]) -> Option<u16> {
+    (datagram.len() >= FRAGMENT_HEADER + NUMBER_BYTES
+        && &datagram[..4] == MAGIC
+        && datagram[4] == VERSION_NUMBERED)
+        .then(|| u16::from_le_bytes([datagram[FRAGMENT_HEADER], datagram[FRAGMENT_HEADER + 1]]))
+}
+
 /// A frame being put back together.
 #[derive(Debug)]
 struct Partial {
@@ -204,9 +230,14 @@ impl Reassembler {
         if datagram.len() < FRAGMENT_HEADER || &datagram[..4] != MAGIC {
             return Err(bad("not a depth frame's piece"));
         }
-        if datagram[4] != VERSION {
-            return Err(bad("an unknown version of the depth format"));
-        }
+        let body_at = match datagram[4] {
+            VERSION => FRAGMENT_HEADER,
+            VERSION_NUMBERED if datagram.len() >= FRAGMENT_HEADER + NUMBER_BYTES => {
+                FRAGMENT_HEADER + NUMBER_BYTES
+            }
+            VERSION_NUMBERED => return Err(bad("a numbered piece shorter than its header")),
+            _ => return Err(bad("an unknown version of the depth format")),
+        };
         let id = u32::from_le_bytes(datagram[5..9].try_into().map_err(|_| bad("header"))?);
         let piece = usize::from(u16::from_le_bytes([datagram[9], datagram[10]]));
         let count = usize::from(u16::from_le_bytes([datagram[11], datagram[12]]));
@@ -239,7 +270,7 @@ impl Reassembler {
             return Err(bad("pieces of one frame disagree on their count"));
         }
         if p.pieces[piece].is_none() {
-            p.pieces[piece] = Some(datagram[FRAGMENT_HEADER..].to_vec());
+            p.pieces[piece] = Some(datagram[body_at..].to_vec());
             p.have += 1;
         }
         if p.have < count {
@@ -297,6 +328,31 @@ mod tests {
         for (a, b) in got.depth_m.iter().zip(&image.depth_m) {
             assert!(a.is_nan() == b.is_nan() && (a.is_nan() || (a - b).abs() <= 0.0005));
         }
+    }
+
+    #[test]
+    fn numbered_pieces_carry_their_number_and_the_same_frame() {
+        let (i, image) = frame();
+        let plain = fragments(4, &encode(&image));
+        let pieces: Vec<Vec<u8>> = plain
+            .iter()
+            .enumerate()
+            .map(|(k, p)| numbered(p, 65_534u16.wrapping_add(k as u16)).unwrap())
+            .collect();
+        assert_eq!(number_of(&pieces[0]), Some(65_534));
+        assert_eq!(number_of(&pieces[2]), Some(0), "the numbers wrap");
+        assert_eq!(number_of(&plain[0]), None);
+        assert_eq!(numbered(&pieces[0], 1), None, "numbered once");
+        assert_eq!(numbered(b"VCRW\x01", 1), None);
+        let mut r = Reassembler::default();
+        let got: Vec<_> = pieces.iter().filter_map(|p| r.push(p).unwrap()).collect();
+        assert_eq!(
+            decode(&got[0], &i).unwrap().depth_m.len(),
+            image.depth_m.len()
+        );
+        let mut short = pieces[0][..FRAGMENT_HEADER + 1].to_vec();
+        short[4] = VERSION_NUMBERED;
+        assert!(r.push(&short).unwrap_err().to_string().contains("shorter"));
     }
 
     #[test]

@@ -120,6 +120,8 @@ pub struct Snapshot {
     pub uplink_estimate_bps: Option<f64>,
     pub uplink_queue_s: Option<f64>,
     pub camera_target_bps: Vec<(String, f64)>,
+    /// The depth image's share (bit/s), where it takes part.
+    pub depth_target_bps: Option<f64>,
     /// The machine the station drives where it is a fleet's (`site-a/exc-3`): every figure
     /// carries it as the label `machine`, so that one Prometheus tells the fleet's apart.
     pub machine: Option<String>,
@@ -279,7 +281,8 @@ fn link_figures(e: &mut DescriptorEncoder, s: &Snapshot) -> std::fmt::Result {
     Ok(())
 }
 
-/// The uplink's room and queue and each camera's aim, where rate control runs.
+/// The uplink's room and queue, each camera's aim and the depth image's share, where rate
+/// control runs.
 fn uplink_figures(e: &mut DescriptorEncoder, s: &Snapshot) -> std::fmt::Result {
     let bits_per_second = Unit::Other("bits_per_second".into());
     if let Some(v) = s.uplink_estimate_bps {
@@ -297,6 +300,15 @@ fn uplink_figures(e: &mut DescriptorEncoder, s: &Snapshot) -> std::fmt::Result {
             "vcr_uplink_queue",
             "the queue the rate control's reports show on the machine's uplink",
             Some(&Unit::Seconds),
+            v,
+        )?;
+    }
+    if let Some(v) = s.depth_target_bps {
+        gauge(
+            e,
+            "vcr_depth_target",
+            "the depth image's share of the machine's uplink under rate control",
+            Some(&bits_per_second),
             v,
         )?;
     }
@@ -535,6 +547,7 @@ mod tests {
             uplink_estimate_bps: Some(2.5e6),
             uplink_queue_s: Some(0.004),
             camera_target_bps: vec![("site".into(), 8e5), ("cab".into(), 6e5)],
+            depth_target_bps: Some(2.4e5),
             ..Snapshot::default()
         });
         let page = encode(&shared);
@@ -542,6 +555,7 @@ mod tests {
             "vcr_uplink_estimate_bits_per_second 2500000",
             "vcr_uplink_queue_seconds 0.004",
             "vcr_camera_target_bits_per_second{camera=\"cab\"} 600000",
+            "vcr_depth_target_bits_per_second 240000",
         ] {
             assert!(page.contains(figure), "{figure} in {page}");
         }

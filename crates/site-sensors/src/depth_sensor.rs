@@ -35,6 +35,8 @@ pub struct DepthOptions {
     pub impairment: Impairment,
     /// The radio the machine's flows share, where one is modelled.
     pub radio: Option<wire::radio::RadioLink>,
+    /// The depth image's part in the cameras' rate control, where it runs.
+    pub rate: Option<crate::DepthRate>,
     pub seed: u64,
 }
 
@@ -52,6 +54,9 @@ pub struct DepthStats {
     pub send_errors: u64,
     /// Image datagrams dropped by the sender's pacer, having waited too long.
     pub pacer_dropped: u64,
+    /// Frames whose image was not sent, its share of the uplink being under what its images
+    /// need (the world message went).
+    pub images_skipped: u64,
     /// Time rendering the truth, and registering (s).
     pub render_s: f64,
     pub register_s: f64,
@@ -78,6 +83,34 @@ struct DepthSensing {
     /// The image's datagrams wait here and leave spread over half the sensor's period, not
     /// in one burst at the radio (where one is modelled); the world message does not wait.
     pacer: congestion::MediaPacer<Vec<u8>>,
+    rate: Option<crate::DepthRate>,
+    images: ImageShare,
+}
+
+/// Which frames' images go, where only a share of them may: each frame adds its share, and
+/// an image goes each time the sum reaches one, so that the images sent are spread evenly
+/// (the sum held at one, so that a share that comes back after a low one sends no burst).
+#[derive(Debug)]
+struct ImageShare {
+    credit: f64,
+}
+
+impl Default for ImageShare {
+    fn default() -> Self {
+        Self { credit: 1.0 }
+    }
+}
+
+impl ImageShare {
+    /// Whether this frame's image goes, its share being `share` (1: all).
+    fn admit(&mut self, share: f64) -> bool {
+        self.credit = (self.credit + share.clamp(0.0, 1.0)).min(1.0);
+        let go = self.credit >= 1.0 - 1e-9;
+        if go {
+            self.credit -= 1.0;
+        }
+        go
+    }
 }
 
 /// A depth image leaves within this share of the sensor's period.
@@ -122,6 +155,8 @@ impl SiteDepth {
             frame_id: 0,
             // Paced at each image's size from the first; unpaced where no radio is modelled.
             pacer: congestion::MediaPacer::new(o.radio.as_ref().map(|_| 1e6), 1000.0),
+            rate: o.rate,
+            images: ImageShare::default(),
         };
         let stop = Arc::new(AtomicBool::new(false));
         let stats = Arc::new(Mutex::new(DepthStats::default()));
@@ -185,6 +220,7 @@ impl DepthSensing {
             }
             let now = now_us();
             while let Some((d, bytes)) = self.pacer.pop_ready(now) {
+                let (d, bytes) = self.numbered(now, d, bytes);
                 self.line.push_sized(now, d, bytes);
             }
             while let Some(d) = self.line.pop_due(now) {
@@ -232,10 +268,33 @@ impl DepthSensing {
         }
         let image: Vec<(Vec<u8>, usize)> = sized.collect();
         let image_bytes: usize = image.iter().map(|(_, b)| b).sum();
-        let spread_s = r.sensor.period_us() as f64 * 1e-6 * IMAGE_SPREAD;
+        let period_s = r.sensor.period_us() as f64 * 1e-6;
+        if let Some(rate) = &self.rate {
+            rate.set_need(image_bytes as f64 * 8.0 / period_s);
+            if !self.images.admit(rate.image_share()) {
+                if let Ok(mut st) = stats.lock() {
+                    st.images_skipped += 1;
+                }
+                return;
+            }
+        }
+        let spread_s = period_s * IMAGE_SPREAD;
         self.pacer.set_rate(image_bytes as f64 * 8.0 / spread_s);
         for (d, bytes) in image {
             self.pacer.push(now_us, d, bytes);
+        }
+    }
+
+    /// An image's datagram as it leaves for the radio, numbered where rate control runs.
+    fn numbered(&self, now_us: u64, d: Vec<u8>, bytes: usize) -> (Vec<u8>, usize) {
+        // The number's two bytes.
+        let on_air = bytes + 2;
+        let Some(seq) = self.rate.as_ref().and_then(|r| r.on_sent(now_us, on_air)) else {
+            return (d, bytes);
+        };
+        match depth::image::numbered(&d, seq) {
+            Some(n) => (n, on_air),
+            None => (d, bytes),
         }
     }
 
@@ -258,5 +317,27 @@ impl DepthSensing {
                 Err(_) => st.send_errors += 1,
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_share_of_the_images_goes_spread_evenly() {
+        let mut s = ImageShare::default();
+        let sent: Vec<bool> = (0..8).map(|_| s.admit(0.5)).collect();
+        assert_eq!(sent, [true, false, true, false, true, false, true, false]);
+        let mut s = ImageShare::default();
+        assert_eq!((0..10).filter(|_| s.admit(0.3)).count(), 3);
+        let mut s = ImageShare::default();
+        assert!((0..5).all(|_| s.admit(1.0)));
+        // A share that comes back after a long low one does not send a burst.
+        let mut s = ImageShare::default();
+        (0..20).for_each(|_| {
+            s.admit(0.0);
+        });
+        assert_eq!((0..4).filter(|_| s.admit(1.0)).count(), 4);
     }
 }

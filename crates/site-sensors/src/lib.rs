@@ -17,7 +17,7 @@ pub mod depth_sensor;
 pub mod depth_site;
 mod keyframe_requests;
 mod rate;
-pub use rate::{RatePoint, RateReport, RateSampler};
+pub use rate::{DepthRate, RatePoint, RateReport, RateSampler};
 mod send;
 pub use send::camera_keys;
 
@@ -340,6 +340,13 @@ impl SiteCameras {
     pub fn rate_sampler(&self) -> Option<RateSampler> {
         let names = self.descriptions.iter().map(|d| d.name.clone()).collect();
         self.rate.clone().map(|r| RateSampler::new(r, names))
+    }
+
+    /// The depth image's part in rate control, where it runs: its weight is `priorities`'
+    /// entry for the sensor `name` (1 if not named).
+    pub fn depth_rate(&self, config: &congestion::RateConfig, name: &str) -> Option<DepthRate> {
+        let weight = config.demand(name).weight;
+        self.rate.clone().map(|r| DepthRate::new(r, weight))
     }
 
     /// What rate control did, where it runs.

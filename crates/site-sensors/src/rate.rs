@@ -1,6 +1,7 @@
 //! The cameras' rate control on the machine: the estimate the send thread numbers each
 //! packet for, the feedback thread hands the operator side's reports to, and the capture
-//! thread takes each camera's share from; and its trace, each 100 ms.
+//! thread takes each camera's share from; the depth image's part in it ([`DepthRate`]); and
+//! its trace, each 100 ms.
 
 use std::sync::{Arc, Mutex};
 
@@ -20,6 +21,9 @@ pub struct RatePoint {
     /// Each camera's encoder's aim, and the share of its frames it sends.
     pub cameras_kbit_s: Vec<f64>,
     pub frame_shares: Vec<f64>,
+    /// The depth image's share and the share of its images it sends, where it takes part.
+    pub depth_kbit_s: Option<f64>,
+    pub depth_image_share: Option<f64>,
 }
 
 /// What rate control did over a run.
@@ -40,8 +44,12 @@ const TRACE_KEPT: usize = 36_000;
 #[derive(Debug)]
 struct Inner {
     control: RateControl,
+    /// The cameras' demands, then the depth image's where it takes part.
     demands: Vec<StreamDemand>,
     shares: Vec<Share>,
+    cameras: usize,
+    /// The depth image's weight (`priorities` by the sensor's name), once it takes part.
+    depth_weight: Option<f64>,
     trace: Vec<RatePoint>,
     /// The latest point (the trace stops growing after an hour; this does not).
     latest: Option<RatePoint>,
@@ -52,6 +60,11 @@ struct Inner {
 impl Inner {
     fn reshare(&mut self) {
         self.shares = allocate(self.control.target_bps(), &self.demands);
+    }
+
+    fn depth_share(&self) -> Option<Share> {
+        self.depth_weight?;
+        self.shares.get(self.cameras).copied()
     }
 }
 
@@ -79,6 +92,45 @@ impl RateSampler {
     }
 }
 
+/// The depth image asks for what its images need, no more and no less: under it, it sends
+/// fewer images (the world message goes with every frame, before the pictures).
+fn depth_demand(weight: f64, need_bps: f64) -> StreamDemand {
+    let need = need_bps.max(1.0);
+    StreamDemand {
+        weight,
+        floor_bps: need,
+        ceiling_bps: need,
+    }
+}
+
+/// The depth image's part in the cameras' rate control: its datagrams are numbered with the
+/// cameras' packets as they leave for the radio, so that the operator side's reports cover
+/// them, and it sends the share of its images that its part of the estimate carries.
+#[derive(Clone, Debug)]
+pub struct DepthRate(SharedRate);
+
+impl DepthRate {
+    pub(crate) fn new(rate: SharedRate, weight: f64) -> Self {
+        rate.add_depth(weight);
+        Self(rate)
+    }
+
+    /// A datagram of `bytes` on the air goes out at `now_us`: its transport-wide number.
+    pub fn on_sent(&self, now_us: u64, bytes: usize) -> Option<u16> {
+        self.0.on_sent(now_us, bytes)
+    }
+
+    /// What the images need at the sensor's rate (bit/s), as the latest ones measure.
+    pub fn set_need(&self, bps: f64) {
+        self.0.set_depth_need(bps);
+    }
+
+    /// The share of its images the depth sends now (1: all).
+    pub fn image_share(&self) -> f64 {
+        self.0.depth_share().map_or(1.0, |s| s.frame_share)
+    }
+}
+
 /// The cameras' rate control, shared by their threads.
 #[derive(Clone, Debug)]
 pub(crate) struct SharedRate(Arc<Mutex<Inner>>);
@@ -93,6 +145,8 @@ impl SharedRate {
             control,
             demands,
             shares: Vec::new(),
+            cameras: names.len(),
+            depth_weight: None,
             trace: Vec::new(),
             latest: None,
             next_trace_us: 0,
@@ -145,12 +199,16 @@ impl SharedRate {
         let due = may_probe.then(|| r.control.probe_due(now_us)).flatten();
         if now_us >= r.next_trace_us {
             r.next_trace_us = now_us + TRACE_EVERY_US;
+            let cameras = &r.shares[..r.cameras.min(r.shares.len())];
+            let depth = r.depth_share();
             let point = RatePoint {
                 t_s: now_us as f64 * 1e-6,
                 estimate_kbit_s: r.control.target_bps() * 1e-3,
                 queue_ms: r.control.queue_ms(),
-                cameras_kbit_s: r.shares.iter().map(|s| s.bps * 1e-3).collect(),
-                frame_shares: r.shares.iter().map(|s| s.frame_share).collect(),
+                cameras_kbit_s: cameras.iter().map(|s| s.bps * 1e-3).collect(),
+                frame_shares: cameras.iter().map(|s| s.frame_share).collect(),
+                depth_kbit_s: depth.map(|s| s.bps * 1e-3),
+                depth_image_share: depth.map(|s| s.frame_share),
             };
             if r.trace.len() < TRACE_KEPT {
                 r.trace.push(point.clone());
@@ -167,7 +225,37 @@ impl SharedRate {
 
     /// Camera `k`'s share now.
     pub(crate) fn share(&self, k: usize) -> Option<Share> {
-        self.0.lock().ok().and_then(|r| r.shares.get(k).copied())
+        self.0
+            .lock()
+            .ok()
+            .and_then(|r| r.shares[..r.cameras.min(r.shares.len())].get(k).copied())
+    }
+
+    /// The depth image takes part in the share with weight `weight`, from now on (once: a
+    /// second call changes nothing).
+    pub(crate) fn add_depth(&self, weight: f64) {
+        if let Ok(mut r) = self.0.lock()
+            && r.depth_weight.is_none()
+        {
+            r.depth_weight = Some(weight);
+            r.demands.push(depth_demand(weight, 0.0));
+            r.reshare();
+        }
+    }
+
+    /// What the depth's images need now (bit/s, as they are sent at the sensor's rate).
+    fn set_depth_need(&self, bps: f64) {
+        if let Ok(mut r) = self.0.lock()
+            && let Some(weight) = r.depth_weight
+        {
+            let k = r.cameras;
+            r.demands[k] = depth_demand(weight, bps);
+            r.reshare();
+        }
+    }
+
+    fn depth_share(&self) -> Option<Share> {
+        self.0.lock().ok().and_then(|r| r.depth_share())
     }
 
     /// The latest point of the trace.
@@ -185,5 +273,46 @@ impl SharedRate {
                 trace: r.trace.clone(),
             })
             .unwrap_or_default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_depth_takes_its_part_of_the_estimate_and_sends_fewer_images_under_it() {
+        let config = RateConfig {
+            start_kbit_s: 600.0,
+            min_kbit_s: 150.0,
+            max_kbit_s: 600.0,
+            ..RateConfig::default()
+        };
+        let rate = SharedRate::new(&config, &["site", "cab"]).unwrap();
+        // The numbers run across the streams.
+        assert_eq!(rate.on_sent(0, 1200), Some(0));
+        let depth = DepthRate::new(rate.clone(), 1.0);
+        assert_eq!(depth.on_sent(10, 1202), Some(1));
+        assert_eq!(rate.on_sent(20, 1200), Some(2));
+        // Images that need 100 kbit/s fit its third of 600; 400 do not: half of them.
+        depth.set_need(100e3);
+        assert!((depth.image_share() - 1.0).abs() < 1e-12);
+        depth.set_need(400e3);
+        assert!(
+            (depth.image_share() - 0.5).abs() < 1e-9,
+            "{}",
+            depth.image_share()
+        );
+        // The cameras' shares stay the cameras', and the trace says the depth's.
+        assert!(rate.share(2).is_none());
+        assert!((rate.share(0).unwrap().bps - 200e3).abs() < 1.0);
+        rate.tick(100_000, congestion::MediaPacerStats::default(), false);
+        let p = rate.latest().unwrap();
+        assert_eq!(p.cameras_kbit_s.len(), 2);
+        assert!(
+            p.depth_kbit_s.is_some_and(|k| (k - 400.0).abs() < 1e-9),
+            "{p:?}"
+        );
+        assert!(p.depth_image_share.unwrap() <= 0.5 + 1e-9, "{p:?}");
     }
 }

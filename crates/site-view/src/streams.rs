@@ -101,6 +101,33 @@ pub struct SiteVideo {
     one_way_delay_ms: Option<f64>,
     overlay: Option<crate::overlay_watch::Overlay>,
     clock: MonotonicClock,
+    arrivals: Arc<Mutex<Arrivals>>,
+}
+
+/// The simulated depth image's part in the cameras' rate control: its share on the machine's
+/// side, and on the station's the record of arrivals its numbered datagrams go into, reported
+/// with the cameras' (the numbers run across every stream).
+#[derive(Clone, Debug)]
+pub struct DepthUplink {
+    pub rate: site_sensors::DepthRate,
+    pub arrivals: DepthArrivals,
+}
+
+/// Where the depth receiver notes each numbered datagram's arrival.
+#[derive(Clone, Debug)]
+pub struct DepthArrivals(Arc<Mutex<Arrivals>>);
+
+/// The source the depth's arrivals are recorded under (the report's media source; the
+/// numbers are the transport's, whatever the stream).
+const DEPTH_SOURCE: u32 = u32::from_be_bytes(*b"VCRD");
+
+impl DepthArrivals {
+    /// The datagram numbered `seq` arrived at `now_us` (the station's clock).
+    pub fn record(&self, seq: u16, now_us: u64) {
+        if let Ok(mut a) = self.0.lock() {
+            a.recorder.record(DEPTH_SOURCE, seq, now_us);
+        }
+    }
 }
 
 /// A camera's receiving thread: its name, its source's label, its pictures' ages, and which of
@@ -371,6 +398,19 @@ impl SiteVideo {
             cameras,
             overlay: Some(overlay),
             clock,
+            arrivals,
+        })
+    }
+
+    /// The depth image's part in the simulated cameras' rate control, where it runs.
+    pub fn depth_uplink(&self, config: &Config) -> Option<DepthUplink> {
+        let rate = self
+            .cameras
+            .as_ref()?
+            .depth_rate(&config.video.rate_control, &config.depth.sensor.name)?;
+        Some(DepthUplink {
+            rate,
+            arrivals: DepthArrivals(self.arrivals.clone()),
         })
     }
 

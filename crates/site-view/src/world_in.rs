@@ -51,6 +51,9 @@ pub struct WorldSummary {
     pub refused: u64,
     /// Datagrams that were not a sealed world message or depth piece.
     pub rejected: u64,
+    /// The depth's datagrams that carried the machine's transport-wide number, their
+    /// arrivals reported to its rate control with the cameras'.
+    pub numbered: u64,
     pub depth_frames: u64,
     pub depth_frames_lost: u64,
     pub last_error: Option<String>,
@@ -95,6 +98,8 @@ struct Following {
     record: RecordSender,
     clock: MonotonicClock,
     pieces: Reassembler,
+    /// Where the numbered datagrams' arrivals go, where the depth takes part in rate control.
+    arrivals: Option<crate::streams::DepthArrivals>,
     last: Option<(u64, WorldMessage)>,
     recent: VecDeque<(u64, String)>,
     grasp: GraspWatch,
@@ -106,12 +111,13 @@ struct Following {
 }
 
 impl SiteWorld {
-    /// Starts the world's receiver and, with the simulated robot (`sim`), its depth sensor;
-    /// the channel the control thread takes the followed bricks from.
+    /// Starts the world's receiver and, with the simulated robot (`sim`), its depth sensor,
+    /// which takes part in the simulated cameras' rate control where `uplink` says; the
+    /// channel the control thread takes the followed bricks from.
     pub fn start(
         config: &Config,
         robot: &Robot,
-        sim: Option<SimSensors>,
+        (sim, uplink): (Option<SimSensors>, Option<crate::streams::DepthUplink>),
         ends: (RecordSender, Option<StatusSlot>, Display, MonotonicClock),
     ) -> Result<(Self, Option<FollowedBricks>), SiteViewError> {
         let (record, hud, display, clock) = ends;
@@ -138,11 +144,13 @@ impl SiteWorld {
         let (tx, rx) = sync_channel(4);
         let follow = config.depth.follow.then_some(tx);
         let stop = Arc::new(AtomicBool::new(false));
-        let sensor = match sim {
+        let (sensor, arrivals) = match sim {
             Some(s) if config.depth.listen.is_empty() => {
-                Some(start_sensor(config, robot, s, socket.local_addr()?)?)
+                let (rate, arrivals) = uplink.map(|u| (u.rate, u.arrivals)).unzip();
+                let to = socket.local_addr()?;
+                (Some(start_sensor(config, robot, (s, rate), to)?), arrivals)
             }
-            _ => None,
+            _ => (None, None),
         };
         let f = Following {
             socket,
@@ -156,6 +164,7 @@ impl SiteWorld {
             record,
             clock,
             pieces: Reassembler::default(),
+            arrivals,
             last: None,
             recent: VecDeque::new(),
             grasp: GraspWatch::default(),
@@ -226,7 +235,7 @@ fn real_sensor_opener(config: &Config, at: &SocketAddr) -> Result<Option<Opener>
 fn start_sensor(
     config: &Config,
     robot: &Robot,
-    s: SimSensors,
+    (s, rate): (SimSensors, Option<site_sensors::DepthRate>),
     to: SocketAddr,
 ) -> Result<SiteDepth, SiteViewError> {
     let options = DepthOptions {
@@ -236,6 +245,7 @@ fn start_sensor(
         key: Some(s.key.clone()),
         impairment: config.sim.impairment(),
         radio: s.radio.clone(),
+        rate,
         seed: config.sim.seed,
     };
     SiteDepth::start(robot.clone(), options, s.sampler()).map_err(|source| {
@@ -296,6 +306,12 @@ impl Following {
                 Err(e) => self.reject(e.to_string()),
             }
             return;
+        }
+        if let Some(seq) = depth::image::number_of(&plain) {
+            self.summary.numbered += 1;
+            if let Some(a) = &self.arrivals {
+                a.record(seq, self.clock.now_us());
+            }
         }
         match self.pieces.push(&plain) {
             Ok(Some(frame)) => self.on_depth(&frame),

@@ -287,10 +287,11 @@ fn site_sensing(
     if !config.depth.enabled {
         return Ok((video, None, None));
     }
+    let uplink = video.as_ref().and_then(|v| v.depth_uplink(config));
     let (w, rx) = site_view::world_in::SiteWorld::start(
         config,
         robot,
-        sim,
+        (sim, uplink),
         (record, Some(hud), display, clock),
     )?;
     Ok((video, Some(w), rx))

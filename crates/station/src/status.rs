@@ -180,6 +180,11 @@ impl MetricsFeed {
                 .flat_map(|u| &u.cameras)
                 .map(|c| (c.camera.clone(), c.kbit_s * 1e3))
                 .collect(),
+            depth_target_bps: outputs
+                .uplink
+                .as_ref()
+                .and_then(|u| u.depth.as_ref())
+                .map(|d| d.kbit_s * 1e3),
             machine: self.last.machine.clone(),
         };
         self.last = snapshot.clone();

@@ -265,6 +265,13 @@ fn uplink_rate(sampler: &site_sensors::RateSampler) -> Option<control::records::
                 frame_share: *share,
             })
             .collect(),
+        depth: p
+            .depth_kbit_s
+            .zip(p.depth_image_share)
+            .map(|(kbit_s, image_share)| control::records::DepthRate {
+                kbit_s,
+                image_share,
+            }),
     })
 }
 
@@ -283,8 +290,16 @@ fn uplink_words(u: &control::records::UplinkRate) -> String {
             format!("{} {:.0}{share}", c.camera, c.kbit_s)
         })
         .collect();
+    let depth = u.depth.as_ref().map_or_else(String::new, |d| {
+        let share = if d.image_share < 1.0 {
+            format!(" ({:.0} % of images)", 100.0 * d.image_share)
+        } else {
+            String::new()
+        };
+        format!(", depth {:.0} kbit/s{share}", d.kbit_s)
+    });
     format!(
-        "{:.2} Mbit/s, queue {:.0} ms, cameras {} kbit/s",
+        "{:.2} Mbit/s, queue {:.0} ms, cameras {} kbit/s{depth}",
         u.estimate_kbit_s * 1e-3,
         u.queue_ms,
         cameras.join(", ")

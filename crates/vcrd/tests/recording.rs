@@ -497,6 +497,15 @@ fn the_site_cameras_are_recorded_as_video_that_ffmpeg_decodes() {
                 .eq(["site", "cab"])
             && u.cameras.iter().all(|c| c.kbit_s > 0.0)
     }));
+    // The depth image's share beside the cameras' (it joins as its sensor starts, after the
+    // cameras).
+    assert!(
+        uplink[1..].iter().all(|(_, u)| u
+            .depth
+            .as_ref()
+            .is_some_and(|d| d.kbit_s > 0.0 && d.image_share > 0.0)),
+        "{uplink:?}"
+    );
 
     // An independent decoder takes the recorded pictures as one H.264 stream.
     let stream: Vec<u8> = video.iter().flat_map(|(_, v)| v.data.to_vec()).collect();

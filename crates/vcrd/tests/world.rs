@@ -204,3 +204,62 @@ fn a_real_sensors_world_is_taken_bad_datagrams_named_and_a_silent_sensor_leaves_
         "the last good world kept: {pose:?}"
     );
 }
+
+/// Where the uplink's estimate is narrow, the depth image takes its part of it with the
+/// cameras: its datagrams are numbered with theirs and reported by the station, it sends the
+/// share of its images its part carries, and every frame's world message still goes.
+#[test]
+fn under_a_narrow_estimate_the_depth_sends_fewer_images_and_every_world_message() {
+    if !vcr_tests::graphics() {
+        return;
+    }
+    let _one = support::one_at_a_time();
+    let dir = support::scratch("world-rate");
+    let config = dir.join("vcrd.toml");
+    // At most 400 kbit/s for two cameras and the depth, whose images need about 300.
+    std::fs::write(
+        &config,
+        "[video.rate_control]\nstart_kbit_s = 400.0\nmin_kbit_s = 150.0\nmax_kbit_s = 400.0\n",
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args(["run", "--sim", "--no-live", "--no-record", "--no-window"])
+        .args(["--duration", "6", "--config", config.to_str().unwrap()])
+        .env_remove("DISPLAY")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let world = &run["world"];
+    let sensor = &world["sensor"];
+    let frames = sensor["frames"].as_u64().unwrap();
+    let skipped = sensor["images_skipped"].as_u64().unwrap();
+    println!("world {world}");
+    assert!(frames >= 15, "{sensor}");
+    // Its third of 400 kbit/s carries under half of what the images need.
+    assert!(
+        skipped * 3 >= frames && skipped < frames,
+        "{skipped} of {frames} images skipped"
+    );
+    assert!(
+        world["messages"].as_u64().unwrap() * 10 >= frames * 8,
+        "a world message with every frame: {world}"
+    );
+    // The images that went were numbered, arrived authenticated and were reported.
+    assert!(world["numbered"].as_u64().unwrap() > 0, "{world}");
+    assert_eq!(world["rejected"], 0, "{world}");
+    let rate = &run["sim_link"]["rate_control"];
+    assert!(rate["stats"]["acked"].as_u64().unwrap() > 0, "{rate}");
+    let trace = rate["trace"].as_array().unwrap();
+    let last = trace.last().unwrap();
+    assert!(
+        last["depth_image_share"].as_f64().unwrap() < 0.7
+            && last["depth_kbit_s"].as_f64().unwrap() > 100.0,
+        "{last}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
