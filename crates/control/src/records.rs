@@ -207,7 +207,7 @@ pub struct UplinkRate {
     pub cameras: Vec<CameraRate>,
     /// Where the depth image takes part in the share.
     #[serde(default)]
-    pub depth: Option<DepthRate>,
+    pub depth: Option<DepthShare>,
 }
 
 /// The depth image's share of the uplink: what its images may send, and the share of its
@@ -216,7 +216,7 @@ pub struct UplinkRate {
 #[derive(
     Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
 )]
-pub struct DepthRate {
+pub struct DepthShare {
     pub kbit_s: f64,
     pub image_share: f64,
 }

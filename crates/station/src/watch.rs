@@ -268,7 +268,7 @@ fn uplink_rate(sampler: &site_sensors::RateSampler) -> Option<control::records::
         depth: p
             .depth_kbit_s
             .zip(p.depth_image_share)
-            .map(|(kbit_s, image_share)| control::records::DepthRate {
+            .map(|(kbit_s, image_share)| control::records::DepthShare {
                 kbit_s,
                 image_share,
             }),
