@@ -143,6 +143,8 @@ struct SentPacket {
     reported: bool,
     /// A report has said it missing (it may yet be reported arrived).
     missing: bool,
+    /// It left by a way other than the probes' sender (`RateControl::on_sent_apart`).
+    apart: bool,
     /// The probe cluster it is padding of.
     probe: Option<u32>,
 }
@@ -317,6 +319,18 @@ impl RateControl {
         self.record_sent(send_us, bytes, Some(cluster))
     }
 
+    /// A packet of `bytes` of a stream that leaves by a way of its own (not the probes'
+    /// sender) goes out at `send_us`: its transport-wide number. It counts for the estimate
+    /// like any other, but not in a probe's measure, which reads the spacing of packets that
+    /// left one after another and kept their order.
+    pub fn on_sent_apart(&mut self, send_us: u64, bytes: usize) -> u16 {
+        let seq = self.record_sent(send_us, bytes, None);
+        if let Some(p) = self.sent.back_mut() {
+            p.apart = true;
+        }
+        seq
+    }
+
     /// A cluster of padding to send now, where one is due: the queue is short, no decrease
     /// is recent, none is in flight, and the last long enough ago (sooner where the streams
     /// lately sent less than the estimate).
@@ -382,6 +396,7 @@ impl RateControl {
             bytes: u32::try_from(bytes).unwrap_or(u32::MAX),
             reported: false,
             missing: false,
+            apart: false,
             probe,
         });
         self.stats.sent += 1;
@@ -424,8 +439,10 @@ impl RateControl {
                 if !sent.missing {
                     self.sent[k].missing = true;
                     self.missing.push_back((sent.seq, now_us));
-                    self.prober
-                        .on_reported(sent.probe, sent.send_us, None, sent.bytes);
+                    if !sent.apart {
+                        self.prober
+                            .on_reported(sent.probe, sent.send_us, None, sent.bytes);
+                    }
                 }
                 continue;
             };
@@ -436,8 +453,10 @@ impl RateControl {
                 continue;
             }
             self.sent[k].reported = true;
-            self.prober
-                .on_reported(sent.probe, sent.send_us, Some(arrival_us), sent.bytes);
+            if !sent.apart {
+                self.prober
+                    .on_reported(sent.probe, sent.send_us, Some(arrival_us), sent.bytes);
+            }
             newest_send_us = newest_send_us.max(Some(sent.send_us));
             self.note_base(sent.send_us, owd);
             let queue_us = (owd - self.base_us().unwrap_or(owd)).max(0) as f64;
@@ -918,6 +937,27 @@ mod tests {
         };
         let plain = run(config, 1.6e6, cut, 35);
         assert!(at(&plain, 30.0).2 < 3.2e6, "{:?}", at(&plain, 30.0));
+    }
+
+    #[test]
+    fn a_packet_that_left_by_another_way_is_not_in_a_probes_measure() {
+        let mut rc = RateControl::new(RateConfig::default()).unwrap();
+        let c = rc.prober.start(0, 2.4e6);
+        // Twenty 300-byte packets 1 ms apart (2.4 Mbit/s), arriving as sent; a depth datagram
+        // sent among them by its own thread arrives 40 ms behind them.
+        let mut report = Vec::new();
+        for k in 0..20u64 {
+            let seq = rc.on_sent_probe(k * 1000, 300, c.id);
+            report.push((seq, Some(250_000 + k as i64 * 1000)));
+            if k == 10 {
+                let seq = rc.on_sent_apart(k * 1000 + 500, 1200);
+                report.push((seq, Some(300_000)));
+            }
+        }
+        rc.on_report(600_000, &report);
+        let p = rc.probe_stats();
+        assert_eq!(p.measured, 1);
+        assert!((p.last_kbit_s - 2400.0).abs() < 150.0, "{p:?}");
     }
 
     #[test]

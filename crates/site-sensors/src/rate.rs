@@ -115,9 +115,11 @@ impl DepthRate {
         Self(rate)
     }
 
-    /// A datagram of `bytes` on the air goes out at `now_us`: its transport-wide number.
+    /// A datagram of `bytes` on the air goes out at `now_us`: its transport-wide number. The
+    /// depth's own thread sends it, not the cameras' send thread, so it is left out of the
+    /// probes' measures.
     pub fn on_sent(&self, now_us: u64, bytes: usize) -> Option<u16> {
-        self.0.on_sent(now_us, bytes)
+        self.0.on_sent_apart(now_us, bytes)
     }
 
     /// What the images need at the sensor's rate (bit/s), as the latest ones measure.
@@ -162,6 +164,15 @@ impl SharedRate {
             .lock()
             .ok()
             .map(|mut r| r.control.on_sent(now_us, bytes))
+    }
+
+    /// A packet of `bytes` of a stream with a way of its own to the radio goes out at
+    /// `now_us`: its transport-wide number (`RateControl::on_sent_apart`).
+    fn on_sent_apart(&self, now_us: u64, bytes: usize) -> Option<u16> {
+        self.0
+            .lock()
+            .ok()
+            .map(|mut r| r.control.on_sent_apart(now_us, bytes))
     }
 
     /// A padding packet of `bytes` of probe cluster `cluster` goes out at `now_us`: its
