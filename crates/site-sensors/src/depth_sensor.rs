@@ -80,8 +80,9 @@ struct DepthSensing {
     clock: MonotonicClock,
     rng: rand::rngs::StdRng,
     frame_id: u32,
-    /// The image's datagrams wait here and leave spread over half the sensor's period, not
-    /// in one burst at the radio (where one is modelled); the world message does not wait.
+    /// The image's datagrams wait here and leave spread over nine tenths of the sensor's
+    /// period, not in one burst at the radio (where one is modelled); the world message does
+    /// not wait.
     pacer: congestion::MediaPacer<Vec<u8>>,
     rate: Option<crate::DepthRate>,
     images: ImageShare,
@@ -114,7 +115,7 @@ impl ImageShare {
 }
 
 /// A depth image leaves within this share of the sensor's period.
-const IMAGE_SPREAD: f64 = 0.5;
+const IMAGE_SPREAD: f64 = 0.9;
 
 impl SiteDepth {
     /// Starts the sensor; `sample` gives the site's latest ground truth.
