@@ -351,9 +351,13 @@ impl RateControl {
         }
         // Where the streams fill the estimate, a probe only a little over it: at the link's
         // capacity it queues what it sends beyond.
+        // A cluster that follows one that got through goes at twice the estimate, busy or not:
+        // the room is being found, not tested.
         let sending = self.sent_bps(now_us, false);
         let (every_us, multiple) = if sending < APPLICATION_LIMITED * self.target_bps {
             (crate::probe::PROBE_EVERY_US, 2.0)
+        } else if self.prober.further {
+            (crate::probe::PROBE_EVERY_BUSY_US, 2.0)
         } else {
             (crate::probe::PROBE_EVERY_BUSY_US, BUSY_PROBE)
         };

@@ -75,7 +75,7 @@ pub(crate) struct Prober {
     last_end_us: Option<u64>,
     /// The last cluster got through at its rate: the next may follow at once; or it met the
     /// link's capacity: the next waits longer.
-    further: bool,
+    pub(crate) further: bool,
     found_full: bool,
     /// When the last padding packet went.
     pub(crate) last_sent_us: Option<u64>,
