@@ -41,6 +41,28 @@ fn change_at(changes: &[serde_json::Value], starts: &str) -> Option<f64> {
         .map(|c| c[0].as_f64().unwrap())
 }
 
+/// `vcrd run --sim` with `config` and `args`, without a display: its summary.
+fn sim_run(config: &std::path::Path, args: &[&str]) -> serde_json::Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
+        .args([
+            "run",
+            "--sim",
+            "--no-live",
+            "--config",
+            config.to_str().unwrap(),
+        ])
+        .args(args)
+        .env_remove("DISPLAY")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 #[test]
 fn the_world_follows_a_site_that_differs_from_its_configuration() {
     let _one = support::one_at_a_time();
@@ -54,30 +76,16 @@ fn the_world_follows_a_site_that_differs_from_its_configuration() {
     )
     .unwrap();
     std::fs::write(&config, SITE.replace("SCRIPT", script.to_str().unwrap())).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args([
-            "run",
-            "--sim",
-            "--no-live",
+    let run = sim_run(
+        &config,
+        &[
             "--no-video",
             "--duration",
             "11",
-        ])
-        .args([
-            "--config",
-            config.to_str().unwrap(),
             "--record",
             file.to_str().unwrap(),
-        ])
-        .env_remove("DISPLAY")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        ],
     );
-    let run: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let world = &run["world"];
     let changes = world["changes"].as_array().unwrap();
     println!("changes: {changes:?}\nsensor: {}", world["sensor"]);
@@ -222,18 +230,7 @@ fn under_a_narrow_estimate_the_depth_sends_fewer_images_and_every_world_message(
         "[video.rate_control]\nstart_kbit_s = 400.0\nmin_kbit_s = 150.0\nmax_kbit_s = 400.0\n",
     )
     .unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_vcrd"))
-        .args(["run", "--sim", "--no-live", "--no-record", "--no-window"])
-        .args(["--duration", "6", "--config", config.to_str().unwrap()])
-        .env_remove("DISPLAY")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let run: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let run = sim_run(&config, &["--no-record", "--no-window", "--duration", "6"]);
     let world = &run["world"];
     let sensor = &world["sensor"];
     let frames = sensor["frames"].as_u64().unwrap();
