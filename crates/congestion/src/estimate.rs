@@ -309,14 +309,14 @@ impl RateControl {
 
     /// A packet of `bytes` goes out at `send_us`: its transport-wide number on the wire.
     pub fn on_sent(&mut self, send_us: u64, bytes: usize) -> u16 {
-        self.record_sent(send_us, bytes, None)
+        self.record_sent(send_us, bytes, None, false)
     }
 
     /// A padding packet of `bytes` of probe cluster `cluster` goes out at `send_us`: its
     /// transport-wide number.
     pub fn on_sent_probe(&mut self, send_us: u64, bytes: usize, cluster: u32) -> u16 {
         self.prober.on_sent(cluster, send_us, bytes);
-        self.record_sent(send_us, bytes, Some(cluster))
+        self.record_sent(send_us, bytes, Some(cluster), false)
     }
 
     /// A packet of `bytes` of a stream that leaves by a way of its own (not the probes'
@@ -324,11 +324,7 @@ impl RateControl {
     /// like any other, but not in a probe's measure, which reads the spacing of packets that
     /// left one after another and kept their order.
     pub fn on_sent_apart(&mut self, send_us: u64, bytes: usize) -> u16 {
-        let seq = self.record_sent(send_us, bytes, None);
-        if let Some(p) = self.sent.back_mut() {
-            p.apart = true;
-        }
-        seq
+        self.record_sent(send_us, bytes, None, true)
     }
 
     /// A cluster of padding to send now, where one is due: the queue is short, no decrease
@@ -388,7 +384,7 @@ impl RateControl {
         bytes as f64 * 8.0 / (ACKED_WINDOW_US as f64 * 1e-6)
     }
 
-    fn record_sent(&mut self, send_us: u64, bytes: usize, probe: Option<u32>) -> u16 {
+    fn record_sent(&mut self, send_us: u64, bytes: usize, probe: Option<u32>, apart: bool) -> u16 {
         let seq = self.next_seq;
         self.next_seq += 1;
         if self.sent.len() == REMEMBERED {
@@ -400,7 +396,7 @@ impl RateControl {
             bytes: u32::try_from(bytes).unwrap_or(u32::MAX),
             reported: false,
             missing: false,
-            apart: false,
+            apart,
             probe,
         });
         self.stats.sent += 1;

@@ -31,9 +31,9 @@ struct Stream {
     repair: Option<FecSender>,
     period: Duration,
     next: Instant,
-    /// The encoder's aim now (bit/s), and the frames owed by rate control's share of them.
+    /// The encoder's aim now (bit/s), and which frames go under rate control's share of them.
     bitrate_bps: u32,
-    frame_credit: f64,
+    frames: crate::rate::FrameShare,
 }
 
 pub(crate) struct Capture {
@@ -122,7 +122,7 @@ impl Capture {
                     next: now,
                     camera: c.clone(),
                     bitrate_bps: o.bitrate_bps,
-                    frame_credit: 1.0,
+                    frames: crate::rate::FrameShare::default(),
                 })
             })
             .collect::<Result<_, CameraError>>()?;
@@ -206,12 +206,7 @@ impl Capture {
             s.encoder.set_bitrate(bps)?;
             s.bitrate_bps = bps;
         }
-        s.frame_credit = (s.frame_credit + share.frame_share).min(1.0);
-        if s.frame_credit < 1.0 - 1e-9 {
-            return Ok(false);
-        }
-        s.frame_credit -= 1.0;
-        Ok(true)
+        Ok(s.frames.admit(share.frame_share))
     }
 
     /// Renders, encodes and hands on one frame of camera `k`; what it counted.

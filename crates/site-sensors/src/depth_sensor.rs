@@ -85,33 +85,7 @@ struct DepthSensing {
     /// not wait.
     pacer: congestion::MediaPacer<Vec<u8>>,
     rate: Option<crate::DepthRate>,
-    images: ImageShare,
-}
-
-/// Which frames' images go, where only a share of them may: each frame adds its share, and
-/// an image goes each time the sum reaches one, so that the images sent are spread evenly
-/// (the sum held at one, so that a share that comes back after a low one sends no burst).
-#[derive(Debug)]
-struct ImageShare {
-    credit: f64,
-}
-
-impl Default for ImageShare {
-    fn default() -> Self {
-        Self { credit: 1.0 }
-    }
-}
-
-impl ImageShare {
-    /// Whether this frame's image goes, its share being `share` (1: all).
-    fn admit(&mut self, share: f64) -> bool {
-        self.credit = (self.credit + share.clamp(0.0, 1.0)).min(1.0);
-        let go = self.credit >= 1.0 - 1e-9;
-        if go {
-            self.credit -= 1.0;
-        }
-        go
-    }
+    images: crate::rate::FrameShare,
 }
 
 /// A depth image leaves within this share of the sensor's period.
@@ -157,7 +131,7 @@ impl SiteDepth {
             // Paced at each image's size from the first; unpaced where no radio is modelled.
             pacer: congestion::MediaPacer::new(o.radio.as_ref().map(|_| 1e6), 1000.0),
             rate: o.rate,
-            images: ImageShare::default(),
+            images: crate::rate::FrameShare::default(),
         };
         let stop = Arc::new(AtomicBool::new(false));
         let stats = Arc::new(Mutex::new(DepthStats::default()));
@@ -318,27 +292,5 @@ impl DepthSensing {
                 Err(_) => st.send_errors += 1,
             }
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_share_of_the_images_goes_spread_evenly() {
-        let mut s = ImageShare::default();
-        let sent: Vec<bool> = (0..8).map(|_| s.admit(0.5)).collect();
-        assert_eq!(sent, [true, false, true, false, true, false, true, false]);
-        let mut s = ImageShare::default();
-        assert_eq!((0..10).filter(|_| s.admit(0.3)).count(), 3);
-        let mut s = ImageShare::default();
-        assert!((0..5).all(|_| s.admit(1.0)));
-        // A share that comes back after a long low one does not send a burst.
-        let mut s = ImageShare::default();
-        (0..20).for_each(|_| {
-            s.admit(0.0);
-        });
-        assert_eq!((0..4).filter(|_| s.admit(1.0)).count(), 4);
     }
 }

@@ -47,9 +47,8 @@ struct Inner {
     /// The cameras' demands, then the depth image's where it takes part.
     demands: Vec<StreamDemand>,
     shares: Vec<Share>,
+    /// How many of the demands are the cameras'.
     cameras: usize,
-    /// The depth image's weight (`priorities` by the sensor's name), once it takes part.
-    depth_weight: Option<f64>,
     trace: Vec<RatePoint>,
     /// The latest point (the trace stops growing after an hour; this does not).
     latest: Option<RatePoint>,
@@ -62,8 +61,8 @@ impl Inner {
         self.shares = allocate(self.control.target_bps(), &self.demands);
     }
 
+    /// The depth image's share, where it takes part (its demand follows the cameras').
     fn depth_share(&self) -> Option<Share> {
-        self.depth_weight?;
         self.shares.get(self.cameras).copied()
     }
 }
@@ -89,6 +88,33 @@ impl RateSampler {
     /// The cameras' names, in the order of the point's shares.
     pub fn names(&self) -> &[String] {
         &self.names
+    }
+}
+
+/// Which frames go, where a stream may send only a share of them (a camera under its floor,
+/// the depth's images under their need): each frame adds its share, and a frame goes each
+/// time the sum reaches one, so that those sent are spread evenly (the sum held at one, so
+/// that a share that comes back after a low one sends no burst).
+#[derive(Debug)]
+pub(crate) struct FrameShare {
+    credit: f64,
+}
+
+impl Default for FrameShare {
+    fn default() -> Self {
+        Self { credit: 1.0 }
+    }
+}
+
+impl FrameShare {
+    /// Whether this frame goes, the stream's share being `share` (1: all).
+    pub(crate) fn admit(&mut self, share: f64) -> bool {
+        self.credit = (self.credit + share.clamp(0.0, 1.0)).min(1.0);
+        let go = self.credit >= 1.0 - 1e-9;
+        if go {
+            self.credit -= 1.0;
+        }
+        go
     }
 }
 
@@ -148,7 +174,6 @@ impl SharedRate {
             demands,
             shares: Vec::new(),
             cameras: names.len(),
-            depth_weight: None,
             trace: Vec::new(),
             latest: None,
             next_trace_us: 0,
@@ -246,9 +271,8 @@ impl SharedRate {
     /// second call changes nothing).
     pub(crate) fn add_depth(&self, weight: f64) {
         if let Ok(mut r) = self.0.lock()
-            && r.depth_weight.is_none()
+            && r.demands.len() == r.cameras
         {
-            r.depth_weight = Some(weight);
             r.demands.push(depth_demand(weight, 0.0));
             r.reshare();
         }
@@ -256,12 +280,12 @@ impl SharedRate {
 
     /// What the depth's images need now (bit/s, as they are sent at the sensor's rate).
     fn set_depth_need(&self, bps: f64) {
-        if let Ok(mut r) = self.0.lock()
-            && let Some(weight) = r.depth_weight
-        {
+        if let Ok(mut r) = self.0.lock() {
             let k = r.cameras;
-            r.demands[k] = depth_demand(weight, bps);
-            r.reshare();
+            if let Some(d) = r.demands.get_mut(k) {
+                *d = depth_demand(d.weight, bps);
+                r.reshare();
+            }
         }
     }
 
@@ -290,6 +314,23 @@ impl SharedRate {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_share_of_the_frames_goes_spread_evenly() {
+        let mut s = FrameShare::default();
+        let sent: Vec<bool> = (0..8).map(|_| s.admit(0.5)).collect();
+        assert_eq!(sent, [true, false, true, false, true, false, true, false]);
+        let mut s = FrameShare::default();
+        assert_eq!((0..10).filter(|_| s.admit(0.3)).count(), 3);
+        let mut s = FrameShare::default();
+        assert!((0..5).all(|_| s.admit(1.0)));
+        // A share that comes back after a long low one does not send a burst.
+        let mut s = FrameShare::default();
+        (0..20).for_each(|_| {
+            s.admit(0.0);
+        });
+        assert_eq!((0..4).filter(|_| s.admit(1.0)).count(), 4);
+    }
 
     #[test]
     fn the_depth_takes_its_part_of_the_estimate_and_sends_fewer_images_under_it() {
