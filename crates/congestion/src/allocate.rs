@@ -69,6 +69,22 @@ pub fn allocate(target_bps: f64, streams: &[StreamDemand]) -> Vec<Share> {
         .collect()
 }
 
+/// The least share of the estimate the paced streams keep, whatever the others take.
+const LEAST_PACED_SHARE: f64 = 0.25;
+/// The paced streams go this much faster than their part: their frames come in bursts, and
+/// a pacer no faster than their mean falls behind and drops what waited too long.
+const PACING_HEADROOM: f64 = 1.1;
+
+/// The rate the streams that leave by one pacer go at (bit/s): a little over the estimate
+/// less the parts of the streams `beside` them that leave by ways of their own (the depth
+/// image's datagrams, paced by their own thread). Much faster would only move their wait from
+/// the sender's queue, which the telemetry overtakes, to the radio's, where the telemetry
+/// waits behind them.
+pub fn paced_bps(target_bps: f64, beside: &[Share]) -> f64 {
+    let taken: f64 = beside.iter().map(|s| s.bps * s.frame_share).sum();
+    PACING_HEADROOM * (target_bps - taken).max(LEAST_PACED_SHARE * target_bps)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -98,5 +114,22 @@ mod tests {
             s.iter()
                 .all(|x| (x.bps - 200e3).abs() < 1e-6 && (x.frame_share - 0.5).abs() < 1e-9)
         );
+    }
+
+    #[test]
+    fn the_paced_streams_go_at_what_the_others_leave_of_the_estimate() {
+        // The depth's 300 kbit/s part, sent for half its images: 150 kbit/s of 1 Mbit/s.
+        let depth = Share {
+            bps: 300e3,
+            frame_share: 0.5,
+        };
+        assert!((paced_bps(1e6, &[depth]) - 1.1 * 850e3).abs() < 1e-6);
+        assert!((paced_bps(1e6, &[]) - 1.1e6).abs() < 1e-6);
+        // Whatever the others take, a quarter is left.
+        let all = Share {
+            bps: 2e6,
+            frame_share: 1.0,
+        };
+        assert!((paced_bps(1e6, &[all]) - 1.1 * 250e3).abs() < 1e-6);
     }
 }

@@ -153,6 +153,10 @@ struct SentPacket {
 const REMEMBERED: usize = 8192;
 /// The acked rate is measured over this long.
 const ACKED_WINDOW_US: u64 = 250_000;
+/// What the streams sent, against which a queue says the link carries less, is taken over
+/// this long: their frames and the depth's images come in bursts a quarter second does not
+/// average.
+const SENT_WINDOW_US: u64 = 1_000_000;
 /// The least one-way delay is taken over this long, in stretches of a second (a route that
 /// gets longer is followed within it).
 const BASE_WINDOW_S: usize = 10;
@@ -194,15 +198,21 @@ const CONGESTION_MEMORY_US: u64 = 10_000_000;
 /// path's lag, is the probe's, where it is shorter than a cluster lasts (ms).
 const PROBE_QUEUE_US: u64 = 200_000;
 const PROBE_QUEUE_MS: f64 = 80.0;
+/// Probing looks for room up to this many times what the streams could send together.
+const PROBE_BEYOND_CEILING: f64 = 2.0;
 /// A probe that got through puts the estimate at this share of what it showed: its
 /// measure is of tens of milliseconds through the air's jitter.
 const PROBED_ROOM: f64 = 0.9;
 /// A probe sends this many times the estimate (the streams' packets and padding), where the
 /// streams fill the estimate (libwebrtc's probes go at twice it).
 const BUSY_PROBE: f64 = 1.5;
-/// A probe that met the link's capacity puts the estimate at this share of it (the streams' key
-/// frames and the unnumbered flows beside them need room).
+/// A probe that met the link's capacity puts the estimate at this share of it: where the
+/// streams fill the estimate, they need room to drain what the cluster queued; where they
+/// leave room, less.
 const PROBED_CAPACITY: f64 = 0.8;
+const PROBED_CAPACITY_IDLE: f64 = 0.9;
+/// A probe's measure this many times the capacity known says the link has grown.
+const ROOM_SHOWN: f64 = 1.5;
 /// The streams are held back by what they have to send, not by the link, where they send
 /// less than this share of the estimate: then only probing shows the room.
 const APPLICATION_LIMITED: f64 = 0.8;
@@ -250,6 +260,8 @@ pub struct RateControl {
     report_gap_us: f64,
     last_report_us: Option<u64>,
     prober: crate::probe::Prober,
+    /// The most the streams could send together (bit/s), where they have said.
+    streams_ceiling_bps: Option<f64>,
     stats: RateStats,
 }
 
@@ -281,6 +293,7 @@ impl RateControl {
             report_gap_us: 0.0,
             last_report_us: None,
             prober: crate::probe::Prober::default(),
+            streams_ceiling_bps: None,
             stats: RateStats::default(),
         })
     }
@@ -327,18 +340,28 @@ impl RateControl {
         self.record_sent(send_us, bytes, None, true)
     }
 
+    /// The most the streams could send together (bit/s: their ceilings' sum). Probing looks
+    /// for room up to [`PROBE_BEYOND_CEILING`] times that, and no further: room the streams
+    /// could not fill is not worth the queue a probe costs where the link has less.
+    pub fn set_streams_ceiling(&mut self, bps: f64) {
+        self.streams_ceiling_bps = (bps.is_finite() && bps > 0.0).then_some(bps);
+    }
+
     /// A cluster of padding to send now, where one is due: the queue is short, no decrease
     /// is recent, none is in flight, and the last long enough ago (sooner where the streams
     /// lately sent less than the estimate).
     pub fn probe_due(&mut self, now_us: u64) -> Option<crate::ProbeCluster> {
         let aim = self.config.queue_aim_ms;
-        let hi = self.config.max_kbit_s * 1e3;
+        let hi = (self.config.max_kbit_s * 1e3).min(
+            self.streams_ceiling_bps
+                .map_or(f64::INFINITY, |c| PROBE_BEYOND_CEILING * c),
+        );
         let least_lag_us = self.least_lag_us()?;
         let settled =
             now_us.saturating_sub(self.last_decrease_us) > DECREASE_HOLD_US + least_lag_us;
         if !self.config.probing
             || self.acked_bps.is_none()
-            || self.target_bps >= 0.99 * hi
+            || self.target_bps >= PROBED_ROOM * hi
             || self.queue_ms > aim
             || self.in_flight_queue_ms(now_us) > aim
             || !settled
@@ -372,7 +395,13 @@ impl RateControl {
     /// What the streams (and the probes, `with_probes`) sent over the last
     /// [`ACKED_WINDOW_US`] (bit/s).
     fn sent_bps(&self, now_us: u64, with_probes: bool) -> f64 {
-        let since = now_us.saturating_sub(ACKED_WINDOW_US);
+        self.sent_bps_over(now_us, with_probes, ACKED_WINDOW_US)
+    }
+
+    /// What the streams (and the probes, `with_probes`) sent over the last `window_us`
+    /// (bit/s).
+    fn sent_bps_over(&self, now_us: u64, with_probes: bool, window_us: u64) -> f64 {
+        let since = now_us.saturating_sub(window_us);
         let bytes: u64 = self
             .sent
             .iter()
@@ -381,10 +410,14 @@ impl RateControl {
             .filter(|p| with_probes || p.probe.is_none())
             .map(|p| u64::from(p.bytes))
             .sum();
-        bytes as f64 * 8.0 / (ACKED_WINDOW_US as f64 * 1e-6)
+        bytes as f64 * 8.0 / (window_us as f64 * 1e-6)
     }
 
     fn record_sent(&mut self, send_us: u64, bytes: usize, probe: Option<u32>, apart: bool) -> u16 {
+        if apart {
+            self.prober
+                .on_sent_apart(send_us, u32::try_from(bytes).unwrap_or(u32::MAX));
+        }
         let seq = self.next_seq;
         self.next_seq += 1;
         if self.sent.len() == REMEMBERED {
@@ -504,24 +537,39 @@ impl RateControl {
 
     /// A probe cluster's measure, once its reports are in, where the queue is short: the
     /// estimate rises to nearly what got through. A cluster that arrived slower than it was sent
-    /// met the link's capacity: the estimate stops a fifth short of it (to drain what the
-    /// cluster queued) and grows slowly there, as after a decrease.
+    /// met the link's capacity: the estimate stops short of it (a fifth, to drain what the
+    /// cluster queued, where the streams fill the estimate; a tenth where they leave room) and
+    /// grows slowly there, as after a decrease. A queue the reports show says the measure is of
+    /// a link already full, unless the capacity it met is well past the one known: then the
+    /// link has grown, and the queue is the cluster's own.
     fn take_probe(&mut self, now_us: u64) {
         let Some(m) = self.prober.measured(now_us) else {
             return;
         };
-        if self.queue_ms >= self.config.queue_aim_ms {
+        let grown = m.at_capacity
+            && self
+                .congested_bps
+                .is_none_or(|(_, c)| m.bps > ROOM_SHOWN * c);
+        if self.queue_ms >= self.config.queue_aim_ms && !grown {
             return;
         }
         let hi = self.config.max_kbit_s * 1e3;
         if m.at_capacity {
+            let idle = self.sent_bps(now_us, false) < APPLICATION_LIMITED * self.target_bps;
+            let share = if idle {
+                PROBED_CAPACITY_IDLE
+            } else {
+                PROBED_CAPACITY
+            };
             self.congested_bps = Some((now_us, m.bps));
-            self.target_bps = self.target_bps.max(PROBED_CAPACITY * m.bps).min(hi);
+            self.target_bps = self.target_bps.max(share * m.bps).min(hi);
         } else if PROBED_ROOM * m.bps > self.target_bps {
             self.target_bps = (PROBED_ROOM * m.bps).min(hi);
-            // Room was shown beyond the last decrease's rate: growth need not creep there.
-            if self.congested_bps.is_some_and(|(_, c)| m.bps > c) {
-                self.congested_bps = None;
+            // Room well past the last decrease's rate (or a probe's measure of the capacity):
+            // the link has grown, and growth need not creep there. Room near it says only that
+            // the capacity is at least that much.
+            if let Some((_, c)) = self.congested_bps {
+                self.congested_bps = (m.bps <= ROOM_SHOWN * c).then_some((now_us, c.max(m.bps)));
             }
         }
     }
@@ -748,7 +796,7 @@ impl RateControl {
         let capacity = acked
             .filter(|_| self.link_limited && cause == DecreaseCause::Queue)
             .unwrap_or(self.target_bps)
-            .min(self.sent_bps(now_us, true).max(lo));
+            .min(self.sent_bps_over(now_us, true, SENT_WINDOW_US).max(lo));
         let through = capacity.min(self.target_bps);
         let drain = (self.queue_ms * 1e-3 / DRAIN_S).min(0.65);
         self.target_bps = (through * (0.9 - drain)).clamp(lo, hi);
@@ -940,11 +988,14 @@ mod tests {
     }
 
     #[test]
-    fn a_packet_that_left_by_another_way_is_not_in_a_probes_measure() {
+    fn a_packet_that_left_by_another_way_counts_in_a_probes_measure_by_its_bytes_not_its_arrival() {
         let mut rc = RateControl::new(RateConfig::default()).unwrap();
         let c = rc.prober.start(0, 2.4e6);
         // Twenty 300-byte packets 1 ms apart (2.4 Mbit/s), arriving as sent; a depth datagram
-        // sent among them by its own thread arrives 40 ms behind them.
+        // sent among them by its own thread arrives 40 ms behind them. Its arrival says
+        // nothing of the cluster's spacing (counted, the cluster would read as 960 kbit/s, a
+        // link that held it back), but its bytes went beside the cluster's: 1200 bytes over
+        // the cluster's 19 ms is another 505 kbit/s of room.
         let mut report = Vec::new();
         for k in 0..20u64 {
             let seq = rc.on_sent_probe(k * 1000, 300, c.id);
@@ -957,7 +1008,8 @@ mod tests {
         rc.on_report(600_000, &report);
         let p = rc.probe_stats();
         assert_eq!(p.measured, 1);
-        assert!((p.last_kbit_s - 2400.0).abs() < 150.0, "{p:?}");
+        let expected = 2400.0 + 1200.0 * 8.0 / 19.0;
+        assert!((p.last_kbit_s - expected).abs() < 150.0, "{p:?}");
     }
 
     #[test]

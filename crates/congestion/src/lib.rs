@@ -11,7 +11,7 @@ mod estimate;
 mod pace;
 mod probe;
 
-pub use allocate::{Share, StreamDemand, allocate};
+pub use allocate::{Share, StreamDemand, allocate, paced_bps};
 pub use estimate::{RateConfig, RateControl, RateStats};
 pub use pace::{MediaPacer, MediaPacerStats};
 pub use probe::{ProbeCluster, ProbeStats, packets_for};

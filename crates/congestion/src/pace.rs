@@ -27,6 +27,11 @@ pub struct MediaPacer<M> {
     next_us: u64,
     /// A packet that has waited longer than this is dropped (µs).
     max_wait_us: u64,
+    /// Where set, what waits leaves within about this long (µs), faster than the rate where
+    /// it must: a key frame is many times the mean frame.
+    drain_within_us: Option<u64>,
+    /// The bytes waiting.
+    queued_bytes: usize,
     stats: MediaPacerStats,
 }
 
@@ -42,8 +47,17 @@ impl<M> MediaPacer<M> {
             rate_bps: rate_bps.filter(|r| r.is_finite() && *r > 0.0),
             next_us: 0,
             max_wait_us: (max_wait_ms.max(0.0) * 1e3) as u64,
+            drain_within_us: None,
+            queued_bytes: 0,
             stats: MediaPacerStats::default(),
         }
+    }
+
+    /// What waits leaves within about `ms`, going faster than the rate where it must.
+    #[must_use]
+    pub fn draining_within(mut self, ms: f64) -> Self {
+        self.drain_within_us = (ms.is_finite() && ms > 0.0).then_some((ms * 1e3) as u64);
+        self
     }
 
     /// The rate from now on (a rate that is not a positive number leaves it as it was, and
@@ -63,6 +77,7 @@ impl<M> MediaPacer<M> {
 
     /// A packet of `bytes` on the air, handed over at `now_us`.
     pub fn push(&mut self, now_us: u64, packet: M, bytes: usize) {
+        self.queued_bytes += bytes;
         self.queue.push_back((now_us, packet, bytes));
     }
 
@@ -74,14 +89,27 @@ impl<M> MediaPacer<M> {
             .front()
             .is_some_and(|(t, ..)| now_us.saturating_sub(*t) > self.max_wait_us)
         {
-            self.queue.pop_front();
+            if let Some((.., bytes)) = self.queue.pop_front() {
+                self.queued_bytes -= bytes;
+            }
             self.stats.dropped += 1;
         }
         if self.rate_bps.is_some() && self.next_us > now_us {
             return None;
         }
         let (queued_us, packet, bytes) = self.queue.pop_front()?;
-        if let Some(rate) = self.rate_bps {
+        // What waits, in the time the oldest has left.
+        let rate = self.rate_bps.map(|r| match self.drain_within_us {
+            Some(within_us) => {
+                let left_us = within_us
+                    .saturating_sub(now_us.saturating_sub(queued_us))
+                    .max(within_us / 10);
+                r.max(self.queued_bytes as f64 * 8.0 / (left_us as f64 * 1e-6))
+            }
+            None => r,
+        });
+        self.queued_bytes -= bytes;
+        if let Some(rate) = rate {
             let gap_us = (bytes as f64 * 8.0 / rate * 1e6) as u64;
             self.next_us = self.next_us.max(now_us.saturating_sub(CATCH_UP_US)) + gap_us;
         }
@@ -131,5 +159,29 @@ mod tests {
         p.push(0, 2, 1250);
         assert!(p.pop_ready(0).is_some() && p.pop_ready(0).is_some());
         assert_eq!(p.next_ready_us(), None);
+    }
+
+    #[test]
+    fn a_pacer_that_drains_within_a_time_goes_faster_for_a_burst() {
+        // 1 Mbit/s, but what waits leaves within 50 ms: twenty 1250-byte packets (200 kbit)
+        // start at 4 Mbit/s, and none waits its 100 ms out.
+        let mut p = MediaPacer::new(Some(1e6), 100.0).draining_within(50.0);
+        for k in 0..20 {
+            p.push(0, k, 1250);
+        }
+        let mut out = Vec::new();
+        for ms in 0..300u64 {
+            while let Some((k, _)) = p.pop_ready(ms * 1000) {
+                out.push((ms, k));
+            }
+        }
+        assert_eq!(out.len(), 20, "{out:?}");
+        assert_eq!(p.stats().dropped, 0);
+        assert!(out[19].0 < 100, "{out:?}");
+        // Two packets alone go at the rate: 10 ms apart, less the 5 ms a late wake catches up.
+        p.push(300_000, 20, 1250);
+        p.push(300_000, 21, 1250);
+        assert!(p.pop_ready(300_000).is_some());
+        assert!(p.pop_ready(304_000).is_none() && p.pop_ready(305_000).is_some());
     }
 }

@@ -61,6 +61,9 @@ struct Flight {
     /// Every packet sent while it went out, as reported: (send on the sender's clock,
     /// arrival on the receiver's, bytes).
     arrivals: Vec<(u64, i64, u32)>,
+    /// The packets of the streams that leave by ways of their own (the depth's), sent while it
+    /// went out: (send, bytes). They share the link with it but not its order.
+    apart: Vec<(u64, u32)>,
     /// Its own padding packets: reported arrived, lost, and sent.
     arrived: usize,
     lost: usize,
@@ -115,6 +118,7 @@ impl Prober {
             sent_us: now_us,
             last_sent_us: now_us,
             arrivals: Vec::new(),
+            apart: Vec::new(),
             arrived: 0,
             lost: 0,
             sent: 0,
@@ -137,6 +141,15 @@ impl Prober {
         self.last_sent_us = self.last_sent_us.max(Some(send_us));
         self.stats.packets += 1;
         self.stats.bytes += bytes as u64;
+    }
+
+    /// A packet of `bytes` of a stream that leaves by a way of its own went out at `send_us`.
+    pub(crate) fn on_sent_apart(&mut self, send_us: u64, bytes: u32) {
+        if let Some(f) = self.flight.as_mut()
+            && send_us >= f.sent_us
+        {
+            f.apart.push((send_us, bytes));
+        }
     }
 
     /// A packet of `bytes` sent at `send_us` (padding of cluster `probe`, or a stream's) was
@@ -175,7 +188,18 @@ impl Prober {
         }
         let f = self.flight.take()?;
         self.last_end_us = Some(now_us);
-        let m = cluster_rate(&f.arrivals)?;
+        let mut m = cluster_rate(&f.arrivals)?;
+        // What the streams apart sent while it went out took the link's room beside it.
+        let span_us = f.last_sent_us.saturating_sub(f.sent_us);
+        if span_us > 0 {
+            let apart: u64 = f
+                .apart
+                .iter()
+                .filter(|(t, _)| *t <= f.last_sent_us)
+                .map(|(_, b)| u64::from(*b))
+                .sum();
+            m.bps += apart as f64 * 8.0 / (span_us as f64 * 1e-6);
+        }
         self.stats.measured += 1;
         self.stats.last_kbit_s = m.bps * 1e-3;
         self.further = !m.at_capacity && m.bps >= GOT_THROUGH * f.rate_bps;
