@@ -34,7 +34,29 @@ struct Stream {
     /// The encoder's aim now (bit/s), and which frames go under rate control's share of them.
     bitrate_bps: u32,
     frames: crate::rate::FrameShare,
+    /// What its frames came to on the air (repairs, headers and the seal with them) against
+    /// the encoder's bytes, lately: its share of the rate is in bits on the air.
+    air_ratio: f64,
 }
+
+impl Stream {
+    /// A frame of `encoded` bytes went as `packets` (repairs among them), each with
+    /// `protection` bytes of seal to come.
+    fn note_air(&mut self, encoded: usize, packets: &[Vec<u8>], protection: usize) {
+        let on_air: usize = packets
+            .iter()
+            .map(|p| wire::radio::on_air_bytes(p.len() + protection))
+            .sum();
+        let ratio = on_air as f64 / encoded.max(1) as f64;
+        self.air_ratio += AIR_RATIO_GAIN * (ratio.clamp(1.0, MAX_AIR_RATIO) - self.air_ratio);
+    }
+}
+
+/// The air ratio follows each frame by this much (about the last ten frames').
+const AIR_RATIO_GAIN: f64 = 0.1;
+/// A frame's repairs and headers cost at most this many times its bytes (a small frame's one
+/// repair doubles it).
+const MAX_AIR_RATIO: f64 = 4.0;
 
 pub(crate) struct Capture {
     robot: Robot,
@@ -47,6 +69,8 @@ pub(crate) struct Capture {
     force_key: Arc<Vec<AtomicBool>>,
     /// Rate control, where it runs: each camera's bitrate and share of frames.
     rate: Option<crate::rate::SharedRate>,
+    /// The seal each packet will carry (bytes), where there is a key.
+    protection: usize,
 }
 
 /// The site's bricks as the renderer places them.
@@ -123,6 +147,7 @@ impl Capture {
                     camera: c.clone(),
                     bitrate_bps: o.bitrate_bps,
                     frames: crate::rate::FrameShare::default(),
+                    air_ratio: 1.0 + o.fec.map_or(0.0, |f| f.overhead),
                 })
             })
             .collect::<Result<_, CameraError>>()?;
@@ -135,6 +160,12 @@ impl Capture {
             tap: o.tap.clone(),
             force_key,
             rate,
+            // The send thread protects each packet with SRTP where there is a key.
+            protection: if o.key.is_some() {
+                video::srtp::OVERHEAD
+            } else {
+                0
+            },
         })
     }
 
@@ -198,9 +229,8 @@ impl Capture {
             return Ok(true);
         };
         let s = &mut self.streams[k];
-        // The share carries the frame's repairs too.
-        let repair_share = 1.0 + s.repair.as_ref().map_or(0.0, |r| r.config().overhead);
-        let bps = (share.bps / repair_share).round() as u32;
+        // The share carries the frame's repairs, headers and seal too.
+        let bps = (share.bps / s.air_ratio).round() as u32;
         // A change of less than 5 % is not worth the encoder's new aim.
         if bps.abs_diff(s.bitrate_bps) > s.bitrate_bps / 20 {
             s.encoder.set_bitrate(bps)?;
@@ -252,6 +282,7 @@ impl Capture {
             d.repair_bytes = repairs.iter().map(|r| r.len() as u64).sum();
             packets.extend(repairs);
         }
+        s.note_air(au.annexb.len(), &packets, self.protection);
         for p in packets {
             match self.out.try_send((k, p)) {
                 // The send thread is far behind: this packet is lost, as on a full link.

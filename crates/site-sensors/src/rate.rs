@@ -59,11 +59,20 @@ struct Inner {
 impl Inner {
     fn reshare(&mut self) {
         self.shares = allocate(self.control.target_bps(), &self.demands);
+        let ceiling = self.demands.iter().map(|d| d.ceiling_bps).sum();
+        self.control.set_streams_ceiling(ceiling);
     }
 
     /// The depth image's share, where it takes part (its demand follows the cameras').
     fn depth_share(&self) -> Option<Share> {
         self.shares.get(self.cameras).copied()
+    }
+
+    /// The cameras' pacer's rate: the estimate less the depth's part (its datagrams leave by
+    /// the depth's own pacer).
+    fn paced_bps(&self) -> f64 {
+        let depth: Vec<Share> = self.depth_share().into_iter().collect();
+        congestion::paced_bps(self.control.target_bps(), &depth)
     }
 }
 
@@ -219,7 +228,7 @@ impl SharedRate {
 
     /// Between reports, once a turn of the send thread (one lock): the control's watch on
     /// reports that fall behind, the trace, and the pacer's counts as they are now; the rate
-    /// the link has room for (bit/s) and, where `may_probe`, the probe cluster due now.
+    /// the cameras' pacer goes at (bit/s) and, where `may_probe`, the probe cluster due now.
     pub(crate) fn tick(
         &self,
         now_us: u64,
@@ -251,12 +260,12 @@ impl SharedRate {
             }
             r.latest = Some(point);
         }
-        (r.control.target_bps(), due)
+        (r.paced_bps(), due)
     }
 
-    /// The rate the link has room for now (bit/s).
-    pub(crate) fn target_bps(&self) -> f64 {
-        self.0.lock().map_or(0.0, |r| r.control.target_bps())
+    /// The rate the cameras' pacer goes at now (bit/s).
+    pub(crate) fn paced_bps(&self) -> f64 {
+        self.0.lock().map_or(0.0, |r| r.paced_bps())
     }
 
     /// Camera `k`'s share now.

@@ -137,11 +137,12 @@ struct Probing {
 /// A probe packet: an RTP header, the transport-wide number's extension and the padding.
 const PROBE_PACKET: usize = 12 + 8 + video::transport_cc::PROBE_PADDING as usize;
 
-/// The pacer sends at this multiple of the estimate (libwebrtc's pacer uses 2.5): a frame
-/// leaves within a fraction of its interval without a burst at the radio.
-const PACING_FACTOR: f64 = 1.5;
 /// A packet that has waited this long in the pacer is stale for the display (ms).
 const PACER_HOLD_MS: f64 = 500.0;
+/// What waits in the pacer leaves within about this long (ms), faster than the cameras' part
+/// of the estimate where it must: a key frame is many times the mean frame, and the display
+/// has little use for one later.
+const PACER_DRAIN_MS: f64 = 150.0;
 
 /// Packets the delay line holds at most: a few seconds of two cameras at their bitrate.
 const IN_FLIGHT: usize = 1 << 14;
@@ -185,9 +186,10 @@ impl Send {
             ),
             clock: machine_clock(o.radio.as_ref()),
             pacer: congestion::MediaPacer::new(
-                rate.as_ref().map(|r| PACING_FACTOR * r.target_bps()),
+                rate.as_ref().map(crate::rate::SharedRate::paced_bps),
                 PACER_HOLD_MS,
-            ),
+            )
+            .draining_within(PACER_DRAIN_MS),
             input,
             rate,
             probes: probe_ssrcs
@@ -228,8 +230,8 @@ impl Send {
                 self.send(k, &packet, stats);
             }
             if let Some(r) = &self.rate {
-                let (target_bps, due) = r.tick(now, self.pacer.stats(), self.probe.is_none());
-                self.pacer.set_rate(PACING_FACTOR * target_bps);
+                let (paced_bps, due) = r.tick(now, self.pacer.stats(), self.probe.is_none());
+                self.pacer.set_rate(paced_bps);
                 if let Some(c) = due {
                     self.probe = Some(self.probing(c, now));
                 }
