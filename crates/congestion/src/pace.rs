@@ -136,10 +136,8 @@ impl<M> MediaPacer<M> {
 mod tests {
     use super::*;
 
-    #[test]
-    fn a_burst_leaves_at_the_rate_and_nothing_waits_too_long() {
-        // 1 Mbit/s: a 1250-byte packet each 10 ms.
-        let mut p = MediaPacer::new(Some(1e6), 100.0);
+    /// Twenty 1250-byte packets handed over at once, and when each left `p` (ms).
+    fn burst_through(p: &mut MediaPacer<i32>) -> Vec<(u64, i32)> {
         for k in 0..20 {
             p.push(0, k, 1250);
         }
@@ -149,6 +147,14 @@ mod tests {
                 out.push((ms, k));
             }
         }
+        out
+    }
+
+    #[test]
+    fn a_burst_leaves_at_the_rate_and_nothing_waits_too_long() {
+        // 1 Mbit/s: a 1250-byte packet each 10 ms.
+        let mut p = MediaPacer::new(Some(1e6), 100.0);
+        let out = burst_through(&mut p);
         // Eleven went (at 0, 10, … 100 ms); the rest had waited over 100 ms by their turn.
         assert_eq!(out.len(), 11, "{out:?}");
         assert!(out.windows(2).all(|w| w[1].0 - w[0].0 == 10), "{out:?}");
@@ -166,15 +172,7 @@ mod tests {
         // 1 Mbit/s, but what waits leaves within 50 ms: twenty 1250-byte packets (200 kbit)
         // start at 4 Mbit/s, and none waits its 100 ms out.
         let mut p = MediaPacer::new(Some(1e6), 100.0).draining_within(50.0);
-        for k in 0..20 {
-            p.push(0, k, 1250);
-        }
-        let mut out = Vec::new();
-        for ms in 0..300u64 {
-            while let Some((k, _)) = p.pop_ready(ms * 1000) {
-                out.push((ms, k));
-            }
-        }
+        let out = burst_through(&mut p);
         assert_eq!(out.len(), 20, "{out:?}");
         assert_eq!(p.stats().dropped, 0);
         assert!(out[19].0 < 100, "{out:?}");
