@@ -373,7 +373,7 @@ impl RateControl {
         // A cluster that follows one that got through goes at twice the estimate, busy or not:
         // the room is being found, not tested.
         let sending = self.sent_bps(now_us, false);
-        let (every_us, multiple) = if sending < APPLICATION_LIMITED * self.target_bps {
+        let (every_us, multiple) = if self.leaves_room(sending) {
             (crate::probe::PROBE_EVERY_US, 2.0)
         } else if self.prober.further {
             (crate::probe::PROBE_EVERY_BUSY_US, 2.0)
@@ -390,6 +390,12 @@ impl RateControl {
         let total = (multiple * self.target_bps).min(hi);
         let padding = (total - sending).max(0.25 * self.target_bps);
         Some(self.prober.start(now_us, padding))
+    }
+
+    /// Whether streams sending `sending_bps` leave room in the estimate: held back by what
+    /// they have to send, not by the link (then only probing shows the room).
+    fn leaves_room(&self, sending_bps: f64) -> bool {
+        sending_bps < APPLICATION_LIMITED * self.target_bps
     }
 
     /// What the streams (and the probes, `with_probes`) sent over the last
@@ -414,9 +420,9 @@ impl RateControl {
     }
 
     fn record_sent(&mut self, send_us: u64, bytes: usize, probe: Option<u32>, apart: bool) -> u16 {
+        let bytes = u32::try_from(bytes).unwrap_or(u32::MAX);
         if apart {
-            self.prober
-                .on_sent_apart(send_us, u32::try_from(bytes).unwrap_or(u32::MAX));
+            self.prober.on_sent_apart(send_us, bytes);
         }
         let seq = self.next_seq;
         self.next_seq += 1;
@@ -426,7 +432,7 @@ impl RateControl {
         self.sent.push_back(SentPacket {
             seq,
             send_us,
-            bytes: u32::try_from(bytes).unwrap_or(u32::MAX),
+            bytes,
             reported: false,
             missing: false,
             apart,
@@ -555,8 +561,7 @@ impl RateControl {
         }
         let hi = self.config.max_kbit_s * 1e3;
         if m.at_capacity {
-            let idle = self.sent_bps(now_us, false) < APPLICATION_LIMITED * self.target_bps;
-            let share = if idle {
+            let share = if self.leaves_room(self.sent_bps(now_us, false)) {
                 PROBED_CAPACITY_IDLE
             } else {
                 PROBED_CAPACITY

@@ -62,6 +62,28 @@ impl Way {
     }
 }
 
+/// The radio and the air behind it, with the numbered packets on their way: (when the
+/// station knows of it, number, arrival).
+struct Uplink {
+    radio: Radio,
+    draws: Draws,
+    air: VecDeque<(u64, u16, Option<i64>)>,
+}
+
+impl Uplink {
+    /// A numbered packet of `bytes` handed to the radio at `now_us` (at `bps`), across the
+    /// air by `way`; one the full queue drops is known lost once those behind it arrive.
+    fn numbered(&mut self, now_us: u64, bps: f64, way: &mut Way, seq: u16, bytes: usize) {
+        match self.radio.pass(now_us, bytes, bps) {
+            Some(leaves) => {
+                let (at, arrived) = way.cross(&mut self.draws, leaves, 0.02);
+                self.air.push_back((at, seq, arrived.then_some(at as i64)));
+            }
+            None => self.air.push_back((now_us + 250_000, seq, None)),
+        }
+    }
+}
+
 /// A camera of the simulated site: its frame rate, what its encoder makes of a picture that
 /// changes little (bit/s), and when its next frame is due.
 struct Camera {
@@ -98,10 +120,13 @@ struct Run {
 fn run(seed: u64, bps_at: impl Fn(u64) -> f64, seconds: u64) -> Run {
     let config = RateConfig::default();
     let mut rc = RateControl::new(config.clone()).unwrap();
-    let mut draws = Draws(seed);
-    let mut radio = Radio {
-        busy_until_us: 0.0,
-        depth_ms: 500.0,
+    let mut up = Uplink {
+        radio: Radio {
+            busy_until_us: 0.0,
+            depth_ms: 500.0,
+        },
+        draws: Draws(seed),
+        air: VecDeque::new(),
     };
     let (mut telemetry_way, mut camera_way, mut depth_way, mut back_way) = (
         Way::default(),
@@ -142,8 +167,6 @@ fn run(seed: u64, bps_at: impl Fn(u64) -> f64, seconds: u64) -> Run {
     let (mut depth_next_us, mut depth_credit) = (40_000.0, 0.0);
     // The probe being sent: its cluster, packets left, the next one's time, their gap.
     let mut probe: Option<(u32, usize, f64, f64)> = None;
-    // Numbered packets on the air: (when the station knows of it, number, arrival).
-    let mut air: VecDeque<(u64, u16, Option<i64>)> = VecDeque::new();
     let mut reports: VecDeque<(u64, Report)> = VecDeque::new();
     let mut last_report: Report = Vec::new();
     let mut telemetry_air: Vec<(u64, f64)> = Vec::new();
@@ -156,25 +179,11 @@ fn run(seed: u64, bps_at: impl Fn(u64) -> f64, seconds: u64) -> Run {
         let now = ms * 1000;
         let bps = bps_at(now);
         let shares: Vec<Share> = allocate(rc.target_bps(), &demands);
-        let numbered = |radio: &mut Radio,
-                        draws: &mut Draws,
-                        way: &mut Way,
-                        seq: u16,
-                        bytes: usize,
-                        air: &mut VecDeque<_>| {
-            match radio.pass(now, bytes, bps) {
-                Some(leaves) => {
-                    let (at, arrived) = way.cross(draws, leaves, 0.02);
-                    air.push_back((at, seq, arrived.then_some(at as i64)));
-                }
-                None => air.push_back((now + 250_000, seq, None)),
-            }
-        };
         // Telemetry every 10 ms, first.
         if ms % 10 == 0
-            && let Some(leaves) = radio.pass(now, TELEMETRY_BYTES, bps)
+            && let Some(leaves) = up.radio.pass(now, TELEMETRY_BYTES, bps)
         {
-            let (at, arrived) = telemetry_way.cross(&mut draws, leaves, 0.02);
+            let (at, arrived) = telemetry_way.cross(&mut up.draws, leaves, 0.02);
             if arrived {
                 telemetry_air.push((now, at as f64 - now as f64));
             }
@@ -215,14 +224,7 @@ fn run(seed: u64, bps_at: impl Fn(u64) -> f64, seconds: u64) -> Run {
         pacer.set_rate(paced_bps(rc.target_bps(), &shares[2..]));
         while pacer.pop_ready(now).is_some() {
             let seq = rc.on_sent(now, PACKET);
-            numbered(
-                &mut radio,
-                &mut draws,
-                &mut camera_way,
-                seq,
-                PACKET,
-                &mut air,
-            );
+            up.numbered(now, bps, &mut camera_way, seq, PACKET);
         }
         // The depth image: the share of its images it sends, spread over nine tenths of the
         // sensor's period, numbered apart.
@@ -239,14 +241,7 @@ fn run(seed: u64, bps_at: impl Fn(u64) -> f64, seconds: u64) -> Run {
         }
         while depth_pacer.pop_ready(now).is_some() {
             let seq = rc.on_sent_apart(now, PACKET);
-            numbered(
-                &mut radio,
-                &mut draws,
-                &mut depth_way,
-                seq,
-                PACKET,
-                &mut air,
-            );
+            up.numbered(now, bps, &mut depth_way, seq, PACKET);
         }
         // Probes, sent by the cameras' thread past the pacer.
         rc.tick(now);
@@ -265,14 +260,7 @@ fn run(seed: u64, bps_at: impl Fn(u64) -> f64, seconds: u64) -> Run {
             && *at <= now as f64
         {
             let seq = rc.on_sent_probe(now, PROBE_PACKET, *id);
-            numbered(
-                &mut radio,
-                &mut draws,
-                &mut camera_way,
-                seq,
-                PROBE_PACKET,
-                &mut air,
-            );
+            up.numbered(now, bps, &mut camera_way, seq, PROBE_PACKET);
             *at += *gap;
             *left -= 1;
             if *left == 0 {
@@ -284,7 +272,7 @@ fn run(seed: u64, bps_at: impl Fn(u64) -> f64, seconds: u64) -> Run {
             let mut report = std::mem::take(&mut last_report);
             let fresh: Vec<_> = {
                 let mut f = Vec::new();
-                air.retain(|&(known, seq, arrival)| {
+                up.air.retain(|&(known, seq, arrival)| {
                     let known_now = known <= now;
                     if known_now {
                         f.push((seq, arrival));
@@ -295,7 +283,7 @@ fn run(seed: u64, bps_at: impl Fn(u64) -> f64, seconds: u64) -> Run {
             };
             report.extend(fresh.iter().copied());
             last_report = fresh;
-            let (at, arrived) = back_way.cross(&mut draws, now as f64, 0.02);
+            let (at, arrived) = back_way.cross(&mut up.draws, now as f64, 0.02);
             if arrived {
                 reports.push_back((at, report));
             }
@@ -306,7 +294,7 @@ fn run(seed: u64, bps_at: impl Fn(u64) -> f64, seconds: u64) -> Run {
         }
         if ms % 100 == 0 {
             out.trace
-                .push((now as f64 * 1e-6, radio.queue_ms(now), rc.target_bps()));
+                .push((now as f64 * 1e-6, up.radio.queue_ms(now), rc.target_bps()));
         }
     }
     out.pacer_dropped = pacer.stats().dropped;

@@ -45,7 +45,7 @@ impl Stream {
     fn note_air(&mut self, encoded: usize, packets: &[Vec<u8>], protection: usize) {
         let on_air: usize = packets
             .iter()
-            .map(|p| wire::radio::on_air_bytes(p.len() + protection))
+            .map(|p| crate::on_air(p.len(), protection))
             .sum();
         let ratio = on_air as f64 / encoded.max(1) as f64;
         self.air_ratio += AIR_RATIO_GAIN * (ratio.clamp(1.0, MAX_AIR_RATIO) - self.air_ratio);
@@ -161,11 +161,7 @@ impl Capture {
             force_key,
             rate,
             // The send thread protects each packet with SRTP where there is a key.
-            protection: if o.key.is_some() {
-                video::srtp::OVERHEAD
-            } else {
-                0
-            },
+            protection: crate::srtp_protection(o.key.is_some()),
         })
     }
 

@@ -235,7 +235,7 @@ impl DepthSensing {
             0
         };
         let mut sized = out.into_iter().map(|d| {
-            let bytes = crate::send::on_air(d.len(), seal);
+            let bytes = crate::on_air(d.len(), seal);
             (d, bytes)
         });
         if let Some((world, bytes)) = sized.next() {

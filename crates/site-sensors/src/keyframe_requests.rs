@@ -112,7 +112,7 @@ impl KeyRequests {
                 None => buf[..n].to_vec(),
             };
             // `n` is what crossed, its seal included.
-            let bytes = crate::send::on_air(n, 0);
+            let bytes = crate::on_air(n, 0);
             let camera = parse_picture_loss_indication(&plain)
                 .and_then(|ssrc| self.ssrcs.iter().position(|s| *s == ssrc));
             // A standard receiver's compound packet may hold a key frame's request and NACKs.

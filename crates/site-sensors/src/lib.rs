@@ -33,6 +33,17 @@ use serde::Serialize;
 use wire::auth::Key;
 use wire::conditioner::Impairment;
 
+/// What a datagram of `len` bytes takes on the air, with `protection` bytes added to it
+/// (a seal's or SRTP's).
+pub(crate) fn on_air(len: usize, protection: usize) -> usize {
+    wire::radio::on_air_bytes(len + protection)
+}
+
+/// The bytes SRTP adds to each camera packet, where the cameras' packets are `protected`.
+pub(crate) fn srtp_protection(protected: bool) -> usize {
+    if protected { video::srtp::OVERHEAD } else { 0 }
+}
+
 /// What a camera sees at one instant: the site's ground truth.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SiteSample {

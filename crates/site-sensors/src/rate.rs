@@ -59,8 +59,14 @@ struct Inner {
 impl Inner {
     fn reshare(&mut self) {
         self.shares = allocate(self.control.target_bps(), &self.demands);
+    }
+
+    /// A stream joined or asks for another rate: rate control learns what they could send
+    /// together, and the estimate is shared again.
+    fn demands_changed(&mut self) {
         let ceiling = self.demands.iter().map(|d| d.ceiling_bps).sum();
         self.control.set_streams_ceiling(ceiling);
+        self.reshare();
     }
 
     /// The depth image's share, where it takes part (its demand follows the cameras').
@@ -71,8 +77,8 @@ impl Inner {
     /// The cameras' pacer's rate: the estimate less the depth's part (its datagrams leave by
     /// the depth's own pacer).
     fn paced_bps(&self) -> f64 {
-        let depth: Vec<Share> = self.depth_share().into_iter().collect();
-        congestion::paced_bps(self.control.target_bps(), &depth)
+        let beside = self.shares.get(self.cameras..).unwrap_or_default();
+        congestion::paced_bps(self.control.target_bps(), beside)
     }
 }
 
@@ -188,7 +194,7 @@ impl SharedRate {
             next_trace_us: 0,
             pacer: congestion::MediaPacerStats::default(),
         };
-        inner.reshare();
+        inner.demands_changed();
         Ok(Self(Arc::new(Mutex::new(inner))))
     }
 
@@ -283,7 +289,7 @@ impl SharedRate {
             && r.demands.len() == r.cameras
         {
             r.demands.push(depth_demand(weight, 0.0));
-            r.reshare();
+            r.demands_changed();
         }
     }
 
@@ -293,7 +299,7 @@ impl SharedRate {
             let k = r.cameras;
             if let Some(d) = r.demands.get_mut(k) {
                 *d = depth_demand(d.weight, bps);
-                r.reshare();
+                r.demands_changed();
             }
         }
     }

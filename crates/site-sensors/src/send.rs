@@ -14,7 +14,7 @@ use wire::conditioner::DelayLine;
 use wire::{Clock as _, MonotonicClock};
 
 use crate::capture::Datagram;
-use crate::{CameraError, CameraOptions, CameraStats};
+use crate::{CameraError, CameraOptions, CameraStats, on_air};
 
 /// A socket to send to `peers` from (IPv6 where one of them is) and, with a key, the sealer
 /// of `direction`: its counter starts from UNIX time in µs, as the link's does, so that a
@@ -80,12 +80,6 @@ pub(crate) fn machine_line<M: Clone>(
 /// The clock a machine-side delay line's times are on: the radio's, where there is one.
 pub(crate) fn machine_clock(radio: Option<&wire::radio::RadioLink>) -> MonotonicClock {
     radio.map_or_else(MonotonicClock::new, |r| r.clock)
-}
-
-/// What a datagram of `len` bytes takes on the air, with `protection` bytes added to it
-/// (a seal's or SRTP's).
-pub(crate) fn on_air(len: usize, protection: usize) -> usize {
-    wire::radio::on_air_bytes(len + protection)
 }
 
 /// A NACK once it has crossed the link: the camera, and the sequence numbers it asks for.
@@ -362,11 +356,7 @@ impl Send {
 
     /// What protection adds to each packet.
     fn protection(&self) -> usize {
-        if self.srtp.is_some() {
-            video::srtp::OVERHEAD
-        } else {
-            0
-        }
+        crate::srtp_protection(self.srtp.is_some())
     }
 
     fn send(&mut self, k: usize, packet: &[u8], stats: &Mutex<Vec<CameraStats>>) {
